@@ -1,0 +1,19 @@
+# Builds the abi3 core: `make PYTHON=/path/to/python3.11+`.
+# One binary, Py_LIMITED_API 3.11, loads in Python 3.11 and 3.13 alike.
+PYTHON ?= python3
+PY_INCLUDE := $(shell $(PYTHON) -c "import sysconfig; print(sysconfig.get_paths()['include'])")
+CC ?= cc
+OPT ?= -O2
+CFLAGS ?= $(OPT) -g -std=c11 -Wall -Wextra -Wno-missing-field-initializers -fPIC -fvisibility=hidden \
+          -fno-math-errno -D_DEFAULT_SOURCE
+LDFLAGS ?=
+SRC := module.c integrator.c bvh.c camera.c bsdf.c lights.c
+HDR := $(wildcard *.h)
+OUT ?= ../_core.abi3.so
+
+$(OUT): $(SRC) $(HDR) Makefile
+	$(CC) $(CFLAGS) -I$(PY_INCLUDE) -shared -o $@ $(SRC) $(LDFLAGS) -lm
+
+clean:
+	rm -f $(OUT)
+.PHONY: clean

@@ -1,0 +1,147 @@
+#include "integrator.h"
+
+#include "rng.h"
+#include "sampling.h"
+
+/* Russian roulette from this bounce on: earlier vertices carry most of the
+ * image and are cheap to keep. */
+#define RR_START_BOUNCE 3
+
+typedef struct {
+    vec3 p, p_error;       /* hit point and its rounding-error bound */
+    vec3 ng, ns;           /* geometric and shading normals, facing wo */
+    const material_t *mat;
+} surface_t;
+
+static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, surface_t *s) {
+    const float *t = sc->bvh.tri_verts + 9 * (size_t)hit->prim;
+    vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
+    float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
+    /* Barycentric interpolation and its error bound (pbrt-v4, 6.8.5). */
+    s->p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
+    vec3 abs_sum = vadd(vadd(vscale(v3(fabsf(p0.x), fabsf(p0.y), fabsf(p0.z)), fabsf(b0)),
+                             vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b1))),
+                        vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
+    s->p_error = vscale(abs_sum, gamma_n(7));
+    vec3 ng = vnorm(vcross(vsub(p1, p0), vsub(p2, p0)));
+    int flip = vdot(ng, ray->d) > 0.0f;
+    if (flip) ng = vneg(ng);
+    s->ng = ng;
+    s->ns = ng;
+    if (sc->normals) {
+        const float *n = sc->normals + 9 * (size_t)hit->prim;
+        vec3 ns = vadd(vadd(vscale(v3(n[0], n[1], n[2]), b0), vscale(v3(n[3], n[4], n[5]), b1)),
+                       vscale(v3(n[6], n[7], n[8]), b2));
+        float len = vlen(ns);
+        if (len > 0.0f && isfinite(len)) {
+            ns = vscale(ns, 1.0f / len);
+            /* The shading normal lives on the geometric side the ray came from. */
+            s->ns = vdot(ns, ng) < 0.0f ? vneg(ns) : ns;
+        }
+    }
+    s->mat = &sc->materials[sc->tri_material[hit->prim]];
+}
+
+/* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
+ * each weighted f cos / (p_select pdf), averaged. */
+static vec3 direct_light(const scene_t *sc, const surface_t *s, const frame *f, vec3 wo_local,
+                         rng_t *rng, int64_t *rays) {
+    const light_set_t *ls = &sc->lights;
+    vec3 sum = v3(0, 0, 0);
+    int n = sc->settings.shadow_rays;
+    if (ls->count == 0 || n <= 0) return sum;
+    for (int i = 0; i < n; i++) {
+        float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
+        float p_select;
+        int li = sample_discrete(ls->cdf, ls->pmf, ls->count, u0, &p_select, NULL);
+        light_sample_t ls_s;
+        if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
+        /* Light from below the geometric surface cannot reach its front. */
+        if (vdot(ls_s.wi, s->ng) <= 0.0f) continue;
+        vec3 wi_local = frame_to_local(f, ls_s.wi);
+        vec3 fr = bsdf_eval(s->mat, wo_local, wi_local);
+        if (visblack(fr)) continue;
+        vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
+        vec3 to = vsub(ls_s.p, o);
+        float dist = vlen(to);
+        ray_t shadow = ray_make(o, vscale(to, 1.0f / dist));
+        (*rays)++;
+        if (bvh_occluded(&sc->bvh, &shadow, dist * (1.0f - K_SHADOW_EPSILON))) continue;
+        float w = wi_local.z / (p_select * ls_s.pdf);
+        sum = vadd(sum, vscale(vmul(fr, ls_s.li), w));
+    }
+    return vscale(sum, 1.0f / (float)n);
+}
+
+/* Algorithm 3 of the thesis, iterative: emission seen directly, direct light
+ * at every vertex, one BRDF-sampled continuation. Emitters are reached only
+ * by shadow rays past the camera vertex, so no light is counted twice; the
+ * world, which is not light-sampled, is gathered by the continuation rays,
+ * and that includes the last vertex's, so max_bounces = 0 still sees it. */
+static vec3 trace_path(const scene_t *sc, ray_t ray, float tmax, rng_t *rng, int64_t *rays) {
+    vec3 L = v3(0, 0, 0), beta = v3(1, 1, 1);
+    int max_bounces = sc->settings.max_bounces;
+    for (int depth = 0;; depth++) {
+        hit_t hit;
+        (*rays)++;
+        if (!bvh_intersect(&sc->bvh, &ray, tmax, &hit)) {
+            L = vadd(L, vmul(beta, sc->world));
+            break;
+        }
+        if (depth > max_bounces) break;  /* the last vertex's ray only looked for the world */
+        surface_t s;
+        surface_at(sc, &ray, &hit, &s);
+        if (depth == 0) L = vadd(L, vmul(beta, s.mat->emission));
+        frame f = frame_from_normal(s.ns);
+        vec3 wo_local = frame_to_local(&f, vneg(ray.d));
+        L = vadd(L, vmul(beta, direct_light(sc, &s, &f, wo_local, rng, rays)));
+
+        bsdf_sample_t bs;
+        float u1 = rng_next(rng), u2 = rng_next(rng);
+        if (!bsdf_sample(s.mat, wo_local, u1, u2, &bs)) break;
+        vec3 wi = frame_to_world(&f, bs.wi);
+        if (vdot(wi, s.ng) <= 0.0f) break;  /* shading normal points under the surface */
+        beta = vmul(beta, bs.weight);
+        if (visblack(beta)) break;
+        if (depth + 1 >= RR_START_BOUNCE) {
+            float q = fminf(vmaxc(beta), 0.95f);
+            if (rng_next(rng) >= q) break;
+            beta = vscale(beta, 1.0f / q);
+        }
+        ray = ray_make(offset_ray_origin(s.p, s.p_error, s.ng, wi), wi);
+        tmax = INFINITY;
+    }
+    return L;
+}
+
+tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
+                         int sample_start, int sample_count, float *out) {
+    tile_stats_t st = {0, 0, 1};
+    const camera_t *cam = &sc->camera;
+    for (int j = 0; j < h && st.completed; j++) {
+        for (int i = 0; i < w; i++) {
+            /* Polled per pixel so Esc stops a render within a pixel's samples. */
+            if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
+            int px = x0 + i, py = y0 + j;
+            double acc[3] = {0, 0, 0};
+            for (int k = 0; k < sample_count; k++) {
+                uint32_t sample = (uint32_t)(sample_start + k);
+                rng_t rng = rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample);
+                /* Box pixel filter of width 1: a uniform point in the pixel. */
+                float fx = (float)px + rng_next(&rng), fy = (float)py + rng_next(&rng);
+                float tmax;
+                ray_t ray = camera_ray(cam, fx, fy, &tmax);
+                vec3 L = trace_path(sc, ray, tmax, &rng, &st.rays);
+                if (!visfinite(L)) { st.nonfinite++; continue; }
+                acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;
+            }
+            float inv = sample_count > 0 ? 1.0f / (float)sample_count : 0.0f;
+            float *o = out + 4 * ((size_t)j * w + i);
+            o[0] = (float)(acc[0] * inv);
+            o[1] = (float)(acc[1] * inv);
+            o[2] = (float)(acc[2] * inv);
+            o[3] = 1.0f;
+        }
+    }
+    return st;
+}

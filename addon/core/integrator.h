@@ -1,0 +1,19 @@
+/* The thesis's path tracer (chapter 4, algorithms 2 and 3). */
+#ifndef KAJIYA_INTEGRATOR_H
+#define KAJIYA_INTEGRATOR_H
+
+#include "scene.h"
+
+typedef struct {
+    int64_t rays;          /* camera, bounce and shadow rays traced */
+    int64_t nonfinite;     /* samples discarded as NaN or Inf */
+    int completed;         /* 0 if cancelled before the last sample */
+} tile_stats_t;
+
+/* Renders pixels [x0, x0+w) x [y0, y0+h) (y up from the bottom row) with
+ * samples [sample_start, sample_start + sample_count), writing their mean as
+ * RGBA rows, bottom first, into out (w * h * 4 floats). */
+tile_stats_t render_tile(const scene_t *scene, int x0, int y0, int w, int h,
+                         int sample_start, int sample_count, float *out);
+
+#endif

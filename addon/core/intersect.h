@@ -1,0 +1,107 @@
+/* Rays, the watertight ray-triangle test and robust spawn offsets. */
+#ifndef KAJIYA_INTERSECT_H
+#define KAJIYA_INTERSECT_H
+
+#include <float.h>
+#include "kmath.h"
+
+/* Error bound gamma_n of n floating-point operations (pbrt-v4, 6.8.1). */
+static inline float gamma_n(int n) {
+    const float eps = FLT_EPSILON * 0.5f;
+    return (n * eps) / (1.0f - n * eps);
+}
+
+typedef struct {
+    vec3 o, d;
+    vec3 inv_d;           /* for the slab test */
+    int kx, ky, kz;       /* permutation making d.z the largest component */
+    float sx, sy, sz;     /* shear of the watertight test */
+} ray_t;
+
+static inline ray_t ray_make(vec3 o, vec3 d) {
+    ray_t r;
+    r.o = o;
+    r.d = d;
+    r.inv_d = v3(1.0f / d.x, 1.0f / d.y, 1.0f / d.z);
+    vec3 ad = v3(fabsf(d.x), fabsf(d.y), fabsf(d.z));
+    r.kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
+    r.kx = (r.kz + 1) % 3;
+    r.ky = (r.kx + 1) % 3;
+    float dz = vget(d, r.kz);
+    r.sx = -vget(d, r.kx) / dz;
+    r.sy = -vget(d, r.ky) / dz;
+    r.sz = 1.0f / dz;
+    return r;
+}
+
+/* Watertight ray-triangle intersection: Woop, Benthin & Wald, JCGT 2013, with
+ * pbrt-v4's conservative bound on t (Triangle::Intersect). A ray through a
+ * shared edge or vertex hits at least one of the triangles sharing it.
+ * Returns 1 and fills t, b0..b2 (barycentrics of p0..p2) on a hit in (0, tmax). */
+static inline int intersect_triangle(const ray_t *r, const float *tri, float tmax,
+                                     float *t_out, float *b_out) {
+    vec3 p0 = vsub(v3(tri[0], tri[1], tri[2]), r->o);
+    vec3 p1 = vsub(v3(tri[3], tri[4], tri[5]), r->o);
+    vec3 p2 = vsub(v3(tri[6], tri[7], tri[8]), r->o);
+    float p0x = vget(p0, r->kx), p0y = vget(p0, r->ky), p0z = vget(p0, r->kz);
+    float p1x = vget(p1, r->kx), p1y = vget(p1, r->ky), p1z = vget(p1, r->kz);
+    float p2x = vget(p2, r->kx), p2y = vget(p2, r->ky), p2z = vget(p2, r->kz);
+    p0x += r->sx * p0z; p0y += r->sy * p0z;
+    p1x += r->sx * p1z; p1y += r->sy * p1z;
+    p2x += r->sx * p2z; p2y += r->sy * p2z;
+    float e0 = p1x * p2y - p1y * p2x;
+    float e1 = p2x * p0y - p2y * p0x;
+    float e2 = p0x * p1y - p0y * p1x;
+    if (e0 == 0.0f || e1 == 0.0f || e2 == 0.0f) {
+        /* Exactly on an edge in float: decide in double, as the paper does. */
+        e0 = (float)((double)p1x * p2y - (double)p1y * p2x);
+        e1 = (float)((double)p2x * p0y - (double)p2y * p0x);
+        e2 = (float)((double)p0x * p1y - (double)p0y * p1x);
+    }
+    if ((e0 < 0 || e1 < 0 || e2 < 0) && (e0 > 0 || e1 > 0 || e2 > 0)) return 0;
+    float det = e0 + e1 + e2;
+    if (det == 0.0f) return 0;
+    p0z *= r->sz; p1z *= r->sz; p2z *= r->sz;
+    float t_scaled = e0 * p0z + e1 * p1z + e2 * p2z;
+    if (det < 0 && (t_scaled >= 0 || t_scaled < tmax * det)) return 0;
+    if (det > 0 && (t_scaled <= 0 || t_scaled > tmax * det)) return 0;
+    float inv_det = 1.0f / det;
+    float t = t_scaled * inv_det;
+    /* Reject t closer than the rounding error of its own computation. */
+    float max_zt = fmaxf(fabsf(p0z), fmaxf(fabsf(p1z), fabsf(p2z)));
+    float max_xt = fmaxf(fabsf(p0x), fmaxf(fabsf(p1x), fabsf(p2x)));
+    float max_yt = fmaxf(fabsf(p0y), fmaxf(fabsf(p1y), fabsf(p2y)));
+    float delta_z = gamma_n(3) * max_zt;
+    float delta_x = gamma_n(5) * (max_xt + max_zt);
+    float delta_y = gamma_n(5) * (max_yt + max_zt);
+    float delta_e = 2.0f * (gamma_n(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
+    float max_e = fmaxf(fabsf(e0), fmaxf(fabsf(e1), fabsf(e2)));
+    float delta_t = 3.0f * (gamma_n(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * fabsf(inv_det);
+    if (t <= delta_t) return 0;
+    *t_out = t;
+    b_out[0] = e0 * inv_det;
+    b_out[1] = e1 * inv_det;
+    b_out[2] = e2 * inv_det;
+    return 1;
+}
+
+/* Spawn point off a surface: move the hit point along the geometric normal by
+ * the bound of its own rounding error, then one more ulp away (pbrt-v4,
+ * OffsetRayOrigin). The offset scales with the coordinates, so scenes at
+ * 1e-4 and at 1e5 get neither acne nor leaks. */
+static inline vec3 offset_ray_origin(vec3 p, vec3 p_error, vec3 ng, vec3 w) {
+    float d = vdot(v3(fabsf(ng.x), fabsf(ng.y), fabsf(ng.z)), p_error);
+    vec3 offset = vscale(ng, d);
+    if (vdot(w, ng) < 0.0f) offset = vneg(offset);
+    vec3 po = vadd(p, offset);
+    po.x = offset.x > 0 ? nextafterf(po.x, INFINITY) : (offset.x < 0 ? nextafterf(po.x, -INFINITY) : po.x);
+    po.y = offset.y > 0 ? nextafterf(po.y, INFINITY) : (offset.y < 0 ? nextafterf(po.y, -INFINITY) : po.y);
+    po.z = offset.z > 0 ? nextafterf(po.z, INFINITY) : (offset.z < 0 ? nextafterf(po.z, -INFINITY) : po.z);
+    return po;
+}
+
+/* Shadow rays stop this fraction short of the light sample (pbrt-v4's
+ * ShadowEpsilon), so the emitter itself never occludes its own sample. */
+#define K_SHADOW_EPSILON 0.0001f
+
+#endif

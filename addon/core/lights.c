@@ -1,0 +1,166 @@
+#include "lights.h"
+
+#include <stdlib.h>
+#include "sampling.h"
+
+static float light_power(const light_t *l) {
+    float lum = vluminance(l->color);
+    switch (l->type) {
+    case LIGHT_POINT: return 4.0f * K_PI * lum;
+    case LIGHT_SPHERE: return lum * K_PI * l->area;
+    case LIGHT_TRIANGLE: return 2.0f * lum * K_PI * l->area;
+    default: return lum * K_PI * l->area;
+    }
+}
+
+int light_from_row(light_t *l, const float *r) {
+    for (int i = 0; i < LIGHT_FLOATS; i++)
+        if (!isfinite(r[i])) return -1;
+    memset(l, 0, sizeof(*l));
+    l->type = (int32_t)r[0];
+    l->prim = -1;
+    l->color = v3(fmaxf(r[1], 0.0f), fmaxf(r[2], 0.0f), fmaxf(r[3], 0.0f));
+    l->p = v3(r[4], r[5], r[6]);
+    l->u = v3(r[7], r[8], r[9]);
+    l->v = v3(r[10], r[11], r[12]);
+    l->radius = r[13];
+    switch (l->type) {
+    case LIGHT_POINT:
+        break;
+    case LIGHT_SPHERE:
+        if (!(l->radius > 0.0f)) { l->type = LIGHT_POINT; break; }
+        l->area = 4.0f * K_PI * l->radius * l->radius;
+        break;
+    case LIGHT_RECT:
+    case LIGHT_ELLIPSE: {
+        vec3 c = vcross(l->u, l->v);
+        float len = vlen(c);
+        if (!(len > 0.0f) || !isfinite(len)) return -1;
+        l->n = vscale(c, 1.0f / len);
+        l->area = (l->type == LIGHT_RECT ? 4.0f : K_PI) * len;
+        break;
+    }
+    default:
+        return -1;
+    }
+    if (!(light_power(l) > 0.0f) || !isfinite(light_power(l))) return -1;
+    return 0;
+}
+
+int light_set_build(light_set_t *set) {
+    set->cdf = set->pmf = NULL;
+    if (set->count == 0) return 0;
+    set->cdf = malloc(sizeof(float) * (size_t)set->count);
+    set->pmf = malloc(sizeof(float) * (size_t)set->count);
+    if (!set->cdf || !set->pmf) return -1;
+    double total = 0.0;
+    for (int32_t i = 0; i < set->count; i++) total += light_power(&set->lights[i]);
+    double acc = 0.0;
+    for (int32_t i = 0; i < set->count; i++) {
+        double p = light_power(&set->lights[i]) / total;
+        set->pmf[i] = (float)p;
+        acc += p;
+        set->cdf[i] = (float)acc;
+    }
+    set->cdf[set->count - 1] = 1.0f;
+    return 0;
+}
+
+void light_set_free(light_set_t *set) {
+    free(set->lights);
+    free(set->cdf);
+    free(set->pmf);
+    set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->count = 0;
+}
+
+/* Area-measure sample turned into a solid-angle one: pdf_w = d^2 / (|cos_l| A). */
+static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
+                              vec3 radiance, light_sample_t *s) {
+    vec3 d = vsub(p, x);
+    float d2 = vdot(d, d);
+    if (!(d2 > 0.0f)) return 0;
+    float dist = sqrtf(d2);
+    vec3 wi = vscale(d, 1.0f / dist);
+    float cos_l = -vdot(wi, n);
+    if (two_sided) cos_l = fabsf(cos_l);
+    if (!(cos_l > 0.0f)) return 0;
+    s->wi = wi;
+    s->dist = dist;
+    s->p = p;
+    s->n = n;
+    s->li = radiance;
+    s->pdf = d2 / (cos_l * area);
+    s->delta = 0;
+    return isfinite(s->pdf) && s->pdf > 0.0f;
+}
+
+int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
+    switch (l->type) {
+    case LIGHT_POINT: {
+        vec3 d = vsub(l->p, x);
+        float d2 = vdot(d, d);
+        if (!(d2 > 0.0f)) return 0;
+        s->dist = sqrtf(d2);
+        s->wi = vscale(d, 1.0f / s->dist);
+        s->p = l->p;
+        s->n = vneg(s->wi);
+        s->li = vscale(l->color, 1.0f / d2);
+        s->pdf = 1.0f;
+        s->delta = 1;
+        return 1;
+    }
+    case LIGHT_SPHERE: {
+        vec3 d = vsub(l->p, x);
+        float d2 = vdot(d, d);
+        float r2 = l->radius * l->radius;
+        if (d2 <= r2) return 0;  /* inside the light: it lights nothing there */
+        /* Uniform cone of directions subtending the sphere (pbrt-v4, Sphere::Sample). */
+        float dc = sqrtf(d2);
+        float sin2_max = r2 / d2;
+        float cos_max = sqrtf(fmaxf(0.0f, 1.0f - sin2_max));
+        frame f = frame_from_normal(vscale(d, 1.0f / dc));
+        vec3 wl = sample_uniform_cone(u1, u2, cos_max);
+        vec3 wi = frame_to_world(&f, wl);
+        /* Distance to the first intersection with the sphere along wi. */
+        float b = vdot(wi, d);
+        float disc = b * b - (d2 - r2);
+        float t = b - sqrtf(fmaxf(disc, 0.0f));
+        s->wi = wi;
+        s->dist = t;
+        s->p = vmadd(x, wi, t);
+        s->n = vnorm(vsub(s->p, l->p));
+        s->li = l->color;
+        s->pdf = 1.0f / (2.0f * K_PI * (1.0f - cos_max));
+        s->delta = 0;
+        /* For a sphere far away 1 - cos_max underflows: treat it as a point
+         * of the same power (I = L pi r^2). */
+        if (!(1.0f - cos_max > 1e-7f)) {
+            s->dist = dc;
+            s->wi = vscale(d, 1.0f / dc);
+            s->li = vscale(l->color, K_PI * r2 / d2);
+            s->pdf = 1.0f;
+            s->delta = 1;
+        }
+        return 1;
+    }
+    case LIGHT_RECT: {
+        vec3 p = vadd(l->p, vadd(vscale(l->u, 2.0f * u1 - 1.0f), vscale(l->v, 2.0f * u2 - 1.0f)));
+        return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
+    }
+    case LIGHT_ELLIPSE: {
+        float dx, dy;
+        sample_concentric_disk(u1, u2, &dx, &dy);
+        vec3 p = vadd(l->p, vadd(vscale(l->u, dx), vscale(l->v, dy)));
+        return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
+    }
+    case LIGHT_TRIANGLE: {
+        float b1, b2;
+        sample_uniform_triangle(u1, u2, &b1, &b2);
+        /* p = p0 + b1 e1 + b2 e2 with u, v the edges from p0. */
+        vec3 p = vadd(l->p, vadd(vscale(l->u, b1), vscale(l->v, b2)));
+        return finish_area_sample(x, p, l->n, 1, l->area, l->color, s);
+    }
+    default:
+        return 0;
+    }
+}

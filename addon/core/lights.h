@@ -1,0 +1,58 @@
+/* Lights: the scene's point, sphere and area lights and its emissive
+ * triangles, one list, chosen by power for next-event estimation. */
+#ifndef KAJIYA_LIGHTS_H
+#define KAJIYA_LIGHTS_H
+
+#include <stdint.h>
+#include "kmath.h"
+
+/* Layout of one light row as the exporter writes it (16 floats):
+ * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, 0, 0.
+ * Colour is intensity (W/sr) for point lights and radiance for the others,
+ * already in Cycles' units; u, v are the half-extent axes of an area light,
+ * which emits on the side of u x v. */
+#define LIGHT_FLOATS 16
+
+enum {
+    LIGHT_POINT = 0,       /* radius 0: a delta light */
+    LIGHT_SPHERE = 1,      /* a point light with radius > 0 (Cycles 4.0+) */
+    LIGHT_RECT = 2,        /* square and rectangle area lights */
+    LIGHT_ELLIPSE = 3,     /* disk and ellipse area lights */
+    LIGHT_TRIANGLE = 4     /* an emissive triangle, two-sided like Cycles' */
+};
+
+typedef struct {
+    int32_t type;
+    int32_t prim;          /* triangle, leaf order, for LIGHT_TRIANGLE */
+    vec3 color;            /* intensity or radiance */
+    vec3 p, u, v;          /* position / centre / first vertex; axes or edges */
+    vec3 n;                /* unit emitting normal of planar lights */
+    float radius;
+    float area;
+} light_t;
+
+typedef struct {
+    vec3 wi;               /* unit direction from the shading point */
+    vec3 li;               /* radiance (or intensity / d^2 for delta lights) */
+    vec3 p, n;             /* the point on the light and its normal */
+    float dist;
+    float pdf;             /* solid-angle pdf; 1 for a delta light */
+    int delta;
+} light_sample_t;
+
+typedef struct {
+    light_t *lights;
+    float *cdf, *pmf;      /* selection by power */
+    int32_t count;
+} light_set_t;
+
+/* Parses one exported row; returns 0, or -1 if it is unusable (non-finite,
+ * zero size or zero power): such lights are dropped and counted. */
+int light_from_row(light_t *l, const float *row);
+/* Builds the selection distribution; lights must be filled. -1 on OOM. */
+int light_set_build(light_set_t *set);
+void light_set_free(light_set_t *set);
+/* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
+int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
+
+#endif

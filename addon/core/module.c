@@ -1,0 +1,408 @@
+/* The Python binding, nothing else: buffers in, validation, a Scene object
+ * whose render_tile releases the GIL. Built against the limited C API of
+ * Python 3.11, so one abi3 binary loads in every Python from 3.11 on. */
+#define Py_LIMITED_API 0x030B0000
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <stdlib.h>
+
+#include "integrator.h"
+
+typedef struct {
+    PyObject_HEAD
+    scene_t *scene;
+    int64_t bytes;
+} SceneObject;
+
+/* ---- buffers ----------------------------------------------------------- */
+
+/* A C-contiguous buffer of 4-byte items of kind 'f' (float32) or 'i'
+ * (int32), as numpy hands them over without a copy. */
+static int get_buffer(PyObject *obj, const char *name, char kind, int writable,
+                      Py_buffer *view, Py_ssize_t *count) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a contiguous%s buffer", name,
+                     writable ? " writable" : "");
+        return -1;
+    }
+    const char *fmt = view->format ? view->format : "B";
+    char c = fmt[0];
+    if (c == '<' || c == '=' || c == '@') c = fmt[1];
+    int ok = view->itemsize == 4 &&
+             ((kind == 'f' && c == 'f') || (kind == 'i' && (c == 'i' || (c == 'l' && sizeof(long) == 4))));
+    if (!ok) {
+        PyErr_Format(PyExc_TypeError, "%s: expected %s items, got format '%s'", name,
+                     kind == 'f' ? "float32" : "int32", fmt);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *count = view->len / 4;
+    return 0;
+}
+
+/* ---- scene ------------------------------------------------------------- */
+
+static void scene_free(scene_t *sc) {
+    if (!sc) return;
+    bvh_free(&sc->bvh);
+    free(sc->tri_material);
+    free(sc->normals);
+    free(sc->materials);
+    light_set_free(&sc->lights);
+    free(sc);
+}
+
+/* Copies, validates and builds. Returns NULL with a Python error set. */
+static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
+                            const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
+                            const float *normals, const float *light_rows, Py_ssize_t nl,
+                            const float *cam, int width, int height, const float *world,
+                            settings_t settings, int64_t *bytes) {
+    scene_t *sc = calloc(1, sizeof(scene_t));
+    float *tv = NULL;
+    int32_t *keep = NULL;
+    if (!sc) return (scene_t *)PyErr_NoMemory();
+    atomic_init(&sc->cancel, 0);
+    sc->settings = settings;
+    if (camera_init(&sc->camera, cam, width, height) != 0) {
+        PyErr_SetString(PyExc_ValueError, "camera: non-finite or empty view plane, or bad resolution");
+        goto fail;
+    }
+    for (int c = 0; c < 3; c++)
+        if (!isfinite(world[c]) || world[c] < 0.0f) {
+            PyErr_SetString(PyExc_ValueError, "world: colour must be finite and non-negative");
+            goto fail;
+        }
+    sc->world = v3(world[0], world[1], world[2]);
+
+    sc->material_count = (int32_t)nm;
+    sc->materials = malloc(sizeof(material_t) * (size_t)(nm > 0 ? nm : 1));
+    if (!sc->materials) { PyErr_NoMemory(); goto fail; }
+    for (Py_ssize_t i = 0; i < nm; i++) {
+        const float *m = mats + MATERIAL_FLOATS * i;
+        for (int k = 0; k < MATERIAL_FLOATS; k++)
+            if (!isfinite(m[k])) {
+                PyErr_Format(PyExc_ValueError, "material %zd: non-finite value", i);
+                goto fail;
+            }
+        /* rho in [0, 1] keeps the estimator's weights at most 1 (energy). */
+        sc->materials[i].albedo = v3(fminf(fmaxf(m[0], 0.0f), 1.0f), fminf(fmaxf(m[1], 0.0f), 1.0f),
+                                     fminf(fmaxf(m[2], 0.0f), 1.0f));
+        sc->materials[i].emission = v3(fmaxf(m[3], 0.0f), fmaxf(m[4], 0.0f), fmaxf(m[5], 0.0f));
+    }
+
+    /* Triangles: out-of-range indices are a caller bug (an error); NaN, Inf
+     * and zero-area triangles are bad input, dropped and counted. */
+    tv = malloc(sizeof(float) * 9 * (size_t)(nt > 0 ? nt : 1));
+    keep = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
+    if (!tv || !keep) { PyErr_NoMemory(); goto fail; }
+    int32_t kept = 0;
+    for (Py_ssize_t i = 0; i < nt; i++) {
+        int32_t m = tri_mat[i];
+        if (m < 0 || m >= nm) {
+            PyErr_Format(PyExc_ValueError, "triangle %zd: material index %d out of range [0, %zd)", i, m, nm);
+            goto fail;
+        }
+        float *dst = tv + 9 * (size_t)kept;
+        int finite = 1;
+        for (int c = 0; c < 3; c++) {
+            int32_t vi = tris[3 * i + c];
+            if (vi < 0 || vi >= nv) {
+                PyErr_Format(PyExc_ValueError, "triangle %zd: vertex index %d out of range [0, %zd)", i, vi, nv);
+                goto fail;
+            }
+            for (int k = 0; k < 3; k++) {
+                dst[3 * c + k] = vert[3 * (size_t)vi + k];
+                finite &= isfinite(dst[3 * c + k]);
+            }
+        }
+        if (!finite) { sc->dropped_nonfinite++; continue; }
+        vec3 p0 = v3(dst[0], dst[1], dst[2]);
+        vec3 n = vcross(vsub(v3(dst[3], dst[4], dst[5]), p0), vsub(v3(dst[6], dst[7], dst[8]), p0));
+        float a2 = vdot(n, n);
+        if (!(a2 > 0.0f) || !isfinite(a2)) { sc->dropped_degenerate++; continue; }
+        keep[kept++] = (int32_t)i;
+    }
+
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = bvh_build(&sc->bvh, tv, kept);
+    Py_END_ALLOW_THREADS
+    if (rc != 0) { PyErr_NoMemory(); goto fail; }
+    free(tv);
+    tv = NULL;
+
+    /* Per-triangle data in BVH leaf order, so a hit indexes it directly. */
+    size_t nk = (size_t)(kept > 0 ? kept : 1);
+    sc->tri_material = malloc(sizeof(int32_t) * nk);
+    if (!sc->tri_material) { PyErr_NoMemory(); goto fail; }
+    if (normals) {
+        sc->normals = malloc(sizeof(float) * 9 * nk);
+        if (!sc->normals) { PyErr_NoMemory(); goto fail; }
+    }
+    int32_t emissive = 0;
+    for (int32_t k = 0; k < kept; k++) {
+        int32_t src = keep[sc->bvh.tri_index[k]];
+        sc->bvh.tri_index[k] = src;  /* from now on: leaf order -> input triangle */
+        sc->tri_material[k] = tri_mat[src];
+        if (normals) memcpy(sc->normals + 9 * (size_t)k, normals + 9 * (size_t)src, 9 * sizeof(float));
+        if (!visblack(sc->materials[tri_mat[src]].emission)) emissive++;
+    }
+
+    /* Lights: the exported ones, then every emissive triangle. */
+    sc->lights.lights = malloc(sizeof(light_t) * (size_t)(nl + emissive > 0 ? nl + emissive : 1));
+    if (!sc->lights.lights) { PyErr_NoMemory(); goto fail; }
+    int32_t nlights = 0;
+    for (Py_ssize_t i = 0; i < nl; i++) {
+        if (light_from_row(&sc->lights.lights[nlights], light_rows + LIGHT_FLOATS * i) == 0) nlights++;
+        else sc->dropped_lights++;
+    }
+    for (int32_t k = 0; k < kept; k++) {
+        vec3 e = sc->materials[sc->tri_material[k]].emission;
+        if (visblack(e)) continue;
+        const float *t = sc->bvh.tri_verts + 9 * (size_t)k;
+        light_t *l = &sc->lights.lights[nlights];
+        memset(l, 0, sizeof(*l));
+        l->type = LIGHT_TRIANGLE;
+        l->prim = k;
+        l->color = e;
+        l->p = v3(t[0], t[1], t[2]);
+        l->u = vsub(v3(t[3], t[4], t[5]), l->p);
+        l->v = vsub(v3(t[6], t[7], t[8]), l->p);
+        vec3 c = vcross(l->u, l->v);
+        float len = vlen(c);
+        l->n = vscale(c, 1.0f / len);
+        l->area = 0.5f * len;
+        if (l->area > 0.0f && isfinite(l->area)) nlights++;
+    }
+    sc->lights.count = nlights;
+    if (light_set_build(&sc->lights) != 0) { PyErr_NoMemory(); goto fail; }
+    free(keep);
+
+    *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh_node) +
+             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0)) +
+             (int64_t)nm * (int64_t)sizeof(material_t) +
+             (int64_t)nlights * (int64_t)(sizeof(light_t) + 8);
+    return sc;
+fail:
+    free(tv);
+    free(keep);
+    scene_free(sc);
+    return NULL;
+}
+
+/* ---- Python type -------------------------------------------------------- */
+
+static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
+    SceneObject *self = (SceneObject *)self_;
+    static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
+                             "camera", "world", "width", "height", "normals", "shadow_rays",
+                             "max_bounces", "seed", NULL};
+    PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
+    int width, height, shadow_rays = 1, max_bounces = 8;
+    unsigned int seed = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiI", kwlist, &o_v, &o_t, &o_tm, &o_m,
+                                     &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
+                                     &max_bounces, &seed))
+        return -1;
+    if (self->scene) {
+        PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
+        return -1;
+    }
+    if (shadow_rays < 0 || max_bounces < 0) {
+        PyErr_SetString(PyExc_ValueError, "shadow_rays and max_bounces must be >= 0");
+        return -1;
+    }
+    enum { V, T, TM, M, L, C, W, N, NBUF };
+    PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n};
+    static const char *names[NBUF] = {"vertices", "triangles", "tri_material", "materials",
+                                      "lights", "camera", "world", "normals"};
+    static const char kinds[NBUF] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f'};
+    Py_buffer views[NBUF];
+    Py_ssize_t len[NBUF] = {0};
+    int got = 0, rc = -1;
+    int nbuf = o_n != Py_None ? NBUF : N;
+    for (; got < nbuf; got++)
+        if (get_buffer(objs[got], names[got], kinds[got], 0, &views[got], &len[got])) goto done;
+    Py_ssize_t nv = len[V], nt = len[T], ntm = len[TM], nm = len[M], nl = len[L], nc = len[C], nw = len[W], nn = len[N];
+    if (nv % 3 || nt % 3 || ntm != nt / 3 || nm % MATERIAL_FLOATS || nl % LIGHT_FLOATS ||
+        nc != CAMERA_FLOATS || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
+        PyErr_Format(PyExc_ValueError,
+                     "array sizes: vertices %zd (3n), triangles %zd (3t), tri_material %zd (t), "
+                     "materials %zd (%dm), lights %zd (%dl), camera %zd (%d), world %zd (3), normals %zd (9t)",
+                     nv, nt, ntm, nm, MATERIAL_FLOATS, nl, LIGHT_FLOATS, nc, CAMERA_FLOATS, nw, nn);
+        goto done;
+    }
+    if (nt > 0 && nm == 0) {
+        PyErr_SetString(PyExc_ValueError, "triangles need at least one material");
+        goto done;
+    }
+    if (nt / 3 > INT32_MAX / 2 || nv / 3 > INT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
+        goto done;
+    }
+    settings_t st = {shadow_rays, max_bounces, seed};
+    self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
+                              nm / MATERIAL_FLOATS, o_n != Py_None ? views[N].buf : NULL, views[L].buf,
+                              nl / LIGHT_FLOATS, views[C].buf, width, height, views[W].buf, st, &self->bytes);
+    rc = self->scene ? 0 : -1;
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&views[i]);
+    return rc;
+}
+
+static void Scene_dealloc(PyObject *self_) {
+    SceneObject *self = (SceneObject *)self_;
+    scene_free(self->scene);
+    self->scene = NULL;
+    PyTypeObject *tp = Py_TYPE(self_);
+    freefunc tp_free = (freefunc)PyType_GetSlot(tp, Py_tp_free);
+    tp_free(self_);
+    Py_DECREF(tp);
+}
+
+static scene_t *require_scene(SceneObject *self) {
+    if (!self->scene) PyErr_SetString(PyExc_RuntimeError, "Scene was not built");
+    return self->scene;
+}
+
+static PyObject *Scene_render_tile(PyObject *self_, PyObject *args) {
+    SceneObject *self = (SceneObject *)self_;
+    scene_t *sc = require_scene(self);
+    if (!sc) return NULL;
+    int x0, y0, w, h, s0, sn;
+    PyObject *o_out;
+    if (!PyArg_ParseTuple(args, "iiiiiiO", &x0, &y0, &w, &h, &s0, &sn, &o_out)) return NULL;
+    if (x0 < 0 || y0 < 0 || w <= 0 || h <= 0 || x0 > sc->camera.width - w || y0 > sc->camera.height - h ||
+        s0 < 0 || sn < 0 || s0 > INT32_MAX - sn) {
+        PyErr_Format(PyExc_ValueError, "tile (%d, %d, %d, %d) samples [%d, +%d) outside the %dx%d image",
+                     x0, y0, w, h, s0, sn, sc->camera.width, sc->camera.height);
+        return NULL;
+    }
+    Py_buffer out;
+    Py_ssize_t n;
+    if (get_buffer(o_out, "out", 'f', 1, &out, &n)) return NULL;
+    if (n < (Py_ssize_t)w * h * 4) {
+        PyBuffer_Release(&out);
+        PyErr_Format(PyExc_ValueError, "out: %zd floats, the tile needs %zd", n, (Py_ssize_t)w * h * 4);
+        return NULL;
+    }
+    tile_stats_t st;
+    Py_BEGIN_ALLOW_THREADS
+    st = render_tile(sc, x0, y0, w, h, s0, sn, out.buf);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&out);
+    return Py_BuildValue("{s:L,s:L,s:O}", "rays", (long long)st.rays, "nonfinite", (long long)st.nonfinite,
+                         "completed", st.completed ? Py_True : Py_False);
+}
+
+/* Closest hits of a batch of rays, for tests and benchmarks of the BVH:
+ * t = inf and prim = -1 where a ray misses; prim is the input triangle. */
+static PyObject *Scene_trace_rays(PyObject *self_, PyObject *args) {
+    scene_t *sc = require_scene((SceneObject *)self_);
+    if (!sc) return NULL;
+    PyObject *o_o, *o_d, *o_t, *o_p;
+    if (!PyArg_ParseTuple(args, "OOOO", &o_o, &o_d, &o_t, &o_p)) return NULL;
+    Py_buffer bo, bd, bt, bp;
+    Py_ssize_t no, nd, ntt, np_;
+    if (get_buffer(o_o, "origins", 'f', 0, &bo, &no)) return NULL;
+    if (get_buffer(o_d, "directions", 'f', 0, &bd, &nd)) { PyBuffer_Release(&bo); return NULL; }
+    if (get_buffer(o_t, "t", 'f', 1, &bt, &ntt)) { PyBuffer_Release(&bo); PyBuffer_Release(&bd); return NULL; }
+    if (get_buffer(o_p, "prim", 'i', 1, &bp, &np_)) {
+        PyBuffer_Release(&bo); PyBuffer_Release(&bd); PyBuffer_Release(&bt); return NULL;
+    }
+    PyObject *ret = NULL;
+    Py_ssize_t n = no / 3;
+    if (no % 3 || nd != no || ntt != n || np_ != n) {
+        PyErr_SetString(PyExc_ValueError, "origins and directions: 3n floats; t and prim: n items");
+        goto done;
+    }
+    const float *o = bo.buf, *d = bd.buf;
+    float *t = bt.buf;
+    int32_t *p = bp.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        ray_t r = ray_make(v3(o[3 * i], o[3 * i + 1], o[3 * i + 2]), v3(d[3 * i], d[3 * i + 1], d[3 * i + 2]));
+        hit_t h;
+        if (bvh_intersect(&sc->bvh, &r, INFINITY, &h)) { t[i] = h.t; p[i] = sc->bvh.tri_index[h.prim]; }
+        else { t[i] = INFINITY; p[i] = -1; }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&bo); PyBuffer_Release(&bd); PyBuffer_Release(&bt); PyBuffer_Release(&bp);
+    return ret;
+}
+
+static PyObject *Scene_cancel(PyObject *self_, PyObject *unused) {
+    (void)unused;
+    scene_t *sc = require_scene((SceneObject *)self_);
+    if (!sc) return NULL;
+    atomic_store(&sc->cancel, 1);
+    Py_RETURN_NONE;
+}
+
+static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
+    (void)unused;
+    SceneObject *self = (SceneObject *)self_;
+    scene_t *sc = require_scene(self);
+    if (!sc) return NULL;
+    int32_t emissive = 0;
+    for (int32_t i = 0; i < sc->lights.count; i++) emissive += sc->lights.lights[i].type == LIGHT_TRIANGLE;
+    return Py_BuildValue("{s:i,s:i,s:i,s:i,s:L,s:L,s:L,s:L,s:O}", "triangles", sc->bvh.tri_count,
+                         "bvh_nodes", sc->bvh.node_count, "lights", sc->lights.count - emissive,
+                         "emissive_triangles", emissive, "dropped_nonfinite", (long long)sc->dropped_nonfinite,
+                         "dropped_degenerate", (long long)sc->dropped_degenerate,
+                         "dropped_lights", (long long)sc->dropped_lights, "bytes", (long long)self->bytes,
+                         "smooth_normals", sc->normals ? Py_True : Py_False);
+}
+
+static PyMethodDef Scene_methods[] = {
+    {"render_tile", Scene_render_tile, METH_VARARGS,
+     "render_tile(x0, y0, w, h, sample_start, sample_count, out) -> dict\n"
+     "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA,\n"
+     "releasing the GIL. Returns rays traced, non-finite samples dropped, completed."},
+    {"trace_rays", Scene_trace_rays, METH_VARARGS,
+     "trace_rays(origins, directions, t, prim): closest hits of n rays (float32 3n, 3n;\n"
+     "out float32 n, int32 n); a miss gives t = inf, prim = -1. Releases the GIL."},
+    {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
+    {"stats", Scene_stats, METH_NOARGS, "Counts and memory of the built scene."},
+    {NULL, NULL, 0, NULL}};
+
+static PyType_Slot Scene_slots[] = {
+    {Py_tp_doc, "Scene(vertices, triangles, tri_material, materials, lights, camera, world, width, height, *,\n"
+                "      normals=None, shadow_rays=1, max_bounces=8, seed=0)\n"
+                "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
+    {Py_tp_init, Scene_init},
+    {Py_tp_new, PyType_GenericNew},
+    {Py_tp_dealloc, Scene_dealloc},
+    {Py_tp_methods, Scene_methods},
+    {0, NULL}};
+
+static PyType_Spec Scene_spec = {"kajiya._core.Scene", sizeof(SceneObject), 0, Py_TPFLAGS_DEFAULT, Scene_slots};
+
+static struct PyModuleDef core_module = {PyModuleDef_HEAD_INIT, "_core",
+                                         "Kajiya's native path-tracing core.", -1, NULL, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__core(void) {
+    PyObject *m = PyModule_Create(&core_module);
+    if (!m) return NULL;
+    PyObject *tp = PyType_FromSpec(&Scene_spec);
+    if (!tp || PyModule_AddObjectRef(m, "Scene", tp) != 0) {
+        Py_XDECREF(tp);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_DECREF(tp);
+    if (PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
+        PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||
+        PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||
+        PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE)) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,57 @@
+"""Depsgraph -> plain numpy arrays for the core. The only code that reads
+Blender data; nothing of bpy crosses into the core.
+
+`export_scene` returns an `ExportedScene` whose fields are the arguments of
+`_core.Scene`, and the warnings the user should see in Blender's report.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import camera, lights, materials, mesh, world
+
+
+class ExportError(Exception):
+    """The scene cannot be rendered at all (e.g. no camera)."""
+
+
+@dataclass
+class ExportedScene:
+    vertices: np.ndarray
+    triangles: np.ndarray
+    tri_material: np.ndarray
+    normals: "np.ndarray | None"
+    materials: np.ndarray
+    lights: np.ndarray
+    camera: np.ndarray
+    world: np.ndarray
+    width: int
+    height: int
+    warnings: list = field(default_factory=list)
+
+    def core_args(self):
+        """Positional and keyword arguments of `_core.Scene`."""
+        args = (self.vertices, self.triangles, self.tri_material, self.materials, self.lights,
+                self.camera, self.world, self.width, self.height)
+        return args, {"normals": self.normals}
+
+
+def export_scene(engine, depsgraph, width, height):
+    scene = depsgraph.scene_eval
+    cam_obj = scene.camera
+    if engine is not None and getattr(engine, "camera_override", None) is not None:
+        cam_obj = engine.camera_override
+    if cam_obj is None:
+        raise ExportError("Scene has no camera: add one and make it active (Scene > Camera)")
+    warnings = []
+    cam = camera.export_camera(engine, scene, cam_obj.evaluated_get(depsgraph), width, height, warnings)
+    registry = materials.MaterialRegistry(warnings)
+    geo = mesh.export_geometry(depsgraph, registry, warnings)
+    light_rows = lights.export_lights(depsgraph, warnings)
+    return ExportedScene(
+        vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
+        normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
+        world=world.export_world(scene.world, warnings), width=width, height=height,
+        warnings=warnings,
+    )

@@ -1,0 +1,71 @@
+"""The camera, as Cycles reads it (intern/cycles/blender/camera.cpp)."""
+
+import math
+
+import numpy as np
+
+
+def viewplane(sensor_fit, sensor_width, sensor_height, lens, shift_x, shift_y, xratio, yratio):
+    """Viewplane (left, right, bottom, top) at distance 1 from the pinhole.
+
+    Cycles' blender_camera_viewplane: the fitted axis spans +-aspectratio and
+    the other +-1, scaled by tan(fov/2) = sensor / (2 lens aspectratio);
+    shift moves it by 2 aspectratio shift, in the same units.
+    """
+    if sensor_fit == 'AUTO':
+        horizontal = xratio > yratio
+        sensor = sensor_width
+    elif sensor_fit == 'HORIZONTAL':
+        horizontal, sensor = True, sensor_width
+    else:
+        horizontal, sensor = False, sensor_height
+    if horizontal:
+        aspect = xratio / yratio
+        xaspect, yaspect = aspect, 1.0
+    else:
+        aspect = yratio / xratio
+        xaspect, yaspect = 1.0, aspect
+    dx, dy = 2.0 * aspect * shift_x, 2.0 * aspect * shift_y
+    tan_half = 0.5 * sensor / lens / aspect
+    return ((-xaspect + dx) * tan_half, (xaspect + dx) * tan_half,
+            (-yaspect + dy) * tan_half, (yaspect + dy) * tan_half)
+
+
+def export_camera(engine, scene, cam_obj, width, height, warnings):
+    """18 floats: 3x4 camera-to-world (unit axes), viewplane l r b t, clip start, end."""
+    cam = cam_obj.data
+    if cam_obj.type != 'CAMERA':
+        warnings.append(f"Camera '{cam_obj.name}' is a {cam_obj.type.lower()} object: "
+                        "rendering from it with a 50 mm lens")
+        lens, sensor_fit, sw, sh, sx, sy, clip = 50.0, 'AUTO', 36.0, 24.0, 0.0, 0.0, (0.1, 1000.0)
+    else:
+        if cam.type != 'PERSP':
+            warnings.append(f"Camera '{cam.name}': {cam.type.lower()} projection is not supported yet, "
+                            "rendered as perspective")
+        if cam.dof.use_dof:
+            warnings.append(f"Camera '{cam.name}': depth of field is not supported yet, rendered in focus")
+        lens, sensor_fit = cam.lens, cam.sensor_fit
+        sw, sh, clip = cam.sensor_width, cam.sensor_height, (cam.clip_start, cam.clip_end)
+        sx = engine.camera_shift_x(cam_obj) if engine is not None else cam.shift_x
+        sy = cam.shift_y
+    rd = scene.render
+    xratio, yratio = width * rd.pixel_aspect_x, height * rd.pixel_aspect_y
+    plane = viewplane(sensor_fit, sw, sh, lens, sx, sy, xratio, yratio)
+    matrix = engine.camera_model_matrix(cam_obj) if engine is not None else cam_obj.matrix_world
+    m = np.array(matrix, dtype=np.float64)
+    rot = m[:3, :3]
+    norms = np.linalg.norm(rot, axis=0)
+    if not np.all(np.isfinite(m)) or np.any(norms == 0):
+        warnings.append(f"Camera '{cam_obj.name}' has a degenerate transform: using the identity")
+        rot, norms, m = np.eye(3), np.ones(3), np.eye(4)
+    rot = rot / norms
+    out = np.empty(18, np.float32)
+    out[:12] = np.hstack([rot, m[:3, 3:4]]).ravel()
+    out[12:16] = plane
+    out[16:18] = clip
+    return out
+
+
+def vertical_fov(cam):
+    """Blender's angle_y: a helper for scripts and tests."""
+    return 2.0 * math.atan(0.5 * cam.sensor_height / cam.lens)

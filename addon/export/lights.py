@@ -1,0 +1,73 @@
+"""Blender lights -> the core's light rows, in Cycles' units
+(intern/cycles/blender/light.cpp, scene/light.cpp):
+
+- point, radius 0: intensity I = P / (4 pi) W/sr;
+- point, radius r: a sphere of radiance L = P / (4 pi * pi r^2);
+- area: one-sided, radiance L = P / (pi A), A in world units with scale.
+"""
+
+import math
+
+import numpy as np
+
+from .. import _core as K
+
+
+def _strength(light):
+    color = np.array(light.color[:3], np.float64)
+    if getattr(light, "use_temperature", False) and hasattr(light, "temperature_color"):
+        color = color * np.array(light.temperature_color[:3])
+    return color * light.energy * 2.0 ** getattr(light, "exposure", 0.0)
+
+
+def light_row(light, matrix, warnings, name):
+    """One row of LIGHT_FLOATS floats, or None if the light is skipped."""
+    m = np.array(matrix, np.float64)
+    row = np.zeros(K.LIGHT_FLOATS, np.float64)
+    power = _strength(light)
+    normalize = getattr(light, "normalize", True)
+    pos = m[:3, 3]
+    if light.type == 'POINT':
+        r = float(light.shadow_soft_size)
+        if r > 0.0:
+            row[0] = K.LIGHT_SPHERE
+            row[1:4] = power / (4.0 * math.pi) / ((math.pi * r * r) if normalize else 1.0)
+            row[13] = r
+        else:
+            row[0] = K.LIGHT_POINT
+            row[1:4] = power / (4.0 * math.pi)
+        row[4:7] = pos
+        return row
+    if light.type == 'AREA':
+        ellipse = light.shape in {'DISK', 'ELLIPSE'}
+        sx = light.size
+        sy = light.size_y if light.shape in {'RECTANGLE', 'ELLIPSE'} else light.size
+        u = m[:3, 0] * (0.5 * sx)
+        # Area lights emit along their local -Z: v = -Y makes u x v point there.
+        v = -m[:3, 1] * (0.5 * sy)
+        area = float(np.linalg.norm(np.cross(u, v))) * (math.pi if ellipse else 4.0)
+        if not (area > 0.0) or not math.isfinite(area):
+            warnings.append(f"Light '{name}': zero-size area light, skipped")
+            return None
+        row[0] = K.LIGHT_ELLIPSE if ellipse else K.LIGHT_RECT
+        row[1:4] = power / (math.pi * (area if normalize else 1.0))
+        row[4:7], row[7:10], row[10:13] = pos, u, v
+        return row
+    warnings.append(f"Light '{name}': {light.type.lower()} lights are not supported yet, skipped")
+    return None
+
+
+def export_lights(depsgraph, warnings):
+    rows = []
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type != 'LIGHT':
+            continue
+        row = light_row(obj.data, inst.matrix_world, warnings, obj.name)
+        if row is None:
+            continue
+        if not np.all(np.isfinite(row)):
+            warnings.append(f"Light '{obj.name}': non-finite transform or strength, skipped")
+            continue
+        rows.append(row)
+    return np.array(rows, np.float32).reshape(-1, K.LIGHT_FLOATS)

@@ -1,0 +1,126 @@
+"""Triangles of every visible object, modifiers applied, instances expanded,
+read with foreach_get into numpy and moved to world space."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+GEOMETRY_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
+
+
+@dataclass
+class Geometry:
+    vertices: np.ndarray      # (V, 3) float32, world space
+    triangles: np.ndarray     # (T, 3) int32
+    tri_material: np.ndarray  # (T,) int32, index into the material registry
+    normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
+
+
+@dataclass
+class _LocalMesh:
+    co: np.ndarray            # (V, 3) float32, object space
+    tris: np.ndarray          # (T, 3) int32
+    slot: np.ndarray          # (T,) int32 material slot
+    corner_normals: "np.ndarray | None"  # (T, 9) or None if every face is flat
+    slots: list               # materials per slot
+
+
+def _read_mesh(obj):
+    """Triangulated object-space arrays of an evaluated object, or None."""
+    try:
+        me = obj.to_mesh()
+    except RuntimeError:
+        return None
+    if me is None:
+        return None
+    try:
+        me.calc_loop_triangles()
+        nv, nt = len(me.vertices), len(me.loop_triangles)
+        if nt == 0:
+            return _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
+                              np.zeros(0, np.int32), None, [])
+        co = np.empty(nv * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        tris = np.empty(nt * 3, np.int32)
+        me.loop_triangles.foreach_get("vertices", tris)
+        slot = np.empty(nt, np.int32)
+        me.loop_triangles.foreach_get("material_index", slot)
+        smooth = np.empty(nt, bool)
+        me.loop_triangles.foreach_get("use_smooth", smooth)
+        normals = None
+        if smooth.any():
+            normals = np.empty(nt * 9, np.float32)
+            me.loop_triangles.foreach_get("split_normals", normals)
+            normals = normals.reshape(nt, 9)
+        slots = [s.material for s in obj.material_slots]
+        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, slots)
+    finally:
+        obj.to_mesh_clear()
+
+
+def export_geometry(depsgraph, registry, warnings):
+    """World-space triangle soup of every visible object instance."""
+    cache = {}
+    verts, tris, mats, norms = [], [], [], []
+    offset = 0
+    any_smooth = False
+    empty_objects = []
+    no_material = []
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type not in GEOMETRY_TYPES:
+            continue
+        key = (obj.original.name_full, obj.data.name_full if obj.data else "")
+        if key not in cache:
+            cache[key] = _read_mesh(obj)
+        local = cache[key]
+        if local is None or len(local.tris) == 0:
+            if obj.name not in empty_objects:
+                empty_objects.append(obj.name)
+            continue
+        m = np.array(inst.matrix_world, np.float64)
+        co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+        # Slots past the object's material list (or empty slots) use the default surface.
+        slot_map = np.array([registry.index(mat) for mat in local.slots] + [0], np.int32)
+        if not local.slots or all(mat is None for mat in local.slots):
+            if obj.name not in no_material:
+                no_material.append(obj.name)
+        slot = np.minimum(local.slot, len(local.slots))
+        verts.append(co)
+        tris.append(local.tris + offset)
+        mats.append(slot_map[slot])
+        offset += len(co)
+        if local.corner_normals is not None:
+            any_smooth = True
+            # Normals transform by the inverse transpose of the linear part.
+            try:
+                nm = np.linalg.inv(m[:3, :3]).T
+            except np.linalg.LinAlgError:
+                nm = np.eye(3)
+            n = local.corner_normals.reshape(-1, 3).astype(np.float64) @ nm.T
+            norms.append(n.astype(np.float32).reshape(-1, 9))
+        else:
+            norms.append(None)
+    if empty_objects:
+        warnings.append("Objects without faces, skipped: " + ", ".join(sorted(empty_objects)))
+    if no_material:
+        warnings.append("Objects without a material, rendered as default grey: "
+                        + ", ".join(sorted(no_material)))
+    if not verts:
+        return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
+                        np.zeros(0, np.int32), None)
+    normals = None
+    if any_smooth:
+        # Flat triangles in a scene with smooth ones carry their face normal.
+        filled = []
+        base = 0
+        for v, t, n in zip(verts, tris, norms):
+            if n is None:
+                lt = t - base
+                fn = np.cross(v[lt[:, 1]] - v[lt[:, 0]], v[lt[:, 2]] - v[lt[:, 0]])
+                n = np.tile(fn, (1, 3)).astype(np.float32)
+            filled.append(n)
+            base += len(v)
+        normals = np.ascontiguousarray(np.concatenate(filled), np.float32)
+    return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
+                    np.ascontiguousarray(np.concatenate(mats)), normals)

@@ -1,0 +1,91 @@
+"""Render Properties panels, named as Cycles names them."""
+
+import bpy
+
+ENGINE = "KAJIYA"
+
+
+class KajiyaPanel:
+    bl_space_type = 'PROPERTIES'
+    bl_region_type = 'WINDOW'
+    bl_context = "render"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+
+class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Sampling"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        k = context.scene.kajiya
+        col = layout.column(align=True)
+        col.prop(k, "samples")
+        col.prop(k, "shadow_rays")
+        layout.prop(k, "seed")
+
+
+class RENDER_PT_kajiya_light_paths(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Light Paths"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.kajiya, "max_bounces")
+
+
+class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Performance"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        rd = context.scene.render
+        col = layout.column(align=True)
+        col.prop(rd, "threads_mode")
+        sub = col.column(align=True)
+        sub.enabled = rd.threads_mode == 'FIXED'
+        sub.prop(rd, "threads")
+        layout.prop(context.scene.kajiya, "tile_size")
+
+
+classes = (RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance)
+
+# Blender's own panels that read generic data (output, format, colour
+# management, camera, light and world settings) and work for any engine.
+_BUILTIN_PANELS = (
+    "RENDER_PT_format", "RENDER_PT_color_management", "RENDER_PT_color_management_curves",
+    "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display", "DATA_PT_context_camera",
+    "DATA_PT_light", "DATA_PT_EEVEE_light", "DATA_PT_context_light",
+    "WORLD_PT_context_world", "EEVEE_MATERIAL_PT_context_material", "MATERIAL_PT_preview",
+    "EEVEE_MATERIAL_PT_surface", "EEVEE_WORLD_PT_surface", "DATA_PT_context_mesh",
+    "DATA_PT_normals", "DATA_PT_uv_texture", "DATA_PT_vertex_colors",
+)
+
+
+def _builtin_panels():
+    for name in _BUILTIN_PANELS:
+        panel = getattr(bpy.types, name, None)
+        if panel is not None and hasattr(panel, "COMPAT_ENGINES"):
+            yield panel
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    for panel in _builtin_panels():
+        panel.COMPAT_ENGINES.add(ENGINE)
+
+
+def unregister():
+    for panel in _builtin_panels():
+        panel.COMPAT_ENGINES.discard(ENGINE)
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
