@@ -42,8 +42,17 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
     s->mat = &sc->materials[sc->tri_material[hit->prim]];
 }
 
+/* Power heuristic (Veach 1997, 9.2.4) for n_a samples of pdf a against n_b
+ * of pdf b, counts folded in: w = (n_a a)^2 / ((n_a a)^2 + (n_b b)^2). */
+static inline float power_heuristic(float na_a, float nb_b) {
+    float a2 = na_a * na_a, b2 = nb_b * nb_b;
+    return a2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
+}
+
 /* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
- * each weighted f cos / (p_select pdf), averaged. */
+ * each weighted f cos / (p_select pdf), averaged. With MIS, samples of an
+ * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
+ * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const frame *f, vec3 wo_local,
                          rng_t *rng, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
@@ -67,20 +76,38 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const frame *f, 
         ray_t shadow = ray_make(o, vscale(to, 1.0f / dist));
         (*rays)++;
         if (bvh_occluded(&sc->bvh, &shadow, dist * (1.0f - K_SHADOW_EPSILON))) continue;
-        float w = wi_local.z / (p_select * ls_s.pdf);
+        float p_light = p_select * ls_s.pdf;
+        float w = wi_local.z / p_light;
+        if (sc->settings.use_mis && ls->lights[li].type == LIGHT_TRIANGLE)
+            w *= power_heuristic((float)n * p_light, bsdf_pdf(s->mat, wo_local, wi_local));
         sum = vadd(sum, vscale(vmul(fr, ls_s.li), w));
     }
     return vscale(sum, 1.0f / (float)n);
 }
 
+/* Emission of an emissive triangle reached by a BSDF ray, weighted against
+ * the n shadow rays that could have sampled the same point. */
+static vec3 emission_hit_mis(const scene_t *sc, const ray_t *ray, const hit_t *hit, vec3 le, float bsdf_pdf) {
+    int32_t li = sc->tri_light[hit->prim];
+    const light_t *l = &sc->lights.lights[li];
+    float cos_l = fabsf(vdot(ray->d, l->n));
+    if (!(cos_l > 0.0f)) return v3(0, 0, 0);
+    float p_light = sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
+    return vscale(le, power_heuristic(bsdf_pdf, (float)sc->settings.shadow_rays * p_light));
+}
+
 /* Algorithm 3 of the thesis, iterative: emission seen directly, direct light
- * at every vertex, one BRDF-sampled continuation. Emitters are reached only
- * by shadow rays past the camera vertex, so no light is counted twice; the
- * world, which is not light-sampled, is gathered by the continuation rays,
- * and that includes the last vertex's, so max_bounces = 0 still sees it. */
+ * at every vertex, one BRDF-sampled continuation. Without MIS, emitters past
+ * the camera vertex are reached only by shadow rays; with MIS, BSDF rays that
+ * hit an emissive triangle add its emission with the complementary weight.
+ * Either way nothing is counted twice. The world, which is not light-sampled,
+ * is gathered by the continuation rays, and that includes the last vertex's,
+ * so max_bounces = 0 still sees it. */
 static vec3 trace_path(const scene_t *sc, ray_t ray, float tmax, rng_t *rng, int64_t *rays) {
     vec3 L = v3(0, 0, 0), beta = v3(1, 1, 1);
     int max_bounces = sc->settings.max_bounces;
+    int mis = sc->settings.use_mis && sc->tri_light != NULL && sc->settings.shadow_rays > 0;
+    float prev_pdf = 0.0f;
     for (int depth = 0;; depth++) {
         hit_t hit;
         (*rays)++;
@@ -88,10 +115,13 @@ static vec3 trace_path(const scene_t *sc, ray_t ray, float tmax, rng_t *rng, int
             L = vadd(L, vmul(beta, sc->world));
             break;
         }
-        if (depth > max_bounces) break;  /* the last vertex's ray only looked for the world */
+        const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
+        if (depth == 0) L = vadd(L, vmul(beta, mat->emission));
+        else if (mis && sc->tri_light[hit.prim] >= 0)
+            L = vadd(L, vmul(beta, emission_hit_mis(sc, &ray, &hit, mat->emission, prev_pdf)));
+        if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
-        if (depth == 0) L = vadd(L, vmul(beta, s.mat->emission));
         frame f = frame_from_normal(s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         L = vadd(L, vmul(beta, direct_light(sc, &s, &f, wo_local, rng, rays)));
@@ -102,6 +132,7 @@ static vec3 trace_path(const scene_t *sc, ray_t ray, float tmax, rng_t *rng, int
         vec3 wi = frame_to_world(&f, bs.wi);
         if (vdot(wi, s.ng) <= 0.0f) break;  /* shading normal points under the surface */
         beta = vmul(beta, bs.weight);
+        prev_pdf = bs.pdf;
         if (visblack(beta)) break;
         if (depth + 1 >= RR_START_BOUNCE) {
             float q = fminf(vmaxc(beta), 0.95f);

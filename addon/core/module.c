@@ -48,6 +48,7 @@ static void scene_free(scene_t *sc) {
     if (!sc) return;
     bvh_free(&sc->bvh);
     free(sc->tri_material);
+    free(sc->tri_light);
     free(sc->normals);
     free(sc->materials);
     light_set_free(&sc->lights);
@@ -175,14 +176,20 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         float len = vlen(c);
         l->n = vscale(c, 1.0f / len);
         l->area = 0.5f * len;
-        if (l->area > 0.0f && isfinite(l->area)) nlights++;
+        if (!(l->area > 0.0f) || !isfinite(l->area)) continue;
+        if (!sc->tri_light) {
+            sc->tri_light = malloc(sizeof(int32_t) * nk);
+            if (!sc->tri_light) { PyErr_NoMemory(); goto fail; }
+            for (int32_t q = 0; q < kept; q++) sc->tri_light[q] = -1;
+        }
+        sc->tri_light[k] = nlights++;
     }
     sc->lights.count = nlights;
     if (light_set_build(&sc->lights) != 0) { PyErr_NoMemory(); goto fail; }
     free(keep);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh_node) +
-             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0)) +
+             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (sc->tri_light ? 4 : 0)) +
              (int64_t)nm * (int64_t)sizeof(material_t) +
              (int64_t)nlights * (int64_t)(sizeof(light_t) + 8);
     return sc;
@@ -199,13 +206,14 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
                              "camera", "world", "width", "height", "normals", "shadow_rays",
-                             "max_bounces", "seed", NULL};
+                             "max_bounces", "seed", "use_mis", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiI", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    int use_mis = 1;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIp", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
-                                     &max_bounces, &seed))
+                                     &max_bounces, &seed, &use_mis))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -243,7 +251,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
         goto done;
     }
-    settings_t st = {shadow_rays, max_bounces, seed};
+    settings_t st = {shadow_rays, max_bounces, seed, use_mis};
     self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, o_n != Py_None ? views[N].buf : NULL, views[L].buf,
                               nl / LIGHT_FLOATS, views[C].buf, width, height, views[W].buf, st, &self->bytes);
@@ -374,7 +382,7 @@ static PyMethodDef Scene_methods[] = {
 
 static PyType_Slot Scene_slots[] = {
     {Py_tp_doc, "Scene(vertices, triangles, tri_material, materials, lights, camera, world, width, height, *,\n"
-                "      normals=None, shadow_rays=1, max_bounces=8, seed=0)\n"
+                "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},

@@ -15,6 +15,7 @@ typedef struct {
     int32_t shadow_rays;   /* the thesis's n, shadow rays per hit */
     int32_t max_bounces;   /* as Cycles counts them: 0 = direct light only */
     uint32_t seed;
+    int32_t use_mis;       /* 0: the thesis's plain estimator, emitters by shadow rays only */
 } settings_t;
 
 typedef struct {
@@ -22,6 +23,7 @@ typedef struct {
     /* Per triangle, in BVH leaf order. */
     int32_t *tri_material;
     float *normals;        /* 9 floats a triangle (corner normals) or NULL if all flat */
+    int32_t *tri_light;    /* light index of an emissive triangle, else -1; NULL if none emits */
     material_t *materials;
     int32_t material_count;
     light_set_t lights;
