@@ -182,15 +182,17 @@ void bvh_free(bvh_t *bvh) {
     bvh->node_count = 0; bvh->tri_count = 0;
 }
 
-/* Slab test, tmax widened by 1 + 2 gamma_3 so rounding never culls a box the
- * triangle test would hit (pbrt-v4, Bounds3::IntersectP). */
+/* Slab test with every far distance widened by 1 + 2 gamma_3, so rounding
+ * never culls a box the triangle test would hit, even at a box's corner
+ * (pbrt-v4, Bounds3::IntersectP). */
 static inline int slab(const bvh_node *n, const ray_t *r, float tmax, float *tnear) {
-    float t0 = 0.0f, t1 = tmax * (1.0f + 2.0f * gamma_n(3));
+    float t0 = 0.0f, t1 = tmax;
     for (int a = 0; a < 3; a++) {
         float o = vget(r->o, a), inv = vget(r->inv_d, a);
         float tn = (n->bmin[a] - o) * inv;
         float tf = (n->bmax[a] - o) * inv;
         if (tn > tf) { float tmp = tn; tn = tf; tf = tmp; }
+        tf *= 1.0f + 2.0f * gamma_n(3);
         /* NaN from 0 * inf (origin on a slab of a flat box) keeps the old value. */
         t0 = tn > t0 ? tn : t0;
         t1 = tf < t1 ? tf : t1;

@@ -151,11 +151,11 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     const camera_t *cam = &sc->camera;
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
-            /* Polled per pixel so Esc stops a render within a pixel's samples. */
-            if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
             int px = x0 + i, py = y0 + j;
             double acc[3] = {0, 0, 0};
             for (int k = 0; k < sample_count; k++) {
+                /* Polled per sample so Esc stops a render within one path. */
+                if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
                 uint32_t sample = (uint32_t)(sample_start + k);
                 rng_t rng = rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample);
                 /* Box pixel filter of width 1: a uniform point in the pixel. */
@@ -166,6 +166,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 if (!visfinite(L)) { st.nonfinite++; continue; }
                 acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;
             }
+            if (!st.completed) break;
             float inv = sample_count > 0 ? 1.0f / (float)sample_count : 0.0f;
             float *o = out + 4 * ((size_t)j * w + i);
             o[0] = (float)(acc[0] * inv);

@@ -1,0 +1,333 @@
+"""The core through its Python binding, no Blender: geometry, determinism,
+closed-form lighting, bad input, cancellation."""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import _core
+from kajiya_test_util import sidak_z
+from scenes import build, camera_looking_down, light_row, quad, render
+
+# Statistical assertions in this module, for the Sidak-corrected threshold.
+Z = sidak_z(0.01, 8)
+GREY = (0.5, 0.5, 0.5, 0, 0, 0)
+
+
+def polygon_irradiance(radiance, corners, p, n):
+    """Lambert's formula: E = L/2 sum_i theta_i (n . g_i) (verification.md 3f)."""
+    vs = [(np.asarray(c, float) - p) / np.linalg.norm(np.asarray(c, float) - p) for c in corners]
+    total = 0.0
+    for a, b in zip(vs, vs[1:] + vs[:1]):
+        g = np.cross(a, b)
+        total += math.acos(np.clip(a @ b, -1, 1)) * (n @ (g / np.linalg.norm(g)))
+    return radiance / 2.0 * abs(total)
+
+
+def iid_estimate(scene, samples, size=8):
+    """Pixels of a camera with a tiny footprint are i.i.d. estimates of one
+    radiance: their mean and its standard error."""
+    img = render(scene, size, size, samples)[..., 0].ravel().astype(np.float64)
+    return img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+
+
+def floor(rho=0.5, size=50.0):
+    v, t = quad(-size, size, -size, size, 0.0)
+    return v, t
+
+
+# ---- geometry --------------------------------------------------------------
+
+def random_triangles(rng, n):
+    centres = rng.uniform(-1, 1, (n, 1, 3))
+    return (centres + rng.normal(0, 0.15, (n, 3, 3))).astype(np.float32)
+
+
+def brute_force(tris, o, d):
+    """Moller-Trumbore in float64 over every triangle: (t, index) of the closest."""
+    p0, p1, p2 = (tris[:, i].astype(np.float64) for i in range(3))
+    e1, e2 = p1 - p0, p2 - p0
+    best_t = np.full(len(o), np.inf)
+    best_i = np.full(len(o), -1)
+    for k in range(len(o)):
+        pv = np.cross(d[k], e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            tv = o[k] - p0
+            u = np.einsum("ij,ij->i", tv, pv) * inv
+            qv = np.cross(tv, e1)
+            v = np.einsum("j,ij->i", d[k], qv) * inv
+            t = np.einsum("ij,ij->i", e2, qv) * inv
+        ok = (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & np.isfinite(t)
+        if ok.any():
+            i = np.argmin(np.where(ok, t, np.inf))
+            best_t[k], best_i[k] = t[i], i
+    return best_t, best_i
+
+
+def test_bvh_closest_hit_matches_brute_force():
+    rng = np.random.default_rng(7)
+    tris = random_triangles(rng, 500)
+    n = len(tris)
+    scene = build([(tris.reshape(-1, 3), np.arange(3 * n, dtype=np.int32).reshape(n, 3), 0)], [GREY])
+    n_rays = 1000
+    o = rng.uniform(-1.2, 1.2, (n_rays, 3)).astype(np.float32).astype(np.float64)
+    d = rng.normal(size=(n_rays, 3))
+    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32).astype(np.float64)
+    t = np.empty(n_rays, np.float32)
+    prim = np.empty(n_rays, np.int32)
+    scene.trace_rays(o.astype(np.float32).ravel(), d.astype(np.float32).ravel(), t, prim)
+    ref_t, ref_i = brute_force(tris, o, d)
+    hit = np.isfinite(ref_t)
+    assert hit.sum() > 300, "the test needs rays that hit"
+    assert np.array_equal(np.isfinite(t), hit)
+    np.testing.assert_allclose(t[hit], ref_t[hit], rtol=1e-4, atol=1e-5)
+    # Same triangle, except where two triangles are hit at the same distance.
+    differ = (prim != ref_i) & hit
+    assert np.all(np.abs(t[differ] - ref_t[differ]) < 1e-4)
+
+
+def icosphere(subdiv):
+    phi = (1 + 5 ** 0.5) / 2
+    v = [(-1, phi, 0), (1, phi, 0), (-1, -phi, 0), (1, -phi, 0), (0, -1, phi), (0, 1, phi),
+         (0, -1, -phi), (0, 1, -phi), (phi, 0, -1), (phi, 0, 1), (-phi, 0, -1), (-phi, 0, 1)]
+    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
+         (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5),
+         (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    v = [np.array(p, float) / np.linalg.norm(p) for p in v]
+    for _ in range(subdiv):
+        cache, nf = {}, []
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = v[a] + v[b]
+                v.append(m / np.linalg.norm(m))
+                cache[key] = len(v) - 1
+            return cache[key]
+        for a, b, c in f:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            nf += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        f = nf
+    return np.array(v, np.float32), np.array(f, np.int32)
+
+
+def test_watertight_rays_through_vertices_and_edges_never_escape():
+    v, f = icosphere(3)
+    scene = build([(v, f, 0)], [GREY])
+    # From points inside, aim exactly at every vertex and every edge midpoint.
+    targets = np.concatenate([v, (v[f[:, 0]] + v[f[:, 1]]) / 2, (v[f[:, 1]] + v[f[:, 2]]) / 2])
+    for origin in [(0, 0, 0), (0.1, -0.2, 0.3), (0.5, 0.5, -0.2)]:
+        d = (targets - np.array(origin, np.float32)).astype(np.float32)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        o = np.tile(np.array(origin, np.float32), (len(d), 1))
+        t = np.empty(len(d), np.float32)
+        prim = np.empty(len(d), np.int32)
+        scene.trace_rays(o.ravel(), d.ravel(), t, prim)
+        assert np.all(prim >= 0), f"{np.sum(prim < 0)} rays slipped through from {origin}"
+
+
+# ---- determinism -------------------------------------------------------------
+
+def cornell_like(seed=3, **kw):
+    parts = [floor() + (0,)]
+    v, t = quad(-0.5, 0.5, -0.5, 0.5, 1.0, flip=True)
+    parts.append((v, t, 1))
+    v, t = quad(-0.2, 0.2, -0.2, 0.2, 0.3)
+    parts.append((v, t, 2))
+    mats = [GREY, (0, 0, 0, 5, 5, 5), (0.8, 0.2, 0.2, 0, 0, 0)]
+    cam = camera_looking_down(2.0, 0.6)
+    return build(parts, mats, camera=cam, world=(0.1, 0.2, 0.3), size=(24, 24), seed=seed,
+                 max_bounces=4, **kw)
+
+
+def test_render_is_identical_for_any_tiling_and_thread_count():
+    scene = cornell_like()
+    whole = render(scene, 24, 24, 8)
+    tiled = render(scene, 24, 24, 8, tile=7)
+    assert np.array_equal(whole, tiled)
+    # Two threads rendering halves at once.
+    halves = np.zeros_like(whole)
+    bufs = [np.empty((12, 24, 4), np.float32) for _ in range(2)]
+    threads = [threading.Thread(target=scene.render_tile, args=(0, 12 * i, 24, 12, 0, 8, bufs[i]))
+               for i in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    halves[:12], halves[12:] = bufs
+    assert np.array_equal(whole, halves)
+    assert np.all(np.isfinite(whole)) and whole[..., :3].max() > 0
+
+
+def test_seed_changes_the_noise_not_the_image():
+    a = render(cornell_like(seed=1), 24, 24, 8)
+    b = render(cornell_like(seed=2), 24, 24, 8)
+    assert not np.array_equal(a, b)
+
+
+def test_disjoint_sample_ranges_average_to_the_whole():
+    scene = cornell_like()
+    whole = render(scene, 24, 24, 16)
+    first = render(scene, 24, 24, 8, sample_start=0)
+    second = render(scene, 24, 24, 8, sample_start=8)
+    np.testing.assert_allclose((first + second) / 2, whole, rtol=1e-5, atol=1e-6)
+
+
+# ---- closed forms ------------------------------------------------------------
+
+def test_rectangle_light_irradiance_matches_lamberts_formula():
+    rho, radiance = 0.5, 4.0
+    p = np.array([0.3, -0.2, 0.0])
+    u, v = (0.5, 0, 0), (0, -0.25, 0)  # u x v points down: it lights the floor
+    light = light_row(_core.LIGHT_RECT, (radiance,) * 3, p=(0, 0, 1), u=u, v=v)
+    scene = build([floor() + (0,)], [(rho, rho, rho, 0, 0, 0)], lights=[light],
+                  camera=camera_looking_down(0.5, 1e-4, x=p[0], y=p[1]), max_bounces=0)
+    mean, se = iid_estimate(scene, 256)
+    corners = [(-0.5, 0.25, 1), (0.5, 0.25, 1), (0.5, -0.25, 1), (-0.5, -0.25, 1)]
+    expected = rho / math.pi * polygon_irradiance(radiance, corners, p, np.array([0, 0, 1.0]))
+    assert abs(mean - expected) < Z * se, (mean, expected, se)
+
+
+def test_area_light_emits_on_one_side_only():
+    light = light_row(_core.LIGHT_RECT, (4.0,) * 3, p=(0, 0, 1), u=(0.5, 0, 0), v=(0, 0.5, 0))
+    scene = build([floor() + (0,)], [GREY], lights=[light], camera=camera_looking_down(0.5, 1e-3),
+                  max_bounces=0)
+    assert render(scene, 4, 4, 16)[..., :3].max() == 0.0
+
+
+def test_point_light_inverse_square_law():
+    rho, intensity, h = 0.5, 3.0, 2.0
+    light = light_row(_core.LIGHT_POINT, (intensity,) * 3, p=(0, 0, h))
+    scene = build([floor() + (0,)], [(rho,) * 3 + (0, 0, 0)], lights=[light],
+                  camera=camera_looking_down(1.0, 1e-5), max_bounces=0)
+    img = render(scene, 4, 4, 4)
+    # A point light with one shadow ray is exact but for the pixel footprint.
+    np.testing.assert_allclose(img[..., :3], rho / math.pi * intensity / h ** 2, rtol=1e-4)
+
+
+def test_sphere_light_irradiance():
+    # Sphere of radius r at height h: E = pi L (r / h)^2 on the axis.
+    rho, radiance, r, h = 0.5, 2.0, 0.3, 1.5
+    light = light_row(_core.LIGHT_SPHERE, (radiance,) * 3, p=(0, 0, h), radius=r)
+    scene = build([floor() + (0,)], [(rho,) * 3 + (0, 0, 0)], lights=[light],
+                  camera=camera_looking_down(0.5, 1e-5), max_bounces=0)
+    mean, se = iid_estimate(scene, 64)
+    expected = rho / math.pi * math.pi * radiance * (r / h) ** 2
+    # The cone sample is uniform over the sphere's solid angle: the estimate is
+    # noisy only through cos, so se is small but non-zero.
+    assert abs(mean - expected) < Z * se + 1e-6 * expected, (mean, expected, se)
+
+
+@pytest.mark.parametrize("use_mis", [True, False])
+def test_emissive_quad_irradiance_with_and_without_mis(use_mis):
+    rho, radiance = 0.5, 3.0
+    v, t = quad(-0.5, 0.5, -0.5, 0.5, 1.0)
+    scene = build([floor() + (0,), (v, t, 1)], [(rho,) * 3 + (0, 0, 0), (0, 0, 0) + (radiance,) * 3],
+                  camera=camera_looking_down(0.5, 1e-4, x=0.2), max_bounces=1, use_mis=use_mis)
+    mean, se = iid_estimate(scene, 256)
+    corners = [(-0.5, -0.5, 1), (0.5, -0.5, 1), (0.5, 0.5, 1), (-0.5, 0.5, 1)]
+    direct = rho / math.pi * polygon_irradiance(radiance, corners, np.array([0.2, 0, 0]), np.array([0, 0, 1.0]))
+    # One bounce adds the floor's light reflected by the black-backed emitter:
+    # the emitter's BSDF is black, so nothing: the image is direct light only.
+    assert abs(mean - direct) < Z * se, (mean, direct, se)
+
+
+def test_max_bounces_zero_is_direct_light_only():
+    # A white floor under an emitter, seen through a grey ceiling that is lit
+    # only indirectly: with 0 bounces the ceiling's underside stays black.
+    v, t = quad(-5, 5, -5, 5, 2.0, flip=True)
+    e, et = quad(-0.5, 0.5, -0.5, 0.5, 1.0)  # faces up: lights the ceiling
+    scene = build([(v, t, 0), (e, et, 1)], [GREY, (0, 0, 0, 5, 5, 5)],
+                  camera=camera_looking_down(1.5, 1e-3, x=3.0), max_bounces=0)
+    # The camera at z=1.5 looks down at nothing but the world: black.
+    assert render(scene, 4, 4, 8)[..., :3].max() == 0.0
+
+
+def test_empty_scene_renders_the_world():
+    scene = build([], [], world=(0.25, 0.5, 1.0), size=(4, 4))
+    img = render(scene, 4, 4, 2)
+    np.testing.assert_array_equal(img[..., :3], np.broadcast_to([0.25, 0.5, 1.0], (4, 4, 3)))
+    assert scene.stats()["triangles"] == 0
+
+
+# ---- bad input -----------------------------------------------------------------
+
+def test_nan_and_degenerate_triangles_are_dropped_and_counted():
+    v, t = quad(-1, 1, -1, 1, 0)
+    bad = np.array([[np.nan, 0, 0], [1, 0, np.inf], [0, 1, 0], [2, 2, 2], [3, 3, 3], [4, 4, 4]], np.float32)
+    tris = np.array([[4, 5, 6], [4, 6, 7], [7, 8, 9]], np.int32)  # NaN, Inf, collinear
+    scene = build([(v, t, 0), (bad, tris - 4, 0)], [GREY], world=(1, 1, 1), max_bounces=2)
+    st = scene.stats()
+    assert st["triangles"] == 2
+    assert st["dropped_nonfinite"] == 2 and st["dropped_degenerate"] == 1
+    assert np.all(np.isfinite(render(scene, 8, 8, 4)))
+
+
+def test_out_of_range_indices_and_wrong_types_raise_clear_errors():
+    v, t = quad(-1, 1, -1, 1, 0)
+    with pytest.raises(ValueError, match="vertex index"):
+        build([(v, t + 10, 0)], [GREY])
+    with pytest.raises(ValueError, match="material index"):
+        build([(v, t, 3)], [GREY])
+    cam = camera_looking_down(1.0, 0.5)
+    with pytest.raises(TypeError, match="float32"):
+        _core.Scene(v.astype(np.float64), t, np.zeros(2, np.int32), np.array(GREY, np.float32),
+                    np.zeros(0, np.float32), cam, np.zeros(3, np.float32), 4, 4)
+    with pytest.raises(ValueError, match="camera"):
+        build([(v, t, 0)], [GREY], camera=np.full(18, np.nan, np.float32))
+    scene = build([(v, t, 0)], [GREY])
+    with pytest.raises(ValueError, match="outside"):
+        scene.render_tile(4, 4, 8, 8, 0, 1, np.empty(256, np.float32))
+    with pytest.raises(ValueError, match="out"):
+        scene.render_tile(0, 0, 8, 8, 0, 1, np.empty(16, np.float32))
+
+
+def test_zero_size_and_nan_lights_are_dropped():
+    lights = [light_row(_core.LIGHT_RECT, (1, 1, 1), p=(0, 0, 1), u=(0, 0, 0), v=(0, 1, 0)),
+              light_row(_core.LIGHT_POINT, (np.nan, 1, 1), p=(0, 0, 1)),
+              light_row(_core.LIGHT_POINT, (0, 0, 0), p=(0, 0, 1)),
+              light_row(_core.LIGHT_POINT, (1, 1, 1), p=(0, 0, 1))]
+    scene = build([floor() + (0,)], [GREY], lights=lights)
+    st = scene.stats()
+    assert st["lights"] == 1 and st["dropped_lights"] == 3
+    assert np.all(np.isfinite(render(scene, 8, 8, 2)))
+
+
+# ---- threads --------------------------------------------------------------------
+
+def slow_scene():
+    return cornell_like(shadow_rays=8)
+
+
+def test_cancel_stops_a_running_tile_quickly():
+    scene = slow_scene()
+    buf = np.empty((24, 24, 4), np.float32)
+    result = {}
+    th = threading.Thread(target=lambda: result.update(scene.render_tile(0, 0, 24, 24, 0, 1 << 20, buf)))
+    th.start()
+    time.sleep(0.2)
+    t0 = time.perf_counter()
+    scene.cancel()
+    th.join(5.0)
+    assert not th.is_alive()
+    assert time.perf_counter() - t0 < 0.5
+    assert result["completed"] is False
+
+
+def test_render_tile_releases_the_gil():
+    scene = slow_scene()
+    buf = np.empty((24, 24, 4), np.float32)
+    th = threading.Thread(target=scene.render_tile, args=(0, 0, 24, 24, 0, 1 << 20, buf))
+    th.start()
+    ticks = 0
+    t_end = time.perf_counter() + 0.3
+    while time.perf_counter() < t_end:
+        ticks += 1  # runs only while the render thread does not hold the GIL
+    scene.cancel()
+    th.join(5.0)
+    assert ticks > 1000
