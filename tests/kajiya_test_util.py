@@ -55,7 +55,7 @@ def block_means(img, block):
     return img[:hb * block, :wb * block, :3].reshape(hb, block, wb, block, 3).mean(axis=(1, 3))
 
 
-def block_z(a1, a2, b1, b2, block):
+def block_z(a1, a2, b1, b2, block, rel_floor=0.0):
     """z scores of the block means of two renderers, each rendered twice with
     independent seeds. Each pixel's variance comes from its own two
     estimates, (x1 - x2)^2 / 2 per render, so the tolerance is the measured
@@ -67,7 +67,8 @@ def block_z(a1, a2, b1, b2, block):
         return mean, var
     ma, va = stats(a1, a2)
     mb, vb = stats(b1, b2)
-    return (ma - mb) / np.sqrt(np.maximum(va + vb, 1e-30)), ma, mb
+    floor = (rel_floor * np.maximum(np.abs(ma), np.abs(mb))) ** 2
+    return (ma - mb) / np.sqrt(np.maximum(va + vb + floor, 1e-30)), ma, mb
 
 
 def is_finite_image(img):

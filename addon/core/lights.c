@@ -7,7 +7,8 @@ static float light_power(const light_t *l) {
     float lum = vluminance(l->color);
     switch (l->type) {
     case LIGHT_POINT: return 4.0f * K_PI * lum;
-    case LIGHT_SPHERE: return lum * K_PI * l->area;
+    case LIGHT_SPHERE:
+    case LIGHT_POINT_SOFT: return lum * K_PI * 4.0f * K_PI * l->radius * l->radius;
     case LIGHT_TRIANGLE: return 2.0f * lum * K_PI * l->area;
     default: return lum * K_PI * l->area;
     }
@@ -30,6 +31,10 @@ int light_from_row(light_t *l, const float *r) {
     case LIGHT_SPHERE:
         if (!(l->radius > 0.0f)) { l->type = LIGHT_POINT; break; }
         l->area = 4.0f * K_PI * l->radius * l->radius;
+        break;
+    case LIGHT_POINT_SOFT:
+        if (!(l->radius > 0.0f)) { l->type = LIGHT_POINT; break; }
+        l->area = K_PI * l->radius * l->radius;  /* of the facing disk */
         break;
     case LIGHT_RECT:
     case LIGHT_ELLIPSE: {
@@ -142,6 +147,19 @@ int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s
             s->delta = 1;
         }
         return 1;
+    }
+    case LIGHT_POINT_SOFT: {
+        /* Cycles' point_light_sample without is_sphere: a uniform point on the
+         * disk of radius r centred on the light and facing x (kernel/light/point.h). */
+        vec3 d = vsub(x, l->p);
+        float dl = vlen(d);
+        if (!(dl > 0.0f)) return 0;
+        vec3 n = vscale(d, 1.0f / dl);
+        frame f = frame_from_normal(n);
+        float dx, dy;
+        sample_concentric_disk(u1, u2, &dx, &dy);
+        vec3 p = vadd(l->p, vadd(vscale(f.t, dx * l->radius), vscale(f.b, dy * l->radius)));
+        return finish_area_sample(x, p, n, 0, l->area, l->color, s);
     }
     case LIGHT_RECT: {
         vec3 p = vadd(l->p, vadd(vscale(l->u, 2.0f * u1 - 1.0f), vscale(l->v, 2.0f * u2 - 1.0f)));

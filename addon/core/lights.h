@@ -18,7 +18,9 @@ enum {
     LIGHT_SPHERE = 1,      /* a point light with radius > 0 (Cycles 4.0+) */
     LIGHT_RECT = 2,        /* square and rectangle area lights */
     LIGHT_ELLIPSE = 3,     /* disk and ellipse area lights */
-    LIGHT_TRIANGLE = 4     /* an emissive triangle, two-sided like Cycles' */
+    LIGHT_TRIANGLE = 4,    /* an emissive triangle, two-sided like Cycles' */
+    LIGHT_POINT_SOFT = 5   /* a point light with radius and Cycles' soft falloff (its
+                              default): a disk of that radius facing the shading point */
 };
 
 typedef struct {

@@ -408,7 +408,8 @@ PyMODINIT_FUNC PyInit__core(void) {
     if (PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
         PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||
         PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||
-        PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE)) {
+        PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||
+        PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -2,7 +2,9 @@
 (intern/cycles/blender/light.cpp, scene/light.cpp):
 
 - point, radius 0: intensity I = P / (4 pi) W/sr;
-- point, radius r: a sphere of radiance L = P / (4 pi * pi r^2);
+- point, radius r: radiance L = P / (4 pi * pi r^2), from a sphere, or with
+  soft falloff (Cycles' default) from a disk of radius r facing the shading
+  point (kernel/light/point.h);
 - area: one-sided, radiance L = P / (pi A), A in world units with scale.
 """
 
@@ -30,7 +32,7 @@ def light_row(light, matrix, warnings, name):
     if light.type == 'POINT':
         r = float(light.shadow_soft_size)
         if r > 0.0:
-            row[0] = K.LIGHT_SPHERE
+            row[0] = K.LIGHT_POINT_SOFT if getattr(light, "use_soft_falloff", False) else K.LIGHT_SPHERE
             row[1:4] = power / (4.0 * math.pi) / ((math.pi * r * r) if normalize else 1.0)
             row[13] = r
         else:

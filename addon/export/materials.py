@@ -8,24 +8,10 @@ material, never a failed render.
 
 import numpy as np
 
+from .nodes import node_tree as _node_tree, upstream as _upstream
+
 # Cycles renders faces without a material with a grey 0.8 diffuse surface.
 DEFAULT_ROW = (0.8, 0.8, 0.8, 0.0, 0.0, 0.0)
-
-
-def _upstream(socket):
-    """The node feeding an input socket, following muted nodes' pass-through."""
-    while socket.is_linked:
-        link = socket.links[0]
-        if not link.is_valid or getattr(link, "is_muted", False):
-            return None
-        node = link.from_node
-        if node.bl_idname == "NodeReroute" or node.mute:
-            if not node.internal_links and node.bl_idname != "NodeReroute":
-                return None
-            socket = node.inputs[0] if node.bl_idname == "NodeReroute" else node.internal_links[0].from_socket
-            continue
-        return node
-    return None
 
 
 class _Reader:
@@ -72,7 +58,7 @@ class _Reader:
 
 def convert(material):
     """Returns (row of 6 floats, list of problems) for one Blender material."""
-    tree = material.node_tree if getattr(material, "use_nodes", True) else None
+    tree = _node_tree(material)
     if tree is None:
         return tuple(material.diffuse_color[:3]) + (0.0, 0.0, 0.0), []
     reader = _Reader(material)

@@ -2,22 +2,19 @@
 
 import numpy as np
 
+from .nodes import node_tree as _node_tree, upstream as _upstream
+
 
 def export_world(world, warnings):
     if world is None:
         return np.zeros(3, np.float32)
-    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    tree = _node_tree(world)
     if tree is None:
         return np.array(world.color[:3], np.float32)
     out = tree.get_output_node('CYCLES') or tree.get_output_node('ALL')
-    if out is None or not out.inputs["Surface"].is_linked:
+    node = _upstream(out.inputs["Surface"]) if out is not None else None
+    if node is None:
         return np.zeros(3, np.float32)
-    node = out.inputs["Surface"].links[0].from_node
-    while node.mute and node.internal_links:
-        sock = node.internal_links[0].from_socket
-        if not sock.is_linked:
-            return np.zeros(3, np.float32)
-        node = sock.links[0].from_node
     if node.bl_idname != "ShaderNodeBackground":
         warnings.append(f"World '{world.name}': {node.bl_label} node is not supported, "
                         "rendered as a black background")

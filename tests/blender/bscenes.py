@@ -1,0 +1,84 @@
+"""Small Blender scenes for the bpy tests, built from an empty file."""
+
+import math
+
+
+def empty(bpy, res=16, samples=4):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = 'KAJIYA'
+    scene.render.resolution_x = scene.render.resolution_y = res
+    scene.render.resolution_percentage = 100
+    scene.kajiya.samples = samples
+    scene.cycles.samples = samples
+    scene.cycles.pixel_filter_type = 'BOX'
+    scene.cycles.filter_width = 1.0
+    scene.cycles.use_denoising = False
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.sample_clamp_indirect = 0.0
+    scene.cycles.light_sampling_threshold = 0.0
+    return scene
+
+
+def camera(bpy, scene, location=(0, -6, 1), rotation=(math.pi / 2, 0, 0), lens=50.0):
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    cam.location, cam.rotation_euler = location, rotation
+    cam.data.lens = lens
+    scene.camera = cam
+    return cam
+
+
+def world(bpy, scene, color=(0.2, 0.3, 0.4), strength=1.0):
+    w = bpy.data.worlds.new("World")
+    scene.world = w
+    bg = w.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (*color, 1.0)
+    bg.inputs["Strength"].default_value = strength
+    return w
+
+
+def mesh(bpy, scene, name, verts, faces, material=None):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, [], faces)
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    scene.collection.objects.link(ob)
+    if material is not None:
+        me.materials.append(material)
+    return ob
+
+
+def diffuse(bpy, color, name="Diffuse"):
+    mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    node = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    node.inputs["Color"].default_value = (*color, 1.0)
+    nt.links.new(node.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def emission(bpy, strength, color=(1, 1, 1), name="Emission"):
+    mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    node = nt.nodes.new("ShaderNodeEmission")
+    node.inputs["Color"].default_value = (*color, 1.0)
+    node.inputs["Strength"].default_value = strength
+    nt.links.new(node.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def plane(bpy, scene, name, size, z, material=None):
+    s = size / 2
+    return mesh(bpy, scene, name, [(-s, -s, z), (s, -s, z), (s, s, z), (-s, s, z)], [(0, 1, 2, 3)], material)
+
+
+def cube(bpy, scene, name="Cube", material=None, size=1.0):
+    s = size / 2
+    v = [(x, y, z) for x in (-s, s) for y in (-s, s) for z in (-s, s)]
+    f = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    return mesh(bpy, scene, name, v, f, material)
