@@ -1,0 +1,86 @@
+"""The exporter against Blender's own notion of the same data."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import bscenes
+from kajiya_test_util import read_exr
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@pytest.mark.parametrize("fit,res,shift", [
+    ('AUTO', (64, 32), (0.0, 0.0)), ('AUTO', (32, 64), (0.1, -0.2)),
+    ('HORIZONTAL', (40, 30), (0.0, 0.3)), ('VERTICAL', (40, 30), (-0.25, 0.0)),
+    ('VERTICAL', (30, 40), (0.2, 0.1))])
+def test_camera_view_plane_matches_blenders_camera_frame(bpy_kajiya, fit, res, shift):
+    bpy = bpy_kajiya
+    from addon.export import camera as cam_export
+    scene = bscenes.empty(bpy)
+    scene.render.resolution_x, scene.render.resolution_y = res
+    cam = bscenes.camera(bpy, scene, lens=35.0)
+    cam.data.sensor_fit = fit
+    cam.data.sensor_width, cam.data.sensor_height = 36.0, 20.0
+    cam.data.shift_x, cam.data.shift_y = shift
+    params = cam_export.export_camera(None, scene, cam, res[0], res[1], [])
+    left, right, bottom, top = params[12:16]
+    # view_frame: the frame's corners in camera space on the plane z = -d.
+    frame = np.array([tuple(v) for v in cam.data.view_frame(scene=scene)])
+    d = -frame[0, 2]
+    xs, ys = frame[:, 0] / d, frame[:, 1] / d
+    np.testing.assert_allclose([left, right, bottom, top], [xs.min(), xs.max(), ys.min(), ys.max()],
+                               rtol=1e-5, atol=1e-6)
+    # The camera looks down its local -Z: the rotation part is the object's.
+    rot = np.array(params[:12]).reshape(3, 4)[:, :3]
+    np.testing.assert_allclose(rot, np.array(cam.matrix_world)[:3, :3], atol=1e-6)
+
+
+def test_instances_and_modifiers_are_exported_in_world_space(bpy_kajiya):
+    bpy = bpy_kajiya
+    from addon import export
+    scene = bscenes.empty(bpy)
+    bscenes.camera(bpy, scene)
+    cube = bscenes.cube(bpy, scene, material=bscenes.diffuse(bpy, (0.5, 0.5, 0.5)))
+    cube.modifiers.new("Subdivision", 'SUBSURF').levels = 1
+    cube.location = (1.0, 2.0, 3.0)
+    # The same cube instanced twice more through a collection instance.
+    coll = bpy.data.collections.new("Instanced")
+    coll.objects.link(cube)
+    for offset in ((10, 0, 0), (-10, 0, 0)):
+        inst = bpy.data.objects.new("Instance", None)
+        inst.instance_type = 'COLLECTION'
+        inst.instance_collection = coll
+        inst.location = offset
+        scene.collection.objects.link(inst)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ex = export.export_scene(None, depsgraph, 16, 16)
+    # Subdivided cube: 24 quads = 48 triangles, three times.
+    assert len(ex.triangles) == 3 * 48
+    # The modifier applied (Catmull-Clark pulls the corners in from 0.5)...
+    copy = ex.vertices[ex.triangles[:48].ravel()]
+    half = copy[:, 0].max() - 1.0
+    assert 0.3 < half < 0.49
+    # ...and the copies moved by the instancers' offsets.
+    xs = ex.vertices[:, 0]
+    np.testing.assert_allclose([xs.min(), xs.max()], [1.0 - half - 10.0, 1.0 + half + 10.0], atol=1e-5)
+    assert ex.normals is None  # flat faces: no normals exported
+
+
+def test_render_tool_writes_a_linear_exr_and_reports_time(bpy_kajiya, cornell_blend, tmp_path):
+    bpy = bpy_kajiya
+    out = tmp_path / "k.exr"
+    res = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "render.py"), cornell_blend,
+                          "--engine", "KAJIYA", "--samples", "4", "--resolution", "24", "16",
+                          "--max-bounces", "2", "--seed", "3", "--out", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    last = res.stdout.strip().splitlines()[-1]
+    assert last.startswith("time_s=") and float(last.split("=")[1]) > 0
+    img = read_exr(bpy, str(out))
+    assert img.shape == (16, 24, 4)
+    # Linear values: the light's pixels exceed 1, which a display-referred file cannot hold.
+    assert img[..., :3].max() > 1.0
