@@ -66,7 +66,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         args, kwargs = exported.core_args()
         try:
             core_scene = core.Scene(*args, **kwargs, shadow_rays=settings.shadow_rays,
-                                    max_bounces=settings.max_bounces, seed=settings.seed)
+                                    max_bounces=settings.max_bounces, seed=settings.seed,
+                                    use_mis=settings.use_mis, branch_rays=settings.branch_rays)
         except (ValueError, TypeError, MemoryError) as e:
             self.report({'ERROR'}, f"Kajiya could not build the scene: {e}")
             self.error_set(str(e))

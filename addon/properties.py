@@ -5,7 +5,7 @@ settings Cycles' Performance panel shows too.
 """
 
 import bpy
-from bpy.props import IntProperty, PointerProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, PointerProperty
 
 
 class KajiyaRenderSettings(bpy.types.PropertyGroup):
@@ -19,6 +19,28 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
         description="Shadow rays toward the lights at every path vertex (the thesis's n): "
                     "smoother penumbrae per sample, more time per sample",
         default=1, min=1, max=1024, soft_max=16,
+    )
+    branch_rays: IntProperty(
+        name="Reflection Rays",
+        description="Reflection rays at the first hit of each camera path (the thesis's m): "
+                    "less noise from indirect light per sample, more time per sample",
+        default=1, min=1, max=256, soft_max=16,
+    )
+    use_mis: BoolProperty(
+        name="Multiple Importance Sampling",
+        description="Weight shadow rays against BSDF rays with the power heuristic: low noise for "
+                    "glossy surfaces under small lights and for large lights alike. Off: the thesis's "
+                    "plain estimator, emitters reached by shadow rays only (same image, more noise)",
+        default=True,
+    )
+    glossy_model: EnumProperty(
+        name="Glossy Model",
+        description="Lobe that Glossy BSDFs and Principled specular render with",
+        items=(('PHONG', "Modified Phong", "Lafortune & Willems' energy-conserving Phong, sampled "
+                "around the mirror direction"),
+               ('BLINN_PHONG', "Modified Blinn-Phong", "Half-vector lobe, normalised to never "
+                "reflect more than arrives")),
+        default='PHONG',
     )
     max_bounces: IntProperty(
         name="Max Bounces",

@@ -27,6 +27,8 @@ class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
         col = layout.column(align=True)
         col.prop(k, "samples")
         col.prop(k, "shadow_rays")
+        col.prop(k, "branch_rays")
+        layout.prop(k, "use_mis")
         layout.prop(k, "seed")
 
 
@@ -38,6 +40,7 @@ class RENDER_PT_kajiya_light_paths(KajiyaPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         layout.prop(context.scene.kajiya, "max_bounces")
+        layout.prop(context.scene.kajiya, "glossy_model")
 
 
 class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):

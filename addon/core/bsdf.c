@@ -1,23 +1,211 @@
 #include "bsdf.h"
 #include "sampling.h"
 
-vec3 bsdf_eval(const material_t *m, vec3 wo, vec3 wi) {
+int material_from_row(material_t *m, const float *r) {
+    for (int i = 0; i < MATERIAL_FLOATS; i++)
+        if (!isfinite(r[i])) return -1;
+    memset(m, 0, sizeof(*m));
+    m->emission = v3(fmaxf(r[0], 0.0f), fmaxf(r[1], 0.0f), fmaxf(r[2], 0.0f));
+    int n = (int)r[3];
+    if (n < 0 || n > MAX_LOBES) return -1;
+    for (int i = 0; i < n; i++) {
+        const float *l = r + 4 + LOBE_FLOATS * i;
+        lobe_t *lobe = &m->lobes[m->lobe_count];
+        lobe->type = (int32_t)l[0];
+        /* Weights in [0, 1] keep every lobe energy-conserving (k_d + k_s <= 1
+         * is the exporter's job across lobes). */
+        lobe->color = v3(fminf(fmaxf(l[1], 0.0f), 1.0f), fminf(fmaxf(l[2], 0.0f), 1.0f),
+                         fminf(fmaxf(l[3], 0.0f), 1.0f));
+        lobe->exponent = fmaxf(l[4], 0.0f);
+        lobe->ior = l[5] > 0.0f ? l[5] : 1.0f;
+        lobe->texture = (int32_t)l[6];
+        if (lobe->type < LOBE_LAMBERT || lobe->type > LOBE_REFRACTION) return -1;
+        if (lobe->type >= LOBE_MIRROR) m->flags |= MAT_HAS_DELTA;
+        if (lobe->type >= LOBE_DIELECTRIC) m->flags |= MAT_HAS_TRANSMISSION;
+        if (lobe->texture >= 0) m->flags |= MAT_HAS_TEXTURE;
+        if (visblack(lobe->color) && lobe->texture < 0) continue;
+        m->lobe_count++;
+    }
+    return 0;
+}
+
+void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering) {
+    float total = 0.0f;
+    b->count = m->lobe_count;
+    b->entering = entering;
+    b->has_smooth = 0;
+    for (int i = 0; i < m->lobe_count; i++) {
+        b->lobes[i] = m->lobes[i];
+        if (colors) b->lobes[i].color = colors[i];
+        b->select[i] = fmaxf(vluminance(b->lobes[i].color), 0.0f);
+        total += b->select[i];
+        if (b->lobes[i].type < LOBE_MIRROR && b->select[i] > 0.0f) b->has_smooth = 1;
+    }
+    for (int i = 0; i < b->count; i++) b->select[i] = total > 0.0f ? b->select[i] / total : 0.0f;
+}
+
+/* cos^n a with cos a = 1 - d2 / 2, d2 = |a - b|^2 for unit vectors a, b: the
+ * log1p form keeps n up to 1e6 and more accurate where cos a rounds to 1
+ * in float, and never evaluates pow(0, 0). */
+static inline float cos_pow(vec3 a, vec3 b, float n) {
+    vec3 d = vsub(a, b);
+    float x = 1.0f - 0.5f * vdot(d, d);
+    if (x <= 0.0f) return 0.0f;
+    if (n == 0.0f) return 1.0f;
+    return expf(n * log1pf(-0.5f * vdot(d, d)));
+}
+
+static inline vec3 reflect_z(vec3 w) { return v3(-w.x, -w.y, w.z); }
+
+/* Modified Blinn-Phong normalised so that the albedo at normal incidence is
+ * exactly k_s: (n+2)(n+4) / (8 pi (2^(-n/2) + n)). Quadrature shows the
+ * albedo is largest there, so it never exceeds k_s; the common (n+8)/(8 pi)
+ * gains up to 7.5% (verification.md, 2). */
+static inline float blinn_norm(float n) {
+    return (n + 2.0f) * (n + 4.0f) / (8.0f * K_PI * (exp2f(-0.5f * n) + n));
+}
+
+static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return v3(0, 0, 0);
-    return vscale(m->albedo, K_INV_PI);
+    switch (l->type) {
+    case LOBE_LAMBERT:
+        return vscale(l->color, K_INV_PI);
+    case LOBE_PHONG:
+        /* k_s (n+2)/(2 pi) cos^n(alpha), alpha from the mirror direction. */
+        return vscale(l->color, (l->exponent + 2.0f) / (2.0f * K_PI) * cos_pow(wi, reflect_z(wo), l->exponent));
+    case LOBE_BLINN: {
+        vec3 h = vnorm(vadd(wo, wi));
+        return vscale(l->color, blinn_norm(l->exponent) * cos_pow(h, v3(0, 0, 1), l->exponent));
+    }
+    default:
+        return v3(0, 0, 0);  /* delta lobes have no density */
+    }
 }
 
-float bsdf_pdf(const material_t *m, vec3 wo, vec3 wi) {
-    (void)m;
+static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
     if (wo.z <= 0.0f) return 0.0f;
-    return pdf_cosine_hemisphere(wi.z);
+    switch (l->type) {
+    case LOBE_LAMBERT:
+        return pdf_cosine_hemisphere(wi.z);
+    case LOBE_PHONG:
+        /* (n+1)/(2 pi) cos^n(alpha) over the whole sphere around R; samples
+         * under the surface are rejected with weight 0, pdf unchanged. */
+        return (l->exponent + 1.0f) / (2.0f * K_PI) * cos_pow(wi, reflect_z(wo), l->exponent);
+    case LOBE_BLINN: {
+        if (wi.z <= 0.0f) return 0.0f;
+        vec3 h = vnorm(vadd(wo, wi));
+        float wo_h = vdot(wo, h);
+        if (wo_h <= 0.0f) return 0.0f;
+        return (l->exponent + 1.0f) / (2.0f * K_PI) * cos_pow(h, v3(0, 0, 1), l->exponent) / (4.0f * wo_h);
+    }
+    default:
+        return 0.0f;
+    }
 }
 
-int bsdf_sample(const material_t *m, vec3 wo, float u1, float u2, bsdf_sample_t *s) {
-    if (wo.z <= 0.0f) return 0;
-    s->wi = sample_cosine_hemisphere(u1, u2);
-    s->pdf = pdf_cosine_hemisphere(s->wi.z);
-    if (s->pdf <= 0.0f) return 0;
-    /* f cos / pdf = (rho / pi) cos / (cos / pi) = rho exactly. */
-    s->weight = m->albedo;
+/* A direction of density (n+1)/(2 pi) cos^n around +z: cos = u^(1/(n+1)),
+ * with sin^2 from expm1 so large n keeps its precision near the axis. */
+static vec3 sample_cos_power(float u1, float u2, float n) {
+    float lu = logf(fmaxf(1.0f - u1, 1e-38f));  /* 1 - u1 in (0, 1] */
+    float cos_t = expf(lu / (n + 1.0f));
+    float sin2 = -expm1f(2.0f * lu / (n + 1.0f));
+    float sin_t = sqrtf(fmaxf(sin2, 0.0f));
+    float phi = 2.0f * K_PI * u2;
+    return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, cos_t);
+}
+
+float fresnel_dielectric(float cos_i, float eta) {
+    cos_i = fminf(fmaxf(cos_i, 0.0f), 1.0f);
+    float sin2_t = (1.0f - cos_i * cos_i) / (eta * eta);
+    if (sin2_t >= 1.0f) return 1.0f;
+    float cos_t = sqrtf(1.0f - sin2_t);
+    float r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    float r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    return 0.5f * (r_par * r_par + r_perp * r_perp);
+}
+
+vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
+    vec3 f = v3(0, 0, 0);
+    for (int i = 0; i < b->count; i++)
+        if (b->lobes[i].type < LOBE_MIRROR) f = vadd(f, lobe_eval(&b->lobes[i], wo, wi));
+    return f;
+}
+
+float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
+    float p = 0.0f;
+    for (int i = 0; i < b->count; i++)
+        if (b->lobes[i].type < LOBE_MIRROR && b->select[i] > 0.0f)
+            p += b->select[i] * lobe_pdf(&b->lobes[i], wo, wi);
+    return p;
+}
+
+int bsdf_sample(const bsdf_t *b, vec3 wo, float u0, float u1, float u2, bsdf_sample_t *s) {
+    if (wo.z <= 0.0f || b->count == 0) return 0;
+    int k = 0;
+    float acc = 0.0f;
+    for (k = 0; k < b->count - 1; k++) {
+        acc += b->select[k];
+        if (u0 < acc) break;
+    }
+    const lobe_t *l = &b->lobes[k];
+    float p_sel = b->select[k];
+    if (!(p_sel > 0.0f)) return 0;
+    s->delta = 0;
+    switch (l->type) {
+    case LOBE_LAMBERT:
+        s->wi = sample_cosine_hemisphere(u1, u2);
+        break;
+    case LOBE_PHONG: {
+        frame f = frame_from_normal(reflect_z(wo));
+        s->wi = frame_to_world(&f, sample_cos_power(u1, u2, l->exponent));
+        if (s->wi.z <= 0.0f) return 0;  /* under the surface: weight 0 */
+        break;
+    }
+    case LOBE_BLINN: {
+        vec3 h = sample_cos_power(u1, u2, l->exponent);
+        float wo_h = vdot(wo, h);
+        if (wo_h <= 0.0f) return 0;
+        s->wi = vsub(vscale(h, 2.0f * wo_h), wo);
+        if (s->wi.z <= 0.0f) return 0;
+        break;
+    }
+    case LOBE_MIRROR:
+        s->wi = reflect_z(wo);
+        s->weight = vscale(l->color, 1.0f / p_sel);
+        s->pdf = 0.0f;
+        s->delta = 1;
+        return 1;
+    case LOBE_DIELECTRIC:
+    case LOBE_REFRACTION: {
+        float eta = b->entering ? l->ior : 1.0f / l->ior;
+        float F = fresnel_dielectric(wo.z, eta);
+        s->delta = 1;
+        s->pdf = 0.0f;
+        /* Reflect with probability F (reflection and refraction both carry the
+         * tint, as in Cycles' Glass BSDF); the Refraction BSDF only refracts. */
+        if (l->type == LOBE_DIELECTRIC && u1 < F) {
+            s->wi = reflect_z(wo);
+            s->weight = vscale(l->color, 1.0f / p_sel);
+            return 1;
+        }
+        if (F >= 1.0f) return 0;  /* total internal reflection, refraction only */
+        float cos_t = sqrtf(fmaxf(0.0f, 1.0f - (1.0f - wo.z * wo.z) / (eta * eta)));
+        /* Snell (thesis 2.5.3): T = -wo / eta + n (cos_i / eta - cos_t). */
+        s->wi = v3(-wo.x / eta, -wo.y / eta, -cos_t);
+        s->wi = vnorm(s->wi);
+        /* Radiance is scaled by 1/eta^2 across the boundary (Veach 1997, 5.2).
+         * The Refraction BSDF transmits without Fresnel, as Cycles' does. */
+        float w = 1.0f / (eta * eta * p_sel);
+        s->weight = vscale(l->color, w);
+        return isfinite(w);
+    }
+    default:
+        return 0;
+    }
+    /* A smooth lobe: the mixture's f and pdf, so the weight is unbiased for
+     * the mixture whichever lobe drew the direction. */
+    s->pdf = bsdf_pdf(b, wo, s->wi);
+    if (!(s->pdf > 0.0f)) return 0;
+    s->weight = vscale(bsdf_eval(b, wo, s->wi), s->wi.z / s->pdf);
     return 1;
 }

@@ -1,27 +1,74 @@
-/* Materials and their BSDFs, evaluated in the local shading frame (+z is the
- * shading normal, on the side the ray arrived from). */
+/* Materials and their BSDFs (thesis, chapter 2.5-2.6 and 4.4), evaluated in
+ * the local shading frame: +z is the shading normal on the side the ray came
+ * from, so wo.z > 0; transmitted directions have wi.z < 0.
+ *
+ * A material is a weighted sum of up to MAX_LOBES lobes (Blender's Mix and
+ * Add shaders), each lobe's weight folded into its colour. */
 #ifndef KAJIYA_BSDF_H
 #define KAJIYA_BSDF_H
 
+#include <stdint.h>
 #include "kmath.h"
 
-#define MATERIAL_FLOATS 6  /* base colour rgb, emission rgb (radiance) */
+#define MAX_LOBES 4
+#define LOBE_FLOATS 8      /* type, r, g, b, exponent, ior, texture, 0 */
+#define MATERIAL_FLOATS (4 + MAX_LOBES * LOBE_FLOATS)  /* emission rgb, lobe count, lobes */
+
+enum {
+    LOBE_LAMBERT = 1,      /* rho / pi, cosine sampled (thesis 2.6.1, 4.4.1) */
+    LOBE_PHONG = 2,        /* modified Phong specular lobe (Lafortune & Willems 1994) */
+    LOBE_BLINN = 3,        /* modified Blinn-Phong specular lobe, half-vector sampled */
+    LOBE_MIRROR = 4,       /* perfect mirror: a Dirac lobe (thesis 2.5.1) */
+    LOBE_DIELECTRIC = 5,   /* smooth glass: exact Fresnel picks reflection or refraction */
+    LOBE_REFRACTION = 6    /* Blender's Refraction BSDF: refraction only */
+};
 
 typedef struct {
-    vec3 albedo;           /* Lambert reflectance rho, in [0, 1] */
+    int32_t type;
+    int32_t texture;       /* image multiplying the colour, or -1 */
+    vec3 color;            /* reflectance / tint, the lobe's mix weight folded in */
+    float exponent;        /* Phong and Blinn-Phong n */
+    float ior;             /* dielectric index of refraction (inside / outside) */
+} lobe_t;
+
+#define MAT_HAS_DELTA 1        /* a mirror or dielectric lobe */
+#define MAT_HAS_TRANSMISSION 2 /* light passes through: caustic target, no shadow-ray shortcut */
+#define MAT_HAS_TEXTURE 4
+
+typedef struct {
+    lobe_t lobes[MAX_LOBES];
+    int32_t lobe_count;
+    int32_t flags;
     vec3 emission;         /* emitted radiance, Cycles' colour x strength */
 } material_t;
 
+/* The BSDF at one shading point: a material's lobes with textures resolved,
+ * and the probability of sampling each. */
+typedef struct {
+    lobe_t lobes[MAX_LOBES];
+    float select[MAX_LOBES];
+    int32_t count;
+    int32_t entering;      /* the ray arrives from outside (front face) */
+    int32_t has_smooth;    /* any non-delta lobe: worth a shadow ray */
+} bsdf_t;
+
 typedef struct {
     vec3 wi;               /* sampled direction, local frame */
-    vec3 weight;           /* f cos / pdf */
-    float pdf;
+    vec3 weight;           /* f cos / pdf, or the delta lobe's throughput */
+    float pdf;             /* mixture pdf over the non-delta lobes; 0 for a delta sample */
+    int32_t delta;
 } bsdf_sample_t;
 
-/* Lambert, thesis 2.6.1: f = rho / pi. */
-vec3 bsdf_eval(const material_t *m, vec3 wo, vec3 wi);
-float bsdf_pdf(const material_t *m, vec3 wo, vec3 wi);
-/* Cosine-weighted sampling (thesis 4.4.1); returns 0 if no direction. */
-int bsdf_sample(const material_t *m, vec3 wo, float u1, float u2, bsdf_sample_t *s);
+/* Parses one exported row; returns -1 if it is unusable. */
+int material_from_row(material_t *m, const float *row);
+/* Lobe selection by the luminance of each lobe's colour. */
+void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering);
+vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
+float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi);
+int bsdf_sample(const bsdf_t *b, vec3 wo, float u0, float u1, float u2, bsdf_sample_t *s);
+
+/* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
+ * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */
+float fresnel_dielectric(float cos_i, float eta);
 
 #endif

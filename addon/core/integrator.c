@@ -10,6 +10,7 @@
 typedef struct {
     vec3 p, p_error;       /* hit point and its rounding-error bound */
     vec3 ng, ns;           /* geometric and shading normals, facing wo */
+    int entering;          /* the ray hit the front face */
     const material_t *mat;
 } surface_t;
 
@@ -24,8 +25,8 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
                         vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
     s->p_error = vscale(abs_sum, gamma_n(7));
     vec3 ng = vnorm(vcross(vsub(p1, p0), vsub(p2, p0)));
-    int flip = vdot(ng, ray->d) > 0.0f;
-    if (flip) ng = vneg(ng);
+    s->entering = vdot(ng, ray->d) < 0.0f;
+    if (!s->entering) ng = vneg(ng);
     s->ng = ng;
     s->ns = ng;
     if (sc->normals) {
@@ -53,8 +54,8 @@ static inline float power_heuristic(float na_a, float nb_b) {
  * each weighted f cos / (p_select pdf), averaged. With MIS, samples of an
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
-static vec3 direct_light(const scene_t *sc, const surface_t *s, const frame *f, vec3 wo_local,
-                         rng_t *rng, int64_t *rays) {
+static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
+                         vec3 wo_local, rng_t *rng, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -68,7 +69,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const frame *f, 
         /* Light from below the geometric surface cannot reach its front. */
         if (vdot(ls_s.wi, s->ng) <= 0.0f) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
-        vec3 fr = bsdf_eval(s->mat, wo_local, wi_local);
+        vec3 fr = bsdf_eval(b, wo_local, wi_local);
         if (visblack(fr)) continue;
         vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
         vec3 to = vsub(ls_s.p, o);
@@ -79,7 +80,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const frame *f, 
         float p_light = p_select * ls_s.pdf;
         float w = wi_local.z / p_light;
         if (sc->settings.use_mis && ls->lights[li].type == LIGHT_TRIANGLE)
-            w *= power_heuristic((float)n * p_light, bsdf_pdf(s->mat, wo_local, wi_local));
+            w *= power_heuristic((float)n * p_light, bsdf_pdf(b, wo_local, wi_local));
         sum = vadd(sum, vscale(vmul(fr, ls_s.li), w));
     }
     return vscale(sum, 1.0f / (float)n);
@@ -96,50 +97,83 @@ static vec3 emission_hit_mis(const scene_t *sc, const ray_t *ray, const hit_t *h
     return vscale(le, power_heuristic(bsdf_pdf, (float)sc->settings.shadow_rays * p_light));
 }
 
-/* Algorithm 3 of the thesis, iterative: emission seen directly, direct light
- * at every vertex, one BRDF-sampled continuation. Without MIS, emitters past
- * the camera vertex are reached only by shadow rays; with MIS, BSDF rays that
+typedef struct {
+    vec3 beta;             /* throughput */
+    float prev_pdf;        /* pdf of the BSDF sample that led here */
+    int prev_delta;        /* it came from a delta lobe (or the camera) */
+} path_state_t;
+
+/* Samples the continuation at surface s. Returns 0 if the path ends. */
+static int scatter(const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_local, rng_t *rng,
+                   path_state_t *ps, ray_t *next) {
+    bsdf_sample_t bs;
+    float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
+    if (!bsdf_sample(b, wo_local, u0, u1, u2, &bs)) return 0;
+    vec3 wi = frame_to_world(f, bs.wi);
+    /* The sampled side must agree with the geometric surface: a shading
+     * normal must not let light through an opaque face, nor block glass. */
+    float side = vdot(wi, s->ng);
+    if (bs.wi.z > 0.0f ? side <= 0.0f : side >= 0.0f) return 0;
+    ps->beta = vmul(ps->beta, bs.weight);
+    ps->prev_pdf = bs.pdf;
+    ps->prev_delta = bs.delta;
+    if (visblack(ps->beta) || !visfinite(ps->beta)) return 0;
+    *next = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
+    return 1;
+}
+
+/* Algorithm 3 of the thesis, iterative from a given depth: emission seen
+ * directly or after a delta bounce, direct light at every vertex with a
+ * smooth lobe, one BSDF-sampled continuation. Without MIS, emitters past a
+ * smooth vertex are reached only by its shadow rays; with MIS, BSDF rays that
  * hit an emissive triangle add its emission with the complementary weight.
  * Either way nothing is counted twice. The world, which is not light-sampled,
  * is gathered by the continuation rays, and that includes the last vertex's,
  * so max_bounces = 0 still sees it. */
-static vec3 trace_path(const scene_t *sc, ray_t ray, float tmax, rng_t *rng, int64_t *rays) {
-    vec3 L = v3(0, 0, 0), beta = v3(1, 1, 1);
+static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path_state_t ps,
+                       rng_t *rng, int64_t *rays) {
+    vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
     int mis = sc->settings.use_mis && sc->tri_light != NULL && sc->settings.shadow_rays > 0;
-    float prev_pdf = 0.0f;
-    for (int depth = 0;; depth++) {
+    for (;; depth++) {
         hit_t hit;
         (*rays)++;
         if (!bvh_intersect(&sc->bvh, &ray, tmax, &hit)) {
-            L = vadd(L, vmul(beta, sc->world));
+            L = vadd(L, vmul(ps.beta, sc->world));
             break;
         }
         const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
-        if (depth == 0) L = vadd(L, vmul(beta, mat->emission));
-        else if (mis && sc->tri_light[hit.prim] >= 0)
-            L = vadd(L, vmul(beta, emission_hit_mis(sc, &ray, &hit, mat->emission, prev_pdf)));
+        if (!visblack(mat->emission)) {
+            if (ps.prev_delta) L = vadd(L, vmul(ps.beta, mat->emission));
+            else if (mis) L = vadd(L, vmul(ps.beta, emission_hit_mis(sc, &ray, &hit, mat->emission, ps.prev_pdf)));
+        }
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
+        bsdf_t b;
+        bsdf_init(&b, s.mat, NULL, s.entering);
         frame f = frame_from_normal(s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
-        L = vadd(L, vmul(beta, direct_light(sc, &s, &f, wo_local, rng, rays)));
+        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, rng, rays)));
 
-        bsdf_sample_t bs;
-        float u1 = rng_next(rng), u2 = rng_next(rng);
-        if (!bsdf_sample(s.mat, wo_local, u1, u2, &bs)) break;
-        vec3 wi = frame_to_world(&f, bs.wi);
-        if (vdot(wi, s.ng) <= 0.0f) break;  /* shading normal points under the surface */
-        beta = vmul(beta, bs.weight);
-        prev_pdf = bs.pdf;
-        if (visblack(beta)) break;
-        if (depth + 1 >= RR_START_BOUNCE) {
-            float q = fminf(vmaxc(beta), 0.95f);
-            if (rng_next(rng) >= q) break;
-            beta = vscale(beta, 1.0f / q);
+        int m = depth == 0 ? sc->settings.branch_rays : 1;
+        if (m > 1) {
+            /* Branching at the first hit: m continuations, each of weight 1/m. */
+            for (int i = 0; i < m; i++) {
+                path_state_t branch = ps;
+                branch.beta = vscale(ps.beta, 1.0f / (float)m);
+                ray_t next;
+                if (scatter(&s, &b, &f, wo_local, rng, &branch, &next))
+                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, rng, rays));
+            }
+            break;
         }
-        ray = ray_make(offset_ray_origin(s.p, s.p_error, s.ng, wi), wi);
+        if (!scatter(&s, &b, &f, wo_local, rng, &ps, &ray)) break;
+        if (depth + 1 >= RR_START_BOUNCE) {
+            float q = fminf(vmaxc(ps.beta), 0.95f);
+            if (rng_next(rng) >= q) break;
+            ps.beta = vscale(ps.beta, 1.0f / q);
+        }
         tmax = INFINITY;
     }
     return L;
@@ -162,7 +196,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 float fx = (float)px + rng_next(&rng), fy = (float)py + rng_next(&rng);
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, &tmax);
-                vec3 L = trace_path(sc, ray, tmax, &rng, &st.rays);
+                path_state_t ps = {v3(1, 1, 1), 0.0f, 1};
+                vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays);
                 if (!visfinite(L)) { st.nonfinite++; continue; }
                 acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;
             }

@@ -81,18 +81,11 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     sc->material_count = (int32_t)nm;
     sc->materials = malloc(sizeof(material_t) * (size_t)(nm > 0 ? nm : 1));
     if (!sc->materials) { PyErr_NoMemory(); goto fail; }
-    for (Py_ssize_t i = 0; i < nm; i++) {
-        const float *m = mats + MATERIAL_FLOATS * i;
-        for (int k = 0; k < MATERIAL_FLOATS; k++)
-            if (!isfinite(m[k])) {
-                PyErr_Format(PyExc_ValueError, "material %zd: non-finite value", i);
-                goto fail;
-            }
-        /* rho in [0, 1] keeps the estimator's weights at most 1 (energy). */
-        sc->materials[i].albedo = v3(fminf(fmaxf(m[0], 0.0f), 1.0f), fminf(fmaxf(m[1], 0.0f), 1.0f),
-                                     fminf(fmaxf(m[2], 0.0f), 1.0f));
-        sc->materials[i].emission = v3(fmaxf(m[3], 0.0f), fmaxf(m[4], 0.0f), fmaxf(m[5], 0.0f));
-    }
+    for (Py_ssize_t i = 0; i < nm; i++)
+        if (material_from_row(&sc->materials[i], mats + MATERIAL_FLOATS * i) != 0) {
+            PyErr_Format(PyExc_ValueError, "material %zd: non-finite value, bad lobe count or lobe type", i);
+            goto fail;
+        }
 
     /* Triangles: out-of-range indices are a caller bug (an error); NaN, Inf
      * and zero-area triangles are bad input, dropped and counted. */
@@ -200,27 +193,154 @@ fail:
     return NULL;
 }
 
+/* ---- BSDF functions, for the statistical tests of sample() against pdf() -- */
+
+static int parse_material(PyObject *o, material_t *mat) {
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, "material", 'f', 0, &b, &n)) return -1;
+    int rc = n == MATERIAL_FLOATS ? material_from_row(mat, b.buf) : -1;
+    PyBuffer_Release(&b);
+    if (rc) PyErr_Format(PyExc_ValueError, "material: expected a valid row of %d floats", MATERIAL_FLOATS);
+    return rc;
+}
+
+/* bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True):
+ * n samples from 3n uniforms u; a failed sample has pdf 0, weight 0. */
+static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
+    (void)mod;
+    static char *kwlist[] = {"material", "wo", "u", "wi", "weight", "pdf", "delta", "entering", NULL};
+    PyObject *o_m, *o_u, *o_wi, *o_w, *o_p, *o_d;
+    float wx, wy, wz;
+    int entering = 1;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOOOO|p", kwlist, &o_m, &wx, &wy, &wz, &o_u, &o_wi,
+                                     &o_w, &o_p, &o_d, &entering))
+        return NULL;
+    material_t mat;
+    if (parse_material(o_m, &mat)) return NULL;
+    Py_buffer bu, bwi, bw, bp, bd;
+    Py_ssize_t nu, nwi, nw, np_, nd;
+    if (get_buffer(o_u, "u", 'f', 0, &bu, &nu)) return NULL;
+    if (get_buffer(o_wi, "wi", 'f', 1, &bwi, &nwi)) { PyBuffer_Release(&bu); return NULL; }
+    if (get_buffer(o_w, "weight", 'f', 1, &bw, &nw)) { PyBuffer_Release(&bu); PyBuffer_Release(&bwi); return NULL; }
+    if (get_buffer(o_p, "pdf", 'f', 1, &bp, &np_)) {
+        PyBuffer_Release(&bu); PyBuffer_Release(&bwi); PyBuffer_Release(&bw); return NULL;
+    }
+    if (get_buffer(o_d, "delta", 'i', 1, &bd, &nd)) {
+        PyBuffer_Release(&bu); PyBuffer_Release(&bwi); PyBuffer_Release(&bw); PyBuffer_Release(&bp); return NULL;
+    }
+    PyObject *ret = NULL;
+    Py_ssize_t n = nu / 3;
+    if (nu % 3 || nwi != nu || nw != nu || np_ != n || nd != n) {
+        PyErr_SetString(PyExc_ValueError, "u, wi, weight: 3n floats; pdf, delta: n");
+        goto done;
+    }
+    bsdf_t b;
+    bsdf_init(&b, &mat, NULL, entering);
+    vec3 wo = v3(wx, wy, wz);
+    const float *u = bu.buf;
+    float *wi = bwi.buf, *w = bw.buf, *p = bp.buf;
+    int32_t *d = bd.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        bsdf_sample_t s;
+        if (bsdf_sample(&b, wo, u[3 * i], u[3 * i + 1], u[3 * i + 2], &s)) {
+            wi[3 * i] = s.wi.x; wi[3 * i + 1] = s.wi.y; wi[3 * i + 2] = s.wi.z;
+            w[3 * i] = s.weight.x; w[3 * i + 1] = s.weight.y; w[3 * i + 2] = s.weight.z;
+            p[i] = s.pdf; d[i] = s.delta;
+        } else {
+            wi[3 * i] = wi[3 * i + 1] = wi[3 * i + 2] = 0.0f;
+            w[3 * i] = w[3 * i + 1] = w[3 * i + 2] = 0.0f;
+            p[i] = 0.0f; d[i] = -1;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&bu); PyBuffer_Release(&bwi); PyBuffer_Release(&bw); PyBuffer_Release(&bp); PyBuffer_Release(&bd);
+    return ret;
+}
+
+/* bsdf_eval(material, wo, wi, f, pdf, entering=True): f (3n) and pdf (n) at n directions. */
+static PyObject *py_bsdf_eval(PyObject *mod, PyObject *args, PyObject *kw) {
+    (void)mod;
+    static char *kwlist[] = {"material", "wo", "wi", "f", "pdf", "entering", NULL};
+    PyObject *o_m, *o_wi, *o_f, *o_p;
+    float wx, wy, wz;
+    int entering = 1;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOO|p", kwlist, &o_m, &wx, &wy, &wz, &o_wi, &o_f, &o_p,
+                                     &entering))
+        return NULL;
+    material_t mat;
+    if (parse_material(o_m, &mat)) return NULL;
+    Py_buffer bwi, bf, bp;
+    Py_ssize_t nwi, nf, np_;
+    if (get_buffer(o_wi, "wi", 'f', 0, &bwi, &nwi)) return NULL;
+    if (get_buffer(o_f, "f", 'f', 1, &bf, &nf)) { PyBuffer_Release(&bwi); return NULL; }
+    if (get_buffer(o_p, "pdf", 'f', 1, &bp, &np_)) { PyBuffer_Release(&bwi); PyBuffer_Release(&bf); return NULL; }
+    PyObject *ret = NULL;
+    Py_ssize_t n = nwi / 3;
+    if (nwi % 3 || nf != nwi || np_ != n) {
+        PyErr_SetString(PyExc_ValueError, "wi, f: 3n floats; pdf: n");
+        goto done;
+    }
+    bsdf_t b;
+    bsdf_init(&b, &mat, NULL, entering);
+    vec3 wo = v3(wx, wy, wz);
+    const float *wi = bwi.buf;
+    float *f = bf.buf, *p = bp.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        vec3 w = v3(wi[3 * i], wi[3 * i + 1], wi[3 * i + 2]);
+        vec3 fv = bsdf_eval(&b, wo, w);
+        f[3 * i] = fv.x; f[3 * i + 1] = fv.y; f[3 * i + 2] = fv.z;
+        p[i] = bsdf_pdf(&b, wo, w);
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&bwi); PyBuffer_Release(&bf); PyBuffer_Release(&bp);
+    return ret;
+}
+
+static PyObject *py_fresnel(PyObject *mod, PyObject *args) {
+    (void)mod;
+    float c, eta;
+    if (!PyArg_ParseTuple(args, "ff", &c, &eta)) return NULL;
+    return PyFloat_FromDouble(fresnel_dielectric(c, eta));
+}
+
+static PyMethodDef module_methods[] = {
+    {"bsdf_sample", (PyCFunction)(void (*)(void))py_bsdf_sample, METH_VARARGS | METH_KEYWORDS,
+     "bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True): n samples of a material row."},
+    {"bsdf_eval", (PyCFunction)(void (*)(void))py_bsdf_eval, METH_VARARGS | METH_KEYWORDS,
+     "bsdf_eval(material, wo, wi, f, pdf, entering=True): f and the sampling pdf at n directions."},
+    {"fresnel_dielectric", py_fresnel, METH_VARARGS, "fresnel_dielectric(cos_i, eta) -> F"},
+    {NULL, NULL, 0, NULL}};
+
 /* ---- Python type -------------------------------------------------------- */
 
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
                              "camera", "world", "width", "height", "normals", "shadow_rays",
-                             "max_bounces", "seed", "use_mis", NULL};
+                             "max_bounces", "seed", "use_mis", "branch_rays", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
-    int use_mis = 1;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIp", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    int use_mis = 1, branch_rays = 1;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpi", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
-                                     &max_bounces, &seed, &use_mis))
+                                     &max_bounces, &seed, &use_mis, &branch_rays))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
         return -1;
     }
-    if (shadow_rays < 0 || max_bounces < 0) {
-        PyErr_SetString(PyExc_ValueError, "shadow_rays and max_bounces must be >= 0");
+    if (shadow_rays < 0 || max_bounces < 0 || branch_rays < 1) {
+        PyErr_SetString(PyExc_ValueError, "shadow_rays and max_bounces must be >= 0, branch_rays >= 1");
         return -1;
     }
     enum { V, T, TM, M, L, C, W, N, NBUF };
@@ -251,7 +371,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
         goto done;
     }
-    settings_t st = {shadow_rays, max_bounces, seed, use_mis};
+    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays};
     self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, o_n != Py_None ? views[N].buf : NULL, views[L].buf,
                               nl / LIGHT_FLOATS, views[C].buf, width, height, views[W].buf, st, &self->bytes);
@@ -382,7 +502,7 @@ static PyMethodDef Scene_methods[] = {
 
 static PyType_Slot Scene_slots[] = {
     {Py_tp_doc, "Scene(vertices, triangles, tri_material, materials, lights, camera, world, width, height, *,\n"
-                "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True)\n"
+                "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},
@@ -393,7 +513,7 @@ static PyType_Slot Scene_slots[] = {
 static PyType_Spec Scene_spec = {"kajiya._core.Scene", sizeof(SceneObject), 0, Py_TPFLAGS_DEFAULT, Scene_slots};
 
 static struct PyModuleDef core_module = {PyModuleDef_HEAD_INIT, "_core",
-                                         "Kajiya's native path-tracing core.", -1, NULL, NULL, NULL, NULL, NULL};
+                                         "Kajiya's native path-tracing core.", -1, module_methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__core(void) {
     PyObject *m = PyModule_Create(&core_module);
@@ -409,7 +529,12 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||
         PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||
         PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||
-        PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT)) {
+        PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT) ||
+        PyModule_AddIntConstant(m, "MAX_LOBES", MAX_LOBES) || PyModule_AddIntConstant(m, "LOBE_FLOATS", LOBE_FLOATS) ||
+        PyModule_AddIntConstant(m, "LOBE_LAMBERT", LOBE_LAMBERT) || PyModule_AddIntConstant(m, "LOBE_PHONG", LOBE_PHONG) ||
+        PyModule_AddIntConstant(m, "LOBE_BLINN", LOBE_BLINN) || PyModule_AddIntConstant(m, "LOBE_MIRROR", LOBE_MIRROR) ||
+        PyModule_AddIntConstant(m, "LOBE_DIELECTRIC", LOBE_DIELECTRIC) ||
+        PyModule_AddIntConstant(m, "LOBE_REFRACTION", LOBE_REFRACTION)) {
         Py_DECREF(m);
         return NULL;
     }

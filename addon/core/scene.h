@@ -16,6 +16,7 @@ typedef struct {
     int32_t max_bounces;   /* as Cycles counts them: 0 = direct light only */
     uint32_t seed;
     int32_t use_mis;       /* 0: the thesis's plain estimator, emitters by shadow rays only */
+    int32_t branch_rays;   /* the thesis's m: reflection rays at the first hit (Algorithm 3) */
 } settings_t;
 
 typedef struct {

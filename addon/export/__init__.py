@@ -46,7 +46,10 @@ def export_scene(engine, depsgraph, width, height):
         raise ExportError("Scene has no camera: add one and make it active (Scene > Camera)")
     warnings = []
     cam = camera.export_camera(engine, scene, cam_obj.evaluated_get(depsgraph), width, height, warnings)
-    registry = materials.MaterialRegistry(warnings)
+    settings = getattr(scene, "kajiya", None)
+    glossy = materials.K.LOBE_BLINN if settings is not None and settings.glossy_model == 'BLINN_PHONG' \
+        else materials.K.LOBE_PHONG
+    registry = materials.MaterialRegistry(warnings, glossy)
     geo = mesh.export_geometry(depsgraph, registry, warnings)
     light_rows = lights.export_lights(depsgraph, warnings)
     return ExportedScene(

@@ -26,6 +26,29 @@ def light_row(kind, color, p=(0, 0, 0), u=(0, 0, 0), v=(0, 0, 0), radius=0.0):
     return row
 
 
+def material(lobes=(), emission=(0, 0, 0)):
+    """A material row: lobes are (type, (r, g, b), exponent, ior[, texture])."""
+    row = np.zeros(_core.MATERIAL_FLOATS, np.float32)
+    row[0:3] = emission
+    row[3] = len(lobes)
+    for i, lobe in enumerate(lobes):
+        kind, color, exponent, ior = lobe[:4]
+        tex = lobe[4] if len(lobe) > 4 else -1
+        base = 4 + _core.LOBE_FLOATS * i
+        row[base:base + 8] = (kind, *color, exponent, ior, tex, 0)
+    return row
+
+
+def diffuse(rho):
+    rho = (rho,) * 3 if np.isscalar(rho) else rho
+    return material([(_core.LOBE_LAMBERT, rho, 0, 1)])
+
+
+def emitter(radiance):
+    radiance = (radiance,) * 3 if np.isscalar(radiance) else radiance
+    return material(emission=radiance)
+
+
 def build(parts, materials, lights=(), camera=None, world=(0, 0, 0), size=(8, 8), **kw):
     """parts: list of (vertices, triangles, material index)."""
     verts, tris, mats = [], [], []

@@ -10,11 +10,11 @@ import pytest
 
 import _core
 from kajiya_test_util import sidak_z
-from scenes import build, camera_looking_down, light_row, quad, render
+from scenes import build, camera_looking_down, diffuse, emitter, light_row, quad, render
 
 # Statistical assertions in this module, for the Sidak-corrected threshold.
 Z = sidak_z(0.01, 8)
-GREY = (0.5, 0.5, 0.5, 0, 0, 0)
+GREY = diffuse(0.5)
 
 
 def polygon_irradiance(radiance, corners, p, n):
@@ -139,7 +139,7 @@ def cornell_like(seed=3, **kw):
     parts.append((v, t, 1))
     v, t = quad(-0.2, 0.2, -0.2, 0.2, 0.3)
     parts.append((v, t, 2))
-    mats = [GREY, (0, 0, 0, 5, 5, 5), (0.8, 0.2, 0.2, 0, 0, 0)]
+    mats = [GREY, emitter(5), diffuse((0.8, 0.2, 0.2))]
     cam = camera_looking_down(2.0, 0.6)
     return build(parts, mats, camera=cam, world=(0.1, 0.2, 0.3), size=(24, 24), seed=seed,
                  max_bounces=4, **kw)
@@ -185,7 +185,7 @@ def test_rectangle_light_irradiance_matches_lamberts_formula():
     p = np.array([0.3, -0.2, 0.0])
     u, v = (0.5, 0, 0), (0, -0.25, 0)  # u x v points down: it lights the floor
     light = light_row(_core.LIGHT_RECT, (radiance,) * 3, p=(0, 0, 1), u=u, v=v)
-    scene = build([floor() + (0,)], [(rho, rho, rho, 0, 0, 0)], lights=[light],
+    scene = build([floor() + (0,)], [diffuse(rho)], lights=[light],
                   camera=camera_looking_down(0.5, 1e-4, x=p[0], y=p[1]), max_bounces=0)
     mean, se = iid_estimate(scene, 256)
     corners = [(-0.5, 0.25, 1), (0.5, 0.25, 1), (0.5, -0.25, 1), (-0.5, -0.25, 1)]
@@ -203,7 +203,7 @@ def test_area_light_emits_on_one_side_only():
 def test_point_light_inverse_square_law():
     rho, intensity, h = 0.5, 3.0, 2.0
     light = light_row(_core.LIGHT_POINT, (intensity,) * 3, p=(0, 0, h))
-    scene = build([floor() + (0,)], [(rho,) * 3 + (0, 0, 0)], lights=[light],
+    scene = build([floor() + (0,)], [diffuse(rho)], lights=[light],
                   camera=camera_looking_down(1.0, 1e-5), max_bounces=0)
     img = render(scene, 4, 4, 4)
     # A point light with one shadow ray is exact but for the pixel footprint.
@@ -214,7 +214,7 @@ def test_sphere_light_irradiance():
     # Sphere of radius r at height h: E = pi L (r / h)^2 on the axis.
     rho, radiance, r, h = 0.5, 2.0, 0.3, 1.5
     light = light_row(_core.LIGHT_SPHERE, (radiance,) * 3, p=(0, 0, h), radius=r)
-    scene = build([floor() + (0,)], [(rho,) * 3 + (0, 0, 0)], lights=[light],
+    scene = build([floor() + (0,)], [diffuse(rho)], lights=[light],
                   camera=camera_looking_down(0.5, 1e-5), max_bounces=0)
     mean, se = iid_estimate(scene, 64)
     expected = rho / math.pi * math.pi * radiance * (r / h) ** 2
@@ -227,7 +227,7 @@ def test_sphere_light_irradiance():
 def test_emissive_quad_irradiance_with_and_without_mis(use_mis):
     rho, radiance = 0.5, 3.0
     v, t = quad(-0.5, 0.5, -0.5, 0.5, 1.0)
-    scene = build([floor() + (0,), (v, t, 1)], [(rho,) * 3 + (0, 0, 0), (0, 0, 0) + (radiance,) * 3],
+    scene = build([floor() + (0,), (v, t, 1)], [diffuse(rho), emitter(radiance)],
                   camera=camera_looking_down(0.5, 1e-4, x=0.2), max_bounces=1, use_mis=use_mis)
     mean, se = iid_estimate(scene, 256)
     corners = [(-0.5, -0.5, 1), (0.5, -0.5, 1), (0.5, 0.5, 1), (-0.5, 0.5, 1)]
@@ -242,7 +242,7 @@ def test_max_bounces_zero_is_direct_light_only():
     # only indirectly: with 0 bounces the ceiling's underside stays black.
     v, t = quad(-5, 5, -5, 5, 2.0, flip=True)
     e, et = quad(-0.5, 0.5, -0.5, 0.5, 1.0)  # faces up: lights the ceiling
-    scene = build([(v, t, 0), (e, et, 1)], [GREY, (0, 0, 0, 5, 5, 5)],
+    scene = build([(v, t, 0), (e, et, 1)], [GREY, emitter(5)],
                   camera=camera_looking_down(1.5, 1e-3, x=3.0), max_bounces=0)
     # The camera at z=1.5 looks down at nothing but the world: black.
     assert render(scene, 4, 4, 8)[..., :3].max() == 0.0
@@ -276,7 +276,7 @@ def test_out_of_range_indices_and_wrong_types_raise_clear_errors():
         build([(v, t, 3)], [GREY])
     cam = camera_looking_down(1.0, 0.5)
     with pytest.raises(TypeError, match="float32"):
-        _core.Scene(v.astype(np.float64), t, np.zeros(2, np.int32), np.array(GREY, np.float32),
+        _core.Scene(v.astype(np.float64), t, np.zeros(2, np.int32), GREY,
                     np.zeros(0, np.float32), cam, np.zeros(3, np.float32), 4, 4)
     with pytest.raises(ValueError, match="camera"):
         build([(v, t, 0)], [GREY], camera=np.full(18, np.nan, np.float32))
