@@ -61,16 +61,40 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
     )
 
 
-classes = (KajiyaRenderSettings,)
+CUBEMAP_FACES = ("pos_x", "neg_x", "pos_y", "neg_y", "pos_z", "neg_z")
+
+
+class KajiyaWorldSettings(bpy.types.PropertyGroup):
+    """The thesis lit its scenes with a six-image cubemap; Blender has no
+    cubemap node, so the faces are named here (Z up: +Z is the sky)."""
+    use_cubemap: BoolProperty(
+        name="Cubemap",
+        description="Light the scene with the six images below instead of the world's nodes",
+        default=False,
+    )
+    strength: bpy.props.FloatProperty(
+        name="Strength", description="Multiplier of the cubemap's radiance", default=1.0, min=0.0,
+    )
+    cubemap_pos_x: PointerProperty(type=bpy.types.Image, name="+X")
+    cubemap_neg_x: PointerProperty(type=bpy.types.Image, name="-X")
+    cubemap_pos_y: PointerProperty(type=bpy.types.Image, name="+Y")
+    cubemap_neg_y: PointerProperty(type=bpy.types.Image, name="-Y")
+    cubemap_pos_z: PointerProperty(type=bpy.types.Image, name="+Z (up)")
+    cubemap_neg_z: PointerProperty(type=bpy.types.Image, name="-Z (down)")
+
+
+classes = (KajiyaRenderSettings, KajiyaWorldSettings)
 
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.kajiya = PointerProperty(type=KajiyaRenderSettings)
+    bpy.types.World.kajiya = PointerProperty(type=KajiyaWorldSettings)
 
 
 def unregister():
+    del bpy.types.World.kajiya
     del bpy.types.Scene.kajiya
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

@@ -59,7 +59,32 @@ class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):
         layout.prop(context.scene.kajiya, "tile_size")
 
 
-classes = (RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance)
+class WORLD_PT_kajiya_cubemap(bpy.types.Panel):
+    bl_label = "Cubemap"
+    bl_space_type = 'PROPERTIES'
+    bl_region_type = 'WINDOW'
+    bl_context = "world"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES and context.world is not None
+
+    def draw_header(self, context):
+        self.layout.prop(context.world.kajiya, "use_cubemap", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        k = context.world.kajiya
+        layout.active = k.use_cubemap
+        layout.prop(k, "strength")
+        col = layout.column(align=True)
+        for face in ("pos_x", "neg_x", "pos_y", "neg_y", "pos_z", "neg_z"):
+            col.template_ID(k, "cubemap_" + face, open="image.open")
+
+
+classes = (WORLD_PT_kajiya_cubemap, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance)
 
 # Blender's own panels that read generic data (output, format, colour
 # management, camera, light and world settings) and work for any engine.
