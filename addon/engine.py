@@ -67,7 +67,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         try:
             core_scene = core.Scene(*args, **kwargs, shadow_rays=settings.shadow_rays,
                                     max_bounces=settings.max_bounces, seed=settings.seed,
-                                    use_mis=settings.use_mis, branch_rays=settings.branch_rays)
+                                    use_mis=settings.use_mis, branch_rays=settings.branch_rays,
+                                    caustic_fraction=settings.caustic_fraction if settings.use_caustic_sampling
+                                    else 0.0)
         except (ValueError, TypeError, MemoryError) as e:
             self.report({'ERROR'}, f"Kajiya could not build the scene: {e}")
             self.error_set(str(e))

@@ -33,6 +33,18 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
                     "plain estimator, emitters reached by shadow rays only (same image, more noise)",
         default=True,
     )
+    use_caustic_sampling: BoolProperty(
+        name="Caustic Sampling",
+        description="Aim a share of the BSDF rays of diffuse and glossy surfaces at refractive "
+                    "objects, as the thesis did, so caustics under glass converge faster. Unbiased: "
+                    "the mixture's pdf is the one the estimator divides by",
+        default=False,
+    )
+    caustic_fraction: bpy.props.FloatProperty(
+        name="Caustic Fraction",
+        description="Share of BSDF rays aimed at refractive objects",
+        default=0.5, min=0.01, max=0.95, subtype='FACTOR',
+    )
     glossy_model: EnumProperty(
         name="Glossy Model",
         description="Lobe that Glossy BSDFs and Principled specular render with",

@@ -41,6 +41,11 @@ class RENDER_PT_kajiya_light_paths(KajiyaPanel, bpy.types.Panel):
         layout.use_property_decorate = False
         layout.prop(context.scene.kajiya, "max_bounces")
         layout.prop(context.scene.kajiya, "glossy_model")
+        col = layout.column(heading="Caustics")
+        col.prop(context.scene.kajiya, "use_caustic_sampling", text="Sample Refractive Objects")
+        sub = col.column()
+        sub.active = context.scene.kajiya.use_caustic_sampling
+        sub.prop(context.scene.kajiya, "caustic_fraction")
 
 
 class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):

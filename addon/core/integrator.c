@@ -10,6 +10,7 @@
 typedef struct {
     vec3 p, p_error;       /* hit point and its rounding-error bound */
     vec3 ng, ns;           /* geometric and shading normals, facing wo */
+    float u, v;            /* texture coordinates, if the scene has any */
     int entering;          /* the ray hit the front face */
     const material_t *mat;
 } surface_t;
@@ -41,6 +42,79 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
         }
     }
     s->mat = &sc->materials[sc->tri_material[hit->prim]];
+    s->u = s->v = 0.0f;
+    if (sc->uvs) {
+        const float *uv = sc->uvs + 6 * (size_t)hit->prim;
+        s->u = b0 * uv[0] + b1 * uv[2] + b2 * uv[4];
+        s->v = b0 * uv[1] + b1 * uv[3] + b2 * uv[5];
+    }
+}
+
+/* The BSDF at s, image textures resolved into the lobes' colours. */
+static void surface_bsdf(const scene_t *sc, const surface_t *s, bsdf_t *b) {
+    if (!(s->mat->flags & MAT_HAS_TEXTURE)) {
+        bsdf_init(b, s->mat, NULL, s->entering);
+        return;
+    }
+    vec3 colors[MAX_LOBES];
+    for (int i = 0; i < s->mat->lobe_count; i++) {
+        const lobe_t *l = &s->mat->lobes[i];
+        colors[i] = l->color;
+        if (l->texture >= 0 && l->texture < sc->texture_count)
+            colors[i] = vmul(colors[i], image_bilinear(&sc->textures[l->texture], s->u, s->v));
+        colors[i] = v3(fminf(fmaxf(colors[i].x, 0.0f), 1.0f), fminf(fmaxf(colors[i].y, 0.0f), 1.0f),
+                       fminf(fmaxf(colors[i].z, 0.0f), 1.0f));
+    }
+    bsdf_init(b, s->mat, colors, s->entering);
+}
+
+/* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
+
+static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
+    return sc->settings.caustic_fraction > 0.0f && sc->caustic_count > 0 && b->has_smooth &&
+           !(s->mat->flags & MAT_HAS_TRANSMISSION);
+}
+
+/* Solid-angle pdf of aiming at a uniformly chosen target's bounding sphere
+ * (a uniform cone; a uniform sphere of directions from inside it). */
+static float caustic_pdf(const scene_t *sc, vec3 p, vec3 wi) {
+    float sum = 0.0f;
+    for (int32_t k = 0; k < sc->caustic_count; k++) {
+        const caustic_target_t *t = &sc->caustic_targets[k];
+        vec3 d = vsub(t->centre, p);
+        float d2 = vdot(d, d), r2 = t->radius * t->radius;
+        if (d2 <= r2) { sum += 1.0f / (4.0f * K_PI); continue; }
+        float cos_max = sqrtf(fmaxf(0.0f, 1.0f - r2 / d2));
+        float one_minus = r2 / d2 / (1.0f + cos_max);  /* 1 - cos_max without cancellation */
+        if (vdot(wi, d) >= cos_max * sqrtf(d2)) sum += 1.0f / (2.0f * K_PI * one_minus);
+    }
+    return sum / (float)sc->caustic_count;
+}
+
+static int caustic_sample(const scene_t *sc, vec3 p, float u0, float u1, float u2, vec3 *wi) {
+    int32_t k = (int32_t)(u0 * (float)sc->caustic_count);
+    if (k >= sc->caustic_count) k = sc->caustic_count - 1;
+    const caustic_target_t *t = &sc->caustic_targets[k];
+    vec3 d = vsub(t->centre, p);
+    float d2 = vdot(d, d), r2 = t->radius * t->radius;
+    if (d2 <= r2) {
+        float z = 1.0f - 2.0f * u1, r = sqrtf(fmaxf(0.0f, 1.0f - z * z)), phi = 2.0f * K_PI * u2;
+        *wi = v3(r * cosf(phi), r * sinf(phi), z);
+        return 1;
+    }
+    float dl = sqrtf(d2);
+    frame f = frame_from_normal(vscale(d, 1.0f / dl));
+    *wi = frame_to_world(&f, sample_uniform_cone(u1, u2, sqrtf(fmaxf(0.0f, 1.0f - r2 / d2))));
+    return 1;
+}
+
+/* The pdf of the vertex's direction-sampling technique, for MIS. */
+static float technique_pdf(const scene_t *sc, const surface_t *s, const bsdf_t *b, vec3 wo_local,
+                           vec3 wi_local, vec3 wi) {
+    float p = bsdf_pdf(b, wo_local, wi_local);
+    if (!caustics_at(sc, b, s)) return p;
+    float q = sc->settings.caustic_fraction;
+    return (1.0f - q) * p + q * caustic_pdf(sc, s->p, wi);
 }
 
 /* Power heuristic (Veach 1997, 9.2.4) for n_a samples of pdf a against n_b
@@ -59,11 +133,33 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
-    if (ls->count == 0 || n <= 0) return sum;
+    float q_env = sc->env_select;
+    if ((ls->count == 0 && q_env == 0.0f) || n <= 0) return sum;
     for (int i = 0; i < n; i++) {
         float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
+        if (u0 < q_env) {
+            /* The environment, by its importance map. */
+            vec3 wi;
+            float pdf;
+            if (!environment_sample(&sc->env, u1, u2, &wi, &pdf)) continue;
+            if (vdot(wi, s->ng) <= 0.0f) continue;
+            vec3 wi_local = frame_to_local(f, wi);
+            vec3 fr = bsdf_eval(b, wo_local, wi_local);
+            if (visblack(fr)) continue;
+            ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
+            (*rays)++;
+            if (bvh_occluded(&sc->bvh, &shadow, INFINITY)) continue;
+            float p_env = q_env * pdf;
+            float w = wi_local.z / p_env;
+            if (sc->settings.use_mis)
+                w *= power_heuristic((float)n * p_env, technique_pdf(sc, s, b, wo_local, wi_local, wi));
+            sum = vadd(sum, vscale(vmul(fr, environment_eval(&sc->env, wi)), w));
+            continue;
+        }
+        u0 = (u0 - q_env) / (1.0f - q_env);
         float p_select;
-        int li = sample_discrete(ls->cdf, ls->pmf, ls->count, u0, &p_select, NULL);
+        int li = sample_discrete(ls->cdf, ls->pmf, ls->count, fminf(u0, 0x1.fffffep-1f), &p_select, NULL);
+        p_select *= 1.0f - q_env;
         light_sample_t ls_s;
         if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
         /* Light from below the geometric surface cannot reach its front. */
@@ -80,7 +176,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         float p_light = p_select * ls_s.pdf;
         float w = wi_local.z / p_light;
         if (sc->settings.use_mis && ls->lights[li].type == LIGHT_TRIANGLE)
-            w *= power_heuristic((float)n * p_light, bsdf_pdf(b, wo_local, wi_local));
+            w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));
         sum = vadd(sum, vscale(vmul(fr, ls_s.li), w));
     }
     return vscale(sum, 1.0f / (float)n);
@@ -93,7 +189,7 @@ static vec3 emission_hit_mis(const scene_t *sc, const ray_t *ray, const hit_t *h
     const light_t *l = &sc->lights.lights[li];
     float cos_l = fabsf(vdot(ray->d, l->n));
     if (!(cos_l > 0.0f)) return v3(0, 0, 0);
-    float p_light = sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
+    float p_light = (1.0f - sc->env_select) * sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
     return vscale(le, power_heuristic(bsdf_pdf, (float)sc->settings.shadow_rays * p_light));
 }
 
@@ -103,13 +199,41 @@ typedef struct {
     int prev_delta;        /* it came from a delta lobe (or the camera) */
 } path_state_t;
 
-/* Samples the continuation at surface s. Returns 0 if the path ends. */
-static int scatter(const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_local, rng_t *rng,
-                   path_state_t *ps, ray_t *next) {
+/* Samples the continuation at surface s. Returns 0 if the path ends. With
+ * caustic sampling the direction comes from the mixture (1 - q) BSDF + q
+ * cones toward glass, and the weight divides by the mixture's pdf, the one
+ * evaluated (so it stays unbiased); a delta lobe is reached only through the
+ * BSDF share, hence its 1 / (1 - q). */
+static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_local,
+                   rng_t *rng, path_state_t *ps, ray_t *next) {
     bsdf_sample_t bs;
     float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
-    if (!bsdf_sample(b, wo_local, u0, u1, u2, &bs)) return 0;
-    vec3 wi = frame_to_world(f, bs.wi);
+    vec3 wi;
+    if (caustics_at(sc, b, s)) {
+        float q = sc->settings.caustic_fraction;
+        float uc = rng_next(rng);
+        if (uc < q) {
+            if (!caustic_sample(sc, s->p, u0, u1, u2, &wi)) return 0;
+            bs.wi = frame_to_local(f, wi);
+            bs.delta = 0;
+            bs.pdf = technique_pdf(sc, s, b, wo_local, bs.wi, wi);
+            if (!(bs.pdf > 0.0f) || bs.wi.z <= 0.0f) return 0;
+            bs.weight = vscale(bsdf_eval(b, wo_local, bs.wi), bs.wi.z / bs.pdf);
+        } else {
+            if (!bsdf_sample(b, wo_local, u0, u1, u2, &bs)) return 0;
+            wi = frame_to_world(f, bs.wi);
+            if (bs.delta) {
+                bs.weight = vscale(bs.weight, 1.0f / (1.0f - q));
+            } else {
+                float p_mix = technique_pdf(sc, s, b, wo_local, bs.wi, wi);
+                bs.weight = vscale(bs.weight, bs.pdf / p_mix);
+                bs.pdf = p_mix;
+            }
+        }
+    } else {
+        if (!bsdf_sample(b, wo_local, u0, u1, u2, &bs)) return 0;
+        wi = frame_to_world(f, bs.wi);
+    }
     /* The sampled side must agree with the geometric surface: a shading
      * normal must not let light through an opaque face, nor block glass. */
     float side = vdot(wi, s->ng);
@@ -127,9 +251,10 @@ static int scatter(const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_
  * smooth lobe, one BSDF-sampled continuation. Without MIS, emitters past a
  * smooth vertex are reached only by its shadow rays; with MIS, BSDF rays that
  * hit an emissive triangle add its emission with the complementary weight.
- * Either way nothing is counted twice. The world, which is not light-sampled,
- * is gathered by the continuation rays, and that includes the last vertex's,
- * so max_bounces = 0 still sees it. */
+ * Either way nothing is counted twice. An image environment is shadow-ray
+ * sampled and MIS-weighted the same way; a constant world is left to the
+ * BSDF rays. The last vertex's continuation ray still gathers the world and
+ * emitters, so max_bounces = 0 is all direct light. */
 static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path_state_t ps,
                        rng_t *rng, int64_t *rays) {
     vec3 L = v3(0, 0, 0);
@@ -139,7 +264,12 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         hit_t hit;
         (*rays)++;
         if (!bvh_intersect(&sc->bvh, &ray, tmax, &hit)) {
-            L = vadd(L, vmul(ps.beta, sc->world));
+            vec3 le = environment_eval(&sc->env, ray.d);
+            if (ps.prev_delta || sc->env_select == 0.0f) L = vadd(L, vmul(ps.beta, le));
+            else if (sc->settings.use_mis && sc->settings.shadow_rays > 0) {
+                float p_env = sc->env_select * environment_pdf(&sc->env, ray.d);
+                L = vadd(L, vmul(ps.beta, vscale(le, power_heuristic(ps.prev_pdf, (float)sc->settings.shadow_rays * p_env))));
+            }
             break;
         }
         const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
@@ -151,7 +281,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
         bsdf_t b;
-        bsdf_init(&b, s.mat, NULL, s.entering);
+        surface_bsdf(sc, &s, &b);
         frame f = frame_from_normal(s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, rng, rays)));
@@ -163,12 +293,12 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 path_state_t branch = ps;
                 branch.beta = vscale(ps.beta, 1.0f / (float)m);
                 ray_t next;
-                if (scatter(&s, &b, &f, wo_local, rng, &branch, &next))
+                if (scatter(sc, &s, &b, &f, wo_local, rng, &branch, &next))
                     L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, rng, rays));
             }
             break;
         }
-        if (!scatter(&s, &b, &f, wo_local, rng, &ps, &ray)) break;
+        if (!scatter(sc, &s, &b, &f, wo_local, rng, &ps, &ray)) break;
         if (depth + 1 >= RR_START_BOUNCE) {
             float q = fminf(vmaxc(ps.beta), 0.95f);
             if (rng_next(rng) >= q) break;

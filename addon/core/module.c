@@ -51,6 +51,11 @@ static void scene_free(scene_t *sc) {
     free(sc->tri_light);
     free(sc->normals);
     free(sc->materials);
+    free(sc->uvs);
+    for (int32_t i = 0; i < sc->texture_count; i++) free(sc->textures[i].rgb);
+    free(sc->textures);
+    free(sc->caustic_targets);
+    environment_free(&sc->env);
     light_set_free(&sc->lights);
     free(sc);
 }
@@ -58,7 +63,7 @@ static void scene_free(scene_t *sc) {
 /* Copies, validates and builds. Returns NULL with a Python error set. */
 static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
                             const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
-                            const float *normals, const float *light_rows, Py_ssize_t nl,
+                            const float *normals, const float *uvs, const float *light_rows, Py_ssize_t nl,
                             const float *cam, int width, int height, const float *world,
                             settings_t settings, int64_t *bytes) {
     scene_t *sc = calloc(1, sizeof(scene_t));
@@ -76,7 +81,10 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
             PyErr_SetString(PyExc_ValueError, "world: colour must be finite and non-negative");
             goto fail;
         }
-    sc->world = v3(world[0], world[1], world[2]);
+    if (environment_build(&sc->env, ENV_CONSTANT, v3(world[0], world[1], world[2]), NULL, 0, 0) != 0) {
+        PyErr_NoMemory();
+        goto fail;
+    }
 
     sc->material_count = (int32_t)nm;
     sc->materials = malloc(sizeof(material_t) * (size_t)(nm > 0 ? nm : 1));
@@ -136,12 +144,21 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         sc->normals = malloc(sizeof(float) * 9 * nk);
         if (!sc->normals) { PyErr_NoMemory(); goto fail; }
     }
+    if (uvs) {
+        sc->uvs = malloc(sizeof(float) * 6 * nk);
+        if (!sc->uvs) { PyErr_NoMemory(); goto fail; }
+    }
     int32_t emissive = 0;
     for (int32_t k = 0; k < kept; k++) {
         int32_t src = keep[sc->bvh.tri_index[k]];
         sc->bvh.tri_index[k] = src;  /* from now on: leaf order -> input triangle */
         sc->tri_material[k] = tri_mat[src];
         if (normals) memcpy(sc->normals + 9 * (size_t)k, normals + 9 * (size_t)src, 9 * sizeof(float));
+        if (uvs) {
+            memcpy(sc->uvs + 6 * (size_t)k, uvs + 6 * (size_t)src, 6 * sizeof(float));
+            for (int c = 0; c < 6; c++)
+                if (!isfinite(sc->uvs[6 * (size_t)k + c])) sc->uvs[6 * (size_t)k + c] = 0.0f;
+        }
         if (!visblack(sc->materials[tri_mat[src]].emission)) emissive++;
     }
 
@@ -182,7 +199,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     free(keep);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh_node) +
-             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (sc->tri_light ? 4 : 0)) +
+             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (sc->tri_light ? 4 : 0)) +
              (int64_t)nm * (int64_t)sizeof(material_t) +
              (int64_t)nlights * (int64_t)(sizeof(light_t) + 8);
     return sc;
@@ -320,41 +337,157 @@ static PyMethodDef module_methods[] = {
     {"fresnel_dielectric", py_fresnel, METH_VARARGS, "fresnel_dielectric(cos_i, eta) -> F"},
     {NULL, NULL, 0, NULL}};
 
+/* ---- images, environment and caustic targets ---------------------------- */
+
+/* Copies a float32 RGB buffer of width * height * count texels. */
+static float *copy_pixels(PyObject *o, const char *name, Py_ssize_t texels) {
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, name, 'f', 0, &b, &n)) return NULL;
+    float *px = NULL;
+    if (n != 3 * texels) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd floats, expected %zd (RGB)", name, n, 3 * texels);
+    } else if (!(px = malloc(sizeof(float) * 3 * (size_t)texels))) {
+        PyErr_NoMemory();
+    } else {
+        const float *src = b.buf;
+        /* Non-finite or negative texels would poison every estimate using them. */
+        for (Py_ssize_t i = 0; i < 3 * texels; i++) px[i] = isfinite(src[i]) && src[i] > 0.0f ? src[i] : 0.0f;
+    }
+    PyBuffer_Release(&b);
+    return px;
+}
+
+/* textures: a sequence of (width, height, pixels). */
+static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    PyObject *seq = PySequence_Fast(o, "textures: expected a sequence of (width, height, pixels)");
+    if (!seq) return -1;
+    Py_ssize_t n = PySequence_Size(seq);
+    sc->textures = calloc((size_t)(n > 0 ? n : 1), sizeof(image_t));
+    if (!sc->textures) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *item = PySequence_GetItem(seq, i);
+        int w, h;
+        PyObject *px;
+        int ok = item && PyArg_ParseTuple(item, "iiO", &w, &h, &px) && w > 0 && h > 0;
+        if (ok) {
+            sc->textures[i] = (image_t){w, h, copy_pixels(px, "texture", (Py_ssize_t)w * h)};
+            ok = sc->textures[i].rgb != NULL;
+            sc->texture_count = (int32_t)i + 1;
+            *bytes += 12 * (int64_t)w * h;
+        } else if (!PyErr_Occurred()) {
+            PyErr_Format(PyExc_ValueError, "texture %zd: width and height must be positive", i);
+        }
+        Py_XDECREF(item);
+        if (!ok) { Py_DECREF(seq); return -1; }
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+/* environment: None, or (kind, width, height, pixels), kind 1 equirect
+ * (width x height), 2 cubemap (six width x width faces in a row). */
+static int scene_add_environment(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o != Py_None) {
+        int kind, w, h;
+        PyObject *px;
+        if (!PyArg_ParseTuple(o, "iiiO", &kind, &w, &h, &px)) return -1;
+        if ((kind != ENV_EQUIRECT && kind != ENV_CUBEMAP) || w <= 0 || h <= 0 || (kind == ENV_CUBEMAP && h != 6 * w)) {
+            PyErr_SetString(PyExc_ValueError, "environment: (1, width, height, pixels) or (2, size, 6 * size, pixels)");
+            return -1;
+        }
+        float *pixels = copy_pixels(px, "environment", (Py_ssize_t)w * h);
+        if (!pixels) return -1;
+        vec3 c = sc->env.color;
+        environment_free(&sc->env);
+        if (environment_build(&sc->env, kind, c, pixels, w, kind == ENV_CUBEMAP ? w : h) != 0) {
+            PyErr_NoMemory();
+            return -1;
+        }
+        *bytes += 12 * (int64_t)w * h + 12 * (int64_t)sc->env.dist.nu * sc->env.dist.nv;
+    }
+    /* Shadow rays sample an image environment half the time when there are
+     * other lights, always when there are none; a constant world never. */
+    sc->env_select = sc->env.kind == ENV_CONSTANT ? 0.0f : (sc->lights.count > 0 ? 0.5f : 1.0f);
+    return 0;
+}
+
+/* caustic_targets: float32 (k, 4) centre and radius of refractive objects. */
+static int scene_add_caustic_targets(scene_t *sc, PyObject *o) {
+    if (o == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, "caustic_targets", 'f', 0, &b, &n)) return -1;
+    int rc = 0;
+    if (n % 4) {
+        PyErr_SetString(PyExc_ValueError, "caustic_targets: 4 floats (centre, radius) a target");
+        rc = -1;
+    } else if (n > 0) {
+        const float *t = b.buf;
+        sc->caustic_targets = malloc(sizeof(caustic_target_t) * (size_t)(n / 4));
+        if (!sc->caustic_targets) { PyErr_NoMemory(); rc = -1; }
+        for (Py_ssize_t i = 0; rc == 0 && i < n / 4; i++) {
+            const float *r = t + 4 * i;
+            if (isfinite(r[0]) && isfinite(r[1]) && isfinite(r[2]) && isfinite(r[3]) && r[3] > 0.0f)
+                sc->caustic_targets[sc->caustic_count++] = (caustic_target_t){v3(r[0], r[1], r[2]), r[3]};
+        }
+    }
+    PyBuffer_Release(&b);
+    return rc;
+}
+
 /* ---- Python type -------------------------------------------------------- */
 
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
                              "camera", "world", "width", "height", "normals", "shadow_rays",
-                             "max_bounces", "seed", "use_mis", "branch_rays", NULL};
+                             "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
+                             "environment", "caustic_targets", "caustic_fraction", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
     int use_mis = 1, branch_rays = 1;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpi", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_uv = Py_None, *o_tex = Py_None, *o_env = Py_None, *o_ct = Py_None;
+    float caustic_fraction = 0.0f;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOf", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
-                                     &max_bounces, &seed, &use_mis, &branch_rays))
+                                     &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
+                                     &o_ct, &caustic_fraction))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
         return -1;
     }
-    if (shadow_rays < 0 || max_bounces < 0 || branch_rays < 1) {
-        PyErr_SetString(PyExc_ValueError, "shadow_rays and max_bounces must be >= 0, branch_rays >= 1");
+    if (shadow_rays < 1 || max_bounces < 0 || branch_rays < 1 || !(caustic_fraction >= 0.0f && caustic_fraction < 1.0f)) {
+        PyErr_SetString(PyExc_ValueError, "shadow_rays >= 1, max_bounces >= 0, branch_rays >= 1, "
+                                          "0 <= caustic_fraction < 1");
         return -1;
     }
-    enum { V, T, TM, M, L, C, W, N, NBUF };
-    PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n};
+    enum { V, T, TM, M, L, C, W, N, UV, NBUF };
+    PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n, o_uv};
     static const char *names[NBUF] = {"vertices", "triangles", "tri_material", "materials",
-                                      "lights", "camera", "world", "normals"};
-    static const char kinds[NBUF] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f'};
+                                      "lights", "camera", "world", "normals", "uvs"};
+    static const char kinds[NBUF] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f', 'f'};
     Py_buffer views[NBUF];
     Py_ssize_t len[NBUF] = {0};
-    int got = 0, rc = -1;
-    int nbuf = o_n != Py_None ? NBUF : N;
-    for (; got < nbuf; got++)
-        if (get_buffer(objs[got], names[got], kinds[got], 0, &views[got], &len[got])) goto done;
+    int held[NBUF] = {0};
+    int rc = -1;
+    for (int i = 0; i < NBUF; i++) {
+        if (objs[i] == Py_None) continue;
+        if (get_buffer(objs[i], names[i], kinds[i], 0, &views[i], &len[i])) goto done;
+        held[i] = 1;
+    }
     Py_ssize_t nv = len[V], nt = len[T], ntm = len[TM], nm = len[M], nl = len[L], nc = len[C], nw = len[W], nn = len[N];
+    if (!held[V] || !held[T] || !held[TM] || !held[M] || !held[L] || !held[C] || !held[W]) {
+        PyErr_SetString(PyExc_TypeError, "vertices, triangles, tri_material, materials, lights, camera, world: buffers");
+        goto done;
+    }
+    if (held[UV] && len[UV] != 2 * nt) {
+        PyErr_Format(PyExc_ValueError, "uvs: %zd floats, expected 6 a triangle (%zd)", len[UV], 2 * nt);
+        goto done;
+    }
     if (nv % 3 || nt % 3 || ntm != nt / 3 || nm % MATERIAL_FLOATS || nl % LIGHT_FLOATS ||
         nc != CAMERA_FLOATS || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
         PyErr_Format(PyExc_ValueError,
@@ -371,13 +504,20 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
         goto done;
     }
-    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays};
+    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction};
     self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
-                              nm / MATERIAL_FLOATS, o_n != Py_None ? views[N].buf : NULL, views[L].buf,
-                              nl / LIGHT_FLOATS, views[C].buf, width, height, views[W].buf, st, &self->bytes);
+                              nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
+                              views[L].buf, nl / LIGHT_FLOATS, views[C].buf, width, height, views[W].buf, st,
+                              &self->bytes);
+    if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
+                        scene_add_caustic_targets(self->scene, o_ct))) {
+        scene_free(self->scene);
+        self->scene = NULL;
+    }
     rc = self->scene ? 0 : -1;
 done:
-    for (int i = 0; i < got; i++) PyBuffer_Release(&views[i]);
+    for (int i = 0; i < NBUF; i++)
+        if (held[i]) PyBuffer_Release(&views[i]);
     return rc;
 }
 
@@ -502,7 +642,8 @@ static PyMethodDef Scene_methods[] = {
 
 static PyType_Slot Scene_slots[] = {
     {Py_tp_doc, "Scene(vertices, triangles, tri_material, materials, lights, camera, world, width, height, *,\n"
-                "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1)\n"
+                "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
+                "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},

@@ -9,6 +9,7 @@
 #include "bsdf.h"
 #include "bvh.h"
 #include "camera.h"
+#include "environment.h"
 #include "lights.h"
 
 typedef struct {
@@ -17,19 +18,30 @@ typedef struct {
     uint32_t seed;
     int32_t use_mis;       /* 0: the thesis's plain estimator, emitters by shadow rays only */
     int32_t branch_rays;   /* the thesis's m: reflection rays at the first hit (Algorithm 3) */
+    float caustic_fraction;/* share of BSDF samples aimed at refractive objects, 0 = off */
 } settings_t;
+
+/* A sphere bounding a refractive object: diffuse surfaces may aim rays at
+ * it so caustics under glass converge (the thesis, 5; Shirley's books). */
+typedef struct { vec3 centre; float radius; } caustic_target_t;
 
 typedef struct {
     bvh_t bvh;
     /* Per triangle, in BVH leaf order. */
     int32_t *tri_material;
     float *normals;        /* 9 floats a triangle (corner normals) or NULL if all flat */
+    float *uvs;            /* 6 floats a triangle, or NULL if no material samples a texture */
     int32_t *tri_light;    /* light index of an emissive triangle, else -1; NULL if none emits */
     material_t *materials;
     int32_t material_count;
+    image_t *textures;
+    int32_t texture_count;
     light_set_t lights;
+    environment_t env;
+    float env_select;      /* probability a shadow ray samples the environment */
+    caustic_target_t *caustic_targets;
+    int32_t caustic_count;
     camera_t camera;
-    vec3 world;            /* background radiance: colour x strength */
     settings_t settings;
     /* What validation dropped, reported back to the exporter. */
     int64_t dropped_nonfinite, dropped_degenerate, dropped_lights;

@@ -28,13 +28,18 @@ class ExportedScene:
     world: np.ndarray
     width: int
     height: int
+    uvs: "np.ndarray | None" = None
+    textures: list = field(default_factory=list)
+    environment: "tuple | None" = None
+    caustic_targets: "np.ndarray | None" = None
     warnings: list = field(default_factory=list)
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
         args = (self.vertices, self.triangles, self.tri_material, self.materials, self.lights,
                 self.camera, self.world, self.width, self.height)
-        return args, {"normals": self.normals}
+        return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
+                      "environment": self.environment, "caustic_targets": self.caustic_targets}
 
 
 def export_scene(engine, depsgraph, width, height):
@@ -52,9 +57,10 @@ def export_scene(engine, depsgraph, width, height):
     registry = materials.MaterialRegistry(warnings, glossy)
     geo = mesh.export_geometry(depsgraph, registry, warnings)
     light_rows = lights.export_lights(depsgraph, warnings)
+    world_rgb, environment = world.export_world(scene.world, warnings)
     return ExportedScene(
         vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
         normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
-        world=world.export_world(scene.world, warnings), width=width, height=height,
-        warnings=warnings,
+        world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
+        environment=environment, caustic_targets=geo.caustic_targets, warnings=warnings,
     )

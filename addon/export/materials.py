@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from .. import _core as K
+from .images import image_rgb
 from .nodes import node_tree as _node_tree, upstream as _upstream
 
 # Cycles renders faces without a material with a grey 0.8 diffuse surface.
@@ -34,13 +35,24 @@ def roughness_to_exponent(r):
     return max(2.0 / (alpha * alpha) - 2.0, 0.0)
 
 
-def _lobe(kind, color, exponent=0.0, ior=1.0):
-    return [kind, np.asarray(color, np.float64), float(exponent), float(ior)]
+def _lobe(kind, color, exponent=0.0, ior=1.0, texture=-1):
+    return [kind, np.asarray(color, np.float64), float(exponent), float(ior), int(texture)]
+
+
+class _Color:
+    """A colour input: an RGB value, times an image if `texture` >= 0."""
+    def __init__(self, rgb, texture=-1):
+        self.rgb = np.asarray(rgb, np.float64)
+        self.texture = texture
+
+    def __mul__(self, s):
+        return _Color(self.rgb * s, self.texture)
 
 
 class _Reader:
-    def __init__(self, glossy_lobe):
+    def __init__(self, glossy_lobe, textures):
         self.glossy_lobe = glossy_lobe
+        self.textures = textures
         self.problems = []
         self.lobes = []
         self.emission = np.zeros(3)
@@ -53,13 +65,27 @@ class _Reader:
         self.problems.append(f"{src.bl_label if src else 'a link'} into {node.bl_label} {sock.name}")
         return None
 
-    def color(self, node, name):
+    def color(self, node, name, textured=True):
+        """A _Color; an Image Texture's colour where the core can sample one."""
         sock = node.inputs[name]
         if sock.is_linked:
+            src = _upstream(sock)
+            if textured and src is not None and src.bl_idname == "ShaderNodeTexImage":
+                if src.inputs["Vector"].is_linked:
+                    self.problems.append(f"a Vector input of {src.bl_label} (the default UV map is used)")
+                index = self.textures.index(src.image)
+                if index >= 0:
+                    return _Color(np.ones(3), index)
+                self.problems.append(f"{src.bl_label} without a readable image")
+                return _Color(sock.default_value[:3])
             v = self._linked_value(node, sock, {"ShaderNodeRGB"})
             if v is not None:
-                return np.array(v[:3], np.float64)
-        return np.array(sock.default_value[:3], np.float64)
+                return _Color(v[:3])
+        return _Color(sock.default_value[:3])
+
+    def rgb(self, node, name):
+        """A colour that cannot be textured (emission)."""
+        return self.color(node, name, textured=False).rgb
 
     def value(self, node, name):
         sock = node.inputs[name]
@@ -70,12 +96,16 @@ class _Reader:
         return float(sock.default_value)
 
     # -- shaders -----------------------------------------------------------
+    def add(self, kind, color, weight, exponent=0.0, ior=1.0):
+        c = color * weight
+        self.lobes.append(_lobe(kind, c.rgb, exponent, ior, c.texture))
+
     def glossy(self, color, roughness, weight):
         n = roughness_to_exponent(roughness)
         if n > MAX_EXPONENT:
-            self.lobes.append(_lobe(K.LOBE_MIRROR, color * weight))
+            self.add(K.LOBE_MIRROR, color, weight)
         else:
-            self.lobes.append(_lobe(self.glossy_lobe, color * weight, n))
+            self.add(self.glossy_lobe, color, weight, n)
 
     def shader(self, node, weight):
         if node is None or weight <= 0.0:
@@ -89,26 +119,24 @@ class _Reader:
             self.shader(_upstream(node.inputs[0]), weight)
             self.shader(_upstream(node.inputs[1]), weight)
         elif kind == "ShaderNodeBsdfDiffuse":
-            self.lobes.append(_lobe(K.LOBE_LAMBERT, self.color(node, "Color") * weight))
+            self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
         elif kind == "ShaderNodeEmission":
-            self.emission += self.color(node, "Color") * self.value(node, "Strength") * weight
+            self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
             self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight)
         elif kind == "ShaderNodeBsdfGlass":
             if self.value(node, "Roughness") > 0.0:
                 self.problems.append("rough glass (rendered smooth)")
-            self.lobes.append(_lobe(K.LOBE_DIELECTRIC, self.color(node, "Color") * weight, 0.0,
-                                    self.value(node, "IOR")))
+            self.add(K.LOBE_DIELECTRIC, self.color(node, "Color"), weight, 0.0, self.value(node, "IOR"))
         elif kind == "ShaderNodeBsdfRefraction":
             if self.value(node, "Roughness") > 0.0:
                 self.problems.append("rough refraction (rendered smooth)")
-            self.lobes.append(_lobe(K.LOBE_REFRACTION, self.color(node, "Color") * weight, 0.0,
-                                    self.value(node, "IOR")))
+            self.add(K.LOBE_REFRACTION, self.color(node, "Color"), weight, 0.0, self.value(node, "IOR"))
         elif kind == "ShaderNodeBsdfPrincipled":
             self.principled(node, weight)
         else:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
-            self.lobes.append(_lobe(K.LOBE_LAMBERT, np.array(DEFAULT_COLOR) * weight))
+            self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
 
     def principled(self, node, weight):
         base = self.color(node, "Base Color")
@@ -125,7 +153,7 @@ class _Reader:
         if transmission > 0.0 and dielectric > 0.0:
             if roughness > 0.0:
                 self.problems.append("rough transmission (rendered smooth)")
-            self.lobes.append(_lobe(K.LOBE_DIELECTRIC, base * dielectric * transmission, 0.0, ior))
+            self.add(K.LOBE_DIELECTRIC, base, dielectric * transmission, 0.0, ior)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # The specular layer's normal-incidence reflectance of the IOR
@@ -135,21 +163,21 @@ class _Reader:
             f0 = ((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * min(max(level, 0.0), 1.0) if ior > 0 else 0.0
             f0 = min(f0, 1.0)
             if f0 > 0.0:
-                self.glossy(np.full(3, f0), roughness, opaque)
-            self.lobes.append(_lobe(K.LOBE_LAMBERT, base * (1.0 - f0) * opaque))
+                self.glossy(_Color(np.full(3, f0)), roughness, opaque)
+            self.add(K.LOBE_LAMBERT, base, (1.0 - f0) * opaque)
         if "Emission Strength" in node.inputs:
-            self.emission += self.color(node, "Emission Color") * self.value(node, "Emission Strength") * weight
+            self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
 
 
 def _merge(lobes):
     """Sums lobes of the same kind and parameters; keeps the MAX_LOBES brightest."""
     merged = {}
-    for kind, color, exponent, ior in lobes:
-        key = (kind, round(exponent, 6), round(ior, 6))
+    for kind, color, exponent, ior, texture in lobes:
+        key = (kind, round(exponent, 6), round(ior, 6), texture)
         if key in merged:
             merged[key][1] = merged[key][1] + color
         else:
-            merged[key] = [kind, color, exponent, ior]
+            merged[key] = [kind, color, exponent, ior, texture]
     out = [m for m in merged.values() if np.any(m[1] > 0)]
     out.sort(key=lambda m: -float(np.dot(m[1], (0.2126, 0.7152, 0.0722))))
     return out[:K.MAX_LOBES], len(out) > K.MAX_LOBES
@@ -159,9 +187,9 @@ def row_from(lobes, emission):
     row = np.zeros(K.MATERIAL_FLOATS, np.float32)
     row[0:3] = np.maximum(emission, 0.0)
     row[3] = len(lobes)
-    for i, (kind, color, exponent, ior) in enumerate(lobes):
+    for i, (kind, color, exponent, ior, texture) in enumerate(lobes):
         b = 4 + K.LOBE_FLOATS * i
-        row[b:b + 8] = (kind, *np.clip(color, 0.0, 1.0), min(exponent, 3e38), ior, -1, 0)
+        row[b:b + 8] = (kind, *np.clip(color, 0.0, 1.0), min(exponent, 3e38), ior, texture, 0)
     return row
 
 
@@ -169,15 +197,16 @@ def default_row():
     return row_from([_lobe(K.LOBE_LAMBERT, DEFAULT_COLOR)], np.zeros(3))
 
 
-def convert(material, glossy_lobe=K.LOBE_PHONG):
+def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None):
     """Returns (row, problems) for one Blender material."""
+    textures = textures if textures is not None else TextureRegistry()
     tree = _node_tree(material)
     if tree is None:
         return row_from([_lobe(K.LOBE_LAMBERT, material.diffuse_color[:3])], np.zeros(3)), []
     out = tree.get_output_node('CYCLES') or tree.get_output_node('ALL')
     if out is None:
         return row_from([], np.zeros(3)), ["no Material Output node (rendered black)"]
-    reader = _Reader(glossy_lobe)
+    reader = _Reader(glossy_lobe, textures)
     # An unconnected surface renders black, as in Cycles.
     reader.shader(_upstream(out.inputs["Surface"]), 1.0)
     lobes, dropped = _merge(reader.lobes)
@@ -190,6 +219,27 @@ def convert(material, glossy_lobe=K.LOBE_PHONG):
     return row, reader.problems
 
 
+class TextureRegistry:
+    """Images that materials sample, each exported once."""
+
+    def __init__(self):
+        self.images = []
+        self.index_of = {}
+
+    def index(self, image):
+        """The image's index, or -1 if it has no pixels."""
+        if image is None:
+            return -1
+        key = image.name_full
+        if key not in self.index_of:
+            rgb = image_rgb(image)
+            self.index_of[key] = -1 if rgb is None else len(self.images)
+            if rgb is not None:
+                h, w = rgb.shape[:2]
+                self.images.append((w, h, rgb.reshape(-1)))
+        return self.index_of[key]
+
+
 class MaterialRegistry:
     """Global material table; index 0 is the default surface."""
 
@@ -198,13 +248,14 @@ class MaterialRegistry:
         self.index_of = {}
         self.warnings = warnings
         self.glossy_lobe = glossy_lobe
+        self.textures = TextureRegistry()
 
     def index(self, material):
         if material is None:
             return 0
         key = material.original.name_full if hasattr(material, "original") else material.name_full
         if key not in self.index_of:
-            row, problems = convert(material, self.glossy_lobe)
+            row, problems = convert(material, self.glossy_lobe, self.textures)
             if problems:
                 self.warnings.append(f"Material '{material.name}': not supported yet: "
                                      + "; ".join(dict.fromkeys(problems)))
@@ -214,3 +265,14 @@ class MaterialRegistry:
 
     def array(self):
         return np.array(self.rows, np.float32).reshape(-1, K.MATERIAL_FLOATS)
+
+    def _lobe_fields(self, index, field):
+        row = self.rows[index]
+        n = int(row[3])
+        return [row[4 + K.LOBE_FLOATS * i + field] for i in range(n)]
+
+    def is_textured(self, index):
+        return any(t >= 0 for t in self._lobe_fields(index, 6))
+
+    def is_refractive(self, index):
+        return any(int(k) in (K.LOBE_DIELECTRIC, K.LOBE_REFRACTION) for k in self._lobe_fields(index, 0))

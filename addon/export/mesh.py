@@ -14,6 +14,8 @@ class Geometry:
     triangles: np.ndarray     # (T, 3) int32
     tri_material: np.ndarray  # (T,) int32, index into the material registry
     normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
+    uvs: "np.ndarray | None" = None  # (T, 6) float32, only if a material samples a texture
+    caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects
 
 
 @dataclass
@@ -22,10 +24,11 @@ class _LocalMesh:
     tris: np.ndarray          # (T, 3) int32
     slot: np.ndarray          # (T,) int32 material slot
     corner_normals: "np.ndarray | None"  # (T, 9) or None if every face is flat
-    slots: list               # materials per slot
+    uvs: "np.ndarray | None"  # (T, 6) from the active UV map, if asked for
+    has_uv_map: bool
 
 
-def _read_mesh(obj):
+def _read_mesh(obj, want_uvs):
     """Triangulated object-space arrays of an evaluated object, or None."""
     try:
         me = obj.to_mesh()
@@ -38,7 +41,7 @@ def _read_mesh(obj):
         nv, nt = len(me.vertices), len(me.loop_triangles)
         if nt == 0:
             return _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
-                              np.zeros(0, np.int32), None, [])
+                              np.zeros(0, np.int32), None, None, False)
         co = np.empty(nv * 3, np.float32)
         me.vertices.foreach_get("co", co)
         tris = np.empty(nt * 3, np.int32)
@@ -52,8 +55,14 @@ def _read_mesh(obj):
             normals = np.empty(nt * 9, np.float32)
             me.loop_triangles.foreach_get("split_normals", normals)
             normals = normals.reshape(nt, 9)
-        slots = [s.material for s in obj.material_slots]
-        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, slots)
+        uvs, layer = None, me.uv_layers.active
+        if want_uvs and layer is not None:
+            loop_uv = np.empty(len(me.loops) * 2, np.float32)
+            layer.uv.foreach_get("vector", loop_uv)
+            loops = np.empty(nt * 3, np.int32)
+            me.loop_triangles.foreach_get("loops", loops)
+            uvs = loop_uv.reshape(-1, 2)[loops].reshape(nt, 6)
+        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None)
     finally:
         obj.to_mesh_clear()
 
@@ -61,18 +70,25 @@ def _read_mesh(obj):
 def export_geometry(depsgraph, registry, warnings):
     """World-space triangle soup of every visible object instance."""
     cache = {}
-    verts, tris, mats, norms = [], [], [], []
+    verts, tris, mats, norms, uvs = [], [], [], [], []
+    targets = []
     offset = 0
-    any_smooth = False
-    empty_objects = []
-    no_material = []
+    any_smooth = any_uv = False
+    empty_objects, no_material, no_uv_map = [], [], []
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES:
             continue
-        key = (obj.original.name_full, obj.data.name_full if obj.data else "")
+        slots = [s.material for s in obj.material_slots]
+        # Slots past the object's material list (or empty slots) use the default surface.
+        slot_map = np.array([registry.index(mat) for mat in slots] + [0], np.int32)
+        if not slots or all(mat is None for mat in slots):
+            if obj.name not in no_material:
+                no_material.append(obj.name)
+        want_uvs = any(registry.is_textured(int(i)) for i in slot_map)
+        key = (obj.original.name_full, obj.data.name_full if obj.data else "", want_uvs)
         if key not in cache:
-            cache[key] = _read_mesh(obj)
+            cache[key] = _read_mesh(obj, want_uvs)
         local = cache[key]
         if local is None or len(local.tris) == 0:
             if obj.name not in empty_objects:
@@ -80,12 +96,17 @@ def export_geometry(depsgraph, registry, warnings):
             continue
         m = np.array(inst.matrix_world, np.float64)
         co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
-        # Slots past the object's material list (or empty slots) use the default surface.
-        slot_map = np.array([registry.index(mat) for mat in local.slots] + [0], np.int32)
-        if not local.slots or all(mat is None for mat in local.slots):
-            if obj.name not in no_material:
-                no_material.append(obj.name)
-        slot = np.minimum(local.slot, len(local.slots))
+        slot = np.minimum(local.slot, len(slots))
+        if want_uvs and not local.has_uv_map and obj.name not in no_uv_map:
+            no_uv_map.append(obj.name)
+        uvs.append(local.uvs)
+        any_uv |= local.uvs is not None
+        if any(registry.is_refractive(int(i)) for i in slot_map[np.unique(slot)]):
+            finite = co[np.all(np.isfinite(co), axis=1)]
+            if len(finite):
+                lo, hi = finite.min(axis=0), finite.max(axis=0)
+                centre = (lo + hi) / 2
+                targets.append((*centre, float(np.linalg.norm(finite - centre, axis=1).max())))
         verts.append(co)
         tris.append(local.tris + offset)
         mats.append(slot_map[slot])
@@ -106,6 +127,9 @@ def export_geometry(depsgraph, registry, warnings):
     if no_material:
         warnings.append("Objects without a material, rendered as default grey: "
                         + ", ".join(sorted(no_material)))
+    if no_uv_map:
+        warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
+                        + ", ".join(sorted(no_uv_map)))
     if not verts:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.int32), None)
@@ -122,5 +146,10 @@ def export_geometry(depsgraph, registry, warnings):
             filled.append(n)
             base += len(v)
         normals = np.ascontiguousarray(np.concatenate(filled), np.float32)
+    uv = None
+    if any_uv:
+        uv = np.ascontiguousarray(np.concatenate(
+            [u if u is not None else np.zeros((len(t), 6), np.float32) for u, t in zip(uvs, tris)]), np.float32)
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
-                    np.ascontiguousarray(np.concatenate(mats)), normals)
+                    np.ascontiguousarray(np.concatenate(mats)), normals, uv,
+                    np.array(targets, np.float32).reshape(-1, 4) if targets else None)

@@ -1,0 +1,45 @@
+/* Images and the environment: bilinear lookups, the equirectangular and
+ * cubemap projections, and a 2D piecewise-constant distribution for
+ * importance-sampling an environment by its brightness. */
+#ifndef KAJIYA_TEXTURE_H
+#define KAJIYA_TEXTURE_H
+
+#include <stdint.h>
+#include "kmath.h"
+
+/* Linear RGB, 3 floats a texel, rows bottom first as Blender stores them. */
+typedef struct {
+    int32_t width, height;
+    float *rgb;
+} image_t;
+
+/* Bilinear between texel centres (i + 0.5) / width; u repeats, v clamps. */
+vec3 image_bilinear(const image_t *img, float u, float v);
+
+/* Blender's equirectangular projection, Z up (Cycles'
+ * direction_to_equirectangular): u = 0.5 - atan2(y, x) / (2 pi),
+ * v = 1 - acos(z) / pi. */
+void direction_to_equirect(vec3 d, float *u, float *v);
+vec3 equirect_to_direction(float u, float v);
+
+/* Cubemap faces in the order +X, -X, +Y, -Y, +Z (up), -Z (down); the
+ * (u, v) convention of each face is documented in texture.c. */
+int direction_to_cube_face(vec3 d, float *u, float *v);
+
+/* Piecewise-constant 2D distribution over [0,1]^2 (pbrt-v4, A.5.6). */
+typedef struct {
+    int32_t nu, nv;
+    float *func;           /* nv rows of nu values */
+    float *cdf_cond;       /* nv rows of nu + 1 */
+    float *func_marg;      /* nv: each row's integral */
+    float *cdf_marg;       /* nv + 1 */
+    float integral;
+} distribution2d_t;
+
+int distribution2d_build(distribution2d_t *d, const float *func, int nu, int nv);  /* -1 on OOM */
+void distribution2d_free(distribution2d_t *d);
+/* Returns the pdf over [0,1]^2 of the sampled (u, v). */
+float distribution2d_sample(const distribution2d_t *d, float u1, float u2, float *u, float *v);
+float distribution2d_pdf(const distribution2d_t *d, float u, float v);
+
+#endif
