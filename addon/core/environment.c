@@ -41,11 +41,18 @@ int environment_build(environment_t *env, int kind, vec3 color, float *pixels, i
     if (nv < 32) nv = 32;
     float *func = malloc(sizeof(float) * (size_t)nu * nv);
     if (!func) return -1;
+    /* Each cell's value is the mean of 3x3 lookups across it, so the cell
+     * holding the bilinear halo of a one-texel sun is not sampled as if it
+     * were dark sky (pbrt-v4 averages over the pixel footprint likewise). */
     double mean = 0.0;
     for (int j = 0; j < nv; j++) {
         for (int i = 0; i < nu; i++) {
-            vec3 d = equirect_to_direction((i + 0.5f) / nu, (j + 0.5f) / nv);
-            float value = vmaxc(environment_eval(env, d));
+            float value = 0.0f;
+            for (int sj = 0; sj < 3; sj++)
+                for (int si = 0; si < 3; si++) {
+                    vec3 d = equirect_to_direction((i + (si + 0.5f) / 3.0f) / nu, (j + (sj + 0.5f) / 3.0f) / nv);
+                    value += vmaxc(environment_eval(env, d)) / 9.0f;
+                }
             func[(size_t)j * nu + i] = isfinite(value) && value > 0.0f ? value : 0.0f;
             mean += func[(size_t)j * nu + i];
         }

@@ -3,9 +3,11 @@
 #include "rng.h"
 #include "sampling.h"
 
-/* Russian roulette from this bounce on: earlier vertices carry most of the
- * image and are cheap to keep. */
-#define RR_START_BOUNCE 3
+/* Russian roulette from this bounce on (Mitsuba's default rr_depth). Earlier
+ * vertices carry most of the image, and a throughput-based roulette there
+ * would kill exactly the cheap, low-weight samples that importance sampling
+ * made plentiful: caustic sampling lost its whole gain with a start at 3. */
+#define RR_START_BOUNCE 5
 
 typedef struct {
     vec3 p, p_error;       /* hit point and its rounding-error bound */

@@ -1,0 +1,199 @@
+"""Light transport through the core, without Blender: furnace tests,
+estimator variants that must agree, the environment, caustic sampling."""
+
+import math
+
+import numpy as np
+import pytest
+
+import _core
+from kajiya_test_util import sidak_z
+from scenes import build, camera_looking_down, diffuse, emitter, light_row, material, quad, render
+from test_core import icosphere
+
+Z = sidak_z(0.01, 12)
+
+
+def sphere_part(mat_index, radius=1.0, centre=(0, 0, 0), subdiv=3):
+    v, f = icosphere(subdiv)
+    return (v * radius + np.array(centre, np.float32)).astype(np.float32), f, mat_index
+
+
+def front_camera(distance=3.0, half=0.45):
+    """Looks down -Z from +Z at the origin: the sphere fills the middle."""
+    return camera_looking_down(distance, half)
+
+
+FURNACE = {
+    "lambert": material([(_core.LOBE_LAMBERT, (1, 1, 1), 0, 1)]),
+    "mirror": material([(_core.LOBE_MIRROR, (1, 1, 1), 0, 1)]),
+    "glass_ior_1": material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.0)]),
+    "phong_n0": material([(_core.LOBE_PHONG, (1, 1, 1), 0, 1)]),
+}
+
+
+@pytest.mark.parametrize("name", ["lambert", "mirror", "glass_ior_1"])
+def test_white_furnace_is_exactly_the_world(name):
+    """A lossless convex object in a uniform world vanishes: with BSDF
+    sampling only (a constant world is not light-sampled) every path carries
+    weight 1, so every pixel equals the world to float rounding."""
+    scene = build([sphere_part(0)], [FURNACE[name]], camera=front_camera(), world=(0.5, 0.5, 0.5),
+                  size=(16, 16), max_bounces=8)
+    img = render(scene, 16, 16, 8)
+    np.testing.assert_allclose(img[..., :3], 0.5, rtol=1e-5)
+
+
+def test_glass_furnace_within_noise():
+    """IOR 1.5 glass in a uniform world: Fresnel splits paths, Russian
+    roulette adds variance, but the mean is the world."""
+    scene = build([sphere_part(0)], [material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)])],
+                  camera=front_camera(half=0.3), world=(0.5, 0.5, 0.5), size=(16, 16), max_bounces=64)
+    img = render(scene, 16, 16, 64)[..., 0].ravel().astype(np.float64)
+    mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+    assert abs(mean - 0.5) < Z * se + 1e-6, (mean, se)
+
+
+def test_phong_n0_loses_energy_but_never_gains():
+    scene = build([sphere_part(0)], [FURNACE["phong_n0"]], camera=front_camera(), world=(0.5, 0.5, 0.5),
+                  size=(16, 16), max_bounces=8)
+    img = render(scene, 16, 16, 64)
+    assert np.all(np.isfinite(img))
+    assert img[..., :3].mean() < 0.5
+
+
+def inside_sphere(rho, le, max_bounces, **kw):
+    """Camera inside a closed sphere that is diffuse with albedo rho and
+    emits le: L = le sum_k rho^k over the path's scattering events. Cycles
+    (and so Kajiya) counts bounces after the first hit, whose direct light is
+    bounce 0: D bounces are D + 1 scattering events, L = le (1 - rho^(D+2)) /
+    (1 - rho) (pbrt's depth D + 1)."""
+    mat = material([(_core.LOBE_LAMBERT, (rho,) * 3, 0, 1)], emission=(le,) * 3)
+    cam = np.array([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, -0.5, 0.5, -0.5, 0.5, 1e-3, 1e6], np.float32)
+    return build([sphere_part(0, radius=2.0, subdiv=2)], [mat], camera=cam, size=(8, 8),
+                 max_bounces=max_bounces, **kw)
+
+
+@pytest.mark.parametrize("use_mis", [True, False])
+@pytest.mark.parametrize("bounces", [0, 3, 64])
+def test_inside_an_emitting_diffuse_sphere(use_mis, bounces):
+    rho, le = 0.5, 1.0
+    img = render(inside_sphere(rho, le, bounces, use_mis=use_mis), 8, 8, 256)[..., 0].ravel()
+    expected = le * (1 - rho ** (bounces + 2)) / (1 - rho)
+    mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+    # The faceted sphere is not quite a sphere, but the closed-form holds for
+    # any closed diffuse enclosure of uniform albedo and emission.
+    assert abs(mean - expected) < Z * se + 1e-4 * expected, (mean, expected, se)
+
+
+def two_sample_z(a, b):
+    a, b = a.ravel().astype(np.float64), b.ravel().astype(np.float64)
+    return (a.mean() - b.mean()) / math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+
+
+def glossy_under_small_light(exponent=50.0, light_half=0.1, **kw):
+    floor_v, floor_t = quad(-5, 5, -5, 5, 0.0)
+    light_v, light_t = quad(-light_half, light_half, -light_half, light_half, 1.0)
+    mats = [material([(_core.LOBE_LAMBERT, (0.3,) * 3, 0, 1), (_core.LOBE_PHONG, (0.6,) * 3, exponent, 1)]),
+            emitter(20.0)]
+    cam = np.array([1, 0, 0, 0, 0, 0.8, -0.6, -1.5, 0, 0.6, 0.8, 1.0, -0.4, 0.4, -0.4, 0.4, 1e-3, 1e6], np.float32)
+    return build([(floor_v, floor_t, 0), (light_v, light_t, 1)], mats, camera=cam, world=(0.05, 0.05, 0.05),
+                 size=(16, 16), max_bounces=2, **kw)
+
+
+def test_mis_and_the_plain_estimator_give_the_same_image():
+    a = render(glossy_under_small_light(use_mis=True, seed=1), 16, 16, 64)
+    b = render(glossy_under_small_light(use_mis=False, seed=2), 16, 16, 64)
+    assert abs(two_sample_z(a[..., 0], b[..., 0])) < Z
+    # ... and on a sharp glossy floor under a large light, where shadow rays
+    # rarely land in the lobe, MIS is much the less noisy of the two.
+    sharp = dict(exponent=5000.0, light_half=1.0)
+    pairs = [[render(glossy_under_small_light(use_mis=m, seed=s, **sharp), 16, 16, 16) for s in (7, 8)]
+             for m in (True, False)]
+    noise = [np.mean((x - y) ** 2) for x, y in pairs]
+    assert noise[0] < 0.5 * noise[1], noise
+
+
+def test_branching_reflection_rays_do_not_change_the_image():
+    a = render(glossy_under_small_light(branch_rays=1, seed=5), 16, 16, 64)
+    b = render(glossy_under_small_light(branch_rays=4, seed=6), 16, 16, 16)
+    assert abs(two_sample_z(a[..., 0], b[..., 0])) < Z
+
+
+# ---- environment -------------------------------------------------------------
+
+def sun_sky(width=256, height=128, sun_dir=(0.3, 0.2, 0.93), sun_radiance=2000.0, sun_radius_deg=2.0):
+    """An equirect sky with a small bright sun: (pixels, irradiance on +Z)."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    uu, vv = np.meshgrid(u, v)
+    phi = math.pi - 2 * math.pi * uu
+    theta = math.pi * (1 - vv)
+    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1)
+    sky = 0.2 + 0.3 * np.clip(d[..., 2], 0, 1)
+    s = np.array(sun_dir) / np.linalg.norm(sun_dir)
+    sun = (d @ s) > math.cos(math.radians(sun_radius_deg))
+    rad = sky + sun * sun_radiance
+    pixels = np.repeat(rad[..., None], 3, axis=2).astype(np.float32)
+    # Irradiance on an upward plane by quadrature over the texels (the
+    # renderer's bilinear lookup smooths the sun's edge: a small error).
+    d_omega = (2 * math.pi / width) * (math.pi / height) * np.sin(theta)
+    irradiance = float(np.sum(rad * np.clip(d[..., 2], 0, None) * d_omega))
+    return pixels, irradiance
+
+
+def test_environment_irradiance_with_importance_sampling():
+    pixels, E = sun_sky()
+    h, w = pixels.shape[:2]
+    v, t = quad(-5, 5, -5, 5, 0.0)
+    scene = build([(v, t, 0)], [diffuse(0.5)], camera=camera_looking_down(1.0, 1e-4), size=(8, 8),
+                  max_bounces=0, environment=(1, w, h, pixels.reshape(-1)))
+    img = render(scene, 8, 8, 256)[..., 0].ravel().astype(np.float64)
+    mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+    expected = 0.5 / math.pi * E
+    assert abs(mean - expected) < Z * se + 0.01 * expected, (mean, expected, se)
+    # The sun does not firefly. BSDF rays alone would find it with probability
+    # ~1e-3 a sample: a relative spread near 2 at 256 spp; importance
+    # sampling measured 0.05 here.
+    assert img.std() / mean < 0.1
+
+
+def test_cubemap_of_a_constant_sky_is_the_constant_world():
+    size = 8
+    faces = np.full((6 * size * size, 3), 0.7, np.float32)
+    v, t = quad(-5, 5, -5, 5, 0.0)
+    scene = build([(v, t, 0)], [diffuse(0.5)], camera=camera_looking_down(1.0, 1e-4), size=(8, 8),
+                  max_bounces=0, environment=(2, size, 6 * size, faces.reshape(-1)))
+    img = render(scene, 8, 8, 256)[..., 0].ravel().astype(np.float64)
+    mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+    # E = pi L on an upward plane; L_o = rho / pi * E = rho L.
+    assert abs(mean - 0.5 * 0.7) < Z * se + 1e-4, (mean, se)
+
+
+# ---- caustics ------------------------------------------------------------------
+
+def caustic_scene(fraction, seed):
+    """A glass ball lens (r 0.3, 2 above a diffuse floor) under a small light
+    (0.4 wide at 6): the floor point under it is in the ball's shadow and lit
+    only through the glass, a caustic that BSDF rays rarely find (the ball
+    covers 2% of the cosine-weighted hemisphere)."""
+    floor_v, floor_t = quad(-6, 6, -6, 6, 0.0)
+    light_v, light_t = quad(-0.2, 0.2, -0.2, 0.2, 6.0)
+    glass = sphere_part(1, radius=0.3, centre=(0, 0, 2.0), subdiv=4)
+    mats = [diffuse(0.8), material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)]), emitter(200.0)]
+    return build([(floor_v, floor_t, 0), glass, (light_v, light_t, 2)], mats,
+                 camera=camera_looking_down(0.01, 0.02), size=(8, 8), max_bounces=8, seed=seed,
+                 caustic_targets=np.array([[0, 0, 2.0, 0.303]], np.float32), caustic_fraction=fraction)
+
+
+def caustic_pixels(fraction, seed0):
+    """1024 i.i.d. estimates (8x8 pixels of one tiny patch, 16 seeds) at 64 spp."""
+    return np.concatenate([render(caustic_scene(fraction, seed0 + k), 8, 8, 64)[..., 0].ravel()
+                           for k in range(16)]).astype(np.float64)
+
+
+def test_caustic_sampling_is_unbiased_and_reduces_the_variance():
+    plain, aimed = caustic_pixels(0.0, 1), caustic_pixels(0.5, 101)
+    assert plain.mean() > 0.0 and aimed.mean() > 0.0
+    assert abs(two_sample_z(plain, aimed)) < Z
+    # Measured here: the variance falls 25x at equal samples, for 1.3x the rays.
+    assert aimed.var() < 0.2 * plain.var(), (aimed.var(), plain.var())
