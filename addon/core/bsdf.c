@@ -114,11 +114,18 @@ static vec3 sample_cos_power(float u1, float u2, float n) {
     return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, cos_t);
 }
 
+/* cos^2(theta_t) eta^2 = eta^2 - 1 + cos^2(theta_i) (Snell), written so
+ * that it keeps its digits at grazing incidence: 1 - cos^2 would round away
+ * and make index-matched glass reflect or even totally reflect near 90 deg. */
+static inline float cos2_t_eta2(float cos_i, float eta) {
+    return (eta * eta - 1.0f) + cos_i * cos_i;
+}
+
 float fresnel_dielectric(float cos_i, float eta) {
     cos_i = fminf(fmaxf(cos_i, 0.0f), 1.0f);
-    float sin2_t = (1.0f - cos_i * cos_i) / (eta * eta);
-    if (sin2_t >= 1.0f) return 1.0f;
-    float cos_t = sqrtf(1.0f - sin2_t);
+    float c2 = cos2_t_eta2(cos_i, eta);
+    if (c2 <= 0.0f) return 1.0f;
+    float cos_t = sqrtf(c2) / eta;
     float r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
     float r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
     return 0.5f * (r_par * r_par + r_perp * r_perp);
@@ -189,7 +196,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u0, float u1, float u2, bsdf_sam
             return 1;
         }
         if (F >= 1.0f) return 0;  /* total internal reflection, refraction only */
-        float cos_t = sqrtf(fmaxf(0.0f, 1.0f - (1.0f - wo.z * wo.z) / (eta * eta)));
+        float cos_t = sqrtf(fmaxf(0.0f, cos2_t_eta2(wo.z, eta))) / eta;
         /* Snell (thesis 2.5.3): T = -wo / eta + n (cos_i / eta - cos_t). */
         s->wi = v3(-wo.x / eta, -wo.y / eta, -cos_t);
         s->wi = vnorm(s->wi);

@@ -28,12 +28,12 @@ int environment_build(environment_t *env, int kind, vec3 color, float *pixels, i
     if (kind == ENV_CONSTANT) { free(pixels); return 0; }
     int nu, nv;
     if (kind == ENV_EQUIRECT) {
-        env->image = (image_t){width, height, pixels};
+        env->image = (image_t){width, height, pixels, WRAP_EQUIRECT};
         nu = width < ENV_DIST_MAX_U ? width : ENV_DIST_MAX_U;
         nv = height < ENV_DIST_MAX_V ? height : ENV_DIST_MAX_V;
     } else {
         for (int f = 0; f < 6; f++)
-            env->faces[f] = (image_t){width, width, pixels + 3 * (size_t)f * width * width};
+            env->faces[f] = (image_t){width, width, pixels + 3 * (size_t)f * width * width, WRAP_EXTEND};
         nu = 4 * width < ENV_DIST_MAX_U ? 4 * width : ENV_DIST_MAX_U;
         nv = nu / 2;
     }

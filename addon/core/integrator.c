@@ -177,7 +177,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         if (bvh_occluded(&sc->bvh, &shadow, dist * (1.0f - K_SHADOW_EPSILON))) continue;
         float p_light = p_select * ls_s.pdf;
         float w = wi_local.z / p_light;
-        if (sc->settings.use_mis && ls->lights[li].type == LIGHT_TRIANGLE)
+        /* Every light but a delta one can also be hit by BSDF rays. */
+        if (sc->settings.use_mis && !ls_s.delta)
             w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));
         sum = vadd(sum, vscale(vmul(fr, ls_s.li), w));
     }
@@ -193,6 +194,26 @@ static vec3 emission_hit_mis(const scene_t *sc, const ray_t *ray, const hit_t *h
     if (!(cos_l > 0.0f)) return v3(0, 0, 0);
     float p_light = (1.0f - sc->env_select) * sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
     return vscale(le, power_heuristic(bsdf_pdf, (float)sc->settings.shadow_rays * p_light));
+}
+
+/* Emission of the lights a ray crosses before t_surface (they are
+ * transparent, as in Cycles), MIS-weighted like emitter hits. */
+static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, float prev_pdf, int prev_delta,
+                           int mis) {
+    const light_set_t *ls = &sc->lights;
+    vec3 sum = v3(0, 0, 0);
+    for (int32_t k = 0; k < ls->visible_count; k++) {
+        int32_t li = ls->visible[k];
+        float t, pdf;
+        vec3 le;
+        if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
+        if (prev_delta || pdf == 0.0f) sum = vadd(sum, le);
+        else if (mis) {
+            float p_light = (1.0f - sc->env_select) * ls->pmf[li] * pdf;
+            sum = vadd(sum, vscale(le, power_heuristic(prev_pdf, (float)sc->settings.shadow_rays * p_light)));
+        }
+    }
+    return sum;
 }
 
 typedef struct {
@@ -261,11 +282,14 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                        rng_t *rng, int64_t *rays) {
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
-    int mis = sc->settings.use_mis && sc->tri_light != NULL && sc->settings.shadow_rays > 0;
+    int mis = sc->settings.use_mis && sc->settings.shadow_rays > 0;
     for (;; depth++) {
         hit_t hit;
         (*rays)++;
-        if (!bvh_intersect(&sc->bvh, &ray, tmax, &hit)) {
+        int found = bvh_intersect(&sc->bvh, &ray, tmax, &hit);
+        if (sc->lights.visible_count)
+            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, ps.prev_pdf, ps.prev_delta, mis)));
+        if (!found) {
             vec3 le = environment_eval(&sc->env, ray.d);
             if (ps.prev_delta || sc->env_select == 0.0f) L = vadd(L, vmul(ps.beta, le));
             else if (sc->settings.use_mis && sc->settings.shadow_rays > 0) {
@@ -277,7 +301,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
         if (!visblack(mat->emission)) {
             if (ps.prev_delta) L = vadd(L, vmul(ps.beta, mat->emission));
-            else if (mis) L = vadd(L, vmul(ps.beta, emission_hit_mis(sc, &ray, &hit, mat->emission, ps.prev_pdf)));
+            else if (mis && sc->tri_light) L = vadd(L, vmul(ps.beta, emission_hit_mis(sc, &ray, &hit, mat->emission, ps.prev_pdf)));
         }
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;

@@ -54,10 +54,18 @@ int light_from_row(light_t *l, const float *r) {
 
 int light_set_build(light_set_t *set) {
     set->cdf = set->pmf = NULL;
+    set->visible = NULL;
+    set->visible_count = 0;
     if (set->count == 0) return 0;
     set->cdf = malloc(sizeof(float) * (size_t)set->count);
     set->pmf = malloc(sizeof(float) * (size_t)set->count);
-    if (!set->cdf || !set->pmf) return -1;
+    set->visible = malloc(sizeof(int32_t) * (size_t)set->count);
+    if (!set->cdf || !set->pmf || !set->visible) return -1;
+    for (int32_t i = 0; i < set->count; i++) {
+        int type = set->lights[i].type;
+        if (type == LIGHT_RECT || type == LIGHT_ELLIPSE || type == LIGHT_SPHERE || type == LIGHT_POINT_SOFT)
+            set->visible[set->visible_count++] = i;
+    }
     double total = 0.0;
     for (int32_t i = 0; i < set->count; i++) total += light_power(&set->lights[i]);
     double acc = 0.0;
@@ -75,7 +83,9 @@ void light_set_free(light_set_t *set) {
     free(set->lights);
     free(set->cdf);
     free(set->pmf);
-    set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->count = 0;
+    free(set->visible);
+    set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->visible = NULL;
+    set->count = set->visible_count = 0;
 }
 
 /* Area-measure sample turned into a solid-angle one: pdf_w = d^2 / (|cos_l| A). */
@@ -177,6 +187,61 @@ int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s
         /* p = p0 + b1 e1 + b2 e2 with u, v the edges from p0. */
         vec3 p = vadd(l->p, vadd(vscale(l->u, b1), vscale(l->v, b2)));
         return finish_area_sample(x, p, l->n, 1, l->area, l->color, s);
+    }
+    default:
+        return 0;
+    }
+}
+
+/* Ray-plane hit at t in (0, tmax), or 0. */
+static int plane_hit(vec3 o, vec3 d, vec3 p, vec3 n, float tmax, float *t) {
+    float dn = vdot(d, n);
+    if (dn == 0.0f) return 0;
+    float th = vdot(vsub(p, o), n) / dn;
+    if (!(th > 0.0f && th < tmax)) return 0;
+    *t = th;
+    return 1;
+}
+
+int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf) {
+    *radiance = l->color;
+    switch (l->type) {
+    case LIGHT_RECT:
+    case LIGHT_ELLIPSE: {
+        if (vdot(d, l->n) >= 0.0f) return 0;  /* one-sided: seen from its front only */
+        if (!plane_hit(o, d, l->p, l->n, tmax, t)) return 0;
+        vec3 q = vsub(vmadd(o, d, *t), l->p);
+        float a = vdot(q, l->u) / vdot(l->u, l->u), b = vdot(q, l->v) / vdot(l->v, l->v);
+        int inside = l->type == LIGHT_RECT ? (fabsf(a) <= 1.0f && fabsf(b) <= 1.0f) : (a * a + b * b <= 1.0f);
+        if (!inside) return 0;
+        *pdf = (*t) * (*t) / (-vdot(d, l->n) * l->area);
+        return 1;
+    }
+    case LIGHT_SPHERE: {
+        vec3 oc = vsub(l->p, o);
+        float r2 = l->radius * l->radius, d2 = vdot(oc, oc);
+        float b = vdot(oc, d), disc = b * b - (d2 - r2);
+        if (disc < 0.0f) return 0;
+        float s = sqrtf(disc);
+        float th = d2 > r2 ? b - s : b + s;
+        if (!(th > 0.0f && th < tmax)) return 0;
+        *t = th;
+        /* From inside, light_sample gives nothing: BSDF rays carry it all. */
+        *pdf = d2 > r2 ? 1.0f / (2.0f * K_PI * (r2 / d2 / (1.0f + sqrtf(fmaxf(0.0f, 1.0f - r2 / d2))))) : 0.0f;
+        return 1;
+    }
+    case LIGHT_POINT_SOFT: {
+        vec3 n = vsub(o, l->p);
+        float dl = vlen(n);
+        if (!(dl > 0.0f)) return 0;
+        n = vscale(n, 1.0f / dl);  /* the disk faces the ray's origin */
+        if (!plane_hit(o, d, l->p, n, tmax, t)) return 0;
+        vec3 q = vsub(vmadd(o, d, *t), l->p);
+        if (vdot(q, q) > l->radius * l->radius) return 0;
+        float cos_l = -vdot(d, n);
+        if (!(cos_l > 0.0f)) return 0;
+        *pdf = (*t) * (*t) / (cos_l * l->area);
+        return 1;
     }
     default:
         return 0;

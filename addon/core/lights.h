@@ -46,6 +46,9 @@ typedef struct {
     light_t *lights;
     float *cdf, *pmf;      /* selection by power */
     int32_t count;
+    int32_t *visible;      /* lights a ray can hit: area, sphere, soft point (not triangles,
+                              which are in the BVH, nor delta lights) */
+    int32_t visible_count;
 } light_set_t;
 
 /* Parses one exported row; returns 0, or -1 if it is unusable (non-finite,
@@ -56,5 +59,10 @@ int light_set_build(light_set_t *set);
 void light_set_free(light_set_t *set);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
 int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
+/* A ray crossing light l within (0, tmax): its distance, the radiance it
+ * sees and the solid-angle pdf light_sample would have had for that point
+ * (0 where light_sample cannot sample it). Lights are transparent to rays,
+ * as in Cycles: a ray gathers every light it crosses. */
+int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf);
 
 #endif

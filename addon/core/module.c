@@ -358,7 +358,7 @@ static float *copy_pixels(PyObject *o, const char *name, Py_ssize_t texels) {
     return px;
 }
 
-/* textures: a sequence of (width, height, pixels). */
+/* textures: a sequence of (width, height, pixels[, wrap]). */
 static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
     if (o == Py_None) return 0;
     PyObject *seq = PySequence_Fast(o, "textures: expected a sequence of (width, height, pixels)");
@@ -368,16 +368,17 @@ static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
     if (!sc->textures) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
     for (Py_ssize_t i = 0; i < n; i++) {
         PyObject *item = PySequence_GetItem(seq, i);
-        int w, h;
+        int w, h, wrap = WRAP_REPEAT;
         PyObject *px;
-        int ok = item && PyArg_ParseTuple(item, "iiO", &w, &h, &px) && w > 0 && h > 0;
+        int ok = item && PyArg_ParseTuple(item, "iiO|i", &w, &h, &px, &wrap) && w > 0 && h > 0 &&
+                 (wrap == WRAP_REPEAT || wrap == WRAP_EXTEND);
         if (ok) {
-            sc->textures[i] = (image_t){w, h, copy_pixels(px, "texture", (Py_ssize_t)w * h)};
+            sc->textures[i] = (image_t){w, h, copy_pixels(px, "texture", (Py_ssize_t)w * h), wrap};
             ok = sc->textures[i].rgb != NULL;
             sc->texture_count = (int32_t)i + 1;
             *bytes += 12 * (int64_t)w * h;
         } else if (!PyErr_Occurred()) {
-            PyErr_Format(PyExc_ValueError, "texture %zd: width and height must be positive", i);
+            PyErr_Format(PyExc_ValueError, "texture %zd: width and height must be positive, wrap 0 or 1", i);
         }
         Py_XDECREF(item);
         if (!ok) { Py_DECREF(seq); return -1; }

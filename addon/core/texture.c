@@ -12,12 +12,25 @@ vec3 image_bilinear(const image_t *img, float u, float v) {
     float x = u * img->width - 0.5f, y = v * img->height - 0.5f;
     float fx = floorf(x), fy = floorf(y);
     float tx = x - fx, ty = y - fy;
-    int x0 = (int)fx % img->width, y0 = (int)fy;
-    if (x0 < 0) x0 += img->width;
-    int x1 = (x0 + 1) % img->width;
-    int y1 = y0 + 1;
-    y0 = y0 < 0 ? 0 : (y0 >= img->height ? img->height - 1 : y0);
-    y1 = y1 < 0 ? 0 : (y1 >= img->height ? img->height - 1 : y1);
+    /* fx, fy may be huge for far-tiled UVs: wrap in float first. */
+    int w = img->width, h = img->height;
+    int x0, x1, y0, y1;
+    if (img->wrap == WRAP_EXTEND) {
+        x0 = (int)fminf(fmaxf(fx, 0.0f), (float)(w - 1));
+        x1 = (int)fminf(fmaxf(fx + 1.0f, 0.0f), (float)(w - 1));
+    } else {
+        x0 = (int)(fx - w * floorf(fx / w));
+        if (x0 >= w) x0 -= w;
+        x1 = x0 + 1 == w ? 0 : x0 + 1;
+    }
+    if (img->wrap == WRAP_REPEAT) {
+        y0 = (int)(fy - h * floorf(fy / h));
+        if (y0 >= h) y0 -= h;
+        y1 = y0 + 1 == h ? 0 : y0 + 1;
+    } else {
+        y0 = (int)fminf(fmaxf(fy, 0.0f), (float)(h - 1));
+        y1 = (int)fminf(fmaxf(fy + 1.0f, 0.0f), (float)(h - 1));
+    }
     vec3 a = vadd(vscale(texel(img, x0, y0), 1.0f - tx), vscale(texel(img, x1, y0), tx));
     vec3 b = vadd(vscale(texel(img, x0, y1), 1.0f - tx), vscale(texel(img, x1, y1), tx));
     return vadd(vscale(a, 1.0f - ty), vscale(b, ty));

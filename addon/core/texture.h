@@ -7,13 +7,18 @@
 #include <stdint.h>
 #include "kmath.h"
 
+/* How lookups outside [0, 1] wrap: Blender's Image Texture extensions, and
+ * the equirect map's (u around the horizon, v clamped at the poles). */
+enum { WRAP_REPEAT = 0, WRAP_EXTEND = 1, WRAP_EQUIRECT = 2 };
+
 /* Linear RGB, 3 floats a texel, rows bottom first as Blender stores them. */
 typedef struct {
     int32_t width, height;
     float *rgb;
+    int32_t wrap;
 } image_t;
 
-/* Bilinear between texel centres (i + 0.5) / width; u repeats, v clamps. */
+/* Bilinear between texel centres (i + 0.5) / width, as Cycles' Linear. */
 vec3 image_bilinear(const image_t *img, float u, float v);
 
 /* Blender's equirectangular projection, Z up (Cycles'

@@ -73,7 +73,13 @@ class _Reader:
             if textured and src is not None and src.bl_idname == "ShaderNodeTexImage":
                 if src.inputs["Vector"].is_linked:
                     self.problems.append(f"a Vector input of {src.bl_label} (the default UV map is used)")
-                index = self.textures.index(src.image)
+                if src.extension not in ('REPEAT', 'EXTEND'):
+                    self.problems.append(f"{src.extension.lower()} extension of {src.bl_label} (repeated)")
+                if src.interpolation != 'Linear':
+                    self.problems.append(f"{src.interpolation} interpolation of {src.bl_label} (linear)")
+                if src.projection != 'FLAT':
+                    self.problems.append(f"{src.projection.lower()} projection of {src.bl_label} (flat)")
+                index = self.textures.index(src.image, src.extension == 'EXTEND')
                 if index >= 0:
                     return _Color(np.ones(3), index)
                 self.problems.append(f"{src.bl_label} without a readable image")
@@ -226,17 +232,17 @@ class TextureRegistry:
         self.images = []
         self.index_of = {}
 
-    def index(self, image):
+    def index(self, image, extend=False):
         """The image's index, or -1 if it has no pixels."""
         if image is None:
             return -1
-        key = image.name_full
+        key = (image.name_full, extend)
         if key not in self.index_of:
             rgb = image_rgb(image)
             self.index_of[key] = -1 if rgb is None else len(self.images)
             if rgb is not None:
                 h, w = rgb.shape[:2]
-                self.images.append((w, h, rgb.reshape(-1)))
+                self.images.append((w, h, rgb.reshape(-1), 1 if extend else 0))
         return self.index_of[key]
 
 

@@ -17,6 +17,7 @@ def empty(bpy, res=16, samples=4):
     scene.cycles.use_adaptive_sampling = False
     scene.cycles.sample_clamp_indirect = 0.0
     scene.cycles.light_sampling_threshold = 0.0
+    scene.cycles.blur_glossy = 0.0  # Filter Glossy blurs caustics: biased
     return scene
 
 
