@@ -190,7 +190,14 @@ def setup_camera(scene):
     return cam
 
 
-def setup_render(scene):
+def set_bounces(scene, n):
+    """Cycles' total and per-type bounce limits, all n."""
+    c = scene.cycles
+    c.max_bounces = c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = n
+    c.volume_bounces = c.transparent_max_bounces = n
+
+
+def setup_render(scene, bounces=8):
     r = scene.render
     r.engine = 'CYCLES'
     r.resolution_x = RESOLUTION
@@ -210,12 +217,7 @@ def setup_render(scene):
     c.sample_clamp_direct = 0.0
     c.sample_clamp_indirect = 0.0
     c.blur_glossy = 0.0
-    c.max_bounces = 8
-    c.diffuse_bounces = 8
-    c.glossy_bounces = 8
-    c.transmission_bounces = 8
-    c.volume_bounces = 8
-    c.transparent_max_bounces = 8
+    set_bounces(scene, bounces)
     c.caustics_reflective = True
     c.caustics_refractive = True
     c.light_sampling_threshold = 0.0  # don't skip low-contribution lights
@@ -274,27 +276,29 @@ def build(path):
     setup_world(scene)
     setup_camera(scene)
     setup_render(scene)
+    return save(path)
 
+
+def save(path):
     path = os.path.abspath(path)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     bpy.ops.wm.save_as_mainfile(filepath=path)
     return path
 
 
-def main(argv=None):
-    if argv is None:
-        argv = sys.argv
-    argv = list(argv)
-    if "--" in argv:
-        args = argv[argv.index("--") + 1:]
-    else:
-        args = argv[1:]
+def run(build_fn, argv, script):
+    """The scene scripts' entry point: OUT.blend after `--` or as argv[1]."""
+    argv = list(sys.argv if argv is None else argv)
+    args = argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
     if not args:
-        sys.stderr.write("usage: cornell_box.py OUT.blend  (or blender -b --python cornell_box.py -- OUT.blend)\n")
+        sys.stderr.write(f"usage: {script} OUT.blend  (or blender -b --python {script} -- OUT.blend)\n")
         return 2
-    out = build(args[0])
-    print(f"saved {out}")
+    print(f"saved {build_fn(args[0])}")
     return 0
+
+
+def main(argv=None):
+    return run(build, argv, "cornell_box.py")
 
 
 if __name__ == "__main__":

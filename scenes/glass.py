@@ -115,38 +115,13 @@ def build(path):
     cam.rotation_mode = 'QUATERNION'
     cam.rotation_quaternion = Vector(CAMERA_DIRECTION).normalized().to_track_quat('-Z', 'Y')
 
-    cb.setup_render(scene)
+    cb.setup_render(scene, bounces=BOUNCES)
     scene.render.resolution_x = scene.render.resolution_y = RESOLUTION
-    c = scene.cycles
-    c.max_bounces = BOUNCES
-    c.diffuse_bounces = BOUNCES
-    c.glossy_bounces = BOUNCES
-    c.transmission_bounces = BOUNCES
-    c.volume_bounces = BOUNCES
-    c.transparent_max_bounces = BOUNCES
-    c.caustics_reflective = True
-    c.caustics_refractive = True
-
-    path = os.path.abspath(path)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    return path
+    return cb.save(path)
 
 
 def main(argv=None):
-    if argv is None:
-        argv = sys.argv
-    argv = list(argv)
-    if "--" in argv:
-        args = argv[argv.index("--") + 1:]
-    else:
-        args = argv[1:]
-    if not args:
-        sys.stderr.write("usage: glass.py OUT.blend  (or blender -b --python glass.py -- OUT.blend)\n")
-        return 2
-    out = build(args[0])
-    print(f"saved {out}")
-    return 0
+    return cb.run(build, argv, "glass.py")
 
 
 if __name__ == "__main__":

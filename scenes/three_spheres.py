@@ -158,28 +158,34 @@ def face_uv_to_direction(face, u, v):
     return ax[..., 0, :] + (2.0 * u - 1.0) * ax[..., 1, :] + (2.0 * v - 1.0) * ax[..., 2, :]
 
 
+def _bilinear(image, x, y, wrap_x):
+    """Bilinear lookup of (..., H, W, C) arrays at texel coordinates x, y
+    (texel centres at i + 0.5); x wraps if wrap_x, else clamps; y clamps."""
+    h, w = image.shape[-3:-1]
+    i0, j0 = np.floor(x - 0.5), np.floor(y - 0.5)
+    fx, fy = (x - 0.5 - i0)[..., None], (y - 0.5 - j0)[..., None]
+    i0, j0 = i0.astype(np.int64), j0.astype(np.int64)
+    i1, j1 = i0 + 1, np.clip(j0 + 1, 0, h - 1)
+    i0, i1 = (i0 % w, i1 % w) if wrap_x else (np.clip(i0, 0, w - 1), np.clip(i1, 0, w - 1))
+    j0 = np.clip(j0, 0, h - 1)
+    bottom = (1.0 - fx) * image[..., j0, i0, :] + fx * image[..., j0, i1, :]
+    top = (1.0 - fx) * image[..., j1, i0, :] + fx * image[..., j1, i1, :]
+    return (1.0 - fy) * bottom + fy * top
+
+
 def cubemap_lookup(faces, d):
     """Bilinear lookup of the cubemap `faces` (array (6, H, W, C), rows
     bottom-first, or a sequence of six (H, W, C) arrays) in direction(s) d.
     Filtering stays inside one face, clamped to its edge texels."""
     faces = np.asarray(faces)
-    _, h, w, _ = faces.shape
-    f, u, v = direction_to_face_uv(d)
-    x = u * w - 0.5
-    y = v * h - 0.5
-    i0 = np.floor(x)
-    j0 = np.floor(y)
-    fx = (x - i0)[..., None]
-    fy = (y - j0)[..., None]
-    i0 = i0.astype(np.int64)
-    j0 = j0.astype(np.int64)
-    i1 = np.clip(i0 + 1, 0, w - 1)
-    j1 = np.clip(j0 + 1, 0, h - 1)
-    i0 = np.clip(i0, 0, w - 1)
-    j0 = np.clip(j0, 0, h - 1)
-    bottom = (1.0 - fx) * faces[f, j0, i0] + fx * faces[f, j0, i1]
-    top = (1.0 - fx) * faces[f, j1, i0] + fx * faces[f, j1, i1]
-    return (1.0 - fy) * bottom + fy * top
+    _, h, w, c = faces.shape
+    d = np.asarray(d, dtype=np.float64)
+    f, u, v = (a.ravel() for a in direction_to_face_uv(d.reshape(-1, 3)))
+    out = np.empty((len(f), c))
+    for k in range(6):
+        m = f == k
+        out[m] = _bilinear(faces[k], u[m] * w, v[m] * h, wrap_x=False)
+    return out.reshape(d.shape[:-1] + (c,))
 
 
 def direction_to_equirect(d):
@@ -207,21 +213,7 @@ def equirect_lookup(image, d):
     image = np.asarray(image)
     h, w, _ = image.shape
     u, v = direction_to_equirect(d)
-    x = u * w - 0.5
-    y = v * h - 0.5
-    i0 = np.floor(x)
-    j0 = np.floor(y)
-    fx = (x - i0)[..., None]
-    fy = (y - j0)[..., None]
-    i0 = i0.astype(np.int64)
-    j0 = j0.astype(np.int64)
-    i1 = (i0 + 1) % w
-    i0 = i0 % w
-    j1 = np.clip(j0 + 1, 0, h - 1)
-    j0 = np.clip(j0, 0, h - 1)
-    bottom = (1.0 - fx) * image[j0, i0] + fx * image[j0, i1]
-    top = (1.0 - fx) * image[j1, i0] + fx * image[j1, i1]
-    return (1.0 - fy) * bottom + fy * top
+    return _bilinear(image, u * w, v * h, wrap_x=True)
 
 
 # --------------------------------------------------------------------------
@@ -387,35 +379,13 @@ def build(path):
 
     setup_sky(scene)
     setup_camera(scene)
-    cb.setup_render(scene)
+    cb.setup_render(scene, bounces=8)
     scene.render.resolution_x = scene.render.resolution_y = RESOLUTION
-    c = scene.cycles
-    c.max_bounces = 8
-    c.glossy_bounces = 8
-    c.caustics_reflective = True
-    c.caustics_refractive = True
-
-    path = os.path.abspath(path)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    return path
+    return cb.save(path)
 
 
 def main(argv=None):
-    if argv is None:
-        argv = sys.argv
-    argv = list(argv)
-    if "--" in argv:
-        args = argv[argv.index("--") + 1:]
-    else:
-        args = argv[1:]
-    if not args:
-        sys.stderr.write("usage: three_spheres.py OUT.blend  "
-                         "(or blender -b --python three_spheres.py -- OUT.blend)\n")
-        return 2
-    out = build(args[0])
-    print(f"saved {out}")
-    return 0
+    return cb.run(build, argv, "three_spheres.py")
 
 
 if __name__ == "__main__":
