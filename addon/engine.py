@@ -13,6 +13,7 @@ import bpy
 import numpy as np
 
 from . import export
+from .film import Film
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
@@ -69,7 +70,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                                     max_bounces=settings.max_bounces, seed=settings.seed,
                                     use_mis=settings.use_mis, branch_rays=settings.branch_rays,
                                     caustic_fraction=settings.caustic_fraction if settings.use_caustic_sampling
-                                    else 0.0)
+                                    else 0.0, clamp=settings.sample_clamp)
         except (ValueError, TypeError, MemoryError) as e:
             self.report({'ERROR'}, f"Kajiya could not build the scene: {e}")
             self.error_set(str(e))
@@ -86,46 +87,95 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         self._render_tiles(scene, core_scene, width, height, settings)
 
     def _render_tiles(self, scene, core_scene, width, height, settings):
-        samples = settings.samples
+        """Renders in passes of samples over all tiles. Without a time limit
+        or noise threshold there is one pass of every sample, and each tile
+        shows as soon as it is done; otherwise passes double in size, every
+        pass refreshes the image, and each pixel stops once its estimated
+        relative error is under the threshold (after Min Samples) or the time
+        is up. A sample's random numbers depend only on its index, so the
+        passes add up to exactly the one-pass image."""
+        cap = settings.samples
+        adaptive = settings.use_adaptive_sampling
+        time_limit = settings.time_limit
+        min_samples = min(settings.adaptive_min_samples, cap)
         tile_list = tiles(width, height, settings.tile_size)
         threads = scene.render.threads if scene.render.threads_mode == 'FIXED' else (os.cpu_count() or 1)
         threads = max(1, min(threads, len(tile_list)))
+        film = Film(width, height)
+        active = np.ones((height, width), bool)
+        t0 = time.perf_counter()
+        self._rays = self._nonfinite = 0
+        cancelled = False
+        start, batch = 0, cap
+        if adaptive or time_limit > 0:
+            batch = max(1, min(cap, min_samples if adaptive else 4))
+        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="kajiya") as pool:
+            while start < cap and active.any() and not cancelled:
+                if time_limit > 0 and start > 0:
+                    # Seconds per pixel-sample so far, overheads included: size
+                    # the pass to end at the limit, never past it.
+                    elapsed = time.perf_counter() - t0
+                    per = elapsed / max(film.n.sum(), 1)
+                    fit = int((time_limit - elapsed) / (per * active.sum()))
+                    if fit < 1:
+                        break
+                    batch = min(batch, fit)
+                batch = min(batch, cap - start)
+                cancelled = self._pass(pool, core_scene, film, tile_list, active, start, batch, t0, cap)
+                start += batch
+                if adaptive and start >= min_samples:
+                    active &= ~(film.relative_error() < settings.adaptive_threshold)
+                batch *= 2
+        self._report(film, width, height, cap, time.perf_counter() - t0, cancelled)
 
+    def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap):
+        """One pass of `batch` samples from sample `start` over the active
+        pixels. Returns True if Esc stopped it."""
         def work(tile):
             x, y, w, h = tile
+            mask = np.ascontiguousarray(active[y:y + h, x:x + w], np.uint8)
             buf = np.empty((h, w, 4), np.float32)
-            info = core_scene.render_tile(x, y, w, h, 0, samples, buf)
-            return tile, buf, info
+            sq = np.empty((h, w), np.float32)
+            info = core_scene.render_tile(x, y, w, h, start, batch, buf, sq, mask)
+            return tile, buf, sq, mask, info
 
-        t0 = time.perf_counter()
-        rays = nonfinite = done = 0
-        cancelled = False
-        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="kajiya") as pool:
-            pending = {pool.submit(work, t) for t in tile_list}
-            while pending:
-                finished, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    (x, y, w, h), buf, info = fut.result()
-                    rays += info["rays"]
-                    nonfinite += info["nonfinite"]
-                    if not info["completed"]:
-                        continue
-                    self._write_tile(x, y, w, h, buf)
-                    done += 1
-                if not cancelled and self._should_stop():
-                    cancelled = True
-                    core_scene.cancel()
-                    for fut in pending:
-                        fut.cancel()
-                elapsed = time.perf_counter() - t0
-                self.update_progress(done / len(tile_list))
-                self.update_stats("", self._stats_line(done, len(tile_list), samples, elapsed, rays))
-        elapsed = time.perf_counter() - t0
-        line = self._stats_line(done, len(tile_list), samples, elapsed, rays)
+        todo = [t for t in tile_list if active[t[1]:t[1] + t[3], t[0]:t[0] + t[2]].any()]
+        pending = {pool.submit(work, t) for t in todo}
+        done, cancelled = 0, False
+        while pending:
+            finished, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                tile, buf, sq, mask, info = fut.result()
+                self._rays += info["rays"]
+                self._nonfinite += info["nonfinite"]
+                if not info["completed"]:
+                    continue
+                film.add(tile, batch, buf, sq, mask)
+                self._write_tile(*tile, film.tile_rgba(tile))
+                done += 1
+            if not cancelled and self._should_stop():
+                cancelled = True
+                core_scene.cancel()
+                for fut in pending:
+                    fut.cancel()
+            progress = (start + batch * done / max(len(todo), 1)) / cap
+            self.update_progress(min(progress, 1.0))
+            self.update_stats("", self._stats_line(film, time.perf_counter() - t0, cap))
+        return cancelled
+
+    def _report(self, film, width, height, cap, elapsed, cancelled):
+        line = self._stats_line(film, elapsed, cap)
         self.update_stats("", line)
         print(f"Kajiya: {width}x{height}, {line}" + (" (cancelled)" if cancelled else ""), flush=True)
-        if nonfinite:
-            self.report({'WARNING'}, f"{nonfinite} samples were NaN or Inf and were discarded")
+        # The same figures in the image's metadata (EXR headers, stamps).
+        result = self.get_result()
+        if result is not None:
+            for key, value in (("Samples", f"{film.mean_samples():.2f}"), ("Time", f"{elapsed:.3f}"),
+                               ("Rays per Second", f"{self._rays / max(elapsed, 1e-9):.0f}"),
+                               ("Relative Error", f"{film.image_error():.5f}")):
+                result.stamp_data_add_field("Kajiya " + key, value)
+        if self._nonfinite:
+            self.report({'WARNING'}, f"{self._nonfinite} samples were NaN or Inf and were discarded")
 
     def _write_tile(self, x, y, w, h, buf):
         """One finished tile into the render result: it shows at once."""
@@ -136,11 +186,12 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     def _should_stop(self):
         return self.test_break()
 
-    @staticmethod
-    def _stats_line(done, total, samples, elapsed, rays):
-        rate = rays / elapsed / 1e6 if elapsed > 0 else 0.0
-        return (f"Sample {samples}/{samples} | Tiles {done}/{total} | Time {_format_time(elapsed)} | "
-                f"{rate:.2f} Mrays/s")
+    def _stats_line(self, film, elapsed, cap):
+        rate = self._rays / elapsed / 1e6 if elapsed > 0 else 0.0
+        n = film.mean_samples()
+        shown = f"{n:.0f}" if abs(n - round(n)) < 0.05 else f"{n:.1f}"
+        return (f"Sample {shown}/{cap} | Time {_format_time(elapsed)} | "
+                f"{rate:.2f} Mrays/s | Error {film.image_error() * 100:.2f}%")
 
 
 classes = (KajiyaRenderEngine,)

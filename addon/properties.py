@@ -14,6 +14,33 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
         description="Camera paths per pixel: more samples, less noise, proportionally more time",
         default=64, min=1, max=1 << 24, soft_max=4096,
     )
+    time_limit: bpy.props.FloatProperty(
+        name="Time Limit",
+        description="Stop rendering after this many seconds (0: no limit); Samples is then the cap",
+        default=0.0, min=0.0, subtype='TIME_ABSOLUTE', unit='TIME_ABSOLUTE',
+    )
+    use_adaptive_sampling: BoolProperty(
+        name="Noise Threshold",
+        description="Stop sampling each pixel once its estimated relative error is below the "
+                    "threshold; Samples is then the cap",
+        default=False,
+    )
+    adaptive_threshold: bpy.props.FloatProperty(
+        name="Noise Threshold",
+        description="Relative standard error at which a pixel stops: lower is less noisy and slower",
+        default=0.01, min=0.0001, max=1.0, precision=4,
+    )
+    adaptive_min_samples: IntProperty(
+        name="Min Samples",
+        description="Samples every pixel takes before its noise is trusted",
+        default=16, min=2, max=4096,
+    )
+    sample_clamp: bpy.props.FloatProperty(
+        name="Clamp Samples",
+        description="Scale down any sample brighter than this (0: off). Biased: it removes "
+                    "fireflies by losing energy",
+        default=0.0, min=0.0,
+    )
     shadow_rays: IntProperty(
         name="Shadow Rays",
         description="Shadow rays toward the lights at every path vertex (the thesis's n): "

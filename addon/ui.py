@@ -24,8 +24,18 @@ class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         k = context.scene.kajiya
+        col = layout.column(heading="Noise Threshold", align=True)
+        row = col.row(align=True)
+        row.prop(k, "use_adaptive_sampling", text="")
+        sub = row.row()
+        sub.active = k.use_adaptive_sampling
+        sub.prop(k, "adaptive_threshold", text="")
+        col.prop(k, "samples", text="Max Samples" if k.use_adaptive_sampling or k.time_limit > 0 else "Samples")
+        sub = col.column(align=True)
+        sub.active = k.use_adaptive_sampling
+        sub.prop(k, "adaptive_min_samples")
+        col.prop(k, "time_limit")
         col = layout.column(align=True)
-        col.prop(k, "samples")
         col.prop(k, "shadow_rays")
         col.prop(k, "branch_rays")
         layout.prop(k, "use_mis")
@@ -40,6 +50,7 @@ class RENDER_PT_kajiya_light_paths(KajiyaPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         layout.prop(context.scene.kajiya, "max_bounces")
+        layout.prop(context.scene.kajiya, "sample_clamp", text="Clamp Samples (biased)")
         layout.prop(context.scene.kajiya, "glossy_model")
         col = layout.column(heading="Caustics")
         col.prop(context.scene.kajiya, "use_caustic_sampling", text="Sample Refractive Objects")

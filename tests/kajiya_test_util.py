@@ -81,3 +81,22 @@ def relative(a, b):
 
 __all__ = ["sidak_z", "read_exr", "set_exr_output", "render_to_array", "block_means", "block_z",
            "is_finite_image", "relative", "math"]
+
+
+def exr_string_attributes(path):
+    """The string attributes of an OpenEXR header (name -> value): enough to
+    read the metadata Blender writes, without an EXR library."""
+    import struct
+    data = open(path, "rb").read(1 << 16)
+    assert data[:4] == b"\x76\x2f\x31\x01", "not an OpenEXR file"
+    pos, attrs = 8, {}
+    while data[pos] != 0:
+        name_end = data.index(b"\0", pos)
+        type_end = data.index(b"\0", name_end + 1)
+        name, kind = data[pos:name_end].decode(), data[name_end + 1:type_end].decode()
+        (size,) = struct.unpack("<i", data[type_end + 1:type_end + 5])
+        value = data[type_end + 5:type_end + 5 + size]
+        if kind == "string":
+            attrs[name] = value.decode("utf-8", "replace")
+        pos = type_end + 5 + size
+    return attrs

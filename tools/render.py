@@ -3,7 +3,9 @@
 Usage:
     python tools/render.py FILE.blend --engine KAJIYA|CYCLES [--samples N]
         [--resolution W H] [--max-bounces N] [--seed N] [--threads N]
-        --out FILE.exr|.png
+        [--time-limit SECONDS] [--noise-threshold X] --out FILE.exr|.png
+
+With --time-limit or --noise-threshold, --samples is the cap.
 
 The last line printed to stdout is `time_s=<seconds>` (wall time of the
 render call only).
@@ -38,6 +40,10 @@ def parse_args(argv):
     p.add_argument("--max-bounces", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--threads", type=int)
+    p.add_argument("--time-limit", type=float, metavar="SECONDS",
+                   help="stop after this many seconds (--samples becomes the cap)")
+    p.add_argument("--noise-threshold", type=float, metavar="X",
+                   help="adaptive sampling: stop each pixel at relative error X (--samples becomes the cap)")
     p.add_argument("--out", required=True, help="output image (.exr or .png)")
     return p.parse_args(argv)
 
@@ -81,6 +87,20 @@ def apply_overrides(scene, engine, args):
             if not hasattr(k, attr):
                 fail(f"scene.kajiya has no property '{attr}'")
             setattr(k, attr, val)
+
+    if args.time_limit is not None or args.noise_threshold is not None:
+        if engine == "CYCLES":
+            if args.time_limit is not None:
+                scene.cycles.time_limit = args.time_limit
+            if args.noise_threshold is not None:
+                scene.cycles.use_adaptive_sampling = True
+                scene.cycles.adaptive_threshold = args.noise_threshold
+        else:
+            if args.time_limit is not None:
+                scene.kajiya.time_limit = args.time_limit
+            if args.noise_threshold is not None:
+                scene.kajiya.use_adaptive_sampling = True
+                scene.kajiya.adaptive_threshold = args.noise_threshold
 
     if args.threads is not None:
         scene.render.threads_mode = 'FIXED'

@@ -336,13 +336,15 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
 }
 
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
-                         int sample_start, int sample_count, float *out) {
+                         int sample_start, int sample_count, float *out, float *m2,
+                         const uint8_t *active) {
     tile_stats_t st = {0, 0, 1};
     const camera_t *cam = &sc->camera;
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
-            double acc[3] = {0, 0, 0};
+            if (active && !active[(size_t)j * w + i]) continue;
+            double acc[3] = {0, 0, 0}, acc2 = 0.0;
             for (int k = 0; k < sample_count; k++) {
                 /* Polled per sample so Esc stops a render within one path. */
                 if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
@@ -355,7 +357,11 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 path_state_t ps = {v3(1, 1, 1), 0.0f, 1};
                 vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays);
                 if (!visfinite(L)) { st.nonfinite++; continue; }
+                if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp)
+                    L = vscale(L, sc->settings.clamp / vmaxc(L));
                 acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;
+                double lum = vluminance(L);
+                acc2 += lum * lum;
             }
             if (!st.completed) break;
             float inv = sample_count > 0 ? 1.0f / (float)sample_count : 0.0f;
@@ -364,6 +370,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             o[1] = (float)(acc[1] * inv);
             o[2] = (float)(acc[2] * inv);
             o[3] = 1.0f;
+            if (m2) m2[(size_t)j * w + i] = (float)(acc2 * inv);
         }
     }
     return st;

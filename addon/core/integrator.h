@@ -12,8 +12,12 @@ typedef struct {
 
 /* Renders pixels [x0, x0+w) x [y0, y0+h) (y up from the bottom row) with
  * samples [sample_start, sample_start + sample_count), writing their mean as
- * RGBA rows, bottom first, into out (w * h * 4 floats). */
+ * RGBA rows, bottom first, into out (w * h * 4 floats); m2, if given,
+ * receives each pixel's mean squared sample luminance (for the running
+ * variance that adaptive sampling and error estimates use). Pixels whose
+ * active byte is 0 are skipped and left untouched (adaptive sampling). */
 tile_stats_t render_tile(const scene_t *scene, int x0, int y0, int w, int h,
-                         int sample_start, int sample_count, float *out);
+                         int sample_start, int sample_count, float *out, float *m2,
+                         const uint8_t *active);
 
 #endif

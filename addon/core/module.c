@@ -445,25 +445,26 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
                              "camera", "world", "width", "height", "normals", "shadow_rays",
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
-                             "environment", "caustic_targets", "caustic_fraction", NULL};
+                             "environment", "caustic_targets", "caustic_fraction", "clamp", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
     int use_mis = 1, branch_rays = 1;
     PyObject *o_uv = Py_None, *o_tex = Py_None, *o_env = Py_None, *o_ct = Py_None;
-    float caustic_fraction = 0.0f;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOf", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    float caustic_fraction = 0.0f, clamp = 0.0f;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOff", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
-                                     &o_ct, &caustic_fraction))
+                                     &o_ct, &caustic_fraction, &clamp))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
         return -1;
     }
-    if (shadow_rays < 1 || max_bounces < 0 || branch_rays < 1 || !(caustic_fraction >= 0.0f && caustic_fraction < 1.0f)) {
+    if (shadow_rays < 1 || max_bounces < 0 || branch_rays < 1 || !(caustic_fraction >= 0.0f && caustic_fraction < 1.0f) ||
+        !(clamp >= 0.0f)) {
         PyErr_SetString(PyExc_ValueError, "shadow_rays >= 1, max_bounces >= 0, branch_rays >= 1, "
-                                          "0 <= caustic_fraction < 1");
+                                          "0 <= caustic_fraction < 1, clamp >= 0");
         return -1;
     }
     enum { V, T, TM, M, L, C, W, N, UV, NBUF };
@@ -505,7 +506,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
         goto done;
     }
-    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction};
+    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp};
     self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
                               views[L].buf, nl / LIGHT_FLOATS, views[C].buf, width, height, views[W].buf, st,
@@ -542,8 +543,8 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args) {
     scene_t *sc = require_scene(self);
     if (!sc) return NULL;
     int x0, y0, w, h, s0, sn;
-    PyObject *o_out;
-    if (!PyArg_ParseTuple(args, "iiiiiiO", &x0, &y0, &w, &h, &s0, &sn, &o_out)) return NULL;
+    PyObject *o_out, *o_m2 = Py_None, *o_active = Py_None;
+    if (!PyArg_ParseTuple(args, "iiiiiiO|OO", &x0, &y0, &w, &h, &s0, &sn, &o_out, &o_m2, &o_active)) return NULL;
     if (x0 < 0 || y0 < 0 || w <= 0 || h <= 0 || x0 > sc->camera.width - w || y0 > sc->camera.height - h ||
         s0 < 0 || sn < 0 || s0 > INT32_MAX - sn) {
         PyErr_Format(PyExc_ValueError, "tile (%d, %d, %d, %d) samples [%d, +%d) outside the %dx%d image",
@@ -558,11 +559,32 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args) {
         PyErr_Format(PyExc_ValueError, "out: %zd floats, the tile needs %zd", n, (Py_ssize_t)w * h * 4);
         return NULL;
     }
+    Py_buffer m2 = {0}, act = {0};
+    Py_ssize_t n2;
+    int have_m2 = o_m2 != Py_None, have_act = o_active != Py_None;
+    if (have_m2 && get_buffer(o_m2, "m2", 'f', 1, &m2, &n2)) { PyBuffer_Release(&out); return NULL; }
+    if (have_m2 && n2 < (Py_ssize_t)w * h) {
+        PyBuffer_Release(&out); PyBuffer_Release(&m2);
+        PyErr_SetString(PyExc_ValueError, "m2: needs w * h floats");
+        return NULL;
+    }
+    if (have_act) {
+        if (PyObject_GetBuffer(o_active, &act, PyBUF_C_CONTIGUOUS) != 0 || act.len < (Py_ssize_t)w * h) {
+            if (act.obj) PyBuffer_Release(&act);
+            PyBuffer_Release(&out);
+            if (have_m2) PyBuffer_Release(&m2);
+            PyErr_Clear();
+            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
+            return NULL;
+        }
+    }
     tile_stats_t st;
     Py_BEGIN_ALLOW_THREADS
-    st = render_tile(sc, x0, y0, w, h, s0, sn, out.buf);
+    st = render_tile(sc, x0, y0, w, h, s0, sn, out.buf, have_m2 ? m2.buf : NULL, have_act ? act.buf : NULL);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&out);
+    if (have_m2) PyBuffer_Release(&m2);
+    if (have_act) PyBuffer_Release(&act);
     return Py_BuildValue("{s:L,s:L,s:O}", "rays", (long long)st.rays, "nonfinite", (long long)st.nonfinite,
                          "completed", st.completed ? Py_True : Py_False);
 }
@@ -631,9 +653,11 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
 
 static PyMethodDef Scene_methods[] = {
     {"render_tile", Scene_render_tile, METH_VARARGS,
-     "render_tile(x0, y0, w, h, sample_start, sample_count, out) -> dict\n"
-     "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA,\n"
-     "releasing the GIL. Returns rays traced, non-finite samples dropped, completed."},
+     "render_tile(x0, y0, w, h, sample_start, sample_count, out, m2=None, active=None) -> dict\n"
+     "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
+     "samples' mean), m2 (w*h float32: mean squared luminance) and only where active (w*h\n"
+     "bytes) is non-zero, releasing the GIL. Returns rays traced, non-finite samples dropped,\n"
+     "completed."},
     {"trace_rays", Scene_trace_rays, METH_VARARGS,
      "trace_rays(origins, directions, t, prim): closest hits of n rays (float32 3n, 3n;\n"
      "out float32 n, int32 n); a miss gives t = inf, prim = -1. Releases the GIL."},
@@ -644,7 +668,8 @@ static PyMethodDef Scene_methods[] = {
 static PyType_Slot Scene_slots[] = {
     {Py_tp_doc, "Scene(vertices, triangles, tri_material, materials, lights, camera, world, width, height, *,\n"
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
-                "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0)\n"
+                "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
+                "      clamp=0)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},

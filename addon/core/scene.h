@@ -19,6 +19,8 @@ typedef struct {
     int32_t use_mis;       /* 0: the thesis's plain estimator, emitters by shadow rays only */
     int32_t branch_rays;   /* the thesis's m: reflection rays at the first hit (Algorithm 3) */
     float caustic_fraction;/* share of BSDF samples aimed at refractive objects, 0 = off */
+    float clamp;           /* a sample's largest component is scaled down to this; 0 = off
+                              (biased: it trades fireflies for lost energy) */
 } settings_t;
 
 /* A sphere bounding a refractive object: diffuse surfaces may aim rays at

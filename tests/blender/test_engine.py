@@ -130,8 +130,8 @@ def test_stats_line_reports_samples_time_and_ray_rate(bpy_kajiya, cornell_blend,
     bpy.ops.render.render(write_still=False)
     out = capfd.readouterr().out
     line = [ln for ln in out.splitlines() if ln.startswith("Kajiya: 16x16")][-1]
-    assert "Sample 4/4" in line and "Time 00:" in line and "Mrays/s" in line
-    rate = float(line.split("|")[-1].split()[0])
+    assert "Sample 4/4" in line and "Time 00:" in line and "Mrays/s" in line and "Error" in line
+    rate = float(line.split("|")[2].split()[0])
     assert rate > 0
 
 

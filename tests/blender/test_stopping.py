@@ -1,0 +1,85 @@
+"""Stopping rules: a time limit and a noise threshold, and the error
+estimate every render reports."""
+
+import re
+import time
+
+import numpy as np
+
+from kajiya_test_util import exr_string_attributes, render_to_array
+from addon.film import EPSILON
+
+
+def cornell(bpy, blend, res, samples, seed=0):
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    scene = bpy.context.scene
+    scene.render.engine = 'KAJIYA'
+    scene.render.resolution_x = scene.render.resolution_y = res
+    scene.kajiya.samples = samples
+    scene.kajiya.seed = seed
+    return scene
+
+
+def rel_rmse(img, ref):
+    """The film's error measure against a reference: relMSE's root."""
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    a, b = img[..., :3] @ lum, ref[..., :3] @ lum
+    return float(np.sqrt(np.mean((a - b) ** 2 / (b * b + EPSILON))))
+
+
+def test_time_limit_stops_within_five_percent(bpy_kajiya, cornell_blend, tmp_path, capfd):
+    bpy = bpy_kajiya
+    scene = cornell(bpy, cornell_blend, 64, 1 << 20)
+    scene.kajiya.time_limit = 3.0
+    render_to_array(bpy, str(tmp_path / "t.exr"))
+    meta = exr_string_attributes(str(tmp_path / "t.exr"))
+    elapsed = float(meta["Kajiya Time"])
+    print(f"time limit 3.0: {elapsed} s, {meta['Kajiya Samples']} samples")
+    assert abs(elapsed - 3.0) < 0.05 * 3.0, elapsed
+    assert float(meta["Kajiya Samples"]) > 16
+
+
+def test_noise_threshold_reaches_the_error_it_was_asked_for(bpy_kajiya, cornell_blend, tmp_path):
+    bpy = bpy_kajiya
+    threshold = 0.1
+    cornell(bpy, cornell_blend, 32, 2048, seed=1)
+    ref = render_to_array(bpy, str(tmp_path / "ref.exr"))
+    scene = cornell(bpy, cornell_blend, 32, 4096, seed=2)
+    scene.kajiya.use_adaptive_sampling = True
+    scene.kajiya.adaptive_threshold = threshold
+    img = render_to_array(bpy, str(tmp_path / "adaptive.exr"))
+    meta = exr_string_attributes(str(tmp_path / "adaptive.exr"))
+    # The reference's own error (about threshold x sqrt(spp / 2048)) is
+    # small beside the threshold; measured against it, the image is within a
+    # factor 1.5 of what was asked, and so is its own estimate.
+    measured = rel_rmse(img, ref)
+    print(f"threshold {threshold}: measured {measured:.4f}, estimated {meta['Kajiya Relative Error']}, "
+          f"samples {meta['Kajiya Samples']}")
+    assert threshold / 1.5 < measured < threshold * 1.5, measured
+    estimated = float(meta["Kajiya Relative Error"])
+    assert measured / 1.5 < estimated < measured * 1.5, (estimated, measured)
+    # Adaptive: far fewer samples than the cap, and not the same everywhere.
+    assert float(meta["Kajiya Samples"]) < 1024
+
+
+def test_progressive_passes_add_up_to_the_one_pass_image(bpy_kajiya, cornell_blend, tmp_path):
+    """Passes of 4, 8, 16 ... samples, refreshed between, give the image one
+    pass would: every sample's random numbers depend only on its index."""
+    bpy = bpy_kajiya
+    cornell(bpy, cornell_blend, 24, 60, seed=3)
+    one = render_to_array(bpy, str(tmp_path / "one.exr"))
+    scene = cornell(bpy, cornell_blend, 24, 60, seed=3)
+    scene.kajiya.time_limit = 1000.0  # forces passes; the cap ends it
+    passes = render_to_array(bpy, str(tmp_path / "passes.exr"))
+    np.testing.assert_allclose(passes, one, rtol=1e-5, atol=1e-6)
+
+
+def test_clamping_is_off_by_default_and_darkens_when_on(bpy_kajiya, cornell_blend, tmp_path):
+    bpy = bpy_kajiya
+    scene = cornell(bpy, cornell_blend, 24, 16, seed=4)
+    assert scene.kajiya.sample_clamp == 0.0
+    free = render_to_array(bpy, str(tmp_path / "free.exr"))
+    scene.kajiya.sample_clamp = 0.5
+    clamped = render_to_array(bpy, str(tmp_path / "clamped.exr"))
+    assert clamped[..., :3].max() <= 0.5 + 1e-6
+    assert clamped[..., :3].mean() < free[..., :3].mean()

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Builds and runs the native tests of the core's pure functions
+# (tests/c/test_core.c) against every addon/core/*.c except module.c (which
+# needs Python), with AddressSanitizer and UndefinedBehaviorSanitizer.
+# Any sanitizer report aborts the run. The runner's last line is
+# "N passed, M failed"; the exit status is non-zero on any failure.
+#
+#   tests/c/run.sh                     # build into build/ctest/ and run
+#   CC=clang tests/c/run.sh            # another compiler
+#   EXTRA_CFLAGS=-fsanitize=float-cast-overflow tests/c/run.sh
+set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
+CORE="$ROOT/addon/core"
+OUT_DIR="${CTEST_BUILD_DIR:-$ROOT/build/ctest}"
+CC="${CC:-cc}"
+mkdir -p "$OUT_DIR"
+
+if ! command -v "$CC" >/dev/null 2>&1; then
+    echo "tests/c/run.sh: no C compiler ($CC)" >&2
+    exit 127
+fi
+
+SRC=()
+for f in "$CORE"/*.c; do
+    [ "$(basename "$f")" = module.c ] || SRC+=("$f")
+done
+
+CFLAGS=(-std=c11 -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined
+        -fno-sanitize-recover=undefined -Wall -Wextra -Wno-missing-field-initializers
+        -fno-math-errno -D_DEFAULT_SOURCE)
+# shellcheck disable=SC2206
+EXTRA=(${EXTRA_CFLAGS:-})
+
+BIN="$OUT_DIR/test_core"
+"$CC" "${CFLAGS[@]}" "${EXTRA[@]}" -I"$CORE" -o "$BIN" "$ROOT/tests/c/test_core.c" "${SRC[@]}" -lm
+
+# The binary links its own sanitizer runtimes: a preload inherited from
+# tools/sanitize.sh must not be applied twice. Leaks are checked here too
+# (the core's C code alone, no CPython), where LeakSanitizer can run.
+env -u LD_PRELOAD \
+    ASAN_OPTIONS="${CTEST_ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1}" \
+    UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
+    "$BIN"

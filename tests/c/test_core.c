@@ -1,0 +1,1214 @@
+/* Native tests of the core's pure functions: sampling warps, the frame, the
+ * RNG, ray-triangle intersection and spawn offsets, the BVH against brute
+ * force, the BSDFs, textures, the 2D distribution and the environment.
+ *
+ * Plain C11, no framework. Built by tests/c/run.sh against every core .c
+ * file except module.c (which needs Python), with ASan and UBSan. Every test
+ * is deterministic (a fixed-seed generator of its own, not the core's RNG)
+ * and the whole program runs in well under 5 s.
+ *
+ * The last line of output is "N passed, M failed" (read by CI); the exit
+ * status is non-zero if anything failed. */
+#include <float.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bsdf.h"
+#include "bvh.h"
+#include "environment.h"
+#include "intersect.h"
+#include "kmath.h"
+#include "rng.h"
+#include "sampling.h"
+#include "texture.h"
+
+/* ---- The harness ---------------------------------------------------------- */
+
+static int g_passed, g_failed;
+static const char *g_test = "";
+
+#define CHECK(cond) CHECKF(cond, "%s", "")
+#define CHECKF(cond, ...)                                                          \
+    do {                                                                           \
+        if (cond) {                                                                \
+            g_passed++;                                                            \
+        } else {                                                                   \
+            g_failed++;                                                            \
+            fprintf(stderr, "FAIL %s:%d [%s] %s: ", __FILE__, __LINE__, g_test, #cond); \
+            fprintf(stderr, __VA_ARGS__);                                          \
+            fputc('\n', stderr);                                                   \
+        }                                                                          \
+    } while (0)
+
+#define CLOSE(a, b, tol) (fabs((double)(a) - (double)(b)) <= (tol))
+#define RCLOSE(a, b, rtol) (fabs((double)(a) - (double)(b)) <= (rtol) * fmax(fabs((double)(a)), fabs((double)(b))) + 1e-30)
+
+/* The tests' own generator (splitmix64), independent of the code under test. */
+typedef struct { uint64_t s; } trng;
+static uint64_t trng_u64(trng *r) {
+    uint64_t z = (r->s += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+/* Uniform float in [0, 1). */
+static float trng_f(trng *r) { return (float)(trng_u64(r) >> 40) * (1.0f / 16777216.0f); }
+static float trng_range(trng *r, float lo, float hi) { return lo + (hi - lo) * trng_f(r); }
+static vec3 trng_sphere(trng *r) {
+    float z = 1.0f - 2.0f * trng_f(r), phi = 2.0f * K_PI * trng_f(r);
+    float s = sqrtf(fmaxf(0.0f, 1.0f - z * z));
+    return v3(s * cosf(phi), s * sinf(phi), z);
+}
+static vec3 trng_hemisphere(trng *r) {
+    vec3 d = trng_sphere(r);
+    return v3(d.x, d.y, fabsf(d.z));
+}
+
+static double corr(const double *a, const double *b, int n) {
+    double ma = 0, mb = 0;
+    for (int i = 0; i < n; i++) { ma += a[i]; mb += b[i]; }
+    ma /= n; mb /= n;
+    double sab = 0, saa = 0, sbb = 0;
+    for (int i = 0; i < n; i++) {
+        sab += (a[i] - ma) * (b[i] - mb);
+        saa += (a[i] - ma) * (a[i] - ma);
+        sbb += (b[i] - mb) * (b[i] - mb);
+    }
+    return sab / sqrt(saa * sbb);
+}
+
+/* ---- Sampling warps --------------------------------------------------------- */
+
+static void test_cosine_hemisphere(void) {
+    g_test = "cosine_hemisphere";
+    trng r = {1};
+    const int n = 200000;
+    int bad = 0;
+    double est = 0.0, norm = 0.0;
+    for (int i = 0; i < n; i++) {
+        vec3 w = sample_cosine_hemisphere(trng_f(&r), trng_f(&r));
+        if (!(w.z >= 0.0f) || !CLOSE(vlen(w), 1.0, 1e-5)) bad++;
+        /* E[g / pdf] = int g: g = cos^2, int over the hemisphere = 2 pi / 3. */
+        float p = pdf_cosine_hemisphere(w.z);
+        if (p > 0.0f) est += (double)w.z * w.z / p;
+        /* int pdf dw = 1, by uniform sphere sampling: E[pdf * 4 pi]. */
+        norm += pdf_cosine_hemisphere(trng_sphere(&r).z) * 4.0 * K_PI;
+    }
+    CHECKF(bad == 0, "%d samples off the hemisphere", bad);
+    CHECKF(CLOSE(est / n, 2.0 * K_PI / 3.0, 0.01), "E[cos^2/pdf] = %g", est / n);
+    CHECKF(CLOSE(norm / n, 1.0, 0.01), "int pdf = %g", norm / n);
+    CHECK(pdf_cosine_hemisphere(-0.5f) == 0.0f);
+    CHECK(pdf_cosine_hemisphere(0.0f) == 0.0f);
+}
+
+static void test_uniform_cone(void) {
+    g_test = "uniform_cone";
+    trng r = {2};
+    const float cos_maxes[] = {0.0f, 0.5f, 0.9f, 0.999f};
+    for (int c = 0; c < 4; c++) {
+        float cm = cos_maxes[c];
+        const int n = 100000;
+        int bad = 0;
+        double mean_z = 0.0, norm = 0.0;
+        double pdf = 1.0 / (2.0 * K_PI * (1.0 - cm));
+        for (int i = 0; i < n; i++) {
+            vec3 w = sample_uniform_cone(trng_f(&r), trng_f(&r), cm);
+            if (!(w.z >= cm - 1e-6f) || !CLOSE(vlen(w), 1.0, 1e-5)) bad++;
+            mean_z += w.z;
+            /* int pdf dw over the cone = 1, by uniform sphere sampling. */
+            if (trng_sphere(&r).z >= cm) norm += pdf * 4.0 * K_PI;
+        }
+        CHECKF(bad == 0, "cos_max %g: %d samples outside the cone", cm, bad);
+        /* Uniform in solid angle: cos theta uniform on [cos_max, 1]. */
+        CHECKF(CLOSE(mean_z / n, 0.5 * (1.0 + cm), 0.003), "cos_max %g: E[z] = %g", cm, mean_z / n);
+        if (cm <= 0.9f) CHECKF(CLOSE(norm / n, 1.0, 0.03), "cos_max %g: int pdf = %g", cm, norm / n);
+    }
+}
+
+static void test_concentric_disk(void) {
+    g_test = "concentric_disk";
+    /* Area preserving: a stratified grid over the square lands with equal
+     * counts in equal-area polar cells (rings by r^2, 8 sectors). */
+    enum { G = 512, RINGS = 4, SECT = 8 };
+    int hist[RINGS][SECT] = {{0}};
+    int bad = 0;
+    for (int j = 0; j < G; j++)
+        for (int i = 0; i < G; i++) {
+            float x, y;
+            sample_concentric_disk((i + 0.5f) / G, (j + 0.5f) / G, &x, &y);
+            float r2 = x * x + y * y;
+            if (!(r2 <= 1.0f + 1e-6f)) { bad++; continue; }
+            int ring = (int)(fminf(r2, 0.999999f) * RINGS);
+            float phi = atan2f(y, x);
+            if (phi < 0) phi += 2.0f * K_PI;
+            int s = (int)(phi / (2.0f * K_PI) * SECT);
+            if (s >= SECT) s = SECT - 1;
+            hist[ring][s]++;
+        }
+    CHECKF(bad == 0, "%d points outside the unit disk", bad);
+    double expect = (double)G * G / (RINGS * SECT);
+    double worst = 0.0;
+    for (int a = 0; a < RINGS; a++)
+        for (int s = 0; s < SECT; s++) worst = fmax(worst, fabs(hist[a][s] - expect) / expect);
+    CHECKF(worst < 0.01, "worst polar-cell deviation %g", worst);
+    float x, y;
+    sample_concentric_disk(0.5f, 0.5f, &x, &y);
+    CHECK(x == 0.0f && y == 0.0f);
+    sample_concentric_disk(0.0f, 0.0f, &x, &y);
+    CHECK(CLOSE(x * x + y * y, 1.0, 1e-5));
+}
+
+static void test_uniform_triangle(void) {
+    g_test = "uniform_triangle";
+    trng r = {3};
+    const int n = 200000;
+    int bad = 0;
+    double m1 = 0, m2 = 0, m11 = 0, m12 = 0;
+    for (int i = 0; i < n; i++) {
+        float b1, b2;
+        sample_uniform_triangle(trng_f(&r), trng_f(&r), &b1, &b2);
+        if (!(b1 >= 0.0f && b2 >= 0.0f && b1 + b2 <= 1.0f + 1e-6f)) bad++;
+        m1 += b1; m2 += b2; m11 += (double)b1 * b1; m12 += (double)b1 * b2;
+    }
+    CHECKF(bad == 0, "%d barycentrics outside the triangle", bad);
+    /* Moments of the uniform distribution on the standard simplex. */
+    CHECKF(CLOSE(m1 / n, 1.0 / 3.0, 0.003), "E[b1] = %g", m1 / n);
+    CHECKF(CLOSE(m2 / n, 1.0 / 3.0, 0.003), "E[b2] = %g", m2 / n);
+    CHECKF(CLOSE(m11 / n, 1.0 / 6.0, 0.003), "E[b1^2] = %g", m11 / n);
+    CHECKF(CLOSE(m12 / n, 1.0 / 12.0, 0.002), "E[b1 b2] = %g", m12 / n);
+}
+
+static void test_sample_discrete(void) {
+    g_test = "sample_discrete";
+    const float pmf[4] = {0.1f, 0.0f, 0.6f, 0.3f};
+    const float cdf[4] = {0.1f, 0.1f, 0.7f, 1.0f};
+    int counts[4] = {0}, bad = 0;
+    const int n = 100000;
+    for (int i = 0; i < n; i++) {
+        float u = (i + 0.5f) / n, p, ur;
+        int k = sample_discrete(cdf, pmf, 4, u, &p, &ur);
+        if (k < 0 || k > 3 || p != pmf[k] || !(ur >= 0.0f && ur < 1.0f)) bad++;
+        else counts[k]++;
+    }
+    CHECK(bad == 0);
+    CHECK(counts[1] == 0);
+    for (int k = 0; k < 4; k++) CHECKF(CLOSE((double)counts[k] / n, pmf[k], 1e-3), "item %d: %d", k, counts[k]);
+}
+
+/* ---- Frame ------------------------------------------------------------------ */
+
+static int frame_ok(vec3 n, double tol) {
+    frame f = frame_from_normal(n);
+    vec3 c = vcross(f.t, f.b);
+    return CLOSE(vdot(f.t, f.t), 1.0, tol) && CLOSE(vdot(f.b, f.b), 1.0, tol) &&
+           CLOSE(vdot(f.t, f.b), 0.0, tol) && CLOSE(vdot(f.t, n), 0.0, tol) &&
+           CLOSE(vdot(f.b, n), 0.0, tol) && CLOSE(c.x, n.x, tol) && CLOSE(c.y, n.y, tol) &&
+           CLOSE(c.z, n.z, tol) && visfinite(f.t) && visfinite(f.b);
+}
+
+static void test_frame(void) {
+    g_test = "frame_from_normal";
+    trng r = {4};
+    int bad = 0;
+    for (int i = 0; i < 100000; i++)
+        if (!frame_ok(trng_sphere(&r), 1e-5)) bad++;
+    CHECKF(bad == 0, "%d random normals give a bad frame", bad);
+    CHECK(frame_ok(v3(0, 0, 1), 1e-6));
+    CHECK(frame_ok(v3(0, 0, -1), 1e-6));
+    CHECK(frame_ok(v3(1, 0, 0), 1e-6));
+    CHECK(frame_ok(v3(0, -1, 0), 1e-6));
+    CHECK(frame_ok(v3(1, 0, -0.0f), 1e-6));
+    CHECK(frame_ok(vnorm(v3(1e-4f, -1e-4f, -1.0f)), 1e-5));
+    CHECK(frame_ok(vnorm(v3(-3e-7f, 2e-7f, 1.0f)), 1e-5));
+    /* Round trip through the frame. */
+    frame f = frame_from_normal(vnorm(v3(0.3f, -0.5f, 0.8f)));
+    vec3 v = v3(0.1f, 0.7f, -0.2f), back = frame_to_local(&f, frame_to_world(&f, v));
+    CHECK(CLOSE(back.x, v.x, 1e-6) && CLOSE(back.y, v.y, 1e-6) && CLOSE(back.z, v.z, 1e-6));
+}
+
+/* ---- RNG -------------------------------------------------------------------- */
+
+static void test_rng(void) {
+    g_test = "rng";
+    int bad = 0;
+    double sum = 0.0;
+    const int n = 1000000;
+    rng_t g = rng_for_sample(7, 3, 5, 0);
+    static double lag_a[100000], lag_b[100000];
+    float prev = rng_next(&g);
+    for (int i = 0; i < n; i++) {
+        float x = rng_next(&g);
+        if (!(x >= 0.0f && x < 1.0f)) bad++;
+        sum += x;
+        if (i < 100000) { lag_a[i] = prev; lag_b[i] = x; }
+        prev = x;
+    }
+    CHECKF(bad == 0, "%d values outside [0, 1)", bad);
+    CHECKF(CLOSE(sum / n, 0.5, 0.002), "stream mean %g", sum / n);
+    CHECKF(fabs(corr(lag_a, lag_b, 100000)) < 0.01, "lag-1 correlation %g", corr(lag_a, lag_b, 100000));
+    /* The extreme state never yields 1.0. */
+    rng_t top = {0};
+    for (uint32_t s = 0; s < 200000; s++) {
+        top.state = s * 2654435761u;
+        float x = rng_next(&top);
+        if (!(x >= 0.0f && x < 1.0f)) bad++;
+    }
+    CHECK(bad == 0);
+
+    /* Across pixels, seeds and sample indices: the first number of each
+     * stream has mean ~0.5 and no correlation with its neighbours'. */
+    enum { W = 64, H = 64, N = W * H };
+    static double s0[N], s1[N], right[N], up[N], next_sample[N];
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            int i = y * W + x;
+            rng_t a = rng_for_sample(0, x, y, 0), b = rng_for_sample(1, x, y, 0);
+            rng_t c = rng_for_sample(0, x + 1, y, 0), d = rng_for_sample(0, x, y + 1, 0);
+            rng_t e = rng_for_sample(0, x, y, 1);
+            s0[i] = rng_next(&a); s1[i] = rng_next(&b);
+            right[i] = rng_next(&c); up[i] = rng_next(&d); next_sample[i] = rng_next(&e);
+        }
+    double m0 = 0, m1 = 0;
+    for (int i = 0; i < N; i++) { m0 += s0[i]; m1 += s1[i]; }
+    CHECKF(CLOSE(m0 / N, 0.5, 0.02), "mean over pixels, seed 0: %g", m0 / N);
+    CHECKF(CLOSE(m1 / N, 0.5, 0.02), "mean over pixels, seed 1: %g", m1 / N);
+    /* 4096 pairs: the standard error of r is 1/64; 0.06 is ~4 of them. */
+    CHECKF(fabs(corr(s0, s1, N)) < 0.06, "seed 0 vs seed 1: r = %g", corr(s0, s1, N));
+    CHECKF(fabs(corr(s0, right, N)) < 0.06, "pixel vs right neighbour: r = %g", corr(s0, right, N));
+    CHECKF(fabs(corr(s0, up, N)) < 0.06, "pixel vs upper neighbour: r = %g", corr(s0, up, N));
+    CHECKF(fabs(corr(s0, next_sample, N)) < 0.06, "sample 0 vs 1: r = %g", corr(s0, next_sample, N));
+    /* Reproducible: the stream depends on (seed, pixel, sample) only. */
+    rng_t a = rng_for_sample(42, 10, 20, 30), b = rng_for_sample(42, 10, 20, 30);
+    int same = 1;
+    for (int i = 0; i < 100; i++) same &= rng_next(&a) == rng_next(&b);
+    CHECK(same);
+}
+
+/* ---- Ray-triangle intersection ---------------------------------------------- */
+
+static void test_intersect_triangle(void) {
+    g_test = "intersect_triangle";
+    const float tri[9] = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+    float t, b[3];
+    ray_t r = ray_make(v3(0.25f, 0.25f, 1.0f), v3(0, 0, -1));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 1);
+    CHECKF(CLOSE(t, 1.0, 1e-6), "t = %g", t);
+    CHECKF(CLOSE(b[0], 0.5, 1e-6) && CLOSE(b[1], 0.25, 1e-6) && CLOSE(b[2], 0.25, 1e-6),
+           "b = %g %g %g", b[0], b[1], b[2]);
+    /* From below (back face) hits too: no culling. */
+    r = ray_make(v3(0.25f, 0.25f, -2.0f), v3(0, 0, 1));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 1 && CLOSE(t, 2.0, 1e-6));
+    /* Outside the triangle. */
+    r = ray_make(v3(0.75f, 0.75f, 1.0f), v3(0, 0, -1));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 0);
+    r = ray_make(v3(-0.1f, 0.5f, 1.0f), v3(0, 0, -1));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 0);
+    /* Behind the origin. */
+    r = ray_make(v3(0.25f, 0.25f, -1.0f), v3(0, 0, -1));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 0);
+    /* Beyond tmax, and just inside it. */
+    r = ray_make(v3(0.25f, 0.25f, 1.0f), v3(0, 0, -1));
+    CHECK(intersect_triangle(&r, tri, 0.5f, &t, b) == 0);
+    CHECK(intersect_triangle(&r, tri, 1.001f, &t, b) == 1);
+    /* Parallel to the plane, in it and above it. */
+    r = ray_make(v3(-1.0f, 0.25f, 0.0f), v3(1, 0, 0));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 0);
+    r = ray_make(v3(-1.0f, 0.25f, 0.5f), v3(1, 0, 0));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 0);
+    /* Origin on the triangle: t = 0 is not a hit. */
+    r = ray_make(v3(0.25f, 0.25f, 0.0f), v3(0, 0, 1));
+    CHECK(intersect_triangle(&r, tri, INFINITY, &t, b) == 0);
+    /* A degenerate (zero-area) triangle is never hit. */
+    const float line[9] = {0, 0, 0, 1, 1, 0, 2, 2, 0};
+    r = ray_make(v3(1.0f, 1.0f, 1.0f), v3(0, 0, -1));
+    CHECK(intersect_triangle(&r, line, INFINITY, &t, b) == 0);
+
+    /* Random hits: t in (0, tmax), barycentrics sum to 1 and reproduce the point. */
+    trng g = {5};
+    int bad = 0, hits = 0;
+    for (int i = 0; i < 20000; i++) {
+        float v[9];
+        for (int k = 0; k < 9; k++) v[k] = trng_range(&g, -1, 1);
+        vec3 p0 = v3(v[0], v[1], v[2]), p1 = v3(v[3], v[4], v[5]), p2 = v3(v[6], v[7], v[8]);
+        float b1, b2;
+        sample_uniform_triangle(trng_f(&g), trng_f(&g), &b1, &b2);
+        vec3 target = vadd(vadd(vscale(p0, 1 - b1 - b2), vscale(p1, b1)), vscale(p2, b2));
+        vec3 o = vadd(target, vscale(trng_sphere(&g), trng_range(&g, 0.1f, 3.0f)));
+        vec3 d = vnorm(vsub(target, o));
+        float tmax = trng_range(&g, 0.05f, 4.0f);
+        r = ray_make(o, d);
+        if (intersect_triangle(&r, v, tmax, &t, b)) {
+            hits++;
+            vec3 p = vadd(vadd(vscale(p0, b[0]), vscale(p1, b[1])), vscale(p2, b[2]));
+            vec3 q = vmadd(o, d, t);
+            if (!(t > 0.0f && t < tmax) || !CLOSE(b[0] + b[1] + b[2], 1.0, 1e-4) ||
+                b[0] < -1e-6f || b[1] < -1e-6f || b[2] < -1e-6f || vlen(vsub(p, q)) > 1e-3f)
+                bad++;
+        }
+    }
+    CHECKF(bad == 0, "%d of %d hits out of range", bad, hits);
+    CHECK(hits > 5000);
+}
+
+/* Rays through the shared edge of two triangles, and through the shared
+ * vertex of a closed fan, hit at least one of them. */
+static void test_watertight(void) {
+    g_test = "watertight";
+    trng g = {6};
+    int misses = 0, total = 0;
+    for (int i = 0; i < 20000; i++) {
+        /* A random non-planar quad split along a0-a1. */
+        vec3 a0 = v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), trng_range(&g, -0.2f, 0.2f));
+        vec3 a1 = v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), trng_range(&g, -0.2f, 0.2f));
+        vec3 mid = vscale(vadd(a0, a1), 0.5f);
+        vec3 e = vsub(a1, a0);
+        vec3 side = vnorm(vcross(e, v3(0, 0, 1)));
+        vec3 c0 = vadd(vadd(mid, vscale(side, 0.7f)), v3(0, 0, trng_range(&g, -0.3f, 0.3f)));
+        vec3 c1 = vadd(vsub(mid, vscale(side, 0.7f)), v3(0, 0, trng_range(&g, -0.3f, 0.3f)));
+        float t0[9] = {a0.x, a0.y, a0.z, a1.x, a1.y, a1.z, c0.x, c0.y, c0.z};
+        float t1[9] = {a1.x, a1.y, a1.z, a0.x, a0.y, a0.z, c1.x, c1.y, c1.z};
+        /* A point on the edge (rounded to float, as it would be), seen from above. */
+        float s = trng_range(&g, 0.01f, 0.99f);
+        vec3 p = vmadd(a0, e, s);
+        vec3 o = vadd(p, vscale(v3(trng_range(&g, -0.5f, 0.5f), trng_range(&g, -0.5f, 0.5f), 1.0f),
+                                trng_range(&g, 0.5f, 5.0f)));
+        ray_t r = ray_make(o, vnorm(vsub(p, o)));
+        float t, b[3];
+        int h = intersect_triangle(&r, t0, INFINITY, &t, b) | intersect_triangle(&r, t1, INFINITY, &t, b);
+        /* Axis-aligned rays through the edge too (zero direction components). */
+        ray_t ra = ray_make(v3(p.x, p.y, p.z + 2.0f), v3(0, 0, -1));
+        int ha = intersect_triangle(&ra, t0, INFINITY, &t, b) | intersect_triangle(&ra, t1, INFINITY, &t, b);
+        misses += !h + !ha;
+        total += 2;
+    }
+    /* Exactly representable shared edges: the diagonal of the unit square. */
+    const float q0[9] = {0, 0, 0, 1, 0, 0, 1, 1, 0}, q1[9] = {0, 0, 0, 1, 1, 0, 0, 1, 0};
+    for (int i = 1; i < 4096; i++) {
+        float s = i / 4096.0f;
+        ray_t r = ray_make(v3(s, s, 1.0f), v3(0, 0, -1));
+        float t, b[3];
+        misses += !(intersect_triangle(&r, q0, INFINITY, &t, b) | intersect_triangle(&r, q1, INFINITY, &t, b));
+        r = ray_make(v3(s + 0.5f, s - 0.5f, 3.0f), vnorm(v3(-0.5f, 0.5f, -3.0f)));
+        misses += !(intersect_triangle(&r, q0, INFINITY, &t, b) | intersect_triangle(&r, q1, INFINITY, &t, b));
+        total += 2;
+    }
+    CHECKF(misses == 0, "%d of %d rays through shared edges missed both triangles", misses, total);
+
+    /* A closed fan of 7 triangles around a raised apex: rays from above
+     * through the apex hit at least one. */
+    int vmiss = 0, vtotal = 0;
+    for (int i = 0; i < 5000; i++) {
+        enum { K = 7 };
+        vec3 apex = v3(trng_range(&g, -2, 2), trng_range(&g, -2, 2), trng_range(&g, -2, 2));
+        float ring[K][3];
+        float phase = trng_range(&g, 0, 1);
+        for (int k = 0; k < K; k++) {
+            float phi = 2.0f * K_PI * (k + phase + trng_range(&g, -0.3f, 0.3f)) / K;
+            float rad = trng_range(&g, 0.5f, 1.5f);
+            ring[k][0] = apex.x + rad * cosf(phi);
+            ring[k][1] = apex.y + rad * sinf(phi);
+            ring[k][2] = apex.z - trng_range(&g, 0.0f, 0.3f);
+        }
+        vec3 dir = trng_hemisphere(&g);
+        if (dir.z < 0.7f) dir = vnorm(v3(dir.x * 0.3f, dir.y * 0.3f, 1.0f));
+        vec3 o = vmadd(apex, dir, trng_range(&g, 0.5f, 10.0f));
+        ray_t r = ray_make(o, vnorm(vsub(apex, o)));
+        int h = 0;
+        for (int k = 0; k < K; k++) {
+            const float *a = ring[k], *c = ring[(k + 1) % K];
+            float tri[9] = {apex.x, apex.y, apex.z, a[0], a[1], a[2], c[0], c[1], c[2]};
+            float t, b[3];
+            h |= intersect_triangle(&r, tri, INFINITY, &t, b);
+        }
+        vmiss += !h;
+        vtotal++;
+    }
+    CHECKF(vmiss == 0, "%d of %d rays through a shared vertex missed every triangle", vmiss, vtotal);
+}
+
+/* ---- Spawn offsets ---------------------------------------------------------- */
+
+static void test_offset_ray_origin(void) {
+    g_test = "offset_ray_origin";
+    trng g = {7};
+    for (int e = -6; e <= 6; e++) {
+        double scale = pow(10.0, e);
+        int wrong_side = 0, self_hits = 0, tried = 0;
+        for (int i = 0; i < 2000; i++) {
+            /* A triangle of size ~scale somewhere within a few scales of the origin. */
+            vec3 c = vscale(v3(trng_range(&g, -3, 3), trng_range(&g, -3, 3), trng_range(&g, -3, 3)), (float)scale);
+            float v[9];
+            for (int k = 0; k < 9; k++) v[k] = vget(c, k % 3) + (float)scale * trng_range(&g, -1, 1);
+            vec3 p0 = v3(v[0], v[1], v[2]), p1 = v3(v[3], v[4], v[5]), p2 = v3(v[6], v[7], v[8]);
+            vec3 cr = vcross(vsub(p1, p0), vsub(p2, p0));
+            if (!(vlen(cr) > 1e-3f * (float)(scale * scale))) continue;  /* too thin */
+            /* Hit it as the integrator does and offset as it does. */
+            float b1, b2;
+            sample_uniform_triangle(trng_f(&g), trng_f(&g), &b1, &b2);
+            vec3 target = vadd(vadd(vscale(p0, 1 - b1 - b2), vscale(p1, b1)), vscale(p2, b2));
+            vec3 o = vadd(target, vscale(trng_sphere(&g), (float)scale * trng_range(&g, 0.5f, 4.0f)));
+            ray_t r = ray_make(o, vnorm(vsub(target, o)));
+            float t, b[3];
+            if (!intersect_triangle(&r, v, INFINITY, &t, b)) continue;
+            vec3 p = vadd(vadd(vscale(p0, b[0]), vscale(p1, b[1])), vscale(p2, b[2]));
+            vec3 abs_sum = vadd(vadd(vscale(v3(fabsf(p0.x), fabsf(p0.y), fabsf(p0.z)), fabsf(b[0])),
+                                     vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b[1]))),
+                                vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b[2])));
+            vec3 p_err = vscale(abs_sum, gamma_n(7));
+            vec3 ng = vnorm(cr);
+            vec3 w = trng_sphere(&g);
+            float wn = vdot(w, ng);
+            if (fabsf(wn) < 1e-3f) continue;
+            vec3 po = offset_ray_origin(p, p_err, ng, w);
+            tried++;
+            /* Side of the plane, in double from the exact float vertices. */
+            double e1[3] = {(double)p1.x - p0.x, (double)p1.y - p0.y, (double)p1.z - p0.z};
+            double e2[3] = {(double)p2.x - p0.x, (double)p2.y - p0.y, (double)p2.z - p0.z};
+            double nd[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]};
+            double dist = ((double)po.x - p0.x) * nd[0] + ((double)po.y - p0.y) * nd[1] + ((double)po.z - p0.z) * nd[2];
+            if (!(wn > 0 ? dist > 0.0 : dist < 0.0)) wrong_side++;
+            /* And the spawned ray does not hit its own triangle. */
+            ray_t s = ray_make(po, w);
+            if (intersect_triangle(&s, v, INFINITY, &t, b)) self_hits++;
+        }
+        CHECKF(tried > 1000, "scale 1e%d: only %d trials", e, tried);
+        CHECKF(wrong_side == 0, "scale 1e%d: %d of %d offsets on the wrong side", e, wrong_side, tried);
+        CHECKF(self_hits == 0, "scale 1e%d: %d of %d spawned rays hit their own triangle", e, self_hits, tried);
+    }
+    /* No error bound, zero offset: the point only moves by nothing. */
+    vec3 p = v3(1, 2, 3);
+    vec3 po = offset_ray_origin(p, v3(0, 0, 0), v3(0, 0, 1), v3(0, 0, 1));
+    CHECK(po.x == p.x && po.y == p.y && po.z == p.z);
+}
+
+/* ---- BVH -------------------------------------------------------------------- */
+
+/* Closest hit by testing every triangle (in the BVH's leaf order). */
+static int brute_closest(const bvh_t *bvh, const ray_t *r, float tmax, float *t_out, int *prim) {
+    *t_out = tmax;
+    *prim = -1;
+    for (int k = 0; k < bvh->tri_count; k++) {
+        float t, b[3];
+        if (intersect_triangle(r, bvh->tri_verts + 9 * (size_t)k, tmax, &t, b) && t < *t_out) {
+            *t_out = t;
+            *prim = k;
+        }
+    }
+    return *prim >= 0;
+}
+
+static float brute_t(const bvh_t *bvh, const ray_t *r, int k) {
+    float t, b[3];
+    return intersect_triangle(r, bvh->tri_verts + 9 * (size_t)k, INFINITY, &t, b) ? t : INFINITY;
+}
+
+static ray_t random_ray(trng *g) {
+    vec3 o = v3(trng_range(g, -2, 2), trng_range(g, -2, 2), trng_range(g, -2, 2));
+    vec3 d = trng_sphere(g);
+    switch (trng_u64(g) % 8) {  /* some axis-aligned and in-plane directions */
+    case 0: d = v3(0, 0, (trng_u64(g) & 1) ? 1.0f : -1.0f); break;
+    case 1: d = v3((trng_u64(g) & 1) ? 1.0f : -1.0f, 0, 0); break;
+    case 2: d = vnorm(v3(d.x, d.y, 0)); break;
+    default: break;
+    }
+    return ray_make(o, d);
+}
+
+static void test_bvh_vs_brute(void) {
+    g_test = "bvh_vs_brute_force";
+    trng g = {8};
+    const int nt = 1000, nr = 10000;
+    float *verts = malloc(sizeof(float) * 9 * nt);
+    for (int i = 0; i < nt; i++) {
+        /* Mostly small triangles in a cube, a few large ones across it. */
+        float size = (i % 50 == 0) ? 1.5f : 0.15f;
+        vec3 c = v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), trng_range(&g, -1, 1));
+        for (int k = 0; k < 9; k++) verts[9 * i + k] = vget(c, k % 3) + size * trng_range(&g, -1, 1);
+    }
+    bvh_t bvh;
+    CHECK(bvh_build(&bvh, verts, nt) == 0);
+    CHECK(bvh.tri_count == nt && bvh.node_count > 0 && bvh.node_count <= 2 * nt);
+    /* tri_index is a permutation and tri_verts the permuted input. */
+    char *seen = calloc(nt, 1);
+    int perm_bad = 0;
+    for (int k = 0; k < nt; k++) {
+        int j = bvh.tri_index[k];
+        if (j < 0 || j >= nt || seen[j]) { perm_bad++; continue; }
+        seen[j] = 1;
+        if (memcmp(bvh.tri_verts + 9 * k, verts + 9 * j, 9 * sizeof(float)) != 0) perm_bad++;
+    }
+    CHECK(perm_bad == 0);
+    free(seen);
+    /* Every leaf's box holds its triangles, and every triangle is in exactly one leaf. */
+    int *in_leaf = calloc(nt, sizeof(int));
+    int box_bad = 0;
+    for (int i = 0; i < bvh.node_count; i++) {
+        const bvh_node *n = &bvh.nodes[i];
+        if (n->count > 0) {
+            for (int k = n->offset; k < n->offset + n->count; k++) {
+                if (k < 0 || k >= nt) { box_bad++; continue; }
+                in_leaf[k]++;
+                for (int c = 0; c < 9; c++)
+                    if (bvh.tri_verts[9 * k + c] < n->bmin[c % 3] || bvh.tri_verts[9 * k + c] > n->bmax[c % 3]) box_bad++;
+            }
+        } else if (n->count < -3 || n->offset <= i || n->offset >= bvh.node_count) {
+            box_bad++;
+        }
+    }
+    for (int k = 0; k < nt; k++) box_bad += in_leaf[k] != 1;
+    CHECK(box_bad == 0);
+    free(in_leaf);
+
+    int closest_bad = 0, occl_bad = 0, hits = 0;
+    for (int i = 0; i < nr; i++) {
+        ray_t r = random_ray(&g);
+        float tmax = (i % 3 == 0) ? INFINITY : trng_range(&g, 0.05f, 3.0f);
+        float bt;
+        int bp;
+        int bh = brute_closest(&bvh, &r, tmax, &bt, &bp);
+        hit_t h;
+        int hh = bvh_intersect(&bvh, &r, tmax, &h);
+        if (hh != bh) closest_bad++;
+        else if (hh) {
+            hits++;
+            /* Ties (equal t) may pick either triangle. */
+            if (!(h.prim >= 0 && h.prim < nt) || !RCLOSE(h.t, bt, 1e-6) || !RCLOSE(brute_t(&bvh, &r, h.prim), bt, 1e-6))
+                closest_bad++;
+            else if (!(h.t > 0.0f && h.t < tmax))
+                closest_bad++;
+        } else if (h.prim != -1) {
+            closest_bad++;
+        }
+        if (bvh_occluded(&bvh, &r, tmax) != bh) occl_bad++;
+    }
+    CHECKF(closest_bad == 0, "%d of %d rays: bvh_intersect differs from brute force", closest_bad, nr);
+    CHECKF(occl_bad == 0, "%d of %d rays: bvh_occluded differs from brute force", occl_bad, nr);
+    CHECKF(hits > nr / 4, "only %d hits", hits);
+    bvh_free(&bvh);
+    CHECK(bvh.nodes == NULL && bvh.node_count == 0);
+    free(verts);
+}
+
+static void test_bvh_degenerate(void) {
+    g_test = "bvh_degenerate";
+    trng g = {9};
+    hit_t h;
+    /* No triangles. */
+    bvh_t bvh;
+    CHECK(bvh_build(&bvh, NULL, 0) == 0);
+    ray_t r = ray_make(v3(0, 0, 1), v3(0, 0, -1));
+    CHECK(bvh_intersect(&bvh, &r, INFINITY, &h) == 0 && h.prim == -1);
+    CHECK(bvh_occluded(&bvh, &r, INFINITY) == 0);
+    bvh_free(&bvh);
+
+    /* One triangle. */
+    const float one[9] = {-1, -1, 0, 1, -1, 0, 0, 1, 0};
+    CHECK(bvh_build(&bvh, one, 1) == 0);
+    CHECK(bvh_intersect(&bvh, &r, INFINITY, &h) == 1 && h.prim == 0 && CLOSE(h.t, 1.0, 1e-6));
+    CHECK(bvh_occluded(&bvh, &r, INFINITY) == 1);
+    CHECK(bvh_occluded(&bvh, &r, 0.5f) == 0);
+    ray_t away = ray_make(v3(0, 0, 1), v3(0, 0, 1));
+    CHECK(bvh_intersect(&bvh, &away, INFINITY, &h) == 0 && bvh_occluded(&bvh, &away, INFINITY) == 0);
+    bvh_free(&bvh);
+
+    /* All triangles at one point (zero-area, zero-size boxes). */
+    enum { NP = 1000 };
+    float *pts = malloc(sizeof(float) * 9 * NP);
+    for (int i = 0; i < 9 * NP; i++) pts[i] = (i % 3 == 0) ? 0.5f : ((i % 3 == 1) ? -0.25f : 2.0f);
+    CHECK(bvh_build(&bvh, pts, NP) == 0);
+    int any = 0;
+    for (int i = 0; i < 2000; i++) {
+        ray_t q = random_ray(&g);
+        if (i % 2) q = ray_make(q.o, vnorm(vsub(v3(0.5f, -0.25f, 2.0f), q.o)));  /* through the point */
+        any |= bvh_intersect(&bvh, &q, INFINITY, &h) | bvh_occluded(&bvh, &q, INFINITY);
+    }
+    r = ray_make(v3(0.5f, -0.25f, 3.0f), v3(0, 0, -1));  /* exactly through it, axis-aligned */
+    any |= bvh_intersect(&bvh, &r, INFINITY, &h) | bvh_occluded(&bvh, &r, INFINITY);
+    CHECKF(any == 0, "a point-sized triangle was hit");
+    bvh_free(&bvh);
+
+    /* Many copies of one real triangle: coincident centroids, median splits. */
+    for (int i = 0; i < NP; i++) memcpy(pts + 9 * i, one, sizeof(one));
+    CHECK(bvh_build(&bvh, pts, NP) == 0);
+    r = ray_make(v3(0, 0, 1), v3(0, 0, -1));
+    CHECK(bvh_intersect(&bvh, &r, INFINITY, &h) == 1 && CLOSE(h.t, 1.0, 1e-6));
+    CHECK(bvh_occluded(&bvh, &r, INFINITY) == 1);
+    bvh_free(&bvh);
+
+    /* Triangles on one plane (flat boxes), rays lying in it and crossing it. */
+    for (int i = 0; i < NP; i++)
+        for (int k = 0; k < 3; k++) {
+            pts[9 * i + 3 * k + 0] = trng_range(&g, -1, 1);
+            pts[9 * i + 3 * k + 1] = trng_range(&g, -1, 1);
+            pts[9 * i + 3 * k + 2] = 0.0f;
+        }
+    CHECK(bvh_build(&bvh, pts, NP) == 0);
+    int bad = 0;
+    for (int i = 0; i < 2000; i++) {
+        vec3 o = v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), (i % 2) ? 0.0f : 1.0f);
+        vec3 d = (i % 2) ? vnorm(v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), 0.0f)) : v3(0, 0, -1);
+        ray_t q = ray_make(o, d);
+        float bt;
+        int bp;
+        int bh = brute_closest(&bvh, &q, INFINITY, &bt, &bp);
+        if (bvh_intersect(&bvh, &q, INFINITY, &h) != bh || bvh_occluded(&bvh, &q, INFINITY) != bh) bad++;
+        else if (bh && !RCLOSE(h.t, bt, 1e-6)) bad++;
+    }
+    CHECKF(bad == 0, "%d rays differ from brute force on a flat BVH", bad);
+    bvh_free(&bvh);
+    free(pts);
+}
+
+/* ---- BSDFs ------------------------------------------------------------------ */
+
+static void set_lobe(float *row, int i, int type, float r, float g, float b, float n, float ior) {
+    float *l = row + 4 + LOBE_FLOATS * i;
+    l[0] = (float)type; l[1] = r; l[2] = g; l[3] = b; l[4] = n; l[5] = ior; l[6] = -1.0f; l[7] = 0.0f;
+}
+
+static void test_material_from_row(void) {
+    g_test = "material_from_row";
+    float row[MATERIAL_FLOATS];
+    material_t m;
+    memset(row, 0, sizeof(row));
+    row[3] = 2;
+    set_lobe(row, 0, LOBE_LAMBERT, 0.5f, 0.5f, 0.5f, 0, 0);
+    set_lobe(row, 1, LOBE_DIELECTRIC, 1, 1, 1, 0, 1.5f);
+    CHECK(material_from_row(&m, row) == 0);
+    CHECK(m.lobe_count == 2 && m.lobes[1].ior == 1.5f);
+    CHECK((m.flags & MAT_HAS_DELTA) && (m.flags & MAT_HAS_TRANSMISSION) && !(m.flags & MAT_HAS_TEXTURE));
+
+    /* Colours clamp to [0, 1], emission to >= 0, black lobes drop out. */
+    float ok[MATERIAL_FLOATS];
+    memcpy(ok, row, sizeof(row));
+    ok[0] = -1.0f; ok[1] = 5.0f;
+    set_lobe(ok, 0, LOBE_PHONG, 2.0f, -1.0f, 0.5f, 10, 0);
+    set_lobe(ok, 1, LOBE_LAMBERT, 0, 0, 0, 0, 0);
+    CHECK(material_from_row(&m, ok) == 0);
+    CHECK(m.emission.x == 0.0f && m.emission.y == 5.0f);
+    CHECK(m.lobe_count == 1 && m.lobes[0].color.x == 1.0f && m.lobes[0].color.y == 0.0f);
+    ok[3] = 0;
+    CHECK(material_from_row(&m, ok) == 0 && m.lobe_count == 0);
+
+    /* Rejected: non-finite anywhere, lobe count or type out of range. */
+    float bad[MATERIAL_FLOATS];
+    const float nonfinite[3] = {NAN, INFINITY, -INFINITY};
+    for (int where = 0; where < MATERIAL_FLOATS; where += 5)
+        for (int k = 0; k < 3; k++) {
+            memcpy(bad, row, sizeof(row));
+            bad[where] = nonfinite[k];
+            CHECKF(material_from_row(&m, bad) == -1, "non-finite at %d accepted", where);
+        }
+    const float counts[] = {-1.0f, (float)MAX_LOBES + 1, 100.0f};
+    for (int k = 0; k < 3; k++) {
+        memcpy(bad, row, sizeof(row));
+        bad[3] = counts[k];
+        CHECKF(material_from_row(&m, bad) == -1, "lobe count %g accepted", counts[k]);
+    }
+    const float types[] = {0.0f, -3.0f, (float)LOBE_REFRACTION + 1, 1000.0f};
+    for (int k = 0; k < 4; k++) {
+        memcpy(bad, row, sizeof(row));
+        bad[4 + LOBE_FLOATS] = types[k];
+        CHECKF(material_from_row(&m, bad) == -1, "lobe type %g accepted", types[k]);
+    }
+}
+
+static void test_fresnel(void) {
+    g_test = "fresnel_dielectric";
+    CHECKF(CLOSE(fresnel_dielectric(1.0f, 1.5f), 0.04, 1e-6), "F(1, 1.5) = %g", fresnel_dielectric(1.0f, 1.5f));
+    CHECKF(CLOSE(fresnel_dielectric(1.0f, 1.0f / 1.5f), 0.04, 1e-6), "F(1, 1/1.5) = %g", fresnel_dielectric(1.0f, 1.0f / 1.5f));
+    CHECK(CLOSE(fresnel_dielectric(0.7f, 1.0f), 0.0, 1e-7));
+    CHECK(CLOSE(fresnel_dielectric(0.0f, 1.5f), 1.0, 1e-6));
+    /* Total internal reflection beyond the critical angle, glass to air. */
+    float eta = 1.0f / 1.5f, cos_crit = sqrtf(1.0f - eta * eta);
+    CHECK(fresnel_dielectric(cos_crit * 0.99f, eta) == 1.0f);
+    CHECK(fresnel_dielectric(0.1f, eta) == 1.0f);
+    CHECK(fresnel_dielectric(cos_crit * 1.01f, eta) < 1.0f);
+    int bad = 0;
+    float prev_f = 0;
+    for (int e = 0; e <= 60; e++) {
+        float et = 0.2f + 0.08f * e;
+        for (int c = 0; c <= 200; c++) {
+            float f = fresnel_dielectric(c / 200.0f, et);
+            if (!(f >= 0.0f && f <= 1.0f)) bad++;
+        }
+        /* Monotone in cos for eta > 1 (no Brewster dip in the sum? it is not
+         * monotone per polarisation, but the average decreases with cos). */
+        if (et > 1.0f) {
+            prev_f = 2.0f;
+            for (int c = 0; c <= 200; c++) {
+                float f = fresnel_dielectric(c / 200.0f, et);
+                if (f > prev_f + 1e-6f) bad++;
+                prev_f = f;
+            }
+        }
+    }
+    CHECKF(bad == 0, "%d values out of [0, 1] or non-monotone", bad);
+    /* Out-of-range cosines clamp. */
+    float f = fresnel_dielectric(1.5f, 1.5f), g = fresnel_dielectric(-0.5f, 1.5f);
+    CHECK(f >= 0.0f && f <= 1.0f && g >= 0.0f && g <= 1.0f);
+}
+
+static bsdf_t make_bsdf(const float *row, int entering) {
+    material_t m;
+    bsdf_t b;
+    if (material_from_row(&m, row) != 0) memset(&m, 0, sizeof(m));
+    bsdf_init(&b, &m, NULL, entering);
+    return b;
+}
+
+static void test_bsdf_sample_weight(void) {
+    g_test = "bsdf_sample_weight";
+    trng g = {10};
+    float row[MATERIAL_FLOATS] = {0};
+    row[3] = 3;
+    set_lobe(row, 0, LOBE_LAMBERT, 0.3f, 0.4f, 0.5f, 0, 0);
+    set_lobe(row, 1, LOBE_PHONG, 0.3f, 0.2f, 0.1f, 20.0f, 0);
+    set_lobe(row, 2, LOBE_BLINN, 0.2f, 0.2f, 0.2f, 50.0f, 0);
+    bsdf_t b = make_bsdf(row, 1);
+    CHECK(b.count == 3 && b.has_smooth);
+    CHECK(CLOSE(b.select[0] + b.select[1] + b.select[2], 1.0, 1e-6));
+    int bad = 0, ok = 0;
+    for (int i = 0; i < 50000; i++) {
+        vec3 wo = trng_hemisphere(&g);
+        if (wo.z < 1e-3f) continue;
+        bsdf_sample_t s;
+        if (!bsdf_sample(&b, wo, trng_f(&g), trng_f(&g), trng_f(&g), &s)) continue;
+        ok++;
+        vec3 f = bsdf_eval(&b, wo, s.wi);
+        float pdf = bsdf_pdf(&b, wo, s.wi);
+        vec3 w = vscale(f, s.wi.z / pdf);
+        if (s.delta || !(s.wi.z > 0.0f) || !CLOSE(vlen(s.wi), 1.0, 1e-4) || !RCLOSE(s.pdf, pdf, 1e-5) ||
+            !RCLOSE(s.weight.x, w.x, 1e-4) || !RCLOSE(s.weight.y, w.y, 1e-4) || !RCLOSE(s.weight.z, w.z, 1e-4) ||
+            !visfinite(s.weight))
+            bad++;
+    }
+    CHECKF(bad == 0, "%d of %d samples: weight != f cos / pdf", bad, ok);
+    CHECK(ok > 40000);
+    /* wo below the surface: no sample. */
+    bsdf_sample_t s;
+    CHECK(bsdf_sample(&b, v3(0, 0.6f, -0.8f), 0.5f, 0.5f, 0.5f, &s) == 0);
+}
+
+/* Each smooth lobe's sampling matches its pdf: E[f cos / pdf] over its
+ * samples equals the albedo integrated by uniform hemisphere sampling, and
+ * its pdf integrates to at most 1 (exactly 1 for Lambert). */
+static void test_bsdf_lobes_mc(void) {
+    g_test = "bsdf_lobes_mc";
+    const struct { int type; float n; } lobes[] = {{LOBE_LAMBERT, 0}, {LOBE_PHONG, 8}, {LOBE_BLINN, 12}, {LOBE_PHONG, 0}};
+    const vec3 wos[] = {v3(0, 0, 1), vnorm(v3(0.6f, 0.2f, 0.5f))};
+    for (int li = 0; li < 4; li++)
+        for (int wi_ = 0; wi_ < 2; wi_++) {
+            trng g = {100 + li * 10 + wi_};
+            float row[MATERIAL_FLOATS] = {0};
+            row[3] = 1;
+            set_lobe(row, 0, lobes[li].type, 0.8f, 0.8f, 0.8f, lobes[li].n, 0);
+            bsdf_t b = make_bsdf(row, 1);
+            vec3 wo = wos[wi_];
+            const int n = 200000;
+            double by_sampling = 0, by_uniform = 0, pdf_int = 0;
+            for (int i = 0; i < n; i++) {
+                bsdf_sample_t s;
+                if (bsdf_sample(&b, wo, trng_f(&g), trng_f(&g), trng_f(&g), &s)) by_sampling += s.weight.x;
+                vec3 w = trng_hemisphere(&g);
+                by_uniform += bsdf_eval(&b, wo, w).x * w.z * 2.0 * K_PI;
+                pdf_int += bsdf_pdf(&b, wo, w) * 2.0 * K_PI;
+            }
+            by_sampling /= n; by_uniform /= n; pdf_int /= n;
+            CHECKF(RCLOSE(by_sampling, by_uniform, 0.02), "lobe %d wo %d: albedo %g by sampling, %g uniform",
+                   lobes[li].type, wi_, by_sampling, by_uniform);
+            CHECKF(by_sampling <= 0.8 * 1.01, "lobe %d wo %d: albedo %g exceeds its colour", lobes[li].type, wi_, by_sampling);
+            if (lobes[li].type == LOBE_LAMBERT)
+                CHECKF(CLOSE(pdf_int, 1.0, 0.01), "lambert: int pdf = %g", pdf_int);
+            else
+                CHECKF(pdf_int <= 1.02, "lobe %d wo %d: int pdf = %g", lobes[li].type, wi_, pdf_int);
+        }
+}
+
+static void test_bsdf_delta(void) {
+    g_test = "bsdf_delta";
+    float row[MATERIAL_FLOATS] = {0};
+    row[3] = 1;
+    set_lobe(row, 0, LOBE_MIRROR, 0.9f, 0.8f, 0.7f, 0, 0);
+    bsdf_t b = make_bsdf(row, 1);
+    CHECK(!b.has_smooth);
+    vec3 wo = vnorm(v3(0.3f, -0.4f, 0.7f));
+    bsdf_sample_t s;
+    CHECK(bsdf_sample(&b, wo, 0.3f, 0.3f, 0.3f, &s) == 1 && s.delta && s.pdf == 0.0f);
+    CHECK(s.wi.x == -wo.x && s.wi.y == -wo.y && s.wi.z == wo.z);
+    CHECK(CLOSE(s.weight.x, 0.9, 1e-6) && CLOSE(s.weight.z, 0.7, 1e-6));
+    CHECK(bsdf_pdf(&b, wo, s.wi) == 0.0f && visblack(bsdf_eval(&b, wo, s.wi)));
+
+    /* Glass: refraction obeys Snell; reflection probability is F. */
+    set_lobe(row, 0, LOBE_DIELECTRIC, 1, 1, 1, 0, 1.5f);
+    for (int entering = 0; entering <= 1; entering++) {
+        b = make_bsdf(row, entering);
+        float eta = entering ? 1.5f : 1.0f / 1.5f;
+        float F = fresnel_dielectric(wo.z, eta);
+        int refl = 0, n = 10000, bad = 0;
+        for (int i = 0; i < n; i++) {
+            if (!bsdf_sample(&b, wo, 0.5f, (i + 0.5f) / n, 0.5f, &s)) { bad++; continue; }
+            if (s.wi.z > 0) { refl++; continue; }
+            float sin_i = sqrtf(1 - wo.z * wo.z), sin_t = sqrtf(1 - s.wi.z * s.wi.z);
+            if (!CLOSE(sin_t * eta, sin_i, 1e-5) || !CLOSE(vlen(s.wi), 1.0, 1e-5)) bad++;
+            if (!RCLOSE(s.weight.x, 1.0f / (eta * eta), 1e-5)) bad++;
+        }
+        if (F >= 1.0f) CHECK(refl + bad == n);
+        else CHECKF(bad == 0 && CLOSE((double)refl / n, F, 2e-3), "entering %d: %d bad, reflect %g vs F %g",
+                    entering, bad, (double)refl / n, F);
+    }
+}
+
+/* ---- Textures ----------------------------------------------------------------- */
+
+static vec3 tex(const image_t *img, int x, int y) {
+    const float *p = img->rgb + 3 * (y * img->width + x);
+    return v3(p[0], p[1], p[2]);
+}
+static int veq(vec3 a, vec3 b, double tol) {
+    return CLOSE(a.x, b.x, tol) && CLOSE(a.y, b.y, tol) && CLOSE(a.z, b.z, tol);
+}
+
+static void test_image_bilinear(void) {
+    g_test = "image_bilinear";
+    enum { W = 4, H = 3 };
+    float rgb[3 * W * H];
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            rgb[3 * (y * W + x) + 0] = (float)x;
+            rgb[3 * (y * W + x) + 1] = (float)y;
+            rgb[3 * (y * W + x) + 2] = (float)(x * 10 + y);
+        }
+    image_t img = {W, H, rgb, WRAP_REPEAT};
+    /* Texel centres give the texel exactly, in every mode. */
+    for (int mode = 0; mode < 3; mode++) {
+        img.wrap = mode;
+        int bad = 0;
+        for (int y = 0; y < H; y++)
+            for (int x = 0; x < W; x++)
+                if (!veq(image_bilinear(&img, (x + 0.5f) / W, (y + 0.5f) / H), tex(&img, x, y), 1e-5)) bad++;
+        CHECKF(bad == 0, "wrap %d: %d texel centres wrong", mode, bad);
+    }
+    trng g = {11};
+    /* REPEAT: periodic in u and v; the seam blends the last and first texel. */
+    img.wrap = WRAP_REPEAT;
+    int bad = 0;
+    for (int i = 0; i < 2000; i++) {
+        float u = trng_f(&g), v = trng_f(&g);
+        vec3 a = image_bilinear(&img, u, v);
+        int du = (int)(trng_u64(&g) % 7) - 3, dv = (int)(trng_u64(&g) % 7) - 3;
+        if (!veq(a, image_bilinear(&img, u + du, v + dv), 1e-3)) bad++;
+    }
+    CHECKF(bad == 0, "repeat: %d lookups not periodic", bad);
+    vec3 seam = image_bilinear(&img, 0.0f, 0.5f / H);
+    CHECKF(veq(seam, vscale(vadd(tex(&img, W - 1, 0), tex(&img, 0, 0)), 0.5f), 1e-5), "u seam %g", seam.x);
+    seam = image_bilinear(&img, 0.5f / W, 0.0f);
+    CHECKF(veq(seam, vscale(vadd(tex(&img, 0, H - 1), tex(&img, 0, 0)), 0.5f), 1e-5), "v seam %g", seam.y);
+    /* Far-tiled UVs stay in range. */
+    vec3 far = image_bilinear(&img, 1e7f + 0.3f, -3e6f);
+    CHECK(visfinite(far) && far.x >= 0 && far.x <= W - 1 && far.y >= 0 && far.y <= H - 1);
+
+    /* EXTEND: clamps to the edge texels in u and v. */
+    img.wrap = WRAP_EXTEND;
+    CHECK(veq(image_bilinear(&img, -5.0f, 0.5f / H), tex(&img, 0, 0), 1e-6));
+    CHECK(veq(image_bilinear(&img, 0.0f, 0.0f), tex(&img, 0, 0), 1e-6));
+    CHECK(veq(image_bilinear(&img, 7.0f, 1.0f), tex(&img, W - 1, H - 1), 1e-6));
+    CHECK(veq(image_bilinear(&img, 1.0f, -2.0f), tex(&img, W - 1, 0), 1e-6));
+    CHECK(veq(image_bilinear(&img, 0.5f / W, 9.0f), tex(&img, 0, H - 1), 1e-6));
+
+    /* EQUIRECT: repeats in u (around the horizon), clamps in v (poles). */
+    img.wrap = WRAP_EQUIRECT;
+    seam = image_bilinear(&img, 0.0f, 0.5f / H);
+    CHECK(veq(seam, vscale(vadd(tex(&img, W - 1, 0), tex(&img, 0, 0)), 0.5f), 1e-5));
+    CHECK(veq(image_bilinear(&img, 1.0f + 0.5f / W, 0.5f / H), tex(&img, 0, 0), 1e-5));
+    CHECK(veq(image_bilinear(&img, -1.0f + 1.5f / W, 1.5f / H), tex(&img, 1, 1), 1e-5));
+    CHECK(veq(image_bilinear(&img, 0.5f / W, -0.3f), tex(&img, 0, 0), 1e-6));
+    CHECK(veq(image_bilinear(&img, 0.5f / W, 1.0f), tex(&img, 0, H - 1), 1e-6));
+    CHECK(veq(image_bilinear(&img, 2.5f / W, 1.7f), tex(&img, 2, H - 1), 1e-6));
+
+    /* Non-finite coordinates and empty images give black. */
+    CHECK(visblack(image_bilinear(&img, NAN, 0.5f)) && visblack(image_bilinear(&img, 0.5f, INFINITY)));
+    image_t empty = {0, 0, NULL, WRAP_REPEAT};
+    CHECK(visblack(image_bilinear(&empty, 0.5f, 0.5f)));
+    /* A 1x1 image is constant. */
+    float one[3] = {0.25f, 0.5f, 0.75f};
+    for (int mode = 0; mode < 3; mode++) {
+        image_t im1 = {1, 1, one, mode};
+        CHECK(veq(image_bilinear(&im1, -3.7f, 12.2f), v3(0.25f, 0.5f, 0.75f), 1e-6));
+    }
+}
+
+static void test_equirect(void) {
+    g_test = "equirect";
+    trng g = {12};
+    int bad = 0;
+    for (int i = 0; i < 100000; i++) {
+        vec3 d = trng_sphere(&g);
+        float u, v;
+        direction_to_equirect(d, &u, &v);
+        vec3 back = equirect_to_direction(u, v);
+        if (!(u >= 0.0f && u <= 1.0f && v >= 0.0f && v <= 1.0f) || vlen(vsub(back, d)) > 2e-4f) bad++;
+        /* And (u, v) -> d -> (u, v), away from the seam and the poles. */
+        float uu = trng_range(&g, 0.001f, 0.999f), vv = trng_range(&g, 0.01f, 0.99f), u2, v2;
+        vec3 dd = equirect_to_direction(uu, vv);
+        direction_to_equirect(dd, &u2, &v2);
+        if (!CLOSE(vlen(dd), 1.0, 1e-5) || !CLOSE(u2, uu, 1e-4) || !CLOSE(v2, vv, 1e-4)) bad++;
+    }
+    CHECKF(bad == 0, "%d round trips failed", bad);
+    /* Blender's convention: +Z up at v = 1, -X at u = 0 and 1, +X at u = 0.5, +Y at u = 0.25. */
+    float u, v;
+    direction_to_equirect(v3(0, 0, 1), &u, &v);
+    CHECK(CLOSE(v, 1.0, 1e-6));
+    direction_to_equirect(v3(0, 0, -1), &u, &v);
+    CHECK(CLOSE(v, 0.0, 1e-6));
+    direction_to_equirect(v3(1, 0, 0), &u, &v);
+    CHECK(CLOSE(u, 0.5, 1e-6) && CLOSE(v, 0.5, 1e-6));
+    direction_to_equirect(v3(0, 1, 0), &u, &v);
+    CHECK(CLOSE(u, 0.25, 1e-6));
+    direction_to_equirect(v3(-1, 0, 0), &u, &v);
+    CHECK(CLOSE(u, 0.0, 1e-6) || CLOSE(u, 1.0, 1e-6));
+}
+
+static void test_cube_faces(void) {
+    g_test = "direction_to_cube_face";
+    const vec3 axes[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+    float u, v;
+    for (int f = 0; f < 6; f++) {
+        int face = direction_to_cube_face(axes[f], &u, &v);
+        CHECKF(face == f && CLOSE(u, 0.5, 1e-6) && CLOSE(v, 0.5, 1e-6), "axis %d: face %d (%g, %g)", f, face, u, v);
+    }
+    trng g = {13};
+    int counts[6] = {0}, bad = 0;
+    for (int i = 0; i < 100000; i++) {
+        vec3 d = vscale(trng_sphere(&g), trng_range(&g, 0.1f, 10.0f));  /* need not be unit */
+        int face = direction_to_cube_face(d, &u, &v);
+        if (face < 0 || face > 5 || !(u >= 0.0f && u <= 1.0f && v >= 0.0f && v <= 1.0f)) { bad++; continue; }
+        counts[face]++;
+        /* The face is the dominant axis. */
+        int axis = face / 2;
+        float a = fabsf(vget(d, axis));
+        if (a < fabsf(d.x) || a < fabsf(d.y) || a < fabsf(d.z) || ((vget(d, axis) > 0) != (face % 2 == 0))) bad++;
+    }
+    CHECKF(bad == 0, "%d directions with a bad face or (u, v)", bad);
+    for (int f = 0; f < 6; f++) CHECKF(counts[f] > 15000, "face %d: %d of 100000", f, counts[f]);
+    /* The documented conventions of texture.c, one direction a face. */
+    direction_to_cube_face(v3(1, 0.5f, 0.25f), &u, &v);
+    CHECK(CLOSE(u, 0.25, 1e-6) && CLOSE(v, 0.625, 1e-6));
+    direction_to_cube_face(v3(-1, 0.5f, 0.25f), &u, &v);
+    CHECK(CLOSE(u, 0.75, 1e-6) && CLOSE(v, 0.625, 1e-6));
+    direction_to_cube_face(v3(0.5f, 1, 0.25f), &u, &v);
+    CHECK(CLOSE(u, 0.75, 1e-6) && CLOSE(v, 0.625, 1e-6));
+    direction_to_cube_face(v3(0.5f, -1, 0.25f), &u, &v);
+    CHECK(CLOSE(u, 0.25, 1e-6) && CLOSE(v, 0.625, 1e-6));
+    direction_to_cube_face(v3(0.5f, 0.25f, 1), &u, &v);
+    CHECK(CLOSE(u, 0.25, 1e-6) && CLOSE(v, 0.625, 1e-6));
+    direction_to_cube_face(v3(0.5f, 0.25f, -1), &u, &v);
+    CHECK(CLOSE(u, 0.25, 1e-6) && CLOSE(v, 0.375, 1e-6));
+    /* Zero vector: a defined face and the centre, no NaN. */
+    int face = direction_to_cube_face(v3(0, 0, 0), &u, &v);
+    CHECK(face >= 0 && face < 6 && u == 0.5f && v == 0.5f);
+}
+
+/* ---- 2D distribution -------------------------------------------------------------- */
+
+static void test_distribution2d(void) {
+    g_test = "distribution2d";
+    enum { NU = 8, NV = 5 };
+    trng g = {14};
+    float func[NU * NV];
+    for (int i = 0; i < NU * NV; i++) func[i] = trng_range(&g, 0.0f, 4.0f);
+    func[3] = func[17] = func[NU * NV - 1] = 0.0f;        /* zero cells */
+    for (int i = 0; i < NU; i++) func[2 * NU + i] = 0.0f; /* a zero row */
+    func[0] = 0.0f;                                       /* first cell too */
+    distribution2d_t d;
+    CHECK(distribution2d_build(&d, func, NU, NV) == 0);
+    double integral = 0;
+    for (int i = 0; i < NU * NV; i++) integral += func[i];
+    integral /= NU * NV;
+    CHECKF(RCLOSE(d.integral, integral, 1e-5), "integral %g vs %g", d.integral, integral);
+
+    const int n = 400000;
+    static int hist[NU * NV];
+    memset(hist, 0, sizeof(hist));
+    int bad = 0, pdf_mismatch = 0;
+    for (int s = 0; s < n; s++) {
+        float u, v;
+        float p = distribution2d_sample(&d, trng_f(&g), trng_f(&g), &u, &v);
+        if (!(u >= 0.0f && u < 1.0f && v >= 0.0f && v < 1.0f) || !(p > 0.0f)) { bad++; continue; }
+        int i = (int)(u * NU), j = (int)(v * NV);
+        hist[j * NU + i]++;
+        if (!RCLOSE(distribution2d_pdf(&d, u, v), p, 1e-5)) pdf_mismatch++;
+    }
+    CHECKF(bad == 0, "%d samples out of range or with pdf 0", bad);
+    CHECKF(pdf_mismatch == 0, "%d samples: returned pdf != distribution2d_pdf", pdf_mismatch);
+    /* Coarse histogram: every cell within 5 sigma of its expected count. */
+    int hist_bad = 0;
+    for (int c = 0; c < NU * NV; c++) {
+        double expect = n * func[c] / (integral * NU * NV);
+        if (func[c] == 0.0f) { hist_bad += hist[c] != 0; continue; }
+        if (fabs(hist[c] - expect) > 5.0 * sqrt(expect) + 1) {
+            hist_bad++;
+            fprintf(stderr, "  cell %d: %d samples, expected %.1f\n", c, hist[c], expect);
+        }
+    }
+    CHECKF(hist_bad == 0, "%d cells off their expected count", hist_bad);
+    /* Within a cell the sample is uniform: the pdf is piecewise constant. */
+    double pint = 0;
+    for (int i = 0; i < 100000; i++) pint += distribution2d_pdf(&d, trng_f(&g), trng_f(&g));
+    CHECKF(CLOSE(pint / 100000, 1.0, 0.02), "int pdf = %g", pint / 100000);
+    /* Extreme uniforms stay in range. */
+    float u, v;
+    float p = distribution2d_sample(&d, 0.0f, 0.0f, &u, &v);
+    CHECK(p > 0.0f && u >= 0.0f && u < 1.0f && v >= 0.0f && v < 1.0f);
+    p = distribution2d_sample(&d, 0x1.fffffep-1f, 0x1.fffffep-1f, &u, &v);
+    CHECK(p > 0.0f && u >= 0.0f && u < 1.0f && v >= 0.0f && v < 1.0f);
+    CHECK(distribution2d_pdf(&d, -0.5f, 2.0f) >= 0.0f);
+    distribution2d_free(&d);
+    CHECK(d.func == NULL);
+
+    /* An all-zero function: builds, samples with pdf 0, never NaN. */
+    float zero[NU * NV] = {0};
+    CHECK(distribution2d_build(&d, zero, NU, NV) == 0);
+    CHECK(d.integral == 0.0f);
+    bad = 0;
+    for (int s = 0; s < 1000; s++) {
+        float uu, vv;
+        float pp = distribution2d_sample(&d, trng_f(&g), trng_f(&g), &uu, &vv);
+        if (pp != 0.0f || !isfinite(uu) || !isfinite(vv) || distribution2d_pdf(&d, uu, vv) != 0.0f) bad++;
+    }
+    CHECK(bad == 0);
+    for (int i = 0; i <= NV; i++) bad += !isfinite(d.cdf_marg[i]);
+    for (int i = 0; i < (NU + 1) * NV; i++) bad += !isfinite(d.cdf_cond[i]);
+    CHECK(bad == 0);
+    distribution2d_free(&d);
+
+    /* 1x1. */
+    float single = 2.0f;
+    CHECK(distribution2d_build(&d, &single, 1, 1) == 0);
+    p = distribution2d_sample(&d, 0.3f, 0.7f, &u, &v);
+    CHECK(CLOSE(p, 1.0, 1e-6) && CLOSE(u, 0.3, 1e-6) && CLOSE(v, 0.7, 1e-6));
+    distribution2d_free(&d);
+}
+
+/* ---- Environment ---------------------------------------------------------------- */
+
+static int env_agreement(const environment_t *env, trng *g, int n, int *mismatch) {
+    int bad = 0;
+    *mismatch = 0;
+    for (int i = 0; i < n; i++) {
+        vec3 dir;
+        float pdf;
+        if (!environment_sample(env, trng_f(g), trng_f(g), &dir, &pdf)) { bad++; continue; }
+        if (!(pdf > 0.0f) || !isfinite(pdf) || !CLOSE(vlen(dir), 1.0, 1e-4)) { bad++; continue; }
+        float p2 = environment_pdf(env, dir);
+        if (!RCLOSE(p2, pdf, 2e-3)) (*mismatch)++;
+    }
+    return bad;
+}
+
+static double env_pdf_integral(const environment_t *env, trng *g, int n) {
+    double acc = 0;
+    for (int i = 0; i < n; i++) acc += environment_pdf(env, trng_sphere(g)) * 4.0 * K_PI;
+    return acc / n;
+}
+
+static void test_environment(void) {
+    g_test = "environment";
+    trng g = {15};
+    environment_t env;
+    /* Constant: nothing to importance-sample. */
+    CHECK(environment_build(&env, ENV_CONSTANT, v3(0.1f, 0.2f, 0.3f), NULL, 0, 0) == 0);
+    vec3 dir;
+    float pdf;
+    CHECK(environment_pdf(&env, v3(0, 0, 1)) == 0.0f);
+    CHECK(environment_sample(&env, 0.5f, 0.5f, &dir, &pdf) == 0);
+    CHECK(veq(environment_eval(&env, v3(1, 0, 0)), v3(0.1f, 0.2f, 0.3f), 0));
+    environment_free(&env);
+
+    /* Equirect with a one-texel sun: sampled pdfs agree with environment_pdf. */
+    enum { W = 64, H = 32 };
+    float *px = malloc(sizeof(float) * 3 * W * H);
+    for (int i = 0; i < 3 * W * H; i++) px[i] = 0.05f + 0.02f * (float)((i / 3) % 7);
+    for (int c = 0; c < 3; c++) px[3 * (22 * W + 40) + c] = 500.0f;
+    CHECK(environment_build(&env, ENV_EQUIRECT, v3(0, 0, 0), px, W, H) == 0);
+    int mismatch, n = 100000;
+    int bad = env_agreement(&env, &g, n, &mismatch);
+    CHECKF(bad == 0, "equirect: %d failed samples", bad);
+    CHECKF(mismatch <= n / 1000, "equirect: %d of %d sampled pdfs differ from environment_pdf", mismatch, n);
+    /* The sun's direction gets a much larger pdf than the sky's. */
+    vec3 sun = equirect_to_direction((40 + 0.5f) / W, (22 + 0.5f) / H);
+    CHECK(environment_pdf(&env, sun) > 50.0f * environment_pdf(&env, v3(0, 0, -1)));
+    CHECK(environment_eval(&env, sun).x > 100.0f);
+    environment_free(&env);
+
+    /* A smooth map: the solid-angle pdf integrates to 1 over the sphere. */
+    px = malloc(sizeof(float) * 3 * W * H);
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++)
+            for (int c = 0; c < 3; c++)
+                px[3 * (y * W + x) + c] = 1.0f + 4.0f * (float)y / H + 2.0f * sinf(2.0f * K_PI * x / W) + 2.0f;
+    CHECK(environment_build(&env, ENV_EQUIRECT, v3(0, 0, 0), px, W, H) == 0);
+    bad = env_agreement(&env, &g, 20000, &mismatch);
+    CHECK(bad == 0 && mismatch <= 20);
+    double integral = env_pdf_integral(&env, &g, 200000);
+    CHECKF(CLOSE(integral, 1.0, 0.02), "equirect: int pdf = %g", integral);
+    /* E[L / pdf] over its samples = int L, by uniform sampling. */
+    double by_sampling = 0, by_uniform = 0;
+    for (int i = 0; i < 100000; i++) {
+        if (environment_sample(&env, trng_f(&g), trng_f(&g), &dir, &pdf))
+            by_sampling += environment_eval(&env, dir).x / pdf;
+        by_uniform += environment_eval(&env, trng_sphere(&g)).x * 4.0 * K_PI;
+    }
+    CHECKF(RCLOSE(by_sampling, by_uniform, 0.02), "equirect: int L %g by sampling, %g uniform",
+           by_sampling / 100000, by_uniform / 100000);
+    environment_free(&env);
+
+    /* Cubemap, six 8x8 faces of different brightness. */
+    enum { F = 8 };
+    px = malloc(sizeof(float) * 3 * 6 * F * F);
+    for (int f = 0; f < 6; f++)
+        for (int i = 0; i < F * F; i++)
+            for (int c = 0; c < 3; c++) px[3 * (f * F * F + i) + c] = 0.5f + (float)f + 0.1f * (float)(i % 5);
+    CHECK(environment_build(&env, ENV_CUBEMAP, v3(0, 0, 0), px, F, F) == 0);
+    bad = env_agreement(&env, &g, 50000, &mismatch);
+    CHECKF(bad == 0, "cubemap: %d failed samples", bad);
+    CHECKF(mismatch <= 50, "cubemap: %d of 50000 sampled pdfs differ from environment_pdf", mismatch);
+    integral = env_pdf_integral(&env, &g, 200000);
+    CHECKF(CLOSE(integral, 1.0, 0.02), "cubemap: int pdf = %g", integral);
+    /* The faces are where direction_to_cube_face says. */
+    CHECK(CLOSE(environment_eval(&env, v3(0, 0, 1)).x, 0.5f + 4.0f + 0.1f * 2.0f, 0.3));
+    CHECK(environment_eval(&env, v3(0, 0, -1)).x > environment_eval(&env, v3(1, 0, 0)).x + 4.0f);
+    environment_free(&env);
+}
+
+/* ---- main ---------------------------------------------------------------------- */
+
+int main(void) {
+    test_cosine_hemisphere();
+    test_uniform_cone();
+    test_concentric_disk();
+    test_uniform_triangle();
+    test_sample_discrete();
+    test_frame();
+    test_rng();
+    test_intersect_triangle();
+    test_watertight();
+    test_offset_ray_origin();
+    test_bvh_vs_brute();
+    test_bvh_degenerate();
+    test_material_from_row();
+    test_fresnel();
+    test_bsdf_sample_weight();
+    test_bsdf_lobes_mc();
+    test_bsdf_delta();
+    test_image_bilinear();
+    test_equirect();
+    test_cube_faces();
+    test_distribution2d();
+    test_environment();
+    printf("%d passed, %d failed\n", g_passed, g_failed);
+    return g_failed ? 1 : 0;
+}
