@@ -21,7 +21,7 @@ POLL_SECONDS = 0.05
 
 def _load_core():
     try:
-        from . import _core
+        from .native import _core
     except ImportError as e:  # not built: a clear message, not a traceback
         raise export.ExportError(f"Kajiya's native core is not built or cannot load ({e}); "
                                  "run ./tools/setup.sh") from e

@@ -352,8 +352,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 rng_t rng = rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample);
                 /* Box pixel filter of width 1: a uniform point in the pixel. */
                 float fx = (float)px + rng_next(&rng), fy = (float)py + rng_next(&rng);
+                float lu = rng_next(&rng), lv = rng_next(&rng);
                 float tmax;
-                ray_t ray = camera_ray(cam, fx, fy, &tmax);
+                ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
                 path_state_t ps = {v3(1, 1, 1), 0.0f, 1};
                 vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays);
                 if (!visfinite(L)) { st.nonfinite++; continue; }

@@ -64,7 +64,7 @@ static void scene_free(scene_t *sc) {
 static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
                             const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
                             const float *normals, const float *uvs, const float *light_rows, Py_ssize_t nl,
-                            const float *cam, int width, int height, const float *world,
+                            const float *cam, int ncam, int width, int height, const float *world,
                             settings_t settings, int64_t *bytes) {
     scene_t *sc = calloc(1, sizeof(scene_t));
     float *tv = NULL;
@@ -72,7 +72,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     if (!sc) return (scene_t *)PyErr_NoMemory();
     atomic_init(&sc->cancel, 0);
     sc->settings = settings;
-    if (camera_init(&sc->camera, cam, width, height) != 0) {
+    if (camera_init(&sc->camera, cam, ncam, width, height) != 0) {
         PyErr_SetString(PyExc_ValueError, "camera: non-finite or empty view plane, or bad resolution");
         goto fail;
     }
@@ -491,11 +491,11 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         goto done;
     }
     if (nv % 3 || nt % 3 || ntm != nt / 3 || nm % MATERIAL_FLOATS || nl % LIGHT_FLOATS ||
-        nc != CAMERA_FLOATS || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
+        (nc != CAMERA_FLOATS && nc != CAMERA_FLOATS_PINHOLE) || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
         PyErr_Format(PyExc_ValueError,
                      "array sizes: vertices %zd (3n), triangles %zd (3t), tri_material %zd (t), "
-                     "materials %zd (%dm), lights %zd (%dl), camera %zd (%d), world %zd (3), normals %zd (9t)",
-                     nv, nt, ntm, nm, MATERIAL_FLOATS, nl, LIGHT_FLOATS, nc, CAMERA_FLOATS, nw, nn);
+                     "materials %zd (%dm), lights %zd (%dl), camera %zd (%d or %d), world %zd (3), normals %zd (9t)",
+                     nv, nt, ntm, nm, MATERIAL_FLOATS, nl, LIGHT_FLOATS, nc, CAMERA_FLOATS, CAMERA_FLOATS_PINHOLE, nw, nn);
         goto done;
     }
     if (nt > 0 && nm == 0) {
@@ -509,7 +509,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp};
     self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
-                              views[L].buf, nl / LIGHT_FLOATS, views[C].buf, width, height, views[W].buf, st,
+                              views[L].buf, nl / LIGHT_FLOATS, views[C].buf, (int)nc, width, height, views[W].buf, st,
                               &self->bytes);
     if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
                         scene_add_caustic_targets(self->scene, o_ct))) {

@@ -31,23 +31,37 @@ def viewplane(sensor_fit, sensor_width, sensor_height, lens, shift_x, shift_y, x
             (-yaspect + dy) * tan_half, (yaspect + dy) * tan_half)
 
 
+PERSPECTIVE, ORTHOGRAPHIC = 0, 1
+
+
 def export_camera(engine, scene, cam_obj, width, height, warnings):
-    """18 floats: 3x4 camera-to-world (unit axes), viewplane l r b t, clip start, end."""
+    """24 floats: 3x4 camera-to-world (unit axes), viewplane l r b t, clip
+    start, end, type, aperture radius, focal distance, blades, blade
+    rotation, aperture ratio (camera.h)."""
     cam = cam_obj.data
+    kind, aperture, focal, blades, rotation, ratio = PERSPECTIVE, 0.0, 1.0, 0, 0.0, 1.0
     if cam_obj.type != 'CAMERA':
         warnings.append(f"Camera '{cam_obj.name}' is a {cam_obj.type.lower()} object: "
                         "rendering from it with a 50 mm lens")
         lens, sensor_fit, sw, sh, sx, sy, clip = 50.0, 'AUTO', 36.0, 24.0, 0.0, 0.0, (0.1, 1000.0)
     else:
-        if cam.type != 'PERSP':
-            warnings.append(f"Camera '{cam.name}': {cam.type.lower()} projection is not supported yet, "
-                            "rendered as perspective")
-        if cam.dof.use_dof:
-            warnings.append(f"Camera '{cam.name}': depth of field is not supported yet, rendered in focus")
         lens, sensor_fit = cam.lens, cam.sensor_fit
         sw, sh, clip = cam.sensor_width, cam.sensor_height, (cam.clip_start, cam.clip_end)
         sx = engine.camera_shift_x(cam_obj) if engine is not None else cam.shift_x
         sy = cam.shift_y
+        if cam.type == 'ORTHO':
+            # An orthographic view plane is the perspective one with the
+            # sensor replaced by ortho_scale at unit "lens" (same fit, shift).
+            kind, lens, sw, sh = ORTHOGRAPHIC, 1.0, cam.ortho_scale, cam.ortho_scale
+        elif cam.type != 'PERSP':
+            warnings.append(f"Camera '{cam.name}': {cam.type.lower()} projection is not supported yet, "
+                            "rendered as perspective")
+        if cam.dof.use_dof:
+            # Cycles' aperture radius (blender/camera.cpp), in scene units.
+            fstop = max(cam.dof.aperture_fstop, 1e-5)
+            aperture = 1.0 / (2.0 * fstop) if kind == ORTHOGRAPHIC else cam.lens * 1e-3 / (2.0 * fstop)
+            focal = _focal_distance(cam_obj)
+            blades, rotation, ratio = cam.dof.aperture_blades, cam.dof.aperture_rotation, cam.dof.aperture_ratio
     rd = scene.render
     xratio, yratio = width * rd.pixel_aspect_x, height * rd.pixel_aspect_y
     plane = viewplane(sensor_fit, sw, sh, lens, sx, sy, xratio, yratio)
@@ -59,11 +73,24 @@ def export_camera(engine, scene, cam_obj, width, height, warnings):
         warnings.append(f"Camera '{cam_obj.name}' has a degenerate transform: using the identity")
         rot, norms, m = np.eye(3), np.ones(3), np.eye(4)
     rot = rot / norms
-    out = np.empty(18, np.float32)
+    out = np.empty(24, np.float32)
     out[:12] = np.hstack([rot, m[:3, 3:4]]).ravel()
     out[12:16] = plane
     out[16:18] = clip
+    out[18:24] = (kind, aperture, focal, blades, rotation, ratio)
     return out
+
+
+def _focal_distance(cam_obj):
+    """Distance to the plane of focus along the view axis: the focus
+    object's, else the focus distance (Cycles' blender_camera_focal_distance)."""
+    dof = cam_obj.data.dof
+    if dof.focus_object is not None:
+        m = np.array(cam_obj.matrix_world)
+        view = -m[:3, 2] / np.linalg.norm(m[:3, 2])
+        target = np.array(dof.focus_object.matrix_world.translation)
+        return max(abs(float(view @ (target - m[:3, 3]))), 1e-5)
+    return max(dof.focus_distance, 1e-5)
 
 
 def vertical_fov(cam):

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .. import _core as K
+from ..native import _core as K
 
 
 def _strength(light):

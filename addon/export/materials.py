@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .. import _core as K
+from ..native import _core as K
 from .images import image_rgb
 from .nodes import node_tree as _node_tree, upstream as _upstream
 

@@ -26,6 +26,7 @@ def test_camera_view_plane_matches_blenders_camera_frame(bpy_kajiya, fit, res, s
     cam.data.sensor_fit = fit
     cam.data.sensor_width, cam.data.sensor_height = 36.0, 20.0
     cam.data.shift_x, cam.data.shift_y = shift
+    bpy.context.view_layer.update()
     params = cam_export.export_camera(None, scene, cam, res[0], res[1], [])
     left, right, bottom, top = params[12:16]
     # view_frame: the frame's corners in camera space on the plane z = -d.
@@ -35,8 +36,48 @@ def test_camera_view_plane_matches_blenders_camera_frame(bpy_kajiya, fit, res, s
     np.testing.assert_allclose([left, right, bottom, top], [xs.min(), xs.max(), ys.min(), ys.max()],
                                rtol=1e-5, atol=1e-6)
     # The camera looks down its local -Z: the rotation part is the object's.
+    assert params[18] == 0 and params[19] == 0  # perspective, pinhole
     rot = np.array(params[:12]).reshape(3, 4)[:, :3]
     np.testing.assert_allclose(rot, np.array(cam.matrix_world)[:3, :3], atol=1e-6)
+    np.testing.assert_allclose(rot @ [0, 0, -1], [0, 1, 0], atol=1e-6)  # bscenes' camera looks along +Y
+
+
+@pytest.mark.parametrize("fit,res,shift", [('AUTO', (64, 32), (0.1, 0.0)), ('VERTICAL', (30, 40), (0.0, -0.2))])
+def test_orthographic_view_plane_matches_blenders_camera_frame(bpy_kajiya, fit, res, shift):
+    bpy = bpy_kajiya
+    from addon.export import camera as cam_export
+    scene = bscenes.empty(bpy)
+    scene.render.resolution_x, scene.render.resolution_y = res
+    cam = bscenes.camera(bpy, scene)
+    cam.data.type = 'ORTHO'
+    cam.data.ortho_scale = 7.5
+    cam.data.sensor_fit = fit
+    cam.data.shift_x, cam.data.shift_y = shift
+    params = cam_export.export_camera(None, scene, cam, res[0], res[1], [])
+    frame = np.array([tuple(v) for v in cam.data.view_frame(scene=scene)])
+    np.testing.assert_allclose(params[12:16], [frame[:, 0].min(), frame[:, 0].max(), frame[:, 1].min(),
+                                               frame[:, 1].max()], rtol=1e-5, atol=1e-6)
+    assert params[18] == 1
+
+
+def test_depth_of_field_parameters_follow_cycles(bpy_kajiya):
+    bpy = bpy_kajiya
+    from addon.export import camera as cam_export
+    scene = bscenes.empty(bpy)
+    cam = bscenes.camera(bpy, scene, location=(0, -6, 1), lens=50.0)
+    cam.data.dof.use_dof = True
+    cam.data.dof.aperture_fstop = 2.0
+    cam.data.dof.aperture_blades = 6
+    target = bpy.data.objects.new("Target", None)
+    scene.collection.objects.link(target)
+    target.location = (0.5, 2.0, 1.0)
+    cam.data.dof.focus_object = target
+    bpy.context.view_layer.update()
+    params = cam_export.export_camera(None, scene, cam, 16, 16, [])
+    # Radius = lens / (2 f-stop) in metres; focus 8 m along the view axis.
+    assert params[19] == pytest.approx(0.05 / 4.0)
+    assert params[20] == pytest.approx(8.0, rel=1e-5)
+    assert params[21] == 6
 
 
 def test_instances_and_modifiers_are_exported_in_world_space(bpy_kajiya):

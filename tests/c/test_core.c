@@ -353,6 +353,15 @@ static void test_intersect_triangle(void) {
     CHECK(hits > 5000);
 }
 
+static int crosses_edge(vec3 d, vec3 a0, vec3 a1, vec3 c0, vec3 c1) {
+    double e[3] = {(double)a1.x - a0.x, (double)a1.y - a0.y, (double)a1.z - a0.z};
+    double n[3] = {d.y * e[2] - d.z * e[1], d.z * e[0] - d.x * e[2], d.x * e[1] - d.y * e[0]};
+    double nl = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    double s0 = n[0] * ((double)c0.x - a0.x) + n[1] * ((double)c0.y - a0.y) + n[2] * ((double)c0.z - a0.z);
+    double s1 = n[0] * ((double)c1.x - a0.x) + n[1] * ((double)c1.y - a0.y) + n[2] * ((double)c1.z - a0.z);
+    return s0 * s1 < 0.0 && fmin(fabs(s0), fabs(s1)) > 1e-3 * nl;
+}
+
 /* Rays through the shared edge of two triangles, and through the shared
  * vertex of a closed fan, hit at least one of them. */
 static void test_watertight(void) {
@@ -381,11 +390,10 @@ static void test_watertight(void) {
         /* Axis-aligned rays through the edge too (zero direction components). */
         ray_t ra = ray_make(v3(p.x, p.y, p.z + 2.0f), v3(0, 0, -1));
         int ha = intersect_triangle(&ra, t0, INFINITY, &t, b) | intersect_triangle(&ra, t1, INFINITY, &t, b);
-        if (!h || !ha)
-            fprintf(stderr, "  edge miss h=%d ha=%d a0=(%a,%a,%a) a1=(%a,%a,%a) c0z=%g c1z=%g s=%g o=(%g,%g,%g) |e|=%g\n", h, ha,
-                    a0.x, a0.y, a0.z, a1.x, a1.y, a1.z, c0.z, c1.z, s, o.x, o.y, o.z, vlen(e));
-        misses += !h + !ha;
-        total += 2;
+        /* Count only rays that cross the surface there, i.e. see c0 and c1
+         * on opposite sides of the edge: past a fold a ray may just graze it. */
+        if (crosses_edge(r.d, a0, a1, c0, c1)) { misses += !h; total++; }
+        if (crosses_edge(ra.d, a0, a1, c0, c1)) { misses += !ha; total++; }
     }
     /* Exactly representable shared edges: the diagonal of the unit square. */
     const float q0[9] = {0, 0, 0, 1, 0, 0, 1, 1, 0}, q1[9] = {0, 0, 0, 1, 1, 0, 0, 1, 0};
@@ -399,6 +407,7 @@ static void test_watertight(void) {
         total += 2;
     }
     CHECKF(misses == 0, "%d of %d rays through shared edges missed both triangles", misses, total);
+    CHECK(total > 40000);
 
     /* A closed fan of 7 triangles around a raised apex: rays from above
      * through the apex hit at least one. */
@@ -705,14 +714,17 @@ static void test_material_from_row(void) {
             bad[where] = nonfinite[k];
             CHECKF(material_from_row(&m, bad) == -1, "non-finite at %d accepted", where);
         }
-    const float counts[] = {-1.0f, (float)MAX_LOBES + 1, 100.0f};
-    for (int k = 0; k < 3; k++) {
+    /* 1e10 and -3e9 do not fit an int: converting them is undefined
+     * behaviour, which -fsanitize=float-cast-overflow (not part of
+     * -fsanitize=undefined in GCC) reports; see EXTRA_CFLAGS in run.sh. */
+    const float counts[] = {-1.0f, (float)MAX_LOBES + 1, 100.0f, 1e10f, -3e9f};
+    for (int k = 0; k < 5; k++) {
         memcpy(bad, row, sizeof(row));
         bad[3] = counts[k];
         CHECKF(material_from_row(&m, bad) == -1, "lobe count %g accepted", counts[k]);
     }
-    const float types[] = {0.0f, -3.0f, (float)LOBE_REFRACTION + 1, 1000.0f};
-    for (int k = 0; k < 4; k++) {
+    const float types[] = {0.0f, -3.0f, (float)LOBE_REFRACTION + 1, 1000.0f, 1e12f};
+    for (int k = 0; k < 5; k++) {
         memcpy(bad, row, sizeof(row));
         bad[4 + LOBE_FLOATS] = types[k];
         CHECKF(material_from_row(&m, bad) == -1, "lobe type %g accepted", types[k]);

@@ -1,0 +1,108 @@
+#!/usr/bin/env bash
+# A real Blender binary for the binary tests: Debian trixie's Blender 4.3.2
+# (Python 3.13) in a chroot, created once and cached.
+#
+#   tools/provision_blender.sh            # create (or reuse) the chroot; prints its path
+#   tools/provision_blender.sh run ARGS   # run `blender ARGS` inside it (HOME=/root)
+#
+# The chroot is ${KAJIYA_BLENDER_CHROOT:-/var/cache/kajiya/trixie}: debootstrap
+# --variant=minbase trixie, then `apt-get install --no-install-recommends
+# blender` (about 3 minutes and 1.5 GB the first time). A marker file inside
+# it says it is complete, so re-runs return at once; an incomplete one (a run
+# that was stopped) is removed and made again. /proc, /dev and /sys are
+# mounted only inside a private mount namespace (unshare -m), so nothing stays
+# mounted on the host, even when a run is killed. Runs are serialised by a
+# lock, so concurrent test sessions cannot provision the same chroot twice.
+#
+# $BLENDER overrides everything: set to a Blender >= 4.2 executable, it is
+# used as it is (no chroot); the first form prints it, `run` executes it.
+# Needs root (debootstrap, chroot) unless $BLENDER is set.
+set -euo pipefail
+
+DIR=${KAJIYA_BLENDER_CHROOT:-/var/cache/kajiya/trixie}
+SUITE=trixie
+MIRROR=${KAJIYA_DEBIAN_MIRROR:-http://deb.debian.org/debian}
+MARKER="$DIR/.kajiya-blender-ready"
+
+die() { echo "provision_blender.sh: $*" >&2; exit 1; }
+
+blender_version_ok() {  # "$@" = command that runs blender; checks >= 4.2
+    local v
+    v=$("$@" --version 2>/dev/null | sed -n 's/^Blender \([0-9][0-9]*\.[0-9][0-9]*\).*/\1/p' | head -1)
+    [ -n "$v" ] || return 1
+    awk -v v="$v" 'BEGIN { split(v, a, "."); exit !((a[1] > 4) || (a[1] == 4 && a[2] >= 2)) }'
+}
+
+# Runs "$@" chrooted in $DIR with /proc, /dev, /sys mounted in a private
+# mount namespace (they vanish with the process).
+in_chroot() {
+    unshare --mount --propagation private -- /bin/sh -ec '
+        d=$1; shift
+        mount -t proc proc "$d/proc"
+        mount --rbind /dev "$d/dev"
+        mount --rbind /sys "$d/sys"
+        exec chroot "$d" /usr/bin/env -i HOME=/root PATH=/usr/sbin:/usr/bin:/sbin:/bin \
+            LANG=C.UTF-8 DEBIAN_FRONTEND=noninteractive "$@"
+    ' in_chroot "$DIR" "$@"
+}
+
+provision() {
+    [ -f "$MARKER" ] && return 0
+    [ "$(id -u)" = 0 ] || die "needs root to create the chroot at $DIR (or set BLENDER=/path/to/blender)"
+    for tool in chroot unshare; do
+        command -v "$tool" >/dev/null 2>&1 || die "needs $tool"
+    done
+    if ! command -v debootstrap >/dev/null 2>&1; then
+        command -v apt-get >/dev/null 2>&1 || die "needs debootstrap"
+        echo "provision_blender.sh: installing debootstrap" >&2
+        apt-get update -qq >&2
+        apt-get install -y -qq --no-install-recommends debootstrap >&2
+    fi
+    mkdir -p "$(dirname "$DIR")"
+    exec 9>"$DIR.lock"
+    flock 9
+    [ -f "$MARKER" ] && return 0  # another run finished it while we waited
+
+    if [ -e "$DIR" ] && [ ! -f "$DIR/.kajiya-debootstrap-done" ]; then
+        echo "provision_blender.sh: removing the incomplete chroot $DIR" >&2
+        # A private namespace never leaks mounts, but an old run may have; refuse to rm through them.
+        if grep -q " $DIR/" /proc/mounts; then die "$DIR has mounts under it; unmount them first"; fi
+        rm -rf --one-file-system "$DIR"
+    fi
+    local t0=$SECONDS
+    if [ ! -f "$DIR/.kajiya-debootstrap-done" ]; then
+        echo "provision_blender.sh: debootstrap $SUITE into $DIR" >&2
+        debootstrap --variant=minbase "$SUITE" "$DIR" "$MIRROR" >&2
+        touch "$DIR/.kajiya-debootstrap-done"
+    fi
+    cp -L /etc/resolv.conf "$DIR/etc/resolv.conf" 2>/dev/null || true
+    # No daemons may start inside the chroot.
+    printf '#!/bin/sh\nexit 101\n' >"$DIR/usr/sbin/policy-rc.d"
+    chmod +x "$DIR/usr/sbin/policy-rc.d"
+    echo "provision_blender.sh: apt-get install blender in the chroot" >&2
+    in_chroot apt-get update -qq >&2
+    in_chroot apt-get install -y -qq --no-install-recommends blender >&2
+    in_chroot apt-get clean >&2
+    blender_version_ok in_chroot blender -b --factory-startup -noaudio \
+        || die "Blender in $DIR does not run or is older than 4.2"
+    in_chroot blender --version 2>/dev/null | head -1 >"$MARKER"
+    echo "provision_blender.sh: chroot ready in $((SECONDS - t0)) s" >&2
+}
+
+if [ -n "${BLENDER:-}" ]; then
+    [ -x "$BLENDER" ] || die "BLENDER=$BLENDER is not an executable"
+    blender_version_ok "$BLENDER" || die "BLENDER=$BLENDER is not Blender >= 4.2"
+    if [ "${1:-}" = run ]; then shift; exec "$BLENDER" "$@"; fi
+    echo "$BLENDER"
+    exit 0
+fi
+
+if [ "${1:-}" = run ]; then
+    shift
+    [ -f "$MARKER" ] || die "no Blender chroot at $DIR: run tools/provision_blender.sh first"
+    in_chroot blender "$@"
+    exit $?
+fi
+[ $# -eq 0 ] || die "usage: $0 [run BLENDER-ARGS...]"
+provision
+echo "$DIR"
