@@ -170,11 +170,18 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         vec3 fr = bsdf_eval(b, wo_local, wi_local);
         if (visblack(fr)) continue;
         vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
-        vec3 to = vsub(ls_s.p, o);
-        float dist = vlen(to);
-        ray_t shadow = ray_make(o, vscale(to, 1.0f / dist));
+        ray_t shadow;
+        float dist = INFINITY;
+        if (isfinite(ls_s.dist)) {
+            vec3 to = vsub(ls_s.p, o);
+            dist = vlen(to);
+            shadow = ray_make(o, vscale(to, 1.0f / dist));
+            dist *= 1.0f - K_SHADOW_EPSILON;
+        } else {
+            shadow = ray_make(o, ls_s.wi);  /* a sun: occluded by anything */
+        }
         (*rays)++;
-        if (bvh_occluded(&sc->bvh, &shadow, dist * (1.0f - K_SHADOW_EPSILON))) continue;
+        if (bvh_occluded(&sc->bvh, &shadow, dist)) continue;
         float p_light = p_select * ls_s.pdf;
         float w = wi_local.z / p_light;
         /* Every light but a delta one can also be hit by BSDF rays. */
@@ -288,7 +295,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         (*rays)++;
         int found = bvh_intersect(&sc->bvh, &ray, tmax, &hit);
         if (sc->lights.visible_count)
-            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, ps.prev_pdf, ps.prev_delta, mis)));
+            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, ps.prev_pdf,
+                                                      ps.prev_delta, mis)));
         if (!found) {
             vec3 le = environment_eval(&sc->env, ray.d);
             if (ps.prev_delta || sc->env_select == 0.0f) L = vadd(L, vmul(ps.beta, le));

@@ -3,9 +3,15 @@
 #include <stdlib.h>
 #include "sampling.h"
 
-static float light_power(const light_t *l) {
+/* Power for light selection. A sun's is its irradiance over the scene's
+ * cross-section, as if it lit a disk of the scene's bounding radius. */
+static float light_power(const light_t *l, float scene_radius) {
     float lum = vluminance(l->color);
     switch (l->type) {
+    case LIGHT_SUN: {
+        float e = l->sun_cos < 1.0f ? lum * 2.0f * K_PI * (1.0f - l->sun_cos) : lum;
+        return e * K_PI * scene_radius * scene_radius;
+    }
     case LIGHT_POINT: return 4.0f * K_PI * lum;
     case LIGHT_SPHERE:
     case LIGHT_POINT_SOFT: return lum * K_PI * 4.0f * K_PI * l->radius * l->radius;
@@ -25,8 +31,20 @@ int light_from_row(light_t *l, const float *r) {
     l->u = v3(r[7], r[8], r[9]);
     l->v = v3(r[10], r[11], r[12]);
     l->radius = r[13];
+    vec3 u = l->u;
+    if ((l->type == LIGHT_POINT || l->type == LIGHT_SPHERE || l->type == LIGHT_POINT_SOFT) && !visblack(u)) {
+        l->spot = 1;
+        l->u = vnorm(u);
+        l->spot_cos = fminf(fmaxf(r[14], -1.0f), 1.0f);
+        l->spot_blend = fmaxf(r[15], 0.0f);
+    }
     switch (l->type) {
     case LIGHT_POINT:
+        break;
+    case LIGHT_SUN:
+        if (visblack(u)) return -1;
+        l->u = vnorm(u);
+        l->sun_cos = fminf(fmaxf(r[14], -1.0f), 1.0f);
         break;
     case LIGHT_SPHERE:
         if (!(l->radius > 0.0f)) { l->type = LIGHT_POINT; break; }
@@ -48,11 +66,23 @@ int light_from_row(light_t *l, const float *r) {
     default:
         return -1;
     }
-    if (!(light_power(l) > 0.0f) || !isfinite(light_power(l))) return -1;
+    if (!(light_power(l, 1.0f) > 0.0f) || !isfinite(light_power(l, 1.0f))) return -1;
     return 0;
 }
 
-int light_set_build(light_set_t *set) {
+/* Cycles' spot mask (kernel/light/spot.h): smoothstep((cos - cos_half) /
+ * ((1 - cos_half) blend)), a hard edge for blend 0. It does not concentrate
+ * the light's power into the cone. */
+static float spot_mask(const light_t *l, vec3 from_light) {
+    float c = vdot(from_light, l->u);  /* from_light is a unit vector */
+    if (c <= l->spot_cos) return 0.0f;
+    float width = (1.0f - l->spot_cos) * l->spot_blend;
+    if (!(width > 0.0f)) return 1.0f;
+    float t = fminf((c - l->spot_cos) / width, 1.0f);
+    return t * t * (3.0f - 2.0f * t);
+}
+
+int light_set_build(light_set_t *set, float scene_radius) {
     set->cdf = set->pmf = NULL;
     set->visible = NULL;
     set->visible_count = 0;
@@ -63,14 +93,15 @@ int light_set_build(light_set_t *set) {
     if (!set->cdf || !set->pmf || !set->visible) return -1;
     for (int32_t i = 0; i < set->count; i++) {
         int type = set->lights[i].type;
-        if (type == LIGHT_RECT || type == LIGHT_ELLIPSE || type == LIGHT_SPHERE || type == LIGHT_POINT_SOFT)
+        if (type == LIGHT_RECT || type == LIGHT_ELLIPSE || type == LIGHT_SPHERE || type == LIGHT_POINT_SOFT ||
+            (type == LIGHT_SUN && set->lights[i].sun_cos < 1.0f))
             set->visible[set->visible_count++] = i;
     }
     double total = 0.0;
-    for (int32_t i = 0; i < set->count; i++) total += light_power(&set->lights[i]);
+    for (int32_t i = 0; i < set->count; i++) total += light_power(&set->lights[i], scene_radius);
     double acc = 0.0;
     for (int32_t i = 0; i < set->count; i++) {
-        double p = light_power(&set->lights[i]) / total;
+        double p = light_power(&set->lights[i], scene_radius) / total;
         set->pmf[i] = (float)p;
         acc += p;
         set->cdf[i] = (float)acc;
@@ -109,8 +140,37 @@ static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
     return isfinite(s->pdf) && s->pdf > 0.0f;
 }
 
+static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
+
 int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
+    if (!sample_shape(l, x, u1, u2, s)) return 0;
+    if (l->spot) {
+        /* Cycles masks by the direction from the sampled point, not the centre. */
+        float mask = spot_mask(l, vneg(s->wi));
+        if (!(mask > 0.0f)) return 0;
+        s->li = vscale(s->li, mask);
+    }
+    return 1;
+}
+
+static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
     switch (l->type) {
+    case LIGHT_SUN: {
+        s->delta = l->sun_cos >= 1.0f;
+        if (s->delta) {
+            s->wi = l->u;
+            s->pdf = 1.0f;
+        } else {
+            frame f = frame_from_normal(l->u);
+            s->wi = frame_to_world(&f, sample_uniform_cone(u1, u2, l->sun_cos));
+            s->pdf = 1.0f / (2.0f * K_PI * (1.0f - l->sun_cos));
+        }
+        s->li = l->color;
+        s->dist = INFINITY;
+        s->p = vadd(x, s->wi);  /* a direction: callers test dist for infinity */
+        s->n = vneg(s->wi);
+        return 1;
+    }
     case LIGHT_POINT: {
         vec3 d = vsub(l->p, x);
         float d2 = vdot(d, d);
@@ -203,9 +263,27 @@ static int plane_hit(vec3 o, vec3 d, vec3 p, vec3 n, float tmax, float *t) {
     return 1;
 }
 
+static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *t, float *pdf);
+
 int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf) {
+    if (!intersect_shape(l, o, d, tmax, t, pdf)) return 0;
     *radiance = l->color;
+    if (l->spot) {
+        float mask = spot_mask(l, vneg(d));
+        if (!(mask > 0.0f)) return 0;
+        *radiance = vscale(*radiance, mask);
+    }
+    return 1;
+}
+
+static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *t, float *pdf) {
     switch (l->type) {
+    case LIGHT_SUN:
+        /* Seen only by rays that escape, inside its cone. */
+        if (isfinite(tmax) || l->sun_cos >= 1.0f || vdot(d, l->u) < l->sun_cos) return 0;
+        *t = INFINITY;
+        *pdf = 1.0f / (2.0f * K_PI * (1.0f - l->sun_cos));
+        return 1;
     case LIGHT_RECT:
     case LIGHT_ELLIPSE: {
         if (vdot(d, l->n) >= 0.0f) return 0;  /* one-sided: seen from its front only */

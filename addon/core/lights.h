@@ -7,10 +7,13 @@
 #include "kmath.h"
 
 /* Layout of one light row as the exporter writes it (16 floats):
- * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, 0, 0.
- * Colour is intensity (W/sr) for point lights and radiance for the others,
- * already in Cycles' units; u, v are the half-extent axes of an area light,
- * which emits on the side of u x v. */
+ * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, a, b.
+ * Colour is intensity (W/sr) for point lights, irradiance (W/m^2) for a sun
+ * of angle 0, radiance for the others, already in Cycles' units. Area lights:
+ * u, v are the half-extent axes, emitting on the side of u x v. Point-like
+ * lights with a non-zero u are spots: u is the unit axis, a = cos(half the
+ * spot size), b = blend. Suns: u is the unit direction toward the sun,
+ * a = cos(half its angle) (1 for angle 0). */
 #define LIGHT_FLOATS 16
 
 enum {
@@ -19,8 +22,9 @@ enum {
     LIGHT_RECT = 2,        /* square and rectangle area lights */
     LIGHT_ELLIPSE = 3,     /* disk and ellipse area lights */
     LIGHT_TRIANGLE = 4,    /* an emissive triangle, two-sided like Cycles' */
-    LIGHT_POINT_SOFT = 5   /* a point light with radius and Cycles' soft falloff (its
+    LIGHT_POINT_SOFT = 5,  /* a point light with radius and Cycles' soft falloff (its
                               default): a disk of that radius facing the shading point */
+    LIGHT_SUN = 6          /* a distant light: a cone of directions, or one (angle 0) */
 };
 
 typedef struct {
@@ -31,6 +35,9 @@ typedef struct {
     vec3 n;                /* unit emitting normal of planar lights */
     float radius;
     float area;
+    int32_t spot;          /* point-like light masked by a cone around u */
+    float spot_cos, spot_blend;
+    float sun_cos;         /* cos of the sun's half angle */
 } light_t;
 
 typedef struct {
@@ -55,7 +62,7 @@ typedef struct {
  * zero size or zero power): such lights are dropped and counted. */
 int light_from_row(light_t *l, const float *row);
 /* Builds the selection distribution; lights must be filled. -1 on OOM. */
-int light_set_build(light_set_t *set);
+int light_set_build(light_set_t *set, float scene_radius);
 void light_set_free(light_set_t *set);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
 int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);

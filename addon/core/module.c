@@ -195,7 +195,14 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         sc->tri_light[k] = nlights++;
     }
     sc->lights.count = nlights;
-    if (light_set_build(&sc->lights) != 0) { PyErr_NoMemory(); goto fail; }
+    /* The scene's bounding radius scales a sun's power for light selection. */
+    float scene_radius = 1.0f;
+    if (sc->bvh.node_count > 0) {
+        const bvh_node *root = &sc->bvh.nodes[0];
+        vec3 ext = v3(root->bmax[0] - root->bmin[0], root->bmax[1] - root->bmin[1], root->bmax[2] - root->bmin[2]);
+        scene_radius = fmaxf(0.5f * vlen(ext), 1e-6f);
+    }
+    if (light_set_build(&sc->lights, scene_radius) != 0) { PyErr_NoMemory(); goto fail; }
     free(keep);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh_node) +
@@ -697,6 +704,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||
         PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||
         PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT) ||
+        PyModule_AddIntConstant(m, "LIGHT_SUN", LIGHT_SUN) ||
         PyModule_AddIntConstant(m, "MAX_LOBES", MAX_LOBES) || PyModule_AddIntConstant(m, "LOBE_FLOATS", LOBE_FLOATS) ||
         PyModule_AddIntConstant(m, "LOBE_LAMBERT", LOBE_LAMBERT) || PyModule_AddIntConstant(m, "LOBE_PHONG", LOBE_PHONG) ||
         PyModule_AddIntConstant(m, "LOBE_BLINN", LOBE_BLINN) || PyModule_AddIntConstant(m, "LOBE_MIRROR", LOBE_MIRROR) ||

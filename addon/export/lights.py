@@ -5,7 +5,11 @@
 - point, radius r: radiance L = P / (4 pi * pi r^2), from a sphere, or with
   soft falloff (Cycles' default) from a disk of radius r facing the shading
   point (kernel/light/point.h);
-- area: one-sided, radiance L = P / (pi A), A in world units with scale.
+- area: one-sided, radiance L = P / (pi A), A in world units with scale;
+- spot: a point light masked by its cone (Cycles does not concentrate the
+  power into the cone): smoothstep of the blend, axis along the light's -Z;
+- sun: strength is irradiance E (W/m^2); with angle a it is a cone of
+  radiance L = E / (pi sin^2(a/2)) toward the light's +Z.
 """
 
 import math
@@ -29,7 +33,19 @@ def light_row(light, matrix, warnings, name):
     power = _strength(light)
     normalize = getattr(light, "normalize", True)
     pos = m[:3, 3]
-    if light.type == 'POINT':
+    if light.type == 'SUN':
+        half = 0.5 * float(light.angle)
+        row[0] = K.LIGHT_SUN
+        toward = m[:3, 2] / np.linalg.norm(m[:3, 2])
+        row[7:10] = toward
+        if half > 0.0:
+            row[1:4] = power / (math.pi * math.sin(half) ** 2)
+            row[14] = math.cos(half)
+        else:
+            row[1:4] = power
+            row[14] = 1.0
+        return row
+    if light.type in ('POINT', 'SPOT'):
         r = float(light.shadow_soft_size)
         if r > 0.0:
             row[0] = K.LIGHT_POINT_SOFT if getattr(light, "use_soft_falloff", False) else K.LIGHT_SPHERE
@@ -39,6 +55,10 @@ def light_row(light, matrix, warnings, name):
             row[0] = K.LIGHT_POINT
             row[1:4] = power / (4.0 * math.pi)
         row[4:7] = pos
+        if light.type == 'SPOT':
+            row[7:10] = -m[:3, 2] / np.linalg.norm(m[:3, 2])
+            row[14] = math.cos(0.5 * float(light.spot_size))
+            row[15] = float(light.spot_blend)
         return row
     if light.type == 'AREA':
         ellipse = light.shape in {'DISK', 'ELLIPSE'}

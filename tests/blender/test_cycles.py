@@ -9,7 +9,8 @@ import pytest
 import bscenes
 from kajiya_test_util import block_z, render_to_array, sidak_z
 
-LIGHT_CASES = ["point", "soft_point", "sphere", "square", "rectangle_scaled", "disk", "emissive_mesh", "world"]
+LIGHT_CASES = ["point", "soft_point", "sphere", "square", "rectangle_scaled", "disk", "emissive_mesh", "world",
+               "spot_edge", "sun", "sun_disk"]
 # Sidak over every z score in this module: 4x4 pixel light cases, and the
 # Cornell box's 8x8 blocks x 3 channels.
 Z_LIGHTS = sidak_z(0.01, len(LIGHT_CASES) + 1)
@@ -29,7 +30,8 @@ def lit_floor(bpy, case):
     if case == "emissive_mesh":
         bscenes.plane(bpy, scene, "Emitter", 1.0, 1.0, bscenes.emission(bpy, 3.0))
         return scene
-    kind = {"point": "POINT", "soft_point": "POINT", "sphere": "POINT"}.get(case, "AREA")
+    kind = {"point": "POINT", "soft_point": "POINT", "sphere": "POINT", "spot_edge": "SPOT",
+            "sun": "SUN", "sun_disk": "SUN"}.get(case, "AREA")
     light = bpy.data.lights.new("Light", kind)
     light.energy = 20.0
     obj = bpy.data.objects.new("Light", light)
@@ -51,6 +53,15 @@ def lit_floor(bpy, case):
         obj.rotation_euler = (0.2, -0.1, 0.3)
     elif case == "disk":
         light.shape, light.size = 'DISK', 0.7
+    elif case == "spot_edge":
+        # The floor point sits in the cone's blend: the mask is neither 0 nor 1.
+        light.shadow_soft_size = 0.05
+        light.spot_size, light.spot_blend = 0.5, 0.6
+        obj.rotation_euler = (0.2, 0.0, 0.0)
+    elif case in ("sun", "sun_disk"):
+        light.energy = 3.0
+        light.angle = 0.0 if case == "sun" else 0.3
+        obj.rotation_euler = (0.4, 0.3, 0.0)
     return scene
 
 
