@@ -89,8 +89,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     def _render_tiles(self, scene, core_scene, width, height, settings):
         """Renders in passes of samples over all tiles. Without a time limit
         or noise threshold there is one pass of every sample, and each tile
-        shows as soon as it is done; otherwise passes double in size, every
-        pass refreshes the image, and each pixel stops once its estimated
+        shows as soon as it is done; otherwise passes grow, every pass
+        refreshes the image, and each pixel stops once its estimated
         relative error is under the threshold (after Min Samples) or the time
         is up. A sample's random numbers depend only on its index, so the
         passes add up to exactly the one-pass image."""
@@ -125,7 +125,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 start += batch
                 if adaptive and start >= min_samples:
                     active &= ~(film.relative_error() < settings.adaptive_threshold)
-                batch *= 2
+                # A pixel stops at the end of the first pass that takes it under
+                # the threshold: passes growing by 1/4 end it within 11% of the
+                # threshold (doubling would overshoot by up to 29%).
+                batch = max(batch + 1, int(batch * 1.25)) if adaptive else batch * 2
         self._report(film, width, height, cap, time.perf_counter() - t0, cancelled)
 
     def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap):

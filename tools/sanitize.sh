@@ -6,6 +6,9 @@
 #   ./tools/sanitize.sh                 # tests/ (core, bpy and native tests)
 #   ./tools/sanitize.sh tests/core -x   # any pytest arguments instead
 #
+# Measured (2 cores, gcc 12, bpy 5.0.1): the whole of tests/ in ~4 min 50 s
+# (the plain suite takes ~66 s); tests/core alone in ~80 s.
+#
 # How the tests pick up the sanitized binary without any change to them: the
 # extension is built into build/asan/, the repository (without .venv, .git
 # and build) is copied to a temporary directory with that binary in place of
@@ -17,6 +20,9 @@
 # Python is not built with ASan, so the runtimes are preloaded. Leak checking
 # is off: CPython and bpy "leak" by design at exit. (The core's C code is
 # leak-checked on its own by tests/c/run.sh, which tests/test_native.py runs.)
+# For the same reason the RSS-based leak tests (tests/core/test_extremes.py,
+# "..._not_leak") are deselected by default: ASan's quarantine holds freed
+# memory back, so the process grows by design.
 # bpy (Blender as a module) works under the preload, and the bpy tests run
 # here too.
 set -euo pipefail
@@ -24,7 +30,9 @@ ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY="$ROOT/.venv/bin/python"
 CC="${CC:-gcc}"
 BUILD="$ROOT/build/asan"
-SAN="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined"
+# EXTRA_SAN adds checks, e.g. EXTRA_SAN=-fsanitize=float-cast-overflow (not
+# part of GCC's -fsanitize=undefined).
+SAN="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined ${EXTRA_SAN:-}"
 
 [ -x "$PY" ] || { echo "sanitize.sh: no $PY; run ./tools/setup.sh first" >&2; exit 1; }
 mkdir -p "$BUILD"
@@ -46,6 +54,7 @@ tar -C "$ROOT" --exclude=./.venv --exclude=./.git --exclude=./build --exclude='*
     --exclude=__pycache__ --exclude=.pytest_cache -cf - . | tar -C "$TREE" -xf -
 cp "$BUILD/_core.abi3.so" "$TREE/addon/_core.abi3.so"
 
+if [ "$#" -gt 0 ]; then ARGS=("$@"); else ARGS=(tests -k "not _not_leak"); fi
 LOG="$BUILD/pytest.log"
 cd "$TREE"
 set +e
@@ -54,7 +63,7 @@ ASAN_OPTIONS="detect_leaks=0:abort_on_error=1:halt_on_error=1" \
 UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
 PYTHONMALLOC=malloc \
 PYTHONDONTWRITEBYTECODE=1 \
-    "$PY" -m pytest -q -p no:cacheprovider "${@:-tests}" 2>&1 | tee "$LOG"
+    "$PY" -m pytest -q -p no:cacheprovider "${ARGS[@]}" 2>&1 | tee "$LOG"
 rc=${PIPESTATUS[0]}
 set -e
 

@@ -6,11 +6,15 @@ int material_from_row(material_t *m, const float *r) {
         if (!isfinite(r[i])) return -1;
     memset(m, 0, sizeof(*m));
     m->emission = v3(fmaxf(r[0], 0.0f), fmaxf(r[1], 0.0f), fmaxf(r[2], 0.0f));
+    /* Range-check floats before converting: a huge value cast to int is
+     * undefined behaviour, not a rejected row. */
+    if (!(r[3] >= 0.0f && r[3] <= (float)MAX_LOBES)) return -1;
     int n = (int)r[3];
-    if (n < 0 || n > MAX_LOBES) return -1;
     for (int i = 0; i < n; i++) {
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_REFRACTION)) return -1;
+        if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
         lobe->type = (int32_t)l[0];
         /* Weights in [0, 1] keep every lobe energy-conserving (k_d + k_s <= 1
          * is the exporter's job across lobes). */
@@ -19,7 +23,6 @@ int material_from_row(material_t *m, const float *r) {
         lobe->exponent = fmaxf(l[4], 0.0f);
         lobe->ior = l[5] > 0.0f ? l[5] : 1.0f;
         lobe->texture = (int32_t)l[6];
-        if (lobe->type < LOBE_LAMBERT || lobe->type > LOBE_REFRACTION) return -1;
         if (lobe->type >= LOBE_MIRROR) m->flags |= MAT_HAS_DELTA;
         if (lobe->type >= LOBE_DIELECTRIC) m->flags |= MAT_HAS_TRANSMISSION;
         if (lobe->texture >= 0) m->flags |= MAT_HAS_TEXTURE;

@@ -21,7 +21,7 @@ int camera_init(camera_t *cam, const float *p, int n, int width, int height) {
         cam->type = p[18] == 1.0f ? CAMERA_ORTHOGRAPHIC : CAMERA_PERSPECTIVE;
         cam->aperture = fmaxf(p[19], 0.0f);
         cam->focal_distance = p[20] > 0.0f ? p[20] : 1.0f;
-        cam->blades = p[21] >= 3.0f ? (int32_t)p[21] : 0;
+        cam->blades = p[21] >= 3.0f && p[21] <= 1024.0f ? (int32_t)p[21] : 0;
         cam->rotation = p[22];
         cam->ratio = p[23] > 0.0f ? p[23] : 1.0f;
     }

@@ -353,14 +353,18 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             int px = x0 + i, py = y0 + j;
             if (active && !active[(size_t)j * w + i]) continue;
             double acc[3] = {0, 0, 0}, acc2 = 0.0;
+            /* Per-pixel rotations of the film and lens sequences. */
+            rng_t rot = rng_for_sample(sc->settings.seed ^ 0x9e3779b9u, (uint32_t)px, (uint32_t)py, 0xffffffffu);
+            float rx = rng_next(&rot), ry = rng_next(&rot), rlu = rng_next(&rot), rlv = rng_next(&rot);
             for (int k = 0; k < sample_count; k++) {
                 /* Polled per sample so Esc stops a render within one path. */
                 if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
                 uint32_t sample = (uint32_t)(sample_start + k);
                 rng_t rng = rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample);
-                /* Box pixel filter of width 1: a uniform point in the pixel. */
-                float fx = (float)px + rng_next(&rng), fy = (float)py + rng_next(&rng);
-                float lu = rng_next(&rng), lv = rng_next(&rng);
+                /* Box pixel filter of width 1: a uniform point in the pixel,
+                 * stratified across the pixel's samples by the R4 sequence. */
+                float fx = (float)px + rd_dim(sample, R4_A1, rx), fy = (float)py + rd_dim(sample, R4_A2, ry);
+                float lu = rd_dim(sample, R4_A3, rlu), lv = rd_dim(sample, R4_A4, rlv);
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
                 path_state_t ps = {v3(1, 1, 1), 0.0f, 1};

@@ -61,6 +61,8 @@ static inline int intersect_triangle(const ray_t *r, const float *tri, float tma
     if ((e0 < 0 || e1 < 0 || e2 < 0) && (e0 > 0 || e1 > 0 || e2 > 0)) return 0;
     float det = e0 + e1 + e2;
     if (det == 0.0f) return 0;
+    /* The shear's rounding error scales with |s| max|z| before the z scale. */
+    float max_z0 = fmaxf(fabsf(p0z), fmaxf(fabsf(p1z), fabsf(p2z)));
     p0z *= r->sz; p1z *= r->sz; p2z *= r->sz;
     float t_scaled = e0 * p0z + e1 * p1z + e2 * p2z;
     if (det < 0 && (t_scaled >= 0 || t_scaled < tmax * det)) return 0;
@@ -72,8 +74,12 @@ static inline int intersect_triangle(const ray_t *r, const float *tri, float tma
     float max_xt = fmaxf(fabsf(p0x), fmaxf(fabsf(p1x), fabsf(p2x)));
     float max_yt = fmaxf(fabsf(p0y), fmaxf(fabsf(p1y), fabsf(p2y)));
     float delta_z = gamma_n(3) * max_zt;
-    float delta_x = gamma_n(5) * (max_xt + max_zt);
-    float delta_y = gamma_n(5) * (max_yt + max_zt);
+    /* pbrt-v4 bounds the shear term by the scaled max|z| (max_zt); that
+     * bound grows with a triangle's size over the ray's distance to it and
+     * rejected real hits on a 1 km floor seen from 1 mm: bound it by
+     * |s| max|z| instead, still rigorous (the term's error is <= gamma_3 |s z|). */
+    float delta_x = gamma_n(5) * (max_xt + fabsf(r->sx) * max_z0);
+    float delta_y = gamma_n(5) * (max_yt + fabsf(r->sy) * max_z0);
     float delta_e = 2.0f * (gamma_n(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
     float max_e = fmaxf(fabsf(e0), fmaxf(fabsf(e1), fabsf(e2)));
     float delta_t = 3.0f * (gamma_n(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * fabsf(inv_det);

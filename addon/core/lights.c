@@ -24,6 +24,7 @@ int light_from_row(light_t *l, const float *r) {
     for (int i = 0; i < LIGHT_FLOATS; i++)
         if (!isfinite(r[i])) return -1;
     memset(l, 0, sizeof(*l));
+    if (!(r[0] >= 0.0f && r[0] <= (float)LIGHT_SUN)) return -1;  /* before the int cast (UB) */
     l->type = (int32_t)r[0];
     l->prim = -1;
     l->color = v3(fmaxf(r[1], 0.0f), fmaxf(r[2], 0.0f), fmaxf(r[3], 0.0f));

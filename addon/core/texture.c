@@ -7,30 +7,29 @@ static inline vec3 texel(const image_t *img, int x, int y) {
     return v3(p[0], p[1], p[2]);
 }
 
+/* Texel indices, converted only once in range: casting a huge float (a UV
+ * tiled a billion times) to int is undefined behaviour. */
+static inline int clamp_texel(float f, int n) {
+    return (int)fminf(fmaxf(f, 0.0f), (float)(n - 1));
+}
+static inline int wrap_texel(float f, int n) {
+    float r = f - (float)n * floorf(f / (float)n);
+    if (!(r >= 0.0f && r < (float)n)) r = 0.0f;  /* f beyond float's resolution of n */
+    int i = (int)r;
+    return i >= n ? n - 1 : i;
+}
+
 vec3 image_bilinear(const image_t *img, float u, float v) {
-    if (!(img->width > 0 && img->height > 0) || !isfinite(u) || !isfinite(v)) return v3(0, 0, 0);
+    if (!(img->width > 0 && img->height > 0)) return v3(0, 0, 0);
     float x = u * img->width - 0.5f, y = v * img->height - 0.5f;
+    if (!isfinite(x) || !isfinite(y)) return v3(0, 0, 0);
     float fx = floorf(x), fy = floorf(y);
     float tx = x - fx, ty = y - fy;
-    /* fx, fy may be huge for far-tiled UVs: wrap in float first. */
     int w = img->width, h = img->height;
-    int x0, x1, y0, y1;
-    if (img->wrap == WRAP_EXTEND) {
-        x0 = (int)fminf(fmaxf(fx, 0.0f), (float)(w - 1));
-        x1 = (int)fminf(fmaxf(fx + 1.0f, 0.0f), (float)(w - 1));
-    } else {
-        x0 = (int)(fx - w * floorf(fx / w));
-        if (x0 >= w) x0 -= w;
-        x1 = x0 + 1 == w ? 0 : x0 + 1;
-    }
-    if (img->wrap == WRAP_REPEAT) {
-        y0 = (int)(fy - h * floorf(fy / h));
-        if (y0 >= h) y0 -= h;
-        y1 = y0 + 1 == h ? 0 : y0 + 1;
-    } else {
-        y0 = (int)fminf(fmaxf(fy, 0.0f), (float)(h - 1));
-        y1 = (int)fminf(fmaxf(fy + 1.0f, 0.0f), (float)(h - 1));
-    }
+    int x0 = img->wrap == WRAP_EXTEND ? clamp_texel(fx, w) : wrap_texel(fx, w);
+    int x1 = img->wrap == WRAP_EXTEND ? clamp_texel(fx + 1.0f, w) : (x0 + 1 == w ? 0 : x0 + 1);
+    int y0 = img->wrap == WRAP_REPEAT ? wrap_texel(fy, h) : clamp_texel(fy, h);
+    int y1 = img->wrap == WRAP_REPEAT ? (y0 + 1 == h ? 0 : y0 + 1) : clamp_texel(fy + 1.0f, h);
     vec3 a = vadd(vscale(texel(img, x0, y0), 1.0f - tx), vscale(texel(img, x1, y0), tx));
     vec3 b = vadd(vscale(texel(img, x0, y1), 1.0f - tx), vscale(texel(img, x1, y1), tx));
     return vadd(vscale(a, 1.0f - ty), vscale(b, ty));

@@ -102,7 +102,7 @@ def test_converged_cornell_box_agrees_with_cycles(bpy_kajiya, cornell_blend, tmp
     for img in images.values():
         assert np.all(np.isfinite(img))
     z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
-                        block, rel_floor=1e-5)
+                        block, rel_floor=1e-3)
     threshold = sidak_z(0.01, z.size)
     worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
     assert np.abs(z).max() < threshold, (

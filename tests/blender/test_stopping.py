@@ -41,15 +41,15 @@ def test_time_limit_stops_within_five_percent(bpy_kajiya, cornell_blend, tmp_pat
 
 def test_noise_threshold_reaches_the_error_it_was_asked_for(bpy_kajiya, cornell_blend, tmp_path):
     bpy = bpy_kajiya
-    threshold = 0.1
-    cornell(bpy, cornell_blend, 32, 2048, seed=1)
+    threshold = 0.05
+    cornell(bpy, cornell_blend, 32, 4096, seed=1)
     ref = render_to_array(bpy, str(tmp_path / "ref.exr"))
     scene = cornell(bpy, cornell_blend, 32, 4096, seed=2)
     scene.kajiya.use_adaptive_sampling = True
     scene.kajiya.adaptive_threshold = threshold
     img = render_to_array(bpy, str(tmp_path / "adaptive.exr"))
     meta = exr_string_attributes(str(tmp_path / "adaptive.exr"))
-    # The reference's own error (about threshold x sqrt(spp / 2048)) is
+    # The reference's own error (about threshold x sqrt(spp / 4096)) is
     # small beside the threshold; measured against it, the image is within a
     # factor 1.5 of what was asked, and so is its own estimate.
     measured = rel_rmse(img, ref)
