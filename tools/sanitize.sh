@@ -30,9 +30,9 @@ ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY="$ROOT/.venv/bin/python"
 CC="${CC:-gcc}"
 BUILD="$ROOT/build/asan"
-# EXTRA_SAN adds checks, e.g. EXTRA_SAN=-fsanitize=float-cast-overflow (not
-# part of GCC's -fsanitize=undefined).
-SAN="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined ${EXTRA_SAN:-}"
+# float-cast-overflow is not part of GCC's -fsanitize=undefined; the core
+# range-checks every float it turns into an int. EXTRA_SAN adds more checks.
+SAN="-fsanitize=address,undefined,float-cast-overflow -fno-omit-frame-pointer -fno-sanitize-recover=all ${EXTRA_SAN:-}"
 
 [ -x "$PY" ] || { echo "sanitize.sh: no $PY; run ./tools/setup.sh first" >&2; exit 1; }
 mkdir -p "$BUILD"
@@ -54,7 +54,9 @@ tar -C "$ROOT" --exclude=./.venv --exclude=./.git --exclude=./build --exclude='*
     --exclude=__pycache__ --exclude=.pytest_cache -cf - . | tar -C "$TREE" -xf -
 cp "$BUILD/_core.abi3.so" "$TREE/addon/_core.abi3.so"
 
-if [ "$#" -gt 0 ]; then ARGS=("$@"); else ARGS=(tests -k "not _not_leak"); fi
+# The real-Blender tests (tests/binary) run Blender's own build of the
+# extension, not this core: nothing to sanitize there.
+if [ "$#" -gt 0 ]; then ARGS=("$@"); else ARGS=(tests --ignore=tests/binary -k "not _not_leak"); fi
 LOG="$BUILD/pytest.log"
 cd "$TREE"
 set +e

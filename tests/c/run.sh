@@ -7,7 +7,7 @@
 #
 #   tests/c/run.sh                     # build into build/ctest/ and run
 #   CC=clang tests/c/run.sh            # another compiler
-#   EXTRA_CFLAGS=-fsanitize=float-cast-overflow tests/c/run.sh
+#   EXTRA_CFLAGS=-fsanitize=... tests/c/run.sh   # more checks
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
 CORE="$ROOT/addon/core"
@@ -25,8 +25,8 @@ for f in "$CORE"/*.c; do
     [ "$(basename "$f")" = module.c ] || SRC+=("$f")
 done
 
-CFLAGS=(-std=c11 -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined
-        -fno-sanitize-recover=undefined -Wall -Wextra -Wno-missing-field-initializers
+CFLAGS=(-std=c11 -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined,float-cast-overflow
+        -fno-sanitize-recover=all -Wall -Wextra -Wno-missing-field-initializers
         -fno-math-errno -D_DEFAULT_SOURCE)
 # shellcheck disable=SC2206
 EXTRA=(${EXTRA_CFLAGS:-})
