@@ -7,8 +7,10 @@ into its extension site-packages; the add-on itself carries no binary.
 Import it from here: `from .native import _core`.
 """
 
+from importlib import import_module
+
 try:
-    from . import _core  # the development tree
+    _core = import_module(f"{__package__}._core")  # the development tree: `from . import _core`
 except ImportError as _dev_error:
     try:
         from kajiya_core import _core  # the installed extension's wheel

@@ -28,8 +28,10 @@ BUILD=$ROOT/build/extension
 ZIP=$ROOT/dist/kajiya-$VERSION-linux_x64.zip
 mkdir -p "$BUILD" "$ROOT/dist"
 
-# The core, built from the sources into build/ (never the dev tree's .so).
-make -s -C addon/core PYTHON="$PY" OUT="$BUILD/_core.abi3.so"
+# The core, built from the sources into build/ (never the dev tree's .so),
+# with the Makefile's release flags: an exported CFLAGS/LDFLAGS (a sanitizer
+# build, say) must not end up in the shipped binary.
+env -u CFLAGS -u LDFLAGS -u OPT make -s -C addon/core PYTHON="$PY" OUT="$BUILD/_core.abi3.so"
 rm -rf "$BUILD/wheels"
 WHEEL=$("$PY" tools/make_wheel.py --so "$BUILD/_core.abi3.so" --version "$VERSION" --out "$BUILD/wheels" | tail -1)
 
@@ -46,7 +48,7 @@ text = open(os.path.join(root, "blender_manifest.toml"), encoding="utf-8").read(
 lines = [l for l in text.splitlines() if not re.match(r"\s*(platforms|wheels)\s*=", l)]
 first_table = next((i for i, l in enumerate(lines) if re.match(r"\s*\[", l)), len(lines))
 wheel_rel = "./wheels/" + os.path.basename(wheel)
-added = ['platforms = ["linux-x64"]', f'wheels = ["{wheel_rel}"]', ""]
+added = ['platforms = ["linux-x64"]', f'wheels = ["{wheel_rel}"]']
 while first_table > 0 and not lines[first_table - 1].strip():
     first_table -= 1
 lines[first_table:first_table] = [""] + added

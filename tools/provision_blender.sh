@@ -3,13 +3,19 @@
 # (Python 3.13) in a chroot, created once and cached.
 #
 #   tools/provision_blender.sh            # create (or reuse) the chroot; prints its path
-#   tools/provision_blender.sh run ARGS   # run `blender ARGS` inside it (HOME=/root)
+#   tools/provision_blender.sh run ARGS   # run `blender ARGS` inside it
+#
+# `run` sets HOME=${KAJIYA_BLENDER_HOME:-/root} (a path inside the chroot), so
+# a test can keep its Blender preferences and extensions apart from /root's.
 #
 # The chroot is ${KAJIYA_BLENDER_CHROOT:-/var/cache/kajiya/trixie}: debootstrap
 # --variant=minbase trixie, then `apt-get install --no-install-recommends
-# blender` (about 3 minutes and 1.5 GB the first time). A marker file inside
-# it says it is complete, so re-runs return at once; an incomplete one (a run
-# that was stopped) is removed and made again. /proc, /dev and /sys are
+# blender python3-numpy` (about 2-3 minutes and 1.4 GB the first time; Debian's
+# Blender uses the system Python 3.13 and, unlike Blender's own builds, has no
+# numpy of its own nor depends on one, and Kajiya needs it). A marker file
+# inside it names the packages it holds, so re-runs return at once; an
+# incomplete chroot (a run that was stopped) is removed and made again, and one
+# whose marker names other packages gets them installed. /proc, /dev and /sys are
 # mounted only inside a private mount namespace (unshare -m), so nothing stays
 # mounted on the host, even when a run is killed. Runs are serialised by a
 # lock, so concurrent test sessions cannot provision the same chroot twice.
@@ -23,6 +29,7 @@ DIR=${KAJIYA_BLENDER_CHROOT:-/var/cache/kajiya/trixie}
 SUITE=trixie
 MIRROR=${KAJIYA_DEBIAN_MIRROR:-http://deb.debian.org/debian}
 MARKER="$DIR/.kajiya-blender-ready"
+PACKAGES="blender python3-numpy"
 
 die() { echo "provision_blender.sh: $*" >&2; exit 1; }
 
@@ -37,17 +44,23 @@ blender_version_ok() {  # "$@" = command that runs blender; checks >= 4.2
 # mount namespace (they vanish with the process).
 in_chroot() {
     unshare --mount --propagation private -- /bin/sh -ec '
-        d=$1; shift
+        d=$1; home=$2; shift 2
         mount -t proc proc "$d/proc"
         mount --rbind /dev "$d/dev"
         mount --rbind /sys "$d/sys"
-        exec chroot "$d" /usr/bin/env -i HOME=/root PATH=/usr/sbin:/usr/bin:/sbin:/bin \
+        exec chroot "$d" /usr/bin/env -i HOME="$home" PATH=/usr/sbin:/usr/bin:/sbin:/bin \
             LANG=C.UTF-8 DEBIAN_FRONTEND=noninteractive "$@"
-    ' in_chroot "$DIR" "$@"
+    ' in_chroot "$DIR" "${KAJIYA_BLENDER_HOME:-/root}" "$@"
 }
 
+ready() { [ -f "$MARKER" ] && [ "$(head -1 "$MARKER")" = "packages: $PACKAGES" ]; }
+
 provision() {
-    [ -f "$MARKER" ] && return 0
+    if ready; then
+        # Blender lists mounts from /etc/mtab, which minbase lacks (chroots made before this line).
+        [ -L "$DIR/etc/mtab" ] || [ -e "$DIR/etc/mtab" ] || ln -s ../proc/self/mounts "$DIR/etc/mtab" 2>/dev/null || true
+        return 0
+    fi
     [ "$(id -u)" = 0 ] || die "needs root to create the chroot at $DIR (or set BLENDER=/path/to/blender)"
     for tool in chroot unshare; do
         command -v "$tool" >/dev/null 2>&1 || die "needs $tool"
@@ -61,7 +74,7 @@ provision() {
     mkdir -p "$(dirname "$DIR")"
     exec 9>"$DIR.lock"
     flock 9
-    [ -f "$MARKER" ] && return 0  # another run finished it while we waited
+    ready && return 0  # another run finished it while we waited
 
     if [ -e "$DIR" ] && [ ! -f "$DIR/.kajiya-debootstrap-done" ]; then
         echo "provision_blender.sh: removing the incomplete chroot $DIR" >&2
@@ -76,16 +89,29 @@ provision() {
         touch "$DIR/.kajiya-debootstrap-done"
     fi
     cp -L /etc/resolv.conf "$DIR/etc/resolv.conf" 2>/dev/null || true
+    [ -L "$DIR/etc/mtab" ] || [ -e "$DIR/etc/mtab" ] || ln -s ../proc/self/mounts "$DIR/etc/mtab"
     # No daemons may start inside the chroot.
     printf '#!/bin/sh\nexit 101\n' >"$DIR/usr/sbin/policy-rc.d"
     chmod +x "$DIR/usr/sbin/policy-rc.d"
-    echo "provision_blender.sh: apt-get install blender in the chroot" >&2
-    in_chroot apt-get update -qq >&2
-    in_chroot apt-get install -y -qq --no-install-recommends blender >&2
+    echo "provision_blender.sh: apt-get install $PACKAGES in the chroot" >&2
+    # Retried: a mirror hiccup, or apt's "Failed to fork" seen once right after debootstrap.
+    local try
+    for try in 1 2 3; do
+        # shellcheck disable=SC2086
+        if in_chroot apt-get update -qq >&2 &&
+           in_chroot apt-get install -y -qq --no-install-recommends $PACKAGES >&2; then
+            break
+        fi
+        [ "$try" = 3 ] && die "apt-get install $PACKAGES failed in $DIR (3 tries)"
+        echo "provision_blender.sh: apt-get failed (try $try), retrying in 10 s" >&2
+        sleep 10
+    done
     in_chroot apt-get clean >&2
     blender_version_ok in_chroot blender -b --factory-startup -noaudio \
         || die "Blender in $DIR does not run or is older than 4.2"
-    in_chroot blender --version 2>/dev/null | head -1 >"$MARKER"
+    in_chroot python3 -c 'import numpy' || die "numpy does not import in $DIR"
+    { echo "packages: $PACKAGES"; in_chroot blender --version 2>/dev/null | head -1; } >"$MARKER.tmp"
+    mv "$MARKER.tmp" "$MARKER"
     echo "provision_blender.sh: chroot ready in $((SECONDS - t0)) s" >&2
 }
 
@@ -99,7 +125,7 @@ fi
 
 if [ "${1:-}" = run ]; then
     shift
-    [ -f "$MARKER" ] || die "no Blender chroot at $DIR: run tools/provision_blender.sh first"
+    ready || die "no Blender chroot at $DIR: run tools/provision_blender.sh first"
     in_chroot blender "$@"
     exit $?
 fi
