@@ -44,8 +44,9 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
     shadow_rays: IntProperty(
         name="Shadow Rays",
         description="Shadow rays toward the lights at every path vertex (the thesis's n): "
-                    "smoother penumbrae per sample, more time per sample",
-        default=1, min=1, max=1024, soft_max=16,
+                    "smoother penumbrae per sample, more time per sample. 0: lights are found by "
+                    "BSDF rays alone (the same image, far noisier under small lights)",
+        default=1, min=0, max=1024, soft_max=16,
     )
     branch_rays: IntProperty(
         name="Reflection Rays",

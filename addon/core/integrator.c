@@ -205,7 +205,7 @@ static vec3 emission_hit_mis(const scene_t *sc, const ray_t *ray, const hit_t *h
 
 /* Emission of the lights a ray crosses before t_surface (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
-static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, float prev_pdf, int prev_delta,
+static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, float prev_pdf, int full,
                            int mis) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
@@ -214,7 +214,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
         float t, pdf;
         vec3 le;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
-        if (prev_delta || pdf == 0.0f) sum = vadd(sum, le);
+        if (full || pdf == 0.0f) sum = vadd(sum, le);
         else if (mis) {
             float p_light = (1.0f - sc->env_select) * ls->pmf[li] * pdf;
             sum = vadd(sum, vscale(le, power_heuristic(prev_pdf, (float)sc->settings.shadow_rays * p_light)));
@@ -289,18 +289,23 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                        rng_t *rng, int64_t *rays) {
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
-    int mis = sc->settings.use_mis && sc->settings.shadow_rays > 0;
+    int nee = sc->settings.shadow_rays > 0;
+    int mis = sc->settings.use_mis && nee;
     for (;; depth++) {
         hit_t hit;
         (*rays)++;
+        /* A BSDF ray counts emission in full where no shadow ray could have
+         * found it: after a delta bounce (or from the camera), or with no
+         * shadow rays at all (BSDF sampling only). */
+        int full = ps.prev_delta || !nee;
         int found = bvh_intersect(&sc->bvh, &ray, tmax, &hit);
         if (sc->lights.visible_count)
             L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, ps.prev_pdf,
-                                                      ps.prev_delta, mis)));
+                                                      full, mis)));
         if (!found) {
             vec3 le = environment_eval(&sc->env, ray.d);
-            if (ps.prev_delta || sc->env_select == 0.0f) L = vadd(L, vmul(ps.beta, le));
-            else if (sc->settings.use_mis && sc->settings.shadow_rays > 0) {
+            if (full || sc->env_select == 0.0f) L = vadd(L, vmul(ps.beta, le));
+            else if (mis) {
                 float p_env = sc->env_select * environment_pdf(&sc->env, ray.d);
                 L = vadd(L, vmul(ps.beta, vscale(le, power_heuristic(ps.prev_pdf, (float)sc->settings.shadow_rays * p_env))));
             }
@@ -308,7 +313,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
         if (!visblack(mat->emission)) {
-            if (ps.prev_delta) L = vadd(L, vmul(ps.beta, mat->emission));
+            if (full) L = vadd(L, vmul(ps.beta, mat->emission));
             else if (mis && sc->tri_light) L = vadd(L, vmul(ps.beta, emission_hit_mis(sc, &ray, &hit, mat->emission, ps.prev_pdf)));
         }
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */

@@ -468,9 +468,9 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
         return -1;
     }
-    if (shadow_rays < 1 || max_bounces < 0 || branch_rays < 1 || !(caustic_fraction >= 0.0f && caustic_fraction < 1.0f) ||
+    if (shadow_rays < 0 || max_bounces < 0 || branch_rays < 1 || !(caustic_fraction >= 0.0f && caustic_fraction < 1.0f) ||
         !(clamp >= 0.0f)) {
-        PyErr_SetString(PyExc_ValueError, "shadow_rays >= 1, max_bounces >= 0, branch_rays >= 1, "
+        PyErr_SetString(PyExc_ValueError, "shadow_rays >= 0, max_bounces >= 0, branch_rays >= 1, "
                                           "0 <= caustic_fraction < 1, clamp >= 0");
         return -1;
     }

@@ -13,7 +13,7 @@
 #include "lights.h"
 
 typedef struct {
-    int32_t shadow_rays;   /* the thesis's n, shadow rays per hit */
+    int32_t shadow_rays;   /* the thesis's n, shadow rays per hit; 0 = BSDF sampling only */
     int32_t max_bounces;   /* as Cycles counts them: 0 = direct light only */
     uint32_t seed;
     int32_t use_mis;       /* 0: the thesis's plain estimator, emitters by shadow rays only */

@@ -9,9 +9,9 @@ import pytest
 import _core
 from kajiya_test_util import sidak_z
 from scenes import build, camera_looking_down, diffuse, emitter, light_row, material, quad, render
-from test_core import icosphere
+from test_core import cornell_like, icosphere
 
-Z = sidak_z(0.01, 12)
+Z = sidak_z(0.01, 18)
 
 
 def sphere_part(mat_index, radius=1.0, centre=(0, 0, 0), subdiv=3):
@@ -197,3 +197,45 @@ def test_caustic_sampling_is_unbiased_and_reduces_the_variance():
     assert abs(two_sample_z(plain, aimed)) < Z
     # Measured here: the variance falls 25x at equal samples, for 1.3x the rays.
     assert aimed.var() < 0.2 * plain.var(), (aimed.var(), plain.var())
+
+
+# ---- estimators that must agree, and converge at the Monte Carlo rate -----------
+
+def test_light_only_bsdf_only_and_mis_give_the_same_image():
+    """Shadow rays alone (the thesis's plain estimator), BSDF rays alone
+    (shadow_rays = 0) and their MIS combination estimate one image."""
+    images = {name: render(glossy_under_small_light(light_half=0.3, seed=seed, **kw), 16, 16, 256)[..., 0]
+              for name, seed, kw in [("light", 11, dict(use_mis=False)), ("bsdf", 12, dict(shadow_rays=0)),
+                                     ("mis", 13, dict(use_mis=True))]}
+    for a, b in [("light", "bsdf"), ("light", "mis"), ("bsdf", "mis")]:
+        assert abs(two_sample_z(images[a], images[b])) < Z, (a, b)
+
+
+def test_disk_light_irradiance_on_its_axis():
+    # A disk of radius r at height h: E = pi L r^2 / (r^2 + h^2).
+    rho, radiance, r, h = 0.5, 3.0, 0.4, 1.2
+    light = light_row(_core.LIGHT_ELLIPSE, (radiance,) * 3, p=(0, 0, h), u=(r, 0, 0), v=(0, -r, 0))
+    v, t = quad(-9, 9, -9, 9, 0.0)
+    scene = build([(v, t, 0)], [diffuse(rho)], lights=[light], camera=camera_looking_down(0.5, 1e-5),
+                  max_bounces=0)
+    img = render(scene, 8, 8, 256)[..., 0].ravel().astype(np.float64)
+    mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+    expected = rho / math.pi * math.pi * radiance * r * r / (r * r + h * h)
+    assert abs(mean - expected) < Z * se, (mean, expected, se)
+
+
+def test_convex_lambert_object_in_a_constant_world_is_rho_times_the_world():
+    scene = build([sphere_part(0)], [diffuse(0.35)], camera=front_camera(half=0.1), world=(0.8, 0.8, 0.8),
+                  size=(16, 16), max_bounces=4)
+    np.testing.assert_allclose(render(scene, 16, 16, 4)[..., :3], 0.35 * 0.8, rtol=1e-5)
+
+
+def test_rmse_falls_as_one_over_root_spp():
+    """log RMSE against a 64x better reference falls with slope -0.5 +- 0.05
+    in log spp: a plateau would be bias, a steeper slope a broken estimator."""
+    spps = [4, 16, 64, 256]
+    ref = render(cornell_like(seed=99), 24, 24, 16384)[..., :3]
+    rmse = [math.sqrt(np.mean((render(cornell_like(seed=s), 24, 24, n)[..., :3] - ref) ** 2))
+            for s, n in enumerate(spps)]
+    slope = np.polyfit(np.log(spps), np.log(rmse), 1)[0]
+    assert -0.55 < slope < -0.45, (slope, rmse)
