@@ -1,0 +1,460 @@
+"""Throughput of Kajiya's core: BVH build, memory, ray casting, path tracing,
+thread scaling, and (with `embreex` installed) the same rays through Embree.
+
+    .venv/bin/python tools/bench.py FILE.blend            [options]
+    .venv/bin/python tools/bench.py --synthetic N          [options]
+
+    --shape sphere|soup   synthetic mesh: a bumpy cube-sphere of N triangles
+                          (default) or N random small triangles in a cube;
+                          both over a 2-triangle floor, lit by one area light
+    --rays R              rays per ray-cast test (default 1048576)
+    --resolution W H      image of the path-tracing test (default 128 128)
+    --spp S               samples per pixel of the path-tracing test (default 8)
+    --threads T           "all threads" (default os.cpu_count())
+    --no-embree           skip Embree even when installed
+    --json FILE           also write every figure as JSON
+
+What each line measures:
+- export: `export.export_scene` (Blender depsgraph -> numpy), .blend only.
+- BVH build: the `_core.Scene(...)` constructor (validation, copies, binned
+  SAH BVH); Mtris/s = triangles / that time.
+- memory: `stats()['bytes']` (everything the core scene owns) per triangle.
+- camera rays: a pinhole grid of sqrt(R) x sqrt(R) rays through the scene's
+  camera (.blend) or a camera framing the scene's bounds (synthetic).
+  incoherent rays: origins uniform in the bounding box, directions uniform on
+  the sphere. Closest hit via `Scene.trace_rays`, which releases the GIL: the
+  all-thread figure splits the batch into T slices on a ThreadPoolExecutor.
+- path samples: `Scene.render_tile` over the image in 32x32 tiles, one thread
+  vs T threads; Mpaths/s = pixel samples per second, Mrays/s counts every ray
+  the integrator traced (camera, shadow, bounce).
+- Embree: the same rays through `embreex` (Embree 4, rtcIntersect1 one ray at
+  a time, one Python call, so one thread); its BVH build is Embree's own
+  (TBB, may use every core). Agreement: the fraction of rays on which both
+  agree hit vs miss, the fraction of those hits on the same triangle (shared
+  edges and coplanar faces may differ), and the relative t difference where
+  both hit (its max is dominated by rays whose origin lies within ~1e-4 of a
+  surface; the 99.9th percentile is the typical agreement).
+
+Each timing is the best of --repeats runs (default 2) after one warm-up call.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+# ---- scenes --------------------------------------------------------------------------------
+
+def cube_sphere(n_tris):
+    """A closed, bumpy sphere of about n_tris triangles: six k x k grids of a
+    cube projected on the unit sphere, displaced by a smooth function of
+    position (so the duplicated seam vertices stay welded)."""
+    k = max(1, int(round(math.sqrt(n_tris / 12.0))))
+    s = np.linspace(-1.0, 1.0, k + 1)
+    a, b = np.meshgrid(s, s, indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    one = np.ones_like(a)
+    faces = [(one, a, b), (-one, b, a), (b, one, a), (a, -one, b), (a, b, one), (b, a, -one)]
+    idx = np.arange((k + 1) * (k + 1)).reshape(k + 1, k + 1)
+    q00, q10, q01, q11 = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()
+    base = np.concatenate([np.stack([q00, q10, q11], 1), np.stack([q00, q11, q01], 1)])
+    verts, tris = [], []
+    for f, (x, y, z) in enumerate(faces):
+        verts.append(np.stack([x, y, z], 1))
+        tris.append(base + f * len(a))
+    v = np.concatenate(verts)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    x, y, z = v.T
+    r = 1.0 + 0.08 * np.sin(9 * x + 1) * np.sin(11 * y + 2) * np.sin(13 * z + 3) \
+        + 0.02 * np.sin(37 * x) * np.sin(41 * y) * np.sin(43 * z)
+    return (v * r[:, None]).astype(np.float32), np.concatenate(tris).astype(np.int32)
+
+
+def triangle_soup(n_tris, seed=1):
+    """n_tris random triangles in [-1, 1]^3, each about 4/n^(1/3) across."""
+    rng = np.random.default_rng(seed)
+    size = 2.0 / max(n_tris, 1) ** (1.0 / 3.0) * 2.0
+    c = rng.uniform(-1, 1, (n_tris, 1, 3))
+    v = c + rng.uniform(-0.5, 0.5, (n_tris, 3, 3)) * size
+    return v.reshape(-1, 3).astype(np.float32), np.arange(3 * n_tris, dtype=np.int32).reshape(-1, 3)
+
+
+def look_at_camera(core, eye, target, half_tan, aspect=1.0):
+    f = np.asarray(target, float) - eye
+    f /= np.linalg.norm(f)
+    right = np.cross(f, (0.0, 0.0, 1.0))
+    if np.linalg.norm(right) < 1e-6:
+        right = np.cross(f, (0.0, 1.0, 0.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, f)
+    rot = np.stack([right, up, -f], 1)  # columns: the camera's x, y, z in the world
+    m = np.concatenate([rot, np.asarray(eye, float)[:, None]], 1).ravel()
+    hx, hy = half_tan * max(aspect, 1.0), half_tan / min(aspect, 1.0)
+    cam = np.zeros(getattr(core, "CAMERA_FLOATS", 18), np.float32)
+    cam[:18] = [*m, -hx, hx, -hy, hy, 1e-4, 1e6]
+    return cam
+
+
+def synthetic_scene(core, n_tris, shape, width, height):
+    v, t = cube_sphere(n_tris) if shape == "sphere" else triangle_soup(n_tris)
+    lo, hi = v.min(0), v.max(0)
+    fz = lo[2] - 0.05 * (hi[2] - lo[2])
+    e = 0.75 * float(np.max(hi - lo))
+    floor_v = np.array([(-e, -e, fz), (e, -e, fz), (e, e, fz), (-e, e, fz)], np.float32)
+    floor_t = np.array([(0, 1, 2), (0, 2, 3)], np.int32) + len(v)
+    V = np.concatenate([v, floor_v])
+    T = np.concatenate([t, floor_t])
+    TM = np.zeros(len(T), np.int32)
+    TM[-2:] = 1
+    M = np.zeros((2, core.MATERIAL_FLOATS), np.float32)
+    for i, rho in enumerate((0.7, 0.5)):
+        M[i, 3] = 1
+        M[i, 4:8] = (core.LOBE_LAMBERT, rho, rho, rho)
+        M[i, 9] = 1.0  # ior
+        M[i, 10] = -1  # no texture
+    L = np.zeros((1, core.LIGHT_FLOATS), np.float32)
+    top = hi[2] + 1.0
+    L[0, 0] = core.LIGHT_RECT
+    L[0, 1:4] = 20.0
+    L[0, 4:7] = (0.0, 0.0, top)
+    L[0, 7:10] = (0.5, 0.0, 0.0)
+    L[0, 10:13] = (0.0, -0.5, 0.0)  # u x v points down
+    # The camera frames the mesh's bounding sphere (the floor only shows around it).
+    centre = (lo + hi) / 2.0
+    radius = float(np.linalg.norm(hi - lo)) / 2.0
+    d = np.array([0.3, -1.0, 0.6])
+    d /= np.linalg.norm(d)
+    dist = 2.5 * radius
+    cam = look_at_camera(core, centre + dist * d, centre, math.tan(math.asin(radius / dist)), width / height)
+    args = (V.ravel(), T.ravel(), TM, M.ravel(), L.ravel(), cam, np.array([0.1, 0.1, 0.1], np.float32),
+            width, height)
+    return args, {}, {"max_bounces": 8}, (V, T)
+
+
+def blend_scene(path, width, height):
+    """Opens the .blend, registers the add-on, exports. Returns the core
+    module, the Scene arguments, the export time and the settings."""
+    import bpy
+    sys.path.insert(0, ROOT)
+    import addon
+    addon.register()
+    from addon import _core as core, export
+    bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
+    scene = bpy.context.scene
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    t0 = time.perf_counter()
+    ex = export.export_scene(None, depsgraph, width, height)
+    t_export = time.perf_counter() - t0
+    args, kw = ex.core_args()
+    k = scene.kajiya
+    settings = dict(shadow_rays=k.shadow_rays, max_bounces=k.max_bounces, seed=k.seed, use_mis=k.use_mis,
+                    branch_rays=k.branch_rays,
+                    caustic_fraction=k.caustic_fraction if k.use_caustic_sampling else 0.0, clamp=k.sample_clamp)
+    V = np.asarray(ex.vertices, np.float32).reshape(-1, 3)
+    T = np.asarray(ex.triangles, np.int32).reshape(-1, 3)
+    return core, args, kw, settings, (V, T), t_export, ex.warnings
+
+
+# ---- rays ----------------------------------------------------------------------------------
+
+def camera_rays(cam, n):
+    """A pinhole grid of about n rays through the camera's view plane."""
+    side = max(1, int(math.isqrt(n)))
+    m = np.asarray(cam[:12], np.float64).reshape(3, 4)
+    l, r, b, t = (float(x) for x in cam[12:16])
+    xs = l + (r - l) * (np.arange(side) + 0.5) / side
+    ys = b + (t - b) * (np.arange(side) + 0.5) / side
+    x, y = np.meshgrid(xs, ys)
+    x, y = x.ravel(), y.ravel()
+    ortho = len(cam) > 18 and cam[18] == 1.0
+    if ortho:
+        o_cam = np.stack([x, y, np.zeros_like(x)], 1)
+        d_cam = np.tile((0.0, 0.0, -1.0), (len(x), 1))
+    else:
+        o_cam = np.zeros((len(x), 3))
+        d_cam = np.stack([x, y, -np.ones_like(x)], 1)
+    o = o_cam @ m[:, :3].T + m[:, 3]
+    d = d_cam @ m[:, :3].T
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
+
+
+def incoherent_rays(lo, hi, n, seed=7):
+    rng = np.random.default_rng(seed)
+    o = rng.uniform(lo, hi, (n, 3))
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
+
+
+def best_time(fn, repeats):
+    fn()  # warm-up: page faults, caches, thread start
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def trace(scene, o, d, threads, pool):
+    n = len(o)
+    t = np.empty(n, np.float32)
+    p = np.empty(n, np.int32)
+    if threads <= 1:
+        scene.trace_rays(o, d, t, p)
+        return t, p
+    cuts = np.linspace(0, n, threads + 1).astype(int)
+    futs = [pool.submit(scene.trace_rays, o[a:b], d[a:b], t[a:b], p[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
+    for f in futs:
+        f.result()
+    return t, p
+
+
+def render(scene, width, height, spp, threads, pool, tile=32):
+    tiles = [(x, y, min(tile, width - x), min(tile, height - y))
+             for y in range(0, height, tile) for x in range(0, width, tile)]
+    rays = [0]
+
+    def one(tl):
+        x, y, w, h = tl
+        buf = np.empty((h, w, 4), np.float32)
+        return scene.render_tile(x, y, w, h, 0, spp, buf)["rays"]
+
+    if threads <= 1:
+        rays[0] = sum(one(tl) for tl in tiles)
+    else:
+        rays[0] = sum(pool.map(one, tiles))
+    return rays[0]
+
+
+# ---- Embree --------------------------------------------------------------------------------
+
+def embree_build(V, T):
+    from embreex import rtcore_scene as rtcs
+    from embreex.mesh_construction import TriangleMesh
+    t0 = time.perf_counter()
+    es = rtcs.EmbreeScene()
+    TriangleMesh(es, np.ascontiguousarray(V, np.float32), np.ascontiguousarray(T, np.int32))
+    # The scene is committed (its BVH built) by the first query.
+    es.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), output=1)
+    return es, time.perf_counter() - t0
+
+
+def embree_trace(es, o, d):
+    r = es.run(o, d, output=1)
+    t = np.asarray(r["tfar"], np.float32).copy()
+    p = np.asarray(r["primID"], np.int32)
+    t[p < 0] = np.inf
+    return t, p
+
+
+def agreement(tk, pk, te, pe):
+    hk, he = pk >= 0, pe >= 0
+    both = hk & he
+    rel = np.abs(tk[both] - te[both]) / np.maximum(np.abs(te[both]), 1e-12)
+    return {
+        "hit_fraction_kajiya": float(hk.mean()), "hit_fraction_embree": float(he.mean()),
+        "hit_miss_agree": float((hk == he).mean()),
+        "same_triangle": float((pk[both] == pe[both]).mean()) if both.any() else 1.0,
+        "max_rel_t_diff": float(rel.max()) if rel.size else 0.0,
+        "p999_rel_t_diff": float(np.quantile(rel, 0.999)) if rel.size else 0.0,
+    }
+
+
+# ---- main ----------------------------------------------------------------------------------
+
+def fmt(x, digits=3):
+    if x is None:
+        return "n/a"
+    if isinstance(x, str):
+        return x
+    if x == 0:
+        return "0"
+    if abs(x) >= 100:
+        return f"{x:,.0f}"
+    return f"{x:.{digits}g}"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("blend", nargs="?", help="a .blend file (or use --synthetic N)")
+    p.add_argument("--synthetic", type=int, metavar="N", help="a built-in mesh of about N triangles")
+    p.add_argument("--shape", choices=("sphere", "soup"), default="sphere")
+    p.add_argument("--rays", type=int, default=1 << 20)
+    p.add_argument("--resolution", type=int, nargs=2, default=(128, 128), metavar=("W", "H"))
+    p.add_argument("--spp", type=int, default=8)
+    p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--no-embree", action="store_true")
+    p.add_argument("--json", metavar="FILE")
+    args = p.parse_args(argv)
+    if (args.blend is None) == (args.synthetic is None):
+        p.error("give either FILE.blend or --synthetic N")
+    if args.synthetic is not None and args.synthetic < 1:
+        p.error("--synthetic N needs N >= 1")
+    width, height = args.resolution
+    threads = max(1, args.threads)
+    t_start = time.perf_counter()
+    load_before = os.getloadavg()[0]
+    res = {"threads": threads, "cpu_count": os.cpu_count(), "rays": args.rays,
+           "resolution": [width, height], "spp": args.spp}
+
+    if args.synthetic is not None:
+        sys.path.insert(0, os.path.join(ROOT, "addon"))
+        import _core as core
+        t0 = time.perf_counter()
+        cargs, ckw, settings, (V, T) = synthetic_scene(core, args.synthetic, args.shape, width, height)
+        res["scene"] = f"synthetic {args.shape}, {args.synthetic:,} requested (+2 floor)"
+        res["generate_s"] = time.perf_counter() - t0
+        res["export_s"] = None
+    else:
+        core, cargs, ckw, settings, (V, T), t_export, warnings = blend_scene(args.blend, width, height)
+        res["scene"] = os.path.basename(args.blend)
+        res["export_s"] = t_export
+        if warnings:
+            res["export_warnings"] = warnings
+
+    t0 = time.perf_counter()
+    scene = core.Scene(*cargs, **ckw, **settings)
+    res["build_s"] = time.perf_counter() - t0
+    st = scene.stats()
+    ntri = st["triangles"]
+    res.update(triangles=ntri, bvh_nodes=st["bvh_nodes"], bytes=st["bytes"],
+               bytes_per_triangle=st["bytes"] / max(ntri, 1), build_mtris_s=ntri / res["build_s"] / 1e6)
+    cam = np.asarray(cargs[5], np.float32)
+
+    lo, hi = V.min(0), V.max(0)
+    rays = {"camera": camera_rays(cam, args.rays), "incoherent": incoherent_rays(lo, hi, args.rays)}
+    res["rays_camera"] = len(rays["camera"][0])
+    res["rays_incoherent"] = len(rays["incoherent"][0])
+
+    embree = None
+    if not args.no_embree:
+        try:
+            import embreex  # noqa: F401
+            es, t_eb = embree_build(V, T)
+            embree = es
+            res["embree_build_s"] = t_eb
+            res["embree_version"] = _embreex_version()
+        except ImportError:
+            res["embree"] = "embreex not installed"
+
+    tests = {}
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for name, (o, d) in rays.items():
+            n = len(o)
+            row = {}
+            t1 = best_time(lambda: trace(scene, o, d, 1, pool), args.repeats)
+            tn = best_time(lambda: trace(scene, o, d, threads, pool), args.repeats)
+            row["kajiya_1t"] = n / t1 / 1e6
+            row["kajiya_nt"] = n / tn / 1e6
+            row["scaling"] = t1 / tn
+            if embree is not None:
+                te = best_time(lambda: embree_trace(embree, o, d), args.repeats)
+                row["embree_1t"] = n / te / 1e6
+                row["kajiya_over_embree"] = row["kajiya_1t"] / row["embree_1t"]
+                tk, pk = trace(scene, o, d, threads, pool)
+                tE, pE = embree_trace(embree, o, d)
+                row["agreement"] = agreement(tk, pk, tE, pE)
+            else:
+                tk, pk = trace(scene, o, d, threads, pool)
+            row["hit_fraction"] = float((pk >= 0).mean())
+            tests[name] = row
+
+        counted = {}
+
+        def timed_render(nthreads):
+            counted["rays"] = render(scene, width, height, args.spp, nthreads, pool)
+
+        row = {}
+        t1 = best_time(lambda: timed_render(1), args.repeats)
+        rays1 = counted["rays"]
+        tn = best_time(lambda: timed_render(threads), args.repeats)
+        paths = width * height * args.spp
+        row.update(kajiya_1t=paths / t1 / 1e6, kajiya_nt=paths / tn / 1e6, scaling=t1 / tn,
+                   mrays_1t=rays1 / t1 / 1e6, mrays_nt=counted["rays"] / tn / 1e6, rays_per_path=rays1 / paths)
+        tests["paths"] = row
+    res["tests"] = tests
+    res["total_s"] = time.perf_counter() - t_start
+    res["loadavg_before"] = load_before
+    res["loadavg_after"] = os.getloadavg()[0]
+
+    print_table(res, embree is not None)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    return 0
+
+
+def _embreex_version():
+    try:
+        from importlib.metadata import version
+        return "embreex " + version("embreex")
+    except Exception:
+        return "embreex"
+
+
+def print_table(res, have_embree):
+    T = res["threads"]
+    lines = [f"scene        {res['scene']}: {res['triangles']:,} triangles, {res['bvh_nodes']:,} BVH nodes"]
+    lines.append("export       " + (f"{res['export_s']:.4f} s   (export.export_scene; the depsgraph evaluated before)"
+                                     if res["export_s"] is not None else "n/a"))
+    lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s"
+                 + (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads)" if have_embree else ""))
+    lines.append(f"memory       {res['bytes_per_triangle']:.1f} bytes/triangle   "
+                 f"({res['bytes'] / 2**20:.1f} MiB in the core scene)")
+    lines.append("")
+    head = ["test", "unit", "Kajiya 1T", f"Kajiya {T}T", f"scaling {T}T/1T"]
+    if have_embree:
+        head += ["Embree 1T", "Kajiya/Embree 1T"]
+    rows = []
+    names = {"camera": f"camera rays ({res['rays_camera']:,})",
+             "incoherent": f"incoherent rays ({res['rays_incoherent']:,})",
+             "paths": f"path samples ({res['resolution'][0]}x{res['resolution'][1]}, {res['spp']} spp)"}
+    for key, row in res["tests"].items():
+        r = [names[key], "Mrays/s" if key != "paths" else "Mpaths/s", fmt(row["kajiya_1t"]),
+             fmt(row["kajiya_nt"]), f"{row['scaling']:.2f}x"]
+        if have_embree:
+            r += [fmt(row.get("embree_1t")), f"{row['kajiya_over_embree']:.2f}" if "embree_1t" in row else ""]
+        rows.append(r)
+        if key == "paths":
+            r2 = ["  (all rays traced)", "Mrays/s", fmt(row["mrays_1t"]), fmt(row["mrays_nt"]),
+                  f"{row['rays_per_path']:.2f} rays/path"]
+            if have_embree:
+                r2 += ["", ""]
+            rows.append(r2)
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
+    def line(r):
+        return "  ".join(str(x).ljust(w) if i == 0 else str(x).rjust(w) for i, (x, w) in enumerate(zip(r, widths)))
+    lines.append(line(head))
+    lines.append("  ".join("-" * w for w in widths))
+    lines += [line(r) for r in rows]
+    if have_embree:
+        lines.append("")
+        lines.append("Kajiya vs Embree, closest hits:")
+        for key in ("camera", "incoherent"):
+            a = res["tests"][key]["agreement"]
+            lines.append(f"  {key:11} hit/miss agree {a['hit_miss_agree'] * 100:.4f}%   "
+                         f"hits K {a['hit_fraction_kajiya'] * 100:.2f}% E {a['hit_fraction_embree'] * 100:.2f}%   "
+                         f"same triangle {a['same_triangle'] * 100:.3f}%   "
+                         f"rel t diff max {a['max_rel_t_diff']:.2e}, 99.9% {a['p999_rel_t_diff']:.2e}")
+    lines.append("")
+    lines.append(f"{res['cpu_count']} CPUs, {T} threads; best of repeats; total {res['total_s']:.1f} s; "
+                 f"load average {res['loadavg_before']:.2f} before, {res['loadavg_after']:.2f} after")
+    if res["loadavg_before"] > 0.5:
+        lines.append("warning: the machine was busy before the run (load average > 0.5): "
+                     "multi-thread figures and scaling are likely contended")
+    print("\n".join(lines), flush=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
