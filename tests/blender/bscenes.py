@@ -83,3 +83,14 @@ def cube(bpy, scene, name="Cube", material=None, size=1.0):
     v = [(x, y, z) for x in (-s, s) for y in (-s, s) for z in (-s, s)]
     f = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     return mesh(bpy, scene, name, v, f, material)
+
+
+def cornell(bpy, blend, res, samples, seed=0):
+    """Opens the thesis's Cornell box (.blend from scenes/cornell_box.py) for Kajiya."""
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    scene = bpy.context.scene
+    scene.render.engine = 'KAJIYA'
+    scene.render.resolution_x = scene.render.resolution_y = res
+    scene.kajiya.samples = samples
+    scene.kajiya.seed = seed
+    return scene

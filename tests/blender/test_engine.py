@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import bscenes
+from bscenes import cornell
 from kajiya_test_util import read_exr, render_to_array
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -54,16 +55,6 @@ def test_engine_is_listed_with_cycles_style_panels(bpy_kajiya):
     k = scene.kajiya
     assert (k.samples, k.shadow_rays, k.max_bounces, k.seed) == (4, 1, 8, 0)
     assert scene.render.threads_mode == 'AUTO'  # all cores by default, as in Cycles
-
-
-def cornell(bpy, blend, res, samples, seed=0):
-    bpy.ops.wm.open_mainfile(filepath=blend)
-    scene = bpy.context.scene
-    scene.render.engine = 'KAJIYA'
-    scene.render.resolution_x = scene.render.resolution_y = res
-    scene.kajiya.samples = samples
-    scene.kajiya.seed = seed
-    return scene
 
 
 def test_reproducible_at_a_fixed_seed_across_threads_and_tiles(bpy_kajiya, cornell_blend, tmp_path):

@@ -8,16 +8,7 @@ import numpy as np
 
 from kajiya_test_util import exr_string_attributes, render_to_array
 from addon.film import EPSILON
-
-
-def cornell(bpy, blend, res, samples, seed=0):
-    bpy.ops.wm.open_mainfile(filepath=blend)
-    scene = bpy.context.scene
-    scene.render.engine = 'KAJIYA'
-    scene.render.resolution_x = scene.render.resolution_y = res
-    scene.kajiya.samples = samples
-    scene.kajiya.seed = seed
-    return scene
+from bscenes import cornell
 
 
 def rel_rmse(img, ref):
