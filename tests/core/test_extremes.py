@@ -636,7 +636,7 @@ def test_errors_do_not_leak():
             (ValueError, dict(args=[(6, np.array([-1, 0, 0], np.float32))])),        # world
             (ValueError, dict(kw=dict(normals=np.zeros(9 * n - 1, np.float32)))),
             (ValueError, dict(kw=dict(uvs=np.zeros(5, np.float32)))),
-            (ValueError, dict(kw=dict(shadow_rays=0))),
+            (ValueError, dict(kw=dict(shadow_rays=-1))),
             (ValueError, dict(kw=dict(ok, textures=[(128, 128, big), (0, 1, big)]))),
             (TypeError, dict(kw=dict(ok, textures=[(128, 128, big.astype(np.float64))]))),
             (ValueError, dict(kw=dict(ok, environment=(3, 128, 128, big)))),            # kind
