@@ -22,9 +22,8 @@ POLL_SECONDS = 0.05
 def _load_core():
     try:
         from .native import _core
-    except ImportError as e:  # not built: a clear message, not a traceback
-        raise export.ExportError(f"Kajiya's native core is not built or cannot load ({e}); "
-                                 "run ./tools/setup.sh") from e
+    except ImportError as e:  # native.py's message says what to run: a report, not a traceback
+        raise export.ExportError(str(e)) from e
     return _core
 
 
