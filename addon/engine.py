@@ -94,6 +94,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         is up. A sample's random numbers depend only on its index, so the
         passes add up to exactly the one-pass image."""
         cap = settings.samples
+        # Sample Offset: this render takes samples [offset, offset + cap), so
+        # machines rendering disjoint ranges of one frame can be merged
+        # exactly (tools/merge.py).
+        self._offset = settings.sample_offset
         adaptive = settings.use_adaptive_sampling
         time_limit = settings.time_limit
         min_samples = min(settings.adaptive_min_samples, cap)
@@ -138,7 +142,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             mask = np.ascontiguousarray(active[y:y + h, x:x + w], np.uint8)
             buf = np.empty((h, w, 4), np.float32)
             sq = np.empty((h, w), np.float32)
-            info = core_scene.render_tile(x, y, w, h, start, batch, buf, sq, mask)
+            info = core_scene.render_tile(x, y, w, h, self._offset + start, batch, buf, sq, mask)
             return tile, buf, sq, mask, info
 
         todo = [t for t in tile_list if active[t[1]:t[1] + t[3], t[0]:t[0] + t[2]].any()]
@@ -172,7 +176,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # The same figures in the image's metadata (EXR headers, stamps).
         result = self.get_result()
         if result is not None:
-            for key, value in (("Samples", f"{film.mean_samples():.2f}"), ("Time", f"{elapsed:.3f}"),
+            for key, value in (("Samples", f"{film.mean_samples():.2f}"), ("Sample Offset", str(self._offset)),
+                               ("Time", f"{elapsed:.3f}"),
                                ("Rays per Second", f"{self._rays / max(elapsed, 1e-9):.0f}"),
                                ("Relative Error", f"{film.image_error():.5f}")):
                 result.stamp_data_add_field("Kajiya " + key, value)

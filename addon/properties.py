@@ -14,6 +14,12 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
         description="Camera paths per pixel: more samples, less noise, proportionally more time",
         default=64, min=1, max=1 << 24, soft_max=4096,
     )
+    sample_offset: IntProperty(
+        name="Sample Offset",
+        description="Skip this many samples: with a fixed seed, renders of disjoint sample ranges "
+                    "(on several machines) merge into exactly the image of one (tools/merge.py)",
+        default=0, min=0, max=1 << 30,
+    )
     time_limit: bpy.props.FloatProperty(
         name="Time Limit",
         description="Stop rendering after this many seconds (0: no limit); Samples is then the cap",

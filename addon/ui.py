@@ -40,6 +40,7 @@ class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
         col.prop(k, "branch_rays")
         layout.prop(k, "use_mis")
         layout.prop(k, "seed")
+        layout.prop(k, "sample_offset")
 
 
 class RENDER_PT_kajiya_light_paths(KajiyaPanel, bpy.types.Panel):

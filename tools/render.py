@@ -40,6 +40,7 @@ def parse_args(argv):
     p.add_argument("--max-bounces", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--threads", type=int)
+    p.add_argument("--sample-offset", type=int, help="skip this many samples (Kajiya; Cycles' sample_offset)")
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="stop after this many seconds (--samples becomes the cap)")
     p.add_argument("--noise-threshold", type=float, metavar="X",
@@ -101,6 +102,9 @@ def apply_overrides(scene, engine, args):
             if args.noise_threshold is not None:
                 scene.kajiya.use_adaptive_sampling = True
                 scene.kajiya.adaptive_threshold = args.noise_threshold
+
+    if args.sample_offset is not None:
+        (scene.cycles if engine == "CYCLES" else scene.kajiya).sample_offset = args.sample_offset
 
     if args.threads is not None:
         scene.render.threads_mode = 'FIXED'

@@ -1,0 +1,43 @@
+"""Disjoint sample ranges rendered apart merge into the single render."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from kajiya_test_util import read_exr
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def run(*args):
+    res = subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-1500:] + res.stderr[-1500:]
+    return res
+
+
+def test_merged_sample_subsets_equal_one_render(bpy_kajiya, cornell_blend, tmp_path):
+    render = os.path.join(ROOT, "tools", "render.py")
+    common = [cornell_blend, "--engine", "KAJIYA", "--resolution", "24", "16", "--seed", "7"]
+    run(render, *common, "--samples", "12", "--out", str(tmp_path / "whole.exr"))
+    run(render, *common, "--samples", "5", "--sample-offset", "0", "--out", str(tmp_path / "a.exr"))
+    run(render, *common, "--samples", "7", "--sample-offset", "5", "--out", str(tmp_path / "b.exr"))
+    run(os.path.join(ROOT, "tools", "merge.py"), str(tmp_path / "a.exr"), str(tmp_path / "b.exr"),
+        "--out", str(tmp_path / "merged.exr"))
+    whole = read_exr(bpy_kajiya, str(tmp_path / "whole.exr"))
+    merged = read_exr(bpy_kajiya, str(tmp_path / "merged.exr"))
+    a = read_exr(bpy_kajiya, str(tmp_path / "a.exr"))
+    assert not np.allclose(a, whole, rtol=1e-3)  # a part alone is a different (noisier) image
+    np.testing.assert_allclose(merged, whole, rtol=1e-5, atol=1e-6)
+
+
+def test_overlapping_ranges_are_refused(bpy_kajiya, cornell_blend, tmp_path):
+    render = os.path.join(ROOT, "tools", "render.py")
+    common = [cornell_blend, "--engine", "KAJIYA", "--resolution", "8", "8", "--samples", "4"]
+    run(render, *common, "--sample-offset", "0", "--out", str(tmp_path / "a.exr"))
+    run(render, *common, "--sample-offset", "2", "--out", str(tmp_path / "b.exr"))
+    res = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "merge.py"), str(tmp_path / "a.exr"),
+                          str(tmp_path / "b.exr"), "--out", str(tmp_path / "m.exr")],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and "overlap" in res.stderr
