@@ -47,9 +47,6 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     bl_use_shading_nodes_custom = False
     bl_use_preview = False
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-
     def render(self, depsgraph):
         scene = depsgraph.scene
         width, height = self.resolution_x, self.resolution_y

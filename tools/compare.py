@@ -137,7 +137,7 @@ class Renderer:
     def render(self, engine, tag, seed, samples, time_limit=0.0):
         """Renders, returns a dict: image (h, w, 3) float64, wall time,
         engine-reported render time, samples per pixel."""
-        from kajiya_test_util import exr_string_attributes, read_exr, set_exr_output
+        from exr import exr_string_attributes, read_exr, set_exr_output
         bpy = self.bpy
         scene = self._setup(engine, seed, samples, time_limit)
         path = os.path.join(self.exr_dir, f"{tag}.exr")
@@ -368,7 +368,6 @@ def main(argv=None):
     import matplotlib.pyplot as plt
     import bpy
     sys.path.insert(0, ROOT)
-    sys.path.insert(0, os.path.join(ROOT, "tests"))
     import addon
     addon.register()
 

@@ -17,9 +17,7 @@ import sys
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "tests"))
-from kajiya_test_util import exr_string_attributes, read_exr  # noqa: E402
+from exr import exr_string_attributes, read_exr
 
 
 def main(argv=None):

@@ -16,6 +16,8 @@ import os
 import sys
 import time
 
+from exr import set_exr_output
+
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 ENGINES = ("KAJIYA", "CYCLES")
@@ -116,20 +118,12 @@ def apply_overrides(scene, engine, args):
 
 
 def set_output(scene, out_path, ext):
-    r = scene.render
-    im = r.image_settings
-    if hasattr(im, "media_type"):  # Blender >= 5.0
-        im.media_type = 'IMAGE'
-    im.file_format = FORMATS[ext]
+    set_exr_output(scene, out_path)
+    im = scene.render.image_settings
     if ext == ".exr":
-        im.color_mode = 'RGBA'
-        im.color_depth = '32'
         im.exr_codec = 'ZIP'
     else:
-        im.color_mode = 'RGBA'
-        im.color_depth = '8'
-    r.use_file_extension = False
-    r.filepath = out_path
+        im.file_format, im.color_depth = 'PNG', '8'
 
 
 def main(argv=None):

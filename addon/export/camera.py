@@ -1,7 +1,5 @@
 """The camera, as Cycles reads it (intern/cycles/blender/camera.cpp)."""
 
-import math
-
 import numpy as np
 
 
@@ -92,7 +90,3 @@ def _focal_distance(cam_obj):
         return max(abs(float(view @ (target - m[:3, 3]))), 1e-5)
     return max(dof.focus_distance, 1e-5)
 
-
-def vertical_fov(cam):
-    """Blender's angle_y: a helper for scripts and tests."""
-    return 2.0 * math.atan(0.5 * cam.sensor_height / cam.lens)
