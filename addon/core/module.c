@@ -42,6 +42,27 @@ static int get_buffer(PyObject *obj, const char *name, char kind, int writable,
     return 0;
 }
 
+typedef struct {
+    PyObject *obj;
+    const char *name;
+    char kind;
+    int writable;
+} buffer_spec;
+
+static void release_buffers(Py_buffer *views, int n) {
+    for (int i = 0; i < n; i++) PyBuffer_Release(&views[i]);
+}
+
+/* All of them or none: on failure the ones already held are released. */
+static int get_buffers(const buffer_spec *spec, int n, Py_buffer *views, Py_ssize_t *counts) {
+    for (int i = 0; i < n; i++)
+        if (get_buffer(spec[i].obj, spec[i].name, spec[i].kind, spec[i].writable, &views[i], &counts[i])) {
+            release_buffers(views, i);
+            return -1;
+        }
+    return 0;
+}
+
 /* ---- scene ------------------------------------------------------------- */
 
 static void scene_free(scene_t *sc) {
@@ -242,29 +263,23 @@ static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
         return NULL;
     material_t mat;
     if (parse_material(o_m, &mat)) return NULL;
-    Py_buffer bu, bwi, bw, bp, bd;
-    Py_ssize_t nu, nwi, nw, np_, nd;
-    if (get_buffer(o_u, "u", 'f', 0, &bu, &nu)) return NULL;
-    if (get_buffer(o_wi, "wi", 'f', 1, &bwi, &nwi)) { PyBuffer_Release(&bu); return NULL; }
-    if (get_buffer(o_w, "weight", 'f', 1, &bw, &nw)) { PyBuffer_Release(&bu); PyBuffer_Release(&bwi); return NULL; }
-    if (get_buffer(o_p, "pdf", 'f', 1, &bp, &np_)) {
-        PyBuffer_Release(&bu); PyBuffer_Release(&bwi); PyBuffer_Release(&bw); return NULL;
-    }
-    if (get_buffer(o_d, "delta", 'i', 1, &bd, &nd)) {
-        PyBuffer_Release(&bu); PyBuffer_Release(&bwi); PyBuffer_Release(&bw); PyBuffer_Release(&bp); return NULL;
-    }
+    const buffer_spec spec[5] = {{o_u, "u", 'f', 0}, {o_wi, "wi", 'f', 1}, {o_w, "weight", 'f', 1},
+                                 {o_p, "pdf", 'f', 1}, {o_d, "delta", 'i', 1}};
+    Py_buffer v[5];
+    Py_ssize_t c[5];
+    if (get_buffers(spec, 5, v, c)) return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t n = nu / 3;
-    if (nu % 3 || nwi != nu || nw != nu || np_ != n || nd != n) {
+    Py_ssize_t n = c[0] / 3;
+    if (c[0] % 3 || c[1] != c[0] || c[2] != c[0] || c[3] != n || c[4] != n) {
         PyErr_SetString(PyExc_ValueError, "u, wi, weight: 3n floats; pdf, delta: n");
         goto done;
     }
     bsdf_t b;
     bsdf_init(&b, &mat, NULL, entering);
     vec3 wo = v3(wx, wy, wz);
-    const float *u = bu.buf;
-    float *wi = bwi.buf, *w = bw.buf, *p = bp.buf;
-    int32_t *d = bd.buf;
+    const float *u = v[0].buf;
+    float *wi = v[1].buf, *w = v[2].buf, *p = v[3].buf;
+    int32_t *d = v[4].buf;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; i++) {
         bsdf_sample_t s;
@@ -282,7 +297,7 @@ static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
     ret = Py_None;
     Py_INCREF(ret);
 done:
-    PyBuffer_Release(&bu); PyBuffer_Release(&bwi); PyBuffer_Release(&bw); PyBuffer_Release(&bp); PyBuffer_Release(&bd);
+    release_buffers(v, 5);
     return ret;
 }
 
@@ -298,22 +313,21 @@ static PyObject *py_bsdf_eval(PyObject *mod, PyObject *args, PyObject *kw) {
         return NULL;
     material_t mat;
     if (parse_material(o_m, &mat)) return NULL;
-    Py_buffer bwi, bf, bp;
-    Py_ssize_t nwi, nf, np_;
-    if (get_buffer(o_wi, "wi", 'f', 0, &bwi, &nwi)) return NULL;
-    if (get_buffer(o_f, "f", 'f', 1, &bf, &nf)) { PyBuffer_Release(&bwi); return NULL; }
-    if (get_buffer(o_p, "pdf", 'f', 1, &bp, &np_)) { PyBuffer_Release(&bwi); PyBuffer_Release(&bf); return NULL; }
+    const buffer_spec spec[3] = {{o_wi, "wi", 'f', 0}, {o_f, "f", 'f', 1}, {o_p, "pdf", 'f', 1}};
+    Py_buffer v[3];
+    Py_ssize_t c[3];
+    if (get_buffers(spec, 3, v, c)) return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t n = nwi / 3;
-    if (nwi % 3 || nf != nwi || np_ != n) {
+    Py_ssize_t n = c[0] / 3;
+    if (c[0] % 3 || c[1] != c[0] || c[2] != n) {
         PyErr_SetString(PyExc_ValueError, "wi, f: 3n floats; pdf: n");
         goto done;
     }
     bsdf_t b;
     bsdf_init(&b, &mat, NULL, entering);
     vec3 wo = v3(wx, wy, wz);
-    const float *wi = bwi.buf;
-    float *f = bf.buf, *p = bp.buf;
+    const float *wi = v[0].buf;
+    float *f = v[1].buf, *p = v[2].buf;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; i++) {
         vec3 w = v3(wi[3 * i], wi[3 * i + 1], wi[3 * i + 2]);
@@ -325,7 +339,7 @@ static PyObject *py_bsdf_eval(PyObject *mod, PyObject *args, PyObject *kw) {
     ret = Py_None;
     Py_INCREF(ret);
 done:
-    PyBuffer_Release(&bwi); PyBuffer_Release(&bf); PyBuffer_Release(&bp);
+    release_buffers(v, 3);
     return ret;
 }
 
@@ -603,23 +617,20 @@ static PyObject *Scene_trace_rays(PyObject *self_, PyObject *args) {
     if (!sc) return NULL;
     PyObject *o_o, *o_d, *o_t, *o_p;
     if (!PyArg_ParseTuple(args, "OOOO", &o_o, &o_d, &o_t, &o_p)) return NULL;
-    Py_buffer bo, bd, bt, bp;
-    Py_ssize_t no, nd, ntt, np_;
-    if (get_buffer(o_o, "origins", 'f', 0, &bo, &no)) return NULL;
-    if (get_buffer(o_d, "directions", 'f', 0, &bd, &nd)) { PyBuffer_Release(&bo); return NULL; }
-    if (get_buffer(o_t, "t", 'f', 1, &bt, &ntt)) { PyBuffer_Release(&bo); PyBuffer_Release(&bd); return NULL; }
-    if (get_buffer(o_p, "prim", 'i', 1, &bp, &np_)) {
-        PyBuffer_Release(&bo); PyBuffer_Release(&bd); PyBuffer_Release(&bt); return NULL;
-    }
+    const buffer_spec spec[4] = {{o_o, "origins", 'f', 0}, {o_d, "directions", 'f', 0}, {o_t, "t", 'f', 1},
+                                 {o_p, "prim", 'i', 1}};
+    Py_buffer v[4];
+    Py_ssize_t c[4];
+    if (get_buffers(spec, 4, v, c)) return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t n = no / 3;
-    if (no % 3 || nd != no || ntt != n || np_ != n) {
+    Py_ssize_t n = c[0] / 3;
+    if (c[0] % 3 || c[1] != c[0] || c[2] != n || c[3] != n) {
         PyErr_SetString(PyExc_ValueError, "origins and directions: 3n floats; t and prim: n items");
         goto done;
     }
-    const float *o = bo.buf, *d = bd.buf;
-    float *t = bt.buf;
-    int32_t *p = bp.buf;
+    const float *o = v[0].buf, *d = v[1].buf;
+    float *t = v[2].buf;
+    int32_t *p = v[3].buf;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; i++) {
         ray_t r = ray_make(v3(o[3 * i], o[3 * i + 1], o[3 * i + 2]), v3(d[3 * i], d[3 * i + 1], d[3 * i + 2]));
@@ -631,7 +642,7 @@ static PyObject *Scene_trace_rays(PyObject *self_, PyObject *args) {
     ret = Py_None;
     Py_INCREF(ret);
 done:
-    PyBuffer_Release(&bo); PyBuffer_Release(&bd); PyBuffer_Release(&bt); PyBuffer_Release(&bp);
+    release_buffers(v, 4);
     return ret;
 }
 
