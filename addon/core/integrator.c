@@ -192,21 +192,30 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
     return vscale(sum, 1.0f / (float)n);
 }
 
-/* Emission of an emissive triangle reached by a BSDF ray, weighted against
- * the n shadow rays that could have sampled the same point. */
-static vec3 emission_hit_mis(const scene_t *sc, const ray_t *ray, const hit_t *hit, vec3 le, float bsdf_pdf) {
-    int32_t li = sc->tri_light[hit->prim];
+/* The weight of emission a BSDF ray found, given the solid-angle pdf with
+ * which one shadow ray would have sampled the same point (0 if none can):
+ * 1 where no shadow ray could have found it (after a delta bounce, from the
+ * camera, or with no shadow rays at all), else the power heuristic against
+ * the n shadow rays with MIS, and 0 without it (the shadow rays counted it). */
+static inline float bsdf_hit_weight(const scene_t *sc, int full, float prev_pdf, float p_shadow) {
+    if (full || p_shadow == 0.0f) return 1.0f;
+    if (!sc->settings.use_mis) return 0.0f;
+    return power_heuristic(prev_pdf, (float)sc->settings.shadow_rays * p_shadow);
+}
+
+/* The shadow-ray pdf of the point a ray hit on an emissive triangle. */
+static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t *hit) {
+    int32_t li = sc->tri_light ? sc->tri_light[hit->prim] : -1;
+    if (li < 0) return 0.0f;
     const light_t *l = &sc->lights.lights[li];
     float cos_l = fabsf(vdot(ray->d, l->n));
-    if (!(cos_l > 0.0f)) return v3(0, 0, 0);
-    float p_light = (1.0f - sc->env_select) * sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
-    return vscale(le, power_heuristic(bsdf_pdf, (float)sc->settings.shadow_rays * p_light));
+    if (!(cos_l > 0.0f)) return 0.0f;
+    return (1.0f - sc->env_select) * sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
 }
 
 /* Emission of the lights a ray crosses before t_surface (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
-static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, float prev_pdf, int full,
-                           int mis) {
+static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, float prev_pdf, int full) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     for (int32_t k = 0; k < ls->visible_count; k++) {
@@ -214,11 +223,8 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
         float t, pdf;
         vec3 le;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
-        if (full || pdf == 0.0f) sum = vadd(sum, le);
-        else if (mis) {
-            float p_light = (1.0f - sc->env_select) * ls->pmf[li] * pdf;
-            sum = vadd(sum, vscale(le, power_heuristic(prev_pdf, (float)sc->settings.shadow_rays * p_light)));
-        }
+        float p_shadow = (1.0f - sc->env_select) * ls->pmf[li] * pdf;
+        sum = vadd(sum, vscale(le, bsdf_hit_weight(sc, full, prev_pdf, p_shadow)));
     }
     return sum;
 }
@@ -290,7 +296,6 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
     int nee = sc->settings.shadow_rays > 0;
-    int mis = sc->settings.use_mis && nee;
     for (;; depth++) {
         hit_t hit;
         (*rays)++;
@@ -301,20 +306,17 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         int found = bvh_intersect(&sc->bvh, &ray, tmax, &hit);
         if (sc->lights.visible_count)
             L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, ps.prev_pdf,
-                                                      full, mis)));
+                                                      full)));
         if (!found) {
             vec3 le = environment_eval(&sc->env, ray.d);
-            if (full || sc->env_select == 0.0f) L = vadd(L, vmul(ps.beta, le));
-            else if (mis) {
-                float p_env = sc->env_select * environment_pdf(&sc->env, ray.d);
-                L = vadd(L, vmul(ps.beta, vscale(le, power_heuristic(ps.prev_pdf, (float)sc->settings.shadow_rays * p_env))));
-            }
+            float p_env = sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f;
+            L = vadd(L, vmul(ps.beta, vscale(le, bsdf_hit_weight(sc, full, ps.prev_pdf, p_env))));
             break;
         }
         const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
         if (!visblack(mat->emission)) {
-            if (full) L = vadd(L, vmul(ps.beta, mat->emission));
-            else if (mis && sc->tri_light) L = vadd(L, vmul(ps.beta, emission_hit_mis(sc, &ray, &hit, mat->emission, ps.prev_pdf)));
+            float w = full ? 1.0f : bsdf_hit_weight(sc, full, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
+            L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));
         }
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;
