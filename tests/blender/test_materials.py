@@ -307,3 +307,36 @@ def test_cubemap_renders_like_its_equirect_bake(bpy_kajiya, tmp_path):
     kb = cube[..., :3].reshape(4, 8, 4, 8, 3).mean(axis=(1, 3))
     eb = equi[..., :3].reshape(4, 8, 4, 8, 3).mean(axis=(1, 3))
     np.testing.assert_allclose(kb, eb, rtol=0.1)
+
+
+def test_cubemap_faces_follow_the_scene_scripts_convention(bpy_kajiya):
+    """The core reads cubemap faces in the convention scenes/three_spheres.py
+    writes them: faces whose texels hold their own (u, v, face) must return,
+    for any direction, the script's direction_to_face_uv of it."""
+    import addon._core as K
+    script = runpy.run_path(os.path.join(ROOT, "scenes", "three_spheres.py"))
+    size = 16
+    c = (np.arange(size) + 0.5) / size
+    u, v = np.meshgrid(c, c)  # row 0 is the bottom, as Blender stores images
+    faces = np.stack([np.stack([u, v, np.full_like(u, f / 5.0)], -1) for f in range(6)]).astype(np.float32)
+    rng = np.random.default_rng(3)
+    dirs = rng.normal(size=(40, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    face, eu, ev = script["direction_to_face_uv"](dirs)
+    # Away from face borders, where the lookup clamps to the edge texels.
+    keep = (np.minimum(eu, ev) > 0.1) & (np.maximum(eu, ev) < 0.9)
+    assert keep.sum() > 15
+    for d, f, uu, vv in zip(dirs[keep], face[keep], eu[keep], ev[keep]):
+        # A camera whose pinhole ray looks along d, with a tiny view plane.
+        back = -d
+        right = np.cross([0.3, 0.5, 0.8], back)
+        right /= np.linalg.norm(right)
+        up = np.cross(back, right)
+        m = np.column_stack([right, up, back, [0, 0, 0]]).astype(np.float32)
+        cam = np.concatenate([m.ravel(), [-1e-5, 1e-5, -1e-5, 1e-5, 1e-3, 1e6]]).astype(np.float32)
+        scene = K.Scene(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), np.zeros(0, np.int32),
+                        np.zeros((0, K.MATERIAL_FLOATS), np.float32), np.zeros((0, K.LIGHT_FLOATS), np.float32),
+                        cam, np.zeros(3, np.float32), 1, 1, environment=(2, size, 6 * size, faces.ravel()))
+        out = np.empty((1, 1, 4), np.float32)
+        scene.render_tile(0, 0, 1, 1, 0, 1, out)
+        np.testing.assert_allclose(out[0, 0, :3], [uu, vv, f / 5.0], atol=1e-4)
