@@ -50,27 +50,32 @@ def mesh(bpy, scene, name, verts, faces, material=None):
     return ob
 
 
-def diffuse(bpy, color, name="Diffuse"):
+def node_material(bpy, build, name="M"):
+    """A material whose Surface is the shader node build(node_tree) returns."""
     mat = bpy.data.materials.new(name)
     nt = mat.node_tree
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
-    node = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    node.inputs["Color"].default_value = (*color, 1.0)
-    nt.links.new(node.outputs[0], out.inputs["Surface"])
+    nt.links.new(build(nt).outputs[0], out.inputs["Surface"])
     return mat
+
+
+def shader(kind, **inputs):
+    """A build function for node_material: one shader node with these inputs."""
+    def build(nt):
+        node = nt.nodes.new(kind)
+        for name, value in inputs.items():
+            node.inputs[name.replace("_", " ")].default_value = value
+        return node
+    return build
+
+
+def diffuse(bpy, color, name="Diffuse"):
+    return node_material(bpy, shader("ShaderNodeBsdfDiffuse", Color=(*color, 1.0)), name)
 
 
 def emission(bpy, strength, color=(1, 1, 1), name="Emission"):
-    mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    node = nt.nodes.new("ShaderNodeEmission")
-    node.inputs["Color"].default_value = (*color, 1.0)
-    node.inputs["Strength"].default_value = strength
-    nt.links.new(node.outputs[0], out.inputs["Surface"])
-    return mat
+    return node_material(bpy, shader("ShaderNodeEmission", Color=(*color, 1.0), Strength=strength), name)
 
 
 def plane(bpy, scene, name, size, z, material=None):

@@ -9,19 +9,10 @@ import numpy as np
 import pytest
 
 import bscenes
+from bscenes import node_material
 from kajiya_test_util import block_z, render_to_array, sidak_z
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-
-def node_material(bpy, build, name="M"):
-    mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    shader = build(nt)
-    nt.links.new(shader.outputs[0], out.inputs["Surface"])
-    return mat
 
 
 def lobes(row):
