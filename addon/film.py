@@ -25,11 +25,13 @@ class Film:
         """Adds a tile's pass: `samples` samples per active pixel, their mean
         colour and mean squared luminance."""
         x, y, w, h = tile
-        k = np.full((h, w), samples, np.int64) if active is None else active.astype(np.int64) * samples
         sl = (slice(y, y + h), slice(x, x + w))
-        self.sum[sl] += mean_rgba[..., :3] * k[..., None]
-        self.sum_sq[sl] += mean_sq * k
-        self.n[sl] += k
+        # Only active pixels: the core leaves the others' buffers untouched
+        # (uninitialised), and 0 x NaN would still poison the sums.
+        m = np.ones((h, w), bool) if active is None else active.astype(bool)
+        self.sum[sl][m] += mean_rgba[..., :3][m] * samples
+        self.sum_sq[sl][m] += mean_sq[m] * samples
+        self.n[sl][m] += samples
 
     def tile_rgba(self, tile):
         x, y, w, h = tile

@@ -74,3 +74,18 @@ def test_clamping_is_off_by_default_and_darkens_when_on(bpy_kajiya, cornell_blen
     clamped = render_to_array(bpy, str(tmp_path / "clamped.exr"))
     assert clamped[..., :3].max() <= 0.5 + 1e-6
     assert clamped[..., :3].mean() < free[..., :3].mean()
+
+
+def test_inactive_pixels_garbage_never_reaches_the_film():
+    """Adaptive passes skip converged pixels, whose tile buffers the core
+    leaves uninitialised: NaN there must not poison the film (0 x NaN = NaN)."""
+    from addon.film import Film
+    film = Film(4, 2)
+    buf = np.full((2, 2, 4), np.nan, np.float32)
+    sq = np.full((2, 2), np.nan, np.float32)
+    buf[0, 0], sq[0, 0] = 0.5, 0.25
+    active = np.zeros((2, 2), np.uint8)
+    active[0, 0] = 1
+    film.add((1, 0, 2, 2), 4, buf, sq, active)
+    assert np.all(np.isfinite(film.sum)) and np.all(np.isfinite(film.sum_sq))
+    assert film.n.sum() == 4 and film.tile_rgba((1, 0, 1, 1))[0, 0, 0] == 0.5
