@@ -12,11 +12,34 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 import bpy
 import numpy as np
 
-from . import export
+from . import export, viewport
 from .film import Film
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
+# Material, light and world previews: few samples and bounces, so the
+# thumbnail is there at once (Cycles renders them with few samples too).
+PREVIEW_SAMPLES = 16
+PREVIEW_MAX_BOUNCES = 4
+
+
+class _PreviewSettings:
+    """scene.kajiya with the preview's samples: every other setting as it is."""
+
+    def __init__(self, settings):
+        self._settings = settings
+
+    samples = PREVIEW_SAMPLES
+    use_adaptive_sampling = False
+    time_limit = 0.0
+    sample_offset = 0
+
+    @property
+    def max_bounces(self):
+        return min(self._settings.max_bounces, PREVIEW_MAX_BOUNCES)
+
+    def __getattr__(self, name):
+        return getattr(self._settings, name)
 
 
 def _load_core():
@@ -36,6 +59,11 @@ def tiles(width, height, size):
     return out
 
 
+def _threads(scene):
+    """Blender's Threads setting: Fixed, or Auto-detect (every core)."""
+    return scene.render.threads if scene.render.threads_mode == 'FIXED' else (os.cpu_count() or 1)
+
+
 def _format_time(seconds):
     m, s = divmod(seconds, 60.0)
     return f"{int(m):02d}:{s:05.2f}"
@@ -45,21 +73,23 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     bl_idname = "KAJIYA"
     bl_label = "Kajiya"
     bl_use_shading_nodes_custom = False
-    bl_use_preview = False
+    bl_use_preview = True
 
     def render(self, depsgraph):
         scene = depsgraph.scene
         width, height = self.resolution_x, self.resolution_y
         try:
             core = _load_core()
-            exported = export.export_scene(self, depsgraph, width, height)
+            exported = self._export(depsgraph, width, height)
         except export.ExportError as e:
             self.report({'ERROR'}, str(e))
             self.error_set(str(e))
             return
-        for message in exported.warnings:
+        # Blender's preview scenes hold objects Kajiya cannot read: their
+        # warnings are not the user's.
+        for message in exported.warnings if not self.is_preview else ():
             self.report({'WARNING'}, message)
-        settings = scene.kajiya
+        settings = _PreviewSettings(scene.kajiya) if self.is_preview else scene.kajiya
         args, kwargs = exported.core_args()
         try:
             core_scene = core.Scene(*args, **kwargs, shadow_rays=settings.shadow_rays,
@@ -82,6 +112,61 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             self.report({'WARNING'}, "Nothing to render: no geometry or lights, only the world")
         self._render_tiles(scene, core_scene, width, height, settings)
 
+    def _export(self, depsgraph, width, height):
+        """The scene's arrays. With Persistent Data Blender keeps this engine
+        between the frames of an animation (and between renders), and the
+        export cache with it: a frame reads only what changed since the last
+        (depsgraph.updates)."""
+        if depsgraph.scene.render.use_persistent_data and not self.is_preview:
+            cache = getattr(self, "_export_cache", None)
+            if cache is None:
+                cache = self._export_cache = export.ExportCache()
+            return cache.export(self, depsgraph, width, height, incremental=True)
+        self._export_cache = None
+        return export.export_scene(self, depsgraph, width, height)
+
+    # -- the rendered viewport (viewport.py) --------------------------------
+    def view_update(self, context, depsgraph):
+        """Depsgraph changes (and the first draw): export what changed, restart."""
+        view = getattr(self, "_view", None)
+        if view is None:
+            threads = _threads(depsgraph.scene)
+            view = self._view = viewport.ViewportRender(threads)
+        width, height = self._view_size(context, depsgraph.scene)
+        try:
+            warnings = view.update(depsgraph, viewport.ViewCamera.from_context(context), width, height)
+        except export.ExportError as e:
+            self.update_stats("", str(e))
+            return
+        if warnings:
+            self.update_stats("", warnings[0])
+
+    def view_draw(self, context, depsgraph):
+        """Draws the latest image; navigation and resizing restart the render
+        with a new camera, nothing exported again."""
+        view = getattr(self, "_view", None)
+        if view is None:
+            return
+        width, height = self._view_size(context, depsgraph.scene)
+        view.navigate(depsgraph, viewport.ViewCamera.from_context(context), width, height)
+        view.draw(self, context, depsgraph)
+        image, _, samples, done, error = view.session.state()
+        if error is None:
+            self.update_stats("", f"Sample {samples}/{view.settings['samples']}" + (" (done)" if done else ""))
+
+    def _view_size(self, context, scene):
+        """The region's size over Blender's viewport Pixel Size (Render > Performance)."""
+        px = max(1, self.get_preview_pixel_size(scene))
+        return max(1, context.region.width // px), max(1, context.region.height // px)
+
+    def __del__(self):
+        # Blender frees the engine (viewport closed, shading changed, file
+        # loaded): the render thread stops and is joined before the engine
+        # and its data go.
+        view = self.__dict__.get("_view") if hasattr(self, "__dict__") else None
+        if view is not None:
+            view.stop()
+
     def _render_tiles(self, scene, core_scene, width, height, settings):
         """Renders in passes of samples over all tiles. Without a time limit
         or noise threshold there is one pass of every sample, and each tile
@@ -99,8 +184,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         time_limit = settings.time_limit
         min_samples = min(settings.adaptive_min_samples, cap)
         tile_list = tiles(width, height, settings.tile_size)
-        threads = scene.render.threads if scene.render.threads_mode == 'FIXED' else (os.cpu_count() or 1)
-        threads = max(1, min(threads, len(tile_list)))
+        threads = max(1, min(_threads(scene), len(tile_list)))
         film = Film(width, height)
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()

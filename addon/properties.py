@@ -14,6 +14,11 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
         description="Camera paths per pixel: more samples, less noise, proportionally more time",
         default=64, min=1, max=1 << 24, soft_max=4096,
     )
+    preview_samples: IntProperty(
+        name="Viewport Samples",
+        description="Samples per pixel the rendered viewport takes before it stops refining",
+        default=1024, min=1, max=1 << 24, soft_max=4096,
+    )
     sample_offset: IntProperty(
         name="Sample Offset",
         description="Skip this many samples: with a fixed seed, renders of disjoint sample ranges "

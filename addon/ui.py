@@ -35,6 +35,7 @@ class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
         sub.active = k.use_adaptive_sampling
         sub.prop(k, "adaptive_min_samples")
         col.prop(k, "time_limit")
+        layout.prop(k, "preview_samples", text="Viewport Samples")
         col = layout.column(align=True)
         col.prop(k, "shadow_rays")
         col.prop(k, "branch_rays")
@@ -74,6 +75,10 @@ class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):
         sub.enabled = rd.threads_mode == 'FIXED'
         sub.prop(rd, "threads")
         layout.prop(context.scene.kajiya, "tile_size")
+        # Cycles' Performance > Final Render: keep the engine and its exported
+        # scene between frames, so an animation re-exports what moved only.
+        col = layout.column(heading="Final Render")
+        col.prop(rd, "use_persistent_data", text="Persistent Data")
 
 
 class WORLD_PT_kajiya_cubemap(bpy.types.Panel):

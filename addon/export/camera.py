@@ -3,12 +3,15 @@
 import numpy as np
 
 
-def viewplane(sensor_fit, sensor_width, sensor_height, lens, shift_x, shift_y, xratio, yratio):
+def viewplane(sensor_fit, sensor_width, sensor_height, lens, shift_x, shift_y, xratio, yratio,
+              zoom=1.0, offset=(0.0, 0.0)):
     """Viewplane (left, right, bottom, top) at distance 1 from the pinhole.
 
     Cycles' blender_camera_viewplane: the fitted axis spans +-aspectratio and
     the other +-1, scaled by tan(fov/2) = sensor / (2 lens aspectratio);
-    shift moves it by 2 aspectratio shift, in the same units.
+    shift moves it by 2 aspectratio shift, in the same units. The viewport
+    zooms the plane (not the shift) and moves it by its camera-view offset,
+    4 offset xaspect (yaspect) in those units.
     """
     if sensor_fit == 'AUTO':
         horizontal = xratio > yratio
@@ -23,10 +26,11 @@ def viewplane(sensor_fit, sensor_width, sensor_height, lens, shift_x, shift_y, x
     else:
         aspect = yratio / xratio
         xaspect, yaspect = 1.0, aspect
-    dx, dy = 2.0 * aspect * shift_x, 2.0 * aspect * shift_y
+    dx = 2.0 * aspect * shift_x + 4.0 * offset[0] * xaspect
+    dy = 2.0 * aspect * shift_y + 4.0 * offset[1] * yaspect
     tan_half = 0.5 * sensor / lens / aspect
-    return ((-xaspect + dx) * tan_half, (xaspect + dx) * tan_half,
-            (-yaspect + dy) * tan_half, (yaspect + dy) * tan_half)
+    return ((-xaspect * zoom + dx) * tan_half, (xaspect * zoom + dx) * tan_half,
+            (-yaspect * zoom + dy) * tan_half, (yaspect * zoom + dy) * tan_half)
 
 
 PERSPECTIVE, ORTHOGRAPHIC = 0, 1

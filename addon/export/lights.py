@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ..native import _core as K
+from .counts import COUNTS
 
 
 def _strength(light):
@@ -80,6 +81,7 @@ def light_row(light, matrix, warnings, name):
 
 
 def export_lights(depsgraph, warnings):
+    COUNTS["lights",] += 1
     rows = []
     for inst in depsgraph.object_instances:
         obj = inst.object

@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from ..native import _core as K
+from .counts import COUNTS
 from .images import image_rgb
 from .nodes import node_tree as _node_tree, upstream as _upstream
 
@@ -205,6 +206,7 @@ def default_row():
 
 def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None):
     """Returns (row, problems) for one Blender material."""
+    COUNTS["material", getattr(material, "original", material).name_full] += 1
     textures = textures if textures is not None else TextureRegistry()
     tree = _node_tree(material)
     if tree is None:
@@ -268,6 +270,20 @@ class MaterialRegistry:
             self.index_of[key] = len(self.rows)
             self.rows.append(row)
         return self.index_of[key]
+
+    def refresh(self, material):
+        """Re-reads an edited material into its row, keeping its index (the
+        objects' material maps stay valid). Images it no longer samples stay
+        in the texture table until the next full export."""
+        key = material.original.name_full if hasattr(material, "original") else material.name_full
+        if key not in self.index_of:
+            return False
+        row, problems = convert(material, self.glossy_lobe, self.textures)
+        if problems:
+            self.warnings.append(f"Material '{material.name}': not supported yet: "
+                                 + "; ".join(dict.fromkeys(problems)))
+        self.rows[self.index_of[key]] = row
+        return True
 
     def array(self):
         return np.array(self.rows, np.float32).reshape(-1, K.MATERIAL_FLOATS)

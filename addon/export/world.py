@@ -8,6 +8,7 @@ Returns the constant colour and, for images, the core's environment tuple
 
 import numpy as np
 
+from .counts import COUNTS
 from .images import image_rgb
 from .nodes import node_tree as _node_tree, upstream as _upstream
 
@@ -51,6 +52,7 @@ def _environment_texture(world, node, strength, warnings):
 
 def export_world(world, warnings):
     """(constant rgb float32[3], environment tuple or None)."""
+    COUNTS["world",] += 1
     if world is None:
         return BLACK, None
     if getattr(world, "kajiya", None) is not None and world.kajiya.use_cubemap:

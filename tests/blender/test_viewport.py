@@ -1,0 +1,321 @@
+"""The rendered viewport, material previews and animation re-export, in the
+bpy module: everything but the GPU draw (no GL context headless) runs with a
+real depsgraph. An edit must read only what it changed (export.counts),
+navigation nothing, and the progressive image must end as the final render
+of the same camera, exactly (a pixel's k-th sample is the same in any pass)."""
+
+import gc
+import math
+import threading
+import weakref
+
+import numpy as np
+import pytest
+
+import bscenes
+from kajiya_test_util import read_exr, render_to_array
+
+W, H = 24, 16
+
+
+def _scene(bpy, samples=8):
+    scene = bscenes.empty(bpy, samples=samples)
+    scene.render.resolution_x, scene.render.resolution_y = W, H
+    scene.kajiya.preview_samples = samples
+    bscenes.camera(bpy, scene, location=(0, -6, 1))
+    bscenes.world(bpy, scene, color=(0.3, 0.3, 0.35))
+    a = bscenes.cube(bpy, scene, "A", material=bscenes.diffuse(bpy, (0.8, 0.3, 0.2), "MA"))
+    b = bscenes.cube(bpy, scene, "B", material=bscenes.diffuse(bpy, (0.2, 0.5, 0.8), "MB"))
+    a.location, b.location = (-1.0, 0, 0.5), (1.0, 0, 0.5)
+    bscenes.plane(bpy, scene, "Floor", 20, 0.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "MF"))
+    light = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", 'POINT'))
+    light.data.energy, light.data.shadow_soft_size = 300.0, 0.2
+    light.location = (0, -2, 4)
+    scene.collection.objects.link(light)
+    return scene
+
+
+def _camera_view(bpy, scene):
+    """The viewport looking through the scene camera with the camera's frame
+    filling the region (zoom 1, no offset)."""
+    from addon.viewport import ViewCamera
+    m = np.linalg.inv(np.array(scene.camera.matrix_world))
+    return ViewCamera('CAMERA', tuple(m.ravel()), zoom=1.0, camera=scene.camera.name)
+
+
+class _Updates:
+    """Runs fn(depsgraph) in depsgraph_update_post, where depsgraph.updates
+    holds the edit, as view_update sees it."""
+
+    def __init__(self, bpy, fn):
+        self.bpy, self.fn, self.calls = bpy, fn, 0
+
+    def __enter__(self):
+        self.bpy.app.handlers.depsgraph_update_post.append(self._handler)
+        return self
+
+    def _handler(self, scene, depsgraph):
+        self.calls += 1
+        self.fn(depsgraph)
+
+    def __exit__(self, *exc):
+        self.bpy.app.handlers.depsgraph_update_post.remove(self._handler)
+
+
+@pytest.fixture
+def counts():
+    from addon.export.counts import COUNTS
+    COUNTS.clear()
+    return COUNTS
+
+
+def _view_render(bpy, **kw):
+    from addon.viewport import ViewportRender
+    return ViewportRender(threads=2, **kw)
+
+
+def test_progressive_viewport_ends_as_the_final_render(bpy_kajiya, tmp_path):
+    bpy = bpy_kajiya
+    scene = _scene(bpy, samples=8)
+    final = render_to_array(bpy, str(tmp_path / "final.exr"))
+    view = _view_render(bpy)
+    try:
+        seen = []
+        view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), W, H)
+        while True:
+            assert view.session.wait(samples=(seen[-1] + 1) if seen else 0, timeout=120)
+            image, _, samples, done, error = view.session.state()
+            assert error is None
+            if not seen or samples != seen[-1]:
+                seen.append(samples)
+            if samples == 1:
+                one = image.copy()
+            if done:
+                break
+        assert seen[-1] == 8
+        assert image.shape == (H, W, 4)
+        np.testing.assert_allclose(image, final, rtol=2e-6, atol=1e-7)
+        # It was progressive: one sample is a noisier, different image.
+        if 1 in seen:
+            assert not np.allclose(one, final, rtol=1e-3)
+    finally:
+        view.stop()
+
+
+def _same_export(a, b):
+    """The same scene: arrays equal, each triangle's material row equal (a
+    deleted object's material may keep its row, unused, in the cache)."""
+    for name in ("vertices", "triangles", "lights", "world"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(a.materials[a.tri_material], b.materials[b.tri_material])
+
+
+def test_an_edit_re_exports_only_what_it_changed(bpy_kajiya, counts):
+    bpy = bpy_kajiya
+    from addon import export
+    scene = _scene(bpy, samples=2)
+    view = _view_render(bpy)
+    try:
+        view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), W, H)
+        assert counts["mesh", "A"] == counts["mesh", "Floor"] == 1
+        edits = {
+            "move A": (lambda: setattr(bpy.data.objects["A"], "location", (-1.2, 0.3, 0.6)),
+                       {("instance", "A")}),
+            "reshape B": (lambda: bpy.data.objects["B"].data.vertices[0].co.__setitem__(2, -0.9),
+                          {("mesh", "B"), ("instance", "B")}),
+            "recolour MA": (lambda: bpy.data.materials["MA"].node_tree.nodes["Diffuse BSDF"].inputs[0]
+                            .__setattr__("default_value", (0.1, 0.9, 0.1, 1.0)),
+                            {("material", "MA"), ("instance", "A")}),
+            "light": (lambda: setattr(bpy.data.lights["Lamp"], "energy", 500.0), {("lights",)}),
+            "world": (lambda: scene.world.node_tree.nodes["Background"].inputs[1]
+                      .__setattr__("default_value", 2.0), {("world",)}),
+        }
+        for name, (edit, expected) in edits.items():
+            counts.clear()
+            before = view.session._generation
+            with _Updates(bpy, lambda dg: view.update(dg, _camera_view(bpy, scene), W, H)) as up:
+                edit()
+                bpy.context.view_layer.update()
+            assert up.calls >= 1, name
+            assert set(counts) == expected, (name, dict(counts))
+            assert view.session._generation > before, name
+            _same_export(view.exported, export.export_scene(None, bpy.context.evaluated_depsgraph_get(), W, H))
+        # Adding and deleting objects: only the new one is read.
+        counts.clear()
+        with _Updates(bpy, lambda dg: view.update(dg, _camera_view(bpy, scene), W, H)):
+            bscenes.cube(bpy, scene, "C", size=0.5).location = (0, -1, 0.3)
+            bpy.context.view_layer.update()
+        assert {k for k in counts if k[0] == "mesh"} == {("mesh", "C")}
+        with _Updates(bpy, lambda dg: view.update(dg, _camera_view(bpy, scene), W, H)):
+            bpy.data.objects.remove(bpy.data.objects["B"])
+            bpy.context.view_layer.update()
+        _same_export(view.exported, export.export_scene(None, bpy.context.evaluated_depsgraph_get(), W, H))
+    finally:
+        view.stop()
+
+
+def test_navigation_and_resizing_re_export_nothing_and_free_the_old_scene(bpy_kajiya, counts):
+    bpy = bpy_kajiya
+    from addon.native import _core
+    from addon.viewport import ViewCamera
+    scene = _scene(bpy, samples=4)
+    scenes = []
+
+    class Tracked:
+        """A core scene the test can see freed."""
+        def __init__(self, *a, **kw):
+            self.scene = _core.Scene(*a, **kw)
+            scenes.append(weakref.ref(self))
+
+        def render_tile(self, *a):
+            return self.scene.render_tile(*a)
+
+        def cancel(self):
+            self.scene.cancel()
+
+    view = _view_render(bpy, scene_factory=Tracked)
+    try:
+        dg = bpy.context.evaluated_depsgraph_get()
+        view.update(dg, _camera_view(bpy, scene), W, H)
+        assert view.session.wait(timeout=120)
+        first = view.session.image()
+        counts.clear()
+        m = np.linalg.inv(np.array(scene.camera.matrix_world))
+        m[0, 3] += 0.5  # the view moved sideways
+        assert view.navigate(dg, ViewCamera('PERSP', tuple(m.ravel()), lens=100.0), W, H)
+        assert not view.navigate(dg, ViewCamera('PERSP', tuple(m.ravel()), lens=100.0), W, H)
+        assert view.session.wait(timeout=120)
+        moved = view.session.image()
+        assert moved.shape == first.shape and not np.allclose(moved, first)
+        assert view.navigate(dg, ViewCamera('PERSP', tuple(m.ravel()), lens=100.0), 2 * W, H + 3)
+        assert view.session.wait(timeout=120)
+        assert view.session.image().shape == (H + 3, 2 * W, 4)
+        assert not counts  # nothing read from Blender again
+        gc.collect()
+        alive = [r for r in scenes if r() is not None]
+        assert len(scenes) == 3 and len(alive) <= 1
+    finally:
+        view.stop()
+
+
+def test_stop_joins_the_render_thread_mid_render(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene = _scene(bpy, samples=1 << 20)
+    view = _view_render(bpy)
+    view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), W, H)
+    assert view.session.wait(samples=1, timeout=120)
+    assert not view.session.converged()
+    view.stop()
+    assert not view.session.alive
+    assert not [t for t in threading.enumerate() if t.name.startswith("kajiya-view")]
+    view.stop()  # twice is harmless
+
+
+def test_view_cameras_are_the_cameras_cycles_makes_of_them(bpy_kajiya):
+    """A perspective view of lens L is the 36 mm camera of lens L/2 (the
+    viewport's zoom 2); an orthographic view at distance d, lens L, the
+    orthographic camera of scale 2 d 36 / L, its origin moved back by half
+    the clip end; the camera view at zoom 1 is the camera."""
+    bpy = bpy_kajiya
+    from addon.export import camera as camera_export
+    from addon.viewport import ViewCamera, camera_zoom
+    scene = _scene(bpy)
+    cam = scene.camera
+    dg = bpy.context.evaluated_depsgraph_get()
+    view_matrix = tuple(np.linalg.inv(np.array(cam.matrix_world)).ravel())
+    cam.data.lens, cam.data.sensor_width = 40.0, 36.0
+    ref = camera_export.export_camera(None, scene, cam, W, H, [])
+    persp = ViewCamera('PERSP', view_matrix, lens=80.0, clip_start=cam.data.clip_start,
+                       clip_end=cam.data.clip_end).camera_row(dg, W, H, [])
+    np.testing.assert_allclose(persp[:18], ref[:18], rtol=1e-5, atol=1e-6)
+    cam.data.type, cam.data.ortho_scale = 'ORTHO', 2 * 7.0 * 36.0 / 50.0
+    cam.data.clip_start, cam.data.clip_end = 0.0, 100.0
+    ref = camera_export.export_camera(None, scene, cam, W, H, [])
+    ortho = ViewCamera('ORTHO', view_matrix, lens=50.0, view_distance=7.0, clip_end=100.0).camera_row(dg, W, H, [])
+    np.testing.assert_allclose(ortho[12:16], ref[12:16], rtol=1e-5)
+    back = np.array(cam.matrix_world)[:3, 2] / np.linalg.norm(np.array(cam.matrix_world)[:3, 2])
+    np.testing.assert_allclose(ortho[[3, 7, 11]], np.array(cam.matrix_world)[:3, 3] + 50.0 * back, rtol=1e-5)
+    assert ortho[18] == camera_export.ORTHOGRAPHIC and tuple(ortho[16:18]) == (0.0, 100.0)
+    through = _camera_view(bpy, scene).camera_row(bpy.context.evaluated_depsgraph_get(), W, H, [])
+    np.testing.assert_allclose(through, ref, rtol=1e-6)
+    # Blender's default camera view (zoom 0) shows the frame at half the region's size.
+    assert camera_zoom(0.0) == pytest.approx(2.0)
+
+
+def test_material_preview_renders_with_kajiya(bpy_kajiya, monkeypatch):
+    """asset_generate_preview renders Blender's preview scene synchronously,
+    headless too, with is_preview set."""
+    bpy = bpy_kajiya
+    from addon.engine import PREVIEW_SAMPLES, KajiyaRenderEngine
+    calls = []
+    original = KajiyaRenderEngine._render_tiles
+
+    def spy(self, scene, core_scene, width, height, settings):
+        calls.append((self.is_preview, settings.samples, width))
+        return original(self, scene, core_scene, width, height, settings)
+
+    monkeypatch.setattr(KajiyaRenderEngine, "_render_tiles", spy)
+    _scene(bpy)
+    mat = bscenes.diffuse(bpy, (0.9, 0.05, 0.05), "Red")
+    mat.asset_generate_preview()
+    assert calls and all(c[0] and c[1] == PREVIEW_SAMPLES for c in calls)
+    preview = mat.preview
+    w, h = preview.image_size
+    assert w > 0 and h > 0
+    px = np.array(preview.image_pixels_float[:], np.float32).reshape(h, w, 4)
+    centre = px[h // 3: 2 * h // 3, w // 3: 2 * w // 3]
+    assert centre[..., 0].mean() > centre[..., 1].mean() + 0.2  # the red material
+
+
+def test_animation_with_persistent_data_re_exports_only_what_moves(bpy_kajiya, tmp_path, monkeypatch, counts):
+    bpy = bpy_kajiya
+    from addon.engine import KajiyaRenderEngine
+    from kajiya_test_util import set_exr_output
+    scene = _scene(bpy, samples=4)
+    a = bpy.data.objects["A"]
+    a.location = (-1.0, 0, 0.5)
+    a.keyframe_insert("location", frame=1)
+    a.location = (-1.0, 0, 1.5)
+    a.keyframe_insert("location", frame=3)
+    scene.frame_start, scene.frame_end = 1, 3
+    frames = []
+    original = KajiyaRenderEngine._export
+
+    def spy(self, depsgraph, width, height):
+        counts.clear()
+        out = original(self, depsgraph, width, height)
+        frames.append((self.as_pointer(), dict(counts)))
+        return out
+
+    monkeypatch.setattr(KajiyaRenderEngine, "_export", spy)
+    scene.render.use_persistent_data = True
+    set_exr_output(scene, str(tmp_path / "anim_"))
+    scene.render.use_file_extension = False
+    scene.render.filepath = str(tmp_path / "anim_####")
+    assert "FINISHED" in bpy.ops.render.render(animation=True)
+    assert len(frames) == 3
+    assert len({f[0] for f in frames}) == 1  # one engine kept for every frame
+    assert frames[0][1]["mesh", "B"] == 1
+    for _, read in frames[1:]:
+        assert read == {("instance", "A"): 1}
+    scene.render.use_persistent_data = False
+    for f in (1, 2, 3):
+        scene.frame_set(f)
+        fresh = render_to_array(bpy, str(tmp_path / f"fresh_{f}.exr"))
+        np.testing.assert_array_equal(read_exr(bpy, str(tmp_path / f"anim_{f:04d}")), fresh)
+
+
+def test_an_update_that_changes_nothing_does_not_restart(bpy_kajiya, counts):
+    bpy = bpy_kajiya
+    scene = _scene(bpy, samples=2)
+    view = _view_render(bpy)
+    try:
+        view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), W, H)
+        before = view.session._generation
+        with _Updates(bpy, lambda dg: view.update(dg, _camera_view(bpy, scene), W, H)) as up:
+            bpy.data.objects["A"].select_set(True)
+            bpy.context.view_layer.update()
+        assert up.calls >= 1
+        assert view.session._generation == before
+    finally:
+        view.stop()
