@@ -148,7 +148,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if view is None:
             return
         width, height = self._view_size(context, depsgraph.scene)
-        view.navigate(depsgraph, viewport.ViewCamera.from_context(context), width, height)
+        try:
+            view.navigate(depsgraph, viewport.ViewCamera.from_context(context), width, height)
+        except export.ExportError as e:
+            self.update_stats("", str(e))
         view.draw(self, context, depsgraph)
         image, _, samples, done, error = view.session.state()
         if error is None:
