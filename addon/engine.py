@@ -166,7 +166,13 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # Blender frees the engine (viewport closed, shading changed, file
         # loaded): the render thread stops and is joined before the engine
         # and its data go.
-        view = self.__dict__.get("_view") if hasattr(self, "__dict__") else None
+        # If something still held the engine when Blender freed it, its RNA is
+        # gone by now and bpy's attribute lookup raises: read the instance's
+        # own dictionary past it.
+        try:
+            view = object.__getattribute__(self, "__dict__").get("_view")
+        except (AttributeError, ReferenceError):
+            view = None
         if view is not None:
             view.stop()
 

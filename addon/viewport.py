@@ -141,7 +141,9 @@ class ViewportSession:
 
     `restart(exported, settings)` hands it a new export.ExportedScene (its
     camera, width and height included) and the core settings; the thread
-    builds the core scene, renders a sparse one-sample preview, then full
+    builds the core scene (or, with `rebuild=False`, after navigation or a
+    resize, only derives the last one through the new camera: no BVH build,
+    Scene.with_camera), renders a sparse one-sample preview, then full
     passes of 1, 1, 2, 4, ... samples up to `samples`, each adding to a Film.
     Sample k of a pixel is the same whatever the pass, so the image after n
     samples is the final render's image of n samples.
@@ -154,8 +156,11 @@ class ViewportSession:
         self.threads = max(1, threads or os.cpu_count() or 1)
         self._scene_factory = scene_factory
         self._lock = threading.Condition()
-        self._job = None           # (generation, exported, settings)
+        self._job = None           # (generation, exported, settings, geometry)
         self._generation = 0
+        self._geometry = 0         # counts restarts that change more than the camera
+        self._base = None          # the last core scene built, and its geometry count
+        self._base_geometry = -1
         self._current = None       # the core scene rendering now
         self._image = None
         self._shown = 0            # the generation the image is of
@@ -169,10 +174,12 @@ class ViewportSession:
         self._thread.start()
 
     # -- main thread -------------------------------------------------------
-    def restart(self, exported, settings):
+    def restart(self, exported, settings, rebuild=True):
+        """rebuild=False: only the camera or the size changed since the last restart."""
         with self._lock:
             self._generation += 1
-            self._job = (self._generation, exported, dict(settings))
+            self._geometry += bool(rebuild)
+            self._job = (self._generation, exported, dict(settings), self._geometry)
             self._done = False
             self._samples = 0
             if self._current is not None:
@@ -215,18 +222,23 @@ class ViewportSession:
             self._thread.join()
         self._pool.shutdown(wait=True)
         with self._lock:
-            self._current = None
+            self._current = self._base = None
 
     @property
     def alive(self):
         return self._thread.is_alive()
 
     # -- the render thread -------------------------------------------------
-    def _build(self, exported, settings):
+    def _build(self, exported, settings, geometry):
+        if self._base is not None and self._base_geometry == geometry:
+            return self._base.with_camera(exported.camera, exported.width, exported.height)
+        self._base = None  # free the old scene before building the new one
         from .native import _core
         factory = self._scene_factory or _core.Scene
         args, kwargs = exported.core_args()
-        return factory(*args, **kwargs, **settings)
+        self._base = factory(*args, **kwargs, **settings)
+        self._base_geometry = geometry
+        return self._base
 
     def _run(self):
         while True:
@@ -234,11 +246,11 @@ class ViewportSession:
                 self._lock.wait_for(lambda: self._stop or self._job is not None)
                 if self._stop:
                     return
-                generation, exported, settings = self._job
+                generation, exported, settings, geometry = self._job
                 self._job = None
             samples = settings.pop("samples")
             try:
-                scene = self._build(exported, settings)
+                scene = self._build(exported, settings, geometry)
             except (ValueError, TypeError, MemoryError) as e:
                 with self._lock:
                     self._error = f"Kajiya could not build the scene: {e}"
@@ -390,7 +402,7 @@ class ViewportRender:
         camera = view.camera_row(depsgraph, width, height, [])
         self.exported = replace(self.exported, camera=camera, width=width, height=height)
         self.view, self.size = view, (width, height)
-        self.session.restart(self.exported, self.settings)
+        self.session.restart(self.exported, self.settings, rebuild=False)
         return True
 
     def draw(self, engine, context, depsgraph):

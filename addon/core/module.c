@@ -13,6 +13,9 @@ typedef struct {
     PyObject_HEAD
     scene_t *scene;
     int64_t bytes;
+    /* A Scene made by with_camera shares the data of `base` (which it keeps
+     * alive) and owns only its scene_t: camera, resolution, cancel flag. */
+    PyObject *base;
 } SceneObject;
 
 /* ---- buffers ----------------------------------------------------------- */
@@ -546,7 +549,12 @@ done:
 
 static void Scene_dealloc(PyObject *self_) {
     SceneObject *self = (SceneObject *)self_;
-    scene_free(self->scene);
+    if (self->base) {
+        free(self->scene);
+        Py_CLEAR(self->base);
+    } else {
+        scene_free(self->scene);
+    }
     self->scene = NULL;
     PyTypeObject *tp = Py_TYPE(self_);
     freefunc tp_free = (freefunc)PyType_GetSlot(tp, Py_tp_free);
@@ -654,6 +662,46 @@ static PyObject *Scene_cancel(PyObject *self_, PyObject *unused) {
     Py_RETURN_NONE;
 }
 
+/* The same scene seen through another camera: the interactive viewport
+ * navigates without rebuilding the BVH or copying anything but the camera.
+ * Both stay immutable; each has its own cancel flag. */
+static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
+    SceneObject *self = (SceneObject *)self_;
+    scene_t *sc = require_scene(self);
+    if (!sc) return NULL;
+    PyObject *o_c;
+    int width, height;
+    if (!PyArg_ParseTuple(args, "Oii", &o_c, &width, &height)) return NULL;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o_c, "camera", 'f', 0, &b, &n)) return NULL;
+    camera_t cam;
+    int bad = (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) || camera_init(&cam, b.buf, (int)n, width, height) != 0;
+    PyBuffer_Release(&b);
+    if (bad) {
+        PyErr_Format(PyExc_ValueError, "camera: %d or %d finite floats with a non-empty view plane, "
+                     "and a positive resolution", CAMERA_FLOATS, CAMERA_FLOATS_PINHOLE);
+        return NULL;
+    }
+    scene_t *copy = malloc(sizeof(scene_t));
+    if (!copy) return PyErr_NoMemory();
+    *copy = *sc;  /* the cancel flag is set again below */
+    copy->camera = cam;
+    atomic_init(&copy->cancel, 0);
+    PyTypeObject *tp = Py_TYPE(self_);
+    allocfunc alloc = (allocfunc)PyType_GetSlot(tp, Py_tp_alloc);
+    SceneObject *out = (SceneObject *)alloc(tp, 0);
+    if (!out) {
+        free(copy);
+        return NULL;
+    }
+    out->scene = copy;
+    out->bytes = self->bytes;
+    out->base = self->base ? self->base : self_;  /* the owner, never a chain */
+    Py_INCREF(out->base);
+    return (PyObject *)out;
+}
+
 static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
     (void)unused;
     SceneObject *self = (SceneObject *)self_;
@@ -680,6 +728,10 @@ static PyMethodDef Scene_methods[] = {
      "trace_rays(origins, directions, t, prim): closest hits of n rays (float32 3n, 3n;\n"
      "out float32 n, int32 n); a miss gives t = inf, prim = -1. Releases the GIL."},
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
+    {"with_camera", Scene_with_camera, METH_VARARGS,
+     "with_camera(camera, width, height) -> Scene\n"
+     "The same scene through another camera at another resolution, sharing every other array\n"
+     "(no copy, no BVH build); it keeps this scene alive and has its own cancel flag."},
     {"stats", Scene_stats, METH_NOARGS, "Counts and memory of the built scene."},
     {NULL, NULL, 0, NULL}};
 

@@ -161,10 +161,15 @@ def test_navigation_and_resizing_re_export_nothing_and_free_the_old_scene(bpy_ka
     scene = _scene(bpy, samples=4)
     scenes = []
 
+    built = []
+
     class Tracked:
-        """A core scene the test can see freed."""
-        def __init__(self, *a, **kw):
-            self.scene = _core.Scene(*a, **kw)
+        """A core scene the test can see built and freed."""
+        def __init__(self, *a, scene=None, **kw):
+            if scene is None:
+                built.append(1)
+                scene = _core.Scene(*a, **kw)
+            self.scene = scene
             scenes.append(weakref.ref(self))
 
         def render_tile(self, *a):
@@ -172,6 +177,9 @@ def test_navigation_and_resizing_re_export_nothing_and_free_the_old_scene(bpy_ka
 
         def cancel(self):
             self.scene.cancel()
+
+        def with_camera(self, *a):
+            return Tracked(scene=self.scene.with_camera(*a))
 
     view = _view_render(bpy, scene_factory=Tracked)
     try:
@@ -191,9 +199,11 @@ def test_navigation_and_resizing_re_export_nothing_and_free_the_old_scene(bpy_ka
         assert view.session.wait(timeout=120)
         assert view.session.image().shape == (H + 3, 2 * W, 4)
         assert not counts  # nothing read from Blender again
+        assert len(built) == 1  # and no core scene (BVH) built again: only derived
         gc.collect()
-        alive = [r for r in scenes if r() is not None]
-        assert len(scenes) == 3 and len(alive) <= 1
+        # Only the base is kept (to derive the next view from); the views
+        # rendered and done with are freed, the old size's buffers with them.
+        assert len(scenes) == 3 and scenes[0]() is not None and scenes[1]() is None and scenes[2]() is None
     finally:
         view.stop()
 
