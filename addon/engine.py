@@ -116,13 +116,15 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         """The scene's arrays. With Persistent Data Blender keeps this engine
         between the frames of an animation (and between renders), and the
         export cache with it: a frame reads only what changed since the last
-        (depsgraph.updates)."""
+        (depsgraph.updates). Each view layer has its own depsgraph, so its own
+        cache: the layers may see different objects and lights."""
         if depsgraph.scene.render.use_persistent_data and not self.is_preview:
-            cache = getattr(self, "_export_cache", None)
-            if cache is None:
-                cache = self._export_cache = export.ExportCache()
+            caches = getattr(self, "_export_caches", None)
+            if caches is None:
+                caches = self._export_caches = {}
+            cache = caches.setdefault(depsgraph.view_layer.name, export.ExportCache())
             return cache.export(self, depsgraph, width, height, incremental=True)
-        self._export_cache = None
+        self._export_caches = None
         return export.export_scene(self, depsgraph, width, height)
 
     # -- the rendered viewport (viewport.py) --------------------------------
