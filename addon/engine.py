@@ -13,7 +13,7 @@ import bpy
 import numpy as np
 
 from . import export
-from .film import Film
+from .film import DATA_PASSES, Film
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
@@ -36,6 +36,36 @@ def tiles(width, height, size):
     return out
 
 
+def render_passes(view_layer):
+    """(name, channels, channel ids, type) of the passes a view layer asks
+    for, named and typed as Cycles registers them (Cycles' addon, engine.py:
+    list_render_passes): Depth and Normal from Blender's own toggles, the
+    Denoising Data passes from view_layer.kajiya.denoising_store_passes."""
+    yield "Combined", 4, "RGBA", 'COLOR'
+    if view_layer.use_pass_z:
+        yield "Depth", 1, "Z", 'VALUE'
+    if view_layer.use_pass_normal:
+        yield "Normal", 3, "XYZ", 'VECTOR'
+    kajiya = getattr(view_layer, "kajiya", None)
+    if kajiya is not None and kajiya.denoising_store_passes:
+        yield "Denoising Normal", 3, "XYZ", 'VECTOR'
+        yield "Denoising Albedo", 3, "RGB", 'COLOR'
+
+
+def render_region(rd, width, height):
+    """The pixels (x, y, w, h) a render covers: Render Region (use_border)
+    as Blender cuts it from the frame, in float32 and truncated, as
+    render_init_from_main does (disprect = border * winx); the render result
+    is that size, and Blender places it in the frame (or crops to it)."""
+    if not rd.use_border:
+        return 0, 0, width, height
+    f = np.float32
+    x0, x1 = int(f(rd.border_min_x) * f(width)), int(f(rd.border_max_x) * f(width))
+    y0, y1 = int(f(rd.border_min_y) * f(height)), int(f(rd.border_max_y) * f(height))
+    x0, y0 = min(max(x0, 0), width), min(max(y0, 0), height)
+    return x0, y0, max(min(x1, width) - x0, 0), max(min(y1, height) - y0, 0)
+
+
 def _format_time(seconds):
     m, s = divmod(seconds, 60.0)
     return f"{int(m):02d}:{s:05.2f}"
@@ -47,9 +77,18 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     bl_use_shading_nodes_custom = False
     bl_use_preview = False
 
+    def update_render_passes(self, scene=None, renderlayer=None):
+        for name, channels, chan_id, kind in render_passes(renderlayer):
+            self.register_pass(scene, renderlayer, name, channels, chan_id, kind)
+
     def render(self, depsgraph):
         scene = depsgraph.scene
         width, height = self.resolution_x, self.resolution_y
+        region = render_region(scene.render, width, height)
+        if region[2] <= 0 or region[3] <= 0:
+            self.report({'ERROR'}, "The Render Region is empty")
+            return
+        passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES]
         try:
             core = _load_core()
             exported = export.export_scene(self, depsgraph, width, height)
@@ -80,16 +119,20 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             self.report({'WARNING'}, f"Dropped {stats['dropped_lights']} lights of zero size or power")
         if stats["triangles"] == 0 and stats["lights"] == 0:
             self.report({'WARNING'}, "Nothing to render: no geometry or lights, only the world")
-        self._render_tiles(scene, core_scene, width, height, settings)
+        self._render_tiles(scene, core_scene, region, passes, settings)
 
-    def _render_tiles(self, scene, core_scene, width, height, settings):
+    def _render_tiles(self, scene, core_scene, region, passes, settings):
         """Renders in passes of samples over all tiles. Without a time limit
         or noise threshold there is one pass of every sample, and each tile
         shows as soon as it is done; otherwise passes grow, every pass
         refreshes the image, and each pixel stops once its estimated
         relative error is under the threshold (after Min Samples) or the time
         is up. A sample's random numbers depend only on its index, so the
-        passes add up to exactly the one-pass image."""
+        passes add up to exactly the one-pass image. Only the region's pixels
+        are rendered (tiles and film in its coordinates, the core in the
+        frame's), and only the enabled data passes have buffers."""
+        self._region = region
+        width, height = region[2], region[3]
         cap = settings.samples
         # Sample Offset: this render takes samples [offset, offset + cap), so
         # machines rendering disjoint ranges of one frame can be merged
@@ -101,7 +144,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         tile_list = tiles(width, height, settings.tile_size)
         threads = scene.render.threads if scene.render.threads_mode == 'FIXED' else (os.cpu_count() or 1)
         threads = max(1, min(threads, len(tile_list)))
-        film = Film(width, height)
+        film = Film(width, height, passes)
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
@@ -134,13 +177,16 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap):
         """One pass of `batch` samples from sample `start` over the active
         pixels. Returns True if Esc stopped it."""
+        rx, ry = self._region[:2]
+
         def work(tile):
             x, y, w, h = tile
             mask = np.ascontiguousarray(active[y:y + h, x:x + w], np.uint8)
             buf = np.empty((h, w, 4), np.float32)
             sq = np.empty((h, w), np.float32)
-            info = core_scene.render_tile(x, y, w, h, self._offset + start, batch, buf, sq, mask)
-            return tile, buf, sq, mask, info
+            aov = film.pass_buffers(w, h, start == 0)
+            info = core_scene.render_tile(rx + x, ry + y, w, h, self._offset + start, batch, buf, sq, mask, **aov)
+            return tile, buf, sq, mask, aov, info
 
         todo = [t for t in tile_list if active[t[1]:t[1] + t[3], t[0]:t[0] + t[2]].any()]
         pending = {pool.submit(work, t) for t in todo}
@@ -148,13 +194,13 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         while pending:
             finished, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
             for fut in finished:
-                tile, buf, sq, mask, info = fut.result()
+                tile, buf, sq, mask, aov, info = fut.result()
                 self._rays += info["rays"]
                 self._nonfinite += info["nonfinite"]
                 if not info["completed"]:
                     continue
-                film.add(tile, batch, buf, sq, mask)
-                self._write_tile(*tile, film.tile_rgba(tile))
+                film.add(tile, batch, buf, sq, mask, aov)
+                self._write_tile(film, tile)
                 done += 1
             if not cancelled and self._should_stop():
                 cancelled = True
@@ -181,10 +227,17 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if self._nonfinite:
             self.report({'WARNING'}, f"{self._nonfinite} samples were NaN or Inf and were discarded")
 
-    def _write_tile(self, x, y, w, h, buf):
-        """One finished tile into the render result: it shows at once."""
+    def _write_tile(self, film, tile):
+        """One finished tile into the render result (in the region's
+        coordinates, as begin_result takes them): it shows at once."""
+        x, y, w, h = tile
         result = self.begin_result(x, y, w, h)
-        result.layers[0].passes["Combined"].rect.foreach_set(buf.ravel())
+        layer = result.layers[0]
+        layer.passes["Combined"].rect.foreach_set(film.tile_rgba(tile).ravel())
+        for name in film.passes:
+            p = layer.passes.get(name)
+            if p is not None:
+                p.rect.foreach_set(film.tile_pass(name, tile).ravel())
         self.end_result(result)
 
     def _should_stop(self):

@@ -6,6 +6,9 @@ The variance of a pixel's mean is the running variance of its sample
 luminances over n; the relative error of a pixel is its standard error over
 sqrt(mean^2 + EPSILON), the relMSE convention (verification.md, 4), which
 keeps black pixels from dividing by zero.
+
+Alpha (coverage) and the enabled data passes are summed the same way; a
+pass that is not enabled has no buffer at all.
 """
 
 import numpy as np
@@ -14,31 +17,77 @@ import numpy as np
 # ~0.01 are measured as absolute.
 EPSILON = 1e-4
 
+# Data passes: Blender's name -> (channels, render_tile's keyword).
+DATA_PASSES = {
+    "Depth": (1, "depth"),
+    "Normal": (3, "normal"),
+    "Denoising Normal": (3, "denoising_normal"),
+    "Denoising Albedo": (3, "albedo"),
+}
+
+# What Cycles' film reads where no sample met a surface (kernel/film/read.h:
+# film_get_pass_pixel_depth): far away, not touching the lens.
+DEPTH_MISS = 1e10
+
 
 class Film:
-    def __init__(self, width, height):
+    def __init__(self, width, height, passes=()):
         self.sum = np.zeros((height, width, 3), np.float64)
         self.sum_sq = np.zeros((height, width), np.float64)
+        self.sum_alpha = np.zeros((height, width), np.float64)
         self.n = np.zeros((height, width), np.int64)
+        # Depth is the first sample's (as Cycles writes it), the others sums.
+        self.passes = {name: np.zeros((height, width, DATA_PASSES[name][0]),
+                                      np.float32 if name == "Depth" else np.float64) for name in passes}
 
-    def add(self, tile, samples, mean_rgba, mean_sq, active=None):
+    def pass_buffers(self, w, h, first):
+        """Fresh render_tile buffers of the enabled passes (keyword -> array);
+        depth only for the render's first sample."""
+        return {DATA_PASSES[name][1]: np.empty((h, w, DATA_PASSES[name][0]), np.float32)
+                for name in self.passes if first or name != "Depth"}
+
+    def add(self, tile, samples, mean_rgba, mean_sq, active=None, aov=None):
         """Adds a tile's pass: `samples` samples per active pixel, their mean
-        colour and mean squared luminance."""
+        colour and coverage, mean squared luminance and, in aov (render_tile's
+        keyword -> array), the enabled data passes' means."""
         x, y, w, h = tile
         sl = (slice(y, y + h), slice(x, x + w))
         # Only active pixels: the core leaves the others' buffers untouched
         # (uninitialised), and 0 x NaN would still poison the sums.
         m = np.ones((h, w), bool) if active is None else active.astype(bool)
         self.sum[sl][m] += mean_rgba[..., :3][m] * samples
+        self.sum_alpha[sl][m] += mean_rgba[..., 3][m] * samples
         self.sum_sq[sl][m] += mean_sq[m] * samples
         self.n[sl][m] += samples
+        for name, (_, key) in DATA_PASSES.items():
+            if name not in self.passes or aov is None or key not in aov:
+                continue
+            if name == "Depth":
+                self.passes[name][sl][m] = aov[key][m]
+            else:
+                self.passes[name][sl][m] += aov[key][m] * samples
 
     def tile_rgba(self, tile):
         x, y, w, h = tile
-        n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]
-        rgba = np.ones((h, w, 4), np.float32)
-        rgba[..., :3] = self.sum[y:y + h, x:x + w] / n
+        n = np.maximum(self.n[y:y + h, x:x + w], 1)
+        rgba = np.empty((h, w, 4), np.float32)
+        rgba[..., :3] = self.sum[y:y + h, x:x + w] / n[..., None]
+        rgba[..., 3] = np.where(self.n[y:y + h, x:x + w] > 0, self.sum_alpha[y:y + h, x:x + w] / n, 1.0)
         return rgba
+
+    def tile_pass(self, name, tile):
+        """A data pass of a tile as Blender stores it: depth, else the mean."""
+        x, y, w, h = tile
+        buf = self.passes[name][y:y + h, x:x + w]
+        if name == "Depth":
+            return np.where(buf > 0.0, buf, DEPTH_MISS).astype(np.float32)
+        n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]
+        return (buf / n).astype(np.float32)
+
+    def nbytes(self):
+        """Memory of the film's sums: the measure that disabled passes cost nothing."""
+        return (self.sum.nbytes + self.sum_sq.nbytes + self.sum_alpha.nbytes + self.n.nbytes
+                + sum(b.nbytes for b in self.passes.values()))
 
     def relative_error(self):
         """Each pixel's estimated relative standard error (inf below 2 samples)."""

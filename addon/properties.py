@@ -129,7 +129,18 @@ class KajiyaWorldSettings(bpy.types.PropertyGroup):
     cubemap_neg_z: PointerProperty(type=bpy.types.Image, name="-Z (down)")
 
 
-classes = (KajiyaRenderSettings, KajiyaWorldSettings)
+class KajiyaViewLayerSettings(bpy.types.PropertyGroup):
+    """A view layer's own settings, as Cycles keeps view_layer.cycles."""
+    denoising_store_passes: BoolProperty(
+        name="Denoising Data",
+        description="Store the Denoising Albedo and Denoising Normal passes (as Cycles does), "
+                    "for the compositor's Denoise node",
+        default=False,
+        update=lambda self, context: context.view_layer.update_render_passes() if context.view_layer else None,
+    )
+
+
+classes = (KajiyaRenderSettings, KajiyaWorldSettings, KajiyaViewLayerSettings)
 
 
 def register():
@@ -137,9 +148,11 @@ def register():
         bpy.utils.register_class(cls)
     bpy.types.Scene.kajiya = PointerProperty(type=KajiyaRenderSettings)
     bpy.types.World.kajiya = PointerProperty(type=KajiyaWorldSettings)
+    bpy.types.ViewLayer.kajiya = PointerProperty(type=KajiyaViewLayerSettings)
 
 
 def unregister():
+    del bpy.types.ViewLayer.kajiya
     del bpy.types.World.kajiya
     del bpy.types.Scene.kajiya
     for cls in reversed(classes):

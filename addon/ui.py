@@ -76,6 +76,70 @@ class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):
         layout.prop(context.scene.kajiya, "tile_size")
 
 
+class VIEWLAYER_PT_kajiya_passes(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Passes"
+    bl_context = "view_layer"
+
+    def draw(self, context):
+        pass
+
+
+class VIEWLAYER_PT_kajiya_passes_data(KajiyaPanel, bpy.types.Panel):
+    """The data passes Kajiya writes, with Blender's own view-layer toggles."""
+    bl_label = "Data"
+    bl_context = "view_layer"
+    bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        view_layer = context.view_layer
+        col = layout.column(heading="Include", align=True)
+        col.prop(view_layer, "use_pass_combined")
+        col.prop(view_layer, "use_pass_z")
+        col.prop(view_layer, "use_pass_normal")
+        col.prop(view_layer.kajiya, "denoising_store_passes", text="Denoising Data")
+
+
+class RENDER_PT_kajiya_film(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Film"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.render, "film_transparent", text="Transparent")
+
+
+class OBJECT_PT_kajiya_visibility(bpy.types.Panel):
+    """Cycles' Object > Visibility settings that Kajiya honours."""
+    bl_label = "Visibility"
+    bl_space_type = 'PROPERTIES'
+    bl_region_type = 'WINDOW'
+    bl_context = "object"
+    bl_options = {'DEFAULT_CLOSED'}
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES and context.object is not None
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        ob = context.object
+        layout.prop(ob, "hide_render", text="Show in Renders", invert_checkbox=True)
+        col = layout.column(heading="Ray Visibility", align=True)
+        for name, text in (("visible_camera", "Camera"), ("visible_diffuse", "Diffuse"),
+                           ("visible_glossy", "Glossy"), ("visible_transmission", "Transmission"),
+                           ("visible_shadow", "Shadow")):
+            col.prop(ob, name, text=text)
+        layout.prop(ob, "is_holdout")
+
+
 class WORLD_PT_kajiya_cubemap(bpy.types.Panel):
     bl_label = "Cubemap"
     bl_space_type = 'PROPERTIES'
@@ -101,7 +165,9 @@ class WORLD_PT_kajiya_cubemap(bpy.types.Panel):
             col.template_ID(k, "cubemap_" + face, open="image.open")
 
 
-classes = (WORLD_PT_kajiya_cubemap, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance)
+classes = (WORLD_PT_kajiya_cubemap, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance,
+           RENDER_PT_kajiya_film, VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data,
+           OBJECT_PT_kajiya_visibility)
 
 # Blender's own panels that read generic data (output, format, colour
 # management, camera, light and world settings) and work for any engine.

@@ -161,6 +161,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u0, float u1, float u2, bsdf_sam
     float p_sel = b->select[k];
     if (!(p_sel > 0.0f)) return 0;
     s->delta = 0;
+    s->lobe = k;
     switch (l->type) {
     case LOBE_LAMBERT:
         s->wi = sample_cosine_hemisphere(u1, u2);

@@ -57,6 +57,7 @@ typedef struct {
     vec3 weight;           /* f cos / pdf, or the delta lobe's throughput */
     float pdf;             /* mixture pdf over the non-delta lobes; 0 for a delta sample */
     int32_t delta;
+    int32_t lobe;          /* index of the lobe that drew it: the ray's kind for ray visibility */
 } bsdf_sample_t;
 
 /* Parses one exported row; returns -1 if it is unusable. */

@@ -70,6 +70,54 @@ static void surface_bsdf(const scene_t *sc, const surface_t *s, bsdf_t *b) {
     bsdf_init(b, s->mat, colors, s->entering);
 }
 
+/* ---- ray visibility: hidden triangles are passed through ---- */
+
+/* A hit's position, rounding-error bound and geometric normal, as surface_at
+ * computes them, to continue a ray past a surface it must not see. */
+static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
+    const float *t = sc->bvh.tri_verts + 9 * (size_t)hit->prim;
+    vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
+    float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
+    *p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
+    vec3 abs_sum = vadd(vadd(vscale(v3(fabsf(p0.x), fabsf(p0.y), fabsf(p0.z)), fabsf(b0)),
+                             vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b1))),
+                        vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
+    *p_error = vscale(abs_sum, gamma_n(7));
+    *ng = vnorm(vcross(vsub(p1, p0), vsub(p2, p0)));
+}
+
+/* Hidden surfaces one ray may pass before it gives up (and sees nothing). */
+#define MAX_HIDDEN_CROSSED 64
+
+/* Closest hit in (0, tmax) among the triangles visible to rays of kind
+ * `kind` (a VIS_* bit). Scenes whose objects all see every ray take the
+ * plain traversal; others re-spawn the ray past each hidden surface, which
+ * costs only where hidden objects are hit. hit->t stays a distance along the
+ * original ray. */
+static int intersect_visible(const scene_t *sc, const ray_t *ray, float tmax, int kind, hit_t *hit) {
+    int found = bvh_intersect(&sc->bvh, ray, tmax, hit);
+    if (!found || !sc->vis_filtered || (sc->tri_flags[hit->prim] & kind)) return found;
+    for (int i = 0; i < MAX_HIDDEN_CROSSED; i++) {
+        vec3 p, p_error, ng;
+        hit_point(sc, hit, &p, &p_error, &ng);
+        vec3 o = offset_ray_origin(p, p_error, ng, ray->d);
+        float t0 = vdot(vsub(o, ray->o), ray->d);
+        ray_t past = ray_make(o, ray->d);
+        if (!bvh_intersect(&sc->bvh, &past, tmax - t0, hit)) return 0;
+        hit->t += t0;
+        if (sc->tri_flags[hit->prim] & kind) return 1;
+    }
+    hit->prim = -1;
+    return 0;
+}
+
+/* Shadow rays: objects with Ray Visibility > Shadow off cast none. */
+static int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
+    if (!sc->vis_filtered) return bvh_occluded(&sc->bvh, ray, tmax);
+    hit_t hit;
+    return intersect_visible(sc, ray, tmax, VIS_SHADOW, &hit);
+}
+
 /* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
 
 static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
@@ -150,7 +198,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
-            if (bvh_occluded(&sc->bvh, &shadow, INFINITY)) continue;
+            if (occluded(sc, &shadow, INFINITY)) continue;
             float p_env = q_env * pdf;
             float w = wi_local.z / p_env;
             if (sc->settings.use_mis)
@@ -181,7 +229,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             shadow = ray_make(o, ls_s.wi);  /* a sun: occluded by anything */
         }
         (*rays)++;
-        if (bvh_occluded(&sc->bvh, &shadow, dist)) continue;
+        if (occluded(sc, &shadow, dist)) continue;
         float p_light = p_select * ls_s.pdf;
         float w = wi_local.z / p_light;
         /* Every light but a delta one can also be hit by BSDF rays. */
@@ -233,7 +281,59 @@ typedef struct {
     vec3 beta;             /* throughput */
     float prev_pdf;        /* pdf of the BSDF sample that led here */
     int prev_delta;        /* it came from a delta lobe (or the camera) */
+    int kind;              /* VIS_* bit of the ray: camera, diffuse, glossy or transmission */
 } path_state_t;
+
+/* Cycles' denoising features stop at the first hit where more than a quarter
+ * of the closures' sample weight is diffuse-like: specular roughness alpha
+ * above 0.075 (kernel/film/denoising_passes.h), for a Phong exponent
+ * n = 2 / alpha^2 - 2 (materials.py's mapping) below this. */
+#define FEATURE_SPECULAR_EXPONENT (2.0f / (0.075f * 0.075f) - 2.0f)
+
+/* What the camera ray's path leaves in the film besides radiance. */
+typedef struct {
+    float transparent;     /* 1 where the camera saw the world through a transparent film, or a holdout */
+    int hit;               /* the camera ray met a surface: depth and normal are set */
+    float depth;           /* camera z-depth of that hit */
+    vec3 normal;           /* its world-space shading normal */
+    int features;          /* denoising features still to write (PATH_RAY_DENOISING_FEATURES) */
+    vec3 feature_throughput, albedo, denoising_normal;
+} first_hit_t;
+
+/* Camera z-depth: distance along the view axis (Cycles' camera_z_depth). */
+static float camera_z_depth(const camera_t *cam, vec3 p) {
+    const float *m = cam->m;
+    vec3 d = vsub(p, v3(m[3], m[7], m[11]));
+    return -(d.x * m[2] + d.y * m[6] + d.z * m[10]);
+}
+
+/* Cycles' film_write_denoising_features_surface with Kajiya's lobes: every
+ * lobe shares the shading normal; diffuse-like lobes (Lambert, Phong and
+ * Blinn-Phong rougher than the threshold) give the albedo, the others' colour
+ * carries the features on to the next hit. */
+static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, first_hit_t *fh) {
+    float sum_weight = 0.0f, sum_nonspecular = 0.0f;
+    vec3 diffuse = v3(0, 0, 0), specular = v3(0, 0, 0);
+    for (int i = 0; i < b->count; i++) {
+        const lobe_t *l = &b->lobes[i];
+        float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
+        sum_weight += w;
+        int diffuse_like = l->type == LOBE_LAMBERT ||
+                           ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT);
+        if (diffuse_like) { diffuse = vadd(diffuse, l->color); sum_nonspecular += w; }
+        else specular = vadd(specular, l->color);
+    }
+    if (sum_weight == 0.0f || sum_nonspecular * 4.0f > sum_weight) {
+        vec3 n = sum_weight > 0.0f ? ns : v3(0, 0, 0);
+        const float *m = cam->m;
+        fh->denoising_normal = v3(n.x * m[0] + n.y * m[4] + n.z * m[8], n.x * m[1] + n.y * m[5] + n.z * m[9],
+                                  -(n.x * m[2] + n.y * m[6] + n.z * m[10]));
+        fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, diffuse));
+        fh->features = 0;
+    } else {
+        fh->feature_throughput = vmul(fh->feature_throughput, specular);
+    }
+}
 
 /* Samples the continuation at surface s. Returns 0 if the path ends. With
  * caustic sampling the direction comes from the mixture (1 - q) BSDF + q
@@ -245,10 +345,12 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     bsdf_sample_t bs;
     float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
     vec3 wi;
+    int uc_cone = 0;
     if (caustics_at(sc, b, s)) {
         float q = sc->settings.caustic_fraction;
         float uc = rng_next(rng);
         if (uc < q) {
+            uc_cone = 1;
             if (!caustic_sample(sc, s->p, u0, u1, u2, &wi)) return 0;
             bs.wi = frame_to_local(f, wi);
             bs.delta = 0;
@@ -274,6 +376,11 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
      * normal must not let light through an opaque face, nor block glass. */
     float side = vdot(wi, s->ng);
     if (bs.wi.z > 0.0f ? side <= 0.0f : side >= 0.0f) return 0;
+    /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
+     * else diffuse (Lambert, or aimed at glass), else glossy. */
+    if (bs.wi.z < 0.0f) ps->kind = VIS_TRANSMISSION;
+    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT) ps->kind = VIS_DIFFUSE;
+    else ps->kind = VIS_GLOSSY;
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
@@ -290,9 +397,10 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
  * Either way nothing is counted twice. An image environment is shadow-ray
  * sampled and MIS-weighted the same way; a constant world is left to the
  * BSDF rays. The last vertex's continuation ray still gathers the world and
- * emitters, so max_bounces = 0 is all direct light. */
+ * emitters, so max_bounces = 0 is all direct light. fh, given for the camera
+ * ray's path only, receives its alpha and data passes. */
 static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path_state_t ps,
-                       rng_t *rng, int64_t *rays) {
+                       rng_t *rng, int64_t *rays, first_hit_t *fh) {
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
     int nee = sc->settings.shadow_rays > 0;
@@ -303,39 +411,60 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * found it: after a delta bounce (or from the camera), or with no
          * shadow rays at all (BSDF sampling only). */
         int full = ps.prev_delta || !nee;
-        int found = bvh_intersect(&sc->bvh, &ray, tmax, &hit);
+        int camera = ps.kind == VIS_CAMERA;
+        int found = intersect_visible(sc, &ray, tmax, ps.kind, &hit);
         if (sc->lights.visible_count)
             L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, ps.prev_pdf,
                                                       full)));
         if (!found) {
+            /* A transparent film: the world still lights the scene, but the
+             * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND). */
+            if (camera && sc->settings.film_transparent) {
+                if (fh) fh->transparent = 1.0f;
+                break;
+            }
             vec3 le = environment_eval(&sc->env, ray.d);
             float p_env = sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f;
             L = vadd(L, vmul(ps.beta, vscale(le, bsdf_hit_weight(sc, full, ps.prev_pdf, p_env))));
+            if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
+            break;
+        }
+        if (camera && sc->tri_flags && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
+            /* Cycles evaluates a holdout before emission and passes: a hole. */
+            if (fh) fh->transparent = 1.0f;
             break;
         }
         const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
         if (!visblack(mat->emission)) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, full, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));
+            if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
         }
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
+        if (fh && camera) {
+            fh->hit = 1;
+            fh->depth = camera_z_depth(&sc->camera, s.p);
+            fh->normal = s.ns;
+        }
         bsdf_t b;
         surface_bsdf(sc, &s, &b);
+        if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
         frame f = frame_from_normal(s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, rng, rays)));
 
         int m = depth == 0 ? sc->settings.branch_rays : 1;
         if (m > 1) {
-            /* Branching at the first hit: m continuations, each of weight 1/m. */
+            /* Branching at the first hit: m continuations, each of weight 1/m;
+             * the first carries the denoising features on. */
             for (int i = 0; i < m; i++) {
                 path_state_t branch = ps;
                 branch.beta = vscale(ps.beta, 1.0f / (float)m);
                 ray_t next;
                 if (scatter(sc, &s, &b, &f, wo_local, rng, &branch, &next))
-                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, rng, rays));
+                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, rng, rays, i == 0 ? fh : NULL));
             }
             break;
         }
@@ -352,14 +481,18 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
 
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                          int sample_start, int sample_count, float *out, float *m2,
-                         const uint8_t *active) {
+                         const uint8_t *active, const aov_t *aov) {
     tile_stats_t st = {0, 0, 1};
     const camera_t *cam = &sc->camera;
+    int want_features = aov && (aov->albedo || aov->denoising_normal);
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
-            if (active && !active[(size_t)j * w + i]) continue;
-            double acc[3] = {0, 0, 0}, acc2 = 0.0;
+            size_t pixel = (size_t)j * w + i;
+            if (active && !active[pixel]) continue;
+            double acc[3] = {0, 0, 0}, acc2 = 0.0, acc_alpha = 0.0;
+            double acc_n[3] = {0, 0, 0}, acc_a[3] = {0, 0, 0}, acc_dn[3] = {0, 0, 0};
+            float depth = 0.0f;
             /* Per-pixel rotations of the film and lens sequences. */
             rng_t rot = rng_for_sample(sc->settings.seed ^ 0x9e3779b9u, (uint32_t)px, (uint32_t)py, 0xffffffffu);
             float rx = rng_next(&rot), ry = rng_next(&rot), rlu = rng_next(&rot), rlv = rng_next(&rot);
@@ -374,8 +507,21 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 float lu = rd_dim(sample, R4_A3, rlu), lv = rd_dim(sample, R4_A4, rlv);
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
-                path_state_t ps = {v3(1, 1, 1), 0.0f, 1};
-                vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays);
+                path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA};
+                first_hit_t fh = {0};
+                fh.features = want_features;
+                fh.feature_throughput = v3(1, 1, 1);
+                vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays, &fh);
+                /* Coverage and data passes do not depend on the radiance: a
+                 * discarded non-finite sample still counts in them. */
+                acc_alpha += 1.0f - fh.transparent;
+                if (aov) {
+                    if (k == 0 && fh.hit) depth = fh.depth;
+                    if (fh.hit) { acc_n[0] += fh.normal.x; acc_n[1] += fh.normal.y; acc_n[2] += fh.normal.z; }
+                    if (visfinite(fh.albedo)) { acc_a[0] += fh.albedo.x; acc_a[1] += fh.albedo.y; acc_a[2] += fh.albedo.z; }
+                    acc_dn[0] += fh.denoising_normal.x; acc_dn[1] += fh.denoising_normal.y;
+                    acc_dn[2] += fh.denoising_normal.z;
+                }
                 if (!visfinite(L)) { st.nonfinite++; continue; }
                 if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp)
                     L = vscale(L, sc->settings.clamp / vmaxc(L));
@@ -385,12 +531,20 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             }
             if (!st.completed) break;
             float inv = sample_count > 0 ? 1.0f / (float)sample_count : 0.0f;
-            float *o = out + 4 * ((size_t)j * w + i);
+            float *o = out + 4 * pixel;
             o[0] = (float)(acc[0] * inv);
             o[1] = (float)(acc[1] * inv);
             o[2] = (float)(acc[2] * inv);
-            o[3] = 1.0f;
-            if (m2) m2[(size_t)j * w + i] = (float)(acc2 * inv);
+            o[3] = (float)(acc_alpha * inv);
+            if (m2) m2[pixel] = (float)(acc2 * inv);
+            if (aov) {
+                if (aov->depth) aov->depth[pixel] = depth;
+                for (int c = 0; c < 3; c++) {
+                    if (aov->normal) aov->normal[3 * pixel + c] = (float)(acc_n[c] * inv);
+                    if (aov->albedo) aov->albedo[3 * pixel + c] = (float)(acc_a[c] * inv);
+                    if (aov->denoising_normal) aov->denoising_normal[3 * pixel + c] = (float)(acc_dn[c] * inv);
+                }
+            }
         }
     }
     return st;

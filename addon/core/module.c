@@ -70,6 +70,7 @@ static void scene_free(scene_t *sc) {
     bvh_free(&sc->bvh);
     free(sc->tri_material);
     free(sc->tri_light);
+    free(sc->tri_flags);
     free(sc->normals);
     free(sc->materials);
     free(sc->uvs);
@@ -84,7 +85,8 @@ static void scene_free(scene_t *sc) {
 /* Copies, validates and builds. Returns NULL with a Python error set. */
 static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
                             const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
-                            const float *normals, const float *uvs, const float *light_rows, Py_ssize_t nl,
+                            const float *normals, const float *uvs, const uint8_t *tri_flags,
+                            const float *light_rows, Py_ssize_t nl,
                             const float *cam, int ncam, int width, int height, const float *world,
                             settings_t settings, int64_t *bytes) {
     scene_t *sc = calloc(1, sizeof(scene_t));
@@ -169,6 +171,11 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         sc->uvs = malloc(sizeof(float) * 6 * nk);
         if (!sc->uvs) { PyErr_NoMemory(); goto fail; }
     }
+    if (tri_flags) {
+        sc->tri_flags = malloc(nk);
+        if (!sc->tri_flags) { PyErr_NoMemory(); goto fail; }
+    }
+    int holdouts = 0;
     int32_t emissive = 0;
     for (int32_t k = 0; k < kept; k++) {
         int32_t src = keep[sc->bvh.tri_index[k]];
@@ -181,6 +188,17 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
                 if (!isfinite(sc->uvs[6 * (size_t)k + c])) sc->uvs[6 * (size_t)k + c] = 0.0f;
         }
         if (!visblack(sc->materials[tri_mat[src]].emission)) emissive++;
+        if (tri_flags) {
+            uint8_t f = tri_flags[src] & (VIS_ALL | TRI_HOLDOUT);
+            sc->tri_flags[k] = f;
+            sc->vis_filtered |= (f & VIS_ALL) != VIS_ALL;
+            holdouts |= (f & TRI_HOLDOUT) != 0;
+        }
+    }
+    if (sc->tri_flags && !sc->vis_filtered && !holdouts) {
+        /* Only what the scene uses is stored. */
+        free(sc->tri_flags);
+        sc->tri_flags = NULL;
     }
 
     /* Lights: the exported ones, then every emissive triangle. */
@@ -227,7 +245,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     free(keep);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh_node) +
-             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (sc->tri_light ? 4 : 0)) +
+             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (sc->tri_light ? 4 : 0) +
+                                 (sc->tri_flags ? 1 : 0)) +
              (int64_t)nm * (int64_t)sizeof(material_t) +
              (int64_t)nlights * (int64_t)(sizeof(light_t) + 8);
     return sc;
@@ -466,17 +485,20 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
                              "camera", "world", "width", "height", "normals", "shadow_rays",
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
-                             "environment", "caustic_targets", "caustic_fraction", "clamp", NULL};
+                             "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
+                             "film_transparent", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
     int use_mis = 1, branch_rays = 1;
     PyObject *o_uv = Py_None, *o_tex = Py_None, *o_env = Py_None, *o_ct = Py_None;
     float caustic_fraction = 0.0f, clamp = 0.0f;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOff", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_flags = Py_None;
+    int film_transparent = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOp", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
-                                     &o_ct, &caustic_fraction, &clamp))
+                                     &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -496,6 +518,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     Py_buffer views[NBUF];
     Py_ssize_t len[NBUF] = {0};
     int held[NBUF] = {0};
+    Py_buffer flags_view = {0};
+    int have_flags = 0;
     int rc = -1;
     for (int i = 0; i < NBUF; i++) {
         if (objs[i] == Py_None) continue;
@@ -510,6 +534,18 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     if (held[UV] && len[UV] != 2 * nt) {
         PyErr_Format(PyExc_ValueError, "uvs: %zd floats, expected 6 a triangle (%zd)", len[UV], 2 * nt);
         goto done;
+    }
+    if (o_flags != Py_None) {
+        if (PyObject_GetBuffer(o_flags, &flags_view, PyBUF_C_CONTIGUOUS) != 0) {
+            PyErr_Clear();
+            PyErr_SetString(PyExc_TypeError, "tri_flags: expected a contiguous buffer of bytes");
+            goto done;
+        }
+        have_flags = 1;
+        if (flags_view.len != nt / 3) {
+            PyErr_Format(PyExc_ValueError, "tri_flags: %zd bytes, expected one a triangle (%zd)", flags_view.len, nt / 3);
+            goto done;
+        }
     }
     if (nv % 3 || nt % 3 || ntm != nt / 3 || nm % MATERIAL_FLOATS || nl % LIGHT_FLOATS ||
         (nc != CAMERA_FLOATS && nc != CAMERA_FLOATS_PINHOLE) || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
@@ -527,10 +563,10 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
         goto done;
     }
-    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp};
+    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent};
     self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
-                              views[L].buf, nl / LIGHT_FLOATS, views[C].buf, (int)nc, width, height, views[W].buf, st,
+                              have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf, (int)nc, width, height, views[W].buf, st,
                               &self->bytes);
     if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
                         scene_add_caustic_targets(self->scene, o_ct))) {
@@ -541,6 +577,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
 done:
     for (int i = 0; i < NBUF; i++)
         if (held[i]) PyBuffer_Release(&views[i]);
+    if (have_flags) PyBuffer_Release(&flags_view);
     return rc;
 }
 
@@ -559,55 +596,72 @@ static scene_t *require_scene(SceneObject *self) {
     return self->scene;
 }
 
-static PyObject *Scene_render_tile(PyObject *self_, PyObject *args) {
+static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw) {
     SceneObject *self = (SceneObject *)self_;
     scene_t *sc = require_scene(self);
     if (!sc) return NULL;
+    static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
+                             "depth", "normal", "albedo", "denoising_normal", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *o_out, *o_m2 = Py_None, *o_active = Py_None;
-    if (!PyArg_ParseTuple(args, "iiiiiiO|OO", &x0, &y0, &w, &h, &s0, &sn, &o_out, &o_m2, &o_active)) return NULL;
+    PyObject *o_pass[4] = {Py_None, Py_None, Py_None, Py_None};
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOO", kwlist, &x0, &y0, &w, &h, &s0, &sn, &o_out,
+                                     &o_m2, &o_active, &o_pass[0], &o_pass[1], &o_pass[2], &o_pass[3]))
+        return NULL;
     if (x0 < 0 || y0 < 0 || w <= 0 || h <= 0 || x0 > sc->camera.width - w || y0 > sc->camera.height - h ||
         s0 < 0 || sn < 0 || s0 > INT32_MAX - sn) {
         PyErr_Format(PyExc_ValueError, "tile (%d, %d, %d, %d) samples [%d, +%d) outside the %dx%d image",
                      x0, y0, w, h, s0, sn, sc->camera.width, sc->camera.height);
         return NULL;
     }
-    Py_buffer out;
-    Py_ssize_t n;
-    if (get_buffer(o_out, "out", 'f', 1, &out, &n)) return NULL;
-    if (n < (Py_ssize_t)w * h * 4) {
-        PyBuffer_Release(&out);
-        PyErr_Format(PyExc_ValueError, "out: %zd floats, the tile needs %zd", n, (Py_ssize_t)w * h * 4);
-        return NULL;
-    }
-    Py_buffer m2 = {0}, act = {0};
-    Py_ssize_t n2;
-    int have_m2 = o_m2 != Py_None, have_act = o_active != Py_None;
-    if (have_m2 && get_buffer(o_m2, "m2", 'f', 1, &m2, &n2)) { PyBuffer_Release(&out); return NULL; }
-    if (have_m2 && n2 < (Py_ssize_t)w * h) {
-        PyBuffer_Release(&out); PyBuffer_Release(&m2);
-        PyErr_SetString(PyExc_ValueError, "m2: needs w * h floats");
-        return NULL;
-    }
-    if (have_act) {
-        if (PyObject_GetBuffer(o_active, &act, PyBUF_C_CONTIGUOUS) != 0 || act.len < (Py_ssize_t)w * h) {
-            if (act.obj) PyBuffer_Release(&act);
-            PyBuffer_Release(&out);
-            if (have_m2) PyBuffer_Release(&m2);
-            PyErr_Clear();
-            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
-            return NULL;
+    /* out, m2 and the data passes: float32 buffers of w * h * (4, 1, 1, 3, 3, 3). */
+    enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, NB };
+    static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal"};
+    static const int comps[NB] = {4, 1, 1, 3, 3, 3};
+    PyObject *objs[NB] = {o_out, o_m2, o_pass[0], o_pass[1], o_pass[2], o_pass[3]};
+    Py_buffer views[NB];
+    int held[NB] = {0};
+    Py_buffer act = {0};
+    int have_act = 0;
+    PyObject *ret = NULL;
+    for (int b = 0; b < NB; b++) {
+        if (objs[b] == Py_None) continue;
+        Py_ssize_t n;
+        if (get_buffer(objs[b], names[b], 'f', 1, &views[b], &n)) goto done;
+        held[b] = 1;
+        if (n < (Py_ssize_t)w * h * comps[b]) {
+            PyErr_Format(PyExc_ValueError, "%s: %zd floats, the tile needs %zd", names[b], n,
+                         (Py_ssize_t)w * h * comps[b]);
+            goto done;
         }
     }
+    if (o_active != Py_None) {
+        if (PyObject_GetBuffer(o_active, &act, PyBUF_C_CONTIGUOUS) != 0) {
+            PyErr_Clear();
+            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
+            goto done;
+        }
+        have_act = 1;
+        if (act.len < (Py_ssize_t)w * h) {
+            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
+            goto done;
+        }
+    }
+    aov_t aov = {held[DEPTH] ? views[DEPTH].buf : NULL, held[NORMAL] ? views[NORMAL].buf : NULL,
+                 held[ALBEDO] ? views[ALBEDO].buf : NULL, held[DNORMAL] ? views[DNORMAL].buf : NULL};
+    int any_pass = held[DEPTH] || held[NORMAL] || held[ALBEDO] || held[DNORMAL];
     tile_stats_t st;
     Py_BEGIN_ALLOW_THREADS
-    st = render_tile(sc, x0, y0, w, h, s0, sn, out.buf, have_m2 ? m2.buf : NULL, have_act ? act.buf : NULL);
+    st = render_tile(sc, x0, y0, w, h, s0, sn, views[OUT].buf, held[M2] ? views[M2].buf : NULL,
+                     have_act ? act.buf : NULL, any_pass ? &aov : NULL);
     Py_END_ALLOW_THREADS
-    PyBuffer_Release(&out);
-    if (have_m2) PyBuffer_Release(&m2);
+    ret = Py_BuildValue("{s:L,s:L,s:O}", "rays", (long long)st.rays, "nonfinite", (long long)st.nonfinite,
+                        "completed", st.completed ? Py_True : Py_False);
+done:
+    for (int b = 0; b < NB; b++)
+        if (held[b]) PyBuffer_Release(&views[b]);
     if (have_act) PyBuffer_Release(&act);
-    return Py_BuildValue("{s:L,s:L,s:O}", "rays", (long long)st.rays, "nonfinite", (long long)st.nonfinite,
-                         "completed", st.completed ? Py_True : Py_False);
+    return ret;
 }
 
 /* Closest hits of a batch of rays, for tests and benchmarks of the BVH:
@@ -670,12 +724,14 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
 }
 
 static PyMethodDef Scene_methods[] = {
-    {"render_tile", Scene_render_tile, METH_VARARGS,
-     "render_tile(x0, y0, w, h, sample_start, sample_count, out, m2=None, active=None) -> dict\n"
+    {"render_tile", (PyCFunction)(void (*)(void))Scene_render_tile, METH_VARARGS | METH_KEYWORDS,
+     "render_tile(x0, y0, w, h, sample_start, sample_count, out, m2=None, active=None, *, depth=None,\n"
+     "            normal=None, albedo=None, denoising_normal=None) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
-     "samples' mean), m2 (w*h float32: mean squared luminance) and only where active (w*h\n"
-     "bytes) is non-zero, releasing the GIL. Returns rays traced, non-finite samples dropped,\n"
-     "completed."},
+     "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
+     "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"
+     "given: depth (w*h, the first sample's camera z-depth, 0 on a miss), normal, albedo and\n"
+     "denoising_normal (w*h*3, means). Returns rays traced, non-finite samples dropped, completed."},
     {"trace_rays", Scene_trace_rays, METH_VARARGS,
      "trace_rays(origins, directions, t, prim): closest hits of n rays (float32 3n, 3n;\n"
      "out float32 n, int32 n); a miss gives t = inf, prim = -1. Releases the GIL."},
@@ -687,7 +743,7 @@ static PyType_Slot Scene_slots[] = {
     {Py_tp_doc, "Scene(vertices, triangles, tri_material, materials, lights, camera, world, width, height, *,\n"
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
-                "      clamp=0)\n"
+                "      clamp=0, tri_flags=None, film_transparent=False)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},

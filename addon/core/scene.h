@@ -21,7 +21,15 @@ typedef struct {
     float caustic_fraction;/* share of BSDF samples aimed at refractive objects, 0 = off */
     float clamp;           /* a sample's largest component is scaled down to this; 0 = off
                               (biased: it trades fireflies for lost energy) */
+    int32_t film_transparent; /* camera rays that meet the world give alpha 0 and no colour */
 } settings_t;
+
+/* A triangle's ray visibility (Cycles' Object > Visibility > Ray Visibility:
+ * camera, diffuse, glossy, transmission, shadow) and holdout, one byte each. */
+enum {
+    VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8, VIS_SHADOW = 16, VIS_ALL = 31,
+    TRI_HOLDOUT = 32       /* seen by the camera: a hole in the film (alpha 0), as Cycles' holdout */
+};
 
 /* A sphere bounding a refractive object: diffuse surfaces may aim rays at
  * it so caustics under glass converge (the thesis, 5; Shirley's books). */
@@ -34,6 +42,9 @@ typedef struct {
     float *normals;        /* 9 floats a triangle (corner normals) or NULL if all flat */
     float *uvs;            /* 6 floats a triangle, or NULL if no material samples a texture */
     int32_t *tri_light;    /* light index of an emissive triangle, else -1; NULL if none emits */
+    uint8_t *tri_flags;    /* VIS_* and TRI_HOLDOUT bits; NULL if every triangle is seen by every
+                              ray and none is a holdout */
+    int32_t vis_filtered;  /* some triangle is hidden from some rays: traversal must filter */
     material_t *materials;
     int32_t material_count;
     image_t *textures;

@@ -32,6 +32,8 @@ class ExportedScene:
     textures: list = field(default_factory=list)
     environment: "tuple | None" = None
     caustic_targets: "np.ndarray | None" = None
+    tri_flags: "np.ndarray | None" = None
+    film_transparent: bool = False
     warnings: list = field(default_factory=list)
 
     def core_args(self):
@@ -39,7 +41,8 @@ class ExportedScene:
         args = (self.vertices, self.triangles, self.tri_material, self.materials, self.lights,
                 self.camera, self.world, self.width, self.height)
         return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
-                      "environment": self.environment, "caustic_targets": self.caustic_targets}
+                      "environment": self.environment, "caustic_targets": self.caustic_targets,
+                      "tri_flags": self.tri_flags, "film_transparent": self.film_transparent}
 
 
 def export_scene(engine, depsgraph, width, height):
@@ -62,5 +65,6 @@ def export_scene(engine, depsgraph, width, height):
         vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
         normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
         world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
-        environment=environment, caustic_targets=geo.caustic_targets, warnings=warnings,
+        environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
+        film_transparent=bool(scene.render.film_transparent), warnings=warnings,
     )

@@ -140,6 +140,9 @@ class _Reader:
             self.add(K.LOBE_REFRACTION, self.color(node, "Color"), weight, 0.0, self.value(node, "IOR"))
         elif kind == "ShaderNodeBsdfPrincipled":
             self.principled(node, weight)
+        elif kind == "ShaderNodeHoldout":
+            # Only a Holdout that is the whole surface (MaterialRegistry.is_holdout) is one.
+            self.problems.append("Holdout mixed with other shaders (rendered black)")
         else:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
             self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
@@ -214,7 +217,10 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None):
         return row_from([], np.zeros(3)), ["no Material Output node (rendered black)"]
     reader = _Reader(glossy_lobe, textures)
     # An unconnected surface renders black, as in Cycles.
-    reader.shader(_upstream(out.inputs["Surface"]), 1.0)
+    surface = _upstream(out.inputs["Surface"])
+    if surface is not None and surface.bl_idname == "ShaderNodeHoldout":
+        return row_from([], np.zeros(3)), []  # black; the film's alpha is cut by the triangle flag
+    reader.shader(surface, 1.0)
     lobes, dropped = _merge(reader.lobes)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")
@@ -255,6 +261,7 @@ class MaterialRegistry:
         self.warnings = warnings
         self.glossy_lobe = glossy_lobe
         self.textures = TextureRegistry()
+        self.holdout_of = {}
 
     def index(self, material):
         if material is None:
@@ -271,6 +278,20 @@ class MaterialRegistry:
 
     def array(self):
         return np.array(self.rows, np.float32).reshape(-1, K.MATERIAL_FLOATS)
+
+    def is_holdout(self, material):
+        """The material's surface is a Holdout shader: a hole in the film where
+        the camera sees it (Cycles' SD_HOLDOUT). A holdout mixed with other
+        shaders would need partial coverage and is not one."""
+        if material is None:
+            return False
+        key = material.original.name_full if hasattr(material, "original") else material.name_full
+        if key not in self.holdout_of:
+            tree = _node_tree(material)
+            out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None
+            node = _upstream(out.inputs["Surface"]) if out is not None else None
+            self.holdout_of[key] = node is not None and node.bl_idname == "ShaderNodeHoldout"
+        return self.holdout_of[key]
 
     def _lobe_fields(self, index, field):
         row = self.rows[index]

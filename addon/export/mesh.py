@@ -7,6 +7,38 @@ import numpy as np
 
 GEOMETRY_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
 
+# Ray visibility bits and the holdout bit of a triangle (core/scene.h).
+VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY, VIS_TRANSMISSION, VIS_SHADOW = 1, 2, 4, 8, 16
+VIS_ALL = 31
+TRI_HOLDOUT = 32
+_VISIBILITY = (("visible_camera", VIS_CAMERA), ("visible_diffuse", VIS_DIFFUSE), ("visible_glossy", VIS_GLOSSY),
+               ("visible_transmission", VIS_TRANSMISSION), ("visible_shadow", VIS_SHADOW))
+
+
+def object_flags(obj, view_layer):
+    """An object's ray visibility bits, and TRI_HOLDOUT if it is a holdout
+    (its own Holdout setting or a holdout collection in the view layer)."""
+    flags = 0
+    for name, bit in _VISIBILITY:
+        if getattr(obj, name, True):
+            flags |= bit
+    original = getattr(obj, "original", obj)
+    try:
+        holdout = original.holdout_get(view_layer=view_layer) if view_layer is not None else original.is_holdout
+    except (TypeError, RuntimeError):
+        holdout = getattr(original, "is_holdout", False)
+    return flags | (TRI_HOLDOUT if holdout else 0)
+
+
+def instance_flags(inst, view_layer):
+    """As Cycles syncs an instance: its object's visibility within its
+    instancer's, a holdout if either is one."""
+    flags = object_flags(inst.object, view_layer)
+    if inst.is_instance and inst.parent is not None:
+        parent = object_flags(inst.parent, view_layer)
+        flags = (flags & parent & VIS_ALL) | ((flags | parent) & TRI_HOLDOUT)
+    return flags
+
 
 @dataclass
 class Geometry:
@@ -16,6 +48,8 @@ class Geometry:
     normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
     uvs: "np.ndarray | None" = None  # (T, 6) float32, only if a material samples a texture
     caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects
+    tri_flags: "np.ndarray | None" = None  # (T,) uint8 ray visibility and holdout, only if any object
+    #                                        hides from some rays or holds out
 
 
 @dataclass
@@ -70,7 +104,9 @@ def _read_mesh(obj, want_uvs):
 def export_geometry(depsgraph, registry, warnings):
     """World-space triangle soup of every visible object instance."""
     cache = {}
-    verts, tris, mats, norms, uvs = [], [], [], [], []
+    verts, tris, mats, norms, uvs, flags = [], [], [], [], [], []
+    view_layer = getattr(depsgraph, "view_layer", None)
+    any_flags = False
     targets = []
     offset = 0
     any_smooth = any_uv = False
@@ -110,6 +146,11 @@ def export_geometry(depsgraph, registry, warnings):
         verts.append(co)
         tris.append(local.tris + offset)
         mats.append(slot_map[slot])
+        inst_flags = instance_flags(inst, view_layer)
+        holdout_slots = np.array([registry.is_holdout(m) for m in slots] + [False], bool)
+        tri_flags = np.where(holdout_slots[slot], inst_flags | TRI_HOLDOUT, inst_flags).astype(np.uint8)
+        any_flags |= bool(np.any(tri_flags != VIS_ALL))
+        flags.append(tri_flags)
         offset += len(co)
         if local.corner_normals is not None:
             any_smooth = True
@@ -152,4 +193,5 @@ def export_geometry(depsgraph, registry, warnings):
             [u if u is not None else np.zeros((len(t), 6), np.float32) for u, t in zip(uvs, tris)]), np.float32)
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
                     np.ascontiguousarray(np.concatenate(mats)), normals, uv,
-                    np.array(targets, np.float32).reshape(-1, 4) if targets else None)
+                    np.array(targets, np.float32).reshape(-1, 4) if targets else None,
+                    np.ascontiguousarray(np.concatenate(flags)) if any_flags else None)

@@ -79,9 +79,9 @@ def test_tiles_stream_into_the_result_before_the_render_ends(bpy_kajiya, cornell
     writes = []
     original = KajiyaRenderEngine._write_tile
 
-    def recording(self, x, y, w, h, buf):
-        original(self, x, y, w, h, buf)
-        writes.append((time.perf_counter(), (x, y, w, h)))
+    def recording(self, film, tile):
+        original(self, film, tile)
+        writes.append((time.perf_counter(), tile))
     monkeypatch.setattr(KajiyaRenderEngine, "_write_tile", recording)
     scene = cornell(bpy, cornell_blend, 64, 48)
     scene.kajiya.tile_size = 16
