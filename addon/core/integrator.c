@@ -485,6 +485,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     tile_stats_t st = {0, 0, 1};
     const camera_t *cam = &sc->camera;
     int want_features = aov && (aov->albedo || aov->denoising_normal);
+    /* Coverage differs from 1 only with a transparent film or holdouts:
+     * without them, and without passes, paths carry no first-hit record. */
+    int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags;
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -508,13 +511,16 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
                 path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA};
-                first_hit_t fh = {0};
-                fh.features = want_features;
-                fh.feature_throughput = v3(1, 1, 1);
-                vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays, &fh);
+                first_hit_t fh;
+                if (want_first_hit) {
+                    fh = (first_hit_t){0};
+                    fh.features = want_features;
+                    fh.feature_throughput = v3(1, 1, 1);
+                }
+                vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
                  * discarded non-finite sample still counts in them. */
-                acc_alpha += 1.0f - fh.transparent;
+                acc_alpha += want_first_hit ? 1.0f - fh.transparent : 1.0f;
                 if (aov) {
                     if (k == 0 && fh.hit) depth = fh.depth;
                     if (fh.hit) { acc_n[0] += fh.normal.x; acc_n[1] += fh.normal.y; acc_n[2] += fh.normal.z; }

@@ -319,6 +319,40 @@ def test_glossy_invisible_objects_vanish_from_mirrors(bpy_kajiya, tmp_path):
     assert np.array_equal(render_k(bpy, tmp_path, "unreflected"), alone)
 
 
+def test_diffuse_and_transmission_invisible_objects_are_passed_by_those_rays(bpy_kajiya, tmp_path):
+    """A floor lit by the world alone (BSDF rays only) under a cube hidden
+    from diffuse rays, and a cube seen only through a Refraction BSDF of
+    IOR 1 and hidden from transmission rays: both images are those without
+    the cube, exactly."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=12, samples=4)
+    bscenes.world(bpy, scene, color=(0.3, 0.5, 0.7))
+    bscenes.plane(bpy, scene, "Floor", 40.0, 0.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5)))
+    bscenes.camera(bpy, scene, location=(0, 0, 0.5), rotation=(0, 0, 0), lens=30.0)
+    alone = render_k(bpy, tmp_path, "floor")
+    cube = bscenes.cube(bpy, scene, material=bscenes.diffuse(bpy, (0.9, 0.1, 0.1), "Red"), size=1.0)
+    cube.location = (0.0, 0.0, 1.2)
+    cube.visible_camera = False
+    occluded = render_k(bpy, tmp_path, "floor_cube")
+    assert not np.array_equal(occluded, alone)
+    cube.visible_diffuse = False
+    assert np.array_equal(render_k(bpy, tmp_path, "floor_no_cube"), alone)
+
+    scene = bscenes.empty(bpy, res=12, samples=4)
+    bscenes.world(bpy, scene, color=(0.3, 0.5, 0.7))
+    bscenes.camera(bpy, scene, location=(0, -6, 0), lens=50.0)
+    pane = bscenes.node_material(bpy, bscenes.shader("ShaderNodeBsdfRefraction", IOR=1.0, Roughness=0.0), "Pane")
+    window = bscenes.plane(bpy, scene, "Window", 20.0, 0.0, pane)
+    window.rotation_euler = (math.pi / 2, 0, 0)
+    window.location = (0, -3, 0)
+    alone = render_k(bpy, tmp_path, "window")
+    cube = bscenes.cube(bpy, scene, material=bscenes.diffuse(bpy, (0.9, 0.1, 0.1), "Red"), size=1.0)
+    seen = render_k(bpy, tmp_path, "window_cube")
+    assert not np.array_equal(seen, alone)
+    cube.visible_transmission = False
+    assert np.array_equal(render_k(bpy, tmp_path, "window_no_cube"), alone)
+
+
 def test_hidden_and_excluded_objects_are_not_rendered(bpy_kajiya, tmp_path):
     """hide_render, a collection disabled in renders and one excluded from
     the view layer: the render depsgraph drops them, and the image is exactly
@@ -394,6 +428,10 @@ def test_only_what_is_used_is_stored(bpy_kajiya, tmp_path, monkeypatch):
     base, exported = core_bytes()
     t = len(exported.triangles)
     assert exported.normals is None and exported.uvs is None and exported.tri_flags is None
+    # Flags that hide nothing are not stored by the core either.
+    args, kwargs = exported.core_args()
+    kwargs["tri_flags"] = np.full(t, 31, np.uint8)
+    assert _core.Scene(*args, **kwargs).stats()["bytes"] == base
     for poly in sphere.data.polygons:
         poly.use_smooth = True
     sphere.data.update()
