@@ -6,6 +6,7 @@ compositor tree routes one Render Layers output to the image that is saved.
 """
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -151,6 +152,12 @@ def test_denoising_passes_match_cycles_and_feed_the_denoise_node(bpy_kajiya, tmp
     assert np.any(np.isclose(out["KAJIYA", "Denoising Normal"], [0, 0, -1], atol=1e-5).all(-1))
 
 
+# Blender's Denoise node with Normal and Albedo guides aborts the process
+# under tools/sanitize.sh's ASan preload, for a Cycles render just as for a
+# Kajiya one (measured: both abort, both finish without the preload): a
+# problem of Blender's bundled OpenImageDenoise there, not of the core.
+@pytest.mark.skipif("libasan" in os.environ.get("LD_PRELOAD", ""),
+                    reason="Blender's OpenImageDenoise aborts under the ASan preload (Cycles' renders too)")
 def test_compositor_denoise_node_lowers_the_error_of_a_kajiya_render(bpy_kajiya, cornell_blend, tmp_path):
     """Blender's Denoise node (OpenImageDenoise) takes Image, Normal and
     Albedo from a Kajiya render, and its output is closer to the converged
