@@ -46,8 +46,9 @@ def main(argv=None):
     for (a0, a1, pa), (b0, b1, pb) in zip(ranges, ranges[1:]):
         if b0 < a1:
             sys.exit(f"merge.py: sample ranges of {pa} [{a0:g}, {a1:g}) and {pb} [{b0:g}, {b1:g}) overlap")
+    # Alpha too (transparent film): EXRs hold premultiplied colour, so the
+    # sample-weighted mean of every channel is the one render's.
     merged = (acc / total).astype(np.float32)
-    merged[..., 3] = 1.0
     h, w = size[:2]
     image = bpy.data.images.new("merged", w, h, alpha=True, float_buffer=True)
     image.pixels.foreach_set(merged.ravel())

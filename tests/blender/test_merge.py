@@ -41,3 +41,24 @@ def test_overlapping_ranges_are_refused(bpy_kajiya, cornell_blend, tmp_path):
                           str(tmp_path / "b.exr"), "--out", str(tmp_path / "m.exr")],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and "overlap" in res.stderr
+
+
+def test_merged_transparent_film_keeps_its_alpha(bpy_kajiya, tmp_path):
+    """Partial coverage (alpha between 0 and 1) merges like colour: the
+    sample-weighted mean of each part's alpha is the one render's."""
+    from test_passes import transparent_scene
+    scene, _ = transparent_scene(bpy_kajiya, 12)
+    scene.render.film_transparent = True
+    blend = str(tmp_path / "transparent.blend")
+    bpy_kajiya.ops.wm.save_as_mainfile(filepath=blend)
+    render = os.path.join(ROOT, "tools", "render.py")
+    common = [blend, "--engine", "KAJIYA", "--seed", "3"]
+    run(render, *common, "--samples", "12", "--out", str(tmp_path / "whole.exr"))
+    run(render, *common, "--samples", "5", "--sample-offset", "0", "--out", str(tmp_path / "a.exr"))
+    run(render, *common, "--samples", "7", "--sample-offset", "5", "--out", str(tmp_path / "b.exr"))
+    run(os.path.join(ROOT, "tools", "merge.py"), str(tmp_path / "a.exr"), str(tmp_path / "b.exr"),
+        "--out", str(tmp_path / "merged.exr"))
+    whole = read_exr(bpy_kajiya, str(tmp_path / "whole.exr"))
+    merged = read_exr(bpy_kajiya, str(tmp_path / "merged.exr"))
+    assert ((whole[..., 3] > 0) & (whole[..., 3] < 1)).sum() > 5  # edges: partial coverage
+    np.testing.assert_allclose(merged, whole, rtol=1e-5, atol=1e-6)
