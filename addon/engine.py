@@ -149,6 +149,11 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
         cancelled = False
+        # The passes are sized to end at the limit; the deadline is the
+        # backstop when the machine slows down mid-pass (tiles still running
+        # then are dropped: those pixels keep the samples they have). The
+        # first pass always ends, so that no pixel is left without samples.
+        deadline = t0 + time_limit if time_limit > 0 else None
         start, batch = 0, cap
         if adaptive or time_limit > 0:
             batch = max(1, min(cap, min_samples if adaptive else 4))
@@ -164,7 +169,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                         break
                     batch = min(batch, fit)
                 batch = min(batch, cap - start)
-                cancelled = self._pass(pool, core_scene, film, tile_list, active, start, batch, t0, cap)
+                cancelled, timed_out = self._pass(pool, core_scene, film, tile_list, active, start, batch,
+                                                  t0, cap, deadline if start > 0 else None)
+                if timed_out:
+                    break
                 start += batch
                 if adaptive and start >= min_samples:
                     active &= ~(film.relative_error() < settings.adaptive_threshold)
@@ -174,9 +182,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 batch = max(batch + 1, int(batch * 1.25)) if adaptive else batch * 2
         self._report(film, width, height, cap, time.perf_counter() - t0, cancelled)
 
-    def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap):
+    def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap, deadline=None):
         """One pass of `batch` samples from sample `start` over the active
-        pixels. Returns True if Esc stopped it."""
+        pixels. Returns (Esc stopped it, the deadline stopped it)."""
         rx, ry = self._region[:2]
 
         def work(tile):
@@ -190,7 +198,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
 
         todo = [t for t in tile_list if active[t[1]:t[1] + t[3], t[0]:t[0] + t[2]].any()]
         pending = {pool.submit(work, t) for t in todo}
-        done, cancelled = 0, False
+        done, cancelled, timed_out = 0, False, False
         while pending:
             finished, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -202,15 +210,17 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 film.add(tile, batch, buf, sq, mask, aov)
                 self._write_tile(film, tile)
                 done += 1
-            if not cancelled and self._should_stop():
-                cancelled = True
+            if not (cancelled or timed_out):
+                cancelled = self._should_stop()
+                timed_out = bool(deadline is not None and pending and time.perf_counter() >= deadline)
+            if (cancelled or timed_out) and pending:
                 core_scene.cancel()
                 for fut in pending:
                     fut.cancel()
             progress = (start + batch * done / max(len(todo), 1)) / cap
             self.update_progress(min(progress, 1.0))
             self.update_stats("", self._stats_line(film, time.perf_counter() - t0, cap))
-        return cancelled
+        return cancelled, timed_out
 
     def _report(self, film, width, height, cap, elapsed, cancelled):
         line = self._stats_line(film, elapsed, cap)
