@@ -123,8 +123,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
 
     def _render_tiles(self, scene, core_scene, region, passes, settings):
         """Renders in passes of samples over all tiles. Without a time limit
-        or noise threshold there is one pass of every sample, and each tile
-        shows as soon as it is done; otherwise passes grow, every pass
+        or noise threshold there is a pass of one sample, then one of all the
+        others, and each tile shows as soon as it is done; otherwise passes grow, every pass
         refreshes the image, and each pixel stops once its estimated
         relative error is under the threshold (after Min Samples) or the time
         is up. A sample's random numbers depend only on its index, so the
@@ -154,7 +154,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # then are dropped: those pixels keep the samples they have). The
         # first pass always ends, so that no pixel is left without samples.
         deadline = t0 + time_limit if time_limit > 0 else None
-        start, batch = 0, cap
+        # A first pass of one sample shows the whole image within moments
+        # (as Cycles' first sample does); the rest then comes tile by tile.
+        start, batch = 0, 1
         if adaptive or time_limit > 0:
             batch = max(1, min(cap, min_samples if adaptive else 4))
         with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="kajiya") as pool:
@@ -179,7 +181,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 # A pixel stops at the end of the first pass that takes it under
                 # the threshold: passes growing by 1/4 end it within 11% of the
                 # threshold (doubling would overshoot by up to 29%).
-                batch = max(batch + 1, int(batch * 1.25)) if adaptive else batch * 2
+                if adaptive:
+                    batch = max(batch + 1, int(batch * 1.25))
+                else:
+                    batch = batch * 2 if time_limit > 0 else cap
         self._report(film, width, height, cap, time.perf_counter() - t0, cancelled)
 
     def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap, deadline=None):

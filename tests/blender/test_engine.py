@@ -81,18 +81,22 @@ def test_tiles_stream_into_the_result_before_the_render_ends(bpy_kajiya, cornell
 
     def recording(self, film, tile):
         original(self, film, tile)
-        writes.append((time.perf_counter(), tile))
+        x, y, w, h = tile
+        writes.append((time.perf_counter(), tile, int(film.n[y:y + h, x:x + w].min())))
     monkeypatch.setattr(KajiyaRenderEngine, "_write_tile", recording)
     scene = cornell(bpy, cornell_blend, 64, 48)
     scene.kajiya.tile_size = 16
     t0 = time.perf_counter()
     assert "FINISHED" in bpy.ops.render.render(write_still=False)
     t1 = time.perf_counter()
-    assert len(writes) == 16
-    covered = sum(w * h for _, (_, _, w, h) in writes)
-    assert covered == 64 * 64
-    # The first tile is in the result while most of the render is still to come.
-    assert writes[0][0] - t0 < 0.5 * (t1 - t0)
+    # A first pass of one sample over the whole frame, then the other 47
+    # tile by tile.
+    assert len(writes) == 32
+    assert [n for _, _, n in writes] == [1] * 16 + [48] * 16
+    for part in (writes[:16], writes[16:]):
+        assert sum(w * h for _, (_, _, w, h), _ in part) == 64 * 64
+    # The whole frame is in the result while most of the render is still to come.
+    assert writes[15][0] - t0 < 0.5 * (t1 - t0)
 
 
 def test_cancel_stops_the_render_within_half_a_second(bpy_kajiya, cornell_blend, monkeypatch):

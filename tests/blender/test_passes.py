@@ -491,4 +491,9 @@ def test_only_what_is_used_is_stored(bpy_kajiya, tmp_path, monkeypatch):
     plain, passes = films
     assert plain.passes == {} and set(passes.passes) == {"Depth", "Normal", "Denoising Normal", "Denoising Albedo"}
     assert passes.nbytes() - plain.nbytes() == 16 * 16 * (4 + 3 * 3 * 8)
-    assert calls[0] == [] and calls[-1] == ["albedo", "denoising_normal", "depth", "normal"]
+    # The plain render passes no pass buffers; with passes, the first pass
+    # (sample 0) takes all four, the later ones all but Depth (sample 0's).
+    first = calls.index(["albedo", "denoising_normal", "depth", "normal"])
+    assert set(map(tuple, calls[:first])) == {()}
+    assert set(map(tuple, calls[first + 1:])) <= {("albedo", "denoising_normal", "depth", "normal"),
+                                                 ("albedo", "denoising_normal", "normal")}
