@@ -27,6 +27,8 @@ typedef struct {
     float t;
     float b[3];
     int32_t prim;          /* triangle in leaf order, -1 on miss */
+    int32_t inst;          /* instance hit, -1 for the world mesh (set by scene_intersect,
+                              not by bvh_intersect) */
 } hit_t;
 
 /* verts: 9 floats per triangle (already validated finite and non-degenerate).

@@ -18,7 +18,12 @@ typedef struct {
 } surface_t;
 
 static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, surface_t *s) {
-    const float *t = sc->bvh.tri_verts + 9 * (size_t)hit->prim;
+    /* An instance's triangle is read in object space and carried to world
+     * space: points by the transform, normals by its inverse transpose. */
+    const instance_t *in = hit->inst >= 0 ? &sc->instances.instances[hit->inst] : NULL;
+    const inst_mesh_t *g = in ? &sc->instances.meshes[in->mesh] : NULL;
+    const float *t = (g ? g->bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)hit->prim;
+    const float *normals = g ? g->normals : sc->normals, *uvs = g ? g->uvs : sc->uvs;
     vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
     float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
     /* Barycentric interpolation and its error bound (pbrt-v4, 6.8.5). */
@@ -27,15 +32,21 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
                              vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b1))),
                         vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
     s->p_error = vscale(abs_sum, gamma_n(7));
-    vec3 ng = vnorm(vcross(vsub(p1, p0), vsub(p2, p0)));
+    vec3 ng = vcross(vsub(p1, p0), vsub(p2, p0));
+    if (in) {
+        s->p = instance_point_to_world(in, s->p, s->p_error, &s->p_error);
+        ng = instance_normal_to_world(in, ng);
+    }
+    ng = vnorm(ng);
     s->entering = vdot(ng, ray->d) < 0.0f;
     if (!s->entering) ng = vneg(ng);
     s->ng = ng;
     s->ns = ng;
-    if (sc->normals) {
-        const float *n = sc->normals + 9 * (size_t)hit->prim;
+    if (normals) {
+        const float *n = normals + 9 * (size_t)hit->prim;
         vec3 ns = vadd(vadd(vscale(v3(n[0], n[1], n[2]), b0), vscale(v3(n[3], n[4], n[5]), b1)),
                        vscale(v3(n[6], n[7], n[8]), b2));
+        if (in) ns = instance_normal_to_world(in, ns);
         float len = vlen(ns);
         if (len > 0.0f && isfinite(len)) {
             ns = vscale(ns, 1.0f / len);
@@ -43,10 +54,10 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
             s->ns = vdot(ns, ng) < 0.0f ? vneg(ns) : ns;
         }
     }
-    s->mat = &sc->materials[sc->tri_material[hit->prim]];
+    s->mat = &sc->materials[scene_hit_material(sc, hit)];
     s->u = s->v = 0.0f;
-    if (sc->uvs) {
-        const float *uv = sc->uvs + 6 * (size_t)hit->prim;
+    if (uvs) {
+        const float *uv = uvs + 6 * (size_t)hit->prim;
         s->u = b0 * uv[0] + b1 * uv[2] + b2 * uv[4];
         s->v = b0 * uv[1] + b1 * uv[3] + b2 * uv[5];
     }
@@ -150,7 +161,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
-            if (bvh_occluded(&sc->bvh, &shadow, INFINITY)) continue;
+            if (scene_occluded(sc, &shadow, INFINITY)) continue;
             float p_env = q_env * pdf;
             float w = wi_local.z / p_env;
             if (sc->settings.use_mis)
@@ -181,7 +192,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             shadow = ray_make(o, ls_s.wi);  /* a sun: occluded by anything */
         }
         (*rays)++;
-        if (bvh_occluded(&sc->bvh, &shadow, dist)) continue;
+        if (scene_occluded(sc, &shadow, dist)) continue;
         float p_light = p_select * ls_s.pdf;
         float w = wi_local.z / p_light;
         /* Every light but a delta one can also be hit by BSDF rays. */
@@ -205,7 +216,9 @@ static inline float bsdf_hit_weight(const scene_t *sc, int full, float prev_pdf,
 
 /* The shadow-ray pdf of the point a ray hit on an emissive triangle. */
 static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t *hit) {
-    int32_t li = sc->tri_light ? sc->tri_light[hit->prim] : -1;
+    /* Instanced meshes hold no light sources (the exporter flattens emissive
+     * ones): their emission, if any, is found by BSDF rays alone. */
+    int32_t li = sc->tri_light && hit->inst < 0 ? sc->tri_light[hit->prim] : -1;
     if (li < 0) return 0.0f;
     const light_t *l = &sc->lights.lights[li];
     float cos_l = fabsf(vdot(ray->d, l->n));
@@ -303,7 +316,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * found it: after a delta bounce (or from the camera), or with no
          * shadow rays at all (BSDF sampling only). */
         int full = ps.prev_delta || !nee;
-        int found = bvh_intersect(&sc->bvh, &ray, tmax, &hit);
+        int found = scene_intersect(sc, &ray, tmax, &hit);
         if (sc->lights.visible_count)
             L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, ps.prev_pdf,
                                                       full)));
@@ -313,7 +326,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             L = vadd(L, vmul(ps.beta, vscale(le, bsdf_hit_weight(sc, full, ps.prev_pdf, p_env))));
             break;
         }
-        const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
+        const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
         if (!visblack(mat->emission)) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, full, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));

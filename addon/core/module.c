@@ -68,6 +68,7 @@ static int get_buffers(const buffer_spec *spec, int n, Py_buffer *views, Py_ssiz
 static void scene_free(scene_t *sc) {
     if (!sc) return;
     bvh_free(&sc->bvh);
+    instance_set_free(&sc->instances);
     free(sc->tri_material);
     free(sc->tri_light);
     free(sc->normals);
@@ -459,6 +460,116 @@ static int scene_add_caustic_targets(scene_t *sc, PyObject *o) {
     return rc;
 }
 
+/* ---- instances ---------------------------------------------------------- */
+
+/* meshes: a sequence of (vertices, triangles, tri_material[, normals[, uvs]]),
+ * each validated and built as the world triangles are; instance_mesh (int32
+ * k) and instance_transforms (float32 k x 12, object-to-world rows of a 3x4)
+ * place them. Any of the three None: no instances. */
+static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, PyObject *o_ix, int64_t *bytes) {
+    if (o_meshes == Py_None && o_im == Py_None && o_ix == Py_None) return 0;
+    if (o_meshes == Py_None || o_im == Py_None || o_ix == Py_None) {
+        PyErr_SetString(PyExc_TypeError, "meshes, instance_mesh and instance_transforms go together");
+        return -1;
+    }
+    PyObject *seq = PySequence_Fast(o_meshes, "meshes: expected a sequence of (vertices, triangles, tri_material, "
+                                              "normals, uvs)");
+    if (!seq) return -1;
+    Py_ssize_t nmesh = PySequence_Size(seq);
+    instance_set_t *is = &sc->instances;
+    is->meshes = calloc((size_t)(nmesh > 0 ? nmesh : 1), sizeof(inst_mesh_t));
+    if (!is->meshes) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
+    int rc = -1;
+    for (Py_ssize_t i = 0; i < nmesh; i++) {
+        PyObject *item = PySequence_GetItem(seq, i);
+        PyObject *o[5] = {Py_None, Py_None, Py_None, Py_None, Py_None};
+        int parsed = item && PyArg_ParseTuple(item, "OOO|OO", &o[0], &o[1], &o[2], &o[3], &o[4]);
+        Py_XDECREF(item);  /* the tuple's items stay alive in the caller's sequence */
+        if (!parsed) {
+            PyErr_Clear();
+            PyErr_Format(PyExc_TypeError, "mesh %zd: expected (vertices, triangles, tri_material[, normals[, uvs]])", i);
+            goto done;
+        }
+        static const char *names[5] = {"mesh vertices", "mesh triangles", "mesh tri_material", "mesh normals", "mesh uvs"};
+        static const char kinds[5] = {'f', 'i', 'i', 'f', 'f'};
+        Py_buffer v[5];
+        Py_ssize_t c[5] = {0};
+        int held[5] = {0}, ok = 1;
+        for (int k = 0; k < 5 && ok; k++) {
+            if (o[k] == Py_None) { ok = k >= 3; continue; }
+            ok = get_buffer(o[k], names[k], kinds[k], 0, &v[k], &c[k]) == 0;
+            held[k] = ok;
+        }
+        if (!ok && !PyErr_Occurred()) PyErr_Format(PyExc_TypeError, "mesh %zd: vertices, triangles, tri_material: buffers", i);
+        Py_ssize_t nt = c[1] / 3;
+        if (ok && (c[0] % 3 || c[1] % 3 || c[2] != nt || (held[3] && c[3] != 9 * nt) || (held[4] && c[4] != 6 * nt) ||
+                   c[0] / 3 > INT32_MAX || nt > INT32_MAX / 2)) {
+            PyErr_Format(PyExc_ValueError, "mesh %zd: array sizes vertices %zd (3n), triangles %zd (3t), tri_material %zd (t), "
+                         "normals %zd (9t), uvs %zd (6t)", i, c[0], c[1], c[2], c[3], c[4]);
+            ok = 0;
+        }
+        if (ok) {
+            int32_t bad = 0;
+            int r;
+            Py_BEGIN_ALLOW_THREADS
+            r = inst_mesh_build(&is->meshes[i], v[0].buf, (int32_t)(c[0] / 3), v[1].buf, (int32_t)nt, v[2].buf,
+                                sc->material_count, held[3] ? v[3].buf : NULL, held[4] ? v[4].buf : NULL,
+                                &sc->dropped_nonfinite, &sc->dropped_degenerate, &bad);
+            Py_END_ALLOW_THREADS
+            if (r == -1) PyErr_NoMemory();
+            else if (r == INST_BAD_VERTEX)
+                PyErr_Format(PyExc_ValueError, "mesh %zd triangle %d: vertex index out of range [0, %zd)", i, bad, c[0] / 3);
+            else if (r == INST_BAD_MATERIAL)
+                PyErr_Format(PyExc_ValueError, "mesh %zd triangle %d: material index out of range [0, %d)", i, bad,
+                             sc->material_count);
+            ok = r == 0;
+            if (ok) is->mesh_count = (int32_t)i + 1;
+        }
+        for (int k = 0; k < 5; k++)
+            if (held[k]) PyBuffer_Release(&v[k]);
+        if (!ok) goto done;
+    }
+    is->mesh_count = (int32_t)nmesh;
+    Py_buffer bm, bx;
+    Py_ssize_t nim, nix;
+    if (get_buffer(o_im, "instance_mesh", 'i', 0, &bm, &nim)) goto done;
+    if (get_buffer(o_ix, "instance_transforms", 'f', 0, &bx, &nix)) { PyBuffer_Release(&bm); goto done; }
+    if (nix != 12 * nim || nim > INT32_MAX / 2) {
+        PyErr_Format(PyExc_ValueError, "instance_transforms: %zd floats, expected 12 an instance (%zd)", nix, nim);
+    } else {
+        int r;
+        Py_BEGIN_ALLOW_THREADS
+        r = instance_set_build(is, bm.buf, bx.buf, (int32_t)nim);
+        Py_END_ALLOW_THREADS
+        if (r != 0) PyErr_NoMemory();
+        else rc = 0;
+    }
+    PyBuffer_Release(&bm);
+    PyBuffer_Release(&bx);
+    if (rc != 0) goto done;
+    *bytes += instance_set_bytes(is);
+    /* The lights' selection scales a sun's power by the scene's radius: with
+     * instances the scene is larger than the world mesh the lights saw. */
+    vec3 lo, hi;
+    int has_sun = 0;
+    for (int32_t i = 0; i < sc->lights.count; i++) has_sun |= sc->lights.lights[i].type == LIGHT_SUN;
+    if (has_sun && instance_set_bounds(is, &lo, &hi)) {
+        if (sc->bvh.node_count > 0) {
+            const bvh_node *root = &sc->bvh.nodes[0];
+            lo = vmin(lo, v3(root->bmin[0], root->bmin[1], root->bmin[2]));
+            hi = vmax(hi, v3(root->bmax[0], root->bmax[1], root->bmax[2]));
+        }
+        free(sc->lights.cdf); free(sc->lights.pmf); free(sc->lights.visible);
+        if (light_set_build(&sc->lights, fmaxf(0.5f * vlen(vsub(hi, lo)), 1e-6f)) != 0) {
+            PyErr_NoMemory();
+            rc = -1;
+        }
+    }
+done:
+    Py_DECREF(seq);
+    return rc;
+}
+
 /* ---- Python type -------------------------------------------------------- */
 
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
@@ -466,17 +577,19 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
                              "camera", "world", "width", "height", "normals", "shadow_rays",
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
-                             "environment", "caustic_targets", "caustic_fraction", "clamp", NULL};
+                             "environment", "caustic_targets", "caustic_fraction", "clamp", "meshes",
+                             "instance_mesh", "instance_transforms", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
     int use_mis = 1, branch_rays = 1;
     PyObject *o_uv = Py_None, *o_tex = Py_None, *o_env = Py_None, *o_ct = Py_None;
+    PyObject *o_meshes = Py_None, *o_im = Py_None, *o_ix = Py_None;
     float caustic_fraction = 0.0f, clamp = 0.0f;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOff", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
-                                     &o_ct, &caustic_fraction, &clamp))
+                                     &o_ct, &caustic_fraction, &clamp, &o_meshes, &o_im, &o_ix))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -533,7 +646,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               views[L].buf, nl / LIGHT_FLOATS, views[C].buf, (int)nc, width, height, views[W].buf, st,
                               &self->bytes);
     if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
-                        scene_add_caustic_targets(self->scene, o_ct))) {
+                        scene_add_caustic_targets(self->scene, o_ct) ||
+                        scene_add_instances(self->scene, o_meshes, o_im, o_ix, &self->bytes))) {
         scene_free(self->scene);
         self->scene = NULL;
     }
@@ -615,34 +729,49 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args) {
 static PyObject *Scene_trace_rays(PyObject *self_, PyObject *args) {
     scene_t *sc = require_scene((SceneObject *)self_);
     if (!sc) return NULL;
-    PyObject *o_o, *o_d, *o_t, *o_p;
-    if (!PyArg_ParseTuple(args, "OOOO", &o_o, &o_d, &o_t, &o_p)) return NULL;
-    const buffer_spec spec[4] = {{o_o, "origins", 'f', 0}, {o_d, "directions", 'f', 0}, {o_t, "t", 'f', 1},
-                                 {o_p, "prim", 'i', 1}};
-    Py_buffer v[4];
-    Py_ssize_t c[4];
-    if (get_buffers(spec, 4, v, c)) return NULL;
+    PyObject *o_o, *o_d, *o_t, *o_p, *o_i = Py_None;
+    if (!PyArg_ParseTuple(args, "OOOO|O", &o_o, &o_d, &o_t, &o_p, &o_i)) return NULL;
+    int have_inst = o_i != Py_None;
+    const buffer_spec spec[5] = {{o_o, "origins", 'f', 0}, {o_d, "directions", 'f', 0}, {o_t, "t", 'f', 1},
+                                 {o_p, "prim", 'i', 1}, {o_i, "inst", 'i', 1}};
+    Py_buffer v[5];
+    Py_ssize_t c[5];
+    int nbuf = have_inst ? 5 : 4;
+    if (get_buffers(spec, nbuf, v, c)) return NULL;
     PyObject *ret = NULL;
     Py_ssize_t n = c[0] / 3;
-    if (c[0] % 3 || c[1] != c[0] || c[2] != n || c[3] != n) {
-        PyErr_SetString(PyExc_ValueError, "origins and directions: 3n floats; t and prim: n items");
+    if (c[0] % 3 || c[1] != c[0] || c[2] != n || c[3] != n || (have_inst && c[4] != n)) {
+        PyErr_SetString(PyExc_ValueError, "origins and directions: 3n floats; t, prim and inst: n items");
         goto done;
     }
     const float *o = v[0].buf, *d = v[1].buf;
     float *t = v[2].buf;
-    int32_t *p = v[3].buf;
+    int32_t *p = v[3].buf, *ins = have_inst ? v[4].buf : NULL;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; i++) {
         ray_t r = ray_make(v3(o[3 * i], o[3 * i + 1], o[3 * i + 2]), v3(d[3 * i], d[3 * i + 1], d[3 * i + 2]));
         hit_t h;
-        if (bvh_intersect(&sc->bvh, &r, INFINITY, &h)) { t[i] = h.t; p[i] = sc->bvh.tri_index[h.prim]; }
-        else { t[i] = INFINITY; p[i] = -1; }
+        int32_t hi = -1;
+        if (scene_intersect(sc, &r, INFINITY, &h)) {
+            t[i] = h.t;
+            if (h.inst >= 0) {
+                const instance_t *in = &sc->instances.instances[h.inst];
+                p[i] = sc->instances.meshes[in->mesh].bvh.tri_index[h.prim];
+                hi = in->source;
+            } else {
+                p[i] = sc->bvh.tri_index[h.prim];
+            }
+        } else {
+            t[i] = INFINITY;
+            p[i] = -1;
+        }
+        if (ins) ins[i] = hi;
     }
     Py_END_ALLOW_THREADS
     ret = Py_None;
     Py_INCREF(ret);
 done:
-    release_buffers(v, 4);
+    release_buffers(v, nbuf);
     return ret;
 }
 
@@ -661,12 +790,23 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
     if (!sc) return NULL;
     int32_t emissive = 0;
     for (int32_t i = 0; i < sc->lights.count; i++) emissive += sc->lights.lights[i].type == LIGHT_TRIANGLE;
-    return Py_BuildValue("{s:i,s:i,s:i,s:i,s:L,s:L,s:L,s:L,s:O}", "triangles", sc->bvh.tri_count,
+    const instance_set_t *is = &sc->instances;
+    int64_t inst_tris = 0, blas_nodes = 0;
+    for (int32_t i = 0; i < is->mesh_count; i++) {
+        inst_tris += is->meshes[i].bvh.tri_count;
+        blas_nodes += is->meshes[i].bvh.node_count;
+    }
+    /* triangles: those stored, one copy of each instanced mesh. */
+    return Py_BuildValue("{s:L,s:i,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L}", "triangles",
+                         (long long)sc->bvh.tri_count + inst_tris,
                          "bvh_nodes", sc->bvh.node_count, "lights", sc->lights.count - emissive,
                          "emissive_triangles", emissive, "dropped_nonfinite", (long long)sc->dropped_nonfinite,
                          "dropped_degenerate", (long long)sc->dropped_degenerate,
                          "dropped_lights", (long long)sc->dropped_lights, "bytes", (long long)self->bytes,
-                         "smooth_normals", sc->normals ? Py_True : Py_False);
+                         "smooth_normals", sc->normals ? Py_True : Py_False, "instances", is->count,
+                         "instance_meshes", is->mesh_count, "instanced_triangles", (long long)inst_tris,
+                         "blas_nodes", (long long)blas_nodes, "tlas_nodes", is->node_count,
+                         "dropped_instances", (long long)is->dropped);
 }
 
 static PyMethodDef Scene_methods[] = {
@@ -677,8 +817,10 @@ static PyMethodDef Scene_methods[] = {
      "bytes) is non-zero, releasing the GIL. Returns rays traced, non-finite samples dropped,\n"
      "completed."},
     {"trace_rays", Scene_trace_rays, METH_VARARGS,
-     "trace_rays(origins, directions, t, prim): closest hits of n rays (float32 3n, 3n;\n"
-     "out float32 n, int32 n); a miss gives t = inf, prim = -1. Releases the GIL."},
+     "trace_rays(origins, directions, t, prim, inst=None): closest hits of n rays (float32 3n,\n"
+     "3n; out float32 n, int32 n, int32 n); a miss gives t = inf, prim = -1; prim is the input\n"
+     "triangle of the world mesh or, where inst >= 0, of that instance's mesh (inst: the index\n"
+     "in instance_mesh). Releases the GIL."},
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"stats", Scene_stats, METH_NOARGS, "Counts and memory of the built scene."},
     {NULL, NULL, 0, NULL}};
@@ -687,7 +829,7 @@ static PyType_Slot Scene_slots[] = {
     {Py_tp_doc, "Scene(vertices, triangles, tri_material, materials, lights, camera, world, width, height, *,\n"
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
-                "      clamp=0)\n"
+                "      clamp=0, meshes=None, instance_mesh=None, instance_transforms=None)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},

@@ -10,6 +10,7 @@
 #include "bvh.h"
 #include "camera.h"
 #include "environment.h"
+#include "instance.h"
 #include "lights.h"
 
 typedef struct {
@@ -34,6 +35,7 @@ typedef struct {
     float *normals;        /* 9 floats a triangle (corner normals) or NULL if all flat */
     float *uvs;            /* 6 floats a triangle, or NULL if no material samples a texture */
     int32_t *tri_light;    /* light index of an emissive triangle, else -1; NULL if none emits */
+    instance_set_t instances; /* meshes shared by several instances; all zero if none */
     material_t *materials;
     int32_t material_count;
     image_t *textures;
@@ -49,5 +51,24 @@ typedef struct {
     int64_t dropped_nonfinite, dropped_degenerate, dropped_lights;
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
+
+/* Closest hit over the world mesh and the instances. */
+static inline int scene_intersect(const scene_t *sc, const ray_t *ray, float tmax, hit_t *hit) {
+    int found = bvh_intersect(&sc->bvh, ray, tmax, hit);
+    hit->inst = -1;
+    if (sc->instances.count > 0) found |= instance_intersect(&sc->instances, ray, hit);
+    return found;
+}
+
+static inline int scene_occluded(const scene_t *sc, const ray_t *ray, float tmax) {
+    return bvh_occluded(&sc->bvh, ray, tmax) ||
+           (sc->instances.count > 0 && instance_occluded(&sc->instances, ray, tmax));
+}
+
+/* The material index of a hit triangle. */
+static inline int32_t scene_hit_material(const scene_t *sc, const hit_t *hit) {
+    if (hit->inst < 0) return sc->tri_material[hit->prim];
+    return sc->instances.meshes[sc->instances.instances[hit->inst].mesh].tri_material[hit->prim];
+}
 
 #endif

@@ -1,0 +1,87 @@
+/* Instancing: meshes stored once in object space, each with its own
+ * bottom-level BVH, placed by instances (a 3x4 object-to-world transform)
+ * under a top-level BVH over the instances' world bounds, as Cycles and
+ * pbrt-v4 (TransformedPrimitive, BVHAggregate of instances) do. A scene
+ * without instances has none of it: instance_set_t stays zeroed and the
+ * scene traverses its world-space BVH alone. */
+#ifndef KAJIYA_INSTANCE_H
+#define KAJIYA_INSTANCE_H
+
+#include <stdint.h>
+
+#include "bvh.h"
+
+typedef struct {
+    bvh_t bvh;             /* object space */
+    int32_t *tri_material; /* per triangle in leaf order, as the scene's own */
+    float *normals;        /* 9 floats a triangle, or NULL if the mesh is flat */
+    float *uvs;            /* 6 floats a triangle, or NULL */
+} inst_mesh_t;
+
+typedef struct {
+    float xfm[12];         /* object to world: rows of a 3x4 matrix */
+    float inv[12];         /* world to object, inverted in double */
+    int32_t mesh;
+    int32_t source;        /* index in the caller's instance list */
+} instance_t;
+
+/* A top-level node: as bvh_node (leaf: count > 0 instances from offset;
+ * interior: left child follows, right at offset), its own type so the
+ * bottom-level layout may change without touching this one. */
+typedef struct {
+    float bmin[3];
+    int32_t offset;
+    float bmax[3];
+    int32_t count;
+} tlas_node;
+
+typedef struct {
+    inst_mesh_t *meshes;
+    int32_t mesh_count;
+    instance_t *instances; /* in top-level leaf order */
+    int32_t count;
+    tlas_node *nodes;
+    int32_t node_count;
+    int64_t dropped;       /* non-finite or singular transforms */
+} instance_set_t;
+
+/* Errors of inst_mesh_build besides 0 (success) and -1 (out of memory). */
+enum { INST_BAD_VERTEX = -2, INST_BAD_MATERIAL = -3 };
+
+/* Copies and validates one mesh as the scene does its world triangles
+ * (out-of-range indices are errors, *bad_tri names the triangle; NaN/Inf and
+ * zero-area triangles are dropped and counted), then builds its BVH. */
+int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                    const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
+                    int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri);
+void inst_mesh_free(inst_mesh_t *g);
+
+/* Places n instances (mesh index, 12 floats each) of the already built
+ * meshes and builds the top level. Instances of empty meshes are skipped,
+ * non-finite or singular transforms dropped and counted. -1 on OOM. */
+int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm, int32_t n);
+void instance_set_free(instance_set_t *s);
+/* World bounds of every instance; returns 0 if there is none. */
+int instance_set_bounds(const instance_set_t *s, vec3 *lo, vec3 *hi);
+int64_t instance_set_bytes(const instance_set_t *s);
+
+/* Closest instance hit in (0, hit->t): on a hit, replaces *hit (prim in the
+ * mesh's leaf order, inst the instance) and returns 1. The object-space ray
+ * keeps the world ray's parameter: its direction is not renormalised. */
+int instance_intersect(const instance_set_t *s, const ray_t *ray, hit_t *hit);
+int instance_occluded(const instance_set_t *s, const ray_t *ray, float tmax);
+
+/* A hit point and its error bound, object space to world. The bound covers
+ * the forward transform's rounding (pbrt-v4, Transform::operator()(Point3fi))
+ * and, mapped back to world space, the rounding the next ray's origin takes
+ * in the inverse transform (pbrt-v4's ApplyInverse), so a ray spawned past it
+ * by offset_ray_origin starts outside the surface in object space too. */
+vec3 instance_point_to_world(const instance_t *in, vec3 p, vec3 p_error, vec3 *p_error_world);
+/* A normal by the inverse transpose, not normalised. */
+static inline vec3 instance_normal_to_world(const instance_t *in, vec3 n) {
+    const float *m = in->inv;
+    return v3(m[0] * n.x + m[4] * n.y + m[8] * n.z, m[1] * n.x + m[5] * n.y + m[9] * n.z,
+              m[2] * n.x + m[6] * n.y + m[10] * n.z);
+}
+
+#endif
