@@ -33,16 +33,21 @@ class ExportedScene:
     environment: "tuple | None" = None
     caustic_targets: "np.ndarray | None" = None
     warnings: list = field(default_factory=list)
+    meshes: list = field(default_factory=list)   # shared meshes and their instances (mesh.Geometry)
+    instance_mesh: "np.ndarray | None" = None
+    instance_transforms: "np.ndarray | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
         args = (self.vertices, self.triangles, self.tri_material, self.materials, self.lights,
                 self.camera, self.world, self.width, self.height)
         return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
-                      "environment": self.environment, "caustic_targets": self.caustic_targets}
+                      "environment": self.environment, "caustic_targets": self.caustic_targets,
+                      **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
+                          "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
 
-def export_scene(engine, depsgraph, width, height):
+def export_scene(engine, depsgraph, width, height, instancing=True):
     scene = depsgraph.scene_eval
     cam_obj = scene.camera
     if engine is not None and getattr(engine, "camera_override", None) is not None:
@@ -55,7 +60,7 @@ def export_scene(engine, depsgraph, width, height):
     glossy = materials.K.LOBE_BLINN if settings is not None and settings.glossy_model == 'BLINN_PHONG' \
         else materials.K.LOBE_PHONG
     registry = materials.MaterialRegistry(warnings, glossy)
-    geo = mesh.export_geometry(depsgraph, registry, warnings)
+    geo = mesh.export_geometry(depsgraph, registry, warnings, instancing)
     light_rows = lights.export_lights(depsgraph, warnings)
     world_rgb, environment = world.export_world(scene.world, warnings)
     return ExportedScene(
@@ -63,4 +68,5 @@ def export_scene(engine, depsgraph, width, height):
         normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
         world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
         environment=environment, caustic_targets=geo.caustic_targets, warnings=warnings,
+        meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
     )

@@ -280,5 +280,8 @@ class MaterialRegistry:
     def is_textured(self, index):
         return any(t >= 0 for t in self._lobe_fields(index, 6))
 
+    def is_emissive(self, index):
+        return any(float(c) != 0.0 for c in self.rows[index][0:3])
+
     def is_refractive(self, index):
         return any(int(k) in (K.LOBE_DIELECTRIC, K.LOBE_REFRACTION) for k in self._lobe_fields(index, 0))

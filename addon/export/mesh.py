@@ -1,7 +1,11 @@
 """Triangles of every visible object, modifiers applied, instances expanded,
-read with foreach_get into numpy and moved to world space."""
+read with foreach_get into numpy. A mesh used by one instance is moved to
+world space (the fast path: a scene without instancing is exported as it
+always was); a mesh several instances share is exported once, in object
+space, with their transforms, and the core gives it its own BVH under a
+top-level one, as Cycles does."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,6 +20,11 @@ class Geometry:
     normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
     uvs: "np.ndarray | None" = None  # (T, 6) float32, only if a material samples a texture
     caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects
+    # Shared meshes: (vertices, triangles, tri_material, normals | None, uvs | None),
+    # object space, and their instances: mesh index (I,) and object-to-world 3x4 (I, 12).
+    meshes: list = field(default_factory=list)
+    instance_mesh: "np.ndarray | None" = None
+    instance_transforms: "np.ndarray | None" = None
 
 
 @dataclass
@@ -67,13 +76,39 @@ def _read_mesh(obj, want_uvs):
         obj.to_mesh_clear()
 
 
-def export_geometry(depsgraph, registry, warnings):
-    """World-space triangle soup of every visible object instance."""
-    cache = {}
-    verts, tris, mats, norms, uvs = [], [], [], [], []
-    targets = []
-    offset = 0
-    any_smooth = any_uv = False
+def _geometry_key(obj):
+    """What identifies an instance's evaluated geometry. A mesh object's
+    evaluated data is its final mesh (modifiers and geometry nodes applied),
+    one ID for every instance of it, whether of a collection, of geometry
+    nodes or of particles, and another for a linked duplicate whose modifiers
+    differ; session_uid tells those apart where names do not (geometry-nodes
+    meshes are all called "Mesh"). Other types (curves, text, metaballs)
+    evaluate into a mesh their data does not name, so they are keyed by
+    their object as well (Cycles' BKE_object_is_modified rule, simplified)."""
+    data_uid = obj.data.session_uid if obj.data is not None else 0
+    if obj.type == 'MESH':
+        return ('MESH', data_uid)
+    return (obj.type, obj.original.session_uid, data_uid)
+
+
+@dataclass
+class _Group:
+    """Instances sharing one evaluated mesh and one material mapping."""
+    name: str
+    local: "_LocalMesh | None"
+    slot_map: np.ndarray
+    slot: "np.ndarray | None" = None
+    count: int = 0
+    emissive: bool = False
+    refractive: bool = False
+
+
+def export_geometry(depsgraph, registry, warnings, instancing=True):
+    """World-space triangle soup of every instance of a mesh used once (or
+    emitting light), and the meshes several instances share, with their
+    instances. instancing=False flattens every instance (the reference the
+    tests compare instancing against)."""
+    cache, groups, entries = {}, {}, []
     empty_objects, no_material, no_uv_map = [], [], []
     for inst in depsgraph.object_instances:
         obj = inst.object
@@ -86,42 +121,30 @@ def export_geometry(depsgraph, registry, warnings):
             if obj.name not in no_material:
                 no_material.append(obj.name)
         want_uvs = any(registry.is_textured(int(i)) for i in slot_map)
-        key = (obj.original.name_full, obj.data.name_full if obj.data else "", want_uvs)
-        if key not in cache:
-            cache[key] = _read_mesh(obj, want_uvs)
-        local = cache[key]
+        geometry = _geometry_key(obj)
+        # Object-linked material slots can differ between objects sharing one
+        # mesh: such instances form groups of their own, no per-instance materials needed.
+        key = (geometry, tuple(slot_map.tolist()), want_uvs)
+        group = groups.get(key)
+        if group is None:
+            if (geometry, want_uvs) not in cache:
+                cache[(geometry, want_uvs)] = _read_mesh(obj, want_uvs)
+            local = cache[(geometry, want_uvs)]
+            group = groups[key] = _Group(obj.name, local, slot_map)
+            if local is not None and len(local.tris):
+                group.slot = np.minimum(local.slot, len(slots))
+                used = slot_map[np.unique(group.slot)]
+                group.emissive = any(registry.is_emissive(int(i)) for i in used)
+                group.refractive = any(registry.is_refractive(int(i)) for i in used)
+        local = group.local
         if local is None or len(local.tris) == 0:
             if obj.name not in empty_objects:
                 empty_objects.append(obj.name)
             continue
-        m = np.array(inst.matrix_world, np.float64)
-        co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
-        slot = np.minimum(local.slot, len(slots))
         if want_uvs and not local.has_uv_map and obj.name not in no_uv_map:
             no_uv_map.append(obj.name)
-        uvs.append(local.uvs)
-        any_uv |= local.uvs is not None
-        if any(registry.is_refractive(int(i)) for i in slot_map[np.unique(slot)]):
-            finite = co[np.all(np.isfinite(co), axis=1)]
-            if len(finite):
-                lo, hi = finite.min(axis=0), finite.max(axis=0)
-                centre = (lo + hi) / 2
-                targets.append((*centre, float(np.linalg.norm(finite - centre, axis=1).max())))
-        verts.append(co)
-        tris.append(local.tris + offset)
-        mats.append(slot_map[slot])
-        offset += len(co)
-        if local.corner_normals is not None:
-            any_smooth = True
-            # Normals transform by the inverse transpose of the linear part.
-            try:
-                nm = np.linalg.inv(m[:3, :3]).T
-            except np.linalg.LinAlgError:
-                nm = np.eye(3)
-            n = local.corner_normals.reshape(-1, 3).astype(np.float64) @ nm.T
-            norms.append(n.astype(np.float32).reshape(-1, 9))
-        else:
-            norms.append(None)
+        group.count += 1
+        entries.append((group, np.array(inst.matrix_world, np.float64)))
     if empty_objects:
         warnings.append("Objects without faces, skipped: " + ", ".join(sorted(empty_objects)))
     if no_material:
@@ -130,9 +153,66 @@ def export_geometry(depsgraph, registry, warnings):
     if no_uv_map:
         warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                         + ", ".join(sorted(no_uv_map)))
+
+    # Emissive meshes stay flattened: each emissive triangle is a light the
+    # shadow rays sample (lights.c, LIGHT_TRIANGLE) and must be in world space.
+    def shared(group):
+        return instancing and group.count > 1 and not group.emissive
+
+    verts, tris, mats, norms, uvs = [], [], [], [], []
+    targets = []
+    mesh_index, meshes, inst_mesh, inst_xfm = {}, [], [], []
+    offset = 0
+    any_smooth = any_uv = False
+    for group, m in entries:
+        local = group.local
+        if group.refractive:
+            co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+            finite = co[np.all(np.isfinite(co), axis=1)]
+            if len(finite):
+                lo, hi = finite.min(axis=0), finite.max(axis=0)
+                centre = (lo + hi) / 2
+                targets.append((*centre, float(np.linalg.norm(finite - centre, axis=1).max())))
+        if shared(group):
+            if id(group) not in mesh_index:
+                mesh_index[id(group)] = len(meshes)
+                meshes.append((local.co, local.tris, np.ascontiguousarray(group.slot_map[group.slot]),
+                               local.corner_normals, local.uvs))
+            inst_mesh.append(mesh_index[id(group)])
+            inst_xfm.append(m[:3, :4].ravel())
+            continue
+        co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+        # A mirroring transform (negative determinant) reverses the winding,
+        # and with it the front face the core reads from it: swap two corners
+        # so the front stays the mesh's own, as Cycles keeps it (and as an
+        # instance's inverse-transpose normal does).
+        corners = [0, 2, 1] if np.linalg.det(m[:3, :3]) < 0 else [0, 1, 2]
+        uvs.append(local.uvs if local.uvs is None or corners == [0, 1, 2]
+                   else np.ascontiguousarray(local.uvs.reshape(-1, 3, 2)[:, corners].reshape(-1, 6)))
+        any_uv |= local.uvs is not None
+        verts.append(co)
+        tris.append(local.tris[:, corners] + offset)
+        mats.append(group.slot_map[group.slot])
+        offset += len(co)
+        if local.corner_normals is not None:
+            any_smooth = True
+            # Normals transform by the inverse transpose of the linear part.
+            try:
+                nm = np.linalg.inv(m[:3, :3]).T
+            except np.linalg.LinAlgError:
+                nm = np.eye(3)
+            n = local.corner_normals.reshape(-1, 3, 3)[:, corners].reshape(-1, 3).astype(np.float64) @ nm.T
+            norms.append(n.astype(np.float32).reshape(-1, 9))
+        else:
+            norms.append(None)
+    instances = {}
+    if meshes:
+        instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32),
+                         instance_transforms=np.ascontiguousarray(inst_xfm, np.float32).reshape(-1, 12))
+    caustic_targets = np.array(targets, np.float32).reshape(-1, 4) if targets else None
     if not verts:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
-                        np.zeros(0, np.int32), None)
+                        np.zeros(0, np.int32), None, None, caustic_targets, **instances)
     normals = None
     if any_smooth:
         # Flat triangles in a scene with smooth ones carry their face normal.
@@ -151,5 +231,4 @@ def export_geometry(depsgraph, registry, warnings):
         uv = np.ascontiguousarray(np.concatenate(
             [u if u is not None else np.zeros((len(t), 6), np.float32) for u, t in zip(uvs, tris)]), np.float32)
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
-                    np.ascontiguousarray(np.concatenate(mats)), normals, uv,
-                    np.array(targets, np.float32).reshape(-1, 4) if targets else None)
+                    np.ascontiguousarray(np.concatenate(mats)), normals, uv, caustic_targets, **instances)

@@ -98,8 +98,15 @@ def test_instances_and_modifiers_are_exported_in_world_space(bpy_kajiya):
         inst.location = offset
         scene.collection.objects.link(inst)
     depsgraph = bpy.context.evaluated_depsgraph_get()
+    # Shared: the subdivided cube once, in object space, and its three placements.
     ex = export.export_scene(None, depsgraph, 16, 16)
-    # Subdivided cube: 24 quads = 48 triangles, three times.
+    assert len(ex.triangles) == 0 and len(ex.meshes) == 1
+    assert len(ex.meshes[0][1]) == 48
+    assert ex.instance_transforms.shape == (3, 12)
+    np.testing.assert_allclose(sorted(ex.instance_transforms[:, 3]), [-9.0, 1.0, 11.0], atol=1e-6)
+    # Flattened: subdivided cube, 24 quads = 48 triangles, three times.
+    ex = export.export_scene(None, depsgraph, 16, 16, instancing=False)
+    assert not ex.meshes and ex.instance_mesh is None
     assert len(ex.triangles) == 3 * 48
     # The modifier applied (Catmull-Clark pulls the corners in from 0.5)...
     copy = ex.vertices[ex.triangles[:48].ravel()]
