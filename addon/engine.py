@@ -76,6 +76,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if dropped:
             self.report({'WARNING'}, f"Dropped {stats['dropped_nonfinite']} triangles with NaN or Inf "
                                      f"vertices and {stats['dropped_degenerate']} of zero area")
+        if stats["dropped_instances"]:
+            self.report({'WARNING'}, f"Dropped {stats['dropped_instances']} instances with a non-finite "
+                                     "or zero-scale transform")
         if stats["dropped_lights"]:
             self.report({'WARNING'}, f"Dropped {stats['dropped_lights']} lights of zero size or power")
         if stats["triangles"] == 0 and stats["lights"] == 0:

@@ -219,9 +219,10 @@ int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm,
         int finite = 1;
         for (int k = 0; k < 3; k++) {
             double pad = 8.0 * FLT_EPSILON * (fabs(lo[k]) + fabs(hi[k])) + 1e-30;
-            blo[k] = (float)(lo[k] - pad);
-            bhi[k] = (float)(hi[k] + pad);
-            finite &= isfinite(blo[k]) && isfinite(bhi[k]);
+            double l = lo[k] - pad, u = hi[k] + pad;
+            if (!(fabs(l) <= FLT_MAX && fabs(u) <= FLT_MAX)) { finite = 0; break; }  /* no float for it */
+            blo[k] = (float)l;
+            bhi[k] = (float)u;
         }
         if (!finite) { s->dropped++; continue; }
         boxes[m] = (box_t){v3(blo[0], blo[1], blo[2]), v3(bhi[0], bhi[1], bhi[2])};

@@ -130,6 +130,10 @@ def test_bad_instance_input():
     nan[0, 3] = np.nan
     s = instanced([], [(v, t, 0)], [eye, singular, nan], [0, 0, 0], mats).stats()
     assert s["instances"] == 1 and s["dropped_instances"] == 2
+    huge = eye * np.float32(1e38)
+    huge[:, 3] = 3e38  # its world bounds have no float
+    s = instanced([], [(v, t, 0)], [eye, huge], [0, 0], mats).stats()
+    assert s["instances"] == 1 and s["dropped_instances"] == 1
     s = instanced([], [(v, t, 0)], [eye, eye], [0, 5], mats).stats()  # no mesh 5
     assert s["instances"] == 1 and s["dropped_instances"] == 1
     with pytest.raises(ValueError, match="mesh 0 triangle 1: vertex index"):
