@@ -176,6 +176,28 @@ def test_different_geometry_nodes_meshes_are_told_apart(bpy_kajiya):
     assert_same_image(a, b)
 
 
+def test_particle_instances_share_the_instanced_object(bpy_kajiya):
+    """Hair particles rendered as an object: its mesh once, one instance a
+    particle (and one for the object itself)."""
+    bpy = bpy_kajiya
+    scene = lit_stage(bpy)
+    emitter = bscenes.plane(bpy, scene, "Emitter", 4, 0.5, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Ground"))
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2, radius=0.3, location=(0, 3, 1))
+    ball = bpy.context.active_object
+    ball.data.materials.append(bscenes.diffuse(bpy, (0.2, 0.7, 0.3), "Green"))
+    ball.scale = (1.0, 1.0, 2.0)
+    settings = emitter.modifiers.new("Particles", 'PARTICLE_SYSTEM').particle_system.settings
+    settings.type = 'HAIR'
+    settings.count = 7
+    settings.render_type = 'OBJECT'
+    settings.instance_object = ball
+    emitter.show_instancer_for_render = True
+    shared, flat, a, b, sa, sb = both(bpy)
+    assert len(shared.meshes) == 1 and len(shared.instance_mesh) == 8
+    assert sa["instanced_triangles"] == 80 and sb["triangles"] == 8 * 80 + 4 + 2
+    assert_same_image(a, b)
+
+
 def test_emissive_instances_stay_flattened_as_light_sources(bpy_kajiya):
     """Instances of an emissive mesh are lights the shadow rays sample: they
     are exported in world space, each triangle a light, not shared."""
