@@ -16,7 +16,10 @@ and every time is the median of --repeats; memory is `stats()['bytes']`
 
 Lines:
 - export: `export.export_scene` (depsgraph -> numpy) in seconds.
-- build: the `_core.Scene(...)` constructor (validation, copies, BVHs).
+- build: the `_core.Scene(...)` constructor (validation, copies, BVHs), wall
+  and process CPU time (one thread builds: CPU time depends less on load).
+- --only KIND under `/usr/bin/time -v`: the peak resident memory of one kind,
+  export arrays included.
 - bytes, triangles: from `stats()`.
 - render: `render_tile` of the whole image, one thread; Mrays/s counts every
   ray the integrator traced. The two images agree but for float rounding
@@ -92,6 +95,8 @@ def main():
     p.add_argument("--resolution", type=int, nargs=2, default=(64, 64))
     p.add_argument("--spp", type=int, default=4)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--only", choices=("shared", "flat"),
+                   help="one kind only, so the process's peak memory is that kind's")
     args = p.parse_args()
     import bpy
     import addon
@@ -99,17 +104,20 @@ def main():
     from addon import _core, export
     build_scene(bpy, args.instances, args.triangles, args.resolution)
     w, h = args.resolution
-    times = {k: {"export": [], "build": [], "render": []} for k in ("shared", "flat")}
+    kinds = (args.only,) if args.only else ("shared", "flat")
+    times = {k: {"export": [], "build": [], "build_cpu": [], "render": []} for k in kinds}
     info = {}
     for _ in range(args.repeats):
-        for kind in ("shared", "flat"):
+        for kind in kinds:
             depsgraph = bpy.context.evaluated_depsgraph_get()
             t0 = time.perf_counter()
             ex = export.export_scene(None, depsgraph, w, h, instancing=kind == "shared")
             t1 = time.perf_counter()
             a, kw = ex.core_args()
+            c1 = time.process_time()
             sc = _core.Scene(*a, **kw, max_bounces=2, seed=1)
             t2 = time.perf_counter()
+            times[kind]["build_cpu"].append(time.process_time() - c1)
             out = np.empty((h, w, 4), np.float32)
             st = sc.render_tile(0, 0, w, h, 0, args.spp, out)
             t3 = time.perf_counter()
@@ -118,13 +126,13 @@ def main():
             times[kind]["render"].append(t3 - t2)
             info[kind] = (sc.stats(), st["rays"], float(out[..., :3].mean()))
             del sc, ex
-    print(f"{args.instances} instances of a {info['shared'][0]['instanced_triangles']}-triangle mesh, "
+    print(f"{args.instances} instances of a {args.triangles}-triangle mesh (about), "
           f"{w}x{h} at {args.spp} spp, medians of {args.repeats}:")
-    for kind in ("flat", "shared"):
+    for kind in reversed(kinds):
         stats, rays, mean = info[kind]
         med = {k: statistics.median(v) for k, v in times[kind].items()}
         print(f"  {kind:6s}: triangles {stats['triangles']:>10d}  bytes {stats['bytes'] / 2**20:9.1f} MiB  "
-              f"export {med['export']:7.3f} s  build {med['build']:7.3f} s  render {med['render']:6.2f} s "
+              f"export {med['export']:7.3f} s  build {med['build']:7.3f} s (CPU {med['build_cpu']:7.3f} s)  render {med['render']:6.2f} s "
               f"({rays / med['render'] / 1e6:.2f} Mrays/s)  image mean {mean:.5f}")
     addon.unregister()
 
