@@ -156,23 +156,32 @@ def test_geometry_nodes_instance_on_points_share_one_mesh_and_render_as_flattene
 
 
 def test_different_geometry_nodes_meshes_are_told_apart(bpy_kajiya):
-    """Two instanced geometries of one geometry-nodes object are both called
-    "Mesh": the exporter keys them by their evaluated data, not by name."""
+    """One geometry-nodes object instancing two geometries (Pick Instance
+    over a sphere and a cone) on alternate points: both evaluated meshes
+    are called "Mesh" and belong to one object, so only their evaluated data
+    (session_uid) tells them apart."""
     bpy = bpy_kajiya
     scene = lit_stage(bpy)
     mat = bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Grey")
-    instance_on_points(bpy, scene, [(-2, 0, 1), (-1, 0, 1)], ico_sphere, mat)
 
-    def cone(ng):
-        node = ng.nodes.new('GeometryNodeMeshCone')
-        node.inputs['Vertices'].default_value = 12
-        return node
-    instance_on_points(bpy, scene, [(1, 0, 1), (2, 0, 1), (3, 0, 1)], cone, mat, smooth=False)
+    def sphere_or_cone(ng):
+        cone = ng.nodes.new('GeometryNodeMeshCone')
+        cone.inputs['Vertices'].default_value = 12
+        join = ng.nodes.new('GeometryNodeGeometryToInstance')
+        ng.links.new(ico_sphere(ng).outputs[0], join.inputs[0])
+        ng.links.new(cone.outputs[0], join.inputs[0])
+        return join
+    ob = instance_on_points(bpy, scene, [(x, 0, 1) for x in (-2, -1, 0, 1, 2)], sphere_or_cone, mat, smooth=False)
+    ob.modifiers["GN"].node_group.nodes["Instance on Points"].inputs['Pick Instance'].default_value = True
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    names = {i.object.data.name for i in depsgraph.object_instances if i.is_instance}
+    assert names == {"Mesh"}
     shared, flat, a, b, sa, sb = both(bpy)
     counts = sorted(len(m[1]) for m in shared.meshes)
     assert len(counts) == 2 and counts[1] == 80 and counts[0] != 80
     assert sorted(np.bincount(shared.instance_mesh).tolist()) == [2, 3]
-    assert shared.meshes[[len(m[1]) for m in shared.meshes].index(counts[0])][3] is None  # flat cone: no normals
+    per_mesh = np.bincount(shared.instance_mesh)
+    assert sb["triangles"] == sum(n * len(m[1]) for n, m in zip(per_mesh, shared.meshes)) + 4
     assert_same_image(a, b)
 
 
