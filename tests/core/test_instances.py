@@ -287,3 +287,28 @@ def test_instanced_emission_is_found_by_bsdf_rays_unbiased():
     z = (ma.mean() - mb.mean()) / math.sqrt(va + vb)
     assert ma.mean() > 0.1
     assert abs(z) < sidak_z(0.01, 1), (ma.mean(), mb.mean(), z)
+
+
+def test_a_mirrored_instance_keeps_its_outside():
+    """A glass icosphere (symmetric under x -> -x) placed by diag(-1, 1, 1)
+    and by the identity: the same surface, and, since the normal goes by the
+    inverse transpose, not by the mirrored winding, the same front face, so
+    the same refraction and the same image but for rounding."""
+    v, t = icosphere(2)
+    glass = material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)])
+    floor = quad(-4, 4, -4, 4, -1.2)
+    checker = [(*quad(x, x + 1, y, y + 1, -1.19), 1) for x in range(-3, 3) for y in range(-3, 3) if (x + y) % 2]
+    light = light_row(_core.LIGHT_RECT, (10.0,) * 3, p=(0, 0, 4), u=(1, 0, 0), v=(0, -1, 0))
+    cam = look_at((0.3, -4, 2.5), (0, 0, -0.5), half=0.3)
+    kw = dict(lights=[light], camera=cam, world=(0.1,) * 3, size=(24, 24), max_bounces=6, seed=2)
+    mats = [diffuse(0.8), diffuse(0.2), glass]
+    images = []
+    for sx in (1.0, -1.0):
+        m = np.hstack([np.diag([sx, 1.0, 1.0]), np.zeros((3, 1))]).astype(np.float32)
+        images.append(render(instanced([(*floor, 0)] + checker, [(v, t, 2)], [m], [0],
+                                       mats, **kw), 24, 24, 16))
+    x, y = images
+    assert y[..., :3].mean() > 0.02
+    differ = np.abs(x - y).max(axis=2) > 1e-3 * np.maximum(y.max(axis=2), 1e-2)
+    assert differ.mean() < 0.05, f"{differ.sum()} of {differ.size} pixels differ"
+    assert abs(x[..., :3].mean() / y[..., :3].mean() - 1) < 5e-3
