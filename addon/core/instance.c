@@ -38,6 +38,11 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
         float a2 = vdot(n, n);
         if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
         keep[kept++] = i;
+        for (int c = 0; c < 3; c++) {
+            vec3 q = v3(dst[3 * c], dst[3 * c + 1], dst[3 * c + 2]);
+            g->lo = kept == 1 && c == 0 ? q : vmin(g->lo, q);
+            g->hi = kept == 1 && c == 0 ? q : vmax(g->hi, q);
+        }
     }
     if (bvh_build(&g->bvh, tv, kept) != 0) goto done;
     size_t nk = (size_t)(kept > 0 ? kept : 1);
@@ -194,8 +199,8 @@ int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm,
     int32_t m = 0;
     for (int32_t i = 0; i < n; i++) {
         if (mesh[i] < 0 || mesh[i] >= s->mesh_count) { s->dropped++; continue; }
-        const bvh_t *bv = &s->meshes[mesh[i]].bvh;
-        if (bv->node_count == 0) continue;
+        const inst_mesh_t *g = &s->meshes[mesh[i]];
+        if (g->bvh.tri_count == 0) continue;
         instance_t *in = &all[m];
         memcpy(in->xfm, xfm + 12 * (size_t)i, sizeof(in->xfm));
         in->mesh = mesh[i];
@@ -203,11 +208,9 @@ int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm,
         if (invert_affine(in->xfm, in->inv) != 0) { s->dropped++; continue; }
         /* World box of the object box's corners, in double and widened by a
          * few ulps, so float rounding of the transforms never culls a hit. */
-        const bvh_node *r = &bv->nodes[0];
         double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
         for (int c = 0; c < 8; c++) {
-            double p[3] = {c & 1 ? r->bmax[0] : r->bmin[0], c & 2 ? r->bmax[1] : r->bmin[1],
-                           c & 4 ? r->bmax[2] : r->bmin[2]};
+            double p[3] = {c & 1 ? g->hi.x : g->lo.x, c & 2 ? g->hi.y : g->lo.y, c & 4 ? g->hi.z : g->lo.z};
             for (int k = 0; k < 3; k++) {
                 const float *row = in->xfm + 4 * k;
                 double w = row[0] * p[0] + row[1] * p[1] + row[2] * p[2] + row[3];

@@ -16,6 +16,8 @@ typedef struct {
     int32_t *tri_material; /* per triangle in leaf order, as the scene's own */
     float *normals;        /* 9 floats a triangle, or NULL if the mesh is flat */
     float *uvs;            /* 6 floats a triangle, or NULL */
+    vec3 lo, hi;           /* object-space bounds of the kept triangles (not read from
+                              the BVH's nodes, whose layout is bvh.c's business) */
 } inst_mesh_t;
 
 typedef struct {
