@@ -17,25 +17,44 @@ typedef struct {
     const material_t *mat;
 } surface_t;
 
-static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, surface_t *s) {
-    const float *t = sc->bvh.tri_verts + 9 * (size_t)hit->prim;
+/* A hit's world position, the bound on its rounding error (pbrt-v4, 6.8.5)
+ * and unit geometric normal. An instance's triangle is read in object space
+ * and carried to world space: points by the transform, normals by its
+ * inverse transpose. */
+static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
+    const instance_t *in = hit->inst >= 0 ? &sc->instances.instances[hit->inst] : NULL;
+    const float *t = (in ? sc->instances.meshes[in->mesh].bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)hit->prim;
     vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
     float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
-    /* Barycentric interpolation and its error bound (pbrt-v4, 6.8.5). */
-    s->p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
+    *p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
     vec3 abs_sum = vadd(vadd(vscale(v3(fabsf(p0.x), fabsf(p0.y), fabsf(p0.z)), fabsf(b0)),
                              vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b1))),
                         vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
-    s->p_error = vscale(abs_sum, gamma_n(7));
-    vec3 ng = vnorm(vcross(vsub(p1, p0), vsub(p2, p0)));
+    *p_error = vscale(abs_sum, gamma_n(7));
+    vec3 n = vcross(vsub(p1, p0), vsub(p2, p0));
+    if (in) {
+        *p = instance_point_to_world(in, *p, *p_error, p_error);
+        n = instance_normal_to_world(in, n);
+    }
+    *ng = vnorm(n);
+}
+
+static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, surface_t *s) {
+    const instance_t *in = hit->inst >= 0 ? &sc->instances.instances[hit->inst] : NULL;
+    const inst_mesh_t *g = in ? &sc->instances.meshes[in->mesh] : NULL;
+    const float *normals = g ? g->normals : sc->normals, *uvs = g ? g->uvs : sc->uvs;
+    float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
+    vec3 ng;
+    hit_point(sc, hit, &s->p, &s->p_error, &ng);
     s->entering = vdot(ng, ray->d) < 0.0f;
     if (!s->entering) ng = vneg(ng);
     s->ng = ng;
     s->ns = ng;
-    if (sc->normals) {
-        const float *n = sc->normals + 9 * (size_t)hit->prim;
+    if (normals) {
+        const float *n = normals + 9 * (size_t)hit->prim;
         vec3 ns = vadd(vadd(vscale(v3(n[0], n[1], n[2]), b0), vscale(v3(n[3], n[4], n[5]), b1)),
                        vscale(v3(n[6], n[7], n[8]), b2));
+        if (in) ns = instance_normal_to_world(in, ns);
         float len = vlen(ns);
         if (len > 0.0f && isfinite(len)) {
             ns = vscale(ns, 1.0f / len);
@@ -43,10 +62,10 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
             s->ns = vdot(ns, ng) < 0.0f ? vneg(ns) : ns;
         }
     }
-    s->mat = &sc->materials[sc->tri_material[hit->prim]];
+    s->mat = &sc->materials[scene_hit_material(sc, hit)];
     s->u = s->v = 0.0f;
-    if (sc->uvs) {
-        const float *uv = sc->uvs + 6 * (size_t)hit->prim;
+    if (uvs) {
+        const float *uv = uvs + 6 * (size_t)hit->prim;
         s->u = b0 * uv[0] + b1 * uv[2] + b2 * uv[4];
         s->v = b0 * uv[1] + b1 * uv[3] + b2 * uv[5];
     }
@@ -72,20 +91,6 @@ static void surface_bsdf(const scene_t *sc, const surface_t *s, bsdf_t *b) {
 
 /* ---- ray visibility: hidden triangles are passed through ---- */
 
-/* A hit's position, rounding-error bound and geometric normal, as surface_at
- * computes them, to continue a ray past a surface it must not see. */
-static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
-    const float *t = sc->bvh.tri_verts + 9 * (size_t)hit->prim;
-    vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
-    float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
-    *p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
-    vec3 abs_sum = vadd(vadd(vscale(v3(fabsf(p0.x), fabsf(p0.y), fabsf(p0.z)), fabsf(b0)),
-                             vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b1))),
-                        vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
-    *p_error = vscale(abs_sum, gamma_n(7));
-    *ng = vnorm(vcross(vsub(p1, p0), vsub(p2, p0)));
-}
-
 /* Hidden surfaces one ray may pass before it gives up (and sees nothing). */
 #define MAX_HIDDEN_CROSSED 64
 
@@ -94,18 +99,24 @@ static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_erro
  * plain traversal; others re-spawn the ray past each hidden surface, which
  * costs only where hidden objects are hit. hit->t stays a distance along the
  * original ray. */
+/* Instanced meshes are seen by every ray: the export flattens objects that
+ * hide from some rays or hold out, so the flags are the world mesh's only. */
+static inline int hit_visible(const scene_t *sc, const hit_t *hit, int kind) {
+    return hit->inst >= 0 || (sc->tri_flags[hit->prim] & kind);
+}
+
 static int intersect_visible(const scene_t *sc, const ray_t *ray, float tmax, int kind, hit_t *hit) {
-    int found = bvh_intersect(&sc->bvh, ray, tmax, hit);
-    if (!found || !sc->vis_filtered || (sc->tri_flags[hit->prim] & kind)) return found;
+    int found = scene_intersect(sc, ray, tmax, hit);
+    if (!found || !sc->vis_filtered || hit_visible(sc, hit, kind)) return found;
     for (int i = 0; i < MAX_HIDDEN_CROSSED; i++) {
         vec3 p, p_error, ng;
         hit_point(sc, hit, &p, &p_error, &ng);
         vec3 o = offset_ray_origin(p, p_error, ng, ray->d);
         float t0 = vdot(vsub(o, ray->o), ray->d);
         ray_t past = ray_make(o, ray->d);
-        if (!bvh_intersect(&sc->bvh, &past, tmax - t0, hit)) return 0;
+        if (!scene_intersect(sc, &past, tmax - t0, hit)) return 0;
         hit->t += t0;
-        if (sc->tri_flags[hit->prim] & kind) return 1;
+        if (hit_visible(sc, hit, kind)) return 1;
     }
     hit->prim = -1;
     return 0;
@@ -113,7 +124,7 @@ static int intersect_visible(const scene_t *sc, const ray_t *ray, float tmax, in
 
 /* Shadow rays: objects with Ray Visibility > Shadow off cast none. */
 static int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
-    if (!sc->vis_filtered) return bvh_occluded(&sc->bvh, ray, tmax);
+    if (!sc->vis_filtered) return scene_occluded(sc, ray, tmax);
     hit_t hit;
     return intersect_visible(sc, ray, tmax, VIS_SHADOW, &hit);
 }
@@ -253,7 +264,9 @@ static inline float bsdf_hit_weight(const scene_t *sc, int full, float prev_pdf,
 
 /* The shadow-ray pdf of the point a ray hit on an emissive triangle. */
 static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t *hit) {
-    int32_t li = sc->tri_light ? sc->tri_light[hit->prim] : -1;
+    /* Instanced meshes hold no light sources (the exporter flattens emissive
+     * ones): their emission, if any, is found by BSDF rays alone. */
+    int32_t li = sc->tri_light && hit->inst < 0 ? sc->tri_light[hit->prim] : -1;
     if (li < 0) return 0.0f;
     const light_t *l = &sc->lights.lights[li];
     float cos_l = fabsf(vdot(ray->d, l->n));
@@ -429,12 +442,12 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
             break;
         }
-        if (camera && sc->tri_flags && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
+        if (camera && sc->tri_flags && hit.inst < 0 && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
             /* Cycles evaluates a holdout before emission and passes: a hole. */
             if (fh) fh->transparent = 1.0f;
             break;
         }
-        const material_t *mat = &sc->materials[sc->tri_material[hit.prim]];
+        const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
         if (!visblack(mat->emission)) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, full, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));

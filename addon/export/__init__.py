@@ -35,6 +35,9 @@ class ExportedScene:
     tri_flags: "np.ndarray | None" = None
     film_transparent: bool = False
     warnings: list = field(default_factory=list)
+    meshes: list = field(default_factory=list)   # shared meshes and their instances (mesh.Geometry)
+    instance_mesh: "np.ndarray | None" = None
+    instance_transforms: "np.ndarray | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -42,10 +45,12 @@ class ExportedScene:
                 self.camera, self.world, self.width, self.height)
         return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
                       "environment": self.environment, "caustic_targets": self.caustic_targets,
-                      "tri_flags": self.tri_flags, "film_transparent": self.film_transparent}
+                      "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
+                      **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
+                          "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
 
-def export_scene(engine, depsgraph, width, height):
+def export_scene(engine, depsgraph, width, height, instancing=True):
     scene = depsgraph.scene_eval
     cam_obj = scene.camera
     if engine is not None and getattr(engine, "camera_override", None) is not None:
@@ -58,7 +63,7 @@ def export_scene(engine, depsgraph, width, height):
     glossy = materials.K.LOBE_BLINN if settings is not None and settings.glossy_model == 'BLINN_PHONG' \
         else materials.K.LOBE_PHONG
     registry = materials.MaterialRegistry(warnings, glossy)
-    geo = mesh.export_geometry(depsgraph, registry, warnings)
+    geo = mesh.export_geometry(depsgraph, registry, warnings, instancing)
     light_rows = lights.export_lights(depsgraph, warnings)
     world_rgb, environment = world.export_world(scene.world, warnings)
     return ExportedScene(
@@ -67,4 +72,5 @@ def export_scene(engine, depsgraph, width, height):
         world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
         environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
         film_transparent=bool(scene.render.film_transparent), warnings=warnings,
+        meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
     )
