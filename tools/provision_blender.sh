@@ -4,6 +4,8 @@
 #
 #   tools/provision_blender.sh            # create (or reuse) the chroot; prints its path
 #   tools/provision_blender.sh run ARGS   # run `blender ARGS` inside it
+#   tools/provision_blender.sh gui        # the same chroot, plus an X server
+#   tools/provision_blender.sh run-gui ARGS  # `blender ARGS` with its interface, under Xvfb
 #
 # `run` sets HOME=${KAJIYA_BLENDER_HOME:-/root} (a path inside the chroot), so
 # a test can keep its Blender preferences and extensions apart from /root's.
@@ -20,6 +22,15 @@
 # mounted on the host, even when a run is killed. Runs are serialised by a
 # lock, so concurrent test sessions cannot provision the same chroot twice.
 #
+# `gui` adds what Blender's full interface needs without a display (Debian's
+# xvfb and xauth for xvfb-run, libgl1-mesa-dri: Mesa's llvmpipe, a software
+# OpenGL 4.5, enough for Blender; x11-apps for `xwd -root`, because Blender's
+# own screenshot operator returns a black image there), about 60 MB more;
+# tools/screenshots.sh uses it. Its own marker file keeps the base marker
+# (and scripts that read it) as they were. `run-gui` runs Blender under
+# `xvfb-run -a` with a screen of ${KAJIYA_SCREEN:-1600x900x24} (WxHxDEPTH);
+# DISPLAY is set inside, so the Blender process can run `xwd -root` itself.
+#
 # $BLENDER overrides everything: set to a Blender >= 4.2 executable, it is
 # used as it is (no chroot); the first form prints it, `run` executes it.
 # Needs root (debootstrap, chroot) unless $BLENDER is set.
@@ -30,6 +41,8 @@ SUITE=trixie
 MIRROR=${KAJIYA_DEBIAN_MIRROR:-http://deb.debian.org/debian}
 MARKER="$DIR/.kajiya-blender-ready"
 PACKAGES="blender python3-numpy"
+GUI_MARKER="$DIR/.kajiya-blender-gui-ready"
+GUI_PACKAGES="xvfb xauth libgl1-mesa-dri x11-apps"
 
 die() { echo "provision_blender.sh: $*" >&2; exit 1; }
 
@@ -54,6 +67,23 @@ in_chroot() {
 }
 
 ready() { [ -f "$MARKER" ] && [ "$(head -1 "$MARKER")" = "packages: $PACKAGES" ]; }
+gui_ready() { ready && [ -f "$GUI_MARKER" ] && [ "$(head -1 "$GUI_MARKER")" = "packages: $GUI_PACKAGES" ]; }
+
+# apt-get install "$@" in the chroot; retried: a mirror hiccup, or apt's
+# "Failed to fork" seen once right after debootstrap.
+apt_install() {
+    local try
+    for try in 1 2 3; do
+        if in_chroot apt-get update -qq >&2 &&
+           in_chroot apt-get install -y -qq --no-install-recommends "$@" >&2; then
+            in_chroot apt-get clean >&2
+            return 0
+        fi
+        [ "$try" = 3 ] && die "apt-get install $* failed in $DIR (3 tries)"
+        echo "provision_blender.sh: apt-get failed (try $try), retrying in 10 s" >&2
+        sleep 10
+    done
+}
 
 provision() {
     if ready; then
@@ -94,19 +124,8 @@ provision() {
     printf '#!/bin/sh\nexit 101\n' >"$DIR/usr/sbin/policy-rc.d"
     chmod +x "$DIR/usr/sbin/policy-rc.d"
     echo "provision_blender.sh: apt-get install $PACKAGES in the chroot" >&2
-    # Retried: a mirror hiccup, or apt's "Failed to fork" seen once right after debootstrap.
-    local try
-    for try in 1 2 3; do
-        # shellcheck disable=SC2086
-        if in_chroot apt-get update -qq >&2 &&
-           in_chroot apt-get install -y -qq --no-install-recommends $PACKAGES >&2; then
-            break
-        fi
-        [ "$try" = 3 ] && die "apt-get install $PACKAGES failed in $DIR (3 tries)"
-        echo "provision_blender.sh: apt-get failed (try $try), retrying in 10 s" >&2
-        sleep 10
-    done
-    in_chroot apt-get clean >&2
+    # shellcheck disable=SC2086
+    apt_install $PACKAGES
     blender_version_ok in_chroot blender -b --factory-startup -noaudio \
         || die "Blender in $DIR does not run or is older than 4.2"
     in_chroot python3 -c 'import numpy' || die "numpy does not import in $DIR"
@@ -115,10 +134,33 @@ provision() {
     echo "provision_blender.sh: chroot ready in $((SECONDS - t0)) s" >&2
 }
 
+provision_gui() {
+    provision
+    gui_ready && return 0
+    [ "$(id -u)" = 0 ] || die "needs root to add the X server to the chroot at $DIR"
+    exec 9>"$DIR.lock"
+    flock 9
+    gui_ready && return 0
+    local t0=$SECONDS
+    echo "provision_blender.sh: apt-get install $GUI_PACKAGES in the chroot" >&2
+    # shellcheck disable=SC2086
+    apt_install $GUI_PACKAGES
+    in_chroot sh -c 'command -v xvfb-run && command -v xwd' >/dev/null \
+        || die "xvfb-run or xwd missing in $DIR after apt-get install"
+    echo "packages: $GUI_PACKAGES" >"$GUI_MARKER.tmp"
+    mv "$GUI_MARKER.tmp" "$GUI_MARKER"
+    echo "provision_blender.sh: X server ready in $((SECONDS - t0)) s" >&2
+}
+
 if [ -n "${BLENDER:-}" ]; then
     [ -x "$BLENDER" ] || die "BLENDER=$BLENDER is not an executable"
     blender_version_ok "$BLENDER" || die "BLENDER=$BLENDER is not Blender >= 4.2"
     if [ "${1:-}" = run ]; then shift; exec "$BLENDER" "$@"; fi
+    if [ "${1:-}" = run-gui ]; then
+        shift
+        command -v xvfb-run >/dev/null 2>&1 || die "run-gui with \$BLENDER needs xvfb-run on the host"
+        exec xvfb-run -a -s "-screen 0 ${KAJIYA_SCREEN:-1600x900x24}" "$BLENDER" "$@"
+    fi
     echo "$BLENDER"
     exit 0
 fi
@@ -129,6 +171,17 @@ if [ "${1:-}" = run ]; then
     in_chroot blender "$@"
     exit $?
 fi
-[ $# -eq 0 ] || die "usage: $0 [run BLENDER-ARGS...]"
+if [ "${1:-}" = run-gui ]; then
+    shift
+    gui_ready || die "no X server in the chroot at $DIR: run tools/provision_blender.sh gui first"
+    in_chroot xvfb-run -a -s "-screen 0 ${KAJIYA_SCREEN:-1600x900x24} -nolisten tcp" blender "$@"
+    exit $?
+fi
+if [ "${1:-}" = gui ] && [ $# -eq 1 ]; then
+    provision_gui
+    echo "$DIR"
+    exit 0
+fi
+[ $# -eq 0 ] || die "usage: $0 [gui | run BLENDER-ARGS... | run-gui BLENDER-ARGS...]"
 provision
 echo "$DIR"
