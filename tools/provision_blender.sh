@@ -25,8 +25,8 @@
 # `gui` adds what Blender's full interface needs without a display (Debian's
 # xvfb and xauth for xvfb-run, libgl1-mesa-dri: Mesa's llvmpipe, a software
 # OpenGL 4.5, enough for Blender; x11-apps for `xwd -root`, because Blender's
-# own screenshot operator returns a black image there), about 60 MB more;
-# tools/screenshots.sh uses it. Its own marker file keeps the base marker
+# own screenshot operator returns a black image there): 23 packages, 18 MB
+# and 5 s here (Blender already pulls in Mesa); tools/screenshots.sh uses it. Its own marker file keeps the base marker
 # (and scripts that read it) as they were. `run-gui` runs Blender under
 # `xvfb-run -a` with a screen of ${KAJIYA_SCREEN:-1600x900x24} (WxHxDEPTH);
 # DISPLAY is set inside, so the Blender process can run `xwd -root` itself.

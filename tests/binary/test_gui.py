@@ -2,7 +2,7 @@
 
 tools/screenshots.sh OUT properties: the extension zip installed into the
 Blender 4.3.2 of tests/binary's chroot (tools/provision_blender.sh gui adds
-Xvfb, Mesa's software OpenGL and xwd to it, about 5 s and 60 MB once), the
+Xvfb, Mesa's software OpenGL and xwd to it, about 5 s and 18 MB once), the
 Cornell box opened in the real GUI under Xvfb, the engine set to Kajiya, the
 Properties editor on the Render tab, the screen captured with `xwd -root`.
 
