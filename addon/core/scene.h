@@ -10,6 +10,7 @@
 #include "bvh.h"
 #include "camera.h"
 #include "environment.h"
+#include "instance.h"
 #include "lights.h"
 
 typedef struct {
@@ -21,7 +22,15 @@ typedef struct {
     float caustic_fraction;/* share of BSDF samples aimed at refractive objects, 0 = off */
     float clamp;           /* a sample's largest component is scaled down to this; 0 = off
                               (biased: it trades fireflies for lost energy) */
+    int32_t film_transparent; /* camera rays that meet the world give alpha 0 and no colour */
 } settings_t;
+
+/* A triangle's ray visibility (Cycles' Object > Visibility > Ray Visibility:
+ * camera, diffuse, glossy, transmission, shadow) and holdout, one byte each. */
+enum {
+    VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8, VIS_SHADOW = 16, VIS_ALL = 31,
+    TRI_HOLDOUT = 32       /* seen by the camera: a hole in the film (alpha 0), as Cycles' holdout */
+};
 
 /* A sphere bounding a refractive object: diffuse surfaces may aim rays at
  * it so caustics under glass converge (the thesis, 5; Shirley's books). */
@@ -34,6 +43,10 @@ typedef struct {
     float *normals;        /* 9 floats a triangle (corner normals) or NULL if all flat */
     float *uvs;            /* 6 floats a triangle, or NULL if no material samples a texture */
     int32_t *tri_light;    /* light index of an emissive triangle, else -1; NULL if none emits */
+    uint8_t *tri_flags;    /* VIS_* and TRI_HOLDOUT bits; NULL if every triangle is seen by every
+                              ray and none is a holdout */
+    int32_t vis_filtered;  /* some triangle is hidden from some rays: traversal must filter */
+    instance_set_t instances; /* meshes shared by several instances; all zero if none */
     material_t *materials;
     int32_t material_count;
     image_t *textures;
@@ -49,5 +62,24 @@ typedef struct {
     int64_t dropped_nonfinite, dropped_degenerate, dropped_lights;
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
+
+/* Closest hit over the world mesh and the instances. */
+static inline int scene_intersect(const scene_t *sc, const ray_t *ray, float tmax, hit_t *hit) {
+    int found = bvh_intersect(&sc->bvh, ray, tmax, hit);
+    hit->inst = -1;
+    if (sc->instances.count > 0) found |= instance_intersect(&sc->instances, ray, hit);
+    return found;
+}
+
+static inline int scene_occluded(const scene_t *sc, const ray_t *ray, float tmax) {
+    return bvh_occluded(&sc->bvh, ray, tmax) ||
+           (sc->instances.count > 0 && instance_occluded(&sc->instances, ray, tmax));
+}
+
+/* The material index of a hit triangle. */
+static inline int32_t scene_hit_material(const scene_t *sc, const hit_t *hit) {
+    if (hit->inst < 0) return sc->tri_material[hit->prim];
+    return sc->instances.meshes[sc->instances.instances[hit->inst].mesh].tri_material[hit->prim];
+}
 
 #endif

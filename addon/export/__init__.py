@@ -33,19 +33,28 @@ class ExportedScene:
     textures: list = field(default_factory=list)
     environment: "tuple | None" = None
     caustic_targets: "np.ndarray | None" = None
+    tri_flags: "np.ndarray | None" = None
+    film_transparent: bool = False
     warnings: list = field(default_factory=list)
+    meshes: list = field(default_factory=list)   # shared meshes and their instances (mesh.Geometry)
+    instance_mesh: "np.ndarray | None" = None
+    instance_transforms: "np.ndarray | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
         args = (self.vertices, self.triangles, self.tri_material, self.materials, self.lights,
                 self.camera, self.world, self.width, self.height)
         return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
-                      "environment": self.environment, "caustic_targets": self.caustic_targets}
+                      "environment": self.environment, "caustic_targets": self.caustic_targets,
+                      "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
+                      **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
+                          "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
 
-def export_scene(engine, depsgraph, width, height):
-    """Everything, read afresh."""
-    return ExportCache().export(engine, depsgraph, width, height)
+def export_scene(engine, depsgraph, width, height, instancing=True):
+    """Everything, read afresh. instancing=False flattens every instance
+    (the reference the tests compare instancing against)."""
+    return ExportCache(instancing).export(engine, depsgraph, width, height)
 
 
 def export_camera_row(engine, depsgraph, width, height, warnings):
@@ -58,12 +67,13 @@ def export_camera_row(engine, depsgraph, width, height, warnings):
     return camera.export_camera(engine, scene, cam_obj.evaluated_get(depsgraph), width, height, warnings)
 
 
-@dataclass
+@dataclass(eq=False)
 class _Cached:
-    piece: "mesh.Piece | None"
+    piece: "mesh.Piece | None"   # None: no faces
     mesh_key: tuple
     slot_map: np.ndarray
     matrix: np.ndarray
+    flags: int
 
 
 def _instance_key(inst):
@@ -78,9 +88,13 @@ class ExportCache:
     Data). `export(..., incremental=True)` reads `depsgraph.updates`:
 
     - an object whose geometry changed is read again (to_mesh), once for
-      all its instances; an instance whose matrix or materials changed is
-      moved to world space again from the cached local mesh, any other
-      instance is reused as it is;
+      all its instances (and every object sharing its evaluated mesh); an
+      instance whose matrix or materials changed is made again from the
+      cached local mesh, any other instance is reused as it is, its world-
+      space arrays too if it is flattened; its ray visibility and holdout
+      flags are read every time (they cost no reading);
+    - the pieces are then grouped as a fresh export groups them (mesh.assemble):
+      meshes several instances share go to the core once, with transforms;
     - an edited material is converted again into its own row (the
       objects' material indices stay valid);
     - lights are exported again if a light changed, the world if it changed.
@@ -88,7 +102,8 @@ class ExportCache:
     The result is the same arrays a full export gives (same order), so an
     incremental frame renders exactly as a fresh render of it."""
 
-    def __init__(self):
+    def __init__(self, instancing=True):
+        self.instancing = instancing
         self.registry = None
         self.changed = True  # whether the last export differs from the one before
 
@@ -103,8 +118,9 @@ class ExportCache:
         full = not incremental or self.registry is None or glossy != self.registry.glossy_lobe
         if full:
             self.registry = materials.MaterialRegistry(warnings, glossy)
-            self.local, self.instances = {}, {}
+            self.local, self.local_names, self.instances = {}, {}, {}
             self.lights = self.world = self.world_key = None
+            self.film_transparent = None
             changed = _Changes()
         else:
             self.registry.warnings = warnings
@@ -115,8 +131,12 @@ class ExportCache:
         for mat in changed.materials:
             if registry.refresh(mat):
                 dirty_materials.add(registry.index(mat))
-        for key in [k for k in self.local if k[0] in changed.geometry or k[1] in changed.geometry]:
-            del self.local[key]
+        # Local meshes are keyed by their evaluated geometry (shared by every
+        # object using it), which an edit may keep (a mesh without modifiers
+        # is updated in place): the names that used it say when it is stale.
+        for key in [k for k, names in self.local_names.items() if names & changed.geometry]:
+            del self.local[key], self.local_names[key]
+        view_layer = getattr(depsgraph, "view_layer", None)
         problems = mesh.Problems()
         instances, pieces = {}, []
         for inst in depsgraph.object_instances:
@@ -124,26 +144,45 @@ class ExportCache:
             if obj.type not in mesh.GEOMETRY_TYPES:
                 continue
             key = _instance_key(inst)
+            while key in instances:  # two instances Blender names alike: tell them apart by order
+                key += (None,)
             mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry)
             if mkey not in self.local:
                 self.local[mkey] = mesh._read_mesh(obj, want_uvs)
+                self.local_names[mkey] = set()
+            self.local_names[mkey] |= mesh.mesh_names(obj)
+            local = self.local[mkey]
             matrix = np.array(inst.matrix_world, np.float32)
+            flags = mesh.instance_flags(inst, view_layer)
+            if not problems.note(obj, slot_map, want_uvs, local):
+                local = None
             old = self.instances.get(key)
             if (old is None or old.mesh_key != mkey or not np.array_equal(old.matrix, matrix)
                     or not np.array_equal(old.slot_map, slot_map) or obj.original.name_full in changed.geometry
                     or (inst.is_instance and inst.parent.original.name_full in changed.geometry)
+                    or (old.piece.local if old.piece is not None else None) is not local
                     or dirty_materials.intersection(slot_map.tolist())):
-                old = _Cached(mesh.instance_piece(obj, inst.matrix_world, registry, self.local[mkey], problems),
-                              mkey, slot_map, matrix)
+                piece = None if local is None else \
+                    mesh.instance_piece(obj, inst.matrix_world, registry, mkey, slot_map, local)
+                old = _Cached(piece, mkey, slot_map, matrix, flags)
                 self.changed = True
+            elif old.flags != flags:
+                old.flags = flags
+                self.changed = True
+            if old.piece is not None:
+                old.piece.flags = flags
+                pieces.append(old.piece)
             instances[key] = old
-            pieces.append(old.piece)
         self.changed |= dirty_materials != set() or instances.keys() != self.instances.keys()
         self.instances = instances
         used = {c.mesh_key for c in instances.values()}
         self.local = {k: v for k, v in self.local.items() if k in used}
+        self.local_names = {k: v for k, v in self.local_names.items() if k in used}
         problems.warn(warnings)
-        geo = mesh.assemble(pieces)
+        geo = mesh.assemble(pieces, self.instancing)
+        film_transparent = bool(scene.render.film_transparent)
+        self.changed |= film_transparent != self.film_transparent
+        self.film_transparent = film_transparent
         if self.lights is None or changed.lights:
             self.lights = lights.export_lights(depsgraph, warnings)
             self.changed = True
@@ -157,7 +196,9 @@ class ExportCache:
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
             normals=geo.normals, materials=registry.array(), lights=self.lights, camera=cam,
             world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
-            environment=environment, caustic_targets=geo.caustic_targets, warnings=warnings,
+            environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
+            film_transparent=film_transparent, warnings=warnings,
+            meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
         )
 
 

@@ -1,5 +1,10 @@
 """Triangles of every visible object, modifiers applied, instances expanded,
-read with foreach_get into numpy and moved to world space."""
+read with foreach_get into numpy. Each instance becomes a Piece (the cache
+keeps them between exports, export.ExportCache) and `assemble` joins them:
+a mesh used by one instance is moved to world space (the fast path: a scene without instancing is exported as it
+always was); a mesh several instances share is exported once, in object
+space, with their transforms, and the core gives it its own BVH under a
+top-level one, as Cycles does."""
 
 from dataclasses import dataclass, field
 
@@ -8,6 +13,38 @@ import numpy as np
 from .counts import COUNTS
 
 GEOMETRY_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
+
+# Ray visibility bits and the holdout bit of a triangle (core/scene.h).
+VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY, VIS_TRANSMISSION, VIS_SHADOW = 1, 2, 4, 8, 16
+VIS_ALL = 31
+TRI_HOLDOUT = 32
+_VISIBILITY = (("visible_camera", VIS_CAMERA), ("visible_diffuse", VIS_DIFFUSE), ("visible_glossy", VIS_GLOSSY),
+               ("visible_transmission", VIS_TRANSMISSION), ("visible_shadow", VIS_SHADOW))
+
+
+def object_flags(obj, view_layer):
+    """An object's ray visibility bits, and TRI_HOLDOUT if it is a holdout
+    (its own Holdout setting or a holdout collection in the view layer)."""
+    flags = 0
+    for name, bit in _VISIBILITY:
+        if getattr(obj, name, True):
+            flags |= bit
+    original = getattr(obj, "original", obj)
+    try:
+        holdout = original.holdout_get(view_layer=view_layer) if view_layer is not None else original.is_holdout
+    except (TypeError, RuntimeError):
+        holdout = getattr(original, "is_holdout", False)
+    return flags | (TRI_HOLDOUT if holdout else 0)
+
+
+def instance_flags(inst, view_layer):
+    """As Cycles syncs an instance: its object's visibility within its
+    instancer's, a holdout if either is one."""
+    flags = object_flags(inst.object, view_layer)
+    if inst.is_instance and inst.parent is not None:
+        parent = object_flags(inst.parent, view_layer)
+        flags = (flags & parent & VIS_ALL) | ((flags | parent) & TRI_HOLDOUT)
+    return flags
 
 
 @dataclass
@@ -18,6 +55,13 @@ class Geometry:
     normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
     uvs: "np.ndarray | None" = None  # (T, 6) float32, only if a material samples a texture
     caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects
+    tri_flags: "np.ndarray | None" = None  # (T,) uint8 ray visibility and holdout, only if any object
+    #                                        hides from some rays or holds out
+    # Shared meshes: (vertices, triangles, tri_material, normals | None, uvs | None),
+    # object space, and their instances: mesh index (I,) and object-to-world 3x4 (I, 12).
+    meshes: list = field(default_factory=list)
+    instance_mesh: "np.ndarray | None" = None
+    instance_transforms: "np.ndarray | None" = None
 
 
 @dataclass
@@ -70,15 +114,34 @@ def _read_mesh(obj, want_uvs):
         obj.to_mesh_clear()
 
 
-@dataclass
-class Piece:
-    """One object instance's triangles in world space, ready to concatenate."""
-    vertices: np.ndarray          # (V, 3) float32
-    triangles: np.ndarray         # (T, 3) int32, indices into this piece's vertices
-    tri_material: np.ndarray      # (T,) int32
-    normals: "np.ndarray | None"  # (T, 9) float32, None if every face is flat
-    uvs: "np.ndarray | None"
-    caustic_target: "tuple | None"  # bounding sphere if the instance is refractive
+def _geometry_key(obj):
+    """What identifies an instance's evaluated geometry. A mesh object's
+    evaluated data is its final mesh (modifiers and geometry nodes applied),
+    one ID for every instance of it, whether of a collection, of geometry
+    nodes or of particles, and another for a linked duplicate whose modifiers
+    differ; session_uid tells those apart where names do not (geometry-nodes
+    meshes are all called "Mesh"). Other types (curves, text, metaballs)
+    evaluate into a mesh their data does not name, so they are keyed by
+    their object as well (Cycles' BKE_object_is_modified rule, simplified)."""
+    data_uid = obj.data.session_uid if obj.data is not None else 0
+    if obj.type == 'MESH':
+        return ('MESH', data_uid)
+    return (obj.type, obj.original.session_uid, data_uid)
+
+
+def mesh_key(obj, registry):
+    """(key of the object's local mesh: its geometry and whether UVs are
+    read, slot -> material index map, want_uvs)."""
+    slots = [s.material for s in obj.material_slots]
+    # Slots past the object's material list (or empty slots) use the default surface.
+    slot_map = np.array([registry.index(mat) for mat in slots] + [0], np.int32)
+    want_uvs = any(registry.is_textured(int(i)) for i in slot_map)
+    return (_geometry_key(obj), want_uvs), slot_map, want_uvs
+
+
+def mesh_names(obj):
+    """The original names whose geometry updates make an object's local mesh stale."""
+    return {obj.original.name_full, obj.data.name_full if obj.data is not None else ""}
 
 
 @dataclass
@@ -87,6 +150,17 @@ class Problems:
     empty_objects: list = field(default_factory=list)
     no_material: list = field(default_factory=list)
     no_uv_map: list = field(default_factory=list)
+
+    def note(self, obj, slot_map, want_uvs, local):
+        """Notes what is wrong with one instance; False if it has no faces."""
+        if len(slot_map) == 1 or all(s.material is None for s in obj.material_slots):
+            _note(self.no_material, obj.name)
+        if local is None or len(local.tris) == 0:
+            _note(self.empty_objects, obj.name)
+            return False
+        if want_uvs and not local.has_uv_map:
+            _note(self.no_uv_map, obj.name)
+        return True
 
     def warn(self, warnings):
         if self.empty_objects:
@@ -104,96 +178,157 @@ def _note(names, name):
         names.append(name)
 
 
-def mesh_key(obj, registry):
-    """(key of the object's local mesh, slot -> material index map, want_uvs)."""
-    slots = [s.material for s in obj.material_slots]
-    # Slots past the object's material list (or empty slots) use the default surface.
-    slot_map = np.array([registry.index(mat) for mat in slots] + [0], np.int32)
-    want_uvs = any(registry.is_textured(int(i)) for i in slot_map)
-    key = (obj.original.name_full, obj.data.name_full if obj.data else "", want_uvs)
-    return key, slot_map, want_uvs
+@dataclass(eq=False)
+class Piece:
+    """One object instance with faces: its local mesh, materials and
+    transform, all `assemble` needs to place it either as an instance of a
+    shared mesh or flattened into the world mesh. `flags` (ray visibility,
+    holdout) is set on every export: it costs no reading."""
+    group: tuple                  # (mesh key, slot map): instances that may share one mesh
+    local: _LocalMesh
+    slot_map: np.ndarray
+    slot: np.ndarray              # (T,) each triangle's slot, past-the-end slots clamped
+    tri_material: np.ndarray      # (T,) int32 material index
+    matrix: np.ndarray            # (4, 4) float64 object to world
+    emissive: bool
+    holdout_slots: np.ndarray     # (slots + 1,) bool
+    caustic_target: "tuple | None"  # bounding sphere if the instance is refractive
+    flags: int = VIS_ALL
+    _flat: "tuple | None" = None  # world-space arrays, made when first flattened
+
+    def flat(self):
+        """(vertices, triangles, normals | None, uvs | None) in world space."""
+        if self._flat is None:
+            local, m = self.local, self.matrix
+            co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+            # A mirroring transform (negative determinant) reverses the winding,
+            # and with it the front face the core reads from it: swap two corners
+            # so the front stays the mesh's own, as Cycles keeps it (and as an
+            # instance's inverse-transpose normal does).
+            mirrored = np.linalg.det(m[:3, :3]) < 0
+            corners = [0, 2, 1] if mirrored else [0, 1, 2]
+            uvs = local.uvs if local.uvs is None or not mirrored \
+                else np.ascontiguousarray(local.uvs.reshape(-1, 3, 2)[:, corners].reshape(-1, 6))
+            normals = None
+            if local.corner_normals is not None:
+                # Normals transform by the inverse transpose of the linear part.
+                try:
+                    nm = np.linalg.inv(m[:3, :3]).T
+                except np.linalg.LinAlgError:
+                    nm = np.eye(3)
+                n = local.corner_normals.reshape(-1, 3, 3)[:, corners].reshape(-1, 3).astype(np.float64) @ nm.T
+                normals = n.astype(np.float32).reshape(-1, 9)
+            self._flat = (co, np.ascontiguousarray(local.tris[:, corners]), normals, uvs)
+        return self._flat
+
+    def tri_flags(self):
+        return np.where(self.holdout_slots[self.slot], self.flags | TRI_HOLDOUT, self.flags).astype(np.uint8)
 
 
-def instance_piece(obj, matrix, registry, local, problems):
-    """The world-space Piece of one instance of `obj` (its local mesh
-    `local`, from _read_mesh), or None if it has no faces."""
-    key, slot_map, want_uvs = mesh_key(obj, registry)
-    if len(slot_map) == 1 or all(s.material is None for s in obj.material_slots):
-        _note(problems.no_material, obj.name)
-    if local is None or len(local.tris) == 0:
-        _note(problems.empty_objects, obj.name)
-        return None
+def instance_piece(obj, matrix, registry, mkey, slot_map, local):
+    """The Piece of one instance of `obj` (its local mesh `local`, from
+    _read_mesh, with faces)."""
     COUNTS["instance", obj.original.name_full] += 1
     m = np.array(matrix, np.float64)
-    co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
     slot = np.minimum(local.slot, len(slot_map) - 1)
-    if want_uvs and not local.has_uv_map:
-        _note(problems.no_uv_map, obj.name)
+    used = slot_map[np.unique(slot)]
+    holdout_slots = np.array([registry.is_holdout(s.material) for s in obj.material_slots] + [False], bool)
     target = None
-    if any(registry.is_refractive(int(i)) for i in slot_map[np.unique(slot)]):
+    if any(registry.is_refractive(int(i)) for i in used):
+        co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
         finite = co[np.all(np.isfinite(co), axis=1)]
         if len(finite):
             lo, hi = finite.min(axis=0), finite.max(axis=0)
             centre = (lo + hi) / 2
             target = (*centre, float(np.linalg.norm(finite - centre, axis=1).max()))
-    normals = None
-    if local.corner_normals is not None:
-        # Normals transform by the inverse transpose of the linear part.
-        try:
-            nm = np.linalg.inv(m[:3, :3]).T
-        except np.linalg.LinAlgError:
-            nm = np.eye(3)
-        n = local.corner_normals.reshape(-1, 3).astype(np.float64) @ nm.T
-        normals = n.astype(np.float32).reshape(-1, 9)
-    return Piece(co, local.tris, slot_map[slot], normals, local.uvs, target)
+    return Piece((mkey, tuple(slot_map.tolist())), local, slot_map, slot, np.ascontiguousarray(slot_map[slot]), m,
+                 any(registry.is_emissive(int(i)) for i in used), holdout_slots, target)
 
 
-def export_geometry(depsgraph, registry, warnings):
-    """World-space triangle soup of every visible object instance."""
-    cache = {}
-    pieces = []
+def export_geometry(depsgraph, registry, warnings, instancing=True):
+    """World-space triangle soup of every instance of a mesh used once (or
+    emitting light), and the meshes several instances share, with their
+    instances. instancing=False flattens every instance (the reference the
+    tests compare instancing against)."""
+    cache, pieces = {}, []
+    view_layer = getattr(depsgraph, "view_layer", None)
     problems = Problems()
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES:
             continue
-        key, _, want_uvs = mesh_key(obj, registry)
-        if key not in cache:
-            cache[key] = _read_mesh(obj, want_uvs)
-        pieces.append(instance_piece(obj, inst.matrix_world, registry, cache[key], problems))
+        mkey, slot_map, want_uvs = mesh_key(obj, registry)
+        if mkey not in cache:
+            cache[mkey] = _read_mesh(obj, want_uvs)
+        local = cache[mkey]
+        if not problems.note(obj, slot_map, want_uvs, local):
+            continue
+        piece = instance_piece(obj, inst.matrix_world, registry, mkey, slot_map, local)
+        piece.flags = instance_flags(inst, view_layer)
+        pieces.append(piece)
     problems.warn(warnings)
-    return assemble(pieces)
+    return assemble(pieces, instancing)
 
 
-def assemble(pieces):
-    """One Geometry of the pieces (None entries skipped), in their order."""
-    pieces = [p for p in pieces if p is not None]
-    if not pieces:
-        return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
-                        np.zeros(0, np.int32), None)
-    verts, tris, offset = [], [], 0
+def assemble(pieces, instancing=True):
+    """One Geometry of the pieces, in their order: the instances of a mesh
+    several share (object-linked materials equal too) as that mesh, once,
+    and their transforms; every other piece flattened into world space."""
+    count = {}
     for p in pieces:
-        verts.append(p.vertices)
-        tris.append(p.triangles + offset)
-        offset += len(p.vertices)
+        count[p.group] = count.get(p.group, 0) + 1
+
+    # Emissive meshes stay flattened: each emissive triangle is a light the
+    # shadow rays sample (lights.c, LIGHT_TRIANGLE) and must be in world space.
+    # So do instances hidden from some rays or holding out: the core keeps
+    # those flags per world triangle only.
+    def shared(p):
+        return (instancing and count[p.group] > 1 and not p.emissive and p.flags == VIS_ALL
+                and not p.holdout_slots.any())
+
+    flat, flags, targets = [], [], []
+    mesh_index, meshes, inst_mesh, inst_xfm = {}, [], [], []
+    for p in pieces:
+        if p.caustic_target is not None:
+            targets.append(p.caustic_target)
+        if shared(p):
+            if p.group not in mesh_index:
+                mesh_index[p.group] = len(meshes)
+                meshes.append((p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs))
+            inst_mesh.append(mesh_index[p.group])
+            inst_xfm.append(p.matrix[:3, :4].ravel())
+            continue
+        flat.append(p)
+        flags.append(p.tri_flags())
+    instances = {}
+    if meshes:
+        instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32),
+                         instance_transforms=np.ascontiguousarray(inst_xfm, np.float32).reshape(-1, 12))
+    caustic_targets = np.array(targets, np.float32).reshape(-1, 4) if targets else None
+    if not flat:
+        return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
+                        np.zeros(0, np.int32), None, None, caustic_targets, None, **instances)
+    arrays = [p.flat() for p in flat]
+    verts, tris, offset = [], [], 0
+    for v, t, _, _ in arrays:
+        verts.append(v)
+        tris.append(t + offset)
+        offset += len(v)
     normals = None
-    if any(p.normals is not None for p in pieces):
+    if any(n is not None for _, _, n, _ in arrays):
         # Flat triangles in a scene with smooth ones carry their face normal.
         filled = []
-        for p in pieces:
-            n = p.normals
+        for v, t, n, _ in arrays:
             if n is None:
-                v, t = p.vertices, p.triangles
                 fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
                 n = np.tile(fn, (1, 3)).astype(np.float32)
             filled.append(n)
         normals = np.ascontiguousarray(np.concatenate(filled), np.float32)
     uv = None
-    if any(p.uvs is not None for p in pieces):
+    if any(u is not None for _, _, _, u in arrays):
         uv = np.ascontiguousarray(np.concatenate(
-            [p.uvs if p.uvs is not None else np.zeros((len(p.triangles), 6), np.float32) for p in pieces]),
-            np.float32)
-    targets = [p.caustic_target for p in pieces if p.caustic_target is not None]
+            [u if u is not None else np.zeros((len(t), 6), np.float32) for _, t, _, u in arrays]), np.float32)
+    tri_flags = np.ascontiguousarray(np.concatenate(flags))
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
-                    np.ascontiguousarray(np.concatenate([p.tri_material for p in pieces])), normals, uv,
-                    np.array(targets, np.float32).reshape(-1, 4) if targets else None)
+                    np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
+                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances)

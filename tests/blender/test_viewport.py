@@ -260,9 +260,9 @@ def test_material_preview_renders_with_kajiya(bpy_kajiya, monkeypatch):
     calls = []
     original = KajiyaRenderEngine._render_tiles
 
-    def spy(self, scene, core_scene, width, height, settings):
-        calls.append((self.is_preview, settings.samples, width))
-        return original(self, scene, core_scene, width, height, settings)
+    def spy(self, scene, core_scene, region, passes, settings):
+        calls.append((self.is_preview, settings.samples, region[2]))
+        return original(self, scene, core_scene, region, passes, settings)
 
     monkeypatch.setattr(KajiyaRenderEngine, "_render_tiles", spy)
     _scene(bpy)
