@@ -158,8 +158,8 @@ class ExportCache:
                 local = None
             old = self.instances.get(key)
             if (old is None or old.mesh_key != mkey or not np.array_equal(old.matrix, matrix)
-                    or not np.array_equal(old.slot_map, slot_map) or obj.original.name_full in changed.geometry
-                    or (inst.is_instance and inst.parent.original.name_full in changed.geometry)
+                    or not np.array_equal(old.slot_map, slot_map) or ('OBJECT', obj.original.name_full) in changed.geometry
+                    or (inst.is_instance and ('OBJECT', inst.parent.original.name_full) in changed.geometry)
                     or (old.piece.local if old.piece is not None else None) is not local
                     or dirty_materials.intersection(slot_map.tolist())):
                 piece = None if local is None else \
@@ -205,7 +205,7 @@ class ExportCache:
 @dataclass
 class _Changes:
     """What depsgraph.updates says changed, by original name."""
-    geometry: set = field(default_factory=set)     # objects and object data
+    geometry: set = field(default_factory=set)     # objects and object data: (id_type, name)
     materials: list = field(default_factory=list)  # evaluated materials
     lights: bool = False
     world: bool = False
@@ -215,7 +215,8 @@ class _Changes:
         c = cls()
         for u in depsgraph.updates:
             ident = u.id
-            name = getattr(ident, "original", ident).name_full
+            # By type and name: an object and its mesh are often named alike.
+            name = (ident.id_type, getattr(ident, "original", ident).name_full)
             if isinstance(ident, bpy.types.Object):
                 if ident.type == 'LIGHT':
                     c.lights = True

@@ -140,8 +140,12 @@ def mesh_key(obj, registry):
 
 
 def mesh_names(obj):
-    """The original names whose geometry updates make an object's local mesh stale."""
-    return {obj.original.name_full, obj.data.name_full if obj.data is not None else ""}
+    """The original IDs, (id_type, name), whose geometry updates make an
+    object's local mesh stale."""
+    names = {('OBJECT', obj.original.name_full)}
+    if obj.data is not None:
+        names.add((obj.data.id_type, obj.data.original.name_full))
+    return names
 
 
 @dataclass
