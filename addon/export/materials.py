@@ -290,6 +290,7 @@ class MaterialRegistry:
             self.warnings.append(f"Material '{material.name}': not supported yet: "
                                  + "; ".join(dict.fromkeys(problems)))
         self.rows[self.index_of[key]] = row
+        self.holdout_of.pop(key, None)  # it may have become, or stopped being, a Holdout
         return True
 
     def array(self):
