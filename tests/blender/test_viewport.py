@@ -329,3 +329,73 @@ def test_an_update_that_changes_nothing_does_not_restart(bpy_kajiya, counts):
         assert view.session._generation == before
     finally:
         view.stop()
+
+
+def _same_arrays(a, b):
+    """Everything the core gets is equal: world mesh, flags, shared meshes
+    and their instances (material indices compared by their rows)."""
+    _same_export(a, b)
+    for name in ("normals", "uvs", "tri_flags", "caustic_targets", "instance_mesh", "instance_transforms"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            np.testing.assert_array_equal(x, y, err_msg=name)
+    assert len(a.meshes) == len(b.meshes)
+    for ma, mb in zip(a.meshes, b.meshes):
+        for k in (0, 1, 3, 4):
+            assert (ma[k] is None) == (mb[k] is None)
+            if ma[k] is not None:
+                np.testing.assert_array_equal(ma[k], mb[k])
+        np.testing.assert_array_equal(a.materials[ma[2]], b.materials[mb[2]])
+    assert a.film_transparent == b.film_transparent
+
+
+def test_the_cache_keeps_instancing_and_visibility_as_a_fresh_export(bpy_kajiya, counts):
+    """Two objects sharing one mesh go to the core once with two transforms,
+    an object hidden from shadow rays carries its flags, and an incremental
+    export after each edit is exactly the fresh export: moving an instance
+    or changing an object's ray visibility reads no mesh; editing the
+    shared mesh reads it once for both."""
+    bpy = bpy_kajiya
+    from addon import export
+    scene = _scene(bpy, samples=2)
+    shared = bpy.data.objects["A"].data
+    for name, x in (("D1", -2.5), ("D2", 2.5)):
+        ob = bpy.data.objects.new(name, shared)
+        ob.location = (x, 1.0, 0.5)
+        scene.collection.objects.link(ob)
+    bpy.data.objects["A"].data = bpy.data.objects["B"].data.copy()
+    bpy.data.objects["B"].visible_shadow = False
+    bpy.context.view_layer.update()
+    cache = export.ExportCache()
+    first = cache.export(None, bpy.context.evaluated_depsgraph_get(), W, H, incremental=True)
+    assert len(first.meshes) == 1 and len(first.instance_mesh) == 2
+    assert first.tri_flags is not None and set(np.unique(first.tri_flags)) == {31, 31 & ~16}
+    edits = {
+        "move D1": (lambda: setattr(bpy.data.objects["D1"], "location", (-2.0, 1.5, 0.7)), {("instance", "D1")}),
+        "hide D2 from the camera": (lambda: setattr(bpy.data.objects["D2"], "visible_camera", False), set()),
+        "show B to shadows": (lambda: setattr(bpy.data.objects["B"], "visible_shadow", True), set()),
+        "reshape the shared mesh": (lambda: shared.vertices[0].co.__setitem__(2, -0.9), None),
+        "mirror D1": (lambda: setattr(bpy.data.objects["D1"], "scale", (-1.0, 1.0, 1.0)), {("instance", "D1")}),
+    }
+    for name, (edit, expected) in edits.items():
+        counts.clear()
+        changed = []
+        with _Updates(bpy, lambda dg: changed.append(
+                cache.export(None, dg, W, H, incremental=True) and cache.changed)) as up:
+            edit()
+            bpy.context.view_layer.update()
+        assert up.calls >= 1 and any(changed), name
+        if expected is None:  # one read of the mesh, for both of its objects
+            assert sum(v for k, v in counts.items() if k[0] == "mesh") == 1, (name, dict(counts))
+            assert {k for k in counts if k[0] == "instance"} == {("instance", "D1"), ("instance", "D2")}
+        else:
+            assert set(counts) == expected, (name, dict(counts))
+        incremental = cache.export(None, bpy.context.evaluated_depsgraph_get(), W, H, incremental=True)
+        _same_arrays(incremental, export.export_scene(None, bpy.context.evaluated_depsgraph_get(), W, H))
+        if name == "hide D2 from the camera":
+            # D2 is flattened with its flags; D1 alone is still an instance of the mesh.
+            assert len(incremental.instance_mesh) == 1 and 31 & ~1 in incremental.tri_flags
+        if name == "show B to shadows":
+            assert 31 & ~16 not in incremental.tri_flags
+

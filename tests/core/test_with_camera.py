@@ -59,3 +59,49 @@ def test_a_bad_camera_raises_a_clear_error():
         base.with_camera(camera_looking_down(2.0, 0.6), 0, 8)
     with pytest.raises(TypeError):
         base.with_camera(np.zeros(24, np.float64), 8, 8)
+
+
+def test_a_derived_scene_shares_instances_flags_and_film_with_its_base():
+    """Instances (their BVHs and top level), per-triangle visibility flags
+    and the transparent film are the base's: the derived scene renders, data
+    passes included, what a scene built with its camera renders, and still
+    does once the base is gone (the base alone frees them: the sanitized
+    run would report a double free or a use after free)."""
+    from test_core import icosphere
+    v, t = icosphere(1)
+    floor = quad(-1, 1, -1, 1, 0.0)  # the world shows around it
+    ceiling = quad(-0.5, 0.5, -0.5, 0.5, 1.0, flip=True)
+    hidden = quad(-0.3, 0.3, -0.3, 0.3, 0.6)  # shadows nothing, seen by the camera
+    mats = [diffuse(0.5), emitter(5), diffuse((0.8, 0.2, 0.2))]
+    xfms = np.array([[0.2, 0, 0, -0.8, 0, 0.2, 0, 0.3, 0, 0, 0.2, 0.2],
+                     [0, -0.15, 0, 0.7, 0.15, 0, 0, -0.4, 0, 0, 0.15, 0.15]], np.float32)
+    flags = np.array([31, 31, 31, 31, 31 & ~16, 31 & ~16], np.uint8)
+
+    def scene(camera, size):
+        return build([floor + (0,), ceiling + (1,), hidden + (2,)], mats, camera=camera, world=(0.1, 0.2, 0.3),
+                     size=size, seed=3, max_bounces=4, tri_flags=flags, film_transparent=True,
+                     meshes=[(v, t, np.full(len(t), 2, np.int32))], instance_mesh=np.zeros(2, np.int32),
+                     instance_transforms=xfms)
+
+    def with_passes(sc, w, h):
+        out, depth = np.empty((h, w, 4), np.float32), np.empty((h, w, 1), np.float32)
+        normal = np.empty((h, w, 3), np.float32)
+        assert sc.render_tile(0, 0, w, h, 0, 8, out, depth=depth, normal=normal)["completed"]
+        return out, depth, normal
+
+    base = scene(camera_looking_down(2.0, 0.6), (24, 24))
+    assert base.stats()["instances"] == 2
+    other = camera_looking_down(1.5, 0.9, x=0.3, y=-0.1)
+    derived = base.with_camera(other, 20, 12)
+    expected = with_passes(scene(other, (20, 12)), 20, 12)
+    for a, b in zip(with_passes(derived, 20, 12), expected):
+        assert np.array_equal(a, b)
+    alpha = expected[0][..., 3]
+    assert alpha.min() == 0.0 and alpha.max() == 1.0  # the film is transparent where the world shows
+    del base
+    gc.collect()
+    again = derived.with_camera(other, 20, 12)
+    del derived
+    gc.collect()
+    for a, b in zip(with_passes(again, 20, 12), expected):
+        assert np.array_equal(a, b)
