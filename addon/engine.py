@@ -211,11 +211,13 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # loaded): the render thread stops and is joined before the engine
         # and its data go.
         # If something still held the engine when Blender freed it, its RNA is
-        # gone by now and bpy's attribute lookup raises: read the instance's
-        # own dictionary past it.
+        # gone by now and bpy's attribute lookup (hasattr, getattr) raises
+        # ReferenceError: read the instance's own dictionary past it. Should
+        # even that fail, the ViewportRender stops itself when it is dropped
+        # (weakref.finalize), and every one stops on file load and unregister.
         try:
             view = object.__getattribute__(self, "__dict__").get("_view")
-        except (AttributeError, ReferenceError):
+        except Exception:
             view = None
         if view is not None:
             view.stop()
@@ -367,11 +369,23 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
 classes = (KajiyaRenderEngine,)
 
 
+@bpy.app.handlers.persistent
+def _stop_viewports(*_):
+    """A file load frees every engine: no viewport render outlives it, even
+    one whose engine something still holds."""
+    viewport.stop_all()
+
+
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
+    if _stop_viewports not in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.append(_stop_viewports)
 
 
 def unregister():
+    if _stop_viewports in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_stop_viewports)
+    viewport.stop_all()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

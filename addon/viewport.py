@@ -21,6 +21,7 @@ and cancels the old (Scene.cancel), whose pass is then dropped.
 import math
 import os
 import threading
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
@@ -40,6 +41,9 @@ PREVIEW_STEP = 4
 # An RGBA16F texture holds at most 65504: brighter would draw black (inf).
 HALF_MAX = 65000.0
 TILE = 64
+
+# Every ViewportRender not stopped yet (stop_all).
+_LIVE = weakref.WeakSet()
 
 
 def camera_zoom(view_camera_zoom):
@@ -375,6 +379,12 @@ class ViewportRender:
         self.texture = None
         self.texture_version = -1
         self.warnings = []
+        # The session stops however this goes: stop(), the engine's __del__,
+        # or the last reference dropped without either (an engine whose RNA
+        # Blender freed first cannot be relied on to run its code), at exit too.
+        # The callback holds the session only, never this object.
+        self._finalizer = weakref.finalize(self, self.session.stop)
+        _LIVE.add(self)
 
     def update(self, depsgraph, view, width, height):
         """view_update: export what changed and restart."""
@@ -429,6 +439,12 @@ class ViewportRender:
             engine.tag_redraw()
 
     def stop(self):
-        self.session.stop()
+        self._finalizer()  # once: later calls do nothing
         self.texture = None
+
+
+def stop_all():
+    """Stops every viewport render (file load, add-on unregister)."""
+    for view in list(_LIVE):
+        view.stop()
 

@@ -399,3 +399,44 @@ def test_the_cache_keeps_instancing_and_visibility_as_a_fresh_export(bpy_kajiya,
         if name == "show B to shadows":
             assert 31 & ~16 not in incremental.tri_flags
 
+
+def _running(bpy, scene):
+    view = _view_render(bpy)
+    view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), W, H)
+    assert view.session.wait(samples=1, timeout=120)
+    assert not view.session.converged()
+    return view
+
+
+def test_the_viewport_thread_stops_however_the_engine_goes(bpy_kajiya):
+    """The engine's __del__ stops the render even when Blender freed its
+    RNA first (any attribute lookup then raises ReferenceError); a
+    ViewportRender dropped without stop() stops itself; a file load stops
+    every one, even one whose engine something still holds."""
+    bpy = bpy_kajiya
+    from addon.engine import KajiyaRenderEngine
+    scene = _scene(bpy, samples=1 << 20)
+
+    class Freed:
+        """An engine whose RNA is gone, as bpy shows it."""
+        def __getattribute__(self, name):
+            raise ReferenceError("StructRNA of type KajiyaRenderEngine has been removed")
+
+    view = _running(bpy, scene)
+    freed = Freed()
+    object.__getattribute__(freed, "__dict__")["_view"] = view
+    with pytest.raises(ReferenceError):
+        hasattr(freed, "__dict__")
+    KajiyaRenderEngine.__del__(freed)
+    assert not view.session.alive
+
+    view = _running(bpy, scene)
+    session = view.session
+    del view
+    gc.collect()
+    assert not session.alive
+
+    held = _running(bpy, scene)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert not held.session.alive
+    assert not [t for t in threading.enumerate() if t.name.startswith("kajiya-view")]
