@@ -348,9 +348,12 @@ def _tiles(width, height):
 
 
 def _displayable(rgba):
+    """Premultiplied RGBA for an RGBA16F texture. Alpha is the film's: a
+    transparent film and holdouts let the viewport's background through, as
+    in Cycles' viewport."""
     out = np.nan_to_num(rgba, nan=0.0, posinf=HALF_MAX)
     np.clip(out, 0.0, HALF_MAX, out=out)
-    out[..., 3] = 1.0
+    np.clip(out[..., 3], 0.0, 1.0, out=out[..., 3])
     return out  # never written again: the session swaps in new arrays
 
 

@@ -74,9 +74,12 @@ def _view_render(bpy, **kw):
     return ViewportRender(threads=2, **kw)
 
 
-def test_progressive_viewport_ends_as_the_final_render(bpy_kajiya, tmp_path):
+@pytest.mark.parametrize("transparent", [False, True])
+def test_progressive_viewport_ends_as_the_final_render(bpy_kajiya, tmp_path, transparent):
     bpy = bpy_kajiya
     scene = _scene(bpy, samples=8)
+    # A transparent film: the viewport keeps the film's alpha (the world a hole).
+    scene.render.film_transparent = transparent
     final = render_to_array(bpy, str(tmp_path / "final.exr"))
     view = _view_render(bpy)
     try:
@@ -95,6 +98,7 @@ def test_progressive_viewport_ends_as_the_final_render(bpy_kajiya, tmp_path):
         assert seen[-1] == 8
         assert image.shape == (H, W, 4)
         np.testing.assert_allclose(image, final, rtol=2e-6, atol=1e-7)
+        assert (image[..., 3].min() == 0.0) == transparent and image[..., 3].max() == 1.0
         # It was progressive: one sample is a noisier, different image.
         if 1 in seen:
             assert not np.allclose(one, final, rtol=1e-3)
