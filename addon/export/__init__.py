@@ -138,7 +138,7 @@ class ExportCache:
             del self.local[key], self.local_names[key]
         view_layer = getattr(depsgraph, "view_layer", None)
         problems = mesh.Problems()
-        instances, pieces = {}, []
+        instances, pieces, memo = {}, [], {}
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type not in mesh.GEOMETRY_TYPES:
@@ -150,9 +150,11 @@ class ExportCache:
             if mkey not in self.local:
                 self.local[mkey] = mesh._read_mesh(obj, want_uvs)
                 self.local_names[mkey] = set()
-            self.local_names[mkey] |= mesh.mesh_names(obj)
+            names = self.local_names[mkey]
+            if ('OBJECT', obj.original.name_full) not in names:  # once an object, not once an instance
+                names |= mesh.mesh_names(obj)
             local = self.local[mkey]
-            matrix = np.array(inst.matrix_world, np.float32)
+            matrix = np.array(inst.matrix_world, np.float64)
             flags = mesh.instance_flags(inst, view_layer)
             if not problems.note(obj, slot_map, want_uvs, local):
                 local = None
@@ -163,7 +165,7 @@ class ExportCache:
                     or (old.piece.local if old.piece is not None else None) is not local
                     or dirty_materials.intersection(slot_map.tolist())):
                 piece = None if local is None else \
-                    mesh.instance_piece(obj, inst.matrix_world, registry, mkey, slot_map, local)
+                    mesh.instance_piece(obj, matrix, registry, mkey, slot_map, local, memo)
                 old = _Cached(piece, mkey, slot_map, matrix, flags)
                 self.changed = True
             elif old.flags != flags:

@@ -229,24 +229,33 @@ class Piece:
         return np.where(self.holdout_slots[self.slot], self.flags | TRI_HOLDOUT, self.flags).astype(np.uint8)
 
 
-def instance_piece(obj, matrix, registry, mkey, slot_map, local):
+def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None):
     """The Piece of one instance of `obj` (its local mesh `local`, from
-    _read_mesh, with faces)."""
+    _read_mesh, with faces). memo: a dict kept over one export, so that the
+    instances of one mesh share its per-triangle arrays (computed once, not
+    once an instance)."""
     COUNTS["instance", obj.original.name_full] += 1
-    m = np.array(matrix, np.float64)
-    slot = np.minimum(local.slot, len(slot_map) - 1)
-    used = slot_map[np.unique(slot)]
-    holdout_slots = np.array([registry.is_holdout(s.material) for s in obj.material_slots] + [False], bool)
+    m = np.asarray(matrix, np.float64)
+    group = (mkey, tuple(slot_map.tolist()))
+    shared = memo.get(group) if memo is not None else None
+    if shared is None or shared[0] is not local:
+        slot = np.minimum(local.slot, len(slot_map) - 1)
+        used = slot_map[np.unique(slot)]
+        holdout_slots = np.array([registry.is_holdout(s.material) for s in obj.material_slots] + [False], bool)
+        shared = (local, slot, np.ascontiguousarray(slot_map[slot]), holdout_slots,
+                  any(registry.is_emissive(int(i)) for i in used), any(registry.is_refractive(int(i)) for i in used))
+        if memo is not None:
+            memo[group] = shared
+    _, slot, tri_material, holdout_slots, emissive, refractive = shared
     target = None
-    if any(registry.is_refractive(int(i)) for i in used):
+    if refractive:
         co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
         finite = co[np.all(np.isfinite(co), axis=1)]
         if len(finite):
             lo, hi = finite.min(axis=0), finite.max(axis=0)
             centre = (lo + hi) / 2
             target = (*centre, float(np.linalg.norm(finite - centre, axis=1).max()))
-    return Piece((mkey, tuple(slot_map.tolist())), local, slot_map, slot, np.ascontiguousarray(slot_map[slot]), m,
-                 any(registry.is_emissive(int(i)) for i in used), holdout_slots, target)
+    return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target)
 
 
 def export_geometry(depsgraph, registry, warnings, instancing=True):
@@ -254,7 +263,7 @@ def export_geometry(depsgraph, registry, warnings, instancing=True):
     emitting light), and the meshes several instances share, with their
     instances. instancing=False flattens every instance (the reference the
     tests compare instancing against)."""
-    cache, pieces = {}, []
+    cache, pieces, memo = {}, [], {}
     view_layer = getattr(depsgraph, "view_layer", None)
     problems = Problems()
     for inst in depsgraph.object_instances:
@@ -267,7 +276,7 @@ def export_geometry(depsgraph, registry, warnings, instancing=True):
         local = cache[mkey]
         if not problems.note(obj, slot_map, want_uvs, local):
             continue
-        piece = instance_piece(obj, inst.matrix_world, registry, mkey, slot_map, local)
+        piece = instance_piece(obj, inst.matrix_world, registry, mkey, slot_map, local, memo)
         piece.flags = instance_flags(inst, view_layer)
         pieces.append(piece)
     problems.warn(warnings)
