@@ -1,181 +1,402 @@
 /* Binned SAH BVH (Wald, "On fast Construction of SAH-based Bounding Volume
- * Hierarchies", RT 2007) and its traversal. */
+ * Hierarchies", RT 2007) and its traversal.
+ *
+ * The build touches each triangle once per tree level in two linear passes
+ * (binning on all three axes, then an in-place partition) over a packed
+ * 32-byte reference per triangle, with no allocation per node: a node's box
+ * and its centroids' box come from its parent's bins and partition, never
+ * from a pass of their own. Nodes of at most BVH_SWEEP_MAX triangles get an
+ * exact SAH sweep instead of bins and choose between a leaf and a split by
+ * the SAH. The tree depends on the input order only (no threads, no hashing). */
 #include "bvh.h"
 
 #include <stdlib.h>
+#include <string.h>
 
 #define BVH_BINS 16
+#define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 #define BVH_MAX_LEAF 8
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
 #define BVH_STACK 128
+#define BVH_LINE 64               /* bytes of a cache line: one pair of children */
 #define BVH_TRAVERSAL_COST 1.0f  /* relative to one triangle test */
 
-typedef struct { vec3 lo, hi; } aabb;
+/* Four floats, SSE where there is SSE; lane 3 is unused (kept 0). min/max
+ * return the second operand when either is NaN, in both versions.
+ * -DBVH_NO_SIMD builds the portable version (to test it on x86). */
+#if (defined(__SSE2__) || defined(_M_X64)) && !defined(BVH_NO_SIMD)
+#define BVH_SSE 1
+#include <emmintrin.h>
+typedef __m128 f4;
+static inline f4 f4_load(const void *p) { return _mm_loadu_ps((const float *)p); }
+static inline void f4_store(float *p, f4 a) { _mm_storeu_ps(p, a); }
+static inline f4 f4_set(float x, float y, float z) { return _mm_set_ps(0.0f, z, y, x); }
+static inline f4 f4_splat(float x) { return _mm_set1_ps(x); }
+static inline f4 f4_add(f4 a, f4 b) { return _mm_add_ps(a, b); }
+static inline f4 f4_sub(f4 a, f4 b) { return _mm_sub_ps(a, b); }
+static inline f4 f4_mul(f4 a, f4 b) { return _mm_mul_ps(a, b); }
+static inline f4 f4_min(f4 a, f4 b) { return _mm_min_ps(a, b); }
+static inline f4 f4_max(f4 a, f4 b) { return _mm_max_ps(a, b); }
+static inline f4 f4_xyz(f4 a) { return _mm_and_ps(a, _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1))); }
+static inline void f4_trunc(f4 a, int32_t out[4]) { _mm_storeu_si128((__m128i *)out, _mm_cvttps_epi32(a)); }
+#else
+typedef struct { float v[4]; } f4;
+static inline f4 f4_load(const void *p) { f4 r; memcpy(r.v, p, sizeof(r.v)); return r; }
+static inline void f4_store(float *p, f4 a) { memcpy(p, a.v, sizeof(a.v)); }
+static inline f4 f4_set(float x, float y, float z) { f4 r = {{x, y, z, 0.0f}}; return r; }
+static inline f4 f4_splat(float x) { f4 r = {{x, x, x, x}}; return r; }
+#define F4_OP(name, expr) \
+    static inline f4 name(f4 a, f4 b) { f4 r; for (int k = 0; k < 4; k++) { float x = a.v[k], y = b.v[k]; r.v[k] = (expr); } return r; }
+F4_OP(f4_add, x + y)
+F4_OP(f4_sub, x - y)
+F4_OP(f4_mul, x * y)
+F4_OP(f4_min, x < y ? x : y)
+F4_OP(f4_max, x > y ? x : y)
+#undef F4_OP
+static inline f4 f4_xyz(f4 a) { a.v[3] = 0.0f; return a; }
+static inline void f4_trunc(f4 a, int32_t out[4]) { for (int k = 0; k < 4; k++) out[k] = (int32_t)a.v[k]; }
+#endif
 
-static inline aabb aabb_empty(void) {
-    aabb b = {v3(INFINITY, INFINITY, INFINITY), v3(-INFINITY, -INFINITY, -INFINITY)};
+static inline float kmin(float a, float b) { return a < b ? a : b; }
+static inline float kmax(float a, float b) { return a > b ? a : b; }
+
+/* A triangle during the build: its box and its input index, 32 bytes. */
+typedef struct {
+    float lo[3];
+    int32_t id;
+    float hi[3];
+    int32_t pad;           /* 0: lane 3 of hi */
+} prim_ref;
+
+typedef struct { f4 lo, hi; } box4;
+
+static inline box4 box_empty(void) {
+    box4 b = {f4_splat(INFINITY), f4_splat(-INFINITY)};
     return b;
 }
-static inline void aabb_grow(aabb *b, vec3 p) { b->lo = vmin(b->lo, p); b->hi = vmax(b->hi, p); }
-static inline void aabb_merge(aabb *b, const aabb *o) { b->lo = vmin(b->lo, o->lo); b->hi = vmax(b->hi, o->hi); }
-static inline float aabb_area(const aabb *b) {
-    vec3 e = vsub(b->hi, b->lo);
-    if (e.x < 0) return 0.0f;
-    return 2.0f * (e.x * e.y + e.y * e.z + e.z * e.x);
+static inline f4 ref_lo(const prim_ref *p) { return f4_xyz(f4_load(p->lo)); }  /* drops the id */
+static inline f4 ref_hi(const prim_ref *p) { return f4_load(p->hi); }
+/* The centroid, doubled (lo + hi) everywhere: the same bins for less work. */
+static inline f4 ref_centroid(const prim_ref *p) { return f4_add(ref_lo(p), ref_hi(p)); }
+static inline void box_grow(box4 *b, f4 lo, f4 hi) { b->lo = f4_min(b->lo, lo); b->hi = f4_max(b->hi, hi); }
+static inline void box_grow_point(box4 *b, f4 c) { b->lo = f4_min(b->lo, c); b->hi = f4_max(b->hi, c); }
+/* Half the surface area; 0 for an empty box. */
+static inline float box_half_area(const box4 *b) {
+#ifdef BVH_SSE
+    __m128 e = _mm_sub_ps(b->hi, b->lo);
+    __m128 yzx = _mm_shuffle_ps(e, e, _MM_SHUFFLE(3, 0, 2, 1));
+    __m128 p = _mm_mul_ps(e, yzx);  /* xy, yz, zx */
+    float x = _mm_cvtss_f32(e);
+    float a = _mm_cvtss_f32(p) + _mm_cvtss_f32(_mm_shuffle_ps(p, p, 1)) + _mm_cvtss_f32(_mm_shuffle_ps(p, p, 2));
+    return x >= 0.0f ? a : 0.0f;
+#else
+    float x = b->hi.v[0] - b->lo.v[0], y = b->hi.v[1] - b->lo.v[1], z = b->hi.v[2] - b->lo.v[2];
+    return x >= 0.0f ? x * y + y * z + z * x : 0.0f;
+#endif
 }
 
 typedef struct {
-    const aabb *boxes;
-    const vec3 *centroids;
-    int32_t *idx;
+    prim_ref *refs;
     bvh_node *nodes;
     int32_t node_count;
 } builder;
 
-static void make_leaf(bvh_node *node, int32_t start, int32_t count) {
-    node->offset = start;
-    node->count = count;
+static void set_node_box(bvh_node *node, const box4 *b) {
+    float lo[4], hi[4];
+    f4_store(lo, b->lo);
+    f4_store(hi, b->hi);
+    for (int a = 0; a < 3; a++) { node->bmin[a] = lo[a]; node->bmax[a] = hi[a]; }
 }
 
-/* Nodes are numbered in depth-first order as they are visited, so an
- * interior node's left child is always the next node in memory. */
-static int32_t build_node(builder *bd, int32_t start, int32_t end, int depth) {
-    int32_t node_i = bd->node_count++;
-    bvh_node *node = &bd->nodes[node_i];
-    aabb bounds = aabb_empty(), cbounds = aabb_empty();
+static void range_bounds(const prim_ref *r, int32_t start, int32_t end, box4 *b, box4 *cb) {
+    *b = box_empty();
+    *cb = box_empty();
     for (int32_t i = start; i < end; i++) {
-        aabb_merge(&bounds, &bd->boxes[bd->idx[i]]);
-        aabb_grow(&cbounds, bd->centroids[bd->idx[i]]);
+        box_grow(b, ref_lo(&r[i]), ref_hi(&r[i]));
+        box_grow_point(cb, ref_centroid(&r[i]));
     }
-    node->bmin[0] = bounds.lo.x; node->bmin[1] = bounds.lo.y; node->bmin[2] = bounds.lo.z;
-    node->bmax[0] = bounds.hi.x; node->bmax[1] = bounds.hi.y; node->bmax[2] = bounds.hi.z;
-    int32_t n = end - start;
-    if (n <= 2) { make_leaf(node, start, n); return node_i; }
+}
 
-    vec3 ext = vsub(cbounds.hi, cbounds.lo);
-    int axis = ext.x > ext.y ? (ext.x > ext.z ? 0 : 2) : (ext.y > ext.z ? 1 : 2);
-    float extent = vget(ext, axis);
-    int32_t mid;
-    if (!(extent > 0.0f)) {
-        /* All centroids coincide: no plane separates them. */
-        if (n <= BVH_MAX_LEAF) { make_leaf(node, start, n); return node_i; }
-        mid = start + n / 2;
-    } else if (depth >= BVH_MAX_SAH_DEPTH) {
-        /* Object median along the widest axis: partial sort by nth-element is
-         * overkill here; a centroid-midpoint split keeps depth bounded enough. */
-        float split = vget(cbounds.lo, axis) + 0.5f * extent;
-        int32_t i = start, j = end - 1;
-        while (i <= j) {
-            if (vget(bd->centroids[bd->idx[i]], axis) < split) i++;
-            else { int32_t tmp = bd->idx[i]; bd->idx[i] = bd->idx[j]; bd->idx[j] = tmp; j--; }
-        }
-        mid = i;
-        if (mid == start || mid == end) mid = start + n / 2;
-    } else {
-        /* Binned SAH over the three axes. */
-        float best_cost = INFINITY;
-        int best_axis = -1, best_bin = -1;
-        for (int a = 0; a < 3; a++) {
-            float lo = vget(cbounds.lo, a), ea = vget(ext, a);
-            if (!(ea > 0.0f)) continue;
-            float scale = BVH_BINS / ea;
-            aabb bins[BVH_BINS];
-            int32_t counts[BVH_BINS] = {0};
-            for (int b = 0; b < BVH_BINS; b++) bins[b] = aabb_empty();
-            for (int32_t i = start; i < end; i++) {
-                int b = (int)((vget(bd->centroids[bd->idx[i]], a) - lo) * scale);
-                if (b >= BVH_BINS) b = BVH_BINS - 1;
-                if (b < 0) b = 0;
-                counts[b]++;
-                aabb_merge(&bins[b], &bd->boxes[bd->idx[i]]);
-            }
-            float right_area[BVH_BINS];
-            int32_t right_count[BVH_BINS];
-            aabb acc = aabb_empty();
-            int32_t c = 0;
-            for (int b = BVH_BINS - 1; b > 0; b--) {
-                aabb_merge(&acc, &bins[b]);
-                c += counts[b];
-                right_area[b] = aabb_area(&acc);
-                right_count[b] = c;
-            }
-            acc = aabb_empty();
-            c = 0;
-            for (int b = 0; b < BVH_BINS - 1; b++) {
-                aabb_merge(&acc, &bins[b]);
-                c += counts[b];
-                if (c == 0 || right_count[b + 1] == 0) continue;
-                float cost = aabb_area(&acc) * c + right_area[b + 1] * right_count[b + 1];
-                if (cost < best_cost) { best_cost = cost; best_axis = a; best_bin = b; }
-            }
-        }
-        float leaf_cost = (float)n;
-        float area = aabb_area(&bounds);
-        float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
-        if (best_axis < 0 || (split_cost >= leaf_cost && n <= BVH_MAX_LEAF)) {
-            if (n <= BVH_MAX_LEAF) { make_leaf(node, start, n); return node_i; }
-            mid = start + n / 2;
-        } else {
-            axis = best_axis;
-            float lo = vget(cbounds.lo, axis), scale = BVH_BINS / vget(ext, axis);
-            int32_t i = start, j = end - 1;
-            while (i <= j) {
-                int b = (int)((vget(bd->centroids[bd->idx[i]], axis) - lo) * scale);
-                if (b >= BVH_BINS) b = BVH_BINS - 1;
-                if (b <= best_bin) i++;
-                else { int32_t tmp = bd->idx[i]; bd->idx[i] = bd->idx[j]; bd->idx[j] = tmp; j--; }
-            }
-            mid = i;
-            if (mid == start || mid == end) mid = start + n / 2;
+static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds,
+                       const box4 *cbounds, int depth);
+
+static void split_and_recurse(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis,
+                              const box4 *lb, const box4 *lcb, const box4 *rb, const box4 *rcb, int depth) {
+    int32_t pair = bd->node_count;
+    bd->node_count += 2;
+    bvh_node *node = &bd->nodes[node_i];
+    node->count = -(axis + 1);
+    node->offset = pair;
+    build_node(bd, pair, start, mid, lb, lcb, depth + 1);
+    build_node(bd, pair + 1, mid, end, rb, rcb, depth + 1);
+}
+
+static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis, int depth) {
+    box4 lb, lcb, rb, rcb;
+    range_bounds(bd->refs, start, mid, &lb, &lcb);
+    range_bounds(bd->refs, mid, end, &rb, &rcb);
+    split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &lcb, &rb, &rcb, depth);
+}
+
+static inline float centroid_axis(const prim_ref *p, int axis) { return p->lo[axis] + p->hi[axis]; }
+
+/* Exact SAH over every split of the range sorted along each axis: sorts of
+ * at most BVH_SWEEP_MAX keys, the references moved once, for the axis
+ * chosen. The children's boxes come from the sweep (their centroid boxes
+ * are not needed: they are small too). */
+static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
+    int32_t n = end - start;
+    prim_ref *r = bd->refs + start;
+    uint8_t ord[3][BVH_SWEEP_MAX];
+    for (int a = 0; a < 3; a++) {
+        /* Insertion sort by centroid, stable: the order depends on the input order only. */
+        float key[BVH_SWEEP_MAX];
+        for (int32_t i = 0; i < n; i++) {
+            float k = centroid_axis(&r[i], a);
+            int32_t j = i - 1;
+            while (j >= 0 && key[j] > k) { key[j + 1] = key[j]; ord[a][j + 1] = ord[a][j]; j--; }
+            key[j + 1] = k;
+            ord[a][j + 1] = (uint8_t)i;
         }
     }
-    build_node(bd, start, mid, depth + 1);
-    int32_t right = build_node(bd, mid, end, depth + 1);
-    node = &bd->nodes[node_i];
-    node->count = -(axis + 1);
-    node->offset = right;
-    return node_i;
+    float best_cost = INFINITY;
+    int best_axis = -1;
+    int32_t best_i = -1;
+    box4 best_l = box_empty(), best_r = box_empty();
+    for (int a = 0; a < 3; a++) {
+        box4 right[BVH_SWEEP_MAX];
+        float right_area[BVH_SWEEP_MAX];
+        box4 acc = box_empty();
+        for (int32_t i = n - 1; i > 0; i--) {
+            const prim_ref *p = &r[ord[a][i]];
+            box_grow(&acc, ref_lo(p), ref_hi(p));
+            right[i] = acc;
+            right_area[i] = box_half_area(&acc);
+        }
+        acc = box_empty();
+        for (int32_t i = 0; i < n - 1; i++) {
+            const prim_ref *p = &r[ord[a][i]];
+            box_grow(&acc, ref_lo(p), ref_hi(p));
+            float cost = box_half_area(&acc) * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
+            if (cost < best_cost) {
+                best_cost = cost; best_axis = a; best_i = i;
+                best_l = acc; best_r = right[i + 1];
+            }
+        }
+    }
+    float area = box_half_area(bounds);
+    float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
+    if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays the leaf it was made */
+    if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
+    prim_ref tmp[BVH_SWEEP_MAX];
+    for (int32_t i = 0; i < n; i++) tmp[i] = r[ord[best_axis][i]];
+    memcpy(r, tmp, sizeof(prim_ref) * (size_t)n);
+    split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_l, &best_r, &best_r,
+                      depth);
+}
+
+/* The bin of a centroid: c >= clo exactly (clo is the centroids' minimum),
+ * so f is in [0, inf] or NaN (inf - inf), and min maps NaN to the last bin.
+ * The binning and the partition must use this one expression. */
+static inline void bin_of(f4 centroid, f4 clo, f4 scale, f4 last, int32_t b[4]) {
+    f4_trunc(f4_min(f4_mul(f4_sub(centroid, clo), scale), last), b);
+}
+
+/* The two children of a node are allocated together, in depth-first order. */
+static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds,
+                       const box4 *cbounds, int depth) {
+    bvh_node *node = &bd->nodes[node_i];
+    set_node_box(node, bounds);
+    int32_t n = end - start;
+    node->offset = start;
+    node->count = n;
+    if (n <= 2) return;
+    if (depth >= BVH_MAX_SAH_DEPTH) {
+        if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
+        return;
+    }
+    if (n <= BVH_SWEEP_MAX) { build_small(bd, node_i, start, end, bounds, depth); return; }
+
+    /* Binned SAH over the three axes in one pass. */
+    float clo[4], chi[4], sc[3];
+    f4_store(clo, cbounds->lo);
+    f4_store(chi, cbounds->hi);
+    int any = 0;
+    for (int a = 0; a < 3; a++) {
+        float ext = chi[a] - clo[a];
+        sc[a] = ext > 0.0f ? (float)BVH_BINS / ext : 0.0f;
+        if (!(sc[a] < INFINITY)) sc[a] = 0.0f;  /* a denormal extent: no split on this axis */
+        any |= sc[a] > 0.0f;
+    }
+    if (!any) {  /* coincident centroids: no plane separates them */
+        if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
+        return;
+    }
+    const f4 lo4 = f4_set(clo[0], clo[1], clo[2]), scale4 = f4_set(sc[0], sc[1], sc[2]);
+    const f4 last = f4_splat((float)(BVH_BINS - 1));
+    /* Two sets of bins, for even and odd triangles: neighbours in a mesh
+     * fall in the same bin, and one set would chain every update on the
+     * previous one's store. */
+    box4 bins[3][BVH_BINS], bins1[3][BVH_BINS];
+    int32_t counts[3][BVH_BINS], counts1[3][BVH_BINS];
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < BVH_BINS; b++) {
+            bins[a][b] = bins1[a][b] = box_empty();
+            counts[a][b] = counts1[a][b] = 0;
+        }
+    const prim_ref *r = bd->refs;
+    int32_t i = start;
+    for (; i + 1 < end; i += 2) {
+        int32_t b0[4], b1[4];
+        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
+        f4 lo1 = ref_lo(&r[i + 1]), hi1 = ref_hi(&r[i + 1]);
+        bin_of(f4_add(lo0, hi0), lo4, scale4, last, b0);
+        bin_of(f4_add(lo1, hi1), lo4, scale4, last, b1);
+        for (int a = 0; a < 3; a++) {
+            box_grow(&bins[a][b0[a]], lo0, hi0);
+            counts[a][b0[a]]++;
+            box_grow(&bins1[a][b1[a]], lo1, hi1);
+            counts1[a][b1[a]]++;
+        }
+    }
+    if (i < end) {
+        int32_t b0[4];
+        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
+        bin_of(f4_add(lo0, hi0), lo4, scale4, last, b0);
+        for (int a = 0; a < 3; a++) { box_grow(&bins[a][b0[a]], lo0, hi0); counts[a][b0[a]]++; }
+    }
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < BVH_BINS; b++) {
+            box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
+            counts[a][b] += counts1[a][b];
+        }
+    float best_cost = INFINITY;
+    int best_axis = -1, best_bin = -1;
+    for (int a = 0; a < 3; a++) {
+        if (!(sc[a] > 0.0f)) continue;
+        float right_area[BVH_BINS];
+        int32_t right_count[BVH_BINS];
+        box4 acc = box_empty();
+        int32_t c = 0;
+        for (int b = BVH_BINS - 1; b > 0; b--) {
+            box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
+            c += counts[a][b];
+            right_area[b] = box_half_area(&acc);
+            right_count[b] = c;
+        }
+        acc = box_empty();
+        c = 0;
+        for (int b = 0; b < BVH_BINS - 1; b++) {
+            box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
+            c += counts[a][b];
+            if (c == 0 || right_count[b + 1] == 0) continue;
+            float cost = box_half_area(&acc) * (float)c + right_area[b + 1] * (float)right_count[b + 1];
+            if (cost < best_cost) { best_cost = cost; best_axis = a; best_bin = b; }
+        }
+    }
+    if (n <= BVH_MAX_LEAF) {
+        float area = box_half_area(bounds);
+        if (!(BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY) < (float)n)) return;
+    }
+    if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
+
+    /* In-place partition by the same bin expression: the children's boxes
+     * are the bins', their centroid boxes are gathered on the way. */
+    box4 lb = box_empty(), rb = box_empty(), lcb = box_empty(), rcb = box_empty();
+    for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
+    for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
+    prim_ref *w = bd->refs;
+    int32_t j = end - 1;
+    i = start;
+    while (i <= j) {
+        int32_t b[4];
+        f4 c = ref_centroid(&w[i]);
+        bin_of(c, lo4, scale4, last, b);
+        if (b[best_axis] <= best_bin) { box_grow_point(&lcb, c); i++; }
+        else {
+            prim_ref tmp = w[i]; w[i] = w[j]; w[j] = tmp;
+            box_grow_point(&rcb, c);
+            j--;
+        }
+    }
+    if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
+        split_at(bd, node_i, start, start + n / 2, end, 0, depth);
+        return;
+    }
+    split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &lcb, &rb, &rcb, depth);
 }
 
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
-    bvh->nodes = NULL; bvh->node_count = 0;
+    bvh->node_block = NULL; bvh->nodes = NULL; bvh->node_count = 0;
     bvh->tri_verts = NULL; bvh->tri_index = NULL; bvh->tri_count = tri_count;
     if (tri_count <= 0) return 0;
-    aabb *boxes = malloc(sizeof(aabb) * (size_t)tri_count);
-    vec3 *cent = malloc(sizeof(vec3) * (size_t)tri_count);
+    prim_ref *refs = malloc(sizeof(prim_ref) * (size_t)tri_count);
     int32_t *idx = malloc(sizeof(int32_t) * (size_t)tri_count);
-    bvh_node *nodes = malloc(sizeof(bvh_node) * (size_t)(2 * tri_count));
+    bvh_node *nodes = malloc(sizeof(bvh_node) * (size_t)(2 * tri_count - 1));
     float *tv = malloc(sizeof(float) * 9 * (size_t)tri_count);
-    if (!boxes || !cent || !idx || !nodes || !tv) {
-        free(boxes); free(cent); free(idx); free(nodes); free(tv);
+    if (!refs || !idx || !nodes || !tv) {
+        free(refs); free(idx); free(nodes); free(tv);
         return -1;
     }
+    box4 bounds = box_empty(), cbounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
-        aabb b = aabb_empty();
-        aabb_grow(&b, v3(t[0], t[1], t[2]));
-        aabb_grow(&b, v3(t[3], t[4], t[5]));
-        aabb_grow(&b, v3(t[6], t[7], t[8]));
-        boxes[i] = b;
-        cent[i] = vscale(vadd(b.lo, b.hi), 0.5f);
-        idx[i] = i;
+        prim_ref *p = &refs[i];
+        for (int a = 0; a < 3; a++) {
+            p->lo[a] = kmin(t[a], kmin(t[3 + a], t[6 + a]));
+            p->hi[a] = kmax(t[a], kmax(t[3 + a], t[6 + a]));
+        }
+        p->id = i;
+        p->pad = 0;
+        box_grow(&bounds, ref_lo(p), ref_hi(p));
+        box_grow_point(&cbounds, ref_centroid(p));
     }
-    builder bd = {boxes, cent, idx, nodes, 0};
-    build_node(&bd, 0, tri_count, 0);
-    for (int32_t i = 0; i < tri_count; i++)
+    builder bd = {refs, nodes, 1};
+    build_node(&bd, 0, 0, tri_count, &bounds, &cbounds, 0);
+    for (int32_t i = 0; i < tri_count; i++) {
+        idx[i] = refs[i].id;
         memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
-    free(boxes);
-    free(cent);
-    bvh_node *shrunk = realloc(nodes, sizeof(bvh_node) * (size_t)bd.node_count);
-    bvh->nodes = shrunk ? shrunk : nodes;
+    }
+    free(refs);
+    /* Children pairs on 64-byte lines: the root is alone at index 0, so the
+     * block starts one node before a line. */
+    size_t block_bytes = sizeof(bvh_node) * (size_t)(bd.node_count + 1);
+    block_bytes = (block_bytes + BVH_LINE - 1) / BVH_LINE * BVH_LINE;
+    void *block = aligned_alloc(BVH_LINE, block_bytes);
+    if (!block) {
+        free(nodes); free(idx); free(tv);
+        return -1;
+    }
+    bvh->node_block = block;
+    bvh->nodes = (bvh_node *)block + 1;
+    memcpy(bvh->nodes, nodes, sizeof(bvh_node) * (size_t)bd.node_count);
+    free(nodes);
     bvh->node_count = bd.node_count;
     bvh->tri_verts = tv;
     bvh->tri_index = idx;
     return 0;
 }
 
+/* The tree's SAH cost (MacDonald & Booth 1990): the expected cost of a ray
+ * through the root's box, 1 per node visited and 1 per triangle tested, each
+ * weighted by the node's area over the root's. */
+double bvh_sah_cost(const bvh_t *bvh) {
+    if (bvh->node_count == 0) return 0.0;
+    double total = 0.0, root = 0.0;
+    for (int32_t i = 0; i < bvh->node_count; i++) {
+        const bvh_node *n = &bvh->nodes[i];
+        double x = (double)n->bmax[0] - n->bmin[0], y = (double)n->bmax[1] - n->bmin[1],
+               z = (double)n->bmax[2] - n->bmin[2];
+        double a = x * y + y * z + z * x;
+        if (i == 0) root = a;
+        total += n->count > 0 ? a * n->count : a * BVH_TRAVERSAL_COST;
+    }
+    return root > 0.0 ? total / root : 0.0;
+}
+
 void bvh_free(bvh_t *bvh) {
-    free(bvh->nodes);
+    free(bvh->node_block);
+    bvh->node_block = NULL;
     free(bvh->tri_verts);
     free(bvh->tri_index);
     bvh->nodes = NULL; bvh->tri_verts = NULL; bvh->tri_index = NULL;
@@ -184,33 +405,76 @@ void bvh_free(bvh_t *bvh) {
 
 /* Slab test with every far distance widened by 1 + 2 gamma_3, so rounding
  * never culls a box the triangle test would hit, even at a box's corner
- * (pbrt-v4, Bounds3::IntersectP). */
-static inline int slab(const bvh_node *n, const ray_t *r, float tmax, float *tnear) {
+ * (pbrt-v4, Bounds3::IntersectP). The near plane of each axis is chosen by
+ * the sign of the inverse direction once per ray (Williams et al., "An
+ * Efficient and Robust Ray-Box Intersection Algorithm", JGT 2005). NaN from
+ * 0 * inf (the origin on a slab plane of a direction's zero component)
+ * leaves that axis out; max and min keep their second operand on NaN. */
+typedef struct {
+    f4 o, inv;             /* lane 3: 0 */
+#ifdef BVH_SSE
+    f4 near_lo, near_hi;   /* all-ones masks: which of bmin/bmax is the near plane */
+#else
+    int near_is_max[3];
+#endif
+} slab_ray;
+
+static const float k_slab_widen = 1.0f + 2.0f * (3 * (FLT_EPSILON * 0.5f)) / (1.0f - 3 * (FLT_EPSILON * 0.5f));
+
+static inline slab_ray slab_ray_make(const ray_t *r) {
+    slab_ray s;
+    s.o = f4_set(r->o.x, r->o.y, r->o.z);
+    s.inv = f4_set(r->inv_d.x, r->inv_d.y, r->inv_d.z);
+#ifdef BVH_SSE
+    __m128 xyz = _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1));
+    __m128 neg = _mm_cmplt_ps(s.inv, _mm_setzero_ps());  /* -0 gives -inf: negative */
+    s.near_hi = _mm_and_ps(neg, xyz);
+    s.near_lo = _mm_andnot_ps(neg, xyz);
+#else
+    s.near_is_max[0] = r->inv_d.x < 0.0f;
+    s.near_is_max[1] = r->inv_d.y < 0.0f;
+    s.near_is_max[2] = r->inv_d.z < 0.0f;
+#endif
+    return s;
+}
+
+static inline int slab(const bvh_node *n, const slab_ray *r, float tmax, float *tnear) {
+#ifdef BVH_SSE
+    /* Lane 3 of a node holds offset and count: the masks zero it. */
+    __m128 lo = _mm_loadu_ps(n->bmin), hi = _mm_loadu_ps(n->bmax);
+    __m128 pn = _mm_or_ps(_mm_and_ps(lo, r->near_lo), _mm_and_ps(hi, r->near_hi));
+    __m128 pf = _mm_or_ps(_mm_and_ps(hi, r->near_lo), _mm_and_ps(lo, r->near_hi));
+    __m128 tn = _mm_mul_ps(_mm_sub_ps(pn, r->o), r->inv);
+    __m128 tf = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(pf, r->o), r->inv), _mm_set1_ps(k_slab_widen));
+    tn = _mm_max_ps(tn, _mm_setzero_ps());
+    tf = _mm_min_ps(tf, _mm_set1_ps(tmax));
+    tn = _mm_max_ss(_mm_max_ss(tn, _mm_shuffle_ps(tn, tn, 1)), _mm_shuffle_ps(tn, tn, 2));
+    tf = _mm_min_ss(_mm_min_ss(tf, _mm_shuffle_ps(tf, tf, 1)), _mm_shuffle_ps(tf, tf, 2));
+    float t0 = _mm_cvtss_f32(tn), t1 = _mm_cvtss_f32(tf);
+#else
     float t0 = 0.0f, t1 = tmax;
     for (int a = 0; a < 3; a++) {
-        float o = vget(r->o, a), inv = vget(r->inv_d, a);
-        float tn = (n->bmin[a] - o) * inv;
-        float tf = (n->bmax[a] - o) * inv;
-        if (tn > tf) { float tmp = tn; tn = tf; tf = tmp; }
-        tf *= 1.0f + 2.0f * gamma_n(3);
-        /* NaN from 0 * inf (origin on a slab of a flat box) keeps the old value. */
+        float o = r->o.v[a], inv = r->inv.v[a];
+        float tn = ((r->near_is_max[a] ? n->bmax[a] : n->bmin[a]) - o) * inv;
+        float tf = ((r->near_is_max[a] ? n->bmin[a] : n->bmax[a]) - o) * inv * k_slab_widen;
         t0 = tn > t0 ? tn : t0;
         t1 = tf < t1 ? tf : t1;
-        if (t0 > t1) return 0;
     }
+#endif
     *tnear = t0;
-    return 1;
+    return t0 <= t1;
 }
 
 int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
     hit->prim = -1;
     hit->t = tmax;
     if (bvh->node_count == 0) return 0;
+    slab_ray sr = slab_ray_make(ray);
     int32_t stack[BVH_STACK];
     int sp = 0;
     int32_t ni = 0;
     float tnear;
-    if (!slab(&bvh->nodes[0], ray, tmax, &tnear)) return 0;
+    if (!slab(&bvh->nodes[0], &sr, tmax, &tnear)) return 0;
     for (;;) {
         const bvh_node *n = &bvh->nodes[ni];
         if (n->count > 0) {
@@ -224,10 +488,10 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
                 }
             }
         } else {
-            int32_t c0 = ni + 1, c1 = n->offset;
+            int32_t c0 = n->offset, c1 = c0 + 1;
             float t0, t1;
-            int h0 = slab(&bvh->nodes[c0], ray, hit->t, &t0);
-            int h1 = slab(&bvh->nodes[c1], ray, hit->t, &t1);
+            int h0 = slab(&bvh->nodes[c0], &sr, hit->t, &t0);
+            int h1 = slab(&bvh->nodes[c1], &sr, hit->t, &t1);
             if (h0 && h1) {
                 if (t1 < t0) { int32_t tmp = c0; c0 = c1; c1 = tmp; }
                 if (sp < BVH_STACK) stack[sp++] = c1;
@@ -245,6 +509,7 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
 
 int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
     if (bvh->node_count == 0) return 0;
+    slab_ray sr = slab_ray_make(ray);
     int32_t stack[BVH_STACK];
     int sp = 0;
     stack[sp++] = 0;
@@ -252,7 +517,7 @@ int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
         int32_t ni = stack[--sp];
         const bvh_node *n = &bvh->nodes[ni];
         float tn;
-        if (!slab(n, ray, tmax, &tn)) continue;
+        if (!slab(n, &sr, tmax, &tn)) continue;
         if (n->count > 0) {
             for (int32_t i = 0; i < n->count; i++) {
                 float t, b[3];
@@ -260,8 +525,8 @@ int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
                     return 1;
             }
         } else if (sp + 2 <= BVH_STACK) {
+            stack[sp++] = n->offset + 1;
             stack[sp++] = n->offset;
-            stack[sp++] = ni + 1;
         }
     }
     return 0;

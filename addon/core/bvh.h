@@ -6,7 +6,8 @@
 #include "intersect.h"
 
 /* 32 bytes. Leaf: count > 0 prims from `offset`. Interior: count = -(axis+1),
- * left child follows the node, right child at `offset`. */
+ * the children at `offset` and `offset + 1`, the pair on one 64-byte line
+ * (one cache miss for both boxes a traversal step tests). */
 typedef struct {
     float bmin[3];
     int32_t offset;
@@ -15,6 +16,7 @@ typedef struct {
 } bvh_node;
 
 typedef struct {
+    void *node_block;      /* the allocation nodes lives in (its alignment) */
     bvh_node *nodes;
     int32_t node_count;
     float *tri_verts;      /* 9 floats a triangle, in BVH leaf order */
@@ -33,6 +35,9 @@ typedef struct {
  * Returns 0 on success, -1 on allocation failure. */
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count);
 void bvh_free(bvh_t *bvh);
+/* The tree's SAH cost relative to the root's box (a quality measure for
+ * benchmarks): 1 per node visited, 1 per triangle tested. */
+double bvh_sah_cost(const bvh_t *bvh);
 /* Closest hit in (0, tmax). */
 int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit);
 /* Any hit in (0, tmax): shadow rays. */

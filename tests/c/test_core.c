@@ -496,6 +496,35 @@ static void test_offset_ray_origin(void) {
     CHECK(po.x == p.x && po.y == p.y && po.z == p.z);
 }
 
+/* A hit close to the origin on a large triangle: the conservative bound on
+ * t (pbrt-v4) rejects a hit whose t is not certainly positive, and that
+ * bound grows with the triangle's size (the edge functions' rounding), not
+ * with the distance. For a 4 x 4 Cornell wall at coordinates ~2 the bound is
+ * ~1e-5: measured, rays from 1e-4 never miss it, from 4.5e-5 about 0.2% do
+ * (the ones closest to grazing), from 1e-5 about 20%. Embree, with no such
+ * bound, hits them all; here a ray from that close passes through the wall.
+ * Spawned rays start p_error (~1e-6 here) off their own surface, so only a
+ * point within ~5e-5 of ANOTHER large surface (a corner) is affected. This
+ * pins the distance down to which nothing is lost. */
+static void test_hits_near_the_origin(void) {
+    g_test = "hits_near_the_origin";
+    const float w0[9] = {2, -2, -1, 2, 2, -1, 2, 2, 3};
+    const float w1[9] = {2, -2, -1, 2, 2, 3, 2, -2, 3};
+    trng g = {77};
+    int miss = 0, n = 0;
+    for (int i = 0; i < 100000; i++) {
+        vec3 o = v3(2.0f - 1e-4f * (1.0f + trng_f(&g)), trng_range(&g, -1.9f, 1.9f), trng_range(&g, -0.9f, 2.9f));
+        vec3 d = vnorm(v3(trng_range(&g, 0.02f, 1.0f), trng_range(&g, -1, 1), trng_range(&g, -1, 1)));
+        vec3 p = vadd(o, vscale(d, (2.0f - o.x) / d.x));
+        if (!(p.y > -1.99f && p.y < 1.99f && p.z > -0.99f && p.z < 2.99f)) continue;
+        ray_t r = ray_make(o, d);
+        float t, b[3];
+        n++;
+        miss += !(intersect_triangle(&r, w0, INFINITY, &t, b) || intersect_triangle(&r, w1, INFINITY, &t, b));
+    }
+    CHECKF(miss == 0 && n > 50000, "%d of %d rays from 1e-4..2e-4 off a 4 x 4 wall miss it", miss, n);
+}
+
 /* ---- BVH -------------------------------------------------------------------- */
 
 /* Closest hit by testing every triangle (in the BVH's leaf order). */
@@ -566,7 +595,7 @@ static void test_bvh_vs_brute(void) {
                 for (int c = 0; c < 9; c++)
                     if (bvh.tri_verts[9 * k + c] < n->bmin[c % 3] || bvh.tri_verts[9 * k + c] > n->bmax[c % 3]) box_bad++;
             }
-        } else if (n->count < -3 || n->offset <= i || n->offset >= bvh.node_count) {
+        } else if (n->count < -3 || n->offset <= i || n->offset + 1 >= bvh.node_count) {
             box_bad++;
         }
     }
@@ -672,6 +701,150 @@ static void test_bvh_degenerate(void) {
     CHECKF(bad == 0, "%d rays differ from brute force on a flat BVH", bad);
     bvh_free(&bvh);
     free(pts);
+}
+
+/* The structure every build path must give: a permutation, each leaf's box
+ * holding its triangles, interior children as a pair on one 64-byte line
+ * after their parent, and closest and any hits equal to brute force for
+ * rays aimed at the triangles. Returns the number of problems. */
+static int bvh_check(const float *verts, int nt, trng *g, int nr, int *hits_out) {
+    bvh_t bvh;
+    if (bvh_build(&bvh, verts, nt) != 0) return 1;
+    int bad = 0;
+    bad += !(bvh.tri_count == nt && bvh.node_count >= 1 && bvh.node_count <= 2 * nt);
+    char *seen = calloc((size_t)nt, 1);
+    for (int k = 0; k < nt; k++) {
+        int j = bvh.tri_index[k];
+        if (j < 0 || j >= nt || seen[j]) { bad++; continue; }
+        seen[j] = 1;
+        bad += memcmp(bvh.tri_verts + 9 * k, verts + 9 * j, 9 * sizeof(float)) != 0;
+    }
+    free(seen);
+    int *in_leaf = calloc((size_t)nt, sizeof(int));
+    for (int i = 0; i < bvh.node_count; i++) {
+        const bvh_node *n = &bvh.nodes[i];
+        if (n->count > 0) {
+            for (int k = n->offset; k < n->offset + n->count; k++) {
+                if (k < 0 || k >= nt) { bad++; continue; }
+                in_leaf[k]++;
+                for (int c = 0; c < 9; c++)
+                    bad += bvh.tri_verts[9 * k + c] < n->bmin[c % 3] || bvh.tri_verts[9 * k + c] > n->bmax[c % 3];
+            }
+        } else if (n->count < -3 || n->offset <= i || n->offset + 1 >= bvh.node_count ||
+                   ((uintptr_t)&bvh.nodes[n->offset]) % 64 != 0) {
+            bad++;
+        }
+    }
+    for (int k = 0; k < nt; k++) bad += in_leaf[k] != 1;
+    free(in_leaf);
+    /* Rays from around the triangles' box through a random triangle's interior. */
+    vec3 lo = v3(INFINITY, INFINITY, INFINITY), hi = v3(-INFINITY, -INFINITY, -INFINITY);
+    for (int i = 0; i < 3 * nt; i++) {
+        vec3 p = v3(verts[3 * i], verts[3 * i + 1], verts[3 * i + 2]);
+        lo = vmin(lo, p); hi = vmax(hi, p);
+    }
+    vec3 c = vscale(vadd(lo, hi), 0.5f);
+    float r = fmaxf(vlen(vsub(hi, lo)), 1e-3f);
+    int hits = 0;
+    for (int i = 0; i < nr; i++) {
+        int k = (int)(trng_u64(g) % (uint64_t)nt);
+        float u = trng_f(g), v = trng_f(g) * (1.0f - u);
+        const float *t = verts + 9 * k;
+        vec3 target = v3(t[0] + u * (t[3] - t[0]) + v * (t[6] - t[0]), t[1] + u * (t[4] - t[1]) + v * (t[7] - t[1]),
+                         t[2] + u * (t[5] - t[2]) + v * (t[8] - t[2]));
+        vec3 o = (i % 4 == 0) ? vadd(c, vscale(trng_sphere(g), 2.0f * r)) : vadd(target, vscale(trng_sphere(g), r));
+        vec3 d = vsub(target, o);
+        if (!(vlen(d) > 0.0f)) continue;
+        ray_t ray = ray_make(o, vnorm(d));
+        float tmax = (i % 3 == 0) ? INFINITY : trng_range(g, 0.5f, 2.0f) * vlen(d);
+        float bt;
+        int bp;
+        int bh = brute_closest(&bvh, &ray, tmax, &bt, &bp);
+        hit_t h;
+        int hh = bvh_intersect(&bvh, &ray, tmax, &h);
+        if (hh != bh) bad++;
+        else if (hh && (!RCLOSE(h.t, bt, 1e-6) || !RCLOSE(brute_t(&bvh, &ray, h.prim), bt, 1e-6))) bad++;
+        bad += bvh_occluded(&bvh, &ray, tmax) != bh;
+        hits += bh;
+    }
+    /* The same input builds the same tree. */
+    bvh_t again;
+    if (bvh_build(&again, verts, nt) != 0) bad++;
+    else {
+        bad += again.node_count != bvh.node_count ||
+               memcmp(again.nodes, bvh.nodes, sizeof(bvh_node) * (size_t)bvh.node_count) != 0 ||
+               memcmp(again.tri_index, bvh.tri_index, sizeof(int32_t) * (size_t)nt) != 0;
+        bvh_free(&again);
+    }
+    bvh_free(&bvh);
+    if (hits_out) *hits_out = hits;
+    return bad;
+}
+
+/* A triangle of size s around c, random in shape. */
+static void random_triangle(trng *g, float *t, vec3 c, float s) {
+    for (int k = 0; k < 9; k++) t[k] = vget(c, k % 3) + s * trng_range(g, -1, 1);
+}
+
+static void test_bvh_build_paths(void) {
+    g_test = "bvh_build_paths";
+    trng g = {31};
+    enum { N = 3000 };
+    float *v = malloc(sizeof(float) * 9 * N);
+    int hits, bad;
+
+    /* 1 and 2 triangles, and every count the exact small-node sweep sees. */
+    for (int n = 1; n <= 40; n++) {
+        for (int i = 0; i < n; i++) random_triangle(&g, v + 9 * i, v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), 0), 0.3f);
+        bad = bvh_check(v, n, &g, 300, &hits);
+        CHECKF(bad == 0 && hits > 0, "%d triangles: %d problems, %d hits", n, bad, hits);
+    }
+
+    /* Many triangles of one centroid (nested, different sizes): no plane separates them. */
+    for (int i = 0; i < N; i++) {
+        float s = 0.01f + 0.001f * (float)i;
+        const float t[9] = {-s, -s, 0.0f, 2 * s, -s, 0.0f, -s, 2 * s, 0.0f};
+        memcpy(v + 9 * i, t, sizeof(t));
+    }
+    bad = bvh_check(v, N, &g, 2000, &hits);
+    CHECKF(bad == 0 && hits > 0, "one centroid: %d problems, %d hits", bad, hits);
+
+    /* All but two triangles in one point-like cluster, the two far apart:
+     * every cluster triangle falls in one bin of the root. */
+    for (int i = 0; i < N - 2; i++) random_triangle(&g, v + 9 * i, v3(0.25f, -0.5f, 0.125f), 1e-5f);
+    random_triangle(&g, v + 9 * (N - 2), v3(-100, 0, 0), 1.0f);
+    random_triangle(&g, v + 9 * (N - 1), v3(100, 50, 0), 1.0f);
+    bad = bvh_check(v, N, &g, 2000, &hits);
+    CHECKF(bad == 0 && hits > 0, "cluster: %d problems, %d hits", bad, hits);
+
+    /* Centroids spaced exponentially: the SAH peels one off a level, so the
+     * depth bound (median splits) must take over without losing a triangle. */
+    for (int i = 0; i < 200; i++) random_triangle(&g, v + 9 * i, v3(ldexpf(1.0f, i / 2 - 60), 0, 0), ldexpf(1.0f, i / 2 - 64));
+    bad = bvh_check(v, 200, &g, 2000, &hits);
+    CHECKF(bad == 0 && hits > 0, "exponential spacing: %d problems, %d hits", bad, hits);
+
+    /* A mesh: the triangles of a bumpy grid, many per bin, neighbours in order. */
+    int side = 38, n = 0;
+    for (int y = 0; y < side && n + 2 <= N; y++)
+        for (int x = 0; x < side && n + 2 <= N; x++) {
+            float x0 = (float)x / side, x1 = (float)(x + 1) / side, y0 = (float)y / side, y1 = (float)(y + 1) / side;
+#define Z(a, b) (0.1f * sinf(7.0f * (a)) * cosf(5.0f * (b)))
+            const float q[18] = {x0, y0, Z(x0, y0), x1, y0, Z(x1, y0), x1, y1, Z(x1, y1),
+                                 x0, y0, Z(x0, y0), x1, y1, Z(x1, y1), x0, y1, Z(x0, y1)};
+#undef Z
+            memcpy(v + 9 * n, q, sizeof(q));
+            n += 2;
+        }
+    bad = bvh_check(v, n, &g, 3000, &hits);
+    CHECKF(bad == 0 && hits > 0, "grid: %d problems, %d hits", bad, hits);
+
+    /* The SAH cost of one triangle is one test. */
+    bvh_t bvh;
+    random_triangle(&g, v, v3(0, 0, 0), 1.0f);
+    CHECK(bvh_build(&bvh, v, 1) == 0);
+    CHECK(CLOSE(bvh_sah_cost(&bvh), 1.0, 1e-12));
+    bvh_free(&bvh);
+    free(v);
 }
 
 /* ---- BSDFs ------------------------------------------------------------------ */
@@ -1212,8 +1385,10 @@ int main(void) {
     test_intersect_triangle();
     test_watertight();
     test_offset_ray_origin();
+    test_hits_near_the_origin();
     test_bvh_vs_brute();
     test_bvh_degenerate();
+    test_bvh_build_paths();
     test_material_from_row();
     test_fresnel();
     test_bsdf_sample_weight();
