@@ -169,8 +169,12 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         sc->uvs = malloc(sizeof(float) * 6 * nk);
         if (!sc->uvs) { PyErr_NoMemory(); goto fail; }
     }
+    /* Leaf order -> input order, for the lights below. */
+    int32_t *by_input = malloc(sizeof(int32_t) * nk);
+    if (!by_input) { PyErr_NoMemory(); goto fail; }
     int32_t emissive = 0;
     for (int32_t k = 0; k < kept; k++) {
+        by_input[sc->bvh.tri_index[k]] = k;
         int32_t src = keep[sc->bvh.tri_index[k]];
         sc->bvh.tri_index[k] = src;  /* from now on: leaf order -> input triangle */
         sc->tri_material[k] = tri_mat[src];
@@ -183,15 +187,18 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         if (!visblack(sc->materials[tri_mat[src]].emission)) emissive++;
     }
 
-    /* Lights: the exported ones, then every emissive triangle. */
+    /* Lights: the exported ones, then every emissive triangle in input
+     * order, so the light list (and the image of a seed) does not depend on
+     * the BVH's leaf order. */
     sc->lights.lights = malloc(sizeof(light_t) * (size_t)(nl + emissive > 0 ? nl + emissive : 1));
-    if (!sc->lights.lights) { PyErr_NoMemory(); goto fail; }
+    if (!sc->lights.lights) { free(by_input); PyErr_NoMemory(); goto fail; }
     int32_t nlights = 0;
     for (Py_ssize_t i = 0; i < nl; i++) {
         if (light_from_row(&sc->lights.lights[nlights], light_rows + LIGHT_FLOATS * i) == 0) nlights++;
         else sc->dropped_lights++;
     }
-    for (int32_t k = 0; k < kept; k++) {
+    for (int32_t q = 0; q < kept && emissive > 0; q++) {
+        int32_t k = by_input[q];
         vec3 e = sc->materials[sc->tri_material[k]].emission;
         if (visblack(e)) continue;
         const float *t = sc->bvh.tri_verts + 9 * (size_t)k;
@@ -210,11 +217,12 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         if (!(l->area > 0.0f) || !isfinite(l->area)) continue;
         if (!sc->tri_light) {
             sc->tri_light = malloc(sizeof(int32_t) * nk);
-            if (!sc->tri_light) { PyErr_NoMemory(); goto fail; }
+            if (!sc->tri_light) { free(by_input); PyErr_NoMemory(); goto fail; }
             for (int32_t q = 0; q < kept; q++) sc->tri_light[q] = -1;
         }
         sc->tri_light[k] = nlights++;
     }
+    free(by_input);
     sc->lights.count = nlights;
     /* The scene's bounding radius scales a sun's power for light selection. */
     float scene_radius = 1.0f;
@@ -661,8 +669,8 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
     if (!sc) return NULL;
     int32_t emissive = 0;
     for (int32_t i = 0; i < sc->lights.count; i++) emissive += sc->lights.lights[i].type == LIGHT_TRIANGLE;
-    return Py_BuildValue("{s:i,s:i,s:i,s:i,s:L,s:L,s:L,s:L,s:O}", "triangles", sc->bvh.tri_count,
-                         "bvh_nodes", sc->bvh.node_count, "lights", sc->lights.count - emissive,
+    return Py_BuildValue("{s:i,s:i,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O}", "triangles", sc->bvh.tri_count,
+                         "bvh_nodes", sc->bvh.node_count, "bvh_sah", bvh_sah_cost(&sc->bvh), "lights", sc->lights.count - emissive,
                          "emissive_triangles", emissive, "dropped_nonfinite", (long long)sc->dropped_nonfinite,
                          "dropped_degenerate", (long long)sc->dropped_degenerate,
                          "dropped_lights", (long long)sc->dropped_lights, "bytes", (long long)self->bytes,

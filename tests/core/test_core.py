@@ -229,7 +229,7 @@ def test_emissive_quad_irradiance_with_and_without_mis(use_mis):
     v, t = quad(-0.5, 0.5, -0.5, 0.5, 1.0)
     scene = build([floor() + (0,), (v, t, 1)], [diffuse(rho), emitter(radiance)],
                   camera=camera_looking_down(0.5, 1e-4, x=0.2), max_bounces=1, use_mis=use_mis)
-    mean, se = iid_estimate(scene, 256)
+    mean, se = iid_estimate(scene, 1024)
     corners = [(-0.5, -0.5, 1), (0.5, -0.5, 1), (0.5, 0.5, 1), (-0.5, 0.5, 1)]
     direct = rho / math.pi * polygon_irradiance(radiance, corners, np.array([0.2, 0, 0]), np.array([0, 0, 1.0]))
     # One bounce adds the floor's light reflected by the black-backed emitter:
