@@ -34,9 +34,65 @@ static inline ray_t ray_make(vec3 o, vec3 d) {
     return r;
 }
 
+static inline float kmax2(float a, float b) { return a > b ? a : b; }  /* finite values: no fmaxf call */
+static inline float kmax3(float a, float b, float c) { return kmax2(a, kmax2(b, c)); }
+
+/* The bound on t's rounding error of the watertight test (pbrt-v4,
+ * Triangle::Intersect, with the shear term bounded by |s| max|z| instead of
+ * the scaled max|z|: that bound grows with a triangle's size over the ray's
+ * distance to it and rejected real hits on a 1 km floor seen from 1 mm; this
+ * one is still rigorous, the term's error is <= gamma_3 |s z|). One
+ * expression for float and double: g(n) is gamma_n of the precision. */
+#define K_T_ERROR_BOUND(g, fab, mx3, p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z, max_z0, sx, sy, e0, e1, e2, inv_det) \
+    (3 * ((g(3)) * mx3(fab(e0), fab(e1), fab(e2)) * mx3(fab(p0z), fab(p1z), fab(p2z)) +                      \
+          2 * ((g(2)) * mx3(fab(p0x), fab(p1x), fab(p2x)) * mx3(fab(p0y), fab(p1y), fab(p2y)) +               \
+               (g(5)) * (mx3(fab(p0y), fab(p1y), fab(p2y)) + fab(sy) * (max_z0)) * mx3(fab(p0x), fab(p1x), fab(p2x)) + \
+               (g(5)) * (mx3(fab(p0x), fab(p1x), fab(p2x)) + fab(sx) * (max_z0)) * mx3(fab(p0y), fab(p1y), fab(p2y))) * \
+              mx3(fab(p0z), fab(p1z), fab(p2z)) +                                                              \
+          (g(3)) * mx3(fab(p0z), fab(p1z), fab(p2z)) * mx3(fab(e0), fab(e1), fab(e2))) * fab(inv_det))
+
+static inline double gamma_d(int n) {
+    const double eps = DBL_EPSILON * 0.5;
+    return (n * eps) / (1.0 - n * eps);
+}
+static inline double kmax3d(double a, double b, double c) { return a > b ? (a > c ? a : c) : (b > c ? b : c); }
+
+/* t of a hit the float test found inside the triangle but could not tell
+ * from 0 (|t| within its error bound): the same computation in double,
+ * whose bound is ~2^-29 of the float one. Without it a ray from within
+ * ~1e-5 of a 4 x 4 wall passed through the wall (Embree hits it); a spawned
+ * ray's own surface lies behind its origin by ~p_error, which double tells
+ * apart just as well. The inside decision stays the float one (watertight). */
+static int intersect_t_in_double(const ray_t *r, const float *tri, float tmax, float *t_out) {
+    double o[3] = {r->o.x, r->o.y, r->o.z};
+    double q[3][3];
+    for (int i = 0; i < 3; i++)
+        for (int a = 0; a < 3; a++) q[i][a] = (double)tri[3 * i + a] - o[a];
+    double sx = r->sx, sy = r->sy, sz = r->sz;
+    double p0z = q[0][r->kz], p1z = q[1][r->kz], p2z = q[2][r->kz];
+    double p0x = q[0][r->kx] + sx * p0z, p0y = q[0][r->ky] + sy * p0z;
+    double p1x = q[1][r->kx] + sx * p1z, p1y = q[1][r->ky] + sy * p1z;
+    double p2x = q[2][r->kx] + sx * p2z, p2y = q[2][r->ky] + sy * p2z;
+    double e0 = p1x * p2y - p1y * p2x, e1 = p2x * p0y - p2y * p0x, e2 = p0x * p1y - p0y * p1x;
+    double det = e0 + e1 + e2;
+    if (det == 0.0) return 0;
+    double max_z0 = kmax3d(fabs(p0z), fabs(p1z), fabs(p2z));
+    p0z *= sz; p1z *= sz; p2z *= sz;
+    double inv_det = 1.0 / det;
+    double t = (e0 * p0z + e1 * p1z + e2 * p2z) * inv_det;
+    double delta_t = K_T_ERROR_BOUND(gamma_d, fabs, kmax3d, p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z,
+                                     max_z0, sx, sy, e0, e1, e2, inv_det);
+    if (!(t > delta_t)) return 0;
+    float tf = (float)t;
+    if (!(tf > 0.0f && tf < tmax)) return 0;
+    *t_out = tf;
+    return 1;
+}
+
 /* Watertight ray-triangle intersection: Woop, Benthin & Wald, JCGT 2013, with
- * pbrt-v4's conservative bound on t (Triangle::Intersect). A ray through a
- * shared edge or vertex hits at least one of the triangles sharing it.
+ * pbrt-v4's conservative bound on t (Triangle::Intersect), refined in double
+ * where it cannot decide. A ray through a shared edge or vertex hits at least
+ * one of the triangles sharing it.
  * Returns 1 and fills t, b0..b2 (barycentrics of p0..p2) on a hit in (0, tmax). */
 static inline int intersect_triangle(const ray_t *r, const float *tri, float tmax,
                                      float *t_out, float *b_out) {
@@ -61,29 +117,18 @@ static inline int intersect_triangle(const ray_t *r, const float *tri, float tma
     if ((e0 < 0 || e1 < 0 || e2 < 0) && (e0 > 0 || e1 > 0 || e2 > 0)) return 0;
     float det = e0 + e1 + e2;
     if (det == 0.0f) return 0;
-    /* The shear's rounding error scales with |s| max|z| before the z scale. */
-    float max_z0 = fmaxf(fabsf(p0z), fmaxf(fabsf(p1z), fabsf(p2z)));
+    float max_z0 = kmax3(fabsf(p0z), fabsf(p1z), fabsf(p2z));
     p0z *= r->sz; p1z *= r->sz; p2z *= r->sz;
     float t_scaled = e0 * p0z + e1 * p1z + e2 * p2z;
-    if (det < 0 && (t_scaled >= 0 || t_scaled < tmax * det)) return 0;
-    if (det > 0 && (t_scaled <= 0 || t_scaled > tmax * det)) return 0;
+    if (det < 0 && t_scaled < tmax * det) return 0;
+    if (det > 0 && t_scaled > tmax * det) return 0;
     float inv_det = 1.0f / det;
     float t = t_scaled * inv_det;
-    /* Reject t closer than the rounding error of its own computation. */
-    float max_zt = fmaxf(fabsf(p0z), fmaxf(fabsf(p1z), fabsf(p2z)));
-    float max_xt = fmaxf(fabsf(p0x), fmaxf(fabsf(p1x), fabsf(p2x)));
-    float max_yt = fmaxf(fabsf(p0y), fmaxf(fabsf(p1y), fabsf(p2y)));
-    float delta_z = gamma_n(3) * max_zt;
-    /* pbrt-v4 bounds the shear term by the scaled max|z| (max_zt); that
-     * bound grows with a triangle's size over the ray's distance to it and
-     * rejected real hits on a 1 km floor seen from 1 mm: bound it by
-     * |s| max|z| instead, still rigorous (the term's error is <= gamma_3 |s z|). */
-    float delta_x = gamma_n(5) * (max_xt + fabsf(r->sx) * max_z0);
-    float delta_y = gamma_n(5) * (max_yt + fabsf(r->sy) * max_z0);
-    float delta_e = 2.0f * (gamma_n(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
-    float max_e = fmaxf(fabsf(e0), fmaxf(fabsf(e1), fabsf(e2)));
-    float delta_t = 3.0f * (gamma_n(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * fabsf(inv_det);
-    if (t <= delta_t) return 0;
+    /* t within the rounding error of its own computation is not certainly positive. */
+    float delta_t = K_T_ERROR_BOUND(gamma_n, fabsf, kmax3, p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z,
+                                    max_z0, r->sx, r->sy, e0, e1, e2, inv_det);
+    if (t < -delta_t) return 0;
+    if (t <= delta_t && !intersect_t_in_double(r, tri, tmax, &t)) return 0;
     *t_out = t;
     b_out[0] = e0 * inv_det;
     b_out[1] = e1 * inv_det;

@@ -496,33 +496,45 @@ static void test_offset_ray_origin(void) {
     CHECK(po.x == p.x && po.y == p.y && po.z == p.z);
 }
 
-/* A hit close to the origin on a large triangle: the conservative bound on
- * t (pbrt-v4) rejects a hit whose t is not certainly positive, and that
- * bound grows with the triangle's size (the edge functions' rounding), not
- * with the distance. For a 4 x 4 Cornell wall at coordinates ~2 the bound is
- * ~1e-5: measured, rays from 1e-4 never miss it, from 4.5e-5 about 0.2% do
- * (the ones closest to grazing), from 1e-5 about 20%. Embree, with no such
- * bound, hits them all; here a ray from that close passes through the wall.
- * Spawned rays start p_error (~1e-6 here) off their own surface, so only a
- * point within ~5e-5 of ANOTHER large surface (a corner) is affected. This
- * pins the distance down to which nothing is lost. */
+/* A hit close to the origin on a large triangle. The float test's bound on
+ * t grows with the triangle's size (the edge functions' rounding), not with
+ * the distance: ~1e-5 for a 4 x 4 Cornell wall at coordinates ~2. Rejecting
+ * every hit within it let rays from 4.5e-5 off the wall through it (0.2% of
+ * them, 20% from 1e-5; Embree hits them all): such hits are decided in
+ * double. Spawned rays must still never find their own surface. */
 static void test_hits_near_the_origin(void) {
     g_test = "hits_near_the_origin";
     const float w0[9] = {2, -2, -1, 2, 2, -1, 2, 2, 3};
     const float w1[9] = {2, -2, -1, 2, 2, 3, 2, -2, 3};
     trng g = {77};
-    int miss = 0, n = 0;
-    for (int i = 0; i < 100000; i++) {
-        vec3 o = v3(2.0f - 1e-4f * (1.0f + trng_f(&g)), trng_range(&g, -1.9f, 1.9f), trng_range(&g, -0.9f, 2.9f));
-        vec3 d = vnorm(v3(trng_range(&g, 0.02f, 1.0f), trng_range(&g, -1, 1), trng_range(&g, -1, 1)));
-        vec3 p = vadd(o, vscale(d, (2.0f - o.x) / d.x));
-        if (!(p.y > -1.99f && p.y < 1.99f && p.z > -0.99f && p.z < 2.99f)) continue;
-        ray_t r = ray_make(o, d);
-        float t, b[3];
-        n++;
-        miss += !(intersect_triangle(&r, w0, INFINITY, &t, b) || intersect_triangle(&r, w1, INFINITY, &t, b));
+    const float dists[] = {1e-3f, 1e-4f, 4.5e-5f, 1e-5f, 1e-6f, 1e-7f};
+    for (int di = 0; di < 6; di++) {
+        int miss = 0, n = 0;
+        for (int i = 0; i < 20000; i++) {
+            vec3 o = v3(2.0f - dists[di] * (1.0f + trng_f(&g)), trng_range(&g, -1.9f, 1.9f), trng_range(&g, -0.9f, 2.9f));
+            vec3 d = vnorm(v3(trng_range(&g, 0.02f, 1.0f), trng_range(&g, -1, 1), trng_range(&g, -1, 1)));
+            vec3 p = vadd(o, vscale(d, (2.0f - o.x) / d.x));
+            if (!(p.y > -1.99f && p.y < 1.99f && p.z > -0.99f && p.z < 2.99f)) continue;
+            ray_t r = ray_make(o, d);
+            float t, b[3];
+            n++;
+            miss += !(intersect_triangle(&r, w0, INFINITY, &t, b) || intersect_triangle(&r, w1, INFINITY, &t, b));
+        }
+        CHECKF(miss == 0 && n > 10000, "%d of %d rays from %g off a 4 x 4 wall miss it", miss, n, dists[di]);
     }
-    CHECKF(miss == 0 && n > 50000, "%d of %d rays from 1e-4..2e-4 off a 4 x 4 wall miss it", miss, n);
+    /* Rays spawned off the wall (either side, any direction away from it). */
+    int self = 0;
+    for (int i = 0; i < 20000; i++) {
+        vec3 p = v3(2.0f, trng_range(&g, -1.9f, 1.9f), trng_range(&g, -0.9f, 2.9f));
+        vec3 p_error = vscale(v3(2.0f, fabsf(p.y), fabsf(p.z)), gamma_n(7));
+        vec3 ng = v3(-1, 0, 0);
+        vec3 w = trng_sphere(&g);
+        if (fabsf(w.x) < 1e-3f) continue;
+        ray_t r = ray_make(offset_ray_origin(p, p_error, ng, w), w);
+        float t, b[3];
+        self += intersect_triangle(&r, w0, INFINITY, &t, b) || intersect_triangle(&r, w1, INFINITY, &t, b);
+    }
+    CHECKF(self == 0, "%d spawned rays hit their own wall", self);
 }
 
 /* ---- BVH -------------------------------------------------------------------- */
@@ -810,10 +822,12 @@ static void test_bvh_build_paths(void) {
     CHECKF(bad == 0 && hits > 0, "one centroid: %d problems, %d hits", bad, hits);
 
     /* All but two triangles in one point-like cluster, the two far apart:
-     * every cluster triangle falls in one bin of the root. */
-    for (int i = 0; i < N - 2; i++) random_triangle(&g, v + 9 * i, v3(0.25f, -0.5f, 0.125f), 1e-5f);
-    random_triangle(&g, v + 9 * (N - 2), v3(-100, 0, 0), 1.0f);
-    random_triangle(&g, v + 9 * (N - 1), v3(100, 50, 0), 1.0f);
+     * every cluster triangle falls in one bin of the root. (Not smaller than
+     * the rays' origins' ulp: there the float test's t has errors beyond any
+     * box's, and no BVH agrees with brute force.) */
+    for (int i = 0; i < N - 2; i++) random_triangle(&g, v + 9 * i, v3(0.25f, -0.5f, 0.125f), 1e-3f);
+    random_triangle(&g, v + 9 * (N - 2), v3(-10, 0, 0), 0.1f);
+    random_triangle(&g, v + 9 * (N - 1), v3(10, 5, 0), 0.1f);
     bad = bvh_check(v, N, &g, 2000, &hits);
     CHECKF(bad == 0 && hits > 0, "cluster: %d problems, %d hits", bad, hits);
 
