@@ -63,6 +63,9 @@ static inline double kmax3d(double a, double b, double c) { return a > b ? (a > 
  * ~1e-5 of a 4 x 4 wall passed through the wall (Embree hits it); a spawned
  * ray's own surface lies behind its origin by ~p_error, which double tells
  * apart just as well. The inside decision stays the float one (watertight). */
+#if defined(__GNUC__)
+__attribute__((noinline, cold))
+#endif
 static int intersect_t_in_double(const ray_t *r, const float *tri, float tmax, float *t_out) {
     double o[3] = {r->o.x, r->o.y, r->o.z};
     double q[3][3];
