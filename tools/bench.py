@@ -13,11 +13,17 @@ thread scaling, and (with `embreex` installed) the same rays through Embree.
     --threads T           "all threads" (default os.cpu_count())
     --no-embree           skip Embree even when installed
     --json FILE           also write every figure as JSON
+    --scaling             instead: build and trace the sphere at 10^3..10^6 triangles
+                          (same shape, same camera, same rays: only the density grows)
+    --export N            instead: a bpy mesh of about N triangles (quads, Blender's own
+                          triangulation): time export.export_scene and the core Scene
 
 What each line measures:
 - export: `export.export_scene` (Blender depsgraph -> numpy), .blend only.
 - BVH build: the `_core.Scene(...)` constructor (validation, copies, binned
-  SAH BVH); Mtris/s = triangles / that time.
+  SAH BVH); Mtris/s = triangles / that time (wall), and its CPU time (the
+  thread's own, which a busy machine inflates less). SAH: the tree's cost
+  (1 per node visited, 1 per triangle tested, relative to the root box).
 - memory: `stats()['bytes']` (everything the core scene owns) per triangle.
 - camera rays: a pinhole grid of sqrt(R) x sqrt(R) rays through the scene's
   camera (.blend) or a camera framing the scene's bounds (synthetic).
@@ -36,6 +42,8 @@ What each line measures:
   surface; the 99.9th percentile is the typical agreement).
 
 Each timing is the best of --repeats runs (default 2) after one warm-up call.
+One-thread ray figures are also given in CPU time (time.thread_time of the
+calling thread: Embree's rtcIntersect1 loop runs there too).
 """
 
 import argparse
@@ -195,6 +203,18 @@ def incoherent_rays(lo, hi, n, seed=7):
     return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
 
 
+def _cpu_best(fn, repeats):
+    """Best wall and best thread-CPU time of fn over repeats runs after a warm-up."""
+    fn()
+    wall = cpu = math.inf
+    for _ in range(repeats):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        fn()
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.thread_time() - c0)
+    return wall, cpu
+
+
 def best_time(fn, repeats):
     fn()  # warm-up: page faults, caches, thread start
     best = math.inf
@@ -296,7 +316,14 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--no-embree", action="store_true")
     p.add_argument("--json", metavar="FILE")
+    p.add_argument("--scaling", action="store_true")
+    p.add_argument("--export", type=int, metavar="N")
+    p.add_argument("--smooth", action="store_true", help="--export: smooth shading (corner normals exported)")
     args = p.parse_args(argv)
+    if args.scaling:
+        return scaling(args)
+    if args.export is not None:
+        return export_bench(args)
     if (args.blend is None) == (args.synthetic is None):
         p.error("give either FILE.blend or --synthetic N")
     if args.synthetic is not None and args.synthetic < 1:
@@ -323,13 +350,15 @@ def main(argv=None):
         if warnings:
             res["export_warnings"] = warnings
 
-    t0 = time.perf_counter()
+    c0, t0 = time.thread_time(), time.perf_counter()
     scene = core.Scene(*cargs, **ckw, **settings)
     res["build_s"] = time.perf_counter() - t0
+    res["build_cpu_s"] = time.thread_time() - c0
     st = scene.stats()
     ntri = st["triangles"]
-    res.update(triangles=ntri, bvh_nodes=st["bvh_nodes"], bytes=st["bytes"],
-               bytes_per_triangle=st["bytes"] / max(ntri, 1), build_mtris_s=ntri / res["build_s"] / 1e6)
+    res.update(triangles=ntri, bvh_nodes=st["bvh_nodes"], bytes=st["bytes"], bvh_sah=st.get("bvh_sah"),
+               bytes_per_triangle=st["bytes"] / max(ntri, 1), build_mtris_s=ntri / res["build_s"] / 1e6,
+               build_mtris_cpu_s=ntri / res["build_cpu_s"] / 1e6)
     cam = np.asarray(cargs[5], np.float32)
 
     lo, hi = V.min(0), V.max(0)
@@ -353,15 +382,18 @@ def main(argv=None):
         for name, (o, d) in rays.items():
             n = len(o)
             row = {}
-            t1 = best_time(lambda: trace(scene, o, d, 1, pool), args.repeats)
+            t1, c1 = _cpu_best(lambda: trace(scene, o, d, 1, pool), args.repeats)
             tn = best_time(lambda: trace(scene, o, d, threads, pool), args.repeats)
+            row["kajiya_1t_cpu"] = n / c1 / 1e6
             row["kajiya_1t"] = n / t1 / 1e6
             row["kajiya_nt"] = n / tn / 1e6
             row["scaling"] = t1 / tn
             if embree is not None:
-                te = best_time(lambda: embree_trace(embree, o, d), args.repeats)
+                te, ce = _cpu_best(lambda: embree_trace(embree, o, d), args.repeats)
                 row["embree_1t"] = n / te / 1e6
+                row["embree_1t_cpu"] = n / ce / 1e6
                 row["kajiya_over_embree"] = row["kajiya_1t"] / row["embree_1t"]
+                row["kajiya_over_embree_cpu"] = row["kajiya_1t_cpu"] / row["embree_1t_cpu"]
                 tk, pk = trace(scene, o, d, threads, pool)
                 tE, pE = embree_trace(embree, o, d)
                 row["agreement"] = agreement(tk, pk, tE, pE)
@@ -395,6 +427,122 @@ def main(argv=None):
     return 0
 
 
+def scaling(args):
+    """Trace time against triangle count for one shape: the bumpy sphere at
+    10^3..10^6 triangles, one camera, the same camera and incoherent rays
+    (origins in the same box). A BVH makes the cost per ray grow with log N."""
+    sys.path.insert(0, os.path.join(ROOT, "addon"))
+    import _core as core
+    rows = []
+    sizes = [1000, 10000, 100000, 1000000]
+    o_c = d_c = o_i = d_i = None
+    for n in sizes:
+        cargs, ckw, settings, (V, T) = synthetic_scene(core, n, "sphere", 64, 64)
+        c0, t0 = time.thread_time(), time.perf_counter()
+        scene = core.Scene(*cargs, **ckw, **settings)
+        build_wall, build_cpu = time.perf_counter() - t0, time.thread_time() - c0
+        st = scene.stats()
+        if o_c is None:  # the rays of the smallest mesh, for every mesh: same shape, same bounds
+            o_c, d_c = camera_rays(np.asarray(cargs[5], np.float32), args.rays)
+            o_i, d_i = incoherent_rays(V.min(0), V.max(0), args.rays)
+        row = {"triangles": st["triangles"], "build_cpu_s": build_cpu, "build_s": build_wall,
+               "bvh_sah": st.get("bvh_sah"), "bytes_per_triangle": st["bytes"] / st["triangles"]}
+        for name, (o, d) in (("camera", (o_c, d_c)), ("incoherent", (o_i, d_i))):
+            t = np.empty(len(o), np.float32)
+            pr = np.empty(len(o), np.int32)
+            wall, cpu = _cpu_best(lambda: scene.trace_rays(o, d, t, pr), args.repeats)
+            row[name + "_mrays_cpu"] = len(o) / cpu / 1e6
+            row[name + "_ns_per_ray_cpu"] = cpu / len(o) * 1e9
+            row[name + "_hits"] = float((pr >= 0).mean())
+        rows.append(row)
+        del scene
+    print(f"scaling: bumpy sphere + floor, {len(o_c):,} camera and {len(o_i):,} incoherent rays, one thread, "
+          f"CPU time (best of {args.repeats}); load average {os.getloadavg()[0]:.2f}")
+    head = ["triangles", "build CPU s", "Mtris/s", "SAH", "B/tri", "camera ns/ray", "incoh. ns/ray",
+            "camera hits", "incoh. hits"]
+    body = [[f"{r['triangles']:,}", f"{r['build_cpu_s']:.3f}", f"{r['triangles'] / r['build_cpu_s'] / 1e6:.2f}",
+             f"{r['bvh_sah']:.2f}" if r["bvh_sah"] is not None else "n/a", f"{r['bytes_per_triangle']:.1f}",
+             f"{r['camera_ns_per_ray_cpu']:.0f}", f"{r['incoherent_ns_per_ray_cpu']:.0f}",
+             f"{r['camera_hits']:.3f}", f"{r['incoherent_hits']:.3f}"] for r in rows]
+    widths = [max(len(x) for x in col) for col in zip(head, *body)]
+    for r in [head, ["-" * w for w in widths]] + body:
+        print("  ".join(x.rjust(w) for x, w in zip(r, widths)))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=2)
+    return 0
+
+
+def quad_sphere(n_tris):
+    """The bumpy cube-sphere of cube_sphere() as quads (Blender's usual
+    input): vertices and (Q, 4) corner indices, about n_tris / 2 quads."""
+    v, t = cube_sphere(n_tris)
+    # cube_sphere lists each face's quads as two halves: (q00, q10, q11) then (q00, q11, q01).
+    k = max(1, int(round(math.sqrt(n_tris / 12.0))))
+    per_face = k * k
+    quads = []
+    for f in range(6):
+        a = t[2 * per_face * f: 2 * per_face * f + per_face]
+        b = t[2 * per_face * f + per_face: 2 * per_face * (f + 1)]
+        quads.append(np.stack([a[:, 0], a[:, 1], a[:, 2], b[:, 2]], 1))
+    return v, np.concatenate(quads).astype(np.int32)
+
+
+def export_bench(args):
+    """A bpy mesh object of about N triangles: the time of export.export_scene
+    (depsgraph -> numpy, Blender's triangulation included) and of the core
+    Scene built from it (validation and BVH): what "export plus build" costs."""
+    import bpy
+    sys.path.insert(0, ROOT)
+    import addon
+    addon.register()
+    from addon import _core as core, export
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    v, q = quad_sphere(args.export)
+    t0 = time.perf_counter()
+    me = bpy.data.meshes.new("sphere")
+    me.vertices.add(len(v))
+    me.vertices.foreach_set("co", v.ravel())
+    me.loops.add(q.size)
+    me.loops.foreach_set("vertex_index", q.ravel())
+    me.polygons.add(len(q))
+    me.polygons.foreach_set("loop_start", np.arange(0, q.size, 4, dtype=np.int32))
+    me.polygons.foreach_set("loop_total", np.full(len(q), 4, np.int32))
+    me.polygons.foreach_set("use_smooth", np.full(len(q), bool(args.smooth)))
+    me.update()
+    t_make = time.perf_counter() - t0
+    obj = bpy.data.objects.new("sphere", me)
+    scene = bpy.context.scene
+    scene.collection.objects.link(obj)
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    cam.location = (0.0, -4.0, 0.0)
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    scene.render.engine = "KAJIYA"
+    width, height = args.resolution
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    rows = []
+    for _ in range(max(1, args.repeats)):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        ex = export.export_scene(None, depsgraph, width, height)
+        t_export, c_export = time.perf_counter() - t0, time.thread_time() - c0
+        cargs, kw = ex.core_args()
+        c0, t0 = time.thread_time(), time.perf_counter()
+        sc = core.Scene(*cargs, **kw)
+        t_build, c_build = time.perf_counter() - t0, time.thread_time() - c0
+        rows.append((t_export, c_export, t_build, c_build, sc.stats()["triangles"]))
+        del sc, ex
+    best = min(rows, key=lambda r: r[0] + r[2])
+    print(f"export bench: bpy mesh of {len(q):,} quads ({'smooth' if args.smooth else 'flat'}), "
+          f"made in {t_make:.2f} s; {best[4]:,} triangles exported")
+    print(f"  export.export_scene  {best[0]:.3f} s wall  {best[1]:.3f} s CPU")
+    print(f"  core Scene (build)   {best[2]:.3f} s wall  {best[3]:.3f} s CPU")
+    print(f"  export + build       {best[0] + best[2]:.3f} s wall  {best[1] + best[3]:.3f} s CPU   "
+          f"(best of {len(rows)}; load average {os.getloadavg()[0]:.2f})")
+    return 0
+
+
 def _embreex_version():
     try:
         from importlib.metadata import version
@@ -408,8 +556,11 @@ def print_table(res, have_embree):
     lines = [f"scene        {res['scene']}: {res['triangles']:,} triangles, {res['bvh_nodes']:,} BVH nodes"]
     lines.append("export       " + (f"{res['export_s']:.4f} s   (export.export_scene; the depsgraph evaluated before)"
                                      if res["export_s"] is not None else "n/a"))
-    lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s"
+    lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
+                 f"= {res['build_mtris_cpu_s']:.2f} Mtris/s"
                  + (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads)" if have_embree else ""))
+    if res.get("bvh_sah") is not None:
+        lines.append(f"BVH SAH      {res['bvh_sah']:.2f}   ({res['bvh_nodes'] / max(res['triangles'], 1):.3f} nodes/triangle)")
     lines.append(f"memory       {res['bytes_per_triangle']:.1f} bytes/triangle   "
                  f"({res['bytes'] / 2**20:.1f} MiB in the core scene)")
     lines.append("")
@@ -438,6 +589,13 @@ def print_table(res, have_embree):
     lines.append(line(head))
     lines.append("  ".join("-" * w for w in widths))
     lines += [line(r) for r in rows]
+    lines.append("")
+    lines.append("one thread, CPU time (the thread's own: less sensitive to a busy machine):")
+    for key in ("camera", "incoherent"):
+        row = res["tests"][key]
+        lines.append(f"  {key:11} Kajiya {fmt(row['kajiya_1t_cpu'])} Mrays/s"
+                     + (f"   Embree {fmt(row['embree_1t_cpu'])} Mrays/s   Kajiya/Embree {row['kajiya_over_embree_cpu']:.2f}"
+                        if "embree_1t_cpu" in row else ""))
     if have_embree:
         lines.append("")
         lines.append("Kajiya vs Embree, closest hits:")

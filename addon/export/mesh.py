@@ -28,6 +28,30 @@ class _LocalMesh:
     has_uv_map: bool
 
 
+def _face_values(me, name, data_type, dtype, default):
+    """A face attribute as an array (what polygons' material_index and
+    use_smooth = not sharp_face read), its default where the mesh has none."""
+    attr = me.attributes.get(name)
+    n = len(me.polygons)
+    if attr is None or attr.domain != 'FACE' or attr.data_type != data_type:
+        return np.full(n, default, dtype)
+    out = np.empty(n, dtype)
+    attr.data.foreach_get("value", out)
+    return out
+
+
+def _corner_verts(me):
+    """Each corner's vertex: the mesh's ".corner_vert" attribute read in bulk
+    (loops' vertex_index, item by item, is 70x slower), if it has one."""
+    out = np.empty(len(me.loops), np.int32)
+    attr = me.attributes.get(".corner_vert")
+    if attr is not None and attr.domain == 'CORNER' and attr.data_type == 'INT':
+        attr.data.foreach_get("value", out)
+    else:
+        me.loops.foreach_get("vertex_index", out)
+    return out
+
+
 def _read_mesh(obj, want_uvs):
     """Triangulated object-space arrays of an evaluated object, or None."""
     try:
@@ -44,23 +68,26 @@ def _read_mesh(obj, want_uvs):
                               np.zeros(0, np.int32), None, None, False)
         co = np.empty(nv * 3, np.float32)
         me.vertices.foreach_get("co", co)
-        tris = np.empty(nt * 3, np.int32)
-        me.loop_triangles.foreach_get("vertices", tris)
-        slot = np.empty(nt, np.int32)
-        me.loop_triangles.foreach_get("material_index", slot)
-        smooth = np.empty(nt, bool)
-        me.loop_triangles.foreach_get("use_smooth", smooth)
+        # Per-triangle values through the triangles' corners and faces: the
+        # face and corner attributes read in bulk, where the loop triangles'
+        # own properties (vertices, material_index, use_smooth, split_normals)
+        # go item by item: 0.55 of 0.6 s CPU for a million smooth triangles.
+        loops = np.empty(nt * 3, np.int32)
+        me.loop_triangles.foreach_get("loops", loops)
+        tris = _corner_verts(me)[loops]
+        tri_face = np.empty(nt, np.int32)
+        me.loop_triangle_polygons.foreach_get("value", tri_face)
+        slot = _face_values(me, "material_index", 'INT', np.int32, 0)[tri_face]
+        smooth = ~_face_values(me, "sharp_face", 'BOOLEAN', bool, False)[tri_face]
         normals = None
         if smooth.any():
-            normals = np.empty(nt * 9, np.float32)
-            me.loop_triangles.foreach_get("split_normals", normals)
-            normals = normals.reshape(nt, 9)
+            corner_normals = np.empty(len(me.loops) * 3, np.float32)
+            me.corner_normals.foreach_get("vector", corner_normals)
+            normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
         uvs, layer = None, me.uv_layers.active
         if want_uvs and layer is not None:
             loop_uv = np.empty(len(me.loops) * 2, np.float32)
             layer.uv.foreach_get("vector", loop_uv)
-            loops = np.empty(nt * 3, np.int32)
-            me.loop_triangles.foreach_get("loops", loops)
             uvs = loop_uv.reshape(-1, 2)[loops].reshape(nt, 6)
         return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None)
     finally:
