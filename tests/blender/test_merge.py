@@ -17,17 +17,22 @@ def run(*args):
     return res
 
 
-def test_merged_sample_subsets_equal_one_render(bpy_kajiya, cornell_blend, tmp_path):
+def split_and_merge(bpy, tmp_path, args):
+    """Renders 12 samples at once, and as 5 + 7 from Sample Offsets 0 and 5
+    merged by tools/merge.py: (whole, merged, the first part)."""
     render = os.path.join(ROOT, "tools", "render.py")
-    common = [cornell_blend, "--engine", "KAJIYA", "--resolution", "24", "16", "--seed", "7"]
+    common = [*args, "--engine", "KAJIYA"]
     run(render, *common, "--samples", "12", "--out", str(tmp_path / "whole.exr"))
     run(render, *common, "--samples", "5", "--sample-offset", "0", "--out", str(tmp_path / "a.exr"))
     run(render, *common, "--samples", "7", "--sample-offset", "5", "--out", str(tmp_path / "b.exr"))
     run(os.path.join(ROOT, "tools", "merge.py"), str(tmp_path / "a.exr"), str(tmp_path / "b.exr"),
         "--out", str(tmp_path / "merged.exr"))
-    whole = read_exr(bpy_kajiya, str(tmp_path / "whole.exr"))
-    merged = read_exr(bpy_kajiya, str(tmp_path / "merged.exr"))
-    a = read_exr(bpy_kajiya, str(tmp_path / "a.exr"))
+    return tuple(read_exr(bpy, str(tmp_path / f"{name}.exr")) for name in ("whole", "merged", "a"))
+
+
+def test_merged_sample_subsets_equal_one_render(bpy_kajiya, cornell_blend, tmp_path):
+    whole, merged, a = split_and_merge(bpy_kajiya, tmp_path, [cornell_blend, "--resolution", "24", "16",
+                                                              "--seed", "7"])
     assert not np.allclose(a, whole, rtol=1e-3)  # a part alone is a different (noisier) image
     np.testing.assert_allclose(merged, whole, rtol=1e-5, atol=1e-6)
 
@@ -51,14 +56,6 @@ def test_merged_transparent_film_keeps_its_alpha(bpy_kajiya, tmp_path):
     scene.render.film_transparent = True
     blend = str(tmp_path / "transparent.blend")
     bpy_kajiya.ops.wm.save_as_mainfile(filepath=blend)
-    render = os.path.join(ROOT, "tools", "render.py")
-    common = [blend, "--engine", "KAJIYA", "--seed", "3"]
-    run(render, *common, "--samples", "12", "--out", str(tmp_path / "whole.exr"))
-    run(render, *common, "--samples", "5", "--sample-offset", "0", "--out", str(tmp_path / "a.exr"))
-    run(render, *common, "--samples", "7", "--sample-offset", "5", "--out", str(tmp_path / "b.exr"))
-    run(os.path.join(ROOT, "tools", "merge.py"), str(tmp_path / "a.exr"), str(tmp_path / "b.exr"),
-        "--out", str(tmp_path / "merged.exr"))
-    whole = read_exr(bpy_kajiya, str(tmp_path / "whole.exr"))
-    merged = read_exr(bpy_kajiya, str(tmp_path / "merged.exr"))
+    whole, merged, _ = split_and_merge(bpy_kajiya, tmp_path, [blend, "--seed", "3"])
     assert ((whole[..., 3] > 0) & (whole[..., 3] < 1)).sum() > 5  # edges: partial coverage
     np.testing.assert_allclose(merged, whole, rtol=1e-5, atol=1e-6)
