@@ -9,6 +9,28 @@
  * made plentiful: caustic sampling lost its whole gain with a start at 3. */
 #define RR_START_BOUNCE 5
 
+/* The dimensions of a path's sampler (rng.h): the film and lens pairs, then
+ * the same six per bounce, so a dimension means the same decision in every
+ * sample of a pixel and the Sobol' points stratify it. The n shadow rays of
+ * a vertex draw points index * n + i of their dimensions, so they are
+ * stratified within one camera sample too. Past SOBOL_BOUNCES the path's
+ * PCG stream takes over: those vertices carry little of the image. */
+enum { DIM_FILM = 0, DIM_LENS = 1, DIM_BOUNCE0 = 2 };
+enum {
+    DIM_LIGHT_SELECT = 0,  /* 1D: environment or which light */
+    DIM_LIGHT = 1,         /* 2D: the point on the light */
+    DIM_LOBE = 2,          /* 1D: BSDF lobe, or caustic target */
+    DIM_BSDF = 3,          /* 2D: the direction within the lobe */
+    DIM_CAUSTIC = 4,       /* 1D: BSDF or caustic cone */
+    DIM_RR = 5,            /* 1D: Russian roulette */
+    DIMS_PER_BOUNCE = 6
+};
+#define SOBOL_BOUNCES 16
+
+static inline uint32_t bounce_dim(int depth, int which) {
+    return (uint32_t)(DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE + which);
+}
+
 typedef struct {
     vec3 p, p_error;       /* hit point and its rounding-error bound */
     vec3 ng, ns;           /* geometric and shading normals, facing wo */
@@ -131,14 +153,16 @@ static inline float power_heuristic(float na_a, float nb_b) {
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
-                         vec3 wo_local, rng_t *rng, int64_t *rays) {
+                         vec3 wo_local, sampler_t *smp, int depth, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
     float q_env = sc->env_select;
     if ((ls->count == 0 && q_env == 0.0f) || n <= 0) return sum;
     for (int i = 0; i < n; i++) {
-        float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
+        uint32_t index = smp->index * (uint32_t)n + (uint32_t)i;
+        float u0 = sampler_1d(smp, index, bounce_dim(depth, DIM_LIGHT_SELECT)), u1, u2;
+        sampler_2d(smp, index, bounce_dim(depth, DIM_LIGHT), &u1, &u2);
         if (u0 < q_env) {
             /* The environment, by its importance map. */
             vec3 wi;
@@ -241,13 +265,14 @@ typedef struct {
  * evaluated (so it stays unbiased); a delta lobe is reached only through the
  * BSDF share, hence its 1 / (1 - q). */
 static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_local,
-                   rng_t *rng, path_state_t *ps, ray_t *next) {
+                   sampler_t *smp, int depth, path_state_t *ps, ray_t *next) {
     bsdf_sample_t bs;
-    float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
+    float u0 = sampler_1d(smp, smp->index, bounce_dim(depth, DIM_LOBE)), u1, u2;
+    sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
     vec3 wi;
     if (caustics_at(sc, b, s)) {
         float q = sc->settings.caustic_fraction;
-        float uc = rng_next(rng);
+        float uc = sampler_1d(smp, smp->index, bounce_dim(depth, DIM_CAUSTIC));
         if (uc < q) {
             if (!caustic_sample(sc, s->p, u0, u1, u2, &wi)) return 0;
             bs.wi = frame_to_local(f, wi);
@@ -292,7 +317,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
  * BSDF rays. The last vertex's continuation ray still gathers the world and
  * emitters, so max_bounces = 0 is all direct light. */
 static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path_state_t ps,
-                       rng_t *rng, int64_t *rays) {
+                       sampler_t *smp, int64_t *rays) {
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
     int nee = sc->settings.shadow_rays > 0;
@@ -325,7 +350,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         surface_bsdf(sc, &s, &b);
         frame f = frame_from_normal(s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
-        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, rng, rays)));
+        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
 
         int m = depth == 0 ? sc->settings.branch_rays : 1;
         if (m > 1) {
@@ -333,16 +358,21 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             for (int i = 0; i < m; i++) {
                 path_state_t branch = ps;
                 branch.beta = vscale(ps.beta, 1.0f / (float)m);
+                /* Branch i is path index * m + i (its own PCG stream too),
+                 * so the m branches are stratified like shadow rays. */
+                sampler_t bsmp = *smp;
+                bsmp.index = smp->index * (uint32_t)m + (uint32_t)i;
+                bsmp.rng.state = pcg_hash(smp->rng.state ^ pcg_hash((uint32_t)i + 1u));
                 ray_t next;
-                if (scatter(sc, &s, &b, &f, wo_local, rng, &branch, &next))
-                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, rng, rays));
+                if (scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next))
+                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, &bsmp, rays));
             }
             break;
         }
-        if (!scatter(sc, &s, &b, &f, wo_local, rng, &ps, &ray)) break;
+        if (!scatter(sc, &s, &b, &f, wo_local, smp, depth, &ps, &ray)) break;
         if (depth + 1 >= RR_START_BOUNCE) {
             float q = fminf(vmaxc(ps.beta), 0.95f);
-            if (rng_next(rng) >= q) break;
+            if (sampler_1d(smp, smp->index, bounce_dim(depth, DIM_RR)) >= q) break;
             ps.beta = vscale(ps.beta, 1.0f / q);
         }
         tmax = INFINITY;
@@ -360,22 +390,23 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             int px = x0 + i, py = y0 + j;
             if (active && !active[(size_t)j * w + i]) continue;
             double acc[3] = {0, 0, 0}, acc2 = 0.0;
-            /* Per-pixel rotations of the film and lens sequences. */
-            rng_t rot = rng_for_sample(sc->settings.seed ^ 0x9e3779b9u, (uint32_t)px, (uint32_t)py, 0xffffffffu);
-            float rx = rng_next(&rot), ry = rng_next(&rot), rlu = rng_next(&rot), rlv = rng_next(&rot);
+            uint32_t pixel = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             for (int k = 0; k < sample_count; k++) {
                 /* Polled per sample so Esc stops a render within one path. */
                 if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
                 uint32_t sample = (uint32_t)(sample_start + k);
-                rng_t rng = rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample);
-                /* Box pixel filter of width 1: a uniform point in the pixel,
-                 * stratified across the pixel's samples by the R4 sequence. */
-                float fx = (float)px + rd_dim(sample, R4_A1, rx), fy = (float)py + rd_dim(sample, R4_A2, ry);
-                float lu = rd_dim(sample, R4_A3, rlu), lv = rd_dim(sample, R4_A4, rlv);
+                sampler_t smp = {pixel, sample, bounce_dim(SOBOL_BOUNCES, 0),
+                                 rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample)};
+                /* Box pixel filter of width 1: a uniform point in the pixel. */
+                float fx, fy, lu, lv;
+                sampler_2d(&smp, sample, DIM_FILM, &fx, &fy);
+                sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
+                fx += (float)px;
+                fy += (float)py;
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
                 path_state_t ps = {v3(1, 1, 1), 0.0f, 1};
-                vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays);
+                vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays);
                 if (!visfinite(L)) { st.nonfinite++; continue; }
                 if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp)
                     L = vscale(L, sc->settings.clamp / vmaxc(L));

@@ -32,20 +32,97 @@ static inline float rng_next(rng_t *r) {
     return (float)(word >> 8) * (1.0f / 16777216.0f);
 }
 
-/* The R4 low-discrepancy sequence (Roberts 2018: the generalised golden
- * ratio phi_4, x^5 = x + 1; alpha_i = phi_4^-i), sample k of a pixel shifted
- * by that pixel's own Cranley-Patterson rotation: film x, y and lens u, v
- * as one 4D point, so the film and lens are stratified and not correlated. It depends on the sample index alone, like the streams above,
- * so any split of the samples still adds up to the same image, and it
- * stratifies the pixel (and lens) positions that a random jitter clumps. */
-static inline float rd_dim(uint32_t k, double alpha, float rotation) {
-    /* k * alpha mod 1 in double keeps its digits for k up to 2^32. */
-    double x = (double)k * alpha + (double)rotation;
-    return (float)(x - floor(x)) * 0x1.fffffep-1f;
+/* ---- Shuffled, Owen-scrambled Sobol' points (Burley 2020, "Practical
+ * Hash-based Owen Scrambling", JCGT 9(4)), padded: every 2D dimension pair
+ * of a path is the first two Sobol' dimensions, with its own nested-uniform
+ * shuffle of the sample index and its own Owen scramble of each coordinate,
+ * all seeded by a hash of (seed, pixel, dimension). The first 2^k samples
+ * of a pixel then form a (0, k, 2)-net in every pair (one point per
+ * elementary interval), each coordinate is uniform (so the estimate stays
+ * unbiased) and different pairs and pixels are decorrelated. Like the PCG
+ * streams, a point depends only on (seed, pixel, sample index, dimension).
+ * This is the "Sobol-Burley" pattern Cycles offers (kernel/sample/sobol_burley.h). */
+
+static inline uint32_t reverse_bits(uint32_t x) {
+    x = ((x & 0xaaaaaaaau) >> 1) | ((x & 0x55555555u) << 1);
+    x = ((x & 0xccccccccu) >> 2) | ((x & 0x33333333u) << 2);
+    x = ((x & 0xf0f0f0f0u) >> 4) | ((x & 0x0f0f0f0fu) << 4);
+    x = ((x & 0xff00ff00u) >> 8) | ((x & 0x00ff00ffu) << 8);
+    return (x >> 16) | (x << 16);
 }
-#define R4_A1 0.85667488385450016
-#define R4_A2 0.73389185662712810
-#define R4_A3 0.62870672103777820
-#define R4_A4 0.53859725722361516
+
+/* An Owen scramble of a bit-reversed 32-digit binary fraction: output bit i
+ * depends only on input bits <= i (multiplications by even constants, an add
+ * and a multiply by an odd one carry upward only), and is flipped by a hash
+ * of them, which is a nested uniform scramble of the digits. Vegdahl's
+ * improved Laine-Karras hash ("Building a better LK hash", 2021), the one
+ * Cycles uses (reversed_bit_owen). */
+static inline uint32_t owen_reversed(uint32_t n, uint32_t seed) {
+    n ^= n * 0x3d20adeau;
+    n += seed;
+    n *= (seed >> 16) | 1u;
+    n ^= n * 0x05526c56u;
+    n ^= n * 0x53a22864u;
+    return n;
+}
+
+/* The second Sobol' dimension of index i, as 32 fraction bits: its
+ * direction numbers are the rows of Pascal's triangle mod 2, v <- v ^ v>>1
+ * (Kollig & Keller 2002, "Efficient Multidimensional Sampling"). */
+static inline uint32_t sobol_dim1(uint32_t i) {
+    uint32_t r = 0;
+    for (uint32_t v = 1u << 31; i; i >>= 1, v ^= v >> 1)
+        if (i & 1u) r ^= v;
+    return r;
+}
+
+static inline float bits_to_unit(uint32_t x) {
+    return (float)(x >> 8) * (1.0f / 16777216.0f);  /* 24 bits: never 1.0 */
+}
+
+/* The per-(pixel, dimension) seeds; pixel is sobol_pixel_seed's hash. */
+static inline uint32_t sobol_pixel_seed(uint32_t seed, uint32_t px, uint32_t py) {
+    return pcg_hash(seed ^ 0x5bd1e995u ^ pcg_hash(px ^ pcg_hash(py ^ 0x68e31da4u)));
+}
+
+/* Point `index` of dimension pair `dim` of a pixel, in [0, 1)^2. */
+static inline void sobol_burley_2d(uint32_t pixel, uint32_t index, uint32_t dim, float *u, float *v) {
+    uint32_t h = pcg_hash(pixel ^ pcg_hash(dim + 0x9e3779b9u));
+    /* The nested-uniform shuffle of the index, high bits as the leading
+     * digits: the first 2^k indices go to one aligned block of 2^k, whose
+     * Sobol' points are a (0, k, 2)-net (Burley 2020, section 4). */
+    uint32_t j = reverse_bits(owen_reversed(reverse_bits(index), pcg_hash(h ^ 0xa511e9b3u)));
+    /* Dimension 0 is the van der Corput radical inverse: reversed, it is j. */
+    *u = bits_to_unit(reverse_bits(owen_reversed(j, pcg_hash(h ^ 0x63d83595u))));
+    *v = bits_to_unit(reverse_bits(owen_reversed(reverse_bits(sobol_dim1(j)), pcg_hash(h ^ 0x8ca1f1b5u))));
+}
+
+/* A 1D dimension: the first coordinate of its own pair (a shuffled,
+ * scrambled van der Corput sequence, stratified in 1D). */
+static inline float sobol_burley_1d(uint32_t pixel, uint32_t index, uint32_t dim) {
+    uint32_t h = pcg_hash(pixel ^ pcg_hash(dim + 0x9e3779b9u));
+    uint32_t j = reverse_bits(owen_reversed(reverse_bits(index), pcg_hash(h ^ 0xa511e9b3u)));
+    return bits_to_unit(reverse_bits(owen_reversed(j, pcg_hash(h ^ 0x63d83595u))));
+}
+
+/* One path's sampler: the pixel's Sobol' seed, the path's index among the
+ * pixel's paths (the sample index, times m plus the branch after m-way
+ * branching) and a PCG stream for the dimensions past the Sobol' ones. */
+typedef struct {
+    uint32_t pixel;
+    uint32_t index;
+    uint32_t dims;         /* dimensions below this are Sobol', the rest PCG */
+    rng_t rng;
+} sampler_t;
+
+static inline float sampler_1d(sampler_t *s, uint32_t index, uint32_t dim) {
+    return dim < s->dims ? sobol_burley_1d(s->pixel, index, dim) : rng_next(&s->rng);
+}
+
+static inline void sampler_2d(sampler_t *s, uint32_t index, uint32_t dim, float *u, float *v) {
+    if (dim < s->dims) { sobol_burley_2d(s->pixel, index, dim, u, v); return; }
+    *u = rng_next(&s->rng);
+    *v = rng_next(&s->rng);
+}
 
 #endif

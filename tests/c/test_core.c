@@ -287,6 +287,93 @@ static void test_rng(void) {
     CHECK(same);
 }
 
+/* The shuffled, scrambled Sobol' points: stratified (the first 2^k points of
+ * a pixel's pair put one point in every elementary interval of area 2^-k,
+ * of every shape), uniform and decorrelated across pixels and dimensions (so
+ * the estimate stays unbiased), and a function of (pixel, index, dim) only. */
+static void test_sobol_burley(void) {
+    g_test = "sobol_burley";
+    int bad_net = 0, bad_1d = 0, bad_range = 0;
+    for (uint32_t px = 0; px < 8; px++)
+        for (uint32_t dim = 0; dim < 12; dim++) {
+            uint32_t pixel = sobol_pixel_seed(3, px, 7 * px + 1);
+            for (int k = 0; k <= 10; k++) {
+                uint32_t n = 1u << k;
+                static unsigned char cell[1024];
+                static unsigned char cell1[1024];
+                for (int a = 0; a <= k; a++) {
+                    memset(cell, 0, n);
+                    memset(cell1, 0, n);
+                    for (uint32_t i = 0; i < n; i++) {
+                        float u, v;
+                        sobol_burley_2d(pixel, i, dim, &u, &v);
+                        if (!(u >= 0.0f && u < 1.0f && v >= 0.0f && v < 1.0f)) bad_range++;
+                        uint32_t cx = (uint32_t)(u * (float)(1u << a)), cy = (uint32_t)(v * (float)(1u << (k - a)));
+                        cell[(cx << (k - a)) | cy]++;
+                        if (a == 0) cell1[(uint32_t)(sobol_burley_1d(pixel, i, dim) * (float)n)]++;
+                    }
+                    for (uint32_t c = 0; c < n; c++) {
+                        bad_net += cell[c] != 1;
+                        if (a == 0) bad_1d += cell1[c] != 1;
+                    }
+                }
+            }
+        }
+    CHECKF(bad_range == 0, "%d points outside [0, 1)^2", bad_range);
+    CHECKF(bad_net == 0, "%d elementary intervals without exactly one point", bad_net);
+    CHECKF(bad_1d == 0, "%d 1D strata without exactly one point", bad_1d);
+    /* A later block of samples is a net too: samples 2^k .. 2^(k+1)-1. */
+    int bad_block = 0;
+    for (uint32_t dim = 0; dim < 4; dim++) {
+        unsigned char cell[256] = {0};
+        for (uint32_t i = 256; i < 512; i++) {
+            float u, v;
+            sobol_burley_2d(sobol_pixel_seed(0, 5, 9), i, dim, &u, &v);
+            cell[((uint32_t)(u * 16.0f) << 4) | (uint32_t)(v * 16.0f)]++;
+        }
+        for (int c = 0; c < 256; c++) bad_block += cell[c] != 1;
+    }
+    CHECKF(bad_block == 0, "%d empty or doubled 1/16 x 1/16 cells in samples 256-511", bad_block);
+
+    /* One sample index across 4096 pixels: uniform in each coordinate (the
+     * scramble randomises the point) and uncorrelated between coordinates,
+     * dimensions and neighbouring pixels. */
+    enum { W = 64, H = 64, N = W * H };
+    static double u0[N], v0[N], u1[N], right[N];
+    int hist[16] = {0};
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            int i = y * W + x;
+            float a, b, c, d, e, f;
+            sobol_burley_2d(sobol_pixel_seed(1, x, y), 5, 2, &a, &b);
+            sobol_burley_2d(sobol_pixel_seed(1, x, y), 5, 3, &c, &d);
+            sobol_burley_2d(sobol_pixel_seed(1, x + 1, y), 5, 2, &e, &f);
+            u0[i] = a; v0[i] = b; u1[i] = c; right[i] = e;
+            hist[(int)(a * 4.0f) * 4 + (int)(b * 4.0f)]++;
+        }
+    double m = 0.0, chi2 = 0.0;
+    for (int i = 0; i < N; i++) m += u0[i];
+    for (int c = 0; c < 16; c++) chi2 += (hist[c] - N / 16.0) * (hist[c] - N / 16.0) / (N / 16.0);
+    /* sigma of the mean: 1/sqrt(12 N) = 0.0045; 15 degrees of freedom: p = 1e-4 at 42.6. */
+    CHECKF(fabs(m / N - 0.5) < 0.02, "mean over pixels %g", m / N);
+    CHECKF(chi2 < 42.6, "4x4 chi2 over pixels %g", chi2);
+    CHECKF(fabs(corr(u0, v0, N)) < 0.06, "u vs v: r = %g", corr(u0, v0, N));
+    CHECKF(fabs(corr(u0, u1, N)) < 0.06, "dim 2 vs dim 3: r = %g", corr(u0, u1, N));
+    CHECKF(fabs(corr(u0, right, N)) < 0.06, "pixel vs right neighbour: r = %g", corr(u0, right, N));
+
+    /* A function of (pixel, index, dimension) only. */
+    float a, b, c, d;
+    sobol_burley_2d(sobol_pixel_seed(42, 10, 20), 30, 7, &a, &b);
+    sobol_burley_2d(sobol_pixel_seed(42, 10, 20), 30, 7, &c, &d);
+    CHECK(a == c && b == d);
+    sampler_t s = {sobol_pixel_seed(42, 10, 20), 30, 8, rng_for_sample(42, 10, 20, 30)};
+    float e = sampler_1d(&s, 30, 7);
+    CHECK(e == sobol_burley_1d(s.pixel, 30, 7));
+    /* Past its Sobol' dimensions the sampler is the PCG stream. */
+    rng_t g = rng_for_sample(42, 10, 20, 30);
+    CHECK(sampler_1d(&s, 30, 8) == rng_next(&g));
+}
+
 /* ---- Ray-triangle intersection ---------------------------------------------- */
 
 static void test_intersect_triangle(void) {
@@ -1209,6 +1296,7 @@ int main(void) {
     test_sample_discrete();
     test_frame();
     test_rng();
+    test_sobol_burley();
     test_intersect_triangle();
     test_watertight();
     test_offset_ray_origin();
