@@ -231,10 +231,8 @@ static inline float bsdf_hit_weight(const scene_t *sc, int full, float prev_pdf,
 static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t *hit) {
     int32_t li = sc->tri_light ? sc->tri_light[hit->prim] : -1;
     if (li < 0) return 0.0f;
-    const light_t *l = &sc->lights.lights[li];
-    float cos_l = fabsf(vdot(ray->d, l->n));
-    if (!(cos_l > 0.0f)) return 0.0f;
-    return (1.0f - sc->env_select) * sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
+    return (1.0f - sc->env_select) * sc->lights.pmf[li] *
+           light_triangle_pdf(&sc->lights.lights[li], ray->o, ray->d, hit->t);
 }
 
 /* Emission of the lights a ray crosses before t_surface (they are

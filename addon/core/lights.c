@@ -3,6 +3,8 @@
 #include <stdlib.h>
 #include "sampling.h"
 
+#define K_PI_D 3.14159265358979323846
+
 /* Power for light selection. A sun's is its irradiance over the scene's
  * cross-section, as if it lit a disk of the scene's bounding radius. */
 static float light_power(const light_t *l, float scene_radius) {
@@ -62,6 +64,17 @@ int light_from_row(light_t *l, const float *r) {
         if (!(len > 0.0f) || !isfinite(len)) return -1;
         l->n = vscale(c, 1.0f / len);
         l->area = (l->type == LIGHT_RECT ? 4.0f : K_PI) * len;
+        if (l->type == LIGHT_RECT) {
+            /* Solid-angle sampling needs a true rectangle: a sheared object
+             * transform makes it a parallelogram, sampled by area. */
+            float lu = vlen(l->u), lv = vlen(l->v);
+            l->rect_x = vscale(l->u, 1.0f / lu);
+            l->rect_y = vscale(l->v, 1.0f / lv);
+            l->rect_lu = 2.0f * lu;
+            l->rect_lv = 2.0f * lv;
+            l->rect_solid_angle = fabsf(vdot(l->rect_x, l->rect_y)) < 1e-5f &&
+                                  vdot(vcross(l->rect_x, l->rect_y), l->n) > 0.0f;
+        }
         break;
     }
     default:
@@ -138,6 +151,161 @@ static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
     s->li = radiance;
     s->pdf = d2 / (cos_l * area);
     s->delta = 0;
+    return isfinite(s->pdf) && s->pdf > 0.0f;
+}
+
+/* ---- Rectangles by solid angle: Urena, Fajardo & King 2013, "An
+ * Area-Preserving Parametrization for Spherical Rectangles" (as Cycles'
+ * area_light_rect_sample). Sampling by area puts as many points on the far
+ * half of a light as on the near one, whose directions differ little;
+ * uniform in solid angle, the pdf is 1/S over the whole rectangle, and
+ * shading points close to a light (the ceiling around it) lose the noise of
+ * its d^2 / cos. The setup runs in double: S is the sum of four angles
+ * minus 2 pi and would lose its digits in float for small lights, and the
+ * pdf must equal 1/S to keep the estimate unbiased. */
+
+typedef struct {
+    double x0, x1, y0, y1, z0;    /* the rectangle in the frame (x, y, z) at o */
+    double b0, b1, k, S;
+    vec3 x, y, z;
+} sph_rect_t;
+
+/* Below this solid angle the rectangle is sampled by area: both are then
+ * alike, and the angles' sum would lose S's digits even in double. */
+#define SPH_RECT_MIN_SOLID_ANGLE 1e-7
+
+/* 0 if o cannot see the front of l (or l is too small to bother). */
+static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
+    vec3 d = vsub(vsub(vsub(l->p, l->u), l->v), o);  /* the corner p - u - v, from o */
+    r->x = l->rect_x;
+    r->y = l->rect_y;
+    r->z = l->n;
+    r->z0 = (double)vdot(d, r->z);
+    /* One-sided: o must be in front of the emitting side (z0 < 0 with z = n). */
+    if (!(r->z0 < 0.0)) return 0;
+    r->x0 = (double)vdot(d, r->x);
+    r->y0 = (double)vdot(d, r->y);
+    r->x1 = r->x0 + (double)l->rect_lu;
+    r->y1 = r->y0 + (double)l->rect_lv;
+    double z2 = r->z0 * r->z0;
+    /* z components of the unit normals of the four planes through o and the edges. */
+    double n0 = -r->y0 / sqrt(z2 + r->y0 * r->y0), n1 = r->x1 / sqrt(z2 + r->x1 * r->x1);
+    double n2 = r->y1 / sqrt(z2 + r->y1 * r->y1), n3 = -r->x0 / sqrt(z2 + r->x0 * r->x0);
+    /* The internal angles of the spherical rectangle. */
+    double g0 = acos(fmin(fmax(-n0 * n1, -1.0), 1.0)), g1 = acos(fmin(fmax(-n1 * n2, -1.0), 1.0));
+    double g2 = acos(fmin(fmax(-n2 * n3, -1.0), 1.0)), g3 = acos(fmin(fmax(-n3 * n0, -1.0), 1.0));
+    r->b0 = n0;
+    r->b1 = n2;
+    r->k = 2.0 * K_PI_D - g2 - g3;
+    r->S = g0 + g1 - r->k;
+    return r->S > SPH_RECT_MIN_SOLID_ANGLE && isfinite(r->S);
+}
+
+/* The point of the rectangle at (u, v) of the area-preserving map. */
+static vec3 sph_rect_sample(const sph_rect_t *r, vec3 o, float u, float v) {
+    double au = (double)u * r->S + r->k;
+    double fu = (cos(au) * r->b0 - r->b1) / sin(au);
+    double cu = (fu > 0.0 ? 1.0 : -1.0) / sqrt(fu * fu + r->b0 * r->b0);
+    cu = fmin(fmax(cu, -1.0), 1.0);
+    double xu = -(cu * r->z0) / fmax(sqrt(1.0 - cu * cu), 1e-15);
+    xu = fmin(fmax(xu, r->x0), r->x1);
+    double dd = sqrt(xu * xu + r->z0 * r->z0);
+    double h0 = r->y0 / sqrt(dd * dd + r->y0 * r->y0), h1 = r->y1 / sqrt(dd * dd + r->y1 * r->y1);
+    double hv = h0 + (double)v * (h1 - h0), hv2 = hv * hv;
+    double yv = hv2 < 1.0 - 1e-12 ? hv * dd / sqrt(1.0 - hv2) : r->y1;
+    yv = fmin(fmax(yv, r->y0), r->y1);
+    return vadd(o, vadd(vadd(vscale(r->x, (float)xu), vscale(r->y, (float)yv)), vscale(r->z, (float)r->z0)));
+}
+
+/* ---- Triangles by solid angle where they are close: Arvo 1995,
+ * "Stratified Sampling of Spherical Triangles", in the rearranged form of
+ * Cycles' triangle_light_sample, with its rule for when: the longest edge
+ * longer than the distance to the triangle's plane. Farther away, area
+ * sampling is as good and cheaper. In double, for the same reason as the
+ * rectangles: the pdf 1/Omega must match the warp. */
+
+typedef struct { double x, y, z; } dvec3;
+static inline dvec3 dv(vec3 a) { return (dvec3){a.x, a.y, a.z}; }
+static inline dvec3 dsub(dvec3 a, dvec3 b) { return (dvec3){a.x - b.x, a.y - b.y, a.z - b.z}; }
+static inline dvec3 dmadd(dvec3 a, dvec3 b, double s) { return (dvec3){a.x + b.x * s, a.y + b.y * s, a.z + b.z * s}; }
+static inline dvec3 dscale(dvec3 a, double s) { return (dvec3){a.x * s, a.y * s, a.z * s}; }
+static inline double ddot(dvec3 a, dvec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+static inline dvec3 dcross(dvec3 a, dvec3 b) {
+    return (dvec3){a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+static inline dvec3 dnorm(dvec3 a) {
+    double l = sqrt(ddot(a, a));
+    return l > 0.0 ? dscale(a, 1.0 / l) : a;
+}
+
+/* Whether light_sample samples triangle l by solid angle from x. */
+static int tri_uses_solid_angle(const light_t *l, vec3 x) {
+    vec3 e2 = vsub(l->v, l->u);
+    float longest2 = fmaxf(vdot(l->u, l->u), fmaxf(vdot(l->v, l->v), vdot(e2, e2)));
+    float dist = vdot(vsub(l->p, x), l->n);
+    return longest2 > dist * dist;
+}
+
+/* The solid angle of triangle (a, b, c) from x (Van Oosterom & Strackee 1983),
+ * with the unit directions to its vertices. */
+static double tri_solid_angle(const light_t *l, vec3 x, dvec3 *A, dvec3 *B, dvec3 *C) {
+    dvec3 p0 = dsub(dv(l->p), dv(x));
+    *A = dnorm(p0);
+    *B = dnorm(dsub(dv(vadd(l->p, l->u)), dv(x)));
+    *C = dnorm(dsub(dv(vadd(l->p, l->v)), dv(x)));
+    double mixed = fabs(ddot(*A, dcross(*B, *C)));
+    return 2.0 * atan2(mixed, 1.0 + ddot(*B, *C) + ddot(*A, *C) + ddot(*A, *B));
+}
+
+/* Solid-angle pdf of the point at t along unit d from o on triangle light
+ * l, as light_sample would have drawn it (0 if it cannot). */
+static float tri_pdf(const light_t *l, vec3 o, vec3 d, float t) {
+    if (tri_uses_solid_angle(l, o)) {
+        dvec3 A, B, C;
+        double omega = tri_solid_angle(l, o, &A, &B, &C);
+        return omega > 0.0 ? (float)(1.0 / omega) : 0.0f;
+    }
+    float cos_l = fabsf(vdot(d, l->n));
+    if (!(cos_l > 0.0f)) return 0.0f;
+    return t * t / (cos_l * l->area);
+}
+
+float light_triangle_pdf(const light_t *l, vec3 o, vec3 d, float t) {
+    return l->type == LIGHT_TRIANGLE ? tri_pdf(l, o, d, t) : 0.0f;
+}
+
+static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
+    dvec3 A, B, C;
+    double omega = tri_solid_angle(l, x, &A, &B, &C);
+    if (!(omega > 1e-12)) return 0;
+    double cos_a = ddot(B, C), cos_b = ddot(A, C), cos_c = ddot(A, B);
+    double sin_b_sin_c_2 = (1.0 - cos_b * cos_b) * (1.0 - cos_c * cos_c);
+    if (!(sin_b_sin_c_2 > 0.0)) return 0;
+    double mixed = fabs(ddot(A, dcross(B, C)));
+    /* A sub-triangle (A, B, C_) of area u1 Omega, then a point on the arc
+     * from B to C_ (Arvo's steps 1-7; cos alpha and sin alpha here lack
+     * the factor sin b sin c, divided out in temp). */
+    double a_hat = (double)u1 * omega, sa = sin(a_hat), ca = cos(a_hat);
+    double cos_alpha = cos_a - cos_b * cos_c, sin_alpha = mixed;
+    double t = ca * cos_alpha + sa * sin_alpha;
+    double temp = (cos_c - 1.0) * t * cos_alpha / sin_b_sin_c_2;
+    double q = (ca - cos_c + temp) / (1.0 - ca * cos_c + temp);
+    q = fmin(fmax(q, -1.0), 1.0);
+    dvec3 U = dnorm(dmadd(C, A, -cos_b));
+    dvec3 C_ = dnorm(dmadd(dscale(A, q), U, sqrt(fmax(0.0, 1.0 - q * q))));
+    double cb = ddot(C_, B);
+    double z = 1.0 - (double)u2 * (1.0 - cb);
+    dvec3 V = dnorm(dmadd(C_, B, -cb));
+    dvec3 D = dnorm(dmadd(dscale(B, z), V, sqrt(fmax(0.0, 1.0 - z * z))));
+    /* The point where D meets the triangle's plane. */
+    dvec3 n = dv(l->n);
+    double dn = ddot(D, n);
+    if (dn == 0.0) return 0;
+    double th = ddot(dsub(dv(l->p), dv(x)), n) / dn;
+    if (!(th > 0.0)) return 0;
+    vec3 p = v3((float)(x.x + D.x * th), (float)(x.y + D.y * th), (float)(x.z + D.z * th));
+    if (!finish_area_sample(x, p, l->n, 1, l->area, l->color, s)) return 0;
+    s->pdf = (float)(1.0 / omega);
     return isfinite(s->pdf) && s->pdf > 0.0f;
 }
 
@@ -233,6 +401,13 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         return finish_area_sample(x, p, n, 0, l->area, l->color, s);
     }
     case LIGHT_RECT: {
+        sph_rect_t r;
+        if (l->rect_solid_angle && sph_rect_init(l, x, &r)) {
+            vec3 p = sph_rect_sample(&r, x, u1, u2);
+            if (!finish_area_sample(x, p, l->n, 0, l->area, l->color, s)) return 0;
+            s->pdf = (float)(1.0 / r.S);
+            return isfinite(s->pdf) && s->pdf > 0.0f;
+        }
         vec3 p = vadd(l->p, vadd(vscale(l->u, 2.0f * u1 - 1.0f), vscale(l->v, 2.0f * u2 - 1.0f)));
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
     }
@@ -243,6 +418,7 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
     }
     case LIGHT_TRIANGLE: {
+        if (tri_uses_solid_angle(l, x)) return sph_tri_sample(l, x, u1, u2, s);
         float b1, b2;
         sample_uniform_triangle(u1, u2, &b1, &b2);
         /* p = p0 + b1 e1 + b2 e2 with u, v the edges from p0. */
@@ -293,7 +469,11 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *
         float a = vdot(q, l->u) / vdot(l->u, l->u), b = vdot(q, l->v) / vdot(l->v, l->v);
         int inside = l->type == LIGHT_RECT ? (fabsf(a) <= 1.0f && fabsf(b) <= 1.0f) : (a * a + b * b <= 1.0f);
         if (!inside) return 0;
-        *pdf = (*t) * (*t) / (-vdot(d, l->n) * l->area);
+        sph_rect_t r;
+        if (l->type == LIGHT_RECT && l->rect_solid_angle && sph_rect_init(l, o, &r))
+            *pdf = (float)(1.0 / r.S);
+        else
+            *pdf = (*t) * (*t) / (-vdot(d, l->n) * l->area);
         return 1;
     }
     case LIGHT_SPHERE: {

@@ -38,6 +38,11 @@ typedef struct {
     int32_t spot;          /* point-like light masked by a cone around u */
     float spot_cos, spot_blend;
     float sun_cos;         /* cos of the sun's half angle */
+    /* Rectangles: unit axes along u and v, full side lengths, and whether
+     * they are orthogonal (then sampled by solid angle). */
+    vec3 rect_x, rect_y;
+    float rect_lu, rect_lv;
+    int32_t rect_solid_angle;
 } light_t;
 
 typedef struct {
@@ -71,5 +76,8 @@ int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s
  * (0 where light_sample cannot sample it). Lights are transparent to rays,
  * as in Cycles: a ray gathers every light it crosses. */
 int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf);
+/* For a ray from o along unit d that hit emissive triangle l at distance t:
+ * the solid-angle pdf light_sample would have had for that point. */
+float light_triangle_pdf(const light_t *l, vec3 o, vec3 d, float t);
 
 #endif

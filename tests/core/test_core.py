@@ -193,6 +193,31 @@ def test_rectangle_light_irradiance_matches_lamberts_formula():
     assert abs(mean - expected) < Z * se, (mean, expected, se)
 
 
+# Close to a light (height 0.05 and 0.1, under it and beside it) rectangles
+# and emissive triangles are sampled by solid angle: the shadow-ray, BSDF-ray
+# and MIS estimates must each still give Lambert's formula.
+NEAR = sidak_z(0.01, 12)
+
+
+@pytest.mark.parametrize("kind", ["rect", "triangles"])
+@pytest.mark.parametrize("x, y, h", [(0.3, -0.1, 0.05), (0.62, 0.2, 0.1)])
+def test_near_light_irradiance_by_every_estimator(kind, x, y, h):
+    rho, radiance = 0.5, 3.0
+    corners = [(-0.5, -0.25, h), (0.5, -0.25, h), (0.5, 0.25, h), (-0.5, 0.25, h)]
+    expected = rho / math.pi * polygon_irradiance(radiance, corners, np.array([x, y, 0.0]), np.array([0, 0, 1.0]))
+    cam = camera_looking_down(h / 2, 1e-4 * h, clip_start=1e-5, x=x, y=y)
+    for kw in (dict(use_mis=False), dict(shadow_rays=0), dict(use_mis=True)):
+        if kind == "rect":
+            light = light_row(_core.LIGHT_RECT, (radiance,) * 3, p=(0, 0, h), u=(0.5, 0, 0), v=(0, -0.25, 0))
+            scene = build([floor() + (0,)], [diffuse(rho)], lights=[light], camera=cam, max_bounces=0, **kw)
+        else:
+            v, t = quad(-0.5, 0.5, -0.25, 0.25, h)
+            scene = build([floor() + (0,), (v, t, 1)], [diffuse(rho), emitter(radiance)], camera=cam,
+                          max_bounces=0, **kw)
+        mean, se = iid_estimate(scene, 64)
+        assert abs(mean - expected) < NEAR * se + 1e-6 * expected, (kw, mean, expected, se)
+
+
 def test_area_light_emits_on_one_side_only():
     light = light_row(_core.LIGHT_RECT, (4.0,) * 3, p=(0, 0, 1), u=(0.5, 0, 0), v=(0, 0.5, 0))
     scene = build([floor() + (0,)], [GREY], lights=[light], camera=camera_looking_down(0.5, 1e-3),
