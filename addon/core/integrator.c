@@ -184,7 +184,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         u0 = (u0 - q_env) / (1.0f - q_env);
         float p_select;
-        int li = sample_discrete(ls->cdf, ls->pmf, ls->count, fminf(u0, 0x1.fffffep-1f), &p_select, NULL);
+        int li = light_select(ls, s->p, fminf(u0, 0x1.fffffep-1f), &p_select);
+        if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;
         if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
@@ -231,7 +232,7 @@ static inline float bsdf_hit_weight(const scene_t *sc, int full, float prev_pdf,
 static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t *hit) {
     int32_t li = sc->tri_light ? sc->tri_light[hit->prim] : -1;
     if (li < 0) return 0.0f;
-    return (1.0f - sc->env_select) * sc->lights.pmf[li] *
+    return (1.0f - sc->env_select) * light_select_prob(&sc->lights, ray->o, li) *
            light_triangle_pdf(&sc->lights.lights[li], ray->o, ray->d, hit->t);
 }
 
@@ -245,7 +246,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
         float t, pdf;
         vec3 le;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
-        float p_shadow = (1.0f - sc->env_select) * ls->pmf[li] * pdf;
+        float p_shadow = (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf;
         sum = vadd(sum, vscale(le, bsdf_hit_weight(sc, full, prev_pdf, p_shadow)));
     }
     return sum;

@@ -113,6 +113,34 @@ int light_set_build(light_set_t *set, float scene_radius) {
     }
     double total = 0.0;
     for (int32_t i = 0; i < set->count; i++) total += light_power(&set->lights[i], scene_radius);
+    double distant = 0.0;
+    for (int32_t i = 0; i < set->count; i++) {
+        light_t *l = &set->lights[i];
+        l->power = light_power(l, scene_radius);
+        if (l->type == LIGHT_SUN) distant += l->power / total;
+        switch (l->type) {
+        case LIGHT_TRIANGLE: {
+            vec3 a = l->p, b = vadd(l->p, l->u), c = vadd(l->p, l->v);
+            l->centre = vscale(vadd(vadd(a, b), c), 1.0f / 3.0f);
+            vec3 da = vsub(a, l->centre), db = vsub(b, l->centre), dc = vsub(c, l->centre);
+            l->bound_r2 = fmaxf(vdot(da, da), fmaxf(vdot(db, db), vdot(dc, dc)));
+            break;
+        }
+        case LIGHT_RECT:
+        case LIGHT_ELLIPSE: {
+            vec3 a = vadd(l->u, l->v), b = vsub(l->u, l->v);
+            l->centre = l->p;
+            l->bound_r2 = l->type == LIGHT_RECT ? fmaxf(vdot(a, a), vdot(b, b))
+                                                : fmaxf(vdot(l->u, l->u), vdot(l->v, l->v));
+            break;
+        }
+        default:
+            l->centre = l->p;
+            l->bound_r2 = l->radius * l->radius;
+        }
+    }
+    set->distant_prob = (float)distant;
+    set->by_importance = set->count >= 2 && set->count <= LIGHT_IMPORTANCE_MAX;
     double acc = 0.0;
     for (int32_t i = 0; i < set->count; i++) {
         double p = light_power(&set->lights[i], scene_radius) / total;
@@ -122,6 +150,62 @@ int light_set_build(light_set_t *set, float scene_radius) {
     }
     set->cdf[set->count - 1] = 1.0f;
     return 0;
+}
+
+/* ---- Selection by importance at the shading point, for a few lights: the
+ * power over the squared distance to the light's centre, floored at its
+ * bounding radius squared so points next to a light do not starve the
+ * others, and 0 behind a one-sided light (a coarse single-emitter version
+ * of the importance in Cycles' light tree, Conty & Kulla 2018). Suns keep
+ * their share by power. A light of importance 0 cannot contribute at x, so
+ * leaving it to BSDF rays (bsdf_hit_weight 1 there) stays unbiased. */
+
+static float light_importance(const light_t *l, vec3 x) {
+    if (l->type == LIGHT_SUN) return 0.0f;
+    vec3 d = vsub(x, l->centre);
+    if ((l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE) && !(vdot(d, l->n) > 0.0f)) return 0.0f;
+    return l->power / fmaxf(vdot(d, d), fmaxf(l->bound_r2, 1e-30f));
+}
+
+/* The probability of light i given the local lights' total importance w. */
+static inline float select_prob(const light_set_t *set, const light_t *l, int32_t i, float wi, float w) {
+    if (l->type == LIGHT_SUN) return set->pmf[i];
+    return w > 0.0f ? (1.0f - set->distant_prob) * (wi / w) : set->pmf[i];
+}
+
+int32_t light_select(const light_set_t *set, vec3 x, float u, float *prob) {
+    *prob = 0.0f;
+    if (set->count == 0) return -1;
+    if (!set->by_importance) return sample_discrete(set->cdf, set->pmf, set->count, u, prob, NULL);
+    float wi[LIGHT_IMPORTANCE_MAX];
+    float w = 0.0f;
+    for (int32_t i = 0; i < set->count; i++) {
+        wi[i] = light_importance(&set->lights[i], x);
+        w += wi[i];
+    }
+    float acc = 0.0f;
+    int32_t last = -1;
+    for (int32_t i = 0; i < set->count; i++) {
+        float p = select_prob(set, &set->lights[i], i, wi[i], w);
+        if (!(p > 0.0f)) continue;
+        last = i;
+        *prob = p;
+        acc += p;
+        if (u < acc) return i;
+    }
+    return last;  /* u beyond the rounded sum: the last light that can be chosen */
+}
+
+float light_select_prob(const light_set_t *set, vec3 x, int32_t li) {
+    if (li < 0 || li >= set->count) return 0.0f;
+    if (!set->by_importance) return set->pmf[li];
+    float w = 0.0f, wl = 0.0f;
+    for (int32_t i = 0; i < set->count; i++) {
+        float wi = light_importance(&set->lights[i], x);
+        w += wi;
+        if (i == li) wl = wi;
+    }
+    return select_prob(set, &set->lights[li], li, wl, w);
 }
 
 void light_set_free(light_set_t *set) {
@@ -174,6 +258,16 @@ typedef struct {
  * alike, and the angles' sum would lose S's digits even in double. */
 #define SPH_RECT_MIN_SOLID_ANGLE 1e-7
 
+/* A point this close to a light's plane, relative to its coordinates and
+ * the light's size, may be on it or behind it by rounding alone (a surface
+ * in the plane of a light, or an emissive triangle's own point): it is
+ * sampled by area, which gives such a light grazing incidence and next to
+ * nothing, where a solid angle of nearly 2 pi would light the surface. */
+static inline int near_plane(float dist, vec3 x, float size) {
+    float scale = fmaxf(fmaxf(fabsf(x.x), fabsf(x.y)), fmaxf(fabsf(x.z), size));
+    return fabsf(dist) <= 1e-5f * scale;
+}
+
 /* 0 if o cannot see the front of l (or l is too small to bother). */
 static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
     vec3 d = vsub(vsub(vsub(l->p, l->u), l->v), o);  /* the corner p - u - v, from o */
@@ -182,7 +276,7 @@ static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
     r->z = l->n;
     r->z0 = (double)vdot(d, r->z);
     /* One-sided: o must be in front of the emitting side (z0 < 0 with z = n). */
-    if (!(r->z0 < 0.0)) return 0;
+    if (!(r->z0 < 0.0) || near_plane((float)r->z0, o, fmaxf(l->rect_lu, l->rect_lv))) return 0;
     r->x0 = (double)vdot(d, r->x);
     r->y0 = (double)vdot(d, r->y);
     r->x1 = r->x0 + (double)l->rect_lu;
@@ -243,7 +337,7 @@ static int tri_uses_solid_angle(const light_t *l, vec3 x) {
     vec3 e2 = vsub(l->v, l->u);
     float longest2 = fmaxf(vdot(l->u, l->u), fmaxf(vdot(l->v, l->v), vdot(e2, e2)));
     float dist = vdot(vsub(l->p, x), l->n);
-    return longest2 > dist * dist;
+    return longest2 > dist * dist && !near_plane(dist, x, sqrtf(longest2));
 }
 
 /* The solid angle of triangle (a, b, c) from x (Van Oosterom & Strackee 1983),

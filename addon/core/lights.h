@@ -43,6 +43,9 @@ typedef struct {
     vec3 rect_x, rect_y;
     float rect_lu, rect_lv;
     int32_t rect_solid_angle;
+    /* For selection by importance: a bounding sphere and the power. */
+    vec3 centre;
+    float bound_r2, power;
 } light_t;
 
 typedef struct {
@@ -61,7 +64,13 @@ typedef struct {
     int32_t *visible;      /* lights a ray can hit: area, sphere, soft point (not triangles,
                               which are in the BVH, nor delta lights) */
     int32_t visible_count;
+    int32_t by_importance; /* few lights: chosen per shading point (light_select) */
+    float distant_prob;    /* total probability of the suns, by power either way */
 } light_set_t;
+
+/* Up to this many lights are chosen by their importance at the shading
+ * point, an O(count) loop per vertex; more are chosen by power alone. */
+#define LIGHT_IMPORTANCE_MAX 64
 
 /* Parses one exported row; returns 0, or -1 if it is unusable (non-finite,
  * zero size or zero power): such lights are dropped and counted. */
@@ -69,6 +78,11 @@ int light_from_row(light_t *l, const float *row);
 /* Builds the selection distribution; lights must be filled. -1 on OOM. */
 int light_set_build(light_set_t *set, float scene_radius);
 void light_set_free(light_set_t *set);
+/* Chooses a light for a shading point at x with u in [0, 1); *prob is its
+ * probability (0 and -1 if none can be chosen). */
+int32_t light_select(const light_set_t *set, vec3 x, float u, float *prob);
+/* The probability that light_select at x chooses light li. */
+float light_select_prob(const light_set_t *set, vec3 x, int32_t li);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
 int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
 /* A ray crossing light l within (0, tmax): its distance, the radiance it

@@ -230,12 +230,15 @@ def test_convex_lambert_object_in_a_constant_world_is_rho_times_the_world():
     np.testing.assert_allclose(render(scene, 16, 16, 4)[..., :3], 0.35 * 0.8, rtol=1e-5)
 
 
-def test_rmse_falls_as_one_over_root_spp():
-    """log RMSE against a 64x better reference falls with slope -0.5 +- 0.05
-    in log spp: a plateau would be bias, a steeper slope a broken estimator."""
+def test_rmse_falls_at_least_as_one_over_root_spp():
+    """log RMSE against a 64x better reference falls with slope at most
+    -0.45 in log spp: a plateau would be bias. The scrambled Sobol' points
+    (rng.h) fall faster than Monte Carlo's -0.5 (-0.63 measured here, with
+    lights sampled by solid angle); steeper than -0.9 would be more than
+    randomised QMC gives a discontinuous path integrand, a broken estimator."""
     spps = [4, 16, 64, 256]
     ref = render(cornell_like(seed=99), 24, 24, 16384)[..., :3]
     rmse = [math.sqrt(np.mean((render(cornell_like(seed=s), 24, 24, n)[..., :3] - ref) ** 2))
             for s, n in enumerate(spps)]
     slope = np.polyfit(np.log(spps), np.log(rmse), 1)[0]
-    assert -0.55 < slope < -0.45, (slope, rmse)
+    assert -0.9 < slope < -0.45, (slope, rmse)
