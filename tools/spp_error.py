@@ -91,7 +91,9 @@ def cmd_table(a):
         ref_spp = sum(ref_runs) // len(ref_runs) * n
         var_l = np.var([h @ LUMA for h in halves], axis=0, ddof=1) / n  # of the reference mean
         var_k = var_l * ref_spp / (top * len(imgs))
-        z = (blocks(LK) - blocks(LR)) / np.sqrt(blocks(var_l + var_k) / BLOCK ** 2 + (1e-4 * blocks(LR)) ** 2)
+        # A floor of 1e-4 relative (and absolute, for black blocks), as in compare.py.
+        den = np.sqrt(blocks(var_l + var_k) / BLOCK ** 2 + (1e-4 * np.maximum(blocks(LR), 1.0)) ** 2)
+        z = (blocks(LK) - blocks(LR)) / den
         print(f"   converged check at {top} spp x {len(imgs)}: mean rel diff {mean_rel:+.2e}, "
               f"block |z| max {np.abs(z).max():.2f}, rms {np.sqrt((z ** 2).mean()):.2f}, "
               f"over 3 sigma {np.mean(np.abs(z) > 3):.3f} of {z.size}")

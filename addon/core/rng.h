@@ -66,12 +66,13 @@ static inline uint32_t owen_reversed(uint32_t n, uint32_t seed) {
     return n;
 }
 
-/* The second Sobol' dimension of index i, as 32 fraction bits: its
- * direction numbers are the rows of Pascal's triangle mod 2, v <- v ^ v>>1
- * (Kollig & Keller 2002, "Efficient Multidimensional Sampling"). */
-static inline uint32_t sobol_dim1(uint32_t i) {
+/* The second Sobol' dimension of index i, bit-reversed (the form the Owen
+ * hash takes): its direction numbers are the rows of Pascal's triangle mod
+ * 2 (Kollig & Keller 2002, "Efficient Multidimensional Sampling"), which
+ * reversed are r <- r ^ r << 1 from 1. */
+static inline uint32_t sobol_dim1_reversed(uint32_t i) {
     uint32_t r = 0;
-    for (uint32_t v = 1u << 31; i; i >>= 1, v ^= v >> 1)
+    for (uint32_t v = 1u; i; i >>= 1, v ^= v << 1)
         if (i & 1u) r ^= v;
     return r;
 }
@@ -85,24 +86,34 @@ static inline uint32_t sobol_pixel_seed(uint32_t seed, uint32_t px, uint32_t py)
     return pcg_hash(seed ^ 0x5bd1e995u ^ pcg_hash(px ^ pcg_hash(py ^ 0x68e31da4u)));
 }
 
-/* Point `index` of dimension pair `dim` of a pixel, in [0, 1)^2. */
+/* The shuffled index of point `index` of a dimension with hash h: a nested
+ * uniform scramble with the high bits as the leading digits, so the first
+ * 2^k indices go to one aligned block of 2^k, whose Sobol' points are a
+ * (0, k, 2)-net (Burley 2020, section 4). The seeds of a dimension's three
+ * scrambles differ by constants, as in Cycles: the hash mixes its seed. */
+static inline uint32_t sobol_shuffle(uint32_t index, uint32_t h) {
+    return reverse_bits(owen_reversed(reverse_bits(index), h ^ 0xa511e9b3u));
+}
+
+static inline uint32_t sobol_dim_hash(uint32_t pixel, uint32_t dim) {
+    return pcg_hash(pixel ^ pcg_hash(dim));
+}
+
+/* Point `index` of dimension pair `dim` of a pixel, in [0, 1)^2. Dimension
+ * 0 is the van der Corput radical inverse, whose bit-reversed form is the
+ * index itself. */
 static inline void sobol_burley_2d(uint32_t pixel, uint32_t index, uint32_t dim, float *u, float *v) {
-    uint32_t h = pcg_hash(pixel ^ pcg_hash(dim + 0x9e3779b9u));
-    /* The nested-uniform shuffle of the index, high bits as the leading
-     * digits: the first 2^k indices go to one aligned block of 2^k, whose
-     * Sobol' points are a (0, k, 2)-net (Burley 2020, section 4). */
-    uint32_t j = reverse_bits(owen_reversed(reverse_bits(index), pcg_hash(h ^ 0xa511e9b3u)));
-    /* Dimension 0 is the van der Corput radical inverse: reversed, it is j. */
-    *u = bits_to_unit(reverse_bits(owen_reversed(j, pcg_hash(h ^ 0x63d83595u))));
-    *v = bits_to_unit(reverse_bits(owen_reversed(reverse_bits(sobol_dim1(j)), pcg_hash(h ^ 0x8ca1f1b5u))));
+    uint32_t h = sobol_dim_hash(pixel, dim);
+    uint32_t j = sobol_shuffle(index, h);
+    *u = bits_to_unit(reverse_bits(owen_reversed(j, h ^ 0x63d83595u)));
+    *v = bits_to_unit(reverse_bits(owen_reversed(sobol_dim1_reversed(j), h ^ 0x8ca1f1b5u)));
 }
 
 /* A 1D dimension: the first coordinate of its own pair (a shuffled,
  * scrambled van der Corput sequence, stratified in 1D). */
 static inline float sobol_burley_1d(uint32_t pixel, uint32_t index, uint32_t dim) {
-    uint32_t h = pcg_hash(pixel ^ pcg_hash(dim + 0x9e3779b9u));
-    uint32_t j = reverse_bits(owen_reversed(reverse_bits(index), pcg_hash(h ^ 0xa511e9b3u)));
-    return bits_to_unit(reverse_bits(owen_reversed(j, pcg_hash(h ^ 0x63d83595u))));
+    uint32_t h = sobol_dim_hash(pixel, dim);
+    return bits_to_unit(reverse_bits(owen_reversed(sobol_shuffle(index, h), h ^ 0x63d83595u)));
 }
 
 /* One path's sampler: the pixel's Sobol' seed, the path's index among the
