@@ -9,6 +9,28 @@
  * made plentiful: caustic sampling lost its whole gain with a start at 3. */
 #define RR_START_BOUNCE 5
 
+/* The dimensions of a path's sampler (rng.h): the film and lens pairs, then
+ * the same six per bounce, so a dimension means the same decision in every
+ * sample of a pixel and the Sobol' points stratify it. The n shadow rays of
+ * a vertex draw points index * n + i of their dimensions, so they are
+ * stratified within one camera sample too. Past SOBOL_BOUNCES the path's
+ * PCG stream takes over: those vertices carry little of the image. */
+enum { DIM_FILM = 0, DIM_LENS = 1, DIM_BOUNCE0 = 2 };
+enum {
+    DIM_LIGHT_SELECT = 0,  /* 1D: environment or which light */
+    DIM_LIGHT = 1,         /* 2D: the point on the light */
+    DIM_LOBE = 2,          /* 1D: BSDF lobe, or caustic target */
+    DIM_BSDF = 3,          /* 2D: the direction within the lobe */
+    DIM_CAUSTIC = 4,       /* 1D: BSDF or caustic cone */
+    DIM_RR = 5,            /* 1D: Russian roulette */
+    DIMS_PER_BOUNCE = 6
+};
+#define SOBOL_BOUNCES 16
+
+static inline uint32_t bounce_dim(int depth, int which) {
+    return (uint32_t)(DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE + which);
+}
+
 typedef struct {
     vec3 p, p_error;       /* hit point and its rounding-error bound */
     vec3 ng, ns;           /* geometric and shading normals, facing wo */
@@ -190,14 +212,16 @@ static inline float power_heuristic(float na_a, float nb_b) {
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
-                         vec3 wo_local, rng_t *rng, int64_t *rays) {
+                         vec3 wo_local, sampler_t *smp, int depth, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
     float q_env = sc->env_select;
     if ((ls->count == 0 && q_env == 0.0f) || n <= 0) return sum;
     for (int i = 0; i < n; i++) {
-        float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
+        uint32_t index = smp->index * (uint32_t)n + (uint32_t)i;
+        float u0 = sampler_1d(smp, index, bounce_dim(depth, DIM_LIGHT_SELECT)), u1, u2;
+        sampler_2d(smp, index, bounce_dim(depth, DIM_LIGHT), &u1, &u2);
         if (u0 < q_env) {
             /* The environment, by its importance map. */
             vec3 wi;
@@ -219,7 +243,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         u0 = (u0 - q_env) / (1.0f - q_env);
         float p_select;
-        int li = sample_discrete(ls->cdf, ls->pmf, ls->count, fminf(u0, 0x1.fffffep-1f), &p_select, NULL);
+        int li = light_select(ls, s->p, fminf(u0, 0x1.fffffep-1f), &p_select);
+        if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;
         if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
@@ -268,10 +293,8 @@ static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t
      * ones): their emission, if any, is found by BSDF rays alone. */
     int32_t li = sc->tri_light && hit->inst < 0 ? sc->tri_light[hit->prim] : -1;
     if (li < 0) return 0.0f;
-    const light_t *l = &sc->lights.lights[li];
-    float cos_l = fabsf(vdot(ray->d, l->n));
-    if (!(cos_l > 0.0f)) return 0.0f;
-    return (1.0f - sc->env_select) * sc->lights.pmf[li] * hit->t * hit->t / (cos_l * l->area);
+    return (1.0f - sc->env_select) * light_select_prob(&sc->lights, ray->o, li) *
+           light_triangle_pdf(&sc->lights.lights[li], ray->o, ray->d, hit->t);
 }
 
 /* Emission of the lights a ray crosses before t_surface (they are
@@ -284,7 +307,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
         float t, pdf;
         vec3 le;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
-        float p_shadow = (1.0f - sc->env_select) * ls->pmf[li] * pdf;
+        float p_shadow = (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf;
         sum = vadd(sum, vscale(le, bsdf_hit_weight(sc, full, prev_pdf, p_shadow)));
     }
     return sum;
@@ -354,14 +377,15 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
  * evaluated (so it stays unbiased); a delta lobe is reached only through the
  * BSDF share, hence its 1 / (1 - q). */
 static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_local,
-                   rng_t *rng, path_state_t *ps, ray_t *next) {
+                   sampler_t *smp, int depth, path_state_t *ps, ray_t *next) {
     bsdf_sample_t bs;
-    float u0 = rng_next(rng), u1 = rng_next(rng), u2 = rng_next(rng);
+    float u0 = sampler_1d(smp, smp->index, bounce_dim(depth, DIM_LOBE)), u1, u2;
+    sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
     vec3 wi;
     int uc_cone = 0;
     if (caustics_at(sc, b, s)) {
         float q = sc->settings.caustic_fraction;
-        float uc = rng_next(rng);
+        float uc = sampler_1d(smp, smp->index, bounce_dim(depth, DIM_CAUSTIC));
         if (uc < q) {
             uc_cone = 1;
             if (!caustic_sample(sc, s->p, u0, u1, u2, &wi)) return 0;
@@ -413,7 +437,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
  * emitters, so max_bounces = 0 is all direct light. fh, given for the camera
  * ray's path only, receives its alpha and data passes. */
 static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path_state_t ps,
-                       rng_t *rng, int64_t *rays, first_hit_t *fh) {
+                       sampler_t *smp, int64_t *rays, first_hit_t *fh) {
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
     int nee = sc->settings.shadow_rays > 0;
@@ -466,7 +490,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
         frame f = frame_from_normal(s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
-        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, rng, rays)));
+        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
 
         int m = depth == 0 ? sc->settings.branch_rays : 1;
         if (m > 1) {
@@ -475,16 +499,21 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             for (int i = 0; i < m; i++) {
                 path_state_t branch = ps;
                 branch.beta = vscale(ps.beta, 1.0f / (float)m);
+                /* Branch i is path index * m + i (its own PCG stream too),
+                 * so the m branches are stratified like shadow rays. */
+                sampler_t bsmp = *smp;
+                bsmp.index = smp->index * (uint32_t)m + (uint32_t)i;
+                bsmp.rng.state = pcg_hash(smp->rng.state ^ pcg_hash((uint32_t)i + 1u));
                 ray_t next;
-                if (scatter(sc, &s, &b, &f, wo_local, rng, &branch, &next))
-                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, rng, rays, i == 0 ? fh : NULL));
+                if (scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next))
+                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, &bsmp, rays, i == 0 ? fh : NULL));
             }
             break;
         }
-        if (!scatter(sc, &s, &b, &f, wo_local, rng, &ps, &ray)) break;
+        if (!scatter(sc, &s, &b, &f, wo_local, smp, depth, &ps, &ray)) break;
         if (depth + 1 >= RR_START_BOUNCE) {
             float q = fminf(vmaxc(ps.beta), 0.95f);
-            if (rng_next(rng) >= q) break;
+            if (sampler_1d(smp, smp->index, bounce_dim(depth, DIM_RR)) >= q) break;
             ps.beta = vscale(ps.beta, 1.0f / q);
         }
         tmax = INFINITY;
@@ -509,18 +538,19 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             double acc[3] = {0, 0, 0}, acc2 = 0.0, acc_alpha = 0.0;
             double acc_n[3] = {0, 0, 0}, acc_a[3] = {0, 0, 0}, acc_dn[3] = {0, 0, 0};
             float depth = 0.0f;
-            /* Per-pixel rotations of the film and lens sequences. */
-            rng_t rot = rng_for_sample(sc->settings.seed ^ 0x9e3779b9u, (uint32_t)px, (uint32_t)py, 0xffffffffu);
-            float rx = rng_next(&rot), ry = rng_next(&rot), rlu = rng_next(&rot), rlv = rng_next(&rot);
+            uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             for (int k = 0; k < sample_count; k++) {
                 /* Polled per sample so Esc stops a render within one path. */
                 if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
                 uint32_t sample = (uint32_t)(sample_start + k);
-                rng_t rng = rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample);
-                /* Box pixel filter of width 1: a uniform point in the pixel,
-                 * stratified across the pixel's samples by the R4 sequence. */
-                float fx = (float)px + rd_dim(sample, R4_A1, rx), fy = (float)py + rd_dim(sample, R4_A2, ry);
-                float lu = rd_dim(sample, R4_A3, rlu), lv = rd_dim(sample, R4_A4, rlv);
+                sampler_t smp = {pixel_seed, sample, bounce_dim(SOBOL_BOUNCES, 0),
+                                 rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample)};
+                /* Box pixel filter of width 1: a uniform point in the pixel. */
+                float fx, fy, lu, lv;
+                sampler_2d(&smp, sample, DIM_FILM, &fx, &fy);
+                sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
+                fx += (float)px;
+                fy += (float)py;
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
                 path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA};
@@ -530,7 +560,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     fh.features = want_features;
                     fh.feature_throughput = v3(1, 1, 1);
                 }
-                vec3 L = trace_from(sc, ray, tmax, 0, ps, &rng, &st.rays, want_first_hit ? &fh : NULL);
+                vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
                  * discarded non-finite sample still counts in them. */
                 acc_alpha += want_first_hit ? 1.0f - fh.transparent : 1.0f;

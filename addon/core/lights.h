@@ -38,6 +38,14 @@ typedef struct {
     int32_t spot;          /* point-like light masked by a cone around u */
     float spot_cos, spot_blend;
     float sun_cos;         /* cos of the sun's half angle */
+    /* Rectangles: unit axes along u and v, full side lengths, and whether
+     * they are orthogonal (then sampled by solid angle). */
+    vec3 rect_x, rect_y;
+    float rect_lu, rect_lv;
+    int32_t rect_solid_angle;
+    /* For selection by importance: a bounding sphere and the power. */
+    vec3 centre;
+    float bound_r2, power;
 } light_t;
 
 typedef struct {
@@ -56,7 +64,13 @@ typedef struct {
     int32_t *visible;      /* lights a ray can hit: area, sphere, soft point (not triangles,
                               which are in the BVH, nor delta lights) */
     int32_t visible_count;
+    int32_t by_importance; /* few lights: chosen per shading point (light_select) */
+    float distant_prob;    /* total probability of the suns, by power either way */
 } light_set_t;
+
+/* Up to this many lights are chosen by their importance at the shading
+ * point, an O(count) loop per vertex; more are chosen by power alone. */
+#define LIGHT_IMPORTANCE_MAX 64
 
 /* Parses one exported row; returns 0, or -1 if it is unusable (non-finite,
  * zero size or zero power): such lights are dropped and counted. */
@@ -64,6 +78,11 @@ int light_from_row(light_t *l, const float *row);
 /* Builds the selection distribution; lights must be filled. -1 on OOM. */
 int light_set_build(light_set_t *set, float scene_radius);
 void light_set_free(light_set_t *set);
+/* Chooses a light for a shading point at x with u in [0, 1); *prob is its
+ * probability (0 and -1 if none can be chosen). */
+int32_t light_select(const light_set_t *set, vec3 x, float u, float *prob);
+/* The probability that light_select at x chooses light li. */
+float light_select_prob(const light_set_t *set, vec3 x, int32_t li);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
 int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
 /* A ray crossing light l within (0, tmax): its distance, the radiance it
@@ -71,5 +90,8 @@ int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s
  * (0 where light_sample cannot sample it). Lights are transparent to rays,
  * as in Cycles: a ray gathers every light it crosses. */
 int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf);
+/* For a ray from o along unit d that hit emissive triangle l at distance t:
+ * the solid-angle pdf light_sample would have had for that point. */
+float light_triangle_pdf(const light_t *l, vec3 o, vec3 d, float t);
 
 #endif

@@ -165,7 +165,7 @@ def test_compositor_denoise_node_lowers_the_error_of_a_kajiya_render(bpy_kajiya,
     bpy = bpy_kajiya
     scene = bscenes.cornell(bpy, cornell_blend, 48, 512, seed=1)
     ref = render_to_array(bpy, str(tmp_path / "ref.exr"))[..., :3].astype(np.float64)
-    scene = bscenes.cornell(bpy, cornell_blend, 48, 8, seed=2)
+    scene = bscenes.cornell(bpy, cornell_blend, 48, 4, seed=2)
     scene.view_layers[0].kajiya.denoising_store_passes = True
     noisy = render_to_array(bpy, str(tmp_path / "noisy.exr"))[..., :3].astype(np.float64)
     tree, layers, out = route_pass(bpy, scene, "Image")
@@ -178,8 +178,10 @@ def test_compositor_denoise_node_lowers_the_error_of_a_kajiya_render(bpy_kajiya,
     assert not np.array_equal(denoised, noisy)  # the node ran
 
     # relMSE (the suite's epsilon) off the lights, whose clipped edges no
-    # denoiser keeps; the reference's own noise (512 spp) is 1/64 of the
-    # noisy render's (8 spp). Measured: 0.065 noisy, 0.024 denoised.
+    # denoiser keeps; the reference's own noise (512 spp) is 1/128 of the
+    # noisy render's (4 spp: noise, not the denoiser's own blur, dominates;
+    # at 8 spp with the Sobol' sampler the margin was 1.8x). Measured: 0.081
+    # noisy, 0.029 denoised.
     lit = ref.max(axis=-1) < 1.0
 
     def rel_mse(x):
