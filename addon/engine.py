@@ -307,6 +307,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         while pending:
             finished, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
             for fut in finished:
+                if fut.cancelled():  # queued when Esc or the deadline came: never started
+                    continue
                 tile, buf, sq, mask, aov, info = fut.result()
                 self._rays += info["rays"]
                 self._nonfinite += info["nonfinite"]

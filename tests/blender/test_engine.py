@@ -99,7 +99,7 @@ def test_tiles_stream_into_the_result_before_the_render_ends(bpy_kajiya, cornell
     assert writes[15][0] - t0 < 0.5 * (t1 - t0)
 
 
-def test_cancel_stops_the_render_within_half_a_second(bpy_kajiya, cornell_blend, monkeypatch):
+def test_cancel_stops_the_render_within_half_a_second(bpy_kajiya, cornell_blend, monkeypatch, capfd):
     bpy = bpy_kajiya
     from addon.engine import KajiyaRenderEngine
     pressed = {}
@@ -117,6 +117,9 @@ def test_cancel_stops_the_render_within_half_a_second(bpy_kajiya, cornell_blend,
     stopped = time.perf_counter()
     assert "esc" in pressed
     assert stopped - pressed["esc"] < 0.5
+    # The render ended through its report (tiles still queued were dropped,
+    # not raised as errors), so the stats line and metadata are written.
+    assert "(cancelled)" in capfd.readouterr().out
 
 
 def test_stats_line_reports_samples_time_and_ray_rate(bpy_kajiya, cornell_blend, capfd):
