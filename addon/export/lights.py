@@ -72,6 +72,9 @@ def light_row(light, matrix, warnings, name):
         if not (area > 0.0) or not math.isfinite(area):
             warnings.append(f"Light '{name}': zero-size area light, skipped")
             return None
+        if getattr(light, "spread", math.pi) < math.pi - 1e-4:
+            warnings.append(f"Light '{name}': spread {math.degrees(light.spread):.0f}° is not modelled, "
+                            "rendered with 180° (a Lambertian emitter)")
         row[0] = K.LIGHT_ELLIPSE if ellipse else K.LIGHT_RECT
         row[1:4] = power / (math.pi * (area if normalize else 1.0))
         row[4:7], row[7:10], row[10:13] = pos, u, v

@@ -132,3 +132,22 @@ def test_render_tool_writes_a_linear_exr_and_reports_time(bpy_kajiya, cornell_bl
     assert img.shape == (16, 24, 4)
     # Linear values: the light's pixels exceed 1, which a display-referred file cannot hold.
     assert img[..., :3].max() > 1.0
+
+
+def test_area_light_spread_is_reported_not_silently_dropped(bpy_kajiya):
+    """Spread narrower than 180° is not modelled: the light still renders
+    (as a Lambertian emitter) and the user is told; the default says nothing."""
+    import math
+    from addon.export.lights import export_lights
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    light = bpy.data.lights.new("Panel", 'AREA')
+    ob = bpy.data.objects.new("Panel", light)
+    scene.collection.objects.link(ob)
+    warnings = []
+    rows = export_lights(bpy.context.evaluated_depsgraph_get(), warnings)
+    assert len(rows) == 1 and warnings == []
+    light.spread = math.radians(30)
+    warnings = []
+    rows = export_lights(bpy.context.evaluated_depsgraph_get(), warnings)
+    assert len(rows) == 1 and len(warnings) == 1 and "spread 30°" in warnings[0]
