@@ -3,7 +3,7 @@
     .venv/bin/python tools/compare.py FILE.blend --report DIR
         [--budgets 1 2 4 8] [--reference-samples 4096] [--resolution 128 128]
         [--max-bounces N] [--show-budget S] [--adaptive-threshold X]
-        [--cycles-calibrate]
+        [--reference mean|own] [--cycles-calibrate]
 
 Both engines render the file at matched settings (resolution, max bounces,
 Cycles with a 1 px box filter, no denoising, clamping or adaptive sampling
@@ -19,7 +19,10 @@ from its measured samples per second, and the report says so.
 The reference R is the mean of both engines' converged renders, each
 --reference-samples per pixel in two halves of independent seeds (the budget
 renders use seed 0, the halves 1 and 2, so the errors are not correlated with
-the reference). The halves give each pixel's noise, hence the reference's own
+the reference). With --reference own each engine is measured against its own
+converged render instead: how fast it converges, not to what, for scenes
+whose models differ by design (the thesis's Phong lobes against Cycles'
+microfacet ones). The halves give each pixel's noise, hence the reference's own
 noise floor and a bias test between the engines.
 
 DIR receives report.md, report.csv, error_vs_time.png, side_by_side.png,
@@ -60,6 +63,9 @@ def parse_args(argv):
                    help="budget of the side-by-side images (default: the middle one)")
     p.add_argument("--adaptive-threshold", type=float, metavar="X",
                    help="turn on adaptive sampling in both engines at this noise threshold")
+    p.add_argument("--reference", choices=("mean", "own"), default="mean",
+                   help="mean: both engines against the mean of their converged renders (default); own: "
+                        "each against its own, for scenes whose models differ by design (convergence, not bias)")
     p.add_argument("--cycles-calibrate", action="store_true",
                    help="give Cycles samples = measured samples/s x budget instead of time_limit")
     args = p.parse_args(argv)
@@ -425,8 +431,9 @@ def main(argv=None):
     ref = ((k1 + k2) / 2 + (c1 + c2) / 2) / 2
     agree = agreement(k1, k2, c1, c2)
 
-    for r in runs.values():
-        r.update(errors(r["image"], ref))
+    own = {"KAJIYA": (k1 + k2) / 2, "CYCLES": (c1 + c2) / 2}
+    for (engine, _), r in runs.items():
+        r.update(errors(r["image"], own[engine] if args.reference == "own" else ref))
         r["eff_relmse"] = 1.0 / (r["relmse"] * r["wall"])
         r["eff_mse"] = 1.0 / (r["mse"] * r["wall"])
 
@@ -508,7 +515,8 @@ def main(argv=None):
 `{cmd}`
 
 {w}×{h}, max bounces {R.max_bounces}, {os.cpu_count()} CPUs (both engines all threads),
-budgets {', '.join(f'{b:g}' for b in args.budgets)} s, reference {2 * half} spp per engine
+budgets {', '.join(f'{b:g}' for b in args.budgets)} s, reference {2 * half} spp per engine, errors against
+{"each engine's own converged render" if args.reference == "own" else "the mean of both converged renders"}
 (Kajiya {ref_time['KAJIYA']:.1f} s, Cycles {ref_time['CYCLES']:.1f} s). Cycles: CPU, box filter 1 px, no denoising, no clamping,
 {'adaptive sampling at ' + str(args.adaptive_threshold) if args.adaptive_threshold is not None else 'no adaptive sampling'},
 light threshold 0, blur glossy 0, sampling pattern {R.sampling_pattern}. Kajiya: shadow rays {fs['shadow_rays']},
