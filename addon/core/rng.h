@@ -68,13 +68,18 @@ static inline uint32_t owen_reversed(uint32_t n, uint32_t seed) {
 
 /* The second Sobol' dimension of index i, bit-reversed (the form the Owen
  * hash takes): its direction numbers are the rows of Pascal's triangle mod
- * 2 (Kollig & Keller 2002, "Efficient Multidimensional Sampling"), which
- * reversed are r <- r ^ r << 1 from 1. */
+ * 2 (Kollig & Keller 2002, "Efficient Multidimensional Sampling"), so bit c
+ * of the result is the XOR of the index bits b with C(b, c) odd, which by
+ * Lucas's theorem are the b whose binary digits contain c's. That superset
+ * XOR takes five shift-and-mask steps, one per digit of the bit position,
+ * instead of a loop over the index's (shuffled: ~32) bits. */
 static inline uint32_t sobol_dim1_reversed(uint32_t i) {
-    uint32_t r = 0;
-    for (uint32_t v = 1u; i; i >>= 1, v ^= v << 1)
-        if (i & 1u) r ^= v;
-    return r;
+    i ^= (i >> 1) & 0x55555555u;
+    i ^= (i >> 2) & 0x33333333u;
+    i ^= (i >> 4) & 0x0f0f0f0fu;
+    i ^= (i >> 8) & 0x00ff00ffu;
+    i ^= (i >> 16) & 0x0000ffffu;
+    return i;
 }
 
 static inline float bits_to_unit(uint32_t x) {
