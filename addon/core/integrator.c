@@ -218,6 +218,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
     int n = sc->settings.shadow_rays;
     float q_env = sc->env_select;
     if ((ls->count == 0 && q_env == 0.0f) || n <= 0) return sum;
+    light_weights_t lw;
+    light_weights(ls, s->p, &lw);
     for (int i = 0; i < n; i++) {
         uint32_t index = smp->index * (uint32_t)n + (uint32_t)i;
         float u0 = sampler_1d(smp, index, bounce_dim(depth, DIM_LIGHT_SELECT)), u1, u2;
@@ -243,7 +245,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         u0 = (u0 - q_env) / (1.0f - q_env);
         float p_select;
-        int li = light_select(ls, s->p, fminf(u0, 0x1.fffffep-1f), &p_select);
+        int li = light_select(ls, &lw, fminf(u0, 0x1.fffffep-1f), &p_select);
         if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;

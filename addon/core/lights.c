@@ -173,20 +173,23 @@ static inline float select_prob(const light_set_t *set, const light_t *l, int32_
     return w > 0.0f ? (1.0f - set->distant_prob) * (wi / w) : set->pmf[i];
 }
 
-int32_t light_select(const light_set_t *set, vec3 x, float u, float *prob) {
+void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw) {
+    lw->w = 0.0f;
+    if (!set->by_importance) return;
+    for (int32_t i = 0; i < set->count; i++) {
+        lw->wi[i] = light_importance(&set->lights[i], x);
+        lw->w += lw->wi[i];
+    }
+}
+
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob) {
     *prob = 0.0f;
     if (set->count == 0) return -1;
     if (!set->by_importance) return sample_discrete(set->cdf, set->pmf, set->count, u, prob, NULL);
-    float wi[LIGHT_IMPORTANCE_MAX];
-    float w = 0.0f;
-    for (int32_t i = 0; i < set->count; i++) {
-        wi[i] = light_importance(&set->lights[i], x);
-        w += wi[i];
-    }
     float acc = 0.0f;
     int32_t last = -1;
     for (int32_t i = 0; i < set->count; i++) {
-        float p = select_prob(set, &set->lights[i], i, wi[i], w);
+        float p = select_prob(set, &set->lights[i], i, lw->wi[i], lw->w);
         if (!(p > 0.0f)) continue;
         last = i;
         *prob = p;

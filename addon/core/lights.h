@@ -78,9 +78,16 @@ int light_from_row(light_t *l, const float *row);
 /* Builds the selection distribution; lights must be filled. -1 on OOM. */
 int light_set_build(light_set_t *set, float scene_radius);
 void light_set_free(light_set_t *set);
-/* Chooses a light for a shading point at x with u in [0, 1); *prob is its
+/* The lights' importance at a shading point (light_select's distribution),
+ * computed once for all the point's shadow rays; empty by power alone. */
+typedef struct {
+    float wi[LIGHT_IMPORTANCE_MAX];
+    float w;               /* their sum */
+} light_weights_t;
+void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw);
+/* Chooses a light for the shading point of lw with u in [0, 1); *prob is its
  * probability (0 and -1 if none can be chosen). */
-int32_t light_select(const light_set_t *set, vec3 x, float u, float *prob);
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob);
 /* The probability that light_select at x chooses light li. */
 float light_select_prob(const light_set_t *set, vec3 x, int32_t li);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
