@@ -306,7 +306,9 @@ static inline ray_t object_ray(const instance_t *in, const ray_t *ray) {
 
 int instance_intersect(const instance_set_t *s, const ray_t *ray, hit_t *hit) {
     if (s->node_count == 0) return 0;
-    int32_t stack[TLAS_STACK];
+    /* Deferred nodes keep their entry distance: one popped after a closer
+     * hit was found is skipped without transforming the ray for its instances. */
+    struct { int32_t node; float tnear; } stack[TLAS_STACK];
     int sp = 0, found = 0;
     int32_t ni = 0;
     float tnear;
@@ -319,7 +321,7 @@ int instance_intersect(const instance_set_t *s, const ray_t *ray, hit_t *hit) {
                 const instance_t *in = &s->instances[k];
                 ray_t r = object_ray(in, ray);
                 hit_t h;
-                if (bvh_intersect(&s->meshes[in->mesh].bvh, &r, hit->t, &h) && h.t < hit->t) {
+                if (bvh_intersect(&s->meshes[in->mesh].bvh, &r, hit->t, &h)) {  /* only hits before hit->t */
                     *hit = h;
                     hit->inst = k;
                     found = 1;
@@ -332,17 +334,19 @@ int instance_intersect(const instance_set_t *s, const ray_t *ray, hit_t *hit) {
             int h1 = tlas_slab(&s->nodes[c1], ray, hit->t, &t1);
             if (h0 && h1) {
                 if (t1 < t0) { int32_t tmp = c0; c0 = c1; c1 = tmp; }
-                if (sp < TLAS_STACK) stack[sp++] = c1;
+                if (sp < TLAS_STACK) { stack[sp].node = c1; stack[sp].tnear = t1 < t0 ? t0 : t1; sp++; }
                 ni = c0;
                 continue;
             }
             if (h0) { ni = c0; continue; }
             if (h1) { ni = c1; continue; }
         }
-        if (sp == 0) break;
-        ni = stack[--sp];
+        do {
+            if (sp == 0) return found;
+            sp--;
+        } while (stack[sp].tnear > hit->t);
+        ni = stack[sp].node;
     }
-    return found;
 }
 
 int instance_occluded(const instance_set_t *s, const ray_t *ray, float tmax) {

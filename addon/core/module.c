@@ -95,7 +95,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
                             settings_t settings, int64_t *bytes) {
     scene_t *sc = calloc(1, sizeof(scene_t));
     float *tv = NULL;
-    int32_t *keep = NULL;
+    int32_t *keep = NULL, *by_input = NULL;
     if (!sc) return (scene_t *)PyErr_NoMemory();
     atomic_init(&sc->cancel, 0);
     sc->settings = settings;
@@ -181,7 +181,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     }
     int holdouts = 0;
     /* Leaf order -> input order, for the lights below. */
-    int32_t *by_input = malloc(sizeof(int32_t) * nk);
+    by_input = malloc(sizeof(int32_t) * nk);
     if (!by_input) { PyErr_NoMemory(); goto fail; }
     int32_t emissive = 0;
     for (int32_t k = 0; k < kept; k++) {
@@ -213,7 +213,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
      * order, so the light list (and the image of a seed) does not depend on
      * the BVH's leaf order. */
     sc->lights.lights = malloc(sizeof(light_t) * (size_t)(nl + emissive > 0 ? nl + emissive : 1));
-    if (!sc->lights.lights) { free(by_input); PyErr_NoMemory(); goto fail; }
+    if (!sc->lights.lights) { PyErr_NoMemory(); goto fail; }
     int32_t nlights = 0;
     for (Py_ssize_t i = 0; i < nl; i++) {
         if (light_from_row(&sc->lights.lights[nlights], light_rows + LIGHT_FLOATS * i) == 0) nlights++;
@@ -239,12 +239,13 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         if (!(l->area > 0.0f) || !isfinite(l->area)) continue;
         if (!sc->tri_light) {
             sc->tri_light = malloc(sizeof(int32_t) * nk);
-            if (!sc->tri_light) { free(by_input); PyErr_NoMemory(); goto fail; }
+            if (!sc->tri_light) { PyErr_NoMemory(); goto fail; }
             for (int32_t q = 0; q < kept; q++) sc->tri_light[q] = -1;
         }
         sc->tri_light[k] = nlights++;
     }
     free(by_input);
+    by_input = NULL;
     sc->lights.count = nlights;
     /* The scene's bounding radius scales a sun's power for light selection. */
     float scene_radius = 1.0f;
@@ -265,6 +266,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
 fail:
     free(tv);
     free(keep);
+    free(by_input);
     scene_free(sc);
     return NULL;
 }
@@ -559,7 +561,6 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
             if (held[k]) PyBuffer_Release(&v[k]);
         if (!ok) goto done;
     }
-    is->mesh_count = (int32_t)nmesh;
     Py_buffer bm, bx;
     Py_ssize_t nim, nix;
     if (get_buffer(o_im, "instance_mesh", 'i', 0, &bm, &nim)) goto done;
