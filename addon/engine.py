@@ -131,11 +131,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         settings = _PreviewSettings(scene.kajiya) if self.is_preview else scene.kajiya
         args, kwargs = exported.core_args()
         try:
-            core_scene = core.Scene(*args, **kwargs, shadow_rays=settings.shadow_rays,
-                                    max_bounces=settings.max_bounces, seed=settings.seed,
-                                    use_mis=settings.use_mis, branch_rays=settings.branch_rays,
-                                    caustic_fraction=settings.caustic_fraction if settings.use_caustic_sampling
-                                    else 0.0, clamp=settings.sample_clamp)
+            scene_settings = viewport.core_settings(settings)
+            del scene_settings["samples"]  # the viewport's; a render's samples go to its passes
+            core_scene = core.Scene(*args, **kwargs, **scene_settings)
         except (ValueError, TypeError, MemoryError) as e:
             self.report({'ERROR'}, f"Kajiya could not build the scene: {e}")
             self.error_set(str(e))
@@ -248,6 +246,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
+        # The image's estimated error, once per pass: the stats line polls
+        # every 50 ms, and a full-frame estimate takes ~0.1 s at 1080p.
+        self._error = float("inf")
         cancelled = False
         # The passes are sized to end at the limit; the deadline is the
         # backstop when the machine slows down mid-pass (tiles still running
@@ -276,8 +277,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 if timed_out:
                     break
                 start += batch
+                err = film.relative_error()
+                self._error = film.image_error(err)
                 if adaptive and start >= min_samples:
-                    active &= ~(film.relative_error() < settings.adaptive_threshold)
+                    active &= ~(err < settings.adaptive_threshold)
                 # A pixel stops at the end of the first pass that takes it under
                 # the threshold: passes growing by 1/4 end it within 11% of the
                 # threshold (doubling would overshoot by up to 29%).
@@ -330,6 +333,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         return cancelled, timed_out
 
     def _report(self, film, width, height, cap, elapsed, cancelled):
+        self._error = film.image_error()  # a pass cut short still added tiles
         line = self._stats_line(film, elapsed, cap)
         self.update_stats("", line)
         print(f"Kajiya: {width}x{height}, {line}" + (" (cancelled)" if cancelled else ""), flush=True)
@@ -339,7 +343,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             for key, value in (("Samples", f"{film.mean_samples():.2f}"), ("Sample Offset", str(self._offset)),
                                ("Time", f"{elapsed:.3f}"),
                                ("Rays per Second", f"{self._rays / max(elapsed, 1e-9):.0f}"),
-                               ("Relative Error", f"{film.image_error():.5f}")):
+                               ("Relative Error", f"{self._error:.5f}")):
                 result.stamp_data_add_field("Kajiya " + key, value)
         if self._nonfinite:
             self.report({'WARNING'}, f"{self._nonfinite} samples were NaN or Inf and were discarded")
@@ -365,7 +369,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         n = film.mean_samples()
         shown = f"{n:.0f}" if abs(n - round(n)) < 0.05 else f"{n:.1f}"
         return (f"Sample {shown}/{cap} | Time {_format_time(elapsed)} | "
-                f"{rate:.2f} Mrays/s | Error {film.image_error() * 100:.2f}%")
+                f"{rate:.2f} Mrays/s | Error {self._error * 100:.2f}%")
 
 
 classes = (KajiyaRenderEngine,)

@@ -54,7 +54,9 @@ class Film:
         sl = (slice(y, y + h), slice(x, x + w))
         # Only active pixels: the core leaves the others' buffers untouched
         # (uninitialised), and 0 x NaN would still poison the sums.
-        m = np.ones((h, w), bool) if active is None else active.astype(bool)
+        # Where every pixel is active, a plain view (a third of the masked
+        # add's time per tile).
+        m = ... if active is None or active.all() else active.astype(bool)
         self.sum[sl][m] += mean_rgba[..., :3][m] * samples
         self.sum_alpha[sl][m] += mean_rgba[..., 3][m] * samples
         self.sum_sq[sl][m] += mean_sq[m] * samples
@@ -99,9 +101,10 @@ class Film:
             err = np.sqrt(var / np.maximum(n, 1) / (lum * lum + EPSILON))
         return np.where(n >= 2, err, np.inf)
 
-    def image_error(self):
-        """RMS of the pixels' relative errors: the image's estimated relative error."""
-        err = self.relative_error()
+    def image_error(self, err=None):
+        """RMS of the pixels' relative errors (relative_error(), or err if
+        already computed): the image's estimated relative error."""
+        err = self.relative_error() if err is None else err
         finite = np.isfinite(err)
         return float(np.sqrt(np.mean(err[finite] ** 2))) if finite.any() else float("inf")
 

@@ -153,7 +153,7 @@ class ViewportSession:
     samples is the final render's image of n samples.
 
     `image()` is the latest image (float32 height x width x 4, not to be written),
-    `samples_done()` its samples, `converged()` whether it is final. The
+    `state()` it with its samples, `converged()` whether it is final. The
     thread never touches Blender data."""
 
     def __init__(self, threads=None, scene_factory=None):
@@ -198,10 +198,6 @@ class ViewportSession:
         """(image, version, samples, converged, error): one consistent snapshot."""
         with self._lock:
             return self._image, self._version, self._samples, self._done, self._error
-
-    def samples_done(self):
-        with self._lock:
-            return self._samples
 
     def converged(self):
         with self._lock:
@@ -381,7 +377,6 @@ class ViewportRender:
         self.settings = None
         self.texture = None
         self.texture_version = -1
-        self.warnings = []
         # The session stops however this goes: stop(), the engine's __del__,
         # or the last reference dropped without either (an engine whose RNA
         # Blender freed first cannot be relied on to run its code), at exit too.
@@ -404,7 +399,6 @@ class ViewportRender:
         self.view, self.size, self.settings = view, (width, height), settings
         if not same:
             self.session.restart(self.exported, self.settings)
-        self.warnings = warnings
         return warnings
 
     def navigate(self, depsgraph, view, width, height):

@@ -1,8 +1,8 @@
 """Triangles of every visible object, modifiers applied, instances expanded,
 read with foreach_get into numpy. Each instance becomes a Piece (the cache
 keeps them between exports, export.ExportCache) and `assemble` joins them:
-a mesh used by one instance is moved to world space (the fast path: a scene without instancing is exported as it
-always was); a mesh several instances share is exported once, in object
+a mesh used by one instance is moved to world space (the fast path: a
+scene without instancing is exported as it always was); a mesh several instances share is exported once, in object
 space, with their transforms, and the core gives it its own BVH under a
 top-level one, as Cycles does."""
 
@@ -283,31 +283,6 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None):
             centre = (lo + hi) / 2
             target = (*centre, float(np.linalg.norm(finite - centre, axis=1).max()))
     return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target)
-
-
-def export_geometry(depsgraph, registry, warnings, instancing=True):
-    """World-space triangle soup of every instance of a mesh used once (or
-    emitting light), and the meshes several instances share, with their
-    instances. instancing=False flattens every instance (the reference the
-    tests compare instancing against)."""
-    cache, pieces, memo = {}, [], {}
-    view_layer = getattr(depsgraph, "view_layer", None)
-    problems = Problems()
-    for inst in depsgraph.object_instances:
-        obj = inst.object
-        if obj.type not in GEOMETRY_TYPES:
-            continue
-        mkey, slot_map, want_uvs = mesh_key(obj, registry)
-        if mkey not in cache:
-            cache[mkey] = _read_mesh(obj, want_uvs)
-        local = cache[mkey]
-        if not problems.note(obj, slot_map, want_uvs, local):
-            continue
-        piece = instance_piece(obj, inst.matrix_world, registry, mkey, slot_map, local, memo)
-        piece.flags = instance_flags(inst, view_layer)
-        pieces.append(piece)
-    problems.warn(warnings)
-    return assemble(pieces, instancing)
 
 
 def assemble(pieces, instancing=True):
