@@ -28,9 +28,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tools"))
 sys.path.insert(0, ROOT)
 
-REL_EPS = 0.01
-BLOCK = 8
-LUMA = np.array([0.2126, 0.7152, 0.0722])
+from compare import BLOCK, LUMA, REL_EPS  # noqa: E402  (one relMSE definition)
 
 
 def cmd_render(a):

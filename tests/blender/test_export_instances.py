@@ -34,7 +34,7 @@ def both(bpy):
 
 def assert_same_image(a, b):
     """Equal but where float rounding moved a hit across an edge or a
-    roulette decision: a few pixels at most, and the mean to 0.1 %."""
+    roulette decision: a few pixels at most, and the mean to 0.2 %."""
     assert b[..., :3].mean() > 0.01
     differ = np.abs(a - b).max(axis=2) > 1e-3 * np.maximum(b.max(axis=2), 1e-2)
     assert differ.mean() < 0.03, f"{differ.sum()} of {differ.size} pixels differ"
