@@ -246,15 +246,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     }
     free(by_input);
     by_input = NULL;
-    sc->lights.count = nlights;
-    /* The scene's bounding radius scales a sun's power for light selection. */
-    float scene_radius = 1.0f;
-    if (sc->bvh.node_count > 0) {
-        const bvh_node *root = &sc->bvh.nodes[0];
-        vec3 ext = v3(root->bmax[0] - root->bmin[0], root->bmax[1] - root->bmin[1], root->bmax[2] - root->bmin[2]);
-        scene_radius = fmaxf(0.5f * vlen(ext), 1e-6f);
-    }
-    if (light_set_build(&sc->lights, scene_radius) != 0) { PyErr_NoMemory(); goto fail; }
+    sc->lights.count = nlights;  /* their selection is built with the whole scene: scene_build_lights */
     free(keep);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh_node) +
@@ -579,29 +571,34 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
     PyBuffer_Release(&bx);
     if (rc != 0) goto done;
     *bytes += instance_set_bytes(is);
-    /* The lights' selection scales a sun's power by the scene's radius: with
-     * instances the scene is larger than the world mesh the lights saw. */
-    vec3 lo, hi;
-    int has_sun = 0;
-    for (int32_t i = 0; i < sc->lights.count; i++) has_sun |= sc->lights.lights[i].type == LIGHT_SUN;
-    if (has_sun && instance_set_bounds(is, &lo, &hi)) {
-        if (sc->bvh.node_count > 0) {
-            const bvh_node *root = &sc->bvh.nodes[0];
-            lo = vmin(lo, v3(root->bmin[0], root->bmin[1], root->bmin[2]));
-            hi = vmax(hi, v3(root->bmax[0], root->bmax[1], root->bmax[2]));
-        }
-        free(sc->lights.cdf); free(sc->lights.pmf); free(sc->lights.visible);
-        if (light_set_build(&sc->lights, fmaxf(0.5f * vlen(vsub(hi, lo)), 1e-6f)) != 0) {
-            PyErr_NoMemory();
-            rc = -1;
-        }
-    }
 done:
     Py_DECREF(seq);
     return rc;
 }
 
 /* ---- Python type -------------------------------------------------------- */
+
+/* The lights' selection distribution, once the whole scene is known: a
+ * sun's power is scaled by the bounding radius of everything it may light,
+ * the world mesh and the instances. */
+static int scene_build_lights(scene_t *sc) {
+    vec3 lo = v3(INFINITY, INFINITY, INFINITY), hi = vneg(lo), ilo, ihi;
+    if (sc->bvh.node_count > 0) {
+        const bvh_node *root = &sc->bvh.nodes[0];
+        lo = v3(root->bmin[0], root->bmin[1], root->bmin[2]);
+        hi = v3(root->bmax[0], root->bmax[1], root->bmax[2]);
+    }
+    if (instance_set_bounds(&sc->instances, &ilo, &ihi)) {
+        lo = vmin(lo, ilo);
+        hi = vmax(hi, ihi);
+    }
+    float radius = lo.x <= hi.x ? fmaxf(0.5f * vlen(vsub(hi, lo)), 1e-6f) : 1.0f;
+    if (light_set_build(&sc->lights, radius) != 0) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
 
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
@@ -695,7 +692,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               &self->bytes);
     if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
                         scene_add_caustic_targets(self->scene, o_ct) ||
-                        scene_add_instances(self->scene, o_meshes, o_im, o_ix, &self->bytes))) {
+                        scene_add_instances(self->scene, o_meshes, o_im, o_ix, &self->bytes) ||
+                        scene_build_lights(self->scene))) {
         scene_free(self->scene);
         self->scene = NULL;
     }
