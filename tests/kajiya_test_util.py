@@ -1,5 +1,6 @@
 """Helpers for tests: rendering through bpy, and the statistics that turn
-measured noise into tolerances. EXR reading lives in tools/exr.py, which the
+measured noise into tolerances (two engines agree within it: converge,
+assert_agree). EXR reading lives in tools/exr.py, which the
 tools use too."""
 
 import os
@@ -48,3 +49,23 @@ def block_z(a1, a2, b1, b2, block, rel_floor=0.0):
     mb, vb = stats(b1, b2)
     floor = (rel_floor * np.maximum(np.abs(ma), np.abs(mb))) ** 2
     return (ma - mb) / np.sqrt(np.maximum(va + vb + floor, 1e-30)), ma, mb
+
+
+def converge(bpy, tmp_path, res, spp, tag):
+    images = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        for seed in (1, 2):
+            scene = bpy.context.scene
+            scene.render.resolution_x = scene.render.resolution_y = res
+            scene.kajiya.samples = scene.cycles.samples = spp
+            scene.kajiya.seed = scene.cycles.seed = seed
+            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
+    return images
+
+
+def assert_agree(images, block, n_tests):
+    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
+                        block, rel_floor=1e-4)
+    threshold = sidak_z(0.01, n_tests)
+    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
+    assert np.abs(z).max() < threshold, (worst, mk[worst], mc[worst], z[worst], threshold)

@@ -37,6 +37,9 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
+
+import bscenes  # noqa: E402  (the tests' scene builders)
 
 
 def build_scene(bpy, n_instances, n_tris, res):
@@ -44,34 +47,20 @@ def build_scene(bpy, n_instances, n_tris, res):
     scene = bpy.context.scene
     scene.render.engine = 'KAJIYA'
     scene.render.resolution_x, scene.render.resolution_y = res
-    k = max(1, round(n_instances ** (1 / 3)))
+    k = 1
+    while k ** 3 < n_instances:  # the smallest cube grid holding every point, none on another
+        k += 1
     pts = [(2.0 * x, 2.0 * y, 2.0 * z + 1.5) for x in range(k) for y in range(k) for z in range(k)][:n_instances]
-    while len(pts) < n_instances:
-        pts.append((2.0 * len(pts) % (2 * k), -2.0, 1.5))
-    me = bpy.data.meshes.new("Points")
-    me.from_pydata(pts, [], [])
-    ob = bpy.data.objects.new("Scatter", me)
-    scene.collection.objects.link(ob)
-    ng = bpy.data.node_groups.new("Scatter", 'GeometryNodeTree')
-    ng.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    ng.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    gi, go = ng.nodes.new('NodeGroupInput'), ng.nodes.new('NodeGroupOutput')
-    sphere = ng.nodes.new('GeometryNodeMeshUVSphere')
-    # A UV sphere of s segments and r rings has 2 s (r - 1) triangles.
-    segments = max(3, round(math.sqrt(n_tris)))
-    rings = max(3, round(n_tris / (2 * segments)) + 1)
-    sphere.inputs['Segments'].default_value = segments
-    sphere.inputs['Rings'].default_value = rings
-    sphere.inputs['Radius'].default_value = 0.7
-    smooth = ng.nodes.new('GeometryNodeSetShadeSmooth')
-    iop = ng.nodes.new('GeometryNodeInstanceOnPoints')
-    iop.inputs['Rotation'].default_value = (0.3, 0.5, 0.1)
-    iop.inputs['Scale'].default_value = (1.0, 0.7, 1.3)
-    ng.links.new(sphere.outputs[0], smooth.inputs['Geometry'])
-    ng.links.new(gi.outputs[0], iop.inputs['Points'])
-    ng.links.new(smooth.outputs[0], iop.inputs['Instance'])
-    ng.links.new(iop.outputs[0], go.inputs[0])
-    ob.modifiers.new("GN", 'NODES').node_group = ng
+
+    def uv_sphere(ng):
+        sphere = ng.nodes.new('GeometryNodeMeshUVSphere')
+        # A UV sphere of s segments and r rings has 2 s (r - 1) triangles.
+        segments = max(3, round(math.sqrt(n_tris)))
+        sphere.inputs['Segments'].default_value = segments
+        sphere.inputs['Rings'].default_value = max(3, round(n_tris / (2 * segments)) + 1)
+        sphere.inputs['Radius'].default_value = 0.7
+        return sphere
+    bscenes.instance_on_points(bpy, scene, pts, uv_sphere, None, rotation=(0.3, 0.5, 0.1), scale=(1.0, 0.7, 1.3))
     fm = bpy.data.meshes.new("Floor")
     s = 4.0 * k
     fm.from_pydata([(-s, -s, 0), (s, -s, 0), (s, s, 0), (-s, s, 0)], [], [(0, 1, 2, 3)])

@@ -99,3 +99,46 @@ def cornell(bpy, blend, res, samples, seed=0):
     scene.kajiya.samples = samples
     scene.kajiya.seed = seed
     return scene
+
+
+def transparent_scene(bpy, samples):
+    scene = empty(bpy, res=16, samples=samples)
+    camera(bpy, scene, location=(0, -6, 0.3), lens=50.0)
+    world(bpy, scene, color=(0.5, 0.6, 0.7))
+    ob = cube(bpy, scene, material=diffuse(bpy, (0.7, 0.7, 0.7)), size=1.4)
+    ob.rotation_euler = (0.3, 0.2, 0.5)
+    return scene, ob
+
+
+def instance_on_points(bpy, scene, points, instance_node, material, rotation=(0.4, 0.2, 0.9),
+                       scale=(1.0, 0.5, 1.6), smooth=True):
+    """A mesh object of points whose geometry nodes instance instance_node's
+    mesh on each point, rotated and non-uniformly scaled; material None keeps
+    the mesh's own."""
+    me = bpy.data.meshes.new("Points")
+    me.from_pydata(points, [], [])
+    ob = bpy.data.objects.new("Scatter", me)
+    scene.collection.objects.link(ob)
+    ng = bpy.data.node_groups.new("Scatter", 'GeometryNodeTree')
+    ng.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    ng.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    gi, go = ng.nodes.new('NodeGroupInput'), ng.nodes.new('NodeGroupOutput')
+    iop = ng.nodes.new('GeometryNodeInstanceOnPoints')
+    src = instance_node(ng)
+    geo = src.outputs[0]
+    if smooth:
+        sm = ng.nodes.new('GeometryNodeSetShadeSmooth')
+        ng.links.new(geo, sm.inputs['Geometry'])
+        geo = sm.outputs[0]
+    if material is not None:
+        sm = ng.nodes.new('GeometryNodeSetMaterial')
+        sm.inputs['Material'].default_value = material
+        ng.links.new(geo, sm.inputs['Geometry'])
+        geo = sm.outputs[0]
+    ng.links.new(gi.outputs[0], iop.inputs['Points'])
+    ng.links.new(geo, iop.inputs['Instance'])
+    iop.inputs['Rotation'].default_value = rotation
+    iop.inputs['Scale'].default_value = scale
+    ng.links.new(iop.outputs[0], go.inputs[0])
+    ob.modifiers.new("GN", 'NODES').node_group = ng
+    return ob

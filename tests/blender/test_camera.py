@@ -3,7 +3,7 @@ Cornell box."""
 
 import pytest
 
-from test_materials import assert_agree, converge
+from kajiya_test_util import assert_agree, converge
 
 
 @pytest.mark.parametrize("setup", ["orthographic", "depth_of_field"])

@@ -12,7 +12,7 @@ import pytest
 
 import bscenes
 from bscenes import cornell
-from kajiya_test_util import read_exr, render_to_array
+from kajiya_test_util import render_to_array
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

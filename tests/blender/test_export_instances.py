@@ -103,37 +103,6 @@ def test_collection_instances_share_one_mesh_and_render_as_flattened(bpy_kajiya)
     assert_same_image(a, b)
 
 
-def instance_on_points(bpy, scene, points, instance_node, material, rotation=(0.4, 0.2, 0.9),
-                       scale=(1.0, 0.5, 1.6), smooth=True):
-    """A mesh object of points whose geometry nodes instance instance_node's
-    mesh on each point, rotated and non-uniformly scaled."""
-    me = bpy.data.meshes.new("Points")
-    me.from_pydata(points, [], [])
-    ob = bpy.data.objects.new("Scatter", me)
-    scene.collection.objects.link(ob)
-    ng = bpy.data.node_groups.new("Scatter", 'GeometryNodeTree')
-    ng.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    ng.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    gi, go = ng.nodes.new('NodeGroupInput'), ng.nodes.new('NodeGroupOutput')
-    iop = ng.nodes.new('GeometryNodeInstanceOnPoints')
-    src = instance_node(ng)
-    geo = src.outputs[0]
-    if smooth:
-        sm = ng.nodes.new('GeometryNodeSetShadeSmooth')
-        ng.links.new(geo, sm.inputs['Geometry'])
-        geo = sm.outputs[0]
-    sm = ng.nodes.new('GeometryNodeSetMaterial')
-    sm.inputs['Material'].default_value = material
-    ng.links.new(geo, sm.inputs['Geometry'])
-    ng.links.new(gi.outputs[0], iop.inputs['Points'])
-    ng.links.new(sm.outputs[0], iop.inputs['Instance'])
-    iop.inputs['Rotation'].default_value = rotation
-    iop.inputs['Scale'].default_value = scale
-    ng.links.new(iop.outputs[0], go.inputs[0])
-    ob.modifiers.new("GN", 'NODES').node_group = ng
-    return ob
-
-
 def ico_sphere(ng):
     node = ng.nodes.new('GeometryNodeMeshIcoSphere')
     node.inputs['Radius'].default_value = 0.5
@@ -145,7 +114,7 @@ def test_geometry_nodes_instance_on_points_share_one_mesh_and_render_as_flattene
     bpy = bpy_kajiya
     scene = lit_stage(bpy)
     pts = [(x, y, 1.0 + 0.2 * x) for x in (-3, -1.5, 0, 1.5, 3) for y in (-1, 1)]
-    instance_on_points(bpy, scene, pts, ico_sphere, bscenes.diffuse(bpy, (0.7, 0.7, 0.3), "Yellow"))
+    bscenes.instance_on_points(bpy, scene, pts, ico_sphere, bscenes.diffuse(bpy, (0.7, 0.7, 0.3), "Yellow"))
     shared, flat, a, b, sa, sb = both(bpy)
     assert len(shared.meshes) == 1 and len(shared.instance_mesh) == len(pts)
     assert len(shared.meshes[0][1]) == 80
@@ -171,7 +140,7 @@ def test_different_geometry_nodes_meshes_are_told_apart(bpy_kajiya):
         ng.links.new(ico_sphere(ng).outputs[0], join.inputs[0])
         ng.links.new(cone.outputs[0], join.inputs[0])
         return join
-    ob = instance_on_points(bpy, scene, [(x, 0, 1) for x in (-2, -1, 0, 1, 2)], sphere_or_cone, mat, smooth=False)
+    ob = bscenes.instance_on_points(bpy, scene, [(x, 0, 1) for x in (-2, -1, 0, 1, 2)], sphere_or_cone, mat, smooth=False)
     ob.modifiers["GN"].node_group.nodes["Instance on Points"].inputs['Pick Instance'].default_value = True
     depsgraph = bpy.context.evaluated_depsgraph_get()
     names = {i.object.data.name for i in depsgraph.object_instances if i.is_instance}
@@ -218,7 +187,7 @@ def test_emissive_instances_stay_flattened_as_light_sources(bpy_kajiya):
         node = ng.nodes.new('GeometryNodeMeshGrid')
         node.inputs['Vertices X'].default_value = node.inputs['Vertices Y'].default_value = 2
         return node
-    instance_on_points(bpy, scene, pts, grid, bscenes.emission(bpy, 3.0, name="Glow"), rotation=(math.pi, 0, 0),
+    bscenes.instance_on_points(bpy, scene, pts, grid, bscenes.emission(bpy, 3.0, name="Glow"), rotation=(math.pi, 0, 0),
                        scale=(0.5, 0.5, 0.5), smooth=False)
     shared, flat, a, b, sa, sb = both(bpy)
     assert not shared.meshes and shared.instance_mesh is None

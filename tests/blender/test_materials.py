@@ -10,7 +10,7 @@ import pytest
 
 import bscenes
 from bscenes import node_material
-from kajiya_test_util import block_z, render_to_array, sidak_z
+from kajiya_test_util import assert_agree, converge, render_to_array
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -174,26 +174,6 @@ def test_uvs_and_textures_exported_only_where_a_material_samples_them(bpy_kajiya
     bpy.data.objects.remove(bpy.data.objects["Textured"])
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 32, 32)
     assert ex.uvs is None and not ex.textures
-
-
-def converge(bpy, tmp_path, res, spp, tag):
-    images = {}
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            scene = bpy.context.scene
-            scene.render.resolution_x = scene.render.resolution_y = res
-            scene.kajiya.samples = scene.cycles.samples = spp
-            scene.kajiya.seed = scene.cycles.seed = seed
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
-    return images
-
-
-def assert_agree(images, block, n_tests):
-    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
-                        block, rel_floor=1e-4)
-    threshold = sidak_z(0.01, n_tests)
-    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
-    assert np.abs(z).max() < threshold, (worst, mk[worst], mc[worst], z[worst], threshold)
 
 
 def test_textured_plane_matches_cycles(bpy_kajiya, tmp_path):

@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 
+import bscenes
 from kajiya_test_util import read_exr
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -51,8 +52,7 @@ def test_overlapping_ranges_are_refused(bpy_kajiya, cornell_blend, tmp_path):
 def test_merged_transparent_film_keeps_its_alpha(bpy_kajiya, tmp_path):
     """Partial coverage (alpha between 0 and 1) merges like colour: the
     sample-weighted mean of each part's alpha is the one render's."""
-    from test_passes import transparent_scene
-    scene, _ = transparent_scene(bpy_kajiya, 12)
+    scene, _ = bscenes.transparent_scene(bpy_kajiya, 12)
     scene.render.film_transparent = True
     blend = str(tmp_path / "transparent.blend")
     bpy_kajiya.ops.wm.save_as_mainfile(filepath=blend)

@@ -189,15 +189,6 @@ def test_compositor_denoise_node_lowers_the_error_of_a_kajiya_render(bpy_kajiya,
     assert rel_mse(denoised) < 0.5 * rel_mse(noisy), (rel_mse(denoised), rel_mse(noisy))
 
 
-def transparent_scene(bpy, samples):
-    scene = bscenes.empty(bpy, res=16, samples=samples)
-    bscenes.camera(bpy, scene, location=(0, -6, 0.3), lens=50.0)
-    bscenes.world(bpy, scene, color=(0.5, 0.6, 0.7))
-    cube = bscenes.cube(bpy, scene, material=bscenes.diffuse(bpy, (0.7, 0.7, 0.7)), size=1.4)
-    cube.rotation_euler = (0.3, 0.2, 0.5)
-    return scene, cube
-
-
 def alpha_z(k, c, n):
     """z scores of two engines' alphas (means of n coverage samples each,
     Bernoulli: variance p(1 - p) / n, floored at one sample's weight)."""
@@ -209,7 +200,7 @@ def alpha_z(k, c, n):
 def test_transparent_film_alpha_matches_cycles_and_the_world_still_lights(bpy_kajiya, tmp_path):
     bpy = bpy_kajiya
     n = 256
-    scene, _ = transparent_scene(bpy, n)
+    scene, _ = bscenes.transparent_scene(bpy, n)
     opaque = render_to_array(bpy, str(tmp_path / "opaque.exr"), "KAJIYA")
     scene.render.film_transparent = True
     k = render_to_array(bpy, str(tmp_path / "k.exr"), "KAJIYA")
@@ -248,7 +239,7 @@ def test_holdout_cuts_alpha_where_the_camera_sees_it_as_cycles(bpy_kajiya, tmp_p
     Cycles."""
     bpy = bpy_kajiya
     n = 256
-    scene, cube = transparent_scene(bpy, n)
+    scene, cube = bscenes.transparent_scene(bpy, n)
     blocker = bscenes.plane(bpy, scene, "Blocker", 1.2, 0.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "B"))
     blocker.rotation_euler = (math.pi / 2, 0, 0)
     blocker.location = (0.3, -1.5, 0.3)

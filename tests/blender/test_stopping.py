@@ -1,9 +1,6 @@
 """Stopping rules: a time limit and a noise threshold, and the error
 estimate every render reports."""
 
-import re
-import time
-
 import numpy as np
 
 from kajiya_test_util import exr_string_attributes, render_to_array

@@ -5,7 +5,6 @@ navigation nothing, and the progressive image must end as the final render
 of the same camera, exactly (a pixel's k-th sample is the same in any pass)."""
 
 import gc
-import math
 import threading
 import weakref
 

@@ -1,4 +1,7 @@
-"""Small scenes built directly as core arrays, without Blender."""
+"""Small scenes built directly as core arrays, without Blender, and the
+geometry and closed forms the core tests share."""
+
+import math
 
 import numpy as np
 
@@ -77,3 +80,86 @@ def render(scene, width, height, samples, tile=None, sample_start=0):
             scene.render_tile(x, y, w, h, sample_start, samples, buf)
             out[y:y + h, x:x + w] = buf
     return out
+
+
+# ---- shared geometry, cameras and closed forms -----------------------------
+
+def floor(rho=0.5, size=50.0):
+    v, t = quad(-size, size, -size, size, 0.0)
+    return v, t
+
+
+def icosphere(subdiv):
+    phi = (1 + 5 ** 0.5) / 2
+    v = [(-1, phi, 0), (1, phi, 0), (-1, -phi, 0), (1, -phi, 0), (0, -1, phi), (0, 1, phi),
+         (0, -1, -phi), (0, 1, -phi), (phi, 0, -1), (phi, 0, 1), (-phi, 0, -1), (-phi, 0, 1)]
+    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
+         (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5),
+         (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    v = [np.array(p, float) / np.linalg.norm(p) for p in v]
+    for _ in range(subdiv):
+        cache, nf = {}, []
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = v[a] + v[b]
+                v.append(m / np.linalg.norm(m))
+                cache[key] = len(v) - 1
+            return cache[key]
+        for a, b, c in f:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            nf += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        f = nf
+    return np.array(v, np.float32), np.array(f, np.int32)
+
+
+def cornell_like(seed=3, **kw):
+    parts = [floor() + (0,)]
+    v, t = quad(-0.5, 0.5, -0.5, 0.5, 1.0, flip=True)
+    parts.append((v, t, 1))
+    v, t = quad(-0.2, 0.2, -0.2, 0.2, 0.3)
+    parts.append((v, t, 2))
+    mats = [diffuse(0.5), emitter(5), diffuse((0.8, 0.2, 0.2))]
+    cam = camera_looking_down(2.0, 0.6)
+    return build(parts, mats, camera=cam, world=(0.1, 0.2, 0.3), size=(24, 24), seed=seed,
+                 max_bounces=4, **kw)
+
+
+def polygon_irradiance(radiance, corners, p, n):
+    """Lambert's formula, E = L/2 sum_i theta_i (n . g_i) (verification.md 3f)."""
+    vs = [(np.asarray(c, float) - p) / np.linalg.norm(np.asarray(c, float) - p) for c in corners]
+    total = 0.0
+    for a, b in zip(vs, vs[1:] + vs[:1]):
+        g = np.cross(a, b)
+        s = np.linalg.norm(g)
+        total += math.atan2(s, a @ b) * (n @ (g / s))
+    return radiance / 2.0 * abs(total)
+
+
+def look_at(eye, target, up=(0, 0, 1), half=0.5, clip_start=1e-3, clip_end=1e6):
+    """A camera row: at eye, looking at target, square view plane of half-extent half."""
+    eye, target, up = (np.asarray(a, np.float64) for a in (eye, target, up))
+    z = eye - target
+    z /= np.linalg.norm(z)
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.column_stack([x, y, z, eye])
+    return np.concatenate([m.ravel(), [-half, half, -half, half, clip_start, clip_end]]).astype(np.float32)
+
+
+def frame(n):
+    a = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
+    t = np.cross(n, a)
+    t /= np.linalg.norm(t)
+    return t, np.cross(n, t)
+
+
+def hemisphere_direction(rng, n, cos_min):
+    """A direction around unit n with cos in [cos_min, 1)."""
+    t, b = frame(n)
+    c = rng.uniform(cos_min, 1.0)
+    phi = rng.uniform(0, 2 * math.pi)
+    s = math.sqrt(1 - c * c)
+    return c * n + s * (math.cos(phi) * t + math.sin(phi) * b)

@@ -10,21 +10,12 @@ import pytest
 
 import _core
 from kajiya_test_util import sidak_z
-from scenes import build, camera_looking_down, diffuse, emitter, light_row, quad, render
+from scenes import (build, camera_looking_down, cornell_like, diffuse, emitter, floor, icosphere, light_row,
+                    polygon_irradiance, quad, render)
 
 # Statistical assertions in this module, for the Sidak-corrected threshold.
 Z = sidak_z(0.01, 8)
 GREY = diffuse(0.5)
-
-
-def polygon_irradiance(radiance, corners, p, n):
-    """Lambert's formula: E = L/2 sum_i theta_i (n . g_i) (verification.md 3f)."""
-    vs = [(np.asarray(c, float) - p) / np.linalg.norm(np.asarray(c, float) - p) for c in corners]
-    total = 0.0
-    for a, b in zip(vs, vs[1:] + vs[:1]):
-        g = np.cross(a, b)
-        total += math.acos(np.clip(a @ b, -1, 1)) * (n @ (g / np.linalg.norm(g)))
-    return radiance / 2.0 * abs(total)
 
 
 def iid_estimate(scene, samples, size=8):
@@ -32,11 +23,6 @@ def iid_estimate(scene, samples, size=8):
     radiance: their mean and its standard error."""
     img = render(scene, size, size, samples)[..., 0].ravel().astype(np.float64)
     return img.mean(), img.std(ddof=1) / math.sqrt(img.size)
-
-
-def floor(rho=0.5, size=50.0):
-    v, t = quad(-size, size, -size, size, 0.0)
-    return v, t
 
 
 # ---- geometry --------------------------------------------------------------
@@ -91,31 +77,6 @@ def test_bvh_closest_hit_matches_brute_force():
     assert np.all(np.abs(t[differ] - ref_t[differ]) < 1e-4)
 
 
-def icosphere(subdiv):
-    phi = (1 + 5 ** 0.5) / 2
-    v = [(-1, phi, 0), (1, phi, 0), (-1, -phi, 0), (1, -phi, 0), (0, -1, phi), (0, 1, phi),
-         (0, -1, -phi), (0, 1, -phi), (phi, 0, -1), (phi, 0, 1), (-phi, 0, -1), (-phi, 0, 1)]
-    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
-         (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5),
-         (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
-    v = [np.array(p, float) / np.linalg.norm(p) for p in v]
-    for _ in range(subdiv):
-        cache, nf = {}, []
-
-        def mid(a, b):
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                m = v[a] + v[b]
-                v.append(m / np.linalg.norm(m))
-                cache[key] = len(v) - 1
-            return cache[key]
-        for a, b, c in f:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            nf += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
-        f = nf
-    return np.array(v, np.float32), np.array(f, np.int32)
-
-
 def test_watertight_rays_through_vertices_and_edges_never_escape():
     v, f = icosphere(3)
     scene = build([(v, f, 0)], [GREY])
@@ -132,18 +93,6 @@ def test_watertight_rays_through_vertices_and_edges_never_escape():
 
 
 # ---- determinism -------------------------------------------------------------
-
-def cornell_like(seed=3, **kw):
-    parts = [floor() + (0,)]
-    v, t = quad(-0.5, 0.5, -0.5, 0.5, 1.0, flip=True)
-    parts.append((v, t, 1))
-    v, t = quad(-0.2, 0.2, -0.2, 0.2, 0.3)
-    parts.append((v, t, 2))
-    mats = [GREY, emitter(5), diffuse((0.8, 0.2, 0.2))]
-    cam = camera_looking_down(2.0, 0.6)
-    return build(parts, mats, camera=cam, world=(0.1, 0.2, 0.3), size=(24, 24), seed=seed,
-                 max_bounces=4, **kw)
-
 
 def test_render_is_identical_for_any_tiling_and_thread_count():
     scene = cornell_like()

@@ -10,8 +10,8 @@ import pytest
 
 import _core
 from kajiya_test_util import block_z, sidak_z
-from scenes import build, camera_looking_down, diffuse, emitter, light_row, material, quad, render
-from test_core import icosphere
+from scenes import (build, camera_looking_down, diffuse, emitter, frame, hemisphere_direction, icosphere, light_row,
+                    look_at, material, polygon_irradiance, quad, render)
 
 # Statistical assertions in this module, for the Sidak-corrected threshold:
 # the scale sweep's 6 cases x 8 x 8 blocks x 3 channels, the grazing light's
@@ -21,18 +21,6 @@ Z = sidak_z(0.01, SCALE_TESTS + 6 + 1 + 4 + 1)
 
 
 # ---- helpers ---------------------------------------------------------------
-
-def look_at(eye, target, up=(0, 0, 1), half=0.5, clip_start=1e-3, clip_end=1e6):
-    """A camera row: at eye, looking at target, square view plane of half-extent half."""
-    eye, target, up = (np.asarray(a, np.float64) for a in (eye, target, up))
-    z = eye - target
-    z /= np.linalg.norm(z)
-    x = np.cross(up, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    m = np.column_stack([x, y, z, eye])
-    return np.concatenate([m.ravel(), [-half, half, -half, half, clip_start, clip_end]]).astype(np.float32)
-
 
 def rect(p0, e1, e2):
     """The parallelogram p0, p0 + e1, p0 + e1 + e2, p0 + e2 (float64)."""
@@ -50,17 +38,6 @@ def box(lo, hi):
 
 def f32(parts):
     return [(v.astype(np.float32), t, m) for v, t, m in parts]
-
-
-def polygon_irradiance(radiance, corners, p, n):
-    """Lambert's formula, E = L/2 sum_i theta_i (n . g_i) (verification.md 3f)."""
-    vs = [(np.asarray(c, float) - p) / np.linalg.norm(np.asarray(c, float) - p) for c in corners]
-    total = 0.0
-    for a, b in zip(vs, vs[1:] + vs[:1]):
-        g = np.cross(a, b)
-        s = np.linalg.norm(g)
-        total += math.atan2(s, a @ b) * (n @ (g / s))
-    return radiance / 2.0 * abs(total)
 
 
 def rect_light_irradiance(radiance, p0, u, v, x, n, order=48):
@@ -83,22 +60,6 @@ def rect_light_irradiance(radiance, p0, u, v, x, n, order=48):
 def mean_se(img):
     x = img.ravel().astype(np.float64)
     return x.mean(), x.std(ddof=1) / math.sqrt(x.size)
-
-
-def frame(n):
-    a = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
-    t = np.cross(n, a)
-    t /= np.linalg.norm(t)
-    return t, np.cross(n, t)
-
-
-def hemisphere_direction(rng, n, cos_min):
-    """A direction around unit n with cos in [cos_min, 1)."""
-    t, b = frame(n)
-    c = rng.uniform(cos_min, 1.0)
-    phi = rng.uniform(0, 2 * math.pi)
-    s = math.sqrt(1 - c * c)
-    return c * n + s * (math.cos(phi) * t + math.sin(phi) * b)
 
 
 # ---- 1. scene scale ------------------------------------------------------------

@@ -10,9 +10,8 @@ import pytest
 
 import _core
 from kajiya_test_util import sidak_z
-from scenes import build, diffuse, emitter, light_row, material, quad, render
-from test_core import icosphere
-from test_extremes import frame, hemisphere_direction, look_at
+from scenes import (build, diffuse, emitter, frame, hemisphere_direction, icosphere, light_row, look_at, material,
+                    quad, render)
 
 
 def rotation(rng):
@@ -195,7 +194,6 @@ def test_instances_touching_each_other_do_not_leak_or_self_shadow():
     rotated and resting on the first's top face at 10^3 from the origin: the
     image must match the flattened scene's but for float rounding (under 2%
     of the pixels, the mean to 0.1%)."""
-    rng = np.random.default_rng(3)
     lo, hi = np.array([-0.5] * 3), np.array([0.5] * 3)
     cv = np.array([[(hi if (i >> k) & 1 else lo)[k] for k in range(3)] for i in range(8)], np.float32)
     ct = np.array([(0, 2, 1), (1, 2, 3), (4, 5, 6), (5, 7, 6), (0, 1, 4), (1, 5, 4),

@@ -8,8 +8,8 @@ import pytest
 
 import _core
 from kajiya_test_util import sidak_z
-from scenes import build, camera_looking_down, diffuse, emitter, light_row, material, quad, render
-from test_core import cornell_like, icosphere
+from scenes import (build, camera_looking_down, cornell_like, diffuse, emitter, icosphere, light_row, material, quad,
+                    render)
 
 Z = sidak_z(0.01, 18)
 

@@ -7,8 +7,7 @@ import gc
 import numpy as np
 import pytest
 
-import _core
-from scenes import build, camera_looking_down, diffuse, emitter, quad, render
+from scenes import build, camera_looking_down, diffuse, emitter, icosphere, quad, render
 
 
 def _parts():
@@ -67,7 +66,6 @@ def test_a_derived_scene_shares_instances_flags_and_film_with_its_base():
     passes included, what a scene built with its camera renders, and still
     does once the base is gone (the base alone frees them: the sanitized
     run would report a double free or a use after free)."""
-    from test_core import icosphere
     v, t = icosphere(1)
     floor = quad(-1, 1, -1, 1, 0.0)  # the world shows around it
     ceiling = quad(-0.5, 0.5, -0.5, 0.5, 1.0, flip=True)
