@@ -126,18 +126,8 @@ class ViewCamera:
         if obj is None:
             raise export.ExportError("The viewport looks through a camera that is gone")
         obj = obj.evaluated_get(depsgraph)
-        out = camera_export.export_camera(None, depsgraph.scene_eval, obj, width, height, warnings)
-        if obj.type == 'CAMERA':
-            cam = obj.data
-            lens, sw, sh = cam.lens, cam.sensor_width, cam.sensor_height
-            if cam.type == 'ORTHO':
-                lens, sw, sh = 1.0, cam.ortho_scale, cam.ortho_scale
-            # The region, not the render, fits the sensor (Cycles'
-            # blender_camera_viewplane with the region's size), zoomed and
-            # offset to where Blender draws the camera frame.
-            out[12:16] = camera_export.viewplane(cam.sensor_fit, sw, sh, lens, cam.shift_x, cam.shift_y,
-                                                 width, height, zoom=self.zoom, offset=self.offset)
-        return out
+        return camera_export.export_camera(None, depsgraph.scene_eval, obj, width, height, warnings,
+                                           view=(self.zoom, self.offset))
 
 
 class ViewportSession:

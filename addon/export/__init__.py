@@ -139,9 +139,13 @@ class ExportCache:
         view_layer = getattr(depsgraph, "view_layer", None)
         problems = mesh.Problems()
         instances, pieces, memo = {}, [], {}
+        lights_stale = self.lights is None or changed.lights
+        light_instances = []
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type not in mesh.GEOMETRY_TYPES:
+                if obj.type == 'LIGHT' and lights_stale:
+                    light_instances.append(lights.light_instance(inst))
                 continue
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
@@ -185,8 +189,8 @@ class ExportCache:
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent
         self.film_transparent = film_transparent
-        if self.lights is None or changed.lights:
-            self.lights = lights.export_lights(depsgraph, warnings)
+        if lights_stale:
+            self.lights = lights.export_lights(light_instances, warnings)
             self.changed = True
         world_key = scene.world.original.name_full if scene.world is not None else None
         if self.world is None or self.world_key != world_key or changed.world:

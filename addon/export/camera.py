@@ -36,10 +36,15 @@ def viewplane(sensor_fit, sensor_width, sensor_height, lens, shift_x, shift_y, x
 PERSPECTIVE, ORTHOGRAPHIC = 0, 1
 
 
-def export_camera(engine, scene, cam_obj, width, height, warnings):
+def export_camera(engine, scene, cam_obj, width, height, warnings, view=None):
     """24 floats: 3x4 camera-to-world (unit axes), viewplane l r b t, clip
     start, end, type, aperture radius, focal distance, blades, blade
-    rotation, aperture ratio (camera.h)."""
+    rotation, aperture ratio (camera.h).
+
+    view: (zoom, offset) of a viewport looking through the camera: the
+    region of width x height, not the render, fits the sensor (Cycles'
+    blender_camera_viewplane with the region's size), zoomed and offset to
+    where Blender draws the camera frame."""
     cam = cam_obj.data
     kind, aperture, focal, blades, rotation, ratio = PERSPECTIVE, 0.0, 1.0, 0, 0.0, 1.0
     if cam_obj.type != 'CAMERA':
@@ -64,9 +69,12 @@ def export_camera(engine, scene, cam_obj, width, height, warnings):
             aperture = 1.0 / (2.0 * fstop) if kind == ORTHOGRAPHIC else cam.lens * 1e-3 / (2.0 * fstop)
             focal = _focal_distance(cam_obj)
             blades, rotation, ratio = cam.dof.aperture_blades, cam.dof.aperture_rotation, cam.dof.aperture_ratio
-    rd = scene.render
-    xratio, yratio = width * rd.pixel_aspect_x, height * rd.pixel_aspect_y
-    plane = viewplane(sensor_fit, sw, sh, lens, sx, sy, xratio, yratio)
+    if view is None:
+        rd = scene.render
+        xratio, yratio, zoom, offset = width * rd.pixel_aspect_x, height * rd.pixel_aspect_y, 1.0, (0.0, 0.0)
+    else:
+        (zoom, offset), xratio, yratio = view, width, height
+    plane = viewplane(sensor_fit, sw, sh, lens, sx, sy, xratio, yratio, zoom=zoom, offset=offset)
     matrix = engine.camera_model_matrix(cam_obj) if engine is not None else cam_obj.matrix_world
     m = np.array(matrix, dtype=np.float64)
     rot = m[:3, :3]

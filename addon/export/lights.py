@@ -83,18 +83,24 @@ def light_row(light, matrix, warnings, name):
     return None
 
 
-def export_lights(depsgraph, warnings):
+def light_instance(inst):
+    """What export_lights needs of one light instance of
+    depsgraph.object_instances, copied: the instance is only valid while the
+    walk is on it."""
+    return inst.object.data, inst.matrix_world.copy(), inst.object.name
+
+
+def export_lights(instances, warnings):
+    """instances: light_instance() of every light in the depsgraph, gathered
+    by the one walk of depsgraph.object_instances the geometry makes."""
     COUNTS["lights",] += 1
     rows = []
-    for inst in depsgraph.object_instances:
-        obj = inst.object
-        if obj.type != 'LIGHT':
-            continue
-        row = light_row(obj.data, inst.matrix_world, warnings, obj.name)
+    for data, matrix, name in instances:
+        row = light_row(data, matrix, warnings, name)
         if row is None:
             continue
         if not np.all(np.isfinite(row)):
-            warnings.append(f"Light '{obj.name}': non-finite transform or strength, skipped")
+            warnings.append(f"Light '{name}': non-finite transform or strength, skipped")
             continue
         rows.append(row)
     return np.array(rows, np.float32).reshape(-1, K.LIGHT_FLOATS)

@@ -254,6 +254,11 @@ class TextureRegistry:
         return self.index_of[key]
 
 
+def _material_key(material):
+    """The original material's name: evaluated copies and the original are one material."""
+    return material.original.name_full if hasattr(material, "original") else material.name_full
+
+
 class MaterialRegistry:
     """Global material table; index 0 is the default surface."""
 
@@ -268,12 +273,9 @@ class MaterialRegistry:
     def index(self, material):
         if material is None:
             return 0
-        key = material.original.name_full if hasattr(material, "original") else material.name_full
+        key = _material_key(material)
         if key not in self.index_of:
-            row, problems = convert(material, self.glossy_lobe, self.textures)
-            if problems:
-                self.warnings.append(f"Material '{material.name}': not supported yet: "
-                                     + "; ".join(dict.fromkeys(problems)))
+            row = self._convert(material)
             self.index_of[key] = len(self.rows)
             self.rows.append(row)
         return self.index_of[key]
@@ -282,16 +284,19 @@ class MaterialRegistry:
         """Re-reads an edited material into its row, keeping its index (the
         objects' material maps stay valid). Images it no longer samples stay
         in the texture table until the next full export."""
-        key = material.original.name_full if hasattr(material, "original") else material.name_full
+        key = _material_key(material)
         if key not in self.index_of:
             return False
+        self.rows[self.index_of[key]] = self._convert(material)
+        self.holdout_of.pop(key, None)  # it may have become, or stopped being, a Holdout
+        return True
+
+    def _convert(self, material):
         row, problems = convert(material, self.glossy_lobe, self.textures)
         if problems:
             self.warnings.append(f"Material '{material.name}': not supported yet: "
                                  + "; ".join(dict.fromkeys(problems)))
-        self.rows[self.index_of[key]] = row
-        self.holdout_of.pop(key, None)  # it may have become, or stopped being, a Holdout
-        return True
+        return row
 
     def array(self):
         return np.array(self.rows, np.float32).reshape(-1, K.MATERIAL_FLOATS)
@@ -302,7 +307,7 @@ class MaterialRegistry:
         shaders would need partial coverage and is not one."""
         if material is None:
             return False
-        key = material.original.name_full if hasattr(material, "original") else material.name_full
+        key = _material_key(material)
         if key not in self.holdout_of:
             tree = _node_tree(material)
             out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None

@@ -138,16 +138,20 @@ def test_area_light_spread_is_reported_not_silently_dropped(bpy_kajiya):
     """Spread narrower than 180° is not modelled: the light still renders
     (as a Lambertian emitter) and the user is told; the default says nothing."""
     import math
-    from addon.export.lights import export_lights
+    from addon.export.lights import export_lights, light_instance
     bpy = bpy_kajiya
     scene = bscenes.empty(bpy)
     light = bpy.data.lights.new("Panel", 'AREA')
     ob = bpy.data.objects.new("Panel", light)
     scene.collection.objects.link(ob)
+
+    def lamps():
+        return [light_instance(i) for i in bpy.context.evaluated_depsgraph_get().object_instances
+                if i.object.type == 'LIGHT']
     warnings = []
-    rows = export_lights(bpy.context.evaluated_depsgraph_get(), warnings)
+    rows = export_lights(lamps(), warnings)
     assert len(rows) == 1 and warnings == []
     light.spread = math.radians(30)
     warnings = []
-    rows = export_lights(bpy.context.evaluated_depsgraph_get(), warnings)
+    rows = export_lights(lamps(), warnings)
     assert len(rows) == 1 and len(warnings) == 1 and "spread 30°" in warnings[0]
