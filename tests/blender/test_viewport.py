@@ -81,26 +81,28 @@ def test_progressive_viewport_ends_as_the_final_render(bpy_kajiya, tmp_path, tra
     scene.render.film_transparent = transparent
     final = render_to_array(bpy, str(tmp_path / "final.exr"))
     view = _view_render(bpy)
+    # Every picture the session publishes (never written again: it swaps in
+    # new arrays), however fast its thread runs ahead of this one; recorded
+    # before it is shown, so the last is in the list once wait() returns
+    # (nothing restarts this render, so none is refused).
+    published, publish = [], view.session._publish
+
+    def record(generation, image, samples, done):
+        published.append((samples, image))
+        return publish(generation, image, samples, done)
+    view.session._publish = record
     try:
-        seen = []
         view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), W, H)
-        while True:
-            assert view.session.wait(samples=(seen[-1] + 1) if seen else 0, timeout=120)
-            image, _, samples, done, error = view.session.state()
-            assert error is None
-            if not seen or samples != seen[-1]:
-                seen.append(samples)
-            if samples == 1:
-                one = image.copy()
-            if done:
-                break
-        assert seen[-1] == 8
+        assert view.session.wait(samples=8, timeout=120)
+        image, _, samples, done, error = view.session.state()
+        assert error is None and done and samples == 8
+        # Progressive: the sparse preview (0), then passes doubling the samples.
+        assert [s for s, _ in published] == [0, 1, 2, 4, 8]
         assert image.shape == (H, W, 4)
         np.testing.assert_allclose(image, final, rtol=2e-6, atol=1e-7)
         assert (image[..., 3].min() == 0.0) == transparent and image[..., 3].max() == 1.0
-        # It was progressive: one sample is a noisier, different image.
-        if 1 in seen:
-            assert not np.allclose(one, final, rtol=1e-3)
+        # One sample is a noisier, different image.
+        assert not np.allclose(published[1][1], final, rtol=1e-3)
     finally:
         view.stop()
 
