@@ -21,8 +21,9 @@
 # is off: CPython and bpy "leak" by design at exit. (The core's C code is
 # leak-checked on its own by tests/c/run.sh, which tests/test_native.py runs.)
 # For the same reason the RSS-based leak tests (tests/core/test_extremes.py,
-# "..._not_leak") are deselected by default: ASan's quarantine holds freed
-# memory back, so the process grows by design.
+# "..._not_leak") are deselected, with explicit arguments too (a -k of the
+# caller's replaces that one): ASan's quarantine holds freed memory back, so
+# the process grows by design.
 # bpy (Blender as a module) works under the preload, and the bpy tests run
 # here too.
 set -euo pipefail
@@ -56,7 +57,7 @@ cp "$BUILD/_core.abi3.so" "$TREE/addon/_core.abi3.so"
 
 # The real-Blender tests (tests/binary) run Blender's own build of the
 # extension, not this core: nothing to sanitize there.
-if [ "$#" -gt 0 ]; then ARGS=("$@"); else ARGS=(tests --ignore=tests/binary -k "not _not_leak"); fi
+if [ "$#" -gt 0 ]; then ARGS=(-k "not _not_leak" "$@"); else ARGS=(-k "not _not_leak" tests --ignore=tests/binary); fi
 LOG="$BUILD/pytest.log"
 cd "$TREE"
 set +e
