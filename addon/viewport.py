@@ -18,6 +18,7 @@ The core scene is immutable while it renders: a change builds a new one
 and cancels the old (Scene.cancel), whose pass is then dropped.
 """
 
+import functools
 import math
 import os
 import threading
@@ -41,6 +42,8 @@ PREVIEW_STEP = 4
 # An RGBA16F texture holds at most 65504: brighter would draw black (inf).
 HALF_MAX = 65000.0
 TILE = 64
+# Seconds between the main thread's looks for a picture not drawn yet.
+REDRAW_POLL = 1.0 / 30.0
 
 # Every ViewportRender not stopped yet (stop_all).
 _LIVE = weakref.WeakSet()
@@ -367,6 +370,7 @@ class ViewportRender:
         self.settings = None
         self.texture = None
         self.texture_version = -1
+        self.watching = False  # a _redraw_when_new timer is registered
         # The session stops however this goes: stop(), the engine's __del__,
         # or the last reference dropped without either (an engine whose RNA
         # Blender freed first cannot be relied on to run its code), at exit too.
@@ -422,12 +426,43 @@ class ViewportRender:
             gpu.state.blend_set('NONE')
         if error is not None:
             engine.update_stats("", error)
-        if not done:
-            engine.tag_redraw()
+        if not self.watching and not (done or error is not None):
+            import bpy
+            self.watching = True
+            bpy.app.timers.register(functools.partial(_redraw_when_new, weakref.ref(self)),
+                                    first_interval=REDRAW_POLL)
 
     def stop(self):
         self._finalizer()  # once: later calls do nothing
         self.texture = None
+
+
+def _redraw_when_new(ref):
+    """A bpy.app.timers callback: redraws the 3D views when the session has
+    published a picture not drawn yet, as Cycles redraws when its session has
+    new samples. A tag_redraw at every draw instead redraws as fast as the
+    main thread can, for nothing most of the time, on a core the render
+    threads need. Unregisters (returns None) once the last picture is drawn
+    or the render stopped; the next draw registers it again. It holds the
+    ViewportRender by a weak reference and never the engine, whose RNA
+    Blender may free at any time."""
+    view = ref()
+    if view is None or not view._finalizer.alive:
+        return None
+    image, version, _, done, error = view.session.state()
+    drawn = image is None or version == view.texture_version
+    if drawn and (done or error is not None):
+        view.watching = False
+        return None
+    if not drawn:
+        import bpy
+        for window in bpy.context.window_manager.windows:
+            for area in window.screen.areas:
+                if area.type == 'VIEW_3D':
+                    for region in area.regions:
+                        if region.type == 'WINDOW':
+                            region.tag_redraw()
+    return REDRAW_POLL
 
 
 def stop_all():

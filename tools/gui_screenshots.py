@@ -17,9 +17,8 @@ gives a black image under Xvfb's software OpenGL):
               about half done is kept (the whole screen; render_window.png is
               the window alone, render_final.png the finished one).
   viewport    The 3D viewport in Rendered shading, looking through the
-              camera, captured until it has converged: a viewport engine that
-              still refines asks for a redraw after each one, so once no
-              redraw has come for REDRAW_QUIET_SECONDS it is done (or
+              camera, captured until it has converged: Kajiya's viewport
+              session says it is done and its last picture is drawn (or
               VIEWPORT_SECONDS pass).
 
 Writes OUTDIR/properties.png and viewport.png (cropped to the editor),
@@ -45,7 +44,6 @@ import xwd  # noqa: E402  (tools/xwd.py, copied next to this script)
 CAPTURE_SECONDS = 1.0
 RENDER_TIMEOUT = 300.0
 VIEWPORT_SECONDS = 150.0
-REDRAW_QUIET_SECONDS = 5.0
 VIEWPORT_SAMPLES = 16
 SETTLE_SECONDS = 2.0  # for the interface to redraw after a change
 # Long enough for the tiles to arrive one by one over several captures.
@@ -188,6 +186,22 @@ def state_render():
         bpy.ops.wm.window_close()
 
 
+def viewport_converged():
+    """Every live viewport render of the add-on (its viewport module, however
+    the extension is named) is done and has drawn its last picture."""
+    views = [v for name, m in list(sys.modules.items()) if name.endswith(".viewport") and hasattr(m, "_LIVE")
+             for v in list(m._LIVE) if v._finalizer.alive]
+    if not views:
+        return False
+    for v in views:
+        image, version, _, done, error = v.session.state()
+        if error is not None:
+            raise RuntimeError(f"the viewport render failed: {error}")
+        if not done or version != v.texture_version:
+            return False
+    return True
+
+
 def state_viewport():
     win = main_window()
     view = find_area(win, 'VIEW_3D')
@@ -199,9 +213,8 @@ def state_viewport():
         raise RuntimeError("the 3D viewport offers no Rendered shading for Kajiya "
                            f"(the engine has no view_update/view_draw): {e}") from None
     rect = screen_rect(win, view)
-    # A rendered viewport that still refines asks for another redraw after
-    # each one (RenderEngine.tag_redraw), as Cycles' does; once it has
-    # converged the redraws stop. A draw handler sees each redraw.
+    # The viewport asks for a redraw when it has a new picture (a timer of
+    # the add-on's); a draw handler counts the redraws.
     draws = []
     handle = bpy.types.SpaceView3D.draw_handler_add(lambda: draws.append(time.monotonic()),
                                                     (), 'WINDOW', 'POST_PIXEL')
@@ -217,8 +230,7 @@ def state_viewport():
                 changes.append(round(now, 1))
             prev = cur
             n += 1
-            quiet = time.monotonic() - (draws[-1] if draws else t0)
-            if (len(changes) > 1 and quiet > REDRAW_QUIET_SECONDS) or now > VIEWPORT_SECONDS:
+            if (len(changes) > 1 and viewport_converged()) or now > VIEWPORT_SECONDS:
                 break
     finally:
         bpy.types.SpaceView3D.draw_handler_remove(handle, 'WINDOW')

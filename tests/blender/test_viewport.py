@@ -107,6 +107,39 @@ def test_progressive_viewport_ends_as_the_final_render(bpy_kajiya, tmp_path, tra
         view.stop()
 
 
+def test_redraws_are_asked_for_only_while_a_new_picture_waits(bpy_kajiya):
+    """The main thread's timer (viewport._redraw_when_new; Blender runs it,
+    the bpy module has no event loop, so it is called here as Blender would)
+    keeps polling while the session has a picture not drawn yet or is still
+    rendering, and unregisters once the last picture is drawn or the
+    viewport stopped: no redraws for nothing, on the cores the render needs."""
+    import weakref
+    from addon.viewport import REDRAW_POLL, _redraw_when_new
+    bpy = bpy_kajiya
+    scene = _scene(bpy, samples=4)
+    view = _view_render(bpy)
+    ref = weakref.ref(view)
+    try:
+        view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), W, H)
+        assert view.session.wait(samples=4, timeout=120)
+        _, version, _, done, _ = view.session.state()
+        assert done
+        view.watching = True
+        assert _redraw_when_new(ref) == REDRAW_POLL  # the last picture is not drawn yet
+        assert view.watching
+        view.texture_version = version  # what draw() records once it has drawn it
+        assert _redraw_when_new(ref) is None and not view.watching
+        view.watching = True
+        view.texture_version = -1
+        view.stop()
+        assert _redraw_when_new(ref) is None  # stopped: nothing more to draw
+    finally:
+        view.stop()
+    del view
+    gc.collect()
+    assert ref() is None and _redraw_when_new(ref) is None  # the timer never keeps it alive
+
+
 def _same_export(a, b):
     """The same scene: arrays equal, each triangle's material row equal (a
     deleted object's material may keep its row, unused, in the cache)."""
