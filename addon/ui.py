@@ -138,11 +138,15 @@ class OBJECT_PT_kajiya_visibility(bpy.types.Panel):
         ob = context.object
         layout.prop(ob, "hide_render", text="Show in Renders", invert_checkbox=True)
         col = layout.column(heading="Ray Visibility", align=True)
+        # A light casts no shadow and holds nothing out: the rays that see it.
+        lamp = ob.type == 'LIGHT'
         for name, text in (("visible_camera", "Camera"), ("visible_diffuse", "Diffuse"),
                            ("visible_glossy", "Glossy"), ("visible_transmission", "Transmission"),
                            ("visible_shadow", "Shadow")):
-            col.prop(ob, name, text=text)
-        layout.prop(ob, "is_holdout")
+            if not (lamp and name == "visible_shadow"):
+                col.prop(ob, name, text=text)
+        if not lamp:
+            layout.prop(ob, "is_holdout")
 
 
 class WORLD_PT_kajiya_cubemap(bpy.types.Panel):

@@ -141,6 +141,16 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
     return f;
 }
 
+vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
+    vec3 f = v3(0, 0, 0);
+    for (int i = 0; i < b->count; i++) {
+        int type = b->lobes[i].type;
+        if (type == LOBE_LAMBERT ? diffuse : (type < LOBE_MIRROR && glossy))
+            f = vadd(f, lobe_eval(&b->lobes[i], wo, wi));
+    }
+    return f;
+}
+
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
     float p = 0.0f;
     for (int i = 0; i < b->count; i++)

@@ -65,6 +65,10 @@ int material_from_row(material_t *m, const float *row);
 /* Lobe selection by the luminance of each lobe's colour. */
 void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering);
 vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
+/* f of the diffuse (Lambert) or the glossy (Phong, Blinn-Phong) lobes
+ * alone, or of both: what a light that some kinds of ray do not see
+ * receives (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY in its BSDF eval). */
+vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy);
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi);
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u0, float u1, float u2, bsdf_sample_t *s);
 

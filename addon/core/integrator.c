@@ -253,7 +253,10 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         /* Light from below the geometric surface cannot reach its front. */
         if (vdot(ls_s.wi, s->ng) <= 0.0f) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
-        vec3 fr = bsdf_eval(b, wo_local, wi_local);
+        /* A light some kinds of ray do not see lights only the other lobes. */
+        uint32_t hidden = ls->lights[li].hidden;
+        vec3 fr = hidden ? bsdf_eval_kinds(b, wo_local, wi_local, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY))
+                         : bsdf_eval(b, wo_local, wi_local);
         if (visblack(fr)) continue;
         vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
         ray_t shadow;
@@ -299,9 +302,33 @@ static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t
            light_triangle_pdf(&sc->lights.lights[li], ray->o, ray->d, hit->t);
 }
 
+typedef struct {
+    vec3 beta;             /* throughput */
+    float prev_pdf;        /* pdf of the BSDF sample that led here */
+    int prev_delta;        /* it came from a delta lobe (or the camera) */
+    int kind;              /* VIS_* bit of the ray: camera, diffuse, glossy or transmission */
+    vec3 diffuse_share;    /* f_diffuse / f of the smooth scatter that led here, only in scenes
+                              with lights some rays do not see (lamp_visible_share) */
+} path_state_t;
+
+/* What of a lamp's light reaches the path when some kinds of ray do not
+ * see the lamp: nothing for a camera ray it hides from, else the share of
+ * the last scatter's f that went into the kinds that see it (Cycles'
+ * light_visibility_correction: the throughput holds f of every lobe, the
+ * lamp takes only its visible lobes'). Its shadow rays evaluate those lobes
+ * alone (direct_light), so the two techniques estimate the same integral. */
+static vec3 lamp_visible_share(uint32_t hidden, const path_state_t *ps) {
+    if (ps->kind == VIS_CAMERA) return (hidden & VIS_CAMERA) ? v3(0, 0, 0) : v3(1, 1, 1);
+    if (ps->prev_delta) return (hidden & (uint32_t)ps->kind) ? v3(0, 0, 0) : v3(1, 1, 1);
+    vec3 share = v3(0, 0, 0);
+    if (!(hidden & VIS_DIFFUSE)) share = ps->diffuse_share;
+    if (!(hidden & VIS_GLOSSY)) share = vadd(share, vsub(v3(1, 1, 1), ps->diffuse_share));
+    return share;
+}
+
 /* Emission of the lights a ray crosses before t_surface (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
-static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, float prev_pdf, int full) {
+static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, const path_state_t *ps, int full) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     for (int32_t k = 0; k < ls->visible_count; k++) {
@@ -309,18 +336,12 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
         float t, pdf;
         vec3 le;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
+        if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         float p_shadow = (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf;
-        sum = vadd(sum, vscale(le, bsdf_hit_weight(sc, full, prev_pdf, p_shadow)));
+        sum = vadd(sum, vscale(le, bsdf_hit_weight(sc, full, ps->prev_pdf, p_shadow)));
     }
     return sum;
 }
-
-typedef struct {
-    vec3 beta;             /* throughput */
-    float prev_pdf;        /* pdf of the BSDF sample that led here */
-    int prev_delta;        /* it came from a delta lobe (or the camera) */
-    int kind;              /* VIS_* bit of the ray: camera, diffuse, glossy or transmission */
-} path_state_t;
 
 /* Cycles' denoising features stop at the first hit where more than a quarter
  * of the closures' sample weight is diffuse-like: specular roughness alpha
@@ -423,6 +444,11 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
+    if (sc->lights.any_hidden && !bs.delta) {
+        vec3 fd = bsdf_eval_kinds(b, wo_local, bs.wi, 1, 0), ft = bsdf_eval(b, wo_local, bs.wi);
+        ps->diffuse_share = v3(ft.x > 0.0f ? fd.x / ft.x : 0.0f, ft.y > 0.0f ? fd.y / ft.y : 0.0f,
+                               ft.z > 0.0f ? fd.z / ft.z : 0.0f);
+    }
     if (visblack(ps->beta) || !visfinite(ps->beta)) return 0;
     *next = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
     return 1;
@@ -453,8 +479,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         int camera = ps.kind == VIS_CAMERA;
         int found = intersect_visible(sc, &ray, tmax, ps.kind, &hit);
         if (sc->lights.visible_count)
-            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, ps.prev_pdf,
-                                                      full)));
+            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, &ps, full)));
         if (!found) {
             /* A transparent film: the world still lights the scene, but the
              * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND). */
@@ -555,7 +580,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 fy += (float)py;
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
-                path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA};
+                path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
                 first_hit_t fh;
                 if (want_first_hit) {
                     fh = (first_hit_t){0};

@@ -34,6 +34,8 @@ int light_from_row(light_t *l, const float *r) {
     l->u = v3(r[7], r[8], r[9]);
     l->v = v3(r[10], r[11], r[12]);
     l->radius = r[13];
+    if (!(r[16] >= 0.0f && r[16] < 256.0f)) return -1;
+    l->hidden = (uint32_t)r[16] & 15u;  /* camera, diffuse, glossy, transmission */
     vec3 u = l->u;
     if ((l->type == LIGHT_POINT || l->type == LIGHT_SPHERE || l->type == LIGHT_POINT_SOFT) && !visblack(u)) {
         l->spot = 1;
@@ -105,8 +107,10 @@ int light_set_build(light_set_t *set, float scene_radius) {
     set->pmf = malloc(sizeof(float) * (size_t)set->count);
     set->visible = malloc(sizeof(int32_t) * (size_t)set->count);
     if (!set->cdf || !set->pmf || !set->visible) return -1;
+    set->any_hidden = 0;
     for (int32_t i = 0; i < set->count; i++) {
         int type = set->lights[i].type;
+        set->any_hidden |= set->lights[i].hidden != 0;
         if (type == LIGHT_RECT || type == LIGHT_ELLIPSE || type == LIGHT_SPHERE || type == LIGHT_POINT_SOFT ||
             (type == LIGHT_SUN && set->lights[i].sun_cos < 1.0f))
             set->visible[set->visible_count++] = i;

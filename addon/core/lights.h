@@ -6,15 +6,18 @@
 #include <stdint.h>
 #include "kmath.h"
 
-/* Layout of one light row as the exporter writes it (16 floats):
- * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, a, b.
+/* Layout of one light row as the exporter writes it (17 floats):
+ * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, a, b, hidden.
  * Colour is intensity (W/sr) for point lights, irradiance (W/m^2) for a sun
  * of angle 0, radiance for the others, already in Cycles' units. Area lights:
  * u, v are the half-extent axes, emitting on the side of u x v. Point-like
  * lights with a non-zero u are spots: u is the unit axis, a = cos(half the
  * spot size), b = blend. Suns: u is the unit direction toward the sun,
- * a = cos(half its angle) (1 for angle 0). */
-#define LIGHT_FLOATS 16
+ * a = cos(half its angle) (1 for angle 0). hidden: the kinds of ray the
+ * light is invisible to (Object > Visibility > Ray Visibility), scene.h's
+ * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits; 0 for a
+ * light every ray sees. */
+#define LIGHT_FLOATS 17
 
 enum {
     LIGHT_POINT = 0,       /* radius 0: a delta light */
@@ -30,6 +33,7 @@ enum {
 typedef struct {
     int32_t type;
     int32_t prim;          /* triangle, leaf order, for LIGHT_TRIANGLE */
+    uint32_t hidden;       /* VIS_* kinds of ray that do not see it (a triangle's: its object's) */
     vec3 color;            /* intensity or radiance */
     vec3 p, u, v;          /* position / centre / first vertex; axes or edges */
     vec3 n;                /* unit emitting normal of planar lights */
@@ -65,6 +69,7 @@ typedef struct {
                               which are in the BVH, nor delta lights) */
     int32_t visible_count;
     int32_t by_importance; /* few lights: chosen per shading point (light_select) */
+    int32_t any_hidden;    /* some light is invisible to some kind of ray */
     float distant_prob;    /* total probability of the suns, by power either way */
 } light_set_t;
 

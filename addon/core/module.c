@@ -237,6 +237,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         l->n = vscale(c, 1.0f / len);
         l->area = 0.5f * len;
         if (!(l->area > 0.0f) || !isfinite(l->area)) continue;
+        /* Its object's ray visibility, as Cycles' light_object_shader_flags. */
+        if (sc->tri_flags) l->hidden = (uint32_t)(~sc->tri_flags[k]) & 15u;
         if (!sc->tri_light) {
             sc->tri_light = malloc(sizeof(int32_t) * nk);
             if (!sc->tri_light) { PyErr_NoMemory(); goto fail; }

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ..native import _core as K
+from . import mesh
 from .counts import COUNTS
 
 
@@ -83,11 +84,17 @@ def light_row(light, matrix, warnings, name):
     return None
 
 
+# The kinds of ray a light can hide from (Object > Visibility > Ray
+# Visibility), as the core's VIS_* bits; a light casts no shadow to hide.
+_LIGHT_RAYS = mesh.VIS_CAMERA | mesh.VIS_DIFFUSE | mesh.VIS_GLOSSY | mesh.VIS_TRANSMISSION
+
+
 def light_instance(inst):
     """What export_lights needs of one light instance of
     depsgraph.object_instances, copied: the instance is only valid while the
-    walk is on it."""
-    return inst.object.data, inst.matrix_world.copy(), inst.object.name
+    walk is on it. Its ray visibility is its object's within its instancer's."""
+    hidden = _LIGHT_RAYS & ~mesh.instance_flags(inst, None)
+    return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden
 
 
 def export_lights(instances, warnings):
@@ -95,8 +102,10 @@ def export_lights(instances, warnings):
     by the one walk of depsgraph.object_instances the geometry makes."""
     COUNTS["lights",] += 1
     rows = []
-    for data, matrix, name in instances:
+    for data, matrix, name, hidden in instances:
         row = light_row(data, matrix, warnings, name)
+        if row is not None:
+            row[16] = hidden
         if row is None:
             continue
         if not np.all(np.isfinite(row)):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import render_to_array, sidak_z
+from kajiya_test_util import assert_agree, converge, render_to_array, sidak_z
 
 
 def route_pass(bpy, scene, output):
@@ -351,6 +351,44 @@ def test_diffuse_and_transmission_invisible_objects_are_passed_by_those_rays(bpy
     assert not np.array_equal(seen, alone)
     cube.visible_transmission = False
     assert np.array_equal(render_k(bpy, tmp_path, "window_no_cube"), alone)
+
+
+@pytest.mark.parametrize("hidden", ["visible_camera", "visible_diffuse", "visible_glossy"])
+def test_lamps_hidden_from_some_rays_match_cycles(bpy_kajiya, tmp_path, hidden):
+    """An area lamp in view, lighting a floor of half diffuse, half mirror
+    that also reflects it, hidden from one kind of ray: from the camera it
+    is not seen (its light stays), from diffuse rays it lights only the
+    mirror, from glossy rays only the diffuse half, as in Cycles. The
+    exported row carries the kinds it hides from. (A light object's
+    Camera visibility is off by default in Blender 5.0: Cycles does not
+    show a new lamp to the camera, and neither does Kajiya now.)"""
+    from addon.export.lights import light_instance
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=16, samples=4)
+    bscenes.world(bpy, scene, strength=0.0)
+
+    def half_mirror(nt):
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        mix.inputs["Fac"].default_value = 0.5
+        nt.links.new(bscenes.shader("ShaderNodeBsdfDiffuse", Color=(0.8, 0.8, 0.8, 1.0))(nt).outputs[0],
+                     mix.inputs[1])
+        nt.links.new(bscenes.shader("ShaderNodeBsdfGlossy", Roughness=0.0)(nt).outputs[0], mix.inputs[2])
+        return mix
+    half = bscenes.node_material(bpy, half_mirror, "HalfMirror")
+    bscenes.plane(bpy, scene, "Floor", 40.0, 0.0, half)
+    bscenes.camera(bpy, scene, location=(0, -4, 1.0), rotation=(math.radians(80), 0, 0), lens=35.0)
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", 'AREA'))
+    lamp.data.energy, lamp.data.size = 60.0, 1.0
+    lamp.location, lamp.rotation_euler = (0.0, 3.0, 2.0), (math.radians(-45), 0, 0)  # toward the camera and floor
+    scene.collection.objects.link(lamp)
+    lamp.visible_camera = True  # a new light object's default is False, in Cycles too
+    setattr(lamp, hidden, False)
+    bit = {"visible_camera": 1, "visible_diffuse": 2, "visible_glossy": 4}[hidden]
+    (_, _, _, exported), = [light_instance(i) for i in bpy.context.evaluated_depsgraph_get().object_instances
+                            if i.object.type == 'LIGHT']
+    assert exported == bit
+    images = converge(bpy, tmp_path, 16, 256, hidden)
+    assert_agree(images, 4, 3 * 16 * 3)
 
 
 def test_hidden_and_excluded_objects_are_not_rendered(bpy_kajiya, tmp_path):

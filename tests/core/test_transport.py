@@ -11,7 +11,7 @@ from kajiya_test_util import sidak_z
 from scenes import (build, camera_looking_down, cornell_like, diffuse, emitter, icosphere, light_row, material, quad,
                     render)
 
-Z = sidak_z(0.01, 18)
+Z = sidak_z(0.01, 18 + 7)
 
 
 def sphere_part(mat_index, radius=1.0, centre=(0, 0, 0), subdiv=3):
@@ -209,6 +209,81 @@ def test_light_only_bsdf_only_and_mis_give_the_same_image():
                                      ("mis", 13, dict(use_mis=True))]}
     for a, b in [("light", "bsdf"), ("light", "mis"), ("bsdf", "mis")]:
         assert abs(two_sample_z(images[a], images[b])) < Z, (a, b)
+
+
+# ---- lights some kinds of ray do not see (Object > Visibility > Ray Visibility) ----
+
+VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY, VIS_ALL = 1, 2, 4, 31
+
+
+def lamp(hidden, radiance=20.0, half=0.3):
+    row = light_row(_core.LIGHT_RECT, (radiance,) * 3, p=(0, 0, 1), u=(half, 0, 0), v=(0, -half, 0))
+    row[16] = hidden
+    return row
+
+
+def glossy_floor_under_a_lamp(hidden, **kw):
+    """A Lambert + Phong floor under a rectangle lamp, direct light only, a
+    black world: the image is the lamp's light through the lobes it lights."""
+    floor_v, floor_t = quad(-5, 5, -5, 5, 0.0)
+    mats = [material([(_core.LOBE_LAMBERT, (0.3,) * 3, 0, 1), (_core.LOBE_PHONG, (0.6,) * 3, 50.0, 1)])]
+    cam = np.array([1, 0, 0, 0, 0, 0.8, -0.6, -1.5, 0, 0.6, 0.8, 1.0, -0.4, 0.4, -0.4, 0.4, 1e-3, 1e6], np.float32)
+    return build([(floor_v, floor_t, 0)], mats, lights=[lamp(hidden)], camera=cam, size=(16, 16), max_bounces=0,
+                 **kw)
+
+
+def test_a_lamp_hidden_from_some_rays_lights_only_the_other_lobes():
+    """Hidden from glossy rays, a lamp lights the diffuse lobe only, hidden
+    from diffuse rays the glossy one only (Cycles' SHADER_EXCLUDE_* and
+    light_visibility_correction): the two images add up to the lamp seen by
+    both, hidden from both it lights nothing, and shadow rays alone, BSDF
+    rays alone and MIS estimate each the same image (the BSDF rays' share of
+    the visible lobes matches the shadow rays' evaluation of them)."""
+    def mean_se(img):
+        x = img.ravel().astype(np.float64)
+        return x.mean(), x.var(ddof=1) / x.size
+    means = {}
+    for hidden in (0, VIS_DIFFUSE, VIS_GLOSSY):
+        images = {name: render(glossy_floor_under_a_lamp(hidden, seed=seed, **kw), 16, 16, 256)[..., 0]
+                  for name, seed, kw in [("light", 21, dict(use_mis=False)), ("bsdf", 22, dict(shadow_rays=0)),
+                                         ("mis", 23, dict(use_mis=True))]}
+        for a, b in [("light", "bsdf"), ("light", "mis")]:
+            assert abs(two_sample_z(images[a], images[b])) < Z, (hidden, a, b)
+        means[hidden] = mean_se(images["mis"])
+    (m0, v0), (md, vd), (mg, vg) = means[0], means[VIS_DIFFUSE], means[VIS_GLOSSY]
+    assert md > 0.1 * m0 and mg > 0.1 * m0  # both lobes matter here
+    assert abs(md + mg - m0) < Z * math.sqrt(v0 + vd + vg), (md, mg, m0)
+    both = render(glossy_floor_under_a_lamp(VIS_DIFFUSE | VIS_GLOSSY), 16, 16, 16)
+    assert not both[..., :3].any()
+
+
+def test_a_lamp_hidden_from_the_camera_is_not_seen_and_lights_as_before():
+    up = np.array([1, 0, 0, 0, 0, -1, 0, 0, 0, 0, -1, 0.5, -0.1, 0.1, -0.1, 0.1, 1e-3, 1e6], np.float32)
+    floor_v, floor_t = quad(-5, 5, -5, 5, 0.0)
+
+    def image(hidden, camera):
+        scene = build([(floor_v, floor_t, 0)], [diffuse(0.5)], lights=[lamp(hidden, radiance=7.0)], camera=camera,
+                      size=(8, 8), max_bounces=2, seed=4)
+        return render(scene, 8, 8, 4)
+    seen, hidden = image(0, up), image(VIS_CAMERA, up)
+    np.testing.assert_allclose(seen[..., :3], 7.0, rtol=1e-6)  # the lamp fills the view
+    assert not hidden[..., :3].any()  # nothing else above the camera: a black world
+    down = camera_looking_down(0.5, 0.5)
+    np.testing.assert_array_equal(image(0, down), image(VIS_CAMERA, down))
+
+
+def test_an_emissive_object_hidden_from_diffuse_rays_does_not_light_a_diffuse_floor():
+    """Its triangles are lights that diffuse rays pass through and whose
+    shadow rays light no diffuse lobe (the emitter's own object visibility,
+    as Cycles' mesh lights): nothing reaches a Lambert floor. It used to be
+    lit by the shadow rays' MIS share alone."""
+    floor_v, floor_t = quad(-5, 5, -5, 5, 0.0)
+    light_v, light_t = quad(-0.3, 0.3, -0.3, 0.3, 1.0, flip=True)
+    flags = np.array([VIS_ALL] * 2 + [VIS_ALL & ~VIS_DIFFUSE] * 2, np.uint8)
+    for kw in (dict(use_mis=True), dict(use_mis=False), dict(shadow_rays=0)):
+        scene = build([(floor_v, floor_t, 0), (light_v, light_t, 1)], [diffuse(0.5), emitter(9.0)], size=(8, 8),
+                      camera=camera_looking_down(0.5, 0.5), max_bounces=2, tri_flags=flags, **kw)
+        assert not render(scene, 8, 8, 16)[..., :3].any(), kw
 
 
 def test_disk_light_irradiance_on_its_axis():
