@@ -174,7 +174,33 @@ class WORLD_PT_kajiya_cubemap(bpy.types.Panel):
             col.template_ID(k, "cubemap_" + face, open="image.open")
 
 
-classes = (WORLD_PT_kajiya_cubemap, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance,
+class WORLD_PT_kajiya_ray_visibility(bpy.types.Panel):
+    """Cycles' World > Settings > Ray Visibility (world.cycles_visibility,
+    registered by the Cycles add-on: absent without it)."""
+    bl_label = "Ray Visibility"
+    bl_space_type = 'PROPERTIES'
+    bl_region_type = 'WINDOW'
+    bl_context = "world"
+    bl_options = {'DEFAULT_CLOSED'}
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return (context.engine in cls.COMPAT_ENGINES and context.world is not None
+                and hasattr(context.world, "cycles_visibility"))
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        col = layout.column(align=True)
+        vis = context.world.cycles_visibility
+        for name, text in (("camera", "Camera"), ("diffuse", "Diffuse"), ("glossy", "Glossy"),
+                           ("transmission", "Transmission")):
+            col.prop(vis, name, text=text)
+
+
+classes = (WORLD_PT_kajiya_cubemap, WORLD_PT_kajiya_ray_visibility, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance,
            RENDER_PT_kajiya_film, VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data,
            OBJECT_PT_kajiya_visibility)
 

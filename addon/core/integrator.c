@@ -231,7 +231,9 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (!environment_sample(&sc->env, u1, u2, &wi, &pdf)) continue;
             if (vdot(wi, s->ng) <= 0.0f) continue;
             vec3 wi_local = frame_to_local(f, wi);
-            vec3 fr = bsdf_eval(b, wo_local, wi_local);
+            uint32_t hidden = sc->settings.world_hidden;
+            vec3 fr = hidden ? bsdf_eval_kinds(b, wo_local, wi_local, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY))
+                             : bsdf_eval(b, wo_local, wi_local);
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
@@ -487,7 +489,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 if (fh) fh->transparent = 1.0f;
                 break;
             }
-            vec3 le = environment_eval(&sc->env, ray.d);
+            /* A world some kinds of ray do not see is black to them (Cycles'
+             * background visibility), to the camera too, alpha still 1. */
+            vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval(&sc->env, ray.d);
             float p_env = sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f;
             L = vadd(L, vmul(ps.beta, vscale(le, bsdf_hit_weight(sc, full, ps.prev_pdf, p_env))));
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));

@@ -608,7 +608,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "camera", "world", "width", "height", "normals", "shadow_rays",
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
-                             "film_transparent", "meshes", "instance_mesh", "instance_transforms", NULL};
+                             "film_transparent", "meshes", "instance_mesh", "instance_transforms",
+                             "world_hidden", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -618,11 +619,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     float caustic_fraction = 0.0f, clamp = 0.0f;
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    unsigned int world_hidden = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOI", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -687,7 +689,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
         goto done;
     }
-    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent};
+    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent,
+                     world_hidden & VIS_ALL};
     self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
                               have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf, (int)nc, width, height, views[W].buf, st,

@@ -23,6 +23,7 @@ typedef struct {
     float clamp;           /* a sample's largest component is scaled down to this; 0 = off
                               (biased: it trades fireflies for lost energy) */
     int32_t film_transparent; /* camera rays that meet the world give alpha 0 and no colour */
+    uint32_t world_hidden; /* VIS_* kinds of ray that do not see the world (World > Ray Visibility) */
 } settings_t;
 
 /* A triangle's ray visibility (Cycles' Object > Visibility > Ray Visibility:

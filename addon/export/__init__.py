@@ -35,6 +35,7 @@ class ExportedScene:
     caustic_targets: "np.ndarray | None" = None
     tri_flags: "np.ndarray | None" = None
     film_transparent: bool = False
+    world_hidden: int = 0  # VIS_* bits of the rays that do not see the world
     warnings: list = field(default_factory=list)
     meshes: list = field(default_factory=list)   # shared meshes and their instances (mesh.Geometry)
     instance_mesh: "np.ndarray | None" = None
@@ -47,6 +48,7 @@ class ExportedScene:
         return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
                       "environment": self.environment, "caustic_targets": self.caustic_targets,
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
+                      "world_hidden": self.world_hidden,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -194,16 +196,16 @@ class ExportCache:
             self.changed = True
         world_key = scene.world.original.name_full if scene.world is not None else None
         if self.world is None or self.world_key != world_key or changed.world:
-            self.world = world.export_world(scene.world, warnings)
+            self.world = world.export_world(scene.world, warnings) + (world.world_hidden(scene.world),)
             self.world_key = world_key
             self.changed = True
-        world_rgb, environment = self.world
+        world_rgb, environment, world_hidden = self.world
         return ExportedScene(
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
             normals=geo.normals, materials=registry.array(), lights=self.lights, camera=cam,
             world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
             environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
-            film_transparent=film_transparent, warnings=warnings,
+            film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
         )
 

@@ -50,6 +50,18 @@ def _environment_texture(world, node, strength, warnings):
     return (ENV_EQUIRECT, w, h, np.ascontiguousarray(rgb.reshape(-1, 3) * np.float32(strength)))
 
 
+# The kinds of ray World > Settings > Ray Visibility hides the world from,
+# as the core's VIS_* bits (Cycles' background visibility).
+_RAYS = (("camera", 1), ("diffuse", 2), ("glossy", 4), ("transmission", 8))
+
+
+def world_hidden(world):
+    """The VIS_* bits of the rays that do not see the world: black to them
+    (to the camera too: alpha stays 1, as in Cycles)."""
+    vis = getattr(world, "cycles_visibility", None) if world is not None else None
+    return 0 if vis is None else sum(bit for name, bit in _RAYS if not getattr(vis, name, True))
+
+
 def export_world(world, warnings):
     """(constant rgb float32[3], environment tuple or None)."""
     COUNTS["world",] += 1

@@ -353,19 +353,10 @@ def test_diffuse_and_transmission_invisible_objects_are_passed_by_those_rays(bpy
     assert np.array_equal(render_k(bpy, tmp_path, "window_no_cube"), alone)
 
 
-@pytest.mark.parametrize("hidden", ["visible_camera", "visible_diffuse", "visible_glossy"])
-def test_lamps_hidden_from_some_rays_match_cycles(bpy_kajiya, tmp_path, hidden):
-    """An area lamp in view, lighting a floor of half diffuse, half mirror
-    that also reflects it, hidden from one kind of ray: from the camera it
-    is not seen (its light stays), from diffuse rays it lights only the
-    mirror, from glossy rays only the diffuse half, as in Cycles. The
-    exported row carries the kinds it hides from. (A light object's
-    Camera visibility is off by default in Blender 5.0: Cycles does not
-    show a new lamp to the camera, and neither does Kajiya now.)"""
-    from addon.export.lights import light_instance
-    bpy = bpy_kajiya
+def half_mirror_floor(bpy):
+    """A floor of half diffuse, half mirror, and a camera over it looking
+    ahead (a fifth of the view above the horizon)."""
     scene = bscenes.empty(bpy, res=16, samples=4)
-    bscenes.world(bpy, scene, strength=0.0)
 
     def half_mirror(nt):
         mix = nt.nodes.new("ShaderNodeMixShader")
@@ -374,9 +365,24 @@ def test_lamps_hidden_from_some_rays_match_cycles(bpy_kajiya, tmp_path, hidden):
                      mix.inputs[1])
         nt.links.new(bscenes.shader("ShaderNodeBsdfGlossy", Roughness=0.0)(nt).outputs[0], mix.inputs[2])
         return mix
-    half = bscenes.node_material(bpy, half_mirror, "HalfMirror")
-    bscenes.plane(bpy, scene, "Floor", 40.0, 0.0, half)
+    bscenes.plane(bpy, scene, "Floor", 40.0, 0.0, bscenes.node_material(bpy, half_mirror, "HalfMirror"))
     bscenes.camera(bpy, scene, location=(0, -4, 1.0), rotation=(math.radians(80), 0, 0), lens=35.0)
+    return scene
+
+
+@pytest.mark.parametrize("hidden", ["visible_camera", "visible_diffuse", "visible_glossy"])
+def test_lamps_hidden_from_some_rays_match_cycles(bpy_kajiya, tmp_path, hidden):
+    """An area lamp in view, lighting the half-mirror floor that also
+    reflects it, hidden from one kind of ray: from the camera it is not seen
+    (its light stays), from diffuse rays it lights only the mirror, from
+    glossy rays only the diffuse half, as in Cycles. The exported row carries
+    the kinds it hides from. (A light object's Camera visibility is off by
+    default in Blender 5.0: Cycles does not show a new lamp to the camera,
+    and neither does Kajiya now.)"""
+    from addon.export.lights import light_instance
+    bpy = bpy_kajiya
+    scene = half_mirror_floor(bpy)
+    bscenes.world(bpy, scene, strength=0.0)
     lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", 'AREA'))
     lamp.data.energy, lamp.data.size = 60.0, 1.0
     lamp.location, lamp.rotation_euler = (0.0, 3.0, 2.0), (math.radians(-45), 0, 0)  # toward the camera and floor
@@ -388,6 +394,22 @@ def test_lamps_hidden_from_some_rays_match_cycles(bpy_kajiya, tmp_path, hidden):
                             if i.object.type == 'LIGHT']
     assert exported == bit
     images = converge(bpy, tmp_path, 16, 256, hidden)
+    assert_agree(images, 4, 3 * 16 * 3)
+
+
+@pytest.mark.parametrize("hidden", ["camera", "diffuse", "glossy"])
+def test_a_world_hidden_from_some_rays_matches_cycles(bpy_kajiya, tmp_path, hidden):
+    """World > Ray Visibility: the half-mirror floor under a sky colour the
+    camera, diffuse or glossy rays do not see, against Cycles (black to the
+    camera where it looks at the sky, unlit or unreflected floor)."""
+    from addon import export
+    bpy = bpy_kajiya
+    scene = half_mirror_floor(bpy)
+    bscenes.world(bpy, scene, color=(0.4, 0.5, 0.7))
+    setattr(scene.world.cycles_visibility, hidden, False)
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert ex.world_hidden == {"camera": 1, "diffuse": 2, "glossy": 4}[hidden]
+    images = converge(bpy, tmp_path, 16, 128, "world_" + hidden)
     assert_agree(images, 4, 3 * 16 * 3)
 
 

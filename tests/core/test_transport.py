@@ -286,6 +286,32 @@ def test_an_emissive_object_hidden_from_diffuse_rays_does_not_light_a_diffuse_fl
         assert not render(scene, 8, 8, 16)[..., :3].any(), kw
 
 
+def test_a_world_hidden_from_some_rays_is_black_to_them():
+    """World > Ray Visibility, as Cycles' background visibility: hidden from
+    the camera it is black where the camera sees it (alpha 1) and lights the
+    floor as before; hidden from diffuse rays, a constant world and an image
+    world (its shadow rays too) light no Lambert floor; hidden from glossy
+    rays, a Lambert floor is lit bit-identically."""
+    floor_v, floor_t = quad(-5, 5, -5, 5, 0.0)
+    pixels, _ = sun_sky(64, 32)
+    env = (1, 64, 32, pixels.reshape(-1))
+    sideways = np.array([1, 0, 0, 0, 0, 0, 1, -4, 0, -1, 0, 0.3, -0.5, 0.5, -0.5, 0.5, 1e-3, 1e6], np.float32)
+
+    def image(hidden, camera, **kw):
+        scene = build([(floor_v, floor_t, 0)], [diffuse(0.5)], camera=camera, world=(0.4, 0.5, 0.6), size=(8, 8),
+                      max_bounces=2, seed=6, world_hidden=hidden, **kw)
+        return render(scene, 8, 8, 8)
+    down = camera_looking_down(0.5, 0.5)
+    for kw in (dict(), dict(environment=env)):
+        seen, hidden = image(0, sideways, **kw), image(VIS_CAMERA, sideways, **kw)
+        # The same samples: those that saw the sky are black, the floor's the same.
+        assert (hidden[..., :3] <= seen[..., :3]).all() and (hidden[..., 3] == 1).all()
+        assert (hidden[..., :3].sum(-1) == 0).sum() >= 8 and (seen[..., :3].min() > 0)
+        np.testing.assert_array_equal(image(VIS_CAMERA, down, **kw), image(0, down, **kw))
+        np.testing.assert_array_equal(image(VIS_GLOSSY, down, **kw), image(0, down, **kw))
+        assert image(0, down, **kw)[..., :3].min() > 0 and not image(VIS_DIFFUSE, down, **kw)[..., :3].any()
+
+
 def test_disk_light_irradiance_on_its_axis():
     # A disk of radius r at height h: E = pi L r^2 / (r^2 + h^2).
     rho, radiance, r, h = 0.5, 3.0, 0.4, 1.2
