@@ -6,6 +6,7 @@ ENGINE = "KAJIYA"
 
 
 class KajiyaPanel:
+    """A Properties editor panel shown for Kajiya (Render tab unless bl_context says otherwise)."""
     bl_space_type = 'PROPERTIES'
     bl_region_type = 'WINDOW'
     bl_context = "render"
@@ -118,18 +119,15 @@ class RENDER_PT_kajiya_film(KajiyaPanel, bpy.types.Panel):
         layout.prop(context.scene.render, "film_transparent", text="Transparent")
 
 
-class OBJECT_PT_kajiya_visibility(bpy.types.Panel):
+class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Visibility settings that Kajiya honours."""
     bl_label = "Visibility"
-    bl_space_type = 'PROPERTIES'
-    bl_region_type = 'WINDOW'
     bl_context = "object"
     bl_options = {'DEFAULT_CLOSED'}
-    COMPAT_ENGINES = {ENGINE}
 
     @classmethod
     def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES and context.object is not None
+        return super().poll(context) and context.object is not None
 
     def draw(self, context):
         layout = self.layout
@@ -149,16 +147,13 @@ class OBJECT_PT_kajiya_visibility(bpy.types.Panel):
             layout.prop(ob, "is_holdout")
 
 
-class WORLD_PT_kajiya_cubemap(bpy.types.Panel):
+class WORLD_PT_kajiya_cubemap(KajiyaPanel, bpy.types.Panel):
     bl_label = "Cubemap"
-    bl_space_type = 'PROPERTIES'
-    bl_region_type = 'WINDOW'
     bl_context = "world"
-    COMPAT_ENGINES = {ENGINE}
 
     @classmethod
     def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES and context.world is not None
+        return super().poll(context) and context.world is not None
 
     def draw_header(self, context):
         self.layout.prop(context.world.kajiya, "use_cubemap", text="")
@@ -174,20 +169,16 @@ class WORLD_PT_kajiya_cubemap(bpy.types.Panel):
             col.template_ID(k, "cubemap_" + face, open="image.open")
 
 
-class WORLD_PT_kajiya_ray_visibility(bpy.types.Panel):
+class WORLD_PT_kajiya_ray_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' World > Settings > Ray Visibility (world.cycles_visibility,
     registered by the Cycles add-on: absent without it)."""
     bl_label = "Ray Visibility"
-    bl_space_type = 'PROPERTIES'
-    bl_region_type = 'WINDOW'
     bl_context = "world"
     bl_options = {'DEFAULT_CLOSED'}
-    COMPAT_ENGINES = {ENGINE}
 
     @classmethod
     def poll(cls, context):
-        return (context.engine in cls.COMPAT_ENGINES and context.world is not None
-                and hasattr(context.world, "cycles_visibility"))
+        return super().poll(context) and context.world is not None and hasattr(context.world, "cycles_visibility")
 
     def draw(self, context):
         layout = self.layout
