@@ -13,7 +13,7 @@ import bpy
 import numpy as np
 
 from . import export, viewport
-from .film import DATA_PASSES, Film
+from .film import DATA_PASSES, Film, tiles
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
@@ -48,15 +48,6 @@ def _load_core():
     except ImportError as e:  # native.py's message says what to run: a report, not a traceback
         raise export.ExportError(str(e)) from e
     return _core
-
-
-def tiles(width, height, size):
-    """(x, y, w, h) tiles, top row first (Blender's y runs up)."""
-    out = []
-    for y in range(((height - 1) // size) * size, -1, -size):
-        for x in range(0, width, size):
-            out.append((x, y, min(size, width - x), min(size, height - y)))
-    return out
 
 
 def _threads(scene):

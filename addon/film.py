@@ -13,6 +13,16 @@ pass that is not enabled has no buffer at all.
 
 import numpy as np
 
+
+def tiles(width, height, size):
+    """(x, y, w, h) tiles of the film, top row first (Blender's y runs up):
+    the order a render shows them in."""
+    out = []
+    for y in range(((height - 1) // size) * size, -1, -size):
+        for x in range(0, width, size):
+            out.append((x, y, min(size, width - x), min(size, height - y)))
+    return out
+
 # relMSE's epsilon on a squared radiance: errors on pixels darker than
 # ~0.01 are measured as absolute.
 EPSILON = 1e-4

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import export
 from .export import camera as camera_export
-from .film import Film
+from .film import Film, tiles
 
 # Blender's DEFAULT_SENSOR_WIDTH / HEIGHT: the viewport's own "camera"
 # (BKE_camera_params_from_view3d).
@@ -271,7 +271,7 @@ class ViewportSession:
             return True
 
     def _render(self, scene, generation, width, height, samples):
-        tile_list = _tiles(width, height)
+        tile_list = tiles(width, height, TILE)
         sparse = np.zeros((height, width), np.uint8)
         sparse[::PREVIEW_STEP, ::PREVIEW_STEP] = 1
         rgba = self._pass(scene, tile_list, 0, 1, sparse)
@@ -329,11 +329,6 @@ class ViewportSession:
         for (x, y, w, h), buf, _ in parts:
             full[y:y + h, x:x + w] = buf
         return full, parts
-
-
-def _tiles(width, height):
-    return [(x, y, min(TILE, width - x), min(TILE, height - y))
-            for y in range(0, height, TILE) for x in range(0, width, TILE)]
 
 
 def _displayable(rgba):
