@@ -26,6 +26,7 @@ enum {
     DIMS_PER_BOUNCE = 6
 };
 #define SOBOL_BOUNCES 16
+enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
 
 static inline uint32_t bounce_dim(int depth, int which) {
     return (uint32_t)(DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE + which);
@@ -541,12 +542,13 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             double acc_n[3] = {0, 0, 0}, acc_a[3] = {0, 0, 0}, acc_dn[3] = {0, 0, 0};
             float depth = 0.0f;
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
+            uint32_t dim_hash[SOBOL_DIMS] = {0};  /* the pixel's dimension hashes, for all its samples */
             for (int k = 0; k < sample_count; k++) {
                 /* Polled per sample so Esc stops a render within one path. */
                 if (atomic_load_explicit(&sc->cancel, memory_order_relaxed)) { st.completed = 0; break; }
                 uint32_t sample = (uint32_t)(sample_start + k);
-                sampler_t smp = {pixel_seed, sample, bounce_dim(SOBOL_BOUNCES, 0),
-                                 rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample)};
+                sampler_t smp = {pixel_seed, sample, SOBOL_DIMS,
+                                 rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample), dim_hash};
                 /* Box pixel filter of width 1: a uniform point in the pixel. */
                 float fx, fy, lu, lv;
                 sampler_2d(&smp, sample, DIM_FILM, &fx, &fy);

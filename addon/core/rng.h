@@ -104,11 +104,10 @@ static inline uint32_t sobol_dim_hash(uint32_t pixel, uint32_t dim) {
     return pcg_hash(pixel ^ pcg_hash(dim));
 }
 
-/* Point `index` of dimension pair `dim` of a pixel, in [0, 1)^2. Dimension
- * 0 is the van der Corput radical inverse, whose bit-reversed form is the
- * index itself. */
-static inline void sobol_burley_2d(uint32_t pixel, uint32_t index, uint32_t dim, float *u, float *v) {
-    uint32_t h = sobol_dim_hash(pixel, dim);
+/* Point `index` of dimension pair `dim` of a pixel, in [0, 1)^2, given the
+ * pair's hash h = sobol_dim_hash(pixel, dim). Dimension 0 is the van der
+ * Corput radical inverse, whose bit-reversed form is the index itself. */
+static inline void sobol_burley_2d_hashed(uint32_t h, uint32_t index, float *u, float *v) {
     uint32_t j = sobol_shuffle(index, h);
     *u = bits_to_unit(reverse_bits(owen_reversed(j, h ^ 0x63d83595u)));
     *v = bits_to_unit(reverse_bits(owen_reversed(sobol_dim1_reversed(j), h ^ 0x8ca1f1b5u)));
@@ -116,27 +115,45 @@ static inline void sobol_burley_2d(uint32_t pixel, uint32_t index, uint32_t dim,
 
 /* A 1D dimension: the first coordinate of its own pair (a shuffled,
  * scrambled van der Corput sequence, stratified in 1D). */
-static inline float sobol_burley_1d(uint32_t pixel, uint32_t index, uint32_t dim) {
-    uint32_t h = sobol_dim_hash(pixel, dim);
+static inline float sobol_burley_1d_hashed(uint32_t h, uint32_t index) {
     return bits_to_unit(reverse_bits(owen_reversed(sobol_shuffle(index, h), h ^ 0x63d83595u)));
+}
+
+static inline void sobol_burley_2d(uint32_t pixel, uint32_t index, uint32_t dim, float *u, float *v) {
+    sobol_burley_2d_hashed(sobol_dim_hash(pixel, dim), index, u, v);
+}
+
+static inline float sobol_burley_1d(uint32_t pixel, uint32_t index, uint32_t dim) {
+    return sobol_burley_1d_hashed(sobol_dim_hash(pixel, dim), index);
 }
 
 /* One path's sampler: the pixel's Sobol' seed, the path's index among the
  * pixel's paths (the sample index, times m plus the branch after m-way
- * branching) and a PCG stream for the dimensions past the Sobol' ones. */
+ * branching) and a PCG stream for the dimensions past the Sobol' ones.
+ * dim_hash, if set, caches the pixel's dimension hashes for all its samples
+ * (0: not computed yet; a true hash of 0 is just recomputed each time): they
+ * depend on the pixel and dimension only, not on the sample. */
 typedef struct {
     uint32_t pixel;
     uint32_t index;
     uint32_t dims;         /* dimensions below this are Sobol', the rest PCG */
     rng_t rng;
+    uint32_t *dim_hash;    /* NULL, or dims entries: sobol_dim_hash(pixel, dim) once known */
 } sampler_t;
 
+static inline uint32_t sampler_dim_hash(sampler_t *s, uint32_t dim) {
+    if (!s->dim_hash) return sobol_dim_hash(s->pixel, dim);
+    uint32_t h = s->dim_hash[dim];
+    if (!h) h = s->dim_hash[dim] = sobol_dim_hash(s->pixel, dim);
+    return h;
+}
+
 static inline float sampler_1d(sampler_t *s, uint32_t index, uint32_t dim) {
-    return dim < s->dims ? sobol_burley_1d(s->pixel, index, dim) : rng_next(&s->rng);
+    return dim < s->dims ? sobol_burley_1d_hashed(sampler_dim_hash(s, dim), index) : rng_next(&s->rng);
 }
 
 static inline void sampler_2d(sampler_t *s, uint32_t index, uint32_t dim, float *u, float *v) {
-    if (dim < s->dims) { sobol_burley_2d(s->pixel, index, dim, u, v); return; }
+    if (dim < s->dims) { sobol_burley_2d_hashed(sampler_dim_hash(s, dim), index, u, v); return; }
     *u = rng_next(&s->rng);
     *v = rng_next(&s->rng);
 }
