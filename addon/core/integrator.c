@@ -3,11 +3,24 @@
 #include "rng.h"
 #include "sampling.h"
 
-/* Russian roulette from this bounce on (Mitsuba's default rr_depth). Earlier
- * vertices carry most of the image, and a throughput-based roulette there
- * would kill exactly the cheap, low-weight samples that importance sampling
- * made plentiful: caustic sampling lost its whole gain with a start at 3. */
-#define RR_START_BOUNCE 5
+/* Russian roulette from this bounce on, with survival probability
+ * min(sqrt(max throughput), 0.95), as Cycles plays it (path_state.h,
+ * path_state_continuation_probability: the square root ends paths later
+ * than the throughput itself would), and never right after a delta bounce.
+ * The camera ray's hit and the first two bounces carry most of the image
+ * and are always traced. Against the former rule (from the fifth bounce,
+ * probability the throughput itself, after any bounce), measured at 128x128,
+ * 64 spp, 8 bounces, 4-10 seeds (rays per sample; relMSE x spp): the Cornell
+ * box 3.87 for 4.91 rays, 0.0216 for 0.0201 (1.20x less rays x error); the
+ * glass scene 4.13 for 5.03 rays, 0.69 for 2.14 (3.8x); the three spheres
+ * 1.55 for 1.59 rays, 0.057 for 0.053 (two seeds of ten with a firefly).
+ * Not after a delta bounce: no shadow ray left that vertex, so its
+ * continuation carries the vertex's direct light too, the light seen through
+ * glass; a roulette there multiplies the rare paths that find it by 1/q,
+ * which is where the glass scene's fireflies came from, and it took away
+ * caustic sampling's gain (35x less variance under test_transport's ball
+ * lens; 5.6x with a start at 3 and no such exception). */
+#define RR_START_BOUNCE 3
 
 /* The dimensions of a path's sampler (rng.h): the film and lens pairs, then
  * the same six per bounce, so a dimension means the same decision in every
@@ -514,8 +527,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             break;
         }
         if (!scatter(sc, &s, &b, &f, wo_local, smp, depth, &ps, &ray)) break;
-        if (depth + 1 >= RR_START_BOUNCE) {
-            float q = fminf(vmaxc(ps.beta), 0.95f);
+        if (depth + 1 >= RR_START_BOUNCE && !ps.prev_delta) {
+            float q = fminf(sqrtf(vmaxc(ps.beta)), 0.95f);
             if (sampler_1d(smp, smp->index, bounce_dim(depth, DIM_RR)) >= q) break;
             ps.beta = vscale(ps.beta, 1.0f / q);
         }

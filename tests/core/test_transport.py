@@ -44,10 +44,14 @@ def test_white_furnace_is_exactly_the_world(name):
 
 
 def test_glass_furnace_within_noise():
-    """IOR 1.5 glass in a uniform world: Fresnel splits paths, Russian
-    roulette adds variance, but the mean is the world."""
+    """IOR 1.5 glass in a uniform world: Fresnel splits paths, but the mean
+    is the world. Russian roulette never follows a delta bounce, so only the
+    paths cut at Max Bounces lose energy: near the rim, where Fresnel
+    reflection inside the ball is nearly total, they bounce for long (at 64
+    bounces the mean was 0.13% low, 5 standard errors): 1024 makes that loss
+    negligible."""
     scene = build([sphere_part(0)], [material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)])],
-                  camera=front_camera(half=0.3), world=(0.5, 0.5, 0.5), size=(16, 16), max_bounces=64)
+                  camera=front_camera(half=0.3), world=(0.5, 0.5, 0.5), size=(16, 16), max_bounces=1024)
     img = render(scene, 16, 16, 64)[..., 0].ravel().astype(np.float64)
     mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
     assert abs(mean - 0.5) < Z * se + 1e-6, (mean, se)
