@@ -124,6 +124,9 @@ int light_set_build(light_set_t *set, float scene_radius) {
             l->centre = vscale(vadd(vadd(a, b), c), 1.0f / 3.0f);
             vec3 da = vsub(a, l->centre), db = vsub(b, l->centre), dc = vsub(c, l->centre);
             l->bound_r2 = fmaxf(vdot(da, da), fmaxf(vdot(db, db), vdot(dc, dc)));
+            vec3 e2 = vsub(l->v, l->u);
+            l->tri_longest2 = fmaxf(vdot(l->u, l->u), fmaxf(vdot(l->v, l->v), vdot(e2, e2)));
+            l->tri_longest = sqrtf(l->tri_longest2);
             break;
         }
         case LIGHT_RECT:
@@ -138,6 +141,7 @@ int light_set_build(light_set_t *set, float scene_radius) {
             l->centre = l->p;
             l->bound_r2 = l->radius * l->radius;
         }
+        l->bound_r2 = fmaxf(l->bound_r2, 1e-30f);
     }
     set->distant_prob = (float)distant;
     set->by_importance = set->count >= 2 && set->count <= LIGHT_IMPORTANCE_MAX;
@@ -164,7 +168,11 @@ static float light_importance(const light_t *l, vec3 x) {
     if (l->type == LIGHT_SUN) return 0.0f;
     vec3 d = vsub(x, l->centre);
     if ((l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE) && !(vdot(d, l->n) > 0.0f)) return 0.0f;
-    return l->power / fmaxf(vdot(d, d), fmaxf(l->bound_r2, 1e-30f));
+    /* bound_r2 is a positive number, so this is fmaxf without its call
+     * (GCC calls libm's fmaxf for NaN semantics; a NaN d2 gives bound_r2 in
+     * both): light_importance runs for every light at every vertex. */
+    float d2 = vdot(d, d);
+    return l->power / (d2 > l->bound_r2 ? d2 : l->bound_r2);
 }
 
 /* The probability of light i given the local lights' total importance w. */
@@ -337,10 +345,8 @@ static inline dvec3 dnorm(dvec3 a) {
 
 /* Whether light_sample samples triangle l by solid angle from x. */
 static int tri_uses_solid_angle(const light_t *l, vec3 x) {
-    vec3 e2 = vsub(l->v, l->u);
-    float longest2 = fmaxf(vdot(l->u, l->u), fmaxf(vdot(l->v, l->v), vdot(e2, e2)));
     float dist = vdot(vsub(l->p, x), l->n);
-    return longest2 > dist * dist && !near_plane(dist, x, sqrtf(longest2));
+    return l->tri_longest2 > dist * dist && !near_plane(dist, x, l->tri_longest);
 }
 
 /* The solid angle of triangle (a, b, c) from x (Van Oosterom & Strackee 1983),

@@ -43,9 +43,12 @@ typedef struct {
     vec3 rect_x, rect_y;
     float rect_lu, rect_lv;
     int32_t rect_solid_angle;
-    /* For selection by importance: a bounding sphere and the power. */
+    /* For selection by importance: a bounding sphere (its squared radius
+     * floored at 1e-30) and the power. */
     vec3 centre;
     float bound_r2, power;
+    /* Triangles: the longest edge, squared and not (tri_uses_solid_angle). */
+    float tri_longest2, tri_longest;
 } light_t;
 
 typedef struct {
