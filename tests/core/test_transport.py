@@ -57,6 +57,19 @@ def test_glass_furnace_within_noise():
     assert abs(mean - 0.5) < Z * se + 1e-6, (mean, se)
 
 
+def test_paths_through_glass_are_never_rouletted():
+    """Russian roulette never follows a delta bounce (integrator.c,
+    RR_START_BOUNCE): a white glass ball in a uniform world then gives every
+    pixel exactly the world (each path's weight is 1 through Fresnel-chosen
+    reflections and refractions), where a roulette after glass bounces
+    spreads pixels by 1/q (measured: up to 0.06 from the world with the
+    former rule, 0.15 from the third bounce on; 6e-8 without it)."""
+    scene = build([sphere_part(0)], [material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)])],
+                  camera=front_camera(half=0.3), world=(0.5, 0.5, 0.5), size=(16, 16), max_bounces=1024)
+    img = render(scene, 16, 16, 64)
+    np.testing.assert_allclose(img[..., :3], 0.5, rtol=1e-5)
+
+
 def test_phong_n0_loses_energy_but_never_gains():
     scene = build([sphere_part(0)], [FURNACE["phong_n0"]], camera=front_camera(), world=(0.5, 0.5, 0.5),
                   size=(16, 16), max_bounces=8)
