@@ -23,7 +23,10 @@ What each line measures:
 - BVH build: the `_core.Scene(...)` constructor (validation, copies, binned
   SAH BVH); Mtris/s = triangles / that time (wall), and its CPU time (the
   thread's own, which a busy machine inflates less). SAH: the tree's cost
-  (1 per node visited, 1 per triangle tested, relative to the root box).
+  (1 per node visited, 1 per triangle tested, relative to the root box) of
+  the binary tree the build makes, and of the 4-wide tree it is collapsed
+  into (one visit there tests 4 boxes, so the two are not comparable).
+  BVH nodes: the 4-wide tree's, 128 bytes each.
 - memory: `stats()['bytes']` (everything the core scene owns) per triangle.
 - camera rays: a pinhole grid of sqrt(R) x sqrt(R) rays through the scene's
   camera (.blend) or a camera framing the scene's bounds (synthetic).
@@ -357,6 +360,7 @@ def main(argv=None):
     st = scene.stats()
     ntri = st["triangles"]
     res.update(triangles=ntri, bvh_nodes=st["bvh_nodes"], bytes=st["bytes"], bvh_sah=st.get("bvh_sah"),
+               bvh_sah_wide=st.get("bvh_sah_wide"),
                bytes_per_triangle=st["bytes"] / max(ntri, 1), build_mtris_s=ntri / res["build_s"] / 1e6,
                build_mtris_cpu_s=ntri / res["build_cpu_s"] / 1e6)
     cam = np.asarray(cargs[5], np.float32)
@@ -560,7 +564,9 @@ def print_table(res, have_embree):
                  f"= {res['build_mtris_cpu_s']:.2f} Mtris/s"
                  + (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads)" if have_embree else ""))
     if res.get("bvh_sah") is not None:
-        lines.append(f"BVH SAH      {res['bvh_sah']:.2f}   ({res['bvh_nodes'] / max(res['triangles'], 1):.3f} nodes/triangle)")
+        wide = f"; 4-wide tree {res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else ""
+        lines.append(f"BVH SAH      {res['bvh_sah']:.2f} (binary build{wide})   "
+                     f"({res['bvh_nodes'] / max(res['triangles'], 1):.3f} nodes/triangle)")
     lines.append(f"memory       {res['bytes_per_triangle']:.1f} bytes/triangle   "
                  f"({res['bytes'] / 2**20:.1f} MiB in the core scene)")
     lines.append("")

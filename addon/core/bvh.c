@@ -12,13 +12,15 @@
 
 #include <stdlib.h>
 #include <string.h>
+#if defined(__linux__)
+#include <sys/mman.h>
+#include <unistd.h>
+#endif
 
 #define BVH_BINS 16
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 #define BVH_MAX_LEAF 8
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
-#define BVH_STACK 128
-#define BVH_LINE 64               /* bytes of a cache line: one pair of children */
 #define BVH_TRAVERSAL_COST 1.0f  /* relative to one triangle test */
 
 /* Four floats, SSE where there is SSE; lane 3 is unused (kept 0). min/max
@@ -100,6 +102,26 @@ typedef struct {
     bvh_node *nodes;
     int32_t node_count;
 } builder;
+
+static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count);
+
+/* The arrays a traversal reads at random (nodes, triangles) on huge pages
+ * where Linux gives them on request (transparent_hugepage "madvise", the
+ * common default; Embree asks for them too): at a few tens of MB one 4 KiB
+ * page per node visited misses the TLB. Only the 2 MiB-aligned part of
+ * the range gets them, so nothing is allocated beyond it. Call before the
+ * memory is first written. */
+static void advise_huge_pages(void *p, size_t bytes) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (bytes < ((size_t)4 << 20)) return;
+    long ps = sysconf(_SC_PAGESIZE);
+    uintptr_t page = ps > 0 ? (uintptr_t)ps : 4096;
+    uintptr_t a = ((uintptr_t)p + page - 1) & ~(page - 1), b = ((uintptr_t)p + bytes) & ~(page - 1);
+    if (b > a) (void)madvise((void *)a, b - a, MADV_HUGEPAGE);  /* advice: failure is harmless */
+#else
+    (void)p; (void)bytes;
+#endif
+}
 
 static void set_node_box(bvh_node *node, const box4 *b) {
     float lo[4], hi[4];
@@ -327,8 +349,8 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
 }
 
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
-    bvh->node_block = NULL; bvh->nodes = NULL; bvh->node_count = 0;
-    bvh->tri_verts = NULL; bvh->tri_index = NULL; bvh->tri_count = tri_count;
+    memset(bvh, 0, sizeof(*bvh));
+    bvh->tri_count = tri_count;
     if (tri_count <= 0) return 0;
     prim_ref *refs = malloc(sizeof(prim_ref) * (size_t)tri_count);
     int32_t *idx = malloc(sizeof(int32_t) * (size_t)tri_count);
@@ -338,6 +360,7 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         free(refs); free(idx); free(nodes); free(tv);
         return -1;
     }
+    advise_huge_pages(tv, sizeof(float) * 9 * (size_t)tri_count);
     box4 bounds = box_empty(), cbounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
@@ -358,33 +381,26 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
     }
     free(refs);
-    /* Children pairs on 64-byte lines: the root is alone at index 0, so the
-     * block starts one node before a line. */
-    size_t block_bytes = sizeof(bvh_node) * (size_t)(bd.node_count + 1);
-    block_bytes = (block_bytes + BVH_LINE - 1) / BVH_LINE * BVH_LINE;
-    void *block = aligned_alloc(BVH_LINE, block_bytes);
-    if (!block) {
-        free(nodes); free(idx); free(tv);
-        return -1;
-    }
-    bvh->node_block = block;
-    bvh->nodes = (bvh_node *)block + 1;
-    memcpy(bvh->nodes, nodes, sizeof(bvh_node) * (size_t)bd.node_count);
-    free(nodes);
-    bvh->node_count = bd.node_count;
     bvh->tri_verts = tv;
     bvh->tri_index = idx;
+    int rc = bvh_collapse(bvh, nodes, bd.node_count);
+    free(nodes);
+    if (rc != 0) {
+        bvh_free(bvh);
+        return -1;
+    }
     return 0;
 }
 
-/* The tree's SAH cost (MacDonald & Booth 1990): the expected cost of a ray
- * through the root's box, 1 per node visited and 1 per triangle tested, each
- * weighted by the node's area over the root's. */
-double bvh_sah_cost(const bvh_t *bvh) {
-    if (bvh->node_count == 0) return 0.0;
+/* ---- the 4-wide tree ------------------------------------------------------ */
+
+/* The SAH cost of the binary tree (MacDonald & Booth 1990): the expected
+ * cost of a ray through the root's box, 1 per node visited and 1 per
+ * triangle tested, each weighted by the node's area over the root's. */
+static double binary_sah(const bvh_node *nodes, int32_t count) {
     double total = 0.0, root = 0.0;
-    for (int32_t i = 0; i < bvh->node_count; i++) {
-        const bvh_node *n = &bvh->nodes[i];
+    for (int32_t i = 0; i < count; i++) {
+        const bvh_node *n = &nodes[i];
         double x = (double)n->bmax[0] - n->bmin[0], y = (double)n->bmax[1] - n->bmin[1],
                z = (double)n->bmax[2] - n->bmin[2];
         double a = x * y + y * z + z * x;
@@ -394,92 +410,277 @@ double bvh_sah_cost(const bvh_t *bvh) {
     return root > 0.0 ? total / root : 0.0;
 }
 
+static float node_half_area(const bvh_node *n) {
+    float x = n->bmax[0] - n->bmin[0], y = n->bmax[1] - n->bmin[1], z = n->bmax[2] - n->bmin[2];
+    return x * y + y * z + z * x;
+}
+
+/* The up to four binary nodes under binary node ni that become the slots of
+ * its 4-wide node: starting from ni itself, the interior one of largest
+ * area is replaced by its two children until there are four or only leaves
+ * (the collapse of Dammertz et al., "Shallow Bounding Volume Hierarchies
+ * for Fast SIMD Ray Tracing of Incoherent Rays", EGSR 2008, with Embree's
+ * choice in its wide SAH builders, bvh_builder_sah.h: the largest box is
+ * the one a ray most likely enters, so opening it saves the most visits). */
+static int collapse_slots(const bvh_node *bin, int32_t ni, int32_t slot[4]) {
+    int n = 1;
+    slot[0] = ni;
+    while (n < 4) {
+        int best = -1;
+        float best_area = 0.0f;
+        for (int k = 0; k < n; k++) {
+            const bvh_node *c = &bin[slot[k]];
+            if (c->count > 0) continue;
+            float a = node_half_area(c);
+            if (best < 0 || a > best_area) { best = k; best_area = a; }
+        }
+        if (best < 0) break;
+        int32_t first = bin[slot[best]].offset;
+        slot[best] = first;
+        slot[n++] = first + 1;
+    }
+    return n;
+}
+
+/* Wide nodes under binary node ni, and the depth of the deepest (ni's at `depth`). */
+static int32_t collapse_count(const bvh_node *bin, int32_t ni, int32_t depth, int32_t *max_depth) {
+    int32_t slot[4];
+    int n = collapse_slots(bin, ni, slot);
+    int32_t total = 1;
+    if (depth > *max_depth) *max_depth = depth;
+    for (int k = 0; k < n; k++)
+        if (bin[slot[k]].count <= 0) total += collapse_count(bin, slot[k], depth + 1, max_depth);
+    return total;
+}
+
+/* Fills wide node wi from binary node ni; the interior children of a node
+ * are allocated together (from *next), depth first. */
+static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, int32_t ni, int32_t wi) {
+    int32_t slot[4];
+    int n = collapse_slots(bin, ni, slot);
+    bvh4_node *w = &out[wi];
+    for (int k = 0; k < 4; k++) {
+        if (k >= n) {
+            for (int a = 0; a < 3; a++) { w->bounds[a][k] = INFINITY; w->bounds[3 + a][k] = -INFINITY; }
+            w->child[k] = 0;
+            w->count[k] = 0;
+            continue;
+        }
+        const bvh_node *c = &bin[slot[k]];
+        for (int a = 0; a < 3; a++) { w->bounds[a][k] = c->bmin[a]; w->bounds[3 + a][k] = c->bmax[a]; }
+        if (c->count > 0) {
+            w->child[k] = c->offset;
+            w->count[k] = c->count;
+        } else {
+            w->child[k] = (*next)++;
+            w->count[k] = -1;
+        }
+    }
+    for (int k = 0; k < n; k++)
+        if (w->count[k] < 0) collapse_fill(bin, out, next, slot[k], w->child[k]);
+}
+
+/* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. */
+static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
+    bvh->sah = binary_sah(bin, bin_count);
+    for (int a = 0; a < 3; a++) { bvh->bmin[a] = bin[0].bmin[a]; bvh->bmax[a] = bin[0].bmax[a]; }
+    int32_t depth = 1;
+    int32_t count = collapse_count(bin, 0, 1, &depth);
+    bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)count);
+    if (!nodes) return -1;
+    advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)count);
+    int32_t next = 1;
+    collapse_fill(bin, nodes, &next, 0, 0);
+    bvh->nodes = nodes;
+    bvh->node_count = count;
+    bvh->depth = depth;
+    return 0;
+}
+
+double bvh_sah_cost(const bvh_t *bvh) { return bvh->sah; }
+
+/* As binary_sah, of the wide tree: a node's area is its slot's in the
+ * parent (the root's: all triangles' box). */
+double bvh_sah_cost_wide(const bvh_t *bvh) {
+    if (bvh->node_count == 0) return 0.0;
+    double x = (double)bvh->bmax[0] - bvh->bmin[0], y = (double)bvh->bmax[1] - bvh->bmin[1],
+           z = (double)bvh->bmax[2] - bvh->bmin[2];
+    double root = x * y + y * z + z * x;
+    if (!(root > 0.0)) return 0.0;
+    double total = root * BVH_TRAVERSAL_COST;
+    for (int32_t i = 0; i < bvh->node_count; i++) {
+        const bvh4_node *n = &bvh->nodes[i];
+        for (int k = 0; k < 4; k++) {
+            if (n->count[k] == 0) continue;
+            double ex = (double)n->bounds[3][k] - n->bounds[0][k], ey = (double)n->bounds[4][k] - n->bounds[1][k],
+                   ez = (double)n->bounds[5][k] - n->bounds[2][k];
+            double a = ex * ey + ey * ez + ez * ex;
+            total += n->count[k] > 0 ? a * n->count[k] : a * BVH_TRAVERSAL_COST;
+        }
+    }
+    return total / root;
+}
+
 void bvh_free(bvh_t *bvh) {
-    free(bvh->node_block);
-    bvh->node_block = NULL;
+    free(bvh->nodes);
     free(bvh->tri_verts);
     free(bvh->tri_index);
     bvh->nodes = NULL; bvh->tri_verts = NULL; bvh->tri_index = NULL;
-    bvh->node_count = 0; bvh->tri_count = 0;
+    bvh->node_count = 0; bvh->tri_count = 0; bvh->depth = 0;
 }
 
-/* Slab test with every far distance widened by 1 + 2 gamma_3, so rounding
- * never culls a box the triangle test would hit, even at a box's corner
- * (pbrt-v4, Bounds3::IntersectP). The near plane of each axis is chosen by
- * the sign of the inverse direction once per ray (Williams et al., "An
- * Efficient and Robust Ray-Box Intersection Algorithm", JGT 2005). NaN from
- * 0 * inf (the origin on a slab plane of a direction's zero component)
- * leaves that axis out; max and min keep their second operand on NaN. */
+/* ---- traversal ------------------------------------------------------------ */
+
+/* Slab test of a node's four boxes, with every far distance widened by
+ * 1 + 2 gamma_3, so rounding never culls a box the triangle test would hit,
+ * even at a box's corner (pbrt-v4, Bounds3::IntersectP). The near plane of
+ * each axis is chosen by the sign of the inverse direction once per ray
+ * (Williams et al., "An Efficient and Robust Ray-Box Intersection
+ * Algorithm", JGT 2005): here as the row of the node's bounds to load. NaN
+ * from 0 * inf (the origin on a slab plane of a direction's zero component)
+ * leaves that axis out; max and min keep their second operand on NaN, as
+ * the running t0 and t1 are. The four lanes give exactly what one box's
+ * test gave: t0 = max(0, tn x, y, z), t1 = min(tmax, tf x, y, z). */
 typedef struct {
-    f4 o, inv;             /* lane 3: 0 */
-#ifdef BVH_SSE
-    f4 near_lo, near_hi;   /* all-ones masks: which of bmin/bmax is the near plane */
-#else
-    int near_is_max[3];
-#endif
+    f4 ox, oy, oz, ix, iy, iz;  /* splat */
+    int nx, ny, nz, fx, fy, fz; /* the near and far planes' rows, as float offsets in a node */
 } slab_ray;
 
 static const float k_slab_widen = 1.0f + 2.0f * (3 * (FLT_EPSILON * 0.5f)) / (1.0f - 3 * (FLT_EPSILON * 0.5f));
 
 static inline slab_ray slab_ray_make(const ray_t *r) {
     slab_ray s;
-    s.o = f4_set(r->o.x, r->o.y, r->o.z);
-    s.inv = f4_set(r->inv_d.x, r->inv_d.y, r->inv_d.z);
-#ifdef BVH_SSE
-    __m128 xyz = _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1));
-    __m128 neg = _mm_cmplt_ps(s.inv, _mm_setzero_ps());  /* -0 gives -inf: negative */
-    s.near_hi = _mm_and_ps(neg, xyz);
-    s.near_lo = _mm_andnot_ps(neg, xyz);
-#else
-    s.near_is_max[0] = r->inv_d.x < 0.0f;
-    s.near_is_max[1] = r->inv_d.y < 0.0f;
-    s.near_is_max[2] = r->inv_d.z < 0.0f;
-#endif
+    s.ox = f4_splat(r->o.x); s.oy = f4_splat(r->o.y); s.oz = f4_splat(r->o.z);
+    s.ix = f4_splat(r->inv_d.x); s.iy = f4_splat(r->inv_d.y); s.iz = f4_splat(r->inv_d.z);
+    /* -0 gives -inf: negative */
+    s.nx = r->inv_d.x < 0.0f ? 12 : 0; s.fx = 12 - s.nx;
+    s.ny = r->inv_d.y < 0.0f ? 16 : 4; s.fy = 20 - s.ny;
+    s.nz = r->inv_d.z < 0.0f ? 20 : 8; s.fz = 28 - s.nz;
     return s;
 }
 
-static inline int slab(const bvh_node *n, const slab_ray *r, float tmax, float *tnear) {
+/* Bit k set: the ray enters slot k's box before tmax, at tnear[k]. */
+static inline unsigned slab4(const bvh4_node *n, const slab_ray *r, float tmax, float tnear[4]) {
+    const float *b = &n->bounds[0][0];
 #ifdef BVH_SSE
-    /* Lane 3 of a node holds offset and count: the masks zero it. */
-    __m128 lo = _mm_loadu_ps(n->bmin), hi = _mm_loadu_ps(n->bmax);
-    __m128 pn = _mm_or_ps(_mm_and_ps(lo, r->near_lo), _mm_and_ps(hi, r->near_hi));
-    __m128 pf = _mm_or_ps(_mm_and_ps(hi, r->near_lo), _mm_and_ps(lo, r->near_hi));
-    __m128 tn = _mm_mul_ps(_mm_sub_ps(pn, r->o), r->inv);
-    __m128 tf = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(pf, r->o), r->inv), _mm_set1_ps(k_slab_widen));
-    tn = _mm_max_ps(tn, _mm_setzero_ps());
-    tf = _mm_min_ps(tf, _mm_set1_ps(tmax));
-    tn = _mm_max_ss(_mm_max_ss(tn, _mm_shuffle_ps(tn, tn, 1)), _mm_shuffle_ps(tn, tn, 2));
-    tf = _mm_min_ss(_mm_min_ss(tf, _mm_shuffle_ps(tf, tf, 1)), _mm_shuffle_ps(tf, tf, 2));
-    float t0 = _mm_cvtss_f32(tn), t1 = _mm_cvtss_f32(tf);
+    const __m128 widen = _mm_set1_ps(k_slab_widen);
+    __m128 tnx = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->nx), r->ox), r->ix);
+    __m128 tny = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->ny), r->oy), r->iy);
+    __m128 tnz = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->nz), r->oz), r->iz);
+    __m128 tfx = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->fx), r->ox), r->ix), widen);
+    __m128 tfy = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->fy), r->oy), r->iy), widen);
+    __m128 tfz = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->fz), r->oz), r->iz), widen);
+    __m128 t0 = _mm_max_ps(tnz, _mm_max_ps(tny, _mm_max_ps(tnx, _mm_setzero_ps())));
+    __m128 t1 = _mm_min_ps(tfz, _mm_min_ps(tfy, _mm_min_ps(tfx, _mm_set1_ps(tmax))));
+    _mm_storeu_ps(tnear, t0);
+    return (unsigned)_mm_movemask_ps(_mm_cmple_ps(t0, t1));
 #else
-    float t0 = 0.0f, t1 = tmax;
-    for (int a = 0; a < 3; a++) {
-        float o = r->o.v[a], inv = r->inv.v[a];
-        float tn = ((r->near_is_max[a] ? n->bmax[a] : n->bmin[a]) - o) * inv;
-        float tf = ((r->near_is_max[a] ? n->bmin[a] : n->bmax[a]) - o) * inv * k_slab_widen;
-        t0 = tn > t0 ? tn : t0;
-        t1 = tf < t1 ? tf : t1;
+    const float o[3] = {r->ox.v[0], r->oy.v[0], r->oz.v[0]}, inv[3] = {r->ix.v[0], r->iy.v[0], r->iz.v[0]};
+    const int near[3] = {r->nx, r->ny, r->nz}, far[3] = {r->fx, r->fy, r->fz};
+    unsigned mask = 0;
+    for (int k = 0; k < 4; k++) {
+        float t0 = 0.0f, t1 = tmax;
+        for (int a = 0; a < 3; a++) {
+            float tn = (b[near[a] + k] - o[a]) * inv[a];
+            float tf = (b[far[a] + k] - o[a]) * inv[a] * k_slab_widen;
+            t0 = tn > t0 ? tn : t0;
+            t1 = tf < t1 ? tf : t1;
+        }
+        tnear[k] = t0;
+        mask |= (unsigned)(t0 <= t1) << k;
     }
+    return mask;
 #endif
-    *tnear = t0;
-    return t0 <= t1;
 }
+
+/* A slot the traversal will visit next: its node or its triangles, fetched
+ * while the nearer slots are traversed. */
+static inline void prefetch_slot(const bvh_t *bvh, int32_t child, int32_t count) {
+#if defined(__GNUC__)
+    const char *p = count < 0 ? (const char *)&bvh->nodes[child] : (const char *)(bvh->tri_verts + 9 * (size_t)child);
+    __builtin_prefetch(p);
+    __builtin_prefetch(p + 64);
+#else
+    (void)bvh; (void)child; (void)count;
+#endif
+}
+
+static inline int lowest_bit(unsigned m) {
+#if defined(__GNUC__)
+    return __builtin_ctz(m);
+#else
+    int k = 0;
+    while (!(m & 1u)) { m >>= 1; k++; }
+    return k;
+#endif
+}
+
+/* The binary tree's interior nodes are at most BVH_MAX_SAH_DEPTH levels of
+ * SAH splits deep, then median splits halve a node until it is a leaf of at
+ * most BVH_MAX_LEAF (fewer than 2^31 triangles: 28 levels). A wide node is a
+ * binary interior node, and a path down the wide tree visits each binary
+ * level at most once, so the wide tree is no deeper. A level defers at most
+ * 3 slots, and a node briefly holds its 4 on the stack. */
+_Static_assert(BVH_MAX_SAH_DEPTH + 29 <= BVH4_MAX_DEPTH, "the traversal stack must hold the deepest tree");
+#define BVH4_STACK (3 * BVH4_MAX_DEPTH + 1)
+
+/* A slot to visit: a node (count < 0) or a leaf, and where the ray enters it. */
+typedef struct {
+    int32_t child, count;
+    float t;
+} bvh4_ref;
 
 int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
     hit->prim = -1;
     hit->t = tmax;
     if (bvh->node_count == 0) return 0;
     slab_ray sr = slab_ray_make(ray);
-    int32_t stack[BVH_STACK];
+    bvh4_ref stack[BVH4_STACK];
     int sp = 0;
-    int32_t ni = 0;
-    float tnear;
-    if (!slab(&bvh->nodes[0], &sr, tmax, &tnear)) return 0;
+    bvh4_ref cur = {0, -1, 0.0f};
     for (;;) {
-        const bvh_node *n = &bvh->nodes[ni];
-        if (n->count > 0) {
-            for (int32_t i = 0; i < n->count; i++) {
-                int32_t k = n->offset + i;
+        if (cur.count < 0) {
+            const bvh4_node *n = &bvh->nodes[cur.child];
+            float tn[4];
+            unsigned mask = slab4(n, &sr, hit->t, tn);
+            if (mask) {
+                int k = lowest_bit(mask);
+                mask &= mask - 1;
+                bvh4_ref a = {n->child[k], n->count[k], tn[k]};
+                if (!mask) { cur = a; continue; }
+                k = lowest_bit(mask);
+                mask &= mask - 1;
+                bvh4_ref b = {n->child[k], n->count[k], tn[k]};
+                if (b.t < a.t) { bvh4_ref tmp = a; a = b; b = tmp; }
+                if (!mask) {  /* two: the far one waits */
+                    prefetch_slot(bvh, b.child, b.count);
+                    if (sp < BVH4_STACK) stack[sp++] = b;
+                    cur = a;
+                    continue;
+                }
+                /* Three or four: onto the stack farthest first by insertion
+                 * (ties keep slot order), the nearest taken back off. */
+                int base = sp;
+                if (sp + 4 > BVH4_STACK) break;  /* cannot happen: see BVH4_STACK */
+                prefetch_slot(bvh, a.child, a.count);
+                prefetch_slot(bvh, b.child, b.count);
+                stack[sp++] = b;
+                stack[sp++] = a;
+                while (mask) {
+                    k = lowest_bit(mask);
+                    mask &= mask - 1;
+                    bvh4_ref c = {n->child[k], n->count[k], tn[k]};
+                    prefetch_slot(bvh, c.child, c.count);
+                    int j = sp++;
+                    while (j > base && stack[j - 1].t < c.t) { stack[j] = stack[j - 1]; j--; }
+                    stack[j] = c;
+                }
+                cur = stack[--sp];
+                continue;
+            }
+        } else {
+            for (int32_t i = 0; i < cur.count; i++) {
+                int32_t k = cur.child + i;
                 float t, b[3];
                 if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)k, hit->t, &t, b)) {
                     hit->t = t;
@@ -487,22 +688,12 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
                     hit->prim = k;
                 }
             }
-        } else {
-            int32_t c0 = n->offset, c1 = c0 + 1;
-            float t0, t1;
-            int h0 = slab(&bvh->nodes[c0], &sr, hit->t, &t0);
-            int h1 = slab(&bvh->nodes[c1], &sr, hit->t, &t1);
-            if (h0 && h1) {
-                if (t1 < t0) { int32_t tmp = c0; c0 = c1; c1 = tmp; }
-                if (sp < BVH_STACK) stack[sp++] = c1;
-                ni = c0;
-                continue;
-            }
-            if (h0) { ni = c0; continue; }
-            if (h1) { ni = c1; continue; }
         }
+        /* The next deferred slot the ray still enters before the closest hit
+         * so far (a box is culled by t0 > hit->t, as its slab test would). */
+        while (sp > 0 && stack[sp - 1].t > hit->t) sp--;
         if (sp == 0) break;
-        ni = stack[--sp];
+        cur = stack[--sp];
     }
     return hit->prim >= 0;
 }
@@ -510,24 +701,30 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
 int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
     if (bvh->node_count == 0) return 0;
     slab_ray sr = slab_ray_make(ray);
-    int32_t stack[BVH_STACK];
+    int32_t stack[BVH4_STACK];
     int sp = 0;
-    stack[sp++] = 0;
-    while (sp > 0) {
-        int32_t ni = stack[--sp];
-        const bvh_node *n = &bvh->nodes[ni];
-        float tn;
-        if (!slab(n, &sr, tmax, &tn)) continue;
-        if (n->count > 0) {
-            for (int32_t i = 0; i < n->count; i++) {
+    int32_t ni = 0;
+    for (;;) {
+        const bvh4_node *n = &bvh->nodes[ni];
+        float tn[4];
+        unsigned mask = slab4(n, &sr, tmax, tn);
+        while (mask) {
+            int k = lowest_bit(mask);
+            mask &= mask - 1;
+            if (n->count[k] < 0) {
+                prefetch_slot(bvh, n->child[k], -1);
+                if (sp < BVH4_STACK) stack[sp++] = n->child[k];
+                continue;
+            }
+            /* Any hit ends the search: leaves are tested as they are found. */
+            for (int32_t i = 0; i < n->count[k]; i++) {
                 float t, b[3];
-                if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)(n->offset + i), tmax, &t, b))
+                if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)(n->child[k] + i), tmax, &t, b))
                     return 1;
             }
-        } else if (sp + 2 <= BVH_STACK) {
-            stack[sp++] = n->offset + 1;
-            stack[sp++] = n->offset;
         }
+        if (sp == 0) break;
+        ni = stack[--sp];
     }
     return 0;
 }

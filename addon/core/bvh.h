@@ -1,13 +1,15 @@
-/* Bounding volume hierarchy over triangles: binned SAH build, stack traversal. */
+/* Bounding volume hierarchy over triangles: binned SAH build of a binary
+ * tree, collapsed into a 4-wide one, stack traversal. */
 #ifndef KAJIYA_BVH_H
 #define KAJIYA_BVH_H
 
 #include <stdint.h>
 #include "intersect.h"
 
-/* 32 bytes. Leaf: count > 0 prims from `offset`. Interior: count = -(axis+1),
- * the children at `offset` and `offset + 1`, the pair on one 64-byte line
- * (one cache miss for both boxes a traversal step tests). */
+/* The build's binary node, 32 bytes. Leaf: count > 0 prims from `offset`.
+ * Interior: count = -(axis+1), the children at `offset` and `offset + 1`.
+ * bvh_build collapses the binary tree into the 4-wide one below, which is
+ * all a built bvh_t keeps. */
 typedef struct {
     float bmin[3];
     int32_t offset;
@@ -15,10 +17,28 @@ typedef struct {
     int32_t count;
 } bvh_node;
 
+/* A 4-wide node, 128 bytes on two 64-byte lines: its children's boxes as
+ * structure of arrays (one SSE slab test for all four) and their refs.
+ * Slot k: count[k] < 0: an interior node, child[k] its index; count[k] >= 0:
+ * a leaf of count[k] triangles from child[k]. An empty slot is a leaf of 0
+ * triangles whose box is empty (lo +inf, hi -inf): no ray enters it, and a
+ * ray that did would test nothing. */
 typedef struct {
-    void *node_block;      /* the allocation nodes lives in (its alignment) */
-    bvh_node *nodes;
+    _Alignas(64) float bounds[6][4];  /* lo x, y, z, then hi x, y, z; [axis][slot] */
+    int32_t child[4];
+    int32_t count[4];
+} bvh4_node;
+
+/* Levels no tree of bvh_build exceeds (the root is level 1): the traversal's
+ * fixed stack holds this many (bvh.c checks the bound against its build). */
+#define BVH4_MAX_DEPTH 80
+
+typedef struct {
+    bvh4_node *nodes;      /* the root at 0 (64-byte aligned) */
     int32_t node_count;
+    int32_t depth;         /* levels of the 4-wide tree (1: the root alone) */
+    float bmin[3], bmax[3];/* all triangles' box */
+    double sah;            /* the binary tree's SAH cost (bvh_sah_cost) */
     float *tri_verts;      /* 9 floats a triangle, in BVH leaf order */
     int32_t *tri_index;    /* leaf order -> input triangle index; the scene
                               permutes its per-triangle data by it once */
@@ -38,8 +58,11 @@ typedef struct {
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count);
 void bvh_free(bvh_t *bvh);
 /* The tree's SAH cost relative to the root's box (a quality measure for
- * benchmarks): 1 per node visited, 1 per triangle tested. */
+ * benchmarks): 1 per node visited, 1 per triangle tested, of the binary tree
+ * the build made (before its collapse into a 4-wide one). */
 double bvh_sah_cost(const bvh_t *bvh);
+/* The same of the 4-wide tree: 1 per node visited (its four box tests). */
+double bvh_sah_cost_wide(const bvh_t *bvh);
 /* Closest hit in (0, tmax). */
 int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit);
 /* Any hit in (0, tmax): shadow rays. */

@@ -275,7 +275,7 @@ int64_t instance_set_bytes(const instance_set_t *s) {
                 (int64_t)s->mesh_count * (int64_t)sizeof(inst_mesh_t);
     for (int32_t i = 0; i < s->mesh_count; i++) {
         const inst_mesh_t *g = &s->meshes[i];
-        b += (int64_t)g->bvh.node_count * (int64_t)sizeof(bvh_node) +
+        b += (int64_t)g->bvh.node_count * (int64_t)sizeof(bvh4_node) +
              (int64_t)g->bvh.tri_count * (9 * 4 + 4 + 4 + (g->normals ? 36 : 0) + (g->uvs ? 24 : 0));
     }
     return b;

@@ -249,7 +249,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     sc->lights.count = nlights;  /* their selection is built with the whole scene: scene_build_lights */
     free(keep);
 
-    *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh_node) +
+    *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh4_node) +
              (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (sc->tri_light ? 4 : 0) +
                                  (sc->tri_flags ? 1 : 0)) +
              (int64_t)nm * (int64_t)sizeof(material_t) +
@@ -584,9 +584,8 @@ done:
 static int scene_build_lights(scene_t *sc) {
     vec3 lo = v3(INFINITY, INFINITY, INFINITY), hi = vneg(lo), ilo, ihi;
     if (sc->bvh.node_count > 0) {
-        const bvh_node *root = &sc->bvh.nodes[0];
-        lo = v3(root->bmin[0], root->bmin[1], root->bmin[2]);
-        hi = v3(root->bmax[0], root->bmax[1], root->bmax[2]);
+        lo = v3(sc->bvh.bmin[0], sc->bvh.bmin[1], sc->bvh.bmin[2]);
+        hi = v3(sc->bvh.bmax[0], sc->bvh.bmax[1], sc->bvh.bmax[2]);
     }
     if (instance_set_bounds(&sc->instances, &ilo, &ihi)) {
         lo = vmin(lo, ilo);
@@ -906,9 +905,10 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
         blas_nodes += is->meshes[i].bvh.node_count;
     }
     /* triangles: those stored, one copy of each instanced mesh. */
-    return Py_BuildValue("{s:L,s:i,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L}", "triangles",
+    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L}", "triangles",
                          (long long)sc->bvh.tri_count + inst_tris,
-                         "bvh_nodes", sc->bvh.node_count, "bvh_sah", bvh_sah_cost(&sc->bvh), "lights", sc->lights.count - emissive,
+                         "bvh_nodes", sc->bvh.node_count, "bvh_sah", bvh_sah_cost(&sc->bvh),
+                         "bvh_sah_wide", bvh_sah_cost_wide(&sc->bvh), "lights", sc->lights.count - emissive,
                          "emissive_triangles", emissive, "dropped_nonfinite", (long long)sc->dropped_nonfinite,
                          "dropped_degenerate", (long long)sc->dropped_degenerate,
                          "dropped_lights", (long long)sc->dropped_lights, "bytes", (long long)self->bytes,

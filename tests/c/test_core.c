@@ -645,6 +645,70 @@ static float brute_t(const bvh_t *bvh, const ray_t *r, int k) {
     return intersect_triangle(r, bvh->tri_verts + 9 * (size_t)k, INFINITY, &t, b) ? t : INFINITY;
 }
 
+/* Whether box (lo, hi) of slot k in rows b holds the point. */
+static int slot_holds(const float b[6][4], int k, const float *p) {
+    return p[0] >= b[0][k] && p[1] >= b[1][k] && p[2] >= b[2][k] && p[0] <= b[3][k] && p[1] <= b[4][k] && p[2] <= b[5][k];
+}
+
+/* The 4-wide tree's structure: 64-byte aligned nodes; each used slot's box
+ * holds its leaf's triangles or its node's used slots' boxes; every node
+ * but the root is the child of exactly one slot, after its parent, and has
+ * at least two used slots; empty slots are empty boxes of 0 triangles;
+ * every triangle is in exactly one leaf; the root box holds every triangle;
+ * depth is the deepest node's level. Returns the number of problems. */
+static int bvh4_structure_bad(const bvh_t *bvh) {
+    int nt = bvh->tri_count, nn = bvh->node_count, bad = 0;
+    if (nt == 0) return nn != 0 || bvh->nodes != NULL;
+    bad += !(nn >= 1 && nn <= nt) || ((uintptr_t)bvh->nodes) % 64 != 0 || sizeof(bvh4_node) != 128;
+    int *in_leaf = calloc((size_t)nt, sizeof(int)), *refs = calloc((size_t)nn, sizeof(int)),
+        *level = calloc((size_t)nn, sizeof(int));
+    level[0] = 1;
+    int deepest = 1;
+    for (int i = 0; i < nn; i++) {
+        const bvh4_node *n = &bvh->nodes[i];
+        int used = 0;
+        for (int k = 0; k < 4; k++) {
+            int c = n->child[k], m = n->count[k];
+            if (m < 0) {
+                used++;
+                if (c <= i || c >= nn) { bad++; continue; }
+                refs[c]++;
+                level[c] = level[i] + 1;
+                deepest = level[c] > deepest ? level[c] : deepest;
+                const bvh4_node *ch = &bvh->nodes[c];
+                for (int j = 0; j < 4; j++) {
+                    if (ch->count[j] == 0) continue;
+                    const float lo[3] = {ch->bounds[0][j], ch->bounds[1][j], ch->bounds[2][j]};
+                    const float hi[3] = {ch->bounds[3][j], ch->bounds[4][j], ch->bounds[5][j]};
+                    bad += !slot_holds(n->bounds, k, lo) || !slot_holds(n->bounds, k, hi);
+                }
+            } else if (m == 0) {
+                for (int a = 0; a < 3; a++) bad += n->bounds[a][k] != INFINITY || n->bounds[3 + a][k] != -INFINITY;
+            } else {
+                used++;
+                for (int t = c; t < c + m; t++) {
+                    if (t < 0 || t >= nt) { bad++; continue; }
+                    in_leaf[t]++;
+                    for (int v = 0; v < 3; v++) bad += !slot_holds(n->bounds, k, bvh->tri_verts + 9 * t + 3 * v);
+                }
+            }
+        }
+        bad += used < (i == 0 ? 1 : 2);
+    }
+    bad += refs[0] != 0;
+    for (int i = 1; i < nn; i++) bad += refs[i] != 1;
+    for (int t = 0; t < nt; t++) {
+        bad += in_leaf[t] != 1;
+        for (int v = 0; v < 3; v++) {
+            const float *p = bvh->tri_verts + 9 * t + 3 * v;
+            for (int a = 0; a < 3; a++) bad += p[a] < bvh->bmin[a] || p[a] > bvh->bmax[a];
+        }
+    }
+    bad += bvh->depth != deepest || deepest > BVH4_MAX_DEPTH;
+    free(in_leaf); free(refs); free(level);
+    return bad;
+}
+
 static ray_t random_ray(trng *g) {
     vec3 o = v3(trng_range(g, -2, 2), trng_range(g, -2, 2), trng_range(g, -2, 2));
     vec3 d = trng_sphere(g);
@@ -670,7 +734,7 @@ static void test_bvh_vs_brute(void) {
     }
     bvh_t bvh;
     CHECK(bvh_build(&bvh, verts, nt) == 0);
-    CHECK(bvh.tri_count == nt && bvh.node_count > 0 && bvh.node_count <= 2 * nt);
+    CHECK(bvh.tri_count == nt && bvh.node_count > 0);
     /* tri_index is a permutation and tri_verts the permuted input. */
     char *seen = calloc(nt, 1);
     int perm_bad = 0;
@@ -682,25 +746,7 @@ static void test_bvh_vs_brute(void) {
     }
     CHECK(perm_bad == 0);
     free(seen);
-    /* Every leaf's box holds its triangles, and every triangle is in exactly one leaf. */
-    int *in_leaf = calloc(nt, sizeof(int));
-    int box_bad = 0;
-    for (int i = 0; i < bvh.node_count; i++) {
-        const bvh_node *n = &bvh.nodes[i];
-        if (n->count > 0) {
-            for (int k = n->offset; k < n->offset + n->count; k++) {
-                if (k < 0 || k >= nt) { box_bad++; continue; }
-                in_leaf[k]++;
-                for (int c = 0; c < 9; c++)
-                    if (bvh.tri_verts[9 * k + c] < n->bmin[c % 3] || bvh.tri_verts[9 * k + c] > n->bmax[c % 3]) box_bad++;
-            }
-        } else if (n->count < -3 || n->offset <= i || n->offset + 1 >= bvh.node_count) {
-            box_bad++;
-        }
-    }
-    for (int k = 0; k < nt; k++) box_bad += in_leaf[k] != 1;
-    CHECK(box_bad == 0);
-    free(in_leaf);
+    CHECK(bvh4_structure_bad(&bvh) == 0);
 
     int closest_bad = 0, occl_bad = 0, hits = 0;
     for (int i = 0; i < nr; i++) {
@@ -802,15 +848,14 @@ static void test_bvh_degenerate(void) {
     free(pts);
 }
 
-/* The structure every build path must give: a permutation, each leaf's box
- * holding its triangles, interior children as a pair on one 64-byte line
- * after their parent, and closest and any hits equal to brute force for
- * rays aimed at the triangles. Returns the number of problems. */
+/* The structure every build path must give: a permutation, the 4-wide
+ * tree's structure (bvh4_structure_bad), and closest and any hits equal to
+ * brute force for rays aimed at the triangles. Returns the number of problems. */
 static int bvh_check(const float *verts, int nt, trng *g, int nr, int *hits_out) {
     bvh_t bvh;
     if (bvh_build(&bvh, verts, nt) != 0) return 1;
     int bad = 0;
-    bad += !(bvh.tri_count == nt && bvh.node_count >= 1 && bvh.node_count <= 2 * nt);
+    bad += !(bvh.tri_count == nt && bvh.node_count >= 1);
     char *seen = calloc((size_t)nt, 1);
     for (int k = 0; k < nt; k++) {
         int j = bvh.tri_index[k];
@@ -819,23 +864,7 @@ static int bvh_check(const float *verts, int nt, trng *g, int nr, int *hits_out)
         bad += memcmp(bvh.tri_verts + 9 * k, verts + 9 * j, 9 * sizeof(float)) != 0;
     }
     free(seen);
-    int *in_leaf = calloc((size_t)nt, sizeof(int));
-    for (int i = 0; i < bvh.node_count; i++) {
-        const bvh_node *n = &bvh.nodes[i];
-        if (n->count > 0) {
-            for (int k = n->offset; k < n->offset + n->count; k++) {
-                if (k < 0 || k >= nt) { bad++; continue; }
-                in_leaf[k]++;
-                for (int c = 0; c < 9; c++)
-                    bad += bvh.tri_verts[9 * k + c] < n->bmin[c % 3] || bvh.tri_verts[9 * k + c] > n->bmax[c % 3];
-            }
-        } else if (n->count < -3 || n->offset <= i || n->offset + 1 >= bvh.node_count ||
-                   ((uintptr_t)&bvh.nodes[n->offset]) % 64 != 0) {
-            bad++;
-        }
-    }
-    for (int k = 0; k < nt; k++) bad += in_leaf[k] != 1;
-    free(in_leaf);
+    bad += bvh4_structure_bad(&bvh);
     /* Rays from around the triangles' box through a random triangle's interior. */
     vec3 lo = v3(INFINITY, INFINITY, INFINITY), hi = v3(-INFINITY, -INFINITY, -INFINITY);
     for (int i = 0; i < 3 * nt; i++) {
@@ -871,7 +900,8 @@ static int bvh_check(const float *verts, int nt, trng *g, int nr, int *hits_out)
     if (bvh_build(&again, verts, nt) != 0) bad++;
     else {
         bad += again.node_count != bvh.node_count ||
-               memcmp(again.nodes, bvh.nodes, sizeof(bvh_node) * (size_t)bvh.node_count) != 0 ||
+               memcmp(again.nodes, bvh.nodes, sizeof(bvh4_node) * (size_t)bvh.node_count) != 0 ||
+               again.sah != bvh.sah ||
                memcmp(again.tri_index, bvh.tri_index, sizeof(int32_t) * (size_t)nt) != 0;
         bvh_free(&again);
     }
@@ -944,6 +974,8 @@ static void test_bvh_build_paths(void) {
     random_triangle(&g, v, v3(0, 0, 0), 1.0f);
     CHECK(bvh_build(&bvh, v, 1) == 0);
     CHECK(CLOSE(bvh_sah_cost(&bvh), 1.0, 1e-12));
+    /* The 4-wide tree: the root's visit and the test. */
+    CHECK(CLOSE(bvh_sah_cost_wide(&bvh), 2.0, 1e-12));
     bvh_free(&bvh);
     free(v);
 }
