@@ -415,48 +415,76 @@ static float node_half_area(const bvh_node *n) {
     return x * y + y * z + z * x;
 }
 
-/* The up to four binary nodes under binary node ni that become the slots of
- * its 4-wide node: starting from ni itself, the interior one of largest
- * area is replaced by its two children until there are four or only leaves
- * (the collapse of Dammertz et al., "Shallow Bounding Volume Hierarchies
- * for Fast SIMD Ray Tracing of Incoherent Rays", EGSR 2008, with Embree's
- * choice in its wide SAH builders, bvh_builder_sah.h: the largest box is
- * the one a ray most likely enters, so opening it saves the most visits). */
-static int collapse_slots(const bvh_node *bin, int32_t ni, int32_t slot[4]) {
+/* A binary subtree of at most this many triangles becomes one leaf slot:
+ * its triangles tested one after the other instead of a node of two small
+ * leaves (which was most of the bottom level: 42% of the nodes had two
+ * slots). 18% less memory on the 1M-triangle sphere, throughput within
+ * the noise (tools/bench.py). */
+#define BVH4_LEAF_TRIS 4
+
+/* A slot of a wide node: a binary node, and its triangles [first, first +
+ * count) if it becomes a leaf slot (count < 0: an interior node). */
+typedef struct {
+    int32_t node, first, count;
+} wide_slot;
+
+static wide_slot make_slot(const bvh_node *bin, int32_t ni) {
+    wide_slot s = {ni, bin[ni].offset, bin[ni].count};
+    if (s.count > 0) return s;
+    /* A subtree is one range of the leaf order: its leftmost leaf's first
+     * triangle to its rightmost leaf's last. */
+    int32_t l = ni, r = ni;
+    while (bin[l].count <= 0) l = bin[l].offset;
+    while (bin[r].count <= 0) r = bin[r].offset + 1;
+    int32_t n = bin[r].offset + bin[r].count - bin[l].offset;
+    s.first = bin[l].offset;
+    s.count = n <= BVH4_LEAF_TRIS ? n : -1;
+    return s;
+}
+
+/* The up to four slots of binary node ni's wide node: starting from ni
+ * itself, the interior slot of largest area is replaced by its two
+ * children until there are four or only leaves (the collapse of Dammertz et
+ * al., "Shallow Bounding Volume Hierarchies for Fast SIMD Ray Tracing of
+ * Incoherent Rays", EGSR 2008, with Embree's choice in its wide SAH
+ * builders, bvh_builder_sah.h: the largest box is the one a ray most
+ * likely enters, so opening it saves the most visits). The wide node of ni
+ * itself is always made (the root's, or an interior slot's). */
+static int collapse_slots(const bvh_node *bin, int32_t ni, wide_slot slot[4]) {
     int n = 1;
-    slot[0] = ni;
+    slot[0] = (wide_slot){ni, 0, -1};
+    if (bin[ni].count > 0) slot[0] = make_slot(bin, ni);  /* the root as the only leaf */
     while (n < 4) {
         int best = -1;
         float best_area = 0.0f;
         for (int k = 0; k < n; k++) {
-            const bvh_node *c = &bin[slot[k]];
-            if (c->count > 0) continue;
-            float a = node_half_area(c);
+            if (slot[k].count >= 0) continue;
+            float a = node_half_area(&bin[slot[k].node]);
             if (best < 0 || a > best_area) { best = k; best_area = a; }
         }
         if (best < 0) break;
-        int32_t first = bin[slot[best]].offset;
-        slot[best] = first;
-        slot[n++] = first + 1;
+        int32_t first = bin[slot[best].node].offset;
+        slot[best] = make_slot(bin, first);
+        slot[n++] = make_slot(bin, first + 1);
     }
     return n;
 }
 
 /* Wide nodes under binary node ni, and the depth of the deepest (ni's at `depth`). */
 static int32_t collapse_count(const bvh_node *bin, int32_t ni, int32_t depth, int32_t *max_depth) {
-    int32_t slot[4];
+    wide_slot slot[4];
     int n = collapse_slots(bin, ni, slot);
     int32_t total = 1;
     if (depth > *max_depth) *max_depth = depth;
     for (int k = 0; k < n; k++)
-        if (bin[slot[k]].count <= 0) total += collapse_count(bin, slot[k], depth + 1, max_depth);
+        if (slot[k].count < 0) total += collapse_count(bin, slot[k].node, depth + 1, max_depth);
     return total;
 }
 
 /* Fills wide node wi from binary node ni; the interior children of a node
  * are allocated together (from *next), depth first. */
 static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, int32_t ni, int32_t wi) {
-    int32_t slot[4];
+    wide_slot slot[4];
     int n = collapse_slots(bin, ni, slot);
     bvh4_node *w = &out[wi];
     for (int k = 0; k < 4; k++) {
@@ -466,18 +494,18 @@ static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, in
             w->count[k] = 0;
             continue;
         }
-        const bvh_node *c = &bin[slot[k]];
+        const bvh_node *c = &bin[slot[k].node];
         for (int a = 0; a < 3; a++) { w->bounds[a][k] = c->bmin[a]; w->bounds[3 + a][k] = c->bmax[a]; }
-        if (c->count > 0) {
-            w->child[k] = c->offset;
-            w->count[k] = c->count;
+        if (slot[k].count >= 0) {
+            w->child[k] = slot[k].first;
+            w->count[k] = slot[k].count;
         } else {
             w->child[k] = (*next)++;
             w->count[k] = -1;
         }
     }
     for (int k = 0; k < n; k++)
-        if (w->count[k] < 0) collapse_fill(bin, out, next, slot[k], w->child[k]);
+        if (slot[k].count < 0) collapse_fill(bin, out, next, slot[k].node, w->child[k]);
 }
 
 /* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. */
