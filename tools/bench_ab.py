@@ -13,6 +13,9 @@ must find the same hits. Then each round traces the rays once through
 every build in turn and once through Embree (embreex, if installed), one
 thread, timed in the thread's CPU time; the figures are medians over the
 rounds, with the median of the per-round ratios to the first build.
+Last, path tracing (Scene.render_tile over the image, --spp samples, one
+thread, closest and shadow rays): the images are compared with the first
+build's (bit for bit), then timed as the rays are.
 """
 
 import argparse
@@ -45,12 +48,15 @@ def main(argv=None):
     p.add_argument("--rays", type=int, default=1 << 20)
     p.add_argument("--rounds", type=int, default=9)
     p.add_argument("--no-embree", action="store_true")
+    p.add_argument("--resolution", type=int, default=64, help="path tracing: a square image of this side")
+    p.add_argument("--spp", type=int, default=4)
     args = p.parse_args(argv)
     names = [os.path.basename(c) for c in args.cores]
     scenes = []
     for path, name in zip(args.cores, names):
         core = load_core(path)
-        cargs, ckw, settings, (V, T) = bench.synthetic_scene(core, args.synthetic, args.shape, 128, 128)
+        cargs, ckw, settings, (V, T) = bench.synthetic_scene(core, args.synthetic, args.shape, args.resolution,
+                                                             args.resolution)
         c0 = time.thread_time()
         scene = core.Scene(*cargs, **ckw, **settings)
         build = time.thread_time() - c0
@@ -100,6 +106,28 @@ def main(argv=None):
         for name, x in zip(names[1:], times[1:]):
             line += f"; {name}/{names[0]} speed {statistics.median(a / b for a, b in zip(times[0], x)):.3f}"
         print(line)
+    w = args.resolution
+    images, times = [], [[] for _ in scenes]
+    for scene in scenes:
+        buf = np.empty((w, w, 4), np.float32)
+        scene.render_tile(0, 0, w, w, 0, args.spp, buf)
+        images.append(buf)
+    for name, img in zip(names[1:], images[1:]):
+        same = np.array_equal(img, images[0])
+        print(f"  path tracing {w}x{w}, {args.spp} spp: {name} vs {names[0]}: " +
+              ("bit-identical" if same else f"{int(np.any(img != images[0], axis=2).sum())} pixels differ"))
+    buf = np.empty((w, w, 4), np.float32)
+    for _ in range(args.rounds):
+        for i, scene in enumerate(scenes):
+            c0 = time.thread_time()
+            scene.render_tile(0, 0, w, w, 0, args.spp, buf)
+            times[i].append(time.thread_time() - c0)
+    med = [statistics.median(x) for x in times]
+    line = "  path tracing " + "  ".join(f"{name} {w * w * args.spp / m / 1e6:.3f}" for name, m in zip(names, med))
+    line += " Mpaths/s"
+    for name, x in zip(names[1:], times[1:]):
+        line += f"; {name}/{names[0]} speed {statistics.median(a / b for a, b in zip(times[0], x)):.3f}"
+    print(line)
 
 
 if __name__ == "__main__":
