@@ -643,6 +643,46 @@ static inline int lowest_bit(unsigned m) {
 #endif
 }
 
+/* Which of a leaf's first 4 triangles the watertight test may hit: it
+ * rejects a triangle on the float edge functions' mixed signs unless one is
+ * 0 (then it decides in double), and these are the same float operations
+ * (subtract, shear, edge products; no fused multiply-add under C11), four
+ * triangles a lane, so a cleared bit is a triangle intersect_triangle
+ * rejects; the set bits are tested by it in full, in leaf order. Off where
+ * the compiler may fuse the scalar test's multiply-adds (FMA enabled): the
+ * two would then round differently. */
+#if defined(BVH_SSE) && !defined(__FMA__)
+#define BVH_TRI4 1
+static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t count) {
+    const __m128 o = _mm_set_ps(0.0f, r->o.z, r->o.y, r->o.x);
+    __m128 v[3][4];  /* [vertex][lane]: x, y, z, - of the vertex minus the origin */
+    for (int j = 0; j < 4; j++) {
+        const float *t = tv + 9 * (size_t)(j < count ? j : count - 1);
+        __m128 c = _mm_loadu_ps(t + 5);  /* t5..t8: never past the triangle's end */
+        v[0][j] = _mm_sub_ps(_mm_loadu_ps(t), o);
+        v[1][j] = _mm_sub_ps(_mm_loadu_ps(t + 3), o);
+        v[2][j] = _mm_sub_ps(_mm_shuffle_ps(c, c, _MM_SHUFFLE(0, 3, 2, 1)), o);
+    }
+    for (int i = 0; i < 3; i++) _MM_TRANSPOSE4_PS(v[i][0], v[i][1], v[i][2], v[i][3]);  /* now [vertex][axis] */
+    const __m128 sx = _mm_set1_ps(r->sx), sy = _mm_set1_ps(r->sy);
+    __m128 px[3], py[3];
+    for (int i = 0; i < 3; i++) {
+        __m128 z = v[i][r->kz];
+        px[i] = _mm_add_ps(v[i][r->kx], _mm_mul_ps(sx, z));
+        py[i] = _mm_add_ps(v[i][r->ky], _mm_mul_ps(sy, z));
+    }
+    __m128 e0 = _mm_sub_ps(_mm_mul_ps(px[1], py[2]), _mm_mul_ps(py[1], px[2]));
+    __m128 e1 = _mm_sub_ps(_mm_mul_ps(px[2], py[0]), _mm_mul_ps(py[2], px[0]));
+    __m128 e2 = _mm_sub_ps(_mm_mul_ps(px[0], py[1]), _mm_mul_ps(py[0], px[1]));
+    const __m128 zero = _mm_setzero_ps();
+    __m128 any_zero = _mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(e0, zero), _mm_cmpeq_ps(e1, zero)), _mm_cmpeq_ps(e2, zero));
+    __m128 any_neg = _mm_or_ps(_mm_or_ps(_mm_cmplt_ps(e0, zero), _mm_cmplt_ps(e1, zero)), _mm_cmplt_ps(e2, zero));
+    __m128 any_pos = _mm_or_ps(_mm_or_ps(_mm_cmpgt_ps(e0, zero), _mm_cmpgt_ps(e1, zero)), _mm_cmpgt_ps(e2, zero));
+    unsigned reject = (unsigned)_mm_movemask_ps(_mm_andnot_ps(any_zero, _mm_and_ps(any_neg, any_pos)));
+    return ~reject & ((1u << (count < 4 ? count : 4)) - 1u);
+}
+#endif
+
 /* The binary tree's interior nodes are at most BVH_MAX_SAH_DEPTH levels of
  * SAH splits deep, then median splits halve a node until it is a leaf of at
  * most BVH_MAX_LEAF (fewer than 2^31 triangles: 28 levels). A wide node is a
@@ -707,13 +747,22 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
                 continue;
             }
         } else {
-            for (int32_t i = 0; i < cur.count; i++) {
-                int32_t k = cur.child + i;
-                float t, b[3];
-                if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)k, hit->t, &t, b)) {
-                    hit->t = t;
-                    hit->b[0] = b[0]; hit->b[1] = b[1]; hit->b[2] = b[2];
-                    hit->prim = k;
+            for (int32_t i = 0; i < cur.count; i += 4) {
+                int32_t left = cur.count - i;
+#ifdef BVH_TRI4
+                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)(cur.child + i), left);
+#else
+                unsigned cand = left < 4 ? (1u << left) - 1u : 15u;
+#endif
+                while (cand) {
+                    int32_t k = cur.child + i + lowest_bit(cand);
+                    cand &= cand - 1;
+                    float t, b[3];
+                    if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)k, hit->t, &t, b)) {
+                        hit->t = t;
+                        hit->b[0] = b[0]; hit->b[1] = b[1]; hit->b[2] = b[2];
+                        hit->prim = k;
+                    }
                 }
             }
         }
@@ -745,10 +794,19 @@ int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
                 continue;
             }
             /* Any hit ends the search: leaves are tested as they are found. */
-            for (int32_t i = 0; i < n->count[k]; i++) {
-                float t, b[3];
-                if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)(n->child[k] + i), tmax, &t, b))
-                    return 1;
+            for (int32_t i = 0; i < n->count[k]; i += 4) {
+                int32_t first = n->child[k] + i, left = n->count[k] - i;
+#ifdef BVH_TRI4
+                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)first, left);
+#else
+                unsigned cand = left < 4 ? (1u << left) - 1u : 15u;
+#endif
+                while (cand) {
+                    int32_t j = first + lowest_bit(cand);
+                    cand &= cand - 1;
+                    float t, b[3];
+                    if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)j, tmax, &t, b)) return 1;
+                }
             }
         }
         if (sp == 0) break;
