@@ -428,17 +428,27 @@ typedef struct {
     int32_t node, first, count;
 } wide_slot;
 
+/* The triangles under binary node ni if at most `limit` (more: some number
+ * above it), and the first of them in *first (a subtree is one range of the
+ * leaf order, from its leftmost leaf). Visits at most 2 limit nodes: every
+ * leaf holds a triangle. */
+static int32_t subtree_tris(const bvh_node *bin, int32_t ni, int32_t limit, int32_t *first) {
+    if (bin[ni].count > 0) {
+        *first = bin[ni].offset;
+        return bin[ni].count;
+    }
+    if (limit < 2) return limit + 1;  /* an interior node has two leaves, so two triangles or more */
+    int32_t unused, l = subtree_tris(bin, bin[ni].offset, limit - 1, first);
+    if (l > limit - 1) return limit + 1;
+    return l + subtree_tris(bin, bin[ni].offset + 1, limit - l, &unused);
+}
+
 static wide_slot make_slot(const bvh_node *bin, int32_t ni) {
     wide_slot s = {ni, bin[ni].offset, bin[ni].count};
-    if (s.count > 0) return s;
-    /* A subtree is one range of the leaf order: its leftmost leaf's first
-     * triangle to its rightmost leaf's last. */
-    int32_t l = ni, r = ni;
-    while (bin[l].count <= 0) l = bin[l].offset;
-    while (bin[r].count <= 0) r = bin[r].offset + 1;
-    int32_t n = bin[r].offset + bin[r].count - bin[l].offset;
-    s.first = bin[l].offset;
-    s.count = n <= BVH4_LEAF_TRIS ? n : -1;
+    if (s.count > 0) return s;  /* a leaf of the build stays one, of any size */
+    s.count = -1;
+    int32_t n = subtree_tris(bin, ni, BVH4_LEAF_TRIS, &s.first);
+    if (n <= BVH4_LEAF_TRIS) s.count = n;
     return s;
 }
 
@@ -470,23 +480,14 @@ static int collapse_slots(const bvh_node *bin, int32_t ni, wide_slot slot[4]) {
     return n;
 }
 
-/* Wide nodes under binary node ni, and the depth of the deepest (ni's at `depth`). */
-static int32_t collapse_count(const bvh_node *bin, int32_t ni, int32_t depth, int32_t *max_depth) {
-    wide_slot slot[4];
-    int n = collapse_slots(bin, ni, slot);
-    int32_t total = 1;
-    if (depth > *max_depth) *max_depth = depth;
-    for (int k = 0; k < n; k++)
-        if (slot[k].count < 0) total += collapse_count(bin, slot[k].node, depth + 1, max_depth);
-    return total;
-}
-
-/* Fills wide node wi from binary node ni; the interior children of a node
- * are allocated together (from *next), depth first. */
-static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, int32_t ni, int32_t wi) {
+/* Fills wide node wi (at level `depth`) from binary node ni; the interior
+ * children of a node are allocated together (from *next), depth first. */
+static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, int32_t ni, int32_t wi,
+                          int32_t depth, int32_t *max_depth) {
     wide_slot slot[4];
     int n = collapse_slots(bin, ni, slot);
     bvh4_node *w = &out[wi];
+    if (depth > *max_depth) *max_depth = depth;
     for (int k = 0; k < 4; k++) {
         if (k >= n) {
             for (int a = 0; a < 3; a++) { w->bounds[a][k] = INFINITY; w->bounds[3 + a][k] = -INFINITY; }
@@ -505,20 +506,29 @@ static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, in
         }
     }
     for (int k = 0; k < n; k++)
-        if (slot[k].count < 0) collapse_fill(bin, out, next, slot[k].node, w->child[k]);
+        if (slot[k].count < 0) collapse_fill(bin, out, next, slot[k].node, w->child[k], depth + 1, max_depth);
 }
 
-/* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. */
+/* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. A wide
+ * node is a binary interior node (or the root leaf), so the binary tree's
+ * interior count bounds the wide one's: filled in a scratch array of that
+ * size, then copied to one of the exact size. */
 static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
     bvh->sah = binary_sah(bin, bin_count);
     for (int a = 0; a < 3; a++) { bvh->bmin[a] = bin[0].bmin[a]; bvh->bmax[a] = bin[0].bmax[a]; }
-    int32_t depth = 1;
-    int32_t count = collapse_count(bin, 0, 1, &depth);
+    int32_t bound = bin_count > 1 ? (bin_count - 1) / 2 : 1;
+    bvh4_node *scratch = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)bound);
+    if (!scratch) return -1;
+    int32_t count = 1, depth = 1;
+    collapse_fill(bin, scratch, &count, 0, 0, 1, &depth);
     bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)count);
-    if (!nodes) return -1;
+    if (!nodes) {
+        free(scratch);
+        return -1;
+    }
     advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)count);
-    int32_t next = 1;
-    collapse_fill(bin, nodes, &next, 0, 0);
+    memcpy(nodes, scratch, sizeof(bvh4_node) * (size_t)count);
+    free(scratch);
     bvh->nodes = nodes;
     bvh->node_count = count;
     bvh->depth = depth;
