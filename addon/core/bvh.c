@@ -107,10 +107,11 @@ static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count);
 
 /* The arrays a traversal reads at random (nodes, triangles) on huge pages
  * where Linux gives them on request (transparent_hugepage "madvise", the
- * common default; Embree asks for them too): at a few tens of MB one 4 KiB
- * page per node visited misses the TLB. Only the 2 MiB-aligned part of
- * the range gets them, so nothing is allocated beyond it. Call before the
- * memory is first written. */
+ * common default): at a few tens of MB one 4 KiB page per node visited
+ * misses the TLB. Only the 2 MiB-aligned part of the range gets them, so
+ * nothing is allocated beyond it; arrays too small to hold one are left
+ * alone (advice on the heap splits its mapping). Call before the memory
+ * is first written. */
 static void advise_huge_pages(void *p, size_t bytes) {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
     if (bytes < ((size_t)4 << 20)) return;
@@ -416,10 +417,10 @@ static float node_half_area(const bvh_node *n) {
 }
 
 /* A binary subtree of at most this many triangles becomes one leaf slot:
- * its triangles tested one after the other instead of a node of two small
- * leaves (which was most of the bottom level: 42% of the nodes had two
- * slots). 18% less memory on the 1M-triangle sphere, throughput within
- * the noise (tools/bench.py). */
+ * its triangles tested together (one SSE screen, tri4_candidates) instead
+ * of a node of two small leaves (which was most of the bottom level: 42%
+ * of the nodes had two slots). 18% less memory on the 1M-triangle sphere,
+ * throughput within the noise; 8 was no faster (tools/bench_ab.py). */
 #define BVH4_LEAF_TRIS 4
 
 /* A slot of a wide node: a binary node, and its triangles [first, first +
@@ -653,12 +654,12 @@ static inline int lowest_bit(unsigned m) {
 #endif
 }
 
-/* Which of a leaf's first 4 triangles the watertight test may hit: it
- * rejects a triangle on the float edge functions' mixed signs unless one is
- * 0 (then it decides in double), and these are the same float operations
- * (subtract, shear, edge products; no fused multiply-add under C11), four
- * triangles a lane, so a cleared bit is a triangle intersect_triangle
- * rejects; the set bits are tested by it in full, in leaf order. Off where
+/* Which of the min(count, 4) triangles at tv the watertight test may hit:
+ * it rejects a triangle on the float edge functions' mixed signs unless one
+ * is 0 (then it decides in double), and these are the same float operations
+ * (subtract, shear, edge products, each rounded), one triangle a lane, so a
+ * cleared bit is a triangle intersect_triangle rejects; the set bits are
+ * tested by it in full, in leaf order. count >= 1. Off where
  * the compiler may fuse the scalar test's multiply-adds (FMA enabled): the
  * two would then round differently. */
 #if defined(BVH_SSE) && !defined(__FMA__)
