@@ -138,58 +138,64 @@ static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, in
     split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &lcb, &rb, &rcb, depth);
 }
 
-static inline float centroid_axis(const prim_ref *p, int axis) { return p->lo[axis] + p->hi[axis]; }
-
-/* Exact SAH over every split of the range sorted along each axis: sorts of
- * at most BVH_SWEEP_MAX keys, the references moved once, for the axis
- * chosen. The children's boxes come from the sweep (their centroid boxes
- * are not needed: they are small too). */
+/* Exact SAH over every split of the range sorted along each axis, the
+ * references moved once, for the axis chosen. The children's boxes come
+ * from the sweep (their centroid boxes are not needed: they are small too).
+ * No branch depends on the data but the leaf or split decision: the sort is
+ * by rank (how many keys come before, ties by input position: stable, so
+ * the order depends on the input order only), the best split a select. */
 static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
-    uint8_t ord[3][BVH_SWEEP_MAX];
-    for (int a = 0; a < 3; a++) {
-        /* Insertion sort by centroid, stable: the order depends on the input order only. */
-        float key[BVH_SWEEP_MAX];
-        for (int32_t i = 0; i < n; i++) {
-            float k = centroid_axis(&r[i], a);
-            int32_t j = i - 1;
-            while (j >= 0 && key[j] > k) { key[j + 1] = key[j]; ord[a][j + 1] = ord[a][j]; j--; }
-            key[j + 1] = k;
-            ord[a][j + 1] = (uint8_t)i;
-        }
+    f4 lo[BVH_SWEEP_MAX], hi[BVH_SWEEP_MAX];
+    float key[3][BVH_SWEEP_MAX];
+    for (int32_t i = 0; i < n; i++) {
+        float c[4];
+        lo[i] = ref_lo(&r[i]);
+        hi[i] = ref_hi(&r[i]);
+        f4_store(c, f4_add(lo[i], hi[i]));
+        key[0][i] = c[0]; key[1][i] = c[1]; key[2][i] = c[2];
     }
+    uint8_t ord[3][BVH_SWEEP_MAX];
+    for (int a = 0; a < 3; a++)
+        for (int32_t i = 0; i < n; i++) {
+            float k = key[a][i];
+            int32_t rank = 0;
+            for (int32_t j = 0; j < i; j++) rank += key[a][j] <= k;
+            for (int32_t j = i + 1; j < n; j++) rank += key[a][j] < k;
+            ord[a][rank] = (uint8_t)i;
+        }
     float best_cost = INFINITY;
     int best_axis = -1;
     int32_t best_i = -1;
-    box4 best_l = box_empty(), best_r = box_empty();
     for (int a = 0; a < 3; a++) {
-        box4 right[BVH_SWEEP_MAX];
         float right_area[BVH_SWEEP_MAX];
         box4 acc = box_empty();
         for (int32_t i = n - 1; i > 0; i--) {
-            const prim_ref *p = &r[ord[a][i]];
-            box_grow(&acc, ref_lo(p), ref_hi(p));
-            right[i] = acc;
+            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
             right_area[i] = box_half_area(&acc);
         }
         acc = box_empty();
         for (int32_t i = 0; i < n - 1; i++) {
-            const prim_ref *p = &r[ord[a][i]];
-            box_grow(&acc, ref_lo(p), ref_hi(p));
+            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
             float cost = box_half_area(&acc) * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
-            if (cost < best_cost) {
-                best_cost = cost; best_axis = a; best_i = i;
-                best_l = acc; best_r = right[i + 1];
-            }
+            int better = cost < best_cost;
+            best_cost = better ? cost : best_cost;
+            best_axis = better ? a : best_axis;
+            best_i = better ? i : best_i;
         }
     }
     float area = box_half_area(bounds);
     float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
     if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays the leaf it was made */
     if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
+    box4 best_l = box_empty(), best_r = box_empty();
     prim_ref tmp[BVH_SWEEP_MAX];
-    for (int32_t i = 0; i < n; i++) tmp[i] = r[ord[best_axis][i]];
+    for (int32_t i = 0; i < n; i++) {
+        int32_t k = ord[best_axis][i];
+        box_grow(i <= best_i ? &best_l : &best_r, lo[k], hi[k]);
+        tmp[i] = r[k];
+    }
     memcpy(r, tmp, sizeof(prim_ref) * (size_t)n);
     split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_l, &best_r, &best_r,
                       depth);
@@ -200,6 +206,64 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
  * The binning and the partition must use this one expression. */
 static inline void bin_of(f4 centroid, f4 clo, f4 scale, f4 last, int32_t b[4]) {
     f4_trunc(f4_min(f4_mul(f4_sub(centroid, clo), scale), last), b);
+}
+/* The same, the three indices in registers. */
+static inline void bin_xyz(f4 centroid, f4 clo, f4 scale, f4 last, int32_t *x, int32_t *y, int32_t *z) {
+#ifdef BVH_SSE
+    __m128i k = _mm_cvttps_epi32(f4_min(f4_mul(f4_sub(centroid, clo), scale), last));
+    *x = _mm_cvtsi128_si32(k);
+    *y = _mm_cvtsi128_si32(_mm_shuffle_epi32(k, _MM_SHUFFLE(1, 1, 1, 1)));
+    *z = _mm_cvtsi128_si32(_mm_shuffle_epi32(k, _MM_SHUFFLE(2, 2, 2, 2)));
+#else
+    int32_t b[4];
+    bin_of(centroid, clo, scale, last, b);
+    *x = b[0]; *y = b[1]; *z = b[2];
+#endif
+}
+
+/* 1 when the centroid's bin on axis is at most split_bin (bin_of's expression). */
+static inline int32_t bin_side(f4 centroid, f4 clo, f4 scale, f4 last, int axis, int32_t split_bin) {
+#ifdef BVH_SSE
+    __m128i k = _mm_cvttps_epi32(f4_min(f4_mul(f4_sub(centroid, clo), scale), last));
+    int right = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(k, _mm_set1_epi32(split_bin))));
+    return ((right >> axis) & 1) ^ 1;
+#else
+    int32_t b[4];
+    bin_of(centroid, clo, scale, last, b);
+    return b[axis] <= split_bin;
+#endif
+}
+
+/* Lomuto's partition without a branch on the side (a mesh's or a soup's
+ * sides are unpredictable): every reference is swapped with the first one
+ * not yet known to go left, and the boundary moves by the side, 0 or 1. The
+ * left side keeps its order, the right one is rotated: the order depends on
+ * the input order only. A centroid reaches its own side's box only: the
+ * other side gets it offset by an infinity (min and max keep their second
+ * operand on the NaN of inf - inf). *mid: the first reference on the right. */
+static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
+                           int32_t split_bin, box4 *lcb, box4 *rcb, int32_t *mid) {
+    const float inf = INFINITY;
+    /* offset[side]: 0 for the side's own box, inf for the other. */
+    const f4 off_l[2] = {f4_splat(inf), f4_splat(0.0f)}, off_r[2] = {f4_splat(0.0f), f4_splat(inf)};
+    box4 l = *lcb, r = *rcb;
+    int32_t j = start;
+    for (int32_t i = start; i < end; i++) {
+        f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
+        f4 c = f4_add(f4_xyz(lo), hi);
+        int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
+        l.lo = f4_min(f4_add(c, off_l[left]), l.lo);
+        l.hi = f4_max(f4_sub(c, off_l[left]), l.hi);
+        r.lo = f4_min(f4_add(c, off_r[left]), r.lo);
+        r.hi = f4_max(f4_sub(c, off_r[left]), r.hi);
+        f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
+        f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
+        f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
+        j += left;
+    }
+    *lcb = l;
+    *rcb = r;
+    *mid = j;
 }
 
 /* The two children of a node are allocated together, in depth-first order. */
@@ -236,7 +300,8 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     const f4 last = f4_splat((float)(BVH_BINS - 1));
     /* Two sets of bins, for even and odd triangles: neighbours in a mesh
      * fall in the same bin, and one set would chain every update on the
-     * previous one's store. */
+     * previous one's store. The three bin indices stay in registers (no
+     * store and reload before the bins' addresses are known). */
     box4 bins[3][BVH_BINS], bins1[3][BVH_BINS];
     int32_t counts[3][BVH_BINS], counts1[3][BVH_BINS];
     for (int a = 0; a < 3; a++)
@@ -247,23 +312,29 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     const prim_ref *r = bd->refs;
     int32_t i = start;
     for (; i + 1 < end; i += 2) {
-        int32_t b0[4], b1[4];
+        int32_t x0, y0, z0, x1, y1, z1;
         f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
         f4 lo1 = ref_lo(&r[i + 1]), hi1 = ref_hi(&r[i + 1]);
-        bin_of(f4_add(lo0, hi0), lo4, scale4, last, b0);
-        bin_of(f4_add(lo1, hi1), lo4, scale4, last, b1);
-        for (int a = 0; a < 3; a++) {
-            box_grow(&bins[a][b0[a]], lo0, hi0);
-            counts[a][b0[a]]++;
-            box_grow(&bins1[a][b1[a]], lo1, hi1);
-            counts1[a][b1[a]]++;
-        }
+        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
+        bin_xyz(f4_add(lo1, hi1), lo4, scale4, last, &x1, &y1, &z1);
+        box_grow(&bins[0][x0], lo0, hi0);
+        box_grow(&bins1[0][x1], lo1, hi1);
+        box_grow(&bins[1][y0], lo0, hi0);
+        box_grow(&bins1[1][y1], lo1, hi1);
+        box_grow(&bins[2][z0], lo0, hi0);
+        box_grow(&bins1[2][z1], lo1, hi1);
+        counts[0][x0]++; counts1[0][x1]++;
+        counts[1][y0]++; counts1[1][y1]++;
+        counts[2][z0]++; counts1[2][z1]++;
     }
     if (i < end) {
-        int32_t b0[4];
+        int32_t x0, y0, z0;
         f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
-        bin_of(f4_add(lo0, hi0), lo4, scale4, last, b0);
-        for (int a = 0; a < 3; a++) { box_grow(&bins[a][b0[a]], lo0, hi0); counts[a][b0[a]]++; }
+        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
+        box_grow(&bins[0][x0], lo0, hi0);
+        box_grow(&bins[1][y0], lo0, hi0);
+        box_grow(&bins[2][z0], lo0, hi0);
+        counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
     }
     for (int a = 0; a < 3; a++)
         for (int b = 0; b < BVH_BINS; b++) {
@@ -306,19 +377,7 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     prim_ref *w = bd->refs;
-    int32_t j = end - 1;
-    i = start;
-    while (i <= j) {
-        int32_t b[4];
-        f4 c = ref_centroid(&w[i]);
-        bin_of(c, lo4, scale4, last, b);
-        if (b[best_axis] <= best_bin) { box_grow_point(&lcb, c); i++; }
-        else {
-            prim_ref tmp = w[i]; w[i] = w[j]; w[j] = tmp;
-            box_grow_point(&rcb, c);
-            j--;
-        }
-    }
+    partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &lcb, &rcb, &i);
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
