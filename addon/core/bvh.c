@@ -14,6 +14,9 @@
 #include <string.h>
 
 #define BVH_BINS 16
+#ifndef BVH_TWO_SETS
+#define BVH_TWO_SETS 64
+#endif
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 #define BVH_MAX_LEAF 8
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
@@ -306,11 +309,27 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     int32_t counts[3][BVH_BINS], counts1[3][BVH_BINS];
     for (int a = 0; a < 3; a++)
         for (int b = 0; b < BVH_BINS; b++) {
-            bins[a][b] = bins1[a][b] = box_empty();
-            counts[a][b] = counts1[a][b] = 0;
+            bins[a][b] = box_empty();
+            counts[a][b] = 0;
         }
     const prim_ref *r = bd->refs;
     int32_t i = start;
+    int two = n >= BVH_TWO_SETS;
+    if (two)
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < BVH_BINS; b++) {
+                bins1[a][b] = box_empty();
+                counts1[a][b] = 0;
+            }
+    for (; i + 1 < end && !two; i++) {
+        int32_t x0, y0, z0;
+        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
+        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
+        box_grow(&bins[0][x0], lo0, hi0);
+        box_grow(&bins[1][y0], lo0, hi0);
+        box_grow(&bins[2][z0], lo0, hi0);
+        counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
+    }
     for (; i + 1 < end; i += 2) {
         int32_t x0, y0, z0, x1, y1, z1;
         f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
@@ -336,11 +355,12 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
         box_grow(&bins[2][z0], lo0, hi0);
         counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
     }
-    for (int a = 0; a < 3; a++)
-        for (int b = 0; b < BVH_BINS; b++) {
-            box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
-            counts[a][b] += counts1[a][b];
-        }
+    if (two)
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < BVH_BINS; b++) {
+                box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
+                counts[a][b] += counts1[a][b];
+            }
     float best_cost = INFINITY;
     int best_axis = -1, best_bin = -1;
     for (int a = 0; a < 3; a++) {
@@ -385,18 +405,32 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &lcb, &rb, &rcb, depth);
 }
 
+/* The node block: children pairs on 64-byte lines, the root alone at index
+ * 0, so the nodes start one node past a line. */
+static bvh_node *block_nodes(void *block) {
+    uintptr_t p = ((uintptr_t)block + BVH_LINE - 1) / BVH_LINE * BVH_LINE;
+    return (bvh_node *)p + 1;
+}
+static size_t block_bytes(int32_t nodes) { return sizeof(bvh_node) * ((size_t)nodes + 1) + BVH_LINE - 1; }
+
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
     bvh->node_block = NULL; bvh->nodes = NULL; bvh->node_count = 0;
     bvh->tri_verts = NULL; bvh->tri_index = NULL; bvh->tri_count = tri_count;
     if (tri_count <= 0) return 0;
-    prim_ref *refs = malloc(sizeof(prim_ref) * (size_t)tri_count);
-    int32_t *idx = malloc(sizeof(int32_t) * (size_t)tri_count);
-    bvh_node *nodes = malloc(sizeof(bvh_node) * (size_t)(2 * tri_count - 1));
+    /* The references live in the leaf-order vertices' allocation (36 bytes a
+     * triangle, 32 for a reference), dead once their ids are read: one large
+     * allocation instead of two, and half the fresh pages. The nodes are
+     * built in their block, which is shrunk to the tree after. */
+    _Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri_verts");
     float *tv = malloc(sizeof(float) * 9 * (size_t)tri_count);
-    if (!refs || !idx || !nodes || !tv) {
-        free(refs); free(idx); free(nodes); free(tv);
+    int32_t *idx = malloc(sizeof(int32_t) * (size_t)tri_count);
+    void *block = malloc(block_bytes(2 * tri_count - 1));
+    if (!tv || !idx || !block) {
+        free(tv); free(idx); free(block);
         return -1;
     }
+    prim_ref *refs = (prim_ref *)(void *)tv;
+    bvh_node *nodes = block_nodes(block);
     box4 bounds = box_empty(), cbounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
@@ -412,24 +446,21 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
     }
     builder bd = {refs, nodes, 1};
     build_node(&bd, 0, 0, tri_count, &bounds, &cbounds, 0);
-    for (int32_t i = 0; i < tri_count; i++) {
-        idx[i] = refs[i].id;
-        memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
-    }
-    free(refs);
-    /* Children pairs on 64-byte lines: the root is alone at index 0, so the
-     * block starts one node before a line. */
-    size_t block_bytes = sizeof(bvh_node) * (size_t)(bd.node_count + 1);
-    block_bytes = (block_bytes + BVH_LINE - 1) / BVH_LINE * BVH_LINE;
-    void *block = aligned_alloc(BVH_LINE, block_bytes);
-    if (!block) {
-        free(nodes); free(idx); free(tv);
-        return -1;
+    for (int32_t i = 0; i < tri_count; i++) idx[i] = refs[i].id;
+    for (int32_t i = 0; i < tri_count; i++) memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
+    size_t offset = (size_t)((char *)nodes - (char *)block);
+    void *shrunk = realloc(block, block_bytes(bd.node_count));
+    if (shrunk) {
+        block = shrunk;
+        nodes = block_nodes(block);
+        /* realloc keeps the bytes, not the alignment: move them to the line if it moved. */
+        if ((size_t)((char *)nodes - (char *)block) != offset)
+            memmove(nodes, (char *)block + offset, sizeof(bvh_node) * (size_t)bd.node_count);
+    } else {
+        nodes = block_nodes(block);
     }
     bvh->node_block = block;
-    bvh->nodes = (bvh_node *)block + 1;
-    memcpy(bvh->nodes, nodes, sizeof(bvh_node) * (size_t)bd.node_count);
-    free(nodes);
+    bvh->nodes = nodes;
     bvh->node_count = bd.node_count;
     bvh->tri_verts = tv;
     bvh->tri_index = idx;
