@@ -14,6 +14,16 @@
 #include <string.h>
 
 #define BVH_BINS 16
+/* References asked for ahead in the linear passes: the top levels' ranges
+ * are far larger than the caches. A hint only. */
+#define BVH_PREFETCH 32
+#if defined(__GNUC__) || defined(__clang__)
+#define prefetch_read(p) __builtin_prefetch((p), 0)
+#define prefetch_write(p) __builtin_prefetch((p), 1)
+#else
+#define prefetch_read(p) ((void)0)
+#define prefetch_write(p) ((void)0)
+#endif
 #ifndef BVH_TWO_SETS
 #define BVH_TWO_SETS 64
 #endif
@@ -252,6 +262,7 @@ static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 s
     box4 l = *lcb, r = *rcb;
     int32_t j = start;
     for (int32_t i = start; i < end; i++) {
+        if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
         f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
         f4 c = f4_add(f4_xyz(lo), hi);
         int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
@@ -331,6 +342,10 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
         counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
     }
     for (; i + 1 < end; i += 2) {
+        if (i + BVH_PREFETCH + 1 < end) {
+            prefetch_read(&r[i + BVH_PREFETCH]);
+            prefetch_read(&r[i + BVH_PREFETCH + 1]);
+        }
         int32_t x0, y0, z0, x1, y1, z1;
         f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
         f4 lo1 = ref_lo(&r[i + 1]), hi1 = ref_hi(&r[i + 1]);
@@ -447,7 +462,11 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
     builder bd = {refs, nodes, 1};
     build_node(&bd, 0, 0, tri_count, &bounds, &cbounds, 0);
     for (int32_t i = 0; i < tri_count; i++) idx[i] = refs[i].id;
-    for (int32_t i = 0; i < tri_count; i++) memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
+    /* The gather reads rows at random: ask for them ahead. */
+    for (int32_t i = 0; i < tri_count; i++) {
+        if (i + BVH_PREFETCH < tri_count) prefetch_read(verts + 9 * (size_t)idx[i + BVH_PREFETCH]);
+        memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
+    }
     size_t offset = (size_t)((char *)nodes - (char *)block);
     void *shrunk = realloc(block, block_bytes(bd.node_count));
     if (shrunk) {
