@@ -29,6 +29,7 @@
 #endif
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 #define BVH_MAX_LEAF 8
+#define BVH_SMALL_KEYS ((BVH_SWEEP_MAX + 3) / 4 * 4)
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
 #define BVH_STACK 128
 #define BVH_LINE 64               /* bytes of a cache line: one pair of children */
@@ -161,7 +162,11 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
     f4 lo[BVH_SWEEP_MAX], hi[BVH_SWEEP_MAX];
-    float key[3][BVH_SWEEP_MAX];
+    /* Keys padded with +inf up to a multiple of 4: padding ranks after every
+     * key (after a key of +inf too, by position). */
+    float key[3][BVH_SMALL_KEYS];
+    for (int a = 0; a < 3; a++)
+        for (int32_t j = n; j < BVH_SMALL_KEYS; j++) key[a][j] = INFINITY;
     for (int32_t i = 0; i < n; i++) {
         float c[4];
         lo[i] = ref_lo(&r[i]);
@@ -170,12 +175,30 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         key[0][i] = c[0]; key[1][i] = c[1]; key[2][i] = c[2];
     }
     uint8_t ord[3][BVH_SWEEP_MAX];
+    int32_t groups = (n + 3) / 4;
     for (int a = 0; a < 3; a++)
         for (int32_t i = 0; i < n; i++) {
             float k = key[a][i];
+#ifdef BVH_SSE
+            /* Four keys a step: the masks are -1 where a key comes first. */
+            __m128 kk = _mm_set1_ps(k);
+            __m128i acc = _mm_setzero_si128(), pos = _mm_set_epi32(3, 2, 1, 0), four = _mm_set1_epi32(4),
+                    ii = _mm_set1_epi32(i);
+            for (int32_t g = 0; g < groups; g++) {
+                __m128 kj = _mm_loadu_ps(&key[a][4 * g]);
+                __m128 before = _mm_or_ps(_mm_cmplt_ps(kj, kk),
+                                          _mm_and_ps(_mm_cmpeq_ps(kj, kk), _mm_castsi128_ps(_mm_cmplt_epi32(pos, ii))));
+                acc = _mm_sub_epi32(acc, _mm_castps_si128(before));
+                pos = _mm_add_epi32(pos, four);
+            }
+            acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(1, 0, 3, 2)));
+            acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(2, 3, 0, 1)));
+            int32_t rank = _mm_cvtsi128_si32(acc);
+#else
             int32_t rank = 0;
             for (int32_t j = 0; j < i; j++) rank += key[a][j] <= k;
             for (int32_t j = i + 1; j < n; j++) rank += key[a][j] < k;
+#endif
             ord[a][rank] = (uint8_t)i;
         }
     float best_cost = INFINITY;
