@@ -472,15 +472,17 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
     box4 bounds = box_empty(), cbounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
+        /* Corners as four floats: the third's lane 3 is the next triangle's
+         * first float (the last triangle's third corner is read as three). */
+        f4 c0 = f4_load(t), c1 = f4_load(t + 3);
+        f4 c2 = i + 1 < tri_count ? f4_load(t + 6) : f4_set(t[6], t[7], t[8]);
+        f4 lo = f4_xyz(f4_min(c0, f4_min(c1, c2))), hi = f4_xyz(f4_max(c0, f4_max(c1, c2)));
         prim_ref *p = &refs[i];
-        for (int a = 0; a < 3; a++) {
-            p->lo[a] = kmin(t[a], kmin(t[3 + a], t[6 + a]));
-            p->hi[a] = kmax(t[a], kmax(t[3 + a], t[6 + a]));
-        }
+        f4_store(p->lo, lo);
+        f4_store(p->hi, hi);
         p->id = i;
-        p->pad = 0;
-        box_grow(&bounds, ref_lo(p), ref_hi(p));
-        box_grow_point(&cbounds, ref_centroid(p));
+        box_grow(&bounds, lo, hi);
+        box_grow_point(&cbounds, f4_add(lo, hi));
     }
     builder bd = {refs, nodes, 1};
     build_node(&bd, 0, 0, tri_count, &bounds, &cbounds, 0);
