@@ -175,13 +175,13 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         key[0][i] = c[0]; key[1][i] = c[1]; key[2][i] = c[2];
     }
     uint8_t ord[3][BVH_SWEEP_MAX];
-    int32_t groups = (n + 3) / 4;
     for (int a = 0; a < 3; a++)
         for (int32_t i = 0; i < n; i++) {
             float k = key[a][i];
 #ifdef BVH_SSE
             /* Four keys a step: the masks are -1 where a key comes first. */
             __m128 kk = _mm_set1_ps(k);
+            int32_t groups = (n + 3) / 4;
             __m128i acc = _mm_setzero_si128(), pos = _mm_set_epi32(3, 2, 1, 0), four = _mm_set1_epi32(4),
                     ii = _mm_set1_epi32(i);
             for (int32_t g = 0; g < groups; g++) {
