@@ -18,8 +18,22 @@
 #endif
 
 #define BVH_BINS 16
+/* References asked for ahead in the linear passes: the top levels' ranges
+ * are far larger than the caches. A hint only. */
+#define BVH_PREFETCH 32
+#if defined(__GNUC__) || defined(__clang__)
+#define prefetch_read(p) __builtin_prefetch((p), 0)
+#define prefetch_write(p) __builtin_prefetch((p), 1)
+#else
+#define prefetch_read(p) ((void)0)
+#define prefetch_write(p) ((void)0)
+#endif
+#ifndef BVH_TWO_SETS
+#define BVH_TWO_SETS 64
+#endif
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 #define BVH_MAX_LEAF 8
+#define BVH_SMALL_KEYS ((BVH_SWEEP_MAX + 3) / 4 * 4)
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
 #define BVH_TRAVERSAL_COST 1.0f  /* relative to one triangle test */
 
@@ -161,58 +175,86 @@ static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, in
     split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &lcb, &rb, &rcb, depth);
 }
 
-static inline float centroid_axis(const prim_ref *p, int axis) { return p->lo[axis] + p->hi[axis]; }
-
-/* Exact SAH over every split of the range sorted along each axis: sorts of
- * at most BVH_SWEEP_MAX keys, the references moved once, for the axis
- * chosen. The children's boxes come from the sweep (their centroid boxes
- * are not needed: they are small too). */
+/* Exact SAH over every split of the range sorted along each axis, the
+ * references moved once, for the axis chosen. The children's boxes come
+ * from the sweep (their centroid boxes are not needed: they are small too).
+ * No branch depends on the data but the leaf or split decision: the sort is
+ * by rank (how many keys come before, ties by input position: stable, so
+ * the order depends on the input order only), the best split a select. */
 static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
-    uint8_t ord[3][BVH_SWEEP_MAX];
-    for (int a = 0; a < 3; a++) {
-        /* Insertion sort by centroid, stable: the order depends on the input order only. */
-        float key[BVH_SWEEP_MAX];
-        for (int32_t i = 0; i < n; i++) {
-            float k = centroid_axis(&r[i], a);
-            int32_t j = i - 1;
-            while (j >= 0 && key[j] > k) { key[j + 1] = key[j]; ord[a][j + 1] = ord[a][j]; j--; }
-            key[j + 1] = k;
-            ord[a][j + 1] = (uint8_t)i;
-        }
+    f4 lo[BVH_SWEEP_MAX], hi[BVH_SWEEP_MAX];
+    /* Keys padded with +inf up to a multiple of 4: padding ranks after every
+     * key (after a key of +inf too, by position). */
+    float key[3][BVH_SMALL_KEYS];
+    for (int a = 0; a < 3; a++)
+        for (int32_t j = n; j < BVH_SMALL_KEYS; j++) key[a][j] = INFINITY;
+    for (int32_t i = 0; i < n; i++) {
+        float c[4];
+        lo[i] = ref_lo(&r[i]);
+        hi[i] = ref_hi(&r[i]);
+        f4_store(c, f4_add(lo[i], hi[i]));
+        key[0][i] = c[0]; key[1][i] = c[1]; key[2][i] = c[2];
     }
+    uint8_t ord[3][BVH_SWEEP_MAX];
+    for (int a = 0; a < 3; a++)
+        for (int32_t i = 0; i < n; i++) {
+            float k = key[a][i];
+#ifdef BVH_SSE
+            /* Four keys a step: the masks are -1 where a key comes first. */
+            __m128 kk = _mm_set1_ps(k);
+            int32_t groups = (n + 3) / 4;
+            __m128i acc = _mm_setzero_si128(), pos = _mm_set_epi32(3, 2, 1, 0), four = _mm_set1_epi32(4),
+                    ii = _mm_set1_epi32(i);
+            for (int32_t g = 0; g < groups; g++) {
+                __m128 kj = _mm_loadu_ps(&key[a][4 * g]);
+                __m128 before = _mm_or_ps(_mm_cmplt_ps(kj, kk),
+                                          _mm_and_ps(_mm_cmpeq_ps(kj, kk), _mm_castsi128_ps(_mm_cmplt_epi32(pos, ii))));
+                acc = _mm_sub_epi32(acc, _mm_castps_si128(before));
+                pos = _mm_add_epi32(pos, four);
+            }
+            acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(1, 0, 3, 2)));
+            acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(2, 3, 0, 1)));
+            int32_t rank = _mm_cvtsi128_si32(acc);
+#else
+            int32_t rank = 0;
+            for (int32_t j = 0; j < i; j++) rank += key[a][j] <= k;
+            for (int32_t j = i + 1; j < n; j++) rank += key[a][j] < k;
+#endif
+            ord[a][rank] = (uint8_t)i;
+        }
     float best_cost = INFINITY;
     int best_axis = -1;
     int32_t best_i = -1;
-    box4 best_l = box_empty(), best_r = box_empty();
     for (int a = 0; a < 3; a++) {
-        box4 right[BVH_SWEEP_MAX];
         float right_area[BVH_SWEEP_MAX];
         box4 acc = box_empty();
         for (int32_t i = n - 1; i > 0; i--) {
-            const prim_ref *p = &r[ord[a][i]];
-            box_grow(&acc, ref_lo(p), ref_hi(p));
-            right[i] = acc;
+            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
             right_area[i] = box_half_area(&acc);
         }
         acc = box_empty();
         for (int32_t i = 0; i < n - 1; i++) {
-            const prim_ref *p = &r[ord[a][i]];
-            box_grow(&acc, ref_lo(p), ref_hi(p));
+            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
             float cost = box_half_area(&acc) * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
-            if (cost < best_cost) {
-                best_cost = cost; best_axis = a; best_i = i;
-                best_l = acc; best_r = right[i + 1];
-            }
+            int better = cost < best_cost;
+            best_cost = better ? cost : best_cost;
+            best_axis = better ? a : best_axis;
+            best_i = better ? i : best_i;
         }
     }
     float area = box_half_area(bounds);
     float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
     if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays the leaf it was made */
     if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
+    box4 best_l = box_empty(), best_r = box_empty();
     prim_ref tmp[BVH_SWEEP_MAX];
-    for (int32_t i = 0; i < n; i++) tmp[i] = r[ord[best_axis][i]];
+    for (int32_t i = 0; i < n; i++) {
+        int32_t k = ord[best_axis][i];
+        box_grow(i <= best_i ? &best_l : &best_r, lo[k], hi[k]);
+        tmp[i] = r[k];
+    }
     memcpy(r, tmp, sizeof(prim_ref) * (size_t)n);
     split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_l, &best_r, &best_r,
                       depth);
@@ -223,6 +265,65 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
  * The binning and the partition must use this one expression. */
 static inline void bin_of(f4 centroid, f4 clo, f4 scale, f4 last, int32_t b[4]) {
     f4_trunc(f4_min(f4_mul(f4_sub(centroid, clo), scale), last), b);
+}
+/* The same, the three indices in registers. */
+static inline void bin_xyz(f4 centroid, f4 clo, f4 scale, f4 last, int32_t *x, int32_t *y, int32_t *z) {
+#ifdef BVH_SSE
+    __m128i k = _mm_cvttps_epi32(f4_min(f4_mul(f4_sub(centroid, clo), scale), last));
+    *x = _mm_cvtsi128_si32(k);
+    *y = _mm_cvtsi128_si32(_mm_shuffle_epi32(k, _MM_SHUFFLE(1, 1, 1, 1)));
+    *z = _mm_cvtsi128_si32(_mm_shuffle_epi32(k, _MM_SHUFFLE(2, 2, 2, 2)));
+#else
+    int32_t b[4];
+    bin_of(centroid, clo, scale, last, b);
+    *x = b[0]; *y = b[1]; *z = b[2];
+#endif
+}
+
+/* 1 when the centroid's bin on axis is at most split_bin (bin_of's expression). */
+static inline int32_t bin_side(f4 centroid, f4 clo, f4 scale, f4 last, int axis, int32_t split_bin) {
+#ifdef BVH_SSE
+    __m128i k = _mm_cvttps_epi32(f4_min(f4_mul(f4_sub(centroid, clo), scale), last));
+    int right = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(k, _mm_set1_epi32(split_bin))));
+    return ((right >> axis) & 1) ^ 1;
+#else
+    int32_t b[4];
+    bin_of(centroid, clo, scale, last, b);
+    return b[axis] <= split_bin;
+#endif
+}
+
+/* Lomuto's partition without a branch on the side (a mesh's or a soup's
+ * sides are unpredictable): every reference is swapped with the first one
+ * not yet known to go left, and the boundary moves by the side, 0 or 1. The
+ * left side keeps its order, the right one is rotated: the order depends on
+ * the input order only. A centroid reaches its own side's box only: the
+ * other side gets it offset by an infinity (min and max keep their second
+ * operand on the NaN of inf - inf). *mid: the first reference on the right. */
+static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
+                           int32_t split_bin, box4 *lcb, box4 *rcb, int32_t *mid) {
+    const float inf = INFINITY;
+    /* offset[side]: 0 for the side's own box, inf for the other. */
+    const f4 off_l[2] = {f4_splat(inf), f4_splat(0.0f)}, off_r[2] = {f4_splat(0.0f), f4_splat(inf)};
+    box4 l = *lcb, r = *rcb;
+    int32_t j = start;
+    for (int32_t i = start; i < end; i++) {
+        if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
+        f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
+        f4 c = f4_add(f4_xyz(lo), hi);
+        int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
+        l.lo = f4_min(f4_add(c, off_l[left]), l.lo);
+        l.hi = f4_max(f4_sub(c, off_l[left]), l.hi);
+        r.lo = f4_min(f4_add(c, off_r[left]), r.lo);
+        r.hi = f4_max(f4_sub(c, off_r[left]), r.hi);
+        f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
+        f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
+        f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
+        j += left;
+    }
+    *lcb = l;
+    *rcb = r;
+    *mid = j;
 }
 
 /* The two children of a node are allocated together, in depth-first order. */
@@ -259,40 +360,68 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     const f4 last = f4_splat((float)(BVH_BINS - 1));
     /* Two sets of bins, for even and odd triangles: neighbours in a mesh
      * fall in the same bin, and one set would chain every update on the
-     * previous one's store. */
+     * previous one's store. The three bin indices stay in registers (no
+     * store and reload before the bins' addresses are known). */
     box4 bins[3][BVH_BINS], bins1[3][BVH_BINS];
     int32_t counts[3][BVH_BINS], counts1[3][BVH_BINS];
     for (int a = 0; a < 3; a++)
         for (int b = 0; b < BVH_BINS; b++) {
-            bins[a][b] = bins1[a][b] = box_empty();
-            counts[a][b] = counts1[a][b] = 0;
+            bins[a][b] = box_empty();
+            counts[a][b] = 0;
         }
     const prim_ref *r = bd->refs;
     int32_t i = start;
+    int two = n >= BVH_TWO_SETS;
+    if (two)
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < BVH_BINS; b++) {
+                bins1[a][b] = box_empty();
+                counts1[a][b] = 0;
+            }
+    for (; i + 1 < end && !two; i++) {
+        int32_t x0, y0, z0;
+        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
+        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
+        box_grow(&bins[0][x0], lo0, hi0);
+        box_grow(&bins[1][y0], lo0, hi0);
+        box_grow(&bins[2][z0], lo0, hi0);
+        counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
+    }
     for (; i + 1 < end; i += 2) {
-        int32_t b0[4], b1[4];
+        if (i + BVH_PREFETCH + 1 < end) {
+            prefetch_read(&r[i + BVH_PREFETCH]);
+            prefetch_read(&r[i + BVH_PREFETCH + 1]);
+        }
+        int32_t x0, y0, z0, x1, y1, z1;
         f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
         f4 lo1 = ref_lo(&r[i + 1]), hi1 = ref_hi(&r[i + 1]);
-        bin_of(f4_add(lo0, hi0), lo4, scale4, last, b0);
-        bin_of(f4_add(lo1, hi1), lo4, scale4, last, b1);
-        for (int a = 0; a < 3; a++) {
-            box_grow(&bins[a][b0[a]], lo0, hi0);
-            counts[a][b0[a]]++;
-            box_grow(&bins1[a][b1[a]], lo1, hi1);
-            counts1[a][b1[a]]++;
-        }
+        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
+        bin_xyz(f4_add(lo1, hi1), lo4, scale4, last, &x1, &y1, &z1);
+        box_grow(&bins[0][x0], lo0, hi0);
+        box_grow(&bins1[0][x1], lo1, hi1);
+        box_grow(&bins[1][y0], lo0, hi0);
+        box_grow(&bins1[1][y1], lo1, hi1);
+        box_grow(&bins[2][z0], lo0, hi0);
+        box_grow(&bins1[2][z1], lo1, hi1);
+        counts[0][x0]++; counts1[0][x1]++;
+        counts[1][y0]++; counts1[1][y1]++;
+        counts[2][z0]++; counts1[2][z1]++;
     }
     if (i < end) {
-        int32_t b0[4];
+        int32_t x0, y0, z0;
         f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
-        bin_of(f4_add(lo0, hi0), lo4, scale4, last, b0);
-        for (int a = 0; a < 3; a++) { box_grow(&bins[a][b0[a]], lo0, hi0); counts[a][b0[a]]++; }
+        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
+        box_grow(&bins[0][x0], lo0, hi0);
+        box_grow(&bins[1][y0], lo0, hi0);
+        box_grow(&bins[2][z0], lo0, hi0);
+        counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
     }
-    for (int a = 0; a < 3; a++)
-        for (int b = 0; b < BVH_BINS; b++) {
-            box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
-            counts[a][b] += counts1[a][b];
-        }
+    if (two)
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < BVH_BINS; b++) {
+                box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
+                counts[a][b] += counts1[a][b];
+            }
     float best_cost = INFINITY;
     int best_axis = -1, best_bin = -1;
     for (int a = 0; a < 3; a++) {
@@ -329,19 +458,7 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     prim_ref *w = bd->refs;
-    int32_t j = end - 1;
-    i = start;
-    while (i <= j) {
-        int32_t b[4];
-        f4 c = ref_centroid(&w[i]);
-        bin_of(c, lo4, scale4, last, b);
-        if (b[best_axis] <= best_bin) { box_grow_point(&lcb, c); i++; }
-        else {
-            prim_ref tmp = w[i]; w[i] = w[j]; w[j] = tmp;
-            box_grow_point(&rcb, c);
-            j--;
-        }
-    }
+    partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &lcb, &rcb, &i);
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
@@ -353,35 +470,43 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
     memset(bvh, 0, sizeof(*bvh));
     bvh->tri_count = tri_count;
     if (tri_count <= 0) return 0;
-    prim_ref *refs = malloc(sizeof(prim_ref) * (size_t)tri_count);
+    /* The references live in the leaf-order vertices' allocation (36 bytes a
+     * triangle, 32 for a reference), dead once their ids are read: one large
+     * allocation instead of two, and half the fresh pages. The binary nodes
+     * are scratch for the collapse into the 4-wide tree. */
+    _Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri_verts");
+    float *tv = malloc(sizeof(float) * 9 * (size_t)tri_count);
     int32_t *idx = malloc(sizeof(int32_t) * (size_t)tri_count);
     bvh_node *nodes = malloc(sizeof(bvh_node) * (size_t)(2 * tri_count - 1));
-    float *tv = malloc(sizeof(float) * 9 * (size_t)tri_count);
-    if (!refs || !idx || !nodes || !tv) {
-        free(refs); free(idx); free(nodes); free(tv);
+    if (!tv || !idx || !nodes) {
+        free(tv); free(idx); free(nodes);
         return -1;
     }
     advise_huge_pages(tv, sizeof(float) * 9 * (size_t)tri_count);
+    prim_ref *refs = (prim_ref *)(void *)tv;
     box4 bounds = box_empty(), cbounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
+        /* Corners as four floats: the third's lane 3 is the next triangle's
+         * first float (the last triangle's third corner is read as three). */
+        f4 c0 = f4_load(t), c1 = f4_load(t + 3);
+        f4 c2 = i + 1 < tri_count ? f4_load(t + 6) : f4_set(t[6], t[7], t[8]);
+        f4 lo = f4_xyz(f4_min(c0, f4_min(c1, c2))), hi = f4_xyz(f4_max(c0, f4_max(c1, c2)));
         prim_ref *p = &refs[i];
-        for (int a = 0; a < 3; a++) {
-            p->lo[a] = kmin(t[a], kmin(t[3 + a], t[6 + a]));
-            p->hi[a] = kmax(t[a], kmax(t[3 + a], t[6 + a]));
-        }
+        f4_store(p->lo, lo);
+        f4_store(p->hi, hi);
         p->id = i;
-        p->pad = 0;
-        box_grow(&bounds, ref_lo(p), ref_hi(p));
-        box_grow_point(&cbounds, ref_centroid(p));
+        box_grow(&bounds, lo, hi);
+        box_grow_point(&cbounds, f4_add(lo, hi));
     }
     builder bd = {refs, nodes, 1};
     build_node(&bd, 0, 0, tri_count, &bounds, &cbounds, 0);
+    for (int32_t i = 0; i < tri_count; i++) idx[i] = refs[i].id;
+    /* The gather reads rows at random: ask for them ahead. */
     for (int32_t i = 0; i < tri_count; i++) {
-        idx[i] = refs[i].id;
+        if (i + BVH_PREFETCH < tri_count) prefetch_read(verts + 9 * (size_t)idx[i + BVH_PREFETCH]);
         memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
     }
-    free(refs);
     bvh->tri_verts = tv;
     bvh->tri_index = idx;
     int rc = bvh_collapse(bvh, nodes, bd.node_count);
