@@ -326,6 +326,18 @@ static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 s
     *mid = j;
 }
 
+/* One reference into one set of bins, on all three axes. */
+static inline void bin_ref(box4 bins[3][BVH_BINS], int32_t counts[3][BVH_BINS], const prim_ref *p, f4 lo4,
+                           f4 scale4, f4 last) {
+    int32_t x, y, z;
+    f4 lo = ref_lo(p), hi = ref_hi(p);
+    bin_xyz(f4_add(lo, hi), lo4, scale4, last, &x, &y, &z);
+    box_grow(&bins[0][x], lo, hi);
+    box_grow(&bins[1][y], lo, hi);
+    box_grow(&bins[2][z], lo, hi);
+    counts[0][x]++; counts[1][y]++; counts[2][z]++;
+}
+
 /* The two children of a node are allocated together, in depth-first order. */
 static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds,
                        const box4 *cbounds, int depth) {
@@ -378,15 +390,7 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
                 bins1[a][b] = box_empty();
                 counts1[a][b] = 0;
             }
-    for (; i + 1 < end && !two; i++) {
-        int32_t x0, y0, z0;
-        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
-        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
-        box_grow(&bins[0][x0], lo0, hi0);
-        box_grow(&bins[1][y0], lo0, hi0);
-        box_grow(&bins[2][z0], lo0, hi0);
-        counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
-    }
+    for (; i + 1 < end && !two; i++) bin_ref(bins, counts, &r[i], lo4, scale4, last);
     for (; i + 1 < end; i += 2) {
         if (i + BVH_PREFETCH + 1 < end) {
             prefetch_read(&r[i + BVH_PREFETCH]);
@@ -407,15 +411,7 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
         counts[1][y0]++; counts1[1][y1]++;
         counts[2][z0]++; counts1[2][z1]++;
     }
-    if (i < end) {
-        int32_t x0, y0, z0;
-        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
-        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
-        box_grow(&bins[0][x0], lo0, hi0);
-        box_grow(&bins[1][y0], lo0, hi0);
-        box_grow(&bins[2][z0], lo0, hi0);
-        counts[0][x0]++; counts[1][y0]++; counts[2][z0]++;
-    }
+    if (i < end) bin_ref(bins, counts, &r[i], lo4, scale4, last);
     if (two)
         for (int a = 0; a < 3; a++)
             for (int b = 0; b < BVH_BINS; b++) {
