@@ -191,7 +191,23 @@ class WORLD_PT_kajiya_ray_visibility(KajiyaPanel, bpy.types.Panel):
             col.prop(vis, name, text=text)
 
 
-classes = (WORLD_PT_kajiya_cubemap, WORLD_PT_kajiya_ray_visibility, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance,
+class DATA_PT_kajiya_light_shadow(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Light > Cast Shadow (its CYCLES_LIGHT_PT_light draws it;
+    Blender's generic light panel does not)."""
+    bl_label = "Shadow"
+    bl_context = "data"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and context.light is not None
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(context.light, "use_shadow", text="Cast Shadow")
+
+
+classes = (WORLD_PT_kajiya_cubemap, DATA_PT_kajiya_light_shadow, WORLD_PT_kajiya_ray_visibility, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance,
            RENDER_PT_kajiya_film, VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data,
            OBJECT_PT_kajiya_visibility)
 

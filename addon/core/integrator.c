@@ -285,8 +285,10 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         } else {
             shadow = ray_make(o, ls_s.wi);  /* a sun: occluded by anything */
         }
-        (*rays)++;
-        if (occluded(sc, &shadow, dist)) continue;
+        if (!ls->lights[li].no_shadow) {  /* a light that casts no shadow needs no shadow ray */
+            (*rays)++;
+            if (occluded(sc, &shadow, dist)) continue;
+        }
         float p_light = p_select * ls_s.pdf;
         float w = wi_local.z / p_light;
         /* Every light but a delta one can also be hit by BSDF rays. */

@@ -7,17 +7,20 @@
 #include "kmath.h"
 
 /* Layout of one light row as the exporter writes it (17 floats):
- * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, a, b, hidden.
+ * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, a, b, flags.
  * Colour is intensity (W/sr) for point lights, irradiance (W/m^2) for a sun
  * of angle 0, radiance for the others, already in Cycles' units. Area lights:
  * u, v are the half-extent axes, emitting on the side of u x v. Point-like
  * lights with a non-zero u are spots: u is the unit axis, a = cos(half the
  * spot size), b = blend. Suns: u is the unit direction toward the sun,
- * a = cos(half its angle) (1 for angle 0). hidden: the kinds of ray the
+ * a = cos(half its angle) (1 for angle 0). flags: the kinds of ray the
  * light is invisible to (Object > Visibility > Ray Visibility), scene.h's
- * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits; 0 for a
- * light every ray sees. */
+ * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits, plus
+ * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows. */
 #define LIGHT_FLOATS 17
+/* Light > Cast Shadow off: its shadow rays are never occluded (Cycles'
+ * SHADER_CAST_SHADOW cleared). */
+#define LIGHT_NO_SHADOW 16u
 
 enum {
     LIGHT_POINT = 0,       /* radius 0: a delta light */
@@ -34,6 +37,7 @@ typedef struct {
     int32_t type;
     int32_t prim;          /* triangle, leaf order, for LIGHT_TRIANGLE */
     uint32_t hidden;       /* VIS_* kinds of ray that do not see it (a triangle's: its object's) */
+    int32_t no_shadow;     /* casts no shadow: its shadow rays are not traced */
     vec3 color;            /* intensity or radiance */
     vec3 p, u, v;          /* position / centre / first vertex; axes or edges */
     vec3 n;                /* unit emitting normal of planar lights */

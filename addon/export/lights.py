@@ -105,7 +105,8 @@ def export_lights(instances, warnings):
     for data, matrix, name, hidden in instances:
         row = light_row(data, matrix, warnings, name)
         if row is not None:
-            row[16] = hidden
+            # Light > Cast Shadow off: LIGHT_NO_SHADOW (core/lights.h).
+            row[16] = hidden | (0 if getattr(data, "use_shadow", True) else 16)
         if row is None:
             continue
         if not np.all(np.isfinite(row)):

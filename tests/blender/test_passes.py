@@ -397,6 +397,27 @@ def test_lamps_hidden_from_some_rays_match_cycles(bpy_kajiya, tmp_path, hidden):
     assert_agree(images, 4, 3 * 16 * 3)
 
 
+def test_a_lamp_that_casts_no_shadow_matches_cycles(bpy_kajiya, tmp_path):
+    """Light > Cast Shadow off: an area lamp lights the floor through a
+    board between them (its shadow rays are not occluded; BSDF rays still
+    meet the board), as in Cycles; with shadows the floor is dark."""
+    bpy = bpy_kajiya
+    scene = lit_floor_with_occluder(bpy)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 2
+    scene.objects["Light"].data.energy = 0.0
+    board = bscenes.plane(bpy, scene, "Board", 6.0, 2.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "B"))
+    board.visible_camera = False
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", 'AREA'))
+    lamp.data.energy, lamp.data.size = 300.0, 1.0
+    lamp.location = (0.0, 0.0, 3.0)
+    scene.collection.objects.link(lamp)
+    dark = render_k(bpy, tmp_path, "dark")
+    lamp.data.use_shadow = False
+    images = converge(bpy, tmp_path, 12, 128, "no_shadow")
+    assert images["KAJIYA", 1][..., :3].mean() > 10 * dark[..., :3].mean()
+    assert_agree(images, 4, 3 * 9 * 3)
+
+
 @pytest.mark.parametrize("hidden", ["camera", "diffuse", "glossy"])
 def test_a_world_hidden_from_some_rays_matches_cycles(bpy_kajiya, tmp_path, hidden):
     """World > Ray Visibility: the half-mirror floor under a sky colour the

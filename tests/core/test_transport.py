@@ -289,6 +289,23 @@ def test_a_lamp_hidden_from_the_camera_is_not_seen_and_lights_as_before():
     np.testing.assert_array_equal(image(0, down), image(VIS_CAMERA, down))
 
 
+def test_a_lamp_that_casts_no_shadow_lights_through_an_occluder():
+    """Light > Cast Shadow off: its shadow rays are never occluded, so with
+    shadow rays alone (no MIS) a floor under an occluder is lit exactly as
+    without it, while a lamp that casts shadows is blocked."""
+    floor_v, floor_t = quad(-5, 5, -5, 5, 0.0)
+    block_v, block_t = quad(-2, 2, -2, 2, 0.5)  # between the lamp and the floor, above the camera
+
+    def image(flags, occluder):
+        parts = [(floor_v, floor_t, 0)] + ([(block_v, block_t, 0)] if occluder else [])
+        scene = build(parts, [diffuse(0.5)], lights=[lamp(flags)], camera=camera_looking_down(0.3, 0.2), size=(8, 8),
+                      max_bounces=0, use_mis=False, seed=2)
+        return render(scene, 8, 8, 8)
+    open_sky = image(0, False)
+    assert open_sky[..., :3].min() > 0 and not image(0, True)[..., :3].any()
+    np.testing.assert_array_equal(image(16, True), open_sky)
+
+
 def test_an_emissive_object_hidden_from_diffuse_rays_does_not_light_a_diffuse_floor():
     """Its triangles are lights that diffuse rays pass through and whose
     shadow rays light no diffuse lobe (the emitter's own object visibility,
