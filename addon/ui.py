@@ -11,10 +11,11 @@ class KajiyaPanel:
     bl_region_type = 'WINDOW'
     bl_context = "render"
     COMPAT_ENGINES = {ENGINE}
+    needs = None  # the context member the panel draws ("object", "world", "light"), if any
 
     @classmethod
     def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES
+        return context.engine in cls.COMPAT_ENGINES and (cls.needs is None or getattr(context, cls.needs, None) is not None)
 
 
 class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
@@ -124,10 +125,7 @@ class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     bl_label = "Visibility"
     bl_context = "object"
     bl_options = {'DEFAULT_CLOSED'}
-
-    @classmethod
-    def poll(cls, context):
-        return super().poll(context) and context.object is not None
+    needs = "object"
 
     def draw(self, context):
         layout = self.layout
@@ -150,10 +148,7 @@ class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
 class WORLD_PT_kajiya_cubemap(KajiyaPanel, bpy.types.Panel):
     bl_label = "Cubemap"
     bl_context = "world"
-
-    @classmethod
-    def poll(cls, context):
-        return super().poll(context) and context.world is not None
+    needs = "world"
 
     def draw_header(self, context):
         self.layout.prop(context.world.kajiya, "use_cubemap", text="")
@@ -176,9 +171,11 @@ class WORLD_PT_kajiya_ray_visibility(KajiyaPanel, bpy.types.Panel):
     bl_context = "world"
     bl_options = {'DEFAULT_CLOSED'}
 
+    needs = "world"
+
     @classmethod
     def poll(cls, context):
-        return super().poll(context) and context.world is not None and hasattr(context.world, "cycles_visibility")
+        return super().poll(context) and hasattr(context.world, "cycles_visibility")
 
     def draw(self, context):
         layout = self.layout
@@ -196,10 +193,7 @@ class DATA_PT_kajiya_light_shadow(KajiyaPanel, bpy.types.Panel):
     Blender's generic light panel does not)."""
     bl_label = "Shadow"
     bl_context = "data"
-
-    @classmethod
-    def poll(cls, context):
-        return super().poll(context) and context.light is not None
+    needs = "light"
 
     def draw(self, context):
         layout = self.layout
