@@ -134,13 +134,6 @@ float fresnel_dielectric(float cos_i, float eta) {
     return 0.5f * (r_par * r_par + r_perp * r_perp);
 }
 
-vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
-    vec3 f = v3(0, 0, 0);
-    for (int i = 0; i < b->count; i++)
-        if (b->lobes[i].type < LOBE_MIRROR) f = vadd(f, lobe_eval(&b->lobes[i], wo, wi));
-    return f;
-}
-
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
@@ -149,6 +142,10 @@ vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy)
             f = vadd(f, lobe_eval(&b->lobes[i], wo, wi));
     }
     return f;
+}
+
+vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
+    return bsdf_eval_kinds(b, wo, wi, 1, 1);
 }
 
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {

@@ -221,6 +221,12 @@ static inline float power_heuristic(float na_a, float nb_b) {
     return a2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
 }
 
+/* f of the lobes that see a light hidden from the VIS_* kinds `hidden`
+ * (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY): all of them for 0. */
+static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hidden) {
+    return bsdf_eval_kinds(b, wo, wi, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY));
+}
+
 /* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
  * each weighted f cos / (p_select pdf), averaged. With MIS, samples of an
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
@@ -245,9 +251,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (!environment_sample(&sc->env, u1, u2, &wi, &pdf)) continue;
             if (vdot(wi, s->ng) <= 0.0f) continue;
             vec3 wi_local = frame_to_local(f, wi);
-            uint32_t hidden = sc->settings.world_hidden;
-            vec3 fr = hidden ? bsdf_eval_kinds(b, wo_local, wi_local, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY))
-                             : bsdf_eval(b, wo_local, wi_local);
+            vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, sc->settings.world_hidden);
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
@@ -269,10 +273,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         /* Light from below the geometric surface cannot reach its front. */
         if (vdot(ls_s.wi, s->ng) <= 0.0f) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
-        /* A light some kinds of ray do not see lights only the other lobes. */
-        uint32_t hidden = ls->lights[li].hidden;
-        vec3 fr = hidden ? bsdf_eval_kinds(b, wo_local, wi_local, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY))
-                         : bsdf_eval(b, wo_local, wi_local);
+        vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
         if (visblack(fr)) continue;
         vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
         ray_t shadow;

@@ -35,7 +35,7 @@ int light_from_row(light_t *l, const float *r) {
     l->v = v3(r[10], r[11], r[12]);
     l->radius = r[13];
     if (!(r[16] >= 0.0f && r[16] < 256.0f)) return -1;
-    l->hidden = (uint32_t)r[16] & 15u;  /* camera, diffuse, glossy, transmission */
+    l->hidden = (uint32_t)r[16] & LIGHT_RAY_BITS;
     l->no_shadow = ((uint32_t)r[16] & LIGHT_NO_SHADOW) != 0;
     vec3 u = l->u;
     if ((l->type == LIGHT_POINT || l->type == LIGHT_SPHERE || l->type == LIGHT_POINT_SOFT) && !visblack(u)) {

@@ -18,8 +18,11 @@
  * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits, plus
  * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows. */
 #define LIGHT_FLOATS 17
-/* Light > Cast Shadow off: its shadow rays are never occluded (Cycles'
+/* The flags' ray-kind bits (scene.h's VIS_CAMERA | VIS_DIFFUSE | VIS_GLOSSY
+ * | VIS_TRANSMISSION: a light casts no shadow to hide), and Light > Cast
+ * Shadow off: its shadow rays are never occluded (Cycles'
  * SHADER_CAST_SHADOW cleared). */
+#define LIGHT_RAY_BITS 15u
 #define LIGHT_NO_SHADOW 16u
 
 enum {

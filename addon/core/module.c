@@ -238,7 +238,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         l->area = 0.5f * len;
         if (!(l->area > 0.0f) || !isfinite(l->area)) continue;
         /* Its object's ray visibility, as Cycles' light_object_shader_flags. */
-        if (sc->tri_flags) l->hidden = (uint32_t)(~sc->tri_flags[k]) & 15u;
+        if (sc->tri_flags) l->hidden = (uint32_t)(~sc->tri_flags[k]) & LIGHT_RAY_BITS;
         if (!sc->tri_light) {
             sc->tri_light = malloc(sizeof(int32_t) * nk);
             if (!sc->tri_light) { PyErr_NoMemory(); goto fail; }
@@ -979,6 +979,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||
         PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT) ||
         PyModule_AddIntConstant(m, "LIGHT_SUN", LIGHT_SUN) ||
+        PyModule_AddIntConstant(m, "LIGHT_NO_SHADOW", LIGHT_NO_SHADOW) ||
         PyModule_AddIntConstant(m, "MAX_LOBES", MAX_LOBES) || PyModule_AddIntConstant(m, "LOBE_FLOATS", LOBE_FLOATS) ||
         PyModule_AddIntConstant(m, "LOBE_LAMBERT", LOBE_LAMBERT) || PyModule_AddIntConstant(m, "LOBE_PHONG", LOBE_PHONG) ||
         PyModule_AddIntConstant(m, "LOBE_BLINN", LOBE_BLINN) || PyModule_AddIntConstant(m, "LOBE_MIRROR", LOBE_MIRROR) ||

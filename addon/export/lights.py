@@ -104,11 +104,9 @@ def export_lights(instances, warnings):
     rows = []
     for data, matrix, name, hidden in instances:
         row = light_row(data, matrix, warnings, name)
-        if row is not None:
-            # Light > Cast Shadow off: LIGHT_NO_SHADOW (core/lights.h).
-            row[16] = hidden | (0 if getattr(data, "use_shadow", True) else 16)
         if row is None:
             continue
+        row[16] = hidden | (0 if getattr(data, "use_shadow", True) else K.LIGHT_NO_SHADOW)
         if not np.all(np.isfinite(row)):
             warnings.append(f"Light '{name}': non-finite transform or strength, skipped")
             continue

@@ -10,6 +10,7 @@ import numpy as np
 
 from .counts import COUNTS
 from .images import image_rgb
+from .mesh import VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY, VIS_TRANSMISSION
 from .nodes import node_tree as _node_tree, upstream as _upstream
 
 ENV_EQUIRECT, ENV_CUBEMAP = 1, 2
@@ -52,7 +53,7 @@ def _environment_texture(world, node, strength, warnings):
 
 # The kinds of ray World > Settings > Ray Visibility hides the world from,
 # as the core's VIS_* bits (Cycles' background visibility).
-_RAYS = (("camera", 1), ("diffuse", 2), ("glossy", 4), ("transmission", 8))
+_RAYS = (("camera", VIS_CAMERA), ("diffuse", VIS_DIFFUSE), ("glossy", VIS_GLOSSY), ("transmission", VIS_TRANSMISSION))
 
 
 def world_hidden(world):

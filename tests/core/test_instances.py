@@ -56,6 +56,16 @@ def sphere_normals(v, t):
     return v[t].reshape(-1, 9).astype(np.float32)  # a unit sphere's corner normals are its vertices
 
 
+def assert_same_but_rounding(x, y, floor, pixels, mean):
+    """Two renders of one scene at one seed that differ by float rounding
+    only (a ray's path through another transform): fewer than `pixels` of
+    them differ by more than 1e-3 of max(y, floor), and the means by less
+    than `mean` relative."""
+    differ = np.abs(x - y).max(axis=2) > 1e-3 * np.maximum(y.max(axis=2), floor)
+    assert differ.mean() < pixels, f"{differ.sum()} of {differ.size} pixels differ"
+    assert abs(x[..., :3].mean() / y[..., :3].mean() - 1) < mean
+
+
 def instanced(parts, mesh_parts, xfms, mesh_of, mats, **kw):
     """A scene of world parts plus meshes ((v, t, material[, normals]), placed by xfms)."""
     meshes = []
@@ -212,9 +222,7 @@ def test_instances_touching_each_other_do_not_leak_or_self_shadow():
     flat = build([flatten(cv, ct, [a, b]) + (0,)], mats, **kw)
     x, y = render(inst, 32, 32, 16), render(flat, 32, 32, 16)
     assert x[..., :3].mean() > 0.05
-    differ = np.abs(x - y).max(axis=2) > 1e-3 * np.maximum(y.max(axis=2), 1e-3)
-    assert differ.mean() < 0.02, f"{differ.sum()} of {differ.size} pixels differ"
-    assert abs(x[..., :3].mean() / y[..., :3].mean() - 1) < 1e-3
+    assert_same_but_rounding(x, y, floor=1e-3, pixels=0.02, mean=1e-3)
 
 
 # ---- 3. shading: normals, materials, emission ------------------------------------
@@ -250,9 +258,7 @@ def test_instanced_smooth_spheres_render_as_the_flattened_scene():
                  instance_transforms=np.asarray(xfms, np.float32).reshape(-1, 12), **kw)
     x, y = render(inst, 32, 32, 16), render(flat, 32, 32, 16)
     assert y[..., :3].mean() > 0.02
-    differ = np.abs(x - y).max(axis=2) > 1e-3 * np.maximum(y.max(axis=2), 1e-2)
-    assert differ.mean() < 0.03, f"{differ.sum()} of {differ.size} pixels differ"
-    assert abs(x[..., :3].mean() / y[..., :3].mean() - 1) < 2e-3
+    assert_same_but_rounding(x, y, floor=1e-2, pixels=0.03, mean=2e-3)
 
 
 def test_instanced_emission_is_found_by_bsdf_rays_unbiased():
@@ -304,6 +310,4 @@ def test_a_mirrored_instance_keeps_its_outside():
                                        mats, **kw), 24, 24, 16))
     x, y = images
     assert y[..., :3].mean() > 0.02
-    differ = np.abs(x - y).max(axis=2) > 1e-3 * np.maximum(y.max(axis=2), 1e-2)
-    assert differ.mean() < 0.05, f"{differ.sum()} of {differ.size} pixels differ"
-    assert abs(x[..., :3].mean() / y[..., :3].mean() - 1) < 5e-3
+    assert_same_but_rounding(x, y, floor=1e-2, pixels=0.05, mean=5e-3)
