@@ -8,8 +8,8 @@ thread scaling, and (with `embreex` installed) the same rays through Embree.
                           (default) or N random small triangles in a cube;
                           both over a 2-triangle floor, lit by one area light
     --rays R              rays per ray-cast test (default 1048576)
-    --resolution W H      image of the path-tracing test (default 128 128)
-    --spp S               samples per pixel of the path-tracing test (default 8)
+    --resolution W H      image of the path-tracing test (default 256 256: 64 tiles of 32 px)
+    --spp S               samples per pixel of the path-tracing test (default 4)
     --threads T           "all threads" (default os.cpu_count())
     --no-embree           skip Embree even when installed
     --json FILE           also write every figure as JSON
@@ -32,7 +32,8 @@ What each line measures:
   camera (.blend) or a camera framing the scene's bounds (synthetic).
   incoherent rays: origins uniform in the bounding box, directions uniform on
   the sphere. Closest hit via `Scene.trace_rays`, which releases the GIL: the
-  all-thread figure splits the batch into T slices on a ThreadPoolExecutor.
+  all-thread figure splits the batch into 16 T slices handed to T threads of a
+  ThreadPoolExecutor as they free up.
 - path samples: `Scene.render_tile` over the image in 32x32 tiles, one thread
   vs T threads; Mpaths/s = pixel samples per second, Mrays/s counts every ray
   the integrator traced (camera, shadow, bounce).
@@ -228,6 +229,9 @@ def best_time(fn, repeats):
     return best
 
 
+TRACE_SLICES_PER_THREAD = 16
+
+
 def trace(scene, o, d, threads, pool):
     n = len(o)
     t = np.empty(n, np.float32)
@@ -235,10 +239,12 @@ def trace(scene, o, d, threads, pool):
     if threads <= 1:
         scene.trace_rays(o, d, t, p)
         return t, p
-    cuts = np.linspace(0, n, threads + 1).astype(int)
-    futs = [pool.submit(scene.trace_rays, o[a:b], d[a:b], t[a:b], p[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
-    for f in futs:
-        f.result()
+    # Many slices handed out as threads free up, the way render tiles are: T equal slices
+    # would measure the batch's imbalance (the camera grid's halves differ by 8% in cost
+    # on the synthetic sphere), not the core's scaling.
+    cuts = np.linspace(0, n, TRACE_SLICES_PER_THREAD * threads + 1).astype(int)
+    list(pool.map(lambda ab: scene.trace_rays(o[ab[0]:ab[1]], d[ab[0]:ab[1]], t[ab[0]:ab[1]], p[ab[0]:ab[1]]),
+                  zip(cuts[:-1], cuts[1:])))
     return t, p
 
 
@@ -313,8 +319,8 @@ def main(argv=None):
     p.add_argument("--synthetic", type=int, metavar="N", help="a built-in mesh of about N triangles")
     p.add_argument("--shape", choices=("sphere", "soup"), default="sphere")
     p.add_argument("--rays", type=int, default=1 << 20)
-    p.add_argument("--resolution", type=int, nargs=2, default=(128, 128), metavar=("W", "H"))
-    p.add_argument("--spp", type=int, default=8)
+    p.add_argument("--resolution", type=int, nargs=2, default=(256, 256), metavar=("W", "H"))
+    p.add_argument("--spp", type=int, default=4)
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--no-embree", action="store_true")
