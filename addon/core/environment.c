@@ -44,19 +44,26 @@ int environment_build(environment_t *env, int kind, vec3 color, float *pixels, i
     /* Each cell's value is the mean of 3x3 lookups across it, so the cell
      * holding the bilinear halo of a one-texel sun is not sampled as if it
      * were dark sky (pbrt-v4 averages over the pixel footprint likewise). */
-    double mean = 0.0;
+    double mean = 0.0, radiance = 0.0;
     for (int j = 0; j < nv; j++) {
+        double row = 0.0;
         for (int i = 0; i < nu; i++) {
-            float value = 0.0f;
+            float value = 0.0f, lum = 0.0f;
             for (int sj = 0; sj < 3; sj++)
                 for (int si = 0; si < 3; si++) {
                     vec3 d = equirect_to_direction((i + (si + 0.5f) / 3.0f) / nu, (j + (sj + 0.5f) / 3.0f) / nv);
-                    value += vmaxc(environment_eval(env, d)) / 9.0f;
+                    vec3 L = environment_eval(env, d);
+                    value += vmaxc(L) / 9.0f;
+                    lum += vluminance(L) / 9.0f;
                 }
             func[(size_t)j * nu + i] = isfinite(value) && value > 0.0f ? value : 0.0f;
             mean += func[(size_t)j * nu + i];
+            row += isfinite(lum) && lum > 0.0f ? lum : 0.0f;
         }
+        /* A cell covers 2 pi^2 sin(theta) / (nu nv) steradians (the equirect Jacobian). */
+        radiance += row * sin(K_PI * (1.0 - (j + 0.5) / nv));
     }
+    env->radiance = (float)(radiance * 2.0 * K_PI * K_PI / ((double)nu * nv));
     mean /= (double)nu * nv;
     /* A floor of 1e-3 of the mean keeps the pdf positive wherever the
      * bilinear lookup may be, so shadow rays alone stay unbiased. */

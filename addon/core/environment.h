@@ -14,6 +14,8 @@ typedef struct {
     image_t image;         /* ENV_EQUIRECT */
     image_t faces[6];      /* ENV_CUBEMAP, in direction_to_cube_face's order */
     distribution2d_t dist; /* over equirect (u, v): brightness x sin(theta) */
+    float radiance;        /* integral of its luminance over the sphere (W/m^2): what a shadow
+                              ray's choice between it and the lights weighs */
 } environment_t;
 
 /* Takes ownership of pixels (3 floats a texel; cubemaps: six square faces

@@ -103,6 +103,8 @@ int light_set_build(light_set_t *set, float scene_radius) {
     set->cdf = set->pmf = NULL;
     set->visible = NULL;
     set->visible_count = 0;
+    set->power = 0.0f;
+    set->scene_radius = scene_radius;
     if (set->count == 0) return 0;
     set->cdf = malloc(sizeof(float) * (size_t)set->count);
     set->pmf = malloc(sizeof(float) * (size_t)set->count);
@@ -149,6 +151,7 @@ int light_set_build(light_set_t *set, float scene_radius) {
         l->bound_r2 = fmaxf(l->bound_r2, 1e-30f);
     }
     set->distant_prob = (float)distant;
+    set->power = (float)total;
     set->by_importance = set->count >= 2 && set->count <= LIGHT_IMPORTANCE_MAX;
     double acc = 0.0;
     for (int32_t i = 0; i < set->count; i++) {

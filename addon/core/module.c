@@ -456,9 +456,6 @@ static int scene_add_environment(scene_t *sc, PyObject *o, int64_t *bytes) {
         }
         *bytes += 12 * (int64_t)w * h + 12 * (int64_t)sc->env.dist.nu * sc->env.dist.nv;
     }
-    /* Shadow rays sample an image environment half the time when there are
-     * other lights, always when there are none; a constant world never. */
-    sc->env_select = sc->env.kind == ENV_CONSTANT ? 0.0f : (sc->lights.count > 0 ? 0.5f : 1.0f);
     return 0;
 }
 
@@ -597,6 +594,18 @@ static int scene_build_lights(scene_t *sc) {
     if (light_set_build(&sc->lights, radius) != 0) {
         PyErr_NoMemory();
         return -1;
+    }
+    /* Shadow rays choose between an image world and the lights by power
+     * (pbrt-v4's PowerLightSampler, the world as its ImageInfiniteLight::Phi:
+     * its radiance through the scene's cross-section, like a sun's); a
+     * constant world is left to BSDF rays. A fixed half for the world
+     * wasted shadow rays on a sky lit by a sun (three spheres: relMSE x spp
+     * 0.056 at a half, 0.034 by power). */
+    if (sc->env.kind == ENV_CONSTANT) {
+        sc->env_select = 0.0f;
+    } else {
+        double world = (double)sc->env.radiance * K_PI * radius * radius, lights = sc->lights.power;
+        sc->env_select = lights > 0.0 ? (float)(world / (world + lights)) : 1.0f;
     }
     return 0;
 }
@@ -910,7 +919,7 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
         blas_nodes += is->meshes[i].bvh.node_count;
     }
     /* triangles: those stored, one copy of each instanced mesh. */
-    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L}", "triangles",
+    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L,s:d}", "triangles",
                          (long long)sc->bvh.tri_count + inst_tris,
                          "bvh_nodes", sc->bvh.node_count, "bvh_sah", bvh_sah_cost(&sc->bvh),
                          "bvh_sah_wide", bvh_sah_cost_wide(&sc->bvh), "lights", sc->lights.count - emissive,
@@ -920,7 +929,7 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
                          "smooth_normals", sc->normals ? Py_True : Py_False, "instances", is->count,
                          "instance_meshes", is->mesh_count, "instanced_triangles", (long long)inst_tris,
                          "blas_nodes", (long long)blas_nodes, "tlas_nodes", is->node_count,
-                         "dropped_instances", (long long)is->dropped);
+                         "dropped_instances", (long long)is->dropped, "world_select", (double)sc->env_select);
 }
 
 static PyMethodDef Scene_methods[] = {

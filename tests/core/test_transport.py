@@ -11,7 +11,7 @@ from kajiya_test_util import sidak_z
 from scenes import (build, camera_looking_down, cornell_like, diffuse, emitter, icosphere, light_row, material, quad,
                     render)
 
-Z = sidak_z(0.01, 18 + 7)
+Z = sidak_z(0.01, 18 + 9)
 
 
 def sphere_part(mat_index, radius=1.0, centre=(0, 0, 0), subdiv=3):
@@ -184,6 +184,47 @@ def test_cubemap_of_a_constant_sky_is_the_constant_world():
     mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
     # E = pi L on an upward plane; L_o = rho / pi * E = rho L.
     assert abs(mean - 0.5 * 0.7) < Z * se + 1e-4, (mean, se)
+
+
+
+def test_world_share_of_shadow_rays_is_by_power():
+    """An image world and a light split the shadow rays by power: the world's
+    is its radiance through the scene's cross-section (pi r^2 x 4 pi L for a
+    constant L; r = half the scene box's diagonal), the light's pi A L."""
+    L_world, L_light, (w, h) = 0.7, 50.0, (64, 32)
+    v, t = quad(-5, 5, -5, 5, 0.0)
+    env = (1, w, h, np.full(w * h * 3, L_world, np.float32))
+    rect = light_row(_core.LIGHT_RECT, (L_light,) * 3, p=(0, 0, 3), u=(0.25, 0, 0), v=(0, -0.5, 0))
+    r2 = 50.0  # (sqrt(10^2 + 10^2) / 2)^2
+    world, light = math.pi * r2 * 4 * math.pi * L_world, math.pi * 0.5 * L_light
+    scene = build([(v, t, 0)], [diffuse(0.5)], lights=[rect], environment=env)
+    # The map's midpoint quadrature of sin(theta) is exact to ~(pi / h)^2 / 24.
+    assert scene.stats()["world_select"] == pytest.approx(world / (world + light), rel=1e-3)
+    assert build([(v, t, 0)], [diffuse(0.5)], environment=env).stats()["world_select"] == 1.0
+    assert build([(v, t, 0)], [diffuse(0.5)], lights=[rect], world=(1, 1, 1)).stats()["world_select"] == 0.0
+
+
+@pytest.mark.parametrize("sun_strength", [0.3, 30.0])
+def test_environment_and_a_sun_add_up_whatever_their_share(sun_strength):
+    """A smooth sky and a sun over a Lambert plane: E = E_sky + E_sun cos,
+    whether the sky takes most shadow rays (0.3: ~0.9 of them) or few (30:
+    ~0.1). BSDF rays that find the sky weigh themselves against the same
+    share the shadow rays used; a mismatch (a fixed 1/2 there) measured
+    +12% and -0.4% (the tolerance is ~0.3%)."""
+    pixels, E = sun_sky(sun_radiance=0.0)
+    h, w = pixels.shape[:2]
+    v, t = quad(-5, 5, -5, 5, 0.0)
+    d = np.array((-0.5, 0.3, 0.8))
+    d /= np.linalg.norm(d)
+    sun = light_row(_core.LIGHT_SUN, (sun_strength,) * 3, u=d)
+    sun[14] = 1.0  # a delta sun: colour is its irradiance
+    scene = build([(v, t, 0)], [diffuse(0.5)], lights=[sun], camera=camera_looking_down(1.0, 1e-4), size=(8, 8),
+                  max_bounces=0, environment=(1, w, h, pixels.reshape(-1)))
+    share = scene.stats()["world_select"]
+    img = render(scene, 8, 8, 256)[..., 0].ravel().astype(np.float64)
+    mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+    expected = 0.5 / math.pi * (E + sun_strength * d[2])
+    assert abs(mean - expected) < Z * se + 1e-3 * expected, (mean, expected, se, share)
 
 
 # ---- caustics ------------------------------------------------------------------
