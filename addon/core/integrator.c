@@ -300,13 +300,15 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
     return vscale(sum, 1.0f / (float)n);
 }
 
-/* The weight of emission a BSDF ray found, given the solid-angle pdf with
- * which one shadow ray would have sampled the same point (0 if none can):
- * 1 where no shadow ray could have found it (after a delta bounce, from the
- * camera, or with no shadow rays at all), else the power heuristic against
- * the n shadow rays with MIS, and 0 without it (the shadow rays counted it). */
-static inline float bsdf_hit_weight(const scene_t *sc, int full, float prev_pdf, float p_shadow) {
-    if (full || p_shadow == 0.0f) return 1.0f;
+/* The weight of emission a BSDF ray found after a smooth bounce, given the
+ * solid-angle pdf with which one shadow ray would have sampled the same
+ * point (0 if none can): 1 where none could have, else the power heuristic
+ * against the n shadow rays with MIS, and 0 without it (the shadow rays
+ * counted it). Where no shadow ray could have found the emission at all
+ * (after a delta bounce, from the camera, or with no shadow rays) the
+ * callers count it in full without asking, and without looking up p_shadow. */
+static inline float bsdf_hit_weight(const scene_t *sc, float prev_pdf, float p_shadow) {
+    if (p_shadow == 0.0f) return 1.0f;
     if (!sc->settings.use_mis) return 0.0f;
     return power_heuristic(prev_pdf, (float)sc->settings.shadow_rays * p_shadow);
 }
@@ -356,8 +358,8 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
         vec3 le;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
-        float p_shadow = (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf;
-        sum = vadd(sum, vscale(le, bsdf_hit_weight(sc, full, ps->prev_pdf, p_shadow)));
+        float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
+        sum = vadd(sum, vscale(le, w));
     }
     return sum;
 }
@@ -509,8 +511,10 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             /* A world some kinds of ray do not see is black to them (Cycles'
              * background visibility), to the camera too, alpha still 1. */
             vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval(&sc->env, ray.d);
-            float p_env = sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f;
-            L = vadd(L, vmul(ps.beta, vscale(le, bsdf_hit_weight(sc, full, ps.prev_pdf, p_env))));
+            /* Camera rays and those after a delta bounce count it in full:
+             * no pdf to look up (atan2 and acos, for the sky's every pixel). */
+            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f);
+            L = vadd(L, vmul(ps.beta, vscale(le, w)));
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
             break;
         }
@@ -521,7 +525,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
         if (!visblack(mat->emission)) {
-            float w = full ? 1.0f : bsdf_hit_weight(sc, full, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
+            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
         }
