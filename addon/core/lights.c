@@ -198,10 +198,11 @@ void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw) {
     }
 }
 
-int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob) {
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob, float *u_remapped) {
     *prob = 0.0f;
+    *u_remapped = u;
     if (set->count == 0) return -1;
-    if (!set->by_importance) return sample_discrete(set->cdf, set->pmf, set->count, u, prob, NULL);
+    if (!set->by_importance) return sample_discrete(set->cdf, set->pmf, set->count, u, prob, u_remapped);
     float acc = 0.0f;
     int32_t last = -1;
     for (int32_t i = 0; i < set->count; i++) {
@@ -209,9 +210,13 @@ int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u,
         if (!(p > 0.0f)) continue;
         last = i;
         *prob = p;
+        if (u < acc + p) {
+            *u_remapped = fminf(fmaxf((u - acc) / p, 0.0f), 0x1.fffffep-1f);
+            return i;
+        }
         acc += p;
-        if (u < acc) return i;
     }
+    *u_remapped = 0x1.fffffep-1f;
     return last;  /* u beyond the rounded sum: the last light that can be chosen */
 }
 

@@ -103,8 +103,9 @@ typedef struct {
 } light_weights_t;
 void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw);
 /* Chooses a light for the shading point of lw with u in [0, 1); *prob is its
- * probability (0 and -1 if none can be chosen). */
-int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob);
+ * probability (0 and -1 if none can be chosen), *u_remapped where u fell in
+ * the light's share, rescaled to [0, 1) (sample_discrete's reuse). */
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob, float *u_remapped);
 /* The probability that light_select at x chooses light li. */
 float light_select_prob(const light_set_t *set, vec3 x, int32_t li);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */

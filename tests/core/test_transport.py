@@ -130,6 +130,26 @@ def test_mis_and_the_plain_estimator_give_the_same_image():
     assert noise[0] < 0.5 * noise[1], noise
 
 
+def test_shadow_rays_are_stratified_over_each_light():
+    """The shadow rays that choose one of two lamps are a stratified subset
+    of the pixel's points, so the points on each lamp are stratified too:
+    at 64 spp the variance is 1.3-1.6% of an independent estimate's (1 spp
+    variance / 64; measured over seeds 1..17). With the choice drawn from a
+    dimension of its own, the points on each lamp were a random subset:
+    4.9%. The bound sits between the two, each ~2x away (a variance from
+    1024 pixels is good to ~5%)."""
+    v, t = quad(-5, 5, -5, 5, 0.0)
+    lamps = [light_row(_core.LIGHT_RECT, (5, 5, 5), p=(-0.8, 0, 1.0), u=(0.5, 0, 0), v=(0, -0.5, 0)),
+             light_row(_core.LIGHT_RECT, (5, 5, 5), p=(1.5, 0.5, 0.6), u=(0.4, 0, 0), v=(0, -0.4, 0))]
+
+    def pixels(spp, seed):
+        scene = build([(v, t, 0)], [diffuse(0.5)], lights=lamps, camera=camera_looking_down(1.0, 1e-4),
+                      size=(32, 32), max_bounces=0, use_mis=False, seed=seed)
+        return render(scene, 32, 32, spp)[..., 0].ravel().astype(np.float64)
+
+    reduction = pixels(64, 2).var(ddof=1) * 64 / pixels(1, 1).var(ddof=1)
+    assert reduction < 0.025, reduction
+
 def test_branching_reflection_rays_do_not_change_the_image():
     a = render(glossy_under_small_light(branch_rays=1, seed=5), 16, 16, 64)
     b = render(glossy_under_small_light(branch_rays=4, seed=6), 16, 16, 16)
