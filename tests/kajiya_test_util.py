@@ -35,20 +35,58 @@ def block_means(img, block):
     return img[:hb * block, :wb * block, :3].reshape(hb, block, wb, block, 3).mean(axis=(1, 3))
 
 
+def _t_quantile(z, nu):
+    """Student's t quantile of nu degrees of freedom at the tail probability
+    of the normal quantile z: the Cornish-Fisher expansion (Abramowitz &
+    Stegun 26.7.5), within 2% in tail probability at z = 4 for nu >= 8
+    (checked against the integrated density)."""
+    g1 = (z ** 3 + z) / 4
+    g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96
+    g3 = (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384
+    g4 = (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160
+    return z + g1 / nu + g2 / nu ** 2 + g3 / nu ** 3 + g4 / nu ** 4
+
+
+def t_to_z(t, nu):
+    """The normal score with the same tail probability as Student's t with
+    nu degrees of freedom (arrays; nu may be inf): _t_quantile inverted by
+    bisection on [0, |t|], where it is increasing."""
+    t, nu = np.abs(np.asarray(t, float)), np.broadcast_to(np.asarray(nu, float), np.shape(t))
+    lo, hi = np.zeros_like(t), t.copy()
+    finite = np.isfinite(nu)
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        above = _t_quantile(mid, np.where(finite, nu, 1.0)) > t
+        hi, lo = np.where(above, mid, hi), np.where(above, lo, mid)
+    return np.where(finite, (lo + hi) / 2, t)
+
+
 def block_z(a1, a2, b1, b2, block, rel_floor=0.0):
     """z scores of the block means of two renderers, each rendered twice with
     independent seeds. Each pixel's variance comes from its own two
     estimates, (x1 - x2)^2 / 2 per render, so the tolerance is the measured
-    noise, not a guess; a block mean's variance is the sum over its pixels."""
+    noise, not a guess; a block mean's variance is the sum over its pixels.
+    That variance is itself an estimate, of one degree of freedom a pixel,
+    so the difference over its square root is Student's t, not normal: its
+    degrees of freedom by Welch-Satterthwaite (sum w)^2 / sum w^2 over the
+    pixels' variances w of both renderers (32 for two 4x4 blocks alike), and
+    the t turned into the normal score of equal tail probability, which the
+    callers hold to sidak_z. (Read as normal, a t of 32 degrees of freedom
+    passes 3.98 five times as often as the 1 in 10^4 intended.)"""
     def stats(x1, x2):
         mean = block_means((x1 + x2) / 2.0, block)
         var_pixel_of_mean = (x1[..., :3] - x2[..., :3]) ** 2 / 4.0
         var = block_means(var_pixel_of_mean, block) / (block * block)
-        return mean, var
-    ma, va = stats(a1, a2)
-    mb, vb = stats(b1, b2)
+        sq = block_means(var_pixel_of_mean ** 2, block) / (block * block) ** 3
+        return mean, var, sq
+    ma, va, sa = stats(a1, a2)
+    mb, vb, sb = stats(b1, b2)
     floor = (rel_floor * np.maximum(np.abs(ma), np.abs(mb))) ** 2
-    return (ma - mb) / np.sqrt(np.maximum(va + vb + floor, 1e-30)), ma, mb
+    noise = va + vb
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dof = np.where(sa + sb > 0, noise ** 2 / (sa + sb), np.inf)
+    t = (ma - mb) / np.sqrt(np.maximum(noise + floor, 1e-30))
+    return np.sign(t) * t_to_z(t, dof), ma, mb
 
 
 def converge(bpy, tmp_path, res, spp, tag):
