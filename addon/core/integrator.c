@@ -246,8 +246,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
          * it: the points that choose one light are a stratified subset of
          * the pixel's net, so each light's samples are stratified over it
          * too. With the choice in a dimension of its own (scrambled apart)
-         * they were a random subset: relMSE x spp at 64 spp was 12% higher
-         * on the Cornell box, 26% on the three spheres. */
+         * they were a random subset: relMSE x spp at 64 spp was 10% higher
+         * on the Cornell box, 21% on the three spheres. */
         float u1, u2;
         sampler_2d(smp, index, bounce_dim(depth, DIM_LIGHT), &u1, &u2);
         float u0 = u1;

@@ -104,7 +104,6 @@ int light_set_build(light_set_t *set, float scene_radius) {
     set->visible = NULL;
     set->visible_count = 0;
     set->power = 0.0f;
-    set->scene_radius = scene_radius;
     if (set->count == 0) return 0;
     set->cdf = malloc(sizeof(float) * (size_t)set->count);
     set->pmf = malloc(sizeof(float) * (size_t)set->count);

@@ -82,7 +82,6 @@ typedef struct {
     int32_t any_hidden;    /* some light is invisible to some kind of ray */
     float distant_prob;    /* total probability of the suns, by power either way */
     float power;           /* of all lights, as light_power weighs them (selection by power) */
-    float scene_radius;    /* what a sun's power (and the world's) is scaled by */
 } light_set_t;
 
 /* Up to this many lights are chosen by their importance at the shading
