@@ -70,7 +70,7 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
  * receives (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY in its BSDF eval). */
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy);
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi);
-int bsdf_sample(const bsdf_t *b, vec3 wo, float u0, float u1, float u2, bsdf_sample_t *s);
+int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s);
 
 /* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
  * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */

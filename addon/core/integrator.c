@@ -30,11 +30,11 @@
  * PCG stream takes over: those vertices carry little of the image. */
 enum { DIM_FILM = 0, DIM_LENS = 1, DIM_BOUNCE0 = 2 };
 enum {
-    DIM_LIGHT = 0,         /* 2D: environment or which light, then the point on it */
-    DIM_LOBE = 1,          /* 1D: BSDF lobe, or caustic target */
-    DIM_BSDF = 2,          /* 2D: the direction within the lobe */
-    DIM_CAUSTIC = 3,       /* 1D: BSDF or caustic cone */
-    DIM_RR = 4,            /* 1D: Russian roulette */
+    DIM_LIGHT = 0,          /* 2D: environment or which light, then the point on it */
+    DIM_BSDF = 1,           /* 2D: the BSDF lobe, then the direction within it */
+    DIM_CAUSTIC = 2,        /* 1D: BSDF or caustic cone */
+    DIM_CAUSTIC_TARGET = 3, /* 1D: which glass object's cone */
+    DIM_RR = 4,             /* 1D: Russian roulette */
     DIMS_PER_BOUNCE = 5
 };
 #define SOBOL_BOUNCES 16
@@ -431,7 +431,7 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
 static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_local,
                    sampler_t *smp, int depth, path_state_t *ps, ray_t *next) {
     bsdf_sample_t bs;
-    float u0 = sampler_1d(smp, smp->index, bounce_dim(depth, DIM_LOBE)), u1, u2;
+    float u1, u2;
     sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
     vec3 wi;
     int uc_cone = 0;
@@ -440,14 +440,15 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
         float uc = sampler_1d(smp, smp->index, bounce_dim(depth, DIM_CAUSTIC));
         if (uc < q) {
             uc_cone = 1;
-            if (!caustic_sample(sc, s->p, u0, u1, u2, &wi)) return 0;
+            float ut = sampler_1d(smp, smp->index, bounce_dim(depth, DIM_CAUSTIC_TARGET));
+            if (!caustic_sample(sc, s->p, ut, u1, u2, &wi)) return 0;
             bs.wi = frame_to_local(f, wi);
             bs.delta = 0;
             bs.pdf = technique_pdf(sc, s, b, wo_local, bs.wi, wi);
             if (!(bs.pdf > 0.0f) || bs.wi.z <= 0.0f) return 0;
             bs.weight = vscale(bsdf_eval(b, wo_local, bs.wi), bs.wi.z / bs.pdf);
         } else {
-            if (!bsdf_sample(b, wo_local, u0, u1, u2, &bs)) return 0;
+            if (!bsdf_sample(b, wo_local, u1, u2, &bs)) return 0;
             wi = frame_to_world(f, bs.wi);
             if (bs.delta) {
                 bs.weight = vscale(bs.weight, 1.0f / (1.0f - q));
@@ -458,7 +459,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
             }
         }
     } else {
-        if (!bsdf_sample(b, wo_local, u0, u1, u2, &bs)) return 0;
+        if (!bsdf_sample(b, wo_local, u1, u2, &bs)) return 0;
         wi = frame_to_world(f, bs.wi);
     }
     /* The sampled side must agree with the geometric surface: a shading

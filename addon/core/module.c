@@ -278,7 +278,7 @@ static int parse_material(PyObject *o, material_t *mat) {
 }
 
 /* bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True):
- * n samples from 3n uniforms u; a failed sample has pdf 0, weight 0. */
+ * n samples from 2n uniforms u; a failed sample has pdf 0, weight 0. */
 static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
     (void)mod;
     static char *kwlist[] = {"material", "wo", "u", "wi", "weight", "pdf", "delta", "entering", NULL};
@@ -296,9 +296,9 @@ static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
     Py_ssize_t c[5];
     if (get_buffers(spec, 5, v, c)) return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t n = c[0] / 3;
-    if (c[0] % 3 || c[1] != c[0] || c[2] != c[0] || c[3] != n || c[4] != n) {
-        PyErr_SetString(PyExc_ValueError, "u, wi, weight: 3n floats; pdf, delta: n");
+    Py_ssize_t n = c[0] / 2;
+    if (c[0] % 2 || c[1] != 3 * n || c[2] != 3 * n || c[3] != n || c[4] != n) {
+        PyErr_SetString(PyExc_ValueError, "u: 2n floats; wi, weight: 3n; pdf, delta: n");
         goto done;
     }
     bsdf_t b;
@@ -310,7 +310,7 @@ static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; i++) {
         bsdf_sample_t s;
-        if (bsdf_sample(&b, wo, u[3 * i], u[3 * i + 1], u[3 * i + 2], &s)) {
+        if (bsdf_sample(&b, wo, u[2 * i], u[2 * i + 1], &s)) {
             wi[3 * i] = s.wi.x; wi[3 * i + 1] = s.wi.y; wi[3 * i + 2] = s.wi.z;
             w[3 * i] = s.weight.x; w[3 * i + 1] = s.weight.y; w[3 * i + 2] = s.weight.z;
             p[i] = s.pdf; d[i] = s.delta;

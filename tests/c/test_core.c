@@ -1097,7 +1097,7 @@ static void test_bsdf_sample_weight(void) {
         vec3 wo = trng_hemisphere(&g);
         if (wo.z < 1e-3f) continue;
         bsdf_sample_t s;
-        if (!bsdf_sample(&b, wo, trng_f(&g), trng_f(&g), trng_f(&g), &s)) continue;
+        if (!bsdf_sample(&b, wo, trng_f(&g), trng_f(&g), &s)) continue;
         ok++;
         vec3 f = bsdf_eval(&b, wo, s.wi);
         float pdf = bsdf_pdf(&b, wo, s.wi);
@@ -1111,7 +1111,7 @@ static void test_bsdf_sample_weight(void) {
     CHECK(ok > 40000);
     /* wo below the surface: no sample. */
     bsdf_sample_t s;
-    CHECK(bsdf_sample(&b, v3(0, 0.6f, -0.8f), 0.5f, 0.5f, 0.5f, &s) == 0);
+    CHECK(bsdf_sample(&b, v3(0, 0.6f, -0.8f), 0.5f, 0.5f, &s) == 0);
 }
 
 /* Each smooth lobe's sampling matches its pdf: E[f cos / pdf] over its
@@ -1133,7 +1133,7 @@ static void test_bsdf_lobes_mc(void) {
             double by_sampling = 0, by_uniform = 0, pdf_int = 0;
             for (int i = 0; i < n; i++) {
                 bsdf_sample_t s;
-                if (bsdf_sample(&b, wo, trng_f(&g), trng_f(&g), trng_f(&g), &s)) by_sampling += s.weight.x;
+                if (bsdf_sample(&b, wo, trng_f(&g), trng_f(&g), &s)) by_sampling += s.weight.x;
                 vec3 w = trng_hemisphere(&g);
                 by_uniform += bsdf_eval(&b, wo, w).x * w.z * 2.0 * K_PI;
                 pdf_int += bsdf_pdf(&b, wo, w) * 2.0 * K_PI;
@@ -1158,7 +1158,7 @@ static void test_bsdf_delta(void) {
     CHECK(!b.has_smooth);
     vec3 wo = vnorm(v3(0.3f, -0.4f, 0.7f));
     bsdf_sample_t s;
-    CHECK(bsdf_sample(&b, wo, 0.3f, 0.3f, 0.3f, &s) == 1 && s.delta && s.pdf == 0.0f);
+    CHECK(bsdf_sample(&b, wo, 0.3f, 0.3f, &s) == 1 && s.delta && s.pdf == 0.0f);
     CHECK(s.wi.x == -wo.x && s.wi.y == -wo.y && s.wi.z == wo.z);
     CHECK(CLOSE(s.weight.x, 0.9, 1e-6) && CLOSE(s.weight.z, 0.7, 1e-6));
     CHECK(bsdf_pdf(&b, wo, s.wi) == 0.0f && visblack(bsdf_eval(&b, wo, s.wi)));
@@ -1171,7 +1171,7 @@ static void test_bsdf_delta(void) {
         float F = fresnel_dielectric(wo.z, eta);
         int refl = 0, n = 10000, bad = 0;
         for (int i = 0; i < n; i++) {
-            if (!bsdf_sample(&b, wo, 0.5f, (i + 0.5f) / n, 0.5f, &s)) { bad++; continue; }
+            if (!bsdf_sample(&b, wo, (i + 0.5f) / n, 0.5f, &s)) { bad++; continue; }
             if (s.wi.z > 0) { refl++; continue; }
             float sin_i = sqrtf(1 - wo.z * wo.z), sin_t = sqrtf(1 - s.wi.z * s.wi.z);
             if (!CLOSE(sin_t * eta, sin_i, 1e-5) || !CLOSE(vlen(s.wi), 1.0, 1e-5)) bad++;

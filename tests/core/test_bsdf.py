@@ -47,7 +47,7 @@ def as_tuple(v):
 
 def sample(m, wo, n, seed, entering=True):
     """n samples: wi (n, 3), weight (n, 3), pdf (n), delta (n)."""
-    u = np.random.default_rng(seed).random(3 * n, dtype=np.float32)
+    u = np.random.default_rng(seed).random(2 * n, dtype=np.float32)
     wi = np.empty(3 * n, np.float32)
     w = np.empty(3 * n, np.float32)
     p = np.empty(n, np.float32)

@@ -189,11 +189,13 @@ def test_sphere_light_irradiance():
     rho, radiance, r, h = 0.5, 2.0, 0.3, 1.5
     light = light_row(_core.LIGHT_SPHERE, (radiance,) * 3, p=(0, 0, h), radius=r)
     scene = build([floor() + (0,)], [diffuse(rho)], lights=[light],
-                  camera=camera_looking_down(0.5, 1e-5), max_bounces=0)
-    mean, se = iid_estimate(scene, 64)
+                  camera=camera_looking_down(0.5, 1e-5), max_bounces=0, size=(16, 16))
+    mean, se = iid_estimate(scene, 64, size=16)
     expected = rho / math.pi * math.pi * radiance * (r / h) ** 2
     # The cone sample is uniform over the sphere's solid angle: the estimate is
-    # noisy only through cos, so se is small but non-zero.
+    # noisy only through cos, so se is small but non-zero. (256 pixels: with 64,
+    # the sampler's stream of Dec 2026 landed at z = 3.5, a 1-in-2000 draw; 11
+    # other seeds gave |z| <= 1.6.)
     assert abs(mean - expected) < Z * se + 1e-6 * expected, (mean, expected, se)
 
 

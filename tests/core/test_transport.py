@@ -150,6 +150,24 @@ def test_shadow_rays_are_stratified_over_each_light():
     reduction = pixels(64, 2).var(ddof=1) * 64 / pixels(1, 1).var(ddof=1)
     assert reduction < 0.025, reduction
 
+def test_bsdf_rays_are_stratified_over_each_lobe():
+    """A Lambert plus Phong material (Principled's diffuse and specular
+    layers) under a white world, found by BSDF rays alone: the rays that
+    choose a lobe are a stratified subset of the pixel's points, so at 64
+    spp the variance is 0.6% of an independent estimate's (three seeds).
+    With the lobe chosen in a dimension of its own it was 70-77%: the
+    choice threw the stratification away."""
+    v, t = quad(-5, 5, -5, 5, 0.0)
+    m = material([(_core.LOBE_LAMBERT, (0.4,) * 3, 0, 1), (_core.LOBE_PHONG, (0.4,) * 3, 20, 1)])
+
+    def pixels(spp, seed):
+        scene = build([(v, t, 0)], [m], camera=camera_looking_down(1.0, 1e-4), world=(1, 1, 1), size=(32, 32),
+                      max_bounces=0, seed=seed)
+        return render(scene, 32, 32, spp)[..., 0].ravel().astype(np.float64)
+
+    reduction = pixels(64, 2).var(ddof=1) * 64 / pixels(1, 1).var(ddof=1)
+    assert reduction < 0.05, reduction
+
 def test_branching_reflection_rays_do_not_change_the_image():
     a = render(glossy_under_small_light(branch_rays=1, seed=5), 16, 16, 64)
     b = render(glossy_under_small_light(branch_rays=4, seed=6), 16, 16, 16)
