@@ -32,6 +32,17 @@
 #define BVH_TWO_SETS 64
 #endif
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
+/* A node of at most this many triangles stays a leaf, unsplit: one leaf
+ * slot of the 4-wide tree, its triangles tested together (one SSE screen,
+ * tri4_candidates) instead of a node of two small leaves (which was most
+ * of the bottom level: 42% of the nodes had two slots). 18% less memory on
+ * the 1M-triangle sphere, throughput within the noise; 8 was no faster
+ * (tools/bench_ab.py). The collapse used to merge such subtrees after the
+ * build had split them; not splitting them makes the same 4-wide tree
+ * (but for the order of a leaf's triangles) in 12% less build time. The
+ * binary tree's SAH (bvh_sah_cost) is that of the tree before the
+ * collapse, 3.5% higher for it. */
+#define BVH4_LEAF_TRIS 4
 #define BVH_MAX_LEAF 8
 #define BVH_SMALL_KEYS ((BVH_SWEEP_MAX + 3) / 4 * 4)
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
@@ -346,7 +357,7 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     int32_t n = end - start;
     node->offset = start;
     node->count = n;
-    if (n <= 2) return;
+    if (n <= BVH4_LEAF_TRIS) return;
     if (depth >= BVH_MAX_SAH_DEPTH) {
         if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
@@ -537,40 +548,16 @@ static float node_half_area(const bvh_node *n) {
     return x * y + y * z + z * x;
 }
 
-/* A binary subtree of at most this many triangles becomes one leaf slot:
- * its triangles tested together (one SSE screen, tri4_candidates) instead
- * of a node of two small leaves (which was most of the bottom level: 42%
- * of the nodes had two slots). 18% less memory on the 1M-triangle sphere,
- * throughput within the noise; 8 was no faster (tools/bench_ab.py). */
-#define BVH4_LEAF_TRIS 4
-
 /* A slot of a wide node: a binary node, and its triangles [first, first +
  * count) if it becomes a leaf slot (count < 0: an interior node). */
 typedef struct {
     int32_t node, first, count;
 } wide_slot;
 
-/* The triangles under binary node ni if at most `limit` (more: some number
- * above it), and the first of them in *first (a subtree is one range of the
- * leaf order, from its leftmost leaf). Visits at most 2 limit nodes: every
- * leaf holds a triangle. */
-static int32_t subtree_tris(const bvh_node *bin, int32_t ni, int32_t limit, int32_t *first) {
-    if (bin[ni].count > 0) {
-        *first = bin[ni].offset;
-        return bin[ni].count;
-    }
-    if (limit < 2) return limit + 1;  /* an interior node has two leaves, so two triangles or more */
-    int32_t unused, l = subtree_tris(bin, bin[ni].offset, limit - 1, first);
-    if (l > limit - 1) return limit + 1;
-    return l + subtree_tris(bin, bin[ni].offset + 1, limit - l, &unused);
-}
-
+/* A binary leaf is a leaf slot, an interior node an interior slot: every
+ * interior node holds more than BVH4_LEAF_TRIS triangles (build_node). */
 static wide_slot make_slot(const bvh_node *bin, int32_t ni) {
-    wide_slot s = {ni, bin[ni].offset, bin[ni].count};
-    if (s.count > 0) return s;  /* a leaf of the build stays one, of any size */
-    s.count = -1;
-    int32_t n = subtree_tris(bin, ni, BVH4_LEAF_TRIS, &s.first);
-    if (n <= BVH4_LEAF_TRIS) s.count = n;
+    wide_slot s = {ni, bin[ni].offset, bin[ni].count > 0 ? bin[ni].count : -1};
     return s;
 }
 
