@@ -4,8 +4,11 @@
  * The build touches each triangle once per tree level in two linear passes
  * (binning on all three axes, then an in-place partition) over a packed
  * 32-byte reference per triangle, with no allocation per node: a node's box
- * and its centroids' box come from its parent's bins and partition, never
- * from a pass of their own. Nodes of at most BVH_SWEEP_MAX triangles get an
+ * comes from its parent's bins, never from a pass of its own, and its bins
+ * are laid over that box (doubled, as the centroids are), not over its
+ * centroids' box: gathering that box in the partition cost 13% of the
+ * build, and the SAH of the 1M-triangle sphere and soup (tools/bench.py,
+ * 4-wide tree) is 0.07% and 0.09% higher without it. Nodes of at most BVH_SWEEP_MAX triangles get an
  * exact SAH sweep instead of bins and choose between a leaf and a split by
  * the SAH. The tree depends on the input order only (no threads, no hashing). */
 #include "bvh.h"
@@ -103,10 +106,7 @@ static inline box4 box_empty(void) {
 }
 static inline f4 ref_lo(const prim_ref *p) { return f4_xyz(f4_load(p->lo)); }  /* drops the id */
 static inline f4 ref_hi(const prim_ref *p) { return f4_load(p->hi); }
-/* The centroid, doubled (lo + hi) everywhere: the same bins for less work. */
-static inline f4 ref_centroid(const prim_ref *p) { return f4_add(ref_lo(p), ref_hi(p)); }
 static inline void box_grow(box4 *b, f4 lo, f4 hi) { b->lo = f4_min(b->lo, lo); b->hi = f4_max(b->hi, hi); }
-static inline void box_grow_point(box4 *b, f4 c) { b->lo = f4_min(b->lo, c); b->hi = f4_max(b->hi, c); }
 /* Half the surface area; 0 for an empty box. */
 static inline float box_half_area(const box4 *b) {
 #ifdef BVH_SSE
@@ -156,34 +156,28 @@ static void set_node_box(bvh_node *node, const box4 *b) {
     for (int a = 0; a < 3; a++) { node->bmin[a] = lo[a]; node->bmax[a] = hi[a]; }
 }
 
-static void range_bounds(const prim_ref *r, int32_t start, int32_t end, box4 *b, box4 *cb) {
-    *b = box_empty();
-    *cb = box_empty();
-    for (int32_t i = start; i < end; i++) {
-        box_grow(b, ref_lo(&r[i]), ref_hi(&r[i]));
-        box_grow_point(cb, ref_centroid(&r[i]));
-    }
+static box4 range_box(const prim_ref *r, int32_t start, int32_t end) {
+    box4 b = box_empty();
+    for (int32_t i = start; i < end; i++) box_grow(&b, ref_lo(&r[i]), ref_hi(&r[i]));
+    return b;
 }
 
-static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds,
-                       const box4 *cbounds, int depth);
+static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth);
 
 static void split_and_recurse(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis,
-                              const box4 *lb, const box4 *lcb, const box4 *rb, const box4 *rcb, int depth) {
+                              const box4 *lb, const box4 *rb, int depth) {
     int32_t pair = bd->node_count;
     bd->node_count += 2;
     bvh_node *node = &bd->nodes[node_i];
     node->count = -(axis + 1);
     node->offset = pair;
-    build_node(bd, pair, start, mid, lb, lcb, depth + 1);
-    build_node(bd, pair + 1, mid, end, rb, rcb, depth + 1);
+    build_node(bd, pair, start, mid, lb, depth + 1);
+    build_node(bd, pair + 1, mid, end, rb, depth + 1);
 }
 
 static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis, int depth) {
-    box4 lb, lcb, rb, rcb;
-    range_bounds(bd->refs, start, mid, &lb, &lcb);
-    range_bounds(bd->refs, mid, end, &rb, &rcb);
-    split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &lcb, &rb, &rcb, depth);
+    box4 lb = range_box(bd->refs, start, mid), rb = range_box(bd->refs, mid, end);
+    split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &rb, depth);
 }
 
 /* Exact SAH over every split of the range sorted along each axis, the
@@ -267,11 +261,12 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         tmp[i] = r[k];
     }
     memcpy(r, tmp, sizeof(prim_ref) * (size_t)n);
-    split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_l, &best_r, &best_r,
-                      depth);
+    split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_r, depth);
 }
 
-/* The bin of a centroid: c >= clo exactly (clo is the centroids' minimum),
+/* The bin of a centroid, doubled (lo + hi: the same bins for less work):
+ * c >= clo exactly (clo is the node's box's lo doubled, and rounding is
+ * monotone),
  * so f is in [0, inf] or NaN (inf - inf), and min maps NaN to the last bin.
  * The binning and the partition must use this one expression. */
 static inline void bin_of(f4 centroid, f4 clo, f4 scale, f4 last, int32_t b[4]) {
@@ -308,32 +303,20 @@ static inline int32_t bin_side(f4 centroid, f4 clo, f4 scale, f4 last, int axis,
  * sides are unpredictable): every reference is swapped with the first one
  * not yet known to go left, and the boundary moves by the side, 0 or 1. The
  * left side keeps its order, the right one is rotated: the order depends on
- * the input order only. A centroid reaches its own side's box only: the
- * other side gets it offset by an infinity (min and max keep their second
- * operand on the NaN of inf - inf). *mid: the first reference on the right. */
+ * the input order only. *mid: the first reference on the right. */
 static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
-                           int32_t split_bin, box4 *lcb, box4 *rcb, int32_t *mid) {
-    const float inf = INFINITY;
-    /* offset[side]: 0 for the side's own box, inf for the other. */
-    const f4 off_l[2] = {f4_splat(inf), f4_splat(0.0f)}, off_r[2] = {f4_splat(0.0f), f4_splat(inf)};
-    box4 l = *lcb, r = *rcb;
+                           int32_t split_bin, int32_t *mid) {
     int32_t j = start;
     for (int32_t i = start; i < end; i++) {
         if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
         f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
         f4 c = f4_add(f4_xyz(lo), hi);
         int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
-        l.lo = f4_min(f4_add(c, off_l[left]), l.lo);
-        l.hi = f4_max(f4_sub(c, off_l[left]), l.hi);
-        r.lo = f4_min(f4_add(c, off_r[left]), r.lo);
-        r.hi = f4_max(f4_sub(c, off_r[left]), r.hi);
         f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
         f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
         f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
         j += left;
     }
-    *lcb = l;
-    *rcb = r;
     *mid = j;
 }
 
@@ -350,8 +333,7 @@ static inline void bin_ref(box4 bins[3][BVH_BINS], int32_t counts[3][BVH_BINS], 
 }
 
 /* The two children of a node are allocated together, in depth-first order. */
-static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds,
-                       const box4 *cbounds, int depth) {
+static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     bvh_node *node = &bd->nodes[node_i];
     set_node_box(node, bounds);
     int32_t n = end - start;
@@ -366,8 +348,8 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
 
     /* Binned SAH over the three axes in one pass. */
     float clo[4], chi[4], sc[3];
-    f4_store(clo, cbounds->lo);
-    f4_store(chi, cbounds->hi);
+    f4_store(clo, f4_add(bounds->lo, bounds->lo));
+    f4_store(chi, f4_add(bounds->hi, bounds->hi));
     int any = 0;
     for (int a = 0; a < 3; a++) {
         float ext = chi[a] - clo[a];
@@ -375,7 +357,7 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
         if (!(sc[a] < INFINITY)) sc[a] = 0.0f;  /* a denormal extent: no split on this axis */
         any |= sc[a] > 0.0f;
     }
-    if (!any) {  /* coincident centroids: no plane separates them */
+    if (!any) {  /* a point-sized box: no plane separates the triangles */
         if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
     }
@@ -460,17 +442,17 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
 
     /* In-place partition by the same bin expression: the children's boxes
-     * are the bins', their centroid boxes are gathered on the way. */
-    box4 lb = box_empty(), rb = box_empty(), lcb = box_empty(), rcb = box_empty();
+     * are the bins'. */
+    box4 lb = box_empty(), rb = box_empty();
     for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     prim_ref *w = bd->refs;
-    partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &lcb, &rcb, &i);
+    partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i);
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
     }
-    split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &lcb, &rb, &rcb, depth);
+    split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &rb, depth);
 }
 
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
@@ -491,7 +473,7 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
     }
     advise_huge_pages(tv, sizeof(float) * 9 * (size_t)tri_count);
     prim_ref *refs = (prim_ref *)(void *)tv;
-    box4 bounds = box_empty(), cbounds = box_empty();
+    box4 bounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
         /* Corners as four floats: the third's lane 3 is the next triangle's
@@ -504,10 +486,9 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         f4_store(p->hi, hi);
         p->id = i;
         box_grow(&bounds, lo, hi);
-        box_grow_point(&cbounds, f4_add(lo, hi));
     }
     builder bd = {refs, nodes, 1};
-    build_node(&bd, 0, 0, tri_count, &bounds, &cbounds, 0);
+    build_node(&bd, 0, 0, tri_count, &bounds, 0);
     for (int32_t i = 0; i < tri_count; i++) idx[i] = refs[i].id;
     /* The gather reads rows at random: ask for them ahead. */
     for (int32_t i = 0; i < tri_count; i++) {
