@@ -472,6 +472,7 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         return -1;
     }
     advise_huge_pages(tv, sizeof(float) * 9 * (size_t)tri_count);
+    advise_huge_pages(nodes, sizeof(bvh_node) * (size_t)(2 * tri_count - 1));  /* fewer page faults */
     prim_ref *refs = (prim_ref *)(void *)tv;
     box4 bounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
@@ -601,24 +602,29 @@ static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, in
 
 /* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. A wide
  * node is a binary interior node (or the root leaf), so the binary tree's
- * interior count bounds the wide one's: filled in a scratch array of that
- * size, then copied to one of the exact size. */
+ * interior count bounds the wide one's: filled in an array of that size,
+ * then shrunk in place (realloc; copied only if that moved it off its
+ * alignment). Filling a scratch array and copying it touched twice the
+ * pages. */
 static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
     bvh->sah = binary_sah(bin, bin_count);
     for (int a = 0; a < 3; a++) { bvh->bmin[a] = bin[0].bmin[a]; bvh->bmax[a] = bin[0].bmax[a]; }
     int32_t bound = bin_count > 1 ? (bin_count - 1) / 2 : 1;
-    bvh4_node *scratch = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)bound);
-    if (!scratch) return -1;
+    bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)bound);
+    if (!nodes) return -1;
+    advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)bound);
     int32_t count = 1, depth = 1;
-    collapse_fill(bin, scratch, &count, 0, 0, 1, &depth);
-    bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)count);
-    if (!nodes) {
-        free(scratch);
-        return -1;
+    collapse_fill(bin, nodes, &count, 0, 0, 1, &depth);
+    size_t bytes = sizeof(bvh4_node) * (size_t)count;
+    bvh4_node *shrunk = realloc(nodes, bytes);
+    if (shrunk) nodes = shrunk;  /* else the larger array stays */
+    if ((uintptr_t)nodes % _Alignof(bvh4_node) != 0) {  /* realloc promises less alignment */
+        bvh4_node *aligned = aligned_alloc(_Alignof(bvh4_node), bytes);
+        if (aligned) memcpy(aligned, nodes, bytes);
+        free(nodes);
+        if (!aligned) return -1;
+        nodes = aligned;
     }
-    advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)count);
-    memcpy(nodes, scratch, sizeof(bvh4_node) * (size_t)count);
-    free(scratch);
     bvh->nodes = nodes;
     bvh->node_count = count;
     bvh->depth = depth;
