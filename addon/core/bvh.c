@@ -180,6 +180,25 @@ static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, in
     split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &rb, depth);
 }
 
+/* Half the surface areas of count boxes given by their extents (>= 0), as
+ * box_half_area computes them (the same operations, in the same order),
+ * four at a time: e[] is read up to count rounded up to 4. */
+_Static_assert(BVH_BINS % 4 == 0, "half_areas reads whole fours of bins");
+static void half_areas(const f4 *e, int32_t count, float *out) {
+    for (int32_t i = 0; i < count; i += 4) {
+#ifdef BVH_SSE
+        __m128 x = e[i], y = e[i + 1], z = e[i + 2], w = e[i + 3];
+        _MM_TRANSPOSE4_PS(x, y, z, w);  /* now x, y, z of the four boxes */
+        _mm_storeu_ps(out + i, _mm_add_ps(_mm_add_ps(_mm_mul_ps(x, y), _mm_mul_ps(y, z)), _mm_mul_ps(z, x)));
+#else
+        for (int32_t k = i; k < i + 4; k++) {
+            float x = e[k].v[0], y = e[k].v[1], z = e[k].v[2];
+            out[k] = x * y + y * z + z * x;
+        }
+#endif
+    }
+}
+
 /* Exact SAH over every split of the range sorted along each axis, the
  * references moved once, for the axis chosen. The children's boxes come
  * from the sweep (their centroid boxes are not needed: they are small too).
@@ -233,16 +252,25 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     int best_axis = -1;
     int32_t best_i = -1;
     for (int a = 0; a < 3; a++) {
-        float right_area[BVH_SWEEP_MAX];
+        /* The extents of the boxes right of each split and left of it
+         * (never empty), then their areas four at a time. */
+        f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
+        float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS];
+        for (int32_t i = 0; i < BVH_SMALL_KEYS; i++) ext_r[i] = ext_l[i] = f4_splat(0.0f);
         box4 acc = box_empty();
         for (int32_t i = n - 1; i > 0; i--) {
             box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
-            right_area[i] = box_half_area(&acc);
+            ext_r[i] = f4_sub(acc.hi, acc.lo);
         }
         acc = box_empty();
         for (int32_t i = 0; i < n - 1; i++) {
             box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
-            float cost = box_half_area(&acc) * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
+            ext_l[i] = f4_sub(acc.hi, acc.lo);
+        }
+        half_areas(ext_r, n, right_area);
+        half_areas(ext_l, n - 1, left_area);
+        for (int32_t i = 0; i < n - 1; i++) {
+            float cost = left_area[i] * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
             int better = cost < best_cost;
             best_cost = better ? cost : best_cost;
             best_axis = better ? a : best_axis;
@@ -415,14 +443,18 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     int best_axis = -1, best_bin = -1;
     for (int a = 0; a < 3; a++) {
         if (!(sc[a] > 0.0f)) continue;
-        float right_area[BVH_BINS];
-        int32_t right_count[BVH_BINS];
+        /* As in build_small; a side's box is empty only with no triangle
+         * on it, and then its area is not used. */
+        f4 ext_r[BVH_BINS], ext_l[BVH_BINS];
+        float right_area[BVH_BINS], left_area[BVH_BINS];
+        int32_t right_count[BVH_BINS], left_count[BVH_BINS];
         box4 acc = box_empty();
         int32_t c = 0;
+        ext_r[0] = ext_l[BVH_BINS - 1] = f4_splat(0.0f);
         for (int b = BVH_BINS - 1; b > 0; b--) {
             box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
             c += counts[a][b];
-            right_area[b] = box_half_area(&acc);
+            ext_r[b] = f4_sub(acc.hi, acc.lo);
             right_count[b] = c;
         }
         acc = box_empty();
@@ -430,8 +462,15 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
         for (int b = 0; b < BVH_BINS - 1; b++) {
             box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
             c += counts[a][b];
+            ext_l[b] = f4_sub(acc.hi, acc.lo);
+            left_count[b] = c;
+        }
+        half_areas(ext_r, BVH_BINS, right_area);
+        half_areas(ext_l, BVH_BINS, left_area);
+        for (int b = 0; b < BVH_BINS - 1; b++) {
+            c = left_count[b];
             if (c == 0 || right_count[b + 1] == 0) continue;
-            float cost = box_half_area(&acc) * (float)c + right_area[b + 1] * (float)right_count[b + 1];
+            float cost = left_area[b] * (float)c + right_area[b + 1] * (float)right_count[b + 1];
             if (cost < best_cost) { best_cost = cost; best_axis = a; best_bin = b; }
         }
     }
