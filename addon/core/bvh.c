@@ -8,7 +8,10 @@
  * are laid over that box (doubled, as the centroids are), not over its
  * centroids' box: gathering that box in the partition cost 13% of the
  * build, and the SAH of the 1M-triangle sphere and soup (tools/bench.py,
- * 4-wide tree) is 0.07% and 0.09% higher without it. Nodes of at most BVH_SWEEP_MAX triangles get an
+ * 4-wide tree) is 0.07% and 0.09% higher without it (of the sphere from 1K
+ * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
+ * bin edges with that mesh's rows, which passing tighter centroid bounds
+ * down from the parents did not remove). Nodes of at most BVH_SWEEP_MAX triangles get an
  * exact SAH sweep instead of bins and choose between a leaf and a split by
  * the SAH. The tree depends on the input order only (no threads, no hashing). */
 #include "bvh.h"
