@@ -4,8 +4,14 @@
  * The build touches each triangle once per tree level in two linear passes
  * (binning on all three axes, then an in-place partition) over a packed
  * 32-byte reference per triangle, with no allocation per node: a node's box
- * and its centroids' box come from its parent's bins and partition, never
- * from a pass of their own. Nodes of at most BVH_SWEEP_MAX triangles get an
+ * comes from its parent's bins, never from a pass of its own, and its bins
+ * are laid over that box (doubled, as the centroids are), not over its
+ * centroids' box: gathering that box in the partition cost 13% of the
+ * build, and the SAH of the 1M-triangle sphere and soup (tools/bench.py,
+ * 4-wide tree) is 0.07% and 0.09% higher without it (of the sphere from 1K
+ * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
+ * bin edges with that mesh's rows, which passing tighter centroid bounds
+ * down from the parents did not remove). Nodes of at most BVH_SWEEP_MAX triangles get an
  * exact SAH sweep instead of bins and choose between a leaf and a split by
  * the SAH. The tree depends on the input order only (no threads, no hashing). */
 #include "bvh.h"
@@ -32,6 +38,17 @@
 #define BVH_TWO_SETS 64
 #endif
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
+/* A node of at most this many triangles stays a leaf, unsplit: one leaf
+ * slot of the 4-wide tree, its triangles tested together (one SSE screen,
+ * tri4_candidates) instead of a node of two small leaves (which was most
+ * of the bottom level: 42% of the nodes had two slots). 18% less memory on
+ * the 1M-triangle sphere, throughput within the noise; 8 was no faster
+ * (tools/bench_ab.py). The collapse used to merge such subtrees after the
+ * build had split them; not splitting them makes the same 4-wide tree
+ * (but for the order of a leaf's triangles) in 12% less build time. The
+ * binary tree's SAH (bvh_sah_cost) is that of the tree before the
+ * collapse, 3.5% higher for it. */
+#define BVH4_LEAF_TRIS 4
 #define BVH_MAX_LEAF 8
 #define BVH_SMALL_KEYS ((BVH_SWEEP_MAX + 3) / 4 * 4)
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
@@ -92,10 +109,7 @@ static inline box4 box_empty(void) {
 }
 static inline f4 ref_lo(const prim_ref *p) { return f4_xyz(f4_load(p->lo)); }  /* drops the id */
 static inline f4 ref_hi(const prim_ref *p) { return f4_load(p->hi); }
-/* The centroid, doubled (lo + hi) everywhere: the same bins for less work. */
-static inline f4 ref_centroid(const prim_ref *p) { return f4_add(ref_lo(p), ref_hi(p)); }
 static inline void box_grow(box4 *b, f4 lo, f4 hi) { b->lo = f4_min(b->lo, lo); b->hi = f4_max(b->hi, hi); }
-static inline void box_grow_point(box4 *b, f4 c) { b->lo = f4_min(b->lo, c); b->hi = f4_max(b->hi, c); }
 /* Half the surface area; 0 for an empty box. */
 static inline float box_half_area(const box4 *b) {
 #ifdef BVH_SSE
@@ -145,34 +159,47 @@ static void set_node_box(bvh_node *node, const box4 *b) {
     for (int a = 0; a < 3; a++) { node->bmin[a] = lo[a]; node->bmax[a] = hi[a]; }
 }
 
-static void range_bounds(const prim_ref *r, int32_t start, int32_t end, box4 *b, box4 *cb) {
-    *b = box_empty();
-    *cb = box_empty();
-    for (int32_t i = start; i < end; i++) {
-        box_grow(b, ref_lo(&r[i]), ref_hi(&r[i]));
-        box_grow_point(cb, ref_centroid(&r[i]));
-    }
+static box4 range_box(const prim_ref *r, int32_t start, int32_t end) {
+    box4 b = box_empty();
+    for (int32_t i = start; i < end; i++) box_grow(&b, ref_lo(&r[i]), ref_hi(&r[i]));
+    return b;
 }
 
-static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds,
-                       const box4 *cbounds, int depth);
+static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth);
 
 static void split_and_recurse(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis,
-                              const box4 *lb, const box4 *lcb, const box4 *rb, const box4 *rcb, int depth) {
+                              const box4 *lb, const box4 *rb, int depth) {
     int32_t pair = bd->node_count;
     bd->node_count += 2;
     bvh_node *node = &bd->nodes[node_i];
     node->count = -(axis + 1);
     node->offset = pair;
-    build_node(bd, pair, start, mid, lb, lcb, depth + 1);
-    build_node(bd, pair + 1, mid, end, rb, rcb, depth + 1);
+    build_node(bd, pair, start, mid, lb, depth + 1);
+    build_node(bd, pair + 1, mid, end, rb, depth + 1);
 }
 
 static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis, int depth) {
-    box4 lb, lcb, rb, rcb;
-    range_bounds(bd->refs, start, mid, &lb, &lcb);
-    range_bounds(bd->refs, mid, end, &rb, &rcb);
-    split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &lcb, &rb, &rcb, depth);
+    box4 lb = range_box(bd->refs, start, mid), rb = range_box(bd->refs, mid, end);
+    split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &rb, depth);
+}
+
+/* Half the surface areas of count boxes given by their extents (>= 0), as
+ * box_half_area computes them (the same operations, in the same order),
+ * four at a time: e[] is read up to count rounded up to 4. */
+_Static_assert(BVH_BINS % 4 == 0, "half_areas reads whole fours of bins");
+static void half_areas(const f4 *e, int32_t count, float *out) {
+    for (int32_t i = 0; i < count; i += 4) {
+#ifdef BVH_SSE
+        __m128 x = e[i], y = e[i + 1], z = e[i + 2], w = e[i + 3];
+        _MM_TRANSPOSE4_PS(x, y, z, w);  /* now x, y, z of the four boxes */
+        _mm_storeu_ps(out + i, _mm_add_ps(_mm_add_ps(_mm_mul_ps(x, y), _mm_mul_ps(y, z)), _mm_mul_ps(z, x)));
+#else
+        for (int32_t k = i; k < i + 4; k++) {
+            float x = e[k].v[0], y = e[k].v[1], z = e[k].v[2];
+            out[k] = x * y + y * z + z * x;
+        }
+#endif
+    }
 }
 
 /* Exact SAH over every split of the range sorted along each axis, the
@@ -228,16 +255,25 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     int best_axis = -1;
     int32_t best_i = -1;
     for (int a = 0; a < 3; a++) {
-        float right_area[BVH_SWEEP_MAX];
+        /* The extents of the boxes right of each split and left of it
+         * (never empty), then their areas four at a time. */
+        f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
+        float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS];
+        for (int32_t i = 0; i < BVH_SMALL_KEYS; i++) ext_r[i] = ext_l[i] = f4_splat(0.0f);
         box4 acc = box_empty();
         for (int32_t i = n - 1; i > 0; i--) {
             box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
-            right_area[i] = box_half_area(&acc);
+            ext_r[i] = f4_sub(acc.hi, acc.lo);
         }
         acc = box_empty();
         for (int32_t i = 0; i < n - 1; i++) {
             box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
-            float cost = box_half_area(&acc) * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
+            ext_l[i] = f4_sub(acc.hi, acc.lo);
+        }
+        half_areas(ext_r, n, right_area);
+        half_areas(ext_l, n - 1, left_area);
+        for (int32_t i = 0; i < n - 1; i++) {
+            float cost = left_area[i] * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
             int better = cost < best_cost;
             best_cost = better ? cost : best_cost;
             best_axis = better ? a : best_axis;
@@ -256,11 +292,12 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         tmp[i] = r[k];
     }
     memcpy(r, tmp, sizeof(prim_ref) * (size_t)n);
-    split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_l, &best_r, &best_r,
-                      depth);
+    split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_r, depth);
 }
 
-/* The bin of a centroid: c >= clo exactly (clo is the centroids' minimum),
+/* The bin of a centroid, doubled (lo + hi: the same bins for less work):
+ * c >= clo exactly (clo is the node's box's lo doubled, and rounding is
+ * monotone),
  * so f is in [0, inf] or NaN (inf - inf), and min maps NaN to the last bin.
  * The binning and the partition must use this one expression. */
 static inline void bin_of(f4 centroid, f4 clo, f4 scale, f4 last, int32_t b[4]) {
@@ -297,32 +334,20 @@ static inline int32_t bin_side(f4 centroid, f4 clo, f4 scale, f4 last, int axis,
  * sides are unpredictable): every reference is swapped with the first one
  * not yet known to go left, and the boundary moves by the side, 0 or 1. The
  * left side keeps its order, the right one is rotated: the order depends on
- * the input order only. A centroid reaches its own side's box only: the
- * other side gets it offset by an infinity (min and max keep their second
- * operand on the NaN of inf - inf). *mid: the first reference on the right. */
+ * the input order only. *mid: the first reference on the right. */
 static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
-                           int32_t split_bin, box4 *lcb, box4 *rcb, int32_t *mid) {
-    const float inf = INFINITY;
-    /* offset[side]: 0 for the side's own box, inf for the other. */
-    const f4 off_l[2] = {f4_splat(inf), f4_splat(0.0f)}, off_r[2] = {f4_splat(0.0f), f4_splat(inf)};
-    box4 l = *lcb, r = *rcb;
+                           int32_t split_bin, int32_t *mid) {
     int32_t j = start;
     for (int32_t i = start; i < end; i++) {
         if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
         f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
         f4 c = f4_add(f4_xyz(lo), hi);
         int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
-        l.lo = f4_min(f4_add(c, off_l[left]), l.lo);
-        l.hi = f4_max(f4_sub(c, off_l[left]), l.hi);
-        r.lo = f4_min(f4_add(c, off_r[left]), r.lo);
-        r.hi = f4_max(f4_sub(c, off_r[left]), r.hi);
         f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
         f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
         f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
         j += left;
     }
-    *lcb = l;
-    *rcb = r;
     *mid = j;
 }
 
@@ -339,14 +364,13 @@ static inline void bin_ref(box4 bins[3][BVH_BINS], int32_t counts[3][BVH_BINS], 
 }
 
 /* The two children of a node are allocated together, in depth-first order. */
-static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds,
-                       const box4 *cbounds, int depth) {
+static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     bvh_node *node = &bd->nodes[node_i];
     set_node_box(node, bounds);
     int32_t n = end - start;
     node->offset = start;
     node->count = n;
-    if (n <= 2) return;
+    if (n <= BVH4_LEAF_TRIS) return;
     if (depth >= BVH_MAX_SAH_DEPTH) {
         if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
@@ -355,8 +379,8 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
 
     /* Binned SAH over the three axes in one pass. */
     float clo[4], chi[4], sc[3];
-    f4_store(clo, cbounds->lo);
-    f4_store(chi, cbounds->hi);
+    f4_store(clo, f4_add(bounds->lo, bounds->lo));
+    f4_store(chi, f4_add(bounds->hi, bounds->hi));
     int any = 0;
     for (int a = 0; a < 3; a++) {
         float ext = chi[a] - clo[a];
@@ -364,7 +388,7 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
         if (!(sc[a] < INFINITY)) sc[a] = 0.0f;  /* a denormal extent: no split on this axis */
         any |= sc[a] > 0.0f;
     }
-    if (!any) {  /* coincident centroids: no plane separates them */
+    if (!any) {  /* a point-sized box: no plane separates the triangles */
         if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
     }
@@ -422,14 +446,18 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     int best_axis = -1, best_bin = -1;
     for (int a = 0; a < 3; a++) {
         if (!(sc[a] > 0.0f)) continue;
-        float right_area[BVH_BINS];
-        int32_t right_count[BVH_BINS];
+        /* As in build_small; a side's box is empty only with no triangle
+         * on it, and then its area is not used. */
+        f4 ext_r[BVH_BINS], ext_l[BVH_BINS];
+        float right_area[BVH_BINS], left_area[BVH_BINS];
+        int32_t right_count[BVH_BINS], left_count[BVH_BINS];
         box4 acc = box_empty();
         int32_t c = 0;
+        ext_r[0] = ext_l[BVH_BINS - 1] = f4_splat(0.0f);
         for (int b = BVH_BINS - 1; b > 0; b--) {
             box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
             c += counts[a][b];
-            right_area[b] = box_half_area(&acc);
+            ext_r[b] = f4_sub(acc.hi, acc.lo);
             right_count[b] = c;
         }
         acc = box_empty();
@@ -437,8 +465,15 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
         for (int b = 0; b < BVH_BINS - 1; b++) {
             box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
             c += counts[a][b];
+            ext_l[b] = f4_sub(acc.hi, acc.lo);
+            left_count[b] = c;
+        }
+        half_areas(ext_r, BVH_BINS, right_area);
+        half_areas(ext_l, BVH_BINS, left_area);
+        for (int b = 0; b < BVH_BINS - 1; b++) {
+            c = left_count[b];
             if (c == 0 || right_count[b + 1] == 0) continue;
-            float cost = box_half_area(&acc) * (float)c + right_area[b + 1] * (float)right_count[b + 1];
+            float cost = left_area[b] * (float)c + right_area[b + 1] * (float)right_count[b + 1];
             if (cost < best_cost) { best_cost = cost; best_axis = a; best_bin = b; }
         }
     }
@@ -449,17 +484,17 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
 
     /* In-place partition by the same bin expression: the children's boxes
-     * are the bins', their centroid boxes are gathered on the way. */
-    box4 lb = box_empty(), rb = box_empty(), lcb = box_empty(), rcb = box_empty();
+     * are the bins'. */
+    box4 lb = box_empty(), rb = box_empty();
     for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     prim_ref *w = bd->refs;
-    partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &lcb, &rcb, &i);
+    partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i);
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
     }
-    split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &lcb, &rb, &rcb, depth);
+    split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &rb, depth);
 }
 
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
@@ -479,8 +514,9 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         return -1;
     }
     advise_huge_pages(tv, sizeof(float) * 9 * (size_t)tri_count);
+    advise_huge_pages(nodes, sizeof(bvh_node) * (size_t)(2 * tri_count - 1));  /* fewer page faults */
     prim_ref *refs = (prim_ref *)(void *)tv;
-    box4 bounds = box_empty(), cbounds = box_empty();
+    box4 bounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
         /* Corners as four floats: the third's lane 3 is the next triangle's
@@ -493,10 +529,9 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         f4_store(p->hi, hi);
         p->id = i;
         box_grow(&bounds, lo, hi);
-        box_grow_point(&cbounds, f4_add(lo, hi));
     }
     builder bd = {refs, nodes, 1};
-    build_node(&bd, 0, 0, tri_count, &bounds, &cbounds, 0);
+    build_node(&bd, 0, 0, tri_count, &bounds, 0);
     for (int32_t i = 0; i < tri_count; i++) idx[i] = refs[i].id;
     /* The gather reads rows at random: ask for them ahead. */
     for (int32_t i = 0; i < tri_count; i++) {
@@ -537,40 +572,16 @@ static float node_half_area(const bvh_node *n) {
     return x * y + y * z + z * x;
 }
 
-/* A binary subtree of at most this many triangles becomes one leaf slot:
- * its triangles tested together (one SSE screen, tri4_candidates) instead
- * of a node of two small leaves (which was most of the bottom level: 42%
- * of the nodes had two slots). 18% less memory on the 1M-triangle sphere,
- * throughput within the noise; 8 was no faster (tools/bench_ab.py). */
-#define BVH4_LEAF_TRIS 4
-
 /* A slot of a wide node: a binary node, and its triangles [first, first +
  * count) if it becomes a leaf slot (count < 0: an interior node). */
 typedef struct {
     int32_t node, first, count;
 } wide_slot;
 
-/* The triangles under binary node ni if at most `limit` (more: some number
- * above it), and the first of them in *first (a subtree is one range of the
- * leaf order, from its leftmost leaf). Visits at most 2 limit nodes: every
- * leaf holds a triangle. */
-static int32_t subtree_tris(const bvh_node *bin, int32_t ni, int32_t limit, int32_t *first) {
-    if (bin[ni].count > 0) {
-        *first = bin[ni].offset;
-        return bin[ni].count;
-    }
-    if (limit < 2) return limit + 1;  /* an interior node has two leaves, so two triangles or more */
-    int32_t unused, l = subtree_tris(bin, bin[ni].offset, limit - 1, first);
-    if (l > limit - 1) return limit + 1;
-    return l + subtree_tris(bin, bin[ni].offset + 1, limit - l, &unused);
-}
-
+/* A binary leaf is a leaf slot, an interior node an interior slot: every
+ * interior node holds more than BVH4_LEAF_TRIS triangles (build_node). */
 static wide_slot make_slot(const bvh_node *bin, int32_t ni) {
-    wide_slot s = {ni, bin[ni].offset, bin[ni].count};
-    if (s.count > 0) return s;  /* a leaf of the build stays one, of any size */
-    s.count = -1;
-    int32_t n = subtree_tris(bin, ni, BVH4_LEAF_TRIS, &s.first);
-    if (n <= BVH4_LEAF_TRIS) s.count = n;
+    wide_slot s = {ni, bin[ni].offset, bin[ni].count > 0 ? bin[ni].count : -1};
     return s;
 }
 
@@ -633,24 +644,29 @@ static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, in
 
 /* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. A wide
  * node is a binary interior node (or the root leaf), so the binary tree's
- * interior count bounds the wide one's: filled in a scratch array of that
- * size, then copied to one of the exact size. */
+ * interior count bounds the wide one's: filled in an array of that size,
+ * then shrunk in place (realloc; copied only if that moved it off its
+ * alignment). Filling a scratch array and copying it touched twice the
+ * pages. */
 static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
     bvh->sah = binary_sah(bin, bin_count);
     for (int a = 0; a < 3; a++) { bvh->bmin[a] = bin[0].bmin[a]; bvh->bmax[a] = bin[0].bmax[a]; }
     int32_t bound = bin_count > 1 ? (bin_count - 1) / 2 : 1;
-    bvh4_node *scratch = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)bound);
-    if (!scratch) return -1;
+    bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)bound);
+    if (!nodes) return -1;
+    advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)bound);
     int32_t count = 1, depth = 1;
-    collapse_fill(bin, scratch, &count, 0, 0, 1, &depth);
-    bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)count);
-    if (!nodes) {
-        free(scratch);
-        return -1;
+    collapse_fill(bin, nodes, &count, 0, 0, 1, &depth);
+    size_t bytes = sizeof(bvh4_node) * (size_t)count;
+    bvh4_node *shrunk = realloc(nodes, bytes);
+    if (shrunk) nodes = shrunk;  /* else the larger array stays */
+    if ((uintptr_t)nodes % _Alignof(bvh4_node) != 0) {  /* realloc promises less alignment */
+        bvh4_node *aligned = aligned_alloc(_Alignof(bvh4_node), bytes);
+        if (aligned) memcpy(aligned, nodes, bytes);
+        free(nodes);
+        if (!aligned) return -1;
+        nodes = aligned;
     }
-    advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)count);
-    memcpy(nodes, scratch, sizeof(bvh4_node) * (size_t)count);
-    free(scratch);
     bvh->nodes = nodes;
     bvh->node_count = count;
     bvh->depth = depth;
