@@ -72,7 +72,7 @@ def block_z(a1, a2, b1, b2, block, rel_floor=0.0):
     pixels' variances w of both renderers (32 for two 4x4 blocks alike), and
     the t turned into the normal score of equal tail probability, which the
     callers hold to sidak_z. (Read as normal, a t of 32 degrees of freedom
-    passes 3.98 five times as often as the 1 in 10^4 intended.)"""
+    passes 3.98 five times as often as the 7 in 10^5 intended.)"""
     def stats(x1, x2):
         mean = block_means((x1 + x2) / 2.0, block)
         var_pixel_of_mean = (x1[..., :3] - x2[..., :3]) ** 2 / 4.0

@@ -159,8 +159,7 @@ float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) {
     if (wo.z <= 0.0f || b->count == 0) return 0;
     /* u1 chooses the lobe, then, rescaled into the lobe's share, samples it
-     * (as light_select's u does the light): the points that choose a lobe
-     * are a stratified subset of the pixel's 2D net, not a random one. */
+     * (remap_into, as light_select's u does the light). */
     int k = 0;
     float acc = 0.0f;
     for (k = 0; k < b->count - 1; k++) {
@@ -170,7 +169,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     const lobe_t *l = &b->lobes[k];
     float p_sel = b->select[k];
     if (!(p_sel > 0.0f)) return 0;
-    u1 = fminf(fmaxf((u1 - acc) / p_sel, 0.0f), 0x1.fffffep-1f);
+    u1 = remap_into(u1, acc, p_sel);
     s->delta = 0;
     s->lobe = k;
     switch (l->type) {

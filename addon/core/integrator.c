@@ -250,9 +250,9 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
          * on the Cornell box, 21% on the three spheres. */
         float u1, u2;
         sampler_2d(smp, index, bounce_dim(depth, DIM_LIGHT), &u1, &u2);
-        float u0 = u1;
-        if (u0 < q_env) {
-            u1 = fminf(u1 / q_env, 0x1.fffffep-1f);
+        float u_choice = u1;
+        if (u_choice < q_env) {
+            u1 = remap_into(u_choice, 0.0f, q_env);
             /* The environment, by its importance map. */
             vec3 wi;
             float pdf;
@@ -271,9 +271,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             sum = vadd(sum, vscale(vmul(fr, environment_eval(&sc->env, wi)), w));
             continue;
         }
-        u0 = (u0 - q_env) / (1.0f - q_env);
         float p_select;
-        int li = light_select(ls, &lw, fminf(u0, 0x1.fffffep-1f), &p_select, &u1);
+        int li = light_select(ls, &lw, remap_into(u_choice, q_env, 1.0f - q_env), &p_select, &u1);
         if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;

@@ -118,11 +118,10 @@ int light_set_build(light_set_t *set, float scene_radius) {
             set->visible[set->visible_count++] = i;
     }
     double total = 0.0;
-    for (int32_t i = 0; i < set->count; i++) total += light_power(&set->lights[i], scene_radius);
+    for (int32_t i = 0; i < set->count; i++) total += set->lights[i].power = light_power(&set->lights[i], scene_radius);
     double distant = 0.0;
     for (int32_t i = 0; i < set->count; i++) {
         light_t *l = &set->lights[i];
-        l->power = light_power(l, scene_radius);
         if (l->type == LIGHT_SUN) distant += l->power / total;
         switch (l->type) {
         case LIGHT_TRIANGLE: {
@@ -154,7 +153,7 @@ int light_set_build(light_set_t *set, float scene_radius) {
     set->by_importance = set->count >= 2 && set->count <= LIGHT_IMPORTANCE_MAX;
     double acc = 0.0;
     for (int32_t i = 0; i < set->count; i++) {
-        double p = light_power(&set->lights[i], scene_radius) / total;
+        double p = set->lights[i].power / total;
         set->pmf[i] = (float)p;
         acc += p;
         set->cdf[i] = (float)acc;
@@ -210,7 +209,7 @@ int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u,
         last = i;
         *prob = p;
         if (u < acc + p) {
-            *u_remapped = fminf(fmaxf((u - acc) / p, 0.0f), 0x1.fffffep-1f);
+            *u_remapped = remap_into(u, acc, p);
             return i;
         }
         acc += p;

@@ -599,8 +599,9 @@ static int scene_build_lights(scene_t *sc) {
      * (pbrt-v4's PowerLightSampler, the world as its ImageInfiniteLight::Phi:
      * its radiance through the scene's cross-section, like a sun's); a
      * constant world is left to BSDF rays. A fixed half for the world
-     * wasted shadow rays on a sky lit by a sun (three spheres: relMSE x spp
-     * 0.056 at a half, 0.034 by power). */
+     * wasted shadow rays on a sky lit by a sun (three spheres at 64 spp,
+     * before the light choice was stratified: relMSE x spp 0.056 at a
+     * half, 0.042 by power). */
     if (sc->env.kind == ENV_CONSTANT) {
         sc->env_select = 0.0f;
     } else {

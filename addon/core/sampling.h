@@ -45,6 +45,15 @@ static inline void sample_uniform_triangle(float u, float v, float *b1, float *b
     *b2 = v * su;
 }
 
+/* Where u fell in [start, start + p), rescaled to [0, 1): after a choice
+ * made by u, a fresh uniform number for the chosen item that keeps u's
+ * stratification (the points that chose it are a stratified subset). Loses
+ * log2(1 / p) of u's 24 bits. */
+static inline float remap_into(float u, float start, float p) {
+    float r = p > 0.0f ? (u - start) / p : 0.0f;
+    return fminf(fmaxf(r, 0.0f), 0x1.fffffep-1f);
+}
+
 /* A discrete distribution over n items by an inclusive CDF; cdf[n-1] == 1.
  * Returns the index and its probability; reuses the remainder of u as a
  * fresh uniform number so one dimension serves both choices. */
@@ -57,10 +66,7 @@ static inline int sample_discrete(const float *cdf, const float *pmf, int n, flo
     }
     float start = lo > 0 ? cdf[lo - 1] : 0.0f;
     *prob = pmf[lo];
-    if (u_remapped) {
-        float r = pmf[lo] > 0.0f ? (u - start) / pmf[lo] : 0.0f;
-        *u_remapped = fminf(fmaxf(r, 0.0f), 0x1.fffffep-1f);
-    }
+    if (u_remapped) *u_remapped = remap_into(u, start, pmf[lo]);
     return lo;
 }
 
