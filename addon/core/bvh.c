@@ -11,7 +11,8 @@
  * 4-wide tree) is 0.07% and 0.09% higher without it (of the sphere from 1K
  * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
  * bin edges with that mesh's rows, which passing tighter centroid bounds
- * down from the parents did not remove). Nodes of at most BVH_SWEEP_MAX triangles get an
+ * down from the parents did not remove). Nodes of more than BVH_BIN_SAMPLES
+ * triangles bin a subset of them (build_node). Nodes of at most BVH_SWEEP_MAX triangles get an
  * exact SAH sweep instead of bins and choose between a leaf and a split by
  * the SAH. The tree depends on the input order only (no threads, no hashing). */
 #include "bvh.h"
@@ -36,6 +37,9 @@
 #endif
 #ifndef BVH_TWO_SETS
 #define BVH_TWO_SETS 64
+#endif
+#ifndef BVH_BIN_SAMPLES
+#define BVH_BIN_SAMPLES 4096     /* bins at most about this many references of a node */
 #endif
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 /* A node of at most this many triangles stays a leaf, unsplit: one leaf
@@ -72,6 +76,8 @@ static inline f4 f4_min(f4 a, f4 b) { return _mm_min_ps(a, b); }
 static inline f4 f4_max(f4 a, f4 b) { return _mm_max_ps(a, b); }
 static inline f4 f4_xyz(f4 a) { return _mm_and_ps(a, _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1))); }
 static inline void f4_trunc(f4 a, int32_t out[4]) { _mm_storeu_si128((__m128i *)out, _mm_cvttps_epi32(a)); }
+static inline f4 f4_mask(int32_t on) { return _mm_castsi128_ps(_mm_set1_epi32(-on)); }  /* on: 0 or 1 */
+static inline f4 f4_select(f4 m, f4 a, f4 b) { return _mm_or_ps(_mm_and_ps(m, a), _mm_andnot_ps(m, b)); }
 #else
 typedef struct { float v[4]; } f4;
 static inline f4 f4_load(const void *p) { f4 r; memcpy(r.v, p, sizeof(r.v)); return r; }
@@ -88,6 +94,8 @@ F4_OP(f4_max, x > y ? x : y)
 #undef F4_OP
 static inline f4 f4_xyz(f4 a) { a.v[3] = 0.0f; return a; }
 static inline void f4_trunc(f4 a, int32_t out[4]) { for (int k = 0; k < 4; k++) out[k] = (int32_t)a.v[k]; }
+static inline f4 f4_mask(int32_t on) { f4 r = {{(float)on, 0.0f, 0.0f, 0.0f}}; return r; }  /* lane 0 holds the side */
+static inline f4 f4_select(f4 m, f4 a, f4 b) { return m.v[0] != 0.0f ? a : b; }
 #endif
 
 static inline float kmin(float a, float b) { return a < b ? a : b; }
@@ -254,12 +262,16 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     float best_cost = INFINITY;
     int best_axis = -1;
     int32_t best_i = -1;
+    /* The extents of the boxes right of each split and left of it (never
+     * empty), then their areas four at a time. The slots no sweep writes
+     * (read by half_areas, whose fours run past n) are cleared once, not per
+     * axis: clearing both arrays per axis was a tenth of this function. */
+    f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
+    float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS];
+    ext_r[0] = f4_splat(0.0f);
+    for (int32_t i = n; i < BVH_SMALL_KEYS; i++) ext_r[i] = f4_splat(0.0f);
+    for (int32_t i = n - 1; i < BVH_SMALL_KEYS; i++) ext_l[i] = f4_splat(0.0f);
     for (int a = 0; a < 3; a++) {
-        /* The extents of the boxes right of each split and left of it
-         * (never empty), then their areas four at a time. */
-        f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
-        float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS];
-        for (int32_t i = 0; i < BVH_SMALL_KEYS; i++) ext_r[i] = ext_l[i] = f4_splat(0.0f);
         box4 acc = box_empty();
         for (int32_t i = n - 1; i > 0; i--) {
             box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
@@ -351,6 +363,34 @@ static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 s
     *mid = j;
 }
 
+/* partition_refs, also growing each side's box by its references (the
+ * sampled bins' boxes miss some): a select, no branch on the side. */
+static void partition_refs_boxed(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
+                                 int32_t split_bin, int32_t *mid, box4 *lb, box4 *rb) {
+    int32_t j = start;
+    box4 l = box_empty(), rr = box_empty();
+    const f4 inf = f4_splat(INFINITY), ninf = f4_splat(-INFINITY);
+    for (int32_t i = start; i < end; i++) {
+        if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
+        f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
+        f4 blo = f4_xyz(lo);
+        f4 c = f4_add(blo, hi);
+        int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
+        f4 m = f4_mask(left);
+        l.lo = f4_min(l.lo, f4_select(m, blo, inf));
+        l.hi = f4_max(l.hi, f4_select(m, hi, ninf));
+        rr.lo = f4_min(rr.lo, f4_select(m, inf, blo));
+        rr.hi = f4_max(rr.hi, f4_select(m, ninf, hi));
+        f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
+        f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
+        f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
+        j += left;
+    }
+    *mid = j;
+    *lb = l;
+    *rb = rr;
+}
+
 /* One reference into one set of bins, on all three axes. */
 static inline void bin_ref(box4 bins[3][BVH_BINS], int32_t counts[3][BVH_BINS], const prim_ref *p, f4 lo4,
                            f4 scale4, f4 last) {
@@ -405,6 +445,15 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
             bins[a][b] = box_empty();
             counts[a][b] = 0;
         }
+    /* A node larger than BVH_BIN_SAMPLES references bins an evenly spaced
+     * subset of about that many: the SAH compares the sides' costs, which a
+     * subset of thousands estimates as well as the whole range (the counts'
+     * relative error is ~1/sqrt(samples per bin)), and the top levels then
+     * cost a partition each instead of a binning and a partition. The
+     * children's boxes, which the sampled bins would underestimate, come
+     * from the partition instead. A side with a sampled reference has a
+     * reference, so the split still leaves both sides non-empty. */
+    const int32_t stride = n > BVH_BIN_SAMPLES ? n / BVH_BIN_SAMPLES : 1;
     const prim_ref *r = bd->refs;
     int32_t i = start;
     int two = n >= BVH_TWO_SETS;
@@ -414,15 +463,16 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
                 bins1[a][b] = box_empty();
                 counts1[a][b] = 0;
             }
-    for (; i + 1 < end && !two; i++) bin_ref(bins, counts, &r[i], lo4, scale4, last);
-    for (; i + 1 < end; i += 2) {
-        if (i + BVH_PREFETCH + 1 < end) {
-            prefetch_read(&r[i + BVH_PREFETCH]);
-            prefetch_read(&r[i + BVH_PREFETCH + 1]);
+    for (; i + stride < end && !two; i += stride) bin_ref(bins, counts, &r[i], lo4, scale4, last);
+    const int32_t ahead = BVH_PREFETCH * stride;
+    for (; i + stride < end; i += 2 * stride) {
+        if (i + ahead + stride < end) {
+            prefetch_read(&r[i + ahead]);
+            prefetch_read(&r[i + ahead + stride]);
         }
         int32_t x0, y0, z0, x1, y1, z1;
         f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
-        f4 lo1 = ref_lo(&r[i + 1]), hi1 = ref_hi(&r[i + 1]);
+        f4 lo1 = ref_lo(&r[i + stride]), hi1 = ref_hi(&r[i + stride]);
         bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
         bin_xyz(f4_add(lo1, hi1), lo4, scale4, last, &x1, &y1, &z1);
         box_grow(&bins[0][x0], lo0, hi0);
@@ -489,12 +539,41 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     prim_ref *w = bd->refs;
-    partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i);
+    if (stride > 1) partition_refs_boxed(w, start, end, lo4, scale4, last, best_axis, best_bin, &i, &lb, &rb);
+    else partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i);
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
     }
     split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &rb, depth);
+}
+
+int bvh_keep_triangles(const float *vert, int32_t nv, const int32_t *tris, int32_t nt, const int32_t *tri_mat,
+                       int32_t nm, float *tv, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
+                       int64_t *dropped_degenerate, int32_t *bad_tri) {
+    int32_t k = 0;
+    for (int32_t i = 0; i < nt; i++) {
+        *bad_tri = i;
+        if (tri_mat[i] < 0 || tri_mat[i] >= nm) return BVH_BAD_MATERIAL;
+        float *p = tv + 9 * (size_t)k;
+        int finite = 1;
+        for (int c = 0; c < 3; c++) {
+            int32_t vi = tris[3 * (size_t)i + c];
+            if (vi < 0 || vi >= nv) return BVH_BAD_VERTEX;
+            for (int a = 0; a < 3; a++) {
+                p[3 * c + a] = vert[3 * (size_t)vi + a];
+                finite &= isfinite(p[3 * c + a]);
+            }
+        }
+        if (!finite) { (*dropped_nonfinite)++; continue; }
+        vec3 p0 = v3(p[0], p[1], p[2]);
+        vec3 n = vcross(vsub(v3(p[3], p[4], p[5]), p0), vsub(v3(p[6], p[7], p[8]), p0));
+        float a2 = vdot(n, n);
+        if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
+        keep[k++] = i;
+    }
+    *kept = k;
+    return 0;
 }
 
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {

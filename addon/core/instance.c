@@ -16,35 +16,16 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     size_t cap = (size_t)(nt > 0 ? nt : 1);
     float *tv = malloc(sizeof(float) * 9 * cap);
     int32_t *keep = malloc(sizeof(int32_t) * cap);
+    int32_t kept = 0;
     int rc = -1;
     if (!tv || !keep) goto done;
-    int32_t kept = 0;
-    for (int32_t i = 0; i < nt; i++) {
-        *bad_tri = i;
-        if (tri_mat[i] < 0 || tri_mat[i] >= nm) { rc = INST_BAD_MATERIAL; goto done; }
-        float *dst = tv + 9 * (size_t)kept;
-        int finite = 1;
-        for (int c = 0; c < 3; c++) {
-            int32_t vi = tris[3 * (size_t)i + c];
-            if (vi < 0 || vi >= nv) { rc = INST_BAD_VERTEX; goto done; }
-            for (int k = 0; k < 3; k++) {
-                dst[3 * c + k] = vert[3 * (size_t)vi + k];
-                finite &= isfinite(dst[3 * c + k]);
-            }
-        }
-        if (!finite) { (*dropped_nonfinite)++; continue; }
-        vec3 p0 = v3(dst[0], dst[1], dst[2]);
-        vec3 n = vcross(vsub(v3(dst[3], dst[4], dst[5]), p0), vsub(v3(dst[6], dst[7], dst[8]), p0));
-        float a2 = vdot(n, n);
-        if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
-        keep[kept++] = i;
-        for (int c = 0; c < 3; c++) {
-            vec3 q = v3(dst[3 * c], dst[3 * c + 1], dst[3 * c + 2]);
-            g->lo = kept == 1 && c == 0 ? q : vmin(g->lo, q);
-            g->hi = kept == 1 && c == 0 ? q : vmax(g->hi, q);
-        }
-    }
+    rc = bvh_keep_triangles(vert, nv, tris, nt, tri_mat, nm, tv, keep, &kept, dropped_nonfinite,
+                            dropped_degenerate, bad_tri);
+    if (rc != 0) goto done;
+    rc = -1;
     if (bvh_build(&g->bvh, tv, kept) != 0) goto done;
+    g->lo = v3(g->bvh.bmin[0], g->bvh.bmin[1], g->bvh.bmin[2]);  /* the kept triangles' box (0 when none) */
+    g->hi = v3(g->bvh.bmax[0], g->bvh.bmax[1], g->bvh.bmax[2]);
     size_t nk = (size_t)(kept > 0 ? kept : 1);
     g->tri_material = malloc(sizeof(int32_t) * nk);
     if (normals) g->normals = malloc(sizeof(float) * 9 * nk);

@@ -47,12 +47,9 @@ typedef struct {
     int64_t dropped;       /* non-finite or singular transforms */
 } instance_set_t;
 
-/* Errors of inst_mesh_build besides 0 (success) and -1 (out of memory). */
-enum { INST_BAD_VERTEX = -2, INST_BAD_MATERIAL = -3 };
-
-/* Copies and validates one mesh as the scene does its world triangles
- * (out-of-range indices are errors, *bad_tri names the triangle; NaN/Inf and
- * zero-area triangles are dropped and counted), then builds its BVH. */
+/* Validates one mesh as the scene does its world triangles
+ * (bvh_keep_triangles: its errors BVH_BAD_VERTEX and BVH_BAD_MATERIAL besides
+ * 0, success, and -1, out of memory), then builds its BVH. */
 int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
                     const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
                     int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri);

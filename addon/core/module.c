@@ -122,40 +122,23 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
             goto fail;
         }
 
-    /* Triangles: out-of-range indices are a caller bug (an error); NaN, Inf
-     * and zero-area triangles are bad input, dropped and counted. */
     tv = malloc(sizeof(float) * 9 * (size_t)(nt > 0 ? nt : 1));
     keep = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
     if (!tv || !keep) { PyErr_NoMemory(); goto fail; }
-    int32_t kept = 0;
-    for (Py_ssize_t i = 0; i < nt; i++) {
-        int32_t m = tri_mat[i];
-        if (m < 0 || m >= nm) {
-            PyErr_Format(PyExc_ValueError, "triangle %zd: material index %d out of range [0, %zd)", i, m, nm);
-            goto fail;
-        }
-        float *dst = tv + 9 * (size_t)kept;
-        int finite = 1;
-        for (int c = 0; c < 3; c++) {
-            int32_t vi = tris[3 * i + c];
-            if (vi < 0 || vi >= nv) {
-                PyErr_Format(PyExc_ValueError, "triangle %zd: vertex index %d out of range [0, %zd)", i, vi, nv);
-                goto fail;
-            }
-            for (int k = 0; k < 3; k++) {
-                dst[3 * c + k] = vert[3 * (size_t)vi + k];
-                finite &= isfinite(dst[3 * c + k]);
-            }
-        }
-        if (!finite) { sc->dropped_nonfinite++; continue; }
-        vec3 p0 = v3(dst[0], dst[1], dst[2]);
-        vec3 n = vcross(vsub(v3(dst[3], dst[4], dst[5]), p0), vsub(v3(dst[6], dst[7], dst[8]), p0));
-        float a2 = vdot(n, n);
-        if (!(a2 > 0.0f) || !isfinite(a2)) { sc->dropped_degenerate++; continue; }
-        keep[kept++] = (int32_t)i;
+    int32_t kept = 0, bad = 0;
+    int rc = bvh_keep_triangles(vert, (int32_t)nv, tris, (int32_t)nt, tri_mat, (int32_t)nm, tv, keep, &kept,
+                                &sc->dropped_nonfinite, &sc->dropped_degenerate, &bad);
+    if (rc == BVH_BAD_MATERIAL) {
+        PyErr_Format(PyExc_ValueError, "triangle %d: material index %d out of range [0, %zd)", bad, tri_mat[bad], nm);
+        goto fail;
     }
-
-    int rc;
+    if (rc == BVH_BAD_VERTEX) {
+        int32_t vi = 0;
+        for (int c = 0; c < 3; c++)
+            if (tris[3 * (size_t)bad + c] < 0 || tris[3 * (size_t)bad + c] >= nv) { vi = tris[3 * (size_t)bad + c]; break; }
+        PyErr_Format(PyExc_ValueError, "triangle %d: vertex index %d out of range [0, %zd)", bad, vi, nv);
+        goto fail;
+    }
     Py_BEGIN_ALLOW_THREADS
     rc = bvh_build(&sc->bvh, tv, kept);
     Py_END_ALLOW_THREADS
@@ -540,9 +523,9 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
                                 &sc->dropped_nonfinite, &sc->dropped_degenerate, &bad);
             Py_END_ALLOW_THREADS
             if (r == -1) PyErr_NoMemory();
-            else if (r == INST_BAD_VERTEX)
+            else if (r == BVH_BAD_VERTEX)
                 PyErr_Format(PyExc_ValueError, "mesh %zd triangle %d: vertex index out of range [0, %zd)", i, bad, c[0] / 3);
-            else if (r == INST_BAD_MATERIAL)
+            else if (r == BVH_BAD_MATERIAL)
                 PyErr_Format(PyExc_ValueError, "mesh %zd triangle %d: material index out of range [0, %d)", i, bad,
                              sc->material_count);
             ok = r == 0;
