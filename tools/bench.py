@@ -39,7 +39,9 @@ What each line measures:
   the integrator traced (camera, shadow, bounce).
 - Embree: the same rays through `embreex` (Embree 4, rtcIntersect1 one ray at
   a time, one Python call, so one thread); its BVH build is Embree's own
-  (TBB, may use every core). Agreement: the fraction of rays on which both
+  (TBB, may use every core), and again on one CPU (a child process pinned to
+  it, timing the commit alone: the reference for Kajiya's one-core build;
+  embreex's default build quality, Embree's binned SAH). Agreement: the fraction of rays on which both
   agree hit vs miss, the fraction of those hits on the same triangle (shared
   edges and coplanar faces may differ), and the relative t difference where
   both hit (its max is dominated by rays whose origin lies within ~1e-4 of a
@@ -278,6 +280,39 @@ def embree_build(V, T):
     return es, time.perf_counter() - t0
 
 
+_EMBREE_ONE_CPU = r"""
+import os, sys, time, numpy as np
+os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # before TBB starts: one worker
+from embreex import rtcore_scene as rtcs
+from embreex.mesh_construction import TriangleMesh
+V, T = np.load(sys.argv[1]), np.load(sys.argv[2])
+best = float("inf")
+for _ in range(int(sys.argv[3])):
+    es = rtcs.EmbreeScene()
+    TriangleMesh(es, V, T)
+    t0 = time.perf_counter()
+    es.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), output=1)
+    best = min(best, time.perf_counter() - t0)
+    del es
+print(best)
+"""
+
+
+def embree_build_one_cpu(V, T, repeats):
+    """Embree's own BVH build (the commit, without embreex's copy of the mesh)
+    on one CPU: in a child process pinned to one, as TBB sizes its pool by
+    the affinity it starts with. The reference for the build's Mtris/s."""
+    import subprocess
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        pv, pt = os.path.join(d, "v.npy"), os.path.join(d, "t.npy")
+        np.save(pv, np.ascontiguousarray(V, np.float32))
+        np.save(pt, np.ascontiguousarray(T, np.int32))
+        out = subprocess.run([sys.executable, "-c", _EMBREE_ONE_CPU, pv, pt, str(repeats)],
+                             capture_output=True, text=True, check=True).stdout
+    return float(out.split()[-1])
+
+
 def embree_trace(es, o, d):
     r = es.run(o, d, output=1)
     t = np.asarray(r["tfar"], np.float32).copy()
@@ -383,6 +418,8 @@ def main(argv=None):
             es, t_eb = embree_build(V, T)
             embree = es
             res["embree_build_s"] = t_eb
+            if hasattr(os, "sched_setaffinity"):
+                res["embree_build_1cpu_s"] = embree_build_one_cpu(V, T, args.repeats)
             res["embree_version"] = _embreex_version()
         except ImportError:
             res["embree"] = "embreex not installed"
@@ -568,7 +605,10 @@ def print_table(res, have_embree):
                                      if res["export_s"] is not None else "n/a"))
     lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
                  f"= {res['build_mtris_cpu_s']:.2f} Mtris/s"
-                 + (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads)" if have_embree else ""))
+                 + (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads" if have_embree else "")
+                 + (f"; its build alone on one CPU {res['embree_build_1cpu_s']:.3f} s = "
+                    f"{res['triangles'] / res['embree_build_1cpu_s'] / 1e6:.2f} Mtris/s)"
+                    if have_embree and "embree_build_1cpu_s" in res else (")" if have_embree else "")))
     if res.get("bvh_sah") is not None:
         wide = f"; 4-wide tree {res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else ""
         lines.append(f"BVH SAH      {res['bvh_sah']:.2f} (binary build{wide})   "
