@@ -77,6 +77,35 @@ def test_bvh_closest_hit_matches_brute_force():
     assert np.all(np.abs(t[differ] - ref_t[differ]) < 1e-4)
 
 
+def test_bvh_boxes_hold_the_outliers_of_sampled_nodes():
+    """Nodes of more than 4096 triangles choose their split from a subset of
+    them (bvh.c, BVH_BIN_SAMPLES); every triangle must still lie in its
+    nodes' boxes. A dense cluster of 20000 and 64 lone triangles far out,
+    scattered through the input: each lone one is the first hit of a ray
+    from beyond it, which a box that misses it would not let through."""
+    rng = np.random.default_rng(11)
+    cluster = rng.uniform(-1, 1, (20000, 1, 3)) + rng.normal(0, 0.01, (20000, 3, 3))
+    d = rng.normal(size=(64, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    centre = 10.0 * d
+    lone = centre[:, None, :] + rng.normal(0, 0.05, (64, 3, 3))
+    tris = cluster.astype(np.float32)
+    at = np.sort(rng.choice(20000 + 64, 64, replace=False))
+    tris = np.insert(tris, at - np.arange(64), lone.astype(np.float32), axis=0)
+    n = len(tris)
+    scene = build([(tris.reshape(-1, 3), np.arange(3 * n, dtype=np.int32).reshape(n, 3), 0)], [GREY])
+    aim = tris[at].astype(np.float64).mean(axis=1)  # each lone triangle's centroid
+    o = (aim + 5.0 * d).astype(np.float32)
+    dirs = (-d).astype(np.float32)
+    t = np.empty(64, np.float32)
+    prim = np.empty(64, np.int32)
+    scene.trace_rays(o.ravel(), dirs.ravel(), t, prim)
+    ref_t, ref_i = brute_force(tris, o.astype(np.float64), dirs.astype(np.float64))
+    assert np.isfinite(ref_t).all()
+    assert np.array_equal(ref_i, at), "the test's rays must hit their lone triangles first"
+    np.testing.assert_allclose(t, ref_t, rtol=1e-4)
+
+
 def test_watertight_rays_through_vertices_and_edges_never_escape():
     v, f = icosphere(3)
     scene = build([(v, f, 0)], [GREY])
