@@ -3,24 +3,31 @@
 #include "rng.h"
 #include "sampling.h"
 
-/* Russian roulette from this bounce on, with survival probability
- * min(sqrt(max throughput), 0.95), as Cycles plays it (path_state.h,
- * path_state_continuation_probability: the square root ends paths later
- * than the throughput itself would), and never right after a delta bounce.
- * The camera ray's hit and the first two bounces carry most of the image
- * and are always traced. Against the former rule (from the fifth bounce,
- * probability the throughput itself, after any bounce), measured at 128x128,
- * 64 spp, 8 bounces, 4-10 seeds (rays per sample; relMSE x spp): the Cornell
- * box 3.87 for 4.91 rays, 0.0216 for 0.0201 (1.20x less rays x error); the
- * glass scene 4.13 for 5.03 rays, 0.69 for 2.14 (3.8x); the three spheres
- * 1.55 for 1.59 rays, 0.057 for 0.053 (two seeds of ten with a firefly).
- * Not after a delta bounce: no shadow ray left that vertex, so its
+/* Russian roulette from this bounce on, never right after a delta bounce,
+ * with survival probability min(RR_SCALE sqrt(max throughput), 1): a path
+ * is played only once its throughput has fallen below 1 / RR_SCALE^2 (1/9),
+ * then by Cycles' square-root rule (path_state.h,
+ * path_state_continuation_probability) scaled up. The former rule, from the
+ * third bounce with min(sqrt(max throughput), 0.95), played bright paths
+ * too (a throughput of 0.64, two bounces off albedo 0.8, survived with
+ * 0.8), and their 1/q weights were the Cornell box's largest noise, for rays
+ * that are few there. Measured at 128x128, 8 bounces, relMSE x spp against
+ * a reference of two independent renders (rays per sample): the Cornell box
+ * (2 x 4096 spp) at 64 spp, 12 seeds, 0.0206 +- 0.0005 -> 0.0185 +- 0.0005
+ * (-10%), at 256 spp, 6 seeds, 0.0165 -> 0.0148, for 3.868 -> 3.797 rays;
+ * the glass scene (2 x 1024 spp) 0.696 +- 0.006 -> 0.648 +- 0.006 for
+ * 4.128 -> 4.203 rays; the three spheres 0.0324 +- 0.0011 -> 0.0327 for
+ * 1.548 -> 1.544 rays. On the Cornell box (rays x relMSE), scale 2.5 from
+ * the second bounce was as efficient, 2 1% less, 1.4-2 from the third 5-6%
+ * less, roulette by luminance or by the throughput itself (pbrt-v4) 25-40%.
+ * Never after a delta bounce: no shadow ray left that vertex, so its
  * continuation carries the vertex's direct light too, the light seen through
  * glass; a roulette there multiplies the rare paths that find it by 1/q,
  * which is where the glass scene's fireflies came from, and it took away
  * caustic sampling's gain (35x less variance under test_transport's ball
  * lens; 5.6x with a start at 3 and no such exception). */
-#define RR_START_BOUNCE 3
+#define RR_START_BOUNCE 2
+#define RR_SCALE 3.0f
 
 /* The dimensions of a path's sampler (rng.h): the film and lens pairs, then
  * the same five per bounce, so a dimension means the same decision in every
@@ -572,9 +579,11 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         if (!scatter(sc, &s, &b, &f, wo_local, smp, depth, &ps, &ray)) break;
         if (depth + 1 >= RR_START_BOUNCE && !ps.prev_delta) {
-            float q = fminf(sqrtf(vmaxc(ps.beta)), 0.95f);
-            if (sampler_1d(smp, smp->index, bounce_dim(depth, DIM_RR)) >= q) break;
-            ps.beta = vscale(ps.beta, 1.0f / q);
+            float q = RR_SCALE * sqrtf(vmaxc(ps.beta));
+            if (q < 1.0f) {
+                if (sampler_1d(smp, smp->index, bounce_dim(depth, DIM_RR)) >= q) break;
+                ps.beta = vscale(ps.beta, 1.0f / q);
+            }
         }
         tmax = INFINITY;
     }
