@@ -616,9 +616,13 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 sampler_t smp = {pixel_seed, sample, SOBOL_DIMS,
                                  rng_for_sample(sc->settings.seed, (uint32_t)px, (uint32_t)py, sample), dim_hash};
                 /* Box pixel filter of width 1: a uniform point in the pixel. */
-                float fx, fy, lu, lv;
+                float fx, fy, lu = 0.0f, lv = 0.0f;
                 sampler_2d(&smp, sample, DIM_FILM, &fx, &fy);
-                sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
+                /* A pinhole reads no lens point (camera_ray): its Sobol' pair,
+                 * two scrambles and a shuffle, was a fifth of a Cornell box
+                 * sample's sampler time. The dimension stays reserved, so the
+                 * other dimensions and the image do not change. */
+                if (cam->aperture > 0.0f) sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
                 fx += (float)px;
                 fy += (float)py;
                 float tmax;
