@@ -40,7 +40,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
-        b->select[i] = fmaxf(vluminance(b->lobes[i].color), 0.0f);
+        b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
         if (b->lobes[i].type < LOBE_MIRROR && b->select[i] > 0.0f) b->has_smooth = 1;
     }

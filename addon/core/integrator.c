@@ -579,7 +579,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         if (!scatter(sc, &s, &b, &f, wo_local, smp, depth, &ps, &ray)) break;
         if (depth + 1 >= RR_START_BOUNCE && !ps.prev_delta) {
-            float q = RR_SCALE * sqrtf(vmaxc(ps.beta));
+            float q = RR_SCALE * sqrtf(kfmax(ps.beta.x, kfmax(ps.beta.y, ps.beta.z)));  /* finite */
             if (q < 1.0f) {
                 if (sampler_1d(smp, smp->index, bounce_dim(depth, DIM_RR)) >= q) break;
                 ps.beta = vscale(ps.beta, 1.0f / q);

@@ -139,6 +139,29 @@ static inline int intersect_triangle(const ray_t *r, const float *tri, float tma
     return 1;
 }
 
+/* nextafterf(v, +-INFINITY) without libm's call (pbrt-v4, NextFloatUp and
+ * NextFloatDown): one step of the bit pattern. Every spawned ray takes
+ * three; the call was 1% of a Cornell box render's instructions. Infinities
+ * and NaN come back unchanged, as from nextafterf. */
+static inline float next_float_up(float v) {
+    if (!(v < INFINITY)) return v;
+    if (v == 0.0f) v = 0.0f;  /* -0 steps up to the smallest positive number, as +0 */
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    bits = v >= 0.0f ? bits + 1u : bits - 1u;
+    memcpy(&v, &bits, sizeof v);
+    return v;
+}
+static inline float next_float_down(float v) {
+    if (!(v > -INFINITY)) return v;
+    if (v == 0.0f) v = -0.0f;  /* +0 steps down to the smallest negative number, as -0 */
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    bits = v > 0.0f ? bits - 1u : bits + 1u;
+    memcpy(&v, &bits, sizeof v);
+    return v;
+}
+
 /* Spawn point off a surface: move the hit point along the geometric normal by
  * the bound of its own rounding error, then one more ulp away (pbrt-v4,
  * OffsetRayOrigin). The offset scales with the coordinates, so scenes at
@@ -148,9 +171,9 @@ static inline vec3 offset_ray_origin(vec3 p, vec3 p_error, vec3 ng, vec3 w) {
     vec3 offset = vscale(ng, d);
     if (vdot(w, ng) < 0.0f) offset = vneg(offset);
     vec3 po = vadd(p, offset);
-    po.x = offset.x > 0 ? nextafterf(po.x, INFINITY) : (offset.x < 0 ? nextafterf(po.x, -INFINITY) : po.x);
-    po.y = offset.y > 0 ? nextafterf(po.y, INFINITY) : (offset.y < 0 ? nextafterf(po.y, -INFINITY) : po.y);
-    po.z = offset.z > 0 ? nextafterf(po.z, INFINITY) : (offset.z < 0 ? nextafterf(po.z, -INFINITY) : po.z);
+    po.x = offset.x > 0 ? next_float_up(po.x) : (offset.x < 0 ? next_float_down(po.x) : po.x);
+    po.y = offset.y > 0 ? next_float_up(po.y) : (offset.y < 0 ? next_float_down(po.y) : po.y);
+    po.z = offset.z > 0 ? next_float_up(po.z) : (offset.z < 0 ? next_float_down(po.z) : po.z);
     return po;
 }
 

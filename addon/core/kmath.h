@@ -27,6 +27,11 @@ static inline vec3 vneg(vec3 a) { return v3(-a.x, -a.y, -a.z); }
 static inline vec3 vmin(vec3 a, vec3 b) { return v3(fminf(a.x, b.x), fminf(a.y, b.y), fminf(a.z, b.z)); }
 static inline vec3 vmax(vec3 a, vec3 b) { return v3(fmaxf(a.x, b.x), fmaxf(a.y, b.y), fmaxf(a.z, b.z)); }
 static inline float vget(vec3 a, int axis) { return axis == 0 ? a.x : (axis == 1 ? a.y : a.z); }
+/* fmaxf and fminf without libm's call, which GCC keeps for NaN semantics:
+ * glibc's result (maxss, minss) whenever b is not NaN, and b for a NaN a,
+ * so the operand that may be NaN goes first. For the per-vertex callers. */
+static inline float kfmax(float a, float b) { return a > b ? a : b; }
+static inline float kfmin(float a, float b) { return a < b ? a : b; }
 static inline float vmaxc(vec3 a) { return fmaxf(a.x, fmaxf(a.y, a.z)); }
 static inline int visblack(vec3 a) { return a.x == 0.0f && a.y == 0.0f && a.z == 0.0f; }
 static inline int visfinite(vec3 a) { return isfinite(a.x) && isfinite(a.y) && isfinite(a.z); }

@@ -286,7 +286,7 @@ typedef struct {
  * sampled by area, which gives such a light grazing incidence and next to
  * nothing, where a solid angle of nearly 2 pi would light the surface. */
 static inline int near_plane(float dist, vec3 x, float size) {
-    float scale = fmaxf(fmaxf(fabsf(x.x), fabsf(x.y)), fmaxf(fabsf(x.z), size));
+    float scale = kfmax(kfmax(fabsf(x.x), fabsf(x.y)), kfmax(fabsf(x.z), size));
     return fabsf(dist) <= 1e-5f * scale;
 }
 

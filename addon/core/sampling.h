@@ -11,7 +11,7 @@
 static inline vec3 sample_cosine_hemisphere(float u, float v) {
     float phi = 2.0f * K_PI * u;
     float r = sqrtf(v);
-    return v3(cosf(phi) * r, sinf(phi) * r, sqrtf(fmaxf(0.0f, 1.0f - v)));
+    return v3(cosf(phi) * r, sinf(phi) * r, sqrtf(kfmax(1.0f - v, 0.0f)));
 }
 static inline float pdf_cosine_hemisphere(float cos_theta) {
     return cos_theta > 0.0f ? cos_theta * K_INV_PI : 0.0f;
@@ -51,7 +51,7 @@ static inline void sample_uniform_triangle(float u, float v, float *b1, float *b
  * log2(1 / p) of u's 24 bits. */
 static inline float remap_into(float u, float start, float p) {
     float r = p > 0.0f ? (u - start) / p : 0.0f;
-    return fminf(fmaxf(r, 0.0f), 0x1.fffffep-1f);
+    return kfmin(kfmax(r, 0.0f), 0x1.fffffep-1f);
 }
 
 /* A discrete distribution over n items by an inclusive CDF; cdf[n-1] == 1.
