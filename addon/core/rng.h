@@ -96,8 +96,11 @@ static inline uint32_t sobol_pixel_seed(uint32_t seed, uint32_t px, uint32_t py)
  * 2^k indices go to one aligned block of 2^k, whose Sobol' points are a
  * (0, k, 2)-net (Burley 2020, section 4). The seeds of a dimension's three
  * scrambles differ by constants, as in Cycles: the hash mixes its seed. */
+static inline uint32_t sobol_shuffle_reversed(uint32_t index_reversed, uint32_t h) {
+    return reverse_bits(owen_reversed(index_reversed, h ^ 0xa511e9b3u));
+}
 static inline uint32_t sobol_shuffle(uint32_t index, uint32_t h) {
-    return reverse_bits(owen_reversed(reverse_bits(index), h ^ 0xa511e9b3u));
+    return sobol_shuffle_reversed(reverse_bits(index), h);
 }
 
 static inline uint32_t sobol_dim_hash(uint32_t pixel, uint32_t dim) {
@@ -107,16 +110,21 @@ static inline uint32_t sobol_dim_hash(uint32_t pixel, uint32_t dim) {
 /* Point `index` of dimension pair `dim` of a pixel, in [0, 1)^2, given the
  * pair's hash h = sobol_dim_hash(pixel, dim). Dimension 0 is the van der
  * Corput radical inverse, whose bit-reversed form is the index itself. */
-static inline void sobol_burley_2d_hashed(uint32_t h, uint32_t index, float *u, float *v) {
-    uint32_t j = sobol_shuffle(index, h);
+static inline void sobol_burley_2d_shuffled(uint32_t h, uint32_t j, float *u, float *v) {
     *u = bits_to_unit(reverse_bits(owen_reversed(j, h ^ 0x63d83595u)));
     *v = bits_to_unit(reverse_bits(owen_reversed(sobol_dim1_reversed(j), h ^ 0x8ca1f1b5u)));
+}
+static inline void sobol_burley_2d_hashed(uint32_t h, uint32_t index, float *u, float *v) {
+    sobol_burley_2d_shuffled(h, sobol_shuffle(index, h), u, v);
 }
 
 /* A 1D dimension: the first coordinate of its own pair (a shuffled,
  * scrambled van der Corput sequence, stratified in 1D). */
+static inline float sobol_burley_1d_shuffled(uint32_t h, uint32_t j) {
+    return bits_to_unit(reverse_bits(owen_reversed(j, h ^ 0x63d83595u)));
+}
 static inline float sobol_burley_1d_hashed(uint32_t h, uint32_t index) {
-    return bits_to_unit(reverse_bits(owen_reversed(sobol_shuffle(index, h), h ^ 0x63d83595u)));
+    return sobol_burley_1d_shuffled(h, sobol_shuffle(index, h));
 }
 
 static inline void sobol_burley_2d(uint32_t pixel, uint32_t index, uint32_t dim, float *u, float *v) {
@@ -139,6 +147,10 @@ typedef struct {
     uint32_t dims;         /* dimensions below this are Sobol', the rest PCG */
     rng_t rng;
     uint32_t *dim_hash;    /* NULL, or dims entries: sobol_dim_hash(pixel, dim) once known */
+    /* reverse_bits(rev_index), which every dimension's shuffle of that
+     * index starts with: a path asks for one index in all its dimensions.
+     * All zero is a valid entry (index 0), so initializers may leave it out. */
+    uint32_t rev_index, rev_bits;
 } sampler_t;
 
 static inline uint32_t sampler_dim_hash(sampler_t *s, uint32_t dim) {
@@ -148,12 +160,26 @@ static inline uint32_t sampler_dim_hash(sampler_t *s, uint32_t dim) {
     return h;
 }
 
+static inline uint32_t sampler_index_reversed(sampler_t *s, uint32_t index) {
+    if (index != s->rev_index) {
+        s->rev_index = index;
+        s->rev_bits = reverse_bits(index);
+    }
+    return s->rev_bits;
+}
+
 static inline float sampler_1d(sampler_t *s, uint32_t index, uint32_t dim) {
-    return dim < s->dims ? sobol_burley_1d_hashed(sampler_dim_hash(s, dim), index) : rng_next(&s->rng);
+    if (dim >= s->dims) return rng_next(&s->rng);
+    uint32_t h = sampler_dim_hash(s, dim);
+    return sobol_burley_1d_shuffled(h, sobol_shuffle_reversed(sampler_index_reversed(s, index), h));
 }
 
 static inline void sampler_2d(sampler_t *s, uint32_t index, uint32_t dim, float *u, float *v) {
-    if (dim < s->dims) { sobol_burley_2d_hashed(sampler_dim_hash(s, dim), index, u, v); return; }
+    if (dim < s->dims) {
+        uint32_t h = sampler_dim_hash(s, dim);
+        sobol_burley_2d_shuffled(h, sobol_shuffle_reversed(sampler_index_reversed(s, index), h), u, v);
+        return;
+    }
     *u = rng_next(&s->rng);
     *v = rng_next(&s->rng);
 }
