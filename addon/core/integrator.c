@@ -4,22 +4,23 @@
 #include "sampling.h"
 
 /* Russian roulette from this bounce on, never right after a delta bounce,
- * with survival probability min(RR_SCALE sqrt(max throughput), 1): a path
- * is played only once its throughput has fallen below 1 / RR_SCALE^2 (1/9),
+ * with survival probability min(RR_SCALE sqrt(max throughput), 1): a path is
+ * played only once its throughput has fallen below 1 / RR_SCALE^2 (1/9),
  * then by Cycles' square-root rule (path_state.h,
  * path_state_continuation_probability) scaled up. The former rule, from the
- * third bounce with min(sqrt(max throughput), 0.95), played bright paths
- * too (a throughput of 0.64, two bounces off albedo 0.8, survived with
- * 0.8), and their 1/q weights were the Cornell box's largest noise, for rays
- * that are few there. Measured at 128x128, 8 bounces, relMSE x spp against
- * a reference of two independent renders (rays per sample): the Cornell box
- * (2 x 4096 spp) at 64 spp, 12 seeds, 0.0206 +- 0.0005 -> 0.0185 +- 0.0005
- * (-10%), at 256 spp, 6 seeds, 0.0165 -> 0.0148, for 3.868 -> 3.797 rays;
- * the glass scene (2 x 1024 spp) 0.696 +- 0.006 -> 0.648 +- 0.006 for
- * 4.128 -> 4.203 rays; the three spheres 0.0324 +- 0.0011 -> 0.0327 for
- * 1.548 -> 1.544 rays. On the Cornell box (rays x relMSE), scale 2.5 from
- * the second bounce was as efficient, 2 1% less, 1.4-2 from the third 5-6%
- * less, roulette by luminance or by the throughput itself (pbrt-v4) 25-40%.
+ * third bounce with min(sqrt(max throughput), 0.95), played bright paths too
+ * (a throughput of 0.51, three bounces off albedo 0.8, survived with 0.72),
+ * and their 1/q weights added a tenth of the Cornell box's relMSE (below) to
+ * save rays that are few there. Measured at 128x128, 8 bounces, relMSE x spp
+ * against a reference of two independent renders (rays per sample): the
+ * Cornell box (2 x 4096 spp) at 64 spp, 12 seeds, 0.0206 +- 0.0005 -> 0.0185
+ * +- 0.0005 (-10%), at 256 spp, 6 seeds, 0.0165 -> 0.0148, for 3.868 ->
+ * 3.797 rays; the glass scene (2 x 1024 spp) 0.696 +- 0.006 -> 0.648 +-
+ * 0.006 for 4.128 -> 4.203 rays; the three spheres (2 x 4096 spp) 0.0324 +-
+ * 0.0011 -> 0.0327 for 1.548 -> 1.544 rays. On the Cornell box (rays x
+ * relMSE), scale 2.5 from the second bounce was as efficient, 2 1% less,
+ * 1.4-2 from the third 5-6% less, roulette by luminance or by the throughput
+ * itself (pbrt-v4) from the third a third less.
  * Never after a delta bounce: no shadow ray left that vertex, so its
  * continuation carries the vertex's direct light too, the light seen through
  * glass; a roulette there multiplies the rare paths that find it by 1/q,
