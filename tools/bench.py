@@ -33,7 +33,9 @@ What each line measures:
   incoherent rays: origins uniform in the bounding box, directions uniform on
   the sphere. Closest hit via `Scene.trace_rays`, which releases the GIL: the
   all-thread figure splits the batch into 16 T slices handed to T threads of a
-  ThreadPoolExecutor as they free up.
+  ThreadPoolExecutor as they free up. Scaling T/1 (rays and paths): the
+  median of 7 alternating one-thread and T-thread runs' time ratios, not a
+  ratio of best times (the machine's speed drifts within seconds).
 - path samples: `Scene.render_tile` over the image in 32x32 tiles, one thread
   vs T threads; Mpaths/s = pixel samples per second, Mrays/s counts every ray
   the integrator traced (camera, shadow, bounce).
@@ -56,6 +58,7 @@ import argparse
 import json
 import math
 import os
+import statistics
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -231,6 +234,23 @@ def best_time(fn, repeats):
     return best
 
 
+def paired_scaling(one, many, pairs):
+    """Median over `pairs` alternations of (one thread's time / T threads'):
+    the machine's speed drifts within seconds here (single 2T/1T pairs of
+    the same work range 1.65-2.4), and best-of times taken apart pair a
+    lucky one-thread run with an unlucky T-thread one, or the reverse."""
+    ratios = []
+    for _ in range(pairs):
+        t0 = time.perf_counter()
+        one()
+        t1 = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        many()
+        ratios.append(t1 / (time.perf_counter() - t0))
+    return statistics.median(ratios)
+
+
+SCALING_PAIRS = 7
 TRACE_SLICES_PER_THREAD = 16
 
 
@@ -434,7 +454,8 @@ def main(argv=None):
             row["kajiya_1t_cpu"] = n / c1 / 1e6
             row["kajiya_1t"] = n / t1 / 1e6
             row["kajiya_nt"] = n / tn / 1e6
-            row["scaling"] = t1 / tn
+            row["scaling"] = paired_scaling(lambda: trace(scene, o, d, 1, pool),
+                                            lambda: trace(scene, o, d, threads, pool), SCALING_PAIRS)
             if embree is not None:
                 te, ce = _cpu_best(lambda: embree_trace(embree, o, d), args.repeats)
                 row["embree_1t"] = n / te / 1e6
@@ -459,7 +480,8 @@ def main(argv=None):
         rays1 = counted["rays"]
         tn = best_time(lambda: timed_render(threads), args.repeats)
         paths = width * height * args.spp
-        row.update(kajiya_1t=paths / t1 / 1e6, kajiya_nt=paths / tn / 1e6, scaling=t1 / tn,
+        scale = paired_scaling(lambda: timed_render(1), lambda: timed_render(threads), SCALING_PAIRS)
+        row.update(kajiya_1t=paths / t1 / 1e6, kajiya_nt=paths / tn / 1e6, scaling=scale,
                    mrays_1t=rays1 / t1 / 1e6, mrays_nt=counted["rays"] / tn / 1e6, rays_per_path=rays1 / paths)
         tests["paths"] = row
     res["tests"] = tests
