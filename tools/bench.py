@@ -41,15 +41,16 @@ What each line measures:
   the integrator traced (camera, shadow, bounce).
 - Embree: the same rays through `embreex` (Embree 4, rtcIntersect1 one ray at
   a time, one Python call, so one thread); its BVH build is Embree's own
-  (TBB, may use every core), and again on one CPU (a child process pinned to
-  it, timing the commit alone: the reference for Kajiya's one-core build;
-  embreex's default build quality, Embree's binned SAH). Agreement: the fraction of rays on which both
-  agree hit vs miss, the fraction of those hits on the same triangle (shared
-  edges and coplanar faces may differ), and the relative t difference where
-  both hit (its max is dominated by rays whose origin lies within ~1e-4 of a
+  (TBB, may use every core), and again on one CPU (a child process pinned
+  to it, timing the commit alone, at embreex's default build quality: the
+  reference for Kajiya's one-core build). Agreement: the fraction of rays on
+  which both agree hit vs miss, the fraction of those hits on the same
+  triangle (shared edges and coplanar faces may differ), and the relative t
+  difference where both hit (its max is dominated by rays whose origin lies within ~1e-4 of a
   surface; the 99.9th percentile is the typical agreement).
 
-Each timing is the best of --repeats runs (default 2) after one warm-up call.
+Each timing is the best of --repeats runs (default 2) after one warm-up call;
+the T-thread ones, the best of the scaling's 7 pairs.
 One-thread ray figures are also given in CPU time (time.thread_time of the
 calling thread: Embree's rtcIntersect1 loop runs there too).
 """
@@ -235,19 +236,22 @@ def best_time(fn, repeats):
 
 
 def paired_scaling(one, many, pairs):
-    """Median over `pairs` alternations of (one thread's time / T threads'):
-    the machine's speed drifts within seconds here (single 2T/1T pairs of
-    the same work range 1.65-2.4), and best-of times taken apart pair a
-    lucky one-thread run with an unlucky T-thread one, or the reverse."""
-    ratios = []
+    """(median over `pairs` alternations of one thread's time / T threads',
+    the best T-thread time): the machine's speed drifts within seconds here
+    (single 2T/1T pairs of the same work range 1.65-2.4), and best-of times
+    taken apart pair a lucky one-thread run with an unlucky T-thread one, or
+    the reverse. The caller has warmed both up."""
+    ratios, best_many = [], math.inf
     for _ in range(pairs):
         t0 = time.perf_counter()
         one()
         t1 = time.perf_counter() - t0
         t0 = time.perf_counter()
         many()
-        ratios.append(t1 / (time.perf_counter() - t0))
-    return statistics.median(ratios)
+        tn = time.perf_counter() - t0
+        best_many = min(best_many, tn)
+        ratios.append(t1 / tn)
+    return statistics.median(ratios), best_many
 
 
 SCALING_PAIRS = 7
@@ -450,12 +454,12 @@ def main(argv=None):
             n = len(o)
             row = {}
             t1, c1 = _cpu_best(lambda: trace(scene, o, d, 1, pool), args.repeats)
-            tn = best_time(lambda: trace(scene, o, d, threads, pool), args.repeats)
+            trace(scene, o, d, threads, pool)  # warm-up
+            row["scaling"], tn = paired_scaling(lambda: trace(scene, o, d, 1, pool),
+                                                lambda: trace(scene, o, d, threads, pool), SCALING_PAIRS)
             row["kajiya_1t_cpu"] = n / c1 / 1e6
             row["kajiya_1t"] = n / t1 / 1e6
             row["kajiya_nt"] = n / tn / 1e6
-            row["scaling"] = paired_scaling(lambda: trace(scene, o, d, 1, pool),
-                                            lambda: trace(scene, o, d, threads, pool), SCALING_PAIRS)
             if embree is not None:
                 te, ce = _cpu_best(lambda: embree_trace(embree, o, d), args.repeats)
                 row["embree_1t"] = n / te / 1e6
@@ -478,9 +482,9 @@ def main(argv=None):
         row = {}
         t1 = best_time(lambda: timed_render(1), args.repeats)
         rays1 = counted["rays"]
-        tn = best_time(lambda: timed_render(threads), args.repeats)
+        timed_render(threads)  # warm-up
+        scale, tn = paired_scaling(lambda: timed_render(1), lambda: timed_render(threads), SCALING_PAIRS)
         paths = width * height * args.spp
-        scale = paired_scaling(lambda: timed_render(1), lambda: timed_render(threads), SCALING_PAIRS)
         row.update(kajiya_1t=paths / t1 / 1e6, kajiya_nt=paths / tn / 1e6, scaling=scale,
                    mrays_1t=rays1 / t1 / 1e6, mrays_nt=counted["rays"] / tn / 1e6, rays_per_path=rays1 / paths)
         tests["paths"] = row
@@ -625,12 +629,14 @@ def print_table(res, have_embree):
     lines = [f"scene        {res['scene']}: {res['triangles']:,} triangles, {res['bvh_nodes']:,} BVH nodes"]
     lines.append("export       " + (f"{res['export_s']:.4f} s   (export.export_scene; the depsgraph evaluated before)"
                                      if res["export_s"] is not None else "n/a"))
+    embree = ""
+    if have_embree:
+        one = res.get("embree_build_1cpu_s")
+        embree = (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads"
+                  + (f"; its build alone on one CPU {one:.3f} s = {res['triangles'] / one / 1e6:.2f} Mtris/s"
+                     if one else "") + ")")
     lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
-                 f"= {res['build_mtris_cpu_s']:.2f} Mtris/s"
-                 + (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads" if have_embree else "")
-                 + (f"; its build alone on one CPU {res['embree_build_1cpu_s']:.3f} s = "
-                    f"{res['triangles'] / res['embree_build_1cpu_s'] / 1e6:.2f} Mtris/s)"
-                    if have_embree and "embree_build_1cpu_s" in res else (")" if have_embree else "")))
+                 f"= {res['build_mtris_cpu_s']:.2f} Mtris/s" + embree)
     if res.get("bvh_sah") is not None:
         wide = f"; 4-wide tree {res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else ""
         lines.append(f"BVH SAH      {res['bvh_sah']:.2f} (binary build{wide})   "

@@ -12,7 +12,8 @@
  * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
  * bin edges with that mesh's rows, which passing tighter centroid bounds
  * down from the parents did not remove). Nodes of more than BVH_BIN_SAMPLES
- * triangles bin a subset of them (build_node). Nodes of at most BVH_SWEEP_MAX triangles get an
+ * triangles bin a subset of them (build_node), and their children's boxes
+ * come from the partition. Nodes of at most BVH_SWEEP_MAX triangles get an
  * exact SAH sweep instead of bins and choose between a leaf and a split by
  * the SAH. The tree depends on the input order only (no threads, no hashing). */
 #include "bvh.h"
@@ -97,9 +98,6 @@ static inline void f4_trunc(f4 a, int32_t out[4]) { for (int k = 0; k < 4; k++) 
 static inline f4 f4_mask(int32_t on) { f4 r = {{(float)on, 0.0f, 0.0f, 0.0f}}; return r; }  /* lane 0 holds the side */
 static inline f4 f4_select(f4 m, f4 a, f4 b) { return m.v[0] != 0.0f ? a : b; }
 #endif
-
-static inline float kmin(float a, float b) { return a < b ? a : b; }
-static inline float kmax(float a, float b) { return a > b ? a : b; }
 
 /* A triangle during the build: its box and its input index, 32 bytes. */
 typedef struct {
@@ -346,49 +344,37 @@ static inline int32_t bin_side(f4 centroid, f4 clo, f4 scale, f4 last, int axis,
  * sides are unpredictable): every reference is swapped with the first one
  * not yet known to go left, and the boundary moves by the side, 0 or 1. The
  * left side keeps its order, the right one is rotated: the order depends on
- * the input order only. *mid: the first reference on the right. */
-static void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
-                           int32_t split_bin, int32_t *mid) {
+ * the input order only. *mid: the first reference on the right. Given lb
+ * and rb (a sampled node, whose bins' boxes miss some references), each
+ * side's box is grown by its references too, by a select. Inlined into both
+ * calls, so the one without boxes does no box work. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline))
+#endif
+static inline void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
+                                  int32_t split_bin, int32_t *mid, box4 *lb, box4 *rb) {
     int32_t j = start;
-    for (int32_t i = start; i < end; i++) {
-        if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
-        f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
-        f4 c = f4_add(f4_xyz(lo), hi);
-        int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
-        f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
-        f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
-        f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
-        j += left;
-    }
-    *mid = j;
-}
-
-/* partition_refs, also growing each side's box by its references (the
- * sampled bins' boxes miss some): a select, no branch on the side. */
-static void partition_refs_boxed(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
-                                 int32_t split_bin, int32_t *mid, box4 *lb, box4 *rb) {
-    int32_t j = start;
-    box4 l = box_empty(), rr = box_empty();
+    box4 l = box_empty(), r = box_empty();
     const f4 inf = f4_splat(INFINITY), ninf = f4_splat(-INFINITY);
     for (int32_t i = start; i < end; i++) {
         if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
         f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
         f4 blo = f4_xyz(lo);
-        f4 c = f4_add(blo, hi);
-        int32_t left = bin_side(c, lo4, scale4, last, axis, split_bin);
-        f4 m = f4_mask(left);
-        l.lo = f4_min(l.lo, f4_select(m, blo, inf));
-        l.hi = f4_max(l.hi, f4_select(m, hi, ninf));
-        rr.lo = f4_min(rr.lo, f4_select(m, inf, blo));
-        rr.hi = f4_max(rr.hi, f4_select(m, ninf, hi));
+        int32_t left = bin_side(f4_add(blo, hi), lo4, scale4, last, axis, split_bin);
+        if (lb) {
+            f4 m = f4_mask(left);
+            l.lo = f4_min(l.lo, f4_select(m, blo, inf));
+            l.hi = f4_max(l.hi, f4_select(m, hi, ninf));
+            r.lo = f4_min(r.lo, f4_select(m, inf, blo));
+            r.hi = f4_max(r.hi, f4_select(m, ninf, hi));
+        }
         f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
         f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
         f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
         j += left;
     }
     *mid = j;
-    *lb = l;
-    *rb = rr;
+    if (lb) { *lb = l; *rb = r; }
 }
 
 /* One reference into one set of bins, on all three axes. */
@@ -534,13 +520,16 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
 
     /* In-place partition by the same bin expression: the children's boxes
-     * are the bins'. */
+     * are the bins' (a sampled node's: the partition's). */
     box4 lb = box_empty(), rb = box_empty();
-    for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
-    for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     prim_ref *w = bd->refs;
-    if (stride > 1) partition_refs_boxed(w, start, end, lo4, scale4, last, best_axis, best_bin, &i, &lb, &rb);
-    else partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i);
+    if (stride > 1) {
+        partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i, &lb, &rb);
+    } else {
+        for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
+        for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
+        partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i, NULL, NULL);
+    }
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;

@@ -34,8 +34,7 @@ static inline ray_t ray_make(vec3 o, vec3 d) {
     return r;
 }
 
-static inline float kmax2(float a, float b) { return a > b ? a : b; }  /* finite values: no fmaxf call */
-static inline float kmax3(float a, float b, float c) { return kmax2(a, kmax2(b, c)); }
+static inline float kmax3(float a, float b, float c) { return kfmax(a, kfmax(b, c)); }  /* finite values */
 
 /* The bound on t's rounding error of the watertight test (pbrt-v4,
  * Triangle::Intersect, with the shear term bounded by |s| max|z| instead of

@@ -150,6 +150,7 @@ def test_shadow_rays_are_stratified_over_each_light():
     reduction = pixels(64, 2).var(ddof=1) * 64 / pixels(1, 1).var(ddof=1)
     assert reduction < 0.025, reduction
 
+
 def test_bsdf_rays_are_stratified_over_each_lobe():
     """A Lambert plus Phong material (Principled's diffuse and specular
     layers) under a white world, found by BSDF rays alone: the rays that
@@ -167,6 +168,7 @@ def test_bsdf_rays_are_stratified_over_each_lobe():
 
     reduction = pixels(64, 2).var(ddof=1) * 64 / pixels(1, 1).var(ddof=1)
     assert reduction < 0.05, reduction
+
 
 def test_branching_reflection_rays_do_not_change_the_image():
     a = render(glossy_under_small_light(branch_rays=1, seed=5), 16, 16, 64)
@@ -222,7 +224,6 @@ def test_cubemap_of_a_constant_sky_is_the_constant_world():
     mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
     # E = pi L on an upward plane; L_o = rho / pi * E = rho L.
     assert abs(mean - 0.5 * 0.7) < Z * se + 1e-4, (mean, se)
-
 
 
 def test_world_share_of_shadow_rays_is_by_power():
