@@ -265,7 +265,8 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
      * (read by half_areas, whose fours run past n) are cleared once, not per
      * axis: clearing both arrays per axis was a tenth of this function. */
     f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
-    float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS];
+    float right_area[BVH_SMALL_KEYS + 4], left_area[BVH_SMALL_KEYS], cost[3][BVH_SMALL_KEYS];
+    right_area[BVH_SMALL_KEYS] = 0.0f;  /* read past the last split, masked */
     ext_r[0] = f4_splat(0.0f);
     for (int32_t i = n; i < BVH_SMALL_KEYS; i++) ext_r[i] = f4_splat(0.0f);
     for (int32_t i = n - 1; i < BVH_SMALL_KEYS; i++) ext_l[i] = f4_splat(0.0f);
@@ -282,14 +283,46 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         }
         half_areas(ext_r, n, right_area);
         half_areas(ext_l, n - 1, left_area);
-        for (int32_t i = 0; i < n - 1; i++) {
-            float cost = left_area[i] * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
-            int better = cost < best_cost;
-            best_cost = better ? cost : best_cost;
-            best_axis = better ? a : best_axis;
-            best_i = better ? i : best_i;
+#ifdef BVH_SSE
+        /* Four splits a step, costs of no split (past n - 1) and NaN +inf. */
+        const __m128 fn = _mm_set1_ps((float)n), inf4 = _mm_set1_ps(INFINITY);
+        for (int32_t g = 0; g < BVH_SMALL_KEYS; g += 4) {
+            __m128 left_n = _mm_add_ps(_mm_set_ps(4.0f, 3.0f, 2.0f, 1.0f), _mm_set1_ps((float)g));  /* i + 1 */
+            __m128 c = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(left_area + g), left_n),
+                                  _mm_mul_ps(_mm_loadu_ps(right_area + g + 1), _mm_sub_ps(fn, left_n)));
+            __m128 ok = _mm_and_ps(_mm_cmplt_ps(left_n, fn), _mm_cmpord_ps(c, c));
+            _mm_storeu_ps(&cost[a][g], _mm_or_ps(_mm_and_ps(ok, c), _mm_andnot_ps(ok, inf4)));
         }
+#else
+        for (int32_t i = 0; i < BVH_SMALL_KEYS; i++) {
+            float c = left_area[i] * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
+            cost[a][i] = i < n - 1 && c == c ? c : INFINITY;
+        }
+#endif
     }
+    /* The first least cost, axis by axis (a strict < in order). */
+#ifdef BVH_SSE
+    {
+        __m128 m = _mm_loadu_ps(&cost[0][0]);
+        for (int a = 0; a < 3; a++)
+            for (int32_t g = 0; g < BVH_SMALL_KEYS; g += 4) m = _mm_min_ps(m, _mm_loadu_ps(&cost[a][g]));
+        m = _mm_min_ps(m, _mm_shuffle_ps(m, m, _MM_SHUFFLE(1, 0, 3, 2)));
+        m = _mm_min_ps(m, _mm_shuffle_ps(m, m, _MM_SHUFFLE(2, 3, 0, 1)));
+        best_cost = _mm_cvtss_f32(m);
+        if (best_cost < INFINITY)
+            for (int a = 0; a < 3 && best_axis < 0; a++)
+                for (int32_t g = 0; g < BVH_SMALL_KEYS; g += 4) {
+                    int eq = _mm_movemask_ps(_mm_cmpeq_ps(_mm_loadu_ps(&cost[a][g]), m));
+                    if (eq) { best_axis = a; best_i = g + __builtin_ctz((unsigned)eq); break; }
+                }
+        else
+            best_cost = INFINITY;
+    }
+#else
+    for (int a = 0; a < 3; a++)
+        for (int32_t i = 0; i < n - 1; i++)
+            if (cost[a][i] < best_cost) { best_cost = cost[a][i]; best_axis = a; best_i = i; }
+#endif
     float area = box_half_area(bounds);
     float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
     if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays the leaf it was made */
@@ -309,7 +342,8 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
  * c >= clo exactly (clo is the node's box's lo doubled, and rounding is
  * monotone),
  * so f is in [0, inf] or NaN (inf - inf), and min maps NaN to the last bin.
- * The binning and the partition must use this one expression. */
+ * The binning and the partition must agree on it: the partition's ref_left
+ * is the same expression, on one axis, without the bin index. */
 static inline void bin_of(f4 centroid, f4 clo, f4 scale, f4 last, int32_t b[4]) {
     f4_trunc(f4_min(f4_mul(f4_sub(centroid, clo), scale), last), b);
 }
@@ -327,42 +361,39 @@ static inline void bin_xyz(f4 centroid, f4 clo, f4 scale, f4 last, int32_t *x, i
 #endif
 }
 
-/* 1 when the centroid's bin on axis is at most split_bin (bin_of's expression). */
-static inline int32_t bin_side(f4 centroid, f4 clo, f4 scale, f4 last, int axis, int32_t split_bin) {
-#ifdef BVH_SSE
-    __m128i k = _mm_cvttps_epi32(f4_min(f4_mul(f4_sub(centroid, clo), scale), last));
-    int right = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(k, _mm_set1_epi32(split_bin))));
-    return ((right >> axis) & 1) ^ 1;
-#else
-    int32_t b[4];
-    bin_of(centroid, clo, scale, last, b);
-    return b[axis] <= split_bin;
-#endif
+/* 1 when the centroid's bin on axis is at most split_bin, by bin_of's
+ * expression on that axis alone: for x = (c - clo) * scale >= 0, trunc(min(x,
+ * last)) <= split_bin < last exactly when x < split_bin + 1, and a NaN x
+ * (bin_of's last bin) is not below it. */
+static inline int32_t ref_left(const prim_ref *p, int axis, float clo, float scale, float below) {
+    return (p->lo[axis] + p->hi[axis] - clo) * scale < below;
 }
 
 /* Lomuto's partition without a branch on the side (a mesh's or a soup's
  * sides are unpredictable): every reference is swapped with the first one
  * not yet known to go left, and the boundary moves by the side, 0 or 1. The
  * left side keeps its order, the right one is rotated: the order depends on
- * the input order only. *mid: the first reference on the right. Given lb
- * and rb (a sampled node, whose bins' boxes miss some references), each
- * side's box is grown by its references too, by a select. Inlined into both
- * calls, so the one without boxes does no box work. */
+ * the input order only (a Hoare partition, which scatters it, made the
+ * strided samples of the next levels worse: SAH +2.8% on the sphere).
+ * *mid: the first reference on the right. Given lb and rb (a sampled node,
+ * whose bins' boxes miss some references), each side's box is grown by its
+ * references too, by a select. Inlined into both calls, so the one without
+ * boxes does no box work. */
 #if defined(__GNUC__) || defined(__clang__)
 __attribute__((always_inline))
 #endif
-static inline void partition_refs(prim_ref *w, int32_t start, int32_t end, f4 lo4, f4 scale4, f4 last, int axis,
-                                  int32_t split_bin, int32_t *mid, box4 *lb, box4 *rb) {
+static inline void partition_refs(prim_ref *w, int32_t start, int32_t end, const float *clo, const float *scale,
+                                  int axis, int32_t split_bin, int32_t *mid, box4 *lb, box4 *rb) {
     int32_t j = start;
     box4 l = box_empty(), r = box_empty();
     const f4 inf = f4_splat(INFINITY), ninf = f4_splat(-INFINITY);
+    const float c0 = clo[axis], s0 = scale[axis], below = (float)(split_bin + 1);
     for (int32_t i = start; i < end; i++) {
         if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
         f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
-        f4 blo = f4_xyz(lo);
-        int32_t left = bin_side(f4_add(blo, hi), lo4, scale4, last, axis, split_bin);
+        int32_t left = ref_left(&w[i], axis, c0, s0, below);
         if (lb) {
-            f4 m = f4_mask(left);
+            f4 blo = f4_xyz(lo), m = f4_mask(left);
             l.lo = f4_min(l.lo, f4_select(m, blo, inf));
             l.hi = f4_max(l.hi, f4_select(m, hi, ninf));
             r.lo = f4_min(r.lo, f4_select(m, inf, blo));
@@ -524,11 +555,11 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     box4 lb = box_empty(), rb = box_empty();
     prim_ref *w = bd->refs;
     if (stride > 1) {
-        partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i, &lb, &rb);
+        partition_refs(w, start, end, clo, sc, best_axis, best_bin, &i, &lb, &rb);
     } else {
         for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
         for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
-        partition_refs(w, start, end, lo4, scale4, last, best_axis, best_bin, &i, NULL, NULL);
+        partition_refs(w, start, end, clo, sc, best_axis, best_bin, &i, NULL, NULL);
     }
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
