@@ -375,37 +375,21 @@ static inline int32_t ref_left(const prim_ref *p, int axis, float clo, float sca
  * left side keeps its order, the right one is rotated: the order depends on
  * the input order only (a Hoare partition, which scatters it, made the
  * strided samples of the next levels worse: SAH +2.8% on the sphere).
- * *mid: the first reference on the right. Given lb and rb (a sampled node,
- * whose bins' boxes miss some references), each side's box is grown by its
- * references too, by a select. Inlined into both calls, so the one without
- * boxes does no box work. */
-#if defined(__GNUC__) || defined(__clang__)
-__attribute__((always_inline))
-#endif
-static inline void partition_refs(prim_ref *w, int32_t start, int32_t end, const float *clo, const float *scale,
-                                  int axis, int32_t split_bin, int32_t *mid, box4 *lb, box4 *rb) {
+ * Returns the first reference on the right. */
+static int32_t partition_refs(prim_ref *w, int32_t start, int32_t end, const float *clo, const float *scale,
+                              int axis, int32_t split_bin) {
     int32_t j = start;
-    box4 l = box_empty(), r = box_empty();
-    const f4 inf = f4_splat(INFINITY), ninf = f4_splat(-INFINITY);
     const float c0 = clo[axis], s0 = scale[axis], below = (float)(split_bin + 1);
     for (int32_t i = start; i < end; i++) {
         if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
         f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
         int32_t left = ref_left(&w[i], axis, c0, s0, below);
-        if (lb) {
-            f4 blo = f4_xyz(lo), m = f4_mask(left);
-            l.lo = f4_min(l.lo, f4_select(m, blo, inf));
-            l.hi = f4_max(l.hi, f4_select(m, hi, ninf));
-            r.lo = f4_min(r.lo, f4_select(m, inf, blo));
-            r.hi = f4_max(r.hi, f4_select(m, ninf, hi));
-        }
         f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
         f4_store(w[i].lo, jlo); f4_store(w[i].hi, jhi);
         f4_store(w[j].lo, lo); f4_store(w[j].hi, hi);
         j += left;
     }
-    *mid = j;
-    if (lb) { *lb = l; *rb = r; }
+    return j;
 }
 
 /* One reference into one set of bins, on all three axes. */
@@ -420,10 +404,12 @@ static inline void bin_ref(box4 bins[3][BVH_BINS], int32_t counts[3][BVH_BINS], 
     counts[0][x]++; counts[1][y]++; counts[2][z]++;
 }
 
-/* The two children of a node are allocated together, in depth-first order. */
-static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
+/* A node by binned SAH; bounds is its box, NULL for a sampled node (more
+ * than BVH_BIN_SAMPLES references), whose box build_node sets from its
+ * children's. */
+static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     bvh_node *node = &bd->nodes[node_i];
-    set_node_box(node, bounds);
+    if (bounds) set_node_box(node, bounds);
     int32_t n = end - start;
     node->offset = start;
     node->count = n;
@@ -434,10 +420,31 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     }
     if (n <= BVH_SWEEP_MAX) { build_small(bd, node_i, start, end, bounds, depth); return; }
 
-    /* Binned SAH over the three axes in one pass. */
+    /* Binned SAH over the three axes in one pass. A node larger than
+     * BVH_BIN_SAMPLES references bins an evenly spaced subset of about that
+     * many: the SAH compares the sides' costs, which a subset of thousands
+     * estimates as well as the whole range (the counts' relative error is
+     * ~1/sqrt(samples per bin)), and the top levels then cost a partition
+     * each instead of a binning and a partition. Its bins are laid over the
+     * samples' centroids, not over its box, which it does not know: the
+     * partition gathering its children's boxes (which the sampled bins
+     * would underestimate) was a third of the partition's instructions;
+     * its box is its children's instead, and a child small enough to be
+     * binned whole gets its box from a pass that leaves its references in
+     * the cache for its binning. A side with a sampled reference has a
+     * reference, so the split still leaves both sides non-empty. */
+    const int32_t stride = n > BVH_BIN_SAMPLES ? n / BVH_BIN_SAMPLES : 1;
+    const prim_ref *r = bd->refs;
     float clo[4], chi[4], sc[3];
-    f4_store(clo, f4_add(bounds->lo, bounds->lo));
-    f4_store(chi, f4_add(bounds->hi, bounds->hi));
+    if (bounds) {
+        f4_store(clo, f4_add(bounds->lo, bounds->lo));
+        f4_store(chi, f4_add(bounds->hi, bounds->hi));
+    } else {
+        box4 sb = box_empty();
+        for (int32_t k = start; k < end; k += stride) box_grow(&sb, ref_lo(&r[k]), ref_hi(&r[k]));
+        f4_store(clo, f4_add(sb.lo, sb.lo));
+        f4_store(chi, f4_add(sb.hi, sb.hi));
+    }
     int any = 0;
     for (int a = 0; a < 3; a++) {
         float ext = chi[a] - clo[a];
@@ -462,16 +469,6 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
             bins[a][b] = box_empty();
             counts[a][b] = 0;
         }
-    /* A node larger than BVH_BIN_SAMPLES references bins an evenly spaced
-     * subset of about that many: the SAH compares the sides' costs, which a
-     * subset of thousands estimates as well as the whole range (the counts'
-     * relative error is ~1/sqrt(samples per bin)), and the top levels then
-     * cost a partition each instead of a binning and a partition. The
-     * children's boxes, which the sampled bins would underestimate, come
-     * from the partition instead. A side with a sampled reference has a
-     * reference, so the split still leaves both sides non-empty. */
-    const int32_t stride = n > BVH_BIN_SAMPLES ? n / BVH_BIN_SAMPLES : 1;
-    const prim_ref *r = bd->refs;
     int32_t i = start;
     int two = n >= BVH_TWO_SETS;
     if (two)
@@ -551,21 +548,42 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
 
     /* In-place partition by the same bin expression: the children's boxes
-     * are the bins' (a sampled node's: the partition's). */
-    box4 lb = box_empty(), rb = box_empty();
-    prim_ref *w = bd->refs;
-    if (stride > 1) {
-        partition_refs(w, start, end, clo, sc, best_axis, best_bin, &i, &lb, &rb);
-    } else {
-        for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
-        for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
-        partition_refs(w, start, end, clo, sc, best_axis, best_bin, &i, NULL, NULL);
-    }
+     * are the bins' (a sampled node's: found by the children). */
+    i = partition_refs(bd->refs, start, end, clo, sc, best_axis, best_bin);
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
         split_at(bd, node_i, start, start + n / 2, end, 0, depth);
         return;
     }
+    if (stride > 1) {
+        split_and_recurse(bd, node_i, start, i, end, best_axis, NULL, NULL, depth);
+        return;
+    }
+    box4 lb = box_empty(), rb = box_empty();
+    for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
+    for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &rb, depth);
+}
+
+/* The two children of a node are allocated together, in depth-first order.
+ * bounds: the node's box, or NULL (then found here, or for a sampled node
+ * from its children once they are built). */
+static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
+    if (end - start > BVH_BIN_SAMPLES && depth < BVH_MAX_SAH_DEPTH) {
+        build_binned(bd, node_i, start, end, NULL, depth);  /* always split: n > BVH_MAX_LEAF */
+        bvh_node *node = &bd->nodes[node_i];
+        const bvh_node *c = &bd->nodes[node->offset];
+        for (int a = 0; a < 3; a++) {
+            node->bmin[a] = c[0].bmin[a] < c[1].bmin[a] ? c[0].bmin[a] : c[1].bmin[a];
+            node->bmax[a] = c[0].bmax[a] > c[1].bmax[a] ? c[0].bmax[a] : c[1].bmax[a];
+        }
+        return;
+    }
+    box4 own;
+    if (!bounds) {
+        own = range_box(bd->refs, start, end);
+        bounds = &own;
+    }
+    build_binned(bd, node_i, start, end, bounds, depth);
 }
 
 int bvh_keep_triangles(const float *vert, int32_t nv, const int32_t *tris, int32_t nt, const int32_t *tri_mat,
