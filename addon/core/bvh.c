@@ -208,6 +208,41 @@ static void half_areas(const f4 *e, int32_t count, float *out) {
     }
 }
 
+static inline int lowest_bit(unsigned m) {
+#if defined(__GNUC__)
+    return __builtin_ctz(m);
+#else
+    int k = 0;
+    while (!(m & 1u)) { m >>= 1; k++; }
+    return k;
+#endif
+}
+
+/* The index of the first least of count costs (a multiple of 4; +inf for a
+ * split not to take), and that cost; -1 if none is below +inf. The first in
+ * order, as a scan with a strict < would find it. */
+static int32_t first_least(const float *cost, int32_t count, float *least) {
+#ifdef BVH_SSE
+    __m128 m = _mm_loadu_ps(cost);
+    for (int32_t g = 4; g < count; g += 4) m = _mm_min_ps(m, _mm_loadu_ps(cost + g));
+    m = _mm_min_ps(m, _mm_shuffle_ps(m, m, _MM_SHUFFLE(1, 0, 3, 2)));
+    m = _mm_min_ps(m, _mm_shuffle_ps(m, m, _MM_SHUFFLE(2, 3, 0, 1)));
+    *least = _mm_cvtss_f32(m);
+    if (!(*least < INFINITY)) return -1;
+    for (int32_t g = 0; g < count; g += 4) {
+        int eq = _mm_movemask_ps(_mm_cmpeq_ps(_mm_loadu_ps(cost + g), m));
+        if (eq) return g + lowest_bit((unsigned)eq);
+    }
+    return -1;
+#else
+    int32_t best = -1;
+    *least = INFINITY;
+    for (int32_t i = 0; i < count; i++)
+        if (cost[i] < *least) { *least = cost[i]; best = i; }
+    return best;
+#endif
+}
+
 /* Exact SAH over every split of the range sorted along each axis, the
  * references moved once, for the axis chosen. The children's boxes come
  * from the sweep (their centroid boxes are not needed: they are small too).
@@ -300,29 +335,8 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         }
 #endif
     }
-    /* The first least cost, axis by axis (a strict < in order). */
-#ifdef BVH_SSE
-    {
-        __m128 m = _mm_loadu_ps(&cost[0][0]);
-        for (int a = 0; a < 3; a++)
-            for (int32_t g = 0; g < BVH_SMALL_KEYS; g += 4) m = _mm_min_ps(m, _mm_loadu_ps(&cost[a][g]));
-        m = _mm_min_ps(m, _mm_shuffle_ps(m, m, _MM_SHUFFLE(1, 0, 3, 2)));
-        m = _mm_min_ps(m, _mm_shuffle_ps(m, m, _MM_SHUFFLE(2, 3, 0, 1)));
-        best_cost = _mm_cvtss_f32(m);
-        if (best_cost < INFINITY)
-            for (int a = 0; a < 3 && best_axis < 0; a++)
-                for (int32_t g = 0; g < BVH_SMALL_KEYS; g += 4) {
-                    int eq = _mm_movemask_ps(_mm_cmpeq_ps(_mm_loadu_ps(&cost[a][g]), m));
-                    if (eq) { best_axis = a; best_i = g + __builtin_ctz((unsigned)eq); break; }
-                }
-        else
-            best_cost = INFINITY;
-    }
-#else
-    for (int a = 0; a < 3; a++)
-        for (int32_t i = 0; i < n - 1; i++)
-            if (cost[a][i] < best_cost) { best_cost = cost[a][i]; best_axis = a; best_i = i; }
-#endif
+    int32_t k = first_least(&cost[0][0], 3 * BVH_SMALL_KEYS, &best_cost);
+    if (k >= 0) { best_axis = k / BVH_SMALL_KEYS; best_i = k % BVH_SMALL_KEYS; }
     float area = box_half_area(bounds);
     float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
     if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays the leaf it was made */
@@ -506,18 +520,24 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
                 box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
                 counts[a][b] += counts1[a][b];
             }
-    float best_cost = INFINITY;
-    int best_axis = -1, best_bin = -1;
+    /* Each axis's costs, +inf for no split (an axis without extent, or a
+     * side without triangles), then the first least of them all. */
+    float cost[3][BVH_BINS];
     for (int a = 0; a < 3; a++) {
-        if (!(sc[a] > 0.0f)) continue;
+        if (!(sc[a] > 0.0f)) {
+            for (int b = 0; b < BVH_BINS; b++) cost[a][b] = INFINITY;
+            continue;
+        }
         /* As in build_small; a side's box is empty only with no triangle
          * on it, and then its area is not used. */
         f4 ext_r[BVH_BINS], ext_l[BVH_BINS];
-        float right_area[BVH_BINS], left_area[BVH_BINS];
-        int32_t right_count[BVH_BINS], left_count[BVH_BINS];
+        float right_area[BVH_BINS + 4], left_area[BVH_BINS];
+        int32_t right_count[BVH_BINS + 4], left_count[BVH_BINS];
         box4 acc = box_empty();
         int32_t c = 0;
         ext_r[0] = ext_l[BVH_BINS - 1] = f4_splat(0.0f);
+        right_area[BVH_BINS] = 0.0f;
+        right_count[BVH_BINS] = left_count[BVH_BINS - 1] = 0;  /* no split past the last bin */
         for (int b = BVH_BINS - 1; b > 0; b--) {
             box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
             c += counts[a][b];
@@ -534,13 +554,29 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
         }
         half_areas(ext_r, BVH_BINS, right_area);
         half_areas(ext_l, BVH_BINS, left_area);
-        for (int b = 0; b < BVH_BINS - 1; b++) {
-            c = left_count[b];
-            if (c == 0 || right_count[b + 1] == 0) continue;
-            float cost = left_area[b] * (float)c + right_area[b + 1] * (float)right_count[b + 1];
-            if (cost < best_cost) { best_cost = cost; best_axis = a; best_bin = b; }
+        /* The split after bin b: left of it bins 0..b, right b+1.. */
+#ifdef BVH_SSE
+        const __m128i zero = _mm_setzero_si128();
+        for (int b = 0; b < BVH_BINS; b += 4) {
+            __m128i lc = _mm_loadu_si128((const __m128i *)&left_count[b]);
+            __m128i rc = _mm_loadu_si128((const __m128i *)&right_count[b + 1]);
+            __m128 k = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(left_area + b), _mm_cvtepi32_ps(lc)),
+                                  _mm_mul_ps(_mm_loadu_ps(right_area + b + 1), _mm_cvtepi32_ps(rc)));
+            __m128 ok = _mm_and_ps(_mm_castsi128_ps(_mm_and_si128(_mm_cmpgt_epi32(lc, zero), _mm_cmpgt_epi32(rc, zero))),
+                                   _mm_cmpord_ps(k, k));
+            _mm_storeu_ps(&cost[a][b], _mm_or_ps(_mm_and_ps(ok, k), _mm_andnot_ps(ok, _mm_set1_ps(INFINITY))));
         }
+#else
+        for (int b = 0; b < BVH_BINS; b++) {
+            float k = left_area[b] * (float)left_count[b] + right_area[b + 1] * (float)right_count[b + 1];
+            cost[a][b] = left_count[b] > 0 && right_count[b + 1] > 0 && k == k ? k : INFINITY;
+        }
+#endif
     }
+    float best_cost;
+    int best_axis = -1, best_bin = -1;
+    int32_t k = first_least(&cost[0][0], 3 * BVH_BINS, &best_cost);
+    if (k >= 0) { best_axis = k / BVH_BINS; best_bin = k % BVH_BINS; }
     if (n <= BVH_MAX_LEAF) {
         float area = box_half_area(bounds);
         if (!(BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY) < (float)n)) return;
@@ -895,16 +931,6 @@ static inline void prefetch_slot(const bvh_t *bvh, int32_t child, int32_t count)
     __builtin_prefetch(p + 64);
 #else
     (void)bvh; (void)child; (void)count;
-#endif
-}
-
-static inline int lowest_bit(unsigned m) {
-#if defined(__GNUC__)
-    return __builtin_ctz(m);
-#else
-    int k = 0;
-    while (!(m & 1u)) { m >>= 1; k++; }
-    return k;
 #endif
 }
 
