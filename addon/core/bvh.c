@@ -622,74 +622,60 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
     build_binned(bd, node_i, start, end, bounds, depth);
 }
 
-int bvh_keep_triangles(const float *vert, int32_t nv, const int32_t *tris, int32_t nt, const int32_t *tri_mat,
-                       int32_t nm, float *tv, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
-                       int64_t *dropped_degenerate, int32_t *bad_tri) {
-    int32_t k = 0;
-    for (int32_t i = 0; i < nt; i++) {
-        *bad_tri = i;
-        if (tri_mat[i] < 0 || tri_mat[i] >= nm) return BVH_BAD_MATERIAL;
-        float *p = tv + 9 * (size_t)k;
-        int finite = 1;
-        for (int c = 0; c < 3; c++) {
-            int32_t vi = tris[3 * (size_t)i + c];
-            if (vi < 0 || vi >= nv) return BVH_BAD_VERTEX;
-            for (int a = 0; a < 3; a++) {
-                p[3 * c + a] = vert[3 * (size_t)vi + a];
-                finite &= isfinite(p[3 * c + a]);
-            }
-        }
-        if (!finite) { (*dropped_nonfinite)++; continue; }
-        vec3 p0 = v3(p[0], p[1], p[2]);
-        vec3 n = vcross(vsub(v3(p[3], p[4], p[5]), p0), vsub(v3(p[6], p[7], p[8]), p0));
-        float a2 = vdot(n, n);
-        if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
-        keep[k++] = i;
+/* The arrays of a build of n triangles. The references live in the
+ * leaf-order vertices' allocation (36 bytes a triangle, 32 for a
+ * reference), dead once their ids are read: one large allocation instead of
+ * two, and half the fresh pages. The binary nodes are scratch for the
+ * collapse into the 4-wide tree. */
+_Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri_verts");
+static int build_alloc(int32_t n, float **tv, int32_t **idx, bvh_node **nodes) {
+    *tv = malloc(sizeof(float) * 9 * (size_t)n);
+    *idx = malloc(sizeof(int32_t) * (size_t)n);
+    *nodes = malloc(sizeof(bvh_node) * (size_t)(2 * n - 1));
+    if (!*tv || !*idx || !*nodes) {
+        free(*tv); free(*idx); free(*nodes);
+        return -1;
     }
-    *kept = k;
+    advise_huge_pages(*tv, sizeof(float) * 9 * (size_t)n);
+    advise_huge_pages(*nodes, sizeof(bvh_node) * (size_t)(2 * n - 1));  /* fewer page faults */
     return 0;
 }
 
-int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
-    memset(bvh, 0, sizeof(*bvh));
-    bvh->tri_count = tri_count;
-    if (tri_count <= 0) return 0;
-    /* The references live in the leaf-order vertices' allocation (36 bytes a
-     * triangle, 32 for a reference), dead once their ids are read: one large
-     * allocation instead of two, and half the fresh pages. The binary nodes
-     * are scratch for the collapse into the 4-wide tree. */
-    _Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri_verts");
-    float *tv = malloc(sizeof(float) * 9 * (size_t)tri_count);
-    int32_t *idx = malloc(sizeof(int32_t) * (size_t)tri_count);
-    bvh_node *nodes = malloc(sizeof(bvh_node) * (size_t)(2 * tri_count - 1));
-    if (!tv || !idx || !nodes) {
-        free(tv); free(idx); free(nodes);
-        return -1;
-    }
-    advise_huge_pages(tv, sizeof(float) * 9 * (size_t)tri_count);
-    advise_huge_pages(nodes, sizeof(bvh_node) * (size_t)(2 * tri_count - 1));  /* fewer page faults */
+static void ref_set(prim_ref *p, f4 lo, f4 hi, int32_t id, box4 *bounds) {
+    f4_store(p->lo, lo);
+    f4_store(p->hi, hi);
+    p->id = id;
+    box_grow(bounds, lo, hi);
+}
+
+/* Where the corners of kept triangle k are: 9 floats a triangle (rows), or
+ * a mesh's vertices, its corner indices and its kept triangles. */
+typedef struct {
+    const float *rows;
+    const float *vert;
+    const int32_t *tris, *keep;
+} tri_source;
+
+/* Builds over the n references in tv (bounds: their box), then fills tv
+ * with the corners in leaf order. Frees nodes; 0, or -1 (bvh freed). */
+static int build_over_refs(bvh_t *bvh, float *tv, int32_t *idx, bvh_node *nodes, int32_t n, const box4 *bounds,
+                           const tri_source *src) {
     prim_ref *refs = (prim_ref *)(void *)tv;
-    box4 bounds = box_empty();
-    for (int32_t i = 0; i < tri_count; i++) {
-        const float *t = verts + 9 * (size_t)i;
-        /* Corners as four floats: the third's lane 3 is the next triangle's
-         * first float (the last triangle's third corner is read as three). */
-        f4 c0 = f4_load(t), c1 = f4_load(t + 3);
-        f4 c2 = i + 1 < tri_count ? f4_load(t + 6) : f4_set(t[6], t[7], t[8]);
-        f4 lo = f4_xyz(f4_min(c0, f4_min(c1, c2))), hi = f4_xyz(f4_max(c0, f4_max(c1, c2)));
-        prim_ref *p = &refs[i];
-        f4_store(p->lo, lo);
-        f4_store(p->hi, hi);
-        p->id = i;
-        box_grow(&bounds, lo, hi);
-    }
     builder bd = {refs, nodes, 1};
-    build_node(&bd, 0, 0, tri_count, &bounds, 0);
-    for (int32_t i = 0; i < tri_count; i++) idx[i] = refs[i].id;
+    build_node(&bd, 0, 0, n, bounds, 0);
+    for (int32_t i = 0; i < n; i++) idx[i] = refs[i].id;
     /* The gather reads rows at random: ask for them ahead. */
-    for (int32_t i = 0; i < tri_count; i++) {
-        if (i + BVH_PREFETCH < tri_count) prefetch_read(verts + 9 * (size_t)idx[i + BVH_PREFETCH]);
-        memcpy(tv + 9 * (size_t)i, verts + 9 * (size_t)idx[i], 9 * sizeof(float));
+    if (src->rows) {
+        for (int32_t i = 0; i < n; i++) {
+            if (i + BVH_PREFETCH < n) prefetch_read(src->rows + 9 * (size_t)idx[i + BVH_PREFETCH]);
+            memcpy(tv + 9 * (size_t)i, src->rows + 9 * (size_t)idx[i], 9 * sizeof(float));
+        }
+    } else {
+        for (int32_t i = 0; i < n; i++) {
+            if (i + BVH_PREFETCH < n) prefetch_read(src->tris + 3 * (size_t)src->keep[idx[i + BVH_PREFETCH]]);
+            const int32_t *t = src->tris + 3 * (size_t)src->keep[idx[i]];
+            for (int c = 0; c < 3; c++) memcpy(tv + 9 * (size_t)i + 3 * c, src->vert + 3 * (size_t)t[c], 3 * sizeof(float));
+        }
     }
     bvh->tri_verts = tv;
     bvh->tri_index = idx;
@@ -700,6 +686,79 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         return -1;
     }
     return 0;
+}
+
+int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                   const int32_t *tri_mat, int32_t nm, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
+                   int64_t *dropped_degenerate, int32_t *bad_tri) {
+    memset(bvh, 0, sizeof(*bvh));
+    *kept = 0;
+    if (nt <= 0) return 0;
+    float *tv;
+    int32_t *idx;
+    bvh_node *nodes;
+    if (build_alloc(nt, &tv, &idx, &nodes) != 0) return -1;
+    /* Validated and made references in one pass: no copy of the corners. */
+    prim_ref *refs = (prim_ref *)(void *)tv;
+    box4 bounds = box_empty();
+    int32_t k = 0;
+    for (int32_t i = 0; i < nt; i++) {
+        *bad_tri = i;
+        int rc = 0;
+        if (tri_mat[i] < 0 || tri_mat[i] >= nm) rc = BVH_BAD_MATERIAL;
+        float p[9];
+        int finite = 1;
+        for (int c = 0; c < 3 && rc == 0; c++) {
+            int32_t vi = tris[3 * (size_t)i + c];
+            if (vi < 0 || vi >= nv) { rc = BVH_BAD_VERTEX; break; }
+            for (int a = 0; a < 3; a++) {
+                p[3 * c + a] = vert[3 * (size_t)vi + a];
+                finite &= isfinite(p[3 * c + a]);
+            }
+        }
+        if (rc != 0) {
+            free(tv); free(idx); free(nodes);
+            return rc;
+        }
+        if (!finite) { (*dropped_nonfinite)++; continue; }
+        vec3 p0 = v3(p[0], p[1], p[2]);
+        vec3 nrm = vcross(vsub(v3(p[3], p[4], p[5]), p0), vsub(v3(p[6], p[7], p[8]), p0));
+        float a2 = vdot(nrm, nrm);
+        if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
+        f4 c0 = f4_set(p[0], p[1], p[2]), c1 = f4_set(p[3], p[4], p[5]), c2 = f4_set(p[6], p[7], p[8]);
+        ref_set(&refs[k], f4_min(c0, f4_min(c1, c2)), f4_max(c0, f4_max(c1, c2)), k, &bounds);
+        keep[k++] = i;
+    }
+    *kept = k;
+    bvh->tri_count = k;
+    if (k == 0) {
+        free(tv); free(idx); free(nodes);
+        return 0;
+    }
+    tri_source src = {NULL, vert, tris, keep};
+    return build_over_refs(bvh, tv, idx, nodes, k, &bounds, &src);
+}
+
+int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
+    memset(bvh, 0, sizeof(*bvh));
+    bvh->tri_count = tri_count;
+    if (tri_count <= 0) return 0;
+    float *tv;
+    int32_t *idx;
+    bvh_node *nodes;
+    if (build_alloc(tri_count, &tv, &idx, &nodes) != 0) return -1;
+    prim_ref *refs = (prim_ref *)(void *)tv;
+    box4 bounds = box_empty();
+    for (int32_t i = 0; i < tri_count; i++) {
+        const float *t = verts + 9 * (size_t)i;
+        /* Corners as four floats: the third's lane 3 is the next triangle's
+         * first float (the last triangle's third corner is read as three). */
+        f4 c0 = f4_load(t), c1 = f4_load(t + 3);
+        f4 c2 = i + 1 < tri_count ? f4_load(t + 6) : f4_set(t[6], t[7], t[8]);
+        ref_set(&refs[i], f4_xyz(f4_min(c0, f4_min(c1, c2))), f4_xyz(f4_max(c0, f4_max(c1, c2))), i, &bounds);
+    }
+    tri_source src = {verts, NULL, NULL, NULL};
+    return build_over_refs(bvh, tv, idx, nodes, tri_count, &bounds, &src);
 }
 
 /* ---- the 4-wide tree ------------------------------------------------------ */

@@ -53,19 +53,20 @@ typedef struct {
                               not by bvh_intersect) */
 } hit_t;
 
-/* Errors of bvh_keep_triangles besides 0 (success). */
+/* Errors of bvh_build_mesh besides 0 (success) and -1 (no memory). */
 enum { BVH_BAD_VERTEX = -2, BVH_BAD_MATERIAL = -3 };
 
-/* The triangles a BVH is built over: an out-of-range vertex or material
- * index is an error (the caller's bug; *bad_tri names the triangle), NaN/Inf
- * and zero-area triangles are bad input, dropped and counted. The kept ones,
- * in input order: their corners in tv (9 floats each, room for nt), their
- * input indices in keep[0, *kept). */
-int bvh_keep_triangles(const float *vert, int32_t nv, const int32_t *tris, int32_t nt, const int32_t *tri_mat,
-                       int32_t nm, float *tv, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
-                       int64_t *dropped_degenerate, int32_t *bad_tri);
-/* verts: 9 floats per triangle, as bvh_keep_triangles keeps them. Returns 0
- * on success, -1 on allocation failure. */
+/* A mesh's BVH: vert (nv x 3 floats), tris (nt x 3 vertex indices), each
+ * triangle's material index in [0, nm). An out-of-range vertex or material
+ * index is an error (the caller's bug; *bad_tri names the triangle, and
+ * nothing is built); NaN/Inf and zero-area triangles are bad input, dropped
+ * and counted. The kept ones' input indices, in input order, go to keep[0,
+ * *kept) (room for nt); the tree's triangle ids index that list. */
+int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                   const int32_t *tri_mat, int32_t nm, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
+                   int64_t *dropped_degenerate, int32_t *bad_tri);
+/* The same over triangles known to be good, 9 floats each (their corners).
+ * Returns 0 on success, -1 on allocation failure. */
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count);
 void bvh_free(bvh_t *bvh);
 /* The tree's SAH cost relative to the root's box (a quality measure for

@@ -14,16 +14,14 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
                     int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri) {
     memset(g, 0, sizeof(*g));
     size_t cap = (size_t)(nt > 0 ? nt : 1);
-    float *tv = malloc(sizeof(float) * 9 * cap);
     int32_t *keep = malloc(sizeof(int32_t) * cap);
     int32_t kept = 0;
     int rc = -1;
-    if (!tv || !keep) goto done;
-    rc = bvh_keep_triangles(vert, nv, tris, nt, tri_mat, nm, tv, keep, &kept, dropped_nonfinite,
-                            dropped_degenerate, bad_tri);
+    if (!keep) goto done;
+    rc = bvh_build_mesh(&g->bvh, vert, nv, tris, nt, tri_mat, nm, keep, &kept, dropped_nonfinite,
+                        dropped_degenerate, bad_tri);
     if (rc != 0) goto done;
     rc = -1;
-    if (bvh_build(&g->bvh, tv, kept) != 0) goto done;
     g->lo = v3(g->bvh.bmin[0], g->bvh.bmin[1], g->bvh.bmin[2]);  /* the kept triangles' box (0 when none) */
     g->hi = v3(g->bvh.bmax[0], g->bvh.bmax[1], g->bvh.bmax[2]);
     size_t nk = (size_t)(kept > 0 ? kept : 1);
@@ -44,7 +42,6 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     }
     rc = 0;
 done:
-    free(tv);
     free(keep);
     if (rc != 0) inst_mesh_free(g);
     return rc;

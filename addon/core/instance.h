@@ -48,7 +48,7 @@ typedef struct {
 } instance_set_t;
 
 /* Validates one mesh as the scene does its world triangles
- * (bvh_keep_triangles: its errors BVH_BAD_VERTEX and BVH_BAD_MATERIAL besides
+ * (bvh_build_mesh: its errors BVH_BAD_VERTEX and BVH_BAD_MATERIAL besides
  * 0, success, and -1, out of memory), then builds its BVH. */
 int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
                     const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,

@@ -94,7 +94,6 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
                             const float *cam, int ncam, int width, int height, const float *world,
                             settings_t settings, int64_t *bytes) {
     scene_t *sc = calloc(1, sizeof(scene_t));
-    float *tv = NULL;
     int32_t *keep = NULL, *by_input = NULL;
     if (!sc) return (scene_t *)PyErr_NoMemory();
     atomic_init(&sc->cancel, 0);
@@ -122,12 +121,14 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
             goto fail;
         }
 
-    tv = malloc(sizeof(float) * 9 * (size_t)(nt > 0 ? nt : 1));
     keep = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
-    if (!tv || !keep) { PyErr_NoMemory(); goto fail; }
+    if (!keep) { PyErr_NoMemory(); goto fail; }
     int32_t kept = 0, bad = 0;
-    int rc = bvh_keep_triangles(vert, (int32_t)nv, tris, (int32_t)nt, tri_mat, (int32_t)nm, tv, keep, &kept,
-                                &sc->dropped_nonfinite, &sc->dropped_degenerate, &bad);
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = bvh_build_mesh(&sc->bvh, vert, (int32_t)nv, tris, (int32_t)nt, tri_mat, (int32_t)nm, keep, &kept,
+                        &sc->dropped_nonfinite, &sc->dropped_degenerate, &bad);
+    Py_END_ALLOW_THREADS
     if (rc == BVH_BAD_MATERIAL) {
         PyErr_Format(PyExc_ValueError, "triangle %d: material index %d out of range [0, %zd)", bad, tri_mat[bad], nm);
         goto fail;
@@ -139,12 +140,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         PyErr_Format(PyExc_ValueError, "triangle %d: vertex index %d out of range [0, %zd)", bad, vi, nv);
         goto fail;
     }
-    Py_BEGIN_ALLOW_THREADS
-    rc = bvh_build(&sc->bvh, tv, kept);
-    Py_END_ALLOW_THREADS
     if (rc != 0) { PyErr_NoMemory(); goto fail; }
-    free(tv);
-    tv = NULL;
 
     /* Per-triangle data in BVH leaf order, so a hit indexes it directly. */
     size_t nk = (size_t)(kept > 0 ? kept : 1);
@@ -241,7 +237,6 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
              (int64_t)nlights * (int64_t)(sizeof(light_t) + 8);
     return sc;
 fail:
-    free(tv);
     free(keep);
     free(by_input);
     scene_free(sc);
