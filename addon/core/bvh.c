@@ -243,55 +243,83 @@ static int32_t first_least(const float *cost, int32_t count, float *least) {
 #endif
 }
 
+/* Sorting networks for the small sweeps' three orders at once: the 8-input
+ * one of 19 comparators and the 12-input one of 39 (Knuth, TAOCP vol. 3,
+ * 5.3.4, fig. 49 and 51), both checked on all 0-1 inputs. */
+static const uint8_t sort8[19][2] = {
+    {0, 2}, {1, 3}, {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}, {0, 1}, {2, 3},
+    {4, 5}, {6, 7}, {2, 4}, {3, 5}, {1, 4}, {3, 6}, {1, 2}, {3, 4}, {5, 6}};
+static const uint8_t sort12[39][2] = {
+    {0, 8}, {1, 7}, {2, 6}, {3, 11}, {4, 10}, {5, 9}, {0, 1}, {2, 5}, {3, 4}, {6, 9},
+    {7, 8}, {10, 11}, {0, 2}, {1, 6}, {5, 10}, {9, 11}, {0, 3}, {1, 2}, {4, 6}, {5, 7},
+    {8, 11}, {9, 10}, {1, 4}, {3, 5}, {6, 8}, {7, 10}, {1, 3}, {2, 5}, {6, 9}, {8, 10},
+    {2, 3}, {4, 5}, {6, 7}, {8, 9}, {4, 6}, {5, 7}, {3, 4}, {5, 6}, {7, 8}};
+_Static_assert(BVH_SWEEP_MAX <= 12 && BVH4_LEAF_TRIS < 8, "the networks sort the small sweeps' ranges");
+#define SMALL_KEY_INDEX 15   /* the key's low bits: the reference's position */
+
 /* Exact SAH over every split of the range sorted along each axis, the
  * references moved once, for the axis chosen. The children's boxes come
  * from the sweep (their centroid boxes are not needed: they are small too).
- * No branch depends on the data but the leaf or split decision: the sort is
- * by rank (how many keys come before, ties by input position: stable, so
- * the order depends on the input order only), the best split a select. */
+ * No branch depends on the data but the leaf or split decision. The three
+ * axes are sorted together by one network, a key per axis: the centroid's
+ * float bits made to order as integers, the low four bits replaced by the
+ * position (unique keys; centroids within 16 ulps order by position, as
+ * equal ones do: the order depends on the input order only). */
 static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
     f4 lo[BVH_SWEEP_MAX], hi[BVH_SWEEP_MAX];
-    /* Keys padded with +inf up to a multiple of 4: padding ranks after every
-     * key (after a key of +inf too, by position). */
-    float key[3][BVH_SMALL_KEYS];
-    for (int a = 0; a < 3; a++)
-        for (int32_t j = n; j < BVH_SMALL_KEYS; j++) key[a][j] = INFINITY;
+    const int wide = n > 8;
+    const int32_t keys = wide ? 12 : 8;
+    const uint8_t (*net)[2] = wide ? sort12 : sort8;
+    const int comparators = wide ? 39 : 19;
+    uint8_t ord[3][BVH_SWEEP_MAX];
+#ifdef BVH_SSE
+    __m128i key[12];
+    const __m128i low = _mm_set1_epi32(SMALL_KEY_INDEX), magnitude = _mm_set1_epi32(0x7fffffff);
+    for (int32_t i = 0; i < n; i++) {
+        lo[i] = ref_lo(&r[i]);
+        hi[i] = ref_hi(&r[i]);
+        __m128i b = _mm_castps_si128(f4_add(lo[i], hi[i]));
+        b = _mm_xor_si128(b, _mm_and_si128(_mm_srai_epi32(b, 31), magnitude));  /* signed order of the floats */
+        key[i] = _mm_or_si128(_mm_andnot_si128(low, b), _mm_set1_epi32(i));
+    }
+    for (int32_t i = n; i < keys; i++) key[i] = _mm_set1_epi32(INT32_MAX - SMALL_KEY_INDEX + i);  /* after all */
+    for (int c = 0; c < comparators; c++) {
+        __m128i *x = &key[net[c][0]], *y = &key[net[c][1]];
+        __m128i swap = _mm_and_si128(_mm_xor_si128(*x, *y), _mm_cmpgt_epi32(*x, *y));
+        *x = _mm_xor_si128(*x, swap);
+        *y = _mm_xor_si128(*y, swap);
+    }
+    for (int32_t i = 0; i < n; i++) {
+        int32_t k[4];
+        _mm_storeu_si128((__m128i *)k, key[i]);
+        for (int a = 0; a < 3; a++) ord[a][i] = (uint8_t)(k[a] & SMALL_KEY_INDEX);
+    }
+#else
+    int32_t key[12][3];
     for (int32_t i = 0; i < n; i++) {
         float c[4];
         lo[i] = ref_lo(&r[i]);
         hi[i] = ref_hi(&r[i]);
         f4_store(c, f4_add(lo[i], hi[i]));
-        key[0][i] = c[0]; key[1][i] = c[1]; key[2][i] = c[2];
-    }
-    uint8_t ord[3][BVH_SWEEP_MAX];
-    for (int a = 0; a < 3; a++)
-        for (int32_t i = 0; i < n; i++) {
-            float k = key[a][i];
-#ifdef BVH_SSE
-            /* Four keys a step: the masks are -1 where a key comes first. */
-            __m128 kk = _mm_set1_ps(k);
-            int32_t groups = (n + 3) / 4;
-            __m128i acc = _mm_setzero_si128(), pos = _mm_set_epi32(3, 2, 1, 0), four = _mm_set1_epi32(4),
-                    ii = _mm_set1_epi32(i);
-            for (int32_t g = 0; g < groups; g++) {
-                __m128 kj = _mm_loadu_ps(&key[a][4 * g]);
-                __m128 before = _mm_or_ps(_mm_cmplt_ps(kj, kk),
-                                          _mm_and_ps(_mm_cmpeq_ps(kj, kk), _mm_castsi128_ps(_mm_cmplt_epi32(pos, ii))));
-                acc = _mm_sub_epi32(acc, _mm_castps_si128(before));
-                pos = _mm_add_epi32(pos, four);
-            }
-            acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(1, 0, 3, 2)));
-            acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(2, 3, 0, 1)));
-            int32_t rank = _mm_cvtsi128_si32(acc);
-#else
-            int32_t rank = 0;
-            for (int32_t j = 0; j < i; j++) rank += key[a][j] <= k;
-            for (int32_t j = i + 1; j < n; j++) rank += key[a][j] < k;
-#endif
-            ord[a][rank] = (uint8_t)i;
+        for (int a = 0; a < 3; a++) {
+            int32_t b;
+            memcpy(&b, &c[a], sizeof(b));
+            b ^= -(int32_t)(b < 0) & 0x7fffffff;  /* as the SIMD version */
+            key[i][a] = (b & ~SMALL_KEY_INDEX) | i;
         }
+    }
+    for (int32_t i = n; i < keys; i++)
+        for (int a = 0; a < 3; a++) key[i][a] = INT32_MAX - SMALL_KEY_INDEX + i;
+    for (int c = 0; c < comparators; c++)
+        for (int a = 0; a < 3; a++) {
+            int32_t *x = &key[net[c][0]][a], *y = &key[net[c][1]][a];
+            if (*x > *y) { int32_t t = *x; *x = *y; *y = t; }
+        }
+    for (int32_t i = 0; i < n; i++)
+        for (int a = 0; a < 3; a++) ord[a][i] = (uint8_t)(key[i][a] & SMALL_KEY_INDEX);
+#endif
     float best_cost = INFINITY;
     int best_axis = -1;
     int32_t best_i = -1;
