@@ -77,8 +77,7 @@ static inline f4 f4_min(f4 a, f4 b) { return _mm_min_ps(a, b); }
 static inline f4 f4_max(f4 a, f4 b) { return _mm_max_ps(a, b); }
 static inline f4 f4_xyz(f4 a) { return _mm_and_ps(a, _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1))); }
 static inline void f4_trunc(f4 a, int32_t out[4]) { _mm_storeu_si128((__m128i *)out, _mm_cvttps_epi32(a)); }
-static inline f4 f4_mask(int32_t on) { return _mm_castsi128_ps(_mm_set1_epi32(-on)); }  /* on: 0 or 1 */
-static inline f4 f4_select(f4 m, f4 a, f4 b) { return _mm_or_ps(_mm_and_ps(m, a), _mm_andnot_ps(m, b)); }
+static inline int f4_ordered(f4 a) { return _mm_movemask_ps(_mm_cmpord_ps(a, a)) == 0xF; }  /* no lane NaN */
 #else
 typedef struct { float v[4]; } f4;
 static inline f4 f4_load(const void *p) { f4 r; memcpy(r.v, p, sizeof(r.v)); return r; }
@@ -95,8 +94,7 @@ F4_OP(f4_max, x > y ? x : y)
 #undef F4_OP
 static inline f4 f4_xyz(f4 a) { a.v[3] = 0.0f; return a; }
 static inline void f4_trunc(f4 a, int32_t out[4]) { for (int k = 0; k < 4; k++) out[k] = (int32_t)a.v[k]; }
-static inline f4 f4_mask(int32_t on) { f4 r = {{(float)on, 0.0f, 0.0f, 0.0f}}; return r; }  /* lane 0 holds the side */
-static inline f4 f4_select(f4 m, f4 a, f4 b) { return m.v[0] != 0.0f ? a : b; }
+static inline int f4_ordered(f4 a) { return a.v[0] == a.v[0] && a.v[1] == a.v[1] && a.v[2] == a.v[2] && a.v[3] == a.v[3]; }
 #endif
 
 /* A triangle during the build: its box and its input index, 32 bytes. */
@@ -731,29 +729,26 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
     box4 bounds = box_empty();
     int32_t k = 0;
     for (int32_t i = 0; i < nt; i++) {
-        *bad_tri = i;
-        int rc = 0;
-        if (tri_mat[i] < 0 || tri_mat[i] >= nm) rc = BVH_BAD_MATERIAL;
-        float p[9];
-        int finite = 1;
-        for (int c = 0; c < 3 && rc == 0; c++) {
-            int32_t vi = tris[3 * (size_t)i + c];
-            if (vi < 0 || vi >= nv) { rc = BVH_BAD_VERTEX; break; }
-            for (int a = 0; a < 3; a++) {
-                p[3 * c + a] = vert[3 * (size_t)vi + a];
-                finite &= isfinite(p[3 * c + a]);
-            }
-        }
+        const int32_t *t = tris + 3 * (size_t)i;
+        int rc = (uint32_t)tri_mat[i] >= (uint32_t)nm ? BVH_BAD_MATERIAL
+               : (uint32_t)t[0] >= (uint32_t)nv || (uint32_t)t[1] >= (uint32_t)nv || (uint32_t)t[2] >= (uint32_t)nv
+                   ? BVH_BAD_VERTEX : 0;
         if (rc != 0) {
+            *bad_tri = i;
             free(tv); free(idx); free(nodes);
             return rc;
         }
-        if (!finite) { (*dropped_nonfinite)++; continue; }
-        vec3 p0 = v3(p[0], p[1], p[2]);
-        vec3 nrm = vcross(vsub(v3(p[3], p[4], p[5]), p0), vsub(v3(p[6], p[7], p[8]), p0));
+        const float *a = vert + 3 * (size_t)t[0], *b = vert + 3 * (size_t)t[1], *c = vert + 3 * (size_t)t[2];
+        f4 c0 = f4_set(a[0], a[1], a[2]), c1 = f4_set(b[0], b[1], b[2]), c2 = f4_set(c[0], c[1], c[2]);
+        /* x - x is NaN exactly when x is not finite. */
+        if (!f4_ordered(f4_add(f4_add(f4_sub(c0, c0), f4_sub(c1, c1)), f4_sub(c2, c2)))) {
+            (*dropped_nonfinite)++;
+            continue;
+        }
+        vec3 p0 = v3(a[0], a[1], a[2]);
+        vec3 nrm = vcross(vsub(v3(b[0], b[1], b[2]), p0), vsub(v3(c[0], c[1], c[2]), p0));
         float a2 = vdot(nrm, nrm);
         if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
-        f4 c0 = f4_set(p[0], p[1], p[2]), c1 = f4_set(p[3], p[4], p[5]), c2 = f4_set(p[6], p[7], p[8]);
         ref_set(&refs[k], f4_min(c0, f4_min(c1, c2)), f4_max(c0, f4_max(c1, c2)), k, &bounds);
         keep[k++] = i;
     }
