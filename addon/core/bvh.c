@@ -416,12 +416,14 @@ static inline int32_t ref_left(const prim_ref *p, int axis, float clo, float sca
  * the input order only (a Hoare partition, which scatters it, made the
  * strided samples of the next levels worse: SAH +2.8% on the sphere).
  * Returns the first reference on the right. */
-static int32_t partition_refs(prim_ref *w, int32_t start, int32_t end, const float *clo, const float *scale,
-                              int axis, int32_t split_bin) {
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline))
+#endif
+static inline int32_t partition_loop(prim_ref *w, int32_t start, int32_t end, int axis, float c0, float s0,
+                                     float below, int ahead) {
     int32_t j = start;
-    const float c0 = clo[axis], s0 = scale[axis], below = (float)(split_bin + 1);
     for (int32_t i = start; i < end; i++) {
-        if (i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
+        if (ahead && i + BVH_PREFETCH < end) prefetch_write(&w[i + BVH_PREFETCH]);
         f4 lo = f4_load(w[i].lo), hi = f4_load(w[i].hi);
         int32_t left = ref_left(&w[i], axis, c0, s0, below);
         f4 jlo = f4_load(w[j].lo), jhi = f4_load(w[j].hi);
@@ -430,6 +432,16 @@ static int32_t partition_refs(prim_ref *w, int32_t start, int32_t end, const flo
         j += left;
     }
     return j;
+}
+
+/* The references of a node larger than the caches are asked for ahead
+ * (without, the whole build took 1.5-1.9% longer); a smaller one's are
+ * cached, and asking cost 3 instructions a reference. */
+static int32_t partition_refs(prim_ref *w, int32_t start, int32_t end, const float *clo, const float *scale,
+                              int axis, int32_t split_bin) {
+    const float c0 = clo[axis], s0 = scale[axis], below = (float)(split_bin + 1);
+    if (end - start > BVH_BIN_SAMPLES) return partition_loop(w, start, end, axis, c0, s0, below, 1);
+    return partition_loop(w, start, end, axis, c0, s0, below, 0);
 }
 
 /* One reference into one set of bins, on all three axes. */
@@ -442,6 +454,40 @@ static inline void bin_ref(box4 bins[3][BVH_BINS], int32_t counts[3][BVH_BINS], 
     box_grow(&bins[1][y], lo, hi);
     box_grow(&bins[2][z], lo, hi);
     counts[0][x]++; counts[1][y]++; counts[2][z]++;
+}
+
+/* Bins the references from i on in pairs, every stride-th, the pair's
+ * second into the second set; returns where it stopped (at most one
+ * reference short of end). Inlined into two calls: a sampled node's, which
+ * asks for its scattered references ahead, and a whole node's, whose
+ * references the caches hold and which asks for nothing. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline))
+#endif
+static inline int32_t bin_two_sets(box4 bins[3][BVH_BINS], int32_t counts[3][BVH_BINS], box4 bins1[3][BVH_BINS],
+                                   int32_t counts1[3][BVH_BINS], const prim_ref *r, int32_t i, int32_t end,
+                                   int32_t stride, f4 lo4, f4 scale4, f4 last, int ahead) {
+    for (; i + stride < end; i += 2 * stride) {
+        if (ahead && i + (BVH_PREFETCH + 1) * stride < end) {
+            prefetch_read(&r[i + BVH_PREFETCH * stride]);
+            prefetch_read(&r[i + (BVH_PREFETCH + 1) * stride]);
+        }
+        int32_t x0, y0, z0, x1, y1, z1;
+        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
+        f4 lo1 = ref_lo(&r[i + stride]), hi1 = ref_hi(&r[i + stride]);
+        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
+        bin_xyz(f4_add(lo1, hi1), lo4, scale4, last, &x1, &y1, &z1);
+        box_grow(&bins[0][x0], lo0, hi0);
+        box_grow(&bins1[0][x1], lo1, hi1);
+        box_grow(&bins[1][y0], lo0, hi0);
+        box_grow(&bins1[1][y1], lo1, hi1);
+        box_grow(&bins[2][z0], lo0, hi0);
+        box_grow(&bins1[2][z1], lo1, hi1);
+        counts[0][x0]++; counts1[0][x1]++;
+        counts[1][y0]++; counts1[1][y1]++;
+        counts[2][z0]++; counts1[2][z1]++;
+    }
+    return i;
 }
 
 /* A node by binned SAH; bounds is its box, NULL for a sampled node (more
@@ -518,27 +564,10 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
                 counts1[a][b] = 0;
             }
     for (; i + stride < end && !two; i += stride) bin_ref(bins, counts, &r[i], lo4, scale4, last);
-    const int32_t ahead = BVH_PREFETCH * stride;
-    for (; i + stride < end; i += 2 * stride) {
-        if (i + ahead + stride < end) {
-            prefetch_read(&r[i + ahead]);
-            prefetch_read(&r[i + ahead + stride]);
-        }
-        int32_t x0, y0, z0, x1, y1, z1;
-        f4 lo0 = ref_lo(&r[i]), hi0 = ref_hi(&r[i]);
-        f4 lo1 = ref_lo(&r[i + stride]), hi1 = ref_hi(&r[i + stride]);
-        bin_xyz(f4_add(lo0, hi0), lo4, scale4, last, &x0, &y0, &z0);
-        bin_xyz(f4_add(lo1, hi1), lo4, scale4, last, &x1, &y1, &z1);
-        box_grow(&bins[0][x0], lo0, hi0);
-        box_grow(&bins1[0][x1], lo1, hi1);
-        box_grow(&bins[1][y0], lo0, hi0);
-        box_grow(&bins1[1][y1], lo1, hi1);
-        box_grow(&bins[2][z0], lo0, hi0);
-        box_grow(&bins1[2][z1], lo1, hi1);
-        counts[0][x0]++; counts1[0][x1]++;
-        counts[1][y0]++; counts1[1][y1]++;
-        counts[2][z0]++; counts1[2][z1]++;
-    }
+    if (stride > 1)
+        i = bin_two_sets(bins, counts, bins1, counts1, r, i, end, stride, lo4, scale4, last, 1);
+    else
+        i = bin_two_sets(bins, counts, bins1, counts1, r, i, end, 1, lo4, scale4, last, 0);
     if (i < end) bin_ref(bins, counts, &r[i], lo4, scale4, last);
     if (two)
         for (int a = 0; a < 3; a++)
