@@ -191,7 +191,10 @@ static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, in
  * box_half_area computes them (the same operations, in the same order),
  * four at a time: e[] is read up to count rounded up to 4. */
 _Static_assert(BVH_BINS % 4 == 0, "half_areas reads whole fours of bins");
-static void half_areas(const f4 *e, int32_t count, float *out) {
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline))
+#endif
+static inline void half_areas(const f4 *e, int32_t count, float *out) {
     for (int32_t i = 0; i < count; i += 4) {
 #ifdef BVH_SSE
         __m128 x = e[i], y = e[i + 1], z = e[i + 2], w = e[i + 3];
