@@ -706,12 +706,12 @@ static void ref_set(prim_ref *p, f4 lo, f4 hi, int32_t id, box4 *bounds) {
     box_grow(bounds, lo, hi);
 }
 
-/* Where the corners of kept triangle k are: 9 floats a triangle (rows), or
- * a mesh's vertices, its corner indices and its kept triangles. */
+/* Where the corners of triangle id are: 9 floats a triangle (rows), or a
+ * mesh's vertices and corner indices. */
 typedef struct {
     const float *rows;
     const float *vert;
-    const int32_t *tris, *keep;
+    const int32_t *tris;
 } tri_source;
 
 /* Builds over the n references in tv (bounds: their box), then fills tv
@@ -729,9 +729,15 @@ static int build_over_refs(bvh_t *bvh, float *tv, int32_t *idx, bvh_node *nodes,
             memcpy(tv + 9 * (size_t)i, src->rows + 9 * (size_t)idx[i], 9 * sizeof(float));
         }
     } else {
+        /* Two levels ahead: a triangle's indices, then (once they are
+         * cached) its corners. */
         for (int32_t i = 0; i < n; i++) {
-            if (i + BVH_PREFETCH < n) prefetch_read(src->tris + 3 * (size_t)src->keep[idx[i + BVH_PREFETCH]]);
-            const int32_t *t = src->tris + 3 * (size_t)src->keep[idx[i]];
+            if (i + 2 * BVH_PREFETCH < n) prefetch_read(src->tris + 3 * (size_t)idx[i + 2 * BVH_PREFETCH]);
+            if (i + BVH_PREFETCH < n) {
+                const int32_t *u = src->tris + 3 * (size_t)idx[i + BVH_PREFETCH];
+                for (int c = 0; c < 3; c++) prefetch_read(src->vert + 3 * (size_t)u[c]);
+            }
+            const int32_t *t = src->tris + 3 * (size_t)idx[i];
             for (int c = 0; c < 3; c++) memcpy(tv + 9 * (size_t)i + 3 * c, src->vert + 3 * (size_t)t[c], 3 * sizeof(float));
         }
     }
@@ -781,8 +787,9 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
         vec3 nrm = vcross(vsub(v3(b[0], b[1], b[2]), p0), vsub(v3(c[0], c[1], c[2]), p0));
         float a2 = vdot(nrm, nrm);
         if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
-        ref_set(&refs[k], f4_min(c0, f4_min(c1, c2)), f4_max(c0, f4_max(c1, c2)), k, &bounds);
-        keep[k++] = i;
+        ref_set(&refs[k], f4_min(c0, f4_min(c1, c2)), f4_max(c0, f4_max(c1, c2)), i, &bounds);
+        if (keep) keep[k] = i;
+        k++;
     }
     *kept = k;
     bvh->tri_count = k;
@@ -790,7 +797,7 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
         free(tv); free(idx); free(nodes);
         return 0;
     }
-    tri_source src = {NULL, vert, tris, keep};
+    tri_source src = {NULL, vert, tris};
     return build_over_refs(bvh, tv, idx, nodes, k, &bounds, &src);
 }
 
@@ -812,7 +819,7 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         f4 c2 = i + 1 < tri_count ? f4_load(t + 6) : f4_set(t[6], t[7], t[8]);
         ref_set(&refs[i], f4_xyz(f4_min(c0, f4_min(c1, c2))), f4_xyz(f4_max(c0, f4_max(c1, c2))), i, &bounds);
     }
-    tri_source src = {verts, NULL, NULL, NULL};
+    tri_source src = {verts, NULL, NULL};
     return build_over_refs(bvh, tv, idx, nodes, tri_count, &bounds, &src);
 }
 

@@ -61,7 +61,7 @@ enum { BVH_BAD_VERTEX = -2, BVH_BAD_MATERIAL = -3 };
  * index is an error (the caller's bug; *bad_tri names the triangle, and
  * nothing is built); NaN/Inf and zero-area triangles are bad input, dropped
  * and counted. The kept ones' input indices, in input order, go to keep[0,
- * *kept) (room for nt); the tree's triangle ids index that list. */
+ * *kept) (room for nt; NULL: not wanted); tri_index holds input indices. */
 int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
                    const int32_t *tri_mat, int32_t nm, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
                    int64_t *dropped_degenerate, int32_t *bad_tri);

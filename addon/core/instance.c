@@ -13,13 +13,9 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
                     const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
                     int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri) {
     memset(g, 0, sizeof(*g));
-    size_t cap = (size_t)(nt > 0 ? nt : 1);
-    int32_t *keep = malloc(sizeof(int32_t) * cap);
     int32_t kept = 0;
-    int rc = -1;
-    if (!keep) goto done;
-    rc = bvh_build_mesh(&g->bvh, vert, nv, tris, nt, tri_mat, nm, keep, &kept, dropped_nonfinite,
-                        dropped_degenerate, bad_tri);
+    int rc = bvh_build_mesh(&g->bvh, vert, nv, tris, nt, tri_mat, nm, NULL, &kept, dropped_nonfinite,
+                            dropped_degenerate, bad_tri);
     if (rc != 0) goto done;
     rc = -1;
     g->lo = v3(g->bvh.bmin[0], g->bvh.bmin[1], g->bvh.bmin[2]);  /* the kept triangles' box (0 when none) */
@@ -30,8 +26,7 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     if (uvs) g->uvs = malloc(sizeof(float) * 6 * nk);
     if (!g->tri_material || (normals && !g->normals) || (uvs && !g->uvs)) goto done;
     for (int32_t k = 0; k < kept; k++) {
-        int32_t src = keep[g->bvh.tri_index[k]];
-        g->bvh.tri_index[k] = src;  /* leaf order -> input triangle, as the scene's */
+        int32_t src = g->bvh.tri_index[k];  /* leaf order -> input triangle, as the scene's */
         g->tri_material[k] = tri_mat[src];
         if (normals) memcpy(g->normals + 9 * (size_t)k, normals + 9 * (size_t)src, 9 * sizeof(float));
         if (uvs)
@@ -42,7 +37,6 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     }
     rc = 0;
 done:
-    free(keep);
     if (rc != 0) inst_mesh_free(g);
     return rc;
 }

@@ -160,13 +160,12 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     }
     int holdouts = 0;
     /* Leaf order -> input order, for the lights below. */
-    by_input = malloc(sizeof(int32_t) * nk);
+    by_input = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));  /* input triangle -> leaf */
     if (!by_input) { PyErr_NoMemory(); goto fail; }
     int32_t emissive = 0;
     for (int32_t k = 0; k < kept; k++) {
-        by_input[sc->bvh.tri_index[k]] = k;
-        int32_t src = keep[sc->bvh.tri_index[k]];
-        sc->bvh.tri_index[k] = src;  /* from now on: leaf order -> input triangle */
+        int32_t src = sc->bvh.tri_index[k];  /* leaf order -> input triangle */
+        by_input[src] = k;
         sc->tri_material[k] = tri_mat[src];
         if (normals) memcpy(sc->normals + 9 * (size_t)k, normals + 9 * (size_t)src, 9 * sizeof(float));
         if (uvs) {
@@ -199,7 +198,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         else sc->dropped_lights++;
     }
     for (int32_t q = 0; q < kept && emissive > 0; q++) {
-        int32_t k = by_input[q];
+        int32_t k = by_input[keep[q]];
         vec3 e = sc->materials[sc->tri_material[k]].emission;
         if (visblack(e)) continue;
         const float *t = sc->bvh.tri_verts + 9 * (size_t)k;
