@@ -827,35 +827,39 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
 
 /* The SAH cost of the binary tree (MacDonald & Booth 1990): the expected
  * cost of a ray through the root's box, 1 per node visited and 1 per
- * triangle tested, each weighted by the node's area over the root's. */
-static double binary_sah(const bvh_node *nodes, int32_t count) {
-    double total = 0.0, root = 0.0;
-    for (int32_t i = 0; i < count; i++) {
-        const bvh_node *n = &nodes[i];
-        double x = (double)n->bmax[0] - n->bmin[0], y = (double)n->bmax[1] - n->bmin[1],
-               z = (double)n->bmax[2] - n->bmin[2];
-        double a = x * y + y * z + z * x;
-        if (i == 0) root = a;
-        total += n->count > 0 ? a * n->count : a * BVH_TRAVERSAL_COST;
-    }
-    return root > 0.0 ? total / root : 0.0;
-}
-
+ * triangle tested, each weighted by the node's area over the root's;
+ * summed by the collapse (make_slot), which visits every node. */
 static float node_half_area(const bvh_node *n) {
     float x = n->bmax[0] - n->bmin[0], y = n->bmax[1] - n->bmin[1], z = n->bmax[2] - n->bmin[2];
     return x * y + y * z + z * x;
 }
 
-/* A slot of a wide node: a binary node, and its triangles [first, first +
- * count) if it becomes a leaf slot (count < 0: an interior node). */
+/* A slot of a wide node: a binary node, its half area, and its triangles
+ * [first, first + count) if it becomes a leaf slot (count < 0: an interior
+ * node). */
 typedef struct {
     int32_t node, first, count;
+    float area;
 } wide_slot;
+
+/* The collapse's state: the binary tree, the wide one being filled, and
+ * the binary tree's SAH sum (each binary node is made a slot once, but for
+ * the root). */
+typedef struct {
+    const bvh_node *bin;
+    bvh4_node *out;
+    int32_t next, max_depth;
+    double sah;
+} collapse_state;
 
 /* A binary leaf is a leaf slot, an interior node an interior slot: every
  * interior node holds more than BVH4_LEAF_TRIS triangles (build_node). */
-static wide_slot make_slot(const bvh_node *bin, int32_t ni) {
-    wide_slot s = {ni, bin[ni].offset, bin[ni].count > 0 ? bin[ni].count : -1};
+static wide_slot make_slot(collapse_state *st, int32_t ni) {
+    const bvh_node *b = &st->bin[ni];
+    wide_slot s = {ni, b->offset, b->count > 0 ? b->count : -1, node_half_area(b)};
+    double x = (double)b->bmax[0] - b->bmin[0], y = (double)b->bmax[1] - b->bmin[1],
+           z = (double)b->bmax[2] - b->bmin[2];
+    st->sah += (x * y + y * z + z * x) * (b->count > 0 ? b->count : BVH_TRAVERSAL_COST);
     return s;
 }
 
@@ -866,35 +870,32 @@ static wide_slot make_slot(const bvh_node *bin, int32_t ni) {
  * Incoherent Rays", EGSR 2008, with Embree's choice in its wide SAH
  * builders, bvh_builder_sah.h: the largest box is the one a ray most
  * likely enters, so opening it saves the most visits). The wide node of ni
- * itself is always made (the root's, or an interior slot's). */
-static int collapse_slots(const bvh_node *bin, int32_t ni, wide_slot slot[4]) {
+ * itself is always made (the root's, or an interior slot's: `self`). */
+static int collapse_slots(collapse_state *st, wide_slot self, wide_slot slot[4]) {
     int n = 1;
-    slot[0] = (wide_slot){ni, 0, -1};
-    if (bin[ni].count > 0) slot[0] = make_slot(bin, ni);  /* the root as the only leaf */
+    slot[0] = self;
     while (n < 4) {
         int best = -1;
         float best_area = 0.0f;
         for (int k = 0; k < n; k++) {
             if (slot[k].count >= 0) continue;
-            float a = node_half_area(&bin[slot[k].node]);
-            if (best < 0 || a > best_area) { best = k; best_area = a; }
+            if (best < 0 || slot[k].area > best_area) { best = k; best_area = slot[k].area; }
         }
         if (best < 0) break;
-        int32_t first = bin[slot[best].node].offset;
-        slot[best] = make_slot(bin, first);
-        slot[n++] = make_slot(bin, first + 1);
+        int32_t first = st->bin[slot[best].node].offset;
+        slot[best] = make_slot(st, first);
+        slot[n++] = make_slot(st, first + 1);
     }
     return n;
 }
 
-/* Fills wide node wi (at level `depth`) from binary node ni; the interior
- * children of a node are allocated together (from *next), depth first. */
-static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, int32_t ni, int32_t wi,
-                          int32_t depth, int32_t *max_depth) {
+/* Fills wide node wi (at level `depth`) from the binary node of `self`;
+ * the interior children of a node are allocated together, depth first. */
+static void collapse_fill(collapse_state *st, wide_slot self, int32_t wi, int32_t depth) {
     wide_slot slot[4];
-    int n = collapse_slots(bin, ni, slot);
-    bvh4_node *w = &out[wi];
-    if (depth > *max_depth) *max_depth = depth;
+    int n = collapse_slots(st, self, slot);
+    bvh4_node *w = &st->out[wi];
+    if (depth > st->max_depth) st->max_depth = depth;
     for (int k = 0; k < 4; k++) {
         if (k >= n) {
             for (int a = 0; a < 3; a++) { w->bounds[a][k] = INFINITY; w->bounds[3 + a][k] = -INFINITY; }
@@ -902,18 +903,18 @@ static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, in
             w->count[k] = 0;
             continue;
         }
-        const bvh_node *c = &bin[slot[k].node];
+        const bvh_node *c = &st->bin[slot[k].node];
         for (int a = 0; a < 3; a++) { w->bounds[a][k] = c->bmin[a]; w->bounds[3 + a][k] = c->bmax[a]; }
         if (slot[k].count >= 0) {
             w->child[k] = slot[k].first;
             w->count[k] = slot[k].count;
         } else {
-            w->child[k] = (*next)++;
+            w->child[k] = st->next++;
             w->count[k] = -1;
         }
     }
     for (int k = 0; k < n; k++)
-        if (slot[k].count < 0) collapse_fill(bin, out, next, slot[k].node, w->child[k], depth + 1, max_depth);
+        if (slot[k].count < 0) collapse_fill(st, slot[k], w->child[k], depth + 1);
 }
 
 /* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. A wide
@@ -923,14 +924,17 @@ static void collapse_fill(const bvh_node *bin, bvh4_node *out, int32_t *next, in
  * alignment). Filling a scratch array and copying it touched twice the
  * pages. */
 static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
-    bvh->sah = binary_sah(bin, bin_count);
     for (int a = 0; a < 3; a++) { bvh->bmin[a] = bin[0].bmin[a]; bvh->bmax[a] = bin[0].bmax[a]; }
     int32_t bound = bin_count > 1 ? (bin_count - 1) / 2 : 1;
     bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)bound);
     if (!nodes) return -1;
     advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)bound);
-    int32_t count = 1, depth = 1;
-    collapse_fill(bin, nodes, &count, 0, 0, 1, &depth);
+    collapse_state st = {bin, nodes, 1, 1, 0.0};
+    wide_slot root = make_slot(&st, 0);
+    double root_area = st.sah / (root.count > 0 ? root.count : BVH_TRAVERSAL_COST);
+    collapse_fill(&st, root, 0, 1);
+    bvh->sah = root_area > 0.0 ? st.sah / root_area : 0.0;
+    int32_t count = st.next, depth = st.max_depth;
     size_t bytes = sizeof(bvh4_node) * (size_t)count;
     bvh4_node *shrunk = realloc(nodes, bytes);
     if (shrunk) nodes = shrunk;  /* else the larger array stays */
