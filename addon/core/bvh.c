@@ -272,8 +272,6 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     f4 lo[BVH_SWEEP_MAX], hi[BVH_SWEEP_MAX];
     const int wide = n > 8;
     const int32_t keys = wide ? 12 : 8;
-    const uint8_t (*net)[2] = wide ? sort12 : sort8;
-    const int comparators = wide ? 39 : 19;
     uint8_t ord[3][BVH_SWEEP_MAX];
 #ifdef BVH_SSE
     __m128i key[12];
@@ -286,18 +284,35 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         key[i] = _mm_or_si128(_mm_andnot_si128(low, b), _mm_set1_epi32(i));
     }
     for (int32_t i = n; i < keys; i++) key[i] = _mm_set1_epi32(INT32_MAX - SMALL_KEY_INDEX + i);  /* after all */
-    for (int c = 0; c < comparators; c++) {
-        __m128i *x = &key[net[c][0]], *y = &key[net[c][1]];
-        __m128i swap = _mm_and_si128(_mm_xor_si128(*x, *y), _mm_cmpgt_epi32(*x, *y));
-        *x = _mm_xor_si128(*x, swap);
-        *y = _mm_xor_si128(*y, swap);
+    /* Unrolled, so that the keys stay in registers (a loop over the table
+     * passed every comparator's keys through memory). */
+#define CMPX(c)                                                                                     \
+    do {                                                                                            \
+        __m128i *x = &key[net[c][0]], *y = &key[net[c][1]];                                         \
+        __m128i swap = _mm_and_si128(_mm_xor_si128(*x, *y), _mm_cmpgt_epi32(*x, *y));               \
+        *x = _mm_xor_si128(*x, swap);                                                               \
+        *y = _mm_xor_si128(*y, swap);                                                               \
+    } while (0)
+    if (wide) {
+        const uint8_t (*net)[2] = sort12;
+        CMPX(0); CMPX(1); CMPX(2); CMPX(3); CMPX(4); CMPX(5); CMPX(6); CMPX(7); CMPX(8); CMPX(9);
+        CMPX(10); CMPX(11); CMPX(12); CMPX(13); CMPX(14); CMPX(15); CMPX(16); CMPX(17); CMPX(18); CMPX(19);
+        CMPX(20); CMPX(21); CMPX(22); CMPX(23); CMPX(24); CMPX(25); CMPX(26); CMPX(27); CMPX(28); CMPX(29);
+        CMPX(30); CMPX(31); CMPX(32); CMPX(33); CMPX(34); CMPX(35); CMPX(36); CMPX(37); CMPX(38);
+    } else {
+        const uint8_t (*net)[2] = sort8;
+        CMPX(0); CMPX(1); CMPX(2); CMPX(3); CMPX(4); CMPX(5); CMPX(6); CMPX(7); CMPX(8); CMPX(9);
+        CMPX(10); CMPX(11); CMPX(12); CMPX(13); CMPX(14); CMPX(15); CMPX(16); CMPX(17); CMPX(18);
     }
+#undef CMPX
     for (int32_t i = 0; i < n; i++) {
         int32_t k[4];
         _mm_storeu_si128((__m128i *)k, key[i]);
         for (int a = 0; a < 3; a++) ord[a][i] = (uint8_t)(k[a] & SMALL_KEY_INDEX);
     }
 #else
+    const uint8_t (*net)[2] = wide ? sort12 : sort8;
+    const int comparators = wide ? 39 : 19;
     int32_t key[12][3];
     for (int32_t i = 0; i < n; i++) {
         float c[4];
