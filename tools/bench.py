@@ -21,7 +21,9 @@ thread scaling, and (with `embreex` installed) the same rays through Embree.
 What each line measures:
 - export: `export.export_scene` (Blender depsgraph -> numpy), .blend only.
 - BVH build: the `_core.Scene(...)` constructor (validation, copies, binned
-  SAH BVH); Mtris/s = triangles / that time (wall), and its CPU time (the
+  SAH BVH), the best of --repeats (as Embree's one-CPU build below), and the
+  first (cold: the process's first touch of that much fresh memory);
+  Mtris/s = triangles / the best time (wall), and its CPU time (the
   thread's own, which a busy machine inflates less). SAH: the tree's cost
   (1 per node visited, 1 per triangle tested, relative to the root box) of
   the binary tree the build makes, and of the 4-wide tree it is collapsed
@@ -418,10 +420,18 @@ def main(argv=None):
         if warnings:
             res["export_warnings"] = warnings
 
-    c0, t0 = time.thread_time(), time.perf_counter()
-    scene = core.Scene(*cargs, **ckw, **settings)
-    res["build_s"] = time.perf_counter() - t0
-    res["build_cpu_s"] = time.thread_time() - c0
+    # The best of --repeats builds, as Embree's one-CPU build is timed; the
+    # first (the process's first touch of that much memory) is kept too.
+    builds = []
+    for r in range(max(1, args.repeats)):
+        if r:
+            del scene
+        c0, t0 = time.thread_time(), time.perf_counter()
+        scene = core.Scene(*cargs, **ckw, **settings)
+        builds.append((time.perf_counter() - t0, time.thread_time() - c0))
+    res["build_s"] = min(b[0] for b in builds)
+    res["build_cpu_s"] = min(b[1] for b in builds)
+    res["build_first_s"] = builds[0][0]
     st = scene.stats()
     ntri = st["triangles"]
     res.update(triangles=ntri, bvh_nodes=st["bvh_nodes"], bytes=st["bytes"], bvh_sah=st.get("bvh_sah"),
@@ -636,7 +646,7 @@ def print_table(res, have_embree):
                   + (f"; its build alone on one CPU {one:.3f} s = {res['triangles'] / one / 1e6:.2f} Mtris/s"
                      if one else "") + ")")
     lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
-                 f"= {res['build_mtris_cpu_s']:.2f} Mtris/s" + embree)
+                 f"= {res['build_mtris_cpu_s']:.2f} Mtris/s; the first {res['build_first_s']:.3f} s" + embree)
     if res.get("bvh_sah") is not None:
         wide = f"; 4-wide tree {res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else ""
         lines.append(f"BVH SAH      {res['bvh_sah']:.2f} (binary build{wide})   "
