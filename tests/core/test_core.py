@@ -106,6 +106,67 @@ def test_bvh_boxes_hold_the_outliers_of_sampled_nodes():
     np.testing.assert_allclose(t, ref_t, rtol=1e-4)
 
 
+def exact_sweep_sah(tris):
+    """The binary SAH cost of the tree bvh.c builds over at most 12 triangles
+    (build_small): at each node, every split of the triangles sorted by
+    centroid on each axis, the first cheapest in float32, as the C code
+    computes it; a leaf at 4 or fewer, or at 8 or fewer when the SAH says so."""
+    f = np.float32
+    lo, hi = tris.min(axis=1), tris.max(axis=1)
+
+    def area32(l, h):
+        x, y, z = (h - l).astype(np.float32)
+        return f(f(f(x * y) + f(y * z)) + f(z * x))
+
+    def area64(l, h):
+        x, y, z = h.astype(np.float64) - l.astype(np.float64)
+        return x * y + y * z + z * x
+
+    total = 0.0
+
+    def node(idx, l, h):
+        nonlocal total
+        n = len(idx)
+        if n <= 4:
+            total += area64(l, h) * n
+            return
+        best = (np.inf, None, None)
+        for a in range(3):
+            order = sorted(idx, key=lambda k: (f(lo[k, a] + hi[k, a]), k))
+            for i in range(n - 1):
+                left, right = order[:i + 1], order[i + 1:]
+                c = f(f(area32(lo[left].min(0), hi[left].max(0)) * f(i + 1))
+                      + f(area32(lo[right].min(0), hi[right].max(0)) * f(n - 1 - i)))
+                if c < best[0]:
+                    best = (c, left, right)
+        if n <= 8 and not f(f(1) + f(best[0] / area32(l, h))) < n:
+            total += area64(l, h) * n
+            return
+        total += area64(l, h)
+        for side in best[1:]:
+            node(side, lo[side].min(0), hi[side].max(0))
+
+    node(list(range(len(tris))), lo.min(0), hi.max(0))
+    return total / area64(lo.min(0), hi.max(0))
+
+
+def test_small_nodes_take_the_exact_sah_splits():
+    """Nodes of up to 12 triangles sort their centroids on the three axes
+    with sorting networks (bvh.c, build_small) and take the cheapest of all
+    the splits: the tree's SAH cost is that of an exact sweep, for 5 to 12
+    triangles in general position (a network that left some order unsorted
+    would sweep splits that are not planes, and cost more)."""
+    rng = np.random.default_rng(5)
+    for trial in range(400):
+        n = 5 + trial % 8
+        # Sizes over three decades, so that the cheapest split falls anywhere.
+        tris = (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(0, 1, (n, 3, 3)) * 10 ** rng.uniform(-3, 0, (n, 1, 1)))
+        tris = tris.astype(np.float32)
+        scene = build([(tris.reshape(-1, 3), np.arange(3 * n, dtype=np.int32).reshape(n, 3), 0)], [GREY])
+        got, want = scene.stats()["bvh_sah"], exact_sweep_sah(tris)
+        assert got == pytest.approx(want, rel=1e-9), (n, trial)
+
+
 def test_watertight_rays_through_vertices_and_edges_never_escape():
     v, f = icosphere(3)
     scene = build([(v, f, 0)], [GREY])
