@@ -701,16 +701,26 @@ static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, 
  * two, and half the fresh pages. The binary nodes are scratch for the
  * collapse into the 4-wide tree. */
 _Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri_verts");
-static int build_alloc(int32_t n, float **tv, int32_t **idx, bvh_node **nodes) {
-    *tv = malloc(sizeof(float) * 9 * (size_t)n);
-    *idx = malloc(sizeof(int32_t) * (size_t)n);
-    *nodes = malloc(sizeof(bvh_node) * (size_t)(2 * n - 1));
-    if (!*tv || !*idx || !*nodes) {
-        free(*tv); free(*idx); free(*nodes);
+typedef struct {
+    float *tv;
+    int32_t *idx;
+    bvh_node *nodes;
+} build_arrays;
+
+static void build_free(build_arrays *a) {
+    free(a->tv); free(a->idx); free(a->nodes);
+}
+
+static int build_alloc(int32_t n, build_arrays *a) {
+    a->tv = malloc(sizeof(float) * 9 * (size_t)n);
+    a->idx = malloc(sizeof(int32_t) * (size_t)n);
+    a->nodes = malloc(sizeof(bvh_node) * (size_t)(2 * n - 1));
+    if (!a->tv || !a->idx || !a->nodes) {
+        build_free(a);
         return -1;
     }
-    advise_huge_pages(*tv, sizeof(float) * 9 * (size_t)n);
-    advise_huge_pages(*nodes, sizeof(bvh_node) * (size_t)(2 * n - 1));  /* fewer page faults */
+    advise_huge_pages(a->tv, sizeof(float) * 9 * (size_t)n);
+    advise_huge_pages(a->nodes, sizeof(bvh_node) * (size_t)(2 * n - 1));  /* fewer page faults */
     return 0;
 }
 
@@ -729,12 +739,13 @@ typedef struct {
     const int32_t *tris;
 } tri_source;
 
-/* Builds over the n references in tv (bounds: their box), then fills tv
- * with the corners in leaf order. Frees nodes; 0, or -1 (bvh freed). */
-static int build_over_refs(bvh_t *bvh, float *tv, int32_t *idx, bvh_node *nodes, int32_t n, const box4 *bounds,
-                           const tri_source *src) {
+/* Builds over the n references in a->tv (bounds: their box), then fills
+ * it with the corners in leaf order. Frees a->nodes; 0, or -1 (bvh freed). */
+static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *bounds, const tri_source *src) {
+    float *tv = a->tv;
+    int32_t *idx = a->idx;
     prim_ref *refs = (prim_ref *)(void *)tv;
-    builder bd = {refs, nodes, 1};
+    builder bd = {refs, a->nodes, 1};
     build_node(&bd, 0, 0, n, bounds, 0);
     for (int32_t i = 0; i < n; i++) idx[i] = refs[i].id;
     /* The gather reads rows at random: ask for them ahead. */
@@ -758,8 +769,8 @@ static int build_over_refs(bvh_t *bvh, float *tv, int32_t *idx, bvh_node *nodes,
     }
     bvh->tri_verts = tv;
     bvh->tri_index = idx;
-    int rc = bvh_collapse(bvh, nodes, bd.node_count);
-    free(nodes);
+    int rc = bvh_collapse(bvh, a->nodes, bd.node_count);
+    free(a->nodes);
     if (rc != 0) {
         bvh_free(bvh);
         return -1;
@@ -773,12 +784,10 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
     memset(bvh, 0, sizeof(*bvh));
     *kept = 0;
     if (nt <= 0) return 0;
-    float *tv;
-    int32_t *idx;
-    bvh_node *nodes;
-    if (build_alloc(nt, &tv, &idx, &nodes) != 0) return -1;
+    build_arrays ba;
+    if (build_alloc(nt, &ba) != 0) return -1;
     /* Validated and made references in one pass: no copy of the corners. */
-    prim_ref *refs = (prim_ref *)(void *)tv;
+    prim_ref *refs = (prim_ref *)(void *)ba.tv;
     box4 bounds = box_empty();
     int32_t k = 0;
     for (int32_t i = 0; i < nt; i++) {
@@ -788,7 +797,7 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
                    ? BVH_BAD_VERTEX : 0;
         if (rc != 0) {
             *bad_tri = i;
-            free(tv); free(idx); free(nodes);
+            build_free(&ba);
             return rc;
         }
         const float *a = vert + 3 * (size_t)t[0], *b = vert + 3 * (size_t)t[1], *c = vert + 3 * (size_t)t[2];
@@ -809,22 +818,20 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
     *kept = k;
     bvh->tri_count = k;
     if (k == 0) {
-        free(tv); free(idx); free(nodes);
+        build_free(&ba);
         return 0;
     }
     tri_source src = {NULL, vert, tris};
-    return build_over_refs(bvh, tv, idx, nodes, k, &bounds, &src);
+    return build_over_refs(bvh, &ba, k, &bounds, &src);
 }
 
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
     memset(bvh, 0, sizeof(*bvh));
     bvh->tri_count = tri_count;
     if (tri_count <= 0) return 0;
-    float *tv;
-    int32_t *idx;
-    bvh_node *nodes;
-    if (build_alloc(tri_count, &tv, &idx, &nodes) != 0) return -1;
-    prim_ref *refs = (prim_ref *)(void *)tv;
+    build_arrays ba;
+    if (build_alloc(tri_count, &ba) != 0) return -1;
+    prim_ref *refs = (prim_ref *)(void *)ba.tv;
     box4 bounds = box_empty();
     for (int32_t i = 0; i < tri_count; i++) {
         const float *t = verts + 9 * (size_t)i;
@@ -835,7 +842,7 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         ref_set(&refs[i], f4_xyz(f4_min(c0, f4_min(c1, c2))), f4_xyz(f4_max(c0, f4_max(c1, c2))), i, &bounds);
     }
     tri_source src = {verts, NULL, NULL};
-    return build_over_refs(bvh, tv, idx, nodes, tri_count, &bounds, &src);
+    return build_over_refs(bvh, &ba, tri_count, &bounds, &src);
 }
 
 /* ---- the 4-wide tree ------------------------------------------------------ */
