@@ -12,10 +12,11 @@
  * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
  * bin edges with that mesh's rows, which passing tighter centroid bounds
  * down from the parents did not remove). Nodes of more than BVH_BIN_SAMPLES
- * triangles bin a subset of them (build_node), and their children's boxes
- * come from the partition. Nodes of at most BVH_SWEEP_MAX triangles get an
- * exact SAH sweep instead of bins and choose between a leaf and a split by
- * the SAH. The tree depends on the input order only (no threads, no hashing). */
+ * triangles bin a subset of them (build_binned), and their boxes come from
+ * their children (build_node). Nodes of at most BVH_SWEEP_MAX triangles get
+ * an exact SAH sweep instead of bins (sorted by networks, build_small) and
+ * choose between a leaf and a split by the SAH. The tree depends on the
+ * input order only (no threads, no hashing). */
 #include "bvh.h"
 
 #include <stdlib.h>
