@@ -159,8 +159,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         if (!sc->tri_flags) { PyErr_NoMemory(); goto fail; }
     }
     int holdouts = 0;
-    /* Leaf order -> input order, for the lights below. */
-    by_input = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));  /* input triangle -> leaf */
+    /* Input triangle -> leaf, for the lights below (which go in input order). */
+    by_input = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
     if (!by_input) { PyErr_NoMemory(); goto fail; }
     int32_t emissive = 0;
     for (int32_t k = 0; k < kept; k++) {
