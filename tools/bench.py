@@ -51,8 +51,9 @@ What each line measures:
   difference where both hit (its max is dominated by rays whose origin lies within ~1e-4 of a
   surface; the 99.9th percentile is the typical agreement).
 
-Each timing is the best of --repeats runs (default 2) after one warm-up call;
-the T-thread ones, the best of the scaling's 7 pairs.
+Each timing is the best of --repeats runs (default 2) after one warm-up call
+(the build: the best of --repeats, the first of them cold); the T-thread
+ones, the best of the scaling's 7 pairs.
 One-thread ray figures are also given in CPU time (time.thread_time of the
 calling thread: Embree's rtcIntersect1 loop runs there too).
 """

@@ -531,7 +531,7 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
      * estimates as well as the whole range (the counts' relative error is
      * ~1/sqrt(samples per bin)), and the top levels then cost a partition
      * each instead of a binning and a partition. Its bins are laid over the
-     * samples' centroids, not over its box, which it does not know: the
+     * samples' box (doubled), not over its own, which it does not know: the
      * partition gathering its children's boxes (which the sampled bins
      * would underestimate) was a third of the partition's instructions;
      * its box is its children's instead, and a child small enough to be
