@@ -341,27 +341,28 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     int best_axis = -1;
     int32_t best_i = -1;
     /* The extents of the boxes right of each split and left of it (never
-     * empty), then their areas four at a time. The slots no sweep writes
-     * (read by half_areas, whose fours run past n) are cleared once, not per
+     * empty), then their areas four at a time, both indexed by the split
+     * (after reference i): the costs then load four areas where half_areas
+     * stored them (indexed by the right side's first reference, they
+     * straddled two stores, which a CPU cannot forward to a load: it
+     * waits for both to retire). The slots no sweep writes (read
+     * by half_areas, whose fours run past n) are cleared once, not per
      * axis: clearing both arrays per axis was a tenth of this function. */
     f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
-    float right_area[BVH_SMALL_KEYS + 4], left_area[BVH_SMALL_KEYS], cost[3][BVH_SMALL_KEYS];
-    right_area[BVH_SMALL_KEYS] = 0.0f;  /* read past the last split, masked */
-    ext_r[0] = f4_splat(0.0f);
-    for (int32_t i = n; i < BVH_SMALL_KEYS; i++) ext_r[i] = f4_splat(0.0f);
-    for (int32_t i = n - 1; i < BVH_SMALL_KEYS; i++) ext_l[i] = f4_splat(0.0f);
+    float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS], cost[3][BVH_SMALL_KEYS];
+    for (int32_t i = n - 1; i < BVH_SMALL_KEYS; i++) ext_r[i] = ext_l[i] = f4_splat(0.0f);
     for (int a = 0; a < 3; a++) {
         box4 acc = box_empty();
         for (int32_t i = n - 1; i > 0; i--) {
             box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
-            ext_r[i] = f4_sub(acc.hi, acc.lo);
+            ext_r[i - 1] = f4_sub(acc.hi, acc.lo);
         }
         acc = box_empty();
         for (int32_t i = 0; i < n - 1; i++) {
             box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
             ext_l[i] = f4_sub(acc.hi, acc.lo);
         }
-        half_areas(ext_r, n, right_area);
+        half_areas(ext_r, n - 1, right_area);
         half_areas(ext_l, n - 1, left_area);
 #ifdef BVH_SSE
         /* Four splits a step, costs of no split (past n - 1) and NaN +inf. */
@@ -369,13 +370,13 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         for (int32_t g = 0; g < BVH_SMALL_KEYS; g += 4) {
             __m128 left_n = _mm_add_ps(_mm_set_ps(4.0f, 3.0f, 2.0f, 1.0f), _mm_set1_ps((float)g));  /* i + 1 */
             __m128 c = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(left_area + g), left_n),
-                                  _mm_mul_ps(_mm_loadu_ps(right_area + g + 1), _mm_sub_ps(fn, left_n)));
+                                  _mm_mul_ps(_mm_loadu_ps(right_area + g), _mm_sub_ps(fn, left_n)));
             __m128 ok = _mm_and_ps(_mm_cmplt_ps(left_n, fn), _mm_cmpord_ps(c, c));
             _mm_storeu_ps(&cost[a][g], _mm_or_ps(_mm_and_ps(ok, c), _mm_andnot_ps(ok, inf4)));
         }
 #else
         for (int32_t i = 0; i < BVH_SMALL_KEYS; i++) {
-            float c = left_area[i] * (float)(i + 1) + right_area[i + 1] * (float)(n - 1 - i);
+            float c = left_area[i] * (float)(i + 1) + right_area[i] * (float)(n - 1 - i);
             cost[a][i] = i < n - 1 && c == c ? c : INFINITY;
         }
 #endif
@@ -590,10 +591,7 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
     if (i < end) bin_ref(bins, counts, &r[i], lo4, scale4, last);
     if (two)
         for (int a = 0; a < 3; a++)
-            for (int b = 0; b < BVH_BINS; b++) {
-                box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
-                counts[a][b] += counts1[a][b];
-            }
+            for (int b = 0; b < BVH_BINS; b++) box_grow(&bins[a][b], bins1[a][b].lo, bins1[a][b].hi);
     /* Each axis's costs, +inf for no split (an axis without extent, or a
      * side without triangles), then the first least of them all. */
     float cost[3][BVH_BINS];
@@ -602,48 +600,52 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
             for (int b = 0; b < BVH_BINS; b++) cost[a][b] = INFINITY;
             continue;
         }
-        /* As in build_small; a side's box is empty only with no triangle
-         * on it, and then its area is not used. */
+        /* As in build_small, indexed by the split (after bin b: left of it
+         * bins 0..b, right b+1..); a side's box is empty only with no
+         * triangle on it, and then its area is not used. */
         f4 ext_r[BVH_BINS], ext_l[BVH_BINS];
-        float right_area[BVH_BINS + 4], left_area[BVH_BINS];
-        int32_t right_count[BVH_BINS + 4], left_count[BVH_BINS];
+        float right_area[BVH_BINS], left_area[BVH_BINS];
         box4 acc = box_empty();
-        int32_t c = 0;
-        ext_r[0] = ext_l[BVH_BINS - 1] = f4_splat(0.0f);
-        right_area[BVH_BINS] = 0.0f;
-        right_count[BVH_BINS] = left_count[BVH_BINS - 1] = 0;  /* no split past the last bin */
+        ext_r[BVH_BINS - 1] = ext_l[BVH_BINS - 1] = f4_splat(0.0f);  /* no split past the last bin */
         for (int b = BVH_BINS - 1; b > 0; b--) {
             box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
-            c += counts[a][b];
-            ext_r[b] = f4_sub(acc.hi, acc.lo);
-            right_count[b] = c;
+            ext_r[b - 1] = f4_sub(acc.hi, acc.lo);
         }
         acc = box_empty();
-        c = 0;
         for (int b = 0; b < BVH_BINS - 1; b++) {
             box_grow(&acc, bins[a][b].lo, bins[a][b].hi);
-            c += counts[a][b];
             ext_l[b] = f4_sub(acc.hi, acc.lo);
-            left_count[b] = c;
         }
         half_areas(ext_r, BVH_BINS, right_area);
         half_areas(ext_l, BVH_BINS, left_area);
-        /* The split after bin b: left of it bins 0..b, right b+1.. */
+        /* The left counts are the bins' running sum (both sets'), the right
+         * ones the rest: computed in registers, as four loads of counts
+         * stored one at a time would wait for the stores. */
 #ifdef BVH_SSE
         const __m128i zero = _mm_setzero_si128();
-        for (int b = 0; b < BVH_BINS; b += 4) {
-            __m128i lc = _mm_loadu_si128((const __m128i *)&left_count[b]);
-            __m128i rc = _mm_loadu_si128((const __m128i *)&right_count[b + 1]);
-            __m128 k = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(left_area + b), _mm_cvtepi32_ps(lc)),
-                                  _mm_mul_ps(_mm_loadu_ps(right_area + b + 1), _mm_cvtepi32_ps(rc)));
+        __m128i left[BVH_BINS / 4], carry = zero;
+        for (int g = 0; g < BVH_BINS / 4; g++) {
+            __m128i x = _mm_loadu_si128((const __m128i *)&counts[a][4 * g]);
+            if (two) x = _mm_add_epi32(x, _mm_loadu_si128((const __m128i *)&counts1[a][4 * g]));
+            x = _mm_add_epi32(x, _mm_slli_si128(x, 4));
+            x = _mm_add_epi32(x, _mm_slli_si128(x, 8));
+            left[g] = x = _mm_add_epi32(x, carry);
+            carry = _mm_shuffle_epi32(x, _MM_SHUFFLE(3, 3, 3, 3));
+        }
+        for (int g = 0; g < BVH_BINS / 4; g++) {
+            __m128i lc = left[g], rc = _mm_sub_epi32(carry, lc);
+            __m128 k = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(left_area + 4 * g), _mm_cvtepi32_ps(lc)),
+                                  _mm_mul_ps(_mm_loadu_ps(right_area + 4 * g), _mm_cvtepi32_ps(rc)));
             __m128 ok = _mm_and_ps(_mm_castsi128_ps(_mm_and_si128(_mm_cmpgt_epi32(lc, zero), _mm_cmpgt_epi32(rc, zero))),
                                    _mm_cmpord_ps(k, k));
-            _mm_storeu_ps(&cost[a][b], _mm_or_ps(_mm_and_ps(ok, k), _mm_andnot_ps(ok, _mm_set1_ps(INFINITY))));
+            _mm_storeu_ps(&cost[a][4 * g], _mm_or_ps(_mm_and_ps(ok, k), _mm_andnot_ps(ok, _mm_set1_ps(INFINITY))));
         }
 #else
+        int32_t left[BVH_BINS], total = 0;
+        for (int b = 0; b < BVH_BINS; b++) left[b] = total += counts[a][b] + (two ? counts1[a][b] : 0);
         for (int b = 0; b < BVH_BINS; b++) {
-            float k = left_area[b] * (float)left_count[b] + right_area[b + 1] * (float)right_count[b + 1];
-            cost[a][b] = left_count[b] > 0 && right_count[b + 1] > 0 && k == k ? k : INFINITY;
+            float k = left_area[b] * (float)left[b] + right_area[b] * (float)(total - left[b]);
+            cost[a][b] = left[b] > 0 && total - left[b] > 0 && k == k ? k : INFINITY;
         }
 #endif
     }
