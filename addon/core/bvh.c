@@ -259,6 +259,56 @@ static const uint8_t sort12[39][2] = {
 _Static_assert(BVH_SWEEP_MAX <= 12 && BVH4_LEAF_TRIS < 8, "the networks sort the small sweeps' ranges");
 #define SMALL_KEY_INDEX 15   /* the key's low bits: the reference's position */
 
+/* The split costs of a small sweep (after each of its references, along
+ * each axis in ord's orders), +inf for no split (past n - 1) and NaN. The
+ * sweeps run over all keys (8 or 12, a constant where inlined: unrolled),
+ * the padding's empty boxes included, which grow nothing: a loop over n
+ * would end at a branch no predictor knows. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline))
+#endif
+static inline void small_costs(const f4 *lo, const f4 *hi, const uint8_t ord[3][BVH_SMALL_KEYS], int32_t n,
+                               int32_t keys, float cost[3][BVH_SMALL_KEYS]) {
+    /* The extents of the boxes right of each split and left of it, then
+     * their areas four at a time, both indexed by the split (after
+     * reference i): the costs then load four areas where half_areas stored
+     * them (indexed by the right side's first reference, they straddled two
+     * stores, which a CPU cannot forward to a load: it waits for both to
+     * retire). */
+    f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
+    float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS];
+    ext_r[keys - 1] = ext_l[keys - 1] = f4_splat(0.0f);
+    for (int a = 0; a < 3; a++) {
+        box4 acc = box_empty();
+        for (int32_t i = keys - 1; i > 0; i--) {
+            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
+            ext_r[i - 1] = f4_sub(acc.hi, acc.lo);
+        }
+        acc = box_empty();
+        for (int32_t i = 0; i < keys - 1; i++) {
+            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
+            ext_l[i] = f4_sub(acc.hi, acc.lo);
+        }
+        half_areas(ext_r, keys, right_area);
+        half_areas(ext_l, keys, left_area);
+#ifdef BVH_SSE
+        const __m128 fn = _mm_set1_ps((float)n), inf4 = _mm_set1_ps(INFINITY);
+        for (int32_t g = 0; g < keys; g += 4) {
+            __m128 left_n = _mm_add_ps(_mm_set_ps(4.0f, 3.0f, 2.0f, 1.0f), _mm_set1_ps((float)g));  /* i + 1 */
+            __m128 c = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(left_area + g), left_n),
+                                  _mm_mul_ps(_mm_loadu_ps(right_area + g), _mm_sub_ps(fn, left_n)));
+            __m128 ok = _mm_and_ps(_mm_cmplt_ps(left_n, fn), _mm_cmpord_ps(c, c));
+            _mm_storeu_ps(&cost[a][g], _mm_or_ps(_mm_and_ps(ok, c), _mm_andnot_ps(ok, inf4)));
+        }
+#else
+        for (int32_t i = 0; i < keys; i++) {
+            float c = left_area[i] * (float)(i + 1) + right_area[i] * (float)(n - 1 - i);
+            cost[a][i] = i < n - 1 && c == c ? c : INFINITY;
+        }
+#endif
+    }
+}
+
 /* Exact SAH over every split of the range sorted along each axis, the
  * references moved once, for the axis chosen. The children's boxes come
  * from the sweep (their centroid boxes are not needed: they are small too).
@@ -270,10 +320,10 @@ _Static_assert(BVH_SWEEP_MAX <= 12 && BVH4_LEAF_TRIS < 8, "the networks sort the
 static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
-    f4 lo[BVH_SWEEP_MAX], hi[BVH_SWEEP_MAX];
+    f4 lo[BVH_SMALL_KEYS], hi[BVH_SMALL_KEYS];
     const int wide = n > 8;
     const int32_t keys = wide ? 12 : 8;
-    uint8_t ord[3][BVH_SWEEP_MAX];
+    uint8_t ord[3][BVH_SMALL_KEYS];
 #ifdef BVH_SSE
     __m128i key[12];
     const __m128i low = _mm_set1_epi32(SMALL_KEY_INDEX), magnitude = _mm_set1_epi32(0x7fffffff);
@@ -306,7 +356,7 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         CMPX(10); CMPX(11); CMPX(12); CMPX(13); CMPX(14); CMPX(15); CMPX(16); CMPX(17); CMPX(18);
     }
 #undef CMPX
-    for (int32_t i = 0; i < n; i++) {
+    for (int32_t i = 0; i < keys; i++) {
         int32_t k[4];
         _mm_storeu_si128((__m128i *)k, key[i]);
         for (int a = 0; a < 3; a++) ord[a][i] = (uint8_t)(k[a] & SMALL_KEY_INDEX);
@@ -334,52 +384,23 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
             int32_t *x = &key[net[c][0]][a], *y = &key[net[c][1]][a];
             if (*x > *y) { int32_t t = *x; *x = *y; *y = t; }
         }
-    for (int32_t i = 0; i < n; i++)
+    for (int32_t i = 0; i < keys; i++)
         for (int a = 0; a < 3; a++) ord[a][i] = (uint8_t)(key[i][a] & SMALL_KEY_INDEX);
 #endif
     float best_cost = INFINITY;
     int best_axis = -1;
     int32_t best_i = -1;
-    /* The extents of the boxes right of each split and left of it (never
-     * empty), then their areas four at a time, both indexed by the split
-     * (after reference i): the costs then load four areas where half_areas
-     * stored them (indexed by the right side's first reference, they
-     * straddled two stores, which a CPU cannot forward to a load: it
-     * waits for both to retire). The slots no sweep writes (read
-     * by half_areas, whose fours run past n) are cleared once, not per
-     * axis: clearing both arrays per axis was a tenth of this function. */
-    f4 ext_r[BVH_SMALL_KEYS], ext_l[BVH_SMALL_KEYS];
-    float right_area[BVH_SMALL_KEYS], left_area[BVH_SMALL_KEYS], cost[3][BVH_SMALL_KEYS];
-    for (int32_t i = n - 1; i < BVH_SMALL_KEYS; i++) ext_r[i] = ext_l[i] = f4_splat(0.0f);
-    for (int a = 0; a < 3; a++) {
-        box4 acc = box_empty();
-        for (int32_t i = n - 1; i > 0; i--) {
-            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
-            ext_r[i - 1] = f4_sub(acc.hi, acc.lo);
-        }
-        acc = box_empty();
-        for (int32_t i = 0; i < n - 1; i++) {
-            box_grow(&acc, lo[ord[a][i]], hi[ord[a][i]]);
-            ext_l[i] = f4_sub(acc.hi, acc.lo);
-        }
-        half_areas(ext_r, n - 1, right_area);
-        half_areas(ext_l, n - 1, left_area);
-#ifdef BVH_SSE
-        /* Four splits a step, costs of no split (past n - 1) and NaN +inf. */
-        const __m128 fn = _mm_set1_ps((float)n), inf4 = _mm_set1_ps(INFINITY);
-        for (int32_t g = 0; g < BVH_SMALL_KEYS; g += 4) {
-            __m128 left_n = _mm_add_ps(_mm_set_ps(4.0f, 3.0f, 2.0f, 1.0f), _mm_set1_ps((float)g));  /* i + 1 */
-            __m128 c = _mm_add_ps(_mm_mul_ps(_mm_loadu_ps(left_area + g), left_n),
-                                  _mm_mul_ps(_mm_loadu_ps(right_area + g), _mm_sub_ps(fn, left_n)));
-            __m128 ok = _mm_and_ps(_mm_cmplt_ps(left_n, fn), _mm_cmpord_ps(c, c));
-            _mm_storeu_ps(&cost[a][g], _mm_or_ps(_mm_and_ps(ok, c), _mm_andnot_ps(ok, inf4)));
-        }
-#else
-        for (int32_t i = 0; i < BVH_SMALL_KEYS; i++) {
-            float c = left_area[i] * (float)(i + 1) + right_area[i] * (float)(n - 1 - i);
-            cost[a][i] = i < n - 1 && c == c ? c : INFINITY;
-        }
-#endif
+    float cost[3][BVH_SMALL_KEYS];
+    for (int32_t i = n; i < keys; i++) {  /* the padding keys' boxes: empty, they grow no sweep */
+        lo[i] = f4_splat(INFINITY);
+        hi[i] = f4_splat(-INFINITY);
+    }
+    if (wide) {
+        small_costs(lo, hi, ord, n, 12, cost);
+    } else {
+        small_costs(lo, hi, ord, n, 8, cost);
+        for (int a = 0; a < 3; a++)
+            for (int32_t i = 8; i < BVH_SMALL_KEYS; i++) cost[a][i] = INFINITY;
     }
     int32_t k = first_least(&cost[0][0], 3 * BVH_SMALL_KEYS, &best_cost);
     if (k >= 0) { best_axis = k / BVH_SMALL_KEYS; best_i = k % BVH_SMALL_KEYS; }
