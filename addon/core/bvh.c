@@ -219,7 +219,17 @@ static inline int lowest_bit(unsigned m) {
     return k;
 #endif
 }
+static inline int lowest_bit64(uint64_t m) {
+#if defined(__GNUC__)
+    return __builtin_ctzll(m);
+#else
+    int k = 0;
+    while (!(m & 1u)) { m >>= 1; k++; }
+    return k;
+#endif
+}
 
+_Static_assert(3 * BVH_BINS <= 64 && 3 * BVH_SMALL_KEYS <= 64, "first_least's mask holds every cost");
 /* The index of the first least of count costs (a multiple of 4; +inf for a
  * split not to take), and that cost; -1 if none is below +inf. The first in
  * order, as a scan with a strict < would find it. */
@@ -231,11 +241,12 @@ static int32_t first_least(const float *cost, int32_t count, float *least) {
     m = _mm_min_ps(m, _mm_shuffle_ps(m, m, _MM_SHUFFLE(2, 3, 0, 1)));
     *least = _mm_cvtss_f32(m);
     if (!(*least < INFINITY)) return -1;
-    for (int32_t g = 0; g < count; g += 4) {
-        int eq = _mm_movemask_ps(_mm_cmpeq_ps(_mm_loadu_ps(cost + g), m));
-        if (eq) return g + lowest_bit((unsigned)eq);
-    }
-    return -1;
+    /* Which costs equal it, as one mask (no branch on where the least is,
+     * which no predictor knows). */
+    uint64_t eq = 0;
+    for (int32_t g = 0; g < count; g += 4)
+        eq |= (uint64_t)_mm_movemask_ps(_mm_cmpeq_ps(_mm_loadu_ps(cost + g), m)) << g;
+    return lowest_bit64(eq);
 #else
     int32_t best = -1;
     *least = INFINITY;
