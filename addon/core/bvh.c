@@ -331,7 +331,7 @@ static inline void small_costs(const f4 *lo, const f4 *hi, const uint8_t ord[3][
 static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
-    f4 lo[BVH_SMALL_KEYS], hi[BVH_SMALL_KEYS];
+    f4 head[BVH_SWEEP_MAX], lo[BVH_SMALL_KEYS], hi[BVH_SMALL_KEYS];  /* head: lo and the id, to move */
     const int wide = n > 8;
     const int32_t keys = wide ? 12 : 8;
     uint8_t ord[3][BVH_SMALL_KEYS];
@@ -339,7 +339,8 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     __m128i key[12];
     const __m128i low = _mm_set1_epi32(SMALL_KEY_INDEX), magnitude = _mm_set1_epi32(0x7fffffff);
     for (int32_t i = 0; i < n; i++) {
-        lo[i] = ref_lo(&r[i]);
+        head[i] = f4_load(r[i].lo);
+        lo[i] = f4_xyz(head[i]);
         hi[i] = ref_hi(&r[i]);
         __m128i b = _mm_castps_si128(f4_add(lo[i], hi[i]));
         b = _mm_xor_si128(b, _mm_and_si128(_mm_srai_epi32(b, 31), magnitude));  /* signed order of the floats */
@@ -378,7 +379,8 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     int32_t key[12][3];
     for (int32_t i = 0; i < n; i++) {
         float c[4];
-        lo[i] = ref_lo(&r[i]);
+        head[i] = f4_load(r[i].lo);
+        lo[i] = f4_xyz(head[i]);
         hi[i] = ref_hi(&r[i]);
         f4_store(c, f4_add(lo[i], hi[i]));
         for (int a = 0; a < 3; a++) {
@@ -419,14 +421,15 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
     if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays the leaf it was made */
     if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
+    /* The references rewritten in the chosen order from the copies already
+     * in registers (no second copy and memcpy back). */
     box4 best_l = box_empty(), best_r = box_empty();
-    prim_ref tmp[BVH_SWEEP_MAX];
     for (int32_t i = 0; i < n; i++) {
         int32_t k = ord[best_axis][i];
         box_grow(i <= best_i ? &best_l : &best_r, lo[k], hi[k]);
-        tmp[i] = r[k];
+        f4_store(r[i].lo, head[k]);
+        f4_store(r[i].hi, hi[k]);
     }
-    memcpy(r, tmp, sizeof(prim_ref) * (size_t)n);
     split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_r, depth);
 }
 
