@@ -121,8 +121,16 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
             goto fail;
         }
 
-    keep = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
-    if (!keep) { PyErr_NoMemory(); goto fail; }
+    /* The input order of the kept triangles and its inverse are needed
+     * only to list emissive triangles (below): not made for a scene whose
+     * materials emit nothing. */
+    int emitters = 0;
+    for (Py_ssize_t i = 0; i < nm; i++) emitters |= !visblack(sc->materials[i].emission);
+    if (emitters) {
+        keep = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
+        by_input = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
+        if (!keep || !by_input) { PyErr_NoMemory(); goto fail; }
+    }
     int32_t kept = 0, bad = 0;
     int rc;
     Py_BEGIN_ALLOW_THREADS
@@ -159,13 +167,10 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         if (!sc->tri_flags) { PyErr_NoMemory(); goto fail; }
     }
     int holdouts = 0;
-    /* Input triangle -> leaf, for the lights below (which go in input order). */
-    by_input = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
-    if (!by_input) { PyErr_NoMemory(); goto fail; }
     int32_t emissive = 0;
     for (int32_t k = 0; k < kept; k++) {
         int32_t src = sc->bvh.tri_index[k];  /* leaf order -> input triangle */
-        by_input[src] = k;
+        if (by_input) by_input[src] = k;  /* input triangle -> leaf, for the lights below (in input order) */
         sc->tri_material[k] = tri_mat[src];
         if (normals) memcpy(sc->normals + 9 * (size_t)k, normals + 9 * (size_t)src, 9 * sizeof(float));
         if (uvs) {
