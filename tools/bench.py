@@ -36,8 +36,9 @@ What each line measures:
   the sphere. Closest hit via `Scene.trace_rays`, which releases the GIL: the
   all-thread figure splits the batch into 16 T slices handed to T threads of a
   ThreadPoolExecutor as they free up. Scaling T/1 (rays and paths): the
-  median of 7 alternating one-thread and T-thread runs' time ratios, not a
-  ratio of best times (the machine's speed drifts within seconds).
+  median of 11 alternating one-thread and T-thread runs' time ratios, not a
+  ratio of best times (the machine's speed drifts within seconds); the ray
+  pairs write into the same output arrays each time (no page faults).
 - path samples: `Scene.render_tile` over the image in 32x32 tiles, one thread
   vs T threads; Mpaths/s = pixel samples per second, Mrays/s counts every ray
   the integrator traced (camera, shadow, bounce).
@@ -53,7 +54,7 @@ What each line measures:
 
 Each timing is the best of --repeats runs (default 2) after one warm-up call
 (the build: the best of --repeats, the first of them cold); the T-thread
-ones, the best of the scaling's 7 pairs.
+ones, the best of the scaling's 11 pairs.
 One-thread ray figures are also given in CPU time (time.thread_time of the
 calling thread: Embree's rtcIntersect1 loop runs there too).
 """
@@ -257,14 +258,18 @@ def paired_scaling(one, many, pairs):
     return statistics.median(ratios), best_many
 
 
-SCALING_PAIRS = 7
+SCALING_PAIRS = 11
 TRACE_SLICES_PER_THREAD = 16
 
 
-def trace(scene, o, d, threads, pool):
+def trace(scene, o, d, threads, pool, out=None):
+    """Closest hits (t, prim) of the rays, into `out` if given (the scaling
+    pairs reuse theirs: fresh outputs page-fault in the tracing threads, and
+    two threads' faults contend in the kernel: on the 1M-triangle sphere's
+    camera rays, two runs measured 1.92 and 1.85 with reused outputs, 1.77
+    and 1.81 with fresh ones)."""
     n = len(o)
-    t = np.empty(n, np.float32)
-    p = np.empty(n, np.int32)
+    t, p = out if out is not None else (np.empty(n, np.float32), np.empty(n, np.int32))
     if threads <= 1:
         scene.trace_rays(o, d, t, p)
         return t, p
@@ -465,9 +470,10 @@ def main(argv=None):
             n = len(o)
             row = {}
             t1, c1 = _cpu_best(lambda: trace(scene, o, d, 1, pool), args.repeats)
-            trace(scene, o, d, threads, pool)  # warm-up
-            row["scaling"], tn = paired_scaling(lambda: trace(scene, o, d, 1, pool),
-                                                lambda: trace(scene, o, d, threads, pool), SCALING_PAIRS)
+            out = (np.empty(n, np.float32), np.empty(n, np.int32))
+            trace(scene, o, d, threads, pool, out)  # warm-up
+            row["scaling"], tn = paired_scaling(lambda: trace(scene, o, d, 1, pool, out),
+                                                lambda: trace(scene, o, d, threads, pool, out), SCALING_PAIRS)
             row["kajiya_1t_cpu"] = n / c1 / 1e6
             row["kajiya_1t"] = n / t1 / 1e6
             row["kajiya_nt"] = n / tn / 1e6
