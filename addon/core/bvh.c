@@ -210,15 +210,7 @@ static inline void half_areas(const f4 *e, int32_t count, float *out) {
     }
 }
 
-static inline int lowest_bit(unsigned m) {
-#if defined(__GNUC__)
-    return __builtin_ctz(m);
-#else
-    int k = 0;
-    while (!(m & 1u)) { m >>= 1; k++; }
-    return k;
-#endif
-}
+/* The index of m's lowest set bit (m != 0). */
 static inline int lowest_bit64(uint64_t m) {
 #if defined(__GNUC__)
     return __builtin_ctzll(m);
@@ -228,6 +220,7 @@ static inline int lowest_bit64(uint64_t m) {
     return k;
 #endif
 }
+static inline int lowest_bit(unsigned m) { return lowest_bit64(m); }
 
 _Static_assert(3 * BVH_BINS <= 64 && 3 * BVH_SMALL_KEYS <= 64, "first_least's mask holds every cost");
 /* The index of the first least of count costs (a multiple of 4; +inf for a
