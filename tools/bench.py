@@ -264,10 +264,9 @@ TRACE_SLICES_PER_THREAD = 16
 
 def trace(scene, o, d, threads, pool, out=None):
     """Closest hits (t, prim) of the rays, into `out` if given (the scaling
-    pairs reuse theirs: fresh outputs page-fault in the tracing threads, and
-    two threads' faults contend in the kernel: on the 1M-triangle sphere's
-    camera rays, two runs measured 1.92 and 1.85 with reused outputs, 1.77
-    and 1.81 with fresh ones)."""
+    pairs reuse theirs: fresh outputs are page-faulted in by the tracing
+    threads, and on the 1M-triangle sphere's camera rays two runs measured
+    1.92 and 1.85 with reused outputs, 1.77 and 1.81 with fresh ones)."""
     n = len(o)
     t, p = out if out is not None else (np.empty(n, np.float32), np.empty(n, np.int32))
     if threads <= 1:

@@ -647,8 +647,9 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
         half_areas(ext_r, BVH_BINS, right_area);
         half_areas(ext_l, BVH_BINS, left_area);
         /* The left counts are the bins' running sum (both sets'), the right
-         * ones the rest: computed in registers, as four loads of counts
-         * stored one at a time would wait for the stores. */
+         * ones the rest, both kept in registers: arrays of them, stored one
+         * at a time just before loads of four, made every load wait for
+         * its stores. */
 #ifdef BVH_SSE
         const __m128i zero = _mm_setzero_si128();
         __m128i left[BVH_BINS / 4], carry = zero;
@@ -878,12 +879,14 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
 
 /* ---- the 4-wide tree ------------------------------------------------------ */
 
-/* The SAH cost of the binary tree (MacDonald & Booth 1990): the expected
- * cost of a ray through the root's box, 1 per node visited and 1 per
- * triangle tested, each weighted by the node's area over the root's;
- * summed by the collapse (make_slot), which visits every node. */
 static float node_half_area(const bvh_node *n) {
     float x = n->bmax[0] - n->bmin[0], y = n->bmax[1] - n->bmin[1], z = n->bmax[2] - n->bmin[2];
+    return x * y + y * z + z * x;
+}
+/* The same in double, for the SAH statistic's sum. */
+static double node_half_area_d(const bvh_node *n) {
+    double x = (double)n->bmax[0] - n->bmin[0], y = (double)n->bmax[1] - n->bmin[1],
+           z = (double)n->bmax[2] - n->bmin[2];
     return x * y + y * z + z * x;
 }
 
@@ -896,8 +899,10 @@ typedef struct {
 } wide_slot;
 
 /* The collapse's state: the binary tree, the wide one being filled, and
- * the binary tree's SAH sum (each binary node is made a slot once, but for
- * the root). */
+ * the binary tree's SAH sum (each binary node is made a slot once). That
+ * SAH (MacDonald & Booth 1990) is the expected cost of a ray through the
+ * root's box, 1 per node visited and 1 per triangle tested, each weighted
+ * by the node's area over the root's. */
 typedef struct {
     const bvh_node *bin;
     bvh4_node *out;
@@ -910,9 +915,7 @@ typedef struct {
 static wide_slot make_slot(collapse_state *st, int32_t ni) {
     const bvh_node *b = &st->bin[ni];
     wide_slot s = {ni, b->offset, b->count > 0 ? b->count : -1, node_half_area(b)};
-    double x = (double)b->bmax[0] - b->bmin[0], y = (double)b->bmax[1] - b->bmin[1],
-           z = (double)b->bmax[2] - b->bmin[2];
-    st->sah += (x * y + y * z + z * x) * (b->count > 0 ? b->count : BVH_TRAVERSAL_COST);
+    st->sah += node_half_area_d(b) * (b->count > 0 ? b->count : BVH_TRAVERSAL_COST);
     return s;
 }
 
@@ -984,7 +987,7 @@ static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
     advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)bound);
     collapse_state st = {bin, nodes, 1, 1, 0.0};
     wide_slot root = make_slot(&st, 0);
-    double root_area = st.sah / (root.count > 0 ? root.count : BVH_TRAVERSAL_COST);
+    double root_area = node_half_area_d(&bin[0]);
     collapse_fill(&st, root, 0, 1);
     bvh->sah = root_area > 0.0 ? st.sah / root_area : 0.0;
     int32_t count = st.next, depth = st.max_depth;
@@ -1006,8 +1009,8 @@ static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
 
 double bvh_sah_cost(const bvh_t *bvh) { return bvh->sah; }
 
-/* As binary_sah, of the wide tree: a node's area is its slot's in the
- * parent (the root's: all triangles' box). */
+/* The SAH cost as the binary tree's (collapse_state), of the wide tree: a
+ * node's area is its slot's in the parent (the root's: all triangles' box). */
 double bvh_sah_cost_wide(const bvh_t *bvh) {
     if (bvh->node_count == 0) return 0.0;
     double x = (double)bvh->bmax[0] - bvh->bmin[0], y = (double)bvh->bmax[1] - bvh->bmin[1],
