@@ -39,6 +39,12 @@ What each line measures:
   median of 11 alternating one-thread and T-thread runs' time ratios, not a
   ratio of best times (the machine's speed drifts within seconds); the ray
   pairs write into the same output arrays each time (no page faults).
+- cached: the camera-ray test on the sphere at 1,000 triangles, whose tree
+  and triangles stay in each core's caches, its scaling pairs taken in turn
+  with the camera test's: the T-thread ceiling this machine gives the same
+  code at that moment, which the camera test's scaling is to be read
+  against (on this 2-vCPU VM it moves between about 1.7 and 2.0 from hour
+  to hour).
 - path samples: `Scene.render_tile` over the image in 32x32 tiles, one thread
   vs T threads; Mpaths/s = pixel samples per second, Mrays/s counts every ray
   the integrator traced (camera, shadow, bounce).
@@ -54,7 +60,7 @@ What each line measures:
 
 Each timing is the best of --repeats runs (default 2) after one warm-up call
 (the build: the best of --repeats, the first of them cold); the T-thread
-ones, the best of the scaling's 11 pairs.
+ones (and the cached test's one-thread one), the best of the scaling's 11 pairs.
 One-thread ray figures are also given in CPU time (time.thread_time of the
 calling thread: Embree's rtcIntersect1 loop runs there too).
 """
@@ -239,26 +245,32 @@ def best_time(fn, repeats):
     return best
 
 
-def paired_scaling(one, many, pairs):
-    """(median over `pairs` alternations of one thread's time / T threads',
-    the best T-thread time): the machine's speed drifts within seconds here
-    (single 2T/1T pairs of the same work range 1.65-2.4), and best-of times
-    taken apart pair a lucky one-thread run with an unlucky T-thread one, or
-    the reverse. The caller has warmed both up."""
-    ratios, best_many = [], math.inf
+def paired_scaling(tests, pairs):
+    """For each (one, many) of tests: (the median over `pairs` alternations
+    of one thread's time / T threads', the best one-thread and the best
+    T-thread time). The machine's
+    speed drifts within seconds here (single 2T/1T pairs of the same work
+    range 1.65-2.4), and best-of times taken apart pair a lucky one-thread
+    run with an unlucky T-thread one, or the reverse; several tests take
+    their pairs in turn, round by round, so that all see the same machine.
+    The caller has warmed them up."""
+    ratios, best_one, best_many = [[] for _ in tests], [math.inf] * len(tests), [math.inf] * len(tests)
     for _ in range(pairs):
-        t0 = time.perf_counter()
-        one()
-        t1 = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        many()
-        tn = time.perf_counter() - t0
-        best_many = min(best_many, tn)
-        ratios.append(t1 / tn)
-    return statistics.median(ratios), best_many
+        for k, (one, many) in enumerate(tests):
+            t0 = time.perf_counter()
+            one()
+            t1 = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            many()
+            tn = time.perf_counter() - t0
+            best_one[k] = min(best_one[k], t1)
+            best_many[k] = min(best_many[k], tn)
+            ratios[k].append(t1 / tn)
+    return [(statistics.median(r), b1, bn) for r, b1, bn in zip(ratios, best_one, best_many)]
 
 
 SCALING_PAIRS = 11
+CACHED_TRIS = 1000
 TRACE_SLICES_PER_THREAD = 16
 
 
@@ -463,19 +475,36 @@ def main(argv=None):
         except ImportError:
             res["embree"] = "embreex not installed"
 
+    # The machine's own T-thread ceiling for this code: the camera-ray test
+    # on a sphere small enough for its tree and triangles to stay in each
+    # core's caches, its pairs taken in turn with the camera test's.
+    cargs_c, ckw_c, settings_c, _ = synthetic_scene(core, CACHED_TRIS, "sphere", width, height)
+    cached = core.Scene(*cargs_c, **ckw_c, **settings_c)
+    res["cached_triangles"] = cached.stats()["triangles"]
+    cached_rays = camera_rays(np.asarray(cargs_c[5], np.float32), args.rays)
+
     tests = {}
     with ThreadPoolExecutor(max_workers=threads) as pool:
+        def scaling_pair(sc, o, d):
+            out = (np.empty(len(o), np.float32), np.empty(len(o), np.int32))
+            trace(sc, o, d, threads, pool, out)  # warm-up
+            return lambda: trace(sc, o, d, 1, pool, out), lambda: trace(sc, o, d, threads, pool, out)
+
         for name, (o, d) in rays.items():
             n = len(o)
             row = {}
             t1, c1 = _cpu_best(lambda: trace(scene, o, d, 1, pool), args.repeats)
-            out = (np.empty(n, np.float32), np.empty(n, np.int32))
-            trace(scene, o, d, threads, pool, out)  # warm-up
-            row["scaling"], tn = paired_scaling(lambda: trace(scene, o, d, 1, pool, out),
-                                                lambda: trace(scene, o, d, threads, pool, out), SCALING_PAIRS)
+            pairs = [scaling_pair(scene, o, d)]
+            if name == "camera":
+                pairs.append(scaling_pair(cached, *cached_rays))
+            scalings = paired_scaling(pairs, SCALING_PAIRS)
+            row["scaling"], _, tn = scalings[0]
             row["kajiya_1t_cpu"] = n / c1 / 1e6
             row["kajiya_1t"] = n / t1 / 1e6
             row["kajiya_nt"] = n / tn / 1e6
+            if name == "camera":
+                nc, (scale, tc1, tcn) = len(cached_rays[0]), scalings[1]
+                tests["cached"] = {"kajiya_1t": nc / tc1 / 1e6, "kajiya_nt": nc / tcn / 1e6, "scaling": scale}
             if embree is not None:
                 te, ce = _cpu_best(lambda: embree_trace(embree, o, d), args.repeats)
                 row["embree_1t"] = n / te / 1e6
@@ -499,7 +528,7 @@ def main(argv=None):
         t1 = best_time(lambda: timed_render(1), args.repeats)
         rays1 = counted["rays"]
         timed_render(threads)  # warm-up
-        scale, tn = paired_scaling(lambda: timed_render(1), lambda: timed_render(threads), SCALING_PAIRS)
+        [(scale, _, tn)] = paired_scaling([(lambda: timed_render(1), lambda: timed_render(threads))], SCALING_PAIRS)
         paths = width * height * args.spp
         row.update(kajiya_1t=paths / t1 / 1e6, kajiya_nt=paths / tn / 1e6, scaling=scale,
                    mrays_1t=rays1 / t1 / 1e6, mrays_nt=counted["rays"] / tn / 1e6, rays_per_path=rays1 / paths)
@@ -666,12 +695,15 @@ def print_table(res, have_embree):
     rows = []
     names = {"camera": f"camera rays ({res['rays_camera']:,})",
              "incoherent": f"incoherent rays ({res['rays_incoherent']:,})",
+             "cached": f"  (cached: {res['cached_triangles']:,} triangles)",
              "paths": f"path samples ({res['resolution'][0]}x{res['resolution'][1]}, {res['spp']} spp)"}
-    for key, row in res["tests"].items():
+    for key in ("camera", "cached", "incoherent", "paths"):
+        row = res["tests"][key]
         r = [names[key], "Mrays/s" if key != "paths" else "Mpaths/s", fmt(row["kajiya_1t"]),
              fmt(row["kajiya_nt"]), f"{row['scaling']:.2f}x"]
         if have_embree:
-            r += [fmt(row.get("embree_1t")), f"{row['kajiya_over_embree']:.2f}" if "embree_1t" in row else ""]
+            r += [fmt(row.get("embree_1t")) if "embree_1t" in row else "",
+                  f"{row['kajiya_over_embree']:.2f}" if "embree_1t" in row else ""]
         rows.append(r)
         if key == "paths":
             r2 = ["  (all rays traced)", "Mrays/s", fmt(row["mrays_1t"]), fmt(row["mrays_nt"]),
