@@ -13,10 +13,14 @@
  * bin edges with that mesh's rows, which passing tighter centroid bounds
  * down from the parents did not remove). Nodes of more than BVH_BIN_SAMPLES
  * triangles bin a subset of them (build_binned), and their boxes come from
- * their children (build_node). Nodes of at most BVH_SWEEP_MAX triangles get
- * an exact SAH sweep instead of bins (sorted by networks, build_small) and
- * choose between a leaf and a split by the SAH. The tree depends on the
- * input order only (no threads, no hashing). */
+ * their children. Nodes of at most BVH_SWEEP_MAX triangles get an exact SAH
+ * sweep instead of bins (sorted by networks, build_small) and choose
+ * between a leaf and a split by the SAH. Those binary splits are made
+ * into the 4-wide tree's nodes as they are decided (build_wide), never
+ * stored as a binary tree: collapsing a stored one made the whole build
+ * 1-4% slower (paired builds of the 1M-triangle sphere and soup), its
+ * 32-byte nodes 19 MB of fresh pages at 1M triangles. The tree depends on
+ * the input order only (no threads, no hashing). */
 #include "bvh.h"
 
 #include <stdlib.h>
@@ -49,11 +53,11 @@
  * tri4_candidates) instead of a node of two small leaves (which was most
  * of the bottom level: 42% of the nodes had two slots). 18% less memory on
  * the 1M-triangle sphere, throughput within the noise; 8 was no faster
- * (tools/bench_ab.py). The collapse used to merge such subtrees after the
- * build had split them; not splitting them makes the same 4-wide tree
- * (but for the order of a leaf's triangles) in 12% less build time. The
- * binary tree's SAH (bvh_sah_cost) is that of the tree before the
- * collapse, 3.5% higher for it. */
+ * (tools/bench_ab.py). A collapse of the binary tree used to merge such
+ * subtrees after the build had split them; not splitting them makes the
+ * same 4-wide tree (but for the order of a leaf's triangles) in 12% less
+ * build time. The binary tree's SAH (bvh_sah_cost) is 3.5% higher for
+ * it. */
 #define BVH4_LEAF_TRIS 4
 #define BVH_MAX_LEAF 8
 #define BVH_SMALL_KEYS ((BVH_SWEEP_MAX + 3) / 4 * 4)
@@ -130,13 +134,14 @@ static inline float box_half_area(const box4 *b) {
 #endif
 }
 
+/* The build's state: the references, and the 4-wide tree being filled
+ * (room for cap nodes), its depth, and the binary tree's SAH sum. */
 typedef struct {
     prim_ref *refs;
-    bvh_node *nodes;
-    int32_t node_count;
+    bvh4_node *out;
+    int32_t next, cap, max_depth;
+    double sah;
 } builder;
-
-static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count);
 
 /* The arrays a traversal reads at random (nodes, triangles) on huge pages
  * where Linux gives them on request (transparent_hugepage "madvise", the
@@ -157,35 +162,31 @@ static void advise_huge_pages(void *p, size_t bytes) {
 #endif
 }
 
-static void set_node_box(bvh_node *node, const box4 *b) {
-    float lo[4], hi[4];
-    f4_store(lo, b->lo);
-    f4_store(hi, b->hi);
-    for (int a = 0; a < 3; a++) { node->bmin[a] = lo[a]; node->bmax[a] = hi[a]; }
-}
-
 static box4 range_box(const prim_ref *r, int32_t start, int32_t end) {
     box4 b = box_empty();
     for (int32_t i = start; i < end; i++) box_grow(&b, ref_lo(&r[i]), ref_hi(&r[i]));
     return b;
 }
 
-static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth);
+/* A node's split, as its binning or sweep decides it (having partitioned
+ * its references): a leaf (mid < 0), or children [start, mid) and [mid,
+ * end), with their boxes where the split knows them (boxed: not a sampled
+ * node's, whose children find theirs). */
+typedef struct {
+    int32_t mid;
+    int boxed;
+    box4 lb, rb;
+} split_t;
 
-static void split_and_recurse(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis,
-                              const box4 *lb, const box4 *rb, int depth) {
-    int32_t pair = bd->node_count;
-    bd->node_count += 2;
-    bvh_node *node = &bd->nodes[node_i];
-    node->count = -(axis + 1);
-    node->offset = pair;
-    build_node(bd, pair, start, mid, lb, depth + 1);
-    build_node(bd, pair + 1, mid, end, rb, depth + 1);
+static void split_set(split_t *sp, int32_t mid, const box4 *lb, const box4 *rb) {
+    sp->mid = mid;
+    sp->boxed = lb != NULL;
+    if (lb) { sp->lb = *lb; sp->rb = *rb; }
 }
 
-static void split_at(builder *bd, int32_t node_i, int32_t start, int32_t mid, int32_t end, int axis, int depth) {
+static void split_at(builder *bd, int32_t start, int32_t mid, int32_t end, split_t *sp) {
     box4 lb = range_box(bd->refs, start, mid), rb = range_box(bd->refs, mid, end);
-    split_and_recurse(bd, node_i, start, mid, end, axis, &lb, &rb, depth);
+    split_set(sp, mid, &lb, &rb);
 }
 
 /* Half the surface areas of count boxes given by their extents (>= 0), as
@@ -321,7 +322,7 @@ static inline void small_costs(const f4 *lo, const f4 *hi, const uint8_t ord[3][
  * float bits made to order as integers, the low four bits replaced by the
  * position (unique keys; centroids within 16 ulps order by position, as
  * equal ones do: the order depends on the input order only). */
-static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
+static void build_small(builder *bd, int32_t start, int32_t end, const box4 *bounds, split_t *sp) {
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
     f4 head[BVH_SWEEP_MAX], lo[BVH_SMALL_KEYS], hi[BVH_SMALL_KEYS];  /* head: lo and the id, to move */
@@ -412,8 +413,8 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
     if (k >= 0) { best_axis = k / BVH_SMALL_KEYS; best_i = k % BVH_SMALL_KEYS; }
     float area = box_half_area(bounds);
     float split_cost = BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY);
-    if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays the leaf it was made */
-    if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
+    if (n <= BVH_MAX_LEAF && !(split_cost < (float)n)) return;  /* stays a leaf */
+    if (best_axis < 0) { split_at(bd, start, start + n / 2, end, sp); return; }
     /* The references rewritten in the chosen order from the copies already
      * in registers (no second copy and memcpy back). */
     box4 best_l = box_empty(), best_r = box_empty();
@@ -423,7 +424,7 @@ static void build_small(builder *bd, int32_t node_i, int32_t start, int32_t end,
         f4_store(r[i].lo, head[k]);
         f4_store(r[i].hi, hi[k]);
     }
-    split_and_recurse(bd, node_i, start, start + best_i + 1, end, best_axis, &best_l, &best_r, depth);
+    split_set(sp, start + best_i + 1, &best_l, &best_r);
 }
 
 /* The bin of a centroid, doubled (lo + hi: the same bins for less work):
@@ -538,21 +539,20 @@ static inline int32_t bin_two_sets(box4 bins[3][BVH_BINS], int32_t counts[3][BVH
     return i;
 }
 
-/* A node by binned SAH; bounds is its box, NULL for a sampled node (more
- * than BVH_BIN_SAMPLES references), whose box build_node sets from its
- * children's. */
-static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
-    bvh_node *node = &bd->nodes[node_i];
-    if (bounds) set_node_box(node, bounds);
+/* A node's split by binned SAH (a leaf: sp->mid < 0); bounds is its box,
+ * NULL for a sampled node (more than BVH_BIN_SAMPLES references), whose box
+ * comes from its children's once they are built: its samples' box goes to
+ * *sample_box meanwhile. */
+static void build_binned(builder *bd, int32_t start, int32_t end, const box4 *bounds, int depth, split_t *sp,
+                         box4 *sample_box) {
     int32_t n = end - start;
-    node->offset = start;
-    node->count = n;
+    sp->mid = -1;
     if (n <= BVH4_LEAF_TRIS) return;
     if (depth >= BVH_MAX_SAH_DEPTH) {
-        if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
+        if (n > BVH_MAX_LEAF) split_at(bd, start, start + n / 2, end, sp);
         return;
     }
-    if (n <= BVH_SWEEP_MAX) { build_small(bd, node_i, start, end, bounds, depth); return; }
+    if (n <= BVH_SWEEP_MAX) { build_small(bd, start, end, bounds, sp); return; }
 
     /* Binned SAH over the three axes in one pass. A node larger than
      * BVH_BIN_SAMPLES references bins an evenly spaced subset of about that
@@ -576,6 +576,7 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
     } else {
         box4 sb = box_empty();
         for (int32_t k = start; k < end; k += stride) box_grow(&sb, ref_lo(&r[k]), ref_hi(&r[k]));
+        *sample_box = sb;
         f4_store(clo, f4_add(sb.lo, sb.lo));
         f4_store(chi, f4_add(sb.hi, sb.hi));
     }
@@ -587,7 +588,7 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
         any |= sc[a] > 0.0f;
     }
     if (!any) {  /* a point-sized box: no plane separates the triangles */
-        if (n > BVH_MAX_LEAF) split_at(bd, node_i, start, start + n / 2, end, 0, depth);
+        if (n > BVH_MAX_LEAF) split_at(bd, start, start + n / 2, end, sp);
         return;
     }
     const f4 lo4 = f4_set(clo[0], clo[1], clo[2]), scale4 = f4_set(sc[0], sc[1], sc[2]);
@@ -686,57 +687,169 @@ static void build_binned(builder *bd, int32_t node_i, int32_t start, int32_t end
         float area = box_half_area(bounds);
         if (!(BVH_TRAVERSAL_COST + (area > 0.0f ? best_cost / area : INFINITY) < (float)n)) return;
     }
-    if (best_axis < 0) { split_at(bd, node_i, start, start + n / 2, end, 0, depth); return; }
+    if (best_axis < 0) { split_at(bd, start, start + n / 2, end, sp); return; }
 
     /* In-place partition by the same bin expression: the children's boxes
      * are the bins' (a sampled node's: found by the children). */
     i = partition_refs(bd->refs, start, end, clo, sc, best_axis, best_bin);
     if (i == start || i == end) {  /* cannot happen with one bin expression; never loop on it */
-        split_at(bd, node_i, start, start + n / 2, end, 0, depth);
+        split_at(bd, start, start + n / 2, end, sp);
         return;
     }
     if (stride > 1) {
-        split_and_recurse(bd, node_i, start, i, end, best_axis, NULL, NULL, depth);
+        split_set(sp, i, NULL, NULL);
         return;
     }
     box4 lb = box_empty(), rb = box_empty();
     for (int b = 0; b <= best_bin; b++) box_grow(&lb, bins[best_axis][b].lo, bins[best_axis][b].hi);
     for (int b = best_bin + 1; b < BVH_BINS; b++) box_grow(&rb, bins[best_axis][b].lo, bins[best_axis][b].hi);
-    split_and_recurse(bd, node_i, start, i, end, best_axis, &lb, &rb, depth);
+    split_set(sp, i, &lb, &rb);
 }
 
-/* The two children of a node are allocated together, in depth-first order.
- * bounds: the node's box, or NULL (then found here, or for a sampled node
+/* A node of the binary tree, decided (split or leaf) but not stored: the
+ * 4-wide tree's nodes are made of these directly. Its box is exact, but a
+ * sampled node's, which is its samples' box until its subtree is built. */
+typedef struct {
+    int32_t start, end;
+    int depth;
+    float area;            /* of box: which slot to open first */
+    box4 box;
+    split_t split;
+} bin_node;
+
+/* bounds: the node's box, or NULL (then found here, or for a sampled node
  * from its children once they are built). */
-static void build_node(builder *bd, int32_t node_i, int32_t start, int32_t end, const box4 *bounds, int depth) {
+static void decide(builder *bd, bin_node *b, int32_t start, int32_t end, const box4 *bounds, int depth) {
+    b->start = start;
+    b->end = end;
+    b->depth = depth;
     if (end - start > BVH_BIN_SAMPLES && depth < BVH_MAX_SAH_DEPTH) {
-        build_binned(bd, node_i, start, end, NULL, depth);  /* always split: n > BVH_MAX_LEAF */
-        bvh_node *node = &bd->nodes[node_i];
-        const bvh_node *c = &bd->nodes[node->offset];
-        for (int a = 0; a < 3; a++) {
-            node->bmin[a] = c[0].bmin[a] < c[1].bmin[a] ? c[0].bmin[a] : c[1].bmin[a];
-            node->bmax[a] = c[0].bmax[a] > c[1].bmax[a] ? c[0].bmax[a] : c[1].bmax[a];
+        build_binned(bd, start, end, NULL, depth, &b->split, &b->box);  /* always split: n > BVH_MAX_LEAF */
+    } else {
+        b->box = bounds ? *bounds : range_box(bd->refs, start, end);
+        build_binned(bd, start, end, &b->box, depth, &b->split, NULL);
+    }
+    b->area = box_half_area(&b->box);
+}
+
+/* Four boxes into a wide node's rows (lo x, y, z, hi x, y, z). */
+static void store_bounds(bvh4_node *w, const box4 box[4]) {
+#ifdef BVH_SSE
+    __m128 a = box[0].lo, b = box[1].lo, c = box[2].lo, d = box[3].lo;
+    _MM_TRANSPOSE4_PS(a, b, c, d);
+    _mm_store_ps(w->bounds[0], a); _mm_store_ps(w->bounds[1], b); _mm_store_ps(w->bounds[2], c);
+    a = box[0].hi; b = box[1].hi; c = box[2].hi; d = box[3].hi;
+    _MM_TRANSPOSE4_PS(a, b, c, d);
+    _mm_store_ps(w->bounds[3], a); _mm_store_ps(w->bounds[4], b); _mm_store_ps(w->bounds[5], c);
+#else
+    for (int k = 0; k < 4; k++)
+        for (int a = 0; a < 3; a++) { w->bounds[a][k] = box[k].lo.v[a]; w->bounds[3 + a][k] = box[k].hi.v[a]; }
+#endif
+}
+
+static double box_half_area_d(const box4 *b) {
+    float lo[4], hi[4];
+    f4_store(lo, b->lo);
+    f4_store(hi, b->hi);
+    double x = (double)hi[0] - lo[0], y = (double)hi[1] - lo[1], z = (double)hi[2] - lo[2];
+    return x * y + y * z + z * x;
+}
+
+/* Fills wide node wi (at level `level`) from the decided node self, and
+ * returns self's exact box. Starting from self, the interior slot of
+ * largest area is replaced by its two children until there are four or
+ * only leaves (the collapse of Dammertz et al., "Shallow Bounding Volume
+ * Hierarchies for Fast SIMD Ray Tracing of Incoherent Rays", EGSR 2008,
+ * with Embree's choice in its wide SAH builders, bvh_builder_sah.h: the
+ * largest box is the one a ray most likely enters, so opening it saves the
+ * most visits); a sampled node is judged by its samples' box. The interior
+ * slots' nodes are allocated together, then filled depth first. Every
+ * interior node holds more than BVH4_LEAF_TRIS triangles (build_binned),
+ * so a tree of n triangles has at most (n + 2) / 3 wide nodes (a node with
+ * an interior slot has four slots; one of leaves only, five triangles or
+ * more): bd->cap; -1 past it, which would be a bug. The binary tree's SAH
+ * sum (MacDonald & Booth 1990: the expected cost of a ray through the
+ * root's box, 1 per node visited and 1 per triangle tested, each weighted
+ * by the node's area over the root's) takes each binary node once, as a
+ * leaf slot or as an opened node, from its exact box. */
+static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t level, box4 *box_out) {
+    bin_node slot[4];
+    int8_t from[4], up[3];  /* the opened node each slot, and each opened node, came from (-1: none) */
+    box4 opened_box[3], box[4];
+    int n = 1, opened = 0;
+    slot[0] = *self;
+    from[0] = -1;
+    while (n < 4) {
+        int best = -1;
+        float best_area = 0.0f;
+        for (int k = 0; k < n; k++) {
+            if (slot[k].split.mid < 0) continue;
+            if (best < 0 || slot[k].area > best_area) { best = k; best_area = slot[k].area; }
         }
-        return;
+        if (best < 0) break;
+        /* The right child first: the left one is decided in the opened
+         * node's place, from its split's lb (decide reads its bounds before
+         * it writes its split). */
+        bin_node *b = &slot[best];
+        const int32_t start = b->start, mid = b->split.mid, end = b->end;
+        const int boxed = b->split.boxed, depth = b->depth + 1;
+        up[opened] = from[best];
+        opened_box[opened] = box_empty();
+        decide(bd, &slot[n], mid, end, boxed ? &b->split.rb : NULL, depth);
+        decide(bd, b, start, mid, boxed ? &b->split.lb : NULL, depth);
+        from[best] = from[n] = (int8_t)opened++;
+        n++;
     }
-    box4 own;
-    if (!bounds) {
-        own = range_box(bd->refs, start, end);
-        bounds = &own;
+    if (level > bd->max_depth) bd->max_depth = level;
+    int32_t child = bd->next;
+    for (int k = 0; k < n; k++) bd->next += slot[k].split.mid >= 0;
+    if (bd->next > bd->cap) return -1;
+    int32_t child_of[4] = {0, 0, 0, 0}, count[4] = {0, 0, 0, 0};  /* empty slots: leaves of 0 */
+    for (int k = 0; k < n; k++) {
+        if (slot[k].split.mid >= 0) {
+            child_of[k] = child++;
+            count[k] = -1;
+        } else {
+            child_of[k] = slot[k].start;
+            count[k] = slot[k].end - slot[k].start;
+            box[k] = slot[k].box;
+            bd->sah += box_half_area_d(&box[k]) * count[k];
+        }
     }
-    build_binned(bd, node_i, start, end, bounds, depth);
+    for (int k = n; k < 4; k++) box[k] = box_empty();
+    for (int k = 0; k < n; k++)
+        if (count[k] < 0 && build_wide(bd, &slot[k], child_of[k], level + 1, &box[k]) != 0) return -1;
+    box4 all = box_empty();
+    for (int k = 0; k < n; k++) {
+        box_grow(&all, box[k].lo, box[k].hi);
+        if (from[k] >= 0) box_grow(&opened_box[from[k]], box[k].lo, box[k].hi);
+    }
+    bvh4_node *w = &bd->out[wi];
+    store_bounds(w, box);
+    memcpy(w->child, child_of, sizeof(child_of));
+    memcpy(w->count, count, sizeof(count));
+    /* An opened node's children were opened after it: its box is complete
+     * when the later ones have been added to it. */
+    for (int j = opened - 1; j >= 0; j--) {
+        if (up[j] >= 0) box_grow(&opened_box[up[j]], opened_box[j].lo, opened_box[j].hi);
+        bd->sah += box_half_area_d(&opened_box[j]) * BVH_TRAVERSAL_COST;
+    }
+    *box_out = all;
+    return 0;
 }
 
 /* The arrays of a build of n triangles. The references live in the
  * leaf-order vertices' allocation (36 bytes a triangle, 32 for a
  * reference), dead once their ids are read: one large allocation instead of
- * two, and half the fresh pages. The binary nodes are scratch for the
- * collapse into the 4-wide tree. */
+ * two, and half the fresh pages. The wide nodes get room for build_wide's
+ * bound, shrunk once it has filled them (pages never written are never
+ * given memory). */
 _Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri_verts");
 typedef struct {
     float *tv;
     int32_t *idx;
-    bvh_node *nodes;
+    bvh4_node *nodes;
+    int32_t cap;
 } build_arrays;
 
 static void build_free(build_arrays *a) {
@@ -746,13 +859,14 @@ static void build_free(build_arrays *a) {
 static int build_alloc(int32_t n, build_arrays *a) {
     a->tv = malloc(sizeof(float) * 9 * (size_t)n);
     a->idx = malloc(sizeof(int32_t) * (size_t)n);
-    a->nodes = malloc(sizeof(bvh_node) * (size_t)(2 * n - 1));
+    a->cap = (int32_t)(((int64_t)n + 2) / 3);
+    a->nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)a->cap);
     if (!a->tv || !a->idx || !a->nodes) {
         build_free(a);
         return -1;
     }
     advise_huge_pages(a->tv, sizeof(float) * 9 * (size_t)n);
-    advise_huge_pages(a->nodes, sizeof(bvh_node) * (size_t)(2 * n - 1));  /* fewer page faults */
+    advise_huge_pages(a->nodes, sizeof(bvh4_node) * (size_t)a->cap);  /* fewer page faults */
     return 0;
 }
 
@@ -771,14 +885,37 @@ typedef struct {
     const int32_t *tris;
 } tri_source;
 
+/* The wide nodes shrunk to their count (realloc; copied only if that
+ * moved them off their alignment). Filling a scratch array and copying it
+ * touched twice the pages. */
+static bvh4_node *shrink_nodes(bvh4_node *nodes, int32_t count) {
+    size_t bytes = sizeof(bvh4_node) * (size_t)count;
+    bvh4_node *shrunk = realloc(nodes, bytes);
+    if (shrunk) nodes = shrunk;  /* else the larger array stays */
+    if ((uintptr_t)nodes % _Alignof(bvh4_node) != 0) {  /* realloc promises less alignment */
+        bvh4_node *aligned = aligned_alloc(_Alignof(bvh4_node), bytes);
+        if (aligned) memcpy(aligned, nodes, bytes);
+        free(nodes);
+        nodes = aligned;
+    }
+    return nodes;
+}
+
 /* Builds over the n references in a->tv (bounds: their box), then fills
- * it with the corners in leaf order. Frees a->nodes; 0, or -1 (bvh freed). */
+ * it with the corners in leaf order. The arrays go to bvh; 0, or -1
+ * (everything freed). */
 static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *bounds, const tri_source *src) {
     float *tv = a->tv;
     int32_t *idx = a->idx;
     prim_ref *refs = (prim_ref *)(void *)tv;
-    builder bd = {refs, a->nodes, 1};
-    build_node(&bd, 0, 0, n, bounds, 0);
+    builder bd = {refs, a->nodes, 1, a->cap, 1, 0.0};
+    bin_node root;
+    box4 box;
+    decide(&bd, &root, 0, n, bounds, 0);
+    if (build_wide(&bd, &root, 0, 1, &box) != 0) {
+        build_free(a);
+        return -1;
+    }
     for (int32_t i = 0; i < n; i++) idx[i] = refs[i].id;
     /* The gather reads rows at random: ask for them ahead. */
     if (src->rows) {
@@ -801,9 +938,16 @@ static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *b
     }
     bvh->tri_verts = tv;
     bvh->tri_index = idx;
-    int rc = bvh_collapse(bvh, a->nodes, bd.node_count);
-    free(a->nodes);
-    if (rc != 0) {
+    float lo[4], hi[4];
+    f4_store(lo, box.lo);
+    f4_store(hi, box.hi);
+    for (int k = 0; k < 3; k++) { bvh->bmin[k] = lo[k]; bvh->bmax[k] = hi[k]; }
+    double root_area = box_half_area_d(&box);
+    bvh->sah = root_area > 0.0 ? bd.sah / root_area : 0.0;
+    bvh->depth = bd.max_depth;
+    bvh->node_count = bd.next;
+    bvh->nodes = shrink_nodes(a->nodes, bd.next);
+    if (!bvh->nodes) {
         bvh_free(bvh);
         return -1;
     }
@@ -879,137 +1023,9 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
 
 /* ---- the 4-wide tree ------------------------------------------------------ */
 
-static float node_half_area(const bvh_node *n) {
-    float x = n->bmax[0] - n->bmin[0], y = n->bmax[1] - n->bmin[1], z = n->bmax[2] - n->bmin[2];
-    return x * y + y * z + z * x;
-}
-/* The same in double, for the SAH statistic's sum. */
-static double node_half_area_d(const bvh_node *n) {
-    double x = (double)n->bmax[0] - n->bmin[0], y = (double)n->bmax[1] - n->bmin[1],
-           z = (double)n->bmax[2] - n->bmin[2];
-    return x * y + y * z + z * x;
-}
-
-/* A slot of a wide node: a binary node, its half area, and its triangles
- * [first, first + count) if it becomes a leaf slot (count < 0: an interior
- * node). */
-typedef struct {
-    int32_t node, first, count;
-    float area;
-} wide_slot;
-
-/* The collapse's state: the binary tree, the wide one being filled, and
- * the binary tree's SAH sum (each binary node is made a slot once). That
- * SAH (MacDonald & Booth 1990) is the expected cost of a ray through the
- * root's box, 1 per node visited and 1 per triangle tested, each weighted
- * by the node's area over the root's. */
-typedef struct {
-    const bvh_node *bin;
-    bvh4_node *out;
-    int32_t next, max_depth;
-    double sah;
-} collapse_state;
-
-/* A binary leaf is a leaf slot, an interior node an interior slot: every
- * interior node holds more than BVH4_LEAF_TRIS triangles (build_node). */
-static wide_slot make_slot(collapse_state *st, int32_t ni) {
-    const bvh_node *b = &st->bin[ni];
-    wide_slot s = {ni, b->offset, b->count > 0 ? b->count : -1, node_half_area(b)};
-    st->sah += node_half_area_d(b) * (b->count > 0 ? b->count : BVH_TRAVERSAL_COST);
-    return s;
-}
-
-/* The up to four slots of binary node ni's wide node: starting from ni
- * itself, the interior slot of largest area is replaced by its two
- * children until there are four or only leaves (the collapse of Dammertz et
- * al., "Shallow Bounding Volume Hierarchies for Fast SIMD Ray Tracing of
- * Incoherent Rays", EGSR 2008, with Embree's choice in its wide SAH
- * builders, bvh_builder_sah.h: the largest box is the one a ray most
- * likely enters, so opening it saves the most visits). The wide node of ni
- * itself is always made (the root's, or an interior slot's: `self`). */
-static int collapse_slots(collapse_state *st, wide_slot self, wide_slot slot[4]) {
-    int n = 1;
-    slot[0] = self;
-    while (n < 4) {
-        int best = -1;
-        float best_area = 0.0f;
-        for (int k = 0; k < n; k++) {
-            if (slot[k].count >= 0) continue;
-            if (best < 0 || slot[k].area > best_area) { best = k; best_area = slot[k].area; }
-        }
-        if (best < 0) break;
-        int32_t first = st->bin[slot[best].node].offset;
-        slot[best] = make_slot(st, first);
-        slot[n++] = make_slot(st, first + 1);
-    }
-    return n;
-}
-
-/* Fills wide node wi (at level `depth`) from the binary node of `self`;
- * the interior children of a node are allocated together, depth first. */
-static void collapse_fill(collapse_state *st, wide_slot self, int32_t wi, int32_t depth) {
-    wide_slot slot[4];
-    int n = collapse_slots(st, self, slot);
-    bvh4_node *w = &st->out[wi];
-    if (depth > st->max_depth) st->max_depth = depth;
-    for (int k = 0; k < 4; k++) {
-        if (k >= n) {
-            for (int a = 0; a < 3; a++) { w->bounds[a][k] = INFINITY; w->bounds[3 + a][k] = -INFINITY; }
-            w->child[k] = 0;
-            w->count[k] = 0;
-            continue;
-        }
-        const bvh_node *c = &st->bin[slot[k].node];
-        for (int a = 0; a < 3; a++) { w->bounds[a][k] = c->bmin[a]; w->bounds[3 + a][k] = c->bmax[a]; }
-        if (slot[k].count >= 0) {
-            w->child[k] = slot[k].first;
-            w->count[k] = slot[k].count;
-        } else {
-            w->child[k] = st->next++;
-            w->count[k] = -1;
-        }
-    }
-    for (int k = 0; k < n; k++)
-        if (slot[k].count < 0) collapse_fill(st, slot[k], w->child[k], depth + 1);
-}
-
-/* The binary tree (root at 0) into bvh->nodes; its SAH cost is kept. A wide
- * node is a binary interior node (or the root leaf), so the binary tree's
- * interior count bounds the wide one's: filled in an array of that size,
- * then shrunk in place (realloc; copied only if that moved it off its
- * alignment). Filling a scratch array and copying it touched twice the
- * pages. */
-static int bvh_collapse(bvh_t *bvh, const bvh_node *bin, int32_t bin_count) {
-    for (int a = 0; a < 3; a++) { bvh->bmin[a] = bin[0].bmin[a]; bvh->bmax[a] = bin[0].bmax[a]; }
-    int32_t bound = bin_count > 1 ? (bin_count - 1) / 2 : 1;
-    bvh4_node *nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)bound);
-    if (!nodes) return -1;
-    advise_huge_pages(nodes, sizeof(bvh4_node) * (size_t)bound);
-    collapse_state st = {bin, nodes, 1, 1, 0.0};
-    wide_slot root = make_slot(&st, 0);
-    double root_area = node_half_area_d(&bin[0]);
-    collapse_fill(&st, root, 0, 1);
-    bvh->sah = root_area > 0.0 ? st.sah / root_area : 0.0;
-    int32_t count = st.next, depth = st.max_depth;
-    size_t bytes = sizeof(bvh4_node) * (size_t)count;
-    bvh4_node *shrunk = realloc(nodes, bytes);
-    if (shrunk) nodes = shrunk;  /* else the larger array stays */
-    if ((uintptr_t)nodes % _Alignof(bvh4_node) != 0) {  /* realloc promises less alignment */
-        bvh4_node *aligned = aligned_alloc(_Alignof(bvh4_node), bytes);
-        if (aligned) memcpy(aligned, nodes, bytes);
-        free(nodes);
-        if (!aligned) return -1;
-        nodes = aligned;
-    }
-    bvh->nodes = nodes;
-    bvh->node_count = count;
-    bvh->depth = depth;
-    return 0;
-}
-
 double bvh_sah_cost(const bvh_t *bvh) { return bvh->sah; }
 
-/* The SAH cost as the binary tree's (collapse_state), of the wide tree: a
+/* The SAH cost as the binary tree's (build_wide), of the wide tree: a
  * node's area is its slot's in the parent (the root's: all triangles' box). */
 double bvh_sah_cost_wide(const bvh_t *bvh) {
     if (bvh->node_count == 0) return 0.0;
@@ -1155,9 +1171,9 @@ static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t 
 }
 #endif
 
-/* The binary tree's interior nodes are at most BVH_MAX_SAH_DEPTH levels of
- * SAH splits deep, then median splits halve a node until it is a leaf of at
- * most BVH_MAX_LEAF (fewer than 2^31 triangles: 28 levels). A wide node is a
+/* The binary splits are at most BVH_MAX_SAH_DEPTH levels of SAH splits
+ * deep, then median splits halve a node until it is a leaf of at most
+ * BVH_MAX_LEAF (fewer than 2^31 triangles: 28 levels). A wide node is a
  * binary interior node, and a path down the wide tree visits each binary
  * level at most once, so the wide tree is no deeper. A level defers at most
  * 3 slots, and a node briefly holds its 4 on the stack. */

@@ -1,21 +1,10 @@
-/* Bounding volume hierarchy over triangles: binned SAH build of a binary
- * tree, collapsed into a 4-wide one, stack traversal. */
+/* Bounding volume hierarchy over triangles: a 4-wide tree built from
+ * binned SAH binary splits, stack traversal. */
 #ifndef KAJIYA_BVH_H
 #define KAJIYA_BVH_H
 
 #include <stdint.h>
 #include "intersect.h"
-
-/* The build's binary node, 32 bytes. Leaf: count > 0 prims from `offset`.
- * Interior: count = -(axis+1), the children at `offset` and `offset + 1`.
- * bvh_build collapses the binary tree into the 4-wide one below, which is
- * all a built bvh_t keeps. */
-typedef struct {
-    float bmin[3];
-    int32_t offset;
-    float bmax[3];
-    int32_t count;
-} bvh_node;
 
 /* A 4-wide node, 128 bytes on two 64-byte lines: its children's boxes as
  * structure of arrays (one SSE slab test for all four) and their refs.
@@ -70,8 +59,8 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count);
 void bvh_free(bvh_t *bvh);
 /* The tree's SAH cost relative to the root's box (a quality measure for
- * benchmarks): 1 per node visited, 1 per triangle tested, of the binary tree
- * the build made (before its collapse into a 4-wide one). */
+ * benchmarks): 1 per node visited, 1 per triangle tested, of the binary
+ * splits the build made (which its 4-wide nodes group). */
 double bvh_sah_cost(const bvh_t *bvh);
 /* The same of the 4-wide tree: 1 per node visited (its four box tests). */
 double bvh_sah_cost_wide(const bvh_t *bvh);

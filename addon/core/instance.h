@@ -27,9 +27,8 @@ typedef struct {
     int32_t source;        /* index in the caller's instance list */
 } instance_t;
 
-/* A top-level node: as bvh_node (leaf: count > 0 instances from offset;
- * interior: left child follows, right at offset), its own type so the
- * bottom-level layout may change without touching this one. */
+/* A top-level node of a binary tree (leaf: count > 0 instances from
+ * offset; interior: left child follows, right at offset). */
 typedef struct {
     float bmin[3];
     int32_t offset;
