@@ -26,8 +26,8 @@ What each line measures:
   Mtris/s = triangles / the best time (wall), and its CPU time (the
   thread's own, which a busy machine inflates less). SAH: the tree's cost
   (1 per node visited, 1 per triangle tested, relative to the root box) of
-  the binary tree the build makes, and of the 4-wide tree it is collapsed
-  into (one visit there tests 4 boxes, so the two are not comparable).
+  the binary splits the build makes, and of the 4-wide tree made of them
+  (one visit there tests 4 boxes, so the two are not comparable).
   BVH nodes: the 4-wide tree's, 128 bytes each.
 - memory: `stats()['bytes']` (everything the core scene owns) per triangle.
 - camera rays: a pinhole grid of sqrt(R) x sqrt(R) rays through the scene's
