@@ -678,8 +678,8 @@ def print_table(res, have_embree):
     if have_embree:
         one = res.get("embree_build_1cpu_s")
         embree = (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads"
-                  + (f"; its build alone on one CPU {one:.3f} s = {res['triangles'] / one / 1e6:.2f} Mtris/s"
-                     if one else "") + ")")
+                  + (f"; its build alone on one CPU {one:.3f} s = {res['triangles'] / one / 1e6:.2f} Mtris/s,"
+                     f" Kajiya {one / res['build_s']:.2f}x its speed" if one else "") + ")")
     lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
                  f"= {res['build_mtris_cpu_s']:.2f} Mtris/s; the first {res['build_first_s']:.3f} s" + embree)
     if res.get("bvh_sah") is not None:
