@@ -12,9 +12,9 @@
  * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
  * bin edges with that mesh's rows, which passing tighter centroid bounds
  * down from the parents did not remove). Nodes of more than BVH_BIN_SAMPLES
- * triangles bin a subset of them (build_binned), and their boxes come from
+ * triangles bin a subset of them (split_binned), and their boxes come from
  * their children. Nodes of at most BVH_SWEEP_MAX triangles get an exact SAH
- * sweep instead of bins (sorted by networks, build_small) and choose
+ * sweep instead of bins (sorted by networks, split_small) and choose
  * between a leaf and a split by the SAH. Those binary splits are made
  * into the 4-wide tree's nodes as they are decided (build_wide), never
  * stored as a binary tree: collapsing a stored one made the whole build
@@ -322,7 +322,7 @@ static inline void small_costs(const f4 *lo, const f4 *hi, const uint8_t ord[3][
  * float bits made to order as integers, the low four bits replaced by the
  * position (unique keys; centroids within 16 ulps order by position, as
  * equal ones do: the order depends on the input order only). */
-static void build_small(builder *bd, int32_t start, int32_t end, const box4 *bounds, split_t *sp) {
+static void split_small(builder *bd, int32_t start, int32_t end, const box4 *bounds, split_t *sp) {
     int32_t n = end - start;
     prim_ref *r = bd->refs + start;
     f4 head[BVH_SWEEP_MAX], lo[BVH_SMALL_KEYS], hi[BVH_SMALL_KEYS];  /* head: lo and the id, to move */
@@ -543,7 +543,7 @@ static inline int32_t bin_two_sets(box4 bins[3][BVH_BINS], int32_t counts[3][BVH
  * NULL for a sampled node (more than BVH_BIN_SAMPLES references), whose box
  * comes from its children's once they are built: its samples' box goes to
  * *sample_box meanwhile. */
-static void build_binned(builder *bd, int32_t start, int32_t end, const box4 *bounds, int depth, split_t *sp,
+static void split_binned(builder *bd, int32_t start, int32_t end, const box4 *bounds, int depth, split_t *sp,
                          box4 *sample_box) {
     int32_t n = end - start;
     sp->mid = -1;
@@ -552,7 +552,7 @@ static void build_binned(builder *bd, int32_t start, int32_t end, const box4 *bo
         if (n > BVH_MAX_LEAF) split_at(bd, start, start + n / 2, end, sp);
         return;
     }
-    if (n <= BVH_SWEEP_MAX) { build_small(bd, start, end, bounds, sp); return; }
+    if (n <= BVH_SWEEP_MAX) { split_small(bd, start, end, bounds, sp); return; }
 
     /* Binned SAH over the three axes in one pass. A node larger than
      * BVH_BIN_SAMPLES references bins an evenly spaced subset of about that
@@ -629,7 +629,7 @@ static void build_binned(builder *bd, int32_t start, int32_t end, const box4 *bo
             for (int b = 0; b < BVH_BINS; b++) cost[a][b] = INFINITY;
             continue;
         }
-        /* As in build_small, indexed by the split (after bin b: left of it
+        /* As in split_small, indexed by the split (after bin b: left of it
          * bins 0..b, right b+1..); a side's box is empty only with no
          * triangle on it, and then its area is not used. */
         f4 ext_r[BVH_BINS], ext_l[BVH_BINS];
@@ -724,10 +724,10 @@ static void decide(builder *bd, bin_node *b, int32_t start, int32_t end, const b
     b->end = end;
     b->depth = depth;
     if (end - start > BVH_BIN_SAMPLES && depth < BVH_MAX_SAH_DEPTH) {
-        build_binned(bd, start, end, NULL, depth, &b->split, &b->box);  /* always split: n > BVH_MAX_LEAF */
+        split_binned(bd, start, end, NULL, depth, &b->split, &b->box);  /* always split: n > BVH_MAX_LEAF */
     } else {
         b->box = bounds ? *bounds : range_box(bd->refs, start, end);
-        build_binned(bd, start, end, &b->box, depth, &b->split, NULL);
+        split_binned(bd, start, end, &b->box, depth, &b->split, NULL);
     }
     b->area = box_half_area(&b->box);
 }
@@ -764,7 +764,7 @@ static double box_half_area_d(const box4 *b) {
  * largest box is the one a ray most likely enters, so opening it saves the
  * most visits); a sampled node is judged by its samples' box. The interior
  * slots' nodes are allocated together, then filled depth first. Every
- * interior node holds more than BVH4_LEAF_TRIS triangles (build_binned),
+ * interior node holds more than BVH4_LEAF_TRIS triangles (split_binned),
  * so a tree of n triangles has at most (n + 2) / 3 wide nodes (a node with
  * an interior slot has four slots; one of leaves only, five triangles or
  * more): bd->cap; -1 past it, which would be a bug. The binary tree's SAH

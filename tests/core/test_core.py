@@ -108,7 +108,7 @@ def test_bvh_boxes_hold_the_outliers_of_sampled_nodes():
 
 def exact_sweep_sah(tris):
     """The binary SAH cost of the tree bvh.c builds over at most 12 triangles
-    (build_small): at each node, every split of the triangles sorted by
+    (split_small): at each node, every split of the triangles sorted by
     centroid on each axis, the first cheapest in float32, as the C code
     computes it; a leaf at 4 or fewer, or at 8 or fewer when the SAH says so."""
     f = np.float32
@@ -152,7 +152,7 @@ def exact_sweep_sah(tris):
 
 def test_small_nodes_take_the_exact_sah_splits():
     """Nodes of up to 12 triangles sort their centroids on the three axes
-    with sorting networks (bvh.c, build_small) and take the cheapest of all
+    with sorting networks (bvh.c, split_small) and take the cheapest of all
     the splits: the tree's SAH cost is that of an exact sweep, for 5 to 12
     triangles in general position (a network that left some order unsorted
     would sweep splits that are not planes, and cost more)."""
