@@ -43,8 +43,7 @@ What each line measures:
   and triangles stay in each core's caches, its scaling pairs taken in turn
   with the camera test's: the T-thread ceiling this machine gives the same
   code at that moment, which the camera test's scaling is to be read
-  against (on this 2-vCPU VM it moves between about 1.7 and 2.0 from hour
-  to hour).
+  against (on this 2-vCPU VM 1.75-1.90 over nine runs in an afternoon).
 - path samples: `Scene.render_tile` over the image in 32x32 tiles, one thread
   vs T threads; Mpaths/s = pixel samples per second, Mrays/s counts every ray
   the integrator traced (camera, shadow, bounce).
@@ -248,12 +247,11 @@ def best_time(fn, repeats):
 def paired_scaling(tests, pairs):
     """For each (one, many) of tests: (the median over `pairs` alternations
     of one thread's time / T threads', the best one-thread and the best
-    T-thread time). The machine's
-    speed drifts within seconds here (single 2T/1T pairs of the same work
-    range 1.65-2.4), and best-of times taken apart pair a lucky one-thread
-    run with an unlucky T-thread one, or the reverse; several tests take
-    their pairs in turn, round by round, so that all see the same machine.
-    The caller has warmed them up."""
+    T-thread time). The machine's speed drifts within seconds here (single
+    2T/1T pairs of the same work range 1.65-2.4), and best-of times taken
+    apart pair a lucky one-thread run with an unlucky T-thread one, or the
+    reverse; several tests take their pairs in turn, round by round, so
+    that all see the same machine. The caller has warmed them up."""
     ratios, best_one, best_many = [[] for _ in tests], [math.inf] * len(tests), [math.inf] * len(tests)
     for _ in range(pairs):
         for k, (one, many) in enumerate(tests):

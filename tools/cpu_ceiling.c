@@ -3,9 +3,10 @@
  * same work), the median of 11 alternating pairs, as tools/bench.py takes
  * its scaling. "ilp": 8 independent multiply chains (limited by the core's
  * throughput, as the traversal's coherent camera rays are); "dep": one
- * chain (limited by latency). Two cores of their own give 2.0 for both;
- * two vCPUs that share a physical core, or a host that slows a core when
- * both run, give less, and most for "ilp". Not part of the build:
+ * chain (limited by latency). Two cores of their own would give 2.0 for
+ * both; two vCPUs that share a physical core, or a host that slows a core
+ * when both run, would give less, and most for "ilp" (this VM: 1.72-1.85
+ * and 1.87-1.96). Not part of the build:
  *
  *     cc -O2 -pthread tools/cpu_ceiling.c -o /tmp/cpu_ceiling && /tmp/cpu_ceiling
  */

@@ -18,7 +18,7 @@
  * between a leaf and a split by the SAH. Those binary splits are made
  * into the 4-wide tree's nodes as they are decided (build_wide), never
  * stored as a binary tree: collapsing a stored one made the whole build
- * 1-4% slower (paired builds of the 1M-triangle sphere and soup), its
+ * 0.5-4% slower (paired builds of the 1M-triangle sphere and soup), its
  * 32-byte nodes 19 MB of fresh pages at 1M triangles. The tree depends on
  * the input order only (no threads, no hashing). */
 #include "bvh.h"
