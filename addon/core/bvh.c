@@ -11,7 +11,7 @@
  * 4-wide tree) is 0.07% and 0.09% higher without it (of the sphere from 1K
  * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
  * bin edges with that mesh's rows, which passing tighter centroid bounds
- * down from the parents did not remove). Nodes of more than BVH_BIN_SAMPLES
+ * down from the parents did not remove). Nodes of more than BVH_BIN_WHOLE
  * triangles bin a subset of them (split_binned), and their boxes come from
  * their children. Nodes of at most BVH_SWEEP_MAX triangles get an exact SAH
  * sweep instead of bins (sorted by networks, split_small) and choose
@@ -44,9 +44,23 @@
 #ifndef BVH_TWO_SETS
 #define BVH_TWO_SETS 64
 #endif
-#ifndef BVH_BIN_SAMPLES
-#define BVH_BIN_SAMPLES 4096     /* bins at most about this many references of a node */
+/* A node of more than BVH_BIN_WHOLE references bins about an eighth of
+ * them, at least BVH_BIN_WHOLE and at most BVH_BIN_SAMPLES (sample_stride).
+ * Binning all references of the nodes up to 4096 (and 4096 samples of a
+ * larger one) took 1.04-1.06x the time (21 pairs each, the 1M-triangle
+ * sphere and soup; 7% more instructions) for trees of the same quality:
+ * the 4-wide SAH at 10K-2M triangles moved by -0.29..+0.29%, mean -0.01%.
+ * 512 samples at every level was faster still (0.91-0.93x) but its SAH
+ * 0.1-0.4% higher on the sphere at every size. */
+#ifndef BVH_BIN_WHOLE
+#define BVH_BIN_WHOLE 512
 #endif
+#ifndef BVH_BIN_SAMPLES
+#define BVH_BIN_SAMPLES 4096
+#endif
+/* A partition of more references than this (128 KB of them) asks for them
+ * ahead: they are not in the caches. */
+#define BVH_CACHED_REFS 4096
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 /* A node of at most this many triangles stays a leaf, unsplit: one leaf
  * slot of the 4-wide tree, its triangles tested together (one SSE screen,
@@ -489,7 +503,7 @@ static inline int32_t partition_loop(prim_ref *w, int32_t start, int32_t end, in
 static int32_t partition_refs(prim_ref *w, int32_t start, int32_t end, const float *clo, const float *scale,
                               int axis, int32_t split_bin) {
     const float c0 = clo[axis], s0 = scale[axis], below = (float)(split_bin + 1);
-    if (end - start > BVH_BIN_SAMPLES) return partition_loop(w, start, end, axis, c0, s0, below, 1);
+    if (end - start > BVH_CACHED_REFS) return partition_loop(w, start, end, axis, c0, s0, below, 1);
     return partition_loop(w, start, end, axis, c0, s0, below, 0);
 }
 
@@ -539,8 +553,16 @@ static inline int32_t bin_two_sets(box4 bins[3][BVH_BINS], int32_t counts[3][BVH
     return i;
 }
 
+/* Every how many references a node of n > BVH_BIN_WHOLE references bins
+ * (1 for a node up to twice that). */
+static inline int32_t sample_stride(int32_t n) {
+    int32_t samples = n / 8;
+    samples = samples < BVH_BIN_WHOLE ? BVH_BIN_WHOLE : samples > BVH_BIN_SAMPLES ? BVH_BIN_SAMPLES : samples;
+    return n / samples;
+}
+
 /* A node's split by binned SAH (a leaf: sp->mid < 0); bounds is its box,
- * NULL for a sampled node (more than BVH_BIN_SAMPLES references), whose box
+ * NULL for a sampled node (more than BVH_BIN_WHOLE references), whose box
  * comes from its children's once they are built: its samples' box goes to
  * *sample_box meanwhile. */
 static void split_binned(builder *bd, int32_t start, int32_t end, const box4 *bounds, int depth, split_t *sp,
@@ -555,11 +577,12 @@ static void split_binned(builder *bd, int32_t start, int32_t end, const box4 *bo
     if (n <= BVH_SWEEP_MAX) { split_small(bd, start, end, bounds, sp); return; }
 
     /* Binned SAH over the three axes in one pass. A node larger than
-     * BVH_BIN_SAMPLES references bins an evenly spaced subset of about that
-     * many: the SAH compares the sides' costs, which a subset of thousands
-     * estimates as well as the whole range (the counts' relative error is
-     * ~1/sqrt(samples per bin)), and the top levels then cost a partition
-     * each instead of a binning and a partition. Its bins are laid over the
+     * BVH_BIN_WHOLE references bins an evenly spaced subset of them
+     * (sample_stride): the SAH compares the sides' costs, which a subset of
+     * hundreds or thousands estimates as well as the whole range (the
+     * counts' relative error is ~1/sqrt(samples per bin)), and the upper
+     * levels then cost a partition each instead of a binning and a
+     * partition. Its bins are laid over the
      * samples' box (doubled), not over its own, which it does not know: the
      * partition gathering its children's boxes (which the sampled bins
      * would underestimate) was a third of the partition's instructions;
@@ -567,7 +590,7 @@ static void split_binned(builder *bd, int32_t start, int32_t end, const box4 *bo
      * binned whole gets its box from a pass that leaves its references in
      * the cache for its binning. A side with a sampled reference has a
      * reference, so the split still leaves both sides non-empty. */
-    const int32_t stride = n > BVH_BIN_SAMPLES ? n / BVH_BIN_SAMPLES : 1;
+    const int32_t stride = bounds ? 1 : sample_stride(n);
     const prim_ref *r = bd->refs;
     float clo[4], chi[4], sc[3];
     if (bounds) {
@@ -723,7 +746,7 @@ static void decide(builder *bd, bin_node *b, int32_t start, int32_t end, const b
     b->start = start;
     b->end = end;
     b->depth = depth;
-    if (end - start > BVH_BIN_SAMPLES && depth < BVH_MAX_SAH_DEPTH) {
+    if (end - start > BVH_BIN_WHOLE && depth < BVH_MAX_SAH_DEPTH) {
         split_binned(bd, start, end, NULL, depth, &b->split, &b->box);  /* always split: n > BVH_MAX_LEAF */
     } else {
         b->box = bounds ? *bounds : range_box(bd->refs, start, end);

@@ -78,8 +78,8 @@ def test_bvh_closest_hit_matches_brute_force():
 
 
 def test_bvh_boxes_hold_the_outliers_of_sampled_nodes():
-    """Nodes of more than 4096 triangles choose their split from a subset of
-    them (bvh.c, BVH_BIN_SAMPLES); every triangle must still lie in its
+    """Nodes of more than 512 triangles choose their split from a subset of
+    them (bvh.c, BVH_BIN_WHOLE); every triangle must still lie in its
     nodes' boxes. A dense cluster of 20000 and 64 lone triangles far out,
     scattered through the input: each lone one is the first hit of a ray
     from beyond it, which a box that misses it would not let through."""
