@@ -55,9 +55,12 @@ def brute_force(tris, o, d):
     return best_t, best_i
 
 
-def test_bvh_closest_hit_matches_brute_force():
+@pytest.mark.parametrize("n_tris", [500, 900, 3000])
+def test_bvh_closest_hit_matches_brute_force(n_tris):
+    """500 triangles are binned whole; a node of 900 bins all of them but
+    boxes them itself (bvh.c, sample_stride 1); 3000 bin every fifth."""
     rng = np.random.default_rng(7)
-    tris = random_triangles(rng, 500)
+    tris = random_triangles(rng, n_tris)
     n = len(tris)
     scene = build([(tris.reshape(-1, 3), np.arange(3 * n, dtype=np.int32).reshape(n, 3), 0)], [GREY])
     n_rays = 1000
@@ -77,28 +80,37 @@ def test_bvh_closest_hit_matches_brute_force():
     assert np.all(np.abs(t[differ] - ref_t[differ]) < 1e-4)
 
 
-def test_bvh_boxes_hold_the_outliers_of_sampled_nodes():
+@pytest.mark.parametrize("n_cluster, n_lone, grouped", [(20000, 64, False), (1020, 4, True)])
+def test_bvh_boxes_hold_the_outliers_of_sampled_nodes(n_cluster, n_lone, grouped):
     """Nodes of more than 512 triangles choose their split from a subset of
     them (bvh.c, BVH_BIN_WHOLE); every triangle must still lie in its
-    nodes' boxes. A dense cluster of 20000 and 64 lone triangles far out,
-    scattered through the input: each lone one is the first hit of a ray
-    from beyond it, which a box that misses it would not let through."""
+    nodes' boxes. A dense cluster and lone triangles far out, scattered
+    through the input: each lone one is the first hit of a ray from beyond
+    it, which a box that misses it would not let through. The lone ones lie
+    all around 20000, or four on one side of 1020: that root (every second
+    triangle sampled) splits them off into a leaf, whose box must be its
+    own, not its samples'."""
     rng = np.random.default_rng(11)
-    cluster = rng.uniform(-1, 1, (20000, 1, 3)) + rng.normal(0, 0.01, (20000, 3, 3))
-    d = rng.normal(size=(64, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    centre = 10.0 * d
-    lone = centre[:, None, :] + rng.normal(0, 0.05, (64, 3, 3))
+    cluster = rng.uniform(-1, 1, (n_cluster, 1, 3)) + rng.normal(0, 0.01, (n_cluster, 3, 3))
+    if grouped:
+        d = np.tile((1.0, 0.0, 0.0), (n_lone, 1))
+        yz = np.array([(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)])  # apart: no ray meets two
+        centre = (10.0, 0.0, 0.0) + np.c_[np.zeros(n_lone), yz]
+    else:
+        d = rng.normal(size=(n_lone, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        centre = 10.0 * d
+    lone = centre[:, None, :] + rng.normal(0, 0.05, (n_lone, 3, 3))
     tris = cluster.astype(np.float32)
-    at = np.sort(rng.choice(20000 + 64, 64, replace=False))
-    tris = np.insert(tris, at - np.arange(64), lone.astype(np.float32), axis=0)
+    at = np.sort(rng.choice(n_cluster + n_lone, n_lone, replace=False))
+    tris = np.insert(tris, at - np.arange(n_lone), lone.astype(np.float32), axis=0)
     n = len(tris)
     scene = build([(tris.reshape(-1, 3), np.arange(3 * n, dtype=np.int32).reshape(n, 3), 0)], [GREY])
     aim = tris[at].astype(np.float64).mean(axis=1)  # each lone triangle's centroid
     o = (aim + 5.0 * d).astype(np.float32)
     dirs = (-d).astype(np.float32)
-    t = np.empty(64, np.float32)
-    prim = np.empty(64, np.int32)
+    t = np.empty(n_lone, np.float32)
+    prim = np.empty(n_lone, np.int32)
     scene.trace_rays(o.ravel(), dirs.ravel(), t, prim)
     ref_t, ref_i = brute_force(tris, o.astype(np.float64), dirs.astype(np.float64))
     assert np.isfinite(ref_t).all()
