@@ -21,8 +21,10 @@ thread scaling, and (with `embreex` installed) the same rays through Embree.
 What each line measures:
 - export: `export.export_scene` (Blender depsgraph -> numpy), .blend only.
 - BVH build: the `_core.Scene(...)` constructor (validation, copies, binned
-  SAH BVH), the best of --repeats (as Embree's one-CPU build below), and the
-  first (cold: the process's first touch of that much fresh memory);
+  SAH BVH), the best of --build-repeats (default 5, as Embree's one-CPU
+  build below: a build is a fifth of a second, and this machine's speed
+  moves within seconds), and the first (cold: the process's first touch of
+  that much fresh memory);
   Mtris/s = triangles / the best time (wall), and its CPU time (the
   thread's own, which a busy machine inflates less). SAH: the tree's cost
   (1 per node visited, 1 per triangle tested, relative to the root box) of
@@ -58,7 +60,7 @@ What each line measures:
   surface; the 99.9th percentile is the typical agreement).
 
 Each timing is the best of --repeats runs (default 2) after one warm-up call
-(the build: the best of --repeats, the first of them cold); the T-thread
+(the build: the best of --build-repeats, the first of them cold); the T-thread
 ones (and the cached test's one-thread one), the best of the scaling's 11 pairs.
 One-thread ray figures are also given in CPU time (time.thread_time of the
 calling thread: Embree's rtcIntersect1 loop runs there too).
@@ -399,6 +401,7 @@ def main(argv=None):
     p.add_argument("--spp", type=int, default=4)
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--build-repeats", type=int, default=5)
     p.add_argument("--no-embree", action="store_true")
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--scaling", action="store_true")
@@ -435,10 +438,10 @@ def main(argv=None):
         if warnings:
             res["export_warnings"] = warnings
 
-    # The best of --repeats builds, as Embree's one-CPU build is timed; the
-    # first (the process's first touch of that much memory) is kept too.
+    # The best of --build-repeats builds, as Embree's one-CPU build is timed;
+    # the first (the process's first touch of that much memory) is kept too.
     builds = []
-    for r in range(max(1, args.repeats)):
+    for r in range(max(1, args.build_repeats)):
         if r:
             del scene
         c0, t0 = time.thread_time(), time.perf_counter()
@@ -447,6 +450,7 @@ def main(argv=None):
     res["build_s"] = min(b[0] for b in builds)
     res["build_cpu_s"] = min(b[1] for b in builds)
     res["build_first_s"] = builds[0][0]
+    res["build_repeats"] = len(builds)
     st = scene.stats()
     ntri = st["triangles"]
     res.update(triangles=ntri, bvh_nodes=st["bvh_nodes"], bytes=st["bytes"], bvh_sah=st.get("bvh_sah"),
@@ -468,7 +472,7 @@ def main(argv=None):
             embree = es
             res["embree_build_s"] = t_eb
             if hasattr(os, "sched_setaffinity"):
-                res["embree_build_1cpu_s"] = embree_build_one_cpu(V, T, args.repeats)
+                res["embree_build_1cpu_s"] = embree_build_one_cpu(V, T, max(1, args.build_repeats))
             res["embree_version"] = _embreex_version()
         except ImportError:
             res["embree"] = "embreex not installed"
@@ -678,7 +682,8 @@ def print_table(res, have_embree):
         embree = (f"   (Embree: {res['embree_build_s']:.3f} s, its own threads"
                   + (f"; its build alone on one CPU {one:.3f} s = {res['triangles'] / one / 1e6:.2f} Mtris/s,"
                      f" Kajiya {one / res['build_s']:.2f}x its speed" if one else "") + ")")
-    lines.append(f"BVH build    {res['build_s']:.3f} s   {res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
+    lines.append(f"BVH build    {res['build_s']:.3f} s (best of {res['build_repeats']})   "
+                 f"{res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
                  f"= {res['build_mtris_cpu_s']:.2f} Mtris/s; the first {res['build_first_s']:.3f} s" + embree)
     if res.get("bvh_sah") is not None:
         wide = f"; 4-wide tree {res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else ""
