@@ -58,6 +58,7 @@
 #ifndef BVH_BIN_SAMPLES
 #define BVH_BIN_SAMPLES 4096
 #endif
+_Static_assert(BVH_BIN_WHOLE >= 1 && BVH_BIN_WHOLE <= BVH_BIN_SAMPLES, "sample_stride's bounds on the samples");
 /* A partition of more references than this (128 KB of them) asks for them
  * ahead: they are not in the caches. */
 #define BVH_CACHED_REFS 4096
