@@ -50,7 +50,7 @@
  * larger one) took 1.04-1.06x the time (21 pairs each, the 1M-triangle
  * sphere and soup; 7% more instructions) for trees of the same quality:
  * the 4-wide SAH at 10K-2M triangles moved by -0.29..+0.29%, mean -0.01%.
- * 512 samples at every level was faster still (0.91-0.93x) but its SAH
+ * 512 samples at every level was faster still (0.90-0.93x) but its SAH
  * 0.1-0.4% higher on the sphere at every size. */
 #ifndef BVH_BIN_WHOLE
 #define BVH_BIN_WHOLE 512
