@@ -49,9 +49,10 @@
  * Binning all references of the nodes up to 4096 (and 4096 samples of a
  * larger one) took 1.04-1.06x the time (21 pairs each, the 1M-triangle
  * sphere and soup; 7% more instructions) for trees of the same quality:
- * the 4-wide SAH at 10K-2M triangles moved by -0.29..+0.29%, mean -0.01%.
- * 512 samples at every level was faster still (0.90-0.93x) but its SAH
- * 0.1-0.4% higher on the sphere at every size. */
+ * at 10K-2M triangles the 4-wide SAH of these differs from theirs by
+ * -0.29..+0.29%, -0.01% on average. 512 samples at every level was faster
+ * still (0.90-0.93x), but its SAH 0.1-0.4% higher on the sphere at every
+ * size. */
 #ifndef BVH_BIN_WHOLE
 #define BVH_BIN_WHOLE 512
 #endif
@@ -583,14 +584,14 @@ static void split_binned(builder *bd, int32_t start, int32_t end, const box4 *bo
      * hundreds or thousands estimates as well as the whole range (the
      * counts' relative error is ~1/sqrt(samples per bin)), and the upper
      * levels then cost a partition each instead of a binning and a
-     * partition. Its bins are laid over the
-     * samples' box (doubled), not over its own, which it does not know: the
-     * partition gathering its children's boxes (which the sampled bins
-     * would underestimate) was a third of the partition's instructions;
-     * its box is its children's instead, and a child small enough to be
-     * binned whole gets its box from a pass that leaves its references in
-     * the cache for its binning. A side with a sampled reference has a
-     * reference, so the split still leaves both sides non-empty. */
+     * partition. Its bins are laid over the samples' box (doubled), not
+     * over its own, which it does not know: the partition gathering its
+     * children's boxes (which the sampled bins would underestimate) was a
+     * third of the partition's instructions; its box is its children's
+     * instead, and a child small enough to be binned whole gets its box
+     * from a pass that leaves its references in the cache for its binning.
+     * A side with a sampled reference has a reference, so the split still
+     * leaves both sides non-empty. */
     const int32_t stride = bounds ? 1 : sample_stride(n);
     const prim_ref *r = bd->refs;
     float clo[4], chi[4], sc[3];
