@@ -20,7 +20,7 @@ def test_native_core(extra):
     if shutil.which(cc) is None:
         pytest.skip(f"no C compiler ({cc!r} not on PATH): native core tests not run")
     # The runner's binary links its own sanitizer runtimes; a preload from
-    # tools/sanitize.sh would load them into the compiler as well.
+    # tools/dev/sanitize.sh would load them into the compiler as well.
     env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "ASAN_OPTIONS", "UBSAN_OPTIONS")}
     if extra:
         env["EXTRA_CFLAGS"] = (env.get("EXTRA_CFLAGS", "") + " " + extra).strip()

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The README's test command: the whole suite, then the whole suite once more
 # against a build of the core with AddressSanitizer and UBSan
-# (tools/sanitize.sh). For a quick loop while developing:
+# (tools/dev/sanitize.sh). For a quick loop while developing:
 #   .venv/bin/python -m pytest -q tests
 set -euo pipefail
 cd "$(dirname "$0")/.."
 .venv/bin/python -m pytest -q tests
-./tools/sanitize.sh
+./tools/dev/sanitize.sh

@@ -7,7 +7,7 @@
  * comes from its parent's bins, never from a pass of its own, and its bins
  * are laid over that box (doubled, as the centroids are), not over its
  * centroids' box: gathering that box in the partition cost 13% of the
- * build, and the SAH of the 1M-triangle sphere and soup (tools/bench.py,
+ * build, and the SAH of the 1M-triangle sphere and soup (tools/bench/bench.py,
  * 4-wide tree) is 0.07% and 0.09% higher without it (of the sphere from 1K
  * to 400K triangles 0.0-0.3% higher, but 3.3% at 10K: a resonance of the
  * bin edges with that mesh's rows, which passing tighter centroid bounds
@@ -69,7 +69,7 @@ _Static_assert(BVH_BIN_WHOLE >= 1 && BVH_BIN_WHOLE <= BVH_BIN_SAMPLES, "sample_s
  * tri4_candidates) instead of a node of two small leaves (which was most
  * of the bottom level: 42% of the nodes had two slots). 18% less memory on
  * the 1M-triangle sphere, throughput within the noise; 8 was no faster
- * (tools/bench_ab.py). A collapse of the binary tree used to merge such
+ * (tools/bench/bench_ab.py). A collapse of the binary tree used to merge such
  * subtrees after the build had split them; not splitting them makes the
  * same 4-wide tree (but for the order of a leaf's triangles) in 12% less
  * build time. The binary tree's SAH (bvh_sah_cost) is 3.5% higher for

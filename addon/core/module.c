@@ -1,29 +1,14 @@
 /* The Python binding, nothing else: buffers in, validation, a Scene object
- * whose render_tile releases the GIL. Built against the limited C API of
- * Python 3.11, so one abi3 binary loads in every Python from 3.11 on. */
-#define Py_LIMITED_API 0x030B0000
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+ * whose render_tile releases the GIL. The entry points only the tests and
+ * benchmarks call live in testing.c, as the submodule _core.testing. */
 
 #include <stdlib.h>
 
-#include "integrator.h"
-
-typedef struct {
-    PyObject_HEAD
-    scene_t *scene;
-    int64_t bytes;
-    /* A Scene made by with_camera shares the data of `base` (which it keeps
-     * alive) and owns only its scene_t: camera, resolution, cancel flag. */
-    PyObject *base;
-} SceneObject;
+#include "binding.h"
 
 /* ---- buffers ----------------------------------------------------------- */
 
-/* A C-contiguous buffer of 4-byte items of kind 'f' (float32) or 'i'
- * (int32), as numpy hands them over without a copy. */
-static int get_buffer(PyObject *obj, const char *name, char kind, int writable,
-                      Py_buffer *view, Py_ssize_t *count) {
+int get_buffer(PyObject *obj, const char *name, char kind, int writable, Py_buffer *view, Py_ssize_t *count) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(obj, view, flags) != 0) {
         PyErr_Format(PyExc_TypeError, "%s: expected a contiguous%s buffer", name,
@@ -45,19 +30,11 @@ static int get_buffer(PyObject *obj, const char *name, char kind, int writable,
     return 0;
 }
 
-typedef struct {
-    PyObject *obj;
-    const char *name;
-    char kind;
-    int writable;
-} buffer_spec;
-
-static void release_buffers(Py_buffer *views, int n) {
+void release_buffers(Py_buffer *views, int n) {
     for (int i = 0; i < n; i++) PyBuffer_Release(&views[i]);
 }
 
-/* All of them or none: on failure the ones already held are released. */
-static int get_buffers(const buffer_spec *spec, int n, Py_buffer *views, Py_ssize_t *counts) {
+int get_buffers(const buffer_spec *spec, int n, Py_buffer *views, Py_ssize_t *counts) {
     for (int i = 0; i < n; i++)
         if (get_buffer(spec[i].obj, spec[i].name, spec[i].kind, spec[i].writable, &views[i], &counts[i])) {
             release_buffers(views, i);
@@ -246,126 +223,6 @@ fail:
     scene_free(sc);
     return NULL;
 }
-
-/* ---- BSDF functions, for the statistical tests of sample() against pdf() -- */
-
-static int parse_material(PyObject *o, material_t *mat) {
-    Py_buffer b;
-    Py_ssize_t n;
-    if (get_buffer(o, "material", 'f', 0, &b, &n)) return -1;
-    int rc = n == MATERIAL_FLOATS ? material_from_row(mat, b.buf) : -1;
-    PyBuffer_Release(&b);
-    if (rc) PyErr_Format(PyExc_ValueError, "material: expected a valid row of %d floats", MATERIAL_FLOATS);
-    return rc;
-}
-
-/* bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True):
- * n samples from 2n uniforms u; a failed sample has pdf 0, weight 0. */
-static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
-    (void)mod;
-    static char *kwlist[] = {"material", "wo", "u", "wi", "weight", "pdf", "delta", "entering", NULL};
-    PyObject *o_m, *o_u, *o_wi, *o_w, *o_p, *o_d;
-    float wx, wy, wz;
-    int entering = 1;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOOOO|p", kwlist, &o_m, &wx, &wy, &wz, &o_u, &o_wi,
-                                     &o_w, &o_p, &o_d, &entering))
-        return NULL;
-    material_t mat;
-    if (parse_material(o_m, &mat)) return NULL;
-    const buffer_spec spec[5] = {{o_u, "u", 'f', 0}, {o_wi, "wi", 'f', 1}, {o_w, "weight", 'f', 1},
-                                 {o_p, "pdf", 'f', 1}, {o_d, "delta", 'i', 1}};
-    Py_buffer v[5];
-    Py_ssize_t c[5];
-    if (get_buffers(spec, 5, v, c)) return NULL;
-    PyObject *ret = NULL;
-    Py_ssize_t n = c[0] / 2;
-    if (c[0] % 2 || c[1] != 3 * n || c[2] != 3 * n || c[3] != n || c[4] != n) {
-        PyErr_SetString(PyExc_ValueError, "u: 2n floats; wi, weight: 3n; pdf, delta: n");
-        goto done;
-    }
-    bsdf_t b;
-    bsdf_init(&b, &mat, NULL, entering);
-    vec3 wo = v3(wx, wy, wz);
-    const float *u = v[0].buf;
-    float *wi = v[1].buf, *w = v[2].buf, *p = v[3].buf;
-    int32_t *d = v[4].buf;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < n; i++) {
-        bsdf_sample_t s;
-        if (bsdf_sample(&b, wo, u[2 * i], u[2 * i + 1], &s)) {
-            wi[3 * i] = s.wi.x; wi[3 * i + 1] = s.wi.y; wi[3 * i + 2] = s.wi.z;
-            w[3 * i] = s.weight.x; w[3 * i + 1] = s.weight.y; w[3 * i + 2] = s.weight.z;
-            p[i] = s.pdf; d[i] = s.delta;
-        } else {
-            wi[3 * i] = wi[3 * i + 1] = wi[3 * i + 2] = 0.0f;
-            w[3 * i] = w[3 * i + 1] = w[3 * i + 2] = 0.0f;
-            p[i] = 0.0f; d[i] = -1;
-        }
-    }
-    Py_END_ALLOW_THREADS
-    ret = Py_None;
-    Py_INCREF(ret);
-done:
-    release_buffers(v, 5);
-    return ret;
-}
-
-/* bsdf_eval(material, wo, wi, f, pdf, entering=True): f (3n) and pdf (n) at n directions. */
-static PyObject *py_bsdf_eval(PyObject *mod, PyObject *args, PyObject *kw) {
-    (void)mod;
-    static char *kwlist[] = {"material", "wo", "wi", "f", "pdf", "entering", NULL};
-    PyObject *o_m, *o_wi, *o_f, *o_p;
-    float wx, wy, wz;
-    int entering = 1;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOO|p", kwlist, &o_m, &wx, &wy, &wz, &o_wi, &o_f, &o_p,
-                                     &entering))
-        return NULL;
-    material_t mat;
-    if (parse_material(o_m, &mat)) return NULL;
-    const buffer_spec spec[3] = {{o_wi, "wi", 'f', 0}, {o_f, "f", 'f', 1}, {o_p, "pdf", 'f', 1}};
-    Py_buffer v[3];
-    Py_ssize_t c[3];
-    if (get_buffers(spec, 3, v, c)) return NULL;
-    PyObject *ret = NULL;
-    Py_ssize_t n = c[0] / 3;
-    if (c[0] % 3 || c[1] != c[0] || c[2] != n) {
-        PyErr_SetString(PyExc_ValueError, "wi, f: 3n floats; pdf: n");
-        goto done;
-    }
-    bsdf_t b;
-    bsdf_init(&b, &mat, NULL, entering);
-    vec3 wo = v3(wx, wy, wz);
-    const float *wi = v[0].buf;
-    float *f = v[1].buf, *p = v[2].buf;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < n; i++) {
-        vec3 w = v3(wi[3 * i], wi[3 * i + 1], wi[3 * i + 2]);
-        vec3 fv = bsdf_eval(&b, wo, w);
-        f[3 * i] = fv.x; f[3 * i + 1] = fv.y; f[3 * i + 2] = fv.z;
-        p[i] = bsdf_pdf(&b, wo, w);
-    }
-    Py_END_ALLOW_THREADS
-    ret = Py_None;
-    Py_INCREF(ret);
-done:
-    release_buffers(v, 3);
-    return ret;
-}
-
-static PyObject *py_fresnel(PyObject *mod, PyObject *args) {
-    (void)mod;
-    float c, eta;
-    if (!PyArg_ParseTuple(args, "ff", &c, &eta)) return NULL;
-    return PyFloat_FromDouble(fresnel_dielectric(c, eta));
-}
-
-static PyMethodDef module_methods[] = {
-    {"bsdf_sample", (PyCFunction)(void (*)(void))py_bsdf_sample, METH_VARARGS | METH_KEYWORDS,
-     "bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True): n samples of a material row."},
-    {"bsdf_eval", (PyCFunction)(void (*)(void))py_bsdf_eval, METH_VARARGS | METH_KEYWORDS,
-     "bsdf_eval(material, wo, wi, f, pdf, entering=True): f and the sampling pdf at n directions."},
-    {"fresnel_dielectric", py_fresnel, METH_VARARGS, "fresnel_dielectric(cos_i, eta) -> F"},
-    {NULL, NULL, 0, NULL}};
 
 /* ---- images, environment and caustic targets ---------------------------- */
 
@@ -716,7 +573,7 @@ static void Scene_dealloc(PyObject *self_) {
     Py_DECREF(tp);
 }
 
-static scene_t *require_scene(SceneObject *self) {
+scene_t *require_scene(SceneObject *self) {
     if (!self->scene) PyErr_SetString(PyExc_RuntimeError, "Scene was not built");
     return self->scene;
 }
@@ -786,57 +643,6 @@ done:
     for (int b = 0; b < NB; b++)
         if (held[b]) PyBuffer_Release(&views[b]);
     if (have_act) PyBuffer_Release(&act);
-    return ret;
-}
-
-/* Closest hits of a batch of rays, for tests and benchmarks of the BVH:
- * t = inf and prim = -1 where a ray misses; prim is the input triangle. */
-static PyObject *Scene_trace_rays(PyObject *self_, PyObject *args) {
-    scene_t *sc = require_scene((SceneObject *)self_);
-    if (!sc) return NULL;
-    PyObject *o_o, *o_d, *o_t, *o_p, *o_i = Py_None;
-    if (!PyArg_ParseTuple(args, "OOOO|O", &o_o, &o_d, &o_t, &o_p, &o_i)) return NULL;
-    int have_inst = o_i != Py_None;
-    const buffer_spec spec[5] = {{o_o, "origins", 'f', 0}, {o_d, "directions", 'f', 0}, {o_t, "t", 'f', 1},
-                                 {o_p, "prim", 'i', 1}, {o_i, "inst", 'i', 1}};
-    Py_buffer v[5];
-    Py_ssize_t c[5];
-    int nbuf = have_inst ? 5 : 4;
-    if (get_buffers(spec, nbuf, v, c)) return NULL;
-    PyObject *ret = NULL;
-    Py_ssize_t n = c[0] / 3;
-    if (c[0] % 3 || c[1] != c[0] || c[2] != n || c[3] != n || (have_inst && c[4] != n)) {
-        PyErr_SetString(PyExc_ValueError, "origins and directions: 3n floats; t, prim and inst: n items");
-        goto done;
-    }
-    const float *o = v[0].buf, *d = v[1].buf;
-    float *t = v[2].buf;
-    int32_t *p = v[3].buf, *ins = have_inst ? v[4].buf : NULL;
-    Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < n; i++) {
-        ray_t r = ray_make(v3(o[3 * i], o[3 * i + 1], o[3 * i + 2]), v3(d[3 * i], d[3 * i + 1], d[3 * i + 2]));
-        hit_t h;
-        int32_t hi = -1;
-        if (scene_intersect(sc, &r, INFINITY, &h)) {
-            t[i] = h.t;
-            if (h.inst >= 0) {
-                const instance_t *in = &sc->instances.instances[h.inst];
-                p[i] = sc->instances.meshes[in->mesh].bvh.tri_index[h.prim];
-                hi = in->source;
-            } else {
-                p[i] = sc->bvh.tri_index[h.prim];
-            }
-        } else {
-            t[i] = INFINITY;
-            p[i] = -1;
-        }
-        if (ins) ins[i] = hi;
-    }
-    Py_END_ALLOW_THREADS
-    ret = Py_None;
-    Py_INCREF(ret);
-done:
-    release_buffers(v, nbuf);
     return ret;
 }
 
@@ -924,11 +730,6 @@ static PyMethodDef Scene_methods[] = {
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"
      "given: depth (w*h, the first sample's camera z-depth, 0 on a miss), normal, albedo and\n"
      "denoising_normal (w*h*3, means). Returns rays traced, non-finite samples dropped, completed."},
-    {"trace_rays", Scene_trace_rays, METH_VARARGS,
-     "trace_rays(origins, directions, t, prim, inst=None): closest hits of n rays (float32 3n,\n"
-     "3n; out float32 n, int32 n, int32 n); a miss gives t = inf, prim = -1; prim is the input\n"
-     "triangle of the world mesh or, where inst >= 0, of that instance's mesh (inst: the index\n"
-     "in instance_mesh). Releases the GIL."},
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"with_camera", Scene_with_camera, METH_VARARGS,
      "with_camera(camera, width, height) -> Scene\n"
@@ -953,7 +754,7 @@ static PyType_Slot Scene_slots[] = {
 static PyType_Spec Scene_spec = {"kajiya._core.Scene", sizeof(SceneObject), 0, Py_TPFLAGS_DEFAULT, Scene_slots};
 
 static struct PyModuleDef core_module = {PyModuleDef_HEAD_INIT, "_core",
-                                         "Kajiya's native path-tracing core.", -1, module_methods, NULL, NULL, NULL, NULL};
+                                         "Kajiya's native path-tracing core.", -1, NULL, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__core(void) {
     PyObject *m = PyModule_Create(&core_module);
@@ -964,7 +765,14 @@ PyMODINIT_FUNC PyInit__core(void) {
         Py_DECREF(m);
         return NULL;
     }
+    PyObject *testing = testing_module_create(tp);
     Py_DECREF(tp);
+    if (!testing || PyModule_AddObjectRef(m, "testing", testing) != 0) {
+        Py_XDECREF(testing);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_DECREF(testing);
     if (PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
         PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||
         PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||

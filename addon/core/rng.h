@@ -99,9 +99,6 @@ static inline uint32_t sobol_pixel_seed(uint32_t seed, uint32_t px, uint32_t py)
 static inline uint32_t sobol_shuffle_reversed(uint32_t index_reversed, uint32_t h) {
     return reverse_bits(owen_reversed(index_reversed, h ^ 0xa511e9b3u));
 }
-static inline uint32_t sobol_shuffle(uint32_t index, uint32_t h) {
-    return sobol_shuffle_reversed(reverse_bits(index), h);
-}
 
 static inline uint32_t sobol_dim_hash(uint32_t pixel, uint32_t dim) {
     return pcg_hash(pixel ^ pcg_hash(dim));
@@ -114,25 +111,22 @@ static inline void sobol_burley_2d_shuffled(uint32_t h, uint32_t j, float *u, fl
     *u = bits_to_unit(reverse_bits(owen_reversed(j, h ^ 0x63d83595u)));
     *v = bits_to_unit(reverse_bits(owen_reversed(sobol_dim1_reversed(j), h ^ 0x8ca1f1b5u)));
 }
-static inline void sobol_burley_2d_hashed(uint32_t h, uint32_t index, float *u, float *v) {
-    sobol_burley_2d_shuffled(h, sobol_shuffle(index, h), u, v);
-}
 
 /* A 1D dimension: the first coordinate of its own pair (a shuffled,
  * scrambled van der Corput sequence, stratified in 1D). */
 static inline float sobol_burley_1d_shuffled(uint32_t h, uint32_t j) {
     return bits_to_unit(reverse_bits(owen_reversed(j, h ^ 0x63d83595u)));
 }
-static inline float sobol_burley_1d_hashed(uint32_t h, uint32_t index) {
-    return sobol_burley_1d_shuffled(h, sobol_shuffle(index, h));
-}
 
+/* Point `index` of dimension `dim` of a pixel, without a sampler's caches. */
 static inline void sobol_burley_2d(uint32_t pixel, uint32_t index, uint32_t dim, float *u, float *v) {
-    sobol_burley_2d_hashed(sobol_dim_hash(pixel, dim), index, u, v);
+    uint32_t h = sobol_dim_hash(pixel, dim);
+    sobol_burley_2d_shuffled(h, sobol_shuffle_reversed(reverse_bits(index), h), u, v);
 }
 
 static inline float sobol_burley_1d(uint32_t pixel, uint32_t index, uint32_t dim) {
-    return sobol_burley_1d_hashed(sobol_dim_hash(pixel, dim), index);
+    uint32_t h = sobol_dim_hash(pixel, dim);
+    return sobol_burley_1d_shuffled(h, sobol_shuffle_reversed(reverse_bits(index), h));
 }
 
 /* One path's sampler: the pixel's Sobol' seed, the path's index among the

@@ -1,7 +1,7 @@
 """The packaged extension in a real Blender binary.
 
 Debian trixie's Blender 4.3.2 (Python 3.13) in a cached chroot
-(tools/provision_blender.sh; $BLENDER, a Blender >= 4.2 executable, is used
+(tools/dev/provision_blender.sh; $BLENDER, a Blender >= 4.2 executable, is used
 instead when set). The test builds dist/kajiya-<v>-linux_x64.zip
 (tools/build_extension.sh), validates it with Blender's validator, installs it
 with `blender --command extension install-file -r user_default -e`, and
@@ -43,7 +43,7 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-PROVISION = os.path.join(ROOT, "tools", "provision_blender.sh")
+PROVISION = os.path.join(ROOT, "tools", "dev", "provision_blender.sh")
 BUILD = os.path.join(ROOT, "tools", "build_extension.sh")
 VENV_PY = os.path.join(ROOT, ".venv", "bin", "python")
 RESOLUTION, SAMPLES, SEED = 32, 16, 0
@@ -120,7 +120,7 @@ class Blender:
         self.external = bool(os.environ.get("BLENDER"))
         if not self.external and os.geteuid() != 0:
             pytest.skip("SKIPPED LOUDLY: the Blender binary test needs root to create its chroot "
-                        "(tools/provision_blender.sh), or BLENDER=/path/to/blender (>= 4.2)")
+                        "(tools/dev/provision_blender.sh), or BLENDER=/path/to/blender (>= 4.2)")
         if not self.external and not all(shutil.which(t) for t in ("chroot", "unshare")):
             pytest.skip("SKIPPED LOUDLY: the Blender binary test needs chroot and unshare "
                         "(or BLENDER=/path/to/blender)")

@@ -1,7 +1,7 @@
 """Blender's full interface draws Kajiya's Render Properties.
 
-tools/screenshots.sh OUT properties: the extension zip installed into the
-Blender 4.3.2 of tests/binary's chroot (tools/provision_blender.sh gui adds
+tools/dev/screenshots.sh OUT properties: the extension zip installed into the
+Blender 4.3.2 of tests/binary's chroot (tools/dev/provision_blender.sh gui adds
 Xvfb, Mesa's software OpenGL and xwd to it, about 5 s and 18 MB once), the
 Cornell box opened in the real GUI under Xvfb, the engine set to Kajiya, the
 Properties editor on the Render tab, the screen captured with `xwd -root`.
@@ -21,7 +21,7 @@ on RENDER_PT_kajiya_performance the second.
 
 Runtime 40 s on this loaded 2-core machine with the chroot cached (GUI start-up, 5 s in the editor,
 the extension built and installed); the README's three screenshots
-(tools/screenshots.sh with every state) take a few minutes and are not run here.
+(tools/dev/screenshots.sh with every state) take a few minutes and are not run here.
 """
 
 import json
@@ -35,12 +35,12 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-SCREENSHOTS = os.path.join(ROOT, "tools", "screenshots.sh")
+SCREENSHOTS = os.path.join(ROOT, "tools", "dev", "screenshots.sh")
 KAJIYA_PANELS = ["RENDER_PT_kajiya_light_paths", "RENDER_PT_kajiya_performance", "RENDER_PT_kajiya_sampling"]
 
 
 def read_png(path):
-    """The 8-bit RGB, filter-0 PNGs tools/xwd.py writes, as (h, w, 3) uint8."""
+    """The 8-bit RGB, filter-0 PNGs tools/dev/xwd.py writes, as (h, w, 3) uint8."""
     data = open(path, "rb").read()
     assert data[:8] == b"\x89PNG\r\n\x1a\n", path
     i, idat = 8, b""
@@ -64,7 +64,7 @@ def test_gui_draws_kajiyas_render_panels(tmp_path):
             pytest.skip("SKIPPED LOUDLY: the GUI test with $BLENDER needs xvfb-run and xwd on the host")
     elif os.geteuid() != 0 or not all(shutil.which(t) for t in ("chroot", "unshare")):
         pytest.skip("SKIPPED LOUDLY: the GUI test needs root, chroot and unshare for the Blender chroot "
-                    "(tools/provision_blender.sh), or BLENDER=/path/to/blender (>= 4.2) and xvfb-run")
+                    "(tools/dev/provision_blender.sh), or BLENDER=/path/to/blender (>= 4.2) and xvfb-run")
     p = subprocess.run(["bash", SCREENSHOTS, str(tmp_path), "properties"], capture_output=True,
                        text=True, timeout=900)
     assert p.returncode == 0, f"screenshots.sh exited {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-6000:]}"

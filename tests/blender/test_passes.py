@@ -153,7 +153,7 @@ def test_denoising_passes_match_cycles_and_feed_the_denoise_node(bpy_kajiya, tmp
 
 
 # Blender's Denoise node with Normal and Albedo guides aborts the process
-# under tools/sanitize.sh's ASan preload, for a Cycles render just as for a
+# under tools/dev/sanitize.sh's ASan preload, for a Cycles render just as for a
 # Kajiya one (measured: both abort, both finish without the preload): a
 # problem of Blender's bundled OpenImageDenoise there, not of the core.
 @pytest.mark.skipif("libasan" in os.environ.get("LD_PRELOAD", ""),

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds and runs the native tests of the core's pure functions
-# (tests/c/test_core.c) against every addon/core/*.c except module.c (which
-# needs Python), with AddressSanitizer and UndefinedBehaviorSanitizer.
+# (tests/c/test_core.c) against every addon/core/*.c but the binding
+# (module.c and testing.c, which need Python), with AddressSanitizer and UndefinedBehaviorSanitizer.
 # Any sanitizer report aborts the run. The runner's last line is
 # "N passed, M failed"; the exit status is non-zero on any failure.
 #
@@ -22,7 +22,7 @@ fi
 
 SRC=()
 for f in "$CORE"/*.c; do
-    [ "$(basename "$f")" = module.c ] || SRC+=("$f")
+    case "$(basename "$f")" in module.c|testing.c) ;; *) SRC+=("$f") ;; esac
 done
 
 CFLAGS=(-std=c11 -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined,float-cast-overflow
@@ -35,7 +35,7 @@ BIN="$OUT_DIR/test_core"
 "$CC" "${CFLAGS[@]}" "${EXTRA[@]}" -I"$CORE" -o "$BIN" "$ROOT/tests/c/test_core.c" "${SRC[@]}" -lm
 
 # The binary links its own sanitizer runtimes: a preload inherited from
-# tools/sanitize.sh must not be applied twice. Leaks are checked here too
+# tools/dev/sanitize.sh must not be applied twice. Leaks are checked here too
 # (the core's C code alone, no CPython), where LeakSanitizer can run.
 env -u LD_PRELOAD \
     ASAN_OPTIONS="${CTEST_ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1}" \

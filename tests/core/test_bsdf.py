@@ -52,7 +52,7 @@ def sample(m, wo, n, seed, entering=True):
     w = np.empty(3 * n, np.float32)
     p = np.empty(n, np.float32)
     d = np.empty(n, np.int32)
-    _core.bsdf_sample(m, as_tuple(wo), u, wi, w, p, d, entering=entering)
+    _core.testing.bsdf_sample(m, as_tuple(wo), u, wi, w, p, d, entering=entering)
     return wi.reshape(n, 3), w.reshape(n, 3), p, d
 
 
@@ -62,7 +62,7 @@ def evaluate(m, wo, wi, entering=True):
     n = len(wi)
     f = np.empty(3 * n, np.float32)
     p = np.empty(n, np.float32)
-    _core.bsdf_eval(m, as_tuple(wo), wi.ravel(), f, p, entering=entering)
+    _core.testing.bsdf_eval(m, as_tuple(wo), wi.ravel(), f, p, entering=entering)
     return f.reshape(n, 3), p
 
 
@@ -514,15 +514,15 @@ def snell_sin(wi):
 
 
 def test_fresnel_spot_values():
-    assert _core.fresnel_dielectric(math.cos(math.radians(80.0)), 1.5) == pytest.approx(0.387704, abs=1e-5)
-    assert _core.fresnel_dielectric(1.0, 1.5) == pytest.approx(0.04, abs=1e-6)
-    assert _core.fresnel_dielectric(1.0, 100.0) == pytest.approx((99.0 / 101.0) ** 2, abs=1e-5)
-    assert _core.fresnel_dielectric(1.0, 100.0) == pytest.approx(0.96079, abs=1e-5)
+    assert _core.testing.fresnel_dielectric(math.cos(math.radians(80.0)), 1.5) == pytest.approx(0.387704, abs=1e-5)
+    assert _core.testing.fresnel_dielectric(1.0, 1.5) == pytest.approx(0.04, abs=1e-6)
+    assert _core.testing.fresnel_dielectric(1.0, 100.0) == pytest.approx((99.0 / 101.0) ** 2, abs=1e-5)
+    assert _core.testing.fresnel_dielectric(1.0, 100.0) == pytest.approx(0.96079, abs=1e-5)
     # Exiting glass past the critical angle: total internal reflection.
-    assert _core.fresnel_dielectric(math.cos(math.radians(45.0)), 1 / 1.5) == 1.0
+    assert _core.testing.fresnel_dielectric(math.cos(math.radians(45.0)), 1 / 1.5) == 1.0
     for eta in (1e-3, 1 / 1.5, 1.5, 100.0):
         for c in np.linspace(0.0, 1.0, 101):
-            F = _core.fresnel_dielectric(float(c), eta)
+            F = _core.testing.fresnel_dielectric(float(c), eta)
             assert math.isfinite(F) and 0.0 <= F <= 1.0
 
 
@@ -548,7 +548,7 @@ def test_dielectric_reflects_with_probability_fresnel(theta):
     wi, w, pdf, delta = sample(m, wo, n, 17)
     assert np.all(delta == 1) and np.all(pdf == 0)
     refl = wi[:, 2] > 0
-    F = _core.fresnel_dielectric(float(wo[2]), 1.5)
+    F = _core.testing.fresnel_dielectric(float(wo[2]), 1.5)
     sigma = math.sqrt(F * (1 - F) / n)
     assert abs(refl.mean() - F) <= 4 * sigma, (refl.mean(), F)
     assert np.allclose(wi[refl], [-wo[0], -wo[1], wo[2]], atol=1e-6, rtol=0)
@@ -608,7 +608,7 @@ def test_total_internal_reflection_when_exiting():
 def test_index_one_is_invisible(entering):
     for theta in (0.0, 30.0, 60.0, 85.0, 89.0):
         wo, _ = direction(theta, 40.0)
-        assert _core.fresnel_dielectric(float(wo[2]), 1.0) <= 1e-6, theta
+        assert _core.testing.fresnel_dielectric(float(wo[2]), 1.0) <= 1e-6, theta
         for kind in (DIELECTRIC, REFRACTION):
             wi, w, _, delta = sample(mat(lobe(kind, WHITE, 0, 1.0)), wo, 20000, 9, entering=entering)
             assert np.all(delta == 1), theta
@@ -623,7 +623,7 @@ def test_index_one_is_invisible_at_grazing():
     problems = []
     for c in (math.cos(math.radians(89.9)), 1e-3, 3e-4, 1e-4):
         wo = np.array([math.sqrt(1 - c * c), 0, c], np.float32)
-        F = _core.fresnel_dielectric(float(wo[2]), 1.0)
+        F = _core.testing.fresnel_dielectric(float(wo[2]), 1.0)
         wi, w, _, delta = sample(mat(lobe(DIELECTRIC, WHITE, 0, 1.0)), wo, 1000, 9)
         reflected = np.mean(wi[:, 2] > 0)
         err = np.abs(wi[wi[:, 2] < 0] + wo).max(initial=0.0)
@@ -638,7 +638,7 @@ def test_extreme_index_of_refraction(ior):
         for theta in (0.0, 0.01, 1.0, 30.0, 60.0, 89.9):
             wo, _ = direction(theta)
             eta = ior if entering else 1.0 / ior
-            F = _core.fresnel_dielectric(float(wo[2]), eta)
+            F = _core.testing.fresnel_dielectric(float(wo[2]), eta)
             assert math.isfinite(F) and 0.0 <= F <= 1.0
             for kind in (DIELECTRIC, REFRACTION):
                 wi, w, pdf, delta = sample(mat(lobe(kind, WHITE, 0, ior)), wo, 2000, 6, entering=entering)

@@ -69,7 +69,7 @@ def test_bvh_closest_hit_matches_brute_force(n_tris):
     d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32).astype(np.float64)
     t = np.empty(n_rays, np.float32)
     prim = np.empty(n_rays, np.int32)
-    scene.trace_rays(o.astype(np.float32).ravel(), d.astype(np.float32).ravel(), t, prim)
+    _core.testing.trace_rays(scene, o.astype(np.float32).ravel(), d.astype(np.float32).ravel(), t, prim)
     ref_t, ref_i = brute_force(tris, o, d)
     hit = np.isfinite(ref_t)
     assert hit.sum() > 300, "the test needs rays that hit"
@@ -111,7 +111,7 @@ def test_bvh_boxes_hold_the_outliers_of_sampled_nodes(n_cluster, n_lone, grouped
     dirs = (-d).astype(np.float32)
     t = np.empty(n_lone, np.float32)
     prim = np.empty(n_lone, np.int32)
-    scene.trace_rays(o.ravel(), dirs.ravel(), t, prim)
+    _core.testing.trace_rays(scene, o.ravel(), dirs.ravel(), t, prim)
     ref_t, ref_i = brute_force(tris, o.astype(np.float64), dirs.astype(np.float64))
     assert np.isfinite(ref_t).all()
     assert np.array_equal(ref_i, at), "the test's rays must hit their lone triangles first"
@@ -190,7 +190,7 @@ def test_watertight_rays_through_vertices_and_edges_never_escape():
         o = np.tile(np.array(origin, np.float32), (len(d), 1))
         t = np.empty(len(d), np.float32)
         prim = np.empty(len(d), np.int32)
-        scene.trace_rays(o.ravel(), d.ravel(), t, prim)
+        _core.testing.trace_rays(scene, o.ravel(), d.ravel(), t, prim)
         assert np.all(prim >= 0), f"{np.sum(prim < 0)} rays slipped through from {origin}"
 
 

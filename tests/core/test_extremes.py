@@ -233,7 +233,7 @@ def grazing_rays(half_size, height, n=64):
 def trace(scene, o, d):
     t = np.empty(len(o), np.float32)
     prim = np.empty(len(o), np.int32)
-    scene.trace_rays(o.astype(np.float32).ravel(), d.astype(np.float32).ravel(), t, prim)
+    _core.testing.trace_rays(scene, o.astype(np.float32).ravel(), d.astype(np.float32).ravel(), t, prim)
     return t, prim
 
 
@@ -559,7 +559,7 @@ def test_building_and_rendering_does_not_leak():
         assert np.all(np.isfinite(img))
         t = np.empty(64, np.float32)
         prim = np.empty(64, np.int32)
-        scene.trace_rays(rng.uniform(-1, 1, 192).astype(np.float32), rng.normal(size=192).astype(np.float32), t, prim)
+        _core.testing.trace_rays(scene, rng.uniform(-1, 1, 192).astype(np.float32), rng.normal(size=192).astype(np.float32), t, prim)
         assert scene.stats()["triangles"] > 1000
     assert_no_growth(step)
 
@@ -616,7 +616,7 @@ def test_errors_do_not_leak():
         with pytest.raises(TypeError):
             good.render_tile(0, 0, 8, 8, 0, 1, np.empty(8 * 8 * 4, np.float64))
         with pytest.raises(ValueError):
-            good.trace_rays(V[:100].ravel(), V[:100].ravel(), np.empty(99, np.float32), np.empty(100, np.int32))
+            _core.testing.trace_rays(good, V[:100].ravel(), V[:100].ravel(), np.empty(99, np.float32), np.empty(100, np.int32))
         with pytest.raises(TypeError):
-            good.trace_rays(V[:100].ravel(), V[:100].ravel(), np.empty(100, np.float32), np.empty(100, np.float32))
+            _core.testing.trace_rays(good, V[:100].ravel(), V[:100].ravel(), np.empty(100, np.float32), np.empty(100, np.float32))
     assert_no_growth(step)

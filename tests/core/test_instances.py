@@ -97,8 +97,8 @@ def test_instanced_rays_hit_what_the_flattened_triangles_hit():
     d = (target - o).astype(np.float32)
     ti, pi, ii = np.empty(n, np.float32), np.empty(n, np.int32), np.empty(n, np.int32)
     tf, pf = np.empty(n, np.float32), np.empty(n, np.int32)
-    inst.trace_rays(o, d, ti, pi, ii)
-    flat.trace_rays(o, d, tf, pf)
+    _core.testing.trace_rays(inst, o, d, ti, pi, ii)
+    _core.testing.trace_rays(flat, o, d, tf, pf)
     assert np.array_equal(np.isfinite(ti), np.isfinite(tf))
     hit = np.isfinite(tf)
     assert hit.mean() > 0.5

@@ -1,8 +1,8 @@
 """Inside Blender's full interface (under Xvfb): Kajiya's screenshots.
 
-    blender FILE.blend --python tools/gui_screenshots.py -- OUTDIR [STATES]
+    blender FILE.blend --python tools/dev/gui_screenshots.py -- OUTDIR [STATES]
 
-Run by tools/screenshots.sh (which says how it is set up); STATES is a
+Run by tools/dev/screenshots.sh (which says how it is set up); STATES is a
 comma-separated subset of `properties,render,viewport` (all by default).
 Drives the interface with bpy.app.timers, one state after another, and
 captures the X screen with `xwd -root` (Blender's own screenshot operator
@@ -39,7 +39,7 @@ import bpy
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import xwd  # noqa: E402  (tools/xwd.py, copied next to this script)
+import xwd  # noqa: E402  (tools/dev/xwd.py, copied next to this script)
 
 CAPTURE_SECONDS = 1.0
 RENDER_TIMEOUT = 300.0

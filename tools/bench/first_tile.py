@@ -1,7 +1,7 @@
 """Time from pressing Render to the first pixels in the result, Kajiya
 against Cycles, on one .blend file (bpy, one process, a median of runs).
 
-    .venv/bin/python tools/first_tile.py scene.blend [--resolution W H] [--runs 5]
+    .venv/bin/python tools/bench/first_tile.py scene.blend [--resolution W H] [--runs 5]
 
 Kajiya: from the render operator's call to the end of the first tile's
 write into the render result (the moment Blender can show it).
@@ -17,7 +17,7 @@ import statistics
 import sys
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
 
 

@@ -1,7 +1,7 @@
 """X Window Dump (`xwd`) files to PNG, and the few image checks the GUI
-screenshots need (tools/screenshots.sh, tests/binary/test_gui.py).
+screenshots need (tools/dev/screenshots.sh, tests/binary/test_gui.py).
 
-    python tools/xwd.py IN.xwd OUT.png [--crop X Y W H]
+    python tools/dev/xwd.py IN.xwd OUT.png [--crop X Y W H]
 
 Reads the TrueColor ZPixmap dumps an X server with a 24- or 32-bit visual
 writes (Xvfb's `-screen 0 WxHx24`): the XWDFileHeader is 25 big-endian

@@ -2,10 +2,10 @@
 # A real Blender binary for the binary tests: Debian trixie's Blender 4.3.2
 # (Python 3.13) in a chroot, created once and cached.
 #
-#   tools/provision_blender.sh            # create (or reuse) the chroot; prints its path
-#   tools/provision_blender.sh run ARGS   # run `blender ARGS` inside it
-#   tools/provision_blender.sh gui        # the same chroot, plus an X server
-#   tools/provision_blender.sh run-gui ARGS  # `blender ARGS` with its interface, under Xvfb
+#   tools/dev/provision_blender.sh            # create (or reuse) the chroot; prints its path
+#   tools/dev/provision_blender.sh run ARGS   # run `blender ARGS` inside it
+#   tools/dev/provision_blender.sh gui        # the same chroot, plus an X server
+#   tools/dev/provision_blender.sh run-gui ARGS  # `blender ARGS` with its interface, under Xvfb
 #
 # `run` sets HOME=${KAJIYA_BLENDER_HOME:-/root} (a path inside the chroot), so
 # a test can keep its Blender preferences and extensions apart from /root's.
@@ -26,7 +26,7 @@
 # xvfb and xauth for xvfb-run, libgl1-mesa-dri: Mesa's llvmpipe, a software
 # OpenGL 4.5, enough for Blender; x11-apps for `xwd -root`, because Blender's
 # own screenshot operator returns a black image there): 23 packages, 18 MB
-# and 5 s here (Blender already pulls in Mesa); tools/screenshots.sh uses it. Its own marker file keeps the base marker
+# and 5 s here (Blender already pulls in Mesa); tools/dev/screenshots.sh uses it. Its own marker file keeps the base marker
 # (and scripts that read it) as they were. `run-gui` runs Blender under
 # `xvfb-run -a` with a screen of ${KAJIYA_SCREEN:-1600x900x24} (WxHxDEPTH);
 # DISPLAY is set inside, so the Blender process can run `xwd -root` itself.
@@ -167,13 +167,13 @@ fi
 
 if [ "${1:-}" = run ]; then
     shift
-    ready || die "no Blender chroot at $DIR: run tools/provision_blender.sh first"
+    ready || die "no Blender chroot at $DIR: run tools/dev/provision_blender.sh first"
     in_chroot blender "$@"
     exit $?
 fi
 if [ "${1:-}" = run-gui ]; then
     shift
-    gui_ready || die "no X server in the chroot at $DIR: run tools/provision_blender.sh gui first"
+    gui_ready || die "no X server in the chroot at $DIR: run tools/dev/provision_blender.sh gui first"
     in_chroot xvfb-run -a -s "-screen 0 ${KAJIYA_SCREEN:-1600x900x24} -nolisten tcp" blender "$@"
     exit $?
 fi

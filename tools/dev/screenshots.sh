@@ -1,20 +1,20 @@
 #!/usr/bin/env bash
 # The README's screenshots, taken from Blender's real interface: Debian's
-# Blender 4.3.2 in the chroot of tools/provision_blender.sh, its full GUI
+# Blender 4.3.2 in the chroot of tools/dev/provision_blender.sh, its full GUI
 # under Xvfb with Mesa's software OpenGL, captured with `xwd -root`.
 #
-#   tools/screenshots.sh [OUTDIR [STATES]]
+#   tools/dev/screenshots.sh [OUTDIR [STATES]]
 #
 # OUTDIR defaults to docs/images; STATES is a comma-separated subset of
-# properties,render,viewport (tools/gui_screenshots.py says what each shows).
+# properties,render,viewport (tools/dev/gui_screenshots.py says what each shows).
 # Writes OUTDIR/gui_<state>.png. Steps: build the extension zip
 # (tools/build_extension.sh), install it with `blender --command extension
 # install-file -r user_default -e` for a HOME of its own inside the chroot
 # (the GUI then loads those preferences, the extension enabled), build the
 # Cornell box with scenes/cornell_box.py in `blender -b` (a .blend saved by
 # the bpy module 5.0 does not open in 4.3), then open it in the GUI
-# (tools/provision_blender.sh run-gui, a 1600x900 screen) with
-# tools/gui_screenshots.py. A Python traceback in Blender's console (a panel
+# (tools/dev/provision_blender.sh run-gui, a 1600x900 screen) with
+# tools/dev/gui_screenshots.py. A Python traceback in Blender's console (a panel
 # that fails to draw, an engine error) fails the run, and the console is
 # printed.
 #
@@ -27,11 +27,11 @@
 # whole-screen captures, shots.json, console.txt); KAJIYA_EXTENSION_ZIP=FILE
 # installs that extension zip instead of building one.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 ROOT=$PWD
 OUT=$(realpath -m "${1:-docs/images}")
 STATES=${2:-properties,render,viewport}
-PROVISION="$ROOT/tools/provision_blender.sh"
+PROVISION="$ROOT/tools/dev/provision_blender.sh"
 
 LOCATION=$(bash "$PROVISION" gui | tail -1)
 ZIP=${KAJIYA_EXTENSION_ZIP:-$(bash tools/build_extension.sh | tail -1)}
@@ -45,7 +45,7 @@ else
 fi
 [ -n "${KAJIYA_KEEP_WORK:-}" ] || trap 'rm -rf "$WORK"' EXIT
 mkdir -p "$WORK/home" "$WORK/out" "$OUT"
-cp "$ZIP" scenes/cornell_box.py tools/gui_screenshots.py tools/xwd.py "$WORK/"
+cp "$ZIP" scenes/cornell_box.py tools/dev/gui_screenshots.py tools/dev/xwd.py "$WORK/"
 export KAJIYA_BLENDER_HOME; KAJIYA_BLENDER_HOME=$(inner "$WORK/home")
 W=$(inner "$WORK")
 

@@ -1,7 +1,7 @@
 """Instancing against flattening: memory, export, build and render time of
 N geometry-nodes instances of one mesh of about T triangles.
 
-    .venv/bin/python tools/bench_instances.py [--instances 1000] [--triangles 10000]
+    .venv/bin/python tools/bench/bench_instances.py [--instances 1000] [--triangles 10000]
         [--resolution 64 64] [--spp 4] [--repeats 3]
 
 The scene: a UV sphere of about T triangles (geometry nodes, smooth),
@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
 

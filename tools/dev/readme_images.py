@@ -2,7 +2,7 @@
 side-by-side images (docs/images/<scene>_kajiya_cycles.png), printing each
 render's time. Both engines render the same .blend at the same settings.
 
-    .venv/bin/python tools/readme_images.py [--samples N] [--resolution N] [scene ...]
+    .venv/bin/python tools/dev/readme_images.py [--samples N] [--resolution N] [scene ...]
 """
 
 import argparse
@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
 SCENES = {"cornell_box": {}, "three_spheres": {}, "glass": {"use_caustic_sampling": True}}
 

@@ -1,6 +1,6 @@
 """What a viewport edit, a navigation and an animation frame cost, in bpy:
 
-    .venv/bin/python tools/bench_viewport.py [--objects N] [--faces F] [--size W H] [--repeats R]
+    .venv/bin/python tools/bench/bench_viewport.py [--objects N] [--faces F] [--size W H] [--repeats R]
 
 A scene of N subdivided-grid objects of about F triangles each (and a light,
 a world); the viewport camera looks at them. Lines:
@@ -24,7 +24,7 @@ import statistics
 import sys
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
 
 

@@ -1,6 +1,6 @@
 /* How far two threads scale on this machine with no memory at all: loops
  * that touch nothing but registers, one thread against two (each doing the
- * same work), the median of 11 alternating pairs, as tools/bench.py takes
+ * same work), the median of 11 alternating pairs, as tools/bench/bench.py takes
  * its scaling. "ilp": 8 independent multiply chains (limited by the core's
  * throughput, as the traversal's coherent camera rays are); "dep": one
  * chain (limited by latency). Two cores of their own would give 2.0 for
@@ -8,7 +8,7 @@
  * when both run, would give less, and most for "ilp" (this VM: 1.72-1.88
  * and 1.80-1.96). Not part of the build:
  *
- *     cc -O2 -pthread tools/cpu_ceiling.c -o /tmp/cpu_ceiling && /tmp/cpu_ceiling
+ *     cc -O2 -pthread tools/bench/cpu_ceiling.c -o /tmp/cpu_ceiling && /tmp/cpu_ceiling
  */
 #include <pthread.h>
 #include <stdio.h>

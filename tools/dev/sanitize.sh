@@ -3,8 +3,8 @@
 # AddressSanitizer and UndefinedBehaviorSanitizer; exits non-zero on any
 # test failure or sanitizer report.
 #
-#   ./tools/sanitize.sh                 # tests/ (core, bpy and native tests)
-#   ./tools/sanitize.sh tests/core -x   # any pytest arguments instead
+#   ./tools/dev/sanitize.sh                 # tests/ (core, bpy and native tests)
+#   ./tools/dev/sanitize.sh tests/core -x   # any pytest arguments instead
 #
 # Measured (2 cores, gcc 12, bpy 5.0.1): the whole of tests/ in ~4 min 50 s
 # (the plain suite takes ~66 s); tests/core alone in ~80 s.
@@ -27,7 +27,7 @@
 # bpy (Blender as a module) works under the preload, and the bpy tests run
 # here too.
 set -euo pipefail
-ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
 PY="$ROOT/.venv/bin/python"
 CC="${CC:-gcc}"
 BUILD="$ROOT/build/asan"

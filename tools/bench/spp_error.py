@@ -1,9 +1,9 @@
 """Kajiya's error at fixed sample counts against a high-spp reference: a
 measure of the sampler that does not depend on the machine's load.
 
-    .venv/bin/python tools/spp_error.py render FILE.blend --out DIR
+    .venv/bin/python tools/bench/spp_error.py render FILE.blend --out DIR
         [--samples 16 64 256] [--seeds 0 1] [--resolution 128 128] [--max-bounces 8]
-    .venv/bin/python tools/spp_error.py table --ref REFDIR RUNDIR [RUNDIR ...]
+    .venv/bin/python tools/bench/spp_error.py table --ref REFDIR RUNDIR [RUNDIR ...]
 
 `render` renders with the build of the tree this script lives in (so an old
 build's tree renders the reference and the baseline) and writes one .npy per
@@ -24,7 +24,7 @@ import sys
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.join(ROOT, "tools"))
 sys.path.insert(0, ROOT)
 

@@ -1,12 +1,12 @@
 """Paired A/B of ray casting between builds of the core (and Embree), in one
 process, so that a busy machine's drift falls on every build alike.
 
-    .venv/bin/python tools/bench_ab.py OLD.so NEW.so [MORE.so ...]
+    .venv/bin/python tools/bench/bench_ab.py OLD.so NEW.so [MORE.so ...]
         [--synthetic N] [--shape sphere|soup] [--rays R] [--rounds K] [--no-embree]
 
 Each .so is a build of addon/core (e.g. `make -C addon/core OUT=/tmp/old.so
 PYTHON=...` on another commit); they are loaded side by side under their
-own paths. Every build gets the same scene (tools/bench.py's synthetic
+own paths. Every build gets the same scene (tools/bench/bench.py's synthetic
 mesh) and the same camera and incoherent rays. First the builds' closest
 hits (t and triangle) are compared with the first's: a faster traversal
 must find the same hits. Then each round traces the rays once through
@@ -37,7 +37,7 @@ def load_core(path):
     spec = importlib.util.spec_from_file_location("_core", os.path.abspath(path), loader=loader)
     module = importlib.util.module_from_spec(spec)
     loader.exec_module(module)
-    return module
+    return bench.register_core(module)
 
 
 def main(argv=None):
@@ -81,7 +81,7 @@ def main(argv=None):
         prim = np.empty(n, np.int32)
         hits = []
         for scene in scenes:
-            scene.trace_rays(o, d, t, prim)
+            bench.trace_rays(scene, o, d, t, prim)
             hits.append((t.copy(), prim.copy()))
         for name, (tk, pk) in zip(names[1:], hits[1:]):
             dt, dp = int((tk != hits[0][0]).sum()), int((pk != hits[0][1]).sum())
@@ -92,7 +92,7 @@ def main(argv=None):
         for _ in range(args.rounds):
             for i, scene in enumerate(scenes):
                 c0 = time.thread_time()
-                scene.trace_rays(o, d, t, prim)
+                bench.trace_rays(scene, o, d, t, prim)
                 times[i].append(time.thread_time() - c0)
             if embree is not None:
                 c0 = time.thread_time()

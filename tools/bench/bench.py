@@ -1,8 +1,8 @@
 """Throughput of Kajiya's core: BVH build, memory, ray casting, path tracing,
 thread scaling, and (with `embreex` installed) the same rays through Embree.
 
-    .venv/bin/python tools/bench.py FILE.blend            [options]
-    .venv/bin/python tools/bench.py --synthetic N          [options]
+    .venv/bin/python tools/bench/bench.py FILE.blend            [options]
+    .venv/bin/python tools/bench/bench.py --synthetic N          [options]
 
     --shape sphere|soup   synthetic mesh: a bumpy cube-sphere of N triangles
                           (default) or N random small triangles in a cube;
@@ -35,7 +35,7 @@ What each line measures:
 - camera rays: a pinhole grid of sqrt(R) x sqrt(R) rays through the scene's
   camera (.blend) or a camera framing the scene's bounds (synthetic).
   incoherent rays: origins uniform in the bounding box, directions uniform on
-  the sphere. Closest hit via `Scene.trace_rays`, which releases the GIL: the
+  the sphere. Closest hit via `_core.testing.trace_rays`, which releases the GIL: the
   all-thread figure splits the batch into 16 T slices handed to T threads of a
   ThreadPoolExecutor as they free up. Scaling T/1 (rays and paths): the
   median of 11 alternating one-thread and T-thread runs' time ratios, not a
@@ -78,7 +78,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 # ---- scenes --------------------------------------------------------------------------------
@@ -177,6 +177,7 @@ def blend_scene(path, width, height):
     import addon
     addon.register()
     from addon import _core as core, export
+    register_core(core)
     bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
     scene = bpy.context.scene
     depsgraph = bpy.context.evaluated_depsgraph_get()
@@ -275,6 +276,25 @@ CACHED_TRIS = 1000
 TRACE_SLICES_PER_THREAD = 16
 
 
+# The test-only module of each loaded core build, by its Scene type:
+# bench_ab.py loads several builds side by side (register_core).
+TESTING = {}
+
+
+def register_core(core):
+    TESTING[core.Scene] = getattr(core, "testing", None)
+    return core
+
+
+def trace_rays(scene, o, d, t, p):
+    """Closest hits (_core.testing.trace_rays; builds older than that
+    submodule had it as Scene.trace_rays)."""
+    testing = TESTING.get(type(scene))
+    if testing is None:
+        return scene.trace_rays(o, d, t, p)
+    return testing.trace_rays(scene, o, d, t, p)
+
+
 def trace(scene, o, d, threads, pool, out=None):
     """Closest hits (t, prim) of the rays, into `out` if given (the scaling
     pairs reuse theirs: fresh outputs are page-faulted in by the tracing
@@ -283,13 +303,13 @@ def trace(scene, o, d, threads, pool, out=None):
     n = len(o)
     t, p = out if out is not None else (np.empty(n, np.float32), np.empty(n, np.int32))
     if threads <= 1:
-        scene.trace_rays(o, d, t, p)
+        trace_rays(scene, o, d, t, p)
         return t, p
     # Many slices handed out as threads free up, the way render tiles are: T equal slices
     # would measure the batch's imbalance (the camera grid's halves differ by 8% in cost
     # on the synthetic sphere), not the core's scaling.
     cuts = np.linspace(0, n, TRACE_SLICES_PER_THREAD * threads + 1).astype(int)
-    list(pool.map(lambda ab: scene.trace_rays(o[ab[0]:ab[1]], d[ab[0]:ab[1]], t[ab[0]:ab[1]], p[ab[0]:ab[1]]),
+    list(pool.map(lambda ab: trace_rays(scene, o[ab[0]:ab[1]], d[ab[0]:ab[1]], t[ab[0]:ab[1]], p[ab[0]:ab[1]]),
                   zip(cuts[:-1], cuts[1:])))
     return t, p
 
@@ -427,6 +447,7 @@ def main(argv=None):
     if args.synthetic is not None:
         sys.path.insert(0, os.path.join(ROOT, "addon"))
         import _core as core
+        register_core(core)
         t0 = time.perf_counter()
         cargs, ckw, settings, (V, T) = synthetic_scene(core, args.synthetic, args.shape, width, height)
         res["scene"] = f"synthetic {args.shape}, {args.synthetic:,} requested (+2 floor)"
@@ -554,6 +575,7 @@ def scaling(args):
     (origins in the same box). A BVH makes the cost per ray grow with log N."""
     sys.path.insert(0, os.path.join(ROOT, "addon"))
     import _core as core
+    register_core(core)
     rows = []
     sizes = [1000, 10000, 100000, 1000000]
     o_c = d_c = o_i = d_i = None
@@ -571,7 +593,7 @@ def scaling(args):
         for name, (o, d) in (("camera", (o_c, d_c)), ("incoherent", (o_i, d_i))):
             t = np.empty(len(o), np.float32)
             pr = np.empty(len(o), np.int32)
-            wall, cpu = _cpu_best(lambda: scene.trace_rays(o, d, t, pr), args.repeats)
+            wall, cpu = _cpu_best(lambda: trace_rays(scene, o, d, t, pr), args.repeats)
             row[name + "_mrays_cpu"] = len(o) / cpu / 1e6
             row[name + "_ns_per_ray_cpu"] = cpu / len(o) * 1e9
             row[name + "_hits"] = float((pr >= 0).mean())
@@ -618,6 +640,7 @@ def export_bench(args):
     import addon
     addon.register()
     from addon import _core as core, export
+    register_core(core)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     v, q = quad_sphere(args.export)
     t0 = time.perf_counter()

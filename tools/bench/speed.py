@@ -1,6 +1,6 @@
 """Seconds per sample per megapixel, Kajiya against Cycles, in one process.
 
-    .venv/bin/python tools/speed.py FILE.blend [--resolution W H] [--samples N]
+    .venv/bin/python tools/bench/speed.py FILE.blend [--resolution W H] [--samples N]
         [--max-bounces N] [--repeats R]
 
 Both engines render the same file at the same settings (Cycles: box filter
@@ -15,7 +15,7 @@ import statistics
 import sys
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
 
 
