@@ -1,5 +1,5 @@
 /* Bounding volume hierarchy over triangles: a 4-wide tree built from
- * binned SAH binary splits, stack traversal. */
+ * binned SAH binary splits (bvh_build.c), stack traversal (bvh.c). */
 #ifndef KAJIYA_BVH_H
 #define KAJIYA_BVH_H
 
@@ -19,7 +19,7 @@ typedef struct {
 } bvh4_node;
 
 /* Levels no tree of bvh_build exceeds (the root is level 1): the traversal's
- * fixed stack holds this many (bvh.c checks the bound against its build). */
+ * fixed stack holds this many (bvh_build.c checks the bound). */
 #define BVH4_MAX_DEPTH 80
 
 typedef struct {
