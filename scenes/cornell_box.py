@@ -117,15 +117,20 @@ def rotated_box_object(name, centre_xy, size, z0, z1, angle, material):
     for i in range(4):
         j = (i + 1) % 4
         faces.append((i, j, j + 4, i + 4))
-    centre = Vector((cx, cy, 0.5 * (z0 + z1)))
-    # Make every face point outward.
+    return closed_mesh_object(name, verts, faces, material)
+
+
+def closed_mesh_object(name, verts, faces, material):
+    """A closed convex mesh; every face is turned to point away from the
+    centroid of the vertices."""
+    centre = sum((Vector(v) for v in verts), Vector()) / len(verts)
     fixed = []
     for f in faces:
         pts = [verts[k] for k in f]
         fc = sum((Vector(p) for p in pts), Vector()) / len(pts)
         if _face_normal(pts).dot(fc - centre) < 0.0:
             f = tuple(reversed(f))
-        fixed.append(f)
+        fixed.append(tuple(f))
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts, [], fixed)
     mesh.update()
@@ -156,12 +161,17 @@ def uv_sphere_object(name, centre, radius, material, segments=64, rings=32):
 # Scene
 # --------------------------------------------------------------------------
 
-def setup_world(scene):
+def new_world():
+    """A world with an empty node tree, in Blender 4.x and 5.x alike."""
     world = bpy.data.worlds.new("World")
     if world.node_tree is None:  # Blender < 5.0
         world.use_nodes = True
-    nt = world.node_tree
-    nt.nodes.clear()
+    world.node_tree.nodes.clear()
+    return world, world.node_tree
+
+
+def setup_world(scene):
+    world, nt = new_world()
     bg = nt.nodes.new("ShaderNodeBackground")
     bg.inputs["Color"].default_value = (*hex_to_linear(BACKGROUND), 1.0)
     bg.inputs["Strength"].default_value = 1.0

@@ -43,32 +43,12 @@ def glass_material(name, ior=GLASS_IOR):
     return mat
 
 
-def closed_mesh_object(name, verts, faces, material):
-    """A closed convex mesh; every face is turned to point away from the
-    centroid of the vertices."""
-    centre = sum((Vector(v) for v in verts), Vector()) / len(verts)
-    fixed = []
-    for f in faces:
-        pts = [verts[k] for k in f]
-        fc = sum((Vector(p) for p in pts), Vector()) / len(pts)
-        if cb._face_normal(pts).dot(fc - centre) < 0.0:
-            f = tuple(reversed(f))
-        fixed.append(tuple(f))
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata(verts, [], fixed)
-    mesh.update()
-    mesh.materials.append(material)
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
-
-
 def pyramid_object(name, material):
     """Inverted square pyramid: base corners (+-1, 0, 1), (0, +-1, 1), apex (0, 0, 0)."""
     verts = [(1.0, 0.0, 1.0), (0.0, 1.0, 1.0), (-1.0, 0.0, 1.0), (0.0, -1.0, 1.0),
              (0.0, 0.0, 0.0)]
     faces = [(0, 1, 2, 3)] + [(i, (i + 1) % 4, 4) for i in range(4)]
-    return closed_mesh_object(name, verts, faces, material)
+    return cb.closed_mesh_object(name, verts, faces, material)
 
 
 def build(path):

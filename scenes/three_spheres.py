@@ -312,11 +312,7 @@ def setup_sky(scene):
     w, h = EQUIRECT_SIZE
     equirect = float_image("Sky_equirect", bake_equirect(faces, w, h))
 
-    world = bpy.data.worlds.new("World")
-    if world.node_tree is None:  # Blender < 5.0
-        world.use_nodes = True
-    nt = world.node_tree
-    nt.nodes.clear()
+    world, nt = cb.new_world()
     env = nt.nodes.new("ShaderNodeTexEnvironment")
     env.location = (-300, 0)
     env.image = equirect
