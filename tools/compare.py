@@ -369,7 +369,11 @@ def main(argv=None):
     t_start = time.perf_counter()
     load_before = os.getloadavg()[0]
 
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        sys.exit("compare.py: error: the report's plots need matplotlib, which tools/requirements.txt "
+                 "installs: .venv/bin/pip install -r tools/requirements.txt (or ./tools/setup.sh)")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import bpy
