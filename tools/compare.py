@@ -3,7 +3,7 @@
     .venv/bin/python tools/compare.py FILE.blend --report DIR
         [--budgets 1 2 4 8] [--reference-samples 4096] [--resolution 128 128]
         [--max-bounces N] [--show-budget S] [--adaptive-threshold X]
-        [--reference mean|own] [--cycles-calibrate]
+        [--reference mean|own] [--cycles-calibrate] [--markdown]
 
 Both engines render the file at matched settings (resolution, max bounces,
 Cycles with a 1 px box filter, no denoising, clamping or adaptive sampling
@@ -27,7 +27,9 @@ noise floor and a bias test between the engines.
 
 DIR receives report.md, report.csv, error_vs_time.png, side_by_side.png,
 error_heatmap.png, agreement.png and the EXRs (exr/). The Markdown tables are
-printed at the end.
+printed at the end; with --markdown after a header line (date, machine,
+Kajiya's commit, Cycles' version) and the command, as docs/benchmarks.md
+holds them.
 """
 
 import argparse
@@ -68,6 +70,8 @@ def parse_args(argv):
                         "each against its own, for scenes whose models differ by design (convergence, not bias)")
     p.add_argument("--cycles-calibrate", action="store_true",
                    help="give Cycles samples = measured samples/s x budget instead of time_limit")
+    p.add_argument("--markdown", action="store_true",
+                   help="end with the tables under a header line (date, machine, commit, Cycles), for docs/benchmarks.md")
     args = p.parse_args(argv)
     args.budgets = sorted(set(args.budgets))
     if any(b <= 0 for b in args.budgets):
@@ -590,6 +594,11 @@ Load average {load_before:.2f} before the run, {os.getloadavg()[0]:.2f} after; t
     print(t3)
     print(f"\ncompare: Cycles mode {cycles_mode}. {' '.join(notes)}")
     print(f"compare: report in {out} ({total:.0f} s)", flush=True)
+    if args.markdown:
+        import runinfo
+        print("\n" + runinfo.header(cmd) + f"\n\n{w}×{h}, max bounces {R.max_bounces}, reference "
+              f"{2 * half} spp per engine ({'each against its own' if args.reference == 'own' else 'the mean of both'}), "
+              f"Cycles mode {cycles_mode}.\n\n{t2}\n\n{t1}\n\n{t3}", flush=True)
     return 0
 
 

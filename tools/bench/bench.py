@@ -17,6 +17,9 @@ thread scaling, and (with `embreex` installed) the same rays through Embree.
                           (same shape, same camera, same rays: only the density grows)
     --export N            instead: a bpy mesh of about N triangles (quads, Blender's own
                           triangulation): time export.export_scene and the core Scene
+    --markdown            end with the figures as Markdown tables under a header line
+                          (date, machine, Kajiya's commit, Cycles' version), as
+                          docs/benchmarks.md holds them
 
 What each line measures:
 - export: `export.export_scene` (Blender depsgraph -> numpy), .blend only.
@@ -79,6 +82,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(ROOT, "tools"))
+import runinfo  # noqa: E402  (the --markdown header)
 
 
 # ---- scenes --------------------------------------------------------------------------------
@@ -428,7 +433,9 @@ def main(argv=None):
     p.add_argument("--scaling", action="store_true")
     p.add_argument("--export", type=int, metavar="N")
     p.add_argument("--smooth", action="store_true", help="--export: smooth shading (corner normals exported)")
+    p.add_argument("--markdown", action="store_true", help="end with the tables as Markdown (docs/benchmarks.md)")
     args = p.parse_args(argv)
+    args.command = runinfo.command_line("tools/bench/bench.py", argv)
     if args.scaling:
         return scaling(args)
     if args.export is not None:
@@ -563,6 +570,8 @@ def main(argv=None):
     res["loadavg_after"] = os.getloadavg()[0]
 
     print_table(res, embree is not None)
+    if args.markdown:
+        print_markdown(res, embree is not None, args.command)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)
@@ -610,6 +619,11 @@ def scaling(args):
     widths = [max(len(x) for x in col) for col in zip(head, *body)]
     for r in [head, ["-" * w for w in widths]] + body:
         print("  ".join(x.rjust(w) for x, w in zip(r, widths)))
+    if args.markdown:
+        print("\n" + runinfo.header(args.command))
+        print(f"\nBumpy sphere + floor, {len(o_c):,} camera and {len(o_i):,} incoherent rays, one thread, "
+              f"CPU time (best of {args.repeats}).\n")
+        print(runinfo.md_table(head, body), flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)
@@ -684,6 +698,14 @@ def export_bench(args):
     print(f"  core Scene (build)   {best[2]:.3f} s wall  {best[3]:.3f} s CPU")
     print(f"  export + build       {best[0] + best[2]:.3f} s wall  {best[1] + best[3]:.3f} s CPU   "
           f"(best of {len(rows)}; load average {os.getloadavg()[0]:.2f})")
+    if args.markdown:
+        print("\n" + runinfo.header(args.command))
+        print(f"\nA bpy mesh of {len(q):,} quads ({'smooth' if args.smooth else 'flat'}), {best[4]:,} triangles "
+              f"exported; best of {len(rows)}.\n")
+        print(runinfo.md_table(["step", "wall (s)", "CPU (s)"], [
+            ["export.export_scene", f"{best[0]:.3f}", f"{best[1]:.3f}"],
+            ["core Scene (build)", f"{best[2]:.3f}", f"{best[3]:.3f}"],
+            ["export + build", f"{best[0] + best[2]:.3f}", f"{best[1] + best[3]:.3f}"]]), flush=True)
     return 0
 
 
@@ -767,6 +789,51 @@ def print_table(res, have_embree):
         lines.append("warning: the machine was busy before the run (load average > 0.5): "
                      "multi-thread figures and scaling are likely contended")
     print("\n".join(lines), flush=True)
+
+
+def print_markdown(res, have_embree, command):
+    """The figures of print_table as Markdown: the scene's, then the
+    throughput table, then (with Embree) the agreement of closest hits."""
+    T = res["threads"]
+    n = max(res["triangles"], 1)
+    build = f"{res['build_s']:.3f} s, {res['build_mtris_s']:.2f} Mtris/s (best of {res['build_repeats']}; first {res['build_first_s']:.3f} s)"
+    one = res.get("embree_build_1cpu_s") if have_embree else None
+    facts = [["scene", f"{res['scene']}: {res['triangles']:,} triangles"],
+             ["export", f"{res['export_s']:.4f} s" if res["export_s"] is not None else "n/a"],
+             ["BVH build, one core", build]]
+    if one:
+        facts.append(["Embree's build, one CPU", f"{one:.3f} s, {res['triangles'] / one / 1e6:.2f} Mtris/s "
+                                                 f"(Kajiya {one / res['build_s']:.2f}× its speed)"])
+    if res.get("bvh_sah") is not None:
+        wide = f"{res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else "n/a"
+        facts.append(["SAH cost, 4-wide tree (binary splits)", f"{wide} ({res['bvh_sah']:.2f})"])
+    facts.append(["BVH nodes", f"{res['bvh_nodes']:,} ({res['bvh_nodes'] / n:.3f} per triangle)"])
+    facts.append(["memory", f"{res['bytes_per_triangle']:.1f} bytes/triangle ({res['bytes'] / 2**20:.1f} MiB)"])
+    head = ["test", "unit", "Kajiya 1T", f"Kajiya {T}T", f"{T}T/1T"]
+    if have_embree:
+        head += ["Embree 1T", "Kajiya/Embree 1T (CPU time)"]
+    names = {"camera": f"camera rays ({res['rays_camera']:,})",
+             "cached": f"camera rays, cached ({res['cached_triangles']:,} triangles)",
+             "incoherent": f"incoherent rays ({res['rays_incoherent']:,})",
+             "paths": f"path samples ({res['resolution'][0]}×{res['resolution'][1]}, {res['spp']} spp)"}
+    rows = []
+    for key in ("camera", "cached", "incoherent", "paths"):
+        row = res["tests"][key]
+        r = [names[key], "Mpaths/s" if key == "paths" else "Mrays/s", fmt(row["kajiya_1t"]), fmt(row["kajiya_nt"]),
+             f"{row['scaling']:.2f}"]
+        if have_embree:
+            r += [fmt(row["embree_1t"]) if "embree_1t" in row else "",
+                  f"{row['kajiya_over_embree_cpu']:.2f}" if "embree_1t" in row else ""]
+        rows.append(r)
+    out = ["", runinfo.header(command), "", runinfo.md_table(["measure", "value"], facts), "", runinfo.md_table(head, rows)]
+    if have_embree:
+        agree = []
+        for key in ("camera", "incoherent"):
+            a = res["tests"][key]["agreement"]
+            agree.append([key, f"{a['hit_miss_agree'] * 100:.4f}%", f"{a['same_triangle'] * 100:.3f}%",
+                          f"{a['p999_rel_t_diff']:.1e}"])
+        out += ["", runinfo.md_table(["rays", "hit/miss agree", "same triangle", "t rel. diff, 99.9th pct"], agree)]
+    print("\n".join(out), flush=True)
 
 
 if __name__ == "__main__":

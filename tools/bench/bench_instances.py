@@ -2,7 +2,7 @@
 N geometry-nodes instances of one mesh of about T triangles.
 
     .venv/bin/python tools/bench/bench_instances.py [--instances 1000] [--triangles 10000]
-        [--resolution 64 64] [--spp 4] [--repeats 3]
+        [--resolution 64 64] [--spp 4] [--repeats 3] [--markdown]
 
 The scene: a UV sphere of about T triangles (geometry nodes, smooth),
 instanced on a cubic grid of N points with a rotation and a non-uniform
@@ -24,6 +24,10 @@ Lines:
 - render: `render_tile` of the whole image, one thread; Mrays/s counts every
   ray the integrator traced. The two images agree but for float rounding
   (tests/blender/test_export_instances.py asserts it); the mean is printed.
+
+--markdown ends with the lines as a Markdown table under a header line
+(date, machine, Kajiya's commit, Cycles' version), as docs/benchmarks.md
+holds it.
 """
 
 import argparse
@@ -37,6 +41,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "tools"))
 sys.path.insert(0, os.path.join(ROOT, "tests", "blender"))
 
 import bscenes  # noqa: E402  (the tests' scene builders)
@@ -86,6 +91,7 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--only", choices=("shared", "flat"),
                    help="one kind only, so the process's peak memory is that kind's")
+    p.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     args = p.parse_args()
     import bpy
     import addon
@@ -117,12 +123,23 @@ def main():
             del sc, ex
     print(f"{args.instances} instances of a {args.triangles}-triangle mesh (about), "
           f"{w}x{h} at {args.spp} spp, medians of {args.repeats}:")
+    rows = []
     for kind in reversed(kinds):
         stats, rays, mean = info[kind]
         med = {k: statistics.median(v) for k, v in times[kind].items()}
+        rows.append([kind, f"{stats['triangles']:,}", f"{stats['bytes'] / 2**20:.1f}", f"{med['export']:.3f}",
+                     f"{med['build']:.3f}", f"{med['build_cpu']:.3f}", f"{med['render']:.2f}",
+                     f"{rays / med['render'] / 1e6:.2f}", f"{mean:.5f}"])
         print(f"  {kind:6s}: triangles {stats['triangles']:>10d}  bytes {stats['bytes'] / 2**20:9.1f} MiB  "
               f"export {med['export']:7.3f} s  build {med['build']:7.3f} s (CPU {med['build_cpu']:7.3f} s)  render {med['render']:6.2f} s "
               f"({rays / med['render'] / 1e6:.2f} Mrays/s)  image mean {mean:.5f}")
+    if args.markdown:
+        import runinfo
+        print("\n" + runinfo.header(runinfo.command_line("tools/bench/bench_instances.py")))
+        print(f"\n{args.instances} instances of a mesh of about {args.triangles} triangles, {w}×{h} at "
+              f"{args.spp} spp, one thread, medians of {args.repeats}.\n")
+        print(runinfo.md_table(["export", "triangles", "MiB", "export (s)", "build (s)", "build CPU (s)",
+                                "render (s)", "Mrays/s", "image mean"], rows), flush=True)
     addon.unregister()
 
 

@@ -1,6 +1,7 @@
 """What a viewport edit, a navigation and an animation frame cost, in bpy:
 
     .venv/bin/python tools/bench/bench_viewport.py [--objects N] [--faces F] [--size W H] [--repeats R]
+        [--markdown]
 
 A scene of N subdivided-grid objects of about F triangles each (and a light,
 a world); the viewport camera looks at them. Lines:
@@ -16,6 +17,8 @@ a world); the viewport camera looks at them. Lines:
   edit (a build) and after navigation (a derived scene).
 
 Times are medians of R runs; the machine's load moves them, the counts not.
+--markdown ends with them as a Markdown table under a header line (date,
+machine, Kajiya's commit, Cycles' version), as docs/benchmarks.md holds it.
 """
 
 import argparse
@@ -26,14 +29,16 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "tools"))
 
 
 def main(argv):
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--objects", type=int, default=100)
     ap.add_argument("--faces", type=int, default=2000)
     ap.add_argument("--size", type=int, nargs=2, default=(320, 240))
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     args = ap.parse_args(argv)
 
     import bpy
@@ -121,6 +126,19 @@ def main(argv):
     print(f"Scene.with_camera:   {med(derive) * 1e3:8.3f} ms")
     print(f"edit: first picture: {med(first) * 1e3:8.1f} ms, first full sample {med(full_pass) * 1e3:.1f} ms")
     print(f"navigation: picture: {med(nav_first) * 1e3:8.1f} ms")
+    if args.markdown:
+        import runinfo
+        print("\n" + runinfo.header(runinfo.command_line("tools/bench/bench_viewport.py", argv)))
+        print(f"\n{args.objects} objects, {tris} triangles; viewport {w}×{h}; medians of {args.repeats}.\n")
+        read = ", ".join(f"{n} {key[0]} read{'s' if n > 1 else ''}" for key, n in sorted((reads or {}).items()))
+        print(runinfo.md_table(["step", "ms"], [
+            ["full export", f"{med(full) * 1e3:.1f}"],
+            [f"incremental export, one object moved ({read or 'nothing read'})", f"{med(incremental) * 1e3:.1f}"],
+            ["core scene build (an edit's restart)", f"{med(build) * 1e3:.1f}"],
+            ["Scene.with_camera (navigation)", f"{med(derive) * 1e3:.3f}"],
+            ["edit: first picture", f"{med(first) * 1e3:.1f}"],
+            ["edit: first full sample", f"{med(full_pass) * 1e3:.1f}"],
+            ["navigation: first picture", f"{med(nav_first) * 1e3:.1f}"]]), flush=True)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Time from pressing Render to the first pixels in the result, Kajiya
 against Cycles, on one .blend file (bpy, one process, a median of runs).
 
-    .venv/bin/python tools/bench/first_tile.py scene.blend [--resolution W H] [--runs 5]
+    .venv/bin/python tools/bench/first_tile.py scene.blend [--resolution W H] [--runs 5] [--markdown]
 
 Kajiya: from the render operator's call to the end of the first tile's
 write into the render result (the moment Blender can show it).
@@ -9,6 +9,9 @@ Cycles cannot be observed mid-render from Python, so it gets a bound in its
 favour: the whole render of one sample, write included. Its first display
 update cannot come earlier than its first sample over the frame (its default
 tile is 2048 pixels square, larger than these frames).
+--markdown ends with the figures as a Markdown table under a header line
+(date, machine, Kajiya's commit, Cycles' version), as docs/benchmarks.md
+holds it.
 """
 
 import argparse
@@ -19,6 +22,7 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "tools"))
 
 
 def main(argv=None):
@@ -27,6 +31,7 @@ def main(argv=None):
     p.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
     p.add_argument("--samples", type=int, default=128, help="Kajiya's samples (its first tile does not depend on them)")
     p.add_argument("--runs", type=int, default=5)
+    p.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     args = p.parse_args(argv)
     import bpy
     import addon
@@ -65,6 +70,17 @@ def main(argv=None):
           f"Kajiya first tile {k * 1000:.0f} ms (runs {min(times['KAJIYA']) * 1000:.0f}-"
           f"{max(times['KAJIYA']) * 1000:.0f}), Cycles one-sample render {c * 1000:.0f} ms "
           f"(runs {min(times['CYCLES']) * 1000:.0f}-{max(times['CYCLES']) * 1000:.0f}), ratio {k / c:.2f}")
+    if args.markdown:
+        import runinfo
+        rows = [["Kajiya", "render call to the first tile in the result"]
+                + [f"{x * 1000:.0f}" for x in (k, min(times["KAJIYA"]), max(times["KAJIYA"]))],
+                [f"Cycles {bpy.app.version_string}", "the whole render of one sample (a bound in its favour)"]
+                + [f"{x * 1000:.0f}" for x in (c, min(times["CYCLES"]), max(times["CYCLES"]))]]
+        print("\n" + runinfo.header(runinfo.command_line("tools/bench/first_tile.py", argv)))
+        print(f"\n{os.path.basename(args.blend)}, {scene.render.resolution_x}×{scene.render.resolution_y}, "
+              f"median of {args.runs} runs after a warm-up; Kajiya/Cycles {k / c:.2f}.\n")
+        print(runinfo.md_table(["engine", "what is timed", "median (ms)", "fastest (ms)", "slowest (ms)"], rows),
+              flush=True)
 
 
 if __name__ == "__main__":

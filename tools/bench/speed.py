@@ -1,12 +1,14 @@
 """Seconds per sample per megapixel, Kajiya against Cycles, in one process.
 
     .venv/bin/python tools/bench/speed.py FILE.blend [--resolution W H] [--samples N]
-        [--max-bounces N] [--repeats R]
+        [--max-bounces N] [--repeats R] [--markdown]
 
 Both engines render the same file at the same settings (Cycles: box filter
 1 px, no denoising, adaptive sampling or clamping; see tools/render.py),
 alternating, R times each; the median render time is reported. Render time
 is the bpy.ops.render.render call, export and BVH build included.
+--markdown ends with the table as Markdown under a header line (date,
+machine, Kajiya's commit, Cycles' version), as docs/benchmarks.md holds it.
 """
 
 import argparse
@@ -17,6 +19,7 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "tools"))
 
 
 def main():
@@ -26,6 +29,7 @@ def main():
     p.add_argument("--samples", type=int, default=64)
     p.add_argument("--max-bounces", type=int, default=8)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     args = p.parse_args()
 
     import bpy
@@ -59,6 +63,18 @@ def main():
         print(f"{engine:8} {t:8.3f} {t / args.samples / mp:10.4f} {args.samples * mp / t:9.3f}")
     k, c = statistics.median(times["KAJIYA"]), statistics.median(times["CYCLES"])
     print(f"Kajiya/Cycles time ratio: {k / c:.3f}")
+    if args.markdown:
+        import runinfo
+        names = {"KAJIYA": "Kajiya", "CYCLES": f"Cycles {bpy.app.version_string}"}
+        rows = []
+        for engine, ts in times.items():
+            t = statistics.median(ts)
+            rows.append([names[engine], f"{t:.3f}", f"{t / args.samples / mp:.3f}", f"{args.samples * mp / t:.3f}"])
+        print("\n" + runinfo.header(runinfo.command_line("tools/bench/speed.py")))
+        print(f"\n{os.path.basename(args.blend)}, {args.resolution[0]}×{args.resolution[1]}, {args.samples} spp, "
+              f"{args.max_bounces} bounces, {os.cpu_count()} threads, median of {args.repeats}; "
+              f"Kajiya/Cycles time {k / c:.2f}.\n")
+        print(runinfo.md_table(["engine", "time (s)", "s/spp/MP", "Mpaths/s"], rows), flush=True)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@ measure of the sampler that does not depend on the machine's load.
 
     .venv/bin/python tools/bench/spp_error.py render FILE.blend --out DIR
         [--samples 16 64 256] [--seeds 0 1] [--resolution 128 128] [--max-bounces 8]
-    .venv/bin/python tools/bench/spp_error.py table --ref REFDIR RUNDIR [RUNDIR ...]
+    .venv/bin/python tools/bench/spp_error.py table --ref REFDIR RUNDIR [RUNDIR ...] [--markdown]
 
 `render` renders with the build of the tree this script lives in (so an old
 build's tree renders the reference and the baseline) and writes one .npy per
@@ -14,6 +14,8 @@ prints relMSE x spp for each run directory, relMSE = mean (I - R)^2 /
 reference's own noise (estimated from its halves) subtracted. It also
 prints, per run directory's highest sample count, the converged check:
 relative mean difference and the largest 8x8 block z against the reference.
+`table --markdown` ends with relMSE x spp as a Markdown table under a header
+line (date, machine, Kajiya's commit, Cycles' version).
 """
 
 import argparse
@@ -68,13 +70,18 @@ def cmd_table(a):
     floor = float((ref_var * w).mean())
     print(f"reference: {n} renders, noise relMSE {floor:.3g}")
     LR = R @ LUMA
+    md_rows, md_spp = [], set()
     for d in a.runs:
         runs = load_runs(d)
-        cells = []
+        cells, md_cells = [], {}
         for spp in sorted(runs):
             imgs = runs[spp]
             rel = [float((((img - R) ** 2) * w).mean()) - floor for img in imgs.values()]
-            cells.append(f"{spp}: {np.mean(rel) * spp:.4f} (+-{np.std(rel) * spp / max(len(rel) - 1, 1) ** 0.5:.4f}, n={len(rel)})")
+            se = np.std(rel) * spp / max(len(rel) - 1, 1) ** 0.5
+            cells.append(f"{spp}: {np.mean(rel) * spp:.4f} (+-{se:.4f}, n={len(rel)})")
+            md_cells[spp] = f"{np.mean(rel) * spp:.4f} ± {se:.4f} ({len(rel)})"
+        md_rows.append((d, md_cells))
+        md_spp.update(md_cells)
         print(f"{d}: relMSE x spp  " + "  ".join(cells))
         top = max(runs)
         imgs = list(runs[top].values())
@@ -95,6 +102,15 @@ def cmd_table(a):
         print(f"   converged check at {top} spp x {len(imgs)}: mean rel diff {mean_rel:+.2e}, "
               f"block |z| max {np.abs(z).max():.2f}, rms {np.sqrt((z ** 2).mean()):.2f}, "
               f"over 3 sigma {np.mean(np.abs(z) > 3):.3f} of {z.size}")
+    if a.markdown:
+        sys.path.insert(0, os.path.join(ROOT, "tools"))
+        import runinfo
+        cols = sorted(md_spp)
+        print("\n" + runinfo.header(runinfo.command_line("tools/bench/spp_error.py", sys.argv[1:])))
+        print(f"\nrelMSE × spp against {a.ref} ({n} renders, its noise subtracted), mean ± standard error "
+              f"(seeds).\n")
+        print(runinfo.md_table(["run"] + [f"{c} spp" for c in cols],
+                               [[d] + [cells.get(c, "") for c in cols] for d, cells in md_rows]), flush=True)
 
 
 def main():
@@ -111,6 +127,7 @@ def main():
     t = sub.add_parser("table")
     t.add_argument("--ref", required=True)
     t.add_argument("runs", nargs="+")
+    t.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     a = p.parse_args(argv)
     cmd_render(a) if a.cmd == "render" else cmd_table(a)
 
