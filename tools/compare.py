@@ -3,7 +3,7 @@
     .venv/bin/python tools/compare.py FILE.blend --report DIR
         [--budgets 1 2 4 8] [--reference-samples 4096] [--resolution 128 128]
         [--max-bounces N] [--show-budget S] [--adaptive-threshold X]
-        [--reference mean|own] [--cycles-calibrate] [--markdown]
+        [--reference mean|own] [--cycles-calibrate] [--kajiya SETTING=VALUE ...] [--markdown]
 
 Both engines render the file at matched settings (resolution, max bounces,
 Cycles with a 1 px box filter, no denoising, clamping or adaptive sampling
@@ -70,9 +70,17 @@ def parse_args(argv):
                         "each against its own, for scenes whose models differ by design (convergence, not bias)")
     p.add_argument("--cycles-calibrate", action="store_true",
                    help="give Cycles samples = measured samples/s x budget instead of time_limit")
+    p.add_argument("--kajiya", action="append", default=[], metavar="SETTING=VALUE",
+                   help="set scene.kajiya.SETTING for Kajiya's renders, e.g. use_caustic_sampling=1 (repeatable)")
     p.add_argument("--markdown", action="store_true",
                    help="end with the tables under a header line (date, machine, commit, Cycles), for docs/benchmarks.md")
     args = p.parse_args(argv)
+    try:
+        args.kajiya = [kv.split("=", 1) for kv in args.kajiya]
+        if any(len(kv) != 2 or not kv[0] for kv in args.kajiya):
+            raise ValueError
+    except ValueError:
+        p.error("--kajiya takes SETTING=VALUE")
     args.budgets = sorted(set(args.budgets))
     if any(b <= 0 for b in args.budgets):
         p.error("budgets must be positive")
@@ -92,6 +100,10 @@ class Renderer:
         bpy.app.handlers.render_stats.append(handler)
         bpy.ops.wm.open_mainfile(filepath=blend)
         scene = bpy.context.scene
+        for key, value in args.kajiya:
+            if key not in scene.kajiya.bl_rna.properties or key == "rna_type":
+                sys.exit(f"compare.py: error: --kajiya: scene.kajiya has no setting '{key}'")
+        self._overrides(scene)
         self.max_bounces = args.max_bounces if args.max_bounces is not None else scene.kajiya.max_bounces
         self.file_settings = {k: getattr(scene.kajiya, k) for k in
                               ("shadow_rays", "branch_rays", "use_mis", "use_caustic_sampling", "glossy_model")}
@@ -102,6 +114,19 @@ class Renderer:
         while tile > 16 and math.ceil(w / tile) * math.ceil(h / tile) < 4 * (os.cpu_count() or 1):
             tile //= 2
         self.tile_size = tile
+
+    def _overrides(self, scene):
+        """--kajiya SETTING=VALUE, converted to the setting's type."""
+        k = scene.kajiya
+        for key, value in self.args.kajiya:
+            current = getattr(k, key)
+            if isinstance(current, bool):
+                v = value.strip().lower() in ("1", "true", "on", "yes")
+            elif isinstance(current, (int, float)):
+                v = type(current)(float(value)) if isinstance(current, int) else float(value)
+            else:
+                v = value
+            setattr(k, key, v)
 
     def _on_stats(self, *a):
         if a and isinstance(a[0], str):
@@ -120,6 +145,7 @@ class Renderer:
         n = self.max_bounces
         adaptive = args.adaptive_threshold is not None
         k = scene.kajiya
+        self._overrides(scene)
         k.samples, k.time_limit, k.seed = samples, time_limit, seed
         k.max_bounces = n
         k.use_adaptive_sampling = adaptive
