@@ -48,8 +48,7 @@ What each line measures:
   and triangles stay in each core's caches, its scaling pairs taken in turn
   with the camera test's: the T-thread ceiling this machine gives the same
   code at that moment, which the camera test's scaling is to be read
-  against (on this 2-vCPU VM 1.75-1.90 over nine runs one afternoon,
-  1.69-1.91 over seventeen the next).
+  against (docs/benchmarks.md).
 - path samples: `Scene.render_tile` over the image in 32x32 tiles, one thread
   vs T threads; Mpaths/s = pixel samples per second, Mrays/s counts every ray
   the integrator traced (camera, shadow, bounce).
