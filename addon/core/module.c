@@ -437,10 +437,8 @@ static int scene_build_lights(scene_t *sc) {
     /* Shadow rays choose between an image world and the lights by power
      * (pbrt-v4's PowerLightSampler, the world as its ImageInfiniteLight::Phi:
      * its radiance through the scene's cross-section, like a sun's); a
-     * constant world is left to BSDF rays. A fixed half for the world
-     * wasted shadow rays on a sky lit by a sun (three spheres at 64 spp,
-     * before the light choice was stratified: relMSE x spp 0.056 at a
-     * half, 0.042 by power). */
+     * constant world is left to BSDF rays. A fixed share for the world
+     * would spend shadow rays on a dim sky that a sun outshines. */
     if (sc->env.kind == ENV_CONSTANT) {
         sc->env_select = 0.0f;
     } else {

@@ -88,7 +88,7 @@ def _face_values(me, name, data_type, dtype, default):
 
 def _corner_verts(me):
     """Each corner's vertex: the mesh's ".corner_vert" attribute read in bulk
-    (loops' vertex_index, item by item, is 70x slower), if it has one."""
+    (loops' vertex_index goes item by item), if it has one."""
     out = np.empty(len(me.loops), np.int32)
     attr = me.attributes.get(".corner_vert")
     if attr is not None and attr.domain == 'CORNER' and attr.data_type == 'INT':
@@ -118,7 +118,7 @@ def _read_mesh(obj, want_uvs):
         # Per-triangle values through the triangles' corners and faces: the
         # face and corner attributes read in bulk, where the loop triangles'
         # own properties (vertices, material_index, use_smooth, split_normals)
-        # go item by item: 0.55 of 0.6 s CPU for a million smooth triangles.
+        # go item by item.
         loops = np.empty(nt * 3, np.int32)
         me.loop_triangles.foreach_get("loops", loops)
         tris = _corner_verts(me)[loops]
