@@ -14,8 +14,20 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
                     int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri) {
     memset(g, 0, sizeof(*g));
     int32_t kept = 0;
-    int rc = bvh_build_mesh(&g->bvh, vert, nv, tris, nt, tri_mat, nm, NULL, &kept, dropped_nonfinite,
-                            dropped_degenerate, bad_tri);
+    /* The build validates the indices and reads them again; the caller may
+     * write its arrays meanwhile (the GIL is released): both read one copy. */
+    int32_t *own_tris = malloc(sizeof(int32_t) * 3 * (size_t)(nt > 0 ? nt : 1));
+    int32_t *own_mat = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
+    int rc = -1;
+    if (!own_tris || !own_mat) goto done;
+    if (nt > 0) {
+        memcpy(own_tris, tris, sizeof(int32_t) * 3 * (size_t)nt);
+        memcpy(own_mat, tri_mat, sizeof(int32_t) * (size_t)nt);
+    }
+    tris = own_tris;
+    tri_mat = own_mat;
+    rc = bvh_build_mesh(&g->bvh, vert, nv, tris, nt, tri_mat, nm, NULL, &kept, dropped_nonfinite,
+                        dropped_degenerate, bad_tri);
     if (rc != 0) goto done;
     rc = -1;
     g->lo = v3(g->bvh.bmin[0], g->bvh.bmin[1], g->bvh.bmin[2]);  /* the kept triangles' box (0 when none) */
@@ -37,6 +49,8 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     }
     rc = 0;
 done:
+    free(own_tris);
+    free(own_mat);
     if (rc != 0) inst_mesh_free(g);
     return rc;
 }
@@ -170,12 +184,13 @@ int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm,
     if (!all || !boxes || !idx) goto done;
     int32_t m = 0;
     for (int32_t i = 0; i < n; i++) {
-        if (mesh[i] < 0 || mesh[i] >= s->mesh_count) { s->dropped++; continue; }
-        const inst_mesh_t *g = &s->meshes[mesh[i]];
+        int32_t mi = mesh[i];  /* read once: the caller may write it meanwhile */
+        if (mi < 0 || mi >= s->mesh_count) { s->dropped++; continue; }
+        const inst_mesh_t *g = &s->meshes[mi];
         if (g->bvh.tri_count == 0) continue;
         instance_t *in = &all[m];
-        memcpy(in->xfm, xfm + 12 * (size_t)i, sizeof(in->xfm));
-        in->mesh = mesh[i];
+        memcpy(in->xfm, xfm + 12 * (size_t)i, sizeof(in->xfm));  /* all later reads are of the copy */
+        in->mesh = mi;
         in->source = i;
         if (invert_affine(in->xfm, in->inv) != 0) { s->dropped++; continue; }
         /* World box of the object box's corners, in double and widened by a

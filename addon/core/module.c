@@ -43,6 +43,26 @@ int get_buffers(const buffer_spec *spec, int n, Py_buffer *views, Py_ssize_t *co
     return 0;
 }
 
+/* A C-contiguous buffer of one-byte items: uint8 ('B'), or bool ('?') too
+ * if allow_bool. Any other item (an int32 mask, say) would be misread byte
+ * by byte, so it is refused by name. */
+static int get_byte_buffer(PyObject *obj, const char *name, int allow_bool, Py_buffer *view) {
+    const char *want = allow_bool ? "uint8 or bool" : "uint8";
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a contiguous buffer of %s items", name, want);
+        return -1;
+    }
+    const char *fmt = view->format ? view->format : "B";
+    if (fmt[0] == '<' || fmt[0] == '>' || fmt[0] == '=' || fmt[0] == '@' || fmt[0] == '!') fmt++;
+    if (view->itemsize != 1 || fmt[1] != '\0' || !(fmt[0] == 'B' || (allow_bool && fmt[0] == '?'))) {
+        PyErr_Format(PyExc_TypeError, "%s: expected %s items, got format '%s'", name, want,
+                     view->format ? view->format : "B");
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
 /* ---- scene ------------------------------------------------------------- */
 
 static void scene_free(scene_t *sc) {
@@ -73,6 +93,17 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     scene_t *sc = calloc(1, sizeof(scene_t));
     int32_t *keep = NULL, *by_input = NULL;
     if (!sc) return (scene_t *)PyErr_NoMemory();
+    /* The indices are validated, then read again by the build with the GIL
+     * released, when the caller may write them: both read one private copy. */
+    int32_t *own_tris = malloc(sizeof(int32_t) * 3 * (size_t)(nt > 0 ? nt : 1));
+    int32_t *own_mat = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
+    if (!own_tris || !own_mat) { PyErr_NoMemory(); goto fail; }
+    if (nt > 0) {
+        memcpy(own_tris, tris, sizeof(int32_t) * 3 * (size_t)nt);
+        memcpy(own_mat, tri_mat, sizeof(int32_t) * (size_t)nt);
+    }
+    tris = own_tris;
+    tri_mat = own_mat;
     atomic_init(&sc->cancel, 0);
     sc->settings = settings;
     if (camera_init(&sc->camera, cam, ncam, width, height) != 0) {
@@ -210,6 +241,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     by_input = NULL;
     sc->lights.count = nlights;  /* their selection is built with the whole scene: scene_build_lights */
     free(keep);
+    free(own_tris);
+    free(own_mat);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh4_node) +
              (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (sc->tri_light ? 4 : 0) +
@@ -220,6 +253,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
 fail:
     free(keep);
     free(by_input);
+    free(own_tris);
+    free(own_mat);
     scene_free(sc);
     return NULL;
 }
@@ -508,11 +543,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         goto done;
     }
     if (o_flags != Py_None) {
-        if (PyObject_GetBuffer(o_flags, &flags_view, PyBUF_C_CONTIGUOUS) != 0) {
-            PyErr_Clear();
-            PyErr_SetString(PyExc_TypeError, "tri_flags: expected a contiguous buffer of bytes");
-            goto done;
-        }
+        if (get_byte_buffer(o_flags, "tri_flags", 0, &flags_view)) goto done;
         have_flags = 1;
         if (flags_view.len != nt / 3) {
             PyErr_Format(PyExc_ValueError, "tri_flags: %zd bytes, expected one a triangle (%zd)", flags_view.len, nt / 3);
@@ -537,18 +568,30 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     }
     settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent,
                      world_hidden & VIS_ALL};
-    self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
+    /* Built into a local: the builds release the GIL, so another thread may
+     * run __init__ on this object meanwhile. Publishing is one check and one
+     * store under the GIL; the later of two builds is freed. */
+    int64_t bytes = 0;
+    scene_t *sc = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
-                              have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf, (int)nc, width, height, views[W].buf, st,
-                              &self->bytes);
-    if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
-                        scene_add_caustic_targets(self->scene, o_ct) ||
-                        scene_add_instances(self->scene, o_meshes, o_im, o_ix, &self->bytes) ||
-                        scene_build_lights(self->scene))) {
-        scene_free(self->scene);
-        self->scene = NULL;
+                              have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
+                              (int)nc, width, height, views[W].buf, st, &bytes);
+    if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
+               scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
+               scene_build_lights(sc))) {
+        scene_free(sc);
+        sc = NULL;
     }
-    rc = self->scene ? 0 : -1;
+    if (sc && self->scene) {
+        scene_free(sc);
+        sc = NULL;
+        PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
+    }
+    if (sc) {
+        self->scene = sc;
+        self->bytes = bytes;
+        rc = 0;
+    }
 done:
     for (int i = 0; i < NBUF; i++)
         if (held[i]) PyBuffer_Release(&views[i]);
@@ -616,14 +659,10 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
         }
     }
     if (o_active != Py_None) {
-        if (PyObject_GetBuffer(o_active, &act, PyBUF_C_CONTIGUOUS) != 0) {
-            PyErr_Clear();
-            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
-            goto done;
-        }
+        if (get_byte_buffer(o_active, "active", 1, &act)) goto done;
         have_act = 1;
         if (act.len < (Py_ssize_t)w * h) {
-            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
+            PyErr_Format(PyExc_ValueError, "active: %zd items, the tile needs %zd", act.len, (Py_ssize_t)w * h);
             goto done;
         }
     }
