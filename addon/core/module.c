@@ -83,13 +83,24 @@ static void scene_free(scene_t *sc) {
     free(sc);
 }
 
+/* A camera from a row in world space (camera.h), relative to origin: the
+ * translation is subtracted in double before it is rounded to float. */
+static int camera_from_world_row(camera_t *cam, const float *row, int n, const double origin[3], int width,
+                                 int height) {
+    float p[CAMERA_FLOATS];
+    if (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) return -1;
+    memcpy(p, row, sizeof(float) * (size_t)n);
+    for (int k = 0; k < 3; k++) p[4 * k + 3] = (float)((double)row[4 * k + 3] - origin[k]);
+    return camera_init(cam, p, n, width, height);
+}
+
 /* Copies, validates and builds. Returns NULL with a Python error set. */
 static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
                             const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
                             const float *normals, const float *uvs, const uint8_t *tri_flags,
                             const float *light_rows, Py_ssize_t nl,
-                            const float *cam, int ncam, int width, int height, const float *world,
-                            settings_t settings, int64_t *bytes) {
+                            const float *cam, int ncam, const double origin[3], int width, int height,
+                            const float *world, settings_t settings, int64_t *bytes) {
     scene_t *sc = calloc(1, sizeof(scene_t));
     int32_t *keep = NULL, *by_input = NULL;
     if (!sc) return (scene_t *)PyErr_NoMemory();
@@ -106,7 +117,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     tri_mat = own_mat;
     atomic_init(&sc->cancel, 0);
     sc->settings = settings;
-    if (camera_init(&sc->camera, cam, ncam, width, height) != 0) {
+    memcpy(sc->origin, origin, sizeof(sc->origin));
+    if (camera_from_world_row(&sc->camera, cam, ncam, origin, width, height) != 0) {
         PyErr_SetString(PyExc_ValueError, "camera: non-finite or empty view plane, or bad resolution");
         goto fail;
     }
@@ -490,7 +502,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", NULL};
+                             "world_hidden", "origin", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -501,11 +513,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOI", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_origin = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -516,6 +529,24 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "shadow_rays >= 0, max_bounces >= 0, branch_rays >= 1, "
                                           "0 <= caustic_fraction < 1, clamp >= 0");
         return -1;
+    }
+    double origin[3] = {0.0, 0.0, 0.0};
+    if (o_origin != Py_None) {
+        PyObject *seq = PySequence_Fast(o_origin, "origin: expected three numbers");
+        if (!seq) return -1;
+        int ok = PySequence_Size(seq) == 3;
+        for (int k = 0; ok && k < 3; k++) {
+            PyObject *item = PySequence_GetItem(seq, k);
+            origin[k] = item ? PyFloat_AsDouble(item) : -1.0;
+            Py_XDECREF(item);
+            ok = !PyErr_Occurred() && isfinite(origin[k]);
+        }
+        Py_DECREF(seq);
+        if (!ok) {
+            PyErr_Clear();
+            PyErr_SetString(PyExc_ValueError, "origin: expected three finite numbers");
+            return -1;
+        }
     }
     enum { V, T, TM, M, L, C, W, N, UV, NBUF };
     PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n, o_uv};
@@ -575,7 +606,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     scene_t *sc = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
                               have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
-                              (int)nc, width, height, views[W].buf, st, &bytes);
+                              (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
                scene_build_lights(sc))) {
@@ -693,6 +724,7 @@ static PyObject *Scene_cancel(PyObject *self_, PyObject *unused) {
 
 /* The same scene seen through another camera: the interactive viewport
  * navigates without rebuilding the BVH or copying anything but the camera.
+ * The camera is in world space, as Scene's: the scene's origin applies.
  * Both stay immutable; each has its own cancel flag. */
 static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     SceneObject *self = (SceneObject *)self_;
@@ -705,7 +737,8 @@ static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     Py_ssize_t n;
     if (get_buffer(o_c, "camera", 'f', 0, &b, &n)) return NULL;
     camera_t cam;
-    int bad = (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) || camera_init(&cam, b.buf, (int)n, width, height) != 0;
+    int bad = (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) ||
+              camera_from_world_row(&cam, b.buf, (int)n, sc->origin, width, height) != 0;
     PyBuffer_Release(&b);
     if (bad) {
         PyErr_Format(PyExc_ValueError, "camera: %d or %d finite floats with a non-empty view plane, "
@@ -745,7 +778,7 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
         blas_nodes += is->meshes[i].bvh.node_count;
     }
     /* triangles: those stored, one copy of each instanced mesh. */
-    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L,s:d}", "triangles",
+    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L,s:d,s:(ddd)}", "triangles",
                          (long long)sc->bvh.tri_count + inst_tris,
                          "bvh_nodes", sc->bvh.node_count, "bvh_sah", bvh_sah_cost(&sc->bvh),
                          "bvh_sah_wide", bvh_sah_cost_wide(&sc->bvh), "lights", sc->lights.count - emissive,
@@ -755,7 +788,8 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
                          "smooth_normals", sc->normals ? Py_True : Py_False, "instances", is->count,
                          "instance_meshes", is->mesh_count, "instanced_triangles", (long long)inst_tris,
                          "blas_nodes", (long long)blas_nodes, "tlas_nodes", is->node_count,
-                         "dropped_instances", (long long)is->dropped, "world_select", (double)sc->env_select);
+                         "dropped_instances", (long long)is->dropped, "world_select", (double)sc->env_select,
+                         "origin", sc->origin[0], sc->origin[1], sc->origin[2]);
 }
 
 static PyMethodDef Scene_methods[] = {
@@ -770,8 +804,9 @@ static PyMethodDef Scene_methods[] = {
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"with_camera", Scene_with_camera, METH_VARARGS,
      "with_camera(camera, width, height) -> Scene\n"
-     "The same scene through another camera at another resolution, sharing every other array\n"
-     "(no copy, no BVH build); it keeps this scene alive and has its own cancel flag."},
+     "The same scene through another camera (world space, as Scene's) at another resolution,\n"
+     "sharing every other array and the origin (no copy, no BVH build); it keeps this scene\n"
+     "alive and has its own cancel flag."},
     {"stats", Scene_stats, METH_NOARGS, "Counts and memory of the built scene."},
     {NULL, NULL, 0, NULL}};
 
@@ -780,8 +815,10 @@ static PyType_Slot Scene_slots[] = {
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
                 "      clamp=0, tri_flags=None, film_transparent=False, meshes=None, instance_mesh=None,\n"
-                "      instance_transforms=None)\n"
-                "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
+                "      instance_transforms=None, world_hidden=0, origin=None)\n"
+                "An immutable scene: validated, BVH built, ready to render tiles from many threads.\n"
+                "origin: the world position (three numbers, default 0) that vertices, lights, caustic\n"
+                "targets and instance translations are given relative to; the camera is in world space."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},
     {Py_tp_dealloc, Scene_dealloc},

@@ -57,7 +57,11 @@ typedef struct {
     float env_select;      /* probability a shadow ray samples the environment */
     caustic_target_t *caustic_targets;
     int32_t caustic_count;
-    camera_t camera;
+    camera_t camera;       /* relative to origin */
+    /* The world position every array of the scene is relative to (the
+     * export puts it at the camera): float's precision is then finest near
+     * the camera, wherever the scene is in the world. */
+    double origin[3];
     settings_t settings;
     /* What validation dropped, reported back to the exporter. */
     int64_t dropped_nonfinite, dropped_degenerate, dropped_lights;

@@ -118,7 +118,8 @@ static PyObject *py_fresnel(PyObject *mod, PyObject *args) {
 
 /* trace_rays(scene, origins, directions, t, prim, inst=None): closest hits
  * of a batch of rays, for tests and benchmarks of the BVH: t = inf and
- * prim = -1 where a ray misses; prim is the input triangle. */
+ * prim = -1 where a ray misses; prim is the input triangle. The origins are
+ * in the scene's coordinates, relative to its origin as its vertices are. */
 static PyObject *py_trace_rays(PyObject *mod, PyObject *args) {
     PyObject *o_s, *o_o, *o_d, *o_t, *o_p, *o_i = Py_None;
     if (!PyArg_ParseTuple(args, "OOOOO|O", &o_s, &o_o, &o_d, &o_t, &o_p, &o_i)) return NULL;

@@ -3,6 +3,12 @@ Blender data; nothing of bpy crosses into the core.
 
 `export_scene` returns an `ExportedScene` whose fields are the arguments of
 `_core.Scene`, and the warnings the user should see in Blender's report.
+
+Positions (vertices, instance translations, lights, caustic targets) are
+relative to `origin`, the camera's world position, subtracted in float64
+before the cast to float32 (mesh.py); the camera row stays in world space,
+and the core subtracts the origin from it, and from the cameras
+`Scene.with_camera` is given (the viewport's, which move without an export).
 """
 
 from dataclasses import dataclass, field
@@ -10,6 +16,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
+from ..native import _core
 from . import camera, lights, materials, mesh, world
 
 
@@ -40,6 +47,7 @@ class ExportedScene:
     meshes: list = field(default_factory=list)   # shared meshes and their instances (mesh.Geometry)
     instance_mesh: "np.ndarray | None" = None
     instance_transforms: "np.ndarray | None" = None
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # float64 world position of the arrays' 0
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -48,7 +56,7 @@ class ExportedScene:
         return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
                       "environment": self.environment, "caustic_targets": self.caustic_targets,
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
-                      "world_hidden": self.world_hidden,
+                      "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -67,6 +75,34 @@ def export_camera_row(engine, depsgraph, width, height, warnings):
     if cam_obj is None:
         raise ExportError("Scene has no camera: add one and make it active (Scene > Camera)")
     return camera.export_camera(engine, scene, cam_obj.evaluated_get(depsgraph), width, height, warnings)
+
+
+def _origin(cam, depsgraph):
+    """The world position the export's arrays are relative to: the camera
+    row's position, or, for an export without one (the viewport's, whose
+    view is its own), the scene camera's, else the world's origin. float32
+    values exactly (Blender's matrices are float32), so the camera row's
+    translation less the origin is exact."""
+    if cam is not None:
+        return cam[[3, 7, 11]].astype(np.float64)
+    cam_obj = depsgraph.scene_eval.camera
+    if cam_obj is None:
+        return np.zeros(3)
+    t = np.array(cam_obj.evaluated_get(depsgraph).matrix_world, np.float64)[:3, 3]
+    return t.astype(np.float32).astype(np.float64) if np.all(np.isfinite(t)) else np.zeros(3)
+
+
+def _relative_lights(rows, origin):
+    """Light rows with their positions less origin, in float64 before the
+    cast: every kind but the sun (a direction only) has one at 4:7. The rows
+    are float32 of Blender's float32 matrices, so no precision was lost
+    before this subtraction."""
+    if len(rows) == 0 or not np.any(origin):
+        return rows
+    out = rows.astype(np.float64)
+    positional = out[:, 0] != _core.LIGHT_SUN
+    out[positional, 4:7] -= origin
+    return out.astype(np.float32)
 
 
 @dataclass(eq=False)
@@ -99,7 +135,9 @@ class ExportCache:
       meshes several instances share go to the core once, with transforms;
     - an edited material is converted again into its own row (the
       objects' material indices stay valid);
-    - lights are exported again if a light changed, the world if it changed.
+    - lights are exported again if a light changed, the world if it changed;
+    - the origin follows the camera: a flattened piece is moved again (no
+      reading) when it moves, the lights and instance transforms shifted.
 
     The result is the same arrays a full export gives (same order), so an
     incremental frame renders exactly as a fresh render of it."""
@@ -114,6 +152,7 @@ class ExportCache:
         scene = depsgraph.scene_eval
         warnings = []
         cam = export_camera_row(engine, depsgraph, width, height, warnings) if with_camera else None
+        origin = _origin(cam, depsgraph)
         settings = getattr(scene, "kajiya", None)
         glossy = materials.K.LOBE_BLINN if settings is not None and settings.glossy_model == 'BLINN_PHONG' \
             else materials.K.LOBE_PHONG
@@ -187,7 +226,7 @@ class ExportCache:
         self.local = {k: v for k, v in self.local.items() if k in used}
         self.local_names = {k: v for k, v in self.local_names.items() if k in used}
         problems.warn(warnings)
-        geo = mesh.assemble(pieces, self.instancing)
+        geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent
         self.film_transparent = film_transparent
@@ -202,11 +241,12 @@ class ExportCache:
         world_rgb, environment, world_hidden = self.world
         return ExportedScene(
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
-            normals=geo.normals, materials=registry.array(), lights=self.lights, camera=cam,
+            normals=geo.normals, materials=registry.array(), lights=_relative_lights(self.lights, origin), camera=cam,
             world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
             environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
+            origin=origin,
         )
 
 

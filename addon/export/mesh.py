@@ -4,7 +4,12 @@ keeps them between exports, export.ExportCache) and `assemble` joins them:
 a mesh used by one instance is moved to world space (the fast path: a
 scene without instancing is exported as it always was); a mesh several instances share is exported once, in object
 space, with their transforms, and the core gives it its own BVH under a
-top-level one, as Cycles does."""
+top-level one, as Cycles does.
+
+Everything positional is relative to an origin the export puts at the
+camera, subtracted in float64 before the cast to float32: float32's
+precision is finest where the camera looks, however far the scene is from
+the world's origin (at 1e5 a world-space float32 is 8 mm coarse)."""
 
 from dataclasses import dataclass, field
 
@@ -49,16 +54,17 @@ def instance_flags(inst, view_layer):
 
 @dataclass
 class Geometry:
-    vertices: np.ndarray      # (V, 3) float32, world space
+    vertices: np.ndarray      # (V, 3) float32, world space relative to the origin
     triangles: np.ndarray     # (T, 3) int32
     tri_material: np.ndarray  # (T,) int32, index into the material registry
     normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
     uvs: "np.ndarray | None" = None  # (T, 6) float32, only if a material samples a texture
-    caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects
+    caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects (centre relative)
     tri_flags: "np.ndarray | None" = None  # (T,) uint8 ray visibility and holdout, only if any object
     #                                        hides from some rays or holds out
     # Shared meshes: (vertices, triangles, tri_material, normals | None, uvs | None),
-    # object space, and their instances: mesh index (I,) and object-to-world 3x4 (I, 12).
+    # object space, and their instances: mesh index (I,) and object-to-world 3x4 (I, 12), the
+    # translation relative to the origin.
     meshes: list = field(default_factory=list)
     instance_mesh: "np.ndarray | None" = None
     instance_transforms: "np.ndarray | None" = None
@@ -223,15 +229,18 @@ class Piece:
     matrix: np.ndarray            # (4, 4) float64 object to world
     emissive: bool
     holdout_slots: np.ndarray     # (slots + 1,) bool
-    caustic_target: "tuple | None"  # bounding sphere if the instance is refractive
+    caustic_target: "tuple | None"  # bounding sphere (float64 world centre, radius) if refractive
     flags: int = VIS_ALL
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
+    _flat_origin: "tuple | None" = None  # the origin they are relative to
 
-    def flat(self):
-        """(vertices, triangles, normals | None, uvs | None) in world space."""
-        if self._flat is None:
+    def flat(self, origin=(0.0, 0.0, 0.0)):
+        """(vertices, triangles, normals | None, uvs | None) in world space
+        relative to origin (float64 (3,))."""
+        origin = tuple(float(x) for x in origin)
+        if self._flat is None or self._flat_origin != origin:
             local, m = self.local, self.matrix
-            co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+            co = (local.co.astype(np.float64) @ m[:3, :3].T + (m[:3, 3] - origin)).astype(np.float32)
             # A mirroring transform (negative determinant) reverses the winding,
             # and with it the front face the core reads from it: swap two corners
             # so the front stays the mesh's own, as Cycles keeps it (and as an
@@ -250,6 +259,7 @@ class Piece:
                 n = local.corner_normals.reshape(-1, 3, 3)[:, corners].reshape(-1, 3).astype(np.float64) @ nm.T
                 normals = n.astype(np.float32).reshape(-1, 9)
             self._flat = (co, np.ascontiguousarray(local.tris[:, corners]), normals, uvs)
+            self._flat_origin = origin
         return self._flat
 
     def tri_flags(self):
@@ -276,19 +286,21 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None):
     _, slot, tri_material, holdout_slots, emissive, refractive = shared
     target = None
     if refractive:
-        co = (local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+        co = local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
         finite = co[np.all(np.isfinite(co), axis=1)]
         if len(finite):
             lo, hi = finite.min(axis=0), finite.max(axis=0)
             centre = (lo + hi) / 2
-            target = (*centre, float(np.linalg.norm(finite - centre, axis=1).max()))
+            target = (*map(float, centre), float(np.linalg.norm(finite - centre, axis=1).max()))
     return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target)
 
 
-def assemble(pieces, instancing=True):
+def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     """One Geometry of the pieces, in their order: the instances of a mesh
     several share (object-linked materials equal too) as that mesh, once,
-    and their transforms; every other piece flattened into world space."""
+    and their transforms; every other piece flattened into world space.
+    Positions are relative to origin (float64 (3,), world space)."""
+    origin = np.asarray(origin, np.float64)
     count = {}
     for p in pieces:
         count[p.group] = count.get(p.group, 0) + 1
@@ -305,13 +317,15 @@ def assemble(pieces, instancing=True):
     mesh_index, meshes, inst_mesh, inst_xfm = {}, [], [], []
     for p in pieces:
         if p.caustic_target is not None:
-            targets.append(p.caustic_target)
+            targets.append((*(np.array(p.caustic_target[:3]) - origin), p.caustic_target[3]))
         if shared(p):
             if p.group not in mesh_index:
                 mesh_index[p.group] = len(meshes)
                 meshes.append((p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs))
             inst_mesh.append(mesh_index[p.group])
-            inst_xfm.append(p.matrix[:3, :4].ravel())
+            xfm = p.matrix[:3, :4].copy()
+            xfm[:, 3] -= origin
+            inst_xfm.append(xfm.ravel())
             continue
         flat.append(p)
         flags.append(p.tri_flags())
@@ -323,7 +337,7 @@ def assemble(pieces, instancing=True):
     if not flat:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.int32), None, None, caustic_targets, None, **instances)
-    arrays = [p.flat() for p in flat]
+    arrays = [p.flat(origin) for p in flat]
     verts, tris, offset = [], [], 0
     for v, t, _, _ in arrays:
         verts.append(v)

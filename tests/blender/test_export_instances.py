@@ -220,7 +220,7 @@ def test_mirrored_object_keeps_its_front_face(bpy_kajiya):
     ob.scale = (-1.0, 2.0, 1.0)
     ob.location = (0, 0, 2)
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
-    v = ex.vertices[ex.triangles].astype(np.float64)
+    v = ex.vertices[ex.triangles].astype(np.float64) + ex.origin  # the export is camera-relative
     centroid = v.mean(axis=1)
     box = np.abs(centroid - (0, 0, 2)).max(axis=1) > 0.45  # the cube's faces (not the floor or lamp)
     box &= np.abs(centroid[:, 2] - 2) < 1.5
