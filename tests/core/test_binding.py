@@ -107,7 +107,7 @@ RACE = textwrap.dedent("""
     from test_binding import grid
 
     which = sys.argv[1]
-    V, T = grid(100)
+    V, T = grid(300)
     TM = np.zeros(len(T), np.int32)
     M = np.array([diffuse(0.5)] * 2, np.float32)
     args = dict(L=np.zeros((0, _core.LIGHT_FLOATS), np.float32), cam=camera_looking_down(2.0, 1.0),
@@ -167,44 +167,56 @@ def test_indices_written_during_the_build_are_never_read_unvalidated(which):
 
 # ---- concurrent __init__ of one object ----------------------------------------------
 
-def test_concurrent_init_of_one_scene_builds_it_once_and_leaks_nothing():
-    """Two threads calling __init__ on one Scene both saw it unbuilt and built
-    it, and the one published first leaked. Now one of them builds it, the
-    other raises "immutable", and the loser's scene is freed: resident memory
-    over the rounds grows by far less than one scene a round."""
+V_BIG, T_BIG = grid(160)  # 51200 triangles: a build long enough that two calls overlap
+BIG_ARGS = (V_BIG, T_BIG, np.zeros(len(T_BIG), np.int32), diffuse(0.5)[None],
+            np.zeros((0, _core.LIGHT_FLOATS), np.float32), camera_looking_down(2.0, 1.0), np.zeros(3, np.float32), 4, 4)
+
+
+def concurrent_init():
+    """Two threads, released together by a barrier, call __init__ on one
+    new Scene; returns what each got."""
+    s = _core.Scene.__new__(_core.Scene)
+    barrier = threading.Barrier(2)
+    results = []
+
+    def init():
+        barrier.wait()
+        try:
+            s.__init__(*BIG_ARGS)
+            results.append("built")
+        except RuntimeError as e:
+            results.append(str(e))
+    threads = [threading.Thread(target=init) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return s, sorted(results)
+
+
+def test_concurrent_init_of_one_scene_builds_it_once():
+    """Both calls saw the object unbuilt (the build releases the GIL) and
+    both built it: ['built', 'built'], the scene published first leaked.
+    Now one builds, the other raises, whichever comes second."""
+    for _ in range(4):
+        s, results = concurrent_init()
+        assert results == ["Scene is immutable once built", "built"], results
+        assert s.stats()["triangles"] == len(T_BIG)
+        assert render(s, 4, 4, 1)[..., 3].min() == 1.0
+
+
+def test_concurrent_init_does_not_leak():
+    """The loser's scene is freed: resident memory over the rounds grows by
+    far less than one scene a round (each leaked one was 3.2 MB)."""
     from test_extremes import resident_bytes
 
-    V, T = grid(160)  # 51200 triangles: a build long enough that the two overlap
-    args = (V, T, np.zeros(len(T), np.int32), diffuse(0.5)[None], np.zeros((0, _core.LIGHT_FLOATS), np.float32),
-            camera_looking_down(2.0, 1.0), np.zeros(3, np.float32), 4, 4)
-    scene_bytes = _core.Scene(*args).stats()["bytes"]
+    scene_bytes = _core.Scene(*BIG_ARGS).stats()["bytes"]
     assert scene_bytes > 2_000_000
-
-    def round_():
-        s = _core.Scene.__new__(_core.Scene)
-        barrier = threading.Barrier(2)
-        results = []
-
-        def init():
-            barrier.wait()
-            try:
-                s.__init__(*args)
-                results.append("built")
-            except RuntimeError as e:
-                results.append(str(e))
-        threads = [threading.Thread(target=init) for _ in range(2)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        assert sorted(results) == ["Scene is immutable once built", "built"], results
-        assert s.stats()["triangles"] == len(T)
-
     for _ in range(3):
-        round_()
+        concurrent_init()
     before = resident_bytes()
     rounds = 12
     for _ in range(rounds):
-        round_()
+        concurrent_init()
     grown = resident_bytes() - before
     assert grown < 0.25 * rounds * scene_bytes, (grown, scene_bytes)
