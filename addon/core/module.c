@@ -43,6 +43,26 @@ int get_buffers(const buffer_spec *spec, int n, Py_buffer *views, Py_ssize_t *co
     return 0;
 }
 
+/* A C-contiguous buffer of one-byte items: uint8 ('B'), or bool ('?') too
+ * if allow_bool. Any other item (an int32 mask, say) would be misread byte
+ * by byte, so it is refused by name. */
+static int get_byte_buffer(PyObject *obj, const char *name, int allow_bool, Py_buffer *view) {
+    const char *want = allow_bool ? "uint8 or bool" : "uint8";
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a contiguous buffer of %s items", name, want);
+        return -1;
+    }
+    const char *fmt = view->format ? view->format : "B";
+    if (fmt[0] == '<' || fmt[0] == '>' || fmt[0] == '=' || fmt[0] == '@' || fmt[0] == '!') fmt++;
+    if (view->itemsize != 1 || fmt[1] != '\0' || !(fmt[0] == 'B' || (allow_bool && fmt[0] == '?'))) {
+        PyErr_Format(PyExc_TypeError, "%s: expected %s items, got format '%s'", name, want,
+                     view->format ? view->format : "B");
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
 /* ---- scene ------------------------------------------------------------- */
 
 static void scene_free(scene_t *sc) {
@@ -63,19 +83,42 @@ static void scene_free(scene_t *sc) {
     free(sc);
 }
 
+/* A camera from a row in world space (camera.h), relative to origin: the
+ * translation is subtracted in double before it is rounded to float. */
+static int camera_from_world_row(camera_t *cam, const float *row, int n, const double origin[3], int width,
+                                 int height) {
+    float p[CAMERA_FLOATS];
+    if (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) return -1;
+    memcpy(p, row, sizeof(float) * (size_t)n);
+    for (int k = 0; k < 3; k++) p[4 * k + 3] = (float)((double)row[4 * k + 3] - origin[k]);
+    return camera_init(cam, p, n, width, height);
+}
+
 /* Copies, validates and builds. Returns NULL with a Python error set. */
 static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
                             const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
                             const float *normals, const float *uvs, const uint8_t *tri_flags,
                             const float *light_rows, Py_ssize_t nl,
-                            const float *cam, int ncam, int width, int height, const float *world,
-                            settings_t settings, int64_t *bytes) {
+                            const float *cam, int ncam, const double origin[3], int width, int height,
+                            const float *world, settings_t settings, int64_t *bytes) {
     scene_t *sc = calloc(1, sizeof(scene_t));
     int32_t *keep = NULL, *by_input = NULL;
     if (!sc) return (scene_t *)PyErr_NoMemory();
+    /* The indices are validated, then read again by the build with the GIL
+     * released, when the caller may write them: both read one private copy. */
+    int32_t *own_tris = malloc(sizeof(int32_t) * 3 * (size_t)(nt > 0 ? nt : 1));
+    int32_t *own_mat = malloc(sizeof(int32_t) * (size_t)(nt > 0 ? nt : 1));
+    if (!own_tris || !own_mat) { PyErr_NoMemory(); goto fail; }
+    if (nt > 0) {
+        memcpy(own_tris, tris, sizeof(int32_t) * 3 * (size_t)nt);
+        memcpy(own_mat, tri_mat, sizeof(int32_t) * (size_t)nt);
+    }
+    tris = own_tris;
+    tri_mat = own_mat;
     atomic_init(&sc->cancel, 0);
     sc->settings = settings;
-    if (camera_init(&sc->camera, cam, ncam, width, height) != 0) {
+    memcpy(sc->origin, origin, sizeof(sc->origin));
+    if (camera_from_world_row(&sc->camera, cam, ncam, origin, width, height) != 0) {
         PyErr_SetString(PyExc_ValueError, "camera: non-finite or empty view plane, or bad resolution");
         goto fail;
     }
@@ -210,6 +253,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     by_input = NULL;
     sc->lights.count = nlights;  /* their selection is built with the whole scene: scene_build_lights */
     free(keep);
+    free(own_tris);
+    free(own_mat);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh4_node) +
              (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (sc->tri_light ? 4 : 0) +
@@ -220,6 +265,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
 fail:
     free(keep);
     free(by_input);
+    free(own_tris);
+    free(own_mat);
     scene_free(sc);
     return NULL;
 }
@@ -437,10 +484,8 @@ static int scene_build_lights(scene_t *sc) {
     /* Shadow rays choose between an image world and the lights by power
      * (pbrt-v4's PowerLightSampler, the world as its ImageInfiniteLight::Phi:
      * its radiance through the scene's cross-section, like a sun's); a
-     * constant world is left to BSDF rays. A fixed half for the world
-     * wasted shadow rays on a sky lit by a sun (three spheres at 64 spp,
-     * before the light choice was stratified: relMSE x spp 0.056 at a
-     * half, 0.042 by power). */
+     * constant world is left to BSDF rays. A fixed share for the world
+     * would spend shadow rays on a dim sky that a sun outshines. */
     if (sc->env.kind == ENV_CONSTANT) {
         sc->env_select = 0.0f;
     } else {
@@ -457,7 +502,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", NULL};
+                             "world_hidden", "origin", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -468,11 +513,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOI", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_origin = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -483,6 +529,24 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "shadow_rays >= 0, max_bounces >= 0, branch_rays >= 1, "
                                           "0 <= caustic_fraction < 1, clamp >= 0");
         return -1;
+    }
+    double origin[3] = {0.0, 0.0, 0.0};
+    if (o_origin != Py_None) {
+        PyObject *seq = PySequence_Fast(o_origin, "origin: expected three numbers");
+        if (!seq) return -1;
+        int ok = PySequence_Size(seq) == 3;
+        for (int k = 0; ok && k < 3; k++) {
+            PyObject *item = PySequence_GetItem(seq, k);
+            origin[k] = item ? PyFloat_AsDouble(item) : -1.0;
+            Py_XDECREF(item);
+            ok = !PyErr_Occurred() && isfinite(origin[k]);
+        }
+        Py_DECREF(seq);
+        if (!ok) {
+            PyErr_Clear();
+            PyErr_SetString(PyExc_ValueError, "origin: expected three finite numbers");
+            return -1;
+        }
     }
     enum { V, T, TM, M, L, C, W, N, UV, NBUF };
     PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n, o_uv};
@@ -510,11 +574,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         goto done;
     }
     if (o_flags != Py_None) {
-        if (PyObject_GetBuffer(o_flags, &flags_view, PyBUF_C_CONTIGUOUS) != 0) {
-            PyErr_Clear();
-            PyErr_SetString(PyExc_TypeError, "tri_flags: expected a contiguous buffer of bytes");
-            goto done;
-        }
+        if (get_byte_buffer(o_flags, "tri_flags", 0, &flags_view)) goto done;
         have_flags = 1;
         if (flags_view.len != nt / 3) {
             PyErr_Format(PyExc_ValueError, "tri_flags: %zd bytes, expected one a triangle (%zd)", flags_view.len, nt / 3);
@@ -539,18 +599,30 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     }
     settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent,
                      world_hidden & VIS_ALL};
-    self->scene = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
+    /* Built into a local: the builds release the GIL, so another thread may
+     * run __init__ on this object meanwhile. Publishing is one check and one
+     * store under the GIL; the later of two builds is freed. */
+    int64_t bytes = 0;
+    scene_t *sc = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
-                              have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf, (int)nc, width, height, views[W].buf, st,
-                              &self->bytes);
-    if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
-                        scene_add_caustic_targets(self->scene, o_ct) ||
-                        scene_add_instances(self->scene, o_meshes, o_im, o_ix, &self->bytes) ||
-                        scene_build_lights(self->scene))) {
-        scene_free(self->scene);
-        self->scene = NULL;
+                              have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
+                              (int)nc, origin, width, height, views[W].buf, st, &bytes);
+    if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
+               scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
+               scene_build_lights(sc))) {
+        scene_free(sc);
+        sc = NULL;
     }
-    rc = self->scene ? 0 : -1;
+    if (sc && self->scene) {
+        scene_free(sc);
+        sc = NULL;
+        PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
+    }
+    if (sc) {
+        self->scene = sc;
+        self->bytes = bytes;
+        rc = 0;
+    }
 done:
     for (int i = 0; i < NBUF; i++)
         if (held[i]) PyBuffer_Release(&views[i]);
@@ -618,14 +690,10 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
         }
     }
     if (o_active != Py_None) {
-        if (PyObject_GetBuffer(o_active, &act, PyBUF_C_CONTIGUOUS) != 0) {
-            PyErr_Clear();
-            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
-            goto done;
-        }
+        if (get_byte_buffer(o_active, "active", 1, &act)) goto done;
         have_act = 1;
         if (act.len < (Py_ssize_t)w * h) {
-            PyErr_SetString(PyExc_ValueError, "active: needs w * h bytes");
+            PyErr_Format(PyExc_ValueError, "active: %zd items, the tile needs %zd", act.len, (Py_ssize_t)w * h);
             goto done;
         }
     }
@@ -656,6 +724,7 @@ static PyObject *Scene_cancel(PyObject *self_, PyObject *unused) {
 
 /* The same scene seen through another camera: the interactive viewport
  * navigates without rebuilding the BVH or copying anything but the camera.
+ * The camera is in world space, as Scene's: the scene's origin applies.
  * Both stay immutable; each has its own cancel flag. */
 static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     SceneObject *self = (SceneObject *)self_;
@@ -668,7 +737,8 @@ static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     Py_ssize_t n;
     if (get_buffer(o_c, "camera", 'f', 0, &b, &n)) return NULL;
     camera_t cam;
-    int bad = (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) || camera_init(&cam, b.buf, (int)n, width, height) != 0;
+    int bad = (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) ||
+              camera_from_world_row(&cam, b.buf, (int)n, sc->origin, width, height) != 0;
     PyBuffer_Release(&b);
     if (bad) {
         PyErr_Format(PyExc_ValueError, "camera: %d or %d finite floats with a non-empty view plane, "
@@ -708,7 +778,7 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
         blas_nodes += is->meshes[i].bvh.node_count;
     }
     /* triangles: those stored, one copy of each instanced mesh. */
-    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L,s:d}", "triangles",
+    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L,s:d,s:(ddd)}", "triangles",
                          (long long)sc->bvh.tri_count + inst_tris,
                          "bvh_nodes", sc->bvh.node_count, "bvh_sah", bvh_sah_cost(&sc->bvh),
                          "bvh_sah_wide", bvh_sah_cost_wide(&sc->bvh), "lights", sc->lights.count - emissive,
@@ -718,7 +788,8 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
                          "smooth_normals", sc->normals ? Py_True : Py_False, "instances", is->count,
                          "instance_meshes", is->mesh_count, "instanced_triangles", (long long)inst_tris,
                          "blas_nodes", (long long)blas_nodes, "tlas_nodes", is->node_count,
-                         "dropped_instances", (long long)is->dropped, "world_select", (double)sc->env_select);
+                         "dropped_instances", (long long)is->dropped, "world_select", (double)sc->env_select,
+                         "origin", sc->origin[0], sc->origin[1], sc->origin[2]);
 }
 
 static PyMethodDef Scene_methods[] = {
@@ -733,8 +804,9 @@ static PyMethodDef Scene_methods[] = {
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"with_camera", Scene_with_camera, METH_VARARGS,
      "with_camera(camera, width, height) -> Scene\n"
-     "The same scene through another camera at another resolution, sharing every other array\n"
-     "(no copy, no BVH build); it keeps this scene alive and has its own cancel flag."},
+     "The same scene through another camera (world space, as Scene's) at another resolution,\n"
+     "sharing every other array and the origin (no copy, no BVH build); it keeps this scene\n"
+     "alive and has its own cancel flag."},
     {"stats", Scene_stats, METH_NOARGS, "Counts and memory of the built scene."},
     {NULL, NULL, 0, NULL}};
 
@@ -743,8 +815,10 @@ static PyType_Slot Scene_slots[] = {
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
                 "      clamp=0, tri_flags=None, film_transparent=False, meshes=None, instance_mesh=None,\n"
-                "      instance_transforms=None)\n"
-                "An immutable scene: validated, BVH built, ready to render tiles from many threads."},
+                "      instance_transforms=None, world_hidden=0, origin=None)\n"
+                "An immutable scene: validated, BVH built, ready to render tiles from many threads.\n"
+                "origin: the world position (three numbers, default 0) that vertices, lights, caustic\n"
+                "targets and instance translations are given relative to; the camera is in world space."},
     {Py_tp_init, Scene_init},
     {Py_tp_new, PyType_GenericNew},
     {Py_tp_dealloc, Scene_dealloc},
