@@ -4,29 +4,15 @@
 #include "sampling.h"
 
 /* Russian roulette from this bounce on, never right after a delta bounce,
- * with survival probability min(RR_SCALE sqrt(max throughput), 1): a path is
- * played only once its throughput has fallen below 1 / RR_SCALE^2 (1/9),
- * then by Cycles' square-root rule (path_state.h,
- * path_state_continuation_probability) scaled up. The former rule, from the
- * third bounce with min(sqrt(max throughput), 0.95), played bright paths too
- * (a throughput of 0.51, three bounces off albedo 0.8, survived with 0.72),
- * and their 1/q weights added a tenth of the Cornell box's relMSE (below) to
- * save rays that are few there. Measured at 128x128, 8 bounces, relMSE x spp
- * against a reference of two independent renders (rays per sample): the
- * Cornell box (2 x 4096 spp) at 64 spp, 12 seeds, 0.0206 +- 0.0005 -> 0.0185
- * +- 0.0005 (-10%), at 256 spp, 6 seeds, 0.0165 -> 0.0148, for 3.868 ->
- * 3.797 rays; the glass scene (2 x 1024 spp) 0.696 +- 0.006 -> 0.648 +-
- * 0.006 for 4.128 -> 4.203 rays; the three spheres (2 x 4096 spp) 0.0324 +-
- * 0.0011 -> 0.0327 for 1.548 -> 1.544 rays. On the Cornell box (rays x
- * relMSE), scale 2.5 from the second bounce was as efficient, 2 1% less,
- * 1.4-2 from the third 5-6% less, roulette by luminance or by the throughput
- * itself (pbrt-v4) from the third a third less.
+ * with survival probability min(RR_SCALE sqrt(max throughput), 1): Cycles'
+ * square-root rule (path_state.h, path_state_continuation_probability)
+ * scaled up, so a path is played only once its throughput has fallen below
+ * 1 / RR_SCALE^2. Scale 3 from bounce 2: -10% relMSE x spp on the Cornell box
+ * against Cycles' rule from bounce 3.
  * Never after a delta bounce: no shadow ray left that vertex, so its
  * continuation carries the vertex's direct light too, the light seen through
- * glass; a roulette there multiplies the rare paths that find it by 1/q,
- * which is where the glass scene's fireflies came from, and it took away
- * caustic sampling's gain (35x less variance under test_transport's ball
- * lens; 5.6x with a start at 3 and no such exception). */
+ * glass; a roulette there would multiply the rare paths that find it by 1/q
+ * (fireflies behind glass) and undo caustic sampling's gain. */
 #define RR_START_BOUNCE 2
 #define RR_SCALE 3.0f
 
@@ -253,9 +239,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
          * which, rescaled into the chosen share, then picks the point on
          * it: the points that choose one light are a stratified subset of
          * the pixel's net, so each light's samples are stratified over it
-         * too. With the choice in a dimension of its own (scrambled apart)
-         * they were a random subset: relMSE x spp at 64 spp was 10% higher
-         * on the Cornell box, 21% on the three spheres. */
+         * too (a dimension of its own for the choice would make them a
+         * random subset: +10% relMSE x spp on the Cornell box). */
         float u1, u2;
         sampler_2d(smp, index, bounce_dim(depth, DIM_LIGHT), &u1, &u2);
         float u_choice = u1;
@@ -619,10 +604,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 /* Box pixel filter of width 1: a uniform point in the pixel. */
                 float fx, fy, lu = 0.0f, lv = 0.0f;
                 sampler_2d(&smp, sample, DIM_FILM, &fx, &fy);
-                /* A pinhole reads no lens point (camera_ray): its Sobol' pair,
-                 * two scrambles and a shuffle, was a fifth of a Cornell box
-                 * sample's sampler time. The dimension stays reserved, so the
-                 * other dimensions and the image do not change. */
+                /* A pinhole reads no lens point (camera_ray), so it skips
+                 * the pair; the dimension stays reserved, so the other
+                 * dimensions do not move. */
                 if (cam->aperture > 0.0f) sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
                 fx += (float)px;
                 fy += (float)py;

@@ -39,7 +39,7 @@ static inline float kmax3(float a, float b, float c) { return kfmax(a, kfmax(b, 
 /* The bound on t's rounding error of the watertight test (pbrt-v4,
  * Triangle::Intersect, with the shear term bounded by |s| max|z| instead of
  * the scaled max|z|: that bound grows with a triangle's size over the ray's
- * distance to it and rejected real hits on a 1 km floor seen from 1 mm; this
+ * distance to it and rejects real hits on a 1 km floor seen from 1 mm; this
  * one is still rigorous, the term's error is <= gamma_3 |s z|). One
  * expression for float and double: g(n) is gamma_n of the precision. */
 #define K_T_ERROR_BOUND(g, fab, mx3, p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z, max_z0, sx, sy, e0, e1, e2, inv_det) \
@@ -58,10 +58,10 @@ static inline double kmax3d(double a, double b, double c) { return a > b ? (a > 
 
 /* t of a hit the float test found inside the triangle but could not tell
  * from 0 (|t| within its error bound): the same computation in double,
- * whose bound is ~2^-29 of the float one. Without it a ray from within
- * ~1e-5 of a 4 x 4 wall passed through the wall (Embree hits it); a spawned
- * ray's own surface lies behind its origin by ~p_error, which double tells
- * apart just as well. The inside decision stays the float one (watertight). */
+ * whose bound is ~2^-29 of the float one, so a ray from within ~1e-5 of a
+ * 4 x 4 wall still hits it (as Embree does); a spawned ray's own surface
+ * lies behind its origin by ~p_error, which double tells apart just as
+ * well. The inside decision stays the float one (watertight). */
 #if defined(__GNUC__)
 __attribute__((noinline, cold))
 #endif
@@ -140,7 +140,7 @@ static inline int intersect_triangle(const ray_t *r, const float *tri, float tma
 
 /* nextafterf(v, +-INFINITY) without libm's call (pbrt-v4, NextFloatUp and
  * NextFloatDown): one step of the bit pattern. Every spawned ray takes
- * three; the call was 1% of a Cornell box render's instructions. Infinities
+ * three, so the libm call is worth avoiding. Infinities
  * and NaN come back unchanged, as from nextafterf. */
 static inline float next_float_up(float v) {
     if (!(v < INFINITY)) return v;
