@@ -208,10 +208,15 @@ static float technique_pdf(const scene_t *sc, const surface_t *s, const bsdf_t *
 }
 
 /* Power heuristic (Veach 1997, 9.2.4) for n_a samples of pdf a against n_b
- * of pdf b, counts folded in: w = (n_a a)^2 / ((n_a a)^2 + (n_b b)^2). */
+ * of pdf b, counts folded in: w = (n_a a)^2 / ((n_a a)^2 + (n_b b)^2), in
+ * the ratio form 1 / (1 + (n_b b / n_a a)^2), whose square overflows only
+ * to w = 0 (the squares themselves overflow float past pdfs of 1.8e19, and
+ * inf / inf would drop the sample as NaN). */
 static inline float power_heuristic(float na_a, float nb_b) {
-    float a2 = na_a * na_a, b2 = nb_b * nb_b;
-    return a2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
+    if (!(na_a > 0.0f)) return 0.0f;
+    if (!(nb_b > 0.0f)) return 1.0f;
+    float r = nb_b / na_a;
+    return r == r ? 1.0f / (1.0f + r * r) : 0.5f;  /* NaN only for inf against inf */
 }
 
 /* f of the lobes that see a light hidden from the VIS_* kinds `hidden`
