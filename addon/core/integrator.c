@@ -239,7 +239,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
     light_weights_t lw;
     light_weights(ls, s->p, &lw);
     for (int i = 0; i < n; i++) {
-        uint32_t index = smp->index * (uint32_t)n + (uint32_t)i;
+        uint64_t index = sampler_sub_index(smp->index, (uint32_t)n, (uint32_t)i);
         /* One 2D point chooses the world or a light by its first coordinate,
          * which, rescaled into the chosen share, then picks the point on
          * it: the points that choose one light are a stratified subset of
@@ -560,7 +560,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 /* Branch i is path index * m + i (its own PCG stream too),
                  * so the m branches are stratified like shadow rays. */
                 sampler_t bsmp = *smp;
-                bsmp.index = smp->index * (uint32_t)m + (uint32_t)i;
+                bsmp.index = sampler_sub_index(smp->index, (uint32_t)m, (uint32_t)i);
                 bsmp.rng.state = pcg_hash(smp->rng.state ^ pcg_hash((uint32_t)i + 1u));
                 ray_t next;
                 if (scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next))

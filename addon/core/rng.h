@@ -137,7 +137,7 @@ static inline float sobol_burley_1d(uint32_t pixel, uint32_t index, uint32_t dim
  * depend on the pixel and dimension only, not on the sample. */
 typedef struct {
     uint32_t pixel;
-    uint32_t index;
+    uint64_t index;
     uint32_t dims;         /* dimensions below this are Sobol', the rest PCG */
     rng_t rng;
     uint32_t *dim_hash;    /* NULL, or dims entries: sobol_dim_hash(pixel, dim) once known */
@@ -147,11 +147,30 @@ typedef struct {
     uint32_t rev_index, rev_bits;
 } sampler_t;
 
-static inline uint32_t sampler_dim_hash(sampler_t *s, uint32_t dim) {
-    if (!s->dim_hash) return sobol_dim_hash(s->pixel, dim);
-    uint32_t h = s->dim_hash[dim];
-    if (!h) h = s->dim_hash[dim] = sobol_dim_hash(s->pixel, dim);
-    return h;
+/* Index i of the n sub-paths of path `index` (its shadow rays, its
+ * branches): index * n + i, n consecutive indices, so for n a power of two
+ * an aligned block of the shuffled sequence, stratified among themselves.
+ * In 64 bits: samples x reflection rays x shadow rays reach 2^32 within the
+ * UI's range (16384 x 256 x 1024), where a 32-bit index wrapped onto the
+ * first samples' points. */
+static inline uint64_t sampler_sub_index(uint64_t index, uint32_t n, uint32_t i) {
+    return index * n + i;
+}
+
+/* A dimension's hash for an index: the low 32 bits index the Sobol'
+ * sequence, each further block of 2^32 indices gets a scramble of its own
+ * (an independent randomisation of the same net), and block 0 keeps the
+ * dimension's hash, so indices below 2^32 give the points they always did. */
+static inline uint32_t sampler_dim_hash(sampler_t *s, uint32_t dim, uint64_t index) {
+    uint32_t h;
+    if (!s->dim_hash) {
+        h = sobol_dim_hash(s->pixel, dim);
+    } else {
+        h = s->dim_hash[dim];
+        if (!h) h = s->dim_hash[dim] = sobol_dim_hash(s->pixel, dim);
+    }
+    uint32_t block = (uint32_t)(index >> 32);
+    return block ? pcg_hash(h ^ pcg_hash(block ^ 0x2c1b3c6du)) : h;
 }
 
 static inline uint32_t sampler_index_reversed(sampler_t *s, uint32_t index) {
@@ -162,16 +181,16 @@ static inline uint32_t sampler_index_reversed(sampler_t *s, uint32_t index) {
     return s->rev_bits;
 }
 
-static inline float sampler_1d(sampler_t *s, uint32_t index, uint32_t dim) {
+static inline float sampler_1d(sampler_t *s, uint64_t index, uint32_t dim) {
     if (dim >= s->dims) return rng_next(&s->rng);
-    uint32_t h = sampler_dim_hash(s, dim);
-    return sobol_burley_1d_shuffled(h, sobol_shuffle_reversed(sampler_index_reversed(s, index), h));
+    uint32_t h = sampler_dim_hash(s, dim, index);
+    return sobol_burley_1d_shuffled(h, sobol_shuffle_reversed(sampler_index_reversed(s, (uint32_t)index), h));
 }
 
-static inline void sampler_2d(sampler_t *s, uint32_t index, uint32_t dim, float *u, float *v) {
+static inline void sampler_2d(sampler_t *s, uint64_t index, uint32_t dim, float *u, float *v) {
     if (dim < s->dims) {
-        uint32_t h = sampler_dim_hash(s, dim);
-        sobol_burley_2d_shuffled(h, sobol_shuffle_reversed(sampler_index_reversed(s, index), h), u, v);
+        uint32_t h = sampler_dim_hash(s, dim, index);
+        sobol_burley_2d_shuffled(h, sobol_shuffle_reversed(sampler_index_reversed(s, (uint32_t)index), h), u, v);
         return;
     }
     *u = rng_next(&s->rng);

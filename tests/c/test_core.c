@@ -1505,6 +1505,53 @@ static void test_environment(void) {
     environment_free(&env);
 }
 
+/* ---- Issue 22: the sampler's index past 2^32 ------------------------------- */
+
+/* Sample x reflection rays x shadow rays reaches 2^32 within the UI's range
+ * (16384 x 256 x 1024): the sub-path index must not wrap onto sample 0's
+ * points, a later block of 2^32 indices is still a net, and indices below
+ * 2^32 give the points they always did. */
+static void test_sampler_index_past_2_32(void) {
+    g_test = "sampler_index_past_2_32";
+    uint32_t pixel = sobol_pixel_seed(7, 3, 4);
+    sampler_t a = {pixel, 0, 16, rng_for_sample(7, 3, 4, 0)};
+    sampler_t b = a;
+    uint64_t wrapped = sampler_sub_index(sampler_sub_index(16384, 256, 0), 1024, 0);
+    uint64_t first = sampler_sub_index(sampler_sub_index(0, 256, 0), 1024, 0);
+    CHECKF(wrapped != first, "sample 16384's first shadow ray has sample 0's index %llu", (unsigned long long)first);
+    int same = 0;
+    for (uint32_t dim = 0; dim < 16; dim++) {
+        float u0, v0, u1, v1;
+        sampler_2d(&a, first, dim, &u0, &v0);
+        sampler_2d(&b, wrapped, dim, &u1, &v1);
+        same += u0 == u1 && v0 == v1;
+    }
+    CHECKF(same == 0, "%d of 16 dimensions repeat sample 0's point", same);
+    /* Indices 2^32 .. 2^32 + 255 form a (0, 8, 2)-net of their own. */
+    int bad = 0;
+    for (uint32_t dim = 0; dim < 4; dim++) {
+        unsigned char cell[256] = {0};
+        for (uint32_t i = 0; i < 256; i++) {
+            float u, v;
+            sampler_2d(&a, (1ull << 32) + i, dim, &u, &v);
+            cell[((uint32_t)(u * 16.0f) << 4) | (uint32_t)(v * 16.0f)]++;
+        }
+        for (int c = 0; c < 256; c++) bad += cell[c] != 1;
+    }
+    CHECKF(bad == 0, "%d empty or doubled 1/16 x 1/16 cells in indices 2^32 + [0, 256)", bad);
+    /* Below 2^32 the sampler is the plain Sobol'-Burley sequence. */
+    int moved = 0;
+    for (uint32_t dim = 0; dim < 8; dim++) {
+        uint32_t idx = 0xfffffff0u + dim;
+        float u0, v0, u1, v1;
+        sampler_2d(&a, idx, dim, &u0, &v0);
+        sobol_burley_2d(pixel, idx, dim, &u1, &v1);
+        moved += u0 != u1 || v0 != v1;
+        moved += sampler_1d(&a, idx, dim) != sobol_burley_1d(pixel, idx, dim);
+    }
+    CHECKF(moved == 0, "%d points below 2^32 differ from the plain sequence", moved);
+}
+
 /* ---- main ---------------------------------------------------------------------- */
 
 int main(void) {
@@ -1533,6 +1580,7 @@ int main(void) {
     test_cube_faces();
     test_distribution2d();
     test_environment();
+    test_sampler_index_past_2_32();
     printf("%d passed, %d failed\n", g_passed, g_failed);
     return g_failed ? 1 : 0;
 }
