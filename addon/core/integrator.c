@@ -505,8 +505,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         int full = ps.prev_delta || !nee;
         int camera = ps.kind == VIS_CAMERA;
         int found = intersect_visible(sc, &ray, tmax, ps.kind, &hit);
+        /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count)
-            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, &ps, full)));
+            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, &ps, full)));
         if (!found) {
             /* A transparent film: the world still lights the scene, but the
              * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND). */
