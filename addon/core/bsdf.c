@@ -16,10 +16,11 @@ int material_from_row(material_t *m, const float *r) {
         if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_REFRACTION)) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
         lobe->type = (int32_t)l[0];
-        /* Weights in [0, 1] keep every lobe energy-conserving (k_d + k_s <= 1
-         * is the exporter's job across lobes). */
-        lobe->color = v3(fminf(fmaxf(l[1], 0.0f), 1.0f), fminf(fmaxf(l[2], 0.0f), 1.0f),
-                         fminf(fmaxf(l[3], 0.0f), 1.0f));
+        /* Colours are not clamped above 1: Cycles takes a closure's weight
+         * as given (a base colour of 1.2, a texture brighter than white), so
+         * a lobe may reflect more than it receives, as the user asked.
+         * Negative weights, which no estimator can carry, are cut to 0. */
+        lobe->color = v3(fmaxf(l[1], 0.0f), fmaxf(l[2], 0.0f), fmaxf(l[3], 0.0f));
         lobe->exponent = fmaxf(l[4], 0.0f);
         lobe->ior = l[5] > 0.0f ? l[5] : 1.0f;
         lobe->texture = (int32_t)l[6];

@@ -112,8 +112,8 @@ static void surface_bsdf(const scene_t *sc, const surface_t *s, bsdf_t *b) {
         colors[i] = l->color;
         if (l->texture >= 0 && l->texture < sc->texture_count)
             colors[i] = vmul(colors[i], image_bilinear(&sc->textures[l->texture], s->u, s->v));
-        colors[i] = v3(fminf(fmaxf(colors[i].x, 0.0f), 1.0f), fminf(fmaxf(colors[i].y, 0.0f), 1.0f),
-                       fminf(fmaxf(colors[i].z, 0.0f), 1.0f));
+        /* Not clamped above 1, as material_from_row. */
+        colors[i] = v3(fmaxf(colors[i].x, 0.0f), fmaxf(colors[i].y, 0.0f), fmaxf(colors[i].z, 0.0f));
     }
     bsdf_init(b, s->mat, colors, s->entering);
 }

@@ -199,7 +199,8 @@ def row_from(lobes, emission):
     row[3] = len(lobes)
     for i, (kind, color, exponent, ior, texture) in enumerate(lobes):
         b = 4 + K.LOBE_FLOATS * i
-        row[b:b + 8] = (kind, *np.clip(color, 0.0, 1.0), min(exponent, 3e38), ior, texture, 0)
+        # Colours above 1 pass as Cycles takes them (only negative ones are cut).
+        row[b:b + 8] = (kind, *np.maximum(color, 0.0), min(exponent, 3e38), ior, texture, 0)
     return row
 
 

@@ -999,7 +999,7 @@ static void test_material_from_row(void) {
     CHECK(m.lobe_count == 2 && m.lobes[1].ior == 1.5f);
     CHECK((m.flags & MAT_HAS_DELTA) && (m.flags & MAT_HAS_TRANSMISSION) && !(m.flags & MAT_HAS_TEXTURE));
 
-    /* Colours clamp to [0, 1], emission to >= 0, black lobes drop out. */
+    /* Colours and emission clamp to >= 0 only (above 1 as Cycles takes them), black lobes drop out. */
     float ok[MATERIAL_FLOATS];
     memcpy(ok, row, sizeof(row));
     ok[0] = -1.0f; ok[1] = 5.0f;
@@ -1007,7 +1007,7 @@ static void test_material_from_row(void) {
     set_lobe(ok, 1, LOBE_LAMBERT, 0, 0, 0, 0, 0);
     CHECK(material_from_row(&m, ok) == 0);
     CHECK(m.emission.x == 0.0f && m.emission.y == 5.0f);
-    CHECK(m.lobe_count == 1 && m.lobes[0].color.x == 1.0f && m.lobes[0].color.y == 0.0f);
+    CHECK(m.lobe_count == 1 && m.lobes[0].color.x == 2.0f && m.lobes[0].color.y == 0.0f);
     ok[3] = 0;
     CHECK(material_from_row(&m, ok) == 0 && m.lobe_count == 0);
 

@@ -1,0 +1,63 @@
+"""Issue 22's defects against Cycles in the same process: colours above 1,
+shading normals at the silhouette, glass resting on a floor, glass modelled
+as one plane."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from bscenes import node_material
+from kajiya_test_util import render_to_array, sidak_z
+
+
+def pixel_stats(img):
+    v = img[..., :3].mean(axis=-1).ravel().astype(np.float64)
+    return v.mean(), v.std(ddof=1) / math.sqrt(v.size)
+
+
+def bright_floor(bpy, case):
+    """A floor of albedo 1.2 (a Diffuse colour, or a float image of 1.2 into
+    it) under a sun, seen from above; direct light only."""
+    scene = bscenes.empty(bpy, res=4, samples=64)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 0
+    bscenes.world(bpy, scene, strength=0.0)
+    if case == "color":
+        mat = bscenes.diffuse(bpy, (1.2, 1.2, 1.2))
+    else:
+        img = bpy.data.images.new("Bright", 4, 4, float_buffer=True)
+        img.pixels.foreach_set(np.tile([1.2, 1.2, 1.2, 1.0], 16).astype(np.float32))
+        img.pack()
+
+        def build(nt):
+            tex = nt.nodes.new("ShaderNodeTexImage")
+            tex.image = img
+            d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+            nt.links.new(tex.outputs["Color"], d.inputs["Color"])
+            return d
+        mat = node_material(bpy, build, "BrightTexture")
+    bscenes.plane(bpy, scene, "Floor", 100.0, 0.0, mat)
+    cam = bscenes.camera(bpy, scene, location=(0.2, 0.1, 0.5), rotation=(0, 0, 0), lens=2000.0)
+    cam.data.clip_start = 0.01
+    light = bpy.data.lights.new("Sun", "SUN")
+    light.energy, light.angle = 3.0, 0.0
+    obj = bpy.data.objects.new("Sun", light)
+    scene.collection.objects.link(obj)
+    obj.rotation_euler = (0.4, 0.3, 0.0)
+    return scene
+
+
+@pytest.mark.parametrize("case", ["color", "texture"])
+def test_a_colour_above_one_is_not_clamped(bpy_kajiya, tmp_path, case):
+    """Cycles takes a Diffuse colour of 1.2 (or an image brighter than
+    white) as given; Kajiya clamped it to 1, 17% darker. A sun at angle 0
+    and one bounce: noiseless up to float rounding."""
+    bpy = bpy_kajiya
+    bright_floor(bpy, case)
+    k = pixel_stats(render_to_array(bpy, str(tmp_path / "k.exr"), "KAJIYA"))
+    c = pixel_stats(render_to_array(bpy, str(tmp_path / "c.exr"), "CYCLES"))
+    expected = 1.2 / math.pi * 3.0 * math.cos(0.4) * math.cos(0.3)  # E = 3 cos(theta), f = 1.2 / pi
+    assert abs(c[0] / expected - 1) < 1e-3, (c, expected)  # Cycles does not clamp either
+    se = math.hypot(k[1], c[1]) + 1e-5 * c[0]
+    assert abs(k[0] - c[0]) < sidak_z(0.01, 2) * se, f"{case}: Kajiya {k}, Cycles {c}"
