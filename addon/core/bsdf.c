@@ -38,12 +38,14 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->count = m->lobe_count;
     b->entering = entering;
     b->has_smooth = 0;
+    b->has_specular = 0;
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
         b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
         if (b->lobes[i].type < LOBE_MIRROR && b->select[i] > 0.0f) b->has_smooth = 1;
+        if (b->lobes[i].type != LOBE_LAMBERT) b->has_specular = 1;
     }
     for (int i = 0; i < b->count; i++) b->select[i] = total > 0.0f ? b->select[i] / total : 0.0f;
 }
@@ -69,8 +71,13 @@ static inline float blinn_norm(float n) {
     return (n + 2.0f) * (n + 4.0f) / (8.0f * K_PI * (exp2f(-0.5f * n) + n));
 }
 
+/* Lambert does not depend on wo, so it is evaluated (and sampled) whichever
+ * side of the shading normal the view is on, as Cycles' bsdf_diffuse_eval:
+ * a smooth-shaded silhouette sees the view below the interpolated normal.
+ * The other lobes need wo above their normal, which the integrator's
+ * valid-reflection normal (bsdf_valid_reflection_normal) provides. */
 static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
-    if (wo.z <= 0.0f || wi.z <= 0.0f) return v3(0, 0, 0);
+    if (wi.z <= 0.0f || (wo.z <= 0.0f && l->type != LOBE_LAMBERT)) return v3(0, 0, 0);
     switch (l->type) {
     case LOBE_LAMBERT:
         return vscale(l->color, K_INV_PI);
@@ -87,7 +94,7 @@ static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
 }
 
 static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
-    if (wo.z <= 0.0f) return 0.0f;
+    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0.0f;
     switch (l->type) {
     case LOBE_LAMBERT:
         return pdf_cosine_hemisphere(wi.z);
@@ -158,7 +165,7 @@ float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
 }
 
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) {
-    if (wo.z <= 0.0f || b->count == 0) return 0;
+    if (b->count == 0) return 0;
     /* u1 chooses the lobe, then, rescaled into the lobe's share, samples it
      * (remap_into, as light_select's u does the light). */
     int k = 0;
@@ -170,6 +177,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     const lobe_t *l = &b->lobes[k];
     float p_sel = b->select[k];
     if (!(p_sel > 0.0f)) return 0;
+    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0;
     u1 = remap_into(u1, acc, p_sel);
     s->delta = 0;
     s->lobe = k;
@@ -230,4 +238,29 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     if (!(s->pdf > 0.0f)) return 0;
     s->weight = vscale(bsdf_eval(b, wo, s->wi), s->wi.z / s->pdf);
     return 1;
+}
+
+/* Cycles' ensure_valid_specular_reflection (kernel/closure/bsdf_util.h),
+ * written from its derivation: the shading normal n, tilted toward ng in the
+ * plane of n and ng just enough that the mirror direction of wo leaves the
+ * geometric surface at cos >= t = min(0.9 wo.ng, 0.01). With n' = x sin + ng
+ * cos, the condition 2 (wo.n') (n'.ng) - wo.ng = t is a quadratic in cos^2,
+ * 4 a c^4 - 2 b c^2 + c0 = 0 (a = ix^2 + iz^2, b = 2 (a + iz t), c0 = (iz +
+ * t)^2), of which the root with the sign of ix solves the unsquared one. */
+vec3 bsdf_valid_reflection_normal(vec3 ng, vec3 wo, vec3 n) {
+    float iz = vdot(wo, ng);
+    float t = fminf(0.9f * iz, 0.01f);
+    float wo_n = vdot(wo, n);
+    if (2.0f * wo_n * vdot(n, ng) - iz >= t) return n;
+    vec3 x = vsub(n, vscale(ng, vdot(n, ng)));
+    float xl = vlen(x);
+    x = xl > 1e-7f ? vscale(x, 1.0f / xl) : n;
+    float ix = vdot(wo, x);
+    float a = ix * ix + iz * iz;
+    if (!(a > 0.0f)) return ng;
+    float b = 2.0f * (a + iz * t), c = (t + iz) * (t + iz);
+    float root = sqrtf(fmaxf(b * b - 4.0f * a * c, 0.0f));
+    float nz2 = 0.25f * (ix < 0.0f ? b + root : b - root) / a;
+    float nz = sqrtf(fminf(fmaxf(nz2, 0.0f), 1.0f)), nx = sqrtf(fmaxf(1.0f - nz2, 0.0f));
+    return vnorm(vadd(vscale(x, nx), vscale(ng, nz)));
 }

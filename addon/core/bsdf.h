@@ -50,6 +50,7 @@ typedef struct {
     int32_t count;
     int32_t entering;      /* the ray arrives from outside (front face) */
     int32_t has_smooth;    /* any non-delta lobe: worth a shadow ray */
+    int32_t has_specular;  /* any lobe but Lambert: shaded about the valid-reflection normal */
 } bsdf_t;
 
 typedef struct {
@@ -71,6 +72,12 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy);
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi);
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s);
+
+/* The shading normal as the specular lobes use it (Cycles'
+ * ensure_valid_specular_reflection): n itself unless wo's mirror direction
+ * about n would leave below the geometric surface (ng, on wo's side), else
+ * n tilted toward ng until it does not. Unit vectors; the result is unit. */
+vec3 bsdf_valid_reflection_normal(vec3 ng, vec3 wo, vec3 n);
 
 /* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
  * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */

@@ -547,7 +547,17 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         bsdf_t b;
         surface_bsdf(sc, &s, &b);
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
-        frame f = frame_from_normal(s.ns);
+        /* Shading normals as Cycles handles them: a material with a glossy,
+         * mirror or glass lobe is shaded about the valid-reflection normal
+         * (bsdf_valid_reflection_normal; Cycles gives its glossy and glass
+         * closures maybe_ensure_valid_specular_reflection(N)), a Lambert-only
+         * one about the interpolated normal itself, whose lobe ignores wo's
+         * side (bsdf_diffuse_eval). Directions are then kept or rejected by
+         * the geometric side: light from under ng in direct_light, sampled
+         * directions in scatter (Cycles' bsdf_sample checks Ng the same way).
+         * One frame serves all lobes, so a Lambert lobe mixed with a glossy
+         * one uses the tilted normal, which differs only at grazing views. */
+        frame f = frame_from_normal(b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
 

@@ -61,3 +61,60 @@ def test_a_colour_above_one_is_not_clamped(bpy_kajiya, tmp_path, case):
     assert abs(c[0] / expected - 1) < 1e-3, (c, expected)  # Cycles does not clamp either
     se = math.hypot(k[1], c[1]) + 1e-5 * c[0]
     assert abs(k[0] - c[0]) < sidak_z(0.01, 2) * se, f"{case}: Kajiya {k}, Cycles {c}"
+
+
+# ---- shading normals: smooth spheres in a white furnace, against Cycles ----
+
+def furnace_sphere(bpy, kind, res, spp):
+    """An 80-face smooth-shaded icosphere of white Lambert or IOR 1.5 glass
+    in a uniform world of 0.5, filling most of the view."""
+    scene = bscenes.empty(bpy, res=res, samples=spp)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 64
+    for name in ("diffuse_bounces", "glossy_bounces", "transmission_bounces", "transparent_max_bounces"):
+        setattr(scene.cycles, name, 64)
+    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
+    bscenes.world(bpy, scene, color=(0.5, 0.5, 0.5))
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2, radius=1.0)
+    ob = bpy.context.active_object
+    bpy.ops.object.shade_smooth()
+    if kind == "glass":
+        mat = node_material(bpy, bscenes.shader("ShaderNodeBsdfGlass", Color=(1, 1, 1, 1), Roughness=0.0, IOR=1.5))
+    else:
+        mat = bscenes.diffuse(bpy, (1, 1, 1))
+    ob.data.materials.append(mat)
+    cam = bscenes.camera(bpy, scene, location=(0, 0, 3), rotation=(0, 0, 0))
+    cam.data.sensor_fit, cam.data.sensor_width, cam.data.lens = 'HORIZONTAL', 36.0, 50.0
+    return scene
+
+
+def rings(shape, n=8):
+    h, w = shape
+    y, x = np.mgrid[0:h, 0:w]
+    r = np.hypot(x + 0.5 - w / 2, y + 0.5 - h / 2) / (w / 2)
+    return [(r >= a) & (r < a + 1.0 / n) for a in np.arange(n) / n]
+
+
+@pytest.mark.parametrize("kind", ["lambert", "glass"])
+def test_smooth_sphere_in_a_furnace_agrees_with_cycles_ring_by_ring(bpy_kajiya, tmp_path, kind):
+    """The view below the interpolated normal at a smooth silhouette: Kajiya
+    returned 0 there, Cycles shades it. Each engine renders twice with
+    independent seeds, each ring's noise from the two (as block_z does);
+    before, the rim ring was darker than Cycles' (glass: 104 pixels below
+    0.4 against Cycles' 64; Lambert: 8 against none)."""
+    bpy = bpy_kajiya
+    res, spp = 64, 64
+    images = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        for seed in (1, 2):
+            scene = furnace_sphere(bpy, kind, res, spp)
+            scene.kajiya.seed = scene.cycles.seed = seed
+            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)[..., :3].mean(-1)
+    z_max = sidak_z(0.01, 8 * 2)
+    for k, ring in enumerate(rings((res, res))):
+        stats = {}
+        for engine in ("KAJIYA", "CYCLES"):
+            a, b = images[engine, 1].astype(np.float64), images[engine, 2].astype(np.float64)
+            stats[engine] = (((a + b) / 2)[ring].mean(), ((a - b) ** 2 / 4)[ring].sum() / ring.sum() ** 2)
+        (mk, vk), (mc, vc) = stats["KAJIYA"], stats["CYCLES"]
+        z = (mk - mc) / math.sqrt(vk + vc + (1e-4 * mc) ** 2)
+        assert abs(z) < z_max, f"{kind} ring {k}: Kajiya {mk:.5f}, Cycles {mc:.5f}, z = {z:.2f}"

@@ -688,7 +688,13 @@ def test_grazing_and_extreme_exponents_stay_finite(m):
             assert np.all(w >= 0) and np.all(pdf >= 0)
             assert np.all(w[delta == -1] == 0)
             if cos_t == 0.0:
-                assert np.all(delta == -1)
+                # Lambert does not depend on wo and samples even at grazing
+                # (Cycles' bsdf_diffuse_sample); every other lobe fails there.
+                lambert = delta >= 0
+                if LAMBERT in m[4::_core.LOBE_FLOATS][:int(m[3])]:
+                    assert np.all(w[lambert] > 0)
+                else:
+                    assert np.all(delta == -1)
             good = delta >= 0
             assert np.allclose(np.linalg.norm(wi[good], axis=1), 1.0, atol=1e-4)
             f, p = evaluate(m, wo, wis, entering=entering)

@@ -57,3 +57,87 @@ def test_camera_rays_do_not_see_lamps_beyond_the_far_clip():
                                    err_msg=f"emissive triangle, clip_end {clip_end}")
         # A lamp is transparent (as in Cycles): the world behind it adds.
         np.testing.assert_allclose(right, 4.25 if seen else 0.25, rtol=1e-5, err_msg=f"area lamp, clip_end {clip_end}")
+
+
+# ---- shading normals: the white furnace with a smooth sphere ---------------
+
+def smooth_sphere(mat_index, subdiv=1):
+    """An icosphere (subdiv 1: 80 faces) with its vertex normals, and the
+    largest angle between a shading and its face's geometric normal."""
+    from scenes import icosphere
+    v, f = icosphere(subdiv)
+    n = v / np.linalg.norm(v, axis=1, keepdims=True)
+    normals = n[f].reshape(-1, 9).astype(np.float32)
+    ng = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    tilt = np.arccos(np.clip(np.einsum("fk,fvk->fv", ng, n[f]), -1, 1)).max()
+    return (v, f, mat_index), normals, float(tilt)
+
+
+def furnace_bands(img, bands=8):
+    """The sphere's pixels (alpha is 1 everywhere: the world is seen) in
+    rings by distance from the image centre, rim last."""
+    h, w = img.shape[:2]
+    y, x = np.mgrid[0:h, 0:w]
+    r = np.hypot(x + 0.5 - w / 2, y + 0.5 - h / 2) / (w / 2)
+    return r, [(r >= a) & (r < b) for a, b in zip(np.linspace(0, 1, bands + 1)[:-1], np.linspace(0, 1, bands + 1)[1:])]
+
+
+def render_with_noise(scene, res, spp, seeds=(1, 2)):
+    """The mean image of two seeds and its per-pixel variance from them."""
+    imgs = []
+    for seed in seeds:
+        imgs.append(render(scene(seed), res, res, spp)[..., 0].astype(np.float64))
+    a, b = imgs
+    return (a + b) / 2, (a - b) ** 2 / 4  # variance of the mean of two
+
+
+def _furnace(material_row, res, spp, max_bounces, world=0.5):
+    part, normals, tilt = smooth_sphere(0)
+
+    def scene(seed):
+        return build([part], [material_row], camera=camera_looking_down(3.0, 0.36), world=(world,) * 3,
+                     size=(res, res), max_bounces=max_bounces, seed=seed, normals=normals)
+    return scene, tilt
+
+
+def _assert_furnace_bands(mean, var, world, lower_loss):
+    """Every ring's mean within noise of the world, allowing below it at most
+    `lower_loss` (the rays a shading normal sends under the geometric
+    surface, which Cycles loses alike); never above it (no energy made)."""
+    _, rings = furnace_bands(mean)
+    z = sidak_z(0.01, 2 * len(rings))
+    for k, ring in enumerate(rings):
+        m, se = mean[ring].mean(), math.sqrt(var[ring].sum()) / ring.sum() + 1e-7
+        assert m < world + z * se, f"ring {k}: {m} above the world {world} (se {se})"
+        assert m > world * (1 - lower_loss) - z * se, f"ring {k}: {m} below the world {world} (se {se})"
+
+
+def test_smooth_lambert_sphere_in_a_white_furnace_has_no_dark_rim():
+    """A white Lambert sphere of 80 smooth-shaded faces in a uniform world:
+    where the view is below the interpolated normal the BSDF returned 0, a
+    dark rim (25 of 4936 pixels below 0.4 at 80 x 80). As Cycles, the
+    Lambert lobe is evaluated and sampled about the shading normal whatever
+    the view's side, and a direction under the geometric surface is lost:
+    at most the cosine-weighted share of the hemisphere beyond a plane
+    tilted by the largest shading-normal tilt d, (1 - cos d) / 2 (the
+    projected disk outside an ellipse of semi-axis cos d, on one side)."""
+    scene, tilt = _furnace(material([(_core.LOBE_LAMBERT, (1, 1, 1), 0, 1)]), 80, 32, 8)
+    mean, var = render_with_noise(scene, 80, 32)
+    loss = (1 - math.cos(tilt)) / 2
+    assert (mean < 0.4).sum() == 0, f"{(mean < 0.4).sum()} dark pixels"
+    _assert_furnace_bands(mean, var, 0.5, loss)
+
+
+def test_smooth_glass_sphere_in_a_white_furnace_makes_no_energy():
+    """The same sphere of IOR 1.5 glass, shaded about Cycles' valid-reflection
+    normal: a delta lobe has weight 1 per event and directions on the wrong
+    geometric side are lost, so no ring can rise above the world. (Its rim
+    against Cycles' is tests/blender/test_defects.py's.)"""
+    scene, _ = _furnace(material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)]), 80, 32, 64)
+    mean, var = render_with_noise(scene, 80, 32)
+    z = sidak_z(0.01, 8)
+    _, rings = furnace_bands(mean)
+    for k, ring in enumerate(rings):
+        m, se = mean[ring].mean(), math.sqrt(var[ring].sum()) / ring.sum() + 1e-7
+        assert m < 0.5 + z * se, f"ring {k}: {m} above the world (se {se})"
