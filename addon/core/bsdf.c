@@ -223,9 +223,15 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         /* Snell (thesis 2.5.3): T = -wo / eta + n (cos_i / eta - cos_t). */
         s->wi = v3(-wo.x / eta, -wo.y / eta, -cos_t);
         s->wi = vnorm(s->wi);
-        /* Radiance is scaled by 1/eta^2 across the boundary (Veach 1997, 5.2).
-         * The Refraction BSDF transmits without Fresnel, as Cycles' does. */
-        float w = 1.0f / (eta * eta * p_sel);
+        /* No 1/eta^2: the integrator carries radiance as Cycles does, not
+         * basic radiance L/eta^2 (Veach 1997, 5.2), and Cycles' sharp glass
+         * transmits the colour alone. The two agree wherever the camera and
+         * lights are in air and every glass object is closed (the factors
+         * of entering and leaving cancel); for a pane modelled as one plane,
+         * or a camera inside glass, Kajiya gives what Cycles gives, not the
+         * physically scaled radiance. The Refraction BSDF transmits without
+         * Fresnel, as Cycles' does. */
+        float w = 1.0f / p_sel;
         s->weight = vscale(l->color, w);
         return isfinite(w);
     }

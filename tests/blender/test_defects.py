@@ -118,3 +118,40 @@ def test_smooth_sphere_in_a_furnace_agrees_with_cycles_ring_by_ring(bpy_kajiya, 
         (mk, vk), (mc, vc) = stats["KAJIYA"], stats["CYCLES"]
         z = (mk - mc) / math.sqrt(vk + vc + (1e-4 * mc) ** 2)
         assert abs(z) < z_max, f"{kind} ring {k}: Kajiya {mk:.5f}, Cycles {mc:.5f}, z = {z:.2f}"
+
+
+# ---- glass radiance scaling: a pane as one plane, a camera inside glass ----
+
+def glass_view(bpy, case):
+    """An emitter of strength 2 seen through glass of IOR 1.5, world black:
+    a pane modelled as one plane (the ray enters glass and never leaves),
+    or the camera inside a closed glass box looking out."""
+    scene = bscenes.empty(bpy, res=4, samples=256)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 8
+    scene.cycles.transmission_bounces = scene.cycles.glossy_bounces = 8
+    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
+    bscenes.world(bpy, scene, strength=0.0)
+    glass = node_material(bpy, bscenes.shader("ShaderNodeBsdfGlass", Color=(1, 1, 1, 1), Roughness=0.0, IOR=1.5))
+    bscenes.plane(bpy, scene, "Emitter", 20.0, -3.0, bscenes.emission(bpy, 2.0))
+    if case == "pane":
+        bscenes.plane(bpy, scene, "Pane", 20.0, 0.0, glass)
+    else:
+        bscenes.cube(bpy, scene, "Box", glass, size=2.0).location = (0, 0, 1.0)  # spans z in [0, 2]
+    cam = bscenes.camera(bpy, scene, location=(0.05, 0.02, 1.0), rotation=(0, 0, 0), lens=2000.0)
+    cam.data.clip_start = 0.01
+    return scene
+
+
+@pytest.mark.parametrize("case", ["pane", "camera_inside"])
+def test_radiance_through_unclosed_glass_is_as_cycles(bpy_kajiya, tmp_path, case):
+    """Kajiya carries radiance as Cycles does, without the 1/eta^2 of basic
+    radiance (bsdf.c): through a pane of one plane it scaled by 1/2.25
+    (0.853 where Cycles gives 1.92), from inside glass by 2.25. At normal
+    incidence both give (1 - F) L = 0.96 x 2."""
+    bpy = bpy_kajiya
+    glass_view(bpy, case)
+    k = pixel_stats(render_to_array(bpy, str(tmp_path / "k.exr"), "KAJIYA"))
+    c = pixel_stats(render_to_array(bpy, str(tmp_path / "c.exr"), "CYCLES"))
+    assert abs(c[0] - 0.96 * 2.0) < 5 * c[1] + 2e-3, c
+    se = math.hypot(k[1], c[1]) + 1e-5 * c[0]
+    assert abs(k[0] - c[0]) < sidak_z(0.01, 2) * se, f"{case}: Kajiya {k}, Cycles {c}"

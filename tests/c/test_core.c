@@ -1175,7 +1175,7 @@ static void test_bsdf_delta(void) {
             if (s.wi.z > 0) { refl++; continue; }
             float sin_i = sqrtf(1 - wo.z * wo.z), sin_t = sqrtf(1 - s.wi.z * s.wi.z);
             if (!CLOSE(sin_t * eta, sin_i, 1e-5) || !CLOSE(vlen(s.wi), 1.0, 1e-5)) bad++;
-            if (!RCLOSE(s.weight.x, 1.0f / (eta * eta), 1e-5)) bad++;
+            if (!RCLOSE(s.weight.x, 1.0f, 1e-5)) bad++;  /* the tint alone: no 1/eta^2 (bsdf.c) */
         }
         if (F >= 1.0f) CHECK(refl + bad == n);
         else CHECKF(bad == 0 && CLOSE((double)refl / n, F, 2e-3), "entering %d: %d bad, reflect %g vs F %g",

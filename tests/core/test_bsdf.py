@@ -556,7 +556,8 @@ def test_dielectric_reflects_with_probability_fresnel(theta):
     t = wi[~refl]
     assert np.allclose(np.linalg.norm(t, axis=1), 1.0, atol=1e-6)
     assert np.allclose(1.5 * snell_sin(t), math.sin(math.radians(theta)), atol=1e-5)
-    assert np.allclose(w[~refl], np.array(color) / 1.5 ** 2, rtol=1e-5)
+    # The tint alone, no 1/eta^2: radiance as Cycles carries it (bsdf.c).
+    assert np.allclose(w[~refl], np.array(color), rtol=1e-5)
 
 
 def test_refraction_direction_obeys_snell():
@@ -586,7 +587,7 @@ def test_refracted_weight_entering_and_exiting():
                 wi, w, _, delta = sample(m, wo, 20000, 4, entering=entering)
                 t = wi[:, 2] < 0
                 assert np.all(delta == 1) and t.any()
-                assert np.allclose(w[t], color / eta ** 2, rtol=1e-5), (kind, theta, entering)
+                assert np.allclose(w[t], color, rtol=1e-5), (kind, theta, entering)  # no 1/eta^2 (bsdf.c)
                 assert np.allclose(eta * snell_sin(wi[t]), math.sin(math.radians(theta)), atol=1e-5)
 
 
@@ -647,7 +648,7 @@ def test_extreme_index_of_refraction(ior):
                 assert np.all(ok | (delta == -1))
                 assert np.allclose(np.linalg.norm(wi[ok], axis=1), 1.0, atol=1e-5)
                 t = ok & (wi[:, 2] < 0)
-                assert np.allclose(w[t], 1.0 / eta ** 2, rtol=1e-4)
+                assert np.allclose(w[t], 1.0, rtol=1e-4)  # no 1/eta^2 (bsdf.c)
 
 
 def test_refraction_lobe_never_reflects():
@@ -656,7 +657,7 @@ def test_refraction_lobe_never_reflects():
         wo, _ = direction(theta)
         wi, w, _, delta = sample(m, wo, 20000, 12)
         assert np.all(delta == 1) and np.all(wi[:, 2] < 0)
-        assert np.allclose(w, 1 / 1.5 ** 2, rtol=1e-5)
+        assert np.allclose(w, 1.0, rtol=1e-5)  # no 1/eta^2 (bsdf.c)
 
 
 # ---- 6. grazing and extreme exponents ---------------------------------------
