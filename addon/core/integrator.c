@@ -4,29 +4,15 @@
 #include "sampling.h"
 
 /* Russian roulette from this bounce on, never right after a delta bounce,
- * with survival probability min(RR_SCALE sqrt(max throughput), 1): a path is
- * played only once its throughput has fallen below 1 / RR_SCALE^2 (1/9),
- * then by Cycles' square-root rule (path_state.h,
- * path_state_continuation_probability) scaled up. The former rule, from the
- * third bounce with min(sqrt(max throughput), 0.95), played bright paths too
- * (a throughput of 0.51, three bounces off albedo 0.8, survived with 0.72),
- * and their 1/q weights added a tenth of the Cornell box's relMSE (below) to
- * save rays that are few there. Measured at 128x128, 8 bounces, relMSE x spp
- * against a reference of two independent renders (rays per sample): the
- * Cornell box (2 x 4096 spp) at 64 spp, 12 seeds, 0.0206 +- 0.0005 -> 0.0185
- * +- 0.0005 (-10%), at 256 spp, 6 seeds, 0.0165 -> 0.0148, for 3.868 ->
- * 3.797 rays; the glass scene (2 x 1024 spp) 0.696 +- 0.006 -> 0.648 +-
- * 0.006 for 4.128 -> 4.203 rays; the three spheres (2 x 4096 spp) 0.0324 +-
- * 0.0011 -> 0.0327 for 1.548 -> 1.544 rays. On the Cornell box (rays x
- * relMSE), scale 2.5 from the second bounce was as efficient, 2 1% less,
- * 1.4-2 from the third 5-6% less, roulette by luminance or by the throughput
- * itself (pbrt-v4) from the third a third less.
+ * with survival probability min(RR_SCALE sqrt(max throughput), 1): Cycles'
+ * square-root rule (path_state.h, path_state_continuation_probability)
+ * scaled up, so a path is played only once its throughput has fallen below
+ * 1 / RR_SCALE^2. Scale 3 from bounce 2: -10% relMSE x spp on the Cornell box
+ * against Cycles' rule from bounce 3.
  * Never after a delta bounce: no shadow ray left that vertex, so its
  * continuation carries the vertex's direct light too, the light seen through
- * glass; a roulette there multiplies the rare paths that find it by 1/q,
- * which is where the glass scene's fireflies came from, and it took away
- * caustic sampling's gain (35x less variance under test_transport's ball
- * lens; 5.6x with a start at 3 and no such exception). */
+ * glass; a roulette there would multiply the rare paths that find it by 1/q
+ * (fireflies behind glass) and undo caustic sampling's gain. */
 #define RR_START_BOUNCE 2
 #define RR_SCALE 3.0f
 
@@ -126,8 +112,8 @@ static void surface_bsdf(const scene_t *sc, const surface_t *s, bsdf_t *b) {
         colors[i] = l->color;
         if (l->texture >= 0 && l->texture < sc->texture_count)
             colors[i] = vmul(colors[i], image_bilinear(&sc->textures[l->texture], s->u, s->v));
-        colors[i] = v3(fminf(fmaxf(colors[i].x, 0.0f), 1.0f), fminf(fmaxf(colors[i].y, 0.0f), 1.0f),
-                       fminf(fmaxf(colors[i].z, 0.0f), 1.0f));
+        /* Not clamped above 1, as material_from_row. */
+        colors[i] = v3(fmaxf(colors[i].x, 0.0f), fmaxf(colors[i].y, 0.0f), fmaxf(colors[i].z, 0.0f));
     }
     bsdf_init(b, s->mat, colors, s->entering);
 }
@@ -222,10 +208,15 @@ static float technique_pdf(const scene_t *sc, const surface_t *s, const bsdf_t *
 }
 
 /* Power heuristic (Veach 1997, 9.2.4) for n_a samples of pdf a against n_b
- * of pdf b, counts folded in: w = (n_a a)^2 / ((n_a a)^2 + (n_b b)^2). */
+ * of pdf b, counts folded in: w = (n_a a)^2 / ((n_a a)^2 + (n_b b)^2), in
+ * the ratio form 1 / (1 + (n_b b / n_a a)^2), whose square overflows only
+ * to w = 0 (the squares themselves overflow float past pdfs of 1.8e19, and
+ * inf / inf would drop the sample as NaN). */
 static inline float power_heuristic(float na_a, float nb_b) {
-    float a2 = na_a * na_a, b2 = nb_b * nb_b;
-    return a2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
+    if (!(na_a > 0.0f)) return 0.0f;
+    if (!(nb_b > 0.0f)) return 1.0f;
+    float r = nb_b / na_a;
+    return r == r ? 1.0f / (1.0f + r * r) : 0.5f;  /* NaN only for inf against inf */
 }
 
 /* f of the lobes that see a light hidden from the VIS_* kinds `hidden`
@@ -248,14 +239,13 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
     light_weights_t lw;
     light_weights(ls, s->p, &lw);
     for (int i = 0; i < n; i++) {
-        uint32_t index = smp->index * (uint32_t)n + (uint32_t)i;
+        uint64_t index = sampler_sub_index(smp->index, (uint32_t)n, (uint32_t)i);
         /* One 2D point chooses the world or a light by its first coordinate,
          * which, rescaled into the chosen share, then picks the point on
          * it: the points that choose one light are a stratified subset of
          * the pixel's net, so each light's samples are stratified over it
-         * too. With the choice in a dimension of its own (scrambled apart)
-         * they were a random subset: relMSE x spp at 64 spp was 10% higher
-         * on the Cornell box, 21% on the three spheres. */
+         * too (a dimension of its own for the choice would make them a
+         * random subset: +10% relMSE x spp on the Cornell box). */
         float u1, u2;
         sampler_2d(smp, index, bounce_dim(depth, DIM_LIGHT), &u1, &u2);
         float u_choice = u1;
@@ -515,8 +505,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         int full = ps.prev_delta || !nee;
         int camera = ps.kind == VIS_CAMERA;
         int found = intersect_visible(sc, &ray, tmax, ps.kind, &hit);
+        /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count)
-            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : INFINITY, &ps, full)));
+            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, &ps, full)));
         if (!found) {
             /* A transparent film: the world still lights the scene, but the
              * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND). */
@@ -556,7 +547,17 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         bsdf_t b;
         surface_bsdf(sc, &s, &b);
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
-        frame f = frame_from_normal(s.ns);
+        /* Shading normals as Cycles handles them: a material with a glossy,
+         * mirror or glass lobe is shaded about the valid-reflection normal
+         * (bsdf_valid_reflection_normal; Cycles gives its glossy and glass
+         * closures maybe_ensure_valid_specular_reflection(N)), a Lambert-only
+         * one about the interpolated normal itself, whose lobe ignores wo's
+         * side (bsdf_diffuse_eval). Directions are then kept or rejected by
+         * the geometric side: light from under ng in direct_light, sampled
+         * directions in scatter (Cycles' bsdf_sample checks Ng the same way).
+         * One frame serves all lobes, so a Lambert lobe mixed with a glossy
+         * one uses the tilted normal, which differs only at grazing views. */
+        frame f = frame_from_normal(b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
 
@@ -570,7 +571,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 /* Branch i is path index * m + i (its own PCG stream too),
                  * so the m branches are stratified like shadow rays. */
                 sampler_t bsmp = *smp;
-                bsmp.index = smp->index * (uint32_t)m + (uint32_t)i;
+                bsmp.index = sampler_sub_index(smp->index, (uint32_t)m, (uint32_t)i);
                 bsmp.rng.state = pcg_hash(smp->rng.state ^ pcg_hash((uint32_t)i + 1u));
                 ray_t next;
                 if (scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next))
@@ -619,10 +620,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 /* Box pixel filter of width 1: a uniform point in the pixel. */
                 float fx, fy, lu = 0.0f, lv = 0.0f;
                 sampler_2d(&smp, sample, DIM_FILM, &fx, &fy);
-                /* A pinhole reads no lens point (camera_ray): its Sobol' pair,
-                 * two scrambles and a shuffle, was a fifth of a Cornell box
-                 * sample's sampler time. The dimension stays reserved, so the
-                 * other dimensions and the image do not change. */
+                /* A pinhole reads no lens point (camera_ray), so it skips
+                 * the pair; the dimension stays reserved, so the other
+                 * dimensions do not move. */
                 if (cam->aperture > 0.0f) sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
                 fx += (float)px;
                 fy += (float)py;
