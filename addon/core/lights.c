@@ -11,7 +11,7 @@ static float light_power(const light_t *l, float scene_radius) {
     float lum = vluminance(l->color);
     switch (l->type) {
     case LIGHT_SUN: {
-        float e = l->sun_cos < 1.0f ? lum * 2.0f * K_PI * (1.0f - l->sun_cos) : lum;
+        float e = l->sun_one_minus_cos > 0.0f ? lum * 2.0f * K_PI * l->sun_one_minus_cos : lum;
         return e * K_PI * scene_radius * scene_radius;
     }
     case LIGHT_POINT: return 4.0f * K_PI * lum;
@@ -50,7 +50,18 @@ int light_from_row(light_t *l, const float *r) {
     case LIGHT_SUN:
         if (visblack(u)) return -1;
         l->u = vnorm(u);
-        l->sun_cos = fminf(fmaxf(r[14], -1.0f), 1.0f);
+        if (!(r[14] >= 0.0f)) return -1;
+        {
+            /* In double from the angle: 1 - cos = 2 sin^2(a/2) keeps every
+             * digit of a small sun's cone (Blender's angle is at most 180
+             * degrees, half of it 90). */
+            double a = fmin((double)r[14], K_PI_D / 2.0), s2 = sin(0.5 * a);
+            l->sun_cos = a > 0.0 ? (float)cos(a) : 1.0f;
+            l->sun_sin2 = (float)(sin(a) * sin(a));
+            l->sun_one_minus_cos = (float)(2.0 * s2 * s2);
+            /* A cone too narrow for a float pdf (a < 1e-19 rad). */
+            if (a > 0.0 && !(l->sun_one_minus_cos > 1e-37f)) return -1;
+        }
         break;
     case LIGHT_SPHERE:
         if (!(l->radius > 0.0f)) { l->type = LIGHT_POINT; break; }
@@ -114,7 +125,7 @@ int light_set_build(light_set_t *set, float scene_radius) {
         int type = set->lights[i].type;
         set->any_hidden |= set->lights[i].hidden != 0;
         if (type == LIGHT_RECT || type == LIGHT_ELLIPSE || type == LIGHT_SPHERE || type == LIGHT_POINT_SOFT ||
-            (type == LIGHT_SUN && set->lights[i].sun_cos < 1.0f))
+            (type == LIGHT_SUN && set->lights[i].sun_one_minus_cos > 0.0f))
             set->visible[set->visible_count++] = i;
     }
     double total = 0.0;
@@ -439,14 +450,14 @@ int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s
 static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
     switch (l->type) {
     case LIGHT_SUN: {
-        s->delta = l->sun_cos >= 1.0f;
+        s->delta = !(l->sun_one_minus_cos > 0.0f);
         if (s->delta) {
             s->wi = l->u;
             s->pdf = 1.0f;
         } else {
             frame f = frame_from_normal(l->u);
-            s->wi = frame_to_world(&f, sample_uniform_cone(u1, u2, l->sun_cos));
-            s->pdf = 1.0f / (2.0f * K_PI * (1.0f - l->sun_cos));
+            s->wi = frame_to_world(&f, light_sample_cone(u1, u2, l->sun_one_minus_cos));
+            s->pdf = 1.0f / (2.0f * K_PI * l->sun_one_minus_cos);
         }
         s->li = l->color;
         s->dist = INFINITY;
@@ -571,9 +582,16 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *
     switch (l->type) {
     case LIGHT_SUN:
         /* Seen only by rays that escape, inside its cone. */
-        if (isfinite(tmax) || l->sun_cos >= 1.0f || vdot(d, l->u) < l->sun_cos) return 0;
+        if (isfinite(tmax) || !(l->sun_one_minus_cos > 0.0f)) return 0;
+        {
+            /* Inside the cone: by the sine where the cosine cannot tell
+             * (a half angle under 60 degrees), by the cosine beyond. */
+            float c = vdot(d, l->u);
+            vec3 x = vcross(d, l->u);
+            if (l->sun_cos > 0.5f ? !(c > 0.0f && vdot(x, x) <= l->sun_sin2) : c < l->sun_cos) return 0;
+        }
         *t = INFINITY;
-        *pdf = 1.0f / (2.0f * K_PI * (1.0f - l->sun_cos));
+        *pdf = 1.0f / (2.0f * K_PI * l->sun_one_minus_cos);
         return 1;
     case LIGHT_RECT:
     case LIGHT_ELLIPSE: {

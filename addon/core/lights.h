@@ -13,7 +13,8 @@
  * u, v are the half-extent axes, emitting on the side of u x v. Point-like
  * lights with a non-zero u are spots: u is the unit axis, a = cos(half the
  * spot size), b = blend. Suns: u is the unit direction toward the sun,
- * a = cos(half its angle) (1 for angle 0). flags: the kinds of ray the
+ * a = half its angle in radians (0: a delta light); the angle, not its
+ * cosine, which float32 rounds to 1 below 0.028 degrees. flags: the kinds of ray the
  * light is invisible to (Object > Visibility > Ray Visibility), scene.h's
  * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits, plus
  * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows. */
@@ -48,7 +49,10 @@ typedef struct {
     float area;
     int32_t spot;          /* point-like light masked by a cone around u */
     float spot_cos, spot_blend;
-    float sun_cos;         /* cos of the sun's half angle */
+    /* Suns: cos, sin^2 and 1 - cos of the half angle, the last two computed
+     * from the angle (1 - cos = 2 sin^2(a/2)), so a small sun's cone is
+     * exact where its cosine is 1 in float; a delta has 1 - cos = 0. */
+    float sun_cos, sun_sin2, sun_one_minus_cos;
     /* Rectangles: unit axes along u and v, full side lengths, and whether
      * they are orthogonal (then sampled by solid angle). */
     vec3 rect_x, rect_y;
@@ -87,6 +91,16 @@ typedef struct {
 /* Up to this many lights are chosen by their importance at the shading
  * point, an O(count) loop per vertex; more are chosen by power alone. */
 #define LIGHT_IMPORTANCE_MAX 64
+
+/* A uniform direction in the cone around +z whose half angle has 1 - cos =
+ * one_minus_cos (given in a stable form, not as 1 - cos in float), u in
+ * [0, 1) to 1 - cos(theta) = u one_minus_cos; pdf 1 / (2 pi one_minus_cos). */
+static inline vec3 light_sample_cone(float u, float v, float one_minus_cos) {
+    float m = u * one_minus_cos;  /* 1 - cos(theta) */
+    float sin_t = sqrtf(fmaxf(0.0f, m * (2.0f - m)));
+    float phi = 2.0f * K_PI * v;
+    return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, 1.0f - m);
+}
 
 /* Parses one exported row; returns 0, or -1 if it is unusable (non-finite,
  * zero size or zero power): such lights are dropped and counted. */

@@ -9,7 +9,8 @@
 - spot: a point light masked by its cone (Cycles does not concentrate the
   power into the cone): smoothstep of the blend, axis along the light's -Z;
 - sun: strength is irradiance E (W/m^2); with angle a it is a cone of
-  radiance L = E / (pi sin^2(a/2)) toward the light's +Z.
+  radiance L = E / (pi sin^2(a/2)) toward the light's +Z, exported with
+  its half angle a/2 (0: a delta light of irradiance E).
 """
 
 import math
@@ -40,12 +41,11 @@ def light_row(light, matrix, warnings, name):
         row[0] = K.LIGHT_SUN
         toward = m[:3, 2] / np.linalg.norm(m[:3, 2])
         row[7:10] = toward
-        if half > 0.0:
-            row[1:4] = power / (math.pi * math.sin(half) ** 2)
-            row[14] = math.cos(half)
-        else:
-            row[1:4] = power
-            row[14] = 1.0
+        # The half angle itself: its cosine rounds to 1 in float32 below
+        # 0.028 degrees; the core takes 1 - cos = 2 sin^2(half / 2) from it.
+        half = min(half, 0.5 * math.pi)
+        row[1:4] = power / (math.pi * math.sin(half) ** 2) if half > 0.0 else power
+        row[14] = half
         return row
     if light.type in ('POINT', 'SPOT'):
         r = float(light.shadow_soft_size)

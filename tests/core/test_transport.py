@@ -256,7 +256,7 @@ def test_environment_and_a_sun_add_up_whatever_their_share(sun_strength):
     d = np.array((-0.5, 0.3, 0.8))
     d /= np.linalg.norm(d)
     sun = light_row(_core.LIGHT_SUN, (sun_strength,) * 3, u=d)
-    sun[14] = 1.0  # a delta sun: colour is its irradiance
+    sun[14] = 0.0  # a delta sun (half angle 0): colour is its irradiance
     scene = build([(v, t, 0)], [diffuse(0.5)], lights=[sun], camera=camera_looking_down(1.0, 1e-4), size=(8, 8),
                   max_bounces=0, environment=(1, w, h, pixels.reshape(-1)))
     share = scene.stats()["world_select"]
