@@ -188,9 +188,8 @@ static float caustic_pdf(const scene_t *sc, vec3 p, vec3 wi) {
         vec3 d = vsub(t->centre, p);
         float d2 = vdot(d, d), r2 = t->radius * t->radius;
         if (d2 <= r2) { sum += 1.0f / (4.0f * K_PI); continue; }
-        float cos_max = sqrtf(fmaxf(0.0f, 1.0f - r2 / d2));
-        float one_minus = r2 / d2 / (1.0f + cos_max);  /* 1 - cos_max without cancellation */
-        if (vdot(wi, d) >= cos_max * sqrtf(d2)) sum += 1.0f / (2.0f * K_PI * one_minus);
+        /* The cone caustic_sample draws from, by the same stable 1 - cos. */
+        if (sphere_cone_contains(d, r2, wi)) sum += 1.0f / (2.0f * K_PI * sphere_cone_one_minus_cos(d2, r2));
     }
     return sum / (float)sc->caustic_count;
 }
@@ -208,8 +207,8 @@ static int caustic_sample(const scene_t *sc, vec3 p, float u0, float u1, float u
     }
     float dl = sqrtf(d2);
     frame f = frame_from_normal(vscale(d, 1.0f / dl));
-    *wi = frame_to_world(&f, sample_uniform_cone(u1, u2, sqrtf(fmaxf(0.0f, 1.0f - r2 / d2))));
-    return 1;
+    *wi = frame_to_world(&f, light_sample_cone(u1, u2, sphere_cone_one_minus_cos(d2, r2)));
+    return sphere_cone_contains(d, r2, *wi);  /* caustic_pdf's support: rounding can leave it */
 }
 
 /* The pdf of the vertex's direction-sampling technique, for MIS. */

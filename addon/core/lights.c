@@ -483,33 +483,39 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         float d2 = vdot(d, d);
         float r2 = l->radius * l->radius;
         if (d2 <= r2) return 0;  /* inside the light: it lights nothing there */
-        /* Uniform cone of directions subtending the sphere (pbrt-v4, Sphere::Sample). */
+        /* The uniform cone of directions that meet the sphere (pbrt-v4,
+         * Sphere::Sample), drawn by 1 - cos from the stable form; its pdf
+         * is the one light_intersect gives a BSDF ray that hits. */
+        float omc = sphere_cone_one_minus_cos(d2, r2);
         float dc = sqrtf(d2);
-        float sin2_max = r2 / d2;
-        float cos_max = sqrtf(fmaxf(0.0f, 1.0f - sin2_max));
+        if (!(omc > 1e-30f)) {
+            /* r/d below 1e-15: the cone's pdf has no float; a point of the
+             * same intensity (I = L pi r^2), which no BSDF ray can hit. */
+            s->dist = dc;
+            s->wi = vscale(d, 1.0f / dc);
+            s->p = l->p;
+            s->n = vneg(s->wi);
+            s->li = vscale(l->color, K_PI * r2 / d2);
+            s->pdf = 1.0f;
+            s->delta = 1;
+            return 1;
+        }
         frame f = frame_from_normal(vscale(d, 1.0f / dc));
-        vec3 wl = sample_uniform_cone(u1, u2, cos_max);
-        vec3 wi = frame_to_world(&f, wl);
-        /* Distance to the first intersection with the sphere along wi. */
-        float b = vdot(wi, d);
-        float disc = b * b - (d2 - r2);
-        float t = b - sqrtf(fmaxf(disc, 0.0f));
+        vec3 wi = frame_to_world(&f, light_sample_cone(u1, u2, omc));
+        /* The first hit along wi: the chord's half length from the line's
+         * distance to the centre; a direction rounding put just outside
+         * misses, as it does for light_intersect. */
+        double b, disc = sphere_line_disc(d, (double)r2, wi, &b);
+        if (!(disc >= 0.0)) return 0;
+        float t = (float)(b - sqrt(disc));
+        if (!(t > 0.0f)) return 0;
         s->wi = wi;
         s->dist = t;
         s->p = vmadd(x, wi, t);
         s->n = vnorm(vsub(s->p, l->p));
         s->li = l->color;
-        s->pdf = 1.0f / (2.0f * K_PI * (1.0f - cos_max));
+        s->pdf = 1.0f / (2.0f * K_PI * omc);
         s->delta = 0;
-        /* For a sphere far away 1 - cos_max underflows: treat it as a point
-         * of the same power (I = L pi r^2). */
-        if (!(1.0f - cos_max > 1e-7f)) {
-            s->dist = dc;
-            s->wi = vscale(d, 1.0f / dc);
-            s->li = vscale(l->color, K_PI * r2 / d2);
-            s->pdf = 1.0f;
-            s->delta = 1;
-        }
         return 1;
     }
     case LIGHT_POINT_SOFT: {
@@ -611,14 +617,21 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *
     case LIGHT_SPHERE: {
         vec3 oc = vsub(l->p, o);
         float r2 = l->radius * l->radius, d2 = vdot(oc, oc);
-        float b = vdot(oc, d), disc = b * b - (d2 - r2);
-        if (disc < 0.0f) return 0;
-        float s = sqrtf(disc);
-        float th = d2 > r2 ? b - s : b + s;
+        /* The discriminant as r^2 - h^2, h the line's distance from the
+         * centre: b^2 - (d^2 - r^2) loses every digit for a small sphere. */
+        double b, disc = sphere_line_disc(oc, (double)r2, d, &b);
+        if (!(disc >= 0.0)) return 0;
+        float th = (float)(d2 > r2 ? b - sqrt(disc) : b + sqrt(disc));
         if (!(th > 0.0f && th < tmax)) return 0;
         *t = th;
-        /* From inside, light_sample gives nothing: BSDF rays carry it all. */
-        *pdf = d2 > r2 ? 1.0f / (2.0f * K_PI * (r2 / d2 / (1.0f + sqrtf(fmaxf(0.0f, 1.0f - r2 / d2))))) : 0.0f;
+        /* From inside, light_sample gives nothing: BSDF rays carry it all.
+         * Outside, light_sample's pdf, from the same function. */
+        if (d2 > r2) {
+            float omc = sphere_cone_one_minus_cos(d2, r2);
+            *pdf = omc > 1e-30f ? 1.0f / (2.0f * K_PI * omc) : 0.0f;
+        } else {
+            *pdf = 0.0f;
+        }
         return 1;
     }
     case LIGHT_POINT_SOFT: {

@@ -102,6 +102,35 @@ static inline vec3 light_sample_cone(float u, float v, float one_minus_cos) {
     return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, 1.0f - m);
 }
 
+/* The cone from a point at squared distance d2 > r2 from the centre of a
+ * sphere of squared radius r2 that just holds the sphere: 1 - cos of its
+ * half angle as sin^2 / (1 + cos), exact where 1 - cos in float is not
+ * (r/d below 1e-3). Sphere lights and caustic cones share it, on the
+ * sampling side and the hit side alike, so their pdfs agree. */
+static inline float sphere_cone_one_minus_cos(float d2, float r2) {
+    float s2 = r2 / d2;
+    return s2 / (1.0f + sqrtf(fmaxf(0.0f, 1.0f - s2)));
+}
+
+/* For the line along unit wi from a point at d from a sphere's centre
+ * (d = centre - point): r^2 - h^2, h the line's distance from the centre,
+ * and b = wi . d. Not a cosine test, which float cannot resolve for a small
+ * sphere; in double, so that the sampling side (which drops the rare
+ * direction that rounding put outside) and the hit side agree exactly. */
+static inline double sphere_line_disc(vec3 d, double r2, vec3 wi, double *b) {
+    double dx = d.x, dy = d.y, dz = d.z, wx = wi.x, wy = wi.y, wz = wi.z;
+    *b = wx * dx + wy * dy + wz * dz;
+    double px = dx - wx * *b, py = dy - wy * *b, pz = dz - wz * *b;
+    return r2 - (px * px + py * py + pz * pz);
+}
+
+/* Whether that line meets the sphere of squared radius r2 ahead of a point
+ * outside it. */
+static inline int sphere_cone_contains(vec3 d, float r2, vec3 wi) {
+    double b;
+    return sphere_line_disc(d, (double)r2, wi, &b) >= 0.0 && b > 0.0;
+}
+
 /* Parses one exported row; returns 0, or -1 if it is unusable (non-finite,
  * zero size or zero power): such lights are dropped and counted. */
 int light_from_row(light_t *l, const float *row);

@@ -21,6 +21,7 @@
 #include "environment.h"
 #include "intersect.h"
 #include "kmath.h"
+#include "lights.h"
 #include "rng.h"
 #include "sampling.h"
 #include "texture.h"
@@ -1505,6 +1506,45 @@ static void test_environment(void) {
     environment_free(&env);
 }
 
+/* ---- Lights (issue 22): small sphere lights ----------------------------------- */
+
+/* A sphere light seen from far away: every direction light_sample draws
+ * meets the sphere, and a BSDF ray along it gets the same pdf back from
+ * light_intersect, so the two MIS weights sum to one. With cos_max in float
+ * both failed at r/d = 1e-3: directions outside the sphere kept its
+ * radiance, and the two pdfs differed by the quantised 1 - cos_max. */
+static void test_sphere_light_sample_matches_intersect(void) {
+    g_test = "sphere_light_sample_matches_intersect";
+    trng r = {7};
+    const float ratios[] = {1e-2f, 1e-3f, 4e-4f, 1e-4f, 1e-5f};
+    for (int k = 0; k < 5; k++) {
+        float row[LIGHT_FLOATS] = {0};
+        row[0] = LIGHT_SPHERE;
+        row[1] = row[2] = row[3] = 1.0f;
+        row[4] = 0.3f; row[5] = -0.2f; row[6] = 2.0f;
+        row[13] = ratios[k] * 3.0f;
+        light_t l;
+        CHECK(light_from_row(&l, row) == 0);
+        int miss = 0, pdf_off = 0, t_off = 0, n = 0;
+        for (int i = 0; i < 2000; i++) {
+            vec3 x = vadd(l.p, vscale(trng_sphere(&r), 3.0f));
+            light_sample_t s;
+            if (!light_sample(&l, x, trng_f(&r), trng_f(&r), &s)) continue;
+            n++;
+            CHECK(!s.delta);
+            float t, pdf;
+            vec3 le;
+            if (!light_intersect(&l, x, s.wi, INFINITY, &t, &le, &pdf)) { miss++; continue; }
+            if (!RCLOSE(pdf, s.pdf, 1e-6)) pdf_off++;
+            if (!RCLOSE(t, s.dist, 1e-4)) t_off++;
+        }
+        /* Only the direction's float rounding (6e-8 rad) can put a sample
+         * outside; light_sample drops it (0.1% of them at r/d = 1e-5). */
+        CHECKF(n >= (ratios[k] >= 1e-4f ? 2000 : 1990) && miss == 0 && pdf_off == 0 && t_off == 0, "r/d %g: %d samples, %d miss, %d pdf, %d t",
+               ratios[k], n, miss, pdf_off, t_off);
+    }
+}
+
 /* ---- main ---------------------------------------------------------------------- */
 
 int main(void) {
@@ -1533,6 +1573,7 @@ int main(void) {
     test_cube_faces();
     test_distribution2d();
     test_environment();
+    test_sphere_light_sample_matches_intersect();
     printf("%d passed, %d failed\n", g_passed, g_failed);
     return g_failed ? 1 : 0;
 }

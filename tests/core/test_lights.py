@@ -59,3 +59,54 @@ def test_small_sun_seen_by_bsdf_rays_only():
     mean, se = iid_estimate(scene, 4096)
     expected = E / math.pi
     assert abs(mean - expected) <= Z * se, (mean, expected, se)
+
+
+# ---- (2) small sphere lights and caustic cones ------------------------------
+
+@pytest.mark.parametrize("ratio", [1e-3, 5e-4, 4e-4, 1e-4])
+def test_small_sphere_light_irradiance(ratio):
+    """A sphere light of radius r at height h over a white floor: on the
+    axis E = pi L (r/h)^2. With cos_max in float and 1 - cos_max taken in
+    float the estimate was 1.073 of it at r/h = 1e-3, 0.954 at 5e-4, 1.49 at
+    4e-4."""
+    h, L = 1.0, 1.0 / ratio ** 2
+    light = light_row(_core.LIGHT_SPHERE, (L,) * 3, p=(0, 0, h), radius=ratio * h)
+    scene = build([floor() + (0,)], [diffuse(1.0)], lights=[light],
+                  camera=camera_looking_down(0.5, 1e-6), max_bounces=0)
+    mean, se = iid_estimate(scene, 16)
+    expected = L * ratio ** 2  # rho / pi * pi L (r/h)^2
+    assert abs(mean - expected) <= Z * se + 1e-4 * expected, (mean, expected, se)
+
+
+def test_sphere_light_mis_halves_sum_to_the_closed_form():
+    """Shadow rays and BSDF rays each alone, and MIS of the two, agree with
+    the closed form for a sphere light the BSDF rays find often enough."""
+    h, r, L = 1.0, 0.05, 1.0
+    light = light_row(_core.LIGHT_SPHERE, (L,) * 3, p=(0, 0, h), radius=r)
+    expected = L * (r / h) ** 2
+    for kw, spp in [(dict(), 64), (dict(use_mis=False), 64), (dict(shadow_rays=0), 8192)]:
+        scene = build([floor() + (0,)], [diffuse(1.0)], lights=[light],
+                      camera=camera_looking_down(0.5, 1e-6), max_bounces=0, **kw)
+        mean, se = iid_estimate(scene, spp)
+        assert abs(mean - expected) <= Z * se + 2e-6 * expected, (kw, mean, expected, se)
+
+
+@pytest.mark.parametrize("ratio", [1e-3, 4e-4])
+def test_small_caustic_cone_is_sampled_with_its_pdf(ratio):
+    """Caustic cones aimed at a small target: an emissive square inside the
+    target's bounding sphere, found by BSDF and cone rays alone (no shadow
+    rays), lights the floor with L times its cos-weighted solid angle. The
+    cone drawn from float cos_max and weighed by the stable pdf was biased
+    by the ratio of the two (up to 1.5 at r/d = 4e-4)."""
+    from scenes import emitter, quad, polygon_irradiance
+    h = 1.0
+    half = ratio * h * 0.7
+    L = 1.0 / (4 * half * half)
+    v, t = quad(-half, half, -half, half, h, flip=True)
+    scene = build([floor() + (0,), (v, t, 1)], [diffuse(1.0), emitter(L)],
+                  camera=camera_looking_down(0.5, 1e-6), max_bounces=0, shadow_rays=0,
+                  caustic_targets=np.array([[0, 0, h, ratio * h]], np.float32), caustic_fraction=0.5)
+    mean, se = iid_estimate(scene, 256)
+    corners = [(-half, -half, h), (half, -half, h), (half, half, h), (-half, half, h)]
+    expected = polygon_irradiance(L, corners, np.zeros(3), np.array([0, 0, 1.0])) / math.pi
+    assert abs(mean - expected) <= Z * se + 1e-4 * expected, (mean, expected, se)
