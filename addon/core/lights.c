@@ -78,6 +78,10 @@ int light_from_row(light_t *l, const float *r) {
         if (!(len > 0.0f) || !isfinite(len)) return -1;
         l->n = vscale(c, 1.0f / len);
         l->area = (l->type == LIGHT_RECT ? 4.0f : K_PI) * len;
+        /* u . (v x c) = v . (c x u) = |c|^2, and each is orthogonal to the other axis. */
+        l->du = vscale(vcross(l->v, c), 1.0f / (len * len));
+        l->dv = vscale(vcross(c, l->u), 1.0f / (len * len));
+        if (!visfinite(l->du) || !visfinite(l->dv)) return -1;
         if (l->type == LIGHT_RECT) {
             /* Solid-angle sampling needs a true rectangle: a sheared object
              * transform makes it a parallelogram, sampled by area. */
@@ -149,8 +153,11 @@ int light_set_build(light_set_t *set, float scene_radius) {
         case LIGHT_ELLIPSE: {
             vec3 a = vadd(l->u, l->v), b = vsub(l->u, l->v);
             l->centre = l->p;
+            /* An ellipse's farthest point: the larger singular value of
+             * (u, v), max(|u|, |v|) only where they are orthogonal. */
+            float uu = vdot(l->u, l->u), vv = vdot(l->v, l->v), uv = vdot(l->u, l->v), h = 0.5f * (uu - vv);
             l->bound_r2 = l->type == LIGHT_RECT ? fmaxf(vdot(a, a), vdot(b, b))
-                                                : fmaxf(vdot(l->u, l->u), vdot(l->v, l->v));
+                                                : 0.5f * (uu + vv) + sqrtf(h * h + uv * uv);
             break;
         }
         default:
@@ -604,7 +611,7 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *
         if (vdot(d, l->n) >= 0.0f) return 0;  /* one-sided: seen from its front only */
         if (!plane_hit(o, d, l->p, l->n, tmax, t)) return 0;
         vec3 q = vsub(vmadd(o, d, *t), l->p);
-        float a = vdot(q, l->u) / vdot(l->u, l->u), b = vdot(q, l->v) / vdot(l->v, l->v);
+        float a = vdot(q, l->du), b = vdot(q, l->dv);  /* q = a u + b v */
         int inside = l->type == LIGHT_RECT ? (fabsf(a) <= 1.0f && fabsf(b) <= 1.0f) : (a * a + b * b <= 1.0f);
         if (!inside) return 0;
         sph_rect_t r;

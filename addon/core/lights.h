@@ -58,6 +58,10 @@ typedef struct {
     vec3 rect_x, rect_y;
     float rect_lu, rect_lv;
     int32_t rect_solid_angle;
+    /* Rectangles and ellipses: the dual basis of (u, v) in their plane,
+     * q . du and q . dv the coordinates of q = a u + b v, which a shear
+     * (a rotated, non-uniformly scaled parent) makes non-orthogonal. */
+    vec3 du, dv;
     /* For selection by importance: a bounding sphere (its squared radius
      * floored at 1e-30) and the power. */
     vec3 centre;

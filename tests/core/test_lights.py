@@ -11,7 +11,7 @@ from kajiya_test_util import sidak_z
 from scenes import build, camera_looking_down, diffuse, floor, light_row, render
 
 # Šidák over this file's z-tests.
-Z = sidak_z(0.01, 24)
+Z = sidak_z(0.01, 32)
 
 
 def iid_estimate(scene, samples, size=8):
@@ -109,4 +109,46 @@ def test_small_caustic_cone_is_sampled_with_its_pdf(ratio):
     mean, se = iid_estimate(scene, 256)
     corners = [(-half, -half, h), (half, -half, h), (half, half, h), (-half, half, h)]
     expected = polygon_irradiance(L, corners, np.zeros(3), np.array([0, 0, 1.0])) / math.pi
+    assert abs(mean - expected) <= Z * se + 1e-4 * expected, (mean, expected, se)
+
+
+# ---- (3) sheared rectangles and ellipses ------------------------------------
+
+# A sheared light (a rotated, non-uniformly scaled parent): u . v != 0, and
+# u x v points down at the floor.
+SHEAR_U, SHEAR_V, SHEAR_H = (0.4, 0.0, 0.0), (0.3, -0.25, 0.0), 1.0
+
+
+def sheared_irradiance(kind, L, x):
+    """E at floor point x: Lambert's polygon formula over the parallelogram,
+    or over a 512-gon inscribed in the sheared ellipse (scaled out to the
+    ellipse's area: 1 - 2.5e-5 of it)."""
+    from scenes import polygon_irradiance
+    c, u, v = np.array([0, 0, SHEAR_H]), np.array(SHEAR_U), np.array(SHEAR_V)
+    if kind == _core.LIGHT_RECT:
+        corners = [c - u - v, c + u - v, c + u + v, c - u + v]
+        scale = 1.0
+    else:
+        n = 512
+        a = 2 * math.pi * np.arange(n) / n
+        corners = [c + math.cos(t) * u + math.sin(t) * v for t in a]
+        scale = 1.0 / (n / (2 * math.pi) * math.sin(2 * math.pi / n))
+    return scale * polygon_irradiance(L, corners, np.asarray(x, float), np.array([0, 0, 1.0]))
+
+
+@pytest.mark.parametrize("kind", [_core.LIGHT_RECT, _core.LIGHT_ELLIPSE])
+@pytest.mark.parametrize("technique", ["shadow", "bsdf", "mis"])
+def test_sheared_area_light_against_lamberts_formula(kind, technique):
+    """Shadow rays alone, BSDF rays alone and MIS agree with the closed form
+    for a sheared rectangle and ellipse. The hit test took the edges as
+    orthogonal while sampling and area did not: shadow rays alone 0.0093,
+    BSDF rays alone 0.0158 on one floor."""
+    L, x = 1.0, (0.15, -0.1, 0.0)
+    light = light_row(kind, (L,) * 3, p=(0, 0, SHEAR_H), u=SHEAR_U, v=SHEAR_V)
+    kw = {"shadow": dict(use_mis=False), "bsdf": dict(shadow_rays=0), "mis": dict()}[technique]
+    spp = {"shadow": 64, "bsdf": 1024, "mis": 64}[technique]
+    scene = build([floor() + (0,)], [diffuse(1.0)], lights=[light],
+                  camera=camera_looking_down(0.5, 1e-6, x=x[0], y=x[1]), max_bounces=0, size=(16, 16), **kw)
+    mean, se = iid_estimate(scene, spp, size=16)
+    expected = sheared_irradiance(kind, L, x) / math.pi
     assert abs(mean - expected) <= Z * se + 1e-4 * expected, (mean, expected, se)
