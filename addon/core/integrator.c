@@ -233,6 +233,15 @@ static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hi
     return bsdf_eval_kinds(b, wo, wi, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY));
 }
 
+/* The light tree's number for shadow ray `index` of a vertex: a padded
+ * dimension (its own shuffle and scramble) beside the DIM_LIGHT pair,
+ * outside the sampler's cached range. */
+static inline float light_choice_1d(sampler_t *smp, uint32_t index, int depth) {
+    uint32_t dim = bounce_dim(depth, DIM_LIGHT);
+    if (dim >= smp->dims) return rng_next(&smp->rng);
+    return sobol_burley_1d(smp->pixel, index, SOBOL_DIMS + dim);
+}
+
 /* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
  * each weighted f cos / (p_select pdf), averaged. With MIS, samples of an
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
@@ -278,8 +287,17 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             sum = vadd(sum, vscale(vmul(fr, environment_eval(&sc->env, wi)), w));
             continue;
         }
-        float p_select;
-        int li = light_select(ls, &lw, remap_into(u_choice, q_env, 1.0f - q_env), &p_select, &u1);
+        float p_select, u_light = remap_into(u_choice, q_env, 1.0f - q_env);
+        int li;
+        if (light_set_reuses_u(ls)) {
+            li = light_select(ls, &lw, u_light, NULL, &p_select, &u1);
+        } else {
+            /* The light tree's choice from a 1D dimension of its own, so the
+             * point on the light keeps all of the pair's digits. */
+            float unused;
+            u1 = u_light;
+            li = light_select(ls, &lw, light_choice_1d(smp, index, depth), &smp->rng, &p_select, &unused);
+        }
         if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;

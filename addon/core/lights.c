@@ -114,16 +114,86 @@ static float spot_mask(const light_t *l, vec3 from_light) {
     return t * t * (3.0f - 2.0f * t);
 }
 
+/* A light's bounds and emission cone for the tree (Estevez & Kulla 2018,
+ * section 4.1; Cycles' LightTreeEmitter): one-sided area lights emit into
+ * the hemisphere of n, spots within their cone, the rest everywhere. */
+static void light_tree_prim(const light_t *l, int32_t index, light_tree_prim_t *p) {
+    vec3 e;
+    switch (l->type) {
+    case LIGHT_TRIANGLE: {
+        vec3 a = l->p, b = vadd(l->p, l->u), c = vadd(l->p, l->v);
+        p->lo = vmin(a, vmin(b, c));
+        p->hi = vmax(a, vmax(b, c));
+        break;
+    }
+    case LIGHT_RECT:
+        e = v3(fabsf(l->u.x) + fabsf(l->v.x), fabsf(l->u.y) + fabsf(l->v.y), fabsf(l->u.z) + fabsf(l->v.z));
+        p->lo = vsub(l->p, e);
+        p->hi = vadd(l->p, e);
+        break;
+    case LIGHT_ELLIPSE:
+        e = v3(sqrtf(l->u.x * l->u.x + l->v.x * l->v.x), sqrtf(l->u.y * l->u.y + l->v.y * l->v.y),
+               sqrtf(l->u.z * l->u.z + l->v.z * l->v.z));
+        p->lo = vsub(l->p, e);
+        p->hi = vadd(l->p, e);
+        break;
+    default: {
+        float r = l->radius > 0.0f ? l->radius : 0.0f;
+        p->lo = vsub(l->p, v3(r, r, r));
+        p->hi = vadd(l->p, v3(r, r, r));
+    }
+    }
+    p->centre = l->centre;
+    p->r2 = l->bound_r2;
+    p->energy = l->power;
+    p->light = index;
+    p->axis = v3(0, 0, 1);
+    p->theta_o = K_PI;
+    p->theta_e = 0.5f * K_PI;
+    if (l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE) {
+        p->axis = l->n;
+        p->theta_o = 0.0f;
+    } else if (l->spot) {
+        p->axis = l->u;
+        p->theta_o = 0.0f;
+        p->theta_e = fminf(acosf(l->spot_cos), 0.5f * K_PI);
+    }
+}
+
+static int build_tree(light_set_t *set) {
+    int32_t n = 0;
+    for (int32_t i = 0; i < set->count; i++) n += set->lights[i].type != LIGHT_SUN;
+    set->sun_count = set->count - n;
+    if (set->sun_count) {
+        set->suns = malloc(sizeof(int32_t) * (size_t)set->sun_count);
+        if (!set->suns) return -1;
+    }
+    light_tree_prim_t *prims = malloc(sizeof(light_tree_prim_t) * (size_t)(n ? n : 1));
+    if (!prims) return -1;
+    int32_t k = 0, s = 0;
+    for (int32_t i = 0; i < set->count; i++) {
+        if (set->lights[i].type == LIGHT_SUN) set->suns[s++] = i;
+        else light_tree_prim(&set->lights[i], i, &prims[k++]);
+    }
+    int rc = light_tree_build(&set->tree, prims, n, set->count);
+    free(prims);
+    return rc;
+}
+
 int light_set_build(light_set_t *set, float scene_radius) {
     set->cdf = set->pmf = NULL;
     set->visible = NULL;
     set->visible_count = 0;
     set->power = 0.0f;
+    memset(&set->tree, 0, sizeof(set->tree));
+    set->suns = NULL;
+    set->sun_count = 0;
     if (set->count == 0) return 0;
-    set->cdf = malloc(sizeof(float) * (size_t)set->count);
+    int use_tree = set->count > LIGHT_IMPORTANCE_MAX;
+    set->cdf = use_tree ? NULL : malloc(sizeof(float) * (size_t)set->count);
     set->pmf = malloc(sizeof(float) * (size_t)set->count);
     set->visible = malloc(sizeof(int32_t) * (size_t)set->count);
-    if (!set->cdf || !set->pmf || !set->visible) return -1;
+    if ((!use_tree && !set->cdf) || !set->pmf || !set->visible) return -1;
     set->any_hidden = 0;
     for (int32_t i = 0; i < set->count; i++) {
         int type = set->lights[i].type;
@@ -174,9 +244,13 @@ int light_set_build(light_set_t *set, float scene_radius) {
         double p = set->lights[i].power / total;
         set->pmf[i] = (float)p;
         acc += p;
-        set->cdf[i] = (float)acc;
+        if (set->cdf) set->cdf[i] = (float)acc;
     }
-    set->cdf[set->count - 1] = 1.0f;
+    if (set->cdf) set->cdf[set->count - 1] = 1.0f;
+    if (use_tree) {
+        set->by_importance = 0;
+        if (build_tree(set)) return -1;
+    }
     return 0;
 }
 
@@ -207,6 +281,7 @@ static inline float select_prob(const light_set_t *set, const light_t *l, int32_
 
 void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw) {
     lw->w = 0.0f;
+    lw->x = x;
     if (!set->by_importance) return;
     for (int32_t i = 0; i < set->count; i++) {
         lw->wi[i] = light_importance(&set->lights[i], x);
@@ -214,10 +289,32 @@ void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw) {
     }
 }
 
-int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob, float *u_remapped) {
+/* With the tree: a sun by its power share, else the tree's choice in the
+ * rest; light_select_prob multiplies the same floats in the same order. */
+static int32_t tree_select(const light_set_t *set, vec3 x, float u, rng_t *rng, float *prob) {
+    float acc = 0.0f;
+    for (int32_t k = 0; k < set->sun_count; k++) {
+        float p = set->pmf[set->suns[k]];
+        if (u < acc + p) {
+            *prob = p;
+            return set->suns[k];
+        }
+        acc += p;
+    }
+    float rest = 1.0f - set->distant_prob, pt;
+    if (!(rest > 0.0f)) return -1;
+    int32_t li = light_tree_select(&set->tree, x, remap_into(u, set->distant_prob, rest), rng, &pt);
+    if (li < 0) return -1;
+    *prob = rest * pt;
+    return li;
+}
+
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, rng_t *rng, float *prob,
+                     float *u_remapped) {
     *prob = 0.0f;
     *u_remapped = u;
     if (set->count == 0) return -1;
+    if (set->count > LIGHT_IMPORTANCE_MAX) return tree_select(set, lw->x, u, rng, prob);
     if (!set->by_importance) return sample_discrete(set->cdf, set->pmf, set->count, u, prob, u_remapped);
     float acc = 0.0f;
     int32_t last = -1;
@@ -238,6 +335,10 @@ int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u,
 
 float light_select_prob(const light_set_t *set, vec3 x, int32_t li) {
     if (li < 0 || li >= set->count) return 0.0f;
+    if (set->count > LIGHT_IMPORTANCE_MAX) {
+        if (set->lights[li].type == LIGHT_SUN) return set->pmf[li];
+        return (1.0f - set->distant_prob) * light_tree_prob(&set->tree, x, li);
+    }
     if (!set->by_importance) return set->pmf[li];
     float w = 0.0f, wl = 0.0f;
     for (int32_t i = 0; i < set->count; i++) {
@@ -253,7 +354,10 @@ void light_set_free(light_set_t *set) {
     free(set->cdf);
     free(set->pmf);
     free(set->visible);
-    set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->visible = NULL;
+    free(set->suns);
+    light_tree_free(&set->tree);
+    set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->visible = NULL; set->suns = NULL;
+    set->sun_count = 0;
     set->count = set->visible_count = 0;
 }
 

@@ -5,6 +5,8 @@
 
 #include <stdint.h>
 #include "kmath.h"
+#include "light_tree.h"
+#include "rng.h"
 
 /* Layout of one light row as the exporter writes it (17 floats):
  * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, a, b, flags.
@@ -81,7 +83,7 @@ typedef struct {
 
 typedef struct {
     light_t *lights;
-    float *cdf, *pmf;      /* selection by power */
+    float *cdf, *pmf;      /* selection by power (cdf: only without the tree) */
     int32_t count;
     int32_t *visible;      /* lights a ray can hit: area, sphere, soft point (not triangles,
                               which are in the BVH, nor delta lights) */
@@ -90,11 +92,22 @@ typedef struct {
     int32_t any_hidden;    /* some light is invisible to some kind of ray */
     float distant_prob;    /* total probability of the suns, by power either way */
     float power;           /* of all lights, as light_power weighs them (selection by power) */
+    /* More than LIGHT_IMPORTANCE_MAX lights: the light tree over all but
+     * the suns, which keep their share by power (distant_prob; their
+     * indices in suns[0..sun_count)). */
+    light_tree_t tree;
+    int32_t *suns;
+    int32_t sun_count;
 } light_set_t;
 
 /* Up to this many lights are chosen by their importance at the shading
- * point, an O(count) loop per vertex; more are chosen by power alone. */
+ * point, an O(count) loop per vertex; more through the light tree. */
 #define LIGHT_IMPORTANCE_MAX 64
+
+/* Whether light_select reuses its u (the few-lights path: u's remainder
+ * places the point on the light), or takes u as a number for the choice
+ * alone (the tree: the point needs numbers of its own). */
+static inline int light_set_reuses_u(const light_set_t *set) { return set->count <= LIGHT_IMPORTANCE_MAX; }
 
 /* A uniform direction in the cone around +z whose half angle has 1 - cos =
  * one_minus_cos (given in a stable form, not as 1 - cos in float), u in
@@ -146,12 +159,16 @@ void light_set_free(light_set_t *set);
 typedef struct {
     float wi[LIGHT_IMPORTANCE_MAX];
     float w;               /* their sum */
+    vec3 x;                /* the shading point, for the tree */
 } light_weights_t;
 void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw);
 /* Chooses a light for the shading point of lw with u in [0, 1); *prob is its
  * probability (0 and -1 if none can be chosen), *u_remapped where u fell in
- * the light's share, rescaled to [0, 1) (sample_discrete's reuse). */
-int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob, float *u_remapped);
+ * the light's share, rescaled to [0, 1) (sample_discrete's reuse), if
+ * light_set_reuses_u; else u itself. rng: fresh numbers for a deep tree
+ * (may be NULL). */
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, rng_t *rng, float *prob,
+                     float *u_remapped);
 /* The probability that light_select at x chooses light li. */
 float light_select_prob(const light_set_t *set, vec3 x, int32_t li);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */

@@ -1545,6 +1545,130 @@ static void test_sphere_light_sample_matches_intersect(void) {
     }
 }
 
+/* ---- Lights (issue 22): the light tree ------------------------------------------- */
+
+/* A light set of n mixed lights (points, spheres, spots, rectangles,
+ * ellipses, triangles, and suns when with_suns), built as the core builds it. */
+static void make_many_lights(light_set_t *set, int n, int with_suns, trng *r) {
+    memset(set, 0, sizeof(*set));
+    set->lights = calloc((size_t)n, sizeof(light_t));
+    int k = 0;
+    while (k < n) {
+        float row[LIGHT_FLOATS] = {0};
+        int kind = (int)(trng_f(r) * 7.0f);
+        row[1] = row[2] = row[3] = trng_range(r, 0.1f, 2.0f);
+        row[4] = trng_range(r, -4.0f, 4.0f); row[5] = trng_range(r, -4.0f, 4.0f); row[6] = trng_range(r, 0.5f, 3.0f);
+        vec3 a = vscale(trng_sphere(r), trng_range(r, 0.01f, 0.2f)), b = vscale(trng_sphere(r), trng_range(r, 0.01f, 0.2f));
+        switch (kind) {
+        case 0: row[0] = LIGHT_POINT; break;
+        case 1: row[0] = LIGHT_SPHERE; row[13] = trng_range(r, 0.01f, 0.1f); break;
+        case 2: row[0] = LIGHT_POINT; { vec3 d = trng_sphere(r); row[7] = d.x; row[8] = d.y; row[9] = d.z; }
+                row[14] = trng_range(r, 0.3f, 0.95f); row[15] = 0.2f; break;  /* a spot */
+        case 3: case 4: row[0] = kind == 3 ? LIGHT_RECT : LIGHT_ELLIPSE;
+                row[7] = a.x; row[8] = a.y; row[9] = a.z; row[10] = b.x; row[11] = b.y; row[12] = b.z; break;
+        case 5: row[0] = LIGHT_TRIANGLE;
+                row[7] = a.x; row[8] = a.y; row[9] = a.z; row[10] = b.x; row[11] = b.y; row[12] = b.z; break;
+        default:
+            if (!with_suns || k % 50) continue;
+            row[0] = LIGHT_SUN; row[7] = 0.2f; row[8] = 0.1f; row[9] = 1.0f; row[14] = 0.01f;
+        }
+        light_t *l = &set->lights[k];
+        if (light_from_row(l, row) != 0) continue;
+        if (kind == 5) {  /* a triangle's normal, as the scene's export fills it */
+            l->type = LIGHT_TRIANGLE;
+            l->n = vnorm(vcross(l->u, l->v));
+            l->area = 0.5f * vlen(vcross(l->u, l->v));
+        }
+        k++;
+    }
+    set->count = n;
+    CHECK(light_set_build(set, 10.0f) == 0);
+}
+
+/* The tree's selection pdf sums to one over all lights at any point some
+ * light can reach, and light_select returns exactly light_select_prob's
+ * probability for the light it chose. */
+static void test_light_tree_pdf_sums_to_one(void) {
+    g_test = "light_tree_pdf_sums_to_one";
+    trng r = {11};
+    const int sizes[] = {65, 200, 5000};
+    for (int s = 0; s < 3; s++) {
+        light_set_t set;
+        make_many_lights(&set, sizes[s], 1, &r);
+        CHECK(set.tree.node_count == 2 * (set.count - set.sun_count) - 1);
+        int bad_sum = 0, bad_prob = 0, none = 0;
+        rng_t rng = {5};
+        for (int i = 0; i < 40; i++) {
+            vec3 x = v3(trng_range(&r, -6, 6), trng_range(&r, -6, 6), trng_range(&r, -1, 3));
+            double sum = 0.0;
+            for (int32_t li = 0; li < set.count; li++) sum += light_select_prob(&set, x, li);
+            if (sum == 0.0) none++;
+            else if (!(fabs(sum - 1.0) < 1e-5)) { bad_sum++; fprintf(stderr, "sum %.9f\n", sum); }
+            light_weights_t lw;
+            light_weights(&set, x, &lw);
+            for (int j = 0; j < 200; j++) {
+                float p, ur;
+                int32_t li = light_select(&set, &lw, trng_f(&r), &rng, &p, &ur);
+                if (li < 0) continue;
+                if (p != light_select_prob(&set, x, li)) bad_prob++;
+            }
+        }
+        CHECKF(bad_sum == 0 && bad_prob == 0 && none < 40, "%d lights: %d sums off, %d probs differ, %d points unlit",
+               sizes[s], bad_sum, bad_prob, none);
+        light_set_free(&set);
+    }
+}
+
+/* Chi-square of the lights the tree chooses against its pdf, at a few
+ * points, 200 and 5000 lights, a million choices each. */
+static void test_light_tree_chi_square(void) {
+    g_test = "light_tree_chi_square";
+    trng r = {12};
+    const int sizes[] = {200, 5000};
+    for (int s = 0; s < 2; s++) {
+        light_set_t set;
+        make_many_lights(&set, sizes[s], 1, &r);
+        int n = set.count, draws = 1000000;
+        int *count = calloc((size_t)n, sizeof(int));
+        double *pdf = calloc((size_t)n, sizeof(double));
+        rng_t rng = {77};
+        for (int i = 0; i < 3; i++) {
+            vec3 x = v3(trng_range(&r, -4, 4), trng_range(&r, -4, 4), 0.0f);
+            memset(count, 0, sizeof(int) * (size_t)n);
+            for (int32_t li = 0; li < n; li++) pdf[li] = light_select_prob(&set, x, li);
+            light_weights_t lw;
+            light_weights(&set, x, &lw);
+            int misses = 0;
+            for (int j = 0; j < draws; j++) {
+                float p, ur;
+                int32_t li = light_select(&set, &lw, trng_f(&r), &rng, &p, &ur);
+                if (li < 0) misses++; else count[li]++;
+            }
+            /* Lights pooled into cells of expected count >= 20. */
+            double chi2 = 0.0, e = 0.0, o = 0.0, total = 0.0;
+            int cells = 0;
+            for (int32_t li = 0; li < n; li++) {
+                total += pdf[li];
+                e += pdf[li] * draws;
+                o += count[li];
+                if (e >= 20.0 || li == n - 1) {
+                    if (e > 0.0) { chi2 += (o - e) * (o - e) / e; cells++; }
+                    e = o = 0.0;
+                }
+            }
+            int df = cells - 1;
+            /* Wilson-Hilferty 1e-4 upper quantile: z = 3.72. */
+            double a = 2.0 / (9.0 * df), q = df * pow(1.0 - a + 3.72 * sqrt(a), 3.0);
+            CHECKF(chi2 < q && misses == 0 && fabs(total - 1.0) < 1e-5,
+                   "%d lights, point %d: chi2 %.1f over %d dof (limit %.1f), %d misses, pdf sum %.7f",
+                   n, i, chi2, df, q, misses, total);
+        }
+        free(count);
+        free(pdf);
+        light_set_free(&set);
+    }
+}
+
 /* ---- main ---------------------------------------------------------------------- */
 
 int main(void) {
@@ -1574,6 +1698,8 @@ int main(void) {
     test_distribution2d();
     test_environment();
     test_sphere_light_sample_matches_intersect();
+    test_light_tree_pdf_sums_to_one();
+    test_light_tree_chi_square();
     printf("%d passed, %d failed\n", g_passed, g_failed);
     return g_failed ? 1 : 0;
 }

@@ -152,3 +152,59 @@ def test_sheared_area_light_against_lamberts_formula(kind, technique):
     mean, se = iid_estimate(scene, spp, size=16)
     expected = sheared_irradiance(kind, L, x) / math.pi
     assert abs(mean - expected) <= Z * se + 1e-4 * expected, (mean, expected, se)
+
+
+# ---- (4) many lights: the light tree ----------------------------------------
+
+def many_lights(n, kind, seed=1, radius=0.05):
+    """n point or sphere lights scattered above a floor, and the floor's
+    radiance at x under them (rho = 1): a sphere fully above the horizon
+    lights it as a point of intensity L pi r^2."""
+    rng = np.random.default_rng(seed)
+    P = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-5, 5, n), rng.uniform(0.5, 2.0, n)])
+    I = rng.uniform(0.1, 1.0, n)
+    if kind == _core.LIGHT_POINT:
+        rows = [light_row(kind, (I[i],) * 3, p=P[i]) for i in range(n)]
+    else:
+        rows = [light_row(kind, (I[i] / (math.pi * radius ** 2),) * 3, p=P[i], radius=radius) for i in range(n)]
+    x = np.array([0.3, -0.2, 0.0])
+    d = P - x
+    expected = np.sum(I * d[:, 2] / np.linalg.norm(d, axis=1) ** 3) / math.pi
+    return rows, x, expected
+
+
+def many_lights_scene(rows, x, **kw):
+    return build([floor() + (0,)], [diffuse(1.0)], lights=rows, max_bounces=0, size=(16, 16),
+                 camera=camera_looking_down(0.5, 1e-6, x=x[0], y=x[1]), **kw)
+
+
+@pytest.mark.parametrize("n,kind", [(65, _core.LIGHT_POINT), (200, _core.LIGHT_POINT), (10000, _core.LIGHT_POINT),
+                                    (200, _core.LIGHT_SPHERE)])
+def test_many_lights_against_the_closed_form(n, kind):
+    """The tree's choice divided by its pdf is unbiased: point lights (delta:
+    shadow rays alone) and sphere lights (MIS with BSDF rays, whose weight
+    asks light_select_prob for the tree's probability)."""
+    rows, x, expected = many_lights(n, kind)
+    mean, se = iid_estimate(many_lights_scene(rows, x), 64, size=16)
+    assert abs(mean - expected) <= Z * se, (mean, expected, se)
+
+
+def test_many_lights_noise():
+    """200 point lights: relative variance x spp of one pixel's estimate.
+    By power alone (the choice before the tree) it was 3.2; the tree's is
+    0.032, the few-lights importance path's at 64 lights 0.032."""
+    rows, x, expected = many_lights(200, _core.LIGHT_POINT)
+    img = render(many_lights_scene(rows, x), 16, 16, 64)[..., 0].ravel().astype(np.float64)
+    rel_var_spp = img.var(ddof=1) / expected ** 2 * 64
+    assert rel_var_spp < 0.3, rel_var_spp
+
+
+def test_many_lights_with_suns_and_mis_off():
+    """Suns keep their share by power beside the tree; without MIS the
+    sphere lights are shadow rays' alone."""
+    rows, x, expected = many_lights(150, _core.LIGHT_SPHERE, seed=4)
+    E_sun = 0.5
+    rows.append(sun_row(E_sun, math.radians(2.0)))
+    mean, se = iid_estimate(many_lights_scene(rows, x, use_mis=False), 64, size=16)
+    expected += E_sun / math.pi
+    assert abs(mean - expected) <= Z * se, (mean, expected, se)
