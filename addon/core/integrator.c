@@ -174,9 +174,8 @@ static float caustic_pdf(const scene_t *sc, vec3 p, vec3 wi) {
         vec3 d = vsub(t->centre, p);
         float d2 = vdot(d, d), r2 = t->radius * t->radius;
         if (d2 <= r2) { sum += 1.0f / (4.0f * K_PI); continue; }
-        float cos_max = sqrtf(fmaxf(0.0f, 1.0f - r2 / d2));
-        float one_minus = r2 / d2 / (1.0f + cos_max);  /* 1 - cos_max without cancellation */
-        if (vdot(wi, d) >= cos_max * sqrtf(d2)) sum += 1.0f / (2.0f * K_PI * one_minus);
+        /* The cone caustic_sample draws from, by the same stable 1 - cos. */
+        if (sphere_cone_contains(d, r2, wi)) sum += 1.0f / (2.0f * K_PI * sphere_cone_one_minus_cos(d2, r2));
     }
     return sum / (float)sc->caustic_count;
 }
@@ -194,8 +193,8 @@ static int caustic_sample(const scene_t *sc, vec3 p, float u0, float u1, float u
     }
     float dl = sqrtf(d2);
     frame f = frame_from_normal(vscale(d, 1.0f / dl));
-    *wi = frame_to_world(&f, sample_uniform_cone(u1, u2, sqrtf(fmaxf(0.0f, 1.0f - r2 / d2))));
-    return 1;
+    *wi = frame_to_world(&f, light_sample_cone(u1, u2, sphere_cone_one_minus_cos(d2, r2)));
+    return sphere_cone_contains(d, r2, *wi);  /* caustic_pdf's support: rounding can leave it */
 }
 
 /* The pdf of the vertex's direction-sampling technique, for MIS. */
@@ -223,6 +222,15 @@ static inline float power_heuristic(float na_a, float nb_b) {
  * (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY): all of them for 0. */
 static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hidden) {
     return bsdf_eval_kinds(b, wo, wi, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY));
+}
+
+/* The light tree's number for shadow ray `index` of a vertex: a padded
+ * dimension (its own shuffle and scramble) beside the DIM_LIGHT pair,
+ * outside the sampler's cached range. */
+static inline float light_choice_1d(sampler_t *smp, uint32_t index, int depth) {
+    uint32_t dim = bounce_dim(depth, DIM_LIGHT);
+    if (dim >= smp->dims) return rng_next(&smp->rng);
+    return sobol_burley_1d(smp->pixel, index, SOBOL_DIMS + dim);
 }
 
 /* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
@@ -269,8 +277,17 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             sum = vadd(sum, vscale(vmul(fr, environment_eval(&sc->env, wi)), w));
             continue;
         }
-        float p_select;
-        int li = light_select(ls, &lw, remap_into(u_choice, q_env, 1.0f - q_env), &p_select, &u1);
+        float p_select, u_light = remap_into(u_choice, q_env, 1.0f - q_env);
+        int li;
+        if (light_set_reuses_u(ls)) {
+            li = light_select(ls, &lw, u_light, NULL, &p_select, &u1);
+        } else {
+            /* The light tree's choice from a 1D dimension of its own, so the
+             * point on the light keeps all of the pair's digits. */
+            float unused;
+            u1 = u_light;
+            li = light_select(ls, &lw, light_choice_1d(smp, index, depth), &smp->rng, &p_select, &unused);
+        }
         if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;

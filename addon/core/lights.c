@@ -11,7 +11,7 @@ static float light_power(const light_t *l, float scene_radius) {
     float lum = vluminance(l->color);
     switch (l->type) {
     case LIGHT_SUN: {
-        float e = l->sun_cos < 1.0f ? lum * 2.0f * K_PI * (1.0f - l->sun_cos) : lum;
+        float e = l->sun_one_minus_cos > 0.0f ? lum * 2.0f * K_PI * l->sun_one_minus_cos : lum;
         return e * K_PI * scene_radius * scene_radius;
     }
     case LIGHT_POINT: return 4.0f * K_PI * lum;
@@ -50,7 +50,18 @@ int light_from_row(light_t *l, const float *r) {
     case LIGHT_SUN:
         if (visblack(u)) return -1;
         l->u = vnorm(u);
-        l->sun_cos = fminf(fmaxf(r[14], -1.0f), 1.0f);
+        if (!(r[14] >= 0.0f)) return -1;
+        {
+            /* In double from the angle: 1 - cos = 2 sin^2(a/2) keeps every
+             * digit of a small sun's cone (Blender's angle is at most 180
+             * degrees, half of it 90). */
+            double a = fmin((double)r[14], K_PI_D / 2.0), s2 = sin(0.5 * a);
+            l->sun_cos = a > 0.0 ? (float)cos(a) : 1.0f;
+            l->sun_sin2 = (float)(sin(a) * sin(a));
+            l->sun_one_minus_cos = (float)(2.0 * s2 * s2);
+            /* A cone too narrow for a float pdf (a < 1e-19 rad). */
+            if (a > 0.0 && !(l->sun_one_minus_cos > 1e-37f)) return -1;
+        }
         break;
     case LIGHT_SPHERE:
         if (!(l->radius > 0.0f)) { l->type = LIGHT_POINT; break; }
@@ -67,6 +78,10 @@ int light_from_row(light_t *l, const float *r) {
         if (!(len > 0.0f) || !isfinite(len)) return -1;
         l->n = vscale(c, 1.0f / len);
         l->area = (l->type == LIGHT_RECT ? 4.0f : K_PI) * len;
+        /* u . (v x c) = v . (c x u) = |c|^2, and each is orthogonal to the other axis. */
+        l->du = vscale(vcross(l->v, c), 1.0f / (len * len));
+        l->dv = vscale(vcross(c, l->u), 1.0f / (len * len));
+        if (!visfinite(l->du) || !visfinite(l->dv)) return -1;
         if (l->type == LIGHT_RECT) {
             /* Solid-angle sampling needs a true rectangle: a sheared object
              * transform makes it a parallelogram, sampled by area. */
@@ -99,22 +114,92 @@ static float spot_mask(const light_t *l, vec3 from_light) {
     return t * t * (3.0f - 2.0f * t);
 }
 
+/* A light's bounds and emission cone for the tree (Estevez & Kulla 2018,
+ * section 4.1; Cycles' LightTreeEmitter): one-sided area lights emit into
+ * the hemisphere of n, spots within their cone, the rest everywhere. */
+static void light_tree_prim(const light_t *l, int32_t index, light_tree_prim_t *p) {
+    vec3 e;
+    switch (l->type) {
+    case LIGHT_TRIANGLE: {
+        vec3 a = l->p, b = vadd(l->p, l->u), c = vadd(l->p, l->v);
+        p->lo = vmin(a, vmin(b, c));
+        p->hi = vmax(a, vmax(b, c));
+        break;
+    }
+    case LIGHT_RECT:
+        e = v3(fabsf(l->u.x) + fabsf(l->v.x), fabsf(l->u.y) + fabsf(l->v.y), fabsf(l->u.z) + fabsf(l->v.z));
+        p->lo = vsub(l->p, e);
+        p->hi = vadd(l->p, e);
+        break;
+    case LIGHT_ELLIPSE:
+        e = v3(sqrtf(l->u.x * l->u.x + l->v.x * l->v.x), sqrtf(l->u.y * l->u.y + l->v.y * l->v.y),
+               sqrtf(l->u.z * l->u.z + l->v.z * l->v.z));
+        p->lo = vsub(l->p, e);
+        p->hi = vadd(l->p, e);
+        break;
+    default: {
+        float r = l->radius > 0.0f ? l->radius : 0.0f;
+        p->lo = vsub(l->p, v3(r, r, r));
+        p->hi = vadd(l->p, v3(r, r, r));
+    }
+    }
+    p->centre = l->centre;
+    p->r2 = l->bound_r2;
+    p->energy = l->power;
+    p->light = index;
+    p->axis = v3(0, 0, 1);
+    p->theta_o = K_PI;
+    p->theta_e = 0.5f * K_PI;
+    if (l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE) {
+        p->axis = l->n;
+        p->theta_o = 0.0f;
+    } else if (l->spot) {
+        p->axis = l->u;
+        p->theta_o = 0.0f;
+        p->theta_e = fminf(acosf(l->spot_cos), 0.5f * K_PI);
+    }
+}
+
+static int build_tree(light_set_t *set) {
+    int32_t n = 0;
+    for (int32_t i = 0; i < set->count; i++) n += set->lights[i].type != LIGHT_SUN;
+    set->sun_count = set->count - n;
+    if (set->sun_count) {
+        set->suns = malloc(sizeof(int32_t) * (size_t)set->sun_count);
+        if (!set->suns) return -1;
+    }
+    light_tree_prim_t *prims = malloc(sizeof(light_tree_prim_t) * (size_t)(n ? n : 1));
+    if (!prims) return -1;
+    int32_t k = 0, s = 0;
+    for (int32_t i = 0; i < set->count; i++) {
+        if (set->lights[i].type == LIGHT_SUN) set->suns[s++] = i;
+        else light_tree_prim(&set->lights[i], i, &prims[k++]);
+    }
+    int rc = light_tree_build(&set->tree, prims, n, set->count);
+    free(prims);
+    return rc;
+}
+
 int light_set_build(light_set_t *set, float scene_radius) {
     set->cdf = set->pmf = NULL;
     set->visible = NULL;
     set->visible_count = 0;
     set->power = 0.0f;
+    memset(&set->tree, 0, sizeof(set->tree));
+    set->suns = NULL;
+    set->sun_count = 0;
     if (set->count == 0) return 0;
-    set->cdf = malloc(sizeof(float) * (size_t)set->count);
+    int use_tree = set->count > LIGHT_IMPORTANCE_MAX;
+    set->cdf = use_tree ? NULL : malloc(sizeof(float) * (size_t)set->count);
     set->pmf = malloc(sizeof(float) * (size_t)set->count);
     set->visible = malloc(sizeof(int32_t) * (size_t)set->count);
-    if (!set->cdf || !set->pmf || !set->visible) return -1;
+    if ((!use_tree && !set->cdf) || !set->pmf || !set->visible) return -1;
     set->any_hidden = 0;
     for (int32_t i = 0; i < set->count; i++) {
         int type = set->lights[i].type;
         set->any_hidden |= set->lights[i].hidden != 0;
         if (type == LIGHT_RECT || type == LIGHT_ELLIPSE || type == LIGHT_SPHERE || type == LIGHT_POINT_SOFT ||
-            (type == LIGHT_SUN && set->lights[i].sun_cos < 1.0f))
+            (type == LIGHT_SUN && set->lights[i].sun_one_minus_cos > 0.0f))
             set->visible[set->visible_count++] = i;
     }
     double total = 0.0;
@@ -138,8 +223,11 @@ int light_set_build(light_set_t *set, float scene_radius) {
         case LIGHT_ELLIPSE: {
             vec3 a = vadd(l->u, l->v), b = vsub(l->u, l->v);
             l->centre = l->p;
+            /* An ellipse's farthest point: the larger singular value of
+             * (u, v), max(|u|, |v|) only where they are orthogonal. */
+            float uu = vdot(l->u, l->u), vv = vdot(l->v, l->v), uv = vdot(l->u, l->v), h = 0.5f * (uu - vv);
             l->bound_r2 = l->type == LIGHT_RECT ? fmaxf(vdot(a, a), vdot(b, b))
-                                                : fmaxf(vdot(l->u, l->u), vdot(l->v, l->v));
+                                                : 0.5f * (uu + vv) + sqrtf(h * h + uv * uv);
             break;
         }
         default:
@@ -156,9 +244,13 @@ int light_set_build(light_set_t *set, float scene_radius) {
         double p = set->lights[i].power / total;
         set->pmf[i] = (float)p;
         acc += p;
-        set->cdf[i] = (float)acc;
+        if (set->cdf) set->cdf[i] = (float)acc;
     }
-    set->cdf[set->count - 1] = 1.0f;
+    if (set->cdf) set->cdf[set->count - 1] = 1.0f;
+    if (use_tree) {
+        set->by_importance = 0;
+        if (build_tree(set)) return -1;
+    }
     return 0;
 }
 
@@ -189,6 +281,7 @@ static inline float select_prob(const light_set_t *set, const light_t *l, int32_
 
 void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw) {
     lw->w = 0.0f;
+    lw->x = x;
     if (!set->by_importance) return;
     for (int32_t i = 0; i < set->count; i++) {
         lw->wi[i] = light_importance(&set->lights[i], x);
@@ -196,10 +289,32 @@ void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw) {
     }
 }
 
-int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob, float *u_remapped) {
+/* With the tree: a sun by its power share, else the tree's choice in the
+ * rest; light_select_prob multiplies the same floats in the same order. */
+static int32_t tree_select(const light_set_t *set, vec3 x, float u, rng_t *rng, float *prob) {
+    float acc = 0.0f;
+    for (int32_t k = 0; k < set->sun_count; k++) {
+        float p = set->pmf[set->suns[k]];
+        if (u < acc + p) {
+            *prob = p;
+            return set->suns[k];
+        }
+        acc += p;
+    }
+    float rest = 1.0f - set->distant_prob, pt;
+    if (!(rest > 0.0f)) return -1;
+    int32_t li = light_tree_select(&set->tree, x, remap_into(u, set->distant_prob, rest), rng, &pt);
+    if (li < 0) return -1;
+    *prob = rest * pt;
+    return li;
+}
+
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, rng_t *rng, float *prob,
+                     float *u_remapped) {
     *prob = 0.0f;
     *u_remapped = u;
     if (set->count == 0) return -1;
+    if (set->count > LIGHT_IMPORTANCE_MAX) return tree_select(set, lw->x, u, rng, prob);
     if (!set->by_importance) return sample_discrete(set->cdf, set->pmf, set->count, u, prob, u_remapped);
     float acc = 0.0f;
     int32_t last = -1;
@@ -220,6 +335,10 @@ int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u,
 
 float light_select_prob(const light_set_t *set, vec3 x, int32_t li) {
     if (li < 0 || li >= set->count) return 0.0f;
+    if (set->count > LIGHT_IMPORTANCE_MAX) {
+        if (set->lights[li].type == LIGHT_SUN) return set->pmf[li];
+        return (1.0f - set->distant_prob) * light_tree_prob(&set->tree, x, li);
+    }
     if (!set->by_importance) return set->pmf[li];
     float w = 0.0f, wl = 0.0f;
     for (int32_t i = 0; i < set->count; i++) {
@@ -235,7 +354,10 @@ void light_set_free(light_set_t *set) {
     free(set->cdf);
     free(set->pmf);
     free(set->visible);
-    set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->visible = NULL;
+    free(set->suns);
+    light_tree_free(&set->tree);
+    set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->visible = NULL; set->suns = NULL;
+    set->sun_count = 0;
     set->count = set->visible_count = 0;
 }
 
@@ -439,14 +561,14 @@ int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s
 static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
     switch (l->type) {
     case LIGHT_SUN: {
-        s->delta = l->sun_cos >= 1.0f;
+        s->delta = !(l->sun_one_minus_cos > 0.0f);
         if (s->delta) {
             s->wi = l->u;
             s->pdf = 1.0f;
         } else {
             frame f = frame_from_normal(l->u);
-            s->wi = frame_to_world(&f, sample_uniform_cone(u1, u2, l->sun_cos));
-            s->pdf = 1.0f / (2.0f * K_PI * (1.0f - l->sun_cos));
+            s->wi = frame_to_world(&f, light_sample_cone(u1, u2, l->sun_one_minus_cos));
+            s->pdf = 1.0f / (2.0f * K_PI * l->sun_one_minus_cos);
         }
         s->li = l->color;
         s->dist = INFINITY;
@@ -472,33 +594,39 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         float d2 = vdot(d, d);
         float r2 = l->radius * l->radius;
         if (d2 <= r2) return 0;  /* inside the light: it lights nothing there */
-        /* Uniform cone of directions subtending the sphere (pbrt-v4, Sphere::Sample). */
+        /* The uniform cone of directions that meet the sphere (pbrt-v4,
+         * Sphere::Sample), drawn by 1 - cos from the stable form; its pdf
+         * is the one light_intersect gives a BSDF ray that hits. */
+        float omc = sphere_cone_one_minus_cos(d2, r2);
         float dc = sqrtf(d2);
-        float sin2_max = r2 / d2;
-        float cos_max = sqrtf(fmaxf(0.0f, 1.0f - sin2_max));
+        if (!(omc > 1e-30f)) {
+            /* r/d below 1e-15: the cone's pdf has no float; a point of the
+             * same intensity (I = L pi r^2), which no BSDF ray can hit. */
+            s->dist = dc;
+            s->wi = vscale(d, 1.0f / dc);
+            s->p = l->p;
+            s->n = vneg(s->wi);
+            s->li = vscale(l->color, K_PI * r2 / d2);
+            s->pdf = 1.0f;
+            s->delta = 1;
+            return 1;
+        }
         frame f = frame_from_normal(vscale(d, 1.0f / dc));
-        vec3 wl = sample_uniform_cone(u1, u2, cos_max);
-        vec3 wi = frame_to_world(&f, wl);
-        /* Distance to the first intersection with the sphere along wi. */
-        float b = vdot(wi, d);
-        float disc = b * b - (d2 - r2);
-        float t = b - sqrtf(fmaxf(disc, 0.0f));
+        vec3 wi = frame_to_world(&f, light_sample_cone(u1, u2, omc));
+        /* The first hit along wi: the chord's half length from the line's
+         * distance to the centre; a direction rounding put just outside
+         * misses, as it does for light_intersect. */
+        double b, disc = sphere_line_disc(d, (double)r2, wi, &b);
+        if (!(disc >= 0.0)) return 0;
+        float t = (float)(b - sqrt(disc));
+        if (!(t > 0.0f)) return 0;
         s->wi = wi;
         s->dist = t;
         s->p = vmadd(x, wi, t);
         s->n = vnorm(vsub(s->p, l->p));
         s->li = l->color;
-        s->pdf = 1.0f / (2.0f * K_PI * (1.0f - cos_max));
+        s->pdf = 1.0f / (2.0f * K_PI * omc);
         s->delta = 0;
-        /* For a sphere far away 1 - cos_max underflows: treat it as a point
-         * of the same power (I = L pi r^2). */
-        if (!(1.0f - cos_max > 1e-7f)) {
-            s->dist = dc;
-            s->wi = vscale(d, 1.0f / dc);
-            s->li = vscale(l->color, K_PI * r2 / d2);
-            s->pdf = 1.0f;
-            s->delta = 1;
-        }
         return 1;
     }
     case LIGHT_POINT_SOFT: {
@@ -571,16 +699,23 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *
     switch (l->type) {
     case LIGHT_SUN:
         /* Seen only by rays that escape, inside its cone. */
-        if (isfinite(tmax) || l->sun_cos >= 1.0f || vdot(d, l->u) < l->sun_cos) return 0;
+        if (isfinite(tmax) || !(l->sun_one_minus_cos > 0.0f)) return 0;
+        {
+            /* Inside the cone: by the sine where the cosine cannot tell
+             * (a half angle under 60 degrees), by the cosine beyond. */
+            float c = vdot(d, l->u);
+            vec3 x = vcross(d, l->u);
+            if (l->sun_cos > 0.5f ? !(c > 0.0f && vdot(x, x) <= l->sun_sin2) : c < l->sun_cos) return 0;
+        }
         *t = INFINITY;
-        *pdf = 1.0f / (2.0f * K_PI * (1.0f - l->sun_cos));
+        *pdf = 1.0f / (2.0f * K_PI * l->sun_one_minus_cos);
         return 1;
     case LIGHT_RECT:
     case LIGHT_ELLIPSE: {
         if (vdot(d, l->n) >= 0.0f) return 0;  /* one-sided: seen from its front only */
         if (!plane_hit(o, d, l->p, l->n, tmax, t)) return 0;
         vec3 q = vsub(vmadd(o, d, *t), l->p);
-        float a = vdot(q, l->u) / vdot(l->u, l->u), b = vdot(q, l->v) / vdot(l->v, l->v);
+        float a = vdot(q, l->du), b = vdot(q, l->dv);  /* q = a u + b v */
         int inside = l->type == LIGHT_RECT ? (fabsf(a) <= 1.0f && fabsf(b) <= 1.0f) : (a * a + b * b <= 1.0f);
         if (!inside) return 0;
         sph_rect_t r;
@@ -593,14 +728,21 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *
     case LIGHT_SPHERE: {
         vec3 oc = vsub(l->p, o);
         float r2 = l->radius * l->radius, d2 = vdot(oc, oc);
-        float b = vdot(oc, d), disc = b * b - (d2 - r2);
-        if (disc < 0.0f) return 0;
-        float s = sqrtf(disc);
-        float th = d2 > r2 ? b - s : b + s;
+        /* The discriminant as r^2 - h^2, h the line's distance from the
+         * centre: b^2 - (d^2 - r^2) loses every digit for a small sphere. */
+        double b, disc = sphere_line_disc(oc, (double)r2, d, &b);
+        if (!(disc >= 0.0)) return 0;
+        float th = (float)(d2 > r2 ? b - sqrt(disc) : b + sqrt(disc));
         if (!(th > 0.0f && th < tmax)) return 0;
         *t = th;
-        /* From inside, light_sample gives nothing: BSDF rays carry it all. */
-        *pdf = d2 > r2 ? 1.0f / (2.0f * K_PI * (r2 / d2 / (1.0f + sqrtf(fmaxf(0.0f, 1.0f - r2 / d2))))) : 0.0f;
+        /* From inside, light_sample gives nothing: BSDF rays carry it all.
+         * Outside, light_sample's pdf, from the same function. */
+        if (d2 > r2) {
+            float omc = sphere_cone_one_minus_cos(d2, r2);
+            *pdf = omc > 1e-30f ? 1.0f / (2.0f * K_PI * omc) : 0.0f;
+        } else {
+            *pdf = 0.0f;
+        }
         return 1;
     }
     case LIGHT_POINT_SOFT: {

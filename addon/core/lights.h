@@ -5,6 +5,8 @@
 
 #include <stdint.h>
 #include "kmath.h"
+#include "light_tree.h"
+#include "rng.h"
 
 /* Layout of one light row as the exporter writes it (17 floats):
  * type, r, g, b, px, py, pz, ux, uy, uz, vx, vy, vz, radius, a, b, flags.
@@ -13,7 +15,8 @@
  * u, v are the half-extent axes, emitting on the side of u x v. Point-like
  * lights with a non-zero u are spots: u is the unit axis, a = cos(half the
  * spot size), b = blend. Suns: u is the unit direction toward the sun,
- * a = cos(half its angle) (1 for angle 0). flags: the kinds of ray the
+ * a = half its angle in radians (0: a delta light); the angle, not its
+ * cosine, which float32 rounds to 1 below 0.028 degrees. flags: the kinds of ray the
  * light is invisible to (Object > Visibility > Ray Visibility), scene.h's
  * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits, plus
  * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows. */
@@ -48,12 +51,19 @@ typedef struct {
     float area;
     int32_t spot;          /* point-like light masked by a cone around u */
     float spot_cos, spot_blend;
-    float sun_cos;         /* cos of the sun's half angle */
+    /* Suns: cos, sin^2 and 1 - cos of the half angle, the last two computed
+     * from the angle (1 - cos = 2 sin^2(a/2)), so a small sun's cone is
+     * exact where its cosine is 1 in float; a delta has 1 - cos = 0. */
+    float sun_cos, sun_sin2, sun_one_minus_cos;
     /* Rectangles: unit axes along u and v, full side lengths, and whether
      * they are orthogonal (then sampled by solid angle). */
     vec3 rect_x, rect_y;
     float rect_lu, rect_lv;
     int32_t rect_solid_angle;
+    /* Rectangles and ellipses: the dual basis of (u, v) in their plane,
+     * q . du and q . dv the coordinates of q = a u + b v, which a shear
+     * (a rotated, non-uniformly scaled parent) makes non-orthogonal. */
+    vec3 du, dv;
     /* For selection by importance: a bounding sphere (its squared radius
      * floored at 1e-30) and the power. */
     vec3 centre;
@@ -73,7 +83,7 @@ typedef struct {
 
 typedef struct {
     light_t *lights;
-    float *cdf, *pmf;      /* selection by power */
+    float *cdf, *pmf;      /* selection by power (cdf: only without the tree) */
     int32_t count;
     int32_t *visible;      /* lights a ray can hit: area, sphere, soft point (not triangles,
                               which are in the BVH, nor delta lights) */
@@ -82,11 +92,61 @@ typedef struct {
     int32_t any_hidden;    /* some light is invisible to some kind of ray */
     float distant_prob;    /* total probability of the suns, by power either way */
     float power;           /* of all lights, as light_power weighs them (selection by power) */
+    /* More than LIGHT_IMPORTANCE_MAX lights: the light tree over all but
+     * the suns, which keep their share by power (distant_prob; their
+     * indices in suns[0..sun_count)). */
+    light_tree_t tree;
+    int32_t *suns;
+    int32_t sun_count;
 } light_set_t;
 
 /* Up to this many lights are chosen by their importance at the shading
- * point, an O(count) loop per vertex; more are chosen by power alone. */
+ * point, an O(count) loop per vertex; more through the light tree. */
 #define LIGHT_IMPORTANCE_MAX 64
+
+/* Whether light_select reuses its u (the few-lights path: u's remainder
+ * places the point on the light), or takes u as a number for the choice
+ * alone (the tree: the point needs numbers of its own). */
+static inline int light_set_reuses_u(const light_set_t *set) { return set->count <= LIGHT_IMPORTANCE_MAX; }
+
+/* A uniform direction in the cone around +z whose half angle has 1 - cos =
+ * one_minus_cos (given in a stable form, not as 1 - cos in float), u in
+ * [0, 1) to 1 - cos(theta) = u one_minus_cos; pdf 1 / (2 pi one_minus_cos). */
+static inline vec3 light_sample_cone(float u, float v, float one_minus_cos) {
+    float m = u * one_minus_cos;  /* 1 - cos(theta) */
+    float sin_t = sqrtf(fmaxf(0.0f, m * (2.0f - m)));
+    float phi = 2.0f * K_PI * v;
+    return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, 1.0f - m);
+}
+
+/* The cone from a point at squared distance d2 > r2 from the centre of a
+ * sphere of squared radius r2 that just holds the sphere: 1 - cos of its
+ * half angle as sin^2 / (1 + cos), exact where 1 - cos in float is not
+ * (r/d below 1e-3). Sphere lights and caustic cones share it, on the
+ * sampling side and the hit side alike, so their pdfs agree. */
+static inline float sphere_cone_one_minus_cos(float d2, float r2) {
+    float s2 = r2 / d2;
+    return s2 / (1.0f + sqrtf(fmaxf(0.0f, 1.0f - s2)));
+}
+
+/* For the line along unit wi from a point at d from a sphere's centre
+ * (d = centre - point): r^2 - h^2, h the line's distance from the centre,
+ * and b = wi . d. Not a cosine test, which float cannot resolve for a small
+ * sphere; in double, so that the sampling side (which drops the rare
+ * direction that rounding put outside) and the hit side agree exactly. */
+static inline double sphere_line_disc(vec3 d, double r2, vec3 wi, double *b) {
+    double dx = d.x, dy = d.y, dz = d.z, wx = wi.x, wy = wi.y, wz = wi.z;
+    *b = wx * dx + wy * dy + wz * dz;
+    double px = dx - wx * *b, py = dy - wy * *b, pz = dz - wz * *b;
+    return r2 - (px * px + py * py + pz * pz);
+}
+
+/* Whether that line meets the sphere of squared radius r2 ahead of a point
+ * outside it. */
+static inline int sphere_cone_contains(vec3 d, float r2, vec3 wi) {
+    double b;
+    return sphere_line_disc(d, (double)r2, wi, &b) >= 0.0 && b > 0.0;
+}
 
 /* Parses one exported row; returns 0, or -1 if it is unusable (non-finite,
  * zero size or zero power): such lights are dropped and counted. */
@@ -99,12 +159,16 @@ void light_set_free(light_set_t *set);
 typedef struct {
     float wi[LIGHT_IMPORTANCE_MAX];
     float w;               /* their sum */
+    vec3 x;                /* the shading point, for the tree */
 } light_weights_t;
 void light_weights(const light_set_t *set, vec3 x, light_weights_t *lw);
 /* Chooses a light for the shading point of lw with u in [0, 1); *prob is its
  * probability (0 and -1 if none can be chosen), *u_remapped where u fell in
- * the light's share, rescaled to [0, 1) (sample_discrete's reuse). */
-int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, float *prob, float *u_remapped);
+ * the light's share, rescaled to [0, 1) (sample_discrete's reuse), if
+ * light_set_reuses_u; else u itself. rng: fresh numbers for a deep tree
+ * (may be NULL). */
+int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u, rng_t *rng, float *prob,
+                     float *u_remapped);
 /* The probability that light_select at x chooses light li. */
 float light_select_prob(const light_set_t *set, vec3 x, int32_t li);
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
