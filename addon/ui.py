@@ -19,7 +19,28 @@ class KajiyaPanel:
 
 
 class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Sampling: its settings in the Viewport, Render, Lights and
+    Advanced subpanels."""
     bl_label = "Sampling"
+
+    def draw(self, context):
+        pass
+
+
+class RENDER_PT_kajiya_sampling_viewport(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Viewport"
+    bl_parent_id = "RENDER_PT_kajiya_sampling"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.kajiya, "preview_samples", text="Max Samples")
+
+
+class RENDER_PT_kajiya_sampling_render(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Render"
+    bl_parent_id = "RENDER_PT_kajiya_sampling"
 
     def draw(self, context):
         layout = self.layout
@@ -37,11 +58,33 @@ class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
         sub.active = k.use_adaptive_sampling
         sub.prop(k, "adaptive_min_samples")
         col.prop(k, "time_limit")
-        layout.prop(k, "preview_samples", text="Viewport Samples")
-        col = layout.column(align=True)
-        col.prop(k, "shadow_rays")
-        col.prop(k, "branch_rays")
-        layout.prop(k, "use_mis")
+
+
+class RENDER_PT_kajiya_sampling_lights(KajiyaPanel, bpy.types.Panel):
+    """The thesis's shadow rays per vertex and their weighting against BSDF rays."""
+    bl_label = "Lights"
+    bl_parent_id = "RENDER_PT_kajiya_sampling"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.kajiya, "shadow_rays")
+        layout.prop(context.scene.kajiya, "use_mis")
+
+
+class RENDER_PT_kajiya_sampling_advanced(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_parent_id = "RENDER_PT_kajiya_sampling"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        k = context.scene.kajiya
+        layout.prop(k, "branch_rays")
         layout.prop(k, "seed")
         layout.prop(k, "sample_offset")
 
@@ -53,18 +96,69 @@ class RENDER_PT_kajiya_light_paths(KajiyaPanel, bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        layout.prop(context.scene.kajiya, "max_bounces")
-        layout.prop(context.scene.kajiya, "sample_clamp", text="Clamp Samples (biased)")
         layout.prop(context.scene.kajiya, "glossy_model")
-        col = layout.column(heading="Caustics")
-        col.prop(context.scene.kajiya, "use_caustic_sampling", text="Sample Refractive Objects")
-        sub = col.column()
-        sub.active = context.scene.kajiya.use_caustic_sampling
-        sub.prop(context.scene.kajiya, "caustic_fraction")
+
+
+class RENDER_PT_kajiya_light_paths_max_bounces(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Max Bounces"
+    bl_parent_id = "RENDER_PT_kajiya_light_paths"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.kajiya, "max_bounces", text="Total")
+
+
+class RENDER_PT_kajiya_light_paths_clamping(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Clamping"
+    bl_parent_id = "RENDER_PT_kajiya_light_paths"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.kajiya, "sample_clamp", text="Clamp Samples (biased)")
+
+
+class RENDER_PT_kajiya_light_paths_caustics(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Caustics"
+    bl_parent_id = "RENDER_PT_kajiya_light_paths"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        k = context.scene.kajiya
+        layout.prop(k, "use_caustic_sampling", text="Sample Refractive Objects")
+        sub = layout.column()
+        sub.active = k.use_caustic_sampling
+        sub.prop(k, "caustic_fraction")
+
+
+class RENDER_PT_kajiya_film(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Film"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.render, "film_transparent", text="Transparent")
 
 
 class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):
     bl_label = "Performance"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        pass
+
+
+class RENDER_PT_kajiya_performance_threads(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Threads"
+    bl_parent_id = "RENDER_PT_kajiya_performance"
 
     def draw(self, context):
         layout = self.layout
@@ -76,11 +170,41 @@ class RENDER_PT_kajiya_performance(KajiyaPanel, bpy.types.Panel):
         sub = col.column(align=True)
         sub.enabled = rd.threads_mode == 'FIXED'
         sub.prop(rd, "threads")
+
+
+class RENDER_PT_kajiya_performance_memory(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Memory"
+    bl_parent_id = "RENDER_PT_kajiya_performance"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
         layout.prop(context.scene.kajiya, "tile_size")
-        # Cycles' Performance > Final Render: keep the engine and its exported
-        # scene between frames, so an animation re-exports what moved only.
-        col = layout.column(heading="Final Render")
-        col.prop(rd, "use_persistent_data", text="Persistent Data")
+
+
+class RENDER_PT_kajiya_performance_final_render(KajiyaPanel, bpy.types.Panel):
+    """Keep the engine and its exported scene between frames, so an
+    animation re-exports what moved only."""
+    bl_label = "Final Render"
+    bl_parent_id = "RENDER_PT_kajiya_performance"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.render, "use_persistent_data", text="Persistent Data")
+
+
+class RENDER_PT_kajiya_performance_viewport(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Viewport"
+    bl_parent_id = "RENDER_PT_kajiya_performance"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(context.scene.render, "preview_pixel_size", text="Pixel Size")
 
 
 class VIEWLAYER_PT_kajiya_passes(KajiyaPanel, bpy.types.Panel):
@@ -109,17 +233,6 @@ class VIEWLAYER_PT_kajiya_passes_data(KajiyaPanel, bpy.types.Panel):
         col.prop(view_layer.kajiya, "denoising_store_passes", text="Denoising Data")
 
 
-class RENDER_PT_kajiya_film(KajiyaPanel, bpy.types.Panel):
-    bl_label = "Film"
-    bl_options = {'DEFAULT_CLOSED'}
-
-    def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        layout.prop(context.scene.render, "film_transparent", text="Transparent")
-
-
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Visibility settings that Kajiya honours."""
     bl_label = "Visibility"
@@ -130,10 +243,28 @@ class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
+        ob = context.object
+        layout.prop(ob, "hide_select", text="Selectable", invert_checkbox=True, toggle=False)
+        col = layout.column(heading="Show In")
+        col.prop(ob, "hide_viewport", text="Viewports", invert_checkbox=True, toggle=False)
+        col.prop(ob, "hide_render", text="Renders", invert_checkbox=True, toggle=False)
+        if ob.type != 'LIGHT':
+            col = layout.column(heading="Mask")
+            col.prop(ob, "is_holdout")
+
+
+class OBJECT_PT_kajiya_visibility_ray_visibility(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Ray Visibility"
+    bl_context = "object"
+    bl_parent_id = "OBJECT_PT_kajiya_visibility"
+    needs = "object"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
         layout.use_property_decorate = False
         ob = context.object
-        layout.prop(ob, "hide_render", text="Show in Renders", invert_checkbox=True)
-        col = layout.column(heading="Ray Visibility", align=True)
+        col = layout.column(align=True)
         # A light casts no shadow and holds nothing out: the rays that see it.
         lamp = ob.type == 'LIGHT'
         for name, text in (("visible_camera", "Camera"), ("visible_diffuse", "Diffuse"),
@@ -141,8 +272,6 @@ class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
                            ("visible_shadow", "Shadow")):
             if not (lamp and name == "visible_shadow"):
                 col.prop(ob, name, text=text)
-        if not lamp:
-            layout.prop(ob, "is_holdout")
 
 
 class WORLD_PT_kajiya_cubemap(KajiyaPanel, bpy.types.Panel):
@@ -188,11 +317,75 @@ class WORLD_PT_kajiya_ray_visibility(KajiyaPanel, bpy.types.Panel):
             col.prop(vis, name, text=text)
 
 
-class DATA_PT_kajiya_light_shadow(KajiyaPanel, bpy.types.Panel):
-    """Cycles' Light > Cast Shadow (its CYCLES_LIGHT_PT_light draws it;
-    Blender's generic light panel does not)."""
-    bl_label = "Shadow"
+class DATA_PT_kajiya_light(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Light panel: the settings export/lights.py reads."""
+    bl_label = "Light"
     bl_context = "data"
+    needs = "light"
+
+    def draw(self, context):
+        layout = self.layout
+        light = context.light
+        layout.row().prop(light, "type", expand=True)
+        layout.use_property_split = True
+        col = layout.column()
+        row = col.column(align=True, heading="Temperature").row(align=True)
+        row.use_property_decorate = False
+        row.prop(light, "use_temperature", text="")
+        sub = row.row()
+        sub.active = light.use_temperature
+        sub.prop(light, "temperature", text="")
+        row.prop_decorator(light, "temperature")
+        col.prop(light, "color", text="Tint" if light.use_temperature else "Color")
+        layout.separator()
+        col = layout.column()
+        col.prop(light, "energy")
+        col.prop(light, "exposure")
+        col.prop(light, "normalize")
+        layout.separator()
+        col = layout.column()
+        if light.type in {'POINT', 'SPOT'}:
+            col.prop(light, "shadow_soft_size", text="Radius")
+            col.prop(light, "use_soft_falloff")
+        elif light.type == 'SUN':
+            col.prop(light, "angle")
+        elif light.type == 'AREA':
+            col.prop(light, "shape", text="Shape")
+            sub = col.column(align=True)
+            if light.shape in {'SQUARE', 'DISK'}:
+                sub.prop(light, "size")
+            else:
+                sub.prop(light, "size", text="Size X")
+                sub.prop(light, "size_y", text="Y")
+
+
+class DATA_PT_kajiya_light_beam_shape(KajiyaPanel, bpy.types.Panel):
+    """The spot cone (an area light's Spread is not modelled: the export warns)."""
+    # Blender's own spot panel's label: "Spot Shape" in 4.3, "Beam Shape" in 5.0.
+    bl_label = getattr(getattr(bpy.types, "DATA_PT_spot", None), "bl_label", "Beam Shape")
+    bl_context = "data"
+    bl_parent_id = "DATA_PT_kajiya_light"
+    needs = "light"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and context.light.type == 'SPOT'
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        light = context.light
+        col = layout.column()
+        col.prop(light, "spot_size", text="Angle")
+        col.prop(light, "spot_blend", text="Blend", slider=True)
+        col.prop(light, "show_cone")
+
+
+class DATA_PT_kajiya_light_settings(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Light > Settings: Cast Shadow."""
+    bl_label = "Settings"
+    bl_context = "data"
+    bl_options = {'DEFAULT_CLOSED'}
     needs = "light"
 
     def draw(self, context):
@@ -201,38 +394,142 @@ class DATA_PT_kajiya_light_shadow(KajiyaPanel, bpy.types.Panel):
         layout.prop(context.light, "use_shadow", text="Cast Shadow")
 
 
-classes = (WORLD_PT_kajiya_cubemap, DATA_PT_kajiya_light_shadow, WORLD_PT_kajiya_ray_visibility, RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_performance,
-           RENDER_PT_kajiya_film, VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data,
-           OBJECT_PT_kajiya_visibility)
+class WORLD_PT_kajiya_preview(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Preview"
+    bl_context = "world"
+    bl_options = {'DEFAULT_CLOSED'}
+    needs = "world"
 
-# Blender's own panels that read generic data (output, format, colour
-# management, camera, light and world settings) and work for any engine.
-_BUILTIN_PANELS = (
-    "RENDER_PT_format", "RENDER_PT_color_management", "RENDER_PT_color_management_curves",
-    "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display", "DATA_PT_context_camera",
-    "DATA_PT_light", "DATA_PT_EEVEE_light", "DATA_PT_context_light",
-    "WORLD_PT_context_world", "EEVEE_MATERIAL_PT_context_material", "MATERIAL_PT_preview",
-    "EEVEE_MATERIAL_PT_surface", "EEVEE_WORLD_PT_surface", "DATA_PT_context_mesh",
-    "DATA_PT_normals", "DATA_PT_uv_texture", "DATA_PT_vertex_colors",
+    def draw(self, context):
+        self.layout.template_preview(context.world)
+
+
+# Cycles' order (its ui.classes), Kajiya's own panels last.
+classes = (
+    RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_sampling_viewport, RENDER_PT_kajiya_sampling_render,
+    RENDER_PT_kajiya_sampling_lights, RENDER_PT_kajiya_sampling_advanced,
+    RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_light_paths_max_bounces,
+    RENDER_PT_kajiya_light_paths_clamping, RENDER_PT_kajiya_light_paths_caustics,
+    RENDER_PT_kajiya_film,
+    RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
+    RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
+    VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data,
+    OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
+    DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
+    WORLD_PT_kajiya_preview, WORLD_PT_kajiya_ray_visibility,
+    WORLD_PT_kajiya_cubemap,
+)
+
+# Blender's panels for any engine (COMPAT_ENGINES holds BLENDER_RENDER),
+# collected as Cycles' ui.get_panels() collects them, less these:
+EXCLUDED_PANELS = {
+    # Replaced by Kajiya's own, as Cycles replaces them.
+    "DATA_PT_light",              # DATA_PT_kajiya_light (type only in Blender's)
+    "DATA_PT_spot",               # DATA_PT_kajiya_light_beam_shape (its parent is EEVEE's light panel)
+    # The node editor's copies share their COMPAT_ENGINES set with the two above.
+    "NODE_DATA_PT_light", "NODE_DATA_PT_spot",
+    "OBJECT_PT_visibility",       # OBJECT_PT_kajiya_visibility (Cycles' ray visibility)
+    "VIEWLAYER_PT_layer_passes",  # VIEWLAYER_PT_kajiya_passes (the passes Kajiya writes)
+    "VIEWLAYER_PT_filter",        # Kajiya filters no object kinds per layer
+    # Kajiya renders one view: no stereo or multiview camera.
+    "RENDER_PT_stereoscopy", "RENDER_PT_output_views", "DATA_PT_camera_stereoscopy",
+    # Kajiya renders no volume objects (the export warns about them).
+    "DATA_PT_volume_render",
+}
+
+# Blender's panels for other engines whose settings Kajiya renders as they
+# draw them (Cycles draws the same settings in panels of its own).
+ADDED_PANELS = (
+    "DATA_PT_camera_dof", "DATA_PT_camera_dof_aperture",  # thin-lens depth of field (export/camera.py)
+    "MATERIAL_PT_preview", "EEVEE_MATERIAL_PT_context_material",
+    "EEVEE_MATERIAL_PT_surface", "EEVEE_WORLD_PT_surface",  # the node tree's Surface input
 )
 
 
-def _builtin_panels():
-    for name in _BUILTIN_PANELS:
-        panel = getattr(bpy.types, name, None)
-        if panel is not None and hasattr(panel, "COMPAT_ENGINES"):
-            yield panel
+# What Cycles shows that Kajiya does not, as (tab, panel path) -> why: the
+# difference tests/blender/test_panels.py finds between the two engines.
+LEFT_OUT = {
+    # Features Kajiya does not have.
+    ("render", "Sampling/Viewport/Denoise"): "no denoiser yet",
+    ("render", "Sampling/Render/Denoise"): "no denoiser yet",
+    ("render", "Sampling/Path Guiding"): "no path guiding",
+    ("render", "Sampling/Path Guiding/Debug"): "no path guiding",
+    ("render", "Sampling/Advanced/Sample Subset"): "Sample Offset is in Advanced; no subset length",
+    ("render", "Light Paths/Fast GI Approximation"): "unbiased only: no AO approximation",
+    ("render", "Volumes"): "no volumes",
+    ("render", "Curves"): "no hair curves",
+    ("render", "Curves/Viewport Display"): "no hair curves",
+    ("render", "Subdivision"): "no adaptive subdivision (modifiers are applied by the depsgraph)",
+    ("render", "Motion Blur"): "no motion blur",
+    ("render", "Motion Blur/Shutter Curve"): "no motion blur",
+    ("render", "Film/Transparent"): "Film draws Transparent itself; no transparent glass",
+    ("render", "Film/Pixel Filter"): "box filter only",
+    ("render", "Performance/Acceleration Structure"): "one BVH, no settings",
+    ("render", "Performance/Compositor"): "Cycles' scene.cycles compositor device settings",
+    ("render", "Performance/Compositor/Denoise Nodes"): "Cycles' scene.cycles compositor device settings",
+    ("render", "Simplify/Culling"): "no camera or distance culling",
+    ("render", "Bake"): "no baking",
+    ("render", "Bake/Influence"): "no baking",
+    ("render", "Bake/Selected to Active"): "no baking",
+    ("render", "Bake/Output"): "no baking",
+    ("render", "Bake/Output/Margin"): "no baking",
+    ("render", "Debug"): "Cycles' debug flags",
+    ("output", "Stereoscopy"): "one view: no multiview",
+    ("output", "Output/Views"): "one view: no multiview",
+    ("data", "Stereoscopy"): "one view: no multiview",
+    ("data", "Lens/Parameters"): "no OSL custom cameras",
+    ("data", "Nodes"): "no light node trees",
+    ("data", "Render"): "no volume objects",
+    ("view_layer", "Filter"): "no per-layer filter of object kinds",
+    ("view_layer", "Override"): "material and world override need the export (not yet read)",
+    ("view_layer", "Passes/Light"): "no light passes",
+    ("view_layer", "Passes/Cryptomatte"): "no Cryptomatte",
+    ("view_layer", "Passes/Shader AOV"): "no shader AOVs",
+    ("view_layer", "Passes/Light Groups"): "no light groups",
+    ("object", "Motion Blur"): "no motion blur",
+    ("object", "Visibility/Culling"): "no culling",
+    ("object", "Shading/Shadow Terminator"): "no shadow terminator offsets",
+    ("object", "Shading/Fast GI Approximation"): "unbiased only: no AO approximation",
+    ("object", "Shading/Caustics"): "no manifold next-event estimation",
+    ("object", "Shading/Light Group"): "no light groups",
+    ("material", "Volume"): "no volumes",
+    ("material", "Displacement"): "no displacement",
+    ("material", "Settings"): "Cycles' per-material sampling settings",
+    ("material", "Settings/Surface"): "Cycles' per-material sampling settings",
+    ("material", "Settings/Volume"): "no volumes",
+    ("world", "Volume"): "no volumes",
+    ("world", "Mist Pass"): "no mist pass",
+    ("world", "Settings"): "Cycles' world importance-sampling settings",
+    ("world", "Settings/Surface"): "Cycles' world importance-sampling settings",
+    ("world", "Settings/Volume"): "no volumes",
+    ("world", "Settings/Light Group"): "no light groups",
+}
+
+# Panels Kajiya shows, but not for everything Cycles shows them for.
+LEFT_OUT_WHEN = {
+    ("data", "Light/" + DATA_PT_kajiya_light_beam_shape.bl_label):
+        "area lights: Spread is not modelled (the export warns and renders 180 degrees)",
+}
+
+
+def get_panels():
+    """Blender's panels Kajiya shows, as Cycles' get_panels() finds its own."""
+    panels = [p for p in bpy.types.Panel.__subclasses__()
+              if "BLENDER_RENDER" in getattr(p, "COMPAT_ENGINES", ()) and p.__name__ not in EXCLUDED_PANELS]
+    panels += [p for p in (getattr(bpy.types, name, None) for name in ADDED_PANELS)
+               if p is not None and hasattr(p, "COMPAT_ENGINES") and p not in panels]
+    return panels
 
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
-    for panel in _builtin_panels():
+    for panel in get_panels():
         panel.COMPAT_ENGINES.add(ENGINE)
 
 
 def unregister():
-    for panel in _builtin_panels():
+    for panel in get_panels():
         panel.COMPAT_ENGINES.discard(ENGINE)
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
