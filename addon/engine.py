@@ -107,6 +107,18 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if region[2] <= 0 or region[3] <= 0:
             self.report({'ERROR'}, "The Render Region is empty")
             return
+        # Blender calls render() once per view layer Use for Rendering, each
+        # with its own depsgraph, and the tiles go into that layer of the
+        # result. With Render Single Layer it still calls it for every layer,
+        # but the result holds the active one only: skip the others (as
+        # Cycles' blender/session.cpp does).
+        self._layer = depsgraph.view_layer.name
+        probe = self.begin_result(0, 0, 1, 1, layer=self._layer)
+        present = probe is not None and any(l.name == self._layer for l in probe.layers)
+        if probe is not None:
+            self.end_result(probe, cancel=True, do_merge_results=False)
+        if not present:
+            return
         passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES]
         try:
             core = _load_core()
@@ -343,8 +355,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         """One finished tile into the render result (in the region's
         coordinates, as begin_result takes them): it shows at once."""
         x, y, w, h = tile
-        result = self.begin_result(x, y, w, h)
-        layer = result.layers[0]
+        result = self.begin_result(x, y, w, h, layer=self._layer)
+        layer = next((l for l in result.layers if l.name == self._layer), result.layers[0])
         layer.passes["Combined"].rect.foreach_set(film.tile_rgba(tile).ravel())
         for name in film.passes:
             p = layer.passes.get(name)
