@@ -85,6 +85,18 @@ def render_region(rd, width, height):
     return x0, y0, max(min(x1, width) - x0, 0), max(min(y1, height) - y0, 0)
 
 
+def remaining_time(elapsed, progress, time_limit=0.0):
+    """Seconds left at the rate so far: elapsed * (1 - p) / p at progress p
+    (Cycles' progress.cpp estimates it so), capped by a time limit; None
+    when not rendering (progress None) or before any progress without one."""
+    if progress is None:
+        return None
+    if not progress > 0.0:
+        return None if time_limit <= 0 else max(time_limit - elapsed, 0.0)
+    left = elapsed * max(1.0 - progress, 0.0) / progress
+    return min(left, max(time_limit - elapsed, 0.0)) if time_limit > 0 else left
+
+
 def _format_time(seconds):
     m, s = divmod(seconds, 60.0)
     return f"{int(m):02d}:{s:05.2f}"
@@ -241,7 +253,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # exactly (tools/merge.py).
         self._offset = settings.sample_offset
         adaptive = settings.use_adaptive_sampling
-        time_limit = settings.time_limit
+        time_limit = self._time_limit = settings.time_limit
         min_samples = min(settings.adaptive_min_samples, cap)
         tile_list = tiles(width, height, settings.tile_size)
         threads = max(1, min(_threads(scene), len(tile_list)))
@@ -330,9 +342,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 core_scene.cancel()
                 for fut in pending:
                     fut.cancel()
-            progress = (start + batch * done / max(len(todo), 1)) / cap
-            self.update_progress(min(progress, 1.0))
-            self.update_stats("", self._stats_line(film, time.perf_counter() - t0, cap))
+            progress = min((start + batch * done / max(len(todo), 1)) / cap, 1.0)
+            self.update_progress(progress)
+            self.update_stats("", self._stats_line(film, time.perf_counter() - t0, cap, progress))
         return cancelled, timed_out
 
     def _report(self, film, width, height, cap, elapsed, cancelled):
@@ -367,12 +379,21 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     def _should_stop(self):
         return self.test_break()
 
-    def _stats_line(self, film, elapsed, cap):
+    def _stats_line(self, film, elapsed, cap, progress=None):
+        """Cycles' stats line: samples, time, and while rendering the time
+        Remaining at the rate measured so far (the time limit's rest if that
+        comes first); the estimated error once a pass has measured it."""
         rate = self._rays / elapsed / 1e6 if elapsed > 0 else 0.0
         n = film.mean_samples()
         shown = f"{n:.0f}" if abs(n - round(n)) < 0.05 else f"{n:.1f}"
-        return (f"Sample {shown}/{cap} | Time {_format_time(elapsed)} | "
-                f"{rate:.2f} Mrays/s | Error {self._error * 100:.2f}%")
+        line = f"Sample {shown}/{cap} | Time {_format_time(elapsed)}"
+        remaining = remaining_time(elapsed, progress, self._time_limit)
+        if remaining is not None:
+            line += f" | Remaining {_format_time(remaining)}"
+        line += f" | {rate:.2f} Mrays/s"
+        if np.isfinite(self._error):
+            line += f" | Error {self._error * 100:.2f}%"
+        return line
 
 
 classes = (KajiyaRenderEngine,)
