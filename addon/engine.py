@@ -12,7 +12,7 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 import bpy
 import numpy as np
 
-from . import export, viewport
+from . import denoise, export, viewport
 from .film import DATA_PASSES, Film, tiles
 
 # How often the render thread looks at finished tiles and at Esc.
@@ -21,6 +21,11 @@ POLL_SECONDS = 0.05
 # thumbnail is there at once (Cycles renders them with few samples too).
 PREVIEW_SAMPLES = 16
 PREVIEW_MAX_BOUNCES = 4
+# The pass that keeps the render as it was before the denoiser (Cycles' name).
+NOISY_IMAGE = "Noisy Image"
+# The guides the denoiser reads, by Denoising Input Passes.
+DENOISING_GUIDES = {'RGB': (), 'RGB_ALBEDO': ("Denoising Albedo",),
+                    'RGB_ALBEDO_NORMAL': ("Denoising Albedo", "Denoising Normal")}
 
 
 class _PreviewSettings:
@@ -55,16 +60,19 @@ def _threads(scene):
     return scene.render.threads if scene.render.threads_mode == 'FIXED' else (os.cpu_count() or 1)
 
 
-def render_passes(view_layer):
+def render_passes(view_layer, scene=None):
     """(name, channels, channel ids, type) of the passes a view layer asks
     for, named and typed as Cycles registers them (Cycles' addon, engine.py:
-    list_render_passes): Depth and Normal from Blender's own toggles, the
-    Denoising Data passes from view_layer.kajiya.denoising_store_passes."""
+    list_render_passes): Depth and Normal from Blender's own toggles, Noisy
+    Image when the render is denoised, the Denoising Data passes from
+    view_layer.kajiya.denoising_store_passes."""
     yield "Combined", 4, "RGBA", 'COLOR'
     if view_layer.use_pass_z:
         yield "Depth", 1, "Z", 'VALUE'
     if view_layer.use_pass_normal:
         yield "Normal", 3, "XYZ", 'VECTOR'
+    if scene is not None and getattr(scene, "kajiya", None) is not None and scene.kajiya.use_denoising:
+        yield NOISY_IMAGE, 4, "RGBA", 'COLOR'
     kajiya = getattr(view_layer, "kajiya", None)
     if kajiya is not None and kajiya.denoising_store_passes:
         yield "Denoising Normal", 3, "XYZ", 'VECTOR'
@@ -109,7 +117,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     bl_use_preview = True
 
     def update_render_passes(self, scene=None, renderlayer=None):
-        for name, channels, chan_id, kind in render_passes(renderlayer):
+        for name, channels, chan_id, kind in render_passes(renderlayer, scene):
             self.register_pass(scene, renderlayer, name, channels, chan_id, kind)
 
     def render(self, depsgraph):
@@ -132,6 +140,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if not present:
             return
         passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES]
+        self._denoise = scene.kajiya.use_denoising and not self.is_preview
+        if self._denoise:
+            passes += [g for g in DENOISING_GUIDES[scene.kajiya.denoising_input_passes] if g not in passes]
         try:
             core = _load_core()
             exported = self._export(depsgraph, width, height)
@@ -303,7 +314,29 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                     batch = max(batch + 1, int(batch * 1.25))
                 else:
                     batch = batch * 2 if time_limit > 0 else cap
+        if self._denoise and not cancelled:
+            self._denoise_result(film, settings)
         self._report(film, width, height, cap, time.perf_counter() - t0, cancelled)
+
+    def _denoise_result(self, film, settings):
+        """The finished image through OpenImageDenoise, guided as Denoising
+        Input Passes says, into Combined (Noisy Image keeps the noisy one).
+        Without OIDN: a warning, and the noisy image stays."""
+        oidn, why = denoise.find()
+        if oidn is None:
+            self.report({'WARNING'}, f"Denoise is on, but {why}: the image is not denoised")
+            return
+        height, width = film.n.shape
+        full = (0, 0, width, height)
+        self.update_stats("", "Denoising")
+        rgba = film.tile_rgba(full)
+        guides = [film.tile_pass(name, full) for name in DENOISING_GUIDES[settings.denoising_input_passes]]
+        try:
+            rgba[..., :3] = oidn.filter(rgba[..., :3], *guides, prefilter=settings.denoising_prefilter)
+        except RuntimeError as e:
+            self.report({'WARNING'}, f"{e}: the image is not denoised")
+            return
+        self._write_tile(film, full, combined=rgba)
 
     def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap, deadline=None):
         """One pass of `batch` samples from sample `start` over the active
@@ -363,13 +396,20 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if self._nonfinite:
             self.report({'WARNING'}, f"{self._nonfinite} samples were NaN or Inf and were discarded")
 
-    def _write_tile(self, film, tile):
+    def _write_tile(self, film, tile, combined=None):
         """One finished tile into the render result (in the region's
-        coordinates, as begin_result takes them): it shows at once."""
+        coordinates, as begin_result takes them): it shows at once. Every
+        pass is written (the result merges all of them, zeros included);
+        combined replaces the film's image in Combined (the denoised one),
+        Noisy Image keeps the film's."""
         x, y, w, h = tile
         result = self.begin_result(x, y, w, h, layer=self._layer)
         layer = next((l for l in result.layers if l.name == self._layer), result.layers[0])
-        layer.passes["Combined"].rect.foreach_set(film.tile_rgba(tile).ravel())
+        rgba = film.tile_rgba(tile)
+        layer.passes["Combined"].rect.foreach_set((rgba if combined is None else combined).ravel())
+        noisy = layer.passes.get(NOISY_IMAGE)
+        if noisy is not None:
+            noisy.rect.foreach_set(rgba.ravel())
         for name in film.passes:
             p = layer.passes.get(name)
             if p is not None:

@@ -8,6 +8,13 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, PointerProperty
 
 
+def _update_render_passes(self, context):
+    """The passes a view layer offers follow the settings (Noisy Image)."""
+    scene = getattr(context, "scene", None)
+    for view_layer in scene.view_layers if scene is not None else ():
+        view_layer.update_render_passes()
+
+
 class KajiyaRenderSettings(bpy.types.PropertyGroup):
     samples: IntProperty(
         name="Samples",
@@ -104,6 +111,31 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
         description="Seed of the random numbers: a render is the same for the same seed, "
                     "whatever the thread or tile count",
         default=0, min=0,
+    )
+    use_denoising: BoolProperty(
+        name="Denoise",
+        description="Denoise the finished render with Intel Open Image Denoise, guided by the "
+                    "albedo and normal of the first hits (as Cycles denoises)",
+        default=False,
+        update=_update_render_passes,
+    )
+    denoising_input_passes: EnumProperty(
+        name="Passes",
+        description="Passes the denoiser uses to tell noise from shading and geometry detail",
+        items=(('RGB', "None", "Don't use utility passes for denoising"),
+               ('RGB_ALBEDO', "Albedo", "Use the albedo pass for denoising"),
+               ('RGB_ALBEDO_NORMAL', "Albedo and Normal", "Use the albedo and normal passes for denoising")),
+        default='RGB_ALBEDO_NORMAL',
+    )
+    denoising_prefilter: EnumProperty(
+        name="Prefilter",
+        description="Prefilter the noisy guiding (albedo and normal) passes to improve denoising quality",
+        items=(('NONE', "None", "No prefiltering, use when guiding passes are noise-free"),
+               ('FAST', "Fast", "Denoise color and guiding passes together. Improves quality when guiding "
+                "passes are noisy using least amount of extra processing time"),
+               ('ACCURATE', "Accurate", "Prefilter noisy guiding passes before denoising color. Improves "
+                "quality when guiding passes are noisy using extra processing time")),
+        default='ACCURATE',
     )
     tile_size: IntProperty(
         name="Tile Size",

@@ -60,6 +60,32 @@ class RENDER_PT_kajiya_sampling_render(KajiyaPanel, bpy.types.Panel):
         col.prop(k, "time_limit")
 
 
+class RENDER_PT_kajiya_sampling_render_denoise(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Render > Denoise: Intel Open Image Denoise (addon/denoise.py)."""
+    bl_label = "Denoise"
+    bl_parent_id = "RENDER_PT_kajiya_sampling_render"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.kajiya, "use_denoising", text="")
+
+    def draw(self, context):
+        from . import denoise
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        k = context.scene.kajiya
+        col = layout.column()
+        col.active = k.use_denoising
+        oidn, why = denoise.find()
+        if oidn is None:
+            col.label(text="OpenImageDenoise not found: renders stay noisy", icon='ERROR')
+        col.prop(k, "denoising_input_passes", text="Passes")
+        sub = col.column()
+        sub.active = k.denoising_input_passes != 'RGB'
+        sub.prop(k, "denoising_prefilter", text="Prefilter")
+
+
 class RENDER_PT_kajiya_sampling_lights(KajiyaPanel, bpy.types.Panel):
     """The thesis's shadow rays per vertex and their weighting against BSDF rays."""
     bl_label = "Lights"
@@ -407,6 +433,7 @@ class WORLD_PT_kajiya_preview(KajiyaPanel, bpy.types.Panel):
 # Cycles' order (its ui.classes), Kajiya's own panels last.
 classes = (
     RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_sampling_viewport, RENDER_PT_kajiya_sampling_render,
+    RENDER_PT_kajiya_sampling_render_denoise,
     RENDER_PT_kajiya_sampling_lights, RENDER_PT_kajiya_sampling_advanced,
     RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_light_paths_max_bounces,
     RENDER_PT_kajiya_light_paths_clamping, RENDER_PT_kajiya_light_paths_caustics,
@@ -451,7 +478,6 @@ ADDED_PANELS = (
 LEFT_OUT = {
     # Features Kajiya does not have.
     ("render", "Sampling/Viewport/Denoise"): "no denoiser yet",
-    ("render", "Sampling/Render/Denoise"): "no denoiser yet",
     ("render", "Sampling/Path Guiding"): "no path guiding",
     ("render", "Sampling/Path Guiding/Debug"): "no path guiding",
     ("render", "Sampling/Advanced/Sample Subset"): "Sample Offset is in Advanced; no subset length",

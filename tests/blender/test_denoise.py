@@ -1,0 +1,126 @@
+"""The render's Denoise (Sampling > Render > Denoise): Intel Open Image
+Denoise guided by Kajiya's albedo and normal, as Cycles denoises."""
+
+import os
+
+import numpy as np
+import pytest
+
+import bscenes
+from kajiya_test_util import render_to_array
+from test_passes import route_pass
+
+pytestmark = pytest.mark.skipif("libasan" in os.environ.get("LD_PRELOAD", ""),
+                                reason="Blender's OpenImageDenoise aborts under the ASan preload "
+                                       "(test_passes.py: Cycles' renders too)")
+
+RES = 96
+
+
+def _oidn():
+    from addon import denoise
+    oidn, why = denoise.find()
+    if oidn is None:
+        pytest.skip(why)
+    return oidn
+
+
+@pytest.fixture(scope="module")
+def reference(bpy_kajiya, cornell_blend, tmp_path_factory):
+    bscenes.cornell(bpy_kajiya, cornell_blend, RES, 1024, seed=1)
+    path = str(tmp_path_factory.mktemp("ref") / "ref.exr")
+    return render_to_array(bpy_kajiya, path)[..., :3].astype(np.float64)
+
+
+def rel_mse(x, ref):
+    """relMSE (the suite's epsilon) off the lights, whose clipped edges no
+    denoiser keeps."""
+    lit = ref.max(axis=-1) < 1.0
+    return float(np.mean(((x - ref) ** 2 / (ref ** 2 + 1e-4))[lit]))
+
+
+def render(bpy, cornell_blend, tmp_path, spp, tag, **denoising):
+    scene = bscenes.cornell(bpy, cornell_blend, RES, spp, seed=2)
+    for key, value in denoising.items():
+        setattr(scene.kajiya, key, value)
+    return render_to_array(bpy, str(tmp_path / f"{tag}.exr"))[..., :3].astype(np.float64)
+
+
+@pytest.mark.parametrize("spp", [16, 64])
+def test_denoise_lowers_the_error_against_a_converged_render(bpy_kajiya, cornell_blend, tmp_path, reference, spp):
+    """Measured relMSE 0.0106 -> 0.0024 at 16 spp, 0.0023 -> 0.0011 at 64
+    (Accurate; Fast 0.0031 and 0.0014); the reference's own is 1e-4."""
+    bpy = bpy_kajiya
+    _oidn()
+    noisy = render(bpy, cornell_blend, tmp_path, spp, "noisy")
+    errors = {}
+    for prefilter in ('NONE', 'FAST', 'ACCURATE'):
+        denoised = render(bpy, cornell_blend, tmp_path, spp, prefilter, use_denoising=True,
+                          denoising_prefilter=prefilter)
+        errors[prefilter] = rel_mse(denoised, reference)
+    noisy_error = rel_mse(noisy, reference)
+    assert max(errors.values()) < 0.75 * noisy_error, (noisy_error, errors)
+    assert errors['ACCURATE'] < 0.6 * noisy_error, (noisy_error, errors)
+    # Without guides OIDN still denoises, less well than with them.
+    plain = rel_mse(render(bpy, cornell_blend, tmp_path, spp, "rgb", use_denoising=True,
+                           denoising_input_passes='RGB'), reference)
+    assert plain < noisy_error and errors['ACCURATE'] < plain, (noisy_error, plain, errors)
+
+
+def test_denoise_equals_blenders_denoise_node_on_the_same_render(bpy_kajiya, cornell_blend, tmp_path):
+    """The same OIDN filter, fed the same passes, as the compositor's Denoise
+    node (prefilter Accurate, HDR): the same image to OIDN's float noise;
+    Noisy Image holds the render as it was before."""
+    bpy = bpy_kajiya
+    _oidn()
+    scene = bscenes.cornell(bpy, cornell_blend, RES, 16, seed=2)
+    scene.view_layers[0].kajiya.denoising_store_passes = True
+    noisy = render_to_array(bpy, str(tmp_path / "noisy.exr"))[..., :3]
+    tree, layers, out = route_pass(bpy, scene, "Image")
+    node = tree.nodes.new("CompositorNodeDenoise")
+    tree.links.new(layers.outputs["Image"], node.inputs["Image"])
+    tree.links.new(layers.outputs["Denoising Normal"], node.inputs["Normal"])
+    tree.links.new(layers.outputs["Denoising Albedo"], node.inputs["Albedo"])
+    tree.links.new(node.outputs["Image"], out.inputs[0])
+    by_node = render_to_array(bpy, str(tmp_path / "node.exr"))[..., :3]
+    scene.compositing_node_group = None
+    scene.render.use_compositing = False
+    scene.kajiya.use_denoising = True
+    ours = render_to_array(bpy, str(tmp_path / "ours.exr"))[..., :3]
+    assert np.abs(ours - by_node).max() < 1e-3 * max(1.0, float(by_node.max()))
+    assert np.abs(ours - noisy).max() > 0.01
+    route_pass(bpy, scene, "Noisy Image")
+    np.testing.assert_array_equal(render_to_array(bpy, str(tmp_path / "kept.exr"))[..., :3], noisy)
+
+
+def test_denoise_passes_are_laid_out_as_cycles(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    scene.kajiya.use_denoising = scene.cycles.use_denoising = True
+    tree = bpy.data.node_groups.new("Layer", "CompositorNodeTree")
+    scene.compositing_node_group = tree
+    node = tree.nodes.new("CompositorNodeRLayers")
+    outputs = {}
+    for store in (False, True):
+        scene.view_layers[0].kajiya.denoising_store_passes = store
+        scene.view_layers[0].cycles.denoising_store_passes = store
+        for engine in ("KAJIYA", "CYCLES"):
+            scene.render.engine = engine
+            scene.view_layers[0].update_render_passes()
+            outputs[engine, store] = {o.name for o in node.outputs if o.enabled}
+    scene.compositing_node_group = None
+    assert outputs["KAJIYA", False] == outputs["CYCLES", False] == {"Image", "Alpha", "Noisy Image"}
+    # Cycles also stores Denoising Depth, which Kajiya does not write.
+    assert outputs["CYCLES", True] - outputs["KAJIYA", True] <= {"Denoising Depth"}
+    assert outputs["KAJIYA", True] <= outputs["CYCLES", True]
+
+
+def test_without_oidn_the_render_says_so_and_keeps_its_noisy_image(bpy_kajiya, cornell_blend, tmp_path,
+                                                                   monkeypatch, capfd):
+    bpy = bpy_kajiya
+    from addon import denoise
+    noisy = render(bpy, cornell_blend, tmp_path, 4, "noisy")
+    monkeypatch.setattr(denoise, "find", lambda: (None, "OpenImageDenoise was not found (test)"))
+    kept = render(bpy, cornell_blend, tmp_path, 4, "kept", use_denoising=True)
+    np.testing.assert_array_equal(kept, noisy)
+    assert "the image is not denoised" in capfd.readouterr().out
