@@ -22,6 +22,10 @@ import threading
 
 import numpy as np
 
+# The film passes that guide the denoiser, by Cycles' Denoising Input Passes.
+GUIDES = {'RGB': (), 'RGB_ALBEDO': ("Denoising Albedo",),
+          'RGB_ALBEDO_NORMAL': ("Denoising Albedo", "Denoising Normal")}
+
 # OIDN's C enums (include/OpenImageDenoise/oidn.h), the same in 1.4 and 2.x.
 _DEVICE_TYPE_CPU = 1
 _FORMAT_FLOAT3 = 3

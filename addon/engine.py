@@ -23,9 +23,6 @@ PREVIEW_SAMPLES = 16
 PREVIEW_MAX_BOUNCES = 4
 # The pass that keeps the render as it was before the denoiser (Cycles' name).
 NOISY_IMAGE = "Noisy Image"
-# The guides the denoiser reads, by Denoising Input Passes.
-DENOISING_GUIDES = {'RGB': (), 'RGB_ALBEDO': ("Denoising Albedo",),
-                    'RGB_ALBEDO_NORMAL': ("Denoising Albedo", "Denoising Normal")}
 
 
 class _PreviewSettings:
@@ -142,7 +139,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES]
         self._denoise = scene.kajiya.use_denoising and not self.is_preview
         if self._denoise:
-            passes += [g for g in DENOISING_GUIDES[scene.kajiya.denoising_input_passes] if g not in passes]
+            passes += [g for g in denoise.GUIDES[scene.kajiya.denoising_input_passes] if g not in passes]
         try:
             core = _load_core()
             exported = self._export(depsgraph, width, height)
@@ -330,7 +327,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         full = (0, 0, width, height)
         self.update_stats("", "Denoising")
         rgba = film.tile_rgba(full)
-        guides = [film.tile_pass(name, full) for name in DENOISING_GUIDES[settings.denoising_input_passes]]
+        guides = [film.tile_pass(name, full) for name in denoise.GUIDES[settings.denoising_input_passes]]
         try:
             rgba[..., :3] = oidn.filter(rgba[..., :3], *guides, prefilter=settings.denoising_prefilter)
         except RuntimeError as e:

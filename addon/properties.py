@@ -8,6 +8,21 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, PointerProperty
 
 
+# Cycles' Denoising Input Passes and Prefilter (its properties.py).
+_DENOISING_INPUT_PASSES = (
+    ('RGB', "None", "Don't use utility passes for denoising"),
+    ('RGB_ALBEDO', "Albedo", "Use the albedo pass for denoising"),
+    ('RGB_ALBEDO_NORMAL', "Albedo and Normal", "Use the albedo and normal passes for denoising"),
+)
+_DENOISING_PREFILTER = (
+    ('NONE', "None", "No prefiltering, use when guiding passes are noise-free"),
+    ('FAST', "Fast", "Denoise color and guiding passes together. Improves quality when guiding "
+     "passes are noisy using least amount of extra processing time"),
+    ('ACCURATE', "Accurate", "Prefilter noisy guiding passes before denoising color. Improves "
+     "quality when guiding passes are noisy using extra processing time"),
+)
+
+
 def _update_render_passes(self, context):
     """The passes a view layer offers follow the settings (Noisy Image)."""
     scene = getattr(context, "scene", None)
@@ -122,20 +137,36 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
     denoising_input_passes: EnumProperty(
         name="Passes",
         description="Passes the denoiser uses to tell noise from shading and geometry detail",
-        items=(('RGB', "None", "Don't use utility passes for denoising"),
-               ('RGB_ALBEDO', "Albedo", "Use the albedo pass for denoising"),
-               ('RGB_ALBEDO_NORMAL', "Albedo and Normal", "Use the albedo and normal passes for denoising")),
+        items=_DENOISING_INPUT_PASSES,
         default='RGB_ALBEDO_NORMAL',
     )
     denoising_prefilter: EnumProperty(
         name="Prefilter",
         description="Prefilter the noisy guiding (albedo and normal) passes to improve denoising quality",
-        items=(('NONE', "None", "No prefiltering, use when guiding passes are noise-free"),
-               ('FAST', "Fast", "Denoise color and guiding passes together. Improves quality when guiding "
-                "passes are noisy using least amount of extra processing time"),
-               ('ACCURATE', "Accurate", "Prefilter noisy guiding passes before denoising color. Improves "
-                "quality when guiding passes are noisy using extra processing time")),
+        items=_DENOISING_PREFILTER,
         default='ACCURATE',
+    )
+    use_preview_denoising: BoolProperty(
+        name="Viewport Denoise",
+        description="Denoise the rendered viewport's image with Intel Open Image Denoise",
+        default=False,
+    )
+    preview_denoising_input_passes: EnumProperty(
+        name="Viewport Passes",
+        description="Passes the viewport's denoiser uses to tell noise from shading and geometry detail",
+        items=_DENOISING_INPUT_PASSES,
+        default='RGB_ALBEDO',
+    )
+    preview_denoising_prefilter: EnumProperty(
+        name="Viewport Prefilter",
+        description="Prefilter the noisy guiding (albedo and normal) passes of the viewport",
+        items=_DENOISING_PREFILTER,
+        default='FAST',
+    )
+    preview_denoising_start_sample: IntProperty(
+        name="Start Sample",
+        description="Sample after which the viewport's image is denoised",
+        default=1, min=0, max=1 << 24,
     )
     tile_size: IntProperty(
         name="Tile Size",

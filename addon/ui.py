@@ -38,6 +38,35 @@ class RENDER_PT_kajiya_sampling_viewport(KajiyaPanel, bpy.types.Panel):
         layout.prop(context.scene.kajiya, "preview_samples", text="Max Samples")
 
 
+class RENDER_PT_kajiya_sampling_viewport_denoise(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Viewport > Denoise: each picture of the rendered viewport
+    through Intel Open Image Denoise (addon/denoise.py)."""
+    bl_label = "Denoise"
+    bl_parent_id = "RENDER_PT_kajiya_sampling_viewport"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.kajiya, "use_preview_denoising", text="")
+
+    def draw(self, context):
+        _draw_denoising(self.layout, context.scene.kajiya, "use_preview_denoising", "preview_denoising_")
+        self.layout.prop(context.scene.kajiya, "preview_denoising_start_sample")
+
+
+def _draw_denoising(layout, k, toggle, prefix):
+    from . import denoise
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    col.active = getattr(k, toggle)
+    if denoise.find()[0] is None:
+        col.label(text="OpenImageDenoise not found: images stay noisy", icon='ERROR')
+    col.prop(k, prefix + "input_passes", text="Passes")
+    sub = col.column()
+    sub.active = getattr(k, prefix + "input_passes") != 'RGB'
+    sub.prop(k, prefix + "prefilter", text="Prefilter")
+
+
 class RENDER_PT_kajiya_sampling_render(KajiyaPanel, bpy.types.Panel):
     bl_label = "Render"
     bl_parent_id = "RENDER_PT_kajiya_sampling"
@@ -70,20 +99,7 @@ class RENDER_PT_kajiya_sampling_render_denoise(KajiyaPanel, bpy.types.Panel):
         self.layout.prop(context.scene.kajiya, "use_denoising", text="")
 
     def draw(self, context):
-        from . import denoise
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        k = context.scene.kajiya
-        col = layout.column()
-        col.active = k.use_denoising
-        oidn, why = denoise.find()
-        if oidn is None:
-            col.label(text="OpenImageDenoise not found: renders stay noisy", icon='ERROR')
-        col.prop(k, "denoising_input_passes", text="Passes")
-        sub = col.column()
-        sub.active = k.denoising_input_passes != 'RGB'
-        sub.prop(k, "denoising_prefilter", text="Prefilter")
+        _draw_denoising(self.layout, context.scene.kajiya, "use_denoising", "denoising_")
 
 
 class RENDER_PT_kajiya_sampling_lights(KajiyaPanel, bpy.types.Panel):
@@ -432,8 +448,8 @@ class WORLD_PT_kajiya_preview(KajiyaPanel, bpy.types.Panel):
 
 # Cycles' order (its ui.classes), Kajiya's own panels last.
 classes = (
-    RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_sampling_viewport, RENDER_PT_kajiya_sampling_render,
-    RENDER_PT_kajiya_sampling_render_denoise,
+    RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_sampling_viewport, RENDER_PT_kajiya_sampling_viewport_denoise,
+    RENDER_PT_kajiya_sampling_render, RENDER_PT_kajiya_sampling_render_denoise,
     RENDER_PT_kajiya_sampling_lights, RENDER_PT_kajiya_sampling_advanced,
     RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_light_paths_max_bounces,
     RENDER_PT_kajiya_light_paths_clamping, RENDER_PT_kajiya_light_paths_caustics,
@@ -477,7 +493,6 @@ ADDED_PANELS = (
 # difference tests/blender/test_panels.py finds between the two engines.
 LEFT_OUT = {
     # Features Kajiya does not have.
-    ("render", "Sampling/Viewport/Denoise"): "no denoiser yet",
     ("render", "Sampling/Path Guiding"): "no path guiding",
     ("render", "Sampling/Path Guiding/Debug"): "no path guiding",
     ("render", "Sampling/Advanced/Sample Subset"): "Sample Offset is in Advanced; no subset length",

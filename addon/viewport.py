@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import export
+from . import denoise, export
 from .export import camera as camera_export
 from .film import Film, tiles
 
@@ -242,6 +242,7 @@ class ViewportSession:
                 generation, exported, settings, geometry = self._job
                 self._job = None
             samples = settings.pop("samples")
+            denoising = settings.pop("denoise", None)
             try:
                 scene = self._build(exported, settings, geometry)
             except (ValueError, TypeError, MemoryError) as e:
@@ -254,7 +255,7 @@ class ViewportSession:
                     continue   # already replaced: drop it unrendered
                 self._current = scene
                 self._error = None
-            self._render(scene, generation, exported.width, exported.height, samples)
+            self._render(scene, generation, exported.width, exported.height, samples, denoising)
             with self._lock:
                 if self._current is scene:
                     self._current = None
@@ -270,7 +271,9 @@ class ViewportSession:
             self._lock.notify_all()
             return True
 
-    def _render(self, scene, generation, width, height, samples):
+    def _render(self, scene, generation, width, height, samples, denoising=None):
+        """denoising: None, or (input passes, prefilter, start sample) of
+        Viewport Denoise: from that sample on each picture is denoised."""
         tile_list = tiles(width, height, TILE)
         sparse = np.zeros((height, width), np.uint8)
         sparse[::PREVIEW_STEP, ::PREVIEW_STEP] = 1
@@ -283,50 +286,61 @@ class ViewportSession:
         preview = np.ascontiguousarray(rgba[0][ys][:, xs])
         if not self._publish(generation, _displayable(preview), 0, False):
             return
-        film = Film(width, height)
+        oidn = denoise.find()[0] if denoising is not None else None
+        guides = denoise.GUIDES[denoising[0]] if oidn is not None else ()
+        film = Film(width, height, guides)
+        full = (0, 0, width, height)
         start, batch = 0, 1
         while start < samples:
             batch = min(batch, samples - start)
-            result = self._pass(scene, tile_list, start, batch, None)
+            result = self._pass(scene, tile_list, start, batch, None, film)
             if result is None:
                 return
-            for tile, buf, sq in result[1]:
-                film.add(tile, batch, buf, sq)
+            for tile, buf, sq, aov in result[1]:
+                film.add(tile, batch, buf, sq, None, aov)
             start += batch
-            image = film.tile_rgba((0, 0, width, height))
+            image = film.tile_rgba(full)
+            if oidn is not None and start >= denoising[2]:
+                try:
+                    image[..., :3] = oidn.filter(image[..., :3], *(film.tile_pass(g, full) for g in guides),
+                                                 prefilter=denoising[1])
+                except RuntimeError:  # OIDN's own error: the noisy picture
+                    pass
             if not self._publish(generation, _displayable(image), start, start >= samples):
                 return
             # 1, 1, 2, 4, ...: the image refreshes often at first, then each
             # refresh doubles the samples (halves the noise's variance).
             batch = start
 
-    def _pass(self, scene, tile_list, start, batch, active):
-        """One pass over every tile; (full image, [(tile, buf, sq)]) or None if cancelled."""
+    def _pass(self, scene, tile_list, start, batch, active, film=None):
+        """One pass over every tile; (full image, [(tile, buf, sq, aov)]) or
+        None if cancelled. aov: the film's data passes (the denoiser's guides)."""
         def work(tile):
             x, y, w, h = tile
             buf = np.empty((h, w, 4), np.float32)
             sq = np.empty((h, w), np.float32)
+            aov = film.pass_buffers(w, h, start == 0) if film is not None else {}
             mask = None if active is None else np.ascontiguousarray(active[y:y + h, x:x + w])
             if mask is not None and not mask.any():
                 buf[:] = 0.0
-                return tile, buf, sq, True
-            info = scene.render_tile(x, y, w, h, start, batch, buf, sq, mask)
-            return tile, buf, sq, info["completed"]
+                return tile, buf, sq, aov, True
+            info = scene.render_tile(x, y, w, h, start, batch, buf, sq, mask, **aov)
+            return tile, buf, sq, aov, info["completed"]
 
         if self._stop:
             return None
         futures = [self._pool.submit(work, t) for t in tile_list]
         parts, ok = [], True
         for fut in futures:
-            tile, buf, sq, completed = fut.result()
+            tile, buf, sq, aov, completed = fut.result()
             ok &= completed
-            parts.append((tile, buf, sq))
+            parts.append((tile, buf, sq, aov))
         if not ok or self._stop:
             return None
         height = max(t[1] + t[3] for t in tile_list)
         width = max(t[0] + t[2] for t in tile_list)
         full = np.zeros((height, width, 4), np.float32)
-        for (x, y, w, h), buf, _ in parts:
+        for (x, y, w, h), buf, _, _ in parts:
             full[y:y + h, x:x + w] = buf
         return full, parts
 
@@ -350,6 +364,14 @@ def core_settings(settings, samples=None):
         "clamp": settings.sample_clamp,
         "samples": settings.preview_samples if samples is None else samples,
     }
+
+
+def preview_denoising(settings):
+    """Viewport Denoise's (input passes, prefilter, start sample), or None."""
+    if not settings.use_preview_denoising:
+        return None
+    return (settings.preview_denoising_input_passes, settings.preview_denoising_prefilter,
+            settings.preview_denoising_start_sample)
 
 
 class ViewportRender:
@@ -380,6 +402,9 @@ class ViewportRender:
         warnings += exported.warnings
         camera = view.camera_row(depsgraph, width, height, warnings)
         settings = core_settings(depsgraph.scene.kajiya)
+        settings["denoise"] = preview_denoising(depsgraph.scene.kajiya)
+        if settings["denoise"] is not None and denoise.find()[0] is None:
+            warnings.append(f"Viewport Denoise is on, but {denoise.find()[1]}")
         # Selecting, renaming, ... also update the depsgraph: restart only
         # if the render would differ.
         same = (not self.cache.changed and self.exported is not None and settings == self.settings

@@ -124,3 +124,70 @@ def test_without_oidn_the_render_says_so_and_keeps_its_noisy_image(bpy_kajiya, c
     kept = render(bpy, cornell_blend, tmp_path, 4, "kept", use_denoising=True)
     np.testing.assert_array_equal(kept, noisy)
     assert "the image is not denoised" in capfd.readouterr().out
+
+
+def test_viewport_denoise_denoises_each_picture_as_the_final_render(bpy_kajiya, cornell_blend, tmp_path):
+    """Viewport Denoise: the viewport's last picture at 16 samples is the
+    final render of 16 samples denoised with the same passes and prefilter."""
+    bpy = bpy_kajiya
+    _oidn()
+    from addon.viewport import ViewCamera, ViewportRender
+    scene = bscenes.cornell(bpy, cornell_blend, RES, 16, seed=2)
+    scene.kajiya.use_denoising = True
+    scene.kajiya.denoising_input_passes = 'RGB_ALBEDO'
+    scene.kajiya.denoising_prefilter = 'FAST'
+    final = render_to_array(bpy, str(tmp_path / "final.exr"))
+    scene.kajiya.use_denoising = False
+    noisy = render_to_array(bpy, str(tmp_path / "noisy.exr"))
+    scene.kajiya.preview_samples = 16
+    scene.kajiya.use_preview_denoising = True
+    scene.kajiya.preview_denoising_input_passes = 'RGB_ALBEDO'
+    scene.kajiya.preview_denoising_prefilter = 'FAST'
+    scene.kajiya.preview_denoising_start_sample = 4
+    m = np.linalg.inv(np.array(scene.camera.matrix_world))
+    view = ViewportRender(threads=2)
+    published, publish = [], view.session._publish
+
+    def record(generation, image, samples, done):
+        published.append((samples, image))
+        return publish(generation, image, samples, done)
+    view.session._publish = record
+    try:
+        warnings = view.update(bpy.context.evaluated_depsgraph_get(),
+                               ViewCamera('CAMERA', tuple(m.ravel()), zoom=1.0, camera=scene.camera.name), RES, RES)
+        assert not any("Denoise" in w for w in warnings)
+        assert view.session.wait(samples=16, timeout=300)
+        image, _, samples, done, error = view.session.state()
+        assert error is None and done and samples == 16
+    finally:
+        view.stop()
+    scale = max(1.0, float(final[..., :3].max()))
+    assert np.abs(image[..., :3] - final[..., :3]).max() < 1e-3 * scale
+    assert np.abs(image[..., :3] - noisy[..., :3]).max() > 0.01
+    # Before the start sample a picture is the film's own: 2 samples are the
+    # undenoised render of 2.
+    pictures = dict(published)
+    assert sorted(pictures) == [0, 1, 2, 4, 8, 16]
+    scene.kajiya.samples = 2
+    two = render_to_array(bpy, str(tmp_path / "two.exr"))
+    np.testing.assert_allclose(pictures[2], two, rtol=2e-6, atol=1e-7)
+
+
+def test_viewport_without_oidn_says_so(bpy_kajiya, cornell_blend, monkeypatch):
+    bpy = bpy_kajiya
+    from addon import denoise
+    from addon.viewport import ViewCamera, ViewportRender
+    monkeypatch.setattr(denoise, "find", lambda: (None, "OpenImageDenoise was not found (test)"))
+    scene = bscenes.cornell(bpy, cornell_blend, 16, 2, seed=2)
+    scene.kajiya.preview_samples = 2
+    scene.kajiya.use_preview_denoising = True
+    m = np.linalg.inv(np.array(scene.camera.matrix_world))
+    view = ViewportRender(threads=2)
+    try:
+        warnings = view.update(bpy.context.evaluated_depsgraph_get(),
+                               ViewCamera('CAMERA', tuple(m.ravel()), zoom=1.0, camera=scene.camera.name), 16, 16)
+        assert any("Viewport Denoise is on, but OpenImageDenoise was not found" in w for w in warnings)
+        assert view.session.wait(samples=2, timeout=120)
+        assert view.session.state()[4] is None
+    finally:
+        view.stop()
