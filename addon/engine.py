@@ -12,7 +12,7 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 import bpy
 import numpy as np
 
-from . import export, viewport
+from . import denoise, export, viewport
 from .film import DATA_PASSES, Film, tiles
 
 # How often the render thread looks at finished tiles and at Esc.
@@ -21,6 +21,8 @@ POLL_SECONDS = 0.05
 # thumbnail is there at once (Cycles renders them with few samples too).
 PREVIEW_SAMPLES = 16
 PREVIEW_MAX_BOUNCES = 4
+# The pass that keeps the render as it was before the denoiser (Cycles' name).
+NOISY_IMAGE = "Noisy Image"
 
 
 class _PreviewSettings:
@@ -55,16 +57,19 @@ def _threads(scene):
     return scene.render.threads if scene.render.threads_mode == 'FIXED' else (os.cpu_count() or 1)
 
 
-def render_passes(view_layer):
+def render_passes(view_layer, scene=None):
     """(name, channels, channel ids, type) of the passes a view layer asks
     for, named and typed as Cycles registers them (Cycles' addon, engine.py:
-    list_render_passes): Depth and Normal from Blender's own toggles, the
-    Denoising Data passes from view_layer.kajiya.denoising_store_passes."""
+    list_render_passes): Depth and Normal from Blender's own toggles, Noisy
+    Image when the render is denoised, the Denoising Data passes from
+    view_layer.kajiya.denoising_store_passes."""
     yield "Combined", 4, "RGBA", 'COLOR'
     if view_layer.use_pass_z:
         yield "Depth", 1, "Z", 'VALUE'
     if view_layer.use_pass_normal:
         yield "Normal", 3, "XYZ", 'VECTOR'
+    if scene is not None and getattr(scene, "kajiya", None) is not None and scene.kajiya.use_denoising:
+        yield NOISY_IMAGE, 4, "RGBA", 'COLOR'
     kajiya = getattr(view_layer, "kajiya", None)
     if kajiya is not None and kajiya.denoising_store_passes:
         yield "Denoising Normal", 3, "XYZ", 'VECTOR'
@@ -85,6 +90,18 @@ def render_region(rd, width, height):
     return x0, y0, max(min(x1, width) - x0, 0), max(min(y1, height) - y0, 0)
 
 
+def remaining_time(elapsed, progress, time_limit=0.0):
+    """Seconds left at the rate so far: elapsed * (1 - p) / p at progress p
+    (Cycles' progress.cpp estimates it so), capped by a time limit; None
+    when not rendering (progress None) or before any progress without one."""
+    if progress is None:
+        return None
+    if not progress > 0.0:
+        return None if time_limit <= 0 else max(time_limit - elapsed, 0.0)
+    left = elapsed * max(1.0 - progress, 0.0) / progress
+    return min(left, max(time_limit - elapsed, 0.0)) if time_limit > 0 else left
+
+
 def _format_time(seconds):
     m, s = divmod(seconds, 60.0)
     return f"{int(m):02d}:{s:05.2f}"
@@ -97,7 +114,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     bl_use_preview = True
 
     def update_render_passes(self, scene=None, renderlayer=None):
-        for name, channels, chan_id, kind in render_passes(renderlayer):
+        for name, channels, chan_id, kind in render_passes(renderlayer, scene):
             self.register_pass(scene, renderlayer, name, channels, chan_id, kind)
 
     def render(self, depsgraph):
@@ -107,7 +124,22 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if region[2] <= 0 or region[3] <= 0:
             self.report({'ERROR'}, "The Render Region is empty")
             return
+        # Blender calls render() once per view layer Use for Rendering, each
+        # with its own depsgraph, and the tiles go into that layer of the
+        # result. With Render Single Layer it still calls it for every layer,
+        # but the result holds the active one only: skip the others (as
+        # Cycles' blender/session.cpp does).
+        self._layer = depsgraph.view_layer.name
+        probe = self.begin_result(0, 0, 1, 1, layer=self._layer)
+        present = probe is not None and any(l.name == self._layer for l in probe.layers)
+        if probe is not None:
+            self.end_result(probe, cancel=True, do_merge_results=False)
+        if not present:
+            return
         passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES]
+        self._denoise = scene.kajiya.use_denoising and not self.is_preview
+        if self._denoise:
+            passes += [g for g in denoise.GUIDES[scene.kajiya.denoising_input_passes] if g not in passes]
         try:
             core = _load_core()
             exported = self._export(depsgraph, width, height)
@@ -229,7 +261,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # exactly (tools/merge.py).
         self._offset = settings.sample_offset
         adaptive = settings.use_adaptive_sampling
-        time_limit = settings.time_limit
+        time_limit = self._time_limit = settings.time_limit
         min_samples = min(settings.adaptive_min_samples, cap)
         tile_list = tiles(width, height, settings.tile_size)
         threads = max(1, min(_threads(scene), len(tile_list)))
@@ -279,7 +311,29 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                     batch = max(batch + 1, int(batch * 1.25))
                 else:
                     batch = batch * 2 if time_limit > 0 else cap
+        if self._denoise and not cancelled:
+            self._denoise_result(film, settings)
         self._report(film, width, height, cap, time.perf_counter() - t0, cancelled)
+
+    def _denoise_result(self, film, settings):
+        """The finished image through OpenImageDenoise, guided as Denoising
+        Input Passes says, into Combined (Noisy Image keeps the noisy one).
+        Without OIDN: a warning, and the noisy image stays."""
+        oidn, why = denoise.find()
+        if oidn is None:
+            self.report({'WARNING'}, f"Denoise is on, but {why}: the image is not denoised")
+            return
+        height, width = film.n.shape
+        full = (0, 0, width, height)
+        self.update_stats("", "Denoising")
+        rgba = film.tile_rgba(full)
+        guides = [film.tile_pass(name, full) for name in denoise.GUIDES[settings.denoising_input_passes]]
+        try:
+            rgba[..., :3] = oidn.filter(rgba[..., :3], *guides, prefilter=settings.denoising_prefilter)
+        except RuntimeError as e:
+            self.report({'WARNING'}, f"{e}: the image is not denoised")
+            return
+        self._write_tile(film, full, combined=rgba)
 
     def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap, deadline=None):
         """One pass of `batch` samples from sample `start` over the active
@@ -318,9 +372,9 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 core_scene.cancel()
                 for fut in pending:
                     fut.cancel()
-            progress = (start + batch * done / max(len(todo), 1)) / cap
-            self.update_progress(min(progress, 1.0))
-            self.update_stats("", self._stats_line(film, time.perf_counter() - t0, cap))
+            progress = min((start + batch * done / max(len(todo), 1)) / cap, 1.0)
+            self.update_progress(progress)
+            self.update_stats("", self._stats_line(film, time.perf_counter() - t0, cap, progress))
         return cancelled, timed_out
 
     def _report(self, film, width, height, cap, elapsed, cancelled):
@@ -339,13 +393,20 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if self._nonfinite:
             self.report({'WARNING'}, f"{self._nonfinite} samples were NaN or Inf and were discarded")
 
-    def _write_tile(self, film, tile):
+    def _write_tile(self, film, tile, combined=None):
         """One finished tile into the render result (in the region's
-        coordinates, as begin_result takes them): it shows at once."""
+        coordinates, as begin_result takes them): it shows at once. Every
+        pass is written (the result merges all of them, zeros included);
+        combined replaces the film's image in Combined (the denoised one),
+        Noisy Image keeps the film's."""
         x, y, w, h = tile
-        result = self.begin_result(x, y, w, h)
-        layer = result.layers[0]
-        layer.passes["Combined"].rect.foreach_set(film.tile_rgba(tile).ravel())
+        result = self.begin_result(x, y, w, h, layer=self._layer)
+        layer = next((l for l in result.layers if l.name == self._layer), result.layers[0])
+        rgba = film.tile_rgba(tile)
+        layer.passes["Combined"].rect.foreach_set((rgba if combined is None else combined).ravel())
+        noisy = layer.passes.get(NOISY_IMAGE)
+        if noisy is not None:
+            noisy.rect.foreach_set(rgba.ravel())
         for name in film.passes:
             p = layer.passes.get(name)
             if p is not None:
@@ -355,12 +416,21 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
     def _should_stop(self):
         return self.test_break()
 
-    def _stats_line(self, film, elapsed, cap):
+    def _stats_line(self, film, elapsed, cap, progress=None):
+        """Cycles' stats line: samples, time, and while rendering the time
+        Remaining at the rate measured so far (the time limit's rest if that
+        comes first); the estimated error once a pass has measured it."""
         rate = self._rays / elapsed / 1e6 if elapsed > 0 else 0.0
         n = film.mean_samples()
         shown = f"{n:.0f}" if abs(n - round(n)) < 0.05 else f"{n:.1f}"
-        return (f"Sample {shown}/{cap} | Time {_format_time(elapsed)} | "
-                f"{rate:.2f} Mrays/s | Error {self._error * 100:.2f}%")
+        line = f"Sample {shown}/{cap} | Time {_format_time(elapsed)}"
+        remaining = remaining_time(elapsed, progress, self._time_limit)
+        if remaining is not None:
+            line += f" | Remaining {_format_time(remaining)}"
+        line += f" | {rate:.2f} Mrays/s"
+        if np.isfinite(self._error):
+            line += f" | Error {self._error * 100:.2f}%"
+        return line
 
 
 classes = (KajiyaRenderEngine,)
