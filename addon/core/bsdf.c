@@ -1,5 +1,6 @@
 #include "bsdf.h"
 #include "sampling.h"
+#include "microfacet.h"
 
 int material_from_row(material_t *m, const float *r) {
     for (int i = 0; i < MATERIAL_FLOATS; i++)
@@ -13,7 +14,8 @@ int material_from_row(material_t *m, const float *r) {
     for (int i = 0; i < n; i++) {
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
-        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_REFRACTION)) return -1;
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_MICROFACET_REFRACTION)) return -1;
+        if (!(l[7] >= 0.0f && l[7] <= (float)MF_FLAGS_ALL)) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
         lobe->type = (int32_t)l[0];
         /* Weights in [0, 1] keep every lobe energy-conserving (k_d + k_s <= 1
@@ -23,8 +25,12 @@ int material_from_row(material_t *m, const float *r) {
         lobe->exponent = fmaxf(l[4], 0.0f);
         lobe->ior = l[5] > 0.0f ? l[5] : 1.0f;
         lobe->texture = (int32_t)l[6];
-        if (lobe->type >= LOBE_MIRROR) m->flags |= MAT_HAS_DELTA;
-        if (lobe->type >= LOBE_DIELECTRIC) m->flags |= MAT_HAS_TRANSMISSION;
+        if (lobe_is_microfacet(lobe->type)) {
+            lobe->alpha = fminf(fmaxf(l[4], MF_ALPHA_MIN), 1.0f);
+            lobe->mf_flags = (int32_t)l[7];
+        }
+        if (lobe_is_delta(lobe->type)) m->flags |= MAT_HAS_DELTA;
+        if (lobe_transmits(lobe->type)) m->flags |= MAT_HAS_TRANSMISSION;
         if (lobe->texture >= 0) m->flags |= MAT_HAS_TEXTURE;
         if (visblack(lobe->color) && lobe->texture < 0) continue;
         m->lobe_count++;
@@ -42,7 +48,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
         if (colors) b->lobes[i].color = colors[i];
         b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
-        if (b->lobes[i].type < LOBE_MIRROR && b->select[i] > 0.0f) b->has_smooth = 1;
+        if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f) b->has_smooth = 1;
     }
     for (int i = 0; i < b->count; i++) b->select[i] = total > 0.0f ? b->select[i] / total : 0.0f;
 }
@@ -138,8 +144,9 @@ vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy)
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
         int type = b->lobes[i].type;
-        if (type == LOBE_LAMBERT ? diffuse : (type < LOBE_MIRROR && glossy))
-            f = vadd(f, lobe_eval(&b->lobes[i], wo, wi));
+        if (!(type == LOBE_LAMBERT ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
+        f = vadd(f, lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
+                                             : lobe_eval(&b->lobes[i], wo, wi));
     }
     return f;
 }
@@ -151,8 +158,10 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
     float p = 0.0f;
     for (int i = 0; i < b->count; i++)
-        if (b->lobes[i].type < LOBE_MIRROR && b->select[i] > 0.0f)
-            p += b->select[i] * lobe_pdf(&b->lobes[i], wo, wi);
+        if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f)
+            p += b->select[i] * (lobe_is_microfacet(b->lobes[i].type)
+                                     ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
+                                     : lobe_pdf(&b->lobes[i], wo, wi));
     return p;
 }
 
@@ -220,6 +229,11 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         s->weight = vscale(l->color, w);
         return isfinite(w);
     }
+    case LOBE_MICROFACET:
+    case LOBE_MICROFACET_GLASS:
+    case LOBE_MICROFACET_REFRACTION:
+        if (!microfacet_sample(l, wo, u1, u2, b->entering, &s->wi)) return 0;
+        break;
     default:
         return 0;
     }
@@ -227,6 +241,6 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
      * the mixture whichever lobe drew the direction. */
     s->pdf = bsdf_pdf(b, wo, s->wi);
     if (!(s->pdf > 0.0f)) return 0;
-    s->weight = vscale(bsdf_eval(b, wo, s->wi), s->wi.z / s->pdf);
+    s->weight = vscale(bsdf_eval(b, wo, s->wi), fabsf(s->wi.z) / s->pdf);
     return 1;
 }

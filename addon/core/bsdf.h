@@ -11,7 +11,7 @@
 #include "kmath.h"
 
 #define MAX_LOBES 4
-#define LOBE_FLOATS 8      /* type, r, g, b, exponent, ior, texture, 0 */
+#define LOBE_FLOATS 8      /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags */
 #define MATERIAL_FLOATS (4 + MAX_LOBES * LOBE_FLOATS)  /* emission rgb, lobe count, lobes */
 
 enum {
@@ -20,8 +20,20 @@ enum {
     LOBE_BLINN = 3,        /* modified Blinn-Phong specular lobe, half-vector sampled */
     LOBE_MIRROR = 4,       /* perfect mirror: a Dirac lobe (thesis 2.5.1) */
     LOBE_DIELECTRIC = 5,   /* smooth glass: exact Fresnel picks reflection or refraction */
-    LOBE_REFRACTION = 6    /* Blender's Refraction BSDF: refraction only */
+    LOBE_REFRACTION = 6,   /* Blender's Refraction BSDF: refraction only */
+    LOBE_MICROFACET = 7,   /* GGX / Beckmann reflection (microfacet.h) */
+    LOBE_MICROFACET_GLASS = 8,       /* rough dielectric: reflection and refraction */
+    LOBE_MICROFACET_REFRACTION = 9   /* rough Refraction BSDF */
 };
+
+static inline int lobe_is_delta(int type) {
+    return type == LOBE_MIRROR || type == LOBE_DIELECTRIC || type == LOBE_REFRACTION;
+}
+static inline int lobe_is_microfacet(int type) { return type >= LOBE_MICROFACET; }
+static inline int lobe_transmits(int type) {
+    return type == LOBE_DIELECTRIC || type == LOBE_REFRACTION || type == LOBE_MICROFACET_GLASS ||
+           type == LOBE_MICROFACET_REFRACTION;
+}
 
 typedef struct {
     int32_t type;
@@ -29,6 +41,8 @@ typedef struct {
     vec3 color;            /* reflectance / tint, the lobe's mix weight folded in */
     float exponent;        /* Phong and Blinn-Phong n */
     float ior;             /* dielectric index of refraction (inside / outside) */
+    float alpha;           /* microfacet roughness, Cycles' roughness^2 */
+    int32_t mf_flags;      /* MF_* of microfacet.h */
 } lobe_t;
 
 #define MAT_HAS_DELTA 1        /* a mirror or dielectric lobe */

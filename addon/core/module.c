@@ -5,6 +5,7 @@
 #include <stdlib.h>
 
 #include "binding.h"
+#include "microfacet.h"
 
 /* ---- buffers ----------------------------------------------------------- */
 
@@ -785,6 +786,16 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "LOBE_BLINN", LOBE_BLINN) || PyModule_AddIntConstant(m, "LOBE_MIRROR", LOBE_MIRROR) ||
         PyModule_AddIntConstant(m, "LOBE_DIELECTRIC", LOBE_DIELECTRIC) ||
         PyModule_AddIntConstant(m, "LOBE_REFRACTION", LOBE_REFRACTION)) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    /* The microfacet lobes and their flags (microfacet.h). */
+    if (PyModule_AddIntConstant(m, "LOBE_MICROFACET", LOBE_MICROFACET) ||
+        PyModule_AddIntConstant(m, "LOBE_MICROFACET_GLASS", LOBE_MICROFACET_GLASS) ||
+        PyModule_AddIntConstant(m, "LOBE_MICROFACET_REFRACTION", LOBE_MICROFACET_REFRACTION) ||
+        PyModule_AddIntConstant(m, "MF_BECKMANN", MF_BECKMANN) ||
+        PyModule_AddIntConstant(m, "MF_MULTISCATTER", MF_MULTISCATTER) ||
+        PyModule_AddIntConstant(m, "MF_FRESNEL_SCHLICK", MF_FRESNEL_SCHLICK)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -1,0 +1,239 @@
+#include "microfacet.h"
+#include "microfacet_tables.h"
+
+static inline float sqr(float x) { return x * x; }
+
+/* tan^2 theta of a direction, finite for z != 0. */
+static inline float tan2(vec3 w) { return (w.x * w.x + w.y * w.y) / (w.z * w.z); }
+
+/* D(h), h.z > 0. GGX as x^2 + y^2 + alpha^2 z^2 = 1 + (alpha^2 - 1) z^2 for
+ * a unit h, which keeps its digits at the peak where z rounds to 1. */
+static float mf_D(float alpha, int beckmann, vec3 h) {
+    if (h.z <= 0.0f) return 0.0f;
+    float a2 = alpha * alpha, z2 = h.z * h.z;
+    if (beckmann) return expf(-tan2(h) / a2) / (K_PI * a2 * z2 * z2);
+    float d = h.x * h.x + h.y * h.y + a2 * z2;
+    return a2 / (K_PI * d * d);
+}
+
+/* Smith Lambda (Heitz 2014, "Understanding the Masking-Shadowing Function",
+ * eqs. 72 and 69): exact for both distributions. */
+static float mf_lambda(float alpha, int beckmann, vec3 w) {
+    if (w.x == 0.0f && w.y == 0.0f) return 0.0f;
+    float t2 = tan2(w);
+    if (!beckmann) return 0.5f * (sqrtf(1.0f + alpha * alpha * t2) - 1.0f);
+    float a = 1.0f / (alpha * sqrtf(t2));
+    if (a > 9.0f) return 0.0f;  /* erfc(a) and exp(-a^2) below float resolution */
+    return 0.5f * (-erfcf(a) + expf(-a * a) / (a * 1.7724538509f));
+}
+
+static inline float mf_G1(float alpha, int beckmann, vec3 w) {
+    return 1.0f / (1.0f + mf_lambda(alpha, beckmann, w));
+}
+
+/* Height-correlated masking-shadowing G2 = 1 / (1 + Lambda_o + Lambda_i)
+ * (Heitz 2014, eq. 99), as Cycles' bsdf_G. */
+static inline float mf_G2(float alpha, int beckmann, vec3 wo, vec3 wi) {
+    return 1.0f / (1.0f + mf_lambda(alpha, beckmann, wo) + mf_lambda(alpha, beckmann, wi));
+}
+
+/* Density of the sampled microfacet normal h: GGX's visible normals
+ * D_wo(h) = G1(wo) max(0, wo.h) D(h) / wo.z (Heitz 2018), Beckmann's
+ * D(h) h.z (Walter 2007, eq. 24-26). */
+static float mf_h_pdf(float alpha, int beckmann, vec3 wo, vec3 h) {
+    float d = mf_D(alpha, beckmann, h);
+    if (beckmann) return d * h.z;
+    float wo_h = vdot(wo, h);
+    return wo_h > 0.0f ? mf_G1(alpha, 0, wo) * wo_h * d / wo.z : 0.0f;
+}
+
+/* GGX visible normals by Dupuy & Benyoub 2023, "Sampling Visible GGX Normals
+ * with Spherical Caps": in the stretched (alpha = 1) configuration the
+ * visible normals are wo + a uniform point of the spherical cap z >= -wo.z. */
+static vec3 sample_ggx_vndf(float alpha, vec3 wo, float u1, float u2) {
+    vec3 v = vnorm(v3(alpha * wo.x, alpha * wo.y, wo.z));
+    float phi = 2.0f * K_PI * u1;
+    float z = (1.0f - u2) * (1.0f + v.z) - v.z;
+    float s = sqrtf(fmaxf(0.0f, 1.0f - z * z));
+    vec3 h = v3(s * cosf(phi) + v.x, s * sinf(phi) + v.y, z + v.z);
+    return vnorm(v3(alpha * h.x, alpha * h.y, fmaxf(h.z, 0.0f)));
+}
+
+/* Beckmann normals by D(h) cos theta_h: tan^2 theta = -alpha^2 log(1 - u). */
+static vec3 sample_beckmann(float alpha, float u1, float u2) {
+    float t2 = -alpha * alpha * logf(fmaxf(1.0f - u1, 1e-38f));
+    float c = 1.0f / sqrtf(1.0f + t2), s = sqrtf(t2) * c;  /* not sqrt(1 - c^2): small t2 */
+    float phi = 2.0f * K_PI * u2;
+    return v3(s * cosf(phi), s * sinf(phi), c);
+}
+
+static inline vec3 sample_h(const lobe_t *l, vec3 wo, float u1, float u2) {
+    return (l->mf_flags & MF_BECKMANN) ? sample_beckmann(l->alpha, u1, u2) : sample_ggx_vndf(l->alpha, wo, u1, u2);
+}
+
+/* ---- Multiscatter GGX ------------------------------------------------- */
+
+/* Bilinear lookup on the 32 x 32 grid of microfacet_tables.h (nodes at
+ * i / 31 in both roughness and mu). */
+static float table_2d(const float t[MF_TABLE_N][MF_TABLE_N], float r, float mu) {
+    float x = fminf(fmaxf(r, 0.0f), 1.0f) * (MF_TABLE_N - 1);
+    float y = fminf(fmaxf(mu, 0.0f), 1.0f) * (MF_TABLE_N - 1);
+    int i = (int)x, j = (int)y;
+    if (i > MF_TABLE_N - 2) i = MF_TABLE_N - 2;
+    if (j > MF_TABLE_N - 2) j = MF_TABLE_N - 2;
+    float fx = x - (float)i, fy = y - (float)j;
+    float a = t[i][j] + (t[i][j + 1] - t[i][j]) * fy;
+    float b = t[i + 1][j] + (t[i + 1][j + 1] - t[i + 1][j]) * fy;
+    return a + (b - a) * fx;
+}
+
+float microfacet_ggx_E(float r, float mu) { return table_2d(mf_ggx_E, r, mu); }
+
+float microfacet_ggx_Eavg(float r) {
+    float x = fminf(fmaxf(r, 0.0f), 1.0f) * (MF_TABLE_N - 1);
+    int i = (int)x;
+    if (i > MF_TABLE_N - 2) i = MF_TABLE_N - 2;
+    return mf_ggx_Eavg[i] + (mf_ggx_Eavg[i + 1] - mf_ggx_Eavg[i]) * (x - (float)i);
+}
+
+/* Cycles' microfacet_ggx_preserve_energy: the single-scatter lobe times
+ * 1 + Fms (1 - E) / E, E the single-scatter albedo at wo, Fms the
+ * multiple-bounce Fresnel of Kulla & Conty 2017 (appendix) from the
+ * lobe's average Fresnel Fss. A white lobe's albedo is then 1 at every wo. */
+static vec3 multiscatter_factor(const lobe_t *l, float mu) {
+    float r = sqrtf(l->alpha);
+    float E = microfacet_ggx_E(r, mu), E_avg = microfacet_ggx_Eavg(r);
+    float missing = (1.0f - E) / E;
+    vec3 c = l->color, fss = c;
+    /* Schlick's average over the hemisphere: F0 + (1 - F0) / 21. */
+    if (l->mf_flags & MF_FRESNEL_SCHLICK) fss = vadd(c, vscale(vsub(v3(1, 1, 1), c), 1.0f / 21.0f));
+    vec3 out;
+    float *o = &out.x;
+    const float *f = &fss.x;
+    for (int k = 0; k < 3; k++) {
+        float fk = fminf(fmaxf(f[k], 0.0f), 1.0f);
+        float fms = fk * E_avg / (1.0f - fk * (1.0f - E_avg));
+        o[k] = 1.0f + fms * missing;
+    }
+    return out;
+}
+
+/* ---- reflection ------------------------------------------------------- */
+
+static vec3 reflection_fresnel(const lobe_t *l, float wo_h) {
+    if (!(l->mf_flags & MF_FRESNEL_SCHLICK)) return l->color;
+    float s = 1.0f - fminf(fmaxf(wo_h, 0.0f), 1.0f), s2 = s * s;
+    return vadd(l->color, vscale(vsub(v3(1, 1, 1), l->color), s2 * s2 * s));
+}
+
+/* Glass picks reflection or refraction by the macro-surface Fresnel at wo,
+ * as the smooth glass does, kept within [0.125, 0.875] (the clamp of
+ * Cycles' glass sampling): rough glass refracts also where the smooth one
+ * reflects totally, and the choice must not depend on h, which is drawn
+ * after it from the same two numbers. */
+static inline float glass_reflect_prob(const lobe_t *l, vec3 wo, float eta) {
+    if (l->type == LOBE_MICROFACET_REFRACTION) return 0.0f;
+    return fminf(fmaxf(fresnel_dielectric(wo.z, eta), 0.125f), 0.875f);
+}
+
+static inline float lobe_eta(const lobe_t *l, int entering) {
+    return entering ? l->ior : 1.0f / l->ior;
+}
+
+/* The microfacet normal of a refraction wo -> wi (Walter eq. 16), on wo's
+ * side, or 0 if there is none (wo.h and wi.h must have opposite signs). */
+static int refraction_half(vec3 wo, vec3 wi, float eta, vec3 *h) {
+    vec3 v = vadd(wo, vscale(wi, eta));
+    float len2 = vdot(v, v);
+    if (!(len2 > 0.0f)) return 0;
+    v = vscale(v, 1.0f / sqrtf(len2));
+    if (v.z < 0.0f) v = vneg(v);
+    if (!(vdot(wo, v) > 0.0f && vdot(wi, v) < 0.0f)) return 0;
+    *h = v;
+    return 1;
+}
+
+vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
+    vec3 zero = v3(0, 0, 0);
+    if (wo.z <= 0.0f || wi.z == 0.0f) return zero;
+    float alpha = l->alpha;
+    int beck = l->mf_flags & MF_BECKMANN;
+    if (l->type == LOBE_MICROFACET) {
+        if (wi.z < 0.0f) return zero;
+        vec3 h = vnorm(vadd(wo, wi));
+        float v = mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z);
+        vec3 f = vscale(reflection_fresnel(l, vdot(wo, h)), v);
+        if (l->mf_flags & MF_MULTISCATTER) f = vmul(f, multiscatter_factor(l, wo.z));
+        return f;
+    }
+    float eta = lobe_eta(l, entering);
+    if (wi.z > 0.0f) {
+        if (l->type == LOBE_MICROFACET_REFRACTION) return zero;
+        vec3 h = vnorm(vadd(wo, wi));
+        float F = fresnel_dielectric(vdot(wo, h), eta);
+        return vscale(l->color, F * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z));
+    }
+    vec3 h;
+    if (!refraction_half(wo, wi, eta, &h)) return zero;
+    float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
+    /* The Refraction BSDF transmits without Fresnel, as the smooth one. */
+    float T = l->type == LOBE_MICROFACET_REFRACTION ? 1.0f : 1.0f - fresnel_dielectric(wo_h, eta);
+    /* Walter eq. 21 for radiance with wo on the side of index 1 and wi on
+     * that of eta: its 1 / eta^2 compression is the smooth glass's. */
+    float denom = wo_h + eta * wi_h;
+    float v = T * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * wo_h * -wi_h / (wo.z * -wi.z * denom * denom);
+    return isfinite(v) ? vscale(l->color, v) : zero;
+}
+
+float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
+    if (wo.z <= 0.0f || wi.z == 0.0f) return 0.0f;
+    float alpha = l->alpha;
+    int beck = l->mf_flags & MF_BECKMANN;
+    float eta = lobe_eta(l, entering);
+    float p_r = l->type == LOBE_MICROFACET ? 1.0f : glass_reflect_prob(l, wo, eta);
+    if (wi.z > 0.0f) {
+        if (p_r == 0.0f) return 0.0f;
+        vec3 h = vnorm(vadd(wo, wi));
+        float wo_h = vdot(wo, h);
+        if (wo_h <= 0.0f) return 0.0f;
+        /* dh / dwi = 1 / (4 wo.h) (Walter eq. 14). */
+        return p_r * mf_h_pdf(alpha, beck, wo, h) / (4.0f * wo_h);
+    }
+    if (l->type == LOBE_MICROFACET) return 0.0f;
+    vec3 h;
+    if (!refraction_half(wo, wi, eta, &h)) return 0.0f;
+    float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
+    float denom = wo_h + eta * wi_h;
+    /* dh / dwi = eta^2 |wi.h| / (wo.h + eta wi.h)^2 (Walter eq. 17). */
+    float p = (1.0f - p_r) * mf_h_pdf(alpha, beck, wo, h) * eta * eta * -wi_h / (denom * denom);
+    return isfinite(p) ? p : 0.0f;
+}
+
+int microfacet_sample(const lobe_t *l, vec3 wo, float u1, float u2, int entering, vec3 *wi) {
+    if (wo.z <= 0.0f) return 0;
+    float eta = lobe_eta(l, entering);
+    int refract = 0;
+    if (l->type != LOBE_MICROFACET) {
+        float p_r = glass_reflect_prob(l, wo, eta);
+        if (u1 < p_r) {
+            u1 = u1 / p_r;
+        } else {
+            refract = 1;
+            u1 = (u1 - p_r) / (1.0f - p_r);
+        }
+        u1 = fminf(u1, 0x1.fffffep-1f);
+    }
+    vec3 h = sample_h(l, wo, u1, u2);
+    float wo_h = vdot(wo, h);
+    if (!(wo_h > 0.0f)) return 0;
+    if (!refract) {
+        *wi = vsub(vscale(h, 2.0f * wo_h), wo);
+        return wi->z > 0.0f;
+    }
+    /* Snell about h: cos^2 theta_t eta^2 = eta^2 - 1 + (wo.h)^2. */
+    float c2 = (eta * eta - 1.0f) + wo_h * wo_h;
+    if (c2 <= 0.0f) return 0;  /* total internal reflection at this microfacet */
+    float cos_t = sqrtf(c2) / eta;
+    *wi = vnorm(vadd(vscale(wo, -1.0f / eta), vscale(h, wo_h / eta - cos_t)));
+    return wi->z < 0.0f;
+}
