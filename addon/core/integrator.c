@@ -115,7 +115,23 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
 }
 
 /* The BSDF at s, image textures resolved into the lobes' colours. */
-static void surface_bsdf(const scene_t *sc, const surface_t *s, bsdf_t *b) {
+static void surface_bsdf(const scene_t *sc, const surface_t *s, vec3 wo, bsdf_t *b) {
+    /* A material whose node graph varies over the surface runs its shader
+     * program (svm.h) into the lobes' colours and roughness. */
+    int32_t material = (int32_t)(s->mat - sc->materials);
+    if (svm_program_of(&sc->svm, material) >= 0) {
+        material_t m = *s->mat;
+        vec3 colors[MAX_LOBES];
+        for (int i = 0; i < m.lobe_count; i++) {
+            const lobe_t *l = &m.lobes[i];
+            colors[i] = l->texture >= 0 && l->texture < sc->texture_count
+                            ? vmul(l->color, image_bilinear(&sc->textures[l->texture], s->u, s->v)) : l->color;
+        }
+        svm_hit_t hit = {{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
+        svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors);
+        bsdf_init(b, &m, colors, s->entering);
+        return;
+    }
     if (!(s->mat->flags & MAT_HAS_TEXTURE)) {
         bsdf_init(b, s->mat, NULL, s->entering);
         return;
@@ -554,7 +570,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             fh->normal = s.ns;
         }
         bsdf_t b;
-        surface_bsdf(sc, &s, &b);
+        surface_bsdf(sc, &s, vneg(ray.d), &b);
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
         frame f = frame_from_normal(s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));

@@ -57,6 +57,8 @@ static void scene_free(scene_t *sc) {
     free(sc->uvs);
     for (int32_t i = 0; i < sc->texture_count; i++) free(sc->textures[i].rgb);
     free(sc->textures);
+    free(sc->svm.code);
+    free(sc->svm.offset);
     free(sc->caustic_targets);
     environment_free(&sc->env);
     light_set_free(&sc->lights);
@@ -450,6 +452,41 @@ static int scene_build_lights(scene_t *sc) {
     return 0;
 }
 
+/* programs: (offsets, code), int32 buffers: per material the first word of
+ * its shader program in code, or -1 (svm.h). Validated here once, so the
+ * interpreter needs no bounds checks. */
+static int scene_add_programs(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    PyObject *off = NULL, *code = NULL;
+    if (!PyArg_ParseTuple(o, "OO", &off, &code)) return -1;
+    buffer_spec spec[2] = {{off, "programs offsets", 'i', 0}, {code, "programs code", 'i', 0}};
+    Py_buffer views[2];
+    Py_ssize_t n[2];
+    if (get_buffers(spec, 2, views, n)) return -1;
+    const char *why = NULL;
+    int rc = -1;
+    if (n[0] > sc->material_count) {
+        PyErr_SetString(PyExc_ValueError, "programs: more offsets than materials");
+    } else if (svm_validate(views[1].buf, n[1], views[0].buf, (int32_t)n[0], &why)) {
+        PyErr_Format(PyExc_ValueError, "programs: %s", why);
+    } else {
+        sc->svm.offset = malloc(sizeof(int32_t) * (size_t)(n[0] > 0 ? n[0] : 1));
+        sc->svm.code = malloc(sizeof(int32_t) * (size_t)(n[1] > 0 ? n[1] : 1));
+        if (!sc->svm.offset || !sc->svm.code) {
+            PyErr_NoMemory();
+        } else {
+            memcpy(sc->svm.offset, views[0].buf, sizeof(int32_t) * (size_t)n[0]);
+            memcpy(sc->svm.code, views[1].buf, sizeof(int32_t) * (size_t)n[1]);
+            sc->svm.count = (int32_t)n[0];
+            sc->svm.code_len = n[1];
+            *bytes += (int64_t)sizeof(int32_t) * (n[0] + n[1]);
+            rc = 0;
+        }
+    }
+    release_buffers(views, 2);
+    return rc;
+}
+
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
@@ -457,7 +494,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", NULL};
+                             "world_hidden", "programs", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -468,11 +505,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOI", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_prog = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_prog))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -546,6 +584,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     if (self->scene && (scene_add_textures(self->scene, o_tex, &self->bytes) || scene_add_environment(self->scene, o_env, &self->bytes) ||
                         scene_add_caustic_targets(self->scene, o_ct) ||
                         scene_add_instances(self->scene, o_meshes, o_im, o_ix, &self->bytes) ||
+                        scene_add_programs(self->scene, o_prog, &self->bytes) ||
                         scene_build_lights(self->scene))) {
         scene_free(self->scene);
         self->scene = NULL;

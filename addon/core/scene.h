@@ -12,6 +12,7 @@
 #include "environment.h"
 #include "instance.h"
 #include "lights.h"
+#include "svm.h"
 
 typedef struct {
     int32_t shadow_rays;   /* the thesis's n, shadow rays per hit; 0 = BSDF sampling only */
@@ -52,6 +53,7 @@ typedef struct {
     int32_t material_count;
     image_t *textures;
     int32_t texture_count;
+    svm_set_t svm;         /* shader programs of the materials whose graphs vary (svm.h) */
     light_set_t lights;
     environment_t env;
     float env_select;      /* probability a shadow ray samples the environment */

@@ -1,0 +1,563 @@
+#include "svm.h"
+
+/* Operand kinds of each opcode, one letter an operand word: 'i' an
+ * immediate int, 's' a scalar register, 'v' a vec3 (three registers), 't'
+ * a Color Ramp table (4 SVM_RAMP_SIZE float words). */
+static const char *const op_operands[SVM_OP_COUNT] = {
+    [SVM_END] = "",
+    [SVM_INPUT] = "iv",
+    [SVM_MATH] = "issss",
+    [SVM_VECTOR_MATH] = "ivsvvvs",
+    [SVM_MIX_FLOAT] = "issss",
+    [SVM_MIX_VECTOR] = "ivsvv",
+    [SVM_MIX_VECTOR_NU] = "ivvvv",
+    [SVM_MIX_COLOR] = "iiivsvv",
+    [SVM_MAP_RANGE] = "iisssssss",
+    [SVM_CLAMP] = "issss",
+    [SVM_RAMP] = "ivsst",
+    [SVM_INVERT] = "vsv",
+    [SVM_RGB_TO_BW] = "sv",
+    [SVM_AVERAGE] = "sv",
+    [SVM_COMBINE] = "vsss",
+    [SVM_MAPPING] = "ivvvvv",
+    [SVM_CHECKER] = "vsvvvs",
+    [SVM_GRADIENT] = "isv",
+    [SVM_IMAGE] = "ivv",
+    [SVM_FRESNEL] = "ssv",
+    [SVM_LAYER_WEIGHT] = "sssv",
+};
+
+static int validate_one(const int32_t *p, int64_t avail, const char **why) {
+    if (avail < SVM_HEADER) { *why = "program header past the end"; return -1; }
+    int32_t nregs = p[0], nconst = p[1], len = p[2];
+    if (nregs < 0 || nregs > SVM_MAX_REGS || nconst < 0 || nconst > nregs || len < 1 ||
+        (int64_t)SVM_HEADER + nconst + len > avail) {
+        *why = "program sizes out of range";
+        return -1;
+    }
+    for (int i = 0; i < MAX_LOBES; i++) {
+        int32_t c = p[3 + 2 * i], r = p[4 + 2 * i];
+        if (c < -1 || c > nregs - 3 || r < -1 || r > nregs - 1) { *why = "lobe register out of range"; return -1; }
+    }
+    const int32_t *code = p + SVM_HEADER + nconst;
+    int32_t pc = 0;
+    for (;;) {
+        if (pc >= len) { *why = "program without an end"; return -1; }
+        int32_t op = code[pc++];
+        if (op < 0 || op >= SVM_OP_COUNT || !op_operands[op]) { *why = "unknown opcode"; return -1; }
+        if (op == SVM_END) return 0;
+        for (const char *k = op_operands[op]; *k; k++) {
+            if (*k == 't') {
+                if (len - pc < 4 * SVM_RAMP_SIZE) { *why = "ramp table past the end"; return -1; }
+                pc += 4 * SVM_RAMP_SIZE;
+                continue;
+            }
+            if (pc >= len) { *why = "operands past the end"; return -1; }
+            int32_t a = code[pc++];
+            if ((*k == 's' && (a < 0 || a >= nregs)) || (*k == 'v' && (a < 0 || a > nregs - 3))) {
+                *why = "register out of range";
+                return -1;
+            }
+        }
+    }
+}
+
+int svm_validate(const int32_t *code, int64_t len, const int32_t *offset, int32_t count, const char **why) {
+    for (int32_t m = 0; m < count; m++) {
+        if (offset[m] < 0) continue;
+        if (offset[m] >= len) { *why = "program offset past the code"; return -1; }
+        if (validate_one(code + offset[m], len - offset[m], why)) return -1;
+    }
+    return 0;
+}
+
+/* ---- the nodes' maths (Blender's node definitions; Cycles' svm_math,
+ * svm_vector_math, svm_mix, svm_map_range, svm_mapping, svm_checker) ---- */
+
+static inline float safe_div(float a, float b) { return b != 0.0f ? a / b : 0.0f; }
+static inline float safe_mod(float a, float b) { return b != 0.0f ? fmodf(a, b) : 0.0f; }
+static inline float fract(float a) { return a - floorf(a); }
+static inline float clamp01(float a) { return fminf(fmaxf(a, 0.0f), 1.0f); }
+static inline float lerpf(float a, float b, float t) { return a + (b - a) * t; }
+
+/* Wraps value into [min, max), both ways round. */
+static inline float wrapf(float value, float max, float min) {
+    float range = max - min;
+    return range != 0.0f ? value - range * floorf((value - min) / range) : min;
+}
+static inline float pingpongf(float a, float b) {
+    return b != 0.0f ? fabsf(fract((a - b) / (2.0f * b)) * 2.0f * b - b) : 0.0f;
+}
+/* Polynomial smooth minimum of distance c (Inigo Quilez). */
+static inline float smoothminf(float a, float b, float c) {
+    if (c == 0.0f) return fminf(a, b);
+    float h = fmaxf(c - fabsf(a - b), 0.0f) / c;
+    return fminf(a, b) - h * h * h * c * (1.0f / 6.0f);
+}
+
+/* ShaderNodeMath's operations, in shader_graph.MATH_OPS's order. */
+enum {
+    M_ADD, M_SUBTRACT, M_MULTIPLY, M_DIVIDE, M_MULTIPLY_ADD, M_POWER, M_LOGARITHM, M_SQRT, M_INVERSE_SQRT,
+    M_ABSOLUTE, M_EXPONENT, M_MINIMUM, M_MAXIMUM, M_LESS_THAN, M_GREATER_THAN, M_SIGN, M_COMPARE,
+    M_SMOOTH_MIN, M_SMOOTH_MAX, M_ROUND, M_FLOOR, M_CEIL, M_TRUNC, M_FRACT, M_MODULO, M_FLOORED_MODULO,
+    M_WRAP, M_SNAP, M_PINGPONG, M_SINE, M_COSINE, M_TANGENT, M_ARCSINE, M_ARCCOSINE, M_ARCTANGENT,
+    M_ARCTAN2, M_SINH, M_COSH, M_TANH, M_RADIANS, M_DEGREES
+};
+
+static float math_op(int32_t op, float a, float b, float c) {
+    switch (op) {
+    case M_ADD: return a + b;
+    case M_SUBTRACT: return a - b;
+    case M_MULTIPLY: return a * b;
+    case M_DIVIDE: return safe_div(a, b);
+    case M_MULTIPLY_ADD: return a * b + c;
+    case M_POWER:
+        /* A negative base only to an integer power (Cycles' safe_powf). */
+        if (a < 0.0f && b != floorf(b)) return 0.0f;
+        return powf(a, b);
+    case M_LOGARITHM: return (a > 0.0f && b > 0.0f) ? safe_div(logf(a), logf(b)) : 0.0f;
+    case M_SQRT: return a > 0.0f ? sqrtf(a) : 0.0f;
+    case M_INVERSE_SQRT: return a > 0.0f ? 1.0f / sqrtf(a) : 0.0f;
+    case M_ABSOLUTE: return fabsf(a);
+    case M_EXPONENT: return expf(a);
+    case M_MINIMUM: return fminf(a, b);
+    case M_MAXIMUM: return fmaxf(a, b);
+    case M_LESS_THAN: return a < b ? 1.0f : 0.0f;
+    case M_GREATER_THAN: return a > b ? 1.0f : 0.0f;
+    case M_SIGN: return a > 0.0f ? 1.0f : (a < 0.0f ? -1.0f : 0.0f);
+    case M_COMPARE: return (a == b || fabsf(a - b) <= fmaxf(c, 1.1920929e-7f)) ? 1.0f : 0.0f;
+    case M_SMOOTH_MIN: return smoothminf(a, b, c);
+    case M_SMOOTH_MAX: return -smoothminf(-a, -b, c);
+    case M_ROUND: return floorf(a + 0.5f);
+    case M_FLOOR: return floorf(a);
+    case M_CEIL: return ceilf(a);
+    case M_TRUNC: return a >= 0.0f ? floorf(a) : ceilf(a);
+    case M_FRACT: return a - floorf(a);
+    case M_MODULO: return safe_mod(a, b);
+    case M_FLOORED_MODULO: return b != 0.0f ? a - floorf(a / b) * b : 0.0f;
+    case M_WRAP: return wrapf(a, b, c);
+    case M_SNAP: return floorf(safe_div(a, b)) * b;
+    case M_PINGPONG: return pingpongf(a, b);
+    case M_SINE: return sinf(a);
+    case M_COSINE: return cosf(a);
+    case M_TANGENT: return tanf(a);
+    case M_ARCSINE: return asinf(fminf(fmaxf(a, -1.0f), 1.0f));
+    case M_ARCCOSINE: return acosf(fminf(fmaxf(a, -1.0f), 1.0f));
+    case M_ARCTANGENT: return atanf(a);
+    case M_ARCTAN2: return atan2f(a, b);
+    case M_SINH: return sinhf(a);
+    case M_COSH: return coshf(a);
+    case M_TANH: return tanhf(a);
+    case M_RADIANS: return a * (K_PI / 180.0f);
+    case M_DEGREES: return a * (180.0f / K_PI);
+    default: return 0.0f;
+    }
+}
+
+/* ShaderNodeVectorMath's operations, in shader_graph.VECTOR_MATH_OPS's order. */
+enum {
+    V_ADD, V_SUBTRACT, V_MULTIPLY, V_DIVIDE, V_MULTIPLY_ADD, V_CROSS_PRODUCT, V_PROJECT, V_REFLECT,
+    V_REFRACT, V_FACEFORWARD, V_DOT_PRODUCT, V_DISTANCE, V_LENGTH, V_SCALE, V_NORMALIZE, V_ABSOLUTE,
+    V_POWER, V_SIGN, V_MINIMUM, V_MAXIMUM, V_FLOOR, V_CEIL, V_FRACTION, V_MODULO, V_WRAP, V_SNAP,
+    V_SINE, V_COSINE, V_TANGENT
+};
+
+static inline vec3 safe_normalize(vec3 a) {
+    float l = vlen(a);
+    return l > 0.0f ? vscale(a, 1.0f / l) : v3(0, 0, 0);
+}
+static inline vec3 per_axis(float (*f)(float, float), vec3 a, vec3 b) {
+    return v3(f(a.x, b.x), f(a.y, b.y), f(a.z, b.z));
+}
+static float power_f(float a, float b) { return math_op(M_POWER, a, b, 0.0f); }
+static float sign_f(float a, float b) { (void)b; return math_op(M_SIGN, a, 0.0f, 0.0f); }
+static float floor_mod_f(float a, float b) { return math_op(M_MODULO, a, b, 0.0f); }
+static float snap_f(float a, float b) { return math_op(M_SNAP, a, b, 0.0f); }
+
+static void vector_math_op(int32_t op, vec3 a, vec3 b, vec3 c, float s, vec3 *out, float *value) {
+    *out = v3(0, 0, 0);
+    *value = 0.0f;
+    switch (op) {
+    case V_ADD: *out = vadd(a, b); break;
+    case V_SUBTRACT: *out = vsub(a, b); break;
+    case V_MULTIPLY: *out = vmul(a, b); break;
+    case V_DIVIDE: *out = v3(safe_div(a.x, b.x), safe_div(a.y, b.y), safe_div(a.z, b.z)); break;
+    case V_MULTIPLY_ADD: *out = vadd(vmul(a, b), c); break;
+    case V_CROSS_PRODUCT: *out = vcross(a, b); break;
+    case V_PROJECT: {
+        float bb = vdot(b, b);
+        *out = bb != 0.0f ? vscale(b, vdot(a, b) / bb) : v3(0, 0, 0);
+        break;
+    }
+    case V_REFLECT: {
+        vec3 n = safe_normalize(b);
+        *out = vsub(a, vscale(n, 2.0f * vdot(n, a)));
+        break;
+    }
+    case V_REFRACT: {
+        /* GLSL's refract(I, N, eta), the normal normalised. */
+        vec3 n = safe_normalize(b);
+        float d = vdot(n, a), k = 1.0f - s * s * (1.0f - d * d);
+        *out = k < 0.0f ? v3(0, 0, 0) : vsub(vscale(a, s), vscale(n, s * d + sqrtf(k)));
+        break;
+    }
+    case V_FACEFORWARD: *out = vdot(c, b) < 0.0f ? a : vneg(a); break;
+    case V_DOT_PRODUCT: *value = vdot(a, b); break;
+    case V_DISTANCE: *value = vlen(vsub(a, b)); break;
+    case V_LENGTH: *value = vlen(a); break;
+    case V_SCALE: *out = vscale(a, s); break;
+    case V_NORMALIZE: *out = safe_normalize(a); break;
+    case V_ABSOLUTE: *out = v3(fabsf(a.x), fabsf(a.y), fabsf(a.z)); break;
+    case V_POWER: *out = per_axis(power_f, a, b); break;
+    case V_SIGN: *out = per_axis(sign_f, a, b); break;
+    case V_MINIMUM: *out = vmin(a, b); break;
+    case V_MAXIMUM: *out = vmax(a, b); break;
+    case V_FLOOR: *out = v3(floorf(a.x), floorf(a.y), floorf(a.z)); break;
+    case V_CEIL: *out = v3(ceilf(a.x), ceilf(a.y), ceilf(a.z)); break;
+    case V_FRACTION: *out = v3(fract(a.x), fract(a.y), fract(a.z)); break;
+    case V_MODULO: *out = per_axis(floor_mod_f, a, b); break;
+    case V_WRAP: *out = v3(wrapf(a.x, b.x, c.x), wrapf(a.y, b.y, c.y), wrapf(a.z, b.z, c.z)); break;
+    case V_SNAP: *out = per_axis(snap_f, a, b); break;
+    case V_SINE: *out = v3(sinf(a.x), sinf(a.y), sinf(a.z)); break;
+    case V_COSINE: *out = v3(cosf(a.x), cosf(a.y), cosf(a.z)); break;
+    case V_TANGENT: *out = v3(tanf(a.x), tanf(a.y), tanf(a.z)); break;
+    default: break;
+    }
+}
+
+/* One channel of Blender's colour blend modes (ramp_blend), t the factor. */
+static float blend_channel(int32_t mode, float a, float b, float t) {
+    float tm = 1.0f - t;
+    switch (mode) {
+    case MIX_BLEND: return tm * a + t * b;
+    case MIX_ADD: return a + t * b;
+    case MIX_MULTIPLY: return a * (tm + t * b);
+    case MIX_SUBTRACT: return a - t * b;
+    case MIX_SCREEN: return 1.0f - (tm + t * (1.0f - b)) * (1.0f - a);
+    case MIX_OVERLAY:
+        return a < 0.5f ? a * (tm + 2.0f * t * b) : 1.0f - (tm + 2.0f * t * (1.0f - b)) * (1.0f - a);
+    case MIX_DIFFERENCE: return tm * a + t * fabsf(a - b);
+    case MIX_LIGHTEN: return tm * a + t * fmaxf(a, b);
+    case MIX_DARKEN: return tm * a + t * fminf(a, b);
+    case MIX_DIVIDE: return b != 0.0f ? tm * a + t * a / b : a;
+    case MIX_EXCLUSION: return fmaxf(tm * a + t * (a + b - 2.0f * a * b), 0.0f);
+    case MIX_SOFT_LIGHT: {
+        float screen = 1.0f - (1.0f - b) * (1.0f - a);
+        return tm * a + t * ((1.0f - a) * b * a + a * screen);
+    }
+    case MIX_LINEAR_LIGHT: return a + t * (2.0f * b - 1.0f);
+    default: return a;
+    }
+}
+
+static inline float smoothstepf(float e0, float e1, float x) {
+    if (x < e0) return 0.0f;
+    if (x >= e1) return 1.0f;
+    float t = (x - e0) / (e1 - e0);
+    return t * t * (3.0f - 2.0f * t);
+}
+static inline float smootherstepf(float e0, float e1, float x) {
+    float t = clamp01(safe_div(x - e0, e1 - e0));
+    return t * t * t * (t * (t * 6.0f - 15.0f) + 10.0f);
+}
+
+enum { MAP_LINEAR = 0, MAP_STEPPED, MAP_SMOOTHSTEP, MAP_SMOOTHERSTEP };
+
+static float map_range(int32_t type, int clamp, float v, float fmin, float fmax, float tmin, float tmax, float steps) {
+    float f;
+    switch (type) {
+    case MAP_STEPPED:
+        f = safe_div(v - fmin, fmax - fmin);
+        f = steps > 0.0f ? floorf(f * (steps + 1.0f)) / steps : 0.0f;
+        break;
+    case MAP_SMOOTHSTEP:
+        f = fmin > fmax ? 1.0f - smoothstepf(fmax, fmin, v) : smoothstepf(fmin, fmax, v);
+        break;
+    case MAP_SMOOTHERSTEP:
+        f = fmin > fmax ? 1.0f - smootherstepf(fmax, fmin, v) : smootherstepf(fmin, fmax, v);
+        break;
+    default:
+        f = safe_div(v - fmin, fmax - fmin);
+        break;
+    }
+    float r = tmin + f * (tmax - tmin);
+    if (clamp && (type == MAP_LINEAR || type == MAP_STEPPED))
+        r = tmin > tmax ? fminf(fmaxf(r, tmax), tmin) : fminf(fmaxf(r, tmin), tmax);
+    return r;
+}
+
+/* Blender's XYZ Euler rotation, R = Rz Ry Rx, applied to v (or its
+ * transpose, the inverse). */
+static vec3 euler_rotate(vec3 e, vec3 v, int inverse) {
+    float cx = cosf(e.x), sx = sinf(e.x), cy = cosf(e.y), sy = sinf(e.y), cz = cosf(e.z), sz = sinf(e.z);
+    vec3 r0 = v3(cy * cz, sy * sx * cz - cx * sz, sy * cx * cz + sx * sz);
+    vec3 r1 = v3(cy * sz, sy * sx * sz + cx * cz, sy * cx * sz - sx * cz);
+    vec3 r2 = v3(-sy, cy * sx, cy * cx);
+    if (!inverse) return v3(vdot(r0, v), vdot(r1, v), vdot(r2, v));
+    return vadd(vadd(vscale(r0, v.x), vscale(r1, v.y)), vscale(r2, v.z));
+}
+
+enum { MAPPING_POINT = 0, MAPPING_TEXTURE, MAPPING_VECTOR, MAPPING_NORMAL };
+
+static vec3 mapping(int32_t type, vec3 v, vec3 loc, vec3 rot, vec3 scale) {
+    switch (type) {
+    case MAPPING_TEXTURE: {
+        vec3 p = euler_rotate(rot, vsub(v, loc), 1);
+        return v3(safe_div(p.x, scale.x), safe_div(p.y, scale.y), safe_div(p.z, scale.z));
+    }
+    case MAPPING_VECTOR: return euler_rotate(rot, vmul(v, scale), 0);
+    case MAPPING_NORMAL:
+        return safe_normalize(euler_rotate(rot, v3(safe_div(v.x, scale.x), safe_div(v.y, scale.y), safe_div(v.z, scale.z)), 0));
+    default: return vadd(euler_rotate(rot, vmul(v, scale), 0), loc);
+    }
+}
+
+/* 1 on the cells whose integer coordinates' parities agree as Blender's
+ * checker draws them; the small bias keeps unit coordinates off the edge. */
+static float checker(vec3 p) {
+    float c[3] = {p.x, p.y, p.z};
+    int parity[3];
+    for (int i = 0; i < 3; i++) {
+        float f = floorf((c[i] + 1e-6f) * 0.999999f);
+        /* |floor| mod 2 without an int conversion of a huge float. */
+        parity[i] = isfinite(f) ? (int)fmodf(fabsf(f), 2.0f) : 0;
+    }
+    return ((parity[0] == parity[1]) == parity[2]) ? 1.0f : 0.0f;
+}
+
+enum { GRADIENT_LINEAR = 0, GRADIENT_QUADRATIC, GRADIENT_EASING, GRADIENT_DIAGONAL, GRADIENT_SPHERICAL,
+       GRADIENT_QUADRATIC_SPHERE, GRADIENT_RADIAL };
+
+static float gradient(int32_t type, vec3 p) {
+    float r;
+    switch (type) {
+    case GRADIENT_LINEAR: r = p.x; break;
+    case GRADIENT_QUADRATIC: r = fmaxf(p.x, 0.0f); r *= r; break;
+    case GRADIENT_EASING: { float t = clamp01(p.x); r = t * t * (3.0f - 2.0f * t); break; }
+    case GRADIENT_DIAGONAL: r = 0.5f * (p.x + p.y); break;
+    case GRADIENT_RADIAL: r = atan2f(p.y, p.x) / (2.0f * K_PI) + 0.5f; break;
+    default: {
+        /* The bias gives exactly 0 on a unit sphere whatever the rounding. */
+        float s = fmaxf(0.999999f - vlen(p), 0.0f);
+        r = type == GRADIENT_QUADRATIC_SPHERE ? s * s : s;
+        break;
+    }
+    }
+    return clamp01(r);
+}
+
+/* ---- the interpreter ---- */
+
+static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
+static inline void store3(float *r, int32_t i, vec3 v) { r[i] = v.x; r[i + 1] = v.y; r[i + 2] = v.z; }
+static inline float bits_float(int32_t w) { float f; memcpy(&f, &w, sizeof f); return f; }
+
+void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+             svm_result_t *out) {
+    float r[SVM_MAX_REGS];
+    int32_t nconst = p[1];
+    memcpy(r, p + SVM_HEADER, sizeof(float) * (size_t)nconst);
+    /* Registers the compiler writes before reading; zeroed so that no
+     * uninitialised float can leak into a result. */
+    memset(r + nconst, 0, sizeof(float) * (size_t)(p[0] - nconst));
+    const int32_t *c = p + SVM_HEADER + nconst;
+    for (;;) {
+        switch (*c++) {
+        case SVM_INPUT: {
+            int32_t which = c[0];
+            store3(r, c[1], which >= 0 && which < SVM_IN_COUNT ? hit->in[which] : v3(0, 0, 0));
+            c += 2;
+            break;
+        }
+        case SVM_MATH:
+            r[c[1]] = math_op(c[0], r[c[2]], r[c[3]], r[c[4]]);
+            c += 5;
+            break;
+        case SVM_VECTOR_MATH: {
+            vec3 v;
+            float f;
+            vector_math_op(c[0], load3(r, c[3]), load3(r, c[4]), load3(r, c[5]), r[c[6]], &v, &f);
+            store3(r, c[1], v);
+            r[c[2]] = f;
+            c += 7;
+            break;
+        }
+        case SVM_MIX_FLOAT: {
+            float t = c[0] ? clamp01(r[c[2]]) : r[c[2]];
+            r[c[1]] = lerpf(r[c[3]], r[c[4]], t);
+            c += 5;
+            break;
+        }
+        case SVM_MIX_VECTOR: {
+            float t = c[0] ? clamp01(r[c[2]]) : r[c[2]];
+            vec3 a = load3(r, c[3]), b = load3(r, c[4]);
+            store3(r, c[1], v3(lerpf(a.x, b.x, t), lerpf(a.y, b.y, t), lerpf(a.z, b.z, t)));
+            c += 5;
+            break;
+        }
+        case SVM_MIX_VECTOR_NU: {
+            vec3 t = load3(r, c[2]), a = load3(r, c[3]), b = load3(r, c[4]);
+            if (c[0]) t = v3(clamp01(t.x), clamp01(t.y), clamp01(t.z));
+            store3(r, c[1], v3(lerpf(a.x, b.x, t.x), lerpf(a.y, b.y, t.y), lerpf(a.z, b.z, t.z)));
+            c += 5;
+            break;
+        }
+        case SVM_MIX_COLOR: {
+            float t = c[1] ? clamp01(r[c[4]]) : r[c[4]];
+            vec3 a = load3(r, c[5]), b = load3(r, c[6]);
+            vec3 m = v3(blend_channel(c[0], a.x, b.x, t), blend_channel(c[0], a.y, b.y, t),
+                        blend_channel(c[0], a.z, b.z, t));
+            if (c[2]) m = v3(clamp01(m.x), clamp01(m.y), clamp01(m.z));
+            store3(r, c[3], m);
+            c += 7;
+            break;
+        }
+        case SVM_MAP_RANGE:
+            r[c[2]] = map_range(c[0], c[1], r[c[3]], r[c[4]], r[c[5]], r[c[6]], r[c[7]], r[c[8]]);
+            c += 9;
+            break;
+        case SVM_CLAMP: {
+            float lo = r[c[3]], hi = r[c[4]];
+            if (c[0] == 1 && lo > hi) { float t = lo; lo = hi; hi = t; }  /* Range: either order */
+            r[c[1]] = fminf(fmaxf(r[c[2]], lo), hi);
+            c += 5;
+            break;
+        }
+        case SVM_RAMP: {
+            /* Cycles' rgb_ramp_lookup over the table Blender's ramp evaluates. */
+            const int32_t *table = c + 4;
+            float f = clamp01(r[c[3]]);
+            if (!(f == f)) f = 0.0f;
+            f *= (float)(SVM_RAMP_SIZE - 1);
+            int i = (int)f;
+            if (i > SVM_RAMP_SIZE - 1) i = SVM_RAMP_SIZE - 1;
+            float t = f - (float)i, col[4];
+            for (int k = 0; k < 4; k++) {
+                col[k] = bits_float(table[4 * i + k]);
+                if (!c[0] && t > 0.0f) col[k] = (1.0f - t) * col[k] + t * bits_float(table[4 * (i + 1) + k]);
+            }
+            store3(r, c[1], v3(col[0], col[1], col[2]));
+            r[c[2]] = col[3];
+            c += 4 + 4 * SVM_RAMP_SIZE;
+            break;
+        }
+        case SVM_INVERT: {
+            float t = r[c[1]];
+            vec3 a = load3(r, c[2]);
+            store3(r, c[0], v3(lerpf(a.x, 1.0f - a.x, t), lerpf(a.y, 1.0f - a.y, t), lerpf(a.z, 1.0f - a.z, t)));
+            c += 3;
+            break;
+        }
+        case SVM_RGB_TO_BW:
+            r[c[0]] = vluminance(load3(r, c[1]));
+            c += 2;
+            break;
+        case SVM_AVERAGE: {
+            vec3 a = load3(r, c[1]);
+            r[c[0]] = (a.x + a.y + a.z) * (1.0f / 3.0f);
+            c += 2;
+            break;
+        }
+        case SVM_COMBINE:
+            store3(r, c[0], v3(r[c[1]], r[c[2]], r[c[3]]));
+            c += 4;
+            break;
+        case SVM_MAPPING:
+            store3(r, c[1], mapping(c[0], load3(r, c[2]), load3(r, c[3]), load3(r, c[4]), load3(r, c[5])));
+            c += 6;
+            break;
+        case SVM_CHECKER: {
+            float f = checker(vscale(load3(r, c[2]), r[c[5]]));
+            store3(r, c[0], f == 1.0f ? load3(r, c[3]) : load3(r, c[4]));
+            r[c[1]] = f;
+            c += 6;
+            break;
+        }
+        case SVM_GRADIENT:
+            r[c[1]] = gradient(c[0], load3(r, c[2]));
+            c += 3;
+            break;
+        case SVM_IMAGE: {
+            vec3 uv = load3(r, c[2]);
+            vec3 col = c[0] >= 0 && c[0] < texture_count ? image_bilinear(&textures[c[0]], uv.x, uv.y)
+                                                       : v3(1.0f, 0.0f, 1.0f);  /* Cycles' missing-image pink */
+            store3(r, c[1], col);
+            c += 3;
+            break;
+        }
+        case SVM_FRESNEL: {
+            /* Blender's Fresnel node: exact dielectric Fresnel of the
+             * incoming direction against the normal, eta inverted on a back
+             * face (Cycles' svm_node_fresnel). */
+            float eta = fmaxf(r[c[1]], 1e-5f);
+            if (hit->in[SVM_IN_BACKFACING].x != 0.0f) eta = 1.0f / eta;
+            float cos_i = vdot(hit->in[SVM_IN_INCOMING], load3(r, c[2]));
+            r[c[0]] = fresnel_dielectric(fminf(fabsf(cos_i), 1.0f), eta);
+            c += 3;
+            break;
+        }
+        case SVM_LAYER_WEIGHT: {
+            float blend = r[c[2]];
+            vec3 n = load3(r, c[3]);
+            float cos_i = vdot(hit->in[SVM_IN_INCOMING], n);
+            float eta = fmaxf(1.0f - blend, 1e-5f);
+            if (hit->in[SVM_IN_BACKFACING].x == 0.0f) eta = 1.0f / eta;
+            r[c[0]] = fresnel_dielectric(fminf(fabsf(cos_i), 1.0f), eta);
+            float facing = fabsf(cos_i);
+            if (blend != 0.5f) {
+                float b = fminf(fmaxf(blend, 0.0f), 1.0f - 1e-5f);
+                b = b < 0.5f ? 2.0f * b : 0.5f / (1.0f - b);
+                facing = powf(facing, b);
+            }
+            r[c[1]] = 1.0f - facing;
+            c += 4;
+            break;
+        }
+        default: /* SVM_END; validation admits no other word here */
+            goto done;
+        }
+    }
+done:
+    for (int i = 0; i < MAX_LOBES; i++) {
+        int32_t cr = p[3 + 2 * i], rr = p[4 + 2 * i];
+        out->has_color[i] = cr >= 0;
+        out->has_roughness[i] = rr >= 0;
+        if (cr >= 0) {
+            vec3 col = load3(r, cr);
+            /* Colours are reflectances: finite and not negative. */
+            out->color[i] = v3(isfinite(col.x) ? fmaxf(col.x, 0.0f) : 0.0f, isfinite(col.y) ? fmaxf(col.y, 0.0f) : 0.0f,
+                               isfinite(col.z) ? fmaxf(col.z, 0.0f) : 0.0f);
+        }
+        if (rr >= 0) out->roughness[i] = r[rr] == r[rr] ? clamp01(r[rr]) : 0.5f;
+    }
+}
+
+/* Largest Phong exponent kept: past it the lobe is narrower than float
+ * resolves a direction (materials.py's MAX_EXPONENT). */
+#define SVM_MAX_EXPONENT 1e7f
+
+void svm_lobe_roughness(lobe_t *l, float roughness) {
+    switch (l->type) {
+    case LOBE_PHONG:
+    case LOBE_BLINN: {
+        /* materials.py's roughness_to_exponent: alpha = r^2, n = 2 / alpha^2 - 2. */
+        float a = roughness * roughness, a2 = a * a;
+        l->exponent = a2 > 2.0f / (SVM_MAX_EXPONENT + 2.0f) ? fmaxf(2.0f / a2 - 2.0f, 0.0f) : SVM_MAX_EXPONENT;
+        break;
+    }
+    default: break;  /* Lambert and the smooth lobes read no roughness */
+    }
+}
+
+int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
+              int32_t texture_count, material_t *m, vec3 *colors) {
+    int32_t at = svm_program_of(s, material);
+    if (at < 0) return 0;
+    svm_result_t res;
+    svm_run(s->code + at, hit, textures, texture_count, &res);
+    for (int i = 0; i < m->lobe_count; i++) {
+        if (res.has_color[i]) colors[i] = vmul(colors[i], res.color[i]);
+        if (res.has_roughness[i]) svm_lobe_roughness(&m->lobes[i], res.roughness[i]);
+    }
+    return 1;
+}

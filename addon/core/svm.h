@@ -1,0 +1,102 @@
+/* Shader programs: a material's node graph, compiled by the exporter
+ * (addon/export/shader_graph.py) into a flat stream of node opcodes over a
+ * small register file of floats, as Cycles' shader virtual machine
+ * (intern/cycles/kernel/svm/svm.h) runs its nodes over a float stack. A
+ * vec3 takes three consecutive registers. Everything that depends on no
+ * hit input was folded at export: a program holds only what varies.
+ *
+ * One program, int32 words (floats stored by their bits):
+ *   [0] register count   [1] constant count   [2] code length (words)
+ *   [3 .. 3 + 2 MAX_LOBES) per lobe of the material row: colour register
+ *       (a vec3 multiplying the row's colour) and roughness register, -1 each if none
+ *   then the constants (copied into registers 0 ..), then the code. */
+#ifndef KAJIYA_SVM_H
+#define KAJIYA_SVM_H
+
+#include <stdint.h>
+
+#include "bsdf.h"
+#include "texture.h"
+
+#define SVM_MAX_REGS 1024
+#define SVM_HEADER (3 + 2 * MAX_LOBES)
+#define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
+
+/* Opcodes; operand kinds in svm.c's table. */
+enum {
+    SVM_END = 0,
+    SVM_INPUT,          /* which, dst3 */
+    SVM_MATH,           /* op, dst, a, b, c */
+    SVM_VECTOR_MATH,    /* op, dst3, dst_value, a3, b3, c3, scale */
+    SVM_MIX_FLOAT,      /* clamp_factor, dst, fac, a, b */
+    SVM_MIX_VECTOR,     /* clamp_factor, dst3, fac, a3, b3 */
+    SVM_MIX_VECTOR_NU,  /* clamp_factor, dst3, fac3, a3, b3 (non-uniform factor) */
+    SVM_MIX_COLOR,      /* blend, clamp_factor, clamp_result, dst3, fac, a3, b3 */
+    SVM_MAP_RANGE,      /* type, clamp, dst, value, from_min, from_max, to_min, to_max, steps */
+    SVM_CLAMP,          /* type, dst, value, min, max */
+    SVM_RAMP,           /* constant, dst3, dst_alpha, fac, table (4 SVM_RAMP_SIZE floats) */
+    SVM_INVERT,         /* dst3, fac, color3 */
+    SVM_RGB_TO_BW,      /* dst, color3 */
+    SVM_AVERAGE,        /* dst, vector3: a vector read as a float */
+    SVM_COMBINE,        /* dst3, x, y, z */
+    SVM_MAPPING,        /* type, dst3, vector3, location3, rotation3, scale3 */
+    SVM_CHECKER,        /* dst3, dst_fac, vector3, color1_3, color2_3, scale */
+    SVM_GRADIENT,       /* type, dst_fac, vector3 */
+    SVM_IMAGE,          /* texture, dst3, vector3 */
+    SVM_FRESNEL,        /* dst, ior, normal3 */
+    SVM_LAYER_WEIGHT,   /* dst_fresnel, dst_facing, blend, normal3 */
+    SVM_OP_COUNT
+};
+
+/* SVM_INPUT's sources at the hit. */
+enum {
+    SVM_IN_UV = 0,         /* the mesh's UV map, (u, v, 0) */
+    SVM_IN_POSITION,       /* world position */
+    SVM_IN_NORMAL,         /* shading normal, facing the incoming ray */
+    SVM_IN_TRUE_NORMAL,    /* geometric normal, likewise */
+    SVM_IN_INCOMING,       /* unit vector toward where the ray came from (Cycles' sd->wi) */
+    SVM_IN_BACKFACING,     /* (1, 0, 0) on a back face */
+    SVM_IN_COUNT
+};
+
+/* Blender's enums, in the order the compiler numbers them (shader_graph.py). */
+enum { MIX_BLEND = 0, MIX_ADD, MIX_MULTIPLY, MIX_SUBTRACT, MIX_SCREEN, MIX_OVERLAY, MIX_DIFFERENCE,
+       MIX_LIGHTEN, MIX_DARKEN, MIX_DIVIDE, MIX_EXCLUSION, MIX_SOFT_LIGHT, MIX_LINEAR_LIGHT, MIX_COUNT };
+
+typedef struct {
+    int32_t *code;         /* every program, back to back */
+    int64_t code_len;
+    int32_t *offset;       /* per material: its program's first word, or -1 */
+    int32_t count;         /* materials the table covers (the rest run none) */
+} svm_set_t;
+
+typedef struct {
+    vec3 in[SVM_IN_COUNT];
+} svm_hit_t;
+
+/* What a program gives a shading point: per lobe a colour factor and a
+ * roughness (has_* say which). */
+typedef struct {
+    vec3 color[MAX_LOBES];
+    float roughness[MAX_LOBES];
+    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES];
+} svm_result_t;
+
+static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
+    return s->offset && material >= 0 && material < s->count ? s->offset[material] : -1;
+}
+
+/* Checks every program (opcodes, registers, lengths) so that running one
+ * can never read or write out of bounds. 0 if valid, else -1 with *why. */
+int svm_validate(const int32_t *code, int64_t len, const int32_t *offset, int32_t count, const char **why);
+void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+             svm_result_t *out);
+/* A lobe's parameters from a Blender roughness in [0, 1], by lobe type:
+ * the one place that knows how each lobe reads roughness. */
+void svm_lobe_roughness(lobe_t *l, float roughness);
+/* Runs the material's program, if it has one, into its lobes' colours and
+ * parameters (m is the shading point's copy). Returns 0 if it has none. */
+int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
+              int32_t texture_count, material_t *m, vec3 *colors);
+
+#endif
