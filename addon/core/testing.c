@@ -175,7 +175,51 @@ done:
     return ret;
 }
 
+/* svm_run(code, hits, out): one shader program (svm.h) run at n hits, each
+ * 18 floats (uv, position, normal, true normal, incoming, backfacing as
+ * vec3s), into out: n x MAX_LOBES x (colour factor, roughness), -1 where
+ * the program gives none. No textures. */
+static PyObject *py_svm_run(PyObject *mod, PyObject *args) {
+    (void)mod;
+    PyObject *o_c, *o_h, *o_o;
+    if (!PyArg_ParseTuple(args, "OOO", &o_c, &o_h, &o_o)) return NULL;
+    buffer_spec spec[3] = {{o_c, "code", 'i', 0}, {o_h, "hits", 'f', 0}, {o_o, "out", 'f', 1}};
+    Py_buffer v[3];
+    Py_ssize_t n[3];
+    if (get_buffers(spec, 3, v, n)) return NULL;
+    const char *why = NULL;
+    int32_t zero = 0;
+    Py_ssize_t hits = n[1] / (3 * SVM_IN_COUNT);
+    if (n[1] % (3 * SVM_IN_COUNT) || n[2] != hits * MAX_LOBES * 4) {
+        PyErr_SetString(PyExc_ValueError, "hits: 18 floats each; out: 16 floats a hit");
+    } else if (svm_validate(v[0].buf, n[0], &zero, 1, &why)) {
+        PyErr_Format(PyExc_ValueError, "program: %s", why);
+    } else {
+        const float *h = v[1].buf;
+        float *out = v[2].buf;
+        for (Py_ssize_t i = 0; i < hits; i++) {
+            svm_hit_t hit;
+            for (int k = 0; k < SVM_IN_COUNT; k++)
+                hit.in[k] = v3(h[18 * i + 3 * k], h[18 * i + 3 * k + 1], h[18 * i + 3 * k + 2]);
+            svm_result_t r;
+            svm_run(v[0].buf, &hit, NULL, 0, &r);
+            for (int l = 0; l < MAX_LOBES; l++) {
+                float *o = out + (i * MAX_LOBES + l) * 4;
+                o[0] = r.has_color[l] ? r.color[l].x : -1.0f;
+                o[1] = r.has_color[l] ? r.color[l].y : -1.0f;
+                o[2] = r.has_color[l] ? r.color[l].z : -1.0f;
+                o[3] = r.has_roughness[l] ? r.roughness[l] : -1.0f;
+            }
+        }
+        release_buffers(v, 3);
+        Py_RETURN_NONE;
+    }
+    release_buffers(v, 3);
+    return NULL;
+}
+
 static PyMethodDef testing_methods[] = {
+    {"svm_run", py_svm_run, METH_VARARGS, "svm_run(code, hits, out): a shader program at n hits"},
     {"bsdf_sample", (PyCFunction)(void (*)(void))py_bsdf_sample, METH_VARARGS | METH_KEYWORDS,
      "bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True): n samples of a material row."},
     {"bsdf_eval", (PyCFunction)(void (*)(void))py_bsdf_eval, METH_VARARGS | METH_KEYWORDS,

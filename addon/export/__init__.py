@@ -40,6 +40,7 @@ class ExportedScene:
     meshes: list = field(default_factory=list)   # shared meshes and their instances (mesh.Geometry)
     instance_mesh: "np.ndarray | None" = None
     instance_transforms: "np.ndarray | None" = None
+    programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -48,7 +49,7 @@ class ExportedScene:
         return args, {"normals": self.normals, "uvs": self.uvs, "textures": self.textures or None,
                       "environment": self.environment, "caustic_targets": self.caustic_targets,
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
-                      "world_hidden": self.world_hidden,
+                      "world_hidden": self.world_hidden, "programs": self.programs,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -207,6 +208,7 @@ class ExportCache:
             environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
+            programs=registry.programs_arg(),
         )
 
 

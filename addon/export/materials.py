@@ -207,8 +207,11 @@ def default_row():
     return row_from([_lobe(K.LOBE_LAMBERT, DEFAULT_COLOR)], np.zeros(3))
 
 
-def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None):
-    """Returns (row, problems) for one Blender material."""
+def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
+    """Returns (row, problems) for one Blender material. With a
+    shader_graph.MaterialProgram, linked inputs are compiled node graphs: the
+    row is then the constant fallback and lobe layout, program.words the
+    shader program if some input varies over the surface."""
     COUNTS["material", getattr(material, "original", material).name_full] += 1
     textures = textures if textures is not None else TextureRegistry()
     tree = _node_tree(material)
@@ -217,13 +220,13 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None):
     out = tree.get_output_node('CYCLES') or tree.get_output_node('ALL')
     if out is None:
         return row_from([], np.zeros(3)), ["no Material Output node (rendered black)"]
-    reader = _Reader(glossy_lobe, textures)
+    reader = _Reader(glossy_lobe, textures) if program is None else program.reader(glossy_lobe, textures)
     # An unconnected surface renders black, as in Cycles.
     surface = _upstream(out.inputs["Surface"])
     if surface is not None and surface.bl_idname == "ShaderNodeHoldout":
         return row_from([], np.zeros(3)), []  # black; the film's alpha is cut by the triangle flag
     reader.shader(surface, 1.0)
-    lobes, dropped = _merge(reader.lobes)
+    lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")
     row = row_from(lobes, reader.emission)
@@ -269,15 +272,17 @@ class MaterialRegistry:
         self.glossy_lobe = glossy_lobe
         self.textures = TextureRegistry()
         self.holdout_of = {}
+        self.programs = [None]  # per row: its shader_graph.MaterialProgram, or None
 
     def index(self, material):
         if material is None:
             return 0
         key = _material_key(material)
         if key not in self.index_of:
-            row = self._convert(material)
+            row, program = self._convert(material)
             self.index_of[key] = len(self.rows)
             self.rows.append(row)
+            self.programs.append(program)
         return self.index_of[key]
 
     def refresh(self, material):
@@ -287,16 +292,22 @@ class MaterialRegistry:
         key = _material_key(material)
         if key not in self.index_of:
             return False
-        self.rows[self.index_of[key]] = self._convert(material)
+        self.rows[self.index_of[key]], self.programs[self.index_of[key]] = self._convert(material)
         self.holdout_of.pop(key, None)  # it may have become, or stopped being, a Holdout
         return True
 
     def _convert(self, material):
-        row, problems = convert(material, self.glossy_lobe, self.textures)
+        from .shader_graph import compile_material
+        row, problems, program = compile_material(material, self.glossy_lobe, self.textures)
         if problems:
             self.warnings.append(f"Material '{material.name}': not supported yet: "
                                  + "; ".join(dict.fromkeys(problems)))
-        return row
+        return row, program if program.words is not None else None
+
+    def programs_arg(self):
+        """Scene(programs=...): the shader programs of materials whose graphs vary, or None."""
+        from .shader_graph import pack
+        return pack(self.programs)
 
     def array(self):
         return np.array(self.rows, np.float32).reshape(-1, K.MATERIAL_FLOATS)
@@ -321,7 +332,9 @@ class MaterialRegistry:
         return [row[4 + K.LOBE_FLOATS * i + field] for i in range(n)]
 
     def is_textured(self, index):
-        return any(t >= 0 for t in self._lobe_fields(index, 6))
+        """Reads UVs: an image in the row, or a program that reads them."""
+        p = self.programs[index]
+        return any(t >= 0 for t in self._lobe_fields(index, 6)) or (p is not None and p.reads_uv)
 
     def is_emissive(self, index):
         return any(float(c) != 0.0 for c in self.rows[index][0:3])

@@ -1,0 +1,954 @@
+"""A material's node graph -> a shader program for the core (addon/core/svm.h).
+
+The walk of materials.py (Mix and Add shaders down to the BSDF nodes) is
+kept; what changes is how a BSDF's inputs are read. Each linked input is
+compiled: nodes that depend on no hit input are folded to constants here, in
+Python, the rest become opcodes over a register file of floats, as Cycles'
+SVM compiles its graph (intern/cycles/scene/svm.cpp) with constant folding
+(intern/cycles/scene/constant_fold.cpp). A material whose inputs all fold
+gets its row alone and runs no program; otherwise the row keeps the lobe
+layout with its varying factors at fallback values, and the program gives
+per lobe a colour factor (the varying colour times the varying mix weights)
+and a roughness.
+
+Node groups are inlined (Group Input resolves to the group node's input in
+the calling tree), reroutes followed, muted nodes pass their internal link
+through. A node that cannot be compiled gives one warning naming it and its
+socket's default value.
+"""
+
+import math
+import struct
+
+import numpy as np
+
+from . import materials as M
+from .nodes import node_tree as _node_tree
+
+# Opcodes and input sources: svm.h's enums.
+(END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
+ INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT) = range(21)
+IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
+MAX_REGS = 1024
+RAMP_SIZE = 256
+MAX_LOBES = 4
+HEADER = 3 + 2 * MAX_LOBES
+# A varying mix factor's stand-in in the row: both branches keep a lobe.
+FALLBACK_FAC = 0.5
+FALLBACK_ROUGHNESS = 0.5
+
+MATH_OPS = ['ADD', 'SUBTRACT', 'MULTIPLY', 'DIVIDE', 'MULTIPLY_ADD', 'POWER', 'LOGARITHM', 'SQRT',
+            'INVERSE_SQRT', 'ABSOLUTE', 'EXPONENT', 'MINIMUM', 'MAXIMUM', 'LESS_THAN', 'GREATER_THAN', 'SIGN',
+            'COMPARE', 'SMOOTH_MIN', 'SMOOTH_MAX', 'ROUND', 'FLOOR', 'CEIL', 'TRUNC', 'FRACT', 'MODULO',
+            'FLOORED_MODULO', 'WRAP', 'SNAP', 'PINGPONG', 'SINE', 'COSINE', 'TANGENT', 'ARCSINE', 'ARCCOSINE',
+            'ARCTANGENT', 'ARCTAN2', 'SINH', 'COSH', 'TANH', 'RADIANS', 'DEGREES']
+VECTOR_MATH_OPS = ['ADD', 'SUBTRACT', 'MULTIPLY', 'DIVIDE', 'MULTIPLY_ADD', 'CROSS_PRODUCT', 'PROJECT',
+                   'REFLECT', 'REFRACT', 'FACEFORWARD', 'DOT_PRODUCT', 'DISTANCE', 'LENGTH', 'SCALE',
+                   'NORMALIZE', 'ABSOLUTE', 'POWER', 'SIGN', 'MINIMUM', 'MAXIMUM', 'FLOOR', 'CEIL',
+                   'FRACTION', 'MODULO', 'WRAP', 'SNAP', 'SINE', 'COSINE', 'TANGENT']
+BLEND_MODES = ['MIX', 'ADD', 'MULTIPLY', 'SUBTRACT', 'SCREEN', 'OVERLAY', 'DIFFERENCE', 'LIGHTEN', 'DARKEN',
+               'DIVIDE', 'EXCLUSION', 'SOFT_LIGHT', 'LINEAR_LIGHT']
+MAP_RANGE_TYPES = ['LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP']
+MAPPING_TYPES = ['POINT', 'TEXTURE', 'VECTOR', 'NORMAL']
+GRADIENT_TYPES = ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE', 'RADIAL']
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+
+
+class Unsupported(Exception):
+    """A node (or a setting of one) the compiler cannot evaluate."""
+
+
+# ---- the nodes' maths, for constant folding (mirrors svm.c) --------------
+
+def _f32(x):
+    return float(np.float32(x))
+
+
+def _safe_div(a, b):
+    return a / b if b != 0.0 else 0.0
+
+
+def _wrap(v, hi, lo):
+    r = hi - lo
+    return v - r * math.floor((v - lo) / r) if r != 0.0 else lo
+
+
+def _smoothmin(a, b, c):
+    if c == 0.0:
+        return min(a, b)
+    h = max(c - abs(a - b), 0.0) / c
+    return min(a, b) - h * h * h * c / 6.0
+
+
+def _guard(f):
+    def g(*a):
+        try:
+            r = f(*a)
+        except (ValueError, OverflowError, ZeroDivisionError):
+            return 0.0
+        return r if math.isfinite(r) else 0.0
+    return g
+
+
+def _fmod(a, b):
+    return math.fmod(a, b) if b != 0.0 else 0.0
+
+
+def _pow(a, b):
+    if a < 0.0 and b != math.floor(b):
+        return 0.0
+    if a == 0.0 and b < 0.0:
+        return 0.0
+    return a ** b
+
+
+_MATH = {
+    'ADD': lambda a, b, c: a + b, 'SUBTRACT': lambda a, b, c: a - b, 'MULTIPLY': lambda a, b, c: a * b,
+    'DIVIDE': lambda a, b, c: _safe_div(a, b), 'MULTIPLY_ADD': lambda a, b, c: a * b + c,
+    'POWER': lambda a, b, c: _pow(a, b),
+    'LOGARITHM': lambda a, b, c: _safe_div(math.log(a), math.log(b)) if a > 0 and b > 0 else 0.0,
+    'SQRT': lambda a, b, c: math.sqrt(a) if a > 0 else 0.0,
+    'INVERSE_SQRT': lambda a, b, c: 1.0 / math.sqrt(a) if a > 0 else 0.0,
+    'ABSOLUTE': lambda a, b, c: abs(a), 'EXPONENT': lambda a, b, c: math.exp(a),
+    'MINIMUM': lambda a, b, c: min(a, b), 'MAXIMUM': lambda a, b, c: max(a, b),
+    'LESS_THAN': lambda a, b, c: float(a < b), 'GREATER_THAN': lambda a, b, c: float(a > b),
+    'SIGN': lambda a, b, c: float((a > 0) - (a < 0)),
+    'COMPARE': lambda a, b, c: float(a == b or abs(a - b) <= max(c, 1.1920929e-7)),
+    'SMOOTH_MIN': lambda a, b, c: _smoothmin(a, b, c), 'SMOOTH_MAX': lambda a, b, c: -_smoothmin(-a, -b, c),
+    'ROUND': lambda a, b, c: math.floor(a + 0.5), 'FLOOR': lambda a, b, c: math.floor(a),
+    'CEIL': lambda a, b, c: math.ceil(a), 'TRUNC': lambda a, b, c: float(math.trunc(a)),
+    'FRACT': lambda a, b, c: a - math.floor(a), 'MODULO': lambda a, b, c: _fmod(a, b),
+    'FLOORED_MODULO': lambda a, b, c: a - math.floor(a / b) * b if b != 0 else 0.0,
+    'WRAP': lambda a, b, c: _wrap(a, b, c), 'SNAP': lambda a, b, c: math.floor(_safe_div(a, b)) * b,
+    'PINGPONG': lambda a, b, c: abs(((a - b) / (2 * b)) % 1.0 * 2 * b - b) if b != 0 else 0.0,
+    'SINE': lambda a, b, c: math.sin(a), 'COSINE': lambda a, b, c: math.cos(a),
+    'TANGENT': lambda a, b, c: math.tan(a), 'ARCSINE': lambda a, b, c: math.asin(min(max(a, -1.0), 1.0)),
+    'ARCCOSINE': lambda a, b, c: math.acos(min(max(a, -1.0), 1.0)), 'ARCTANGENT': lambda a, b, c: math.atan(a),
+    'ARCTAN2': lambda a, b, c: math.atan2(a, b), 'SINH': lambda a, b, c: math.sinh(a),
+    'COSH': lambda a, b, c: math.cosh(a), 'TANH': lambda a, b, c: math.tanh(a),
+    'RADIANS': lambda a, b, c: a * math.pi / 180.0, 'DEGREES': lambda a, b, c: a * 180.0 / math.pi,
+}
+_MATH = {k: _guard(f) for k, f in _MATH.items()}
+
+
+def _vnorm(a):
+    n = math.sqrt(sum(x * x for x in a))
+    return tuple(x / n for x in a) if n > 0 else (0.0, 0.0, 0.0)
+
+
+def _dot(a, b):
+    return sum(x * y for x, y in zip(a, b))
+
+
+def _axis(f, a, b):
+    return tuple(f(x, y, 0.0) for x, y in zip(a, b))
+
+
+def _vector_math(op, a, b, c, s):
+    """(vector, value) of Vector Math."""
+    z = (0.0, 0.0, 0.0)
+    if op == 'ADD': return tuple(x + y for x, y in zip(a, b)), 0.0
+    if op == 'SUBTRACT': return tuple(x - y for x, y in zip(a, b)), 0.0
+    if op == 'MULTIPLY': return tuple(x * y for x, y in zip(a, b)), 0.0
+    if op == 'DIVIDE': return tuple(_safe_div(x, y) for x, y in zip(a, b)), 0.0
+    if op == 'MULTIPLY_ADD': return tuple(x * y + w for x, y, w in zip(a, b, c)), 0.0
+    if op == 'CROSS_PRODUCT':
+        return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]), 0.0
+    if op == 'PROJECT':
+        bb = _dot(b, b)
+        return (tuple(x * _dot(a, b) / bb for x in b) if bb != 0 else z), 0.0
+    if op == 'REFLECT':
+        n = _vnorm(b)
+        return tuple(x - 2 * _dot(n, a) * y for x, y in zip(a, n)), 0.0
+    if op == 'REFRACT':
+        n = _vnorm(b)
+        d = _dot(n, a)
+        k = 1 - s * s * (1 - d * d)
+        return (z if k < 0 else tuple(s * x - (s * d + math.sqrt(k)) * y for x, y in zip(a, n))), 0.0
+    if op == 'FACEFORWARD': return (a if _dot(c, b) < 0 else tuple(-x for x in a)), 0.0
+    if op == 'DOT_PRODUCT': return z, _dot(a, b)
+    if op == 'DISTANCE': return z, math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b)))
+    if op == 'LENGTH': return z, math.sqrt(_dot(a, a))
+    if op == 'SCALE': return tuple(x * s for x in a), 0.0
+    if op == 'NORMALIZE': return _vnorm(a), 0.0
+    if op == 'ABSOLUTE': return tuple(abs(x) for x in a), 0.0
+    if op == 'POWER': return _axis(_MATH['POWER'], a, b), 0.0
+    if op == 'SIGN': return _axis(_MATH['SIGN'], a, b), 0.0
+    if op == 'MINIMUM': return tuple(map(min, a, b)), 0.0
+    if op == 'MAXIMUM': return tuple(map(max, a, b)), 0.0
+    if op == 'FLOOR': return tuple(float(math.floor(x)) for x in a), 0.0
+    if op == 'CEIL': return tuple(float(math.ceil(x)) for x in a), 0.0
+    if op == 'FRACTION': return tuple(x - math.floor(x) for x in a), 0.0
+    if op == 'MODULO': return _axis(_MATH['MODULO'], a, b), 0.0
+    if op == 'WRAP': return tuple(_wrap(x, y, w) for x, y, w in zip(a, b, c)), 0.0
+    if op == 'SNAP': return _axis(_MATH['SNAP'], a, b), 0.0
+    if op == 'SINE': return tuple(math.sin(x) for x in a), 0.0
+    if op == 'COSINE': return tuple(math.cos(x) for x in a), 0.0
+    if op == 'TANGENT': return tuple(_guard(math.tan)(x) for x in a), 0.0
+    raise Unsupported(op)
+
+
+def _blend(mode, a, b, t):
+    tm = 1.0 - t
+    if mode == 'MIX': return tm * a + t * b
+    if mode == 'ADD': return a + t * b
+    if mode == 'MULTIPLY': return a * (tm + t * b)
+    if mode == 'SUBTRACT': return a - t * b
+    if mode == 'SCREEN': return 1 - (tm + t * (1 - b)) * (1 - a)
+    if mode == 'OVERLAY': return a * (tm + 2 * t * b) if a < 0.5 else 1 - (tm + 2 * t * (1 - b)) * (1 - a)
+    if mode == 'DIFFERENCE': return tm * a + t * abs(a - b)
+    if mode == 'LIGHTEN': return tm * a + t * max(a, b)
+    if mode == 'DARKEN': return tm * a + t * min(a, b)
+    if mode == 'DIVIDE': return tm * a + t * a / b if b != 0 else a
+    if mode == 'EXCLUSION': return max(tm * a + t * (a + b - 2 * a * b), 0.0)
+    if mode == 'SOFT_LIGHT': return tm * a + t * ((1 - a) * b * a + a * (1 - (1 - b) * (1 - a)))
+    if mode == 'LINEAR_LIGHT': return a + t * (2 * b - 1)
+    raise Unsupported(mode)
+
+
+def _smoothstep(e0, e1, x):
+    if x < e0: return 0.0
+    if x >= e1: return 1.0
+    t = (x - e0) / (e1 - e0)
+    return t * t * (3 - 2 * t)
+
+
+def _smootherstep(e0, e1, x):
+    t = min(max(_safe_div(x - e0, e1 - e0), 0.0), 1.0)
+    return t * t * t * (t * (t * 6 - 15) + 10)
+
+
+def _map_range(kind, clamp, v, fmin, fmax, tmin, tmax, steps):
+    if kind == 'STEPPED':
+        f = _safe_div(v - fmin, fmax - fmin)
+        f = math.floor(f * (steps + 1)) / steps if steps > 0 else 0.0
+    elif kind == 'SMOOTHSTEP':
+        f = 1 - _smoothstep(fmax, fmin, v) if fmin > fmax else _smoothstep(fmin, fmax, v)
+    elif kind == 'SMOOTHERSTEP':
+        f = 1 - _smootherstep(fmax, fmin, v) if fmin > fmax else _smootherstep(fmin, fmax, v)
+    else:
+        f = _safe_div(v - fmin, fmax - fmin)
+    r = tmin + f * (tmax - tmin)
+    if clamp and kind in ('LINEAR', 'STEPPED'):
+        lo, hi = (tmax, tmin) if tmin > tmax else (tmin, tmax)
+        r = min(max(r, lo), hi)
+    return r
+
+
+def _euler(e, v, inverse=False):
+    cx, sx, cy, sy, cz, sz = math.cos(e[0]), math.sin(e[0]), math.cos(e[1]), math.sin(e[1]), math.cos(e[2]), math.sin(e[2])
+    rows = ((cy * cz, sy * sx * cz - cx * sz, sy * cx * cz + sx * sz),
+            (cy * sz, sy * sx * sz + cx * cz, sy * cx * sz - sx * cz),
+            (-sy, cy * sx, cy * cx))
+    if not inverse:
+        return tuple(_dot(r, v) for r in rows)
+    return tuple(sum(rows[i][j] * v[i] for i in range(3)) for j in range(3))
+
+
+def _mapping(kind, v, loc, rot, scale):
+    if kind == 'TEXTURE':
+        p = _euler(rot, tuple(x - y for x, y in zip(v, loc)), True)
+        return tuple(_safe_div(x, s) for x, s in zip(p, scale))
+    if kind == 'VECTOR':
+        return _euler(rot, tuple(x * s for x, s in zip(v, scale)))
+    if kind == 'NORMAL':
+        return _vnorm(_euler(rot, tuple(_safe_div(x, s) for x, s in zip(v, scale))))
+    return tuple(x + y for x, y in zip(_euler(rot, tuple(x * s for x, s in zip(v, scale))), loc))
+
+
+def _checker(p):
+    par = [int(abs(math.floor((x + 1e-6) * 0.999999))) % 2 if math.isfinite(x) else 0 for x in p]
+    return 1.0 if (par[0] == par[1]) == bool(par[2]) else 0.0
+
+
+def _gradient(kind, p):
+    x, y = p[0], p[1]
+    if kind == 'LINEAR': r = x
+    elif kind == 'QUADRATIC': r = max(x, 0.0) ** 2
+    elif kind == 'EASING':
+        t = min(max(x, 0.0), 1.0)
+        r = t * t * (3 - 2 * t)
+    elif kind == 'DIAGONAL': r = (x + y) * 0.5
+    elif kind == 'RADIAL': r = math.atan2(y, x) / (2 * math.pi) + 0.5
+    else:
+        s = max(0.999999 - math.sqrt(_dot(p, p)), 0.0)
+        r = s * s if kind == 'QUADRATIC_SPHERE' else s
+    return min(max(r, 0.0), 1.0)
+
+
+def _ramp_lookup(table, f, constant):
+    f = min(max(f, 0.0), 1.0) * (RAMP_SIZE - 1)
+    i = min(int(f), RAMP_SIZE - 1)
+    t = f - i
+    a = table[i]
+    if not constant and t > 0:
+        a = tuple((1 - t) * x + t * y for x, y in zip(a, table[i + 1]))
+    return a
+
+
+# ---- values and the program being built ---------------------------------
+
+class Value:
+    """A float (size 1) or vec3 (size 3): a Python constant, or a register."""
+    __slots__ = ("size", "const", "reg")
+
+    def __init__(self, size, const=None, reg=None):
+        self.size, self.const, self.reg = size, const, reg
+
+    @property
+    def is_const(self):
+        return self.const is not None
+
+
+def const(x):
+    if isinstance(x, (int, float)):
+        return Value(1, float(x))
+    return Value(3, tuple(float(c) for c in x[:3]))
+
+
+class Program:
+    """Registers, constants and code of one material's program."""
+
+    def __init__(self):
+        self.consts = []       # constant registers' values, from register 0
+        self.const_reg = {}
+        self.code = []         # words: ints, or floats wrapped in a 1-tuple
+        self.nregs = 0
+        self.inputs = {}       # IN_* -> its Value
+        self.reads_uv = False
+
+    # Constants get registers before any temporary: they are laid out first.
+    def reg(self, v):
+        if not v.is_const:
+            return v.reg
+        key = v.const if v.size == 3 else (v.const,)
+        if key not in self.const_reg:
+            self.const_reg[key] = len(self.consts)
+            self.consts.extend(key)
+        return self.const_reg[key]
+
+    def temp(self, size):
+        r = self.nregs
+        self.nregs += size
+        if self.nregs > MAX_REGS:
+            raise Unsupported("a node graph larger than the core's register file")
+        return Value(size, reg=r)
+
+    def emit(self, *words):
+        for w in words:
+            if isinstance(w, Value) and w.is_const:
+                self.reg(w)  # into the pool now: it is fixed before the code is laid out
+        self.code.extend(words)
+
+    def input(self, which):
+        if which not in self.inputs:
+            v = self.temp(3)
+            self.emit(INPUT, which, v)
+            self.inputs[which] = v
+            self.reads_uv |= which == IN_UV
+        return self.inputs[which]
+
+    def words(self, lobe_regs):
+        """The program as int32 words (svm.h's layout)."""
+        nconst = len(self.consts)
+        # Temporaries were numbered from 0 apart from the constants: shift them past.
+        out = []
+        for w in self.code:
+            if isinstance(w, Value):
+                out.append(self.reg(w) if w.is_const else w.reg + self._base)
+            elif isinstance(w, tuple):
+                out.append(struct.unpack("<i", struct.pack("<f", w[0]))[0])
+            else:
+                out.append(int(w))
+        out.append(END)
+        header = [self._base + self.nregs, nconst, len(out)]
+        for c, r in lobe_regs + [(None, None)] * (MAX_LOBES - len(lobe_regs)):
+            header += [-1 if c is None else c.reg + self._base, -1 if r is None else r.reg + self._base]
+        assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
+        consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
+        return np.asarray(header + consts + out, np.int32)
+
+    def finish(self):
+        """Fixes the constant pool: no constant may be added after this."""
+        self._base = len(self.consts)
+        if self._base + self.nregs > MAX_REGS:
+            raise Unsupported("a node graph larger than the core's register file")
+
+
+# ---- the compiler --------------------------------------------------------
+
+def _socket(node, ident):
+    for s in node.inputs:
+        if s.identifier == ident:
+            return s
+    for s in node.inputs:
+        if s.name == ident:
+            return s
+    raise KeyError(ident)
+
+
+def _default(socket):
+    v = getattr(socket, "default_value", None)
+    if v is None:
+        return None
+    try:
+        return const(tuple(v)) if len(v) >= 3 else const(float(v[0]))
+    except TypeError:
+        return const(float(v))
+
+
+_SIZE = {'VALUE': 1, 'INT': 1, 'BOOLEAN': 1, 'RGBA': 3, 'VECTOR': 3}
+
+
+class Compiler:
+    """Compiles the inputs of one material's shader nodes into a Program."""
+
+    def __init__(self, textures):
+        self.textures = textures
+        self.p = Program()
+        self.problems = []
+        self.memo = {}
+
+    # -- links -------------------------------------------------------------
+    def _resolve(self, socket, ctx):
+        """(node, output socket, ctx) feeding `socket`, or (None, socket
+        whose default applies, ctx)."""
+        for _ in range(10000):
+            if not socket.is_linked:
+                return None, socket, ctx
+            link = socket.links[0]
+            if not link.is_valid or getattr(link, "is_muted", False):
+                return None, socket, ctx
+            node, out = link.from_node, link.from_socket
+            if node.bl_idname == "NodeReroute":
+                socket = node.inputs[0]
+            elif node.mute:
+                through = [il.from_socket for il in node.internal_links if il.to_socket.identifier == out.identifier]
+                if not through:
+                    return None, socket, ctx
+                socket = through[0]
+            elif node.bl_idname == "NodeGroupInput":
+                if not ctx:
+                    return None, socket, ctx
+                group = ctx[-1]
+                ctx = ctx[:-1]
+                socket = _socket(group, out.identifier)
+            elif node.bl_idname == "ShaderNodeGroup":
+                tree = node.node_tree
+                outs = [n for n in tree.nodes if n.bl_idname == "NodeGroupOutput"] if tree else []
+                outs.sort(key=lambda n: not getattr(n, "is_active_output", False))
+                if not outs:
+                    self.problems.append(f"group {node.label or node.name} without a Group Output")
+                    return None, socket, ctx
+                ctx = ctx + (node,)
+                socket = _socket(outs[0], out.identifier)
+            else:
+                return node, out, ctx
+        return None, socket, ctx
+
+    def input(self, socket, ctx=(), size=None):
+        """The Value of an input socket, converted to `size` floats."""
+        node, out, ctx2 = self._resolve(socket, ctx)
+        if node is None:
+            v = _default(out)
+            if v is None:
+                v = const(0.0)
+            from_type = out.type
+        else:
+            v = self.output(node, out, ctx2)
+            from_type = out.type
+        size = size or _SIZE.get(socket.type, v.size)
+        return self.convert(v, from_type, size)
+
+    def convert(self, v, from_type, size):
+        if v.size == size:
+            return v
+        if size == 3:  # a float read as a colour or vector
+            if v.is_const:
+                return const((v.const,) * 3)
+            return self.combine(v, v, v)
+        # A colour read as a float is its luminance, a vector its average (Cycles' convert nodes).
+        if from_type == 'RGBA':
+            if v.is_const:
+                return const(_dot(v.const, LUMINANCE))
+            r = self.p.temp(1)
+            self.p.emit(RGB_TO_BW, r, v)
+            return r
+        if v.is_const:
+            return const(sum(v.const) / 3.0)
+        r = self.p.temp(1)
+        self.p.emit(AVERAGE, r, v)
+        return r
+
+    def combine(self, x, y, z):
+        if x.is_const and y.is_const and z.is_const:
+            return const((x.const, y.const, z.const))
+        r = self.p.temp(3)
+        self.p.emit(COMBINE, r, x, y, z)
+        return r
+
+    def component(self, v, i):
+        if v.is_const:
+            return const(v.const[i])
+        return Value(1, reg=v.reg + i)
+
+    def output(self, node, out, ctx):
+        key = (node.as_pointer(), tuple(n.as_pointer() for n in ctx))
+        if key not in self.memo:
+            self.memo[key] = self._node(node, ctx)
+        outs = self.memo[key]
+        if outs is None or out.identifier not in outs:
+            d = _default(out)
+            return d if d is not None else const(0.0)
+        return outs[out.identifier]
+
+    def _node(self, node, ctx):
+        fn = getattr(self, "node_" + node.bl_idname, None)
+        if fn is None:
+            self.problems.append(f"{node.bl_label} node (its output's default used)")
+            return None
+        try:
+            return fn(node, lambda ident, size=None: self.input(_socket(node, ident), ctx, size))
+        except Unsupported as e:
+            self.problems.append(f"{node.bl_label} node: {e} (its output's default used)")
+            return None
+
+    # -- helpers that fold or emit ----------------------------------------
+    def math(self, op, a, b=None, c=None):
+        b = b or const(0.0)
+        c = c or const(0.0)
+        if a.is_const and b.is_const and c.is_const:
+            return const(_MATH[op](a.const, b.const, c.const))
+        r = self.p.temp(1)
+        self.p.emit(MATH, MATH_OPS.index(op), r, a, b, c)
+        return r
+
+    def clamp01(self, v):
+        return self.math('MINIMUM', self.math('MAXIMUM', v, const(0.0)), const(1.0))
+
+    def scale3(self, v, s):
+        """vec3 v times float s."""
+        if v.is_const and s.is_const:
+            return const(tuple(x * s.const for x in v.const))
+        r = self.p.temp(3)
+        self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('SCALE'), r, self.p.temp(1), v, v, v, s)
+        return r
+
+    def _generic(self, fold, emit_sizes, opcode_words, args):
+        """Folds when every argument is constant, else emits."""
+        if all(a.is_const for a in args):
+            return fold()
+        outs = [self.p.temp(s) for s in emit_sizes]
+        self.p.emit(*opcode_words(*outs))
+        return outs
+
+    # -- inputs at the hit --------------------------------------------------
+    def node_ShaderNodeTexCoord(self, node, inp):
+        uv = self.p.input(IN_UV)
+        n = self.p.input(IN_NORMAL)
+        outs = {"UV": uv, "Normal": n}
+        for name in ("Generated", "Object", "Camera", "Window", "Reflection"):
+            if node.outputs[name].is_linked:
+                self.problems.append(f"Texture Coordinate {name} (UV used)" if name == "Generated"
+                                     else f"Texture Coordinate {name} (world position used)")
+        outs["Generated"] = uv
+        p = self.p.input(IN_POSITION)
+        outs.update(Object=p, Camera=p, Window=p, Reflection=p)
+        return outs
+
+    def node_ShaderNodeUVMap(self, node, inp):
+        if node.uv_map:
+            self.problems.append(f"UV Map '{node.uv_map}' (the render-active map used)")
+        return {"UV": self.p.input(IN_UV)}
+
+    def node_ShaderNodeNewGeometry(self, node, inp):
+        for name in ("Tangent", "Parametric", "Pointiness", "Random Per Island"):
+            if node.outputs[name].is_linked:
+                self.problems.append(f"Geometry {name} (0 used)")
+        return {"Position": self.p.input(IN_POSITION), "Normal": self.p.input(IN_NORMAL),
+                "True Normal": self.p.input(IN_TRUE_NORMAL), "Incoming": self.p.input(IN_INCOMING),
+                "Backfacing": self.component(self.p.input(IN_BACKFACING), 0)}
+
+    def node_ShaderNodeValue(self, node, inp):
+        return {"Value": const(float(node.outputs[0].default_value))}
+
+    def node_ShaderNodeRGB(self, node, inp):
+        return {"Color": const(tuple(node.outputs[0].default_value)[:3])}
+
+    # -- converters ---------------------------------------------------------
+    def node_ShaderNodeMath(self, node, inp):
+        op = node.operation
+        if op not in _MATH:
+            raise Unsupported(op.lower())
+        r = self.math(op, inp("Value"), inp("Value_001"), inp("Value_002"))
+        return {"Value": self.clamp01(r) if node.use_clamp else r}
+
+    def node_ShaderNodeVectorMath(self, node, inp):
+        op = node.operation
+        if op not in VECTOR_MATH_OPS:
+            raise Unsupported(op.lower())
+        a, b, c, s = inp("Vector"), inp("Vector_001"), inp("Vector_002"), inp("Scale")
+        if all(x.is_const for x in (a, b, c, s)):
+            v, f = _vector_math(op, a.const, b.const, c.const, s.const)
+            return {"Vector": const(v), "Value": const(f)}
+        rv, rf = self.p.temp(3), self.p.temp(1)
+        self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index(op), rv, rf, a, b, c, s)
+        return {"Vector": rv, "Value": rf}
+
+    def node_ShaderNodeMix(self, node, inp):
+        kind = node.data_type
+        if kind == 'FLOAT':
+            t, a, b = inp("Factor_Float"), inp("A_Float"), inp("B_Float")
+            if all(x.is_const for x in (t, a, b)):
+                tt = min(max(t.const, 0.0), 1.0) if node.clamp_factor else t.const
+                return {"Result_Float": const(a.const + (b.const - a.const) * tt)}
+            r = self.p.temp(1)
+            self.p.emit(MIX_FLOAT, int(node.clamp_factor), r, t, a, b)
+            return {"Result_Float": r}
+        if kind == 'VECTOR':
+            uniform = node.factor_mode == 'UNIFORM'
+            t = inp("Factor_Float") if uniform else inp("Factor_Vector")
+            a, b = inp("A_Vector"), inp("B_Vector")
+            if all(x.is_const for x in (t, a, b)):
+                ts = (t.const,) * 3 if uniform else t.const
+                if node.clamp_factor:
+                    ts = tuple(min(max(x, 0.0), 1.0) for x in ts)
+                return {"Result_Vector": const(tuple(x + (y - x) * w for x, y, w in zip(a.const, b.const, ts)))}
+            r = self.p.temp(3)
+            self.p.emit(MIX_VECTOR if uniform else MIX_VECTOR_NU, int(node.clamp_factor), r, t, a, b)
+            return {"Result_Vector": r}
+        if kind == 'RGBA':
+            r = self._mix_color(node.blend_type, node.clamp_factor, node.clamp_result,
+                                inp("Factor_Float"), inp("A_Color"), inp("B_Color"))
+            return {"Result_Color": r}
+        raise Unsupported(f"{kind.lower()} data")
+
+    def node_ShaderNodeMixRGB(self, node, inp):
+        return {"Color": self._mix_color(node.blend_type, True, node.use_clamp, inp("Fac"), inp("Color1"), inp("Color2"))}
+
+    def _mix_color(self, mode, clamp_fac, clamp_res, t, a, b):
+        if mode not in BLEND_MODES:
+            raise Unsupported(f"{mode.lower().replace('_', ' ')} blending")
+        if all(x.is_const for x in (t, a, b)):
+            tt = min(max(t.const, 0.0), 1.0) if clamp_fac else t.const
+            c = tuple(_blend(mode, x, y, tt) for x, y in zip(a.const, b.const))
+            if clamp_res:
+                c = tuple(min(max(x, 0.0), 1.0) for x in c)
+            return const(c)
+        r = self.p.temp(3)
+        self.p.emit(MIX_COLOR, BLEND_MODES.index(mode), int(clamp_fac), int(clamp_res), r, t, a, b)
+        return r
+
+    def node_ShaderNodeMapRange(self, node, inp):
+        if node.data_type != 'FLOAT':
+            raise Unsupported("vector data")
+        kind = node.interpolation_type
+        args = [inp(n) for n in ("Value", "From Min", "From Max", "To Min", "To Max", "Steps")]
+        if all(a.is_const for a in args):
+            return {"Result": const(_map_range(kind, node.clamp, *[a.const for a in args]))}
+        r = self.p.temp(1)
+        self.p.emit(MAP_RANGE, MAP_RANGE_TYPES.index(kind), int(node.clamp), r, *args)
+        return {"Result": r}
+
+    def node_ShaderNodeClamp(self, node, inp):
+        v, lo, hi = inp("Value"), inp("Min"), inp("Max")
+        rng = node.clamp_type == 'RANGE'
+        if all(a.is_const for a in (v, lo, hi)):
+            a, b = lo.const, hi.const
+            if rng and a > b:
+                a, b = b, a
+            return {"Result": const(min(max(v.const, a), b))}
+        r = self.p.temp(1)
+        self.p.emit(CLAMP, int(rng), r, v, lo, hi)
+        return {"Result": r}
+
+    def node_ShaderNodeValToRGB(self, node, inp):
+        ramp = node.color_ramp
+        table = [tuple(ramp.evaluate(i / (RAMP_SIZE - 1))) for i in range(RAMP_SIZE)]
+        constant = ramp.interpolation == 'CONSTANT'
+        f = inp("Fac")
+        if f.is_const:
+            c = _ramp_lookup(table, f.const, constant)
+            return {"Color": const(c[:3]), "Alpha": const(c[3])}
+        rc, ra = self.p.temp(3), self.p.temp(1)
+        self.p.emit(RAMP, int(constant), rc, ra, f, *[(x,) for t in table for x in t])
+        return {"Color": rc, "Alpha": ra}
+
+    def node_ShaderNodeInvert(self, node, inp):
+        t, c = inp("Fac"), inp("Color")
+        if t.is_const and c.is_const:
+            return {"Color": const(tuple(x + (1 - 2 * x) * t.const for x in c.const))}
+        r = self.p.temp(3)
+        self.p.emit(INVERT, r, t, c)
+        return {"Color": r}
+
+    def node_ShaderNodeRGBToBW(self, node, inp):
+        return {"Val": self.convert(inp("Color"), 'RGBA', 1)}
+
+    def _separate(self, v, names):
+        return {n: self.component(v, i) for i, n in enumerate(names)}
+
+    def node_ShaderNodeSeparateXYZ(self, node, inp):
+        return self._separate(inp("Vector"), ("X", "Y", "Z"))
+
+    def node_ShaderNodeCombineXYZ(self, node, inp):
+        return {"Vector": self.combine(inp("X"), inp("Y"), inp("Z"))}
+
+    def node_ShaderNodeSeparateColor(self, node, inp):
+        if node.mode != 'RGB':
+            raise Unsupported(f"{node.mode} mode")
+        return self._separate(inp("Color"), ("Red", "Green", "Blue"))
+
+    def node_ShaderNodeCombineColor(self, node, inp):
+        if node.mode != 'RGB':
+            raise Unsupported(f"{node.mode} mode")
+        return {"Color": self.combine(inp("Red"), inp("Green"), inp("Blue"))}
+
+    def node_ShaderNodeSeparateRGB(self, node, inp):
+        return self._separate(inp("Image"), ("R", "G", "B"))
+
+    def node_ShaderNodeCombineRGB(self, node, inp):
+        return {"Image": self.combine(inp("R"), inp("G"), inp("B"))}
+
+    def node_ShaderNodeMapping(self, node, inp):
+        kind = node.vector_type
+        v, loc, rot, sc = inp("Vector"), inp("Location"), inp("Rotation"), inp("Scale")
+        if all(a.is_const for a in (v, loc, rot, sc)):
+            return {"Vector": const(_mapping(kind, v.const, loc.const, rot.const, sc.const))}
+        r = self.p.temp(3)
+        self.p.emit(MAPPING, MAPPING_TYPES.index(kind), r, v, loc, rot, sc)
+        return {"Vector": r}
+
+    # -- textures -----------------------------------------------------------
+    def _texture_vector(self, node, inp):
+        """A texture's Vector input; unlinked, Blender's Generated (UV here)."""
+        sock = node.inputs["Vector"]
+        if not sock.is_linked:
+            if node.bl_idname != "ShaderNodeTexImage":
+                self.problems.append(f"{node.bl_label}'s default Generated coordinates (UV used)")
+            return self.p.input(IN_UV)
+        return inp("Vector")
+
+    def node_ShaderNodeTexChecker(self, node, inp):
+        v = self._texture_vector(node, inp)
+        c1, c2, s = inp("Color1"), inp("Color2"), inp("Scale")
+        if all(a.is_const for a in (v, c1, c2, s)):
+            f = _checker(tuple(x * s.const for x in v.const))
+            return {"Color": c1 if f == 1.0 else c2, "Fac": const(f)}
+        rc, rf = self.p.temp(3), self.p.temp(1)
+        self.p.emit(CHECKER, rc, rf, v, c1, c2, s)
+        return {"Color": rc, "Fac": rf}
+
+    def node_ShaderNodeTexGradient(self, node, inp):
+        v = self._texture_vector(node, inp)
+        kind = node.gradient_type
+        if v.is_const:
+            f = const(_gradient(kind, v.const))
+        else:
+            f = self.p.temp(1)
+            self.p.emit(GRADIENT, GRADIENT_TYPES.index(kind), f, v)
+        return {"Fac": f, "Color": self.convert(f, 'VALUE', 3)}
+
+    def node_ShaderNodeTexImage(self, node, inp):
+        if node.extension not in ('REPEAT', 'EXTEND'):
+            self.problems.append(f"{node.extension.lower()} extension of {node.bl_label} (repeated)")
+        if node.interpolation != 'Linear':
+            self.problems.append(f"{node.interpolation} interpolation of {node.bl_label} (linear)")
+        if node.projection != 'FLAT':
+            self.problems.append(f"{node.projection.lower()} projection of {node.bl_label} (flat)")
+        if node.outputs["Alpha"].is_linked:
+            self.problems.append(f"the Alpha output of {node.bl_label} (1 used)")
+        index = self.textures.index(node.image, node.extension == 'EXTEND')
+        if index < 0:
+            raise Unsupported("no readable image")
+        v = self._texture_vector(node, inp)
+        r = self.p.temp(3)
+        self.p.emit(IMAGE, index, r, v)
+        return {"Color": r, "Alpha": const(1.0)}
+
+    # -- view-dependent -----------------------------------------------------
+    def _normal(self, node, inp):
+        return inp("Normal") if node.inputs["Normal"].is_linked else self.p.input(IN_NORMAL)
+
+    def node_ShaderNodeFresnel(self, node, inp):
+        r = self.p.temp(1)
+        self.p.emit(FRESNEL, r, inp("IOR"), self._normal(node, inp))
+        return {"Fac": r}
+
+    def node_ShaderNodeLayerWeight(self, node, inp):
+        rf, rg = self.p.temp(1), self.p.temp(1)
+        self.p.emit(LAYER_WEIGHT, rf, rg, inp("Blend"), self._normal(node, inp))
+        return {"Fresnel": rf, "Facing": rg}
+
+
+# ---- the reader: materials.py's walk, inputs through the compiler --------
+
+class _TagFloat(float):
+    """A varying float input: its fallback value, and the Value it varies by."""
+
+
+class _TagColor(M._Color):
+    def __init__(self, value):
+        super().__init__(np.ones(3))
+        self.value = value
+
+    def __mul__(self, s):
+        c = _TagColor(self.value)
+        c.rgb = self.rgb * s
+        return c
+
+
+def _plain_image(socket):
+    """The Image Texture feeding socket directly with its default UVs (the row's texture)."""
+    from .nodes import upstream
+    src = upstream(socket)
+    return src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
+
+
+class GraphReader(M._Reader):
+    """materials._Reader whose inputs are compiled node graphs. Per lobe it
+    records what varies: the colour, the mix factors above it, the roughness."""
+
+    def __init__(self, glossy_lobe, textures):
+        super().__init__(glossy_lobe, textures)
+        self.c = Compiler(textures)
+        self.factors = []     # varying mix-weight factors above the shader being read
+        self.tags = []        # per lobe: (colour Value | None, factors, roughness Value | None)
+        self._roughness = None
+
+    def _value_of(self, node, name, size):
+        v = self.c.input(node.inputs[name], (), size)
+        self.problems.extend(self.c.problems)
+        self.c.problems = []
+        return v
+
+    def color(self, node, name, textured=True):
+        sock = node.inputs[name]
+        if not sock.is_linked or _plain_image(sock):
+            return super().color(node, name, textured)
+        v = self._value_of(node, name, 3)
+        if v.is_const:
+            return M._Color(v.const)
+        if not textured:
+            self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
+            return M._Color(sock.default_value[:3])
+        return _TagColor(v)
+
+    def value(self, node, name):
+        sock = node.inputs[name]
+        if not sock.is_linked:
+            return super().value(node, name)
+        v = self._value_of(node, name, 1)
+        if v.is_const:
+            return float(v.const)
+        if name == "Roughness":
+            t = _TagFloat(FALLBACK_ROUGHNESS)
+            t.value = v
+            return t
+        self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
+        return float(sock.default_value)
+
+    def shader(self, node, weight):
+        if node is not None and node.bl_idname == "ShaderNodeMixShader" and node.inputs["Fac"].is_linked and weight > 0:
+            fac = self._value_of(node, "Fac", 1)
+            if not fac.is_const:
+                from .nodes import upstream
+                # Cycles clamps a Mix Shader's factor (svm_node_mix_closure).
+                f = self.c.clamp01(fac)
+                for branch, w in ((node.inputs[1], self.c.math('SUBTRACT', const(1.0), f)), (node.inputs[2], f)):
+                    self.factors.append(self.c.math('MULTIPLY', w, const(1.0 / FALLBACK_FAC)))
+                    self.shader(upstream(branch), weight * FALLBACK_FAC)
+                    self.factors.pop()
+                return
+        super().shader(node, weight)
+
+    def glossy(self, color, roughness, weight):
+        self._roughness = getattr(roughness, "value", None)
+        try:
+            super().glossy(color, roughness, weight)
+        finally:
+            self._roughness = None
+
+    def add(self, kind, color, weight, exponent=0.0, ior=1.0):
+        before = len(self.lobes)
+        super().add(kind, color, weight, exponent, ior)
+        for _ in range(len(self.lobes) - before):
+            self.tags.append((getattr(color, "value", None), tuple(self.factors), self._roughness))
+
+
+def _merge(reader):
+    """materials._merge with the varying parts in the key: lobes merge only
+    if they vary alike. Returns (lobes, tags, dropped)."""
+    merged = {}
+    for lobe, tag in zip(reader.lobes, reader.tags):
+        kind, color, exponent, ior, texture = lobe
+        tkey = (id(tag[0]) if tag[0] is not None else None, tuple(id(f) for f in tag[1]),
+                id(tag[2]) if tag[2] is not None else None)
+        key = (kind, round(exponent, 6), round(ior, 6), texture, tkey)
+        if key in merged:
+            merged[key][0][1] = merged[key][0][1] + color
+        else:
+            merged[key] = [list(lobe), tag]
+    out = [m for m in merged.values() if np.any(m[0][1] > 0)]
+    out.sort(key=lambda m: -float(np.dot(m[0][1], LUMINANCE)))
+    return [m[0] for m in out[:MAX_LOBES]], [m[1] for m in out[:MAX_LOBES]], len(out) > MAX_LOBES
+
+
+class MaterialProgram:
+    """One material's compilation: set by materials.convert through
+    `reader` and `merge`; `words` is None when everything folded."""
+
+    def __init__(self):
+        self.words = None
+        self.reads_uv = False
+
+    def reader(self, glossy_lobe, textures):
+        self._reader = GraphReader(glossy_lobe, textures)
+        return self._reader
+
+    def merge(self, reader):
+        lobes, tags, dropped = _merge(reader)
+        c = reader.c
+        outputs = []
+        for color, factors, rough in tags:
+            v = color
+            for f in factors:
+                v = self.scale(c, v, f)
+            outputs.append((v, rough))
+        if any(v is not None or r is not None for v, r in outputs):
+            try:
+                c.p.finish()
+                self.words = c.p.words(outputs)
+                self.reads_uv = c.p.reads_uv
+            except Unsupported as e:
+                reader.problems.append(f"{e} (rendered with constant inputs)")
+                self.words = None
+        return lobes, dropped
+
+    @staticmethod
+    def scale(c, v, f):
+        if v is None:
+            return c.combine(f, f, f)
+        return c.scale3(v, f)
+
+
+def compile_material(material, glossy_lobe, textures):
+    """(row, problems, MaterialProgram) for one material."""
+    program = MaterialProgram()
+    row, problems = M.convert(material, glossy_lobe, textures, program)
+    return row, problems, program
+
+
+def pack(programs):
+    """Scene(programs=...) from one MaterialProgram or None per material."""
+    offsets, code, at = [], [], 0
+    for p in programs:
+        if p is None or p.words is None:
+            offsets.append(-1)
+        else:
+            offsets.append(at)
+            code.append(p.words)
+            at += len(p.words)
+    if at == 0:
+        return None
+    return np.asarray(offsets, np.int32), np.concatenate(code).astype(np.int32)
