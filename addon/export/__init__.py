@@ -48,6 +48,7 @@ class ExportedScene:
     instance_mesh: "np.ndarray | None" = None
     instance_transforms: "np.ndarray | None" = None
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # float64 world position of the arrays' 0
+    programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -57,6 +58,7 @@ class ExportedScene:
                       "environment": self.environment, "caustic_targets": self.caustic_targets,
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
+                      "programs": self.programs,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -247,6 +249,7 @@ class ExportCache:
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
             origin=origin,
+            programs=registry.programs_arg(),
         )
 
 
