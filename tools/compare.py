@@ -100,7 +100,8 @@ class Renderer:
         bpy.app.handlers.render_stats.append(handler)
         bpy.ops.wm.open_mainfile(filepath=blend)
         scene = bpy.context.scene
-        for key, value in args.kajiya:
+        self.overrides = getattr(args, "kajiya", [])  # spp_error.py passes its own args, without them
+        for key, value in self.overrides:
             if key not in scene.kajiya.bl_rna.properties or key == "rna_type":
                 sys.exit(f"compare.py: error: --kajiya: scene.kajiya has no setting '{key}'")
         self._overrides(scene)
@@ -118,7 +119,7 @@ class Renderer:
     def _overrides(self, scene):
         """--kajiya SETTING=VALUE, converted to the setting's type."""
         k = scene.kajiya
-        for key, value in self.args.kajiya:
+        for key, value in self.overrides:
             current = getattr(k, key)
             if isinstance(current, bool):
                 v = value.strip().lower() in ("1", "true", "on", "yes")
