@@ -21,6 +21,7 @@ static cone_t cone_union(cone_t a, cone_t b) {
     if (b.empty) return a;
     if (a.theta_o < b.theta_o) { cone_t t = a; a = b; b = t; }
     float theta_e = fmaxf(a.theta_e, b.theta_e);
+    if (a.theta_o >= K_PI) return (cone_t){a.axis, K_PI, theta_e, 0};  /* isotropic lights: the common case */
     float cos_d = fminf(fmaxf(vdot(a.axis, b.axis), -1.0f), 1.0f);
     float theta_d = acosf(cos_d);
     if (fminf(theta_d + b.theta_o, K_PI) <= a.theta_o) return (cone_t){a.axis, a.theta_o, theta_e, 0};
@@ -36,6 +37,7 @@ static cone_t cone_union(cone_t a, cone_t b) {
 /* The orientation measure M_Omega of a cone (the paper's equation 1): the
  * cosine-weighted solid angle its emission can reach. */
 static float cone_measure(cone_t c) {
+    if (c.theta_o >= K_PI) return 4.0f * K_PI;  /* isotropic: the sphere */
     float to = c.theta_o, tw = fminf(to + c.theta_e, K_PI), so = sinf(to);
     return 2.0f * K_PI * (1.0f - cosf(to)) +
            0.5f * K_PI * (2.0f * tw * so - cosf(to - 2.0f * tw) - 2.0f * to * so + cosf(to));
@@ -65,18 +67,23 @@ static void bounds_empty(lt_bounds_t *b) {
     b->count = 0;
 }
 
+/* Bounds are finite (light_from_row): min and max without libm's NaN calls. */
+static inline vec3 lt_min(vec3 a, vec3 b) { return v3(kfmin(a.x, b.x), kfmin(a.y, b.y), kfmin(a.z, b.z)); }
+static inline vec3 lt_max(vec3 a, vec3 b) { return v3(kfmax(a.x, b.x), kfmax(a.y, b.y), kfmax(a.z, b.z)); }
+
 static void bounds_add_prim(lt_bounds_t *b, const light_tree_prim_t *p) {
-    b->lo = vmin(b->lo, p->lo);
-    b->hi = vmax(b->hi, p->hi);
+    b->lo = lt_min(b->lo, p->lo);
+    b->hi = lt_max(b->hi, p->hi);
     b->energy += p->energy;
-    b->cone = cone_union(b->cone, (cone_t){p->axis, p->theta_o, p->theta_e, 0});
+    if (!b->cone.empty && b->cone.theta_o >= K_PI) b->cone.theta_e = kfmax(b->cone.theta_e, p->theta_e);
+    else b->cone = cone_union(b->cone, (cone_t){p->axis, p->theta_o, p->theta_e, 0});
     b->count++;
 }
 
 static void bounds_merge(lt_bounds_t *b, const lt_bounds_t *o) {
     if (!o->count) return;
-    b->lo = vmin(b->lo, o->lo);
-    b->hi = vmax(b->hi, o->hi);
+    b->lo = lt_min(b->lo, o->lo);
+    b->hi = lt_max(b->hi, o->hi);
     b->energy += o->energy;
     b->cone = cone_union(b->cone, o->cone);
     b->count += o->count;
@@ -126,8 +133,8 @@ static int32_t build_node(lt_build_t *bd, int32_t begin, int32_t end, int32_t pa
     for (int32_t i = begin; i < end; i++) {
         bounds_add_prim(&all, &bd->prims[i]);
         vec3 c = prim_centroid(&bd->prims[i]);
-        clo = vmin(clo, c);
-        chi = vmax(chi, c);
+        clo = lt_min(clo, c);
+        chi = lt_max(chi, c);
     }
     set_node(node, &all);
     node->parent = parent;
@@ -149,16 +156,23 @@ static int32_t build_node(lt_build_t *bd, int32_t begin, int32_t end, int32_t pa
          * scaled by max extent / the axis's (the paper's K_r: no thin slabs). */
         float best = INFINITY;
         int best_axis = -1, best_bin = -1;
-        for (int a = 0; a < 3; a++) {
-            float lo = vcomp(clo, a), e = vcomp(ext, a);
-            if (!(e > 0.0f)) continue;
-            lt_bounds_t bins[LT_BINS], right[LT_BINS];
-            for (int k = 0; k < LT_BINS; k++) bounds_empty(&bins[k]);
-            for (int32_t i = begin; i < end; i++) {
-                int k = (int)((float)LT_BINS * (vcomp(prim_centroid(&bd->prims[i]), a) - lo) / e);
+        lt_bounds_t bins3[3][LT_BINS];
+        for (int a = 0; a < 3; a++)
+            for (int k = 0; k < LT_BINS; k++) bounds_empty(&bins3[a][k]);
+        for (int32_t i = begin; i < end; i++) {
+            vec3 c = prim_centroid(&bd->prims[i]);
+            for (int a = 0; a < 3; a++) {
+                float e = vcomp(ext, a);
+                if (!(e > 0.0f)) continue;
+                int k = (int)((float)LT_BINS * (vcomp(c, a) - vcomp(clo, a)) / e);
                 k = k < 0 ? 0 : k >= LT_BINS ? LT_BINS - 1 : k;
-                bounds_add_prim(&bins[k], &bd->prims[i]);
+                bounds_add_prim(&bins3[a][k], &bd->prims[i]);
             }
+        }
+        for (int a = 0; a < 3; a++) {
+            float e = vcomp(ext, a);
+            if (!(e > 0.0f)) continue;
+            lt_bounds_t *bins = bins3[a], right[LT_BINS];
             bounds_empty(&right[LT_BINS - 1]);
             bounds_merge(&right[LT_BINS - 1], &bins[LT_BINS - 1]);
             for (int k = LT_BINS - 2; k >= 0; k--) {
