@@ -1,5 +1,7 @@
 /* Lights: the scene's point, sphere and area lights and its emissive
- * triangles, one list, chosen by power for next-event estimation. */
+ * triangles, one list, chosen for next-event estimation by their importance
+ * at the shading point: each light's for a few, through a light tree
+ * (light_tree.h) for many. */
 #ifndef KAJIYA_LIGHTS_H
 #define KAJIYA_LIGHTS_H
 
@@ -101,7 +103,8 @@ typedef struct {
 } light_set_t;
 
 /* Up to this many lights are chosen by their importance at the shading
- * point, an O(count) loop per vertex; more through the light tree. */
+ * point, an O(count) loop per vertex; more through the light tree. (The
+ * tree at 4-64 sphere lights: 1-3% more relMSE x spp, about the same time.) */
 #define LIGHT_IMPORTANCE_MAX 64
 
 /* Whether light_select reuses its u (the few-lights path: u's remainder

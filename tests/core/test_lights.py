@@ -208,3 +208,27 @@ def test_many_lights_with_suns_and_mis_off():
     mean, se = iid_estimate(many_lights_scene(rows, x, use_mis=False), 64, size=16)
     expected += E_sun / math.pi
     assert abs(mean - expected) <= Z * se, (mean, expected, se)
+
+
+def test_many_emissive_triangles_with_mis():
+    """100 small emissive squares (200 triangle lights, two-sided) in one
+    plane above a floor, on a jittered grid (so none hides another): MIS of
+    shadow rays through the tree and BSDF rays that hit them adds up to
+    Lambert's formula summed over the squares."""
+    from scenes import emitter, polygon_irradiance, quad
+    rng = np.random.default_rng(7)
+    parts, mats, expected = [floor() + (0,)], [diffuse(1.0)], 0.0
+    x = np.array([0.3, -0.2, 0.0])
+    for i in range(100):
+        s, h = rng.uniform(0.05, 0.2), 1.2
+        cx, cy = -3 + 0.6 * (i % 10) + rng.uniform(-0.05, 0.05), -3 + 0.6 * (i // 10) + rng.uniform(-0.05, 0.05)
+        L = rng.uniform(0.5, 2.0)
+        v, t = quad(cx - s, cx + s, cy - s, cy + s, h)
+        parts.append((v, t, len(mats)))
+        mats.append(emitter(L))
+        corners = [(cx - s, cy - s, h), (cx + s, cy - s, h), (cx + s, cy + s, h), (cx - s, cy + s, h)]
+        expected += polygon_irradiance(L, corners, x, np.array([0, 0, 1.0])) / math.pi
+    scene = build(parts, mats, max_bounces=0, size=(16, 16), camera=camera_looking_down(0.4, 1e-6, x=x[0], y=x[1]))
+    assert scene.stats()["lights"] == 0  # all 200 are triangles
+    mean, se = iid_estimate(scene, 64, size=16)
+    assert abs(mean - expected) <= Z * se, (mean, expected, se)
