@@ -384,8 +384,9 @@ static vec3 lamp_visible_share(uint32_t hidden, const path_state_t *ps) {
 static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, const path_state_t *ps, int full) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
-    for (int32_t k = 0; k < ls->visible_count; k++) {
-        int32_t li = ls->visible[k];
+    light_cross_t it;
+    light_cross_begin(ls, ray->o, ray->d, t_surface, &it);
+    for (int32_t li; (li = light_cross_next(ls, &it)) >= 0;) {
         float t, pdf;
         vec3 le;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;

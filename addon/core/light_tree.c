@@ -50,7 +50,7 @@ static float cone_measure(cone_t c) {
  * light at a time off a skewed set, and light_tree_prob keeps a factor per
  * level. */
 #define LT_SAOH_DEPTH 48
-#define LT_MAX_DEPTH 96
+#define LT_MAX_DEPTH 96  /* < LT_STACK */
 
 typedef struct {
     vec3 lo, hi;
@@ -323,4 +323,38 @@ float light_tree_prob(const light_tree_t *t, vec3 x, int32_t li) {
     float p = 1.0f;
     while (k > 0) p *= f[--k];
     return p;
+}
+
+/* ---- the lights a ray crosses ---- */
+
+/* Whether the segment comes within sqrt(r2) of c: the closest point's
+ * squared distance, with slack for its rounding (light_intersect decides). */
+static inline int segment_meets(const light_tree_ray_t *r, vec3 c, float r2) {
+    vec3 oc = vsub(c, r->o);
+    float t = vdot(oc, r->d);
+    t = t < 0.0f ? 0.0f : t > r->tmax ? r->tmax : t;
+    vec3 q = vsub(oc, vscale(r->d, t));
+    return vdot(q, q) <= r2 * 1.001f + 1e-12f * vdot(oc, oc);
+}
+
+void light_tree_ray_begin(const light_tree_t *t, vec3 o, vec3 d, float tmax, light_tree_ray_t *r) {
+    r->o = o;
+    r->d = d;
+    r->tmax = tmax;
+    r->sp = 0;
+    if (t->node_count) r->stack[r->sp++] = 0;
+}
+
+int32_t light_tree_ray_next(const light_tree_t *t, light_tree_ray_t *r) {
+    while (r->sp > 0) {
+        int32_t i = r->stack[--r->sp];
+        const light_tree_node_t *n = &t->nodes[i];
+        if (!segment_meets(r, n->centre, n->r2)) continue;
+        if (n->light >= 0) return n->light;
+        /* Depth-first: a node's children replace it, so the stack holds
+         * at most one pending node per level. */
+        r->stack[r->sp++] = n->right;
+        r->stack[r->sp++] = i + 1;
+    }
+    return -1;
 }

@@ -14,6 +14,9 @@
 #include "kmath.h"
 #include "rng.h"
 
+/* A walk's pending nodes: one per level at most (the build's depth bound). */
+#define LT_STACK 100
+
 typedef struct {
     vec3 centre;           /* of the node's bounding box */
     float r2;              /* its squared half diagonal, floored at 1e-30 */
@@ -56,5 +59,18 @@ void light_tree_free(light_tree_t *t);
 int32_t light_tree_select(const light_tree_t *t, vec3 x, float u, rng_t *rng, float *prob);
 /* The probability that light_tree_select at x picks light li. */
 float light_tree_prob(const light_tree_t *t, vec3 x, int32_t li);
+
+/* The leaves whose bounds a ray segment from o along unit d to tmax meets,
+ * one at a time (a depth-first walk of the bounds, for the lights a BSDF
+ * ray crosses: O(log n) of them instead of every light). */
+typedef struct {
+    vec3 o, d;
+    float tmax;
+    int32_t sp;
+    int32_t stack[LT_STACK];
+} light_tree_ray_t;
+void light_tree_ray_begin(const light_tree_t *t, vec3 o, vec3 d, float tmax, light_tree_ray_t *r);
+/* The next such leaf's light, or -1 when there are no more. */
+int32_t light_tree_ray_next(const light_tree_t *t, light_tree_ray_t *r);
 
 #endif

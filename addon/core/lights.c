@@ -114,6 +114,12 @@ static float spot_mask(const light_t *l, vec3 from_light) {
     return t * t * (3.0f - 2.0f * t);
 }
 
+/* Lights a ray can hit: area, sphere, soft point and suns with a cone. */
+static inline int ray_visible(const light_t *l) {
+    return l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE || l->type == LIGHT_SPHERE ||
+           l->type == LIGHT_POINT_SOFT || (l->type == LIGHT_SUN && l->sun_one_minus_cos > 0.0f);
+}
+
 /* A light's bounds and emission cone for the tree (Estevez & Kulla 2018,
  * section 4.1; Cycles' LightTreeEmitter): one-sided area lights emit into
  * the hemisphere of n, spots within their cone, the rest everywhere. */
@@ -196,11 +202,8 @@ int light_set_build(light_set_t *set, float scene_radius) {
     if ((!use_tree && !set->cdf) || !set->pmf || !set->visible) return -1;
     set->any_hidden = 0;
     for (int32_t i = 0; i < set->count; i++) {
-        int type = set->lights[i].type;
         set->any_hidden |= set->lights[i].hidden != 0;
-        if (type == LIGHT_RECT || type == LIGHT_ELLIPSE || type == LIGHT_SPHERE || type == LIGHT_POINT_SOFT ||
-            (type == LIGHT_SUN && set->lights[i].sun_one_minus_cos > 0.0f))
-            set->visible[set->visible_count++] = i;
+        if (ray_visible(&set->lights[i])) set->visible[set->visible_count++] = i;
     }
     double total = 0.0;
     for (int32_t i = 0; i < set->count; i++) total += set->lights[i].power = light_power(&set->lights[i], scene_radius);
@@ -347,6 +350,24 @@ float light_select_prob(const light_set_t *set, vec3 x, int32_t li) {
         if (i == li) wl = wi;
     }
     return select_prob(set, &set->lights[li], li, wl, w);
+}
+
+void light_cross_begin(const light_set_t *set, vec3 o, vec3 d, float tmax, light_cross_t *c) {
+    c->k = 0;
+    if (set->tree.node_count) light_tree_ray_begin(&set->tree, o, d, tmax, &c->tr);
+}
+
+int32_t light_cross_next(const light_set_t *set, light_cross_t *c) {
+    if (set->count <= LIGHT_IMPORTANCE_MAX) return c->k < set->visible_count ? set->visible[c->k++] : -1;
+    while (c->k < set->sun_count) {
+        int32_t li = set->suns[c->k++];
+        if (ray_visible(&set->lights[li])) return li;
+    }
+    if (!set->tree.node_count) return -1;
+    for (;;) {
+        int32_t li = light_tree_ray_next(&set->tree, &c->tr);
+        if (li < 0 || ray_visible(&set->lights[li])) return li;
+    }
 }
 
 void light_set_free(light_set_t *set) {

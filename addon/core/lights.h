@@ -174,6 +174,16 @@ int32_t light_select(const light_set_t *set, const light_weights_t *lw, float u,
                      float *u_remapped);
 /* The probability that light_select at x chooses light li. */
 float light_select_prob(const light_set_t *set, vec3 x, int32_t li);
+/* The lights a ray may cross (light_intersect decides): the visible list
+ * for a few lights, the suns and a walk of the tree's bounds for many. */
+typedef struct {
+    int32_t k;
+    light_tree_ray_t tr;
+} light_cross_t;
+void light_cross_begin(const light_set_t *set, vec3 o, vec3 d, float tmax, light_cross_t *c);
+/* The next candidate's index, -1 at the end. */
+int32_t light_cross_next(const light_set_t *set, light_cross_t *c);
+
 /* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
 int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
 /* A ray crossing light l within (0, tmax): its distance, the radiance it

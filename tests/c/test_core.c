@@ -1669,6 +1669,37 @@ static void test_light_tree_chi_square(void) {
     }
 }
 
+/* The lights a ray crosses, walked through the tree's bounds, are every
+ * light light_intersect finds on the ray among all of them. */
+static void test_light_tree_ray_walk(void) {
+    g_test = "light_tree_ray_walk";
+    trng r = {13};
+    light_set_t set;
+    make_many_lights(&set, 3000, 1, &r);
+    char *seen = calloc((size_t)set.count, 1);
+    int missed = 0, found = 0, candidates = 0;
+    for (int i = 0; i < 2000; i++) {
+        vec3 o = v3(trng_range(&r, -5, 5), trng_range(&r, -5, 5), trng_range(&r, 0, 3.5f));
+        vec3 d = trng_sphere(&r);
+        float tmax = i % 2 ? INFINITY : trng_range(&r, 0.5f, 6.0f);
+        memset(seen, 0, (size_t)set.count);
+        light_cross_t it;
+        light_cross_begin(&set, o, d, tmax, &it);
+        for (int32_t li; (li = light_cross_next(&set, &it)) >= 0;) { seen[li] = 1; candidates++; }
+        for (int32_t li = 0; li < set.count; li++) {
+            float t, pdf;
+            vec3 le;
+            if (!light_intersect(&set.lights[li], o, d, tmax, &t, &le, &pdf)) continue;
+            found++;
+            if (!seen[li]) missed++;
+        }
+    }
+    CHECKF(missed == 0 && found > 100 && candidates < 2000 * 300, "%d of %d hits missed, %d candidates",
+           missed, found, candidates);
+    free(seen);
+    light_set_free(&set);
+}
+
 /* ---- main ---------------------------------------------------------------------- */
 
 int main(void) {
@@ -1700,6 +1731,7 @@ int main(void) {
     test_sphere_light_sample_matches_intersect();
     test_light_tree_pdf_sums_to_one();
     test_light_tree_chi_square();
+    test_light_tree_ray_walk();
     printf("%d passed, %d failed\n", g_passed, g_failed);
     return g_failed ? 1 : 0;
 }
