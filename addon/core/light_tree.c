@@ -21,6 +21,7 @@ static cone_t cone_union(cone_t a, cone_t b) {
     if (b.empty) return a;
     if (a.theta_o < b.theta_o) { cone_t t = a; a = b; b = t; }
     float theta_e = fmaxf(a.theta_e, b.theta_e);
+    if (a.theta_o >= K_PI) return (cone_t){a.axis, K_PI, theta_e, 0};  /* isotropic lights: the common case */
     float cos_d = fminf(fmaxf(vdot(a.axis, b.axis), -1.0f), 1.0f);
     float theta_d = acosf(cos_d);
     if (fminf(theta_d + b.theta_o, K_PI) <= a.theta_o) return (cone_t){a.axis, a.theta_o, theta_e, 0};
@@ -36,6 +37,7 @@ static cone_t cone_union(cone_t a, cone_t b) {
 /* The orientation measure M_Omega of a cone (the paper's equation 1): the
  * cosine-weighted solid angle its emission can reach. */
 static float cone_measure(cone_t c) {
+    if (c.theta_o >= K_PI) return 4.0f * K_PI;  /* isotropic: the sphere */
     float to = c.theta_o, tw = fminf(to + c.theta_e, K_PI), so = sinf(to);
     return 2.0f * K_PI * (1.0f - cosf(to)) +
            0.5f * K_PI * (2.0f * tw * so - cosf(to - 2.0f * tw) - 2.0f * to * so + cosf(to));
@@ -48,7 +50,7 @@ static float cone_measure(cone_t c) {
  * light at a time off a skewed set, and light_tree_prob keeps a factor per
  * level. */
 #define LT_SAOH_DEPTH 48
-#define LT_MAX_DEPTH 96
+#define LT_MAX_DEPTH 96  /* < LT_STACK */
 
 typedef struct {
     vec3 lo, hi;
@@ -65,18 +67,23 @@ static void bounds_empty(lt_bounds_t *b) {
     b->count = 0;
 }
 
+/* Bounds are finite (light_from_row): min and max without libm's NaN calls. */
+static inline vec3 lt_min(vec3 a, vec3 b) { return v3(kfmin(a.x, b.x), kfmin(a.y, b.y), kfmin(a.z, b.z)); }
+static inline vec3 lt_max(vec3 a, vec3 b) { return v3(kfmax(a.x, b.x), kfmax(a.y, b.y), kfmax(a.z, b.z)); }
+
 static void bounds_add_prim(lt_bounds_t *b, const light_tree_prim_t *p) {
-    b->lo = vmin(b->lo, p->lo);
-    b->hi = vmax(b->hi, p->hi);
+    b->lo = lt_min(b->lo, p->lo);
+    b->hi = lt_max(b->hi, p->hi);
     b->energy += p->energy;
-    b->cone = cone_union(b->cone, (cone_t){p->axis, p->theta_o, p->theta_e, 0});
+    if (!b->cone.empty && b->cone.theta_o >= K_PI) b->cone.theta_e = kfmax(b->cone.theta_e, p->theta_e);
+    else b->cone = cone_union(b->cone, (cone_t){p->axis, p->theta_o, p->theta_e, 0});
     b->count++;
 }
 
 static void bounds_merge(lt_bounds_t *b, const lt_bounds_t *o) {
     if (!o->count) return;
-    b->lo = vmin(b->lo, o->lo);
-    b->hi = vmax(b->hi, o->hi);
+    b->lo = lt_min(b->lo, o->lo);
+    b->hi = lt_max(b->hi, o->hi);
     b->energy += o->energy;
     b->cone = cone_union(b->cone, o->cone);
     b->count += o->count;
@@ -126,8 +133,8 @@ static int32_t build_node(lt_build_t *bd, int32_t begin, int32_t end, int32_t pa
     for (int32_t i = begin; i < end; i++) {
         bounds_add_prim(&all, &bd->prims[i]);
         vec3 c = prim_centroid(&bd->prims[i]);
-        clo = vmin(clo, c);
-        chi = vmax(chi, c);
+        clo = lt_min(clo, c);
+        chi = lt_max(chi, c);
     }
     set_node(node, &all);
     node->parent = parent;
@@ -149,16 +156,23 @@ static int32_t build_node(lt_build_t *bd, int32_t begin, int32_t end, int32_t pa
          * scaled by max extent / the axis's (the paper's K_r: no thin slabs). */
         float best = INFINITY;
         int best_axis = -1, best_bin = -1;
-        for (int a = 0; a < 3; a++) {
-            float lo = vcomp(clo, a), e = vcomp(ext, a);
-            if (!(e > 0.0f)) continue;
-            lt_bounds_t bins[LT_BINS], right[LT_BINS];
-            for (int k = 0; k < LT_BINS; k++) bounds_empty(&bins[k]);
-            for (int32_t i = begin; i < end; i++) {
-                int k = (int)((float)LT_BINS * (vcomp(prim_centroid(&bd->prims[i]), a) - lo) / e);
+        lt_bounds_t bins3[3][LT_BINS];
+        for (int a = 0; a < 3; a++)
+            for (int k = 0; k < LT_BINS; k++) bounds_empty(&bins3[a][k]);
+        for (int32_t i = begin; i < end; i++) {
+            vec3 c = prim_centroid(&bd->prims[i]);
+            for (int a = 0; a < 3; a++) {
+                float e = vcomp(ext, a);
+                if (!(e > 0.0f)) continue;
+                int k = (int)((float)LT_BINS * (vcomp(c, a) - vcomp(clo, a)) / e);
                 k = k < 0 ? 0 : k >= LT_BINS ? LT_BINS - 1 : k;
-                bounds_add_prim(&bins[k], &bd->prims[i]);
+                bounds_add_prim(&bins3[a][k], &bd->prims[i]);
             }
+        }
+        for (int a = 0; a < 3; a++) {
+            float e = vcomp(ext, a);
+            if (!(e > 0.0f)) continue;
+            lt_bounds_t *bins = bins3[a], right[LT_BINS];
             bounds_empty(&right[LT_BINS - 1]);
             bounds_merge(&right[LT_BINS - 1], &bins[LT_BINS - 1]);
             for (int k = LT_BINS - 2; k >= 0; k--) {
@@ -309,4 +323,38 @@ float light_tree_prob(const light_tree_t *t, vec3 x, int32_t li) {
     float p = 1.0f;
     while (k > 0) p *= f[--k];
     return p;
+}
+
+/* ---- the lights a ray crosses ---- */
+
+/* Whether the segment comes within sqrt(r2) of c: the closest point's
+ * squared distance, with slack for its rounding (light_intersect decides). */
+static inline int segment_meets(const light_tree_ray_t *r, vec3 c, float r2) {
+    vec3 oc = vsub(c, r->o);
+    float t = vdot(oc, r->d);
+    t = t < 0.0f ? 0.0f : t > r->tmax ? r->tmax : t;
+    vec3 q = vsub(oc, vscale(r->d, t));
+    return vdot(q, q) <= r2 * 1.001f + 1e-12f * vdot(oc, oc);
+}
+
+void light_tree_ray_begin(const light_tree_t *t, vec3 o, vec3 d, float tmax, light_tree_ray_t *r) {
+    r->o = o;
+    r->d = d;
+    r->tmax = tmax;
+    r->sp = 0;
+    if (t->node_count) r->stack[r->sp++] = 0;
+}
+
+int32_t light_tree_ray_next(const light_tree_t *t, light_tree_ray_t *r) {
+    while (r->sp > 0) {
+        int32_t i = r->stack[--r->sp];
+        const light_tree_node_t *n = &t->nodes[i];
+        if (!segment_meets(r, n->centre, n->r2)) continue;
+        if (n->light >= 0) return n->light;
+        /* Depth-first: a node's children replace it, so the stack holds
+         * at most one pending node per level. */
+        r->stack[r->sp++] = n->right;
+        r->stack[r->sp++] = i + 1;
+    }
+    return -1;
 }
