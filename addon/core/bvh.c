@@ -1270,6 +1270,7 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
                 while (cand) {
                     int32_t k = cur.child + i + lowest_bit(cand);
                     cand &= cand - 1;
+                    if (k == ray->skip_prim) continue;  /* integrator.c's coincident-surface probe */
                     float t, b[3];
                     if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)k, hit->t, &t, b)) {
                         hit->t = t;

@@ -151,6 +151,45 @@ static int intersect_visible(const scene_t *sc, const ray_t *ray, float tmax, in
     return 0;
 }
 
+/* Glass resting on a floor: a face of a transmissive object A coincides
+ * with an opaque surface B (the bottom of a glass on a table). A ray meets
+ * both at the same t within rounding, which is closer is a coin toss, and
+ * when A won, the refracted ray spawned on B's plane (the plane z = 0 has no
+ * rounding error to offset by) met B at t = 0, which is no hit: it passed
+ * under the floor (speckled grey where Cycles shows dark glass). Touching
+ * surfaces touch: the ray meets the opaque one, deterministically. A probe
+ * from A's hit point pulled back along the ray by A's error bound (at least
+ * a few ulps of its largest coordinate) looks past A (skip_prim) for the
+ * next surface a short way on (far enough for a large B's own t error), and
+ * B is the hit if its point lies within the two points' error bounds of A's
+ * plane. Only world-mesh glass is probed, where a ray leaves it (one short
+ * ray each). */
+static void prefer_coincident_opaque(const scene_t *sc, const ray_t *ray, int kind, hit_t *hit) {
+    vec3 p, p_error, ng;
+    hit_point(sc, hit, &p, &p_error, &ng);
+    /* Only a ray leaving the glass (meeting a face from its back) can find
+     * something resting against it: from outside, the ray reaches the
+     * touching surface before the glass. */
+    float cos_d = vdot(ray->d, ng);
+    if (!(cos_d > 0.0f)) return;
+    vec3 ang = v3(fabsf(ng.x), fabsf(ng.y), fabsf(ng.z));
+    float scale = kmax3(fabsf(p.x), fabsf(p.y), fabsf(p.z));
+    float err = fmaxf(vdot(ang, p_error), gamma_n(7) * scale);
+    float back = err / cos_d;
+    vec3 o = vsub(p, vscale(ray->d, back));
+    ray_t probe = ray_make(o, ray->d);
+    probe.skip_prim = hit->prim;
+    hit_t h;
+    if (!scene_intersect(sc, &probe, 2.0f * back + 1e-3f * fmaxf(scale, 1.0f), &h)) return;
+    if (sc->materials[scene_hit_material(sc, &h)].flags & MAT_HAS_TRANSMISSION) return;
+    if (sc->vis_filtered && !hit_visible(sc, &h, kind)) return;
+    vec3 pb, pb_error, ngb;
+    hit_point(sc, &h, &pb, &pb_error, &ngb);
+    if (fabsf(vdot(vsub(pb, p), ng)) > err + vdot(ang, pb_error)) return;  /* not touching A */
+    h.t += vdot(vsub(o, ray->o), ray->d);
+    *hit = h;
+}
+
 /* Shadow rays: objects with Ray Visibility > Shadow off cast none. */
 static int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
     if (!sc->vis_filtered) return scene_occluded(sc, ray, tmax);
@@ -505,6 +544,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         int full = ps.prev_delta || !nee;
         int camera = ps.kind == VIS_CAMERA;
         int found = intersect_visible(sc, &ray, tmax, ps.kind, &hit);
+        if (found && hit.inst < 0 && (sc->materials[scene_hit_material(sc, &hit)].flags & MAT_HAS_TRANSMISSION))
+            prefer_coincident_opaque(sc, &ray, ps.kind, &hit);
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count)
             L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, &ps, full)));

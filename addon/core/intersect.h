@@ -16,6 +16,8 @@ typedef struct {
     vec3 inv_d;           /* for the slab test */
     int kx, ky, kz;       /* permutation making d.z the largest component */
     float sx, sy, sz;     /* shear of the watertight test */
+    int32_t skip_prim;    /* a world-mesh triangle (BVH leaf order) the closest-hit
+                             search passes over, or -1 (ray_make) */
 } ray_t;
 
 static inline ray_t ray_make(vec3 o, vec3 d) {
@@ -31,6 +33,7 @@ static inline ray_t ray_make(vec3 o, vec3 d) {
     r.sx = -vget(d, r.kx) / dz;
     r.sy = -vget(d, r.ky) / dz;
     r.sz = 1.0f / dz;
+    r.skip_prim = -1;
     return r;
 }
 

@@ -9,7 +9,7 @@ import pytest
 
 import bscenes
 from bscenes import node_material
-from kajiya_test_util import render_to_array, sidak_z
+from kajiya_test_util import block_z, render_to_array, sidak_z
 
 
 def pixel_stats(img):
@@ -155,3 +155,70 @@ def test_radiance_through_unclosed_glass_is_as_cycles(bpy_kajiya, tmp_path, case
     assert abs(c[0] - 0.96 * 2.0) < 5 * c[1] + 2e-3, c
     se = math.hypot(k[1], c[1]) + 1e-5 * c[0]
     assert abs(k[0] - c[0]) < sidak_z(0.01, 2) * se, f"{case}: Kajiya {k}, Cycles {c}"
+
+
+# ---- glass resting on a floor -----------------------------------------------
+
+def glass_on_floor(bpy, offset, res=32, spp=128, floor="diffuse"):
+    """A unit glass cube (IOR 1.5) whose bottom face is `offset` above a
+    floor's plane (0: resting on it, the common case), under a white-blue
+    world, seen from above at an angle."""
+    scene = bscenes.empty(bpy, res=res, samples=spp)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 8
+    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
+    if floor == "emission":
+        bscenes.world(bpy, scene, strength=0.0)
+        mat = bscenes.emission(bpy, 1.0)
+    else:
+        bscenes.world(bpy, scene, color=(0.8, 0.9, 1.0))
+        mat = bscenes.diffuse(bpy, (0.5, 0.5, 0.5))
+    bscenes.plane(bpy, scene, "Floor", 10.0, 0.0, mat)
+    glass = node_material(bpy, bscenes.shader("ShaderNodeBsdfGlass", Color=(1, 1, 1, 1), Roughness=0.0, IOR=1.5))
+    bscenes.cube(bpy, scene, "Glass", glass, size=1.0).location = (0, 0, 0.5 + offset)
+    bscenes.camera(bpy, scene, location=(0, -2.4, 1.8), rotation=(math.radians(55), 0, 0), lens=50)
+    return scene
+
+
+def two_seeds(bpy, tmp_path, engine, offset, tag, **kw):
+    out = []
+    for seed in (1, 2):
+        scene = glass_on_floor(bpy, offset, **kw)
+        scene.kajiya.seed = scene.cycles.seed = seed
+        out.append(render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine))
+    return out
+
+
+def test_an_emitting_floor_under_resting_glass_is_seen_as_cycles_sees_it(bpy_kajiya, tmp_path):
+    """The ray inside the glass meets the floor and the glass's bottom face at
+    the same t: when the face won, the refracted ray, spawned on the floor's
+    plane, met the floor at t = 0 (no hit) and passed under it. An emitting
+    floor seen straight through the resting cube: before 0.29 against
+    Cycles' 0.960 = (1 - F) L through the top face alone; both engines see
+    the floor in contact."""
+    bpy = bpy_kajiya
+    scene = glass_on_floor(bpy, 0.0, res=4, spp=256, floor="emission")
+    cam = scene.camera
+    cam.location, cam.rotation_euler, cam.data.lens = (0.05, 0.02, 3.0), (0, 0, 0), 400.0
+    k = pixel_stats(render_to_array(bpy, str(tmp_path / "k.exr"), "KAJIYA"))
+    c = pixel_stats(render_to_array(bpy, str(tmp_path / "c.exr"), "CYCLES"))
+    se = math.hypot(k[1], c[1]) + 1e-5 * c[0]
+    assert abs(k[0] - c[0]) < sidak_z(0.01, 1) * se, f"Kajiya {k}, Cycles {c}"
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.001])
+def test_glass_resting_on_a_floor_renders_as_touching(bpy_kajiya, tmp_path, offset):
+    """Resting (offset 0): Kajiya's coin toss between the coincident faces
+    made it speckled grey (a block 0.63 where the touching cube gives 0.39).
+    Now it renders as touching: as Cycles renders the cube sunk into the
+    floor by 1 mm, blockwise within the noise of two seeds each. (Cycles'
+    own resting cube is darker still, 0.28: its rays spawned on the shared
+    plane meet the other surface at t = 0 and the floor under the glass
+    receives no light at all, not even from a lamp inside the glass; that
+    is not reproduced.) Lifted by 1 mm both engines agree as before."""
+    bpy = bpy_kajiya
+    k = two_seeds(bpy, tmp_path, "KAJIYA", offset, "k")
+    c = two_seeds(bpy, tmp_path, "CYCLES", -0.001 if offset == 0.0 else offset, "c")
+    z, mk, mc = block_z(k[0], k[1], c[0], c[1], 4, rel_floor=2e-3)
+    threshold = sidak_z(0.01, z.size * 2)
+    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
+    assert np.abs(z).max() < threshold, (worst, mk[worst], mc[worst], z[worst], threshold)

@@ -141,3 +141,36 @@ def test_smooth_glass_sphere_in_a_white_furnace_makes_no_energy():
     for k, ring in enumerate(rings):
         m, se = mean[ring].mean(), math.sqrt(var[ring].sum()) / ring.sum() + 1e-7
         assert m < 0.5 + z * se, f"ring {k}: {m} above the world (se {se})"
+
+
+# ---- glass resting on a floor -----------------------------------------------
+
+def _cube(z0, s=0.5):
+    v = np.array([(x, y, z) for x in (-s, s) for y in (-s, s) for z in (z0, z0 + 2 * s)], np.float32)
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    return v, np.array([tri for a, b, c, d in faces for tri in ((a, b, c), (a, c, d))], np.int32)
+
+
+def test_glass_resting_on_a_floor_renders_as_glass_touching_it():
+    """A glass cube whose bottom face lies in a diffuse floor's plane renders
+    as the cube sunk 1 mm into the floor (the floor touching the glass):
+    blockwise within the noise of two seeds each. Before, the coin toss
+    between the coincident faces and the refracted ray's miss of the floor
+    at t = 0 made the front face's view of the contact up to 0.1 brighter
+    (the world under the floor seen)."""
+    from kajiya_test_util import block_z
+    from scenes import look_at
+    glass = material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)])
+    fv, ft = quad(-5, 5, -5, 5, 0.0)
+    cam = look_at((0, -2.4, 1.8), (0, 0, 0.3), half=0.3)
+    images = {}
+    for lift in (0.0, -0.001):
+        cv, ct = _cube(lift)
+        for seed in (1, 2):
+            scene = build([(fv, ft, 0), (cv, ct, 1)], [diffuse(0.5), glass], camera=cam, world=(1, 1, 1),
+                          size=(32, 32), max_bounces=8, seed=seed)
+            images[lift, seed] = render(scene, 32, 32, 128)
+    z, m_rest, m_sunk = block_z(images[0.0, 1], images[0.0, 2], images[-0.001, 1], images[-0.001, 2], 4,
+                                rel_floor=1e-3)
+    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
+    assert np.abs(z).max() < sidak_z(0.01, z.size), (worst, m_rest[worst], m_sunk[worst], z[worst])
