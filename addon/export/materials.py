@@ -157,13 +157,18 @@ class _Reader:
         for name in ("Subsurface Weight", "Coat Weight", "Sheen Weight"):
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {name.split()[0].lower()}")
+        # Cycles' Principled clamps the base colour to 1 for its metal's F0
+        # and its transmission tint (clamped_base_color), not for the
+        # diffuse. (An image into Base Color is not clamped here: the core
+        # multiplies it in per hit.)
+        clamped = _Color(np.minimum(base.rgb, 1.0), base.texture)
         if metallic > 0.0:
-            self.glossy(base, roughness, weight * metallic)
+            self.glossy(clamped, roughness, weight * metallic)
         dielectric = weight * (1.0 - metallic)
         if transmission > 0.0 and dielectric > 0.0:
             if roughness > 0.0:
                 self.problems.append("rough transmission (rendered smooth)")
-            self.add(K.LOBE_DIELECTRIC, base, dielectric * transmission, 0.0, ior)
+            self.add(K.LOBE_DIELECTRIC, clamped, dielectric * transmission, 0.0, ior)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # The specular layer's normal-incidence reflectance of the IOR

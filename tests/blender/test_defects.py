@@ -222,3 +222,22 @@ def test_glass_resting_on_a_floor_renders_as_touching(bpy_kajiya, tmp_path, offs
     threshold = sidak_z(0.01, z.size * 2)
     worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
     assert np.abs(z).max() < threshold, (worst, mk[worst], mc[worst], z[worst], threshold)
+
+
+def test_principled_clamps_above_one_only_where_cycles_does(bpy_kajiya):
+    """Cycles' Principled BSDF keeps a base colour of 1.2 in its diffuse but
+    clamps it to 1 for the metal's F0 and the transmission tint
+    (clamped_base_color in svm/closure.h): the export does the same."""
+    bpy = bpy_kajiya
+    import addon._core as K
+    from addon.export import materials
+    bscenes.empty(bpy)
+    rows = {}
+    for case, inputs in (("diffuse", {}), ("metal", {"Metallic": 1.0}), ("glass", {"Transmission Weight": 1.0})):
+        build = bscenes.shader("ShaderNodeBsdfPrincipled", Base_Color=(1.2, 1.2, 1.2, 1.0), Roughness=0.5,
+                               Specular_IOR_Level=0.0, **inputs)
+        row, _ = materials.convert(node_material(bpy, build, case))
+        rows[case] = {int(row[4 + K.LOBE_FLOATS * i]): float(row[5 + K.LOBE_FLOATS * i]) for i in range(int(row[3]))}
+    assert rows["diffuse"][K.LOBE_LAMBERT] == pytest.approx(1.2)
+    assert max(rows["metal"].values()) == pytest.approx(1.0)
+    assert rows["glass"][K.LOBE_DIELECTRIC] == pytest.approx(1.0)
