@@ -1,10 +1,15 @@
 """Intel Open Image Denoise for Kajiya's renders, through its C API (ctypes).
 
 The library is the one Blender itself links where it ships it (official
-builds and the bpy module carry lib/libOpenImageDenoise.so.2), else the one
-in the `oidn` wheel (PyPI, pure Python with OIDN's library bundled) that the
-extension installs into its site-packages, else the system's. Where none is
-found `find()` says why, and the render keeps its noisy image.
+builds and the bpy module carry lib/libOpenImageDenoise.so.2), loaded into
+Blender's process; else the one in the `oidn` wheel (PyPI, pure Python with
+OIDN's library bundled) if the extension installs it, or the system's,
+each run in a worker process (`python denoise.py LIBRARY`, Blender's own
+Python): a library built against another TBB and allocator than Blender's
+can abort Blender (Debian's Blender 4.3 links jemalloc and its TBB; both
+OIDN 1.4.3 and 2.5.1 from PyPI abort it in oidnNewDevice), a worker only
+itself. Where none is found `find()` says why, and the render keeps its
+noisy image.
 
 The filter is OIDN's "RT" (ray-traced beauty, HDR), guided by Kajiya's
 Denoising Albedo and Normal as Cycles guides it
@@ -14,10 +19,13 @@ each guide first with its own filter (OIDN's "cleanAux" workflow).
 """
 
 import ctypes
-import ctypes.util
 import glob
 import importlib.util
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import threading
 
 import numpy as np
@@ -33,7 +41,7 @@ _ERROR_NONE = 0
 
 
 def _candidates():
-    """Library paths to try, Blender's own first."""
+    """(library, in Blender's process) to try, Blender's own first."""
     dirs = []
     try:
         import bpy
@@ -47,14 +55,14 @@ def _candidates():
             dirs.append(os.path.join(os.path.dirname(os.path.realpath(binary)), "lib"))
     except ImportError:
         pass
-    out = [os.path.join(d, "libOpenImageDenoise.so.2") for d in dirs]
+    out = [(os.path.join(d, "libOpenImageDenoise.so.2"), True) for d in dirs]
     spec = importlib.util.find_spec("oidn")
     if spec is not None and spec.origin:
-        out += sorted(glob.glob(os.path.join(os.path.dirname(spec.origin), "lib*", "libOpenImageDenoise.so*")))
-    system = ctypes.util.find_library("OpenImageDenoise")
-    if system:
-        out.append(system)
-    return out
+        out += [(p, False) for p in sorted(glob.glob(os.path.join(os.path.dirname(spec.origin), "lib*",
+                                                                  "libOpenImageDenoise.so*")))]
+    # The system's, by soname (dlopen searches; ctypes.util.find_library
+    # would fork ldconfig from inside Blender).
+    return out + [("libOpenImageDenoise.so.2", False), ("libOpenImageDenoise.so.1", False)]
 
 
 class OIDN:
@@ -132,6 +140,57 @@ class OIDN:
         return out
 
 
+class OIDNProcess:
+    """OIDN in a worker process: the same filter() as OIDN's, its arrays
+    sent through a pipe. A worker that dies raises RuntimeError."""
+
+    def __init__(self, path):
+        self.path = path
+        self._lock = threading.Lock()
+        self._log = tempfile.TemporaryFile()  # not a pipe: a chatty worker must not block on it
+        self._proc = subprocess.Popen([sys.executable, "-I", os.path.abspath(__file__), path],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log)
+        self.filter(np.zeros((1, 1, 3), np.float32))  # the library loads, or this raises
+
+    def filter(self, color, albedo=None, normal=None, prefilter='ACCURATE'):
+        images = [np.ascontiguousarray(a, np.float32) for a in (color, albedo, normal) if a is not None]
+        if albedo is None:
+            images = images[:1]
+        h, w = images[0].shape[:2]
+        header = json.dumps({"width": w, "height": h, "images": len(images), "prefilter": prefilter})
+        with self._lock:
+            try:
+                self._proc.stdin.write(header.encode() + b"\n" + b"".join(a.tobytes() for a in images))
+                self._proc.stdin.flush()
+                data = self._proc.stdout.read(h * w * 12)
+            except OSError:
+                data = b""
+            if len(data) != h * w * 12:
+                self._proc.kill()
+                self._proc.wait()
+                self._log.seek(0)
+                err = self._log.read().decode(errors="replace").strip().splitlines()
+                raise RuntimeError(f"OpenImageDenoise ({self.path}) failed: {err[-1] if err else 'no output'}")
+        return np.frombuffer(data, np.float32).reshape(h, w, 3).copy()
+
+    def close(self):
+        if self._proc.poll() is None:
+            self._proc.stdin.close()
+            self._proc.wait(timeout=10)
+
+
+def _serve(path):
+    """The worker: filters what OIDNProcess sends, until stdin closes."""
+    oidn = OIDN(ctypes.CDLL(path), path)
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    for line in iter(stdin.readline, b""):
+        job = json.loads(line)
+        h, w = job["height"], job["width"]
+        images = [np.frombuffer(stdin.read(h * w * 12), np.float32).reshape(h, w, 3) for _ in range(job["images"])]
+        stdout.write(oidn.filter(*images, prefilter=job["prefilter"]).tobytes())
+        stdout.flush()
+
+
 _state = {}
 
 
@@ -139,16 +198,21 @@ def find():
     """(OIDN or None, why not): the library loaded once per process."""
     if "oidn" not in _state:
         errors = []
-        for path in _candidates():
+        for path, in_process in _candidates():
             if not os.path.exists(path) and os.sep in path:
                 continue
             try:
-                _state["oidn"] = OIDN(ctypes.CDLL(path), path)
+                _state["oidn"] = OIDN(ctypes.CDLL(path), path) if in_process else OIDNProcess(path)
                 break
             except (OSError, AttributeError, RuntimeError) as e:
-                errors.append(f"{path}: {e}")
+                if os.sep in path or "cannot open shared object" not in str(e):  # a soname not found is no news
+                    errors.append(f"{path}: {e}")
         else:
             _state["oidn"] = None
         _state["why"] = ("OpenImageDenoise was not found: Blender ships none here and the extension's "
                          "oidn wheel is not installed" + (" (" + "; ".join(errors) + ")" if errors else ""))
     return _state["oidn"], _state["why"]
+
+
+if __name__ == "__main__":
+    _serve(sys.argv[1])

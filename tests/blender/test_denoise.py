@@ -191,3 +191,28 @@ def test_viewport_without_oidn_says_so(bpy_kajiya, cornell_blend, monkeypatch):
         assert view.session.state()[4] is None
     finally:
         view.stop()
+
+
+def test_the_worker_process_denoises_as_in_process_and_fails_cleanly():
+    """A library not Blender's own runs in a worker process (a foreign TBB or
+    allocator must not abort Blender): the same filter, bit for bit; a
+    library that does not load is a RuntimeError, not a crash."""
+    from addon import denoise
+    oidn = _oidn()
+    if not isinstance(oidn, denoise.OIDN):
+        pytest.skip("no OIDN in this process to compare with")
+    rng = np.random.default_rng(0)
+    color = (0.5 + 0.2 * rng.standard_normal((24, 40, 3))).astype(np.float32)
+    albedo = np.full_like(color, 0.5)
+    normal = np.zeros_like(color)
+    normal[..., 2] = 1.0
+    worker = denoise.OIDNProcess(oidn.path)
+    try:
+        for guides in ((), (albedo,), (albedo, normal)):
+            for prefilter in ('NONE', 'FAST', 'ACCURATE'):
+                np.testing.assert_array_equal(worker.filter(color, *guides, prefilter=prefilter),
+                                              oidn.filter(color, *guides, prefilter=prefilter))
+    finally:
+        worker.close()
+    with pytest.raises(RuntimeError, match="cannot open shared object"):
+        denoise.OIDNProcess("/nonexistent/libOpenImageDenoise.so.2")
