@@ -179,6 +179,46 @@ class RENDER_PT_kajiya_light_paths_caustics(KajiyaPanel, bpy.types.Panel):
         sub.prop(k, "caustic_fraction")
 
 
+def _blenders(name, method):
+    """A method of Blender's own panel `name`, drawn in one of Kajiya's."""
+    def call(self, context):
+        getattr(getattr(bpy.types, name), method)(self, context)
+    return call
+
+
+class RENDER_PT_kajiya_simplify(KajiyaPanel, bpy.types.Panel):
+    """Blender's Simplify panels, drawn by Blender's own code, in Kajiya's
+    own so that they sit where Cycles puts its Simplify (after Light
+    Paths), not above Sampling. Max Subdivision and Child Particles act in
+    the depsgraph, which Kajiya exports."""
+    bl_label = "Simplify"
+    bl_options = {'DEFAULT_CLOSED'}
+    draw_header = _blenders("RENDER_PT_simplify", "draw_header")
+
+    def draw(self, context):
+        pass
+
+
+class RENDER_PT_kajiya_simplify_viewport(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Viewport"
+    bl_parent_id = "RENDER_PT_kajiya_simplify"
+    draw = _blenders("RENDER_PT_simplify_viewport", "draw")
+
+
+class RENDER_PT_kajiya_simplify_render(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Render"
+    bl_parent_id = "RENDER_PT_kajiya_simplify"
+    draw = _blenders("RENDER_PT_simplify_render", "draw")
+
+
+class RENDER_PT_kajiya_simplify_greasepencil(KajiyaPanel, bpy.types.Panel):
+    bl_label = "Grease Pencil"
+    bl_parent_id = "RENDER_PT_kajiya_simplify"
+    bl_options = {'DEFAULT_CLOSED'}
+    draw_header = _blenders("RENDER_PT_simplify_greasepencil", "draw_header")
+    draw = _blenders("RENDER_PT_simplify_greasepencil", "draw")
+
+
 class RENDER_PT_kajiya_film(KajiyaPanel, bpy.types.Panel):
     bl_label = "Film"
     bl_options = {'DEFAULT_CLOSED'}
@@ -453,6 +493,8 @@ classes = (
     RENDER_PT_kajiya_sampling_lights, RENDER_PT_kajiya_sampling_advanced,
     RENDER_PT_kajiya_light_paths, RENDER_PT_kajiya_light_paths_max_bounces,
     RENDER_PT_kajiya_light_paths_clamping, RENDER_PT_kajiya_light_paths_caustics,
+    RENDER_PT_kajiya_simplify, RENDER_PT_kajiya_simplify_viewport, RENDER_PT_kajiya_simplify_render,
+    RENDER_PT_kajiya_simplify_greasepencil,
     RENDER_PT_kajiya_film,
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
@@ -474,6 +516,10 @@ EXCLUDED_PANELS = {
     "OBJECT_PT_visibility",       # OBJECT_PT_kajiya_visibility (Cycles' ray visibility)
     "VIEWLAYER_PT_layer_passes",  # VIEWLAYER_PT_kajiya_passes (the passes Kajiya writes)
     "VIEWLAYER_PT_filter",        # Kajiya filters no object kinds per layer
+    # RENDER_PT_kajiya_simplify draws them (Blender's own registered first would
+    # put Simplify above Sampling).
+    "RENDER_PT_simplify", "RENDER_PT_simplify_viewport", "RENDER_PT_simplify_render",
+    "RENDER_PT_simplify_greasepencil",
     # Kajiya renders one view: no stereo or multiview camera.
     "RENDER_PT_stereoscopy", "RENDER_PT_output_views", "DATA_PT_camera_stereoscopy",
     # Kajiya renders no volume objects (the export warns about them).
