@@ -1,15 +1,19 @@
-"""Blender's full interface draws Kajiya's Render Properties.
+"""Blender's full interface draws Kajiya's Render Properties, and Blender's
+own Output and mesh data panels with Kajiya selected.
 
-tools/dev/screenshots.sh OUT properties: the extension zip installed into the
+tools/dev/screenshots.sh OUT properties,output,mesh: the extension zip installed into the
 Blender 4.3.2 of tests/binary's chroot (tools/dev/provision_blender.sh gui adds
 Xvfb, Mesa's software OpenGL and xwd to it, about 5 s and 18 MB once), the
 Cornell box opened in the real GUI under Xvfb, the engine set to Kajiya, the
-Properties editor on the Render tab, the screen captured with `xwd -root`.
+Properties editor on the Render, Output and (a mesh's) Object Data tabs, the
+screen captured with `xwd -root` for each.
 
 What it asserts, and what breaks it:
   - the run succeeds and Blender's console holds no Python traceback (a
     panel whose draw() raises prints one, and its panel stays empty);
-  - Blender drew Sampling, Light Paths and Performance in that editor
+  - Blender drew Sampling, its Render subpanel and Light Paths on the Render tab,
+    Format, Frame Range and Output on the Output tab, Vertex Groups and Shape
+    Keys on the mesh's data tab (the panels open by default)
     (gui_screenshots.py appends a draw function to each panel, which Blender
     runs after the panel's own, even one that raised; a panel whose poll()
     refuses Kajiya, or that is not registered, never runs it);
@@ -19,8 +23,8 @@ Checked once by breaking it: a `1 / 0` in RENDER_PT_kajiya_light_paths.draw
 fails the first (ZeroDivisionError in the console), `COMPAT_ENGINES = set()`
 on RENDER_PT_kajiya_performance the second.
 
-Runtime 40 s on this loaded 2-core machine with the chroot cached (GUI start-up, 5 s in the editor,
-the extension built and installed); the README's three screenshots
+Runtime under a minute on this loaded 2-core machine with the chroot cached (GUI start-up, a few s per tab,
+the extension built and installed); the README's screenshots
 (tools/dev/screenshots.sh with every state) take a few minutes and are not run here.
 """
 
@@ -36,7 +40,10 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SCREENSHOTS = os.path.join(ROOT, "tools", "dev", "screenshots.sh")
-KAJIYA_PANELS = ["RENDER_PT_kajiya_light_paths", "RENDER_PT_kajiya_performance", "RENDER_PT_kajiya_sampling"]
+KAJIYA_PANELS = ["RENDER_PT_kajiya_light_paths", "RENDER_PT_kajiya_sampling", "RENDER_PT_kajiya_sampling_render"]
+# Blender's own panels Kajiya had left out (issue 20), open by default.
+OUTPUT_PANELS = ["RENDER_PT_format", "RENDER_PT_frame_range", "RENDER_PT_output"]
+MESH_PANELS = ["DATA_PT_shape_keys", "DATA_PT_vertex_groups"]
 
 
 def read_png(path):
@@ -65,18 +72,23 @@ def test_gui_draws_kajiyas_render_panels(tmp_path):
     elif os.geteuid() != 0 or not all(shutil.which(t) for t in ("chroot", "unshare")):
         pytest.skip("SKIPPED LOUDLY: the GUI test needs root, chroot and unshare for the Blender chroot "
                     "(tools/dev/provision_blender.sh), or BLENDER=/path/to/blender (>= 4.2) and xvfb-run")
-    p = subprocess.run(["bash", SCREENSHOTS, str(tmp_path), "properties"], capture_output=True,
+    p = subprocess.run(["bash", SCREENSHOTS, str(tmp_path), "properties,output,mesh"], capture_output=True,
                        text=True, timeout=900)
     assert p.returncode == 0, f"screenshots.sh exited {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-6000:]}"
-    line = next(l for l in p.stderr.splitlines() if l.startswith("KAJIYA_GUI_STATE properties "))
-    state = json.loads(line.split(" ", 2)[2])
-    print(f"GUI: {state}")
-    assert state["engine"] == "KAJIYA"
-    assert state["drawn_panels"] == KAJIYA_PANELS, state["drawn_panels"]
+    states = {}
+    for line in p.stderr.splitlines():
+        if line.startswith("KAJIYA_GUI_STATE "):
+            _, name, data = line.split(" ", 2)
+            states[name] = json.loads(data)
+    print(f"GUI: {states}")
+    for name, panels in (("properties", KAJIYA_PANELS), ("output", OUTPUT_PANELS), ("mesh", MESH_PANELS)):
+        state = states[name]
+        assert state["engine"] == "KAJIYA"
+        assert state["drawn_panels"] == panels, (name, state["drawn_panels"])
 
-    img = read_png(tmp_path / "gui_properties.png").astype(np.float64)
-    h, w = img.shape[:2]
-    assert w >= 300 and h >= 500, (w, h)  # the editor widened and heightened as asked
-    # Blender's default theme: dark grey panels (about 40-60), light text and fields.
-    assert 15 < img.mean() < 200 and img.std() > 10, (img.mean(), img.std())
-    assert (img.max(axis=2) > 200).mean() > 0.002, "no light text in the Properties editor"
+        img = read_png(tmp_path / f"gui_{name}.png").astype(np.float64)
+        h, w = img.shape[:2]
+        assert w >= 300 and h >= 500, (w, h)  # the editor widened and heightened as asked
+        # Blender's default theme: dark grey panels (about 40-60), light text and fields.
+        assert 15 < img.mean() < 200 and img.std() > 10, (img.mean(), img.std())
+        assert (img.max(axis=2) > 200).mean() > 0.002, "no light text in the Properties editor"

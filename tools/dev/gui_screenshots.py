@@ -3,14 +3,20 @@
     blender FILE.blend --python tools/dev/gui_screenshots.py -- OUTDIR [STATES]
 
 Run by tools/dev/screenshots.sh (which says how it is set up); STATES is a
-comma-separated subset of `properties,render,viewport` (all by default).
+comma-separated subset of `properties,output,mesh,render,viewport` (all by
+default).
 Drives the interface with bpy.app.timers, one state after another, and
 captures the X screen with `xwd -root` (Blender's own screenshot operator
 gives a black image under Xvfb's software OpenGL):
 
   properties  Properties editor on the Render tab, widened and made taller so
-              Kajiya's Sampling, Light Paths and Performance panels show;
+              Kajiya's Sampling and Light Paths panels show;
               the 3D viewport looks through the camera in Solid shading.
+  output      The same editor on the Output tab: Blender's Format, Frame
+              Range, Output (and the closed Metadata, Post Processing).
+  mesh        The same editor on the Object Data tab of a Cornell box mesh:
+              Vertex Groups, Shape Keys, UV Maps, Color Attributes,
+              Attributes and the closed panels below them.
   render      Render > Render Image (render.render 'INVOKE_DEFAULT'): the
               render window, opened over the main one, captured every
               CAPTURE_SECONDS while Kajiya streams tiles into it; the frame
@@ -21,7 +27,7 @@ gives a black image under Xvfb's software OpenGL):
               session says it is done and its last picture is drawn (or
               VIEWPORT_SECONDS pass).
 
-Writes OUTDIR/properties.png and viewport.png (cropped to the editor),
+Writes OUTDIR/properties.png, output.png, mesh.png and viewport.png (cropped to the editor),
 render.png (the screen), *_screen.png (the whole screen of the others),
 OUTDIR/shots.json (rectangles, times, which Kajiya panels Blender drew, what
 each state saw) and prints KAJIYA_GUI_STATE lines and KAJIYA_GUI_DONE last;
@@ -51,13 +57,17 @@ RENDER_RESOLUTION, RENDER_SAMPLES, TILE_SIZE = 448, 24, 64
 
 args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 OUT = os.path.abspath(args[0] if args else "screenshots")
-STATES = (args[1] if len(args) > 1 else "properties,render,viewport").split(",")
+STATES = (args[1] if len(args) > 1 else "properties,output,mesh,render,viewport").split(",")
 os.makedirs(OUT, exist_ok=True)
 log = {"blender": bpy.app.version_string, "states": {}}
 
 
-KAJIYA_PANELS = ("RENDER_PT_kajiya_sampling", "RENDER_PT_kajiya_light_paths", "RENDER_PT_kajiya_performance")
-drawn = set()  # the Kajiya panels Blender has drawn
+KAJIYA_PANELS = ("RENDER_PT_kajiya_sampling", "RENDER_PT_kajiya_sampling_render", "RENDER_PT_kajiya_light_paths")
+# Blender's own panels (open by default) that Kajiya must show on the Output
+# and mesh data tabs, as Cycles does.
+OUTPUT_PANELS = ("RENDER_PT_format", "RENDER_PT_frame_range", "RENDER_PT_output")
+MESH_PANELS = ("DATA_PT_vertex_groups", "DATA_PT_shape_keys")
+drawn = set()  # the watched panels Blender has drawn
 
 
 def watch_panel(name):
@@ -111,31 +121,69 @@ def move_edge(window, x, y, delta):
         bpy.ops.screen.area_move(x=x, y=y, delta=delta)
 
 
-def state_properties():
-    win = main_window()
-    scene = bpy.context.scene
-    props, view = find_area(win, 'PROPERTIES'), find_area(win, 'VIEW_3D')
-    # Widen the right-hand column (the edge left of Properties moves left),
-    # then give Properties the Outliner's height but for a few rows.
+_widened = []
+
+
+def widen_properties(win):
+    """Once: widen the right-hand column (the edge left of Properties moves
+    left), then give Properties the Outliner's height but for a few rows."""
+    if _widened:
+        return
+    props = find_area(win, 'PROPERTIES')
     yield from move_edge(win, props.x - 1, props.y + props.height // 2, -(460 - props.width))
     outliner = find_area(win, 'OUTLINER')
     yield from move_edge(win, props.x + props.width // 2, props.y + props.height,
                          max(0, outliner.height - 140))
-    props.spaces.active.context = 'RENDER'
+    _widened.append(True)
+
+
+def properties_tab(name, tab):
+    """The Properties editor on `tab`, captured as OUTDIR/name.png."""
+    win = main_window()
+    scene = bpy.context.scene
+    view = find_area(win, 'VIEW_3D')
+    yield from widen_properties(win)
+    props = find_area(win, 'PROPERTIES')
+    props.spaces.active.context = tab
     drawn.clear()
     space = view.spaces.active
     space.shading.type = 'SOLID'
     space.region_3d.view_perspective = 'CAMERA'
     yield SETTLE_SECONDS
-    full = xwd.read_xwd(capture("properties"))
+    full = xwd.read_xwd(capture(name))
     props = find_area(win, 'PROPERTIES')
     rect = screen_rect(win, props)
-    save("properties", full, rect)
-    save("properties_screen", full)
+    save(name, full, rect)
+    save(name + "_screen", full)
     rgb = xwd.crop(full, *rect)
-    log["states"]["properties"] = {"rect": rect, "engine": scene.render.engine,
-                                   "drawn_panels": sorted(drawn),
-                                   "mean": float(rgb.mean()), "std": float(rgb.std())}
+    log["states"][name] = {"rect": rect, "engine": scene.render.engine, "tab": props.spaces.active.context,
+                           "drawn_panels": sorted(drawn),
+                           "mean": float(rgb.mean()), "std": float(rgb.std())}
+
+
+def state_properties():
+    yield from properties_tab("properties", 'RENDER')
+
+
+def state_output():
+    yield from properties_tab("output", 'OUTPUT')
+
+
+def state_mesh():
+    # The largest mesh of the scene, active and selected: its data tab.
+    view_layer = bpy.context.view_layer
+    meshes = [o for o in view_layer.objects if o.type == 'MESH']
+    if not meshes:
+        raise RuntimeError("no mesh object in the scene")
+    ob = max(meshes, key=lambda o: len(o.data.polygons))
+    for o in view_layer.objects:
+        o.select_set(o == ob)
+    view_layer.objects.active = ob
+    # The editor offers the object's tabs once it has redrawn with it.
+    find_area(main_window(), 'PROPERTIES').tag_redraw()
+    yield SETTLE_SECONDS
+    yield from properties_tab("mesh", 'DATA')
+    log["states"]["mesh"]["object"] = ob.name
 
 
 def state_render():
@@ -257,7 +305,7 @@ def setup():
     scene.kajiya.tile_size = TILE_SIZE
     if hasattr(scene.kajiya, "preview_samples"):  # the viewport's own samples
         scene.kajiya.preview_samples = VIEWPORT_SAMPLES
-    for name in KAJIYA_PANELS:
+    for name in KAJIYA_PANELS + OUTPUT_PANELS + MESH_PANELS:
         watch_panel(name)
 
 
@@ -265,8 +313,8 @@ def run():
     setup()
     for name in STATES:
         t = time.monotonic()
-        yield from {"properties": state_properties, "render": state_render,
-                    "viewport": state_viewport}[name]()
+        yield from {"properties": state_properties, "output": state_output, "mesh": state_mesh,
+                    "render": state_render, "viewport": state_viewport}[name]()
         log["states"][name]["state_seconds"] = round(time.monotonic() - t, 1)
         print(f"KAJIYA_GUI_STATE {name} {json.dumps(log['states'][name])}", flush=True)
     for f in os.listdir(OUT):
