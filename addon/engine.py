@@ -269,8 +269,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
-        # The image's estimated error, once per pass: the stats line polls
-        # every 50 ms, and a full-frame estimate takes ~0.1 s at 1080p.
+        # The image's estimated error, once per pass: a full-frame estimate
+        # costs too much for every poll of the stats line.
         self._error = float("inf")
         cancelled = False
         # The passes are sized to end at the limit; the deadline is the

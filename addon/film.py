@@ -64,8 +64,7 @@ class Film:
         sl = (slice(y, y + h), slice(x, x + w))
         # Only active pixels: the core leaves the others' buffers untouched
         # (uninitialised), and 0 x NaN would still poison the sums.
-        # Where every pixel is active, a plain view (a third of the masked
-        # add's time per tile).
+        # Where every pixel is active, a plain view: no mask to build and apply.
         m = ... if active is None or active.all() else active.astype(bool)
         self.sum[sl][m] += mean_rgba[..., :3][m] * samples
         self.sum_alpha[sl][m] += mean_rgba[..., 3][m] * samples

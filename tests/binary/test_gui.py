@@ -3,7 +3,7 @@ own Output and mesh data panels with Kajiya selected.
 
 tools/dev/screenshots.sh OUT properties,output,mesh: the extension zip installed into the
 Blender 4.3.2 of tests/binary's chroot (tools/dev/provision_blender.sh gui adds
-Xvfb, Mesa's software OpenGL and xwd to it, about 5 s and 18 MB once), the
+Xvfb, Mesa's software OpenGL and xwd to it), the
 Cornell box opened in the real GUI under Xvfb, the engine set to Kajiya, the
 Properties editor on the Render, Output and (a mesh's) Object Data tabs, the
 screen captured with `xwd -root` for each.
@@ -19,13 +19,12 @@ What it asserts, and what breaks it:
     refuses Kajiya, or that is not registered, never runs it);
   - the captured Properties editor is neither black nor flat (a capture
     that missed the GL drawing is uniform).
-Checked once by breaking it: a `1 / 0` in RENDER_PT_kajiya_light_paths.draw
-fails the first (ZeroDivisionError in the console), `COMPAT_ENGINES = set()`
-on RENDER_PT_kajiya_performance the second.
+What breaks each: a `1 / 0` in RENDER_PT_kajiya_light_paths.draw fails the
+first (ZeroDivisionError in the console); a watched panel that Kajiya does
+not enable, or that is closed by default, the second.
 
-Runtime under a minute on this loaded 2-core machine with the chroot cached (GUI start-up, a few s per tab,
-the extension built and installed); the README's screenshots
-(tools/dev/screenshots.sh with every state) take a few minutes and are not run here.
+The README's other screenshots (tools/dev/screenshots.sh with every state)
+take minutes and are not run here.
 """
 
 import json

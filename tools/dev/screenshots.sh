@@ -19,11 +19,10 @@
 # that fails to draw, an engine error) fails the run, and the console is
 # printed.
 #
-# Takes about 2 1/2 minutes on this loaded two-core machine (the render state
-# renders 448x448 at 24 samples, the viewport refines to 16 samples, while
-# the interface redraws with software OpenGL); the properties state alone
-# about 30 s. Not run by CI; tests/binary/test_gui.py runs the properties
-# state. Needs root for the chroot, or $BLENDER (then xvfb-run and xwd must
+# Takes minutes: the render state renders 448x448 at 24 samples and the
+# viewport refines to 16 samples while the interface redraws with software
+# OpenGL; the Properties states alone are quick. Not run by CI;
+# tests/binary/test_gui.py runs the properties, output and mesh states. Needs root for the chroot, or $BLENDER (then xvfb-run and xwd must
 # be on the host). KAJIYA_KEEP_WORK=1 keeps the work directory (the
 # whole-screen captures, shots.json, console.txt); KAJIYA_EXTENSION_ZIP=FILE
 # installs that extension zip instead of building one.
