@@ -234,6 +234,15 @@ static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hi
     return bsdf_eval_kinds(b, wo, wi, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY));
 }
 
+/* Light from below the geometric surface reaches a material only through
+ * a lobe that transmits, as transmission: ng and the shading normal must
+ * agree on the side, as for the BSDF rays in scatter(). */
+static inline int light_side_ok(const surface_t *s, vec3 wi, vec3 wi_local) {
+    float side = vdot(wi, s->ng);
+    if (!(s->mat->flags & MAT_HAS_TRANSMISSION)) return side > 0.0f;
+    return side > 0.0f ? wi_local.z > 0.0f : side < 0.0f && wi_local.z < 0.0f;
+}
+
 /* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
  * each weighted f cos / (p_select pdf), averaged. With MIS, samples of an
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
@@ -265,15 +274,15 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             vec3 wi;
             float pdf;
             if (!environment_sample(&sc->env, u1, u2, &wi, &pdf)) continue;
-            if (vdot(wi, s->ng) <= 0.0f) continue;
             vec3 wi_local = frame_to_local(f, wi);
+            if (!light_side_ok(s, wi, wi_local)) continue;
             vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, sc->settings.world_hidden);
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
             if (occluded(sc, &shadow, INFINITY)) continue;
             float p_env = q_env * pdf;
-            float w = wi_local.z / p_env;
+            float w = fabsf(wi_local.z) / p_env;
             if (sc->settings.use_mis)
                 w *= power_heuristic((float)n * p_env, technique_pdf(sc, s, b, wo_local, wi_local, wi));
             sum = vadd(sum, vscale(vmul(fr, environment_eval(&sc->env, wi)), w));
@@ -285,9 +294,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;
         if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
-        /* Light from below the geometric surface cannot reach its front. */
-        if (vdot(ls_s.wi, s->ng) <= 0.0f) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
+        if (!light_side_ok(s, ls_s.wi, wi_local)) continue;
         vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
         if (visblack(fr)) continue;
         vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
@@ -306,7 +314,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (occluded(sc, &shadow, dist)) continue;
         }
         float p_light = p_select * ls_s.pdf;
-        float w = wi_local.z / p_light;
+        float w = fabsf(wi_local.z) / p_light;
         /* Every light but a delta one can also be hit by BSDF rays. */
         if (sc->settings.use_mis && !ls_s.delta)
             w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));

@@ -226,3 +226,38 @@ def test_rows_parse_and_reject():
         bad[11] = bad_flags
         with pytest.raises(Exception):
             evaluate(bad, direction(30.0)[0], np.array([[0.0, 0.0, 1.0]]))
+
+
+# ---- in the integrator -------------------------------------------------------
+
+def _rough_pane_over_a_light(alpha, seed, **kw):
+    """A rough Refraction pane at z = 0 seen from above, an emissive quad
+    below it facing up: all the light comes through the pane."""
+    from scenes import build, camera_looking_down, emitter, quad
+    pane_v, pane_t = quad(-3, 3, -3, 3, 0.0)
+    light_v, light_t = quad(-0.4, 0.4, -0.4, 0.4, -0.5)
+    mats = [mf(REFR, alpha), emitter(5.0)]
+    return build([(pane_v, pane_t, 0), (light_v, light_t, 1)], mats, camera=camera_looking_down(2.0, 0.6),
+                 size=(16, 16), seed=seed, max_bounces=2, **kw)
+
+
+def _two_sample_z(a, b):
+    a, b = a.ravel().astype(np.float64), b.ravel().astype(np.float64)
+    return (a.mean() - b.mean()) / math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.4])
+def test_shadow_rays_light_through_rough_transmission(alpha):
+    """Shadow rays alone, BSDF rays alone and MIS estimate one image of a
+    light seen through a rough pane: shadow rays reach a light on the far
+    side of a transmitting lobe (with |cos|), and MIS weighs the BSDF rays
+    that hit it against them."""
+    from scenes import render
+    from kajiya_test_util import sidak_z
+    z = sidak_z(0.01, 6)
+    images = {name: render(_rough_pane_over_a_light(alpha, seed, **kw), 16, 16, 128)[..., 0]
+              for name, seed, kw in [("light", 21, dict(use_mis=False)), ("bsdf", 22, dict(shadow_rays=0)),
+                                     ("mis", 23, dict(use_mis=True))]}
+    assert images["bsdf"].mean() > 0.05
+    for a, b in [("light", "bsdf"), ("light", "mis"), ("bsdf", "mis")]:
+        assert abs(_two_sample_z(images[a], images[b])) < z, (a, b, images[a].mean(), images[b].mean())
