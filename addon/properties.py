@@ -90,8 +90,10 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
         items=(('PHONG', "Modified Phong", "Lafortune & Willems' energy-conserving Phong, sampled "
                 "around the mirror direction"),
                ('BLINN_PHONG', "Modified Blinn-Phong", "Half-vector lobe, normalised to never "
-                "reflect more than arrives")),
-        default='PHONG',
+                "reflect more than arrives"),
+               ('CYCLES', "As Cycles", "The node's microfacet distribution (GGX, Multiscatter GGX, "
+                "Beckmann), as Cycles renders it")),
+        default='CYCLES',
     )
     max_bounces: IntProperty(
         name="Max Bounces",

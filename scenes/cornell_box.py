@@ -207,7 +207,21 @@ def set_bounces(scene, n):
     c.volume_bounces = c.transparent_max_bounces = n
 
 
+def use_thesis_models(scene):
+    """Kajiya's Glossy Model as the thesis has it (modified Phong), not the
+    add-on's default "As Cycles": scene.kajiya exists once the add-on is
+    registered, which is done here if it is not."""
+    if not hasattr(bpy.types.Scene, "kajiya"):
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        if root not in sys.path:
+            sys.path.insert(0, root)
+        import addon
+        addon.register()
+    scene.kajiya.glossy_model = 'PHONG'
+
+
 def setup_render(scene, bounces=8):
+    use_thesis_models(scene)
     r = scene.render
     r.engine = 'CYCLES'
     r.resolution_x = RESOLUTION

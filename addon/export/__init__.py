@@ -115,8 +115,9 @@ class ExportCache:
         warnings = []
         cam = export_camera_row(engine, depsgraph, width, height, warnings) if with_camera else None
         settings = getattr(scene, "kajiya", None)
-        glossy = materials.K.LOBE_BLINN if settings is not None and settings.glossy_model == 'BLINN_PHONG' \
-            else materials.K.LOBE_PHONG
+        model = settings.glossy_model if settings is not None else 'PHONG'
+        glossy = {'BLINN_PHONG': materials.K.LOBE_BLINN, 'CYCLES': materials.K.LOBE_MICROFACET}.get(
+            model, materials.K.LOBE_PHONG)
         full = not incremental or self.registry is None or glossy != self.registry.glossy_lobe
         if full:
             self.registry = materials.MaterialRegistry(warnings, glossy)

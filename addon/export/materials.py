@@ -8,7 +8,9 @@ replaced by its socket's default value, with one warning per material.
 
 Roughness r maps to a Phong exponent through alpha = r^2, n = 2 / alpha^2 - 2
 (Walter et al. 2007, eq. 4, relating Beckmann alpha to Blinn-Phong n), so
-r = 1 is n = 0 (no highlight) and r = 0 the perfect mirror.
+r = 1 is n = 0 (no highlight) and r = 0 the perfect mirror. With the Glossy
+Model "As Cycles" the glossy lobes are Cycles' microfacet ones instead
+(alpha = r^2, the node's distribution), and rough glass is always one.
 """
 
 import math
@@ -36,8 +38,21 @@ def roughness_to_exponent(r):
     return max(2.0 / (alpha * alpha) - 2.0, 0.0)
 
 
-def _lobe(kind, color, exponent=0.0, ior=1.0, texture=-1):
-    return [kind, np.asarray(color, np.float64), float(exponent), float(ior), int(texture)]
+def _lobe(kind, color, exponent=0.0, ior=1.0, texture=-1, flags=0):
+    return [kind, np.asarray(color, np.float64), float(exponent), float(ior), int(texture), int(flags)]
+
+
+# Below this alpha (Cycles' alpha_x alpha_y <= 5e-7) a microfacet lobe is a delta.
+MF_ALPHA_MIN = 7.1e-4
+# The node's distribution -> microfacet.h flags. Ashikhmin-Shirley is not
+# modelled: GGX, with a warning.
+_DISTRIBUTION_FLAGS = {"GGX": 0, "MULTI_GGX": K.MF_MULTISCATTER, "BECKMANN": K.MF_BECKMANN,
+                       "ASHIKHMIN_SHIRLEY": 0}
+
+
+def roughness_to_alpha(r):
+    r = min(max(float(r), 0.0), 1.0)
+    return r * r
 
 
 class _Color:
@@ -103,16 +118,43 @@ class _Reader:
         return float(sock.default_value)
 
     # -- shaders -----------------------------------------------------------
-    def add(self, kind, color, weight, exponent=0.0, ior=1.0):
+    def add(self, kind, color, weight, exponent=0.0, ior=1.0, flags=0):
         c = color * weight
-        self.lobes.append(_lobe(kind, c.rgb, exponent, ior, c.texture))
+        self.lobes.append(_lobe(kind, c.rgb, exponent, ior, c.texture, flags))
 
-    def glossy(self, color, roughness, weight):
+    def distribution_flags(self, node):
+        d = getattr(node, "distribution", "GGX")
+        if d == "ASHIKHMIN_SHIRLEY":
+            self.problems.append(f"Ashikhmin-Shirley distribution of {node.bl_label} (rendered as GGX)")
+        return _DISTRIBUTION_FLAGS.get(d, 0)
+
+    def glossy(self, color, roughness, weight, node=None, schlick=False):
+        """A glossy lobe of the Glossy Model; as Cycles, the node's microfacet
+        distribution with F = colour, or Schlick's F from F0 = colour."""
+        if self.glossy_lobe == K.LOBE_MICROFACET:
+            alpha = roughness_to_alpha(roughness)
+            if alpha <= MF_ALPHA_MIN:
+                self.add(K.LOBE_MIRROR, color, weight)
+            else:
+                flags = (self.distribution_flags(node) if node is not None else 0) | (K.MF_FRESNEL_SCHLICK if schlick else 0)
+                self.add(K.LOBE_MICROFACET, color, weight, alpha, 1.0, flags)
+            return
         n = roughness_to_exponent(roughness)
         if n > MAX_EXPONENT:
             self.add(K.LOBE_MIRROR, color, weight)
         else:
             self.add(self.glossy_lobe, color, weight, n)
+
+    def dielectric(self, node, color, weight, roughness, ior, refraction=False):
+        """Glass (or the Refraction BSDF): smooth, or Walter's rough dielectric."""
+        alpha = roughness_to_alpha(roughness)
+        if alpha <= MF_ALPHA_MIN:
+            self.add(K.LOBE_REFRACTION if refraction else K.LOBE_DIELECTRIC, color, weight, 0.0, ior)
+            return
+        # Multiscatter GGX glass is rendered single-scatter (Cycles compensates it by a 3D table).
+        flags = self.distribution_flags(node) & K.MF_BECKMANN
+        self.add(K.LOBE_MICROFACET_REFRACTION if refraction else K.LOBE_MICROFACET_GLASS, color, weight,
+                 alpha, ior, flags)
 
     def shader(self, node, weight):
         if node is None or weight <= 0.0:
@@ -130,15 +172,13 @@ class _Reader:
         elif kind == "ShaderNodeEmission":
             self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
-            self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight)
+            self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight, node)
         elif kind == "ShaderNodeBsdfGlass":
-            if self.value(node, "Roughness") > 0.0:
-                self.problems.append("rough glass (rendered smooth)")
-            self.add(K.LOBE_DIELECTRIC, self.color(node, "Color"), weight, 0.0, self.value(node, "IOR"))
+            self.dielectric(node, self.color(node, "Color"), weight, self.value(node, "Roughness"),
+                            self.value(node, "IOR"))
         elif kind == "ShaderNodeBsdfRefraction":
-            if self.value(node, "Roughness") > 0.0:
-                self.problems.append("rough refraction (rendered smooth)")
-            self.add(K.LOBE_REFRACTION, self.color(node, "Color"), weight, 0.0, self.value(node, "IOR"))
+            self.dielectric(node, self.color(node, "Color"), weight, self.value(node, "Roughness"),
+                            self.value(node, "IOR"), refraction=True)
         elif kind == "ShaderNodeBsdfPrincipled":
             self.principled(node, weight)
         elif kind == "ShaderNodeHoldout":
@@ -158,12 +198,16 @@ class _Reader:
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {name.split()[0].lower()}")
         if metallic > 0.0:
-            self.glossy(base, roughness, weight * metallic)
+            # Cycles' F82-tint Fresnel, with the default white Specular Tint: Schlick from F0 = base.
+            self.glossy(base, roughness, weight * metallic, node, schlick=True)
         dielectric = weight * (1.0 - metallic)
         if transmission > 0.0 and dielectric > 0.0:
-            if roughness > 0.0:
-                self.problems.append("rough transmission (rendered smooth)")
-            self.add(K.LOBE_DIELECTRIC, base, dielectric * transmission, 0.0, ior)
+            if self.glossy_lobe == K.LOBE_MICROFACET:
+                self.dielectric(node, base, dielectric * transmission, roughness, ior)
+            else:
+                if roughness > 0.0:
+                    self.problems.append("rough transmission (rendered smooth)")
+                self.add(K.LOBE_DIELECTRIC, base, dielectric * transmission, 0.0, ior)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # The specular layer's normal-incidence reflectance of the IOR
@@ -173,7 +217,7 @@ class _Reader:
             f0 = ((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * min(max(level, 0.0), 1.0) if ior > 0 else 0.0
             f0 = min(f0, 1.0)
             if f0 > 0.0:
-                self.glossy(_Color(np.full(3, f0)), roughness, opaque)
+                self.glossy(_Color(np.full(3, f0)), roughness, opaque, node)
             self.add(K.LOBE_LAMBERT, base, (1.0 - f0) * opaque)
         if "Emission Strength" in node.inputs:
             self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
@@ -182,12 +226,12 @@ class _Reader:
 def _merge(lobes):
     """Sums lobes of the same kind and parameters; keeps the MAX_LOBES brightest."""
     merged = {}
-    for kind, color, exponent, ior, texture in lobes:
-        key = (kind, round(exponent, 6), round(ior, 6), texture)
+    for kind, color, exponent, ior, texture, flags in lobes:
+        key = (kind, round(exponent, 6), round(ior, 6), texture, flags)
         if key in merged:
             merged[key][1] = merged[key][1] + color
         else:
-            merged[key] = [kind, color, exponent, ior, texture]
+            merged[key] = [kind, color, exponent, ior, texture, flags]
     out = [m for m in merged.values() if np.any(m[1] > 0)]
     out.sort(key=lambda m: -float(np.dot(m[1], (0.2126, 0.7152, 0.0722))))
     return out[:K.MAX_LOBES], len(out) > K.MAX_LOBES
@@ -197,9 +241,9 @@ def row_from(lobes, emission):
     row = np.zeros(K.MATERIAL_FLOATS, np.float32)
     row[0:3] = np.maximum(emission, 0.0)
     row[3] = len(lobes)
-    for i, (kind, color, exponent, ior, texture) in enumerate(lobes):
+    for i, (kind, color, exponent, ior, texture, flags) in enumerate(lobes):
         b = 4 + K.LOBE_FLOATS * i
-        row[b:b + 8] = (kind, *np.clip(color, 0.0, 1.0), min(exponent, 3e38), ior, texture, 0)
+        row[b:b + 8] = (kind, *np.clip(color, 0.0, 1.0), min(exponent, 3e38), ior, texture, flags)
     return row
 
 
@@ -327,4 +371,5 @@ class MaterialRegistry:
         return any(float(c) != 0.0 for c in self.rows[index][0:3])
 
     def is_refractive(self, index):
-        return any(int(k) in (K.LOBE_DIELECTRIC, K.LOBE_REFRACTION) for k in self._lobe_fields(index, 0))
+        return any(int(k) in (K.LOBE_DIELECTRIC, K.LOBE_REFRACTION, K.LOBE_MICROFACET_GLASS,
+                              K.LOBE_MICROFACET_REFRACTION) for k in self._lobe_fields(index, 0))

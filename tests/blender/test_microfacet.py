@@ -1,0 +1,161 @@
+"""Cycles' microfacet nodes as Kajiya reads them with the Glossy Model "As
+Cycles", and a material-ball sweep against Cycles: Principled Metallic 0
+and 1 x Roughness 0.1, 0.3, 0.6 and rough GGX glass at 0.1 and 0.4,
+converged at a small resolution, block by block within the measured noise
+(two seeds per engine, as the Cornell box in test_cycles.py)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from bscenes import node_material
+from kajiya_test_util import block_z, render_to_array, sidak_z
+
+
+def lobes(row):
+    import addon._core as K
+    out = []
+    for i in range(int(row[3])):
+        b = 4 + K.LOBE_FLOATS * i
+        out.append((int(row[b]), tuple(np.round(row[b + 1:b + 4], 5)), float(row[b + 4]), float(row[b + 5]),
+                    int(row[b + 7])))
+    return out
+
+
+def convert(bpy, build):
+    import addon._core as K
+    from addon.export import materials
+    return materials.convert(node_material(bpy, build), glossy_lobe=K.LOBE_MICROFACET)
+
+
+def node(kind, distribution=None, **inputs):
+    def build(nt):
+        n = nt.nodes.new(kind)
+        if distribution:
+            n.distribution = distribution
+        for name, value in inputs.items():
+            n.inputs[name.replace("_", " ")].default_value = value
+        return n
+    return build
+
+
+def test_new_scenes_default_to_cycles_models_and_the_scene_scripts_to_the_thesis(bpy_kajiya, cornell_blend):
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    assert scene.kajiya.glossy_model == 'CYCLES'
+    bpy.ops.wm.open_mainfile(filepath=cornell_blend)
+    assert bpy.context.scene.kajiya.glossy_model == 'PHONG'
+
+
+@pytest.mark.parametrize("distribution,flags", [("GGX", 0), ("MULTI_GGX", 2), ("BECKMANN", 1)])
+def test_glossy_node_picks_its_distribution(bpy_kajiya, distribution, flags):
+    bpy = bpy_kajiya
+    import addon._core as K
+    bscenes.empty(bpy)
+    row, problems = convert(bpy, node("ShaderNodeBsdfGlossy", distribution, Color=(0.9, 0.5, 0.2, 1),
+                                      Roughness=0.3))
+    assert problems == []
+    [(kind, color, alpha, _, got_flags)] = lobes(row)
+    assert kind == K.LOBE_MICROFACET and got_flags == flags
+    assert color == pytest.approx((0.9, 0.5, 0.2)) and alpha == pytest.approx(0.09)
+
+
+def test_smooth_glossy_is_the_mirror_and_ashikhmin_shirley_is_warned(bpy_kajiya):
+    bpy = bpy_kajiya
+    import addon._core as K
+    bscenes.empty(bpy)
+    row, _ = convert(bpy, node("ShaderNodeBsdfGlossy", "GGX", Roughness=0.02))
+    assert lobes(row)[0][0] == K.LOBE_MIRROR
+    row, problems = convert(bpy, node("ShaderNodeBsdfGlossy", "ASHIKHMIN_SHIRLEY", Roughness=0.5))
+    assert lobes(row)[0][0] == K.LOBE_MICROFACET and any("Ashikhmin" in p for p in problems)
+
+
+def test_principled_metal_is_schlick_and_rough_glass_is_walter(bpy_kajiya):
+    bpy = bpy_kajiya
+    import addon._core as K
+    bscenes.empty(bpy)
+    row, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Roughness=0.5,
+                                      Base_Color=(0.8, 0.6, 0.2, 1)))
+    [(kind, color, alpha, _, flags)] = lobes(row)
+    assert kind == K.LOBE_MICROFACET and flags & K.MF_FRESNEL_SCHLICK and alpha == pytest.approx(0.25)
+    row, problems = convert(bpy, node("ShaderNodeBsdfGlass", "GGX", Roughness=0.4, IOR=1.45))
+    assert problems == []
+    [(kind, _, alpha, ior, flags)] = lobes(row)
+    assert kind == K.LOBE_MICROFACET_GLASS and alpha == pytest.approx(0.16) and ior == pytest.approx(1.45)
+    row, _ = convert(bpy, node("ShaderNodeBsdfRefraction", "BECKMANN", Roughness=0.4))
+    assert lobes(row)[0][0] == K.LOBE_MICROFACET_REFRACTION and lobes(row)[0][4] == K.MF_BECKMANN
+
+
+# ---- the material-ball sweep against Cycles -----------------------------------------
+
+SWEEP = [("metal", 1.0, r) for r in (0.1, 0.3, 0.6)] + [("plastic", 0.0, r) for r in (0.1, 0.3, 0.6)] + \
+        [("glass", None, r) for r in (0.1, 0.4)]
+RES, SPP, BLOCK = 32, 1024, 4
+
+
+def uv_sphere(bpy, scene, material, radius=1.0, nu=48, nv=24):
+    verts = [(0.0, 0.0, radius)]
+    for j in range(1, nv):
+        t = math.pi * j / nv
+        for i in range(nu):
+            p = 2 * math.pi * i / nu
+            verts.append((radius * math.sin(t) * math.cos(p), radius * math.sin(t) * math.sin(p), radius * math.cos(t)))
+    verts.append((0.0, 0.0, -radius))
+    faces = [(0, 1 + (i + 1) % nu, 1 + i) for i in range(nu)]
+    for j in range(nv - 2):
+        a, b = 1 + j * nu, 1 + (j + 1) * nu
+        faces += [(a + i, a + (i + 1) % nu, b + (i + 1) % nu, b + i) for i in range(nu)]
+    last = len(verts) - 1
+    faces += [(last, 1 + (nv - 2) * nu + i, 1 + (nv - 2) * nu + (i + 1) % nu) for i in range(nu)]
+    ob = bscenes.mesh(bpy, scene, "Ball", verts, faces, material)
+    for poly in ob.data.polygons:
+        poly.use_smooth = True
+    return ob
+
+
+def ball_scene(bpy, kind, metallic, roughness, seed):
+    scene = bscenes.empty(bpy, res=RES, samples=SPP)
+    scene.kajiya.glossy_model = 'CYCLES'
+    scene.kajiya.seed = scene.cycles.seed = seed
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 16
+    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
+    scene.cycles.sample_clamp_direct = 0.0
+    bscenes.world(bpy, scene, color=(0.3, 0.35, 0.4), strength=1.0)
+    bscenes.camera(bpy, scene, location=(0, -4.5, 1.2), rotation=(math.radians(76), 0, 0), lens=50.0)
+    checker = bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Floor")
+    bscenes.plane(bpy, scene, "Floor", 20.0, -1.0, checker)
+    bscenes.mesh(bpy, scene, "Lamp", [(-1, -1, 3), (-1, 1, 3), (1, 1, 3), (1, -1, 3)], [(0, 1, 2, 3)],
+                 bscenes.emission(bpy, 4.0))  # facing down
+    if kind == "glass":
+        mat = node_material(bpy, node("ShaderNodeBsdfGlass", "GGX", Roughness=roughness, IOR=1.5), "Glass")
+    else:
+        mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=roughness,
+                                      Base_Color=(0.8, 0.5, 0.2, 1)), "Ball")
+    uv_sphere(bpy, scene, mat)
+    return scene
+
+
+def sweep_images(bpy, tmp_path, kind, metallic, roughness):
+    images = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        for seed in (1, 2):
+            ball_scene(bpy, kind, metallic, roughness, seed)
+            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
+    return images
+
+
+@pytest.mark.parametrize("kind,metallic,roughness", SWEEP, ids=[f"{k}-r{r}" for k, _, r in SWEEP])
+def test_material_ball_agrees_with_cycles(bpy_kajiya, tmp_path, kind, metallic, roughness):
+    images = sweep_images(bpy_kajiya, tmp_path, kind, metallic, roughness)
+    for img in images.values():
+        assert np.all(np.isfinite(img))
+    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
+                        BLOCK, rel_floor=1e-3)
+    threshold = sidak_z(0.01, z.size * len(SWEEP))
+    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
+    print(f"{kind} r{roughness}: mean ratio {mk.mean() / mc.mean():.4f}, max |z| {np.abs(z).max():.2f}")
+    assert np.abs(z).max() < threshold, (
+        f"block {worst}: Kajiya {mk[worst]:.5f} vs Cycles {mc[worst]:.5f}, z = {z[worst]:.2f} "
+        f"(threshold {threshold:.2f}); whole image {mk.mean() / mc.mean():.4f}")
