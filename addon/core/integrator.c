@@ -412,7 +412,8 @@ static float camera_z_depth(const camera_t *cam, vec3 p) {
 
 /* Cycles' film_write_denoising_features_surface with Kajiya's lobes: every
  * lobe shares the shading normal; diffuse-like lobes (Lambert, Phong and
- * Blinn-Phong rougher than the threshold) give the albedo, the others' colour
+ * Blinn-Phong rougher than the threshold, microfacet lobes of alpha above
+ * 0.075) give the albedo, the others' colour
  * carries the features on to the next hit. */
 static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, first_hit_t *fh) {
     float sum_weight = 0.0f, sum_nonspecular = 0.0f;
@@ -422,7 +423,8 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
         int diffuse_like = l->type == LOBE_LAMBERT ||
-                           ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT);
+                           ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT) ||
+                           (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
         if (diffuse_like) { diffuse = vadd(diffuse, l->color); sum_nonspecular += w; }
         else specular = vadd(specular, l->color);
     }

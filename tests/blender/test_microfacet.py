@@ -208,3 +208,22 @@ def test_furnace_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     if case == "white-metal-multi":
         k = (images["KAJIYA", 1] + images["KAJIYA", 2])[..., :3] / 2
         assert abs(k.mean() - 1.0) < 0.005, k.mean()
+
+
+@pytest.mark.parametrize("roughness", [0.4, 0.6])
+def test_denoising_albedo_of_microfacet_lobes_is_cycles(bpy_kajiya, tmp_path, roughness):
+    """Cycles counts a closure of alpha above 0.075 as diffuse-like for the
+    Denoising Albedo: a rough GGX floor's albedo is its colour."""
+    bpy = bpy_kajiya
+    from test_passes import render_pass
+    scene = bscenes.empty(bpy, res=8, samples=16)
+    scene.kajiya.glossy_model = 'CYCLES'
+    bscenes.world(bpy, scene, color=(0.6, 0.7, 0.8))
+    bscenes.camera(bpy, scene, location=(0, 0, 2), rotation=(0, 0, 0), lens=50.0)
+    mat = node_material(bpy, node("ShaderNodeBsdfGlossy", "GGX", Roughness=roughness, Color=(0.9, 0.6, 0.3, 1)))
+    bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, mat)
+    scene.view_layers[0].kajiya.denoising_store_passes = True
+    scene.view_layers[0].cycles.denoising_store_passes = True
+    k = render_pass(bpy, tmp_path, "Denoising Albedo", "KAJIYA")[..., :3]
+    c = render_pass(bpy, tmp_path, "Denoising Albedo", "CYCLES")[..., :3]
+    np.testing.assert_allclose(k.mean(axis=(0, 1)), c.mean(axis=(0, 1)), rtol=0.02)
