@@ -178,10 +178,13 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
     float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
     /* The Refraction BSDF transmits without Fresnel, as the smooth one. */
     float T = l->type == LOBE_MICROFACET_REFRACTION ? 1.0f : 1.0f - fresnel_dielectric(wo_h, eta);
-    /* Walter eq. 21 for radiance with wo on the side of index 1 and wi on
-     * that of eta: its 1 / eta^2 compression is the smooth glass's. */
+    /* Walter eq. 21 with wo on the side of index 1 and wi on that of eta,
+     * times eta^2: radiance carried as Cycles carries it (its
+     * bsdf_microfacet_eval), without the 1 / eta^2 of basic radiance, as the
+     * smooth glass. */
     float denom = wo_h + eta * wi_h;
-    float v = T * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * wo_h * -wi_h / (wo.z * -wi.z * denom * denom);
+    float v = T * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * eta * eta * wo_h * -wi_h /
+              (wo.z * -wi.z * denom * denom);
     return isfinite(v) ? vscale(l->color, v) : zero;
 }
 

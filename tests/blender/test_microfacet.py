@@ -227,3 +227,27 @@ def test_denoising_albedo_of_microfacet_lobes_is_cycles(bpy_kajiya, tmp_path, ro
     k = render_pass(bpy, tmp_path, "Denoising Albedo", "KAJIYA")[..., :3]
     c = render_pass(bpy, tmp_path, "Denoising Albedo", "CYCLES")[..., :3]
     np.testing.assert_allclose(k.mean(axis=(0, 1)), c.mean(axis=(0, 1)), rtol=0.02)
+
+
+def test_light_through_a_rough_pane_is_as_cycles(bpy_kajiya, tmp_path):
+    """A rough glass pane modelled as one plane in front of an emitter: the
+    radiance it passes on is Cycles' (no 1 / eta^2 of basic radiance), which
+    a closed object would not show (the factors in and out cancel)."""
+    bpy = bpy_kajiya
+    stats = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        scene = bscenes.empty(bpy, res=8, samples=1024)
+        scene.kajiya.glossy_model = 'CYCLES'
+        scene.kajiya.max_bounces = scene.cycles.max_bounces = 4
+        scene.cycles.caustics_refractive = True
+        bscenes.world(bpy, scene, strength=0.0)
+        bscenes.camera(bpy, scene, location=(0, 0, 3), rotation=(0, 0, 0), lens=200.0)
+        pane = node_material(bpy, node("ShaderNodeBsdfGlass", "GGX", Roughness=0.3, IOR=1.5), "Pane")
+        bscenes.plane(bpy, scene, "Pane", 4.0, 1.0, pane)
+        bscenes.plane(bpy, scene, "Emitter", 40.0, 0.0, bscenes.emission(bpy, 2.0))
+        img = render_to_array(bpy, str(tmp_path / f"{engine}.exr"), engine)[..., :3].astype(np.float64)
+        v = img.mean(axis=-1).ravel()
+        stats[engine] = v.mean(), v.std(ddof=1) / math.sqrt(v.size)
+    (k, sk), (c, sc) = stats["KAJIYA"], stats["CYCLES"]
+    assert c > 1.5
+    assert abs(k - c) < sidak_z(0.01, 1) * math.hypot(sk, sc) + 2e-3 * c, (stats,)

@@ -154,9 +154,10 @@ def test_energy_at_most_one(alpha, flags):
         a, se = albedo(mf(GGX, alpha, color=0.999, flags=flags), theta)
         assert np.all(a <= 1.0 + 4.0 * se + 1e-4), (theta, a, se)
     for theta in (0.0, 60.0, 85.0):
-        # Entering glass the radiance is compressed by 1 / eta^2: at most 1 / 1 and below 1 for sure.
-        a, se = albedo(mf(GLASS, alpha, flags=flags & BECKMANN), theta)
-        assert np.all(a <= 1.0 + 4.0 * se), (theta, a, se)
+        # Glass as Cycles has it: reflection and transmission weigh R + T <= 1, into glass and out.
+        for entering in (True, False):
+            a, se = albedo(mf(GLASS, alpha, flags=flags & BECKMANN), theta, entering)
+            assert np.all(a <= 1.0 + 4.0 * se), (theta, entering, a, se)
 
 
 @pytest.mark.parametrize("alpha", [0.01, 0.09, 0.36, 0.7, 1.0])
@@ -190,9 +191,11 @@ def test_reflection_reciprocity():
 
 
 def test_transmission_reciprocity():
-    """Walter's BTDF for radiance: f(wi -> wo) = eta^2 f(wo -> wi), eta the
-    index on wi's side over wo's (Veach 1997, 5.2); the reversed pair is
-    evaluated from inside, in the frame whose +z faces the new wo."""
+    """Walter's BTDF for radiance has f(wi -> wo) = eta^2 f(wo -> wi), eta
+    the index on wi's side over wo's (Veach 1997, 5.2); Cycles' (and so
+    Kajiya's) is Walter's times eta^2, so f(wi -> wo) = f(wo -> wi) / eta^2.
+    The reversed pair is evaluated from inside, in the frame whose +z faces
+    the new wo."""
     rng = np.random.default_rng(9)
     for alpha in (0.05, 0.3, 0.8):
         m = mf(GLASS, alpha)
@@ -203,19 +206,22 @@ def test_transmission_reciprocity():
         f1 = np.array([evaluate(m, x.astype(np.float32), y)[0][0] for x, y in zip(wo, wi)])
         f2 = np.array([evaluate(m, (-y).astype(np.float32), -x, entering=False)[0][0] for x, y in zip(wo, wi)])
         assert np.count_nonzero(f1) > len(f1) // 3
-        np.testing.assert_allclose(f2, 1.5 ** 2 * f1, rtol=2e-3, atol=1e-6)
+        np.testing.assert_allclose(f2, f1 / 1.5 ** 2, rtol=2e-3, atol=1e-6)
 
 
 def test_smooth_limit_matches_the_delta_lobes():
-    """At alpha near the delta threshold rough glass transmits as the smooth
-    glass: 1 - F of it, compressed by 1 / eta^2, and reflects F."""
+    """At alpha near the delta threshold rough glass reflects F and
+    transmits 1 - F, as Cycles' sharp glass (no 1 / eta^2); the Refraction
+    BSDF transmits everything."""
     for theta in (0.0, 40.0, 70.0):
-        wo32, _ = direction(theta)
-        F = _core.testing.fresnel_dielectric(math.cos(math.radians(theta)), 1.5)
-        a, se = albedo(mf(GLASS, 1e-3), theta)
-        assert abs(a[0] - (F + (1 - F) / 1.5 ** 2)) < 4 * se[0] + 2e-3
-        a, se = albedo(mf(REFR, 1e-3), theta)
-        assert abs(a[0] - 1 / 1.5 ** 2) < 4 * se[0] + 2e-3
+        for entering in (True, False):
+            eta = 1.5 if entering else 1 / 1.5
+            F = _core.testing.fresnel_dielectric(math.cos(math.radians(theta)), eta)
+            a, se = albedo(mf(GLASS, 1e-3), theta, entering)
+            assert abs(a[0] - 1.0) < 4 * se[0] + 2e-3, (theta, entering, a[0], F)
+            if F < 1.0:
+                a, se = albedo(mf(REFR, 1e-3), theta, entering)
+                assert abs(a[0] - 1.0) < 4 * se[0] + 2e-3, (theta, entering, a[0])
 
 
 def test_rows_parse_and_reject():
