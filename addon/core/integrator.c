@@ -288,6 +288,15 @@ static inline float light_choice_1d(sampler_t *smp, uint32_t index, int depth) {
     return sobol_burley_1d(smp->pixel, index, SOBOL_DIMS + dim);
 }
 
+/* Light from below the geometric surface reaches a material only through
+ * a lobe that transmits, as transmission: ng and the shading normal must
+ * agree on the side, as for the BSDF rays in scatter(). */
+static inline int light_side_ok(const surface_t *s, vec3 wi, vec3 wi_local) {
+    float side = vdot(wi, s->ng);
+    if (!(s->mat->flags & MAT_HAS_TRANSMISSION)) return side > 0.0f;
+    return side > 0.0f ? wi_local.z > 0.0f : side < 0.0f && wi_local.z < 0.0f;
+}
+
 /* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
  * each weighted f cos / (p_select pdf), averaged. With MIS, samples of an
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
@@ -318,15 +327,15 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             vec3 wi;
             float pdf;
             if (!environment_sample(&sc->env, u1, u2, &wi, &pdf)) continue;
-            if (vdot(wi, s->ng) <= 0.0f) continue;
             vec3 wi_local = frame_to_local(f, wi);
+            if (!light_side_ok(s, wi, wi_local)) continue;
             vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, sc->settings.world_hidden);
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
             if (occluded(sc, &shadow, INFINITY)) continue;
             float p_env = q_env * pdf;
-            float w = wi_local.z / p_env;
+            float w = fabsf(wi_local.z) / p_env;
             if (sc->settings.use_mis)
                 w *= power_heuristic((float)n * p_env, technique_pdf(sc, s, b, wo_local, wi_local, wi));
             sum = vadd(sum, vscale(vmul(fr, environment_eval(&sc->env, wi)), w));
@@ -347,9 +356,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         p_select *= 1.0f - q_env;
         light_sample_t ls_s;
         if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
-        /* Light from below the geometric surface cannot reach its front. */
-        if (vdot(ls_s.wi, s->ng) <= 0.0f) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
+        if (!light_side_ok(s, ls_s.wi, wi_local)) continue;
         vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
         if (visblack(fr)) continue;
         vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
@@ -368,7 +376,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (occluded(sc, &shadow, dist)) continue;
         }
         float p_light = p_select * ls_s.pdf;
-        float w = wi_local.z / p_light;
+        float w = fabsf(wi_local.z) / p_light;
         /* Every light but a delta one can also be hit by BSDF rays. */
         if (sc->settings.use_mis && !ls_s.delta)
             w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));
@@ -467,7 +475,8 @@ static float camera_z_depth(const camera_t *cam, vec3 p) {
 
 /* Cycles' film_write_denoising_features_surface with Kajiya's lobes: every
  * lobe shares the shading normal; diffuse-like lobes (Lambert, Phong and
- * Blinn-Phong rougher than the threshold) give the albedo, the others' colour
+ * Blinn-Phong rougher than the threshold, microfacet lobes of alpha above
+ * 0.075) give the albedo, the others' colour
  * carries the features on to the next hit. */
 static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, first_hit_t *fh) {
     float sum_weight = 0.0f, sum_nonspecular = 0.0f;
@@ -477,7 +486,8 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
         int diffuse_like = l->type == LOBE_LAMBERT ||
-                           ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT);
+                           ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT) ||
+                           (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
         if (diffuse_like) { diffuse = vadd(diffuse, l->color); sum_nonspecular += w; }
         else specular = vadd(specular, l->color);
     }
