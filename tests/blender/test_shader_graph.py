@@ -1,0 +1,565 @@
+"""Shader programs (addon/export/shader_graph.py, addon/core/svm.c) against
+Blender's own evaluation of the same nodes.
+
+Per node: the node's output drives an Emission shader on a plane that
+Cycles renders at 1 sample with a 0.01 px box filter, a point sample at
+each pixel's centre; the compiled program runs at the same points
+(_core.testing.svm_run). Both evaluate in float32, so they agree to float
+precision, except within a hundredth of a pixel of a discontinuity (a
+checker's edge, a stepped map), where the two may fall on either side:
+those pixels are found by running the program around the centre, and left
+out. Then the scene test: a checker floor through a Mapping node, Kajiya
+against Cycles block by block within the measured noise."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from kajiya_test_util import render_to_array, block_z, sidak_z
+
+RES = 16
+FILTER_WIDTH = 0.01  # pixels: Cycles' narrowest box filter
+# float32 evaluation of the same maths in two orders: a few ulps of values
+# of order 1, plus the transcendental functions' own error (powf, atan2f).
+ATOL, RTOL = 2e-5, 2e-4
+
+
+def _plane_with_uvs(bpy, scene, material):
+    ob = bscenes.plane(bpy, scene, "Plane", 2.0, 0.0, material)
+    uv = ob.data.uv_layers.new(name="UVMap")
+    for i, loop in enumerate(ob.data.loops):
+        co = ob.data.vertices[loop.vertex_index].co
+        uv.data[i].uv = ((co.x + 1.0) / 2.0, (co.y + 1.0) / 2.0)
+    return ob
+
+
+def _uv_vector(nt, scale=(4.0, 4.0, 1.0), location=(-2.0, -2.0, 0.5)):
+    """UV mapped onto [-2, 2]^2 at z = 0.5: both signs, and a zero crossing."""
+    tc = nt.nodes.new("ShaderNodeTexCoord")
+    mp = nt.nodes.new("ShaderNodeMapping")
+    _in(mp, "Scale").default_value = scale
+    _in(mp, "Location").default_value = location
+    nt.links.new(tc.outputs["UV"], mp.inputs["Vector"])
+    return mp.outputs["Vector"]
+
+
+def _xy(nt, vector):
+    sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+    nt.links.new(vector, sep.inputs["Vector"])
+    return sep.outputs["X"], sep.outputs["Y"]
+
+
+def _material(bpy, build, shader):
+    """build(nt) -> an output socket; it feeds an Emission's (Cycles) or a
+    Diffuse's (the program's lobe colour) Color."""
+    def b(nt):
+        node = nt.nodes.new(shader)
+        nt.links.new(build(nt), node.inputs["Color"])
+        return node
+    return bscenes.node_material(bpy, b, shader)
+
+
+def _camera(bpy, scene, perspective):
+    if perspective:
+        cam = bscenes.camera(bpy, scene, location=(0.0, 0.0, 0.6), rotation=(0, 0, 0), lens=12.0)
+    else:
+        cam = bscenes.camera(bpy, scene, location=(0.0, 0.0, 3.0), rotation=(0, 0, 0))
+        cam.data.type = 'ORTHO'
+        cam.data.ortho_scale = 2.0
+    cam.data.sensor_fit = 'HORIZONTAL'
+    return cam
+
+
+def _hits(cam, perspective, dx=0.0, dy=0.0):
+    """Per pixel (rows bottom first, as read_exr returns them) the program's
+    inputs where the pixel's centre, moved by (dx, dy) pixels, meets the plane."""
+    j, i = np.meshgrid(np.arange(RES), np.arange(RES))
+    sx = ((j + 0.5 + dx) / RES) * 2.0 - 1.0
+    sy = ((i + 0.5 + dy) / RES) * 2.0 - 1.0
+    n = RES * RES
+    h = np.zeros((RES, RES, 18), np.float64)
+    if perspective:
+        half = 0.5 * cam.data.sensor_width / cam.data.lens
+        d = np.stack([sx * half, sy * half, -np.ones_like(sx)], -1)
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        t = -cam.location.z / d[..., 2]
+        p = np.array(cam.location)[None, None, :] + d * t[..., None]
+        h[..., 12:15] = -d
+    else:
+        p = np.stack([sx, sy, np.zeros_like(sx)], -1)
+        h[..., 12:15] = (0.0, 0.0, 1.0)
+    h[..., 0] = (p[..., 0] + 1.0) / 2.0
+    h[..., 1] = (p[..., 1] + 1.0) / 2.0
+    h[..., 3:6] = p
+    h[..., 6:9] = (0.0, 0.0, 1.0)
+    h[..., 9:12] = (0.0, 0.0, 1.0)
+    return h.reshape(n, 18).astype(np.float32)
+
+
+def _program(bpy, build):
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    mat = _material(bpy, build, "ShaderNodeBsdfDiffuse")
+    row, problems, program = shader_graph.compile_material(mat, K.LOBE_PHONG, materials.TextureRegistry())
+    assert not problems, problems
+    return row, program
+
+
+def _run(words, hits):
+    from addon.native import _core as K
+    out = np.zeros((len(hits), 4, 4), np.float32)
+    K.testing.svm_run(words, hits, out)
+    return out[:, 0, :3].reshape(RES, RES, 3)
+
+
+def check_node(bpy, tmp_path, build, perspective=False, tag="n"):
+    scene = bscenes.empty(bpy, res=RES, samples=1)
+    scene.cycles.filter_width = FILTER_WIDTH
+    scene.cycles.max_bounces = 0
+    bscenes.world(bpy, scene, color=(0, 0, 0), strength=0.0)
+    cam = _camera(bpy, scene, perspective)
+    _plane_with_uvs(bpy, scene, _material(bpy, build, "ShaderNodeEmission"))
+    ref = render_to_array(bpy, str(tmp_path / f"{tag}.exr"), "CYCLES")[..., :3].astype(np.float64)
+    row, program = _program(bpy, build)
+    if program.words is None:  # folded: the row's lobe colour is the value
+        ours = np.broadcast_to(row[5:8], ref.shape)
+        slope = jump = np.zeros(ref.shape)
+    else:
+        run = lambda dx, dy: _run(program.words, _hits(cam, perspective, dx, dy)).astype(np.float64)
+        ours = run(0, 0)
+        d = 0.01  # pixels
+        (px, mx), (py, my) = (run(d, 0), run(-d, 0)), (run(0, d), run(0, -d))
+        # Cycles' sample lies within filter_width / 2 of the centre: the
+        # value may move by the slope times that.
+        slope = (np.abs(px - mx) + np.abs(py - my)) / (2 * d) * (0.5 * FILTER_WIDTH)
+        # A discontinuity within d of the centre: a second difference of the
+        # order of the jump, not of d^2.
+        jump = np.maximum(np.abs(px - 2 * ours + mx), np.abs(py - 2 * ours + my))
+    ref = np.maximum(ref, 0.0)  # the program's colours are reflectances, never negative
+    tol = ATOL + RTOL * np.abs(ref) + slope
+    smooth = jump <= ATOL + RTOL * np.abs(ours)
+    assert smooth.mean() > 0.5, f"{tag}: discontinuous almost everywhere"
+    bad = smooth & ~(np.abs(ours - ref) <= tol)
+    worst = np.unravel_index(np.argmax(np.where(smooth, np.abs(ours - ref) - tol, -1)), ref.shape)
+    assert not bad.any(), f"{tag}: {bad.sum()} texels differ; worst {worst}: ours {ours[worst]}, Blender {ref[worst]}"
+
+
+def _out(node, identifier):
+    return next(s for s in node.outputs if s.identifier == identifier)
+
+
+def _in(node, identifier):
+    """An input by identifier (names repeat, and unavailable sockets are not found by name)."""
+    return next(s for s in node.inputs if s.identifier == identifier)
+
+
+MATH_OPS = ['ADD', 'SUBTRACT', 'MULTIPLY', 'DIVIDE', 'MULTIPLY_ADD', 'POWER', 'LOGARITHM', 'SQRT',
+            'INVERSE_SQRT', 'ABSOLUTE', 'EXPONENT', 'MINIMUM', 'MAXIMUM', 'LESS_THAN', 'GREATER_THAN', 'SIGN',
+            'COMPARE', 'SMOOTH_MIN', 'SMOOTH_MAX', 'ROUND', 'FLOOR', 'CEIL', 'TRUNC', 'FRACT', 'MODULO',
+            'FLOORED_MODULO', 'WRAP', 'SNAP', 'PINGPONG', 'SINE', 'COSINE', 'TANGENT', 'ARCSINE', 'ARCCOSINE',
+            'ARCTANGENT', 'ARCTAN2', 'SINH', 'COSH', 'TANH', 'RADIANS', 'DEGREES']
+
+
+@pytest.mark.parametrize("op", MATH_OPS)
+def test_math_node_matches_blender(bpy_kajiya, tmp_path, op):
+    def build(nt):
+        a, b = _xy(nt, _uv_vector(nt))
+        m = nt.nodes.new("ShaderNodeMath")
+        m.operation = op
+        nt.links.new(a, m.inputs[0])
+        nt.links.new(b, m.inputs[1])
+        m.inputs[2].default_value = 0.7
+        # Shifted up so that most of each result is positive (the comparison is of reflectances).
+        add = nt.nodes.new("ShaderNodeMath")
+        add.inputs[1].default_value = 1.5
+        nt.links.new(m.outputs[0], add.inputs[0])
+        return add.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=op)
+
+
+VECTOR_OPS = ['ADD', 'SUBTRACT', 'MULTIPLY', 'DIVIDE', 'MULTIPLY_ADD', 'CROSS_PRODUCT', 'PROJECT', 'REFLECT',
+              'REFRACT', 'FACEFORWARD', 'DOT_PRODUCT', 'DISTANCE', 'LENGTH', 'SCALE', 'NORMALIZE', 'ABSOLUTE',
+              'POWER', 'SIGN', 'MINIMUM', 'MAXIMUM', 'FLOOR', 'CEIL', 'FRACTION', 'MODULO', 'WRAP', 'SNAP',
+              'SINE', 'COSINE', 'TANGENT']
+
+
+@pytest.mark.parametrize("op", VECTOR_OPS)
+def test_vector_math_node_matches_blender(bpy_kajiya, tmp_path, op):
+    def build(nt):
+        vm = nt.nodes.new("ShaderNodeVectorMath")
+        vm.operation = op
+        nt.links.new(_uv_vector(nt), vm.inputs[0])
+        nt.links.new(_uv_vector(nt, (-3.0, 2.0, 1.0), (1.2, -0.9, 0.8)), vm.inputs[1])
+        vm.inputs[2].default_value = (0.3, -0.6, 0.9)
+        _in(vm, "Scale").default_value = 0.8
+        out = vm.outputs["Value"] if op in ("DOT_PRODUCT", "DISTANCE", "LENGTH") else vm.outputs["Vector"]
+        add = nt.nodes.new("ShaderNodeVectorMath")
+        add.inputs[1].default_value = (1.5, 1.5, 1.5)
+        nt.links.new(out, add.inputs[0])
+        return add.outputs["Vector"]
+    check_node(bpy_kajiya, tmp_path, build, tag=op)
+
+
+BLENDS = ['MIX', 'ADD', 'MULTIPLY', 'SUBTRACT', 'SCREEN', 'OVERLAY', 'DIFFERENCE', 'LIGHTEN', 'DARKEN',
+          'DIVIDE', 'EXCLUSION', 'SOFT_LIGHT', 'LINEAR_LIGHT']
+
+
+def _ramp_colors(nt, vector):
+    """Two colours varying over the plane: gradients through two ramps."""
+    x, y = _xy(nt, vector)
+    a = nt.nodes.new("ShaderNodeCombineColor")
+    b = nt.nodes.new("ShaderNodeCombineXYZ")
+    nt.links.new(x, a.inputs["Red"])
+    nt.links.new(y, a.inputs["Green"])
+    a.inputs["Blue"].default_value = 0.4
+    nt.links.new(y, b.inputs["X"])
+    b.inputs["Y"].default_value = 0.7
+    nt.links.new(x, b.inputs["Z"])
+    return a.outputs[0], b.outputs[0]
+
+
+@pytest.mark.parametrize("blend", BLENDS)
+@pytest.mark.parametrize("clamp", [False, True])
+def test_mix_color_matches_blender(bpy_kajiya, tmp_path, blend, clamp):
+    def build(nt):
+        v = _uv_vector(nt, (1.4, 1.4, 1.0), (-0.2, -0.2, 0.0))
+        a, b = _ramp_colors(nt, v)
+        m = nt.nodes.new("ShaderNodeMix")
+        m.data_type, m.blend_type, m.clamp_result = 'RGBA', blend, clamp
+        m.clamp_factor = not clamp
+        x, _ = _xy(nt, _uv_vector(nt, (1.6, 1.0, 1.0), (-0.3, 0.0, 0.0)))
+        nt.links.new(x, _in(m, "Factor_Float"))
+        nt.links.new(a, _in(m, "A_Color"))
+        nt.links.new(b, _in(m, "B_Color"))
+        return _out(m, "Result_Color")
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{blend}{clamp}")
+
+
+@pytest.mark.parametrize("kind", ["FLOAT", "VECTOR", "VECTOR_NU"])
+def test_mix_float_and_vector_match_blender(bpy_kajiya, tmp_path, kind):
+    def build(nt):
+        m = nt.nodes.new("ShaderNodeMix")
+        m.data_type = 'FLOAT' if kind == "FLOAT" else 'VECTOR'
+        m.clamp_factor = kind != "VECTOR"
+        x, y = _xy(nt, _uv_vector(nt, (1.6, 1.6, 1.0), (-0.3, -0.3, 0.0)))
+        if kind == "VECTOR_NU":
+            m.factor_mode = 'NON_UNIFORM'
+            nt.links.new(_uv_vector(nt, (1.6, -1.6, 1.0), (-0.3, 1.2, 0.6)), _in(m, "Factor_Vector"))
+        else:
+            nt.links.new(x, _in(m, "Factor_Float"))
+        if kind == "FLOAT":
+            nt.links.new(y, _in(m, "A_Float"))
+            _in(m, "B_Float").default_value = 0.9
+            return _out(m, "Result_Float")
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.3)), _in(m, "A_Vector"))
+        _in(m, "B_Vector").default_value = (0.9, 0.1, 0.5)
+        return _out(m, "Result_Vector")
+    check_node(bpy_kajiya, tmp_path, build, tag=kind)
+
+
+@pytest.mark.parametrize("kind", ['LINEAR', 'STEPPED', 'SMOOTHSTEP', 'SMOOTHERSTEP'])
+@pytest.mark.parametrize("clamp", [False, True])
+@pytest.mark.parametrize("reverse", [False, True])
+def test_map_range_matches_blender(bpy_kajiya, tmp_path, kind, clamp, reverse):
+    def build(nt):
+        x, _ = _xy(nt, _uv_vector(nt))
+        m = nt.nodes.new("ShaderNodeMapRange")
+        m.interpolation_type, m.clamp = kind, clamp
+        nt.links.new(x, _in(m, "Value"))
+        _in(m, "From Min").default_value, _in(m, "From Max").default_value = (1.0, -1.0) if reverse else (-1.0, 1.0)
+        _in(m, "To Min").default_value, _in(m, "To Max").default_value = 0.2, 0.9
+        _in(m, "Steps").default_value = 3.0
+        return m.outputs["Result"]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{kind}{clamp}{reverse}")
+
+
+@pytest.mark.parametrize("kind", ['MINMAX', 'RANGE'])
+def test_clamp_matches_blender(bpy_kajiya, tmp_path, kind):
+    def build(nt):
+        x, _ = _xy(nt, _uv_vector(nt))
+        c = nt.nodes.new("ShaderNodeClamp")
+        c.clamp_type = kind
+        nt.links.new(x, c.inputs["Value"])
+        c.inputs["Min"].default_value, c.inputs["Max"].default_value = 1.2, 0.3
+        add = nt.nodes.new("ShaderNodeMath")
+        add.inputs[1].default_value = 0.1
+        nt.links.new(c.outputs[0], add.inputs[0])
+        return add.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=kind)
+
+
+@pytest.mark.parametrize("interp", ['CONSTANT', 'LINEAR', 'EASE', 'B_SPLINE', 'CARDINAL'])
+def test_color_ramp_matches_blender(bpy_kajiya, tmp_path, interp):
+    def build(nt):
+        x, _ = _xy(nt, _uv_vector(nt, (1.4, 1.0, 1.0), (-0.2, 0.0, 0.0)))
+        r = nt.nodes.new("ShaderNodeValToRGB")
+        ramp = r.color_ramp
+        ramp.interpolation = interp
+        ramp.elements[0].position, ramp.elements[0].color = 0.1, (0.9, 0.1, 0.2, 1.0)
+        ramp.elements[1].position, ramp.elements[1].color = 0.8, (0.1, 0.3, 0.9, 1.0)
+        e = ramp.elements.new(0.45)
+        e.color = (0.2, 0.9, 0.3, 1.0)
+        nt.links.new(x, r.inputs["Fac"])
+        return r.outputs["Color"]
+    check_node(bpy_kajiya, tmp_path, build, tag=interp)
+
+
+def test_invert_rgb_to_bw_separate_combine_match_blender(bpy_kajiya, tmp_path):
+    def build(nt):
+        a, b = _ramp_colors(nt, _uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)))
+        inv = nt.nodes.new("ShaderNodeInvert")
+        x, _ = _xy(nt, _uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)))
+        nt.links.new(x, inv.inputs["Fac"])
+        nt.links.new(a, inv.inputs["Color"])
+        bw = nt.nodes.new("ShaderNodeRGBToBW")
+        nt.links.new(b, bw.inputs["Color"])
+        sep = nt.nodes.new("ShaderNodeSeparateColor")
+        nt.links.new(inv.outputs[0], sep.inputs[0])
+        comb = nt.nodes.new("ShaderNodeCombineColor")
+        nt.links.new(sep.outputs["Blue"], comb.inputs["Red"])
+        nt.links.new(bw.outputs[0], comb.inputs["Green"])
+        nt.links.new(sep.outputs["Red"], comb.inputs["Blue"])
+        return comb.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build)
+
+
+@pytest.mark.parametrize("kind", ['POINT', 'TEXTURE', 'VECTOR', 'NORMAL'])
+def test_mapping_matches_blender(bpy_kajiya, tmp_path, kind):
+    def build(nt):
+        mp = nt.nodes.new("ShaderNodeMapping")
+        mp.vector_type = kind
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.4)), mp.inputs["Vector"])
+        _in(mp, "Location").default_value = (0.3, -0.2, 0.1)
+        _in(mp, "Rotation").default_value = (0.4, -0.7, 1.1)
+        _in(mp, "Scale").default_value = (1.5, 0.7, -1.2)
+        add = nt.nodes.new("ShaderNodeVectorMath")
+        add.inputs[1].default_value = (1.5, 1.5, 1.5)
+        nt.links.new(mp.outputs[0], add.inputs[0])
+        return add.outputs["Vector"]
+    check_node(bpy_kajiya, tmp_path, build, tag=kind)
+
+
+@pytest.mark.parametrize("scale", [1.0, 3.0, 7.5])
+def test_checker_matches_blender(bpy_kajiya, tmp_path, scale):
+    def build(nt):
+        ck = nt.nodes.new("ShaderNodeTexChecker")
+        nt.links.new(_uv_vector(nt, (1.0, 1.3, 1.0), (-0.3, 0.1, 0.25)), ck.inputs["Vector"])
+        ck.inputs["Scale"].default_value = scale
+        ck.inputs["Color1"].default_value = (0.8, 0.3, 0.1, 1.0)
+        ck.inputs["Color2"].default_value = (0.1, 0.2, 0.6, 1.0)
+        return ck.outputs["Color"]
+    check_node(bpy_kajiya, tmp_path, build, tag=str(scale))
+
+
+@pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
+                                  'RADIAL'])
+def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
+    def build(nt):
+        g = nt.nodes.new("ShaderNodeTexGradient")
+        g.gradient_type = kind
+        nt.links.new(_uv_vector(nt, (2.4, 2.4, 1.0), (-1.2, -1.0, 0.2)), g.inputs["Vector"])
+        return g.outputs["Color"]
+    check_node(bpy_kajiya, tmp_path, build, tag=kind)
+
+
+@pytest.mark.parametrize("ior", [1.1, 1.45, 2.5])
+def test_fresnel_matches_blender(bpy_kajiya, tmp_path, ior):
+    def build(nt):
+        f = nt.nodes.new("ShaderNodeFresnel")
+        f.inputs["IOR"].default_value = ior
+        return f.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, perspective=True, tag=str(ior))
+
+
+@pytest.mark.parametrize("blend", [0.2, 0.5, 0.85])
+@pytest.mark.parametrize("output", ["Fresnel", "Facing"])
+def test_layer_weight_matches_blender(bpy_kajiya, tmp_path, blend, output):
+    def build(nt):
+        f = nt.nodes.new("ShaderNodeLayerWeight")
+        f.inputs["Blend"].default_value = blend
+        return f.outputs[output]
+    check_node(bpy_kajiya, tmp_path, build, perspective=True, tag=f"{output}{blend}")
+
+
+def test_geometry_inputs_match_blender(bpy_kajiya, tmp_path):
+    """Position, Incoming and Backfacing, at a perspective camera."""
+    def build(nt):
+        g = nt.nodes.new("ShaderNodeNewGeometry")
+        add = nt.nodes.new("ShaderNodeVectorMath")
+        nt.links.new(g.outputs["Position"], add.inputs[0])
+        nt.links.new(g.outputs["Incoming"], add.inputs[1])
+        m = nt.nodes.new("ShaderNodeVectorMath")
+        m.operation = 'MULTIPLY_ADD'
+        nt.links.new(add.outputs[0], m.inputs[0])
+        m.inputs[1].default_value = (1.0, 1.0, 1.0)
+        nt.links.new(g.outputs["Backfacing"], m.inputs[2])
+        shift = nt.nodes.new("ShaderNodeVectorMath")
+        shift.inputs[1].default_value = (1.5, 1.5, 0.0)
+        nt.links.new(m.outputs[0], shift.inputs[0])
+        return shift.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, perspective=True)
+
+
+def test_group_reroute_and_muted_node_compile_through(bpy_kajiya, tmp_path):
+    """A node group (its Group Input fed from outside, a default on
+    another socket), a reroute, and a muted Math node passing its first
+    input through, as Blender evaluates them."""
+    bpy = bpy_kajiya
+
+    def make_group():
+        if "Scaled" in bpy.data.node_groups:
+            return bpy.data.node_groups["Scaled"]
+        group = bpy.data.node_groups.new("Scaled", "ShaderNodeTree")
+        group.interface.new_socket("Value", in_out='INPUT', socket_type='NodeSocketFloat')
+        s = group.interface.new_socket("Factor", in_out='INPUT', socket_type='NodeSocketFloat')
+        s.default_value = 0.5
+        group.interface.new_socket("Result", in_out='OUTPUT', socket_type='NodeSocketFloat')
+        gi, go = group.nodes.new("NodeGroupInput"), group.nodes.new("NodeGroupOutput")
+        mul = group.nodes.new("ShaderNodeMath")
+        mul.operation = 'MULTIPLY'
+        group.links.new(gi.outputs[0], mul.inputs[0])
+        group.links.new(gi.outputs[1], mul.inputs[1])
+        muted = group.nodes.new("ShaderNodeMath")
+        muted.operation = 'SINE'
+        muted.mute = True
+        group.links.new(mul.outputs[0], muted.inputs[0])
+        group.links.new(muted.outputs[0], go.inputs[0])
+        return group
+
+    def build(nt):
+        x, _ = _xy(nt, _uv_vector(nt, (1.0, 1.0, 1.0), (0.2, 0.0, 0.0)))
+        reroute = nt.nodes.new("NodeReroute")
+        nt.links.new(x, reroute.inputs[0])
+        g = nt.nodes.new("ShaderNodeGroup")
+        g.node_tree = make_group()
+        g.inputs[1].default_value = 1.7
+        nt.links.new(reroute.outputs[0], g.inputs[0])
+        return g.outputs[0]
+    check_node(bpy, tmp_path, build)
+
+
+def test_unsupported_node_warns_once_naming_it(bpy_kajiya):
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+
+    def build(nt):
+        noise = nt.nodes.new("ShaderNodeTexNoise")
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(noise.outputs["Color"], d.inputs["Color"])
+        return d
+    mat = bscenes.node_material(bpy, build, "Noisy")
+    row, problems, program = shader_graph.compile_material(mat, K.LOBE_PHONG, materials.TextureRegistry())
+    assert len(problems) == 1 and "Noise Texture" in problems[0], problems
+    assert program.words is None
+    # The output socket's default value (grey 0.8 for Noise's Color).
+    np.testing.assert_allclose(row[5:8], 0.8, atol=1e-6)
+
+
+def test_constant_graph_folds_to_the_row(bpy_kajiya):
+    """Math and Mix of constants: no program, the row holds the folded value."""
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+
+    def build(nt):
+        v = nt.nodes.new("ShaderNodeValue")
+        v.outputs[0].default_value = 0.25
+        m = nt.nodes.new("ShaderNodeMath")
+        m.operation = 'POWER'
+        nt.links.new(v.outputs[0], m.inputs[0])
+        m.inputs[1].default_value = 0.5
+        mix = nt.nodes.new("ShaderNodeMix")
+        mix.data_type = 'RGBA'
+        nt.links.new(m.outputs[0], _in(mix, "Factor_Float"))
+        _in(mix, "A_Color").default_value = (0.2, 0.4, 0.6, 1)
+        _in(mix, "B_Color").default_value = (1.0, 0.0, 0.2, 1)
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(_out(mix, "Result_Color"), d.inputs["Color"])
+        return d
+    row, problems, program = shader_graph.compile_material(bscenes.node_material(bpy, build, "Folded"),
+                                                           K.LOBE_PHONG, materials.TextureRegistry())
+    assert not problems and program.words is None
+    np.testing.assert_allclose(row[5:8], [0.6, 0.2, 0.4], atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["cornell_box", "glass", "three_spheres"])
+def test_thesis_scenes_export_no_program(bpy_kajiya, tmp_path, name):
+    import os
+    import runpy
+    from addon import export
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    path = str(tmp_path / f"{name}.blend")
+    runpy.run_path(os.path.join(root, "scenes", f"{name}.py"))["main"]([f"{name}.py", path])
+    bpy = bpy_kajiya
+    bpy.ops.wm.open_mainfile(filepath=path)
+    scene = bpy.context.scene
+    scene.render.engine = 'KAJIYA'
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8)
+    assert ex.programs is None
+
+
+# ---- scenes: Kajiya against Cycles -------------------------------------
+
+def _floor_scene(bpy, res, spp, mix_layer_weight=False):
+    """A checker floor through a Mapping node, seen at a slant under a sky
+    and a sun; optionally mixed with a white diffuse by a Layer Weight's
+    Facing (Kajiya's glossy lobes are not Cycles' GGX: only diffuse here)."""
+    scene = bscenes.empty(bpy, res=res, samples=spp)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 2
+    bscenes.world(bpy, scene, color=(0.6, 0.7, 0.9), strength=1.0)
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", 'SUN'))
+    sun.data.energy, sun.data.angle = 3.0, 0.1
+    sun.rotation_euler = (0.5, 0.2, 0.0)
+    scene.collection.objects.link(sun)
+
+    def build(nt):
+        mp = nt.nodes.new("ShaderNodeMapping")
+        _in(mp, "Scale").default_value = (3.0, 3.0, 3.0)
+        _in(mp, "Rotation").default_value = (0.0, 0.0, 0.4)
+        tc = nt.nodes.new("ShaderNodeTexCoord")
+        nt.links.new(tc.outputs["UV"], mp.inputs["Vector"])
+        ck = nt.nodes.new("ShaderNodeTexChecker")
+        ck.inputs["Scale"].default_value = 2.0
+        ck.inputs["Color1"].default_value = (0.8, 0.25, 0.1, 1.0)
+        ck.inputs["Color2"].default_value = (0.1, 0.3, 0.7, 1.0)
+        nt.links.new(mp.outputs[0], ck.inputs["Vector"])
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(ck.outputs["Color"], d.inputs["Color"])
+        if not mix_layer_weight:
+            return d
+        white = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        white.inputs["Color"].default_value = (0.9, 0.9, 0.9, 1.0)
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        lw = nt.nodes.new("ShaderNodeLayerWeight")
+        lw.inputs["Blend"].default_value = 0.4
+        nt.links.new(lw.outputs["Facing"], mix.inputs["Fac"])
+        nt.links.new(d.outputs[0], mix.inputs[1])
+        nt.links.new(white.outputs[0], mix.inputs[2])
+        return mix
+
+    _plane_with_uvs(bpy, scene, bscenes.node_material(bpy, build, "Floor"))
+    bscenes.camera(bpy, scene, location=(0.0, -1.6, 1.3), rotation=(0.9, 0.0, 0.0), lens=30.0)
+    return scene
+
+
+@pytest.mark.parametrize("variant", ["checker", "layer_weight_mix"])
+def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
+    """Each engine twice with independent seeds; 4x4 block means within the
+    measured noise (kajiya_test_util.block_z), Sidak-corrected."""
+    bpy = bpy_kajiya
+    res, spp, block = 32, 256, 4
+    images = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        for seed in (1, 2):
+            scene = _floor_scene(bpy, res, spp, mix_layer_weight=variant == "layer_weight_mix")
+            scene.kajiya.seed = scene.cycles.seed = seed
+            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
+    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
+                        block, rel_floor=2e-3)
+    threshold = sidak_z(0.01, z.size)
+    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
+    assert np.abs(z).max() < threshold, (
+        f"block {worst}: Kajiya {mk[worst]:.5f} vs Cycles {mc[worst]:.5f}, z = {z[worst]:.2f} (threshold {threshold:.2f})")
