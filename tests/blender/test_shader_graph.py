@@ -503,7 +503,16 @@ def test_thesis_scenes_export_no_program(bpy_kajiya, tmp_path, name):
 
 # ---- scenes: Kajiya against Cycles -------------------------------------
 
-def _floor_scene(bpy, res, spp, mix_layer_weight=False):
+def _grid_image(bpy):
+    """Blender's generated colour grid, a float (linear) image. (A byte sRGB
+    one Cycles interpolates before decoding, Kajiya after: they differ at
+    the grid's lines, which is not the program's business.)"""
+    img = bpy.data.images.new("Grid", 64, 64, float_buffer=True)
+    img.generated_type = 'COLOR_GRID'
+    return img
+
+
+def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False):
     """A checker floor through a Mapping node, seen at a slant under a sky
     and a sun; optionally mixed with a white diffuse by a Layer Weight's
     Facing (Kajiya's glossy lobes are not Cycles' GGX: only diffuse here)."""
@@ -528,6 +537,11 @@ def _floor_scene(bpy, res, spp, mix_layer_weight=False):
         nt.links.new(mp.outputs[0], ck.inputs["Vector"])
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
         nt.links.new(ck.outputs["Color"], d.inputs["Color"])
+        if image:
+            tex = nt.nodes.new("ShaderNodeTexImage")
+            tex.image = _grid_image(bpy)
+            nt.links.new(mp.outputs[0], tex.inputs["Vector"])
+            nt.links.new(tex.outputs["Color"], d.inputs["Color"])
         if not mix_layer_weight:
             return d
         white = nt.nodes.new("ShaderNodeBsdfDiffuse")
@@ -545,7 +559,7 @@ def _floor_scene(bpy, res, spp, mix_layer_weight=False):
     return scene
 
 
-@pytest.mark.parametrize("variant", ["checker", "layer_weight_mix"])
+@pytest.mark.parametrize("variant", ["checker", "layer_weight_mix", "image_through_mapping"])
 def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
     """Each engine twice with independent seeds; 4x4 block means within the
     measured noise (kajiya_test_util.block_z), Sidak-corrected."""
@@ -554,7 +568,8 @@ def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
     images = {}
     for engine in ("KAJIYA", "CYCLES"):
         for seed in (1, 2):
-            scene = _floor_scene(bpy, res, spp, mix_layer_weight=variant == "layer_weight_mix")
+            scene = _floor_scene(bpy, res, spp, mix_layer_weight=variant == "layer_weight_mix",
+                                 image=variant == "image_through_mapping")
             scene.kajiya.seed = scene.cycles.seed = seed
             images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
     z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
@@ -563,3 +578,37 @@ def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
     worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
     assert np.abs(z).max() < threshold, (
         f"block {worst}: Kajiya {mk[worst]:.5f} vs Cycles {mc[worst]:.5f}, z = {z[worst]:.2f} (threshold {threshold:.2f})")
+
+
+def test_every_shader_node_type_evaluates_or_warns_naming_it(bpy_kajiya):
+    """Each ShaderNode type in bpy.types with a value output, feeding a
+    Diffuse Color: compiled (the compiler has a handler) or exactly one
+    warning that names the node. Nothing is silent."""
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mat = bpy.data.materials.new("Every")
+    nt = mat.node_tree
+    checked = 0
+    for name in sorted(n for n in dir(bpy.types) if n.startswith("ShaderNode")):
+        nt.nodes.clear()
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        try:
+            node = nt.nodes.new(name)
+        except RuntimeError:
+            continue  # abstract bases (ShaderNode, ShaderNodeTree, ShaderNodeCustomGroup)
+        values = [s for s in node.outputs if s.type not in ('SHADER', 'CLOSURE') and s.enabled]
+        if not values:
+            continue  # shaders and outputs: materials.py's walk warns for those it does not know
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(values[0], d.inputs["Color"])
+        nt.links.new(d.outputs[0], out.inputs["Surface"])
+        row, problems, program = shader_graph.compile_material(mat, K.LOBE_PHONG, materials.TextureRegistry())
+        checked += 1
+        if hasattr(shader_graph.Compiler, "node_" + name) or name == "ShaderNodeTexImage":
+            # Compiled; the only warnings allowed are about what it approximates.
+            assert all(node.bl_label in p or "Generated" in p for p in problems), (name, problems)
+        else:
+            assert len(problems) == 1 and node.bl_label in problems[0], (name, problems)
+    assert checked > 60
