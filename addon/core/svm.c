@@ -2,7 +2,8 @@
 
 /* Operand kinds of each opcode, one letter an operand word: 'i' an
  * immediate int, 's' a scalar register, 'v' a vec3 (three registers), 't'
- * a Color Ramp table (4 SVM_RAMP_SIZE float words). */
+ * a Color Ramp table (4 SVM_RAMP_SIZE float words), 'm' a 3x4 matrix
+ * (12 float words). */
 static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_END] = "",
     [SVM_INPUT] = "iv",
@@ -25,6 +26,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_IMAGE] = "ivv",
     [SVM_FRESNEL] = "ssv",
     [SVM_LAYER_WEIGHT] = "sssv",
+    [SVM_TRANSFORM] = "ivvm",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -47,9 +49,10 @@ static int validate_one(const int32_t *p, int64_t avail, const char **why) {
         if (op < 0 || op >= SVM_OP_COUNT || !op_operands[op]) { *why = "unknown opcode"; return -1; }
         if (op == SVM_END) return 0;
         for (const char *k = op_operands[op]; *k; k++) {
-            if (*k == 't') {
-                if (len - pc < 4 * SVM_RAMP_SIZE) { *why = "ramp table past the end"; return -1; }
-                pc += 4 * SVM_RAMP_SIZE;
+            if (*k == 't' || *k == 'm') {
+                int32_t words = *k == 't' ? 4 * SVM_RAMP_SIZE : 12;
+                if (len - pc < words) { *why = "inline table past the end"; return -1; }
+                pc += words;
                 continue;
             }
             if (pc >= len) { *why = "operands past the end"; return -1; }
@@ -511,6 +514,16 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             }
             r[c[1]] = 1.0f - facing;
             c += 4;
+            break;
+        }
+        case SVM_TRANSFORM: {
+            float m[12];
+            for (int k = 0; k < 12; k++) m[k] = bits_float(c[3 + k]);
+            vec3 v = load3(r, c[2]);
+            vec3 o = v3(m[0] * v.x + m[1] * v.y + m[2] * v.z + m[3], m[4] * v.x + m[5] * v.y + m[6] * v.z + m[7],
+                        m[8] * v.x + m[9] * v.y + m[10] * v.z + m[11]);
+            store3(r, c[1], c[0] ? safe_normalize(o) : o);
+            c += 15;
             break;
         }
         default: /* SVM_END; validation admits no other word here */

@@ -45,6 +45,8 @@ enum {
     SVM_IMAGE,          /* texture, dst3, vector3 */
     SVM_FRESNEL,        /* dst, ior, normal3 */
     SVM_LAYER_WEIGHT,   /* dst_fresnel, dst_facing, blend, normal3 */
+    SVM_TRANSFORM,      /* normalize, dst3, vector3, matrix (12 floats, rows of 3x4): a Mapping
+                           whose location, rotation and scale folded */
     SVM_OP_COUNT
 };
 

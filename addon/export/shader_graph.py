@@ -27,7 +27,8 @@ from .nodes import node_tree as _node_tree
 
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
- INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT) = range(21)
+ INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
+ TRANSFORM) = range(22)
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 MAX_REGS = 1024
 RAMP_SIZE = 256
@@ -254,6 +255,28 @@ def _mapping(kind, v, loc, rot, scale):
     if kind == 'NORMAL':
         return _vnorm(_euler(rot, tuple(_safe_div(x, s) for x, s in zip(v, scale))))
     return tuple(x + y for x, y in zip(_euler(rot, tuple(x * s for x, s in zip(v, scale))), loc))
+
+
+def _mapping_matrix(kind, loc, rot, scale):
+    """A Mapping of constant location, rotation and scale as a 3x4 affine
+    matrix (rows), and whether the result is normalised: the trigonometry
+    done once here instead of at every hit."""
+    cols = [_mapping('VECTOR' if kind == 'POINT' else kind, e, loc, rot, scale) if kind != 'NORMAL' else None
+            for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
+    if kind == 'NORMAL':
+        inv = [_safe_div(1.0, s) for s in scale]
+        cols = [_euler(rot, tuple(inv[i] if i == j else 0.0 for i in range(3))) for j in range(3)]
+        t = (0.0, 0.0, 0.0)
+    elif kind == 'TEXTURE':
+        # (v - loc) through the inverse rotation, then / scale: linear part from the unit
+        # vectors with loc zero, the translation as the image of the origin.
+        cols = [_mapping('TEXTURE', e, (0.0, 0.0, 0.0), rot, scale)
+                for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
+        t = _mapping('TEXTURE', (0.0, 0.0, 0.0), loc, rot, scale)
+    else:
+        t = tuple(loc) if kind == 'POINT' else (0.0, 0.0, 0.0)
+    rows = [(cols[0][i], cols[1][i], cols[2][i], t[i]) for i in range(3)]
+    return [x for row in rows for x in row], kind == 'NORMAL'
 
 
 def _checker(p):
@@ -716,6 +739,10 @@ class Compiler:
         if all(a.is_const for a in (v, loc, rot, sc)):
             return {"Vector": const(_mapping(kind, v.const, loc.const, rot.const, sc.const))}
         r = self.p.temp(3)
+        if loc.is_const and rot.is_const and sc.is_const:
+            matrix, normalize = _mapping_matrix(kind, loc.const, rot.const, sc.const)
+            self.p.emit(TRANSFORM, int(normalize), r, v, *[(x,) for x in matrix])
+            return {"Vector": r}
         self.p.emit(MAPPING, MAPPING_TYPES.index(kind), r, v, loc, rot, sc)
         return {"Vector": r}
 

@@ -326,19 +326,24 @@ def test_invert_rgb_to_bw_separate_combine_match_blender(bpy_kajiya, tmp_path):
 
 
 @pytest.mark.parametrize("kind", ['POINT', 'TEXTURE', 'VECTOR', 'NORMAL'])
-def test_mapping_matches_blender(bpy_kajiya, tmp_path, kind):
+@pytest.mark.parametrize("rotation", ["constant", "varying"])
+def test_mapping_matches_blender(bpy_kajiya, tmp_path, kind, rotation):
+    """Constant location, rotation and scale fold into one matrix; a varying
+    rotation is evaluated at each hit."""
     def build(nt):
         mp = nt.nodes.new("ShaderNodeMapping")
         mp.vector_type = kind
         nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.4)), mp.inputs["Vector"])
         _in(mp, "Location").default_value = (0.3, -0.2, 0.1)
         _in(mp, "Rotation").default_value = (0.4, -0.7, 1.1)
+        if rotation == "varying":
+            nt.links.new(_uv_vector(nt, (0.8, -1.1, 1.0), (0.4, -0.7, 1.1)), _in(mp, "Rotation"))
         _in(mp, "Scale").default_value = (1.5, 0.7, -1.2)
         add = nt.nodes.new("ShaderNodeVectorMath")
         add.inputs[1].default_value = (1.5, 1.5, 1.5)
         nt.links.new(mp.outputs[0], add.inputs[0])
         return add.outputs["Vector"]
-    check_node(bpy_kajiya, tmp_path, build, tag=kind)
+    check_node(bpy_kajiya, tmp_path, build, tag=kind + rotation)
 
 
 @pytest.mark.parametrize("scale", [1.0, 3.0, 7.5])
