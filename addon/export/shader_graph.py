@@ -569,14 +569,21 @@ class Compiler:
     def node_ShaderNodeTexCoord(self, node, inp):
         uv = self.p.input(IN_UV)
         n = self.p.input(IN_NORMAL)
-        outs = {"UV": uv, "Normal": n}
-        for name in ("Generated", "Object", "Camera", "Window", "Reflection"):
-            if node.outputs[name].is_linked:
-                self.problems.append(f"Texture Coordinate {name} (UV used)" if name == "Generated"
-                                     else f"Texture Coordinate {name} (world position used)")
-        outs["Generated"] = uv
         p = self.p.input(IN_POSITION)
-        outs.update(Object=p, Camera=p, Window=p, Reflection=p)
+        outs = {"UV": uv, "Normal": n, "Generated": uv, "Object": p, "Camera": p, "Window": p}
+        stand_in = {"Generated": "UV", "Normal": "world normal", "Object": "world position",
+                    "Camera": "world position", "Window": "world position"}
+        for name, used in stand_in.items():
+            if node.outputs[name].is_linked:
+                self.problems.append(f"Texture Coordinate {name} (the {used} used)")
+        if node.outputs["Reflection"].is_linked:
+            # The incoming direction mirrored about the normal, in world space
+            # (Cycles' NODE_TEXCO_REFLECTION): 2 (N . I) N - I = reflect(-I, N).
+            minus_i, r = self.p.temp(3), self.p.temp(3)
+            i = self.p.input(IN_INCOMING)
+            self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('SCALE'), minus_i, self.p.temp(1), i, i, i, const(-1.0))
+            self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('REFLECT'), r, self.p.temp(1), minus_i, n, n, const(0.0))
+            outs["Reflection"] = r
         return outs
 
     def node_ShaderNodeUVMap(self, node, inp):

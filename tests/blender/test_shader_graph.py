@@ -98,23 +98,34 @@ def _hits(cam, perspective, dx=0.0, dy=0.0):
     return h.reshape(n, 18).astype(np.float32)
 
 
-def _program(bpy, build):
+def _program(bpy, build, shader="ShaderNodeBsdfDiffuse"):
     from addon.export import materials, shader_graph
     from addon.native import _core as K
-    mat = _material(bpy, build, "ShaderNodeBsdfDiffuse")
+    mat = _material(bpy, build, shader) if shader != "roughness" else _roughness_material(bpy, build)
     row, problems, program = shader_graph.compile_material(mat, K.LOBE_PHONG, materials.TextureRegistry())
     assert not problems, problems
     return row, program
 
 
-def _run(words, hits):
+def _roughness_material(bpy, build):
+    """build's output as a Glossy BSDF's Roughness."""
+    def b(nt):
+        node = nt.nodes.new("ShaderNodeBsdfGlossy")
+        nt.links.new(build(nt), node.inputs["Roughness"])
+        return node
+    return bscenes.node_material(bpy, b, "Rough")
+
+
+def _run(words, hits, roughness=False):
     from addon.native import _core as K
     out = np.zeros((len(hits), 4, 4), np.float32)
     K.testing.svm_run(words, hits, out)
+    if roughness:
+        return np.repeat(out[:, 0, 3:4], 3, axis=1).reshape(RES, RES, 3)
     return out[:, 0, :3].reshape(RES, RES, 3)
 
 
-def check_node(bpy, tmp_path, build, perspective=False, tag="n"):
+def check_node(bpy, tmp_path, build, perspective=False, tag="n", roughness=False):
     scene = bscenes.empty(bpy, res=RES, samples=1)
     scene.cycles.filter_width = FILTER_WIDTH
     scene.cycles.max_bounces = 0
@@ -122,12 +133,12 @@ def check_node(bpy, tmp_path, build, perspective=False, tag="n"):
     cam = _camera(bpy, scene, perspective)
     _plane_with_uvs(bpy, scene, _material(bpy, build, "ShaderNodeEmission"))
     ref = render_to_array(bpy, str(tmp_path / f"{tag}.exr"), "CYCLES")[..., :3].astype(np.float64)
-    row, program = _program(bpy, build)
+    row, program = _program(bpy, build, "roughness" if roughness else "ShaderNodeBsdfDiffuse")
     if program.words is None:  # folded: the row's lobe colour is the value
         ours = np.broadcast_to(row[5:8], ref.shape)
         slope = jump = np.zeros(ref.shape)
     else:
-        run = lambda dx, dy: _run(program.words, _hits(cam, perspective, dx, dy)).astype(np.float64)
+        run = lambda dx, dy: _run(program.words, _hits(cam, perspective, dx, dy), roughness).astype(np.float64)
         ours = run(0, 0)
         d = 0.01  # pixels
         (px, mx), (py, my) = (run(d, 0), run(-d, 0)), (run(0, d), run(0, -d))
@@ -404,6 +415,64 @@ def test_geometry_inputs_match_blender(bpy_kajiya, tmp_path):
         shift.inputs[1].default_value = (1.5, 1.5, 0.0)
         nt.links.new(m.outputs[0], shift.inputs[0])
         return shift.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, perspective=True)
+
+
+def test_roughness_from_a_map_range_of_a_texture_reaches_the_glossy_lobe(bpy_kajiya, tmp_path):
+    """A Glossy's Roughness from Map Range of a Gradient: the program's
+    roughness for the lobe is Blender's value of the Map Range."""
+    def build(nt):
+        g = nt.nodes.new("ShaderNodeTexGradient")
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)), g.inputs["Vector"])
+        m = nt.nodes.new("ShaderNodeMapRange")
+        nt.links.new(g.outputs["Fac"], m.inputs[0])
+        _in(m, "To Min").default_value, _in(m, "To Max").default_value = 0.15, 0.7
+        return m.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, roughness=True)
+
+
+def test_principled_with_a_checker_colour_and_a_roughness_map_compiles_both(bpy_kajiya):
+    """Base Color varies on the diffuse lobe, Roughness on the specular one
+    (whose colour, the IOR's reflectance, stays constant)."""
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+
+    def build(nt):
+        ck = nt.nodes.new("ShaderNodeTexChecker")
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)), ck.inputs["Vector"])
+        ck.inputs["Scale"].default_value = 4.0
+        p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        nt.links.new(ck.outputs["Color"], p.inputs["Base Color"])
+        m = nt.nodes.new("ShaderNodeMath")
+        m.operation = 'MULTIPLY_ADD'
+        nt.links.new(ck.outputs["Fac"], m.inputs[0])
+        m.inputs[1].default_value, m.inputs[2].default_value = 0.5, 0.2
+        nt.links.new(m.outputs[0], p.inputs["Roughness"])
+        return p
+    row, problems, program = shader_graph.compile_material(bscenes.node_material(bpy, build, "PR"), K.LOBE_PHONG,
+                                                           materials.TextureRegistry())
+    assert not problems and program.words is not None
+    kinds = [int(row[4 + K.LOBE_FLOATS * i]) for i in range(int(row[3]))]
+    assert sorted(kinds) == [K.LOBE_LAMBERT, K.LOBE_PHONG]
+    # Two hits, one in each kind of checker cell (Fac 0 in the UV origin's cell).
+    hits = np.zeros((2, 18), np.float32)
+    hits[:, 0:2] = [(0.1, 0.1), (0.35, 0.1)]
+    out = np.zeros((2, 4, 4), np.float32)
+    K.testing.svm_run(program.words, hits, out)
+    lam, pho = kinds.index(K.LOBE_LAMBERT), kinds.index(K.LOBE_PHONG)
+    np.testing.assert_allclose(out[:, lam, :3], [(0.2, 0.2, 0.2), (0.8, 0.8, 0.8)], atol=1e-6)
+    assert np.all(out[:, lam, 3] == -1) and np.all(out[:, pho, :3] == -1)
+    np.testing.assert_allclose(out[:, pho, 3], [0.2, 0.7], atol=1e-6)
+
+
+def test_texture_coordinate_reflection_matches_blender(bpy_kajiya, tmp_path):
+    def build(nt):
+        tc = nt.nodes.new("ShaderNodeTexCoord")
+        add = nt.nodes.new("ShaderNodeVectorMath")
+        add.inputs[1].default_value = (1.5, 1.5, 1.5)
+        nt.links.new(tc.outputs["Reflection"], add.inputs[0])
+        return add.outputs[0]
     check_node(bpy_kajiya, tmp_path, build, perspective=True)
 
 
