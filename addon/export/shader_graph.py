@@ -351,10 +351,9 @@ class Program:
         return self.const_reg[key]
 
     def temp(self, size):
+        """A fresh register (or three); the total is checked once, in finish()."""
         r = self.nregs
         self.nregs += size
-        if self.nregs > MAX_REGS:
-            raise Unsupported("a node graph larger than the core's register file")
         return Value(size, reg=r)
 
     def emit(self, *words):
@@ -851,7 +850,12 @@ class GraphReader(M._Reader):
         self._roughness = None
 
     def _value_of(self, node, name, size):
-        v = self.c.input(node.inputs[name], (), size)
+        sock = node.inputs[name]
+        try:
+            v = self.c.input(sock, (), size)
+        except RecursionError:
+            self.c.problems.append(f"a node graph too deep into {node.bl_label} {name} (its default used)")
+            v = self.c.convert(_default(sock), sock.type, size)
         self.problems.extend(self.c.problems)
         self.c.problems = []
         return v

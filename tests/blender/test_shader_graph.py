@@ -532,6 +532,48 @@ def test_unsupported_node_warns_once_naming_it(bpy_kajiya):
     np.testing.assert_allclose(row[5:8], 0.8, atol=1e-6)
 
 
+@pytest.mark.parametrize("shape", ["deep", "wide"])
+def test_a_graph_too_large_for_the_core_warns_and_falls_back(bpy_kajiya, shape):
+    """A chain deeper than Python's recursion, or a tree needing more
+    registers than the core has: one warning, the constant row, no crash."""
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+
+    def build(nt):
+        x, _ = _xy(nt, _uv_vector(nt))
+        if shape == "deep":
+            for _ in range(400):  # some five Python frames a node
+                m = nt.nodes.new("ShaderNodeMath")
+                nt.links.new(x, m.inputs[0])
+                x = m.outputs[0]
+        else:
+            level = []
+            for i in range(530):  # and 529 adds: over 1024 registers
+                m = nt.nodes.new("ShaderNodeMath")
+                m.operation = 'MULTIPLY'
+                nt.links.new(x, m.inputs[0])
+                m.inputs[1].default_value = i
+                level.append(m.outputs[0])
+            while len(level) > 1:
+                nxt = []
+                for a, b in zip(level[0::2], level[1::2]):
+                    m = nt.nodes.new("ShaderNodeMath")
+                    nt.links.new(a, m.inputs[0])
+                    nt.links.new(b, m.inputs[1])
+                    nxt.append(m.outputs[0])
+                level = nxt
+            x = level[0]
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(x, d.inputs["Color"])
+        return d
+    row, problems, program = shader_graph.compile_material(bscenes.node_material(bpy, build, shape), K.LOBE_PHONG,
+                                                           materials.TextureRegistry())
+    assert program.words is None
+    assert len(problems) == 1 and ("too deep" in problems[0] or "register file" in problems[0]), problems
+    assert row[3] == 1 and np.all(np.isfinite(row))
+
+
 def test_constant_graph_folds_to_the_row(bpy_kajiya):
     """Math and Mix of constants: no program, the row holds the folded value."""
     from addon.export import materials, shader_graph
