@@ -27,7 +27,8 @@ from .nodes import node_tree as _node_tree
 
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
- INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT) = range(21)
+ INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
+ TRANSFORM) = range(22)
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 MAX_REGS = 1024
 RAMP_SIZE = 256
@@ -256,6 +257,28 @@ def _mapping(kind, v, loc, rot, scale):
     return tuple(x + y for x, y in zip(_euler(rot, tuple(x * s for x, s in zip(v, scale))), loc))
 
 
+def _mapping_matrix(kind, loc, rot, scale):
+    """A Mapping of constant location, rotation and scale as a 3x4 affine
+    matrix (rows), and whether the result is normalised: the trigonometry
+    done once here instead of at every hit."""
+    cols = [_mapping('VECTOR' if kind == 'POINT' else kind, e, loc, rot, scale) if kind != 'NORMAL' else None
+            for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
+    if kind == 'NORMAL':
+        inv = [_safe_div(1.0, s) for s in scale]
+        cols = [_euler(rot, tuple(inv[i] if i == j else 0.0 for i in range(3))) for j in range(3)]
+        t = (0.0, 0.0, 0.0)
+    elif kind == 'TEXTURE':
+        # (v - loc) through the inverse rotation, then / scale: linear part from the unit
+        # vectors with loc zero, the translation as the image of the origin.
+        cols = [_mapping('TEXTURE', e, (0.0, 0.0, 0.0), rot, scale)
+                for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
+        t = _mapping('TEXTURE', (0.0, 0.0, 0.0), loc, rot, scale)
+    else:
+        t = tuple(loc) if kind == 'POINT' else (0.0, 0.0, 0.0)
+    rows = [(cols[0][i], cols[1][i], cols[2][i], t[i]) for i in range(3)]
+    return [x for row in rows for x in row], kind == 'NORMAL'
+
+
 def _checker(p):
     par = [int(abs(math.floor((x + 1e-6) * 0.999999))) % 2 if math.isfinite(x) else 0 for x in p]
     return 1.0 if (par[0] == par[1]) == bool(par[2]) else 0.0
@@ -328,10 +351,9 @@ class Program:
         return self.const_reg[key]
 
     def temp(self, size):
+        """A fresh register (or three); the total is checked once, in finish()."""
         r = self.nregs
         self.nregs += size
-        if self.nregs > MAX_REGS:
-            raise Unsupported("a node graph larger than the core's register file")
         return Value(size, reg=r)
 
     def emit(self, *words):
@@ -546,14 +568,21 @@ class Compiler:
     def node_ShaderNodeTexCoord(self, node, inp):
         uv = self.p.input(IN_UV)
         n = self.p.input(IN_NORMAL)
-        outs = {"UV": uv, "Normal": n}
-        for name in ("Generated", "Object", "Camera", "Window", "Reflection"):
-            if node.outputs[name].is_linked:
-                self.problems.append(f"Texture Coordinate {name} (UV used)" if name == "Generated"
-                                     else f"Texture Coordinate {name} (world position used)")
-        outs["Generated"] = uv
         p = self.p.input(IN_POSITION)
-        outs.update(Object=p, Camera=p, Window=p, Reflection=p)
+        outs = {"UV": uv, "Normal": n, "Generated": uv, "Object": p, "Camera": p, "Window": p}
+        stand_in = {"Generated": "UV", "Normal": "world normal", "Object": "world position",
+                    "Camera": "world position", "Window": "world position"}
+        for name, used in stand_in.items():
+            if node.outputs[name].is_linked:
+                self.problems.append(f"Texture Coordinate {name} (the {used} used)")
+        if node.outputs["Reflection"].is_linked:
+            # The incoming direction mirrored about the normal, in world space
+            # (Cycles' NODE_TEXCO_REFLECTION): 2 (N . I) N - I = reflect(-I, N).
+            minus_i, r = self.p.temp(3), self.p.temp(3)
+            i = self.p.input(IN_INCOMING)
+            self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('SCALE'), minus_i, self.p.temp(1), i, i, i, const(-1.0))
+            self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('REFLECT'), r, self.p.temp(1), minus_i, n, n, const(0.0))
+            outs["Reflection"] = r
         return outs
 
     def node_ShaderNodeUVMap(self, node, inp):
@@ -716,6 +745,10 @@ class Compiler:
         if all(a.is_const for a in (v, loc, rot, sc)):
             return {"Vector": const(_mapping(kind, v.const, loc.const, rot.const, sc.const))}
         r = self.p.temp(3)
+        if loc.is_const and rot.is_const and sc.is_const:
+            matrix, normalize = _mapping_matrix(kind, loc.const, rot.const, sc.const)
+            self.p.emit(TRANSFORM, int(normalize), r, v, *[(x,) for x in matrix])
+            return {"Vector": r}
         self.p.emit(MAPPING, MAPPING_TYPES.index(kind), r, v, loc, rot, sc)
         return {"Vector": r}
 
@@ -817,7 +850,12 @@ class GraphReader(M._Reader):
         self._roughness = None
 
     def _value_of(self, node, name, size):
-        v = self.c.input(node.inputs[name], (), size)
+        sock = node.inputs[name]
+        try:
+            v = self.c.input(sock, (), size)
+        except RecursionError:
+            self.c.problems.append(f"a node graph too deep into {node.bl_label} {name} (its default used)")
+            v = self.c.convert(_default(sock), sock.type, size)
         self.problems.extend(self.c.problems)
         self.c.problems = []
         return v
