@@ -282,10 +282,10 @@ static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hi
 /* The light tree's number for shadow ray `index` of a vertex: a padded
  * dimension (its own shuffle and scramble) beside the DIM_LIGHT pair,
  * outside the sampler's cached range. */
-static inline float light_choice_1d(sampler_t *smp, uint32_t index, int depth) {
+static inline float light_choice_1d(sampler_t *smp, uint64_t index, int depth) {
     uint32_t dim = bounce_dim(depth, DIM_LIGHT);
     if (dim >= smp->dims) return rng_next(&smp->rng);
-    return sobol_burley_1d(smp->pixel, index, SOBOL_DIMS + dim);
+    return sampler_1d_uncached(smp, index, SOBOL_DIMS + dim);
 }
 
 /* Light from below the geometric surface reaches a material only through

@@ -161,6 +161,11 @@ static inline uint64_t sampler_sub_index(uint64_t index, uint32_t n, uint32_t i)
  * sequence, each further block of 2^32 indices gets a scramble of its own
  * (an independent randomisation of the same net), and block 0 keeps the
  * dimension's hash, so indices below 2^32 give the points they always did. */
+static inline uint32_t sobol_block_hash(uint32_t h, uint64_t index) {
+    uint32_t block = (uint32_t)(index >> 32);
+    return block ? pcg_hash(h ^ pcg_hash(block ^ 0x2c1b3c6du)) : h;
+}
+
 static inline uint32_t sampler_dim_hash(sampler_t *s, uint32_t dim, uint64_t index) {
     uint32_t h;
     if (!s->dim_hash) {
@@ -169,8 +174,14 @@ static inline uint32_t sampler_dim_hash(sampler_t *s, uint32_t dim, uint64_t ind
         h = s->dim_hash[dim];
         if (!h) h = s->dim_hash[dim] = sobol_dim_hash(s->pixel, dim);
     }
-    uint32_t block = (uint32_t)(index >> 32);
-    return block ? pcg_hash(h ^ pcg_hash(block ^ 0x2c1b3c6du)) : h;
+    return sobol_block_hash(h, index);
+}
+
+/* A 1D Sobol' dimension past the sampler's cached ones (no cached hash),
+ * with the same 64-bit index. */
+static inline float sampler_1d_uncached(const sampler_t *s, uint64_t index, uint32_t dim) {
+    uint32_t h = sobol_block_hash(sobol_dim_hash(s->pixel, dim), index);
+    return sobol_burley_1d_shuffled(h, sobol_shuffle_reversed(reverse_bits((uint32_t)index), h));
 }
 
 static inline uint32_t sampler_index_reversed(sampler_t *s, uint32_t index) {

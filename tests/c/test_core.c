@@ -1551,6 +1551,15 @@ static void test_sampler_index_past_2_32(void) {
         moved += sampler_1d(&a, idx, dim) != sobol_burley_1d(pixel, idx, dim);
     }
     CHECKF(moved == 0, "%d points below 2^32 differ from the plain sequence", moved);
+    /* The uncached dimensions (the light tree's choice) take the same
+     * 64-bit index: the plain sequence below 2^32, no repeat past it. */
+    int uncached_moved = 0, uncached_same = 0;
+    for (uint32_t dim = 40; dim < 56; dim++) {
+        uncached_moved += sampler_1d_uncached(&a, 0xfffffff0u + dim, dim) != sobol_burley_1d(pixel, 0xfffffff0u + dim, dim);
+        uncached_same += sampler_1d_uncached(&a, first, dim) == sampler_1d_uncached(&a, wrapped, dim);
+    }
+    CHECKF(uncached_moved == 0, "%d uncached points below 2^32 differ from the plain sequence", uncached_moved);
+    CHECKF(uncached_same == 0, "%d of 16 uncached dimensions repeat sample 0's point", uncached_same);
 }
 
 /* ---- Lights (issue 22): small sphere lights ----------------------------------- */
