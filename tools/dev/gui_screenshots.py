@@ -3,7 +3,7 @@
     blender FILE.blend --python tools/dev/gui_screenshots.py -- OUTDIR [STATES]
 
 Run by tools/dev/screenshots.sh (which says how it is set up); STATES is a
-comma-separated subset of `properties,output,mesh,render,viewport` (all by
+comma-separated subset of `output,mesh,properties,render,viewport` (all by
 default).
 Drives the interface with bpy.app.timers, one state after another, and
 captures the X screen with `xwd -root` (Blender's own screenshot operator
@@ -57,7 +57,7 @@ RENDER_RESOLUTION, RENDER_SAMPLES, TILE_SIZE = 448, 24, 64
 
 args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 OUT = os.path.abspath(args[0] if args else "screenshots")
-STATES = (args[1] if len(args) > 1 else "properties,output,mesh,render,viewport").split(",")
+STATES = (args[1] if len(args) > 1 else "output,mesh,properties,render,viewport").split(",")
 os.makedirs(OUT, exist_ok=True)
 log = {"blender": bpy.app.version_string, "states": {}}
 
@@ -176,6 +176,7 @@ def state_mesh():
     if not meshes:
         raise RuntimeError("no mesh object in the scene")
     ob = max(meshes, key=lambda o: len(o.data.polygons))
+    selected, active = [o for o in view_layer.objects if o.select_get()], view_layer.objects.active
     for o in view_layer.objects:
         o.select_set(o == ob)
     view_layer.objects.active = ob
@@ -184,6 +185,10 @@ def state_mesh():
     yield SETTLE_SECONDS
     yield from properties_tab("mesh", 'DATA')
     log["states"]["mesh"]["object"] = ob.name
+    # The other states' screenshots show the file's own selection.
+    for o in view_layer.objects:
+        o.select_set(o in selected)
+    view_layer.objects.active = active
 
 
 def state_render():

@@ -6,7 +6,7 @@
 #   tools/dev/screenshots.sh [OUTDIR [STATES]]
 #
 # OUTDIR defaults to docs/images; STATES is a comma-separated subset of
-# properties,output,mesh,render,viewport (tools/dev/gui_screenshots.py says
+# output,mesh,properties,render,viewport (tools/dev/gui_screenshots.py says
 # what each shows).
 # Writes OUTDIR/gui_<state>.png. Steps: build the extension zip
 # (tools/build_extension.sh), install it with `blender --command extension
@@ -30,7 +30,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 ROOT=$PWD
 OUT=$(realpath -m "${1:-docs/images}")
-STATES=${2:-properties,output,mesh,render,viewport}
+STATES=${2:-output,mesh,properties,render,viewport}
 PROVISION="$ROOT/tools/dev/provision_blender.sh"
 
 LOCATION=$(bash "$PROVISION" gui | tail -1)
