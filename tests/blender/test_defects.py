@@ -241,3 +241,24 @@ def test_principled_clamps_above_one_only_where_cycles_does(bpy_kajiya):
     assert rows["diffuse"][K.LOBE_LAMBERT] == pytest.approx(1.2)
     assert max(rows["metal"].values()) == pytest.approx(1.0)
     assert rows["glass"][K.LOBE_DIELECTRIC] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("clip_end", [3.0, 6.0])
+def test_camera_sees_an_area_lamp_only_within_the_far_clip_as_cycles(bpy_kajiya, tmp_path, clip_end):
+    """A square lamp facing a camera 5 away: past a far clip of 3 neither
+    engine shows it (Kajiya did: 3.98 over a black world), within 6 both do."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=4, samples=16)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 0
+    bscenes.world(bpy, scene, strength=0.0)
+    light = bpy.data.lights.new("Lamp", "AREA")
+    light.shape, light.size, light.energy = 'SQUARE', 2.0, 50.0
+    obj = bpy.data.objects.new("Lamp", light)
+    scene.collection.objects.link(obj)  # at the origin, emitting down -z, toward the camera
+    obj.visible_camera = True
+    cam = bscenes.camera(bpy, scene, location=(0.05, 0.02, -5.0), rotation=(math.pi, 0, 0), lens=200.0)
+    cam.data.clip_end = clip_end
+    k = pixel_stats(render_to_array(bpy, str(tmp_path / "k.exr"), "KAJIYA"))
+    c = pixel_stats(render_to_array(bpy, str(tmp_path / "c.exr"), "CYCLES"))
+    assert (c[0] > 0.1) == (clip_end > 5.0), c
+    assert abs(k[0] - c[0]) < sidak_z(0.01, 2) * (math.hypot(k[1], c[1]) + 1e-4 * c[0] + 1e-6), (k, c)
