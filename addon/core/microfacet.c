@@ -118,6 +118,31 @@ static vec3 multiscatter_factor(const lobe_t *l, float mu) {
     return out;
 }
 
+/* Multiscatter GGX glass, as Cycles: both of its lobes times 1 / E, E the
+ * albedo of the single-scatter glass at wo (reflection and refraction, no
+ * 1 / eta^2), by trilinear lookup in (roughness, mu, z) with z =
+ * sqrt((ior - 1) / (ior + 1)), from the table of eta's side. */
+static float glass_energy_scale(const lobe_t *l, float mu, float eta) {
+    int side = eta < 1.0f;
+    float ior = side ? 1.0f / eta : eta;
+    float c[3] = {sqrtf(l->alpha), mu, sqrtf(fabsf((ior - 1.0f) / (ior + 1.0f)))};
+    int i[3];
+    float f[3];
+    for (int k = 0; k < 3; k++) {
+        float x = fminf(fmaxf(c[k], 0.0f), 1.0f) * (MF_GLASS_N - 1);
+        i[k] = (int)x;
+        if (i[k] > MF_GLASS_N - 2) i[k] = MF_GLASS_N - 2;
+        f[k] = x - (float)i[k];
+    }
+    float E = 0.0f;
+    for (int d = 0; d < 8; d++) {
+        int a = d & 1, b = (d >> 1) & 1, e = (d >> 2) & 1;
+        float w = (a ? f[0] : 1.0f - f[0]) * (b ? f[1] : 1.0f - f[1]) * (e ? f[2] : 1.0f - f[2]);
+        E += w * mf_glass_E[side][i[0] + a][i[1] + b][i[2] + e];
+    }
+    return 1.0f / E;  /* the tables' smallest entry is 0.02 */
+}
+
 /* ---- reflection ------------------------------------------------------- */
 
 static vec3 reflection_fresnel(const lobe_t *l, float wo_h) {
@@ -167,11 +192,13 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
         return f;
     }
     float eta = lobe_eta(l, entering);
+    float scale = (l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET_GLASS
+                      ? glass_energy_scale(l, wo.z, eta) : 1.0f;
     if (wi.z > 0.0f) {
         if (l->type == LOBE_MICROFACET_REFRACTION) return zero;
         vec3 h = vnorm(vadd(wo, wi));
         float F = fresnel_dielectric(vdot(wo, h), eta);
-        return vscale(l->color, F * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z));
+        return vscale(l->color, scale * F * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z));
     }
     vec3 h;
     if (!refraction_half(wo, wi, eta, &h)) return zero;
@@ -183,7 +210,7 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
      * bsdf_microfacet_eval), without the 1 / eta^2 of basic radiance, as the
      * smooth glass. */
     float denom = wo_h + eta * wi_h;
-    float v = T * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * eta * eta * wo_h * -wi_h /
+    float v = scale * T * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * eta * eta * wo_h * -wi_h /
               (wo.z * -wi.z * denom * denom);
     return isfinite(v) ? vscale(l->color, v) : zero;
 }

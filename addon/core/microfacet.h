@@ -13,7 +13,7 @@
 #include "bsdf.h"
 
 #define MF_BECKMANN 1          /* Beckmann distribution, else GGX */
-#define MF_MULTISCATTER 2      /* Multiscatter GGX: single-scatter albedo compensated */
+#define MF_MULTISCATTER 2      /* Multiscatter GGX: single-scatter albedo compensated (reflection, glass) */
 #define MF_FRESNEL_SCHLICK 4   /* reflection F = Schlick with F0 = colour, else F = colour */
 #define MF_FLAGS_ALL 7
 

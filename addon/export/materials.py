@@ -151,8 +151,8 @@ class _Reader:
         if alpha <= MF_ALPHA_MIN:
             self.add(K.LOBE_REFRACTION if refraction else K.LOBE_DIELECTRIC, color, weight, 0.0, ior)
             return
-        # Multiscatter GGX glass is rendered single-scatter (Cycles compensates it by a 3D table).
-        flags = self.distribution_flags(node) & K.MF_BECKMANN
+        # Multiscatter GGX glass as Cycles' (its albedo table); the Refraction BSDF has none.
+        flags = self.distribution_flags(node) & (K.MF_BECKMANN | (0 if refraction else K.MF_MULTISCATTER))
         self.add(K.LOBE_MICROFACET_REFRACTION if refraction else K.LOBE_MICROFACET_GLASS, color, weight,
                  alpha, ior, flags)
 

@@ -96,7 +96,7 @@ def test_principled_metal_is_schlick_and_rough_glass_is_walter(bpy_kajiya):
 _LAYERING = pytest.mark.xfail(reason="Principled's dielectric layering is not Cycles' yet", strict=False)
 SWEEP = [("metal", 1.0, r) for r in (0.1, 0.3, 0.6)] + \
         [pytest.param("plastic", 0.0, r, marks=_LAYERING) for r in (0.1, 0.3, 0.6)] + \
-        [("glass", None, r) for r in (0.1, 0.4)] + \
+        [("glass", None, r) for r in (0.1, 0.4)] + [("glass-MULTI_GGX", None, r) for r in (0.1, 0.4)] + \
         [("glossy-GGX", None, 0.3), ("glossy-BECKMANN", None, 0.3), ("glossy-MULTI_GGX", None, 0.6)]
 RES, SPP, BLOCK = 32, 1024, 4
 
@@ -137,8 +137,9 @@ def ball_scene(bpy, kind, metallic, roughness, seed):
     if kind.startswith("glossy"):
         mat = node_material(bpy, node("ShaderNodeBsdfGlossy", kind.split("-")[1], Roughness=roughness,
                                       Color=(0.9, 0.6, 0.3, 1)), "Glossy")
-    elif kind == "glass":
-        mat = node_material(bpy, node("ShaderNodeBsdfGlass", "GGX", Roughness=roughness, IOR=1.5), "Glass")
+    elif kind.startswith("glass"):
+        distribution = "MULTI_GGX" if kind.endswith("MULTI_GGX") else "GGX"
+        mat = node_material(bpy, node("ShaderNodeBsdfGlass", distribution, Roughness=roughness, IOR=1.5), "Glass")
     else:
         mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=roughness,
                                       Base_Color=(0.8, 0.5, 0.2, 1)), "Ball")
@@ -175,12 +176,13 @@ def test_material_ball_agrees_with_cycles(bpy_kajiya, tmp_path, kind, metallic, 
         f"(threshold {threshold:.2f}); whole image {mk.mean() / mc.mean():.4f}")
 
 
-@pytest.mark.parametrize("case", ["white-metal-multi", "glass-r0.4"])
+@pytest.mark.parametrize("case", ["white-metal-multi", "glass-r0.4", "glass-multi-r0.4"])
 def test_furnace_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     """A ball in a white world and nothing else. A white Multiscatter GGX
     metal (roughness 0.6) loses nothing: the image is the world within the
     noise. Rough glass (GGX 0.4, IOR 1.5) loses what single scattering
-    loses, in Kajiya as in Cycles: the two agree block by block."""
+    loses, in Kajiya as in Cycles, Multiscatter GGX glass far less: the two
+    engines agree block by block."""
     bpy = bpy_kajiya
     images = {}
     for engine in ("KAJIYA", "CYCLES"):
@@ -193,8 +195,9 @@ def test_furnace_agrees_with_cycles(bpy_kajiya, tmp_path, case):
             scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
             bscenes.world(bpy, scene, color=(1.0, 1.0, 1.0), strength=1.0)
             bscenes.camera(bpy, scene, location=(0, -4.5, 0), rotation=(math.pi / 2, 0, 0), lens=80.0)
-            if case == "glass-r0.4":
-                mat = node_material(bpy, node("ShaderNodeBsdfGlass", "GGX", Roughness=0.4, IOR=1.5), "Glass")
+            if case.startswith("glass"):
+                distribution = "MULTI_GGX" if "multi" in case else "GGX"
+                mat = node_material(bpy, node("ShaderNodeBsdfGlass", distribution, Roughness=0.4, IOR=1.5), "Glass")
             else:
                 mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Roughness=0.6,
                                               Base_Color=(1, 1, 1, 1)), "Metal")

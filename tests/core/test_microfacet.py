@@ -114,6 +114,7 @@ def _cases():
         for theta in (0.0, 45.0, 80.0):
             for entering in (True, False):
                 out.append(("glass", GLASS, 0, alpha, theta, entering))
+                out.append(("glass-multi", GLASS, MULTI, alpha, theta, entering))
                 out.append(("refraction", REFR, 0, alpha, theta, entering))
             out.append(("glass-beckmann", GLASS, BECKMANN, alpha, theta, True))
     return out
@@ -267,3 +268,18 @@ def test_shadow_rays_light_through_rough_transmission(alpha):
     assert images["bsdf"].mean() > 0.05
     for a, b in [("light", "bsdf"), ("light", "mis"), ("bsdf", "mis")]:
         assert abs(_two_sample_z(images[a], images[b])) < z, (a, b, images[a].mean(), images[b].mean())
+
+
+@pytest.mark.parametrize("alpha", [0.04, 0.16, 0.49, 1.0])
+@pytest.mark.parametrize("ior", [1.33, 1.5, 2.4])
+def test_multiscatter_glass_loses_nothing(alpha, ior):
+    """Multiscatter GGX glass reflects and transmits all that arrives, into
+    glass and out (Cycles' convention: R + T = 1), where its table holds
+    (1% for its trilinear interpolation); single-scatter glass loses some."""
+    m, single = mf(GLASS, alpha, ior=ior, flags=MULTI), mf(GLASS, alpha, ior=ior)
+    for entering in (True, False):
+        for theta in (0.0, 30.0, 60.0, 80.0):
+            a, se = albedo(m, theta, entering, n=200_000)
+            assert abs(a[0] - 1.0) < 4 * se[0] + 0.01, (entering, theta, a[0], se[0])
+            b, _ = albedo(single, theta, entering, n=200_000)
+            assert b[0] <= a[0] + 4 * se[0]
