@@ -172,6 +172,8 @@ class _Reader:
         elif kind == "ShaderNodeEmission":
             self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
+            if "Anisotropy" in node.inputs and self.value(node, "Anisotropy") != 0.0:
+                self.problems.append(f"anisotropy of {node.bl_label} (rendered isotropic)")
             self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight, node)
         elif kind == "ShaderNodeBsdfGlass":
             self.dielectric(node, self.color(node, "Color"), weight, self.value(node, "Roughness"),
@@ -197,8 +199,13 @@ class _Reader:
         for name in ("Subsurface Weight", "Coat Weight", "Sheen Weight"):
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {name.split()[0].lower()}")
+        if "Anisotropic" in node.inputs and self.value(node, "Anisotropic") != 0.0:
+            self.problems.append("Principled anisotropic (rendered isotropic)")
+        tint = self.rgb(node, "Specular Tint") if "Specular Tint" in node.inputs else np.ones(3)
         if metallic > 0.0:
             # Cycles' F82-tint Fresnel, with the default white Specular Tint: Schlick from F0 = base.
+            if np.any(np.asarray(tint) != 1.0):
+                self.problems.append("Specular Tint of a metal (rendered white)")
             self.glossy(base, roughness, weight * metallic, node, schlick=True)
         dielectric = weight * (1.0 - metallic)
         if transmission > 0.0 and dielectric > 0.0:
@@ -217,7 +224,8 @@ class _Reader:
             f0 = ((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * min(max(level, 0.0), 1.0) if ior > 0 else 0.0
             f0 = min(f0, 1.0)
             if f0 > 0.0:
-                self.glossy(_Color(np.full(3, f0)), roughness, opaque, node)
+                # Cycles tints the dielectric's F0 by Specular Tint.
+                self.glossy(_Color(np.full(3, f0) * np.clip(tint, 0.0, None)), roughness, opaque, node)
             self.add(K.LOBE_LAMBERT, base, (1.0 - f0) * opaque)
         if "Emission Strength" in node.inputs:
             self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight

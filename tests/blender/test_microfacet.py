@@ -254,3 +254,20 @@ def test_light_through_a_rough_pane_is_as_cycles(bpy_kajiya, tmp_path):
     (k, sk), (c, sc) = stats["KAJIYA"], stats["CYCLES"]
     assert c > 1.5
     assert abs(k - c) < sidak_z(0.01, 1) * math.hypot(sk, sc) + 2e-3 * c, (stats,)
+
+
+def test_what_the_lobes_do_not_model_is_warned(bpy_kajiya):
+    bpy = bpy_kajiya
+    bscenes.empty(bpy)
+    _, problems = convert(bpy, node("ShaderNodeBsdfGlossy", "GGX", Roughness=0.4, Anisotropy=0.5))
+    assert any("anisotropy" in p for p in problems)
+    _, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Anisotropic=0.3,
+                                    Specular_Tint=(1.0, 0.5, 0.5, 1.0)))
+    assert any("anisotropic" in p for p in problems) and any("Specular Tint" in p for p in problems)
+    # A dielectric's Specular Tint colours its F0, as in Cycles.
+    row, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=0.0, Roughness=0.4,
+                                      Specular_Tint=(1.0, 0.5, 0.25, 1.0)))
+    assert problems == []
+    import addon._core as K
+    spec = [lb for lb in lobes(row) if lb[0] == K.LOBE_MICROFACET][0]
+    assert spec[1] == pytest.approx((0.04, 0.02, 0.01), abs=1e-5)
