@@ -28,6 +28,9 @@ int material_from_row(material_t *m, const float *r) {
         if (lobe_is_microfacet(lobe->type)) {
             lobe->alpha = fminf(fmaxf(l[4], MF_ALPHA_MIN), 1.0f);
             lobe->mf_flags = (int32_t)l[7];
+            /* An index-matched interface has no refraction half vector: smooth, as Cycles. */
+            if (lobe->type != LOBE_MICROFACET && fabsf(lobe->ior - 1.0f) < 1e-4f)
+                lobe->type = lobe->type == LOBE_MICROFACET_GLASS ? LOBE_DIELECTRIC : LOBE_REFRACTION;
         }
         if (lobe_is_delta(lobe->type)) m->flags |= MAT_HAS_DELTA;
         if (lobe_transmits(lobe->type)) m->flags |= MAT_HAS_TRANSMISSION;

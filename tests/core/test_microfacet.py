@@ -283,3 +283,34 @@ def test_multiscatter_glass_loses_nothing(alpha, ior):
             assert abs(a[0] - 1.0) < 4 * se[0] + 0.01, (entering, theta, a[0], se[0])
             b, _ = albedo(single, theta, entering, n=200_000)
             assert b[0] <= a[0] + 4 * se[0]
+
+
+@pytest.mark.parametrize("kind", [GGX, GLASS, REFR])
+@pytest.mark.parametrize("flags", [0, BECKMANN, MULTI, SCHLICK])
+@pytest.mark.parametrize("alpha", [1e-4, 7.1e-4, 0.3, 1.0, 5.0])
+@pytest.mark.parametrize("ior", [1.0, 1.00005, 1.001, 0.7, 4.0])
+def test_extremes_stay_finite(kind, flags, alpha, ior):
+    """Every f, pdf and sample weight is finite and non-negative, at grazing
+    and normal incidence, for roughness and IOR at and past their ends."""
+    m = mf(kind, alpha, ior=ior, flags=flags)
+    rng = np.random.default_rng(11)
+    dirs = unit(rng.normal(size=(2000, 3)))
+    dirs = np.concatenate([dirs, [[0, 0, 1], [0, 0, -1], [1, 0, 1e-7], [1, 0, -1e-7], [0.6, 0.8, 0]]])
+    for entering in (True, False):
+        for theta in (0.0, 1e-3, 45.0, 89.99):
+            wo32, _ = direction(theta)
+            f, p = evaluate(m, wo32, dirs, entering=entering)
+            assert np.all(np.isfinite(f)) and np.all(f >= 0) and np.all(np.isfinite(p)) and np.all(p >= 0)
+            wi, w, pdf, _ = sample(m, wo32, 4000, 5, entering=entering)
+            assert np.all(np.isfinite(w)) and np.all(w >= 0) and np.all(np.isfinite(pdf))
+            assert np.all(np.isfinite(wi))
+
+
+@pytest.mark.parametrize("kind", [GLASS, REFR])
+def test_index_matched_rough_glass_is_invisible(kind):
+    """IOR 1: light passes straight through, whatever the roughness (Cycles
+    treats |ior - 1| < 1e-4 as a smooth interface); not a path that dies
+    for want of a half vector."""
+    for theta in (0.0, 50.0):
+        a, se = albedo(mf(kind, 0.3, ior=1.0), theta)
+        assert abs(a[0] - 1.0) < 1e-4, a
