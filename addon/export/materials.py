@@ -151,8 +151,8 @@ class _Reader:
         if alpha <= MF_ALPHA_MIN:
             self.add(K.LOBE_REFRACTION if refraction else K.LOBE_DIELECTRIC, color, weight, 0.0, ior)
             return
-        # Multiscatter GGX glass is rendered single-scatter (Cycles compensates it by a 3D table).
-        flags = self.distribution_flags(node) & K.MF_BECKMANN
+        # Multiscatter GGX glass as Cycles' (its albedo table); the Refraction BSDF has none.
+        flags = self.distribution_flags(node) & (K.MF_BECKMANN | (0 if refraction else K.MF_MULTISCATTER))
         self.add(K.LOBE_MICROFACET_REFRACTION if refraction else K.LOBE_MICROFACET_GLASS, color, weight,
                  alpha, ior, flags)
 
@@ -172,6 +172,8 @@ class _Reader:
         elif kind == "ShaderNodeEmission":
             self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
+            if "Anisotropy" in node.inputs and self.value(node, "Anisotropy") != 0.0:
+                self.problems.append(f"anisotropy of {node.bl_label} (rendered isotropic)")
             self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight, node)
         elif kind == "ShaderNodeBsdfGlass":
             self.dielectric(node, self.color(node, "Color"), weight, self.value(node, "Roughness"),
@@ -197,6 +199,9 @@ class _Reader:
         for name in ("Subsurface Weight", "Coat Weight", "Sheen Weight"):
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {name.split()[0].lower()}")
+        if "Anisotropic" in node.inputs and self.value(node, "Anisotropic") != 0.0:
+            self.problems.append("Principled anisotropic (rendered isotropic)")
+        tint = self.rgb(node, "Specular Tint") if "Specular Tint" in node.inputs else np.ones(3)
         # Cycles' Principled clamps the base colour to 1 for its metal's F0
         # and its transmission tint (clamped_base_color), not for the
         # diffuse. (An image into Base Color is not clamped here: the core
@@ -204,6 +209,8 @@ class _Reader:
         clamped = _Color(np.minimum(base.rgb, 1.0), base.texture)
         if metallic > 0.0:
             # Cycles' F82-tint Fresnel, with the default white Specular Tint: Schlick from F0 = base.
+            if np.any(np.asarray(tint) != 1.0):
+                self.problems.append("Specular Tint of a metal (rendered white)")
             self.glossy(clamped, roughness, weight * metallic, node, schlick=True)
         dielectric = weight * (1.0 - metallic)
         if transmission > 0.0 and dielectric > 0.0:
@@ -222,7 +229,8 @@ class _Reader:
             f0 = ((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * min(max(level, 0.0), 1.0) if ior > 0 else 0.0
             f0 = min(f0, 1.0)
             if f0 > 0.0:
-                self.glossy(_Color(np.full(3, f0)), roughness, opaque, node)
+                # Cycles tints the dielectric's F0 by Specular Tint.
+                self.glossy(_Color(np.full(3, f0) * np.clip(tint, 0.0, None)), roughness, opaque, node)
             self.add(K.LOBE_LAMBERT, base, (1.0 - f0) * opaque)
         if "Emission Strength" in node.inputs:
             self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
