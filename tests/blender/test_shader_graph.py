@@ -728,3 +728,42 @@ def test_every_shader_node_type_evaluates_or_warns_naming_it(bpy_kajiya):
         else:
             assert len(problems) == 1 and node.bl_label in problems[0], (name, problems)
     assert checked > 60
+
+
+def test_an_incremental_export_follows_a_material_into_and_out_of_a_program(bpy_kajiya):
+    """Linking a checker into a material's colour gives it a program (and
+    its mesh UVs); unlinking it takes both away: each incremental export
+    equals a fresh one."""
+    from addon import export
+    from test_viewport import _Updates
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=8, samples=1)
+    bscenes.camera(bpy, scene, location=(0.0, 0.0, 3.0), rotation=(0, 0, 0))
+    mat = bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Edited")
+    _plane_with_uvs(bpy, scene, mat)
+    cache = export.ExportCache()
+    dg = bpy.context.evaluated_depsgraph_get()
+    assert cache.export(None, dg, 8, 8, incremental=True).programs is None
+    nt = mat.node_tree
+    diffuse = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse")
+
+    def link():
+        ck = nt.nodes.new("ShaderNodeTexChecker")
+        nt.links.new(_uv_vector(nt), ck.inputs["Vector"])
+        nt.links.new(ck.outputs["Color"], diffuse.inputs["Color"])
+
+    def unlink():
+        for l in list(diffuse.inputs["Color"].links):
+            nt.links.remove(l)
+
+    for edit, has_program in ((link, True), (unlink, False)):
+        with _Updates(bpy, lambda d: cache.export(None, d, 8, 8, incremental=True)):
+            edit()
+            bpy.context.view_layer.update()
+        dg = bpy.context.evaluated_depsgraph_get()
+        inc, fresh = cache.export(None, dg, 8, 8, incremental=True), export.export_scene(None, dg, 8, 8)
+        assert (inc.programs is not None) == has_program == (fresh.programs is not None)
+        assert (inc.uvs is not None) == has_program == (fresh.uvs is not None)
+        if has_program:
+            for a, b in zip(inc.programs, fresh.programs):
+                np.testing.assert_array_equal(a, b)
