@@ -27,6 +27,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_FRESNEL] = "ssv",
     [SVM_LAYER_WEIGHT] = "sssv",
     [SVM_TRANSFORM] = "ivvm",
+    [SVM_COLOR] = "ivvssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -349,6 +350,84 @@ static float gradient(int32_t type, vec3 p) {
     return clamp01(r);
 }
 
+/* Hexcone HSV and bi-cone HSL, hue in [0, 1) (Smith 1978; Blender's
+ * rgb_to_hsv / hsv_to_rgb, rgb_to_hsl / hsl_to_rgb). */
+static vec3 rgb_to_hsv(vec3 c) {
+    float mx = fmaxf(c.x, fmaxf(c.y, c.z)), mn = fminf(c.x, fminf(c.y, c.z)), d = mx - mn;
+    float s = mx != 0.0f ? d / mx : 0.0f, h = 0.0f;
+    if (s != 0.0f) {
+        vec3 k = vscale(vsub(v3(mx, mx, mx), c), 1.0f / d);
+        if (c.x == mx) h = k.z - k.y;
+        else if (c.y == mx) h = 2.0f + k.x - k.z;
+        else h = 4.0f + k.y - k.x;
+        h /= 6.0f;
+        if (h < 0.0f) h += 1.0f;
+    }
+    return v3(h, s, mx);
+}
+
+static vec3 hsv_to_rgb(vec3 hsv) {
+    float h = hsv.x, s = hsv.y, v = hsv.z;
+    if (s == 0.0f) return v3(v, v, v);
+    if (h == 1.0f) h = 0.0f;
+    h *= 6.0f;
+    float i = floorf(h), f = h - i;
+    float p = v * (1.0f - s), q = v * (1.0f - s * f), t = v * (1.0f - s * (1.0f - f));
+    switch ((int)fminf(fmaxf(i, 0.0f), 5.0f)) {
+    case 0: return v3(v, t, p);
+    case 1: return v3(q, v, p);
+    case 2: return v3(p, v, t);
+    case 3: return v3(p, q, v);
+    case 4: return v3(t, p, v);
+    default: return v3(v, p, q);
+    }
+}
+
+static vec3 rgb_to_hsl(vec3 c) {
+    float mx = fmaxf(c.x, fmaxf(c.y, c.z)), mn = fminf(c.x, fminf(c.y, c.z)), l = 0.5f * (mx + mn);
+    if (mx == mn) return v3(0.0f, 0.0f, l);
+    float d = mx - mn, s = l > 0.5f ? d / (2.0f - mx - mn) : d / (mx + mn), h;
+    if (mx == c.x) h = (c.y - c.z) / d + (c.y < c.z ? 6.0f : 0.0f);
+    else if (mx == c.y) h = (c.z - c.x) / d + 2.0f;
+    else h = (c.x - c.y) / d + 4.0f;
+    return v3(h / 6.0f, s, l);
+}
+
+static vec3 hsl_to_rgb(vec3 hsl) {
+    float h = hsl.x, s = hsl.y, l = hsl.z;
+    float r = clamp01(fabsf(h * 6.0f - 3.0f) - 1.0f), g = clamp01(2.0f - fabsf(h * 6.0f - 2.0f)),
+          b = clamp01(2.0f - fabsf(h * 6.0f - 4.0f));
+    float chroma = (1.0f - fabsf(2.0f * l - 1.0f)) * s;
+    return v3((r - 0.5f) * chroma + l, (g - 0.5f) * chroma + l, (b - 0.5f) * chroma + l);
+}
+
+static vec3 color_op(int32_t kind, vec3 c, float a, float b, float h, float fac) {
+    switch (kind) {
+    case SVM_COLOR_GAMMA:
+        if (a == 0.0f) return v3(1.0f, 1.0f, 1.0f);
+        return v3(c.x > 0.0f ? powf(c.x, a) : c.x, c.y > 0.0f ? powf(c.y, a) : c.y, c.z > 0.0f ? powf(c.z, a) : c.z);
+    case SVM_COLOR_BRIGHT_CONTRAST: {
+        /* Slope 1 + contrast about mid-grey, then the brightness offset. */
+        float k = 1.0f + b, o = a - 0.5f * b;
+        return vmax(v3(k * c.x + o, k * c.y + o, k * c.z + o), v3(0, 0, 0));
+    }
+    case SVM_COLOR_HSV_ADJUST: {
+        /* a = hue (0.5: unchanged), b = saturation, h = value. */
+        vec3 hsv = rgb_to_hsv(c);
+        hsv.x = fract(hsv.x + a + 0.5f);
+        hsv.y = clamp01(hsv.y * b);
+        hsv.z *= h;
+        vec3 o = hsv_to_rgb(hsv);
+        return vmax(v3(lerpf(c.x, o.x, fac), lerpf(c.y, o.y, fac), lerpf(c.z, o.z, fac)), v3(0, 0, 0));
+    }
+    case SVM_COLOR_RGB_TO_HSV: return rgb_to_hsv(c);
+    case SVM_COLOR_HSV_TO_RGB: return hsv_to_rgb(c);
+    case SVM_COLOR_RGB_TO_HSL: return rgb_to_hsl(c);
+    case SVM_COLOR_HSL_TO_RGB: return hsl_to_rgb(c);
+    default: return c;
+    }
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -526,6 +605,10 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             c += 15;
             break;
         }
+        case SVM_COLOR:
+            store3(r, c[1], color_op(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]]));
+            c += 7;
+            break;
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }

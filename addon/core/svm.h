@@ -47,8 +47,14 @@ enum {
     SVM_LAYER_WEIGHT,   /* dst_fresnel, dst_facing, blend, normal3 */
     SVM_TRANSFORM,      /* normalize, dst3, vector3, matrix (12 floats, rows of 3x4): a Mapping
                            whose location, rotation and scale folded */
+    SVM_COLOR,          /* kind (SVM_COLOR_*), dst3, color3, a, b, c, fac */
     SVM_OP_COUNT
 };
+
+/* SVM_COLOR's kinds: Gamma (a), Bright/Contrast (a, b), Hue/Saturation/Value
+ * (a, b, c, fac), and Separate/Combine Color's HSV and HSL conversions. */
+enum { SVM_COLOR_GAMMA = 0, SVM_COLOR_BRIGHT_CONTRAST, SVM_COLOR_HSV_ADJUST, SVM_COLOR_RGB_TO_HSV,
+       SVM_COLOR_HSV_TO_RGB, SVM_COLOR_RGB_TO_HSL, SVM_COLOR_HSL_TO_RGB };
 
 /* SVM_INPUT's sources at the hit. */
 enum {

@@ -28,7 +28,8 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM) = range(22)
+ TRANSFORM, COLOR) = range(23)
+COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 MAX_REGS = 1024
 RAMP_SIZE = 256
@@ -297,6 +298,63 @@ def _gradient(kind, p):
         s = max(0.999999 - math.sqrt(_dot(p, p)), 0.0)
         r = s * s if kind == 'QUADRATIC_SPHERE' else s
     return min(max(r, 0.0), 1.0)
+
+
+def _rgb_to_hsv(c):
+    mx, mn = max(c), min(c)
+    d = mx - mn
+    s = d / mx if mx != 0 else 0.0
+    h = 0.0
+    if s != 0:
+        k = [(mx - x) / d for x in c]
+        h = (k[2] - k[1] if c[0] == mx else 2 + k[0] - k[2] if c[1] == mx else 4 + k[1] - k[0]) / 6
+        h += 1.0 if h < 0 else 0.0
+    return (h, s, mx)
+
+
+def _hsv_to_rgb(c):
+    h, s, v = c
+    if s == 0:
+        return (v, v, v)
+    h = 0.0 if h == 1.0 else h
+    h *= 6
+    i = math.floor(h)
+    f = h - i
+    p, q, t = v * (1 - s), v * (1 - s * f), v * (1 - s * (1 - f))
+    return [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][int(min(max(i, 0), 5))]
+
+
+def _rgb_to_hsl(c):
+    mx, mn = max(c), min(c)
+    l = (mx + mn) / 2
+    if mx == mn:
+        return (0.0, 0.0, l)
+    d = mx - mn
+    s = d / (2 - mx - mn) if l > 0.5 else d / (mx + mn)
+    r, g, b = c
+    h = (g - b) / d + (6 if g < b else 0) if mx == r else (b - r) / d + 2 if mx == g else (r - g) / d + 4
+    return (h / 6, s, l)
+
+
+def _hsl_to_rgb(c):
+    h, s, l = c
+    cl = lambda x: min(max(x, 0.0), 1.0)
+    n = (cl(abs(h * 6 - 3) - 1), cl(2 - abs(h * 6 - 2)), cl(2 - abs(h * 6 - 4)))
+    chroma = (1 - abs(2 * l - 1)) * s
+    return tuple((x - 0.5) * chroma + l for x in n)
+
+
+def _color_op(kind, c, a, b, h, fac):
+    if kind == 'GAMMA':
+        return (1.0, 1.0, 1.0) if a == 0 else tuple(_guard(lambda x: x ** a if x > 0 else x)(x) for x in c)
+    if kind == 'BRIGHT_CONTRAST':
+        return tuple(max((1 + b) * x + a - 0.5 * b, 0.0) for x in c)
+    if kind == 'HSV_ADJUST':
+        hh, ss, vv = _rgb_to_hsv(c)
+        o = _hsv_to_rgb((((hh + a + 0.5) % 1.0), min(max(ss * b, 0.0), 1.0), vv * h))
+        return tuple(max(x + (y - x) * fac, 0.0) for x, y in zip(c, o))
+    return {'RGB_TO_HSV': _rgb_to_hsv, 'HSV_TO_RGB': _hsv_to_rgb, 'RGB_TO_HSL': _rgb_to_hsl,
+            'HSL_TO_RGB': _hsl_to_rgb}[kind](c)
 
 
 def _ramp_lookup(table, f, constant):
@@ -723,15 +781,33 @@ class Compiler:
     def node_ShaderNodeCombineXYZ(self, node, inp):
         return {"Vector": self.combine(inp("X"), inp("Y"), inp("Z"))}
 
+    def color_op(self, kind, c, a=None, b=None, h=None, fac=None):
+        args = [x if x is not None else const(0.0) for x in (a, b, h, fac)]
+        if c.is_const and all(x.is_const for x in args):
+            return const(_color_op(kind, c.const, *[x.const for x in args]))
+        r = self.p.temp(3)
+        self.p.emit(COLOR, COLOR_KINDS.index(kind), r, c, *args)
+        return r
+
     def node_ShaderNodeSeparateColor(self, node, inp):
+        c = inp("Color")
         if node.mode != 'RGB':
-            raise Unsupported(f"{node.mode} mode")
-        return self._separate(inp("Color"), ("Red", "Green", "Blue"))
+            c = self.color_op(f'RGB_TO_{node.mode}', c)
+        return self._separate(c, ("Red", "Green", "Blue"))
 
     def node_ShaderNodeCombineColor(self, node, inp):
-        if node.mode != 'RGB':
-            raise Unsupported(f"{node.mode} mode")
-        return {"Color": self.combine(inp("Red"), inp("Green"), inp("Blue"))}
+        c = self.combine(inp("Red"), inp("Green"), inp("Blue"))
+        return {"Color": c if node.mode == 'RGB' else self.color_op(f'{node.mode}_TO_RGB', c)}
+
+    def node_ShaderNodeGamma(self, node, inp):
+        return {"Color": self.color_op('GAMMA', inp("Color"), inp("Gamma"))}
+
+    def node_ShaderNodeBrightContrast(self, node, inp):
+        return {"Color": self.color_op('BRIGHT_CONTRAST', inp("Color"), inp("Bright"), inp("Contrast"))}
+
+    def node_ShaderNodeHueSaturation(self, node, inp):
+        return {"Color": self.color_op('HSV_ADJUST', inp("Color"), inp("Hue"), inp("Saturation"), inp("Value"),
+                                       inp("Fac"))}
 
     def node_ShaderNodeSeparateRGB(self, node, inp):
         return self._separate(inp("Image"), ("R", "G", "B"))

@@ -336,6 +336,50 @@ def test_invert_rgb_to_bw_separate_combine_match_blender(bpy_kajiya, tmp_path):
     check_node(bpy_kajiya, tmp_path, build)
 
 
+@pytest.mark.parametrize("mode", ['HSV', 'HSL'])
+def test_separate_and_combine_color_hsv_hsl_match_blender(bpy_kajiya, tmp_path, mode):
+    """Separate in one mode, the channels rotated, combined in the same
+    mode: both conversions, against Blender."""
+    def build(nt):
+        a, _ = _ramp_colors(nt, _uv_vector(nt, (1.2, 1.2, 1.0), (-0.1, -0.1, 0.0)))
+        sep = nt.nodes.new("ShaderNodeSeparateColor")
+        sep.mode = mode
+        nt.links.new(a, sep.inputs[0])
+        comb = nt.nodes.new("ShaderNodeCombineColor")
+        comb.mode = mode
+        shift = nt.nodes.new("ShaderNodeMath")
+        shift.operation = 'FRACT'
+        add = nt.nodes.new("ShaderNodeMath")
+        add.inputs[1].default_value = 0.3
+        nt.links.new(sep.outputs[0], add.inputs[0])
+        nt.links.new(add.outputs[0], shift.inputs[0])
+        nt.links.new(shift.outputs[0], comb.inputs[0])
+        nt.links.new(sep.outputs[1], comb.inputs[1])
+        nt.links.new(sep.outputs[2], comb.inputs[2])
+        return comb.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=mode)
+
+
+@pytest.mark.parametrize("node", ["Gamma", "BrightContrast", "HueSaturation"])
+@pytest.mark.parametrize("setting", [0, 1, 2])
+def test_colour_adjustments_match_blender(bpy_kajiya, tmp_path, node, setting):
+    values = {"Gamma": [{"Gamma": 0.45}, {"Gamma": 2.2}, {"Gamma": 0.0}],
+              "BrightContrast": [{"Bright": 0.2, "Contrast": 0.5}, {"Bright": -0.1, "Contrast": -0.4},
+                                 {"Bright": 0.0, "Contrast": 1.5}],
+              "HueSaturation": [{"Hue": 0.3, "Saturation": 1.5, "Value": 0.8, "Fac": 1.0},
+                                {"Hue": 0.9, "Saturation": 0.4, "Value": 1.3, "Fac": 0.6},
+                                {"Hue": 0.5, "Saturation": 1.0, "Value": 1.0, "Fac": 1.0}]}[node][setting]
+
+    def build(nt):
+        a, _ = _ramp_colors(nt, _uv_vector(nt, (1.2, 1.2, 1.0), (-0.1, -0.1, 0.0)))
+        n = nt.nodes.new("ShaderNode" + node)
+        for k, v in values.items():
+            n.inputs[k].default_value = v
+        nt.links.new(a, n.inputs["Color"])
+        return n.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{node}{setting}")
+
+
 @pytest.mark.parametrize("kind", ['POINT', 'TEXTURE', 'VECTOR', 'NORMAL'])
 @pytest.mark.parametrize("rotation", ["constant", "varying"])
 def test_mapping_matches_blender(bpy_kajiya, tmp_path, kind, rotation):
