@@ -28,6 +28,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_LAYER_WEIGHT] = "sssv",
     [SVM_TRANSFORM] = "ivvm",
     [SVM_COLOR] = "ivvssss",
+    [SVM_WHITE_NOISE] = "isvvs",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -428,6 +429,86 @@ static vec3 color_op(int32_t kind, vec3 c, float a, float b, float h, float fac)
     }
 }
 
+/* Bob Jenkins' lookup3 hash (burtleburtle.net/bob/c/lookup3.c) of up to
+ * four 32-bit words, the hash behind every Blender procedural pattern:
+ * words enter a, b, c (mixed once when a fourth follows), then the final
+ * avalanche; c is the hash. Floats are hashed by their bits. */
+static inline uint32_t rotl32(uint32_t x, int k) { return (x << k) | (x >> (32 - k)); }
+
+static uint32_t jenkins_hash(const uint32_t *k, int n) {
+    uint32_t a, b, c;
+    a = b = c = 0xdeadbeefu + ((uint32_t)n << 2) + 13u;
+    if (n == 4) {
+        a += k[0]; b += k[1]; c += k[2];
+        a -= c; a ^= rotl32(c, 4); c += b;
+        b -= a; b ^= rotl32(a, 6); a += c;
+        c -= b; c ^= rotl32(b, 8); b += a;
+        a -= c; a ^= rotl32(c, 16); c += b;
+        b -= a; b ^= rotl32(a, 19); a += c;
+        c -= b; c ^= rotl32(b, 4); b += a;
+        a += k[3];
+    } else {
+        if (n > 2) c += k[2];
+        if (n > 1) b += k[1];
+        a += k[0];
+    }
+    c ^= b; c -= rotl32(b, 14);
+    a ^= c; a -= rotl32(c, 11);
+    b ^= a; b -= rotl32(a, 25);
+    c ^= b; c -= rotl32(b, 16);
+    a ^= c; a -= rotl32(c, 4);
+    b ^= a; b -= rotl32(a, 14);
+    c ^= b; c -= rotl32(b, 24);
+    return c;
+}
+
+/* A float in [0, 1] from n floats' bits. */
+static float hash_floats(const float *f, int n) {
+    uint32_t k[4];
+    memcpy(k, f, sizeof(float) * (size_t)n);
+    return (float)jenkins_hash(k, n) * (1.0f / (float)0xFFFFFFFFu);
+}
+
+/* White Noise: the hash of the input's coordinates, and for the colour two
+ * more hashes with a constant 1 and 2 in a further (or permuted) slot, as
+ * Blender's hash_float*_to_float3 arrange them. */
+static void white_noise(int32_t dims, vec3 p, float w, float *value, vec3 *color) {
+    float k[4];
+    switch (dims) {
+    case 1: {
+        k[0] = w;
+        *value = hash_floats(k, 1);
+        k[1] = 1.0f; float g = hash_floats(k, 2);
+        k[1] = 2.0f; float b = hash_floats(k, 2);
+        *color = v3(*value, g, b);
+        break;
+    }
+    case 2: {
+        k[0] = p.x; k[1] = p.y;
+        *value = hash_floats(k, 2);
+        k[2] = 1.0f; float g = hash_floats(k, 3);
+        k[2] = 2.0f; float b = hash_floats(k, 3);
+        *color = v3(*value, g, b);
+        break;
+    }
+    case 4: {
+        float q[4] = {p.x, p.y, p.z, w};
+        *value = hash_floats(q, 4);
+        float g4[4] = {q[2], q[0], q[3], q[1]}, b4[4] = {q[3], q[2], q[1], q[0]};
+        *color = v3(*value, hash_floats(g4, 4), hash_floats(b4, 4));
+        break;
+    }
+    default: {
+        k[0] = p.x; k[1] = p.y; k[2] = p.z;
+        *value = hash_floats(k, 3);
+        k[3] = 1.0f; float g = hash_floats(k, 4);
+        k[3] = 2.0f; float b = hash_floats(k, 4);
+        *color = v3(*value, g, b);
+        break;
+    }
+    }
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -609,6 +690,15 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             store3(r, c[1], color_op(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]]));
             c += 7;
             break;
+        case SVM_WHITE_NOISE: {
+            float v;
+            vec3 col;
+            white_noise(c[0], load3(r, c[3]), r[c[4]], &v, &col);
+            r[c[1]] = v;
+            store3(r, c[2], col);
+            c += 5;
+            break;
+        }
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }

@@ -48,6 +48,7 @@ enum {
     SVM_TRANSFORM,      /* normalize, dst3, vector3, matrix (12 floats, rows of 3x4): a Mapping
                            whose location, rotation and scale folded */
     SVM_COLOR,          /* kind (SVM_COLOR_*), dst3, color3, a, b, c, fac */
+    SVM_WHITE_NOISE,    /* dimensions, dst_value, dst3 colour, vector3, w */
     SVM_OP_COUNT
 };
 

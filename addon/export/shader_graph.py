@@ -28,7 +28,7 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM, COLOR) = range(23)
+ TRANSFORM, COLOR, WHITE_NOISE) = range(24)
 COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 MAX_REGS = 1024
@@ -355,6 +355,51 @@ def _color_op(kind, c, a, b, h, fac):
         return tuple(max(x + (y - x) * fac, 0.0) for x, y in zip(c, o))
     return {'RGB_TO_HSV': _rgb_to_hsv, 'HSV_TO_RGB': _hsv_to_rgb, 'RGB_TO_HSL': _rgb_to_hsl,
             'HSL_TO_RGB': _hsl_to_rgb}[kind](c)
+
+
+def _jenkins(words):
+    """svm.c's jenkins_hash of up to four 32-bit words."""
+    M = 0xFFFFFFFF
+    rot = lambda x, k: ((x << k) | (x >> (32 - k))) & M
+    a = b = c = (0xdeadbeef + (len(words) << 2) + 13) & M
+    k = list(words)
+    if len(k) == 4:
+        a, b, c = (a + k[0]) & M, (b + k[1]) & M, (c + k[2]) & M
+        for x, y, z, r in ((0, 2, 1, 4), (1, 0, 2, 6), (2, 1, 0, 8), (0, 2, 1, 16), (1, 0, 2, 19), (2, 1, 0, 4)):
+            v = [a, b, c]
+            v[x] = ((v[x] - v[y]) & M) ^ rot(v[y], r)
+            v[y] = (v[y] + v[z]) & M
+            a, b, c = v
+        a = (a + k[3]) & M
+    else:
+        if len(k) > 2: c = (c + k[2]) & M
+        if len(k) > 1: b = (b + k[1]) & M
+        a = (a + k[0]) & M
+    for x, y, r in ((2, 1, 14), (0, 2, 11), (1, 0, 25), (2, 1, 16), (0, 2, 4), (1, 0, 14), (2, 1, 24)):
+        v = [a, b, c]
+        v[x] = ((v[x] ^ v[y]) - rot(v[y], r)) & M
+        a, b, c = v
+    return c
+
+
+def _hash_floats(fs):
+    words = struct.unpack(f"<{len(fs)}I", struct.pack(f"<{len(fs)}f", *fs))
+    return _f32(np.float32(_jenkins(words)) * np.float32(1.0 / 0xFFFFFFFF))
+
+
+def _white_noise(dims, p, w):
+    if dims == 1:
+        k = [w]
+    elif dims == 2:
+        k = [p[0], p[1]]
+    elif dims == 3:
+        k = list(p)
+    else:
+        k = [p[0], p[1], p[2], w]
+    v = _hash_floats(k)
+    if dims == 4:
+        return v, (v, _hash_floats([k[2], k[0], k[3], k[1]]), _hash_floats([k[3], k[2], k[1], k[0]]))
+    return v, (v, _hash_floats(k + [1.0]), _hash_floats(k + [2.0]))
 
 
 def _ramp_lookup(table, f, constant):
@@ -847,6 +892,17 @@ class Compiler:
         rc, rf = self.p.temp(3), self.p.temp(1)
         self.p.emit(CHECKER, rc, rf, v, c1, c2, s)
         return {"Color": rc, "Fac": rf}
+
+    def node_ShaderNodeTexWhiteNoise(self, node, inp):
+        dims = {'1D': 1, '2D': 2, '3D': 3, '4D': 4}[node.noise_dimensions]
+        v = self._texture_vector(node, inp) if dims > 1 else const((0.0, 0.0, 0.0))
+        w = inp("W") if dims in (1, 4) else const(0.0)
+        if v.is_const and w.is_const:
+            value, color = _white_noise(dims, v.const, w.const)
+            return {"Value": const(value), "Color": const(color)}
+        rv, rc = self.p.temp(1), self.p.temp(3)
+        self.p.emit(WHITE_NOISE, dims, rv, rc, v, w)
+        return {"Value": rv, "Color": rc}
 
     def node_ShaderNodeTexGradient(self, node, inp):
         v = self._texture_vector(node, inp)

@@ -413,6 +413,67 @@ def test_checker_matches_blender(bpy_kajiya, tmp_path, scale):
     check_node(bpy_kajiya, tmp_path, build, tag=str(scale))
 
 
+@pytest.mark.parametrize("dims", ['1D', '2D', '3D', '4D'])
+@pytest.mark.parametrize("output", ["Value", "Color"])
+def test_white_noise_matches_blender(bpy_kajiya, tmp_path, dims, output):
+    """Blender's hash of the coordinates' float bits: the input is made
+    piecewise constant (cells of 2 x 2 pixels) so both evaluate the same bits."""
+    def build(nt):
+        fl = nt.nodes.new("ShaderNodeVectorMath")
+        fl.operation = 'FLOOR'
+        nt.links.new(_uv_vector(nt, (8.0, 8.0, 1.0), (-3.0, -5.0, 0.25)), fl.inputs[0])
+        wn = nt.nodes.new("ShaderNodeTexWhiteNoise")
+        wn.noise_dimensions = dims
+        x, y = _xy(nt, fl.outputs[0])
+        if dims != '1D':
+            nt.links.new(fl.outputs[0], _in(wn, "Vector"))
+        if dims in ('1D', '4D'):
+            nt.links.new(x if dims == '1D' else y, _in(wn, "W"))
+        return wn.outputs[output]
+    check_node(bpy_kajiya, tmp_path, build, tag=dims + output)
+
+
+def test_white_noise_of_constants_folds(bpy_kajiya):
+    """The Python copy of the hash gives the core's value: a constant input folds."""
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+    for dims in ('1D', '2D', '3D', '4D'):
+        def varying(nt, folded=False):
+            wn = nt.nodes.new("ShaderNodeTexWhiteNoise")
+            wn.noise_dimensions = dims
+            _in(wn, "W").default_value = 0.37
+            if folded:
+                v = nt.nodes.new("ShaderNodeCombineXYZ")
+                v.inputs[0].default_value, v.inputs[1].default_value, v.inputs[2].default_value = 1.5, -2.25, 3.0
+                if dims != '1D':
+                    nt.links.new(v.outputs[0], _in(wn, "Vector"))
+            else:
+                v = nt.nodes.new("ShaderNodeCombineXYZ")
+                tc = nt.nodes.new("ShaderNodeTexCoord")
+                sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+                nt.links.new(tc.outputs["UV"], sep.inputs[0])
+                # 1.5 + 0 x u: varies as far as the compiler knows, constant at the hit.
+                m = nt.nodes.new("ShaderNodeMath")
+                m.operation = 'MULTIPLY_ADD'
+                nt.links.new(sep.outputs[0], m.inputs[0])
+                m.inputs[1].default_value, m.inputs[2].default_value = 0.0, 1.5
+                nt.links.new(m.outputs[0], v.inputs[0])
+                v.inputs[1].default_value, v.inputs[2].default_value = -2.25, 3.0
+                if dims != '1D':
+                    nt.links.new(v.outputs[0], _in(wn, "Vector"))
+            return wn.outputs["Color"]
+        row_c, prog_c = _program(bpy, lambda nt: varying(nt, True))
+        assert prog_c.words is None
+        row_v, prog_v = _program(bpy, varying)
+        if dims == '1D':  # the vector is unused: W alone, constant, folds either way
+            assert prog_v.words is None
+            np.testing.assert_array_equal(row_v[5:8], row_c[5:8])
+            continue
+        out = _run(prog_v.words, np.zeros((RES * RES, 18), np.float32))
+        np.testing.assert_array_equal(out[0, 0], row_c[5:8])
+
+
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
                                   'RADIAL'])
 def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
