@@ -29,6 +29,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_TRANSFORM] = "ivvm",
     [SVM_COLOR] = "ivvssss",
     [SVM_WHITE_NOISE] = "isvvs",
+    [SVM_NOISE] = "iiisvvssssssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -509,6 +510,195 @@ static void white_noise(int32_t dims, vec3 p, float w, float *value, vec3 *color
     }
 }
 
+/* ---- Perlin noise and its fractals, as Blender draws them (Perlin 2002's
+ * quintic fade and gradient sets; the lattice hashed by jenkins_hash of the
+ * integer cell; Blender's per-dimension output scales; the fractal sums
+ * of Musgrave's "Texturing and Modeling", 4.x's Noise node types) ---- */
+
+static inline uint32_t hash_cell(const int32_t *c, int n) {
+    uint32_t k[4];
+    for (int i = 0; i < n; i++) k[i] = (uint32_t)c[i];
+    return jenkins_hash(k, n);
+}
+
+static inline float fade(float t) { return t * t * t * (t * (t * 6.0f - 15.0f) + 10.0f); }
+
+/* The gradient of the corner with hash h, dotted with the offset f. */
+static float gradient_dot(uint32_t hash, const float *f, int n) {
+    switch (n) {
+    case 1: {
+        int h = (int)(hash & 15u);
+        float g = (float)(1 + (h & 7));
+        return ((h & 8) ? -g : g) * f[0];
+    }
+    case 2: {
+        int h = (int)(hash & 7u);
+        float u = h < 4 ? f[0] : f[1], v = 2.0f * (h < 4 ? f[1] : f[0]);
+        return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
+    }
+    case 3: {
+        int h = (int)(hash & 15u);
+        float u = h < 8 ? f[0] : f[1];
+        float v = h < 4 ? f[1] : ((h == 12 || h == 14) ? f[0] : f[2]);
+        return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
+    }
+    default: {
+        int h = (int)(hash & 31u);
+        float u = h < 24 ? f[0] : f[1], v = h < 16 ? f[1] : f[2], s = h < 8 ? f[2] : f[3];
+        return ((h & 1) ? -u : u) + ((h & 2) ? -v : v) + ((h & 4) ? -s : s);
+    }
+    }
+}
+
+/* Signed Perlin noise of n dimensions, about [-1, 1]; each coordinate
+ * wrapped every 1e5 first, where float still resolves the cell. */
+static float snoise(const float *p, int n) {
+    static const float scale[5] = {0.0f, 0.25f, 0.6616f, 0.9820f, 0.8344f};
+    int32_t cell[4];
+    float f[4], w[4];
+    for (int i = 0; i < n; i++) {
+        float x = fmodf(p[i], 100000.0f);
+        if (!isfinite(x)) x = 0.0f;
+        float fl = floorf(x);
+        cell[i] = (int32_t)fl;
+        f[i] = x - fl;
+        w[i] = fade(f[i]);
+    }
+    /* The 2^n corners' gradients, then interpolated one axis at a time
+     * (corner bit i set = +1 along axis i). */
+    float v[16];
+    for (int corner = 0; corner < (1 << n); corner++) {
+        int32_t c[4];
+        float d[4];
+        for (int i = 0; i < n; i++) {
+            int up = (corner >> i) & 1;
+            c[i] = cell[i] + up;
+            d[i] = f[i] - (float)up;
+        }
+        v[corner] = gradient_dot(hash_cell(c, n), d, n);
+    }
+    for (int i = 0, m = 1 << n; i < n; i++, m >>= 1)
+        for (int j = 0; j < m / 2; j++) v[j] = (1.0f - w[i]) * v[2 * j] + w[i] * v[2 * j + 1];
+    return scale[n] * v[0];
+}
+
+typedef struct {
+    int32_t type, normalize;
+    float detail, roughness, lacunarity, offset, gain;
+} fractal_t;
+
+static inline void scaled(float *q, const float *p, float s, int n) {
+    for (int i = 0; i < n; i++) q[i] = p[i] * s;
+}
+
+static float fractal(const fractal_t *fr, const float *p0, int n) {
+    float p[4], q[4];
+    memcpy(p, p0, sizeof(float) * (size_t)n);
+    int octaves = (int)fr->detail;
+    float rmd = fr->detail - floorf(fr->detail);
+    switch (fr->type) {
+    case SVM_NOISE_MULTIFRACTAL: {
+        float value = 1.0f, pwr = 1.0f;
+        for (int i = 0; i <= octaves; i++) {
+            value *= pwr * snoise(p, n) + 1.0f;
+            pwr *= fr->roughness;
+            scaled(p, p, fr->lacunarity, n);
+        }
+        if (rmd != 0.0f) value *= rmd * pwr * snoise(p, n) + 1.0f;
+        return value;
+    }
+    case SVM_NOISE_HETERO_TERRAIN: {
+        float pwr = fr->roughness, value = fr->offset + snoise(p, n);
+        scaled(p, p, fr->lacunarity, n);
+        for (int i = 1; i <= octaves; i++) {
+            value += (snoise(p, n) + fr->offset) * pwr * value;
+            pwr *= fr->roughness;
+            scaled(p, p, fr->lacunarity, n);
+        }
+        if (rmd != 0.0f) value += rmd * ((snoise(p, n) + fr->offset) * pwr * value);
+        return value;
+    }
+    case SVM_NOISE_HYBRID_MULTIFRACTAL: {
+        float pwr = 1.0f, value = 0.0f, weight = 1.0f;
+        for (int i = 0; weight > 0.001f && i <= octaves; i++) {
+            if (weight > 1.0f) weight = 1.0f;
+            float signal = (snoise(p, n) + fr->offset) * pwr;
+            pwr *= fr->roughness;
+            value += weight * signal;
+            weight *= fr->gain * signal;
+            scaled(p, p, fr->lacunarity, n);
+        }
+        if (rmd != 0.0f && weight > 0.001f) {
+            if (weight > 1.0f) weight = 1.0f;
+            value += rmd * weight * ((snoise(p, n) + fr->offset) * pwr);
+        }
+        return value;
+    }
+    case SVM_NOISE_RIDGED_MULTIFRACTAL: {
+        float pwr = fr->roughness, signal = fr->offset - fabsf(snoise(p, n));
+        signal *= signal;
+        float value = signal;
+        for (int i = 1; i <= octaves; i++) {
+            scaled(p, p, fr->lacunarity, n);
+            float weight = clamp01(signal * fr->gain);
+            signal = fr->offset - fabsf(snoise(p, n));
+            signal *= signal * weight;
+            value += signal * pwr;
+            pwr *= fr->roughness;
+        }
+        return value;
+    }
+    default: { /* fBM */
+        float fscale = 1.0f, amp = 1.0f, maxamp = 0.0f, sum = 0.0f;
+        for (int i = 0; i <= octaves; i++) {
+            scaled(q, p, fscale, n);
+            sum += snoise(q, n) * amp;
+            maxamp += amp;
+            amp *= fr->roughness;
+            fscale *= fr->lacunarity;
+        }
+        if (rmd != 0.0f) {
+            scaled(q, p, fscale, n);
+            float sum2 = sum + snoise(q, n) * amp;
+            return fr->normalize ? lerpf(0.5f * sum / maxamp + 0.5f, 0.5f * sum2 / (maxamp + amp) + 0.5f, rmd)
+                                 : lerpf(sum, sum2, rmd);
+        }
+        return fr->normalize ? 0.5f * sum / maxamp + 0.5f : sum;
+    }
+    }
+}
+
+/* Blender's seeds for distortion and the colour's channels: per axis i a
+ * point offset 100 + 100 hash(seed, i) (hash(seed) in 1D). */
+static void seed_offset(float *o, float seed, int n) {
+    for (int i = 0; i < n; i++) {
+        float k[2] = {seed, (float)i};
+        o[i] = 100.0f + 100.0f * hash_floats(k, n == 1 ? 1 : 2);
+    }
+}
+
+static void noise_texture(int n, const fractal_t *fr, const float *co, float distortion, float *fac, vec3 *color) {
+    float p[4], o[4], q[4];
+    memcpy(p, co, sizeof(float) * (size_t)n);
+    if (distortion != 0.0f) {
+        float d[4];
+        for (int i = 0; i < n; i++) {
+            seed_offset(o, (float)i, n);
+            for (int j = 0; j < n; j++) q[j] = p[j] + o[j];
+            d[i] = snoise(q, n) * distortion;
+        }
+        for (int i = 0; i < n; i++) p[i] += d[i];
+    }
+    *fac = fractal(fr, p, n);
+    float ch[2];
+    for (int c = 0; c < 2; c++) {
+        seed_offset(o, (float)(n == 1 ? 1 + c : n + c), n);
+        for (int j = 0; j < n; j++) q[j] = p[j] + o[j];
+        ch[c] = fractal(fr, q, n);
+    }
+    *color = v3(*fac, ch[0], ch[1]);
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -697,6 +887,24 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             r[c[1]] = v;
             store3(r, c[2], col);
             c += 5;
+            break;
+        }
+        case SVM_NOISE: {
+            int n = c[0] >= 1 && c[0] <= 4 ? c[0] : 3;
+            float scale = r[c[7]];
+            fractal_t fr = {c[1], c[2], fminf(fmaxf(r[c[8]], 0.0f), 15.0f), fmaxf(r[c[9]], 0.0f), r[c[10]],
+                            r[c[11]], r[c[12]]};
+            if (!(fr.detail == fr.detail)) fr.detail = 0.0f;
+            vec3 v = vscale(load3(r, c[5]), scale);
+            float w = r[c[6]] * scale;
+            float co[4] = {v.x, v.y, v.z, w};
+            if (n == 1) co[0] = w;
+            float fac;
+            vec3 col;
+            noise_texture(n, &fr, co, r[c[13]], &fac, &col);
+            r[c[3]] = fac;
+            store3(r, c[4], col);
+            c += 14;
             break;
         }
         default: /* SVM_END; validation admits no other word here */

@@ -49,8 +49,14 @@ enum {
                            whose location, rotation and scale folded */
     SVM_COLOR,          /* kind (SVM_COLOR_*), dst3, color3, a, b, c, fac */
     SVM_WHITE_NOISE,    /* dimensions, dst_value, dst3 colour, vector3, w */
+    SVM_NOISE,          /* dimensions, type (SVM_NOISE_*), normalize, dst_fac, dst3 colour, vector3, w,
+                           scale, detail, roughness, lacunarity, offset, gain, distortion */
     SVM_OP_COUNT
 };
+
+/* Noise Texture's types, in shader_graph.NOISE_TYPES's order. */
+enum { SVM_NOISE_FBM = 0, SVM_NOISE_MULTIFRACTAL, SVM_NOISE_HYBRID_MULTIFRACTAL, SVM_NOISE_RIDGED_MULTIFRACTAL,
+       SVM_NOISE_HETERO_TERRAIN };
 
 /* SVM_COLOR's kinds: Gamma (a), Bright/Contrast (a, b), Hue/Saturation/Value
  * (a, b, c, fac), and Separate/Combine Color's HSV and HSL conversions. */

@@ -28,7 +28,8 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM, COLOR, WHITE_NOISE) = range(24)
+ TRANSFORM, COLOR, WHITE_NOISE, NOISE) = range(25)
+NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
 COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 MAX_REGS = 1024
@@ -903,6 +904,16 @@ class Compiler:
         rv, rc = self.p.temp(1), self.p.temp(3)
         self.p.emit(WHITE_NOISE, dims, rv, rc, v, w)
         return {"Value": rv, "Color": rc}
+
+    def node_ShaderNodeTexNoise(self, node, inp):
+        dims = {'1D': 1, '2D': 2, '3D': 3, '4D': 4}[node.noise_dimensions]
+        v = self._texture_vector(node, inp) if dims > 1 else const((0.0, 0.0, 0.0))
+        w = inp("W") if dims in (1, 4) else const(0.0)
+        args = [inp(n) for n in ("Scale", "Detail", "Roughness", "Lacunarity", "Offset", "Gain", "Distortion")]
+        # Not folded when constant (no Python copy of the noise): a constant noise runs in the program.
+        rf, rc = self.p.temp(1), self.p.temp(3)
+        self.p.emit(NOISE, dims, NOISE_TYPES.index(node.noise_type), int(node.normalize), rf, rc, v, w, *args)
+        return {"Fac": rf, "Color": rc}
 
     def node_ShaderNodeTexGradient(self, node, inp):
         v = self._texture_vector(node, inp)

@@ -23,7 +23,7 @@ RES = 16
 FILTER_WIDTH = 0.01  # pixels: Cycles' narrowest box filter
 # float32 evaluation of the same maths in two orders: a few ulps of values
 # of order 1, plus the transcendental functions' own error (powf, atan2f).
-ATOL, RTOL = 2e-5, 2e-4
+ATOL, RTOL = 5e-6, 2e-5
 
 
 def _plane_with_uvs(bpy, scene, material):
@@ -136,21 +136,28 @@ def check_node(bpy, tmp_path, build, perspective=False, tag="n", roughness=False
     row, program = _program(bpy, build, "roughness" if roughness else "ShaderNodeBsdfDiffuse")
     if program.words is None:  # folded: the row's lobe colour is the value
         ours = np.broadcast_to(row[5:8], ref.shape)
-        slope = jump = np.zeros(ref.shape)
+        slope = curve = np.zeros(ref.shape)
+        jump = np.zeros(ref.shape, bool)
     else:
         run = lambda dx, dy: _run(program.words, _hits(cam, perspective, dx, dy), roughness).astype(np.float64)
         ours = run(0, 0)
         d = 0.01  # pixels
         (px, mx), (py, my) = (run(d, 0), run(-d, 0)), (run(0, d), run(0, -d))
         # Cycles' sample lies within filter_width / 2 of the centre: the
-        # value may move by the slope times that.
-        slope = (np.abs(px - mx) + np.abs(py - my)) / (2 * d) * (0.5 * FILTER_WIDTH)
+        # value may move by the slope times that, and by the curvature
+        # times its square / 2 (the second difference over d^2).
+        half = 0.5 * FILTER_WIDTH
+        slope = (np.abs(px - mx) + np.abs(py - my)) / (2 * d) * half
+        sx, sy = np.abs(px - 2 * ours + mx), np.abs(py - 2 * ours + my)
+        curve = (sx + sy) / (d * d) * half * half / 2
         # A discontinuity within d of the centre: a second difference of the
-        # order of the jump, not of d^2.
-        jump = np.maximum(np.abs(px - 2 * ours + mx), np.abs(py - 2 * ours + my))
+        # order of the first differences (a jump), not a fraction d of them.
+        base = ATOL + RTOL * np.abs(ours)
+        jump = (sx > 0.5 * (np.abs(px - ours) + np.abs(ours - mx)) + base) | \
+               (sy > 0.5 * (np.abs(py - ours) + np.abs(ours - my)) + base)
     ref = np.maximum(ref, 0.0)  # the program's colours are reflectances, never negative
-    tol = ATOL + RTOL * np.abs(ref) + slope
-    smooth = jump <= ATOL + RTOL * np.abs(ours)
+    tol = ATOL + RTOL * np.abs(ref) + slope + curve
+    smooth = ~jump
     assert smooth.mean() > 0.5, f"{tag}: discontinuous almost everywhere"
     bad = smooth & ~(np.abs(ours - ref) <= tol)
     worst = np.unravel_index(np.argmax(np.where(smooth, np.abs(ours - ref) - tol, -1)), ref.shape)
@@ -474,6 +481,39 @@ def test_white_noise_of_constants_folds(bpy_kajiya):
         np.testing.assert_array_equal(out[0, 0], row_c[5:8])
 
 
+NOISE_CASES = ([("3D", t, d, n) for t in ('FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL',
+                                         'HETERO_TERRAIN') for d in (0.0, 0.7) for n in (True,)]
+               + [(dims, 'FBM', 0.4, n) for dims in ('1D', '2D', '4D') for n in (True, False)]
+               + [("4D", 'RIDGED_MULTIFRACTAL', 0.0, True), ("2D", 'HETERO_TERRAIN', 0.3, True)])
+
+
+@pytest.mark.parametrize("dims,kind,distortion,normalize", NOISE_CASES)
+@pytest.mark.parametrize("output", ["Fac", "Color"])
+def test_noise_texture_matches_blender(bpy_kajiya, tmp_path, dims, kind, distortion, normalize, output):
+    """Blender's Perlin noise, its hash and gradients, with the 4.x fractal
+    types, a fractional detail, distortion, and the colour's seeded offsets."""
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeTexNoise")
+        n.noise_dimensions, n.noise_type, n.normalize = dims, kind, normalize
+        v = _uv_vector(nt, (1.0, 1.0, 1.0), (-0.5, -0.3, 0.2))
+        if dims != '1D':
+            nt.links.new(v, _in(n, "Vector"))
+        if dims in ('1D', '4D'):
+            x, _ = _xy(nt, v)
+            nt.links.new(x, _in(n, "W"))
+        for name, value in (("Scale", 3.5), ("Detail", 2.5), ("Roughness", 0.6), ("Lacunarity", 2.2),
+                            ("Offset", 0.8), ("Gain", 1.3), ("Distortion", distortion)):
+            _in(n, name).default_value = value
+        # Shifted and scaled into (0, 1) so that the comparison sees the whole range.
+        mr = nt.nodes.new("ShaderNodeVectorMath")
+        mr.operation = 'MULTIPLY_ADD'
+        nt.links.new(n.outputs[output], mr.inputs[0])
+        mr.inputs[1].default_value = (0.3, 0.3, 0.3)
+        mr.inputs[2].default_value = (0.5, 0.5, 0.5)
+        return mr.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{kind}{distortion}{normalize}{output}")
+
+
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
                                   'RADIAL'])
 def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
@@ -623,18 +663,20 @@ def test_unsupported_node_warns_once_naming_it(bpy_kajiya):
     from addon.export import materials, shader_graph
     from addon.native import _core as K
     bpy = bpy_kajiya
+    default = []
 
     def build(nt):
-        noise = nt.nodes.new("ShaderNodeTexNoise")
+        voronoi = nt.nodes.new("ShaderNodeTexVoronoi")
+        default.extend(voronoi.outputs["Color"].default_value[:3])
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
-        nt.links.new(noise.outputs["Color"], d.inputs["Color"])
+        nt.links.new(voronoi.outputs["Color"], d.inputs["Color"])
         return d
-    mat = bscenes.node_material(bpy, build, "Noisy")
+    mat = bscenes.node_material(bpy, build, "Cells")
     row, problems, program = shader_graph.compile_material(mat, K.LOBE_PHONG, materials.TextureRegistry())
-    assert len(problems) == 1 and "Noise Texture" in problems[0], problems
+    assert len(problems) == 1 and "Voronoi Texture" in problems[0], problems
     assert program.words is None
-    # The output socket's default value (grey 0.8 for Noise's Color).
-    np.testing.assert_allclose(row[5:8], 0.8, atol=1e-6)
+    # The output socket's default value.
+    np.testing.assert_allclose(row[5:8], default, atol=1e-6)
 
 
 @pytest.mark.parametrize("shape", ["deep", "wide"])
