@@ -27,6 +27,9 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_FRESNEL] = "ssv",
     [SVM_LAYER_WEIGHT] = "sssv",
     [SVM_TRANSFORM] = "ivvm",
+    [SVM_COLOR] = "ivvssss",
+    [SVM_WHITE_NOISE] = "isvvs",
+    [SVM_NOISE] = "iiisvvssssssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -349,6 +352,353 @@ static float gradient(int32_t type, vec3 p) {
     return clamp01(r);
 }
 
+/* Hexcone HSV and bi-cone HSL, hue in [0, 1) (Smith 1978; Blender's
+ * rgb_to_hsv / hsv_to_rgb, rgb_to_hsl / hsl_to_rgb). */
+static vec3 rgb_to_hsv(vec3 c) {
+    float mx = fmaxf(c.x, fmaxf(c.y, c.z)), mn = fminf(c.x, fminf(c.y, c.z)), d = mx - mn;
+    float s = mx != 0.0f ? d / mx : 0.0f, h = 0.0f;
+    if (s != 0.0f) {
+        vec3 k = vscale(vsub(v3(mx, mx, mx), c), 1.0f / d);
+        if (c.x == mx) h = k.z - k.y;
+        else if (c.y == mx) h = 2.0f + k.x - k.z;
+        else h = 4.0f + k.y - k.x;
+        h /= 6.0f;
+        if (h < 0.0f) h += 1.0f;
+    }
+    return v3(h, s, mx);
+}
+
+static vec3 hsv_to_rgb(vec3 hsv) {
+    float h = hsv.x, s = hsv.y, v = hsv.z;
+    if (s == 0.0f) return v3(v, v, v);
+    if (h == 1.0f) h = 0.0f;
+    h *= 6.0f;
+    float i = floorf(h), f = h - i;
+    float p = v * (1.0f - s), q = v * (1.0f - s * f), t = v * (1.0f - s * (1.0f - f));
+    switch ((int)fminf(fmaxf(i, 0.0f), 5.0f)) {
+    case 0: return v3(v, t, p);
+    case 1: return v3(q, v, p);
+    case 2: return v3(p, v, t);
+    case 3: return v3(p, q, v);
+    case 4: return v3(t, p, v);
+    default: return v3(v, p, q);
+    }
+}
+
+static vec3 rgb_to_hsl(vec3 c) {
+    float mx = fmaxf(c.x, fmaxf(c.y, c.z)), mn = fminf(c.x, fminf(c.y, c.z)), l = 0.5f * (mx + mn);
+    if (mx == mn) return v3(0.0f, 0.0f, l);
+    float d = mx - mn, s = l > 0.5f ? d / (2.0f - mx - mn) : d / (mx + mn), h;
+    if (mx == c.x) h = (c.y - c.z) / d + (c.y < c.z ? 6.0f : 0.0f);
+    else if (mx == c.y) h = (c.z - c.x) / d + 2.0f;
+    else h = (c.x - c.y) / d + 4.0f;
+    return v3(h / 6.0f, s, l);
+}
+
+static vec3 hsl_to_rgb(vec3 hsl) {
+    float h = hsl.x, s = hsl.y, l = hsl.z;
+    float r = clamp01(fabsf(h * 6.0f - 3.0f) - 1.0f), g = clamp01(2.0f - fabsf(h * 6.0f - 2.0f)),
+          b = clamp01(2.0f - fabsf(h * 6.0f - 4.0f));
+    float chroma = (1.0f - fabsf(2.0f * l - 1.0f)) * s;
+    return v3((r - 0.5f) * chroma + l, (g - 0.5f) * chroma + l, (b - 0.5f) * chroma + l);
+}
+
+static vec3 color_op(int32_t kind, vec3 c, float a, float b, float h, float fac) {
+    switch (kind) {
+    case SVM_COLOR_GAMMA:
+        if (a == 0.0f) return v3(1.0f, 1.0f, 1.0f);
+        return v3(c.x > 0.0f ? powf(c.x, a) : c.x, c.y > 0.0f ? powf(c.y, a) : c.y, c.z > 0.0f ? powf(c.z, a) : c.z);
+    case SVM_COLOR_BRIGHT_CONTRAST: {
+        /* Slope 1 + contrast about mid-grey, then the brightness offset. */
+        float k = 1.0f + b, o = a - 0.5f * b;
+        return vmax(v3(k * c.x + o, k * c.y + o, k * c.z + o), v3(0, 0, 0));
+    }
+    case SVM_COLOR_HSV_ADJUST: {
+        /* a = hue (0.5: unchanged), b = saturation, h = value. */
+        vec3 hsv = rgb_to_hsv(c);
+        hsv.x = fract(hsv.x + a + 0.5f);
+        hsv.y = clamp01(hsv.y * b);
+        hsv.z *= h;
+        vec3 o = hsv_to_rgb(hsv);
+        return vmax(v3(lerpf(c.x, o.x, fac), lerpf(c.y, o.y, fac), lerpf(c.z, o.z, fac)), v3(0, 0, 0));
+    }
+    case SVM_COLOR_RGB_TO_HSV: return rgb_to_hsv(c);
+    case SVM_COLOR_HSV_TO_RGB: return hsv_to_rgb(c);
+    case SVM_COLOR_RGB_TO_HSL: return rgb_to_hsl(c);
+    case SVM_COLOR_HSL_TO_RGB: return hsl_to_rgb(c);
+    default: return c;
+    }
+}
+
+/* Bob Jenkins' lookup3 hash (burtleburtle.net/bob/c/lookup3.c) of up to
+ * four 32-bit words, the hash behind every Blender procedural pattern:
+ * words enter a, b, c (mixed once when a fourth follows), then the final
+ * avalanche; c is the hash. Floats are hashed by their bits. */
+static inline uint32_t rotl32(uint32_t x, int k) { return (x << k) | (x >> (32 - k)); }
+
+static uint32_t jenkins_hash(const uint32_t *k, int n) {
+    uint32_t a, b, c;
+    a = b = c = 0xdeadbeefu + ((uint32_t)n << 2) + 13u;
+    if (n == 4) {
+        a += k[0]; b += k[1]; c += k[2];
+        a -= c; a ^= rotl32(c, 4); c += b;
+        b -= a; b ^= rotl32(a, 6); a += c;
+        c -= b; c ^= rotl32(b, 8); b += a;
+        a -= c; a ^= rotl32(c, 16); c += b;
+        b -= a; b ^= rotl32(a, 19); a += c;
+        c -= b; c ^= rotl32(b, 4); b += a;
+        a += k[3];
+    } else {
+        if (n > 2) c += k[2];
+        if (n > 1) b += k[1];
+        a += k[0];
+    }
+    c ^= b; c -= rotl32(b, 14);
+    a ^= c; a -= rotl32(c, 11);
+    b ^= a; b -= rotl32(a, 25);
+    c ^= b; c -= rotl32(b, 16);
+    a ^= c; a -= rotl32(c, 4);
+    b ^= a; b -= rotl32(a, 14);
+    c ^= b; c -= rotl32(b, 24);
+    return c;
+}
+
+/* A float in [0, 1] from n floats' bits. */
+static float hash_floats(const float *f, int n) {
+    uint32_t k[4];
+    memcpy(k, f, sizeof(float) * (size_t)n);
+    return (float)jenkins_hash(k, n) * (1.0f / (float)0xFFFFFFFFu);
+}
+
+/* White Noise: the hash of the input's coordinates, and for the colour two
+ * more hashes with a constant 1 and 2 in a further (or permuted) slot, as
+ * Blender's hash_float*_to_float3 arrange them. */
+static void white_noise(int32_t dims, vec3 p, float w, float *value, vec3 *color) {
+    float k[4];
+    switch (dims) {
+    case 1: {
+        k[0] = w;
+        *value = hash_floats(k, 1);
+        k[1] = 1.0f; float g = hash_floats(k, 2);
+        k[1] = 2.0f; float b = hash_floats(k, 2);
+        *color = v3(*value, g, b);
+        break;
+    }
+    case 2: {
+        k[0] = p.x; k[1] = p.y;
+        *value = hash_floats(k, 2);
+        k[2] = 1.0f; float g = hash_floats(k, 3);
+        k[2] = 2.0f; float b = hash_floats(k, 3);
+        *color = v3(*value, g, b);
+        break;
+    }
+    case 4: {
+        float q[4] = {p.x, p.y, p.z, w};
+        *value = hash_floats(q, 4);
+        float g4[4] = {q[2], q[0], q[3], q[1]}, b4[4] = {q[3], q[2], q[1], q[0]};
+        *color = v3(*value, hash_floats(g4, 4), hash_floats(b4, 4));
+        break;
+    }
+    default: {
+        k[0] = p.x; k[1] = p.y; k[2] = p.z;
+        *value = hash_floats(k, 3);
+        k[3] = 1.0f; float g = hash_floats(k, 4);
+        k[3] = 2.0f; float b = hash_floats(k, 4);
+        *color = v3(*value, g, b);
+        break;
+    }
+    }
+}
+
+/* ---- Perlin noise and its fractals, as Blender draws them (Perlin 2002's
+ * quintic fade and gradient sets; the lattice hashed by jenkins_hash of the
+ * integer cell; Blender's per-dimension output scales; the fractal sums
+ * of Musgrave's "Texturing and Modeling", 4.x's Noise node types) ---- */
+
+static inline uint32_t hash_cell(const int32_t *c, int n) {
+    uint32_t k[4];
+    for (int i = 0; i < n; i++) k[i] = (uint32_t)c[i];
+    return jenkins_hash(k, n);
+}
+
+static inline float fade(float t) { return t * t * t * (t * (t * 6.0f - 15.0f) + 10.0f); }
+
+/* The gradient of the corner with hash h, dotted with the offset f. */
+static float gradient_dot(uint32_t hash, const float *f, int n) {
+    switch (n) {
+    case 1: {
+        int h = (int)(hash & 15u);
+        float g = (float)(1 + (h & 7));
+        return ((h & 8) ? -g : g) * f[0];
+    }
+    case 2: {
+        int h = (int)(hash & 7u);
+        float u = h < 4 ? f[0] : f[1], v = 2.0f * (h < 4 ? f[1] : f[0]);
+        return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
+    }
+    case 3: {
+        int h = (int)(hash & 15u);
+        float u = h < 8 ? f[0] : f[1];
+        float v = h < 4 ? f[1] : ((h == 12 || h == 14) ? f[0] : f[2]);
+        return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
+    }
+    default: {
+        int h = (int)(hash & 31u);
+        float u = h < 24 ? f[0] : f[1], v = h < 16 ? f[1] : f[2], s = h < 8 ? f[2] : f[3];
+        return ((h & 1) ? -u : u) + ((h & 2) ? -v : v) + ((h & 4) ? -s : s);
+    }
+    }
+}
+
+/* Signed Perlin noise of n dimensions, about [-1, 1]; each coordinate
+ * wrapped every 1e5 first, where float still resolves the cell. */
+static float snoise(const float *p, int n) {
+    static const float scale[5] = {0.0f, 0.25f, 0.6616f, 0.9820f, 0.8344f};
+    int32_t cell[4];
+    float f[4], w[4];
+    for (int i = 0; i < n; i++) {
+        float x = fmodf(p[i], 100000.0f);
+        if (!isfinite(x)) x = 0.0f;
+        float fl = floorf(x);
+        cell[i] = (int32_t)fl;
+        f[i] = x - fl;
+        w[i] = fade(f[i]);
+    }
+    /* The 2^n corners' gradients, then interpolated one axis at a time
+     * (corner bit i set = +1 along axis i). */
+    float v[16];
+    for (int corner = 0; corner < (1 << n); corner++) {
+        int32_t c[4];
+        float d[4];
+        for (int i = 0; i < n; i++) {
+            int up = (corner >> i) & 1;
+            c[i] = cell[i] + up;
+            d[i] = f[i] - (float)up;
+        }
+        v[corner] = gradient_dot(hash_cell(c, n), d, n);
+    }
+    for (int i = 0, m = 1 << n; i < n; i++, m >>= 1)
+        for (int j = 0; j < m / 2; j++) v[j] = (1.0f - w[i]) * v[2 * j] + w[i] * v[2 * j + 1];
+    return scale[n] * v[0];
+}
+
+typedef struct {
+    int32_t type, normalize;
+    float detail, roughness, lacunarity, offset, gain;
+} fractal_t;
+
+static inline void scaled(float *q, const float *p, float s, int n) {
+    for (int i = 0; i < n; i++) q[i] = p[i] * s;
+}
+
+static float fractal(const fractal_t *fr, const float *p0, int n) {
+    float p[4], q[4];
+    memcpy(p, p0, sizeof(float) * (size_t)n);
+    int octaves = (int)fr->detail;
+    float rmd = fr->detail - floorf(fr->detail);
+    switch (fr->type) {
+    case SVM_NOISE_MULTIFRACTAL: {
+        float value = 1.0f, pwr = 1.0f;
+        for (int i = 0; i <= octaves; i++) {
+            value *= pwr * snoise(p, n) + 1.0f;
+            pwr *= fr->roughness;
+            scaled(p, p, fr->lacunarity, n);
+        }
+        if (rmd != 0.0f) value *= rmd * pwr * snoise(p, n) + 1.0f;
+        return value;
+    }
+    case SVM_NOISE_HETERO_TERRAIN: {
+        float pwr = fr->roughness, value = fr->offset + snoise(p, n);
+        scaled(p, p, fr->lacunarity, n);
+        for (int i = 1; i <= octaves; i++) {
+            value += (snoise(p, n) + fr->offset) * pwr * value;
+            pwr *= fr->roughness;
+            scaled(p, p, fr->lacunarity, n);
+        }
+        if (rmd != 0.0f) value += rmd * ((snoise(p, n) + fr->offset) * pwr * value);
+        return value;
+    }
+    case SVM_NOISE_HYBRID_MULTIFRACTAL: {
+        float pwr = 1.0f, value = 0.0f, weight = 1.0f;
+        for (int i = 0; weight > 0.001f && i <= octaves; i++) {
+            if (weight > 1.0f) weight = 1.0f;
+            float signal = (snoise(p, n) + fr->offset) * pwr;
+            pwr *= fr->roughness;
+            value += weight * signal;
+            weight *= fr->gain * signal;
+            scaled(p, p, fr->lacunarity, n);
+        }
+        if (rmd != 0.0f && weight > 0.001f) {
+            if (weight > 1.0f) weight = 1.0f;
+            value += rmd * weight * ((snoise(p, n) + fr->offset) * pwr);
+        }
+        return value;
+    }
+    case SVM_NOISE_RIDGED_MULTIFRACTAL: {
+        float pwr = fr->roughness, signal = fr->offset - fabsf(snoise(p, n));
+        signal *= signal;
+        float value = signal;
+        for (int i = 1; i <= octaves; i++) {
+            scaled(p, p, fr->lacunarity, n);
+            float weight = clamp01(signal * fr->gain);
+            signal = fr->offset - fabsf(snoise(p, n));
+            signal *= signal * weight;
+            value += signal * pwr;
+            pwr *= fr->roughness;
+        }
+        return value;
+    }
+    default: { /* fBM */
+        float fscale = 1.0f, amp = 1.0f, maxamp = 0.0f, sum = 0.0f;
+        for (int i = 0; i <= octaves; i++) {
+            scaled(q, p, fscale, n);
+            sum += snoise(q, n) * amp;
+            maxamp += amp;
+            amp *= fr->roughness;
+            fscale *= fr->lacunarity;
+        }
+        if (rmd != 0.0f) {
+            scaled(q, p, fscale, n);
+            float sum2 = sum + snoise(q, n) * amp;
+            return fr->normalize ? lerpf(0.5f * sum / maxamp + 0.5f, 0.5f * sum2 / (maxamp + amp) + 0.5f, rmd)
+                                 : lerpf(sum, sum2, rmd);
+        }
+        return fr->normalize ? 0.5f * sum / maxamp + 0.5f : sum;
+    }
+    }
+}
+
+/* Blender's seeds for distortion and the colour's channels: per axis i a
+ * point offset 100 + 100 hash(seed, i) (hash(seed) in 1D). */
+static void seed_offset(float *o, float seed, int n) {
+    for (int i = 0; i < n; i++) {
+        float k[2] = {seed, (float)i};
+        o[i] = 100.0f + 100.0f * hash_floats(k, n == 1 ? 1 : 2);
+    }
+}
+
+static void noise_texture(int n, const fractal_t *fr, const float *co, float distortion, float *fac, vec3 *color) {
+    float p[4], o[4], q[4];
+    memcpy(p, co, sizeof(float) * (size_t)n);
+    if (distortion != 0.0f) {
+        float d[4];
+        for (int i = 0; i < n; i++) {
+            seed_offset(o, (float)i, n);
+            for (int j = 0; j < n; j++) q[j] = p[j] + o[j];
+            d[i] = snoise(q, n) * distortion;
+        }
+        for (int i = 0; i < n; i++) p[i] += d[i];
+    }
+    *fac = fractal(fr, p, n);
+    float ch[2];
+    for (int c = 0; c < 2; c++) {
+        seed_offset(o, (float)(n == 1 ? 1 + c : n + c), n);
+        for (int j = 0; j < n; j++) q[j] = p[j] + o[j];
+        ch[c] = fractal(fr, q, n);
+    }
+    *color = v3(*fac, ch[0], ch[1]);
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -524,6 +874,37 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
                         m[8] * v.x + m[9] * v.y + m[10] * v.z + m[11]);
             store3(r, c[1], c[0] ? safe_normalize(o) : o);
             c += 15;
+            break;
+        }
+        case SVM_COLOR:
+            store3(r, c[1], color_op(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]]));
+            c += 7;
+            break;
+        case SVM_WHITE_NOISE: {
+            float v;
+            vec3 col;
+            white_noise(c[0], load3(r, c[3]), r[c[4]], &v, &col);
+            r[c[1]] = v;
+            store3(r, c[2], col);
+            c += 5;
+            break;
+        }
+        case SVM_NOISE: {
+            int n = c[0] >= 1 && c[0] <= 4 ? c[0] : 3;
+            float scale = r[c[7]];
+            fractal_t fr = {c[1], c[2], fminf(fmaxf(r[c[8]], 0.0f), 15.0f), fmaxf(r[c[9]], 0.0f), r[c[10]],
+                            r[c[11]], r[c[12]]};
+            if (!(fr.detail == fr.detail)) fr.detail = 0.0f;
+            vec3 v = vscale(load3(r, c[5]), scale);
+            float w = r[c[6]] * scale;
+            float co[4] = {v.x, v.y, v.z, w};
+            if (n == 1) co[0] = w;
+            float fac;
+            vec3 col;
+            noise_texture(n, &fr, co, r[c[13]], &fac, &col);
+            r[c[3]] = fac;
+            store3(r, c[4], col);
+            c += 14;
             break;
         }
         default: /* SVM_END; validation admits no other word here */

@@ -23,7 +23,7 @@ RES = 16
 FILTER_WIDTH = 0.01  # pixels: Cycles' narrowest box filter
 # float32 evaluation of the same maths in two orders: a few ulps of values
 # of order 1, plus the transcendental functions' own error (powf, atan2f).
-ATOL, RTOL = 2e-5, 2e-4
+ATOL, RTOL = 5e-6, 2e-5
 
 
 def _plane_with_uvs(bpy, scene, material):
@@ -136,21 +136,28 @@ def check_node(bpy, tmp_path, build, perspective=False, tag="n", roughness=False
     row, program = _program(bpy, build, "roughness" if roughness else "ShaderNodeBsdfDiffuse")
     if program.words is None:  # folded: the row's lobe colour is the value
         ours = np.broadcast_to(row[5:8], ref.shape)
-        slope = jump = np.zeros(ref.shape)
+        slope = curve = np.zeros(ref.shape)
+        jump = np.zeros(ref.shape, bool)
     else:
         run = lambda dx, dy: _run(program.words, _hits(cam, perspective, dx, dy), roughness).astype(np.float64)
         ours = run(0, 0)
         d = 0.01  # pixels
         (px, mx), (py, my) = (run(d, 0), run(-d, 0)), (run(0, d), run(0, -d))
         # Cycles' sample lies within filter_width / 2 of the centre: the
-        # value may move by the slope times that.
-        slope = (np.abs(px - mx) + np.abs(py - my)) / (2 * d) * (0.5 * FILTER_WIDTH)
+        # value may move by the slope times that, and by the curvature
+        # times its square / 2 (the second difference over d^2).
+        half = 0.5 * FILTER_WIDTH
+        slope = (np.abs(px - mx) + np.abs(py - my)) / (2 * d) * half
+        sx, sy = np.abs(px - 2 * ours + mx), np.abs(py - 2 * ours + my)
+        curve = (sx + sy) / (d * d) * half * half / 2
         # A discontinuity within d of the centre: a second difference of the
-        # order of the jump, not of d^2.
-        jump = np.maximum(np.abs(px - 2 * ours + mx), np.abs(py - 2 * ours + my))
+        # order of the first differences (a jump), not a fraction d of them.
+        base = ATOL + RTOL * np.abs(ours)
+        jump = (sx > 0.5 * (np.abs(px - ours) + np.abs(ours - mx)) + base) | \
+               (sy > 0.5 * (np.abs(py - ours) + np.abs(ours - my)) + base)
     ref = np.maximum(ref, 0.0)  # the program's colours are reflectances, never negative
-    tol = ATOL + RTOL * np.abs(ref) + slope
-    smooth = jump <= ATOL + RTOL * np.abs(ours)
+    tol = ATOL + RTOL * np.abs(ref) + slope + curve
+    smooth = ~jump
     assert smooth.mean() > 0.5, f"{tag}: discontinuous almost everywhere"
     bad = smooth & ~(np.abs(ours - ref) <= tol)
     worst = np.unravel_index(np.argmax(np.where(smooth, np.abs(ours - ref) - tol, -1)), ref.shape)
@@ -336,6 +343,50 @@ def test_invert_rgb_to_bw_separate_combine_match_blender(bpy_kajiya, tmp_path):
     check_node(bpy_kajiya, tmp_path, build)
 
 
+@pytest.mark.parametrize("mode", ['HSV', 'HSL'])
+def test_separate_and_combine_color_hsv_hsl_match_blender(bpy_kajiya, tmp_path, mode):
+    """Separate in one mode, the channels rotated, combined in the same
+    mode: both conversions, against Blender."""
+    def build(nt):
+        a, _ = _ramp_colors(nt, _uv_vector(nt, (1.2, 1.2, 1.0), (-0.1, -0.1, 0.0)))
+        sep = nt.nodes.new("ShaderNodeSeparateColor")
+        sep.mode = mode
+        nt.links.new(a, sep.inputs[0])
+        comb = nt.nodes.new("ShaderNodeCombineColor")
+        comb.mode = mode
+        shift = nt.nodes.new("ShaderNodeMath")
+        shift.operation = 'FRACT'
+        add = nt.nodes.new("ShaderNodeMath")
+        add.inputs[1].default_value = 0.3
+        nt.links.new(sep.outputs[0], add.inputs[0])
+        nt.links.new(add.outputs[0], shift.inputs[0])
+        nt.links.new(shift.outputs[0], comb.inputs[0])
+        nt.links.new(sep.outputs[1], comb.inputs[1])
+        nt.links.new(sep.outputs[2], comb.inputs[2])
+        return comb.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=mode)
+
+
+@pytest.mark.parametrize("node", ["Gamma", "BrightContrast", "HueSaturation"])
+@pytest.mark.parametrize("setting", [0, 1, 2])
+def test_colour_adjustments_match_blender(bpy_kajiya, tmp_path, node, setting):
+    values = {"Gamma": [{"Gamma": 0.45}, {"Gamma": 2.2}, {"Gamma": 0.0}],
+              "BrightContrast": [{"Bright": 0.2, "Contrast": 0.5}, {"Bright": -0.1, "Contrast": -0.4},
+                                 {"Bright": 0.0, "Contrast": 1.5}],
+              "HueSaturation": [{"Hue": 0.3, "Saturation": 1.5, "Value": 0.8, "Fac": 1.0},
+                                {"Hue": 0.9, "Saturation": 0.4, "Value": 1.3, "Fac": 0.6},
+                                {"Hue": 0.5, "Saturation": 1.0, "Value": 1.0, "Fac": 1.0}]}[node][setting]
+
+    def build(nt):
+        a, _ = _ramp_colors(nt, _uv_vector(nt, (1.2, 1.2, 1.0), (-0.1, -0.1, 0.0)))
+        n = nt.nodes.new("ShaderNode" + node)
+        for k, v in values.items():
+            n.inputs[k].default_value = v
+        nt.links.new(a, n.inputs["Color"])
+        return n.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{node}{setting}")
+
+
 @pytest.mark.parametrize("kind", ['POINT', 'TEXTURE', 'VECTOR', 'NORMAL'])
 @pytest.mark.parametrize("rotation", ["constant", "varying"])
 def test_mapping_matches_blender(bpy_kajiya, tmp_path, kind, rotation):
@@ -367,6 +418,100 @@ def test_checker_matches_blender(bpy_kajiya, tmp_path, scale):
         ck.inputs["Color2"].default_value = (0.1, 0.2, 0.6, 1.0)
         return ck.outputs["Color"]
     check_node(bpy_kajiya, tmp_path, build, tag=str(scale))
+
+
+@pytest.mark.parametrize("dims", ['1D', '2D', '3D', '4D'])
+@pytest.mark.parametrize("output", ["Value", "Color"])
+def test_white_noise_matches_blender(bpy_kajiya, tmp_path, dims, output):
+    """Blender's hash of the coordinates' float bits: the input is made
+    piecewise constant (cells of 2 x 2 pixels) so both evaluate the same bits."""
+    def build(nt):
+        fl = nt.nodes.new("ShaderNodeVectorMath")
+        fl.operation = 'FLOOR'
+        nt.links.new(_uv_vector(nt, (8.0, 8.0, 1.0), (-3.0, -5.0, 0.25)), fl.inputs[0])
+        wn = nt.nodes.new("ShaderNodeTexWhiteNoise")
+        wn.noise_dimensions = dims
+        x, y = _xy(nt, fl.outputs[0])
+        if dims != '1D':
+            nt.links.new(fl.outputs[0], _in(wn, "Vector"))
+        if dims in ('1D', '4D'):
+            nt.links.new(x if dims == '1D' else y, _in(wn, "W"))
+        return wn.outputs[output]
+    check_node(bpy_kajiya, tmp_path, build, tag=dims + output)
+
+
+def test_white_noise_of_constants_folds(bpy_kajiya):
+    """The Python copy of the hash gives the core's value: a constant input folds."""
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+    for dims in ('1D', '2D', '3D', '4D'):
+        def varying(nt, folded=False):
+            wn = nt.nodes.new("ShaderNodeTexWhiteNoise")
+            wn.noise_dimensions = dims
+            _in(wn, "W").default_value = 0.37
+            if folded:
+                v = nt.nodes.new("ShaderNodeCombineXYZ")
+                v.inputs[0].default_value, v.inputs[1].default_value, v.inputs[2].default_value = 1.5, -2.25, 3.0
+                if dims != '1D':
+                    nt.links.new(v.outputs[0], _in(wn, "Vector"))
+            else:
+                v = nt.nodes.new("ShaderNodeCombineXYZ")
+                tc = nt.nodes.new("ShaderNodeTexCoord")
+                sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+                nt.links.new(tc.outputs["UV"], sep.inputs[0])
+                # 1.5 + 0 x u: varies as far as the compiler knows, constant at the hit.
+                m = nt.nodes.new("ShaderNodeMath")
+                m.operation = 'MULTIPLY_ADD'
+                nt.links.new(sep.outputs[0], m.inputs[0])
+                m.inputs[1].default_value, m.inputs[2].default_value = 0.0, 1.5
+                nt.links.new(m.outputs[0], v.inputs[0])
+                v.inputs[1].default_value, v.inputs[2].default_value = -2.25, 3.0
+                if dims != '1D':
+                    nt.links.new(v.outputs[0], _in(wn, "Vector"))
+            return wn.outputs["Color"]
+        row_c, prog_c = _program(bpy, lambda nt: varying(nt, True))
+        assert prog_c.words is None
+        row_v, prog_v = _program(bpy, varying)
+        if dims == '1D':  # the vector is unused: W alone, constant, folds either way
+            assert prog_v.words is None
+            np.testing.assert_array_equal(row_v[5:8], row_c[5:8])
+            continue
+        out = _run(prog_v.words, np.zeros((RES * RES, 18), np.float32))
+        np.testing.assert_array_equal(out[0, 0], row_c[5:8])
+
+
+NOISE_CASES = ([("3D", t, d, n) for t in ('FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL',
+                                         'HETERO_TERRAIN') for d in (0.0, 0.7) for n in (True,)]
+               + [(dims, 'FBM', 0.4, n) for dims in ('1D', '2D', '4D') for n in (True, False)]
+               + [("4D", 'RIDGED_MULTIFRACTAL', 0.0, True), ("2D", 'HETERO_TERRAIN', 0.3, True)])
+
+
+@pytest.mark.parametrize("dims,kind,distortion,normalize", NOISE_CASES)
+@pytest.mark.parametrize("output", ["Fac", "Color"])
+def test_noise_texture_matches_blender(bpy_kajiya, tmp_path, dims, kind, distortion, normalize, output):
+    """Blender's Perlin noise, its hash and gradients, with the 4.x fractal
+    types, a fractional detail, distortion, and the colour's seeded offsets."""
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeTexNoise")
+        n.noise_dimensions, n.noise_type, n.normalize = dims, kind, normalize
+        v = _uv_vector(nt, (1.0, 1.0, 1.0), (-0.5, -0.3, 0.2))
+        if dims != '1D':
+            nt.links.new(v, _in(n, "Vector"))
+        if dims in ('1D', '4D'):
+            x, _ = _xy(nt, v)
+            nt.links.new(x, _in(n, "W"))
+        for name, value in (("Scale", 3.5), ("Detail", 2.5), ("Roughness", 0.6), ("Lacunarity", 2.2),
+                            ("Offset", 0.8), ("Gain", 1.3), ("Distortion", distortion)):
+            _in(n, name).default_value = value
+        # Shifted and scaled into (0, 1) so that the comparison sees the whole range.
+        mr = nt.nodes.new("ShaderNodeVectorMath")
+        mr.operation = 'MULTIPLY_ADD'
+        nt.links.new(n.outputs[output], mr.inputs[0])
+        mr.inputs[1].default_value = (0.3, 0.3, 0.3)
+        mr.inputs[2].default_value = (0.5, 0.5, 0.5)
+        return mr.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{kind}{distortion}{normalize}{output}")
 
 
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
@@ -518,18 +663,20 @@ def test_unsupported_node_warns_once_naming_it(bpy_kajiya):
     from addon.export import materials, shader_graph
     from addon.native import _core as K
     bpy = bpy_kajiya
+    default = []
 
     def build(nt):
-        noise = nt.nodes.new("ShaderNodeTexNoise")
+        voronoi = nt.nodes.new("ShaderNodeTexVoronoi")
+        default.extend(voronoi.outputs["Color"].default_value[:3])
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
-        nt.links.new(noise.outputs["Color"], d.inputs["Color"])
+        nt.links.new(voronoi.outputs["Color"], d.inputs["Color"])
         return d
-    mat = bscenes.node_material(bpy, build, "Noisy")
+    mat = bscenes.node_material(bpy, build, "Cells")
     row, problems, program = shader_graph.compile_material(mat, K.LOBE_PHONG, materials.TextureRegistry())
-    assert len(problems) == 1 and "Noise Texture" in problems[0], problems
+    assert len(problems) == 1 and "Voronoi Texture" in problems[0], problems
     assert program.words is None
-    # The output socket's default value (grey 0.8 for Noise's Color).
-    np.testing.assert_allclose(row[5:8], 0.8, atol=1e-6)
+    # The output socket's default value.
+    np.testing.assert_allclose(row[5:8], default, atol=1e-6)
 
 
 @pytest.mark.parametrize("shape", ["deep", "wide"])
@@ -728,3 +875,42 @@ def test_every_shader_node_type_evaluates_or_warns_naming_it(bpy_kajiya):
         else:
             assert len(problems) == 1 and node.bl_label in problems[0], (name, problems)
     assert checked > 60
+
+
+def test_an_incremental_export_follows_a_material_into_and_out_of_a_program(bpy_kajiya):
+    """Linking a checker into a material's colour gives it a program (and
+    its mesh UVs); unlinking it takes both away: each incremental export
+    equals a fresh one."""
+    from addon import export
+    from test_viewport import _Updates
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=8, samples=1)
+    bscenes.camera(bpy, scene, location=(0.0, 0.0, 3.0), rotation=(0, 0, 0))
+    mat = bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Edited")
+    _plane_with_uvs(bpy, scene, mat)
+    cache = export.ExportCache()
+    dg = bpy.context.evaluated_depsgraph_get()
+    assert cache.export(None, dg, 8, 8, incremental=True).programs is None
+    nt = mat.node_tree
+    diffuse = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse")
+
+    def link():
+        ck = nt.nodes.new("ShaderNodeTexChecker")
+        nt.links.new(_uv_vector(nt), ck.inputs["Vector"])
+        nt.links.new(ck.outputs["Color"], diffuse.inputs["Color"])
+
+    def unlink():
+        for l in list(diffuse.inputs["Color"].links):
+            nt.links.remove(l)
+
+    for edit, has_program in ((link, True), (unlink, False)):
+        with _Updates(bpy, lambda d: cache.export(None, d, 8, 8, incremental=True)):
+            edit()
+            bpy.context.view_layer.update()
+        dg = bpy.context.evaluated_depsgraph_get()
+        inc, fresh = cache.export(None, dg, 8, 8, incremental=True), export.export_scene(None, dg, 8, 8)
+        assert (inc.programs is not None) == has_program == (fresh.programs is not None)
+        assert (inc.uvs is not None) == has_program == (fresh.uvs is not None)
+        if has_program:
+            for a, b in zip(inc.programs, fresh.programs):
+                np.testing.assert_array_equal(a, b)
