@@ -1,4 +1,5 @@
 #include "svm.h"
+#include "microfacet.h"
 
 /* Operand kinds of each opcode, one letter an operand word: 'i' an
  * immediate int, 's' a scalar register, 'v' a vec3 (three registers), 't'
@@ -939,6 +940,12 @@ void svm_lobe_roughness(lobe_t *l, float roughness) {
         l->exponent = a2 > 2.0f / (SVM_MAX_EXPONENT + 2.0f) ? fmaxf(2.0f / a2 - 2.0f, 0.0f) : SVM_MAX_EXPONENT;
         break;
     }
+    case LOBE_MICROFACET:
+    case LOBE_MICROFACET_GLASS:
+    case LOBE_MICROFACET_REFRACTION:
+        /* As material_from_row: Cycles' alpha = roughness^2, kept above its delta limit. */
+        l->alpha = fminf(fmaxf(roughness * roughness, MF_ALPHA_MIN), 1.0f);
+        break;
     default: break;  /* Lambert and the smooth lobes read no roughness */
     }
 }

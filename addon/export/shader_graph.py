@@ -1043,16 +1043,23 @@ class GraphReader(M._Reader):
                 return
         super().shader(node, weight)
 
-    def glossy(self, color, roughness, weight):
+    def glossy(self, color, roughness, weight, node=None, schlick=False):
         self._roughness = getattr(roughness, "value", None)
         try:
-            super().glossy(color, roughness, weight)
+            super().glossy(color, roughness, weight, node, schlick)
         finally:
             self._roughness = None
 
-    def add(self, kind, color, weight, exponent=0.0, ior=1.0):
+    def dielectric(self, node, color, weight, roughness, ior, refraction=False):
+        self._roughness = getattr(roughness, "value", None)
+        try:
+            super().dielectric(node, color, weight, roughness, ior, refraction)
+        finally:
+            self._roughness = None
+
+    def add(self, kind, color, weight, exponent=0.0, ior=1.0, flags=0):
         before = len(self.lobes)
-        super().add(kind, color, weight, exponent, ior)
+        super().add(kind, color, weight, exponent, ior, flags)
         for _ in range(len(self.lobes) - before):
             self.tags.append((getattr(color, "value", None), tuple(self.factors), self._roughness))
 
@@ -1062,10 +1069,10 @@ def _merge(reader):
     if they vary alike. Returns (lobes, tags, dropped)."""
     merged = {}
     for lobe, tag in zip(reader.lobes, reader.tags):
-        kind, color, exponent, ior, texture = lobe
+        kind, color, exponent, ior, texture, flags = lobe
         tkey = (id(tag[0]) if tag[0] is not None else None, tuple(id(f) for f in tag[1]),
                 id(tag[2]) if tag[2] is not None else None)
-        key = (kind, round(exponent, 6), round(ior, 6), texture, tkey)
+        key = (kind, round(exponent, 6), round(ior, 6), texture, flags, tkey)
         if key in merged:
             merged[key][0][1] = merged[key][0][1] + color
         else:

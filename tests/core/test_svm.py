@@ -53,6 +53,22 @@ def test_program_colour_and_roughness_render_as_the_row_does(roughness):
     assert np.abs(render(floor_scene(fallback), 16, 16, 16) - a).max() > 1e-2
 
 
+@pytest.mark.parametrize("roughness", [0.15, 0.4, 0.8])
+def test_program_roughness_reaches_a_microfacet_lobe_as_its_alpha(roughness):
+    """The same for the GGX lobe of the Glossy Model 'As Cycles': the
+    program's roughness r becomes the lobe's alpha r^2, as the row's does."""
+    c = (0.7, 0.4, 0.2)
+    alpha = np.float32(roughness) * np.float32(roughness)
+    direct = material([(_core.LOBE_MICROFACET, (0.9,) * 3, alpha, 1.0), (_core.LOBE_LAMBERT, c, 0, 1.0)])
+    fallback = material([(_core.LOBE_MICROFACET, (0.9,) * 3, 0.25, 1.0), (_core.LOBE_LAMBERT, (1, 1, 1), 0, 1.0)])
+    words = program([*c, roughness, 1.0, 1.0, 1.0], [], [(4, 3), (0, -1)])
+    a = render(floor_scene(direct), 16, 16, 16)
+    b = render(floor_scene(fallback, programs=(np.array([0], np.int32), words)), 16, 16, 16)
+    assert np.all(np.isfinite(b))
+    np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-7)
+    assert np.abs(render(floor_scene(fallback), 16, 16, 16) - a).max() > 1e-2
+
+
 def test_program_code_runs_before_the_lobes_read_it():
     """A MATH op (0.25 x 2.0 into the colour's green) is executed."""
     words = program([0.3, 0.0, 0.3, 0.25, 2.0], [MATH, 2, 1, 3, 4, 4], [(0, -1)])
