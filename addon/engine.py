@@ -130,6 +130,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # but the result holds the active one only: skip the others (as
         # Cycles' blender/session.cpp does).
         self._layer = depsgraph.view_layer.name
+        # View Layer > Override > Samples: this layer's count, 0 for the scene's.
+        self._layer_samples = 0 if self.is_preview else depsgraph.view_layer.samples
         probe = self.begin_result(0, 0, 1, 1, layer=self._layer)
         present = probe is not None and any(l.name == self._layer for l in probe.layers)
         if probe is not None:
@@ -255,7 +257,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         frame's), and only the enabled data passes have buffers."""
         self._region = region
         width, height = region[2], region[3]
-        cap = settings.samples
+        cap = getattr(self, "_layer_samples", 0) or settings.samples
         # Sample Offset: this render takes samples [offset, offset + cap), so
         # machines rendering disjoint ranges of one frame can be merged
         # exactly (tools/merge.py).

@@ -532,6 +532,7 @@ ADDED_PANELS = (
     "DATA_PT_camera_dof", "DATA_PT_camera_dof_aperture",  # thin-lens depth of field (export/camera.py)
     "MATERIAL_PT_preview", "EEVEE_MATERIAL_PT_context_material",
     "EEVEE_MATERIAL_PT_surface", "EEVEE_WORLD_PT_surface",  # the node tree's Surface input
+    "VIEWLAYER_PT_override",  # material and world override (export), samples (engine)
 )
 
 
@@ -568,7 +569,6 @@ LEFT_OUT = {
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
     ("view_layer", "Filter"): "no per-layer filter of object kinds",
-    ("view_layer", "Override"): "material and world override need the export (not yet read)",
     ("view_layer", "Passes/Light"): "no light passes",
     ("view_layer", "Passes/Cryptomatte"): "no Cryptomatte",
     ("view_layer", "Passes/Shader AOV"): "no shader AOVs",

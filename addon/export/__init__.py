@@ -147,6 +147,7 @@ class ExportCache:
     def __init__(self, instancing=True):
         self.instancing = instancing
         self.registry = None
+        self.override_key = None
         self.changed = True  # whether the last export differs from the one before
 
     def export(self, engine, depsgraph, width, height, incremental=False, with_camera=True):
@@ -159,7 +160,12 @@ class ExportCache:
         model = settings.glossy_model if settings is not None else 'PHONG'
         glossy = {'BLINN_PHONG': materials.K.LOBE_BLINN, 'CYCLES': materials.K.LOBE_MICROFACET}.get(
             model, materials.K.LOBE_PHONG)
-        full = not incremental or self.registry is None or glossy != self.registry.glossy_lobe
+        view_layer = getattr(depsgraph, "view_layer", None)
+        override = getattr(view_layer, "material_override", None)
+        override_key = override.original.name_full if override is not None else None
+        full = (not incremental or self.registry is None or glossy != self.registry.glossy_lobe
+                or override_key != self.override_key)
+        self.override_key = override_key
         if full:
             self.registry = materials.MaterialRegistry(warnings, glossy)
             self.local, self.local_names, self.instances = {}, {}, {}
@@ -180,7 +186,6 @@ class ExportCache:
         # is updated in place): the names that used it say when it is stale.
         for key in [k for k, names in self.local_names.items() if names & changed.geometry]:
             del self.local[key], self.local_names[key]
-        view_layer = getattr(depsgraph, "view_layer", None)
         problems = mesh.Problems()
         instances, pieces, memo = {}, [], {}
         lights_stale = self.lights is None or changed.lights
@@ -194,7 +199,7 @@ class ExportCache:
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
-            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry)
+            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
             if mkey not in self.local:
                 self.local[mkey] = mesh._read_mesh(obj, want_uvs)
                 self.local_names[mkey] = set()
@@ -204,7 +209,7 @@ class ExportCache:
             local = self.local[mkey]
             matrix = np.array(inst.matrix_world, np.float64)
             flags = mesh.instance_flags(inst, view_layer)
-            if not problems.note(obj, slot_map, want_uvs, local):
+            if not problems.note(obj, slot_map, want_uvs, local, override):
                 local = None
             old = self.instances.get(key)
             if (old is None or old.mesh_key != mkey or not np.array_equal(old.matrix, matrix)
@@ -213,7 +218,7 @@ class ExportCache:
                     or (old.piece.local if old.piece is not None else None) is not local
                     or dirty_materials.intersection(slot_map.tolist())):
                 piece = None if local is None else \
-                    mesh.instance_piece(obj, matrix, registry, mkey, slot_map, local, memo)
+                    mesh.instance_piece(obj, matrix, registry, mkey, slot_map, local, memo, override)
                 old = _Cached(piece, mkey, slot_map, matrix, flags)
                 self.changed = True
             elif old.flags != flags:
@@ -236,9 +241,11 @@ class ExportCache:
         if lights_stale:
             self.lights = lights.export_lights(light_instances, warnings)
             self.changed = True
-        world_key = scene.world.original.name_full if scene.world is not None else None
+        # A view layer's World Override replaces the scene's world (Cycles' sync_world).
+        scene_world = getattr(view_layer, "world_override", None) or scene.world
+        world_key = scene_world.original.name_full if scene_world is not None else None
         if self.world is None or self.world_key != world_key or changed.world:
-            self.world = world.export_world(scene.world, warnings) + (world.world_hidden(scene.world),)
+            self.world = world.export_world(scene_world, warnings) + (world.world_hidden(scene_world),)
             self.world_key = world_key
             self.changed = True
         world_rgb, environment, world_hidden = self.world

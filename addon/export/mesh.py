@@ -162,12 +162,21 @@ def _geometry_key(obj):
     return (obj.type, obj.original.session_uid, data_uid)
 
 
-def mesh_key(obj, registry):
+def slot_materials(obj, override=None):
+    """The material of each of the object's slots, then the one for faces
+    past them (None: the default surface). A view layer's Material Override
+    takes every slot, and the faces past them too, as in Cycles
+    (blender/geometry.cpp, find_used_shaders)."""
+    slots = [s.material for s in obj.material_slots]
+    if override is not None:
+        return [override] * (len(slots) + 1)
+    return slots + [None]
+
+
+def mesh_key(obj, registry, override=None):
     """(key of the object's local mesh: its geometry and whether UVs are
     read, slot -> material index map, want_uvs)."""
-    slots = [s.material for s in obj.material_slots]
-    # Slots past the object's material list (or empty slots) use the default surface.
-    slot_map = np.array([registry.index(mat) for mat in slots] + [0], np.int32)
+    slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
     want_uvs = any(registry.is_textured(int(i)) for i in slot_map)
     return (_geometry_key(obj), want_uvs), slot_map, want_uvs
 
@@ -188,9 +197,9 @@ class Problems:
     no_material: list = field(default_factory=list)
     no_uv_map: list = field(default_factory=list)
 
-    def note(self, obj, slot_map, want_uvs, local):
+    def note(self, obj, slot_map, want_uvs, local, override=None):
         """Notes what is wrong with one instance; False if it has no faces."""
-        if len(slot_map) == 1 or all(s.material is None for s in obj.material_slots):
+        if override is None and (len(slot_map) == 1 or all(s.material is None for s in obj.material_slots)):
             _note(self.no_material, obj.name)
         if local is None or len(local.tris) == 0:
             _note(self.empty_objects, obj.name)
@@ -266,7 +275,7 @@ class Piece:
         return np.where(self.holdout_slots[self.slot], self.flags | TRI_HOLDOUT, self.flags).astype(np.uint8)
 
 
-def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None):
+def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, override=None):
     """The Piece of one instance of `obj` (its local mesh `local`, from
     _read_mesh, with faces). memo: a dict kept over one export, so that the
     instances of one mesh share its per-triangle arrays (computed once, not
@@ -278,7 +287,7 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None):
     if shared is None or shared[0] is not local:
         slot = np.minimum(local.slot, len(slot_map) - 1)
         used = slot_map[np.unique(slot)]
-        holdout_slots = np.array([registry.is_holdout(s.material) for s in obj.material_slots] + [False], bool)
+        holdout_slots = np.array([registry.is_holdout(m) for m in slot_materials(obj, override)], bool)
         shared = (local, slot, np.ascontiguousarray(slot_map[slot]), holdout_slots,
                   any(registry.is_emissive(int(i)) for i in used), any(registry.is_refractive(int(i)) for i in used))
         if memo is not None:
