@@ -30,6 +30,8 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_COLOR] = "ivvssss",
     [SVM_WHITE_NOISE] = "isvvs",
     [SVM_NOISE] = "iiisvvssssssss",
+    [SVM_WAVE] = "iiisvssssss",
+    [SVM_MAGIC] = "ivsvss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -699,6 +701,61 @@ static void noise_texture(int n, const fractal_t *fr, const float *co, float dis
     *color = v3(*fac, ch[0], ch[1]);
 }
 
+/* Wave Texture: bands along an axis (or the diagonal) or rings about one
+ * (or a point), 20 units to the wave, phase and fBM distortion added, then
+ * the profile (sine, saw, triangle). The bias keeps unit coordinates off a
+ * band's edge, as Blender's does. */
+static float wave(int32_t rings, int32_t dir, int32_t profile, vec3 p, float distortion, float detail,
+                  float dscale, float droughness, float phase) {
+    p = vscale(vadd(p, v3(1e-6f, 1e-6f, 1e-6f)), 0.999999f);
+    float n;
+    if (!rings) {
+        n = dir == 3 ? (p.x + p.y + p.z) * 10.0f : vget(p, dir) * 20.0f;
+    } else {
+        vec3 q = p;
+        if (dir == 0) q.x = 0.0f;
+        else if (dir == 1) q.y = 0.0f;
+        else if (dir == 2) q.z = 0.0f;
+        n = vlen(q) * 20.0f;
+    }
+    n += phase;
+    if (distortion != 0.0f) {
+        fractal_t fr = {SVM_NOISE_FBM, 1, fminf(fmaxf(detail, 0.0f), 15.0f), fmaxf(droughness, 0.0f), 2.0f, 0, 0};
+        if (!(fr.detail == fr.detail)) fr.detail = 0.0f;
+        float q[3] = {p.x * dscale, p.y * dscale, p.z * dscale};
+        n += distortion * (fractal(&fr, q, 3) * 2.0f - 1.0f);
+    }
+    if (profile == 0) return 0.5f + 0.5f * sinf(n - 0.5f * K_PI);
+    n *= 0.5f * K_INV_PI;
+    return profile == 1 ? n - floorf(n) : 2.0f * fabsf(n - floorf(n + 0.5f));
+}
+
+/* Magic Texture: three phase-shifted sinusoids of the point (each
+ * coordinate wrapped to one period first, so large inputs keep their
+ * precision), then up to ten rounds of feeding the components back through
+ * sines and cosines, each round scaled by the distortion. A round: which
+ * component it sets, sine or cosine, the result's sign, and the signs of
+ * x, y, z in the argument. */
+static vec3 magic(vec3 p, float scale, int depth, float distortion) {
+    static const signed char rounds[10][6] = {
+        {1, 0, -1, 1, -1, 1}, {0, 0, 1, 1, -1, -1}, {2, 1, 1, -1, -1, -1}, {0, 0, -1, -1, 1, -1},
+        {1, 1, -1, -1, 1, 1}, {1, 0, -1, -1, 1, 1}, {0, 0, 1, 1, 1, 1}, {2, 1, 1, 1, 1, -1},
+        {0, 0, -1, -1, -1, 1}, {1, 1, -1, 1, -1, 1}};
+    float px = fmodf(p.x, 2.0f * K_PI), py = fmodf(p.y, 2.0f * K_PI), pz = fmodf(p.z, 2.0f * K_PI);
+    float v[3] = {sinf((px + py + pz) * 5.0f * scale), cosf((-px + py - pz) * 5.0f * scale),
+                  -cosf((-px - py + pz) * 5.0f * scale)};
+    if (depth > 0)
+        for (int i = 0; i < 3; i++) v[i] *= distortion;
+    for (int k = 0; k < depth && k < 10; k++) {
+        const signed char *rd = rounds[k];
+        float arg = rd[3] * v[0] + rd[4] * v[1] + rd[5] * v[2];
+        v[rd[0]] = (float)rd[2] * (rd[1] ? sinf(arg) : cosf(arg)) * distortion;
+    }
+    if (distortion != 0.0f)
+        for (int i = 0; i < 3; i++) v[i] /= 2.0f * distortion;
+    return v3(0.5f - v[0], 0.5f - v[1], 0.5f - v[2]);
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -905,6 +962,19 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             r[c[3]] = fac;
             store3(r, c[4], col);
             c += 14;
+            break;
+        }
+        case SVM_WAVE: {
+            vec3 p = vscale(load3(r, c[4]), r[c[5]]);
+            r[c[3]] = wave(c[0], c[1], c[2], p, r[c[6]], r[c[7]], r[c[8]], r[c[9]], r[c[10]]);
+            c += 11;
+            break;
+        }
+        case SVM_MAGIC: {
+            vec3 col = magic(load3(r, c[3]), r[c[4]], c[0], r[c[5]]);
+            store3(r, c[1], col);
+            r[c[2]] = (col.x + col.y + col.z) * (1.0f / 3.0f);
+            c += 6;
             break;
         }
         default: /* SVM_END; validation admits no other word here */

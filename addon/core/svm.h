@@ -51,6 +51,9 @@ enum {
     SVM_WHITE_NOISE,    /* dimensions, dst_value, dst3 colour, vector3, w */
     SVM_NOISE,          /* dimensions, type (SVM_NOISE_*), normalize, dst_fac, dst3 colour, vector3, w,
                            scale, detail, roughness, lacunarity, offset, gain, distortion */
+    SVM_WAVE,           /* rings, direction, profile, dst_fac, vector3, scale, distortion, detail,
+                           detail_scale, detail_roughness, phase */
+    SVM_MAGIC,          /* depth, dst3, dst_fac, vector3, scale, distortion */
     SVM_OP_COUNT
 };
 

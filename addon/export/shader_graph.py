@@ -28,7 +28,7 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM, COLOR, WHITE_NOISE, NOISE) = range(25)
+ TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC) = range(27)
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
 COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
@@ -914,6 +914,22 @@ class Compiler:
         rf, rc = self.p.temp(1), self.p.temp(3)
         self.p.emit(NOISE, dims, NOISE_TYPES.index(node.noise_type), int(node.normalize), rf, rc, v, w, *args)
         return {"Fac": rf, "Color": rc}
+
+    def node_ShaderNodeTexWave(self, node, inp):
+        v = self._texture_vector(node, inp)
+        rings = node.wave_type == 'RINGS'
+        direction = (['X', 'Y', 'Z', 'SPHERICAL'].index(node.rings_direction) if rings
+                     else ['X', 'Y', 'Z', 'DIAGONAL'].index(node.bands_direction))
+        args = [inp(n) for n in ("Scale", "Distortion", "Detail", "Detail Scale", "Detail Roughness", "Phase Offset")]
+        f = self.p.temp(1)
+        self.p.emit(WAVE, int(rings), direction, ['SIN', 'SAW', 'TRI'].index(node.wave_profile), f, v, *args)
+        return {"Fac": f, "Color": self.convert(f, 'VALUE', 3)}
+
+    def node_ShaderNodeTexMagic(self, node, inp):
+        v = self._texture_vector(node, inp)
+        rc, rf = self.p.temp(3), self.p.temp(1)
+        self.p.emit(MAGIC, int(node.turbulence_depth), rc, rf, v, inp("Scale"), inp("Distortion"))
+        return {"Color": rc, "Fac": rf}
 
     def node_ShaderNodeTexGradient(self, node, inp):
         v = self._texture_vector(node, inp)

@@ -514,6 +514,41 @@ def test_noise_texture_matches_blender(bpy_kajiya, tmp_path, dims, kind, distort
     check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{kind}{distortion}{normalize}{output}")
 
 
+WAVE_CASES = ([('BANDS', d, p, 0.0) for d in ('X', 'Y', 'Z', 'DIAGONAL') for p in ('SIN',)]
+              + [('RINGS', d, 'SIN', 0.0) for d in ('X', 'Y', 'Z', 'SPHERICAL')]
+              + [('BANDS', 'DIAGONAL', p, 0.0) for p in ('SAW', 'TRI')]
+              + [('BANDS', 'X', 'SIN', 3.0), ('RINGS', 'SPHERICAL', 'TRI', 2.0)])
+
+
+@pytest.mark.parametrize("kind,direction,profile,distortion", WAVE_CASES)
+def test_wave_texture_matches_blender(bpy_kajiya, tmp_path, kind, direction, profile, distortion):
+    def build(nt):
+        w = nt.nodes.new("ShaderNodeTexWave")
+        w.wave_type, w.wave_profile = kind, profile
+        if kind == 'BANDS':
+            w.bands_direction = direction
+        else:
+            w.rings_direction = direction
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (-0.4, -0.6, 0.3)), w.inputs["Vector"])
+        for name, value in (("Scale", 0.4), ("Distortion", distortion), ("Detail", 2.5), ("Detail Scale", 1.5),
+                            ("Detail Roughness", 0.6), ("Phase Offset", 0.7)):
+            w.inputs[name].default_value = value
+        return w.outputs["Color"]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{kind}{direction}{profile}{distortion}")
+
+
+@pytest.mark.parametrize("depth", [0, 1, 2, 5, 10])
+@pytest.mark.parametrize("distortion", [0.0, 1.0, 2.5])
+def test_magic_texture_matches_blender(bpy_kajiya, tmp_path, depth, distortion):
+    def build(nt):
+        m = nt.nodes.new("ShaderNodeTexMagic")
+        m.turbulence_depth = depth
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (-0.4, -0.6, 0.3)), m.inputs["Vector"])
+        m.inputs["Scale"].default_value, m.inputs["Distortion"].default_value = 0.25, distortion
+        return m.outputs["Color"]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{depth}{distortion}")
+
+
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
                                   'RADIAL'])
 def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
