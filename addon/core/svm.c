@@ -32,6 +32,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_NOISE] = "iiisvvssssssss",
     [SVM_WAVE] = "iiisvssssss",
     [SVM_MAGIC] = "ivsvss",
+    [SVM_BRICK] = "iivsvvvvssssssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -756,6 +757,42 @@ static vec3 magic(vec3 p, float scale, int depth, float distortion) {
     return v3(0.5f - v[0], 0.5f - v[1], 0.5f - v[2]);
 }
 
+/* Brick Texture's tint: Blender's integer noise of the brick's row and
+ * column (a cubic polynomial hash, 31 bits kept), in [0, 1). */
+static float brick_noise(uint32_t n) {
+    n = (n + 1013u) & 0x7fffffffu;
+    n = (n >> 13) ^ n;
+    uint32_t nn = (n * (n * n * 60493u + 19990303u) + 1376312589u) & 0x7fffffffu;
+    return 0.5f * ((float)nn / 1073741824.0f);
+}
+
+/* Rows of height row_height, every offset_frequency-th shifted by
+ * offset x width and every squash_frequency-th's bricks scaled by squash;
+ * mortar where the point is within mortar_size of its brick's edge,
+ * smoothed over the inner mortar_smooth of it. */
+static void brick(vec3 p, float mortar_size, float mortar_smooth, float bias, float width, float row_height,
+                  float offset_amount, int32_t offset_freq, float squash, int32_t squash_freq, float *tint,
+                  float *mortar) {
+    float rowf = floorf(p.y / row_height);
+    int32_t row = isfinite(rowf) && fabsf(rowf) < 2e9f ? (int32_t)rowf : 0;
+    float offset = 0.0f;
+    if (offset_freq && squash_freq) {
+        width *= (row % squash_freq) ? 1.0f : squash;
+        offset = (row % offset_freq) ? 0.0f : width * offset_amount;
+    }
+    float bf = floorf((p.x + offset) / width);
+    int32_t bricknum = isfinite(bf) && fabsf(bf) < 2e9f ? (int32_t)bf : 0;
+    float x = (p.x + offset) - width * (float)bricknum, y = p.y - row_height * (float)row;
+    *tint = clamp01(brick_noise(((uint32_t)row << 16) + ((uint32_t)bricknum & 0xFFFFu)) + bias);
+    float d = fminf(fminf(x, y), fminf(width - x, row_height - y));
+    if (d >= mortar_size) *mortar = 0.0f;
+    else if (mortar_smooth == 0.0f) *mortar = 1.0f;
+    else {
+        float t = clamp01((1.0f - d / mortar_size) / mortar_smooth);
+        *mortar = t * t * (3.0f - 2.0f * t);
+    }
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -975,6 +1012,17 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             store3(r, c[1], col);
             r[c[2]] = (col.x + col.y + col.z) * (1.0f / 3.0f);
             c += 6;
+            break;
+        }
+        case SVM_BRICK: {
+            float tint, f;
+            brick(vscale(load3(r, c[4]), r[c[8]]), r[c[9]], r[c[10]], r[c[11]], r[c[12]], r[c[13]], r[c[14]], c[0],
+                  r[c[15]], c[1], &tint, &f);
+            vec3 c1 = load3(r, c[5]), c2 = load3(r, c[6]), m = load3(r, c[7]);
+            if (f != 1.0f) c1 = vadd(vscale(c1, 1.0f - tint), vscale(c2, tint));
+            store3(r, c[2], vadd(vscale(c1, 1.0f - f), vscale(m, f)));
+            r[c[3]] = f;
+            c += 16;
             break;
         }
         default: /* SVM_END; validation admits no other word here */

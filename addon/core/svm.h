@@ -54,6 +54,9 @@ enum {
     SVM_WAVE,           /* rings, direction, profile, dst_fac, vector3, scale, distortion, detail,
                            detail_scale, detail_roughness, phase */
     SVM_MAGIC,          /* depth, dst3, dst_fac, vector3, scale, distortion */
+    SVM_BRICK,          /* offset_frequency, squash_frequency, dst3, dst_fac, vector3, color1_3, color2_3,
+                           mortar3, scale, mortar_size, mortar_smooth, bias, brick_width, row_height,
+                           offset, squash */
     SVM_OP_COUNT
 };
 

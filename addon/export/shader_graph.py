@@ -28,7 +28,7 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC) = range(27)
+ TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK) = range(28)
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
 COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
@@ -929,6 +929,15 @@ class Compiler:
         v = self._texture_vector(node, inp)
         rc, rf = self.p.temp(3), self.p.temp(1)
         self.p.emit(MAGIC, int(node.turbulence_depth), rc, rf, v, inp("Scale"), inp("Distortion"))
+        return {"Color": rc, "Fac": rf}
+
+    def node_ShaderNodeTexBrick(self, node, inp):
+        v = self._texture_vector(node, inp)
+        args = [inp(n) for n in ("Color1", "Color2", "Mortar", "Scale", "Mortar Size", "Mortar Smooth", "Bias",
+                                 "Brick Width", "Row Height")]
+        rc, rf = self.p.temp(3), self.p.temp(1)
+        self.p.emit(BRICK, int(node.offset_frequency), int(node.squash_frequency), rc, rf, v, *args,
+                    const(float(node.offset)), const(float(node.squash)))
         return {"Color": rc, "Fac": rf}
 
     def node_ShaderNodeTexGradient(self, node, inp):

@@ -549,6 +549,28 @@ def test_magic_texture_matches_blender(bpy_kajiya, tmp_path, depth, distortion):
     check_node(bpy_kajiya, tmp_path, build, tag=f"{depth}{distortion}")
 
 
+@pytest.mark.parametrize("setting", [0, 1, 2])
+@pytest.mark.parametrize("output", ["Color", "Fac"])
+def test_brick_texture_matches_blender(bpy_kajiya, tmp_path, setting, output):
+    values = [dict(offset=0.5, offset_frequency=2, squash=1.0, squash_frequency=2, smooth=0.0, bias=0.0),
+              dict(offset=0.3, offset_frequency=3, squash=0.6, squash_frequency=2, smooth=0.4, bias=0.2),
+              dict(offset=0.7, offset_frequency=1, squash=1.4, squash_frequency=3, smooth=1.0, bias=-0.3)][setting]
+
+    def build(nt):
+        b = nt.nodes.new("ShaderNodeTexBrick")
+        b.offset, b.offset_frequency = values["offset"], values["offset_frequency"]
+        b.squash, b.squash_frequency = values["squash"], values["squash_frequency"]
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (-0.4, -0.6, 0.3)), b.inputs["Vector"])
+        for name, value in (("Scale", 3.0), ("Mortar Size", 0.04), ("Mortar Smooth", values["smooth"]),
+                            ("Bias", values["bias"]), ("Brick Width", 0.6), ("Row Height", 0.25)):
+            b.inputs[name].default_value = value
+        b.inputs["Color1"].default_value = (0.8, 0.3, 0.1, 1.0)
+        b.inputs["Color2"].default_value = (0.2, 0.5, 0.9, 1.0)
+        b.inputs["Mortar"].default_value = (0.1, 0.1, 0.1, 1.0)
+        return b.outputs[output]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{setting}{output}")
+
+
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
                                   'RADIAL'])
 def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
