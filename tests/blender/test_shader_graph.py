@@ -832,7 +832,7 @@ def _grid_image(bpy):
     return img
 
 
-def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False):
+def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False, noise=False):
     """A checker floor through a Mapping node, seen at a slant under a sky
     and a sun; optionally mixed with a white diffuse by a Layer Weight's
     Facing (Kajiya's glossy lobes are not Cycles' GGX: only diffuse here)."""
@@ -857,6 +857,11 @@ def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False):
         nt.links.new(mp.outputs[0], ck.inputs["Vector"])
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
         nt.links.new(ck.outputs["Color"], d.inputs["Color"])
+        if noise:
+            tex = nt.nodes.new("ShaderNodeTexNoise")
+            tex.inputs["Scale"].default_value, tex.inputs["Detail"].default_value = 1.5, 4.0
+            nt.links.new(mp.outputs[0], tex.inputs["Vector"])
+            nt.links.new(tex.outputs["Color"], d.inputs["Color"])
         if image:
             tex = nt.nodes.new("ShaderNodeTexImage")
             tex.image = _grid_image(bpy)
@@ -879,7 +884,7 @@ def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False):
     return scene
 
 
-@pytest.mark.parametrize("variant", ["checker", "layer_weight_mix", "image_through_mapping"])
+@pytest.mark.parametrize("variant", ["checker", "layer_weight_mix", "image_through_mapping", "noise"])
 def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
     """Each engine twice with independent seeds; 4x4 block means within the
     measured noise (kajiya_test_util.block_z), Sidak-corrected."""
@@ -889,7 +894,7 @@ def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
     for engine in ("KAJIYA", "CYCLES"):
         for seed in (1, 2):
             scene = _floor_scene(bpy, res, spp, mix_layer_weight=variant == "layer_weight_mix",
-                                 image=variant == "image_through_mapping")
+                                 image=variant == "image_through_mapping", noise=variant == "noise")
             scene.kajiya.seed = scene.cycles.seed = seed
             images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
     z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
