@@ -514,6 +514,63 @@ def test_noise_texture_matches_blender(bpy_kajiya, tmp_path, dims, kind, distort
     check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{kind}{distortion}{normalize}{output}")
 
 
+WAVE_CASES = ([('BANDS', d, p, 0.0) for d in ('X', 'Y', 'Z', 'DIAGONAL') for p in ('SIN',)]
+              + [('RINGS', d, 'SIN', 0.0) for d in ('X', 'Y', 'Z', 'SPHERICAL')]
+              + [('BANDS', 'DIAGONAL', p, 0.0) for p in ('SAW', 'TRI')]
+              + [('BANDS', 'X', 'SIN', 3.0), ('RINGS', 'SPHERICAL', 'TRI', 2.0)])
+
+
+@pytest.mark.parametrize("kind,direction,profile,distortion", WAVE_CASES)
+def test_wave_texture_matches_blender(bpy_kajiya, tmp_path, kind, direction, profile, distortion):
+    def build(nt):
+        w = nt.nodes.new("ShaderNodeTexWave")
+        w.wave_type, w.wave_profile = kind, profile
+        if kind == 'BANDS':
+            w.bands_direction = direction
+        else:
+            w.rings_direction = direction
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (-0.4, -0.6, 0.3)), w.inputs["Vector"])
+        for name, value in (("Scale", 0.4), ("Distortion", distortion), ("Detail", 2.5), ("Detail Scale", 1.5),
+                            ("Detail Roughness", 0.6), ("Phase Offset", 0.7)):
+            w.inputs[name].default_value = value
+        return w.outputs["Color"]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{kind}{direction}{profile}{distortion}")
+
+
+@pytest.mark.parametrize("depth", [0, 1, 2, 5, 10])
+@pytest.mark.parametrize("distortion", [0.0, 1.0, 2.5])
+def test_magic_texture_matches_blender(bpy_kajiya, tmp_path, depth, distortion):
+    def build(nt):
+        m = nt.nodes.new("ShaderNodeTexMagic")
+        m.turbulence_depth = depth
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (-0.4, -0.6, 0.3)), m.inputs["Vector"])
+        m.inputs["Scale"].default_value, m.inputs["Distortion"].default_value = 0.25, distortion
+        return m.outputs["Color"]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{depth}{distortion}")
+
+
+@pytest.mark.parametrize("setting", [0, 1, 2])
+@pytest.mark.parametrize("output", ["Color", "Fac"])
+def test_brick_texture_matches_blender(bpy_kajiya, tmp_path, setting, output):
+    values = [dict(offset=0.5, offset_frequency=2, squash=1.0, squash_frequency=2, smooth=0.0, bias=0.0),
+              dict(offset=0.3, offset_frequency=3, squash=0.6, squash_frequency=2, smooth=0.4, bias=0.2),
+              dict(offset=0.7, offset_frequency=1, squash=1.4, squash_frequency=3, smooth=1.0, bias=-0.3)][setting]
+
+    def build(nt):
+        b = nt.nodes.new("ShaderNodeTexBrick")
+        b.offset, b.offset_frequency = values["offset"], values["offset_frequency"]
+        b.squash, b.squash_frequency = values["squash"], values["squash_frequency"]
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (-0.4, -0.6, 0.3)), b.inputs["Vector"])
+        for name, value in (("Scale", 3.0), ("Mortar Size", 0.04), ("Mortar Smooth", values["smooth"]),
+                            ("Bias", values["bias"]), ("Brick Width", 0.6), ("Row Height", 0.25)):
+            b.inputs[name].default_value = value
+        b.inputs["Color1"].default_value = (0.8, 0.3, 0.1, 1.0)
+        b.inputs["Color2"].default_value = (0.2, 0.5, 0.9, 1.0)
+        b.inputs["Mortar"].default_value = (0.1, 0.1, 0.1, 1.0)
+        return b.outputs[output]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{setting}{output}")
+
+
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
                                   'RADIAL'])
 def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
@@ -775,7 +832,7 @@ def _grid_image(bpy):
     return img
 
 
-def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False):
+def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False, noise=False):
     """A checker floor through a Mapping node, seen at a slant under a sky
     and a sun; optionally mixed with a white diffuse by a Layer Weight's
     Facing (Kajiya's glossy lobes are not Cycles' GGX: only diffuse here)."""
@@ -800,6 +857,11 @@ def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False):
         nt.links.new(mp.outputs[0], ck.inputs["Vector"])
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
         nt.links.new(ck.outputs["Color"], d.inputs["Color"])
+        if noise:
+            tex = nt.nodes.new("ShaderNodeTexNoise")
+            tex.inputs["Scale"].default_value, tex.inputs["Detail"].default_value = 1.5, 4.0
+            nt.links.new(mp.outputs[0], tex.inputs["Vector"])
+            nt.links.new(tex.outputs["Color"], d.inputs["Color"])
         if image:
             tex = nt.nodes.new("ShaderNodeTexImage")
             tex.image = _grid_image(bpy)
@@ -822,7 +884,7 @@ def _floor_scene(bpy, res, spp, mix_layer_weight=False, image=False):
     return scene
 
 
-@pytest.mark.parametrize("variant", ["checker", "layer_weight_mix", "image_through_mapping"])
+@pytest.mark.parametrize("variant", ["checker", "layer_weight_mix", "image_through_mapping", "noise"])
 def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
     """Each engine twice with independent seeds; 4x4 block means within the
     measured noise (kajiya_test_util.block_z), Sidak-corrected."""
@@ -832,7 +894,7 @@ def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
     for engine in ("KAJIYA", "CYCLES"):
         for seed in (1, 2):
             scene = _floor_scene(bpy, res, spp, mix_layer_weight=variant == "layer_weight_mix",
-                                 image=variant == "image_through_mapping")
+                                 image=variant == "image_through_mapping", noise=variant == "noise")
             scene.kajiya.seed = scene.cycles.seed = seed
             images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
     z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
