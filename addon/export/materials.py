@@ -160,6 +160,10 @@ class _Reader:
         if node is None or weight <= 0.0:
             return
         kind = node.bl_idname
+        # A bump or normal map: the shading normal stays the mesh's.
+        for name in ("Normal", "Coat Normal"):
+            if name in node.inputs and node.inputs[name].is_linked:
+                self.problems.append(f"a {name} input of {node.bl_label} (the mesh's normal is used)")
         if kind == "ShaderNodeMixShader":
             fac = min(max(self.value(node, "Fac"), 0.0), 1.0)
             self.shader(_upstream(node.inputs[1]), weight * (1.0 - fac))
@@ -284,6 +288,9 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     if surface is not None and surface.bl_idname == "ShaderNodeHoldout":
         return row_from([], np.zeros(3)), []  # black; the film's alpha is cut by the triangle flag
     reader.shader(surface, 1.0)
+    for name in ("Volume", "Displacement"):
+        if name in out.inputs and out.inputs[name].is_linked:
+            reader.problems.append(f"the {name} output (not rendered)")
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")

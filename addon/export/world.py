@@ -76,6 +76,8 @@ def export_world(world, warnings):
     if tree is None:
         return np.array(world.color[:3], np.float32), None
     out = tree.get_output_node('CYCLES') or tree.get_output_node('ALL')
+    if out is not None and "Volume" in out.inputs and out.inputs["Volume"].is_linked:
+        warnings.append(f"World '{world.name}': the Volume output is not rendered yet (no world fog)")
     node = _upstream(out.inputs["Surface"]) if out is not None else None
     if node is None:
         return BLACK, None

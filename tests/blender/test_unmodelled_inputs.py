@@ -1,0 +1,74 @@
+"""What a material or world holds that Kajiya does not render yet is named
+in one warning, not dropped silently: a bump or normal map into a shader's
+Normal input, the Material Output's Volume and Displacement, the World
+Output's Volume."""
+
+import bscenes
+
+
+def export_warnings(bpy):
+    from addon import export
+    return export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings
+
+
+def scene_with(bpy, link=None):
+    """A plane of a Principled material and what link(node_tree, bsdf,
+    output) adds to it."""
+    scene = bscenes.empty(bpy)
+    bscenes.camera(bpy, scene)
+    bscenes.world(bpy, scene)
+    mat = bpy.data.materials.new("Asset")
+    nt = mat.node_tree
+    if link is not None:
+        link(nt, nt.nodes["Principled BSDF"], nt.nodes["Material Output"])
+    bscenes.plane(bpy, scene, "Plane", 2.0, 0.0, mat)
+    return scene
+
+
+def test_a_normal_map_is_named(bpy_kajiya):
+    bpy = bpy_kajiya
+
+    def link(nt, bsdf, out):
+        nm = nt.nodes.new("ShaderNodeNormalMap")
+        nt.links.new(nm.outputs["Normal"], bsdf.inputs["Normal"])
+    scene_with(bpy, link)
+    w = [m for m in export_warnings(bpy) if "Asset" in m]
+    assert len(w) == 1 and "Normal input of Principled BSDF" in w[0], w
+
+
+def test_a_bump_is_named(bpy_kajiya):
+    bpy = bpy_kajiya
+
+    def link(nt, bsdf, out):
+        bump = nt.nodes.new("ShaderNodeBump")
+        nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    scene_with(bpy, link)
+    assert any("Normal input" in m for m in export_warnings(bpy))
+
+
+def test_volume_and_displacement_outputs_are_named(bpy_kajiya):
+    bpy = bpy_kajiya
+
+    def link(nt, bsdf, out):
+        vol = nt.nodes.new("ShaderNodeVolumePrincipled")
+        nt.links.new(vol.outputs[0], out.inputs["Volume"])
+        disp = nt.nodes.new("ShaderNodeDisplacement")
+        nt.links.new(disp.outputs[0], out.inputs["Displacement"])
+    scene_with(bpy, link)
+    w = " ".join(export_warnings(bpy))
+    assert "the Volume output" in w and "the Displacement output" in w, w
+
+
+def test_world_fog_is_named(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene = scene_with(bpy)
+    nt = scene.world.node_tree
+    vol = nt.nodes.new("ShaderNodeVolumeScatter")
+    nt.links.new(vol.outputs[0], nt.nodes["World Output"].inputs["Volume"])
+    assert any("World" in m and "Volume output" in m for m in export_warnings(bpy))
+
+
+def test_a_plain_material_warns_nothing(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene_with(bpy)
+    assert not [m for m in export_warnings(bpy) if "Asset" in m]
