@@ -33,6 +33,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_WAVE] = "iiisvssssss",
     [SVM_MAGIC] = "ivsvss",
     [SVM_BRICK] = "iivsvvvvssssssss",
+    [SVM_VORONOI] = "iiiisvvssvssssssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -793,6 +794,291 @@ static void brick(vec3 p, float mortar_size, float mortar_smooth, float bias, fl
     }
 }
 
+/* ---- Voronoi (Worley 1996; Blender's cells: one jittered point a unit
+ * cell, hashed from the cell's float coordinates; smooth F1 after Quilez) ---- */
+
+typedef struct {
+    int n;                 /* dimensions */
+    int32_t feature, metric, normalize;
+    float detail, roughness, lacunarity, smoothness, exponent, randomness, max_distance;
+} voronoi_t;
+
+/* PCG hashes of 2-4 integers (Jarzynski and Olano, "Hash Functions for GPU
+ * Rendering", JCGT 2020), in the signed-integer form Blender uses for its
+ * Voronoi cells: wrapping products, an arithmetic shift, 31 bits kept. */
+static inline uint32_t asr16(uint32_t v) { return (v >> 16) | ((v & 0x80000000u) ? 0xFFFF0000u : 0u); }
+
+static void pcg_hash(const int32_t *k, int n, uint32_t *h) {
+    uint32_t v[4] = {0, 0, 0, 0};
+    for (int i = 0; i < n; i++) v[i] = (uint32_t)k[i] * 1664525u + 1013904223u;
+    for (int round = 0; round < 2; round++) {
+        if (round) for (int i = 0; i < n; i++) v[i] ^= asr16(v[i]);
+        if (n == 2) {
+            v[0] += v[1] * 1664525u;
+            v[1] += v[0] * 1664525u;
+        } else if (n == 3) {
+            v[0] += v[1] * v[2];
+            v[1] += v[2] * v[0];
+            v[2] += v[0] * v[1];
+        } else {
+            v[0] += v[1] * v[3];
+            v[1] += v[2] * v[0];
+            v[2] += v[0] * v[1];
+            v[3] += v[1] * v[2];
+        }
+    }
+    for (int i = 0; i < n; i++) h[i] = v[i] & 0x7FFFFFFFu;
+}
+
+static inline int32_t cell_int(float f) { return isfinite(f) && fabsf(f) < 2e9f ? (int32_t)f : 0; }
+
+/* The cell's point offset in [0, 1)^n: the float hash in 1D, PCG of the
+ * integer cell beyond. */
+static void cell_point(const float *k, int n, float *o) {
+    if (n == 1) { o[0] = hash_floats(k, 1); return; }
+    int32_t c[4];
+    uint32_t h[4];
+    for (int i = 0; i < n; i++) c[i] = cell_int(k[i]);
+    pcg_hash(c, n, h);
+    for (int i = 0; i < n; i++) o[i] = (float)(int32_t)h[i] * (1.0f / 2147483648.0f);
+}
+
+/* The cell's colour: in 1D White Noise's colour of the cell; beyond, PCG of
+ * the cell (2D as 3D with z = 0; 4D's first three components). */
+static vec3 cell_color(const float *k, int n) {
+    if (n == 1) {
+        float v;
+        vec3 c;
+        white_noise(1, v3(0, 0, 0), k[0], &v, &c);
+        return c;
+    }
+    float kk[4] = {k[0], k[1], n > 2 ? k[2] : 0.0f, n > 3 ? k[3] : 0.0f}, o[4];
+    cell_point(kk, n == 2 ? 3 : n, o);
+    return v3(o[0], o[1], o[2]);
+}
+
+static float voronoi_metric(const voronoi_t *vp, const float *a, const float *b) {
+    float d[4], acc = 0.0f;
+    for (int i = 0; i < vp->n; i++) d[i] = fabsf(a[i] - b[i]);
+    if (vp->n == 1) return d[0];
+    switch (vp->metric) {
+    case SVM_VORONOI_MANHATTAN:
+        for (int i = 0; i < vp->n; i++) acc += d[i];
+        return acc;
+    case SVM_VORONOI_CHEBYCHEV:
+        for (int i = 0; i < vp->n; i++) acc = fmaxf(acc, d[i]);
+        return acc;
+    case SVM_VORONOI_MINKOWSKI:
+        for (int i = 0; i < vp->n; i++) acc += powf(d[i], vp->exponent);
+        return powf(acc, 1.0f / vp->exponent);
+    default:
+        for (int i = 0; i < vp->n; i++) acc += d[i] * d[i];
+        return sqrtf(acc);
+    }
+}
+
+static float euclid(const float *a, const float *b, int n) {
+    float acc = 0.0f;
+    for (int i = 0; i < n; i++) acc += (a[i] - b[i]) * (a[i] - b[i]);
+    return sqrtf(acc);
+}
+
+/* The t-th cell of the (2r+1)^n around, x varying fastest (the order
+ * matters for ties and for smooth F1's running blend). */
+static void neighbour(int t, int r, int n, float *off) {
+    for (int i = 0; i < n; i++) {
+        off[i] = (float)(t % (2 * r + 1) - r);
+        t /= 2 * r + 1;
+    }
+}
+
+typedef struct { float distance; vec3 color; float position[4]; } voronoi_octave_t;
+
+static inline int ipow(int b, int e) { int r = 1; while (e-- > 0) r *= b; return r; }
+
+static voronoi_octave_t voronoi_fx(const voronoi_t *vp, const float *co) {
+    int n = vp->n;
+    float cell[4], local[4];
+    for (int i = 0; i < n; i++) { cell[i] = floorf(co[i]); local[i] = co[i] - cell[i]; }
+    voronoi_octave_t out = {0};
+    if (vp->feature == SVM_VORONOI_SMOOTH_F1) {
+        float sd = 8.0f, sp[4] = {0}, k[4], off[4], pt[4], h3[4];
+        vec3 sc = v3(0, 0, 0);
+        for (int t = 0, m = ipow(5, n); t < m; t++) {
+            neighbour(t, 2, n, off);
+            for (int i = 0; i < n; i++) k[i] = cell[i] + off[i];
+            cell_point(k, n, h3);
+            for (int i = 0; i < n; i++) pt[i] = off[i] + h3[i] * vp->randomness;
+            float d = voronoi_metric(vp, pt, local);
+            float x = 0.5f + 0.5f * (sd - d) / vp->smoothness;
+            float h = x <= 0.0f ? 0.0f : (x >= 1.0f ? 1.0f : x * x * (3.0f - 2.0f * x));
+            float corr = vp->smoothness * h * (1.0f - h);
+            sd = lerpf(sd, d, h) - corr;
+            corr /= 1.0f + 3.0f * vp->smoothness;
+            vec3 cc = cell_color(k, n);
+            sc = v3(lerpf(sc.x, cc.x, h) - corr, lerpf(sc.y, cc.y, h) - corr, lerpf(sc.z, cc.z, h) - corr);
+            for (int i = 0; i < n; i++) sp[i] = lerpf(sp[i], pt[i], h) - corr;
+        }
+        out.distance = sd;
+        out.color = sc;
+        for (int i = 0; i < n; i++) out.position[i] = cell[i] + sp[i];
+    } else {
+        float d1 = 8.0f, d2 = 8.0f, o1[4] = {0}, o2[4] = {0}, p1[4] = {0}, p2[4] = {0}, k[4], off[4], pt[4], h3[4];
+        for (int t = 0, m = ipow(3, n); t < m; t++) {
+            neighbour(t, 1, n, off);
+            for (int i = 0; i < n; i++) k[i] = cell[i] + off[i];
+            cell_point(k, n, h3);
+            for (int i = 0; i < n; i++) pt[i] = off[i] + h3[i] * vp->randomness;
+            float d = voronoi_metric(vp, pt, local);
+            if (d < d1) {
+                d2 = d1; memcpy(o2, o1, sizeof o1); memcpy(p2, p1, sizeof p1);
+                d1 = d; memcpy(o1, off, sizeof off); memcpy(p1, pt, sizeof pt);
+            } else if (d < d2) {
+                d2 = d; memcpy(o2, off, sizeof off); memcpy(p2, pt, sizeof pt);
+            }
+        }
+        int f2 = vp->feature == SVM_VORONOI_F2;
+        const float *o = f2 ? o2 : o1, *p = f2 ? p2 : p1;
+        out.distance = f2 ? d2 : d1;
+        for (int i = 0; i < n; i++) { k[i] = cell[i] + o[i]; out.position[i] = p[i] + cell[i]; }
+        out.color = cell_color(k, n);
+    }
+    /* Positions live in xyz, or in w for 1D (Blender's voronoi_position). */
+    if (n == 1) { out.position[3] = out.position[0]; out.position[0] = 0.0f; }
+    return out;
+}
+
+static float voronoi_edge(const voronoi_t *vp, const float *co) {
+    int n = vp->n;
+    float cell[4], local[4], k[4], off[4], h3[4];
+    for (int i = 0; i < n; i++) { cell[i] = floorf(co[i]); local[i] = co[i] - cell[i]; }
+    if (n == 1) {
+        float m = hash_floats(cell, 1) * vp->randomness;
+        k[0] = cell[0] - 1.0f;
+        float l = -1.0f + hash_floats(k, 1) * vp->randomness;
+        k[0] = cell[0] + 1.0f;
+        float r = 1.0f + hash_floats(k, 1) * vp->randomness;
+        return fminf(fabsf((m + l) / 2.0f - local[0]), fabsf((m + r) / 2.0f - local[0]));
+    }
+    float closest[4] = {0}, best = 8.0f, v[4];
+    int m = ipow(3, n);
+    for (int t = 0; t < m; t++) {
+        neighbour(t, 1, n, off);
+        for (int i = 0; i < n; i++) k[i] = cell[i] + off[i];
+        cell_point(k, n, h3);
+        float dd = 0.0f;
+        for (int i = 0; i < n; i++) { v[i] = off[i] + h3[i] * vp->randomness - local[i]; dd += v[i] * v[i]; }
+        if (dd < best) { best = dd; memcpy(closest, v, sizeof v); }
+    }
+    best = 8.0f;
+    for (int t = 0; t < m; t++) {
+        neighbour(t, 1, n, off);
+        for (int i = 0; i < n; i++) k[i] = cell[i] + off[i];
+        cell_point(k, n, h3);
+        float perp[4], pp = 0.0f;
+        for (int i = 0; i < n; i++) {
+            v[i] = off[i] + h3[i] * vp->randomness - local[i];
+            perp[i] = v[i] - closest[i];
+            pp += perp[i] * perp[i];
+        }
+        if (pp > 0.0001f) {
+            float inv = 1.0f / sqrtf(pp), e = 0.0f;
+            for (int i = 0; i < n; i++) e += (closest[i] + v[i]) / 2.0f * perp[i] * inv;
+            best = fminf(best, e);
+        }
+    }
+    return best;
+}
+
+static float voronoi_radius(const voronoi_t *vp, const float *co) {
+    int n = vp->n, m = ipow(3, n);
+    float cell[4], local[4], k[4], off[4], h3[4], pt[4], cp[4] = {0}, co_off[4] = {0}, best = 8.0f;
+    for (int i = 0; i < n; i++) { cell[i] = floorf(co[i]); local[i] = co[i] - cell[i]; }
+    for (int t = 0; t < m; t++) {
+        neighbour(t, 1, n, off);
+        for (int i = 0; i < n; i++) k[i] = cell[i] + off[i];
+        cell_point(k, n, h3);
+        for (int i = 0; i < n; i++) pt[i] = off[i] + h3[i] * vp->randomness;
+        float d = euclid(pt, local, n);
+        if (d < best) { best = d; memcpy(cp, pt, sizeof pt); memcpy(co_off, off, sizeof off); }
+    }
+    best = 8.0f;
+    float cc[4] = {0};
+    for (int t = 0; t < m; t++) {
+        neighbour(t, 1, n, off);
+        int zero = 1;
+        for (int i = 0; i < n; i++) zero &= off[i] == 0.0f;
+        if (zero) continue;
+        for (int i = 0; i < n; i++) { off[i] += co_off[i]; k[i] = cell[i] + off[i]; }
+        cell_point(k, n, h3);
+        for (int i = 0; i < n; i++) pt[i] = off[i] + h3[i] * vp->randomness;
+        float d = euclid(cp, pt, n);
+        if (d < best) { best = d; memcpy(cc, pt, sizeof pt); }
+    }
+    return euclid(cc, cp, n) / 2.0f;
+}
+
+/* Octaves of F1, F2 or smooth F1 at lacunarity-scaled coordinates,
+ * weighted by roughness^i, a fractional detail blending the last in. */
+static voronoi_octave_t voronoi_fractal(const voronoi_t *vp, const float *co, float scale_in) {
+    float amp = 1.0f, maxamp = 0.0f, scale = 1.0f, q[4];
+    voronoi_octave_t out = {0};
+    int zero = vp->detail == 0.0f || vp->roughness == 0.0f || vp->lacunarity == 0.0f;
+    for (int i = 0; (float)i <= ceilf(vp->detail); i++) {
+        for (int j = 0; j < vp->n; j++) q[j] = co[j] * scale;
+        voronoi_octave_t o = voronoi_fx(vp, q);
+        if (zero) { maxamp = 1.0f; out = o; break; }
+        if ((float)i <= vp->detail) {
+            maxamp += amp;
+            out.distance += o.distance * amp;
+            out.color = vadd(out.color, vscale(o.color, amp));
+            for (int j = 0; j < 4; j++) out.position[j] = lerpf(out.position[j], o.position[j] / scale, amp);
+            scale *= vp->lacunarity;
+            amp *= vp->roughness;
+        } else {
+            float rmd = vp->detail - floorf(vp->detail);
+            if (rmd != 0.0f) {
+                maxamp = lerpf(maxamp, maxamp + amp, rmd);
+                out.distance = lerpf(out.distance, out.distance + o.distance * amp, rmd);
+                out.color = vadd(vscale(out.color, 1.0f - rmd), vscale(vadd(out.color, vscale(o.color, amp)), rmd));
+                for (int j = 0; j < 4; j++)
+                    out.position[j] = lerpf(out.position[j], lerpf(out.position[j], o.position[j] / scale, amp), rmd);
+            }
+        }
+    }
+    if (vp->normalize) {
+        out.distance /= maxamp * vp->max_distance;
+        out.color = vscale(out.color, 1.0f / maxamp);
+    }
+    for (int j = 0; j < 4; j++) out.position[j] = safe_div(out.position[j], scale_in);
+    return out;
+}
+
+static float voronoi_edge_fractal(const voronoi_t *vp, const float *co) {
+    float amp = 1.0f, maxamp = 0.5f + 0.5f * vp->randomness, scale = 1.0f, dist = 8.0f, q[4];
+    int zero = vp->detail == 0.0f || vp->roughness == 0.0f || vp->lacunarity == 0.0f;
+    for (int i = 0; (float)i <= ceilf(vp->detail); i++) {
+        for (int j = 0; j < vp->n; j++) q[j] = co[j] * scale;
+        float od = voronoi_edge(vp, q);
+        if (zero) { dist = od; break; }
+        if ((float)i <= vp->detail) {
+            maxamp = lerpf(maxamp, (0.5f + 0.5f * vp->randomness) / scale, amp);
+            dist = lerpf(dist, fminf(dist, od / scale), amp);
+            scale *= vp->lacunarity;
+            amp *= vp->roughness;
+        } else {
+            float rmd = vp->detail - floorf(vp->detail);
+            if (rmd != 0.0f) {
+                float la = lerpf(maxamp, (0.5f + 0.5f * vp->randomness) / scale, amp);
+                maxamp = lerpf(maxamp, la, rmd);
+                float ld = lerpf(dist, fminf(dist, od / scale), amp);
+                dist = lerpf(dist, fminf(dist, ld), rmd);
+            }
+        }
+    }
+    return vp->normalize ? dist / maxamp : dist;
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -1023,6 +1309,38 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             store3(r, c[2], vadd(vscale(c1, 1.0f - f), vscale(m, f)));
             r[c[3]] = f;
             c += 16;
+            break;
+        }
+        case SVM_VORONOI: {
+            float scale = r[c[11]];
+            voronoi_t vp = {c[0] >= 1 && c[0] <= 4 ? c[0] : 3, c[1], c[2], c[3],
+                            fminf(fmaxf(r[c[12]], 0.0f), 15.0f), clamp01(r[c[13]]), r[c[14]],
+                            fminf(fmaxf(r[c[15]] / 2.0f, 0.0f), 0.5f), r[c[16]], clamp01(r[c[17]]), 0.0f};
+            if (!(vp.detail == vp.detail)) vp.detail = 0.0f;
+            vec3 v = vscale(load3(r, c[9]), scale);
+            float w = r[c[10]] * scale;
+            float co[4] = {v.x, v.y, v.z, w};
+            if (vp.n == 1) co[0] = w;
+            float dist = 0.0f, radius = 0.0f, pos[4] = {0};
+            vec3 col = v3(0, 0, 0);
+            if (vp.feature == SVM_VORONOI_DISTANCE_TO_EDGE) {
+                dist = voronoi_edge_fractal(&vp, co);
+            } else if (vp.feature == SVM_VORONOI_N_SPHERE_RADIUS) {
+                radius = voronoi_radius(&vp, co);
+            } else {
+                float e = 0.5f + 0.5f * vp.randomness, zero[4] = {0}, half[4] = {e, e, e, e};
+                vp.max_distance = voronoi_metric(&vp, zero, half) * (vp.feature == SVM_VORONOI_F2 ? 2.0f : 1.0f);
+                voronoi_octave_t o = voronoi_fractal(&vp, co, scale);
+                dist = o.distance;
+                col = o.color;
+                memcpy(pos, o.position, sizeof pos);
+            }
+            r[c[4]] = dist;
+            store3(r, c[5], col);
+            store3(r, c[6], v3(pos[0], pos[1], pos[2]));
+            r[c[7]] = pos[3];
+            r[c[8]] = radius;
+            c += 18;
             break;
         }
         default: /* SVM_END; validation admits no other word here */

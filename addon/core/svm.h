@@ -57,8 +57,16 @@ enum {
     SVM_BRICK,          /* offset_frequency, squash_frequency, dst3, dst_fac, vector3, color1_3, color2_3,
                            mortar3, scale, mortar_size, mortar_smooth, bias, brick_width, row_height,
                            offset, squash */
+    SVM_VORONOI,        /* dimensions, feature, metric, normalize, dst_distance, dst3 colour,
+                           dst3 position, dst_w, dst_radius, vector3, w, scale, detail, roughness,
+                           lacunarity, smoothness, exponent, randomness */
     SVM_OP_COUNT
 };
+
+/* Voronoi Texture's features and metrics, in shader_graph's orders. */
+enum { SVM_VORONOI_F1 = 0, SVM_VORONOI_F2, SVM_VORONOI_SMOOTH_F1, SVM_VORONOI_DISTANCE_TO_EDGE,
+       SVM_VORONOI_N_SPHERE_RADIUS };
+enum { SVM_VORONOI_EUCLIDEAN = 0, SVM_VORONOI_MANHATTAN, SVM_VORONOI_CHEBYCHEV, SVM_VORONOI_MINKOWSKI };
 
 /* Noise Texture's types, in shader_graph.NOISE_TYPES's order. */
 enum { SVM_NOISE_FBM = 0, SVM_NOISE_MULTIFRACTAL, SVM_NOISE_HYBRID_MULTIFRACTAL, SVM_NOISE_RIDGED_MULTIFRACTAL,

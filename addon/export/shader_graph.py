@@ -28,7 +28,9 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK) = range(28)
+ TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI) = range(29)
+VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
+VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
 COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
@@ -939,6 +941,17 @@ class Compiler:
         self.p.emit(BRICK, int(node.offset_frequency), int(node.squash_frequency), rc, rf, v, *args,
                     const(float(node.offset)), const(float(node.squash)))
         return {"Color": rc, "Fac": rf}
+
+    def node_ShaderNodeTexVoronoi(self, node, inp):
+        dims = {'1D': 1, '2D': 2, '3D': 3, '4D': 4}[node.voronoi_dimensions]
+        v = self._texture_vector(node, inp) if dims > 1 else const((0.0, 0.0, 0.0))
+        w = inp("W") if dims in (1, 4) else const(0.0)
+        args = [inp(n) for n in ("Scale", "Detail", "Roughness", "Lacunarity", "Smoothness", "Exponent",
+                                 "Randomness")]
+        rd, rc, rp, rw, rr = self.p.temp(1), self.p.temp(3), self.p.temp(3), self.p.temp(1), self.p.temp(1)
+        self.p.emit(VORONOI, dims, VORONOI_FEATURES.index(node.feature), VORONOI_METRICS.index(node.distance),
+                    int(node.normalize), rd, rc, rp, rw, rr, v, w, *args)
+        return {"Distance": rd, "Color": rc, "Position": rp, "W": rw, "Radius": rr}
 
     def node_ShaderNodeTexGradient(self, node, inp):
         v = self._texture_vector(node, inp)

@@ -571,6 +571,50 @@ def test_brick_texture_matches_blender(bpy_kajiya, tmp_path, setting, output):
     check_node(bpy_kajiya, tmp_path, build, tag=f"{setting}{output}")
 
 
+VORONOI_CASES = ([("3D", f, "EUCLIDEAN", 0.0, False) for f in ('F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE',
+                                                                  'N_SPHERE_RADIUS')]
+                 + [("3D", "F1", m, 0.0, False) for m in ('MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI')]
+                 + [(d, "F1", "EUCLIDEAN", 0.0, False) for d in ('1D', '2D', '4D')]
+                 + [(d, "SMOOTH_F1", "EUCLIDEAN", 0.0, False) for d in ('1D', '2D', '4D')]
+                 + [(d, "DISTANCE_TO_EDGE", "EUCLIDEAN", 0.0, False) for d in ('1D', '2D', '4D')]
+                 + [(d, "N_SPHERE_RADIUS", "EUCLIDEAN", 0.0, False) for d in ('1D', '2D')]
+                 + [("3D", "F1", "EUCLIDEAN", 2.5, True), ("2D", "F2", "MANHATTAN", 1.5, True),
+                    ("3D", "SMOOTH_F1", "EUCLIDEAN", 1.5, False), ("2D", "DISTANCE_TO_EDGE", "EUCLIDEAN", 2.5, True)])
+
+
+@pytest.mark.parametrize("dims,feature,metric,detail,normalize", VORONOI_CASES)
+@pytest.mark.parametrize("output", ["Distance", "Color", "Position", "W", "Radius"])
+def test_voronoi_texture_matches_blender(bpy_kajiya, tmp_path, dims, feature, metric, detail, normalize, output):
+    """Every feature and metric, 1D-4D, fractal detail: Blender's hash of the cells."""
+    valid = {"DISTANCE_TO_EDGE": ("Distance",), "N_SPHERE_RADIUS": ("Radius",)}.get(
+        feature, ("Distance", "Color", "Position", "W"))
+    if output not in valid or (output == "W" and dims not in ("1D", "4D")):
+        pytest.skip("not an output of this feature")
+
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeTexVoronoi")
+        n.voronoi_dimensions, n.feature, n.distance, n.normalize = dims, feature, metric, normalize
+        v = _uv_vector(nt, (1.0, 1.0, 1.0), (-0.5, -0.3, 0.2))
+        if dims != '1D':
+            nt.links.new(v, _in(n, "Vector"))
+        if dims in ('1D', '4D'):
+            x, _ = _xy(nt, v)
+            nt.links.new(x, _in(n, "W"))
+        for name, value in (("Scale", 2.5), ("Detail", detail), ("Roughness", 0.6), ("Lacunarity", 2.2),
+                            ("Smoothness", 0.7), ("Exponent", 1.5), ("Randomness", 0.85)):
+            _in(n, name).default_value = value
+        out = _out(n, output)
+        if output in ("Position", "W"):  # into (0, 1)-ish and positive
+            mr = nt.nodes.new("ShaderNodeVectorMath")
+            mr.operation = 'MULTIPLY_ADD'
+            nt.links.new(out, mr.inputs[0])
+            mr.inputs[1].default_value = (0.2, 0.2, 0.2)
+            mr.inputs[2].default_value = (1.0, 1.0, 1.0)
+            return mr.outputs[0]
+        return out
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{feature}{metric}{detail}{output}")
+
+
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
                                   'RADIAL'])
 def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
@@ -723,17 +767,20 @@ def test_unsupported_node_warns_once_naming_it(bpy_kajiya):
     default = []
 
     def build(nt):
-        voronoi = nt.nodes.new("ShaderNodeTexVoronoi")
-        default.extend(voronoi.outputs["Color"].default_value[:3])
+        gabor = nt.nodes.new("ShaderNodeTexGabor")
+        default.extend([gabor.outputs[0].default_value] * 3)
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
-        nt.links.new(voronoi.outputs["Color"], d.inputs["Color"])
+        nt.links.new(gabor.outputs[0], d.inputs["Color"])
         return d
-    mat = bscenes.node_material(bpy, build, "Cells")
+    mat = bscenes.node_material(bpy, build, "Gabor")
     row, problems, program = shader_graph.compile_material(mat, K.LOBE_PHONG, materials.TextureRegistry())
-    assert len(problems) == 1 and "Voronoi Texture" in problems[0], problems
+    assert len(problems) == 1 and "Gabor Texture" in problems[0], problems
     assert program.words is None
-    # The output socket's default value.
-    np.testing.assert_allclose(row[5:8], default, atol=1e-6)
+    # The output socket's default value (a black lobe is dropped from the row).
+    if any(default):
+        np.testing.assert_allclose(row[5:8], default, atol=1e-6)
+    else:
+        assert row[3] == 0
 
 
 @pytest.mark.parametrize("shape", ["deep", "wide"])
