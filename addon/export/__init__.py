@@ -63,6 +63,11 @@ class ExportedScene:
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
 
+# Object types Kajiya does not render yet, and what the warning calls them.
+_UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curves hair (not rendered)",
+                     'POINTCLOUD': "a point cloud (not rendered)"}
+
+
 def export_scene(engine, depsgraph, width, height, instancing=True):
     """Everything, read afresh. instancing=False flattens every instance
     (the reference the tests compare instancing against)."""
@@ -190,12 +195,17 @@ class ExportCache:
         instances, pieces, memo = {}, [], {}
         lights_stale = self.lights is None or changed.lights
         light_instances = []
+        unmodelled = {}  # object name -> what of it is not rendered: one warning each
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type not in mesh.GEOMETRY_TYPES:
                 if obj.type == 'LIGHT' and lights_stale:
                     light_instances.append(lights.light_instance(inst))
+                elif obj.type in _UNRENDERED_TYPES:
+                    unmodelled.setdefault(obj.name, [_UNRENDERED_TYPES[obj.type]])
                 continue
+            if obj.name not in unmodelled:
+                unmodelled[obj.name] = mesh.unmodelled(obj)
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
@@ -234,6 +244,11 @@ class ExportCache:
         self.local = {k: v for k, v in self.local.items() if k in used}
         self.local_names = {k: v for k, v in self.local_names.items() if k in used}
         problems.warn(warnings)
+        for name, what in unmodelled.items():
+            if what:
+                warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
+        if scene.render.use_motion_blur:
+            warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
         geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent

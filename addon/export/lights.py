@@ -94,7 +94,7 @@ def light_instance(inst):
     depsgraph.object_instances, copied: the instance is only valid while the
     walk is on it. Its ray visibility is its object's within its instancer's."""
     hidden = _LIGHT_RAYS & ~mesh.instance_flags(inst, None)
-    return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden
+    return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, mesh.light_linked(inst.object)
 
 
 def export_lights(instances, warnings):
@@ -102,7 +102,13 @@ def export_lights(instances, warnings):
     by the one walk of depsgraph.object_instances the geometry makes."""
     COUNTS["lights",] += 1
     rows = []
-    for data, matrix, name, hidden in instances:
+    for data, matrix, name, hidden, linked in instances:
+        if data.type == 'AREA' and getattr(getattr(data, "cycles", None), "is_portal", False):
+            # A portal only guides Cycles' sampling of the world; it emits nothing.
+            warnings.append(f"Light '{name}': a Cycles light portal, skipped (the world is sampled without it)")
+            continue
+        if linked:
+            warnings.append(f"Light '{name}': light linking is not modelled yet (it lights every object)")
         row = light_row(data, matrix, warnings, name)
         if row is None:
             continue

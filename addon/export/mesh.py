@@ -162,6 +162,27 @@ def _geometry_key(obj):
     return (obj.type, obj.original.session_uid, data_uid)
 
 
+def light_linked(obj):
+    """Whether the object's light linking (Object > Shading > Light Linking)
+    names a receiver or blocker collection."""
+    ll = getattr(obj, "light_linking", None)
+    return ll is not None and (ll.receiver_collection is not None or ll.blocker_collection is not None)
+
+
+def unmodelled(obj):
+    """What of an object Kajiya does not render yet, as phrases for the
+    export's warning (empty: nothing)."""
+    out = []
+    if getattr(obj, "is_shadow_catcher", False):
+        out.append("shadow catcher (rendered as an ordinary object)")
+    if light_linked(obj):
+        out.append("light linking (its light reaches every object)")
+    for ps in getattr(obj, "particle_systems", ()):
+        if ps.settings.type == 'HAIR' and ps.settings.render_type == 'PATH':
+            out.append(f"hair of particle system '{ps.name}' (not rendered)")
+    return out
+
+
 def slot_materials(obj, override=None):
     """The material of each of the object's slots, then the one for faces
     past them (None: the default surface). A view layer's Material Override

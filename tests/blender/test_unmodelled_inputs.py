@@ -72,3 +72,53 @@ def test_a_plain_material_warns_nothing(bpy_kajiya):
     bpy = bpy_kajiya
     scene_with(bpy)
     assert not [m for m in export_warnings(bpy) if "Asset" in m]
+
+
+# ---- objects and lights: issue 21's list, named until each is modelled ----
+
+def test_shadow_catcher_light_linking_and_hair_are_named(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene = scene_with(bpy)
+    plane = scene.objects["Plane"]
+    plane.is_shadow_catcher = True
+    plane.light_linking.receiver_collection = scene.collection
+    hair = plane.modifiers.new("Hair", 'PARTICLE_SYSTEM').particle_system
+    hair.settings.type = 'HAIR'
+    w = [m for m in export_warnings(bpy) if "'Plane'" in m]
+    assert len(w) == 1, w
+    assert "shadow catcher" in w[0] and "light linking" in w[0] and "hair" in w[0], w
+
+
+def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene = scene_with(bpy)
+    for kind, name in (('VOLUME', "Fog"), ('CURVES', "Fur")):
+        data = bpy.data.volumes.new(name) if kind == 'VOLUME' else bpy.data.hair_curves.new(name)
+        scene.collection.objects.link(bpy.data.objects.new(name, data))
+    scene.render.use_motion_blur = True
+    w = " ".join(export_warnings(bpy))
+    assert "'Fog'" in w and "Volume object" in w and "'Fur'" in w and "Curves hair" in w, w
+    assert "Motion blur" in w, w
+
+
+def test_a_light_portal_is_skipped_and_named(bpy_kajiya):
+    """A portal guides Cycles' sampling of the world and emits nothing: as a
+    real area light it lit the scene 39% too bright."""
+    bpy = bpy_kajiya
+    scene = scene_with(bpy)
+    light = bpy.data.lights.new("Window", 'AREA')
+    light.cycles.is_portal = True
+    scene.collection.objects.link(bpy.data.objects.new("Window", light))
+    from addon import export
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8)
+    assert len(ex.lights) == 0
+    assert any("'Window'" in m and "portal" in m for m in ex.warnings), ex.warnings
+
+
+def test_a_linked_light_is_named(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene = scene_with(bpy)
+    light = bpy.data.objects.new("Key", bpy.data.lights.new("Key", 'POINT'))
+    scene.collection.objects.link(light)
+    light.light_linking.receiver_collection = scene.collection
+    assert any("'Key'" in m and "light linking" in m for m in export_warnings(bpy))
