@@ -200,6 +200,8 @@ class _Reader:
         roughness = self.value(node, "Roughness")
         ior = self.value(node, "IOR")
         transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
+        if "Alpha" in node.inputs and (node.inputs["Alpha"].is_linked or node.inputs["Alpha"].default_value < 1.0):
+            self.problems.append("Principled alpha (rendered opaque)")
         for name in ("Subsurface Weight", "Coat Weight", "Sheen Weight"):
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {name.split()[0].lower()}")

@@ -122,3 +122,19 @@ def test_a_linked_light_is_named(bpy_kajiya):
     scene.collection.objects.link(light)
     light.light_linking.receiver_collection = scene.collection
     assert any("'Key'" in m and "light linking" in m for m in export_warnings(bpy))
+
+
+def test_principled_alpha_is_named(bpy_kajiya):
+    """A leaf card's alpha cut-out, linked or a value below 1."""
+    bpy = bpy_kajiya
+
+    def link(nt, bsdf, out):
+        bsdf.inputs["Alpha"].default_value = 0.5
+    scene_with(bpy, link)
+    assert any("Principled alpha" in m for m in export_warnings(bpy))
+
+    def link_image(nt, bsdf, out):
+        tex = nt.nodes.new("ShaderNodeTexImage")
+        nt.links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
+    scene_with(bpy, link_image)
+    assert any("Principled alpha" in m for m in export_warnings(bpy))
