@@ -1,6 +1,9 @@
 /* Materials and their BSDFs (thesis, chapter 2.5-2.6 and 4.4), evaluated in
- * the local shading frame: +z is the shading normal on the side the ray came
- * from, so wo.z > 0; transmitted directions have wi.z < 0.
+ * the local shading frame: +z is the shading normal on the geometric side the
+ * ray came from; transmitted directions have wi.z < 0. For a material with
+ * a glossy, mirror or glass lobe it is the valid-reflection normal, so
+ * wo.z > 0; a Lambert-only one keeps the interpolated normal, under which
+ * wo may lie at a smooth silhouette (the Lambert lobe does not depend on it).
  *
  * A material is a weighted sum of up to MAX_LOBES lobes (Blender's Mix and
  * Add shaders), each lobe's weight folded into its colour. */
