@@ -133,7 +133,7 @@ def test_smooth_glass_sphere_in_a_white_furnace_makes_no_energy():
     """The same sphere of IOR 1.5 glass, shaded about Cycles' valid-reflection
     normal: a delta lobe has weight 1 per event and directions on the wrong
     geometric side are lost, so no ring can rise above the world. (Its rim
-    against Cycles' is tests/blender/test_defects_cycles.py's.)"""
+    against Cycles' is tests/blender/test_defects_vs_cycles.py's.)"""
     scene, _ = _furnace(material([(_core.LOBE_DIELECTRIC, (1, 1, 1), 0, 1.5)]), 80, 32, 64)
     mean, var = render_with_noise(scene, 80, 32)
     z = sidak_z(0.01, 8)
