@@ -5,8 +5,8 @@
  * throughput, as the traversal's coherent camera rays are); "dep": one
  * chain (limited by latency). Two cores of their own would give 2.0 for
  * both; two vCPUs that share a physical core, or a host that slows a core
- * when both run, would give less, and most for "ilp" (this VM: 1.72-1.88
- * and 1.80-1.96). Not part of the build:
+ * when both run, would give less, and most for "ilp" (docs/benchmarks.md
+ * gives this machine's figures). Not part of the build:
  *
  *     cc -O2 -pthread tools/bench/cpu_ceiling.c -o /tmp/cpu_ceiling && /tmp/cpu_ceiling
  */
