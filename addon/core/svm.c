@@ -34,6 +34,8 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_MAGIC] = "ivsvss",
     [SVM_BRICK] = "iivsvvvvssssssss",
     [SVM_VORONOI] = "iiiisvvssvssssssss",
+    [SVM_CURVES] = "ivsvsst",
+    [SVM_FLOAT_CURVE] = "issssst",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1079,11 +1081,32 @@ static float voronoi_edge_fractal(const voronoi_t *vp, const float *co) {
     return vp->normalize ? dist / maxamp : dist;
 }
 
+static inline float bits_float(int32_t w) { float f; memcpy(&f, &w, sizeof f); return f; }
+
+/* One column of a curve table over [0, 1], linearly interpolated; outside
+ * it clamped, or continued along the end segments' slopes (Cycles'
+ * float_ramp_lookup with extrapolation). */
+static float table_lookup(const int32_t *table, int col, float f, int extrapolate) {
+    const int n = SVM_RAMP_SIZE;
+    if (extrapolate && (f < 0.0f || f > 1.0f)) {
+        float t0 = bits_float(table[4 * (f < 0.0f ? 0 : n - 1) + col]);
+        float t1 = bits_float(table[4 * (f < 0.0f ? 1 : n - 2) + col]);
+        return t0 + (t0 - t1) * (f < 0.0f ? -f : f - 1.0f) * (float)(n - 1);
+    }
+    f = clamp01(f);
+    if (!(f == f)) f = 0.0f;
+    f *= (float)(n - 1);
+    int i = (int)f;
+    if (i > n - 1) i = n - 1;
+    float t = f - (float)i, a = bits_float(table[4 * i + col]);
+    if (t > 0.0f) a = (1.0f - t) * a + t * bits_float(table[4 * (i + 1) + col]);
+    return a;
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
 static inline void store3(float *r, int32_t i, vec3 v) { r[i] = v.x; r[i + 1] = v.y; r[i + 2] = v.z; }
-static inline float bits_float(int32_t w) { float f; memcpy(&f, &w, sizeof f); return f; }
 
 void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
              svm_result_t *out) {
@@ -1341,6 +1364,27 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             r[c[7]] = pos[3];
             r[c[8]] = radius;
             c += 18;
+            break;
+        }
+        case SVM_CURVES: {
+            const int32_t *table = c + 6;
+            float fac = r[c[2]], lo = r[c[4]], range = r[c[5]];
+            vec3 col = load3(r, c[3]);
+            float ch[3] = {col.x, col.y, col.z};
+            for (int k = 0; k < 3; k++) {
+                float v = table_lookup(table, k, (ch[k] - lo) / range, c[0]);
+                ch[k] = (1.0f - fac) * ch[k] + fac * v;
+            }
+            store3(r, c[1], v3(ch[0], ch[1], ch[2]));
+            c += 6 + 4 * SVM_RAMP_SIZE;
+            break;
+        }
+        case SVM_FLOAT_CURVE: {
+            const int32_t *table = c + 6;
+            float fac = r[c[2]], x = r[c[3]];
+            float v = table_lookup(table, 0, (x - r[c[4]]) / r[c[5]], c[0]);
+            r[c[1]] = (1.0f - fac) * x + fac * v;
+            c += 6 + 4 * SVM_RAMP_SIZE;
             break;
         }
         default: /* SVM_END; validation admits no other word here */

@@ -60,6 +60,9 @@ enum {
     SVM_VORONOI,        /* dimensions, feature, metric, normalize, dst_distance, dst3 colour,
                            dst3 position, dst_w, dst_radius, vector3, w, scale, detail, roughness,
                            lacunarity, smoothness, exponent, randomness */
+    SVM_CURVES,         /* extrapolate, dst3, fac, color3, min_x, range_x, table: RGB and Vector
+                           Curves, each channel through its column of Blender's curve table */
+    SVM_FLOAT_CURVE,    /* extrapolate, dst, fac, value, min_x, range_x, table (first column) */
     SVM_OP_COUNT
 };
 

@@ -28,7 +28,7 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI) = range(29)
+ TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI, CURVES, FLOAT_CURVE) = range(31)
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -403,6 +403,40 @@ def _white_noise(dims, p, w):
     if dims == 4:
         return v, (v, _hash_floats([k[2], k[0], k[3], k[1]]), _hash_floats([k[3], k[2], k[1], k[0]]))
     return v, (v, _hash_floats(k + [1.0]), _hash_floats(k + [2.0]))
+
+
+def _curve_table(mapping, channels, combined):
+    """Blender's curve mapping sampled as Cycles samples it
+    (intern/cycles/blender/util.h, curvemapping_color_to_array): over the x
+    range of the curves' end points, each channel through the combined
+    curve first for RGB Curves. Returns (min_x, range_x, rows of 4)."""
+    if hasattr(mapping, "initialize"):
+        mapping.initialize()
+    mapping.update()
+    curves = list(mapping.curves)
+    used = curves[:channels + (1 if combined else 0)]
+    lo = min(c.points[0].location[0] for c in used)
+    hi = max(c.points[-1].location[0] for c in used)
+    rng = hi - lo
+    rows = []
+    for i in range(RAMP_SIZE):
+        t = _f32(lo + i / (RAMP_SIZE - 1) * rng)
+        x = mapping.evaluate(curves[3], t) if combined else t
+        vals = [mapping.evaluate(curves[k], x) for k in range(channels)]
+        rows.append(tuple(vals + [0.0] * (4 - channels)))
+    return lo, rng, rows
+
+
+def _table_lookup(rows, col, f, extrapolate):
+    n = RAMP_SIZE
+    if extrapolate and (f < 0 or f > 1):
+        t0, t1 = (rows[0][col], rows[1][col]) if f < 0 else (rows[n - 1][col], rows[n - 2][col])
+        return t0 + (t0 - t1) * (-f if f < 0 else f - 1) * (n - 1)
+    f = min(max(f, 0.0), 1.0) * (n - 1)
+    i = min(int(f), n - 1)
+    t = f - i
+    a = rows[i][col]
+    return (1 - t) * a + t * rows[i + 1][col] if t > 0 else a
 
 
 def _ramp_lookup(table, f, constant):
@@ -952,6 +986,33 @@ class Compiler:
         self.p.emit(VORONOI, dims, VORONOI_FEATURES.index(node.feature), VORONOI_METRICS.index(node.distance),
                     int(node.normalize), rd, rc, rp, rw, rr, v, w, *args)
         return {"Distance": rd, "Color": rc, "Position": rp, "W": rw, "Radius": rr}
+
+    def _curves(self, node, fac, v, channels, combined, out):
+        lo, rng, rows = _curve_table(node.mapping, channels, combined)
+        extrapolate = node.mapping.extend == 'EXTRAPOLATED'
+        if channels == 1:
+            if fac.is_const and v.is_const:
+                y = _table_lookup(rows, 0, _safe_div(v.const - lo, rng), extrapolate)
+                return {out: const((1 - fac.const) * v.const + fac.const * y)}
+            r = self.p.temp(1)
+            self.p.emit(FLOAT_CURVE, int(extrapolate), r, fac, v, const(lo), const(rng),
+                        *[(x,) for row in rows for x in row])
+            return {out: r}
+        if fac.is_const and v.is_const:
+            ys = [_table_lookup(rows, k, _safe_div(v.const[k] - lo, rng), extrapolate) for k in range(3)]
+            return {out: const(tuple((1 - fac.const) * x + fac.const * y for x, y in zip(v.const, ys)))}
+        r = self.p.temp(3)
+        self.p.emit(CURVES, int(extrapolate), r, fac, v, const(lo), const(rng), *[(x,) for row in rows for x in row])
+        return {out: r}
+
+    def node_ShaderNodeRGBCurve(self, node, inp):
+        return self._curves(node, inp("Fac"), inp("Color"), 3, True, "Color")
+
+    def node_ShaderNodeVectorCurve(self, node, inp):
+        return self._curves(node, inp("Fac"), inp("Vector"), 3, False, "Vector")
+
+    def node_ShaderNodeFloatCurve(self, node, inp):
+        return self._curves(node, inp("Factor"), inp("Value"), 1, False, "Value")
 
     def node_ShaderNodeTexGradient(self, node, inp):
         v = self._texture_vector(node, inp)

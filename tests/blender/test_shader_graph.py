@@ -615,6 +615,32 @@ def test_voronoi_texture_matches_blender(bpy_kajiya, tmp_path, dims, feature, me
     check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{feature}{metric}{detail}{output}")
 
 
+@pytest.mark.parametrize("node", ["RGBCurve", "VectorCurve", "FloatCurve"])
+@pytest.mark.parametrize("extend", ["EXTRAPOLATED", "HORIZONTAL"])
+def test_curves_match_blender(bpy_kajiya, tmp_path, node, extend):
+    """Curves bent off the diagonal, inputs beyond the curves' x range on
+    both sides (the extension), a factor below 1."""
+    def build(nt):
+        n = nt.nodes.new("ShaderNode" + node)
+        m = n.mapping
+        m.extend = extend
+        for k, c in enumerate(m.curves):
+            p = c.points.new(0.3 + 0.1 * k, 0.7 - 0.15 * k)
+            p.handle_type = 'AUTO'
+            c.points[0].location = (0.1 * k, 0.2)
+        m.update()
+        v = _uv_vector(nt, (1.4, 1.3, 1.0), (-0.2, -0.15, 0.4))
+        if node == "FloatCurve":
+            x, _ = _xy(nt, v)
+            nt.links.new(x, _in(n, "Value"))
+            _in(n, "Factor").default_value = 0.85
+        else:
+            nt.links.new(v, n.inputs[1])
+            n.inputs["Fac"].default_value = 0.85
+        return n.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{node}{extend}")
+
+
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
                                   'RADIAL'])
 def test_gradient_matches_blender(bpy_kajiya, tmp_path, kind):
