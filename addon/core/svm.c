@@ -36,6 +36,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_VORONOI] = "iiiisvvssvssssssss",
     [SVM_CURVES] = "ivsvsst",
     [SVM_FLOAT_CURVE] = "issssst",
+    [SVM_VECTOR_ROTATE] = "iivvvvsv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1103,6 +1104,22 @@ static float table_lookup(const int32_t *table, int col, float f, int extrapolat
     return a;
 }
 
+/* Vector Rotate: about the centre, by an Euler rotation (transposed to
+ * invert) or by an angle about an axis (Rodrigues' formula; a zero axis
+ * leaves the vector as it is). */
+static vec3 vector_rotate(int32_t type, int invert, vec3 v, vec3 center, vec3 axis, float angle, vec3 euler) {
+    vec3 p = vsub(v, center);
+    if (type == 4) return vadd(euler_rotate(euler, p, invert), center);
+    if (type >= 1 && type <= 3) axis = v3(type == 1, type == 2, type == 3);
+    float len = vlen(axis);
+    if (!(len > 0.0f)) return v;
+    axis = vscale(axis, 1.0f / len);
+    if (invert) angle = -angle;
+    float c = cosf(angle), s = sinf(angle);
+    vec3 r = vadd(vadd(vscale(p, c), vscale(vcross(axis, p), s)), vscale(axis, vdot(axis, p) * (1.0f - c)));
+    return vadd(r, center);
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -1387,6 +1404,11 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             c += 6 + 4 * SVM_RAMP_SIZE;
             break;
         }
+        case SVM_VECTOR_ROTATE:
+            store3(r, c[2], vector_rotate(c[0], c[1], load3(r, c[3]), load3(r, c[4]), load3(r, c[5]), r[c[6]],
+                                          load3(r, c[7])));
+            c += 8;
+            break;
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }

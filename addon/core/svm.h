@@ -63,6 +63,8 @@ enum {
     SVM_CURVES,         /* extrapolate, dst3, fac, color3, min_x, range_x, table: RGB and Vector
                            Curves, each channel through its column of Blender's curve table */
     SVM_FLOAT_CURVE,    /* extrapolate, dst, fac, value, min_x, range_x, table (first column) */
+    SVM_VECTOR_ROTATE,  /* type (0 axis-angle, 1-3 X/Y/Z, 4 Euler), invert, dst3, vector3, center3,
+                           axis3, angle, rotation3 */
     SVM_OP_COUNT
 };
 

@@ -28,7 +28,8 @@ from .nodes import node_tree as _node_tree
 # Opcodes and input sources: svm.h's enums.
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
- TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI, CURVES, FLOAT_CURVE) = range(31)
+ TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI, CURVES, FLOAT_CURVE,
+ VECTOR_ROTATE) = range(32)
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -1013,6 +1014,29 @@ class Compiler:
 
     def node_ShaderNodeFloatCurve(self, node, inp):
         return self._curves(node, inp("Factor"), inp("Value"), 1, False, "Value")
+
+    def node_ShaderNodeVectorRotate(self, node, inp):
+        kind = ['AXIS_ANGLE', 'X_AXIS', 'Y_AXIS', 'Z_AXIS', 'EULER_XYZ'].index(node.rotation_type)
+        args = [inp("Vector"), inp("Center"), inp("Axis"), inp("Angle"), inp("Rotation")]
+        if all(a.is_const for a in args):
+            v, c, ax, ang, rot = [a.const for a in args]
+            p = tuple(x - y for x, y in zip(v, c))
+            if kind == 4:
+                out = _euler(rot, p, node.invert)
+            else:
+                ax = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)][kind - 1] if kind else ax
+                n = math.sqrt(_dot(ax, ax))
+                if not n > 0:
+                    return {"Vector": const(v)}
+                ax = tuple(x / n for x in ax)
+                ang = -ang if node.invert else ang
+                cr = _vector_math('CROSS_PRODUCT', ax, p, p, 0.0)[0]
+                k = _dot(ax, p) * (1 - math.cos(ang))
+                out = tuple(x * math.cos(ang) + y * math.sin(ang) + a * k for x, y, a in zip(p, cr, ax))
+            return {"Vector": const(tuple(x + y for x, y in zip(out, c)))}
+        r = self.p.temp(3)
+        self.p.emit(VECTOR_ROTATE, kind, int(node.invert), r, *args)
+        return {"Vector": r}
 
     def node_ShaderNodeTexGradient(self, node, inp):
         v = self._texture_vector(node, inp)

@@ -615,6 +615,63 @@ def test_voronoi_texture_matches_blender(bpy_kajiya, tmp_path, dims, feature, me
     check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{feature}{metric}{detail}{output}")
 
 
+@pytest.mark.parametrize("kind", ['AXIS_ANGLE', 'X_AXIS', 'Y_AXIS', 'Z_AXIS', 'EULER_XYZ'])
+@pytest.mark.parametrize("invert", [False, True])
+def test_vector_rotate_matches_blender(bpy_kajiya, tmp_path, kind, invert):
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeVectorRotate")
+        n.rotation_type, n.invert = kind, invert
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.4)), _in(n, "Vector"))
+        _in(n, "Center").default_value = (0.3, -0.2, 0.1)
+        if kind == 'AXIS_ANGLE':
+            _in(n, "Axis").default_value = (0.3, -0.5, 0.8)
+        if kind == 'EULER_XYZ':
+            _in(n, "Rotation").default_value = (0.4, -0.7, 1.1)
+        else:
+            _in(n, "Angle").default_value = 0.9
+        add = nt.nodes.new("ShaderNodeVectorMath")
+        add.inputs[1].default_value = (1.5, 1.5, 1.5)
+        nt.links.new(n.outputs[0], add.inputs[0])
+        return add.outputs["Vector"]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{kind}{invert}")
+
+
+@pytest.mark.parametrize("kind", ['AXIS_ANGLE', 'X_AXIS', 'EULER_XYZ'])
+@pytest.mark.parametrize("invert", [False, True])
+def test_vector_rotate_folds_as_the_program_runs(bpy_kajiya, kind, invert):
+    """Constant inputs fold in Python to the value the core computes for the
+    same inputs arriving at run time (0 x UV added to defeat the folding)."""
+    bpy = bpy_kajiya
+
+    def build(varying):
+        def b(nt):
+            n = nt.nodes.new("ShaderNodeVectorRotate")
+            n.rotation_type, n.invert = kind, invert
+            vec = nt.nodes.new("ShaderNodeVectorMath")
+            vec.operation = 'MULTIPLY_ADD'
+            vec.inputs[1].default_value = (0.0, 0.0, 0.0)
+            vec.inputs[2].default_value = (0.7, 0.2, 0.4)
+            if varying:
+                nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], vec.inputs[0])
+            nt.links.new(vec.outputs[0], _in(n, "Vector"))
+            _in(n, "Center").default_value = (0.3, -0.2, 0.1)
+            _in(n, "Axis").default_value = (0.3, -0.5, 0.8)
+            _in(n, "Rotation").default_value = (0.4, -0.7, 1.1)
+            _in(n, "Angle").default_value = 0.9
+            # Into (0, 1): the row holds reflectances, clipped there.
+            add = nt.nodes.new("ShaderNodeVectorMath")
+            add.operation = 'MULTIPLY_ADD'
+            add.inputs[1].default_value = add.inputs[2].default_value = (0.5, 0.5, 0.5)
+            nt.links.new(n.outputs[0], add.inputs[0])
+            return add.outputs["Vector"]
+        return b
+    row, folded = _program(bpy, build(False))
+    assert folded.words is None
+    _, program = _program(bpy, build(True))
+    got = _run(program.words, np.zeros((RES * RES, 18), np.float32))[0, 0]
+    np.testing.assert_allclose(got, row[5:8], rtol=2e-6, atol=2e-6)
+
+
 @pytest.mark.parametrize("node", ["RGBCurve", "VectorCurve", "FloatCurve"])
 @pytest.mark.parametrize("extend", ["EXTRAPOLATED", "HORIZONTAL"])
 def test_curves_match_blender(bpy_kajiya, tmp_path, node, extend):
