@@ -162,6 +162,34 @@ def check_node(bpy, tmp_path, build, perspective=False, tag="n", roughness=False
     bad = smooth & ~(np.abs(ours - ref) <= tol)
     worst = np.unravel_index(np.argmax(np.where(smooth, np.abs(ours - ref) - tol, -1)), ref.shape)
     assert not bad.any(), f"{tag}: {bad.sum()} texels differ; worst {worst}: ours {ours[worst]}, Blender {ref[worst]}"
+    if program.words is not None:
+        _check_folding(bpy, build, roughness, _hits(cam, perspective), ours, smooth, tag)
+
+
+def _check_folding(bpy, build, roughness, hits, ours, smooth, tag):
+    """The Python fold against the core: the same graph compiled with the
+    hit inputs of a few smooth pixels as constants gives the program's
+    value there (through the row, which holds reflectances in [0, 1])."""
+    from addon.export import shader_graph
+    pixels = np.flatnonzero(smooth.all(axis=-1).ravel())[::37][:4]
+    real_input = shader_graph.Program.input
+    try:
+        for px in pixels:
+            h = hits[px]
+            values = {w: tuple(float(x) for x in h[3 * w:3 * w + 3]) for w in range(6)}
+            shader_graph.Program.input = lambda self, which: shader_graph.const(values[which])
+            row, program = _program(bpy, build, "roughness" if roughness else "ShaderNodeBsdfDiffuse")
+            want = ours.reshape(-1, 3)[px]
+            if program.words is None:
+                got = row[8:9].repeat(3) if roughness else row[5:8]
+                if roughness:  # folded roughness is the row's exponent: compare through it
+                    continue
+                want = np.clip(want, 0.0, 1.0)
+            else:
+                got = _run(program.words, np.tile(h, (RES * RES, 1)), roughness)[0, 0]
+            np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5, err_msg=f"{tag}: pixel {px}")
+    finally:
+        shader_graph.Program.input = real_input
 
 
 def _out(node, identifier):
