@@ -610,14 +610,17 @@ VORONOI_CASES = ([("3D", f, "EUCLIDEAN", 0.0, False) for f in ('F1', 'F2', 'SMOO
                     ("3D", "SMOOTH_F1", "EUCLIDEAN", 1.5, False), ("2D", "DISTANCE_TO_EDGE", "EUCLIDEAN", 2.5, True)])
 
 
-@pytest.mark.parametrize("dims,feature,metric,detail,normalize", VORONOI_CASES)
-@pytest.mark.parametrize("output", ["Distance", "Color", "Position", "W", "Radius"])
+def _voronoi_outputs(dims, feature):
+    """The outputs a feature gives (W only in 1D and 4D)."""
+    out = {"DISTANCE_TO_EDGE": ("Distance",), "N_SPHERE_RADIUS": ("Radius",)}.get(
+        feature, ("Distance", "Color", "Position") + (("W",) if dims in ("1D", "4D") else ()))
+    return out
+
+
+@pytest.mark.parametrize("dims,feature,metric,detail,normalize,output",
+                         [c + (o,) for c in VORONOI_CASES for o in _voronoi_outputs(c[0], c[1])])
 def test_voronoi_texture_matches_blender(bpy_kajiya, tmp_path, dims, feature, metric, detail, normalize, output):
     """Every feature and metric, 1D-4D, fractal detail: Blender's hash of the cells."""
-    valid = {"DISTANCE_TO_EDGE": ("Distance",), "N_SPHERE_RADIUS": ("Radius",)}.get(
-        feature, ("Distance", "Color", "Position", "W"))
-    if output not in valid or (output == "W" and dims not in ("1D", "4D")):
-        pytest.skip("not an output of this feature")
 
     def build(nt):
         n = nt.nodes.new("ShaderNodeTexVoronoi")
