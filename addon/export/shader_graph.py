@@ -1185,10 +1185,12 @@ def _merge(reader):
     if they vary alike. Returns (lobes, tags, dropped)."""
     merged = {}
     for lobe, tag in zip(reader.lobes, reader.tags):
-        kind, color, exponent, ior, texture = lobe
+        # [kind, colour, then the lobe's parameters, however many materials._lobe gives].
+        color = lobe[1]
         tkey = (id(tag[0]) if tag[0] is not None else None, tuple(id(f) for f in tag[1]),
                 id(tag[2]) if tag[2] is not None else None)
-        key = (kind, round(exponent, 6), round(ior, 6), texture, tkey)
+        params = tuple(round(float(x), 6) if isinstance(x, float) else x for x in lobe[2:])
+        key = (lobe[0], params, tkey)
         if key in merged:
             merged[key][0][1] = merged[key][0][1] + color
         else:
