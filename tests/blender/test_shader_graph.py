@@ -162,6 +162,34 @@ def check_node(bpy, tmp_path, build, perspective=False, tag="n", roughness=False
     bad = smooth & ~(np.abs(ours - ref) <= tol)
     worst = np.unravel_index(np.argmax(np.where(smooth, np.abs(ours - ref) - tol, -1)), ref.shape)
     assert not bad.any(), f"{tag}: {bad.sum()} texels differ; worst {worst}: ours {ours[worst]}, Blender {ref[worst]}"
+    if program.words is not None:
+        _check_folding(bpy, build, roughness, _hits(cam, perspective), ours, smooth, tag)
+
+
+def _check_folding(bpy, build, roughness, hits, ours, smooth, tag):
+    """The Python fold against the core: the same graph compiled with the
+    hit inputs of a few smooth pixels as constants gives the program's
+    value there (through the row, which holds reflectances in [0, 1])."""
+    from addon.export import shader_graph
+    pixels = np.flatnonzero(smooth.all(axis=-1).ravel())[::37][:4]
+    real_input = shader_graph.Program.input
+    try:
+        for px in pixels:
+            h = hits[px]
+            values = {w: tuple(float(x) for x in h[3 * w:3 * w + 3]) for w in range(6)}
+            shader_graph.Program.input = lambda self, which: shader_graph.const(values[which])
+            row, program = _program(bpy, build, "roughness" if roughness else "ShaderNodeBsdfDiffuse")
+            want = ours.reshape(-1, 3)[px]
+            if program.words is None:
+                got = row[8:9].repeat(3) if roughness else row[5:8]
+                if roughness:  # folded roughness is the row's exponent: compare through it
+                    continue
+                want = np.clip(want, 0.0, 1.0)
+            else:
+                got = _run(program.words, np.tile(h, (RES * RES, 1)), roughness)[0, 0]
+            np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5, err_msg=f"{tag}: pixel {px}")
+    finally:
+        shader_graph.Program.input = real_input
 
 
 def _out(node, identifier):
@@ -582,14 +610,17 @@ VORONOI_CASES = ([("3D", f, "EUCLIDEAN", 0.0, False) for f in ('F1', 'F2', 'SMOO
                     ("3D", "SMOOTH_F1", "EUCLIDEAN", 1.5, False), ("2D", "DISTANCE_TO_EDGE", "EUCLIDEAN", 2.5, True)])
 
 
-@pytest.mark.parametrize("dims,feature,metric,detail,normalize", VORONOI_CASES)
-@pytest.mark.parametrize("output", ["Distance", "Color", "Position", "W", "Radius"])
+def _voronoi_outputs(dims, feature):
+    """The outputs a feature gives (W only in 1D and 4D)."""
+    out = {"DISTANCE_TO_EDGE": ("Distance",), "N_SPHERE_RADIUS": ("Radius",)}.get(
+        feature, ("Distance", "Color", "Position") + (("W",) if dims in ("1D", "4D") else ()))
+    return out
+
+
+@pytest.mark.parametrize("dims,feature,metric,detail,normalize,output",
+                         [c + (o,) for c in VORONOI_CASES for o in _voronoi_outputs(c[0], c[1])])
 def test_voronoi_texture_matches_blender(bpy_kajiya, tmp_path, dims, feature, metric, detail, normalize, output):
     """Every feature and metric, 1D-4D, fractal detail: Blender's hash of the cells."""
-    valid = {"DISTANCE_TO_EDGE": ("Distance",), "N_SPHERE_RADIUS": ("Radius",)}.get(
-        feature, ("Distance", "Color", "Position", "W"))
-    if output not in valid or (output == "W" and dims not in ("1D", "4D")):
-        pytest.skip("not an output of this feature")
 
     def build(nt):
         n = nt.nodes.new("ShaderNodeTexVoronoi")
@@ -613,6 +644,89 @@ def test_voronoi_texture_matches_blender(bpy_kajiya, tmp_path, dims, feature, me
             return mr.outputs[0]
         return out
     check_node(bpy_kajiya, tmp_path, build, tag=f"{dims}{feature}{metric}{detail}{output}")
+
+
+@pytest.mark.parametrize("kind", ['AXIS_ANGLE', 'X_AXIS', 'Y_AXIS', 'Z_AXIS', 'EULER_XYZ'])
+@pytest.mark.parametrize("invert", [False, True])
+def test_vector_rotate_matches_blender(bpy_kajiya, tmp_path, kind, invert):
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeVectorRotate")
+        n.rotation_type, n.invert = kind, invert
+        nt.links.new(_uv_vector(nt, (1.0, 1.0, 1.0), (0.0, 0.0, 0.4)), _in(n, "Vector"))
+        _in(n, "Center").default_value = (0.3, -0.2, 0.1)
+        if kind == 'AXIS_ANGLE':
+            _in(n, "Axis").default_value = (0.3, -0.5, 0.8)
+        if kind == 'EULER_XYZ':
+            _in(n, "Rotation").default_value = (0.4, -0.7, 1.1)
+        else:
+            _in(n, "Angle").default_value = 0.9
+        add = nt.nodes.new("ShaderNodeVectorMath")
+        add.inputs[1].default_value = (1.5, 1.5, 1.5)
+        nt.links.new(n.outputs[0], add.inputs[0])
+        return add.outputs["Vector"]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{kind}{invert}")
+
+
+@pytest.mark.parametrize("kind", ['AXIS_ANGLE', 'X_AXIS', 'EULER_XYZ'])
+@pytest.mark.parametrize("invert", [False, True])
+def test_vector_rotate_folds_as_the_program_runs(bpy_kajiya, kind, invert):
+    """Constant inputs fold in Python to the value the core computes for the
+    same inputs arriving at run time (0 x UV added to defeat the folding)."""
+    bpy = bpy_kajiya
+
+    def build(varying):
+        def b(nt):
+            n = nt.nodes.new("ShaderNodeVectorRotate")
+            n.rotation_type, n.invert = kind, invert
+            vec = nt.nodes.new("ShaderNodeVectorMath")
+            vec.operation = 'MULTIPLY_ADD'
+            vec.inputs[1].default_value = (0.0, 0.0, 0.0)
+            vec.inputs[2].default_value = (0.7, 0.2, 0.4)
+            if varying:
+                nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], vec.inputs[0])
+            nt.links.new(vec.outputs[0], _in(n, "Vector"))
+            _in(n, "Center").default_value = (0.3, -0.2, 0.1)
+            _in(n, "Axis").default_value = (0.3, -0.5, 0.8)
+            _in(n, "Rotation").default_value = (0.4, -0.7, 1.1)
+            _in(n, "Angle").default_value = 0.9
+            # Into (0, 1): the row holds reflectances, clipped there.
+            add = nt.nodes.new("ShaderNodeVectorMath")
+            add.operation = 'MULTIPLY_ADD'
+            add.inputs[1].default_value = add.inputs[2].default_value = (0.5, 0.5, 0.5)
+            nt.links.new(n.outputs[0], add.inputs[0])
+            return add.outputs["Vector"]
+        return b
+    row, folded = _program(bpy, build(False))
+    assert folded.words is None
+    _, program = _program(bpy, build(True))
+    got = _run(program.words, np.zeros((RES * RES, 18), np.float32))[0, 0]
+    np.testing.assert_allclose(got, row[5:8], rtol=2e-6, atol=2e-6)
+
+
+@pytest.mark.parametrize("node", ["RGBCurve", "VectorCurve", "FloatCurve"])
+@pytest.mark.parametrize("extend", ["EXTRAPOLATED", "HORIZONTAL"])
+def test_curves_match_blender(bpy_kajiya, tmp_path, node, extend):
+    """Curves bent off the diagonal, inputs beyond the curves' x range on
+    both sides (the extension), a factor below 1."""
+    def build(nt):
+        n = nt.nodes.new("ShaderNode" + node)
+        m = n.mapping
+        m.extend = extend
+        for k, c in enumerate(m.curves):
+            p = c.points.new(0.3 + 0.1 * k, 0.7 - 0.15 * k)
+            p.handle_type = 'AUTO'
+            c.points[0].location = (0.1 * k, 0.2)
+        m.update()
+        v = _uv_vector(nt, (1.4, 1.3, 1.0), (-0.2, -0.15, 0.4))
+        if node == "FloatCurve":
+            x, _ = _xy(nt, v)
+            nt.links.new(x, _in(n, "Value"))
+            _in(n, "Factor").default_value = 0.85
+        else:
+            nt.links.new(v, n.inputs[1])
+            n.inputs["Fac"].default_value = 0.85
+        return n.outputs[0]
+    check_node(bpy_kajiya, tmp_path, build, tag=f"{node}{extend}")
 
 
 @pytest.mark.parametrize("kind", ['LINEAR', 'QUADRATIC', 'EASING', 'DIAGONAL', 'SPHERICAL', 'QUADRATIC_SPHERE',
