@@ -109,12 +109,13 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
     glossy_model: EnumProperty(
         name="Glossy Model",
         description="Lobe that Glossy BSDFs and Principled specular render with",
+        # Numbered: a .blend stores the number (scenes/cornell_box.py writes 0 without the add-on).
         items=(('PHONG', "Modified Phong", "Lafortune & Willems' energy-conserving Phong, sampled "
-                "around the mirror direction"),
+                "around the mirror direction", 0),
                ('BLINN_PHONG', "Modified Blinn-Phong", "Half-vector lobe, normalised to never "
-                "reflect more than arrives"),
+                "reflect more than arrives", 1),
                ('CYCLES', "As Cycles", "The node's microfacet distribution (GGX, Multiscatter GGX, "
-                "Beckmann), as Cycles renders it")),
+                "Beckmann), as Cycles renders it", 2)),
         default='CYCLES',
     )
     max_bounces: IntProperty(

@@ -209,15 +209,14 @@ def set_bounces(scene, n):
 
 def use_thesis_models(scene):
     """Kajiya's Glossy Model as the thesis has it (modified Phong), not the
-    add-on's default "As Cycles": scene.kajiya exists once the add-on is
-    registered, which is done here if it is not."""
-    if not hasattr(bpy.types.Scene, "kajiya"):
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        if root not in sys.path:
-            sys.path.insert(0, root)
-        import addon
-        addon.register()
-    scene.kajiya.glossy_model = 'PHONG'
+    add-on's default "As Cycles". Where the add-on is not registered (a bare
+    Blender or bpy), the value waits in the scene's ID properties, where
+    scene.kajiya reads it once Kajiya is registered (properties.py numbers
+    the enum's items: PHONG is 0)."""
+    if hasattr(scene, "kajiya"):
+        scene.kajiya.glossy_model = 'PHONG'
+    else:
+        scene["kajiya"] = {"glossy_model": 0}
 
 
 def setup_render(scene, bounces=8):

@@ -390,7 +390,7 @@ def test_lamps_hidden_from_some_rays_match_cycles(bpy_kajiya, tmp_path, hidden):
     lamp.visible_camera = True  # a new light object's default is False, in Cycles too
     setattr(lamp, hidden, False)
     bit = {"visible_camera": 1, "visible_diffuse": 2, "visible_glossy": 4}[hidden]
-    (_, _, _, exported), = [light_instance(i) for i in bpy.context.evaluated_depsgraph_get().object_instances
+    (_, _, _, exported, _), = [light_instance(i) for i in bpy.context.evaluated_depsgraph_get().object_instances
                             if i.object.type == 'LIGHT']
     assert exported == bit
     images = converge(bpy, tmp_path, 16, 256, hidden)
