@@ -137,7 +137,11 @@ def _read_mesh(obj, want_uvs):
             corner_normals = np.empty(len(me.loops) * 3, np.float32)
             me.corner_normals.foreach_get("vector", corner_normals)
             normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
-        uvs, layer = None, me.uv_layers.active
+        # The render-active UV map (the camera icon in Object Data > UV
+        # Maps), which Cycles' default UV reads; the edit-active one only
+        # where none is marked.
+        layer = next((l for l in me.uv_layers if l.active_render), me.uv_layers.active)
+        uvs = None
         if want_uvs and layer is not None:
             loop_uv = np.empty(len(me.loops) * 2, np.float32)
             layer.uv.foreach_get("vector", loop_uv)

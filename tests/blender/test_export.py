@@ -155,3 +155,29 @@ def test_area_light_spread_is_reported_not_silently_dropped(bpy_kajiya):
     warnings = []
     rows = export_lights(lamps(), warnings)
     assert len(rows) == 1 and len(warnings) == 1 and "spread 30°" in warnings[0]
+
+
+def test_the_render_active_uv_map_is_read(bpy_kajiya):
+    """Two UV maps: the one marked for rendering (Cycles' default UV) is
+    exported, not the one selected for editing."""
+    from addon import export
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    bscenes.camera(bpy, scene)
+    tex = bpy.data.images.new("T", 4, 4, float_buffer=True)
+    mat = bpy.data.materials.new("Textured")
+    nt = mat.node_tree
+    node = nt.nodes.new("ShaderNodeTexImage")
+    node.image = tex
+    nt.links.new(node.outputs["Color"], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    ob = bscenes.plane(bpy, scene, "Plane", 2.0, 0.0, mat)
+    edit, render = ob.data.uv_layers.new(name="Edit"), ob.data.uv_layers.new(name="Render")
+    for d in render.uv:
+        d.vector = (0.25, 0.75)
+    for d in edit.uv:
+        d.vector = (0.5, 0.5)
+    ob.data.uv_layers.active = edit
+    render.active_render = True
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8)
+    assert ex.uvs is not None
+    np.testing.assert_array_equal(np.asarray(ex.uvs).reshape(-1, 2), [[0.25, 0.75]] * (len(ex.uvs) * 3))
