@@ -17,6 +17,14 @@ class KajiyaPanel:
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES and (cls.needs is None or getattr(context, cls.needs, None) is not None)
 
+    def split_layout(self):
+        """The panel's layout with labels beside the fields and no keyframe
+        decorators, as Cycles' panels draw."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        return layout
+
 
 class RENDER_PT_kajiya_sampling(KajiyaPanel, bpy.types.Panel):
     """Cycles' Sampling: its settings in the Viewport, Render, Lights and
@@ -32,9 +40,7 @@ class RENDER_PT_kajiya_sampling_viewport(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_sampling"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.kajiya, "preview_samples", text="Max Samples")
 
 
@@ -72,9 +78,7 @@ class RENDER_PT_kajiya_sampling_render(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_sampling"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         k = context.scene.kajiya
         col = layout.column(heading="Noise Threshold", align=True)
         row = col.row(align=True)
@@ -109,9 +113,7 @@ class RENDER_PT_kajiya_sampling_lights(KajiyaPanel, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.kajiya, "shadow_rays")
         layout.prop(context.scene.kajiya, "use_mis")
 
@@ -122,9 +124,7 @@ class RENDER_PT_kajiya_sampling_advanced(KajiyaPanel, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         k = context.scene.kajiya
         layout.prop(k, "branch_rays")
         layout.prop(k, "seed")
@@ -135,9 +135,7 @@ class RENDER_PT_kajiya_light_paths(KajiyaPanel, bpy.types.Panel):
     bl_label = "Light Paths"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.kajiya, "glossy_model")
 
 
@@ -146,9 +144,7 @@ class RENDER_PT_kajiya_light_paths_max_bounces(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_light_paths"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.kajiya, "max_bounces", text="Total")
 
 
@@ -157,9 +153,7 @@ class RENDER_PT_kajiya_light_paths_clamping(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_light_paths"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.kajiya, "sample_clamp", text="Clamp Samples (biased)")
 
 
@@ -169,9 +163,7 @@ class RENDER_PT_kajiya_light_paths_caustics(KajiyaPanel, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         k = context.scene.kajiya
         layout.prop(k, "use_caustic_sampling", text="Sample Refractive Objects")
         sub = layout.column()
@@ -224,9 +216,7 @@ class RENDER_PT_kajiya_film(KajiyaPanel, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.render, "film_transparent", text="Transparent")
 
 
@@ -243,9 +233,7 @@ class RENDER_PT_kajiya_performance_threads(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_performance"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         rd = context.scene.render
         col = layout.column(align=True)
         col.prop(rd, "threads_mode")
@@ -259,9 +247,7 @@ class RENDER_PT_kajiya_performance_memory(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_performance"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.kajiya, "tile_size")
 
 
@@ -272,9 +258,7 @@ class RENDER_PT_kajiya_performance_final_render(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_performance"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.render, "use_persistent_data", text="Persistent Data")
 
 
@@ -283,9 +267,7 @@ class RENDER_PT_kajiya_performance_viewport(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "RENDER_PT_kajiya_performance"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.render, "preview_pixel_size", text="Pixel Size")
 
 
@@ -304,9 +286,7 @@ class VIEWLAYER_PT_kajiya_passes_data(KajiyaPanel, bpy.types.Panel):
     bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         view_layer = context.view_layer
         col = layout.column(heading="Include", align=True)
         col.prop(view_layer, "use_pass_combined")
@@ -342,9 +322,7 @@ class OBJECT_PT_kajiya_visibility_ray_visibility(KajiyaPanel, bpy.types.Panel):
     needs = "object"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         ob = context.object
         col = layout.column(align=True)
         # A light casts no shadow and holds nothing out: the rays that see it.
@@ -389,9 +367,7 @@ class WORLD_PT_kajiya_ray_visibility(KajiyaPanel, bpy.types.Panel):
         return super().poll(context) and hasattr(context.world, "cycles_visibility")
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         col = layout.column(align=True)
         vis = context.world.cycles_visibility
         for name, text in (("camera", "Camera"), ("diffuse", "Diffuse"), ("glossy", "Glossy"),

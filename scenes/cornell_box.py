@@ -219,12 +219,12 @@ def use_thesis_models(scene):
         scene["kajiya"] = {"glossy_model": 0}
 
 
-def setup_render(scene, bounces=8):
+def setup_render(scene, bounces=8, resolution=RESOLUTION):
     use_thesis_models(scene)
     r = scene.render
     r.engine = 'CYCLES'
-    r.resolution_x = RESOLUTION
-    r.resolution_y = RESOLUTION
+    r.resolution_x = resolution
+    r.resolution_y = resolution
     r.resolution_percentage = 100
     r.pixel_aspect_x = 1.0
     r.pixel_aspect_y = 1.0

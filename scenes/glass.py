@@ -95,8 +95,7 @@ def build(path):
     cam.rotation_mode = 'QUATERNION'
     cam.rotation_quaternion = Vector(CAMERA_DIRECTION).normalized().to_track_quat('-Z', 'Y')
 
-    cb.setup_render(scene, bounces=BOUNCES)
-    scene.render.resolution_x = scene.render.resolution_y = RESOLUTION
+    cb.setup_render(scene, bounces=BOUNCES, resolution=RESOLUTION)
     return cb.save(path)
 
 

@@ -375,8 +375,7 @@ def build(path):
 
     setup_sky(scene)
     setup_camera(scene)
-    cb.setup_render(scene, bounces=8)
-    scene.render.resolution_x = scene.render.resolution_y = RESOLUTION
+    cb.setup_render(scene, bounces=8, resolution=RESOLUTION)
     return cb.save(path)
 
 
