@@ -169,7 +169,8 @@ def check_node(bpy, tmp_path, build, perspective=False, tag="n", roughness=False
 def _check_folding(bpy, build, roughness, hits, ours, smooth, tag):
     """The Python fold against the core: the same graph compiled with the
     hit inputs of a few smooth pixels as constants gives the program's
-    value there (through the row, which holds reflectances in [0, 1])."""
+    value there (through the row, which cuts only negative colours: above 1
+    they pass, as Cycles takes a closure's weight)."""
     from addon.export import shader_graph
     pixels = np.flatnonzero(smooth.all(axis=-1).ravel())[::37][:4]
     real_input = shader_graph.Program.input
@@ -184,7 +185,7 @@ def _check_folding(bpy, build, roughness, hits, ours, smooth, tag):
                 got = row[8:9].repeat(3) if roughness else row[5:8]
                 if roughness:  # folded roughness is the row's exponent: compare through it
                     continue
-                want = np.clip(want, 0.0, 1.0)
+                want = np.maximum(want, 0.0)
             else:
                 got = _run(program.words, np.tile(h, (RES * RES, 1)), roughness)[0, 0]
             np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5, err_msg=f"{tag}: pixel {px}")
