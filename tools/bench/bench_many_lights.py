@@ -93,6 +93,7 @@ def main(argv):
     p.add_argument("--max-bounces", type=int, default=0)
     p.add_argument("--radius", type=float, default=0.0, help="the lights' radius (soft falloff, Blender's default)")
     p.add_argument("--out", default="/tmp/many_lights")
+    p.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     a = p.parse_args(argv)
     import bpy
     import addon
@@ -100,6 +101,7 @@ def main(argv):
     addon.register()
     os.makedirs(a.out, exist_ok=True)
     print(f"{'lights':>7} {'engine':>7} {'spp':>7} {'time_s':>7} {'relvar':>10} {'relvar*t':>10} {'mean':>9}")
+    rows = []
     for n in a.lights:
         path = os.path.join(a.out, f"many_{n}.blend")
         make_blend(bpy, n, path, tuple(a.resolution), a.radius)
@@ -117,7 +119,14 @@ def main(argv):
             spp = 0.5 * (runs[0]["spp"] + runs[1]["spp"])
             means[engine] = mean
             print(f"{n:7d} {engine:>7} {spp:7.0f} {t:7.2f} {v:10.3e} {v * t:10.3e} {mean:9.5f}", flush=True)
+            rows.append([n, engine.capitalize(), f"{spp:.0f}", f"{t:.2f}", f"{v:.3e}", f"{v * t:.3e}", f"{mean:.5f}"])
         print(f"{n:7d}  mean ratio KAJIYA / CYCLES {means['KAJIYA'] / means['CYCLES']:.4f}", flush=True)
+    if a.markdown:
+        import runinfo
+        print("\n" + runinfo.header(runinfo.command_line("tools/bench/bench_many_lights.py", argv)))
+        print(f"\nPoint lights of radius {a.radius} over a grey floor, {a.resolution[0]}×{a.resolution[1]}, "
+              f"{a.max_bounces} bounces, {a.time:g} s a render, two seeds each; relvar×t: lower is better.\n")
+        print(runinfo.md_table(["lights", "engine", "spp", "time (s)", "relvar", "relvar×t", "mean"], rows), flush=True)
 
 
 if __name__ == "__main__":

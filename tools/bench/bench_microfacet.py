@@ -65,6 +65,7 @@ def main():
     p.add_argument("--size", type=int, default=48)
     p.add_argument("--spp", type=int, default=16)
     p.add_argument("--samples", type=int, default=200_000)
+    p.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     args = p.parse_args()
 
     n = args.samples
@@ -95,6 +96,14 @@ def main():
         ts = statistics.median(t_sample[name])
         print(f"{name:12s} {ts * 1e9:10.1f} {rays[name] / paths:10.2f} {1e-6 / per_ray[name]:8.2f} "
               f"{per_ray[name] / per_ray['phong']:15.3f}")
+    if args.markdown:
+        sys.path.insert(0, os.path.join(ROOT, "tools"))
+        import runinfo
+        rows = [[name, f"{statistics.median(t_sample[name]) * 1e9:.1f}", f"{rays[name] / paths:.2f}",
+                 f"{1e-6 / per_ray[name]:.2f}", f"{per_ray[name] / per_ray['phong']:.3f}"] for name in LOBES]
+        print("\n" + runinfo.header(runinfo.command_line("tools/bench/bench_microfacet.py")))
+        print(f"\nOne thread, medians of {args.rounds} rounds; a {args.size}×{args.size} glossy scene at {args.spp} spp.\n")
+        print(runinfo.md_table(["lobe", "sample (ns)", "rays/path", "Mrays/s", "ray time / Phong"], rows))
 
 
 if __name__ == "__main__":
