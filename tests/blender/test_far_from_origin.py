@@ -1,8 +1,8 @@
 """The Cornell box far from the world's origin, its camera moved with it,
 renders as the box at the origin: the export is relative to the camera
 (export/__init__.py), so float32's precision is where the camera looks. In
-world-space float32 the box at 1e5 is 8 mm coarse and the 2272 triangles of
-its sphere degenerate at 1e6."""
+world-space float32 the box at 1e5 is 8 mm coarse, and at 1e6 (6 cm) the
+sphere's small triangles near its poles collapse to zero area."""
 
 import numpy as np
 import pytest
