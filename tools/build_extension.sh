@@ -11,6 +11,11 @@
 #     (one binary for Blender's Python 3.11 and 3.13), as an abi3 wheel
 #     (tools/make_wheel.py). Blender unpacks it into its extension
 #     site-packages, where addon/native.py finds it as kajiya_core._core.
+#     Beside it PyPI's oidn wheel (OpenImageDenoise 1.4.3, 44 MB, downloaded
+#     once into build/wheel-cache), for a Blender built without OIDN, as
+#     Debian's: addon/denoise.py runs it in a worker process.
+#     KAJIYA_OIDN_WHEEL=0 builds without it (Denoise then reports no OIDN
+#     where Blender has none).
 # The version is blender_manifest.toml's. The archive is reproducible (fixed
 # timestamps, sorted entries). If the bpy module in .venv is there, its copy of
 # Blender's extension CLI validates the zip. Prints the zip's path last.
@@ -34,11 +39,22 @@ mkdir -p "$BUILD" "$ROOT/dist"
 env -u CFLAGS -u LDFLAGS -u OPT make -s -C addon/core PYTHON="$PY" OUT="$BUILD/_core.abi3.so"
 rm -rf "$BUILD/wheels"
 WHEEL=$("$PY" tools/make_wheel.py --so "$BUILD/_core.abi3.so" --version "$VERSION" --out "$BUILD/wheels" | tail -1)
+OIDN_WHEEL=
+if [ "${KAJIYA_OIDN_WHEEL:-1}" != 0 ]; then
+    CACHE=$ROOT/build/wheel-cache
+    OIDN_WHEEL=$CACHE/oidn-0.2.1-py3-none-manylinux1_x86_64.whl
+    if [ ! -f "$OIDN_WHEEL" ]; then
+        "$PY" -m pip download -q --disable-pip-version-check --no-deps --only-binary=:all: \
+            --python-version 3.11 --platform manylinux1_x86_64 oidn==0.2.1 -d "$CACHE" >&2 \
+            || { echo "build_extension.sh: cannot download the oidn wheel from PyPI (KAJIYA_OIDN_WHEEL=0 builds without it)" >&2; exit 1; }
+    fi
+fi
 
-"$PY" - "$ROOT" "$WHEEL" "$ZIP" <<'EOF'
+"$PY" - "$ROOT" "$WHEEL" "$ZIP" $OIDN_WHEEL <<'EOF'
 import os, re, sys, tomllib, zipfile
 
 root, wheel, zip_path = sys.argv[1:4]
+extra_wheels = sys.argv[4:]
 EPOCH = (1980, 1, 1, 0, 0, 0)
 SKIP_DIRS = {"__pycache__"}
 SKIP_SUFFIXES = (".so", ".pyc", ".pyo", ".o")
@@ -48,17 +64,19 @@ text = open(os.path.join(root, "blender_manifest.toml"), encoding="utf-8").read(
 lines = [l for l in text.splitlines() if not re.match(r"\s*(platforms|wheels)\s*=", l)]
 first_table = next((i for i, l in enumerate(lines) if re.match(r"\s*\[", l)), len(lines))
 wheel_rel = "./wheels/" + os.path.basename(wheel)
-added = ['platforms = ["linux-x64"]', f'wheels = ["{wheel_rel}"]']
+wheels = [wheel_rel] + ["./wheels/" + os.path.basename(w) for w in extra_wheels]
+added = ['platforms = ["linux-x64"]', "wheels = [" + ", ".join(f'"{w}"' for w in wheels) + "]"]
 while first_table > 0 and not lines[first_table - 1].strip():
     first_table -= 1
 lines[first_table:first_table] = [""] + added
 manifest = "\n".join(lines).rstrip("\n") + "\n"
 m = tomllib.loads(manifest)
-assert m["platforms"] == ["linux-x64"] and m["wheels"] == [wheel_rel], m
+assert m["platforms"] == ["linux-x64"] and m["wheels"] == wheels, m
 
 entries = [("blender_manifest.toml", manifest.encode(), 0o644)]
-with open(wheel, "rb") as f:
-    entries.append((wheel_rel[2:], f.read(), 0o644))
+for path, rel in zip([wheel] + extra_wheels, wheels):
+    with open(path, "rb") as f:
+        entries.append((rel[2:], f.read(), 0o644))
 addon = os.path.join(root, "addon")
 for dirpath, dirnames, filenames in os.walk(addon):
     rel_dir = os.path.relpath(dirpath, addon)

@@ -47,6 +47,7 @@ PROVISION = os.path.join(ROOT, "tools", "dev", "provision_blender.sh")
 BUILD = os.path.join(ROOT, "tools", "build_extension.sh")
 VENV_PY = os.path.join(ROOT, ".venv", "bin", "python")
 RESOLUTION, SAMPLES, SEED = 32, 16, 0
+REFERENCE_SAMPLES = 1024  # the denoise check's converged image
 MEAN_REL_TOL, PIXEL_REL_TOL, MAX_PIXEL_FRACTION = 1e-4, 1e-4, 0.02
 
 # Inside Blender: Kajiya's settings on the Cornell box (the add-on is enabled
@@ -101,6 +102,34 @@ def read(path, npy):
 
 read(out, npy_out)
 read(exr_other, npy_other)
+"""
+
+
+# Denoise on in the installed extension: Debian's Blender has no OIDN of its
+# own, so this is the extension's oidn wheel, in its worker process.
+DENOISE_PY = """
+import sys
+import bpy
+out, denoise, samples = sys.argv[sys.argv.index("--") + 1:]
+s = bpy.context.scene
+assert s.render.engine == 'KAJIYA'
+s.kajiya.use_denoising = denoise == "1"
+s.kajiya.samples = int(samples)
+s.render.resolution_x = s.render.resolution_y = 64  # OIDN wants more than the 32 px of the check above
+s.render.use_file_extension = False
+s.render.filepath = out
+assert 'FINISHED' in bpy.ops.render.render(write_still=True)
+"""
+
+READ_PY = """
+import sys
+import bpy
+import numpy as np
+for src, dst in zip(sys.argv[1::2], sys.argv[2::2]):
+    img = bpy.data.images.load(src, check_existing=False)
+    px = np.empty(img.size[0] * img.size[1] * 4, np.float32)
+    img.pixels.foreach_get(px)
+    np.save(dst, px.reshape(img.size[1], img.size[0], 4))
 """
 
 
@@ -172,6 +201,8 @@ def test_zip_layout(extension_zip):
         wheel_name = manifest["wheels"][0][len("./"):]
         wheel = zipfile.ZipFile(z.open(wheel_name))
     assert manifest["platforms"] == ["linux-x64"]
+    # PyPI's oidn wheel beside the core: Blender builds without OIDN (Debian's) denoise through it.
+    assert any(w.startswith("./wheels/oidn-") for w in manifest["wheels"][1:]), manifest["wheels"]
     assert wheel_name.startswith(f"wheels/kajiya_core-{manifest['version']}-cp311-abi3-")
     assert wheel_name.endswith(("-manylinux_2_28_x86_64.whl", "-linux_x86_64.whl"))
     assert {"__init__.py", "native.py", "engine.py", "export/lights.py", wheel_name} <= names
@@ -216,7 +247,7 @@ def test_blender_binary_renders_like_bpy(blender, extension_zip, tmp_path):
     pkgs, site = tmp_path / "pkgs", tmp_path / "site"
     with zipfile.ZipFile(extension_zip) as z:
         z.extractall(pkgs / "kajiya")
-    wheel = next((pkgs / "kajiya" / "wheels").glob("*.whl"))
+    wheel = next((pkgs / "kajiya" / "wheels").glob("kajiya_core-*.whl"))
     with zipfile.ZipFile(wheel) as z:
         z.extractall(site)
     script = tmp_path / "bpy_render.py"
@@ -239,3 +270,35 @@ def test_blender_binary_renders_like_bpy(blender, extension_zip, tmp_path):
     assert mean_rel < MEAN_REL_TOL, mean_rel
     assert off <= MAX_PIXEL_FRACTION * RESOLUTION ** 2, off
     np.testing.assert_array_equal(a[..., 3], b[..., 3])
+
+    # Denoise in the real Blender, through the extension's oidn wheel.
+    with open(os.path.join(work, "denoise.py"), "w") as f:
+        f.write(DENOISE_PY)
+    exr_noisy, exr_denoised, exr_ref = (os.path.join(work, f"{n}.exr") for n in ("noisy", "denoised", "reference"))
+    blender("-b", "-noaudio", I(blend), "--python", I(os.path.join(work, "denoise.py")), "--",
+            I(exr_noisy), "0", str(SAMPLES))
+    out = blender("-b", "-noaudio", I(blend), "--python", I(os.path.join(work, "denoise.py")), "--",
+                  I(exr_denoised), "1", str(SAMPLES))
+    assert os.path.isfile(exr_denoised), out
+    assert "Denoising" in out and "not denoised" not in out and "was not found" not in out, out
+    blender("-b", "-noaudio", I(blend), "--python", I(os.path.join(work, "denoise.py")), "--",
+            I(exr_ref), "0", str(REFERENCE_SAMPLES))
+    read = tmp_path / "read.py"
+    read.write_text(READ_PY)
+    npys = [tmp_path / f"{n}.npy" for n in ("noisy", "denoised", "reference")]
+    _run([VENV_PY if os.path.exists(VENV_PY) else sys.executable, str(read), exr_noisy, str(npys[0]),
+          exr_denoised, str(npys[1]), exr_ref, str(npys[2])])
+    noisy, denoised, ref = (np.load(n)[..., :3].astype(np.float64) for n in npys)
+    assert np.isfinite(denoised).all()
+    # relMSE as tools/compare.py takes it, away from the emitters (radiance 10,
+    # and the pixel around them): their edges are not what a denoiser is for.
+    lit = ref.max(axis=2) > 1.0
+    near = lit.copy()
+    for axis in (0, 1):
+        for shift in (-1, 1):
+            near |= np.roll(lit, shift, axis=axis)
+    away = ~near
+    err_noisy, err_denoised = (float(np.mean(((x - ref) ** 2 / (ref ** 2 + 0.01))[away])) for x in (noisy, denoised))
+    print(f"binary denoise: relMSE against {REFERENCE_SAMPLES} spp, away from the lights, "
+          f"{err_noisy:.3g} -> {err_denoised:.3g}")
+    assert err_denoised < 0.5 * err_noisy, (err_noisy, err_denoised)
