@@ -100,25 +100,14 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
     }
 }
 
-/* The BSDF at s, image textures resolved into the lobes' colours. */
+/* The BSDF at s: image textures resolved into the lobes' colours (negative
+ * texels cut, colours above 1 kept, as material_from_row), then, for a
+ * material whose node graph varies over the surface, its shader program
+ * (svm.h) over the colours and roughness. */
 static void surface_bsdf(const scene_t *sc, const surface_t *s, vec3 wo, bsdf_t *b) {
-    /* A material whose node graph varies over the surface runs its shader
-     * program (svm.h) into the lobes' colours and roughness. */
     int32_t material = (int32_t)(s->mat - sc->materials);
-    if (svm_program_of(&sc->svm, material) >= 0) {
-        material_t m = *s->mat;
-        vec3 colors[MAX_LOBES];
-        for (int i = 0; i < m.lobe_count; i++) {
-            const lobe_t *l = &m.lobes[i];
-            colors[i] = l->texture >= 0 && l->texture < sc->texture_count
-                            ? vmul(l->color, image_bilinear(&sc->textures[l->texture], s->u, s->v)) : l->color;
-        }
-        svm_hit_t hit = {{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
-        svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors);
-        bsdf_init(b, &m, colors, s->entering);
-        return;
-    }
-    if (!(s->mat->flags & MAT_HAS_TEXTURE)) {
+    int program = svm_program_of(&sc->svm, material) >= 0;
+    if (!program && !(s->mat->flags & MAT_HAS_TEXTURE)) {
         bsdf_init(b, s->mat, NULL, s->entering);
         return;
     }
@@ -126,12 +115,19 @@ static void surface_bsdf(const scene_t *sc, const surface_t *s, vec3 wo, bsdf_t 
     for (int i = 0; i < s->mat->lobe_count; i++) {
         const lobe_t *l = &s->mat->lobes[i];
         colors[i] = l->color;
-        if (l->texture >= 0 && l->texture < sc->texture_count)
-            colors[i] = vmul(colors[i], image_bilinear(&sc->textures[l->texture], s->u, s->v));
-        /* Not clamped above 1, as material_from_row. */
-        colors[i] = v3(fmaxf(colors[i].x, 0.0f), fmaxf(colors[i].y, 0.0f), fmaxf(colors[i].z, 0.0f));
+        if (l->texture >= 0 && l->texture < sc->texture_count) {
+            vec3 c = vmul(colors[i], image_bilinear(&sc->textures[l->texture], s->u, s->v));
+            colors[i] = v3(fmaxf(c.x, 0.0f), fmaxf(c.y, 0.0f), fmaxf(c.z, 0.0f));
+        }
     }
-    bsdf_init(b, s->mat, colors, s->entering);
+    if (!program) {
+        bsdf_init(b, s->mat, colors, s->entering);
+        return;
+    }
+    material_t m = *s->mat;  /* the program may set its lobes' roughness */
+    svm_hit_t hit = {{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
+    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors);
+    bsdf_init(b, &m, colors, s->entering);
 }
 
 /* ---- ray visibility: hidden triangles are passed through ---- */
