@@ -65,6 +65,19 @@ class _Color:
         return _Color(self.rgb * s, self.texture)
 
 
+def image_problems(node):
+    """What of an Image Texture node the core does not sample as asked, and
+    what it does instead."""
+    out = []
+    if node.extension not in ('REPEAT', 'EXTEND'):
+        out.append(f"{node.extension.lower()} extension of {node.bl_label} (repeated)")
+    if node.interpolation != 'Linear':
+        out.append(f"{node.interpolation} interpolation of {node.bl_label} (linear)")
+    if node.projection != 'FLAT':
+        out.append(f"{node.projection.lower()} projection of {node.bl_label} (flat)")
+    return out
+
+
 class _Reader:
     def __init__(self, glossy_lobe, textures):
         self.glossy_lobe = glossy_lobe
@@ -89,12 +102,7 @@ class _Reader:
             if textured and src is not None and src.bl_idname == "ShaderNodeTexImage":
                 if src.inputs["Vector"].is_linked:
                     self.problems.append(f"a Vector input of {src.bl_label} (the default UV map is used)")
-                if src.extension not in ('REPEAT', 'EXTEND'):
-                    self.problems.append(f"{src.extension.lower()} extension of {src.bl_label} (repeated)")
-                if src.interpolation != 'Linear':
-                    self.problems.append(f"{src.interpolation} interpolation of {src.bl_label} (linear)")
-                if src.projection != 'FLAT':
-                    self.problems.append(f"{src.projection.lower()} projection of {src.bl_label} (flat)")
+                self.problems += image_problems(src)
                 index = self.textures.index(src.image, src.extension == 'EXTEND')
                 if index >= 0:
                     return _Color(np.ones(3), index)

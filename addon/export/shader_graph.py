@@ -1049,12 +1049,7 @@ class Compiler:
         return {"Fac": f, "Color": self.convert(f, 'VALUE', 3)}
 
     def node_ShaderNodeTexImage(self, node, inp):
-        if node.extension not in ('REPEAT', 'EXTEND'):
-            self.problems.append(f"{node.extension.lower()} extension of {node.bl_label} (repeated)")
-        if node.interpolation != 'Linear':
-            self.problems.append(f"{node.interpolation} interpolation of {node.bl_label} (linear)")
-        if node.projection != 'FLAT':
-            self.problems.append(f"{node.projection.lower()} projection of {node.bl_label} (flat)")
+        self.problems += M.image_problems(node)
         if node.outputs["Alpha"].is_linked:
             self.problems.append(f"the Alpha output of {node.bl_label} (1 used)")
         index = self.textures.index(node.image, node.extension == 'EXTEND')
