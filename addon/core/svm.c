@@ -1433,7 +1433,9 @@ done:
  * resolves a direction (materials.py's MAX_EXPONENT). */
 #define SVM_MAX_EXPONENT 1e7f
 
-void svm_lobe_roughness(lobe_t *l, float roughness) {
+/* A lobe's parameters from a Blender roughness in [0, 1], by lobe type:
+ * the one place that knows how each lobe reads roughness. */
+static void svm_lobe_roughness(lobe_t *l, float roughness) {
     switch (l->type) {
     case LOBE_PHONG:
     case LOBE_BLINN: {

@@ -2,8 +2,9 @@
  * (addon/export/shader_graph.py) into a flat stream of node opcodes over a
  * small register file of floats, as Cycles' shader virtual machine
  * (intern/cycles/kernel/svm/svm.h) runs its nodes over a float stack. A
- * vec3 takes three consecutive registers. Everything that depends on no
- * hit input was folded at export: a program holds only what varies.
+ * vec3 takes three consecutive registers. What depends on no hit input was
+ * folded at export (but procedural textures of constant inputs, which have
+ * no Python copy): a material with nothing varying has no program.
  *
  * One program, int32 words (floats stored by their bits):
  *   [0] register count   [1] constant count   [2] code length (words)
@@ -125,9 +126,7 @@ static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
 int svm_validate(const int32_t *code, int64_t len, const int32_t *offset, int32_t count, const char **why);
 void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
              svm_result_t *out);
-/* A lobe's parameters from a Blender roughness in [0, 1], by lobe type:
- * the one place that knows how each lobe reads roughness. */
-void svm_lobe_roughness(lobe_t *l, float roughness);
+
 /* Runs the material's program, if it has one, into its lobes' colours and
  * parameters (m is the shading point's copy). Returns 0 if it has none. */
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,

@@ -220,7 +220,8 @@ class _Reader:
         # and its transmission tint (clamped_base_color), not for the
         # diffuse. (An image into Base Color is not clamped here: the core
         # multiplies it in per hit.)
-        clamped = _Color(np.minimum(base.rgb, 1.0), base.texture)
+        # A colour from a varying node graph keeps its program (unclamped).
+        clamped = base if getattr(base, "value", None) is not None else _Color(np.minimum(base.rgb, 1.0), base.texture)
         if metallic > 0.0:
             # Cycles' F82-tint Fresnel, with the default white Specular Tint: Schlick from F0 = base.
             if np.any(np.asarray(tint) != 1.0):

@@ -1,9 +1,9 @@
 """A material's node graph -> a shader program for the core (addon/core/svm.h).
 
-The walk of materials.py (Mix and Add shaders down to the BSDF nodes) is
-kept; what changes is how a BSDF's inputs are read. Each linked input is
-compiled: nodes that depend on no hit input are folded to constants here, in
-Python, the rest become opcodes over a register file of floats, as Cycles'
+It uses materials.py's walk (Mix and Add shaders down to the BSDF nodes)
+and compiles each linked input of a BSDF: nodes that depend on no hit input
+are folded to constants here, in Python (but the procedural textures, which
+have no Python copy), the rest become opcodes over a register file of floats, as Cycles'
 SVM compiles its graph (intern/cycles/scene/svm.cpp) with constant folding
 (intern/cycles/scene/constant_fold.cpp). A material whose inputs all fold
 gets its row alone and runs no program; otherwise the row keeps the lobe
@@ -38,7 +38,6 @@ IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = rang
 MAX_REGS = 1024
 RAMP_SIZE = 256
 MAX_LOBES = 4
-HEADER = 3 + 2 * MAX_LOBES
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
 FALLBACK_FAC = 0.5
 FALLBACK_ROUGHNESS = 0.5
@@ -675,6 +674,9 @@ class Compiler:
         except Unsupported as e:
             self.problems.append(f"{node.bl_label} node: {e} (its output's default used)")
             return None
+        except (KeyError, AttributeError) as e:  # a socket or setting another Blender names otherwise
+            self.problems.append(f"{node.bl_label} node: {e!r} not read (its output's default used)")
+            return None
 
     # -- helpers that fold or emit ----------------------------------------
     def math(self, op, a, b=None, c=None):
@@ -696,14 +698,6 @@ class Compiler:
         r = self.p.temp(3)
         self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('SCALE'), r, self.p.temp(1), v, v, v, s)
         return r
-
-    def _generic(self, fold, emit_sizes, opcode_words, args):
-        """Folds when every argument is constant, else emits."""
-        if all(a.is_const for a in args):
-            return fold()
-        outs = [self.p.temp(s) for s in emit_sizes]
-        self.p.emit(*opcode_words(*outs))
-        return outs
 
     # -- inputs at the hit --------------------------------------------------
     def node_ShaderNodeTexCoord(self, node, inp):

@@ -1138,3 +1138,28 @@ def test_an_incremental_export_follows_a_material_into_and_out_of_a_program(bpy_
         if has_program:
             for a, b in zip(inc.programs, fresh.programs):
                 np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("metallic, transmission", [(1.0, 0.0), (0.0, 1.0)])
+def test_a_varying_base_colour_reaches_the_metal_and_the_glass(bpy_kajiya, metallic, transmission):
+    """Principled clamps its base colour for the metal and transmission
+    lobes; a colour from a varying graph must still drive them (it was
+    dropped there, silently: a white metal)."""
+    from addon.export import materials, shader_graph
+    from addon.native import _core as K
+    bpy = bpy_kajiya
+    bscenes.empty(bpy)
+
+    def build(nt):
+        bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        bsdf.inputs["Metallic"].default_value = metallic
+        bsdf.inputs["Transmission Weight"].default_value = transmission
+        checker = nt.nodes.new("ShaderNodeTexChecker")
+        nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], checker.inputs["Vector"])
+        nt.links.new(checker.outputs["Color"], bsdf.inputs["Base Color"])
+        return bsdf
+    mat = bscenes.node_material(bpy, build)
+    row, problems, program = shader_graph.compile_material(mat, K.LOBE_MICROFACET, materials.TextureRegistry())
+    assert not problems, problems
+    assert program.words is not None
+    assert int(program.words[3]) >= 0, "the first lobe's colour is not the program's"
