@@ -195,7 +195,11 @@ _state = {}
 
 
 def find():
-    """(OIDN or None, why not): the library loaded once per process."""
+    """(OIDN or None, why not): the library loaded once per process; a
+    worker that has died is started again at the next call."""
+    worker = _state.get("oidn")
+    if isinstance(worker, OIDNProcess) and worker._proc.poll() is not None:
+        _state.clear()
     if "oidn" not in _state:
         errors = []
         for path, in_process in _candidates():

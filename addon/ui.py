@@ -65,7 +65,8 @@ def _draw_denoising(layout, k, toggle, prefix):
     layout.use_property_decorate = False
     col = layout.column()
     col.active = getattr(k, toggle)
-    if denoise.find()[0] is None:
+    # Looking OIDN up loads it (or starts its worker): only once Denoise is on.
+    if col.active and denoise.find()[0] is None:
         col.label(text="OpenImageDenoise not found: images stay noisy", icon='ERROR')
     col.prop(k, prefix + "input_passes", text="Passes")
     sub = col.column()

@@ -403,8 +403,10 @@ class ViewportRender:
         camera = view.camera_row(depsgraph, width, height, warnings)
         settings = core_settings(depsgraph.scene.kajiya)
         settings["denoise"] = preview_denoising(depsgraph.scene.kajiya)
-        if settings["denoise"] is not None and denoise.find()[0] is None:
-            warnings.append(f"Viewport Denoise is on, but {denoise.find()[1]}")
+        if settings["denoise"] is not None:
+            oidn, why = denoise.find()
+            if oidn is None:
+                warnings.append(f"Viewport Denoise is on, but {why}")
         # Selecting, renaming, ... also update the depsgraph: restart only
         # if the render would differ.
         same = (not self.cache.changed and self.exported is not None and settings == self.settings

@@ -216,3 +216,27 @@ def test_the_worker_process_denoises_as_in_process_and_fails_cleanly():
         worker.close()
     with pytest.raises(RuntimeError, match="cannot open shared object"):
         denoise.OIDNProcess("/nonexistent/libOpenImageDenoise.so.2")
+
+
+def test_a_dead_worker_is_started_again():
+    """A worker that died (killed, crashed) is not kept: the next find()
+    starts a new one, so later renders denoise again."""
+    from addon import denoise
+    oidn = _oidn()
+    if not isinstance(oidn, denoise.OIDN):
+        pytest.skip("no OIDN in this process to run in a worker")
+    saved = dict(denoise._state)
+    try:
+        dead = denoise.OIDNProcess(oidn.path)
+        dead._proc.kill()
+        dead._proc.wait()
+        denoise._state.clear()
+        denoise._state.update(oidn=dead, why="")
+        found, _ = denoise.find()
+        assert found is not dead and found is not None
+        assert found.filter(np.zeros((2, 2, 3), np.float32)).shape == (2, 2, 3)
+        if isinstance(found, denoise.OIDNProcess):
+            found.close()
+    finally:
+        denoise._state.clear()
+        denoise._state.update(saved)
