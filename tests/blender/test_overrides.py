@@ -15,7 +15,7 @@ def scene_with_cube(bpy):
     red = bscenes.diffuse(bpy, (0.8, 0.2, 0.2), "Red")
     cube = bscenes.cube(bpy, scene, material=red)
     cube.data.materials.append(bscenes.diffuse(bpy, (0.2, 0.2, 0.8), "Blue"))
-    cube.data.polygons[0].material_index = 1
+    cube.data.polygons[2].material_index = 1  # the face toward the camera (-y)
     bscenes.plane(bpy, scene, "Floor", 6.0, -0.5)  # no material: Cycles' grey
     return scene
 
@@ -47,9 +47,11 @@ def test_world_override_replaces_the_scenes_world(bpy_kajiya, tmp_path):
     scene.view_layers[0].world_override = other
     overridden = render_to_array(bpy, str(tmp_path / "o.exr"))
     scene.view_layers[0].world_override = None
+    own = render_to_array(bpy, str(tmp_path / "f.exr"))
     scene.world = other
     direct = render_to_array(bpy, str(tmp_path / "d.exr"))
     assert np.array_equal(overridden, direct)
+    assert not np.array_equal(overridden, own)
 
 
 def test_view_layer_samples_override_the_scenes(bpy_kajiya, tmp_path):

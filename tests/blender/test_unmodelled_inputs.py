@@ -55,8 +55,8 @@ def test_volume_and_displacement_outputs_are_named(bpy_kajiya):
         disp = nt.nodes.new("ShaderNodeDisplacement")
         nt.links.new(disp.outputs[0], out.inputs["Displacement"])
     scene_with(bpy, link)
-    w = " ".join(export_warnings(bpy))
-    assert "the Volume output" in w and "the Displacement output" in w, w
+    w = [m for m in export_warnings(bpy) if "Asset" in m]
+    assert len(w) == 1 and "the Volume output" in w[0] and "the Displacement output" in w[0], w
 
 
 def test_world_fog_is_named(bpy_kajiya):
@@ -71,10 +71,10 @@ def test_world_fog_is_named(bpy_kajiya):
 def test_a_plain_material_warns_nothing(bpy_kajiya):
     bpy = bpy_kajiya
     scene_with(bpy)
-    assert not [m for m in export_warnings(bpy) if "Asset" in m]
+    assert not [m for m in export_warnings(bpy) if "Asset" in m or "'Plane'" in m]
 
 
-# ---- objects and lights: issue 21's list, named until each is modelled ----
+# ---- objects and lights, named until each is modelled ----
 
 def test_shadow_catcher_light_linking_and_hair_are_named(bpy_kajiya):
     bpy = bpy_kajiya
@@ -96,14 +96,14 @@ def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
         data = bpy.data.volumes.new(name) if kind == 'VOLUME' else bpy.data.hair_curves.new(name)
         scene.collection.objects.link(bpy.data.objects.new(name, data))
     scene.render.use_motion_blur = True
-    w = " ".join(export_warnings(bpy))
-    assert "'Fog'" in w and "Volume object" in w and "'Fur'" in w and "Curves hair" in w, w
-    assert "Motion blur" in w, w
+    w = export_warnings(bpy)
+    assert any("'Fog'" in m and "Volume object" in m for m in w), w
+    assert any("'Fur'" in m and "Curves hair" in m for m in w), w
+    assert any("Motion blur" in m for m in w), w
 
 
 def test_a_light_portal_is_skipped_and_named(bpy_kajiya):
-    """A portal guides Cycles' sampling of the world and emits nothing: as a
-    real area light it lit the scene 39% too bright."""
+    """A portal guides Cycles' sampling of the world and emits nothing."""
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     light = bpy.data.lights.new("Window", 'AREA')
