@@ -18,10 +18,8 @@ int material_from_row(material_t *m, const float *r) {
         if (!(l[7] >= 0.0f && l[7] <= (float)MF_FLAGS_ALL)) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
         lobe->type = (int32_t)l[0];
-        /* Colours are not clamped above 1: Cycles takes a closure's weight
-         * as given (a base colour of 1.2, a texture brighter than white), so
-         * a lobe may reflect more than it receives, as the user asked.
-         * Negative weights, which no estimator can carry, are cut to 0. */
+        /* Above 1 as given (Cycles takes a closure's weight as it is);
+         * negative weights, which no estimator can carry, cut to 0. */
         lobe->color = v3(fmaxf(l[1], 0.0f), fmaxf(l[2], 0.0f), fmaxf(l[3], 0.0f));
         lobe->exponent = fmaxf(l[4], 0.0f);
         lobe->ior = l[5] > 0.0f ? l[5] : 1.0f;
@@ -235,14 +233,10 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         /* Snell (thesis 2.5.3): T = -wo / eta + n (cos_i / eta - cos_t). */
         s->wi = v3(-wo.x / eta, -wo.y / eta, -cos_t);
         s->wi = vnorm(s->wi);
-        /* No 1/eta^2: the integrator carries radiance as Cycles does, not
-         * basic radiance L/eta^2 (Veach 1997, 5.2), and Cycles' sharp glass
-         * transmits the colour alone. The two agree wherever the camera and
-         * lights are in air and every glass object is closed (the factors
-         * of entering and leaving cancel); for a pane modelled as one plane,
-         * or a camera inside glass, Kajiya gives what Cycles gives, not the
-         * physically scaled radiance. The Refraction BSDF transmits without
-         * Fresnel, as Cycles' does. */
+        /* Radiance as Cycles carries it, without the 1/eta^2 of basic
+         * radiance (Veach 1997, 5.2): the same for closed glass objects, and
+         * Cycles' image for a one-plane pane or a camera inside glass. The
+         * Refraction BSDF transmits without Fresnel, as Cycles' does. */
         float w = 1.0f / p_sel;
         s->weight = vscale(l->color, w);
         return isfinite(w);

@@ -101,7 +101,6 @@ static float saoh_cost(const lt_bounds_t *b) {
     return b->count ? b->energy * cone_measure(b->cone) * bounds_area(b) : 0.0f;
 }
 
-static inline float vcomp(vec3 v, int a) { return a == 0 ? v.x : a == 1 ? v.y : v.z; }
 
 static inline vec3 prim_centroid(const light_tree_prim_t *p) { return vscale(vadd(p->lo, p->hi), 0.5f); }
 
@@ -162,15 +161,15 @@ static int32_t build_node(lt_build_t *bd, int32_t begin, int32_t end, int32_t pa
         for (int32_t i = begin; i < end; i++) {
             vec3 c = prim_centroid(&bd->prims[i]);
             for (int a = 0; a < 3; a++) {
-                float e = vcomp(ext, a);
+                float e = vget(ext, a);
                 if (!(e > 0.0f)) continue;
-                int k = (int)((float)LT_BINS * (vcomp(c, a) - vcomp(clo, a)) / e);
+                int k = (int)((float)LT_BINS * (vget(c, a) - vget(clo, a)) / e);
                 k = k < 0 ? 0 : k >= LT_BINS ? LT_BINS - 1 : k;
                 bounds_add_prim(&bins3[a][k], &bd->prims[i]);
             }
         }
         for (int a = 0; a < 3; a++) {
-            float e = vcomp(ext, a);
+            float e = vget(ext, a);
             if (!(e > 0.0f)) continue;
             lt_bounds_t *bins = bins3[a], right[LT_BINS];
             bounds_empty(&right[LT_BINS - 1]);
@@ -190,10 +189,10 @@ static int32_t build_node(lt_build_t *bd, int32_t begin, int32_t end, int32_t pa
             }
         }
         if (best_axis >= 0) {
-            float lo = vcomp(clo, best_axis), e = vcomp(ext, best_axis);
+            float lo = vget(clo, best_axis), e = vget(ext, best_axis);
             int32_t i = begin, j = end - 1;
             while (i <= j) {
-                int k = (int)((float)LT_BINS * (vcomp(prim_centroid(&bd->prims[i]), best_axis) - lo) / e);
+                int k = (int)((float)LT_BINS * (vget(prim_centroid(&bd->prims[i]), best_axis) - lo) / e);
                 k = k < 0 ? 0 : k >= LT_BINS ? LT_BINS - 1 : k;
                 if (k <= best_bin) { i++; continue; }
                 light_tree_prim_t tmp = bd->prims[i];

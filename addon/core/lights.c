@@ -250,10 +250,7 @@ int light_set_build(light_set_t *set, float scene_radius) {
         if (set->cdf) set->cdf[i] = (float)acc;
     }
     if (set->cdf) set->cdf[set->count - 1] = 1.0f;
-    if (use_tree) {
-        set->by_importance = 0;
-        if (build_tree(set)) return -1;
-    }
+    if (use_tree && build_tree(set)) return -1;
     return 0;
 }
 

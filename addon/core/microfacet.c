@@ -1,7 +1,6 @@
 #include "microfacet.h"
 #include "microfacet_tables.h"
 
-static inline float sqr(float x) { return x * x; }
 
 /* tan^2 theta of a direction, finite for z != 0. */
 static inline float tan2(vec3 w) { return (w.x * w.x + w.y * w.y) / (w.z * w.z); }
@@ -87,9 +86,12 @@ static float table_2d(const float t[MF_TABLE_N][MF_TABLE_N], float r, float mu) 
     return a + (b - a) * fx;
 }
 
-float microfacet_ggx_E(float r, float mu) { return table_2d(mf_ggx_E, r, mu); }
+/* Single-scatter albedo of GGX with F = 1 (the Multiscatter tables), for
+ * roughness r = sqrt(alpha) and cos theta_o mu, and its cosine-weighted
+ * average over mu. */
+static float microfacet_ggx_E(float r, float mu) { return table_2d(mf_ggx_E, r, mu); }
 
-float microfacet_ggx_Eavg(float r) {
+static float microfacet_ggx_Eavg(float r) {
     float x = fminf(fmaxf(r, 0.0f), 1.0f) * (MF_TABLE_N - 1);
     int i = (int)x;
     if (i > MF_TABLE_N - 2) i = MF_TABLE_N - 2;
@@ -205,10 +207,8 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
     float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
     /* The Refraction BSDF transmits without Fresnel, as the smooth one. */
     float T = l->type == LOBE_MICROFACET_REFRACTION ? 1.0f : 1.0f - fresnel_dielectric(wo_h, eta);
-    /* Walter eq. 21 with wo on the side of index 1 and wi on that of eta,
-     * times eta^2: radiance carried as Cycles carries it (its
-     * bsdf_microfacet_eval), without the 1 / eta^2 of basic radiance, as the
-     * smooth glass. */
+    /* Walter eq. 21 (wo on index 1's side, wi on eta's) times eta^2: no
+     * 1/eta^2, as the smooth glass (bsdf.c) and Cycles' bsdf_microfacet_eval. */
     float denom = wo_h + eta * wi_h;
     float v = scale * T * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * eta * eta * wo_h * -wi_h /
               (wo.z * -wi.z * denom * denom);

@@ -27,10 +27,4 @@ float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering);
  * (under the surface, total internal reflection). */
 int microfacet_sample(const lobe_t *l, vec3 wo, float u1, float u2, int entering, vec3 *wi);
 
-/* Single-scatter albedo of GGX with F = 1 (the Multiscatter tables), for
- * roughness r = sqrt(alpha) and cos theta_o mu, and its cosine-weighted
- * average over mu. */
-float microfacet_ggx_E(float r, float mu);
-float microfacet_ggx_Eavg(float r);
-
 #endif
