@@ -68,6 +68,38 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
                      'POINTCLOUD': "a point cloud (not rendered)"}
 
 
+# View layer settings Kajiya does not honour yet: (attribute, what the
+# warning calls it); a pass is named when on, a filter when off.
+_UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
+    ("mist", "Mist"), ("emit", "Emission"), ("environment", "Environment"), ("ambient_occlusion", "AO"),
+    ("shadow", "Shadow"), ("diffuse_direct", "Diffuse Direct"), ("diffuse_indirect", "Diffuse Indirect"),
+    ("diffuse_color", "Diffuse Color"), ("glossy_direct", "Glossy Direct"), ("glossy_indirect", "Glossy Indirect"),
+    ("glossy_color", "Glossy Color"), ("transmission_direct", "Transmission Direct"),
+    ("transmission_indirect", "Transmission Indirect"), ("transmission_color", "Transmission Color"),
+    ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
+    ("subsurface_color", "Subsurface Color"), ("position", "Position"), ("vector", "Vector"), ("uv", "UV"),
+    ("object_index", "Object Index"), ("material_index", "Material Index"),
+    ("cryptomatte_object", "Cryptomatte Object"), ("cryptomatte_material", "Cryptomatte Material"),
+    ("cryptomatte_asset", "Cryptomatte Asset"))]
+_FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
+
+
+def view_layer_problems(view_layer):
+    """The view layer's passes Kajiya does not write and filters it does not
+    apply, as warnings (the render goes on without them)."""
+    out = []
+    passes = [n for a, n in _UNWRITTEN_PASSES if getattr(view_layer, a, False)]
+    passes += [f"shader AOV '{a.name}'" for a in getattr(view_layer, "aovs", ())]
+    passes += [f"light group '{g.name}'" for g in getattr(view_layer, "lightgroups", ())]
+    if passes:
+        out.append(f"View layer '{view_layer.name}': passes not written yet: " + ", ".join(passes))
+    filters = [n for a, n in _FILTERS if not getattr(view_layer, a, True)]
+    if filters:
+        out.append(f"View layer '{view_layer.name}': Filter off for " + ", ".join(filters)
+                   + " is not applied yet (rendered as if on)")
+    return out
+
+
 def export_scene(engine, depsgraph, width, height, instancing=True):
     """Everything, read afresh. instancing=False flattens every instance
     (the reference the tests compare instancing against)."""
@@ -204,12 +236,12 @@ class ExportCache:
                 elif obj.type in _UNRENDERED_TYPES:
                     unmodelled.setdefault(obj.name, [_UNRENDERED_TYPES[obj.type]])
                 continue
-            if obj.name not in unmodelled:
-                unmodelled[obj.name] = mesh.unmodelled(obj)
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
             mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
+            if obj.name not in unmodelled:
+                unmodelled[obj.name] = mesh.unmodelled(obj, any(registry.is_emissive(int(i)) for i in slot_map))
             if mkey not in self.local:
                 self.local[mkey] = mesh._read_mesh(obj, want_uvs)
                 self.local_names[mkey] = set()
@@ -249,6 +281,8 @@ class ExportCache:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
         if scene.render.use_motion_blur:
             warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
+        if view_layer is not None:
+            warnings += view_layer_problems(view_layer)
         geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent

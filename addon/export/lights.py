@@ -109,6 +109,8 @@ def export_lights(instances, warnings):
             continue
         if linked:
             warnings.append(f"Light '{name}': light linking is not modelled yet (it lights every object)")
+        if getattr(data, "use_nodes", False) and getattr(data, "node_tree", None) is not None:
+            warnings.append(f"Light '{name}': its node tree is not read yet (its colour and power are used)")
         row = light_row(data, matrix, warnings, name)
         if row is None:
             continue

@@ -65,6 +65,11 @@ class _Color:
         return _Color(self.rgb * s, self.texture)
 
 
+# Principled inputs not modelled yet, and the warning's word for each.
+_PRINCIPLED_UNMODELLED = {"Subsurface Weight": "subsurface", "Coat Weight": "coat", "Sheen Weight": "sheen",
+                          "Thin Film Thickness": "thin film", "Diffuse Roughness": "diffuse roughness"}
+
+
 def image_problems(node):
     """What of an Image Texture node the core does not sample as asked, and
     what it does instead."""
@@ -210,9 +215,9 @@ class _Reader:
         transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
         if "Alpha" in node.inputs and (node.inputs["Alpha"].is_linked or node.inputs["Alpha"].default_value < 1.0):
             self.problems.append("Principled alpha (rendered opaque)")
-        for name in ("Subsurface Weight", "Coat Weight", "Sheen Weight"):
+        for name, what in _PRINCIPLED_UNMODELLED.items():
             if name in node.inputs and self.value(node, name) > 0.0:
-                self.problems.append(f"Principled {name.split()[0].lower()}")
+                self.problems.append(f"Principled {what}")
         if "Anisotropic" in node.inputs and self.value(node, "Anisotropic") != 0.0:
             self.problems.append("Principled anisotropic (rendered isotropic)")
         tint = self.rgb(node, "Specular Tint") if "Specular Tint" in node.inputs else np.ones(3)

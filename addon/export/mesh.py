@@ -173,13 +173,14 @@ def light_linked(obj):
     return ll is not None and (ll.receiver_collection is not None or ll.blocker_collection is not None)
 
 
-def unmodelled(obj):
+def unmodelled(obj, emissive):
     """What of an object Kajiya does not render yet, as phrases for the
-    export's warning (empty: nothing)."""
+    export's warning (empty: nothing). Light linking matters only on an
+    object that emits (Cycles reads it on emitters alone)."""
     out = []
     if getattr(obj, "is_shadow_catcher", False):
         out.append("shadow catcher (rendered as an ordinary object)")
-    if light_linked(obj):
+    if emissive and light_linked(obj):
         out.append("light linking (its light reaches every object)")
     for ps in getattr(obj, "particle_systems", ()):
         if ps.settings.type == 'HAIR' and ps.settings.render_type == 'PATH':

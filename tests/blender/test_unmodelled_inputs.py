@@ -80,6 +80,7 @@ def test_shadow_catcher_light_linking_and_hair_are_named(bpy_kajiya):
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     plane = scene.objects["Plane"]
+    plane.data.materials[0].node_tree.nodes["Principled BSDF"].inputs["Emission Strength"].default_value = 1.0
     plane.is_shadow_catcher = True
     plane.light_linking.receiver_collection = scene.collection
     hair = plane.modifiers.new("Hair", 'PARTICLE_SYSTEM').particle_system
@@ -138,3 +139,37 @@ def test_principled_alpha_is_named(bpy_kajiya):
         nt.links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
     scene_with(bpy, link_image)
     assert any("Principled alpha" in m for m in export_warnings(bpy))
+
+
+def test_light_linking_on_an_object_that_emits_nothing_is_not_named(bpy_kajiya):
+    """Cycles reads an object's light linking only where it emits."""
+    bpy = bpy_kajiya
+    scene = scene_with(bpy)
+    scene.objects["Plane"].light_linking.receiver_collection = scene.collection
+    assert not [m for m in export_warnings(bpy) if "light linking" in m]
+
+
+def test_view_layer_passes_and_filters_not_applied_are_named(bpy_kajiya):
+    bpy = bpy_kajiya
+    scene = scene_with(bpy)
+    vl = scene.view_layers[0]
+    vl.use_pass_mist = vl.use_pass_cryptomatte_object = True
+    vl.use_sky = False
+    w = export_warnings(bpy)
+    assert any("Mist" in m and "Cryptomatte Object" in m for m in w), w
+    assert any("Filter off for Environment" in m for m in w), w
+
+
+def test_light_nodes_and_new_principled_inputs_are_named(bpy_kajiya):
+    bpy = bpy_kajiya
+
+    def link(nt, bsdf, out):
+        bsdf.inputs["Thin Film Thickness"].default_value = 300.0
+        bsdf.inputs["Diffuse Roughness"].default_value = 0.5
+    scene = scene_with(bpy, link)
+    light = bpy.data.lights.new("Noded", 'POINT')
+    light.use_nodes = True
+    scene.collection.objects.link(bpy.data.objects.new("Noded", light))
+    w = export_warnings(bpy)
+    assert any("'Noded'" in m and "node tree" in m for m in w), w
+    assert any("thin film" in m and "diffuse roughness" in m for m in w), w
