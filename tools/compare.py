@@ -25,7 +25,8 @@ whose models differ by design (the thesis's Phong lobes against Cycles'
 microfacet ones). The halves give each pixel's noise, hence the reference's own
 noise floor and a bias test between the engines.
 
-DIR receives report.md, report.csv, error_vs_time.png, side_by_side.png,
+DIR receives report.md, report.csv, report.json (the figures the tables
+show, for tools/bench/suite.py), error_vs_time.png, side_by_side.png,
 error_heatmap.png, agreement.png and the EXRs (exr/). The Markdown tables are
 printed at the end; with --markdown after a header line (date, machine,
 Kajiya's commit, Cycles' version) and the command, as docs/benchmarks.md
@@ -34,6 +35,7 @@ holds them.
 
 import argparse
 import csv
+import json
 import math
 import os
 import re
@@ -508,6 +510,12 @@ def main(argv=None):
                              f"{r['eff_relmse']:.6g}", f"{r['eff_mse']:.6g}",
                              f"{cm['relmse_ratio']:.4f}", f"{cm['mse_ratio']:.4f}",
                              f"{other_t:.4f}", int(other_x)])
+
+    with open(os.path.join(out, "report.json"), "w") as f:
+        json.dump({"cycles_mode": cycles_mode, "agreement": {k: v for k, v in agree.items() if isinstance(v, (int, float))},
+                   "comparison": comp,
+                   "runs": {f"{e}/{b:g}": {k: runs[(e, b)][k] for k in ("wall", "render_time", "spp", "mse", "relmse")}
+                            for e in ENGINES for b in args.budgets}}, f, indent=1, default=float)
 
     # Markdown.
     rows1 = []
