@@ -116,7 +116,7 @@ static void surface_bsdf(const scene_t *sc, const surface_t *s, vec3 wo, bsdf_t 
         const lobe_t *l = &s->mat->lobes[i];
         colors[i] = l->color;
         if (l->texture >= 0 && l->texture < sc->texture_count) {
-            vec3 c = vmul(colors[i], image_bilinear(&sc->textures[l->texture], s->u, s->v));
+            vec3 c = vmul(colors[i], image_lookup(&sc->textures[l->texture], s->u, s->v));
             colors[i] = v3(fmaxf(c.x, 0.0f), fmaxf(c.y, 0.0f), fmaxf(c.z, 0.0f));
         }
     }

@@ -295,7 +295,8 @@ static float *copy_pixels(PyObject *o, const char *name, Py_ssize_t texels) {
     return px;
 }
 
-/* textures: a sequence of (width, height, pixels[, wrap]). */
+/* textures: a sequence of (width, height, pixels[, wrap[, interp[, srgb]]]):
+ * WRAP_* but the equirect map's, INTERP_*, srgb 0 or 1 (texture.h). */
 static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
     if (o == Py_None) return 0;
     PyObject *seq = PySequence_Fast(o, "textures: expected a sequence of (width, height, pixels)");
@@ -305,17 +306,19 @@ static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
     if (!sc->textures) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
     for (Py_ssize_t i = 0; i < n; i++) {
         PyObject *item = PySequence_GetItem(seq, i);
-        int w, h, wrap = WRAP_REPEAT;
+        int w, h, wrap = WRAP_REPEAT, interp = INTERP_LINEAR, srgb = 0;
         PyObject *px;
-        int ok = item && PyArg_ParseTuple(item, "iiO|i", &w, &h, &px, &wrap) && w > 0 && h > 0 &&
-                 (wrap == WRAP_REPEAT || wrap == WRAP_EXTEND);
+        int ok = item && PyArg_ParseTuple(item, "iiO|iii", &w, &h, &px, &wrap, &interp, &srgb) && w > 0 && h > 0 &&
+                 wrap >= WRAP_REPEAT && wrap <= WRAP_MIRROR && wrap != WRAP_EQUIRECT &&
+                 interp >= INTERP_LINEAR && interp <= INTERP_CUBIC && (srgb == 0 || srgb == 1);
         if (ok) {
-            sc->textures[i] = (image_t){w, h, copy_pixels(px, "texture", (Py_ssize_t)w * h), wrap};
+            sc->textures[i] = (image_t){w, h, copy_pixels(px, "texture", (Py_ssize_t)w * h), wrap, interp, srgb};
             ok = sc->textures[i].rgb != NULL;
             sc->texture_count = (int32_t)i + 1;
             *bytes += 12 * (int64_t)w * h;
         } else if (!PyErr_Occurred()) {
-            PyErr_Format(PyExc_ValueError, "texture %zd: width and height must be positive, wrap 0 or 1", i);
+            PyErr_Format(PyExc_ValueError, "texture %zd: width and height must be positive, wrap 0, 1, 3 or 4, "
+                         "interp 0 to 2, srgb 0 or 1", i);
         }
         Py_XDECREF(item);
         if (!ok) { Py_DECREF(seq); return -1; }
@@ -908,6 +911,15 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "MF_BECKMANN", MF_BECKMANN) ||
         PyModule_AddIntConstant(m, "MF_MULTISCATTER", MF_MULTISCATTER) ||
         PyModule_AddIntConstant(m, "MF_FRESNEL_SCHLICK", MF_FRESNEL_SCHLICK)) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    /* Image Texture extensions and interpolations (texture.h). */
+    if (PyModule_AddIntConstant(m, "WRAP_REPEAT", WRAP_REPEAT) || PyModule_AddIntConstant(m, "WRAP_EXTEND", WRAP_EXTEND) ||
+        PyModule_AddIntConstant(m, "WRAP_CLIP", WRAP_CLIP) || PyModule_AddIntConstant(m, "WRAP_MIRROR", WRAP_MIRROR) ||
+        PyModule_AddIntConstant(m, "INTERP_LINEAR", INTERP_LINEAR) ||
+        PyModule_AddIntConstant(m, "INTERP_CLOSEST", INTERP_CLOSEST) ||
+        PyModule_AddIntConstant(m, "INTERP_CUBIC", INTERP_CUBIC)) {
         Py_DECREF(m);
         return NULL;
     }

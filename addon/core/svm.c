@@ -1253,7 +1253,7 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             break;
         case SVM_IMAGE: {
             vec3 uv = load3(r, c[2]);
-            vec3 col = c[0] >= 0 && c[0] < texture_count ? image_bilinear(&textures[c[0]], uv.x, uv.y)
+            vec3 col = c[0] >= 0 && c[0] < texture_count ? image_lookup(&textures[c[0]], uv.x, uv.y)
                                                        : v3(1.0f, 0.0f, 1.0f);  /* Cycles' missing-image pink */
             store3(r, c[1], col);
             c += 3;

@@ -3,6 +3,7 @@
 #include <stdlib.h>
 
 static inline vec3 texel(const image_t *img, int x, int y) {
+    if (x < 0 || y < 0) return v3(0, 0, 0);  /* Clip: outside the image */
     const float *p = img->rgb + 3 * ((size_t)y * img->width + x);
     return v3(p[0], p[1], p[2]);
 }
@@ -19,20 +20,82 @@ static inline int wrap_texel(float f, int n) {
     return i >= n ? n - 1 : i;
 }
 
-vec3 image_bilinear(const image_t *img, float u, float v) {
-    if (!(img->width > 0 && img->height > 0)) return v3(0, 0, 0);
-    float x = u * img->width - 0.5f, y = v * img->height - 0.5f;
+/* The texel at whole-number position f along an axis of n texels, or -1
+ * (Clip, outside). Mirror repeats the image and its reflection. */
+static inline int axis_texel(float f, int n, int wrap) {
+    switch (wrap) {
+    case WRAP_EXTEND: return clamp_texel(f, n);
+    case WRAP_CLIP: return f >= 0.0f && f < (float)n ? (int)f : -1;
+    case WRAP_MIRROR: { int i = wrap_texel(f, 2 * n); return i < n ? i : 2 * n - 1 - i; }
+    default: return wrap_texel(f, n);
+    }
+}
+
+/* Uniform cubic B-spline weights at t in [0, 1) (Cycles' Cubic: smoothing,
+ * so it does not pass through the texels). */
+static inline void bspline_weights(float t, float w[4]) {
+    float t2 = t * t, t3 = t2 * t;
+    w[0] = (1.0f - 3.0f * t + 3.0f * t2 - t3) * (1.0f / 6.0f);
+    w[1] = (4.0f - 6.0f * t2 + 3.0f * t3) * (1.0f / 6.0f);
+    w[2] = (1.0f + 3.0f * t + 3.0f * t2 - 3.0f * t3) * (1.0f / 6.0f);
+    w[3] = t3 * (1.0f / 6.0f);
+}
+
+static vec3 filtered(const image_t *img, float u, float v, int wrap_x, int wrap_y) {
+    int w = img->width, h = img->height;
+    if (img->interp == INTERP_CLOSEST) {
+        float x = floorf(u * w), y = floorf(v * h);
+        if (!isfinite(x) || !isfinite(y)) return v3(0, 0, 0);
+        int ix = axis_texel(x, w, wrap_x), iy = axis_texel(y, h, wrap_y);
+        return ix < 0 || iy < 0 ? v3(0, 0, 0) : texel(img, ix, iy);
+    }
+    float x = u * w - 0.5f, y = v * h - 0.5f;
     if (!isfinite(x) || !isfinite(y)) return v3(0, 0, 0);
     float fx = floorf(x), fy = floorf(y);
     float tx = x - fx, ty = y - fy;
-    int w = img->width, h = img->height;
-    int x0 = img->wrap == WRAP_EXTEND ? clamp_texel(fx, w) : wrap_texel(fx, w);
-    int x1 = img->wrap == WRAP_EXTEND ? clamp_texel(fx + 1.0f, w) : (x0 + 1 == w ? 0 : x0 + 1);
-    int y0 = img->wrap == WRAP_REPEAT ? wrap_texel(fy, h) : clamp_texel(fy, h);
-    int y1 = img->wrap == WRAP_REPEAT ? (y0 + 1 == h ? 0 : y0 + 1) : clamp_texel(fy + 1.0f, h);
+    if (img->interp == INTERP_CUBIC) {
+        float wx[4], wy[4];
+        bspline_weights(tx, wx);
+        bspline_weights(ty, wy);
+        int xs[4];
+        for (int i = 0; i < 4; i++) xs[i] = axis_texel(fx + (float)(i - 1), w, wrap_x);
+        vec3 sum = v3(0, 0, 0);
+        for (int j = 0; j < 4; j++) {
+            int yj = axis_texel(fy + (float)(j - 1), h, wrap_y);
+            vec3 row = v3(0, 0, 0);
+            for (int i = 0; i < 4; i++) row = vadd(row, vscale(texel(img, xs[i], yj), wx[i]));
+            sum = vadd(sum, vscale(row, wy[j]));
+        }
+        return sum;
+    }
+    int x0 = axis_texel(fx, w, wrap_x), x1 = axis_texel(fx + 1.0f, w, wrap_x);
+    int y0 = axis_texel(fy, h, wrap_y), y1 = axis_texel(fy + 1.0f, h, wrap_y);
     vec3 a = vadd(vscale(texel(img, x0, y0), 1.0f - tx), vscale(texel(img, x1, y0), tx));
     vec3 b = vadd(vscale(texel(img, x0, y1), 1.0f - tx), vscale(texel(img, x1, y1), tx));
     return vadd(vscale(a, 1.0f - ty), vscale(b, ty));
+}
+
+vec3 image_bilinear(const image_t *img, float u, float v) {
+    if (!(img->width > 0 && img->height > 0)) return v3(0, 0, 0);
+    image_t linear = *img;
+    linear.interp = INTERP_LINEAR;
+    int equirect = img->wrap == WRAP_EQUIRECT;
+    return filtered(&linear, u, v, equirect ? WRAP_REPEAT : img->wrap, equirect ? WRAP_EXTEND : img->wrap);
+}
+
+static inline float srgb_to_linear(float c) {
+    return c <= 0.04045f ? c * (1.0f / 12.92f) : powf((c + 0.055f) * (1.0f / 1.055f), 2.4f);
+}
+
+vec3 image_lookup(const image_t *img, float u, float v) {
+    if (!(img->width > 0 && img->height > 0)) return v3(0, 0, 0);
+    /* Clip is transparent black outside [0, 1] (Cycles: Closest tests the
+     * coordinate; Linear and Cubic fade over the border texels). */
+    if (img->wrap == WRAP_CLIP && img->interp == INTERP_CLOSEST && !(u >= 0.0f && u <= 1.0f && v >= 0.0f && v <= 1.0f))
+        return v3(0, 0, 0);
+    vec3 c = filtered(img, u, v, img->wrap, img->wrap);
+    if (img->srgb) c = v3(srgb_to_linear(c.x), srgb_to_linear(c.y), srgb_to_linear(c.z));
+    return c;
 }
 
 void direction_to_equirect(vec3 d, float *u, float *v) {

@@ -9,17 +9,28 @@
 
 /* How lookups outside [0, 1] wrap: Blender's Image Texture extensions, and
  * the equirect map's (u around the horizon, v clamped at the poles). */
-enum { WRAP_REPEAT = 0, WRAP_EXTEND = 1, WRAP_EQUIRECT = 2 };
+enum { WRAP_REPEAT = 0, WRAP_EXTEND = 1, WRAP_EQUIRECT = 2, WRAP_CLIP = 3, WRAP_MIRROR = 4 };
+/* Image Texture interpolations (Cycles' CPU kernel: Smart is Cubic). */
+enum { INTERP_LINEAR = 0, INTERP_CLOSEST = 1, INTERP_CUBIC = 2 };
 
-/* Linear RGB, 3 floats a texel, rows bottom first as Blender stores them. */
+/* RGB, 3 floats a texel, rows bottom first as Blender stores them: scene
+ * linear, or, with srgb set, an 8-bit sRGB image's encoded values, filtered
+ * first and decoded after, as Cycles' NODE_IMAGE_COMPRESS_AS_SRGB (the
+ * same texels filtered after decoding come out brighter at every edge). */
 typedef struct {
     int32_t width, height;
     float *rgb;
-    int32_t wrap;
+    int32_t wrap;          /* WRAP_* */
+    int32_t interp;        /* INTERP_* */
+    int32_t srgb;
 } image_t;
 
-/* Bilinear between texel centres (i + 0.5) / width, as Cycles' Linear. */
+/* Bilinear between texel centres (i + 0.5) / width, as Cycles' Linear,
+ * never decoding: the environment's lookups. */
 vec3 image_bilinear(const image_t *img, float u, float v);
+/* An Image Texture's lookup: the image's interpolation and extension as
+ * Cycles' kernel_tex_image_interp, then its decoding. */
+vec3 image_lookup(const image_t *img, float u, float v);
 
 /* Blender's equirectangular projection, Z up (Cycles'
  * direction_to_equirectangular): u = 0.5 - atan2(y, x) / (2 pi),

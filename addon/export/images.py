@@ -11,11 +11,22 @@ def srgb_to_linear(c):
 def image_rgb(image):
     """(height, width, 3) float32 linear, rows bottom first, or None if the
     image has no pixels (missing file)."""
+    texels, srgb = image_texels(image)
+    if texels is None or not srgb:
+        return texels
+    return np.ascontiguousarray(srgb_to_linear(texels.astype(np.float64)), np.float32)
+
+
+def image_texels(image):
+    """(texels, srgb): (height, width, 3) float32, rows bottom first, as the
+    core filters them: an 8-bit sRGB image's encoded values with srgb True
+    (decoded after filtering, as Cycles), any other image scene linear;
+    (None, False) if the image has no pixels (missing file)."""
     if image is None:
-        return None
+        return None, False
     w, h = image.size
     if w == 0 or h == 0 or not image.has_data and not _try_load(image):
-        return None
+        return None, False
     w, h = image.size
     channels = image.channels
     px = np.empty(w * h * channels, np.float32)
@@ -25,12 +36,10 @@ def image_rgb(image):
         rgb = px[..., :3]
     else:
         rgb = np.repeat(px[..., :1], 3, axis=2)
-    space = image.colorspace_settings.name
     # Byte images hold their colour space's encoded values; float images are
     # already scene linear.
-    if not image.is_float and space in ("sRGB", "sRGB OETF"):
-        rgb = srgb_to_linear(rgb.astype(np.float64))
-    return np.ascontiguousarray(rgb, np.float32)
+    srgb = not image.is_float and image.colorspace_settings.name in ("sRGB", "sRGB OETF")
+    return np.ascontiguousarray(rgb, np.float32), srgb
 
 
 def _try_load(image):

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..native import _core as K
 from .counts import COUNTS
-from .images import image_rgb
+from .images import image_texels
 from .nodes import node_tree as _node_tree, upstream as _upstream
 
 # Cycles renders faces without a material with a grey 0.8 diffuse surface.
@@ -70,13 +70,20 @@ _PRINCIPLED_UNMODELLED = {"Subsurface Weight": "subsurface", "Coat Weight": "coa
                           "Thin Film Thickness": "thin film", "Diffuse Roughness": "diffuse roughness"}
 
 
+# Image Texture options as the core samples them (texture.h); Smart is
+# Cubic, as in Cycles' CPU kernel.
+WRAPS = {'REPEAT': K.WRAP_REPEAT, 'EXTEND': K.WRAP_EXTEND, 'CLIP': K.WRAP_CLIP, 'MIRROR': K.WRAP_MIRROR}
+INTERPOLATIONS = {'Linear': K.INTERP_LINEAR, 'Closest': K.INTERP_CLOSEST, 'Cubic': K.INTERP_CUBIC,
+                  'Smart': K.INTERP_CUBIC}
+
+
 def image_problems(node):
     """What of an Image Texture node the core does not sample as asked, and
     what it does instead."""
     out = []
-    if node.extension not in ('REPEAT', 'EXTEND'):
+    if node.extension not in WRAPS:
         out.append(f"{node.extension.lower()} extension of {node.bl_label} (repeated)")
-    if node.interpolation != 'Linear':
+    if node.interpolation not in INTERPOLATIONS:
         out.append(f"{node.interpolation} interpolation of {node.bl_label} (linear)")
     if node.projection != 'FLAT':
         out.append(f"{node.projection.lower()} projection of {node.bl_label} (flat)")
@@ -108,7 +115,7 @@ class _Reader:
                 if src.inputs["Vector"].is_linked:
                     self.problems.append(f"a Vector input of {src.bl_label} (the default UV map is used)")
                 self.problems += image_problems(src)
-                index = self.textures.index(src.image, src.extension == 'EXTEND')
+                index = self.textures.of_node(src)
                 if index >= 0:
                     return _Color(np.ones(3), index)
                 self.problems.append(f"{src.bl_label} without a readable image")
@@ -324,17 +331,22 @@ class TextureRegistry:
         self.images = []
         self.index_of = {}
 
-    def index(self, image, extend=False):
+    def of_node(self, node):
+        """The index of an Image Texture node's image as the node samples it."""
+        return self.index(node.image, WRAPS.get(node.extension, K.WRAP_REPEAT),
+                          INTERPOLATIONS.get(node.interpolation, K.INTERP_LINEAR))
+
+    def index(self, image, wrap=K.WRAP_REPEAT, interp=K.INTERP_LINEAR):
         """The image's index, or -1 if it has no pixels."""
         if image is None:
             return -1
-        key = (image.name_full, extend)
+        key = (image.name_full, wrap, interp)
         if key not in self.index_of:
-            rgb = image_rgb(image)
-            self.index_of[key] = -1 if rgb is None else len(self.images)
-            if rgb is not None:
-                h, w = rgb.shape[:2]
-                self.images.append((w, h, rgb.reshape(-1), 1 if extend else 0))
+            texels, srgb = image_texels(image)
+            self.index_of[key] = -1 if texels is None else len(self.images)
+            if texels is not None:
+                h, w = texels.shape[:2]
+                self.images.append((w, h, texels.reshape(-1), wrap, interp, int(srgb)))
         return self.index_of[key]
 
 

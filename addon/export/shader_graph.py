@@ -1046,7 +1046,7 @@ class Compiler:
         self.problems += M.image_problems(node)
         if node.outputs["Alpha"].is_linked:
             self.problems.append(f"the Alpha output of {node.bl_label} (1 used)")
-        index = self.textures.index(node.image, node.extension == 'EXTEND')
+        index = self.textures.of_node(node)
         if index < 0:
             raise Unsupported("no readable image")
         v = self._texture_vector(node, inp)

@@ -1194,6 +1194,67 @@ static int veq(vec3 a, vec3 b, double tol) {
     return CLOSE(a.x, b.x, tol) && CLOSE(a.y, b.y, tol) && CLOSE(a.z, b.z, tol);
 }
 
+/* The Image Texture lookups (texture.h): each interpolation and extension
+ * against its definition, and 8-bit sRGB decoded after filtering. */
+static void test_image_lookup(void) {
+    g_test = "image_lookup";
+    enum { W = 4, H = 3 };
+    float rgb[3 * W * H];
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            rgb[3 * (y * W + x) + 0] = (float)x;
+            rgb[3 * (y * W + x) + 1] = (float)y;
+            rgb[3 * (y * W + x) + 2] = (float)(x * 10 + y);
+        }
+    image_t img = {W, H, rgb, WRAP_REPEAT, INTERP_CLOSEST, 0};
+    /* Closest: the texel the point is in, anywhere in it. */
+    int bad = 0;
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++)
+            for (int k = 0; k < 4; k++) {
+                float u = (x + 0.05f + 0.3f * k) / W, v = (y + 0.95f - 0.3f * k) / H;
+                if (!veq(image_lookup(&img, u, v), tex(&img, x, y), 0)) bad++;
+            }
+    CHECKF(bad == 0, "closest: %d lookups not their texel", bad);
+    /* Mirror: the image, then its reflection; Clip: black outside. */
+    img.wrap = WRAP_MIRROR;
+    CHECK(veq(image_lookup(&img, 1.0f + 0.5f / W, 0.5f / H), tex(&img, W - 1, 0), 0));
+    CHECK(veq(image_lookup(&img, -0.5f / W, 2.0f + 1.5f / H), tex(&img, 0, 1), 0));
+    CHECK(veq(image_lookup(&img, 2.0f + 2.5f / W, -1.0f - 0.5f / H), tex(&img, 2, H - 1), 0));
+    img.wrap = WRAP_CLIP;
+    CHECK(visblack(image_lookup(&img, 1.01f, 0.5f)) && visblack(image_lookup(&img, 0.5f, -0.01f)));
+    CHECK(veq(image_lookup(&img, 0.999f, 0.5f / H), tex(&img, W - 1, 0), 0));
+    /* Linear under Clip fades to black over the border: half-way at the edge. */
+    img.interp = INTERP_LINEAR;
+    CHECK(veq(image_lookup(&img, 1.0f, 0.5f / H), vscale(tex(&img, W - 1, 0), 0.5f), 1e-5));
+    /* Cubic: the B-spline reproduces a linear ramp exactly away from the
+     * edges (x of a texel is its column) and smooths a spike: 2/3 at its
+     * centre, 1/6 a texel away. */
+    img.interp = INTERP_CUBIC;
+    img.wrap = WRAP_EXTEND;
+    CHECK(CLOSE(image_lookup(&img, 1.8f / W, 0.5f).x, 1.3f, 1e-5));
+    float spike[3 * 5] = {0};
+    spike[3 * 2] = 1.0f;
+    image_t sp = {5, 1, spike, WRAP_REPEAT, INTERP_CUBIC, 0};
+    CHECK(CLOSE(image_lookup(&sp, 2.5f / 5, 0.5f).x, 2.0f / 3.0f, 1e-6));
+    CHECK(CLOSE(image_lookup(&sp, 3.5f / 5, 0.5f).x, 1.0f / 6.0f, 1e-6));
+    CHECK(CLOSE(image_lookup(&sp, 4.5f / 5, 0.5f).x, 0.0f, 1e-6));
+    /* sRGB: filtered encoded, then decoded. Half-way between 0 and 1 is
+     * the decoded 0.5 (0.214), not 0.5. */
+    float two[6] = {0, 0, 0, 1, 1, 1};
+    image_t s2 = {2, 1, two, WRAP_EXTEND, INTERP_LINEAR, 1};
+    CHECK(CLOSE(image_lookup(&s2, 0.5f, 0.5f).x, 0.21404114f, 1e-5));
+    CHECK(CLOSE(image_lookup(&s2, 0.75f, 0.5f).y, 1.0f, 1e-6));
+    /* Far-tiled and non-finite coordinates stay finite, in every mode. */
+    for (int wrap = WRAP_REPEAT; wrap <= WRAP_MIRROR; wrap++)
+        for (int interp = INTERP_LINEAR; interp <= INTERP_CUBIC; interp++) {
+            if (wrap == WRAP_EQUIRECT) continue;
+            image_t m = {W, H, rgb, wrap, interp, 1};
+            vec3 far = image_lookup(&m, 1e7f + 0.3f, -3e6f);
+            CHECKF(visfinite(far) && visblack(image_lookup(&m, NAN, 0.5f)), "wrap %d interp %d", wrap, interp);
+        }
+}
+
 static void test_image_bilinear(void) {
     g_test = "image_bilinear";
     enum { W = 4, H = 3 };
@@ -1780,6 +1841,7 @@ int main(void) {
     test_bsdf_lobes_mc();
     test_bsdf_delta();
     test_image_bilinear();
+    test_image_lookup();
     test_equirect();
     test_cube_faces();
     test_distribution2d();
