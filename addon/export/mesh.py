@@ -236,13 +236,21 @@ class Problems:
 
     def warn(self, warnings):
         if self.empty_objects:
-            warnings.append("Objects without faces, skipped: " + ", ".join(sorted(self.empty_objects)))
+            warnings.append("Objects without faces, skipped: " + listed(self.empty_objects))
         if self.no_material:
-            warnings.append("Objects without a material, rendered as default grey: "
-                            + ", ".join(sorted(self.no_material)))
+            warnings.append("Objects without a material, rendered as default grey: " + listed(self.no_material))
         if self.no_uv_map:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
-                            + ", ".join(sorted(self.no_uv_map)))
+                            + listed(self.no_uv_map))
+
+
+def listed(names, most=10):
+    """Names for a report line: sorted, the first `most` and how many more
+    (a scene of 400 objects without a material is one readable line)."""
+    names = sorted(names)
+    if len(names) <= most:
+        return ", ".join(names)
+    return ", ".join(names[:most]) + f" and {len(names) - most} more"
 
 
 def _note(names, name):

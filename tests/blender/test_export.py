@@ -181,3 +181,18 @@ def test_the_render_active_uv_map_is_read(bpy_kajiya):
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8)
     assert ex.uvs is not None
     np.testing.assert_array_equal(np.asarray(ex.uvs).reshape(-1, 2), [[0.25, 0.75]] * (len(ex.uvs) * 3))
+
+
+def test_a_warning_names_at_most_ten_objects(bpy_kajiya):
+    """400 objects without a material are one readable report line: the
+    first ten names, sorted, and how many more."""
+    bpy = bpy_kajiya
+    from addon import export
+    scene = bscenes.empty(bpy)
+    for i in range(12):
+        bscenes.mesh(bpy, scene, f"Bare{i:02d}", [(i, 0, 0), (i + 0.5, 0, 0), (i, 0.5, 0)], [(0, 1, 2)])
+    bscenes.camera(bpy, scene)
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    line = [w for w in ex.warnings if "without a material" in w]
+    assert line == ["Objects without a material, rendered as default grey: "
+                    + ", ".join(f"Bare{i:02d}" for i in range(10)) + " and 2 more"], ex.warnings
