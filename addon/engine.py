@@ -57,17 +57,55 @@ def _threads(scene):
     return scene.render.threads if scene.render.threads_mode == 'FIXED' else (os.cpu_count() or 1)
 
 
+# Blender's view-layer toggles of the passes Kajiya writes, in Cycles'
+# order (its add-on's engine.py: list_render_passes), with their name,
+# channels, channel ids and type.
+_LAYER_PASSES = (
+    ("use_pass_z", "Depth", 1, "Z", 'VALUE'),
+    ("use_pass_mist", "Mist", 1, "Z", 'VALUE'),
+    ("use_pass_position", "Position", 3, "XYZ", 'VECTOR'),
+    ("use_pass_normal", "Normal", 3, "XYZ", 'VECTOR'),
+    ("use_pass_uv", "UV", 3, "UVA", 'VECTOR'),
+    ("use_pass_diffuse_direct", "Diffuse Direct", 3, "RGB", 'COLOR'),
+    ("use_pass_diffuse_indirect", "Diffuse Indirect", 3, "RGB", 'COLOR'),
+    ("use_pass_diffuse_color", "Diffuse Color", 3, "RGB", 'COLOR'),
+    ("use_pass_glossy_direct", "Glossy Direct", 3, "RGB", 'COLOR'),
+    ("use_pass_glossy_indirect", "Glossy Indirect", 3, "RGB", 'COLOR'),
+    ("use_pass_glossy_color", "Glossy Color", 3, "RGB", 'COLOR'),
+    ("use_pass_transmission_direct", "Transmission Direct", 3, "RGB", 'COLOR'),
+    ("use_pass_transmission_indirect", "Transmission Indirect", 3, "RGB", 'COLOR'),
+    ("use_pass_transmission_color", "Transmission Color", 3, "RGB", 'COLOR'),
+    ("use_pass_emit", "Emission", 3, "RGB", 'COLOR'),
+    ("use_pass_environment", "Environment", 3, "RGB", 'COLOR'),
+    ("use_pass_ambient_occlusion", "Ambient Occlusion", 3, "RGB", 'COLOR'),
+)
+
+# World > Mist Pass > Falloff as Cycles' film reads it: the exponent of the
+# normalised distance (blender/sync.cpp, sync_film).
+MIST_FALLOFF = {'QUADRATIC': 2.0, 'LINEAR': 1.0, 'INVERSE_QUADRATIC': 0.5}
+
+
+def film_settings(scene):
+    """The world's Mist Pass (start, depth, falloff exponent) and AO distance,
+    for the Film's passes: Blender's defaults without a world."""
+    world = scene.world
+    if world is None:
+        return {"mist": (5.0, 25.0, 2.0), "ao_distance": 10.0}
+    m = world.mist_settings
+    return {"mist": (m.start, m.depth, MIST_FALLOFF.get(m.falloff, 2.0)),
+            "ao_distance": world.light_settings.distance}
+
+
 def render_passes(view_layer, scene=None):
     """(name, channels, channel ids, type) of the passes a view layer asks
     for, named and typed as Cycles registers them (Cycles' addon, engine.py:
-    list_render_passes): Depth and Normal from Blender's own toggles, Noisy
-    Image when the render is denoised, the Denoising Data passes from
-    view_layer.kajiya.denoising_store_passes."""
+    list_render_passes): the data and light passes from Blender's own
+    toggles, Noisy Image when the render is denoised, the Denoising Data
+    passes from view_layer.kajiya.denoising_store_passes."""
     yield "Combined", 4, "RGBA", 'COLOR'
-    if view_layer.use_pass_z:
-        yield "Depth", 1, "Z", 'VALUE'
-    if view_layer.use_pass_normal:
-        yield "Normal", 3, "XYZ", 'VECTOR'
+    for toggle, *rest in _LAYER_PASSES:
+        if getattr(view_layer, toggle, False):
+            yield tuple(rest)
     if scene is not None and getattr(scene, "kajiya", None) is not None and scene.kajiya.use_denoising:
         yield NOISY_IMAGE, 4, "RGBA", 'COLOR'
     kajiya = getattr(view_layer, "kajiya", None)
@@ -267,7 +305,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         min_samples = min(settings.adaptive_min_samples, cap)
         tile_list = tiles(width, height, settings.tile_size)
         threads = max(1, min(_threads(scene), len(tile_list)))
-        film = Film(width, height, passes)
+        film = Film(width, height, passes, **film_settings(scene))
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0

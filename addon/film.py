@@ -27,13 +27,45 @@ def tiles(width, height, size):
 # ~0.01 are measured as absolute.
 EPSILON = 1e-4
 
-# Data passes: Blender's name -> (channels, render_tile's keyword).
+# The passes Kajiya writes: Blender's name (Cycles' list_render_passes) ->
+# (channels of render_tile's buffer, its keyword).
 DATA_PASSES = {
     "Depth": (1, "depth"),
+    "Mist": (1, "mist"),
+    "Position": (3, "position"),
     "Normal": (3, "normal"),
+    "UV": (3, "uv"),
     "Denoising Normal": (3, "denoising_normal"),
     "Denoising Albedo": (3, "albedo"),
+    "Emission": (3, "emission"),
+    "Environment": (3, "environment"),
+    "Ambient Occlusion": (1, "ao"),
 }
+for _kind in ("Diffuse", "Glossy", "Transmission"):
+    for _part in ("Direct", "Indirect", "Color"):
+        DATA_PASSES[f"{_kind} {_part}"] = (3, f"{_kind.lower()}_{_part.lower()}")
+
+# Overwritten by the render's first sample, not averaged (Cycles'
+# film_overwrite_pass at sample 0).
+FIRST_SAMPLE = ("Depth", "Position")
+
+# Direct and Indirect light are stored as the contributions' sums and read
+# divided by their Color pass (Cycles' kernel/film/read.h, pass_divide), which
+# the film keeps for them even when it is not shown.
+DIVIDE_BY = {f"{k} {part}": f"{k} Color" for k in ("Diffuse", "Glossy", "Transmission")
+             for part in ("Direct", "Indirect")}
+
+
+def safe_divide_even_color(a, b):
+    """Cycles' safe_divide_even_color (util/math_float3.h): a / b per
+    channel, 0 where b is 0, and where some channels of b are 0 those take
+    the others' ratio, so a grey stays grey."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.where(b != 0.0, a / np.where(b != 0.0, b, 1.0), 0.0)
+    zero = b == 0.0
+    nz = (~zero).sum(axis=-1, keepdims=True)
+    fill = np.where(nz > 0, (q * ~zero).sum(axis=-1, keepdims=True) / np.maximum(nz, 1), 0.0)
+    return np.where(zero, fill, q)
 
 # What Cycles' film reads where no sample met a surface (kernel/film/read.h:
 # film_get_pass_pixel_depth): far away, not touching the lens.
@@ -41,20 +73,32 @@ DEPTH_MISS = 1e10
 
 
 class Film:
-    def __init__(self, width, height, passes=()):
+    def __init__(self, width, height, passes=(), mist=(5.0, 25.0, 2.0), ao_distance=10.0):
         self.sum = np.zeros((height, width, 3), np.float64)
         self.sum_sq = np.zeros((height, width), np.float64)
         self.sum_alpha = np.zeros((height, width), np.float64)
         self.n = np.zeros((height, width), np.int64)
-        # Depth is the first sample's (as Cycles writes it), the others sums.
+        # Depth and Position are the first sample's (as Cycles writes them), the others sums.
+        passes = list(passes)
+        passes += [DIVIDE_BY[n] for n in passes if n in DIVIDE_BY and DIVIDE_BY[n] not in passes]
         self.passes = {name: np.zeros((height, width, DATA_PASSES[name][0]),
-                                      np.float32 if name == "Depth" else np.float64) for name in passes}
+                                      np.float32 if name in FIRST_SAMPLE else np.float64)
+                       for name in dict.fromkeys(passes)}
+        # What render_tile needs besides the buffers: World > Mist Pass
+        # (start, depth, falloff exponent) and the world's AO distance.
+        self.settings = {}
+        if "Mist" in self.passes:
+            self.settings["mist_settings"] = tuple(float(x) for x in mist)
+        if "Ambient Occlusion" in self.passes:
+            self.settings["ao_distance"] = float(ao_distance)
 
     def pass_buffers(self, w, h, first):
         """Fresh render_tile buffers of the enabled passes (keyword -> array);
-        depth only for the render's first sample."""
-        return {DATA_PASSES[name][1]: np.empty((h, w, DATA_PASSES[name][0]), np.float32)
-                for name in self.passes if first or name != "Depth"}
+        depth and position only for the render's first sample; and the
+        settings those passes read."""
+        bufs = {DATA_PASSES[name][1]: np.empty((h, w, DATA_PASSES[name][0]), np.float32)
+                for name in self.passes if first or name not in FIRST_SAMPLE}
+        return {**bufs, **self.settings} if bufs else bufs
 
     def add(self, tile, samples, mean_rgba, mean_sq, active=None, aov=None):
         """Adds a tile's pass: `samples` samples per active pixel, their mean
@@ -73,7 +117,7 @@ class Film:
         for name, (_, key) in DATA_PASSES.items():
             if name not in self.passes or aov is None or key not in aov:
                 continue
-            if name == "Depth":
+            if name in FIRST_SAMPLE:
                 self.passes[name][sl][m] = aov[key][m]
             else:
                 self.passes[name][sl][m] += aov[key][m] * samples
@@ -87,13 +131,24 @@ class Film:
         return rgba
 
     def tile_pass(self, name, tile):
-        """A data pass of a tile as Blender stores it: depth, else the mean."""
+        """A pass of a tile as Blender stores it: depth (1e10 on a miss) and
+        position of the first sample, mist as 1 - the mean of 1 - mist,
+        AO grey, Direct and Indirect over their Color, else the mean."""
         x, y, w, h = tile
         buf = self.passes[name][y:y + h, x:x + w]
         if name == "Depth":
             return np.where(buf > 0.0, buf, DEPTH_MISS).astype(np.float32)
+        if name in FIRST_SAMPLE:
+            return buf.astype(np.float32)
+        if name in DIVIDE_BY:
+            return safe_divide_even_color(buf, self.passes[DIVIDE_BY[name]][y:y + h, x:x + w]).astype(np.float32)
         n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]
-        return (buf / n).astype(np.float32)
+        mean = buf / n
+        if name == "Mist":
+            return (1.0 - mean).astype(np.float32)
+        if name == "Ambient Occlusion":
+            return np.repeat(mean, 3, axis=-1).astype(np.float32)
+        return mean.astype(np.float32)
 
     def nbytes(self):
         """Memory of the film's sums: the measure that disabled passes cost nothing."""

@@ -293,12 +293,26 @@ static inline int light_side_ok(const surface_t *s, vec3 wi, vec3 wi_local) {
     return side > 0.0f ? wi_local.z > 0.0f : side < 0.0f && wi_local.z < 0.0f;
 }
 
+/* Splits a contribution c of f = fr toward wi_local into the light passes'
+ * closure kinds (diffuse, glossy, transmission), as Cycles' BsdfEval does:
+ * the Lambert lobes' share of f is diffuse, the rest glossy on the
+ * reflection side and transmission below it. diffuse_seen: whether fr holds
+ * the Lambert lobes (bsdf_eval_seen). */
+static void split_by_kind(const bsdf_t *b, vec3 wo_local, vec3 wi_local, int diffuse_seen, vec3 fr, vec3 c,
+                          vec3 kinds[3]) {
+    vec3 fd = diffuse_seen ? bsdf_eval_kinds(b, wo_local, wi_local, 1, 0) : v3(0, 0, 0);
+    vec3 share = v3(fr.x > 0.0f ? fd.x / fr.x : 0.0f, fr.y > 0.0f ? fd.y / fr.y : 0.0f, fr.z > 0.0f ? fd.z / fr.z : 0.0f);
+    vec3 cd = vmul(c, share);
+    kinds[0] = vadd(kinds[0], cd);
+    kinds[wi_local.z < 0.0f ? 2 : 1] = vadd(kinds[wi_local.z < 0.0f ? 2 : 1], vsub(c, cd));
+}
+
 /* Algorithm 2 of the thesis: n shadow rays toward lights chosen by power,
  * each weighted f cos / (p_select pdf), averaged. With MIS, samples of an
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
-                         vec3 wo_local, sampler_t *smp, int depth, int64_t *rays) {
+                         vec3 wo_local, sampler_t *smp, int depth, int64_t *rays, vec3 *kinds) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -334,7 +348,9 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             float w = fabsf(wi_local.z) / p_env;
             if (sc->settings.use_mis)
                 w *= power_heuristic((float)n * p_env, technique_pdf(sc, s, b, wo_local, wi_local, wi));
-            sum = vadd(sum, vscale(vmul(fr, environment_eval(&sc->env, wi)), w));
+            vec3 c = vscale(vmul(fr, environment_eval(&sc->env, wi)), w);
+            sum = vadd(sum, c);
+            if (kinds) split_by_kind(b, wo_local, wi_local, !(sc->settings.world_hidden & VIS_DIFFUSE), fr, c, kinds);
             continue;
         }
         float p_select, u_light = remap_into(u_choice, q_env, 1.0f - q_env);
@@ -376,8 +392,12 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         /* Every light but a delta one can also be hit by BSDF rays. */
         if (sc->settings.use_mis && !ls_s.delta)
             w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));
-        sum = vadd(sum, vscale(vmul(fr, ls_s.li), w));
+        vec3 c = vscale(vmul(fr, ls_s.li), w);
+        sum = vadd(sum, c);
+        if (kinds) split_by_kind(b, wo_local, wi_local, !(ls->lights[li].hidden & VIS_DIFFUSE), fr, c, kinds);
     }
+    if (kinds)
+        for (int k = 0; k < 3; k++) kinds[k] = vscale(kinds[k], 1.0f / (float)n);
     return vscale(sum, 1.0f / (float)n);
 }
 
@@ -460,7 +480,60 @@ typedef struct {
     vec3 normal;           /* its world-space shading normal */
     int features;          /* denoising features still to write (PATH_RAY_DENOISING_FEATURES) */
     vec3 feature_throughput, albedo, denoising_normal;
+    /* The passes of aov_t beyond these, each only if its buffer is given. */
+    const aov_t *aov;
+    int light;             /* light passes wanted: light[] and pass_w are kept */
+    vec3 light_c[LIGHT_PASSES];  /* this sample's contributions to them */
+    vec3 pass_w[3];        /* diffuse, glossy, transmission share of the first bounce's throughput */
+    float mist, ao;        /* this sample's 1 - mist, and its AO ray's visibility */
+    vec3 position, uv;
 } first_hit_t;
+
+/* A contribution c that a ray found after `depth` bounces: seen from the
+ * camera, it is Emission or Environment (`seen`); else split by the first
+ * bounce's kind, direct for the first bounce's own ray, indirect beyond
+ * (Cycles' film_write_emission_or_background_pass). */
+static void pass_light(first_hit_t *fh, int depth, int seen, vec3 c) {
+    if (depth == 0) {
+        fh->light_c[seen] = vadd(fh->light_c[seen], c);
+        return;
+    }
+    int off = depth == 1 ? 0 : 1;
+    for (int k = 0; k < 3; k++)
+        fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k + off] = vadd(fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k + off],
+                                                               vmul(fh->pass_w[k], c));
+}
+
+/* The first bounce's kind shares of its throughput (Cycles'
+ * bsdf_eval_pass_diffuse_weight / _glossy_weight at bounce 0): a delta
+ * lobe's sample is its ray's kind; a smooth one is split as its f. */
+static void first_bounce_kind(const bsdf_t *b, vec3 wo_local, vec3 wi_local, const path_state_t *ps, first_hit_t *fh) {
+    for (int k = 0; k < 3; k++) fh->pass_w[k] = v3(0, 0, 0);
+    if (ps->prev_delta) {
+        fh->pass_w[ps->kind == VIS_TRANSMISSION ? 2 : ps->kind == VIS_DIFFUSE ? 0 : 1] = v3(1, 1, 1);
+        return;
+    }
+    split_by_kind(b, wo_local, wi_local, 1, bsdf_eval(b, wo_local, wi_local), v3(1, 1, 1), fh->pass_w);
+}
+
+/* The first hit's colour passes (Cycles' surface_shader_diffuse, _glossy,
+ * _transmission): the lobes' weights by kind, a glass lobe's split by its
+ * Fresnel reflectance toward wo (Cycles' closure_albedo splits its glass
+ * closures so). */
+static void first_hit_colors(const bsdf_t *b, vec3 wo_local, first_hit_t *fh) {
+    for (int i = 0; i < b->count; i++) {
+        const lobe_t *l = &b->lobes[i];
+        int slot = PASS_GLOSSY_COLOR;
+        float F = 1.0f;
+        if (l->type == LOBE_LAMBERT) slot = PASS_DIFFUSE_COLOR;
+        else if (l->type == LOBE_REFRACTION || l->type == LOBE_MICROFACET_REFRACTION) slot = PASS_TRANSMISSION_COLOR;
+        else if (l->type == LOBE_DIELECTRIC || l->type == LOBE_MICROFACET_GLASS)
+            F = fresnel_dielectric(fabsf(wo_local.z), b->entering ? l->ior : 1.0f / l->ior);
+        fh->light_c[slot] = vadd(fh->light_c[slot], vscale(l->color, F));
+        if (F < 1.0f)
+            fh->light_c[PASS_TRANSMISSION_COLOR] = vadd(fh->light_c[PASS_TRANSMISSION_COLOR], vscale(l->color, 1.0f - F));
+    }
+}
 
 /* Camera z-depth: distance along the view axis (Cycles' camera_z_depth). */
 static float camera_z_depth(const camera_t *cam, vec3 p) {
@@ -497,6 +570,37 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
     } else {
         fh->feature_throughput = vmul(fh->feature_throughput, specular);
     }
+}
+
+/* Cycles' mist (film_write_data_passes): the camera distance (along the
+ * view axis for an orthographic camera) mapped into [0, 1] by start and
+ * depth, then through the falloff; the pass accumulates 1 - mist. */
+static float mist_complement(const camera_t *cam, const aov_t *aov, vec3 p) {
+    const float *m = cam->m;
+    vec3 d = vsub(p, v3(m[3], m[7], m[11]));
+    float dist = cam->type == CAMERA_ORTHOGRAPHIC ? fabsf(d.x * m[2] + d.y * m[6] + d.z * m[10]) : vlen(d);
+    float x = kfmin(kfmax((dist - aov->mist_start) * aov->mist_inv_depth, 0.0f), 1.0f);
+    if (aov->mist_falloff == 2.0f) x *= x;
+    else if (aov->mist_falloff == 0.5f) x = sqrtf(x);
+    else if (aov->mist_falloff != 1.0f) x = powf(x, aov->mist_falloff);
+    return 1.0f - x;
+}
+
+/* Cycles' AO pass (integrate_surface_ao): one cosine-distributed ray about
+ * the shading normal, of the world's AO distance; 1 if it leaves unoccluded,
+ * 0 if blocked or below the geometric surface. Its two numbers are padded
+ * Sobol' dimensions past the shadow rays' (light_choice_1d), so the path's
+ * own are untouched. */
+static float ambient_occlusion(const scene_t *sc, const surface_t *s, const sampler_t *smp, float distance,
+                               int64_t *rays) {
+    float u1 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS);
+    float u2 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + 1);
+    frame f = frame_from_normal(s->ns);
+    vec3 wi = frame_to_world(&f, sample_cosine_hemisphere(u1, u2));
+    if (!(vdot(wi, s->ng) > 0.0f)) return 0.0f;
+    ray_t ray = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
+    (*rays)++;
+    return occluded(sc, &ray, distance) ? 0.0f : 1.0f;
 }
 
 /* Samples the continuation at surface s. Returns 0 if the path ends. With
@@ -587,13 +691,19 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (found && hit.inst < 0 && (sc->materials[scene_hit_material(sc, &hit)].flags & MAT_HAS_TRANSMISSION))
             prefer_coincident_opaque(sc, &ray, ps.kind, &hit);
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
-        if (sc->lights.visible_count)
-            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, &ps, full)));
+        if (sc->lights.visible_count) {
+            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, &ps, full));
+            L = vadd(L, c);
+            if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
+        }
         if (!found) {
             /* A transparent film: the world still lights the scene, but the
              * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND). */
             if (camera && sc->settings.film_transparent) {
                 if (fh) fh->transparent = 1.0f;
+                /* The Environment pass still holds the world (Cycles' film_write_background). */
+                if (fh && fh->light && !(sc->settings.world_hidden & VIS_CAMERA))
+                    fh->light_c[PASS_ENVIRONMENT] = vadd(fh->light_c[PASS_ENVIRONMENT], environment_eval(&sc->env, ray.d));
                 break;
             }
             /* A world some kinds of ray do not see is black to them (Cycles'
@@ -602,7 +712,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             /* Camera rays and those after a delta bounce count it in full:
              * no pdf to look up (atan2 and acos, for the sky's every pixel). */
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f);
-            L = vadd(L, vmul(ps.beta, vscale(le, w)));
+            vec3 c = vmul(ps.beta, vscale(le, w));
+            L = vadd(L, c);
+            if (fh && fh->light) pass_light(fh, depth, PASS_ENVIRONMENT, c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
             break;
         }
@@ -614,7 +726,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
         if (!visblack(mat->emission)) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
-            L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));
+            vec3 c = vmul(ps.beta, vscale(mat->emission, w));
+            L = vadd(L, c);
+            if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
         }
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
@@ -624,6 +738,13 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             fh->hit = 1;
             fh->depth = camera_z_depth(&sc->camera, s.p);
             fh->normal = s.ns;
+            const aov_t *aov = fh->aov;
+            if (aov) {
+                if (aov->mist) fh->mist = mist_complement(&sc->camera, aov, s.p);
+                if (aov->ao) fh->ao = ambient_occlusion(sc, &s, smp, aov->ao_distance, rays);
+                fh->position = s.p;
+                fh->uv = v3(s.u, s.v, 1.0f);
+            }
         }
         bsdf_t b;
         surface_bsdf(sc, &s, vneg(ray.d), &b);
@@ -640,7 +761,19 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * one uses the tilted normal, which differs only at grazing views. */
         frame f = frame_from_normal(b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
-        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
+        int first_passes = fh && fh->light && camera;  /* this is the first bounce: its kinds split */
+        if (first_passes) first_hit_colors(&b, wo_local, fh);
+        if (b.has_smooth) {
+            vec3 kinds[3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
+            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays, first_passes ? kinds : NULL));
+            L = vadd(L, c);
+            if (first_passes) {
+                for (int k = 0; k < 3; k++)
+                    fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k] = vadd(fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k], vmul(ps.beta, kinds[k]));
+            } else if (fh && fh->light) {
+                pass_light(fh, depth + 1, 0, c);
+            }
+        }
 
         int m = depth == 0 ? sc->settings.branch_rays : 1;
         if (m > 1) {
@@ -655,12 +788,20 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 bsmp.index = sampler_sub_index(smp->index, (uint32_t)m, (uint32_t)i);
                 bsmp.rng.state = pcg_hash(smp->rng.state ^ pcg_hash((uint32_t)i + 1u));
                 ray_t next;
-                if (scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next))
-                    L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, &bsmp, rays, i == 0 ? fh : NULL));
+                if (!scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next)) continue;
+                /* The light passes follow every branch, the features the first. */
+                first_hit_t *bfh = i == 0 ? fh : NULL;
+                if (fh && fh->light) {
+                    if (i > 0) fh->features = 0;
+                    bfh = fh;
+                    first_bounce_kind(&b, wo_local, frame_to_local(&f, next.d), &branch, fh);
+                }
+                L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, &bsmp, rays, bfh));
             }
             break;
         }
         if (!scatter(sc, &s, &b, &f, wo_local, smp, depth, &ps, &ray)) break;
+        if (first_passes) first_bounce_kind(&b, wo_local, frame_to_local(&f, ray.d), &ps, fh);
         if (depth + 1 >= RR_START_BOUNCE && !ps.prev_delta) {
             float q = RR_SCALE * sqrtf(kfmax(ps.beta.x, kfmax(ps.beta.y, ps.beta.z)));  /* finite */
             if (q < 1.0f) {
@@ -673,12 +814,27 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
     return L;
 }
 
+/* A pixel's sums of the passes beyond depth, normal and the features. */
+typedef struct {
+    double light[LIGHT_PASSES][3];
+    double mist, ao, uv[3];
+    vec3 position;         /* the first sample's hit, relative to the scene's origin */
+    int position_hit;
+} pass_acc_t;
+
+static inline float vcomp(vec3 v, int c) { return c == 0 ? v.x : c == 1 ? v.y : v.z; }
+static inline int pass_is_color(int p) {
+    return p == PASS_DIFFUSE_COLOR || p == PASS_GLOSSY_COLOR || p == PASS_TRANSMISSION_COLOR;
+}
+
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                          int sample_start, int sample_count, float *out, float *m2,
                          const uint8_t *active, const aov_t *aov) {
     tile_stats_t st = {0, 0, 1};
     const camera_t *cam = &sc->camera;
     int want_features = aov && (aov->albedo || aov->denoising_normal);
+    int want_light = 0;
+    for (int k = 0; aov && k < LIGHT_PASSES; k++) want_light |= aov->light[k] != NULL;
     /* Coverage differs from 1 only with a transparent film or holdouts:
      * without them, and without passes, paths carry no first-hit record. */
     int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags;
@@ -690,6 +846,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             double acc[3] = {0, 0, 0}, acc2 = 0.0, acc_alpha = 0.0;
             double acc_n[3] = {0, 0, 0}, acc_a[3] = {0, 0, 0}, acc_dn[3] = {0, 0, 0};
             float depth = 0.0f;
+            pass_acc_t pa;
+            if (aov) pa = (pass_acc_t){{{0}}};
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             uint32_t dim_hash[SOBOL_DIMS] = {0};  /* the pixel's dimension hashes, for all its samples */
             for (int k = 0; k < sample_count; k++) {
@@ -715,6 +873,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     fh = (first_hit_t){0};
                     fh.features = want_features;
                     fh.feature_throughput = v3(1, 1, 1);
+                    fh.aov = aov;
+                    fh.light = want_light;
                 }
                 vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
@@ -726,10 +886,26 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     if (visfinite(fh.albedo)) { acc_a[0] += fh.albedo.x; acc_a[1] += fh.albedo.y; acc_a[2] += fh.albedo.z; }
                     acc_dn[0] += fh.denoising_normal.x; acc_dn[1] += fh.denoising_normal.y;
                     acc_dn[2] += fh.denoising_normal.z;
+                    if (k == 0 && fh.hit) { pa.position = fh.position; pa.position_hit = 1; }
+                    if (fh.hit) {
+                        pa.mist += fh.mist;
+                        pa.ao += fh.ao;
+                        for (int c = 0; c < 3; c++) pa.uv[c] += vcomp(fh.uv, c);
+                    }
+                    /* The colour passes are data: kept for a dropped sample too. */
+                    for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
+                        for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
                 }
                 if (!visfinite(L)) { st.nonfinite++; continue; }
-                if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp)
-                    L = vscale(L, sc->settings.clamp / vmaxc(L));
+                float scale = 1.0f;
+                if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp) {
+                    scale = sc->settings.clamp / vmaxc(L);
+                    L = vscale(L, scale);
+                }
+                /* The light passes take the sample's clamp, so they still sum to it. */
+                for (int p = 0; want_light && p < LIGHT_PASSES; p++)
+                    if (!pass_is_color(p))
+                        for (int c = 0; c < 3; c++) pa.light[p][c] += (double)(vcomp(fh.light_c[p], c) * scale);
                 acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;
                 double lum = vluminance(L);
                 acc2 += lum * lum;
@@ -748,7 +924,14 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     if (aov->normal) aov->normal[3 * pixel + c] = (float)(acc_n[c] * inv);
                     if (aov->albedo) aov->albedo[3 * pixel + c] = (float)(acc_a[c] * inv);
                     if (aov->denoising_normal) aov->denoising_normal[3 * pixel + c] = (float)(acc_dn[c] * inv);
+                    if (aov->position)
+                        aov->position[3 * pixel + c] = pa.position_hit ? (float)(vcomp(pa.position, c) + sc->origin[c]) : 0.0f;
+                    if (aov->uv) aov->uv[3 * pixel + c] = (float)(pa.uv[c] * inv);
+                    for (int p = 0; p < LIGHT_PASSES; p++)
+                        if (aov->light[p]) aov->light[p][3 * pixel + c] = (float)(pa.light[p][c] * inv);
                 }
+                if (aov->mist) aov->mist[pixel] = (float)(pa.mist * inv);
+                if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
             }
         }
     }

@@ -17,11 +17,41 @@ typedef struct {
  * denoising_passes.h): depth is the camera z-depth of the pixel's first
  * sample only (sample_start of this call), 0 where it met no surface; the
  * others are means over the samples. */
+/* Cycles' light passes (kernel/film/light_passes.h), in its order. Each
+ * holds the mean of the contributions written to it: the path's light split
+ * by the closure kind of its first bounce (diffuse, glossy, transmission:
+ * reflected by a glossy or glass lobe is glossy, refracted is transmission),
+ * direct where the light was reached from the first hit (its shadow rays,
+ * or its BSDF ray meeting an emitter or the world), indirect beyond; lamps,
+ * emitters and world seen by the camera are Emission and Environment. The
+ * colour passes are the first hit's lobe weights by kind; the film divides
+ * Direct and Indirect by them (Cycles' kernel/film/read.h), so Combined is
+ * the sum of (Direct + Indirect) Color over the kinds, plus Emission and
+ * Environment. */
+enum {
+    PASS_EMISSION, PASS_ENVIRONMENT,
+    PASS_DIFFUSE_DIRECT, PASS_DIFFUSE_INDIRECT, PASS_DIFFUSE_COLOR,
+    PASS_GLOSSY_DIRECT, PASS_GLOSSY_INDIRECT, PASS_GLOSSY_COLOR,
+    PASS_TRANSMISSION_DIRECT, PASS_TRANSMISSION_INDIRECT, PASS_TRANSMISSION_COLOR,
+    LIGHT_PASSES
+};
+
 typedef struct {
     float *depth;
     float *normal;            /* world-space shading normal of the camera ray's hit */
     float *albedo;            /* albedo of the first diffuse-like hit, through specular ones */
     float *denoising_normal;  /* its normal, in camera space (x right, y up, z forward) */
+    float *light[LIGHT_PASSES];  /* w * h * 3 each, means of the contributions */
+    /* Cycles' data passes (kernel/film/data_passes.h): mist, w * h, the mean
+     * of (1 - mist) over the samples that met a surface (the film takes 1 -
+     * it); ao, w * h, the mean unoccluded fraction of a cosine-distributed
+     * ray of length ao_distance from the first hit (kernel/integrator/
+     * shade_surface.h, integrate_surface_ao); position, w * h * 3, the first
+     * sample's world-space hit (0 on a miss), as depth; uv, w * h * 3, the
+     * mean of (u, v, 1) at the first hit. */
+    float *mist, *ao, *position, *uv;
+    float mist_start, mist_inv_depth, mist_falloff;  /* Cycles' film mist_* (falloff 1, 2 or 0.5) */
+    float ao_distance;
 } aov_t;
 
 /* Renders pixels [x0, x0+w) x [y0, y0+h) (y up from the bottom row) with

@@ -693,13 +693,30 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     SceneObject *self = (SceneObject *)self_;
     scene_t *sc = require_scene(self);
     if (!sc) return NULL;
+    /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
+    enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION, UV, NB };
+    static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
+                                    "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
+                                    "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
+                                    "transmission_indirect", "transmission_color", "mist", "ao", "position", "uv"};
+    static const int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 3};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
-                             "depth", "normal", "albedo", "denoising_normal", NULL};
+                             "depth", "normal", "albedo", "denoising_normal",
+                             "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
+                             "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
+                             "transmission_indirect", "transmission_color", "mist", "ao", "position", "uv",
+                             "mist_settings", "ao_distance", NULL};
     int x0, y0, w, h, s0, sn;
-    PyObject *o_out, *o_m2 = Py_None, *o_active = Py_None;
-    PyObject *o_pass[4] = {Py_None, Py_None, Py_None, Py_None};
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOO", kwlist, &x0, &y0, &w, &h, &s0, &sn, &o_out,
-                                     &o_m2, &o_active, &o_pass[0], &o_pass[1], &o_pass[2], &o_pass[3]))
+    PyObject *objs[NB];
+    for (int b = 0; b < NB; b++) objs[b] = Py_None;
+    PyObject *o_active = Py_None;
+    float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
+    PyObject **o = objs;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOOO(fff)f", kwlist, &x0, &y0, &w, &h,
+                                     &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
+                                     &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
+                                     &o[17], &o[18], &o[19], &o[20], &mist_start, &mist_depth, &mist_falloff,
+                                     &ao_distance))
         return NULL;
     if (x0 < 0 || y0 < 0 || w <= 0 || h <= 0 || x0 > sc->camera.width - w || y0 > sc->camera.height - h ||
         s0 < 0 || sn < 0 || s0 > INT32_MAX - sn) {
@@ -707,11 +724,6 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
                      x0, y0, w, h, s0, sn, sc->camera.width, sc->camera.height);
         return NULL;
     }
-    /* out, m2 and the data passes: float32 buffers of w * h * (4, 1, 1, 3, 3, 3). */
-    enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, NB };
-    static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal"};
-    static const int comps[NB] = {4, 1, 1, 3, 3, 3};
-    PyObject *objs[NB] = {o_out, o_m2, o_pass[0], o_pass[1], o_pass[2], o_pass[3]};
     Py_buffer views[NB];
     int held[NB] = {0};
     Py_buffer act = {0};
@@ -736,9 +748,25 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
             goto done;
         }
     }
-    aov_t aov = {held[DEPTH] ? views[DEPTH].buf : NULL, held[NORMAL] ? views[NORMAL].buf : NULL,
-                 held[ALBEDO] ? views[ALBEDO].buf : NULL, held[DNORMAL] ? views[DNORMAL].buf : NULL};
-    int any_pass = held[DEPTH] || held[NORMAL] || held[ALBEDO] || held[DNORMAL];
+    if (!(ao_distance >= 0.0f) || !isfinite(mist_start) || !isfinite(mist_depth) || !(mist_falloff > 0.0f) ||
+        !isfinite(mist_falloff)) {
+        PyErr_SetString(PyExc_ValueError, "mist_settings and ao_distance must be finite, falloff and distance >= 0");
+        goto done;
+    }
+    aov_t aov = {0};
+    float **slot[NB] = {NULL, NULL, &aov.depth, &aov.normal, &aov.albedo, &aov.denoising_normal};
+    for (int p = 0; p < LIGHT_PASSES; p++) slot[LIGHT0 + p] = &aov.light[p];
+    slot[MIST] = &aov.mist;
+    slot[AO] = &aov.ao;
+    slot[POSITION] = &aov.position;
+    slot[UV] = &aov.uv;
+    int any_pass = 0;
+    for (int b = DEPTH; b < NB; b++)
+        if (held[b]) { *slot[b] = views[b].buf; any_pass = 1; }
+    aov.mist_start = mist_start;
+    aov.mist_inv_depth = mist_depth > 0.0f ? 1.0f / mist_depth : 0.0f;
+    aov.mist_falloff = mist_falloff;
+    aov.ao_distance = ao_distance;
     tile_stats_t st;
     Py_BEGIN_ALLOW_THREADS
     st = render_tile(sc, x0, y0, w, h, s0, sn, views[OUT].buf, held[M2] ? views[M2].buf : NULL,
@@ -834,7 +862,9 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
 static PyMethodDef Scene_methods[] = {
     {"render_tile", (PyCFunction)(void (*)(void))Scene_render_tile, METH_VARARGS | METH_KEYWORDS,
      "render_tile(x0, y0, w, h, sample_start, sample_count, out, m2=None, active=None, *, depth=None,\n"
-     "            normal=None, albedo=None, denoising_normal=None) -> dict\n"
+     "            normal=None, albedo=None, denoising_normal=None, emission=None, environment=None,\n"
+     "            diffuse_direct=None, ..., transmission_color=None, mist=None, ao=None, position=None,\n"
+     "            uv=None, mist_settings=(start, depth, falloff), ao_distance=10.0) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"

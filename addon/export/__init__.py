@@ -70,14 +70,11 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 
 # View layer settings Kajiya does not honour yet: (attribute, what the
 # warning calls it); a pass is named when on, a filter when off.
+# The view layer's passes Kajiya does not write (it writes Cycles' light
+# passes, Mist, AO, Position, UV, Depth, Normal and the denoising data).
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
-    ("mist", "Mist"), ("emit", "Emission"), ("environment", "Environment"), ("ambient_occlusion", "AO"),
-    ("shadow", "Shadow"), ("diffuse_direct", "Diffuse Direct"), ("diffuse_indirect", "Diffuse Indirect"),
-    ("diffuse_color", "Diffuse Color"), ("glossy_direct", "Glossy Direct"), ("glossy_indirect", "Glossy Indirect"),
-    ("glossy_color", "Glossy Color"), ("transmission_direct", "Transmission Direct"),
-    ("transmission_indirect", "Transmission Indirect"), ("transmission_color", "Transmission Color"),
-    ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
-    ("subsurface_color", "Subsurface Color"), ("position", "Position"), ("vector", "Vector"), ("uv", "UV"),
+    ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
+    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"),
     ("object_index", "Object Index"), ("material_index", "Material Index"),
     ("cryptomatte_object", "Cryptomatte Object"), ("cryptomatte_material", "Cryptomatte Material"),
     ("cryptomatte_asset", "Cryptomatte Asset"))]
