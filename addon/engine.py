@@ -65,7 +65,6 @@ _LAYER_PASSES = (
     ("use_pass_mist", "Mist", 1, "Z", 'VALUE'),
     ("use_pass_position", "Position", 3, "XYZ", 'VECTOR'),
     ("use_pass_normal", "Normal", 3, "XYZ", 'VECTOR'),
-    ("use_pass_uv", "UV", 3, "UVA", 'VECTOR'),
     ("use_pass_diffuse_direct", "Diffuse Direct", 3, "RGB", 'COLOR'),
     ("use_pass_diffuse_indirect", "Diffuse Indirect", 3, "RGB", 'COLOR'),
     ("use_pass_diffuse_color", "Diffuse Color", 3, "RGB", 'COLOR'),

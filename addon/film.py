@@ -34,7 +34,6 @@ DATA_PASSES = {
     "Mist": (1, "mist"),
     "Position": (3, "position"),
     "Normal": (3, "normal"),
-    "UV": (3, "uv"),
     "Denoising Normal": (3, "denoising_normal"),
     "Denoising Albedo": (3, "albedo"),
     "Emission": (3, "emission"),

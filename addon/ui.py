@@ -292,8 +292,36 @@ class VIEWLAYER_PT_kajiya_passes_data(KajiyaPanel, bpy.types.Panel):
         col = layout.column(heading="Include", align=True)
         col.prop(view_layer, "use_pass_combined")
         col.prop(view_layer, "use_pass_z")
+        col.prop(view_layer, "use_pass_mist")
+        col.prop(view_layer, "use_pass_position")
         col.prop(view_layer, "use_pass_normal")
         col.prop(view_layer.kajiya, "denoising_store_passes", text="Denoising Data")
+
+
+class VIEWLAYER_PT_kajiya_passes_light(KajiyaPanel, bpy.types.Panel):
+    """Cycles' light passes, with Blender's own view-layer toggles, and the
+    AO distance the Ambient Occlusion pass reads (Cycles draws it under Fast
+    GI Approximation, which Kajiya has not)."""
+    bl_label = "Light"
+    bl_context = "view_layer"
+    bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
+
+    def draw(self, context):
+        layout = self.split_layout()
+        view_layer = context.view_layer
+        for heading, kind in (("Diffuse", "diffuse"), ("Glossy", "glossy"), ("Transmission", "transmission")):
+            col = layout.column(heading=heading, align=True)
+            for part in ("Direct", "Indirect", "Color"):
+                col.prop(view_layer, f"use_pass_{kind}_{part.lower()}", text=part)
+        col = layout.column(heading="Other", align=True)
+        col.prop(view_layer, "use_pass_emit", text="Emission")
+        col.prop(view_layer, "use_pass_environment")
+        col.prop(view_layer, "use_pass_ambient_occlusion", text="Ambient Occlusion")
+        world = context.scene.world
+        if world is not None:
+            sub = layout.column()
+            sub.active = view_layer.use_pass_ambient_occlusion
+            sub.prop(world.light_settings, "distance", text="AO Distance")
 
 
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
@@ -352,6 +380,28 @@ class WORLD_PT_kajiya_cubemap(KajiyaPanel, bpy.types.Panel):
         col = layout.column(align=True)
         for face in ("pos_x", "neg_x", "pos_y", "neg_y", "pos_z", "neg_z"):
             col.template_ID(k, "cubemap_" + face, open="image.open")
+
+
+class WORLD_PT_kajiya_mist(KajiyaPanel, bpy.types.Panel):
+    """Cycles' World > Mist Pass: shown while a view layer writes Mist."""
+    bl_label = "Mist Pass"
+    bl_context = "world"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    needs = "world"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and any(vl.use_pass_mist for vl in context.scene.view_layers)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        mist = context.world.mist_settings
+        col = layout.column(align=True)
+        col.prop(mist, "start")
+        col.prop(mist, "depth")
+        layout.column().prop(mist, "falloff")
 
 
 class WORLD_PT_kajiya_ray_visibility(KajiyaPanel, bpy.types.Panel):
@@ -475,10 +525,10 @@ classes = (
     RENDER_PT_kajiya_film,
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
-    VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data,
+    VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
     OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
-    WORLD_PT_kajiya_preview, WORLD_PT_kajiya_ray_visibility,
+    WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility,
     WORLD_PT_kajiya_cubemap,
 )
 
@@ -546,7 +596,6 @@ LEFT_OUT = {
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
     ("view_layer", "Filter"): "no per-layer filter of object kinds",
-    ("view_layer", "Passes/Light"): "no light passes",
     ("view_layer", "Passes/Cryptomatte"): "no Cryptomatte",
     ("view_layer", "Passes/Shader AOV"): "no shader AOVs",
     ("view_layer", "Passes/Light Groups"): "no light groups",
@@ -562,7 +611,6 @@ LEFT_OUT = {
     ("material", "Settings/Surface"): "Cycles' per-material sampling settings",
     ("material", "Settings/Volume"): "no volumes",
     ("world", "Volume"): "no volumes",
-    ("world", "Mist Pass"): "no mist pass",
     ("world", "Settings"): "Cycles' world importance-sampling settings",
     ("world", "Settings/Surface"): "Cycles' world importance-sampling settings",
     ("world", "Settings/Volume"): "no volumes",

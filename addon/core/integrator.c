@@ -486,7 +486,7 @@ typedef struct {
     vec3 light_c[LIGHT_PASSES];  /* this sample's contributions to them */
     vec3 pass_w[3];        /* diffuse, glossy, transmission share of the first bounce's throughput */
     float mist, ao;        /* this sample's 1 - mist, and its AO ray's visibility */
-    vec3 position, uv;
+    vec3 position;
 } first_hit_t;
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
@@ -743,7 +743,6 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 if (aov->mist) fh->mist = mist_complement(&sc->camera, aov, s.p);
                 if (aov->ao) fh->ao = ambient_occlusion(sc, &s, smp, aov->ao_distance, rays);
                 fh->position = s.p;
-                fh->uv = v3(s.u, s.v, 1.0f);
             }
         }
         bsdf_t b;
@@ -817,7 +816,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
 /* A pixel's sums of the passes beyond depth, normal and the features. */
 typedef struct {
     double light[LIGHT_PASSES][3];
-    double mist, ao, uv[3];
+    double mist, ao;
     vec3 position;         /* the first sample's hit, relative to the scene's origin */
     int position_hit;
 } pass_acc_t;
@@ -890,7 +889,6 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     if (fh.hit) {
                         pa.mist += fh.mist;
                         pa.ao += fh.ao;
-                        for (int c = 0; c < 3; c++) pa.uv[c] += vcomp(fh.uv, c);
                     }
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
@@ -926,7 +924,6 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     if (aov->denoising_normal) aov->denoising_normal[3 * pixel + c] = (float)(acc_dn[c] * inv);
                     if (aov->position)
                         aov->position[3 * pixel + c] = pa.position_hit ? (float)(vcomp(pa.position, c) + sc->origin[c]) : 0.0f;
-                    if (aov->uv) aov->uv[3 * pixel + c] = (float)(pa.uv[c] * inv);
                     for (int p = 0; p < LIGHT_PASSES; p++)
                         if (aov->light[p]) aov->light[p][3 * pixel + c] = (float)(pa.light[p][c] * inv);
                 }

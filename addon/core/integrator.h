@@ -47,9 +47,8 @@ typedef struct {
      * it); ao, w * h, the mean unoccluded fraction of a cosine-distributed
      * ray of length ao_distance from the first hit (kernel/integrator/
      * shade_surface.h, integrate_surface_ao); position, w * h * 3, the first
-     * sample's world-space hit (0 on a miss), as depth; uv, w * h * 3, the
-     * mean of (u, v, 1) at the first hit. */
-    float *mist, *ao, *position, *uv;
+     * sample's world-space hit (0 on a miss), as depth. */
+    float *mist, *ao, *position;
     float mist_start, mist_inv_depth, mist_falloff;  /* Cycles' film mist_* (falloff 1, 2 or 0.5) */
     float ao_distance;
 } aov_t;

@@ -694,17 +694,17 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     scene_t *sc = require_scene(self);
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
-    enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION, UV, NB };
+    enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION, NB };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
-                                    "transmission_indirect", "transmission_color", "mist", "ao", "position", "uv"};
-    static const int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 3};
+                                    "transmission_indirect", "transmission_color", "mist", "ao", "position"};
+    static const int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
-                             "transmission_indirect", "transmission_color", "mist", "ao", "position", "uv",
+                             "transmission_indirect", "transmission_color", "mist", "ao", "position",
                              "mist_settings", "ao_distance", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
@@ -712,10 +712,10 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     PyObject *o_active = Py_None;
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOOO(fff)f", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)f", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
-                                     &o[17], &o[18], &o[19], &o[20], &mist_start, &mist_depth, &mist_falloff,
+                                     &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
                                      &ao_distance))
         return NULL;
     if (x0 < 0 || y0 < 0 || w <= 0 || h <= 0 || x0 > sc->camera.width - w || y0 > sc->camera.height - h ||
@@ -759,7 +759,6 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[MIST] = &aov.mist;
     slot[AO] = &aov.ao;
     slot[POSITION] = &aov.position;
-    slot[UV] = &aov.uv;
     int any_pass = 0;
     for (int b = DEPTH; b < NB; b++)
         if (held[b]) { *slot[b] = views[b].buf; any_pass = 1; }
@@ -864,7 +863,7 @@ static PyMethodDef Scene_methods[] = {
      "render_tile(x0, y0, w, h, sample_start, sample_count, out, m2=None, active=None, *, depth=None,\n"
      "            normal=None, albedo=None, denoising_normal=None, emission=None, environment=None,\n"
      "            diffuse_direct=None, ..., transmission_color=None, mist=None, ao=None, position=None,\n"
-     "            uv=None, mist_settings=(start, depth, falloff), ao_distance=10.0) -> dict\n"
+     "            mist_settings=(start, depth, falloff), ao_distance=10.0) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"

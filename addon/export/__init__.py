@@ -71,10 +71,10 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 # View layer settings Kajiya does not honour yet: (attribute, what the
 # warning calls it); a pass is named when on, a filter when off.
 # The view layer's passes Kajiya does not write (it writes Cycles' light
-# passes, Mist, AO, Position, UV, Depth, Normal and the denoising data).
+# passes, Mist, AO, Position, Depth, Normal and the denoising data).
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
-    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"),
+    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"), ("uv", "UV"),
     ("object_index", "Object Index"), ("material_index", "Material Index"),
     ("cryptomatte_object", "Cryptomatte Object"), ("cryptomatte_material", "Cryptomatte Material"),
     ("cryptomatte_asset", "Cryptomatte Asset"))]

@@ -153,10 +153,11 @@ def test_view_layer_passes_and_filters_not_applied_are_named(bpy_kajiya):
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     vl = scene.view_layers[0]
-    vl.use_pass_mist = vl.use_pass_cryptomatte_object = True
+    vl.use_pass_object_index = vl.use_pass_cryptomatte_object = True
     vl.use_sky = False
     w = export_warnings(bpy)
-    assert any("Mist" in m and "Cryptomatte Object" in m for m in w), w
+    assert any("Object Index" in m and "Cryptomatte Object" in m for m in w), w
+    assert not any("Mist" in m for m in w), w
     assert any("Filter off for Environment" in m for m in w), w
 
 
