@@ -293,12 +293,15 @@ static inline int light_side_ok(const surface_t *s, vec3 wi, vec3 wi_local) {
     return side > 0.0f ? wi_local.z > 0.0f : side < 0.0f && wi_local.z < 0.0f;
 }
 
+/* The passes' helpers below are cold and out of line: a render without
+ * passes never calls them, and keeps the path loop as compact as before. */
+
 /* Splits a contribution c of f = fr toward wi_local into the light passes'
  * closure kinds (diffuse, glossy, transmission), as Cycles' BsdfEval does:
  * the Lambert lobes' share of f is diffuse, the rest glossy on the
  * reflection side and transmission below it. diffuse_seen: whether fr holds
  * the Lambert lobes (bsdf_eval_seen). */
-static void split_by_kind(const bsdf_t *b, vec3 wo_local, vec3 wi_local, int diffuse_seen, vec3 fr, vec3 c,
+__attribute__((noinline, cold)) static void split_by_kind(const bsdf_t *b, vec3 wo_local, vec3 wi_local, int diffuse_seen, vec3 fr, vec3 c,
                           vec3 kinds[3]) {
     vec3 fd = diffuse_seen ? bsdf_eval_kinds(b, wo_local, wi_local, 1, 0) : v3(0, 0, 0);
     vec3 share = v3(fr.x > 0.0f ? fd.x / fr.x : 0.0f, fr.y > 0.0f ? fd.y / fr.y : 0.0f, fr.z > 0.0f ? fd.z / fr.z : 0.0f);
@@ -493,7 +496,7 @@ typedef struct {
  * camera, it is Emission or Environment (`seen`); else split by the first
  * bounce's kind, direct for the first bounce's own ray, indirect beyond
  * (Cycles' film_write_emission_or_background_pass). */
-static void pass_light(first_hit_t *fh, int depth, int seen, vec3 c) {
+__attribute__((noinline, cold)) static void pass_light(first_hit_t *fh, int depth, int seen, vec3 c) {
     if (depth == 0) {
         fh->light_c[seen] = vadd(fh->light_c[seen], c);
         return;
@@ -507,7 +510,7 @@ static void pass_light(first_hit_t *fh, int depth, int seen, vec3 c) {
 /* The first bounce's kind shares of its throughput (Cycles'
  * bsdf_eval_pass_diffuse_weight / _glossy_weight at bounce 0): a delta
  * lobe's sample is its ray's kind; a smooth one is split as its f. */
-static void first_bounce_kind(const bsdf_t *b, vec3 wo_local, vec3 wi_local, const path_state_t *ps, first_hit_t *fh) {
+__attribute__((noinline, cold)) static void first_bounce_kind(const bsdf_t *b, vec3 wo_local, vec3 wi_local, const path_state_t *ps, first_hit_t *fh) {
     for (int k = 0; k < 3; k++) fh->pass_w[k] = v3(0, 0, 0);
     if (ps->prev_delta) {
         fh->pass_w[ps->kind == VIS_TRANSMISSION ? 2 : ps->kind == VIS_DIFFUSE ? 0 : 1] = v3(1, 1, 1);
@@ -520,7 +523,7 @@ static void first_bounce_kind(const bsdf_t *b, vec3 wo_local, vec3 wi_local, con
  * _transmission): the lobes' weights by kind, a glass lobe's split by its
  * Fresnel reflectance toward wo (Cycles' closure_albedo splits its glass
  * closures so). */
-static void first_hit_colors(const bsdf_t *b, vec3 wo_local, first_hit_t *fh) {
+__attribute__((noinline, cold)) static void first_hit_colors(const bsdf_t *b, vec3 wo_local, first_hit_t *fh) {
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         int slot = PASS_GLOSSY_COLOR;
@@ -575,7 +578,7 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
 /* Cycles' mist (film_write_data_passes): the camera distance (along the
  * view axis for an orthographic camera) mapped into [0, 1] by start and
  * depth, then through the falloff; the pass accumulates 1 - mist. */
-static float mist_complement(const camera_t *cam, const aov_t *aov, vec3 p) {
+__attribute__((noinline, cold)) static float mist_complement(const camera_t *cam, const aov_t *aov, vec3 p) {
     const float *m = cam->m;
     vec3 d = vsub(p, v3(m[3], m[7], m[11]));
     float dist = cam->type == CAMERA_ORTHOGRAPHIC ? fabsf(d.x * m[2] + d.y * m[6] + d.z * m[10]) : vlen(d);
@@ -591,7 +594,7 @@ static float mist_complement(const camera_t *cam, const aov_t *aov, vec3 p) {
  * 0 if blocked or below the geometric surface. Its two numbers are padded
  * Sobol' dimensions past the shadow rays' (light_choice_1d), so the path's
  * own are untouched. */
-static float ambient_occlusion(const scene_t *sc, const surface_t *s, const sampler_t *smp, float distance,
+__attribute__((noinline, cold)) static float ambient_occlusion(const scene_t *sc, const surface_t *s, const sampler_t *smp, float distance,
                                int64_t *rays) {
     float u1 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS);
     float u2 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + 1);
@@ -763,7 +766,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         int first_passes = fh && fh->light && camera;  /* this is the first bounce: its kinds split */
         if (first_passes) first_hit_colors(&b, wo_local, fh);
         if (b.has_smooth) {
-            vec3 kinds[3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
+            vec3 kinds[3];
+            if (first_passes) kinds[0] = kinds[1] = kinds[2] = v3(0, 0, 0);
             vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays, first_passes ? kinds : NULL));
             L = vadd(L, c);
             if (first_passes) {
