@@ -8,11 +8,32 @@
 #include "intersect.h"
 
 /* 3x4 camera-to-world, l r b t, clip start, clip end; then (optional) type,
- * aperture radius, focal distance, blades, blade rotation, aperture ratio. */
+ * aperture radius, focal distance, blades, blade rotation, aperture ratio;
+ * then (optional) the panorama: its type, fisheye fov, fisheye lens, sensor
+ * width and height (mm, fitted to the render as Cycles' blender_camera_sync),
+ * the equirectangular range (Cycles' KernelCamera::equirectangular_range),
+ * the lens polynomial k0..k4. A panorama's view plane is its [0,1]^2 image
+ * (shifted); camera_ray turns Cycles' panorama frame (+x forward, or -y
+ * for the mirror ball) into Blender's camera axes (blender_camera_matrix). */
 #define CAMERA_FLOATS_PINHOLE 18
-#define CAMERA_FLOATS 24
+#define CAMERA_FLOATS_LENS 24
+#define CAMERA_FLOATS 38
 
-enum { CAMERA_PERSPECTIVE = 0, CAMERA_ORTHOGRAPHIC = 1 };
+enum { CAMERA_PERSPECTIVE = 0, CAMERA_ORTHOGRAPHIC = 1, CAMERA_PANORAMA = 2 };
+/* Named as Cycles' PanoramaType (kernel/types.h). */
+enum {
+    PANORAMA_EQUIRECTANGULAR = 0,
+    PANORAMA_FISHEYE_EQUIDISTANT = 1,
+    PANORAMA_FISHEYE_EQUISOLID = 2,
+    PANORAMA_MIRRORBALL = 3,
+    PANORAMA_FISHEYE_LENS_POLYNOMIAL = 4,
+    PANORAMA_EQUIANGULAR_CUBEMAP_FACE = 5,
+    PANORAMA_TYPES = 6
+};
+
+static inline int camera_row_size_ok(long n) {
+    return n == CAMERA_FLOATS || n == CAMERA_FLOATS_LENS || n == CAMERA_FLOATS_PINHOLE;
+}
 
 typedef struct {
     float m[12];           /* row-major 3x4 camera-to-world, unit axes */
@@ -23,15 +44,20 @@ typedef struct {
     float focal_distance;
     int32_t blades;        /* polygonal aperture if >= 3 */
     float rotation, ratio;
+    int32_t panorama;      /* PANORAMA_* for CAMERA_PANORAMA */
+    float fisheye_fov, fisheye_lens, sensor_w, sensor_h;
+    float equirect[4];     /* phi = [0] u + [1], theta = [2] v + [3] */
+    float poly[5];         /* theta = -(k0 + k1 r + k2 r^2 + k3 r^3 + k4 r^4) */
     int width, height;
 } camera_t;
 
 /* Returns 0 and fills cam if the parameters are finite and usable; n is
- * CAMERA_FLOATS or CAMERA_FLOATS_PINHOLE. */
+ * one camera_row_size_ok accepts. */
 int camera_init(camera_t *cam, const float *params, int n, int width, int height);
 /* Ray through film position (fx, fy) in pixels, y up from the bottom row,
  * through lens position (lu, lv) in [0,1)^2; *tmax receives the distance to
- * the far clip along the ray. */
+ * the far clip along the ray, 0 where the film position sees nothing (outside
+ * a fisheye's circle, as Cycles' camera_sample_panorama). */
 ray_t camera_ray(const camera_t *cam, float fx, float fy, float lu, float lv, float *tmax);
 
 #endif

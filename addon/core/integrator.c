@@ -462,10 +462,12 @@ typedef struct {
     vec3 feature_throughput, albedo, denoising_normal;
 } first_hit_t;
 
-/* Camera z-depth: distance along the view axis (Cycles' camera_z_depth). */
+/* Camera z-depth: distance along the view axis, a panorama's distance
+ * (Cycles' camera_z_depth). */
 static float camera_z_depth(const camera_t *cam, vec3 p) {
     const float *m = cam->m;
     vec3 d = vsub(p, v3(m[3], m[7], m[11]));
+    if (cam->type == CAMERA_PANORAMA) return vlen(d);
     return -(d.x * m[2] + d.y * m[6] + d.z * m[10]);
 }
 
@@ -709,6 +711,12 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 fy += (float)py;
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
+                if (!(tmax > 0.0f)) {
+                    /* Outside a fisheye's circle: black and opaque, as Cycles
+                     * (its sample writes nothing, not even transparency). */
+                    acc_alpha += 1.0;
+                    continue;
+                }
                 path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
                 first_hit_t fh;
                 if (want_first_hit) {

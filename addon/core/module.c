@@ -91,7 +91,7 @@ static void scene_free(scene_t *sc) {
 static int camera_from_world_row(camera_t *cam, const float *row, int n, const double origin[3], int width,
                                  int height) {
     float p[CAMERA_FLOATS];
-    if (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) return -1;
+    if (!camera_row_size_ok(n)) return -1;
     memcpy(p, row, sizeof(float) * (size_t)n);
     for (int k = 0; k < 3; k++) p[4 * k + 3] = (float)((double)row[4 * k + 3] - origin[k]);
     return camera_init(cam, p, n, width, height);
@@ -620,11 +620,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         }
     }
     if (nv % 3 || nt % 3 || ntm != nt / 3 || nm % MATERIAL_FLOATS || nl % LIGHT_FLOATS ||
-        (nc != CAMERA_FLOATS && nc != CAMERA_FLOATS_PINHOLE) || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
+        !camera_row_size_ok(nc) || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
         PyErr_Format(PyExc_ValueError,
                      "array sizes: vertices %zd (3n), triangles %zd (3t), tri_material %zd (t), "
-                     "materials %zd (%dm), lights %zd (%dl), camera %zd (%d or %d), world %zd (3), normals %zd (9t)",
-                     nv, nt, ntm, nm, MATERIAL_FLOATS, nl, LIGHT_FLOATS, nc, CAMERA_FLOATS, CAMERA_FLOATS_PINHOLE, nw, nn);
+                     "materials %zd (%dm), lights %zd (%dl), camera %zd (%d, %d or %d), world %zd (3), normals %zd (9t)",
+                     nv, nt, ntm, nm, MATERIAL_FLOATS, nl, LIGHT_FLOATS, nc, CAMERA_FLOATS, CAMERA_FLOATS_LENS,
+                     CAMERA_FLOATS_PINHOLE, nw, nn);
         goto done;
     }
     if (nt > 0 && nm == 0) {
@@ -776,12 +777,12 @@ static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     Py_ssize_t n;
     if (get_buffer(o_c, "camera", 'f', 0, &b, &n)) return NULL;
     camera_t cam;
-    int bad = (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) ||
+    int bad = !camera_row_size_ok(n) ||
               camera_from_world_row(&cam, b.buf, (int)n, sc->origin, width, height) != 0;
     PyBuffer_Release(&b);
     if (bad) {
-        PyErr_Format(PyExc_ValueError, "camera: %d or %d finite floats with a non-empty view plane, "
-                     "and a positive resolution", CAMERA_FLOATS, CAMERA_FLOATS_PINHOLE);
+        PyErr_Format(PyExc_ValueError, "camera: %d, %d or %d finite floats with a non-empty view plane, "
+                     "and a positive resolution", CAMERA_FLOATS, CAMERA_FLOATS_LENS, CAMERA_FLOATS_PINHOLE);
         return NULL;
     }
     scene_t *copy = malloc(sizeof(scene_t));

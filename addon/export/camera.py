@@ -1,5 +1,7 @@
 """The camera, as Cycles reads it (intern/cycles/blender/camera.cpp)."""
 
+import math
+
 import numpy as np
 
 
@@ -33,13 +35,41 @@ def viewplane(sensor_fit, sensor_width, sensor_height, lens, shift_x, shift_y, x
             (-yaspect * zoom + dy) * tan_half, (yaspect * zoom + dy) * tan_half)
 
 
-PERSPECTIVE, ORTHOGRAPHIC = 0, 1
+PERSPECTIVE, ORTHOGRAPHIC, PANORAMA = 0, 1, 2
+# camera.h's PANORAMA_*, by Blender's panorama_type.
+PANORAMA_TYPES = {'EQUIRECTANGULAR': 0, 'FISHEYE_EQUIDISTANT': 1, 'FISHEYE_EQUISOLID': 2, 'MIRRORBALL': 3,
+                  'FISHEYE_LENS_POLYNOMIAL': 4, 'EQUIANGULAR_CUBEMAP_FACE': 5}
+CAMERA_FLOATS = 38
+
+
+def _panorama(cam, xratio, yratio, warnings):
+    """camera.h's floats 24..37 for a panoramic camera: type, fisheye fov
+    and lens, the sensor fitted to the render (Cycles' blender_camera_sync),
+    the equirectangular range (scene/camera.cpp), the lens polynomial."""
+    kind = getattr(cam, "panorama_type", None)
+    if kind is None:
+        # Blender before 4.x kept the panorama on cam.cycles.
+        kind = getattr(getattr(cam, "cycles", None), "panorama_type", 'FISHEYE_EQUISOLID')
+    src = cam if hasattr(cam, "fisheye_fov") else getattr(cam, "cycles", cam)
+    if kind not in PANORAMA_TYPES:
+        warnings.append(f"Camera '{cam.name}': {kind.lower().replace('_', ' ')} panorama is not supported, "
+                        "rendered as fisheye equisolid")
+        kind = 'FISHEYE_EQUISOLID'
+    fit = cam.sensor_fit
+    horizontal = xratio > yratio if fit == 'AUTO' else fit == 'HORIZONTAL'
+    size = cam.sensor_height if fit == 'VERTICAL' else cam.sensor_width
+    sw, sh = (size, size * yratio / xratio) if horizontal else (size * xratio / yratio, size)
+    lat0, lat1 = getattr(src, "latitude_min", -0.5 * math.pi), getattr(src, "latitude_max", 0.5 * math.pi)
+    lon0, lon1 = getattr(src, "longitude_min", -math.pi), getattr(src, "longitude_max", math.pi)
+    poly = [getattr(src, f"fisheye_polynomial_k{i}", 0.0) for i in range(5)]
+    return [PANORAMA_TYPES[kind], getattr(src, "fisheye_fov", math.pi), getattr(src, "fisheye_lens", 10.5), sw, sh,
+            lon0 - lon1, -lon0, lat0 - lat1, -lat0 + 0.5 * math.pi, *poly]
 
 
 def export_camera(engine, scene, cam_obj, width, height, warnings, view=None):
     """24 floats: 3x4 camera-to-world (unit axes), viewplane l r b t, clip
     start, end, type, aperture radius, focal distance, blades, blade
-    rotation, aperture ratio (camera.h).
+    rotation, aperture ratio (camera.h); 38 with a panorama's.
 
     view: (zoom, offset) of a viewport looking through the camera: the
     region of width x height, not the render, fits the sensor (Cycles'
@@ -60,6 +90,8 @@ def export_camera(engine, scene, cam_obj, width, height, warnings, view=None):
             # An orthographic view plane is the perspective one with the
             # sensor replaced by ortho_scale at unit "lens" (same fit, shift).
             kind, lens, sw, sh = ORTHOGRAPHIC, 1.0, cam.ortho_scale, cam.ortho_scale
+        elif cam.type == 'PANO':
+            kind = PANORAMA
         elif cam.type != 'PERSP':
             warnings.append(f"Camera '{cam.name}': {cam.type.lower()} projection is not supported yet, "
                             "rendered as perspective")
@@ -74,7 +106,15 @@ def export_camera(engine, scene, cam_obj, width, height, warnings, view=None):
         xratio, yratio, zoom, offset = width * rd.pixel_aspect_x, height * rd.pixel_aspect_y, 1.0, (0.0, 0.0)
     else:
         (zoom, offset), xratio, yratio = view, width, height
-    plane = viewplane(sensor_fit, sw, sh, lens, sx, sy, xratio, yratio, zoom=zoom, offset=offset)
+    pano = []
+    if kind == PANORAMA:
+        # The panorama's [0,1]^2 image, moved by the shift (Cycles'
+        # blender_camera_viewplane); a viewport shows all of it.
+        rd = scene.render
+        pano = _panorama(cam, rd.resolution_x * rd.pixel_aspect_x, rd.resolution_y * rd.pixel_aspect_y, warnings)
+        plane = (sx, 1.0 + sx, sy, 1.0 + sy)
+    else:
+        plane = viewplane(sensor_fit, sw, sh, lens, sx, sy, xratio, yratio, zoom=zoom, offset=offset)
     matrix = engine.camera_model_matrix(cam_obj) if engine is not None else cam_obj.matrix_world
     m = np.array(matrix, dtype=np.float64)
     rot = m[:3, :3]
@@ -83,11 +123,12 @@ def export_camera(engine, scene, cam_obj, width, height, warnings, view=None):
         warnings.append(f"Camera '{cam_obj.name}' has a degenerate transform: using the identity")
         rot, norms, m = np.eye(3), np.ones(3), np.eye(4)
     rot = rot / norms
-    out = np.empty(24, np.float32)
+    out = np.empty(CAMERA_FLOATS if pano else 24, np.float32)
     out[:12] = np.hstack([rot, m[:3, 3:4]]).ravel()
     out[12:16] = plane
     out[16:18] = clip
     out[18:24] = (kind, aperture, focal, blades, rotation, ratio)
+    out[24:] = pano
     return out
 
 
