@@ -82,6 +82,16 @@ int light_from_row(light_t *l, const float *r) {
         l->du = vscale(vcross(l->v, c), 1.0f / (len * len));
         l->dv = vscale(vcross(c, l->u), 1.0f / (len * len));
         if (!visfinite(l->du) || !visfinite(l->dv)) return -1;
+        if (r[15] == 1.0f && r[14] > 0.0f && r[14] < 0.5f * K_PI) {
+            /* Cycles' normalisation keeps the power: the integral of
+             * cos (1 - tan/tan a) over the cone, divided by tan a; its
+             * third-order Taylor form below a = 0.05. */
+            double a = (double)r[14], t = tan(a);
+            l->spread = 1;
+            l->spread_half = r[14];
+            l->spread_tan = (float)t;
+            l->spread_norm = (float)(a > 0.05 ? 1.0 / (t - a) : 3.0 / (a * a * a));
+        }
         if (l->type == LIGHT_RECT) {
             /* Solid-angle sampling needs a true rectangle: a sheared object
              * transform makes it a parallelogram, sampled by area. */
@@ -159,6 +169,7 @@ static void light_tree_prim(const light_t *l, int32_t index, light_tree_prim_t *
     if (l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE) {
         p->axis = l->n;
         p->theta_o = 0.0f;
+        if (l->spread) p->theta_e = l->spread_half;  /* as Cycles' LightTreeEmitter */
     } else if (l->spot) {
         p->axis = l->u;
         p->theta_o = 0.0f;
@@ -430,9 +441,11 @@ static inline int near_plane(float dist, vec3 x, float size) {
     return fabsf(dist) <= 1e-5f * scale;
 }
 
-/* 0 if o cannot see the front of l (or l is too small to bother). */
-static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
-    vec3 d = vsub(vsub(vsub(l->p, l->u), l->v), o);  /* the corner p - u - v, from o */
+/* The part a in [a0, a1], b in [b0, b1] of rectangle l, p + a u + b v
+ * (all of it: [-1, 1]^2), seen from o; 0 if o cannot see its front (or it
+ * is too small to bother). */
+static int sph_rect_init_part(const light_t *l, vec3 o, float a0, float a1, float b0, float b1, sph_rect_t *r) {
+    vec3 d = vsub(vadd(vadd(l->p, vscale(l->u, a0)), vscale(l->v, b0)), o);  /* the corner, from o */
     r->x = l->rect_x;
     r->y = l->rect_y;
     r->z = l->n;
@@ -441,8 +454,8 @@ static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
     if (!(r->z0 < 0.0) || near_plane((float)r->z0, o, fmaxf(l->rect_lu, l->rect_lv))) return 0;
     r->x0 = (double)vdot(d, r->x);
     r->y0 = (double)vdot(d, r->y);
-    r->x1 = r->x0 + (double)l->rect_lu;
-    r->y1 = r->y0 + (double)l->rect_lv;
+    r->x1 = r->x0 + 0.5 * (double)l->rect_lu * ((double)a1 - (double)a0);
+    r->y1 = r->y0 + 0.5 * (double)l->rect_lv * ((double)b1 - (double)b0);
     double z2 = r->z0 * r->z0;
     /* z components of the unit normals of the four planes through o and the edges. */
     double n0 = -r->y0 / sqrt(z2 + r->y0 * r->y0), n1 = r->x1 / sqrt(z2 + r->x1 * r->x1);
@@ -455,6 +468,10 @@ static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
     r->k = 2.0 * K_PI_D - g2 - g3;
     r->S = g0 + g1 - r->k;
     return r->S > SPH_RECT_MIN_SOLID_ANGLE && isfinite(r->S);
+}
+
+static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
+    return sph_rect_init_part(l, o, -1.0f, 1.0f, -1.0f, 1.0f, r);
 }
 
 /* The point of the rectangle at (u, v) of the area-preserving map. */
@@ -563,6 +580,102 @@ static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sa
     return isfinite(s->pdf) && s->pdf > 0.0f;
 }
 
+/* ---- Area lights with a Spread (Cycles' kernel/light/area.h): a soft-box
+ * grid whose radiance falls as max((tan a - tan theta) norm, 0) with the
+ * angle theta from the normal, zero past the half angle a. From x only the
+ * disk of radius t tan a around x's foot on the light's plane (t the
+ * distance to it) can light x; as Cycles' area_light_spread_clamp_light,
+ * the sampled region is the smallest of that disk's bounding box within
+ * the light, the light and the disk (a true rectangle always its box, by
+ * solid angle). Points of the region off the light or the disk are
+ * rejected; the hit side finds the same region from the ray's origin, so
+ * the pdfs agree. */
+
+enum { SPREAD_BOX, SPREAD_LIGHT, SPREAD_DISK };
+
+typedef struct {
+    int kind, solid;
+    float a0, a1, b0, b1;  /* the box, in the light's (a, b) coordinates */
+    vec3 c;                /* x's foot on the plane, the disk's centre */
+    float r, area;         /* the disk's radius; the region's area (not solid) */
+    sph_rect_t sr;         /* the box by solid angle */
+} spread_region_t;
+
+static int spread_region(const light_t *l, vec3 x, spread_region_t *g) {
+    float t = vdot(vsub(x, l->p), l->n);
+    if (!(t > 0.0f)) return 0;
+    g->c = vmadd(x, l->n, -t);
+    g->r = t * l->spread_tan;
+    vec3 q = vsub(g->c, l->p);
+    float ca = vdot(q, l->du), cb = vdot(q, l->dv);
+    float ra = g->r * vlen(l->du), rb = g->r * vlen(l->dv);
+    g->a0 = fmaxf(ca - ra, -1.0f);
+    g->a1 = fminf(ca + ra, 1.0f);
+    g->b0 = fmaxf(cb - rb, -1.0f);
+    g->b1 = fminf(cb + rb, 1.0f);
+    if (!(g->a0 < g->a1 && g->b0 < g->b1)) return 0;
+    g->kind = SPREAD_BOX;
+    g->solid = l->type == LIGHT_RECT && l->rect_solid_angle &&
+               sph_rect_init_part(l, x, g->a0, g->a1, g->b0, g->b1, &g->sr);
+    if (g->solid) return 1;
+    /* |u x v| is a quarter of a rectangle's area, 1/pi of an ellipse's. */
+    float uv = l->area / (l->type == LIGHT_RECT ? 4.0f : K_PI);
+    float box = uv * (g->a1 - g->a0) * (g->b1 - g->b0), disk = K_PI * g->r * g->r;
+    g->area = box;
+    if (l->area < g->area) { g->kind = SPREAD_LIGHT; g->area = l->area; }
+    if (disk < g->area) { g->kind = SPREAD_DISK; g->area = disk; }
+    return g->area > 0.0f && isfinite(g->area);
+}
+
+/* The grid's attenuation toward unit direction wi (from the shading point). */
+static float spread_attenuation(const light_t *l, vec3 wi) {
+    float c = -vdot(wi, l->n);
+    if (!(c > 0.0f)) return 0.0f;
+    float tan_t = sqrtf(fmaxf(0.0f, 1.0f - c * c)) / c;
+    return fmaxf((l->spread_tan - tan_t) * l->spread_norm, 0.0f);
+}
+
+static int spread_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
+    spread_region_t g;
+    if (!spread_region(l, x, &g)) return 0;
+    vec3 p;
+    if (g.kind == SPREAD_BOX && g.solid) {
+        p = sph_rect_sample(&g.sr, x, u1, u2);
+    } else if (g.kind == SPREAD_DISK || (g.kind == SPREAD_LIGHT && l->type == LIGHT_ELLIPSE)) {
+        float dx, dy;
+        sample_concentric_disk(u1, u2, &dx, &dy);
+        if (g.kind == SPREAD_DISK) {
+            frame f = frame_from_normal(l->n);
+            p = vadd(g.c, vadd(vscale(f.t, dx * g.r), vscale(f.b, dy * g.r)));
+        } else {
+            p = vadd(l->p, vadd(vscale(l->u, dx), vscale(l->v, dy)));
+        }
+    } else {
+        float a0 = g.kind == SPREAD_BOX ? g.a0 : -1.0f, a1 = g.kind == SPREAD_BOX ? g.a1 : 1.0f;
+        float b0 = g.kind == SPREAD_BOX ? g.b0 : -1.0f, b1 = g.kind == SPREAD_BOX ? g.b1 : 1.0f;
+        p = vadd(l->p, vadd(vscale(l->u, a0 + (a1 - a0) * u1), vscale(l->v, b0 + (b1 - b0) * u2)));
+    }
+    /* On the light: a point of the disk or box may be off it. */
+    vec3 q = vsub(p, l->p);
+    float a = vdot(q, l->du), b = vdot(q, l->dv);
+    if (l->type == LIGHT_RECT ? (fabsf(a) > 1.0f || fabsf(b) > 1.0f) : (a * a + b * b > 1.0f)) return 0;
+    if (!finish_area_sample(x, p, l->n, 0, g.solid ? l->area : g.area, l->color, s)) return 0;
+    if (g.solid) s->pdf = (float)(1.0 / g.sr.S);
+    float att = spread_attenuation(l, s->wi);
+    if (!(att > 0.0f)) return 0;
+    s->li = vscale(s->li, att);
+    return isfinite(s->pdf) && s->pdf > 0.0f;
+}
+
+/* light_intersect's pdf for a spread light hit at distance t along unit d
+ * from o, where the attenuation is positive. */
+static float spread_pdf(const light_t *l, vec3 o, vec3 d, float t) {
+    spread_region_t g;
+    if (!spread_region(l, o, &g)) return 0.0f;
+    if (g.solid) return (float)(1.0 / g.sr.S);
+    return t * t / (-vdot(d, l->n) * g.area);
+}
+
 static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
 
 int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
@@ -661,6 +774,7 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         return finish_area_sample(x, p, n, 0, l->area, l->color, s);
     }
     case LIGHT_RECT: {
+        if (l->spread) return spread_sample(l, x, u1, u2, s);
         sph_rect_t r;
         if (l->rect_solid_angle && sph_rect_init(l, x, &r)) {
             vec3 p = sph_rect_sample(&r, x, u1, u2);
@@ -672,6 +786,7 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
     }
     case LIGHT_ELLIPSE: {
+        if (l->spread) return spread_sample(l, x, u1, u2, s);
         float dx, dy;
         sample_concentric_disk(u1, u2, &dx, &dy);
         vec3 p = vadd(l->p, vadd(vscale(l->u, dx), vscale(l->v, dy)));
@@ -703,8 +818,10 @@ static int plane_hit(vec3 o, vec3 d, vec3 p, vec3 n, float tmax, float *t) {
 static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *t, float *pdf);
 
 int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf) {
+    float att = 1.0f;
+    if (l->spread && !((att = spread_attenuation(l, d)) > 0.0f)) return 0;
     if (!intersect_shape(l, o, d, tmax, t, pdf)) return 0;
-    *radiance = l->color;
+    *radiance = vscale(l->color, att);
     if (l->spot) {
         float mask = spot_mask(l, vneg(d));
         if (!(mask > 0.0f)) return 0;
@@ -736,6 +853,10 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *
         float a = vdot(q, l->du), b = vdot(q, l->dv);  /* q = a u + b v */
         int inside = l->type == LIGHT_RECT ? (fabsf(a) <= 1.0f && fabsf(b) <= 1.0f) : (a * a + b * b <= 1.0f);
         if (!inside) return 0;
+        if (l->spread) {
+            *pdf = spread_pdf(l, o, d, *t);
+            return 1;
+        }
         sph_rect_t r;
         if (l->type == LIGHT_RECT && l->rect_solid_angle && sph_rect_init(l, o, &r))
             *pdf = (float)(1.0 / r.S);

@@ -21,7 +21,9 @@
  * cosine, which float32 rounds to 1 below 0.028 degrees. flags: the kinds of ray the
  * light is invisible to (Object > Visibility > Ray Visibility), scene.h's
  * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits, plus
- * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows. */
+ * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows. Area
+ * lights with a Spread under 180 degrees: a = half the spread in radians,
+ * b = 1 (b = 0: a Lambertian emitter). */
 #define LIGHT_FLOATS 17
 /* The flags' ray-kind bits (scene.h's VIS_CAMERA | VIS_DIFFUSE | VIS_GLOSSY
  * | VIS_TRANSMISSION: a light casts no shadow to hide), and Light > Cast
@@ -70,6 +72,11 @@ typedef struct {
      * floored at 1e-30) and the power. */
     vec3 centre;
     float bound_r2, power;
+    /* Area lights with a Spread: tan of the half angle and Cycles'
+     * normalisation (scene/light.cpp), radiance scaled by
+     * max((spread_tan - tan theta) spread_norm, 0) (area.h). */
+    int32_t spread;
+    float spread_half, spread_tan, spread_norm;
     /* Triangles: the longest edge, squared and not (tri_uses_solid_angle). */
     float tri_longest2, tri_longest;
 } light_t;

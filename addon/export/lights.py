@@ -6,6 +6,8 @@
   soft falloff (Cycles' default) from a disk of radius r facing the shading
   point (kernel/light/point.h);
 - area: one-sided, radiance L = P / (pi A), A in world units with scale;
+  with a Spread under 180 degrees that radiance is shaped into the cone of
+  the spread as Cycles' soft-box grid (kernel/light/area.h), power kept;
 - spot: a point light masked by its cone (Cycles does not concentrate the
   power into the cone): smoothstep of the blend, axis along the light's -Z;
 - sun: strength is irradiance E (W/m^2); with angle a it is a cone of
@@ -20,6 +22,10 @@ import numpy as np
 from ..native import _core as K
 from . import mesh
 from .counts import COUNTS
+
+
+# The narrowest Spread modelled (Cycles before 4.0 clamped to it too).
+_MIN_SPREAD = math.radians(0.1)
 
 
 def _strength(light):
@@ -73,9 +79,14 @@ def light_row(light, matrix, warnings, name):
         if not (area > 0.0) or not math.isfinite(area):
             warnings.append(f"Light '{name}': zero-size area light, skipped")
             return None
-        if getattr(light, "spread", math.pi) < math.pi - 1e-4:
-            warnings.append(f"Light '{name}': spread {math.degrees(light.spread):.0f}° is not modelled, "
-                            "rendered with 180° (a Lambertian emitter)")
+        spread = float(getattr(light, "spread", math.pi))
+        if spread < math.pi - 1e-4:
+            # Half the spread; Cycles' 0 (a collimated beam) is not modelled.
+            if spread < _MIN_SPREAD:
+                warnings.append(f"Light '{name}': spread {math.degrees(spread):.2f}° is rendered with "
+                                f"{math.degrees(_MIN_SPREAD):.1f}° (a collimated beam is not modelled)")
+                spread = _MIN_SPREAD
+            row[14], row[15] = 0.5 * spread, 1.0
         row[0] = K.LIGHT_ELLIPSE if ellipse else K.LIGHT_RECT
         row[1:4] = power / (math.pi * (area if normalize else 1.0))
         row[4:7], row[7:10], row[10:13] = pos, u, v

@@ -134,9 +134,10 @@ def test_render_tool_writes_a_linear_exr_and_reports_time(bpy_kajiya, cornell_bl
     assert img[..., :3].max() > 1.0
 
 
-def test_area_light_spread_is_reported_not_silently_dropped(bpy_kajiya):
-    """Spread narrower than 180° is not modelled: the light still renders
-    (as a Lambertian emitter) and the user is told; the default says nothing."""
+def test_area_light_spread_is_exported_and_zero_reported(bpy_kajiya):
+    """A Spread under 180° goes to the row as its half angle (the default:
+    none, and no warning); a spread of 0, a collimated beam, renders as
+    0.1° and the user is told."""
     import math
     from addon.export.lights import export_lights, light_instance
     bpy = bpy_kajiya
@@ -150,11 +151,16 @@ def test_area_light_spread_is_reported_not_silently_dropped(bpy_kajiya):
                 if i.object.type == 'LIGHT']
     warnings = []
     rows = export_lights(lamps(), warnings)
-    assert len(rows) == 1 and warnings == []
+    assert len(rows) == 1 and warnings == [] and rows[0, 15] == 0.0
     light.spread = math.radians(30)
     warnings = []
     rows = export_lights(lamps(), warnings)
-    assert len(rows) == 1 and len(warnings) == 1 and "spread 30°" in warnings[0]
+    assert len(rows) == 1 and warnings == []
+    assert rows[0, 15] == 1.0 and abs(rows[0, 14] - math.radians(15)) < 1e-6
+    light.spread = 0.0
+    rows = export_lights(lamps(), warnings)
+    assert len(rows) == 1 and len(warnings) == 1 and "spread 0.00°" in warnings[0]
+    assert abs(rows[0, 14] - math.radians(0.05)) < 1e-7
 
 
 def test_the_render_active_uv_map_is_read(bpy_kajiya):
