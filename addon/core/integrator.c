@@ -209,6 +209,35 @@ static int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
     return intersect_visible(sc, ray, tmax, VIS_SHADOW, &hit);
 }
 
+/* ---- light linking (Cycles' kernel/light/light.h light_link_*, and
+ * shadow linking's intersection filter in kernel/bvh/util.h) ---- */
+
+/* The receiver set of a hit's object; 0 for instances (flattened if linked). */
+static inline int32_t link_receiver(const scene_t *sc, const hit_t *hit) {
+    return sc->tri_link && hit->inst < 0 ? sc->tri_link[2 * hit->prim] : 0;
+}
+
+/* A shadow ray toward a light of shadow membership mask: only objects
+ * whose blocker set the mask holds block it; it passes through the others. */
+static int occluded_linked(const scene_t *sc, const ray_t *ray, float tmax, uint64_t mask) {
+    if (mask == LIGHT_LINK_ALL || !sc->tri_link) return occluded(sc, ray, tmax);
+    ray_t r = *ray;
+    float t0 = 0.0f;
+    for (int i = 0; i < MAX_HIDDEN_CROSSED; i++) {
+        hit_t hit;
+        if (!intersect_visible(sc, &r, tmax - t0, VIS_SHADOW, &hit)) return 0;
+        int32_t b = hit.inst < 0 ? sc->tri_link[2 * hit.prim + 1] : 0;
+        if (light_link_match(mask, b)) return 1;
+        vec3 p, p_error, ng;
+        hit_point(sc, &hit, &p, &p_error, &ng);
+        vec3 o = offset_ray_origin(p, p_error, ng, ray->d);
+        t0 = vdot(vsub(o, ray->o), ray->d);
+        if (!(t0 < tmax)) return 0;
+        r = ray_make(o, ray->d);
+    }
+    return 0;
+}
+
 /* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
 
 static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
@@ -298,7 +327,7 @@ static inline int light_side_ok(const surface_t *s, vec3 wi, vec3 wi_local) {
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
-                         vec3 wo_local, sampler_t *smp, int depth, int64_t *rays) {
+                         vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -350,8 +379,13 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
+        const light_t *lt = &ls->lights[li];
+        /* A light not linked to this receiver lights nothing here: the
+         * sample is zero, with the selection unchanged (as BSDF rays see
+         * it), so both techniques stay unbiased. */
+        if (!light_link_match(lt->light_mask, recv)) continue;
         light_sample_t ls_s;
-        if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
+        if (!light_sample(lt, s->p, u1, u2, &ls_s)) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
         if (!light_side_ok(s, ls_s.wi, wi_local)) continue;
         vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
@@ -369,12 +403,14 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         if (!ls->lights[li].no_shadow) {  /* a light that casts no shadow needs no shadow ray */
             (*rays)++;
-            if (occluded(sc, &shadow, dist)) continue;
+            if (occluded_linked(sc, &shadow, dist, lt->shadow_mask)) continue;
         }
         float p_light = p_select * ls_s.pdf;
         float w = fabsf(wi_local.z) / p_light;
-        /* Every light but a delta one can also be hit by BSDF rays. */
-        if (sc->settings.use_mis && !ls_s.delta)
+        /* Every light but a delta one can also be hit by BSDF rays; not a
+         * shadow-linked one, whose light BSDF rays (stopped by any object)
+         * leave to the shadow rays (link_bsdf_weight). */
+        if (sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL)
             w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));
         sum = vadd(sum, vscale(vmul(fr, ls_s.li), w));
     }
@@ -406,6 +442,7 @@ static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t
 
 typedef struct {
     vec3 beta;             /* throughput */
+    int32_t recv;          /* receiver set of the surface the ray left, -1 for the camera's */
     float prev_pdf;        /* pdf of the BSDF sample that led here */
     int prev_delta;        /* it came from a delta lobe (or the camera) */
     int kind;              /* VIS_* bit of the ray: camera, diffuse, glossy or transmission */
@@ -428,6 +465,15 @@ static vec3 lamp_visible_share(uint32_t hidden, const path_state_t *ps) {
     return share;
 }
 
+/* The weight of a BSDF ray's hit on emitter l past a smooth bounce (full:
+ * where shadow rays could not sample it), or 0 where light linking keeps it
+ * from the ray's receiver; a shadow-linked emitter's light past a smooth
+ * bounce is the shadow rays' alone (they see through non-blockers, a BSDF
+ * ray cannot), as direct_light weighs it. */
+static inline int link_bsdf_usable(const light_t *l, const path_state_t *ps, int full) {
+    return light_link_match(l->light_mask, ps->recv) && (full || l->shadow_mask == LIGHT_LINK_ALL);
+}
+
 /* Emission of the lights a ray crosses before t_surface (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
 static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, const path_state_t *ps, int full) {
@@ -438,6 +484,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
     for (int32_t li; (li = light_cross_next(ls, &it)) >= 0;) {
         float t, pdf;
         vec3 le;
+        if (!link_bsdf_usable(&ls->lights[li], ps, full)) continue;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
@@ -614,7 +661,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             break;
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
-        if (!visblack(mat->emission)) {
+        int32_t tl = sc->tri_link && sc->tri_light && hit.inst < 0 ? sc->tri_light[hit.prim] : -1;
+        if (!visblack(mat->emission) && (tl < 0 || link_bsdf_usable(&sc->lights.lights[tl], &ps, full))) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
@@ -622,6 +670,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
+        int32_t recv = link_receiver(sc, &hit);
         if (fh && camera) {
             fh->hit = 1;
             fh->depth = camera_z_depth(&sc->camera, s.p);
@@ -642,8 +691,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * one uses the tilted normal, which differs only at grazing views. */
         frame f = frame_from_normal(b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
-        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
+        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, rays)));
 
+        ps.recv = recv;  /* the receiver of what the next ray finds */
         int m = depth == 0 ? sc->settings.branch_rays : 1;
         if (m > 1) {
             /* Branching at the first hit: m continuations, each of weight 1/m;
@@ -717,7 +767,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     acc_alpha += 1.0;
                     continue;
                 }
-                path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
+                path_state_t ps = {v3(1, 1, 1), -1, 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
                 first_hit_t fh;
                 if (want_first_hit) {
                     fh = (first_hit_t){0};

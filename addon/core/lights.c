@@ -34,9 +34,11 @@ int light_from_row(light_t *l, const float *r) {
     l->u = v3(r[7], r[8], r[9]);
     l->v = v3(r[10], r[11], r[12]);
     l->radius = r[13];
-    if (!(r[16] >= 0.0f && r[16] < 256.0f)) return -1;
+    if (!(r[16] >= 0.0f && r[16] < 65536.0f)) return -1;
     l->hidden = (uint32_t)r[16] & LIGHT_RAY_BITS;
     l->no_shadow = ((uint32_t)r[16] & LIGHT_NO_SHADOW) != 0;
+    l->link_entry = (int32_t)((uint32_t)r[16] >> 8);
+    l->light_mask = l->shadow_mask = LIGHT_LINK_ALL;
     vec3 u = l->u;
     if ((l->type == LIGHT_POINT || l->type == LIGHT_SPHERE || l->type == LIGHT_POINT_SOFT) && !visblack(u)) {
         l->spot = 1;

@@ -21,7 +21,8 @@
  * cosine, which float32 rounds to 1 below 0.028 degrees. flags: the kinds of ray the
  * light is invisible to (Object > Visibility > Ray Visibility), scene.h's
  * VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY and VIS_TRANSMISSION bits, plus
- * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows. Area
+ * LIGHT_NO_SHADOW; 0 for a light every ray sees that casts shadows; plus
+ * 256 times its light-linking entry (scene.h's link masks; 0: unlinked). Area
  * lights with a Spread under 180 degrees: a = half the spread in radians,
  * b = 1 (b = 0: a Lambertian emitter). */
 #define LIGHT_FLOATS 17
@@ -31,6 +32,10 @@
  * SHADER_CAST_SHADOW cleared). */
 #define LIGHT_RAY_BITS 15u
 #define LIGHT_NO_SHADOW 16u
+#define LIGHT_LINK_ALL (~(uint64_t)0)
+/* Whether a light of membership mask lights (is blocked by) set s; s < 0,
+ * no receiver (a camera ray), always. */
+static inline int light_link_match(uint64_t mask, int32_t s) { return s < 0 || ((mask >> s) & 1u); }
 
 enum {
     LIGHT_POINT = 0,       /* radius 0: a delta light */
@@ -48,6 +53,12 @@ typedef struct {
     int32_t prim;          /* triangle, leaf order, for LIGHT_TRIANGLE */
     uint32_t hidden;       /* VIS_* kinds of ray that do not see it (a triangle's: its object's) */
     int32_t no_shadow;     /* casts no shadow: its shadow rays are not traced */
+    /* Light linking (Cycles' light_set_membership, shadow_set_membership):
+     * bit s set if the light lights receivers of light set s, is blocked by
+     * blockers of shadow set s; all ones for an unlinked light. link_entry:
+     * the row's entry in the scene's table, which fills them. */
+    uint64_t light_mask, shadow_mask;
+    int32_t link_entry;
     vec3 color;            /* intensity or radiance */
     vec3 p, u, v;          /* position / centre / first vertex; axes or edges */
     vec3 n;                /* unit emitting normal of planar lights */

@@ -73,6 +73,7 @@ static void scene_free(scene_t *sc) {
     free(sc->tri_material);
     free(sc->tri_light);
     free(sc->tri_flags);
+    free(sc->tri_link);
     free(sc->normals);
     free(sc->materials);
     free(sc->uvs);
@@ -234,6 +235,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         memset(l, 0, sizeof(*l));
         l->type = LIGHT_TRIANGLE;
         l->prim = k;
+        l->light_mask = l->shadow_mask = LIGHT_LINK_ALL;
         l->color = e;
         l->p = v3(t[0], t[1], t[2]);
         l->u = vsub(v3(t[3], t[4], t[5]), l->p);
@@ -498,6 +500,65 @@ static int scene_build_lights(scene_t *sc) {
     return 0;
 }
 
+/* light_links: None, or (tri_links, masks), uint8 buffers: three bytes an
+ * input triangle (its object's receiver set, blocker set and emitter entry),
+ * and the entries' (light, shadow) membership masks, two native uint64 each
+ * (export/light_linking.py; entry 0: all ones). Lamps name their entry in
+ * their row's flags. Stored per leaf-order triangle; the lights' masks are
+ * filled in. */
+static int scene_add_light_links(scene_t *sc, PyObject *o, Py_ssize_t input_tris, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    if (!PyTuple_Check(o) || PyTuple_Size(o) != 2) {
+        PyErr_SetString(PyExc_TypeError, "light_links: expected (tri_links, masks)");
+        return -1;
+    }
+    Py_buffer tv, mv;
+    if (get_byte_buffer(PyTuple_GetItem(o, 0), "light_links tri_links", 0, &tv)) return -1;
+    if (get_byte_buffer(PyTuple_GetItem(o, 1), "light_links masks", 0, &mv)) {
+        PyBuffer_Release(&tv);
+        return -1;
+    }
+    int rc = -1;
+    Py_ssize_t entries = mv.len / 16;
+    const uint8_t *tl = tv.buf;
+    if (tv.len != 3 * input_tris || mv.len % 16 || entries < 1 || entries > 256) {
+        PyErr_Format(PyExc_ValueError, "light_links: %zd bytes of tri_links (3 a triangle: %zd), %zd of masks "
+                     "(16 an entry, 1 to 256 entries)", tv.len, 3 * input_tris, mv.len);
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < input_tris; i++)
+        if (tl[3 * i] >= 64 || tl[3 * i + 1] >= 64 || tl[3 * i + 2] >= entries) {
+            PyErr_Format(PyExc_ValueError, "light_links: triangle %zd: sets below 64, entry below %zd", i, entries);
+            goto done;
+        }
+    for (int32_t i = 0; i < sc->lights.count; i++)
+        if (sc->lights.lights[i].type != LIGHT_TRIANGLE && sc->lights.lights[i].link_entry >= entries) {
+            PyErr_Format(PyExc_ValueError, "light_links: a light names entry %d of %zd",
+                         sc->lights.lights[i].link_entry, entries);
+            goto done;
+        }
+    int32_t kept = sc->bvh.tri_count;
+    sc->tri_link = malloc(2 * (size_t)(kept > 0 ? kept : 1));
+    if (!sc->tri_link) { PyErr_NoMemory(); goto done; }
+    for (int32_t k = 0; k < kept; k++) {
+        int32_t src = sc->bvh.tri_index[k];
+        sc->tri_link[2 * k] = tl[3 * (size_t)src];
+        sc->tri_link[2 * k + 1] = tl[3 * (size_t)src + 1];
+    }
+    for (int32_t i = 0; i < sc->lights.count; i++) {
+        light_t *l = &sc->lights.lights[i];
+        int32_t e = l->type == LIGHT_TRIANGLE ? tl[3 * (size_t)sc->bvh.tri_index[l->prim] + 2] : l->link_entry;
+        memcpy(&l->light_mask, (const uint8_t *)mv.buf + 16 * (size_t)e, 8);
+        memcpy(&l->shadow_mask, (const uint8_t *)mv.buf + 16 * (size_t)e + 8, 8);
+    }
+    *bytes += 2 * (int64_t)kept;
+    rc = 0;
+done:
+    PyBuffer_Release(&tv);
+    PyBuffer_Release(&mv);
+    return rc;
+}
+
 /* programs: (offsets, code), int32 buffers: per material the first word of
  * its shader program in code, or -1 (svm.h). Validated here once, so the
  * interpreter needs no bounds checks. */
@@ -540,7 +601,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", "origin", "programs", NULL};
+                             "world_hidden", "origin", "programs", "light_links", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -551,12 +612,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    PyObject *o_origin = Py_None, *o_prog = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -648,7 +709,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
-               scene_add_programs(sc, o_prog, &bytes) ||
+               scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
                scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;

@@ -48,6 +48,11 @@ typedef struct {
     uint8_t *tri_flags;    /* VIS_* and TRI_HOLDOUT bits; NULL if every triangle is seen by every
                               ray and none is a holdout */
     int32_t vis_filtered;  /* some triangle is hidden from some rays: traversal must filter */
+    /* Light linking: each triangle's receiver and blocker set (2 bytes; its
+     * object's, Cycles' receiver_light_set and blocker_shadow_set), NULL in
+     * a scene without links; instanced meshes are in set 0 (the export
+     * flattens linked objects). */
+    uint8_t *tri_link;
     instance_set_t instances; /* meshes shared by several instances; all zero if none */
     material_t *materials;
     int32_t material_count;

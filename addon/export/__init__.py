@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import camera, lights, materials, mesh, world
+from . import camera, light_linking, lights, materials, mesh, world
 
 
 class ExportError(Exception):
@@ -49,6 +49,7 @@ class ExportedScene:
     instance_transforms: "np.ndarray | None" = None
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # float64 world position of the arrays' 0
     programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
+    light_links: "tuple | None" = None  # (tri_links, masks) uint8, only if some emitter is linked
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -58,7 +59,7 @@ class ExportedScene:
                       "environment": self.environment, "caustic_targets": self.caustic_targets,
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
-                      "programs": self.programs,
+                      "programs": self.programs, "light_links": self.light_links,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -227,12 +228,17 @@ class ExportCache:
         instances, pieces, memo = {}, [], {}
         lights_stale = self.lights is None or changed.lights
         light_instances = []
+        # Light linking: every emitter's collections, read each export (no
+        # reading of geometry), and the object of each piece.
+        emitters, piece_names = {}, []
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type not in mesh.GEOMETRY_TYPES:
-                if obj.type == 'LIGHT' and lights_stale:
-                    light_instances.append(lights.light_instance(inst))
+                if obj.type == 'LIGHT':
+                    emitters[obj.original.name_full] = light_linking.object_collections(obj)
+                    if lights_stale:
+                        light_instances.append(lights.light_instance(inst))
                 elif obj.type in _UNRENDERED_TYPES:
                     unmodelled.setdefault(obj.name, [_UNRENDERED_TYPES[obj.type]])
                 continue
@@ -241,7 +247,10 @@ class ExportCache:
                 key += (None,)
             mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
             if obj.name not in unmodelled:
-                unmodelled[obj.name] = mesh.unmodelled(obj, any(registry.is_emissive(int(i)) for i in slot_map))
+                emissive = any(registry.is_emissive(int(i)) for i in slot_map)
+                unmodelled[obj.name] = mesh.unmodelled(obj, emissive)
+                if emissive:
+                    emitters[obj.original.name_full] = light_linking.object_collections(obj)
             if mkey not in self.local:
                 self.local[mkey] = mesh._read_mesh(obj, want_uvs)
                 self.local_names[mkey] = set()
@@ -269,6 +278,7 @@ class ExportCache:
             if old.piece is not None:
                 old.piece.flags = flags
                 pieces.append(old.piece)
+                piece_names.append(obj.original.name_full)
             instances[key] = old
         self.changed |= dirty_materials != set() or instances.keys() != self.instances.keys()
         self.instances = instances
@@ -283,13 +293,30 @@ class ExportCache:
             warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
+        links = light_linking.scene_links([(n, r, b) for n, (r, b) in emitters.items()], warnings)
+        for p, name in zip(pieces, piece_names):
+            link = links.of(name) if links is not None else (0, 0, 0)
+            self.changed |= p.link != link
+            p.link = link
         geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent
         self.film_transparent = film_transparent
         if lights_stale:
-            self.lights = lights.export_lights(light_instances, warnings)
+            self.light_names = []
+            self.lights = lights.export_lights(light_instances, warnings, self.light_names)
             self.changed = True
+        light_rows, light_links = _relative_lights(self.lights, origin), None
+        if links is not None:
+            # A lamp's entry rides in its row's flags (lights.h).
+            entries = np.array([links.emitter.get(n, 0) for n in self.light_names], np.float32)
+            light_rows = light_rows.copy()
+            light_rows[:, 16] += 256.0 * entries
+            tri_links = geo.tri_links if geo.tri_links is not None else np.zeros((len(geo.tri_material), 3), np.uint8)
+            light_links = (np.ascontiguousarray(tri_links, np.uint8).ravel(), links.masks_array().view(np.uint8).ravel())
+        links_key = None if links is None else (tuple(links.masks), tuple(sorted(links.emitter.items())))
+        self.changed |= links_key != getattr(self, "links_key", None)
+        self.links_key = links_key
         # A view layer's World Override replaces the scene's world (Cycles' sync_world).
         scene_world = getattr(view_layer, "world_override", None) or scene.world
         world_key = scene_world.original.name_full if scene_world is not None else None
@@ -300,13 +327,13 @@ class ExportCache:
         world_rgb, environment, world_hidden = self.world
         return ExportedScene(
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
-            normals=geo.normals, materials=registry.array(), lights=_relative_lights(self.lights, origin), camera=cam,
+            normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
             world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
             environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
             origin=origin,
-            programs=registry.programs_arg(),
+            programs=registry.programs_arg(), light_links=light_links,
         )
 
 

@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from ..native import _core as K
-from . import mesh
+from . import light_linking, mesh
 from .counts import COUNTS
 
 
@@ -105,21 +105,22 @@ def light_instance(inst):
     depsgraph.object_instances, copied: the instance is only valid while the
     walk is on it. Its ray visibility is its object's within its instancer's."""
     hidden = _LIGHT_RAYS & ~mesh.instance_flags(inst, None)
-    return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, mesh.light_linked(inst.object)
+    # Last: what its light linking needs, (object, receiver and blocker collections).
+    link = (inst.object.original.name_full, *light_linking.object_collections(inst.object))
+    return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, link
 
 
-def export_lights(instances, warnings):
+def export_lights(instances, warnings, names=None):
     """instances: light_instance() of every light in the depsgraph, gathered
-    by the one walk of depsgraph.object_instances the geometry makes."""
+    by the one walk of depsgraph.object_instances the geometry makes.
+    names, a list, receives each row's object (for its light linking)."""
     COUNTS["lights",] += 1
     rows = []
-    for data, matrix, name, hidden, linked in instances:
+    for data, matrix, name, hidden, link in instances:
         if data.type == 'AREA' and getattr(getattr(data, "cycles", None), "is_portal", False):
             # A portal only guides Cycles' sampling of the world; it emits nothing.
             warnings.append(f"Light '{name}': a Cycles light portal, skipped (the world is sampled without it)")
             continue
-        if linked:
-            warnings.append(f"Light '{name}': light linking is not modelled yet (it lights every object)")
         if getattr(data, "use_nodes", False) and getattr(data, "node_tree", None) is not None:
             warnings.append(f"Light '{name}': its node tree is not read yet (its colour and power are used)")
         row = light_row(data, matrix, warnings, name)
@@ -130,4 +131,6 @@ def export_lights(instances, warnings):
             warnings.append(f"Light '{name}': non-finite transform or strength, skipped")
             continue
         rows.append(row)
+        if names is not None:
+            names.append(link[0])
     return np.array(rows, np.float32).reshape(-1, K.LIGHT_FLOATS)

@@ -68,6 +68,7 @@ class Geometry:
     meshes: list = field(default_factory=list)
     instance_mesh: "np.ndarray | None" = None
     instance_transforms: "np.ndarray | None" = None
+    tri_links: "np.ndarray | None" = None  # (T, 3) uint8 light linking sets, only if any object is linked
 
 
 @dataclass
@@ -166,22 +167,12 @@ def _geometry_key(obj):
     return (obj.type, obj.original.session_uid, data_uid)
 
 
-def light_linked(obj):
-    """Whether the object's light linking (Object > Shading > Light Linking)
-    names a receiver or blocker collection."""
-    ll = getattr(obj, "light_linking", None)
-    return ll is not None and (ll.receiver_collection is not None or ll.blocker_collection is not None)
-
-
 def unmodelled(obj, emissive):
     """What of an object Kajiya does not render yet, as phrases for the
-    export's warning (empty: nothing). Light linking matters only on an
-    object that emits (Cycles reads it on emitters alone)."""
+    export's warning (empty: nothing)."""
     out = []
     if getattr(obj, "is_shadow_catcher", False):
         out.append("shadow catcher (rendered as an ordinary object)")
-    if emissive and light_linked(obj):
-        out.append("light linking (its light reaches every object)")
     for ps in getattr(obj, "particle_systems", ()):
         if ps.settings.type == 'HAIR' and ps.settings.render_type == 'PATH':
             out.append(f"hair of particle system '{ps.name}' (not rendered)")
@@ -266,6 +257,7 @@ class Piece:
     holdout_slots: np.ndarray     # (slots + 1,) bool
     caustic_target: "tuple | None"  # bounding sphere (float64 world centre, radius) if refractive
     flags: int = VIS_ALL
+    link: tuple = (0, 0, 0)       # light linking: receiver set, blocker set, emitter entry (light_linking.py)
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -342,13 +334,13 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
 
     # Emissive meshes stay flattened: each emissive triangle is a light the
     # shadow rays sample (lights.c, LIGHT_TRIANGLE) and must be in world space.
-    # So do instances hidden from some rays or holding out: the core keeps
-    # those flags per world triangle only.
+    # So do instances hidden from some rays or holding out, or light linked:
+    # the core keeps those flags and sets per world triangle only.
     def shared(p):
         return (instancing and count[p.group] > 1 and not p.emissive and p.flags == VIS_ALL
-                and not p.holdout_slots.any())
+                and not p.holdout_slots.any() and p.link == (0, 0, 0))
 
-    flat, flags, targets = [], [], []
+    flat, flags, targets, links = [], [], [], []
     mesh_index, meshes, inst_mesh, inst_xfm = {}, [], [], []
     for p in pieces:
         if p.caustic_target is not None:
@@ -364,6 +356,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
             continue
         flat.append(p)
         flags.append(p.tri_flags())
+        links.append(np.broadcast_to(np.array(p.link, np.uint8), (len(p.tri_material), 3)))
     instances = {}
     if meshes:
         instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32),
@@ -393,6 +386,10 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         uv = np.ascontiguousarray(np.concatenate(
             [u if u is not None else np.zeros((len(t), 6), np.float32) for _, t, _, u in arrays]), np.float32)
     tri_flags = np.ascontiguousarray(np.concatenate(flags))
+    tri_links = None
+    if any(p.link != (0, 0, 0) for p in flat):
+        tri_links = np.ascontiguousarray(np.concatenate(links))
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
-                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances)
+                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
+                    tri_links=tri_links)

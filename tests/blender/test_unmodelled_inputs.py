@@ -76,7 +76,8 @@ def test_a_plain_material_warns_nothing(bpy_kajiya):
 
 # ---- objects and lights, named until each is modelled ----
 
-def test_shadow_catcher_light_linking_and_hair_are_named(bpy_kajiya):
+def test_shadow_catcher_and_hair_are_named(bpy_kajiya):
+    """Light linking on the emitter is modelled (test_light_linking.py): not named."""
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     plane = scene.objects["Plane"]
@@ -87,7 +88,7 @@ def test_shadow_catcher_light_linking_and_hair_are_named(bpy_kajiya):
     hair.settings.type = 'HAIR'
     w = [m for m in export_warnings(bpy) if "'Plane'" in m]
     assert len(w) == 1, w
-    assert "shadow catcher" in w[0] and "light linking" in w[0] and "hair" in w[0], w
+    assert "shadow catcher" in w[0] and "hair" in w[0] and "light linking" not in w[0], w
 
 
 def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
@@ -114,15 +115,6 @@ def test_a_light_portal_is_skipped_and_named(bpy_kajiya):
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8)
     assert len(ex.lights) == 0
     assert any("'Window'" in m and "portal" in m for m in ex.warnings), ex.warnings
-
-
-def test_a_linked_light_is_named(bpy_kajiya):
-    bpy = bpy_kajiya
-    scene = scene_with(bpy)
-    light = bpy.data.objects.new("Key", bpy.data.lights.new("Key", 'POINT'))
-    scene.collection.objects.link(light)
-    light.light_linking.receiver_collection = scene.collection
-    assert any("'Key'" in m and "light linking" in m for m in export_warnings(bpy))
 
 
 def test_principled_alpha_is_named(bpy_kajiya):
