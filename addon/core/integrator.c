@@ -238,6 +238,67 @@ static int occluded_linked(const scene_t *sc, const ray_t *ray, float tmax, uint
     return 0;
 }
 
+/* ---- the world through light portals (Cycles' kernel/light/background.h:
+ * background_light_sample and _pdf). Where some portal faces x, shadow rays
+ * toward the world choose between the portals (one of those facing x,
+ * uniformly, then a point on it by solid angle) and the importance map of an
+ * image world, half each; the pdf of a direction is that mixture's, the sum
+ * over the portals it passes through, so BSDF rays that escape weigh
+ * against the same number. Without a facing portal: the map alone (a
+ * constant world: no shadow ray, BSDF rays carry it all). ---- */
+
+static inline int portal_faces(const light_t *p, vec3 x) { return vdot(p->n, vsub(x, p->p)) > 0.0f; }
+
+static int portals_facing(const scene_t *sc, vec3 x) {
+    int k = 0;
+    for (int32_t i = 0; i < sc->portal_count; i++) k += portal_faces(&sc->portals[i], x);
+    return k;
+}
+
+/* The solid-angle pdf of direction d from x under world sampling, given the
+ * number of portals facing x. */
+static float world_pdf_given(const scene_t *sc, vec3 x, vec3 d, int facing) {
+    int map = sc->env.kind != ENV_CONSTANT;
+    if (!facing) return map ? environment_pdf(&sc->env, d) : 0.0f;
+    float sum = 0.0f;
+    for (int32_t i = 0; i < sc->portal_count; i++) {
+        const light_t *p = &sc->portals[i];
+        float t, pdf;
+        vec3 le;
+        if (portal_faces(p, x) && light_intersect(p, x, d, INFINITY, &t, &le, &pdf)) sum += pdf;
+    }
+    sum /= (float)facing;
+    return map ? 0.5f * (sum + environment_pdf(&sc->env, d)) : sum;
+}
+
+static float world_pdf(const scene_t *sc, vec3 x, vec3 d) {
+    if (sc->portal_count == 0) return environment_pdf(&sc->env, d);
+    return world_pdf_given(sc, x, d, portals_facing(sc, x));
+}
+
+/* A direction toward the world from x and its pdf (world_pdf); 0 if none. */
+static int world_sample(const scene_t *sc, vec3 x, float u1, float u2, vec3 *wi, float *pdf) {
+    if (sc->portal_count == 0) return environment_sample(&sc->env, u1, u2, wi, pdf);
+    int facing = portals_facing(sc, x), map = sc->env.kind != ENV_CONSTANT;
+    if (!facing) return map && environment_sample(&sc->env, u1, u2, wi, pdf);
+    if (map && u1 >= 0.5f) {
+        if (!environment_sample(&sc->env, remap_into(u1, 0.5f, 0.5f), u2, wi, pdf)) return 0;
+    } else {
+        if (map) u1 = remap_into(u1, 0.0f, 0.5f);
+        int k = (int)(u1 * (float)facing);
+        if (k > facing - 1) k = facing - 1;
+        u1 = fminf(u1 * (float)facing - (float)k, 0x1.fffffep-1f);
+        const light_t *p = NULL;
+        for (int32_t i = 0; i < sc->portal_count; i++)
+            if (portal_faces(&sc->portals[i], x) && k-- == 0) { p = &sc->portals[i]; break; }
+        light_sample_t ls;
+        if (!p || !light_sample(p, x, u1, u2, &ls)) return 0;
+        *wi = ls.wi;
+    }
+    *pdf = world_pdf_given(sc, x, *wi, facing);
+    return *pdf > 0.0f && isfinite(*pdf);
+}
+
 /* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
 
 static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
@@ -348,10 +409,10 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         float u_choice = u1;
         if (u_choice < q_env) {
             u1 = remap_into(u_choice, 0.0f, q_env);
-            /* The environment, by its importance map. */
+            /* The world: by its importance map, or through portals. */
             vec3 wi;
             float pdf;
-            if (!environment_sample(&sc->env, u1, u2, &wi, &pdf)) continue;
+            if (!world_sample(sc, s->p, u1, u2, &wi, &pdf)) continue;
             vec3 wi_local = frame_to_local(f, wi);
             if (!light_side_ok(s, wi, wi_local)) continue;
             vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, sc->settings.world_hidden);
@@ -650,7 +711,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval(&sc->env, ray.d);
             /* Camera rays and those after a delta bounce count it in full:
              * no pdf to look up (atan2 and acos, for the sky's every pixel). */
-            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f);
+            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * world_pdf(sc, ray.o, ray.d) : 0.0f);
             L = vadd(L, vmul(ps.beta, vscale(le, w)));
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
             break;

@@ -74,6 +74,7 @@ static void scene_free(scene_t *sc) {
     free(sc->tri_light);
     free(sc->tri_flags);
     free(sc->tri_link);
+    free(sc->portals);
     free(sc->normals);
     free(sc->materials);
     free(sc->uvs);
@@ -491,13 +492,45 @@ static int scene_build_lights(scene_t *sc) {
      * its radiance through the scene's cross-section, like a sun's); a
      * constant world is left to BSDF rays. A fixed share for the world
      * would spend shadow rays on a dim sky that a sun outshines. */
-    if (sc->env.kind == ENV_CONSTANT) {
+    if (sc->env.kind == ENV_CONSTANT && sc->portal_count == 0) {
         sc->env_select = 0.0f;
     } else {
-        double world = (double)sc->env.radiance * K_PI * radius * radius, lights = sc->lights.power;
+        /* A constant world's integral of luminance over the sphere: 4 pi L. */
+        double integral = sc->env.kind == ENV_CONSTANT ? 4.0 * K_PI * vluminance(sc->env.color) : sc->env.radiance;
+        double world = integral * K_PI * radius * radius, lights = sc->lights.power;
         sc->env_select = lights > 0.0 ? (float)(world / (world + lights)) : 1.0f;
     }
     return 0;
+}
+
+/* portals: None, or area light rows (lights.h; colour unused) of the
+ * scene's light portals. Rows that are no usable rectangle or ellipse are
+ * dropped and counted with the lights. */
+static int scene_add_portals(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, "portals", 'f', 0, &b, &n)) return -1;
+    int rc = -1;
+    if (n % LIGHT_FLOATS) {
+        PyErr_Format(PyExc_ValueError, "portals: %zd floats, expected %d a portal", n, LIGHT_FLOATS);
+        goto done;
+    }
+    sc->portals = malloc(sizeof(light_t) * (size_t)(n > 0 ? n / LIGHT_FLOATS : 1));
+    if (!sc->portals) { PyErr_NoMemory(); goto done; }
+    for (Py_ssize_t i = 0; i < n / LIGHT_FLOATS; i++) {
+        light_t *l = &sc->portals[sc->portal_count];
+        if (light_from_row(l, (const float *)b.buf + LIGHT_FLOATS * i) == 0 &&
+            (l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE) && !l->spread)
+            sc->portal_count++;
+        else
+            sc->dropped_lights++;
+    }
+    *bytes += (int64_t)sc->portal_count * (int64_t)sizeof(light_t);
+    rc = 0;
+done:
+    PyBuffer_Release(&b);
+    return rc;
 }
 
 /* light_links: None, or (tri_links, masks), uint8 buffers: three bytes an
@@ -601,7 +634,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", "origin", "programs", "light_links", NULL};
+                             "world_hidden", "origin", "programs", "light_links", "portals", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -612,12 +645,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None, *o_portals = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -710,6 +743,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
+               scene_add_portals(sc, o_portals, &bytes) ||
                scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;

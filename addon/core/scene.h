@@ -62,6 +62,11 @@ typedef struct {
     light_set_t lights;
     environment_t env;
     float env_select;      /* probability a shadow ray samples the environment */
+    /* Cycles light portals (area lights with is_portal): windows the world
+     * is sampled through, rectangles or ellipses facing into the room;
+     * they emit nothing and are never hit. */
+    light_t *portals;
+    int32_t portal_count;
     caustic_target_t *caustic_targets;
     int32_t caustic_count;
     camera_t camera;       /* relative to origin */

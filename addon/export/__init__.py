@@ -50,6 +50,7 @@ class ExportedScene:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # float64 world position of the arrays' 0
     programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
     light_links: "tuple | None" = None  # (tri_links, masks) uint8, only if some emitter is linked
+    portals: "np.ndarray | None" = None  # light rows of the Cycles light portals, if any
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -60,6 +61,7 @@ class ExportedScene:
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
                       "programs": self.programs, "light_links": self.light_links,
+                      "portals": self.portals,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -303,8 +305,9 @@ class ExportCache:
         self.changed |= film_transparent != self.film_transparent
         self.film_transparent = film_transparent
         if lights_stale:
-            self.light_names = []
-            self.lights = lights.export_lights(light_instances, warnings, self.light_names)
+            self.light_names, portals = [], []
+            self.lights = lights.export_lights(light_instances, warnings, self.light_names, portals)
+            self.portals = np.array(portals, np.float32).reshape(-1, _core.LIGHT_FLOATS) if portals else None
             self.changed = True
         light_rows, light_links = _relative_lights(self.lights, origin), None
         if links is not None:
@@ -334,6 +337,7 @@ class ExportCache:
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
             origin=origin,
             programs=registry.programs_arg(), light_links=light_links,
+            portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
         )
 
 

@@ -110,16 +110,23 @@ def light_instance(inst):
     return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, link
 
 
-def export_lights(instances, warnings, names=None):
+def export_lights(instances, warnings, names=None, portals=None):
     """instances: light_instance() of every light in the depsgraph, gathered
     by the one walk of depsgraph.object_instances the geometry makes.
-    names, a list, receives each row's object (for its light linking)."""
+    names, a list, receives each row's object (for its light linking);
+    portals, a list, the rows of Cycles light portals (else they are
+    skipped with a warning)."""
     COUNTS["lights",] += 1
     rows = []
     for data, matrix, name, hidden, link in instances:
         if data.type == 'AREA' and getattr(getattr(data, "cycles", None), "is_portal", False):
-            # A portal only guides Cycles' sampling of the world; it emits nothing.
-            warnings.append(f"Light '{name}': a Cycles light portal, skipped (the world is sampled without it)")
+            # A portal only guides the sampling of the world; it emits nothing.
+            row = None if portals is None else light_row(data, matrix, warnings, name)
+            if row is None:
+                warnings.append(f"Light '{name}': a Cycles light portal, skipped (the world is sampled without it)")
+            else:
+                row[1:4], row[14:17] = 1.0, 0.0  # no colour, spread or flags of its own
+                portals.append(row)
             continue
         if getattr(data, "use_nodes", False) and getattr(data, "node_tree", None) is not None:
             warnings.append(f"Light '{name}': its node tree is not read yet (its colour and power are used)")

@@ -77,7 +77,7 @@ def test_a_plain_material_warns_nothing(bpy_kajiya):
 # ---- objects and lights, named until each is modelled ----
 
 def test_shadow_catcher_and_hair_are_named(bpy_kajiya):
-    """Light linking on the emitter is modelled (test_light_linking.py): not named."""
+    """Light linking on the emitter is modelled (test_light_linking_cycles.py): not named."""
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     plane = scene.objects["Plane"]
@@ -102,19 +102,6 @@ def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
     assert any("'Fog'" in m and "Volume object" in m for m in w), w
     assert any("'Fur'" in m and "Curves hair" in m for m in w), w
     assert any("Motion blur" in m for m in w), w
-
-
-def test_a_light_portal_is_skipped_and_named(bpy_kajiya):
-    """A portal guides Cycles' sampling of the world and emits nothing."""
-    bpy = bpy_kajiya
-    scene = scene_with(bpy)
-    light = bpy.data.lights.new("Window", 'AREA')
-    light.cycles.is_portal = True
-    scene.collection.objects.link(bpy.data.objects.new("Window", light))
-    from addon import export
-    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8)
-    assert len(ex.lights) == 0
-    assert any("'Window'" in m and "portal" in m for m in ex.warnings), ex.warnings
 
 
 def test_principled_alpha_is_named(bpy_kajiya):
