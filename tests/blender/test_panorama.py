@@ -54,6 +54,9 @@ CASES = {
     "fisheye_equisolid": (56, 40, dict(panorama_type='FISHEYE_EQUISOLID', fisheye_lens=8.0,
                                        fisheye_fov=math.radians(170))),
     "mirror_ball": (40, 40, dict(panorama_type='MIRRORBALL')),
+    # Depth of field on a panorama: the lens normal to each ray (camera_sample_panorama).
+    "fisheye_equidistant_dof": (48, 40, dict(panorama_type='FISHEYE_EQUIDISTANT', fisheye_fov=math.radians(160),
+                                             dof=dict(use_dof=True, focus_distance=1.0, aperture_fstop=0.2))),
     "equiangular_cubemap_face": (40, 40, dict(panorama_type='EQUIANGULAR_CUBEMAP_FACE')),
     "fisheye_lens_polynomial": (56, 40, dict(panorama_type='FISHEYE_LENS_POLYNOMIAL', fisheye_fov=math.radians(190),
                                              **{f"fisheye_polynomial_k{i}": k for i, k in enumerate(POLY)})),
@@ -68,7 +71,11 @@ def test_panoramic_camera_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     cam = bscenes.camera(bpy, scene, location=(0.3, -0.4, 0.2), rotation=(1.2, 0.3, 0.5))
     cam.data.type = 'PANO'
     for k, v in props.items():
-        setattr(cam.data, k, v)
+        if k == "dof":
+            for dk, dv in v.items():
+                setattr(cam.data.dof, dk, dv)
+        else:
+            setattr(cam.data, k, v)
     cam.data.clip_start = 0.01
     emissive_box(bpy, scene)
     images = render_pairs(bpy, scene, tmp_path, w, h, 128, case)
