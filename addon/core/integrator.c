@@ -209,6 +209,96 @@ static int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
     return intersect_visible(sc, ray, tmax, VIS_SHADOW, &hit);
 }
 
+/* ---- light linking (Cycles' kernel/light/light.h light_link_*, and
+ * shadow linking's intersection filter in kernel/bvh/util.h) ---- */
+
+/* The receiver set of a hit's object; 0 for instances (flattened if linked). */
+static inline int32_t link_receiver(const scene_t *sc, const hit_t *hit) {
+    return sc->tri_link && hit->inst < 0 ? sc->tri_link[2 * hit->prim] : 0;
+}
+
+/* A shadow ray toward a light of shadow membership mask: only objects
+ * whose blocker set the mask holds block it; it passes through the others. */
+static int occluded_linked(const scene_t *sc, const ray_t *ray, float tmax, uint64_t mask) {
+    if (mask == LIGHT_LINK_ALL || !sc->tri_link) return occluded(sc, ray, tmax);
+    ray_t r = *ray;
+    float t0 = 0.0f;
+    for (int i = 0; i < MAX_HIDDEN_CROSSED; i++) {
+        hit_t hit;
+        if (!intersect_visible(sc, &r, tmax - t0, VIS_SHADOW, &hit)) return 0;
+        int32_t b = hit.inst < 0 ? sc->tri_link[2 * hit.prim + 1] : 0;
+        if (light_link_match(mask, b)) return 1;
+        vec3 p, p_error, ng;
+        hit_point(sc, &hit, &p, &p_error, &ng);
+        vec3 o = offset_ray_origin(p, p_error, ng, ray->d);
+        t0 = vdot(vsub(o, ray->o), ray->d);
+        if (!(t0 < tmax)) return 0;
+        r = ray_make(o, ray->d);
+    }
+    return 0;
+}
+
+/* ---- the world through light portals (Cycles' kernel/light/background.h:
+ * background_light_sample and _pdf). Where some portal faces x, shadow rays
+ * toward the world choose between the portals (one of those facing x,
+ * uniformly, then a point on it by solid angle) and the importance map of an
+ * image world, half each; the pdf of a direction is that mixture's, the sum
+ * over the portals it passes through, so BSDF rays that escape weigh
+ * against the same number. Without a facing portal: the map alone (a
+ * constant world: no shadow ray, BSDF rays carry it all). ---- */
+
+static inline int portal_faces(const light_t *p, vec3 x) { return vdot(p->n, vsub(x, p->p)) > 0.0f; }
+
+static int portals_facing(const scene_t *sc, vec3 x) {
+    int k = 0;
+    for (int32_t i = 0; i < sc->portal_count; i++) k += portal_faces(&sc->portals[i], x);
+    return k;
+}
+
+/* The solid-angle pdf of direction d from x under world sampling, given the
+ * number of portals facing x. */
+static float world_pdf_given(const scene_t *sc, vec3 x, vec3 d, int facing) {
+    int map = sc->env.kind != ENV_CONSTANT;
+    if (!facing) return map ? environment_pdf(&sc->env, d) : 0.0f;
+    float sum = 0.0f;
+    for (int32_t i = 0; i < sc->portal_count; i++) {
+        const light_t *p = &sc->portals[i];
+        float t, pdf;
+        vec3 le;
+        if (portal_faces(p, x) && light_intersect(p, x, d, INFINITY, &t, &le, &pdf)) sum += pdf;
+    }
+    sum /= (float)facing;
+    return map ? 0.5f * (sum + environment_pdf(&sc->env, d)) : sum;
+}
+
+static float world_pdf(const scene_t *sc, vec3 x, vec3 d) {
+    if (sc->portal_count == 0) return environment_pdf(&sc->env, d);
+    return world_pdf_given(sc, x, d, portals_facing(sc, x));
+}
+
+/* A direction toward the world from x and its pdf (world_pdf); 0 if none. */
+static int world_sample(const scene_t *sc, vec3 x, float u1, float u2, vec3 *wi, float *pdf) {
+    if (sc->portal_count == 0) return environment_sample(&sc->env, u1, u2, wi, pdf);
+    int facing = portals_facing(sc, x), map = sc->env.kind != ENV_CONSTANT;
+    if (!facing) return map && environment_sample(&sc->env, u1, u2, wi, pdf);
+    if (map && u1 >= 0.5f) {
+        if (!environment_sample(&sc->env, remap_into(u1, 0.5f, 0.5f), u2, wi, pdf)) return 0;
+    } else {
+        if (map) u1 = remap_into(u1, 0.0f, 0.5f);
+        int k = (int)(u1 * (float)facing);
+        if (k > facing - 1) k = facing - 1;
+        u1 = fminf(u1 * (float)facing - (float)k, 0x1.fffffep-1f);
+        const light_t *p = NULL;
+        for (int32_t i = 0; i < sc->portal_count; i++)
+            if (portal_faces(&sc->portals[i], x) && k-- == 0) { p = &sc->portals[i]; break; }
+        light_sample_t ls;
+        if (!p || !light_sample(p, x, u1, u2, &ls)) return 0;
+        *wi = ls.wi;
+    }
+    *pdf = world_pdf_given(sc, x, *wi, facing);
+    return *pdf > 0.0f && isfinite(*pdf);
+}
+
 /* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
 
 static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
@@ -315,7 +405,7 @@ __attribute__((noinline, cold)) static void split_by_kind(const bsdf_t *b, vec3 
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
-                         vec3 wo_local, sampler_t *smp, int depth, int64_t *rays, vec3 *kinds) {
+                         vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int64_t *rays, vec3 *kinds) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -336,10 +426,10 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         float u_choice = u1;
         if (u_choice < q_env) {
             u1 = remap_into(u_choice, 0.0f, q_env);
-            /* The environment, by its importance map. */
+            /* The world: by its importance map, or through portals. */
             vec3 wi;
             float pdf;
-            if (!environment_sample(&sc->env, u1, u2, &wi, &pdf)) continue;
+            if (!world_sample(sc, s->p, u1, u2, &wi, &pdf)) continue;
             vec3 wi_local = frame_to_local(f, wi);
             if (!light_side_ok(s, wi, wi_local)) continue;
             vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, sc->settings.world_hidden);
@@ -369,8 +459,13 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         if (li < 0 || !(p_select > 0.0f)) continue;
         p_select *= 1.0f - q_env;
+        const light_t *lt = &ls->lights[li];
+        /* A light not linked to this receiver lights nothing here: the
+         * sample is zero, with the selection unchanged (as BSDF rays see
+         * it), so both techniques stay unbiased. */
+        if (!light_link_match(lt->light_mask, recv)) continue;
         light_sample_t ls_s;
-        if (!light_sample(&ls->lights[li], s->p, u1, u2, &ls_s)) continue;
+        if (!light_sample(lt, s->p, u1, u2, &ls_s)) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
         if (!light_side_ok(s, ls_s.wi, wi_local)) continue;
         vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
@@ -388,12 +483,14 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         if (!ls->lights[li].no_shadow) {  /* a light that casts no shadow needs no shadow ray */
             (*rays)++;
-            if (occluded(sc, &shadow, dist)) continue;
+            if (occluded_linked(sc, &shadow, dist, lt->shadow_mask)) continue;
         }
         float p_light = p_select * ls_s.pdf;
         float w = fabsf(wi_local.z) / p_light;
-        /* Every light but a delta one can also be hit by BSDF rays. */
-        if (sc->settings.use_mis && !ls_s.delta)
+        /* Every light but a delta one can also be hit by BSDF rays; not a
+         * shadow-linked one, whose light BSDF rays (stopped by any object)
+         * leave to the shadow rays (link_bsdf_weight). */
+        if (sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL)
             w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));
         vec3 c = vscale(vmul(fr, ls_s.li), w);
         sum = vadd(sum, c);
@@ -429,6 +526,7 @@ static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t
 
 typedef struct {
     vec3 beta;             /* throughput */
+    int32_t recv;          /* receiver set of the surface the ray left, -1 for the camera's */
     float prev_pdf;        /* pdf of the BSDF sample that led here */
     int prev_delta;        /* it came from a delta lobe (or the camera) */
     int kind;              /* VIS_* bit of the ray: camera, diffuse, glossy or transmission */
@@ -451,6 +549,15 @@ static vec3 lamp_visible_share(uint32_t hidden, const path_state_t *ps) {
     return share;
 }
 
+/* The weight of a BSDF ray's hit on emitter l past a smooth bounce (full:
+ * where shadow rays could not sample it), or 0 where light linking keeps it
+ * from the ray's receiver; a shadow-linked emitter's light past a smooth
+ * bounce is the shadow rays' alone (they see through non-blockers, a BSDF
+ * ray cannot), as direct_light weighs it. */
+static inline int link_bsdf_usable(const light_t *l, const path_state_t *ps, int full) {
+    return light_link_match(l->light_mask, ps->recv) && (full || l->shadow_mask == LIGHT_LINK_ALL);
+}
+
 /* Emission of the lights a ray crosses before t_surface (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
 static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, const path_state_t *ps, int full) {
@@ -461,6 +568,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
     for (int32_t li; (li = light_cross_next(ls, &it)) >= 0;) {
         float t, pdf;
         vec3 le;
+        if (!link_bsdf_usable(&ls->lights[li], ps, full)) continue;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
@@ -538,10 +646,12 @@ __attribute__((noinline, cold)) static void first_hit_colors(const bsdf_t *b, ve
     }
 }
 
-/* Camera z-depth: distance along the view axis (Cycles' camera_z_depth). */
+/* Camera z-depth: distance along the view axis, a panorama's distance
+ * (Cycles' camera_z_depth). */
 static float camera_z_depth(const camera_t *cam, vec3 p) {
     const float *m = cam->m;
     vec3 d = vsub(p, v3(m[3], m[7], m[11]));
+    if (cam->type == CAMERA_PANORAMA) return vlen(d);
     return -(d.x * m[2] + d.y * m[6] + d.z * m[10]);
 }
 
@@ -714,7 +824,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval(&sc->env, ray.d);
             /* Camera rays and those after a delta bounce count it in full:
              * no pdf to look up (atan2 and acos, for the sky's every pixel). */
-            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f);
+            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * world_pdf(sc, ray.o, ray.d) : 0.0f);
             vec3 c = vmul(ps.beta, vscale(le, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_ENVIRONMENT, c);
@@ -727,7 +837,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             break;
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
-        if (!visblack(mat->emission)) {
+        int32_t tl = sc->tri_link && sc->tri_light && hit.inst < 0 ? sc->tri_light[hit.prim] : -1;
+        if (!visblack(mat->emission) && (tl < 0 || link_bsdf_usable(&sc->lights.lights[tl], &ps, full))) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             vec3 c = vmul(ps.beta, vscale(mat->emission, w));
             L = vadd(L, c);
@@ -737,6 +848,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
+        int32_t recv = link_receiver(sc, &hit);
         if (fh && camera) {
             fh->hit = 1;
             fh->depth = camera_z_depth(&sc->camera, s.p);
@@ -768,7 +880,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (b.has_smooth) {
             vec3 kinds[3];
             if (first_passes) kinds[0] = kinds[1] = kinds[2] = v3(0, 0, 0);
-            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays, first_passes ? kinds : NULL));
+            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, rays, first_passes ? kinds : NULL));
             L = vadd(L, c);
             if (first_passes) {
                 for (int k = 0; k < 3; k++)
@@ -778,6 +890,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             }
         }
 
+        ps.recv = recv;  /* the receiver of what the next ray finds */
         int m = depth == 0 ? sc->settings.branch_rays : 1;
         if (m > 1) {
             /* Branching at the first hit: m continuations, each of weight 1/m;
@@ -870,7 +983,13 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 fy += (float)py;
                 float tmax;
                 ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
-                path_state_t ps = {v3(1, 1, 1), 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
+                if (!(tmax > 0.0f)) {
+                    /* Outside a fisheye's circle: black and opaque, as Cycles
+                     * (its sample writes nothing, not even transparency). */
+                    acc_alpha += 1.0;
+                    continue;
+                }
+                path_state_t ps = {v3(1, 1, 1), -1, 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
                 first_hit_t fh;
                 if (want_first_hit) {
                     fh = (first_hit_t){0};

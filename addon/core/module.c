@@ -73,6 +73,8 @@ static void scene_free(scene_t *sc) {
     free(sc->tri_material);
     free(sc->tri_light);
     free(sc->tri_flags);
+    free(sc->tri_link);
+    free(sc->portals);
     free(sc->normals);
     free(sc->materials);
     free(sc->uvs);
@@ -91,7 +93,7 @@ static void scene_free(scene_t *sc) {
 static int camera_from_world_row(camera_t *cam, const float *row, int n, const double origin[3], int width,
                                  int height) {
     float p[CAMERA_FLOATS];
-    if (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) return -1;
+    if (!camera_row_size_ok(n)) return -1;
     memcpy(p, row, sizeof(float) * (size_t)n);
     for (int k = 0; k < 3; k++) p[4 * k + 3] = (float)((double)row[4 * k + 3] - origin[k]);
     return camera_init(cam, p, n, width, height);
@@ -234,6 +236,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         memset(l, 0, sizeof(*l));
         l->type = LIGHT_TRIANGLE;
         l->prim = k;
+        l->light_mask = l->shadow_mask = LIGHT_LINK_ALL;
         l->color = e;
         l->p = v3(t[0], t[1], t[2]);
         l->u = vsub(v3(t[3], t[4], t[5]), l->p);
@@ -492,13 +495,104 @@ static int scene_build_lights(scene_t *sc) {
      * its radiance through the scene's cross-section, like a sun's); a
      * constant world is left to BSDF rays. A fixed share for the world
      * would spend shadow rays on a dim sky that a sun outshines. */
-    if (sc->env.kind == ENV_CONSTANT) {
+    if (sc->env.kind == ENV_CONSTANT && sc->portal_count == 0) {
         sc->env_select = 0.0f;
     } else {
-        double world = (double)sc->env.radiance * K_PI * radius * radius, lights = sc->lights.power;
+        /* A constant world's integral of luminance over the sphere: 4 pi L. */
+        double integral = sc->env.kind == ENV_CONSTANT ? 4.0 * K_PI * vluminance(sc->env.color) : sc->env.radiance;
+        double world = integral * K_PI * radius * radius, lights = sc->lights.power;
         sc->env_select = lights > 0.0 ? (float)(world / (world + lights)) : 1.0f;
     }
     return 0;
+}
+
+/* portals: None, or area light rows (lights.h; colour unused) of the
+ * scene's light portals. Rows that are no usable rectangle or ellipse are
+ * dropped and counted with the lights. */
+static int scene_add_portals(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, "portals", 'f', 0, &b, &n)) return -1;
+    int rc = -1;
+    if (n % LIGHT_FLOATS) {
+        PyErr_Format(PyExc_ValueError, "portals: %zd floats, expected %d a portal", n, LIGHT_FLOATS);
+        goto done;
+    }
+    sc->portals = malloc(sizeof(light_t) * (size_t)(n > 0 ? n / LIGHT_FLOATS : 1));
+    if (!sc->portals) { PyErr_NoMemory(); goto done; }
+    for (Py_ssize_t i = 0; i < n / LIGHT_FLOATS; i++) {
+        light_t *l = &sc->portals[sc->portal_count];
+        if (light_from_row(l, (const float *)b.buf + LIGHT_FLOATS * i) == 0 &&
+            (l->type == LIGHT_RECT || l->type == LIGHT_ELLIPSE) && !l->spread)
+            sc->portal_count++;
+        else
+            sc->dropped_lights++;
+    }
+    *bytes += (int64_t)sc->portal_count * (int64_t)sizeof(light_t);
+    rc = 0;
+done:
+    PyBuffer_Release(&b);
+    return rc;
+}
+
+/* light_links: None, or (tri_links, masks), uint8 buffers: three bytes an
+ * input triangle (its object's receiver set, blocker set and emitter entry),
+ * and the entries' (light, shadow) membership masks, two native uint64 each
+ * (export/light_linking.py; entry 0: all ones). Lamps name their entry in
+ * their row's flags. Stored per leaf-order triangle; the lights' masks are
+ * filled in. */
+static int scene_add_light_links(scene_t *sc, PyObject *o, Py_ssize_t input_tris, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    if (!PyTuple_Check(o) || PyTuple_Size(o) != 2) {
+        PyErr_SetString(PyExc_TypeError, "light_links: expected (tri_links, masks)");
+        return -1;
+    }
+    Py_buffer tv, mv;
+    if (get_byte_buffer(PyTuple_GetItem(o, 0), "light_links tri_links", 0, &tv)) return -1;
+    if (get_byte_buffer(PyTuple_GetItem(o, 1), "light_links masks", 0, &mv)) {
+        PyBuffer_Release(&tv);
+        return -1;
+    }
+    int rc = -1;
+    Py_ssize_t entries = mv.len / 16;
+    const uint8_t *tl = tv.buf;
+    if (tv.len != 3 * input_tris || mv.len % 16 || entries < 1 || entries > 256) {
+        PyErr_Format(PyExc_ValueError, "light_links: %zd bytes of tri_links (3 a triangle: %zd), %zd of masks "
+                     "(16 an entry, 1 to 256 entries)", tv.len, 3 * input_tris, mv.len);
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < input_tris; i++)
+        if (tl[3 * i] >= 64 || tl[3 * i + 1] >= 64 || tl[3 * i + 2] >= entries) {
+            PyErr_Format(PyExc_ValueError, "light_links: triangle %zd: sets below 64, entry below %zd", i, entries);
+            goto done;
+        }
+    for (int32_t i = 0; i < sc->lights.count; i++)
+        if (sc->lights.lights[i].type != LIGHT_TRIANGLE && sc->lights.lights[i].link_entry >= entries) {
+            PyErr_Format(PyExc_ValueError, "light_links: a light names entry %d of %zd",
+                         sc->lights.lights[i].link_entry, entries);
+            goto done;
+        }
+    int32_t kept = sc->bvh.tri_count;
+    sc->tri_link = malloc(2 * (size_t)(kept > 0 ? kept : 1));
+    if (!sc->tri_link) { PyErr_NoMemory(); goto done; }
+    for (int32_t k = 0; k < kept; k++) {
+        int32_t src = sc->bvh.tri_index[k];
+        sc->tri_link[2 * k] = tl[3 * (size_t)src];
+        sc->tri_link[2 * k + 1] = tl[3 * (size_t)src + 1];
+    }
+    for (int32_t i = 0; i < sc->lights.count; i++) {
+        light_t *l = &sc->lights.lights[i];
+        int32_t e = l->type == LIGHT_TRIANGLE ? tl[3 * (size_t)sc->bvh.tri_index[l->prim] + 2] : l->link_entry;
+        memcpy(&l->light_mask, (const uint8_t *)mv.buf + 16 * (size_t)e, 8);
+        memcpy(&l->shadow_mask, (const uint8_t *)mv.buf + 16 * (size_t)e + 8, 8);
+    }
+    *bytes += 2 * (int64_t)kept;
+    rc = 0;
+done:
+    PyBuffer_Release(&tv);
+    PyBuffer_Release(&mv);
+    return rc;
 }
 
 /* programs: (offsets, code), int32 buffers: per material the first word of
@@ -543,7 +637,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", "origin", "programs", NULL};
+                             "world_hidden", "origin", "programs", "light_links", "portals", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -554,12 +648,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    PyObject *o_origin = Py_None, *o_prog = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None, *o_portals = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -623,11 +717,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         }
     }
     if (nv % 3 || nt % 3 || ntm != nt / 3 || nm % MATERIAL_FLOATS || nl % LIGHT_FLOATS ||
-        (nc != CAMERA_FLOATS && nc != CAMERA_FLOATS_PINHOLE) || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
+        !camera_row_size_ok(nc) || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
         PyErr_Format(PyExc_ValueError,
                      "array sizes: vertices %zd (3n), triangles %zd (3t), tri_material %zd (t), "
-                     "materials %zd (%dm), lights %zd (%dl), camera %zd (%d or %d), world %zd (3), normals %zd (9t)",
-                     nv, nt, ntm, nm, MATERIAL_FLOATS, nl, LIGHT_FLOATS, nc, CAMERA_FLOATS, CAMERA_FLOATS_PINHOLE, nw, nn);
+                     "materials %zd (%dm), lights %zd (%dl), camera %zd (%d, %d or %d), world %zd (3), normals %zd (9t)",
+                     nv, nt, ntm, nm, MATERIAL_FLOATS, nl, LIGHT_FLOATS, nc, CAMERA_FLOATS, CAMERA_FLOATS_LENS,
+                     CAMERA_FLOATS_PINHOLE, nw, nn);
         goto done;
     }
     if (nt > 0 && nm == 0) {
@@ -650,7 +745,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
-               scene_add_programs(sc, o_prog, &bytes) ||
+               scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
+               scene_add_portals(sc, o_portals, &bytes) ||
                scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;
@@ -806,12 +902,12 @@ static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     Py_ssize_t n;
     if (get_buffer(o_c, "camera", 'f', 0, &b, &n)) return NULL;
     camera_t cam;
-    int bad = (n != CAMERA_FLOATS && n != CAMERA_FLOATS_PINHOLE) ||
+    int bad = !camera_row_size_ok(n) ||
               camera_from_world_row(&cam, b.buf, (int)n, sc->origin, width, height) != 0;
     PyBuffer_Release(&b);
     if (bad) {
-        PyErr_Format(PyExc_ValueError, "camera: %d or %d finite floats with a non-empty view plane, "
-                     "and a positive resolution", CAMERA_FLOATS, CAMERA_FLOATS_PINHOLE);
+        PyErr_Format(PyExc_ValueError, "camera: %d, %d or %d finite floats with a non-empty view plane, "
+                     "and a positive resolution", CAMERA_FLOATS, CAMERA_FLOATS_LENS, CAMERA_FLOATS_PINHOLE);
         return NULL;
     }
     scene_t *copy = malloc(sizeof(scene_t));

@@ -6,6 +6,8 @@
   soft falloff (Cycles' default) from a disk of radius r facing the shading
   point (kernel/light/point.h);
 - area: one-sided, radiance L = P / (pi A), A in world units with scale;
+  with a Spread under 180 degrees that radiance is shaped into the cone of
+  the spread as Cycles' soft-box grid (kernel/light/area.h), power kept;
 - spot: a point light masked by its cone (Cycles does not concentrate the
   power into the cone): smoothstep of the blend, axis along the light's -Z;
 - sun: strength is irradiance E (W/m^2); with angle a it is a cone of
@@ -18,8 +20,12 @@ import math
 import numpy as np
 
 from ..native import _core as K
-from . import mesh
+from . import light_linking, mesh
 from .counts import COUNTS
+
+
+# The narrowest Spread modelled (Cycles before 4.0 clamped to it too).
+_MIN_SPREAD = math.radians(0.1)
 
 
 def _strength(light):
@@ -73,9 +79,14 @@ def light_row(light, matrix, warnings, name):
         if not (area > 0.0) or not math.isfinite(area):
             warnings.append(f"Light '{name}': zero-size area light, skipped")
             return None
-        if getattr(light, "spread", math.pi) < math.pi - 1e-4:
-            warnings.append(f"Light '{name}': spread {math.degrees(light.spread):.0f}° is not modelled, "
-                            "rendered with 180° (a Lambertian emitter)")
+        spread = float(getattr(light, "spread", math.pi))
+        if spread < math.pi - 1e-4:
+            # Half the spread; Cycles' 0 (a collimated beam) is not modelled.
+            if spread < _MIN_SPREAD:
+                warnings.append(f"Light '{name}': spread {math.degrees(spread):.2f}° is rendered with "
+                                f"{math.degrees(_MIN_SPREAD):.1f}° (a collimated beam is not modelled)")
+                spread = _MIN_SPREAD
+            row[14], row[15] = 0.5 * spread, 1.0
         row[0] = K.LIGHT_ELLIPSE if ellipse else K.LIGHT_RECT
         row[1:4] = power / (math.pi * (area if normalize else 1.0))
         row[4:7], row[7:10], row[10:13] = pos, u, v
@@ -94,21 +105,29 @@ def light_instance(inst):
     depsgraph.object_instances, copied: the instance is only valid while the
     walk is on it. Its ray visibility is its object's within its instancer's."""
     hidden = _LIGHT_RAYS & ~mesh.instance_flags(inst, None)
-    return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, mesh.light_linked(inst.object)
+    # Last: what its light linking needs, (object, receiver and blocker collections).
+    link = (inst.object.original.name_full, *light_linking.object_collections(inst.object))
+    return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, link
 
 
-def export_lights(instances, warnings):
+def export_lights(instances, warnings, names=None, portals=None):
     """instances: light_instance() of every light in the depsgraph, gathered
-    by the one walk of depsgraph.object_instances the geometry makes."""
+    by the one walk of depsgraph.object_instances the geometry makes.
+    names, a list, receives each row's object (for its light linking);
+    portals, a list, the rows of Cycles light portals (else they are
+    skipped with a warning)."""
     COUNTS["lights",] += 1
     rows = []
-    for data, matrix, name, hidden, linked in instances:
+    for data, matrix, name, hidden, link in instances:
         if data.type == 'AREA' and getattr(getattr(data, "cycles", None), "is_portal", False):
-            # A portal only guides Cycles' sampling of the world; it emits nothing.
-            warnings.append(f"Light '{name}': a Cycles light portal, skipped (the world is sampled without it)")
+            # A portal only guides the sampling of the world; it emits nothing.
+            row = None if portals is None else light_row(data, matrix, warnings, name)
+            if row is None:
+                warnings.append(f"Light '{name}': a Cycles light portal, skipped (the world is sampled without it)")
+            else:
+                row[1:4], row[14:17] = 1.0, 0.0  # no colour, spread or flags of its own
+                portals.append(row)
             continue
-        if linked:
-            warnings.append(f"Light '{name}': light linking is not modelled yet (it lights every object)")
         if getattr(data, "use_nodes", False) and getattr(data, "node_tree", None) is not None:
             warnings.append(f"Light '{name}': its node tree is not read yet (its colour and power are used)")
         row = light_row(data, matrix, warnings, name)
@@ -119,4 +138,6 @@ def export_lights(instances, warnings):
             warnings.append(f"Light '{name}': non-finite transform or strength, skipped")
             continue
         rows.append(row)
+        if names is not None:
+            names.append(link[0])
     return np.array(rows, np.float32).reshape(-1, K.LIGHT_FLOATS)
