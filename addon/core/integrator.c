@@ -598,7 +598,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             }
             /* A world some kinds of ray do not see is black to them (Cycles'
              * background visibility), to the camera too, alpha still 1. */
-            vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval(&sc->env, ray.d);
+            env_ray_t er = {ps.kind, depth, ps.kind != VIS_CAMERA && ps.prev_delta};
+            vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval_ray(&sc->env, ray.d, er);
             /* Camera rays and those after a delta bounce count it in full:
              * no pdf to look up (atan2 and acos, for the sky's every pixel). */
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * environment_pdf(&sc->env, ray.d) : 0.0f);

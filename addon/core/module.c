@@ -295,27 +295,27 @@ static float *copy_pixels(PyObject *o, const char *name, Py_ssize_t texels) {
     return px;
 }
 
-/* textures: a sequence of (width, height, pixels[, wrap]). */
-static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
-    if (o == Py_None) return 0;
+/* A sequence of (width, height, pixels[, wrap]) into *out (count images,
+ * each owning its pixels); wraps up to max_wrap are accepted. */
+static int parse_images(PyObject *o, const char *what, int max_wrap, image_t **out, int32_t *count, int64_t *bytes) {
     PyObject *seq = PySequence_Fast(o, "textures: expected a sequence of (width, height, pixels)");
     if (!seq) return -1;
     Py_ssize_t n = PySequence_Size(seq);
-    sc->textures = calloc((size_t)(n > 0 ? n : 1), sizeof(image_t));
-    if (!sc->textures) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
+    *out = calloc((size_t)(n > 0 ? n : 1), sizeof(image_t));
+    if (!*out) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
     for (Py_ssize_t i = 0; i < n; i++) {
         PyObject *item = PySequence_GetItem(seq, i);
         int w, h, wrap = WRAP_REPEAT;
         PyObject *px;
-        int ok = item && PyArg_ParseTuple(item, "iiO|i", &w, &h, &px, &wrap) && w > 0 && h > 0 &&
-                 (wrap == WRAP_REPEAT || wrap == WRAP_EXTEND);
+        int ok = item && PyArg_ParseTuple(item, "iiO|i", &w, &h, &px, &wrap) && w > 0 && h > 0 && wrap >= 0 &&
+                 wrap <= max_wrap;
         if (ok) {
-            sc->textures[i] = (image_t){w, h, copy_pixels(px, "texture", (Py_ssize_t)w * h), wrap};
-            ok = sc->textures[i].rgb != NULL;
-            sc->texture_count = (int32_t)i + 1;
+            (*out)[i] = (image_t){w, h, copy_pixels(px, what, (Py_ssize_t)w * h), wrap};
+            ok = (*out)[i].rgb != NULL;
+            *count = (int32_t)i + 1;
             *bytes += 12 * (int64_t)w * h;
         } else if (!PyErr_Occurred()) {
-            PyErr_Format(PyExc_ValueError, "texture %zd: width and height must be positive, wrap 0 or 1", i);
+            PyErr_Format(PyExc_ValueError, "%s %zd: width and height must be positive, wrap 0 to %d", what, i, max_wrap);
         }
         Py_XDECREF(item);
         if (!ok) { Py_DECREF(seq); return -1; }
@@ -324,10 +324,66 @@ static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
     return 0;
 }
 
+/* textures: a sequence of (width, height, pixels[, wrap]). */
+static int scene_add_textures(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    return parse_images(o, "texture", WRAP_EXTEND, &sc->textures, &sc->texture_count, bytes);
+}
+
+/* A world program: (3, map_resolution, program, textures, sun): program one
+ * int32 shader program (svm.h) whose lobe 0 colour is the radiance,
+ * textures as Scene's (wrap 2: equirect), sun None or (x, y, z, half_angle). */
+static int scene_add_world_program(scene_t *sc, PyObject *o, int64_t *bytes) {
+    int kind, res;
+    PyObject *o_prog, *o_tex, *o_sun;
+    if (!PyArg_ParseTuple(o, "iiOOO", &kind, &res, &o_prog, &o_tex, &o_sun)) return -1;
+    if (res < 8 || res > 16384) {
+        PyErr_SetString(PyExc_ValueError, "environment: map resolution must be in [8, 16384]");
+        return -1;
+    }
+    float sun[4] = {0, 0, 0, 0};
+    if (o_sun != Py_None && !PyArg_ParseTuple(o_sun, "ffff", &sun[0], &sun[1], &sun[2], &sun[3])) return -1;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o_prog, "environment program", 'i', 0, &b, &n)) return -1;
+    const char *why = NULL;
+    int32_t zero = 0;
+    int32_t *program = NULL;
+    if (svm_validate(b.buf, n, &zero, 1, &why) != 0) {
+        PyErr_Format(PyExc_ValueError, "environment program: %s", why);
+    } else if (!(program = malloc(sizeof(int32_t) * (size_t)(n > 0 ? n : 1)))) {
+        PyErr_NoMemory();
+    } else {
+        memcpy(program, b.buf, sizeof(int32_t) * (size_t)n);
+    }
+    PyBuffer_Release(&b);
+    if (!program) return -1;
+    image_t *textures = NULL;
+    int32_t count = 0;
+    if (parse_images(o_tex, "environment texture", WRAP_EQUIRECT, &textures, &count, bytes) != 0) {
+        for (int32_t i = 0; i < count; i++) free(textures[i].rgb);
+        free(textures);
+        free(program);
+        return -1;
+    }
+    vec3 c = sc->env.color;
+    environment_free(&sc->env);
+    if (environment_build_program(&sc->env, program, textures, count, res, v3(sun[0], sun[1], sun[2]),
+                                  isfinite(sun[3]) ? sun[3] : 0.0f) != 0) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    sc->env.color = c;
+    *bytes += 4 * (int64_t)n + 12 * (int64_t)sc->env.dist.nu * sc->env.dist.nv;
+    return 0;
+}
+
 /* environment: None, or (kind, width, height, pixels), kind 1 equirect
- * (width x height), 2 cubemap (six width x width faces in a row). */
+ * (width x height), 2 cubemap (six width x width faces in a row), or a
+ * world program (scene_add_world_program). */
 static int scene_add_environment(scene_t *sc, PyObject *o, int64_t *bytes) {
     if (o != Py_None) {
+        if (PyTuple_Check(o) && PyTuple_Size(o) == 5) return scene_add_world_program(sc, o, bytes);
         int kind, w, h;
         PyObject *px;
         if (!PyArg_ParseTuple(o, "iiiO", &kind, &w, &h, &px)) return -1;

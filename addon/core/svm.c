@@ -38,6 +38,9 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_CURVES] = "ivsvsst",
     [SVM_FLOAT_CURVE] = "issssst",
     [SVM_VECTOR_ROTATE] = "iivvvvsv",
+    [SVM_ENV_UV] = "ivv",
+    [SVM_SKY] = "ivvm",
+    [SVM_LIGHT_PATH] = "is",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1121,6 +1124,84 @@ static vec3 vector_rotate(int32_t type, int invert, vec3 v, vec3 center, vec3 ax
     return vadd(r, center);
 }
 
+/* An Environment Texture's image coordinates of a direction (Cycles'
+ * direction_to_equirectangular, direction_to_mirrorball). */
+static vec3 environment_uv(int32_t projection, vec3 d) {
+    float len = vlen(d), u, v;
+    if (!(len > 0.0f)) return v3(0.5f, 0.5f, 0.0f);
+    d = vscale(d, 1.0f / len);
+    if (projection == SVM_ENV_MIRROR_BALL) {
+        d.y -= 1.0f;
+        float div = 2.0f * sqrtf(fmaxf(-0.5f * d.y, 0.0f));
+        if (div > 0.0f) d = vscale(d, 1.0f / div);
+        return v3(0.5f * (d.x + 1.0f), 0.5f * (d.z + 1.0f), 0.0f);
+    }
+    direction_to_equirect(d, &u, &v);
+    return v3(u, v, 0.0f);
+}
+
+/* The Sky Texture's Single and Multiple Scattering radiance (Cycles'
+ * svm/sky.h sky_radiance): the sun disc, limb-darkened, where the
+ * direction is within it and above the Earth's edge, plus the sky from the
+ * table, whose rows are spaced by the square root of the elevation. The
+ * importance map (SVM_RAY_BAKE) leaves a guided disc out: it is sampled on
+ * its own (environment.c). */
+static vec3 sky_radiance(const image_t *lut, vec3 d, const float *prm, int bake) {
+    float len = vlen(d);
+    if (!(len > 0.0f)) return v3(0, 0, 0);
+    d = vscale(d, 1.0f / len);
+    int flags = (int)prm[SVM_SKY_FLAGS];
+    float elevation = prm[SVM_SKY_ELEVATION], rotation = prm[SVM_SKY_ROTATION];
+    float diameter = prm[SVM_SKY_DIAMETER], half = 0.5f * diameter;
+    float dir_elevation = K_PI / 2.0f - acosf(fminf(fmaxf(d.z, -1.0f), 1.0f));
+    float phi = atan2f(d.y, d.x);
+    vec3 sun = v3(0, 0, 0);
+    if (diameter >= 0.0f && !(bake && (flags & SVM_SKY_GUIDED)) && dir_elevation > prm[SVM_SKY_EARTH_ANGLE]) {
+        float ce = cosf(elevation);
+        vec3 sun_dir = v3(-ce * sinf(rotation), ce * cosf(rotation), sinf(elevation));
+        /* The angle by atan2 of the cross and dot products: acos loses it near 0 (Cycles' precise_angle). */
+        float angle = 2.0f * atan2f(vlen(vsub(d, sun_dir)), vlen(vadd(d, sun_dir)));
+        if (angle < half) {
+            float y = (dir_elevation - elevation) / diameter + 0.5f;
+            vec3 bottom = v3(prm[SVM_SKY_BOTTOM], prm[SVM_SKY_BOTTOM + 1], prm[SVM_SKY_BOTTOM + 2]);
+            vec3 top = v3(prm[SVM_SKY_TOP], prm[SVM_SKY_TOP + 1], prm[SVM_SKY_TOP + 2]);
+            float q = angle / half;
+            float limb = 1.0f - 0.6f * (1.0f - sqrtf(fmaxf(1.0f - q * q, 0.0f)));
+            sun = vscale(vadd(bottom, vscale(vsub(top, bottom), y)), limb * prm[SVM_SKY_INTENSITY]);
+        }
+    }
+    float x = (-phi - K_PI / 2.0f + rotation) / (2.0f * K_PI);
+    x -= floorf(x);
+    vec3 sky;
+    if (!(flags & SVM_SKY_MULTIPLE) && d.z < 0.0f) {
+        /* Single Scattering fades the ground to black, and has no sun under the horizon. */
+        sun = v3(0, 0, 0);
+        sky = d.z < -0.4f ? v3(0, 0, 0) : vscale(image_bilinear(lut, x, 0.508f), powf(1.0f + 2.5f * d.z, 3.0f));
+    } else {
+        float y = copysignf(sqrtf(fabsf(dir_elevation) / (K_PI / 2.0f)), dir_elevation) * 0.5f + 0.5f;
+        sky = image_bilinear(lut, x, y);
+    }
+    return vadd(sun, sky);
+}
+
+/* The Light Path node from the ray's (kind, depth, singular) (Cycles'
+ * svm_node_light_path); the world's light samples and its importance map
+ * see a kind that is none of these, as Cycles' PATH_RAY_EMISSION. */
+static float light_path(int32_t output, vec3 ray) {
+    enum { VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8 };  /* scene.h's */
+    int kind = (int)ray.x;
+    switch (output) {
+    case SVM_LP_CAMERA: return kind == VIS_CAMERA;
+    case SVM_LP_DIFFUSE: return kind == VIS_DIFFUSE;
+    case SVM_LP_GLOSSY: return kind == VIS_GLOSSY;
+    case SVM_LP_SINGULAR: return ray.z;
+    case SVM_LP_REFLECTION: return kind == VIS_DIFFUSE || kind == VIS_GLOSSY;
+    case SVM_LP_TRANSMISSION: return kind == VIS_TRANSMISSION;
+    case SVM_LP_DEPTH: return ray.y;
+    default: return 0.0f;  /* SVM_LP_SHADOW: the world is never shaded for a shadow ray */
+    }
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -1409,6 +1490,24 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             store3(r, c[2], vector_rotate(c[0], c[1], load3(r, c[3]), load3(r, c[4]), load3(r, c[5]), r[c[6]],
                                           load3(r, c[7])));
             c += 8;
+            break;
+        case SVM_ENV_UV:
+            store3(r, c[1], environment_uv(c[0], load3(r, c[2])));
+            c += 3;
+            break;
+        case SVM_SKY: {
+            float prm[12];
+            for (int k = 0; k < 12; k++) prm[k] = bits_float(c[3 + k]);
+            vec3 col = c[0] >= 0 && c[0] < texture_count
+                           ? sky_radiance(&textures[c[0]], load3(r, c[2]), prm, (int)hit->in[SVM_IN_RAY].x == SVM_RAY_BAKE)
+                           : v3(1.0f, 0.0f, 1.0f);
+            store3(r, c[1], col);
+            c += 15;
+            break;
+        }
+        case SVM_LIGHT_PATH:
+            r[c[1]] = light_path(c[0], hit->in[SVM_IN_RAY]);
+            c += 2;
             break;
         default: /* SVM_END; validation admits no other word here */
             goto done;

@@ -66,6 +66,10 @@ enum {
     SVM_FLOAT_CURVE,    /* extrapolate, dst, fac, value, min_x, range_x, table (first column) */
     SVM_VECTOR_ROTATE,  /* type (0 axis-angle, 1-3 X/Y/Z, 4 Euler), invert, dst3, vector3, center3,
                            axis3, angle, rotation3 */
+    SVM_ENV_UV,         /* projection (SVM_ENV_*), dst3, vector3: an Environment Texture's image (u, v, 0) */
+    SVM_SKY,            /* texture, dst3, vector3, params (12 floats, SVM_SKY_*): the Sky Texture's
+                           Single / Multiple Scattering radiance from its precomputed table (sky.py) */
+    SVM_LIGHT_PATH,     /* output (SVM_LP_*), dst: the Light Path node from SVM_IN_RAY */
     SVM_OP_COUNT
 };
 
@@ -91,8 +95,32 @@ enum {
     SVM_IN_TRUE_NORMAL,    /* geometric normal, likewise */
     SVM_IN_INCOMING,       /* unit vector toward where the ray came from (Cycles' sd->wi) */
     SVM_IN_BACKFACING,     /* (1, 0, 0) on a back face */
+    SVM_IN_RAY,            /* (kind, depth, singular): the ray's VIS_* kind (0 for light sampling, as Cycles'
+                              PATH_RAY_EMISSION; SVM_RAY_BAKE for the importance map), its bounce depth,
+                              1 after a delta bounce */
     SVM_IN_COUNT
 };
+
+/* The kind an environment's importance map is evaluated with (Cycles'
+ * PATH_RAY_IMPORTANCE_BAKE): no Light Path output is 1, and a guided sun
+ * disc is left out (svm.c's SVM_SKY). */
+#define SVM_RAY_BAKE 64
+
+/* Environment Texture projections (shader_graph.py's ENV_PROJECTIONS). */
+enum { SVM_ENV_EQUIRECT = 0, SVM_ENV_MIRROR_BALL };
+
+/* SVM_SKY's parameter words: the sun disc's RGB at its lowest and highest
+ * points, then Cycles' nishita_data (svm/sky.h) with the sun's rotation
+ * as Cycles simplifies it; angular_diameter < 0 without a disc. */
+enum { SVM_SKY_BOTTOM = 0, SVM_SKY_TOP = 3, SVM_SKY_ELEVATION = 6, SVM_SKY_ROTATION, SVM_SKY_DIAMETER,
+       SVM_SKY_INTENSITY, SVM_SKY_EARTH_ANGLE, SVM_SKY_FLAGS };
+/* SVM_SKY_FLAGS bits: the Multiple Scattering model; the disc is sampled on
+ * its own (environment.h's sun), so the importance map leaves it out. */
+enum { SVM_SKY_MULTIPLE = 1, SVM_SKY_GUIDED = 2 };
+
+/* The Light Path node's outputs the core models, in shader_graph.py's LIGHT_PATH order. */
+enum { SVM_LP_CAMERA = 0, SVM_LP_SHADOW, SVM_LP_DIFFUSE, SVM_LP_GLOSSY, SVM_LP_SINGULAR, SVM_LP_REFLECTION,
+       SVM_LP_TRANSMISSION, SVM_LP_DEPTH, SVM_LP_COUNT };
 
 /* Blender's enums, in the order the compiler numbers them (shader_graph.py). */
 enum { MIX_BLEND = 0, MIX_ADD, MIX_MULTIPLY, MIX_SUBTRACT, MIX_SCREEN, MIX_OVERLAY, MIX_DIFFERENCE,

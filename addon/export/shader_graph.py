@@ -30,11 +30,13 @@ from .nodes import node_tree as _node_tree
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
  TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI, CURVES, FLOAT_CURVE,
  VECTOR_ROTATE) = range(32)
+ENV_UV, SKY, LIGHT_PATH = 32, 33, 34  # the world's opcodes (svm.h)
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
 COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
+IN_RAY = 6
 MAX_REGS = 1024
 RAMP_SIZE = 256
 MAX_LOBES = 4
@@ -1254,3 +1256,209 @@ def pack(programs):
     if at == 0:
         return None
     return np.asarray(offsets, np.int32), np.concatenate(code).astype(np.int32)
+
+
+# ---- the World: its Background as one program of the direction -----------
+
+ENV_PROJECTIONS = ['EQUIRECTANGULAR', 'MIRROR_BALL']
+# The Light Path outputs the core models (svm.h's SVM_LP_*), and those that
+# are exact constants in the world.
+LIGHT_PATH = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Glossy Ray', 'Is Singular Ray',
+              'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
+LIGHT_PATH_ZERO = ['Is Volume Scatter Ray', 'Transparent Depth', 'Portal Depth']
+WRAP_REPEAT, WRAP_EXTEND, WRAP_EQUIRECT = 0, 1, 2  # texture.h
+
+
+class WorldTextures:
+    """The images a world program reads, the core's (width, height, pixels, wrap)."""
+
+    def __init__(self):
+        self.images = []
+        self.index_of = {}
+        self.largest = 0  # the widest Environment Texture: Cycles' automatic map resolution
+
+    def add(self, key, rgb, wrap):
+        if key not in self.index_of:
+            h, w = rgb.shape[:2]
+            self.index_of[key] = len(self.images)
+            self.images.append((w, h, np.ascontiguousarray(rgb, np.float32).reshape(-1), wrap))
+        return self.index_of[key]
+
+    def index(self, image, extend=False, wrap=None):
+        if image is None:
+            return -1
+        wrap = (WRAP_EXTEND if extend else WRAP_REPEAT) if wrap is None else wrap
+        key = (image.name_full, wrap)
+        if key not in self.index_of:
+            from .images import image_rgb
+            rgb = image_rgb(image)
+            if rgb is None:
+                self.index_of[key] = -1
+                return -1
+            self.add(key, rgb, wrap)
+        return self.index_of[key]
+
+
+class WorldCompiler(Compiler):
+    """The compiler with the inputs of the world's shading point: the ray's
+    direction as Cycles' background sets it up (P = the direction, so
+    Generated and Object coordinates are the direction; the normal faces
+    back along it) and the ray's kind for the Light Path node."""
+
+    def __init__(self):
+        super().__init__(WorldTextures())
+        self.suns = []  # per Sky Texture with a disc: (flags word's index in the code, direction, half angle)
+
+    def node_ShaderNodeTexCoord(self, node, inp):
+        d = self.p.input(IN_POSITION)
+        outs = {"Generated": d, "Object": d, "Normal": self.p.input(IN_NORMAL), "UV": const((0.0, 0.0, 0.0))}
+        for name in ("Camera", "Window", "Reflection"):
+            if node.outputs[name].is_linked:
+                self.problems.append(f"Texture Coordinate {name} in the world (the direction used)")
+                outs[name] = d
+        return outs
+
+    def _texture_vector(self, node, inp):
+        """Unlinked, a texture's Generated coordinates: the direction."""
+        if _socket(node, "Vector").is_linked:  # by iteration: bpy 5.0 finds no Sky Texture "Vector" by key
+            return inp("Vector")
+        if node.bl_idname == "ShaderNodeTexImage":
+            return const((0.0, 0.0, 0.0))  # no UV map in the world, as in Cycles
+        return self.p.input(IN_POSITION)
+
+    def node_ShaderNodeLightPath(self, node, inp):
+        outs = {}
+        for out in node.outputs:
+            if not out.is_linked:
+                continue
+            if out.name in LIGHT_PATH:
+                r = self.p.temp(1)
+                self.p.emit(LIGHT_PATH, LIGHT_PATH.index(out.name), r)
+                outs[out.identifier] = r
+            elif out.name in LIGHT_PATH_ZERO:
+                outs[out.identifier] = const(0.0)
+            else:
+                self.problems.append(f"Light Path {out.name} in the world (0 used)")
+        return outs
+
+    def node_ShaderNodeTexEnvironment(self, node, inp):
+        self.problems += M.image_problems(node)
+        if node.projection not in ENV_PROJECTIONS:
+            raise Unsupported(f"{node.projection.lower()} projection")
+        wrap = WRAP_EQUIRECT if node.projection == 'EQUIRECTANGULAR' else WRAP_EXTEND
+        index = self.textures.index(node.image, wrap=wrap)
+        if index < 0:
+            self.problems.append("an Environment Texture without a readable image (magenta, as in Cycles)")
+            return {"Color": const((1.0, 0.0, 1.0)), "Alpha": const(1.0)}
+        self.textures.largest = max(self.textures.largest, self.textures.images[index][0])
+        v = self._texture_vector(node, inp)
+        uv, r = self.p.temp(3), self.p.temp(3)
+        self.p.emit(ENV_UV, ENV_PROJECTIONS.index(node.projection), uv, v)
+        self.p.emit(IMAGE, index, r, uv)
+        return {"Color": r, "Alpha": const(1.0)}
+
+    def node_ShaderNodeTexSky(self, node, inp):
+        if node.sky_type not in ('SINGLE_SCATTERING', 'MULTIPLE_SCATTERING'):
+            raise Unsupported(f"the {node.sky_type.replace('_', ' ').title()} sky type")
+        from . import sky
+        rgb, params, sun_dir, half_angle, multiple = sky.sky(node)
+        key = ("sky", node.sky_type, tuple(params), float(node.sun_elevation), float(node.altitude),
+               float(node.air_density), float(node.aerosol_density), float(node.ozone_density))
+        index = self.textures.add(key, rgb, WRAP_EXTEND)
+        linked = _socket(node, "Vector").is_linked
+        v = self._texture_vector(node, inp)
+        r = self.p.temp(3)
+        self.p.emit(SKY, index, r, v, *[(float(x),) for x in params])
+        self.p.emit((float(1 if multiple else 0),))
+        if half_angle > 0.0:
+            # A disc seen through a transformed vector is not where sun_dir says: left in the map.
+            self.suns.append((len(self.p.code) - 1, sun_dir, half_angle, not linked, multiple))
+        return {"Color": r}
+
+
+def _vec_add(c, a, b):
+    if a.is_const and b.is_const:
+        return const(tuple(x + y for x, y in zip(a.const, b.const)))
+    r = c.p.temp(3)
+    c.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('ADD'), r, c.p.temp(1), a, b, b, const(0.0))
+    return r
+
+
+def _vec_mix(c, t, a, b):
+    if t.is_const and a.is_const and b.is_const:
+        return const(tuple(x + (y - x) * t.const for x, y in zip(a.const, b.const)))
+    r = c.p.temp(3)
+    c.p.emit(MIX_VECTOR, 1, r, t, a, b)
+    return r
+
+
+BLACK3 = (0.0, 0.0, 0.0)
+
+
+def _world_shader(c, socket, ctx, problems, depth=0):
+    """The radiance Value of the shader into socket: Background and Emission
+    (colour x strength), Mix Shader and Add Shader of them."""
+    node, out, ctx = c._resolve(socket, ctx)
+    if node is None or depth > 100:
+        return const(BLACK3)
+    kind = node.bl_idname
+    if kind in ("ShaderNodeBackground", "ShaderNodeEmission"):
+        color = c.input(node.inputs["Color"], ctx, 3)
+        return c.scale3(color, c.input(node.inputs["Strength"], ctx, 1))
+    if kind == "ShaderNodeMixShader":
+        t = c.clamp01(c.input(node.inputs["Fac"], ctx, 1))
+        a = _world_shader(c, node.inputs[1], ctx, problems, depth + 1)
+        b = _world_shader(c, node.inputs[2], ctx, problems, depth + 1)
+        return _vec_mix(c, t, a, b)
+    if kind == "ShaderNodeAddShader":
+        a = _world_shader(c, node.inputs[0], ctx, problems, depth + 1)
+        b = _world_shader(c, node.inputs[1], ctx, problems, depth + 1)
+        return _vec_add(c, a, b)
+    problems.append(f"{node.bl_label} node is not supported in the world (black)")
+    return const(BLACK3)
+
+
+class WorldProgram:
+    """A world's compilation: `color` if it folded to a constant, else
+    `words` (the program, its radiance in lobe 0's colour), `textures`,
+    and `sun` ((x, y, z, half angle) of a guided disc, or None)."""
+
+    def __init__(self):
+        self.color = None
+        self.words = None
+        self.textures = []
+        self.sun = None
+        self.largest_image = 0
+
+
+def compile_world(surface_socket):
+    """(WorldProgram, problems) for the world output's Surface socket."""
+    c = WorldCompiler()
+    problems = []
+    wp = WorldProgram()
+    try:
+        v = _world_shader(c, surface_socket, (), problems)
+    except RecursionError:
+        problems.append("a node graph too deep (black)")
+        v = const(BLACK3)
+    problems += c.problems
+    if v.is_const:
+        wp.color = tuple(max(x, 0.0) if math.isfinite(x) else 0.0 for x in v.const)
+        return wp, problems
+    # Cycles guides one sky sun only; with more, every disc stays in the map.
+    guided = [s for s in c.suns if s[3]]
+    if len(c.suns) == 1 and guided:
+        at, sun_dir, half, _, multiple = guided[0]
+        c.p.code[at] = (float((1 if multiple else 0) | 2),)
+        wp.sun = tuple(sun_dir) + (half,)
+    try:
+        c.p.finish()
+        wp.words = c.p.words([(v, None)])
+    except Unsupported as e:
+        problems.append(f"{e} (black)")
+        wp.color = BLACK3
+        return wp, problems
+    wp.textures = c.textures.images
+    wp.largest_image = c.textures.largest
+    wp.n_suns = len(c.suns)
+    return wp, problems

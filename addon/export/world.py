@@ -1,9 +1,17 @@
-"""World background: radiance = colour x strength (Cycles' Background
-node), an equirectangular Environment Texture, or the thesis's six-image
-cubemap (World > Cubemap, Kajiya's own setting: Blender has no cubemap node).
+"""World background: the World's node tree as Cycles evaluates it, or the
+thesis's six-image cubemap (World > Cubemap, Kajiya's own setting: Blender
+has no cubemap node).
 
-Returns the constant colour and, for images, the core's environment tuple
-(kind, width, height, pixels), strength folded in.
+The tree's Background (and Emission, Mix and Add Shader of them) compiles
+into one shader program of the ray's direction and kind (shader_graph's
+compile_world): Environment and Sky Textures, Mapping, Light Path and the
+other converter nodes. Two fast paths keep today's cost: a tree that folds
+to a constant is a colour, and one equirect image at its default mapping
+with a constant strength is the core's image environment.
+
+Returns the constant colour and the core's environment tuple or None:
+(kind, width, height, pixels) for an image or cubemap, strength folded in,
+or (ENV_PROGRAM, map resolution, program, textures, sun) for a program.
 """
 
 import numpy as np
@@ -12,8 +20,9 @@ from .counts import COUNTS
 from .images import image_rgb
 from .mesh import VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY, VIS_TRANSMISSION
 from .nodes import node_tree as _node_tree, upstream as _upstream
+from .shader_graph import compile_world
 
-ENV_EQUIRECT, ENV_CUBEMAP = 1, 2
+ENV_EQUIRECT, ENV_CUBEMAP, ENV_PROGRAM = 1, 2, 3
 FACES = ("pos_x", "neg_x", "pos_y", "neg_y", "pos_z", "neg_z")
 BLACK = np.zeros(3, np.float32)
 
@@ -35,20 +44,44 @@ def _cubemap(world, warnings):
     return (ENV_CUBEMAP, size, 6 * size, np.ascontiguousarray(pixels, np.float32))
 
 
-def _environment_texture(world, node, strength, warnings):
-    if node.projection != 'EQUIRECTANGULAR':
-        warnings.append(f"World '{world.name}': {node.projection.lower()} projection is not supported, "
-                        "rendered as equirectangular")
-    if node.inputs["Vector"].is_linked:
-        warnings.append(f"World '{world.name}': a Vector input of the Environment Texture is not supported "
-                        "yet, its default mapping is used")
-    rgb = image_rgb(node.image)
-    if rgb is None:
-        warnings.append(f"World '{world.name}': the Environment Texture has no image, rendered black "
-                        "(Cycles shows magenta for a missing image)")
+def _plain_image(world, node):
+    """The one-image fast path: a Background of constant strength whose
+    colour is an equirect Environment Texture at its default mapping;
+    None if the world is not that."""
+    if node.bl_idname != "ShaderNodeBackground" or node.inputs["Strength"].is_linked:
         return None
+    src = _upstream(node.inputs["Color"])
+    if (src is None or src.bl_idname != "ShaderNodeTexEnvironment" or src.projection != 'EQUIRECTANGULAR'
+            or src.inputs["Vector"].is_linked):
+        return None
+    rgb = image_rgb(src.image)
+    if rgb is None:
+        return None  # the program path gives Cycles' magenta and its warning
     h, w = rgb.shape[:2]
+    strength = float(node.inputs["Strength"].default_value)
     return (ENV_EQUIRECT, w, h, np.ascontiguousarray(rgb.reshape(-1, 3) * np.float32(strength)))
+
+
+# The importance map's width when nothing sets it (Cycles' default), and
+# with a sky sun left in the map (more than one sun: Cycles' 4096).
+MAP_DEFAULT, MAP_UNGUIDED_SUN, MAP_MAX = 1024, 4096, 8192
+
+
+def _map_resolution(world, wp):
+    """World > Settings > Surface > Sampling Map Resolution, as Cycles reads
+    it: set by hand (Manual), else the widest Environment Texture's width,
+    else 1024; at least 512 with a guided sun, 4096 with an unguided one."""
+    cyc = getattr(world, "cycles", None)
+    res = 0
+    if cyc is not None and getattr(cyc, "sampling_method", 'AUTOMATIC') == 'MANUAL':
+        res = int(cyc.sample_map_resolution)
+    if res <= 0:
+        res = wp.largest_image or MAP_DEFAULT
+    if wp.sun is not None:
+        res = max(res, 512)
+    elif getattr(wp, "n_suns", 0):
+        res = max(res, MAP_UNGUIDED_SUN)
+    return int(min(max(res, 8), MAP_MAX))
 
 
 # The kinds of ray World > Settings > Ray Visibility hides the world from,
@@ -81,27 +114,19 @@ def export_world(world, warnings):
     node = _upstream(out.inputs["Surface"]) if out is not None else None
     if node is None:
         return BLACK, None
-    if node.bl_idname != "ShaderNodeBackground":
-        warnings.append(f"World '{world.name}': {node.bl_label} node is not supported, "
-                        "rendered as a black background")
-        return BLACK, None
-    color, strength_sock = node.inputs["Color"], node.inputs["Strength"]
-    strength = float(strength_sock.default_value)
-    if strength_sock.is_linked:
-        warnings.append(f"World '{world.name}': a node into Background Strength is not supported yet, "
-                        "its value is used")
-    if color.is_linked:
-        src = _upstream(color)
-        if src is not None and src.bl_idname == "ShaderNodeTexEnvironment":
-            env = _environment_texture(world, src, strength, warnings)
-            return BLACK, env
-        if src is not None and src.bl_idname == "ShaderNodeRGB":
-            rgb = np.array(src.outputs[0].default_value[:3], np.float64) * strength
-            return np.maximum(rgb, 0.0).astype(np.float32), None
-        warnings.append(f"World '{world.name}': {src.bl_label if src else 'a link'} into Background "
-                        "Color is not supported yet, its value is used")
-    rgb = np.array(color.default_value[:3], np.float64) * strength
-    if not np.all(np.isfinite(rgb)):
-        warnings.append(f"World '{world.name}': non-finite colour, rendered black")
-        rgb = np.zeros(3)
-    return np.maximum(rgb, 0.0).astype(np.float32), None
+    env = _plain_image(world, node)
+    if env is not None:
+        return BLACK, env
+    wp, problems = compile_world(out.inputs["Surface"])
+    for p in dict.fromkeys(problems):
+        warnings.append(f"World '{world.name}': {p}")
+    if wp.color is not None:
+        rgb = np.array(wp.color, np.float64)
+        if not np.all(np.isfinite(rgb)):
+            warnings.append(f"World '{world.name}': non-finite colour, rendered black")
+            rgb = np.zeros(3)
+        return np.maximum(rgb, 0.0).astype(np.float32), None
+    if getattr(getattr(world, "cycles", None), "sampling_method", None) == 'NONE':
+        warnings.append(f"World '{world.name}': Sampling Method None is not modelled, the world is "
+                        "importance-sampled as with Automatic")
+    return BLACK, (ENV_PROGRAM, _map_resolution(world, wp), wp.words, wp.textures, wp.sun)
