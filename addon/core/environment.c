@@ -47,12 +47,23 @@ vec3 environment_eval(const environment_t *env, vec3 dir) {
  * cell's value is the mean of ss x ss lookups across it: 3 x 3 for images,
  * so the cell holding the bilinear halo of a one-texel sun is not sampled
  * as if it were dark sky (pbrt-v4 averages over the pixel footprint
- * likewise); a program is run once, at the centre, as Cycles' background
- * map is (a guided sun disc is left out of it, SVM_RAY_BAKE). */
+ * likewise). A program is run at the cells' centres, as Cycles' background
+ * map is, and at their corners, a cell taking the larger of its centre and
+ * its corners' mean: the same guard against a halo at about two runs a cell
+ * (the corners' largest: twice the noise of the 3 x 3 mean on a 3-texel
+ * spot; the centre alone: 20 times). A guided sun disc is left out (SVM_RAY_BAKE). */
 static int build_map(environment_t *env, int nu, int nv, int ss) {
+    int program = env->kind == ENV_PROGRAM;
     float *func = malloc(sizeof(float) * (size_t)nu * nv);
-    if (!func) return -1;
+    float *corner = program ? malloc(sizeof(float) * (size_t)(nu + 1) * (nv + 1)) : NULL;
+    if (!func || (program && !corner)) { free(func); free(corner); return -1; }
     env_ray_t bake = {SVM_RAY_BAKE, 0, 0};
+    if (program)
+        for (int j = 0; j <= nv; j++)
+            for (int i = 0; i <= nu; i++) {
+                float c = vmaxc(program_eval(env, equirect_to_direction((float)i / nu, (float)j / nv), bake));
+                corner[(size_t)j * (nu + 1) + i] = isfinite(c) && c > 0.0f ? c : 0.0f;
+            }
     double mean = 0.0, radiance = 0.0;
     for (int j = 0; j < nv; j++) {
         double row = 0.0;
@@ -61,10 +72,14 @@ static int build_map(environment_t *env, int nu, int nv, int ss) {
             for (int sj = 0; sj < ss; sj++)
                 for (int si = 0; si < ss; si++) {
                     vec3 d = equirect_to_direction((i + (si + 0.5f) / ss) / nu, (j + (sj + 0.5f) / ss) / nv);
-                    vec3 L = env->kind == ENV_PROGRAM ? program_eval(env, d, bake) : environment_eval(env, d);
+                    vec3 L = program ? program_eval(env, d, bake) : environment_eval(env, d);
                     value += vmaxc(L) / (float)(ss * ss);
                     lum += vluminance(L) / (float)(ss * ss);
                 }
+            if (program) {
+                const float *c0 = corner + (size_t)j * (nu + 1) + i, *c1 = c0 + nu + 1;
+                value = fmaxf(value, 0.25f * (c0[0] + c0[1] + c1[0] + c1[1]));
+            }
             func[(size_t)j * nu + i] = isfinite(value) && value > 0.0f ? value : 0.0f;
             mean += func[(size_t)j * nu + i];
             row += isfinite(lum) && lum > 0.0f ? lum : 0.0f;
@@ -72,6 +87,7 @@ static int build_map(environment_t *env, int nu, int nv, int ss) {
         /* A cell covers 2 pi^2 sin(theta) / (nu nv) steradians (the equirect Jacobian). */
         radiance += row * sin(K_PI * (1.0 - (j + 0.5) / nv));
     }
+    free(corner);
     env->radiance = (float)(radiance * 2.0 * K_PI * K_PI / ((double)nu * nv));
     mean /= (double)nu * nv;
     /* A floor of 1e-3 of the mean keeps the pdf positive wherever the

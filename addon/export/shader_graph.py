@@ -1263,7 +1263,7 @@ def pack(programs):
 ENV_PROJECTIONS = ['EQUIRECTANGULAR', 'MIRROR_BALL']
 # The Light Path outputs the core models (svm.h's SVM_LP_*), and those that
 # are exact constants in the world.
-LIGHT_PATH = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Glossy Ray', 'Is Singular Ray',
+LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Glossy Ray', 'Is Singular Ray',
               'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
 LIGHT_PATH_ZERO = ['Is Volume Scatter Ray', 'Transparent Depth', 'Portal Depth']
 WRAP_REPEAT, WRAP_EXTEND, WRAP_EQUIRECT = 0, 1, 2  # texture.h
@@ -1331,9 +1331,9 @@ class WorldCompiler(Compiler):
         for out in node.outputs:
             if not out.is_linked:
                 continue
-            if out.name in LIGHT_PATH:
+            if out.name in LIGHT_PATH_OUTPUTS:
                 r = self.p.temp(1)
-                self.p.emit(LIGHT_PATH, LIGHT_PATH.index(out.name), r)
+                self.p.emit(LIGHT_PATH, LIGHT_PATH_OUTPUTS.index(out.name), r)
                 outs[out.identifier] = r
             elif out.name in LIGHT_PATH_ZERO:
                 outs[out.identifier] = const(0.0)
@@ -1342,7 +1342,8 @@ class WorldCompiler(Compiler):
         return outs
 
     def node_ShaderNodeTexEnvironment(self, node, inp):
-        self.problems += M.image_problems(node)
+        if node.interpolation != 'Linear':
+            self.problems.append(f"{node.interpolation} interpolation of {node.bl_label} (linear)")
         if node.projection not in ENV_PROJECTIONS:
             raise Unsupported(f"{node.projection.lower()} projection")
         wrap = WRAP_EQUIRECT if node.projection == 'EQUIRECTANGULAR' else WRAP_EXTEND
@@ -1358,12 +1359,13 @@ class WorldCompiler(Compiler):
         return {"Color": r, "Alpha": const(1.0)}
 
     def node_ShaderNodeTexSky(self, node, inp):
-        if node.sky_type not in ('SINGLE_SCATTERING', 'MULTIPLE_SCATTERING'):
+        # Blender before 5.0 calls the single scattering model Nishita.
+        if node.sky_type not in ('SINGLE_SCATTERING', 'MULTIPLE_SCATTERING', 'NISHITA'):
             raise Unsupported(f"the {node.sky_type.replace('_', ' ').title()} sky type")
         from . import sky
         rgb, params, sun_dir, half_angle, multiple = sky.sky(node)
         key = ("sky", node.sky_type, tuple(params), float(node.sun_elevation), float(node.altitude),
-               float(node.air_density), float(node.aerosol_density), float(node.ozone_density))
+               float(node.air_density), sky.aerosol_density(node), float(node.ozone_density))
         index = self.textures.add(key, rgb, WRAP_EXTEND)
         linked = _socket(node, "Vector").is_linked
         v = self._texture_vector(node, inp)

@@ -331,6 +331,11 @@ def _tables(multiple, elevation, altitude, air, aerosol, ozone, diameter):
     return rgb, bottom, top
 
 
+def aerosol_density(node):
+    """Aerosol density: Dust before Blender 5.0."""
+    return float(getattr(node, "aerosol_density", getattr(node, "dust_density", 1.0)))
+
+
 def sky(node):
     """(rgb table float32 (HEIGHT, WIDTH, 3), params: 11 floats of svm.h's
     SVM_SKY_* up to the flags, sun direction, sun half angle or 0, multiple).
@@ -339,7 +344,7 @@ def sky(node):
     multiple = node.sky_type == 'MULTIPLE_SCATTERING'
     elevation, rotation = simplified_sun(float(node.sun_elevation), float(node.sun_rotation))
     altitude = float(node.altitude)
-    air, aerosol, ozone = float(node.air_density), float(node.aerosol_density), float(node.ozone_density)
+    air, aerosol, ozone = float(node.air_density), aerosol_density(node), float(node.ozone_density)
     diameter = max(float(node.sun_size), 0.0005)
     rgb, bottom, top = _tables(multiple, elevation, altitude, air, aerosol, ozone, diameter)
     disc = bool(node.sun_disc)
