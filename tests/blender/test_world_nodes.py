@@ -69,7 +69,7 @@ def test_sky_lights_a_plane_and_sphere_as_in_cycles(bpy_kajiya, tmp_path, kind, 
     scene = bscenes.empty(bpy, res=RES, samples=64)
     scene.kajiya.max_bounces = scene.cycles.max_bounces = 2
     # Scaled down: a sky in W/m^2 outshines everything by orders of magnitude.
-    sky_world(bpy, scene, kind, elevation, strength=1e-4)
+    sky_world(bpy, scene, kind, elevation, strength=1e-3)
     plane_and_sphere(bpy, scene)
     images = both(bpy, tmp_path, 128, "sky")
     mk, mc = assert_agree(images, Z_SKY)
