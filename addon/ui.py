@@ -376,6 +376,44 @@ class WORLD_PT_kajiya_ray_visibility(KajiyaPanel, bpy.types.Panel):
             col.prop(vis, name, text=text)
 
 
+class WORLD_PT_kajiya_settings(KajiyaPanel, bpy.types.Panel):
+    """Cycles' World > Settings: its Surface subpanel is what Kajiya reads."""
+    bl_label = "Settings"
+    bl_context = "world"
+    bl_options = {'DEFAULT_CLOSED'}
+    needs = "world"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and hasattr(context.world, "cycles")
+
+    def draw(self, context):
+        pass
+
+
+class WORLD_PT_kajiya_settings_surface(KajiyaPanel, bpy.types.Panel):
+    """Cycles' World > Settings > Surface: the importance map's Sampling
+    Method and Map Resolution (world.cycles, registered by the Cycles add-on)."""
+    bl_label = "Surface"
+    bl_context = "world"
+    bl_parent_id = "WORLD_PT_kajiya_settings"
+    needs = "world"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and hasattr(context.world, "cycles")
+
+    def draw(self, context):
+        layout = self.split_layout()
+        cworld = context.world.cycles
+        col = layout.column()
+        col.prop(cworld, "sampling_method", text="Sampling")
+        sub = col.column()
+        sub.active = cworld.sampling_method != 'NONE'
+        if cworld.sampling_method == 'MANUAL':
+            sub.prop(cworld, "sample_map_resolution")
+
+
 class DATA_PT_kajiya_light(KajiyaPanel, bpy.types.Panel):
     """Cycles' Light panel: the settings export/lights.py reads."""
     bl_label = "Light"
@@ -478,7 +516,8 @@ classes = (
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data,
     OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
-    WORLD_PT_kajiya_preview, WORLD_PT_kajiya_ray_visibility,
+    WORLD_PT_kajiya_preview, WORLD_PT_kajiya_ray_visibility, WORLD_PT_kajiya_settings,
+    WORLD_PT_kajiya_settings_surface,
     WORLD_PT_kajiya_cubemap,
 )
 
@@ -563,8 +602,6 @@ LEFT_OUT = {
     ("material", "Settings/Volume"): "no volumes",
     ("world", "Volume"): "no volumes",
     ("world", "Mist Pass"): "no mist pass",
-    ("world", "Settings"): "Cycles' world importance-sampling settings",
-    ("world", "Settings/Surface"): "Cycles' world importance-sampling settings",
     ("world", "Settings/Volume"): "no volumes",
     ("world", "Settings/Light Group"): "no light groups",
 }
