@@ -41,6 +41,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_ENV_UV] = "ivv",
     [SVM_SKY] = "ivvm",
     [SVM_LIGHT_PATH] = "is",
+    [SVM_SKY_PREETHAM] = "vvssssssssssssssssssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1184,6 +1185,40 @@ static vec3 sky_radiance(const image_t *lut, vec3 d, const float *prm, int bake)
     return vadd(sun, sky);
 }
 
+/* Preetham, Shirley and Smits, "A Practical Analytic Model for Daylight"
+ * (1999), as Cycles' sky_radiance_preetham: Perez's distribution of Y, x
+ * and y over the view's zenith angle theta and its angle gamma to the sun,
+ * scaled by the zenith values (already divided by Perez at the zenith). */
+static float perez(const float *lam, float theta, float gamma) {
+    float cg = cosf(gamma);
+    return (1.0f + lam[0] * expf(lam[1] / cosf(theta))) * (1.0f + lam[2] * expf(lam[3] * gamma) + lam[4] * cg * cg);
+}
+
+/* XYZ to linear Rec.709 as export/sky.py's XYZ_TO_RGB, negatives clamped (Cycles' xyz_to_rgb_clamped). */
+static vec3 sky_xyz_to_rgb(vec3 c) {
+    vec3 r = v3(3.2409699f * c.x - 1.5373832f * c.y - 0.4986108f * c.z,
+                -0.9692436f * c.x + 1.8759675f * c.y + 0.0415551f * c.z,
+                0.0556301f * c.x - 0.2039770f * c.y + 1.0569715f * c.z);
+    return v3(fmaxf(r.x, 0.0f), fmaxf(r.y, 0.0f), fmaxf(r.z, 0.0f));
+}
+
+static vec3 sky_preetham(vec3 d, const float *p) {
+    float len = vlen(d);
+    if (!(len > 0.0f)) return v3(0, 0, 0);
+    d = vscale(d, 1.0f / len);
+    float theta = acosf(fminf(fmaxf(d.z, -1.0f), 1.0f));
+    float phi = K_PI / 2.0f - atan2f(d.y, d.x);
+    float sun_phi = p[0], sun_theta = p[1];
+    float cos_psi = sinf(theta) * sinf(sun_theta) * cosf(sun_phi - phi) + cosf(theta) * cosf(sun_theta);
+    float gamma = acosf(fminf(fmaxf(cos_psi, -1.0f), 1.0f));
+    theta = fminf(theta, K_PI / 2.0f - 0.001f);
+    float Y = p[2] * perez(p + 5, theta, gamma);
+    float x = p[3] * perez(p + 10, theta, gamma);
+    float y = p[4] * perez(p + 15, theta, gamma);
+    vec3 xyz = y != 0.0f ? v3(x / y * Y, Y, (1.0f - x - y) / y * Y) : v3(0, Y, 0);
+    return sky_xyz_to_rgb(xyz);
+}
+
 /* The Light Path node from the ray's (kind, depth, singular) (Cycles'
  * svm_node_light_path); the world's light samples and its importance map
  * see a kind that is none of these, as Cycles' PATH_RAY_EMISSION. */
@@ -1509,6 +1544,13 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             r[c[1]] = light_path(c[0], hit->in[SVM_IN_RAY]);
             c += 2;
             break;
+        case SVM_SKY_PREETHAM: {
+            float prm[20];
+            for (int k = 0; k < 20; k++) prm[k] = r[c[2 + k]];
+            store3(r, c[0], sky_preetham(load3(r, c[1]), prm));
+            c += 22;
+            break;
+        }
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }

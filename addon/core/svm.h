@@ -70,6 +70,8 @@ enum {
     SVM_SKY,            /* texture, dst3, vector3, params (12 floats, SVM_SKY_*): the Sky Texture's
                            Single / Multiple Scattering radiance from its precomputed table (sky.py) */
     SVM_LIGHT_PATH,     /* output (SVM_LP_*), dst: the Light Path node from SVM_IN_RAY */
+    SVM_SKY_PREETHAM,   /* dst3, vector3, sun_phi, sun_theta, zenith Y, x, y, then the Perez
+                           coefficients A-E of Y, x and y (15): the Preetham sky */
     SVM_OP_COUNT
 };
 

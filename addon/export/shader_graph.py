@@ -30,7 +30,7 @@ from .nodes import node_tree as _node_tree
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
  TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI, CURVES, FLOAT_CURVE,
  VECTOR_ROTATE) = range(32)
-ENV_UV, SKY, LIGHT_PATH = 32, 33, 34  # the world's opcodes (svm.h)
+ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (svm.h)
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -1359,6 +1359,12 @@ class WorldCompiler(Compiler):
         return {"Color": r, "Alpha": const(1.0)}
 
     def node_ShaderNodeTexSky(self, node, inp):
+        if node.sky_type == 'PREETHAM':
+            from . import sky
+            r = self.p.temp(3)
+            self.p.emit(SKY_PREETHAM, r, self._texture_vector(node, inp),
+                        *[const(float(x)) for x in sky.preetham(node.sun_direction, node.turbidity)])
+            return {"Color": r}
         # Blender before 5.0 calls the single scattering model Nishita.
         if node.sky_type not in ('SINGLE_SCATTERING', 'MULTIPLE_SCATTERING', 'NISHITA'):
             raise Unsupported(f"the {node.sky_type.replace('_', ' ').title()} sky type")

@@ -299,6 +299,37 @@ def multiple_scattering_sun(sun_elevation, diameter, altitude, air, aerosol, ozo
     return out[0], out[1]
 
 
+# ---- Preetham ----------------------------------------------------------------
+
+def _perez(lam, theta, gamma):
+    return (1.0 + lam[0] * math.exp(lam[1] / math.cos(theta))) * (1.0 + lam[2] * math.exp(lam[3] * gamma) +
+                                                                 lam[4] * math.cos(gamma) ** 2)
+
+
+def preetham(sun_direction, turbidity):
+    """svm.c's SVM_SKY_PREETHAM parameters (Cycles' sky_texture_precompute_preetham):
+    the sun's phi and theta, the zenith Y, x, y over Perez at the zenith, and
+    the Perez coefficients of Y, x and y, from the turbidity T."""
+    d = [float(x) for x in sun_direction[:3]]
+    theta, phi = math.acos(min(max(d[2], -1.0), 1.0)), math.atan2(d[0], d[1])
+    t, T = theta, float(turbidity)
+    chi = (4.0 / 9.0 - T / 120.0) * (math.pi - 2.0 * t)
+    zY = ((4.0453 * T - 4.9710) * math.tan(chi) - 0.2155 * T + 2.4192) * 0.06
+    zx = ((0.00166 * t ** 3 - 0.00375 * t ** 2 + 0.00209 * t) * T * T +
+          (-0.02903 * t ** 3 + 0.06377 * t ** 2 - 0.03202 * t + 0.00394) * T +
+          (0.11693 * t ** 3 - 0.21196 * t ** 2 + 0.06052 * t + 0.25886))
+    zy = ((0.00275 * t ** 3 - 0.00610 * t ** 2 + 0.00317 * t) * T * T +
+          (-0.04214 * t ** 3 + 0.08970 * t ** 2 - 0.04153 * t + 0.00516) * T +
+          (0.15346 * t ** 3 - 0.26756 * t ** 2 + 0.06670 * t + 0.26688))
+    cY = [0.1787 * T - 1.4630, -0.3554 * T + 0.4275, -0.0227 * T + 5.3251, 0.1206 * T - 2.5771, -0.0670 * T + 0.3703]
+    cx = [-0.0193 * T - 0.2592, -0.0665 * T + 0.0008, -0.0004 * T + 0.2125, -0.0641 * T - 0.8989, -0.0033 * T + 0.0452]
+    cy = [-0.0167 * T - 0.2608, -0.0950 * T + 0.0092, -0.0079 * T + 0.2102, -0.0441 * T - 1.6537, -0.0109 * T + 0.0529]
+    zY /= _perez(cY, 0.0, theta)
+    zx /= _perez(cx, 0.0, theta)
+    zy /= _perez(cy, 0.0, theta)
+    return [phi, theta, zY, zx, zy] + cY + cx + cy
+
+
 def earth_intersection_angle(altitude):
     return math.pi / 2 - math.asin(_EARTH_KM / (_EARTH_KM + altitude / 1000.0))
 

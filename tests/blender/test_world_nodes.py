@@ -20,6 +20,8 @@ def sky_world(bpy, scene, kind='MULTIPLE_SCATTERING', elevation=15.0, disc=True,
     nt = w.node_tree
     sky = nt.nodes.new("ShaderNodeTexSky")
     sky.sky_type, sky.sun_elevation, sky.sun_rotation, sky.sun_disc = kind, math.radians(elevation), 0.6, disc
+    e = math.radians(elevation)
+    sky.sun_direction = (math.cos(e) * math.sin(0.6), math.cos(e) * math.cos(0.6), math.sin(e))  # Preetham's
     nt.links.new(sky.outputs[0], nt.nodes["Background"].inputs["Color"])
     return w
 
@@ -55,21 +57,24 @@ def assert_agree(images, n_tests, rel_floor=1e-3):
     return mk, mc
 
 
-SKY_CASES = [('MULTIPLE_SCATTERING', 15.0), ('MULTIPLE_SCATTERING', 50.0), ('SINGLE_SCATTERING', 30.0)]
-# Sidak over every block and channel of every sky case and the two views.
-Z_SKY = (len(SKY_CASES) + 2) * (RES // BLOCK) ** 2 * 3
+SKY_CASES = [('MULTIPLE_SCATTERING', 15.0), ('MULTIPLE_SCATTERING', 50.0), ('SINGLE_SCATTERING', 30.0),
+             ('PREETHAM', 40.0)]
+VIEW_CASES = ['MULTIPLE_SCATTERING', 'SINGLE_SCATTERING', 'PREETHAM']
+# Sidak over every block and channel of every sky case and view.
+Z_SKY = (len(SKY_CASES) + len(VIEW_CASES)) * (RES // BLOCK) ** 2 * 3
 
 
 @pytest.mark.parametrize("kind,elevation", SKY_CASES)
 def test_sky_lights_a_plane_and_sphere_as_in_cycles(bpy_kajiya, tmp_path, kind, elevation):
-    """The sky's sun disc, a 0.55 degree cone, lights the scene as in
-    Cycles; its own sampling cone keeps the noise low (with the map alone at
-    1024 x 512 it would be a few cells, with BSDF rays alone fireflies)."""
+    """The sky (and the sun disc of the scattering models, a 0.55 degree
+    cone) lights the scene as in Cycles; the disc's own sampling cone keeps
+    the noise low (in the 1024 x 512 map it is a cell or two, for BSDF rays
+    alone a firefly)."""
     bpy = bpy_kajiya
     scene = bscenes.empty(bpy, res=RES, samples=64)
     scene.kajiya.max_bounces = scene.cycles.max_bounces = 2
-    # Scaled down: a sky in W/m^2 outshines everything by orders of magnitude.
-    sky_world(bpy, scene, kind, elevation, strength=1e-3)
+    # Scaled down (Preetham less): a sky in W/m^2 outshines everything by orders of magnitude.
+    sky_world(bpy, scene, kind, elevation, strength=0.1 if kind == 'PREETHAM' else 1e-3)
     plane_and_sphere(bpy, scene)
     images = both(bpy, tmp_path, 128, "sky")
     mk, mc = assert_agree(images, Z_SKY)
@@ -79,7 +84,7 @@ def test_sky_lights_a_plane_and_sphere_as_in_cycles(bpy_kajiya, tmp_path, kind, 
     assert abs(k1 - k2) < 0.02 * (k1 + k2) / 2, (k1, k2)
 
 
-@pytest.mark.parametrize("kind", ['MULTIPLE_SCATTERING', 'SINGLE_SCATTERING'])
+@pytest.mark.parametrize("kind", VIEW_CASES)
 def test_sky_seen_by_the_camera_matches_cycles(bpy_kajiya, tmp_path, kind):
     bpy = bpy_kajiya
     scene = bscenes.empty(bpy, res=RES, samples=16)
