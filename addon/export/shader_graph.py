@@ -1346,7 +1346,9 @@ class WorldCompiler(Compiler):
             self.problems.append(f"{node.interpolation} interpolation of {node.bl_label} (linear)")
         if node.projection not in ENV_PROJECTIONS:
             raise Unsupported(f"{node.projection.lower()} projection")
-        wrap = WRAP_EQUIRECT if node.projection == 'EQUIRECTANGULAR' else WRAP_EXTEND
+        # Cycles repeats an environment image (a mirror ball's rim blends with its opposite edge);
+        # the equirect poles are clamped, as the image fast path's.
+        wrap = WRAP_EQUIRECT if node.projection == 'EQUIRECTANGULAR' else WRAP_REPEAT
         index = self.textures.index(node.image, wrap=wrap)
         if index < 0:
             self.problems.append("an Environment Texture without a readable image (magenta, as in Cycles)")

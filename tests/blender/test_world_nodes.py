@@ -262,3 +262,22 @@ def test_unmodelled_sky_types_are_named(bpy_kajiya):
     warnings = []
     world_export.export_world(w, warnings)
     assert len(warnings) == 1 and "Hosek Wilkie" in warnings[0], warnings
+
+
+def test_mirror_ball_environment_seen_by_the_camera_matches_cycles(bpy_kajiya, tmp_path):
+    """An Environment Texture in Mirror Ball projection through a Mapping
+    rotation, seen by the camera: Cycles' direction_to_mirrorball."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=RES, samples=16)
+    n = 32
+    img = bpy.data.images.new("Ball", n, n, float_buffer=True)
+    y, x = np.mgrid[0:n, 0:n] / (n - 1.0)
+    px = np.stack([x, y, 1.0 - x * y, np.ones_like(x)], -1).astype(np.float32)
+    img.pixels.foreach_set(px.ravel())
+    img.pack()
+    w = rotated_hdri_world(bpy, scene, img, 0.7)
+    w.node_tree.nodes["Environment Texture"].projection = 'MIRROR_BALL'
+    bscenes.camera(bpy, scene, location=(0, 0, 0), rotation=(math.radians(70), 0.0, 0.3), lens=14.0)
+    images = both(bpy, tmp_path, 16, "ball")
+    mk, _ = assert_agree(images, (RES // BLOCK) ** 2 * 3, rel_floor=2e-3)
+    assert mk.mean() > 0.1
