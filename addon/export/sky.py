@@ -218,21 +218,39 @@ def _transmittance(cos_theta, norm_alt, dens):
 
 
 class _Lut:
+    """The transmittance table over (cos theta, altitude), bilinear as Cycles' lookup_transmittance."""
+
     def __init__(self, dens):
         u = np.arange(_T_RES_X) / (_T_RES_X - 1)
         v = np.arange(_T_RES_Y) / (_T_RES_Y - 1)
         c, a = np.meshgrid(u * 2.0 - 1.0, v)
         self.t = _transmittance(c, a, dens)  # (res_y, res_x, 4)
+        self.flat = self.t.reshape(-1, 4)
+
+    @staticmethod
+    def _axis(f, n):
+        x = (n - 1) * np.clip(f, 0.0, 1.0)
+        i = np.minimum(x.astype(np.intp), n - 1)
+        return i, np.minimum(i + 1, n - 1), (x - i)[..., None]
 
     def lookup(self, cos_theta, norm_alt):
-        x = (_T_RES_X - 1) * np.clip(cos_theta * 0.5 + 0.5, 0.0, 1.0)
-        y = (_T_RES_Y - 1) * np.clip(norm_alt, 0.0, 1.0)
-        x1, y1 = x.astype(int), y.astype(int)
-        x2, y2 = np.minimum(x1 + 1, _T_RES_X - 1), np.minimum(y1 + 1, _T_RES_Y - 1)
-        fx, fy = (x - x1)[..., None], (y - y1)[..., None]
-        bottom = self.t[y1, x1] + fx * (self.t[y1, x2] - self.t[y1, x1])
-        top = self.t[y2, x1] + fx * (self.t[y2, x2] - self.t[y2, x1])
-        return bottom + fy * (top - bottom)
+        x1, x2, fx = self._axis(cos_theta * 0.5 + 0.5, _T_RES_X)
+        y1, y2, fy = self._axis(norm_alt, _T_RES_Y)
+        t, r1, r2 = self.flat, y1 * _T_RES_X, y2 * _T_RES_X
+        a, b = t[r1 + x1], t[r1 + x2]
+        bottom = a + fx * (b - a)
+        a, b = t[r2 + x1], t[r2 + x2]
+        return bottom + fy * (a + fx * (b - a) - bottom)
+
+    def at_ground(self, cos_theta):
+        x1, x2, fx = self._axis(cos_theta * 0.5 + 0.5, _T_RES_X)
+        row = self.t[0]
+        return row[x1] + fx * (row[x2] - row[x1])
+
+    def to_sun(self, norm_alt):
+        y1, y2, fy = self._axis(norm_alt, _T_RES_Y)
+        col = self.t[:, -1]
+        return col[y1] + fy * (col[y2] - col[y1])
 
 
 def _inscattering(lut, sun_dir, origin, dirs, t_d, dens):
@@ -252,8 +270,8 @@ def _inscattering(lut, sun_dir, origin, dirs, t_d, dens):
     t_sun = lut.lookup(mu, nh)
     # Second order from the ground and the fit of the rest (Cycles' lookup_multiscattering).
     omega = 2.0 * math.pi * (1.0 - np.sqrt(1.0 - (_EARTH_KM / dist) ** 2))
-    t_ground = lut.lookup(mu, np.zeros_like(mu))
-    t_g2s = lut.lookup(np.ones_like(mu), np.zeros_like(mu)) / lut.lookup(np.ones_like(mu), nh)
+    t_ground = lut.at_ground(mu)
+    t_g2s = lut.t[0, -1] / lut.to_sun(nh)
     l_ground = (1.0 / (4.0 * math.pi)) * omega[..., None] * (0.3 / math.pi) * t_ground * t_g2s * mu[..., None]
     l_ms = 0.02 * np.array([0.217, 0.347, 0.594, 1.0]) * (1.0 / (1.0 + 5.0 * np.exp(-17.92 * mu)))[..., None]
     ms = l_ms + l_ground
