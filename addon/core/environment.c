@@ -144,17 +144,21 @@ int environment_build_program(environment_t *env, int32_t *program, image_t *tex
         env->sun_dir = vscale(sun_dir, 1.0f / len);
         float s = sinf(0.5f * fminf(sun_half_angle, K_PI / 2.0f));
         env->sun_one_minus_cos = 2.0f * s * s;
-        /* The disc's power, which the map leaves out: its luminance over the cone. */
+        /* The disc's power, which the map leaves out: over the cone, its
+         * luminance less that of the sky behind it (the map's). */
         frame f = frame_from_normal(env->sun_dir);
         double sum = 0.0;
         for (int j = 0; j < ENV_SUN_POWER_GRID; j++)
             for (int i = 0; i < ENV_SUN_POWER_GRID; i++) {
                 vec3 d = frame_to_world(&f, light_sample_cone((i + 0.5f) / ENV_SUN_POWER_GRID,
                                                               (j + 0.5f) / ENV_SUN_POWER_GRID, env->sun_one_minus_cos));
-                float lum = vluminance(program_eval(env, d, (env_ray_t){0, 0, 0}));
+                float lum = vluminance(program_eval(env, d, (env_ray_t){0, 0, 0})) -
+                            vluminance(program_eval(env, d, (env_ray_t){SVM_RAY_BAKE, 0, 0}));
                 sum += isfinite(lum) && lum > 0.0f ? lum : 0.0f;
             }
         env->radiance += (float)(sum / (ENV_SUN_POWER_GRID * ENV_SUN_POWER_GRID) * 2.0 * K_PI * env->sun_one_minus_cos);
+        /* A disc under the horizon is black: its cone would only waste samples. */
+        if (!(sum > 0.0)) env->sun_select = 0.0f;
     }
     return 0;
 }

@@ -1,6 +1,6 @@
 """A world given as a shader program (environment.c's ENV_PROGRAM): its
-importance map, built by running the program, and a sun cone beside it
-light a floor as the closed form says; a malformed program is refused."""
+importance map, built by running the program, and a sky sun's cone beside
+it light a floor as the closed form says; a malformed program is refused."""
 
 import math
 
@@ -12,13 +12,15 @@ from kajiya_test_util import sidak_z
 from scenes import build, camera_looking_down, diffuse, floor, render
 from test_svm import program
 
-INPUT, MATH, VECTOR_MATH, COMBINE = 1, 2, 3, 14
+INPUT, MATH, VECTOR_MATH, COMBINE, OP_SKY = 1, 2, 3, 14, 33
+SKY_MULTIPLE, SKY_GUIDED = 1, 2
 IN_POSITION = 1
 M_MULTIPLY_ADD, M_GREATER_THAN = 4, 14
 V_DOT = 10
 ENV_PROGRAM = 3
 SPOT, SKY, RHO = 5.0, 0.1, 0.5
-CASES = ["map", "sun cone over the spot", "sun cone off the spot"]
+DISC, SUN = 10.0, 50.0  # the sky sun's diameter (degrees) and radiance at its centre
+CASES = ["spot by the map", "sun in the map", "sun by its cone", "sun by a cone half off it"]
 Z = sidak_z(0.01, len(CASES))
 
 
@@ -34,26 +36,53 @@ def spot_world():
     return program(consts, code, [(16, -1)], nregs=19)
 
 
+def sun_world(guided):
+    """A Sky Texture (SVM_SKY) of a constant 0.1 table and a limb-darkened
+    sun disc at the zenith; guided, the importance map leaves the disc out."""
+    params = [SUN] * 6 + [math.pi / 2, 0.0, math.radians(DISC), 1.0, -2.0,
+                          SKY_MULTIPLE | (SKY_GUIDED if guided else 0)]
+    code = [INPUT, IN_POSITION, 0, OP_SKY, 0, 3, 0] + list(np.asarray(params, np.float32).view(np.int32))
+    return program([], code, [(3, -1)], nregs=6)
+
+
+def sun_irradiance():
+    """The disc's irradiance at the zenith: 2 pi int L(t) cos t sin t dt,
+    L = SUN (1 - 0.6 (1 - sqrt(1 - (t / h)^2))) (Cycles' limb darkening)."""
+    h = math.radians(DISC) / 2
+    t = (np.arange(200000) + 0.5) / 200000 * h
+    L = SUN * (1.0 - 0.6 * (1.0 - np.sqrt(1.0 - (t / h) ** 2)))
+    return float(2.0 * math.pi * np.sum(L * np.cos(t) * np.sin(t)) * h / len(t))
+
+
 @pytest.mark.parametrize("case", CASES)
-def test_spot_world_lights_a_floor_as_the_closed_form(case):
-    """A floor of albedo 0.5, direct light only: radiance rho (0.1 + 99.9
-    sin^2 5 deg), the cone's cosine-weighted solid angle being pi sin^2.
-    Shadow rays by the map alone, and with a sun cone taking 0.8 of them,
-    exactly over the spot or half off it (the one pdf of both must hold)."""
-    sun = {"map": None, "sun cone over the spot": (0.0, 0.0, 1.0, math.radians(SPOT)),
-           "sun cone off the spot": (math.sin(math.radians(4)), 0.0, math.cos(math.radians(4)), math.radians(3))}[case]
+def test_world_program_lights_a_floor_as_the_closed_form(case):
+    """A floor of albedo 0.5, direct light only, radiance rho E / pi: a 5
+    degree spot sampled by the map; a 10 degree sky sun in the map, or left
+    out of it and sampled by its cone (0.8 of the samples), or by a cone
+    half off it (the one pdf of both techniques must hold)."""
+    half = math.radians(DISC) / 2
+    sky = [(0.1, 0.1, 0.1)] * 4
+    env = {"spot by the map": (spot_world(), [], None),
+           "sun in the map": (sun_world(False), sky, None),
+           "sun by its cone": (sun_world(True), sky, (0.0, 0.0, 1.0, half)),
+           "sun by a cone half off it": (sun_world(True), sky,
+                                         (math.sin(half), 0.0, math.cos(half), half))}[case]
+    textures = [(2, 2, np.asarray(env[1], np.float32).ravel(), 1)] if env[1] else []
     v, t = floor(rho=RHO)
     scene = build([(v, t, 0)], [_diffuse()], camera=camera_looking_down(1.0, 0.5), size=(16, 16), max_bounces=0,
-                  environment=(ENV_PROGRAM, 256, spot_world(), [], sun))
+                  environment=(ENV_PROGRAM, 256, env[0], textures, env[2]))
     img = render(scene, 16, 16, 16)[..., :3].astype(np.float64)
     assert np.all(np.isfinite(img))
-    expected = RHO * (SKY + (100.0 - SKY) * math.sin(math.radians(SPOT)) ** 2)
+    if case == "spot by the map":
+        expected = RHO * (SKY + (100.0 - SKY) * math.sin(math.radians(SPOT)) ** 2)
+    else:
+        expected = RHO / math.pi * (0.1 * math.pi + sun_irradiance())
     px = img.mean(-1).ravel()
     mean, se = px.mean(), px.std(ddof=1) / math.sqrt(px.size)
-    assert abs(mean - expected) < Z * se + 1e-6 * expected, (mean, expected, se)
-    # Importance-sampled where the techniques fit the spot: a pixel's noise
-    # below 10% (the cone half off the spot wastes samples: about 40%).
-    if case != "sun cone off the spot":
+    assert abs(mean - expected) < Z * se + 1e-5 * expected, (mean, expected, se)
+    # Importance-sampled where the techniques fit the light: a pixel's noise
+    # below 10% (the cone half off the disc wastes samples).
+    if case != "sun by a cone half off it":
         assert px.std(ddof=1) < 0.1 * expected, px.std(ddof=1)
 
 
