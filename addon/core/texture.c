@@ -93,7 +93,8 @@ vec3 image_lookup(const image_t *img, float u, float v) {
      * coordinate; Linear and Cubic fade over the border texels). */
     if (img->wrap == WRAP_CLIP && img->interp == INTERP_CLOSEST && !(u >= 0.0f && u <= 1.0f && v >= 0.0f && v <= 1.0f))
         return v3(0, 0, 0);
-    vec3 c = filtered(img, u, v, img->wrap, img->wrap);
+    int equirect = img->wrap == WRAP_EQUIRECT;  /* a world program's Environment Texture */
+    vec3 c = filtered(img, u, v, equirect ? WRAP_REPEAT : img->wrap, equirect ? WRAP_EXTEND : img->wrap);
     if (img->srgb) c = v3(srgb_to_linear(c.x), srgb_to_linear(c.y), srgb_to_linear(c.z));
     return c;
 }
