@@ -11,7 +11,8 @@
 
 int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
                     const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
-                    int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri) {
+                    const float *tangents, int64_t *dropped_nonfinite, int64_t *dropped_degenerate,
+                    int64_t *dropped_tangents, int32_t *bad_tri) {
     memset(g, 0, sizeof(*g));
     int32_t kept = 0;
     /* The build validates the indices and reads them again; the caller may
@@ -36,7 +37,8 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     g->tri_material = malloc(sizeof(int32_t) * nk);
     if (normals) g->normals = malloc(sizeof(float) * 9 * nk);
     if (uvs) g->uvs = malloc(sizeof(float) * 6 * nk);
-    if (!g->tri_material || (normals && !g->normals) || (uvs && !g->uvs)) goto done;
+    if (tangents) g->tangents = malloc(sizeof(float) * 12 * nk);
+    if (!g->tri_material || (normals && !g->normals) || (uvs && !g->uvs) || (tangents && !g->tangents)) goto done;
     for (int32_t k = 0; k < kept; k++) {
         int32_t src = g->bvh.tri_index[k];  /* leaf order -> input triangle, as the scene's */
         g->tri_material[k] = tri_mat[src];
@@ -46,6 +48,7 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
                 float u = uvs[6 * (size_t)src + c];
                 g->uvs[6 * (size_t)k + c] = isfinite(u) ? u : 0.0f;
             }
+        if (tangents) *dropped_tangents += copy_tangents(g->tangents + 12 * (size_t)k, tangents + 12 * (size_t)src);
     }
     rc = 0;
 done:
@@ -60,7 +63,8 @@ void inst_mesh_free(inst_mesh_t *g) {
     free(g->tri_material);
     free(g->normals);
     free(g->uvs);
-    g->tri_material = NULL; g->normals = NULL; g->uvs = NULL;
+    free(g->tangents);
+    g->tri_material = NULL; g->normals = NULL; g->uvs = NULL; g->tangents = NULL;
 }
 
 /* ---- transforms --------------------------------------------------------- */
@@ -263,7 +267,8 @@ int64_t instance_set_bytes(const instance_set_t *s) {
     for (int32_t i = 0; i < s->mesh_count; i++) {
         const inst_mesh_t *g = &s->meshes[i];
         b += (int64_t)g->bvh.node_count * (int64_t)sizeof(bvh4_node) +
-             (int64_t)g->bvh.tri_count * (9 * 4 + 4 + 4 + (g->normals ? 36 : 0) + (g->uvs ? 24 : 0));
+             (int64_t)g->bvh.tri_count * (9 * 4 + 4 + 4 + (g->normals ? 36 : 0) + (g->uvs ? 24 : 0) +
+                                           (g->tangents ? 48 : 0));
     }
     return b;
 }

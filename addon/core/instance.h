@@ -16,6 +16,7 @@ typedef struct {
     int32_t *tri_material; /* per triangle in leaf order, as the scene's own */
     float *normals;        /* 9 floats a triangle, or NULL if the mesh is flat */
     float *uvs;            /* 6 floats a triangle, or NULL */
+    float *tangents;       /* 12 floats a triangle (scene.h's layout), or NULL */
     vec3 lo, hi;           /* object-space bounds of the kept triangles (not read from
                               the BVH's nodes, whose layout is bvh.c's business) */
 } inst_mesh_t;
@@ -51,7 +52,16 @@ typedef struct {
  * 0, success, and -1, out of memory), then builds its BVH. */
 int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
                     const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
-                    int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri);
+                    const float *tangents, int64_t *dropped_nonfinite, int64_t *dropped_degenerate,
+                    int64_t *dropped_tangents, int32_t *bad_tri);
+/* Copies triangle src's 12 tangent floats to dst, zeroed (no tangent) if
+ * any is not finite; returns 1 then. */
+static inline int copy_tangents(float *dst, const float *src) {
+    int bad = 0;
+    for (int c = 0; c < 12; c++) bad |= !isfinite(src[c]);
+    for (int c = 0; c < 12; c++) dst[c] = bad ? 0.0f : src[c];
+    return bad;
+}
 void inst_mesh_free(inst_mesh_t *g);
 
 /* Places n instances (mesh index, 12 floats each) of the already built
@@ -80,6 +90,20 @@ static inline vec3 instance_normal_to_world(const instance_t *in, vec3 n) {
     const float *m = in->inv;
     return v3(m[0] * n.x + m[4] * n.y + m[8] * n.z, m[1] * n.x + m[5] * n.y + m[9] * n.z,
               m[2] * n.x + m[6] * n.y + m[10] * n.z);
+}
+
+/* A direction by the linear part of the transform (pbrt-v4's Transform
+ * applied to a Vector3f), and whether the transform mirrors. */
+static inline vec3 instance_vector_to_world(const instance_t *in, vec3 v) {
+    const float *m = in->xfm;
+    return v3(m[0] * v.x + m[1] * v.y + m[2] * v.z, m[4] * v.x + m[5] * v.y + m[6] * v.z,
+              m[8] * v.x + m[9] * v.y + m[10] * v.z);
+}
+static inline int instance_mirrors(const instance_t *in) {
+    const float *m = in->xfm;
+    float det = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
+                m[2] * (m[4] * m[9] - m[5] * m[8]);
+    return det < 0.0f;
 }
 
 #endif

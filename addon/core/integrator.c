@@ -44,6 +44,8 @@ typedef struct {
     float u, v;            /* texture coordinates, if the scene has any */
     int entering;          /* the ray hit the front face */
     const material_t *mat;
+    int32_t prim, inst;    /* the hit triangle (leaf order) and instance, and where on it */
+    float b[3];
 } surface_t;
 
 /* A hit's world position, the bound on its rounding error (pbrt-v4, 6.8.5)
@@ -92,6 +94,9 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
         }
     }
     s->mat = &sc->materials[scene_hit_material(sc, hit)];
+    s->prim = hit->prim;
+    s->inst = hit->inst;
+    memcpy(s->b, hit->b, sizeof(s->b));
     s->u = s->v = 0.0f;
     if (uvs) {
         const float *uv = uvs + 6 * (size_t)hit->prim;
@@ -100,11 +105,81 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
     }
 }
 
+/* The interpolated tangent and bitangent sign at s, world space, (0, 0)
+ * where the scene has none. Tangents transform as the normals do (the
+ * inverse transpose), so that the tangent frame built from them is the
+ * object-space one carried to world space as Cycles carries the mapped
+ * normal; a mirroring instance flips the sign, as the export does for the
+ * meshes it flattens. */
+static void surface_tangent(const scene_t *sc, const surface_t *s, vec3 *t, float *sign) {
+    const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
+    const float *tan = in ? sc->instances.meshes[in->mesh].tangents : sc->tangents;
+    *t = v3(0, 0, 0);
+    *sign = 0.0f;
+    if (!tan) return;
+    const float *c = tan + 12 * (size_t)s->prim;
+    for (int k = 0; k < 3; k++) {
+        *t = vadd(*t, vscale(v3(c[4 * k], c[4 * k + 1], c[4 * k + 2]), s->b[k]));
+        *sign += c[4 * k + 3] * s->b[k];
+    }
+    if (in) {
+        *t = instance_normal_to_world(in, *t);
+        if (instance_mirrors(in)) *sign = -*sign;
+    }
+}
+
+/* Relative length of the bump offsets. Cycles evaluates a Bump's height at
+ * P + dPdx and P + dPdy scaled by the node's filter width (0.1): a tenth of
+ * the ray's footprint. Kajiya carries no ray differentials, so the offset
+ * is a tenth of a typical camera pixel's footprint (1e-3 rad) at the
+ * point's distance from the camera (the scene is relative to it), but at
+ * least 256 times the point's rounding error, so that the heights'
+ * difference stays well above float rounding near the camera. The normal
+ * does not depend on the length, only the difference's accuracy does. */
+#define BUMP_OFFSET 1e-4f
+#define BUMP_OFFSET_ERRORS 256.0f
+
+/* Two offsets in the hit triangle's plane (world space), orthogonal and of
+ * that length, and the UV changes along them from the triangle's UVs. */
+static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *dy, vec3 *duvx, vec3 *duvy) {
+    const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
+    const inst_mesh_t *g = in ? &sc->instances.meshes[in->mesh] : NULL;
+    const float *t = (g ? g->bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)s->prim;
+    const float *uvs = g ? g->uvs : sc->uvs;
+    vec3 p0 = v3(t[0], t[1], t[2]);
+    vec3 e1 = vsub(v3(t[3], t[4], t[5]), p0), e2 = vsub(v3(t[6], t[7], t[8]), p0);
+    /* Directions in the (object-space) plane, then as lengths in world space. */
+    vec3 ax = e1, ay = vcross(vcross(e1, e2), e1);
+    vec3 wx = in ? instance_vector_to_world(in, ax) : ax, wy = in ? instance_vector_to_world(in, ay) : ay;
+    float h = fmaxf(BUMP_OFFSET * kmax3(fabsf(s->p.x), fabsf(s->p.y), fabsf(s->p.z)),
+                    BUMP_OFFSET_ERRORS * kmax3(s->p_error.x, s->p_error.y, s->p_error.z));
+    float lx = vlen(wx), ly = vlen(wy);
+    float kx = lx > 0.0f ? h / lx : 0.0f, ky = ly > 0.0f ? h / ly : 0.0f;
+    if (!isfinite(kx) || !isfinite(ky)) kx = ky = 0.0f;
+    *dx = vscale(wx, kx);
+    *dy = vscale(wy, ky);
+    *duvx = *duvy = v3(0, 0, 0);
+    if (!uvs) return;
+    /* d = a e1 + b e2 in the plane, solved through the Gram matrix. */
+    const float *uv = uvs + 6 * (size_t)s->prim;
+    float g11 = vdot(e1, e1), g12 = vdot(e1, e2), g22 = vdot(e2, e2), det = g11 * g22 - g12 * g12;
+    if (!(det > 0.0f)) return;
+    vec3 d[2] = {vscale(ax, kx), vscale(ay, ky)};
+    vec3 *out[2] = {duvx, duvy};
+    for (int i = 0; i < 2; i++) {
+        float r1 = vdot(e1, d[i]), r2 = vdot(e2, d[i]);
+        float a = (g22 * r1 - g12 * r2) / det, bb = (g11 * r2 - g12 * r1) / det;
+        *out[i] = v3(a * (uv[2] - uv[0]) + bb * (uv[4] - uv[0]), a * (uv[3] - uv[1]) + bb * (uv[5] - uv[1]), 0.0f);
+    }
+}
+
 /* The BSDF at s: image textures resolved into the lobes' colours (negative
  * texels cut, colours above 1 kept, as material_from_row), then, for a
  * material whose node graph varies over the surface, its shader program
- * (svm.h) over the colours and roughness. */
-static void surface_bsdf(const scene_t *sc, const surface_t *s, vec3 wo, bsdf_t *b) {
+ * (svm.h) over the colours and roughness, and its shading normal, which
+ * replaces s->ns (a Normal Map, Bump or the Material Output's
+ * Displacement, as bump). */
+static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
     int32_t material = (int32_t)(s->mat - sc->materials);
     int program = svm_program_of(&sc->svm, material) >= 0;
     if (!program && !(s->mat->flags & MAT_HAS_TEXTURE)) {
@@ -126,7 +201,11 @@ static void surface_bsdf(const scene_t *sc, const surface_t *s, vec3 wo, bsdf_t 
     }
     material_t m = *s->mat;  /* the program may set its lobes' roughness */
     svm_hit_t hit = {{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
-    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors);
+    float sign;
+    surface_tangent(sc, s, &hit.in[SVM_IN_TANGENT], &sign);
+    hit.in[SVM_IN_TANGENT_SIGN] = v3(sign, 0, 0);
+    bump_offsets(sc, s, &hit.in[SVM_IN_DPDX], &hit.in[SVM_IN_DPDY], &hit.in[SVM_IN_DUVDX], &hit.in[SVM_IN_DUVDY]);
+    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &s->ns);
     bsdf_init(b, &m, colors, s->entering);
 }
 
@@ -620,13 +699,13 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
+        bsdf_t b;
+        surface_bsdf(sc, &s, vneg(ray.d), &b);
         if (fh && camera) {
             fh->hit = 1;
             fh->depth = camera_z_depth(&sc->camera, s.p);
-            fh->normal = s.ns;
+            fh->normal = s.ns;  /* the shading normal, as Cycles' Normal pass, bumped */
         }
-        bsdf_t b;
-        surface_bsdf(sc, &s, vneg(ray.d), &b);
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
         /* Shading normals as Cycles handles them: a material with a glossy,
          * mirror or glass lobe is shaded about the valid-reflection normal

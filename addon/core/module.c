@@ -76,6 +76,7 @@ static void scene_free(scene_t *sc) {
     free(sc->normals);
     free(sc->materials);
     free(sc->uvs);
+    free(sc->tangents);
     for (int32_t i = 0; i < sc->texture_count; i++) free(sc->textures[i].rgb);
     free(sc->textures);
     free(sc->svm.code);
@@ -100,7 +101,8 @@ static int camera_from_world_row(camera_t *cam, const float *row, int n, const d
 /* Copies, validates and builds. Returns NULL with a Python error set. */
 static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
                             const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
-                            const float *normals, const float *uvs, const uint8_t *tri_flags,
+                            const float *normals, const float *uvs, const float *tangents,
+                            const uint8_t *tri_flags,
                             const float *light_rows, Py_ssize_t nl,
                             const float *cam, int ncam, const double origin[3], int width, int height,
                             const float *world, settings_t settings, int64_t *bytes) {
@@ -185,6 +187,10 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         sc->uvs = malloc(sizeof(float) * 6 * nk);
         if (!sc->uvs) { PyErr_NoMemory(); goto fail; }
     }
+    if (tangents) {
+        sc->tangents = malloc(sizeof(float) * 12 * nk);
+        if (!sc->tangents) { PyErr_NoMemory(); goto fail; }
+    }
     if (tri_flags) {
         sc->tri_flags = malloc(nk);
         if (!sc->tri_flags) { PyErr_NoMemory(); goto fail; }
@@ -201,6 +207,8 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
             for (int c = 0; c < 6; c++)
                 if (!isfinite(sc->uvs[6 * (size_t)k + c])) sc->uvs[6 * (size_t)k + c] = 0.0f;
         }
+        if (tangents)
+            sc->dropped_tangents += copy_tangents(sc->tangents + 12 * (size_t)k, tangents + 12 * (size_t)src);
         if (!visblack(sc->materials[tri_mat[src]].emission)) emissive++;
         if (tri_flags) {
             uint8_t f = tri_flags[src] & (VIS_ALL | TRI_HOLDOUT);
@@ -260,7 +268,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     free(own_mat);
 
     *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh4_node) +
-             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (sc->tri_light ? 4 : 0) +
+             (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (tangents ? 48 : 0) + (sc->tri_light ? 4 : 0) +
                                  (sc->tri_flags ? 1 : 0)) +
              (int64_t)nm * (int64_t)sizeof(material_t) +
              (int64_t)nlights * (int64_t)(sizeof(light_t) + 8);
@@ -374,7 +382,7 @@ static int scene_add_caustic_targets(scene_t *sc, PyObject *o) {
 
 /* ---- instances ---------------------------------------------------------- */
 
-/* meshes: a sequence of (vertices, triangles, tri_material[, normals[, uvs]]),
+/* meshes: a sequence of (vertices, triangles, tri_material[, normals[, uvs[, tangents]]]),
  * each validated and built as the world triangles are; instance_mesh (int32
  * k) and instance_transforms (float32 k x 12, object-to-world rows of a 3x4)
  * place them. Any of the three None: no instances. */
@@ -394,20 +402,22 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
     int rc = -1;
     for (Py_ssize_t i = 0; i < nmesh; i++) {
         PyObject *item = PySequence_GetItem(seq, i);
-        PyObject *o[5] = {Py_None, Py_None, Py_None, Py_None, Py_None};
-        int parsed = item && PyArg_ParseTuple(item, "OOO|OO", &o[0], &o[1], &o[2], &o[3], &o[4]);
+        PyObject *o[6] = {Py_None, Py_None, Py_None, Py_None, Py_None, Py_None};
+        int parsed = item && PyArg_ParseTuple(item, "OOO|OOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5]);
         Py_XDECREF(item);  /* the tuple's items stay alive in the caller's sequence */
         if (!parsed) {
             PyErr_Clear();
-            PyErr_Format(PyExc_TypeError, "mesh %zd: expected (vertices, triangles, tri_material[, normals[, uvs]])", i);
+            PyErr_Format(PyExc_TypeError, "mesh %zd: expected (vertices, triangles, tri_material[, normals[, uvs"
+                                          "[, tangents]]])", i);
             goto done;
         }
-        static const char *names[5] = {"mesh vertices", "mesh triangles", "mesh tri_material", "mesh normals", "mesh uvs"};
-        static const char kinds[5] = {'f', 'i', 'i', 'f', 'f'};
-        Py_buffer v[5];
-        Py_ssize_t c[5] = {0};
-        int held[5] = {0}, ok = 1;
-        for (int k = 0; k < 5 && ok; k++) {
+        static const char *names[6] = {"mesh vertices", "mesh triangles", "mesh tri_material", "mesh normals",
+                                       "mesh uvs", "mesh tangents"};
+        static const char kinds[6] = {'f', 'i', 'i', 'f', 'f', 'f'};
+        Py_buffer v[6];
+        Py_ssize_t c[6] = {0};
+        int held[6] = {0}, ok = 1;
+        for (int k = 0; k < 6 && ok; k++) {
             if (o[k] == Py_None) { ok = k >= 3; continue; }
             ok = get_buffer(o[k], names[k], kinds[k], 0, &v[k], &c[k]) == 0;
             held[k] = ok;
@@ -415,9 +425,9 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
         if (!ok && !PyErr_Occurred()) PyErr_Format(PyExc_TypeError, "mesh %zd: vertices, triangles, tri_material: buffers", i);
         Py_ssize_t nt = c[1] / 3;
         if (ok && (c[0] % 3 || c[1] % 3 || c[2] != nt || (held[3] && c[3] != 9 * nt) || (held[4] && c[4] != 6 * nt) ||
-                   c[0] / 3 > INT32_MAX || nt > INT32_MAX / 2)) {
+                   (held[5] && c[5] != 12 * nt) || c[0] / 3 > INT32_MAX || nt > INT32_MAX / 2)) {
             PyErr_Format(PyExc_ValueError, "mesh %zd: array sizes vertices %zd (3n), triangles %zd (3t), tri_material %zd (t), "
-                         "normals %zd (9t), uvs %zd (6t)", i, c[0], c[1], c[2], c[3], c[4]);
+                         "normals %zd (9t), uvs %zd (6t), tangents %zd (12t)", i, c[0], c[1], c[2], c[3], c[4], c[5]);
             ok = 0;
         }
         if (ok) {
@@ -426,7 +436,8 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
             Py_BEGIN_ALLOW_THREADS
             r = inst_mesh_build(&is->meshes[i], v[0].buf, (int32_t)(c[0] / 3), v[1].buf, (int32_t)nt, v[2].buf,
                                 sc->material_count, held[3] ? v[3].buf : NULL, held[4] ? v[4].buf : NULL,
-                                &sc->dropped_nonfinite, &sc->dropped_degenerate, &bad);
+                                held[5] ? v[5].buf : NULL, &sc->dropped_nonfinite, &sc->dropped_degenerate,
+                                &sc->dropped_tangents, &bad);
             Py_END_ALLOW_THREADS
             if (r == -1) PyErr_NoMemory();
             else if (r == BVH_BAD_VERTEX)
@@ -437,7 +448,7 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
             ok = r == 0;
             if (ok) is->mesh_count = (int32_t)i + 1;
         }
-        for (int k = 0; k < 5; k++)
+        for (int k = 0; k < 6; k++)
             if (held[k]) PyBuffer_Release(&v[k]);
         if (!ok) goto done;
     }
@@ -540,7 +551,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", "origin", "programs", NULL};
+                             "world_hidden", "origin", "programs", "tangents", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -551,12 +562,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    PyObject *o_origin = Py_None, *o_prog = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_origin = Py_None, *o_prog = Py_None, *o_tan = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_tan))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -586,11 +597,11 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
             return -1;
         }
     }
-    enum { V, T, TM, M, L, C, W, N, UV, NBUF };
-    PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n, o_uv};
+    enum { V, T, TM, M, L, C, W, N, UV, TAN, NBUF };
+    PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n, o_uv, o_tan};
     static const char *names[NBUF] = {"vertices", "triangles", "tri_material", "materials",
-                                      "lights", "camera", "world", "normals", "uvs"};
-    static const char kinds[NBUF] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f', 'f'};
+                                      "lights", "camera", "world", "normals", "uvs", "tangents"};
+    static const char kinds[NBUF] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f', 'f', 'f'};
     Py_buffer views[NBUF];
     Py_ssize_t len[NBUF] = {0};
     int held[NBUF] = {0};
@@ -609,6 +620,10 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     }
     if (held[UV] && len[UV] != 2 * nt) {
         PyErr_Format(PyExc_ValueError, "uvs: %zd floats, expected 6 a triangle (%zd)", len[UV], 2 * nt);
+        goto done;
+    }
+    if (held[TAN] && len[TAN] != 4 * nt) {
+        PyErr_Format(PyExc_ValueError, "tangents: %zd floats, expected 12 a triangle (%zd)", len[TAN], 4 * nt);
         goto done;
     }
     if (o_flags != Py_None) {
@@ -643,7 +658,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     int64_t bytes = 0;
     scene_t *sc = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
                               nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
-                              have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
+                              held[TAN] ? views[TAN].buf : NULL, have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
@@ -817,7 +832,7 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
         blas_nodes += is->meshes[i].bvh.node_count;
     }
     /* triangles: those stored, one copy of each instanced mesh. */
-    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L,s:d,s:(ddd)}", "triangles",
+    return Py_BuildValue("{s:L,s:i,s:d,s:d,s:i,s:i,s:L,s:L,s:L,s:L,s:O,s:i,s:i,s:L,s:L,s:i,s:L,s:d,s:(ddd),s:L,s:O}", "triangles",
                          (long long)sc->bvh.tri_count + inst_tris,
                          "bvh_nodes", sc->bvh.node_count, "bvh_sah", bvh_sah_cost(&sc->bvh),
                          "bvh_sah_wide", bvh_sah_cost_wide(&sc->bvh), "lights", sc->lights.count - emissive,
@@ -828,7 +843,9 @@ static PyObject *Scene_stats(PyObject *self_, PyObject *unused) {
                          "instance_meshes", is->mesh_count, "instanced_triangles", (long long)inst_tris,
                          "blas_nodes", (long long)blas_nodes, "tlas_nodes", is->node_count,
                          "dropped_instances", (long long)is->dropped, "world_select", (double)sc->env_select,
-                         "origin", sc->origin[0], sc->origin[1], sc->origin[2]);
+                         "origin", sc->origin[0], sc->origin[1], sc->origin[2],
+                         "dropped_tangents", (long long)sc->dropped_tangents,
+                         "tangents", sc->tangents ? Py_True : Py_False);
 }
 
 static PyMethodDef Scene_methods[] = {
@@ -854,7 +871,8 @@ static PyType_Slot Scene_slots[] = {
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
                 "      clamp=0, tri_flags=None, film_transparent=False, meshes=None, instance_mesh=None,\n"
-                "      instance_transforms=None, world_hidden=0, origin=None)\n"
+                "      instance_transforms=None, world_hidden=0, origin=None, programs=None, tangents=None)\n"
+                "tangents: 12 floats a triangle, per corner (x, y, z, bitangent sign) of the UV map's tangent.\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads.\n"
                 "origin: the world position (three numbers, default 0) that vertices, lights, caustic\n"
                 "targets and instance translations are given relative to; the camera is in world space."},
@@ -890,6 +908,8 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||
         PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||
         PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||
+        PyModule_AddIntConstant(m, "SVM_HEADER", SVM_HEADER) ||
+        PyModule_AddIntConstant(m, "SVM_HEADER_NORMAL", SVM_HEADER_NORMAL) ||
         PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT) ||
         PyModule_AddIntConstant(m, "LIGHT_SUN", LIGHT_SUN) ||
         PyModule_AddIntConstant(m, "LIGHT_NO_SHADOW", LIGHT_NO_SHADOW) ||

@@ -44,6 +44,8 @@ typedef struct {
     int32_t *tri_material;
     float *normals;        /* 9 floats a triangle (corner normals) or NULL if all flat */
     float *uvs;            /* 6 floats a triangle, or NULL if no material samples a texture */
+    float *tangents;       /* 12 floats a triangle, per corner the UV map's tangent and bitangent
+                              sign (x, y, z, sign), or NULL if no material's program reads them */
     int32_t *tri_light;    /* light index of an emissive triangle, else -1; NULL if none emits */
     uint8_t *tri_flags;    /* VIS_* and TRI_HOLDOUT bits; NULL if every triangle is seen by every
                               ray and none is a holdout */
@@ -67,6 +69,7 @@ typedef struct {
     settings_t settings;
     /* What validation dropped, reported back to the exporter. */
     int64_t dropped_nonfinite, dropped_degenerate, dropped_lights;
+    int64_t dropped_tangents; /* triangles whose non-finite tangents were zeroed (no normal map there) */
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
 

@@ -38,6 +38,8 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_CURVES] = "ivsvsst",
     [SVM_FLOAT_CURVE] = "issssst",
     [SVM_VECTOR_ROTATE] = "iivvvvsv",
+    [SVM_NORMAL_MAP] = "ivvs",
+    [SVM_BUMP] = "ivvsssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -52,6 +54,7 @@ static int validate_one(const int32_t *p, int64_t avail, const char **why) {
         int32_t c = p[3 + 2 * i], r = p[4 + 2 * i];
         if (c < -1 || c > nregs - 3 || r < -1 || r > nregs - 1) { *why = "lobe register out of range"; return -1; }
     }
+    if (p[SVM_HEADER_NORMAL] < -1 || p[SVM_HEADER_NORMAL] > nregs - 3) { *why = "normal register out of range"; return -1; }
     const int32_t *code = p + SVM_HEADER + nconst;
     int32_t pc = 0;
     for (;;) {
@@ -1121,6 +1124,58 @@ static vec3 vector_rotate(int32_t type, int invert, vec3 v, vec3 center, vec3 ax
     return vadd(r, center);
 }
 
+/* ---- shading normals (Cycles' svm_node_normal_map, svm_node_set_bump) ---- */
+
+/* The Normal Map node. n is the hit's shading normal (facing the ray),
+ * unflipped on a back face for the tangent frame as Cycles builds it from
+ * the undisplaced normal: B = sign cross(N, T), N' = x T + y B + z N, then
+ * flipped back. Strength scales x and y and blends z toward 1 in tangent
+ * space, elsewhere it blends the normals. Without a tangent (no UV map)
+ * the normal is left as it is, as in Cycles. */
+static vec3 normal_map(int32_t space, vec3 color, float strength, const svm_hit_t *hit) {
+    vec3 n = hit->in[SVM_IN_NORMAL];
+    int back = hit->in[SVM_IN_BACKFACING].x != 0.0f;
+    vec3 c = v3(2.0f * (color.x - 0.5f), 2.0f * (color.y - 0.5f), 2.0f * (color.z - 0.5f));
+    vec3 out;
+    if (space == SVM_NORMAL_MAP_TANGENT) {
+        vec3 t = hit->in[SVM_IN_TANGENT];
+        if (!(vdot(t, t) > 0.0f)) return n;
+        vec3 nu = back ? vneg(n) : n;
+        vec3 b = vscale(vcross(nu, t), hit->in[SVM_IN_TANGENT_SIGN].x);
+        c = v3(c.x * strength, c.y * strength, 1.0f + (c.z - 1.0f) * clamp01(strength));
+        out = safe_normalize(vadd(vadd(vscale(t, c.x), vscale(b, c.y)), vscale(nu, c.z)));
+        if (back) out = vneg(out);
+    } else {
+        if (space == SVM_NORMAL_MAP_BLENDER_OBJECT || space == SVM_NORMAL_MAP_BLENDER_WORLD) c = v3(c.x, -c.y, -c.z);
+        out = safe_normalize(c);
+        if (back) out = vneg(out);
+        if (strength != 1.0f) out = safe_normalize(vadd(n, vscale(vsub(out, n), fmaxf(strength, 0.0f))));
+    }
+    if (!(vdot(out, out) > 0.0f) || !isfinite(out.x + out.y + out.z)) return n;
+    return out;
+}
+
+/* The Bump node: Mikkelsen's surface gradient from the heights at the
+ * point and at its two offsets (SVM_IN_DPDX/DPDY), as svm_node_set_bump
+ * forms it; the result does not depend on the offsets' length, only the
+ * difference's accuracy does. The normal is then kept a valid reflection
+ * normal for the incoming direction (Cycles' ensure_valid_reflection). */
+static vec3 bump(int invert, vec3 n, float hc, float hx, float hy, float strength, float distance,
+                 const svm_hit_t *hit) {
+    vec3 dx = hit->in[SVM_IN_DPDX], dy = hit->in[SVM_IN_DPDY];
+    vec3 rx = vcross(dy, n), ry = vcross(n, dx);
+    float det = vdot(dx, rx);
+    vec3 surfgrad = vadd(vscale(rx, hx - hc), vscale(ry, hy - hc));
+    if (invert) distance = -distance;
+    float sgn = det > 0.0f ? 1.0f : (det < 0.0f ? -1.0f : 0.0f);
+    vec3 out = safe_normalize(vsub(vscale(n, fabsf(det)), vscale(surfgrad, distance * sgn)));
+    if (!(vdot(out, out) > 0.0f) || !isfinite(out.x + out.y + out.z)) return n;
+    strength = fmaxf(strength, 0.0f);
+    out = safe_normalize(vadd(vscale(out, strength), vscale(n, 1.0f - strength)));
+    if (!(vdot(out, out) > 0.0f)) return n;
+    return bsdf_valid_reflection_normal(hit->in[SVM_IN_TRUE_NORMAL], hit->in[SVM_IN_INCOMING], out);
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -1410,6 +1465,14 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
                                           load3(r, c[7])));
             c += 8;
             break;
+        case SVM_NORMAL_MAP:
+            store3(r, c[1], normal_map(c[0], load3(r, c[2]), r[c[3]], hit));
+            c += 4;
+            break;
+        case SVM_BUMP:
+            store3(r, c[1], bump(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]], r[c[7]], hit));
+            c += 8;
+            break;
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }
@@ -1426,6 +1489,20 @@ done:
                                isfinite(col.z) ? fmaxf(col.z, 0.0f) : 0.0f);
         }
         if (rr >= 0) out->roughness[i] = r[rr] == r[rr] ? clamp01(r[rr]) : 0.5f;
+    }
+    /* The normal: unit and finite, on the incoming side as a valid
+     * reflection normal (Cycles' normal nodes end with the same safeguard),
+     * else none. */
+    int32_t nr = p[SVM_HEADER_NORMAL];
+    out->has_normal = 0;
+    if (nr >= 0) {
+        vec3 n = load3(r, nr);
+        float len = vlen(n);
+        if (len > 0.0f && isfinite(len)) {
+            out->normal = bsdf_valid_reflection_normal(hit->in[SVM_IN_TRUE_NORMAL], hit->in[SVM_IN_INCOMING],
+                                                       vscale(n, 1.0f / len));
+            out->has_normal = isfinite(out->normal.x + out->normal.y + out->normal.z);
+        }
     }
 }
 
@@ -1455,7 +1532,7 @@ static void svm_lobe_roughness(lobe_t *l, float roughness) {
 }
 
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
-              int32_t texture_count, material_t *m, vec3 *colors) {
+              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal) {
     int32_t at = svm_program_of(s, material);
     if (at < 0) return 0;
     svm_result_t res;
@@ -1464,5 +1541,6 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
         if (res.has_color[i]) colors[i] = vmul(colors[i], res.color[i]);
         if (res.has_roughness[i]) svm_lobe_roughness(&m->lobes[i], res.roughness[i]);
     }
+    if (res.has_normal) *normal = res.normal;
     return 1;
 }

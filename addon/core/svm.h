@@ -10,6 +10,8 @@
  *   [0] register count   [1] constant count   [2] code length (words)
  *   [3 .. 3 + 2 MAX_LOBES) per lobe of the material row: colour register
  *       (a vec3 multiplying the row's colour) and roughness register, -1 each if none
+ *   [SVM_HEADER_NORMAL] the shading normal's register (a world-space vec3 that
+ *       replaces the interpolated normal for every lobe), -1 if none
  *   then the constants (copied into registers 0 ..), then the code. */
 #ifndef KAJIYA_SVM_H
 #define KAJIYA_SVM_H
@@ -20,7 +22,8 @@
 #include "texture.h"
 
 #define SVM_MAX_REGS 1024
-#define SVM_HEADER (3 + 2 * MAX_LOBES)
+#define SVM_HEADER_NORMAL (3 + 2 * MAX_LOBES)
+#define SVM_HEADER (SVM_HEADER_NORMAL + 1)
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */
@@ -66,6 +69,8 @@ enum {
     SVM_FLOAT_CURVE,    /* extrapolate, dst, fac, value, min_x, range_x, table (first column) */
     SVM_VECTOR_ROTATE,  /* type (0 axis-angle, 1-3 X/Y/Z, 4 Euler), invert, dst3, vector3, center3,
                            axis3, angle, rotation3 */
+    SVM_NORMAL_MAP,     /* space (SVM_NORMAL_MAP_*), dst3, color3, strength */
+    SVM_BUMP,           /* invert, dst3, normal3, height_center, height_dx, height_dy, strength, distance */
     SVM_OP_COUNT
 };
 
@@ -91,8 +96,20 @@ enum {
     SVM_IN_TRUE_NORMAL,    /* geometric normal, likewise */
     SVM_IN_INCOMING,       /* unit vector toward where the ray came from (Cycles' sd->wi) */
     SVM_IN_BACKFACING,     /* (1, 0, 0) on a back face */
+    SVM_IN_TANGENT,        /* the UV map's interpolated tangent, world space, not normalised;
+                              0 where the mesh has none (tangent-space normal maps read it) */
+    SVM_IN_TANGENT_SIGN,   /* (bitangent sign, 0, 0), interpolated as Cycles does */
+    SVM_IN_DPDX,           /* the bump offsets: two world vectors in the triangle's plane */
+    SVM_IN_DPDY,
+    SVM_IN_DUVDX,          /* the UV change along each, (du, dv, 0) */
+    SVM_IN_DUVDY,
     SVM_IN_COUNT
 };
+
+/* The Normal Map node's spaces (Blender's order). Object space is read as
+ * world space: the core keeps no object transform of a flattened mesh. */
+enum { SVM_NORMAL_MAP_TANGENT = 0, SVM_NORMAL_MAP_OBJECT, SVM_NORMAL_MAP_WORLD, SVM_NORMAL_MAP_BLENDER_OBJECT,
+       SVM_NORMAL_MAP_BLENDER_WORLD };
 
 /* Blender's enums, in the order the compiler numbers them (shader_graph.py). */
 enum { MIX_BLEND = 0, MIX_ADD, MIX_MULTIPLY, MIX_SUBTRACT, MIX_SCREEN, MIX_OVERLAY, MIX_DIFFERENCE,
@@ -110,11 +127,12 @@ typedef struct {
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a
- * roughness (has_* say which). */
+ * roughness, and a shading normal (has_* say which). */
 typedef struct {
     vec3 color[MAX_LOBES];
     float roughness[MAX_LOBES];
-    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES];
+    vec3 normal;           /* unit, world space, facing as the hit's normal */
+    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal;
 } svm_result_t;
 
 static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
@@ -128,8 +146,10 @@ void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textur
              svm_result_t *out);
 
 /* Runs the material's program, if it has one, into its lobes' colours and
- * parameters (m is the shading point's copy). Returns 0 if it has none. */
+ * parameters (m is the shading point's copy) and, if the program gives
+ * one, the shading normal *normal (else left as it is). Returns 0 if it
+ * has none. */
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
-              int32_t texture_count, material_t *m, vec3 *colors);
+              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal);
 
 #endif

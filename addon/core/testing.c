@@ -190,8 +190,8 @@ static PyObject *py_svm_run(PyObject *mod, PyObject *args) {
     if (get_buffers(spec, 3, v, n)) return NULL;
     const char *why = NULL;
     int32_t zero = 0;
-    Py_ssize_t hits = n[1] / (3 * SVM_IN_COUNT);
-    if (n[1] % (3 * SVM_IN_COUNT) || n[2] != hits * MAX_LOBES * 4) {
+    Py_ssize_t hits = n[1] / 18;  /* the first six inputs; the tangent and bump offsets are 0 */
+    if (n[1] % 18 || n[2] != hits * MAX_LOBES * 4) {
         PyErr_SetString(PyExc_ValueError, "hits: 18 floats each; out: 16 floats a hit");
     } else if (svm_validate(v[0].buf, n[0], &zero, 1, &why)) {
         PyErr_Format(PyExc_ValueError, "program: %s", why);
@@ -199,8 +199,8 @@ static PyObject *py_svm_run(PyObject *mod, PyObject *args) {
         const float *h = v[1].buf;
         float *out = v[2].buf;
         for (Py_ssize_t i = 0; i < hits; i++) {
-            svm_hit_t hit;
-            for (int k = 0; k < SVM_IN_COUNT; k++)
+            svm_hit_t hit = {{{0}}};
+            for (int k = 0; k <= SVM_IN_BACKFACING; k++)
                 hit.in[k] = v3(h[18 * i + 3 * k], h[18 * i + 3 * k + 1], h[18 * i + 3 * k + 2]);
             svm_result_t r;
             svm_run(v[0].buf, &hit, NULL, 0, &r);

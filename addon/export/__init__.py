@@ -49,6 +49,7 @@ class ExportedScene:
     instance_transforms: "np.ndarray | None" = None
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # float64 world position of the arrays' 0
     programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
+    tangents: "np.ndarray | None" = None  # (T, 12), mesh.Geometry.tangents
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -58,7 +59,7 @@ class ExportedScene:
                       "environment": self.environment, "caustic_targets": self.caustic_targets,
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
-                      "programs": self.programs,
+                      "programs": self.programs, "tangents": self.tangents,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -306,7 +307,7 @@ class ExportCache:
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
             origin=origin,
-            programs=registry.programs_arg(),
+            programs=registry.programs_arg(), tangents=geo.tangents,
         )
 
 

@@ -84,6 +84,9 @@ def image_problems(node):
 
 
 class _Reader:
+    # Normal inputs not read: the shading normal stays the mesh's.
+    unread_normals = ("Normal", "Coat Normal")
+
     def __init__(self, glossy_lobe, textures):
         self.glossy_lobe = glossy_lobe
         self.textures = textures
@@ -169,12 +172,16 @@ class _Reader:
         self.add(K.LOBE_MICROFACET_REFRACTION if refraction else K.LOBE_MICROFACET_GLASS, color, weight,
                  alpha, ior, flags)
 
+    def displacement(self, out, material):
+        if "Displacement" in out.inputs and out.inputs["Displacement"].is_linked:
+            self.problems.append("the Displacement output (not rendered)")
+
     def shader(self, node, weight):
         if node is None or weight <= 0.0:
             return
         kind = node.bl_idname
         # A bump or normal map: the shading normal stays the mesh's.
-        for name in ("Normal", "Coat Normal"):
+        for name in self.unread_normals:
             if name in node.inputs and node.inputs[name].is_linked:
                 self.problems.append(f"a {name} input of {node.bl_label} (the mesh's normal is used)")
         if kind == "ShaderNodeMixShader":
@@ -303,10 +310,10 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     surface = _upstream(out.inputs["Surface"])
     if surface is not None and surface.bl_idname == "ShaderNodeHoldout":
         return row_from([], np.zeros(3)), []  # black; the film's alpha is cut by the triangle flag
+    reader.displacement(out, material)
     reader.shader(surface, 1.0)
-    for name in ("Volume", "Displacement"):
-        if name in out.inputs and out.inputs[name].is_linked:
-            reader.problems.append(f"the {name} output (not rendered)")
+    if "Volume" in out.inputs and out.inputs["Volume"].is_linked:
+        reader.problems.append("the Volume output (not rendered)")
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")

@@ -62,12 +62,14 @@ class Geometry:
     caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects (centre relative)
     tri_flags: "np.ndarray | None" = None  # (T,) uint8 ray visibility and holdout, only if any object
     #                                        hides from some rays or holds out
-    # Shared meshes: (vertices, triangles, tri_material, normals | None, uvs | None),
-    # object space, and their instances: mesh index (I,) and object-to-world 3x4 (I, 12), the
-    # translation relative to the origin.
+    # Shared meshes: (vertices, triangles, tri_material, normals | None, uvs | None,
+    # tangents | None), object space, and their instances: mesh index (I,) and object-to-world
+    # 3x4 (I, 12), the translation relative to the origin.
     meshes: list = field(default_factory=list)
     instance_mesh: "np.ndarray | None" = None
     instance_transforms: "np.ndarray | None" = None
+    tangents: "np.ndarray | None" = None  # (T, 12) per corner tangent and bitangent sign, only if a
+    #                                       material's program reads them (a tangent-space Normal Map)
 
 
 @dataclass
@@ -78,6 +80,65 @@ class _LocalMesh:
     corner_normals: "np.ndarray | None"  # (T, 9) or None if every face is flat
     uvs: "np.ndarray | None"  # (T, 6) from the active UV map, if asked for
     has_uv_map: bool
+    tangents: "np.ndarray | None" = None  # (T, 12) of MeshWants.tangent_map, if asked for and found
+    tangent_problem: "str | None" = None  # why the asked-for tangents are missing
+
+
+@dataclass(frozen=True)
+class MeshWants:
+    """What of a mesh its materials read besides its geometry: UVs (its
+    truth value, as the flag it replaces) and the tangents of one UV map
+    ('' the render-active one, None none)."""
+    uvs: bool
+    tangent_map: "str | None" = None
+
+    def __bool__(self):
+        return self.uvs
+
+
+def _tangents(me, loops, layer, name, normals):
+    """(T, 12) per triangle corner (tangent, bitangent sign) of UV map
+    `name` ('' the render-active `layer`): Blender's MikkTSpace tangents, as
+    Cycles reads them (Mesh.calc_tangents), or (None, why)."""
+    uv_name = name or (layer.name if layer is not None else None)
+    if uv_name is None or uv_name not in me.uv_layers:
+        return None, f"no UV map '{name}'" if name else "no UV map"
+    n = len(me.loops)
+    try:
+        me.calc_tangents(uvmap=uv_name)
+    except RuntimeError:
+        return _face_tangents(me, loops, uv_name, normals), None
+    t = np.empty(n * 3, np.float32)
+    sign = np.empty(n, np.float32)
+    me.loops.foreach_get("tangent", t)
+    me.loops.foreach_get("bitangent_sign", sign)
+    out = np.concatenate([t.reshape(-1, 3)[loops], sign[loops, None]], axis=1)
+    return np.ascontiguousarray(out.reshape(-1, 12), np.float32), None
+
+
+def _face_tangents(me, loops, uv_name, normals):
+    """Per-triangle tangents where calc_tangents refuses (a mesh with
+    n-gons): each triangle's dP/du made orthogonal to the corner's normal,
+    the sign that of dP/dv against cross(N, T), as MikkTSpace gives them on
+    a flat, linearly mapped face (it would also average them over faces)."""
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    uv = np.empty(len(me.loops) * 2, np.float32)
+    me.uv_layers[uv_name].uv.foreach_get("vector", uv)
+    p = co.reshape(-1, 3)[_corner_verts(me)[loops]].reshape(-1, 3, 3).astype(np.float64)
+    w = uv.reshape(-1, 2)[loops].reshape(-1, 3, 2).astype(np.float64)
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    d1, d2 = w[:, 1] - w[:, 0], w[:, 2] - w[:, 0]
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    inv = np.divide(1.0, det, out=np.zeros_like(det), where=det != 0)[:, None]
+    dpdu = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * inv
+    dpdv = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * inv
+    nrm = normals.reshape(-1, 3, 3) if normals is not None else np.repeat(np.cross(e1, e2)[:, None], 3, axis=1)
+    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=2, keepdims=True), 1e-30)
+    t = dpdu[:, None] - nrm * np.sum(nrm * dpdu[:, None], axis=2, keepdims=True)
+    t /= np.maximum(np.linalg.norm(t, axis=2, keepdims=True), 1e-30)
+    sign = np.where(np.sum(np.cross(nrm, t) * dpdv[:, None], axis=2) < 0, -1.0, 1.0)
+    return np.ascontiguousarray(np.concatenate([t, sign[..., None]], axis=2).reshape(-1, 12), np.float32)
 
 
 def _face_values(me, name, data_type, dtype, default):
@@ -146,7 +207,16 @@ def _read_mesh(obj, want_uvs):
             loop_uv = np.empty(len(me.loops) * 2, np.float32)
             layer.uv.foreach_get("vector", loop_uv)
             uvs = loop_uv.reshape(-1, 2)[loops].reshape(nt, 6)
-        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None)
+        tangents, why = None, None
+        tangent_map = getattr(want_uvs, "tangent_map", None)
+        if tangent_map is not None:
+            tangents, why = _tangents(me, loops, layer, tangent_map, normals)
+            if tangents is not None and not np.all(np.isfinite(tangents)):
+                bad = ~np.all(np.isfinite(tangents), axis=1)
+                tangents[bad] = 0.0  # no tangent: the core leaves the normal unmapped there
+                why = f"non-finite tangents on {int(bad.sum())} triangles (not normal-mapped there)"
+        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None,
+                          tangents, why)
     finally:
         obj.to_mesh_clear()
 
@@ -199,12 +269,25 @@ def slot_materials(obj, override=None):
     return slots + [None]
 
 
+def tangent_maps(registry, slot_map):
+    """The UV maps whose tangents the programs of these materials read."""
+    out = set()
+    for i in slot_map:
+        p = registry.programs[int(i)] if int(i) < len(registry.programs) else None
+        if p is not None:
+            out |= p.tangent_maps
+    return out
+
+
 def mesh_key(obj, registry, override=None):
-    """(key of the object's local mesh: its geometry and whether UVs are
-    read, slot -> material index map, want_uvs)."""
+    """(key of the object's local mesh: its geometry and what its materials
+    read, slot -> material index map, MeshWants). Tangents are read only
+    for a material whose program reads them, of one UV map an object (the
+    first by name where its materials name several)."""
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
-    want_uvs = any(registry.is_textured(int(i)) for i in slot_map)
-    return (_geometry_key(obj), want_uvs), slot_map, want_uvs
+    maps = tangent_maps(registry, slot_map)
+    want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), min(maps) if maps else None)
+    return (_geometry_key(obj), want), slot_map, want
 
 
 def mesh_names(obj):
@@ -222,6 +305,7 @@ class Problems:
     empty_objects: list = field(default_factory=list)
     no_material: list = field(default_factory=list)
     no_uv_map: list = field(default_factory=list)
+    tangents: list = field(default_factory=list)  # (object, what of its tangents is missing)
 
     def note(self, obj, slot_map, want_uvs, local, override=None):
         """Notes what is wrong with one instance; False if it has no faces."""
@@ -232,6 +316,8 @@ class Problems:
             return False
         if want_uvs and not local.has_uv_map:
             _note(self.no_uv_map, obj.name)
+        if local.tangent_problem is not None:
+            _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
         return True
 
     def warn(self, warnings):
@@ -243,6 +329,9 @@ class Problems:
         if self.no_uv_map:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                             + ", ".join(sorted(self.no_uv_map)))
+        if self.tangents:
+            warnings.append("Objects with a tangent-space Normal Map but no tangents, their normal unmapped: "
+                            + ", ".join(sorted(self.tangents)))
 
 
 def _note(names, name):
@@ -270,8 +359,8 @@ class Piece:
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
     def flat(self, origin=(0.0, 0.0, 0.0)):
-        """(vertices, triangles, normals | None, uvs | None) in world space
-        relative to origin (float64 (3,))."""
+        """(vertices, triangles, normals | None, uvs | None, tangents | None)
+        in world space relative to origin (float64 (3,))."""
         origin = tuple(float(x) for x in origin)
         if self._flat is None or self._flat_origin != origin:
             local, m = self.local, self.matrix
@@ -284,16 +373,26 @@ class Piece:
             corners = [0, 2, 1] if mirrored else [0, 1, 2]
             uvs = local.uvs if local.uvs is None or not mirrored \
                 else np.ascontiguousarray(local.uvs.reshape(-1, 3, 2)[:, corners].reshape(-1, 6))
-            normals = None
+            normals = tangents = None
+            # Normals transform by the inverse transpose of the linear part.
+            try:
+                nm = np.linalg.inv(m[:3, :3]).T
+            except np.linalg.LinAlgError:
+                nm = np.eye(3)
             if local.corner_normals is not None:
-                # Normals transform by the inverse transpose of the linear part.
-                try:
-                    nm = np.linalg.inv(m[:3, :3]).T
-                except np.linalg.LinAlgError:
-                    nm = np.eye(3)
                 n = local.corner_normals.reshape(-1, 3, 3)[:, corners].reshape(-1, 3).astype(np.float64) @ nm.T
                 normals = n.astype(np.float32).reshape(-1, 9)
-            self._flat = (co, np.ascontiguousarray(local.tris[:, corners]), normals, uvs)
+            if local.tangents is not None:
+                # Tangents as the normals (the inverse transpose), so that the
+                # tangent frame is the object-space one carried as Cycles carries
+                # the mapped normal; a mirror flips the bitangent's sign, which
+                # cross(N, T) of the carried vectors would not.
+                t = local.tangents.reshape(-1, 3, 4)[:, corners].reshape(-1, 4).astype(np.float64)
+                t[:, :3] = t[:, :3] @ nm.T
+                if mirrored:
+                    t[:, 3] = -t[:, 3]
+                tangents = t.astype(np.float32).reshape(-1, 12)
+            self._flat = (co, np.ascontiguousarray(local.tris[:, corners]), normals, uvs, tangents)
             self._flat_origin = origin
         return self._flat
 
@@ -356,7 +455,8 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         if shared(p):
             if p.group not in mesh_index:
                 mesh_index[p.group] = len(meshes)
-                meshes.append((p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs))
+                meshes.append((p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs,
+                               p.local.tangents))
             inst_mesh.append(mesh_index[p.group])
             xfm = p.matrix[:3, :4].copy()
             xfm[:, 3] -= origin
@@ -374,25 +474,31 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                         np.zeros(0, np.int32), None, None, caustic_targets, None, **instances)
     arrays = [p.flat(origin) for p in flat]
     verts, tris, offset = [], [], 0
-    for v, t, _, _ in arrays:
+    for v, t, *_ in arrays:
         verts.append(v)
         tris.append(t + offset)
         offset += len(v)
     normals = None
-    if any(n is not None for _, _, n, _ in arrays):
+    if any(a[2] is not None for a in arrays):
         # Flat triangles in a scene with smooth ones carry their face normal.
         filled = []
-        for v, t, n, _ in arrays:
+        for v, t, n, *_ in arrays:
             if n is None:
                 fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
                 n = np.tile(fn, (1, 3)).astype(np.float32)
             filled.append(n)
         normals = np.ascontiguousarray(np.concatenate(filled), np.float32)
     uv = None
-    if any(u is not None for _, _, _, u in arrays):
+    if any(a[3] is not None for a in arrays):
         uv = np.ascontiguousarray(np.concatenate(
-            [u if u is not None else np.zeros((len(t), 6), np.float32) for _, t, _, u in arrays]), np.float32)
+            [u if u is not None else np.zeros((len(t), 6), np.float32) for _, t, _, u, _ in arrays]), np.float32)
+    tangents = None
+    if any(a[4] is not None for a in arrays):
+        # Triangles without: zero, no tangent (their normal maps leave the normal as it is).
+        tangents = np.ascontiguousarray(np.concatenate(
+            [g if g is not None else np.zeros((len(t), 12), np.float32) for _, t, _, _, g in arrays]), np.float32)
     tri_flags = np.ascontiguousarray(np.concatenate(flags))
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
-                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances)
+                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
+                    tangents=tangents)

@@ -29,12 +29,14 @@ from .nodes import node_tree as _node_tree
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
  TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI, CURVES, FLOAT_CURVE,
- VECTOR_ROTATE) = range(32)
+ VECTOR_ROTATE, NORMAL_MAP, BUMP) = range(34)
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
 COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_RGB', 'RGB_TO_HSL', 'HSL_TO_RGB']
-IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
+(IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING, IN_TANGENT, IN_TANGENT_SIGN,
+ IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY) = range(12)
+NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
 RAMP_SIZE = 256
 MAX_LOBES = 4
@@ -479,6 +481,10 @@ class Program:
         self.nregs = 0
         self.inputs = {}       # IN_* -> its Value
         self.reads_uv = False
+        # IN_* -> a callable giving the Value that stands for it: a Bump's
+        # height at an offset point, the surface under a displacement's normal.
+        self.overrides = {}
+        self.tangent_maps = set()  # the UV maps ('' the render-active one) whose tangents are read
 
     # Constants get registers before any temporary: they are laid out first.
     def reg(self, v):
@@ -503,6 +509,8 @@ class Program:
         self.code.extend(words)
 
     def input(self, which):
+        if which in self.overrides:
+            return self.overrides[which]()
         if which not in self.inputs:
             v = self.temp(3)
             self.emit(INPUT, which, v)
@@ -510,8 +518,9 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs):
-        """The program as int32 words (svm.h's layout)."""
+    def words(self, lobe_regs, normal=None):
+        """The program as int32 words (svm.h's layout); normal: the shading
+        normal's Value (a vec3), or None."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -526,6 +535,7 @@ class Program:
         header = [self._base + self.nregs, nconst, len(out)]
         for c, r in lobe_regs + [(None, None)] * (MAX_LOBES - len(lobe_regs)):
             header += [-1 if c is None else c.reg + self._base, -1 if r is None else r.reg + self._base]
+        header.append(-1 if normal is None else self.reg(normal) if normal.is_const else normal.reg + self._base)
         assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
         consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
         return np.asarray(header + consts + out, np.int32)
@@ -570,6 +580,10 @@ class Compiler:
         self.p = Program()
         self.problems = []
         self.memo = {}
+        # Which evaluation the nodes compile for: () the point itself, then a
+        # path of bump offsets (1 along dPdx, 2 along dPdy) and 'N' for the
+        # surface under a displacement's normal; part of the memo's key.
+        self.variant = ()
 
     # -- links -------------------------------------------------------------
     def _resolve(self, socket, ctx):
@@ -655,7 +669,7 @@ class Compiler:
         return Value(1, reg=v.reg + i)
 
     def output(self, node, out, ctx):
-        key = (node.as_pointer(), tuple(n.as_pointer() for n in ctx))
+        key = (node.as_pointer(), tuple(n.as_pointer() for n in ctx), self.variant)
         if key not in self.memo:
             self.memo[key] = self._node(node, ctx)
         outs = self.memo[key]
@@ -1068,6 +1082,83 @@ class Compiler:
         self.p.emit(LAYER_WEIGHT, rf, rg, inp("Blend"), self._normal(node, inp))
         return {"Fresnel": rf, "Facing": rg}
 
+    # -- shading normals: Normal Map, Bump, Displacement ---------------------
+    def vector_math(self, op, a, b):
+        """(vector, value) of Vector Math on two registers or constants."""
+        if a.is_const and b.is_const:
+            v, f = _vector_math(op, a.const, b.const, b.const, 0.0)
+            return const(v), const(f)
+        rv, rf = self.p.temp(3), self.p.temp(1)
+        self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index(op), rv, rf, a, b, b, const(0.0))
+        return rv, rf
+
+    def at_offset(self, k, compile_fn):
+        """compile_fn() compiled for the point moved along the bump offset k
+        (1: dPdx, 2: dPdy), as Cycles evaluates a Bump's height sub-graph at
+        the shifted positions: the position and UV inputs read as offset,
+        each made once, where first read; the rest of the hit as it is."""
+        p = self.p
+        outer = p.overrides
+
+        def shifted(which, delta):
+            made = []
+
+            def value():
+                if not made:
+                    inner, p.overrides = p.overrides, outer
+                    try:
+                        made.append(self.vector_math('ADD', p.input(which), p.input(delta))[0])
+                    finally:
+                        p.overrides = inner
+                return made[0]
+            return value
+
+        saved = (outer, self.variant)
+        p.overrides = {**outer, IN_POSITION: shifted(IN_POSITION, IN_DPDX if k == 1 else IN_DPDY),
+                       IN_UV: shifted(IN_UV, IN_DUVDX if k == 1 else IN_DUVDY)}
+        self.variant = self.variant + (k,)
+        try:
+            return compile_fn()
+        finally:
+            p.overrides, self.variant = saved
+
+    def bump(self, normal, height, strength, distance, invert=False):
+        """The bumped normal from height() (a float Value) compiled at the point
+        and at its two offsets (svm.c's bump); the normal itself where the
+        height is constant."""
+        hc = height()
+        hx = self.at_offset(1, height)
+        hy = self.at_offset(2, height)
+        if all(h.is_const for h in (hc, hx, hy)) and hc.const == hx.const == hy.const:
+            return normal
+        r = self.p.temp(3)
+        self.p.emit(BUMP, int(invert), r, normal, hc, hx, hy, strength, distance)
+        return r
+
+    def node_ShaderNodeBump(self, node, inp):
+        normal = inp("Normal") if node.inputs["Normal"].is_linked else self.p.input(IN_NORMAL)
+        # Cycles scales its offsets by Filter Width; Kajiya's are fixed (BUMP_OFFSET in integrator.c).
+        return {"Normal": self.bump(normal, lambda: inp("Height"), inp("Strength"), inp("Distance"), node.invert)}
+
+    def node_ShaderNodeNormalMap(self, node, inp):
+        space = node.space
+        if space in ('OBJECT', 'BLENDER_OBJECT'):
+            self.problems.append(f"Object space of {node.bl_label} (read as world space)")
+        if space == 'TANGENT':
+            self.p.tangent_maps.add(node.uv_map)
+            self.p.input(IN_TANGENT)
+        r = self.p.temp(3)
+        self.p.emit(NORMAL_MAP, NORMAL_MAP_SPACES.index(space), r, inp("Color"), inp("Strength"))
+        return {"Normal": r}
+
+    def node_ShaderNodeDisplacement(self, node, inp):
+        # World space: (height - midlevel) scale along the normal. Object space
+        # (the default) is the same for an object of scale 1; its scale is not
+        # applied (the core keeps no object transform of a flattened mesh).
+        normal = inp("Normal") if node.inputs["Normal"].is_linked else self.p.input(IN_NORMAL)
+        d = self.math('MULTIPLY', self.math('SUBTRACT', inp("Height"), inp("Midlevel")), inp("Scale"))
+        return {"Displacement": self.scale3(normal, d)}
+
 
 # ---- the reader: materials.py's walk, inputs through the compiler --------
 
@@ -1095,14 +1186,20 @@ def _plain_image(socket):
 
 class GraphReader(M._Reader):
     """materials._Reader whose inputs are compiled node graphs. Per lobe it
-    records what varies: the colour, the mix factors above it, the roughness."""
+    records what varies: the colour, the mix factors above it, the roughness,
+    the normal."""
+
+    unread_normals = ("Coat Normal",)  # a BSDF's Normal input is compiled (shader())
 
     def __init__(self, glossy_lobe, textures):
         super().__init__(glossy_lobe, textures)
         self.c = Compiler(textures)
         self.factors = []     # varying mix-weight factors above the shader being read
-        self.tags = []        # per lobe: (colour Value | None, factors, roughness Value | None)
+        # per lobe: (colour Value | None, factors, roughness Value | None, normal Value | None)
+        self.tags = []
         self._roughness = None
+        self.base_normal = None  # the Displacement's bumped normal, every BSDF's default
+        self._normal = None      # the Normal input of the BSDF being read
 
     def _value_of(self, node, name, size):
         sock = node.inputs[name]
@@ -1141,7 +1238,47 @@ class GraphReader(M._Reader):
         self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
         return float(sock.default_value)
 
+    def displacement(self, out, material):
+        """The Material Output's Displacement as bump (Cycles' "Bump Only"):
+        the height is the displacement along the normal, dot(D, N), at the
+        point and at its offsets (Cycles' ShaderGraph bump_from_displacement),
+        and the bumped normal becomes the normal every node of the surface
+        reads and every BSDF uses by default."""
+        sock = out.inputs.get("Displacement")
+        if sock is None or not sock.is_linked:
+            return
+        method = getattr(material, "displacement_method", 'BUMP')
+        if method != 'BUMP':
+            self.problems.append(f"true displacement (Displacement method {method.title()}: rendered as bump)")
+        c = self.c
+
+        def height():
+            d = c.input(sock, (), 3)
+            return c.vector_math('DOT_PRODUCT', d, c.p.input(IN_NORMAL))[1]
+        try:
+            n = c.bump(c.p.input(IN_NORMAL), height, const(1.0), const(1.0))
+        except RecursionError:
+            c.problems.append("a node graph too deep into the Displacement (not rendered)")
+            n = None
+        self.problems.extend(c.problems)
+        c.problems = []
+        if n is None or n is c.p.input(IN_NORMAL):
+            return
+        self.base_normal = n
+        c.p.overrides = {**c.p.overrides, IN_NORMAL: lambda: n}
+        c.variant = c.variant + ('N',)
+
     def shader(self, node, weight):
+        if (node is not None and weight > 0 and node.bl_idname not in ("ShaderNodeMixShader", "ShaderNodeAddShader")
+                and "Normal" in node.inputs and node.inputs["Normal"].is_linked):
+            # A BSDF's own normal (Cycles gives each closure its N).
+            saved = self._normal
+            self._normal = self._value_of(node, "Normal", 3)
+            try:
+                super().shader(node, weight)
+            finally:
+                self._normal = saved
+            return
         if node is not None and node.bl_idname == "ShaderNodeMixShader" and node.inputs["Fac"].is_linked and weight > 0:
             fac = self._value_of(node, "Fac", 1)
             if not fac.is_const:
@@ -1172,8 +1309,9 @@ class GraphReader(M._Reader):
     def add(self, kind, color, weight, exponent=0.0, ior=1.0, flags=0):
         before = len(self.lobes)
         super().add(kind, color, weight, exponent, ior, flags)
+        normal = self._normal if self._normal is not None else self.base_normal
         for _ in range(len(self.lobes) - before):
-            self.tags.append((getattr(color, "value", None), tuple(self.factors), self._roughness))
+            self.tags.append((getattr(color, "value", None), tuple(self.factors), self._roughness, normal))
 
 
 def _merge(reader):
@@ -1184,7 +1322,7 @@ def _merge(reader):
         # [kind, colour, then the lobe's parameters, however many materials._lobe gives].
         color = lobe[1]
         tkey = (id(tag[0]) if tag[0] is not None else None, tuple(id(f) for f in tag[1]),
-                id(tag[2]) if tag[2] is not None else None)
+                id(tag[2]) if tag[2] is not None else None, id(tag[3]) if tag[3] is not None else None)
         params = tuple(round(float(x), 6) if isinstance(x, float) else x for x in lobe[2:])
         key = (lobe[0], params, tkey)
         if key in merged:
@@ -1203,6 +1341,7 @@ class MaterialProgram:
     def __init__(self):
         self.words = None
         self.reads_uv = False
+        self.tangent_maps = frozenset()  # UV maps whose tangents the program reads
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
@@ -1212,20 +1351,39 @@ class MaterialProgram:
         lobes, tags, dropped = _merge(reader)
         c = reader.c
         outputs = []
-        for color, factors, rough in tags:
+        for color, factors, rough, _ in tags:
             v = color
             for f in factors:
                 v = self.scale(c, v, f)
             outputs.append((v, rough))
-        if any(v is not None or r is not None for v, r in outputs):
+        normal = self.normal(reader, tags)
+        if normal is not None and normal.is_const:
+            c.p.reg(normal)  # into the constant pool before it is fixed
+        if normal is not None or any(v is not None or r is not None for v, r in outputs):
             try:
                 c.p.finish()
-                self.words = c.p.words(outputs)
+                self.words = c.p.words(outputs, normal)
                 self.reads_uv = c.p.reads_uv
+                self.tangent_maps = frozenset(c.p.tangent_maps)
             except Unsupported as e:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None
         return lobes, dropped
+
+    @staticmethod
+    def normal(reader, tags):
+        """The material's one shading normal: its lobes' normal, or where
+        they differ the brightest lobe's (the core shades every lobe about one
+        normal), with a warning. None: the mesh's own."""
+        normals = [t[3] for t in tags]
+        if not normals:
+            return reader.base_normal
+        if len({id(n) for n in normals}) > 1:
+            reader.problems.append("lobes with different Normal inputs (the brightest lobe's normal used for all)")
+        n = normals[0]
+        if n is not None and not n.is_const and n is reader.c.p.inputs.get(IN_NORMAL):
+            return None  # the mesh's normal as it is
+        return n
 
     @staticmethod
     def scale(c, v, f):

@@ -1,7 +1,7 @@
 """What a material or world holds that Kajiya does not render yet is named
-in one warning, not dropped silently: a bump or normal map into a shader's
-Normal input, the Material Output's Volume and Displacement, the World
-Output's Volume."""
+in one warning, not dropped silently: a normal into a Principled's Coat
+Normal, the Material Output's Volume, a Vector Displacement or true
+displacement, the World Output's Volume."""
 
 import bscenes
 
@@ -25,38 +25,52 @@ def scene_with(bpy, link=None):
     return scene
 
 
-def test_a_normal_map_is_named(bpy_kajiya):
+def test_a_normal_map_and_a_bump_are_not_named(bpy_kajiya):
+    """Normal Map and Bump are modelled (tests/blender/test_normal_maps.py):
+    no material warning; the plane without a UV map is named for its
+    missing tangents."""
     bpy = bpy_kajiya
 
     def link(nt, bsdf, out):
         nm = nt.nodes.new("ShaderNodeNormalMap")
-        nt.links.new(nm.outputs["Normal"], bsdf.inputs["Normal"])
+        bump = nt.nodes.new("ShaderNodeBump")
+        nt.links.new(nm.outputs["Normal"], bump.inputs["Normal"])
+        nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     scene_with(bpy, link)
-    w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "Normal input of Principled BSDF" in w[0], w
+    w = export_warnings(bpy)
+    assert not [m for m in w if "Asset" in m], w
+    assert any("tangent-space Normal Map but no tangents" in m and "Plane" in m for m in w), w
 
 
-def test_a_bump_is_named(bpy_kajiya):
+def test_a_coat_normal_is_named(bpy_kajiya):
     bpy = bpy_kajiya
 
     def link(nt, bsdf, out):
-        bump = nt.nodes.new("ShaderNodeBump")
-        nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+        nm = nt.nodes.new("ShaderNodeNormalMap")
+        nt.links.new(nm.outputs["Normal"], bsdf.inputs["Coat Normal"])
     scene_with(bpy, link)
-    assert any("Normal input" in m for m in export_warnings(bpy))
+    w = [m for m in export_warnings(bpy) if "Asset" in m]
+    assert len(w) == 1 and "Coat Normal input of Principled BSDF" in w[0], w
 
 
-def test_volume_and_displacement_outputs_are_named(bpy_kajiya):
+def test_volume_true_and_vector_displacement_are_named(bpy_kajiya):
+    """The Volume output, a Vector Displacement and a Displacement method
+    other than Bump Only (the Displacement itself is rendered as bump)."""
     bpy = bpy_kajiya
 
     def link(nt, bsdf, out):
         vol = nt.nodes.new("ShaderNodeVolumePrincipled")
         nt.links.new(vol.outputs[0], out.inputs["Volume"])
-        disp = nt.nodes.new("ShaderNodeDisplacement")
+        disp = nt.nodes.new("ShaderNodeVectorDisplacement")
         nt.links.new(disp.outputs[0], out.inputs["Displacement"])
-    scene_with(bpy, link)
+    scene = scene_with(bpy, link)
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "the Volume output" in w[0] and "the Displacement output" in w[0], w
+    assert len(w) == 1 and "the Volume output" in w[0] and "Vector Displacement" in w[0], w
+    assert "true displacement" not in w[0]
+    bpy.data.materials["Asset"].displacement_method = 'DISPLACEMENT'
+    w = [m for m in export_warnings(bpy) if "Asset" in m]
+    assert len(w) == 1 and "true displacement" in w[0], w
+    del scene
 
 
 def test_world_fog_is_named(bpy_kajiya):

@@ -1,0 +1,263 @@
+"""Shading normals from the node graph: a tangent-space Normal Map, a Bump
+and the Material Output's Displacement (as bump) on a Lambert plane under
+a sun, against their closed forms and against Cycles; tangents exported
+only where a program reads them."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from kajiya_test_util import assert_agree, converge, render_to_array
+
+ALBEDO = 0.8
+SUN = 3.0
+# The sun's direction toward it: tilted toward +x and -y, so that a normal
+# tilted along x (or y) changes the cosine.
+SUN_DIR = np.array([0.45, -0.3, 1.0]) / np.linalg.norm([0.45, -0.3, 1.0])
+
+
+def sun_plane_scene(bpy, surface, res=16, samples=4, displacement=None):
+    """A 4 m plane at z = 0 whose material is surface(nt) (a BSDF node),
+    seen straight down by an orthographic camera, lit by a sun, in a black
+    world; displacement(nt), if given, feeds the Material Output's
+    Displacement."""
+    scene = bscenes.empty(bpy, res=res, samples=samples)
+    cam = bscenes.camera(bpy, scene, location=(0, 0, 5), rotation=(0, 0, 0))
+    cam.data.type = 'ORTHO'
+    cam.data.ortho_scale = 3.0
+    bscenes.world(bpy, scene, color=(0, 0, 0), strength=0.0)
+    light = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", 'SUN'))
+    light.data.energy = SUN
+    light.data.angle = 0.0
+    # A sun shines along its -Z: rotate +Z onto SUN_DIR.
+    light.rotation_euler = (-math.asin(SUN_DIR[1]), math.atan2(SUN_DIR[0], SUN_DIR[2]), 0.0)
+    light.rotation_mode = 'XYZ'
+    scene.collection.objects.link(light)
+    mat = bpy.data.materials.new("Bumped")
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    nt.links.new(surface(nt).outputs[0], out.inputs["Surface"])
+    if displacement is not None:
+        nt.links.new(displacement(nt).outputs[0], out.inputs["Displacement"])
+    plane = bscenes.plane(bpy, scene, "Plane", 4.0, 0.0, mat)
+    uv = plane.data.uv_layers.new(name="UVMap")
+    uv.uv.foreach_set("vector", np.array([(0, 0), (1, 0), (1, 1), (0, 1)], np.float32).ravel())
+    bpy.context.view_layer.update()
+    # The sun's actual direction, as Blender placed it.
+    d = np.array(light.matrix_world.to_3x3() @ __import__("mathutils").Vector((0, 0, 1)))
+    assert np.allclose(d, SUN_DIR, atol=1e-5), d
+    return scene
+
+
+def normal_image(bpy, normals, name="NormalMap"):
+    """A float, Non-Color image of tangent-space normals (H, W, 3) as a
+    normal map stores them, (n + 1) / 2."""
+    h, w = normals.shape[:2]
+    img = bpy.data.images.new(name, w, h, alpha=False, float_buffer=True)
+    img.colorspace_settings.name = 'Non-Color'
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = (normals + 1.0) / 2.0
+    img.pixels.foreach_set(rgba.ravel())
+    img.update()
+    return img
+
+
+def normal_mapped(bpy, normals, strength=1.0):
+    """A Lambert BSDF whose Normal is a tangent-space Normal Map of an image
+    of these normals (made when the scene is, after it is emptied)."""
+    def build(nt):
+        image = normal_image(bpy, normals)
+        diffuse = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        diffuse.inputs["Color"].default_value = (ALBEDO, ALBEDO, ALBEDO, 1.0)
+        tex = nt.nodes.new("ShaderNodeTexImage")
+        tex.image = image
+        nm = nt.nodes.new("ShaderNodeNormalMap")
+        nm.inputs["Strength"].default_value = strength
+        nt.links.new(tex.outputs["Color"], nm.inputs["Color"])
+        nt.links.new(nm.outputs["Normal"], diffuse.inputs["Normal"])
+        return diffuse
+    return build
+
+
+def lambert(n):
+    """Radiance of the Lambert plane of normal n under the sun."""
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    return ALBEDO / math.pi * SUN * max(float(n @ SUN_DIR), 0.0)
+
+
+def x_slope(slope):
+    """A height node graph slope * x (world position)."""
+    def build(nt):
+        geo = nt.nodes.new("ShaderNodeNewGeometry")
+        sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+        mul = nt.nodes.new("ShaderNodeMath")
+        mul.operation = 'MULTIPLY'
+        mul.inputs[1].default_value = slope
+        nt.links.new(geo.outputs["Position"], sep.inputs["Vector"])
+        nt.links.new(sep.outputs["X"], mul.inputs[0])
+        return mul
+    return build
+
+
+def bumped(height, distance=1.0, strength=1.0, invert=False, filter_width=None):
+    def build(nt):
+        diffuse = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        diffuse.inputs["Color"].default_value = (ALBEDO, ALBEDO, ALBEDO, 1.0)
+        bump = nt.nodes.new("ShaderNodeBump")
+        bump.invert = invert
+        bump.inputs["Distance"].default_value = distance
+        bump.inputs["Strength"].default_value = strength
+        if filter_width is not None:
+            bump.inputs["Filter Width"].default_value = filter_width
+        nt.links.new(height(nt).outputs[0], bump.inputs["Height"])
+        nt.links.new(bump.outputs["Normal"], diffuse.inputs["Normal"])
+        return diffuse
+    return build
+
+
+def plain_diffuse(nt):
+    diffuse = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (ALBEDO, ALBEDO, ALBEDO, 1.0)
+    return diffuse
+
+
+def kajiya(bpy, tmp_path, tag):
+    return render_to_array(bpy, str(tmp_path / f"{tag}.exr"), "KAJIYA")[..., :3]
+
+
+@pytest.mark.parametrize("tilt", [0.35, -0.6])
+def test_constant_tangent_space_normal_map_is_lambert_about_the_tilted_normal(bpy_kajiya, tmp_path, tilt):
+    """A normal map of one tilted normal (sin t, 0, cos t) in tangent space:
+    the plane's tangent is +x, its bitangent +y, so the shading normal is
+    that vector in world space and the image is 0.8/pi E cos(n, l)
+    everywhere (a sun, a black world: no noise). Before, the normal map was
+    dropped (the cosine of the untilted plane: 8% and 23% off)."""
+    bpy = bpy_kajiya
+    n = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
+    sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (4, 4, 1))))
+    img = kajiya(bpy, tmp_path, "const")
+    expected = lambert(n)
+    assert abs(lambert((0, 0, 1)) - expected) > 0.05 * expected  # the test can tell
+    assert np.allclose(img, expected, rtol=2e-4), (img.min(), img.max(), expected)
+
+
+def test_normal_map_strength_blends_in_tangent_space(bpy_kajiya, tmp_path):
+    """Strength s scales the map's x and y and moves z toward 1 (Cycles'
+    svm_node_normal_map): (s x, s y, 1 + s (z - 1)), normalised."""
+    bpy = bpy_kajiya
+    t, s = 0.5, 0.4
+    n = np.array([0.0, math.sin(t), math.cos(t)])
+    sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (4, 4, 1)), strength=s))
+    img = kajiya(bpy, tmp_path, "strength")
+    expected = lambert((0.0, s * n[1], 1 + s * (n[2] - 1)))
+    assert np.allclose(img, expected, rtol=2e-4), (img.min(), img.max(), expected)
+
+
+def test_sinusoidal_normal_map_matches_cycles(bpy_kajiya, tmp_path):
+    """A normal map whose tilt varies along u and v (a sinusoidal bump's
+    normals, both signs of tilt): Kajiya and Cycles agree in 4x4 block
+    means within the measured noise."""
+    bpy = bpy_kajiya
+    h = w = 64
+    u = (np.arange(w) + 0.5) / w
+    v = (np.arange(h) + 0.5) / h
+    gx = 0.8 * np.cos(2 * math.pi * 3 * u)[None, :].repeat(h, 0)
+    gy = 0.5 * np.sin(2 * math.pi * 2 * v)[:, None].repeat(w, 1)
+    n = np.stack([-gx, -gy, np.ones_like(gx)], axis=2)
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
+    sun_plane_scene(bpy, normal_mapped(bpy, n), res=32)
+    assert_agree(converge(bpy, tmp_path, 32, 16, "sin"), 4, (32 // 4) ** 2)
+
+
+@pytest.mark.parametrize("invert", [False, True])
+def test_bump_of_a_linear_height_tilts_by_its_gradient(bpy_kajiya, tmp_path, invert):
+    """Height 0.5 x under a Bump of Distance 1: the normal is N - grad h =
+    (-0.5, 0, 1) normalised (Invert: +0.5), everywhere; the bump offsets'
+    length does not enter. Before, the bump was dropped (14% off)."""
+    bpy = bpy_kajiya
+    sun_plane_scene(bpy, bumped(x_slope(0.5), invert=invert))
+    img = kajiya(bpy, tmp_path, f"bump{invert}")
+    expected = lambert((0.5 if invert else -0.5, 0.0, 1.0))
+    assert abs(lambert((0, 0, 1)) - expected) > 0.05 * expected
+    assert np.allclose(img, expected, rtol=1e-3), (img.min(), img.max(), expected)
+
+
+def test_displacement_output_is_rendered_as_bump(bpy_kajiya, tmp_path):
+    """The Material Output's Displacement through a Displacement node
+    (Height 0.3 y, Midlevel 0.1, Scale 2, World space): Cycles' Bump Only
+    tilts the normal by the gradient of the displacement along it,
+    2 * 0.3 = 0.6 along y."""
+    bpy = bpy_kajiya
+
+    def displacement(nt):
+        geo = nt.nodes.new("ShaderNodeNewGeometry")
+        sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+        mul = nt.nodes.new("ShaderNodeMath")
+        mul.operation = 'MULTIPLY'
+        mul.inputs[1].default_value = 0.3
+        disp = nt.nodes.new("ShaderNodeDisplacement")
+        disp.space = 'WORLD'
+        disp.inputs["Midlevel"].default_value = 0.1
+        disp.inputs["Scale"].default_value = 2.0
+        nt.links.new(geo.outputs["Position"], sep.inputs["Vector"])
+        nt.links.new(sep.outputs["Y"], mul.inputs[0])
+        nt.links.new(mul.outputs[0], disp.inputs["Height"])
+        return disp
+    scene = sun_plane_scene(bpy, plain_diffuse, displacement=displacement)
+    from addon import export
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert not any("Displacement" in w for w in ex.warnings), ex.warnings
+    img = kajiya(bpy, tmp_path, "disp")
+    expected = lambert((0.0, -0.6, 1.0))
+    assert np.allclose(img, expected, rtol=1e-3), (img.min(), img.max(), expected)
+    bpy.data.materials["Bumped"].displacement_method = 'BOTH'
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert any("true displacement" in w for w in ex.warnings), ex.warnings
+    del scene
+
+
+def test_wave_bump_matches_cycles(bpy_kajiya, tmp_path):
+    """A Bump of a Wave texture (bands along x, UV coordinates): Kajiya's
+    offsets and Cycles' ray-differential ones give the same normals within
+    the measured noise of 4x4 block means. Cycles' Filter Width is made
+    0.01: its forward difference over a tenth of a pixel (the default)
+    shifts the bands by half of that, 0.2% here in a block, which the sun's
+    noiseless light resolves; Kajiya's offsets are far smaller."""
+    bpy = bpy_kajiya
+
+    def wave(nt):
+        w = nt.nodes.new("ShaderNodeTexWave")
+        w.inputs["Scale"].default_value = 2.0
+        w.inputs["Distortion"].default_value = 0.0
+        w.inputs["Detail"].default_value = 0.0
+        coords = nt.nodes.new("ShaderNodeTexCoord")
+        nt.links.new(coords.outputs["UV"], w.inputs["Vector"])
+        return w
+    sun_plane_scene(bpy, bumped(lambda nt: wave(nt), distance=0.05, filter_width=0.01), res=32)
+    assert_agree(converge(bpy, tmp_path, 32, 16, "wave"), 4, (32 // 4) ** 2)
+
+
+def test_tangents_exported_only_for_a_tangent_space_normal_map(bpy_kajiya):
+    """No tangents are stored for a scene without a tangent-space normal map
+    (a Bump reads none); with one, 12 floats a triangle, and the core
+    reports them."""
+    bpy = bpy_kajiya
+    from addon import export
+    from addon.native import _core
+    sun_plane_scene(bpy, bumped(x_slope(0.5)))
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert ex.tangents is None
+    args, kw = ex.core_args()
+    assert not _core.Scene(*args, **kw).stats()["tangents"]
+    n = np.array([0.3, 0.0, 1.0]) / np.linalg.norm([0.3, 0.0, 1.0])
+    sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (2, 2, 1))))
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert ex.tangents is not None and ex.tangents.shape == (len(ex.triangles), 12)
+    assert np.allclose(ex.tangents.reshape(-1, 4), [1, 0, 0, 1], atol=1e-6)
+    args, kw = ex.core_args()
+    stats = _core.Scene(*args, **kw).stats()
+    assert stats["tangents"] and stats["dropped_tangents"] == 0
+    assert not any("Normal" in w for w in ex.warnings), ex.warnings
