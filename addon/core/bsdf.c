@@ -46,6 +46,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->entering = entering;
     b->has_smooth = 0;
     b->has_specular = 0;
+    b->bump = BSDF_BUMP_NONE;
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
@@ -149,13 +150,34 @@ float fresnel_dielectric(float cos_i, float eta) {
     return 0.5f * (r_par * r_par + r_perp * r_perp);
 }
 
+/* Cycles' bump_shadowing_term (kernel/closure/bsdf.h) for a bumped normal
+ * (+z) over the mesh's normal ns: 0 where wi lies on one side of ns and on
+ * the other of the bumped normal (light leaking through opaque geometry);
+ * for a diffuse lobe with Bump Map Correction, Smith's GGX G1 at wi's angle
+ * to ns, of alpha^2 = tan^2(ns, n) / 8 (Conty Estevez et al. 2019, "A
+ * Microfacet-Based Shadowing Function to Solve the Bump Terminator
+ * Problem"), which softens the terminator. */
+static float bump_term(const bsdf_t *b, vec3 wi, int diffuse) {
+    float cos_ns_i = vdot(b->bump_ns, wi), cos_ns_n = b->bump_ns.z;
+    if (cos_ns_i * cos_ns_n * wi.z < 0.0f) return 0.0f;
+    if (!diffuse || b->bump != BSDF_BUMP_CORRECT) return 1.0f;
+    float ci = fabsf(cos_ns_i), cd = fabsf(cos_ns_n);
+    if (cd >= 1.0f || ci >= 1.0f) return 1.0f;
+    if (ci < 1e-6f) return 0.0f;
+    float alpha2 = fminf(fmaxf(0.125f * (1.0f / (cd * cd) - 1.0f), 0.0f), 1.0f);
+    float tan2 = (1.0f - ci * ci) / (ci * ci);
+    return 2.0f / (1.0f + sqrtf(1.0f + alpha2 * tan2));
+}
+
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
         int type = b->lobes[i].type;
         if (!(type == LOBE_LAMBERT ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
-        f = vadd(f, lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
-                                             : lobe_eval(&b->lobes[i], wo, wi));
+        vec3 fl = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
+                                           : lobe_eval(&b->lobes[i], wo, wi);
+        if (b->bump) fl = vscale(fl, bump_term(b, wi, type == LOBE_LAMBERT));
+        f = vadd(f, fl);
     }
     return f;
 }

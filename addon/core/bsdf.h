@@ -68,7 +68,14 @@ typedef struct {
     int32_t entering;      /* the ray arrives from outside (front face) */
     int32_t has_smooth;    /* any non-delta lobe: worth a shadow ray */
     int32_t has_specular;  /* any lobe but Lambert: shaded about the valid-reflection normal */
+    int32_t bump;          /* BSDF_BUMP_*: the shading normal is a normal map's or bump's */
+    vec3 bump_ns;          /* then the mesh's own interpolated normal, local frame */
 } bsdf_t;
+
+/* bsdf_t.bump: directions on opposite sides of the mesh's normal and the
+ * bumped one are rejected; with the material's Bump Map Correction the
+ * Lambert lobes are also smoothed near the terminator (bsdf_eval_kinds). */
+enum { BSDF_BUMP_NONE = 0, BSDF_BUMP_REJECT = 1, BSDF_BUMP_CORRECT = 2 };
 
 typedef struct {
     vec3 wi;               /* sampled direction, local frame */

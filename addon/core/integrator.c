@@ -46,6 +46,8 @@ typedef struct {
     const material_t *mat;
     int32_t prim, inst;    /* the hit triangle (leaf order) and instance, and where on it */
     float b[3];
+    int32_t bump;          /* BSDF_BUMP_*: ns is the program's, ns_mesh the mesh's own */
+    vec3 ns_mesh;
 } surface_t;
 
 /* A hit's world position, the bound on its rounding error (pbrt-v4, 6.8.5)
@@ -97,6 +99,8 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
     s->prim = hit->prim;
     s->inst = hit->inst;
     memcpy(s->b, hit->b, sizeof(s->b));
+    s->bump = BSDF_BUMP_NONE;
+    s->ns_mesh = s->ns;
     s->u = s->v = 0.0f;
     if (uvs) {
         const float *uv = uvs + 6 * (size_t)hit->prim;
@@ -205,8 +209,14 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
     surface_tangent(sc, s, &hit.in[SVM_IN_TANGENT], &sign);
     hit.in[SVM_IN_TANGENT_SIGN] = v3(sign, 0, 0);
     bump_offsets(sc, s, &hit.in[SVM_IN_DPDX], &hit.in[SVM_IN_DPDY], &hit.in[SVM_IN_DUVDX], &hit.in[SVM_IN_DUVDY]);
-    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &s->ns);
+    int32_t flags = 0;
+    vec3 ns = s->ns;
+    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns, &flags);
     bsdf_init(b, &m, colors, s->entering);
+    if (vdot(ns, s->ns) < 1.0f) {  /* as Cycles, isequal(sc->N, sd->N) */
+        s->ns = ns;
+        s->bump = (flags & SVM_NORMAL_BUMP_CORRECTION) ? BSDF_BUMP_CORRECT : BSDF_BUMP_REJECT;
+    }
 }
 
 /* ---- ray visibility: hidden triangles are passed through ---- */
@@ -718,6 +728,10 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * One frame serves all lobes, so a Lambert lobe mixed with a glossy
          * one uses the tilted normal, which differs only at grazing views. */
         frame f = frame_from_normal(b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns);
+        if (s.bump) {  /* a bumped normal: the BSDF's terminator term needs the mesh's (bsdf.h) */
+            b.bump = s.bump;
+            b.bump_ns = frame_to_local(&f, s.ns_mesh);
+        }
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
 

@@ -38,6 +38,7 @@ COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_R
  IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY) = range(12)
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
+NORMAL_BUMP_CORRECTION = 1  # svm.h's SVM_NORMAL_BUMP_CORRECTION
 RAMP_SIZE = 256
 MAX_LOBES = 4
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -518,9 +519,9 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs, normal=None):
+    def words(self, lobe_regs, normal=None, normal_flags=0):
         """The program as int32 words (svm.h's layout); normal: the shading
-        normal's Value (a vec3), or None."""
+        normal's Value (a vec3), or None, and its NORMAL_* flags."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -536,6 +537,7 @@ class Program:
         for c, r in lobe_regs + [(None, None)] * (MAX_LOBES - len(lobe_regs)):
             header += [-1 if c is None else c.reg + self._base, -1 if r is None else r.reg + self._base]
         header.append(-1 if normal is None else self.reg(normal) if normal.is_const else normal.reg + self._base)
+        header.append(int(normal_flags))
         assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
         consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
         return np.asarray(header + consts + out, np.int32)
@@ -1199,6 +1201,7 @@ class GraphReader(M._Reader):
         self.tags = []
         self._roughness = None
         self.base_normal = None  # the Displacement's bumped normal, every BSDF's default
+        self.bump_correction = True  # the material's Bump Map Correction (Cycles' setting)
         self._normal = None      # the Normal input of the BSDF being read
 
     def _value_of(self, node, name, size):
@@ -1244,6 +1247,8 @@ class GraphReader(M._Reader):
         point and at its offsets (Cycles' ShaderGraph bump_from_displacement),
         and the bumped normal becomes the normal every node of the surface
         reads and every BSDF uses by default."""
+        cycles = getattr(material, "cycles", None)
+        self.bump_correction = bool(getattr(cycles, "use_bump_map_correction", True))
         sock = out.inputs.get("Displacement")
         if sock is None or not sock.is_linked:
             return
@@ -1362,7 +1367,7 @@ class MaterialProgram:
         if normal is not None or any(v is not None or r is not None for v, r in outputs):
             try:
                 c.p.finish()
-                self.words = c.p.words(outputs, normal)
+                self.words = c.p.words(outputs, normal, NORMAL_BUMP_CORRECTION if reader.bump_correction else 0)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
             except Unsupported as e:

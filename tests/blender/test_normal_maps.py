@@ -82,10 +82,18 @@ def normal_mapped(bpy, normals, strength=1.0):
     return build
 
 
-def lambert(n):
-    """Radiance of the Lambert plane of normal n under the sun."""
+def lambert(n, correction=True):
+    """Radiance of the Lambert plane of shading normal n under the sun, with
+    Cycles' Bump Map Correction (on by default; Conty Estevez et al. 2019):
+    times Smith's GGX G1 at the sun's angle to the plane's own normal, of
+    alpha^2 = tan^2(n, z) / 8."""
     n = np.asarray(n, float) / np.linalg.norm(n)
-    return ALBEDO / math.pi * SUN * max(float(n @ SUN_DIR), 0.0)
+    g = 1.0
+    if correction and n[2] < 1.0:
+        alpha2 = min(0.125 * (1.0 / n[2] ** 2 - 1.0), 1.0)
+        ci = SUN_DIR[2]
+        g = 2.0 / (1.0 + math.sqrt(1.0 + alpha2 * (1.0 - ci * ci) / (ci * ci)))
+    return ALBEDO / math.pi * SUN * max(float(n @ SUN_DIR), 0.0) * g
 
 
 def x_slope(slope):
@@ -132,9 +140,10 @@ def kajiya(bpy, tmp_path, tag):
 def test_constant_tangent_space_normal_map_is_lambert_about_the_tilted_normal(bpy_kajiya, tmp_path, tilt):
     """A normal map of one tilted normal (sin t, 0, cos t) in tangent space:
     the plane's tangent is +x, its bitangent +y, so the shading normal is
-    that vector in world space and the image is 0.8/pi E cos(n, l)
-    everywhere (a sun, a black world: no noise). Before, the normal map was
-    dropped (the cosine of the untilted plane: 8% and 23% off)."""
+    that vector in world space and the image is 0.8/pi E cos(n, l) times
+    the Bump Map Correction everywhere (a sun, a black world: no noise).
+    Before, the normal map was dropped (the cosine of the untilted plane:
+    8% and 23% off)."""
     bpy = bpy_kajiya
     n = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
     sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (4, 4, 1))))
@@ -142,6 +151,19 @@ def test_constant_tangent_space_normal_map_is_lambert_about_the_tilted_normal(bp
     expected = lambert(n)
     assert abs(lambert((0, 0, 1)) - expected) > 0.05 * expected  # the test can tell
     assert np.allclose(img, expected, rtol=2e-4), (img.min(), img.max(), expected)
+
+
+def test_bump_map_correction_off_is_plain_lambert(bpy_kajiya, tmp_path):
+    """With the material's Bump Map Correction off, the tilted normal's
+    cosine alone (before, the correction was not modelled: 0.4% darker
+    than Cycles at a tilt of 0.6 when on)."""
+    bpy = bpy_kajiya
+    n = np.array([math.sin(-0.6), 0.0, math.cos(-0.6)])
+    sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (4, 4, 1))))
+    bpy.data.materials["Bumped"].cycles.use_bump_map_correction = False
+    img = kajiya(bpy, tmp_path, "nocorr")
+    assert np.allclose(img, lambert(n, correction=False), rtol=2e-4), (img.min(), img.max())
+    assert abs(lambert(n) - lambert(n, correction=False)) > 2e-3 * lambert(n)  # the test can tell
 
 
 def test_normal_map_strength_blends_in_tangent_space(bpy_kajiya, tmp_path):
