@@ -283,3 +283,55 @@ def test_tangents_exported_only_for_a_tangent_space_normal_map(bpy_kajiya):
     stats = _core.Scene(*args, **kw).stats()
     assert stats["tangents"] and stats["dropped_tangents"] == 0
     assert not any("Normal" in w for w in ex.warnings), ex.warnings
+
+
+@pytest.mark.parametrize("instanced", [False, True])
+@pytest.mark.parametrize("transform", ["rotated", "mirrored"])
+def test_normal_map_on_transformed_and_instanced_objects(bpy_kajiya, tmp_path, transform, instanced):
+    """The tilted normal map on a plane turned 90 degrees about z (its
+    tangent then +y in world space) or mirrored in x (the tangent -x, the
+    bitangent's sign flipped): the world normal is the object-space one
+    carried by the object's normal transform, (0, sin t, cos t) or
+    (-sin t, 0, cos t), whether the plane is flattened into the world mesh
+    or an instance of a mesh two objects share (its tangents in object
+    space, carried by the core)."""
+    bpy = bpy_kajiya
+    from addon import export
+    t = 0.5
+    n = np.array([math.sin(t), 0.0, math.cos(t)])
+    scene = sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (4, 4, 1))))
+    plane = bpy.data.objects["Plane"]
+    if transform == "rotated":
+        plane.rotation_euler = (0.0, 0.0, math.pi / 2)
+        expected = lambert((0.0, math.sin(t), math.cos(t)))
+    else:
+        plane.scale = (-1.0, 1.0, 1.0)
+        expected = lambert((-math.sin(t), 0.0, math.cos(t)))
+    if instanced:  # a linked duplicate out of view: the mesh becomes an instanced one
+        twin = bpy.data.objects.new("Twin", plane.data)
+        twin.location = (100.0, 0.0, 0.0)
+        scene.collection.objects.link(twin)
+    bpy.context.view_layer.update()
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert bool(ex.meshes) == instanced
+    if instanced:
+        assert ex.tangents is None and ex.meshes[0][5] is not None
+    img = kajiya(bpy, tmp_path, f"{transform}{instanced}")
+    assert np.allclose(img, expected, rtol=2e-4), (img.min(), img.max(), expected)
+
+
+def test_normal_map_reads_the_tangents_of_the_uv_map_it_names(bpy_kajiya, tmp_path):
+    """A second UV map "Turned" (u' = v, v' = 1 - u: its tangent +y) named by
+    the Normal Map node, the render-active one left as it is: the tilt
+    follows the named map's tangent, (0, sin t, cos t)."""
+    bpy = bpy_kajiya
+    t = 0.5
+    n = np.array([math.sin(t), 0.0, math.cos(t)])
+    sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (4, 4, 1))))
+    me = bpy.data.objects["Plane"].data
+    turned = me.uv_layers.new(name="Turned")
+    turned.uv.foreach_set("vector", np.array([(0, 1), (0, 0), (1, 0), (1, 1)], np.float32).ravel())
+    me.uv_layers["UVMap"].active_render = True
+    next(nd for nd in bpy.data.materials["Bumped"].node_tree.nodes if nd.bl_idname == "ShaderNodeNormalMap").uv_map = "Turned"
+    img = kajiya(bpy, tmp_path, "turned")
+    assert np.allclose(img, lambert((0.0, math.sin(t), math.cos(t))), rtol=2e-4), (img.min(), img.max())
