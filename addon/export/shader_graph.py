@@ -1140,6 +1140,9 @@ class Compiler:
     def node_ShaderNodeBump(self, node, inp):
         normal = inp("Normal") if node.inputs["Normal"].is_linked else self.p.input(IN_NORMAL)
         # Cycles scales its offsets by Filter Width; Kajiya's are fixed (BUMP_OFFSET in integrator.c).
+        fw = node.inputs.get("Filter Width")
+        if fw is not None and (fw.is_linked or abs(fw.default_value - 0.1) > 1e-6):
+            self.problems.append(f"Filter Width of {node.bl_label} (Kajiya's fixed offsets used)")
         return {"Normal": self.bump(normal, lambda: inp("Height"), inp("Strength"), inp("Distance"), node.invert)}
 
     def node_ShaderNodeNormalMap(self, node, inp):
