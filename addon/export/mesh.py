@@ -91,6 +91,7 @@ class MeshWants:
     ('' the render-active one, None none)."""
     uvs: bool
     tangent_map: "str | None" = None
+    other_maps: tuple = ()  # further UV maps named for tangents, not read
 
     def __bool__(self):
         return self.uvs
@@ -102,7 +103,7 @@ def _tangents(me, loops, layer, name, normals):
     Cycles reads them (Mesh.calc_tangents), or (None, why)."""
     uv_name = name or (layer.name if layer is not None else None)
     if uv_name is None or uv_name not in me.uv_layers:
-        return None, f"no UV map '{name}'" if name else "no UV map"
+        return None, (f"no UV map '{name}'" if name else "no UV map") + ": its normal unmapped"
     n = len(me.loops)
     try:
         me.calc_tangents(uvmap=uv_name)
@@ -285,8 +286,9 @@ def mesh_key(obj, registry, override=None):
     for a material whose program reads them, of one UV map an object (the
     first by name where its materials name several)."""
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
-    maps = tangent_maps(registry, slot_map)
-    want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), min(maps) if maps else None)
+    maps = sorted(tangent_maps(registry, slot_map))
+    want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
+                     tuple(maps[1:]))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -318,6 +320,10 @@ class Problems:
             _note(self.no_uv_map, obj.name)
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
+        if getattr(want_uvs, "other_maps", ()):
+            names = ", ".join(f"'{m}'" for m in want_uvs.other_maps)
+            _note(self.tangents, f"{obj.name} (the tangents of UV map '{want_uvs.tangent_map or 'active'}' "
+                                 f"used for {names} too)")
         return True
 
     def warn(self, warnings):
@@ -330,7 +336,7 @@ class Problems:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                             + ", ".join(sorted(self.no_uv_map)))
         if self.tangents:
-            warnings.append("Objects with a tangent-space Normal Map but no tangents, their normal unmapped: "
+            warnings.append("Objects whose tangent-space Normal Map is not read as asked: "
                             + ", ".join(sorted(self.tangents)))
 
 

@@ -335,3 +335,108 @@ def test_normal_map_reads_the_tangents_of_the_uv_map_it_names(bpy_kajiya, tmp_pa
     next(nd for nd in bpy.data.materials["Bumped"].node_tree.nodes if nd.bl_idname == "ShaderNodeNormalMap").uv_map = "Turned"
     img = kajiya(bpy, tmp_path, "turned")
     assert np.allclose(img, lambert((0.0, math.sin(t), math.cos(t))), rtol=2e-4), (img.min(), img.max())
+
+
+def _png(rgb):
+    """An 8-bit RGB PNG of an (H, W, 3) uint8 array, rows top first."""
+    import struct
+    import zlib
+    h, w = rgb.shape[:2]
+    raw = b"".join(b"\x00" + rgb[y].tobytes() for y in range(h))
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+def _gltf_plane(path, normal_rgb):
+    """A glTF 2.0 file: a 4 m plane (glTF's y up) of one material whose
+    normalTexture is a constant tangent-space normal, buffers and image as
+    data URIs."""
+    import base64
+    import json
+    pos = np.array([(-2, 0, 2), (2, 0, 2), (2, 0, -2), (-2, 0, -2)], np.float32)
+    nrm = np.tile(np.array([0, 1, 0], np.float32), (4, 1))
+    uv = np.array([(0, 1), (1, 1), (1, 0), (0, 0)], np.float32)
+    idx = np.array([0, 1, 2, 0, 2, 3], np.uint16)
+    blob = pos.tobytes() + nrm.tobytes() + uv.tobytes() + idx.tobytes()
+    views = [(0, 48, 34962), (48, 48, 34962), (96, 32, 34962), (128, 12, 34963)]
+    doc = {
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "name": "Tile"}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1, "TEXCOORD_0": 2},
+                                    "indices": 3, "material": 0}]}],
+        "materials": [{"name": "Tile", "normalTexture": {"index": 0},
+                       "pbrMetallicRoughness": {"baseColorFactor": [ALBEDO, ALBEDO, ALBEDO, 1.0],
+                                                "metallicFactor": 0.0, "roughnessFactor": 1.0}}],
+        "textures": [{"source": 0}],
+        "images": [{"uri": "data:image/png;base64," + base64.b64encode(
+            _png(np.tile(np.asarray(normal_rgb, np.uint8), (4, 4, 1)))).decode()}],
+        "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64,"
+                     + base64.b64encode(blob).decode()}],
+        "bufferViews": [{"buffer": 0, "byteOffset": o, "byteLength": n, "target": t} for o, n, t in views],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3",
+             "min": [-2, 0, -2], "max": [2, 0, 2]},
+            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC3"},
+            {"bufferView": 2, "componentType": 5126, "count": 4, "type": "VEC2"},
+            {"bufferView": 3, "componentType": 5123, "count": 6, "type": "SCALAR"}],
+    }
+    with open(path, "w") as f:
+        json.dump(doc, f)
+
+
+def test_gltf_import_with_a_normal_map_matches_cycles(bpy_kajiya, tmp_path):
+    """A glTF plane with a normalTexture, through bpy.ops.import_scene.gltf
+    (a Principled BSDF fed by a Normal Map node of the image): exported with
+    no warning and its tangents, and, its specular layer off (Kajiya's
+    Principled layering is its own), as bright as Cycles renders it,
+    exactly (a sun, a black world), and unlike the unmapped plane."""
+    bpy = bpy_kajiya
+    path = str(tmp_path / "tile.gltf")
+    _gltf_plane(path, (200, 128, 230))
+    sun_plane_scene(bpy, plain_diffuse)
+    bpy.data.objects.remove(bpy.data.objects["Plane"])
+    plain = None
+    assert "FINISHED" in bpy.ops.import_scene.gltf(filepath=path)
+    tile = bpy.data.objects["Tile"]
+    mat = tile.material_slots[0].material
+    nodes = mat.node_tree.nodes
+    assert any(n.bl_idname == "ShaderNodeNormalMap" for n in nodes)
+    next(n for n in nodes if n.bl_idname == "ShaderNodeBsdfPrincipled").inputs["Specular IOR Level"].default_value = 0.0
+    from addon import export
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert not [w for w in ex.warnings if "Tile" in w], ex.warnings
+    assert ex.tangents is not None
+    k = kajiya(bpy, tmp_path, "gltfK")
+    c = render_to_array(bpy, str(tmp_path / "gltfC.exr"), "CYCLES")[..., :3]
+    assert np.allclose(k, c, rtol=1e-3), (k.mean(), c.mean())
+    plain = lambert((0, 0, 1))
+    assert abs(k.mean() - plain) > 0.05 * plain, (k.mean(), plain)
+
+
+def test_two_uv_maps_for_tangents_and_two_normals_are_named(bpy_kajiya):
+    """Two Diffuse BSDFs mixed, each with a normal map of its own UV map:
+    one normal serves both lobes and one UV map's tangents both maps, each
+    named in a warning."""
+    bpy = bpy_kajiya
+    from addon import export
+
+    def surface(nt):
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        for k, uv_map in ((1, "UVMap"), (2, "Turned")):
+            d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+            nm = nt.nodes.new("ShaderNodeNormalMap")
+            nm.uv_map = uv_map
+            nm.inputs["Color"].default_value = (0.6, 0.5, 0.9, 1.0)
+            nt.links.new(nm.outputs["Normal"], d.inputs["Normal"])
+            nt.links.new(d.outputs[0], mix.inputs[k])
+        return mix
+    sun_plane_scene(bpy, surface)
+    me = bpy.data.objects["Plane"].data
+    me.uv_layers.new(name="Turned")
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert any("Bumped" in w and "different Normal inputs" in w for w in ex.warnings), ex.warnings
+    assert any("Plane (the tangents of UV map 'Turned' used for 'UVMap' too)" in w for w in ex.warnings), ex.warnings
+    assert ex.tangents is not None

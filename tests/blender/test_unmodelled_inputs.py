@@ -39,7 +39,7 @@ def test_a_normal_map_and_a_bump_are_not_named(bpy_kajiya):
     scene_with(bpy, link)
     w = export_warnings(bpy)
     assert not [m for m in w if "Asset" in m], w
-    assert any("tangent-space Normal Map but no tangents" in m and "Plane" in m for m in w), w
+    assert any("tangent-space Normal Map is not read" in m and "Plane (no UV map" in m for m in w), w
 
 
 def test_a_coat_normal_is_named(bpy_kajiya):
