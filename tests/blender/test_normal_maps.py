@@ -142,8 +142,8 @@ def test_constant_tangent_space_normal_map_is_lambert_about_the_tilted_normal(bp
     the plane's tangent is +x, its bitangent +y, so the shading normal is
     that vector in world space and the image is 0.8/pi E cos(n, l) times
     the Bump Map Correction everywhere (a sun, a black world: no noise).
-    Before, the normal map was dropped (the cosine of the untilted plane:
-    8% and 23% off)."""
+    Before, the normal map was dropped (the untilted plane's 0.672 where
+    0.734 and 0.382 are due)."""
     bpy = bpy_kajiya
     n = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
     sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (4, 4, 1))))
@@ -198,7 +198,8 @@ def test_sinusoidal_normal_map_matches_cycles(bpy_kajiya, tmp_path):
 def test_bump_of_a_linear_height_tilts_by_its_gradient(bpy_kajiya, tmp_path, invert):
     """Height 0.5 x under a Bump of Distance 1: the normal is N - grad h =
     (-0.5, 0, 1) normalised (Invert: +0.5), everywhere; the bump offsets'
-    length does not enter. Before, the bump was dropped (14% off)."""
+    length does not enter. Before, the bump was dropped (the untilted
+    plane's 0.672 where 0.465 and 0.735 are due)."""
     bpy = bpy_kajiya
     sun_plane_scene(bpy, bumped(x_slope(0.5), invert=invert))
     img = kajiya(bpy, tmp_path, f"bump{invert}")
