@@ -92,6 +92,7 @@ class MeshWants:
     uvs: bool
     tangent_map: "str | None" = None
     other_maps: tuple = ()  # further UV maps named for tangents, not read
+    object_displacement: bool = False  # a material bumps by an Object-space Displacement
 
     def __bool__(self):
         return self.uvs
@@ -270,13 +271,16 @@ def slot_materials(obj, override=None):
     return slots + [None]
 
 
+def _programs(registry, slot_map):
+    return [p for p in (registry.programs[int(i)] for i in slot_map if int(i) < len(registry.programs))
+            if p is not None]
+
+
 def tangent_maps(registry, slot_map):
     """The UV maps whose tangents the programs of these materials read."""
     out = set()
-    for i in slot_map:
-        p = registry.programs[int(i)] if int(i) < len(registry.programs) else None
-        if p is not None:
-            out |= p.tangent_maps
+    for p in _programs(registry, slot_map):
+        out |= p.tangent_maps
     return out
 
 
@@ -288,7 +292,7 @@ def mesh_key(obj, registry, override=None):
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
     maps = sorted(tangent_maps(registry, slot_map))
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
-                     tuple(maps[1:]))
+                     tuple(maps[1:]), any(p.object_displacement for p in _programs(registry, slot_map)))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -308,6 +312,7 @@ class Problems:
     no_material: list = field(default_factory=list)
     no_uv_map: list = field(default_factory=list)
     tangents: list = field(default_factory=list)  # (object, what of its tangents is missing)
+    scaled_displacement: list = field(default_factory=list)
 
     def note(self, obj, slot_map, want_uvs, local, override=None):
         """Notes what is wrong with one instance; False if it has no faces."""
@@ -320,6 +325,10 @@ class Problems:
             _note(self.no_uv_map, obj.name)
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
+        if getattr(want_uvs, "object_displacement", False):
+            m = np.array(obj.matrix_world, np.float64)[:3, :3]
+            if not np.allclose(m @ m.T, np.eye(3), atol=1e-4):
+                _note(self.scaled_displacement, obj.name)
         if getattr(want_uvs, "other_maps", ()):
             names = ", ".join(f"'{m}'" for m in want_uvs.other_maps)
             _note(self.tangents, f"{obj.name} (the tangents of UV map '{want_uvs.tangent_map or 'active'}' "
@@ -335,6 +344,9 @@ class Problems:
         if self.no_uv_map:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                             + ", ".join(sorted(self.no_uv_map)))
+        if self.scaled_displacement:
+            warnings.append("Objects scaled under an Object-space Displacement, bumped as if of scale 1: "
+                            + ", ".join(sorted(self.scaled_displacement)))
         if self.tangents:
             warnings.append("Objects whose tangent-space Normal Map is not read as asked: "
                             + ", ".join(sorted(self.tangents)))

@@ -486,6 +486,8 @@ class Program:
         # height at an offset point, the surface under a displacement's normal.
         self.overrides = {}
         self.tangent_maps = set()  # the UV maps ('' the render-active one) whose tangents are read
+        self.object_displacement = False  # a Displacement node in Object space (mesh.Problems names the
+        #                                   objects whose scale it then ignores)
 
     # Constants get registers before any temporary: they are laid out first.
     def reg(self, v):
@@ -1160,6 +1162,7 @@ class Compiler:
         # World space: (height - midlevel) scale along the normal. Object space
         # (the default) is the same for an object of scale 1; its scale is not
         # applied (the core keeps no object transform of a flattened mesh).
+        self.p.object_displacement |= node.space == 'OBJECT'
         normal = inp("Normal") if node.inputs["Normal"].is_linked else self.p.input(IN_NORMAL)
         d = self.math('MULTIPLY', self.math('SUBTRACT', inp("Height"), inp("Midlevel")), inp("Scale"))
         return {"Displacement": self.scale3(normal, d)}
@@ -1350,6 +1353,7 @@ class MaterialProgram:
         self.words = None
         self.reads_uv = False
         self.tangent_maps = frozenset()  # UV maps whose tangents the program reads
+        self.object_displacement = False
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
@@ -1373,6 +1377,7 @@ class MaterialProgram:
                 self.words = c.p.words(outputs, normal, NORMAL_BUMP_CORRECTION if reader.bump_correction else 0)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
+                self.object_displacement = c.p.object_displacement
             except Unsupported as e:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None

@@ -441,3 +441,23 @@ def test_two_uv_maps_for_tangents_and_two_normals_are_named(bpy_kajiya):
     assert any("Bumped" in w and "different Normal inputs" in w for w in ex.warnings), ex.warnings
     assert any("Plane (the tangents of UV map 'Turned' used for 'UVMap' too)" in w for w in ex.warnings), ex.warnings
     assert ex.tangents is not None
+
+
+def test_object_space_displacement_on_a_scaled_object_is_named(bpy_kajiya):
+    """Cycles scales an Object-space Displacement by the object's transform,
+    which the core does not keep: an object of scale 1 bumps exactly (World
+    space alike), a scaled one is named."""
+    bpy = bpy_kajiya
+    from addon import export
+
+    def displacement(nt):
+        disp = nt.nodes.new("ShaderNodeDisplacement")
+        nt.links.new(x_slope(0.3)(nt).outputs[0], disp.inputs["Height"])
+        return disp
+    sun_plane_scene(bpy, plain_diffuse, displacement=displacement)
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert not [w for w in ex.warnings if "Plane" in w or "Bumped" in w], ex.warnings
+    bpy.data.objects["Plane"].scale = (2.0, 2.0, 2.0)
+    bpy.context.view_layer.update()
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert any("Object-space Displacement" in w and "Plane" in w for w in ex.warnings), ex.warnings
