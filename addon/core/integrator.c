@@ -205,17 +205,20 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
     }
     material_t m = *s->mat;  /* the program may set its lobes' roughness */
     svm_hit_t hit = {{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
-    float sign;
-    surface_tangent(sc, s, &hit.in[SVM_IN_TANGENT], &sign);
-    hit.in[SVM_IN_TANGENT_SIGN] = v3(sign, 0, 0);
-    bump_offsets(sc, s, &hit.in[SVM_IN_DPDX], &hit.in[SVM_IN_DPDY], &hit.in[SVM_IN_DUVDX], &hit.in[SVM_IN_DUVDY]);
-    int32_t flags = 0;
+    int32_t flags = svm_flags(&sc->svm, material);
+    if (flags & SVM_FLAG_TANGENT) {
+        float sign;
+        surface_tangent(sc, s, &hit.in[SVM_IN_TANGENT], &sign);
+        hit.in[SVM_IN_TANGENT_SIGN] = v3(sign, 0, 0);
+    }
+    if (flags & SVM_FLAG_BUMP_OFFSETS)
+        bump_offsets(sc, s, &hit.in[SVM_IN_DPDX], &hit.in[SVM_IN_DPDY], &hit.in[SVM_IN_DUVDX], &hit.in[SVM_IN_DUVDY]);
     vec3 ns = s->ns;
-    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns, &flags);
+    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
     bsdf_init(b, &m, colors, s->entering);
     if (vdot(ns, s->ns) < 1.0f) {  /* as Cycles, isequal(sc->N, sd->N) */
         s->ns = ns;
-        s->bump = (flags & SVM_NORMAL_BUMP_CORRECTION) ? BSDF_BUMP_CORRECT : BSDF_BUMP_REJECT;
+        s->bump = (flags & SVM_FLAG_BUMP_CORRECTION) ? BSDF_BUMP_CORRECT : BSDF_BUMP_REJECT;
     }
 }
 

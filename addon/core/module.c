@@ -910,6 +910,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||
         PyModule_AddIntConstant(m, "SVM_HEADER", SVM_HEADER) ||
         PyModule_AddIntConstant(m, "SVM_HEADER_NORMAL", SVM_HEADER_NORMAL) ||
+        PyModule_AddIntConstant(m, "SVM_HEADER_FLAGS", SVM_HEADER_FLAGS) ||
         PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT) ||
         PyModule_AddIntConstant(m, "LIGHT_SUN", LIGHT_SUN) ||
         PyModule_AddIntConstant(m, "LIGHT_NO_SHADOW", LIGHT_NO_SHADOW) ||

@@ -1495,7 +1495,7 @@ done:
      * else none. */
     int32_t nr = p[SVM_HEADER_NORMAL];
     out->has_normal = 0;
-    out->normal_flags = p[SVM_HEADER_NORMAL + 1];
+    out->flags = p[SVM_HEADER_FLAGS];
     if (nr >= 0) {
         vec3 n = load3(r, nr);
         float len = vlen(n);
@@ -1533,7 +1533,7 @@ static void svm_lobe_roughness(lobe_t *l, float roughness) {
 }
 
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
-              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal, int32_t *normal_flags) {
+              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal) {
     int32_t at = svm_program_of(s, material);
     if (at < 0) return 0;
     svm_result_t res;
@@ -1542,9 +1542,6 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
         if (res.has_color[i]) colors[i] = vmul(colors[i], res.color[i]);
         if (res.has_roughness[i]) svm_lobe_roughness(&m->lobes[i], res.roughness[i]);
     }
-    if (res.has_normal) {
-        *normal = res.normal;
-        *normal_flags = res.normal_flags;
-    }
+    if (res.has_normal) *normal = res.normal;
     return 1;
 }

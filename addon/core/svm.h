@@ -12,7 +12,8 @@
  *       (a vec3 multiplying the row's colour) and roughness register, -1 each if none
  *   [SVM_HEADER_NORMAL] the shading normal's register (a world-space vec3 that
  *       replaces the interpolated normal for every lobe), -1 if none
- *   [SVM_HEADER_NORMAL + 1] SVM_NORMAL_* flags of that normal
+ *   [SVM_HEADER_FLAGS] SVM_FLAG_*: what the program reads of the hit beyond
+ *       svm_hit_t's first inputs, and the normal's Bump Map Correction
  *   then the constants (copied into registers 0 ..), then the code. */
 #ifndef KAJIYA_SVM_H
 #define KAJIYA_SVM_H
@@ -24,9 +25,13 @@
 
 #define SVM_MAX_REGS 1024
 #define SVM_HEADER_NORMAL (3 + 2 * MAX_LOBES)
+#define SVM_HEADER_FLAGS (SVM_HEADER_NORMAL + 1)
 #define SVM_HEADER (SVM_HEADER_NORMAL + 2)
-/* The material's Bump Map Correction (Cycles' SD_USE_BUMP_MAP_CORRECTION). */
-#define SVM_NORMAL_BUMP_CORRECTION 1
+enum {
+    SVM_FLAG_BUMP_CORRECTION = 1, /* the material's Bump Map Correction (Cycles' SD_USE_BUMP_MAP_CORRECTION) */
+    SVM_FLAG_TANGENT = 2,         /* reads SVM_IN_TANGENT and _SIGN: the caller interpolates them */
+    SVM_FLAG_BUMP_OFFSETS = 4     /* reads SVM_IN_DPDX .. DUVDY: the caller computes them */
+};
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */
@@ -135,7 +140,7 @@ typedef struct {
     vec3 color[MAX_LOBES];
     float roughness[MAX_LOBES];
     vec3 normal;           /* unit, world space, facing as the hit's normal */
-    int32_t normal_flags;  /* SVM_NORMAL_* */
+    int32_t flags;         /* the program's SVM_FLAG_* */
     uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal;
 } svm_result_t;
 
@@ -149,11 +154,17 @@ int svm_validate(const int32_t *code, int64_t len, const int32_t *offset, int32_
 void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
              svm_result_t *out);
 
+/* The SVM_FLAG_* of the material's program (0 if it has none). */
+static inline int32_t svm_flags(const svm_set_t *s, int32_t material) {
+    int32_t at = svm_program_of(s, material);
+    return at >= 0 ? s->code[at + SVM_HEADER_FLAGS] : 0;
+}
+
 /* Runs the material's program, if it has one, into its lobes' colours and
  * parameters (m is the shading point's copy) and, if the program gives
- * one, the shading normal *normal and its SVM_NORMAL_* flags (else both
- * left as they are). Returns 0 if it has none. */
+ * one, the shading normal *normal (else left as it is). Returns 0 if it
+ * has none. */
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
-              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal, int32_t *normal_flags);
+              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal);
 
 #endif

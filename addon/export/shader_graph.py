@@ -38,7 +38,7 @@ COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_R
  IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY) = range(12)
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
-NORMAL_BUMP_CORRECTION = 1  # svm.h's SVM_NORMAL_BUMP_CORRECTION
+FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS = 1, 2, 4  # svm.h's SVM_FLAG_*
 RAMP_SIZE = 256
 MAX_LOBES = 4
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -486,6 +486,7 @@ class Program:
         # height at an offset point, the surface under a displacement's normal.
         self.overrides = {}
         self.tangent_maps = set()  # the UV maps ('' the render-active one) whose tangents are read
+        self.reads_hit = set()     # IN_* that opcodes read from the hit directly (BUMP's offsets)
         self.object_displacement = False  # a Displacement node in Object space (mesh.Problems names the
         #                                   objects whose scale it then ignores)
 
@@ -521,9 +522,10 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs, normal=None, normal_flags=0):
+    def words(self, lobe_regs, normal=None, bump_correction=False):
         """The program as int32 words (svm.h's layout); normal: the shading
-        normal's Value (a vec3), or None, and its NORMAL_* flags."""
+        normal's Value (a vec3), or None, and whether its Bump Map Correction
+        is on."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -539,7 +541,10 @@ class Program:
         for c, r in lobe_regs + [(None, None)] * (MAX_LOBES - len(lobe_regs)):
             header += [-1 if c is None else c.reg + self._base, -1 if r is None else r.reg + self._base]
         header.append(-1 if normal is None else self.reg(normal) if normal.is_const else normal.reg + self._base)
-        header.append(int(normal_flags))
+        flags = (FLAG_BUMP_CORRECTION if bump_correction else 0) | (FLAG_TANGENT if self.tangent_maps else 0)
+        reads = set(self.inputs) | self.reads_hit
+        flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
+        header.append(flags)
         assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
         consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
         return np.asarray(header + consts + out, np.int32)
@@ -1136,6 +1141,7 @@ class Compiler:
         if all(h.is_const for h in (hc, hx, hy)) and hc.const == hx.const == hy.const:
             return normal
         r = self.p.temp(3)
+        self.p.reads_hit |= {IN_DPDX, IN_DPDY}
         self.p.emit(BUMP, int(invert), r, normal, hc, hx, hy, strength, distance)
         return r
 
@@ -1152,8 +1158,7 @@ class Compiler:
         if space in ('OBJECT', 'BLENDER_OBJECT'):
             self.problems.append(f"Object space of {node.bl_label} (read as world space)")
         if space == 'TANGENT':
-            self.p.tangent_maps.add(node.uv_map)
-            self.p.input(IN_TANGENT)
+            self.p.tangent_maps.add(node.uv_map)  # the opcode reads the hit's tangent itself
         r = self.p.temp(3)
         self.p.emit(NORMAL_MAP, NORMAL_MAP_SPACES.index(space), r, inp("Color"), inp("Strength"))
         return {"Normal": r}
@@ -1374,7 +1379,7 @@ class MaterialProgram:
         if normal is not None or any(v is not None or r is not None for v, r in outputs):
             try:
                 c.p.finish()
-                self.words = c.p.words(outputs, normal, NORMAL_BUMP_CORRECTION if reader.bump_correction else 0)
+                self.words = c.p.words(outputs, normal, reader.bump_correction)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
                 self.object_displacement = c.p.object_displacement

@@ -22,7 +22,7 @@ def normal_map(space, color):
     code = [NORMAL_MAP, space, 4, 0, 3, END]
     head = [7, len(consts), len(code)] + [-1] * (_core.SVM_HEADER - 3)
     head[_core.SVM_HEADER_NORMAL] = 4
-    head[_core.SVM_HEADER_NORMAL + 1] = 1
+    head[_core.SVM_HEADER_FLAGS] = 1 | 2  # SVM_FLAG_BUMP_CORRECTION, SVM_FLAG_TANGENT
     return np.concatenate([np.array(head, np.int32), np.asarray(consts, np.float32).view(np.int32),
                            np.array(code, np.int32)])
 
