@@ -461,3 +461,37 @@ def test_object_space_displacement_on_a_scaled_object_is_named(bpy_kajiya):
     bpy.context.view_layer.update()
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
     assert any("Object-space Displacement" in w and "Plane" in w for w in ex.warnings), ex.warnings
+
+
+def test_an_incremental_export_follows_a_normal_map_in_and_out(bpy_kajiya):
+    """Linking a normal map into a material gives its mesh tangents,
+    unlinking takes them away: each incremental export equals a fresh one."""
+    from addon import export
+    from test_viewport import _Updates
+    bpy = bpy_kajiya
+    sun_plane_scene(bpy, plain_diffuse)
+    nt = bpy.data.materials["Bumped"].node_tree
+    diffuse = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse")
+    cache = export.ExportCache()
+    assert cache.export(None, bpy.context.evaluated_depsgraph_get(), 8, 8, incremental=True).tangents is None
+
+    def link():
+        nm = nt.nodes.new("ShaderNodeNormalMap")
+        nm.inputs["Color"].default_value = (0.7, 0.5, 0.9, 1.0)
+        nt.links.new(nm.outputs["Normal"], diffuse.inputs["Normal"])
+
+    def unlink():
+        for l in list(diffuse.inputs["Normal"].links):
+            nt.links.remove(l)
+
+    for edit, mapped in ((link, True), (unlink, False)):
+        with _Updates(bpy, lambda d: cache.export(None, d, 8, 8, incremental=True)):
+            edit()
+            bpy.context.view_layer.update()
+        dg = bpy.context.evaluated_depsgraph_get()
+        inc, fresh = cache.export(None, dg, 8, 8, incremental=True), export.export_scene(None, dg, 8, 8)
+        assert (inc.tangents is not None) == mapped == (fresh.tangents is not None)
+        if mapped:
+            np.testing.assert_array_equal(inc.tangents, fresh.tangents)
+            for a, b in zip(inc.programs, fresh.programs):
+                np.testing.assert_array_equal(a, b)
