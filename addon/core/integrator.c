@@ -216,10 +216,10 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
     vec3 ns = s->ns;
     svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
     bsdf_init(b, &m, colors, s->entering);
-    if (vdot(ns, s->ns) < 1.0f) {  /* as Cycles, isequal(sc->N, sd->N) */
-        s->ns = ns;
+    if (vdot(ns, s->ns) < 1.0f && !(flags & SVM_FLAG_SMOOTH_NORMAL)) {  /* as Cycles, isequal(sc->N, sd->N) */
         s->bump = (flags & SVM_FLAG_BUMP_CORRECTION) ? BSDF_BUMP_CORRECT : BSDF_BUMP_REJECT;
     }
+    s->ns = ns;
 }
 
 /* ---- ray visibility: hidden triangles are passed through ---- */

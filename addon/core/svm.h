@@ -30,7 +30,9 @@
 enum {
     SVM_FLAG_BUMP_CORRECTION = 1, /* the material's Bump Map Correction (Cycles' SD_USE_BUMP_MAP_CORRECTION) */
     SVM_FLAG_TANGENT = 2,         /* reads SVM_IN_TANGENT and _SIGN: the caller interpolates them */
-    SVM_FLAG_BUMP_OFFSETS = 4     /* reads SVM_IN_DPDX .. DUVDY: the caller computes them */
+    SVM_FLAG_BUMP_OFFSETS = 4,    /* reads SVM_IN_DPDX .. DUVDY: the caller computes them */
+    SVM_FLAG_SMOOTH_NORMAL = 8    /* the normal is the Displacement's bump, which Cycles makes the
+                                     surface's own (sd->N): no bump shadowing term */
 };
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 

@@ -38,7 +38,7 @@ COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_R
  IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY) = range(12)
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
-FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS = 1, 2, 4  # svm.h's SVM_FLAG_*
+FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL = 1, 2, 4, 8  # svm.h's SVM_FLAG_*
 RAMP_SIZE = 256
 MAX_LOBES = 4
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -522,10 +522,10 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs, normal=None, bump_correction=False):
+    def words(self, lobe_regs, normal=None, bump_correction=False, smooth_normal=False):
         """The program as int32 words (svm.h's layout); normal: the shading
-        normal's Value (a vec3), or None, and whether its Bump Map Correction
-        is on."""
+        normal's Value (a vec3), or None, whether its Bump Map Correction is
+        on and whether it is the surface's own (a Displacement's bump)."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -542,6 +542,7 @@ class Program:
             header += [-1 if c is None else c.reg + self._base, -1 if r is None else r.reg + self._base]
         header.append(-1 if normal is None else self.reg(normal) if normal.is_const else normal.reg + self._base)
         flags = (FLAG_BUMP_CORRECTION if bump_correction else 0) | (FLAG_TANGENT if self.tangent_maps else 0)
+        flags |= FLAG_SMOOTH_NORMAL if smooth_normal else 0
         reads = set(self.inputs) | self.reads_hit
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
         header.append(flags)
@@ -1379,7 +1380,11 @@ class MaterialProgram:
         if normal is not None or any(v is not None or r is not None for v, r in outputs):
             try:
                 c.p.finish()
-                self.words = c.p.words(outputs, normal, reader.bump_correction)
+                # Cycles' bump of the Displacement is the surface's own normal
+                # (SetNormal): no bump shadowing for it. A BSDF's normal over it
+                # is shaded against the mesh's normal, not the displaced one.
+                self.words = c.p.words(outputs, normal, reader.bump_correction,
+                                       normal is not None and normal is reader.base_normal)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
                 self.object_displacement = c.p.object_displacement

@@ -212,7 +212,8 @@ def test_displacement_output_is_rendered_as_bump(bpy_kajiya, tmp_path):
     """The Material Output's Displacement through a Displacement node
     (Height 0.3 y, Midlevel 0.1, Scale 2, World space): Cycles' Bump Only
     tilts the normal by the gradient of the displacement along it,
-    2 * 0.3 = 0.6 along y."""
+    2 * 0.3 = 0.6 along y, and makes it the surface's own normal: no Bump
+    Map Correction (Cycles renders 0.679921)."""
     bpy = bpy_kajiya
 
     def displacement(nt):
@@ -234,8 +235,8 @@ def test_displacement_output_is_rendered_as_bump(bpy_kajiya, tmp_path):
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
     assert not any("Displacement" in w for w in ex.warnings), ex.warnings
     img = kajiya(bpy, tmp_path, "disp")
-    expected = lambert((0.0, -0.6, 1.0))
-    assert np.allclose(img, expected, rtol=1e-3), (img.min(), img.max(), expected)
+    expected = lambert((0.0, -0.6, 1.0), correction=False)
+    assert np.allclose(img, expected, rtol=1e-4), (img.min(), img.max(), expected)
     bpy.data.materials["Bumped"].displacement_method = 'BOTH'
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
     assert any("true displacement" in w for w in ex.warnings), ex.warnings
