@@ -152,17 +152,17 @@ static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *
     const float *uvs = g ? g->uvs : sc->uvs;
     vec3 p0 = v3(t[0], t[1], t[2]);
     vec3 e1 = vsub(v3(t[3], t[4], t[5]), p0), e2 = vsub(v3(t[6], t[7], t[8]), p0);
-    /* Directions in the (object-space) plane, then as lengths in world space. */
-    vec3 ax = e1, ay = vcross(vcross(e1, e2), e1);
+    /* Unit directions in the (object-space) plane, then as lengths in world space. */
+    vec3 ax = vnorm(e1), ay = vnorm(vcross(vcross(e1, e2), ax));
     vec3 wx = in ? instance_vector_to_world(in, ax) : ax, wy = in ? instance_vector_to_world(in, ay) : ay;
     float h = fmaxf(BUMP_OFFSET * kmax3(fabsf(s->p.x), fabsf(s->p.y), fabsf(s->p.z)),
                     BUMP_OFFSET_ERRORS * kmax3(s->p_error.x, s->p_error.y, s->p_error.z));
     float lx = vlen(wx), ly = vlen(wy);
     float kx = lx > 0.0f ? h / lx : 0.0f, ky = ly > 0.0f ? h / ly : 0.0f;
-    if (!isfinite(kx) || !isfinite(ky)) kx = ky = 0.0f;
+    *dx = *dy = *duvx = *duvy = v3(0, 0, 0);
+    if (!isfinite(kx) || !isfinite(ky) || !isfinite(lx) || !isfinite(ly)) return;  /* no offsets: a flat bump */
     *dx = vscale(wx, kx);
     *dy = vscale(wy, ky);
-    *duvx = *duvy = v3(0, 0, 0);
     if (!uvs) return;
     /* d = a e1 + b e2 in the plane, solved through the Gram matrix. */
     const float *uv = uvs + 6 * (size_t)s->prim;
