@@ -213,6 +213,12 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
     }
     if (flags & SVM_FLAG_BUMP_OFFSETS)
         bump_offsets(sc, s, &hit.in[SVM_IN_DPDX], &hit.in[SVM_IN_DPDY], &hit.in[SVM_IN_DUVDX], &hit.in[SVM_IN_DUVDY]);
+    if (flags & SVM_FLAG_OBJECT) {
+        const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
+        static const float identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        const float *o = in ? NULL : sc->tri_object ? sc->objects + 9 * (size_t)sc->tri_object[s->prim] : identity;
+        for (int k = 0; k < 9; k++) hit.object[k] = in ? in->xfm[4 * (k / 3) + k % 3] : o[k];
+    }
     vec3 ns = s->ns;
     svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
     bsdf_init(b, &m, colors, s->entering);

@@ -77,6 +77,8 @@ static void scene_free(scene_t *sc) {
     free(sc->materials);
     free(sc->uvs);
     free(sc->tangents);
+    free(sc->tri_object);
+    free(sc->objects);
     for (int32_t i = 0; i < sc->texture_count; i++) free(sc->textures[i].rgb);
     free(sc->textures);
     free(sc->svm.code);
@@ -380,6 +382,56 @@ static int scene_add_caustic_targets(scene_t *sc, PyObject *o) {
     return rc;
 }
 
+/* ---- objects: the transforms object-space nodes read ------------------- */
+
+/* objects (float32 9k: rows of each object's 3x3 object-to-world part) and
+ * tri_object (int32, one an input triangle), both or neither; kept in BVH
+ * leaf order as the other per-triangle arrays. */
+static int scene_add_objects(scene_t *sc, PyObject *o_obj, PyObject *o_tobj, Py_ssize_t nt, int64_t *bytes) {
+    if (o_obj == Py_None && o_tobj == Py_None) return 0;
+    if (o_obj == Py_None || o_tobj == Py_None) {
+        PyErr_SetString(PyExc_TypeError, "objects and tri_object go together");
+        return -1;
+    }
+    buffer_spec spec[2] = {{o_obj, "objects", 'f', 0}, {o_tobj, "tri_object", 'i', 0}};
+    Py_buffer v[2];
+    Py_ssize_t n[2];
+    if (get_buffers(spec, 2, v, n)) return -1;
+    int rc = -1;
+    const float *m = v[0].buf;
+    const int32_t *t = v[1].buf;
+    int32_t kept = sc->bvh.tri_count;
+    Py_ssize_t count = n[0] / 9;
+    if (n[0] % 9 || count > INT32_MAX) {
+        PyErr_Format(PyExc_ValueError, "objects: %zd floats, expected 9 an object", n[0]);
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < n[0]; i++)
+        if (!isfinite(m[i])) { PyErr_SetString(PyExc_ValueError, "objects: non-finite transform"); goto done; }
+    if (n[1] != nt) {
+        PyErr_Format(PyExc_ValueError, "tri_object: %zd entries, expected one a triangle (%zd)", n[1], nt);
+        goto done;
+    }
+    sc->objects = malloc(sizeof(float) * (size_t)(n[0] > 0 ? n[0] : 1));
+    sc->tri_object = malloc(sizeof(int32_t) * (size_t)(kept > 0 ? kept : 1));
+    if (!sc->objects || !sc->tri_object) { PyErr_NoMemory(); goto done; }
+    if (n[0] > 0) memcpy(sc->objects, m, sizeof(float) * (size_t)n[0]);
+    sc->object_count = (int32_t)count;
+    for (int32_t k = 0; k < kept; k++) {
+        int32_t o = t[sc->bvh.tri_index[k]];
+        if (o < 0 || o >= count) {
+            PyErr_Format(PyExc_ValueError, "tri_object: object index %d out of range [0, %zd)", o, count);
+            goto done;
+        }
+        sc->tri_object[k] = o;
+    }
+    *bytes += (int64_t)n[0] * 4 + (int64_t)kept * 4;
+    rc = 0;
+done:
+    release_buffers(v, 2);
+    return rc;
+}
+
 /* ---- instances ---------------------------------------------------------- */
 
 /* meshes: a sequence of (vertices, triangles, tri_material[, normals[, uvs[, tangents]]]),
@@ -551,7 +603,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", "origin", "programs", "tangents", NULL};
+                             "world_hidden", "origin", "programs", "tangents", "objects",
+                             "tri_object", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -562,12 +615,12 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_flags = Py_None;
     int film_transparent = 0;
     unsigned int world_hidden = 0;
-    PyObject *o_origin = Py_None, *o_prog = Py_None, *o_tan = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_origin = Py_None, *o_prog = Py_None, *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_tan))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_tan, &o_obj, &o_tobj))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -662,7 +715,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
-               scene_add_programs(sc, o_prog, &bytes) ||
+               scene_add_programs(sc, o_prog, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
                scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;

@@ -70,6 +70,12 @@ typedef struct {
     /* What validation dropped, reported back to the exporter. */
     int64_t dropped_nonfinite, dropped_degenerate, dropped_lights;
     int64_t dropped_tangents; /* triangles whose non-finite tangents were zeroed (no normal map there) */
+    /* Per world triangle its object, and per object its linear transform
+     * (9 floats, rows, object to world), or NULL: only where some program
+     * reads object space (SVM_FLAG_OBJECT). Instances carry their own. */
+    int32_t *tri_object;
+    float *objects;
+    int32_t object_count;
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
 

@@ -40,6 +40,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_VECTOR_ROTATE] = "iivvvvsv",
     [SVM_NORMAL_MAP] = "ivvs",
     [SVM_BUMP] = "ivvsssss",
+    [SVM_OBJECT_VECTOR] = "ivv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1126,6 +1127,27 @@ static vec3 vector_rotate(int32_t type, int invert, vec3 v, vec3 center, vec3 ax
 
 /* ---- shading normals (Cycles' svm_node_normal_map, svm_node_set_bump) ---- */
 
+/* v through the object's transform m (rows of 3x3): a normal by the inverse
+ * transpose (its cofactors over the determinant), or a displacement's
+ * normal M (M^T v / |M^T v|) |v|: the normal into object space, of its own
+ * length there, then the offset back, which scales with the object as
+ * Cycles' Object-space Displacement does (measured: a height slope times
+ * the object's scale s, not s^2). Zero where the transform is singular. */
+static vec3 object_vector(int32_t kind, const float *m, vec3 v) {
+    vec3 r0 = v3(m[0], m[1], m[2]), r1 = v3(m[3], m[4], m[5]), r2 = v3(m[6], m[7], m[8]);
+    if (kind == SVM_OBJECT_DISPLACEMENT) {
+        vec3 t = v3(r0.x * v.x + r1.x * v.y + r2.x * v.z, r0.y * v.x + r1.y * v.y + r2.y * v.z,
+                    r0.z * v.x + r1.z * v.y + r2.z * v.z);  /* M^T v */
+        t = vscale(safe_normalize(t), vlen(v));
+        return v3(vdot(r0, t), vdot(r1, t), vdot(r2, t));
+    }
+    /* M^-T = cof(M) / det, whose rows are r1 x r2, r2 x r0 and r0 x r1. */
+    vec3 c0 = vcross(r1, r2), c1 = vcross(r2, r0), c2 = vcross(r0, r1);
+    float det = vdot(r0, c0);
+    if (!(fabsf(det) > 0.0f) || !isfinite(det)) return v3(0, 0, 0);
+    return vscale(v3(vdot(c0, v), vdot(c1, v), vdot(c2, v)), 1.0f / det);
+}
+
 /* The Normal Map node. n is the hit's shading normal (facing the ray),
  * unflipped on a back face for the tangent frame as Cycles builds it from
  * the undisplaced normal: B = sign cross(N, T), N' = x T + y B + z N, then
@@ -1147,6 +1169,8 @@ static vec3 normal_map(int32_t space, vec3 color, float strength, const svm_hit_
         if (back) out = vneg(out);
     } else {
         if (space == SVM_NORMAL_MAP_BLENDER_OBJECT || space == SVM_NORMAL_MAP_BLENDER_WORLD) c = v3(c.x, -c.y, -c.z);
+        if (space == SVM_NORMAL_MAP_OBJECT || space == SVM_NORMAL_MAP_BLENDER_OBJECT)
+            c = object_vector(SVM_OBJECT_NORMAL, hit->object, c);
         out = safe_normalize(c);
         if (back) out = vneg(out);
         if (strength != 1.0f) out = safe_normalize(vadd(n, vscale(vsub(out, n), fmaxf(strength, 0.0f))));
@@ -1468,6 +1492,10 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
         case SVM_NORMAL_MAP:
             store3(r, c[1], normal_map(c[0], load3(r, c[2]), r[c[3]], hit));
             c += 4;
+            break;
+        case SVM_OBJECT_VECTOR:
+            store3(r, c[1], object_vector(c[0], hit->object, load3(r, c[2])));
+            c += 3;
             break;
         case SVM_BUMP:
             store3(r, c[1], bump(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]], r[c[7]], hit));

@@ -31,9 +31,15 @@ enum {
     SVM_FLAG_BUMP_CORRECTION = 1, /* the material's Bump Map Correction (Cycles' SD_USE_BUMP_MAP_CORRECTION) */
     SVM_FLAG_TANGENT = 2,         /* reads SVM_IN_TANGENT and _SIGN: the caller interpolates them */
     SVM_FLAG_BUMP_OFFSETS = 4,    /* reads SVM_IN_DPDX .. DUVDY: the caller computes them */
-    SVM_FLAG_SMOOTH_NORMAL = 8    /* the normal is the Displacement's bump, which Cycles makes the
+    SVM_FLAG_SMOOTH_NORMAL = 8,   /* the normal is the Displacement's bump, which Cycles makes the
                                      surface's own (sd->N): no bump shadowing term */
+    SVM_FLAG_OBJECT = 16          /* reads the object's transform (svm_hit_t.object) */
 };
+
+/* SVM_OBJECT_VECTOR's kinds: a normal object to world (M^-T n, Cycles'
+ * object_normal_transform), and an Object-space Displacement's offset
+ * along the normal n (svm.c's object_vector). */
+enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT };
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */
@@ -81,6 +87,7 @@ enum {
                            axis3, angle, rotation3 */
     SVM_NORMAL_MAP,     /* space (SVM_NORMAL_MAP_*), dst3, color3, strength */
     SVM_BUMP,           /* invert, dst3, normal3, height_center, height_dx, height_dy, strength, distance */
+    SVM_OBJECT_VECTOR,  /* kind (SVM_OBJECT_*), dst3, vector3: through the hit object's transform */
     SVM_OP_COUNT
 };
 
@@ -116,8 +123,7 @@ enum {
     SVM_IN_COUNT
 };
 
-/* The Normal Map node's spaces (Blender's order). Object space is read as
- * world space: the core keeps no object transform of a flattened mesh. */
+/* The Normal Map node's spaces (Blender's order). */
 enum { SVM_NORMAL_MAP_TANGENT = 0, SVM_NORMAL_MAP_OBJECT, SVM_NORMAL_MAP_WORLD, SVM_NORMAL_MAP_BLENDER_OBJECT,
        SVM_NORMAL_MAP_BLENDER_WORLD };
 
@@ -134,6 +140,8 @@ typedef struct {
 
 typedef struct {
     vec3 in[SVM_IN_COUNT];
+    float object[9];       /* the hit object's linear transform, object to world (rows), if the
+                              program's SVM_FLAG_OBJECT asks for it */
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a

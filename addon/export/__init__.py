@@ -50,6 +50,8 @@ class ExportedScene:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # float64 world position of the arrays' 0
     programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
     tangents: "np.ndarray | None" = None  # (T, 12), mesh.Geometry.tangents
+    objects: "np.ndarray | None" = None   # (K, 9) and (T,), mesh.Geometry.objects and tri_object
+    tri_object: "np.ndarray | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -60,6 +62,7 @@ class ExportedScene:
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
                       "programs": self.programs, "tangents": self.tangents,
+                      "objects": self.objects, "tri_object": self.tri_object,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -307,7 +310,7 @@ class ExportCache:
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
             origin=origin,
-            programs=registry.programs_arg(), tangents=geo.tangents,
+            programs=registry.programs_arg(), tangents=geo.tangents, objects=geo.objects, tri_object=geo.tri_object,
         )
 
 

@@ -70,6 +70,8 @@ class Geometry:
     instance_transforms: "np.ndarray | None" = None
     tangents: "np.ndarray | None" = None  # (T, 12) per corner tangent and bitangent sign, only if a
     #                                       material's program reads them (a tangent-space Normal Map)
+    objects: "np.ndarray | None" = None   # (K, 9) each flattened object's 3x3 object to world, and
+    tri_object: "np.ndarray | None" = None  # (T,) each triangle's, only if a program reads object space
 
 
 @dataclass
@@ -92,7 +94,6 @@ class MeshWants:
     uvs: bool
     tangent_map: "str | None" = None
     other_maps: tuple = ()  # further UV maps named for tangents, not read
-    object_displacement: bool = False  # a material bumps by an Object-space Displacement
 
     def __bool__(self):
         return self.uvs
@@ -292,7 +293,7 @@ def mesh_key(obj, registry, override=None):
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
     maps = sorted(tangent_maps(registry, slot_map))
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
-                     tuple(maps[1:]), any(p.object_displacement for p in _programs(registry, slot_map)))
+                     tuple(maps[1:]))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -312,7 +313,6 @@ class Problems:
     no_material: list = field(default_factory=list)
     no_uv_map: list = field(default_factory=list)
     tangents: list = field(default_factory=list)  # (object, what of its tangents is missing)
-    scaled_displacement: list = field(default_factory=list)
 
     def note(self, obj, slot_map, want_uvs, local, override=None):
         """Notes what is wrong with one instance; False if it has no faces."""
@@ -325,10 +325,6 @@ class Problems:
             _note(self.no_uv_map, obj.name)
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
-        if getattr(want_uvs, "object_displacement", False):
-            m = np.array(obj.matrix_world, np.float64)[:3, :3]
-            if not np.allclose(m @ m.T, np.eye(3), atol=1e-4):
-                _note(self.scaled_displacement, obj.name)
         if getattr(want_uvs, "other_maps", ()):
             names = ", ".join(f"'{m}'" for m in want_uvs.other_maps)
             _note(self.tangents, f"{obj.name} (the tangents of UV map '{want_uvs.tangent_map or 'active'}' "
@@ -344,9 +340,6 @@ class Problems:
         if self.no_uv_map:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                             + ", ".join(sorted(self.no_uv_map)))
-        if self.scaled_displacement:
-            warnings.append("Objects scaled under an Object-space Displacement, bumped as if of scale 1: "
-                            + ", ".join(sorted(self.scaled_displacement)))
         if self.tangents:
             warnings.append("Objects whose tangent-space Normal Map is not read as asked: "
                             + ", ".join(sorted(self.tangents)))
@@ -373,6 +366,7 @@ class Piece:
     holdout_slots: np.ndarray     # (slots + 1,) bool
     caustic_target: "tuple | None"  # bounding sphere (float64 world centre, radius) if refractive
     flags: int = VIS_ALL
+    object_space: bool = False    # a material's program reads the object's transform
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -432,10 +426,11 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
         used = slot_map[np.unique(slot)]
         holdout_slots = np.array([registry.is_holdout(m) for m in slot_materials(obj, override)], bool)
         shared = (local, slot, np.ascontiguousarray(slot_map[slot]), holdout_slots,
-                  any(registry.is_emissive(int(i)) for i in used), any(registry.is_refractive(int(i)) for i in used))
+                  any(registry.is_emissive(int(i)) for i in used), any(registry.is_refractive(int(i)) for i in used),
+                  any(p.object_space for p in _programs(registry, used)))
         if memo is not None:
             memo[group] = shared
-    _, slot, tri_material, holdout_slots, emissive, refractive = shared
+    _, slot, tri_material, holdout_slots, emissive, refractive, object_space = shared
     target = None
     if refractive:
         co = local.co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
@@ -444,7 +439,8 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
             lo, hi = finite.min(axis=0), finite.max(axis=0)
             centre = (lo + hi) / 2
             target = (*map(float, centre), float(np.linalg.norm(finite - centre, axis=1).max()))
-    return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target)
+    return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target,
+                 object_space=object_space)
 
 
 def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
@@ -516,7 +512,13 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         tangents = np.ascontiguousarray(np.concatenate(
             [g if g is not None else np.zeros((len(t), 12), np.float32) for _, t, _, _, g in arrays]), np.float32)
     tri_flags = np.ascontiguousarray(np.concatenate(flags))
+    objects = tri_object = None
+    if any(p.object_space for p in flat):
+        # Object-space nodes read their object's transform (Cycles' sd->object).
+        objects = np.ascontiguousarray([p.matrix[:3, :3].ravel() for p in flat], np.float32).reshape(-1, 9)
+        tri_object = np.ascontiguousarray(np.concatenate(
+            [np.full(len(t), i, np.int32) for i, (_, t, *_) in enumerate(arrays)]))
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
                     caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
-                    tangents=tangents)
+                    tangents=tangents, objects=objects, tri_object=tri_object)

@@ -29,7 +29,8 @@ from .nodes import node_tree as _node_tree
 (END, INPUT, MATH, VECTOR_MATH, MIX_FLOAT, MIX_VECTOR, MIX_VECTOR_NU, MIX_COLOR, MAP_RANGE, CLAMP, RAMP,
  INVERT, RGB_TO_BW, AVERAGE, COMBINE, MAPPING, CHECKER, GRADIENT, IMAGE, FRESNEL, LAYER_WEIGHT,
  TRANSFORM, COLOR, WHITE_NOISE, NOISE, WAVE, MAGIC, BRICK, VORONOI, CURVES, FLOAT_CURVE,
- VECTOR_ROTATE, NORMAL_MAP, BUMP) = range(34)
+ VECTOR_ROTATE, NORMAL_MAP, BUMP, OBJECT_VECTOR) = range(35)
+OBJECT_NORMAL, OBJECT_DISPLACEMENT = range(2)  # svm.h's SVM_OBJECT_*
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -38,7 +39,7 @@ COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_R
  IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY) = range(12)
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
-FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL = 1, 2, 4, 8  # svm.h's SVM_FLAG_*
+FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
 RAMP_SIZE = 256
 MAX_LOBES = 4
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -487,8 +488,7 @@ class Program:
         self.overrides = {}
         self.tangent_maps = set()  # the UV maps ('' the render-active one) whose tangents are read
         self.reads_hit = set()     # IN_* that opcodes read from the hit directly (BUMP's offsets)
-        self.object_displacement = False  # a Displacement node in Object space (mesh.Problems names the
-        #                                   objects whose scale it then ignores)
+        self.reads_object = False  # an object-space node: the core needs each triangle's object transform
 
     # Constants get registers before any temporary: they are laid out first.
     def reg(self, v):
@@ -543,6 +543,7 @@ class Program:
         header.append(-1 if normal is None else self.reg(normal) if normal.is_const else normal.reg + self._base)
         flags = (FLAG_BUMP_CORRECTION if bump_correction else 0) | (FLAG_TANGENT if self.tangent_maps else 0)
         flags |= FLAG_SMOOTH_NORMAL if smooth_normal else 0
+        flags |= FLAG_OBJECT if self.reads_object else 0
         reads = set(self.inputs) | self.reads_hit
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
         header.append(flags)
@@ -1157,7 +1158,7 @@ class Compiler:
     def node_ShaderNodeNormalMap(self, node, inp):
         space = node.space
         if space in ('OBJECT', 'BLENDER_OBJECT'):
-            self.problems.append(f"Object space of {node.bl_label} (read as world space)")
+            self.p.reads_object = True
         if space == 'TANGENT':
             self.p.tangent_maps.add(node.uv_map)  # the opcode reads the hit's tangent itself
         r = self.p.temp(3)
@@ -1165,13 +1166,18 @@ class Compiler:
         return {"Normal": r}
 
     def node_ShaderNodeDisplacement(self, node, inp):
-        # World space: (height - midlevel) scale along the normal. Object space
-        # (the default) is the same for an object of scale 1; its scale is not
-        # applied (the core keeps no object transform of a flattened mesh).
-        self.p.object_displacement |= node.space == 'OBJECT'
+        # (height - midlevel) scale along the normal; in Object space (the
+        # default) the normal goes to object space and the offset back, M M^T n
+        # (Cycles' svm_node_displacement).
         normal = inp("Normal") if node.inputs["Normal"].is_linked else self.p.input(IN_NORMAL)
         d = self.math('MULTIPLY', self.math('SUBTRACT', inp("Height"), inp("Midlevel")), inp("Scale"))
-        return {"Displacement": self.scale3(normal, d)}
+        v = self.scale3(normal, d)
+        if node.space == 'OBJECT' and not v.is_const:
+            self.p.reads_object = True
+            r = self.p.temp(3)
+            self.p.emit(OBJECT_VECTOR, OBJECT_DISPLACEMENT, r, v)
+            v = r
+        return {"Displacement": v}
 
 
 # ---- the reader: materials.py's walk, inputs through the compiler --------
@@ -1359,7 +1365,7 @@ class MaterialProgram:
         self.words = None
         self.reads_uv = False
         self.tangent_maps = frozenset()  # UV maps whose tangents the program reads
-        self.object_displacement = False
+        self.object_space = False  # reads each triangle's object transform
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
@@ -1387,7 +1393,7 @@ class MaterialProgram:
                                        normal is not None and normal is reader.base_normal)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
-                self.object_displacement = c.p.object_displacement
+                self.object_space = c.p.reads_object
             except Unsupported as e:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None

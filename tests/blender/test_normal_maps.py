@@ -444,24 +444,63 @@ def test_two_uv_maps_for_tangents_and_two_normals_are_named(bpy_kajiya):
     assert ex.tangents is not None
 
 
-def test_object_space_displacement_on_a_scaled_object_is_named(bpy_kajiya):
-    """Cycles scales an Object-space Displacement by the object's transform,
-    which the core does not keep: an object of scale 1 bumps exactly (World
-    space alike), a scaled one is named."""
+@pytest.mark.parametrize("instanced", [False, True])
+def test_object_space_normal_map_follows_the_object(bpy_kajiya, tmp_path, instanced):
+    """An Object-space Normal Map of (sin t, 0, cos t) on a plane turned 90
+    degrees about z: the world normal (0, sin t, cos t), by the object's
+    normal transform, flattened (each triangle's object transform exported)
+    or instanced; as Cycles renders it."""
     bpy = bpy_kajiya
     from addon import export
+    t = 0.5
+
+    def surface(nt):
+        d = plain_diffuse(nt)
+        nm = nt.nodes.new("ShaderNodeNormalMap")
+        nm.space = 'OBJECT'
+        nm.inputs["Color"].default_value = (*((np.array([math.sin(t), 0.0, math.cos(t)]) + 1) / 2), 1.0)
+        nt.links.new(nm.outputs["Normal"], d.inputs["Normal"])
+        return d
+    scene = sun_plane_scene(bpy, surface)
+    plane = bpy.data.objects["Plane"]
+    plane.rotation_euler = (0.0, 0.0, math.pi / 2)
+    if instanced:
+        twin = bpy.data.objects.new("Twin", plane.data)
+        twin.location = (100.0, 0.0, 0.0)
+        scene.collection.objects.link(twin)
+    bpy.context.view_layer.update()
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert not [w for w in ex.warnings if "Bumped" in w], ex.warnings
+    assert (ex.tri_object is None) == instanced and ex.tangents is None
+    k = kajiya(bpy, tmp_path, f"obj{instanced}")
+    assert np.allclose(k, lambert((0.0, math.sin(t), math.cos(t))), rtol=2e-4), (k.min(), k.max())
+    c = render_to_array(bpy, str(tmp_path / f"objC{instanced}.exr"), "CYCLES")[..., :3]
+    assert np.allclose(k, c, rtol=2e-4), (k.mean(), c.mean())
+
+
+def test_object_space_displacement_scales_with_the_object(bpy_kajiya, tmp_path):
+    """The default Object-space Displacement on a plane scaled by 2 and
+    turned: Cycles' bump is then of twice the world-space height (its
+    offset along the object-space normal, carried back to world space);
+    Kajiya renders as Cycles does. Before, object space was read as world
+    space (a slope of 0.1 where 0.2 is due)."""
+    bpy = bpy_kajiya
 
     def displacement(nt):
         disp = nt.nodes.new("ShaderNodeDisplacement")
-        nt.links.new(x_slope(0.3)(nt).outputs[0], disp.inputs["Height"])
+        disp.inputs["Midlevel"].default_value = 0.0
+        disp.inputs["Scale"].default_value = 1.0
+        nt.links.new(x_slope(0.1)(nt).outputs[0], disp.inputs["Height"])
         return disp
     sun_plane_scene(bpy, plain_diffuse, displacement=displacement)
-    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert not [w for w in ex.warnings if "Plane" in w or "Bumped" in w], ex.warnings
-    bpy.data.objects["Plane"].scale = (2.0, 2.0, 2.0)
+    plane = bpy.data.objects["Plane"]
+    plane.scale = (2.0, 2.0, 2.0)
+    plane.rotation_euler = (0.0, 0.0, 0.7)
     bpy.context.view_layer.update()
-    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert any("Object-space Displacement" in w and "Plane" in w for w in ex.warnings), ex.warnings
+    k = kajiya(bpy, tmp_path, "objdisp")
+    c = render_to_array(bpy, str(tmp_path / "objdispC.exr"), "CYCLES")[..., :3]
+    assert np.allclose(k, c, rtol=2e-4), (k.mean(), c.mean())
+    assert np.allclose(k, lambert((-0.2, 0.0, 1.0), correction=False), rtol=2e-4), k.mean()
 
 
 def test_an_incremental_export_follows_a_normal_map_in_and_out(bpy_kajiya):

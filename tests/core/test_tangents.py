@@ -109,3 +109,18 @@ def test_tangents_are_validated():
               meshes=[(v, t, np.zeros(2, np.int32), None, None, np.zeros(5, np.float32))],
               instance_mesh=np.zeros(1, np.int32), instance_transforms=np.eye(3, 4, dtype=np.float32).reshape(1, 12))
     assert not floor_scene(words).stats()["tangents"]
+
+
+def test_object_transforms_are_validated():
+    """objects (9 floats each) and tri_object (one a triangle, in range)
+    go together; anything else is an error naming them."""
+    words = normal_map(TANGENT, encode((0.0, 0.0, 1.0)))
+    eye = np.eye(3, dtype=np.float32).reshape(1, 9)
+    ok = floor_scene(words, objects=eye, tri_object=np.zeros(2, np.int32))
+    assert ok.stats()["triangles"] == 2
+    for kw, err in ((dict(objects=eye), TypeError), (dict(objects=eye[:, :8].copy(), tri_object=np.zeros(2, np.int32)), ValueError),
+                    (dict(objects=eye, tri_object=np.zeros(3, np.int32)), ValueError),
+                    (dict(objects=eye, tri_object=np.array([0, 1], np.int32)), ValueError),
+                    (dict(objects=eye * np.nan, tri_object=np.zeros(2, np.int32)), ValueError)):
+        with pytest.raises(err, match="objects|tri_object"):
+            floor_scene(words, **kw)
