@@ -273,13 +273,13 @@ def test_tangents_exported_only_for_a_tangent_space_normal_map(bpy_kajiya):
     from addon.native import _core
     sun_plane_scene(bpy, bumped(x_slope(0.5)))
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert ex.tangents is None
+    assert ex.tangents is None and ex.objects is None and ex.tri_object is None
     args, kw = ex.core_args()
     assert not _core.Scene(*args, **kw).stats()["tangents"]
     n = np.array([0.3, 0.0, 1.0]) / np.linalg.norm([0.3, 0.0, 1.0])
     sun_plane_scene(bpy, normal_mapped(bpy, np.tile(n, (2, 2, 1))))
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert ex.tangents is not None and ex.tangents.shape == (len(ex.triangles), 12)
+    assert ex.tangents is not None and ex.tangents.shape == (len(ex.triangles), 12) and ex.tri_object is None
     assert np.allclose(ex.tangents.reshape(-1, 4), [1, 0, 0, 1], atol=1e-6)
     args, kw = ex.core_args()
     stats = _core.Scene(*args, **kw).stats()
