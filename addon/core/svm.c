@@ -42,6 +42,9 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_SKY] = "ivvm",
     [SVM_LIGHT_PATH] = "is",
     [SVM_SKY_PREETHAM] = "vvssssssssssssssssssss",
+    [SVM_NORMAL_MAP] = "ivvs",
+    [SVM_BUMP] = "ivvsssss",
+    [SVM_OBJECT_VECTOR] = "ivv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -56,6 +59,7 @@ static int validate_one(const int32_t *p, int64_t avail, const char **why) {
         int32_t c = p[3 + 2 * i], r = p[4 + 2 * i];
         if (c < -1 || c > nregs - 3 || r < -1 || r > nregs - 1) { *why = "lobe register out of range"; return -1; }
     }
+    if (p[SVM_HEADER_NORMAL] < -1 || p[SVM_HEADER_NORMAL] > nregs - 3) { *why = "normal register out of range"; return -1; }
     const int32_t *code = p + SVM_HEADER + nconst;
     int32_t pc = 0;
     for (;;) {
@@ -1237,6 +1241,81 @@ static float light_path(int32_t output, vec3 ray) {
     }
 }
 
+/* ---- shading normals (Cycles' svm_node_normal_map, svm_node_set_bump) ---- */
+
+/* v through the object's transform m (rows of 3x3): a normal by the inverse
+ * transpose (its cofactors over the determinant), or a displacement's
+ * normal M (M^T v / |M^T v|) |v|: the normal into object space, of its own
+ * length there, then the offset back, which scales with the object as
+ * Cycles' Object-space Displacement does (measured: a height slope times
+ * the object's scale s, not s^2). Zero where the transform is singular. */
+static vec3 object_vector(int32_t kind, const float *m, vec3 v) {
+    vec3 r0 = v3(m[0], m[1], m[2]), r1 = v3(m[3], m[4], m[5]), r2 = v3(m[6], m[7], m[8]);
+    if (kind == SVM_OBJECT_DISPLACEMENT) {
+        vec3 t = v3(r0.x * v.x + r1.x * v.y + r2.x * v.z, r0.y * v.x + r1.y * v.y + r2.y * v.z,
+                    r0.z * v.x + r1.z * v.y + r2.z * v.z);  /* M^T v */
+        t = vscale(safe_normalize(t), vlen(v));
+        return v3(vdot(r0, t), vdot(r1, t), vdot(r2, t));
+    }
+    /* M^-T = cof(M) / det, whose rows are r1 x r2, r2 x r0 and r0 x r1. */
+    vec3 c0 = vcross(r1, r2), c1 = vcross(r2, r0), c2 = vcross(r0, r1);
+    float det = vdot(r0, c0);
+    if (!(fabsf(det) > 0.0f) || !isfinite(det)) return v3(0, 0, 0);
+    return vscale(v3(vdot(c0, v), vdot(c1, v), vdot(c2, v)), 1.0f / det);
+}
+
+/* The Normal Map node. n is the hit's shading normal (facing the ray),
+ * unflipped on a back face for the tangent frame as Cycles builds it from
+ * the undisplaced normal: B = sign cross(N, T), N' = x T + y B + z N, then
+ * flipped back. Strength scales x and y and blends z toward 1 in tangent
+ * space, elsewhere it blends the normals. Without a tangent (no UV map)
+ * the normal is left as it is, as in Cycles. */
+static vec3 normal_map(int32_t space, vec3 color, float strength, const svm_hit_t *hit) {
+    vec3 n = hit->in[SVM_IN_NORMAL];
+    int back = hit->in[SVM_IN_BACKFACING].x != 0.0f;
+    vec3 c = v3(2.0f * (color.x - 0.5f), 2.0f * (color.y - 0.5f), 2.0f * (color.z - 0.5f));
+    vec3 out;
+    if (space == SVM_NORMAL_MAP_TANGENT) {
+        vec3 t = hit->in[SVM_IN_TANGENT];
+        if (!(vdot(t, t) > 0.0f)) return n;
+        vec3 nu = back ? vneg(n) : n;
+        vec3 b = vscale(vcross(nu, t), hit->in[SVM_IN_TANGENT_SIGN].x);
+        c = v3(c.x * strength, c.y * strength, 1.0f + (c.z - 1.0f) * clamp01(strength));
+        out = safe_normalize(vadd(vadd(vscale(t, c.x), vscale(b, c.y)), vscale(nu, c.z)));
+        if (back) out = vneg(out);
+    } else {
+        if (space == SVM_NORMAL_MAP_BLENDER_OBJECT || space == SVM_NORMAL_MAP_BLENDER_WORLD) c = v3(c.x, -c.y, -c.z);
+        if (space == SVM_NORMAL_MAP_OBJECT || space == SVM_NORMAL_MAP_BLENDER_OBJECT)
+            c = object_vector(SVM_OBJECT_NORMAL, hit->object, c);
+        out = safe_normalize(c);
+        if (back) out = vneg(out);
+        if (strength != 1.0f) out = safe_normalize(vadd(n, vscale(vsub(out, n), fmaxf(strength, 0.0f))));
+    }
+    if (!(vdot(out, out) > 0.0f) || !isfinite(out.x + out.y + out.z)) return n;
+    return out;
+}
+
+/* The Bump node: Mikkelsen's surface gradient from the heights at the
+ * point and at its two offsets (SVM_IN_DPDX/DPDY), as svm_node_set_bump
+ * forms it; the result does not depend on the offsets' length, only the
+ * difference's accuracy does. The normal is then kept a valid reflection
+ * normal for the incoming direction (Cycles' ensure_valid_reflection). */
+static vec3 bump(int invert, vec3 n, float hc, float hx, float hy, float strength, float distance,
+                 const svm_hit_t *hit) {
+    vec3 dx = hit->in[SVM_IN_DPDX], dy = hit->in[SVM_IN_DPDY];
+    vec3 rx = vcross(dy, n), ry = vcross(n, dx);
+    float det = vdot(dx, rx);
+    vec3 surfgrad = vadd(vscale(rx, hx - hc), vscale(ry, hy - hc));
+    if (invert) distance = -distance;
+    float sgn = det > 0.0f ? 1.0f : (det < 0.0f ? -1.0f : 0.0f);
+    vec3 out = safe_normalize(vsub(vscale(n, fabsf(det)), vscale(surfgrad, distance * sgn)));
+    if (!(vdot(out, out) > 0.0f) || !isfinite(out.x + out.y + out.z)) return n;
+    strength = fmaxf(strength, 0.0f);
+    out = safe_normalize(vadd(vscale(out, strength), vscale(n, 1.0f - strength)));
+    if (!(vdot(out, out) > 0.0f)) return n;
+    return bsdf_valid_reflection_normal(hit->in[SVM_IN_TRUE_NORMAL], hit->in[SVM_IN_INCOMING], out);
+}
+
 /* ---- the interpreter ---- */
 
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
@@ -1551,6 +1630,18 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             c += 22;
             break;
         }
+        case SVM_NORMAL_MAP:
+            store3(r, c[1], normal_map(c[0], load3(r, c[2]), r[c[3]], hit));
+            c += 4;
+            break;
+        case SVM_OBJECT_VECTOR:
+            store3(r, c[1], object_vector(c[0], hit->object, load3(r, c[2])));
+            c += 3;
+            break;
+        case SVM_BUMP:
+            store3(r, c[1], bump(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]], r[c[7]], hit));
+            c += 8;
+            break;
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }
@@ -1567,6 +1658,21 @@ done:
                                isfinite(col.z) ? fmaxf(col.z, 0.0f) : 0.0f);
         }
         if (rr >= 0) out->roughness[i] = r[rr] == r[rr] ? clamp01(r[rr]) : 0.5f;
+    }
+    /* The normal: unit and finite, on the incoming side as a valid
+     * reflection normal (Cycles' normal nodes end with the same safeguard),
+     * else none. */
+    int32_t nr = p[SVM_HEADER_NORMAL];
+    out->has_normal = 0;
+    out->flags = p[SVM_HEADER_FLAGS];
+    if (nr >= 0) {
+        vec3 n = load3(r, nr);
+        float len = vlen(n);
+        if (len > 0.0f && isfinite(len)) {
+            out->normal = bsdf_valid_reflection_normal(hit->in[SVM_IN_TRUE_NORMAL], hit->in[SVM_IN_INCOMING],
+                                                       vscale(n, 1.0f / len));
+            out->has_normal = isfinite(out->normal.x + out->normal.y + out->normal.z);
+        }
     }
 }
 
@@ -1596,7 +1702,7 @@ static void svm_lobe_roughness(lobe_t *l, float roughness) {
 }
 
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
-              int32_t texture_count, material_t *m, vec3 *colors) {
+              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal) {
     int32_t at = svm_program_of(s, material);
     if (at < 0) return 0;
     svm_result_t res;
@@ -1605,5 +1711,6 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
         if (res.has_color[i]) colors[i] = vmul(colors[i], res.color[i]);
         if (res.has_roughness[i]) svm_lobe_roughness(&m->lobes[i], res.roughness[i]);
     }
+    if (res.has_normal) *normal = res.normal;
     return 1;
 }

@@ -10,6 +10,10 @@
  *   [0] register count   [1] constant count   [2] code length (words)
  *   [3 .. 3 + 2 MAX_LOBES) per lobe of the material row: colour register
  *       (a vec3 multiplying the row's colour) and roughness register, -1 each if none
+ *   [SVM_HEADER_NORMAL] the shading normal's register (a world-space vec3 that
+ *       replaces the interpolated normal for every lobe), -1 if none
+ *   [SVM_HEADER_FLAGS] SVM_FLAG_*: what the program reads of the hit beyond
+ *       svm_hit_t's first inputs, and the normal's Bump Map Correction
  *   then the constants (copied into registers 0 ..), then the code. */
 #ifndef KAJIYA_SVM_H
 #define KAJIYA_SVM_H
@@ -20,7 +24,22 @@
 #include "texture.h"
 
 #define SVM_MAX_REGS 1024
-#define SVM_HEADER (3 + 2 * MAX_LOBES)
+#define SVM_HEADER_NORMAL (3 + 2 * MAX_LOBES)
+#define SVM_HEADER_FLAGS (SVM_HEADER_NORMAL + 1)
+#define SVM_HEADER (SVM_HEADER_NORMAL + 2)
+enum {
+    SVM_FLAG_BUMP_CORRECTION = 1, /* the material's Bump Map Correction (Cycles' SD_USE_BUMP_MAP_CORRECTION) */
+    SVM_FLAG_TANGENT = 2,         /* reads SVM_IN_TANGENT and _SIGN: the caller interpolates them */
+    SVM_FLAG_BUMP_OFFSETS = 4,    /* reads SVM_IN_DPDX .. DUVDY: the caller computes them */
+    SVM_FLAG_SMOOTH_NORMAL = 8,   /* the normal is the Displacement's bump, which Cycles makes the
+                                     surface's own (sd->N): no bump shadowing term */
+    SVM_FLAG_OBJECT = 16          /* reads the object's transform (svm_hit_t.object) */
+};
+
+/* SVM_OBJECT_VECTOR's kinds: a normal object to world (M^-T n, Cycles'
+ * object_normal_transform), and an Object-space Displacement's offset
+ * along the normal n (svm.c's object_vector). */
+enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT };
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */
@@ -72,6 +91,9 @@ enum {
     SVM_LIGHT_PATH,     /* output (SVM_LP_*), dst: the Light Path node from SVM_IN_RAY */
     SVM_SKY_PREETHAM,   /* dst3, vector3, sun_phi, sun_theta, zenith Y, x, y, then the Perez
                            coefficients A-E of Y, x and y (15): the Preetham sky */
+    SVM_NORMAL_MAP,     /* space (SVM_NORMAL_MAP_*), dst3, color3, strength */
+    SVM_BUMP,           /* invert, dst3, normal3, height_center, height_dx, height_dy, strength, distance */
+    SVM_OBJECT_VECTOR,  /* kind (SVM_OBJECT_*), dst3, vector3: through the hit object's transform */
     SVM_OP_COUNT
 };
 
@@ -100,6 +122,13 @@ enum {
     SVM_IN_RAY,            /* (kind, depth, singular): the ray's VIS_* kind (0 for light sampling, as Cycles'
                               PATH_RAY_EMISSION; SVM_RAY_BAKE for the importance map), its bounce depth,
                               1 after a delta bounce */
+    SVM_IN_TANGENT,        /* the UV map's interpolated tangent, world space, not normalised;
+                              0 where the mesh has none (tangent-space normal maps read it) */
+    SVM_IN_TANGENT_SIGN,   /* (bitangent sign, 0, 0), interpolated as Cycles does */
+    SVM_IN_DPDX,           /* the bump offsets: two world vectors in the triangle's plane */
+    SVM_IN_DPDY,
+    SVM_IN_DUVDX,          /* the UV change along each, (du, dv, 0) */
+    SVM_IN_DUVDY,
     SVM_IN_COUNT
 };
 
@@ -124,6 +153,10 @@ enum { SVM_SKY_MULTIPLE = 1, SVM_SKY_GUIDED = 2 };
 enum { SVM_LP_CAMERA = 0, SVM_LP_SHADOW, SVM_LP_DIFFUSE, SVM_LP_GLOSSY, SVM_LP_SINGULAR, SVM_LP_REFLECTION,
        SVM_LP_TRANSMISSION, SVM_LP_DEPTH, SVM_LP_COUNT };
 
+/* The Normal Map node's spaces (Blender's order). */
+enum { SVM_NORMAL_MAP_TANGENT = 0, SVM_NORMAL_MAP_OBJECT, SVM_NORMAL_MAP_WORLD, SVM_NORMAL_MAP_BLENDER_OBJECT,
+       SVM_NORMAL_MAP_BLENDER_WORLD };
+
 /* Blender's enums, in the order the compiler numbers them (shader_graph.py). */
 enum { MIX_BLEND = 0, MIX_ADD, MIX_MULTIPLY, MIX_SUBTRACT, MIX_SCREEN, MIX_OVERLAY, MIX_DIFFERENCE,
        MIX_LIGHTEN, MIX_DARKEN, MIX_DIVIDE, MIX_EXCLUSION, MIX_SOFT_LIGHT, MIX_LINEAR_LIGHT, MIX_COUNT };
@@ -137,14 +170,18 @@ typedef struct {
 
 typedef struct {
     vec3 in[SVM_IN_COUNT];
+    float object[9];       /* the hit object's linear transform, object to world (rows), if the
+                              program's SVM_FLAG_OBJECT asks for it */
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a
- * roughness (has_* say which). */
+ * roughness, and a shading normal (has_* say which). */
 typedef struct {
     vec3 color[MAX_LOBES];
     float roughness[MAX_LOBES];
-    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES];
+    vec3 normal;           /* unit, world space, facing as the hit's normal */
+    int32_t flags;         /* the program's SVM_FLAG_* */
+    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal;
 } svm_result_t;
 
 static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
@@ -157,9 +194,17 @@ int svm_validate(const int32_t *code, int64_t len, const int32_t *offset, int32_
 void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
              svm_result_t *out);
 
+/* The SVM_FLAG_* of the material's program (0 if it has none). */
+static inline int32_t svm_flags(const svm_set_t *s, int32_t material) {
+    int32_t at = svm_program_of(s, material);
+    return at >= 0 ? s->code[at + SVM_HEADER_FLAGS] : 0;
+}
+
 /* Runs the material's program, if it has one, into its lobes' colours and
- * parameters (m is the shading point's copy). Returns 0 if it has none. */
+ * parameters (m is the shading point's copy) and, if the program gives
+ * one, the shading normal *normal (else left as it is). Returns 0 if it
+ * has none. */
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
-              int32_t texture_count, material_t *m, vec3 *colors);
+              int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal);
 
 #endif

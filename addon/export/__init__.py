@@ -51,6 +51,9 @@ class ExportedScene:
     programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
     light_links: "tuple | None" = None  # (tri_links, masks) uint8, only if some emitter is linked
     portals: "np.ndarray | None" = None  # light rows of the Cycles light portals, if any
+    tangents: "np.ndarray | None" = None  # (T, 12), mesh.Geometry.tangents
+    objects: "np.ndarray | None" = None   # (K, 9) and (T,), mesh.Geometry.objects and tri_object
+    tri_object: "np.ndarray | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -61,7 +64,8 @@ class ExportedScene:
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
                       "programs": self.programs, "light_links": self.light_links,
-                      "portals": self.portals,
+                      "portals": self.portals, "tangents": self.tangents,
+                      "objects": self.objects, "tri_object": self.tri_object,
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -335,6 +339,7 @@ class ExportCache:
             origin=origin,
             programs=registry.programs_arg(), light_links=light_links,
             portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
+            tangents=geo.tangents, objects=geo.objects, tri_object=geo.tri_object,
         )
 
 
