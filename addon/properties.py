@@ -124,6 +124,13 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
                     "them: 0 is direct light only. Fewer bounces are faster but darker",
         default=8, min=0, max=1024,
     )
+    transparent_max_bounces: IntProperty(
+        name="Transparent Max Bounces",
+        description="Transparent surfaces a path may pass, as Cycles' Transparent bounces: "
+                    "the surface past the last one ends the path, and a shadow ray crossing "
+                    "that many is blocked",
+        default=8, min=0, max=1024,
+    )
     seed: IntProperty(
         name="Seed",
         description="Seed of the random numbers: a render is the same for the same seed, "

@@ -147,6 +147,7 @@ class RENDER_PT_kajiya_light_paths_max_bounces(KajiyaPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.split_layout()
         layout.prop(context.scene.kajiya, "max_bounces", text="Total")
+        layout.prop(context.scene.kajiya, "transparent_max_bounces", text="Transparent")
 
 
 class RENDER_PT_kajiya_light_paths_clamping(KajiyaPanel, bpy.types.Panel):

@@ -37,6 +37,9 @@ int material_from_row(material_t *m, const float *r) {
         if (visblack(lobe->color) && lobe->texture < 0) continue;
         m->lobe_count++;
     }
+    const float *t = r + MATERIAL_TRANSPARENT;
+    m->transparent = v3(fmaxf(t[0], 0.0f), fmaxf(t[1], 0.0f), fmaxf(t[2], 0.0f));
+    if (!visblack(m->transparent)) m->flags |= MAT_HAS_TRANSPARENT;
     return 0;
 }
 
@@ -46,6 +49,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->entering = entering;
     b->has_smooth = 0;
     b->has_specular = 0;
+    b->transparent = m->transparent;
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];

@@ -15,7 +15,9 @@
 
 #define MAX_LOBES 4
 #define LOBE_FLOATS 8      /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags */
-#define MATERIAL_FLOATS (4 + MAX_LOBES * LOBE_FLOATS)  /* emission rgb, lobe count, lobes */
+/* emission rgb, lobe count, lobes, then the transparent weight rgb */
+#define MATERIAL_TRANSPARENT (4 + MAX_LOBES * LOBE_FLOATS)
+#define MATERIAL_FLOATS (MATERIAL_TRANSPARENT + 3)
 
 enum {
     LOBE_LAMBERT = 1,      /* rho / pi, cosine sampled (thesis 2.6.1, 4.4.1) */
@@ -51,12 +53,18 @@ typedef struct {
 #define MAT_HAS_DELTA 1        /* a mirror or dielectric lobe */
 #define MAT_HAS_TRANSMISSION 2 /* light passes through: caustic target, no shadow-ray shortcut */
 #define MAT_HAS_TEXTURE 4
+/* Some light passes straight through (Transparent BSDF, Principled Alpha < 1):
+ * Cycles' SD_HAS_TRANSPARENT_SHADOW. */
+#define MAT_HAS_TRANSPARENT 8
 
 typedef struct {
     lobe_t lobes[MAX_LOBES];
     int32_t lobe_count;
     int32_t flags;
     vec3 emission;         /* emitted radiance, Cycles' colour x strength */
+    /* The Transparent BSDF's weight (Cycles' closure_transparent_extinction):
+     * a straight pass-through, its mix weight folded in, beside the lobes. */
+    vec3 transparent;
 } material_t;
 
 /* The BSDF at one shading point: a material's lobes with textures resolved,
@@ -68,6 +76,7 @@ typedef struct {
     int32_t entering;      /* the ray arrives from outside (front face) */
     int32_t has_smooth;    /* any non-delta lobe: worth a shadow ray */
     int32_t has_specular;  /* any lobe but Lambert: shaded about the valid-reflection normal */
+    vec3 transparent;      /* the material's pass-through weight at this point */
 } bsdf_t;
 
 typedef struct {

@@ -34,6 +34,8 @@ enum {
 #define SOBOL_BOUNCES 16
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
 
+static inline float vavg(vec3 a) { return (a.x + a.y + a.z) * (1.0f / 3.0f); }
+
 static inline uint32_t bounce_dim(int depth, int which) {
     return (uint32_t)(DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE + which);
 }
@@ -209,6 +211,54 @@ static int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
     return intersect_visible(sc, ray, tmax, VIS_SHADOW, &hit);
 }
 
+/* ---- transparency: Transparent BSDF and Principled Alpha ---- */
+
+/* The transparent weight at s (Cycles' surface_shader_transparency): the
+ * row's, or its program's where it has a transparent register. */
+static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo) {
+    int32_t material = (int32_t)(s->mat - sc->materials);
+    if (svm_transparent_reg(&sc->svm, material) < 0) return s->mat->transparent;
+    material_t m = *s->mat;
+    vec3 colors[MAX_LOBES];
+    for (int i = 0; i < m.lobe_count; i++) colors[i] = m.lobes[i].color;
+    svm_hit_t hit = {{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
+    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors);
+    return m.transparent;
+}
+
+/* Transparent shadows (Cycles' integrate_intersect_shadow and
+ * integrate_transparent_shadow): the shadow ray's transmittance, the product
+ * of the transparent weights of the surfaces it crosses, or 0 where it meets
+ * an opaque one. As in Cycles each crossed surface counts against the
+ * Transparent bounces left to the path (it has crossed `transparent_bounce`
+ * already): one past the limit blocks (bvh_shadow_all_anyhit_filter's
+ * num_transparent_hits > max_transparent_hits). Closest hits are found
+ * one after the other from the shading point, so each surface's program is
+ * run at its own point. A scene with nothing transparent keeps the any-hit
+ * test; one with some still tries it first, since most shadow rays that
+ * reach their light meet nothing at all. Returns 0 if nothing passes. */
+static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax, int transparent_bounce, vec3 *tr) {
+    *tr = v3(1, 1, 1);
+    if (!occluded(sc, ray, tmax)) return 1;
+    if (!sc->any_transparent) return 0;
+    ray_t seg = *ray;
+    float t0 = 0.0f;
+    for (int bounce = transparent_bounce;;) {
+        hit_t hit;
+        if (!intersect_visible(sc, &seg, tmax - t0, VIS_SHADOW, &hit)) return 1;
+        const material_t *m = &sc->materials[scene_hit_material(sc, &hit)];
+        if (!(m->flags & MAT_HAS_TRANSPARENT) || ++bounce > sc->settings.transparent_max_bounces) return 0;
+        surface_t s;
+        surface_at(sc, &seg, &hit, &s);
+        *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d)));
+        if (visblack(*tr)) return 0;
+        vec3 o = offset_ray_origin(s.p, s.p_error, s.ng, ray->d);
+        t0 = vdot(vsub(o, ray->o), ray->d);
+        if (!(t0 < tmax)) return 1;
+        seg = ray_make(o, ray->d);
+    }
+}
+
 /* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
 
 static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
@@ -298,7 +348,7 @@ static inline int light_side_ok(const surface_t *s, vec3 wi, vec3 wi_local) {
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
-                         vec3 wo_local, sampler_t *smp, int depth, int64_t *rays) {
+                         vec3 wo_local, sampler_t *smp, int depth, int transparent_bounce, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -329,7 +379,9 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
-            if (occluded(sc, &shadow, INFINITY)) continue;
+            vec3 tr;
+            if (!shadow_transmittance(sc, &shadow, INFINITY, transparent_bounce, &tr)) continue;
+            fr = vmul(fr, tr);
             float p_env = q_env * pdf;
             float w = fabsf(wi_local.z) / p_env;
             if (sc->settings.use_mis)
@@ -369,7 +421,9 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         if (!ls->lights[li].no_shadow) {  /* a light that casts no shadow needs no shadow ray */
             (*rays)++;
-            if (occluded(sc, &shadow, dist)) continue;
+            vec3 tr;
+            if (!shadow_transmittance(sc, &shadow, dist, transparent_bounce, &tr)) continue;
+            fr = vmul(fr, tr);
         }
         float p_light = p_select * ls_s.pdf;
         float w = fabsf(wi_local.z) / p_light;
@@ -411,6 +465,7 @@ typedef struct {
     int kind;              /* VIS_* bit of the ray: camera, diffuse, glossy or transmission */
     vec3 diffuse_share;    /* f_diffuse / f of the smooth scatter that led here, only in scenes
                               with lights some rays do not see (lamp_visible_share) */
+    int transparent_bounce;/* transparent surfaces passed (Cycles' path transparent_bounce) */
 } path_state_t;
 
 /* What of a lamp's light reaches the path when some kinds of ray do not
@@ -428,9 +483,10 @@ static vec3 lamp_visible_share(uint32_t hidden, const path_state_t *ps) {
     return share;
 }
 
-/* Emission of the lights a ray crosses before t_surface (they are
+/* Emission of the lights a ray crosses in [t_from, t_surface) (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
-static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, const path_state_t *ps, int full) {
+static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, float t_surface, const path_state_t *ps,
+                           int full) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     light_cross_t it;
@@ -438,7 +494,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
     for (int32_t li; (li = light_cross_next(ls, &it)) >= 0;) {
         float t, pdf;
         vec3 le;
-        if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
+        if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf) || t < t_from) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
         sum = vadd(sum, vscale(le, w));
@@ -560,6 +616,41 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     return 1;
 }
 
+/* Cycles' transparent bounce (bsdf_transparent, path_state_next with
+ * LABEL_TRANSPARENT): the path goes straight on through a surface of
+ * transparent weight T with probability avg(T) / max(1, avg(T) + the lobes'
+ * avg colours), which is 1 - alpha for Principled Alpha, weighted T / p; else
+ * it scatters off the lobes, weighted 1 / (1 - p). The lobes' direct light
+ * was taken already, in full. Returns 1 to pass, 0 to scatter, -1 if the
+ * surface has no lobe to scatter off. The first choice at a depth draws a
+ * padded Sobol' dimension of its own (the pixel's alpha is stratified),
+ * further ones at the same depth the PCG stream. */
+static int transparent_choose(const bsdf_t *b, sampler_t *smp, int depth, int passes, path_state_t *ps) {
+    float t = vavg(b->transparent), lobes = 0.0f;
+    for (int i = 0; i < b->count; i++) lobes += vavg(b->lobes[i].color);
+    float p = t / kfmax(1.0f, t + lobes);
+    float u = passes == 0 && depth < SOBOL_BOUNCES ? sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + (uint32_t)depth)
+                                                   : rng_next(&smp->rng);
+    if (u < p) {
+        ps->beta = vmul(ps->beta, vscale(b->transparent, 1.0f / p));
+        return 1;
+    }
+    if (!(lobes > 0.0f)) return -1;
+    ps->beta = vscale(ps->beta, 1.0f / (1.0f - p));
+    return 0;
+}
+
+/* The ray goes on past surface s along its direction: kind, MIS state and
+ * depth as they were, one more transparent bounce. */
+static void transparent_continue(const surface_t *s, const ray_t *ray, ray_t *seg, float *t0, path_state_t *ps,
+                                 int *passes) {
+    vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ray->d);
+    *seg = ray_make(o, ray->d);
+    *t0 = vdot(vsub(o, ray->o), ray->d);
+    ps->transparent_bounce++;
+    (*passes)++;
+}
+
 /* Algorithm 3 of the thesis, iterative from a given depth: emission seen
  * directly or after a delta bounce, direct light at every vertex with a
  * smooth lobe, one BSDF-sampled continuation. Without MIS, emitters past a
@@ -575,7 +666,14 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
     int nee = sc->settings.shadow_rays > 0;
-    for (;; depth++) {
+    /* Past transparent surfaces the ray goes on from seg, t0 along ray: hits,
+     * crossed lamps and their MIS pdfs stay measured from ray's origin, the
+     * vertex whose shadow rays could have found them. passes counts the
+     * surfaces passed at this depth. */
+    ray_t seg = ray;
+    float t0 = 0.0f;
+    int passes = 0;
+    for (;;) {
         hit_t hit;
         (*rays)++;
         /* A BSDF ray counts emission in full where no shadow ray could have
@@ -583,17 +681,19 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * shadow rays at all (BSDF sampling only). */
         int full = ps.prev_delta || !nee;
         int camera = ps.kind == VIS_CAMERA;
-        int found = intersect_visible(sc, &ray, tmax, ps.kind, &hit);
+        int found = intersect_visible(sc, &seg, tmax - t0, ps.kind, &hit);
+        if (found) hit.t += t0;
         if (found && hit.inst < 0 && (sc->materials[scene_hit_material(sc, &hit)].flags & MAT_HAS_TRANSMISSION))
             prefer_coincident_opaque(sc, &ray, ps.kind, &hit);
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count)
-            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, &ps, full)));
+            L = vadd(L, vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full)));
         if (!found) {
             /* A transparent film: the world still lights the scene, but the
-             * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND). */
+             * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND),
+             * by the throughput left after the transparent surfaces passed. */
             if (camera && sc->settings.film_transparent) {
-                if (fh) fh->transparent = 1.0f;
+                if (fh) fh->transparent = vavg(ps.beta);
                 break;
             }
             /* A world some kinds of ray do not see is black to them (Cycles'
@@ -608,7 +708,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         if (camera && sc->tri_flags && hit.inst < 0 && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
             /* Cycles evaluates a holdout before emission and passes: a hole. */
-            if (fh) fh->transparent = 1.0f;
+            if (fh) fh->transparent = vavg(ps.beta);
             break;
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
@@ -617,7 +717,21 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
         }
-        if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
+        /* The transparent bounce that reached the limit ends the path at the
+         * next surface, after its emission (PATH_RAY_TERMINATE_ON_NEXT_SURFACE). */
+        if (ps.transparent_bounce > 0 && ps.transparent_bounce >= sc->settings.transparent_max_bounces) break;
+        if (depth > max_bounces) {
+            /* The last vertex's ray only gathers emission, through transparent
+             * surfaces too (Cycles' PATH_RAY_TERMINATE_AFTER_TRANSPARENT),
+             * weighted by their transparency. */
+            if (!(mat->flags & MAT_HAS_TRANSPARENT)) break;
+            surface_t s;
+            surface_at(sc, &ray, &hit, &s);
+            ps.beta = vmul(ps.beta, surface_transparency(sc, &s, vneg(ray.d)));
+            if (visblack(ps.beta)) break;
+            transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
+            continue;
+        }
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
         if (fh && camera) {
@@ -640,7 +754,16 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * one uses the tilted normal, which differs only at grazing views. */
         frame f = frame_from_normal(b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
-        if (b.has_smooth) L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, rays)));
+        if (b.has_smooth)
+            L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, ps.transparent_bounce, rays)));
+        if (!visblack(b.transparent)) {
+            int through = transparent_choose(&b, smp, depth, passes, &ps);
+            if (through < 0) break;
+            if (through) {
+                transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
+                continue;
+            }
+        }
 
         int m = depth == 0 ? sc->settings.branch_rays : 1;
         if (m > 1) {
@@ -669,6 +792,10 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             }
         }
         tmax = INFINITY;
+        seg = ray;
+        t0 = 0.0f;
+        passes = 0;
+        depth++;
     }
     return L;
 }

@@ -533,6 +533,16 @@ static int scene_add_programs(scene_t *sc, PyObject *o, int64_t *bytes) {
     return rc;
 }
 
+/* Materials whose program may make them transparent are marked so, and the
+ * scene is marked if any material is: without one, shadow rays stay any-hit. */
+static void scene_mark_transparent(scene_t *sc) {
+    sc->any_transparent = 0;
+    for (int32_t i = 0; i < sc->material_count; i++) {
+        if (svm_transparent_reg(&sc->svm, i) >= 0) sc->materials[i].flags |= MAT_HAS_TRANSPARENT;
+        if (sc->materials[i].flags & MAT_HAS_TRANSPARENT) sc->any_transparent = 1;
+    }
+}
+
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
@@ -540,7 +550,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", "origin", "programs", NULL};
+                             "world_hidden", "origin", "programs", "transparent_max_bounces", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -552,20 +562,22 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     int film_transparent = 0;
     unsigned int world_hidden = 0;
     PyObject *o_origin = Py_None, *o_prog = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    int transparent_max_bounces = 8;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOi", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog,
+                                     &transparent_max_bounces))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
         return -1;
     }
     if (shadow_rays < 0 || max_bounces < 0 || branch_rays < 1 || !(caustic_fraction >= 0.0f && caustic_fraction < 1.0f) ||
-        !(clamp >= 0.0f)) {
+        !(clamp >= 0.0f) || transparent_max_bounces < 0) {
         PyErr_SetString(PyExc_ValueError, "shadow_rays >= 0, max_bounces >= 0, branch_rays >= 1, "
-                                          "0 <= caustic_fraction < 1, clamp >= 0");
+                                          "0 <= caustic_fraction < 1, clamp >= 0, transparent_max_bounces >= 0");
         return -1;
     }
     double origin[3] = {0.0, 0.0, 0.0};
@@ -636,7 +648,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         goto done;
     }
     settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent,
-                     world_hidden & VIS_ALL};
+                     world_hidden & VIS_ALL, transparent_max_bounces};
     /* Built into a local: the builds release the GIL, so another thread may
      * run __init__ on this object meanwhile. Publishing is one check and one
      * store under the GIL; the later of two builds is freed. */
@@ -652,6 +664,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         scene_free(sc);
         sc = NULL;
     }
+    if (sc) scene_mark_transparent(sc);
     if (sc && self->scene) {
         scene_free(sc);
         sc = NULL;
@@ -854,7 +867,8 @@ static PyType_Slot Scene_slots[] = {
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
                 "      clamp=0, tri_flags=None, film_transparent=False, meshes=None, instance_mesh=None,\n"
-                "      instance_transforms=None, world_hidden=0, origin=None)\n"
+                "      instance_transforms=None, world_hidden=0, origin=None, programs=None,\n"
+                "      transparent_max_bounces=8)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads.\n"
                 "origin: the world position (three numbers, default 0) that vertices, lights, caustic\n"
                 "targets and instance translations are given relative to; the camera is in world space."},
@@ -887,6 +901,9 @@ PyMODINIT_FUNC PyInit__core(void) {
     }
     Py_DECREF(testing);
     if (PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
+        PyModule_AddIntConstant(m, "MATERIAL_TRANSPARENT", MATERIAL_TRANSPARENT) ||
+        PyModule_AddIntConstant(m, "SVM_HEADER", SVM_HEADER) ||
+        PyModule_AddIntConstant(m, "SVM_HEADER_TRANSPARENT", SVM_HEADER_TRANSPARENT) ||
         PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||
         PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||
         PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||

@@ -25,6 +25,9 @@ typedef struct {
                               (biased: it trades fireflies for lost energy) */
     int32_t film_transparent; /* camera rays that meet the world give alpha 0 and no colour */
     uint32_t world_hidden; /* VIS_* kinds of ray that do not see the world (World > Ray Visibility) */
+    /* Transparent surfaces a path may pass (Cycles' transparent_max_bounce,
+     * Light Paths > Max Bounces > Transparent); shadow rays count them too. */
+    int32_t transparent_max_bounces;
 } settings_t;
 
 /* A triangle's ray visibility (Cycles' Object > Visibility > Ray Visibility:
@@ -54,6 +57,7 @@ typedef struct {
     image_t *textures;
     int32_t texture_count;
     svm_set_t svm;         /* shader programs of the materials whose graphs vary (svm.h) */
+    int32_t any_transparent; /* some material has MAT_HAS_TRANSPARENT: shadow rays look past hits */
     light_set_t lights;
     environment_t env;
     float env_select;      /* probability a shadow ray samples the environment */

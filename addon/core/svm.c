@@ -52,6 +52,8 @@ static int validate_one(const int32_t *p, int64_t avail, const char **why) {
         int32_t c = p[3 + 2 * i], r = p[4 + 2 * i];
         if (c < -1 || c > nregs - 3 || r < -1 || r > nregs - 1) { *why = "lobe register out of range"; return -1; }
     }
+    int32_t tr = p[SVM_HEADER_TRANSPARENT];
+    if (tr < -1 || tr > nregs - 3) { *why = "transparent register out of range"; return -1; }
     const int32_t *code = p + SVM_HEADER + nconst;
     int32_t pc = 0;
     for (;;) {
@@ -1415,6 +1417,12 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
         }
     }
 done:
+    out->has_transparent = p[SVM_HEADER_TRANSPARENT] >= 0;
+    if (out->has_transparent) {
+        vec3 t = load3(r, p[SVM_HEADER_TRANSPARENT]);
+        out->transparent = v3(isfinite(t.x) ? fmaxf(t.x, 0.0f) : 0.0f, isfinite(t.y) ? fmaxf(t.y, 0.0f) : 0.0f,
+                              isfinite(t.z) ? fmaxf(t.z, 0.0f) : 0.0f);
+    }
     for (int i = 0; i < MAX_LOBES; i++) {
         int32_t cr = p[3 + 2 * i], rr = p[4 + 2 * i];
         out->has_color[i] = cr >= 0;
@@ -1464,5 +1472,6 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
         if (res.has_color[i]) colors[i] = vmul(colors[i], res.color[i]);
         if (res.has_roughness[i]) svm_lobe_roughness(&m->lobes[i], res.roughness[i]);
     }
+    if (res.has_transparent) m->transparent = res.transparent;
     return 1;
 }

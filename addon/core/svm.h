@@ -10,6 +10,8 @@
  *   [0] register count   [1] constant count   [2] code length (words)
  *   [3 .. 3 + 2 MAX_LOBES) per lobe of the material row: colour register
  *       (a vec3 multiplying the row's colour) and roughness register, -1 each if none
+ *   [SVM_HEADER_TRANSPARENT] transparent register: a vec3 replacing the row's
+ *       transparent weight (Transparent BSDFs, Principled Alpha), -1 if none
  *   then the constants (copied into registers 0 ..), then the code. */
 #ifndef KAJIYA_SVM_H
 #define KAJIYA_SVM_H
@@ -20,7 +22,8 @@
 #include "texture.h"
 
 #define SVM_MAX_REGS 1024
-#define SVM_HEADER (3 + 2 * MAX_LOBES)
+#define SVM_HEADER_TRANSPARENT (3 + 2 * MAX_LOBES)
+#define SVM_HEADER (SVM_HEADER_TRANSPARENT + 1)
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */
@@ -110,11 +113,13 @@ typedef struct {
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a
- * roughness (has_* say which). */
+ * roughness, and the transparent weight (has_* say which). */
 typedef struct {
     vec3 color[MAX_LOBES];
     float roughness[MAX_LOBES];
     uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES];
+    vec3 transparent;
+    uint8_t has_transparent;
 } svm_result_t;
 
 static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
@@ -128,8 +133,16 @@ void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textur
              svm_result_t *out);
 
 /* Runs the material's program, if it has one, into its lobes' colours and
- * parameters (m is the shading point's copy). Returns 0 if it has none. */
+ * parameters and its transparent weight (m is the shading point's copy).
+ * Returns 0 if it has none. */
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
               int32_t texture_count, material_t *m, vec3 *colors);
+
+/* The program's transparent register, or -1: a material whose program has
+ * one may pass light anywhere (MAT_HAS_TRANSPARENT). */
+static inline int32_t svm_transparent_reg(const svm_set_t *s, int32_t material) {
+    int32_t at = svm_program_of(s, material);
+    return at < 0 ? -1 : s->code[at + SVM_HEADER_TRANSPARENT];
+}
 
 #endif

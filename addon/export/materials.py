@@ -19,7 +19,7 @@ import numpy as np
 
 from ..native import _core as K
 from .counts import COUNTS
-from .images import image_rgb
+from .images import image_alpha, image_rgb
 from .nodes import node_tree as _node_tree, upstream as _upstream
 
 # Cycles renders faces without a material with a grey 0.8 diffuse surface.
@@ -90,6 +90,8 @@ class _Reader:
         self.problems = []
         self.lobes = []
         self.emission = np.zeros(3)
+        self.transparent = np.zeros(3)  # the Transparent BSDFs' weight (bsdf.h material_t.transparent)
+        self._alpha_read = False        # a Principled whose Alpha the caller took (GraphReader)
 
     # -- inputs ------------------------------------------------------------
     def _linked_value(self, node, sock, kinds):
@@ -134,6 +136,14 @@ class _Reader:
     def add(self, kind, color, weight, exponent=0.0, ior=1.0, flags=0):
         c = color * weight
         self.lobes.append(_lobe(kind, c.rgb, exponent, ior, c.texture, flags))
+
+    def transparent_color(self, node):
+        """A Transparent BSDF's colour: a constant (GraphReader compiles graphs)."""
+        return self.color(node, "Color", textured=False)
+
+    def add_transparent(self, color, weight):
+        """Cycles' bsdf_transparent: light passes straight through, by color x weight."""
+        self.transparent = self.transparent + color.rgb * weight
 
     def distribution_flags(self, node):
         d = getattr(node, "distribution", "GGX")
@@ -186,6 +196,8 @@ class _Reader:
             self.shader(_upstream(node.inputs[1]), weight)
         elif kind == "ShaderNodeBsdfDiffuse":
             self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
+        elif kind == "ShaderNodeBsdfTransparent":
+            self.add_transparent(self.transparent_color(node), weight)
         elif kind == "ShaderNodeEmission":
             self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
@@ -213,8 +225,13 @@ class _Reader:
         roughness = self.value(node, "Roughness")
         ior = self.value(node, "IOR")
         transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
-        if "Alpha" in node.inputs and (node.inputs["Alpha"].is_linked or node.inputs["Alpha"].default_value < 1.0):
-            self.problems.append("Principled alpha (rendered opaque)")
+        if "Alpha" in node.inputs and not self._alpha_read:
+            # Cycles' Principled: a Transparent BSDF of weight 1 - alpha beside
+            # the rest, every other closure (emission too) times alpha.
+            alpha = min(max(self.value(node, "Alpha"), 0.0), 1.0)
+            if alpha < 1.0:
+                self.add_transparent(_Color(np.ones(3)), weight * (1.0 - alpha))
+                weight *= alpha
         for name, what in _PRINCIPLED_UNMODELLED.items():
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
@@ -270,9 +287,10 @@ def _merge(lobes):
     return out[:K.MAX_LOBES], len(out) > K.MAX_LOBES
 
 
-def row_from(lobes, emission):
+def row_from(lobes, emission, transparent=(0.0, 0.0, 0.0)):
     row = np.zeros(K.MATERIAL_FLOATS, np.float32)
     row[0:3] = np.maximum(emission, 0.0)
+    row[K.MATERIAL_TRANSPARENT:K.MATERIAL_TRANSPARENT + 3] = np.maximum(transparent, 0.0)
     row[3] = len(lobes)
     for i, (kind, color, exponent, ior, texture, flags) in enumerate(lobes):
         b = 4 + K.LOBE_FLOATS * i
@@ -310,7 +328,7 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")
-    row = row_from(lobes, reader.emission)
+    row = row_from(lobes, reader.emission, reader.transparent)
     if not np.all(np.isfinite(row)):
         reader.problems.append("non-finite values (rendered as default grey)")
         row = default_row()
@@ -335,6 +353,21 @@ class TextureRegistry:
             if rgb is not None:
                 h, w = rgb.shape[:2]
                 self.images.append((w, h, rgb.reshape(-1), 1 if extend else 0))
+        return self.index_of[key]
+
+    def alpha_index(self, image, extend=False):
+        """(index, associated): the image's alpha channel as a grey image,
+        and whether its colour is associated with it; index -1 if it has
+        none (alpha 1)."""
+        if image is None:
+            return -1, False
+        key = (image.name_full, extend, "alpha")
+        if key not in self.index_of:
+            got = image_alpha(image)
+            self.index_of[key] = (-1, False) if got is None else (len(self.images), got[1])
+            if got is not None:
+                h, w = got[0].shape
+                self.images.append((w, h, np.repeat(got[0].reshape(-1), 3), 1 if extend else 0))
         return self.index_of[key]
 
 

@@ -9,7 +9,8 @@ SVM compiles its graph (intern/cycles/scene/svm.cpp) with constant folding
 gets its row alone and runs no program; otherwise the row keeps the lobe
 layout with its varying factors at fallback values, and the program gives
 per lobe a colour factor (the varying colour times the varying mix weights)
-and a roughness.
+and a roughness, and the transparent weight (Transparent BSDFs, Principled
+Alpha) where it varies.
 
 Node groups are inlined (Group Input resolves to the group node's input in
 the calling tree), reroutes followed, muted nodes pass their internal link
@@ -510,8 +511,9 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs):
-        """The program as int32 words (svm.h's layout)."""
+    def words(self, lobe_regs, transparent=None):
+        """The program as int32 words (svm.h's layout); `transparent` the
+        vec3 Value of the transparent weight, or None for the row's."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -526,6 +528,8 @@ class Program:
         header = [self._base + self.nregs, nconst, len(out)]
         for c, r in lobe_regs + [(None, None)] * (MAX_LOBES - len(lobe_regs)):
             header += [-1 if c is None else c.reg + self._base, -1 if r is None else r.reg + self._base]
+        assert transparent is None or not transparent.is_const
+        header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
         assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
         consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
         return np.asarray(header + consts + out, np.int32)
@@ -690,6 +694,19 @@ class Compiler:
 
     def clamp01(self, v):
         return self.math('MINIMUM', self.math('MAXIMUM', v, const(0.0)), const(1.0))
+
+    def mul3(self, a, b):
+        return self._vector_op('MULTIPLY', a, b)
+
+    def add3(self, a, b):
+        return self._vector_op('ADD', a, b)
+
+    def _vector_op(self, op, a, b):
+        if a.is_const and b.is_const:
+            return const(_vector_math(op, a.const, b.const, a.const, 0.0)[0])
+        r = self.p.temp(3)
+        self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index(op), r, self.p.temp(1), a, b, b, const(0.0))
+        return r
 
     def scale3(self, v, s):
         """vec3 v times float s."""
@@ -1044,15 +1061,27 @@ class Compiler:
 
     def node_ShaderNodeTexImage(self, node, inp):
         self.problems += M.image_problems(node)
-        if node.outputs["Alpha"].is_linked:
-            self.problems.append(f"the Alpha output of {node.bl_label} (1 used)")
-        index = self.textures.index(node.image, node.extension == 'EXTEND')
+        extend = node.extension == 'EXTEND'
+        index = self.textures.index(node.image, extend)
         if index < 0:
             raise Unsupported("no readable image")
         v = self._texture_vector(node, inp)
         r = self.p.temp(3)
         self.p.emit(IMAGE, index, r, v)
-        return {"Color": r, "Alpha": const(1.0)}
+        alpha = const(1.0)
+        if node.outputs["Alpha"].is_linked:
+            # The alpha channel is an image of its own (grey, alpha in every
+            # channel), looked up at the same point. As Cycles' Image Texture
+            # with its Alpha used (NODE_IMAGE_ALPHA_UNASSOCIATE), the colour,
+            # interpolated associated, is divided by the interpolated alpha.
+            a_index, associated = self.textures.alpha_index(node.image, extend)
+            if a_index >= 0:
+                a = self.p.temp(3)
+                self.p.emit(IMAGE, a_index, a, v)
+                alpha = self.component(a, 0)
+                if associated:
+                    r = self._vector_op('DIVIDE', r, a)
+        return {"Color": r, "Alpha": alpha}
 
     # -- view-dependent -----------------------------------------------------
     def _normal(self, node, inp):
@@ -1087,10 +1116,12 @@ class _TagColor(M._Color):
 
 
 def _plain_image(socket):
-    """The Image Texture feeding socket directly with its default UVs (the row's texture)."""
+    """The Image Texture feeding socket directly with its default UVs (the
+    row's texture), its Alpha unused (which would unassociate its colour)."""
     from .nodes import upstream
     src = upstream(socket)
-    return src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
+    return (src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
+            and not src.outputs["Alpha"].is_linked)
 
 
 class GraphReader(M._Reader):
@@ -1102,6 +1133,7 @@ class GraphReader(M._Reader):
         self.c = Compiler(textures)
         self.factors = []     # varying mix-weight factors above the shader being read
         self.tags = []        # per lobe: (colour Value | None, factors, roughness Value | None)
+        self.transparent_tags = []  # per Transparent BSDF: (colour Value | None, factors, rgb weight)
         self._roughness = None
 
     def _value_of(self, node, name, size):
@@ -1154,6 +1186,39 @@ class GraphReader(M._Reader):
                     self.factors.pop()
                 return
         super().shader(node, weight)
+
+    def transparent_color(self, node):
+        sock = node.inputs["Color"]
+        if not sock.is_linked:
+            return super().transparent_color(node)
+        v = self._value_of(node, "Color", 3)
+        return M._Color(v.const) if v.is_const else _TagColor(v)
+
+    def add_transparent(self, color, weight):
+        super().add_transparent(color, weight)
+        self.transparent_tags.append((getattr(color, "value", None), tuple(self.factors), color.rgb * weight))
+
+    def principled(self, node, weight):
+        """A varying Alpha mixes a Transparent BSDF with the rest, as a Mix Shader."""
+        sock = node.inputs.get("Alpha")
+        if sock is None or not sock.is_linked:
+            return super().principled(node, weight)
+        a = self._value_of(node, "Alpha", 1)
+        if a.is_const:
+            return super().principled(node, weight)
+        a = self.c.clamp01(a)
+        self.factors.append(self.c.math('MULTIPLY', self.c.math('SUBTRACT', const(1.0), a), const(1.0 / FALLBACK_FAC)))
+        self.add_transparent(M._Color(np.ones(3)), weight * FALLBACK_FAC)
+        self.factors[-1] = self.c.math('MULTIPLY', a, const(1.0 / FALLBACK_FAC))
+        emission = self.emission.copy()
+        self._alpha_read = True
+        try:
+            super().principled(node, weight * FALLBACK_FAC)
+        finally:
+            self._alpha_read = False
+            self.factors.pop()
+        if np.any(self.emission != emission):
+            self.problems.append("Principled emission under a varying Alpha (alpha 0.5 used)")
 
     def glossy(self, color, roughness, weight, node=None, schlick=False):
         self._roughness = getattr(roughness, "value", None)
@@ -1217,15 +1282,33 @@ class MaterialProgram:
             for f in factors:
                 v = self.scale(c, v, f)
             outputs.append((v, rough))
-        if any(v is not None or r is not None for v, r in outputs):
+        transparent = self.transparent(reader)
+        if transparent is not None or any(v is not None or r is not None for v, r in outputs):
             try:
                 c.p.finish()
-                self.words = c.p.words(outputs)
+                self.words = c.p.words(outputs, transparent)
                 self.reads_uv = c.p.reads_uv
             except Unsupported as e:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None
         return lobes, dropped
+
+    def transparent(self, reader):
+        """The transparent weight's vec3 Value if it varies (a sum over the
+        Transparent BSDFs of weight x colour x varying factors), else None:
+        the row's constant serves."""
+        c = reader.c
+        if not any(color is not None or factors for color, factors, _ in reader.transparent_tags):
+            return None
+        total = None
+        for color, factors, rgb in reader.transparent_tags:
+            v = const(tuple(float(x) for x in rgb))
+            if color is not None:
+                v = c.mul3(v, color)
+            for f in factors:
+                v = c.scale3(v, f)
+            total = v if total is None else c.add3(total, v)
+        return None if total.is_const else total
 
     @staticmethod
     def scale(c, v, f):

@@ -125,20 +125,31 @@ def test_a_linked_light_is_named(bpy_kajiya):
     assert any("'Key'" in m and "light linking" in m for m in export_warnings(bpy))
 
 
-def test_principled_alpha_is_named(bpy_kajiya):
-    """A leaf card's alpha cut-out, linked or a value below 1."""
+def test_principled_alpha_and_transparent_bsdf_are_not_named(bpy_kajiya):
+    """Principled Alpha (a value, or an image's alpha) and the Transparent
+    BSDF are modelled (test_transparency.py): no warning names them."""
     bpy = bpy_kajiya
 
-    def link(nt, bsdf, out):
+    def value(nt, bsdf, out):
         bsdf.inputs["Alpha"].default_value = 0.5
-    scene_with(bpy, link)
-    assert any("Principled alpha" in m for m in export_warnings(bpy))
+    scene_with(bpy, value)
+    assert not [m for m in export_warnings(bpy) if "alpha" in m.lower()]
 
     def link_image(nt, bsdf, out):
         tex = nt.nodes.new("ShaderNodeTexImage")
+        tex.image = bpy.data.images.new("Cut", 4, 4, alpha=True)
         nt.links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
     scene_with(bpy, link_image)
-    assert any("Principled alpha" in m for m in export_warnings(bpy))
+    assert not [m for m in export_warnings(bpy) if "alpha" in m.lower()]
+
+    def transparent(nt, bsdf, out):
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        clear = nt.nodes.new("ShaderNodeBsdfTransparent")
+        nt.links.new(clear.outputs[0], mix.inputs[1])
+        nt.links.new(bsdf.outputs[0], mix.inputs[2])
+        nt.links.new(mix.outputs[0], out.inputs["Surface"])
+    scene_with(bpy, transparent)
+    assert not [m for m in export_warnings(bpy) if "Transparent" in m]
 
 
 def test_light_linking_on_an_object_that_emits_nothing_is_not_named(bpy_kajiya):

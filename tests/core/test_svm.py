@@ -10,14 +10,17 @@ from scenes import build, camera_looking_down, floor, light_row, material, rende
 
 MAX_LOBES = _core.MAX_LOBES
 END, MATH = 0, 2
-HEADER = 3 + 2 * MAX_LOBES
+HEADER = _core.SVM_HEADER
 
 
-def program(consts, code, lobes, nregs=None):
-    """Words of one program: lobes are (colour register, roughness register) pairs."""
+def program(consts, code, lobes, nregs=None, transparent=-1):
+    """Words of one program: lobes are (colour register, roughness register)
+    pairs, transparent the transparent weight's register; other slots -1."""
     code = list(code) + [END]
     lobes = list(lobes) + [(-1, -1)] * (MAX_LOBES - len(lobes))
     head = [nregs if nregs is not None else len(consts), len(consts), len(code)] + [r for pair in lobes for r in pair]
+    head += [-1] * (HEADER - len(head))
+    head[_core.SVM_HEADER_TRANSPARENT] = transparent
     return np.concatenate([np.array(head, np.int32), np.asarray(consts, np.float32).view(np.int32),
                            np.array(code, np.int32)])
 

@@ -1,0 +1,189 @@
+"""Issue 18: alpha cut-outs and transparency as Cycles renders them. A
+leaf card (an image's alpha into Principled Alpha, directly or clipped by a
+Math node) and its transparent shadow against Cycles; closed forms for a
+constant alpha (the film's alpha) and a Transparent BSDF in front of an
+emitter; the Transparent bounces limit on a stack of planes."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from bscenes import node_material
+from kajiya_test_util import assert_agree, converge, render_to_array, sidak_z
+
+
+def card(bpy, scene, name, size, z, material):
+    """A horizontal square at height z with a UV map over [0, 1]^2."""
+    s = size / 2
+    ob = bscenes.mesh(bpy, scene, name, [(-s, -s, z), (s, -s, z), (s, s, z), (-s, s, z)], [(0, 1, 2, 3)], material)
+    uv = ob.data.uv_layers.new(name="UVMap")
+    for loop, co in zip(uv.data, [(0, 0), (1, 0), (1, 1), (0, 1)]):
+        loop.uv = co
+    return ob
+
+
+def disc_image(bpy, n=32):
+    """An RGBA image: a colour ramp across u, alpha a soft disc (1 inside
+    radius 0.3, 0 past 0.45) with a hole in its middle."""
+    y, x = (np.mgrid[0:n, 0:n] + 0.5) / n
+    r = np.hypot(x - 0.5, y - 0.5)
+    alpha = np.clip((0.45 - r) / 0.15, 0.0, 1.0) * (r > 0.1)
+    px = np.stack([0.2 + 0.6 * x, 0.7 - 0.4 * y, 0.2 + 0.0 * x, alpha], axis=-1).astype(np.float32)
+    img = bpy.data.images.new("Leaf", n, n, alpha=True, float_buffer=True)
+    img.pixels.foreach_set(px.ravel())
+    img.pack()
+    return img
+
+
+def leaf_material(bpy, img, clip):
+    """Image Texture Color -> Base Color, Alpha -> Alpha; with clip, through
+    a Math node as glTF's importer builds an alpha clip (alpha > 0.5)."""
+    def build(nt):
+        tex = nt.nodes.new("ShaderNodeTexImage")
+        tex.image = img
+        p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        p.inputs["Roughness"].default_value = 0.6
+        nt.links.new(tex.outputs["Color"], p.inputs["Base Color"])
+        alpha = tex.outputs["Alpha"]
+        if clip:
+            m = nt.nodes.new("ShaderNodeMath")
+            m.operation = 'GREATER_THAN'
+            m.inputs[1].default_value = 0.5
+            nt.links.new(alpha, m.inputs[0])
+            alpha = m.outputs[0]
+        nt.links.new(alpha, p.inputs["Alpha"])
+        return p
+    return node_material(bpy, build, "Leaf")
+
+
+def leaf_scene(bpy, clip):
+    scene = bscenes.empty(bpy, res=24, samples=16)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 3
+    bscenes.world(bpy, scene, color=(0.2, 0.3, 0.5), strength=0.5)
+    bscenes.plane(bpy, scene, "Floor", 8.0, 0.0, bscenes.diffuse(bpy, (0.8, 0.8, 0.8)))
+    card(bpy, scene, "Card", 1.6, 0.8, leaf_material(bpy, disc_image(bpy), clip))
+    bscenes.camera(bpy, scene, location=(0.0, -3.2, 3.0), rotation=(math.radians(45), 0, 0), lens=35.0)
+    sun = bpy.data.lights.new("Sun", "SUN")
+    sun.energy, sun.angle = 3.0, 0.0
+    obj = bpy.data.objects.new("Sun", sun)
+    scene.collection.objects.link(obj)
+    obj.rotation_euler = (0.0, 0.7, 0.0)  # the shadow falls 0.67 to the side of the card
+    return scene
+
+
+@pytest.mark.parametrize("clip", [False, True], ids=["blend", "clip"])
+def test_leaf_card_and_its_shadow_agree_with_cycles(bpy_kajiya, tmp_path, clip):
+    """A card whose image alpha cuts out a holed disc, over a floor, under a
+    sun: the card's cut-out against the floor and world and its shadow on
+    the floor (light through the transparent part) as Cycles renders them,
+    block means within the measured noise. Kajiya rendered the card an
+    opaque square and its shadow a square."""
+    bpy = bpy_kajiya
+    leaf_scene(bpy, clip)
+    images = converge(bpy, tmp_path, 24, 64, "leaf")
+    assert_agree(images, 4, 36)
+    # The cut-out is seen at all: the card's centre (its hole) shows the floor.
+    k = (images["KAJIYA", 1] + images["KAJIYA", 2])[..., :3] / 2
+    c = (images["CYCLES", 1] + images["CYCLES", 2])[..., :3] / 2
+    assert abs(k.mean() / c.mean() - 1) < 0.05, (k.mean(), c.mean())
+
+
+def pixel_stats(values):
+    v = np.asarray(values, np.float64).ravel()
+    return v.mean(), v.std(ddof=1) / math.sqrt(v.size)
+
+
+def test_constant_alpha_gives_the_film_its_alpha(bpy_kajiya, tmp_path):
+    """A Principled of Alpha 0.3 filling the view before a constant world,
+    with Film > Transparent: the film's alpha is 0.3 (Cycles: 1 minus the
+    transparent throughput reaching the world). Kajiya gave 1."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=16, samples=32)
+    scene.render.film_transparent = True
+    bscenes.world(bpy, scene, color=(0.5, 0.5, 0.5))
+    mat = node_material(bpy, bscenes.shader("ShaderNodeBsdfPrincipled", Alpha=0.3), "Alpha")
+    bscenes.plane(bpy, scene, "Sheet", 100.0, 0.0, mat)
+    bscenes.camera(bpy, scene, location=(0, 0, 2), rotation=(0, 0, 0))
+    img = render_to_array(bpy, str(tmp_path / "k.exr"), "KAJIYA")
+    mean, se = pixel_stats(img[..., 3])
+    assert abs(mean - 0.3) < sidak_z(0.01, 1) * se + 1e-4, (mean, se)
+
+
+def test_transparent_bsdf_before_an_emitter(bpy_kajiya, tmp_path):
+    """A Transparent BSDF of colour c before an emitter of radiance E: the
+    camera sees c E (the pass-through is no bounce, so even at Max Bounces 0).
+    Kajiya rendered the Transparent BSDF a grey diffuse."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=16, samples=32)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 0
+    bscenes.world(bpy, scene, strength=0.0)
+    c, e = (0.2, 0.5, 0.8), 2.0
+    glass = node_material(bpy, bscenes.shader("ShaderNodeBsdfTransparent", Color=(*c, 1.0)), "Clear")
+    bscenes.plane(bpy, scene, "Sheet", 100.0, 1.0, glass)
+    bscenes.plane(bpy, scene, "Emitter", 100.0, 0.0, bscenes.emission(bpy, e))
+    bscenes.camera(bpy, scene, location=(0, 0, 2), rotation=(0, 0, 0))
+    img = render_to_array(bpy, str(tmp_path / "k.exr"), "KAJIYA")
+    z = sidak_z(0.01, 3)
+    for ch in range(3):
+        mean, se = pixel_stats(img[..., ch])
+        assert abs(mean - c[ch] * e) < z * se + 1e-4 * e, (ch, mean, se, c[ch] * e)
+
+
+def stack_scene(bpy, k, limit):
+    """k white Transparent BSDF planes before a world of 0.5, film
+    transparent, Transparent bounces = limit."""
+    scene = bscenes.empty(bpy, res=8, samples=4)
+    scene.render.film_transparent = True
+    scene.kajiya.transparent_max_bounces = scene.cycles.transparent_max_bounces = limit
+    bscenes.world(bpy, scene, color=(0.5, 0.5, 0.5))
+    clear = node_material(bpy, bscenes.shader("ShaderNodeBsdfTransparent", Color=(1.0, 1.0, 1.0, 1.0)), "Clear")
+    for i in range(k):
+        bscenes.plane(bpy, scene, f"Sheet{i}", 100.0, 0.2 * i, clear)
+    bscenes.camera(bpy, scene, location=(0, 0, 2), rotation=(0, 0, 0))
+    return scene
+
+
+@pytest.mark.parametrize("limit", [2, 3, 4, 8])
+def test_transparent_bounce_limit_on_a_stack_of_planes(bpy_kajiya, tmp_path, limit):
+    """Four clear planes: with Transparent bounces below 4 the path ends at
+    the plane past the limit, black and opaque; with 4 or more the world
+    shows through, alpha 0 (white planes pass every path: no noise). As
+    Cycles renders it, which the same scene checks."""
+    bpy = bpy_kajiya
+    stack_scene(bpy, 4, limit)
+    out = {e: render_to_array(bpy, str(tmp_path / f"{e}.exr"), e) for e in ("KAJIYA", "CYCLES")}
+    through = limit >= 4
+    for engine, img in out.items():
+        assert np.allclose(img[..., 3], 0.0 if through else 1.0, atol=1e-4), (engine, img[..., 3].mean())
+        assert np.allclose(img[..., :3], 0.0, atol=1e-4), (engine, img[..., :3].mean())
+
+
+def test_transparent_bounce_limit_blocks_shadow_rays(bpy_kajiya, tmp_path):
+    """Shadow rays count the transparent surfaces they cross against the
+    same limit: a floor under a sun behind 3 clear planes is lit with
+    Transparent bounces 3 and dark with 2, as in Cycles (whose all-hit
+    traversal counts a ray through a quad's diagonal twice: the view keeps
+    off it)."""
+    bpy = bpy_kajiya
+    means = {}
+    for limit in (2, 3):
+        scene = bscenes.empty(bpy, res=8, samples=4)
+        scene.kajiya.max_bounces = scene.cycles.max_bounces = 0
+        scene.kajiya.transparent_max_bounces = scene.cycles.transparent_max_bounces = limit
+        bscenes.world(bpy, scene, strength=0.0)
+        bscenes.plane(bpy, scene, "Floor", 100.0, 0.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5)))
+        clear = node_material(bpy, bscenes.shader("ShaderNodeBsdfTransparent", Color=(1.0, 1.0, 1.0, 1.0)), "Clear")
+        for i in range(3):
+            bscenes.plane(bpy, scene, f"Sheet{i}", 100.0, 1.0 + 0.2 * i, clear)
+        bscenes.camera(bpy, scene, location=(0.5, -0.5, 0.5), rotation=(0, 0, 0))
+        sun = bpy.data.lights.new("Sun", "SUN")
+        sun.energy, sun.angle = 2.0, 0.0
+        scene.collection.objects.link(bpy.data.objects.new("Sun", sun))
+        for e in ("KAJIYA", "CYCLES"):
+            means[e, limit] = render_to_array(bpy, str(tmp_path / f"{e}{limit}.exr"), e)[..., :3].mean()
+    lit = 0.5 / math.pi * 2.0
+    for e in ("KAJIYA", "CYCLES"):
+        assert means[e, 2] < 1e-4, means
+        assert abs(means[e, 3] / lit - 1) < 1e-3, means
