@@ -40,6 +40,7 @@ int material_from_row(material_t *m, const float *r) {
     const float *t = r + MATERIAL_TRANSPARENT;
     m->transparent = v3(fmaxf(t[0], 0.0f), fmaxf(t[1], 0.0f), fmaxf(t[2], 0.0f));
     if (!visblack(m->transparent)) m->flags |= MAT_HAS_TRANSPARENT;
+    m->holdout = fmaxf(r[MATERIAL_HOLDOUT], 0.0f);
     return 0;
 }
 

@@ -15,9 +15,11 @@
 
 #define MAX_LOBES 4
 #define LOBE_FLOATS 8      /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags */
-/* emission rgb, lobe count, lobes, then the transparent weight rgb */
+/* emission rgb, lobe count, lobes, then the transparent weight rgb and the
+ * holdout weight */
 #define MATERIAL_TRANSPARENT (4 + MAX_LOBES * LOBE_FLOATS)
-#define MATERIAL_FLOATS (MATERIAL_TRANSPARENT + 3)
+#define MATERIAL_HOLDOUT (MATERIAL_TRANSPARENT + 3)
+#define MATERIAL_FLOATS (MATERIAL_HOLDOUT + 1)
 
 enum {
     LOBE_LAMBERT = 1,      /* rho / pi, cosine sampled (thesis 2.6.1, 4.4.1) */
@@ -65,6 +67,9 @@ typedef struct {
     /* The Transparent BSDF's weight (Cycles' closure_transparent_extinction):
      * a straight pass-through, its mix weight folded in, beside the lobes. */
     vec3 transparent;
+    /* A Holdout shader's mix weight beside other shaders: the share of the
+     * camera's view that is a hole in the film (Cycles' holdout closure). */
+    float holdout;
 } material_t;
 
 /* The BSDF at one shading point: a material's lobes with textures resolved,

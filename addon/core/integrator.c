@@ -510,7 +510,8 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
 
 /* What the camera ray's path leaves in the film besides radiance. */
 typedef struct {
-    float transparent;     /* 1 where the camera saw the world through a transparent film, or a holdout */
+    float transparent;     /* the camera path's throughput that met the world through a transparent film,
+                              or a holdout: 1 - alpha */
     int hit;               /* the camera ray met a surface: depth and normal are set */
     float depth;           /* camera z-depth of that hit */
     vec3 normal;           /* its world-space shading normal */
@@ -531,8 +532,9 @@ static float camera_z_depth(const camera_t *cam, vec3 p) {
  * 0.075) give the albedo, the others' colour
  * carries the features on to the next hit. */
 static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, first_hit_t *fh) {
-    float sum_weight = 0.0f, sum_nonspecular = 0.0f;
-    vec3 diffuse = v3(0, 0, 0), specular = v3(0, 0, 0);
+    /* A transparent weight is specular-like: the features go on through it. */
+    float sum_weight = vavg(b->transparent), sum_nonspecular = 0.0f;
+    vec3 diffuse = v3(0, 0, 0), specular = b->transparent;
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
@@ -616,6 +618,12 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     return 1;
 }
 
+static void first_hit_data(const camera_t *cam, const surface_t *s, first_hit_t *fh) {
+    fh->hit = 1;
+    fh->depth = camera_z_depth(cam, s->p);
+    fh->normal = s->ns;
+}
+
 /* Cycles' transparent bounce (bsdf_transparent, path_state_next with
  * LABEL_TRANSPARENT): the path goes straight on through a surface of
  * transparent weight T with probability avg(T) / max(1, avg(T) + the lobes'
@@ -693,7 +701,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
              * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND),
              * by the throughput left after the transparent surfaces passed. */
             if (camera && sc->settings.film_transparent) {
-                if (fh) fh->transparent = vavg(ps.beta);
+                if (fh) fh->transparent += vavg(ps.beta);
                 break;
             }
             /* A world some kinds of ray do not see is black to them (Cycles'
@@ -708,10 +716,14 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         if (camera && sc->tri_flags && hit.inst < 0 && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
             /* Cycles evaluates a holdout before emission and passes: a hole. */
-            if (fh) fh->transparent = vavg(ps.beta);
+            if (fh) fh->transparent += vavg(ps.beta);
             break;
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
+        /* A Holdout mixed with other shaders: its weight of the camera's view
+         * is a hole, the rest shades by the other shaders' weights
+         * (integrate_surface_holdout). */
+        if (camera && fh && mat->holdout > 0.0f) fh->transparent += mat->holdout * vavg(ps.beta);
         if (!visblack(mat->emission)) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             L = vadd(L, vmul(ps.beta, vscale(mat->emission, w)));
@@ -734,13 +746,16 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
-        if (fh && camera) {
-            fh->hit = 1;
-            fh->depth = camera_z_depth(&sc->camera, s.p);
-            fh->normal = s.ns;
-        }
         bsdf_t b;
         surface_bsdf(sc, &s, vneg(ray.d), &b);
+        /* The data passes take the first surface of the camera path that is
+         * at least half opaque (Cycles' film_write_data_passes, its default
+         * Alpha Threshold 0.5), or that the path does not pass through. */
+        int data_here = fh && camera && !fh->hit;
+        if (data_here && 1.0f - vavg(b.transparent) >= 0.5f) {
+            first_hit_data(&sc->camera, &s, fh);
+            data_here = 0;
+        }
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
         /* Shading normals as Cycles handles them: a material with a glossy,
          * mirror or glass lobe is shaded about the valid-reflection normal
@@ -758,11 +773,14 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             L = vadd(L, vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, ps.transparent_bounce, rays)));
         if (!visblack(b.transparent)) {
             int through = transparent_choose(&b, smp, depth, passes, &ps);
-            if (through < 0) break;
-            if (through) {
+            if (through > 0) {
                 transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
                 continue;
             }
+            if (data_here) first_hit_data(&sc->camera, &s, fh);
+            if (through < 0) break;
+        } else if (data_here) {
+            first_hit_data(&sc->camera, &s, fh);
         }
 
         int m = depth == 0 ? sc->settings.branch_rays : 1;
@@ -808,7 +826,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int want_features = aov && (aov->albedo || aov->denoising_normal);
     /* Coverage differs from 1 only with a transparent film or holdouts:
      * without them, and without passes, paths carry no first-hit record. */
-    int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags;
+    int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags || sc->any_holdout;
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;

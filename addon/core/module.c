@@ -534,12 +534,14 @@ static int scene_add_programs(scene_t *sc, PyObject *o, int64_t *bytes) {
 }
 
 /* Materials whose program may make them transparent are marked so, and the
- * scene is marked if any material is: without one, shadow rays stay any-hit. */
+ * scene is marked if any material is: without one, shadow rays stay any-hit.
+ * Likewise for a Holdout mixed into a material: the film's alpha is tracked. */
 static void scene_mark_transparent(scene_t *sc) {
-    sc->any_transparent = 0;
+    sc->any_transparent = sc->any_holdout = 0;
     for (int32_t i = 0; i < sc->material_count; i++) {
         if (svm_transparent_reg(&sc->svm, i) >= 0) sc->materials[i].flags |= MAT_HAS_TRANSPARENT;
         if (sc->materials[i].flags & MAT_HAS_TRANSPARENT) sc->any_transparent = 1;
+        if (sc->materials[i].holdout > 0.0f) sc->any_holdout = 1;
     }
 }
 
@@ -902,6 +904,7 @@ PyMODINIT_FUNC PyInit__core(void) {
     Py_DECREF(testing);
     if (PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
         PyModule_AddIntConstant(m, "MATERIAL_TRANSPARENT", MATERIAL_TRANSPARENT) ||
+        PyModule_AddIntConstant(m, "MATERIAL_HOLDOUT", MATERIAL_HOLDOUT) ||
         PyModule_AddIntConstant(m, "SVM_HEADER", SVM_HEADER) ||
         PyModule_AddIntConstant(m, "SVM_HEADER_TRANSPARENT", SVM_HEADER_TRANSPARENT) ||
         PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||

@@ -58,6 +58,7 @@ typedef struct {
     int32_t texture_count;
     svm_set_t svm;         /* shader programs of the materials whose graphs vary (svm.h) */
     int32_t any_transparent; /* some material has MAT_HAS_TRANSPARENT: shadow rays look past hits */
+    int32_t any_holdout;   /* some material mixes in a Holdout: the film's alpha is tracked */
     light_set_t lights;
     environment_t env;
     float env_select;      /* probability a shadow ray samples the environment */

@@ -91,6 +91,7 @@ class _Reader:
         self.lobes = []
         self.emission = np.zeros(3)
         self.transparent = np.zeros(3)  # the Transparent BSDFs' weight (bsdf.h material_t.transparent)
+        self.holdout = 0.0              # the Holdout shaders' weight beside other shaders
         self._alpha_read = False        # a Principled whose Alpha the caller took (GraphReader)
 
     # -- inputs ------------------------------------------------------------
@@ -144,6 +145,10 @@ class _Reader:
     def add_transparent(self, color, weight):
         """Cycles' bsdf_transparent: light passes straight through, by color x weight."""
         self.transparent = self.transparent + color.rgb * weight
+
+    def add_holdout(self, weight):
+        """Cycles' holdout closure: this share of the camera's view is a hole."""
+        self.holdout += weight
 
     def distribution_flags(self, node):
         d = getattr(node, "distribution", "GGX")
@@ -213,8 +218,9 @@ class _Reader:
         elif kind == "ShaderNodeBsdfPrincipled":
             self.principled(node, weight)
         elif kind == "ShaderNodeHoldout":
-            # Only a Holdout that is the whole surface (MaterialRegistry.is_holdout) is one.
-            self.problems.append("Holdout mixed with other shaders (rendered black)")
+            # A Holdout that is the whole surface is a triangle flag
+            # (MaterialRegistry.is_holdout); mixed, its weight cuts the alpha.
+            self.add_holdout(weight)
         else:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
             self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
@@ -287,8 +293,9 @@ def _merge(lobes):
     return out[:K.MAX_LOBES], len(out) > K.MAX_LOBES
 
 
-def row_from(lobes, emission, transparent=(0.0, 0.0, 0.0)):
+def row_from(lobes, emission, transparent=(0.0, 0.0, 0.0), holdout=0.0):
     row = np.zeros(K.MATERIAL_FLOATS, np.float32)
+    row[K.MATERIAL_HOLDOUT] = max(holdout, 0.0)
     row[0:3] = np.maximum(emission, 0.0)
     row[K.MATERIAL_TRANSPARENT:K.MATERIAL_TRANSPARENT + 3] = np.maximum(transparent, 0.0)
     row[3] = len(lobes)
@@ -328,7 +335,7 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")
-    row = row_from(lobes, reader.emission, reader.transparent)
+    row = row_from(lobes, reader.emission, reader.transparent, reader.holdout)
     if not np.all(np.isfinite(row)):
         reader.problems.append("non-finite values (rendered as default grey)")
         row = default_row()

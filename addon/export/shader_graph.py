@@ -1194,6 +1194,11 @@ class GraphReader(M._Reader):
         v = self._value_of(node, "Color", 3)
         return M._Color(v.const) if v.is_const else _TagColor(v)
 
+    def add_holdout(self, weight):
+        if self.factors:
+            self.problems.append("a Holdout under a varying Mix Shader factor (its weight at factor 0.5 used)")
+        super().add_holdout(weight)
+
     def add_transparent(self, color, weight):
         super().add_transparent(color, weight)
         self.transparent_tags.append((getattr(color, "value", None), tuple(self.factors), color.rgb * weight))

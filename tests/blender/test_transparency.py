@@ -187,3 +187,67 @@ def test_transparent_bounce_limit_blocks_shadow_rays(bpy_kajiya, tmp_path):
     for e in ("KAJIYA", "CYCLES"):
         assert means[e, 2] < 1e-4, means
         assert abs(means[e, 3] / lit - 1) < 1e-3, means
+
+
+def test_holdout_mixed_with_a_shader_cuts_its_share_of_alpha(bpy_kajiya, tmp_path):
+    """Mix Shader of a Holdout (weight 0.7) and an Emission of E (0.3)
+    filling the view: alpha 0.3 and colour 0.3 E, exactly, as Cycles'
+    holdout closure (integrate_surface_holdout). Kajiya warned and rendered
+    the Holdout black: alpha 1."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=8, samples=4)
+    bscenes.world(bpy, scene, strength=0.0)
+    e = 2.0
+
+    def build(nt):
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        mix.inputs["Fac"].default_value = 0.3
+        em = nt.nodes.new("ShaderNodeEmission")
+        em.inputs["Strength"].default_value = e
+        nt.links.new(nt.nodes.new("ShaderNodeHoldout").outputs[0], mix.inputs[1])
+        nt.links.new(em.outputs[0], mix.inputs[2])
+        return mix
+    bscenes.plane(bpy, scene, "Sheet", 100.0, 0.0, node_material(bpy, build, "Cut"))
+    bscenes.camera(bpy, scene, location=(0, 0, 2), rotation=(0, 0, 0))
+    for engine in ("KAJIYA", "CYCLES"):
+        img = render_to_array(bpy, str(tmp_path / f"{engine}.exr"), engine)
+        assert np.allclose(img[..., 3], 0.3, atol=1e-4), (engine, img[..., 3].mean())
+        assert np.allclose(img[..., :3], 0.3 * e, rtol=1e-4), (engine, img[..., :3].mean())
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3, 0.7])
+def test_passes_look_through_what_is_less_than_half_opaque(bpy_kajiya, tmp_path, alpha):
+    """A sheet of Principled Alpha over a floor of albedo (0.8, 0.4, 0.2):
+    the Depth pass (the first sample's) is the sheet's where it is at least
+    half opaque (Cycles' Alpha Threshold 0.5); below, the sheet's where that
+    sample's path scattered off it and the floor's where it passed, in the
+    same share as Cycles'; at alpha 0 the Denoising Albedo is the floor's,
+    the features passing the sheet as Cycles passes them. Kajiya wrote the
+    sheet's depth and a black albedo at every alpha."""
+    from test_passes import render_pass
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=16, samples=4)
+    bscenes.world(bpy, scene, color=(0.5, 0.5, 0.5))
+    bscenes.plane(bpy, scene, "Floor", 100.0, 0.0, bscenes.diffuse(bpy, (0.8, 0.4, 0.2)))
+    sheet = node_material(bpy, bscenes.shader("ShaderNodeBsdfPrincipled", Alpha=alpha), "Sheet")
+    bscenes.plane(bpy, scene, "Sheet", 100.0, 1.0, sheet)
+    bscenes.camera(bpy, scene, location=(0, 0, 2), rotation=(0, 0, 0))
+    scene.view_layers[0].use_pass_z = True
+    scene.view_layers[0].kajiya.denoising_store_passes = scene.view_layers[0].cycles.denoising_store_passes = True
+    share = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        depth = render_pass(bpy, tmp_path, "Depth", engine)[..., 0]
+        sheet_seen = np.isclose(depth, 1.0, rtol=1e-4)
+        assert np.all(sheet_seen | np.isclose(depth, 2.0, rtol=1e-4)), (engine, depth)
+        share[engine] = sheet_seen.mean()
+        if alpha == 0.0:
+            albedo = render_pass(bpy, tmp_path, "Denoising Albedo", engine)[..., :3]
+            assert np.allclose(albedo, (0.8, 0.4, 0.2), atol=1e-4), (engine, albedo.mean(axis=(0, 1)))
+    if alpha != 0.3:
+        assert share["KAJIYA"] == share["CYCLES"] == (alpha >= 0.5), share
+    else:
+        # Two binomial shares of 256 pixels each.
+        p = (share["KAJIYA"] + share["CYCLES"]) / 2
+        assert 0.0 < p < 1.0, share
+        se = math.sqrt(2 * p * (1 - p) / 256)
+        assert abs(share["KAJIYA"] - share["CYCLES"]) < sidak_z(0.01, 1) * se, share
