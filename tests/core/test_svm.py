@@ -81,7 +81,8 @@ def test_program_code_runs_before_the_lobes_read_it():
     np.testing.assert_allclose(got, render(floor_scene(ref), 16, 16, 8), rtol=1e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("case", ["opcode", "register", "lobe_register", "no_end", "offset", "too_many", "sizes"])
+@pytest.mark.parametrize("case", ["opcode", "register", "lobe_register", "transparent_register", "no_end", "offset",
+                                  "too_many", "sizes"])
 def test_malformed_programs_are_refused(case):
     words = program([0.5, 0.5, 0.5], [], [(0, -1)])
     offsets = np.array([0], np.int32)
@@ -91,6 +92,8 @@ def test_malformed_programs_are_refused(case):
         words = program([0.5, 0.5, 0.5, 1.0], [MATH, 0, 7, 0, 0, 0], [(0, -1)])
     elif case == "lobe_register":
         words = program([0.5, 0.5, 0.5], [], [(1, -1)])
+    elif case == "transparent_register":
+        words = program([0.5, 0.5, 0.5], [], [(0, -1)], transparent=1)
     elif case == "no_end":
         words = program([0.5, 0.5, 0.5], [MATH, 0, 0, 0, 0, 0], [(0, -1)])[:-1]
         words[2] -= 1
