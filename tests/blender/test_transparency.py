@@ -37,9 +37,10 @@ def disc_image(bpy, n=32):
     return img
 
 
-def leaf_material(bpy, img, clip):
-    """Image Texture Color -> Base Color, Alpha -> Alpha; with clip, through
-    a Math node as glTF's importer builds an alpha clip (alpha > 0.5)."""
+def leaf_material(bpy, img, how):
+    """Image Texture Color -> Base Color, Alpha -> Alpha; "clip" through a
+    Math node as glTF's importer builds an alpha clip (alpha > 0.5); "mix"
+    as a Mix Shader's factor between a Transparent BSDF and the Principled."""
     def build(nt):
         tex = nt.nodes.new("ShaderNodeTexImage")
         tex.image = img
@@ -47,7 +48,13 @@ def leaf_material(bpy, img, clip):
         p.inputs["Roughness"].default_value = 0.6
         nt.links.new(tex.outputs["Color"], p.inputs["Base Color"])
         alpha = tex.outputs["Alpha"]
-        if clip:
+        if how == "mix":
+            mix = nt.nodes.new("ShaderNodeMixShader")
+            nt.links.new(alpha, mix.inputs["Fac"])
+            nt.links.new(nt.nodes.new("ShaderNodeBsdfTransparent").outputs[0], mix.inputs[1])
+            nt.links.new(p.outputs[0], mix.inputs[2])
+            return mix
+        if how == "clip":
             m = nt.nodes.new("ShaderNodeMath")
             m.operation = 'GREATER_THAN'
             m.inputs[1].default_value = 0.5
@@ -58,12 +65,12 @@ def leaf_material(bpy, img, clip):
     return node_material(bpy, build, "Leaf")
 
 
-def leaf_scene(bpy, clip):
+def leaf_scene(bpy, how):
     scene = bscenes.empty(bpy, res=24, samples=16)
     scene.kajiya.max_bounces = scene.cycles.max_bounces = 3
     bscenes.world(bpy, scene, color=(0.2, 0.3, 0.5), strength=0.5)
     bscenes.plane(bpy, scene, "Floor", 8.0, 0.0, bscenes.diffuse(bpy, (0.8, 0.8, 0.8)))
-    card(bpy, scene, "Card", 1.6, 0.8, leaf_material(bpy, disc_image(bpy), clip))
+    card(bpy, scene, "Card", 1.6, 0.8, leaf_material(bpy, disc_image(bpy), how))
     bscenes.camera(bpy, scene, location=(0.0, -3.2, 3.0), rotation=(math.radians(45), 0, 0), lens=35.0)
     sun = bpy.data.lights.new("Sun", "SUN")
     sun.energy, sun.angle = 3.0, 0.0
@@ -73,15 +80,15 @@ def leaf_scene(bpy, clip):
     return scene
 
 
-@pytest.mark.parametrize("clip", [False, True], ids=["blend", "clip"])
-def test_leaf_card_and_its_shadow_agree_with_cycles(bpy_kajiya, tmp_path, clip):
+@pytest.mark.parametrize("how", ["blend", "clip", "mix"])
+def test_leaf_card_and_its_shadow_agree_with_cycles(bpy_kajiya, tmp_path, how):
     """A card whose image alpha cuts out a holed disc, over a floor, under a
     sun: the card's cut-out against the floor and world and its shadow on
     the floor (light through the transparent part) as Cycles renders them,
     block means within the measured noise. Kajiya rendered the card an
     opaque square and its shadow a square."""
     bpy = bpy_kajiya
-    leaf_scene(bpy, clip)
+    leaf_scene(bpy, how)
     images = converge(bpy, tmp_path, 24, 64, "leaf")
     assert_agree(images, 4, 36)
     # The cut-out is seen at all: the card's centre (its hole) shows the floor.
