@@ -30,39 +30,52 @@ def _alpha_mode(image):
     return getattr(image, "alpha_mode", "STRAIGHT")
 
 
-def image_rgb(image):
+def image_rgb(image, straight=False):
     """(height, width, 3) float32 linear, rows bottom first, or None if the
     image has no pixels: the colour as Cycles' Image Texture gives it while
-    its Alpha output is unused, associated with (multiplied by) alpha
-    (Cycles' image loader associates it; Blender's float images hold it so
-    already). A Channel Packed alpha is no part of the colour."""
+    its Alpha output is unused, associated with (multiplied by) alpha, or
+    with `straight` (byte images) as it gives it with the Alpha used.
+    Blender's float images hold it associated already. A byte image is
+    associated (or unassociated) in its encoding, before the sRGB decode, as
+    Cycles does (it decodes a byte texture at lookup): colour-only, a
+    straight sRGB image gives decode(c a), not decode(c) a. A Channel Packed
+    alpha is no part of the colour."""
     px = _pixels(image)
     if px is None:
         return None
     channels = px.shape[2]
     if channels >= 3:
-        rgb = px[..., :3]
+        rgb = px[..., :3].astype(np.float64)
     else:
-        rgb = np.repeat(px[..., :1], 3, axis=2)
-    space = image.colorspace_settings.name
-    # Byte images hold their colour space's encoded values; float images are
-    # already scene linear.
-    if not image.is_float and space in ("sRGB", "sRGB OETF"):
-        rgb = srgb_to_linear(rgb.astype(np.float64))
-    if _alpha_mode(image) == 'STRAIGHT' and not image.is_float:
-        rgb = rgb * px[..., 3:4]
+        rgb = np.repeat(px[..., :1], 3, axis=2).astype(np.float64)
+    if not image.is_float:
+        mode = _alpha_mode(image)
+        a = px[..., 3:4]
+        if mode == 'STRAIGHT' and not straight:
+            rgb = rgb * a
+        elif mode == 'PREMUL' and straight:
+            rgb = np.where(a > 0, rgb / np.maximum(a, 1e-30), 0.0)
+        space = image.colorspace_settings.name
+        # Byte images hold their colour space's encoded values; float images
+        # are already scene linear.
+        if space in ("sRGB", "sRGB OETF"):
+            rgb = srgb_to_linear(rgb)
     return np.ascontiguousarray(rgb, np.float32)
 
 
 def image_alpha(image):
-    """(height, width) float32 alpha, rows bottom first, and whether the
-    colour (image_rgb) is associated with it, or None if the image has no
+    """(height, width) float32 alpha, rows bottom first, and how the colour
+    goes with it when the Alpha output is used: 'divide' (a float image,
+    held associated: the interpolated colour over the interpolated alpha,
+    as Cycles), 'straight' (a byte image: image_rgb(straight=True)) or
+    'packed' (Channel Packed: the colour as it is). None if the image has no
     alpha or Cycles ignores it (alpha 1)."""
     mode = _alpha_mode(image) if image is not None else None
     px = _pixels(image) if mode is not None else None
     if px is None:
         return None
-    return np.ascontiguousarray(px[..., 3], np.float32), mode != 'CHANNEL_PACKED'
+    how = 'packed' if mode == 'CHANNEL_PACKED' else 'divide' if image.is_float else 'straight'
+    return np.ascontiguousarray(px[..., 3], np.float32), how
 
 
 def _try_load(image):

@@ -349,13 +349,15 @@ class TextureRegistry:
         self.images = []
         self.index_of = {}
 
-    def index(self, image, extend=False):
-        """The image's index, or -1 if it has no pixels."""
+    def index(self, image, extend=False, straight=False):
+        """The image's index, or -1 if it has no pixels; its colour as the
+        Image Texture gives it with its Alpha output unused, or with
+        `straight` as a byte image's with it used (images.image_rgb)."""
         if image is None:
             return -1
-        key = (image.name_full, extend)
+        key = (image.name_full, extend) + (("straight",) if straight else ())
         if key not in self.index_of:
-            rgb = image_rgb(image)
+            rgb = image_rgb(image, straight)
             self.index_of[key] = -1 if rgb is None else len(self.images)
             if rgb is not None:
                 h, w = rgb.shape[:2]
@@ -363,15 +365,15 @@ class TextureRegistry:
         return self.index_of[key]
 
     def alpha_index(self, image, extend=False):
-        """(index, associated): the image's alpha channel as a grey image,
-        and whether its colour is associated with it; index -1 if it has
+        """(index, how): the image's alpha channel as a grey image, and how
+        its colour goes with it (images.image_alpha); index -1 if it has
         none (alpha 1)."""
         if image is None:
-            return -1, False
+            return -1, None
         key = (image.name_full, extend, "alpha")
         if key not in self.index_of:
             got = image_alpha(image)
-            self.index_of[key] = (-1, False) if got is None else (len(self.images), got[1])
+            self.index_of[key] = (-1, None) if got is None else (len(self.images), got[1])
             if got is not None:
                 h, w = got[0].shape
                 self.images.append((w, h, np.repeat(got[0].reshape(-1), 3), 1 if extend else 0))

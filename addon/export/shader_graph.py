@@ -1072,15 +1072,20 @@ class Compiler:
         if node.outputs["Alpha"].is_linked:
             # The alpha channel is an image of its own (grey, alpha in every
             # channel), looked up at the same point. As Cycles' Image Texture
-            # with its Alpha used (NODE_IMAGE_ALPHA_UNASSOCIATE), the colour,
-            # interpolated associated, is divided by the interpolated alpha.
-            a_index, associated = self.textures.alpha_index(node.image, extend)
+            # with its Alpha used (NODE_IMAGE_ALPHA_UNASSOCIATE), the colour
+            # is unassociated: a float image's, interpolated associated, over
+            # the interpolated alpha; a byte image's before its sRGB decode,
+            # so from a straight copy.
+            a_index, how = self.textures.alpha_index(node.image, extend)
             if a_index >= 0:
                 a = self.p.temp(3)
                 self.p.emit(IMAGE, a_index, a, v)
                 alpha = self.component(a, 0)
-                if associated:
+                if how == 'divide':
                     r = self._vector_op('DIVIDE', r, a)
+                elif how == 'straight':
+                    r = self.p.temp(3)
+                    self.p.emit(IMAGE, self.textures.index(node.image, extend, straight=True), r, v)
         return {"Color": r, "Alpha": alpha}
 
     # -- view-dependent -----------------------------------------------------

@@ -258,3 +258,47 @@ def test_passes_look_through_what_is_less_than_half_opaque(bpy_kajiya, tmp_path,
         assert 0.0 < p < 1.0, share
         se = math.sqrt(2 * p * (1 - p) / 256)
         assert abs(share["KAJIYA"] - share["CYCLES"]) < sidak_z(0.01, 1) * se, share
+
+
+@pytest.mark.parametrize("alpha_linked", [False, True], ids=["colour_only", "alpha_linked"])
+def test_an_rgba_byte_image_colour_is_associated_unless_its_alpha_is_used(bpy_kajiya, tmp_path, alpha_linked):
+    """A byte (sRGB, straight alpha 0.2) image into a Diffuse colour under a
+    sun, direct light only: Cycles associates the colour with its alpha (in
+    sRGB, before decoding it) unless the Image Texture's Alpha output is
+    used, which unassociates it again (here into a Mix Shader factor of two
+    identical Diffuse shaders, so only the colour shows). Kajiya took the
+    straight colour in both: 30 times Cycles' red without the Alpha linked."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=4, samples=4)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 0
+    bscenes.world(bpy, scene, strength=0.0)
+    img = bpy.data.images.new("Straight", 4, 4, alpha=True)
+    # Cycles holds the associated colour in bytes: values whose products
+    # with alpha 51/255 are whole bytes keep the comparison exact.
+    img.pixels.foreach_set(np.tile([1.0, 150 / 255, 100 / 255, 51 / 255], 16).astype(np.float32))
+    img.pack()
+
+    def build(nt):
+        tex = nt.nodes.new("ShaderNodeTexImage")
+        tex.image = img
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(tex.outputs["Color"], d.inputs["Color"])
+        if not alpha_linked:
+            return d
+        d2 = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(tex.outputs["Color"], d2.inputs["Color"])
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        nt.links.new(tex.outputs["Alpha"], mix.inputs["Fac"])
+        nt.links.new(d.outputs[0], mix.inputs[1])
+        nt.links.new(d2.outputs[0], mix.inputs[2])
+        return mix
+    floor = bscenes.plane(bpy, scene, "Floor", 100.0, 0.0, node_material(bpy, build, "Straight"))
+    uv = floor.data.uv_layers.new(name="UVMap")
+    for loop in uv.data:
+        loop.uv = (0.5, 0.5)
+    bscenes.camera(bpy, scene, location=(0.2, 0.1, 0.5), rotation=(0, 0, 0), lens=2000.0).data.clip_start = 0.01
+    sun = bpy.data.lights.new("Sun", "SUN")
+    sun.energy, sun.angle = 3.0, 0.0
+    scene.collection.objects.link(bpy.data.objects.new("Sun", sun))
+    out = {e: render_to_array(bpy, str(tmp_path / f"{e}.exr"), e)[..., :3].mean(axis=(0, 1)) for e in ("KAJIYA", "CYCLES")}
+    np.testing.assert_allclose(out["KAJIYA"], out["CYCLES"], rtol=2e-3)
