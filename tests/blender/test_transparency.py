@@ -24,14 +24,14 @@ def card(bpy, scene, name, size, z, material):
     return ob
 
 
-def disc_image(bpy, n=32):
+def disc_image(bpy, n=32, float_buffer=True):
     """An RGBA image: a colour ramp across u, alpha a soft disc (1 inside
     radius 0.3, 0 past 0.45) with a hole in its middle."""
     y, x = (np.mgrid[0:n, 0:n] + 0.5) / n
     r = np.hypot(x - 0.5, y - 0.5)
     alpha = np.clip((0.45 - r) / 0.15, 0.0, 1.0) * (r > 0.1)
     px = np.stack([0.2 + 0.6 * x, 0.7 - 0.4 * y, 0.2 + 0.0 * x, alpha], axis=-1).astype(np.float32)
-    img = bpy.data.images.new("Leaf", n, n, alpha=True, float_buffer=True)
+    img = bpy.data.images.new("Leaf", n, n, alpha=True, float_buffer=float_buffer)
     img.pixels.foreach_set(px.ravel())
     img.pack()
     return img
@@ -302,3 +302,64 @@ def test_an_rgba_byte_image_colour_is_associated_unless_its_alpha_is_used(bpy_ka
     scene.collection.objects.link(bpy.data.objects.new("Sun", sun))
     out = {e: render_to_array(bpy, str(tmp_path / f"{e}.exr"), e)[..., :3].mean(axis=(0, 1)) for e in ("KAJIYA", "CYCLES")}
     np.testing.assert_allclose(out["KAJIYA"], out["CYCLES"], rtol=2e-3)
+
+
+def gltf_card(bpy, path, mode):
+    """A glTF file of one card (the leaf_scene's, 1.6 wide at height 0.8)
+    whose base colour texture, a PNG of disc_image, carries the alpha, with
+    alphaMode `mode` (BLEND, or MASK at cutoff 0.5)."""
+    import base64
+    import json
+    png = path.parent / "leaf.png"
+    img = disc_image(bpy, float_buffer=False)
+    img.filepath_raw = str(png)
+    img.file_format = 'PNG'
+    img.save()
+    bpy.data.images.remove(img)  # the importer loads the PNG: a byte image, straight alpha
+    s = 0.8
+    # glTF is Y up: Blender's (x, y, z) is glTF's (x, z, -y).
+    pos = np.array([(-s, 0.8, s), (s, 0.8, s), (s, 0.8, -s), (-s, 0.8, -s)], np.float32)
+    uv = np.array([(0, 1), (1, 1), (1, 0), (0, 0)], np.float32)  # glTF's v runs down the image
+    idx = np.array([0, 1, 2, 0, 2, 3], np.uint16)
+    blob = pos.tobytes() + uv.tobytes() + idx.tobytes()
+    views = [(0, pos.nbytes), (pos.nbytes, uv.nbytes), (pos.nbytes + uv.nbytes, idx.nbytes)]
+    material = {"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0.0,
+                                         "roughnessFactor": 0.6},
+                "alphaMode": mode, "doubleSided": True}
+    if mode == "MASK":
+        material["alphaCutoff"] = 0.5
+    doc = {
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2, "material": 0}]}],
+        "materials": [material], "textures": [{"source": 0, "sampler": 0}],
+        "samplers": [{"magFilter": 9729, "minFilter": 9729}], "images": [{"uri": png.name}],
+        "buffers": [{"byteLength": len(blob),
+                     "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode()}],
+        "bufferViews": [{"buffer": 0, "byteOffset": o, "byteLength": n} for o, n in views],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3",
+             "min": pos.min(0).tolist(), "max": pos.max(0).tolist()},
+            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
+            {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"}],
+    }
+    path.write_text(json.dumps(doc))
+
+
+@pytest.mark.parametrize("mode", ["BLEND", "MASK"])
+def test_a_gltf_alpha_card_imports_and_renders_as_cycles(bpy_kajiya, tmp_path, mode):
+    """glTF's importer builds the alpha of a BLEND or MASK material (the
+    image's Alpha into Principled Alpha, a MASK through Math nodes): the
+    imported card over the leaf scene's floor renders as Cycles renders it,
+    with no warning about its alpha. Kajiya rendered the card opaque."""
+    import addon_utils
+    from test_unmodelled_inputs import export_warnings
+    bpy = bpy_kajiya
+    addon_utils.enable("io_scene_gltf2")
+    path = tmp_path / "card.gltf"
+    gltf_card(bpy, path, mode)
+    scene = leaf_scene(bpy, "blend")
+    bpy.data.objects.remove(scene.objects["Card"])
+    bpy.ops.import_scene.gltf(filepath=str(path))
+    assert not [m for m in export_warnings(bpy) if "lpha" in m], export_warnings(bpy)
+    images = converge(bpy, tmp_path, 24, 64, "gltf")
+    assert_agree(images, 4, 36)
