@@ -1062,30 +1062,27 @@ class Compiler:
     def node_ShaderNodeTexImage(self, node, inp):
         self.problems += M.image_problems(node)
         extend = node.extension == 'EXTEND'
-        index = self.textures.index(node.image, extend)
+        # With the Alpha output used, the alpha channel is an image of its own
+        # (grey, alpha in every channel), looked up at the same point, and as
+        # Cycles' Image Texture (NODE_IMAGE_ALPHA_UNASSOCIATE) the colour is
+        # unassociated: a float image's, interpolated associated, over the
+        # interpolated alpha; a byte image's before its sRGB decode, so it is
+        # read from a straight copy.
+        a_index, how = (self.textures.alpha_index(node.image, extend) if node.outputs["Alpha"].is_linked
+                        else (-1, None))
+        index = self.textures.index(node.image, extend, straight=a_index >= 0 and how == 'straight')
         if index < 0:
             raise Unsupported("no readable image")
         v = self._texture_vector(node, inp)
         r = self.p.temp(3)
         self.p.emit(IMAGE, index, r, v)
         alpha = const(1.0)
-        if node.outputs["Alpha"].is_linked:
-            # The alpha channel is an image of its own (grey, alpha in every
-            # channel), looked up at the same point. As Cycles' Image Texture
-            # with its Alpha used (NODE_IMAGE_ALPHA_UNASSOCIATE), the colour
-            # is unassociated: a float image's, interpolated associated, over
-            # the interpolated alpha; a byte image's before its sRGB decode,
-            # so from a straight copy.
-            a_index, how = self.textures.alpha_index(node.image, extend)
-            if a_index >= 0:
-                a = self.p.temp(3)
-                self.p.emit(IMAGE, a_index, a, v)
-                alpha = self.component(a, 0)
-                if how == 'divide':
-                    r = self._vector_op('DIVIDE', r, a)
-                elif how == 'straight':
-                    r = self.p.temp(3)
-                    self.p.emit(IMAGE, self.textures.index(node.image, extend, straight=True), r, v)
+        if a_index >= 0:
+            a = self.p.temp(3)
+            self.p.emit(IMAGE, a_index, a, v)
+            alpha = self.component(a, 0)
+            if how == 'divide':
+                r = self._vector_op('DIVIDE', r, a)
         return {"Color": r, "Alpha": alpha}
 
     # -- view-dependent -----------------------------------------------------
