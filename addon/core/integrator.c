@@ -34,6 +34,8 @@ enum {
 #define SOBOL_BOUNCES 16
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
 
+static inline float vavg(vec3 a) { return (a.x + a.y + a.z) * (1.0f / 3.0f); }
+
 static inline uint32_t bounce_dim(int depth, int which) {
     return (uint32_t)(DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE + which);
 }
@@ -177,6 +179,25 @@ static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *
     }
 }
 
+/* What a shader program of SVM_FLAG_* flags reads at s, seen from wo. */
+static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, int32_t flags, svm_hit_t *hit) {
+    *hit = (svm_hit_t){{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
+    if (flags & SVM_FLAG_TANGENT) {
+        float sign;
+        surface_tangent(sc, s, &hit->in[SVM_IN_TANGENT], &sign);
+        hit->in[SVM_IN_TANGENT_SIGN] = v3(sign, 0, 0);
+    }
+    if (flags & SVM_FLAG_BUMP_OFFSETS)
+        bump_offsets(sc, s, &hit->in[SVM_IN_DPDX], &hit->in[SVM_IN_DPDY], &hit->in[SVM_IN_DUVDX],
+                     &hit->in[SVM_IN_DUVDY]);
+    if (flags & SVM_FLAG_OBJECT) {
+        const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
+        static const float identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        const float *o = in ? NULL : sc->tri_object ? sc->objects + 9 * (size_t)sc->tri_object[s->prim] : identity;
+        for (int k = 0; k < 9; k++) hit->object[k] = in ? in->xfm[4 * (k / 3) + k % 3] : o[k];
+    }
+}
+
 /* The BSDF at s: image textures resolved into the lobes' colours (negative
  * texels cut, colours above 1 kept, as material_from_row), then, for a
  * material whose node graph varies over the surface, its shader program
@@ -204,21 +225,9 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
         return;
     }
     material_t m = *s->mat;  /* the program may set its lobes' roughness */
-    svm_hit_t hit = {{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
+    svm_hit_t hit;
     int32_t flags = svm_flags(&sc->svm, material);
-    if (flags & SVM_FLAG_TANGENT) {
-        float sign;
-        surface_tangent(sc, s, &hit.in[SVM_IN_TANGENT], &sign);
-        hit.in[SVM_IN_TANGENT_SIGN] = v3(sign, 0, 0);
-    }
-    if (flags & SVM_FLAG_BUMP_OFFSETS)
-        bump_offsets(sc, s, &hit.in[SVM_IN_DPDX], &hit.in[SVM_IN_DPDY], &hit.in[SVM_IN_DUVDX], &hit.in[SVM_IN_DUVDY]);
-    if (flags & SVM_FLAG_OBJECT) {
-        const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
-        static const float identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-        const float *o = in ? NULL : sc->tri_object ? sc->objects + 9 * (size_t)sc->tri_object[s->prim] : identity;
-        for (int k = 0; k < 9; k++) hit.object[k] = in ? in->xfm[4 * (k / 3) + k % 3] : o[k];
-    }
+    svm_hit_at(sc, s, wo, flags, &hit);
     vec3 ns = s->ns;
     svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
     bsdf_init(b, &m, colors, s->entering);
@@ -397,6 +406,56 @@ static int world_sample(const scene_t *sc, vec3 x, float u1, float u2, vec3 *wi,
     return *pdf > 0.0f && isfinite(*pdf);
 }
 
+/* ---- transparency: Transparent BSDF and Principled Alpha ---- */
+
+/* The transparent weight at s (Cycles' surface_shader_transparency): the
+ * row's, or its program's where it has a transparent register. */
+static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo) {
+    int32_t material = (int32_t)(s->mat - sc->materials);
+    if (svm_transparent_reg(&sc->svm, material) < 0) return s->mat->transparent;
+    material_t m = *s->mat;
+    vec3 colors[MAX_LOBES];
+    for (int i = 0; i < m.lobe_count; i++) colors[i] = m.lobes[i].color;
+    svm_hit_t hit;
+    svm_hit_at(sc, s, wo, svm_flags(&sc->svm, material), &hit);
+    vec3 ns = s->ns;
+    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
+    return m.transparent;
+}
+
+/* Transparent shadows (Cycles' integrate_intersect_shadow and
+ * integrate_transparent_shadow): the shadow ray's transmittance, the product
+ * of the transparent weights of the surfaces it crosses, or 0 where it meets
+ * an opaque one. As in Cycles each crossed surface counts against the
+ * Transparent bounces left to the path (it has crossed `transparent_bounce`
+ * already): one past the limit blocks (bvh_shadow_all_anyhit_filter's
+ * num_transparent_hits > max_transparent_hits). Closest hits are found
+ * one after the other from the shading point, so each surface's program is
+ * run at its own point. A scene with nothing transparent keeps the any-hit
+ * test; one with some still tries it first, since most shadow rays that
+ * reach their light meet nothing at all. Returns 0 if nothing passes. */
+static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax, int transparent_bounce, vec3 *tr) {
+    *tr = v3(1, 1, 1);
+    if (!occluded(sc, ray, tmax)) return 1;
+    if (!sc->any_transparent) return 0;
+    ray_t seg = *ray;
+    float t0 = 0.0f;
+    for (int bounce = transparent_bounce;;) {
+        hit_t hit;
+        if (!intersect_visible(sc, &seg, tmax - t0, VIS_SHADOW, &hit)) return 1;
+        const material_t *m = &sc->materials[scene_hit_material(sc, &hit)];
+        if (!(m->flags & MAT_HAS_TRANSPARENT) || ++bounce > sc->settings.transparent_max_bounces) return 0;
+        surface_t s;
+        surface_at(sc, &seg, &hit, &s);
+        *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d)));
+        if (visblack(*tr)) return 0;
+        vec3 o = offset_ray_origin(s.p, s.p_error, s.ng, ray->d);
+        t0 = vdot(vsub(o, ray->o), ray->d);
+        if (!(t0 < tmax)) return 1;
+        seg = ray_make(o, ray->d);
+    }
+}
+
 /* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
 
 static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
@@ -503,7 +562,8 @@ __attribute__((noinline, cold)) static void split_by_kind(const bsdf_t *b, vec3 
  * emissive triangle, which BSDF rays can also hit, carry the power-heuristic
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
-                         vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int64_t *rays, vec3 *kinds) {
+                         vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int transparent_bounce,
+                         int64_t *rays, vec3 *kinds) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -534,7 +594,9 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (visblack(fr)) continue;
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
-            if (occluded(sc, &shadow, INFINITY)) continue;
+            vec3 tr;
+            if (!shadow_transmittance(sc, &shadow, INFINITY, transparent_bounce, &tr)) continue;
+            fr = vmul(fr, tr);
             float p_env = q_env * pdf;
             float w = fabsf(wi_local.z) / p_env;
             if (sc->settings.use_mis)
@@ -581,7 +643,14 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         if (!ls->lights[li].no_shadow) {  /* a light that casts no shadow needs no shadow ray */
             (*rays)++;
-            if (occluded_linked(sc, &shadow, dist, lt->shadow_mask)) continue;
+            if (lt->shadow_mask != LIGHT_LINK_ALL && sc->tri_link) {
+                /* Shadow linking: only its blockers block it (transparency aside). */
+                if (occluded_linked(sc, &shadow, dist, lt->shadow_mask)) continue;
+            } else {
+                vec3 tr;
+                if (!shadow_transmittance(sc, &shadow, dist, transparent_bounce, &tr)) continue;
+                fr = vmul(fr, tr);
+            }
         }
         float p_light = p_select * ls_s.pdf;
         float w = fabsf(wi_local.z) / p_light;
@@ -630,6 +699,7 @@ typedef struct {
     int kind;              /* VIS_* bit of the ray: camera, diffuse, glossy or transmission */
     vec3 diffuse_share;    /* f_diffuse / f of the smooth scatter that led here, only in scenes
                               with lights some rays do not see (lamp_visible_share) */
+    int transparent_bounce;/* transparent surfaces passed (Cycles' path transparent_bounce) */
 } path_state_t;
 
 /* What of a lamp's light reaches the path when some kinds of ray do not
@@ -656,9 +726,10 @@ static inline int link_bsdf_usable(const light_t *l, const path_state_t *ps, int
     return light_link_match(l->light_mask, ps->recv) && (full || l->shadow_mask == LIGHT_LINK_ALL);
 }
 
-/* Emission of the lights a ray crosses before t_surface (they are
+/* Emission of the lights a ray crosses in [t_from, t_surface) (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
-static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface, const path_state_t *ps, int full) {
+static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, float t_surface, const path_state_t *ps,
+                           int full) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     light_cross_t it;
@@ -667,7 +738,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
         float t, pdf;
         vec3 le;
         if (!link_bsdf_usable(&ls->lights[li], ps, full)) continue;
-        if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf)) continue;
+        if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf) || t < t_from) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
         sum = vadd(sum, vscale(le, w));
@@ -683,7 +754,8 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_surface,
 
 /* What the camera ray's path leaves in the film besides radiance. */
 typedef struct {
-    float transparent;     /* 1 where the camera saw the world through a transparent film, or a holdout */
+    float transparent;     /* the camera path's throughput that met the world through a transparent film,
+                              or a holdout: 1 - alpha */
     int hit;               /* the camera ray met a surface: depth and normal are set */
     float depth;           /* camera z-depth of that hit */
     vec3 normal;           /* its world-space shading normal */
@@ -729,7 +801,8 @@ __attribute__((noinline, cold)) static void first_bounce_kind(const bsdf_t *b, v
  * _transmission): the lobes' weights by kind, a glass lobe's split by its
  * Fresnel reflectance toward wo (Cycles' closure_albedo splits its glass
  * closures so). */
-__attribute__((noinline, cold)) static void first_hit_colors(const bsdf_t *b, vec3 wo_local, first_hit_t *fh) {
+__attribute__((noinline, cold)) static void first_hit_colors(const bsdf_t *b, vec3 wo_local, vec3 beta,
+                                                              first_hit_t *fh) {
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         int slot = PASS_GLOSSY_COLOR;
@@ -738,9 +811,10 @@ __attribute__((noinline, cold)) static void first_hit_colors(const bsdf_t *b, ve
         else if (l->type == LOBE_REFRACTION || l->type == LOBE_MICROFACET_REFRACTION) slot = PASS_TRANSMISSION_COLOR;
         else if (l->type == LOBE_DIELECTRIC || l->type == LOBE_MICROFACET_GLASS)
             F = fresnel_dielectric(fabsf(wo_local.z), b->entering ? l->ior : 1.0f / l->ior);
-        fh->light_c[slot] = vadd(fh->light_c[slot], vscale(l->color, F));
+        vec3 c = vmul(beta, l->color);  /* beta: past transparent surfaces, what they let through */
+        fh->light_c[slot] = vadd(fh->light_c[slot], vscale(c, F));
         if (F < 1.0f)
-            fh->light_c[PASS_TRANSMISSION_COLOR] = vadd(fh->light_c[PASS_TRANSMISSION_COLOR], vscale(l->color, 1.0f - F));
+            fh->light_c[PASS_TRANSMISSION_COLOR] = vadd(fh->light_c[PASS_TRANSMISSION_COLOR], vscale(c, 1.0f - F));
     }
 }
 
@@ -759,8 +833,9 @@ static float camera_z_depth(const camera_t *cam, vec3 p) {
  * 0.075) give the albedo, the others' colour
  * carries the features on to the next hit. */
 static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, first_hit_t *fh) {
-    float sum_weight = 0.0f, sum_nonspecular = 0.0f;
-    vec3 diffuse = v3(0, 0, 0), specular = v3(0, 0, 0);
+    /* A transparent weight is specular-like: the features go on through it. */
+    float sum_weight = vavg(b->transparent), sum_nonspecular = 0.0f;
+    vec3 diffuse = v3(0, 0, 0), specular = b->transparent;
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
@@ -875,6 +950,55 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     return 1;
 }
 
+/* The first hit's data passes: depth, the shading normal as Cycles' Normal
+ * pass (bumped), and those of aov_t that are wanted. */
+static void first_hit_data(const scene_t *sc, const surface_t *s, sampler_t *smp, int64_t *rays, first_hit_t *fh) {
+    fh->hit = 1;
+    fh->depth = camera_z_depth(&sc->camera, s->p);
+    fh->normal = s->ns;
+    const aov_t *aov = fh->aov;
+    if (aov) {
+        if (aov->mist) fh->mist = mist_complement(&sc->camera, aov, s->p);
+        if (aov->ao) fh->ao = ambient_occlusion(sc, s, smp, aov->ao_distance, rays);
+        fh->position = s->p;
+    }
+}
+
+/* Cycles' transparent bounce (bsdf_transparent, path_state_next with
+ * LABEL_TRANSPARENT): the path goes straight on through a surface of
+ * transparent weight T with probability avg(T) / max(1, avg(T) + the lobes'
+ * avg colours), which is 1 - alpha for Principled Alpha, weighted T / p; else
+ * it scatters off the lobes, weighted 1 / (1 - p). The lobes' direct light
+ * was taken already, in full. Returns 1 to pass, 0 to scatter, -1 if the
+ * surface has no lobe to scatter off. The first choice at a depth draws a
+ * padded Sobol' dimension of its own (the pixel's alpha is stratified),
+ * further ones at the same depth the PCG stream. */
+static int transparent_choose(const bsdf_t *b, sampler_t *smp, int depth, int passes, path_state_t *ps) {
+    float t = vavg(b->transparent), lobes = 0.0f;
+    for (int i = 0; i < b->count; i++) lobes += vavg(b->lobes[i].color);
+    float p = t / kfmax(1.0f, t + lobes);
+    float u = passes == 0 && depth < SOBOL_BOUNCES ? sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + (uint32_t)depth)
+                                                   : rng_next(&smp->rng);
+    if (u < p) {
+        ps->beta = vmul(ps->beta, vscale(b->transparent, 1.0f / p));
+        return 1;
+    }
+    if (!(lobes > 0.0f)) return -1;
+    ps->beta = vscale(ps->beta, 1.0f / (1.0f - p));
+    return 0;
+}
+
+/* The ray goes on past surface s along its direction: kind, MIS state and
+ * depth as they were, one more transparent bounce. */
+static void transparent_continue(const surface_t *s, const ray_t *ray, ray_t *seg, float *t0, path_state_t *ps,
+                                 int *passes) {
+    vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ray->d);
+    *seg = ray_make(o, ray->d);
+    *t0 = vdot(vsub(o, ray->o), ray->d);
+    ps->transparent_bounce++;
+    (*passes)++;
+}
+
 /* Algorithm 3 of the thesis, iterative from a given depth: emission seen
  * directly or after a delta bounce, direct light at every vertex with a
  * smooth lobe, one BSDF-sampled continuation. Without MIS, emitters past a
@@ -890,7 +1014,14 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
     int nee = sc->settings.shadow_rays > 0;
-    for (;; depth++) {
+    /* Past transparent surfaces the ray goes on from seg, t0 along ray: hits,
+     * crossed lamps and their MIS pdfs stay measured from ray's origin, the
+     * vertex whose shadow rays could have found them. passes counts the
+     * surfaces passed at this depth. */
+    ray_t seg = ray;
+    float t0 = 0.0f;
+    int passes = 0;
+    for (;;) {
         hit_t hit;
         (*rays)++;
         /* A BSDF ray counts emission in full where no shadow ray could have
@@ -898,23 +1029,26 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * shadow rays at all (BSDF sampling only). */
         int full = ps.prev_delta || !nee;
         int camera = ps.kind == VIS_CAMERA;
-        int found = intersect_visible(sc, &ray, tmax, ps.kind, &hit);
+        int found = intersect_visible(sc, &seg, tmax - t0, ps.kind, &hit);
+        if (found) hit.t += t0;
         if (found && hit.inst < 0 && (sc->materials[scene_hit_material(sc, &hit)].flags & MAT_HAS_TRANSMISSION))
             prefer_coincident_opaque(sc, &ray, ps.kind, &hit);
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count) {
-            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, found ? hit.t : tmax, &ps, full));
+            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
         if (!found) {
             /* A transparent film: the world still lights the scene, but the
-             * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND). */
+             * camera sees through it (Cycles' PATH_RAY_TRANSPARENT_BACKGROUND),
+             * by the throughput left after the transparent surfaces passed. */
             if (camera && sc->settings.film_transparent) {
-                if (fh) fh->transparent = 1.0f;
+                if (fh) fh->transparent += vavg(ps.beta);
                 /* The Environment pass still holds the world (Cycles' film_write_background). */
                 if (fh && fh->light && !(sc->settings.world_hidden & VIS_CAMERA))
-                    fh->light_c[PASS_ENVIRONMENT] = vadd(fh->light_c[PASS_ENVIRONMENT], environment_eval(&sc->env, ray.d));
+                    fh->light_c[PASS_ENVIRONMENT] = vadd(fh->light_c[PASS_ENVIRONMENT],
+                                                         vmul(ps.beta, environment_eval(&sc->env, ray.d)));
                 break;
             }
             /* A world some kinds of ray do not see is black to them (Cycles'
@@ -932,10 +1066,14 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         if (camera && sc->tri_flags && hit.inst < 0 && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
             /* Cycles evaluates a holdout before emission and passes: a hole. */
-            if (fh) fh->transparent = 1.0f;
+            if (fh) fh->transparent += vavg(ps.beta);
             break;
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
+        /* A Holdout mixed with other shaders: its weight of the camera's view
+         * is a hole, the rest shades by the other shaders' weights
+         * (integrate_surface_holdout). */
+        if (camera && fh && mat->holdout > 0.0f) fh->transparent += mat->holdout * vavg(ps.beta);
         int32_t tl = sc->tri_link && sc->tri_light && hit.inst < 0 ? sc->tri_light[hit.prim] : -1;
         if (!visblack(mat->emission) && (tl < 0 || link_bsdf_usable(&sc->lights.lights[tl], &ps, full))) {
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
@@ -944,22 +1082,33 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
         }
-        if (depth > max_bounces) break;  /* the last vertex's ray only gathers emission */
+        /* The transparent bounce that reached the limit ends the path at the
+         * next surface, after its emission (PATH_RAY_TERMINATE_ON_NEXT_SURFACE). */
+        if (ps.transparent_bounce > 0 && ps.transparent_bounce >= sc->settings.transparent_max_bounces) break;
+        if (depth > max_bounces) {
+            /* The last vertex's ray only gathers emission, through transparent
+             * surfaces too (Cycles' PATH_RAY_TERMINATE_AFTER_TRANSPARENT),
+             * weighted by their transparency. */
+            if (!(mat->flags & MAT_HAS_TRANSPARENT)) break;
+            surface_t s;
+            surface_at(sc, &ray, &hit, &s);
+            ps.beta = vmul(ps.beta, surface_transparency(sc, &s, vneg(ray.d)));
+            if (visblack(ps.beta)) break;
+            transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
+            continue;
+        }
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
         int32_t recv = link_receiver(sc, &hit);
         bsdf_t b;
         surface_bsdf(sc, &s, vneg(ray.d), &b);
-        if (fh && camera) {
-            fh->hit = 1;
-            fh->depth = camera_z_depth(&sc->camera, s.p);
-            fh->normal = s.ns;  /* the shading normal, as Cycles' Normal pass, bumped */
-            const aov_t *aov = fh->aov;
-            if (aov) {
-                if (aov->mist) fh->mist = mist_complement(&sc->camera, aov, s.p);
-                if (aov->ao) fh->ao = ambient_occlusion(sc, &s, smp, aov->ao_distance, rays);
-                fh->position = s.p;
-            }
+        /* The data passes take the first surface of the camera path that is
+         * at least half opaque (Cycles' film_write_data_passes, its default
+         * Alpha Threshold 0.5), or that the path does not pass through. */
+        int data_here = fh && camera && !fh->hit;
+        if (data_here && 1.0f - vavg(b.transparent) >= 0.5f) {
+            first_hit_data(sc, &s, smp, rays, fh);
+            data_here = 0;
         }
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
         /* Shading normals as Cycles handles them: a material with a glossy,
@@ -979,11 +1128,12 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         int first_passes = fh && fh->light && camera;  /* this is the first bounce: its kinds split */
-        if (first_passes) first_hit_colors(&b, wo_local, fh);
+        if (first_passes) first_hit_colors(&b, wo_local, ps.beta, fh);
         if (b.has_smooth) {
             vec3 kinds[3];
             if (first_passes) kinds[0] = kinds[1] = kinds[2] = v3(0, 0, 0);
-            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, rays, first_passes ? kinds : NULL));
+            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, ps.transparent_bounce, rays,
+                                                   first_passes ? kinds : NULL));
             L = vadd(L, c);
             if (first_passes) {
                 for (int k = 0; k < 3; k++)
@@ -991,6 +1141,17 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             } else if (fh && fh->light) {
                 pass_light(fh, depth + 1, 0, c);
             }
+        }
+        if (!visblack(b.transparent)) {
+            int through = transparent_choose(&b, smp, depth, passes, &ps);
+            if (through > 0) {
+                transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
+                continue;
+            }
+            if (data_here) first_hit_data(sc, &s, smp, rays, fh);
+            if (through < 0) break;
+        } else if (data_here) {
+            first_hit_data(sc, &s, smp, rays, fh);
         }
 
         ps.recv = recv;  /* the receiver of what the next ray finds */
@@ -1029,6 +1190,10 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             }
         }
         tmax = INFINITY;
+        seg = ray;
+        t0 = 0.0f;
+        passes = 0;
+        depth++;
     }
     return L;
 }
@@ -1056,7 +1221,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     for (int k = 0; aov && k < LIGHT_PASSES; k++) want_light |= aov->light[k] != NULL;
     /* Coverage differs from 1 only with a transparent film or holdouts:
      * without them, and without passes, paths carry no first-hit record. */
-    int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags;
+    int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags || sc->any_holdout;
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;

@@ -14,6 +14,8 @@
  *       replaces the interpolated normal for every lobe), -1 if none
  *   [SVM_HEADER_FLAGS] SVM_FLAG_*: what the program reads of the hit beyond
  *       svm_hit_t's first inputs, and the normal's Bump Map Correction
+ *   [SVM_HEADER_TRANSPARENT] transparent register: a vec3 replacing the row's
+ *       transparent weight (Transparent BSDFs, Principled Alpha), -1 if none
  *   then the constants (copied into registers 0 ..), then the code. */
 #ifndef KAJIYA_SVM_H
 #define KAJIYA_SVM_H
@@ -26,7 +28,8 @@
 #define SVM_MAX_REGS 1024
 #define SVM_HEADER_NORMAL (3 + 2 * MAX_LOBES)
 #define SVM_HEADER_FLAGS (SVM_HEADER_NORMAL + 1)
-#define SVM_HEADER (SVM_HEADER_NORMAL + 2)
+#define SVM_HEADER_TRANSPARENT (SVM_HEADER_NORMAL + 2)
+#define SVM_HEADER (SVM_HEADER_NORMAL + 3)
 enum {
     SVM_FLAG_BUMP_CORRECTION = 1, /* the material's Bump Map Correction (Cycles' SD_USE_BUMP_MAP_CORRECTION) */
     SVM_FLAG_TANGENT = 2,         /* reads SVM_IN_TANGENT and _SIGN: the caller interpolates them */
@@ -175,13 +178,14 @@ typedef struct {
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a
- * roughness, and a shading normal (has_* say which). */
+ * roughness, a shading normal and the transparent weight (has_* say which). */
 typedef struct {
     vec3 color[MAX_LOBES];
     float roughness[MAX_LOBES];
     vec3 normal;           /* unit, world space, facing as the hit's normal */
     int32_t flags;         /* the program's SVM_FLAG_* */
-    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal;
+    vec3 transparent;
+    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal, has_transparent;
 } svm_result_t;
 
 static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
@@ -201,10 +205,17 @@ static inline int32_t svm_flags(const svm_set_t *s, int32_t material) {
 }
 
 /* Runs the material's program, if it has one, into its lobes' colours and
- * parameters (m is the shading point's copy) and, if the program gives
- * one, the shading normal *normal (else left as it is). Returns 0 if it
- * has none. */
+ * parameters and its transparent weight (m is the shading point's copy)
+ * and, if the program gives one, the shading normal *normal (else left as
+ * it is). Returns 0 if it has none. */
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
               int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal);
+
+/* The program's transparent register, or -1: a material whose program has
+ * one may pass light anywhere (MAT_HAS_TRANSPARENT). */
+static inline int32_t svm_transparent_reg(const svm_set_t *s, int32_t material) {
+    int32_t at = svm_program_of(s, material);
+    return at < 0 ? -1 : s->code[at + SVM_HEADER_TRANSPARENT];
+}
 
 #endif

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..native import _core as K
 from .counts import COUNTS
-from .images import image_texels
+from .images import image_alpha, image_texels
 from .nodes import node_tree as _node_tree, upstream as _upstream
 
 # Cycles renders faces without a material with a grey 0.8 diffuse surface.
@@ -100,6 +100,9 @@ class _Reader:
         self.problems = []
         self.lobes = []
         self.emission = np.zeros(3)
+        self.transparent = np.zeros(3)  # the Transparent BSDFs' weight (bsdf.h material_t.transparent)
+        self.holdout = 0.0              # the Holdout shaders' weight beside other shaders
+        self._alpha_read = False        # a Principled whose Alpha the caller took (GraphReader)
 
     # -- inputs ------------------------------------------------------------
     def _linked_value(self, node, sock, kinds):
@@ -144,6 +147,18 @@ class _Reader:
     def add(self, kind, color, weight, exponent=0.0, ior=1.0, flags=0):
         c = color * weight
         self.lobes.append(_lobe(kind, c.rgb, exponent, ior, c.texture, flags))
+
+    def transparent_color(self, node):
+        """A Transparent BSDF's colour: a constant (GraphReader compiles graphs)."""
+        return self.color(node, "Color", textured=False)
+
+    def add_transparent(self, color, weight):
+        """Cycles' bsdf_transparent: light passes straight through, by color x weight."""
+        self.transparent = self.transparent + color.rgb * weight
+
+    def add_holdout(self, weight):
+        """Cycles' holdout closure: this share of the camera's view is a hole."""
+        self.holdout += weight
 
     def distribution_flags(self, node):
         d = getattr(node, "distribution", "GGX")
@@ -200,6 +215,8 @@ class _Reader:
             self.shader(_upstream(node.inputs[1]), weight)
         elif kind == "ShaderNodeBsdfDiffuse":
             self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
+        elif kind == "ShaderNodeBsdfTransparent":
+            self.add_transparent(self.transparent_color(node), weight)
         elif kind == "ShaderNodeEmission":
             self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
@@ -215,8 +232,9 @@ class _Reader:
         elif kind == "ShaderNodeBsdfPrincipled":
             self.principled(node, weight)
         elif kind == "ShaderNodeHoldout":
-            # Only a Holdout that is the whole surface (MaterialRegistry.is_holdout) is one.
-            self.problems.append("Holdout mixed with other shaders (rendered black)")
+            # A Holdout that is the whole surface is a triangle flag
+            # (MaterialRegistry.is_holdout); mixed, its weight cuts the alpha.
+            self.add_holdout(weight)
         else:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
             self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
@@ -227,8 +245,13 @@ class _Reader:
         roughness = self.value(node, "Roughness")
         ior = self.value(node, "IOR")
         transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
-        if "Alpha" in node.inputs and (node.inputs["Alpha"].is_linked or node.inputs["Alpha"].default_value < 1.0):
-            self.problems.append("Principled alpha (rendered opaque)")
+        if "Alpha" in node.inputs and not self._alpha_read:
+            # Cycles' Principled: a Transparent BSDF of weight 1 - alpha beside
+            # the rest, every other closure (emission too) times alpha.
+            alpha = min(max(self.value(node, "Alpha"), 0.0), 1.0)
+            if alpha < 1.0:
+                self.add_transparent(_Color(np.ones(3)), weight * (1.0 - alpha))
+                weight *= alpha
         for name, what in _PRINCIPLED_UNMODELLED.items():
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
@@ -284,9 +307,11 @@ def _merge(lobes):
     return out[:K.MAX_LOBES], len(out) > K.MAX_LOBES
 
 
-def row_from(lobes, emission):
+def row_from(lobes, emission, transparent=(0.0, 0.0, 0.0), holdout=0.0):
     row = np.zeros(K.MATERIAL_FLOATS, np.float32)
+    row[K.MATERIAL_HOLDOUT] = max(holdout, 0.0)
     row[0:3] = np.maximum(emission, 0.0)
+    row[K.MATERIAL_TRANSPARENT:K.MATERIAL_TRANSPARENT + 3] = np.maximum(transparent, 0.0)
     row[3] = len(lobes)
     for i, (kind, color, exponent, ior, texture, flags) in enumerate(lobes):
         b = 4 + K.LOBE_FLOATS * i
@@ -324,7 +349,7 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")
-    row = row_from(lobes, reader.emission)
+    row = row_from(lobes, reader.emission, reader.transparent, reader.holdout)
     if not np.all(np.isfinite(row)):
         reader.problems.append("non-finite values (rendered as default grey)")
         row = default_row()
@@ -338,22 +363,45 @@ class TextureRegistry:
         self.images = []
         self.index_of = {}
 
-    def of_node(self, node):
+    def of_node(self, node, straight=False):
         """The index of an Image Texture node's image as the node samples it."""
-        return self.index(node.image, WRAPS.get(node.extension, K.WRAP_REPEAT),
-                          INTERPOLATIONS.get(node.interpolation, K.INTERP_LINEAR))
+        return self.index(node.image, *self.sampling(node), straight=straight)
 
-    def index(self, image, wrap=K.WRAP_REPEAT, interp=K.INTERP_LINEAR):
-        """The image's index, or -1 if it has no pixels."""
+    @staticmethod
+    def sampling(node):
+        """An Image Texture node's (extension, interpolation) as the core's."""
+        return (WRAPS.get(node.extension, K.WRAP_REPEAT), INTERPOLATIONS.get(node.interpolation, K.INTERP_LINEAR))
+
+    def index(self, image, wrap=K.WRAP_REPEAT, interp=K.INTERP_LINEAR, straight=False):
+        """The image's index, or -1 if it has no pixels; its colour as the
+        Image Texture gives it with its Alpha output unused, or with
+        `straight` as a byte image's with it used (images.image_texels)."""
         if image is None:
             return -1
-        key = (image.name_full, wrap, interp)
+        key = (image.name_full, wrap, interp) + (("straight",) if straight else ())
         if key not in self.index_of:
-            texels, srgb = image_texels(image)
+            texels, srgb = image_texels(image, straight)
             self.index_of[key] = -1 if texels is None else len(self.images)
             if texels is not None:
                 h, w = texels.shape[:2]
                 self.images.append((w, h, texels.reshape(-1), wrap, interp, int(srgb)))
+        return self.index_of[key]
+
+    def alpha_index(self, node):
+        """(index, how): an Image Texture node's image's alpha channel as a
+        grey image, sampled as the node samples its colour, and how its
+        colour goes with it (images.image_alpha); index -1 if it has none
+        (alpha 1)."""
+        if node.image is None:
+            return -1, None
+        wrap, interp = self.sampling(node)
+        key = (node.image.name_full, wrap, interp, "alpha")
+        if key not in self.index_of:
+            got = image_alpha(node.image)
+            self.index_of[key] = (-1, None) if got is None else (len(self.images), got[1])
+            if got is not None:
+                h, w = got[0].shape
+                self.images.append((w, h, np.repeat(got[0].reshape(-1), 3), wrap, interp, 0))
         return self.index_of[key]
 
 

@@ -9,7 +9,8 @@ SVM compiles its graph (intern/cycles/scene/svm.cpp) with constant folding
 gets its row alone and runs no program; otherwise the row keeps the lobe
 layout with its varying factors at fallback values, and the program gives
 per lobe a colour factor (the varying colour times the varying mix weights)
-and a roughness.
+and a roughness, and the transparent weight (Transparent BSDFs, Principled
+Alpha) where it varies.
 
 Node groups are inlined (Group Input resolves to the group node's input in
 the calling tree), reroutes followed, muted nodes pass their internal link
@@ -525,10 +526,12 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs, normal=None, bump_correction=False, smooth_normal=False):
+    def words(self, lobe_regs, normal=None, bump_correction=False, smooth_normal=False, transparent=None):
         """The program as int32 words (svm.h's layout); normal: the shading
         normal's Value (a vec3), or None, whether its Bump Map Correction is
-        on and whether it is the surface's own (a Displacement's bump)."""
+        on and whether it is the surface's own (a Displacement's bump);
+        `transparent` the vec3 Value of the transparent weight, or None for
+        the row's."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -550,6 +553,8 @@ class Program:
         reads = set(self.inputs) | self.reads_hit
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
         header.append(flags)
+        assert transparent is None or not transparent.is_const
+        header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
         assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
         consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
         return np.asarray(header + consts + out, np.int32)
@@ -718,6 +723,19 @@ class Compiler:
 
     def clamp01(self, v):
         return self.math('MINIMUM', self.math('MAXIMUM', v, const(0.0)), const(1.0))
+
+    def mul3(self, a, b):
+        return self._vector_op('MULTIPLY', a, b)
+
+    def add3(self, a, b):
+        return self._vector_op('ADD', a, b)
+
+    def _vector_op(self, op, a, b):
+        if a.is_const and b.is_const:
+            return const(_vector_math(op, a.const, b.const, a.const, 0.0)[0])
+        r = self.p.temp(3)
+        self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index(op), r, self.p.temp(1), a, b, b, const(0.0))
+        return r
 
     def scale3(self, v, s):
         """vec3 v times float s."""
@@ -1072,15 +1090,27 @@ class Compiler:
 
     def node_ShaderNodeTexImage(self, node, inp):
         self.problems += M.image_problems(node)
-        if node.outputs["Alpha"].is_linked:
-            self.problems.append(f"the Alpha output of {node.bl_label} (1 used)")
-        index = self.textures.of_node(node)
+        # With the Alpha output used, the alpha channel is an image of its own
+        # (grey, alpha in every channel), looked up at the same point, and as
+        # Cycles' Image Texture (NODE_IMAGE_ALPHA_UNASSOCIATE) the colour is
+        # unassociated: a float image's, interpolated associated, over the
+        # interpolated alpha; a byte image's before its sRGB decode, so it is
+        # read from a straight copy.
+        a_index, how = self.textures.alpha_index(node) if node.outputs["Alpha"].is_linked else (-1, None)
+        index = self.textures.of_node(node, straight=a_index >= 0 and how == 'straight')
         if index < 0:
             raise Unsupported("no readable image")
         v = self._texture_vector(node, inp)
         r = self.p.temp(3)
         self.p.emit(IMAGE, index, r, v)
-        return {"Color": r, "Alpha": const(1.0)}
+        alpha = const(1.0)
+        if a_index >= 0:
+            a = self.p.temp(3)
+            self.p.emit(IMAGE, a_index, a, v)
+            alpha = self.component(a, 0)
+            if how == 'divide':
+                r = self._vector_op('DIVIDE', r, a)
+        return {"Color": r, "Alpha": alpha}
 
     # -- view-dependent -----------------------------------------------------
     def _normal(self, node, inp):
@@ -1201,10 +1231,12 @@ class _TagColor(M._Color):
 
 
 def _plain_image(socket):
-    """The Image Texture feeding socket directly with its default UVs (the row's texture)."""
+    """The Image Texture feeding socket directly with its default UVs (the
+    row's texture), its Alpha unused (which would unassociate its colour)."""
     from .nodes import upstream
     src = upstream(socket)
-    return src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
+    return (src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
+            and not src.outputs["Alpha"].is_linked)
 
 
 class GraphReader(M._Reader):
@@ -1220,6 +1252,7 @@ class GraphReader(M._Reader):
         self.factors = []     # varying mix-weight factors above the shader being read
         # per lobe: (colour Value | None, factors, roughness Value | None, normal Value | None)
         self.tags = []
+        self.transparent_tags = []  # per Transparent BSDF: (colour Value | None, factors, rgb weight)
         self._roughness = None
         self.base_normal = None  # the Displacement's bumped normal, every BSDF's default
         self.bump_correction = True  # the material's Bump Map Correction (Cycles' setting)
@@ -1318,6 +1351,44 @@ class GraphReader(M._Reader):
                 return
         super().shader(node, weight)
 
+    def transparent_color(self, node):
+        sock = node.inputs["Color"]
+        if not sock.is_linked:
+            return super().transparent_color(node)
+        v = self._value_of(node, "Color", 3)
+        return M._Color(v.const) if v.is_const else _TagColor(v)
+
+    def add_holdout(self, weight):
+        if self.factors:
+            self.problems.append("a Holdout under a varying Mix Shader factor (its weight at factor 0.5 used)")
+        super().add_holdout(weight)
+
+    def add_transparent(self, color, weight):
+        super().add_transparent(color, weight)
+        self.transparent_tags.append((getattr(color, "value", None), tuple(self.factors), color.rgb * weight))
+
+    def principled(self, node, weight):
+        """A varying Alpha mixes a Transparent BSDF with the rest, as a Mix Shader."""
+        sock = node.inputs.get("Alpha")
+        if sock is None or not sock.is_linked:
+            return super().principled(node, weight)
+        a = self._value_of(node, "Alpha", 1)
+        if a.is_const:
+            return super().principled(node, weight)
+        a = self.c.clamp01(a)
+        self.factors.append(self.c.math('MULTIPLY', self.c.math('SUBTRACT', const(1.0), a), const(1.0 / FALLBACK_FAC)))
+        self.add_transparent(M._Color(np.ones(3)), weight * FALLBACK_FAC)
+        self.factors[-1] = self.c.math('MULTIPLY', a, const(1.0 / FALLBACK_FAC))
+        emission = self.emission.copy()
+        self._alpha_read = True
+        try:
+            super().principled(node, weight * FALLBACK_FAC)
+        finally:
+            self._alpha_read = False
+            self.factors.pop()
+        if np.any(self.emission != emission):
+            self.problems.append("Principled emission under a varying Alpha (alpha 0.5 used)")
+
     def glossy(self, color, roughness, weight, node=None, schlick=False):
         self._roughness = getattr(roughness, "value", None)
         try:
@@ -1386,14 +1457,16 @@ class MaterialProgram:
         normal = self.normal(reader, tags)
         if normal is not None and normal.is_const:
             c.p.reg(normal)  # into the constant pool before it is fixed
-        if normal is not None or any(v is not None or r is not None for v, r in outputs):
+        transparent = self.transparent(reader)
+        if (normal is not None or transparent is not None
+                or any(v is not None or r is not None for v, r in outputs)):
             try:
                 c.p.finish()
                 # Cycles' bump of the Displacement is the surface's own normal
                 # (SetNormal): no bump shadowing for it. A BSDF's normal over it
                 # is shaded against the mesh's normal, not the displaced one.
                 self.words = c.p.words(outputs, normal, reader.bump_correction,
-                                       normal is not None and normal is reader.base_normal)
+                                       normal is not None and normal is reader.base_normal, transparent)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
                 self.object_space = c.p.reads_object
@@ -1401,6 +1474,23 @@ class MaterialProgram:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None
         return lobes, dropped
+
+    def transparent(self, reader):
+        """The transparent weight's vec3 Value if it varies (a sum over the
+        Transparent BSDFs of weight x colour x varying factors), else None:
+        the row's constant serves."""
+        c = reader.c
+        if not any(color is not None or factors for color, factors, _ in reader.transparent_tags):
+            return None
+        total = None
+        for color, factors, rgb in reader.transparent_tags:
+            v = const(tuple(float(x) for x in rgb))
+            if color is not None:
+                v = c.mul3(v, color)
+            for f in factors:
+                v = c.scale3(v, f)
+            total = v if total is None else c.add3(total, v)
+        return None if total.is_const else total
 
     @staticmethod
     def normal(reader, tags):
@@ -1457,12 +1547,12 @@ LIGHT_PATH_ZERO = ['Is Volume Scatter Ray', 'Transparent Depth', 'Portal Depth']
 WRAP_REPEAT, WRAP_EXTEND, WRAP_EQUIRECT = 0, 1, 2  # texture.h
 
 
-class WorldTextures:
-    """The images a world program reads, the core's (width, height, pixels, wrap)."""
+class WorldTextures(M.TextureRegistry):
+    """The images a world program reads, as a material's (an Image Texture
+    in the world samples as in a material), and the Sky Texture's tables."""
 
     def __init__(self):
-        self.images = []
-        self.index_of = {}
+        super().__init__()
         self.largest = 0  # the widest Environment Texture: Cycles' automatic map resolution
 
     def add(self, key, rgb, wrap):
@@ -1470,20 +1560,6 @@ class WorldTextures:
             h, w = rgb.shape[:2]
             self.index_of[key] = len(self.images)
             self.images.append((w, h, np.ascontiguousarray(rgb, np.float32).reshape(-1), wrap))
-        return self.index_of[key]
-
-    def index(self, image, extend=False, wrap=None):
-        if image is None:
-            return -1
-        wrap = (WRAP_EXTEND if extend else WRAP_REPEAT) if wrap is None else wrap
-        key = (image.name_full, wrap)
-        if key not in self.index_of:
-            from .images import image_rgb
-            rgb = image_rgb(image)
-            if rgb is None:
-                self.index_of[key] = -1
-                return -1
-            self.add(key, rgb, wrap)
         return self.index_of[key]
 
 

@@ -13,14 +13,16 @@ END, MATH = 0, 2
 HEADER = _core.SVM_HEADER
 
 
-def program(consts, code, lobes, nregs=None, normal=-1):
-    """Words of one program: lobes are (colour register, roughness register) pairs,
-    normal the shading normal's register."""
+def program(consts, code, lobes, nregs=None, normal=-1, transparent=-1):
+    """Words of one program: lobes are (colour register, roughness register)
+    pairs, normal the shading normal's register, transparent the transparent
+    weight's register; other slots -1."""
     code = list(code) + [END]
     lobes = list(lobes) + [(-1, -1)] * (MAX_LOBES - len(lobes))
     head = [nregs if nregs is not None else len(consts), len(consts), len(code)] + [r for pair in lobes for r in pair]
     head += [-1] * (HEADER - len(head))
     head[_core.SVM_HEADER_NORMAL] = normal
+    head[_core.SVM_HEADER_TRANSPARENT] = transparent
     return np.concatenate([np.array(head, np.int32), np.asarray(consts, np.float32).view(np.int32),
                            np.array(code, np.int32)])
 
@@ -81,7 +83,8 @@ def test_program_code_runs_before_the_lobes_read_it():
     np.testing.assert_allclose(got, render(floor_scene(ref), 16, 16, 8), rtol=1e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("case", ["opcode", "register", "lobe_register", "no_end", "offset", "too_many", "sizes"])
+@pytest.mark.parametrize("case", ["opcode", "register", "lobe_register", "transparent_register", "no_end", "offset",
+                                  "too_many", "sizes"])
 def test_malformed_programs_are_refused(case):
     words = program([0.5, 0.5, 0.5], [], [(0, -1)])
     offsets = np.array([0], np.int32)
@@ -91,6 +94,8 @@ def test_malformed_programs_are_refused(case):
         words = program([0.5, 0.5, 0.5, 1.0], [MATH, 0, 7, 0, 0, 0], [(0, -1)])
     elif case == "lobe_register":
         words = program([0.5, 0.5, 0.5], [], [(1, -1)])
+    elif case == "transparent_register":
+        words = program([0.5, 0.5, 0.5], [], [(0, -1)], transparent=1)
     elif case == "no_end":
         words = program([0.5, 0.5, 0.5], [MATH, 0, 0, 0, 0, 0], [(0, -1)])[:-1]
         words[2] -= 1
