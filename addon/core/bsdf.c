@@ -11,12 +11,15 @@ int material_from_row(material_t *m, const float *r) {
      * undefined behaviour, not a rejected row. */
     if (!(r[3] >= 0.0f && r[3] <= (float)MAX_LOBES)) return -1;
     int n = (int)r[3];
+    int index_of[MAX_LOBES];  /* row lobe -> stored lobe, -1 if dropped (black) */
     for (int i = 0; i < n; i++) {
+        index_of[i] = -1;
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
         if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_MICROFACET_REFRACTION)) return -1;
         if (!(l[7] >= 0.0f && l[7] <= (float)MF_FLAGS_ALL)) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
+        if (!(l[14] >= 0.0f && l[14] < (float)(1u << MAX_LOBES))) return -1;
         lobe->type = (int32_t)l[0];
         /* Above 1 as given (Cycles takes a closure's weight as it is);
          * negative weights, which no estimator can carry, cut to 0. */
@@ -24,9 +27,17 @@ int material_from_row(material_t *m, const float *r) {
         lobe->exponent = fmaxf(l[4], 0.0f);
         lobe->ior = l[5] > 0.0f ? l[5] : 1.0f;
         lobe->texture = (int32_t)l[6];
+        /* Negative reflectances and tints cut to 0 (B of the F82 tint may be negative). */
+        lobe->f0 = v3(fmaxf(l[8], 0.0f), fmaxf(l[9], 0.0f), fmaxf(l[10], 0.0f));
+        lobe->tint = v3(l[11], l[12], l[13]);
+        lobe->above = (uint32_t)l[14];
+        lobe->layer_weight = fminf(fmaxf(l[15], 0.0f), 1.0f);
+        if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82);
+        if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
         if (lobe_is_microfacet(lobe->type)) {
             lobe->alpha = fminf(fmaxf(l[4], MF_ALPHA_MIN), 1.0f);
             lobe->mf_flags = (int32_t)l[7];
+            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_COAT);
             /* An index-matched interface has no refraction half vector: smooth, as Cycles. */
             if (lobe->type != LOBE_MICROFACET && fabsf(lobe->ior - 1.0f) < 1e-4f)
                 lobe->type = lobe->type == LOBE_MICROFACET_GLASS ? LOBE_DIELECTRIC : LOBE_REFRACTION;
@@ -34,8 +45,18 @@ int material_from_row(material_t *m, const float *r) {
         if (lobe_is_delta(lobe->type)) m->flags |= MAT_HAS_DELTA;
         if (lobe_transmits(lobe->type)) m->flags |= MAT_HAS_TRANSMISSION;
         if (lobe->texture >= 0) m->flags |= MAT_HAS_TEXTURE;
+        if (lobe->mf_flags & MF_FRESNEL_GENERALIZED) lobe->fss = fresnel_dielectric_avg(lobe->ior);
         if (visblack(lobe->color) && lobe->texture < 0) continue;
-        m->lobe_count++;
+        index_of[i] = m->lobe_count++;
+    }
+    /* The masks name row lobes; a layer dropped as black passes everything. */
+    for (int i = 0; i < m->lobe_count; i++) {
+        uint32_t above = 0;
+        for (int j = 0; j < n; j++)
+            if ((m->lobes[i].above >> j) & 1u && index_of[j] >= 0 && index_of[j] != i &&
+                (m->lobes[index_of[j]].mf_flags & MF_FRESNEL_GENERALIZED))
+                above |= 1u << index_of[j];
+        m->lobes[i].above = above;
     }
     return 0;
 }
@@ -46,9 +67,11 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->entering = entering;
     b->has_smooth = 0;
     b->has_specular = 0;
+    b->has_layers = 0;
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
+        if (b->lobes[i].above) b->has_layers = 1;
         b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
         if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f) b->has_smooth = 1;
@@ -149,15 +172,63 @@ float fresnel_dielectric(float cos_i, float eta) {
     return 0.5f * (r_par * r_par + r_perp * r_perp);
 }
 
-vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
+/* The layered view of b at wo: each lobe's scale (the layers above it) and
+ * the selection probabilities by luminance of colour x scale x the lobe's
+ * estimated albedo, as Cycles' sample_weight. A function of wo alone, so
+ * bsdf_sample and bsdf_pdf agree. Without layers, 1 and b->select. */
+typedef struct {
+    vec3 scale[MAX_LOBES];
+    float select[MAX_LOBES];
+} layered_t;
+
+static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
+    for (int i = 0; i < b->count; i++) {
+        v->scale[i] = v3(1, 1, 1);
+        v->select[i] = b->select[i];
+    }
+    if (!b->has_layers) return;
+    vec3 transmit[MAX_LOBES];
+    for (int j = 0; j < b->count; j++)
+        if (b->lobes[j].mf_flags & MF_FRESNEL_GENERALIZED) transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
+    float total = 0.0f;
+    for (int i = 0; i < b->count; i++) {
+        const lobe_t *l = &b->lobes[i];
+        for (int j = 0; j < b->count; j++)
+            if ((l->above >> j) & 1u) v->scale[i] = vmul(v->scale[i], transmit[j]);
+        float w = vluminance(vmul(l->color, v->scale[i]));
+        if (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82)) w *= microfacet_albedo_estimate(l, wo.z);
+        v->select[i] = kfmax(w, 0.0f);
+        total += v->select[i];
+    }
+    for (int i = 0; i < b->count; i++) v->select[i] = total > 0.0f ? v->select[i] / total : 0.0f;
+}
+
+static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy) {
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
         int type = b->lobes[i].type;
         if (!(type == LOBE_LAMBERT ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
-        f = vadd(f, lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
-                                             : lobe_eval(&b->lobes[i], wo, wi));
+        vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
+                                           : lobe_eval(&b->lobes[i], wo, wi);
+        f = vadd(f, vmul(fi, v->scale[i]));
     }
     return f;
+}
+
+static float pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi) {
+    float p = 0.0f;
+    for (int i = 0; i < b->count; i++)
+        if (!lobe_is_delta(b->lobes[i].type) && v->select[i] > 0.0f)
+            p += v->select[i] * (lobe_is_microfacet(b->lobes[i].type)
+                                     ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
+                                     : lobe_pdf(&b->lobes[i], wo, wi));
+    return p;
+}
+
+vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
+    layered_t v;
+    layered_view(b, wo, &v);
+    return eval_layered(b, &v, wo, wi, diffuse, glossy);
 }
 
 vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
@@ -165,27 +236,26 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
 }
 
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
-    float p = 0.0f;
-    for (int i = 0; i < b->count; i++)
-        if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f)
-            p += b->select[i] * (lobe_is_microfacet(b->lobes[i].type)
-                                     ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
-                                     : lobe_pdf(&b->lobes[i], wo, wi));
-    return p;
+    layered_t v;
+    layered_view(b, wo, &v);
+    return pdf_layered(b, &v, wo, wi);
 }
 
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) {
     if (b->count == 0) return 0;
+    layered_t v;
+    layered_view(b, wo, &v);
     /* u1 chooses the lobe, then, rescaled into the lobe's share, samples it
      * (remap_into, as light_select's u does the light). */
     int k = 0;
     float acc = 0.0f;
     for (k = 0; k < b->count - 1; k++) {
-        if (u1 < acc + b->select[k]) break;
-        acc += b->select[k];
+        if (u1 < acc + v.select[k]) break;
+        acc += v.select[k];
     }
     const lobe_t *l = &b->lobes[k];
-    float p_sel = b->select[k];
+    float p_sel = v.select[k];
+    vec3 color = vmul(l->color, v.scale[k]);  /* a delta lobe's throughput */
     if (!(p_sel > 0.0f)) return 0;
     if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0;
     u1 = remap_into(u1, acc, p_sel);
@@ -211,7 +281,9 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     }
     case LOBE_MIRROR:
         s->wi = reflect_z(wo);
-        s->weight = vscale(l->color, 1.0f / p_sel);
+        /* The Principled mirror's Fresnel at wo (its colour included). */
+        if (l->mf_flags) color = vmul(microfacet_reflection_fresnel(l, wo.z), v.scale[k]);
+        s->weight = vscale(color, 1.0f / p_sel);
         s->pdf = 0.0f;
         s->delta = 1;
         return 1;
@@ -225,7 +297,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
          * tint, as in Cycles' Glass BSDF); the Refraction BSDF only refracts. */
         if (l->type == LOBE_DIELECTRIC && u1 < F) {
             s->wi = reflect_z(wo);
-            s->weight = vscale(l->color, 1.0f / p_sel);
+            s->weight = vscale(color, 1.0f / p_sel);
             return 1;
         }
         if (F >= 1.0f) return 0;  /* total internal reflection, refraction only */
@@ -238,7 +310,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
          * Cycles' image for a one-plane pane or a camera inside glass. The
          * Refraction BSDF transmits without Fresnel, as Cycles' does. */
         float w = 1.0f / p_sel;
-        s->weight = vscale(l->color, w);
+        s->weight = vscale(color, w);
         return isfinite(w);
     }
     case LOBE_MICROFACET:
@@ -251,9 +323,9 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     }
     /* A smooth lobe: the mixture's f and pdf, so the weight is unbiased for
      * the mixture whichever lobe drew the direction. */
-    s->pdf = bsdf_pdf(b, wo, s->wi);
+    s->pdf = pdf_layered(b, &v, wo, s->wi);
     if (!(s->pdf > 0.0f)) return 0;
-    s->weight = vscale(bsdf_eval(b, wo, s->wi), fabsf(s->wi.z) / s->pdf);
+    s->weight = vscale(eval_layered(b, &v, wo, s->wi, 1, 1), fabsf(s->wi.z) / s->pdf);
     return 1;
 }
 

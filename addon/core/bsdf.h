@@ -6,7 +6,10 @@
  * wo may lie at a smooth silhouette (the Lambert lobe does not depend on it).
  *
  * A material is a weighted sum of up to MAX_LOBES lobes (Blender's Mix and
- * Add shaders), each lobe's weight folded into its colour. */
+ * Add shaders), each lobe's weight folded into its colour. A lobe may lie
+ * under others (the Principled BSDF's layers, Cycles' closure_layering_weight
+ * in kernel/svm/closure.h): its colour is then scaled, per view, by 1 - the
+ * directional albedo of each layer above it (and a coat's tint). */
 #ifndef KAJIYA_BSDF_H
 #define KAJIYA_BSDF_H
 
@@ -14,7 +17,10 @@
 #include "kmath.h"
 
 #define MAX_LOBES 4
-#define LOBE_FLOATS 8      /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags */
+/* type, r, g, b, exponent (alpha), ior, texture, MF_* flags, then the
+ * Fresnel's f0 rgb, the F82 B or coat tint rgb, the mask of the lobes
+ * above (bit j: row lobe j), the layer's weight (a coat's Coat Weight). */
+#define LOBE_FLOATS 16
 #define MATERIAL_FLOATS (4 + MAX_LOBES * LOBE_FLOATS)  /* emission rgb, lobe count, lobes */
 
 enum {
@@ -46,6 +52,11 @@ typedef struct {
     float ior;             /* dielectric index of refraction (inside / outside) */
     float alpha;           /* microfacet roughness, Cycles' roughness^2 */
     int32_t mf_flags;      /* MF_* of microfacet.h */
+    vec3 f0;               /* MF_FRESNEL_GENERALIZED / _F82: reflectance at normal incidence */
+    vec3 tint;             /* MF_FRESNEL_F82: its B; MF_COAT: the coat's tint */
+    uint32_t above;        /* lobes this one lies under (bit j: lobe j) */
+    float layer_weight;    /* a layer's weight over what lies under it (Coat Weight; 1 for the specular) */
+    float fss;             /* MF_FRESNEL_GENERALIZED: the Fresnel's cosine-weighted average */
 } lobe_t;
 
 #define MAT_HAS_DELTA 1        /* a mirror or dielectric lobe */
@@ -68,6 +79,7 @@ typedef struct {
     int32_t entering;      /* the ray arrives from outside (front face) */
     int32_t has_smooth;    /* any non-delta lobe: worth a shadow ray */
     int32_t has_specular;  /* any lobe but Lambert: shaded about the valid-reflection normal */
+    int32_t has_layers;    /* some lobe lies under another: colours and selection depend on wo */
 } bsdf_t;
 
 typedef struct {

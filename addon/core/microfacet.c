@@ -1,5 +1,6 @@
 #include "microfacet.h"
 #include "microfacet_tables.h"
+#include "principled_tables.h"
 
 
 /* tan^2 theta of a direction, finite for z != 0. */
@@ -98,6 +99,28 @@ static float microfacet_ggx_Eavg(float r) {
     return mf_ggx_Eavg[i] + (mf_ggx_Eavg[i + 1] - mf_ggx_Eavg[i]) * (x - (float)i);
 }
 
+static inline float saturate(float x) { return fminf(fmaxf(x, 0.0f), 1.0f); }
+static inline float f0_from_ior(float ior) { float r = (ior - 1.0f) / (ior + 1.0f); return r * r; }
+
+/* The lobe's Fresnel averaged over the hemisphere (cosine-weighted), the Fss
+ * of Cycles' energy preservation: Schlick's F0 + (1 - F0) / 21, the F82
+ * tint's less B / 126, the generalized Schlick's mix(f0, 1, s) at the
+ * exact dielectric average; a constant F is itself. */
+static vec3 fresnel_average(const lobe_t *l) {
+    vec3 c = l->color, one = v3(1, 1, 1);
+    if (l->mf_flags & MF_FRESNEL_GENERALIZED) {
+        float F0 = f0_from_ior(l->ior);
+        float s = F0 < 1.0f ? saturate((l->fss - F0) / (1.0f - F0)) : 1.0f;
+        return vadd(l->f0, vscale(vsub(one, l->f0), s));
+    }
+    if (l->mf_flags & MF_FRESNEL_F82) {
+        vec3 f = vsub(vadd(l->f0, vscale(vsub(one, l->f0), 1.0f / 21.0f)), vscale(l->tint, 1.0f / 126.0f));
+        return v3(saturate(f.x), saturate(f.y), saturate(f.z));
+    }
+    if (l->mf_flags & MF_FRESNEL_SCHLICK) return vadd(c, vscale(vsub(one, c), 1.0f / 21.0f));
+    return c;
+}
+
 /* Cycles' microfacet_ggx_preserve_energy: the single-scatter lobe times
  * 1 + Fms (1 - E) / E, E the single-scatter albedo at wo, Fms the
  * multiple-bounce Fresnel of Kulla & Conty 2017 (appendix) from the
@@ -106,9 +129,7 @@ static vec3 multiscatter_factor(const lobe_t *l, float mu) {
     float r = sqrtf(l->alpha);
     float E = microfacet_ggx_E(r, mu), E_avg = microfacet_ggx_Eavg(r);
     float missing = (1.0f - E) / E;
-    vec3 c = l->color, fss = c;
-    /* Schlick's average over the hemisphere: F0 + (1 - F0) / 21. */
-    if (l->mf_flags & MF_FRESNEL_SCHLICK) fss = vadd(c, vscale(vsub(v3(1, 1, 1), c), 1.0f / 21.0f));
+    vec3 fss = fresnel_average(l);
     vec3 out;
     float *o = &out.x;
     const float *f = &fss.x;
@@ -148,9 +169,98 @@ static float glass_energy_scale(const lobe_t *l, float mu, float eta) {
 /* ---- reflection ------------------------------------------------------- */
 
 static vec3 reflection_fresnel(const lobe_t *l, float wo_h) {
-    if (!(l->mf_flags & MF_FRESNEL_SCHLICK)) return l->color;
-    float s = 1.0f - fminf(fmaxf(wo_h, 0.0f), 1.0f), s2 = s * s;
-    return vadd(l->color, vscale(vsub(v3(1, 1, 1), l->color), s2 * s2 * s));
+    int flags = l->mf_flags;
+    if (!(flags & (MF_FRESNEL_SCHLICK | MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82))) return l->color;
+    vec3 one = v3(1, 1, 1);
+    if (flags & MF_FRESNEL_GENERALIZED) {
+        /* Cycles' exponent < 0 case: the real Fresnel remapped from F0..1 to f0..1. */
+        float F0 = f0_from_ior(l->ior);
+        float s = F0 < 1.0f ? saturate((fresnel_dielectric(wo_h, l->ior) - F0) / (1.0f - F0)) : 1.0f;
+        return vmul(l->color, vadd(l->f0, vscale(vsub(one, l->f0), s)));
+    }
+    float c = saturate(wo_h), s = 1.0f - c, s2 = s * s, s5 = s2 * s2 * s;
+    if (flags & MF_FRESNEL_F82) {
+        vec3 f = vsub(vadd(l->f0, vscale(vsub(one, l->f0), s5)), vscale(l->tint, c * s5 * s));
+        return vmul(l->color, v3(saturate(f.x), saturate(f.y), saturate(f.z)));
+    }
+    return vadd(l->color, vscale(vsub(one, l->color), s5));
+}
+
+vec3 microfacet_reflection_fresnel(const lobe_t *l, float c) { return reflection_fresnel(l, c); }
+
+float fresnel_dielectric_avg(float eta) {
+    /* Midpoint rule in mu^2 (2 mu dmu = d(mu^2)), fine enough near grazing. */
+    enum { N = 256 };
+    double sum = 0.0;
+    for (int i = 0; i < N; i++) sum += fresnel_dielectric(sqrtf(((float)i + 0.5f) / N), eta);
+    return (float)(sum / N);
+}
+
+/* s of the table (trilinear, nodes at k / 15; z past the last node 0.99 clamped as Cycles). */
+static float gen_schlick_s(float r, float mu, float ior) {
+    float c[3] = {r, mu, sqrtf(fabsf((ior - 1.0f) / (ior + 1.0f)))};
+    int i[3];
+    float f[3];
+    for (int k = 0; k < 3; k++) {
+        float x = saturate(c[k]) * (MF_SCHLICK_N - 1);
+        i[k] = (int)x;
+        if (i[k] > MF_SCHLICK_N - 2) i[k] = MF_SCHLICK_N - 2;
+        f[k] = x - (float)i[k];
+    }
+    float s = 0.0f;
+    for (int d = 0; d < 8; d++) {
+        int a = d & 1, b = (d >> 1) & 1, e = (d >> 2) & 1;
+        float w = (a ? f[0] : 1.0f - f[0]) * (b ? f[1] : 1.0f - f[1]) * (e ? f[2] : 1.0f - f[2]);
+        s += w * mf_gen_schlick_s[i[0] + a][i[1] + b][i[2] + e];
+    }
+    return s;
+}
+
+/* bsdf_microfacet_estimate_albedo of a generalized-Schlick lobe, per
+ * channel, without its colour, times Cycles' Multiscatter darkening
+ * (1 + Fms (1 - E) / E) / (1 / E), which it folds into the closure weight. */
+static vec3 layer_albedo(const lobe_t *l, float mu) {
+    float r = sqrtf(l->alpha);
+    float s = gen_schlick_s(r, mu, l->ior);
+    vec3 a = vadd(l->f0, vscale(vsub(v3(1, 1, 1), l->f0), s));
+    if ((l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET) {
+        float E = microfacet_ggx_E(r, mu);
+        vec3 m = multiscatter_factor(l, mu);
+        a = vmul(a, vscale(m, E));  /* darkening = m / energy_scale, energy_scale = 1 / E */
+    }
+    return a;
+}
+
+vec3 microfacet_layer_transmit(const lobe_t *l, float mu) {
+    mu = saturate(mu);
+    vec3 a = layer_albedo(l, mu);
+    float t = saturate(1.0f - l->layer_weight * fmaxf(a.x, fmaxf(a.y, a.z)));
+    vec3 out = v3(t, t, t);
+    if ((l->mf_flags & MF_COAT) && !(l->tint.x == 1.0f && l->tint.y == 1.0f && l->tint.z == 1.0f)) {
+        /* Beer's law through a coat of unit thickness along the refracted view. */
+        float ior = fmaxf(l->ior, 1.0f);
+        float cos_t = sqrtf(fmaxf(1.0f - (1.0f - mu * mu) / (ior * ior), 1e-12f));
+        const float *tc = &l->tint.x;
+        float *o = &out.x;
+        for (int k = 0; k < 3; k++) {
+            float tr = tc[k] > 0.0f ? powf(tc[k], 1.0f / cos_t) : 0.0f;
+            o[k] *= 1.0f + l->layer_weight * (tr - 1.0f);
+        }
+    }
+    return out;
+}
+
+float microfacet_albedo_estimate(const lobe_t *l, float mu) {
+    mu = saturate(mu);
+    if (l->mf_flags & MF_FRESNEL_GENERALIZED) {
+        vec3 a = layer_albedo(l, mu);
+        return (a.x + a.y + a.z) / 3.0f;
+    }
+    if (l->mf_flags & MF_FRESNEL_F82) {
+        vec3 a = fresnel_average(l);
+        return (a.x + a.y + a.z) / 3.0f;
+    }
+    return 1.0f;
 }
 
 /* Glass picks reflection or refraction by the macro-surface Fresnel at wo,

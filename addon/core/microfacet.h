@@ -15,7 +15,12 @@
 #define MF_BECKMANN 1          /* Beckmann distribution, else GGX */
 #define MF_MULTISCATTER 2      /* Multiscatter GGX: single-scatter albedo compensated (reflection, glass) */
 #define MF_FRESNEL_SCHLICK 4   /* reflection F = Schlick with F0 = colour, else F = colour */
-#define MF_FLAGS_ALL 7
+/* The Principled BSDF's Fresnels (Cycles' FresnelGeneralizedSchlick with a
+ * negative exponent, and FresnelF82Tint), F = colour x: */
+#define MF_FRESNEL_GENERALIZED 8  /* mix(f0, 1, s), s the exact dielectric F of ior remapped from F0(ior)..1 to 0..1 */
+#define MF_FRESNEL_F82 16      /* Schlick from f0 less B cos (1 - cos)^6 (Kutz et al. 2021, F82-tint) */
+#define MF_COAT 32             /* a coat: what lies under it is tinted by tint^(path length) */
+#define MF_FLAGS_ALL 63
 
 /* Below this alpha Cycles treats the lobe as a delta (alpha_x alpha_y <=
  * 5e-7); the exporter turns such lobes into the mirror and smooth glass. */
@@ -26,5 +31,19 @@ float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering);
 /* A direction by the lobe's own sampling, or 0 where the sample fails
  * (under the surface, total internal reflection). */
 int microfacet_sample(const lobe_t *l, vec3 wo, float u1, float u2, int entering, vec3 *wi);
+
+/* F at wo.h = c of a reflection lobe, its colour included (the mirror's at c = wo.z). */
+vec3 microfacet_reflection_fresnel(const lobe_t *l, float c);
+/* Cosine-weighted average 2 int F(mu, eta) mu dmu of the exact dielectric Fresnel. */
+float fresnel_dielectric_avg(float eta);
+/* What a layer (a lobe with MF_FRESNEL_GENERALIZED: the specular layer or
+ * the coat) passes on to the lobes under it at cos theta_o = mu, as
+ * Cycles' closure_layering_weight of bsdf_albedo: 1 - its weight times the
+ * largest channel of its estimated albedo (bsdf_microfacet_estimate_albedo,
+ * with the Multiscatter GGX darkening), then a coat's tint over the
+ * refracted path, mix(1, tint^(1 / cos theta_t), weight). */
+vec3 microfacet_layer_transmit(const lobe_t *l, float mu);
+/* Its estimated albedo (without colour) at mu: the lobe selection's weight. */
+float microfacet_albedo_estimate(const lobe_t *l, float mu);
 
 #endif

@@ -38,8 +38,37 @@ def roughness_to_exponent(r):
     return max(2.0 / (alpha * alpha) - 2.0, 0.0)
 
 
-def _lobe(kind, color, exponent=0.0, ior=1.0, texture=-1, flags=0):
-    return [kind, np.asarray(color, np.float64), float(exponent), float(ior), int(texture), int(flags)]
+# A lobe's layer fields (bsdf.h): the Fresnel's f0, the F82 B or coat tint,
+# the layer's weight, its id if it is a layer, the ids of the layers above it.
+NO_LAYER = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, None, ())
+
+
+def _lobe(kind, color, exponent=0.0, ior=1.0, texture=-1, flags=0, layer=NO_LAYER):
+    return [kind, np.asarray(color, np.float64), float(exponent), float(ior), int(texture), int(flags), layer]
+
+
+def _rgb3(v):
+    return tuple(round(float(x), 6) for x in np.asarray(v, np.float64)[:3])
+
+
+def f0_from_ior(ior):
+    return ((ior - 1.0) / (ior + 1.0)) ** 2
+
+
+def ior_from_f0(f0):
+    """Cycles' ior_from_F0 (its F0 clamped to 0.99)."""
+    r = math.sqrt(min(max(f0, 0.0), 0.99))
+    return (1.0 + r) / (1.0 - r)
+
+
+def f82_tint_b(f0, tint):
+    """Cycles' fresnel_f82tint_B: the F82-tint Fresnel's B, so that F(1/7) =
+    tint x Schlick's F(1/7) (Kutz et al. 2021, "Novel aspects of the Adobe
+    Standard Material")."""
+    f = 6.0 / 7.0
+    f5 = f ** 5
+    schlick = f0 + (1.0 - f0) * f5
+    return schlick * (7.0 / (f5 * f)) * (1.0 - tint)
 
 
 # Below this alpha (Cycles' alpha_x alpha_y <= 5e-7) a microfacet lobe is a delta.
@@ -66,8 +95,10 @@ class _Color:
 
 
 # Principled inputs not modelled yet, and the warning's word for each.
-_PRINCIPLED_UNMODELLED = {"Subsurface Weight": "subsurface", "Coat Weight": "coat", "Sheen Weight": "sheen",
-                          "Thin Film Thickness": "thin film", "Diffuse Roughness": "diffuse roughness"}
+_PRINCIPLED_UNMODELLED = {"Sheen Weight": "sheen", "Thin Film Thickness": "thin film",
+                          "Diffuse Roughness": "diffuse roughness"}
+# ... and those that the thesis's Glossy Models do not model either.
+_PRINCIPLED_THESIS_UNMODELLED = {"Subsurface Weight": "subsurface", "Coat Weight": "coat"}
 
 
 def image_problems(node):
@@ -207,7 +238,103 @@ class _Reader:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
             self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
 
+    def layer(self, f0=(0.0, 0.0, 0.0), tint=(0.0, 0.0, 0.0), weight=0.0, is_layer=False, under=(), flags=0, ior=None):
+        """Sets the layer fields of the lobe just added; returns its layer id (or None)."""
+        lb = self.lobes[-1]
+        lb[5] |= flags
+        if ior is not None:
+            lb[3] = float(ior)
+        lid = None
+        if is_layer:
+            lid = ("layer", lb[0], round(lb[2], 6), round(lb[3], 6), _rgb3(f0), _rgb3(tint), round(weight, 6), lb[5])
+        lb[6] = (_rgb3(f0), _rgb3(tint), float(weight), lid, tuple(under))
+        return lid
+
     def principled(self, node, weight):
+        if self.glossy_lobe == K.LOBE_MICROFACET:
+            self.principled_cycles(node, weight)
+        else:
+            self.principled_thesis(node, weight)
+
+    def principled_cycles(self, node, weight):
+        """Cycles' Principled BSDF (kernel/svm/closure.h) as its closures:
+        coat, then metal (F82 tint), transmission and the dielectric
+        specular layer, then diffuse, each under the layers above it (the
+        lobe's mask; the core scales it by what each layer passes on)."""
+        has = node.inputs.__contains__
+        base = self.color(node, "Base Color")
+        metallic = min(max(self.value(node, "Metallic"), 0.0), 1.0)
+        roughness = self.value(node, "Roughness")
+        ior = max(self.value(node, "IOR"), 1e-5)
+        transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
+        if has("Alpha") and (node.inputs["Alpha"].is_linked or node.inputs["Alpha"].default_value < 1.0):
+            self.problems.append("Principled alpha (rendered opaque)")
+        for name, what in _PRINCIPLED_UNMODELLED.items():
+            if has(name) and self.value(node, name) > 0.0:
+                self.problems.append(f"Principled {what}")
+        if has("Anisotropic") and self.value(node, "Anisotropic") != 0.0:
+            self.problems.append("Principled anisotropic (rendered isotropic)")
+        tint = np.maximum(self.rgb(node, "Specular Tint"), 0.0) if has("Specular Tint") else np.ones(3)
+        level = max(self.value(node, "Specular IOR Level"), 0.0) if has("Specular IOR Level") else 0.5
+        subsurface = min(max(self.value(node, "Subsurface Weight"), 0.0), 1.0) if has("Subsurface Weight") else 0.0
+        coat = max(self.value(node, "Coat Weight"), 0.0) if has("Coat Weight") else 0.0
+        multi = self.distribution_flags(node) & K.MF_MULTISCATTER
+        varying_base = getattr(base, "value", None) is not None or base.texture >= 0
+        clamped = base if getattr(base, "value", None) is not None else _Color(np.minimum(base.rgb, 1.0), base.texture)
+        white = _Color(np.ones(3))
+        above = []
+        if coat > 0.0:
+            coat_r = min(max(self.value(node, "Coat Roughness"), 0.0), 1.0)
+            coat_ior = max(self.value(node, "Coat IOR"), 1.0)
+            coat_tint = np.maximum(self.rgb(node, "Coat Tint"), 0.0)
+            # Always GGX, energy-preserving, with the exact dielectric Fresnel (f0 = F0(ior)).
+            self.glossy(white, coat_r, weight * coat, None)
+            above = [self.layer(np.full(3, f0_from_ior(coat_ior)), coat_tint, min(coat, 1.0), True,
+                                flags=K.MF_FRESNEL_GENERALIZED | K.MF_MULTISCATTER | K.MF_COAT, ior=coat_ior)]
+            if "Emission Strength" in node.inputs and self.value(node, "Emission Strength") > 0.0:
+                self.problems.append("Principled emission under a coat (not attenuated by it)")
+        if metallic > 0.0:
+            if varying_base:
+                # A textured or varying base colour drives the lobe's colour: Schlick from F0 = colour.
+                if np.any(tint != 1.0):
+                    self.problems.append("Specular Tint of a metal with a varying Base Color (rendered white)")
+                self.glossy(clamped, roughness, weight * metallic, node, schlick=True)
+                self.layer(under=above)
+            else:
+                f0 = np.minimum(clamped.rgb, 1.0)
+                b = f82_tint_b(f0, np.minimum(tint, 1.0)) if np.any(tint != 1.0) else np.zeros(3)
+                self.glossy(white, roughness, weight * metallic, node)
+                self.layer(f0, b, under=above, flags=K.MF_FRESNEL_F82)
+        dielectric = weight * (1.0 - metallic)
+        if transmission > 0.0 and dielectric > 0.0:
+            self.dielectric(node, clamped, dielectric * transmission, roughness, ior)
+            self.layer(under=above)
+        opaque = dielectric * (1.0 - transmission)
+        if opaque > 0.0:
+            # Specular IOR Level scales F0 (0.5 = as is), Cycles' "IOR adjustment".
+            eta, f0 = ior, f0_from_ior(ior)
+            if level != 0.5:
+                f0 *= 2.0 * level
+                eta = ior_from_f0(f0)
+                if ior < 1.0:
+                    eta = 1.0 / eta
+            spec_above = list(above)
+            if eta != 1.0:
+                self.glossy(white, roughness, opaque, node)
+                spec_above.append(self.layer(np.minimum(f0 * tint, 1.0), weight=1.0, is_layer=True, under=above,
+                                             flags=K.MF_FRESNEL_GENERALIZED | multi, ior=eta))
+            if subsurface > 0.0:
+                # Subsurface scattering is not modelled: Cycles' BSSRDF's
+                # weight, as a diffuse lobe of its albedo.
+                self.problems.append("Principled subsurface (rendered as diffuse)")
+                self.add(K.LOBE_LAMBERT, clamped, subsurface * opaque)
+                self.layer(under=spec_above)
+            self.add(K.LOBE_LAMBERT, base, (1.0 - subsurface) * opaque)
+            self.layer(under=spec_above)
+        if "Emission Strength" in node.inputs:
+            self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
+
+    def principled_thesis(self, node, weight):
         base = self.color(node, "Base Color")
         metallic = min(max(self.value(node, "Metallic"), 0.0), 1.0)
         roughness = self.value(node, "Roughness")
@@ -215,7 +342,7 @@ class _Reader:
         transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
         if "Alpha" in node.inputs and (node.inputs["Alpha"].is_linked or node.inputs["Alpha"].default_value < 1.0):
             self.problems.append("Principled alpha (rendered opaque)")
-        for name, what in _PRINCIPLED_UNMODELLED.items():
+        for name, what in {**_PRINCIPLED_UNMODELLED, **_PRINCIPLED_THESIS_UNMODELLED}.items():
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
         if "Anisotropic" in node.inputs and self.value(node, "Anisotropic") != 0.0:
@@ -259,12 +386,12 @@ class _Reader:
 def _merge(lobes):
     """Sums lobes of the same kind and parameters; keeps the MAX_LOBES brightest."""
     merged = {}
-    for kind, color, exponent, ior, texture, flags in lobes:
-        key = (kind, round(exponent, 6), round(ior, 6), texture, flags)
+    for kind, color, exponent, ior, texture, flags, layer in lobes:
+        key = (kind, round(exponent, 6), round(ior, 6), texture, flags, layer)
         if key in merged:
             merged[key][1] = merged[key][1] + color
         else:
-            merged[key] = [kind, color, exponent, ior, texture, flags]
+            merged[key] = [kind, color, exponent, ior, texture, flags, layer]
     out = [m for m in merged.values() if np.any(m[1] > 0)]
     out.sort(key=lambda m: -float(np.dot(m[1], (0.2126, 0.7152, 0.0722))))
     return out[:K.MAX_LOBES], len(out) > K.MAX_LOBES
@@ -274,10 +401,15 @@ def row_from(lobes, emission):
     row = np.zeros(K.MATERIAL_FLOATS, np.float32)
     row[0:3] = np.maximum(emission, 0.0)
     row[3] = len(lobes)
-    for i, (kind, color, exponent, ior, texture, flags) in enumerate(lobes):
+    ids = [lb[6][3] for lb in lobes]
+    for i, (kind, color, exponent, ior, texture, flags, layer) in enumerate(lobes):
         b = 4 + K.LOBE_FLOATS * i
+        f0, tint, weight, _, under = layer
+        # The layers above it, by their index here (a dropped layer passes everything).
+        mask = sum(1 << j for j, lid in enumerate(ids) if lid is not None and lid in under and j != i)
         # Colours above 1 pass as Cycles takes them (only negative ones are cut).
-        row[b:b + 8] = (kind, *np.maximum(color, 0.0), min(exponent, 3e38), ior, texture, flags)
+        row[b:b + 16] = (kind, *np.maximum(color, 0.0), min(exponent, 3e38), ior, texture, flags,
+                         *f0, *tint, mask, weight)
     return row
 
 

@@ -72,14 +72,30 @@ def test_smooth_glossy_is_the_mirror_and_ashikhmin_shirley_is_warned(bpy_kajiya)
     assert lobes(row)[0][0] == K.LOBE_MICROFACET and any("Ashikhmin" in p for p in problems)
 
 
-def test_principled_metal_is_schlick_and_rough_glass_is_walter(bpy_kajiya):
+def f0_of(row, i):
+    import addon._core as K
+    b = 4 + K.LOBE_FLOATS * i
+    return tuple(np.round(row[b + 8:b + 11], 5)), tuple(np.round(row[b + 11:b + 14], 5))
+
+
+def test_principled_metal_is_f82_tint_and_rough_glass_is_walter(bpy_kajiya):
     bpy = bpy_kajiya
     import addon._core as K
     bscenes.empty(bpy)
     row, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Roughness=0.5,
                                       Base_Color=(0.8, 0.6, 0.2, 1)))
     [(kind, color, alpha, _, flags)] = lobes(row)
-    assert kind == K.LOBE_MICROFACET and flags & K.MF_FRESNEL_SCHLICK and alpha == pytest.approx(0.25)
+    assert kind == K.LOBE_MICROFACET and flags & K.MF_FRESNEL_F82 and alpha == pytest.approx(0.25)
+    # Colour is the lobe's weight, F0 the base colour; a white Specular Tint is B = 0 (Schlick).
+    assert color == pytest.approx((1, 1, 1)) and f0_of(row, 0)[0] == pytest.approx((0.8, 0.6, 0.2), abs=1e-5)
+    assert f0_of(row, 0)[1] == (0, 0, 0)
+    row, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Roughness=0.5,
+                                      Base_Color=(0.8, 0.6, 0.2, 1), Specular_Tint=(1.0, 0.5, 0.5, 1.0)))
+    assert problems == []
+    # B = Schlick(1/7) (1 - tint) 7 / (6/7)^6 (Cycles' fresnel_f82tint_B).
+    f = 6 / 7
+    b = [(f0 + (1 - f0) * f ** 5) * 7 / f ** 6 * (1 - t) for f0, t in ((0.8, 1.0), (0.6, 0.5), (0.2, 0.5))]
+    assert f0_of(row, 0)[1] == pytest.approx(b, abs=1e-4)
     row, problems = convert(bpy, node("ShaderNodeBsdfGlass", "GGX", Roughness=0.4, IOR=1.45))
     assert problems == []
     [(kind, _, alpha, ior, flags)] = lobes(row)
@@ -90,14 +106,13 @@ def test_principled_metal_is_schlick_and_rough_glass_is_walter(bpy_kajiya):
 
 # ---- the material-ball sweep against Cycles -----------------------------------------
 
-# Principled Metallic 0 keeps Kajiya's layering (a constant f0 specular lobe
-# over a (1 - f0) diffuse one), not Cycles' dielectric Fresnel over an
-# albedo-scaled diffuse: 0.6-0.8% darker on the whole, up to 7% at the rim.
-_LAYERING = pytest.mark.xfail(reason="Principled's dielectric layering is not Cycles' yet", strict=False)
+# Principled Metallic 0 is Cycles' dielectric specular layer (the real
+# Fresnel) over a diffuse scaled by 1 - the layer's directional albedo.
 SWEEP = [("metal", 1.0, r) for r in (0.1, 0.3, 0.6)] + \
-        [pytest.param("plastic", 0.0, r, marks=_LAYERING) for r in (0.1, 0.3, 0.6)] + \
+        [("plastic", 0.0, r) for r in (0.1, 0.3, 0.6)] + \
         [("glass", None, r) for r in (0.1, 0.4)] + [("glass-MULTI_GGX", None, r) for r in (0.1, 0.4)] + \
-        [("glossy-GGX", None, 0.3), ("glossy-BECKMANN", None, 0.3), ("glossy-MULTI_GGX", None, 0.6)]
+        [("glossy-GGX", None, 0.3), ("glossy-BECKMANN", None, 0.3), ("glossy-MULTI_GGX", None, 0.6)] + \
+        [("metal-tint", 1.0, 0.3)] + [("coat", 0.0, r) for r in (0.03, 0.3)] + [("coat-metal", 1.0, 0.3)]
 RES, SPP, BLOCK = 32, 1024, 4
 
 
@@ -140,6 +155,15 @@ def ball_scene(bpy, kind, metallic, roughness, seed):
     elif kind.startswith("glass"):
         distribution = "MULTI_GGX" if kind.endswith("MULTI_GGX") else "GGX"
         mat = node_material(bpy, node("ShaderNodeBsdfGlass", distribution, Roughness=roughness, IOR=1.5), "Glass")
+    elif kind == "metal-tint":
+        # Specular Tint on a metal: the F82-tint edge.
+        mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=roughness,
+                                      Base_Color=(0.8, 0.5, 0.2, 1), Specular_Tint=(0.3, 0.6, 1.0, 1)), "Ball")
+    elif kind.startswith("coat"):
+        # Coat 1 (its roughness swept, a tint) over plastic of roughness 0.5 or a metal.
+        mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=0.5,
+                                      Base_Color=(0.8, 0.5, 0.2, 1), Coat_Weight=1.0, Coat_Roughness=roughness,
+                                      Coat_Tint=(0.9, 0.8, 0.6, 1)), "Ball")
     else:
         mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=roughness,
                                       Base_Color=(0.8, 0.5, 0.2, 1)), "Ball")
@@ -263,11 +287,12 @@ def test_what_the_lobes_do_not_model_is_warned(bpy_kajiya):
     assert any("anisotropy" in p for p in problems)
     _, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Anisotropic=0.3,
                                     Specular_Tint=(1.0, 0.5, 0.5, 1.0)))
-    assert any("anisotropic" in p for p in problems) and any("Specular Tint" in p for p in problems)
+    assert any("anisotropic" in p for p in problems) and not any("Specular Tint" in p for p in problems)
     # A dielectric's Specular Tint colours its F0, as in Cycles.
     row, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=0.0, Roughness=0.4,
                                       Specular_Tint=(1.0, 0.5, 0.25, 1.0)))
     assert problems == []
     import addon._core as K
-    spec = [lb for lb in lobes(row) if lb[0] == K.LOBE_MICROFACET][0]
-    assert spec[1] == pytest.approx((0.04, 0.02, 0.01), abs=1e-5)
+    [spec] = [i for i, lb in enumerate(lobes(row)) if lb[0] == K.LOBE_MICROFACET]
+    assert lobes(row)[spec][4] & K.MF_FRESNEL_GENERALIZED
+    assert f0_of(row, spec)[0] == pytest.approx((0.04, 0.02, 0.01), abs=1e-5)

@@ -1,0 +1,154 @@
+"""The Principled BSDF's layers in the core (bsdf.c, microfacet.c): the
+dielectric specular layer (generalized Schlick Fresnel) over a diffuse
+scaled by 1 - the layer's directional albedo, a coat over everything
+(its tint along the refracted path) and the F82-tint metal. sample()
+against pdf() by a chi-square test, weights against f |cos| / pdf, white
+furnaces (no energy gained under a coat or a specular layer), the F82
+metal's reciprocity and its Fresnel against the closed form."""
+
+import math
+import zlib
+
+import numpy as np
+import pytest
+
+import _core
+from test_bsdf import evaluate, sample, direction
+from test_microfacet import chi2_case, reflect, albedo
+
+GGX, LAMBERT, MIRROR = _core.LOBE_MICROFACET, _core.LOBE_LAMBERT, _core.LOBE_MIRROR
+MULTI, GEN, F82, COAT = _core.MF_MULTISCATTER, _core.MF_FRESNEL_GENERALIZED, _core.MF_FRESNEL_F82, _core.MF_COAT
+
+
+def row(*lobes):
+    """lobes: dicts of kind, color, alpha, ior, flags, f0, tint, above (indices), weight."""
+    r = np.zeros(_core.MATERIAL_FLOATS, np.float32)
+    r[3] = len(lobes)
+    for i, lb in enumerate(lobes):
+        b = 4 + _core.LOBE_FLOATS * i
+        c = lb.get("color", 1.0)
+        c = (c,) * 3 if np.isscalar(c) else c
+        f0 = lb.get("f0", 0.0)
+        f0 = (f0,) * 3 if np.isscalar(f0) else f0
+        tint = lb.get("tint", (1.0, 1.0, 1.0))
+        mask = sum(1 << j for j in lb.get("above", ()))
+        r[b:b + 16] = (lb["kind"], *c, lb.get("alpha", 0.0), lb.get("ior", 1.0), -1, lb.get("flags", 0),
+                       *f0, *tint, mask, lb.get("weight", 0.0))
+    return r
+
+
+def f0_of(ior):
+    return ((ior - 1) / (ior + 1)) ** 2
+
+
+def spec(alpha, ior=1.5, flags=GEN | MULTI, above=(), f0=None):
+    return dict(kind=GGX, alpha=alpha, ior=ior, flags=flags, f0=f0_of(ior) if f0 is None else f0, weight=1.0,
+                above=above)
+
+
+def coat(alpha, ior=1.5, tint=(1.0, 1.0, 1.0), weight=1.0):
+    return dict(kind=GGX, color=weight, alpha=alpha, ior=ior, flags=GEN | MULTI | COAT, f0=f0_of(ior),
+                tint=tint, weight=weight)
+
+
+def lambert(color=1.0, above=()):
+    return dict(kind=LAMBERT, color=color, above=above)
+
+
+def metal(alpha, f0, b=(0.0, 0.0, 0.0), flags=F82, above=()):
+    return dict(kind=GGX, alpha=alpha, flags=flags, f0=f0, tint=b, above=above)
+
+
+MATERIALS = {
+    "plastic-r0.3": row(spec(0.09), lambert(0.8, above=(0,))),
+    "plastic-r0.8-ggx": row(spec(0.64, flags=GEN), lambert(0.5, above=(0,))),
+    "coat-plastic": row(coat(0.09, tint=(0.9, 0.7, 0.5)), spec(0.25, above=(0,)), lambert(0.8, above=(0, 1))),
+    "metal-f82": row(metal(0.16, (0.9, 0.6, 0.3), (0.5, 0.2, 0.0))),
+    "coat-metal": row(coat(0.01), metal(0.36, (0.9, 0.6, 0.3), flags=F82 | MULTI, above=(0,))),
+}
+CASES = [(name, theta) for name in MATERIALS for theta in (0.0, 45.0, 80.0)]
+ALPHA_SIDAK = 1.0 - (1.0 - 0.01) ** (1.0 / len(CASES))
+
+
+@pytest.mark.parametrize("name,theta", CASES, ids=[f"{n}-t{t:g}" for n, t in CASES])
+def test_chi2_sample_against_pdf(name, theta):
+    m = MATERIALS[name]
+    wo = direction(theta)[0].astype(np.float64)
+    seed = zlib.crc32(f"{name} {theta}".encode())
+    (stat, dof, p), (wi, w, pdf, ok, wo32) = chi2_case(m, theta, True, (reflect(wo), None), seed, n=200_000)
+    assert p > ALPHA_SIDAK, f"chi2 {stat:.1f} on {dof} dof, p = {p:.2e}"
+    assert np.all(np.isfinite(w)) and np.all(w >= 0)
+    f, p_eval = evaluate(m, wo32, wi[ok])
+    np.testing.assert_allclose(pdf[ok], p_eval, rtol=2e-4)
+    np.testing.assert_allclose(w[ok], f * np.abs(wi[ok, 2:3]) / p_eval[:, None], rtol=2e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize("theta", (0.0, 30.0, 60.0, 85.0))
+@pytest.mark.parametrize("name,m", [
+    ("spec over white diffuse", row(spec(0.25), lambert(1.0, above=(0,)))),
+    ("coat over white diffuse", row(coat(0.09), lambert(1.0, above=(0,)))),
+    ("coat over spec over white diffuse", row(coat(0.3 ** 2), spec(0.16, above=(0,)), lambert(1.0, above=(0, 1)))),
+    ("smooth coat over white diffuse", row(dict(coat(0.0), kind=MIRROR), lambert(1.0, above=(0,)))),
+])
+def test_layers_gain_no_energy(name, m, theta):
+    """A white furnace: the albedo under layers stays at most 1, and they
+    take little (Cycles' layering loses what the diffuse does not see again)."""
+    a, se = albedo(m, theta)
+    assert np.all(a <= 1.0 + 4 * se + 1e-3), (name, theta, a, se)
+    assert np.all(a > 0.85), (name, theta, a)
+
+
+def test_diffuse_is_scaled_by_one_minus_the_layer_albedo():
+    """The diffuse lobe under the specular layer is (1 - A(wo)) rho / pi, A
+    growing toward grazing views as the Fresnel does; a smooth layer's A is
+    the dielectric Fresnel itself."""
+    wi = np.array([[0.0, 0.0, 1.0]])
+    smooth = row(dict(kind=MIRROR, ior=1.5, flags=GEN, f0=0.04, weight=1.0), lambert(1.0, above=(0,)))
+    for theta in (0.0, 60.0, 80.0):
+        wo32, _ = direction(theta)
+        f, _ = evaluate(smooth, wo32, wi)
+        F = _core.testing.fresnel_dielectric(math.cos(math.radians(theta)), 1.5)
+        # The table interpolates linearly in mu between nodes 1 / 15 apart, as Cycles.
+        assert f[0, 0] * math.pi == pytest.approx(1.0 - F, abs=6e-3), theta
+    rough, alone = row(spec(0.25), lambert(1.0, above=(0,))), row(spec(0.25))
+    scale = [(evaluate(rough, direction(t)[0], wi)[0][0, 0] - evaluate(alone, direction(t)[0], wi)[0][0, 0]) * math.pi
+             for t in (0.0, 60.0, 85.0)]
+    assert scale[0] < 0.97 and scale[0] > scale[1] > scale[2], scale
+
+
+def test_coat_tint_follows_the_refracted_path():
+    """Under a perfectly transparent coat (ior 1: no reflection), the base is
+    tinted by tint^(1 / cos theta_t) (Beer's law)."""
+    tint = (0.5, 0.8, 1.0)
+    m = row(dict(coat(0.09, ior=1.0 + 1e-7, tint=tint)), lambert(1.0, above=(0,)))
+    wi = np.array([[0.0, 0.0, 1.0]])
+    for theta in (0.0, 60.0):
+        wo32, _ = direction(theta)
+        f, _ = evaluate(m, wo32, wi)
+        expect = np.array(tint) ** (1.0 / math.cos(math.radians(theta))) / math.pi
+        np.testing.assert_allclose(f[0], expect, rtol=2e-3)
+
+
+def test_f82_metal_is_reciprocal_and_has_its_edge():
+    """Single-scatter F82 GGX is reciprocal; its Fresnel at cos = 1/7 is the
+    tint times Schlick's (B chosen so), at normal incidence F0."""
+    f0, tint = np.array([0.9, 0.6, 0.3]), np.array([0.5, 1.0, 0.2])
+    fr = 6 / 7
+    b = (f0 + (1 - f0) * fr ** 5) * 7 / fr ** 6 * (1 - tint)
+    m = row(metal(0.2, f0, b))
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        wo, wi = (rng.normal(size=3) for _ in range(2))
+        wo, wi = wo / np.linalg.norm(wo), wi / np.linalg.norm(wi)
+        wo[2], wi[2] = abs(wo[2]), abs(wi[2])
+        a = evaluate(m, tuple(wo.astype(np.float32)), wi[None])[0][0]
+        c = evaluate(m, tuple(wi.astype(np.float32)), wo[None])[0][0]
+        np.testing.assert_allclose(a, c, rtol=1e-4, atol=1e-7)
+    # Mirror configuration: h = n, so wo.h = wo.z; the ratio to the F = 1 lobe is F.
+    white = row(dict(kind=GGX, alpha=0.2))
+    for cos_t, expect in ((1.0, f0), (1.0 / 7.0, tint * (f0 + (1 - f0) * fr ** 5))):
+        s = math.sqrt(1 - cos_t ** 2)
+        wo = (s, 0.0, cos_t)
+        wi = np.array([[-s, 0.0, cos_t]])
+        ratio = evaluate(m, wo, wi)[0][0] / evaluate(white, wo, wi)[0][0]
+        np.testing.assert_allclose(ratio, expect, rtol=1e-3, atol=1e-5)
