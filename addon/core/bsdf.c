@@ -33,19 +33,25 @@ int material_from_row(material_t *m, const float *r) {
         lobe->above = (uint32_t)l[14];
         lobe->layer_weight = fminf(fmaxf(l[15], 0.0f), 1.0f);
         if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82);
+        if (lobe->type == LOBE_DIELECTRIC) lobe->mf_flags = (int32_t)l[7] & MF_FRESNEL_GENERALIZED;
         if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
         if (lobe_is_microfacet(lobe->type)) {
             lobe->alpha = fminf(fmaxf(l[4], MF_ALPHA_MIN), 1.0f);
             lobe->mf_flags = (int32_t)l[7];
-            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_COAT);
+            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_F82 | MF_COAT);
+            if (lobe->type == LOBE_MICROFACET_REFRACTION) lobe->mf_flags &= ~MF_FRESNEL_GENERALIZED;
             /* An index-matched interface has no refraction half vector: smooth, as Cycles. */
             if (lobe->type != LOBE_MICROFACET && fabsf(lobe->ior - 1.0f) < 1e-4f)
                 lobe->type = lobe->type == LOBE_MICROFACET_GLASS ? LOBE_DIELECTRIC : LOBE_REFRACTION;
+            if (lobe->type == LOBE_MICROFACET_GLASS && (lobe->mf_flags & MF_MULTISCATTER) &&
+                (lobe->mf_flags & MF_FRESNEL_GENERALIZED))
+                for (int entering = 0; entering < 2; entering++)
+                    lobe->e_avg[(entering ? lobe->ior : 1.0f / lobe->ior) > 1.0f] = microfacet_glass_e_avg(lobe, entering);
         }
         if (lobe_is_delta(lobe->type)) m->flags |= MAT_HAS_DELTA;
         if (lobe_transmits(lobe->type)) m->flags |= MAT_HAS_TRANSMISSION;
         if (lobe->texture >= 0) m->flags |= MAT_HAS_TEXTURE;
-        if (lobe->mf_flags & MF_FRESNEL_GENERALIZED) lobe->fss = fresnel_dielectric_avg(lobe->ior);
+        if (lobe_is_layer(lobe)) lobe->fss = fresnel_dielectric_avg(lobe->ior);
         if (visblack(lobe->color) && lobe->texture < 0) continue;
         index_of[i] = m->lobe_count++;
     }
@@ -54,7 +60,7 @@ int material_from_row(material_t *m, const float *r) {
         uint32_t above = 0;
         for (int j = 0; j < n; j++)
             if ((m->lobes[i].above >> j) & 1u && index_of[j] >= 0 && index_of[j] != i &&
-                (m->lobes[index_of[j]].mf_flags & MF_FRESNEL_GENERALIZED))
+                lobe_is_layer(&m->lobes[index_of[j]]))
                 above |= 1u << index_of[j];
         m->lobes[i].above = above;
     }
@@ -189,14 +195,15 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
     if (!b->has_layers) return;
     vec3 transmit[MAX_LOBES];
     for (int j = 0; j < b->count; j++)
-        if (b->lobes[j].mf_flags & MF_FRESNEL_GENERALIZED) transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
+        if (lobe_is_layer(&b->lobes[j])) transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
     float total = 0.0f;
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         for (int j = 0; j < b->count; j++)
             if ((l->above >> j) & 1u) v->scale[i] = vmul(v->scale[i], transmit[j]);
         float w = vluminance(vmul(l->color, v->scale[i]));
-        if (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82)) w *= microfacet_albedo_estimate(l, wo.z);
+        if ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82)))
+            w *= microfacet_albedo_estimate(l, wo.z);
         v->select[i] = kfmax(w, 0.0f);
         total += v->select[i];
     }
@@ -295,9 +302,19 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         s->pdf = 0.0f;
         /* Reflect with probability F (reflection and refraction both carry the
          * tint, as in Cycles' Glass BSDF); the Refraction BSDF only refracts. */
+        /* The Principled glass: R = mix(f0, 1, s) and T = tint (1 - R)
+         * (microfacet.h), chosen by F as well, each weighed by its share. */
+        vec3 R = color, T = color;
+        if (l->mf_flags & MF_FRESNEL_GENERALIZED) {
+            lobe_t lc = *l;
+            lc.color = color;
+            dielectric_fresnel(&lc, wo.z, eta, &R, &T);
+            R = vscale(R, F > 0.0f ? 1.0f / F : 0.0f);
+            T = vscale(T, F < 1.0f ? 1.0f / (1.0f - F) : 0.0f);
+        }
         if (l->type == LOBE_DIELECTRIC && u1 < F) {
             s->wi = reflect_z(wo);
-            s->weight = vscale(color, 1.0f / p_sel);
+            s->weight = vscale(R, 1.0f / p_sel);
             return 1;
         }
         if (F >= 1.0f) return 0;  /* total internal reflection, refraction only */
@@ -310,7 +327,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
          * Cycles' image for a one-plane pane or a camera inside glass. The
          * Refraction BSDF transmits without Fresnel, as Cycles' does. */
         float w = 1.0f / p_sel;
-        s->weight = vscale(color, w);
+        s->weight = vscale(T, w);
         return isfinite(w);
     }
     case LOBE_MICROFACET:

@@ -57,7 +57,13 @@ typedef struct {
     uint32_t above;        /* lobes this one lies under (bit j: lobe j) */
     float layer_weight;    /* a layer's weight over what lies under it (Coat Weight; 1 for the specular) */
     float fss;             /* MF_FRESNEL_GENERALIZED: the Fresnel's cosine-weighted average */
+    float e_avg[2];        /* Multiscatter glass with a tint: its albedo average, from inside, from outside */
 } lobe_t;
+
+/* A Principled layer (the specular layer, the coat): others may lie under it. */
+static inline int lobe_is_layer(const lobe_t *l) {
+    return (l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & 8 /* MF_FRESNEL_GENERALIZED */);
+}
 
 #define MAT_HAS_DELTA 1        /* a mirror or dielectric lobe */
 #define MAT_HAS_TRANSMISSION 2 /* light passes through: caustic target, no shadow-ray shortcut */

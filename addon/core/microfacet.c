@@ -166,7 +166,52 @@ static float glass_energy_scale(const lobe_t *l, float mu, float eta) {
     return 1.0f / E;  /* the tables' smallest entry is 0.02 */
 }
 
+/* Glass's energy compensation at wo, as Cycles' microfacet_ggx_preserve_energy
+ * with Fss the transmission tint: 1 + Fms (1 - E) / E per channel, which
+ * for a white tint is 1 / E. E_avg (2 int E mu dmu) is the lobe's fss. */
+static vec3 glass_energy_factor(const lobe_t *l, float mu, float eta) {
+    float inv_e = glass_energy_scale(l, mu, eta);
+    if (!(l->mf_flags & MF_FRESNEL_GENERALIZED)) return v3(inv_e, inv_e, inv_e);
+    float missing = inv_e - 1.0f, e_avg = l->e_avg[eta > 1.0f];
+    vec3 out;
+    const float *t = &l->tint.x;
+    float *o = &out.x;
+    for (int k = 0; k < 3; k++) {
+        float f = fminf(fmaxf(t[k], 0.0f), 1.0f);
+        o[k] = 1.0f + f * e_avg / (1.0f - f * (1.0f - e_avg)) * missing;
+    }
+    return out;
+}
+
+float microfacet_glass_e_avg(const lobe_t *l, int entering) {
+    enum { N = 32 };
+    float eta = entering ? l->ior : 1.0f / l->ior, sum = 0.0f;
+    for (int i = 0; i < N; i++) {
+        float mu = ((float)i + 0.5f) / N;
+        sum += 2.0f * mu / glass_energy_scale(l, mu, eta);
+    }
+    return sum / N;
+}
+
 /* ---- reflection ------------------------------------------------------- */
+
+/* A dielectric's reflectance R and transmittance T at wo.h = c, its colour
+ * included: F and 1 - F of the exact Fresnel, or the Principled glass's
+ * generalized Schlick (Cycles' FresnelGeneralizedSchlick, exponent < 0):
+ * R = mix(f0, 1, s), T = tint (1 - R), s the real F remapped from F0..1. */
+void dielectric_fresnel(const lobe_t *l, float c, float eta, vec3 *R, vec3 *T) {
+    float F = fresnel_dielectric(c, eta);
+    if (!(l->mf_flags & MF_FRESNEL_GENERALIZED)) {
+        *R = vscale(l->color, F);
+        *T = vscale(l->color, 1.0f - F);
+        return;
+    }
+    float F0 = f0_from_ior(eta);
+    float s = F0 < 1.0f ? saturate((F - F0) / (1.0f - F0)) : 1.0f;
+    vec3 fg = vadd(l->f0, vscale(vsub(v3(1, 1, 1), l->f0), s));
+    *R = vmul(l->color, fg);
+    *T = vmul(vmul(l->color, l->tint), vsub(v3(1, 1, 1), fg));
+}
 
 static vec3 reflection_fresnel(const lobe_t *l, float wo_h) {
     int flags = l->mf_flags;
@@ -304,25 +349,29 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
         return f;
     }
     float eta = lobe_eta(l, entering);
-    float scale = (l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET_GLASS
-                      ? glass_energy_scale(l, wo.z, eta) : 1.0f;
+    vec3 scale = v3(1, 1, 1);
+    if ((l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET_GLASS) {
+        scale = glass_energy_factor(l, wo.z, eta);
+    }
     if (wi.z > 0.0f) {
         if (l->type == LOBE_MICROFACET_REFRACTION) return zero;
         vec3 h = vnorm(vadd(wo, wi));
-        float F = fresnel_dielectric(vdot(wo, h), eta);
-        return vscale(l->color, scale * F * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z));
+        vec3 R, T;
+        dielectric_fresnel(l, vdot(wo, h), eta, &R, &T);
+        return vmul(R, vscale(scale, mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z)));
     }
     vec3 h;
     if (!refraction_half(wo, wi, eta, &h)) return zero;
     float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
     /* The Refraction BSDF transmits without Fresnel, as the smooth one. */
-    float T = l->type == LOBE_MICROFACET_REFRACTION ? 1.0f : 1.0f - fresnel_dielectric(wo_h, eta);
+    vec3 R, T = l->color;
+    if (l->type != LOBE_MICROFACET_REFRACTION) dielectric_fresnel(l, wo_h, eta, &R, &T);
     /* Walter eq. 21 (wo on index 1's side, wi on eta's) times eta^2: no
      * 1/eta^2, as the smooth glass (bsdf.c) and Cycles' bsdf_microfacet_eval. */
     float denom = wo_h + eta * wi_h;
-    float v = scale * T * mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * eta * eta * wo_h * -wi_h /
+    float v = mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * eta * eta * wo_h * -wi_h /
               (wo.z * -wi.z * denom * denom);
-    return isfinite(v) ? vscale(l->color, v) : zero;
+    return isfinite(v) ? vmul(T, vscale(scale, v)) : zero;
 }
 
 float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering) {

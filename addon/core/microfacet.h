@@ -17,7 +17,8 @@
 #define MF_FRESNEL_SCHLICK 4   /* reflection F = Schlick with F0 = colour, else F = colour */
 /* The Principled BSDF's Fresnels (Cycles' FresnelGeneralizedSchlick with a
  * negative exponent, and FresnelF82Tint), F = colour x: */
-#define MF_FRESNEL_GENERALIZED 8  /* mix(f0, 1, s), s the exact dielectric F of ior remapped from F0(ior)..1 to 0..1 */
+#define MF_FRESNEL_GENERALIZED 8  /* mix(f0, 1, s), s the exact dielectric F of ior remapped from F0(ior)..1 to 0..1;
+                                   * on glass, transmission tint (1 - that) */
 #define MF_FRESNEL_F82 16      /* Schlick from f0 less B cos (1 - cos)^6 (Kutz et al. 2021, F82-tint) */
 #define MF_COAT 32             /* a coat: what lies under it is tinted by tint^(path length) */
 #define MF_FLAGS_ALL 63
@@ -34,6 +35,12 @@ int microfacet_sample(const lobe_t *l, vec3 wo, float u1, float u2, int entering
 
 /* F at wo.h = c of a reflection lobe, its colour included (the mirror's at c = wo.z). */
 vec3 microfacet_reflection_fresnel(const lobe_t *l, float c);
+/* A dielectric's reflectance and transmittance at wo.h = c (colour included):
+ * the exact Fresnel's, or with MF_FRESNEL_GENERALIZED the Principled glass's
+ * (reflection mix(f0, 1, s), transmission tint times the rest). */
+void dielectric_fresnel(const lobe_t *l, float c, float eta, vec3 *R, vec3 *T);
+/* Rough glass's cosine-weighted albedo average (its Multiscatter E_avg). */
+float microfacet_glass_e_avg(const lobe_t *l, int entering);
 /* Cosine-weighted average 2 int F(mu, eta) mu dmu of the exact dielectric Fresnel. */
 float fresnel_dielectric_avg(float eta);
 /* What a layer (a lobe with MF_FRESNEL_GENERALIZED: the specular layer or

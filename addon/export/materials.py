@@ -307,8 +307,16 @@ class _Reader:
                 self.layer(f0, b, under=above, flags=K.MF_FRESNEL_F82)
         dielectric = weight * (1.0 - metallic)
         if transmission > 0.0 and dielectric > 0.0:
-            self.dielectric(node, clamped, dielectric * transmission, roughness, ior)
-            self.layer(under=above)
+            if varying_base:
+                # The lobe's colour carries the varying base: both reflection and transmission tinted.
+                self.dielectric(node, clamped, dielectric * transmission, roughness, ior)
+                self.layer(under=above)
+            else:
+                # Cycles' Principled glass: reflection of F0 x Specular Tint, untinted;
+                # transmission tinted by sqrt(base) at each crossing (base through a closed object).
+                self.dielectric(node, white, dielectric * transmission, roughness, ior)
+                self.layer(np.minimum(f0_from_ior(ior) * tint, 1.0), np.sqrt(clamped.rgb), under=above,
+                           flags=K.MF_FRESNEL_GENERALIZED)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # Specular IOR Level scales F0 (0.5 = as is), Cycles' "IOR adjustment".

@@ -152,3 +152,56 @@ def test_f82_metal_is_reciprocal_and_has_its_edge():
         wi = np.array([[-s, 0.0, cos_t]])
         ratio = evaluate(m, wo, wi)[0][0] / evaluate(white, wo, wi)[0][0]
         np.testing.assert_allclose(ratio, expect, rtol=1e-3, atol=1e-5)
+
+
+GLASS, DIELECTRIC = _core.LOBE_MICROFACET_GLASS, _core.LOBE_DIELECTRIC
+
+
+def pglass(kind, alpha, tint=(1.0, 1.0, 1.0), f0=None, flags=GEN | MULTI):
+    return dict(kind=kind, alpha=alpha, ior=1.5, flags=flags, f0=f0_of(1.5) if f0 is None else f0, tint=tint)
+
+
+GLASS_CASES = [(alpha, theta, entering) for alpha in (0.09, 0.5) for theta in (0.0, 60.0) for entering in (True, False)]
+
+
+@pytest.mark.parametrize("alpha,theta,entering", GLASS_CASES,
+                         ids=[f"a{a}-t{t:g}-{'in' if e else 'out'}" for a, t, e in GLASS_CASES])
+def test_principled_glass_chi2(alpha, theta, entering):
+    """The Principled glass (R = mix(f0 tint, 1, s), T = sqrt(base) (1 - R))
+    samples as its pdf says, and its weights are f |cos| / pdf."""
+    from test_microfacet import refract_axis
+    m = row(pglass(GLASS, alpha, tint=(0.9, 0.7, 0.4), f0=(0.04, 0.03, 0.02)))
+    wo = direction(theta)[0].astype(np.float64)
+    eta = 1.5 if entering else 1 / 1.5
+    seed = zlib.crc32(f"pglass {alpha} {theta} {entering}".encode())
+    (stat, dof, p), (wi, w, pdf, ok, wo32) = chi2_case(m, theta, entering, (reflect(wo), refract_axis(wo, eta)), seed,
+                                                        n=200_000)
+    assert p > 0.01 / len(GLASS_CASES), f"chi2 {stat:.1f} on {dof} dof, p = {p:.2e}"
+    f, p_eval = evaluate(m, wo32, wi[ok], entering=entering)
+    np.testing.assert_allclose(w[ok], f * np.abs(wi[ok, 2:3]) / p_eval[:, None], rtol=2e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind,alpha", [(GLASS, 0.16), (DIELECTRIC, 0.0)])
+def test_principled_glass_of_white_tint_is_the_glass(kind, alpha):
+    """With f0 = F0(ior) and a white tint the generalized Schlick is the exact
+    Fresnel: the same weights as the Glass BSDF's, sample for sample."""
+    a = row(pglass(kind, alpha))
+    b = row(dict(kind=kind, alpha=alpha, ior=1.5, flags=MULTI if kind == GLASS else 0))
+    for entering in (True, False):
+        wo32, _ = direction(50.0)
+        wa = sample(a, wo32, 20_000, 7, entering=entering)[1]
+        wb = sample(b, wo32, 20_000, 7, entering=entering)[1]
+        np.testing.assert_allclose(wa, wb, rtol=1e-4, atol=1e-6)
+
+
+def test_principled_glass_tints_only_transmission():
+    """Smooth Principled glass: reflection weights are mix(f0, 1, s) / F,
+    untinted by the base; transmissions carry the tint."""
+    tint = np.array([0.9, 0.7, 0.4])
+    m = row(pglass(DIELECTRIC, 0.0, tint=tuple(tint)))
+    wo32, _ = direction(30.0)
+    wi, w, _, delta = sample(m, wo32, 20_000, 3)
+    up = wi[:, 2] > 0
+    assert up.any() and (~up).any()
+    np.testing.assert_allclose(w[up], 1.0, rtol=1e-5)
+    np.testing.assert_allclose(w[~up], np.broadcast_to(tint, w[~up].shape), rtol=1e-5)
