@@ -1,6 +1,7 @@
 #include "bsdf.h"
 #include "sampling.h"
 #include "microfacet.h"
+#include "sheen_tables.h"
 
 int material_from_row(material_t *m, const float *r) {
     for (int i = 0; i < MATERIAL_FLOATS; i++)
@@ -16,7 +17,7 @@ int material_from_row(material_t *m, const float *r) {
         index_of[i] = -1;
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
-        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_MICROFACET_REFRACTION)) return -1;
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_SHEEN)) return -1;
         if (!(l[7] >= 0.0f && l[7] <= (float)MF_FLAGS_ALL)) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
         if (!(l[14] >= 0.0f && l[14] < (float)(1u << MAX_LOBES))) return -1;
@@ -32,6 +33,7 @@ int material_from_row(material_t *m, const float *r) {
         lobe->tint = v3(l[11], l[12], l[13]);
         lobe->above = (uint32_t)l[14];
         lobe->layer_weight = fminf(fmaxf(l[15], 0.0f), 1.0f);
+        if (lobe->type == LOBE_SHEEN) lobe->exponent = fminf(fmaxf(l[4], 1e-3f), 1.0f);
         if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82);
         if (lobe->type == LOBE_DIELECTRIC) lobe->mf_flags = (int32_t)l[7] & MF_FRESNEL_GENERALIZED;
         if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
@@ -107,6 +109,50 @@ static inline float blinn_norm(float n) {
     return (n + 2.0f) * (n + 4.0f) / (8.0f * K_PI * (exp2f(-0.5f * n) + n));
 }
 
+/* ---- the microfibre sheen (Cycles' bsdf_sheen.h) ---- */
+
+typedef struct { float a, b, R; } sheen_ltc_t;
+
+/* The fitted transform at cos theta_o = mu (sheen_tables.h, bilinear, nodes at k / 31). */
+static sheen_ltc_t sheen_lookup(float mu, float r) {
+    float x = fminf(fmaxf(mu, 0.0f), 1.0f) * (SHEEN_TABLE_N - 1);
+    float y = fminf(fmaxf(r, 0.0f), 1.0f) * (SHEEN_TABLE_N - 1);
+    int i = (int)x, j = (int)y;
+    if (i > SHEEN_TABLE_N - 2) i = SHEEN_TABLE_N - 2;
+    if (j > SHEEN_TABLE_N - 2) j = SHEEN_TABLE_N - 2;
+    float fx = x - (float)i, fy = y - (float)j, v[3];
+    for (int c = 0; c < 3; c++) {
+        const float (*t)[SHEEN_TABLE_N] = sheen_ltc[c];
+        float a = t[i][j] + (t[i][j + 1] - t[i][j]) * fy;
+        float b = t[i + 1][j] + (t[i + 1][j + 1] - t[i + 1][j]) * fy;
+        v[c] = a + (b - a) * fx;
+    }
+    sheen_ltc_t s = {v[0], v[1], v[2]};
+    /* Cycles drops the closure where the fit is degenerate. */
+    if (!(fabsf(s.a) >= 1e-5f && s.R >= 1e-5f)) s.a = s.b = s.R = 0.0f;
+    return s;
+}
+
+float bsdf_sheen_albedo(const lobe_t *l, float mu) { return sheen_lookup(mu, l->exponent).R; }
+
+/* The tangent toward wo's azimuth (make_orthonormals_tangent(N, wi)). */
+static inline void sheen_frame(vec3 wo, vec3 *t, vec3 *b) {
+    float len = sqrtf(wo.x * wo.x + wo.y * wo.y);
+    *t = len > 1e-7f ? v3(wo.x / len, wo.y / len, 0.0f) : v3(1, 0, 0);
+    *b = v3(-t->y, t->x, 0.0f);
+}
+
+/* The transformed cosine's density at wi (cosine included): A^2 wi.z /
+ * (pi |M^-1 wi|^4), M^-1 w = (A w_t + B w_z, A w_b, w_z). */
+static float sheen_density(sheen_ltc_t s, vec3 wo, vec3 wi) {
+    if (wi.z <= 0.0f || s.R == 0.0f) return 0.0f;
+    vec3 t, b;
+    sheen_frame(wo, &t, &b);
+    float x = s.a * vdot(wi, t) + s.b * wi.z, y = s.a * vdot(wi, b);
+    float len2 = x * x + y * y + wi.z * wi.z;
+    return K_INV_PI * wi.z * (s.a / len2) * (s.a / len2);
+}
+
 /* Lambert does not depend on wo, so it is evaluated (and sampled) whichever
  * side of the shading normal the view is on, as Cycles' bsdf_diffuse_eval:
  * a smooth-shaded silhouette sees the view below the interpolated normal.
@@ -123,6 +169,11 @@ static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
     case LOBE_BLINN: {
         vec3 h = vnorm(vadd(wo, wi));
         return vscale(l->color, blinn_norm(l->exponent) * cos_pow(h, v3(0, 0, 1), l->exponent));
+    }
+    case LOBE_SHEEN: {
+        /* f cos = colour R D_LTC: the lobe's reflectance R(mu) times its density. */
+        sheen_ltc_t s = sheen_lookup(wo.z, l->exponent);
+        return vscale(l->color, s.R * sheen_density(s, wo, wi) / wi.z);
     }
     default:
         return v3(0, 0, 0);  /* delta lobes have no density */
@@ -145,6 +196,8 @@ static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
         if (wo_h <= 0.0f) return 0.0f;
         return (l->exponent + 1.0f) / (2.0f * K_PI) * cos_pow(h, v3(0, 0, 1), l->exponent) / (4.0f * wo_h);
     }
+    case LOBE_SHEEN:
+        return sheen_density(sheen_lookup(wo.z, l->exponent), wo, wi);
     default:
         return 0.0f;
     }
@@ -195,7 +248,14 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
     if (!b->has_layers) return;
     vec3 transmit[MAX_LOBES];
     for (int j = 0; j < b->count; j++)
-        if (lobe_is_layer(&b->lobes[j])) transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
+        if (b->lobes[j].type == LOBE_SHEEN) {
+            /* closure_layering_weight of the sheen's albedo: weight x tint x R. */
+            vec3 a = vscale(b->lobes[j].f0, bsdf_sheen_albedo(&b->lobes[j], wo.z));
+            float t = fminf(fmaxf(1.0f - fmaxf(a.x, fmaxf(a.y, a.z)), 0.0f), 1.0f);
+            transmit[j] = v3(t, t, t);
+        } else if (lobe_is_layer(&b->lobes[j])) {
+            transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
+        }
     float total = 0.0f;
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
@@ -204,6 +264,7 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
         float w = vluminance(vmul(l->color, v->scale[i]));
         if ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82)))
             w *= microfacet_albedo_estimate(l, wo.z);
+        if (l->type == LOBE_SHEEN) w *= bsdf_sheen_albedo(l, wo.z);
         v->select[i] = kfmax(w, 0.0f);
         total += v->select[i];
     }
@@ -214,7 +275,8 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
         int type = b->lobes[i].type;
-        if (!(type == LOBE_LAMBERT ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
+        /* The sheen is diffuse, as Cycles labels it. */
+        if (!(type == LOBE_LAMBERT || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
         vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
                                            : lobe_eval(&b->lobes[i], wo, wi);
         f = vadd(f, vmul(fi, v->scale[i]));
@@ -283,6 +345,17 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         float wo_h = vdot(wo, h);
         if (wo_h <= 0.0f) return 0;
         s->wi = vsub(vscale(h, 2.0f * wo_h), wo);
+        if (s->wi.z <= 0.0f) return 0;
+        break;
+    }
+    case LOBE_SHEEN: {
+        /* A cosine direction through M = (M^-1)^-1: ((x - B z) / A, y / A, z). */
+        sheen_ltc_t sh = sheen_lookup(wo.z, l->exponent);
+        if (sh.R == 0.0f) return 0;
+        vec3 c = sample_cosine_hemisphere(u1, u2), t, bt;
+        sheen_frame(wo, &t, &bt);
+        vec3 d = vnorm(v3((c.x - c.z * sh.b) / sh.a, c.y / sh.a, c.z));
+        s->wi = vadd(vadd(vscale(t, d.x), vscale(bt, d.y)), v3(0, 0, d.z));
         if (s->wi.z <= 0.0f) return 0;
         break;
     }

@@ -16,7 +16,7 @@
 #include <stdint.h>
 #include "kmath.h"
 
-#define MAX_LOBES 4
+#define MAX_LOBES 6
 /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags, then the
  * Fresnel's f0 rgb, the F82 B or coat tint rgb, the mask of the lobes
  * above (bit j: row lobe j), the layer's weight (a coat's Coat Weight). */
@@ -32,13 +32,14 @@ enum {
     LOBE_REFRACTION = 6,   /* Blender's Refraction BSDF: refraction only */
     LOBE_MICROFACET = 7,   /* GGX / Beckmann reflection (microfacet.h) */
     LOBE_MICROFACET_GLASS = 8,       /* rough dielectric: reflection and refraction */
-    LOBE_MICROFACET_REFRACTION = 9   /* rough Refraction BSDF */
+    LOBE_MICROFACET_REFRACTION = 9,  /* rough Refraction BSDF */
+    LOBE_SHEEN = 10        /* Cycles' microfibre sheen (Zeltner et al. 2022), a linearly transformed cosine */
 };
 
 static inline int lobe_is_delta(int type) {
     return type == LOBE_MIRROR || type == LOBE_DIELECTRIC || type == LOBE_REFRACTION;
 }
-static inline int lobe_is_microfacet(int type) { return type >= LOBE_MICROFACET; }
+static inline int lobe_is_microfacet(int type) { return type >= LOBE_MICROFACET && type <= LOBE_MICROFACET_REFRACTION; }
 static inline int lobe_transmits(int type) {
     return type == LOBE_DIELECTRIC || type == LOBE_REFRACTION || type == LOBE_MICROFACET_GLASS ||
            type == LOBE_MICROFACET_REFRACTION;
@@ -48,11 +49,11 @@ typedef struct {
     int32_t type;
     int32_t texture;       /* image multiplying the colour, or -1 */
     vec3 color;            /* reflectance / tint, the lobe's mix weight folded in */
-    float exponent;        /* Phong and Blinn-Phong n */
+    float exponent;        /* Phong and Blinn-Phong n; the sheen's roughness */
     float ior;             /* dielectric index of refraction (inside / outside) */
     float alpha;           /* microfacet roughness, Cycles' roughness^2 */
     int32_t mf_flags;      /* MF_* of microfacet.h */
-    vec3 f0;               /* MF_FRESNEL_GENERALIZED / _F82: reflectance at normal incidence */
+    vec3 f0;               /* MF_FRESNEL_GENERALIZED / _F82: reflectance at normal incidence; the sheen's weight x tint */
     vec3 tint;             /* MF_FRESNEL_F82: its B; MF_COAT: the coat's tint */
     uint32_t above;        /* lobes this one lies under (bit j: lobe j) */
     float layer_weight;    /* a layer's weight over what lies under it (Coat Weight; 1 for the specular) */
@@ -62,7 +63,8 @@ typedef struct {
 
 /* A Principled layer (the specular layer, the coat): others may lie under it. */
 static inline int lobe_is_layer(const lobe_t *l) {
-    return (l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & 8 /* MF_FRESNEL_GENERALIZED */);
+    return l->type == LOBE_SHEEN ||
+           ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & 8 /* MF_FRESNEL_GENERALIZED */));
 }
 
 #define MAT_HAS_DELTA 1        /* a mirror or dielectric lobe */
@@ -113,6 +115,9 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s);
  * about n would leave below the geometric surface (ng, on wo's side), else
  * n tilted toward ng until it does not. Unit vectors; the result is unit. */
 vec3 bsdf_valid_reflection_normal(vec3 ng, vec3 wo, vec3 n);
+
+/* The sheen lobe's reflectance R at cos theta_o = mu (its albedo without colour). */
+float bsdf_sheen_albedo(const lobe_t *l, float mu);
 
 /* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
  * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */

@@ -481,7 +481,7 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         const lobe_t *l = &b->lobes[i];
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
-        int diffuse_like = l->type == LOBE_LAMBERT ||
+        int diffuse_like = l->type == LOBE_LAMBERT || l->type == LOBE_SHEEN ||
                            ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT) ||
                            (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
         if (diffuse_like) { diffuse = vadd(diffuse, l->color); sum_nonspecular += w; }
@@ -543,9 +543,10 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     float side = vdot(wi, s->ng);
     if (bs.wi.z > 0.0f ? side <= 0.0f : side >= 0.0f) return 0;
     /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
-     * else diffuse (Lambert, or aimed at glass), else glossy. */
+     * else diffuse (Lambert, the sheen, or aimed at glass), else glossy. */
     if (bs.wi.z < 0.0f) ps->kind = VIS_TRANSMISSION;
-    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT) ps->kind = VIS_DIFFUSE;
+    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN)
+        ps->kind = VIS_DIFFUSE;
     else ps->kind = VIS_GLOSSY;
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;

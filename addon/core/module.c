@@ -905,6 +905,7 @@ PyMODINIT_FUNC PyInit__core(void) {
     if (PyModule_AddIntConstant(m, "LOBE_MICROFACET", LOBE_MICROFACET) ||
         PyModule_AddIntConstant(m, "LOBE_MICROFACET_GLASS", LOBE_MICROFACET_GLASS) ||
         PyModule_AddIntConstant(m, "LOBE_MICROFACET_REFRACTION", LOBE_MICROFACET_REFRACTION) ||
+        PyModule_AddIntConstant(m, "LOBE_SHEEN", LOBE_SHEEN) ||
         PyModule_AddIntConstant(m, "MF_BECKMANN", MF_BECKMANN) ||
         PyModule_AddIntConstant(m, "MF_MULTISCATTER", MF_MULTISCATTER) ||
         PyModule_AddIntConstant(m, "MF_FRESNEL_SCHLICK", MF_FRESNEL_SCHLICK) ||

@@ -95,10 +95,9 @@ class _Color:
 
 
 # Principled inputs not modelled yet, and the warning's word for each.
-_PRINCIPLED_UNMODELLED = {"Sheen Weight": "sheen", "Thin Film Thickness": "thin film",
-                          "Diffuse Roughness": "diffuse roughness"}
+_PRINCIPLED_UNMODELLED = {"Thin Film Thickness": "thin film", "Diffuse Roughness": "diffuse roughness"}
 # ... and those that the thesis's Glossy Models do not model either.
-_PRINCIPLED_THESIS_UNMODELLED = {"Subsurface Weight": "subsurface", "Coat Weight": "coat"}
+_PRINCIPLED_THESIS_UNMODELLED = {"Subsurface Weight": "subsurface", "Coat Weight": "coat", "Sheen Weight": "sheen"}
 
 
 def image_problems(node):
@@ -258,7 +257,7 @@ class _Reader:
 
     def principled_cycles(self, node, weight):
         """Cycles' Principled BSDF (kernel/svm/closure.h) as its closures:
-        coat, then metal (F82 tint), transmission and the dielectric
+        sheen, coat, then metal (F82 tint), transmission and the dielectric
         specular layer, then diffuse, each under the layers above it (the
         lobe's mask; the core scales it by what each layer passes on)."""
         has = node.inputs.__contains__
@@ -283,14 +282,22 @@ class _Reader:
         clamped = base if getattr(base, "value", None) is not None else _Color(np.minimum(base.rgb, 1.0), base.texture)
         white = _Color(np.ones(3))
         above = []
+        sheen = max(self.value(node, "Sheen Weight"), 0.0) if has("Sheen Weight") else 0.0
+        if sheen > 0.0:
+            # The microfibre sheen over everything (its normal the shading normal: no coat normal).
+            sheen_r = min(max(self.value(node, "Sheen Roughness"), 1e-3), 1.0)
+            sheen_tint = np.maximum(self.rgb(node, "Sheen Tint"), 0.0)
+            self.add(K.LOBE_SHEEN, _Color(sheen_tint), weight * sheen, sheen_r)
+            above = [self.layer(sheen * sheen_tint, weight=1.0, is_layer=True)]
         if coat > 0.0:
             coat_r = min(max(self.value(node, "Coat Roughness"), 0.0), 1.0)
             coat_ior = max(self.value(node, "Coat IOR"), 1.0)
             coat_tint = np.maximum(self.rgb(node, "Coat Tint"), 0.0)
             # Always GGX, energy-preserving, with the exact dielectric Fresnel (f0 = F0(ior)).
             self.glossy(white, coat_r, weight * coat, None)
-            above = [self.layer(np.full(3, f0_from_ior(coat_ior)), coat_tint, min(coat, 1.0), True,
-                                flags=K.MF_FRESNEL_GENERALIZED | K.MF_MULTISCATTER | K.MF_COAT, ior=coat_ior)]
+            above = above + [self.layer(np.full(3, f0_from_ior(coat_ior)), coat_tint, min(coat, 1.0), True,
+                                        under=above, flags=K.MF_FRESNEL_GENERALIZED | K.MF_MULTISCATTER | K.MF_COAT,
+                                        ior=coat_ior)]
             if "Emission Strength" in node.inputs and self.value(node, "Emission Strength") > 0.0:
                 self.problems.append("Principled emission under a coat (not attenuated by it)")
         if metallic > 0.0:

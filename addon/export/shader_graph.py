@@ -37,7 +37,7 @@ COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_R
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 MAX_REGS = 1024
 RAMP_SIZE = 256
-MAX_LOBES = 4
+MAX_LOBES = M.K.MAX_LOBES  # the core's (bsdf.h)
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
 FALLBACK_FAC = 0.5
 FALLBACK_ROUGHNESS = 0.5

@@ -113,7 +113,7 @@ SWEEP = [("metal", 1.0, r) for r in (0.1, 0.3, 0.6)] + \
         [("glass", None, r) for r in (0.1, 0.4)] + [("glass-MULTI_GGX", None, r) for r in (0.1, 0.4)] + \
         [("glossy-GGX", None, 0.3), ("glossy-BECKMANN", None, 0.3), ("glossy-MULTI_GGX", None, 0.6)] + \
         [("metal-tint", 1.0, 0.3)] + [("coat", 0.0, r) for r in (0.03, 0.3)] + [("coat-metal", 1.0, 0.3)] + \
-        [("principled-glass", None, r) for r in (0.0, 0.3)]
+        [("principled-glass", None, r) for r in (0.0, 0.3)] + [("sheen", 0.0, r) for r in (0.2, 0.5)]
 RES, SPP, BLOCK = 32, 1024, 4
 
 
@@ -165,6 +165,11 @@ def ball_scene(bpy, kind, metallic, roughness, seed):
         mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Transmission_Weight=1.0, Roughness=roughness,
                                       Base_Color=(0.8, 0.5, 0.2, 1), IOR=1.5,
                                       Specular_Tint=(1.0, 0.8, 0.6, 1)), "Ball")
+    elif kind == "sheen":
+        # Sheen 1 (its roughness swept, a tint) over a dark plastic, where it shows.
+        mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Roughness=0.5, Base_Color=(0.1, 0.05, 0.02, 1),
+                                      Sheen_Weight=1.0, Sheen_Roughness=roughness,
+                                      Sheen_Tint=(1.0, 0.8, 0.6, 1)), "Ball")
     elif kind.startswith("coat"):
         # Coat 1 (its roughness swept, a tint) over plastic of roughness 0.5 or a metal.
         mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=0.5,
@@ -302,3 +307,33 @@ def test_what_the_lobes_do_not_model_is_warned(bpy_kajiya):
     [spec] = [i for i, lb in enumerate(lobes(row)) if lb[0] == K.LOBE_MICROFACET]
     assert lobes(row)[spec][4] & K.MF_FRESNEL_GENERALIZED
     assert f0_of(row, spec)[0] == pytest.approx((0.04, 0.02, 0.01), abs=1e-5)
+
+
+def test_principled_layers_and_their_masks(bpy_kajiya):
+    """Sheen over coat over the specular layer over the diffuse: each lobe's
+    mask names the layers above it; subsurface is warned as a diffuse; the
+    thesis's Glossy Models still warn coat and sheen."""
+    bpy = bpy_kajiya
+    import addon._core as K
+    from addon.export import materials
+    bscenes.empty(bpy)
+    build = node("ShaderNodeBsdfPrincipled", Roughness=0.4, Coat_Weight=0.5, Sheen_Weight=0.5,
+                 Subsurface_Weight=0.2, Base_Color=(0.5, 0.5, 0.5, 1))
+    row, problems = convert(bpy, build)
+    assert any("subsurface (rendered as diffuse)" in p for p in problems)
+    assert not any("coat" in p or "sheen" in p for p in problems), problems
+    kinds, masks = [], []
+    for i in range(int(row[3])):
+        b = 4 + K.LOBE_FLOATS * i
+        kinds.append(int(row[b]))
+        masks.append(int(row[b + 14]))
+    index = {k: i for i, k in enumerate(kinds) if k != K.LOBE_MICROFACET}
+    sheen, lam = index[K.LOBE_SHEEN], index[K.LOBE_LAMBERT]
+    micro = [i for i, k in enumerate(kinds) if k == K.LOBE_MICROFACET]
+    coat = [i for i in micro if int(row[4 + K.LOBE_FLOATS * i + 7]) & K.MF_COAT][0]
+    [spec] = [i for i in micro if i != coat]
+    assert masks[sheen] == 0 and masks[coat] == 1 << sheen
+    assert masks[spec] == (1 << sheen) | (1 << coat)
+    assert masks[lam] == (1 << sheen) | (1 << coat) | (1 << spec)
+    _, problems = materials.convert(node_material(bpy, build), glossy_lobe=K.LOBE_PHONG)
+    assert any("coat" in p for p in problems) and any("sheen" in p for p in problems)

@@ -118,7 +118,7 @@ def _roughness_material(bpy, build):
 
 def _run(words, hits, roughness=False):
     from addon.native import _core as K
-    out = np.zeros((len(hits), 4, 4), np.float32)
+    out = np.zeros((len(hits), K.MAX_LOBES, 4), np.float32)
     K.testing.svm_run(words, hits, out)
     if roughness:
         return np.repeat(out[:, 0, 3:4], 3, axis=1).reshape(RES, RES, 3)
@@ -819,7 +819,7 @@ def test_principled_with_a_checker_colour_and_a_roughness_map_compiles_both(bpy_
     # Two hits, one in each kind of checker cell (Fac 0 in the UV origin's cell).
     hits = np.zeros((2, 18), np.float32)
     hits[:, 0:2] = [(0.1, 0.1), (0.35, 0.1)]
-    out = np.zeros((2, 4, 4), np.float32)
+    out = np.zeros((2, K.MAX_LOBES, 4), np.float32)
     K.testing.svm_run(program.words, hits, out)
     lam, pho = kinds.index(K.LOBE_LAMBERT), kinds.index(K.LOBE_PHONG)
     np.testing.assert_allclose(out[:, lam, :3], [(0.2, 0.2, 0.2), (0.8, 0.8, 0.8)], atol=1e-6)

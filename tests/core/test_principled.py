@@ -205,3 +205,55 @@ def test_principled_glass_tints_only_transmission():
     assert up.any() and (~up).any()
     np.testing.assert_allclose(w[up], 1.0, rtol=1e-5)
     np.testing.assert_allclose(w[~up], np.broadcast_to(tint, w[~up].shape), rtol=1e-5)
+
+
+SHEEN = _core.LOBE_SHEEN
+
+
+def sheen(r, color=1.0, f0=1.0):
+    """A sheen lobe: roughness in the exponent field, its weight x tint (the layering's) in f0."""
+    return dict(kind=SHEEN, color=color, alpha=r, f0=f0)
+
+
+SHEEN_CASES = [(r, theta) for r in (0.1, 0.5, 1.0) for theta in (0.0, 45.0, 80.0)]
+
+
+@pytest.mark.parametrize("r,theta", SHEEN_CASES, ids=[f"r{r}-t{t:g}" for r, t in SHEEN_CASES])
+def test_sheen_chi2(r, theta):
+    """The sheen's transformed cosine samples as its pdf says (alone and over
+    a diffuse it attenuates), weights f |cos| / pdf."""
+    for m in (row(sheen(r)), row(sheen(r, color=0.5, f0=0.5), lambert(0.8, above=(0,)))):
+        wo = direction(theta)[0].astype(np.float64)
+        seed = zlib.crc32(f"sheen {r} {theta}".encode())
+        (stat, dof, p), (wi, w, pdf, ok, wo32) = chi2_case(m, theta, True, (np.array([0.0, 0.0, 1.0]), None), seed,
+                                                            n=200_000)
+        assert p > 0.01 / (2 * len(SHEEN_CASES)), f"chi2 {stat:.1f} on {dof} dof, p = {p:.2e}"
+        f, p_eval = evaluate(m, wo32, wi[ok])
+        np.testing.assert_allclose(w[ok], f * np.abs(wi[ok, 2:3]) / p_eval[:, None], rtol=2e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize("theta", (0.0, 45.0, 80.0))
+@pytest.mark.parametrize("r", (0.2, 0.6, 1.0))
+def test_sheen_gains_no_energy(r, theta):
+    """A white sheen reflects at most the fibre layer's R <= 1 and, over a
+    white diffuse, the two at most 1: the diffuse loses what the sheen takes."""
+    a, se = albedo(row(sheen(r)), theta)
+    assert np.all(a <= 1.0 + 4 * se) and np.all(a > 0.0), (a, se)
+    b, se2 = albedo(row(sheen(r), lambert(1.0, above=(0,))), theta)
+    assert np.all(b <= 1.0 + 4 * se2 + 2e-3), (b, se2)
+    assert np.all(b > a), (a, b)
+
+
+def test_sheen_albedo_is_the_fibre_layers():
+    """The lobe's albedo (f |cos| over the hemisphere) is the reflectance of
+    the reference random walk through the fibre layer (tools/dev/sheen_tables.py),
+    less what the transformed cosine puts under the horizon, within 5%."""
+    import os
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "tools", "dev"))
+    import sheen_tables
+    rng = np.random.default_rng(11)
+    for r, mu in ((0.5, 0.5), (1.0, 0.8), (0.3, 0.2)):
+        R = len(sheen_tables.walk(mu, r, 200_000, rng)) / 200_000
+        a, se = albedo(row(sheen(r)), math.degrees(math.acos(mu)))
+        assert a[0] <= R * 1.02 + 4 * se[0] and a[0] > 0.95 * R - 4 * se[0], (r, mu, a[0], R)
