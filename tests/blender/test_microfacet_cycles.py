@@ -112,7 +112,7 @@ SWEEP = [("metal", 1.0, r) for r in (0.1, 0.3, 0.6)] + \
         [("plastic", 0.0, r) for r in (0.1, 0.3, 0.6)] + \
         [("glass", None, r) for r in (0.1, 0.4)] + [("glass-MULTI_GGX", None, r) for r in (0.1, 0.4)] + \
         [("glossy-GGX", None, 0.3), ("glossy-BECKMANN", None, 0.3), ("glossy-MULTI_GGX", None, 0.6)] + \
-        [("metal-tint", 1.0, 0.3)] + [("coat", 0.0, r) for r in (0.03, 0.3)] + [("coat-metal", 1.0, 0.3)] + \
+        [("metal-tint", 1.0, 0.3), ("plastic-level-tint", 0.0, 0.3)] + [("coat", 0.0, r) for r in (0.03, 0.3)] + [("coat-metal", 1.0, 0.3)] + \
         [("principled-glass", None, r) for r in (0.0, 0.3)] + [("sheen", 0.0, r) for r in (0.2, 0.5)]
 RES, SPP, BLOCK = 32, 1024, 4
 
@@ -160,6 +160,11 @@ def ball_scene(bpy, kind, metallic, roughness, seed):
         # Specular Tint on a metal: the F82-tint edge.
         mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=roughness,
                                       Base_Color=(0.8, 0.5, 0.2, 1), Specular_Tint=(0.3, 0.6, 1.0, 1)), "Ball")
+    elif kind == "plastic-level-tint":
+        # Specular IOR Level (F0 x 2 level) and a dielectric's Specular Tint (its F0 tinted).
+        mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=metallic, Roughness=roughness,
+                                      Base_Color=(0.8, 0.5, 0.2, 1), Specular_IOR_Level=0.9,
+                                      Specular_Tint=(0.4, 0.7, 1.0, 1)), "Ball")
     elif kind == "principled-glass":
         # Transmission 1 with a coloured base and a Specular Tint: tinted transmission, white reflection.
         mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Transmission_Weight=1.0, Roughness=roughness,
