@@ -1,6 +1,7 @@
 #include "bsdf.h"
 #include "sampling.h"
 #include "microfacet.h"
+#include "sheen_tables.h"
 
 int material_from_row(material_t *m, const float *r) {
     for (int i = 0; i < MATERIAL_FLOATS; i++)
@@ -11,12 +12,15 @@ int material_from_row(material_t *m, const float *r) {
      * undefined behaviour, not a rejected row. */
     if (!(r[3] >= 0.0f && r[3] <= (float)MAX_LOBES)) return -1;
     int n = (int)r[3];
+    int index_of[MAX_LOBES];  /* row lobe -> stored lobe, -1 if dropped (black) */
     for (int i = 0; i < n; i++) {
+        index_of[i] = -1;
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
-        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_MICROFACET_REFRACTION)) return -1;
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_SHEEN)) return -1;
         if (!(l[7] >= 0.0f && l[7] <= (float)MF_FLAGS_ALL)) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
+        if (!(l[14] >= 0.0f && l[14] < (float)(1u << MAX_LOBES))) return -1;
         lobe->type = (int32_t)l[0];
         /* Above 1 as given (Cycles takes a closure's weight as it is);
          * negative weights, which no estimator can carry, cut to 0. */
@@ -24,18 +28,43 @@ int material_from_row(material_t *m, const float *r) {
         lobe->exponent = fmaxf(l[4], 0.0f);
         lobe->ior = l[5] > 0.0f ? l[5] : 1.0f;
         lobe->texture = (int32_t)l[6];
+        /* Negative reflectances and tints cut to 0 (B of the F82 tint may be negative). */
+        lobe->f0 = v3(fmaxf(l[8], 0.0f), fmaxf(l[9], 0.0f), fmaxf(l[10], 0.0f));
+        lobe->tint = v3(l[11], l[12], l[13]);
+        lobe->above = (uint32_t)l[14];
+        lobe->layer_weight = fminf(fmaxf(l[15], 0.0f), 1.0f);
+        if (lobe->type == LOBE_SHEEN) lobe->exponent = fminf(fmaxf(l[4], 1e-3f), 1.0f);
+        if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82);
+        if (lobe->type == LOBE_DIELECTRIC) lobe->mf_flags = (int32_t)l[7] & MF_FRESNEL_GENERALIZED;
+        if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
         if (lobe_is_microfacet(lobe->type)) {
             lobe->alpha = fminf(fmaxf(l[4], MF_ALPHA_MIN), 1.0f);
             lobe->mf_flags = (int32_t)l[7];
+            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_F82 | MF_COAT);
+            if (lobe->type == LOBE_MICROFACET_REFRACTION) lobe->mf_flags &= ~MF_FRESNEL_GENERALIZED;
             /* An index-matched interface has no refraction half vector: smooth, as Cycles. */
             if (lobe->type != LOBE_MICROFACET && fabsf(lobe->ior - 1.0f) < 1e-4f)
                 lobe->type = lobe->type == LOBE_MICROFACET_GLASS ? LOBE_DIELECTRIC : LOBE_REFRACTION;
+            if (lobe->type == LOBE_MICROFACET_GLASS && (lobe->mf_flags & MF_MULTISCATTER) &&
+                (lobe->mf_flags & MF_FRESNEL_GENERALIZED))
+                for (int entering = 0; entering < 2; entering++)
+                    lobe->e_avg[(entering ? lobe->ior : 1.0f / lobe->ior) > 1.0f] = microfacet_glass_e_avg(lobe, entering);
         }
         if (lobe_is_delta(lobe->type)) m->flags |= MAT_HAS_DELTA;
         if (lobe_transmits(lobe->type)) m->flags |= MAT_HAS_TRANSMISSION;
         if (lobe->texture >= 0) m->flags |= MAT_HAS_TEXTURE;
+        if (lobe_is_layer(lobe)) lobe->fss = fresnel_dielectric_avg(lobe->ior);
         if (visblack(lobe->color) && lobe->texture < 0) continue;
-        m->lobe_count++;
+        index_of[i] = m->lobe_count++;
+    }
+    /* The masks name row lobes; a layer dropped as black passes everything. */
+    for (int i = 0; i < m->lobe_count; i++) {
+        uint32_t above = 0;
+        for (int j = 0; j < n; j++)
+            if ((m->lobes[i].above >> j) & 1u && index_of[j] >= 0 && index_of[j] != i &&
+                lobe_is_layer(&m->lobes[index_of[j]]))
+                above |= 1u << index_of[j];
+        m->lobes[i].above = above;
     }
     const float *t = r + MATERIAL_TRANSPARENT;
     m->transparent = v3(fmaxf(t[0], 0.0f), fmaxf(t[1], 0.0f), fmaxf(t[2], 0.0f));
@@ -52,9 +81,11 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->has_specular = 0;
     b->bump = BSDF_BUMP_NONE;
     b->transparent = m->transparent;
+    b->has_layers = 0;
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
+        if (b->lobes[i].above) b->has_layers = 1;
         b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
         if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f) b->has_smooth = 1;
@@ -84,6 +115,50 @@ static inline float blinn_norm(float n) {
     return (n + 2.0f) * (n + 4.0f) / (8.0f * K_PI * (exp2f(-0.5f * n) + n));
 }
 
+/* ---- the microfibre sheen (Cycles' bsdf_sheen.h) ---- */
+
+typedef struct { float a, b, R; } sheen_ltc_t;
+
+/* The fitted transform at cos theta_o = mu (sheen_tables.h, bilinear, nodes at k / 31). */
+static sheen_ltc_t sheen_lookup(float mu, float r) {
+    float x = fminf(fmaxf(mu, 0.0f), 1.0f) * (SHEEN_TABLE_N - 1);
+    float y = fminf(fmaxf(r, 0.0f), 1.0f) * (SHEEN_TABLE_N - 1);
+    int i = (int)x, j = (int)y;
+    if (i > SHEEN_TABLE_N - 2) i = SHEEN_TABLE_N - 2;
+    if (j > SHEEN_TABLE_N - 2) j = SHEEN_TABLE_N - 2;
+    float fx = x - (float)i, fy = y - (float)j, v[3];
+    for (int c = 0; c < 3; c++) {
+        const float (*t)[SHEEN_TABLE_N] = sheen_ltc[c];
+        float a = t[i][j] + (t[i][j + 1] - t[i][j]) * fy;
+        float b = t[i + 1][j] + (t[i + 1][j + 1] - t[i + 1][j]) * fy;
+        v[c] = a + (b - a) * fx;
+    }
+    sheen_ltc_t s = {v[0], v[1], v[2]};
+    /* Cycles drops the closure where the fit is degenerate. */
+    if (!(fabsf(s.a) >= 1e-5f && s.R >= 1e-5f)) s.a = s.b = s.R = 0.0f;
+    return s;
+}
+
+float bsdf_sheen_albedo(const lobe_t *l, float mu) { return sheen_lookup(mu, l->exponent).R; }
+
+/* The tangent toward wo's azimuth (make_orthonormals_tangent(N, wi)). */
+static inline void sheen_frame(vec3 wo, vec3 *t, vec3 *b) {
+    float len = sqrtf(wo.x * wo.x + wo.y * wo.y);
+    *t = len > 1e-7f ? v3(wo.x / len, wo.y / len, 0.0f) : v3(1, 0, 0);
+    *b = v3(-t->y, t->x, 0.0f);
+}
+
+/* The transformed cosine's density at wi (cosine included): A^2 wi.z /
+ * (pi |M^-1 wi|^4), M^-1 w = (A w_t + B w_z, A w_b, w_z). */
+static float sheen_density(sheen_ltc_t s, vec3 wo, vec3 wi) {
+    if (wi.z <= 0.0f || s.R == 0.0f) return 0.0f;
+    vec3 t, b;
+    sheen_frame(wo, &t, &b);
+    float x = s.a * vdot(wi, t) + s.b * wi.z, y = s.a * vdot(wi, b);
+    float len2 = x * x + y * y + wi.z * wi.z;
+    return K_INV_PI * wi.z * (s.a / len2) * (s.a / len2);
+}
+
 /* Lambert does not depend on wo, so it is evaluated (and sampled) whichever
  * side of the shading normal the view is on, as Cycles' bsdf_diffuse_eval:
  * a smooth-shaded silhouette sees the view below the interpolated normal.
@@ -100,6 +175,11 @@ static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
     case LOBE_BLINN: {
         vec3 h = vnorm(vadd(wo, wi));
         return vscale(l->color, blinn_norm(l->exponent) * cos_pow(h, v3(0, 0, 1), l->exponent));
+    }
+    case LOBE_SHEEN: {
+        /* f cos = colour R D_LTC: the lobe's reflectance R(mu) times its density. */
+        sheen_ltc_t s = sheen_lookup(wo.z, l->exponent);
+        return vscale(l->color, s.R * sheen_density(s, wo, wi) / wi.z);
     }
     default:
         return v3(0, 0, 0);  /* delta lobes have no density */
@@ -122,6 +202,8 @@ static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
         if (wo_h <= 0.0f) return 0.0f;
         return (l->exponent + 1.0f) / (2.0f * K_PI) * cos_pow(h, v3(0, 0, 1), l->exponent) / (4.0f * wo_h);
     }
+    case LOBE_SHEEN:
+        return sheen_density(sheen_lookup(wo.z, l->exponent), wo, wi);
     default:
         return 0.0f;
     }
@@ -174,17 +256,89 @@ static float bump_term(const bsdf_t *b, vec3 wi, int diffuse) {
     return 2.0f / (1.0f + sqrtf(1.0f + alpha2 * tan2));
 }
 
-vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
+/* The layered view of b at wo: each lobe's scale (the layers above it) and
+ * the selection probabilities by luminance of colour x scale x the lobe's
+ * estimated albedo, as Cycles' sample_weight. A function of wo alone, so
+ * bsdf_sample and bsdf_pdf agree. Without layers, 1 and b->select. */
+typedef struct {
+    vec3 scale[MAX_LOBES];
+    float select[MAX_LOBES];
+} layered_t;
+
+/* What of a lobe's colour its albedo keeps at wo's cosine mu, where the
+ * colour is not its albedo: a layer's Fresnel (generalized Schlick, F82)
+ * and the sheen's reflectance; 1 for the others. */
+static float lobe_albedo_factor(const lobe_t *l, float mu) {
+    if ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82)))
+        return microfacet_albedo_estimate(l, mu);
+    if (l->type == LOBE_SHEEN) return bsdf_sheen_albedo(l, mu);
+    return 1.0f;
+}
+
+static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
+    for (int i = 0; i < b->count; i++) {
+        v->scale[i] = v3(1, 1, 1);
+        v->select[i] = b->select[i];
+    }
+    if (!b->has_layers) return;
+    vec3 transmit[MAX_LOBES];
+    for (int j = 0; j < b->count; j++)
+        if (b->lobes[j].type == LOBE_SHEEN) {
+            /* closure_layering_weight of the sheen's albedo: weight x tint x R. */
+            vec3 a = vscale(b->lobes[j].f0, bsdf_sheen_albedo(&b->lobes[j], wo.z));
+            float t = fminf(fmaxf(1.0f - fmaxf(a.x, fmaxf(a.y, a.z)), 0.0f), 1.0f);
+            transmit[j] = v3(t, t, t);
+        } else if (lobe_is_layer(&b->lobes[j])) {
+            transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
+        }
+    float total = 0.0f;
+    for (int i = 0; i < b->count; i++) {
+        const lobe_t *l = &b->lobes[i];
+        for (int j = 0; j < b->count; j++)
+            if ((l->above >> j) & 1u) v->scale[i] = vmul(v->scale[i], transmit[j]);
+        v->select[i] = kfmax(vluminance(vmul(l->color, v->scale[i])) * lobe_albedo_factor(l, wo.z), 0.0f);
+        total += v->select[i];
+    }
+    for (int i = 0; i < b->count; i++) v->select[i] = total > 0.0f ? v->select[i] / total : 0.0f;
+}
+
+static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy) {
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
         int type = b->lobes[i].type;
-        if (!(type == LOBE_LAMBERT ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
-        vec3 fl = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
+        /* The sheen is diffuse, as Cycles labels it. */
+        if (!(type == LOBE_LAMBERT || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
+        vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
                                            : lobe_eval(&b->lobes[i], wo, wi);
-        if (b->bump) fl = vscale(fl, bump_term(b, wi, type == LOBE_LAMBERT));
-        f = vadd(f, fl);
+        if (b->bump) fi = vscale(fi, bump_term(b, wi, type == LOBE_LAMBERT));
+        f = vadd(f, vmul(fi, v->scale[i]));
     }
     return f;
+}
+
+static float pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi) {
+    float p = 0.0f;
+    for (int i = 0; i < b->count; i++)
+        if (!lobe_is_delta(b->lobes[i].type) && v->select[i] > 0.0f)
+            p += v->select[i] * (lobe_is_microfacet(b->lobes[i].type)
+                                     ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
+                                     : lobe_pdf(&b->lobes[i], wo, wi));
+    return p;
+}
+
+vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
+    layered_t v;
+    layered_view(b, wo, &v);
+    return eval_layered(b, &v, wo, wi, diffuse, glossy);
+}
+
+float bsdf_sample_weight(const bsdf_t *b, vec3 wo) {
+    layered_t v;
+    layered_view(b, wo, &v);
+    float sum = 0.0f;
+    for (int i = 0; i < b->count; i++)
+        sum += kfmax(vavg(vmul(b->lobes[i].color, v.scale[i])) * lobe_albedo_factor(&b->lobes[i], wo.z), 0.0f);
+    return sum;
 }
 
 vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
@@ -192,27 +346,26 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
 }
 
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
-    float p = 0.0f;
-    for (int i = 0; i < b->count; i++)
-        if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f)
-            p += b->select[i] * (lobe_is_microfacet(b->lobes[i].type)
-                                     ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
-                                     : lobe_pdf(&b->lobes[i], wo, wi));
-    return p;
+    layered_t v;
+    layered_view(b, wo, &v);
+    return pdf_layered(b, &v, wo, wi);
 }
 
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) {
     if (b->count == 0) return 0;
+    layered_t v;
+    layered_view(b, wo, &v);
     /* u1 chooses the lobe, then, rescaled into the lobe's share, samples it
      * (remap_into, as light_select's u does the light). */
     int k = 0;
     float acc = 0.0f;
     for (k = 0; k < b->count - 1; k++) {
-        if (u1 < acc + b->select[k]) break;
-        acc += b->select[k];
+        if (u1 < acc + v.select[k]) break;
+        acc += v.select[k];
     }
     const lobe_t *l = &b->lobes[k];
-    float p_sel = b->select[k];
+    float p_sel = v.select[k];
+    vec3 color = vmul(l->color, v.scale[k]);  /* a delta lobe's throughput */
     if (!(p_sel > 0.0f)) return 0;
     if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0;
     u1 = remap_into(u1, acc, p_sel);
@@ -236,9 +389,22 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         if (s->wi.z <= 0.0f) return 0;
         break;
     }
+    case LOBE_SHEEN: {
+        /* A cosine direction through M = (M^-1)^-1: ((x - B z) / A, y / A, z). */
+        sheen_ltc_t sh = sheen_lookup(wo.z, l->exponent);
+        if (sh.R == 0.0f) return 0;
+        vec3 c = sample_cosine_hemisphere(u1, u2), t, bt;
+        sheen_frame(wo, &t, &bt);
+        vec3 d = vnorm(v3((c.x - c.z * sh.b) / sh.a, c.y / sh.a, c.z));
+        s->wi = vadd(vadd(vscale(t, d.x), vscale(bt, d.y)), v3(0, 0, d.z));
+        if (s->wi.z <= 0.0f) return 0;
+        break;
+    }
     case LOBE_MIRROR:
         s->wi = reflect_z(wo);
-        s->weight = vscale(l->color, 1.0f / p_sel);
+        /* The Principled mirror's Fresnel at wo (its colour included). */
+        if (l->mf_flags) color = vmul(microfacet_reflection_fresnel(l, wo.z), v.scale[k]);
+        s->weight = vscale(color, 1.0f / p_sel);
         s->pdf = 0.0f;
         s->delta = 1;
         return 1;
@@ -250,9 +416,19 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         s->pdf = 0.0f;
         /* Reflect with probability F (reflection and refraction both carry the
          * tint, as in Cycles' Glass BSDF); the Refraction BSDF only refracts. */
+        /* The Principled glass: R = mix(f0, 1, s) and T = tint (1 - R)
+         * (microfacet.h), chosen by F as well, each weighed by its share. */
+        vec3 R = color, T = color;
+        if (l->mf_flags & MF_FRESNEL_GENERALIZED) {
+            lobe_t lc = *l;
+            lc.color = color;
+            dielectric_fresnel(&lc, wo.z, eta, &R, &T);
+            R = vscale(R, F > 0.0f ? 1.0f / F : 0.0f);
+            T = vscale(T, F < 1.0f ? 1.0f / (1.0f - F) : 0.0f);
+        }
         if (l->type == LOBE_DIELECTRIC && u1 < F) {
             s->wi = reflect_z(wo);
-            s->weight = vscale(l->color, 1.0f / p_sel);
+            s->weight = vscale(R, 1.0f / p_sel);
             return 1;
         }
         if (F >= 1.0f) return 0;  /* total internal reflection, refraction only */
@@ -265,7 +441,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
          * Cycles' image for a one-plane pane or a camera inside glass. The
          * Refraction BSDF transmits without Fresnel, as Cycles' does. */
         float w = 1.0f / p_sel;
-        s->weight = vscale(l->color, w);
+        s->weight = vscale(T, w);
         return isfinite(w);
     }
     case LOBE_MICROFACET:
@@ -278,9 +454,9 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     }
     /* A smooth lobe: the mixture's f and pdf, so the weight is unbiased for
      * the mixture whichever lobe drew the direction. */
-    s->pdf = bsdf_pdf(b, wo, s->wi);
+    s->pdf = pdf_layered(b, &v, wo, s->wi);
     if (!(s->pdf > 0.0f)) return 0;
-    s->weight = vscale(bsdf_eval(b, wo, s->wi), fabsf(s->wi.z) / s->pdf);
+    s->weight = vscale(eval_layered(b, &v, wo, s->wi, 1, 1), fabsf(s->wi.z) / s->pdf);
     return 1;
 }
 

@@ -6,15 +6,21 @@
  * wo may lie at a smooth silhouette (the Lambert lobe does not depend on it).
  *
  * A material is a weighted sum of up to MAX_LOBES lobes (Blender's Mix and
- * Add shaders), each lobe's weight folded into its colour. */
+ * Add shaders), each lobe's weight folded into its colour. A lobe may lie
+ * under others (the Principled BSDF's layers, Cycles' closure_layering_weight
+ * in kernel/svm/closure.h): its colour is then scaled, per view, by 1 - the
+ * directional albedo of each layer above it (and a coat's tint). */
 #ifndef KAJIYA_BSDF_H
 #define KAJIYA_BSDF_H
 
 #include <stdint.h>
 #include "kmath.h"
 
-#define MAX_LOBES 4
-#define LOBE_FLOATS 8      /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags */
+#define MAX_LOBES 6
+/* type, r, g, b, exponent (alpha), ior, texture, MF_* flags, then the
+ * Fresnel's f0 rgb, the F82 B or coat tint rgb, the mask of the lobes
+ * above (bit j: row lobe j), the layer's weight (a coat's Coat Weight). */
+#define LOBE_FLOATS 16
 /* emission rgb, lobe count, lobes, then the transparent weight rgb and the
  * holdout weight */
 #define MATERIAL_TRANSPARENT (4 + MAX_LOBES * LOBE_FLOATS)
@@ -30,13 +36,14 @@ enum {
     LOBE_REFRACTION = 6,   /* Blender's Refraction BSDF: refraction only */
     LOBE_MICROFACET = 7,   /* GGX / Beckmann reflection (microfacet.h) */
     LOBE_MICROFACET_GLASS = 8,       /* rough dielectric: reflection and refraction */
-    LOBE_MICROFACET_REFRACTION = 9   /* rough Refraction BSDF */
+    LOBE_MICROFACET_REFRACTION = 9,  /* rough Refraction BSDF */
+    LOBE_SHEEN = 10        /* Cycles' microfibre sheen (Zeltner et al. 2022), a linearly transformed cosine */
 };
 
 static inline int lobe_is_delta(int type) {
     return type == LOBE_MIRROR || type == LOBE_DIELECTRIC || type == LOBE_REFRACTION;
 }
-static inline int lobe_is_microfacet(int type) { return type >= LOBE_MICROFACET; }
+static inline int lobe_is_microfacet(int type) { return type >= LOBE_MICROFACET && type <= LOBE_MICROFACET_REFRACTION; }
 static inline int lobe_transmits(int type) {
     return type == LOBE_DIELECTRIC || type == LOBE_REFRACTION || type == LOBE_MICROFACET_GLASS ||
            type == LOBE_MICROFACET_REFRACTION;
@@ -46,11 +53,23 @@ typedef struct {
     int32_t type;
     int32_t texture;       /* image multiplying the colour, or -1 */
     vec3 color;            /* reflectance / tint, the lobe's mix weight folded in */
-    float exponent;        /* Phong and Blinn-Phong n */
+    float exponent;        /* Phong and Blinn-Phong n; the sheen's roughness */
     float ior;             /* dielectric index of refraction (inside / outside) */
     float alpha;           /* microfacet roughness, Cycles' roughness^2 */
     int32_t mf_flags;      /* MF_* of microfacet.h */
+    vec3 f0;               /* MF_FRESNEL_GENERALIZED / _F82: reflectance at normal incidence; the sheen's weight x tint */
+    vec3 tint;             /* MF_FRESNEL_F82: its B; MF_COAT: the coat's tint */
+    uint32_t above;        /* lobes this one lies under (bit j: lobe j) */
+    float layer_weight;    /* a layer's weight over what lies under it (Coat Weight; 1 for the specular) */
+    float fss;             /* MF_FRESNEL_GENERALIZED: the Fresnel's cosine-weighted average */
+    float e_avg[2];        /* Multiscatter glass with a tint: its albedo average, from inside, from outside */
 } lobe_t;
+
+/* A Principled layer (the specular layer, the coat): others may lie under it. */
+static inline int lobe_is_layer(const lobe_t *l) {
+    return l->type == LOBE_SHEEN ||
+           ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & 8 /* MF_FRESNEL_GENERALIZED */));
+}
 
 #define MAT_HAS_DELTA 1        /* a mirror or dielectric lobe */
 #define MAT_HAS_TRANSMISSION 2 /* light passes through: caustic target, no shadow-ray shortcut */
@@ -84,6 +103,7 @@ typedef struct {
     int32_t bump;          /* BSDF_BUMP_*: the shading normal is a normal map's or bump's */
     vec3 bump_ns;          /* then the mesh's own interpolated normal, local frame */
     vec3 transparent;      /* the material's pass-through weight at this point */
+    int32_t has_layers;    /* some lobe lies under another: colours and selection depend on wo */
 } bsdf_t;
 
 /* bsdf_t.bump: directions on opposite sides of the mesh's normal and the
@@ -109,6 +129,11 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
  * receives (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY in its BSDF eval). */
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy);
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi);
+/* The sum of the lobes' sample weights at wo as Cycles weighs closures
+ * against each other (sample_weight: the average colour, under its layers,
+ * times the albedo where the colour is not it): what a transparent weight
+ * is chosen against. */
+float bsdf_sample_weight(const bsdf_t *b, vec3 wo);
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s);
 
 /* The shading normal as the specular lobes use it (Cycles'
@@ -116,6 +141,9 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s);
  * about n would leave below the geometric surface (ng, on wo's side), else
  * n tilted toward ng until it does not. Unit vectors; the result is unit. */
 vec3 bsdf_valid_reflection_normal(vec3 ng, vec3 wo, vec3 n);
+
+/* The sheen lobe's reflectance R at cos theta_o = mu (its albedo without colour). */
+float bsdf_sheen_albedo(const lobe_t *l, float mu);
 
 /* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
  * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */

@@ -34,7 +34,6 @@ enum {
 #define SOBOL_BOUNCES 16
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
 
-static inline float vavg(vec3 a) { return (a.x + a.y + a.z) * (1.0f / 3.0f); }
 
 static inline uint32_t bounce_dim(int depth, int which) {
     return (uint32_t)(DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE + which);
@@ -840,7 +839,7 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         const lobe_t *l = &b->lobes[i];
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
-        int diffuse_like = l->type == LOBE_LAMBERT ||
+        int diffuse_like = l->type == LOBE_LAMBERT || l->type == LOBE_SHEEN ||
                            ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT) ||
                            (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
         if (diffuse_like) { diffuse = vadd(diffuse, l->color); sum_nonspecular += w; }
@@ -933,9 +932,10 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     float side = vdot(wi, s->ng);
     if (bs.wi.z > 0.0f ? side <= 0.0f : side >= 0.0f) return 0;
     /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
-     * else diffuse (Lambert, or aimed at glass), else glossy. */
+     * else diffuse (Lambert, the sheen, or aimed at glass), else glossy. */
     if (bs.wi.z < 0.0f) ps->kind = VIS_TRANSMISSION;
-    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT) ps->kind = VIS_DIFFUSE;
+    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN)
+        ps->kind = VIS_DIFFUSE;
     else ps->kind = VIS_GLOSSY;
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;
@@ -967,15 +967,16 @@ static void first_hit_data(const scene_t *sc, const surface_t *s, sampler_t *smp
 /* Cycles' transparent bounce (bsdf_transparent, path_state_next with
  * LABEL_TRANSPARENT): the path goes straight on through a surface of
  * transparent weight T with probability avg(T) / max(1, avg(T) + the lobes'
- * avg colours), which is 1 - alpha for Principled Alpha, weighted T / p; else
+ * sample weights, bsdf_sample_weight), which is 1 - alpha for Principled
+ * Alpha, weighted T / p; else
  * it scatters off the lobes, weighted 1 / (1 - p). The lobes' direct light
  * was taken already, in full. Returns 1 to pass, 0 to scatter, -1 if the
  * surface has no lobe to scatter off. The first choice at a depth draws a
  * padded Sobol' dimension of its own (the pixel's alpha is stratified),
  * further ones at the same depth the PCG stream. */
-static int transparent_choose(const bsdf_t *b, sampler_t *smp, int depth, int passes, path_state_t *ps) {
-    float t = vavg(b->transparent), lobes = 0.0f;
-    for (int i = 0; i < b->count; i++) lobes += vavg(b->lobes[i].color);
+static int transparent_choose(const bsdf_t *b, vec3 wo_local, sampler_t *smp, int depth, int passes,
+                              path_state_t *ps) {
+    float t = vavg(b->transparent), lobes = bsdf_sample_weight(b, wo_local);
     float p = t / kfmax(1.0f, t + lobes);
     float u = passes == 0 && depth < SOBOL_BOUNCES ? sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + (uint32_t)depth)
                                                    : rng_next(&smp->rng);
@@ -1143,7 +1144,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             }
         }
         if (!visblack(b.transparent)) {
-            int through = transparent_choose(&b, smp, depth, passes, &ps);
+            int through = transparent_choose(&b, wo_local, smp, depth, passes, &ps);
             if (through > 0) {
                 transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
                 continue;

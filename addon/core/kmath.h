@@ -37,6 +37,7 @@ static inline int visblack(vec3 a) { return a.x == 0.0f && a.y == 0.0f && a.z ==
 static inline int visfinite(vec3 a) { return isfinite(a.x) && isfinite(a.y) && isfinite(a.z); }
 /* Rec.709 luminance: the working space of a default Blender file. */
 static inline float vluminance(vec3 a) { return 0.2126f * a.x + 0.7152f * a.y + 0.0722f * a.z; }
+static inline float vavg(vec3 a) { return (a.x + a.y + a.z) * (1.0f / 3.0f); }
 
 /* Orthonormal frame around a unit normal: Duff et al., "Building an
  * Orthonormal Basis, Revisited", JCGT 2017 (no singularity at n.z = -1). */

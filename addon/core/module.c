@@ -1188,9 +1188,12 @@ PyMODINIT_FUNC PyInit__core(void) {
     if (PyModule_AddIntConstant(m, "LOBE_MICROFACET", LOBE_MICROFACET) ||
         PyModule_AddIntConstant(m, "LOBE_MICROFACET_GLASS", LOBE_MICROFACET_GLASS) ||
         PyModule_AddIntConstant(m, "LOBE_MICROFACET_REFRACTION", LOBE_MICROFACET_REFRACTION) ||
+        PyModule_AddIntConstant(m, "LOBE_SHEEN", LOBE_SHEEN) ||
         PyModule_AddIntConstant(m, "MF_BECKMANN", MF_BECKMANN) ||
         PyModule_AddIntConstant(m, "MF_MULTISCATTER", MF_MULTISCATTER) ||
-        PyModule_AddIntConstant(m, "MF_FRESNEL_SCHLICK", MF_FRESNEL_SCHLICK)) {
+        PyModule_AddIntConstant(m, "MF_FRESNEL_SCHLICK", MF_FRESNEL_SCHLICK) ||
+        PyModule_AddIntConstant(m, "MF_FRESNEL_GENERALIZED", MF_FRESNEL_GENERALIZED) ||
+        PyModule_AddIntConstant(m, "MF_FRESNEL_F82", MF_FRESNEL_F82) || PyModule_AddIntConstant(m, "MF_COAT", MF_COAT)) {
         Py_DECREF(m);
         return NULL;
     }
