@@ -13,7 +13,8 @@ import bpy
 import numpy as np
 
 from . import denoise, export, viewport
-from .film import DATA_PASSES, Film, tiles
+from .export import ids
+from .film import DATA_PASSES, Film, crypto_pass, tiles
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
@@ -65,6 +66,8 @@ _LAYER_PASSES = (
     ("use_pass_mist", "Mist", 1, "Z", 'VALUE'),
     ("use_pass_position", "Position", 3, "XYZ", 'VECTOR'),
     ("use_pass_normal", "Normal", 3, "XYZ", 'VECTOR'),
+    ("use_pass_object_index", "Object Index", 1, "X", 'VALUE'),
+    ("use_pass_material_index", "Material Index", 1, "X", 'VALUE'),
     ("use_pass_diffuse_direct", "Diffuse Direct", 3, "RGB", 'COLOR'),
     ("use_pass_diffuse_indirect", "Diffuse Indirect", 3, "RGB", 'COLOR'),
     ("use_pass_diffuse_color", "Diffuse Color", 3, "RGB", 'COLOR'),
@@ -99,12 +102,18 @@ def render_passes(view_layer, scene=None):
     """(name, channels, channel ids, type) of the passes a view layer asks
     for, named and typed as Cycles registers them (Cycles' addon, engine.py:
     list_render_passes): the data and light passes from Blender's own
-    toggles, Noisy Image when the render is denoised, the Denoising Data
+    toggles, the Cryptomatte layers' passes (two ranks each, lowercase
+    rgba as Cycles names their channels for lossless DWA compression),
+    Noisy Image when the render is denoised, the Denoising Data
     passes from view_layer.kajiya.denoising_store_passes."""
     yield "Combined", 4, "RGBA", 'COLOR'
     for toggle, *rest in _LAYER_PASSES:
         if getattr(view_layer, toggle, False):
             yield tuple(rest)
+    if hasattr(view_layer, "pass_cryptomatte_depth"):
+        for layer in ids.crypto_layers(view_layer):
+            for i in range(ids.crypto_depth(view_layer)[0]):
+                yield f"{layer}{i:02d}", 4, "rgba", 'COLOR'
     if scene is not None and getattr(scene, "kajiya", None) is not None and scene.kajiya.use_denoising:
         yield NOISY_IMAGE, 4, "RGBA", 'COLOR'
     kajiya = getattr(view_layer, "kajiya", None)
@@ -175,7 +184,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             self.end_result(probe, cancel=True, do_merge_results=False)
         if not present:
             return
-        passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES]
+        passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES or crypto_pass(name)]
+        self._crypto_slots = ids.crypto_depth(depsgraph.view_layer)[1]
         self._denoise = scene.kajiya.use_denoising and not self.is_preview
         if self._denoise:
             passes += [g for g in denoise.GUIDES[scene.kajiya.denoising_input_passes] if g not in passes]
@@ -190,6 +200,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         # warnings are not the user's.
         for message in exported.warnings if not self.is_preview else ():
             self.report({'WARNING'}, message)
+        self._crypto_names = exported.cryptomatte_names or {}
         settings = _PreviewSettings(scene.kajiya) if self.is_preview else scene.kajiya
         args, kwargs = exported.core_args()
         try:
@@ -304,7 +315,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         min_samples = min(settings.adaptive_min_samples, cap)
         tile_list = tiles(width, height, settings.tile_size)
         threads = max(1, min(_threads(scene), len(tile_list)))
-        film = Film(width, height, passes, **film_settings(scene))
+        film = Film(width, height, passes, **film_settings(scene), crypto_slots=getattr(self, "_crypto_slots", 0))
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
@@ -384,7 +395,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             mask = np.ascontiguousarray(active[y:y + h, x:x + w], np.uint8)
             buf = np.empty((h, w, 4), np.float32)
             sq = np.empty((h, w), np.float32)
-            aov = film.pass_buffers(w, h, start == 0)
+            aov = film.pass_buffers(w, h, start == 0, (x, y))
             info = core_scene.render_tile(rx + x, ry + y, w, h, self._offset + start, batch, buf, sq, mask, **aov)
             return tile, buf, sq, mask, aov, info
 
@@ -429,6 +440,11 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                                ("Rays per Second", f"{self._rays / max(elapsed, 1e-9):.0f}"),
                                ("Relative Error", f"{self._error:.5f}")):
                 result.stamp_data_add_field("Kajiya " + key, value)
+            # The Cryptomatte manifests, which Blender's Cryptomatte node reads.
+            names = getattr(self, "_crypto_names", {})
+            for layer in dict.fromkeys(crypto_pass(n)[0] for n in film.crypto_passes):
+                for key, value in ids.manifest_fields(self._layer, layer, names.get(layer, ())):
+                    result.stamp_data_add_field(key, value)
         if self._nonfinite:
             self.report({'WARNING'}, f"{self._nonfinite} samples were NaN or Inf and were discarded")
 
@@ -450,6 +466,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             p = layer.passes.get(name)
             if p is not None:
                 p.rect.foreach_set(film.tile_pass(name, tile).ravel())
+        for name in film.crypto_passes:
+            p = layer.passes.get(name)
+            if p is not None:
+                p.rect.foreach_set(film.tile_crypto(name, tile).ravel())
         self.end_result(result)
 
     def _should_stop(self):

@@ -39,6 +39,8 @@ DATA_PASSES = {
     "Emission": (3, "emission"),
     "Environment": (3, "environment"),
     "Ambient Occlusion": (1, "ao"),
+    "Object Index": (1, "object_index"),
+    "Material Index": (1, "material_index"),
 }
 for _kind in ("Diffuse", "Glossy", "Transmission"):
     for _part in ("Direct", "Indirect", "Color"):
@@ -46,7 +48,21 @@ for _kind in ("Diffuse", "Glossy", "Transmission"):
 
 # Overwritten by the render's first sample, not averaged (Cycles'
 # film_overwrite_pass at sample 0).
-FIRST_SAMPLE = ("Depth", "Position")
+FIRST_SAMPLE = ("Depth", "Position", "Object Index", "Material Index")
+
+# Cryptomatte layers (Cycles' names) -> render_tile's keyword. Each keeps,
+# per pixel, `slots` (id, summed coverage) pairs that render_tile adds to
+# in place; the passes CryptoObject00, 01, ... show them sorted by coverage
+# and over the samples, two ranks a pass (RGBA: id, coverage, id, coverage),
+# as Cycles' film_cryptomatte_post and film_get_pass_pixel_cryptomatte.
+CRYPTO_KEYS = {"CryptoObject": "crypto_object", "CryptoMaterial": "crypto_material",
+               "CryptoAsset": "crypto_asset"}
+
+
+def crypto_pass(name):
+    """(layer, rank pair) of a Cryptomatte pass name ("CryptoObject01" -> ("CryptoObject", 1)), or None."""
+    layer, digits = name[:-2], name[-2:]
+    return (layer, int(digits)) if layer in CRYPTO_KEYS and digits.isdigit() else None
 
 # Direct and Indirect light are stored as the contributions' sums and read
 # divided by their Color pass (Cycles' kernel/film/read.h, pass_divide), which
@@ -72,13 +88,18 @@ DEPTH_MISS = 1e10
 
 
 class Film:
-    def __init__(self, width, height, passes=(), mist=(5.0, 25.0, 2.0), ao_distance=10.0):
+    def __init__(self, width, height, passes=(), mist=(5.0, 25.0, 2.0), ao_distance=10.0, crypto_slots=0):
         self.sum = np.zeros((height, width, 3), np.float64)
         self.sum_sq = np.zeros((height, width), np.float64)
         self.sum_alpha = np.zeros((height, width), np.float64)
         self.n = np.zeros((height, width), np.int64)
         # Depth and Position are the first sample's (as Cycles writes them), the others sums.
         passes = list(passes)
+        # The Cryptomatte layers of the passes named, sums of (id, coverage) slots.
+        self.crypto = {layer: np.zeros((height, width, crypto_slots, 2), np.float32)
+                       for layer in dict.fromkeys(c[0] for c in map(crypto_pass, passes) if c)}
+        self.crypto_passes = [n for n in passes if crypto_pass(n)]
+        passes = [n for n in passes if not crypto_pass(n)]
         passes += [DIVIDE_BY[n] for n in passes if n in DIVIDE_BY and DIVIDE_BY[n] not in passes]
         self.passes = {name: np.zeros((height, width, DATA_PASSES[name][0]),
                                       np.float32 if name in FIRST_SAMPLE else np.float64)
@@ -90,13 +111,19 @@ class Film:
             self.settings["mist_settings"] = tuple(float(x) for x in mist)
         if "Ambient Occlusion" in self.passes:
             self.settings["ao_distance"] = float(ao_distance)
+        if self.crypto:
+            self.settings["crypto_slots"] = int(crypto_slots)
 
-    def pass_buffers(self, w, h, first):
+    def pass_buffers(self, w, h, first, at=(0, 0)):
         """Fresh render_tile buffers of the enabled passes (keyword -> array);
-        depth and position only for the render's first sample; and the
-        settings those passes read."""
+        the first-sample passes only for the render's first sample; copies of
+        the Cryptomatte sums of the tile at `at` (which render_tile adds to);
+        and the settings those passes read."""
         bufs = {DATA_PASSES[name][1]: np.empty((h, w, DATA_PASSES[name][0]), np.float32)
                 for name in self.passes if first or name not in FIRST_SAMPLE}
+        x, y = at
+        for layer, sums in self.crypto.items():
+            bufs[CRYPTO_KEYS[layer]] = np.ascontiguousarray(sums[y:y + h, x:x + w])
         return {**bufs, **self.settings} if bufs else bufs
 
     def add(self, tile, samples, mean_rgba, mean_sq, active=None, aov=None):
@@ -120,6 +147,28 @@ class Film:
                 self.passes[name][sl][m] = aov[key][m]
             else:
                 self.passes[name][sl][m] += aov[key][m] * samples
+        for layer, sums in self.crypto.items():
+            if aov is not None and CRYPTO_KEYS[layer] in aov:
+                sums[sl][m] = aov[CRYPTO_KEYS[layer]][m]
+
+    def tile_crypto(self, name, tile):
+        """A Cryptomatte pass of a tile, (h, w, 4): ranks 2k and 2k + 1 of the
+        pixel's ids by coverage, each (id, coverage over the samples)."""
+        layer, pair = crypto_pass(name)
+        x, y, w, h = tile
+        sums = self.crypto[layer][y:y + h, x:x + w]
+        # By coverage, largest first; ties (and the empty slots, all 0) keep their order, as
+        # Cycles' insertion sort does.
+        order = np.argsort(-sums[..., 1], axis=-1, kind="stable")
+        ranked = np.take_along_axis(sums, order[..., None], axis=-2)
+        n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]
+        out = np.zeros((h, w, 4), np.float32)
+        for k in range(2):
+            r = 2 * pair + k
+            if r < ranked.shape[-2]:
+                out[..., 2 * k] = ranked[..., r, 0]
+                out[..., 2 * k + 1] = ranked[..., r, 1] / n[..., 0]
+        return out
 
     def tile_rgba(self, tile):
         x, y, w, h = tile
@@ -152,7 +201,7 @@ class Film:
     def nbytes(self):
         """Memory of the film's sums: the measure that disabled passes cost nothing."""
         return (self.sum.nbytes + self.sum_sq.nbytes + self.sum_alpha.nbytes + self.n.nbytes
-                + sum(b.nbytes for b in self.passes.values()))
+                + sum(b.nbytes for b in self.passes.values()) + sum(b.nbytes for b in self.crypto.values()))
 
     def relative_error(self):
         """Each pixel's estimated relative standard error (inf below 2 samples)."""

@@ -1,6 +1,7 @@
 """Render Properties panels, named as Cycles names them."""
 
 import bpy
+from bl_ui.properties_view_layer import ViewLayerCryptomattePanelHelper
 
 ENGINE = "KAJIYA"
 
@@ -296,6 +297,9 @@ class VIEWLAYER_PT_kajiya_passes_data(KajiyaPanel, bpy.types.Panel):
         col.prop(view_layer, "use_pass_position")
         col.prop(view_layer, "use_pass_normal")
         col.prop(view_layer.kajiya, "denoising_store_passes", text="Denoising Data")
+        col = layout.column(heading="Indexes", align=True)
+        col.prop(view_layer, "use_pass_object_index")
+        col.prop(view_layer, "use_pass_material_index")
 
 
 class VIEWLAYER_PT_kajiya_passes_light(KajiyaPanel, bpy.types.Panel):
@@ -322,6 +326,13 @@ class VIEWLAYER_PT_kajiya_passes_light(KajiyaPanel, bpy.types.Panel):
             sub = layout.column()
             sub.active = view_layer.use_pass_ambient_occlusion
             sub.prop(world.light_settings, "distance", text="AO Distance")
+
+
+class VIEWLAYER_PT_kajiya_passes_crypto(KajiyaPanel, ViewLayerCryptomattePanelHelper, bpy.types.Panel):
+    """Cryptomatte Object, Material, Asset and Levels: Blender's own panel body, as Cycles'."""
+    bl_label = "Cryptomatte"
+    bl_context = "view_layer"
+    bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
 
 
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
@@ -526,6 +537,7 @@ classes = (
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
+    VIEWLAYER_PT_kajiya_passes_crypto,
     OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility,
@@ -596,7 +608,6 @@ LEFT_OUT = {
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
     ("view_layer", "Filter"): "no per-layer filter of object kinds",
-    ("view_layer", "Passes/Cryptomatte"): "no Cryptomatte",
     ("view_layer", "Passes/Shader AOV"): "no shader AOVs",
     ("view_layer", "Passes/Light Groups"): "no light groups",
     ("object", "Motion Blur"): "no motion blur",

@@ -490,6 +490,7 @@ typedef struct {
     vec3 pass_w[3];        /* diffuse, glossy, transmission share of the first bounce's throughput */
     float mist, ao;        /* this sample's 1 - mist, and its AO ray's visibility */
     vec3 position;
+    int32_t object, material;  /* the hit's object row (-1: none) and material */
 } first_hit_t;
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
@@ -746,6 +747,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 if (aov->mist) fh->mist = mist_complement(&sc->camera, aov, s.p);
                 if (aov->ao) fh->ao = ambient_occlusion(sc, &s, smp, aov->ao_distance, rays);
                 fh->position = s.p;
+                fh->object = scene_hit_object(sc, &hit);
+                fh->material = scene_hit_material(sc, &hit);
             }
         }
         bsdf_t b;
@@ -830,6 +833,30 @@ static inline int pass_is_color(int p) {
     return p == PASS_DIFFUSE_COLOR || p == PASS_GLOSSY_COLOR || p == PASS_TRANSMISSION_COLOR;
 }
 
+/* Adds weight to id's slot of one pixel's (id, weight) pairs (Cycles'
+ * film_write_cryptomatte_slots): its own slot, else the first empty one
+ * (id 0, which no hash is: its exponent is never 0), else the last. */
+__attribute__((noinline, cold)) static void cryptomatte_add(float *slots, int n, float id, float weight) {
+    for (int k = 0; k < n; k++) {
+        if (slots[2 * k] == 0.0f) { slots[2 * k] = id; slots[2 * k + 1] = weight; return; }
+        if (slots[2 * k] == id || k == n - 1) { slots[2 * k + 1] += weight; return; }
+    }
+}
+
+/* The first hit's identities into the index passes (first sample) and the
+ * Cryptomatte slots (every sample). */
+__attribute__((noinline, cold)) static void write_ids(const scene_t *sc, const aov_t *aov, const first_hit_t *fh,
+                                                      int first, size_t pixel) {
+    const float *obj = fh->hit && fh->object >= 0 ? sc->object_ids + OBJECT_ID_FLOATS * (size_t)fh->object : NULL;
+    const float *mat = fh->hit && sc->material_ids ? sc->material_ids + MATERIAL_ID_FLOATS * (size_t)fh->material : NULL;
+    if (first && aov->object_index) aov->object_index[pixel] = obj ? obj[OBJECT_ID_PASS] : 0.0f;
+    if (first && aov->material_index) aov->material_index[pixel] = mat ? mat[MATERIAL_ID_PASS] : 0.0f;
+    size_t at = (size_t)2 * aov->crypto_slots * pixel;
+    if (obj && aov->crypto[0]) cryptomatte_add(aov->crypto[0] + at, aov->crypto_slots, obj[OBJECT_ID_CRYPTO], 1.0f);
+    if (mat && aov->crypto[1]) cryptomatte_add(aov->crypto[1] + at, aov->crypto_slots, mat[MATERIAL_ID_CRYPTO], 1.0f);
+    if (obj && aov->crypto[2]) cryptomatte_add(aov->crypto[2] + at, aov->crypto_slots, obj[OBJECT_ID_ASSET], 1.0f);
+}
+
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                          int sample_start, int sample_count, float *out, float *m2,
                          const uint8_t *active, const aov_t *aov) {
@@ -841,6 +868,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     /* Coverage differs from 1 only with a transparent film or holdouts:
      * without them, and without passes, paths carry no first-hit record. */
     int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags;
+    int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
+                           aov->crypto[2]);
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -894,6 +923,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         pa.mist += fh.mist;
                         pa.ao += fh.ao;
                     }
+                    if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel);
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);

@@ -51,6 +51,16 @@ typedef struct {
     float *mist, *ao, *position;
     float mist_start, mist_inv_depth, mist_falloff;  /* Cycles' film mist_* (falloff 1, 2 or 0.5) */
     float ao_distance;
+    /* Object and Material Index, w * h: the first sample's hit object's or
+     * material's pass_index, 0 on a miss (as depth). */
+    float *object_index, *material_index;
+    /* Cryptomatte Object, Material, Asset (Cycles' kernel/film/
+     * cryptomatte_passes.h): w * h * crypto_slots (id, weight) pairs each,
+     * accumulated in place over calls: every sample adds weight 1 to its
+     * first hit's id, in the id's slot or the first empty one (id 0), the
+     * last slot taking what finds no room. The film sorts and divides. */
+    float *crypto[3];
+    int crypto_slots;
 } aov_t;
 
 /* Renders pixels [x0, x0+w) x [y0, y0+h) (y up from the bottom row) with

@@ -73,6 +73,10 @@ static void scene_free(scene_t *sc) {
     free(sc->tri_material);
     free(sc->tri_light);
     free(sc->tri_flags);
+    free(sc->tri_object);
+    free(sc->instance_object);
+    free(sc->object_ids);
+    free(sc->material_ids);
     free(sc->normals);
     free(sc->materials);
     free(sc->uvs);
@@ -375,6 +379,94 @@ static int scene_add_caustic_targets(scene_t *sc, PyObject *o) {
     return rc;
 }
 
+/* ---- object identities ------------------------------------------------- */
+
+/* A float32 table of rows of `width` floats, copied; NULL and 0 rows for None. */
+static int copy_rows(PyObject *o, const char *name, int width, float **out, Py_ssize_t *rows) {
+    *out = NULL;
+    *rows = 0;
+    if (o == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, name, 'f', 0, &b, &n)) return -1;
+    int rc = 0;
+    if (n % width) {
+        PyErr_Format(PyExc_ValueError, "%s: %d floats a row, got %zd floats", name, width, n);
+        rc = -1;
+    } else if (n > 0) {
+        *out = malloc(sizeof(float) * (size_t)n);
+        if (!*out) { PyErr_NoMemory(); rc = -1; }
+        else memcpy(*out, b.buf, sizeof(float) * (size_t)n);
+        for (Py_ssize_t i = 0; rc == 0 && i < n; i++)
+            if (!isfinite((*out)[i])) {
+                PyErr_Format(PyExc_ValueError, "%s: non-finite value at %zd", name, i);
+                rc = -1;
+            }
+        *rows = n / width;
+    }
+    PyBuffer_Release(&b);
+    return rc;
+}
+
+/* An int32 array of n rows of a table of `rows` rows, copied through map
+ * (leaf order -> input index) if given. */
+static int copy_row_indices(PyObject *o, const char *name, Py_ssize_t n, const int32_t *map, int32_t count,
+                            Py_ssize_t rows, int32_t **out) {
+    Py_buffer b;
+    Py_ssize_t len;
+    if (get_buffer(o, name, 'i', 0, &b, &len)) return -1;
+    int rc = 0;
+    const int32_t *v = b.buf;
+    if (len != n) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd items, expected %zd", name, len, n);
+        rc = -1;
+    }
+    for (Py_ssize_t i = 0; rc == 0 && i < len; i++)
+        if (v[i] < 0 || v[i] >= rows) {
+            PyErr_Format(PyExc_ValueError, "%s: row %d at %zd out of range [0, %zd)", name, v[i], i, rows);
+            rc = -1;
+        }
+    if (rc == 0) {
+        size_t m = (size_t)(map ? count : len);
+        *out = malloc(sizeof(int32_t) * (m > 0 ? m : 1));
+        if (!*out) { PyErr_NoMemory(); rc = -1; }
+        for (size_t k = 0; rc == 0 && k < m; k++) (*out)[k] = v[map ? map[k] : (int32_t)k];
+    }
+    PyBuffer_Release(&b);
+    return rc;
+}
+
+/* tri_object (int32 a world triangle, input order), instance_object (int32
+ * an instance, caller's order), object_ids (OBJECT_ID_FLOATS a row) and
+ * material_ids (MATERIAL_ID_FLOATS a material): all or none. */
+static int scene_add_ids(scene_t *sc, Py_ssize_t nt, Py_ssize_t ninst, PyObject *o_to, PyObject *o_io,
+                         PyObject *o_oid, PyObject *o_mid, int64_t *bytes) {
+    if (o_to == Py_None && o_io == Py_None && o_oid == Py_None && o_mid == Py_None) return 0;
+    if (o_to == Py_None || o_oid == Py_None || o_mid == Py_None || (o_io == Py_None) != (ninst == 0)) {
+        PyErr_SetString(PyExc_TypeError, "tri_object, object_ids, material_ids (and instance_object with "
+                                         "instances) go together");
+        return -1;
+    }
+    Py_ssize_t nobj, nmat;
+    if (copy_rows(o_oid, "object_ids", OBJECT_ID_FLOATS, &sc->object_ids, &nobj)) return -1;
+    if (copy_rows(o_mid, "material_ids", MATERIAL_ID_FLOATS, &sc->material_ids, &nmat)) return -1;
+    if (nmat != sc->material_count) {
+        PyErr_Format(PyExc_ValueError, "material_ids: %zd rows, expected one a material (%d)", nmat,
+                     sc->material_count);
+        return -1;
+    }
+    sc->object_count = (int32_t)nobj;
+    if (copy_row_indices(o_to, "tri_object", nt, sc->bvh.tri_index, sc->bvh.tri_count, nobj, &sc->tri_object))
+        return -1;
+    if (o_io != Py_None) {
+        if (copy_row_indices(o_io, "instance_object", ninst, NULL, 0, nobj, &sc->instance_object)) return -1;
+        sc->instance_object_count = (int32_t)ninst;
+    }
+    *bytes += (int64_t)sizeof(int32_t) * (sc->bvh.tri_count + ninst) +
+              (int64_t)sizeof(float) * (OBJECT_ID_FLOATS * nobj + MATERIAL_ID_FLOATS * nmat);
+    return 0;
+}
+
 /* ---- instances ---------------------------------------------------------- */
 
 /* meshes: a sequence of (vertices, triangles, tri_material[, normals[, uvs]]),
@@ -543,7 +635,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "max_bounces", "seed", "use_mis", "branch_rays", "uvs", "textures",
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
-                             "world_hidden", "origin", "programs", NULL};
+                             "world_hidden", "origin", "programs", "tri_object", "instance_object",
+                             "object_ids", "material_ids", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -555,11 +648,13 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     int film_transparent = 0;
     unsigned int world_hidden = 0;
     PyObject *o_origin = Py_None, *o_prog = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
-                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog))
+                                     &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_to, &o_io,
+                                     &o_oid, &o_mid))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -651,6 +746,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) ||
+               scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
+                             &bytes) ||
                scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;
@@ -697,30 +794,43 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     scene_t *sc = require_scene(self);
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
-    enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION, NB };
+    enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION,
+           OBJECT_INDEX, MATERIAL_INDEX, CRYPTO0, NB = CRYPTO0 + 3 };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
-                                    "transmission_indirect", "transmission_color", "mist", "ao", "position"};
-    static const int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3};
+                                    "transmission_indirect", "transmission_color", "mist", "ao", "position",
+                                    "object_index", "material_index", "crypto_object", "crypto_material",
+                                    "crypto_asset"};
+    /* The Cryptomatte buffers hold 2 * crypto_slots floats a pixel. */
+    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 0, 0, 0};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                              "transmission_indirect", "transmission_color", "mist", "ao", "position",
-                             "mist_settings", "ao_distance", NULL};
+                             "mist_settings", "ao_distance", "object_index", "material_index", "crypto_object",
+                             "crypto_material", "crypto_asset", "crypto_slots", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
     for (int b = 0; b < NB; b++) objs[b] = Py_None;
     PyObject *o_active = Py_None;
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
+    int crypto_slots = 0;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)f", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOi", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
                                      &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
-                                     &ao_distance))
+                                     &ao_distance, &o[OBJECT_INDEX], &o[MATERIAL_INDEX], &o[CRYPTO0],
+                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots))
         return NULL;
+    int any_crypto = o[CRYPTO0] != Py_None || o[CRYPTO0 + 1] != Py_None || o[CRYPTO0 + 2] != Py_None;
+    if (crypto_slots < 0 || crypto_slots > 16 || (any_crypto && crypto_slots == 0)) {
+        PyErr_SetString(PyExc_ValueError, "crypto_slots: 1 to 16 with a Cryptomatte buffer");
+        return NULL;
+    }
+    for (int c = 0; c < 3; c++) comps[CRYPTO0 + c] = 2 * crypto_slots;
     if (x0 < 0 || y0 < 0 || w <= 0 || h <= 0 || x0 > sc->camera.width - w || y0 > sc->camera.height - h ||
         s0 < 0 || sn < 0 || s0 > INT32_MAX - sn) {
         PyErr_Format(PyExc_ValueError, "tile (%d, %d, %d, %d) samples [%d, +%d) outside the %dx%d image",
@@ -762,6 +872,10 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[MIST] = &aov.mist;
     slot[AO] = &aov.ao;
     slot[POSITION] = &aov.position;
+    slot[OBJECT_INDEX] = &aov.object_index;
+    slot[MATERIAL_INDEX] = &aov.material_index;
+    for (int c = 0; c < 3; c++) slot[CRYPTO0 + c] = &aov.crypto[c];
+    aov.crypto_slots = crypto_slots;
     int any_pass = 0;
     for (int b = DEPTH; b < NB; b++)
         if (held[b]) { *slot[b] = views[b].buf; any_pass = 1; }
@@ -866,12 +980,15 @@ static PyMethodDef Scene_methods[] = {
      "render_tile(x0, y0, w, h, sample_start, sample_count, out, m2=None, active=None, *, depth=None,\n"
      "            normal=None, albedo=None, denoising_normal=None, emission=None, environment=None,\n"
      "            diffuse_direct=None, ..., transmission_color=None, mist=None, ao=None, position=None,\n"
-     "            mist_settings=(start, depth, falloff), ao_distance=10.0) -> dict\n"
+     "            mist_settings=(start, depth, falloff), ao_distance=10.0, object_index=None,\n"
+     "            material_index=None, crypto_object=None, crypto_material=None, crypto_asset=None,\n"
+     "            crypto_slots=0) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"
      "given: depth (w*h, the first sample's camera z-depth, 0 on a miss), normal, albedo and\n"
-     "denoising_normal (w*h*3, means). Returns rays traced, non-finite samples dropped, completed."},
+     "denoising_normal (w*h*3, means); the crypto_* buffers (w*h*crypto_slots*2) are added to in\n"
+     "place. Returns rays traced, non-finite samples dropped, completed."},
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"with_camera", Scene_with_camera, METH_VARARGS,
      "with_camera(camera, width, height) -> Scene\n"
@@ -886,7 +1003,8 @@ static PyType_Slot Scene_slots[] = {
                 "      normals=None, shadow_rays=1, max_bounces=8, seed=0, use_mis=True, branch_rays=1,\n"
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
                 "      clamp=0, tri_flags=None, film_transparent=False, meshes=None, instance_mesh=None,\n"
-                "      instance_transforms=None, world_hidden=0, origin=None)\n"
+                "      instance_transforms=None, world_hidden=0, origin=None, programs=None,\n"
+                "      tri_object=None, instance_object=None, object_ids=None, material_ids=None)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads.\n"
                 "origin: the world position (three numbers, default 0) that vertices, lights, caustic\n"
                 "targets and instance translations are given relative to; the camera is in world space."},

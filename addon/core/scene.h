@@ -34,6 +34,12 @@ enum {
     TRI_HOLDOUT = 32       /* seen by the camera: a hole in the film (alpha 0), as Cycles' holdout */
 };
 
+/* An object's row: Object Index (its pass_index), Cryptomatte Object and
+ * Asset ids (Cycles' object_pass_id, object_cryptomatte_id, _asset_id). */
+enum { OBJECT_ID_PASS, OBJECT_ID_CRYPTO, OBJECT_ID_ASSET, OBJECT_ID_FLOATS };
+/* A material's: Material Index (its pass_index), Cryptomatte Material id. */
+enum { MATERIAL_ID_PASS, MATERIAL_ID_CRYPTO, MATERIAL_ID_FLOATS };
+
 /* A sphere bounding a refractive object: diffuse surfaces may aim rays at
  * it so caustics under glass converge (the thesis, 5; Shirley's books). */
 typedef struct { vec3 centre; float radius; } caustic_target_t;
@@ -49,6 +55,16 @@ typedef struct {
                               ray and none is a holdout */
     int32_t vis_filtered;  /* some triangle is hidden from some rays: traversal must filter */
     instance_set_t instances; /* meshes shared by several instances; all zero if none */
+    /* Object identities for the Object Index and Cryptomatte passes, given
+     * only when a pass reads them (ids.h): each world triangle's object (leaf
+     * order) and each instance's (by its source index), rows of object_ids;
+     * material_ids has a row per material. NULL otherwise: such passes read 0. */
+    int32_t *tri_object;
+    int32_t *instance_object;
+    int32_t instance_object_count;
+    float *object_ids;     /* OBJECT_ID_FLOATS an object */
+    int32_t object_count;
+    float *material_ids;   /* MATERIAL_ID_FLOATS a material */
     material_t *materials;
     int32_t material_count;
     image_t *textures;
@@ -87,6 +103,14 @@ static inline int scene_occluded(const scene_t *sc, const ray_t *ray, float tmax
 static inline int32_t scene_hit_material(const scene_t *sc, const hit_t *hit) {
     if (hit->inst < 0) return sc->tri_material[hit->prim];
     return sc->instances.meshes[sc->instances.instances[hit->inst].mesh].tri_material[hit->prim];
+}
+
+/* The object row of a hit, -1 where the scene has no identities. */
+static inline int32_t scene_hit_object(const scene_t *sc, const hit_t *hit) {
+    if (hit->inst < 0) return sc->tri_object ? sc->tri_object[hit->prim] : -1;
+    if (!sc->instance_object) return -1;
+    int32_t src = sc->instances.instances[hit->inst].source;
+    return src < sc->instance_object_count ? sc->instance_object[src] : -1;
 }
 
 #endif

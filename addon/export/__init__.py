@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import camera, lights, materials, mesh, world
+from . import camera, ids, lights, materials, mesh, world
 
 
 class ExportError(Exception):
@@ -49,6 +49,10 @@ class ExportedScene:
     instance_transforms: "np.ndarray | None" = None
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))  # float64 world position of the arrays' 0
     programs: "tuple | None" = None  # shader programs (offsets, code), materials.MaterialRegistry.programs_arg
+    # Only when the view layer has an index or Cryptomatte pass: Scene's tri_object, instance_object,
+    # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
+    identities: "dict | None" = None
+    cryptomatte_names: "dict | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -59,6 +63,7 @@ class ExportedScene:
                       "tri_flags": self.tri_flags, "film_transparent": self.film_transparent,
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
                       "programs": self.programs,
+                      **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -71,13 +76,11 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 # View layer settings Kajiya does not honour yet: (attribute, what the
 # warning calls it); a pass is named when on, a filter when off.
 # The view layer's passes Kajiya does not write (it writes Cycles' light
-# passes, Mist, AO, Position, Depth, Normal and the denoising data).
+# passes, Mist, AO, Position, Depth, Normal, Object and Material Index,
+# Cryptomatte and the denoising data).
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
-    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"), ("uv", "UV"),
-    ("object_index", "Object Index"), ("material_index", "Material Index"),
-    ("cryptomatte_object", "Cryptomatte Object"), ("cryptomatte_material", "Cryptomatte Material"),
-    ("cryptomatte_asset", "Cryptomatte Asset"))]
+    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"), ("uv", "UV"))]
 _FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
 
 
@@ -224,6 +227,7 @@ class ExportCache:
         instances, pieces, memo = {}, [], {}
         lights_stale = self.lights is None or changed.lights
         light_instances = []
+        identities = ids.Identities() if ids.wanted(view_layer) else None
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
         for inst in depsgraph.object_instances:
             obj = inst.object
@@ -266,6 +270,9 @@ class ExportCache:
             if old.piece is not None:
                 old.piece.flags = flags
                 pieces.append(old.piece)
+                if identities is not None:
+                    old.piece.object_id = identities.object_row(obj)
+                    identities.note_materials(mesh.slot_materials(obj, override), slot_map)
             instances[key] = old
         self.changed |= dirty_materials != set() or instances.keys() != self.instances.keys()
         self.instances = instances
@@ -295,6 +302,11 @@ class ExportCache:
             self.world_key = world_key
             self.changed = True
         world_rgb, environment, world_hidden = self.world
+        id_arrays = names = None
+        if identities is not None:
+            id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces)
+            used = np.unique(np.concatenate([p.tri_material for p in pieces])) if pieces else ()
+            names = identities.manifests(int(m) for m in used)
         return ExportedScene(
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
             normals=geo.normals, materials=registry.array(), lights=_relative_lights(self.lights, origin), camera=cam,
@@ -303,7 +315,7 @@ class ExportCache:
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,
             meshes=geo.meshes, instance_mesh=geo.instance_mesh, instance_transforms=geo.instance_transforms,
             origin=origin,
-            programs=registry.programs_arg(),
+            programs=registry.programs_arg(), identities=id_arrays, cryptomatte_names=names,
         )
 
 

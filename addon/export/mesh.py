@@ -68,6 +68,10 @@ class Geometry:
     meshes: list = field(default_factory=list)
     instance_mesh: "np.ndarray | None" = None
     instance_transforms: "np.ndarray | None" = None
+    # The pieces in the order their triangles and instances were laid out,
+    # for arrays made per piece after the fact (ids.Identities.arrays).
+    flat_pieces: list = field(default_factory=list)
+    instance_pieces: list = field(default_factory=list)
 
 
 @dataclass
@@ -274,6 +278,7 @@ class Piece:
     holdout_slots: np.ndarray     # (slots + 1,) bool
     caustic_target: "tuple | None"  # bounding sphere (float64 world centre, radius) if refractive
     flags: int = VIS_ALL
+    object_id: int = 0            # its row of the identities (ids.py), set on exports that want them
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -357,7 +362,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                 and not p.holdout_slots.any())
 
     flat, flags, targets = [], [], []
-    mesh_index, meshes, inst_mesh, inst_xfm = {}, [], [], []
+    mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
     for p in pieces:
         if p.caustic_target is not None:
             targets.append((*(np.array(p.caustic_target[:3]) - origin), p.caustic_target[3]))
@@ -366,6 +371,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                 mesh_index[p.group] = len(meshes)
                 meshes.append((p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs))
             inst_mesh.append(mesh_index[p.group])
+            inst_pieces.append(p)
             xfm = p.matrix[:3, :4].copy()
             xfm[:, 3] -= origin
             inst_xfm.append(xfm.ravel())
@@ -374,7 +380,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         flags.append(p.tri_flags())
     instances = {}
     if meshes:
-        instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32),
+        instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32), instance_pieces=inst_pieces,
                          instance_transforms=np.ascontiguousarray(inst_xfm, np.float32).reshape(-1, 12))
     caustic_targets = np.array(targets, np.float32).reshape(-1, 4) if targets else None
     if not flat:
@@ -403,4 +409,5 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     tri_flags = np.ascontiguousarray(np.concatenate(flags))
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
-                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances)
+                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, flat_pieces=flat,
+                    **instances)
