@@ -33,6 +33,7 @@ DATA_PASSES = {
     "Depth": (1, "depth"),
     "Mist": (1, "mist"),
     "Position": (3, "position"),
+    "UV": (3, "uv"),
     "Normal": (3, "normal"),
     "Denoising Normal": (3, "denoising_normal"),
     "Denoising Albedo": (3, "albedo"),

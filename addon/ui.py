@@ -296,6 +296,7 @@ class VIEWLAYER_PT_kajiya_passes_data(KajiyaPanel, bpy.types.Panel):
         col.prop(view_layer, "use_pass_mist")
         col.prop(view_layer, "use_pass_position")
         col.prop(view_layer, "use_pass_normal")
+        col.prop(view_layer, "use_pass_uv")
         col.prop(view_layer.kajiya, "denoising_store_passes", text="Denoising Data")
         col = layout.column(heading="Indexes", align=True)
         col.prop(view_layer, "use_pass_object_index")

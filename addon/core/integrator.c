@@ -491,6 +491,7 @@ typedef struct {
     float mist, ao;        /* this sample's 1 - mist, and its AO ray's visibility */
     vec3 position;
     int32_t object, material;  /* the hit's object row (-1: none) and material */
+    float u, v;            /* its UV */
 } first_hit_t;
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
@@ -749,6 +750,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 fh->position = s.p;
                 fh->object = scene_hit_object(sc, &hit);
                 fh->material = scene_hit_material(sc, &hit);
+                fh->u = s.u;
+                fh->v = s.v;
             }
         }
         bsdf_t b;
@@ -823,7 +826,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
 /* A pixel's sums of the passes beyond depth, normal and the features. */
 typedef struct {
     double light[LIGHT_PASSES][3];
-    double mist, ao;
+    double mist, ao, uv[3];
     vec3 position;         /* the first sample's hit, relative to the scene's origin */
     int position_hit;
 } pass_acc_t;
@@ -843,11 +846,16 @@ __attribute__((noinline, cold)) static void cryptomatte_add(float *slots, int n,
     }
 }
 
-/* The first hit's identities into the index passes (first sample) and the
- * Cryptomatte slots (every sample). */
+/* The first hit's identities into the index passes (first sample), the
+ * Cryptomatte slots and the UV sums (every sample). */
 __attribute__((noinline, cold)) static void write_ids(const scene_t *sc, const aov_t *aov, const first_hit_t *fh,
-                                                      int first, size_t pixel) {
+                                                      int first, size_t pixel, double uv[3]) {
     const float *obj = fh->hit && fh->object >= 0 ? sc->object_ids + OBJECT_ID_FLOATS * (size_t)fh->object : NULL;
+    if (obj && obj[OBJECT_ID_HAS_UV] != 0.0f) {
+        uv[0] += fh->u;
+        uv[1] += fh->v;
+        uv[2] += 1.0;
+    }
     const float *mat = fh->hit && sc->material_ids ? sc->material_ids + MATERIAL_ID_FLOATS * (size_t)fh->material : NULL;
     if (first && aov->object_index) aov->object_index[pixel] = obj ? obj[OBJECT_ID_PASS] : 0.0f;
     if (first && aov->material_index) aov->material_index[pixel] = mat ? mat[MATERIAL_ID_PASS] : 0.0f;
@@ -869,7 +877,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
      * without them, and without passes, paths carry no first-hit record. */
     int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags;
     int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
-                           aov->crypto[2]);
+                           aov->crypto[2] || aov->uv);
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -923,7 +931,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         pa.mist += fh.mist;
                         pa.ao += fh.ao;
                     }
-                    if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel);
+                    if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel, pa.uv);
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
@@ -956,6 +964,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     if (aov->normal) aov->normal[3 * pixel + c] = (float)(acc_n[c] * inv);
                     if (aov->albedo) aov->albedo[3 * pixel + c] = (float)(acc_a[c] * inv);
                     if (aov->denoising_normal) aov->denoising_normal[3 * pixel + c] = (float)(acc_dn[c] * inv);
+                    if (aov->uv) aov->uv[3 * pixel + c] = (float)(pa.uv[c] * inv);
                     if (aov->position)
                         aov->position[3 * pixel + c] = pa.position_hit ? (float)(vcomp(pa.position, c) + sc->origin[c]) : 0.0f;
                     for (int p = 0; p < LIGHT_PASSES; p++)

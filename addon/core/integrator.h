@@ -54,6 +54,9 @@ typedef struct {
     /* Object and Material Index, w * h: the first sample's hit object's or
      * material's pass_index, 0 on a miss (as depth). */
     float *object_index, *material_index;
+    /* UV, w * h * 3: the mean of (u, v, 1) of the first hit's render-active
+     * UV map, 0 where its mesh has none or on a miss (Cycles' primitive_uv). */
+    float *uv;
     /* Cryptomatte Object, Material, Asset (Cycles' kernel/film/
      * cryptomatte_passes.h): w * h * crypto_slots (id, weight) pairs each,
      * accumulated in place over calls: every sample adds weight 1 to its

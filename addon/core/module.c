@@ -795,22 +795,22 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
     enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION,
-           OBJECT_INDEX, MATERIAL_INDEX, CRYPTO0, NB = CRYPTO0 + 3 };
+           OBJECT_INDEX, MATERIAL_INDEX, UVS, CRYPTO0, NB = CRYPTO0 + 3 };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                                     "transmission_indirect", "transmission_color", "mist", "ao", "position",
-                                    "object_index", "material_index", "crypto_object", "crypto_material",
+                                    "object_index", "material_index", "uv", "crypto_object", "crypto_material",
                                     "crypto_asset"};
     /* The Cryptomatte buffers hold 2 * crypto_slots floats a pixel. */
-    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 0, 0, 0};
+    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, 0, 0, 0};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                              "transmission_indirect", "transmission_color", "mist", "ao", "position",
                              "mist_settings", "ao_distance", "object_index", "material_index", "crypto_object",
-                             "crypto_material", "crypto_asset", "crypto_slots", NULL};
+                             "crypto_material", "crypto_asset", "crypto_slots", "uv", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
     for (int b = 0; b < NB; b++) objs[b] = Py_None;
@@ -818,12 +818,12 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
     int crypto_slots = 0;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOi", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiO", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
                                      &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
                                      &ao_distance, &o[OBJECT_INDEX], &o[MATERIAL_INDEX], &o[CRYPTO0],
-                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots))
+                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS]))
         return NULL;
     int any_crypto = o[CRYPTO0] != Py_None || o[CRYPTO0 + 1] != Py_None || o[CRYPTO0 + 2] != Py_None;
     if (crypto_slots < 0 || crypto_slots > 16 || (any_crypto && crypto_slots == 0)) {
@@ -874,6 +874,7 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[POSITION] = &aov.position;
     slot[OBJECT_INDEX] = &aov.object_index;
     slot[MATERIAL_INDEX] = &aov.material_index;
+    slot[UVS] = &aov.uv;
     for (int c = 0; c < 3; c++) slot[CRYPTO0 + c] = &aov.crypto[c];
     aov.crypto_slots = crypto_slots;
     int any_pass = 0;
@@ -982,7 +983,7 @@ static PyMethodDef Scene_methods[] = {
      "            diffuse_direct=None, ..., transmission_color=None, mist=None, ao=None, position=None,\n"
      "            mist_settings=(start, depth, falloff), ao_distance=10.0, object_index=None,\n"
      "            material_index=None, crypto_object=None, crypto_material=None, crypto_asset=None,\n"
-     "            crypto_slots=0) -> dict\n"
+     "            crypto_slots=0, uv=None) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"

@@ -35,8 +35,9 @@ enum {
 };
 
 /* An object's row: Object Index (its pass_index), Cryptomatte Object and
- * Asset ids (Cycles' object_pass_id, object_cryptomatte_id, _asset_id). */
-enum { OBJECT_ID_PASS, OBJECT_ID_CRYPTO, OBJECT_ID_ASSET, OBJECT_ID_FLOATS };
+ * Asset ids (Cycles' object_pass_id, object_cryptomatte_id, _asset_id), and
+ * 1 if its mesh has a UV map (the UV pass reads (u, v, 1) there, else 0). */
+enum { OBJECT_ID_PASS, OBJECT_ID_CRYPTO, OBJECT_ID_ASSET, OBJECT_ID_HAS_UV, OBJECT_ID_FLOATS };
 /* A material's: Material Index (its pass_index), Cryptomatte Material id. */
 enum { MATERIAL_ID_PASS, MATERIAL_ID_CRYPTO, MATERIAL_ID_FLOATS };
 

@@ -76,11 +76,11 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 # View layer settings Kajiya does not honour yet: (attribute, what the
 # warning calls it); a pass is named when on, a filter when off.
 # The view layer's passes Kajiya does not write (it writes Cycles' light
-# passes, Mist, AO, Position, Depth, Normal, Object and Material Index,
+# passes, Mist, AO, Position, Depth, Normal, UV, Object and Material Index,
 # Cryptomatte and the denoising data).
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
-    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"), ("uv", "UV"))]
+    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
 _FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
 
 
@@ -228,6 +228,7 @@ class ExportCache:
         lights_stale = self.lights is None or changed.lights
         light_instances = []
         identities = ids.Identities() if ids.wanted(view_layer) else None
+        uv_pass = bool(getattr(view_layer, "use_pass_uv", False))
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
         for inst in depsgraph.object_instances:
             obj = inst.object
@@ -241,6 +242,9 @@ class ExportCache:
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
             mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
+            textured = want_uvs
+            if uv_pass:  # the UV pass reads every mesh's UVs, textured or not
+                mkey, want_uvs = (mkey[0], True), True
             if obj.name not in unmodelled:
                 unmodelled[obj.name] = mesh.unmodelled(obj, any(registry.is_emissive(int(i)) for i in slot_map))
             if mkey not in self.local:
@@ -252,7 +256,7 @@ class ExportCache:
             local = self.local[mkey]
             matrix = np.array(inst.matrix_world, np.float64)
             flags = mesh.instance_flags(inst, view_layer)
-            if not problems.note(obj, slot_map, want_uvs, local, override):
+            if not problems.note(obj, slot_map, textured, local, override):
                 local = None
             old = self.instances.get(key)
             if (old is None or old.mesh_key != mkey or not np.array_equal(old.matrix, matrix)
@@ -271,7 +275,7 @@ class ExportCache:
                 old.piece.flags = flags
                 pieces.append(old.piece)
                 if identities is not None:
-                    old.piece.object_id = identities.object_row(obj)
+                    old.piece.object_id = identities.object_row(obj, old.piece.local.has_uv_map)
                     identities.note_materials(mesh.slot_materials(obj, override), slot_map)
             instances[key] = old
         self.changed |= dirty_materials != set() or instances.keys() != self.instances.keys()

@@ -1,5 +1,6 @@
-"""Object and material identities for the Object Index, Material Index and
-Cryptomatte passes, exported only when the view layer asks for one of them.
+"""Object and material identities for the Object Index, Material Index,
+Cryptomatte and UV passes, exported only when the view layer asks for one
+of them (the UV pass reads whether an object's mesh has a UV map).
 
 An object is a depsgraph instance, named as Cycles names it (blender/
 object.cpp, sync_object): the instanced object's name, its pass_index, and
@@ -76,7 +77,8 @@ def wanted(view_layer):
     if view_layer is None:
         return False
     return bool(getattr(view_layer, "use_pass_object_index", False)
-                or getattr(view_layer, "use_pass_material_index", False) or crypto_layers(view_layer))
+                or getattr(view_layer, "use_pass_material_index", False) or crypto_layers(view_layer)
+                or getattr(view_layer, "use_pass_uv", False))
 
 
 def asset_name(obj):
@@ -94,11 +96,11 @@ class Identities:
     material_ids, and the names the Cryptomatte manifests list."""
 
     def __init__(self):
-        self.rows = {}           # (pass index, name, asset) -> row
+        self.rows = {}           # (pass index, name, asset, has a UV map) -> row
         self.materials = {}      # registry row -> (pass index, name)
 
-    def object_row(self, obj):
-        key = (int(obj.pass_index), obj.name, asset_name(obj))
+    def object_row(self, obj, has_uv_map):
+        key = (int(obj.pass_index), obj.name, asset_name(obj), bool(has_uv_map))
         return self.rows.setdefault(key, len(self.rows))
 
     def note_materials(self, materials, slot_map):
@@ -109,9 +111,9 @@ class Identities:
 
     def arrays(self, material_count, flat_pieces, instance_pieces):
         """Scene keywords: tri_object, instance_object, object_ids, material_ids."""
-        objects = np.zeros((max(len(self.rows), 1), 3), np.float32)
-        for (index, name, asset), row in self.rows.items():
-            objects[row] = (index, cryptomatte_id(name), cryptomatte_id(asset))
+        objects = np.zeros((max(len(self.rows), 1), 4), np.float32)
+        for (index, name, asset, has_uv), row in self.rows.items():
+            objects[row] = (index, cryptomatte_id(name), cryptomatte_id(asset), float(has_uv))
         mats = np.zeros((material_count, 2), np.float32)
         for row in range(material_count):
             index, name = self.materials.get(row, (0, DEFAULT_SURFACE))
@@ -124,9 +126,9 @@ class Identities:
 
     def manifests(self, used_materials):
         """Each Cryptomatte layer's names (CryptoObject, CryptoMaterial, CryptoAsset) -> sorted list."""
-        return {"CryptoObject": sorted({name for _, name, _ in self.rows}),
+        return {"CryptoObject": sorted({name for _, name, _, _ in self.rows}),
                 "CryptoMaterial": sorted({self.materials.get(r, (0, DEFAULT_SURFACE))[1] for r in used_materials}),
-                "CryptoAsset": sorted({asset for _, _, asset in self.rows})}
+                "CryptoAsset": sorted({asset for _, _, asset, _ in self.rows})}
 
 
 def manifest_fields(view_layer_name, layer, names):

@@ -1,4 +1,4 @@
-"""Object Index, Material Index and Cryptomatte (Object, Material, Asset)
+"""Object Index, Material Index, Cryptomatte (Object, Material, Asset) and UV
 against Cycles' and against their definitions; the manifest Blender's
 Cryptomatte node reads; nothing exported or stored when they are off."""
 
@@ -180,3 +180,30 @@ def test_id_passes_off_export_and_store_nothing(bpy_kajiya):
     dg = bpy.context.evaluated_depsgraph_get()
     kw = export.export_scene(None, dg, 16, 16).core_args()[1]
     assert len(kw["tri_object"]) == 4 and len(kw["instance_object"]) == 2
+
+
+def test_uv_pass_is_the_first_hits_uv_where_the_mesh_has_a_map(bpy_kajiya, tmp_path):
+    """UV: the mean of (u, v, 1) over the samples on a mesh with a UV map
+    (Left, u = (x + 2) / 2 and v = (z + 2) / 4: a pixel's mean is its
+    centre's UV), 0 on meshes without one and on the world, as Cycles'.
+    Per sample u varies by 1/8 across a pixel: 256 samples put the mean
+    within 5 sigma = 0.012 of the centre whatever the sampler."""
+    bpy = bpy_kajiya
+    samples = 256
+    scene = ortho_tiles(bpy, samples=samples)
+    left = scene.objects["Left"].data
+    uv = left.uv_layers.new(name="UVMap")
+    for loop in left.loops:
+        x, _, z = left.vertices[loop.vertex_index].co
+        uv.uv[loop.index].vector = ((x + 2) / 2, (z + 2) / 4)
+    scene.view_layers[0].use_pass_uv = True
+    centre = (np.arange(16) + 0.5) * 0.25 - 2.0   # pixel centres in x and z
+    want = np.zeros((16, 16, 3))
+    want[:, :8, 0] = ((centre[:8] + 2) / 2)[None, :]
+    want[:, :8, 1] = ((centre + 2) / 4)[:, None]
+    want[:, :8, 2] = 1.0
+    for engine in ("KAJIYA", "CYCLES"):
+        got = render(bpy, tmp_path, "UV", engine)[0][..., :3]
+        np.testing.assert_allclose(got[..., :2], want[..., :2], atol=0.012, err_msg=engine)
+        np.testing.assert_array_equal(got[..., 2], want[..., 2], err_msg=engine)
+        np.testing.assert_array_equal(got[:, 8:], 0.0, err_msg=engine)
