@@ -13,7 +13,7 @@ import bpy
 import numpy as np
 
 from . import denoise, export, viewport
-from .export import ids
+from .export import aovs, ids
 from .film import DATA_PASSES, Film, crypto_pass, tiles
 
 # How often the render thread looks at finished tiles and at Esc.
@@ -121,6 +121,8 @@ def render_passes(view_layer, scene=None):
     if kajiya is not None and kajiya.denoising_store_passes:
         yield "Denoising Normal", 3, "XYZ", 'VECTOR'
         yield "Denoising Albedo", 3, "RGB", 'COLOR'
+    for name, channels in aovs.layer_aovs(view_layer):
+        yield (name, 1, "X", 'VALUE') if channels == 1 else (name, 4, "RGBA", 'COLOR')
 
 
 def render_region(rd, width, height):
@@ -187,6 +189,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             return
         passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES or crypto_pass(name)]
         self._crypto_slots = ids.crypto_depth(depsgraph.view_layer)[1]
+        self._aovs = aovs.fit(aovs.layer_aovs(depsgraph.view_layer), [])
         self._denoise = scene.kajiya.use_denoising and not self.is_preview
         if self._denoise:
             passes += [g for g in denoise.GUIDES[scene.kajiya.denoising_input_passes] if g not in passes]
@@ -316,7 +319,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         min_samples = min(settings.adaptive_min_samples, cap)
         tile_list = tiles(width, height, settings.tile_size)
         threads = max(1, min(_threads(scene), len(tile_list)))
-        film = Film(width, height, passes, **film_settings(scene), crypto_slots=getattr(self, "_crypto_slots", 0))
+        film = Film(width, height, passes, **film_settings(scene), crypto_slots=getattr(self, "_crypto_slots", 0),
+                    aovs=getattr(self, "_aovs", ()))
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
@@ -471,6 +475,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             p = layer.passes.get(name)
             if p is not None:
                 p.rect.foreach_set(film.tile_crypto(name, tile).ravel())
+        for name in film.aovs:
+            p = layer.passes.get(name)
+            if p is not None:
+                p.rect.foreach_set(film.tile_aov(name, tile).ravel())
         self.end_result(result)
 
     def _should_stop(self):

@@ -89,7 +89,8 @@ DEPTH_MISS = 1e10
 
 
 class Film:
-    def __init__(self, width, height, passes=(), mist=(5.0, 25.0, 2.0), ao_distance=10.0, crypto_slots=0):
+    def __init__(self, width, height, passes=(), mist=(5.0, 25.0, 2.0), ao_distance=10.0, crypto_slots=0,
+                 aovs=()):
         self.sum = np.zeros((height, width, 3), np.float64)
         self.sum_sq = np.zeros((height, width), np.float64)
         self.sum_alpha = np.zeros((height, width), np.float64)
@@ -100,6 +101,13 @@ class Film:
         self.crypto = {layer: np.zeros((height, width, crypto_slots, 2), np.float32)
                        for layer in dict.fromkeys(c[0] for c in map(crypto_pass, passes) if c)}
         self.crypto_passes = [n for n in passes if crypto_pass(n)]
+        # Shader AOVs [(name, channels)]: one sum of all their channels, in order.
+        self.aovs = {}
+        at = 0
+        for name, channels in aovs:
+            self.aovs[name] = (at, channels)
+            at += channels
+        self.aov_sum = np.zeros((height, width, at), np.float64) if at else None
         passes = [n for n in passes if not crypto_pass(n)]
         passes += [DIVIDE_BY[n] for n in passes if n in DIVIDE_BY and DIVIDE_BY[n] not in passes]
         self.passes = {name: np.zeros((height, width, DATA_PASSES[name][0]),
@@ -122,6 +130,8 @@ class Film:
         and the settings those passes read."""
         bufs = {DATA_PASSES[name][1]: np.empty((h, w, DATA_PASSES[name][0]), np.float32)
                 for name in self.passes if first or name not in FIRST_SAMPLE}
+        if self.aov_sum is not None:
+            bufs["aovs"] = np.empty((h, w, self.aov_sum.shape[-1]), np.float32)
         x, y = at
         for layer, sums in self.crypto.items():
             bufs[CRYPTO_KEYS[layer]] = np.ascontiguousarray(sums[y:y + h, x:x + w])
@@ -151,6 +161,15 @@ class Film:
         for layer, sums in self.crypto.items():
             if aov is not None and CRYPTO_KEYS[layer] in aov:
                 sums[sl][m] = aov[CRYPTO_KEYS[layer]][m]
+        if self.aov_sum is not None and aov is not None and "aovs" in aov:
+            self.aov_sum[sl][m] += aov["aovs"][m] * samples
+
+    def tile_aov(self, name, tile):
+        """A shader AOV of a tile: the mean of its channels over the samples."""
+        x, y, w, h = tile
+        start, channels = self.aovs[name]
+        n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]
+        return (self.aov_sum[y:y + h, x:x + w, start:start + channels] / n).astype(np.float32)
 
     def tile_crypto(self, name, tile):
         """A Cryptomatte pass of a tile, (h, w, 4): ranks 2k and 2k + 1 of the
@@ -202,7 +221,8 @@ class Film:
     def nbytes(self):
         """Memory of the film's sums: the measure that disabled passes cost nothing."""
         return (self.sum.nbytes + self.sum_sq.nbytes + self.sum_alpha.nbytes + self.n.nbytes
-                + sum(b.nbytes for b in self.passes.values()) + sum(b.nbytes for b in self.crypto.values()))
+                + sum(b.nbytes for b in self.passes.values()) + sum(b.nbytes for b in self.crypto.values())
+                + (self.aov_sum.nbytes if self.aov_sum is not None else 0))
 
     def relative_error(self):
         """Each pixel's estimated relative standard error (inf below 2 samples)."""

@@ -1,7 +1,7 @@
 """Render Properties panels, named as Cycles names them."""
 
 import bpy
-from bl_ui.properties_view_layer import ViewLayerCryptomattePanelHelper
+from bl_ui.properties_view_layer import ViewLayerAOVPanelHelper, ViewLayerCryptomattePanelHelper
 
 ENGINE = "KAJIYA"
 
@@ -336,6 +336,13 @@ class VIEWLAYER_PT_kajiya_passes_crypto(KajiyaPanel, ViewLayerCryptomattePanelHe
     bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
 
 
+class VIEWLAYER_PT_kajiya_passes_aov(KajiyaPanel, ViewLayerAOVPanelHelper, bpy.types.Panel):
+    """The view layer's shader AOVs: Blender's own list, as Cycles'."""
+    bl_label = "Shader AOV"
+    bl_context = "view_layer"
+    bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
+
+
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Visibility settings that Kajiya honours."""
     bl_label = "Visibility"
@@ -538,7 +545,7 @@ classes = (
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
-    VIEWLAYER_PT_kajiya_passes_crypto,
+    VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov,
     OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility,
@@ -609,7 +616,6 @@ LEFT_OUT = {
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
     ("view_layer", "Filter"): "no per-layer filter of object kinds",
-    ("view_layer", "Passes/Shader AOV"): "no shader AOVs",
     ("view_layer", "Passes/Light Groups"): "no light groups",
     ("object", "Motion Blur"): "no motion blur",
     ("object", "Visibility/Culling"): "no culling",

@@ -849,12 +849,16 @@ __attribute__((noinline, cold)) static void cryptomatte_add(float *slots, int n,
 /* The first hit's identities into the index passes (first sample), the
  * Cryptomatte slots and the UV sums (every sample). */
 __attribute__((noinline, cold)) static void write_ids(const scene_t *sc, const aov_t *aov, const first_hit_t *fh,
-                                                      int first, size_t pixel, double uv[3]) {
+                                                      int first, size_t pixel, double uv[3], double *aovs) {
     const float *obj = fh->hit && fh->object >= 0 ? sc->object_ids + OBJECT_ID_FLOATS * (size_t)fh->object : NULL;
     if (obj && obj[OBJECT_ID_HAS_UV] != 0.0f) {
         uv[0] += fh->u;
         uv[1] += fh->v;
         uv[2] += 1.0;
+    }
+    if (fh->hit && aov->aovs && sc->material_aovs) {
+        const float *row = sc->material_aovs + (size_t)sc->aov_floats * (size_t)fh->material;
+        for (int32_t c = 0; c < sc->aov_floats; c++) aovs[c] += row[c];
     }
     const float *mat = fh->hit && sc->material_ids ? sc->material_ids + MATERIAL_ID_FLOATS * (size_t)fh->material : NULL;
     if (first && aov->object_index) aov->object_index[pixel] = obj ? obj[OBJECT_ID_PASS] : 0.0f;
@@ -877,7 +881,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
      * without them, and without passes, paths carry no first-hit record. */
     int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags;
     int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
-                           aov->crypto[2] || aov->uv);
+                           aov->crypto[2] || aov->uv || aov->aovs);
+    int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -888,6 +893,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             float depth = 0.0f;
             pass_acc_t pa;
             if (aov) pa = (pass_acc_t){{{0}}};
+            double aov_acc[AOV_MAX_FLOATS];
+            for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             uint32_t dim_hash[SOBOL_DIMS] = {0};  /* the pixel's dimension hashes, for all its samples */
             for (int k = 0; k < sample_count; k++) {
@@ -931,7 +938,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         pa.mist += fh.mist;
                         pa.ao += fh.ao;
                     }
-                    if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel, pa.uv);
+                    if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel, pa.uv, aov_acc);
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
@@ -970,6 +977,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     for (int p = 0; p < LIGHT_PASSES; p++)
                         if (aov->light[p]) aov->light[p][3 * pixel + c] = (float)(pa.light[p][c] * inv);
                 }
+                for (int c = 0; c < aov_floats; c++) aov->aovs[(size_t)aov_floats * pixel + c] = (float)(aov_acc[c] * inv);
                 if (aov->mist) aov->mist[pixel] = (float)(pa.mist * inv);
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
             }

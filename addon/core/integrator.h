@@ -36,6 +36,9 @@ enum {
     LIGHT_PASSES
 };
 
+/* The most floats the shader AOVs of a render may have together. */
+#define AOV_MAX_FLOATS 64
+
 typedef struct {
     float *depth;
     float *normal;            /* world-space shading normal of the camera ray's hit */
@@ -57,6 +60,9 @@ typedef struct {
     /* UV, w * h * 3: the mean of (u, v, 1) of the first hit's render-active
      * UV map, 0 where its mesh has none or on a miss (Cycles' primitive_uv). */
     float *uv;
+    /* Shader AOVs, w * h * scene->aov_floats: the mean over the samples of
+     * the first hit's material's row of material_aovs (0 on a miss). */
+    float *aovs;
     /* Cryptomatte Object, Material, Asset (Cycles' kernel/film/
      * cryptomatte_passes.h): w * h * crypto_slots (id, weight) pairs each,
      * accumulated in place over calls: every sample adds weight 1 to its

@@ -77,6 +77,7 @@ static void scene_free(scene_t *sc) {
     free(sc->instance_object);
     free(sc->object_ids);
     free(sc->material_ids);
+    free(sc->material_aovs);
     free(sc->normals);
     free(sc->materials);
     free(sc->uvs);
@@ -440,8 +441,8 @@ static int copy_row_indices(PyObject *o, const char *name, Py_ssize_t n, const i
  * an instance, caller's order), object_ids (OBJECT_ID_FLOATS a row) and
  * material_ids (MATERIAL_ID_FLOATS a material): all or none. */
 static int scene_add_ids(scene_t *sc, Py_ssize_t nt, Py_ssize_t ninst, PyObject *o_to, PyObject *o_io,
-                         PyObject *o_oid, PyObject *o_mid, int64_t *bytes) {
-    if (o_to == Py_None && o_io == Py_None && o_oid == Py_None && o_mid == Py_None) return 0;
+                         PyObject *o_oid, PyObject *o_mid, PyObject *o_aov, int64_t *bytes) {
+    if (o_to == Py_None && o_io == Py_None && o_oid == Py_None && o_mid == Py_None && o_aov == Py_None) return 0;
     if (o_to == Py_None || o_oid == Py_None || o_mid == Py_None || (o_io == Py_None) != (ninst == 0)) {
         PyErr_SetString(PyExc_TypeError, "tri_object, object_ids, material_ids (and instance_object with "
                                          "instances) go together");
@@ -454,6 +455,28 @@ static int scene_add_ids(scene_t *sc, Py_ssize_t nt, Py_ssize_t ninst, PyObject 
         PyErr_Format(PyExc_ValueError, "material_ids: %zd rows, expected one a material (%d)", nmat,
                      sc->material_count);
         return -1;
+    }
+    if (o_aov != Py_None) {
+        /* material_aovs: (materials, floats) float32, its width from its shape. */
+        Py_ssize_t width = 0;
+        PyObject *shape = PyObject_GetAttrString(o_aov, "shape");
+        if (shape && PyTuple_Check(shape) && PyTuple_Size(shape) == 2)
+            width = PyLong_AsSsize_t(PyTuple_GetItem(shape, 1));
+        Py_XDECREF(shape);
+        PyErr_Clear();
+        if (width < 1 || width > AOV_MAX_FLOATS) {
+            PyErr_Format(PyExc_ValueError, "material_aovs: a (materials, 1 to %d) array", AOV_MAX_FLOATS);
+            return -1;
+        }
+        Py_ssize_t rows;
+        if (copy_rows(o_aov, "material_aovs", (int)width, &sc->material_aovs, &rows)) return -1;
+        if (rows != sc->material_count) {
+            PyErr_Format(PyExc_ValueError, "material_aovs: %zd rows, expected one a material (%d)", rows,
+                         sc->material_count);
+            return -1;
+        }
+        sc->aov_floats = (int32_t)width;
+        *bytes += (int64_t)sizeof(float) * width * rows;
     }
     sc->object_count = (int32_t)nobj;
     if (copy_row_indices(o_to, "tri_object", nt, sc->bvh.tri_index, sc->bvh.tri_count, nobj, &sc->tri_object))
@@ -636,7 +659,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "environment", "caustic_targets", "caustic_fraction", "clamp", "tri_flags",
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
                              "world_hidden", "origin", "programs", "tri_object", "instance_object",
-                             "object_ids", "material_ids", NULL};
+                             "object_ids", "material_ids", "material_aovs", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -648,13 +671,13 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     int film_transparent = 0;
     unsigned int world_hidden = 0;
     PyObject *o_origin = Py_None, *o_prog = Py_None;
-    PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
+    PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOO", kwlist, &o_v, &o_t, &o_tm, &o_m,
                                      &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_to, &o_io,
-                                     &o_oid, &o_mid))
+                                     &o_oid, &o_mid, &o_aov))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -747,7 +770,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
-                             &bytes) ||
+                             o_aov, &bytes) ||
                scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;
@@ -795,22 +818,22 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
     enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION,
-           OBJECT_INDEX, MATERIAL_INDEX, UVS, CRYPTO0, NB = CRYPTO0 + 3 };
+           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, NB = CRYPTO0 + 3 };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                                     "transmission_indirect", "transmission_color", "mist", "ao", "position",
-                                    "object_index", "material_index", "uv", "crypto_object", "crypto_material",
+                                    "object_index", "material_index", "uv", "aovs", "crypto_object", "crypto_material",
                                     "crypto_asset"};
     /* The Cryptomatte buffers hold 2 * crypto_slots floats a pixel. */
-    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, 0, 0, 0};
+    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                              "transmission_indirect", "transmission_color", "mist", "ao", "position",
                              "mist_settings", "ao_distance", "object_index", "material_index", "crypto_object",
-                             "crypto_material", "crypto_asset", "crypto_slots", "uv", NULL};
+                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
     for (int b = 0; b < NB; b++) objs[b] = Py_None;
@@ -818,12 +841,12 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
     int crypto_slots = 0;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiO", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOO", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
                                      &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
                                      &ao_distance, &o[OBJECT_INDEX], &o[MATERIAL_INDEX], &o[CRYPTO0],
-                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS]))
+                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS]))
         return NULL;
     int any_crypto = o[CRYPTO0] != Py_None || o[CRYPTO0 + 1] != Py_None || o[CRYPTO0 + 2] != Py_None;
     if (crypto_slots < 0 || crypto_slots > 16 || (any_crypto && crypto_slots == 0)) {
@@ -875,6 +898,7 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[OBJECT_INDEX] = &aov.object_index;
     slot[MATERIAL_INDEX] = &aov.material_index;
     slot[UVS] = &aov.uv;
+    slot[AOVS] = &aov.aovs;
     for (int c = 0; c < 3; c++) slot[CRYPTO0 + c] = &aov.crypto[c];
     aov.crypto_slots = crypto_slots;
     int any_pass = 0;
@@ -983,7 +1007,7 @@ static PyMethodDef Scene_methods[] = {
      "            diffuse_direct=None, ..., transmission_color=None, mist=None, ao=None, position=None,\n"
      "            mist_settings=(start, depth, falloff), ao_distance=10.0, object_index=None,\n"
      "            material_index=None, crypto_object=None, crypto_material=None, crypto_asset=None,\n"
-     "            crypto_slots=0, uv=None) -> dict\n"
+     "            crypto_slots=0, uv=None, aovs=None) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"
@@ -1005,7 +1029,8 @@ static PyType_Slot Scene_slots[] = {
                 "      uvs=None, textures=None, environment=None, caustic_targets=None, caustic_fraction=0,\n"
                 "      clamp=0, tri_flags=None, film_transparent=False, meshes=None, instance_mesh=None,\n"
                 "      instance_transforms=None, world_hidden=0, origin=None, programs=None,\n"
-                "      tri_object=None, instance_object=None, object_ids=None, material_ids=None)\n"
+                "      tri_object=None, instance_object=None, object_ids=None, material_ids=None,\n"
+                "      material_aovs=None)\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads.\n"
                 "origin: the world position (three numbers, default 0) that vertices, lights, caustic\n"
                 "targets and instance translations are given relative to; the camera is in world space."},

@@ -66,6 +66,8 @@ typedef struct {
     float *object_ids;     /* OBJECT_ID_FLOATS an object */
     int32_t object_count;
     float *material_ids;   /* MATERIAL_ID_FLOATS a material */
+    float *material_aovs;  /* aov_floats a material: its shader AOV values; NULL without AOVs */
+    int32_t aov_floats;
     material_t *materials;
     int32_t material_count;
     image_t *textures;

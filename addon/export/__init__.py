@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import camera, ids, lights, materials, mesh, world
+from . import aovs, camera, ids, lights, materials, mesh, world
 
 
 class ExportError(Exception):
@@ -89,7 +89,6 @@ def view_layer_problems(view_layer):
     apply, as warnings (the render goes on without them)."""
     out = []
     passes = [n for a, n in _UNWRITTEN_PASSES if getattr(view_layer, a, False)]
-    passes += [f"shader AOV '{a.name}'" for a in getattr(view_layer, "aovs", ())]
     passes += [f"light group '{g.name}'" for g in getattr(view_layer, "lightgroups", ())]
     if passes:
         out.append(f"View layer '{view_layer.name}': passes not written yet: " + ", ".join(passes))
@@ -308,7 +307,8 @@ class ExportCache:
         world_rgb, environment, world_hidden = self.world
         id_arrays = names = None
         if identities is not None:
-            id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces)
+            id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces,
+                                          aovs.fit(aovs.layer_aovs(view_layer), warnings), warnings)
             used = np.unique(np.concatenate([p.tri_material for p in pieces])) if pieces else ()
             names = identities.manifests(int(m) for m in used)
         return ExportedScene(

@@ -17,6 +17,8 @@ import struct
 
 import numpy as np
 
+from . import aovs
+
 # Cycles' layer names, in its order (engine.py: list_render_passes), and the view-layer toggles.
 CRYPTO_LAYERS = (("use_pass_cryptomatte_object", "CryptoObject"),
                  ("use_pass_cryptomatte_material", "CryptoMaterial"),
@@ -78,7 +80,7 @@ def wanted(view_layer):
         return False
     return bool(getattr(view_layer, "use_pass_object_index", False)
                 or getattr(view_layer, "use_pass_material_index", False) or crypto_layers(view_layer)
-                or getattr(view_layer, "use_pass_uv", False))
+                or getattr(view_layer, "use_pass_uv", False) or aovs.layer_aovs(view_layer))
 
 
 def asset_name(obj):
@@ -98,6 +100,7 @@ class Identities:
     def __init__(self):
         self.rows = {}           # (pass index, name, asset, has a UV map) -> row
         self.materials = {}      # registry row -> (pass index, name)
+        self.blender_materials = {}  # registry row -> its Blender material
 
     def object_row(self, obj, has_uv_map):
         key = (int(obj.pass_index), obj.name, asset_name(obj), bool(has_uv_map))
@@ -108,9 +111,12 @@ class Identities:
         for mat, row in zip(materials, slot_map.tolist()):
             if row not in self.materials:
                 self.materials[row] = (0, DEFAULT_SURFACE) if mat is None else (int(mat.pass_index), mat.name)
+                if mat is not None:
+                    self.blender_materials[row] = mat
 
-    def arrays(self, material_count, flat_pieces, instance_pieces):
-        """Scene keywords: tri_object, instance_object, object_ids, material_ids."""
+    def arrays(self, material_count, flat_pieces, instance_pieces, layer_aovs=(), warnings=None):
+        """Scene keywords: tri_object, instance_object, object_ids,
+        material_ids, and material_aovs for the AOVs [(name, channels)] given."""
         objects = np.zeros((max(len(self.rows), 1), 4), np.float32)
         for (index, name, asset, has_uv), row in self.rows.items():
             objects[row] = (index, cryptomatte_id(name), cryptomatte_id(asset), float(has_uv))
@@ -121,8 +127,10 @@ class Identities:
         counts = [len(p.local.tris) for p in flat_pieces]
         tri_object = np.repeat(np.array([p.object_id for p in flat_pieces], np.int32), counts).astype(np.int32)
         instance_object = np.array([p.object_id for p in instance_pieces], np.int32) if instance_pieces else None
+        table = aovs.material_table(self.blender_materials, material_count, layer_aovs,
+                                    warnings if warnings is not None else []) if layer_aovs else None
         return {"tri_object": tri_object, "instance_object": instance_object, "object_ids": objects,
-                "material_ids": mats}
+                "material_ids": mats, "material_aovs": table}
 
     def manifests(self, used_materials):
         """Each Cryptomatte layer's names (CryptoObject, CryptoMaterial, CryptoAsset) -> sorted list."""

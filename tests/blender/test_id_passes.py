@@ -207,3 +207,74 @@ def test_uv_pass_is_the_first_hits_uv_where_the_mesh_has_a_map(bpy_kajiya, tmp_p
         np.testing.assert_allclose(got[..., :2], want[..., :2], atol=0.012, err_msg=engine)
         np.testing.assert_array_equal(got[..., 2], want[..., 2], err_msg=engine)
         np.testing.assert_array_equal(got[:, 8:], 0.0, err_msg=engine)
+
+
+def test_shader_aovs_of_constant_inputs_match_cycles(bpy_kajiya, tmp_path):
+    """View Layer > Shader AOV: a value AOV from an unlinked AOV Output and a
+    colour AOV from an RGB node on Left's material, none on Right's: the
+    passes equal Cycles' pixel for pixel (colour alpha 1 where written, 0
+    elsewhere); Tile's AOV Output reads a noise texture, which is named in
+    the warnings."""
+    from test_unmodelled_inputs import export_warnings
+    bpy = bpy_kajiya
+    scene = ortho_tiles(bpy)
+    vl = scene.view_layers[0]
+    for name, kind in (("mask", 'VALUE'), ("tint", 'COLOR')):
+        aov = vl.aovs.add()
+        aov.name, aov.type = name, kind
+    nt = bpy.data.materials["M1"].node_tree
+    out = nt.nodes.new("ShaderNodeOutputAOV")
+    out.aov_name = "mask"
+    out.inputs["Value"].default_value = 0.25
+    out = nt.nodes.new("ShaderNodeOutputAOV")
+    out.aov_name = "tint"
+    rgb = nt.nodes.new("ShaderNodeRGB")
+    rgb.outputs[0].default_value = (0.1, 0.2, 0.3, 1.0)
+    nt.links.new(rgb.outputs[0], out.inputs["Color"])
+    nt = bpy.data.materials["M3"].node_tree
+    out = nt.nodes.new("ShaderNodeOutputAOV")
+    out.aov_name = "mask"
+    nt.links.new(nt.nodes.new("ShaderNodeTexNoise").outputs[0], out.inputs["Value"])
+    assert any("'M3'" in w and "AOV 'mask'" in w for w in export_warnings(bpy)), export_warnings(bpy)
+    for name in ("mask", "tint"):
+        k = render(bpy, tmp_path, name, "KAJIYA")[0]
+        c = render(bpy, tmp_path, name, "CYCLES")[0]
+        np.testing.assert_array_equal(k[:, :12], c[:, :12], err_msg=name)
+    mask = render(bpy, tmp_path, "mask", "KAJIYA")[0][..., 0]
+    np.testing.assert_array_equal(mask[:, :8], 0.25)
+    np.testing.assert_array_equal(mask[:, 8:], 0.0)
+    tint = render(bpy, tmp_path, "tint", "KAJIYA")[0]
+    np.testing.assert_allclose(tint[:, :8], np.broadcast_to([0.1, 0.2, 0.3, 1.0], (16, 8, 4)), rtol=1e-6)
+
+
+def test_cryptomatte_node_picks_an_object_from_a_kajiya_render_as_from_cycles(bpy_kajiya, tmp_path):
+    """Blender's compositor Cryptomatte node, Render source, picking Ball by
+    name: its Matte from a Kajiya render is 1 inside the sphere, 0 on the
+    wall, and at the edge within binomial noise of Cycles' (Sidak)."""
+    bpy = bpy_kajiya
+    samples = 256
+    scene = sphere_scene(bpy, samples=samples)
+    scene.view_layers[0].use_pass_cryptomatte_object = True
+    tree = bpy.data.node_groups.new("Crypto", "CompositorNodeTree")
+    scene.compositing_node_group = tree
+    scene.render.use_compositing = True
+    tree.interface.new_socket("Image", in_out='OUTPUT', socket_type='NodeSocketColor')
+    layers = tree.nodes.new("CompositorNodeRLayers")
+    node = tree.nodes.new("CompositorNodeCryptomatteV2")
+    node.source, node.scene = 'RENDER', scene
+    out = tree.nodes.new("NodeGroupOutput")
+    tree.links.new(layers.outputs["Image"], node.inputs["Image"])
+    tree.links.new(node.outputs["Matte"], out.inputs[0])
+    mattes = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        scene.render.engine = engine
+        node.matte_id = "Ball"
+        mattes[engine] = render_to_array(bpy, str(tmp_path / f"node_{engine}.exr"), engine)[..., 0]
+    mk, mc = mattes["KAJIYA"], mattes["CYCLES"]
+    whole, none = (mk == 1.0) & (mc == 1.0), (mk == 0.0) & (mc == 0.0)
+    assert whole.sum() > 20 and none.sum() > 20
+    edge = ~(whole | none)
+    assert edge.sum() > 10
+    p = np.clip((mk + mc) / 2, 0.5 / samples, 1 - 0.5 / samples)
+    z = (mk - mc)[edge] / np.sqrt(2 * p * (1 - p) / samples)[edge]
+    assert np.abs(z).max() < sidak_z(0.01, int(edge.sum())), np.abs(z).max()
