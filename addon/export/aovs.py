@@ -5,8 +5,9 @@ reads at the first hit the camera sees, per sample (Cycles' svm_node_aov_value
 is RGBA, alpha 1 where a material writes it, so its mean is the coverage.
 A material without an AOV Output of that name writes nothing (0).
 
-Only AOV Outputs whose input is a constant are modelled (unlinked, or from a
-Value or RGB node); one reading a varying input is warned and writes 0."""
+Only AOV Outputs of the material's own tree whose input is a constant are
+modelled (unlinked, or from a Value or RGB node); one reading a varying
+input, or inside a node group, is warned and writes 0."""
 
 import numpy as np
 
@@ -65,6 +66,22 @@ def _value(v, channels):
     return rgb + [1.0]
 
 
+def _grouped_aov_names(tree, seen=None):
+    """Names of the AOV Outputs inside the node groups of a tree, at any depth."""
+    seen = set() if seen is None else seen
+    out = set()
+    for node in tree.nodes:
+        group = getattr(node, "node_tree", None) if node.bl_idname == "ShaderNodeGroup" else None
+        if group is None or group.name_full in seen:
+            continue
+        seen.add(group.name_full)
+        for inner in group.nodes:
+            if inner.bl_idname == "ShaderNodeOutputAOV" and not inner.mute:
+                out.add(inner.aov_name)
+        out |= _grouped_aov_names(group, seen)
+    return out
+
+
 def material_table(materials, material_count, aovs, warnings):
     """(material_count, floats) float32: each registry row's values of the
     AOVs. materials: registry row -> Blender material (rows not listed, the
@@ -80,6 +97,9 @@ def material_table(materials, material_count, aovs, warnings):
         tree = node_tree(mat) if mat is not None else None
         if tree is None:
             continue
+        for name in sorted(_grouped_aov_names(tree) & offset.keys()):
+            warnings.append(f"Material '{mat.name}': shader AOV '{name}' inside a node group: "
+                            "not supported yet (written as 0)")
         for node in tree.nodes:
             if node.bl_idname != "ShaderNodeOutputAOV" or node.mute or node.aov_name not in offset:
                 continue
