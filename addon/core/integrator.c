@@ -192,7 +192,8 @@ static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, int32_t f
     if (flags & SVM_FLAG_OBJECT) {
         const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
         static const float identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-        const float *o = in ? NULL : sc->tri_object ? sc->objects + 9 * (size_t)sc->tri_object[s->prim] : identity;
+        const float *o = in ? NULL : sc->tri_transform ? sc->object_transforms + 9 * (size_t)sc->tri_transform[s->prim]
+                                                    : identity;
         for (int k = 0; k < 9; k++) hit->object[k] = in ? in->xfm[4 * (k / 3) + k % 3] : o[k];
     }
 }
@@ -767,6 +768,8 @@ typedef struct {
     vec3 pass_w[3];        /* diffuse, glossy, transmission share of the first bounce's throughput */
     float mist, ao;        /* this sample's 1 - mist, and its AO ray's visibility */
     vec3 position;
+    int32_t object, material;  /* the hit's object row (-1: none) and material */
+    float u, v;            /* its UV */
 } first_hit_t;
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
@@ -952,7 +955,8 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
 
 /* The first hit's data passes: depth, the shading normal as Cycles' Normal
  * pass (bumped), and those of aov_t that are wanted. */
-static void first_hit_data(const scene_t *sc, const surface_t *s, sampler_t *smp, int64_t *rays, first_hit_t *fh) {
+static void first_hit_data(const scene_t *sc, const surface_t *s, const hit_t *hit, sampler_t *smp, int64_t *rays,
+                           first_hit_t *fh) {
     fh->hit = 1;
     fh->depth = camera_z_depth(&sc->camera, s->p);
     fh->normal = s->ns;
@@ -961,6 +965,10 @@ static void first_hit_data(const scene_t *sc, const surface_t *s, sampler_t *smp
         if (aov->mist) fh->mist = mist_complement(&sc->camera, aov, s->p);
         if (aov->ao) fh->ao = ambient_occlusion(sc, s, smp, aov->ao_distance, rays);
         fh->position = s->p;
+        fh->object = scene_hit_object(sc, hit);
+        fh->material = scene_hit_material(sc, hit);
+        fh->u = s->u;
+        fh->v = s->v;
     }
 }
 
@@ -1108,7 +1116,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * Alpha Threshold 0.5), or that the path does not pass through. */
         int data_here = fh && camera && !fh->hit;
         if (data_here && 1.0f - vavg(b.transparent) >= 0.5f) {
-            first_hit_data(sc, &s, smp, rays, fh);
+            first_hit_data(sc, &s, &hit, smp, rays, fh);
             data_here = 0;
         }
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
@@ -1149,10 +1157,10 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
                 continue;
             }
-            if (data_here) first_hit_data(sc, &s, smp, rays, fh);
+            if (data_here) first_hit_data(sc, &s, &hit, smp, rays, fh);
             if (through < 0) break;
         } else if (data_here) {
-            first_hit_data(sc, &s, smp, rays, fh);
+            first_hit_data(sc, &s, &hit, smp, rays, fh);
         }
 
         ps.recv = recv;  /* the receiver of what the next ray finds */
@@ -1202,7 +1210,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
 /* A pixel's sums of the passes beyond depth, normal and the features. */
 typedef struct {
     double light[LIGHT_PASSES][3];
-    double mist, ao;
+    double mist, ao, uv[3];
     vec3 position;         /* the first sample's hit, relative to the scene's origin */
     int position_hit;
 } pass_acc_t;
@@ -1210,6 +1218,39 @@ typedef struct {
 static inline float vcomp(vec3 v, int c) { return c == 0 ? v.x : c == 1 ? v.y : v.z; }
 static inline int pass_is_color(int p) {
     return p == PASS_DIFFUSE_COLOR || p == PASS_GLOSSY_COLOR || p == PASS_TRANSMISSION_COLOR;
+}
+
+/* Adds weight to id's slot of one pixel's (id, weight) pairs (Cycles'
+ * film_write_cryptomatte_slots): its own slot, else the first empty one
+ * (id 0, which no hash is: its exponent is never 0), else the last. */
+__attribute__((noinline, cold)) static void cryptomatte_add(float *slots, int n, float id, float weight) {
+    for (int k = 0; k < n; k++) {
+        if (slots[2 * k] == 0.0f) { slots[2 * k] = id; slots[2 * k + 1] = weight; return; }
+        if (slots[2 * k] == id || k == n - 1) { slots[2 * k + 1] += weight; return; }
+    }
+}
+
+/* The first hit's identities into the index passes (first sample), the
+ * Cryptomatte slots and the UV sums (every sample). */
+__attribute__((noinline, cold)) static void write_ids(const scene_t *sc, const aov_t *aov, const first_hit_t *fh,
+                                                      int first, size_t pixel, double uv[3], double *aovs) {
+    const float *obj = fh->hit && fh->object >= 0 ? sc->object_ids + OBJECT_ID_FLOATS * (size_t)fh->object : NULL;
+    if (obj && obj[OBJECT_ID_HAS_UV] != 0.0f) {
+        uv[0] += fh->u;
+        uv[1] += fh->v;
+        uv[2] += 1.0;
+    }
+    if (fh->hit && aov->aovs && sc->material_aovs) {
+        const float *row = sc->material_aovs + (size_t)sc->aov_floats * (size_t)fh->material;
+        for (int32_t c = 0; c < sc->aov_floats; c++) aovs[c] += row[c];
+    }
+    const float *mat = fh->hit && sc->material_ids ? sc->material_ids + MATERIAL_ID_FLOATS * (size_t)fh->material : NULL;
+    if (first && aov->object_index) aov->object_index[pixel] = obj ? obj[OBJECT_ID_PASS] : 0.0f;
+    if (first && aov->material_index) aov->material_index[pixel] = mat ? mat[MATERIAL_ID_PASS] : 0.0f;
+    size_t at = (size_t)2 * aov->crypto_slots * pixel;
+    if (obj && aov->crypto[0]) cryptomatte_add(aov->crypto[0] + at, aov->crypto_slots, obj[OBJECT_ID_CRYPTO], 1.0f);
+    if (mat && aov->crypto[1]) cryptomatte_add(aov->crypto[1] + at, aov->crypto_slots, mat[MATERIAL_ID_CRYPTO], 1.0f);
+    if (obj && aov->crypto[2]) cryptomatte_add(aov->crypto[2] + at, aov->crypto_slots, obj[OBJECT_ID_ASSET], 1.0f);
 }
 
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
@@ -1223,6 +1264,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     /* Coverage differs from 1 only with a transparent film or holdouts:
      * without them, and without passes, paths carry no first-hit record. */
     int want_first_hit = aov || sc->settings.film_transparent || sc->tri_flags || sc->any_holdout;
+    int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
+                           aov->crypto[2] || aov->uv || aov->aovs);
+    int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -1233,6 +1277,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             float depth = 0.0f;
             pass_acc_t pa;
             if (aov) pa = (pass_acc_t){{{0}}};
+            double aov_acc[AOV_MAX_FLOATS];
+            for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             uint32_t dim_hash[SOBOL_DIMS] = {0};  /* the pixel's dimension hashes, for all its samples */
             for (int k = 0; k < sample_count; k++) {
@@ -1282,6 +1328,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         pa.mist += fh.mist;
                         pa.ao += fh.ao;
                     }
+                    if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel, pa.uv, aov_acc);
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
@@ -1314,11 +1361,13 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     if (aov->normal) aov->normal[3 * pixel + c] = (float)(acc_n[c] * inv);
                     if (aov->albedo) aov->albedo[3 * pixel + c] = (float)(acc_a[c] * inv);
                     if (aov->denoising_normal) aov->denoising_normal[3 * pixel + c] = (float)(acc_dn[c] * inv);
+                    if (aov->uv) aov->uv[3 * pixel + c] = (float)(pa.uv[c] * inv);
                     if (aov->position)
                         aov->position[3 * pixel + c] = pa.position_hit ? (float)(vcomp(pa.position, c) + sc->origin[c]) : 0.0f;
                     for (int p = 0; p < LIGHT_PASSES; p++)
                         if (aov->light[p]) aov->light[p][3 * pixel + c] = (float)(pa.light[p][c] * inv);
                 }
+                for (int c = 0; c < aov_floats; c++) aov->aovs[(size_t)aov_floats * pixel + c] = (float)(aov_acc[c] * inv);
                 if (aov->mist) aov->mist[pixel] = (float)(pa.mist * inv);
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
             }

@@ -36,6 +36,9 @@ enum {
     LIGHT_PASSES
 };
 
+/* The most floats the shader AOVs of a render may have together. */
+#define AOV_MAX_FLOATS 64
+
 typedef struct {
     float *depth;
     float *normal;            /* world-space shading normal of the camera ray's hit */
@@ -51,6 +54,22 @@ typedef struct {
     float *mist, *ao, *position;
     float mist_start, mist_inv_depth, mist_falloff;  /* Cycles' film mist_* (falloff 1, 2 or 0.5) */
     float ao_distance;
+    /* Object and Material Index, w * h: the first sample's hit object's or
+     * material's pass_index, 0 on a miss (as depth). */
+    float *object_index, *material_index;
+    /* UV, w * h * 3: the mean of (u, v, 1) of the first hit's render-active
+     * UV map, 0 where its mesh has none or on a miss (Cycles' primitive_uv). */
+    float *uv;
+    /* Shader AOVs, w * h * scene->aov_floats: the mean over the samples of
+     * the first hit's material's row of material_aovs (0 on a miss). */
+    float *aovs;
+    /* Cryptomatte Object, Material, Asset (Cycles' kernel/film/
+     * cryptomatte_passes.h): w * h * crypto_slots (id, weight) pairs each,
+     * accumulated in place over calls: every sample adds weight 1 to its
+     * first hit's id, in the id's slot or the first empty one (id 0), the
+     * last slot taking what finds no room. The film sorts and divides. */
+    float *crypto[3];
+    int crypto_slots;
 } aov_t;
 
 /* Renders pixels [x0, x0+w) x [y0, y0+h) (y up from the bottom row) with

@@ -37,6 +37,13 @@ enum {
     TRI_HOLDOUT = 32       /* seen by the camera: a hole in the film (alpha 0), as Cycles' holdout */
 };
 
+/* An object's row: Object Index (its pass_index), Cryptomatte Object and
+ * Asset ids (Cycles' object_pass_id, object_cryptomatte_id, _asset_id), and
+ * 1 if its mesh has a UV map (the UV pass reads (u, v, 1) there, else 0). */
+enum { OBJECT_ID_PASS, OBJECT_ID_CRYPTO, OBJECT_ID_ASSET, OBJECT_ID_HAS_UV, OBJECT_ID_FLOATS };
+/* A material's: Material Index (its pass_index), Cryptomatte Material id. */
+enum { MATERIAL_ID_PASS, MATERIAL_ID_CRYPTO, MATERIAL_ID_FLOATS };
+
 /* A sphere bounding a refractive object: diffuse surfaces may aim rays at
  * it so caustics under glass converge (the thesis, 5; Shirley's books). */
 typedef struct { vec3 centre; float radius; } caustic_target_t;
@@ -59,6 +66,18 @@ typedef struct {
      * flattens linked objects). */
     uint8_t *tri_link;
     instance_set_t instances; /* meshes shared by several instances; all zero if none */
+    /* Object identities for the Object Index and Cryptomatte passes, given
+     * only when a pass reads them (ids.h): each world triangle's object (leaf
+     * order) and each instance's (by its source index), rows of object_ids;
+     * material_ids has a row per material. NULL otherwise: such passes read 0. */
+    int32_t *tri_object;
+    int32_t *instance_object;
+    int32_t instance_object_count;
+    float *object_ids;     /* OBJECT_ID_FLOATS an object */
+    int32_t object_count;
+    float *material_ids;   /* MATERIAL_ID_FLOATS a material */
+    float *material_aovs;  /* aov_floats a material: its shader AOV values; NULL without AOVs */
+    int32_t aov_floats;
     material_t *materials;
     int32_t material_count;
     image_t *textures;
@@ -85,12 +104,12 @@ typedef struct {
     /* What validation dropped, reported back to the exporter. */
     int64_t dropped_nonfinite, dropped_degenerate, dropped_lights;
     int64_t dropped_tangents; /* triangles whose non-finite tangents were zeroed (no normal map there) */
-    /* Per world triangle its object, and per object its linear transform
-     * (9 floats, rows, object to world), or NULL: only where some program
-     * reads object space (SVM_FLAG_OBJECT). Instances carry their own. */
-    int32_t *tri_object;
-    float *objects;
-    int32_t object_count;
+    /* Per world triangle its object's transform, and per object its linear
+     * transform (9 floats, rows, object to world), or NULL: only where some
+     * program reads object space (SVM_FLAG_OBJECT). Instances carry their own. */
+    int32_t *tri_transform;
+    float *object_transforms;
+    int32_t object_transform_count;
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
 
@@ -111,6 +130,14 @@ static inline int scene_occluded(const scene_t *sc, const ray_t *ray, float tmax
 static inline int32_t scene_hit_material(const scene_t *sc, const hit_t *hit) {
     if (hit->inst < 0) return sc->tri_material[hit->prim];
     return sc->instances.meshes[sc->instances.instances[hit->inst].mesh].tri_material[hit->prim];
+}
+
+/* The object row of a hit, -1 where the scene has no identities. */
+static inline int32_t scene_hit_object(const scene_t *sc, const hit_t *hit) {
+    if (hit->inst < 0) return sc->tri_object ? sc->tri_object[hit->prim] : -1;
+    if (!sc->instance_object) return -1;
+    int32_t src = sc->instances.instances[hit->inst].source;
+    return src < sc->instance_object_count ? sc->instance_object[src] : -1;
 }
 
 #endif

@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import camera, light_linking, lights, materials, mesh, world
+from . import aovs, camera, ids, light_linking, lights, materials, mesh, world
 
 
 class ExportError(Exception):
@@ -52,8 +52,12 @@ class ExportedScene:
     light_links: "tuple | None" = None  # (tri_links, masks) uint8, only if some emitter is linked
     portals: "np.ndarray | None" = None  # light rows of the Cycles light portals, if any
     tangents: "np.ndarray | None" = None  # (T, 12), mesh.Geometry.tangents
-    objects: "np.ndarray | None" = None   # (K, 9) and (T,), mesh.Geometry.objects and tri_object
-    tri_object: "np.ndarray | None" = None
+    object_transforms: "np.ndarray | None" = None  # (K, 9) and (T,): mesh.Geometry's, for object space
+    tri_transform: "np.ndarray | None" = None
+    # Only when the view layer has an index or Cryptomatte pass: Scene's tri_object, instance_object,
+    # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
+    identities: "dict | None" = None
+    cryptomatte_names: "dict | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -65,7 +69,8 @@ class ExportedScene:
                       "world_hidden": self.world_hidden, "origin": tuple(float(x) for x in self.origin),
                       "programs": self.programs, "light_links": self.light_links,
                       "portals": self.portals, "tangents": self.tangents,
-                      "objects": self.objects, "tri_object": self.tri_object,
+                      "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
+                      **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
 
@@ -78,13 +83,11 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 # View layer settings Kajiya does not honour yet: (attribute, what the
 # warning calls it); a pass is named when on, a filter when off.
 # The view layer's passes Kajiya does not write (it writes Cycles' light
-# passes, Mist, AO, Position, Depth, Normal and the denoising data).
+# passes, Mist, AO, Position, Depth, Normal, UV, Object and Material Index,
+# Cryptomatte and the denoising data).
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
-    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"), ("uv", "UV"),
-    ("object_index", "Object Index"), ("material_index", "Material Index"),
-    ("cryptomatte_object", "Cryptomatte Object"), ("cryptomatte_material", "Cryptomatte Material"),
-    ("cryptomatte_asset", "Cryptomatte Asset"))]
+    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
 _FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
 
 
@@ -93,7 +96,6 @@ def view_layer_problems(view_layer):
     apply, as warnings (the render goes on without them)."""
     out = []
     passes = [n for a, n in _UNWRITTEN_PASSES if getattr(view_layer, a, False)]
-    passes += [f"shader AOV '{a.name}'" for a in getattr(view_layer, "aovs", ())]
     passes += [f"light group '{g.name}'" for g in getattr(view_layer, "lightgroups", ())]
     if passes:
         out.append(f"View layer '{view_layer.name}': passes not written yet: " + ", ".join(passes))
@@ -234,6 +236,8 @@ class ExportCache:
         # Light linking: every emitter's collections, read each export (no
         # reading of geometry), and the object of each piece.
         emitters, piece_names = {}, []
+        identities = ids.Identities() if ids.wanted(view_layer) else None
+        uv_pass = bool(getattr(view_layer, "use_pass_uv", False))
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
         for inst in depsgraph.object_instances:
             obj = inst.object
@@ -249,6 +253,9 @@ class ExportCache:
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
             mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
+            textured = want_uvs
+            if uv_pass:  # the UV pass reads every mesh's UVs, textured or not
+                mkey, want_uvs = (mkey[0], True), True
             if obj.name not in unmodelled:
                 emissive = any(registry.is_emissive(int(i)) for i in slot_map)
                 unmodelled[obj.name] = mesh.unmodelled(obj, emissive)
@@ -263,7 +270,7 @@ class ExportCache:
             local = self.local[mkey]
             matrix = np.array(inst.matrix_world, np.float64)
             flags = mesh.instance_flags(inst, view_layer)
-            if not problems.note(obj, slot_map, want_uvs, local, override):
+            if not problems.note(obj, slot_map, textured, local, override):
                 local = None
             old = self.instances.get(key)
             if (old is None or old.mesh_key != mkey or not np.array_equal(old.matrix, matrix)
@@ -282,6 +289,9 @@ class ExportCache:
                 old.piece.flags = flags
                 pieces.append(old.piece)
                 piece_names.append(obj.original.name_full)
+                if identities is not None:
+                    old.piece.object_id = identities.object_row(obj, old.piece.local.has_uv_map)
+                    identities.note_materials(mesh.slot_materials(obj, override), slot_map)
             instances[key] = old
         self.changed |= dirty_materials != set() or instances.keys() != self.instances.keys()
         self.instances = instances
@@ -329,6 +339,12 @@ class ExportCache:
             self.world_key = world_key
             self.changed = True
         world_rgb, environment, world_hidden = self.world
+        id_arrays = names = None
+        if identities is not None:
+            id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces,
+                                          aovs.fit(aovs.layer_aovs(view_layer), warnings), warnings)
+            used = np.unique(np.concatenate([p.tri_material for p in pieces])) if pieces else ()
+            names = identities.manifests(int(m) for m in used)
         return ExportedScene(
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
             normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
@@ -339,7 +355,8 @@ class ExportCache:
             origin=origin,
             programs=registry.programs_arg(), light_links=light_links,
             portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
-            tangents=geo.tangents, objects=geo.objects, tri_object=geo.tri_object,
+            tangents=geo.tangents, object_transforms=geo.object_transforms,
+            tri_transform=geo.tri_transform, identities=id_arrays, cryptomatte_names=names,
         )
 
 

@@ -71,8 +71,12 @@ class Geometry:
     tri_links: "np.ndarray | None" = None  # (T, 3) uint8 light linking sets, only if any object is linked
     tangents: "np.ndarray | None" = None  # (T, 12) per corner tangent and bitangent sign, only if a
     #                                       material's program reads them (a tangent-space Normal Map)
-    objects: "np.ndarray | None" = None   # (K, 9) each flattened object's 3x3 object to world, and
-    tri_object: "np.ndarray | None" = None  # (T,) each triangle's, only if a program reads object space
+    object_transforms: "np.ndarray | None" = None  # (K, 9) each flattened object's 3x3 object to world,
+    tri_transform: "np.ndarray | None" = None  # and (T,) each triangle's, only if a program reads object space
+    # The pieces in the order their triangles and instances were laid out,
+    # for arrays made per piece after the fact (ids.Identities.arrays).
+    flat_pieces: list = field(default_factory=list)
+    instance_pieces: list = field(default_factory=list)
 
 
 @dataclass
@@ -367,6 +371,7 @@ class Piece:
     flags: int = VIS_ALL
     link: tuple = (0, 0, 0)       # light linking: receiver set, blocker set, emitter entry (light_linking.py)
     object_space: bool = False    # a material's program reads the object's transform
+    object_id: int = 0            # its row of the identities (ids.py), set on exports that want them
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -462,7 +467,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                 and not p.holdout_slots.any() and p.link == (0, 0, 0))
 
     flat, flags, targets, links = [], [], [], []
-    mesh_index, meshes, inst_mesh, inst_xfm = {}, [], [], []
+    mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
     for p in pieces:
         if p.caustic_target is not None:
             targets.append((*(np.array(p.caustic_target[:3]) - origin), p.caustic_target[3]))
@@ -472,6 +477,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                 meshes.append((p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs,
                                p.local.tangents))
             inst_mesh.append(mesh_index[p.group])
+            inst_pieces.append(p)
             xfm = p.matrix[:3, :4].copy()
             xfm[:, 3] -= origin
             inst_xfm.append(xfm.ravel())
@@ -481,7 +487,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         links.append(np.broadcast_to(np.array(p.link, np.uint8), (len(p.tri_material), 3)))
     instances = {}
     if meshes:
-        instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32),
+        instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32), instance_pieces=inst_pieces,
                          instance_transforms=np.ascontiguousarray(inst_xfm, np.float32).reshape(-1, 12))
     caustic_targets = np.array(targets, np.float32).reshape(-1, 4) if targets else None
     if not flat:
@@ -525,4 +531,5 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
                     caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
-                    tri_links=tri_links, tangents=tangents, objects=objects, tri_object=tri_object)
+                    tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
+                    flat_pieces=flat)

@@ -112,15 +112,15 @@ def test_tangents_are_validated():
 
 
 def test_object_transforms_are_validated():
-    """objects (9 floats each) and tri_object (one a triangle, in range)
+    """object_transforms (9 floats each) and tri_transform (one a triangle, in range)
     go together; anything else is an error naming them."""
     words = normal_map(TANGENT, encode((0.0, 0.0, 1.0)))
     eye = np.eye(3, dtype=np.float32).reshape(1, 9)
-    ok = floor_scene(words, objects=eye, tri_object=np.zeros(2, np.int32))
+    ok = floor_scene(words, object_transforms=eye, tri_transform=np.zeros(2, np.int32))
     assert ok.stats()["triangles"] == 2
-    for kw, err in ((dict(objects=eye), TypeError), (dict(objects=eye[:, :8].copy(), tri_object=np.zeros(2, np.int32)), ValueError),
-                    (dict(objects=eye, tri_object=np.zeros(3, np.int32)), ValueError),
-                    (dict(objects=eye, tri_object=np.array([0, 1], np.int32)), ValueError),
-                    (dict(objects=eye * np.nan, tri_object=np.zeros(2, np.int32)), ValueError)):
-        with pytest.raises(err, match="objects|tri_object"):
+    for kw, err in ((dict(object_transforms=eye), TypeError), (dict(object_transforms=eye[:, :8].copy(), tri_transform=np.zeros(2, np.int32)), ValueError),
+                    (dict(object_transforms=eye, tri_transform=np.zeros(3, np.int32)), ValueError),
+                    (dict(object_transforms=eye, tri_transform=np.array([0, 1], np.int32)), ValueError),
+                    (dict(object_transforms=eye * np.nan, tri_transform=np.zeros(2, np.int32)), ValueError)):
+        with pytest.raises(err, match="object_transforms|tri_transform"):
             floor_scene(words, **kw)
