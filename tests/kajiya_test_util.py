@@ -101,9 +101,41 @@ def converge(bpy, tmp_path, res, spp, tag):
     return images
 
 
-def assert_agree(images, block, n_tests):
+def assert_agree(images, block, n_tests=None, rel_floor=1e-4):
+    """Kajiya's and Cycles' block means agree within their measured noise
+    (block_z), Sidak-corrected over n_tests (every block's channels by
+    default) at family-wise level 0.01."""
     z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
-                        block, rel_floor=1e-4)
-    threshold = sidak_z(0.01, n_tests)
+                        block, rel_floor=rel_floor)
+    threshold = sidak_z(0.01, z.size if n_tests is None else n_tests)
     worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
-    assert np.abs(z).max() < threshold, (worst, mk[worst], mc[worst], z[worst], threshold)
+    assert np.abs(z).max() < threshold, (
+        f"block {worst}: Kajiya {mk[worst]} vs Cycles {mc[worst]}, z = {z[worst]:.2f} (threshold {threshold:.2f})")
+
+
+def record_films_and_tiles(monkeypatch):
+    """(films, calls): every Film the engine makes, and the sorted keyword
+    names of every render_tile call, for the tests that a pass turned off
+    costs no buffer and no argument."""
+    from addon import engine as engine_module
+    from addon.native import _core
+    films, calls = [], []
+    real_film, real_scene = engine_module.Film, _core.Scene
+
+    def recording_film(*args, **kwargs):
+        films.append(real_film(*args, **kwargs))
+        return films[-1]
+
+    class RecordingScene:
+        def __init__(self, *args, **kwargs):
+            self.scene = real_scene(*args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self.scene, name)
+
+        def render_tile(self, *args, **kwargs):
+            calls.append(sorted(kwargs))
+            return self.scene.render_tile(*args, **kwargs)
+    monkeypatch.setattr(engine_module, "Film", recording_film)
+    monkeypatch.setattr(_core, "Scene", RecordingScene)
+    return films, calls

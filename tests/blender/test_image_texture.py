@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import block_z, render_to_array, sidak_z
+from kajiya_test_util import assert_agree, render_to_array
 
 INTERPOLATIONS = ("Linear", "Closest", "Cubic", "Smart")
 EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
@@ -76,17 +76,10 @@ def _agree(bpy, tmp_path, make_tiles, tag):
     images = {}
     for engine in ("KAJIYA", "CYCLES"):
         for seed in (1, 2):
-            scene, tiles = _scene(bpy, res, spp, make_tiles)
+            scene, _ = _scene(bpy, res, spp, make_tiles)
             scene.kajiya.seed = scene.cycles.seed = seed
             images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
-    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
-                        block, rel_floor=2e-3)
-    threshold = sidak_z(0.01, z.size)
-    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
-    tile = tiles[(worst[0] * block // 32) * 4 + worst[1] * block // 32][1:3]
-    assert np.abs(z).max() < threshold, (
-        f"block {worst} ({tile}): Kajiya {mk[worst]} vs Cycles {mc[worst]}, z = {z[worst]:.2f} "
-        f"(threshold {threshold:.2f})")
+    assert_agree(images, block, rel_floor=2e-3)
 
 
 def test_every_interpolation_and_extension_agrees_with_cycles(bpy_kajiya, tmp_path):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import sidak_z
+from kajiya_test_util import record_films_and_tiles, sidak_z
 from test_passes import render_pass, uv_sphere
 
 LIGHT = ("Diffuse", "Glossy", "Transmission")
@@ -201,28 +201,7 @@ def test_light_and_data_passes_cost_nothing_when_off(bpy_kajiya, tmp_path, monke
     is given none; each one on adds its own buffer only (a Direct pass its
     Color, which it is divided by)."""
     bpy = bpy_kajiya
-    from addon import engine as engine_module
-    from addon.native import _core
-    films, calls = [], []
-    real_film = engine_module.Film
-
-    def recording_film(*args, **kwargs):
-        films.append(real_film(*args, **kwargs))
-        return films[-1]
-    monkeypatch.setattr(engine_module, "Film", recording_film)
-    real_scene = _core.Scene
-
-    class RecordingScene:
-        def __init__(self, *args, **kwargs):
-            self.scene = real_scene(*args, **kwargs)
-
-        def __getattr__(self, name):
-            return getattr(self.scene, name)
-
-        def render_tile(self, *args, **kwargs):
-            calls.append(sorted(kwargs))
-            return self.scene.render_tile(*args, **kwargs)
-    monkeypatch.setattr(_core, "Scene", RecordingScene)
+    films, calls = record_films_and_tiles(monkeypatch)
     scene = mixed_scene(bpy, res=16, samples=4)
     render_pass(bpy, tmp_path, "Image", "KAJIYA", "off")
     assert films[-1].passes == {} and set(map(tuple, calls)) == {()}

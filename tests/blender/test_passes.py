@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import assert_agree, converge, render_to_array, sidak_z
+from kajiya_test_util import assert_agree, converge, record_films_and_tiles, render_to_array, sidak_z
 
 
 def route_pass(bpy, scene, output):
@@ -494,7 +494,7 @@ def test_only_what_is_used_is_stored(bpy_kajiya, tmp_path, monkeypatch):
     meshes, visibility flags only when an object hides from some rays (the
     core's bytes), and pass buffers only for enabled passes (the film's)."""
     bpy = bpy_kajiya
-    from addon import engine as engine_module, export
+    from addon import export
     from addon.native import _core
 
     def core_bytes():
@@ -537,26 +537,7 @@ def test_only_what_is_used_is_stored(bpy_kajiya, tmp_path, monkeypatch):
     sphere.visible_shadow = True
     assert core_bytes()[0] == base
 
-    films, calls = [], []
-    real_film = engine_module.Film
-
-    def recording_film(*args, **kwargs):
-        films.append(real_film(*args, **kwargs))
-        return films[-1]
-    monkeypatch.setattr(engine_module, "Film", recording_film)
-    real_scene = _core.Scene
-
-    class RecordingScene:
-        def __init__(self, *args, **kwargs):
-            self.scene = real_scene(*args, **kwargs)
-
-        def __getattr__(self, name):
-            return getattr(self.scene, name)
-
-        def render_tile(self, *args, **kwargs):
-            calls.append(sorted(kwargs))
-            return self.scene.render_tile(*args, **kwargs)
-    monkeypatch.setattr(_core, "Scene", RecordingScene)
+    films, calls = record_films_and_tiles(monkeypatch)
     render_k(bpy, tmp_path, "plain")
     vl = scene.view_layers[0]
     vl.use_pass_z = vl.use_pass_normal = True

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import render_to_array, block_z, sidak_z
+from kajiya_test_util import assert_agree, render_to_array
 
 RES = 16
 FILTER_WIDTH = 0.01  # pixels: Cycles' narrowest box filter
@@ -1059,12 +1059,7 @@ def test_textured_floor_agrees_with_cycles(bpy_kajiya, tmp_path, variant):
                                  image=variant == "image_through_mapping", noise=variant == "noise")
             scene.kajiya.seed = scene.cycles.seed = seed
             images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
-    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
-                        block, rel_floor=2e-3)
-    threshold = sidak_z(0.01, z.size)
-    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
-    assert np.abs(z).max() < threshold, (
-        f"block {worst}: Kajiya {mk[worst]:.5f} vs Cycles {mc[worst]:.5f}, z = {z[worst]:.2f} (threshold {threshold:.2f})")
+    assert_agree(images, block, rel_floor=2e-3)
 
 
 def test_every_shader_node_type_evaluates_or_warns_naming_it(bpy_kajiya):

@@ -35,6 +35,8 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.join(ROOT, "tools"))
 
+from compare import md_table  # noqa: E402  (one table format)
+
 # name -> (scene script and its arguments before OUT.blend, compare.py's --reference)
 SCENES = {
     "cornell_box": (["cornell_box.py"], "mean"),
@@ -94,8 +96,7 @@ def main(argv=None):
     for name in a.scenes:
         rows.append(measure(name, a))
         print("  ".join(rows[-1]), flush=True)
-    table = "\n".join(["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
-                      + ["| " + " | ".join(r) + " |" for r in rows])
+    table = md_table(head, rows)
     print(f"\n{table}\n\nsuite: {time.perf_counter() - t0:.0f} s; reports in {a.out}")
     if a.markdown:
         import runinfo

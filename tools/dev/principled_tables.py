@@ -17,35 +17,15 @@ grid of the two numbers per node (standard error below 1e-3).
 
 import numpy as np
 
+from table_util import c_array, fresnel, visible_normals
+
 N = 16
 K = 128
 
 
-def fresnel(c, eta):
-    """Exact unpolarised dielectric Fresnel, cos c >= 0 on the incident side, eta = n_t / n_i."""
-    c2t = eta * eta - 1.0 + c * c
-    tir = c2t <= 0.0
-    ct = np.sqrt(np.maximum(c2t, 0.0)) / eta
-    rp = (eta * c - ct) / (eta * c + ct)
-    rs = (c - eta * ct) / (c + eta * ct)
-    return np.where(tir, 1.0, 0.5 * (rp * rp + rs * rs))
-
-
 def vndf_cos(alpha, mu):
     """wo.h of the visible normals of wo (stratified), and whether the reflection stays above."""
-    s = np.sqrt(max(0.0, 1.0 - mu * mu))
-    wo = np.array([s, 0.0, mu])
-    u = (np.arange(K) + 0.5) / K
-    u1, u2 = np.meshgrid(u, u, indexing="ij")
-    u1, u2 = u1.ravel(), u2.ravel()
-    v = np.array([alpha * wo[0], alpha * wo[1], wo[2]])
-    v /= np.linalg.norm(v)
-    phi = 2 * np.pi * u1
-    z = (1.0 - u2) * (1.0 + v[2]) - v[2]
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    h = np.stack([r * np.cos(phi) + v[0], r * np.sin(phi) + v[1], z + v[2]], axis=1)
-    h = np.stack([alpha * h[:, 0], alpha * h[:, 1], np.maximum(h[:, 2], 0.0)], axis=1)
-    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    wo, h = visible_normals(alpha, mu, K)
     c = np.clip(h @ wo, 0.0, 1.0)
     wi_z = 2.0 * c * h[:, 2] - wo[2]
     return c, wi_z > 0.0
@@ -74,13 +54,8 @@ def main():
            " * k / 15 in r = sqrt(alpha), mu = cos theta_o and z = sqrt((ior - 1) / (ior + 1)). */",
            "#ifndef KAJIYA_PRINCIPLED_TABLES_H", "#define KAJIYA_PRINCIPLED_TABLES_H", "",
            f"#define MF_SCHLICK_N {N}", "",
-           f"static const float mf_gen_schlick_s[{N}][{N}][{N}] = {{"]
-    for i in range(N):
-        out.append("    {")
-        for j in range(N):
-            out.append("        {" + ", ".join(f"{x:.5f}f" for x in S[i, j]) + "},")
-        out.append("    },")
-    out.append("};")
+           ]
+    out += c_array(f"static const float mf_gen_schlick_s[{N}][{N}][{N}]", S)
     out.append("")
     out.append("#endif")
     print("\n".join(out))

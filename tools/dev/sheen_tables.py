@@ -22,6 +22,8 @@ import sys
 
 import numpy as np
 
+from table_util import c_array
+
 N = 32          # table nodes per axis
 PATHS = 400_000  # random walks per node
 BOUNCES = 16
@@ -159,13 +161,8 @@ def main():
            " * max(0.01, k / 31) of mu = cos theta_o and the roughness. */",
            "#ifndef KAJIYA_SHEEN_TABLES_H", "#define KAJIYA_SHEEN_TABLES_H", "",
            f"#define SHEEN_TABLE_N {N}", "",
-           f"static const float sheen_ltc[3][{N}][{N}] = {{"]
-    for c in range(3):
-        out.append("    {")
-        for i in range(N):
-            out.append("        {" + ", ".join(f"{x:.5f}f" for x in T[c, i]) + "},")
-        out.append("    },")
-    out.append("};")
+           ]
+    out += c_array(f"static const float sheen_ltc[3][{N}][{N}]", T)
     out.append("")
     out.append("#endif")
     print("\n".join(out))
