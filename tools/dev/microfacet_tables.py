@@ -15,6 +15,8 @@ ggx_glass_E tables): 96 x 96 numbers per node.
 
 import numpy as np
 
+from table_util import c_array, fresnel, visible_normals
+
 N = 32
 K = 256
 NG = 16   # the glass tables: roughness x mu x z
@@ -27,54 +29,20 @@ def lam(alpha, w):
 
 
 def albedo(alpha, mu):
-    s = np.sqrt(max(0.0, 1.0 - mu * mu))
-    wo = np.array([s, 0.0, mu])
-    u = (np.arange(K) + 0.5) / K
-    u1, u2 = np.meshgrid(u, u, indexing="ij")
-    u1, u2 = u1.ravel(), u2.ravel()
-    v = np.array([alpha * wo[0], alpha * wo[1], wo[2]])
-    v /= np.linalg.norm(v)
-    phi = 2 * np.pi * u1
-    z = (1.0 - u2) * (1.0 + v[2]) - v[2]
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    h = np.stack([r * np.cos(phi) + v[0], r * np.sin(phi) + v[1], z + v[2]], axis=1)
-    h = np.stack([alpha * h[:, 0], alpha * h[:, 1], np.maximum(h[:, 2], 0.0)], axis=1)
-    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    wo, h = visible_normals(alpha, mu, K)
     wi = 2.0 * (h @ wo)[:, None] * h - wo
     lo, li = lam(alpha, wo), lam(alpha, wi)
     w = np.where(wi[:, 2] > 0, (1.0 + lo) / (1.0 + lo + li), 0.0)
     return float(np.mean(w))
 
 
-def fresnel(c, eta):
-    """Exact unpolarised dielectric Fresnel, cos c >= 0 on the incident side, eta = n_t / n_i."""
-    c2t = eta * eta - 1.0 + c * c
-    tir = c2t <= 0.0
-    ct = np.sqrt(np.maximum(c2t, 0.0)) / eta
-    rp = (eta * c - ct) / (eta * c + ct)
-    rs = (c - eta * ct) / (c + eta * ct)
-    return np.where(tir, 1.0, 0.5 * (rp * rp + rs * rs))
-
-
 def glass_albedo(alpha, eta, mus):
     """Albedo of rough glass as Cycles weighs it (reflection F and
     transmission 1 - F, no 1 / eta^2) at every mu of mus: the mean of
     G2 / G1(wo) over visible normals h, each scattering by F(wo.h)."""
-    u = (np.arange(KG) + 0.5) / KG
-    u1, u2 = np.meshgrid(u, u, indexing="ij")
-    u1, u2 = u1.ravel(), u2.ravel()
     out = []
     for mu in mus:
-        s = np.sqrt(max(0.0, 1.0 - mu * mu))
-        wo = np.array([s, 0.0, mu])
-        v = np.array([alpha * wo[0], alpha * wo[1], wo[2]])
-        v /= np.linalg.norm(v)
-        phi = 2 * np.pi * u1
-        z = (1.0 - u2) * (1.0 + v[2]) - v[2]
-        r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-        h = np.stack([r * np.cos(phi) + v[0], r * np.sin(phi) + v[1], z + v[2]], axis=1)
-        h = np.stack([alpha * h[:, 0], alpha * h[:, 1], np.maximum(h[:, 2], 0.0)], axis=1)
-        h /= np.linalg.norm(h, axis=1, keepdims=True)
+        wo, h = visible_normals(alpha, mu, KG)
         c = np.clip(h @ wo, 0.0, 1.0)
         F = fresnel(c, eta)
         lo = lam(alpha, wo)
@@ -116,11 +84,8 @@ def main():
            " * E[r][mu] (F = 1) at r = i / 31, mu = j / 31, E_avg[r], and rough glass's E. */",
            "#ifndef KAJIYA_MICROFACET_TABLES_H", "#define KAJIYA_MICROFACET_TABLES_H", "",
            f"#define MF_TABLE_N {N}", "",
-           f"static const float mf_ggx_E[{N}][{N}] = {{"]
-    for i in range(N):
-        row = ", ".join(f"{x:.6f}f" for x in E[i])
-        out.append(f"    {{{row}}},")
-    out.append("};")
+           ]
+    out += c_array(f"static const float mf_ggx_E[{N}][{N}]", E, digits=6)
     out.append("")
     out.append(f"static const float mf_ggx_Eavg[{N}] = {{")
     for k in range(0, N, 8):
@@ -133,16 +98,7 @@ def main():
     out.append("/* Rough glass's albedo as Cycles weighs it (R + T, no 1 / eta^2), into glass")
     out.append(" * (eta = ior) and out of it (eta = 1 / ior): [side][r][mu][z], nodes at")
     out.append(" * k / 15, z = sqrt((ior - 1) / (ior + 1)) (the last node at z = 0.98). */")
-    out.append(f"static const float mf_glass_E[2][{NG}][{NG}][{NG}] = {{")
-    for side in range(2):
-        out.append("    {")
-        for i in range(NG):
-            out.append("        {")
-            for j in range(NG):
-                out.append("            {" + ", ".join(f"{x:.5f}f" for x in G[side, i, j]) + "},")
-            out.append("        },")
-        out.append("    },")
-    out.append("};")
+    out += c_array(f"static const float mf_glass_E[2][{NG}][{NG}][{NG}]", G)
     out.append("")
     out.append("#endif")
     print("\n".join(out))
