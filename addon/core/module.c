@@ -86,6 +86,7 @@ static void scene_free(scene_t *sc) {
     free(sc->tangents);
     free(sc->tri_transform);
     free(sc->object_transforms);
+    free(sc->object_coords);
     for (int32_t i = 0; i < sc->texture_count; i++) free(sc->textures[i].rgb);
     free(sc->textures);
     free(sc->svm.code);
@@ -503,6 +504,36 @@ done:
     return rc;
 }
 
+/* object_coords (float32, SVM_OBJECT_COORDS floats a row): per flattened
+ * object (object_transforms' rows, none without them) then per instance (in
+ * the caller's order) its world-to-object 3x4 transform and its mesh's
+ * texture space as Generated = object * scale + offset (scene.h). */
+static int scene_add_object_coords(scene_t *sc, PyObject *o, Py_ssize_t ninst, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    Py_buffer v;
+    Py_ssize_t n;
+    if (get_buffer(o, "object_coords", 'f', 0, &v, &n)) return -1;
+    int rc = -1;
+    const float *m = v.buf;
+    Py_ssize_t rows = (Py_ssize_t)sc->object_transform_count + ninst;
+    if (n != rows * SVM_OBJECT_COORDS) {
+        PyErr_Format(PyExc_ValueError, "object_coords: %zd floats, expected %d for each of %zd objects and instances",
+                     n, SVM_OBJECT_COORDS, rows);
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (!isfinite(m[i])) { PyErr_SetString(PyExc_ValueError, "object_coords: non-finite value"); goto done; }
+    sc->object_coords = malloc(sizeof(float) * (size_t)(n > 0 ? n : 1));
+    if (!sc->object_coords) { PyErr_NoMemory(); goto done; }
+    if (n > 0) memcpy(sc->object_coords, m, sizeof(float) * (size_t)n);
+    sc->object_coord_count = (int32_t)rows;
+    *bytes += (int64_t)n * 4;
+    rc = 0;
+done:
+    PyBuffer_Release(&v);
+    return rc;
+}
+
 /* ---- object identities ------------------------------------------------- */
 
 /* A float32 table of rows of `width` floats, copied; NULL and 0 rows for None. */
@@ -889,7 +920,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
                              "world_hidden", "origin", "programs", "light_links", "portals", "tangents",
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
-                             "instance_object", "object_ids", "material_ids", "material_aovs", NULL};
+                             "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -903,14 +934,15 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None, *o_portals = Py_None;
     PyObject *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
+    PyObject *o_coords = Py_None;
     int transparent_max_bounces = 8;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOO", kwlist, &o_v, &o_t,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov))
+                                     &o_aov, &o_coords))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1008,6 +1040,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
                scene_add_portals(sc, o_portals, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
+               scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
                              o_aov, &bytes) ||
                scene_build_lights(sc))) {

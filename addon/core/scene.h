@@ -110,6 +110,11 @@ typedef struct {
     int32_t *tri_transform;
     float *object_transforms;
     int32_t object_transform_count;
+    /* Per flattened object (object_transforms' index), then per instance (its
+     * source index), SVM_OBJECT_COORDS floats (svm.h), or NULL: only where
+     * some program reads Generated or Object coordinates. */
+    float *object_coords;
+    int32_t object_coord_count;
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
 

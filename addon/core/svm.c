@@ -1266,6 +1266,13 @@ static vec3 object_vector(int32_t kind, const float *m, vec3 v) {
     return vscale(v3(vdot(c0, v), vdot(c1, v), vdot(c2, v)), 1.0f / det);
 }
 
+/* A point through the hit's object_coords row (svm.h's SVM_OBJECT_POINT, _GENERATED). */
+static vec3 object_point(int32_t kind, const float *m, vec3 p) {
+    if (kind == SVM_OBJECT_GENERATED) return v3(p.x * m[12] + m[15], p.y * m[13] + m[16], p.z * m[14] + m[17]);
+    return v3(m[0] * p.x + m[1] * p.y + m[2] * p.z + m[3], m[4] * p.x + m[5] * p.y + m[6] * p.z + m[7],
+              m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11]);
+}
+
 /* The Normal Map node. n is the hit's shading normal (facing the ray),
  * unflipped on a back face for the tangent frame as Cycles builds it from
  * the undisplaced normal: B = sign cross(N, T), N' = x T + y B + z N, then
@@ -1637,7 +1644,8 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             c += 4;
             break;
         case SVM_OBJECT_VECTOR:
-            store3(r, c[1], object_vector(c[0], hit->object, load3(r, c[2])));
+            store3(r, c[1], c[0] >= SVM_OBJECT_POINT ? object_point(c[0], hit->coords, load3(r, c[2]))
+                                                     : object_vector(c[0], hit->object, load3(r, c[2])));
             c += 3;
             break;
         case SVM_BUMP:

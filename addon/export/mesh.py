@@ -73,6 +73,7 @@ class Geometry:
     #                                       material's program reads them (a tangent-space Normal Map)
     object_transforms: "np.ndarray | None" = None  # (K, 9) each flattened object's 3x3 object to world,
     tri_transform: "np.ndarray | None" = None  # and (T,) each triangle's, only if a program reads object space
+    object_coords: "np.ndarray | None" = None  # (K + I, 18) per flattened object then instance: _object_coords
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
@@ -372,6 +373,7 @@ class Piece:
     link: tuple = (0, 0, 0)       # light linking: receiver set, blocker set, emitter entry (light_linking.py)
     object_space: bool = False    # a material's program reads the object's transform
     object_id: int = 0            # its row of the identities (ids.py), set on exports that want them
+    texspace: tuple = ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0))  # Generated = object co * scale + offset
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -445,7 +447,38 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
             centre = (lo + hi) / 2
             target = (*map(float, centre), float(np.linalg.norm(finite - centre, axis=1).max()))
     return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target,
-                 object_space=object_space)
+                 object_space=object_space, texspace=texture_space(obj, local) if object_space else Piece.texspace)
+
+
+def texture_space(obj, local):
+    """(scale, offset) mapping an object-space point to Generated coordinates,
+    as Cycles' mesh_texture_space: (co - texspace_location) / (2 texspace_size)
+    + 0.5, a zero size taken as 1. The evaluated data's texture space (its
+    bounds when Auto Texture Space is on), or the mesh's bounds if the data
+    has none."""
+    data = getattr(obj, "data", None)
+    if data is not None and hasattr(data, "texspace_location"):
+        loc, size = np.array(data.texspace_location, np.float64), np.array(data.texspace_size, np.float64)
+    else:
+        co = local.co[np.all(np.isfinite(local.co), axis=1)].astype(np.float64)
+        lo, hi = (co.min(axis=0), co.max(axis=0)) if len(co) else (np.zeros(3), np.zeros(3))
+        loc, size = (lo + hi) / 2, (hi - lo) / 2
+    size = np.where(size == 0.0, 1.0, size)
+    scale = 0.5 / size
+    return tuple(map(float, scale)), tuple(map(float, 0.5 - loc * scale))
+
+
+def _object_coords(p, origin):
+    """p's row of the core's object_coords (svm.h's SVM_OBJECT_COORDS): the
+    world-to-object 3x4 transform of scene points (relative to origin), then
+    its texture space's scale and offset."""
+    m = p.matrix.copy()
+    m[:3, 3] -= origin
+    try:
+        inv = np.linalg.inv(m)[:3, :4]
+    except np.linalg.LinAlgError:
+        inv = np.eye(4)[:3, :4]
+    return np.concatenate([inv.ravel(), p.texspace[0], p.texspace[1]])
 
 
 def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
@@ -490,9 +523,17 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32), instance_pieces=inst_pieces,
                          instance_transforms=np.ascontiguousarray(inst_xfm, np.float32).reshape(-1, 12))
     caustic_targets = np.array(targets, np.float32).reshape(-1, 4) if targets else None
+    coords = None
+    if any(p.object_space for p in flat + inst_pieces):
+        # Generated and Object coordinates: a row per flattened object (when
+        # they have object_transforms' rows, below) then one per instance.
+        rows = [_object_coords(p, origin)
+                for p in (flat if any(p.object_space for p in flat) else []) + inst_pieces]
+        coords = np.ascontiguousarray(rows, np.float32).reshape(-1, 18)
     if not flat:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
-                        np.zeros(0, np.int32), None, None, caustic_targets, None, **instances)
+                        np.zeros(0, np.int32), None, None, caustic_targets, None, **instances,
+                        object_coords=coords)
     arrays = [p.flat(origin) for p in flat]
     verts, tris, offset = [], [], 0
     for v, t, *_ in arrays:
@@ -532,4 +573,4 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
                     caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
-                    flat_pieces=flat)
+                    object_coords=coords, flat_pieces=flat)

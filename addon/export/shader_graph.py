@@ -33,7 +33,7 @@ from .nodes import node_tree as _node_tree
  VECTOR_ROTATE) = range(32)
 ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (svm.h)
 NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
-OBJECT_NORMAL, OBJECT_DISPLACEMENT = range(2)  # svm.h's SVM_OBJECT_*
+OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED = range(4)  # svm.h's SVM_OBJECT_*
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -493,6 +493,7 @@ class Program:
         self.tangent_maps = set()  # the UV maps ('' the render-active one) whose tangents are read
         self.reads_hit = set()     # IN_* that opcodes read from the hit directly (BUMP's offsets)
         self.reads_object = False  # an object-space node: the core needs each triangle's object transform
+        self.coord_memo = {}       # (SVM_OBJECT_* kind, id of its input) -> (input, Value): made once
 
     # Constants get registers before any temporary: they are laid out first.
     def reg(self, v):
@@ -747,12 +748,18 @@ class Compiler:
 
     # -- inputs at the hit --------------------------------------------------
     def node_ShaderNodeTexCoord(self, node, inp):
-        uv = self.p.input(IN_UV)
-        n = self.p.input(IN_NORMAL)
-        p = self.p.input(IN_POSITION)
-        outs = {"UV": uv, "Normal": n, "Generated": uv, "Object": p, "Camera": p, "Window": p}
-        stand_in = {"Generated": "UV", "Normal": "world normal", "Object": "world position",
-                    "Camera": "world position", "Window": "world position"}
+        linked = {s.name for s in node.outputs if s.is_linked}
+        n = self.p.input(IN_NORMAL) if linked & {"Normal", "Reflection"} else None
+        p = self.p.input(IN_POSITION) if linked & {"Camera", "Window"} else None
+        outs = {"UV": self.p.input(IN_UV) if "UV" in linked else None, "Normal": n, "Camera": p, "Window": p}
+        if node.outputs["Generated"].is_linked:
+            outs["Generated"] = self.generated()
+        if node.outputs["Object"].is_linked:
+            if node.object is not None or node.from_instancer:
+                what = f"'{node.object.name}'" if node.object is not None else "From Instancer"
+                self.problems.append(f"Texture Coordinate Object of {what} (the shaded object's used)")
+            outs["Object"] = self.object_position()
+        stand_in = {"Normal": "world normal", "Camera": "world position", "Window": "world position"}
         for name, used in stand_in.items():
             if node.outputs[name].is_linked:
                 self.problems.append(f"Texture Coordinate {name} (the {used} used)")
@@ -764,7 +771,33 @@ class Compiler:
             self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('SCALE'), minus_i, self.p.temp(1), i, i, i, const(-1.0))
             self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('REFLECT'), r, self.p.temp(1), minus_i, n, n, const(0.0))
             outs["Reflection"] = r
-        return outs
+        return {k: v for k, v in outs.items() if v is not None}
+
+    def object_position(self):
+        """The hit in its object's space (Cycles' Texture Coordinate Object):
+        the scene position, or the Bump's offset one, through the object's
+        inverse transform."""
+        pos = self.p.input(IN_POSITION)
+        key = (OBJECT_POINT, id(pos))
+        memo = self.p.coord_memo
+        if key not in memo:
+            self.p.reads_object = True
+            r = self.p.temp(3)
+            self.p.emit(OBJECT_VECTOR, OBJECT_POINT, r, pos)
+            memo[key] = (pos, r)  # pos kept alive: its id is the key
+        return memo[key][1]
+
+    def generated(self):
+        """Blender's Generated coordinates: the object-space position mapped
+        by the mesh's texture space (mesh.texture_space)."""
+        o = self.object_position()
+        key = (OBJECT_GENERATED, id(o))
+        memo = self.p.coord_memo
+        if key not in memo:
+            r = self.p.temp(3)
+            self.p.emit(OBJECT_VECTOR, OBJECT_GENERATED, r, o)
+            memo[key] = (o, r)
+        return memo[key][1]
 
     def node_ShaderNodeUVMap(self, node, inp):
         if node.uv_map:
@@ -953,12 +986,11 @@ class Compiler:
 
     # -- textures -----------------------------------------------------------
     def _texture_vector(self, node, inp):
-        """A texture's Vector input; unlinked, Blender's Generated (UV here)."""
+        """A texture's Vector input; unlinked, Blender's Generated (an Image
+        Texture's, UV)."""
         sock = node.inputs["Vector"]
         if not sock.is_linked:
-            if node.bl_idname != "ShaderNodeTexImage":
-                self.problems.append(f"{node.bl_label}'s default Generated coordinates (UV used)")
-            return self.p.input(IN_UV)
+            return self.p.input(IN_UV) if node.bl_idname == "ShaderNodeTexImage" else self.generated()
         return inp("Vector")
 
     def node_ShaderNodeTexChecker(self, node, inp):

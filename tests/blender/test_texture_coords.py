@@ -1,0 +1,116 @@
+"""Generated and Object texture coordinates (Texture Coordinate's outputs and
+every procedural texture's default vector) against Cycles, on flattened
+objects and on instances of one shared mesh."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from kajiya_test_util import assert_agree, render_to_array
+
+RES, SPP, BLOCK = 32, 64, 4
+
+
+def _coords_material(bpy, output):
+    """Diffuse whose colour is the Texture Coordinate output, (x, y, z) as
+    (r, g, b), mapped from [0, 1] (Generated) or about [-1, 1] (Object) into
+    [0.1, 0.9], away from 0 where float rounding would show in a noiseless z;
+    or a Noise Texture's Fac with no vector (its default Generated)."""
+    def build(nt):
+        bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        if output == "noise":
+            noise = nt.nodes.new("ShaderNodeTexNoise")
+            noise.inputs["Scale"].default_value = 3.0
+            nt.links.new(noise.outputs["Color"], bsdf.inputs["Color"])
+            return bsdf
+        tc = nt.nodes.new("ShaderNodeTexCoord")
+        v = tc.outputs[output]
+        mp = nt.nodes.new("ShaderNodeMapping")
+        s, o = (0.4, 0.5) if output == "Object" else (0.8, 0.1)
+        mp.inputs["Scale"].default_value = (s, s, s)
+        mp.inputs["Location"].default_value = (o, o, o)
+        nt.links.new(v, mp.inputs["Vector"])
+        v = mp.outputs["Vector"]
+        sep, comb = nt.nodes.new("ShaderNodeSeparateXYZ"), nt.nodes.new("ShaderNodeCombineColor")
+        nt.links.new(v, sep.inputs["Vector"])
+        for c, ch in zip("XYZ", ("Red", "Green", "Blue")):
+            nt.links.new(sep.outputs[c], comb.inputs[ch])
+        nt.links.new(comb.outputs["Color"], bsdf.inputs["Color"])
+        return bsdf
+    return bscenes.node_material(bpy, build, output)
+
+
+def _scene(bpy, output, instanced, seed):
+    """Two cubes, rotated, scaled non-uniformly and moved off the world's
+    origin (and the camera off it too, so that the scene's origin matters),
+    under a white world: each point's radiance is its albedo. One has an
+    off-centre mesh (its auto texture space is not the unit cube), the
+    other a manual texture space. Linked duplicates when instanced."""
+    scene = bscenes.empty(bpy, res=RES, samples=SPP)
+    scene.kajiya.seed = scene.cycles.seed = seed
+    scene.cycles.max_bounces = 0
+    scene.kajiya.max_bounces = 0
+    bscenes.world(bpy, scene, color=(1.0, 1.0, 1.0), strength=1.0)
+    bscenes.camera(bpy, scene, location=(10.8, -9.0, 6.5), rotation=(math.radians(77.3), 0.0, 0.0), lens=50.0)
+    mat = _coords_material(bpy, output)
+    a = bscenes.cube(bpy, scene, "A", mat, size=1.0)
+    for v in a.data.vertices:
+        v.co.x += 0.3 if v.co.x > 0 else 0.0  # an off-centre box: auto texture space = its bounds
+    a.data.update()
+    if instanced:
+        b = bpy.data.objects.new("B", a.data)
+        scene.collection.objects.link(b)
+    else:
+        b = bscenes.cube(bpy, scene, "B", mat, size=1.0)
+        b.data.use_auto_texspace = False
+        b.data.texspace_location = (0.2, -0.1, 0.05)
+        b.data.texspace_size = (0.8, 0.6, 0.7)
+    a.location, a.rotation_euler, a.scale = (10.0, -3.0, 5.0), (0.3, 0.5, 0.7), (1.4, 0.9, 1.2)
+    b.location, b.rotation_euler, b.scale = (11.6, -2.6, 5.2), (-0.4, 0.2, 1.1), (0.8, 1.3, 1.0)
+    return scene
+
+
+@pytest.mark.parametrize("output", ["Generated", "Object", "noise"])
+@pytest.mark.parametrize("instanced", [False, True])
+def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path, output, instanced):
+    """Each engine twice with independent seeds; 4x4 block means within the
+    measured noise (kajiya_test_util.block_z), Sidak-corrected."""
+    bpy = bpy_kajiya
+    from addon import export
+    images = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        for seed in (1, 2):
+            _scene(bpy, output, instanced, seed)
+            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
+    cycles = images["CYCLES", 1][..., :3]
+    cubes = np.any(cycles < 0.999, axis=-1)
+    assert cubes.mean() > 0.2 and cycles[cubes].std() > 0.02, (cubes.mean(), cycles[cubes].std())
+    assert_agree(images, BLOCK, rel_floor=2e-3)
+    exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
+    assert not [w for w in exported.warnings if "Generated" in w or "Object" in w], exported.warnings
+    assert bool(exported.meshes) == instanced
+    assert exported.object_coords is not None
+
+
+def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
+    """A scene without Generated or Object coordinates exports no
+    object_coords; with them the core stores 18 floats an object."""
+    bpy = bpy_kajiya
+    from addon import export
+    from addon.native import _core
+
+    scene = _scene(bpy, "Generated", False, 1)
+    exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert exported.object_coords.shape == (2, 18)
+    args, kwargs = exported.core_args()
+    with_coords = _core.Scene(*args, **kwargs).stats()["bytes"]
+    del kwargs["object_coords"]
+    assert with_coords - _core.Scene(*args, **kwargs).stats()["bytes"] == 2 * 18 * 4
+    for ob in scene.objects:
+        if ob.type == 'MESH':
+            ob.material_slots[0].material = bscenes.diffuse(bpy, (0.5, 0.5, 0.5))
+    exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert exported.object_coords is None and exported.object_transforms is None
+    assert "object_coords" not in exported.core_args()[1]
