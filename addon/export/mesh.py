@@ -100,6 +100,7 @@ class MeshWants:
     uvs: bool
     tangent_map: "str | None" = None
     other_maps: tuple = ()  # further UV maps named for tangents, not read
+    generated: bool = field(default=False, compare=False)  # a program reads Generated: not the mesh's business
 
     def __bool__(self):
         return self.uvs
@@ -289,7 +290,7 @@ def mesh_key(obj, registry, override=None):
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
     maps = sorted(tangent_maps(registry, slot_map))
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
-                     tuple(maps[1:]))
+                     tuple(maps[1:]), any(p.reads_generated for p in _programs(registry, slot_map)))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -309,6 +310,7 @@ class Problems:
     no_material: list = field(default_factory=list)
     no_uv_map: list = field(default_factory=list)
     tangents: list = field(default_factory=list)  # (object, what of its tangents is missing)
+    deformed_generated: list = field(default_factory=list)
 
     def note(self, obj, slot_map, want_uvs, local, override=None):
         """Notes what is wrong with one instance; False if it has no faces."""
@@ -319,6 +321,8 @@ class Problems:
             return False
         if want_uvs and not local.has_uv_map:
             _note(self.no_uv_map, obj.name)
+        if getattr(want_uvs, "generated", False) and _deformed(obj):
+            _note(self.deformed_generated, obj.name)
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
         if getattr(want_uvs, "other_maps", ()):
@@ -335,9 +339,22 @@ class Problems:
         if self.no_uv_map:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                             + listed(self.no_uv_map))
+        if self.deformed_generated:
+            # Cycles maps the undeformed coordinates (CD_ORCO, blender/mesh.cpp), which Python cannot read.
+            warnings.append("Objects with modifiers or shape keys whose Generated coordinates follow the "
+                            "deformed mesh (Cycles' undeformed ones not modelled): " + listed(self.deformed_generated))
         if self.tangents:
             warnings.append("Objects whose tangent-space Normal Map is not read as asked: "
                             + listed(self.tangents))
+
+
+def _deformed(obj):
+    """Whether obj's evaluated mesh may differ from its undeformed one: any
+    modifier enabled for render, or shape keys."""
+    original = getattr(obj, "original", obj)
+    keys = getattr(getattr(original, "data", None), "shape_keys", None)
+    return any(m.show_render for m in getattr(original, "modifiers", ())) or \
+        (keys is not None and len(keys.key_blocks) > 1)
 
 
 def listed(names, most=10):

@@ -493,6 +493,7 @@ class Program:
         self.tangent_maps = set()  # the UV maps ('' the render-active one) whose tangents are read
         self.reads_hit = set()     # IN_* that opcodes read from the hit directly (BUMP's offsets)
         self.reads_object = False  # an object-space node: the core needs each triangle's object transform
+        self.reads_generated = False  # the mesh's texture space (mesh.texture_space)
         self.coord_memo = {}       # (SVM_OBJECT_* kind, id of its input) -> (input, Value): made once
 
     # Constants get registers before any temporary: they are laid out first.
@@ -791,6 +792,7 @@ class Compiler:
         """Blender's Generated coordinates: the object-space position mapped
         by the mesh's texture space (mesh.texture_space)."""
         o = self.object_position()
+        self.p.reads_generated = True
         key = (OBJECT_GENERATED, id(o))
         memo = self.p.coord_memo
         if key not in memo:
@@ -1472,6 +1474,7 @@ class MaterialProgram:
         self.reads_uv = False
         self.tangent_maps = frozenset()  # UV maps whose tangents the program reads
         self.object_space = False  # reads each triangle's object transform
+        self.reads_generated = False
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
@@ -1502,6 +1505,7 @@ class MaterialProgram:
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
                 self.object_space = c.p.reads_object
+                self.reads_generated = c.p.reads_generated
             except Unsupported as e:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None

@@ -114,3 +114,15 @@ def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
     assert exported.object_coords is None and exported.object_transforms is None
     assert "object_coords" not in exported.core_args()[1]
+
+
+def test_generated_on_a_deformed_mesh_warns_naming_it(bpy_kajiya):
+    """Cycles maps a deformed mesh's undeformed coordinates (its orco);
+    Kajiya the deformed ones, and says so."""
+    bpy = bpy_kajiya
+    from addon import export
+    scene = _scene(bpy, "noise", False, 1)
+    scene.objects["A"].modifiers.new("Twist", 'SIMPLE_DEFORM')
+    warnings = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16).warnings
+    deformed = [w for w in warnings if "Generated" in w]
+    assert len(deformed) == 1 and "A" in deformed[0] and "B" not in deformed[0], warnings
