@@ -198,7 +198,8 @@ static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, int32_t f
         /* The object_coords row; without one, identity (world = object = Generated). */
         int32_t row = in ? sc->object_transform_count + in->source
                          : sc->tri_transform ? sc->tri_transform[s->prim] : -1;
-        static const float unit[SVM_OBJECT_COORDS] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 1, 1, 1, 0, 0, 0};
+        static const float unit[SVM_OBJECT_COORDS] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 1, 1, 1, 0, 0, 0,
+                                                      0, 0, 0, 1, 1, 1, 1, 0, 0};
         const float *c = sc->object_coords && row >= 0 && row < sc->object_coord_count
                              ? sc->object_coords + SVM_OBJECT_COORDS * (size_t)row : unit;
         for (int k = 0; k < SVM_OBJECT_COORDS; k++) hit->coords[k] = c[k];

@@ -1266,9 +1266,13 @@ static vec3 object_vector(int32_t kind, const float *m, vec3 v) {
     return vscale(v3(vdot(c0, v), vdot(c1, v), vdot(c2, v)), 1.0f / det);
 }
 
-/* A point through the hit's object_coords row (svm.h's SVM_OBJECT_POINT, _GENERATED). */
+/* A point through the hit's object_coords row (svm.h's SVM_OBJECT_POINT,
+ * _GENERATED), or the row's Object Info values. */
 static vec3 object_point(int32_t kind, const float *m, vec3 p) {
     if (kind == SVM_OBJECT_GENERATED) return v3(p.x * m[12] + m[15], p.y * m[13] + m[16], p.z * m[14] + m[17]);
+    if (kind == SVM_OBJECT_LOCATION) return v3(m[18], m[19], m[20]);
+    if (kind == SVM_OBJECT_COLOR) return v3(m[21], m[22], m[23]);
+    if (kind == SVM_OBJECT_INFO) return v3(m[24], m[25], m[26]);
     return v3(m[0] * p.x + m[1] * p.y + m[2] * p.z + m[3], m[4] * p.x + m[5] * p.y + m[6] * p.z + m[7],
               m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11]);
 }

@@ -42,14 +42,18 @@ enum {
 /* SVM_OBJECT_VECTOR's kinds: a normal object to world (M^-T n, Cycles'
  * object_normal_transform), and an Object-space Displacement's offset
  * along the normal n (svm.c's object_vector). */
-enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT, SVM_OBJECT_POINT, SVM_OBJECT_GENERATED };
+enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT, SVM_OBJECT_POINT, SVM_OBJECT_GENERATED, SVM_OBJECT_LOCATION,
+       SVM_OBJECT_COLOR, SVM_OBJECT_INFO };
 /* SVM_OBJECT_POINT: a scene point into object space (Texture Coordinate's
  * Object: Cycles' object_inverse_position_transform); SVM_OBJECT_GENERATED:
  * an object-space point mapped by the mesh's texture space (Cycles'
- * ATTR_STD_GENERATED, (co - texspace_location) / (2 texspace_size) + 0.5).
- * Both read svm_hit_t.coords: a row of scene.h's object_coords, 12 floats of
- * world-to-object 3x4 rows then the texture space's scale and offset. */
-#define SVM_OBJECT_COORDS 18
+ * ATTR_STD_GENERATED, (co - texspace_location) / (2 texspace_size) + 0.5);
+ * the Object Info node's LOCATION, COLOR and INFO (alpha, pass index,
+ * random), their vector operand unread. All read svm_hit_t.coords: a row of
+ * scene.h's object_coords, 12 floats of world-to-object 3x4 rows, the
+ * texture space's scale and offset, then location, colour (4), pass index
+ * and random. */
+#define SVM_OBJECT_COORDS 27
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */

@@ -281,7 +281,8 @@ class ExportCache:
                     or (old.piece.local if old.piece is not None else None) is not local
                     or dirty_materials.intersection(slot_map.tolist())):
                 piece = None if local is None else \
-                    mesh.instance_piece(obj, matrix, registry, mkey, slot_map, local, memo, override)
+                    mesh.instance_piece(obj, matrix, registry, mkey, slot_map, local, memo, override,
+                                        inst.random_id if inst.is_instance else 0)
                 old = _Cached(piece, mkey, slot_map, matrix, flags)
                 self.changed = True
             elif old.flags != flags:

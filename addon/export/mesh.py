@@ -73,7 +73,7 @@ class Geometry:
     #                                       material's program reads them (a tangent-space Normal Map)
     object_transforms: "np.ndarray | None" = None  # (K, 9) each flattened object's 3x3 object to world,
     tri_transform: "np.ndarray | None" = None  # and (T,) each triangle's, only if a program reads object space
-    object_coords: "np.ndarray | None" = None  # (K + I, 18) per flattened object then instance: _object_coords
+    object_coords: "np.ndarray | None" = None  # (K + I, 27) per flattened object then instance: _object_coords
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
@@ -391,6 +391,7 @@ class Piece:
     object_space: bool = False    # a material's program reads the object's transform
     object_id: int = 0            # its row of the identities (ids.py), set on exports that want them
     texspace: tuple = ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0))  # Generated = object co * scale + offset
+    info: tuple = (0.0,) * 6      # Object Info: colour (4), pass index, random (object_info)
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -436,7 +437,7 @@ class Piece:
         return np.where(self.holdout_slots[self.slot], self.flags | TRI_HOLDOUT, self.flags).astype(np.uint8)
 
 
-def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, override=None):
+def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, override=None, random_id=0):
     """The Piece of one instance of `obj` (its local mesh `local`, from
     _read_mesh, with faces). memo: a dict kept over one export, so that the
     instances of one mesh share its per-triangle arrays (computed once, not
@@ -464,7 +465,42 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
             centre = (lo + hi) / 2
             target = (*map(float, centre), float(np.linalg.norm(finite - centre, axis=1).max()))
     return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target,
-                 object_space=object_space, texspace=texture_space(obj, local) if object_space else Piece.texspace)
+                 object_space=object_space, texspace=texture_space(obj, local) if object_space else Piece.texspace,
+                 info=object_info(obj, random_id) if object_space else Piece.info)
+
+
+def _hash_uint2(kx, ky):
+    """Cycles' hash_uint2 (util/hash.h: Bob Jenkins' lookup3 final mix)."""
+    def rot(x, k):
+        return ((x << k) | (x >> (32 - k))) & 0xFFFFFFFF
+    a = b = c = (0xDEADBEEF + (2 << 2) + 13) & 0xFFFFFFFF
+    a, b = (a + kx) & 0xFFFFFFFF, (b + ky) & 0xFFFFFFFF
+    for x, y, z, k in ((2, 1, 0, 14), (0, 2, 1, 11), (1, 0, 2, 25), (2, 1, 0, 16), (0, 2, 1, 4), (1, 0, 2, 14),
+                       (2, 1, 0, 24)):
+        v = [a, b, c]
+        v[x] ^= v[y]
+        v[x] = (v[x] - rot(v[y], k)) & 0xFFFFFFFF
+        a, b, c = v
+    return c
+
+
+def _hash_string(name):
+    """Cycles' hash_string: i = i * 37 + c over the bytes, 32-bit."""
+    i = 0
+    for ch in name.encode():
+        i = (i * 37 + ch) & 0xFFFFFFFF
+    return i
+
+
+def object_info(obj, random_id=0):
+    """The Object Info node's colour (RGBA), Object Index and Random of obj:
+    Random is Cycles' random_id / 0xFFFFFFFF (scene/object.cpp), the
+    instance's own random_id for a dupli, else hash_uint2(hash_string(name),
+    0) as Cycles' blender/object.cpp gives a plain object."""
+    original = getattr(obj, "original", obj)
+    rid = random_id or _hash_uint2(_hash_string(original.name), 0)
+    rnd = float(np.float32(rid) * np.float32(1.0 / 0xFFFFFFFF))
+    return (*map(float, obj.color), float(obj.pass_index), rnd)
 
 
 def texture_space(obj, local):
@@ -487,15 +523,16 @@ def texture_space(obj, local):
 
 def _object_coords(p, origin):
     """p's row of the core's object_coords (svm.h's SVM_OBJECT_COORDS): the
-    world-to-object 3x4 transform of scene points (relative to origin), then
-    its texture space's scale and offset."""
+    world-to-object 3x4 transform of scene points (relative to origin), its
+    texture space's scale and offset, then the Object Info node's world
+    location, colour, pass index and random."""
     m = p.matrix.copy()
     m[:3, 3] -= origin
     try:
         inv = np.linalg.inv(m)[:3, :4]
     except np.linalg.LinAlgError:
         inv = np.eye(4)[:3, :4]
-    return np.concatenate([inv.ravel(), p.texspace[0], p.texspace[1]])
+    return np.concatenate([inv.ravel(), p.texspace[0], p.texspace[1], p.matrix[:3, 3], p.info])
 
 
 def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
@@ -546,7 +583,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         # they have object_transforms' rows, below) then one per instance.
         rows = [_object_coords(p, origin)
                 for p in (flat if any(p.object_space for p in flat) else []) + inst_pieces]
-        coords = np.ascontiguousarray(rows, np.float32).reshape(-1, 18)
+        coords = np.ascontiguousarray(rows, np.float32).reshape(-1, 27)
     if not flat:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.int32), None, None, caustic_targets, None, **instances,

@@ -33,7 +33,8 @@ from .nodes import node_tree as _node_tree
  VECTOR_ROTATE) = range(32)
 ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (svm.h)
 NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
-OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED = range(4)  # svm.h's SVM_OBJECT_*
+OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
+    range(7)  # svm.h's SVM_OBJECT_*
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -800,6 +801,25 @@ class Compiler:
             self.p.emit(OBJECT_VECTOR, OBJECT_GENERATED, r, o)
             memo[key] = (o, r)
         return memo[key][1]
+
+    def node_ShaderNodeObjectInfo(self, node, inp):
+        """The shaded object's location, colour, alpha, pass index and random
+        (mesh.object_info), from its object_coords row."""
+        linked = {s.name for s in node.outputs if s.is_linked}
+        if "Material Index" in linked:
+            self.problems.append("Object Info Material Index (0 used)")
+        outs = {}
+        for kind, names in ((OBJECT_LOCATION, ("Location",)), (OBJECT_COLOR, ("Color",)),
+                            (OBJECT_INFO, ("Alpha", "Object Index", "Random"))):
+            if linked & set(names):
+                self.p.reads_object = True
+                r = self.p.temp(3)
+                self.p.emit(OBJECT_VECTOR, kind, r, const((0.0, 0.0, 0.0)))
+                if len(names) == 1:
+                    outs[names[0]] = r
+                else:
+                    outs.update({n: self.component(r, i) for i, n in enumerate(names)})
+        return outs
 
     def node_ShaderNodeUVMap(self, node, inp):
         if node.uv_map:

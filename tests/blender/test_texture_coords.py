@@ -25,6 +25,28 @@ def _coords_material(bpy, output):
             noise.inputs["Scale"].default_value = 3.0
             nt.links.new(noise.outputs["Color"], bsdf.inputs["Color"])
             return bsdf
+        if output in ("Color", "random_index_alpha"):
+            info = nt.nodes.new("ShaderNodeObjectInfo")
+            if output == "Color":
+                nt.links.new(info.outputs["Color"], bsdf.inputs["Color"])
+                return bsdf
+            comb, div = nt.nodes.new("ShaderNodeCombineColor"), nt.nodes.new("ShaderNodeMath")
+            div.operation = 'DIVIDE'
+            div.inputs[1].default_value = 10.0
+            nt.links.new(info.outputs["Object Index"], div.inputs[0])
+            nt.links.new(info.outputs["Random"], comb.inputs["Red"])
+            nt.links.new(div.outputs[0], comb.inputs["Green"])
+            nt.links.new(info.outputs["Alpha"], comb.inputs["Blue"])
+            nt.links.new(comb.outputs["Color"], bsdf.inputs["Color"])
+            return bsdf
+        if output == "Location":
+            info = nt.nodes.new("ShaderNodeObjectInfo")
+            mp = nt.nodes.new("ShaderNodeMapping")
+            mp.inputs["Scale"].default_value = (0.05, 0.05, 0.05)
+            mp.inputs["Location"].default_value = (0.0, 0.5, 0.0)
+            nt.links.new(info.outputs["Location"], mp.inputs["Vector"])
+            nt.links.new(mp.outputs["Vector"], bsdf.inputs["Color"])
+            return bsdf
         tc = nt.nodes.new("ShaderNodeTexCoord")
         v = tc.outputs[output]
         mp = nt.nodes.new("ShaderNodeMapping")
@@ -69,10 +91,12 @@ def _scene(bpy, output, instanced, seed):
         b.data.texspace_size = (0.8, 0.6, 0.7)
     a.location, a.rotation_euler, a.scale = (10.0, -3.0, 5.0), (0.3, 0.5, 0.7), (1.4, 0.9, 1.2)
     b.location, b.rotation_euler, b.scale = (11.6, -2.6, 5.2), (-0.4, 0.2, 1.1), (0.8, 1.3, 1.0)
+    a.color, b.color = (0.9, 0.3, 0.2, 0.6), (0.2, 0.7, 0.4, 0.25)
+    a.pass_index, b.pass_index = 3, 7
     return scene
 
 
-@pytest.mark.parametrize("output", ["Generated", "Object", "noise"])
+@pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha"])
 @pytest.mark.parametrize("instanced", [False, True])
 def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path, output, instanced):
     """Each engine twice with independent seeds; 4x4 block means within the
@@ -89,25 +113,25 @@ def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path
     assert cubes.mean() > 0.2 and cycles[cubes].std() > 0.02, (cubes.mean(), cycles[cubes].std())
     assert_agree(images, BLOCK, rel_floor=2e-3)
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
-    assert not [w for w in exported.warnings if "Generated" in w or "Object" in w], exported.warnings
+    assert not [w for w in exported.warnings if "Generated" in w or "Object" in w or "node" in w], exported.warnings
     assert bool(exported.meshes) == instanced
     assert exported.object_coords is not None
 
 
 def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
     """A scene without Generated or Object coordinates exports no
-    object_coords; with them the core stores 18 floats an object."""
+    object_coords; with them the core stores 27 floats an object."""
     bpy = bpy_kajiya
     from addon import export
     from addon.native import _core
 
     scene = _scene(bpy, "Generated", False, 1)
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert exported.object_coords.shape == (2, 18)
+    assert exported.object_coords.shape == (2, 27)
     args, kwargs = exported.core_args()
     with_coords = _core.Scene(*args, **kwargs).stats()["bytes"]
     del kwargs["object_coords"]
-    assert with_coords - _core.Scene(*args, **kwargs).stats()["bytes"] == 2 * 18 * 4
+    assert with_coords - _core.Scene(*args, **kwargs).stats()["bytes"] == 2 * 27 * 4
     for ob in scene.objects:
         if ob.type == 'MESH':
             ob.material_slots[0].material = bscenes.diffuse(bpy, (0.5, 0.5, 0.5))
