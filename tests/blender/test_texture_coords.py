@@ -150,3 +150,22 @@ def test_generated_on_a_deformed_mesh_warns_naming_it(bpy_kajiya):
     warnings = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16).warnings
     deformed = [w for w in warnings if "Generated" in w]
     assert len(deformed) == 1 and "A" in deformed[0] and "B" not in deformed[0], warnings
+
+
+def test_an_incremental_export_follows_an_object_colour_and_index(bpy_kajiya):
+    """Object Info reads the object's colour and pass index: editing them
+    (no geometry change) reaches an incremental export as a fresh one."""
+    bpy = bpy_kajiya
+    from addon import export
+    from test_viewport import _Updates
+    scene = _scene(bpy, "random_index_alpha", False, 1)
+    cache = export.ExportCache()
+    cache.export(None, bpy.context.evaluated_depsgraph_get(), 16, 16, incremental=True)
+    with _Updates(bpy, lambda d: cache.export(None, d, 16, 16, incremental=True)):
+        scene.objects["A"].color = (0.1, 0.2, 0.3, 0.9)
+        scene.objects["A"].pass_index = 5
+        bpy.context.view_layer.update()
+    dg = bpy.context.evaluated_depsgraph_get()
+    inc, fresh = cache.export(None, dg, 16, 16, incremental=True), export.export_scene(None, dg, 16, 16)
+    np.testing.assert_array_equal(inc.object_coords, fresh.object_coords)
+    assert 5.0 in inc.object_coords[:, 25]
