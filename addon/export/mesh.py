@@ -73,6 +73,7 @@ class Geometry:
     #                                       material's program reads them (a tangent-space Normal Map)
     object_transforms: "np.ndarray | None" = None  # (K, 9) each flattened object's 3x3 object to world,
     tri_transform: "np.ndarray | None" = None  # and (T,) each triangle's, only if a program reads object space
+    object_coords: "np.ndarray | None" = None  # (K + I, 27) per flattened object then instance: _object_coords
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
@@ -99,6 +100,7 @@ class MeshWants:
     uvs: bool
     tangent_map: "str | None" = None
     other_maps: tuple = ()  # further UV maps named for tangents, not read
+    generated: bool = field(default=False, compare=False)  # a program reads Generated: not the mesh's business
 
     def __bool__(self):
         return self.uvs
@@ -288,7 +290,7 @@ def mesh_key(obj, registry, override=None):
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
     maps = sorted(tangent_maps(registry, slot_map))
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
-                     tuple(maps[1:]))
+                     tuple(maps[1:]), any(p.reads_generated for p in _programs(registry, slot_map)))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -308,6 +310,7 @@ class Problems:
     no_material: list = field(default_factory=list)
     no_uv_map: list = field(default_factory=list)
     tangents: list = field(default_factory=list)  # (object, what of its tangents is missing)
+    deformed_generated: list = field(default_factory=list)
 
     def note(self, obj, slot_map, want_uvs, local, override=None):
         """Notes what is wrong with one instance; False if it has no faces."""
@@ -318,6 +321,8 @@ class Problems:
             return False
         if want_uvs and not local.has_uv_map:
             _note(self.no_uv_map, obj.name)
+        if getattr(want_uvs, "generated", False) and _deformed(obj):
+            _note(self.deformed_generated, obj.name)
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
         if getattr(want_uvs, "other_maps", ()):
@@ -334,9 +339,22 @@ class Problems:
         if self.no_uv_map:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                             + listed(self.no_uv_map))
+        if self.deformed_generated:
+            # Cycles maps the undeformed coordinates (CD_ORCO, blender/mesh.cpp), which Python cannot read.
+            warnings.append("Objects with modifiers or shape keys whose Generated coordinates follow the "
+                            "deformed mesh (Cycles' undeformed ones not modelled): " + listed(self.deformed_generated))
         if self.tangents:
             warnings.append("Objects whose tangent-space Normal Map is not read as asked: "
                             + listed(self.tangents))
+
+
+def _deformed(obj):
+    """Whether obj's evaluated mesh may differ from its undeformed one: any
+    modifier enabled for render, or shape keys."""
+    original = getattr(obj, "original", obj)
+    keys = getattr(getattr(original, "data", None), "shape_keys", None)
+    return any(m.show_render for m in getattr(original, "modifiers", ())) or \
+        (keys is not None and len(keys.key_blocks) > 1)
 
 
 def listed(names, most=10):
@@ -372,6 +390,8 @@ class Piece:
     link: tuple = (0, 0, 0)       # light linking: receiver set, blocker set, emitter entry (light_linking.py)
     object_space: bool = False    # a material's program reads the object's transform
     object_id: int = 0            # its row of the identities (ids.py), set on exports that want them
+    texspace: tuple = ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0))  # Generated = object co * scale + offset
+    info: tuple = (0.0,) * 6      # Object Info: colour (4), pass index, random (object_info)
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -417,7 +437,7 @@ class Piece:
         return np.where(self.holdout_slots[self.slot], self.flags | TRI_HOLDOUT, self.flags).astype(np.uint8)
 
 
-def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, override=None):
+def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, override=None, random_id=0):
     """The Piece of one instance of `obj` (its local mesh `local`, from
     _read_mesh, with faces). memo: a dict kept over one export, so that the
     instances of one mesh share its per-triangle arrays (computed once, not
@@ -445,7 +465,74 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
             centre = (lo + hi) / 2
             target = (*map(float, centre), float(np.linalg.norm(finite - centre, axis=1).max()))
     return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target,
-                 object_space=object_space)
+                 object_space=object_space, texspace=texture_space(obj, local) if object_space else Piece.texspace,
+                 info=object_info(obj, random_id) if object_space else Piece.info)
+
+
+def _hash_uint2(kx, ky):
+    """Cycles' hash_uint2 (util/hash.h: Bob Jenkins' lookup3 final mix)."""
+    def rot(x, k):
+        return ((x << k) | (x >> (32 - k))) & 0xFFFFFFFF
+    a = b = c = (0xDEADBEEF + (2 << 2) + 13) & 0xFFFFFFFF
+    a, b = (a + kx) & 0xFFFFFFFF, (b + ky) & 0xFFFFFFFF
+    for x, y, z, k in ((2, 1, 0, 14), (0, 2, 1, 11), (1, 0, 2, 25), (2, 1, 0, 16), (0, 2, 1, 4), (1, 0, 2, 14),
+                       (2, 1, 0, 24)):
+        v = [a, b, c]
+        v[x] ^= v[y]
+        v[x] = (v[x] - rot(v[y], k)) & 0xFFFFFFFF
+        a, b, c = v
+    return c
+
+
+def _hash_string(name):
+    """Cycles' hash_string: i = i * 37 + c over the bytes, 32-bit."""
+    i = 0
+    for ch in name.encode():
+        i = (i * 37 + ch) & 0xFFFFFFFF
+    return i
+
+
+def object_info(obj, random_id=0):
+    """The Object Info node's colour (RGBA), Object Index and Random of obj:
+    Random is Cycles' random_id / 0xFFFFFFFF (scene/object.cpp), the
+    instance's own random_id for a dupli, else hash_uint2(hash_string(name),
+    0) as Cycles' blender/object.cpp gives a plain object."""
+    original = getattr(obj, "original", obj)
+    rid = random_id or _hash_uint2(_hash_string(original.name), 0)
+    rnd = float(np.float32(rid) * np.float32(1.0 / 0xFFFFFFFF))
+    return (*map(float, obj.color), float(obj.pass_index), rnd)
+
+
+def texture_space(obj, local):
+    """(scale, offset) mapping an object-space point to Generated coordinates,
+    as Cycles' mesh_texture_space: (co - texspace_location) / (2 texspace_size)
+    + 0.5, a zero size taken as 1. The evaluated data's texture space (its
+    bounds when Auto Texture Space is on), or the mesh's bounds if the data
+    has none."""
+    data = getattr(obj, "data", None)
+    if data is not None and hasattr(data, "texspace_location"):
+        loc, size = np.array(data.texspace_location, np.float64), np.array(data.texspace_size, np.float64)
+    else:
+        co = local.co[np.all(np.isfinite(local.co), axis=1)].astype(np.float64)
+        lo, hi = (co.min(axis=0), co.max(axis=0)) if len(co) else (np.zeros(3), np.zeros(3))
+        loc, size = (lo + hi) / 2, (hi - lo) / 2
+    size = np.where(size == 0.0, 1.0, size)
+    scale = 0.5 / size
+    return tuple(map(float, scale)), tuple(map(float, 0.5 - loc * scale))
+
+
+def _object_coords(p, origin):
+    """p's row of the core's object_coords (svm.h's SVM_OBJECT_COORDS): the
+    world-to-object 3x4 transform of scene points (relative to origin), its
+    texture space's scale and offset, then the Object Info node's world
+    location, colour, pass index and random."""
+    m = p.matrix.copy()
+    m[:3, 3] -= origin
+    try:
+        inv = np.linalg.inv(m)[:3, :4]
+    except np.linalg.LinAlgError:
+        inv = np.eye(4)[:3, :4]
+    return np.concatenate([inv.ravel(), p.texspace[0], p.texspace[1], p.matrix[:3, 3], p.info])
 
 
 def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
@@ -490,9 +577,17 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32), instance_pieces=inst_pieces,
                          instance_transforms=np.ascontiguousarray(inst_xfm, np.float32).reshape(-1, 12))
     caustic_targets = np.array(targets, np.float32).reshape(-1, 4) if targets else None
+    coords = None
+    if any(p.object_space for p in flat + inst_pieces):
+        # Generated and Object coordinates: a row per flattened object (when
+        # they have object_transforms' rows, below) then one per instance.
+        rows = [_object_coords(p, origin)
+                for p in (flat if any(p.object_space for p in flat) else []) + inst_pieces]
+        coords = np.ascontiguousarray(rows, np.float32).reshape(-1, 27)
     if not flat:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
-                        np.zeros(0, np.int32), None, None, caustic_targets, None, **instances)
+                        np.zeros(0, np.int32), None, None, caustic_targets, None, **instances,
+                        object_coords=coords)
     arrays = [p.flat(origin) for p in flat]
     verts, tris, offset = [], [], 0
     for v, t, *_ in arrays:
@@ -532,4 +627,4 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
                     caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
-                    flat_pieces=flat)
+                    object_coords=coords, flat_pieces=flat)
