@@ -178,9 +178,11 @@ static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *
     }
 }
 
-/* What a shader program of SVM_FLAG_* flags reads at s, seen from wo. */
-static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, int32_t flags, svm_hit_t *hit) {
+/* What a shader program of SVM_FLAG_* flags reads at s, seen from wo by a
+ * ray of SVM_IN_RAY's (kind, depth, singular). */
+static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray, int32_t flags, svm_hit_t *hit) {
     *hit = (svm_hit_t){{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
+    if (flags & SVM_FLAG_RAY) hit->in[SVM_IN_RAY] = ray;
     if (flags & SVM_FLAG_TANGENT) {
         float sign;
         surface_tangent(sc, s, &hit->in[SVM_IN_TANGENT], &sign);
@@ -203,8 +205,8 @@ static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, int32_t f
  * material whose node graph varies over the surface, its shader program
  * (svm.h) over the colours and roughness, and its shading normal, which
  * replaces s->ns (a Normal Map, Bump or the Material Output's
- * Displacement, as bump). */
-static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
+ * Displacement, as bump); `ray` is what the Light Path node reads (SVM_IN_RAY). */
+static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, vec3 ray, bsdf_t *b) {
     int32_t material = (int32_t)(s->mat - sc->materials);
     int program = svm_program_of(&sc->svm, material) >= 0;
     if (!program && !(s->mat->flags & MAT_HAS_TEXTURE)) {
@@ -227,7 +229,7 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, bsdf_t *b) {
     material_t m = *s->mat;  /* the program may set its lobes' roughness */
     svm_hit_t hit;
     int32_t flags = svm_flags(&sc->svm, material);
-    svm_hit_at(sc, s, wo, flags, &hit);
+    svm_hit_at(sc, s, wo, ray, flags, &hit);
     vec3 ns = s->ns;
     svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
     bsdf_init(b, &m, colors, s->entering);
@@ -409,15 +411,16 @@ static int world_sample(const scene_t *sc, vec3 x, float u1, float u2, vec3 *wi,
 /* ---- transparency: Transparent BSDF and Principled Alpha ---- */
 
 /* The transparent weight at s (Cycles' surface_shader_transparency): the
- * row's, or its program's where it has a transparent register. */
-static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo) {
+ * row's, or its program's where it has a transparent register, for a ray
+ * of SVM_IN_RAY's (kind, depth, singular). */
+static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray) {
     int32_t material = (int32_t)(s->mat - sc->materials);
     if (svm_transparent_reg(&sc->svm, material) < 0) return s->mat->transparent;
     material_t m = *s->mat;
     vec3 colors[MAX_LOBES];
     for (int i = 0; i < m.lobe_count; i++) colors[i] = m.lobes[i].color;
     svm_hit_t hit;
-    svm_hit_at(sc, s, wo, svm_flags(&sc->svm, material), &hit);
+    svm_hit_at(sc, s, wo, ray, svm_flags(&sc->svm, material), &hit);
     vec3 ns = s->ns;
     svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
     return m.transparent;
@@ -433,8 +436,12 @@ static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo)
  * one after the other from the shading point, so each surface's program is
  * run at its own point. A scene with nothing transparent keeps the any-hit
  * test; one with some still tries it first, since most shadow rays that
- * reach their light meet nothing at all. Returns 0 if nothing passes. */
-static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax, int transparent_bounce, vec3 *tr) {
+ * reach their light meet nothing at all. Returns 0 if nothing passes.
+ * The programs see a shadow ray from a vertex after `depth` bounces: Cycles
+ * evaluates them with PATH_RAY_SHADOW alone, one bounce further
+ * (svm/light_path.h: Is Shadow Ray 1, the other kinds 0, Ray Depth + 1). */
+static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax, int depth, int transparent_bounce,
+                                vec3 *tr) {
     *tr = v3(1, 1, 1);
     if (!occluded(sc, ray, tmax)) return 1;
     if (!sc->any_transparent) return 0;
@@ -447,7 +454,7 @@ static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax,
         if (!(m->flags & MAT_HAS_TRANSPARENT) || ++bounce > sc->settings.transparent_max_bounces) return 0;
         surface_t s;
         surface_at(sc, &seg, &hit, &s);
-        *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d)));
+        *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d), v3((float)VIS_SHADOW, (float)(depth + 1), 0.0f)));
         if (visblack(*tr)) return 0;
         vec3 o = offset_ray_origin(s.p, s.p_error, s.ng, ray->d);
         t0 = vdot(vsub(o, ray->o), ray->d);
@@ -595,7 +602,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
             vec3 tr;
-            if (!shadow_transmittance(sc, &shadow, INFINITY, transparent_bounce, &tr)) continue;
+            if (!shadow_transmittance(sc, &shadow, INFINITY, depth, transparent_bounce, &tr)) continue;
             fr = vmul(fr, tr);
             float p_env = q_env * pdf;
             float w = fabsf(wi_local.z) / p_env;
@@ -648,7 +655,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
                 if (occluded_linked(sc, &shadow, dist, lt->shadow_mask)) continue;
             } else {
                 vec3 tr;
-                if (!shadow_transmittance(sc, &shadow, dist, transparent_bounce, &tr)) continue;
+                if (!shadow_transmittance(sc, &shadow, dist, depth, transparent_bounce, &tr)) continue;
                 fr = vmul(fr, tr);
             }
         }
@@ -701,6 +708,13 @@ typedef struct {
                               with lights some rays do not see (lamp_visible_share) */
     int transparent_bounce;/* transparent surfaces passed (Cycles' path transparent_bounce) */
 } path_state_t;
+
+/* The Light Path node's view of the path at a vertex after `depth` bounces
+ * (SVM_IN_RAY; Cycles' path flags there): its ray's kind, the depth, and
+ * singular after a delta bounce (the camera's ray is not singular). */
+static inline vec3 path_ray(const path_state_t *ps, int depth) {
+    return v3((float)ps->kind, (float)depth, ps->kind != VIS_CAMERA && ps->prev_delta ? 1.0f : 0.0f);
+}
 
 /* What of a lamp's light reaches the path when some kinds of ray do not
  * see the lamp: nothing for a camera ray it hides from, else the share of
@@ -1101,7 +1115,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (!(mat->flags & MAT_HAS_TRANSPARENT)) break;
             surface_t s;
             surface_at(sc, &ray, &hit, &s);
-            ps.beta = vmul(ps.beta, surface_transparency(sc, &s, vneg(ray.d)));
+            ps.beta = vmul(ps.beta, surface_transparency(sc, &s, vneg(ray.d), path_ray(&ps, depth)));
             if (visblack(ps.beta)) break;
             transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
             continue;
@@ -1110,7 +1124,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         surface_at(sc, &ray, &hit, &s);
         int32_t recv = link_receiver(sc, &hit);
         bsdf_t b;
-        surface_bsdf(sc, &s, vneg(ray.d), &b);
+        surface_bsdf(sc, &s, vneg(ray.d), path_ray(&ps, depth), &b);
         /* The data passes take the first surface of the camera path that is
          * at least half opaque (Cycles' film_write_data_passes, its default
          * Alpha Threshold 0.5), or that the path does not pass through. */

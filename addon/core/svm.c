@@ -1229,7 +1229,7 @@ static vec3 sky_preetham(vec3 d, const float *p) {
  * svm_node_light_path); the world's light samples and its importance map
  * see a kind that is none of these, as Cycles' PATH_RAY_EMISSION. */
 static float light_path(int32_t output, vec3 ray) {
-    enum { VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8 };  /* scene.h's */
+    enum { VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8, VIS_SHADOW = 16 };  /* scene.h's */
     int kind = (int)ray.x;
     switch (output) {
     case SVM_LP_CAMERA: return kind == VIS_CAMERA;
@@ -1239,7 +1239,8 @@ static float light_path(int32_t output, vec3 ray) {
     case SVM_LP_REFLECTION: return kind == VIS_DIFFUSE || kind == VIS_GLOSSY;
     case SVM_LP_TRANSMISSION: return kind == VIS_TRANSMISSION;
     case SVM_LP_DEPTH: return ray.y;
-    default: return 0.0f;  /* SVM_LP_SHADOW: the world is never shaded for a shadow ray */
+    case SVM_LP_SHADOW: return kind == VIS_SHADOW;  /* a surface's transparency on a shadow ray */
+    default: return 0.0f;
     }
 }
 

@@ -36,7 +36,8 @@ enum {
     SVM_FLAG_BUMP_OFFSETS = 4,    /* reads SVM_IN_DPDX .. DUVDY: the caller computes them */
     SVM_FLAG_SMOOTH_NORMAL = 8,   /* the normal is the Displacement's bump, which Cycles makes the
                                      surface's own (sd->N): no bump shadowing term */
-    SVM_FLAG_OBJECT = 16          /* reads the object's transform (svm_hit_t.object) */
+    SVM_FLAG_OBJECT = 16,         /* reads the object's transform (svm_hit_t.object) */
+    SVM_FLAG_RAY = 32             /* reads SVM_IN_RAY (the Light Path node): the caller sets it */
 };
 
 /* SVM_OBJECT_VECTOR's kinds: a normal object to world (M^-T n, Cycles'
@@ -122,9 +123,9 @@ enum {
     SVM_IN_TRUE_NORMAL,    /* geometric normal, likewise */
     SVM_IN_INCOMING,       /* unit vector toward where the ray came from (Cycles' sd->wi) */
     SVM_IN_BACKFACING,     /* (1, 0, 0) on a back face */
-    SVM_IN_RAY,            /* (kind, depth, singular): the ray's VIS_* kind (0 for light sampling, as Cycles'
-                              PATH_RAY_EMISSION; SVM_RAY_BAKE for the importance map), its bounce depth,
-                              1 after a delta bounce */
+    SVM_IN_RAY,            /* (kind, depth, singular): the ray's VIS_* kind (VIS_SHADOW for a shadow ray;
+                              0 for light sampling, as Cycles' PATH_RAY_EMISSION; SVM_RAY_BAKE for the
+                              importance map), its bounce depth, 1 after a delta bounce */
     SVM_IN_TANGENT,        /* the UV map's interpolated tangent, world space, not normalised;
                               0 where the mesh has none (tangent-space normal maps read it) */
     SVM_IN_TANGENT_SIGN,   /* (bitangent sign, 0, 0), interpolated as Cycles does */

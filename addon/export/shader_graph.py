@@ -43,7 +43,11 @@ IN_RAY = 6
 IN_TANGENT, IN_TANGENT_SIGN, IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY = range(7, 13)
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
+# The Light Path outputs the core models (svm.h's SVM_LP_*), in its order.
+LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Glossy Ray', 'Is Singular Ray',
+                      'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
 FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
+FLAG_RAY = 32
 RAMP_SIZE = 256
 MAX_LOBES = M.K.MAX_LOBES  # the core's (bsdf.h)
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -552,6 +556,7 @@ class Program:
         flags |= FLAG_OBJECT if self.reads_object else 0
         reads = set(self.inputs) | self.reads_hit
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
+        flags |= FLAG_RAY if IN_RAY in reads else 0
         header.append(flags)
         assert transparent is None or not transparent.is_const
         header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
@@ -710,6 +715,28 @@ class Compiler:
         except (KeyError, AttributeError) as e:  # a socket or setting another Blender names otherwise
             self.problems.append(f"{node.bl_label} node: {e!r} not read (its output's default used)")
             return None
+
+    # Light Path outputs that are exactly 0 where this compiler's program runs.
+    light_path_zero = ('Is Volume Scatter Ray', 'Portal Depth')
+    where = "in a material"
+
+    def node_ShaderNodeLightPath(self, node, inp):
+        """The ray's kind and depth at the shading point (svm.c's
+        light_path, SVM_IN_RAY); the rest 0, warned by name."""
+        outs = {}
+        for out in node.outputs:
+            if not out.is_linked:
+                continue
+            if out.name in LIGHT_PATH_OUTPUTS:
+                r = self.p.temp(1)
+                self.p.emit(LIGHT_PATH, LIGHT_PATH_OUTPUTS.index(out.name), r)
+                self.p.reads_hit.add(IN_RAY)
+                outs[out.identifier] = r
+            elif out.name in self.light_path_zero:
+                outs[out.identifier] = const(0.0)
+            else:
+                self.problems.append(f"Light Path {out.name} {self.where} (0 used)")
+        return outs
 
     # -- helpers that fold or emit ----------------------------------------
     def math(self, op, a, b=None, c=None):
@@ -1344,10 +1371,13 @@ class GraphReader(M._Reader):
                 from .nodes import upstream
                 # Cycles clamps a Mix Shader's factor (svm_node_mix_closure).
                 f = self.c.clamp01(fac)
+                emission = self.emission.copy()
                 for branch, w in ((node.inputs[1], self.c.math('SUBTRACT', const(1.0), f)), (node.inputs[2], f)):
                     self.factors.append(self.c.math('MULTIPLY', w, const(1.0 / FALLBACK_FAC)))
                     self.shader(upstream(branch), weight * FALLBACK_FAC)
                     self.factors.pop()
+                if np.any(self.emission != emission):  # the row's emission is one constant
+                    self.problems.append("emission under a varying Mix Shader factor (its weight at factor 0.5 used)")
                 return
         super().shader(node, weight)
 
@@ -1539,11 +1569,8 @@ def pack(programs):
 # ---- the World: its Background as one program of the direction -----------
 
 ENV_PROJECTIONS = ['EQUIRECTANGULAR', 'MIRROR_BALL']
-# The Light Path outputs the core models (svm.h's SVM_LP_*), and those that
-# are exact constants in the world.
-LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Glossy Ray', 'Is Singular Ray',
-              'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
-LIGHT_PATH_ZERO = ['Is Volume Scatter Ray', 'Transparent Depth', 'Portal Depth']
+# The Light Path outputs that are exact constants in the world.
+LIGHT_PATH_ZERO = ('Is Volume Scatter Ray', 'Transparent Depth', 'Portal Depth')
 WRAP_REPEAT, WRAP_EXTEND, WRAP_EQUIRECT = 0, 1, 2  # texture.h
 
 
@@ -1569,6 +1596,9 @@ class WorldCompiler(Compiler):
     Generated and Object coordinates are the direction; the normal faces
     back along it) and the ray's kind for the Light Path node."""
 
+    light_path_zero = LIGHT_PATH_ZERO
+    where = "in the world"
+
     def __init__(self):
         super().__init__(WorldTextures())
         self.suns = []  # per Sky Texture with a disc: (flags word's index in the code, direction, half angle)
@@ -1589,21 +1619,6 @@ class WorldCompiler(Compiler):
         if node.bl_idname == "ShaderNodeTexImage":
             return const((0.0, 0.0, 0.0))  # no UV map in the world, as in Cycles
         return self.p.input(IN_POSITION)
-
-    def node_ShaderNodeLightPath(self, node, inp):
-        outs = {}
-        for out in node.outputs:
-            if not out.is_linked:
-                continue
-            if out.name in LIGHT_PATH_OUTPUTS:
-                r = self.p.temp(1)
-                self.p.emit(LIGHT_PATH, LIGHT_PATH_OUTPUTS.index(out.name), r)
-                outs[out.identifier] = r
-            elif out.name in LIGHT_PATH_ZERO:
-                outs[out.identifier] = const(0.0)
-            else:
-                self.problems.append(f"Light Path {out.name} in the world (0 used)")
-        return outs
 
     def node_ShaderNodeTexEnvironment(self, node, inp):
         if node.interpolation != 'Linear':
