@@ -1234,7 +1234,8 @@ static float light_path(int32_t output, vec3 ray) {
     switch (output) {
     case SVM_LP_CAMERA: return kind == VIS_CAMERA;
     case SVM_LP_DIFFUSE: return kind == VIS_DIFFUSE;
-    case SVM_LP_GLOSSY: return kind == VIS_GLOSSY;
+    /* Every transmission the core samples is glass (glossy or singular): Cycles' PATH_RAY_GLOSSY too. */
+    case SVM_LP_GLOSSY: return kind == VIS_GLOSSY || kind == VIS_TRANSMISSION;
     case SVM_LP_SINGULAR: return ray.z;
     case SVM_LP_REFLECTION: return kind == VIS_DIFFUSE || kind == VIS_GLOSSY;
     case SVM_LP_TRANSMISSION: return kind == VIS_TRANSMISSION;

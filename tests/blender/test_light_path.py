@@ -138,3 +138,27 @@ def test_light_path_export_flags_and_warnings(bpy_kajiya):
         return d
     _, problems, program = compile_(node_material(bpy, textured, "T"))
     assert not problems and program.words is not None and not program.words[flags_at] & shader_graph.FLAG_RAY
+
+
+def test_a_ray_through_glass_is_glossy(bpy_kajiya, tmp_path):
+    """Mix(red Diffuse, green Diffuse, Is Glossy Ray) seen through a glass
+    pane: the refracted ray is a glossy one (Cycles sets PATH_RAY_GLOSSY
+    with PATH_RAY_TRANSMIT), so the sheet is green with no red at all, in
+    both engines. Kajiya read Is Glossy Ray 0 after a transmission: red."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy, res=8, samples=8)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 1
+    bscenes.world(bpy, scene, strength=0.0)
+    bscenes.plane(bpy, scene, "Sheet", 100.0, 0.0, light_path_mix(
+        bpy, "Is Glossy Ray", diffuse((0.6, 0.0, 0.0)), diffuse((0.0, 0.6, 0.0)), "Glossy"))
+    glass = bscenes.shader("ShaderNodeBsdfGlass", Roughness=0.0, IOR=1.5)
+    bscenes.plane(bpy, scene, "Pane", 100.0, 1.5, node_material(bpy, glass, "Glass"))
+    bscenes.camera(bpy, scene, location=(0.3, -0.2, 2.0), rotation=(0, 0, 0))
+    lamp = bpy.data.lights.new("Lamp", "POINT")
+    lamp.energy, lamp.shadow_soft_size = 50.0, 0.0
+    obj = bpy.data.objects.new("Lamp", lamp)
+    scene.collection.objects.link(obj)
+    obj.location = (0.3, -0.2, 1.0)
+    for engine in ("KAJIYA", "CYCLES"):
+        img = render_to_array(bpy, str(tmp_path / f"{engine}.exr"), engine)
+        assert np.all(img[..., 0] == 0.0) and img[..., 1].min() > 0.0, (engine, img[..., :3].mean(axis=(0, 1)))
