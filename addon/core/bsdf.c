@@ -39,6 +39,15 @@ int material_from_row(material_t *m, const float *r) {
         if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
         if (lobe_is_microfacet(lobe->type)) {
             lobe->alpha = fminf(fmaxf(l[4], MF_ALPHA_MIN), 1.0f);
+            lobe->alpha_y = l[16] > 0.0f ? fminf(fmaxf(l[16], MF_ALPHA_MIN), 1.0f) : lobe->alpha;
+            lobe->rot_c = 1.0f;
+            if (lobe->alpha_y != lobe->alpha) {
+                /* Cycles rotates T about N by Rotation x 2 pi (svm/closure.h). */
+                float a = 2.0f * K_PI * (l[17] - floorf(l[17]));
+                lobe->rot_c = cosf(a);
+                lobe->rot_s = sinf(a);
+                m->flags |= MAT_HAS_ANISOTROPIC;
+            }
             lobe->mf_flags = (int32_t)l[7];
             if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_F82 | MF_COAT);
             if (lobe->type == LOBE_MICROFACET_REFRACTION) lobe->mf_flags &= ~MF_FRESNEL_GENERALIZED;

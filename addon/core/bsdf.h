@@ -19,8 +19,10 @@
 #define MAX_LOBES 6
 /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags, then the
  * Fresnel's f0 rgb, the F82 B or coat tint rgb, the mask of the lobes
- * above (bit j: row lobe j), the layer's weight (a coat's Coat Weight). */
-#define LOBE_FLOATS 16
+ * above (bit j: row lobe j), the layer's weight (a coat's Coat Weight),
+ * a microfacet lobe's alpha_y (0: alpha, isotropic) and its tangent's
+ * rotation about the normal (Cycles' Rotation, in turns). */
+#define LOBE_FLOATS 18
 /* emission rgb, lobe count, lobes, then the transparent weight rgb and the
  * holdout weight */
 #define MATERIAL_TRANSPARENT (4 + MAX_LOBES * LOBE_FLOATS)
@@ -55,7 +57,9 @@ typedef struct {
     vec3 color;            /* reflectance / tint, the lobe's mix weight folded in */
     float exponent;        /* Phong and Blinn-Phong n; the sheen's roughness */
     float ior;             /* dielectric index of refraction (inside / outside) */
-    float alpha;           /* microfacet roughness, Cycles' roughness^2 */
+    float alpha;           /* microfacet roughness, Cycles' roughness^2 (alpha_x) */
+    float alpha_y;         /* along the bitangent; alpha for an isotropic lobe */
+    float rot_c, rot_s;    /* anisotropic: the tangent rotated by Rotation, in the local frame (cos, sin about z) */
     int32_t mf_flags;      /* MF_* of microfacet.h */
     vec3 f0;               /* MF_FRESNEL_GENERALIZED / _F82: reflectance at normal incidence; the sheen's weight x tint */
     vec3 tint;             /* MF_FRESNEL_F82: its B; MF_COAT: the coat's tint */
@@ -77,6 +81,9 @@ static inline int lobe_is_layer(const lobe_t *l) {
 /* Some light passes straight through (Transparent BSDF, Principled Alpha < 1):
  * Cycles' SD_HAS_TRANSPARENT_SHADOW. */
 #define MAT_HAS_TRANSPARENT 8
+/* A microfacet lobe with alpha_x != alpha_y: shaded in a frame whose x axis
+ * is the surface's tangent (the UV map's, else the object's radial one). */
+#define MAT_HAS_ANISOTROPIC 16
 
 typedef struct {
     lobe_t lobes[MAX_LOBES];

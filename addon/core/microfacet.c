@@ -6,69 +6,107 @@
 /* tan^2 theta of a direction, finite for z != 0. */
 static inline float tan2(vec3 w) { return (w.x * w.x + w.y * w.y) / (w.z * w.z); }
 
-/* D(h), h.z > 0. GGX as x^2 + y^2 + alpha^2 z^2 = 1 + (alpha^2 - 1) z^2 for
- * a unit h, which keeps its digits at the peak where z rounds to 1. */
-static float mf_D(float alpha, int beckmann, vec3 h) {
-    if (h.z <= 0.0f) return 0.0f;
-    float a2 = alpha * alpha, z2 = h.z * h.z;
-    if (beckmann) return expf(-tan2(h) / a2) / (K_PI * a2 * z2 * z2);
-    float d = h.x * h.x + h.y * h.y + a2 * z2;
-    return a2 / (K_PI * d * d);
+/* The lobe's roughness along the local frame's x and y, after the lobe's
+ * rotation (mf_to_lobe). An isotropic lobe has ax == ay. */
+typedef struct { float ax, ay; int beck; } mf_rough;
+
+static inline mf_rough lobe_rough(const lobe_t *l) {
+    mf_rough r = {l->alpha, l->alpha_y > 0.0f ? l->alpha_y : l->alpha, l->mf_flags & MF_BECKMANN};
+    return r;
+}
+static inline int lobe_aniso(const lobe_t *l) { return l->alpha_y > 0.0f && l->alpha_y != l->alpha; }
+
+/* A local direction into the frame of the lobe's rotated tangent (x along
+ * it), and back. */
+static inline vec3 mf_to_lobe(const lobe_t *l, vec3 w) {
+    return v3(l->rot_c * w.x + l->rot_s * w.y, -l->rot_s * w.x + l->rot_c * w.y, w.z);
+}
+static inline vec3 mf_from_lobe(const lobe_t *l, vec3 w) {
+    return v3(l->rot_c * w.x - l->rot_s * w.y, l->rot_s * w.x + l->rot_c * w.y, w.z);
 }
 
-/* Smith Lambda (Heitz 2014, "Understanding the Masking-Shadowing Function",
- * eqs. 72 and 69): exact for both distributions. */
-static float mf_lambda(float alpha, int beckmann, vec3 w) {
+/* tan^2 theta of a direction scaled by the roughness along it,
+ * (ax^2 x^2 + ay^2 y^2) / z^2 (Heitz 2014, eq. 80), finite for z != 0. */
+static inline float alpha_tan2(mf_rough r, vec3 w) {
+    float x = r.ax * w.x, y = r.ay * w.y;
+    return (x * x + y * y) / (w.z * w.z);
+}
+
+/* D(h), h.z > 0. Isotropic GGX as x^2 + y^2 + alpha^2 z^2 = 1 + (alpha^2 -
+ * 1) z^2 for a unit h, which keeps its digits at the peak where z rounds
+ * to 1; anisotropic, 1 / (pi ax ay (x^2/ax^2 + y^2/ay^2 + z^2)^2) (Heitz
+ * 2014, eqs. 85 and 86 for Beckmann). */
+static float mf_D(mf_rough r, vec3 h) {
+    if (h.z <= 0.0f) return 0.0f;
+    float z2 = h.z * h.z;
+    if (r.ax == r.ay) {
+        float a2 = r.ax * r.ax;
+        if (r.beck) return expf(-(h.x * h.x + h.y * h.y) / (z2 * a2)) / (K_PI * a2 * z2 * z2);
+        float d = h.x * h.x + h.y * h.y + a2 * z2;
+        return a2 / (K_PI * d * d);
+    }
+    float x = h.x / r.ax, y = h.y / r.ay;
+    if (r.beck) return expf(-(x * x + y * y) / z2) / (K_PI * r.ax * r.ay * z2 * z2);
+    float d = x * x + y * y + z2;
+    return 1.0f / (K_PI * r.ax * r.ay * d * d);
+}
+
+/* Smith Lambda (Heitz 2014, eqs. 72 and 69, with the anisotropic alpha of
+ * eq. 80): exact for both distributions. */
+static float mf_lambda(mf_rough r, vec3 w) {
     if (w.x == 0.0f && w.y == 0.0f) return 0.0f;
-    float t2 = tan2(w);
-    if (!beckmann) return 0.5f * (sqrtf(1.0f + alpha * alpha * t2) - 1.0f);
-    float a = 1.0f / (alpha * sqrtf(t2));
+    float t2 = alpha_tan2(r, w);
+    if (!r.beck) return 0.5f * (sqrtf(1.0f + t2) - 1.0f);
+    float a = 1.0f / sqrtf(t2);
     if (a > 9.0f) return 0.0f;  /* erfc(a) and exp(-a^2) below float resolution */
     return 0.5f * (-erfcf(a) + expf(-a * a) / (a * 1.7724538509f));
 }
 
-static inline float mf_G1(float alpha, int beckmann, vec3 w) {
-    return 1.0f / (1.0f + mf_lambda(alpha, beckmann, w));
-}
+static inline float mf_G1(mf_rough r, vec3 w) { return 1.0f / (1.0f + mf_lambda(r, w)); }
 
 /* Height-correlated masking-shadowing G2 = 1 / (1 + Lambda_o + Lambda_i)
  * (Heitz 2014, eq. 99), as Cycles' bsdf_G. */
-static inline float mf_G2(float alpha, int beckmann, vec3 wo, vec3 wi) {
-    return 1.0f / (1.0f + mf_lambda(alpha, beckmann, wo) + mf_lambda(alpha, beckmann, wi));
+static inline float mf_G2(mf_rough r, vec3 wo, vec3 wi) {
+    return 1.0f / (1.0f + mf_lambda(r, wo) + mf_lambda(r, wi));
 }
 
 /* Density of the sampled microfacet normal h: GGX's visible normals
  * D_wo(h) = G1(wo) max(0, wo.h) D(h) / wo.z (Heitz 2018), Beckmann's
  * D(h) h.z (Walter 2007, eq. 24-26). */
-static float mf_h_pdf(float alpha, int beckmann, vec3 wo, vec3 h) {
-    float d = mf_D(alpha, beckmann, h);
-    if (beckmann) return d * h.z;
+static float mf_h_pdf(mf_rough r, vec3 wo, vec3 h) {
+    float d = mf_D(r, h);
+    if (r.beck) return d * h.z;
     float wo_h = vdot(wo, h);
-    return wo_h > 0.0f ? mf_G1(alpha, 0, wo) * wo_h * d / wo.z : 0.0f;
+    return wo_h > 0.0f ? mf_G1(r, wo) * wo_h * d / wo.z : 0.0f;
 }
 
 /* GGX visible normals by Dupuy & Benyoub 2023, "Sampling Visible GGX Normals
  * with Spherical Caps": in the stretched (alpha = 1) configuration the
- * visible normals are wo + a uniform point of the spherical cap z >= -wo.z. */
-static vec3 sample_ggx_vndf(float alpha, vec3 wo, float u1, float u2) {
-    vec3 v = vnorm(v3(alpha * wo.x, alpha * wo.y, wo.z));
+ * visible normals are wo + a uniform point of the spherical cap z >= -wo.z;
+ * the stretch by (ax, ay) makes it anisotropic (Heitz 2018). */
+static vec3 sample_ggx_vndf(mf_rough r, vec3 wo, float u1, float u2) {
+    vec3 v = vnorm(v3(r.ax * wo.x, r.ay * wo.y, wo.z));
     float phi = 2.0f * K_PI * u1;
     float z = (1.0f - u2) * (1.0f + v.z) - v.z;
     float s = sqrtf(fmaxf(0.0f, 1.0f - z * z));
     vec3 h = v3(s * cosf(phi) + v.x, s * sinf(phi) + v.y, z + v.z);
-    return vnorm(v3(alpha * h.x, alpha * h.y, fmaxf(h.z, 0.0f)));
+    return vnorm(v3(r.ax * h.x, r.ay * h.y, fmaxf(h.z, 0.0f)));
 }
 
-/* Beckmann normals by D(h) cos theta_h: tan^2 theta = -alpha^2 log(1 - u). */
-static vec3 sample_beckmann(float alpha, float u1, float u2) {
-    float t2 = -alpha * alpha * logf(fmaxf(1.0f - u1, 1e-38f));
-    float c = 1.0f / sqrtf(1.0f + t2), s = sqrtf(t2) * c;  /* not sqrt(1 - c^2): small t2 */
+/* Beckmann normals by D(h) cos theta_h: the slopes are Gaussian, of
+ * squared length -log(1 - u) in the stretched configuration, scaled by
+ * (ax, ay); isotropic, tan^2 theta = -alpha^2 log(1 - u). */
+static vec3 sample_beckmann(mf_rough r, float u1, float u2) {
+    float t2 = -logf(fmaxf(1.0f - u1, 1e-38f));
     float phi = 2.0f * K_PI * u2;
-    return v3(s * cosf(phi), s * sinf(phi), c);
+    float t = sqrtf(t2);
+    float sx = r.ax * t * cosf(phi), sy = r.ay * t * sinf(phi);
+    float c = 1.0f / sqrtf(1.0f + sx * sx + sy * sy);  /* not sqrt(1 - s^2): small slopes */
+    return v3(sx * c, sy * c, c);
 }
 
-static inline vec3 sample_h(const lobe_t *l, vec3 wo, float u1, float u2) {
-    return (l->mf_flags & MF_BECKMANN) ? sample_beckmann(l->alpha, u1, u2) : sample_ggx_vndf(l->alpha, wo, u1, u2);
+static inline vec3 sample_h(mf_rough r, vec3 wo, float u1, float u2) {
+    return r.beck ? sample_beckmann(r, u1, u2) : sample_ggx_vndf(r, wo, u1, u2);
 }
 
 /* ---- Multiscatter GGX ------------------------------------------------- */
@@ -125,8 +163,13 @@ static vec3 fresnel_average(const lobe_t *l) {
  * 1 + Fms (1 - E) / E, E the single-scatter albedo at wo, Fms the
  * multiple-bounce Fresnel of Kulla & Conty 2017 (appendix) from the
  * lobe's average Fresnel Fss. A white lobe's albedo is then 1 at every wo. */
+/* The tables' roughness of a lobe, Cycles' sqrt(sqrt(alpha_x alpha_y)). */
+static inline float table_roughness(const lobe_t *l) {
+    return lobe_aniso(l) ? sqrtf(sqrtf(l->alpha * l->alpha_y)) : sqrtf(l->alpha);
+}
+
 static vec3 multiscatter_factor(const lobe_t *l, float mu) {
-    float r = sqrtf(l->alpha);
+    float r = table_roughness(l);
     float E = microfacet_ggx_E(r, mu), E_avg = microfacet_ggx_Eavg(r);
     float missing = (1.0f - E) / E;
     vec3 fss = fresnel_average(l);
@@ -148,7 +191,7 @@ static vec3 multiscatter_factor(const lobe_t *l, float mu) {
 static float glass_energy_scale(const lobe_t *l, float mu, float eta) {
     int side = eta < 1.0f;
     float ior = side ? 1.0f / eta : eta;
-    float c[3] = {sqrtf(l->alpha), mu, sqrtf(fabsf((ior - 1.0f) / (ior + 1.0f)))};
+    float c[3] = {table_roughness(l), mu, sqrtf(fabsf((ior - 1.0f) / (ior + 1.0f)))};
     int i[3];
     float f[3];
     for (int k = 0; k < 3; k++) {
@@ -265,7 +308,7 @@ static float gen_schlick_s(float r, float mu, float ior) {
  * channel, without its colour, times Cycles' Multiscatter darkening
  * (1 + Fms (1 - E) / E) / (1 / E), which it folds into the closure weight. */
 static vec3 layer_albedo(const lobe_t *l, float mu) {
-    float r = sqrtf(l->alpha);
+    float r = table_roughness(l);
     float s = gen_schlick_s(r, mu, l->ior);
     vec3 a = vadd(l->f0, vscale(vsub(v3(1, 1, 1), l->f0), s));
     if ((l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET) {
@@ -338,12 +381,15 @@ static int refraction_half(vec3 wo, vec3 wi, float eta, vec3 *h) {
 vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
     vec3 zero = v3(0, 0, 0);
     if (wo.z <= 0.0f || wi.z == 0.0f) return zero;
-    float alpha = l->alpha;
-    int beck = l->mf_flags & MF_BECKMANN;
+    mf_rough r = lobe_rough(l);
+    if (r.ax != r.ay) {
+        wo = mf_to_lobe(l, wo);
+        wi = mf_to_lobe(l, wi);
+    }
     if (l->type == LOBE_MICROFACET) {
         if (wi.z < 0.0f) return zero;
         vec3 h = vnorm(vadd(wo, wi));
-        float v = mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z);
+        float v = mf_D(r, h) * mf_G2(r, wo, wi) / (4.0f * wo.z * wi.z);
         vec3 f = vscale(reflection_fresnel(l, vdot(wo, h)), v);
         if (l->mf_flags & MF_MULTISCATTER) f = vmul(f, multiscatter_factor(l, wo.z));
         return f;
@@ -358,7 +404,7 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
         vec3 h = vnorm(vadd(wo, wi));
         vec3 R, T;
         dielectric_fresnel(l, vdot(wo, h), eta, &R, &T);
-        return vmul(R, vscale(scale, mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) / (4.0f * wo.z * wi.z)));
+        return vmul(R, vscale(scale, mf_D(r, h) * mf_G2(r, wo, wi) / (4.0f * wo.z * wi.z)));
     }
     vec3 h;
     if (!refraction_half(wo, wi, eta, &h)) return zero;
@@ -369,15 +415,18 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
     /* Walter eq. 21 (wo on index 1's side, wi on eta's) times eta^2: no
      * 1/eta^2, as the smooth glass (bsdf.c) and Cycles' bsdf_microfacet_eval. */
     float denom = wo_h + eta * wi_h;
-    float v = mf_D(alpha, beck, h) * mf_G2(alpha, beck, wo, wi) * eta * eta * wo_h * -wi_h /
+    float v = mf_D(r, h) * mf_G2(r, wo, wi) * eta * eta * wo_h * -wi_h /
               (wo.z * -wi.z * denom * denom);
     return isfinite(v) ? vmul(T, vscale(scale, v)) : zero;
 }
 
 float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
     if (wo.z <= 0.0f || wi.z == 0.0f) return 0.0f;
-    float alpha = l->alpha;
-    int beck = l->mf_flags & MF_BECKMANN;
+    mf_rough r = lobe_rough(l);
+    if (r.ax != r.ay) {
+        wo = mf_to_lobe(l, wo);
+        wi = mf_to_lobe(l, wi);
+    }
     float eta = lobe_eta(l, entering);
     float p_r = l->type == LOBE_MICROFACET ? 1.0f : glass_reflect_prob(l, wo, eta);
     if (wi.z > 0.0f) {
@@ -386,7 +435,7 @@ float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
         float wo_h = vdot(wo, h);
         if (wo_h <= 0.0f) return 0.0f;
         /* dh / dwi = 1 / (4 wo.h) (Walter eq. 14). */
-        return p_r * mf_h_pdf(alpha, beck, wo, h) / (4.0f * wo_h);
+        return p_r * mf_h_pdf(r, wo, h) / (4.0f * wo_h);
     }
     if (l->type == LOBE_MICROFACET) return 0.0f;
     vec3 h;
@@ -394,7 +443,7 @@ float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
     float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
     float denom = wo_h + eta * wi_h;
     /* dh / dwi = eta^2 |wi.h| / (wo.h + eta wi.h)^2 (Walter eq. 17). */
-    float p = (1.0f - p_r) * mf_h_pdf(alpha, beck, wo, h) * eta * eta * -wi_h / (denom * denom);
+    float p = (1.0f - p_r) * mf_h_pdf(r, wo, h) * eta * eta * -wi_h / (denom * denom);
     return isfinite(p) ? p : 0.0f;
 }
 
@@ -412,7 +461,8 @@ int microfacet_sample(const lobe_t *l, vec3 wo, float u1, float u2, int entering
         }
         u1 = fminf(u1, 0x1.fffffep-1f);
     }
-    vec3 h = sample_h(l, wo, u1, u2);
+    mf_rough r = lobe_rough(l);
+    vec3 h = r.ax != r.ay ? mf_from_lobe(l, sample_h(r, mf_to_lobe(l, wo), u1, u2)) : sample_h(r, wo, u1, u2);
     float wo_h = vdot(wo, h);
     if (!(wo_h > 0.0f)) return 0;
     if (!refract) {

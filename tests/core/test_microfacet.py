@@ -81,10 +81,11 @@ def refract_axis(wo, eta):
     return unit(np.array([-wo[0] / eta, -wo[1] / eta, -math.sqrt(c2)]))
 
 
-def chi2_case(m, theta, entering, axes, seed, n=300_000):
+def chi2_case(m, theta, entering, axes, seed, n=300_000, wo=None):
     """axes: a grid's axis for the reflected (wi.z > 0) and the transmitted
-    (wi.z < 0) half of the sphere, or None where the lobe sends nothing."""
-    wo32, _ = direction(theta)
+    (wi.z < 0) half of the sphere, or None where the lobe sends nothing;
+    wo: (theta, phi) of the view if not (theta, 0)."""
+    wo32, _ = direction(*(wo or (theta,)))
     wi, w, pdf, delta = sample(m, wo32, n, seed, entering=entering)
     ok = np.any(w != 0.0, axis=1) & (pdf > 0)
     good = wi[ok].astype(np.float64)
@@ -141,8 +142,8 @@ def test_chi2_sample_against_pdf(name, kind, flags, alpha, theta, entering):
     np.testing.assert_allclose(w[ok], f * np.abs(wi[ok, 2:3]) / p_eval[:, None], rtol=2e-3, atol=1e-6)
 
 
-def albedo(m, theta, entering=True, n=400_000, seed=3):
-    wo32, _ = direction(theta)
+def albedo(m, theta, entering=True, n=400_000, seed=3, phi=0.0):
+    wo32, _ = direction(theta, phi)
     _, w, _, _ = sample(m, wo32, n, seed, entering=entering)
     w = w.astype(np.float64)
     return w.mean(axis=0), w.std(axis=0) / math.sqrt(n)
