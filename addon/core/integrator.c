@@ -133,6 +133,32 @@ static void surface_tangent(const scene_t *sc, const surface_t *s, vec3 *t, floa
     }
 }
 
+/* The shading frame of a material with an anisotropic lobe: its x axis the
+ * UV map's tangent projected onto the shading normal n, as Cycles' closures
+ * take T (svm/closure.h; the lobes' Rotation turns it about n). Where the
+ * mesh has no tangent there, the lobes are shaded isotropic at Cycles'
+ * roughness of the pair, sqrt(alpha_x alpha_y). */
+static frame anisotropic_frame(const scene_t *sc, const surface_t *s, vec3 n, bsdf_t *b) {
+    vec3 t;
+    float sign;
+    surface_tangent(sc, s, &t, &sign);
+    t = vsub(t, vscale(n, vdot(n, t)));
+    float len2 = vdot(t, t);
+    if (len2 > 1e-12f && isfinite(len2)) {
+        frame f;
+        f.t = vscale(t, 1.0f / sqrtf(len2));
+        f.b = vcross(n, f.t);
+        f.n = n;
+        return f;
+    }
+    for (int i = 0; i < b->count; i++) {
+        lobe_t *l = &b->lobes[i];
+        if (lobe_is_microfacet(l->type) && l->alpha_y > 0.0f && l->alpha_y != l->alpha)
+            l->alpha = l->alpha_y = sqrtf(l->alpha * l->alpha_y);
+    }
+    return frame_from_normal(n);
+}
+
 /* Relative length of the bump offsets. Cycles evaluates a Bump's height at
  * P + dPdx and P + dPdy scaled by the node's filter width (0.1): a tenth of
  * the ray's footprint. Kajiya carries no ray differentials, so the offset
@@ -1130,7 +1156,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * directions in scatter (Cycles' bsdf_sample checks Ng the same way).
          * One frame serves all lobes, so a Lambert lobe mixed with a glossy
          * one uses the tilted normal, which differs only at grazing views. */
-        frame f = frame_from_normal(b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns);
+        vec3 shading_n = b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns;
+        frame f = (s.mat->flags & MAT_HAS_ANISOTROPIC) ? anisotropic_frame(sc, &s, shading_n, &b)
+                                                      : frame_from_normal(shading_n);
         if (s.bump) {  /* a bumped normal: the BSDF's terminator term needs the mesh's (bsdf.h) */
             b.bump = s.bump;
             b.bump_ns = frame_to_local(&f, s.ns_mesh);

@@ -130,3 +130,38 @@ def test_isotropic_row_unchanged():
         f, p = evaluate(row, wo32, wi)
         np.testing.assert_array_equal(f, base[0])
         np.testing.assert_array_equal(p, base[1])
+
+
+# ---- the shading frame: x along the UV map's tangent (integrator.c) ----------
+
+def _floor(lobe_row, tan):
+    from scenes import build, camera_looking_down, light_row, quad
+    from test_tangents import tangents
+    v, t = quad(-1, 1, -1, 1, 0.0)
+    lights = [light_row(_core.LIGHT_POINT, (4.0, 4.0, 4.0), p=(0.6, -0.4, 1.5))]
+    return build([(v, t, 0)], [lobe_row], lights, camera=camera_looking_down(1.0, 0.6), size=(16, 16),
+                 tangents=None if tan is None else tangents(tan, 1.0, 2))
+
+
+def _render(scene):
+    from scenes import render
+    return render(scene, 16, 16, 32)[..., :3].astype(np.float64)
+
+
+def test_tangent_is_the_frames_x_axis():
+    """The same metal three ways: tangent +x unrotated, and tangent +y turned
+    back by Rotation 0.75, render alike (the same samples, up to rounding);
+    tangent +y unrotated is the highlight stretched the other way."""
+    a = _render(_floor(aniso(GGX, 0.05, 0.4, 0.0, color=0.8), (1, 0, 0)))
+    b = _render(_floor(aniso(GGX, 0.05, 0.4, 0.75, color=0.8), (0, 1, 0)))
+    c = _render(_floor(aniso(GGX, 0.05, 0.4, 0.0, color=0.8), (0, 1, 0)))
+    other = np.abs(a - c).mean()
+    assert other > 0.05 * a.mean(), (other, a.mean())
+    assert np.abs(a - b).mean() < 1e-3 * other, (np.abs(a - b).mean(), other)
+
+
+def test_no_tangent_shades_isotropic_at_the_mean_roughness():
+    """A mesh without tangents: the lobe at sqrt(alpha_x alpha_y), isotropic."""
+    a = _render(_floor(aniso(GGX, 0.05, 0.4, 0.3, color=0.8), None))
+    b = _render(_floor(aniso(GGX, math.sqrt(0.05 * 0.4), 0.0, color=0.8), None))
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
