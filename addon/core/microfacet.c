@@ -41,7 +41,7 @@ static float mf_D(mf_rough r, vec3 h) {
     float z2 = h.z * h.z;
     if (r.ax == r.ay) {
         float a2 = r.ax * r.ax;
-        if (r.beck) return expf(-(h.x * h.x + h.y * h.y) / (z2 * a2)) / (K_PI * a2 * z2 * z2);
+        if (r.beck) return expf(-((h.x * h.x + h.y * h.y) / z2) / a2) / (K_PI * a2 * z2 * z2);
         float d = h.x * h.x + h.y * h.y + a2 * z2;
         return a2 / (K_PI * d * d);
     }
@@ -55,9 +55,16 @@ static float mf_D(mf_rough r, vec3 h) {
  * eq. 80): exact for both distributions. */
 static float mf_lambda(mf_rough r, vec3 w) {
     if (w.x == 0.0f && w.y == 0.0f) return 0.0f;
-    float t2 = alpha_tan2(r, w);
-    if (!r.beck) return 0.5f * (sqrtf(1.0f + t2) - 1.0f);
-    float a = 1.0f / sqrtf(t2);
+    float a;
+    if (r.ax == r.ay) {  /* isotropic: alpha^2 tan^2 theta */
+        float t2 = (w.x * w.x + w.y * w.y) / (w.z * w.z);
+        if (!r.beck) return 0.5f * (sqrtf(1.0f + r.ax * r.ax * t2) - 1.0f);
+        a = 1.0f / (r.ax * sqrtf(t2));
+    } else {
+        float t2 = alpha_tan2(r, w);
+        if (!r.beck) return 0.5f * (sqrtf(1.0f + t2) - 1.0f);
+        a = 1.0f / sqrtf(t2);
+    }
     if (a > 9.0f) return 0.0f;  /* erfc(a) and exp(-a^2) below float resolution */
     return 0.5f * (-erfcf(a) + expf(-a * a) / (a * 1.7724538509f));
 }
@@ -99,6 +106,11 @@ static vec3 sample_ggx_vndf(mf_rough r, vec3 wo, float u1, float u2) {
 static vec3 sample_beckmann(mf_rough r, float u1, float u2) {
     float t2 = -logf(fmaxf(1.0f - u1, 1e-38f));
     float phi = 2.0f * K_PI * u2;
+    if (r.ax == r.ay) {
+        t2 *= r.ax * r.ax;
+        float c = 1.0f / sqrtf(1.0f + t2), s = sqrtf(t2) * c;  /* not sqrt(1 - c^2): small t2 */
+        return v3(s * cosf(phi), s * sinf(phi), c);
+    }
     float t = sqrtf(t2);
     float sx = r.ax * t * cosf(phi), sy = r.ay * t * sinf(phi);
     float c = 1.0f / sqrtf(1.0f + sx * sx + sy * sy);  /* not sqrt(1 - s^2): small slopes */
