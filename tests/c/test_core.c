@@ -1194,18 +1194,23 @@ static int veq(vec3 a, vec3 b, double tol) {
     return CLOSE(a.x, b.x, tol) && CLOSE(a.y, b.y, tol) && CLOSE(a.z, b.z, tol);
 }
 
+/* Texels that say where they are: (x, y, 10 x + y). */
+static void ramp_texels(float *rgb, int w, int h) {
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            rgb[3 * (y * w + x) + 0] = (float)x;
+            rgb[3 * (y * w + x) + 1] = (float)y;
+            rgb[3 * (y * w + x) + 2] = (float)(x * 10 + y);
+        }
+}
+
 /* The Image Texture lookups (texture.h): each interpolation and extension
  * against its definition, and 8-bit sRGB decoded after filtering. */
 static void test_image_lookup(void) {
     g_test = "image_lookup";
     enum { W = 4, H = 3 };
     float rgb[3 * W * H];
-    for (int y = 0; y < H; y++)
-        for (int x = 0; x < W; x++) {
-            rgb[3 * (y * W + x) + 0] = (float)x;
-            rgb[3 * (y * W + x) + 1] = (float)y;
-            rgb[3 * (y * W + x) + 2] = (float)(x * 10 + y);
-        }
+    ramp_texels(rgb, W, H);
     image_t img = {W, H, rgb, WRAP_REPEAT, INTERP_CLOSEST, 0};
     /* Closest: the texel the point is in, anywhere in it. */
     int bad = 0;
@@ -1259,12 +1264,7 @@ static void test_image_bilinear(void) {
     g_test = "image_bilinear";
     enum { W = 4, H = 3 };
     float rgb[3 * W * H];
-    for (int y = 0; y < H; y++)
-        for (int x = 0; x < W; x++) {
-            rgb[3 * (y * W + x) + 0] = (float)x;
-            rgb[3 * (y * W + x) + 1] = (float)y;
-            rgb[3 * (y * W + x) + 2] = (float)(x * 10 + y);
-        }
+    ramp_texels(rgb, W, H);
     image_t img = {W, H, rgb, WRAP_REPEAT};
     /* Texel centres give the texel exactly, in every mode. */
     for (int mode = 0; mode < 3; mode++) {
