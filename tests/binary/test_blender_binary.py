@@ -133,6 +133,89 @@ for src, dst in zip(sys.argv[1::2], sys.argv[2::2]):
 """
 
 
+# Inside Blender: a user's scene of what Kajiya models beyond the thesis,
+# built with the Blender that renders it (4.3's API): a Principled with coat,
+# sheen, an image's alpha and a normal map, a Noise roughness on Generated
+# coordinates, a Light Path mix, a Sky Texture world, an area light's Spread,
+# light and data passes and Cryptomatte, then the same through an
+# equirectangular camera. Plain lists, not numpy: the binary's Python is its own.
+USER_SCENE_PY = """
+import sys, math, bpy
+out = sys.argv[sys.argv.index("--") + 1]
+for o in list(bpy.data.objects):  # the startup file's; a factory reset would disable the extension
+    bpy.data.objects.remove(o)
+s = bpy.context.scene
+s.render.engine = 'KAJIYA'
+s.render.resolution_x = s.render.resolution_y = 32
+s.kajiya.samples = 4
+w = bpy.data.worlds.new("Sky")
+w.use_nodes = True
+sky = w.node_tree.nodes.new("ShaderNodeTexSky")
+w.node_tree.links.new(sky.outputs["Color"], w.node_tree.nodes["Background"].inputs["Color"])
+s.world = w
+def image(name, rgba, non_color=False):
+    img = bpy.data.images.new(name, 4, 4, alpha=True)
+    if non_color:
+        img.colorspace_settings.name = "Non-Color"
+    img.pixels.foreach_set([c for i in range(16) for c in rgba(i)])
+    return img
+m = bpy.data.materials.new("User")
+m.use_nodes = True
+nt = m.node_tree
+p = nt.nodes["Principled BSDF"]
+p.inputs["Coat Weight"].default_value = 0.5
+p.inputs["Sheen Weight"].default_value = 0.5
+tex = nt.nodes.new("ShaderNodeTexImage")
+tex.image = image("Leaf", lambda i: (0.8, 0.3 + 0.04 * i, 0.1, 1.0 if i % 3 else 0.0))
+tex.interpolation, tex.extension = 'Cubic', 'MIRROR'
+nt.links.new(tex.outputs["Color"], p.inputs["Base Color"])
+nt.links.new(tex.outputs["Alpha"], p.inputs["Alpha"])
+ntex = nt.nodes.new("ShaderNodeTexImage")
+ntex.image = image("Bumps", lambda i: (0.5 + 0.02 * i, 0.5, 1.0, 1.0), non_color=True)
+nmap = nt.nodes.new("ShaderNodeNormalMap")
+nt.links.new(ntex.outputs["Color"], nmap.inputs["Color"])
+nt.links.new(nmap.outputs["Normal"], p.inputs["Normal"])
+noise = nt.nodes.new("ShaderNodeTexNoise")
+nt.links.new(noise.outputs["Fac"], p.inputs["Roughness"])
+lp = nt.nodes.new("ShaderNodeLightPath")
+mix = nt.nodes.new("ShaderNodeMixShader")
+clear = nt.nodes.new("ShaderNodeBsdfTransparent")
+out_node = nt.nodes["Material Output"]
+nt.links.new(lp.outputs["Is Shadow Ray"], mix.inputs["Fac"])
+nt.links.new(p.outputs[0], mix.inputs[1])
+nt.links.new(clear.outputs[0], mix.inputs[2])
+nt.links.new(mix.outputs[0], out_node.inputs["Surface"])
+bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0)
+bpy.context.object.data.materials.append(m)
+bpy.ops.mesh.primitive_plane_add(size=10.0, location=(0.0, 0.0, -1.0))
+light = bpy.data.lights.new("Soft", 'AREA')
+light.energy, light.size, light.spread = 500.0, 2.0, math.radians(60.0)
+lamp = bpy.data.objects.new("Soft", light)
+lamp.location = (1.0, -1.0, 4.0)
+s.collection.objects.link(lamp)
+cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+cam.location, cam.rotation_euler = (0.0, -6.0, 1.0), (math.radians(85.0), 0.0, 0.0)
+s.collection.objects.link(cam)
+s.camera = cam
+vl = s.view_layers[0]
+for name in ("use_pass_diffuse_direct", "use_pass_glossy_indirect", "use_pass_mist", "use_pass_ambient_occlusion",
+             "use_pass_object_index", "use_pass_cryptomatte_object"):
+    setattr(vl, name, True)
+im = s.render.image_settings
+s.render.use_file_extension = False
+for fmt, path in (('OPEN_EXR', out), ('OPEN_EXR_MULTILAYER', out.replace(".exr", "_layers.exr"))):
+    im.file_format = fmt
+    s.render.filepath = path
+    assert 'FINISHED' in bpy.ops.render.render(write_still=True)
+cam.data.type = 'PANO'
+cam.data.panorama_type = 'EQUIRECTANGULAR'
+im.file_format = 'OPEN_EXR'
+s.render.filepath = out.replace(".exr", "_pano.exr")
+assert 'FINISHED' in bpy.ops.render.render(write_still=True)
+print("KAJIYA_USER_SCENE_DONE")
+"""
+
+
 def _run(cmd, timeout=600, env=None, stderr=True):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     if p.returncode != 0:
@@ -302,3 +385,46 @@ def test_blender_binary_renders_like_bpy(blender, extension_zip, tmp_path):
     print(f"binary denoise: relMSE against {REFERENCE_SAMPLES} spp, away from the lights, "
           f"{err_noisy:.3g} -> {err_denoised:.3g}")
     assert err_denoised < 0.5 * err_noisy, (err_noisy, err_denoised)
+
+
+def test_blender_binary_renders_a_users_scene(blender, extension_zip, tmp_path):
+    """What this Blender's API builds of the features beyond the thesis
+    exports and renders without an error: finite, lit images, its passes in
+    the multilayer EXR."""
+    work = blender.work
+    zip_in = os.path.join(work, os.path.basename(extension_zip))
+    shutil.copy(extension_zip, zip_in)
+    I = blender.inner
+    out = blender("-noaudio", "--command", "extension", "install-file", "-r", "user_default", "-e", I(zip_in))
+    assert "kajiya" in out, out
+    with open(os.path.join(work, "user_scene.py"), "w") as f:
+        f.write(USER_SCENE_PY)
+    exr = os.path.join(work, "user.exr")
+    out = blender("-b", "-noaudio", "--python", I(os.path.join(work, "user_scene.py")), "--", I(exr))
+    assert "KAJIYA_USER_SCENE_DONE" in out and "Traceback" not in out, out
+    assert "Error" not in out.replace("| Error ", ""), out
+    read = tmp_path / "read.py"
+    read.write_text(READ_PY)
+    npys = [tmp_path / "user.npy", tmp_path / "pano.npy"]
+    _run([VENV_PY if os.path.exists(VENV_PY) else sys.executable, str(read), exr, str(npys[0]),
+          exr.replace(".exr", "_pano.exr"), str(npys[1])])
+    for n in npys:
+        img = np.load(n)
+        assert np.isfinite(img).all() and img[..., :3].mean() > 1e-3, (n, img[..., :3].mean())
+    channels = _exr_channels(exr.replace(".exr", "_layers.exr"))
+    layers = {c.split(".")[-2] for c in channels if c.count(".") >= 2}
+    assert {"Diffuse Direct", "Glossy Indirect", "Mist", "Ambient Occlusion", "Object Index",
+            "CryptoObject00"} <= layers, sorted(layers)
+
+
+def _exr_channels(path):
+    """The channel names of an EXR's first header (its chlist attribute)."""
+    with open(path, "rb") as f:
+        data = f.read(1 << 20)
+    at = data.index(b"channels\x00chlist\x00") + len(b"channels\x00chlist\x00") + 4
+    names = []
+    while data[at] != 0:
+        end = data.index(b"\x00", at)
+        names.append(data[at:end].decode())
+        at = end + 1 + 16  # the name's pixel type, linearity, reserved and sampling
+    return names
