@@ -45,3 +45,9 @@ def c_array(decl, values, digits=5):
             return [pad + "{" + ", ".join(f"{x:.{digits}f}f" for x in a) + "},"]
         return [pad + "{", *[ln for sub in a for ln in rows(sub, depth + 1)], pad + "},"]
     return [decl + " = {", *[ln for sub in values for ln in rows(sub, 1)], "};"]
+
+
+def print_header(comment, guard, lines):
+    """Prints a generated C header: the comment (its lines), the include
+    guard around `lines`."""
+    print("\n".join([*comment, f"#ifndef {guard}", f"#define {guard}", "", *lines, "", "#endif"]))
