@@ -498,6 +498,70 @@ static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax,
     }
 }
 
+/* ---- participating media (volume.h): shadow rays through them ---- */
+
+/* A shadow ray's transmittance in a scene with volumes (Cycles'
+ * integrate_shadow with its shadow volume stack): the media of the stack it
+ * starts in attenuate it segment by segment, exp(-sigma_t length); volume
+ * boundaries (a Surface output unlinked) pass it and enter or leave their
+ * volume, transparent surfaces pass it as shadow_transmittance, and so
+ * update the stack if they bound a volume; anything else blocks it. */
+static int shadow_transmittance_media(const scene_t *sc, const ray_t *ray, float tmax, int depth,
+                                      int transparent_bounce, const vstack_t *media, vec3 *tr) {
+    *tr = v3(1, 1, 1);
+    vstack_t st = *media;
+    ray_t seg = *ray;
+    float t0 = 0.0f;
+    int bounce = transparent_bounce;
+    for (int bounds = 0; bounds < VOLUME_BOUNDS_MAX; bounds++) {
+        hit_t hit;
+        int found = intersect_visible(sc, &seg, tmax - t0, VIS_SHADOW, &hit);
+        float t_end = found ? t0 + hit.t : tmax;
+        medium_t m;
+        if (st.n > 0 && medium_of(&sc->volumes, &st, &m)) *tr = vmul(*tr, medium_transmittance(&m, t_end - t0));
+        if (!found) return !visblack(*tr);
+        int32_t mi = scene_hit_material(sc, &hit);
+        const material_t *mat = &sc->materials[mi];
+        vec3 p, p_error, ng;
+        hit_point(sc, &hit, &p, &p_error, &ng);
+        int entering = vdot(ng, ray->d) < 0.0f;
+        if (!volume_is_boundary(&sc->volumes, mi)) {
+            if (!(mat->flags & MAT_HAS_TRANSPARENT) || ++bounce > sc->settings.transparent_max_bounces) return 0;
+            surface_t s;
+            surface_at(sc, &seg, &hit, &s);
+            *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d), v3((float)VIS_SHADOW, (float)(depth + 1), 0.0f)));
+        }
+        if (visblack(*tr)) return 0;
+        vstack_cross(&st, volume_of_material(&sc->volumes, mi), entering);
+        vec3 o = offset_ray_origin(p, p_error, ng, ray->d);
+        t0 = vdot(vsub(o, ray->o), ray->d);
+        if (!(t0 < tmax)) return 1;
+        seg = ray_make(o, ray->d);
+    }
+    return 0;
+}
+
+/* A shadow ray's transmittance: through media where the path has a stack
+ * (the scene has volumes), else as shadow_transmittance. */
+static inline int shadow_tr(const scene_t *sc, const ray_t *ray, float tmax, int depth, int transparent_bounce,
+                            const vstack_t *media, vec3 *tr) {
+    if (media) return shadow_transmittance_media(sc, ray, tmax, depth, transparent_bounce, media, tr);
+    return shadow_transmittance(sc, ray, tmax, depth, transparent_bounce, tr);
+}
+
+/* The stack a ray from surface s toward wi starts in: the path's, or, for
+ * a direction through the surface of a material with a volume, that
+ * volume entered (front face) or left (back face). */
+static const vstack_t *media_toward(const scene_t *sc, const surface_t *s, vec3 wi, const vstack_t *media,
+                                    vstack_t *through) {
+    if (!media || !(vdot(wi, s->ng) < 0.0f)) return media;
+    int32_t vol = volume_of_material(&sc->volumes, (int32_t)(s->mat - sc->materials));
+    if (vol < 0) return media;
+    *through = *media;
+    vstack_cross(through, vol, s->entering);
+    return through;
+}
+
 /* ---- caustic sampling: a mixture of the BSDF and cones toward glass ---- */
 
 static inline int caustics_at(const scene_t *sc, const bsdf_t *b, const surface_t *s) {
@@ -605,7 +669,7 @@ __attribute__((noinline, cold)) static void split_by_kind(const bsdf_t *b, vec3 
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
                          vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int transparent_bounce,
-                         int64_t *rays, vec3 *kinds) {
+                         const vstack_t *media, int64_t *rays, vec3 *kinds) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -637,7 +701,9 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
             (*rays)++;
             vec3 tr;
-            if (!shadow_transmittance(sc, &shadow, INFINITY, depth, transparent_bounce, &tr)) continue;
+            vstack_t through;
+            if (!shadow_tr(sc, &shadow, INFINITY, depth, transparent_bounce, media_toward(sc, s, wi, media, &through), &tr))
+                continue;
             fr = vmul(fr, tr);
             float p_env = q_env * pdf;
             float w = fabsf(wi_local.z) / p_env;
@@ -690,7 +756,10 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
                 if (occluded_linked(sc, &shadow, dist, lt->shadow_mask)) continue;
             } else {
                 vec3 tr;
-                if (!shadow_transmittance(sc, &shadow, dist, depth, transparent_bounce, &tr)) continue;
+                vstack_t through;
+                if (!shadow_tr(sc, &shadow, dist, depth, transparent_bounce, media_toward(sc, s, ls_s.wi, media, &through),
+                               &tr))
+                    continue;
                 fr = vmul(fr, tr);
             }
         }
@@ -742,6 +811,11 @@ typedef struct {
     vec3 diffuse_share;    /* f_diffuse / f of the smooth scatter that led here, only in scenes
                               with lights some rays do not see (lamp_visible_share) */
     int transparent_bounce;/* transparent surfaces passed (Cycles' path transparent_bounce) */
+    /* Scenes with volumes only: the volumes the ray is in, the volume
+     * scatterings and volume boundaries passed (Cycles' volume_bounce,
+     * volume_bounds_bounce). */
+    vstack_t media;
+    int volume_bounce, volume_bounds;
 } path_state_t;
 
 /* The Light Path node's view of the path at a vertex after `depth` bounces
@@ -778,7 +852,7 @@ static inline int link_bsdf_usable(const light_t *l, const path_state_t *ps, int
 /* Emission of the lights a ray crosses in [t_from, t_surface) (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
 static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, float t_surface, const path_state_t *ps,
-                           int full) {
+                           int full, const medium_t *med) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     light_cross_t it;
@@ -789,6 +863,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
         if (!link_bsdf_usable(&ls->lights[li], ps, full)) continue;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf) || t < t_from) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
+        if (med) le = vmul(le, medium_transmittance(med, t - t_from));  /* through the segment's medium */
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
         sum = vadd(sum, vscale(le, w));
     }
@@ -998,6 +1073,8 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
                                ft.z > 0.0f ? fd.z / ft.z : 0.0f);
     }
     if (visblack(ps->beta) || !visfinite(ps->beta)) return 0;
+    if (bs.wi.z < 0.0f && sc->volumes.count)  /* through the surface: into or out of its volume */
+        vstack_cross(&ps->media, volume_of_material(&sc->volumes, (int32_t)(s->mat - sc->materials)), s->entering);
     *next = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
     return 1;
 }
@@ -1048,13 +1125,156 @@ static int transparent_choose(const bsdf_t *b, vec3 wo_local, sampler_t *smp, in
 
 /* The ray goes on past surface s along its direction: kind, MIS state and
  * depth as they were, one more transparent bounce. */
-static void transparent_continue(const surface_t *s, const ray_t *ray, ray_t *seg, float *t0, path_state_t *ps,
-                                 int *passes) {
+static void transparent_continue(const scene_t *sc, const surface_t *s, const ray_t *ray, ray_t *seg, float *t0,
+                                 path_state_t *ps, int *passes) {
+    if (sc->volumes.count)
+        vstack_cross(&ps->media, volume_of_material(&sc->volumes, (int32_t)(s->mat - sc->materials)), s->entering);
     vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ray->d);
     *seg = ray_make(o, ray->d);
     *t0 = vdot(vsub(o, ray->o), ray->d);
     ps->transparent_bounce++;
     (*passes)++;
+}
+
+/* ---- participating media: scattering in them ---- */
+
+/* The ray passes a volume boundary at hit: into its volume through the
+ * front face, out of it through the back. */
+static void volume_boundary_continue(const scene_t *sc, const hit_t *hit, const ray_t *ray, ray_t *seg, float *t0,
+                                     path_state_t *ps) {
+    vec3 p, p_error, ng;
+    hit_point(sc, hit, &p, &p_error, &ng);
+    vstack_cross(&ps->media, volume_of_material(&sc->volumes, scene_hit_material(sc, hit)), vdot(ng, ray->d) < 0.0f);
+    vec3 o = offset_ray_origin(p, p_error, ng, ray->d);
+    *seg = ray_make(o, ray->d);
+    *t0 = vdot(vsub(o, ray->o), ray->d);
+}
+
+/* Direct light at a scatter point p of medium m, light travelling along d
+ * before it (Cycles' integrate_volume_direct_light): n shadow rays as
+ * direct_light, the phase function in place of the BSDF (no cosine), the
+ * media's transmittance along them, MIS against the phase function's
+ * sample. Volume scatter rays see what diffuse rays see (Cycles'
+ * path_state_ray_visibility). */
+static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_t *m, const vstack_t *media,
+                                sampler_t *smp, int depth, int transparent_bounce, int64_t *rays) {
+    const light_set_t *ls = &sc->lights;
+    vec3 sum = v3(0, 0, 0);
+    int n = sc->settings.shadow_rays;
+    float q_env = sc->env_select;
+    if ((ls->count == 0 && q_env == 0.0f) || n <= 0) return sum;
+    light_weights_t lw;
+    light_weights(ls, p, &lw);
+    for (int i = 0; i < n; i++) {
+        uint64_t index = sampler_sub_index(smp->index, (uint32_t)n, (uint32_t)i);
+        float u1, u2;
+        sampler_2d(smp, index, bounce_dim(depth, DIM_LIGHT), &u1, &u2);
+        float u_choice = u1;
+        if (u_choice < q_env) {
+            if (sc->settings.world_hidden & VIS_DIFFUSE) continue;
+            vec3 wi;
+            float pdf, phase_pdf;
+            if (!world_sample(sc, p, remap_into(u_choice, 0.0f, q_env), u2, &wi, &pdf)) continue;
+            vec3 f = medium_phase_eval(m, d, wi, &phase_pdf);
+            if (visblack(f)) continue;
+            ray_t shadow = ray_make(p, wi);
+            (*rays)++;
+            vec3 tr;
+            if (!shadow_transmittance_media(sc, &shadow, INFINITY, depth, transparent_bounce, media, &tr)) continue;
+            float p_env = q_env * pdf, w = 1.0f / p_env;
+            if (sc->settings.use_mis) w *= power_heuristic((float)n * p_env, phase_pdf);
+            sum = vadd(sum, vscale(vmul(vmul(f, tr), environment_eval(&sc->env, wi)), w));
+            continue;
+        }
+        float p_select, u_light = remap_into(u_choice, q_env, 1.0f - q_env);
+        int li;
+        if (light_set_reuses_u(ls)) {
+            li = light_select(ls, &lw, u_light, NULL, &p_select, &u1);
+        } else {
+            float unused;
+            u1 = u_light;
+            li = light_select(ls, &lw, light_choice_1d(smp, index, depth), &smp->rng, &p_select, &unused);
+        }
+        if (li < 0 || !(p_select > 0.0f)) continue;
+        p_select *= 1.0f - q_env;
+        const light_t *lt = &ls->lights[li];
+        if (!light_link_match(lt->light_mask, 0) || (lt->hidden & VIS_DIFFUSE)) continue;
+        light_sample_t ls_s;
+        if (!light_sample(lt, p, u1, u2, &ls_s)) continue;
+        float phase_pdf;
+        vec3 f = medium_phase_eval(m, d, ls_s.wi, &phase_pdf);
+        if (visblack(f)) continue;
+        ray_t shadow;
+        float dist = INFINITY;
+        if (isfinite(ls_s.dist)) {
+            vec3 to = vsub(ls_s.p, p);
+            dist = vlen(to);
+            shadow = ray_make(p, vscale(to, 1.0f / dist));
+            dist *= 1.0f - K_SHADOW_EPSILON;
+        } else {
+            shadow = ray_make(p, ls_s.wi);
+        }
+        (*rays)++;
+        vec3 tr;
+        if (lt->no_shadow) {  /* no occluders, but the media still attenuate */
+            medium_t mm;
+            tr = medium_of(&sc->volumes, media, &mm) ? medium_transmittance(&mm, dist) : v3(1, 1, 1);
+        } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, media, &tr)) {
+            continue;
+        }
+        float p_light = p_select * ls_s.pdf, w = 1.0f / p_light;
+        if (sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL)
+            w *= power_heuristic((float)n * p_light, phase_pdf);
+        sum = vadd(sum, vscale(vmul(vmul(f, tr), ls_s.li), w));
+    }
+    return vscale(sum, 1.0f / (float)n);
+}
+
+/* The segment of `length` from t0 along ray through medium med (Cycles'
+ * volume_integrate for a homogeneous medium). Where the path may still
+ * scatter (the medium scatters, and neither Max Bounces nor Volume Bounces
+ * is used up), a free-flight distance is sampled: past the segment the
+ * throughput takes T / P(pass) and 0 is returned (the surface or world at
+ * its end is shaded); short of it the point scatters: its direct light is
+ * added, the phase function's direction becomes the ray and 1 is returned.
+ * Otherwise the throughput takes the transmittance. -1: the path ends. The
+ * distance draws the path's PCG stream (a segment may be one of several at
+ * a depth, past transparent surfaces); the scatter point takes the depth's
+ * light and BSDF dimensions, as the surface vertex it stands for. */
+static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, float t0, float length, int depth,
+                          path_state_t *ps, sampler_t *smp, int64_t *rays, vec3 *L) {
+    int may_scatter = !visblack(med->sigma_s) && ps->volume_bounce <= sc->settings.volume_max_bounces &&
+                      depth <= sc->settings.max_bounces;
+    if (!may_scatter) {
+        ps->beta = vmul(ps->beta, medium_transmittance(med, length));
+        return visblack(ps->beta) ? -1 : 0;
+    }
+    float w[3], t;
+    vec3 weight;
+    medium_channel_weights(med, ps->beta, w);
+    float uc = rng_next(&smp->rng), ud = rng_next(&smp->rng);
+    int scattered = medium_sample_distance(med, w, uc, ud, length, &t, &weight);
+    ps->beta = vmul(ps->beta, weight);
+    if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+    if (!scattered) return 0;
+    vec3 p = vadd(ray->o, vscale(ray->d, t0 + t));
+    if (sc->settings.shadow_rays > 0)
+        *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, med, &ps->media, smp, depth,
+                                                         ps->transparent_bounce, rays)));
+    float u1, u2, pdf;
+    sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
+    vec3 wi, f_over_pdf;
+    if (!medium_phase_sample(med, ray->d, u1, u2, &wi, &pdf, &f_over_pdf)) return -1;
+    ps->beta = vmul(ps->beta, f_over_pdf);
+    if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+    ps->prev_pdf = pdf;
+    ps->prev_delta = 0;
+    ps->kind = VIS_DIFFUSE;
+    ps->diffuse_share = v3(1, 1, 1);
+    ps->recv = 0;
+    ps->volume_bounce++;
+    *ray = ray_make(p, wi);
+    return 1;
 }
 
 /* Algorithm 3 of the thesis, iterative from a given depth: emission seen
@@ -1091,11 +1311,34 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (found) hit.t += t0;
         if (found && hit.inst < 0 && (sc->materials[scene_hit_material(sc, &hit)].flags & MAT_HAS_TRANSMISSION))
             prefer_coincident_opaque(sc, &ray, ps.kind, &hit);
+        /* The medium the segment runs through, its emission gathered whole. */
+        medium_t med;
+        int in_medium = sc->volumes.count && ps.media.n > 0 && medium_of(&sc->volumes, &ps.media, &med);
+        if (in_medium) L = vadd(L, vmul(ps.beta, medium_emission(&med, (found ? hit.t : tmax) - t0)));
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count) {
-            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full));
+            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
+        }
+        if (in_medium) {
+            int r = volume_segment(sc, &med, &ray, t0, (found ? hit.t : tmax) - t0, depth, &ps, smp, rays, &L);
+            if (r < 0) break;
+            if (r > 0) {  /* scattered: the phase function's ray goes on from the scatter point */
+                if (depth + 1 >= RR_START_BOUNCE) {
+                    float q = RR_SCALE * sqrtf(kfmax(ps.beta.x, kfmax(ps.beta.y, ps.beta.z)));
+                    if (q < 1.0f) {
+                        if (sampler_1d(smp, smp->index, bounce_dim(depth, DIM_RR)) >= q) break;
+                        ps.beta = vscale(ps.beta, 1.0f / q);
+                    }
+                }
+                tmax = INFINITY;
+                seg = ray;
+                t0 = 0.0f;
+                passes = 0;
+                depth++;
+                continue;
+            }
         }
         if (!found) {
             /* A transparent film: the world still lights the scene, but the
@@ -1127,6 +1370,13 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (fh) fh->transparent += vavg(ps.beta);
             break;
         }
+        if (sc->volumes.count && volume_is_boundary(&sc->volumes, scene_hit_material(sc, &hit))) {
+            /* A volume's boundary without a surface shader: passed, not counted
+             * as a transparent bounce (Cycles' path_state_volume_next). */
+            if (++ps.volume_bounds > VOLUME_BOUNDS_MAX) break;
+            volume_boundary_continue(sc, &hit, &ray, &seg, &t0, &ps);
+            continue;
+        }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
         /* A Holdout mixed with other shaders: its weight of the camera's view
          * is a hole, the rest shades by the other shaders' weights
@@ -1143,7 +1393,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         /* The transparent bounce that reached the limit ends the path at the
          * next surface, after its emission (PATH_RAY_TERMINATE_ON_NEXT_SURFACE). */
         if (ps.transparent_bounce > 0 && ps.transparent_bounce >= sc->settings.transparent_max_bounces) break;
-        if (depth > max_bounces) {
+        if (depth > max_bounces || ps.volume_bounce > sc->settings.volume_max_bounces) {
             /* The last vertex's ray only gathers emission, through transparent
              * surfaces too (Cycles' PATH_RAY_TERMINATE_AFTER_TRANSPARENT),
              * weighted by their transparency. */
@@ -1152,7 +1402,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             surface_at(sc, &ray, &hit, &s);
             ps.beta = vmul(ps.beta, surface_transparency(sc, &s, vneg(ray.d), path_ray(&ps, depth)));
             if (visblack(ps.beta)) break;
-            transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
+            transparent_continue(sc, &s, &ray, &seg, &t0, &ps, &passes);
             continue;
         }
         surface_t s;
@@ -1192,8 +1442,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (b.has_smooth) {
             vec3 kinds[3];
             if (first_passes) kinds[0] = kinds[1] = kinds[2] = v3(0, 0, 0);
-            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, ps.transparent_bounce, rays,
-                                                   first_passes ? kinds : NULL));
+            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, ps.transparent_bounce,
+                                                   sc->volumes.count ? &ps.media : NULL, rays, first_passes ? kinds : NULL));
             L = vadd(L, c);
             if (first_passes) {
                 for (int k = 0; k < 3; k++)
@@ -1205,7 +1455,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (!visblack(b.transparent)) {
             int through = transparent_choose(&b, wo_local, smp, depth, passes, &ps);
             if (through > 0) {
-                transparent_continue(&s, &ray, &seg, &t0, &ps, &passes);
+                transparent_continue(sc, &s, &ray, &seg, &t0, &ps, &passes);
                 continue;
             }
             if (data_here) first_hit_data(sc, &s, &hit, smp, rays, fh);
@@ -1356,6 +1606,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     continue;
                 }
                 path_state_t ps = {v3(1, 1, 1), -1, 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
+                if (sc->volumes.count) ps.media = sc->camera_media;
                 first_hit_t fh;
                 if (want_first_hit) {
                     fh = (first_hit_t){0};

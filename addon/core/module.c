@@ -94,6 +94,8 @@ static void scene_free(scene_t *sc) {
     free(sc->caustic_targets);
     environment_free(&sc->env);
     light_set_free(&sc->lights);
+    free(sc->volumes.volumes);
+    free(sc->volumes.material_volume);
     free(sc);
 }
 
@@ -805,6 +807,102 @@ done:
     return rc;
 }
 
+/* The volumes the camera is inside: along the view axis from the camera,
+ * each boundary met from its back whose front was not met first (Cycles'
+ * volume_stack_init, for one ray per scene rather than per pixel). */
+static void scene_camera_media(scene_t *sc) {
+    vstack_init(&sc->volumes, &sc->camera_media);
+    const float *m = sc->camera.m;
+    ray_t ray = ray_make(v3(m[3], m[7], m[11]), vnorm(v3(-m[2], -m[6], -m[10])));
+    int32_t entered[VOLUME_STACK];
+    int n_entered = 0;
+    for (int step = 0; step < VOLUME_BOUNDS_MAX; step++) {
+        hit_t hit;
+        if (!scene_intersect(sc, &ray, INFINITY, &hit)) break;
+        int32_t vol = volume_of_material(&sc->volumes, scene_hit_material(sc, &hit));
+        const instance_t *in = hit.inst >= 0 ? &sc->instances.instances[hit.inst] : NULL;
+        const float *t = (in ? sc->instances.meshes[in->mesh].bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)hit.prim;
+        vec3 p0 = v3(t[0], t[1], t[2]);
+        vec3 ng = vcross(vsub(v3(t[3], t[4], t[5]), p0), vsub(v3(t[6], t[7], t[8]), p0));
+        if (in) ng = instance_normal_to_world(in, ng);
+        if (vol >= 0) {
+            int seen = 0;
+            for (int k = 0; k < n_entered; k++) seen |= entered[k] == vol;
+            if (vdot(ng, ray.d) < 0.0f) {
+                if (!seen && n_entered < VOLUME_STACK) entered[n_entered++] = vol;
+            } else if (!seen) {
+                vstack_cross(&sc->camera_media, vol, 1);
+            }
+        }
+        /* On past the hit: a relative step, as the hit's error bound is not at hand here. */
+        vec3 p = vadd(ray.o, vscale(ray.d, hit.t));
+        float eps = 1e-5f * fmaxf(1.0f, kmax3(fabsf(p.x), fabsf(p.y), fabsf(p.z)));
+        ray = ray_make(vadd(p, vscale(ray.d, eps)), ray.d);
+    }
+}
+
+/* volumes: None, or (material_volume, volume_rows, world): two int32 a
+ * material, its volume (-1 for none) and whether its surface is only that
+ * volume's boundary (its Surface output unlinked: Cycles passes through
+ * it); the volumes' rows, VOLUME_FLOATS each (volume.h); the World's
+ * volume or -1. */
+static int scene_add_volumes(scene_t *sc, PyObject *o, Py_ssize_t materials, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    PyObject *o_mat, *o_rows;
+    int world = -1;
+    if (!PyTuple_Check(o) || !PyArg_ParseTuple(o, "OOi", &o_mat, &o_rows, &world)) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_TypeError, "volumes: expected (material_volume, volume_rows, world)");
+        return -1;
+    }
+    Py_buffer mb, rb;
+    Py_ssize_t nm, nr;
+    if (get_buffer(o_mat, "volumes material_volume", 'i', 0, &mb, &nm)) return -1;
+    if (get_buffer(o_rows, "volumes volume_rows", 'f', 0, &rb, &nr)) {
+        PyBuffer_Release(&mb);
+        return -1;
+    }
+    int rc = -1;
+    Py_ssize_t count = nr / VOLUME_FLOATS;
+    if (nm != 2 * materials || nr % VOLUME_FLOATS || count > INT16_MAX || world < -1 || world >= count) {
+        PyErr_Format(PyExc_ValueError, "volumes: %zd ints of material_volume (2 a material: %zd), %zd floats of rows "
+                     "(%d a volume), world %d", nm, 2 * materials, nr, VOLUME_FLOATS, world);
+        goto done;
+    }
+    volume_set_t *vs = &sc->volumes;
+    vs->volumes = malloc(sizeof(volume_t) * (size_t)(count > 0 ? count : 1));
+    vs->material_volume = malloc(sizeof(int32_t) * 2 * (size_t)(materials > 0 ? materials : 1));
+    if (!vs->volumes || !vs->material_volume) { PyErr_NoMemory(); goto done; }
+    for (Py_ssize_t i = 0; i < count; i++)
+        if (volume_from_row(&vs->volumes[i], (const float *)rb.buf + VOLUME_FLOATS * i)) {
+            PyErr_Format(PyExc_ValueError, "volumes: row %zd is not finite or has a bad lobe count", i);
+            goto done;
+        }
+    const int32_t *mv = mb.buf;
+    for (Py_ssize_t i = 0; i < materials; i++) {
+        int32_t v = mv[2 * i];
+        if (v < -1 || v >= count) {
+            PyErr_Format(PyExc_ValueError, "volumes: material %zd names volume %d of %zd", i, v, count);
+            goto done;
+        }
+        vs->material_volume[i] = v;
+        vs->material_volume[materials + i] = v >= 0 && mv[2 * i + 1] != 0;
+    }
+    vs->world = world;
+    vs->boundary = vs->material_volume + materials;
+    vs->count = (int32_t)count;
+    *bytes += (int64_t)count * (int64_t)sizeof(volume_t) + 8 * (int64_t)materials;
+    int any_mesh_volume = 0;
+    for (Py_ssize_t i = 0; i < materials; i++) any_mesh_volume |= vs->material_volume[i] >= 0;
+    if (any_mesh_volume) scene_camera_media(sc);
+    else vstack_init(vs, &sc->camera_media);
+    rc = 0;
+done:
+    PyBuffer_Release(&mb);
+    PyBuffer_Release(&rb);
+    return rc;
+}
+
 /* light_links: None, or (tri_links, masks), uint8 buffers: three bytes an
  * input triangle (its object's receiver set, blocker set and emitter entry),
  * and the entries' (light, shadow) membership masks, two native uint64 each
@@ -920,7 +1018,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
                              "world_hidden", "origin", "programs", "light_links", "portals", "tangents",
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
-                             "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords", NULL};
+                             "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
+                             "volumes", "volume_max_bounces", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -934,24 +1033,25 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None, *o_portals = Py_None;
     PyObject *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
-    PyObject *o_coords = Py_None;
-    int transparent_max_bounces = 8;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOO", kwlist, &o_v, &o_t,
+    PyObject *o_coords = Py_None, *o_vol = Py_None;
+    int transparent_max_bounces = 8, volume_max_bounces = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOi", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords))
+                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
         return -1;
     }
     if (shadow_rays < 0 || max_bounces < 0 || branch_rays < 1 || !(caustic_fraction >= 0.0f && caustic_fraction < 1.0f) ||
-        !(clamp >= 0.0f) || transparent_max_bounces < 0) {
+        !(clamp >= 0.0f) || transparent_max_bounces < 0 || volume_max_bounces < 0) {
         PyErr_SetString(PyExc_ValueError, "shadow_rays >= 0, max_bounces >= 0, branch_rays >= 1, "
-                                          "0 <= caustic_fraction < 1, clamp >= 0, transparent_max_bounces >= 0");
+                                          "0 <= caustic_fraction < 1, clamp >= 0, transparent_max_bounces >= 0, "
+                                          "volume_max_bounces >= 0");
         return -1;
     }
     double origin[3] = {0.0, 0.0, 0.0};
@@ -1027,7 +1127,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         goto done;
     }
     settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent,
-                     world_hidden & VIS_ALL, transparent_max_bounces};
+                     world_hidden & VIS_ALL, transparent_max_bounces, volume_max_bounces};
     /* Built into a local: the builds release the GIL, so another thread may
      * run __init__ on this object meanwhile. Publishing is one check and one
      * store under the GIL; the later of two builds is freed. */
@@ -1043,7 +1143,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
                              o_aov, &bytes) ||
-               scene_build_lights(sc))) {
+               scene_add_volumes(sc, o_vol, nm / MATERIAL_FLOATS, &bytes) || scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;
     }
@@ -1338,7 +1438,8 @@ PyMODINIT_FUNC PyInit__core(void) {
         return NULL;
     }
     Py_DECREF(testing);
-    if (PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
+    if (PyModule_AddIntConstant(m, "VOLUME_FLOATS", VOLUME_FLOATS) || PyModule_AddIntConstant(m, "VOLUME_LOBES", VOLUME_LOBES) ||
+        PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
         PyModule_AddIntConstant(m, "MATERIAL_TRANSPARENT", MATERIAL_TRANSPARENT) ||
         PyModule_AddIntConstant(m, "MATERIAL_HOLDOUT", MATERIAL_HOLDOUT) ||
         PyModule_AddIntConstant(m, "SVM_HEADER", SVM_HEADER) ||

@@ -13,6 +13,7 @@
 #include "instance.h"
 #include "lights.h"
 #include "svm.h"
+#include "volume.h"
 
 typedef struct {
     int32_t shadow_rays;   /* the thesis's n, shadow rays per hit; 0 = BSDF sampling only */
@@ -28,6 +29,9 @@ typedef struct {
     /* Transparent surfaces a path may pass (Cycles' transparent_max_bounce,
      * Light Paths > Max Bounces > Transparent); shadow rays count them too. */
     int32_t transparent_max_bounces;
+    /* Volume scatterings a path may take (Cycles' max_volume_bounce, Light
+     * Paths > Max Bounces > Volume): 0 = single scattering. */
+    int32_t volume_max_bounces;
 } settings_t;
 
 /* A triangle's ray visibility (Cycles' Object > Visibility > Ray Visibility:
@@ -86,6 +90,11 @@ typedef struct {
     int32_t any_transparent; /* some material has MAT_HAS_TRANSPARENT: shadow rays look past hits */
     int32_t any_holdout;   /* some material mixes in a Holdout: the film's alpha is tracked */
     light_set_t lights;
+    /* Participating media (volume.h); count 0 in a scene without any, whose
+     * paths then run none of their code. camera_media: the volumes the
+     * camera is inside (Cycles' volume_stack_init, along the view axis). */
+    volume_set_t volumes;
+    vstack_t camera_media;
     environment_t env;
     float env_select;      /* probability a shadow ray samples the environment */
     /* Cycles light portals (area lights with is_portal): windows the world

@@ -1,0 +1,183 @@
+#include "volume.h"
+
+#include <math.h>
+
+/* Cycles clamps g so the lobe stays a function (volume_henyey_greenstein_setup). */
+#define HG_G_MAX (1.0f - 1e-3f)
+
+static inline float clampg(float g) { return isfinite(g) ? fmaxf(-HG_G_MAX, fminf(HG_G_MAX, g)) : 0.0f; }
+static inline vec3 nonneg(const float *p) { return v3(fmaxf(p[0], 0.0f), fmaxf(p[1], 0.0f), fmaxf(p[2], 0.0f)); }
+
+int volume_from_row(volume_t *v, const float *row) {
+    for (int k = 0; k < VOLUME_FLOATS; k++)
+        if (!isfinite(row[k])) return -1;
+    v->sigma_a = nonneg(row + VOLUME_SIGMA_A);
+    v->emission = nonneg(row + VOLUME_EMISSION);
+    int n = (int)row[VOLUME_LOBE_COUNT];
+    if (n < 0 || n > VOLUME_LOBES) return -1;
+    v->lobe_count = 0;
+    for (int i = 0; i < n; i++) {
+        const float *l = row + VOLUME_LOBE0 + VOLUME_LOBE_FLOATS * i;
+        vec3 s = nonneg(l);
+        if (visblack(s)) continue;
+        v->lobe_sigma_s[v->lobe_count] = s;
+        v->lobe_g[v->lobe_count++] = clampg(l[3]);
+    }
+    return 0;
+}
+
+void vstack_init(const volume_set_t *vs, vstack_t *st) {
+    st->n = 0;
+    if (vs->world >= 0) st->v[st->n++] = (int16_t)vs->world;
+}
+
+void vstack_cross(vstack_t *st, int32_t vol, int entering) {
+    if (vol < 0) return;
+    for (int i = 0; i < st->n; i++) {
+        if (st->v[i] != vol) continue;
+        if (entering) return;  /* inside it already (overlapping copies count once, as Cycles) */
+        for (int j = i + 1; j < st->n; j++) st->v[j - 1] = st->v[j];
+        st->n--;
+        return;
+    }
+    if (entering && st->n < VOLUME_STACK) st->v[st->n++] = (int16_t)vol;
+}
+
+int medium_of(const volume_set_t *vs, const vstack_t *st, medium_t *m) {
+    vec3 sigma_a = v3(0, 0, 0);
+    m->sigma_s = m->emission = v3(0, 0, 0);
+    m->lobe_count = 0;
+    for (int i = 0; i < st->n; i++) {
+        const volume_t *v = &vs->volumes[st->v[i]];
+        sigma_a = vadd(sigma_a, v->sigma_a);
+        m->emission = vadd(m->emission, v->emission);
+        for (int k = 0; k < v->lobe_count; k++) {
+            m->sigma_s = vadd(m->sigma_s, v->lobe_sigma_s[k]);
+            if (m->lobe_count < MEDIUM_LOBES) {
+                m->lobe_sigma_s[m->lobe_count] = v->lobe_sigma_s[k];
+                m->lobe_g[m->lobe_count++] = v->lobe_g[k];
+            } else {
+                m->lobe_sigma_s[MEDIUM_LOBES - 1] = vadd(m->lobe_sigma_s[MEDIUM_LOBES - 1], v->lobe_sigma_s[k]);
+            }
+        }
+    }
+    m->sigma_t = vadd(sigma_a, m->sigma_s);
+    return !visblack(m->sigma_t) || !visblack(m->emission);
+}
+
+static inline float tr1(float sigma, float d) {
+    if (!(sigma > 0.0f)) return 1.0f;
+    return isfinite(d) ? expf(-sigma * d) : 0.0f;
+}
+
+vec3 medium_transmittance(const medium_t *m, float d) {
+    return v3(tr1(m->sigma_t.x, d), tr1(m->sigma_t.y, d), tr1(m->sigma_t.z, d));
+}
+
+/* E (1 - exp(-sigma d)) / sigma, E d without extinction; an endless
+ * segment without extinction gathers nothing (Cycles' world emission
+ * needs an extinction to be bounded). */
+static inline float em1(float e, float sigma, float d) {
+    if (!(e > 0.0f)) return 0.0f;
+    if (sigma > 0.0f) return isfinite(d) ? -e * expm1f(-sigma * d) / sigma : e / sigma;
+    return isfinite(d) ? e * d : 0.0f;
+}
+
+vec3 medium_emission(const medium_t *m, float d) {
+    return v3(em1(m->emission.x, m->sigma_t.x, d), em1(m->emission.y, m->sigma_t.y, d),
+              em1(m->emission.z, m->sigma_t.z, d));
+}
+
+void medium_channel_weights(const medium_t *m, vec3 beta, float w[3]) {
+    float a[3] = {m->sigma_s.x, m->sigma_s.y, m->sigma_s.z}, t[3] = {m->sigma_t.x, m->sigma_t.y, m->sigma_t.z};
+    float b[3] = {fabsf(beta.x), fabsf(beta.y), fabsf(beta.z)}, sum = 0.0f;
+    for (int c = 0; c < 3; c++) {
+        w[c] = t[c] > 0.0f ? b[c] * a[c] / t[c] : 0.0f;
+        if (!isfinite(w[c])) w[c] = 0.0f;
+        sum += w[c];
+    }
+    if (!(sum > 0.0f)) {  /* no channel's throughput scatters: by the scattering channels alone */
+        sum = 0.0f;
+        for (int c = 0; c < 3; c++) sum += (w[c] = a[c] > 0.0f ? 1.0f : 0.0f);
+    }
+    for (int c = 0; c < 3; c++) w[c] = sum > 0.0f ? w[c] / sum : 0.0f;
+}
+
+int medium_sample_distance(const medium_t *m, const float w[3], float u_channel, float u_dist, float tmax, float *t,
+                           vec3 *weight) {
+    float s[3] = {m->sigma_t.x, m->sigma_t.y, m->sigma_t.z};
+    int c = u_channel < w[0] ? 0 : u_channel < w[0] + w[1] ? 1 : 2;
+    for (int k = 0; k < 3 && !(w[c] > 0.0f); k++) c = (c + 2) % 3;  /* rounding past the last share */
+    float ts = s[c] > 0.0f && w[c] > 0.0f ? -log1pf(-u_dist) / s[c] : INFINITY;
+    if (ts < tmax) {
+        float pdf = 0.0f;
+        for (int k = 0; k < 3; k++) pdf += w[k] * s[k] * tr1(s[k], ts);
+        *t = ts;
+        vec3 tr = medium_transmittance(m, ts);
+        *weight = pdf > 0.0f ? vscale(tr, 1.0f / pdf) : v3(0, 0, 0);
+        if (!visfinite(*weight)) *weight = v3(0, 0, 0);
+        return 1;
+    }
+    float pass = 0.0f;
+    for (int k = 0; k < 3; k++) pass += w[k] * tr1(s[k], tmax);
+    vec3 tr = medium_transmittance(m, tmax);
+    *weight = pass > 0.0f ? vscale(tr, 1.0f / pass) : v3(0, 0, 0);
+    if (!visfinite(*weight)) *weight = v3(0, 0, 0);
+    return 0;
+}
+
+float hg_phase(float cos_theta, float g) {
+    float d = 1.0f + g * g - 2.0f * g * cos_theta;
+    return (1.0f - g * g) / (4.0f * K_PI * d * sqrtf(d));
+}
+
+/* Each lobe's share of the medium's scattering, by the channels' mean. */
+static float lobe_share(const medium_t *m, int i, float total) {
+    return total > 0.0f ? vavg(m->lobe_sigma_s[i]) / total : 0.0f;
+}
+
+vec3 medium_phase_eval(const medium_t *m, vec3 d, vec3 wi, float *pdf) {
+    float total = 0.0f, cos_theta = vdot(d, wi);
+    for (int i = 0; i < m->lobe_count; i++) total += vavg(m->lobe_sigma_s[i]);
+    vec3 f = v3(0, 0, 0);
+    *pdf = 0.0f;
+    for (int i = 0; i < m->lobe_count; i++) {
+        float p = hg_phase(cos_theta, m->lobe_g[i]);
+        f = vadd(f, vscale(m->lobe_sigma_s[i], p));
+        *pdf += lobe_share(m, i, total) * p;
+    }
+    return f;
+}
+
+int medium_phase_sample(const medium_t *m, vec3 d, float u1, float u2, vec3 *wi, float *pdf, vec3 *weight) {
+    float total = 0.0f;
+    for (int i = 0; i < m->lobe_count; i++) total += vavg(m->lobe_sigma_s[i]);
+    if (!(total > 0.0f)) return 0;
+    int k = m->lobe_count - 1;
+    float acc = 0.0f;
+    for (int i = 0; i < m->lobe_count; i++) {
+        float p = lobe_share(m, i, total);
+        if (u1 < acc + p || i == m->lobe_count - 1) {
+            k = i;
+            u1 = p > 0.0f ? fminf((u1 - acc) / p, 0x1.fffffep-1f) : 0.5f;
+            break;
+        }
+        acc += p;
+    }
+    /* Inverting HG's cdf in cos_theta (pbrt-v4, 11.3.1, with d the travel direction). */
+    float g = m->lobe_g[k], cos_theta;
+    if (fabsf(g) < 1e-3f) {
+        cos_theta = 1.0f - 2.0f * u1;
+    } else {
+        float q = (1.0f - g * g) / (1.0f - g + 2.0f * g * u1);
+        cos_theta = (1.0f + g * g - q * q) / (2.0f * g);
+    }
+    cos_theta = fmaxf(-1.0f, fminf(1.0f, cos_theta));
+    float sin_theta = sqrtf(fmaxf(0.0f, 1.0f - cos_theta * cos_theta)), phi = 2.0f * K_PI * u2;
+    frame f = frame_from_normal(d);
+    *wi = frame_to_world(&f, v3(sin_theta * cosf(phi), sin_theta * sinf(phi), cos_theta));
+    vec3 val = medium_phase_eval(m, d, *wi, pdf);
+    if (!(*pdf > 0.0f) || !isfinite(*pdf)) return 0;
+    *weight = vscale(val, 1.0f / *pdf);
+    return visfinite(*weight);
+}

@@ -1,0 +1,101 @@
+/* Participating media as Cycles defines them (kernel/closure/volume.h,
+ * kernel/integrator/shade_volume.h, volume_stack.h): homogeneous volumes
+ * bounded by closed meshes (a material's Volume output) or filling the
+ * scene (the World's), each a sum of absorption, Henyey-Greenstein
+ * scattering lobes and emission, constant over the volume. A path carries
+ * the stack of volumes it is inside; the medium of a segment is the sum of
+ * their coefficients (Cycles sums the stack's closures the same way). */
+#ifndef KAJIYA_VOLUME_H
+#define KAJIYA_VOLUME_H
+
+#include <stdint.h>
+
+#include "kmath.h"
+
+#define VOLUME_LOBES 4        /* scattering lobes of one volume shader (its Mix/Add branches) */
+#define VOLUME_STACK 8        /* volumes a path may be inside at once */
+#define MEDIUM_LOBES 8        /* lobes of a stack's medium; further ones join the last */
+/* Volume boundaries a ray may cross (Cycles' VOLUME_BOUNDS_MAX). */
+#define VOLUME_BOUNDS_MAX 1024
+
+/* A volume's row (per unit length): sigma_a, emission, the lobe count, then
+ * per lobe sigma_s and the anisotropy g. */
+enum {
+    VOLUME_SIGMA_A = 0, VOLUME_EMISSION = 3, VOLUME_LOBE_COUNT = 6, VOLUME_LOBE0 = 7, VOLUME_LOBE_FLOATS = 4,
+    VOLUME_FLOATS = VOLUME_LOBE0 + VOLUME_LOBES * VOLUME_LOBE_FLOATS
+};
+
+typedef struct {
+    vec3 sigma_a, emission;
+    int32_t lobe_count;
+    vec3 lobe_sigma_s[VOLUME_LOBES];
+    float lobe_g[VOLUME_LOBES];
+} volume_t;
+
+/* A scene's volumes, all zero (count 0) in a scene without any. */
+typedef struct {
+    volume_t *volumes;
+    int32_t count;
+    int32_t *material_volume; /* per material its volume, or -1 */
+    int32_t *boundary;        /* per material 1 if its surface is only its volume's boundary */
+    int32_t world;            /* the World's volume, or -1 */
+} volume_set_t;
+
+/* The volumes a path is inside, innermost last. */
+typedef struct {
+    int16_t v[VOLUME_STACK];
+    int32_t n;
+} vstack_t;
+
+/* The medium of a stack: the sum of its volumes. */
+typedef struct {
+    vec3 sigma_t, sigma_s, emission;
+    int32_t lobe_count;
+    vec3 lobe_sigma_s[MEDIUM_LOBES];
+    float lobe_g[MEDIUM_LOBES];
+} medium_t;
+
+int volume_from_row(volume_t *v, const float *row);
+
+static inline int volume_is_boundary(const volume_set_t *vs, int32_t material) {
+    return vs->boundary && vs->boundary[material];
+}
+
+static inline int32_t volume_of_material(const volume_set_t *vs, int32_t material) {
+    return vs->material_volume ? vs->material_volume[material] : -1;
+}
+
+/* The stack from the start of a path: the world's volume, if any. */
+void vstack_init(const volume_set_t *vs, vstack_t *st);
+/* A ray crossing the boundary of volume `vol` into it (entering, Cycles:
+ * the front face) or out of it (volume_stack_enter_exit). */
+void vstack_cross(vstack_t *st, int32_t vol, int entering);
+/* The stack's medium; 0 if it is empty (a vacuum). */
+int medium_of(const volume_set_t *vs, const vstack_t *st, medium_t *m);
+
+/* exp(-sigma_t d) per channel; d may be infinite. */
+vec3 medium_transmittance(const medium_t *m, float d);
+/* The emission a ray gathers over length d: integral of T(t) emission dt. */
+vec3 medium_emission(const medium_t *m, float d);
+
+/* Free-flight sampling with spectral MIS (Miller et al. 2019; Cycles'
+ * volume_sample_channel): a channel chosen by w (throughput x albedo), a
+ * distance by its sigma_t, weighed by the mixture's pdf over the channels.
+ * Returns 1 with a scatter point at *t < tmax and *weight = T(t) / pdf(t)
+ * (sigma_s is in the phase value), 0 if the ray passes tmax with *weight =
+ * T(tmax) / P(pass). */
+void medium_channel_weights(const medium_t *m, vec3 beta, float w[3]);
+int medium_sample_distance(const medium_t *m, const float w[3], float u_channel, float u_dist, float tmax, float *t,
+                           vec3 *weight);
+
+/* Henyey-Greenstein's phase function of cos_theta = dot(d, wi), d the
+ * direction the light travelled (forward scattering for g > 0). */
+float hg_phase(float cos_theta, float g);
+/* The medium's phase value sum_i sigma_s_i p_i(d, wi) and the pdf of
+ * medium_phase_sample for wi. */
+vec3 medium_phase_eval(const medium_t *m, vec3 d, vec3 wi, float *pdf);
+/* A direction from the lobes (one by its share of sigma_s, then its HG),
+ * its pdf and value / pdf. */
+int medium_phase_sample(const medium_t *m, vec3 d, float u1, float u2, vec3 *wi, float *pdf, vec3 *weight);
+
+#endif

@@ -1,0 +1,113 @@
+"""Participating media (addon/core/volume.c, the media in integrator.c)
+against closed forms: an absorbing slab's transmittance exp(-sigma d) on a
+camera ray and on a shadow ray, an infinite emitting, scattering medium
+(the World's volume) whose radiance is E / sigma_t sum_j albedo^j over the
+scatterings Volume Bounces allows, and a white furnace: a scattering ball
+of albedo 1 in a white world is invisible, per channel (spectral MIS)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import _core
+from scenes import build, camera_looking_down, diffuse, emitter, icosphere, light_row, material, quad, render
+
+Z = 4.0  # a few tests of 3 channels each: |z| < 4 has false-alarm odds below 1e-3 over them all
+
+
+def box(lo, hi):
+    """A closed box with outward faces (12 triangles)."""
+    lo, hi = np.asarray(lo, np.float32), np.asarray(hi, np.float32)
+    c = np.array([[hi[i] if (k >> i) & 1 else lo[i] for i in range(3)] for k in range(8)], np.float32)
+    faces = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    tris = []
+    centre = 0.5 * (lo + hi)
+    for a, b, cc, d in faces:
+        for t in ((a, b, cc), (a, cc, d)):
+            n = np.cross(c[t[1]] - c[t[0]], c[t[2]] - c[t[0]])
+            if np.dot(n, c[list(t)].mean(0) - centre) < 0:
+                t = (t[0], t[2], t[1])
+            tris.append(t)
+    return c, np.array(tris, np.int32)
+
+
+def volume_row(sigma_a=(0, 0, 0), lobes=(), emission=(0, 0, 0)):
+    """lobes: (sigma_s rgb, g) pairs."""
+    row = np.zeros(_core.VOLUME_FLOATS, np.float32)
+    row[0:3], row[3:6], row[6] = sigma_a, emission, len(lobes)
+    for i, (s, g) in enumerate(lobes):
+        row[7 + 4 * i:11 + 4 * i] = (*s, g)
+    return row
+
+
+def volumes_arg(material_volume, rows, world=-1):
+    """Scene(volumes=...): material_volume per material (volume, boundary)."""
+    mv = np.array(material_volume, np.int32).reshape(-1)
+    return mv, np.array(rows, np.float32).reshape(-1), world
+
+
+def mean_se(img):
+    x = img.reshape(-1, img.shape[-1]).astype(np.float64)
+    return x.mean(0), x.std(0, ddof=1) / math.sqrt(len(x))
+
+
+SIGMA = np.array([0.5, 1.0, 2.0])
+
+
+def test_camera_ray_through_an_absorbing_slab():
+    """An emitter (radiance 1) seen through a box of Volume Absorption 0.4
+    thick (its Surface output unlinked): exp(-sigma_a 0.4) per channel,
+    deterministic (nothing scatters, no distance is sampled)."""
+    ev, et = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-3, -3, 0.2), (3, 3, 0.6))
+    scene = build([(ev, et, 0), (bv, bt, 1)], [emitter(1.0), material()], camera=camera_looking_down(1.0, 1e-4),
+                  max_bounces=0, volumes=volumes_arg([(-1, 0), (0, 1)], [volume_row(SIGMA)]))
+    img = render(scene, 8, 8, 4)[..., :3]
+    np.testing.assert_allclose(img.reshape(-1, 3), np.tile(np.exp(-SIGMA * 0.4), (64, 1)), rtol=2e-5)
+
+
+def test_shadow_ray_through_an_absorbing_slab():
+    """A white-ish floor under a delta sun overhead (irradiance 2) seen
+    through the same slab the sun shines through: rho / pi E exp(-2 sigma d)."""
+    fv, ft = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-4, -4, 0.2), (4, 4, 0.6))
+    sun = light_row(_core.LIGHT_SUN, (2.0,) * 3, u=(0, 0, 1))
+    sun[14] = 0.0
+    scene = build([(fv, ft, 0), (bv, bt, 1)], [diffuse(0.5), material()], lights=[sun],
+                  camera=camera_looking_down(1.0, 1e-4), max_bounces=0,
+                  volumes=volumes_arg([(-1, 0), (0, 1)], [volume_row(SIGMA)]))
+    img = render(scene, 8, 8, 4)[..., :3]
+    expected = 0.5 / math.pi * 2.0 * np.exp(-2 * SIGMA * 0.4)
+    np.testing.assert_allclose(img.reshape(-1, 3), np.tile(expected, (64, 1)), rtol=1e-4)
+
+
+@pytest.mark.parametrize("bounces", [0, 2, 1000])
+def test_infinite_emitting_scattering_medium(bounces):
+    """The World's volume: sigma_a 0.5, sigma_s 1.5 (g 0.3), emission 1. A
+    segment gathers E / sigma_t, each scattering carries on albedo a of it,
+    and Volume Bounces k allows k + 1 scatterings (Cycles' max_volume_bounce
+    is k + 1): L = E / sigma_t sum_{j <= k + 1} a^j, E / sigma_a = 2 unbounded."""
+    sa, ss, e = 0.5, 1.5, 1.0
+    st = sa + ss
+    a = ss / st
+    scene = build([], [diffuse(0.5)], camera=camera_looking_down(0.0, 0.5), size=(16, 16), max_bounces=5000,
+                  volume_max_bounces=bounces,
+                  volumes=volumes_arg([(-1, 0)], [volume_row((sa,) * 3, [((ss,) * 3, 0.3)], (e,) * 3)], world=0))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    expected = e / st * sum(a ** j for j in range(min(bounces + 1, 400) + 1))
+    assert np.all(np.abs(m - expected) < Z * se + 1e-4 * expected), (m, expected, se)
+
+
+@pytest.mark.parametrize("lobes", [[((0.5, 2.0, 4.0), 0.6)], [((1.0, 0.5, 2.0), -0.4), ((0.5, 2.0, 0.3), 0.8)]])
+def test_white_furnace_scattering_ball(lobes):
+    """A ball of a non-absorbing medium (one or two HG lobes, sigma_s
+    different per channel) in a white world: every channel sees 1."""
+    v, t = icosphere(3)
+    scene = build([(v, t, 0)], [material()], camera=camera_looking_down(3.0, 0.5), world=(1, 1, 1), size=(16, 16),
+                  max_bounces=5000, volume_max_bounces=5000, volumes=volumes_arg([(0, 1)], [volume_row(lobes=lobes)]))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    assert np.all(se > 0)
+    assert np.all(np.abs(m - 1.0) < Z * se + 1e-4), (m, se)
