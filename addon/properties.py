@@ -131,6 +131,12 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
                     "that many is blocked",
         default=8, min=0, max=1024,
     )
+    volume_max_bounces: IntProperty(
+        name="Volume Max Bounces",
+        description="Scatterings in volumes a path may take, as Cycles' Volume bounces: "
+                    "0 is single scattering (the light a fog scatters once toward the camera)",
+        default=0, min=0, max=1024,
+    )
     seed: IntProperty(
         name="Seed",
         description="Seed of the random numbers: a render is the same for the same seed, "

@@ -149,6 +149,7 @@ class RENDER_PT_kajiya_light_paths_max_bounces(KajiyaPanel, bpy.types.Panel):
         layout = self.split_layout()
         layout.prop(context.scene.kajiya, "max_bounces", text="Total")
         layout.prop(context.scene.kajiya, "transparent_max_bounces", text="Transparent")
+        layout.prop(context.scene.kajiya, "volume_max_bounces", text="Volume")
 
 
 class RENDER_PT_kajiya_light_paths_clamping(KajiyaPanel, bpy.types.Panel):
@@ -619,6 +620,7 @@ ADDED_PANELS = (
     "DATA_PT_camera_dof", "DATA_PT_camera_dof_aperture",  # thin-lens depth of field (export/camera.py)
     "MATERIAL_PT_preview", "EEVEE_MATERIAL_PT_context_material",
     "EEVEE_MATERIAL_PT_surface", "EEVEE_WORLD_PT_surface",  # the node tree's Surface input
+    "EEVEE_MATERIAL_PT_volume", "EEVEE_WORLD_PT_volume",    # its Volume input (export/volumes.py)
     "VIEWLAYER_PT_override",  # material and world override (export), samples (engine)
 )
 
@@ -631,7 +633,7 @@ LEFT_OUT = {
     ("render", "Sampling/Path Guiding/Debug"): "no path guiding",
     ("render", "Sampling/Advanced/Sample Subset"): "Sample Offset is in Advanced; no subset length",
     ("render", "Light Paths/Fast GI Approximation"): "unbiased only: no AO approximation",
-    ("render", "Volumes"): "no volumes",
+    ("render", "Volumes"): "homogeneous volumes only: no step rate or step count",
     ("render", "Curves"): "no hair curves",
     ("render", "Curves/Viewport Display"): "no hair curves",
     ("render", "Subdivision"): "no adaptive subdivision (modifiers are applied by the depsgraph)",
@@ -663,13 +665,11 @@ LEFT_OUT = {
     ("object", "Shading/Fast GI Approximation"): "unbiased only: no AO approximation",
     ("object", "Shading/Caustics"): "no manifold next-event estimation",
     ("object", "Shading/Light Group"): "no light groups",
-    ("material", "Volume"): "no volumes",
     ("material", "Displacement"): "no displacement",
     ("material", "Settings"): "Cycles' per-material sampling settings",
     ("material", "Settings/Surface"): "Cycles' per-material sampling settings",
-    ("material", "Settings/Volume"): "no volumes",
-    ("world", "Volume"): "no volumes",
-    ("world", "Settings/Volume"): "no volumes",
+    ("material", "Settings/Volume"): "homogeneous volumes only: no volume sampling settings",
+    ("world", "Settings/Volume"): "homogeneous volumes only: no volume sampling settings",
     ("world", "Settings/Light Group"): "no light groups",
 }
 

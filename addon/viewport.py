@@ -363,6 +363,7 @@ def core_settings(settings, samples=None):
         "caustic_fraction": settings.caustic_fraction if settings.use_caustic_sampling else 0.0,
         "clamp": settings.sample_clamp,
         "transparent_max_bounces": settings.transparent_max_bounces,
+        "volume_max_bounces": settings.volume_max_bounces,
         "samples": settings.preview_samples if samples is None else samples,
     }
 

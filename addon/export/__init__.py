@@ -59,6 +59,7 @@ class ExportedScene:
     # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
     identities: "dict | None" = None
     cryptomatte_names: "dict | None" = None
+    volumes: "tuple | None" = None  # materials.MaterialRegistry.volumes_arg: only in a scene with volumes
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -72,6 +73,7 @@ class ExportedScene:
                       "portals": self.portals, "tangents": self.tangents,
                       "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
+                      **({"volumes": self.volumes} if self.volumes is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -340,10 +342,11 @@ class ExportCache:
         scene_world = getattr(view_layer, "world_override", None) or scene.world
         world_key = scene_world.original.name_full if scene_world is not None else None
         if self.world is None or self.world_key != world_key or changed.world:
-            self.world = world.export_world(scene_world, warnings) + (world.world_hidden(scene_world),)
+            self.world = world.export_world(scene_world, warnings) + (world.world_hidden(scene_world),
+                                                                     world.world_volume(scene_world, warnings))
             self.world_key = world_key
             self.changed = True
-        world_rgb, environment, world_hidden = self.world
+        world_rgb, environment, world_hidden, world_fog = self.world
         id_arrays = names = None
         if identities is not None:
             id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces,
@@ -362,6 +365,7 @@ class ExportCache:
             portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
+            volumes=registry.volumes_arg(world_fog),
         )
 
 

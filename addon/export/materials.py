@@ -489,8 +489,6 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
         return row_from([], np.zeros(3)), []  # black; the film's alpha is cut by the triangle flag
     reader.displacement(out, material)
     reader.shader(surface, 1.0)
-    if "Volume" in out.inputs and out.inputs["Volume"].is_linked:
-        reader.problems.append("the Volume output (not rendered)")
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")
@@ -566,16 +564,19 @@ class MaterialRegistry:
         self.textures = TextureRegistry()
         self.holdout_of = {}
         self.programs = [None]  # per row: its shader_graph.MaterialProgram, or None
+        self.volumes = [None]   # per row: (volume row, surface only its boundary) of its Volume output, or None
 
     def index(self, material):
         if material is None:
             return 0
         key = _material_key(material)
         if key not in self.index_of:
-            row, program = self._convert(material)
+            volume, volume_problems = self._volume(material)
+            row, program = self._convert(material, volume_problems)
             self.index_of[key] = len(self.rows)
             self.rows.append(row)
             self.programs.append(program)
+            self.volumes.append(volume)
         return self.index_of[key]
 
     def refresh(self, material):
@@ -585,17 +586,45 @@ class MaterialRegistry:
         key = _material_key(material)
         if key not in self.index_of:
             return False
-        self.rows[self.index_of[key]], self.programs[self.index_of[key]] = self._convert(material)
+        self.volumes[self.index_of[key]], volume_problems = self._volume(material)
+        self.rows[self.index_of[key]], self.programs[self.index_of[key]] = self._convert(material, volume_problems)
         self.holdout_of.pop(key, None)  # it may have become, or stopped being, a Holdout
         return True
 
-    def _convert(self, material):
+    def _convert(self, material, volume_problems=()):
         from .shader_graph import compile_material
         row, problems, program = compile_material(material, self.glossy_lobe, self.textures)
+        problems = list(problems) + list(volume_problems)
         if problems:
             self.warnings.append(f"Material '{material.name}': not supported yet: "
                                  + "; ".join(dict.fromkeys(problems)))
         return row, program if program.words is not None else None
+
+    def _volume(self, material):
+        """((volume row, boundary) of the material's Volume output or None,
+        what of it is not modelled)."""
+        from .volumes import read_volume, surface_unlinked
+        tree = _node_tree(material)
+        out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None
+        row, problems = read_volume(out)
+        return (None if row is None else (row, surface_unlinked(out))), problems
+
+    def volumes_arg(self, world_volume=None):
+        """Scene(volumes=...): (material_volume, rows, world), or None in a
+        scene without volumes (whose paths then run none of their code)."""
+        rows, mv = [], np.full((len(self.rows), 2), -1, np.int32)
+        mv[:, 1] = 0
+        for i, v in enumerate(self.volumes):
+            if v is not None:
+                mv[i] = (len(rows), int(v[1]))
+                rows.append(v[0])
+        world = -1
+        if world_volume is not None:
+            world = len(rows)
+            rows.append(world_volume)
+        if not rows:
+            return None
+        return mv.ravel(), np.array(rows, np.float32).ravel(), world
 
     def programs_arg(self):
         """Scene(programs=...): the shader programs of materials whose graphs vary, or None."""

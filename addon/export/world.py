@@ -109,8 +109,6 @@ def export_world(world, warnings):
     if tree is None:
         return np.array(world.color[:3], np.float32), None
     out = tree.get_output_node('CYCLES') or tree.get_output_node('ALL')
-    if out is not None and "Volume" in out.inputs and out.inputs["Volume"].is_linked:
-        warnings.append(f"World '{world.name}': the Volume output is not rendered yet (no world fog)")
     node = _upstream(out.inputs["Surface"]) if out is not None else None
     if node is None:
         return BLACK, None
@@ -130,3 +128,15 @@ def export_world(world, warnings):
         warnings.append(f"World '{world.name}': Sampling Method None is not modelled, the world is "
                         "importance-sampled as with Automatic")
     return BLACK, (ENV_PROGRAM, _map_resolution(world, wp), wp.words, wp.textures, wp.sun)
+
+
+def world_volume(world, warnings):
+    """The World's Volume output as a volume row (export/volumes.py), homogeneous
+    fog filling the scene, or None."""
+    from .volumes import read_volume
+    tree = _node_tree(world) if world is not None else None
+    out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None
+    row, problems = read_volume(out)
+    for p in dict.fromkeys(problems):
+        warnings.append(f"World '{world.name}': not supported yet: {p}")
+    return row

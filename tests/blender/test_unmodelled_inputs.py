@@ -1,7 +1,7 @@
 """What a material or world holds that Kajiya does not render yet is named
 in one warning, not dropped silently: a normal into a Principled's Coat
-Normal, the Material Output's Volume, a Vector Displacement or true
-displacement, the World Output's Volume."""
+Normal, a density varying over a volume (heterogeneous), a Vector
+Displacement or true displacement, a world volume's blackbody."""
 
 import bscenes
 
@@ -54,32 +54,40 @@ def test_a_coat_normal_is_named(bpy_kajiya):
 
 
 def test_volume_true_and_vector_displacement_are_named(bpy_kajiya):
-    """The Volume output, a Vector Displacement and a Displacement method
-    other than Bump Only (the Displacement itself is rendered as bump)."""
+    """A heterogeneous volume (a texture into a Principled Volume's
+    Density; a homogeneous one is modelled, test_volumes_cycles.py), a
+    Vector Displacement and a Displacement method other than Bump Only (the
+    Displacement itself is rendered as bump)."""
     bpy = bpy_kajiya
 
     def link(nt, bsdf, out):
         vol = nt.nodes.new("ShaderNodeVolumePrincipled")
         nt.links.new(vol.outputs[0], out.inputs["Volume"])
+        noise = nt.nodes.new("ShaderNodeTexNoise")
+        nt.links.new(noise.outputs[0], vol.inputs["Density"])
         disp = nt.nodes.new("ShaderNodeVectorDisplacement")
         nt.links.new(disp.outputs[0], out.inputs["Displacement"])
     scene = scene_with(bpy, link)
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "the Volume output" in w[0] and "Vector Displacement" in w[0], w
+    assert len(w) == 1 and "Density varies over the volume" in w[0] and "Vector Displacement" in w[0], w
     assert "true displacement" not in w[0]
     bpy.data.materials["Asset"].displacement_method = 'DISPLACEMENT'
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "true displacement" in w[0], w
+    assert len(w) == 1 and "true displacement" in w[0] and "Density varies" in w[0], w
     del scene
 
 
-def test_world_fog_is_named(bpy_kajiya):
+def test_world_fog_is_rendered_but_its_blackbody_is_named(bpy_kajiya):
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     nt = scene.world.node_tree
     vol = nt.nodes.new("ShaderNodeVolumeScatter")
     nt.links.new(vol.outputs[0], nt.nodes["World Output"].inputs["Volume"])
-    assert any("World" in m and "Volume output" in m for m in export_warnings(bpy))
+    assert not [m for m in export_warnings(bpy) if "World" in m]
+    vol = nt.nodes.new("ShaderNodeVolumePrincipled")
+    vol.inputs["Blackbody Intensity"].default_value = 1.0
+    nt.links.new(vol.outputs[0], nt.nodes["World Output"].inputs["Volume"])
+    assert any("World" in m and "Blackbody" in m for m in export_warnings(bpy))
 
 
 def test_a_plain_material_warns_nothing(bpy_kajiya):

@@ -1,0 +1,95 @@
+"""Homogeneous volumes against Cycles (export/volumes.py, core volume.c):
+a fog box (Principled Volume on the Volume output, Surface unlinked) lit
+by a point light above a floor; a glowing absorbing box (Emission and
+Volume Absorption added) in front of a lamp; world fog (Volume Scatter
+with Volume Absorption on the World's Volume output) around a lit floor.
+Block means within the measured noise, Volume bounces 0 (Cycles' default)
+and 2. Before volumes were modelled the fog box rendered as a black box
+and world fog was dropped with a warning."""
+
+import pytest
+
+import bscenes
+from kajiya_test_util import assert_agree, converge
+
+
+def volume_material(bpy, build, name="Fog", surface=None):
+    """A material whose Volume is the shader node build(node_tree) returns,
+    its Surface unlinked unless given."""
+    mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    nt.links.new(build(nt).outputs[0], out.inputs["Volume"])
+    if surface is not None:
+        nt.links.new(surface(nt).outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def principled_fog(nt):
+    v = nt.nodes.new("ShaderNodeVolumePrincipled")
+    v.inputs["Density"].default_value = 1.5
+    v.inputs["Color"].default_value = (0.9, 0.6, 0.3, 1.0)
+    v.inputs["Absorption Color"].default_value = (0.5, 0.7, 0.9, 1.0)
+    v.inputs["Anisotropy"].default_value = 0.4
+    return v
+
+
+def glow(nt):
+    e = nt.nodes.new("ShaderNodeEmission")
+    e.inputs["Color"].default_value = (1.0, 0.4, 0.1, 1.0)
+    e.inputs["Strength"].default_value = 0.6
+    a = nt.nodes.new("ShaderNodeVolumeAbsorption")
+    a.inputs["Color"].default_value = (0.2, 0.5, 0.8, 1.0)
+    a.inputs["Density"].default_value = 2.0
+    add = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(e.outputs[0], add.inputs[0])
+    nt.links.new(a.outputs[0], add.inputs[1])
+    return add
+
+
+def world_fog(bpy, scene):
+    w = bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.5)
+    nt = w.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputWorld")
+    s = nt.nodes.new("ShaderNodeVolumeScatter")
+    s.inputs["Density"].default_value = 0.15
+    s.inputs["Anisotropy"].default_value = 0.5
+    a = nt.nodes.new("ShaderNodeVolumeAbsorption")
+    a.inputs["Density"].default_value = 0.05
+    add = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(s.outputs[0], add.inputs[0])
+    nt.links.new(a.outputs[0], add.inputs[1])
+    nt.links.new(add.outputs[0], out.inputs["Volume"])
+
+
+def point_light(bpy, scene, location, energy):
+    light = bpy.data.lights.new("Lamp", 'POINT')
+    light.energy, light.shadow_soft_size = energy, 0.1
+    ob = bpy.data.objects.new("Lamp", light)
+    scene.collection.objects.link(ob)
+    ob.location = location
+
+
+@pytest.mark.parametrize("case", ["fog_box", "glow_box", "world_fog"])
+@pytest.mark.parametrize("bounces", [0, 2])
+def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 4
+    scene.kajiya.volume_max_bounces = scene.cycles.volume_bounces = bounces
+    bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.3)
+    bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6)))
+    bscenes.camera(bpy, scene, location=(0.0, -5.0, 2.0), rotation=(1.1, 0, 0), lens=30.0)
+    point_light(bpy, scene, (0.5, -0.5, 3.0), 300.0)
+    if case == "fog_box":
+        box = bscenes.cube(bpy, scene, "FogBox", volume_material(bpy, principled_fog), size=1.6)
+        box.location = (0.0, 0.0, 1.0)
+    elif case == "glow_box":
+        box = bscenes.cube(bpy, scene, "GlowBox", volume_material(bpy, glow), size=1.4)
+        box.location = (0.2, 0.3, 0.9)
+    else:
+        world_fog(bpy, scene)
+        bscenes.cube(bpy, scene, "Block", bscenes.diffuse(bpy, (0.7, 0.3, 0.2)), size=1.0).location = (0.0, 0.5, 0.5)
+    images = converge(bpy, tmp_path, 32, 256, f"vol{case}{bounces}")
+    assert_agree(images, 4, 6 * 3 * 8 * 8)
