@@ -1,7 +1,8 @@
 """Homogeneous volumes against Cycles (export/volumes.py, core volume.c):
 a fog box (Principled Volume on the Volume output, Surface unlinked) lit
 by a point light above a floor; a glowing absorbing box (Emission and
-Volume Absorption added) in front of a lamp; world fog (Volume Scatter
+Volume Absorption added) in front of a lamp; a glass cube filled with
+Volume Absorption (coloured glass, the volume entered by refraction); world fog (Volume Scatter
 with Volume Absorption on the World's Volume output) around a lit floor.
 Block means within the measured noise, Volume bounces 0 (Cycles' default)
 and 2. Before volumes were modelled the fog box rendered as a black box
@@ -48,6 +49,20 @@ def glow(nt):
     return add
 
 
+def absorption(nt):
+    a = nt.nodes.new("ShaderNodeVolumeAbsorption")
+    a.inputs["Color"].default_value = (0.9, 0.5, 0.2, 1.0)
+    a.inputs["Density"].default_value = 1.0
+    return a
+
+
+def glass(nt):
+    g = nt.nodes.new("ShaderNodeBsdfGlass")
+    g.inputs["Roughness"].default_value = 0.0
+    g.inputs["IOR"].default_value = 1.45
+    return g
+
+
 def world_fog(bpy, scene):
     w = bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.5)
     nt = w.node_tree
@@ -71,7 +86,7 @@ def point_light(bpy, scene, location, energy):
     ob.location = location
 
 
-@pytest.mark.parametrize("case", ["fog_box", "glow_box", "world_fog"])
+@pytest.mark.parametrize("case", ["fog_box", "glow_box", "glass_absorb", "world_fog"])
 @pytest.mark.parametrize("bounces", [0, 2])
 def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
     bpy = bpy_kajiya
@@ -88,8 +103,11 @@ def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
     elif case == "glow_box":
         box = bscenes.cube(bpy, scene, "GlowBox", volume_material(bpy, glow), size=1.4)
         box.location = (0.2, 0.3, 0.9)
+    elif case == "glass_absorb":
+        box = bscenes.cube(bpy, scene, "Glass", volume_material(bpy, absorption, "Tinted", surface=glass), size=1.2)
+        box.location, box.rotation_euler = (0.0, 0.0, 0.8), (0.3, 0.2, 0.5)
     else:
         world_fog(bpy, scene)
         bscenes.cube(bpy, scene, "Block", bscenes.diffuse(bpy, (0.7, 0.3, 0.2)), size=1.0).location = (0.0, 0.5, 0.5)
     images = converge(bpy, tmp_path, 32, 256, f"vol{case}{bounces}")
-    assert_agree(images, 4, 6 * 3 * 8 * 8)
+    assert_agree(images, 4, 8 * 3 * 8 * 8)

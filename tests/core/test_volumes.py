@@ -111,3 +111,49 @@ def test_white_furnace_scattering_ball(lobes):
     m, se = mean_se(img)
     assert np.all(se > 0)
     assert np.all(np.abs(m - 1.0) < Z * se + 1e-4), (m, se)
+
+
+def test_camera_inside_an_absorbing_box():
+    """The camera inside the box (its stack starts with the box's volume,
+    found along the view axis): the emitter below is seen through 0.7 of
+    the medium from the near clip (1e-3) on, as Cycles' camera rays start
+    there, not 0.4 or none."""
+    ev, et = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-3, -3, 0.3), (3, 3, 2.0))
+    scene = build([(ev, et, 0), (bv, bt, 1)], [emitter(1.0), material()], camera=camera_looking_down(1.0, 1e-4),
+                  max_bounces=0, volumes=volumes_arg([(-1, 0), (0, 1)], [volume_row(SIGMA)]))
+    img = render(scene, 8, 8, 4)[..., :3]
+    np.testing.assert_allclose(img.reshape(-1, 3), np.tile(np.exp(-SIGMA * (0.7 - 1e-3)), (64, 1)), rtol=2e-5)
+
+
+def test_transparent_surface_bounding_a_volume():
+    """A Transparent BSDF surface with a volume (not a bare boundary): the
+    camera ray enters the volume through it, the sun's shadow ray too:
+    rho / pi E exp(-2 sigma d), as through a bare boundary."""
+    fv, ft = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-4, -4, 0.2), (4, 4, 0.6))
+    sun = light_row(_core.LIGHT_SUN, (2.0,) * 3, u=(0, 0, 1))
+    sun[14] = 0.0
+    clear = material()
+    clear[_core.MATERIAL_TRANSPARENT:_core.MATERIAL_TRANSPARENT + 3] = 1.0
+    scene = build([(fv, ft, 0), (bv, bt, 1)], [diffuse(0.5), clear], lights=[sun],
+                  camera=camera_looking_down(1.0, 1e-4), max_bounces=0,
+                  volumes=volumes_arg([(-1, 0), (0, 0)], [volume_row(SIGMA)]))
+    img = render(scene, 8, 8, 4)[..., :3]
+    expected = 0.5 / math.pi * 2.0 * np.exp(-2 * SIGMA * 0.4)
+    np.testing.assert_allclose(img.reshape(-1, 3), np.tile(expected, (64, 1)), rtol=1e-4)
+
+
+def test_bad_volume_arguments_are_refused():
+    v, t = quad(-1, 1, -1, 1, 0.0)
+    good = volume_row(SIGMA)
+    with pytest.raises(ValueError):  # one int pair a material
+        build([(v, t, 0)], [diffuse(0.5)], volumes=volumes_arg([0], [good]))
+    with pytest.raises(ValueError):  # a volume that is not there
+        build([(v, t, 0)], [diffuse(0.5)], volumes=volumes_arg([(3, 1)], [good]))
+    bad = good.copy()
+    bad[0] = np.nan
+    with pytest.raises(ValueError):
+        build([(v, t, 0)], [diffuse(0.5)], volumes=volumes_arg([(0, 1)], [bad]))
+    with pytest.raises(ValueError):
+        build([(v, t, 0)], [diffuse(0.5)], volumes=volumes_arg([(-1, 0)], [good], world=2))
