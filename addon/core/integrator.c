@@ -816,7 +816,17 @@ typedef struct {
      * volume_bounds_bounce). */
     vstack_t media;
     int volume_bounce, volume_bounds;
+    int from_volume;       /* the ray left a scatter point in a volume */
 } path_state_t;
+
+/* Point, sphere and spot lights: a scatter point on a ray through a medium
+ * is also sampled toward them by equiangular sampling (volume_equiangular),
+ * and the light samples of both techniques carry their direct light alone
+ * (the phase function's rays that hit them count 0; light sampling covers
+ * the whole light). */
+static inline int light_equiangular(const light_t *l) {
+    return l->type == LIGHT_POINT || l->type == LIGHT_SPHERE || l->type == LIGHT_POINT_SOFT;
+}
 
 /* The Light Path node's view of the path at a vertex after `depth` bounces
  * (SVM_IN_RAY; Cycles' path flags there): its ray's kind, the depth, and
@@ -861,6 +871,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
         float t, pdf;
         vec3 le;
         if (!link_bsdf_usable(&ls->lights[li], ps, full)) continue;
+        if (ps->from_volume && !full && light_equiangular(&ls->lights[li])) continue;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf) || t < t_from) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         if (med) le = vmul(le, medium_transmittance(med, t - t_from));  /* through the segment's medium */
@@ -1067,6 +1078,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
+    ps->from_volume = 0;
     if (sc->lights.any_hidden && !bs.delta) {
         vec3 fd = bsdf_eval_kinds(b, wo_local, bs.wi, 1, 0), ft = bsdf_eval(b, wo_local, bs.wi);
         ps->diffuse_share = v3(ft.x > 0.0f ? fd.x / ft.x : 0.0f, ft.y > 0.0f ? fd.y / ft.y : 0.0f,
@@ -1156,8 +1168,26 @@ static void volume_boundary_continue(const scene_t *sc, const hit_t *hit, const 
  * media's transmittance along them, MIS against the phase function's
  * sample. Volume scatter rays see what diffuse rays see (Cycles'
  * path_state_ray_visibility). */
+/* A segment's distance sampling as volume_equiangular weighs against it:
+ * where the segment starts, its length, and the sampler's channel shares. */
+typedef struct {
+    vec3 x0;
+    float length;
+    float w[3];
+} segment_mis_t;
+
+/* The density volume_equiangular gives a point t along the segment lit by
+ * light li: the light's selection at the segment's start times the
+ * equiangular pdf toward it (0 where it cannot sample it). */
+static float equiangular_density(const scene_t *sc, const segment_mis_t *seg, vec3 d, int32_t li, float t) {
+    equiangular_t e;
+    if (!equiangular_setup(seg->x0, d, seg->length, sc->lights.lights[li].p, &e)) return 0.0f;
+    return (1.0f - sc->env_select) * light_select_prob(&sc->lights, seg->x0, li) * equiangular_pdf(&e, t);
+}
+
 static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_t *m, const vstack_t *media,
-                                sampler_t *smp, int depth, int transparent_bounce, int64_t *rays) {
+                                const segment_mis_t *seg, float t, sampler_t *smp, int depth, int transparent_bounce,
+                                int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -1223,11 +1253,70 @@ static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_
             continue;
         }
         float p_light = p_select * ls_s.pdf, w = 1.0f / p_light;
-        if (sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL)
+        if (light_equiangular(lt)) {
+            /* Against the segment's equiangular sample (its pdf on the
+             * light cancels): the distance's density is the free flight's. */
+            float p_dist = medium_distance_pdf(m, seg->w, t);
+            w *= power_heuristic((float)n * p_dist * p_select, equiangular_density(sc, seg, d, li, t));
+        } else if (sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL) {
             w *= power_heuristic((float)n * p_light, phase_pdf);
+        }
         sum = vadd(sum, vscale(vmul(vmul(f, tr), ls_s.li), w));
     }
     return vscale(sum, 1.0f / (float)n);
+}
+
+/* Equiangular sampling toward a point, sphere or spot light (Kulla and
+ * Fajardo 2012; Cycles' shade_volume.h samples its direct light so): once
+ * per segment where the path may scatter, a light chosen as a shadow ray
+ * at the segment's start would choose it, a distance by equiangular
+ * sampling toward its centre, a point on the light from there, weighed by
+ * the power heuristic against the n light samples at the free-flight
+ * point (volume_direct_light). Its numbers come from the PCG stream. */
+static vec3 volume_equiangular(const scene_t *sc, const medium_t *m, const ray_t *ray, const segment_mis_t *seg,
+                               const vstack_t *media, sampler_t *smp, int depth, int transparent_bounce,
+                               int64_t *rays) {
+    const light_set_t *ls = &sc->lights;
+    float q_env = sc->env_select, u = rng_next(&smp->rng);
+    if (ls->count == 0 || u < q_env) return v3(0, 0, 0);
+    light_weights_t lw;
+    light_weights(ls, seg->x0, &lw);
+    float p_select, u1 = rng_next(&smp->rng), u2 = rng_next(&smp->rng), unused;
+    int32_t li = light_select(ls, &lw, remap_into(u, q_env, 1.0f - q_env), &smp->rng, &p_select, &unused);
+    if (li < 0 || !(p_select > 0.0f)) return v3(0, 0, 0);
+    const light_t *lt = &ls->lights[li];
+    if (!light_equiangular(lt) || !light_link_match(lt->light_mask, 0) || (lt->hidden & VIS_DIFFUSE))
+        return v3(0, 0, 0);
+    equiangular_t e;
+    if (!equiangular_setup(seg->x0, ray->d, seg->length, lt->p, &e)) return v3(0, 0, 0);
+    float pdf_t, t = equiangular_sample(&e, rng_next(&smp->rng), &pdf_t);
+    if (!(t < seg->length) || !(pdf_t > 0.0f) || !isfinite(pdf_t)) return v3(0, 0, 0);
+    vec3 p = vadd(seg->x0, vscale(ray->d, t));
+    light_sample_t ls_s;
+    if (!light_sample(lt, p, u1, u2, &ls_s)) return v3(0, 0, 0);
+    float phase_pdf;
+    vec3 f = medium_phase_eval(m, ray->d, ls_s.wi, &phase_pdf);
+    if (visblack(f)) return v3(0, 0, 0);
+    vec3 to = vsub(ls_s.p, p);
+    float dist = vlen(to);
+    if (!(dist > 0.0f)) return v3(0, 0, 0);
+    ray_t shadow = ray_make(p, vscale(to, 1.0f / dist));
+    dist *= 1.0f - K_SHADOW_EPSILON;
+    (*rays)++;
+    vec3 tr;
+    if (lt->no_shadow) {
+        medium_t mm;
+        tr = medium_of(&sc->volumes, media, &mm) ? medium_transmittance(&mm, dist) : v3(1, 1, 1);
+    } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, media, &tr)) {
+        return v3(0, 0, 0);
+    }
+    p_select *= 1.0f - q_env;
+    float p_b = p_select * pdf_t;
+    float p_a = (float)sc->settings.shadow_rays * medium_distance_pdf(m, seg->w, t) * (1.0f - q_env) *
+                light_select_prob(ls, p, li);
+    float w = power_heuristic(p_b, p_a) / (p_b * ls_s.pdf);
+    vec3 c = vscale(vmul(vmul(vmul(f, tr), ls_s.li), medium_transmittance(m, t)), w);
+    return visfinite(c) ? c : v3(0, 0, 0);
 }
 
 /* The segment of `length` from t0 along ray through medium med (Cycles'
@@ -1249,17 +1338,21 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
         ps->beta = vmul(ps->beta, medium_transmittance(med, length));
         return visblack(ps->beta) ? -1 : 0;
     }
-    float w[3], t;
+    float t;
     vec3 weight;
-    medium_channel_weights(med, ps->beta, w);
+    segment_mis_t seg = {vadd(ray->o, vscale(ray->d, t0)), length, {0, 0, 0}};
+    medium_channel_weights(med, ps->beta, seg.w);
+    if (sc->settings.shadow_rays > 0 && sc->lights.count > 0)
+        *L = vadd(*L, vmul(ps->beta, volume_equiangular(sc, med, ray, &seg, &ps->media, smp, depth,
+                                                        ps->transparent_bounce, rays)));
     float uc = rng_next(&smp->rng), ud = rng_next(&smp->rng);
-    int scattered = medium_sample_distance(med, w, uc, ud, length, &t, &weight);
+    int scattered = medium_sample_distance(med, seg.w, uc, ud, length, &t, &weight);
     ps->beta = vmul(ps->beta, weight);
     if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
     if (!scattered) return 0;
     vec3 p = vadd(ray->o, vscale(ray->d, t0 + t));
     if (sc->settings.shadow_rays > 0)
-        *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, med, &ps->media, smp, depth,
+        *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, med, &ps->media, &seg, t, smp, depth,
                                                          ps->transparent_bounce, rays)));
     float u1, u2, pdf;
     sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
@@ -1272,6 +1365,7 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
     ps->kind = VIS_DIFFUSE;
     ps->diffuse_share = v3(1, 1, 1);
     ps->recv = 0;
+    ps->from_volume = 1;
     ps->volume_bounce++;
     *ray = ray_make(p, wi);
     return 1;

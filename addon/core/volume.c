@@ -181,3 +181,32 @@ int medium_phase_sample(const medium_t *m, vec3 d, float u1, float u2, vec3 *wi,
     *weight = vscale(val, 1.0f / *pdf);
     return visfinite(*weight);
 }
+
+float medium_distance_pdf(const medium_t *m, const float w[3], float t) {
+    float s[3] = {m->sigma_t.x, m->sigma_t.y, m->sigma_t.z}, pdf = 0.0f;
+    for (int k = 0; k < 3; k++) pdf += w[k] * s[k] * tr1(s[k], t);
+    return pdf;
+}
+
+int equiangular_setup(vec3 o, vec3 d, float tmax, vec3 c, equiangular_t *e) {
+    vec3 oc = vsub(c, o);
+    e->delta = vdot(oc, d);
+    e->dist = vlen(vsub(oc, vscale(d, e->delta)));
+    if (!(e->dist > 1e-6f * fmaxf(1.0f, vlen(oc))) || !isfinite(e->dist)) return 0;
+    e->theta_a = atan2f(-e->delta, e->dist);
+    e->theta_b = isfinite(tmax) ? atan2f(tmax - e->delta, e->dist) : 0.5f * K_PI;
+    return e->theta_b > e->theta_a;
+}
+
+float equiangular_pdf(const equiangular_t *e, float t) {
+    float x = t - e->delta;
+    return e->dist / ((e->theta_b - e->theta_a) * (e->dist * e->dist + x * x));
+}
+
+float equiangular_sample(const equiangular_t *e, float u, float *pdf) {
+    float theta = e->theta_a + u * (e->theta_b - e->theta_a);
+    float t = e->delta + e->dist * tanf(theta);
+    if (!(t >= 0.0f)) t = 0.0f;
+    *pdf = equiangular_pdf(e, t);
+    return t;
+}

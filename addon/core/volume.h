@@ -88,6 +88,21 @@ void medium_channel_weights(const medium_t *m, vec3 beta, float w[3]);
 int medium_sample_distance(const medium_t *m, const float w[3], float u_channel, float u_dist, float tmax, float *t,
                            vec3 *weight);
 
+/* The mixture pdf of medium_sample_distance at t < tmax. */
+float medium_distance_pdf(const medium_t *m, const float w[3], float t);
+
+/* Equiangular sampling (Kulla and Fajardo 2012; Cycles' volume_equiangular_sample)
+ * of a distance t in [0, tmax) along a ray from o in direction d, with pdf
+ * proportional to 1 / |x(t) - c|^2 toward a light at c. */
+typedef struct {
+    float delta, dist;     /* t of the point nearest c, and c's distance from the ray */
+    float theta_a, theta_b;
+} equiangular_t;
+/* 0 where c is (nearly) on the ray's line: no equiangular sample there. */
+int equiangular_setup(vec3 o, vec3 d, float tmax, vec3 c, equiangular_t *e);
+float equiangular_sample(const equiangular_t *e, float u, float *pdf);
+float equiangular_pdf(const equiangular_t *e, float t);
+
 /* Henyey-Greenstein's phase function of cos_theta = dot(d, wi), d the
  * direction the light travelled (forward scattering for g > 0). */
 float hg_phase(float cos_theta, float g);

@@ -157,3 +157,28 @@ def test_bad_volume_arguments_are_refused():
         build([(v, t, 0)], [diffuse(0.5)], volumes=volumes_arg([(0, 1)], [bad]))
     with pytest.raises(ValueError):
         build([(v, t, 0)], [diffuse(0.5)], volumes=volumes_arg([(-1, 0)], [good], world=2))
+
+
+@pytest.mark.parametrize("h", [0.05, 0.5])
+def test_single_scattering_from_a_point_light(h):
+    """A delta point light of intensity I at distance h from a camera ray in
+    the World's volume (sigma_s 1 isotropic, sigma_a 0.5), single scattering
+    (Volume bounces 0, Max Bounces 0): L = int_0^inf T(t) sigma_s / (4 pi)
+    I T(r) / r^2 dt, r(t) = sqrt(h^2 + (t - 1)^2), by quadrature. Free
+    flight and equiangular sampling combined by MIS; h = 0.05 is the peaked
+    integrand that equiangular sampling is for."""
+    ss, sa, intensity = 1.0, 0.5, 2.0
+    st = ss + sa
+    light = light_row(_core.LIGHT_POINT, (intensity,) * 3, p=(h, 0, -1))
+    scene = build([], [diffuse(0.5)], lights=[light], camera=camera_looking_down(0.0, 1e-5), size=(16, 16),
+                  max_bounces=0, volume_max_bounces=0,
+                  volumes=volumes_arg([(-1, 0)], [volume_row((sa,) * 3, [((ss,) * 3, 0.0)])], world=0))
+    img = render(scene, 16, 16, 256)[..., :3]
+    m, se = mean_se(img)
+    t = np.concatenate([np.linspace(0, 1, 200001)[:-1], 1 + np.geomspace(1e-7, 40, 400001)])
+    t = np.concatenate([t, 2 - t[(t < 1)][::-1]])
+    t = np.unique(np.clip(t, 0, 41))
+    r2 = h * h + (t - 1) ** 2
+    f = np.exp(-st * t) * ss / (4 * math.pi) * intensity * np.exp(-st * np.sqrt(r2)) / r2
+    expected = np.trapz(f, t)
+    assert np.all(np.abs(m - expected) < Z * se + 2e-4 * expected), (m, expected, se)
