@@ -869,6 +869,16 @@ static int scene_add_volumes(scene_t *sc, PyObject *o, Py_ssize_t materials, int
                      "(%d a volume), world %d", nm, 2 * materials, nr, VOLUME_FLOATS, world);
         goto done;
     }
+    const int32_t *mv = mb.buf;
+    for (Py_ssize_t i = 0; i < materials; i++)
+        if (mv[2 * i] < -1 || mv[2 * i] >= count) {
+            PyErr_Format(PyExc_ValueError, "volumes: material %zd names volume %d of %zd", i, mv[2 * i], count);
+            goto done;
+        }
+    if (count == 0) {  /* nothing to model: the scene stores and runs none of it */
+        rc = 0;
+        goto done;
+    }
     volume_set_t *vs = &sc->volumes;
     vs->volumes = malloc(sizeof(volume_t) * (size_t)(count > 0 ? count : 1));
     vs->material_volume = malloc(sizeof(int32_t) * 2 * (size_t)(materials > 0 ? materials : 1));
@@ -878,13 +888,8 @@ static int scene_add_volumes(scene_t *sc, PyObject *o, Py_ssize_t materials, int
             PyErr_Format(PyExc_ValueError, "volumes: row %zd is not finite or has a bad lobe count", i);
             goto done;
         }
-    const int32_t *mv = mb.buf;
     for (Py_ssize_t i = 0; i < materials; i++) {
         int32_t v = mv[2 * i];
-        if (v < -1 || v >= count) {
-            PyErr_Format(PyExc_ValueError, "volumes: material %zd names volume %d of %zd", i, v, count);
-            goto done;
-        }
         vs->material_volume[i] = v;
         vs->material_volume[materials + i] = v >= 0 && mv[2 * i + 1] != 0;
     }

@@ -182,3 +182,19 @@ def test_single_scattering_from_a_point_light(h):
     f = np.exp(-st * t) * ss / (4 * math.pi) * intensity * np.exp(-st * np.sqrt(r2)) / r2
     expected = np.trapz(f, t)
     assert np.all(np.abs(m - expected) < Z * se + 2e-4 * expected), (m, expected, se)
+
+
+def test_a_scene_without_volumes_stores_none():
+    """Model only what a scene requires: volumes=None and an empty volume
+    list store the same bytes and render the same image; one volume costs
+    its row and an int pair a material."""
+    ev, et = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-3, -3, 0.2), (3, 3, 0.6))
+    parts, mats = [(ev, et, 0), (bv, bt, 1)], [emitter(1.0), diffuse(0.5)]
+    kw = dict(camera=camera_looking_down(1.0, 0.3), max_bounces=2)
+    plain = build(parts, mats, **kw)
+    empty = build(parts, mats, volumes=(np.full(4, -1, np.int32), np.zeros(0, np.float32), -1), **kw)
+    assert plain.stats()["bytes"] == empty.stats()["bytes"]
+    np.testing.assert_array_equal(render(plain, 8, 8, 8), render(empty, 8, 8, 8))
+    fog = build(parts, mats, volumes=volumes_arg([(-1, 0), (0, 0)], [volume_row(SIGMA)]), **kw)
+    assert 0 < fog.stats()["bytes"] - plain.stats()["bytes"] <= 256
