@@ -86,7 +86,7 @@ def point_light(bpy, scene, location, energy):
     ob.location = location
 
 
-@pytest.mark.parametrize("case", ["fog_box", "glow_box", "glass_absorb", "world_fog"])
+@pytest.mark.parametrize("case", ["fog_box", "glow_box", "glass_absorb", "world_fog", "world_fog_spot_area"])
 @pytest.mark.parametrize("bounces", [0, 2])
 def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
     bpy = bpy_kajiya
@@ -96,7 +96,17 @@ def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
     bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.3)
     bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6)))
     bscenes.camera(bpy, scene, location=(0.0, -5.0, 2.0), rotation=(1.1, 0, 0), lens=30.0)
-    point_light(bpy, scene, (0.5, -0.5, 3.0), 300.0)
+    if case == "world_fog_spot_area":
+        spot = bpy.data.lights.new("Spot", 'SPOT')
+        spot.energy, spot.shadow_soft_size, spot.spot_size, spot.spot_blend = 400.0, 0.05, 0.8, 0.3
+        area = bpy.data.lights.new("Panel", 'AREA')
+        area.energy, area.size = 150.0, 0.8
+        for light, loc, rot in ((spot, (-0.8, -0.6, 2.5), (0.3, -0.2, 0.0)), (area, (1.0, 0.5, 2.2), (0.0, 0.4, 0.0))):
+            ob = bpy.data.objects.new(light.name, light)
+            scene.collection.objects.link(ob)
+            ob.location, ob.rotation_euler = loc, rot
+    else:
+        point_light(bpy, scene, (0.5, -0.5, 3.0), 300.0)
     if case == "fog_box":
         box = bscenes.cube(bpy, scene, "FogBox", volume_material(bpy, principled_fog), size=1.6)
         box.location = (0.0, 0.0, 1.0)
@@ -110,4 +120,4 @@ def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
         world_fog(bpy, scene)
         bscenes.cube(bpy, scene, "Block", bscenes.diffuse(bpy, (0.7, 0.3, 0.2)), size=1.0).location = (0.0, 0.5, 0.5)
     images = converge(bpy, tmp_path, 32, 256, f"vol{case}{bounces}")
-    assert_agree(images, 4, 8 * 3 * 8 * 8)
+    assert_agree(images, 4, 10 * 3 * 8 * 8)
