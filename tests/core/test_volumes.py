@@ -198,3 +198,21 @@ def test_a_scene_without_volumes_stores_none():
     np.testing.assert_array_equal(render(plain, 8, 8, 8), render(empty, 8, 8, 8))
     fog = build(parts, mats, volumes=volumes_arg([(-1, 0), (0, 0)], [volume_row(SIGMA)]), **kw)
     assert 0 < fog.stats()["bytes"] - plain.stats()["bytes"] <= 256
+
+
+def test_phase_sampling_agrees_with_light_sampling():
+    """Single scattering of a large emitter's light in forward-scattering
+    fog (g 0.7): found by the phase function's samples alone (Shadow Rays
+    0) and by light samples alone (MIS off: phase rays that hit it count
+    0), the same radiance. A sampler drawing HG of g / 2 while weighing by
+    HG of g measured 0.326 against 0.386 (z ~ 17)."""
+    ev, et = quad(-3, 3, -3, 3, -2.0)
+    rows = [volume_row((0.2,) * 3, [((0.5, 0.6, 0.7), 0.7)])]
+    means = []
+    for n in (0, 1):
+        scene = build([(ev, et, 0)], [emitter(1.0)], camera=camera_looking_down(0.0, 0.6), size=(16, 16),
+                      max_bounces=0, volume_max_bounces=0, shadow_rays=n, use_mis=False,
+                      volumes=volumes_arg([(-1, 0)], rows, world=0))
+        means.append(mean_se(render(scene, 16, 16, 256)[..., :3]))
+    (m0, s0), (m1, s1) = means
+    assert np.all(np.abs(m0 - m1) < Z * np.hypot(s0, s1)), (m0, m1, s0, s1)
