@@ -461,6 +461,44 @@ static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo,
     return m.transparent;
 }
 
+/* The emitted radiance at s seen from wo (Cycles' surface_shader_emission):
+ * the row's, or its program's where it has an emission register (a
+ * textured or graph-driven emission), for a ray of SVM_IN_RAY's (kind,
+ * depth, singular). */
+static vec3 surface_emission(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray) {
+    int32_t material = (int32_t)(s->mat - sc->materials);
+    if (svm_emission_reg(&sc->svm, material) < 0) return s->mat->emission;
+    material_t m = *s->mat;
+    vec3 colors[MAX_LOBES];
+    for (int i = 0; i < m.lobe_count; i++) colors[i] = m.lobes[i].color;
+    svm_hit_t hit;
+    svm_hit_at(sc, s, wo, ray, svm_flags(&sc->svm, material), &hit);
+    vec3 ns = s->ns;
+    svm_shade(&sc->svm, material, &hit, sc->textures, sc->texture_count, &m, colors, &ns);
+    return m.emission;
+}
+
+/* The emission of a graph-driven emissive triangle at the point light_sample
+ * chose on it, seen from x (Cycles evaluates a mesh light's shader at the
+ * sampled point: light_sample_shader_eval, with PATH_RAY_EMISSION). The
+ * light's own colour is only the estimate that chose it (its selection
+ * power), so the sample stays unbiased whatever the texture holds. */
+static vec3 triangle_sample_emission(const scene_t *sc, const light_t *l, vec3 x, const light_sample_t *ls,
+                                     int depth) {
+    /* The barycentrics of ls->p = p0 + b1 u + b2 v, by the normal equations. */
+    vec3 q = vsub(ls->p, l->p);
+    float g11 = vdot(l->u, l->u), g12 = vdot(l->u, l->v), g22 = vdot(l->v, l->v), det = g11 * g22 - g12 * g12;
+    float r1 = vdot(q, l->u), r2 = vdot(q, l->v);
+    float b1 = det > 0.0f ? (g22 * r1 - g12 * r2) / det : 0.0f, b2 = det > 0.0f ? (g11 * r2 - g12 * r1) / det : 0.0f;
+    b1 = fminf(fmaxf(b1, 0.0f), 1.0f);
+    b2 = fminf(fmaxf(b2, 0.0f), 1.0f - b1);
+    hit_t h = {ls->dist, {1.0f - b1 - b2, b1, b2}, l->prim, -1};
+    ray_t r = ray_make(x, ls->wi);
+    surface_t s;
+    surface_at(sc, &r, &h, &s);
+    return surface_emission(sc, &s, vneg(ls->wi), v3(0.0f, (float)depth, 0.0f));
+}
+
 /* Transparent shadows (Cycles' integrate_intersect_shadow and
  * integrate_transparent_shadow): the shadow ray's transmittance, the product
  * of the transparent weights of the surfaces it crosses, or 0 where it meets
@@ -668,6 +706,10 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         if (!light_link_match(lt->light_mask, recv)) continue;
         light_sample_t ls_s;
         if (!light_sample(lt, s->p, u1, u2, &ls_s)) continue;
+        if (lt->type == LIGHT_TRIANGLE && svm_emission_reg(&sc->svm, sc->tri_material[lt->prim]) >= 0) {
+            ls_s.li = triangle_sample_emission(sc, lt, s->p, &ls_s, depth);
+            if (visblack(ls_s.li)) continue;
+        }
         vec3 wi_local = frame_to_local(f, ls_s.wi);
         if (!light_side_ok(s, ls_s.wi, wi_local)) continue;
         vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
@@ -1134,11 +1176,17 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (camera && fh && mat->holdout > 0.0f) fh->transparent += mat->holdout * vavg(ps.beta);
         int32_t tl = sc->tri_link && sc->tri_light && hit.inst < 0 ? sc->tri_light[hit.prim] : -1;
         if (!visblack(mat->emission) && (tl < 0 || link_bsdf_usable(&sc->lights.lights[tl], &ps, full))) {
+            vec3 e = mat->emission;
+            if (svm_emission_reg(&sc->svm, (int32_t)(mat - sc->materials)) >= 0) {
+                surface_t se;
+                surface_at(sc, &ray, &hit, &se);
+                e = surface_emission(sc, &se, vneg(ray.d), path_ray(&ps, depth));
+            }
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
-            vec3 c = vmul(ps.beta, vscale(mat->emission, w));
+            vec3 c = vmul(ps.beta, vscale(e, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
-            if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
+            if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, e));
         }
         /* The transparent bounce that reached the limit ends the path at the
          * next surface, after its emission (PATH_RAY_TERMINATE_ON_NEXT_SURFACE). */

@@ -1343,6 +1343,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "MATERIAL_HOLDOUT", MATERIAL_HOLDOUT) ||
         PyModule_AddIntConstant(m, "SVM_HEADER", SVM_HEADER) ||
         PyModule_AddIntConstant(m, "SVM_HEADER_TRANSPARENT", SVM_HEADER_TRANSPARENT) ||
+        PyModule_AddIntConstant(m, "SVM_HEADER_EMISSION", SVM_HEADER_EMISSION) ||
         PyModule_AddIntConstant(m, "CAMERA_FLOATS", CAMERA_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_POINT", LIGHT_POINT) ||
         PyModule_AddIntConstant(m, "LIGHT_SPHERE", LIGHT_SPHERE) || PyModule_AddIntConstant(m, "LIGHT_RECT", LIGHT_RECT) ||
         PyModule_AddIntConstant(m, "LIGHT_ELLIPSE", LIGHT_ELLIPSE) ||

@@ -62,6 +62,8 @@ static int validate_one(const int32_t *p, int64_t avail, const char **why) {
     if (p[SVM_HEADER_NORMAL] < -1 || p[SVM_HEADER_NORMAL] > nregs - 3) { *why = "normal register out of range"; return -1; }
     int32_t tr = p[SVM_HEADER_TRANSPARENT];
     if (tr < -1 || tr > nregs - 3) { *why = "transparent register out of range"; return -1; }
+    int32_t er = p[SVM_HEADER_EMISSION];
+    if (er < -1 || er > nregs - 3) { *why = "emission register out of range"; return -1; }
     const int32_t *code = p + SVM_HEADER + nconst;
     int32_t pc = 0;
     for (;;) {
@@ -1669,6 +1671,12 @@ done:
         out->transparent = v3(isfinite(t.x) ? fmaxf(t.x, 0.0f) : 0.0f, isfinite(t.y) ? fmaxf(t.y, 0.0f) : 0.0f,
                               isfinite(t.z) ? fmaxf(t.z, 0.0f) : 0.0f);
     }
+    out->has_emission = p[SVM_HEADER_EMISSION] >= 0;
+    if (out->has_emission) {
+        vec3 e = load3(r, p[SVM_HEADER_EMISSION]);
+        out->emission = v3(isfinite(e.x) ? fmaxf(e.x, 0.0f) : 0.0f, isfinite(e.y) ? fmaxf(e.y, 0.0f) : 0.0f,
+                           isfinite(e.z) ? fmaxf(e.z, 0.0f) : 0.0f);
+    }
     for (int i = 0; i < MAX_LOBES; i++) {
         int32_t cr = p[3 + 2 * i], rr = p[4 + 2 * i];
         out->has_color[i] = cr >= 0;
@@ -1743,5 +1751,6 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
     }
     if (res.has_normal) *normal = res.normal;
     if (res.has_transparent) m->transparent = res.transparent;
+    if (res.has_emission) m->emission = res.emission;
     return 1;
 }

@@ -16,6 +16,9 @@
  *       svm_hit_t's first inputs, and the normal's Bump Map Correction
  *   [SVM_HEADER_TRANSPARENT] transparent register: a vec3 replacing the row's
  *       transparent weight (Transparent BSDFs, Principled Alpha), -1 if none
+ *   [SVM_HEADER_EMISSION] emission register: a vec3 replacing the row's emitted
+ *       radiance, -1 if none (the row's emission is then the exact one; with
+ *       one, the row holds its estimate for light selection: materials.py)
  *   then the constants (copied into registers 0 ..), then the code. */
 #ifndef KAJIYA_SVM_H
 #define KAJIYA_SVM_H
@@ -29,7 +32,8 @@
 #define SVM_HEADER_NORMAL (3 + 2 * MAX_LOBES)
 #define SVM_HEADER_FLAGS (SVM_HEADER_NORMAL + 1)
 #define SVM_HEADER_TRANSPARENT (SVM_HEADER_NORMAL + 2)
-#define SVM_HEADER (SVM_HEADER_NORMAL + 3)
+#define SVM_HEADER_EMISSION (SVM_HEADER_NORMAL + 3)
+#define SVM_HEADER (SVM_HEADER_NORMAL + 4)
 enum {
     SVM_FLAG_BUMP_CORRECTION = 1, /* the material's Bump Map Correction (Cycles' SD_USE_BUMP_MAP_CORRECTION) */
     SVM_FLAG_TANGENT = 2,         /* reads SVM_IN_TANGENT and _SIGN: the caller interpolates them */
@@ -191,14 +195,16 @@ typedef struct {
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a
- * roughness, a shading normal and the transparent weight (has_* say which). */
+ * roughness, a shading normal, the transparent weight and the emission
+ * (has_* say which). */
 typedef struct {
     vec3 color[MAX_LOBES];
     float roughness[MAX_LOBES];
     vec3 normal;           /* unit, world space, facing as the hit's normal */
     int32_t flags;         /* the program's SVM_FLAG_* */
     vec3 transparent;
-    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal, has_transparent;
+    vec3 emission;         /* emitted radiance, finite and not negative */
+    uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal, has_transparent, has_emission;
 } svm_result_t;
 
 static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
@@ -218,7 +224,7 @@ static inline int32_t svm_flags(const svm_set_t *s, int32_t material) {
 }
 
 /* Runs the material's program, if it has one, into its lobes' colours and
- * parameters and its transparent weight (m is the shading point's copy)
+ * parameters, its transparent weight and emission (m is the shading point's copy)
  * and, if the program gives one, the shading normal *normal (else left as
  * it is). Returns 0 if it has none. */
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
@@ -229,6 +235,13 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
 static inline int32_t svm_transparent_reg(const svm_set_t *s, int32_t material) {
     int32_t at = svm_program_of(s, material);
     return at < 0 ? -1 : s->code[at + SVM_HEADER_TRANSPARENT];
+}
+
+/* The program's emission register, or -1: the row's emission is then exact
+ * and no program need run to collect it. */
+static inline int32_t svm_emission_reg(const svm_set_t *s, int32_t material) {
+    int32_t at = svm_program_of(s, material);
+    return at < 0 ? -1 : s->code[at + SVM_HEADER_EMISSION];
 }
 
 #endif
