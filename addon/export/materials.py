@@ -162,7 +162,7 @@ class _Reader:
         return _Color(sock.default_value[:3])
 
     def rgb(self, node, name):
-        """A colour that cannot be textured (emission)."""
+        """A colour the row holds as a constant (tints)."""
         return self.color(node, name, textured=False).rgb
 
     def value(self, node, name):
@@ -174,6 +174,14 @@ class _Reader:
         return float(sock.default_value)
 
     # -- shaders -----------------------------------------------------------
+    def add_emission(self, node, color, strength, weight):
+        """Cycles' emission closure: colour x strength x weight, radiance with no pi."""
+        self.emission = self.emission + self.rgb(node, color) * self.value(node, strength) * weight
+
+    def emits(self, node, strength):
+        """The shader may emit: its strength is linked or not zero."""
+        return strength in node.inputs and (node.inputs[strength].is_linked or self.value(node, strength) > 0.0)
+
     def add(self, kind, color, weight, exponent=0.0, ior=1.0, flags=0):
         c = color * weight
         self.lobes.append(_lobe(kind, c.rgb, exponent, ior, c.texture, flags))
@@ -248,7 +256,7 @@ class _Reader:
         elif kind == "ShaderNodeBsdfTransparent":
             self.add_transparent(self.transparent_color(node), weight)
         elif kind == "ShaderNodeEmission":
-            self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
+            self.add_emission(node, "Color", "Strength", weight)
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
             if "Anisotropy" in node.inputs and self.value(node, "Anisotropy") != 0.0:
                 self.problems.append(f"anisotropy of {node.bl_label} (rendered isotropic)")
@@ -335,7 +343,7 @@ class _Reader:
             above = above + [self.layer(np.full(3, f0_from_ior(coat_ior)), coat_tint, min(coat, 1.0), True,
                                         under=above, flags=K.MF_FRESNEL_GENERALIZED | K.MF_MULTISCATTER | K.MF_COAT,
                                         ior=coat_ior)]
-            if "Emission Strength" in node.inputs and self.value(node, "Emission Strength") > 0.0:
+            if self.emits(node, "Emission Strength"):
                 self.problems.append("Principled emission under a coat (not attenuated by it)")
         if metallic > 0.0:
             if varying_base:
@@ -384,7 +392,7 @@ class _Reader:
             self.add(K.LOBE_LAMBERT, base, (1.0 - subsurface) * opaque)
             self.layer(under=spec_above)
         if "Emission Strength" in node.inputs:
-            self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
+            self.add_emission(node, "Emission Color", "Emission Strength", weight)
 
     def principled_thesis(self, node, weight):
         base = self.color(node, "Base Color")
@@ -430,7 +438,7 @@ class _Reader:
                 self.glossy(_Color(np.full(3, f0) * np.clip(tint, 0.0, None)), roughness, opaque, node)
             self.add(K.LOBE_LAMBERT, base, (1.0 - f0) * opaque)
         if "Emission Strength" in node.inputs:
-            self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
+            self.add_emission(node, "Emission Color", "Emission Strength", weight)
 
 
 def _merge(lobes):

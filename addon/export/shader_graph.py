@@ -533,12 +533,13 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs, normal=None, bump_correction=False, smooth_normal=False, transparent=None):
+    def words(self, lobe_regs, normal=None, bump_correction=False, smooth_normal=False, transparent=None,
+              emission=None):
         """The program as int32 words (svm.h's layout); normal: the shading
         normal's Value (a vec3), or None, whether its Bump Map Correction is
         on and whether it is the surface's own (a Displacement's bump);
         `transparent` the vec3 Value of the transparent weight, or None for
-        the row's."""
+        the row's, `emission` likewise of the emitted radiance."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -563,6 +564,8 @@ class Program:
         header.append(flags)
         assert transparent is None or not transparent.is_const
         header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
+        assert emission is None or not emission.is_const
+        header.append(-1 if emission is None else emission.reg + self._base)  # SVM_HEADER_EMISSION
         assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
         consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
         return np.asarray(header + consts + out, np.int32)
@@ -1334,6 +1337,9 @@ class GraphReader(M._Reader):
         # per lobe: (colour Value | None, factors, roughness Value | None, normal Value | None)
         self.tags = []
         self.transparent_tags = []  # per Transparent BSDF: (colour Value | None, factors, rgb weight)
+        # per emission closure: (colour Value | None, strength Value | None, factors, rgb): rgb the
+        # closure's weight times its constant parts, its varying ones taken as 1
+        self.emission_tags = []
         self._roughness = None
         self.base_normal = None  # the Displacement's bumped normal, every BSDF's default
         self.bump_correction = True  # the material's Bump Map Correction (Cycles' setting)
@@ -1425,13 +1431,10 @@ class GraphReader(M._Reader):
                 from .nodes import upstream
                 # Cycles clamps a Mix Shader's factor (svm_node_mix_closure).
                 f = self.c.clamp01(fac)
-                emission = self.emission.copy()
                 for branch, w in ((node.inputs[1], self.c.math('SUBTRACT', const(1.0), f)), (node.inputs[2], f)):
                     self.factors.append(self.c.math('MULTIPLY', w, const(1.0 / FALLBACK_FAC)))
                     self.shader(upstream(branch), weight * FALLBACK_FAC)
                     self.factors.pop()
-                if np.any(self.emission != emission):  # the row's emission is one constant
-                    self.problems.append("emission under a varying Mix Shader factor (its weight at factor 0.5 used)")
                 return
         super().shader(node, weight)
 
@@ -1463,15 +1466,31 @@ class GraphReader(M._Reader):
         self.factors.append(self.c.math('MULTIPLY', self.c.math('SUBTRACT', const(1.0), a), const(1.0 / FALLBACK_FAC)))
         self.add_transparent(M._Color(np.ones(3)), weight * FALLBACK_FAC)
         self.factors[-1] = self.c.math('MULTIPLY', a, const(1.0 / FALLBACK_FAC))
-        emission = self.emission.copy()
         self._alpha_read = True
         try:
             super().principled(node, weight * FALLBACK_FAC)
         finally:
             self._alpha_read = False
             self.factors.pop()
-        if np.any(self.emission != emission):
-            self.problems.append("Principled emission under a varying Alpha (alpha 0.5 used)")
+
+    def add_emission(self, node, color, strength, weight):
+        """An emission closure whose colour, strength or mix weights may vary:
+        the row gets its estimate, Cycles' Shader::estimate_emission (a
+        varying input counted as 1), which is what chooses an emissive
+        triangle as a light; the program gives the exact value at each point
+        (the hit, the light sample's point)."""
+        c = self._value_of(node, color, 3) if node.inputs[color].is_linked else None
+        k = self._value_of(node, strength, 1) if node.inputs[strength].is_linked else None
+        c_rgb = np.asarray(c.const if c is not None and c.is_const else
+                           (1.0, 1.0, 1.0) if c is not None else node.inputs[color].default_value[:3], np.float64)
+        k_val = float(k.const if k is not None and k.is_const else 1.0 if k is not None else
+                      node.inputs[strength].default_value)
+        c = None if c is None or c.is_const else c
+        k = None if k is None or k.is_const else k
+        rgb = c_rgb * k_val * weight
+        self.emission = self.emission + (np.maximum(rgb, 0.0) if c is not None or k is not None or self.factors
+                                         else rgb)
+        self.emission_tags.append((c, k, tuple(self.factors), rgb))
 
     def glossy(self, color, roughness, weight, node=None, schlick=False):
         self._roughness = getattr(roughness, "value", None)
@@ -1543,7 +1562,8 @@ class MaterialProgram:
         if normal is not None and normal.is_const:
             c.p.reg(normal)  # into the constant pool before it is fixed
         transparent = self.transparent(reader)
-        if (normal is not None or transparent is not None
+        emission = self.emission(reader)
+        if (normal is not None or transparent is not None or emission is not None
                 or any(v is not None or r is not None for v, r in outputs)):
             try:
                 c.p.finish()
@@ -1551,7 +1571,8 @@ class MaterialProgram:
                 # (SetNormal): no bump shadowing for it. A BSDF's normal over it
                 # is shaded against the mesh's normal, not the displaced one.
                 self.words = c.p.words(outputs, normal, reader.bump_correction,
-                                       normal is not None and normal is reader.base_normal, transparent)
+                                       normal is not None and normal is reader.base_normal, transparent,
+                                       emission)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
                 self.object_space = c.p.reads_object
@@ -1573,6 +1594,25 @@ class MaterialProgram:
             v = const(tuple(float(x) for x in rgb))
             if color is not None:
                 v = c.mul3(v, color)
+            for f in factors:
+                v = c.scale3(v, f)
+            total = v if total is None else c.add3(total, v)
+        return None if total.is_const else total
+
+    def emission(self, reader):
+        """The emitted radiance's vec3 Value if some emission closure varies
+        (the sum of every closure's, the constant ones included), else None:
+        the row's constant is then exact."""
+        c = reader.c
+        if not any(col is not None or k is not None or f for col, k, f, _ in reader.emission_tags):
+            return None
+        total = None
+        for col, k, factors, rgb in reader.emission_tags:
+            v = const(tuple(float(x) for x in rgb))
+            if col is not None:
+                v = c.mul3(v, col)
+            if k is not None:
+                v = c.scale3(v, k)
             for f in factors:
                 v = c.scale3(v, f)
             total = v if total is None else c.add3(total, v)

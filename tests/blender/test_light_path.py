@@ -111,8 +111,8 @@ def test_light_path_materials_agree_with_cycles(bpy_kajiya, tmp_path):
 def test_light_path_export_flags_and_warnings(bpy_kajiya):
     """A material reading Light Path compiles without a warning and asks the
     core for the ray (SVM_FLAG_RAY), one that does not leaves it unset;
-    what is not modelled is named: Ray Length, and an emission under a Light
-    Path factor (the row's emission is one constant)."""
+    what is not modelled is named: Ray Length. An emission under a Light
+    Path factor is the program's (SVM_HEADER_EMISSION)."""
     bpy = bpy_kajiya
     from addon.export import materials, shader_graph
     from addon.native import _core as K
@@ -130,7 +130,8 @@ def test_light_path_export_flags_and_warnings(bpy_kajiya):
     assert len(problems) == 1 and "Light Path Ray Length in a material" in problems[0], problems
     emit = bscenes.shader("ShaderNodeEmission", Strength=2.0)
     _, problems, program = compile_(light_path_mix(bpy, "Is Camera Ray", emit, diffuse((0.5, 0.5, 0.5)), "E"))
-    assert any("emission under a varying Mix Shader factor" in p for p in problems), problems
+    assert not problems, problems
+    assert program.words[K.SVM_HEADER_EMISSION] >= 0 and program.words[flags_at] & shader_graph.FLAG_RAY
 
     def textured(nt):
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
