@@ -174,6 +174,18 @@ class _Reader:
         return float(sock.default_value)
 
     # -- shaders -----------------------------------------------------------
+    def fraction(self, node, name):
+        """A [0, 1] input that splits the shader's weight between its lobes
+        (Principled Metallic, Transmission Weight)."""
+        return min(max(self.value(node, name), 0.0), 1.0) if name in node.inputs else 0.0
+
+    def begin_share(self, name, part):
+        """Lobes added until end_share take the fraction `name`'s share
+        (`part` True) or the rest's; a constant fraction is in their weight."""
+
+    def end_share(self):
+        pass
+
     def add_emission(self, node, color, strength, weight):
         """Cycles' emission closure: colour x strength x weight, radiance with no pi."""
         self.emission = self.emission + self.rgb(node, color) * self.value(node, strength) * weight
@@ -309,10 +321,10 @@ class _Reader:
         lobe's mask; the core scales it by what each layer passes on)."""
         has = node.inputs.__contains__
         base = self.color(node, "Base Color")
-        metallic = min(max(self.value(node, "Metallic"), 0.0), 1.0)
+        metallic = self.fraction(node, "Metallic")
         roughness = self.value(node, "Roughness")
         ior = max(self.value(node, "IOR"), 1e-5)
-        transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
+        transmission = self.fraction(node, "Transmission Weight")
         for name, what in _PRINCIPLED_UNMODELLED.items():
             if has(name) and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
@@ -345,6 +357,7 @@ class _Reader:
                                         ior=coat_ior)]
             if self.emits(node, "Emission Strength"):
                 self.problems.append("Principled emission under a coat (not attenuated by it)")
+        self.begin_share("Metallic", True)
         if metallic > 0.0:
             if varying_base:
                 # A textured or varying base colour drives the lobe's colour: Schlick from F0 = colour.
@@ -357,7 +370,10 @@ class _Reader:
                 b = f82_tint_b(f0, np.minimum(tint, 1.0)) if np.any(tint != 1.0) else np.zeros(3)
                 self.glossy(white, roughness, weight * metallic, node)
                 self.layer(f0, b, under=above, flags=K.MF_FRESNEL_F82)
+        self.end_share()
+        self.begin_share("Metallic", False)
         dielectric = weight * (1.0 - metallic)
+        self.begin_share("Transmission Weight", True)
         if transmission > 0.0 and dielectric > 0.0:
             if varying_base:
                 # The lobe's colour carries the varying base: both reflection and transmission tinted.
@@ -369,6 +385,8 @@ class _Reader:
                 self.dielectric(node, white, dielectric * transmission, roughness, ior)
                 self.layer(np.minimum(f0_from_ior(ior) * tint, 1.0), np.sqrt(clamped.rgb), under=above,
                            flags=K.MF_FRESNEL_GENERALIZED)
+        self.end_share()
+        self.begin_share("Transmission Weight", False)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # Specular IOR Level scales F0 (0.5 = as is), Cycles' "IOR adjustment".
@@ -391,15 +409,17 @@ class _Reader:
                 self.layer(under=spec_above)
             self.add(K.LOBE_LAMBERT, base, (1.0 - subsurface) * opaque)
             self.layer(under=spec_above)
+        self.end_share()
+        self.end_share()
         if "Emission Strength" in node.inputs:
             self.add_emission(node, "Emission Color", "Emission Strength", weight)
 
     def principled_thesis(self, node, weight):
         base = self.color(node, "Base Color")
-        metallic = min(max(self.value(node, "Metallic"), 0.0), 1.0)
+        metallic = self.fraction(node, "Metallic")
         roughness = self.value(node, "Roughness")
         ior = self.value(node, "IOR")
-        transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
+        transmission = self.fraction(node, "Transmission Weight")
         for name, what in {**_PRINCIPLED_UNMODELLED, **_PRINCIPLED_THESIS_UNMODELLED}.items():
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
@@ -412,12 +432,16 @@ class _Reader:
         # multiplies it in per hit.)
         # A colour from a varying node graph keeps its program (unclamped).
         clamped = base if getattr(base, "value", None) is not None else _Color(np.minimum(base.rgb, 1.0), base.texture)
+        self.begin_share("Metallic", True)
         if metallic > 0.0:
             # Cycles' F82-tint Fresnel, with the default white Specular Tint: Schlick from F0 = base.
             if np.any(np.asarray(tint) != 1.0):
                 self.problems.append("Specular Tint of a metal (rendered white)")
             self.glossy(clamped, roughness, weight * metallic, node, schlick=True)
+        self.end_share()
+        self.begin_share("Metallic", False)
         dielectric = weight * (1.0 - metallic)
+        self.begin_share("Transmission Weight", True)
         if transmission > 0.0 and dielectric > 0.0:
             if self.glossy_lobe == K.LOBE_MICROFACET:
                 self.dielectric(node, clamped, dielectric * transmission, roughness, ior)
@@ -425,6 +449,8 @@ class _Reader:
                 if roughness > 0.0:
                     self.problems.append("rough transmission (rendered smooth)")
                 self.add(K.LOBE_DIELECTRIC, clamped, dielectric * transmission, 0.0, ior)
+        self.end_share()
+        self.begin_share("Transmission Weight", False)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # The specular layer's normal-incidence reflectance of the IOR
@@ -437,6 +463,8 @@ class _Reader:
                 # Cycles tints the dielectric's F0 by Specular Tint.
                 self.glossy(_Color(np.full(3, f0) * np.clip(tint, 0.0, None)), roughness, opaque, node)
             self.add(K.LOBE_LAMBERT, base, (1.0 - f0) * opaque)
+        self.end_share()
+        self.end_share()
         if "Emission Strength" in node.inputs:
             self.add_emission(node, "Emission Color", "Emission Strength", weight)
 

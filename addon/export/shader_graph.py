@@ -1344,6 +1344,8 @@ class GraphReader(M._Reader):
         self.base_normal = None  # the Displacement's bumped normal, every BSDF's default
         self.bump_correction = True  # the material's Bump Map Correction (Cycles' setting)
         self._normal = None      # the Normal input of the BSDF being read
+        self._fractions = {}     # a varying splitting input's name -> its clamped Value (fraction())
+        self._shares = []        # per begin_share: whether it pushed a factor
 
     def _value_of(self, node, name, size):
         sock = node.inputs[name]
@@ -1381,6 +1383,31 @@ class GraphReader(M._Reader):
             return t
         self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
         return float(sock.default_value)
+
+    def fraction(self, node, name):
+        """A varying Metallic or Transmission Weight splits the weight as a
+        Mix Shader's factor does (Cycles' Principled is linear in both): its
+        lobes get the fallback 0.5 in the row and the share in the program."""
+        self._fractions.pop(name, None)
+        sock = node.inputs.get(name)
+        if sock is None or not sock.is_linked:
+            return super().fraction(node, name)
+        v = self._value_of(node, name, 1)
+        if v.is_const:
+            return min(max(float(v.const), 0.0), 1.0)
+        self._fractions[name] = self.c.clamp01(v)
+        return FALLBACK_FAC
+
+    def begin_share(self, name, part):
+        f = self._fractions.get(name)
+        self._shares.append(f is not None)
+        if f is not None:
+            w = f if part else self.c.math('SUBTRACT', const(1.0), f)
+            self.factors.append(self.c.math('MULTIPLY', w, const(1.0 / FALLBACK_FAC)))
+
+    def end_share(self):
+        if self._shares.pop():
+            self.factors.pop()
 
     def displacement(self, out, material):
         """The Material Output's Displacement as bump (Cycles' "Bump Only"):
