@@ -209,6 +209,14 @@ static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *
 static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray, int32_t flags, svm_hit_t *hit) {
     *hit = (svm_hit_t){{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
     if (flags & SVM_FLAG_RAY) hit->in[SVM_IN_RAY] = ray;
+    if ((flags & SVM_FLAG_COLOR) && sc->colors && s->inst < 0) {
+        /* The colour attribute, interpolated as Cycles' primitive_surface_attribute. */
+        const float *c = sc->colors + 12 * (size_t)s->prim;
+        float r[4];
+        for (int k = 0; k < 4; k++) r[k] = s->b[0] * c[k] + s->b[1] * c[4 + k] + s->b[2] * c[8 + k];
+        hit->in[SVM_IN_COLOR] = v3(r[0], r[1], r[2]);
+        hit->in[SVM_IN_COLOR_ALPHA] = v3(r[3], 0.0f, 0.0f);
+    }
     if (flags & SVM_FLAG_TANGENT) {
         float sign;
         surface_tangent(sc, s, &hit->in[SVM_IN_TANGENT], &sign);

@@ -87,6 +87,7 @@ static void scene_free(scene_t *sc) {
     free(sc->tri_transform);
     free(sc->object_transforms);
     free(sc->object_coords);
+    free(sc->colors);
     for (int32_t i = 0; i < sc->texture_count; i++) free(sc->textures[i].rgb);
     free(sc->textures);
     free(sc->svm.code);
@@ -501,6 +502,34 @@ static int scene_add_objects(scene_t *sc, PyObject *o_obj, PyObject *o_tobj, Py_
     rc = 0;
 done:
     release_buffers(v, 2);
+    return rc;
+}
+
+/* colors (float32, 12 a triangle in input order: RGBA per corner) into
+ * sc->colors in leaf order; a non-finite value becomes 0. */
+static int scene_add_colors(scene_t *sc, PyObject *o, Py_ssize_t nt, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    buffer_spec spec[1] = {{o, "colors", 'f', 0}};
+    Py_buffer v[1];
+    Py_ssize_t n[1];
+    if (get_buffers(spec, 1, v, n)) return -1;
+    int rc = -1;
+    int32_t kept = sc->bvh.tri_count;
+    if (n[0] != 12 * nt) {
+        PyErr_Format(PyExc_ValueError, "colors: %zd floats, expected 12 a triangle (%zd)", n[0], 12 * nt);
+        goto done;
+    }
+    sc->colors = malloc(sizeof(float) * 12 * (size_t)(kept > 0 ? kept : 1));
+    if (!sc->colors) { PyErr_NoMemory(); goto done; }
+    const float *c = v[0].buf;
+    for (int32_t k = 0; k < kept; k++) {
+        const float *src = c + 12 * (size_t)sc->bvh.tri_index[k];
+        for (int i = 0; i < 12; i++) sc->colors[12 * (size_t)k + i] = isfinite(src[i]) ? src[i] : 0.0f;
+    }
+    *bytes += (int64_t)kept * 48;
+    rc = 0;
+done:
+    release_buffers(v, 1);
     return rc;
 }
 
@@ -920,7 +949,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
                              "world_hidden", "origin", "programs", "light_links", "portals", "tangents",
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
-                             "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords", NULL};
+                             "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords", "colors",
+                             NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -934,15 +964,15 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None, *o_portals = Py_None;
     PyObject *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
-    PyObject *o_coords = Py_None;
+    PyObject *o_coords = Py_None, *o_colors = Py_None;
     int transparent_max_bounces = 8;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOO", kwlist, &o_v, &o_t,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords))
+                                     &o_aov, &o_coords, &o_colors))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1041,6 +1071,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
                scene_add_portals(sc, o_portals, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
                scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||
+               scene_add_colors(sc, o_colors, nt / 3, &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
                              o_aov, &bytes) ||
                scene_build_lights(sc))) {

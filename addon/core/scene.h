@@ -115,6 +115,10 @@ typedef struct {
      * some program reads Generated or Object coordinates. */
     float *object_coords;
     int32_t object_coord_count;
+    /* Per world triangle, per corner, the RGBA of the colour attribute its
+     * material's program reads (Color Attribute, Attribute nodes), 12 floats
+     * in leaf order, or NULL: only where some program reads one (SVM_FLAG_COLOR). */
+    float *colors;
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
 

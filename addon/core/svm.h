@@ -41,7 +41,8 @@ enum {
     SVM_FLAG_SMOOTH_NORMAL = 8,   /* the normal is the Displacement's bump, which Cycles makes the
                                      surface's own (sd->N): no bump shadowing term */
     SVM_FLAG_OBJECT = 16,         /* reads the object's transform (svm_hit_t.object) */
-    SVM_FLAG_RAY = 32             /* reads SVM_IN_RAY (the Light Path node): the caller sets it */
+    SVM_FLAG_RAY = 32,            /* reads SVM_IN_RAY (the Light Path node): the caller sets it */
+    SVM_FLAG_COLOR = 64           /* reads SVM_IN_COLOR and _ALPHA: the caller interpolates them */
 };
 
 /* SVM_OBJECT_VECTOR's kinds: a normal object to world (M^-T n, Cycles'
@@ -148,6 +149,8 @@ enum {
     SVM_IN_DPDY,
     SVM_IN_DUVDX,          /* the UV change along each, (du, dv, 0) */
     SVM_IN_DUVDY,
+    SVM_IN_COLOR,          /* the colour attribute's interpolated RGB (scene.h's colors), 0 without */
+    SVM_IN_COLOR_ALPHA,    /* (its alpha, 0, 0) */
     SVM_IN_COUNT
 };
 

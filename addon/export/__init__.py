@@ -55,6 +55,7 @@ class ExportedScene:
     object_transforms: "np.ndarray | None" = None  # (K, 9) and (T,): mesh.Geometry's, for object space
     tri_transform: "np.ndarray | None" = None
     object_coords: "np.ndarray | None" = None  # mesh.Geometry's, for Generated and Object coordinates
+    colors: "np.ndarray | None" = None  # mesh.Geometry.colors, for Color Attribute and Attribute nodes
     # Only when the view layer has an index or Cryptomatte pass: Scene's tri_object, instance_object,
     # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
     identities: "dict | None" = None
@@ -72,6 +73,7 @@ class ExportedScene:
                       "portals": self.portals, "tangents": self.tangents,
                       "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
+                      **({"colors": self.colors} if self.colors is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -362,6 +364,7 @@ class ExportCache:
             portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
+            colors=geo.colors,
         )
 
 

@@ -74,6 +74,7 @@ class Geometry:
     object_transforms: "np.ndarray | None" = None  # (K, 9) each flattened object's 3x3 object to world,
     tri_transform: "np.ndarray | None" = None  # and (T,) each triangle's, only if a program reads object space
     object_coords: "np.ndarray | None" = None  # (K + I, 27) per flattened object then instance: _object_coords
+    colors: "np.ndarray | None" = None  # (T, 12) per corner RGBA of the attribute a program reads, if any
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
@@ -90,6 +91,8 @@ class _LocalMesh:
     has_uv_map: bool
     tangents: "np.ndarray | None" = None  # (T, 12) of MeshWants.tangent_map, if asked for and found
     tangent_problem: "str | None" = None  # why the asked-for tangents are missing
+    colors: "np.ndarray | None" = None  # (T, 12) RGBA per corner of MeshWants.attributes, if asked for
+    attribute_problem: "str | None" = None  # which asked-for attributes the mesh does not have
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,7 @@ class MeshWants:
     uvs: bool
     tangent_map: "str | None" = None
     other_maps: tuple = ()  # further UV maps named for tangents, not read
+    attributes: tuple = ()  # per material slot, the attribute its program reads ('' the default colour), or None
     generated: bool = field(default=False, compare=False)  # a program reads Generated: not the mesh's business
 
     def __bool__(self):
@@ -175,6 +179,63 @@ def _corner_verts(me):
     return out
 
 
+def _attribute_rgba(me, name, loops, tri_face):
+    """(T * 3, 4) float32 per triangle corner of attribute `name` ('' the
+    mesh's default colour attribute, as Cycles' Color Attribute node with
+    no name reads), as Cycles' Attribute node reads it: a colour's RGBA
+    (byte colours in linear, as Cycles decodes them before interpolating),
+    a vector's (x, y, z, 1), a float's (v, v, v, 1); or None if the mesh has
+    none of that name, domain and type."""
+    if not name:
+        colors = getattr(me, "color_attributes", None)
+        name = getattr(colors, "default_color_name", "") if colors is not None else ""
+        if not name and colors is not None and 0 <= colors.render_color_index < len(colors):
+            name = colors[colors.render_color_index].name
+    attr = me.attributes.get(name) if name else None
+    if attr is None or attr.domain not in ('POINT', 'CORNER', 'FACE'):
+        return None
+    kinds = {'FLOAT_COLOR': ("color", 4), 'BYTE_COLOR': ("color", 4), 'FLOAT_VECTOR': ("vector", 3),
+             'FLOAT2': ("vector", 2), 'FLOAT': ("value", 1)}
+    if attr.data_type not in kinds:
+        return None
+    prop, width = kinds[attr.data_type]
+    raw = np.empty(len(attr.data) * width, np.float32)
+    attr.data.foreach_get(prop, raw)
+    raw = raw.reshape(-1, width)
+    rgba = np.zeros((len(raw), 4), np.float32)
+    rgba[:, 3] = 1.0
+    if width == 1:
+        rgba[:, :3] = raw
+    else:
+        rgba[:, :width] = raw
+    if attr.domain == 'POINT':
+        corner = _corner_verts(me)[loops]
+    elif attr.domain == 'CORNER':
+        corner = loops
+    else:
+        corner = np.repeat(tri_face, 3)
+    return rgba[corner]
+
+
+def _read_colors(me, loops, tri_face, slot, attributes):
+    """(T, 12) per triangle corner RGBA of the attribute its slot's material
+    reads (zero where none, or where the mesh lacks it), and the names it
+    lacks (None if none)."""
+    nt = len(slot)
+    out = np.zeros((nt * 3, 4), np.float32)
+    slot = np.minimum(slot, len(attributes) - 1)
+    missing = []
+    for name in sorted({a for a in attributes if a is not None}):
+        tris = np.isin(slot, [i for i, a in enumerate(attributes) if a == name])
+        rgba = _attribute_rgba(me, name, loops, tri_face)
+        if rgba is None:
+            missing.append(f"'{name}'" if name else "a colour attribute")
+            continue
+        rows = np.repeat(tris, 3)
+        out[rows] = rgba[rows]
+    return out.reshape(nt, 12), (", ".join(missing) if missing else None)
+
+
 def _read_mesh(obj, want_uvs):
     """Triangulated object-space arrays of an evaluated object, or None."""
     COUNTS["mesh", obj.original.name_full] += 1
@@ -225,8 +286,12 @@ def _read_mesh(obj, want_uvs):
                 bad = ~np.all(np.isfinite(tangents), axis=1)
                 tangents[bad] = 0.0  # no tangent: the core leaves the normal unmapped there
                 why = f"non-finite tangents on {int(bad.sum())} triangles (not normal-mapped there)"
+        colors, missing = None, None
+        attributes = getattr(want_uvs, "attributes", ())
+        if any(a is not None for a in attributes):
+            colors, missing = _read_colors(me, loops, tri_face, slot, attributes)
         return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None,
-                          tangents, why)
+                          tangents, why, colors, missing)
     finally:
         obj.to_mesh_clear()
 
@@ -289,8 +354,11 @@ def mesh_key(obj, registry, override=None):
     first by name where its materials name several)."""
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
     maps = sorted(tangent_maps(registry, slot_map))
+    attributes = tuple(getattr(registry.programs[int(i)], "color_attribute", None) if int(i) < len(registry.programs)
+                       else None for i in slot_map)
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
-                     tuple(maps[1:]), any(p.reads_generated for p in _programs(registry, slot_map)))
+                     tuple(maps[1:]), attributes if any(a is not None for a in attributes) else (),
+                     any(p.reads_generated for p in _programs(registry, slot_map)))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -311,6 +379,7 @@ class Problems:
     no_uv_map: list = field(default_factory=list)
     tangents: list = field(default_factory=list)  # (object, what of its tangents is missing)
     deformed_generated: list = field(default_factory=list)
+    attributes: list = field(default_factory=list)  # (object, the attributes it lacks)
 
     def note(self, obj, slot_map, want_uvs, local, override=None):
         """Notes what is wrong with one instance; False if it has no faces."""
@@ -325,6 +394,8 @@ class Problems:
             _note(self.deformed_generated, obj.name)
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
+        if local.attribute_problem is not None:
+            _note(self.attributes, f"{obj.name} ({local.attribute_problem})")
         if getattr(want_uvs, "other_maps", ()):
             names = ", ".join(f"'{m}'" for m in want_uvs.other_maps)
             _note(self.tangents, f"{obj.name} (the tangents of UV map '{want_uvs.tangent_map or 'active'}' "
@@ -346,6 +417,10 @@ class Problems:
         if self.tangents:
             warnings.append("Objects whose tangent-space Normal Map is not read as asked: "
                             + listed(self.tangents))
+        if self.attributes:
+            # Cycles reads a missing attribute as 0.
+            warnings.append("Objects without the attribute their material reads (0 used): "
+                            + listed(self.attributes))
 
 
 def _deformed(obj):
@@ -432,6 +507,13 @@ class Piece:
             self._flat = (co, np.ascontiguousarray(local.tris[:, corners]), normals, uvs, tangents)
             self._flat_origin = origin
         return self._flat
+
+    def flat_colors(self):
+        """The colour attribute's (T, 12) corners in flat()'s corner order, or None."""
+        c = self.local.colors
+        if c is None or np.linalg.det(self.matrix[:3, :3]) >= 0:
+            return c
+        return np.ascontiguousarray(c.reshape(-1, 3, 4)[:, [0, 2, 1]].reshape(-1, 12))
 
     def tri_flags(self):
         return np.where(self.holdout_slots[self.slot], self.flags | TRI_HOLDOUT, self.flags).astype(np.uint8)
@@ -551,7 +633,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     # the core keeps those flags and sets per world triangle only.
     def shared(p):
         return (instancing and count[p.group] > 1 and not p.emissive and p.flags == VIS_ALL
-                and not p.holdout_slots.any() and p.link == (0, 0, 0))
+                and not p.holdout_slots.any() and p.link == (0, 0, 0) and p.local.colors is None)
 
     flat, flags, targets, links = [], [], [], []
     mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
@@ -613,6 +695,12 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         # Triangles without: zero, no tangent (their normal maps leave the normal as it is).
         tangents = np.ascontiguousarray(np.concatenate(
             [g if g is not None else np.zeros((len(t), 12), np.float32) for _, t, _, _, g in arrays]), np.float32)
+    colors = None
+    if any(p.local.colors is not None for p in flat):
+        # Colour attributes, of world triangles only (pieces reading one are not shared, above).
+        colors = np.ascontiguousarray(np.concatenate(
+            [c if c is not None else np.zeros((len(t), 12), np.float32)
+             for c, (_, t, *_) in zip((p.flat_colors() for p in flat), arrays)]), np.float32)
     tri_flags = np.ascontiguousarray(np.concatenate(flags))
     tri_links = None
     if any(p.link != (0, 0, 0) for p in flat):
@@ -627,4 +715,4 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
                     caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
-                    object_coords=coords, flat_pieces=flat)
+                    object_coords=coords, flat_pieces=flat, colors=colors)

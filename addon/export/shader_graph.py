@@ -42,6 +42,7 @@ COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_R
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 IN_RAY = 6
 IN_TANGENT, IN_TANGENT_SIGN, IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY = range(7, 13)
+IN_COLOR, IN_COLOR_ALPHA = 13, 14
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
 # The Light Path outputs the core models (svm.h's SVM_LP_*), in its order.
@@ -49,6 +50,7 @@ LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Gl
                       'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
 FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
 FLAG_RAY = 32
+FLAG_COLOR = 64
 RAMP_SIZE = 256
 MAX_LOBES = M.K.MAX_LOBES  # the core's (bsdf.h)
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -500,6 +502,7 @@ class Program:
         self.reads_object = False  # an object-space node: the core needs each triangle's object transform
         self.reads_generated = False  # the mesh's texture space (mesh.texture_space)
         self.coord_memo = {}       # (SVM_OBJECT_* kind, id of its input) -> (input, Value): made once
+        self.color_attribute = None  # the mesh attribute IN_COLOR reads ('' the default colour), if any
 
     # Constants get registers before any temporary: they are laid out first.
     def reg(self, v):
@@ -561,6 +564,7 @@ class Program:
         reads = set(self.inputs) | self.reads_hit
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
         flags |= FLAG_RAY if IN_RAY in reads else 0
+        flags |= FLAG_COLOR if reads & {IN_COLOR, IN_COLOR_ALPHA} else 0
         header.append(flags)
         assert transparent is None or not transparent.is_const
         header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
@@ -863,6 +867,36 @@ class Compiler:
         return {"Position": self.p.input(IN_POSITION), "Normal": self.p.input(IN_NORMAL),
                 "True Normal": self.p.input(IN_TRUE_NORMAL), "Incoming": self.p.input(IN_INCOMING),
                 "Backfacing": self.component(self.p.input(IN_BACKFACING), 0)}
+
+    # A world has no mesh attributes (WorldCompiler).
+    mesh_attributes = True
+
+    def attribute(self, name):
+        """(RGB, alpha) of mesh attribute `name` at the hit ('' the default
+        colour attribute), one attribute a program (the mesh carries one
+        array per triangle, scene.h's colors)."""
+        if not self.mesh_attributes:
+            raise Unsupported("a mesh attribute " + self.where)
+        if self.p.color_attribute is not None and self.p.color_attribute != name:
+            raise Unsupported(f"a second attribute '{name}' in one material (only "
+                              f"'{self.p.color_attribute}' is read)")
+        self.p.color_attribute = name
+        return self.p.input(IN_COLOR), self.component(self.p.input(IN_COLOR_ALPHA), 0)
+
+    def node_ShaderNodeVertexColor(self, node, inp):
+        rgb, alpha = self.attribute(node.layer_name)
+        return {"Color": rgb, "Alpha": alpha}
+
+    def node_ShaderNodeAttribute(self, node, inp):
+        """Geometry attributes as Cycles' svm_node_attr: Color and Vector the
+        value, Fac its average, Alpha its alpha (1 but for a colour)."""
+        if node.attribute_type != 'GEOMETRY':
+            raise Unsupported(f"{node.attribute_type.lower().replace('_', ' ')} attributes")
+        rgb, alpha = self.attribute(node.attribute_name)
+        return {"Color": rgb, "Vector": rgb, "Fac": self.average(rgb), "Alpha": alpha}
+
+    def average(self, v):
+        return self.convert(v, 'VECTOR', 1)
 
     def node_ShaderNodeValue(self, node, inp):
         return {"Value": const(float(node.outputs[0].default_value))}
@@ -1571,6 +1605,7 @@ class MaterialProgram:
         self.tangent_maps = frozenset()  # UV maps whose tangents the program reads
         self.object_space = False  # reads each triangle's object transform
         self.reads_generated = False
+        self.color_attribute = None  # the mesh attribute the program reads (mesh.MeshWants.attributes)
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
@@ -1604,6 +1639,7 @@ class MaterialProgram:
                 self.tangent_maps = frozenset(c.p.tangent_maps)
                 self.object_space = c.p.reads_object
                 self.reads_generated = c.p.reads_generated
+                self.color_attribute = c.p.color_attribute
             except Unsupported as e:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None
@@ -1721,6 +1757,7 @@ class WorldCompiler(Compiler):
 
     light_path_zero = LIGHT_PATH_ZERO
     where = "in the world"
+    mesh_attributes = False
 
     def __init__(self):
         super().__init__(WorldTextures())
