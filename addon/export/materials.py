@@ -248,6 +248,10 @@ class _Reader:
         if "Displacement" in out.inputs and out.inputs["Displacement"].is_linked:
             self.problems.append("the Displacement output (not rendered)")
 
+    def shader_input(self, socket, weight):
+        """The shader feeding a closure socket (GraphReader follows it into node groups)."""
+        self.shader(_upstream(socket), weight)
+
     def shader(self, node, weight):
         if node is None or weight <= 0.0:
             return
@@ -258,11 +262,11 @@ class _Reader:
                 self.problems.append(f"a {name} input of {node.bl_label} (the mesh's normal is used)")
         if kind == "ShaderNodeMixShader":
             fac = min(max(self.value(node, "Fac"), 0.0), 1.0)
-            self.shader(_upstream(node.inputs[1]), weight * (1.0 - fac))
-            self.shader(_upstream(node.inputs[2]), weight * fac)
+            self.shader_input(node.inputs[1], weight * (1.0 - fac))
+            self.shader_input(node.inputs[2], weight * fac)
         elif kind == "ShaderNodeAddShader":
-            self.shader(_upstream(node.inputs[0]), weight)
-            self.shader(_upstream(node.inputs[1]), weight)
+            self.shader_input(node.inputs[0], weight)
+            self.shader_input(node.inputs[1], weight)
         elif kind == "ShaderNodeBsdfDiffuse":
             self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
         elif kind == "ShaderNodeBsdfTransparent":
@@ -524,7 +528,7 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     if surface is not None and surface.bl_idname == "ShaderNodeHoldout":
         return row_from([], np.zeros(3)), []  # black; the film's alpha is cut by the triangle flag
     reader.displacement(out, material)
-    reader.shader(surface, 1.0)
+    reader.shader_input(out.inputs["Surface"], 1.0)
     if "Volume" in out.inputs and out.inputs["Volume"].is_linked:
         reader.problems.append("the Volume output (not rendered)")
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)

@@ -1380,11 +1380,12 @@ class GraphReader(M._Reader):
         self._normal = None      # the Normal input of the BSDF being read
         self._fractions = {}     # a varying splitting input's name -> its clamped Value (fraction())
         self._shares = []        # per begin_share: whether it pushed a factor
+        self.ctx = ()            # the node groups the shader being read sits in (Compiler's ctx)
 
     def _value_of(self, node, name, size):
         sock = node.inputs[name]
         try:
-            v = self.c.input(sock, (), size)
+            v = self.c.input(sock, self.ctx, size)
         except RecursionError:
             self.c.problems.append(f"a node graph too deep into {node.bl_label} {name} (its default used)")
             v = self.c.convert(_default(sock), sock.type, size)
@@ -1417,6 +1418,19 @@ class GraphReader(M._Reader):
             return t
         self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
         return float(sock.default_value)
+
+    def shader_input(self, socket, weight):
+        """Shaders inside node groups, as their values: a group's closure
+        output leads to its Group Output's input, a Group Input back to the
+        group node's, reroutes and muted nodes passed (Compiler._resolve)."""
+        node, _, ctx = self.c._resolve(socket, self.ctx)
+        self.problems.extend(self.c.problems)
+        self.c.problems = []
+        saved, self.ctx = self.ctx, ctx
+        try:
+            self.shader(node, weight)
+        finally:
+            self.ctx = saved
 
     def fraction(self, node, name):
         """A varying Metallic or Transmission Weight splits the weight as a
@@ -1489,12 +1503,11 @@ class GraphReader(M._Reader):
         if node is not None and node.bl_idname == "ShaderNodeMixShader" and node.inputs["Fac"].is_linked and weight > 0:
             fac = self._value_of(node, "Fac", 1)
             if not fac.is_const:
-                from .nodes import upstream
                 # Cycles clamps a Mix Shader's factor (svm_node_mix_closure).
                 f = self.c.clamp01(fac)
                 for branch, w in ((node.inputs[1], self.c.math('SUBTRACT', const(1.0), f)), (node.inputs[2], f)):
                     self.factors.append(self.c.math('MULTIPLY', w, const(1.0 / FALLBACK_FAC)))
-                    self.shader(upstream(branch), weight * FALLBACK_FAC)
+                    self.shader_input(branch, weight * FALLBACK_FAC)
                     self.factors.pop()
                 return
         super().shader(node, weight)
