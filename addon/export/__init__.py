@@ -11,6 +11,7 @@ and the core subtracts the origin from it, and from the cameras
 `Scene.with_camera` is given (the viewport's, which move without an export).
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import bpy
@@ -258,8 +259,9 @@ class ExportCache:
                 key += (None,)
             mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
             textured = want_uvs
-            if uv_pass:  # the UV pass reads every mesh's UVs, textured or not
-                mkey, want_uvs = (mkey[0], True), True
+            if uv_pass:  # the UV pass reads every mesh's UVs, textured or not (and keeps what else is read)
+                want_uvs = dataclasses.replace(want_uvs, uvs=True)
+                mkey = (mkey[0], want_uvs)
             if obj.name not in unmodelled:
                 emissive = any(registry.is_emissive(int(i)) for i in slot_map)
                 unmodelled[obj.name] = mesh.unmodelled(obj, emissive)

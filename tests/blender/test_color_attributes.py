@@ -133,3 +133,14 @@ def test_a_missing_attribute_warns_naming_it(bpy_kajiya):
     _grid(bpy, scene, "Bare", 0.0, 0.0, _diffuse_from(bpy, "Bare", link))
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 8)
     assert any("'nowhere'" in w and "Bare" in w for w in ex.warnings), ex.warnings
+
+
+def test_the_uv_pass_keeps_the_attributes(bpy_kajiya):
+    """The UV pass makes every mesh read its UVs; what the programs read
+    besides (the colour attribute) stays read."""
+    bpy = bpy_kajiya
+    from addon import export
+    scene = _scene(bpy, 16, 1)
+    scene.view_layers[0].use_pass_uv = True
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 8)
+    assert ex.colors is not None and np.any(ex.colors != 0.0)
