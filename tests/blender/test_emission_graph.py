@@ -3,7 +3,8 @@ core's SVM_HEADER_EMISSION) against Cycles: an Image Texture into an
 Emission's Color and into a Principled's Emission Color (as Blender's glTF
 importer builds an emissive texture), a procedural Strength, an Emission
 under a Mix Shader whose factor varies, a Light Path "Is Camera Ray" mix of
-two emissions, and an Add of a constant and a textured emission. Each
+two emissions, an Add of a constant and a textured emission, and a
+Principled's emission under a varying Alpha. Each
 emitter is seen by the camera and lights the floor around it (shadow rays
 evaluate it at the sampled point, BSDF rays at their hit); Kajiya and
 Cycles agree block by block within their measured noise."""
@@ -89,20 +90,29 @@ def _builders(image):
         nt.links.new(_emission(nt, (0.2, 0.2, 0.2), 2.0).outputs[0], add.inputs[0])
         nt.links.new(textured_emission(nt).outputs[0], add.inputs[1])
         return add
+    def principled_alpha(nt):
+        # Cycles' Principled: every closure, emission too, times alpha (a Gradient here).
+        p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        p.inputs["Emission Color"].default_value = (1.0, 0.8, 0.3, 1.0)
+        p.inputs["Emission Strength"].default_value = 3.0
+        g = nt.nodes.new("ShaderNodeTexGradient")
+        nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], g.inputs["Vector"])
+        nt.links.new(g.outputs["Fac"], p.inputs["Alpha"])
+        return p
     return [textured_emission, gltf_principled, procedural_strength, varying_mix, camera_ray_mix,
-            constant_plus_textured]
+            constant_plus_textured, principled_alpha]
 
 
 def _scene(bpy, res, spp):
-    """Six emissive tiles (2 x 2 mapped 0..1 in UV) at height 0.25 over a grey
-    floor, in a 3 x 2 grid of cells 2 wide, seen straight down."""
+    """Seven emissive tiles (1.2 square, mapped 0..1 in UV) at height 0.25
+    over a grey floor, in a 4 x 2 grid of cells 2 wide, seen straight down."""
     scene = bscenes.empty(bpy, res=res, samples=spp)
-    scene.render.resolution_y = res * 2 // 3
+    scene.render.resolution_y = res // 2
     scene.kajiya.max_bounces = scene.cycles.max_bounces = 1
     bscenes.world(bpy, scene, color=(0.0, 0.0, 0.0), strength=0.0)
     bscenes.plane(bpy, scene, "Floor", 8.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6), "Floor"))
     for i, build in enumerate(_builders(_image(bpy))):
-        x0, y0, s = -3.0 + 2.0 * (i % 3) + 0.4, -2.0 + 2.0 * (i // 3) + 0.4, 1.2
+        x0, y0, s = -4.0 + 2.0 * (i % 4) + 0.4, -2.0 + 2.0 * (i // 4) + 0.4, 1.2
         ob = bscenes.mesh(bpy, scene, f"Tile{i}", [(x0, y0, 0.25), (x0 + s, y0, 0.25), (x0 + s, y0 + s, 0.25),
                                                    (x0, y0 + s, 0.25)], [(0, 1, 2, 3)],
                           bscenes.node_material(bpy, build, f"Tile{i}"))
@@ -110,13 +120,13 @@ def _scene(bpy, res, spp):
         for k, (u, v) in enumerate(((0, 0), (1, 0), (1, 1), (0, 1))):
             uv.data[k].uv = (u, v)
     cam = bscenes.camera(bpy, scene, location=(0.0, 0.0, 5.0), rotation=(0.0, 0.0, 0.0))
-    cam.data.type, cam.data.ortho_scale = 'ORTHO', 6.0
+    cam.data.type, cam.data.ortho_scale = 'ORTHO', 8.0
     return scene
 
 
 def test_graph_driven_emission_agrees_with_cycles(bpy_kajiya, tmp_path):
     bpy = bpy_kajiya
-    res, spp, block = 96, 64, 4
+    res, spp, block = 128, 64, 4
     images = {}
     for engine in ("KAJIYA", "CYCLES"):
         for seed in (1, 2):
@@ -129,6 +139,6 @@ def test_graph_driven_emission_agrees_with_cycles(bpy_kajiya, tmp_path):
 def test_graph_driven_emission_gives_no_warning(bpy_kajiya):
     bpy = bpy_kajiya
     from addon import export
-    _scene(bpy, 24, 1)
-    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 24, 16)
+    _scene(bpy, 32, 1)
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 32, 16)
     assert not [w for w in ex.warnings if "Tile" in w], ex.warnings
