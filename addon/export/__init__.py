@@ -11,6 +11,7 @@ and the core subtracts the origin from it, and from the cameras
 `Scene.with_camera` is given (the viewport's, which move without an export).
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import bpy
@@ -55,6 +56,7 @@ class ExportedScene:
     object_transforms: "np.ndarray | None" = None  # (K, 9) and (T,): mesh.Geometry's, for object space
     tri_transform: "np.ndarray | None" = None
     object_coords: "np.ndarray | None" = None  # mesh.Geometry's, for Generated and Object coordinates
+    colors: "np.ndarray | None" = None  # mesh.Geometry.colors, for Color Attribute and Attribute nodes
     # Only when the view layer has an index or Cryptomatte pass: Scene's tri_object, instance_object,
     # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
     identities: "dict | None" = None
@@ -74,6 +76,7 @@ class ExportedScene:
                       "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
+                      **({"colors": self.colors} if self.colors is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -258,8 +261,9 @@ class ExportCache:
                 key += (None,)
             mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
             textured = want_uvs
-            if uv_pass:  # the UV pass reads every mesh's UVs, textured or not
-                mkey, want_uvs = (mkey[0], True), True
+            if uv_pass:  # the UV pass reads every mesh's UVs, textured or not (and keeps what else is read)
+                want_uvs = dataclasses.replace(want_uvs, uvs=True)
+                mkey = (mkey[0], want_uvs)
             if obj.name not in unmodelled:
                 emissive = any(registry.is_emissive(int(i)) for i in slot_map)
                 unmodelled[obj.name] = mesh.unmodelled(obj, emissive)
@@ -366,6 +370,7 @@ class ExportCache:
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
             volumes=registry.volumes_arg(world_fog),
+            colors=geo.colors,
         )
 
 

@@ -162,7 +162,7 @@ class _Reader:
         return _Color(sock.default_value[:3])
 
     def rgb(self, node, name):
-        """A colour that cannot be textured (emission)."""
+        """A colour the row holds as a constant (tints)."""
         return self.color(node, name, textured=False).rgb
 
     def value(self, node, name):
@@ -174,6 +174,26 @@ class _Reader:
         return float(sock.default_value)
 
     # -- shaders -----------------------------------------------------------
+    def fraction(self, node, name):
+        """A [0, 1] input that splits the shader's weight between its lobes
+        (Principled Metallic, Transmission Weight)."""
+        return min(max(self.value(node, name), 0.0), 1.0) if name in node.inputs else 0.0
+
+    def begin_share(self, name, part):
+        """Lobes added until end_share take the fraction `name`'s share
+        (`part` True) or the rest's; a constant fraction is in their weight."""
+
+    def end_share(self):
+        pass
+
+    def add_emission(self, node, color, strength, weight):
+        """Cycles' emission closure: colour x strength x weight, radiance with no pi."""
+        self.emission = self.emission + self.rgb(node, color) * self.value(node, strength) * weight
+
+    def emits(self, node, strength):
+        """The shader may emit: its strength is linked or not zero."""
+        return strength in node.inputs and (node.inputs[strength].is_linked or self.value(node, strength) > 0.0)
+
     def add(self, kind, color, weight, exponent=0.0, ior=1.0, flags=0):
         c = color * weight
         self.lobes.append(_lobe(kind, c.rgb, exponent, ior, c.texture, flags))
@@ -228,6 +248,10 @@ class _Reader:
         if "Displacement" in out.inputs and out.inputs["Displacement"].is_linked:
             self.problems.append("the Displacement output (not rendered)")
 
+    def shader_input(self, socket, weight):
+        """The shader feeding a closure socket (GraphReader follows it into node groups)."""
+        self.shader(_upstream(socket), weight)
+
     def shader(self, node, weight):
         if node is None or weight <= 0.0:
             return
@@ -238,17 +262,17 @@ class _Reader:
                 self.problems.append(f"a {name} input of {node.bl_label} (the mesh's normal is used)")
         if kind == "ShaderNodeMixShader":
             fac = min(max(self.value(node, "Fac"), 0.0), 1.0)
-            self.shader(_upstream(node.inputs[1]), weight * (1.0 - fac))
-            self.shader(_upstream(node.inputs[2]), weight * fac)
+            self.shader_input(node.inputs[1], weight * (1.0 - fac))
+            self.shader_input(node.inputs[2], weight * fac)
         elif kind == "ShaderNodeAddShader":
-            self.shader(_upstream(node.inputs[0]), weight)
-            self.shader(_upstream(node.inputs[1]), weight)
+            self.shader_input(node.inputs[0], weight)
+            self.shader_input(node.inputs[1], weight)
         elif kind == "ShaderNodeBsdfDiffuse":
             self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
         elif kind == "ShaderNodeBsdfTransparent":
             self.add_transparent(self.transparent_color(node), weight)
         elif kind == "ShaderNodeEmission":
-            self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
+            self.add_emission(node, "Color", "Strength", weight)
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
             if "Anisotropy" in node.inputs and self.value(node, "Anisotropy") != 0.0:
                 self.problems.append(f"anisotropy of {node.bl_label} (rendered isotropic)")
@@ -301,10 +325,10 @@ class _Reader:
         lobe's mask; the core scales it by what each layer passes on)."""
         has = node.inputs.__contains__
         base = self.color(node, "Base Color")
-        metallic = min(max(self.value(node, "Metallic"), 0.0), 1.0)
+        metallic = self.fraction(node, "Metallic")
         roughness = self.value(node, "Roughness")
         ior = max(self.value(node, "IOR"), 1e-5)
-        transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
+        transmission = self.fraction(node, "Transmission Weight")
         for name, what in _PRINCIPLED_UNMODELLED.items():
             if has(name) and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
@@ -335,8 +359,9 @@ class _Reader:
             above = above + [self.layer(np.full(3, f0_from_ior(coat_ior)), coat_tint, min(coat, 1.0), True,
                                         under=above, flags=K.MF_FRESNEL_GENERALIZED | K.MF_MULTISCATTER | K.MF_COAT,
                                         ior=coat_ior)]
-            if "Emission Strength" in node.inputs and self.value(node, "Emission Strength") > 0.0:
+            if self.emits(node, "Emission Strength"):
                 self.problems.append("Principled emission under a coat (not attenuated by it)")
+        self.begin_share("Metallic", True)
         if metallic > 0.0:
             if varying_base:
                 # A textured or varying base colour drives the lobe's colour: Schlick from F0 = colour.
@@ -349,7 +374,10 @@ class _Reader:
                 b = f82_tint_b(f0, np.minimum(tint, 1.0)) if np.any(tint != 1.0) else np.zeros(3)
                 self.glossy(white, roughness, weight * metallic, node)
                 self.layer(f0, b, under=above, flags=K.MF_FRESNEL_F82)
+        self.end_share()
+        self.begin_share("Metallic", False)
         dielectric = weight * (1.0 - metallic)
+        self.begin_share("Transmission Weight", True)
         if transmission > 0.0 and dielectric > 0.0:
             if varying_base:
                 # The lobe's colour carries the varying base: both reflection and transmission tinted.
@@ -361,6 +389,8 @@ class _Reader:
                 self.dielectric(node, white, dielectric * transmission, roughness, ior)
                 self.layer(np.minimum(f0_from_ior(ior) * tint, 1.0), np.sqrt(clamped.rgb), under=above,
                            flags=K.MF_FRESNEL_GENERALIZED)
+        self.end_share()
+        self.begin_share("Transmission Weight", False)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # Specular IOR Level scales F0 (0.5 = as is), Cycles' "IOR adjustment".
@@ -383,15 +413,17 @@ class _Reader:
                 self.layer(under=spec_above)
             self.add(K.LOBE_LAMBERT, base, (1.0 - subsurface) * opaque)
             self.layer(under=spec_above)
+        self.end_share()
+        self.end_share()
         if "Emission Strength" in node.inputs:
-            self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
+            self.add_emission(node, "Emission Color", "Emission Strength", weight)
 
     def principled_thesis(self, node, weight):
         base = self.color(node, "Base Color")
-        metallic = min(max(self.value(node, "Metallic"), 0.0), 1.0)
+        metallic = self.fraction(node, "Metallic")
         roughness = self.value(node, "Roughness")
         ior = self.value(node, "IOR")
-        transmission = min(max(self.value(node, "Transmission Weight"), 0.0), 1.0)
+        transmission = self.fraction(node, "Transmission Weight")
         for name, what in {**_PRINCIPLED_UNMODELLED, **_PRINCIPLED_THESIS_UNMODELLED}.items():
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
@@ -404,12 +436,16 @@ class _Reader:
         # multiplies it in per hit.)
         # A colour from a varying node graph keeps its program (unclamped).
         clamped = base if getattr(base, "value", None) is not None else _Color(np.minimum(base.rgb, 1.0), base.texture)
+        self.begin_share("Metallic", True)
         if metallic > 0.0:
             # Cycles' F82-tint Fresnel, with the default white Specular Tint: Schlick from F0 = base.
             if np.any(np.asarray(tint) != 1.0):
                 self.problems.append("Specular Tint of a metal (rendered white)")
             self.glossy(clamped, roughness, weight * metallic, node, schlick=True)
+        self.end_share()
+        self.begin_share("Metallic", False)
         dielectric = weight * (1.0 - metallic)
+        self.begin_share("Transmission Weight", True)
         if transmission > 0.0 and dielectric > 0.0:
             if self.glossy_lobe == K.LOBE_MICROFACET:
                 self.dielectric(node, clamped, dielectric * transmission, roughness, ior)
@@ -417,6 +453,8 @@ class _Reader:
                 if roughness > 0.0:
                     self.problems.append("rough transmission (rendered smooth)")
                 self.add(K.LOBE_DIELECTRIC, clamped, dielectric * transmission, 0.0, ior)
+        self.end_share()
+        self.begin_share("Transmission Weight", False)
         opaque = dielectric * (1.0 - transmission)
         if opaque > 0.0:
             # The specular layer's normal-incidence reflectance of the IOR
@@ -429,8 +467,10 @@ class _Reader:
                 # Cycles tints the dielectric's F0 by Specular Tint.
                 self.glossy(_Color(np.full(3, f0) * np.clip(tint, 0.0, None)), roughness, opaque, node)
             self.add(K.LOBE_LAMBERT, base, (1.0 - f0) * opaque)
+        self.end_share()
+        self.end_share()
         if "Emission Strength" in node.inputs:
-            self.emission += self.rgb(node, "Emission Color") * self.value(node, "Emission Strength") * weight
+            self.add_emission(node, "Emission Color", "Emission Strength", weight)
 
 
 def _merge(lobes):
@@ -488,7 +528,7 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     if surface is not None and surface.bl_idname == "ShaderNodeHoldout":
         return row_from([], np.zeros(3)), []  # black; the film's alpha is cut by the triangle flag
     reader.displacement(out, material)
-    reader.shader(surface, 1.0)
+    reader.shader_input(out.inputs["Surface"], 1.0)
     lobes, dropped = _merge(reader.lobes) if program is None else program.merge(reader)
     if dropped:
         reader.problems.append(f"more than {K.MAX_LOBES} distinct shaders (the faintest dropped)")

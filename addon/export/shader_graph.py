@@ -42,6 +42,7 @@ COLOR_KINDS = ['GAMMA', 'BRIGHT_CONTRAST', 'HSV_ADJUST', 'RGB_TO_HSV', 'HSV_TO_R
 IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = range(6)
 IN_RAY = 6
 IN_TANGENT, IN_TANGENT_SIGN, IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY = range(7, 13)
+IN_COLOR, IN_COLOR_ALPHA = 13, 14
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
 # The Light Path outputs the core models (svm.h's SVM_LP_*), in its order.
@@ -49,6 +50,7 @@ LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Gl
                       'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
 FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
 FLAG_RAY = 32
+FLAG_COLOR = 64
 RAMP_SIZE = 256
 MAX_LOBES = M.K.MAX_LOBES  # the core's (bsdf.h)
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -500,6 +502,7 @@ class Program:
         self.reads_object = False  # an object-space node: the core needs each triangle's object transform
         self.reads_generated = False  # the mesh's texture space (mesh.texture_space)
         self.coord_memo = {}       # (SVM_OBJECT_* kind, id of its input) -> (input, Value): made once
+        self.color_attribute = None  # the mesh attribute IN_COLOR reads ('' the default colour), if any
 
     # Constants get registers before any temporary: they are laid out first.
     def reg(self, v):
@@ -533,12 +536,13 @@ class Program:
             self.reads_uv |= which == IN_UV
         return self.inputs[which]
 
-    def words(self, lobe_regs, normal=None, bump_correction=False, smooth_normal=False, transparent=None):
+    def words(self, lobe_regs, normal=None, bump_correction=False, smooth_normal=False, transparent=None,
+              emission=None):
         """The program as int32 words (svm.h's layout); normal: the shading
         normal's Value (a vec3), or None, whether its Bump Map Correction is
         on and whether it is the surface's own (a Displacement's bump);
         `transparent` the vec3 Value of the transparent weight, or None for
-        the row's."""
+        the row's, `emission` likewise of the emitted radiance."""
         nconst = len(self.consts)
         # Temporaries were numbered from 0 apart from the constants: shift them past.
         out = []
@@ -560,9 +564,12 @@ class Program:
         reads = set(self.inputs) | self.reads_hit
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
         flags |= FLAG_RAY if IN_RAY in reads else 0
+        flags |= FLAG_COLOR if reads & {IN_COLOR, IN_COLOR_ALPHA} else 0
         header.append(flags)
         assert transparent is None or not transparent.is_const
         header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
+        assert emission is None or not emission.is_const
+        header.append(-1 if emission is None else emission.reg + self._base)  # SVM_HEADER_EMISSION
         assert not any(v is not None and v.is_const for pair in lobe_regs for v in pair)
         consts = np.asarray(self.consts, np.float32).view(np.int32).tolist()
         return np.asarray(header + consts + out, np.int32)
@@ -860,6 +867,36 @@ class Compiler:
         return {"Position": self.p.input(IN_POSITION), "Normal": self.p.input(IN_NORMAL),
                 "True Normal": self.p.input(IN_TRUE_NORMAL), "Incoming": self.p.input(IN_INCOMING),
                 "Backfacing": self.component(self.p.input(IN_BACKFACING), 0)}
+
+    # A world has no mesh attributes (WorldCompiler).
+    mesh_attributes = True
+
+    def attribute(self, name):
+        """(RGB, alpha) of mesh attribute `name` at the hit ('' the default
+        colour attribute), one attribute a program (the mesh carries one
+        array per triangle, scene.h's colors)."""
+        if not self.mesh_attributes:
+            raise Unsupported("a mesh attribute " + self.where)
+        if self.p.color_attribute is not None and self.p.color_attribute != name:
+            raise Unsupported(f"a second attribute '{name}' in one material (only "
+                              f"'{self.p.color_attribute}' is read)")
+        self.p.color_attribute = name
+        return self.p.input(IN_COLOR), self.component(self.p.input(IN_COLOR_ALPHA), 0)
+
+    def node_ShaderNodeVertexColor(self, node, inp):
+        rgb, alpha = self.attribute(node.layer_name)
+        return {"Color": rgb, "Alpha": alpha}
+
+    def node_ShaderNodeAttribute(self, node, inp):
+        """Geometry attributes as Cycles' svm_node_attr: Color and Vector the
+        value, Fac its average, Alpha its alpha (1 but for a colour)."""
+        if node.attribute_type != 'GEOMETRY':
+            raise Unsupported(f"{node.attribute_type.lower().replace('_', ' ')} attributes")
+        rgb, alpha = self.attribute(node.attribute_name)
+        return {"Color": rgb, "Vector": rgb, "Fac": self.average(rgb), "Alpha": alpha}
+
+    def average(self, v):
+        return self.convert(v, 'VECTOR', 1)
 
     def node_ShaderNodeValue(self, node, inp):
         return {"Value": const(float(node.outputs[0].default_value))}
@@ -1334,15 +1371,21 @@ class GraphReader(M._Reader):
         # per lobe: (colour Value | None, factors, roughness Value | None, normal Value | None)
         self.tags = []
         self.transparent_tags = []  # per Transparent BSDF: (colour Value | None, factors, rgb weight)
+        # per emission closure: (colour Value | None, strength Value | None, factors, rgb): rgb the
+        # closure's weight times its constant parts, its varying ones taken as 1
+        self.emission_tags = []
         self._roughness = None
         self.base_normal = None  # the Displacement's bumped normal, every BSDF's default
         self.bump_correction = True  # the material's Bump Map Correction (Cycles' setting)
         self._normal = None      # the Normal input of the BSDF being read
+        self._fractions = {}     # a varying splitting input's name -> its clamped Value (fraction())
+        self._shares = []        # per begin_share: whether it pushed a factor
+        self.ctx = ()            # the node groups the shader being read sits in (Compiler's ctx)
 
     def _value_of(self, node, name, size):
         sock = node.inputs[name]
         try:
-            v = self.c.input(sock, (), size)
+            v = self.c.input(sock, self.ctx, size)
         except RecursionError:
             self.c.problems.append(f"a node graph too deep into {node.bl_label} {name} (its default used)")
             v = self.c.convert(_default(sock), sock.type, size)
@@ -1375,6 +1418,44 @@ class GraphReader(M._Reader):
             return t
         self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
         return float(sock.default_value)
+
+    def shader_input(self, socket, weight):
+        """Shaders inside node groups, as their values: a group's closure
+        output leads to its Group Output's input, a Group Input back to the
+        group node's, reroutes and muted nodes passed (Compiler._resolve)."""
+        node, _, ctx = self.c._resolve(socket, self.ctx)
+        self.problems.extend(self.c.problems)
+        self.c.problems = []
+        saved, self.ctx = self.ctx, ctx
+        try:
+            self.shader(node, weight)
+        finally:
+            self.ctx = saved
+
+    def fraction(self, node, name):
+        """A varying Metallic or Transmission Weight splits the weight as a
+        Mix Shader's factor does (Cycles' Principled is linear in both): its
+        lobes get the fallback 0.5 in the row and the share in the program."""
+        self._fractions.pop(name, None)
+        sock = node.inputs.get(name)
+        if sock is None or not sock.is_linked:
+            return super().fraction(node, name)
+        v = self._value_of(node, name, 1)
+        if v.is_const:
+            return min(max(float(v.const), 0.0), 1.0)
+        self._fractions[name] = self.c.clamp01(v)
+        return FALLBACK_FAC
+
+    def begin_share(self, name, part):
+        f = self._fractions.get(name)
+        self._shares.append(f is not None)
+        if f is not None:
+            w = f if part else self.c.math('SUBTRACT', const(1.0), f)
+            self.factors.append(self.c.math('MULTIPLY', w, const(1.0 / FALLBACK_FAC)))
+
+    def end_share(self):
+        if self._shares.pop():
+            self.factors.pop()
 
     def displacement(self, out, material):
         """The Material Output's Displacement as bump (Cycles' "Bump Only"):
@@ -1422,16 +1503,12 @@ class GraphReader(M._Reader):
         if node is not None and node.bl_idname == "ShaderNodeMixShader" and node.inputs["Fac"].is_linked and weight > 0:
             fac = self._value_of(node, "Fac", 1)
             if not fac.is_const:
-                from .nodes import upstream
                 # Cycles clamps a Mix Shader's factor (svm_node_mix_closure).
                 f = self.c.clamp01(fac)
-                emission = self.emission.copy()
                 for branch, w in ((node.inputs[1], self.c.math('SUBTRACT', const(1.0), f)), (node.inputs[2], f)):
                     self.factors.append(self.c.math('MULTIPLY', w, const(1.0 / FALLBACK_FAC)))
-                    self.shader(upstream(branch), weight * FALLBACK_FAC)
+                    self.shader_input(branch, weight * FALLBACK_FAC)
                     self.factors.pop()
-                if np.any(self.emission != emission):  # the row's emission is one constant
-                    self.problems.append("emission under a varying Mix Shader factor (its weight at factor 0.5 used)")
                 return
         super().shader(node, weight)
 
@@ -1463,15 +1540,31 @@ class GraphReader(M._Reader):
         self.factors.append(self.c.math('MULTIPLY', self.c.math('SUBTRACT', const(1.0), a), const(1.0 / FALLBACK_FAC)))
         self.add_transparent(M._Color(np.ones(3)), weight * FALLBACK_FAC)
         self.factors[-1] = self.c.math('MULTIPLY', a, const(1.0 / FALLBACK_FAC))
-        emission = self.emission.copy()
         self._alpha_read = True
         try:
             super().principled(node, weight * FALLBACK_FAC)
         finally:
             self._alpha_read = False
             self.factors.pop()
-        if np.any(self.emission != emission):
-            self.problems.append("Principled emission under a varying Alpha (alpha 0.5 used)")
+
+    def add_emission(self, node, color, strength, weight):
+        """An emission closure whose colour, strength or mix weights may vary:
+        the row gets its estimate, Cycles' Shader::estimate_emission (a
+        varying input counted as 1), which is what chooses an emissive
+        triangle as a light; the program gives the exact value at each point
+        (the hit, the light sample's point)."""
+        c = self._value_of(node, color, 3) if node.inputs[color].is_linked else None
+        k = self._value_of(node, strength, 1) if node.inputs[strength].is_linked else None
+        c_rgb = np.asarray(c.const if c is not None and c.is_const else
+                           (1.0, 1.0, 1.0) if c is not None else node.inputs[color].default_value[:3], np.float64)
+        k_val = float(k.const if k is not None and k.is_const else 1.0 if k is not None else
+                      node.inputs[strength].default_value)
+        c = None if c is None or c.is_const else c
+        k = None if k is None or k.is_const else k
+        rgb = c_rgb * k_val * weight
+        self.emission = self.emission + (np.maximum(rgb, 0.0) if c is not None or k is not None or self.factors
+                                         else rgb)
+        self.emission_tags.append((c, k, tuple(self.factors), rgb))
 
     def glossy(self, color, roughness, weight, node=None, schlick=False):
         self._roughness = getattr(roughness, "value", None)
@@ -1525,6 +1618,7 @@ class MaterialProgram:
         self.tangent_maps = frozenset()  # UV maps whose tangents the program reads
         self.object_space = False  # reads each triangle's object transform
         self.reads_generated = False
+        self.color_attribute = None  # the mesh attribute the program reads (mesh.MeshWants.attributes)
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
@@ -1543,7 +1637,8 @@ class MaterialProgram:
         if normal is not None and normal.is_const:
             c.p.reg(normal)  # into the constant pool before it is fixed
         transparent = self.transparent(reader)
-        if (normal is not None or transparent is not None
+        emission = self.emission(reader)
+        if (normal is not None or transparent is not None or emission is not None
                 or any(v is not None or r is not None for v, r in outputs)):
             try:
                 c.p.finish()
@@ -1551,11 +1646,13 @@ class MaterialProgram:
                 # (SetNormal): no bump shadowing for it. A BSDF's normal over it
                 # is shaded against the mesh's normal, not the displaced one.
                 self.words = c.p.words(outputs, normal, reader.bump_correction,
-                                       normal is not None and normal is reader.base_normal, transparent)
+                                       normal is not None and normal is reader.base_normal, transparent,
+                                       emission)
                 self.reads_uv = c.p.reads_uv
                 self.tangent_maps = frozenset(c.p.tangent_maps)
                 self.object_space = c.p.reads_object
                 self.reads_generated = c.p.reads_generated
+                self.color_attribute = c.p.color_attribute
             except Unsupported as e:
                 reader.problems.append(f"{e} (rendered with constant inputs)")
                 self.words = None
@@ -1573,6 +1670,25 @@ class MaterialProgram:
             v = const(tuple(float(x) for x in rgb))
             if color is not None:
                 v = c.mul3(v, color)
+            for f in factors:
+                v = c.scale3(v, f)
+            total = v if total is None else c.add3(total, v)
+        return None if total.is_const else total
+
+    def emission(self, reader):
+        """The emitted radiance's vec3 Value if some emission closure varies
+        (the sum of every closure's, the constant ones included), else None:
+        the row's constant is then exact."""
+        c = reader.c
+        if not any(col is not None or k is not None or f for col, k, f, _ in reader.emission_tags):
+            return None
+        total = None
+        for col, k, factors, rgb in reader.emission_tags:
+            v = const(tuple(float(x) for x in rgb))
+            if col is not None:
+                v = c.mul3(v, col)
+            if k is not None:
+                v = c.scale3(v, k)
             for f in factors:
                 v = c.scale3(v, f)
             total = v if total is None else c.add3(total, v)
@@ -1654,6 +1770,7 @@ class WorldCompiler(Compiler):
 
     light_path_zero = LIGHT_PATH_ZERO
     where = "in the world"
+    mesh_attributes = False
 
     def __init__(self):
         super().__init__(WorldTextures())
