@@ -41,7 +41,11 @@ int material_from_row(material_t *m, const float *r) {
             lobe->alpha = fminf(fmaxf(l[4], MF_ALPHA_MIN), 1.0f);
             lobe->alpha_y = l[16] > 0.0f ? fminf(fmaxf(l[16], MF_ALPHA_MIN), 1.0f) : lobe->alpha;
             lobe->rot_c = 1.0f;
-            if (lobe->alpha_y != lobe->alpha) {
+            lobe->aspect = 1.0f;
+            /* Anisotropic as exported, even where both alphas clamp alike
+             * (a program's roughness may bring them apart). */
+            if (l[16] > 0.0f && l[16] != l[4] && l[4] > 0.0f) {
+                lobe->aspect = fminf(fmaxf(l[16] / l[4], 1e-6f), 1e6f);
                 /* Cycles rotates T about N by Rotation x 2 pi (svm/closure.h). */
                 float a = 2.0f * K_PI * (l[17] - floorf(l[17]));
                 lobe->rot_c = cosf(a);

@@ -59,6 +59,7 @@ typedef struct {
     float ior;             /* dielectric index of refraction (inside / outside) */
     float alpha;           /* microfacet roughness, Cycles' roughness^2 (alpha_x) */
     float alpha_y;         /* along the bitangent; alpha for an isotropic lobe */
+    float aspect;          /* alpha_y / alpha_x as exported, before clamping (1: isotropic): a program's roughness keeps it */
     float rot_c, rot_s;    /* anisotropic: the tangent rotated by Rotation, in the local frame (cos, sin about z) */
     int32_t mf_flags;      /* MF_* of microfacet.h */
     vec3 f0;               /* MF_FRESNEL_GENERALIZED / _F82: reflectance at normal incidence; the sheen's weight x tint */

@@ -1717,11 +1717,11 @@ static void svm_lobe_roughness(lobe_t *l, float roughness) {
     case LOBE_MICROFACET_GLASS:
     case LOBE_MICROFACET_REFRACTION:
         /* As material_from_row: Cycles' alpha = roughness^2, kept above its delta limit. */
-        if (l->alpha_y > 0.0f && l->alpha_y != l->alpha) {
-            /* Anisotropic: Cycles' alpha_x alpha_y = roughness^4 with the anisotropy kept. */
-            float k = roughness * roughness / sqrtf(l->alpha * l->alpha_y);
-            l->alpha = fminf(fmaxf(l->alpha * k, MF_ALPHA_MIN), 1.0f);
-            l->alpha_y = fminf(fmaxf(l->alpha_y * k, MF_ALPHA_MIN), 1.0f);
+        if (l->aspect != 1.0f && l->aspect > 0.0f) {
+            /* Anisotropic: Cycles' alpha_x alpha_y = roughness^4 with the exported aspect kept. */
+            float a = roughness * roughness, k = sqrtf(l->aspect);
+            l->alpha = fminf(fmaxf(a / k, MF_ALPHA_MIN), 1.0f);
+            l->alpha_y = fminf(fmaxf(a * k, MF_ALPHA_MIN), 1.0f);
             break;
         }
         l->alpha = fminf(fmaxf(roughness * roughness, MF_ALPHA_MIN), 1.0f);

@@ -41,10 +41,13 @@ def roughness_to_exponent(r):
 # A lobe's layer fields (bsdf.h): the Fresnel's f0, the F82 B or coat tint,
 # the layer's weight, its id if it is a layer, the ids of the layers above it.
 NO_LAYER = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, None, ())
+# An anisotropic microfacet lobe's (alpha_y, Rotation in turns); alpha_y 0: isotropic.
+ISOTROPIC = (0.0, 0.0)
 
 
-def _lobe(kind, color, exponent=0.0, ior=1.0, texture=-1, flags=0, layer=NO_LAYER):
-    return [kind, np.asarray(color, np.float64), float(exponent), float(ior), int(texture), int(flags), layer]
+def _lobe(kind, color, exponent=0.0, ior=1.0, texture=-1, flags=0, layer=NO_LAYER, aniso=ISOTROPIC):
+    return [kind, np.asarray(color, np.float64), float(exponent), float(ior), int(texture), int(flags), layer,
+            aniso]
 
 
 def _rgb3(v):
@@ -82,6 +85,29 @@ _DISTRIBUTION_FLAGS = {"GGX": 0, "MULTI_GGX": K.MF_MULTISCATTER, "BECKMANN": K.M
 def roughness_to_alpha(r):
     r = min(max(float(r), 0.0), 1.0)
     return r * r
+
+
+def principled_aspect(anisotropic):
+    """(alpha_x, alpha_y) / alpha of the Principled BSDF's Anisotropic, as
+    Cycles' svm/closure.h: aspect sqrt(1 - 0.9 a), alpha_x = alpha / aspect."""
+    aspect = math.sqrt(1.0 - 0.9 * min(max(anisotropic, 0.0), 1.0))
+    return 1.0 / aspect, aspect
+
+
+def glossy_aspect(anisotropy):
+    """The same for the Glossy BSDF's Anisotropy, clamped to +-0.99 as
+    Cycles does: alpha (1 - a) along the tangent and alpha / (1 - a) across
+    it (a > 0), the reverse for a < 0; None where it is isotropic (|a| <= 1e-4)."""
+    a = min(max(anisotropy, -0.99), 0.99)
+    if abs(a) <= 1e-4:
+        return None
+    return (1.0 / (1.0 + a), 1.0 + a) if a < 0.0 else (1.0 - a, 1.0 / (1.0 - a))
+
+
+# Cycles' default for an unlinked Tangent input (its LINK_TANGENT socket
+# flag): the Geometry node's Tangent, a radial tangent about the object's Z
+# from the Generated coordinates (kernel/geom/primitive.h, primitive_tangent).
+DEFAULT_TANGENT = ("RADIAL", "Z")
 
 
 class _Color:
@@ -133,6 +159,8 @@ class _Reader:
         self.transparent = np.zeros(3)  # the Transparent BSDFs' weight (bsdf.h material_t.transparent)
         self.holdout = 0.0              # the Holdout shaders' weight beside other shaders
         self._alpha_read = False        # a Principled whose Alpha the caller took (GraphReader)
+        # The anisotropic lobes' tangent: ("RADIAL", axis) or ("UV", UV map, '' the active one), or None.
+        self.tangent = None
 
     # -- inputs ------------------------------------------------------------
     def _linked_value(self, node, sock, kinds):
@@ -196,16 +224,21 @@ class _Reader:
             self.problems.append(f"Ashikhmin-Shirley distribution of {node.bl_label} (rendered as GGX)")
         return _DISTRIBUTION_FLAGS.get(d, 0)
 
-    def glossy(self, color, roughness, weight, node=None, schlick=False):
+    def glossy(self, color, roughness, weight, node=None, schlick=False, aniso=None):
         """A glossy lobe of the Glossy Model; as Cycles, the node's microfacet
-        distribution with F = colour, or Schlick's F from F0 = colour."""
+        distribution with F = colour, or Schlick's F from F0 = colour.
+        aniso: (alpha_x / alpha, alpha_y / alpha, Rotation) of an anisotropic
+        lobe (whose tangent self.tangent gives), or None."""
         if self.glossy_lobe == K.LOBE_MICROFACET:
             alpha = roughness_to_alpha(roughness)
             if alpha <= MF_ALPHA_MIN:
                 self.add(K.LOBE_MIRROR, color, weight)
             else:
                 flags = (self.distribution_flags(node) if node is not None else 0) | (K.MF_FRESNEL_SCHLICK if schlick else 0)
-                self.add(K.LOBE_MICROFACET, color, weight, alpha, 1.0, flags)
+                ax = alpha * aniso[0] if aniso is not None else alpha
+                self.add(K.LOBE_MICROFACET, color, weight, ax, 1.0, flags)
+                if aniso is not None:
+                    self.lobes[-1][7] = (alpha * aniso[1], float(aniso[2]))
             return
         n = roughness_to_exponent(roughness)
         if n > MAX_EXPONENT:
@@ -223,6 +256,38 @@ class _Reader:
         flags = self.distribution_flags(node) & (K.MF_BECKMANN | (0 if refraction else K.MF_MULTISCATTER))
         self.add(K.LOBE_MICROFACET_REFRACTION if refraction else K.LOBE_MICROFACET_GLASS, color, weight,
                  alpha, ior, flags)
+
+    def anisotropic(self, node, aspect, rotation_name):
+        """(alpha_x / alpha, alpha_y / alpha, Rotation) for glossy() from an
+        aspect pair (None: isotropic), and the node's tangent noted; None
+        under the thesis's Glossy Models, which are isotropic (warned)."""
+        if aspect is None:
+            return None
+        if self.glossy_lobe != K.LOBE_MICROFACET:
+            self.problems.append(f"anisotropy of {node.bl_label} (rendered isotropic by the "
+                                 "thesis's Glossy Model)")
+            return None
+        tangent = self.tangent_of(node)
+        if self.tangent is None:
+            self.tangent = tangent
+        elif tangent != self.tangent:
+            self.problems.append("anisotropic lobes with different tangents (the first one's used for all)")
+        return (*aspect, self.value(node, rotation_name))
+
+    def tangent_of(self, node):
+        """A BSDF's Tangent input as the export can give it: a Tangent node
+        (radial about an axis, or a UV map's), Cycles' default unlinked."""
+        sock = node.inputs.get("Tangent")
+        if sock is None or not sock.is_linked:
+            return DEFAULT_TANGENT
+        src = _upstream(sock)
+        if src is not None and src.bl_idname == "ShaderNodeTangent":
+            if src.direction_type == 'UV_MAP':
+                return ("UV", src.uv_map)
+            return ("RADIAL", src.axis)
+        self.problems.append(f"{src.bl_label if src else 'a link'} into {node.bl_label} Tangent "
+                             "(the default radial tangent used)")
+        return DEFAULT_TANGENT
 
     def displacement(self, out, material):
         if "Displacement" in out.inputs and out.inputs["Displacement"].is_linked:
@@ -250,9 +315,10 @@ class _Reader:
         elif kind == "ShaderNodeEmission":
             self.emission += self.rgb(node, "Color") * self.value(node, "Strength") * weight
         elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
-            if "Anisotropy" in node.inputs and self.value(node, "Anisotropy") != 0.0:
-                self.problems.append(f"anisotropy of {node.bl_label} (rendered isotropic)")
-            self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight, node)
+            aniso = None
+            if "Anisotropy" in node.inputs:
+                aniso = self.anisotropic(node, glossy_aspect(self.value(node, "Anisotropy")), "Rotation")
+            self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight, node, aniso=aniso)
         elif kind == "ShaderNodeBsdfGlass":
             self.dielectric(node, self.color(node, "Color"), weight, self.value(node, "Roughness"),
                             self.value(node, "IOR"))
@@ -308,8 +374,10 @@ class _Reader:
         for name, what in _PRINCIPLED_UNMODELLED.items():
             if has(name) and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
-        if has("Anisotropic") and self.value(node, "Anisotropic") != 0.0:
-            self.problems.append("Principled anisotropic (rendered isotropic)")
+        anisotropic = min(max(self.value(node, "Anisotropic"), 0.0), 1.0) if has("Anisotropic") else 0.0
+        # Cycles gives the metal and the specular layer the tangent (not the coat, not the glass).
+        aniso = self.anisotropic(node, principled_aspect(anisotropic) if anisotropic > 0.0 else None,
+                                 "Anisotropic Rotation")
         tint = np.maximum(self.rgb(node, "Specular Tint"), 0.0) if has("Specular Tint") else np.ones(3)
         level = max(self.value(node, "Specular IOR Level"), 0.0) if has("Specular IOR Level") else 0.5
         subsurface = min(max(self.value(node, "Subsurface Weight"), 0.0), 1.0) if has("Subsurface Weight") else 0.0
@@ -342,12 +410,12 @@ class _Reader:
                 # A textured or varying base colour drives the lobe's colour: Schlick from F0 = colour.
                 if np.any(tint != 1.0):
                     self.problems.append("Specular Tint of a metal with a varying Base Color (rendered white)")
-                self.glossy(clamped, roughness, weight * metallic, node, schlick=True)
+                self.glossy(clamped, roughness, weight * metallic, node, schlick=True, aniso=aniso)
                 self.layer(under=above)
             else:
                 f0 = np.minimum(clamped.rgb, 1.0)
                 b = f82_tint_b(f0, np.minimum(tint, 1.0)) if np.any(tint != 1.0) else np.zeros(3)
-                self.glossy(white, roughness, weight * metallic, node)
+                self.glossy(white, roughness, weight * metallic, node, aniso=aniso)
                 self.layer(f0, b, under=above, flags=K.MF_FRESNEL_F82)
         dielectric = weight * (1.0 - metallic)
         if transmission > 0.0 and dielectric > 0.0:
@@ -372,7 +440,7 @@ class _Reader:
                     eta = 1.0 / eta
             spec_above = list(above)
             if eta != 1.0:
-                self.glossy(white, roughness, opaque, node)
+                self.glossy(white, roughness, opaque, node, aniso=aniso)
                 spec_above.append(self.layer(np.minimum(f0 * tint, 1.0), weight=1.0, is_layer=True, under=above,
                                              flags=K.MF_FRESNEL_GENERALIZED | multi, ior=eta))
             if subsurface > 0.0:
@@ -395,8 +463,8 @@ class _Reader:
         for name, what in {**_PRINCIPLED_UNMODELLED, **_PRINCIPLED_THESIS_UNMODELLED}.items():
             if name in node.inputs and self.value(node, name) > 0.0:
                 self.problems.append(f"Principled {what}")
-        if "Anisotropic" in node.inputs and self.value(node, "Anisotropic") != 0.0:
-            self.problems.append("Principled anisotropic (rendered isotropic)")
+        if "Anisotropic" in node.inputs and self.value(node, "Anisotropic") > 0.0:
+            self.problems.append("Principled anisotropic (rendered isotropic by the thesis's Glossy Model)")
         tint = self.rgb(node, "Specular Tint") if "Specular Tint" in node.inputs else np.ones(3)
         # Cycles' Principled clamps the base colour to 1 for its metal's F0
         # and its transmission tint (clamped_base_color), not for the
@@ -436,12 +504,12 @@ class _Reader:
 def _merge(lobes):
     """Sums lobes of the same kind and parameters; keeps the MAX_LOBES brightest."""
     merged = {}
-    for kind, color, exponent, ior, texture, flags, layer in lobes:
-        key = (kind, round(exponent, 6), round(ior, 6), texture, flags, layer)
+    for kind, color, exponent, ior, texture, flags, layer, aniso in lobes:
+        key = (kind, round(exponent, 6), round(ior, 6), texture, flags, layer, aniso)
         if key in merged:
             merged[key][1] = merged[key][1] + color
         else:
-            merged[key] = [kind, color, exponent, ior, texture, flags, layer]
+            merged[key] = [kind, color, exponent, ior, texture, flags, layer, aniso]
     out = [m for m in merged.values() if np.any(m[1] > 0)]
     out.sort(key=lambda m: -float(np.dot(m[1], (0.2126, 0.7152, 0.0722))))
     return out[:K.MAX_LOBES], len(out) > K.MAX_LOBES
@@ -454,14 +522,14 @@ def row_from(lobes, emission, transparent=(0.0, 0.0, 0.0), holdout=0.0):
     row[K.MATERIAL_TRANSPARENT:K.MATERIAL_TRANSPARENT + 3] = np.maximum(transparent, 0.0)
     row[3] = len(lobes)
     ids = [lb[6][3] for lb in lobes]
-    for i, (kind, color, exponent, ior, texture, flags, layer) in enumerate(lobes):
+    for i, (kind, color, exponent, ior, texture, flags, layer, aniso) in enumerate(lobes):
         b = 4 + K.LOBE_FLOATS * i
         f0, tint, weight, _, under = layer
         # The layers above it, by their index here (a dropped layer passes everything).
         mask = sum(1 << j for j, lid in enumerate(ids) if lid is not None and lid in under and j != i)
         # Colours above 1 pass as Cycles takes them (only negative ones are cut).
-        row[b:b + 16] = (kind, *np.maximum(color, 0.0), min(exponent, 3e38), ior, texture, flags,
-                         *f0, *tint, mask, weight)
+        row[b:b + 18] = (kind, *np.maximum(color, 0.0), min(exponent, 3e38), ior, texture, flags,
+                         *f0, *tint, mask, weight, min(aniso[0], 3e38), aniso[1])
     return row
 
 
@@ -498,6 +566,8 @@ def convert(material, glossy_lobe=K.LOBE_PHONG, textures=None, program=None):
     if not np.all(np.isfinite(row)):
         reader.problems.append("non-finite values (rendered as default grey)")
         row = default_row()
+    if program is not None:
+        program.aniso_tangent = reader.tangent
     return row, reader.problems
 
 
@@ -566,16 +636,18 @@ class MaterialRegistry:
         self.textures = TextureRegistry()
         self.holdout_of = {}
         self.programs = [None]  # per row: its shader_graph.MaterialProgram, or None
+        self.tangents = [None]  # per row: its anisotropic lobes' tangent (_Reader.tangent), or None
 
     def index(self, material):
         if material is None:
             return 0
         key = _material_key(material)
         if key not in self.index_of:
-            row, program = self._convert(material)
+            row, program, tangent = self._convert(material)
             self.index_of[key] = len(self.rows)
             self.rows.append(row)
             self.programs.append(program)
+            self.tangents.append(tangent)
         return self.index_of[key]
 
     def refresh(self, material):
@@ -585,17 +657,24 @@ class MaterialRegistry:
         key = _material_key(material)
         if key not in self.index_of:
             return False
-        self.rows[self.index_of[key]], self.programs[self.index_of[key]] = self._convert(material)
+        i = self.index_of[key]
+        self.rows[i], self.programs[i], self.tangents[i] = self._convert(material)
         self.holdout_of.pop(key, None)  # it may have become, or stopped being, a Holdout
         return True
 
     def _convert(self, material):
         from .shader_graph import compile_material
         row, problems, program = compile_material(material, self.glossy_lobe, self.textures)
+        tangent = getattr(program, "aniso_tangent", None)
+        if tangent is not None and tangent[0] == "RADIAL" and program.tangent_maps:
+            # One tangent per triangle: a tangent-space Normal Map's UV tangent wins.
+            problems.append("a radial anisotropic tangent beside a tangent-space Normal Map "
+                            "(the UV map's tangent used for both)")
+            tangent = None
         if problems:
             self.warnings.append(f"Material '{material.name}': not supported yet: "
                                  + "; ".join(dict.fromkeys(problems)))
-        return row, program if program.words is not None else None
+        return row, program if program.words is not None else None, tangent
 
     def programs_arg(self):
         """Scene(programs=...): the shader programs of materials whose graphs vary, or None."""

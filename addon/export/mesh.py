@@ -100,6 +100,9 @@ class MeshWants:
     uvs: bool
     tangent_map: "str | None" = None
     other_maps: tuple = ()  # further UV maps named for tangents, not read
+    # Per slot (as the slot map), the axis of an anisotropic material's
+    # radial tangent ('' none): those triangles' tangents are radial instead.
+    radial: tuple = ()
     generated: bool = field(default=False, compare=False)  # a program reads Generated: not the mesh's business
 
     def __bool__(self):
@@ -149,6 +152,36 @@ def _face_tangents(me, loops, uv_name, normals):
     t /= np.maximum(np.linalg.norm(t, axis=2, keepdims=True), 1e-30)
     sign = np.where(np.sum(np.cross(nrm, t) * dpdv[:, None], axis=2) < 0, -1.0, 1.0)
     return np.ascontiguousarray(np.concatenate([t, sign[..., None]], axis=2).reshape(-1, 12), np.float32)
+
+
+def _radial_tangents(obj, co, tris, slot, radial, tangents):
+    """`tangents` (or zeros) with the triangles of slots that name an axis
+    in `radial` given Cycles' radial tangent about it (the Tangent node's
+    Radial, and an unlinked Tangent's default about Z; kernel/svm/
+    tex_coord.h): with g the Generated coordinates, (0, -(g_z - 0.5),
+    g_y - 0.5) about X, (-(g_z - 0.5), 0, g_x - 0.5) about Y, (-(g_y - 0.5),
+    g_x - 0.5, 0) about Z, taken as an object-space vector. Linear in the
+    position, so the corners' values interpolate to it exactly."""
+    axes = np.asarray(radial)[np.minimum(slot, len(radial) - 1)]
+    if not np.any(axes != ''):
+        return tangents
+    out = tangents if tangents is not None else np.zeros((len(tris), 12), np.float32)
+    scale, offset = texture_space(obj, _Points(co))
+    g = co[tris].astype(np.float64) * scale + offset - 0.5  # (T, 3 corners, 3)
+    zero = np.zeros(g.shape[:2])
+    per_axis = {'X': (zero, -g[..., 2], g[..., 1]), 'Y': (-g[..., 2], zero, g[..., 0]),
+                'Z': (-g[..., 1], g[..., 0], zero)}
+    for axis, (tx, ty, tz) in per_axis.items():
+        m = axes == axis
+        if np.any(m):
+            t = np.stack([tx[m], ty[m], tz[m], np.ones_like(tx[m])], axis=-1)
+            out[m] = t.reshape(-1, 12).astype(np.float32)
+    return out
+
+
+@dataclass
+class _Points:
+    co: np.ndarray  # what texture_space reads of a mesh without a texture space
 
 
 def _face_values(me, name, data_type, dtype, default):
@@ -225,6 +258,9 @@ def _read_mesh(obj, want_uvs):
                 bad = ~np.all(np.isfinite(tangents), axis=1)
                 tangents[bad] = 0.0  # no tangent: the core leaves the normal unmapped there
                 why = f"non-finite tangents on {int(bad.sum())} triangles (not normal-mapped there)"
+        radial = getattr(want_uvs, "radial", ())
+        if radial:
+            tangents = _radial_tangents(obj, co.reshape(nv, 3), tris.reshape(nt, 3), slot, radial, tangents)
         return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None,
                           tangents, why)
     finally:
@@ -288,9 +324,14 @@ def mesh_key(obj, registry, override=None):
     for a material whose program reads them, of one UV map an object (the
     first by name where its materials name several)."""
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
-    maps = sorted(tangent_maps(registry, slot_map))
+    # Anisotropic materials' tangents: a UV map's joins the Normal Maps'; a radial one is made per slot.
+    aniso = [registry.tangents[int(i)] if int(i) < len(registry.tangents) else None for i in slot_map]
+    maps = sorted(tangent_maps(registry, slot_map) | {t[1] for t in aniso if t is not None and t[0] == "UV"})
+    radial = tuple(t[1] if t is not None and t[0] == "RADIAL" else '' for t in aniso)
+    radial = radial if any(radial) else ()
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
-                     tuple(maps[1:]), any(p.reads_generated for p in _programs(registry, slot_map)))
+                     tuple(maps[1:]), radial,
+                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -344,7 +385,8 @@ class Problems:
             warnings.append("Objects with modifiers or shape keys whose Generated coordinates follow the "
                             "deformed mesh (Cycles' undeformed ones not modelled): " + listed(self.deformed_generated))
         if self.tangents:
-            warnings.append("Objects whose tangent-space Normal Map is not read as asked: "
+            warnings.append("Objects whose tangent-space Normal Map is not read as asked "
+                            "(nor their anisotropic lobes' tangent): "
                             + listed(self.tangents))
 
 

@@ -1473,10 +1473,10 @@ class GraphReader(M._Reader):
         if np.any(self.emission != emission):
             self.problems.append("Principled emission under a varying Alpha (alpha 0.5 used)")
 
-    def glossy(self, color, roughness, weight, node=None, schlick=False):
+    def glossy(self, color, roughness, weight, node=None, schlick=False, aniso=None):
         self._roughness = getattr(roughness, "value", None)
         try:
-            super().glossy(color, roughness, weight, node, schlick)
+            super().glossy(color, roughness, weight, node, schlick, aniso)
         finally:
             self._roughness = None
 
@@ -1525,6 +1525,7 @@ class MaterialProgram:
         self.tangent_maps = frozenset()  # UV maps whose tangents the program reads
         self.object_space = False  # reads each triangle's object transform
         self.reads_generated = False
+        self.aniso_tangent = None  # its anisotropic lobes' tangent (materials._Reader.tangent)
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)

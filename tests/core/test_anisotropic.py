@@ -165,3 +165,24 @@ def test_no_tangent_shades_isotropic_at_the_mean_roughness():
     a = _render(_floor(aniso(GGX, 0.05, 0.4, 0.3, color=0.8), None))
     b = _render(_floor(aniso(GGX, math.sqrt(0.05 * 0.4), 0.0, color=0.8), None))
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_program_roughness_keeps_the_exported_aspect_past_the_clamp():
+    """A Glossy of Anisotropy 0.8 whose roughness a program gives: the row
+    holds it at the fallback roughness 0.5, alpha_x 0.05 and alpha_y 1.25,
+    which the core clamps to 1; a program's roughness 0.3 must still give
+    Cycles' pair 0.09 x (0.2, 5) = (0.018, 0.45), the aspect exported."""
+    from test_svm import program
+    from scenes import build, camera_looking_down, light_row, quad
+    from test_tangents import tangents
+    v, t = quad(-1, 1, -1, 1, 0.0)
+    lights = [light_row(_core.LIGHT_POINT, (4.0, 4.0, 4.0), p=(0.6, -0.4, 1.5))]
+
+    def scene(row, **kw):
+        return build([(v, t, 0)], [row], lights, camera=camera_looking_down(1.0, 0.6), size=(16, 16),
+                     tangents=tangents((1, 0, 0), 1.0, 2), **kw)
+    want = _render(scene(aniso(GGX, 0.018, 0.45, 0.1, color=0.8)))
+    # Registers: 0 the roughness, 1..3 the colour factor (1, 1, 1).
+    words = program([0.3, 1.0, 1.0, 1.0], [], [(1, 0)])
+    got = _render(scene(aniso(GGX, 0.05, 1.25, 0.1, color=0.8), programs=(np.array([0], np.int32), words)))
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
