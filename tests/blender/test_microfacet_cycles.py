@@ -299,11 +299,12 @@ def test_light_through_a_rough_pane_is_as_cycles(bpy_kajiya, tmp_path):
 def test_what_the_lobes_do_not_model_is_warned(bpy_kajiya):
     bpy = bpy_kajiya
     bscenes.empty(bpy)
+    # Anisotropy is modelled (test_anisotropic_cycles.py), a metal's Specular Tint too.
     _, problems = convert(bpy, node("ShaderNodeBsdfGlossy", "GGX", Roughness=0.4, Anisotropy=0.5))
-    assert any("anisotropy" in p for p in problems)
+    assert problems == []
     _, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Anisotropic=0.3,
                                     Specular_Tint=(1.0, 0.5, 0.5, 1.0)))
-    assert any("anisotropic" in p for p in problems) and not any("Specular Tint" in p for p in problems)
+    assert problems == []
     # A dielectric's Specular Tint colours its F0, as in Cycles.
     row, problems = convert(bpy, node("ShaderNodeBsdfPrincipled", Metallic=0.0, Roughness=0.4,
                                       Specular_Tint=(1.0, 0.5, 0.25, 1.0)))
