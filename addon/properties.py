@@ -108,7 +108,9 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
     )
     glossy_model: EnumProperty(
         name="Glossy Model",
-        description="Lobe that Glossy BSDFs and Principled specular render with",
+        description="Lobe that Glossy BSDFs and Principled specular render with. The thesis's "
+                    "Phong and Blinn-Phong exponents are chosen so that a highlight is as wide as "
+                    "Cycles' GGX highlight of the same Roughness",
         # Numbered: a .blend stores the number (scenes/cornell_box.py writes 0 without the add-on).
         items=(('PHONG', "Modified Phong", "Lafortune & Willems' energy-conserving Phong, sampled "
                 "around the mirror direction", 0),

@@ -121,8 +121,12 @@ FACE_AXES = np.array((
 
 
 def roughness_for_exponent(n):
-    """Inverse of Kajiya's n = 2 / alpha^2 - 2, alpha = r^2."""
-    return (2.0 / (n + 2.0)) ** 0.25
+    """The Roughness whose modified Phong exponent (the scene's Glossy Model)
+    Kajiya's export makes n."""
+    if REPO_ROOT not in sys.path:
+        sys.path.insert(0, REPO_ROOT)
+    from addon.export.materials import exponent_to_roughness
+    return exponent_to_roughness(n)
 
 
 # --------------------------------------------------------------------------

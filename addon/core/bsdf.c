@@ -128,6 +128,37 @@ static inline float blinn_norm(float n) {
     return (n + 2.0f) * (n + 4.0f) / (8.0f * K_PI * (exp2f(-0.5f * n) + n));
 }
 
+/* The half width criterion: f cos theta_i at wo = n falls to half its peak at
+ * the same theta for the Phong or Blinn-Phong lobe as for GGX (height-
+ * correlated Smith, F = 1). For GGX, with s = sin^2(theta / 2) and k =
+ * 1/alpha^2 - 1, D(theta/2) / D(0) = (1 + s k)^-2 and Smith's G is G1(wi) =
+ * 2 / (1 + w), w = sqrt(1 + alpha^2 tan^2 theta), tan^2 = 4 s (1 - s) /
+ * (1 - 2s)^2; the half width solves g(s) = 2 ln 2 - 2 log1p(s k) - log1p(w)
+ * = 0, decreasing from ln 2 at s = 0 to -inf at s = 1/2. Newton's method
+ * from the root without G, (sqrt 2 - 1) / k, reaches it to double
+ * precision in eight steps over alpha in [MF_ALPHA_MIN, 1]. Then cos theta =
+ * 1 - 2s, and Phong's cos^(n+1) theta = 1/2 or Blinn-Phong's cos^n(theta/2)
+ * cos theta = 1/2 gives n (log1p keeps narrow lobes exact). */
+double bsdf_glossy_exponent(int type, double roughness) {
+    double r = roughness < 0.0 ? 0.0 : roughness > 1.0 ? 1.0 : roughness;
+    double alpha = r * r, a2 = alpha * alpha;
+    if (!(a2 > 0.0)) return INFINITY;
+    double k = 1.0 / a2 - 1.0, ln2 = 0.69314718055994531;
+    double s = k > 0.0 ? fmin(0.41421356237309505 / k, 0.45) : 0.45;
+    for (int i = 0; i < 8; i++) {
+        double c = 1.0 - 2.0 * s;
+        double w = sqrt(1.0 + a2 * 4.0 * s * (1.0 - s) / (c * c));
+        double g = 2.0 * ln2 - 2.0 * log1p(s * k) - log1p(w);
+        double dg = -2.0 * k / (1.0 + s * k) - a2 * 2.0 / (c * c * c * w * (1.0 + w));
+        double next = s - g / dg;
+        /* Kept inside (0, 1/2): halfway to the bound it would cross. */
+        s = next > 0.0 && next < 0.5 ? next : 0.5 * (s + (next >= 0.5 ? 0.5 : 0.0));
+    }
+    double n = type == LOBE_BLINN ? (-ln2 - log1p(-2.0 * s)) / (0.5 * log1p(-s))
+                                  : -ln2 / log1p(-2.0 * s) - 1.0;
+    return n > 0.0 ? n : 0.0;
+}
+
 /* ---- the microfibre sheen (Cycles' bsdf_sheen.h) ---- */
 
 typedef struct { float a, b, R; } sheen_ltc_t;

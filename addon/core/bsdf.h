@@ -153,6 +153,13 @@ vec3 bsdf_valid_reflection_normal(vec3 ng, vec3 wo, vec3 n);
 /* The sheen lobe's reflectance R at cos theta_o = mu (its albedo without colour). */
 float bsdf_sheen_albedo(const lobe_t *l, float mu);
 
+/* The modified Phong (LOBE_PHONG) or Blinn-Phong (LOBE_BLINN) exponent of a
+ * Blender roughness r in [0, 1]: the one whose lobe at normal incidence has
+ * the half width of Cycles' GGX lobe of alpha = r^2 (docs/architecture.md);
+ * infinite at r = 0, 0 where GGX is wider than any. In double: the export's
+ * materials.roughness_to_exponent computes the same. */
+double bsdf_glossy_exponent(int type, double roughness);
+
 /* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
  * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */
 float fresnel_dielectric(float cos_i, float eta);

@@ -1708,9 +1708,8 @@ static void svm_lobe_roughness(lobe_t *l, float roughness) {
     switch (l->type) {
     case LOBE_PHONG:
     case LOBE_BLINN: {
-        /* materials.py's roughness_to_exponent: alpha = r^2, n = 2 / alpha^2 - 2. */
-        float a = roughness * roughness, a2 = a * a;
-        l->exponent = a2 > 2.0f / (SVM_MAX_EXPONENT + 2.0f) ? fmaxf(2.0f / a2 - 2.0f, 0.0f) : SVM_MAX_EXPONENT;
+        /* materials.py's roughness_to_exponent, capped where the row's would be a mirror. */
+        l->exponent = (float)fmin(bsdf_glossy_exponent(l->type, roughness), SVM_MAX_EXPONENT);
         break;
     }
     case LOBE_MICROFACET:

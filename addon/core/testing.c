@@ -116,6 +116,14 @@ static PyObject *py_fresnel(PyObject *mod, PyObject *args) {
     return PyFloat_FromDouble(fresnel_dielectric(c, eta));
 }
 
+static PyObject *py_glossy_exponent(PyObject *mod, PyObject *args) {
+    (void)mod;
+    int type;
+    double r;
+    if (!PyArg_ParseTuple(args, "id", &type, &r)) return NULL;
+    return PyFloat_FromDouble(bsdf_glossy_exponent(type, r));
+}
+
 /* trace_rays(scene, origins, directions, t, prim, inst=None): closest hits
  * of a batch of rays, for tests and benchmarks of the BVH: t = inf and
  * prim = -1 where a ray misses; prim is the input triangle. The origins are
@@ -229,6 +237,8 @@ static PyMethodDef testing_methods[] = {
     {"bsdf_eval", (PyCFunction)(void (*)(void))py_bsdf_eval, METH_VARARGS | METH_KEYWORDS,
      "bsdf_eval(material, wo, wi, f, pdf, entering=True): f and the sampling pdf at n directions."},
     {"fresnel_dielectric", py_fresnel, METH_VARARGS, "fresnel_dielectric(cos_i, eta) -> F"},
+    {"glossy_exponent", py_glossy_exponent, METH_VARARGS,
+     "glossy_exponent(LOBE_PHONG or LOBE_BLINN, roughness) -> the exponent bsdf_glossy_exponent gives"},
     {"trace_rays", py_trace_rays, METH_VARARGS,
      "trace_rays(scene, origins, directions, t, prim, inst=None): closest hits of n rays (float32\n"
      "3n, 3n; out float32 n, int32 n, int32 n); a miss gives t = inf, prim = -1; prim is the input\n"

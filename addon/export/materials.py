@@ -6,9 +6,10 @@ follows Mix and Add shaders, folding each branch's weight into its lobes'
 colours. What Kajiya does not model is passed through (muted nodes) or
 replaced by its socket's default value, with one warning per material.
 
-Roughness r maps to a Phong exponent through alpha = r^2, n = 2 / alpha^2 - 2
-(Walter et al. 2007, eq. 4, relating Beckmann alpha to Blinn-Phong n), so
-r = 1 is n = 0 (no highlight) and r = 0 the perfect mirror. With the Glossy
+Roughness r maps to a Phong or Blinn-Phong exponent whose highlight at
+normal incidence is as wide as Cycles' GGX lobe's of alpha = r^2
+(roughness_to_exponent), so that switching the Glossy Model keeps a
+highlight's size; r = 0 is the perfect mirror. With the Glossy
 Model "As Cycles" the glossy lobes are Cycles' microfacet ones instead
 (alpha = r^2, the node's distribution), and rough glass is always one.
 """
@@ -29,13 +30,40 @@ DEFAULT_COLOR = (0.8, 0.8, 0.8)
 MAX_EXPONENT = 1e7
 
 
-def roughness_to_exponent(r):
-    """Blender roughness -> Phong exponent n = 2 / alpha^2 - 2, alpha = r^2."""
+def roughness_to_exponent(r, kind=K.LOBE_PHONG):
+    """Blender roughness -> the Phong (or Blinn-Phong) exponent whose lobe at
+    normal incidence has the half width of GGX's at alpha = r^2; the core's
+    bsdf_glossy_exponent (bsdf.c, which says how), the same steps in double."""
     r = min(max(float(r), 0.0), 1.0)
-    alpha = r * r
-    if alpha == 0.0:
+    a2 = (r * r) ** 2
+    if a2 == 0.0:
         return math.inf
-    return max(2.0 / (alpha * alpha) - 2.0, 0.0)
+    k, ln2 = 1.0 / a2 - 1.0, math.log(2.0)
+    s = min(0.41421356237309505 / k, 0.45) if k > 0.0 else 0.45
+    for _ in range(8):
+        c = 1.0 - 2.0 * s
+        w = math.sqrt(1.0 + a2 * 4.0 * s * (1.0 - s) / (c * c))
+        g = 2.0 * ln2 - 2.0 * math.log1p(s * k) - math.log1p(w)
+        dg = -2.0 * k / (1.0 + s * k) - a2 * 2.0 / (c * c * c * w * (1.0 + w))
+        nxt = s - g / dg
+        s = nxt if 0.0 < nxt < 0.5 else 0.5 * (s + (0.5 if nxt >= 0.5 else 0.0))
+    if kind == K.LOBE_BLINN:
+        n = (-ln2 - math.log1p(-2.0 * s)) / (0.5 * math.log1p(-s))
+    else:
+        n = -ln2 / math.log1p(-2.0 * s) - 1.0
+    return max(n, 0.0)
+
+
+def exponent_to_roughness(n, kind=K.LOBE_PHONG):
+    """The roughness (a float32, as Blender stores a socket's value) whose
+    exponent is nearest n: what a scene sets for an exponent it wants."""
+    lo, hi = 0.0, 1.0
+    for _ in range(80):  # the exponent falls as the roughness rises
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if roughness_to_exponent(mid, kind) > n else (lo, mid)
+    r = np.float32(0.5 * (lo + hi))
+    near = [r, np.nextafter(r, np.float32(0)), np.nextafter(r, np.float32(1))]
+    return float(min(near, key=lambda x: abs(np.float32(roughness_to_exponent(float(x), kind)) - np.float32(n))))
 
 
 # A lobe's layer fields (bsdf.h): the Fresnel's f0, the F82 B or coat tint,
@@ -240,7 +268,7 @@ class _Reader:
                 if aniso is not None:
                     self.lobes[-1][7] = (alpha * aniso[1], float(aniso[2]))
             return
-        n = roughness_to_exponent(roughness)
+        n = roughness_to_exponent(roughness, self.glossy_lobe)
         if n > MAX_EXPONENT:
             self.add(K.LOBE_MIRROR, color, weight)
         else:

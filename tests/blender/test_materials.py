@@ -54,9 +54,9 @@ def test_mix_add_glossy_glass_and_emission_become_weighted_lobes(bpy_kajiya):
     np.testing.assert_allclose(row[:3], 2.0)
     got = {lb[0]: lb for lb in lobes(row)}
     assert got[K.LOBE_LAMBERT][1] == pytest.approx((0.6, 0.3, 0.15))
-    # Roughness 0.5: alpha = 0.25, n = 2 / alpha^2 - 2 = 30.
+    # Roughness 0.5: the Phong exponent as wide as GGX's alpha = 0.25 (test_glossy_exponent.py).
     assert got[K.LOBE_PHONG][1] == pytest.approx((0.25, 0.25, 0.25))
-    assert got[K.LOBE_PHONG][2] == pytest.approx(30.0)
+    assert got[K.LOBE_PHONG][2] == pytest.approx(11.2408358, rel=1e-6)
 
     def glass(nt):
         g = nt.nodes.new("ShaderNodeBsdfGlass")

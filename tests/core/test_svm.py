@@ -28,9 +28,8 @@ def program(consts, code, lobes, nregs=None, normal=-1, transparent=-1):
 
 
 def exponent(r):
-    """svm_lobe_roughness's float32 arithmetic: alpha = r^2, n = 2 / alpha^2 - 2."""
-    a = np.float32(r) * np.float32(r)
-    return np.float32(2.0) / (a * a) - np.float32(2.0)
+    """svm_lobe_roughness's exponent of a float32 roughness (bsdf_glossy_exponent, as float32)."""
+    return np.float32(_core.testing.glossy_exponent(_core.LOBE_PHONG, float(np.float32(r))))
 
 
 def floor_scene(mat, **kw):
