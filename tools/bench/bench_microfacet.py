@@ -12,8 +12,9 @@ thread's CPU time:
     rays sample it): rays (closest and shadow) per second, which divides out
     the lobes' different path lengths under Russian roulette, and the time
     per ray over Phong's.
-The lobes share Roughness 0.3: Phong and Blinn-Phong n = 2/alpha^2 - 2 of
-alpha = 0.09, GGX, Multiscatter GGX and Beckmann with alpha = 0.09.
+The lobes share Roughness 0.3: Phong and Blinn-Phong of the exponents the
+export gives it (bsdf_glossy_exponent: as wide as GGX's highlight), GGX,
+Multiscatter GGX and Beckmann with alpha = 0.09.
 """
 
 import argparse
@@ -30,7 +31,8 @@ import _core  # noqa: E402
 from scenes import build, camera_looking_down, emitter, icosphere, quad  # noqa: E402
 
 ALPHA = 0.09
-EXPONENT = 2.0 / ALPHA ** 2 - 2.0
+PHONG_N = _core.testing.glossy_exponent(_core.LOBE_PHONG, 0.3)
+BLINN_N = _core.testing.glossy_exponent(_core.LOBE_BLINN, 0.3)
 
 
 def lobe_row(kind, color, param, flags=0):
@@ -41,8 +43,8 @@ def lobe_row(kind, color, param, flags=0):
 
 
 LOBES = {
-    "phong": lambda c: lobe_row(_core.LOBE_PHONG, c, EXPONENT),
-    "blinn-phong": lambda c: lobe_row(_core.LOBE_BLINN, c, EXPONENT),
+    "phong": lambda c: lobe_row(_core.LOBE_PHONG, c, PHONG_N),
+    "blinn-phong": lambda c: lobe_row(_core.LOBE_BLINN, c, BLINN_N),
     "ggx": lambda c: lobe_row(_core.LOBE_MICROFACET, c, ALPHA),
     "multi-ggx": lambda c: lobe_row(_core.LOBE_MICROFACET, c, ALPHA, _core.MF_MULTISCATTER),
     "beckmann": lambda c: lobe_row(_core.LOBE_MICROFACET, c, ALPHA, _core.MF_BECKMANN),
