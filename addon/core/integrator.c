@@ -797,9 +797,9 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
 
 /* Cycles' denoising features stop at the first hit where more than a quarter
  * of the closures' sample weight is diffuse-like: specular roughness alpha
- * above 0.075 (kernel/film/denoising_passes.h), for a Phong exponent
- * n = 2 / alpha^2 - 2 (materials.py's mapping) below this. */
-#define FEATURE_SPECULAR_EXPONENT (2.0f / (0.075f * 0.075f) - 2.0f)
+ * above 0.075 (kernel/film/denoising_passes.h), for a Phong or Blinn-Phong
+ * lobe an exponent below that of roughness sqrt(0.075) (bsdf_glossy_exponent). */
+#define FEATURE_SPECULAR_ROUGHNESS 0.27386127875258306
 
 /* What the camera ray's path leaves in the film besides radiance. */
 typedef struct {
@@ -892,7 +892,8 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
         int diffuse_like = l->type == LOBE_LAMBERT || l->type == LOBE_SHEEN ||
-                           ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) && l->exponent < FEATURE_SPECULAR_EXPONENT) ||
+                           ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) &&
+                            l->exponent < bsdf_glossy_exponent(l->type, FEATURE_SPECULAR_ROUGHNESS)) ||
                            (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
         if (diffuse_like) { diffuse = vadd(diffuse, l->color); sum_nonspecular += w; }
         else specular = vadd(specular, l->color);

@@ -77,3 +77,31 @@ def test_export_mapping_is_the_cores(bpy_kajiya):
     for n in (10.0, 100.0, 10000.0):
         r = materials.exponent_to_roughness(n)
         assert np.float32(materials.roughness_to_exponent(r)) == np.float32(n)
+
+
+@pytest.mark.parametrize("model", ["PHONG", "BLINN_PHONG"])
+@pytest.mark.parametrize("roughness", [0.25, 0.3])
+def test_denoising_albedo_splits_at_cycles_roughness(bpy_kajiya, tmp_path, model, roughness):
+    """Cycles counts a glossy closure as diffuse-like for the Denoising
+    Albedo above alpha 0.075 (roughness 0.274): the thesis's lobes of a
+    roughness on either side split as the GGX lobe ("As Cycles") does."""
+    bpy = bpy_kajiya
+    from test_passes import render_pass
+    scene = bscenes.empty(bpy, res=8, samples=16)
+    bscenes.world(bpy, scene, color=(0.6, 0.7, 0.8))
+    bscenes.camera(bpy, scene, location=(0, 0, 2), rotation=(0, 0, 0), lens=50.0)
+
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeBsdfGlossy")
+        n.distribution = 'GGX'
+        n.inputs["Roughness"].default_value = roughness
+        n.inputs["Color"].default_value = (0.9, 0.6, 0.3, 1)
+        return n
+    bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, node_material(bpy, build))
+    scene.view_layers[0].kajiya.denoising_store_passes = True
+    scene.view_layers[0].cycles.denoising_store_passes = True
+    scene.kajiya.glossy_model = model
+    k = render_pass(bpy, tmp_path, "Denoising Albedo", "KAJIYA")[..., :3]
+    scene.kajiya.glossy_model = 'CYCLES'
+    c = render_pass(bpy, tmp_path, "Denoising Albedo", "KAJIYA")[..., :3]
+    np.testing.assert_allclose(k.mean(axis=(0, 1)), c.mean(axis=(0, 1)), rtol=0.02)
