@@ -325,7 +325,8 @@ def mesh_key(obj, registry, override=None):
     first by name where its materials name several)."""
     slot_map = np.array([registry.index(mat) for mat in slot_materials(obj, override)], np.int32)
     # Anisotropic materials' tangents: a UV map's joins the Normal Maps'; a radial one is made per slot.
-    aniso = [registry.tangents[int(i)] if int(i) < len(registry.tangents) else None for i in slot_map]
+    known = getattr(registry, "tangents", ())
+    aniso = [known[int(i)] if int(i) < len(known) else None for i in slot_map]
     maps = sorted(tangent_maps(registry, slot_map) | {t[1] for t in aniso if t is not None and t[0] == "UV"})
     radial = tuple(t[1] if t is not None and t[0] == "RADIAL" else '' for t in aniso)
     radial = radial if any(radial) else ()
