@@ -59,6 +59,7 @@ typedef struct {
     float ior;             /* dielectric index of refraction (inside / outside) */
     float alpha;           /* microfacet roughness, Cycles' roughness^2 (alpha_x) */
     float alpha_y;         /* along the bitangent; alpha for an isotropic lobe */
+    float aspect;          /* alpha_y / alpha_x as exported, before clamping (1: isotropic): a program's roughness keeps it */
     float rot_c, rot_s;    /* anisotropic: the tangent rotated by Rotation, in the local frame (cos, sin about z) */
     int32_t mf_flags;      /* MF_* of microfacet.h */
     vec3 f0;               /* MF_FRESNEL_GENERALIZED / _F82: reflectance at normal incidence; the sheen's weight x tint */
@@ -151,6 +152,13 @@ vec3 bsdf_valid_reflection_normal(vec3 ng, vec3 wo, vec3 n);
 
 /* The sheen lobe's reflectance R at cos theta_o = mu (its albedo without colour). */
 float bsdf_sheen_albedo(const lobe_t *l, float mu);
+
+/* The modified Phong (LOBE_PHONG) or Blinn-Phong (LOBE_BLINN) exponent of a
+ * Blender roughness r in [0, 1]: the one whose lobe at normal incidence has
+ * the half width of Cycles' GGX lobe of alpha = r^2 (docs/architecture.md);
+ * infinite at r = 0, 0 where GGX is wider than any. In double: the export's
+ * materials.roughness_to_exponent computes the same. */
+double bsdf_glossy_exponent(int type, double roughness);
 
 /* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
  * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */

@@ -1566,10 +1566,10 @@ class GraphReader(M._Reader):
                                          else rgb)
         self.emission_tags.append((c, k, tuple(self.factors), rgb))
 
-    def glossy(self, color, roughness, weight, node=None, schlick=False):
+    def glossy(self, color, roughness, weight, node=None, schlick=False, aniso=None):
         self._roughness = getattr(roughness, "value", None)
         try:
-            super().glossy(color, roughness, weight, node, schlick)
+            super().glossy(color, roughness, weight, node, schlick, aniso)
         finally:
             self._roughness = None
 
@@ -1619,6 +1619,7 @@ class MaterialProgram:
         self.object_space = False  # reads each triangle's object transform
         self.reads_generated = False
         self.color_attribute = None  # the mesh attribute the program reads (mesh.MeshWants.attributes)
+        self.aniso_tangent = None  # its anisotropic lobes' tangent (materials._Reader.tangent)
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
