@@ -14,7 +14,7 @@ import numpy as np
 
 from . import denoise, export, viewport
 from .export import aovs, ids
-from .film import DATA_PASSES, Film, crypto_pass, tiles
+from .film import DATA_PASSES, SHADOW_CATCHER, Film, crypto_pass, tiles
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
@@ -121,8 +121,23 @@ def render_passes(view_layer, scene=None):
     if kajiya is not None and kajiya.denoising_store_passes:
         yield "Denoising Normal", 3, "XYZ", 'VECTOR'
         yield "Denoising Albedo", 3, "RGB", 'COLOR'
+    if kajiya is not None and kajiya.use_pass_shadow_catcher:
+        yield SHADOW_CATCHER, 3, "RGB", 'COLOR'
     for name, channels in aovs.layer_aovs(view_layer):
         yield (name, 1, "X", 'VALUE') if channels == 1 else (name, 4, "RGBA", 'COLOR')
+
+
+def catcher_mode(exported, passes):
+    """How the film shows a scene's shadow catchers (film.Film's catcher),
+    None without one: with the Shadow Catcher pass, the matte alone (and the
+    pass), else the shadow approximated into Combined, over the world for an
+    opaque film (Cycles' use_approximate_shadow_catcher = not the pass)."""
+    flags = exported.tri_flags
+    if flags is None or not np.any(flags & export.mesh.TRI_CATCHER):
+        return None
+    if SHADOW_CATCHER in passes:
+        return "pass"
+    return "approximate" if exported.film_transparent else "approximate_world"
 
 
 def render_region(rd, width, height):
@@ -187,7 +202,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             self.end_result(probe, cancel=True, do_merge_results=False)
         if not present:
             return
-        passes = [name for name, *_ in render_passes(depsgraph.view_layer) if name in DATA_PASSES or crypto_pass(name)]
+        passes = [name for name, *_ in render_passes(depsgraph.view_layer)
+                  if name in DATA_PASSES or crypto_pass(name) or name == SHADOW_CATCHER]
         self._crypto_slots = ids.crypto_depth(depsgraph.view_layer)[1]
         self._aovs = aovs.fit(aovs.layer_aovs(depsgraph.view_layer), [])
         self._denoise = scene.kajiya.use_denoising and not self.is_preview
@@ -205,6 +221,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         for message in exported.warnings if not self.is_preview else ():
             self.report({'WARNING'}, message)
         self._crypto_names = exported.cryptomatte_names or {}
+        self._catcher = catcher_mode(exported, passes)
         settings = _PreviewSettings(scene.kajiya) if self.is_preview else scene.kajiya
         args, kwargs = exported.core_args()
         try:
@@ -320,7 +337,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         tile_list = tiles(width, height, settings.tile_size)
         threads = max(1, min(_threads(scene), len(tile_list)))
         film = Film(width, height, passes, **film_settings(scene), crypto_slots=getattr(self, "_crypto_slots", 0),
-                    aovs=getattr(self, "_aovs", ()))
+                    aovs=getattr(self, "_aovs", ()), catcher=getattr(self, "_catcher", None))
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
@@ -475,6 +492,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             p = layer.passes.get(name)
             if p is not None:
                 p.rect.foreach_set(film.tile_crypto(name, tile).ravel())
+        p = layer.passes.get(SHADOW_CATCHER)
+        if p is not None:  # 1 (no change of light) in a scene without catchers, as Cycles
+            sc = film.tile_shadow_catcher(tile) if film.catcher is not None else np.ones((h, w, 3))
+            p.rect.foreach_set(sc.astype(np.float32).ravel())
         for name in film.aovs:
             p = layer.passes.get(name)
             if p is not None:

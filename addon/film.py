@@ -83,6 +83,20 @@ def safe_divide_even_color(a, b):
     fill = np.where(nz > 0, (q * ~zero).sum(axis=-1, keepdims=True) / np.maximum(nz, 1), 0.0)
     return np.where(zero, fill, q)
 
+# The shadow catcher's floats a pixel, as render_tile's catcher buffer
+# (core/integrator.h: CATCHER_*): the split paths' light, the matte, its
+# transparency, the samples that split, the world behind the catcher.
+CATCHER_FLOATS = 11
+SHADOW_CATCHER = "Shadow Catcher"
+
+
+def safe_divide_shadow_catcher(a, b):
+    """Cycles' safe_divide_shadow_catcher (kernel/film/read.h): a / b per
+    channel, 1 where b is 0 (no light to change)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(b != 0.0, a / np.where(b != 0.0, b, 1.0), 1.0)
+
+
 # What Cycles' film reads where no sample met a surface (kernel/film/read.h:
 # film_get_pass_pixel_depth): far away, not touching the lens.
 DEPTH_MISS = 1e10
@@ -90,7 +104,7 @@ DEPTH_MISS = 1e10
 
 class Film:
     def __init__(self, width, height, passes=(), mist=(5.0, 25.0, 2.0), ao_distance=10.0, crypto_slots=0,
-                 aovs=()):
+                 aovs=(), catcher=None):
         self.sum = np.zeros((height, width, 3), np.float64)
         self.sum_sq = np.zeros((height, width), np.float64)
         self.sum_alpha = np.zeros((height, width), np.float64)
@@ -108,7 +122,13 @@ class Film:
             self.aovs[name] = (at, channels)
             at += channels
         self.aov_sum = np.zeros((height, width, at), np.float64) if at else None
-        passes = [n for n in passes if not crypto_pass(n)]
+        # A scene with shadow catchers: their sums, and how Combined shows
+        # them (catcher: "approximate", the shadow in the alpha, or
+        # "approximate_world", over the world, for an opaque film; "pass",
+        # the Shadow Catcher pass holding it; as Cycles' film).
+        self.catcher_mode = catcher
+        self.catcher = np.zeros((height, width, CATCHER_FLOATS), np.float64) if catcher else None
+        passes = [n for n in passes if not crypto_pass(n) and n != SHADOW_CATCHER]
         passes += [DIVIDE_BY[n] for n in passes if n in DIVIDE_BY and DIVIDE_BY[n] not in passes]
         self.passes = {name: np.zeros((height, width, DATA_PASSES[name][0]),
                                       np.float32 if name in FIRST_SAMPLE else np.float64)
@@ -132,6 +152,8 @@ class Film:
                 for name in self.passes if first or name not in FIRST_SAMPLE}
         if self.aov_sum is not None:
             bufs["aovs"] = np.empty((h, w, self.aov_sum.shape[-1]), np.float32)
+        if self.catcher is not None:
+            bufs["catcher"] = np.empty((h, w, CATCHER_FLOATS), np.float32)
         x, y = at
         for layer, sums in self.crypto.items():
             bufs[CRYPTO_KEYS[layer]] = np.ascontiguousarray(sums[y:y + h, x:x + w])
@@ -163,6 +185,8 @@ class Film:
                 sums[sl][m] = aov[CRYPTO_KEYS[layer]][m]
         if self.aov_sum is not None and aov is not None and "aovs" in aov:
             self.aov_sum[sl][m] += aov["aovs"][m] * samples
+        if self.catcher is not None and aov is not None and "catcher" in aov:
+            self.catcher[sl][m] += aov["catcher"][m] * samples
 
     def tile_aov(self, name, tile):
         """A shader AOV of a tile: the mean of its channels over the samples."""
@@ -191,11 +215,53 @@ class Film:
         return out
 
     def tile_rgba(self, tile):
+        """Combined of a tile; in a scene with shadow catchers, as Cycles'
+        film shows it there (its display pass is the catcher's matte)."""
+        if self.catcher is not None:
+            return self._catcher_combined(tile)
         x, y, w, h = tile
         n = np.maximum(self.n[y:y + h, x:x + w], 1)
         rgba = np.empty((h, w, 4), np.float32)
         rgba[..., :3] = self.sum[y:y + h, x:x + w] / n[..., None]
         rgba[..., 3] = np.where(self.n[y:y + h, x:x + w] > 0, self.sum_alpha[y:y + h, x:x + w] / n, 1.0)
+        return rgba
+
+    def tile_shadow_catcher(self, tile):
+        """The Shadow Catcher pass (Cycles' film_calculate_shadow_catcher):
+        per channel the light the catchers receive with the other objects
+        (Combined less the matte) over their light alone (the split paths'),
+        1 where no sample met a catcher; alpha-overed on white by Combined's
+        transparency, so a pixel the catcher only partly covers fades to 1."""
+        x, y, w, h = tile
+        cat = self.catcher[y:y + h, x:x + w]
+        n = np.maximum(self.n[y:y + h, x:x + w], 1)
+        ratio = safe_divide_shadow_catcher(self.sum[y:y + h, x:x + w] - cat[..., 3:6], cat[..., 0:3])
+        ratio = np.where(cat[..., 7:8] > 0.0, ratio, 1.0)
+        alpha = np.clip(self.sum_alpha[y:y + h, x:x + w] / n, 0.0, 1.0)[..., None]
+        return (1.0 - alpha) + alpha * ratio
+
+    def _catcher_combined(self, tile):
+        """Cycles' film_calculate_shadow_catcher_matte_with_shadow: the matte
+        (the other objects, the catcher transparent), the shadow approximated
+        as 1 - the catcher pass's average folded into its alpha, or, with an
+        opaque film, that alpha over the world behind the catcher; with the
+        Shadow Catcher pass on, the matte alone."""
+        x, y, w, h = tile
+        cat = self.catcher[y:y + h, x:x + w]
+        n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]
+        matte = cat[..., 3:6] / n
+        alpha = np.clip(1.0 - cat[..., 6:7] / n, 0.0, 1.0)
+        rgba = np.empty((h, w, 4), np.float32)
+        if self.catcher_mode == "pass":
+            rgba[..., :3], rgba[..., 3:] = matte, alpha
+            return rgba
+        shadow = np.clip(self.tile_shadow_catcher(tile).mean(axis=-1, keepdims=True), 0.0, 1.0)
+        alpha_matte = (1.0 - alpha) * (1.0 - shadow) + alpha
+        if self.catcher_mode == "approximate_world":
+            rgba[..., :3] = matte + cat[..., 8:11] / n * (1.0 - alpha_matte)
+            rgba[..., 3] = 1.0
+        else:
+            rgba[..., :3], rgba[..., 3:] = matte, alpha_matte
         return rgba
 
     def tile_pass(self, name, tile):
@@ -222,7 +288,8 @@ class Film:
         """Memory of the film's sums: the measure that disabled passes cost nothing."""
         return (self.sum.nbytes + self.sum_sq.nbytes + self.sum_alpha.nbytes + self.n.nbytes
                 + sum(b.nbytes for b in self.passes.values()) + sum(b.nbytes for b in self.crypto.values())
-                + (self.aov_sum.nbytes if self.aov_sum is not None else 0))
+                + (self.aov_sum.nbytes if self.aov_sum is not None else 0)
+                + (self.catcher.nbytes if self.catcher is not None else 0))
 
     def relative_error(self):
         """Each pixel's estimated relative standard error (inf below 2 samples)."""

@@ -216,6 +216,13 @@ class KajiyaViewLayerSettings(bpy.types.PropertyGroup):
         default=False,
         update=lambda self, context: context.view_layer.update_render_passes() if context.view_layer else None,
     )
+    use_pass_shadow_catcher: BoolProperty(
+        name="Shadow Catcher",
+        description="Pass containing shadows and light which is to be multiplied into backdrop (as Cycles'); "
+                    "Combined then holds the other objects alone over a transparent catcher",
+        default=False,
+        update=lambda self, context: context.view_layer.update_render_passes() if context.view_layer else None,
+    )
 
 
 classes = (KajiyaRenderSettings, KajiyaWorldSettings, KajiyaViewLayerSettings)

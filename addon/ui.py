@@ -323,6 +323,7 @@ class VIEWLAYER_PT_kajiya_passes_light(KajiyaPanel, bpy.types.Panel):
         col.prop(view_layer, "use_pass_emit", text="Emission")
         col.prop(view_layer, "use_pass_environment")
         col.prop(view_layer, "use_pass_ambient_occlusion", text="Ambient Occlusion")
+        col.prop(view_layer.kajiya, "use_pass_shadow_catcher")
         world = context.scene.world
         if world is not None:
             sub = layout.column()
@@ -361,6 +362,7 @@ class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
         col.prop(ob, "hide_render", text="Renders", invert_checkbox=True, toggle=False)
         if ob.type != 'LIGHT':
             col = layout.column(heading="Mask")
+            col.prop(ob, "is_shadow_catcher")
             col.prop(ob, "is_holdout")
 
 

@@ -287,6 +287,8 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, vec3 ray, bsd
 /* Instanced meshes are seen by every ray: the export flattens objects that
  * hide from some rays or hold out, so the flags are the world mesh's only. */
 static inline int hit_visible(const scene_t *sc, const hit_t *hit, int kind) {
+    if (sc->catcher_view)  /* the catchers alone: every other surface is passed through */
+        return hit->inst < 0 && (sc->tri_flags[hit->prim] & TRI_CATCHER) && (sc->tri_flags[hit->prim] & kind);
     return hit->inst >= 0 || (sc->tri_flags[hit->prim] & kind);
 }
 
@@ -666,6 +668,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
          * sample is zero, with the selection unchanged (as BSDF rays see
          * it), so both techniques stay unbiased. */
         if (!light_link_match(lt->light_mask, recv)) continue;
+        /* The catchers alone hold no other object's emission (Cycles' light_sample). */
+        if (sc->catcher_view && lt->type == LIGHT_TRIANGLE && !(sc->tri_flags[lt->prim] & TRI_CATCHER)) continue;
         light_sample_t ls_s;
         if (!light_sample(lt, s->p, u1, u2, &ls_s)) continue;
         vec3 wi_local = frame_to_local(f, ls_s.wi);
@@ -819,6 +823,15 @@ typedef struct {
     vec3 position;
     int32_t object, material;  /* the hit's object row (-1: none) and material */
     float u, v;            /* its UV */
+    /* The shadow catcher split (Cycles' integrator_split_shadow_catcher):
+     * the scene of the catchers alone, NULL without catchers; whether this
+     * sample split, the light the camera path had gathered before it (the
+     * matte), the split path's light (the Shadow Catcher pass's), the world
+     * behind the catcher, and the matte's transparency. */
+    const scene_t *catcher_view;
+    int split;
+    vec3 matte, catcher, catcher_world;
+    float matte_transparent;
 } first_hit_t;
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
@@ -1120,12 +1133,28 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_ENVIRONMENT, c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
+            /* The world the camera sees, for a catcher over it (Cycles' background pass). */
+            if (camera && fh && fh->catcher_view) fh->catcher_world = vadd(fh->catcher_world, c);
             break;
         }
         if (camera && sc->tri_flags && hit.inst < 0 && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
             /* Cycles evaluates a holdout before emission and passes: a hole. */
             if (fh) fh->transparent += vavg(ps.beta);
             break;
+        }
+        if (camera && fh && fh->catcher_view && !fh->split && (sc->tri_flags[hit.prim] & TRI_CATCHER) && hit.inst < 0) {
+            /* The camera path meets a shadow catcher: it goes on as usual
+             * (Combined), and a copy of it, random numbers included, goes on
+             * in the scene of the catchers alone (the Shadow Catcher pass);
+             * what the path gathered so far is the matte, and its throughput
+             * here the matte's transparency (Cycles' film_write_shadow_catcher_bounce_data). */
+            fh->split = 1;
+            fh->matte = L;
+            fh->matte_transparent = fh->transparent + vavg(ps.beta);
+            if (!(sc->settings.world_hidden & VIS_CAMERA))
+                fh->catcher_world = vadd(fh->catcher_world, vmul(ps.beta, environment_eval(&sc->env, ray.d)));
+            sampler_t copy = *smp;
+            fh->catcher = trace_from(fh->catcher_view, seg, tmax - t0, depth, ps, &copy, rays, NULL);
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
         /* A Holdout mixed with other shaders: its weight of the camera's view
@@ -1304,6 +1333,24 @@ __attribute__((noinline, cold)) static void write_ids(const scene_t *sc, const a
     if (obj && aov->crypto[2]) cryptomatte_add(aov->crypto[2] + at, aov->crypto_slots, obj[OBJECT_ID_ASSET], 1.0f);
 }
 
+/* A sample's shadow catcher sums: the matte (the whole sample where it
+ * did not split) and the split path's light and world, each clamped as a
+ * sample is, finite or not counted. */
+__attribute__((noinline, cold)) static void catcher_add(const scene_t *sc, const first_hit_t *fh, vec3 L, double *cat) {
+    vec3 m = fh->split ? fh->matte : L, c = fh->catcher, w = fh->catcher_world;
+    float limit = sc->settings.clamp;
+    if (limit > 0.0f) {
+        if (vmaxc(m) > limit) m = vscale(m, limit / vmaxc(m));
+        if (vmaxc(c) > limit) c = vscale(c, limit / vmaxc(c));
+    }
+    if (!visfinite(m) || !visfinite(c) || !visfinite(w)) return;
+    for (int k = 0; k < 3; k++) {
+        cat[CATCHER_LIGHT + k] += vcomp(c, k);
+        cat[CATCHER_MATTE + k] += vcomp(m, k);
+        cat[CATCHER_WORLD + k] += vcomp(w, k);
+    }
+}
+
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                          int sample_start, int sample_count, float *out, float *m2,
                          const uint8_t *active, const aov_t *aov) {
@@ -1318,6 +1365,16 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
                            aov->crypto[2] || aov->uv || aov->aovs);
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
+    /* The scene of the catchers alone: this one with every other surface
+     * passed through by its rays (hit_visible). */
+    scene_t view;
+    const scene_t *catcher_view = NULL;
+    if (aov && aov->catcher && sc->any_catcher) {
+        memcpy(&view, sc, sizeof(view));  /* not assigned: its cancel flag is atomic, and unused */
+        view.catcher_view = 1;
+        view.vis_filtered = 1;
+        catcher_view = &view;
+    }
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -1328,6 +1385,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             float depth = 0.0f;
             pass_acc_t pa;
             if (aov) pa = (pass_acc_t){{{0}}};
+            double cat[CATCHER_FLOATS] = {0};
             double aov_acc[AOV_MAX_FLOATS];
             for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
@@ -1363,6 +1421,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     fh.feature_throughput = v3(1, 1, 1);
                     fh.aov = aov;
                     fh.light = want_light;
+                    fh.catcher_view = catcher_view;
                 }
                 vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
@@ -1384,7 +1443,12 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
                 }
+                if (catcher_view) {
+                    cat[CATCHER_TRANSPARENT] += fh.split ? fh.matte_transparent : fh.transparent;
+                    cat[CATCHER_SPLIT] += fh.split;
+                }
                 if (!visfinite(L)) { st.nonfinite++; continue; }
+                if (catcher_view) catcher_add(sc, &fh, L, cat);
                 float scale = 1.0f;
                 if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp) {
                     scale = sc->settings.clamp / vmaxc(L);
@@ -1421,6 +1485,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 for (int c = 0; c < aov_floats; c++) aov->aovs[(size_t)aov_floats * pixel + c] = (float)(aov_acc[c] * inv);
                 if (aov->mist) aov->mist[pixel] = (float)(pa.mist * inv);
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
+                if (catcher_view)
+                    for (int c = 0; c < CATCHER_FLOATS; c++) aov->catcher[CATCHER_FLOATS * pixel + c] = (float)(cat[c] * inv);
             }
         }
     }

@@ -70,7 +70,19 @@ typedef struct {
      * last slot taking what finds no room. The film sorts and divides. */
     float *crypto[3];
     int crypto_slots;
+    /* The shadow catcher's sums (Cycles' kernel/film/light_passes.h,
+     * film_write_shadow_catcher*), w * h * CATCHER_FLOATS, means over the
+     * samples; NULL: catchers render as ordinary objects. */
+    float *catcher;
 } aov_t;
+
+/* A pixel's catcher floats: the light of the paths split at a catcher and
+ * traced on in the scene of the catchers alone (RGB); the matte, what the
+ * camera path gathered before meeting a catcher, or all of it if it met
+ * none (RGB); the matte's transparency; the share of samples that split; the
+ * world behind the catcher along the camera ray (RGB, for an opaque film). */
+enum { CATCHER_LIGHT = 0, CATCHER_MATTE = 3, CATCHER_TRANSPARENT = 6, CATCHER_SPLIT = 7, CATCHER_WORLD = 8,
+       CATCHER_FLOATS = 11 };
 
 /* Renders pixels [x0, x0+w) x [y0, y0+h) (y up from the bottom row) with
  * samples [sample_start, sample_start + sample_count), writing their mean as

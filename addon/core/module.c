@@ -221,13 +221,14 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
             sc->dropped_tangents += copy_tangents(sc->tangents + 12 * (size_t)k, tangents + 12 * (size_t)src);
         if (!visblack(sc->materials[tri_mat[src]].emission)) emissive++;
         if (tri_flags) {
-            uint8_t f = tri_flags[src] & (VIS_ALL | TRI_HOLDOUT);
+            uint8_t f = tri_flags[src] & (VIS_ALL | TRI_HOLDOUT | TRI_CATCHER);
             sc->tri_flags[k] = f;
             sc->vis_filtered |= (f & VIS_ALL) != VIS_ALL;
             holdouts |= (f & TRI_HOLDOUT) != 0;
+            sc->any_catcher |= (f & TRI_CATCHER) != 0;
         }
     }
-    if (sc->tri_flags && !sc->vis_filtered && !holdouts) {
+    if (sc->tri_flags && !sc->vis_filtered && !holdouts && !sc->any_catcher) {
         /* Only what the scene uses is stored. */
         free(sc->tri_flags);
         sc->tri_flags = NULL;
@@ -1091,22 +1092,22 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
     enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION,
-           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, NB = CRYPTO0 + 3 };
+           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, CATCHER = CRYPTO0 + 3, NB };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                                     "transmission_indirect", "transmission_color", "mist", "ao", "position",
                                     "object_index", "material_index", "uv", "aovs", "crypto_object", "crypto_material",
-                                    "crypto_asset"};
+                                    "crypto_asset", "catcher"};
     /* The Cryptomatte buffers hold 2 * crypto_slots floats a pixel. */
-    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0};
+    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0, CATCHER_FLOATS};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                              "transmission_indirect", "transmission_color", "mist", "ao", "position",
                              "mist_settings", "ao_distance", "object_index", "material_index", "crypto_object",
-                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", NULL};
+                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", "catcher", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
     for (int b = 0; b < NB; b++) objs[b] = Py_None;
@@ -1114,12 +1115,12 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
     int crypto_slots = 0;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOO", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOOO", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
                                      &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
                                      &ao_distance, &o[OBJECT_INDEX], &o[MATERIAL_INDEX], &o[CRYPTO0],
-                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS]))
+                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS], &o[CATCHER]))
         return NULL;
     int any_crypto = o[CRYPTO0] != Py_None || o[CRYPTO0 + 1] != Py_None || o[CRYPTO0 + 2] != Py_None;
     if (crypto_slots < 0 || crypto_slots > 16 || (any_crypto && crypto_slots == 0)) {
@@ -1172,6 +1173,7 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[MATERIAL_INDEX] = &aov.material_index;
     slot[UVS] = &aov.uv;
     slot[AOVS] = &aov.aovs;
+    slot[CATCHER] = &aov.catcher;
     for (int c = 0; c < 3; c++) slot[CRYPTO0 + c] = &aov.crypto[c];
     aov.crypto_slots = crypto_slots;
     int any_pass = 0;
@@ -1282,13 +1284,13 @@ static PyMethodDef Scene_methods[] = {
      "            diffuse_direct=None, ..., transmission_color=None, mist=None, ao=None, position=None,\n"
      "            mist_settings=(start, depth, falloff), ao_distance=10.0, object_index=None,\n"
      "            material_index=None, crypto_object=None, crypto_material=None, crypto_asset=None,\n"
-     "            crypto_slots=0, uv=None, aovs=None) -> dict\n"
+     "            crypto_slots=0, uv=None, aovs=None, catcher=None) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"
      "given: depth (w*h, the first sample's camera z-depth, 0 on a miss), normal, albedo and\n"
      "denoising_normal (w*h*3, means); the crypto_* buffers (w*h*crypto_slots*2) are added to in\n"
-     "place. Returns rays traced, non-finite samples dropped, completed."},
+     "place; catcher (w*h*11) takes the shadow catcher's sums (integrator.h). Returns rays traced, non-finite samples dropped, completed."},
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"with_camera", Scene_with_camera, METH_VARARGS,
      "with_camera(camera, width, height) -> Scene\n"

@@ -34,7 +34,8 @@ typedef struct {
  * camera, diffuse, glossy, transmission, shadow) and holdout, one byte each. */
 enum {
     VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8, VIS_SHADOW = 16, VIS_ALL = 31,
-    TRI_HOLDOUT = 32       /* seen by the camera: a hole in the film (alpha 0), as Cycles' holdout */
+    TRI_HOLDOUT = 32,      /* seen by the camera: a hole in the film (alpha 0), as Cycles' holdout */
+    TRI_CATCHER = 64       /* Object > Visibility > Shadow Catcher (Cycles' SD_OBJECT_SHADOW_CATCHER) */
 };
 
 /* An object's row: Object Index (its pass_index), Cryptomatte Object and
@@ -85,6 +86,10 @@ typedef struct {
     svm_set_t svm;         /* shader programs of the materials whose graphs vary (svm.h) */
     int32_t any_transparent; /* some material has MAT_HAS_TRANSPARENT: shadow rays look past hits */
     int32_t any_holdout;   /* some material mixes in a Holdout: the film's alpha is tracked */
+    int32_t any_catcher;   /* some triangle is a shadow catcher (TRI_CATCHER) */
+    /* Set only in render_tile's copy of the scene that holds the shadow
+     * catchers alone: every other surface is invisible to all its rays. */
+    int32_t catcher_view;
     light_set_t lights;
     environment_t env;
     float env_select;      /* probability a shadow ray samples the environment */

@@ -23,13 +23,15 @@ GEOMETRY_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
 VIS_CAMERA, VIS_DIFFUSE, VIS_GLOSSY, VIS_TRANSMISSION, VIS_SHADOW = 1, 2, 4, 8, 16
 VIS_ALL = 31
 TRI_HOLDOUT = 32
+TRI_CATCHER = 64
 _VISIBILITY = (("visible_camera", VIS_CAMERA), ("visible_diffuse", VIS_DIFFUSE), ("visible_glossy", VIS_GLOSSY),
                ("visible_transmission", VIS_TRANSMISSION), ("visible_shadow", VIS_SHADOW))
 
 
 def object_flags(obj, view_layer):
-    """An object's ray visibility bits, and TRI_HOLDOUT if it is a holdout
-    (its own Holdout setting or a holdout collection in the view layer)."""
+    """An object's ray visibility bits, TRI_HOLDOUT if it is a holdout
+    (its own Holdout setting or a holdout collection in the view layer),
+    TRI_CATCHER if it is a Shadow Catcher."""
     flags = 0
     for name, bit in _VISIBILITY:
         if getattr(obj, name, True):
@@ -39,16 +41,17 @@ def object_flags(obj, view_layer):
         holdout = original.holdout_get(view_layer=view_layer) if view_layer is not None else original.is_holdout
     except (TypeError, RuntimeError):
         holdout = getattr(original, "is_holdout", False)
-    return flags | (TRI_HOLDOUT if holdout else 0)
+    catcher = TRI_CATCHER if getattr(obj, "is_shadow_catcher", False) else 0
+    return flags | (TRI_HOLDOUT if holdout else 0) | catcher
 
 
 def instance_flags(inst, view_layer):
     """As Cycles syncs an instance: its object's visibility within its
-    instancer's, a holdout if either is one."""
+    instancer's, a holdout (a shadow catcher) if either is one."""
     flags = object_flags(inst.object, view_layer)
     if inst.is_instance and inst.parent is not None:
         parent = object_flags(inst.parent, view_layer)
-        flags = (flags & parent & VIS_ALL) | ((flags | parent) & TRI_HOLDOUT)
+        flags = (flags & parent & VIS_ALL) | ((flags | parent) & (TRI_HOLDOUT | TRI_CATCHER))
     return flags
 
 
@@ -250,8 +253,6 @@ def unmodelled(obj, emissive):
     """What of an object Kajiya does not render yet, as phrases for the
     export's warning (empty: nothing)."""
     out = []
-    if getattr(obj, "is_shadow_catcher", False):
-        out.append("shadow catcher (rendered as an ordinary object)")
     for ps in getattr(obj, "particle_systems", ()):
         if ps.settings.type == 'HAIR' and ps.settings.render_type == 'PATH':
             out.append(f"hair of particle system '{ps.name}' (not rendered)")

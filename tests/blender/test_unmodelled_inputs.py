@@ -90,8 +90,9 @@ def test_a_plain_material_warns_nothing(bpy_kajiya):
 
 # ---- objects and lights, named until each is modelled ----
 
-def test_shadow_catcher_and_hair_are_named(bpy_kajiya):
-    """Light linking on the emitter is modelled (test_light_linking_cycles.py): not named."""
+def test_hair_is_named(bpy_kajiya):
+    """Light linking on the emitter and the shadow catcher are modelled
+    (test_light_linking_cycles.py, test_shadow_catcher.py): not named."""
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     plane = scene.objects["Plane"]
@@ -102,7 +103,7 @@ def test_shadow_catcher_and_hair_are_named(bpy_kajiya):
     hair.settings.type = 'HAIR'
     w = [m for m in export_warnings(bpy) if "'Plane'" in m]
     assert len(w) == 1, w
-    assert "shadow catcher" in w[0] and "hair" in w[0] and "light linking" not in w[0], w
+    assert "shadow catcher" not in w[0] and "hair" in w[0] and "light linking" not in w[0], w
 
 
 def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
