@@ -13,8 +13,8 @@ import bpy
 import numpy as np
 
 from . import denoise, export, viewport
-from .export import aovs, ids
-from .film import DATA_PASSES, SHADOW_CATCHER, Film, crypto_pass, tiles
+from .export import aovs, ids, lights
+from .film import DATA_PASSES, LIGHTGROUP_PREFIX, MAX_LIGHTGROUPS, SHADOW_CATCHER, Film, crypto_pass, tiles
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
@@ -125,6 +125,8 @@ def render_passes(view_layer, scene=None):
         yield SHADOW_CATCHER, 3, "RGB", 'COLOR'
     for name, channels in aovs.layer_aovs(view_layer):
         yield (name, 1, "X", 'VALUE') if channels == 1 else (name, 4, "RGBA", 'COLOR')
+    for name in lights.layer_lightgroups(view_layer)[:MAX_LIGHTGROUPS]:
+        yield LIGHTGROUP_PREFIX + name, 3, "RGB", 'COLOR'
 
 
 def catcher_mode(exported, passes):
@@ -222,6 +224,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             self.report({'WARNING'}, message)
         self._crypto_names = exported.cryptomatte_names or {}
         self._catcher = catcher_mode(exported, passes)
+        self._lightgroups = exported.lightgroup_names
         settings = _PreviewSettings(scene.kajiya) if self.is_preview else scene.kajiya
         args, kwargs = exported.core_args()
         try:
@@ -337,7 +340,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         tile_list = tiles(width, height, settings.tile_size)
         threads = max(1, min(_threads(scene), len(tile_list)))
         film = Film(width, height, passes, **film_settings(scene), crypto_slots=getattr(self, "_crypto_slots", 0),
-                    aovs=getattr(self, "_aovs", ()), catcher=getattr(self, "_catcher", None))
+                    aovs=getattr(self, "_aovs", ()), catcher=getattr(self, "_catcher", None),
+                    lightgroups=getattr(self, "_lightgroups", ()))
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
         self._rays = self._nonfinite = 0
@@ -496,6 +500,10 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         if p is not None:  # 1 (no change of light) in a scene without catchers, as Cycles
             sc = film.tile_shadow_catcher(tile) if film.catcher is not None else np.ones((h, w, 3))
             p.rect.foreach_set(sc.astype(np.float32).ravel())
+        for name in film.lightgroups:
+            p = layer.passes.get(LIGHTGROUP_PREFIX + name)
+            if p is not None:
+                p.rect.foreach_set(film.tile_lightgroup(name, tile).ravel())
         for name in film.aovs:
             p = layer.passes.get(name)
             if p is not None:

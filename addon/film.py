@@ -88,6 +88,10 @@ def safe_divide_even_color(a, b):
 # transparency, the samples that split, the world behind the catcher.
 CATCHER_FLOATS = 11
 SHADOW_CATCHER = "Shadow Catcher"
+# A light group's pass: Combined_<name> (Cycles' list_render_passes).
+LIGHTGROUP_PREFIX = "Combined_"
+# The core's cap on a render's light groups (core/scene.h MAX_LIGHTGROUPS).
+MAX_LIGHTGROUPS = 32
 
 
 def safe_divide_shadow_catcher(a, b):
@@ -104,7 +108,7 @@ DEPTH_MISS = 1e10
 
 class Film:
     def __init__(self, width, height, passes=(), mist=(5.0, 25.0, 2.0), ao_distance=10.0, crypto_slots=0,
-                 aovs=(), catcher=None):
+                 aovs=(), catcher=None, lightgroups=()):
         self.sum = np.zeros((height, width, 3), np.float64)
         self.sum_sq = np.zeros((height, width), np.float64)
         self.sum_alpha = np.zeros((height, width), np.float64)
@@ -128,7 +132,11 @@ class Film:
         # the Shadow Catcher pass holding it; as Cycles' film).
         self.catcher_mode = catcher
         self.catcher = np.zeros((height, width, CATCHER_FLOATS), np.float64) if catcher else None
-        passes = [n for n in passes if not crypto_pass(n) and n != SHADOW_CATCHER]
+        # The view layer's light groups, one RGB sum each, in order.
+        self.lightgroups = list(lightgroups)
+        self.group_sum = np.zeros((height, width, 3 * len(self.lightgroups)), np.float64) if self.lightgroups else None
+        passes = [n for n in passes if not crypto_pass(n) and n != SHADOW_CATCHER
+                  and not n.startswith(LIGHTGROUP_PREFIX)]
         passes += [DIVIDE_BY[n] for n in passes if n in DIVIDE_BY and DIVIDE_BY[n] not in passes]
         self.passes = {name: np.zeros((height, width, DATA_PASSES[name][0]),
                                       np.float32 if name in FIRST_SAMPLE else np.float64)
@@ -154,6 +162,8 @@ class Film:
             bufs["aovs"] = np.empty((h, w, self.aov_sum.shape[-1]), np.float32)
         if self.catcher is not None:
             bufs["catcher"] = np.empty((h, w, CATCHER_FLOATS), np.float32)
+        if self.group_sum is not None:
+            bufs["lightgroups"] = np.empty((h, w, self.group_sum.shape[-1]), np.float32)
         x, y = at
         for layer, sums in self.crypto.items():
             bufs[CRYPTO_KEYS[layer]] = np.ascontiguousarray(sums[y:y + h, x:x + w])
@@ -187,6 +197,15 @@ class Film:
             self.aov_sum[sl][m] += aov["aovs"][m] * samples
         if self.catcher is not None and aov is not None and "catcher" in aov:
             self.catcher[sl][m] += aov["catcher"][m] * samples
+        if self.group_sum is not None and aov is not None and "lightgroups" in aov:
+            self.group_sum[sl][m] += aov["lightgroups"][m] * samples
+
+    def tile_lightgroup(self, name, tile):
+        """A light group's pass of a tile: the mean light of its emitters."""
+        x, y, w, h = tile
+        g = self.lightgroups.index(name)
+        n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]
+        return (self.group_sum[y:y + h, x:x + w, 3 * g:3 * g + 3] / n).astype(np.float32)
 
     def tile_aov(self, name, tile):
         """A shader AOV of a tile: the mean of its channels over the samples."""
@@ -289,7 +308,8 @@ class Film:
         return (self.sum.nbytes + self.sum_sq.nbytes + self.sum_alpha.nbytes + self.n.nbytes
                 + sum(b.nbytes for b in self.passes.values()) + sum(b.nbytes for b in self.crypto.values())
                 + (self.aov_sum.nbytes if self.aov_sum is not None else 0)
-                + (self.catcher.nbytes if self.catcher is not None else 0))
+                + (self.catcher.nbytes if self.catcher is not None else 0)
+                + (self.group_sum.nbytes if self.group_sum is not None else 0))
 
     def relative_error(self):
         """Each pixel's estimated relative standard error (inf below 2 samples)."""

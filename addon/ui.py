@@ -1,7 +1,8 @@
 """Render Properties panels, named as Cycles names them."""
 
 import bpy
-from bl_ui.properties_view_layer import ViewLayerAOVPanelHelper, ViewLayerCryptomattePanelHelper
+from bl_ui.properties_view_layer import (ViewLayerAOVPanelHelper, ViewLayerCryptomattePanelHelper,
+                                        ViewLayerLightgroupsPanelHelper)
 
 ENGINE = "KAJIYA"
 
@@ -345,6 +346,39 @@ class VIEWLAYER_PT_kajiya_passes_aov(KajiyaPanel, ViewLayerAOVPanelHelper, bpy.t
     bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
 
 
+class VIEWLAYER_PT_kajiya_passes_lightgroups(KajiyaPanel, ViewLayerLightgroupsPanelHelper, bpy.types.Panel):
+    """The view layer's light groups: Blender's own list, as Cycles'."""
+    bl_label = "Light Groups"
+    bl_context = "view_layer"
+    bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
+
+
+def draw_lightgroup(layout, id_data, view_layer):
+    """An object's or world's Light Group field, with Cycles' button that
+    adds the typed name to the view layer's groups."""
+    layout.use_property_split = True
+    row = layout.row(align=True)
+    row.use_property_decorate = False
+    sub = row.column(align=True)
+    sub.prop_search(id_data, "lightgroup", view_layer, "lightgroups", text="Light Group",
+                    results_are_suggestions=True)
+    sub = row.column(align=True)
+    sub.enabled = bool(id_data.lightgroup) and not any(g.name == id_data.lightgroup for g in view_layer.lightgroups)
+    sub.operator("scene.view_layer_add_lightgroup", icon='ADD', text="").name = id_data.lightgroup
+
+
+class OBJECT_PT_kajiya_lightgroup(KajiyaPanel, bpy.types.Panel):
+    """Object > Shading > Light Group, as Cycles'."""
+    bl_label = "Light Group"
+    bl_parent_id = "OBJECT_PT_shading"
+    bl_context = "object"
+    bl_options = {'DEFAULT_CLOSED'}
+    needs = "object"
+
+    def draw(self, context):
+        draw_lightgroup(self.layout, context.object, context.view_layer)
+
+
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Visibility settings that Kajiya honours."""
     bl_label = "Visibility"
@@ -461,6 +495,17 @@ class WORLD_PT_kajiya_settings(KajiyaPanel, bpy.types.Panel):
 
     def draw(self, context):
         pass
+
+
+class WORLD_PT_kajiya_settings_light_group(KajiyaPanel, bpy.types.Panel):
+    """World > Settings > Light Group, as Cycles'."""
+    bl_label = "Light Group"
+    bl_parent_id = "WORLD_PT_kajiya_settings"
+    bl_context = "world"
+    needs = "world"
+
+    def draw(self, context):
+        draw_lightgroup(self.layout, context.world, context.view_layer)
 
 
 class WORLD_PT_kajiya_settings_surface(KajiyaPanel, bpy.types.Panel):
@@ -586,11 +631,11 @@ classes = (
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
-    VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov,
-    OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
+    VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov, VIEWLAYER_PT_kajiya_passes_lightgroups,
+    OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility, WORLD_PT_kajiya_settings,
-    WORLD_PT_kajiya_settings_surface,
+    WORLD_PT_kajiya_settings_surface, WORLD_PT_kajiya_settings_light_group,
     WORLD_PT_kajiya_cubemap,
 )
 
@@ -658,13 +703,11 @@ LEFT_OUT = {
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
     ("view_layer", "Filter"): "no per-layer filter of object kinds",
-    ("view_layer", "Passes/Light Groups"): "no light groups",
     ("object", "Motion Blur"): "no motion blur",
     ("object", "Visibility/Culling"): "no culling",
     ("object", "Shading/Shadow Terminator"): "no shadow terminator offsets",
     ("object", "Shading/Fast GI Approximation"): "unbiased only: no AO approximation",
     ("object", "Shading/Caustics"): "no manifold next-event estimation",
-    ("object", "Shading/Light Group"): "no light groups",
     ("material", "Volume"): "no volumes",
     ("material", "Displacement"): "no displacement",
     ("material", "Settings"): "Cycles' per-material sampling settings",
@@ -672,7 +715,6 @@ LEFT_OUT = {
     ("material", "Settings/Volume"): "no volumes",
     ("world", "Volume"): "no volumes",
     ("world", "Settings/Volume"): "no volumes",
-    ("world", "Settings/Light Group"): "no light groups",
 }
 
 # Panels Kajiya shows, but not for everything Cycles shows them for.

@@ -607,7 +607,7 @@ __attribute__((noinline, cold)) static void split_by_kind(const bsdf_t *b, vec3 
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
                          vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int transparent_bounce,
-                         int64_t *rays, vec3 *kinds) {
+                         int64_t *rays, vec3 *kinds, vec3 *groups) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -648,6 +648,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             vec3 c = vscale(vmul(fr, environment_eval(&sc->env, wi)), w);
             sum = vadd(sum, c);
             if (kinds) split_by_kind(b, wo_local, wi_local, !(sc->settings.world_hidden & VIS_DIFFUSE), fr, c, kinds);
+            if (groups && sc->world_group != LIGHTGROUP_NONE) groups[sc->world_group] = vadd(groups[sc->world_group], c);
             continue;
         }
         float p_select, u_light = remap_into(u_choice, q_env, 1.0f - q_env);
@@ -708,9 +709,13 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         vec3 c = vscale(vmul(fr, ls_s.li), w);
         sum = vadd(sum, c);
         if (kinds) split_by_kind(b, wo_local, wi_local, !(ls->lights[li].hidden & VIS_DIFFUSE), fr, c, kinds);
+        if (groups && sc->light_group[li] != LIGHTGROUP_NONE)
+            groups[sc->light_group[li]] = vadd(groups[sc->light_group[li]], c);
     }
     if (kinds)
         for (int k = 0; k < 3; k++) kinds[k] = vscale(kinds[k], 1.0f / (float)n);
+    if (groups)
+        for (int32_t g = 0; g < sc->lightgroup_count; g++) groups[g] = vscale(groups[g], 1.0f / (float)n);
     return vscale(sum, 1.0f / (float)n);
 }
 
@@ -782,7 +787,7 @@ static inline int link_bsdf_usable(const light_t *l, const path_state_t *ps, int
 /* Emission of the lights a ray crosses in [t_from, t_surface) (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
 static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, float t_surface, const path_state_t *ps,
-                           int full) {
+                           int full, vec3 *groups) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     light_cross_t it;
@@ -795,6 +800,8 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
         sum = vadd(sum, vscale(le, w));
+        if (groups && sc->light_group[li] != LIGHTGROUP_NONE)
+            groups[sc->light_group[li]] = vadd(groups[sc->light_group[li]], vscale(le, w));
     }
     return sum;
 }
@@ -832,7 +839,22 @@ typedef struct {
     int split;
     vec3 matte, catcher, catcher_world;
     float matte_transparent;
+    vec3 *groups;          /* this sample's light by light group, NULL without groups */
 } first_hit_t;
+
+/* Adds c, light of group g, to the sample's light groups. */
+static inline void group_add(first_hit_t *fh, int32_t g, vec3 c) {
+    if (g != LIGHTGROUP_NONE) fh->groups[g] = vadd(fh->groups[g], c);
+}
+
+/* Adds the throughput times each of a vertex's per-group light gathered in
+ * tmp (zeroed after), to the sample's light groups. */
+__attribute__((noinline, cold)) static void groups_take(const scene_t *sc, first_hit_t *fh, vec3 beta, vec3 *tmp) {
+    for (int32_t g = 0; g < sc->lightgroup_count; g++) {
+        fh->groups[g] = vadd(fh->groups[g], vmul(beta, tmp[g]));
+        tmp[g] = v3(0, 0, 0);
+    }
+}
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
  * camera, it is Emission or Environment (`seen`); else split by the first
@@ -1092,6 +1114,13 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
     ray_t seg = ray;
     float t0 = 0.0f;
     int passes = 0;
+    /* A vertex's light by group, before the throughput: only with groups. */
+    vec3 group_tmp[MAX_LIGHTGROUPS];
+    vec3 *groups = NULL;
+    if (fh && fh->groups) {
+        groups = group_tmp;
+        for (int32_t g = 0; g < sc->lightgroup_count; g++) groups[g] = v3(0, 0, 0);
+    }
     for (;;) {
         hit_t hit;
         (*rays)++;
@@ -1106,7 +1135,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             prefer_coincident_opaque(sc, &ray, ps.kind, &hit);
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count) {
-            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full));
+            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, groups));
+            if (groups) groups_take(sc, fh, ps.beta, groups);
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
@@ -1132,6 +1162,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 c = vmul(ps.beta, vscale(le, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_ENVIRONMENT, c);
+            if (groups) group_add(fh, sc->world_group, c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
             /* The world the camera sees, for a catcher over it (Cycles' background pass). */
             if (camera && fh && fh->catcher_view) fh->catcher_world = vadd(fh->catcher_world, c);
@@ -1167,6 +1198,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 c = vmul(ps.beta, vscale(mat->emission, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
+            if (groups && sc->tri_light && hit.inst < 0 && sc->tri_light[hit.prim] >= 0)
+                group_add(fh, sc->light_group[sc->tri_light[hit.prim]], c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, mat->emission));
         }
         /* The transparent bounce that reached the limit ends the path at the
@@ -1222,8 +1255,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 kinds[3];
             if (first_passes) kinds[0] = kinds[1] = kinds[2] = v3(0, 0, 0);
             vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, ps.transparent_bounce, rays,
-                                                   first_passes ? kinds : NULL));
+                                                   first_passes ? kinds : NULL, groups));
             L = vadd(L, c);
+            if (groups) groups_take(sc, fh, ps.beta, groups);
             if (first_passes) {
                 for (int k = 0; k < 3; k++)
                     fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k] = vadd(fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k], vmul(ps.beta, kinds[k]));
@@ -1367,6 +1401,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
     /* The scene of the catchers alone: this one with every other surface
      * passed through by its rays (hit_visible). */
+    int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
+    vec3 sample_groups[MAX_LIGHTGROUPS];
     scene_t view;
     const scene_t *catcher_view = NULL;
     if (aov && aov->catcher && sc->any_catcher) {
@@ -1386,6 +1422,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             pass_acc_t pa;
             if (aov) pa = (pass_acc_t){{{0}}};
             double cat[CATCHER_FLOATS] = {0};
+            double gacc[3 * MAX_LIGHTGROUPS];
+            for (int c = 0; c < 3 * ngroups; c++) gacc[c] = 0.0;
             double aov_acc[AOV_MAX_FLOATS];
             for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
@@ -1422,6 +1460,10 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     fh.aov = aov;
                     fh.light = want_light;
                     fh.catcher_view = catcher_view;
+                    if (ngroups) {
+                        fh.groups = sample_groups;
+                        for (int g = 0; g < ngroups; g++) sample_groups[g] = v3(0, 0, 0);
+                    }
                 }
                 vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
@@ -1458,6 +1500,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 for (int p = 0; want_light && p < LIGHT_PASSES; p++)
                     if (!pass_is_color(p))
                         for (int c = 0; c < 3; c++) pa.light[p][c] += (double)(vcomp(fh.light_c[p], c) * scale);
+                for (int g = 0; g < ngroups; g++)
+                    for (int c = 0; c < 3; c++) gacc[3 * g + c] += (double)(vcomp(sample_groups[g], c) * scale);
                 acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;
                 double lum = vluminance(L);
                 acc2 += lum * lum;
@@ -1485,6 +1529,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 for (int c = 0; c < aov_floats; c++) aov->aovs[(size_t)aov_floats * pixel + c] = (float)(aov_acc[c] * inv);
                 if (aov->mist) aov->mist[pixel] = (float)(pa.mist * inv);
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
+                for (int c = 0; c < 3 * ngroups; c++)
+                    aov->lightgroups[(size_t)3 * ngroups * pixel + c] = (float)(gacc[c] * inv);
                 if (catcher_view)
                     for (int c = 0; c < CATCHER_FLOATS; c++) aov->catcher[CATCHER_FLOATS * pixel + c] = (float)(cat[c] * inv);
             }

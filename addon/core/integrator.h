@@ -74,6 +74,10 @@ typedef struct {
      * film_write_shadow_catcher*), w * h * CATCHER_FLOATS, means over the
      * samples; NULL: catchers render as ordinary objects. */
     float *catcher;
+    /* Light Groups (Cycles' pass_lightgroup), w * h * 3 * the scene's
+     * lightgroup_count: the mean of the light that came from each group's
+     * lights, emitters and world (the sample's clamp applied). */
+    float *lightgroups;
 } aov_t;
 
 /* A pixel's catcher floats: the light of the paths split at a catcher and

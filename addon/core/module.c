@@ -74,6 +74,7 @@ static void scene_free(scene_t *sc) {
     free(sc->tri_light);
     free(sc->tri_flags);
     free(sc->tri_link);
+    free(sc->light_group);
     free(sc->portals);
     free(sc->tri_object);
     free(sc->instance_object);
@@ -812,6 +813,60 @@ done:
  * (export/light_linking.py; entry 0: all ones). Lamps name their entry in
  * their row's flags. Stored per leaf-order triangle; the lights' masks are
  * filled in. */
+/* Light groups: (lamp groups, a byte a light row; triangle groups, a byte
+ * an input triangle; the world's group; the number of groups), 255 for no
+ * group. Each built light gets its row's group, or its triangle's; lamps
+ * the build dropped are skipped as scene_build skipped them. */
+static int scene_add_light_groups(scene_t *sc, PyObject *o, const float *rows, Py_ssize_t nrows, Py_ssize_t input_tris,
+                                  int64_t *bytes) {
+    sc->world_group = LIGHTGROUP_NONE;
+    if (o == Py_None) return 0;
+    int world = LIGHTGROUP_NONE, count = 0;
+    PyObject *o_lamps, *o_tris;
+    if (!PyTuple_Check(o) || !PyArg_ParseTuple(o, "OOii", &o_lamps, &o_tris, &world, &count)) {
+        PyErr_SetString(PyExc_TypeError, "light_groups: expected (lamp_groups, tri_groups, world_group, count)");
+        return -1;
+    }
+    if (count < 1 || count > MAX_LIGHTGROUPS || !((world >= 0 && world < count) || world == LIGHTGROUP_NONE)) {
+        PyErr_Format(PyExc_ValueError, "light_groups: 1 to %d groups, the world's among them or 255", MAX_LIGHTGROUPS);
+        return -1;
+    }
+    Py_buffer lv, tv;
+    if (get_byte_buffer(o_lamps, "light_groups lamp_groups", 0, &lv)) return -1;
+    if (get_byte_buffer(o_tris, "light_groups tri_groups", 0, &tv)) {
+        PyBuffer_Release(&lv);
+        return -1;
+    }
+    int rc = -1;
+    const uint8_t *lg = lv.buf, *tg = tv.buf;
+    if (lv.len != nrows || tv.len != input_tris) {
+        PyErr_Format(PyExc_ValueError, "light_groups: %zd lamp and %zd triangle groups, expected %zd and %zd",
+                     lv.len, tv.len, nrows, input_tris);
+        goto done;
+    }
+    sc->light_group = malloc(sc->lights.count > 0 ? (size_t)sc->lights.count : 1);
+    if (!sc->light_group) { PyErr_NoMemory(); goto done; }
+    int32_t k = 0;
+    for (Py_ssize_t i = 0; i < nrows && k < sc->lights.count; i++) {
+        light_t probe;
+        if (light_from_row(&probe, rows + LIGHT_FLOATS * i) == 0) sc->light_group[k++] = lg[i];
+    }
+    for (; k < sc->lights.count; k++) {
+        const light_t *l = &sc->lights.lights[k];
+        sc->light_group[k] = l->type == LIGHT_TRIANGLE ? tg[sc->bvh.tri_index[l->prim]] : LIGHTGROUP_NONE;
+    }
+    for (k = 0; k < sc->lights.count; k++)
+        if (sc->light_group[k] >= count) sc->light_group[k] = LIGHTGROUP_NONE;
+    sc->lightgroup_count = count;
+    sc->world_group = world;
+    *bytes += sc->lights.count;
+    rc = 0;
+done:
+    PyBuffer_Release(&lv);
+    PyBuffer_Release(&tv);
+    return rc;
+}
+
 static int scene_add_light_links(scene_t *sc, PyObject *o, Py_ssize_t input_tris, int64_t *bytes) {
     if (o == Py_None) return 0;
     if (!PyTuple_Check(o) || PyTuple_Size(o) != 2) {
@@ -921,7 +976,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "film_transparent", "meshes", "instance_mesh", "instance_transforms",
                              "world_hidden", "origin", "programs", "light_links", "portals", "tangents",
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
-                             "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords", NULL};
+                             "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
+                             "light_groups", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -935,15 +991,15 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_origin = Py_None, *o_prog = Py_None, *o_links = Py_None, *o_portals = Py_None;
     PyObject *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
-    PyObject *o_coords = Py_None;
+    PyObject *o_coords = Py_None, *o_groups = Py_None;
     int transparent_max_bounces = 8;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOO", kwlist, &o_v, &o_t,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords))
+                                     &o_aov, &o_coords, &o_groups))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1040,7 +1096,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
-               scene_add_portals(sc, o_portals, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
+               scene_add_portals(sc, o_portals, &bytes) ||
+               scene_add_light_groups(sc, o_groups, views[L].buf, nl / LIGHT_FLOATS, nt / 3, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
                scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
                              o_aov, &bytes) ||
@@ -1092,22 +1149,23 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
     enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION,
-           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, CATCHER = CRYPTO0 + 3, NB };
+           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, CATCHER = CRYPTO0 + 3, LIGHTGROUPS, NB };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                                     "transmission_indirect", "transmission_color", "mist", "ao", "position",
                                     "object_index", "material_index", "uv", "aovs", "crypto_object", "crypto_material",
-                                    "crypto_asset", "catcher"};
+                                    "crypto_asset", "catcher", "lightgroups"};
     /* The Cryptomatte buffers hold 2 * crypto_slots floats a pixel. */
-    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0, CATCHER_FLOATS};
+    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0, CATCHER_FLOATS,
+                    3 * sc->lightgroup_count};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                              "transmission_indirect", "transmission_color", "mist", "ao", "position",
                              "mist_settings", "ao_distance", "object_index", "material_index", "crypto_object",
-                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", "catcher", NULL};
+                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", "catcher", "lightgroups", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
     for (int b = 0; b < NB; b++) objs[b] = Py_None;
@@ -1115,12 +1173,12 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
     int crypto_slots = 0;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOOO", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOOOO", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
                                      &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
                                      &ao_distance, &o[OBJECT_INDEX], &o[MATERIAL_INDEX], &o[CRYPTO0],
-                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS], &o[CATCHER]))
+                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS], &o[CATCHER], &o[LIGHTGROUPS]))
         return NULL;
     int any_crypto = o[CRYPTO0] != Py_None || o[CRYPTO0 + 1] != Py_None || o[CRYPTO0 + 2] != Py_None;
     if (crypto_slots < 0 || crypto_slots > 16 || (any_crypto && crypto_slots == 0)) {
@@ -1174,6 +1232,7 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[UVS] = &aov.uv;
     slot[AOVS] = &aov.aovs;
     slot[CATCHER] = &aov.catcher;
+    slot[LIGHTGROUPS] = &aov.lightgroups;
     for (int c = 0; c < 3; c++) slot[CRYPTO0 + c] = &aov.crypto[c];
     aov.crypto_slots = crypto_slots;
     int any_pass = 0;
@@ -1284,13 +1343,14 @@ static PyMethodDef Scene_methods[] = {
      "            diffuse_direct=None, ..., transmission_color=None, mist=None, ao=None, position=None,\n"
      "            mist_settings=(start, depth, falloff), ao_distance=10.0, object_index=None,\n"
      "            material_index=None, crypto_object=None, crypto_material=None, crypto_asset=None,\n"
-     "            crypto_slots=0, uv=None, aovs=None, catcher=None) -> dict\n"
+     "            crypto_slots=0, uv=None, aovs=None, catcher=None,\n"
+     "            lightgroups=None) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"
      "given: depth (w*h, the first sample's camera z-depth, 0 on a miss), normal, albedo and\n"
      "denoising_normal (w*h*3, means); the crypto_* buffers (w*h*crypto_slots*2) are added to in\n"
-     "place; catcher (w*h*11) takes the shadow catcher's sums (integrator.h). Returns rays traced, non-finite samples dropped, completed."},
+     "place; catcher (w*h*11) takes the shadow catcher's sums (integrator.h), lightgroups (w*h*3*groups) the light groups. Returns rays traced, non-finite samples dropped, completed."},
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"with_camera", Scene_with_camera, METH_VARARGS,
      "with_camera(camera, width, height) -> Scene\n"
@@ -1354,6 +1414,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "LIGHT_POINT_SOFT", LIGHT_POINT_SOFT) ||
         PyModule_AddIntConstant(m, "LIGHT_SUN", LIGHT_SUN) ||
         PyModule_AddIntConstant(m, "LIGHT_NO_SHADOW", LIGHT_NO_SHADOW) ||
+        PyModule_AddIntConstant(m, "MAX_LIGHTGROUPS", MAX_LIGHTGROUPS) ||
         PyModule_AddIntConstant(m, "MAX_LOBES", MAX_LOBES) || PyModule_AddIntConstant(m, "LOBE_FLOATS", LOBE_FLOATS) ||
         PyModule_AddIntConstant(m, "LOBE_LAMBERT", LOBE_LAMBERT) || PyModule_AddIntConstant(m, "LOBE_PHONG", LOBE_PHONG) ||
         PyModule_AddIntConstant(m, "LOBE_BLINN", LOBE_BLINN) || PyModule_AddIntConstant(m, "LOBE_MIRROR", LOBE_MIRROR) ||

@@ -30,6 +30,10 @@ typedef struct {
     int32_t transparent_max_bounces;
 } settings_t;
 
+/* The most light groups a view layer may have written; a light in none. */
+#define MAX_LIGHTGROUPS 32
+#define LIGHTGROUP_NONE 255
+
 /* A triangle's ray visibility (Cycles' Object > Visibility > Ray Visibility:
  * camera, diffuse, glossy, transmission, shadow) and holdout, one byte each. */
 enum {
@@ -87,6 +91,10 @@ typedef struct {
     int32_t any_transparent; /* some material has MAT_HAS_TRANSPARENT: shadow rays look past hits */
     int32_t any_holdout;   /* some material mixes in a Holdout: the film's alpha is tracked */
     int32_t any_catcher;   /* some triangle is a shadow catcher (TRI_CATCHER) */
+    /* View layer Light Groups (Cycles' lightgroup): each light's group
+     * (LIGHTGROUP_NONE for none), NULL without groups; the world's. */
+    uint8_t *light_group;
+    int32_t lightgroup_count, world_group;
     /* Set only in render_tile's copy of the scene that holds the shadow
      * catchers alone: every other surface is invisible to all its rays. */
     int32_t catcher_view;

@@ -59,6 +59,10 @@ class ExportedScene:
     # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
     identities: "dict | None" = None
     cryptomatte_names: "dict | None" = None
+    # View layer Light Groups: Scene's light_groups (lamp groups, triangle groups, world group, count),
+    # only if the view layer has a group; and their names, in order.
+    light_groups: "tuple | None" = None
+    lightgroup_names: list = field(default_factory=list)
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -72,6 +76,7 @@ class ExportedScene:
                       "portals": self.portals, "tangents": self.tangents,
                       "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
+                      **({"light_groups": self.light_groups} if self.light_groups is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -98,7 +103,9 @@ def view_layer_problems(view_layer):
     apply, as warnings (the render goes on without them)."""
     out = []
     passes = [n for a, n in _UNWRITTEN_PASSES if getattr(view_layer, a, False)]
-    passes += [f"light group '{g.name}'" for g in getattr(view_layer, "lightgroups", ())]
+    groups = lights.layer_lightgroups(view_layer)
+    if len(groups) > _core.MAX_LIGHTGROUPS:
+        passes += [f"light group '{g}'" for g in groups[_core.MAX_LIGHTGROUPS:]]
     if passes:
         out.append(f"View layer '{view_layer.name}': passes not written yet: " + ", ".join(passes))
     filters = [n for a, n in _FILTERS if not getattr(view_layer, a, True)]
@@ -237,7 +244,7 @@ class ExportCache:
         light_instances = []
         # Light linking: every emitter's collections, read each export (no
         # reading of geometry), and the object of each piece.
-        emitters, piece_names = {}, []
+        emitters, piece_names, object_groups = {}, [], {}
         identities = ids.Identities() if ids.wanted(view_layer) else None
         uv_pass = bool(getattr(view_layer, "use_pass_uv", False))
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
@@ -294,6 +301,7 @@ class ExportCache:
                 old.piece.flags = flags
                 pieces.append(old.piece)
                 piece_names.append(obj.original.name_full)
+                object_groups[obj.original.name_full] = lights.lightgroup(obj)
                 if identities is not None:
                     old.piece.object_id = identities.object_row(obj, old.piece.local.has_uv_map)
                     identities.note_materials(mesh.slot_materials(obj, override), slot_map)
@@ -321,8 +329,9 @@ class ExportCache:
         self.changed |= film_transparent != self.film_transparent
         self.film_transparent = film_transparent
         if lights_stale:
-            self.light_names, portals = [], []
-            self.lights = lights.export_lights(light_instances, warnings, self.light_names, portals)
+            self.light_names, self.light_group_names, portals = [], [], []
+            self.lights = lights.export_lights(light_instances, warnings, self.light_names, portals,
+                                               self.light_group_names)
             self.portals = np.array(portals, np.float32).reshape(-1, _core.LIGHT_FLOATS) if portals else None
             self.changed = True
         light_rows, light_links = _relative_lights(self.lights, origin), None
@@ -344,6 +353,11 @@ class ExportCache:
             self.world_key = world_key
             self.changed = True
         world_rgb, environment, world_hidden = self.world
+        group_names = lights.layer_lightgroups(view_layer)[:_core.MAX_LIGHTGROUPS]
+        light_groups = None
+        if group_names:
+            light_groups = _light_groups(group_names, self.light_group_names, geo, dict(zip(map(id, pieces), piece_names)),
+                                         object_groups, lights.lightgroup(scene_world))
         id_arrays = names = None
         if identities is not None:
             id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces,
@@ -362,7 +376,21 @@ class ExportCache:
             portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
+            light_groups=light_groups, lightgroup_names=group_names,
         )
+
+
+def _light_groups(group_names, lamp_groups, geo, piece_names, object_groups, world_group):
+    """Scene's light_groups: each lamp row's group index and each world
+    triangle's (its object's; emissive objects are never instanced, so
+    every emitter is a world triangle), 255 for none, as Cycles keeps a
+    name that is not one of the view layer's groups out of every group."""
+    index = {n: i for i, n in enumerate(group_names)}
+    lamps = np.array([index.get(g, 255) for g in lamp_groups], np.uint8)
+    tris = [np.full(len(p.tri_material), index.get(object_groups.get(piece_names.get(id(p)), ""), 255), np.uint8)
+            for p in geo.flat_pieces]
+    tris = np.ascontiguousarray(np.concatenate(tris)) if tris else np.zeros(0, np.uint8)
+    return lamps, tris, index.get(world_group, 255), len(group_names)
 
 
 @dataclass

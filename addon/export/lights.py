@@ -105,17 +105,31 @@ def light_instance(inst):
     depsgraph.object_instances, copied: the instance is only valid while the
     walk is on it. Its ray visibility is its object's within its instancer's."""
     hidden = _LIGHT_RAYS & ~mesh.instance_flags(inst, None)
-    # Last: what its light linking needs, (object, receiver and blocker collections).
-    link = (inst.object.original.name_full, *light_linking.object_collections(inst.object))
+    # Last: what its light linking needs, (object, receiver and blocker
+    # collections), and its Light Group.
+    link = (inst.object.original.name_full, *light_linking.object_collections(inst.object), lightgroup(inst.object))
     return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, link
 
 
-def export_lights(instances, warnings, names=None, portals=None):
+def lightgroup(id_data):
+    """An object's or world's Light Group name (Object > Shading > Light
+    Group, World > Settings > Light Group), "" for none."""
+    # The original's: a change of the name alone does not re-evaluate the object.
+    return getattr(getattr(id_data, "original", id_data), "lightgroup", "") if id_data is not None else ""
+
+
+def layer_lightgroups(view_layer):
+    """The names of the view layer's light groups, in order: each a pass
+    Combined_<name> (Cycles' list_render_passes)."""
+    return [g.name for g in getattr(view_layer, "lightgroups", ())] if view_layer is not None else []
+
+
+def export_lights(instances, warnings, names=None, portals=None, groups=None):
     """instances: light_instance() of every light in the depsgraph, gathered
     by the one walk of depsgraph.object_instances the geometry makes.
     names, a list, receives each row's object (for its light linking);
     portals, a list, the rows of Cycles light portals (else they are
-    skipped with a warning)."""
+    skipped with a warning); groups, a list, each row's Light Group name."""
     COUNTS["lights",] += 1
     rows = []
     for data, matrix, name, hidden, link in instances:
@@ -140,4 +154,6 @@ def export_lights(instances, warnings, names=None, portals=None):
         rows.append(row)
         if names is not None:
             names.append(link[0])
+        if groups is not None:
+            groups.append(link[3] if len(link) > 3 else "")
     return np.array(rows, np.float32).reshape(-1, K.LIGHT_FLOATS)
