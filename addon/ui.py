@@ -353,6 +353,29 @@ class VIEWLAYER_PT_kajiya_passes_lightgroups(KajiyaPanel, ViewLayerLightgroupsPa
     bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
 
 
+class VIEWLAYER_PT_kajiya_filter(KajiyaPanel, bpy.types.Panel):
+    """Cycles' View Layer > Filter: Environment and Surfaces are applied;
+    Curves, Volumes and Motion Blur render nothing with Kajiya either way,
+    and the export warns when they are off."""
+    bl_label = "Filter"
+    bl_options = {'DEFAULT_CLOSED'}
+    bl_context = "view_layer"
+
+    def draw(self, context):
+        layout = self.split_layout()
+        view_layer = context.view_layer
+        col = layout.column(heading="Include")
+        col.prop(view_layer, "use_sky", text="Environment")
+        col.prop(view_layer, "use_solid", text="Surfaces")
+        col.prop(view_layer, "use_strand", text="Curves")
+        col.prop(view_layer, "use_volumes", text="Volumes")
+        col.prop(view_layer, "use_grease_pencil", text="Grease Pencil")
+        col = layout.column(heading="Use")
+        sub = col.row()
+        sub.prop(view_layer, "use_motion_blur", text="Motion Blur")
+        sub.active = context.scene.render.use_motion_blur
+
+
 def draw_lightgroup(layout, id_data, view_layer):
     """An object's or world's Light Group field, with Cycles' button that
     adds the typed name to the view layer's groups."""
@@ -632,7 +655,7 @@ classes = (
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
     VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov, VIEWLAYER_PT_kajiya_passes_lightgroups,
-    OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
+    VIEWLAYER_PT_kajiya_filter, OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility, WORLD_PT_kajiya_settings,
     WORLD_PT_kajiya_settings_surface, WORLD_PT_kajiya_settings_light_group,
@@ -649,7 +672,7 @@ EXCLUDED_PANELS = {
     "NODE_DATA_PT_light", "NODE_DATA_PT_spot",
     "OBJECT_PT_visibility",       # OBJECT_PT_kajiya_visibility (Cycles' ray visibility)
     "VIEWLAYER_PT_layer_passes",  # VIEWLAYER_PT_kajiya_passes (the passes Kajiya writes)
-    "VIEWLAYER_PT_filter",        # Kajiya filters no object kinds per layer
+    "VIEWLAYER_PT_filter",        # VIEWLAYER_PT_kajiya_filter (Cycles' Filter)
     # RENDER_PT_kajiya_simplify draws them (Blender's own registered first would
     # put Simplify above Sampling).
     "RENDER_PT_simplify", "RENDER_PT_simplify_viewport", "RENDER_PT_simplify_render",
@@ -702,7 +725,6 @@ LEFT_OUT = {
     ("data", "Lens/Parameters"): "no OSL custom cameras",
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
-    ("view_layer", "Filter"): "no per-layer filter of object kinds",
     ("object", "Motion Blur"): "no motion blur",
     ("object", "Visibility/Culling"): "no culling",
     ("object", "Shading/Shadow Terminator"): "no shadow terminator offsets",

@@ -95,7 +95,9 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
     ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
-_FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
+# Environment and Surfaces off are applied (as Cycles' sync_view_layer:
+# the world becomes its empty shader, no surface is synced).
+_FILTERS = (("use_strand", "Curves"), ("use_volumes", "Volumes"))
 
 
 def view_layer_problems(view_layer):
@@ -248,8 +250,12 @@ class ExportCache:
         identities = ids.Identities() if ids.wanted(view_layer) else None
         uv_pass = bool(getattr(view_layer, "use_pass_uv", False))
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
+        # View Layer > Filter > Surfaces off: no mesh, curve or text is rendered (lamps are).
+        use_solid = getattr(view_layer, "use_solid", True) if view_layer is not None else True
         for inst in depsgraph.object_instances:
             obj = inst.object
+            if obj.type in mesh.GEOMETRY_TYPES and not use_solid:
+                continue
             if obj.type not in mesh.GEOMETRY_TYPES:
                 if obj.type == 'LIGHT':
                     emitters[obj.original.name_full] = light_linking.object_collections(obj)
@@ -315,7 +321,7 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
-        if scene.render.use_motion_blur:
+        if scene.render.use_motion_blur and getattr(view_layer, "use_motion_blur", True):
             warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
@@ -353,6 +359,12 @@ class ExportCache:
             self.world_key = world_key
             self.changed = True
         world_rgb, environment, world_hidden = self.world
+        use_sky = getattr(view_layer, "use_sky", True) if view_layer is not None else True
+        self.changed |= (use_sky, use_solid) != getattr(self, "filter_key", (True, True))
+        self.filter_key = (use_sky, use_solid)
+        if not use_sky:
+            # Filter > Environment off: the world is Cycles' empty shader, black to every ray.
+            world_rgb, environment = np.zeros(3, np.float32), None
         group_names = lights.layer_lightgroups(view_layer)[:_core.MAX_LIGHTGROUPS]
         light_groups = None
         if group_names:

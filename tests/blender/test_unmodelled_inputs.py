@@ -159,12 +159,12 @@ def test_view_layer_passes_and_filters_not_applied_are_named(bpy_kajiya):
     scene = scene_with(bpy)
     vl = scene.view_layers[0]
     vl.use_pass_vector = vl.use_pass_shadow = vl.use_pass_object_index = vl.use_pass_cryptomatte_object = True
-    vl.use_sky = False
+    vl.use_sky = vl.use_volumes = False  # Environment off is applied (test_view_layer_filter.py)
     w = export_warnings(bpy)
     assert any("Vector" in m and "Shadow" in m for m in w), w
     assert not any("Object Index" in m or "Cryptomatte" in m for m in w), w
     assert not any("Mist" in m for m in w), w
-    assert any("Filter off for Environment" in m for m in w), w
+    assert any("Filter off for Volumes" in m for m in w) and not any("Environment" in m for m in w), w
 
 
 def test_light_nodes_and_new_principled_inputs_are_named(bpy_kajiya):
