@@ -1403,9 +1403,12 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
      * passed through by its rays (hit_visible). */
     int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
     vec3 sample_groups[MAX_LIGHTGROUPS];
+    /* A catcher buffer is filled even in a scene without catchers (the
+     * matte is then the whole sample). */
+    int want_catcher = aov && aov->catcher;
     scene_t view;
     const scene_t *catcher_view = NULL;
-    if (aov && aov->catcher && sc->any_catcher) {
+    if (want_catcher && sc->any_catcher) {
         memcpy(&view, sc, sizeof(view));  /* not assigned: its cancel flag is atomic, and unused */
         view.catcher_view = 1;
         view.vis_filtered = 1;
@@ -1485,12 +1488,12 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
                 }
-                if (catcher_view) {
+                if (want_catcher) {
                     cat[CATCHER_TRANSPARENT] += fh.split ? fh.matte_transparent : fh.transparent;
                     cat[CATCHER_SPLIT] += fh.split;
                 }
                 if (!visfinite(L)) { st.nonfinite++; continue; }
-                if (catcher_view) catcher_add(sc, &fh, L, cat);
+                if (want_catcher) catcher_add(sc, &fh, L, cat);
                 float scale = 1.0f;
                 if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp) {
                     scale = sc->settings.clamp / vmaxc(L);
@@ -1531,7 +1534,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
                 for (int c = 0; c < 3 * ngroups; c++)
                     aov->lightgroups[(size_t)3 * ngroups * pixel + c] = (float)(gacc[c] * inv);
-                if (catcher_view)
+                if (want_catcher)
                     for (int c = 0; c < CATCHER_FLOATS; c++) aov->catcher[CATCHER_FLOATS * pixel + c] = (float)(cat[c] * inv);
             }
         }
