@@ -839,6 +839,7 @@ typedef struct {
     int split;
     vec3 matte, catcher, catcher_world;
     float matte_transparent;
+    vec3 light_at_split[LIGHT_PASSES];  /* light_c then: Cycles writes no light pass past a catcher */
     vec3 *groups;          /* this sample's light by light group, NULL without groups */
 } first_hit_t;
 
@@ -1181,6 +1182,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
              * here the matte's transparency (Cycles' film_write_shadow_catcher_bounce_data). */
             fh->split = 1;
             fh->matte = L;
+            if (fh->light) memcpy(fh->light_at_split, fh->light_c, sizeof(fh->light_c));
             fh->matte_transparent = fh->transparent + vavg(ps.beta);
             if (!(sc->settings.world_hidden & VIS_CAMERA))
                 fh->catcher_world = vadd(fh->catcher_world, vmul(ps.beta, environment_eval(&sc->env, ray.d)));
@@ -1501,8 +1503,10 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 }
                 /* The light passes take the sample's clamp, so they still sum to it. */
                 for (int p = 0; want_light && p < LIGHT_PASSES; p++)
-                    if (!pass_is_color(p))
-                        for (int c = 0; c < 3; c++) pa.light[p][c] += (double)(vcomp(fh.light_c[p], c) * scale);
+                    if (!pass_is_color(p)) {
+                        vec3 lc = fh.split ? fh.light_at_split[p] : fh.light_c[p];
+                        for (int c = 0; c < 3; c++) pa.light[p][c] += (double)(vcomp(lc, c) * scale);
+                    }
                 for (int g = 0; g < ngroups; g++)
                     for (int c = 0; c < 3; c++) gacc[3 * g + c] += (double)(vcomp(sample_groups[g], c) * scale);
                 acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;

@@ -156,3 +156,16 @@ def test_the_checkbox_and_the_pass_toggle_are_drawn(bpy_kajiya):
     log.clear()
     ui.VIEWLAYER_PT_kajiya_passes_light.draw(panel, context)
     assert "use_pass_shadow_catcher" in log
+
+
+def test_light_passes_stop_at_the_catcher_as_cycles(bpy_kajiya, tmp_path):
+    """Cycles writes no light pass past a catcher ("for easier compositing
+    back together"): Diffuse Direct and Environment hold the other objects'
+    light alone, Diffuse Color the catcher's colour as well."""
+    bpy = bpy_kajiya
+    scene = catcher_scene(bpy)
+    vl = scene.view_layers[0]
+    vl.use_pass_diffuse_direct = vl.use_pass_diffuse_color = vl.use_pass_environment = True
+    for name in ("Diffuse Direct", "Diffuse Color", "Environment"):
+        images = renders(bpy, tmp_path, name.replace(" ", ""), name)
+        assert_blocks_agree({k: v[..., :3] for k, v in images.items()}, [0, 1, 2], name)
