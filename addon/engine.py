@@ -129,19 +129,6 @@ def render_passes(view_layer, scene=None):
         yield LIGHTGROUP_PREFIX + name, 3, "RGB", 'COLOR'
 
 
-def catcher_mode(exported, passes):
-    """How the film shows a scene's shadow catchers (film.Film's catcher),
-    None without one: with the Shadow Catcher pass, the matte alone (and the
-    pass), else the shadow approximated into Combined, over the world for an
-    opaque film (Cycles' use_approximate_shadow_catcher = not the pass)."""
-    flags = exported.tri_flags
-    if flags is None or not np.any(flags & export.mesh.TRI_CATCHER):
-        return None
-    if SHADOW_CATCHER in passes:
-        return "pass"
-    return "approximate" if exported.film_transparent else "approximate_world"
-
-
 def render_region(rd, width, height):
     """The pixels (x, y, w, h) a render covers: Render Region (use_border)
     as Blender cuts it from the frame, in float32 and truncated, as
@@ -223,7 +210,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         for message in exported.warnings if not self.is_preview else ():
             self.report({'WARNING'}, message)
         self._crypto_names = exported.cryptomatte_names or {}
-        self._catcher = catcher_mode(exported, passes)
+        self._catcher = exported.catcher_mode(SHADOW_CATCHER in passes)
         self._lightgroups = exported.lightgroup_names
         settings = _PreviewSettings(scene.kajiya) if self.is_preview else scene.kajiya
         args, kwargs = exported.core_args()

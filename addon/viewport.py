@@ -255,7 +255,8 @@ class ViewportSession:
                     continue   # already replaced: drop it unrendered
                 self._current = scene
                 self._error = None
-            self._render(scene, generation, exported.width, exported.height, samples, denoising)
+            self._render(scene, generation, exported.width, exported.height, samples, denoising,
+                         exported.catcher_mode())
             with self._lock:
                 if self._current is scene:
                     self._current = None
@@ -271,9 +272,10 @@ class ViewportSession:
             self._lock.notify_all()
             return True
 
-    def _render(self, scene, generation, width, height, samples, denoising=None):
+    def _render(self, scene, generation, width, height, samples, denoising=None, catcher=None):
         """denoising: None, or (input passes, prefilter, start sample) of
-        Viewport Denoise: from that sample on each picture is denoised."""
+        Viewport Denoise: from that sample on each picture is denoised.
+        catcher: the film's shadow catcher mode (Film's catcher)."""
         tile_list = tiles(width, height, TILE)
         sparse = np.zeros((height, width), np.uint8)
         sparse[::PREVIEW_STEP, ::PREVIEW_STEP] = 1
@@ -288,7 +290,7 @@ class ViewportSession:
             return
         oidn = denoise.find()[0] if denoising is not None else None
         guides = denoise.GUIDES[denoising[0]] if oidn is not None else ()
-        film = Film(width, height, guides)
+        film = Film(width, height, guides, catcher=catcher)
         full = (0, 0, width, height)
         start, batch = 0, 1
         while start < samples:

@@ -64,6 +64,18 @@ class ExportedScene:
     light_groups: "tuple | None" = None
     lightgroup_names: list = field(default_factory=list)
 
+    def catcher_mode(self, shadow_catcher_pass=False):
+        """How the film shows the scene's shadow catchers (film.Film's
+        catcher), None without one: with the Shadow Catcher pass, the matte
+        alone (and the pass), else the shadow approximated into Combined,
+        over the world for an opaque film (Cycles' use_approximate_shadow_catcher
+        = not the pass, always in the viewport)."""
+        if self.tri_flags is None or not np.any(self.tri_flags & mesh.TRI_CATCHER):
+            return None
+        if shadow_catcher_pass:
+            return "pass"
+        return "approximate" if self.film_transparent else "approximate_world"
+
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
         args = (self.vertices, self.triangles, self.tri_material, self.materials, self.lights,

@@ -112,13 +112,13 @@ def test_shadow_catcher_pass_matches_cycles(bpy_kajiya, tmp_path, transparent):
 def test_a_scene_without_catchers_stores_nothing_for_them(bpy_kajiya):
     """The film keeps the catcher's sums only for a scene with a catcher."""
     bpy = bpy_kajiya
-    from addon import engine, export
+    from addon import export
     from addon.film import Film
     scene = catcher_scene(bpy)
     for catcher in (True, False):
         scene.objects["Floor"].is_shadow_catcher = catcher
         exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
-        mode = engine.catcher_mode(exported, [])
+        mode = exported.catcher_mode()
         assert mode == ("approximate" if catcher else None)
         film = Film(RES, RES, catcher=mode)
         assert (film.catcher is not None) == catcher
@@ -169,3 +169,23 @@ def test_light_passes_stop_at_the_catcher_as_cycles(bpy_kajiya, tmp_path):
     for name in ("Diffuse Direct", "Diffuse Color", "Environment"):
         images = renders(bpy, tmp_path, name.replace(" ", ""), name)
         assert_blocks_agree({k: v[..., :3] for k, v in images.items()}, [0, 1, 2], name)
+
+
+@pytest.mark.parametrize("transparent", [True, False])
+def test_the_viewport_shows_the_catcher_as_the_render_does(bpy_kajiya, tmp_path, transparent):
+    """The rendered viewport's last picture is the final render's, the
+    catcher approximated as Cycles' viewport always does."""
+    from test_viewport import _camera_view, _view_render
+    bpy = bpy_kajiya
+    scene = catcher_scene(bpy, transparent)
+    scene.kajiya.samples = scene.kajiya.preview_samples = 8
+    final = render_to_array(bpy, str(tmp_path / "final.exr"), "KAJIYA")
+    view = _view_render(bpy)
+    try:
+        view.update(bpy.context.evaluated_depsgraph_get(), _camera_view(bpy, scene), RES, RES)
+        assert view.session.wait(samples=8, timeout=120)
+        image, _, samples, done, error = view.session.state()
+        assert error is None and done and samples == 8
+        np.testing.assert_allclose(image, final, rtol=2e-6, atol=1e-6)
+    finally:
+        view.stop()
