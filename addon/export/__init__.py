@@ -258,7 +258,7 @@ class ExportCache:
         light_instances = []
         # Light linking: every emitter's collections, read each export (no
         # reading of geometry), and the object of each piece.
-        emitters, piece_names, object_groups = {}, [], {}
+        emitters, piece_names, piece_groups = {}, [], []
         identities = ids.Identities() if ids.wanted(view_layer) else None
         uv_pass = bool(getattr(view_layer, "use_pass_uv", False))
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
@@ -319,7 +319,7 @@ class ExportCache:
                 old.piece.flags = flags
                 pieces.append(old.piece)
                 piece_names.append(obj.original.name_full)
-                object_groups[obj.original.name_full] = lights.lightgroup(obj)
+                piece_groups.append(lights.instance_lightgroup(inst))
                 if identities is not None:
                     old.piece.object_id = identities.object_row(obj, old.piece.local.has_uv_map)
                     identities.note_materials(mesh.slot_materials(obj, override), slot_map)
@@ -380,8 +380,8 @@ class ExportCache:
         group_names = lights.layer_lightgroups(view_layer)[:_core.MAX_LIGHTGROUPS]
         light_groups = None
         if group_names:
-            light_groups = _light_groups(group_names, self.light_group_names, geo, dict(zip(map(id, pieces), piece_names)),
-                                         object_groups, lights.lightgroup(scene_world))
+            light_groups = _light_groups(group_names, self.light_group_names, geo, dict(zip(map(id, pieces), piece_groups)),
+                                         lights.lightgroup(scene_world))
         id_arrays = names = None
         if identities is not None:
             id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces,
@@ -404,14 +404,15 @@ class ExportCache:
         )
 
 
-def _light_groups(group_names, lamp_groups, geo, piece_names, object_groups, world_group):
+def _light_groups(group_names, lamp_groups, geo, piece_groups, world_group):
     """Scene's light_groups: each lamp row's group index and each world
-    triangle's (its object's; emissive objects are never instanced, so
-    every emitter is a world triangle), 255 for none, as Cycles keeps a
-    name that is not one of the view layer's groups out of every group."""
+    triangle's (its object's, else its instancer's; emissive objects are
+    never instanced, so every emitter is a world triangle), 255 for none, as
+    Cycles keeps a name that is not one of the view layer's groups out of
+    every group."""
     index = {n: i for i, n in enumerate(group_names)}
     lamps = np.array([index.get(g, 255) for g in lamp_groups], np.uint8)
-    tris = [np.full(len(p.tri_material), index.get(object_groups.get(piece_names.get(id(p)), ""), 255), np.uint8)
+    tris = [np.full(len(p.tri_material), index.get(piece_groups.get(id(p), ""), 255), np.uint8)
             for p in geo.flat_pieces]
     tris = np.ascontiguousarray(np.concatenate(tris)) if tris else np.zeros(0, np.uint8)
     return lamps, tris, index.get(world_group, 255), len(group_names)

@@ -107,7 +107,7 @@ def light_instance(inst):
     hidden = _LIGHT_RAYS & ~mesh.instance_flags(inst, None)
     # Last: what its light linking needs, (object, receiver and blocker
     # collections), and its Light Group.
-    link = (inst.object.original.name_full, *light_linking.object_collections(inst.object), lightgroup(inst.object))
+    link = (inst.object.original.name_full, *light_linking.object_collections(inst.object), instance_lightgroup(inst))
     return inst.object.data, inst.matrix_world.copy(), inst.object.name, hidden, link
 
 
@@ -116,6 +116,14 @@ def lightgroup(id_data):
     Group, World > Settings > Light Group), "" for none."""
     # The original's: a change of the name alone does not re-evaluate the object.
     return getattr(getattr(id_data, "original", id_data), "lightgroup", "") if id_data is not None else ""
+
+
+def instance_lightgroup(inst):
+    """An instance's Light Group: its object's, else its instancer's (Cycles' sync_object)."""
+    group = lightgroup(inst.object)
+    if not group and inst.is_instance and inst.parent is not None:
+        group = lightgroup(inst.parent)
+    return group
 
 
 def layer_lightgroups(view_layer):

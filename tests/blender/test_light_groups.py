@@ -134,3 +134,26 @@ def test_no_light_group_costs_nothing(bpy_kajiya):
     assert "light_groups" not in exported.core_args()[1]
     film = Film(RES, RES, lightgroups=exported.lightgroup_names)
     assert film.group_sum is None and "lightgroups" not in film.pass_buffers(RES, RES, True)
+
+
+def test_an_instance_takes_its_instancers_group_where_it_has_none(bpy_kajiya):
+    """Cycles' sync_object: an object's Light Group, else its instancer's;
+    for an emissive panel and a lamp instanced by a collection instance."""
+    bpy = bpy_kajiya
+    from addon import export
+    scene = groups_scene(bpy)
+    coll = bpy.data.collections.new("Lamps")
+    panel, point = bpy.data.objects["Panel"], bpy.data.objects["Point"]
+    for ob in (panel, point):
+        scene.collection.objects.unlink(ob)
+        coll.objects.link(ob)
+        ob.lightgroup = ""
+    empty = bpy.data.objects.new("Instancer", None)
+    empty.instance_type, empty.instance_collection = 'COLLECTION', coll
+    empty.lightgroup = "C"
+    scene.collection.objects.link(empty)
+    exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
+    lamps, tris, world, count = exported.light_groups
+    assert count == 3 and world == 1
+    assert sorted(lamps.tolist()) == [0, 0, 1, 2]  # spot, sun in A; area in B; the point in C
+    assert (tris == 2).sum() == 2 and (tris == 255).sum() == len(tris) - 2  # the panel's two triangles
