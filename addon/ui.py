@@ -369,7 +369,8 @@ class VIEWLAYER_PT_kajiya_filter(KajiyaPanel, bpy.types.Panel):
         col.prop(view_layer, "use_solid", text="Surfaces")
         col.prop(view_layer, "use_strand", text="Curves")
         col.prop(view_layer, "use_volumes", text="Volumes")
-        col.prop(view_layer, "use_grease_pencil", text="Grease Pencil")
+        if hasattr(view_layer, "use_grease_pencil"):  # not a property of every Blender version
+            col.prop(view_layer, "use_grease_pencil", text="Grease Pencil")
         col = layout.column(heading="Use")
         sub = col.row()
         sub.prop(view_layer, "use_motion_blur", text="Motion Blur")
