@@ -1294,12 +1294,12 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 bsmp.rng.state = pcg_hash(smp->rng.state ^ pcg_hash((uint32_t)i + 1u));
                 ray_t next;
                 if (!scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next)) continue;
-                /* The light passes follow every branch, the features the first. */
+                /* The light passes and groups follow every branch, the features the first. */
                 first_hit_t *bfh = i == 0 ? fh : NULL;
-                if (fh && fh->light) {
+                if (fh && (fh->light || fh->groups)) {
                     if (i > 0) fh->features = 0;
                     bfh = fh;
-                    first_bounce_kind(&b, wo_local, frame_to_local(&f, next.d), &branch, fh);
+                    if (fh->light) first_bounce_kind(&b, wo_local, frame_to_local(&f, next.d), &branch, fh);
                 }
                 L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, &bsmp, rays, bfh));
             }
@@ -1401,12 +1401,11 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
                            aov->crypto[2] || aov->uv || aov->aovs);
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
-    /* The scene of the catchers alone: this one with every other surface
-     * passed through by its rays (hit_visible). */
     int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
     vec3 sample_groups[MAX_LIGHTGROUPS];
-    /* A catcher buffer is filled even in a scene without catchers (the
-     * matte is then the whole sample). */
+    /* The scene of the catchers alone: this one with every other surface
+     * passed through by its rays (hit_visible). A catcher buffer is filled
+     * in a scene without catchers too (the matte is then the whole sample). */
     int want_catcher = aov && aov->catcher;
     scene_t view;
     const scene_t *catcher_view = NULL;
