@@ -14,7 +14,8 @@ import numpy as np
 
 from . import denoise, export, viewport
 from .export import aovs, ids, lights
-from .film import DATA_PASSES, LIGHTGROUP_PREFIX, MAX_LIGHTGROUPS, SHADOW_CATCHER, Film, crypto_pass, tiles
+from .film import (DATA_PASSES, LIGHTGROUP_PREFIX, MAX_LIGHTGROUPS, SHADOW_CATCHER, Film, crypto_pass,
+                   shadow_catcher_settings, tiles)
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
@@ -121,7 +122,8 @@ def render_passes(view_layer, scene=None):
     if kajiya is not None and kajiya.denoising_store_passes:
         yield "Denoising Normal", 3, "XYZ", 'VECTOR'
         yield "Denoising Albedo", 3, "RGB", 'COLOR'
-    if kajiya is not None and kajiya.use_pass_shadow_catcher:
+    catcher = shadow_catcher_settings(view_layer)
+    if catcher is not None and catcher.use_pass_shadow_catcher:
         yield SHADOW_CATCHER, 3, "RGB", 'COLOR'
     for name, channels in aovs.layer_aovs(view_layer):
         yield (name, 1, "X", 'VALUE') if channels == 1 else (name, 4, "RGBA", 'COLOR')

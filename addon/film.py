@@ -94,6 +94,17 @@ LIGHTGROUP_PREFIX = "Combined_"
 MAX_LIGHTGROUPS = 32
 
 
+def shadow_catcher_settings(view_layer):
+    """Where the view layer's Shadow Catcher pass toggle lives: Cycles'
+    (view_layer.cycles, so a Cycles file keeps its pass) where the Cycles
+    add-on is enabled, else Kajiya's own; None without a view layer."""
+    for name in ("cycles", "kajiya"):
+        settings = getattr(view_layer, name, None)
+        if hasattr(settings, "use_pass_shadow_catcher"):
+            return settings
+    return None
+
+
 def safe_divide_shadow_catcher(a, b):
     """Cycles' safe_divide_shadow_catcher (kernel/film/read.h): a / b per
     channel, 1 where b is 0 (no light to change)."""

@@ -216,6 +216,7 @@ class KajiyaViewLayerSettings(bpy.types.PropertyGroup):
         default=False,
         update=lambda self, context: context.view_layer.update_render_passes() if context.view_layer else None,
     )
+    # Used where the Cycles add-on (and its view_layer.cycles toggle) is not enabled.
     use_pass_shadow_catcher: BoolProperty(
         name="Shadow Catcher",
         description="Pass containing shadows and light which is to be multiplied into backdrop (as Cycles'); "

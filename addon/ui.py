@@ -4,6 +4,8 @@ import bpy
 from bl_ui.properties_view_layer import (ViewLayerAOVPanelHelper, ViewLayerCryptomattePanelHelper,
                                         ViewLayerLightgroupsPanelHelper)
 
+from .film import shadow_catcher_settings
+
 ENGINE = "KAJIYA"
 
 
@@ -324,7 +326,9 @@ class VIEWLAYER_PT_kajiya_passes_light(KajiyaPanel, bpy.types.Panel):
         col.prop(view_layer, "use_pass_emit", text="Emission")
         col.prop(view_layer, "use_pass_environment")
         col.prop(view_layer, "use_pass_ambient_occlusion", text="Ambient Occlusion")
-        col.prop(view_layer.kajiya, "use_pass_shadow_catcher")
+        catcher = shadow_catcher_settings(view_layer)
+        if catcher is not None:
+            col.prop(catcher, "use_pass_shadow_catcher")
         world = context.scene.world
         if world is not None:
             sub = layout.column()

@@ -98,7 +98,7 @@ def test_shadow_catcher_pass_matches_cycles(bpy_kajiya, tmp_path, transparent):
     transparent."""
     bpy = bpy_kajiya
     scene = catcher_scene(bpy, transparent)
-    scene.view_layers[0].kajiya.use_pass_shadow_catcher = True
+    # Cycles' own toggle: a Cycles file keeps its pass (Kajiya's is for a Blender without Cycles).
     scene.view_layers[0].cycles.use_pass_shadow_catcher = True
     images = renders(bpy, tmp_path, f"p{transparent}", "Shadow Catcher")
     mk, mc = assert_blocks_agree(images, [0, 1, 2], "Shadow Catcher")
@@ -156,6 +156,10 @@ def test_the_checkbox_and_the_pass_toggle_are_drawn(bpy_kajiya):
     log.clear()
     ui.VIEWLAYER_PT_kajiya_passes_light.draw(panel, context)
     assert "use_pass_shadow_catcher" in log
+    from addon.film import shadow_catcher_settings
+    assert shadow_catcher_settings(scene.view_layers[0]) == scene.view_layers[0].cycles
+    assert shadow_catcher_settings(SimpleNamespace(kajiya=scene.view_layers[0].kajiya)) == \
+        scene.view_layers[0].kajiya
 
 
 def test_light_passes_stop_at_the_catcher_as_cycles(bpy_kajiya, tmp_path):
