@@ -157,3 +157,19 @@ def test_an_instance_takes_its_instancers_group_where_it_has_none(bpy_kajiya):
     assert count == 3 and world == 1
     assert sorted(lamps.tolist()) == [0, 0, 1, 2]  # spot, sun in A; area in B; the point in C
     assert (tris == 2).sum() == 2 and (tris == 255).sum() == len(tris) - 2  # the panel's two triangles
+
+
+def test_groups_past_the_cores_32_are_warned(bpy_kajiya):
+    """The core keeps 32 groups; a 33rd is named in the warning and not written."""
+    bpy = bpy_kajiya
+    from addon import engine, export
+    scene = groups_scene(bpy)
+    vl = scene.view_layers[0]
+    for i in range(30):
+        vl.lightgroups.add(name=f"G{i:02d}")
+    exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
+    assert len(exported.lightgroup_names) == 32 and exported.light_groups[3] == 32
+    assert any("light group 'G29'" in m for m in exported.warnings), exported.warnings
+    assert not any("light group 'G28'" in m for m in exported.warnings)
+    names = [n for n, *_ in engine.render_passes(vl) if n.startswith("Combined_")]
+    assert len(names) == 32 and "Combined_G29" not in names
