@@ -16,13 +16,18 @@ from test_passes import render_pass, uv_sphere
 RES, SPP = 24, 64
 
 
-def catcher_scene(bpy, transparent=True):
-    """A grey floor that catches shadows, a sphere and a box on it, a sun and
-    an area light, a blue world."""
+def catcher_scene(bpy, transparent=True, glossy=False):
+    """A grey floor that catches shadows (diffuse, or glossy too: it also
+    catches reflections), a sphere and a box on it, a sun and an area light,
+    a blue world."""
     scene = bscenes.empty(bpy, res=RES, samples=SPP)
     bscenes.camera(bpy, scene, location=(0, -4.5, 2.4), rotation=(math.radians(64), 0, 0), lens=30.0)
     bscenes.world(bpy, scene, color=(0.15, 0.2, 0.3))
-    floor = bscenes.plane(bpy, scene, "Floor", 10.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6), "Floor"))
+    material = bscenes.diffuse(bpy, (0.6, 0.6, 0.6), "Floor")
+    if glossy:
+        material = bscenes.node_material(bpy, bscenes.shader(
+            "ShaderNodeBsdfPrincipled", Base_Color=(0.6, 0.6, 0.6, 1.0), Roughness=0.25, Metallic=0.6), "Floor")
+    floor = bscenes.plane(bpy, scene, "Floor", 10.0, 0.0, material)
     floor.is_shadow_catcher = True
     uv_sphere(bpy, scene, "Ball", 0.7, (-0.8, 0.0, 0.7), bscenes.diffuse(bpy, (0.8, 0.3, 0.2), "Red"))
     box = bscenes.cube(bpy, scene, "Box", bscenes.diffuse(bpy, (0.2, 0.6, 0.3), "Green"), size=0.9)
@@ -70,11 +75,12 @@ def assert_blocks_agree(images, channels, what):
     return mk, mc
 
 
-def test_transparent_film_shows_the_shadow_in_alpha_as_cycles(bpy_kajiya, tmp_path):
+@pytest.mark.parametrize("glossy", [False, True])
+def test_transparent_film_shows_the_shadow_in_alpha_as_cycles(bpy_kajiya, tmp_path, glossy):
     """Film > Transparent: the floor itself vanishes, its shadows stay as
     alpha (1 - the Shadow Catcher pass's average), the objects over them."""
     bpy = bpy_kajiya
-    catcher_scene(bpy)
+    catcher_scene(bpy, glossy=glossy)
     images = renders(bpy, tmp_path, "t")
     mk, mc = assert_blocks_agree(images, [3], "alpha")
     assert_blocks_agree(images, [0, 1, 2], "colour")
@@ -90,21 +96,21 @@ def test_opaque_film_shows_the_shadow_over_the_world_as_cycles(bpy_kajiya, tmp_p
     assert np.all(images["KAJIYA", 1][..., 3] == 1.0)
 
 
-@pytest.mark.parametrize("transparent", [True, False])
-def test_shadow_catcher_pass_matches_cycles(bpy_kajiya, tmp_path, transparent):
+@pytest.mark.parametrize("transparent, glossy", [(True, False), (False, False), (True, True)])
+def test_shadow_catcher_pass_matches_cycles(bpy_kajiya, tmp_path, transparent, glossy):
     """View Layer > Passes > Light > Shadow Catcher: the catcher's light with
     the other objects over its light without them (below 1 in shadow, 1
     where there is no catcher); Combined is then the matte alone, the catcher
     transparent."""
     bpy = bpy_kajiya
-    scene = catcher_scene(bpy, transparent)
+    scene = catcher_scene(bpy, transparent, glossy)
     # Cycles' own toggle: a Cycles file keeps its pass (Kajiya's is for a Blender without Cycles).
     scene.view_layers[0].cycles.use_pass_shadow_catcher = True
-    images = renders(bpy, tmp_path, f"p{transparent}", "Shadow Catcher")
+    images = renders(bpy, tmp_path, f"p{transparent}{glossy}", "Shadow Catcher")
     mk, mc = assert_blocks_agree(images, [0, 1, 2], "Shadow Catcher")
     # Darker in the shadows, brighter than 1 where the objects light the floor.
     assert mk.min() < 0.85 and mk.max() > 1.01, (mk.min(), mk.max())
-    combined = renders(bpy, tmp_path, f"c{transparent}")
+    combined = renders(bpy, tmp_path, f"c{transparent}{glossy}")
     assert_blocks_agree(combined, [3], "matte alpha")
     assert_blocks_agree(combined, [0, 1, 2], "matte colour")
 
