@@ -1,7 +1,10 @@
 """Render Properties panels, named as Cycles names them."""
 
 import bpy
-from bl_ui.properties_view_layer import ViewLayerAOVPanelHelper, ViewLayerCryptomattePanelHelper
+from bl_ui.properties_view_layer import (ViewLayerAOVPanelHelper, ViewLayerCryptomattePanelHelper,
+                                        ViewLayerLightgroupsPanelHelper)
+
+from .film import shadow_catcher_settings
 
 ENGINE = "KAJIYA"
 
@@ -324,6 +327,9 @@ class VIEWLAYER_PT_kajiya_passes_light(KajiyaPanel, bpy.types.Panel):
         col.prop(view_layer, "use_pass_emit", text="Emission")
         col.prop(view_layer, "use_pass_environment")
         col.prop(view_layer, "use_pass_ambient_occlusion", text="Ambient Occlusion")
+        catcher = shadow_catcher_settings(view_layer)
+        if catcher is not None:
+            col.prop(catcher, "use_pass_shadow_catcher")
         world = context.scene.world
         if world is not None:
             sub = layout.column()
@@ -345,6 +351,63 @@ class VIEWLAYER_PT_kajiya_passes_aov(KajiyaPanel, ViewLayerAOVPanelHelper, bpy.t
     bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
 
 
+class VIEWLAYER_PT_kajiya_passes_lightgroups(KajiyaPanel, ViewLayerLightgroupsPanelHelper, bpy.types.Panel):
+    """The view layer's light groups: Blender's own list, as Cycles'."""
+    bl_label = "Light Groups"
+    bl_context = "view_layer"
+    bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
+
+
+class VIEWLAYER_PT_kajiya_filter(KajiyaPanel, bpy.types.Panel):
+    """Cycles' View Layer > Filter: Environment and Surfaces are applied;
+    Curves, Volumes and Motion Blur render nothing with Kajiya either way,
+    and the export warns when they are off."""
+    bl_label = "Filter"
+    bl_options = {'DEFAULT_CLOSED'}
+    bl_context = "view_layer"
+
+    def draw(self, context):
+        layout = self.split_layout()
+        view_layer = context.view_layer
+        col = layout.column(heading="Include")
+        col.prop(view_layer, "use_sky", text="Environment")
+        col.prop(view_layer, "use_solid", text="Surfaces")
+        col.prop(view_layer, "use_strand", text="Curves")
+        col.prop(view_layer, "use_volumes", text="Volumes")
+        if hasattr(view_layer, "use_grease_pencil"):  # not a property of every Blender version
+            col.prop(view_layer, "use_grease_pencil", text="Grease Pencil")
+        col = layout.column(heading="Use")
+        sub = col.row()
+        sub.prop(view_layer, "use_motion_blur", text="Motion Blur")
+        sub.active = context.scene.render.use_motion_blur
+
+
+def draw_lightgroup(layout, id_data, view_layer):
+    """An object's or world's Light Group field, with Cycles' button that
+    adds the typed name to the view layer's groups."""
+    layout.use_property_split = True
+    row = layout.row(align=True)
+    row.use_property_decorate = False
+    sub = row.column(align=True)
+    sub.prop_search(id_data, "lightgroup", view_layer, "lightgroups", text="Light Group",
+                    results_are_suggestions=True)
+    sub = row.column(align=True)
+    sub.enabled = bool(id_data.lightgroup) and not any(g.name == id_data.lightgroup for g in view_layer.lightgroups)
+    sub.operator("scene.view_layer_add_lightgroup", icon='ADD', text="").name = id_data.lightgroup
+
+
+class OBJECT_PT_kajiya_lightgroup(KajiyaPanel, bpy.types.Panel):
+    """Object > Shading > Light Group, as Cycles'."""
+    bl_label = "Light Group"
+    bl_parent_id = "OBJECT_PT_shading"
+    bl_context = "object"
+    bl_options = {'DEFAULT_CLOSED'}
+    needs = "object"
+
+    def draw(self, context):
+        draw_lightgroup(self.layout, context.object, context.view_layer)
+
+
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Visibility settings that Kajiya honours."""
     bl_label = "Visibility"
@@ -362,6 +425,7 @@ class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
         col.prop(ob, "hide_render", text="Renders", invert_checkbox=True, toggle=False)
         if ob.type != 'LIGHT':
             col = layout.column(heading="Mask")
+            col.prop(ob, "is_shadow_catcher")
             col.prop(ob, "is_holdout")
 
 
@@ -460,6 +524,17 @@ class WORLD_PT_kajiya_settings(KajiyaPanel, bpy.types.Panel):
 
     def draw(self, context):
         pass
+
+
+class WORLD_PT_kajiya_settings_light_group(KajiyaPanel, bpy.types.Panel):
+    """World > Settings > Light Group, as Cycles'."""
+    bl_label = "Light Group"
+    bl_parent_id = "WORLD_PT_kajiya_settings"
+    bl_context = "world"
+    needs = "world"
+
+    def draw(self, context):
+        draw_lightgroup(self.layout, context.world, context.view_layer)
 
 
 class WORLD_PT_kajiya_settings_surface(KajiyaPanel, bpy.types.Panel):
@@ -585,11 +660,11 @@ classes = (
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
-    VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov,
-    OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
+    VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov, VIEWLAYER_PT_kajiya_passes_lightgroups,
+    VIEWLAYER_PT_kajiya_filter, OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility, WORLD_PT_kajiya_settings,
-    WORLD_PT_kajiya_settings_surface,
+    WORLD_PT_kajiya_settings_surface, WORLD_PT_kajiya_settings_light_group,
     WORLD_PT_kajiya_cubemap,
 )
 
@@ -603,7 +678,7 @@ EXCLUDED_PANELS = {
     "NODE_DATA_PT_light", "NODE_DATA_PT_spot",
     "OBJECT_PT_visibility",       # OBJECT_PT_kajiya_visibility (Cycles' ray visibility)
     "VIEWLAYER_PT_layer_passes",  # VIEWLAYER_PT_kajiya_passes (the passes Kajiya writes)
-    "VIEWLAYER_PT_filter",        # Kajiya filters no object kinds per layer
+    "VIEWLAYER_PT_filter",        # VIEWLAYER_PT_kajiya_filter (Cycles' Filter)
     # RENDER_PT_kajiya_simplify draws them (Blender's own registered first would
     # put Simplify above Sampling).
     "RENDER_PT_simplify", "RENDER_PT_simplify_viewport", "RENDER_PT_simplify_render",
@@ -657,20 +732,16 @@ LEFT_OUT = {
     ("data", "Lens/Parameters"): "no OSL custom cameras",
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
-    ("view_layer", "Filter"): "no per-layer filter of object kinds",
-    ("view_layer", "Passes/Light Groups"): "no light groups",
     ("object", "Motion Blur"): "no motion blur",
     ("object", "Visibility/Culling"): "no culling",
     ("object", "Shading/Shadow Terminator"): "no shadow terminator offsets",
     ("object", "Shading/Fast GI Approximation"): "unbiased only: no AO approximation",
     ("object", "Shading/Caustics"): "no manifold next-event estimation",
-    ("object", "Shading/Light Group"): "no light groups",
     ("material", "Displacement"): "no displacement",
     ("material", "Settings"): "Cycles' per-material sampling settings",
     ("material", "Settings/Surface"): "Cycles' per-material sampling settings",
     ("material", "Settings/Volume"): "homogeneous volumes only: no volume sampling settings",
     ("world", "Settings/Volume"): "homogeneous volumes only: no volume sampling settings",
-    ("world", "Settings/Light Group"): "no light groups",
 }
 
 # Panels Kajiya shows, but not for everything Cycles shows them for.

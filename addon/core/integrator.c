@@ -295,6 +295,8 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, vec3 ray, bsd
 /* Instanced meshes are seen by every ray: the export flattens objects that
  * hide from some rays or hold out, so the flags are the world mesh's only. */
 static inline int hit_visible(const scene_t *sc, const hit_t *hit, int kind) {
+    if (sc->catcher_view)  /* the catchers alone: every other surface is passed through */
+        return hit->inst < 0 && (sc->tri_flags[hit->prim] & TRI_CATCHER) && (sc->tri_flags[hit->prim] & kind);
     return hit->inst >= 0 || (sc->tri_flags[hit->prim] & kind);
 }
 
@@ -715,7 +717,7 @@ __attribute__((noinline, cold)) static void split_by_kind(const bsdf_t *b, vec3 
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
                          vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int transparent_bounce,
-                         const vstack_t *media, int64_t *rays, vec3 *kinds) {
+                         const vstack_t *media, int64_t *rays, vec3 *kinds, vec3 *groups) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -758,6 +760,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             vec3 c = vscale(vmul(fr, environment_eval(&sc->env, wi)), w);
             sum = vadd(sum, c);
             if (kinds) split_by_kind(b, wo_local, wi_local, !(sc->settings.world_hidden & VIS_DIFFUSE), fr, c, kinds);
+            if (groups && sc->world_group != LIGHTGROUP_NONE) groups[sc->world_group] = vadd(groups[sc->world_group], c);
             continue;
         }
         float p_select, u_light = remap_into(u_choice, q_env, 1.0f - q_env);
@@ -778,6 +781,8 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
          * sample is zero, with the selection unchanged (as BSDF rays see
          * it), so both techniques stay unbiased. */
         if (!light_link_match(lt->light_mask, recv)) continue;
+        /* The catchers alone hold no other object's emission (Cycles' light_sample). */
+        if (sc->catcher_view && lt->type == LIGHT_TRIANGLE && !(sc->tri_flags[lt->prim] & TRI_CATCHER)) continue;
         light_sample_t ls_s;
         if (!light_sample(lt, s->p, u1, u2, &ls_s)) continue;
         if (lt->type == LIGHT_TRIANGLE && svm_emission_reg(&sc->svm, sc->tri_material[lt->prim]) >= 0) {
@@ -823,9 +828,13 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         vec3 c = vscale(vmul(fr, ls_s.li), w);
         sum = vadd(sum, c);
         if (kinds) split_by_kind(b, wo_local, wi_local, !(ls->lights[li].hidden & VIS_DIFFUSE), fr, c, kinds);
+        if (groups && sc->light_group[li] != LIGHTGROUP_NONE)
+            groups[sc->light_group[li]] = vadd(groups[sc->light_group[li]], c);
     }
     if (kinds)
         for (int k = 0; k < 3; k++) kinds[k] = vscale(kinds[k], 1.0f / (float)n);
+    if (groups)
+        for (int32_t g = 0; g < sc->lightgroup_count; g++) groups[g] = vscale(groups[g], 1.0f / (float)n);
     return vscale(sum, 1.0f / (float)n);
 }
 
@@ -912,7 +921,7 @@ static inline int link_bsdf_usable(const light_t *l, const path_state_t *ps, int
 /* Emission of the lights a ray crosses in [t_from, t_surface) (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
 static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, float t_surface, const path_state_t *ps,
-                           int full, const medium_t *med) {
+                           int full, const medium_t *med, vec3 *groups) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     light_cross_t it;
@@ -927,6 +936,8 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
         if (med) le = vmul(le, medium_transmittance(med, t - t_from));  /* through the segment's medium */
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
         sum = vadd(sum, vscale(le, w));
+        if (groups && sc->light_group[li] != LIGHTGROUP_NONE)
+            groups[sc->light_group[li]] = vadd(groups[sc->light_group[li]], vscale(le, w));
     }
     return sum;
 }
@@ -955,7 +966,32 @@ typedef struct {
     vec3 position;
     int32_t object, material;  /* the hit's object row (-1: none) and material */
     float u, v;            /* its UV */
+    /* The shadow catcher split (Cycles' integrator_split_shadow_catcher):
+     * the scene of the catchers alone, NULL without catchers; whether this
+     * sample split, the light the camera path had gathered before it (the
+     * matte), the split path's light (the Shadow Catcher pass's), the world
+     * behind the catcher, and the matte's transparency. */
+    const scene_t *catcher_view;
+    int split;
+    vec3 matte, catcher, catcher_world;
+    float matte_transparent;
+    vec3 light_at_split[LIGHT_PASSES];  /* light_c then: Cycles writes no light pass past a catcher */
+    vec3 *groups;          /* this sample's light by light group, NULL without groups */
 } first_hit_t;
+
+/* Adds c, light of group g, to the sample's light groups. */
+static inline void group_add(first_hit_t *fh, int32_t g, vec3 c) {
+    if (g != LIGHTGROUP_NONE) fh->groups[g] = vadd(fh->groups[g], c);
+}
+
+/* Adds the throughput times each of a vertex's per-group light gathered in
+ * tmp (zeroed after), to the sample's light groups. */
+__attribute__((noinline, cold)) static void groups_take(const scene_t *sc, first_hit_t *fh, vec3 beta, vec3 *tmp) {
+    for (int32_t g = 0; g < sc->lightgroup_count; g++) {
+        fh->groups[g] = vadd(fh->groups[g], vmul(beta, tmp[g]));
+        tmp[g] = v3(0, 0, 0);
+    }
+}
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
  * camera, it is Emission or Environment (`seen`); else split by the first
@@ -1444,6 +1480,13 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
     ray_t seg = ray;
     float t0 = 0.0f;
     int passes = 0;
+    /* A vertex's light by group, before the throughput: only with groups. */
+    vec3 group_tmp[MAX_LIGHTGROUPS];
+    vec3 *groups = NULL;
+    if (fh && fh->groups) {
+        groups = group_tmp;
+        for (int32_t g = 0; g < sc->lightgroup_count; g++) groups[g] = v3(0, 0, 0);
+    }
     for (;;) {
         hit_t hit;
         (*rays)++;
@@ -1462,7 +1505,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (in_medium) L = vadd(L, vmul(ps.beta, medium_emission(&med, (found ? hit.t : tmax) - t0)));
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count) {
-            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL));
+            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL, groups));
+            if (groups) groups_take(sc, fh, ps.beta, groups);
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
@@ -1507,7 +1551,10 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 c = vmul(ps.beta, vscale(le, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_ENVIRONMENT, c);
+            if (groups) group_add(fh, sc->world_group, c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, le));
+            /* The world the camera sees, for a catcher over it (Cycles' background pass). */
+            if (camera && fh && fh->catcher_view) fh->catcher_world = vadd(fh->catcher_world, c);
             break;
         }
         if (camera && sc->tri_flags && hit.inst < 0 && (sc->tri_flags[hit.prim] & TRI_HOLDOUT)) {
@@ -1521,6 +1568,21 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (++ps.volume_bounds > VOLUME_BOUNDS_MAX) break;
             volume_boundary_continue(sc, &hit, &ray, &seg, &t0, &ps);
             continue;
+        }
+        if (camera && fh && fh->catcher_view && !fh->split && (sc->tri_flags[hit.prim] & TRI_CATCHER) && hit.inst < 0) {
+            /* The camera path meets a shadow catcher: it goes on as usual
+             * (Combined), and a copy of it, random numbers included, goes on
+             * in the scene of the catchers alone (the Shadow Catcher pass);
+             * what the path gathered so far is the matte, and its throughput
+             * here the matte's transparency (Cycles' film_write_shadow_catcher_bounce_data). */
+            fh->split = 1;
+            fh->matte = L;
+            if (fh->light) memcpy(fh->light_at_split, fh->light_c, sizeof(fh->light_c));
+            fh->matte_transparent = fh->transparent + vavg(ps.beta);
+            if (!(sc->settings.world_hidden & VIS_CAMERA))
+                fh->catcher_world = vadd(fh->catcher_world, vmul(ps.beta, environment_eval(&sc->env, ray.d)));
+            sampler_t copy = *smp;
+            fh->catcher = trace_from(fh->catcher_view, seg, tmax - t0, depth, ps, &copy, rays, NULL);
         }
         const material_t *mat = &sc->materials[scene_hit_material(sc, &hit)];
         /* A Holdout mixed with other shaders: its weight of the camera's view
@@ -1539,6 +1601,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 c = vmul(ps.beta, vscale(e, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
+            if (groups && sc->tri_light && hit.inst < 0 && sc->tri_light[hit.prim] >= 0)
+                group_add(fh, sc->light_group[sc->tri_light[hit.prim]], c);
             if (fh && fh->features) fh->albedo = vadd(fh->albedo, vmul(fh->feature_throughput, e));
         }
         /* The transparent bounce that reached the limit ends the path at the
@@ -1594,8 +1658,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 kinds[3];
             if (first_passes) kinds[0] = kinds[1] = kinds[2] = v3(0, 0, 0);
             vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, ps.transparent_bounce,
-                                                   sc->volumes.count ? &ps.media : NULL, rays, first_passes ? kinds : NULL));
+                                                   sc->volumes.count ? &ps.media : NULL, rays, first_passes ? kinds : NULL, groups));
             L = vadd(L, c);
+            if (groups) groups_take(sc, fh, ps.beta, groups);
             if (first_passes) {
                 for (int k = 0; k < 3; k++)
                     fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k] = vadd(fh->light_c[PASS_DIFFUSE_DIRECT + 3 * k], vmul(ps.beta, kinds[k]));
@@ -1630,12 +1695,12 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 bsmp.rng.state = pcg_hash(smp->rng.state ^ pcg_hash((uint32_t)i + 1u));
                 ray_t next;
                 if (!scatter(sc, &s, &b, &f, wo_local, &bsmp, depth, &branch, &next)) continue;
-                /* The light passes follow every branch, the features the first. */
+                /* The light passes and groups follow every branch, the features the first. */
                 first_hit_t *bfh = i == 0 ? fh : NULL;
-                if (fh && fh->light) {
+                if (fh && (fh->light || fh->groups)) {
                     if (i > 0) fh->features = 0;
                     bfh = fh;
-                    first_bounce_kind(&b, wo_local, frame_to_local(&f, next.d), &branch, fh);
+                    if (fh->light) first_bounce_kind(&b, wo_local, frame_to_local(&f, next.d), &branch, fh);
                 }
                 L = vadd(L, trace_from(sc, next, INFINITY, depth + 1, branch, &bsmp, rays, bfh));
             }
@@ -1705,6 +1770,24 @@ __attribute__((noinline, cold)) static void write_ids(const scene_t *sc, const a
     if (obj && aov->crypto[2]) cryptomatte_add(aov->crypto[2] + at, aov->crypto_slots, obj[OBJECT_ID_ASSET], 1.0f);
 }
 
+/* A sample's shadow catcher sums: the matte (the whole sample where it
+ * did not split) and the split path's light and world, each clamped as a
+ * sample is, finite or not counted. */
+__attribute__((noinline, cold)) static void catcher_add(const scene_t *sc, const first_hit_t *fh, vec3 L, double *cat) {
+    vec3 m = fh->split ? fh->matte : L, c = fh->catcher, w = fh->catcher_world;
+    float limit = sc->settings.clamp;
+    if (limit > 0.0f) {
+        if (vmaxc(m) > limit) m = vscale(m, limit / vmaxc(m));
+        if (vmaxc(c) > limit) c = vscale(c, limit / vmaxc(c));
+    }
+    if (!visfinite(m) || !visfinite(c) || !visfinite(w)) return;
+    for (int k = 0; k < 3; k++) {
+        cat[CATCHER_LIGHT + k] += vcomp(c, k);
+        cat[CATCHER_MATTE + k] += vcomp(m, k);
+        cat[CATCHER_WORLD + k] += vcomp(w, k);
+    }
+}
+
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                          int sample_start, int sample_count, float *out, float *m2,
                          const uint8_t *active, const aov_t *aov) {
@@ -1719,6 +1802,20 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
                            aov->crypto[2] || aov->uv || aov->aovs);
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
+    int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
+    vec3 sample_groups[MAX_LIGHTGROUPS];
+    /* The scene of the catchers alone: this one with every other surface
+     * passed through by its rays (hit_visible). A catcher buffer is filled
+     * in a scene without catchers too (the matte is then the whole sample). */
+    int want_catcher = aov && aov->catcher;
+    scene_t view;
+    const scene_t *catcher_view = NULL;
+    if (want_catcher && sc->any_catcher) {
+        memcpy(&view, sc, sizeof(view));  /* not assigned: its cancel flag is atomic, and unused */
+        view.catcher_view = 1;
+        view.vis_filtered = 1;
+        catcher_view = &view;
+    }
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -1729,6 +1826,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             float depth = 0.0f;
             pass_acc_t pa;
             if (aov) pa = (pass_acc_t){{{0}}};
+            double cat[CATCHER_FLOATS] = {0};
+            double gacc[3 * MAX_LIGHTGROUPS];
+            for (int c = 0; c < 3 * ngroups; c++) gacc[c] = 0.0;
             double aov_acc[AOV_MAX_FLOATS];
             for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
@@ -1765,6 +1865,11 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     fh.feature_throughput = v3(1, 1, 1);
                     fh.aov = aov;
                     fh.light = want_light;
+                    fh.catcher_view = catcher_view;
+                    if (ngroups) {
+                        fh.groups = sample_groups;
+                        for (int g = 0; g < ngroups; g++) sample_groups[g] = v3(0, 0, 0);
+                    }
                 }
                 vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
@@ -1786,7 +1891,12 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
                 }
+                if (want_catcher) {
+                    cat[CATCHER_TRANSPARENT] += fh.split ? fh.matte_transparent : fh.transparent;
+                    cat[CATCHER_SPLIT] += fh.split;
+                }
                 if (!visfinite(L)) { st.nonfinite++; continue; }
+                if (want_catcher) catcher_add(sc, &fh, L, cat);
                 float scale = 1.0f;
                 if (sc->settings.clamp > 0.0f && vmaxc(L) > sc->settings.clamp) {
                     scale = sc->settings.clamp / vmaxc(L);
@@ -1794,8 +1904,12 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 }
                 /* The light passes take the sample's clamp, so they still sum to it. */
                 for (int p = 0; want_light && p < LIGHT_PASSES; p++)
-                    if (!pass_is_color(p))
-                        for (int c = 0; c < 3; c++) pa.light[p][c] += (double)(vcomp(fh.light_c[p], c) * scale);
+                    if (!pass_is_color(p)) {
+                        vec3 lc = fh.split ? fh.light_at_split[p] : fh.light_c[p];
+                        for (int c = 0; c < 3; c++) pa.light[p][c] += (double)(vcomp(lc, c) * scale);
+                    }
+                for (int g = 0; g < ngroups; g++)
+                    for (int c = 0; c < 3; c++) gacc[3 * g + c] += (double)(vcomp(sample_groups[g], c) * scale);
                 acc[0] += L.x; acc[1] += L.y; acc[2] += L.z;
                 double lum = vluminance(L);
                 acc2 += lum * lum;
@@ -1823,6 +1937,10 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 for (int c = 0; c < aov_floats; c++) aov->aovs[(size_t)aov_floats * pixel + c] = (float)(aov_acc[c] * inv);
                 if (aov->mist) aov->mist[pixel] = (float)(pa.mist * inv);
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
+                for (int c = 0; c < 3 * ngroups; c++)
+                    aov->lightgroups[(size_t)3 * ngroups * pixel + c] = (float)(gacc[c] * inv);
+                if (want_catcher)
+                    for (int c = 0; c < CATCHER_FLOATS; c++) aov->catcher[CATCHER_FLOATS * pixel + c] = (float)(cat[c] * inv);
             }
         }
     }

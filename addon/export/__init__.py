@@ -62,6 +62,22 @@ class ExportedScene:
     identities: "dict | None" = None
     cryptomatte_names: "dict | None" = None
     volumes: "tuple | None" = None  # materials.MaterialRegistry.volumes_arg: only in a scene with volumes
+    # View layer Light Groups: Scene's light_groups (lamp groups, triangle groups, world group, count),
+    # only if the view layer has a group; and their names, in order.
+    light_groups: "tuple | None" = None
+    lightgroup_names: list = field(default_factory=list)
+
+    def catcher_mode(self, shadow_catcher_pass=False):
+        """How the film shows the scene's shadow catchers (film.Film's
+        catcher), None without one: with the Shadow Catcher pass, the matte
+        alone (and the pass), else the shadow approximated into Combined,
+        over the world for an opaque film (Cycles' use_approximate_shadow_catcher
+        = not the pass, always in the viewport)."""
+        if self.tri_flags is None or not np.any(self.tri_flags & mesh.TRI_CATCHER):
+            return None
+        if shadow_catcher_pass:
+            return "pass"
+        return "approximate" if self.film_transparent else "approximate_world"
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -77,6 +93,7 @@ class ExportedScene:
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
                       **({"colors": self.colors} if self.colors is not None else {}),
+                      **({"light_groups": self.light_groups} if self.light_groups is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -95,7 +112,9 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
     ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
-_FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
+# Environment and Surfaces off are applied (as Cycles' sync_view_layer:
+# the world becomes its empty shader, no surface is synced).
+_FILTERS = (("use_strand", "Curves"), ("use_volumes", "Volumes"))
 
 
 def view_layer_problems(view_layer):
@@ -103,7 +122,9 @@ def view_layer_problems(view_layer):
     apply, as warnings (the render goes on without them)."""
     out = []
     passes = [n for a, n in _UNWRITTEN_PASSES if getattr(view_layer, a, False)]
-    passes += [f"light group '{g.name}'" for g in getattr(view_layer, "lightgroups", ())]
+    groups = lights.layer_lightgroups(view_layer)
+    if len(groups) > _core.MAX_LIGHTGROUPS:
+        passes += [f"light group '{g}'" for g in groups[_core.MAX_LIGHTGROUPS:]]
     if passes:
         out.append(f"View layer '{view_layer.name}': passes not written yet: " + ", ".join(passes))
     filters = [n for a, n in _FILTERS if not getattr(view_layer, a, True)]
@@ -242,12 +263,16 @@ class ExportCache:
         light_instances = []
         # Light linking: every emitter's collections, read each export (no
         # reading of geometry), and the object of each piece.
-        emitters, piece_names = {}, []
+        emitters, piece_names, piece_groups = {}, [], []
         identities = ids.Identities() if ids.wanted(view_layer) else None
         uv_pass = bool(getattr(view_layer, "use_pass_uv", False))
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
+        # View Layer > Filter > Surfaces off: no mesh, curve or text is rendered (lamps are).
+        use_solid = getattr(view_layer, "use_solid", True) if view_layer is not None else True
         for inst in depsgraph.object_instances:
             obj = inst.object
+            if obj.type in mesh.GEOMETRY_TYPES and not use_solid:
+                continue
             if obj.type not in mesh.GEOMETRY_TYPES:
                 if obj.type == 'LIGHT':
                     emitters[obj.original.name_full] = light_linking.object_collections(obj)
@@ -300,6 +325,7 @@ class ExportCache:
                 old.piece.flags = flags
                 pieces.append(old.piece)
                 piece_names.append(obj.original.name_full)
+                piece_groups.append(lights.instance_lightgroup(inst))
                 if identities is not None:
                     old.piece.object_id = identities.object_row(obj, old.piece.local.has_uv_map)
                     identities.note_materials(mesh.slot_materials(obj, override), slot_map)
@@ -313,7 +339,7 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
-        if scene.render.use_motion_blur:
+        if scene.render.use_motion_blur and getattr(view_layer, "use_motion_blur", True):
             warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
@@ -327,8 +353,9 @@ class ExportCache:
         self.changed |= film_transparent != self.film_transparent
         self.film_transparent = film_transparent
         if lights_stale:
-            self.light_names, portals = [], []
-            self.lights = lights.export_lights(light_instances, warnings, self.light_names, portals)
+            self.light_names, self.light_group_names, portals = [], [], []
+            self.lights = lights.export_lights(light_instances, warnings, self.light_names, portals,
+                                               self.light_group_names)
             self.portals = np.array(portals, np.float32).reshape(-1, _core.LIGHT_FLOATS) if portals else None
             self.changed = True
         light_rows, light_links = _relative_lights(self.lights, origin), None
@@ -351,6 +378,17 @@ class ExportCache:
             self.world_key = world_key
             self.changed = True
         world_rgb, environment, world_hidden, world_fog = self.world
+        use_sky = getattr(view_layer, "use_sky", True) if view_layer is not None else True
+        self.changed |= (use_sky, use_solid) != getattr(self, "filter_key", (True, True))
+        self.filter_key = (use_sky, use_solid)
+        if not use_sky:
+            # Filter > Environment off: the world is Cycles' empty shader, black to every ray.
+            world_rgb, environment = np.zeros(3, np.float32), None
+        group_names = lights.layer_lightgroups(view_layer)[:_core.MAX_LIGHTGROUPS]
+        light_groups = None
+        if group_names:
+            light_groups = _light_groups(group_names, self.light_group_names, geo, dict(zip(map(id, pieces), piece_groups)),
+                                         lights.lightgroup(scene_world))
         id_arrays = names = None
         if identities is not None:
             id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces,
@@ -371,7 +409,22 @@ class ExportCache:
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
             volumes=registry.volumes_arg(world_fog),
             colors=geo.colors,
+            light_groups=light_groups, lightgroup_names=group_names,
         )
+
+
+def _light_groups(group_names, lamp_groups, geo, piece_groups, world_group):
+    """Scene's light_groups: each lamp row's group index and each world
+    triangle's (its object's, else its instancer's; emissive objects are
+    never instanced, so every emitter is a world triangle), 255 for none, as
+    Cycles keeps a name that is not one of the view layer's groups out of
+    every group."""
+    index = {n: i for i, n in enumerate(group_names)}
+    lamps = np.array([index.get(g, 255) for g in lamp_groups], np.uint8)
+    tris = [np.full(len(p.tri_material), index.get(piece_groups.get(id(p), ""), 255), np.uint8)
+            for p in geo.flat_pieces]
+    tris = np.ascontiguousarray(np.concatenate(tris)) if tris else np.zeros(0, np.uint8)
+    return lamps, tris, index.get(world_group, 255), len(group_names)
 
 
 @dataclass

@@ -98,8 +98,9 @@ def test_a_plain_material_warns_nothing(bpy_kajiya):
 
 # ---- objects and lights, named until each is modelled ----
 
-def test_shadow_catcher_and_hair_are_named(bpy_kajiya):
-    """Light linking on the emitter is modelled (test_light_linking_cycles.py): not named."""
+def test_hair_is_named(bpy_kajiya):
+    """Light linking on the emitter and the shadow catcher are modelled
+    (test_light_linking_cycles.py, test_shadow_catcher.py): not named."""
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     plane = scene.objects["Plane"]
@@ -110,7 +111,7 @@ def test_shadow_catcher_and_hair_are_named(bpy_kajiya):
     hair.settings.type = 'HAIR'
     w = [m for m in export_warnings(bpy) if "'Plane'" in m]
     assert len(w) == 1, w
-    assert "shadow catcher" in w[0] and "hair" in w[0] and "light linking" not in w[0], w
+    assert "shadow catcher" not in w[0] and "hair" in w[0] and "light linking" not in w[0], w
 
 
 def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
@@ -166,12 +167,12 @@ def test_view_layer_passes_and_filters_not_applied_are_named(bpy_kajiya):
     scene = scene_with(bpy)
     vl = scene.view_layers[0]
     vl.use_pass_vector = vl.use_pass_shadow = vl.use_pass_object_index = vl.use_pass_cryptomatte_object = True
-    vl.use_sky = False
+    vl.use_sky = vl.use_volumes = False  # Environment off is applied (test_view_layer_filter.py)
     w = export_warnings(bpy)
     assert any("Vector" in m and "Shadow" in m for m in w), w
     assert not any("Object Index" in m or "Cryptomatte" in m for m in w), w
     assert not any("Mist" in m for m in w), w
-    assert any("Filter off for Environment" in m for m in w), w
+    assert any("Filter off for Volumes" in m for m in w) and not any("Environment" in m for m in w), w
 
 
 def test_light_nodes_and_new_principled_inputs_are_named(bpy_kajiya):
