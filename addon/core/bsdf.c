@@ -91,6 +91,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->bump = BSDF_BUMP_NONE;
     b->transparent = m->transparent;
     b->has_layers = 0;
+    b->view_set = 0;
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
@@ -269,10 +270,6 @@ static float bump_term(const bsdf_t *b, vec3 wi, int diffuse) {
  * the selection probabilities by luminance of colour x scale x the lobe's
  * estimated albedo, as Cycles' sample_weight. A function of wo alone, so
  * bsdf_sample and bsdf_pdf agree. Without layers, 1 and b->select. */
-typedef struct {
-    vec3 scale[MAX_LOBES];
-    float select[MAX_LOBES];
-} layered_t;
 
 /* What of a lobe's colour its albedo keeps at wo's cosine mu, where the
  * colour is not its albedo: a layer's Fresnel (generalized Schlick, F82)
@@ -311,6 +308,19 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
     for (int i = 0; i < b->count; i++) v->select[i] = total > 0.0f ? v->select[i] / total : 0.0f;
 }
 
+void bsdf_prepare(bsdf_t *b, vec3 wo) {
+    layered_view(b, wo, &b->view);
+    b->view_wo = wo;
+    b->view_set = 1;
+}
+
+/* The view at wo: bsdf_prepare's if it was at this wo, else computed in *tmp. */
+static const layered_t *view_at(const bsdf_t *b, vec3 wo, layered_t *tmp) {
+    if (b->view_set && wo.x == b->view_wo.x && wo.y == b->view_wo.y && wo.z == b->view_wo.z) return &b->view;
+    layered_view(b, wo, tmp);
+    return tmp;
+}
+
 static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy) {
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
@@ -336,17 +346,16 @@ static float pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi) 
 }
 
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy) {
-    layered_t v;
-    layered_view(b, wo, &v);
-    return eval_layered(b, &v, wo, wi, diffuse, glossy);
+    layered_t tmp;
+    return eval_layered(b, view_at(b, wo, &tmp), wo, wi, diffuse, glossy);
 }
 
 float bsdf_sample_weight(const bsdf_t *b, vec3 wo) {
-    layered_t v;
-    layered_view(b, wo, &v);
+    layered_t tmp;
+    const layered_t *v = view_at(b, wo, &tmp);
     float sum = 0.0f;
     for (int i = 0; i < b->count; i++)
-        sum += kfmax(vavg(vmul(b->lobes[i].color, v.scale[i])) * lobe_albedo_factor(&b->lobes[i], wo.z), 0.0f);
+        sum += kfmax(vavg(vmul(b->lobes[i].color, v->scale[i])) * lobe_albedo_factor(&b->lobes[i], wo.z), 0.0f);
     return sum;
 }
 
@@ -355,26 +364,25 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
 }
 
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
-    layered_t v;
-    layered_view(b, wo, &v);
-    return pdf_layered(b, &v, wo, wi);
+    layered_t tmp;
+    return pdf_layered(b, view_at(b, wo, &tmp), wo, wi);
 }
 
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) {
     if (b->count == 0) return 0;
-    layered_t v;
-    layered_view(b, wo, &v);
+    layered_t tmp;
+    const layered_t *v = view_at(b, wo, &tmp);
     /* u1 chooses the lobe, then, rescaled into the lobe's share, samples it
      * (remap_into, as light_select's u does the light). */
     int k = 0;
     float acc = 0.0f;
     for (k = 0; k < b->count - 1; k++) {
-        if (u1 < acc + v.select[k]) break;
-        acc += v.select[k];
+        if (u1 < acc + v->select[k]) break;
+        acc += v->select[k];
     }
     const lobe_t *l = &b->lobes[k];
-    float p_sel = v.select[k];
-    vec3 color = vmul(l->color, v.scale[k]);  /* a delta lobe's throughput */
+    float p_sel = v->select[k];
+    vec3 color = vmul(l->color, v->scale[k]);  /* a delta lobe's throughput */
     if (!(p_sel > 0.0f)) return 0;
     if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0;
     u1 = remap_into(u1, acc, p_sel);
@@ -412,7 +420,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     case LOBE_MIRROR:
         s->wi = reflect_z(wo);
         /* The Principled mirror's Fresnel at wo (its colour included). */
-        if (l->mf_flags) color = vmul(microfacet_reflection_fresnel(l, wo.z), v.scale[k]);
+        if (l->mf_flags) color = vmul(microfacet_reflection_fresnel(l, wo.z), v->scale[k]);
         s->weight = vscale(color, 1.0f / p_sel);
         s->pdf = 0.0f;
         s->delta = 1;
@@ -463,9 +471,9 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     }
     /* A smooth lobe: the mixture's f and pdf, so the weight is unbiased for
      * the mixture whichever lobe drew the direction. */
-    s->pdf = pdf_layered(b, &v, wo, s->wi);
+    s->pdf = pdf_layered(b, v, wo, s->wi);
     if (!(s->pdf > 0.0f)) return 0;
-    s->weight = vscale(eval_layered(b, &v, wo, s->wi, 1, 1), fabsf(s->wi.z) / s->pdf);
+    s->weight = vscale(eval_layered(b, v, wo, s->wi, 1, 1), fabsf(s->wi.z) / s->pdf);
     return 1;
 }
 

@@ -98,6 +98,13 @@ typedef struct {
     float holdout;
 } material_t;
 
+/* The layered view of a BSDF at one wo: each lobe's scale (the layers
+ * above it) and its selection probability (bsdf.c, layered_view). */
+typedef struct {
+    vec3 scale[MAX_LOBES];
+    float select[MAX_LOBES];
+} layered_t;
+
 /* The BSDF at one shading point: a material's lobes with textures resolved,
  * and the probability of sampling each. */
 typedef struct {
@@ -111,6 +118,11 @@ typedef struct {
     vec3 bump_ns;          /* then the mesh's own interpolated normal, local frame */
     vec3 transparent;      /* the material's pass-through weight at this point */
     int32_t has_layers;    /* some lobe lies under another: colours and selection depend on wo */
+    /* The layered view at view_wo, kept by bsdf_prepare for the calls at
+     * that wo (every call at one hit but a few); view_set 0: none. */
+    int32_t view_set;
+    vec3 view_wo;
+    layered_t view;
 } bsdf_t;
 
 /* bsdf_t.bump: directions on opposite sides of the mesh's normal and the
@@ -130,6 +142,10 @@ typedef struct {
 int material_from_row(material_t *m, const float *row);
 /* Lobe selection by the luminance of each lobe's colour. */
 void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering);
+/* Computes the layered view at wo once, for the eval, pdf and sample calls
+ * at that wo that follow; call it after the lobes' last change (calls at
+ * another wo, or before it, compute their own). */
+void bsdf_prepare(bsdf_t *b, vec3 wo);
 vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
 /* f of the diffuse (Lambert) or the glossy (Phong, Blinn-Phong) lobes
  * alone, or of both: what a light that some kinds of ray do not see

@@ -1187,6 +1187,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             b.bump_ns = frame_to_local(&f, s.ns_mesh);
         }
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
+        bsdf_prepare(&b, wo_local);
         int first_passes = fh && fh->light && camera;  /* this is the first bounce: its kinds split */
         if (first_passes) first_hit_colors(&b, wo_local, ps.beta, fh);
         if (b.has_smooth) {
