@@ -406,16 +406,18 @@ class Piece:
             # and with it the front face the core reads from it: swap two corners
             # so the front stays the mesh's own, as Cycles keeps it (and as an
             # instance's inverse-transpose normal does).
-            mirrored = np.linalg.det(m[:3, :3]) < 0
+            # The determinant and inverse transpose by cofactors: np.linalg's
+            # LAPACK calls wake BLAS threads, which on a busy machine cost
+            # more than the object's export.
+            cof = np.cross(m[[1, 2, 0], :3], m[[2, 0, 1], :3])
+            det = float(m[0, :3] @ cof[0])
+            mirrored = det < 0
             corners = [0, 2, 1] if mirrored else [0, 1, 2]
             uvs = local.uvs if local.uvs is None or not mirrored \
                 else np.ascontiguousarray(local.uvs.reshape(-1, 3, 2)[:, corners].reshape(-1, 6))
             normals = tangents = None
             # Normals transform by the inverse transpose of the linear part.
-            try:
-                nm = np.linalg.inv(m[:3, :3]).T
-            except np.linalg.LinAlgError:
-                nm = np.eye(3)
+            nm = cof / det if det != 0 and np.isfinite(det) else np.eye(3)
             if local.corner_normals is not None:
                 n = local.corner_normals.reshape(-1, 3, 3)[:, corners].reshape(-1, 3).astype(np.float64) @ nm.T
                 normals = n.astype(np.float32).reshape(-1, 9)
