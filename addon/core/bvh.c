@@ -80,17 +80,19 @@ static inline void prefetch_slot(const bvh_t *bvh, int32_t child, int32_t count)
 #endif
 }
 
-/* Which of the min(count, 4) triangles at tv the watertight test may hit:
- * it rejects a triangle on the float edge functions' mixed signs unless one
- * is 0 (then it decides in double), and these are the same float operations
- * (subtract, shear, edge products, each rounded), one triangle a lane, so a
- * cleared bit is a triangle intersect_triangle rejects; the set bits are
- * tested by it in full, in leaf order. count >= 1. Off where
+/* Which of the min(count, 4) triangles at tv the watertight test may hit
+ * before tmax: it rejects a triangle on the float edge functions' mixed
+ * signs unless one is 0 (then it decides in double), and, with no edge 0,
+ * on det = 0 or t_scaled beyond tmax det; these are the same float
+ * operations (subtract, shear, edge products, det, t_scaled, each rounded),
+ * one triangle a lane, so a cleared bit is a triangle intersect_triangle
+ * rejects (at this tmax or any smaller one); the set bits are tested by it
+ * in full, in leaf order. count >= 1. Off where
  * the compiler may fuse the scalar test's multiply-adds (FMA enabled): the
  * two would then round differently. */
 #if defined(BVH_SSE) && !defined(__FMA__)
 #define BVH_TRI4 1
-static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t count) {
+static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t count, float tmax) {
     const __m128 o = _mm_set_ps(0.0f, r->o.z, r->o.y, r->o.x);
     __m128 v[3][4];  /* [vertex][lane]: x, y, z, - of the vertex minus the origin */
     for (int j = 0; j < 4; j++) {
@@ -115,7 +117,15 @@ static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t 
     __m128 any_zero = _mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(e0, zero), _mm_cmpeq_ps(e1, zero)), _mm_cmpeq_ps(e2, zero));
     __m128 any_neg = _mm_or_ps(_mm_or_ps(_mm_cmplt_ps(e0, zero), _mm_cmplt_ps(e1, zero)), _mm_cmplt_ps(e2, zero));
     __m128 any_pos = _mm_or_ps(_mm_or_ps(_mm_cmpgt_ps(e0, zero), _mm_cmpgt_ps(e1, zero)), _mm_cmpgt_ps(e2, zero));
-    unsigned reject = (unsigned)_mm_movemask_ps(_mm_andnot_ps(any_zero, _mm_and_ps(any_neg, any_pos)));
+    const __m128 sz = _mm_set1_ps(r->sz);
+    __m128 det = _mm_add_ps(_mm_add_ps(e0, e1), e2);
+    __m128 ts = _mm_add_ps(_mm_add_ps(_mm_mul_ps(e0, _mm_mul_ps(v[0][r->kz], sz)), _mm_mul_ps(e1, _mm_mul_ps(v[1][r->kz], sz))),
+                           _mm_mul_ps(e2, _mm_mul_ps(v[2][r->kz], sz)));
+    __m128 tmax_det = _mm_mul_ps(_mm_set1_ps(tmax), det);
+    __m128 beyond = _mm_or_ps(_mm_and_ps(_mm_cmplt_ps(det, zero), _mm_cmplt_ps(ts, tmax_det)),
+                              _mm_and_ps(_mm_cmpgt_ps(det, zero), _mm_cmpgt_ps(ts, tmax_det)));
+    __m128 miss = _mm_or_ps(_mm_and_ps(any_neg, any_pos), _mm_or_ps(_mm_cmpeq_ps(det, zero), beyond));
+    unsigned reject = (unsigned)_mm_movemask_ps(_mm_andnot_ps(any_zero, miss));
     return ~reject & ((1u << (count < 4 ? count : 4)) - 1u);
 }
 #endif
@@ -182,7 +192,7 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
             for (int32_t i = 0; i < cur.count; i += 4) {
                 int32_t left = cur.count - i;
 #ifdef BVH_TRI4
-                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)(cur.child + i), left);
+                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)(cur.child + i), left, hit->t);
 #else
                 unsigned cand = left < 4 ? (1u << left) - 1u : 15u;
 #endif
@@ -230,7 +240,7 @@ int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
             for (int32_t i = 0; i < n->count[k]; i += 4) {
                 int32_t first = n->child[k] + i, left = n->count[k] - i;
 #ifdef BVH_TRI4
-                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)first, left);
+                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)first, left, tmax);
 #else
                 unsigned cand = left < 4 ? (1u << left) - 1u : 15u;
 #endif
