@@ -425,7 +425,7 @@ static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
 
 typedef struct {
     double x0, x1, y0, y1, z0;    /* the rectangle in the frame (x, y, z) at o */
-    double b0, b1, k, S;
+    double b0, b1, cos_k, sin_k, S;   /* the paper's k as its cosine and sine */
     vec3 x, y, z;
 } sph_rect_t;
 
@@ -462,13 +462,27 @@ static int sph_rect_init_part(const light_t *l, vec3 o, float a0, float a1, floa
     /* z components of the unit normals of the four planes through o and the edges. */
     double n0 = -r->y0 / sqrt(z2 + r->y0 * r->y0), n1 = r->x1 / sqrt(z2 + r->x1 * r->x1);
     double n2 = r->y1 / sqrt(z2 + r->y1 * r->y1), n3 = -r->x0 / sqrt(z2 + r->x0 * r->x0);
-    /* The internal angles of the spherical rectangle. */
-    double g0 = acos(fmin(fmax(-n0 * n1, -1.0), 1.0)), g1 = acos(fmin(fmax(-n1 * n2, -1.0), 1.0));
-    double g2 = acos(fmin(fmax(-n2 * n3, -1.0), 1.0)), g3 = acos(fmin(fmax(-n3 * n0, -1.0), 1.0));
+    /* The internal angles g_i = acos(c_i) of the spherical rectangle, each
+     * as the unit complex number of its half, (sqrt((1 + c) / 2), sqrt((1 -
+     * c) / 2)) in the first quadrant: their products are the exponentials of
+     * the half sums without an acos. With G = g0 + g1 + g2 + g3 in (2 pi, 4 pi),
+     * S = G - 2 pi and exp(i S / 2) = -exp(i G / 2), S / 2 in (0, pi): one
+     * atan2; k = 2 pi - g2 - g3 is needed only as exp(i k), the conjugate
+     * square of exp(i (g2 + g3) / 2). */
+    double c[4] = {-n0 * n1, -n1 * n2, -n2 * n3, -n3 * n0}, hr[4], hi[4];
+    for (int i = 0; i < 4; i++) {
+        double ci = fmin(fmax(c[i], -1.0), 1.0);
+        hr[i] = sqrt(0.5 * (1.0 + ci));
+        hi[i] = sqrt(0.5 * (1.0 - ci));
+    }
+    double ar = hr[0] * hr[1] - hi[0] * hi[1], ai = hr[0] * hi[1] + hi[0] * hr[1];  /* (g0 + g1) / 2 */
+    double br = hr[2] * hr[3] - hi[2] * hi[3], bi = hr[2] * hi[3] + hi[2] * hr[3];  /* (g2 + g3) / 2 */
+    double gr = ar * br - ai * bi, gi = ar * bi + ai * br;                          /* G / 2 */
     r->b0 = n0;
     r->b1 = n2;
-    r->k = 2.0 * K_PI_D - g2 - g3;
-    r->S = g0 + g1 - r->k;
+    r->cos_k = br * br - bi * bi;
+    r->sin_k = -2.0 * br * bi;
+    r->S = 2.0 * atan2(-gi, -gr);
     return r->S > SPH_RECT_MIN_SOLID_ANGLE && isfinite(r->S);
 }
 
@@ -478,8 +492,10 @@ static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
 
 /* The point of the rectangle at (u, v) of the area-preserving map. */
 static vec3 sph_rect_sample(const sph_rect_t *r, vec3 o, float u, float v) {
-    double au = (double)u * r->S + r->k;
-    double fu = (cos(au) * r->b0 - r->b1) / sin(au);
+    /* au = u S + k, by the angle sum from k's cosine and sine. */
+    double us = (double)u * r->S, cs = cos(us), sn = sin(us);
+    double cos_au = cs * r->cos_k - sn * r->sin_k, sin_au = sn * r->cos_k + cs * r->sin_k;
+    double fu = (cos_au * r->b0 - r->b1) / sin_au;
     double cu = (fu > 0.0 ? 1.0 : -1.0) / sqrt(fu * fu + r->b0 * r->b0);
     cu = fmin(fmax(cu, -1.0), 1.0);
     double xu = -(cu * r->z0) / fmax(sqrt(1.0 - cu * cu), 1e-15);
