@@ -429,6 +429,11 @@ typedef struct {
     vec3 x, y, z;
 } sph_rect_t;
 
+/* fmin(fmax(x, lo), hi) and fmax(x, lo), NaN x giving lo as they do,
+ * without libm's calls (GCC keeps fmin and fmax calls for their NaN rules). */
+static inline double dclamp(double x, double lo, double hi) { return x > lo ? (x < hi ? x : hi) : lo; }
+static inline double dmax_nan_lo(double x, double lo) { return x > lo ? x : lo; }
+
 /* Below this solid angle the rectangle is sampled by area: both are then
  * alike, and the angles' sum would lose S's digits even in double. */
 #define SPH_RECT_MIN_SOLID_ANGLE 1e-7
@@ -471,7 +476,7 @@ static int sph_rect_init_part(const light_t *l, vec3 o, float a0, float a1, floa
      * square of exp(i (g2 + g3) / 2). */
     double c[4] = {-n0 * n1, -n1 * n2, -n2 * n3, -n3 * n0}, hr[4], hi[4];
     for (int i = 0; i < 4; i++) {
-        double ci = fmin(fmax(c[i], -1.0), 1.0);
+        double ci = dclamp(c[i], -1.0, 1.0);
         hr[i] = sqrt(0.5 * (1.0 + ci));
         hi[i] = sqrt(0.5 * (1.0 - ci));
     }
@@ -497,14 +502,14 @@ static vec3 sph_rect_sample(const sph_rect_t *r, vec3 o, float u, float v) {
     double cos_au = cs * r->cos_k - sn * r->sin_k, sin_au = sn * r->cos_k + cs * r->sin_k;
     double fu = (cos_au * r->b0 - r->b1) / sin_au;
     double cu = (fu > 0.0 ? 1.0 : -1.0) / sqrt(fu * fu + r->b0 * r->b0);
-    cu = fmin(fmax(cu, -1.0), 1.0);
-    double xu = -(cu * r->z0) / fmax(sqrt(1.0 - cu * cu), 1e-15);
-    xu = fmin(fmax(xu, r->x0), r->x1);
+    cu = dclamp(cu, -1.0, 1.0);
+    double xu = -(cu * r->z0) / dmax_nan_lo(sqrt(1.0 - cu * cu), 1e-15);
+    xu = dclamp(xu, r->x0, r->x1);
     double dd = sqrt(xu * xu + r->z0 * r->z0);
     double h0 = r->y0 / sqrt(dd * dd + r->y0 * r->y0), h1 = r->y1 / sqrt(dd * dd + r->y1 * r->y1);
     double hv = h0 + (double)v * (h1 - h0), hv2 = hv * hv;
     double yv = hv2 < 1.0 - 1e-12 ? hv * dd / sqrt(1.0 - hv2) : r->y1;
-    yv = fmin(fmax(yv, r->y0), r->y1);
+    yv = dclamp(yv, r->y0, r->y1);
     return vadd(o, vadd(vadd(vscale(r->x, (float)xu), vscale(r->y, (float)yv)), vscale(r->z, (float)r->z0)));
 }
 
@@ -579,13 +584,13 @@ static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sa
     double t = ca * cos_alpha + sa * sin_alpha;
     double temp = (cos_c - 1.0) * t * cos_alpha / sin_b_sin_c_2;
     double q = (ca - cos_c + temp) / (1.0 - ca * cos_c + temp);
-    q = fmin(fmax(q, -1.0), 1.0);
+    q = dclamp(q, -1.0, 1.0);
     dvec3 U = dnorm(dmadd(C, A, -cos_b));
-    dvec3 C_ = dnorm(dmadd(dscale(A, q), U, sqrt(fmax(0.0, 1.0 - q * q))));
+    dvec3 C_ = dnorm(dmadd(dscale(A, q), U, sqrt(dmax_nan_lo(1.0 - q * q, 0.0))));
     double cb = ddot(C_, B);
     double z = 1.0 - (double)u2 * (1.0 - cb);
     dvec3 V = dnorm(dmadd(C_, B, -cb));
-    dvec3 D = dnorm(dmadd(dscale(B, z), V, sqrt(fmax(0.0, 1.0 - z * z))));
+    dvec3 D = dnorm(dmadd(dscale(B, z), V, sqrt(dmax_nan_lo(1.0 - z * z, 0.0))));
     /* The point where D meets the triangle's plane. */
     dvec3 n = dv(l->n);
     double dn = ddot(D, n);
