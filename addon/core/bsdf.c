@@ -266,11 +266,6 @@ static float bump_term(const bsdf_t *b, vec3 wi, int diffuse) {
     return 2.0f / (1.0f + sqrtf(1.0f + alpha2 * tan2));
 }
 
-/* The layered view of b at wo: each lobe's scale (the layers above it) and
- * the selection probabilities by luminance of colour x scale x the lobe's
- * estimated albedo, as Cycles' sample_weight. A function of wo alone, so
- * bsdf_sample and bsdf_pdf agree. Without layers, 1 and b->select. */
-
 /* What of a lobe's colour its albedo keeps at wo's cosine mu, where the
  * colour is not its albedo: a layer's Fresnel (generalized Schlick, F82)
  * and the sheen's reflectance; 1 for the others. */
@@ -281,6 +276,10 @@ static float lobe_albedo_factor(const lobe_t *l, float mu) {
     return 1.0f;
 }
 
+/* The layered view of b at wo: each lobe's scale (the layers above it) and
+ * the selection probabilities by luminance of colour x scale x the lobe's
+ * estimated albedo, as Cycles' sample_weight. A function of wo alone, so
+ * bsdf_sample and bsdf_pdf agree. Without layers, 1 and b->select. */
 static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
     for (int i = 0; i < b->count; i++) {
         v->scale[i] = v3(1, 1, 1);

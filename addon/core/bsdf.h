@@ -118,8 +118,8 @@ typedef struct {
     vec3 bump_ns;          /* then the mesh's own interpolated normal, local frame */
     vec3 transparent;      /* the material's pass-through weight at this point */
     int32_t has_layers;    /* some lobe lies under another: colours and selection depend on wo */
-    /* The layered view at view_wo, kept by bsdf_prepare for the calls at
-     * that wo (every call at one hit but a few); view_set 0: none. */
+    /* The layered view at view_wo, kept by bsdf_prepare for the eval, pdf
+     * and sample calls at that wo; view_set 0: none. */
     int32_t view_set;
     vec3 view_wo;
     layered_t view;
