@@ -506,6 +506,25 @@ static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax,
  * boundaries (a Surface output unlinked) pass it and enter or leave their
  * volume, transparent surfaces pass it as shadow_transmittance, and so
  * update the stack if they bound a volume; anything else blocks it. */
+/* The transmittance of the media of stack st over [t0, t1) along ray:
+ * exp(-sigma_t length), or where a volume is heterogeneous ratio tracking,
+ * its numbers hashed from the ray (a shadow ray has no stream of its own). */
+static vec3 stack_transmittance(const scene_t *sc, const vstack_t *st, const ray_t *ray, float t0, float t1) {
+    if (st->n == 0) return v3(1, 1, 1);
+    if (vstack_hetero(&sc->volumes, st)) {
+        float key[7] = {ray->o.x, ray->o.y, ray->o.z, ray->d.x, ray->d.y, ray->d.z, t0};
+        uint32_t h = 0x9e3779b9u, w;
+        for (int k = 0; k < 7; k++) {
+            memcpy(&w, &key[k], 4);
+            h = pcg_hash(h ^ w);
+        }
+        rng_t rng = {h};
+        return medium_ratio_tracking(&sc->volumes, st, ray->o, ray->d, t0, t1, &rng);
+    }
+    medium_t m;
+    return medium_of(&sc->volumes, st, &m) ? medium_transmittance(&m, t1 - t0) : v3(1, 1, 1);
+}
+
 static int shadow_transmittance_media(const scene_t *sc, const ray_t *ray, float tmax, int depth,
                                       int transparent_bounce, const vstack_t *media, vec3 *tr) {
     *tr = v3(1, 1, 1);
@@ -517,8 +536,7 @@ static int shadow_transmittance_media(const scene_t *sc, const ray_t *ray, float
         hit_t hit;
         int found = intersect_visible(sc, &seg, tmax - t0, VIS_SHADOW, &hit);
         float t_end = found ? t0 + hit.t : tmax;
-        medium_t m;
-        if (st.n > 0 && medium_of(&sc->volumes, &st, &m)) *tr = vmul(*tr, medium_transmittance(&m, t_end - t0));
+        *tr = vmul(*tr, stack_transmittance(sc, &st, ray, t0, t_end));
         if (!found) return !visblack(*tr);
         int32_t mi = scene_hit_material(sc, &hit);
         const material_t *mat = &sc->materials[mi];
@@ -862,7 +880,7 @@ static inline int link_bsdf_usable(const light_t *l, const path_state_t *ps, int
 /* Emission of the lights a ray crosses in [t_from, t_surface) (they are
  * transparent, as in Cycles), MIS-weighted like emitter hits. */
 static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, float t_surface, const path_state_t *ps,
-                           int full, const medium_t *med) {
+                           int full, const medium_t *med, int tracked) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     light_cross_t it;
@@ -874,7 +892,8 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
         if (ps->from_volume && !full && light_equiangular(&ls->lights[li])) continue;
         if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf) || t < t_from) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
-        if (med) le = vmul(le, medium_transmittance(med, t - t_from));  /* through the segment's medium */
+        if (tracked) le = vmul(le, stack_transmittance(sc, &ps->media, ray, t_from, t));
+        else if (med) le = vmul(le, medium_transmittance(med, t - t_from));  /* through the segment's medium */
         float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
         sum = vadd(sum, vscale(le, w));
     }
@@ -1174,6 +1193,7 @@ typedef struct {
     vec3 x0;
     float length;
     float w[3];
+    int tracked;           /* a heterogeneous medium's tracking: no equiangular sample was drawn */
 } segment_mis_t;
 
 /* The density volume_equiangular gives a point t along the segment lit by
@@ -1247,8 +1267,7 @@ static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_
         (*rays)++;
         vec3 tr;
         if (lt->no_shadow) {  /* no occluders, but the media still attenuate */
-            medium_t mm;
-            tr = medium_of(&sc->volumes, media, &mm) ? medium_transmittance(&mm, dist) : v3(1, 1, 1);
+            tr = stack_transmittance(sc, media, &shadow, 0.0f, dist);
         } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, media, &tr)) {
             continue;
         }
@@ -1256,8 +1275,9 @@ static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_
         if (light_equiangular(lt)) {
             /* Against the segment's equiangular sample (its pdf on the
              * light cancels): the distance's density is the free flight's. */
-            float p_dist = medium_distance_pdf(m, seg->w, t);
-            w *= power_heuristic((float)n * p_dist * p_select, equiangular_density(sc, seg, d, li, t));
+            if (!seg->tracked)
+                w *= power_heuristic((float)n * medium_distance_pdf(m, seg->w, t) * p_select,
+                                     equiangular_density(sc, seg, d, li, t));
         } else if (sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL) {
             w *= power_heuristic((float)n * p_light, phase_pdf);
         }
@@ -1305,8 +1325,7 @@ static vec3 volume_equiangular(const scene_t *sc, const medium_t *m, const ray_t
     (*rays)++;
     vec3 tr;
     if (lt->no_shadow) {
-        medium_t mm;
-        tr = medium_of(&sc->volumes, media, &mm) ? medium_transmittance(&mm, dist) : v3(1, 1, 1);
+        tr = stack_transmittance(sc, media, &shadow, 0.0f, dist);
     } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, media, &tr)) {
         return v3(0, 0, 0);
     }
@@ -1371,6 +1390,68 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
     return 1;
 }
 
+/* volume_segment through a stack with a heterogeneous volume: tentative
+ * collisions at the majorant mu (a scalar over the channels); at each the
+ * medium's emission adds beta E / mu, then the point scatters with
+ * probability P_s = |beta sigma_s| / (|beta sigma_s| + |beta sigma_n|)
+ * (channel means, sigma_n = mu - sigma_t) weighed 1 / (mu P_s), or goes on
+ * weighed sigma_n / (mu (1 - P_s)): spectral tracking (Kutz et al. 2017),
+ * unbiased where the density exceeds the majorant (sigma_n < 0). Where the
+ * path may not scatter, ratio tracking. Cycles' shade_volume.h tracks its
+ * heterogeneous volumes against majorants the same way (null scattering).
+ * Direct light at a scatter point is light sampling alone (no equiangular
+ * sample: seg.tracked). */
+static inline vec3 vabs3(vec3 a) { return v3(fabsf(a.x), fabsf(a.y), fabsf(a.z)); }
+
+static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float length, int depth, path_state_t *ps,
+                                  sampler_t *smp, int64_t *rays, vec3 *L) {
+    const volume_set_t *vs = &sc->volumes;
+    int may_scatter = ps->volume_bounce <= sc->settings.volume_max_bounces && depth <= sc->settings.max_bounces;
+    float mu = medium_majorant(vs, &ps->media);
+    if (!(mu > 0.0f)) mu = 1.0f;
+    float t = 0.0f;
+    for (int n = 0; n < VOLUME_TRACKING_MAX; n++) {
+        t -= log1pf(-rng_next(&smp->rng)) / mu;
+        if (!(t < length)) return 0;
+        vec3 p = vadd(ray->o, vscale(ray->d, t0 + t));
+        medium_t m;
+        medium_at(vs, &ps->media, p, &m);
+        if (!visblack(m.emission)) *L = vadd(*L, vmul(ps->beta, vscale(m.emission, 1.0f / mu)));
+        vec3 sigma_n = vsub(v3(mu, mu, mu), m.sigma_t);
+        float p_s = 0.0f;
+        if (may_scatter && !visblack(m.sigma_s)) {
+            float ws = vavg(vabs3(vmul(ps->beta, m.sigma_s))), wn = vavg(vabs3(vmul(ps->beta, sigma_n)));
+            p_s = ws + wn > 0.0f ? ws / (ws + wn) : 0.0f;
+        }
+        if (p_s > 0.0f && rng_next(&smp->rng) < p_s) {
+            ps->beta = vscale(ps->beta, 1.0f / (mu * p_s));
+            if (!visfinite(ps->beta)) return -1;
+            segment_mis_t seg = {vadd(ray->o, vscale(ray->d, t0)), length, {0, 0, 0}, 1};
+            if (sc->settings.shadow_rays > 0)
+                *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, &m, &ps->media, &seg, t, smp, depth,
+                                                                 ps->transparent_bounce, rays)));
+            float u1, u2, pdf;
+            sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
+            vec3 wi, f_over_pdf;
+            if (!medium_phase_sample(&m, ray->d, u1, u2, &wi, &pdf, &f_over_pdf)) return -1;
+            ps->beta = vmul(ps->beta, f_over_pdf);
+            if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+            ps->prev_pdf = pdf;
+            ps->prev_delta = 0;
+            ps->kind = VIS_DIFFUSE;
+            ps->diffuse_share = v3(1, 1, 1);
+            ps->recv = 0;
+            ps->from_volume = 1;
+            ps->volume_bounce++;
+            *ray = ray_make(p, wi);
+            return 1;
+        }
+        ps->beta = vmul(ps->beta, vscale(sigma_n, 1.0f / (mu * (1.0f - p_s))));
+        if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+    }
+    return -1;
+}
+
 /* Algorithm 3 of the thesis, iterative from a given depth: emission seen
  * directly or after a delta bounce, direct light at every vertex with a
  * smooth lobe, one BSDF-sampled continuation. Without MIS, emitters past a
@@ -1408,15 +1489,19 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         /* The medium the segment runs through, its emission gathered whole. */
         medium_t med;
         int in_medium = sc->volumes.count && ps.media.n > 0 && medium_of(&sc->volumes, &ps.media, &med);
-        if (in_medium) L = vadd(L, vmul(ps.beta, medium_emission(&med, (found ? hit.t : tmax) - t0)));
+        int tracked = in_medium && vstack_hetero(&sc->volumes, &ps.media);
+        if (in_medium && !tracked) L = vadd(L, vmul(ps.beta, medium_emission(&med, (found ? hit.t : tmax) - t0)));
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count) {
-            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL));
+            vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL,
+                                                  tracked));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
         if (in_medium) {
-            int r = volume_segment(sc, &med, &ray, t0, (found ? hit.t : tmax) - t0, depth, &ps, smp, rays, &L);
+            float len = (found ? hit.t : tmax) - t0;
+            int r = tracked ? volume_segment_tracked(sc, &ray, t0, len, depth, &ps, smp, rays, &L)
+                            : volume_segment(sc, &med, &ray, t0, len, depth, &ps, smp, rays, &L);
             if (r < 0) break;
             if (r > 0) {  /* scattered: the phase function's ray goes on from the scatter point */
                 if (depth + 1 >= RR_START_BOUNCE) {

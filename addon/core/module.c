@@ -96,6 +96,7 @@ static void scene_free(scene_t *sc) {
     light_set_free(&sc->lights);
     free(sc->volumes.volumes);
     free(sc->volumes.material_volume);
+    free(sc->volumes.code);
     free(sc);
 }
 
@@ -845,14 +846,67 @@ static void scene_camera_media(scene_t *sc) {
  * material, its volume (-1 for none) and whether its surface is only that
  * volume's boundary (its Surface output unlinked: Cycles passes through
  * it); the volumes' rows, VOLUME_FLOATS each (volume.h); the World's
- * volume or -1. */
+ * volume or -1; optionally (code, offsets, extras): heterogeneous volumes'
+ * density programs (svm.h words, an int32 offset a volume or -1) and per
+ * volume VOLUME_HETERO_FLOATS (bounds, coordinates). */
+static int scene_add_hetero(volume_set_t *vs, PyObject *o, int64_t *bytes) {
+    PyObject *o_code, *o_off, *o_ext;
+    if (!PyTuple_Check(o) || !PyArg_ParseTuple(o, "OOO", &o_code, &o_off, &o_ext)) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_TypeError, "volumes: heterogeneous part: expected (code, offsets, extras)");
+        return -1;
+    }
+    buffer_spec spec[3] = {{o_code, "volumes code", 'i', 0}, {o_off, "volumes offsets", 'i', 0},
+                           {o_ext, "volumes extras", 'f', 0}};
+    Py_buffer views[3];
+    Py_ssize_t n[3];
+    if (get_buffers(spec, 3, views, n)) return -1;
+    int rc = -1;
+    const char *why = "";
+    const int32_t *off = views[1].buf;
+    const float *ext = views[2].buf;
+    if (n[1] != vs->count || n[2] != (Py_ssize_t)VOLUME_HETERO_FLOATS * vs->count) {
+        PyErr_Format(PyExc_ValueError, "volumes: %zd offsets and %zd extras for %d volumes", n[1], n[2], vs->count);
+        goto done;
+    }
+    if (svm_validate(views[0].buf, n[0], off, vs->count, &why)) {
+        PyErr_Format(PyExc_ValueError, "volumes: density program: %s", why);
+        goto done;
+    }
+    for (Py_ssize_t k = 0; k < n[2]; k++)
+        if (!isfinite(ext[k])) {
+            PyErr_SetString(PyExc_ValueError, "volumes: extras not finite");
+            goto done;
+        }
+    int any = 0;
+    for (int32_t i = 0; i < vs->count; i++) any |= off[i] >= 0;
+    if (!any) { rc = 0; goto done; }
+    vs->code = malloc(sizeof(int32_t) * (size_t)(n[0] > 0 ? n[0] : 1));
+    if (!vs->code) { PyErr_NoMemory(); goto done; }
+    memcpy(vs->code, views[0].buf, sizeof(int32_t) * (size_t)n[0]);
+    vs->code_len = n[0];
+    *bytes += 4 * (int64_t)n[0];
+    for (int32_t i = 0; i < vs->count; i++) {
+        volume_t *v = &vs->volumes[i];
+        if (off[i] < 0) continue;
+        const float *e = ext + (size_t)VOLUME_HETERO_FLOATS * (size_t)i;
+        v->program = off[i];
+        memcpy(v->coords, e + VOLUME_HETERO_COORDS, sizeof v->coords);
+        v->density_max = volume_density_bound(vs, v, v3(e[0], e[1], e[2]), v3(e[3], e[4], e[5]));
+    }
+    rc = 0;
+done:
+    release_buffers(views, 3);
+    return rc;
+}
+
 static int scene_add_volumes(scene_t *sc, PyObject *o, Py_ssize_t materials, int64_t *bytes) {
     if (o == Py_None) return 0;
-    PyObject *o_mat, *o_rows;
+    PyObject *o_mat, *o_rows, *o_het = Py_None;
     int world = -1;
-    if (!PyTuple_Check(o) || !PyArg_ParseTuple(o, "OOi", &o_mat, &o_rows, &world)) {
+    if (!PyTuple_Check(o) || !PyArg_ParseTuple(o, "OOi|O", &o_mat, &o_rows, &world, &o_het)) {
         PyErr_Clear();
-        PyErr_SetString(PyExc_TypeError, "volumes: expected (material_volume, volume_rows, world)");
+        PyErr_SetString(PyExc_TypeError, "volumes: expected (material_volume, volume_rows, world[, heterogeneous])");
         return -1;
     }
     Py_buffer mb, rb;
@@ -897,6 +951,7 @@ static int scene_add_volumes(scene_t *sc, PyObject *o, Py_ssize_t materials, int
     vs->boundary = vs->material_volume + materials;
     vs->count = (int32_t)count;
     *bytes += (int64_t)count * (int64_t)sizeof(volume_t) + 8 * (int64_t)materials;
+    if (o_het != Py_None && scene_add_hetero(vs, o_het, bytes)) goto done;
     int any_mesh_volume = 0;
     for (Py_ssize_t i = 0; i < materials; i++) any_mesh_volume |= vs->material_volume[i] >= 0;
     if (any_mesh_volume) scene_camera_media(sc);
@@ -1444,6 +1499,7 @@ PyMODINIT_FUNC PyInit__core(void) {
     }
     Py_DECREF(testing);
     if (PyModule_AddIntConstant(m, "VOLUME_FLOATS", VOLUME_FLOATS) || PyModule_AddIntConstant(m, "VOLUME_LOBES", VOLUME_LOBES) ||
+        PyModule_AddIntConstant(m, "VOLUME_HETERO_FLOATS", VOLUME_HETERO_FLOATS) ||
         PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
         PyModule_AddIntConstant(m, "MATERIAL_TRANSPARENT", MATERIAL_TRANSPARENT) ||
         PyModule_AddIntConstant(m, "MATERIAL_HOLDOUT", MATERIAL_HOLDOUT) ||

@@ -1,6 +1,7 @@
 #include "volume.h"
 
 #include <math.h>
+#include <string.h>
 
 /* Cycles clamps g so the lobe stays a function (volume_henyey_greenstein_setup). */
 #define HG_G_MAX (1.0f - 1e-3f)
@@ -16,6 +17,8 @@ int volume_from_row(volume_t *v, const float *row) {
     int n = (int)row[VOLUME_LOBE_COUNT];
     if (n < 0 || n > VOLUME_LOBES) return -1;
     v->lobe_count = 0;
+    v->program = -1;
+    v->density_max = 1.0f;
     for (int i = 0; i < n; i++) {
         const float *l = row + VOLUME_LOBE0 + VOLUME_LOBE_FLOATS * i;
         vec3 s = nonneg(l);
@@ -41,6 +44,89 @@ void vstack_cross(vstack_t *st, int32_t vol, int entering) {
         return;
     }
     if (entering && st->n < VOLUME_STACK) st->v[st->n++] = (int16_t)vol;
+}
+
+float volume_density(const volume_set_t *vs, const volume_t *v, vec3 p) {
+    svm_hit_t hit;
+    memset(&hit, 0, sizeof hit);
+    /* As Cycles shades a volume point: P the point, the coordinates its object's. */
+    hit.in[SVM_IN_POSITION] = p;
+    memcpy(hit.coords, v->coords, sizeof hit.coords);
+    for (int k = 0; k < 9; k++) hit.object[k] = k % 4 == 0 ? 1.0f : 0.0f;
+    svm_result_t res;
+    svm_run(vs->code + v->program, &hit, NULL, 0, &res);
+    float d = res.has_color[0] ? res.color[0].x : 0.0f;
+    return isfinite(d) && d > 0.0f ? d : 0.0f;
+}
+
+float volume_density_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi) {
+    float dmax = 0.0f;
+    const int n = VOLUME_MAJORANT_GRID;
+    for (int i = 0; i <= n; i++)
+        for (int j = 0; j <= n; j++)
+            for (int k = 0; k <= n; k++) {
+                vec3 f = v3((float)i / n, (float)j / n, (float)k / n);
+                vec3 p = v3(lo.x + f.x * (hi.x - lo.x), lo.y + f.y * (hi.y - lo.y), lo.z + f.z * (hi.z - lo.z));
+                dmax = fmaxf(dmax, volume_density(vs, v, p));
+            }
+    return dmax * VOLUME_MAJORANT_MARGIN;
+}
+
+/* Adds volume v scaled by s (its density) to the medium being summed. */
+static void medium_add(medium_t *m, vec3 *sigma_a, const volume_t *v, float s) {
+    *sigma_a = vadd(*sigma_a, vscale(v->sigma_a, s));
+    m->emission = vadd(m->emission, v->emission);
+    for (int k = 0; k < v->lobe_count; k++) {
+        vec3 ss = vscale(v->lobe_sigma_s[k], s);
+        m->sigma_s = vadd(m->sigma_s, ss);
+        if (m->lobe_count < MEDIUM_LOBES) {
+            m->lobe_sigma_s[m->lobe_count] = ss;
+            m->lobe_g[m->lobe_count++] = v->lobe_g[k];
+        } else {
+            m->lobe_sigma_s[MEDIUM_LOBES - 1] = vadd(m->lobe_sigma_s[MEDIUM_LOBES - 1], ss);
+        }
+    }
+}
+
+int medium_at(const volume_set_t *vs, const vstack_t *st, vec3 p, medium_t *m) {
+    vec3 sigma_a = v3(0, 0, 0);
+    m->sigma_s = m->emission = v3(0, 0, 0);
+    m->lobe_count = 0;
+    for (int i = 0; i < st->n; i++) {
+        const volume_t *v = &vs->volumes[st->v[i]];
+        medium_add(m, &sigma_a, v, v->program >= 0 ? volume_density(vs, v, p) : 1.0f);
+    }
+    m->sigma_t = vadd(sigma_a, m->sigma_s);
+    return !visblack(m->sigma_t) || !visblack(m->emission);
+}
+
+float medium_majorant(const volume_set_t *vs, const vstack_t *st) {
+    vec3 sum = v3(0, 0, 0);
+    for (int i = 0; i < st->n; i++) {
+        const volume_t *v = &vs->volumes[st->v[i]];
+        vec3 t = v->sigma_a;
+        for (int k = 0; k < v->lobe_count; k++) t = vadd(t, v->lobe_sigma_s[k]);
+        sum = vadd(sum, vscale(t, v->program >= 0 ? v->density_max : 1.0f));
+    }
+    return fmaxf(sum.x, fmaxf(sum.y, sum.z));
+}
+
+vec3 medium_ratio_tracking(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
+                           rng_t *rng) {
+    float mu = medium_majorant(vs, st);
+    vec3 tr = v3(1, 1, 1);
+    if (!(mu > 0.0f)) mu = 1.0f;  /* a density bound of 0: still tracked, the bound only sets the step */
+    float t = t0;
+    for (int n = 0; n < VOLUME_TRACKING_MAX; n++) {
+        t -= log1pf(-rng_next(rng)) / mu;
+        if (!(t < t1)) return tr;
+        medium_t m;
+        medium_at(vs, st, vadd(o, vscale(d, t)), &m);
+        /* E[prod (1 - sigma_t / mu)] = exp(-int sigma_t) for any mu > 0. */
+        tr = vmul(tr, v3(1.0f - m.sigma_t.x / mu, 1.0f - m.sigma_t.y / mu, 1.0f - m.sigma_t.z / mu));
+        if (visblack(tr) || !visfinite(tr)) return v3(0, 0, 0);
+    }
+    return v3(0, 0, 0);
 }
 
 int medium_of(const volume_set_t *vs, const vstack_t *st, medium_t *m) {

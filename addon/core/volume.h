@@ -11,6 +11,8 @@
 #include <stdint.h>
 
 #include "kmath.h"
+#include "rng.h"
+#include "svm.h"
 
 #define VOLUME_LOBES 4        /* scattering lobes of one volume shader (its Mix/Add branches) */
 #define VOLUME_STACK 8        /* volumes a path may be inside at once */
@@ -25,11 +27,29 @@ enum {
     VOLUME_FLOATS = VOLUME_LOBE0 + VOLUME_LOBES * VOLUME_LOBE_FLOATS
 };
 
+/* A heterogeneous volume's extra floats (Scene volumes' 4th item): the
+ * world-space box its density program is bounded over (min, max), then the
+ * bounding object's SVM_OBJECT_COORDS row (Object and Generated coordinates). */
+enum { VOLUME_HETERO_BOUNDS = 0, VOLUME_HETERO_COORDS = 6, VOLUME_HETERO_FLOATS = 6 + SVM_OBJECT_COORDS };
+/* The density program's samples over the bounds that set its majorant
+ * (per axis), and the factor over their largest value. */
+#define VOLUME_MAJORANT_GRID 12
+#define VOLUME_MAJORANT_MARGIN 1.5f
+/* Tentative collisions one segment may take before the path ends (a
+ * guard against an endless segment of a vanishing density). */
+#define VOLUME_TRACKING_MAX 65536
+
 typedef struct {
     vec3 sigma_a, emission;
     int32_t lobe_count;
     vec3 lobe_sigma_s[VOLUME_LOBES];
     float lobe_g[VOLUME_LOBES];
+    /* Heterogeneous (program >= 0): sigma_a and the lobes are per unit
+     * density, scaled by the program's density at a point (Cycles' Density
+     * socket); emission is not (Principled Volume's is not). */
+    int32_t program;          /* offset in volume_set_t.code, or -1 */
+    float density_max;        /* the majorant's density: sampled bound, may be exceeded */
+    float coords[SVM_OBJECT_COORDS];
 } volume_t;
 
 /* A scene's volumes, all zero (count 0) in a scene without any. */
@@ -39,6 +59,8 @@ typedef struct {
     int32_t *material_volume; /* per material its volume, or -1 */
     int32_t *boundary;        /* per material 1 if its surface is only its volume's boundary */
     int32_t world;            /* the World's volume, or -1 */
+    int32_t *code;            /* heterogeneous volumes' density programs (svm.h), NULL without any */
+    int64_t code_len;
 } volume_set_t;
 
 /* The volumes a path is inside, innermost last. */
@@ -72,6 +94,29 @@ void vstack_init(const volume_set_t *vs, vstack_t *st);
 void vstack_cross(vstack_t *st, int32_t vol, int entering);
 /* The stack's medium; 0 if it is empty (a vacuum). */
 int medium_of(const volume_set_t *vs, const vstack_t *st, medium_t *m);
+
+/* Heterogeneous media (Novak et al. 2014, 2018: null-collision tracking
+ * against a majorant; weighted so that a density above the majorant stays
+ * unbiased, as Kutz et al. 2017's spectral tracking). */
+static inline int vstack_hetero(const volume_set_t *vs, const vstack_t *st) {
+    if (!vs->code) return 0;
+    for (int i = 0; i < st->n; i++)
+        if (vs->volumes[st->v[i]].program >= 0) return 1;
+    return 0;
+}
+/* The density program of volume v at world point p (not negative, finite). */
+float volume_density(const volume_set_t *vs, const volume_t *v, vec3 p);
+/* The largest density sampled over the world box lo, hi, times the margin. */
+float volume_density_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi);
+/* The stack's medium at point p: heterogeneous volumes scaled by their density. */
+int medium_at(const volume_set_t *vs, const vstack_t *st, vec3 p, medium_t *m);
+/* A scalar majorant of the stack's extinction: the largest channel of the
+ * sum of its volumes' sigma_t, heterogeneous ones at their density_max. */
+float medium_majorant(const volume_set_t *vs, const vstack_t *st);
+/* Ratio tracking (Novak et al. 2014) of the transmittance over [t0, t1)
+ * along o + t d, its numbers from *rng. */
+vec3 medium_ratio_tracking(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
+                           rng_t *rng);
 
 /* exp(-sigma_t d) per channel; d may be infinite. */
 vec3 medium_transmittance(const medium_t *m, float d);

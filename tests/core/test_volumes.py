@@ -216,3 +216,116 @@ def test_phase_sampling_agrees_with_light_sampling():
         means.append(mean_se(render(scene, 16, 16, 256)[..., :3]))
     (m0, s0), (m1, s1) = means
     assert np.all(np.abs(m0 - m1) < Z * np.hypot(s0, s1)), (m0, m1, s0, s1)
+
+
+# ---- heterogeneous media: a density program (svm.h words) scales a volume ----
+
+def density_program(a, b):
+    """density(p) = a p.z + b: INPUT position -> r2..4, MATH MULTIPLY_ADD
+    r5 = r4 r0 + r1; lobe 0's colour register 5 (its first channel is read)."""
+    nregs, consts = 8, [a, b]
+    code = [1, 1, 2, 2, 4, 5, 4, 0, 1, 0]  # INPUT IN_POSITION r2; MATH MULTIPLY_ADD r5 r4 r0 r1; END
+    head = [nregs, len(consts), len(code), 5, -1] + [-1] * (2 * _core.MAX_LOBES - 2)
+    head += [-1] * (_core.SVM_HEADER - len(head))
+    head[_core.SVM_HEADER_FLAGS] = 0
+    return np.concatenate([np.array(head, np.int32), np.asarray(consts, np.float32).view(np.int32),
+                           np.array(code, np.int32)])
+
+
+def hetero_arg(material_volume, rows, programs, bounds, world=-1):
+    """volumes=... with density programs: programs per volume (words or None),
+    bounds per volume ((lo), (hi)) the box the core bounds the density over."""
+    code, offsets, extras = [], [], []
+    for prog, bb in zip(programs, bounds):
+        offsets.append(-1 if prog is None else sum(len(c) for c in code))
+        if prog is not None:
+            code.append(prog)
+        e = np.zeros(_core.VOLUME_HETERO_FLOATS, np.float32)
+        e[0:6] = np.ravel(bb)
+        e[6:] = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 1, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 0, 0]
+        extras.append(e)
+    het = (np.concatenate(code).astype(np.int32) if code else np.zeros(0, np.int32),
+           np.array(offsets, np.int32), np.concatenate(extras))
+    return (*volumes_arg(material_volume, rows, world), het)
+
+
+SLAB = (0.2, 0.6)
+
+
+def slab_optical_depth(a, b):
+    """int over the slab of a z + b dz."""
+    z0, z1 = SLAB
+    return a / 2 * (z1 * z1 - z0 * z0) + b * (z1 - z0)
+
+
+@pytest.mark.parametrize("bounds_top", [0.6, 0.25])
+def test_camera_ray_through_a_slab_of_linear_density(bounds_top):
+    """An emitter seen through a box of Volume Absorption whose density is
+    4 z + 0.5 (ratio tracking): exp(-sigma int density dz). With the
+    majorant's box cut to z < 0.25 the density exceeds the majorant over
+    most of the slab: still unbiased (the weights go negative)."""
+    a, b = 4.0, 0.5
+    ev, et = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-3, -3, SLAB[0]), (3, 3, SLAB[1]))
+    scene = build([(ev, et, 0), (bv, bt, 1)], [emitter(1.0), material()], camera=camera_looking_down(1.0, 1e-4),
+                  max_bounces=0, size=(16, 16),
+                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row(SIGMA)], [density_program(a, b)],
+                                     [((-3, -3, SLAB[0]), (3, 3, bounds_top))]))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    expected = np.exp(-SIGMA * slab_optical_depth(a, b))
+    assert np.all(se > 0)
+    assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
+
+
+def test_shadow_ray_through_a_slab_of_linear_density():
+    """A floor under a delta sun overhead through the same slab: the shadow
+    ray's ratio tracking and the camera ray's both: rho / pi E exp(-2 sigma tau)."""
+    a, b = 4.0, 0.5
+    fv, ft = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-4, -4, SLAB[0]), (4, 4, SLAB[1]))
+    sun = light_row(_core.LIGHT_SUN, (2.0,) * 3, u=(0, 0, 1))
+    sun[14] = 0.0
+    scene = build([(fv, ft, 0), (bv, bt, 1)], [diffuse(0.5), material()], lights=[sun],
+                  camera=camera_looking_down(1.0, 1e-4), max_bounces=0, size=(16, 16),
+                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row(SIGMA)], [density_program(a, b)],
+                                     [((-4, -4, SLAB[0]), (4, 4, SLAB[1]))]))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    expected = 0.5 / math.pi * 2.0 * np.exp(-2 * SIGMA * slab_optical_depth(a, b))
+    assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
+
+
+@pytest.mark.parametrize("bounds_top", [1.0, 0.0])
+def test_white_furnace_ball_of_varying_density(bounds_top):
+    """A non-absorbing ball whose density is z + 1.2 (z in [-1, 1]) in a
+    white world: invisible per channel, by spectral tracking; also with the
+    majorant sampled over the lower half only (the density up to 1.2x
+    above it). Far above it the estimate stays unbiased but its variance
+    explodes (a majorant of a fifth: blue 2.5 +- 1.0)."""
+    v, t = icosphere(3)
+    lobes = [((0.5, 1.0, 1.5), 0.6)]
+    scene = build([(v, t, 0)], [material()], camera=camera_looking_down(3.0, 0.5), world=(1, 1, 1), size=(16, 16),
+                  max_bounces=5000, volume_max_bounces=5000,
+                  volumes=hetero_arg([(0, 1)], [volume_row(lobes=lobes)], [density_program(1.0, 1.2)],
+                                     [((-1, -1, -1), (1, 1, bounds_top))]))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    assert np.all(se > 0)
+    assert np.all(np.abs(m - 1.0) < Z * se + 1e-4), (m, se)
+
+
+def test_emitting_slab_of_linear_density():
+    """Emission 1 in an absorbing slab of density a z + b, seen from above,
+    black behind: int_0^d E exp(-sigma tau(s)) ds, tau from the top, by quadrature."""
+    a, b = 4.0, 0.5
+    bv, bt = box((-3, -3, SLAB[0]), (3, 3, SLAB[1]))
+    scene = build([(bv, bt, 0)], [material()], camera=camera_looking_down(1.0, 1e-4), max_bounces=0, size=(16, 16),
+                  volumes=hetero_arg([(0, 1)], [volume_row(SIGMA, emission=(1, 1, 1))], [density_program(a, b)],
+                                     [((-3, -3, SLAB[0]), (3, 3, SLAB[1]))]))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    z = np.linspace(SLAB[1], SLAB[0], 200001)
+    tau = a / 2 * (SLAB[1] ** 2 - z ** 2) + b * (SLAB[1] - z)
+    expected = np.array([np.trapz(np.exp(-s * tau), -z) for s in SIGMA])
+    assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
