@@ -1489,7 +1489,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         /* The medium the segment runs through, its emission gathered whole. */
         medium_t med;
         int in_medium = sc->volumes.count && ps.media.n > 0 && medium_of(&sc->volumes, &ps.media, &med);
-        int tracked = in_medium && vstack_hetero(&sc->volumes, &ps.media);
+        int tracked = sc->volumes.count && ps.media.n > 0 && vstack_hetero(&sc->volumes, &ps.media);
+        in_medium |= tracked;
         if (in_medium && !tracked) L = vadd(L, vmul(ps.beta, medium_emission(&med, (found ? hit.t : tmax) - t0)));
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count) {

@@ -892,7 +892,7 @@ static int scene_add_hetero(volume_set_t *vs, PyObject *o, int64_t *bytes) {
         const float *e = ext + (size_t)VOLUME_HETERO_FLOATS * (size_t)i;
         v->program = off[i];
         memcpy(v->coords, e + VOLUME_HETERO_COORDS, sizeof v->coords);
-        v->density_max = volume_density_bound(vs, v, v3(e[0], e[1], e[2]), v3(e[3], e[4], e[5]));
+        v->majorant = volume_majorant_bound(vs, v, v3(e[0], e[1], e[2]), v3(e[3], e[4], e[5]));
     }
     rc = 0;
 done:

@@ -18,7 +18,7 @@ int volume_from_row(volume_t *v, const float *row) {
     if (n < 0 || n > VOLUME_LOBES) return -1;
     v->lobe_count = 0;
     v->program = -1;
-    v->density_max = 1.0f;
+    v->majorant = 0.0f;
     for (int i = 0; i < n; i++) {
         const float *l = row + VOLUME_LOBE0 + VOLUME_LOBE_FLOATS * i;
         vec3 s = nonneg(l);
@@ -46,7 +46,9 @@ void vstack_cross(vstack_t *st, int32_t vol, int entering) {
     if (entering && st->n < VOLUME_STACK) st->v[st->n++] = (int16_t)vol;
 }
 
-float volume_density(const volume_set_t *vs, const volume_t *v, vec3 p) {
+void volume_eval(const volume_set_t *vs, const volume_t *v, vec3 p, volume_t *u) {
+    *u = *v;
+    if (v->program < 0) return;
     svm_hit_t hit;
     memset(&hit, 0, sizeof hit);
     /* As Cycles shades a volume point: P the point, the coordinates its object's. */
@@ -55,29 +57,46 @@ float volume_density(const volume_set_t *vs, const volume_t *v, vec3 p) {
     for (int k = 0; k < 9; k++) hit.object[k] = k % 4 == 0 ? 1.0f : 0.0f;
     svm_result_t res;
     svm_run(vs->code + v->program, &hit, NULL, 0, &res);
-    float d = res.has_color[0] ? res.color[0].x : 0.0f;
-    return isfinite(d) && d > 0.0f ? d : 0.0f;
+    float c[3];
+    for (int slot = 0; slot < VOLUME_SLOT_LOBE0 + v->lobe_count; slot++) {
+        if (!res.has_color[slot]) continue;
+        c[0] = res.color[slot].x, c[1] = res.color[slot].y, c[2] = res.color[slot].z;
+        for (int k = 0; k < 3; k++) c[k] = isfinite(c[k]) && c[k] > 0.0f ? c[k] : 0.0f;
+        vec3 x = v3(c[0], c[1], c[2]);
+        if (slot == VOLUME_SLOT_SIGMA_A) u->sigma_a = x;
+        else if (slot == VOLUME_SLOT_EMISSION) u->emission = x;
+        else u->lobe_sigma_s[slot - VOLUME_SLOT_LOBE0] = x;
+    }
 }
 
-float volume_density_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi) {
-    float dmax = 0.0f;
+static vec3 volume_sigma_t(const volume_t *v) {
+    vec3 t = v->sigma_a;
+    for (int k = 0; k < v->lobe_count; k++) t = vadd(t, v->lobe_sigma_s[k]);
+    return t;
+}
+
+float volume_majorant_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi) {
+    float m = 0.0f;
     const int n = VOLUME_MAJORANT_GRID;
     for (int i = 0; i <= n; i++)
         for (int j = 0; j <= n; j++)
             for (int k = 0; k <= n; k++) {
                 vec3 f = v3((float)i / n, (float)j / n, (float)k / n);
                 vec3 p = v3(lo.x + f.x * (hi.x - lo.x), lo.y + f.y * (hi.y - lo.y), lo.z + f.z * (hi.z - lo.z));
-                dmax = fmaxf(dmax, volume_density(vs, v, p));
+                volume_t u;
+                volume_eval(vs, v, p, &u);
+                vec3 t = volume_sigma_t(&u);
+                m = fmaxf(m, fmaxf(t.x, fmaxf(t.y, t.z)));
             }
-    return dmax * VOLUME_MAJORANT_MARGIN;
+    return m * VOLUME_MAJORANT_MARGIN;
 }
 
-/* Adds volume v scaled by s (its density) to the medium being summed. */
-static void medium_add(medium_t *m, vec3 *sigma_a, const volume_t *v, float s) {
-    *sigma_a = vadd(*sigma_a, vscale(v->sigma_a, s));
+/* Adds volume v's coefficients to the medium being summed. */
+static void medium_add(medium_t *m, vec3 *sigma_a, const volume_t *v) {
+    *sigma_a = vadd(*sigma_a, v->sigma_a);
     m->emission = vadd(m->emission, v->emission);
     for (int k = 0; k < v->lobe_count; k++) {
-        vec3 ss = vscale(v->lobe_sigma_s[k], s);
+        vec3 ss = v->lobe_sigma_s[k];
         m->sigma_s = vadd(m->sigma_s, ss);
         if (m->lobe_count < MEDIUM_LOBES) {
             m->lobe_sigma_s[m->lobe_count] = ss;
@@ -93,22 +112,22 @@ int medium_at(const volume_set_t *vs, const vstack_t *st, vec3 p, medium_t *m) {
     m->sigma_s = m->emission = v3(0, 0, 0);
     m->lobe_count = 0;
     for (int i = 0; i < st->n; i++) {
-        const volume_t *v = &vs->volumes[st->v[i]];
-        medium_add(m, &sigma_a, v, v->program >= 0 ? volume_density(vs, v, p) : 1.0f);
+        volume_t u;
+        volume_eval(vs, &vs->volumes[st->v[i]], p, &u);
+        medium_add(m, &sigma_a, &u);
     }
     m->sigma_t = vadd(sigma_a, m->sigma_s);
     return !visblack(m->sigma_t) || !visblack(m->emission);
 }
 
 float medium_majorant(const volume_set_t *vs, const vstack_t *st) {
-    vec3 sum = v3(0, 0, 0);
+    float sum = 0.0f;
     for (int i = 0; i < st->n; i++) {
         const volume_t *v = &vs->volumes[st->v[i]];
-        vec3 t = v->sigma_a;
-        for (int k = 0; k < v->lobe_count; k++) t = vadd(t, v->lobe_sigma_s[k]);
-        sum = vadd(sum, vscale(t, v->program >= 0 ? v->density_max : 1.0f));
+        vec3 t = volume_sigma_t(v);
+        sum += v->program >= 0 ? v->majorant : fmaxf(t.x, fmaxf(t.y, t.z));
     }
-    return fmaxf(sum.x, fmaxf(sum.y, sum.z));
+    return sum;
 }
 
 vec3 medium_ratio_tracking(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,

@@ -31,8 +31,8 @@ enum {
  * world-space box its density program is bounded over (min, max), then the
  * bounding object's SVM_OBJECT_COORDS row (Object and Generated coordinates). */
 enum { VOLUME_HETERO_BOUNDS = 0, VOLUME_HETERO_COORDS = 6, VOLUME_HETERO_FLOATS = 6 + SVM_OBJECT_COORDS };
-/* The density program's samples over the bounds that set its majorant
- * (per axis), and the factor over their largest value. */
+/* The program's samples over the bounds that set its majorant (per axis,
+ * a grid of 13^3 points), and the factor over their largest sigma_t. */
 #define VOLUME_MAJORANT_GRID 12
 #define VOLUME_MAJORANT_MARGIN 1.5f
 /* Tentative collisions one segment may take before the path ends (a
@@ -44,11 +44,11 @@ typedef struct {
     int32_t lobe_count;
     vec3 lobe_sigma_s[VOLUME_LOBES];
     float lobe_g[VOLUME_LOBES];
-    /* Heterogeneous (program >= 0): sigma_a and the lobes are per unit
-     * density, scaled by the program's density at a point (Cycles' Density
-     * socket); emission is not (Principled Volume's is not). */
+    /* Heterogeneous (program >= 0): the program's lobe colours replace
+     * sigma_a (its lobe 0), the emission (1) and lobe k's sigma_s (2 + k)
+     * at a point; a slot the program leaves out keeps the row's value. */
     int32_t program;          /* offset in volume_set_t.code, or -1 */
-    float density_max;        /* the majorant's density: sampled bound, may be exceeded */
+    float majorant;           /* a bound on sigma_t's channels: sampled, may be exceeded */
     float coords[SVM_OBJECT_COORDS];
 } volume_t;
 
@@ -104,14 +104,16 @@ static inline int vstack_hetero(const volume_set_t *vs, const vstack_t *st) {
         if (vs->volumes[st->v[i]].program >= 0) return 1;
     return 0;
 }
-/* The density program of volume v at world point p (not negative, finite). */
-float volume_density(const volume_set_t *vs, const volume_t *v, vec3 p);
-/* The largest density sampled over the world box lo, hi, times the margin. */
-float volume_density_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi);
-/* The stack's medium at point p: heterogeneous volumes scaled by their density. */
+enum { VOLUME_SLOT_SIGMA_A = 0, VOLUME_SLOT_EMISSION = 1, VOLUME_SLOT_LOBE0 = 2 };
+/* Volume v's coefficients at world point p (its program run there; not
+ * negative, finite): *u takes sigma_a, emission and the lobes' sigma_s. */
+void volume_eval(const volume_set_t *vs, const volume_t *v, vec3 p, volume_t *u);
+/* The largest channel of sigma_t sampled over the world box lo, hi, times the margin. */
+float volume_majorant_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi);
+/* The stack's medium at point p: heterogeneous volumes as there. */
 int medium_at(const volume_set_t *vs, const vstack_t *st, vec3 p, medium_t *m);
-/* A scalar majorant of the stack's extinction: the largest channel of the
- * sum of its volumes' sigma_t, heterogeneous ones at their density_max. */
+/* A scalar majorant of the stack's extinction: the sum of its volumes'
+ * largest sigma_t channels, heterogeneous ones' sampled bound. */
 float medium_majorant(const volume_set_t *vs, const vstack_t *st);
 /* Ratio tracking (Novak et al. 2014) of the transmittance over [t0, t1)
  * along o + t d, its numbers from *rng. */

@@ -220,12 +220,18 @@ def test_phase_sampling_agrees_with_light_sampling():
 
 # ---- heterogeneous media: a density program (svm.h words) scales a volume ----
 
-def density_program(a, b):
-    """density(p) = a p.z + b: INPUT position -> r2..4, MATH MULTIPLY_ADD
-    r5 = r4 r0 + r1; lobe 0's colour register 5 (its first channel is read)."""
-    nregs, consts = 8, [a, b]
-    code = [1, 1, 2, 2, 4, 5, 4, 0, 1, 0]  # INPUT IN_POSITION r2; MATH MULTIPLY_ADD r5 r4 r0 r1; END
-    head = [nregs, len(consts), len(code), 5, -1] + [-1] * (2 * _core.MAX_LOBES - 2)
+SLOT_SIGMA_A, SLOT_EMISSION, SLOT_LOBE0 = 0, 1, 2  # volume.h's program slots (lobe colour registers)
+
+
+def density_program(a, b, base, slot=SLOT_SIGMA_A):
+    """A program giving slot's coefficient base x (a p.z + b): INPUT
+    position -> r5..7; MATH MULTIPLY_ADD r8 = r7 r0 + r1; VECTOR_MATH SCALE
+    r9..11 = base (r2..4) x r8."""
+    consts = [a, b, *base]
+    code = [1, 1, 5, 2, 4, 8, 7, 0, 1, 3, 13, 9, 12, 2, 2, 2, 8, 0]
+    lobes = [-1] * (2 * _core.MAX_LOBES)
+    lobes[2 * slot] = 9
+    head = [13, len(consts), len(code)] + lobes
     head += [-1] * (_core.SVM_HEADER - len(head))
     head[_core.SVM_HEADER_FLAGS] = 0
     return np.concatenate([np.array(head, np.int32), np.asarray(consts, np.float32).view(np.int32),
@@ -269,7 +275,7 @@ def test_camera_ray_through_a_slab_of_linear_density(bounds_top):
     bv, bt = box((-3, -3, SLAB[0]), (3, 3, SLAB[1]))
     scene = build([(ev, et, 0), (bv, bt, 1)], [emitter(1.0), material()], camera=camera_looking_down(1.0, 1e-4),
                   max_bounces=0, size=(16, 16),
-                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row(SIGMA)], [density_program(a, b)],
+                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row()], [density_program(a, b, SIGMA)],
                                      [((-3, -3, SLAB[0]), (3, 3, bounds_top))]))
     img = render(scene, 16, 16, 64)[..., :3]
     m, se = mean_se(img)
@@ -288,7 +294,7 @@ def test_shadow_ray_through_a_slab_of_linear_density():
     sun[14] = 0.0
     scene = build([(fv, ft, 0), (bv, bt, 1)], [diffuse(0.5), material()], lights=[sun],
                   camera=camera_looking_down(1.0, 1e-4), max_bounces=0, size=(16, 16),
-                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row(SIGMA)], [density_program(a, b)],
+                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row()], [density_program(a, b, SIGMA)],
                                      [((-4, -4, SLAB[0]), (4, 4, SLAB[1]))]))
     img = render(scene, 16, 16, 64)[..., :3]
     m, se = mean_se(img)
@@ -304,10 +310,10 @@ def test_white_furnace_ball_of_varying_density(bounds_top):
     above it). Far above it the estimate stays unbiased but its variance
     explodes (a majorant of a fifth: blue 2.5 +- 1.0)."""
     v, t = icosphere(3)
-    lobes = [((0.5, 1.0, 1.5), 0.6)]
+    lobes = [((1.0, 1.0, 1.0), 0.6)]  # sigma_s the program's
     scene = build([(v, t, 0)], [material()], camera=camera_looking_down(3.0, 0.5), world=(1, 1, 1), size=(16, 16),
                   max_bounces=5000, volume_max_bounces=5000,
-                  volumes=hetero_arg([(0, 1)], [volume_row(lobes=lobes)], [density_program(1.0, 1.2)],
+                  volumes=hetero_arg([(0, 1)], [volume_row(lobes=lobes)], [density_program(1.0, 1.2, (0.5, 1.0, 1.5), SLOT_LOBE0)],
                                      [((-1, -1, -1), (1, 1, bounds_top))]))
     img = render(scene, 16, 16, 64)[..., :3]
     m, se = mean_se(img)
@@ -321,7 +327,7 @@ def test_emitting_slab_of_linear_density():
     a, b = 4.0, 0.5
     bv, bt = box((-3, -3, SLAB[0]), (3, 3, SLAB[1]))
     scene = build([(bv, bt, 0)], [material()], camera=camera_looking_down(1.0, 1e-4), max_bounces=0, size=(16, 16),
-                  volumes=hetero_arg([(0, 1)], [volume_row(SIGMA, emission=(1, 1, 1))], [density_program(a, b)],
+                  volumes=hetero_arg([(0, 1)], [volume_row(emission=(1, 1, 1))], [density_program(a, b, SIGMA)],
                                      [((-3, -3, SLAB[0]), (3, 3, SLAB[1]))]))
     img = render(scene, 16, 16, 64)[..., :3]
     m, se = mean_se(img)
