@@ -365,7 +365,7 @@ class ExportCache:
             portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
-            volumes=registry.volumes_arg(world_fog),
+            volumes=registry.volumes_arg(world_fog, pieces, origin),
         )
 
 

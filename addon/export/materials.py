@@ -564,7 +564,8 @@ class MaterialRegistry:
         self.textures = TextureRegistry()
         self.holdout_of = {}
         self.programs = [None]  # per row: its shader_graph.MaterialProgram, or None
-        self.volumes = [None]   # per row: (volume row, surface only its boundary) of its Volume output, or None
+        self.volumes = [None]   # per row: (volume row, surface only its boundary, density program words
+        #                         or None, material name) of its Volume output, or None
 
     def index(self, material):
         if material is None:
@@ -603,28 +604,33 @@ class MaterialRegistry:
     def _volume(self, material):
         """((volume row, boundary) of the material's Volume output or None,
         what of it is not modelled)."""
-        from .volumes import read_volume, surface_unlinked
+        from .volumes import read_volume_program, surface_unlinked
         tree = _node_tree(material)
         out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None
-        row, problems = read_volume(out)
-        return (None if row is None else (row, surface_unlinked(out))), problems
+        row, words, problems = read_volume_program(out)
+        return (None if row is None else (row, surface_unlinked(out), words, material.name)), problems
 
-    def volumes_arg(self, world_volume=None):
-        """Scene(volumes=...): (material_volume, rows, world), or None in a
-        scene without volumes (whose paths then run none of their code)."""
-        rows, mv = [], np.full((len(self.rows), 2), -1, np.int32)
+    def volumes_arg(self, world_volume=None, pieces=(), origin=(0.0, 0.0, 0.0)):
+        """Scene(volumes=...): (material_volume, rows, world[, heterogeneous]),
+        or None in a scene without volumes (whose paths then run none of
+        their code); heterogeneous only if a volume has a density program."""
+        from .volumes import heterogeneous_arg
+        rows, programs, mv = [], [], np.full((len(self.rows), 2), -1, np.int32)
         mv[:, 1] = 0
         for i, v in enumerate(self.volumes):
             if v is not None:
                 mv[i] = (len(rows), int(v[1]))
                 rows.append(v[0])
+                programs.append(None if v[2] is None else (i, v[3], v[2]))
         world = -1
         if world_volume is not None:
             world = len(rows)
             rows.append(world_volume)
+            programs.append(None)
         if not rows:
             return None
-        return mv.ravel(), np.array(rows, np.float32).ravel(), world
+        het = heterogeneous_arg(programs, pieces, origin, self.warnings)
+        return (mv.ravel(), np.array(rows, np.float32).ravel(), world) + ((het,) if het is not None else ())
 
     def programs_arg(self):
         """Scene(programs=...): the shader programs of materials whose graphs vary, or None."""

@@ -1,6 +1,6 @@
 """What a material or world holds that Kajiya does not render yet is named
 in one warning, not dropped silently: a normal into a Principled's Coat
-Normal, a density varying over a volume (heterogeneous), a Vector
+Normal, an anisotropy varying over a volume, a Vector
 Displacement or true displacement, a world volume's blackbody."""
 
 import bscenes
@@ -54,8 +54,8 @@ def test_a_coat_normal_is_named(bpy_kajiya):
 
 
 def test_volume_true_and_vector_displacement_are_named(bpy_kajiya):
-    """A heterogeneous volume (a texture into a Principled Volume's
-    Density; a homogeneous one is modelled, test_volumes_cycles.py), a
+    """A volume's varying anisotropy (a texture into a Principled Volume's
+    Anisotropy; a varying density is modelled, test_volumes_cycles.py), a
     Vector Displacement and a Displacement method other than Bump Only (the
     Displacement itself is rendered as bump)."""
     bpy = bpy_kajiya
@@ -64,16 +64,16 @@ def test_volume_true_and_vector_displacement_are_named(bpy_kajiya):
         vol = nt.nodes.new("ShaderNodeVolumePrincipled")
         nt.links.new(vol.outputs[0], out.inputs["Volume"])
         noise = nt.nodes.new("ShaderNodeTexNoise")
-        nt.links.new(noise.outputs[0], vol.inputs["Density"])
+        nt.links.new(noise.outputs[0], vol.inputs["Anisotropy"])
         disp = nt.nodes.new("ShaderNodeVectorDisplacement")
         nt.links.new(disp.outputs[0], out.inputs["Displacement"])
     scene = scene_with(bpy, link)
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "Density varies over the volume" in w[0] and "Vector Displacement" in w[0], w
+    assert len(w) == 1 and "Anisotropy varies over the volume" in w[0] and "Vector Displacement" in w[0], w
     assert "true displacement" not in w[0]
     bpy.data.materials["Asset"].displacement_method = 'DISPLACEMENT'
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "true displacement" in w[0] and "Density varies" in w[0], w
+    assert len(w) == 1 and "true displacement" in w[0] and "Anisotropy varies" in w[0], w
     del scene
 
 

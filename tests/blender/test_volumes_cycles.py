@@ -121,3 +121,89 @@ def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
         bscenes.cube(bpy, scene, "Block", bscenes.diffuse(bpy, (0.7, 0.3, 0.2)), size=1.0).location = (0.0, 0.5, 0.5)
     images = converge(bpy, tmp_path, 32, 256, f"vol{case}{bounces}")
     assert_agree(images, 4, 10 * 3 * 8 * 8)
+
+
+def cloud(nt):
+    """A Principled Volume whose density is a Noise Texture of Object
+    coordinates through a Color Ramp, times 4 (a cloud)."""
+    v = principled_fog(nt)
+    tc = nt.nodes.new("ShaderNodeTexCoord")
+    noise = nt.nodes.new("ShaderNodeTexNoise")
+    noise.inputs["Scale"].default_value = 2.5
+    noise.inputs["Detail"].default_value = 3.0
+    ramp = nt.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].position, ramp.color_ramp.elements[1].position = 0.4, 0.65
+    mul = nt.nodes.new("ShaderNodeMath")
+    mul.operation = 'MULTIPLY'
+    mul.inputs[1].default_value = 4.0
+    nt.links.new(tc.outputs["Object"], noise.inputs["Vector"])
+    nt.links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
+    nt.links.new(ramp.outputs["Color"], mul.inputs[0])
+    nt.links.new(mul.outputs[0], v.inputs["Density"])
+    return v
+
+
+def smoke(nt):
+    """Volume Scatter and Absorption whose density is a spherical Gradient
+    of Generated coordinates (centred by a Mapping), its colour a Color Ramp
+    of it; plus Emission whose strength is the gradient's."""
+    tc = nt.nodes.new("ShaderNodeTexCoord")
+    mapping = nt.nodes.new("ShaderNodeMapping")
+    mapping.inputs["Location"].default_value = (-0.5, -0.5, -0.5)
+    mapping.inputs["Scale"].default_value = (2.0, 2.0, 2.0)
+    grad = nt.nodes.new("ShaderNodeTexGradient")
+    grad.gradient_type = 'SPHERICAL'
+    nt.links.new(tc.outputs["Generated"], mapping.inputs["Vector"])
+    nt.links.new(mapping.outputs[0], grad.inputs["Vector"])
+    ramp = nt.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].color = (0.2, 0.5, 0.9, 1.0)
+    ramp.color_ramp.elements[1].color = (0.9, 0.8, 0.3, 1.0)
+    nt.links.new(grad.outputs["Fac"], ramp.inputs["Fac"])
+    dens = nt.nodes.new("ShaderNodeMath")
+    dens.operation = 'MULTIPLY'
+    dens.inputs[1].default_value = 5.0
+    nt.links.new(grad.outputs["Fac"], dens.inputs[0])
+    s = nt.nodes.new("ShaderNodeVolumeScatter")
+    s.inputs["Anisotropy"].default_value = -0.3
+    nt.links.new(ramp.outputs["Color"], s.inputs["Color"])
+    nt.links.new(dens.outputs[0], s.inputs["Density"])
+    a = nt.nodes.new("ShaderNodeVolumeAbsorption")
+    a.inputs["Color"].default_value = (0.6, 0.6, 0.6, 1.0)
+    nt.links.new(dens.outputs[0], a.inputs["Density"])
+    e = nt.nodes.new("ShaderNodeEmission")
+    e.inputs["Color"].default_value = (1.0, 0.3, 0.1, 1.0)
+    nt.links.new(grad.outputs["Fac"], e.inputs["Strength"])
+    add = nt.nodes.new("ShaderNodeAddShader")
+    add2 = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(s.outputs[0], add.inputs[0])
+    nt.links.new(a.outputs[0], add.inputs[1])
+    nt.links.new(add.outputs[0], add2.inputs[0])
+    nt.links.new(e.outputs[0], add2.inputs[1])
+    return add2
+
+
+@pytest.mark.parametrize("case", ["cloud", "smoke"])
+@pytest.mark.parametrize("bounces", [0, 2])
+def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
+    """A cloud cube (Noise density, Object coordinates) and a smoke ball in
+    a cube (Gradient density, colour and emission, Generated coordinates),
+    rotated and scaled, under a sun: Kajiya's null-collision tracking against
+    Cycles' (kernel/integrator/shade_volume.h, unbiased: no step size)."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 4
+    scene.kajiya.volume_max_bounces = scene.cycles.volume_bounces = bounces
+    bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.3)
+    bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6)))
+    bscenes.camera(bpy, scene, location=(0.0, -5.0, 2.0), rotation=(1.1, 0, 0), lens=30.0)
+    sun = bpy.data.lights.new("Sun", 'SUN')
+    sun.energy, sun.angle = 3.0, 0.05
+    ob = bpy.data.objects.new("Sun", sun)
+    scene.collection.objects.link(ob)
+    ob.rotation_euler = (0.5, 0.3, 0.0)
+    box = bscenes.cube(bpy, scene, "Cloud", volume_material(bpy, cloud if case == "cloud" else smoke, case), size=1.6)
+    box.location, box.rotation_euler, box.scale = (0.1, 0.2, 1.0), (0.2, 0.1, 0.6), (1.2, 1.0, 0.9)
+    from addon import export
+    assert export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings == []
+    images = converge(bpy, tmp_path, 32, 256, f"het{case}{bounces}")
+    assert_agree(images, 4, 4 * 3 * 8 * 8)
