@@ -207,3 +207,35 @@ def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bou
     assert export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings == []
     images = converge(bpy, tmp_path, 32, 256, f"het{case}{bounces}")
     assert_agree(images, 4, 4 * 3 * 8 * 8)
+
+
+def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
+    """An Image Texture into a volume's density and a World volume whose
+    density varies keep their defaults, each named in its one warning; a
+    varying density of a mesh's volume is not named."""
+    from addon import export
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    bscenes.camera(bpy, scene, location=(0.0, -5.0, 2.0), rotation=(1.1, 0, 0), lens=30.0)
+
+    def imaged(nt):
+        v = principled_fog(nt)
+        img = nt.nodes.new("ShaderNodeTexImage")
+        img.image = bpy.data.images.new("Smoke", 4, 4)
+        nt.links.new(img.outputs["Color"], v.inputs["Density"])
+        return v
+    bscenes.cube(bpy, scene, "Imaged", volume_material(bpy, imaged, "Imaged"), size=1.0)
+    bscenes.cube(bpy, scene, "Cloud", volume_material(bpy, cloud, "Cloudy"), size=1.0).location = (2, 0, 0)
+    w = bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.3)
+    nt = w.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputWorld")
+    s = nt.nodes.new("ShaderNodeVolumeScatter")
+    noise = nt.nodes.new("ShaderNodeTexNoise")
+    nt.links.new(noise.outputs["Fac"], s.inputs["Density"])
+    nt.links.new(s.outputs[0], out.inputs["Volume"])
+    warnings = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings
+    imaged_w = [m for m in warnings if "'Imaged'" in m]
+    assert len(imaged_w) == 1 and "Image Texture" in imaged_w[0] and "Density varies" in imaged_w[0], warnings
+    world_w = [m for m in warnings if "World" in m]
+    assert len(world_w) == 1 and "Density varies over the volume" in world_w[0], warnings
+    assert not any("Cloudy" in m for m in warnings), warnings
