@@ -1400,11 +1400,11 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
  * path may not scatter, ratio tracking. Cycles' shade_volume.h tracks its
  * heterogeneous volumes against majorants the same way (null scattering).
  * Direct light at a scatter point is light sampling alone (no equiangular
- * sample: seg.tracked). */
+ * sample: seg.tracked). Scattered light goes to *L, emission to *Le. */
 static inline vec3 vabs3(vec3 a) { return v3(fabsf(a.x), fabsf(a.y), fabsf(a.z)); }
 
 static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float length, int depth, path_state_t *ps,
-                                  sampler_t *smp, int64_t *rays, vec3 *L) {
+                                  sampler_t *smp, int64_t *rays, vec3 *L, vec3 *Le) {
     const volume_set_t *vs = &sc->volumes;
     int may_scatter = ps->volume_bounce <= sc->settings.volume_max_bounces && depth <= sc->settings.max_bounces;
     float mu = medium_majorant(vs, &ps->media);
@@ -1416,7 +1416,7 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
         vec3 p = vadd(ray->o, vscale(ray->d, t0 + t));
         medium_t m;
         medium_at(vs, &ps->media, p, &m);
-        if (!visblack(m.emission)) *L = vadd(*L, vmul(ps->beta, vscale(m.emission, 1.0f / mu)));
+        if (!visblack(m.emission)) *Le = vadd(*Le, vmul(ps->beta, vscale(m.emission, 1.0f / mu)));
         vec3 sigma_n = vsub(v3(mu, mu, mu), m.sigma_t);
         float p_s = 0.0f;
         if (may_scatter && !visblack(m.sigma_s)) {
@@ -1491,7 +1491,11 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         int in_medium = sc->volumes.count && ps.media.n > 0 && medium_of(&sc->volumes, &ps.media, &med);
         int tracked = sc->volumes.count && ps.media.n > 0 && vstack_hetero(&sc->volumes, &ps.media);
         in_medium |= tracked;
-        if (in_medium && !tracked) L = vadd(L, vmul(ps.beta, medium_emission(&med, (found ? hit.t : tmax) - t0)));
+        if (in_medium && !tracked) {
+            vec3 c = vmul(ps.beta, medium_emission(&med, (found ? hit.t : tmax) - t0));
+            L = vadd(L, c);
+            if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
+        }
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
         if (sc->lights.visible_count) {
             vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL,
@@ -1500,9 +1504,19 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
         if (in_medium) {
+            /* Light scattered at a volume vertex is found a bounce later, as a
+             * surface's direct light; the light passes take it as Cycles'
+             * do with its volume passes off (after a first surface bounce,
+             * that bounce's kind; from a first vertex in a volume, none). */
             float len = (found ? hit.t : tmax) - t0;
-            int r = tracked ? volume_segment_tracked(sc, &ray, t0, len, depth, &ps, smp, rays, &L)
-                            : volume_segment(sc, &med, &ray, t0, len, depth, &ps, smp, rays, &L);
+            vec3 Ls = v3(0, 0, 0), Le = v3(0, 0, 0);
+            int r = tracked ? volume_segment_tracked(sc, &ray, t0, len, depth, &ps, smp, rays, &Ls, &Le)
+                            : volume_segment(sc, &med, &ray, t0, len, depth, &ps, smp, rays, &Ls);
+            L = vadd(L, vadd(Ls, Le));
+            if (fh && fh->light) {
+                if (!visblack(Le)) pass_light(fh, depth, PASS_EMISSION, Le);
+                if (!visblack(Ls)) pass_light(fh, depth + 1, 0, Ls);
+            }
             if (r < 0) break;
             if (r > 0) {  /* scattered: the phase function's ray goes on from the scatter point */
                 if (depth + 1 >= RR_START_BOUNCE) {

@@ -92,6 +92,9 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
     ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
+# Passes Cycles keeps on view_layer.cycles that Kajiya does not write: the
+# volume passes (a first vertex in a volume sends its light there).
+_UNWRITTEN_CYCLES_PASSES = (("use_pass_volume_direct", "Volume Direct"), ("use_pass_volume_indirect", "Volume Indirect"))
 _FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
 
 
@@ -100,6 +103,7 @@ def view_layer_problems(view_layer):
     apply, as warnings (the render goes on without them)."""
     out = []
     passes = [n for a, n in _UNWRITTEN_PASSES if getattr(view_layer, a, False)]
+    passes += [n for a, n in _UNWRITTEN_CYCLES_PASSES if getattr(getattr(view_layer, "cycles", None), a, False)]
     passes += [f"light group '{g.name}'" for g in getattr(view_layer, "lightgroups", ())]
     if passes:
         out.append(f"View layer '{view_layer.name}': passes not written yet: " + ", ".join(passes))

@@ -8,6 +8,7 @@ Block means within the measured noise, Volume bounces 0 (Cycles' default)
 and 2. Before volumes were modelled the fog box rendered as a black box
 and world fog was dropped with a warning."""
 
+import numpy as np
 import pytest
 
 import bscenes
@@ -239,3 +240,38 @@ def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
     world_w = [m for m in warnings if "World" in m]
     assert len(world_w) == 1 and "Density varies over the volume" in world_w[0], warnings
     assert not any("Cloudy" in m for m in warnings), warnings
+
+
+@pytest.mark.parametrize("case", ["fog_box", "cloud"])
+def test_light_passes_sum_to_combined_with_volumes_beside(bpy_kajiya, case):
+    """A floor seen from above, a fog box (homogeneous or a cloud) beside it
+    out of view, a sun and a glowing box: the fog's scattered light and its
+    emission reach the floor after its first bounce, so they are in Diffuse
+    Indirect and Direct, and Combined stays the sum of the light passes."""
+    from test_light_passes import ALL_LIGHT, LIGHT, core_render
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    scene.kajiya.max_bounces = 4
+    scene.kajiya.volume_max_bounces = 2
+    bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.3)
+    bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6)))
+    bscenes.camera(bpy, scene, location=(0.0, 0.0, 1.5), rotation=(0.0, 0, 0), lens=60.0)
+    sun = bpy.data.lights.new("Sun", 'SUN')
+    sun.energy = 3.0
+    ob = bpy.data.objects.new("Sun", sun)
+    scene.collection.objects.link(ob)
+    ob.rotation_euler = (0.5, 0.3, 0.0)
+    build = principled_fog if case == "fog_box" else cloud
+    bscenes.cube(bpy, scene, "Fog", volume_material(bpy, build, case), size=1.6).location = (2.2, 0.0, 1.0)
+    bscenes.cube(bpy, scene, "Glow", volume_material(bpy, glow, "Glow"), size=1.0).location = (-2.0, 0.5, 0.8)
+    _, rgba, p = core_render(bpy, ALL_LIGHT, 16, 16)
+    total = p["Emission"] + p["Environment"]
+    for k in LIGHT:
+        total = total + (p[f"{k} Direct"] + p[f"{k} Indirect"]) * p[f"{k} Color"]
+    np.testing.assert_allclose(total, rgba[..., :3], rtol=1e-4, atol=1e-5)
+    assert p["Diffuse Indirect"].max() > 0.0
+    # Cycles' Volume Direct and Indirect passes are not written: named.
+    from addon import export
+    bpy.context.view_layer.cycles.use_pass_volume_direct = True
+    warnings = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings
+    assert any("passes not written yet" in m and "Volume Direct" in m for m in warnings), warnings
