@@ -183,13 +183,15 @@ def smoke(nt):
     return add2
 
 
-@pytest.mark.parametrize("case", ["cloud", "smoke"])
+@pytest.mark.parametrize("case", ["cloud", "smoke", "cloud_point"])
 @pytest.mark.parametrize("bounces", [0, 2])
 def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
     """A cloud cube (Noise density, Object coordinates) and a smoke ball in
     a cube (Gradient density, colour and emission, Generated coordinates),
-    rotated and scaled, under a sun: Kajiya's null-collision tracking against
-    Cycles' (kernel/integrator/shade_volume.h, unbiased: no step size)."""
+    rotated and scaled, under a sun (the cloud also under a point light,
+    which tracked segments reach by light sampling alone): Kajiya's
+    null-collision tracking against Cycles' (kernel/integrator/
+    shade_volume.h, unbiased: no step size)."""
     bpy = bpy_kajiya
     scene = bscenes.empty(bpy)
     scene.kajiya.max_bounces = scene.cycles.max_bounces = 4
@@ -197,12 +199,15 @@ def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bou
     bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.3)
     bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6)))
     bscenes.camera(bpy, scene, location=(0.0, -5.0, 2.0), rotation=(1.1, 0, 0), lens=30.0)
-    sun = bpy.data.lights.new("Sun", 'SUN')
-    sun.energy, sun.angle = 3.0, 0.05
-    ob = bpy.data.objects.new("Sun", sun)
-    scene.collection.objects.link(ob)
-    ob.rotation_euler = (0.5, 0.3, 0.0)
-    box = bscenes.cube(bpy, scene, "Cloud", volume_material(bpy, cloud if case == "cloud" else smoke, case), size=1.6)
+    if case == "cloud_point":
+        point_light(bpy, scene, (0.6, -0.4, 2.2), 200.0)
+    else:
+        sun = bpy.data.lights.new("Sun", 'SUN')
+        sun.energy, sun.angle = 3.0, 0.05
+        ob = bpy.data.objects.new("Sun", sun)
+        scene.collection.objects.link(ob)
+        ob.rotation_euler = (0.5, 0.3, 0.0)
+    box = bscenes.cube(bpy, scene, "Cloud", volume_material(bpy, smoke if case == "smoke" else cloud, case), size=1.6)
     box.location, box.rotation_euler, box.scale = (0.1, 0.2, 1.0), (0.2, 0.1, 0.6), (1.2, 1.0, 0.9)
     from addon import export
     assert export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings == []
