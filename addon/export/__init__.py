@@ -112,6 +112,9 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
     ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
+# Passes Cycles keeps on view_layer.cycles that Kajiya does not write: the
+# volume passes (a first vertex in a volume sends its light there).
+_UNWRITTEN_CYCLES_PASSES = (("use_pass_volume_direct", "Volume Direct"), ("use_pass_volume_indirect", "Volume Indirect"))
 # Environment and Surfaces off are applied (as Cycles' sync_view_layer:
 # the world becomes its empty shader, no surface is synced).
 _FILTERS = (("use_strand", "Curves"), ("use_volumes", "Volumes"))
@@ -122,6 +125,7 @@ def view_layer_problems(view_layer):
     apply, as warnings (the render goes on without them)."""
     out = []
     passes = [n for a, n in _UNWRITTEN_PASSES if getattr(view_layer, a, False)]
+    passes += [n for a, n in _UNWRITTEN_CYCLES_PASSES if getattr(getattr(view_layer, "cycles", None), a, False)]
     groups = lights.layer_lightgroups(view_layer)
     if len(groups) > _core.MAX_LIGHTGROUPS:
         passes += [f"light group '{g}'" for g in groups[_core.MAX_LIGHTGROUPS:]]
@@ -407,7 +411,7 @@ class ExportCache:
             portals=_relative_lights(self.portals, origin) if self.portals is not None else None,
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
-            volumes=registry.volumes_arg(world_fog),
+            volumes=registry.volumes_arg(world_fog, pieces, origin),
             colors=geo.colors,
             light_groups=light_groups, lightgroup_names=group_names,
         )
