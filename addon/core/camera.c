@@ -8,6 +8,8 @@ int camera_init(camera_t *cam, const float *p, int n, int width, int height) {
         if (!isfinite(p[i])) return -1;
     if (width <= 0 || height <= 0) return -1;
     memcpy(cam->m, p, 12 * sizeof(float));
+    cam->motion = NULL;
+    cam->motion_steps = 0;
     cam->left = p[12]; cam->right = p[13]; cam->bottom = p[14]; cam->top = p[15];
     cam->clip_start = fmaxf(p[16], 0.0f);
     cam->clip_end = p[17] > cam->clip_start ? p[17] : INFINITY;
@@ -205,4 +207,15 @@ ray_t camera_ray(const camera_t *cam, float fx, float fy, float lu, float lv, fl
     ow = vmadd(ow, dw, cam->clip_start * per_depth);
     *tmax = (cam->clip_end - cam->clip_start) * per_depth;
     return ray_make(ow, dw);
+}
+
+void camera_motion_apply(const camera_t *cam, float time, float *m) {
+    motion_interpolate(cam->motion, cam->motion_steps, time, m);
+    /* Interpolated stretch between unit axes is within rounding of 1, but
+     * camera_ray wants them unit. */
+    for (int c = 0; c < 3; c++) {
+        float l = sqrtf(m[c] * m[c] + m[4 + c] * m[4 + c] + m[8 + c] * m[8 + c]);
+        if (l > 0.0f)
+            for (int r = 0; r < 3; r++) m[4 * r + c] /= l;
+    }
 }

@@ -6,6 +6,7 @@
 #define KAJIYA_CAMERA_H
 
 #include "intersect.h"
+#include "motion.h"
 
 /* 3x4 camera-to-world, l r b t, clip start, clip end; then (optional) type,
  * aperture radius, focal distance, blades, blade rotation, aperture ratio;
@@ -49,6 +50,10 @@ typedef struct {
     float equirect[4];     /* phi = [0] u + [1], theta = [2] v + [3] */
     float poly[5];         /* theta = -(k0 + k1 r + k2 r^2 + k3 r^3 + k4 r^4) */
     int width, height;
+    /* Camera motion: m at motion_steps >= 2 times over the shutter (the
+     * scene owns them), or NULL: the camera stands still. */
+    motion_xfm_t *motion;
+    int32_t motion_steps;
 } camera_t;
 
 /* Returns 0 and fills cam if the parameters are finite and usable; n is
@@ -59,5 +64,7 @@ int camera_init(camera_t *cam, const float *params, int n, int width, int height
  * the far clip along the ray, 0 where the film position sees nothing (outside
  * a fisheye's circle, as Cycles' camera_sample_panorama). */
 ray_t camera_ray(const camera_t *cam, float fx, float fy, float lu, float lv, float *tmax);
+/* A moving camera's m at time in [0, 1); its axes renormalised. */
+void camera_motion_apply(const camera_t *cam, float time, float *m);
 
 #endif

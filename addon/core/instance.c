@@ -178,14 +178,34 @@ static int32_t tlas_node_build(tlas_builder *bd, int32_t start, int32_t end, int
 }
 
 int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm, int32_t n) {
+    return instance_set_build_motion(s, mesh, xfm, n, NULL, NULL);
+}
+
+int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const float *xfm, int32_t n,
+                              const int32_t *steps, const float *motion_xfm) {
     s->instances = NULL; s->nodes = NULL;
     s->count = s->node_count = 0;
+    s->motion = NULL; s->motion_steps = NULL; s->motion_count = 0;
     if (n <= 0) return 0;
     instance_t *all = malloc(sizeof(instance_t) * (size_t)n);
     box_t *boxes = malloc(sizeof(box_t) * (size_t)n);
     int32_t *idx = malloc(sizeof(int32_t) * (size_t)n);
+    int64_t *first = NULL;  /* by input instance: its first step, or -1 if still */
     int rc = -1;
     if (!all || !boxes || !idx) goto done;
+    if (steps) {
+        int64_t total = 0;
+        first = malloc(sizeof(int64_t) * (size_t)n);
+        if (!first) goto done;
+        for (int32_t i = 0; i < n; i++) {
+            first[i] = steps[i] >= 2 ? total : -1;
+            if (steps[i] >= 2) total += steps[i];
+        }
+        if (total > 0) {
+            s->motion_steps = malloc(sizeof(motion_xfm_t) * (size_t)total);
+            if (!s->motion_steps) goto done;
+        }
+    }
     int32_t m = 0;
     for (int32_t i = 0; i < n; i++) {
         int32_t mi = mesh[i];  /* read once: the caller may write it meanwhile */
@@ -219,6 +239,24 @@ int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm,
             bhi[k] = (float)u;
         }
         if (!finite) { s->dropped++; continue; }
+        if (first && first[i] >= 0) {
+            /* A moving instance: its box is its sweep's (motion_bounds). */
+            motion_xfm_t *d = s->motion_steps + first[i];
+            if (motion_decompose(motion_xfm + 12 * first[i], steps[i], d) != 0 ||
+                motion_bounds(d, steps[i], g->lo, g->hi, lo, hi) != 0) {
+                s->dropped++;
+                continue;
+            }
+            for (int k = 0; k < 3 && finite; k++) {
+                finite = fabs(lo[k]) <= FLT_MAX && fabs(hi[k]) <= FLT_MAX;
+                blo[k] = (float)lo[k];
+                bhi[k] = (float)hi[k];
+                blo[k] = (double)blo[k] > lo[k] ? nextafterf(blo[k], -INFINITY) : blo[k];
+                bhi[k] = (double)bhi[k] < hi[k] ? nextafterf(bhi[k], INFINITY) : bhi[k];
+            }
+            if (!finite) { s->dropped++; continue; }
+            s->motion_count++;
+        }
         boxes[m] = (box_t){v3(blo[0], blo[1], blo[2]), v3(bhi[0], bhi[1], bhi[2])};
         idx[m] = m;
         m++;
@@ -232,11 +270,26 @@ int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm,
     for (int32_t i = 0; i < m; i++) s->instances[i] = all[idx[i]];
     s->count = m;
     s->node_count = bd.node_count;
+    if (s->motion_count > 0) {
+        s->motion = malloc(sizeof(*s->motion) * (size_t)s->motion_count);
+        if (!s->motion) goto done;
+        int32_t k = 0;
+        for (int32_t i = 0; i < m; i++) {
+            int32_t src = s->instances[i].source;
+            if (first[src] >= 0) s->motion[k++] = (struct instance_motion){i, steps[src], first[src]};
+        }
+    }
     rc = 0;
 done:
     free(all);
     free(boxes);
     free(idx);
+    free(first);
+    if (rc != 0 || s->count == 0 || s->motion_count == 0) {
+        free(s->motion_steps); free(s->motion);
+        s->motion_steps = NULL; s->motion = NULL;
+        s->motion_count = 0;
+    }
     if (rc != 0 || s->count == 0) {
         free(s->nodes); free(s->instances);
         s->nodes = NULL; s->instances = NULL;
@@ -245,7 +298,24 @@ done:
     return rc;
 }
 
+void instance_motion_apply(const instance_set_t *s, instance_t *out, float time) {
+    for (int32_t k = 0; k < s->motion_count; k++) {
+        const struct instance_motion *mo = &s->motion[k];
+        instance_t *in = &out[mo->inst];
+        float xfm[12], inv[12];
+        motion_interpolate(s->motion_steps + mo->first, mo->steps, time, xfm);
+        /* Singular only where the scale passes through 0: the frame's
+         * transform stands in for that instant. */
+        if (invert_affine(xfm, inv) != 0) continue;
+        memcpy(in->xfm, xfm, sizeof(xfm));
+        memcpy(in->inv, inv, sizeof(inv));
+    }
+}
+
 void instance_set_free(instance_set_t *s) {
+    free(s->motion);
+    free(s->motion_steps);
+    s->motion = NULL; s->motion_steps = NULL; s->motion_count = 0;
     for (int32_t i = 0; i < s->mesh_count; i++) inst_mesh_free(&s->meshes[i]);
     free(s->meshes);
     free(s->instances);
@@ -262,7 +332,10 @@ int instance_set_bounds(const instance_set_t *s, vec3 *lo, vec3 *hi) {
 }
 
 int64_t instance_set_bytes(const instance_set_t *s) {
-    int64_t b = (int64_t)s->count * (int64_t)sizeof(instance_t) + (int64_t)s->node_count * (int64_t)sizeof(tlas_node) +
+    int64_t b = (int64_t)s->motion_count * (int64_t)sizeof(*s->motion);
+    for (int32_t k = 0; k < s->motion_count; k++) b += (int64_t)s->motion[k].steps * (int64_t)sizeof(motion_xfm_t);
+    b +=
+                (int64_t)s->count * (int64_t)sizeof(instance_t) + (int64_t)s->node_count * (int64_t)sizeof(tlas_node) +
                 (int64_t)s->mesh_count * (int64_t)sizeof(inst_mesh_t);
     for (int32_t i = 0; i < s->mesh_count; i++) {
         const inst_mesh_t *g = &s->meshes[i];

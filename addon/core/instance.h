@@ -10,6 +10,7 @@
 #include <stdint.h>
 
 #include "bvh.h"
+#include "motion.h"
 
 typedef struct {
     bvh_t bvh;             /* object space */
@@ -45,6 +46,14 @@ typedef struct {
     tlas_node *nodes;
     int32_t node_count;
     int64_t dropped;       /* non-finite or singular transforms */
+    /* Transform motion (motion.h), only for instances given steps: */
+    struct instance_motion {
+        int32_t inst;      /* its index in instances */
+        int32_t steps;     /* >= 2 */
+        int64_t first;     /* its first step in motion_steps */
+    } *motion;
+    int32_t motion_count;
+    motion_xfm_t *motion_steps;
 } instance_set_t;
 
 /* Validates one mesh as the scene does its world triangles
@@ -68,6 +77,15 @@ void inst_mesh_free(inst_mesh_t *g);
  * meshes and builds the top level. Instances of empty meshes are skipped,
  * non-finite or singular transforms dropped and counted. -1 on OOM. */
 int instance_set_build(instance_set_t *s, const int32_t *mesh, const float *xfm, int32_t n);
+/* As instance_set_build, where instance i with steps[i] >= 2 moves: its
+ * transforms at the shutter's steps follow in motion_xfm (12 floats a step,
+ * the instances' steps in order), its top-level box bounds its whole sweep.
+ * Moving instances whose steps are not finite or singular are dropped. */
+int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const float *xfm, int32_t n,
+                              const int32_t *steps, const float *motion_xfm);
+/* Writes the moving instances' transforms at time (in [0, 1)) into out, a
+ * copy of s->instances; the others are left as they are. */
+void instance_motion_apply(const instance_set_t *s, instance_t *out, float time);
 void instance_set_free(instance_set_t *s);
 /* World bounds of every instance; returns 0 if there is none. */
 int instance_set_bounds(const instance_set_t *s, vec3 *lo, vec3 *hi);

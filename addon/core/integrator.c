@@ -3,6 +3,8 @@
 #include "rng.h"
 #include "sampling.h"
 
+#include <stdlib.h>
+
 /* Russian roulette from this bounce on, never right after a delta bounce,
  * with survival probability min(RR_SCALE sqrt(max throughput), 1): Cycles'
  * square-root rule (path_state.h, path_state_continuation_probability)
@@ -33,6 +35,9 @@ enum {
 };
 #define SOBOL_BOUNCES 16
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
+/* The shutter time of a path, for scenes with motion only: past the cached
+ * dimensions, so a still scene's dimensions and points stay as they are. */
+enum { DIM_TIME = SOBOL_DIMS };
 
 
 static inline uint32_t bounce_dim(int depth, int which) {
@@ -1662,6 +1667,23 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
                            aov->crypto[2] || aov->uv || aov->aovs);
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
+    /* Motion blur (motion.h): every path sees the scene at its own shutter
+     * time, so the tile renders a copy whose moving instances and camera
+     * are set to that time before each path; the rest is shared. */
+    scene_t *msc = NULL;
+    int moving = sc->instances.motion_count > 0 || cam->motion_steps >= 2;
+    if (moving) {
+        msc = malloc(sizeof(scene_t));
+        instance_t *ins = sc->instances.count ? malloc(sizeof(instance_t) * (size_t)sc->instances.count) : NULL;
+        if (!msc || (sc->instances.count && !ins)) {
+            free(msc); free(ins);
+            st.completed = 0;  /* out of memory: the caller sees an unfinished tile */
+            return st;
+        }
+        *msc = *sc;
+        if (ins) memcpy(ins, sc->instances.instances, sizeof(instance_t) * (size_t)sc->instances.count);
+        msc->instances.instances = ins;
+    }
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -1691,8 +1713,15 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 if (cam->aperture > 0.0f) sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
                 fx += (float)px;
                 fy += (float)py;
+                const scene_t *psc = sc;
+                if (moving) {
+                    float time = sampler_1d_uncached(&smp, sample, DIM_TIME);
+                    instance_motion_apply(&sc->instances, msc->instances.instances, time);
+                    if (cam->motion_steps >= 2) camera_motion_apply(cam, time, msc->camera.m);
+                    psc = msc;
+                }
                 float tmax;
-                ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
+                ray_t ray = camera_ray(&psc->camera, fx, fy, lu, lv, &tmax);
                 if (!(tmax > 0.0f)) {
                     /* Outside a fisheye's circle: black and opaque, as Cycles
                      * (its sample writes nothing, not even transparency). */
@@ -1709,7 +1738,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     fh.aov = aov;
                     fh.light = want_light;
                 }
-                vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
+                vec3 L = trace_from(psc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
                  * discarded non-finite sample still counts in them. */
                 acc_alpha += want_first_hit ? 1.0f - fh.transparent : 1.0f;
@@ -1768,6 +1797,10 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
             }
         }
+    }
+    if (msc) {
+        free(msc->instances.instances);
+        free(msc);
     }
     return st;
 }

@@ -70,6 +70,7 @@ static void scene_free(scene_t *sc) {
     if (!sc) return;
     bvh_free(&sc->bvh);
     instance_set_free(&sc->instances);
+    free(sc->camera.motion);
     free(sc->tri_material);
     free(sc->tri_light);
     free(sc->tri_flags);
@@ -652,7 +653,12 @@ static int scene_add_ids(scene_t *sc, Py_ssize_t nt, Py_ssize_t ninst, PyObject 
  * each validated and built as the world triangles are; instance_mesh (int32
  * k) and instance_transforms (float32 k x 12, object-to-world rows of a 3x4)
  * place them. Any of the three None: no instances. */
-static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, PyObject *o_ix, int64_t *bytes) {
+static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, PyObject *o_ix, PyObject *o_ms,
+                               PyObject *o_mx, int64_t *bytes) {
+    if ((o_ms == Py_None) != (o_mx == Py_None) || (o_ms != Py_None && o_im == Py_None)) {
+        PyErr_SetString(PyExc_TypeError, "instance_motion_steps and instance_motion go together, with instances");
+        return -1;
+    }
     if (o_meshes == Py_None && o_im == Py_None && o_ix == Py_None) return 0;
     if (o_meshes == Py_None || o_im == Py_None || o_ix == Py_None) {
         PyErr_SetString(PyExc_TypeError, "meshes, instance_mesh and instance_transforms go together");
@@ -722,22 +728,90 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
     Py_ssize_t nim, nix;
     if (get_buffer(o_im, "instance_mesh", 'i', 0, &bm, &nim)) goto done;
     if (get_buffer(o_ix, "instance_transforms", 'f', 0, &bx, &nix)) { PyBuffer_Release(&bm); goto done; }
+    /* Transform motion: steps (int32 an instance, 0 or 1 still) and their
+     * transforms (12 floats a step, relative to the origin as the others). */
+    Py_buffer bs, bmx;
+    Py_ssize_t nms = 0, nmx = 0;
+    int have_motion = o_ms != Py_None;
+    int32_t *steps = NULL;
+    if (have_motion) {
+        if (get_buffer(o_ms, "instance_motion_steps", 'i', 0, &bs, &nms)) {
+            PyBuffer_Release(&bm); PyBuffer_Release(&bx); goto done;
+        }
+        if (get_buffer(o_mx, "instance_motion", 'f', 0, &bmx, &nmx)) {
+            PyBuffer_Release(&bs); PyBuffer_Release(&bm); PyBuffer_Release(&bx); goto done;
+        }
+    }
+    int64_t total = 0;
+    if (have_motion && nms == nim) {
+        steps = malloc(sizeof(int32_t) * (size_t)(nim > 0 ? nim : 1));  /* one read of the caller's array */
+        if (steps) memcpy(steps, bs.buf, sizeof(int32_t) * (size_t)nim);
+        for (Py_ssize_t i = 0; steps && i < nim; i++) {
+            if (steps[i] < 0 || steps[i] > 1024) { total = -1; break; }
+            if (steps[i] >= 2) total += steps[i];
+        }
+    }
     if (nix != 12 * nim || nim > INT32_MAX / 2) {
         PyErr_Format(PyExc_ValueError, "instance_transforms: %zd floats, expected 12 an instance (%zd)", nix, nim);
+    } else if (have_motion && !steps && nms == nim) {
+        PyErr_NoMemory();
+    } else if (have_motion && (nms != nim || total < 0 || nmx != 12 * total)) {
+        PyErr_Format(PyExc_ValueError, "instance_motion_steps: %zd, expected one in [0, 1024] an instance (%zd); "
+                     "instance_motion: %zd floats, expected 12 a step", nms, nim, nmx);
     } else {
         int r;
         Py_BEGIN_ALLOW_THREADS
-        r = instance_set_build(is, bm.buf, bx.buf, (int32_t)nim);
+        r = instance_set_build_motion(is, bm.buf, bx.buf, (int32_t)nim, total > 0 ? steps : NULL,
+                                      total > 0 ? bmx.buf : NULL);
         Py_END_ALLOW_THREADS
         if (r != 0) PyErr_NoMemory();
         else rc = 0;
     }
+    free(steps);
+    if (have_motion) { PyBuffer_Release(&bs); PyBuffer_Release(&bmx); }
     PyBuffer_Release(&bm);
     PyBuffer_Release(&bx);
     if (rc != 0) goto done;
     *bytes += instance_set_bytes(is);
 done:
     Py_DECREF(seq);
+    return rc;
+}
+
+/* Camera motion: float32 steps x 12, camera-to-world rows in world space as
+ * the camera row's first 12 floats; None or one step: a still camera. */
+static int scene_add_camera_motion(scene_t *sc, PyObject *o_cm, const double origin[3], int64_t *bytes) {
+    if (o_cm == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o_cm, "camera_motion", 'f', 0, &b, &n)) return -1;
+    int rc = -1;
+    int32_t steps = (int32_t)(n / 12);
+    if (n % 12 || n / 12 > 1024) {
+        PyErr_Format(PyExc_ValueError, "camera_motion: %zd floats, expected 12 a step, at most 1024 steps", n);
+    } else if (steps < 2) {
+        rc = 0;
+    } else {
+        float *x = malloc(sizeof(float) * (size_t)n);
+        sc->camera.motion = malloc(sizeof(motion_xfm_t) * (size_t)steps);
+        if (!x || !sc->camera.motion) {
+            PyErr_NoMemory();
+        } else {
+            memcpy(x, b.buf, sizeof(float) * (size_t)n);
+            for (int32_t k = 0; k < steps; k++)
+                for (int r = 0; r < 3; r++) x[12 * k + 4 * r + 3] = (float)((double)x[12 * k + 4 * r + 3] - origin[r]);
+            if (motion_decompose(x, steps, sc->camera.motion) != 0) {
+                PyErr_SetString(PyExc_ValueError, "camera_motion: a non-finite or singular transform");
+            } else {
+                sc->camera.motion_steps = steps;
+                *bytes += (int64_t)sizeof(motion_xfm_t) * steps;
+                rc = 0;
+            }
+        }
+        free(x);
+        if (rc != 0) { free(sc->camera.motion); sc->camera.motion = NULL; }
+    }
+    PyBuffer_Release(&b);
     return rc;
 }
 
@@ -1024,7 +1098,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "world_hidden", "origin", "programs", "light_links", "portals", "tangents",
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
                              "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
-                             "volumes", "volume_max_bounces", NULL};
+                             "volumes", "volume_max_bounces", "instance_motion_steps", "instance_motion",
+                             "camera_motion", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -1040,13 +1115,14 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
     PyObject *o_coords = Py_None, *o_vol = Py_None;
     int transparent_max_bounces = 8, volume_max_bounces = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOi", kwlist, &o_v, &o_t,
+    PyObject *o_ms = Py_None, *o_mx = Py_None, *o_cm = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces))
+                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_ms, &o_mx, &o_cm))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1142,7 +1218,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               held[TAN] ? views[TAN].buf : NULL, have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
-               scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
+               scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, o_ms, o_mx, &bytes) ||
+               scene_add_camera_motion(sc, o_cm, origin, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
                scene_add_portals(sc, o_portals, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
                scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||
