@@ -224,7 +224,20 @@ class KajiyaViewLayerSettings(bpy.types.PropertyGroup):
     )
 
 
-classes = (KajiyaRenderSettings, KajiyaWorldSettings, KajiyaViewLayerSettings)
+class KajiyaObjectSettings(bpy.types.PropertyGroup):
+    """An object's Motion Blur settings, as Cycles keeps them in object.cycles."""
+    use_motion_blur: BoolProperty(name="Use Motion Blur", description="Use motion blur for this object",
+                                  default=True)
+    use_deform_motion: BoolProperty(name="Use Deformation Motion",
+                                    description="Use deformation motion blur for this object (warned: "
+                                                "not modelled yet)", default=True)
+    motion_steps: IntProperty(name="Motion Steps",
+                              description="Control accuracy of motion blur, more steps gives more memory "
+                                          "usage (actual number of steps is 2^(steps - 1))",
+                              min=1, max=7, default=1)
+
+
+classes = (KajiyaRenderSettings, KajiyaWorldSettings, KajiyaViewLayerSettings, KajiyaObjectSettings)
 
 
 def register():
@@ -233,9 +246,11 @@ def register():
     bpy.types.Scene.kajiya = PointerProperty(type=KajiyaRenderSettings)
     bpy.types.World.kajiya = PointerProperty(type=KajiyaWorldSettings)
     bpy.types.ViewLayer.kajiya = PointerProperty(type=KajiyaViewLayerSettings)
+    bpy.types.Object.kajiya = PointerProperty(type=KajiyaObjectSettings)
 
 
 def unregister():
+    del bpy.types.Object.kajiya
     del bpy.types.ViewLayer.kajiya
     del bpy.types.World.kajiya
     del bpy.types.Scene.kajiya

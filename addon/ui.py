@@ -345,6 +345,55 @@ class VIEWLAYER_PT_kajiya_passes_aov(KajiyaPanel, ViewLayerAOVPanelHelper, bpy.t
     bl_parent_id = "VIEWLAYER_PT_kajiya_passes"
 
 
+class RENDER_PT_kajiya_motion_blur(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Render > Motion Blur: the shutter (export/motion.py)."""
+    bl_label = "Motion Blur"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.render, "use_motion_blur", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        rd = context.scene.render
+        layout.active = rd.use_motion_blur
+        col = layout.column()
+        if hasattr(rd, "motion_blur_position"):
+            col.prop(rd, "motion_blur_position", text="Position")
+        elif hasattr(getattr(context.scene, "cycles", None), "motion_blur_position"):
+            col.prop(context.scene.cycles, "motion_blur_position", text="Position")
+        col.prop(rd, "motion_blur_shutter")
+
+
+class OBJECT_PT_kajiya_motion_blur(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Object > Motion Blur: whether and how finely an object moves."""
+    bl_label = "Motion Blur"
+    bl_context = "object"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.object
+        return (super().poll(context) and ob is not None and hasattr(ob, "kajiya")
+                and ob.type in {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META', 'LATTICE', 'ARMATURE', 'CAMERA',
+                                'CURVES', 'POINTCLOUD', 'VOLUME'})
+
+    def draw_header(self, context):
+        layout = self.layout
+        layout.active = context.scene.render.use_motion_blur
+        layout.prop(context.object.kajiya, "use_motion_blur", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        s = context.object.kajiya
+        layout.active = context.scene.render.use_motion_blur and s.use_motion_blur
+        col = layout.column()
+        col.prop(s, "use_deform_motion", text="Deformation")
+        col.prop(s, "motion_steps", text="Steps")
+
+
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Visibility settings that Kajiya honours."""
     bl_label = "Visibility"
@@ -574,6 +623,7 @@ class WORLD_PT_kajiya_preview(KajiyaPanel, bpy.types.Panel):
 
 # Cycles' order (its ui.classes), Kajiya's own panels last.
 classes = (
+    RENDER_PT_kajiya_motion_blur, OBJECT_PT_kajiya_motion_blur,
     RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_sampling_viewport, RENDER_PT_kajiya_sampling_viewport_denoise,
     RENDER_PT_kajiya_sampling_render, RENDER_PT_kajiya_sampling_render_denoise,
     RENDER_PT_kajiya_sampling_lights, RENDER_PT_kajiya_sampling_advanced,
@@ -637,8 +687,7 @@ LEFT_OUT = {
     ("render", "Curves"): "no hair curves",
     ("render", "Curves/Viewport Display"): "no hair curves",
     ("render", "Subdivision"): "no adaptive subdivision (modifiers are applied by the depsgraph)",
-    ("render", "Motion Blur"): "no motion blur",
-    ("render", "Motion Blur/Shutter Curve"): "no motion blur",
+    ("render", "Motion Blur/Shutter Curve"): "box shutter only (a curve is warned)",
     ("render", "Film/Transparent"): "Film draws Transparent itself; no transparent glass",
     ("render", "Film/Pixel Filter"): "box filter only",
     ("render", "Performance/Acceleration Structure"): "one BVH, no settings",
@@ -659,7 +708,6 @@ LEFT_OUT = {
     ("data", "Render"): "no volume objects",
     ("view_layer", "Filter"): "no per-layer filter of object kinds",
     ("view_layer", "Passes/Light Groups"): "no light groups",
-    ("object", "Motion Blur"): "no motion blur",
     ("object", "Visibility/Culling"): "no culling",
     ("object", "Shading/Shadow Terminator"): "no shadow terminator offsets",
     ("object", "Shading/Fast GI Approximation"): "unbiased only: no AO approximation",

@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import aovs, camera, ids, light_linking, lights, materials, mesh, world
+from . import aovs, camera, ids, light_linking, lights, materials, mesh, motion, world
 
 
 class ExportError(Exception):
@@ -60,6 +60,10 @@ class ExportedScene:
     identities: "dict | None" = None
     cryptomatte_names: "dict | None" = None
     volumes: "tuple | None" = None  # materials.MaterialRegistry.volumes_arg: only in a scene with volumes
+    # Motion blur (motion.py), only when something moves: mesh.Geometry's, and the camera's rows.
+    instance_motion_steps: "np.ndarray | None" = None
+    instance_motion: "np.ndarray | None" = None
+    camera_motion: "np.ndarray | None" = None
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -74,6 +78,9 @@ class ExportedScene:
                       "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
+                      **({"instance_motion_steps": self.instance_motion_steps,
+                          "instance_motion": self.instance_motion} if self.instance_motion is not None else {}),
+                      **({"camera_motion": self.camera_motion} if self.camera_motion is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -203,6 +210,12 @@ class ExportCache:
         warnings = []
         cam = export_camera_row(engine, depsgraph, width, height, warnings) if with_camera else None
         origin = _origin(cam, depsgraph)
+        moving, camera_motion = {}, None
+        if with_camera and motion.enabled(engine, depsgraph.scene):
+            cam_obj = getattr(engine, "camera_override", None) or scene.camera
+            moving, camera_motion = motion.sample_scene(
+                engine, depsgraph, cam_obj, lambda: export_camera_row(engine, depsgraph, width, height, []),
+                mesh.GEOMETRY_TYPES, warnings)
         settings = getattr(scene, "kajiya", None)
         model = settings.glossy_model if settings is not None else 'PHONG'
         glossy = {'BLINN_PHONG': materials.K.LOBE_BLINN, 'CYCLES': materials.K.LOBE_MICROFACET}.get(
@@ -309,8 +322,7 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
-        if scene.render.use_motion_blur:
-            warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
+        motion.apply(instances, moving, warnings)
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
         links = light_linking.scene_links([(n, r, b) for n, (r, b) in emitters.items()], warnings)
@@ -318,6 +330,10 @@ class ExportCache:
             link = links.of(name) if links is not None else (0, 0, 0)
             self.changed |= p.link != link
             p.link = link
+        still = sorted({n for p, n in zip(pieces, piece_names) if p.motion is not None and not mesh.can_move(p)})
+        if still:
+            warnings.append("Motion blur of emissive, holdout, light-linked or partly ray-visible objects is "
+                            "not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
         geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent
@@ -366,6 +382,8 @@ class ExportCache:
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
             volumes=registry.volumes_arg(world_fog),
+            instance_motion_steps=geo.instance_motion_steps, instance_motion=geo.instance_motion,
+            camera_motion=camera_motion,
         )
 
 

@@ -73,6 +73,8 @@ class Geometry:
     #                                       material's program reads them (a tangent-space Normal Map)
     object_transforms: "np.ndarray | None" = None  # (K, 9) each flattened object's 3x3 object to world,
     tri_transform: "np.ndarray | None" = None  # and (T,) each triangle's, only if a program reads object space
+    instance_motion_steps: "np.ndarray | None" = None  # (I,) int32 steps of each instance, 0 if still
+    instance_motion: "np.ndarray | None" = None  # (sum of steps * 12,) float32 3x4 rows, as instance_transforms
     object_coords: "np.ndarray | None" = None  # (K + I, 27) per flattened object then instance: _object_coords
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
@@ -392,6 +394,7 @@ class Piece:
     object_id: int = 0            # its row of the identities (ids.py), set on exports that want them
     texspace: tuple = ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0))  # Generated = object co * scale + offset
     info: tuple = (0.0,) * 6      # Object Info: colour (4), pass index, random (object_info)
+    motion: "np.ndarray | None" = None  # (n, 4, 4) object to world at the shutter's steps (motion.py)
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -535,6 +538,11 @@ def _object_coords(p, origin):
     return np.concatenate([inv.ravel(), p.texspace[0], p.texspace[1], p.matrix[:3, 3], p.info])
 
 
+def can_move(p):
+    """Whether the piece may be an instance (a moving object must be one)."""
+    return not p.emissive and p.flags == VIS_ALL and not p.holdout_slots.any() and p.link == (0, 0, 0)
+
+
 def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     """One Geometry of the pieces, in their order: the instances of a mesh
     several share (object-linked materials equal too) as that mesh, once,
@@ -550,8 +558,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     # So do instances hidden from some rays or holding out, or light linked:
     # the core keeps those flags and sets per world triangle only.
     def shared(p):
-        return (instancing and count[p.group] > 1 and not p.emissive and p.flags == VIS_ALL
-                and not p.holdout_slots.any() and p.link == (0, 0, 0))
+        return ((instancing and count[p.group] > 1) or p.motion is not None) and can_move(p)
 
     flat, flags, targets, links = [], [], [], []
     mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
@@ -576,6 +583,13 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     if meshes:
         instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32), instance_pieces=inst_pieces,
                          instance_transforms=np.ascontiguousarray(inst_xfm, np.float32).reshape(-1, 12))
+        if any(p.motion is not None for p in inst_pieces):
+            # Each moving instance's steps, 3x4 rows relative to the origin as its transform.
+            steps = [0 if p.motion is None else len(p.motion) for p in inst_pieces]
+            rows = [m[:3, :4] - np.c_[np.zeros((3, 3)), origin] for p in inst_pieces if p.motion is not None
+                    for m in p.motion]
+            instances.update(instance_motion_steps=np.array(steps, np.int32),
+                             instance_motion=np.ascontiguousarray(rows, np.float32).reshape(-1))
     caustic_targets = np.array(targets, np.float32).reshape(-1, 4) if targets else None
     coords = None
     if any(p.object_space for p in flat + inst_pieces):

@@ -1,0 +1,169 @@
+"""Motion blur as Cycles syncs it (intern/cycles/blender/sync.cpp,
+object.cpp, camera.cpp): with Render > Motion Blur on, in a final render,
+each object whose Motion Blur is on gets its transform at 2^steps + 1 times
+spread evenly over the shutter (Cycles' object_motion_steps), read by
+stepping the depsgraph to subframes and back; so does the camera. A
+transform that does not change over the shutter is no motion."""
+
+import math
+
+import numpy as np
+
+
+def object_steps(obj, parent=None):
+    """Cycles' object_motion_steps: 0 without motion, else 2^steps + 1
+    (one at the frame's time); an instance also needs its instancer's."""
+    s = getattr(obj, "kajiya", None)
+    if s is None or not s.use_motion_blur:
+        return 0
+    steps = max(1, int(s.motion_steps))
+    if parent is not None and parent != obj:
+        p = getattr(parent, "kajiya", None)
+        if p is not None and not p.use_motion_blur:
+            return 0
+        if p is not None:
+            steps = max(steps, int(p.motion_steps))
+    return (2 << (steps - 1)) + 1
+
+
+def shutter_position(scene):
+    """Start, Center or End: scene.render's in Blender 4.2 and later, Cycles'
+    scene settings before."""
+    pos = getattr(scene.render, "motion_blur_position", None)
+    if pos is None:
+        pos = getattr(getattr(scene, "cycles", None), "motion_blur_position", 'CENTER')
+    return pos
+
+
+def step_offsets(scene, n):
+    """The n step times, in frames relative to the current frame (Cycles'
+    motion_time with the shutter's position)."""
+    shutter = float(scene.render.motion_blur_shutter)
+    centre = {'START': 0.5, 'END': -0.5}.get(shutter_position(scene), 0.0) * shutter
+    return [centre + shutter * (i / (n - 1) - 0.5) for i in range(n)]
+
+
+def enabled(engine, scene):
+    return (bool(scene.render.use_motion_blur) and not getattr(engine, "is_preview", True)
+            and hasattr(engine, "frame_set") and float(scene.render.motion_blur_shutter) > 0.0)
+
+
+def problems(scene):
+    """Shutter settings Kajiya does not model, as warnings."""
+    out = []
+    cyc = getattr(scene, "cycles", None)
+    if cyc is not None and getattr(cyc, "rolling_shutter_type", 'NONE') != 'NONE':
+        out.append("Motion blur: Rolling Shutter is not modelled yet (a global shutter is rendered)")
+    curve = getattr(scene.render, "motion_blur_shutter_curve", None)
+    if curve is not None and not _flat_curve(curve):
+        out.append("Motion blur: the Shutter Curve is not modelled yet (a box shutter is rendered)")
+    return out
+
+
+def _flat_curve(mapping):
+    try:
+        points = mapping.curves[0].points
+        return all(abs(p.location[1] - 1.0) < 1e-6 for p in points)
+    except (AttributeError, IndexError):
+        return True
+
+
+def wanted(depsgraph, geometry_types):
+    """{instance key: steps} of the objects and lights with motion on, and
+    the names of the deforming ones among them (armature, shape keys)."""
+    from . import _instance_key
+    from .mesh import _deformed
+    out, deforming, seen = {}, [], set()
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type not in geometry_types and obj.type != 'LIGHT':
+            continue
+        key = _keyed(_instance_key(inst), seen)
+        n = object_steps(obj.original, inst.parent.original if inst.is_instance and inst.parent else None)
+        if n:
+            out[key] = n
+            s = getattr(obj.original, "kajiya", None)
+            if obj.type != 'LIGHT' and s is not None and s.use_deform_motion and _deformed(obj) \
+                    and obj.name not in deforming:
+                deforming.append(obj.name)
+    return out, deforming
+
+
+def _keyed(key, seen):
+    while key in seen:  # as the export tells alike-named instances apart
+        key += (None,)
+    seen.add(key)
+    return key
+
+
+def sample(engine, depsgraph, wanted, camera_steps, camera_row, types):
+    """wanted: {instance key: steps}; returns ({key: (steps, 4, 4) float64},
+    camera (steps, 12) float32 or None). camera_row() reads the camera row at
+    the depsgraph's current time; types: the object types wanted's keys
+    were counted over. The frame is restored afterwards."""
+    from . import _instance_key  # the export's own instance naming
+    scene = depsgraph.scene
+    frame, subframe = scene.frame_current, scene.frame_subframe
+    counts = sorted(set(wanted.values()) | ({camera_steps} if camera_steps else set()))
+    times = sorted({round(o, 9) for n in counts for o in step_offsets(scene, n)})
+    at = {}
+    cams = {}
+    try:
+        for off in times:
+            t = frame + subframe + off
+            f = math.floor(t)
+            engine.frame_set(int(f), float(t - f))
+            seen = set()
+            for inst in depsgraph.object_instances:
+                if inst.object.type not in types:
+                    continue
+                key = _keyed(_instance_key(inst), seen)
+                if key in wanted:
+                    at[key, off] = np.array(inst.matrix_world, np.float64)
+            if camera_steps:
+                cams[off] = np.asarray(camera_row()[:12], np.float32)
+    finally:
+        engine.frame_set(int(frame), float(subframe))
+    motion = {}
+    for key, n in wanted.items():
+        ms = [at.get((key, round(o, 9))) for o in step_offsets(scene, n)]
+        if any(m is None for m in ms):
+            continue  # not there at every step: rendered at the frame's time
+        ms = np.stack(ms)
+        if not np.allclose(ms, ms[0], rtol=0.0, atol=1e-9 * max(1.0, np.abs(ms).max())):
+            motion[key] = ms
+    camera = None
+    if camera_steps:
+        rows = np.stack([cams[round(o, 9)] for o in step_offsets(scene, camera_steps)])
+        if not np.array_equal(rows, rows[:1].repeat(len(rows), 0)):
+            camera = np.ascontiguousarray(rows, np.float32)
+    return motion, camera
+
+
+def sample_scene(engine, depsgraph, cam_obj, camera_row, geometry_types, warnings):
+    """The shutter's transforms of everything that moves: ({key: (n, 4, 4)},
+    camera (n, 12) or None), with the warnings for what is not modelled."""
+    scene = depsgraph.scene
+    warnings += problems(scene)
+    types = set(geometry_types) | {'LIGHT'}
+    want, deforming = wanted(depsgraph, types)
+    cam_steps = object_steps(cam_obj.original) if cam_obj is not None else 0
+    if not want and not cam_steps:
+        return {}, None
+    moving, camera = sample(engine, depsgraph, want, cam_steps, camera_row, types)
+    if deforming:
+        warnings.append("Deformation motion blur is not modelled yet (rendered at the frame's shape): "
+                        + ", ".join(f"'{n}'" for n in deforming[:10]) + (" ..." if len(deforming) > 10 else ""))
+    return moving, camera
+
+
+def apply(instances, moving, warnings):
+    """Sets each cached instance's piece motion (None when still) and warns
+    for moving lights, which stay at the frame's place."""
+    for key, entry in instances.items():
+        if entry.piece is not None:
+            entry.piece.motion = moving.get(key)
+    lamps = sorted({k[0] for k in moving if k not in instances})
+    if lamps:
+        warnings.append("Motion blur of lights is not modelled yet (rendered at the frame's place): "
+                        + ", ".join(f"'{n}'" for n in lamps[:10]))

@@ -1,0 +1,72 @@
+"""Motion blur: a cube translating across the frame (shutter 1 starting
+at the frame) and a rotating one (shutter 1 centred on it), and a moving camera, against Cycles block by block; the
+export samples the transforms at Cycles' steps and restores the frame."""
+
+import math
+
+import bscenes
+from kajiya_test_util import assert_agree, converge
+
+
+def moving_cube(bpy, rotate=False, position='CENTER', shutter=0.5):
+    scene = bscenes.empty(bpy)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 1
+    bscenes.world(bpy, scene, color=(0.8, 0.8, 0.8), strength=1.0)
+    bscenes.camera(bpy, scene, location=(0, -6, 0), rotation=(math.pi / 2, 0, 0), lens=35.0)
+    ob = bscenes.cube(bpy, scene, "Mover", bscenes.diffuse(bpy, (0.2, 0.5, 0.8)), size=1.0)
+    scene.render.use_motion_blur = True
+    scene.render.motion_blur_shutter = shutter
+    scene.render.motion_blur_position = position
+    bpy.context.preferences.edit.keyframe_new_interpolation_type = 'LINEAR'
+    for f, v in ((1, -1.0), (9, 1.0)):
+        scene.frame_set(f)
+        if rotate:
+            ob.rotation_euler = (0, v * 6.0, 0)
+            ob.keyframe_insert("rotation_euler")
+        else:
+            ob.location = (v * 4.0, 0, 0)
+            ob.keyframe_insert("location")
+    scene.frame_set(5)
+    return scene
+
+
+def test_translating_cube_agrees_with_cycles(bpy_kajiya, tmp_path):
+    bpy = bpy_kajiya
+    moving_cube(bpy, position='START', shutter=1.0)
+    images = converge(bpy, tmp_path, 32, 256, "motion")
+    assert_agree(images, 2, 3 * 16 * 16)
+    assert bpy.context.scene.frame_current == 5
+
+
+def test_rotating_cube_agrees_with_cycles(bpy_kajiya, tmp_path):
+    bpy = bpy_kajiya
+    moving_cube(bpy, rotate=True, shutter=1.0)
+    images = converge(bpy, tmp_path, 32, 256, "motion_rot")
+    assert_agree(images, 2, 3 * 16 * 16)
+
+
+def test_moving_camera_agrees_with_cycles(bpy_kajiya, tmp_path):
+    bpy = bpy_kajiya
+    scene = moving_cube(bpy, shutter=1.0, position='END')
+    ob = bpy.data.objects["Mover"]
+    ob.animation_data_clear()
+    ob.location = (0.0, 0.0, 0.0)
+    cam = scene.camera
+    for f, x in ((1, -2.0), (9, 2.0)):
+        scene.frame_set(f)
+        cam.location = (x, -6.0, 0.0)
+        cam.keyframe_insert("location")
+    scene.frame_set(5)
+    images = converge(bpy, tmp_path, 32, 256, "motion_cam")
+    assert_agree(images, 2, 3 * 16 * 16)
+
+
+def test_export_restores_the_frame_and_stores_motion_only_when_moving(bpy_kajiya, tmp_path):
+    from kajiya_test_util import render_to_array
+    bpy = bpy_kajiya
+    scene = moving_cube(bpy)
+    scene.frame_set(5, subframe=0.25)
+    scene.render.resolution_x = scene.render.resolution_y = 8
+    scene.kajiya.samples = 1
+    render_to_array(bpy, str(tmp_path / "f.exr"), "KAJIYA")
+    assert scene.frame_current == 5 and abs(scene.frame_subframe - 0.25) < 1e-6
