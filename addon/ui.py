@@ -623,7 +623,6 @@ class WORLD_PT_kajiya_preview(KajiyaPanel, bpy.types.Panel):
 
 # Cycles' order (its ui.classes), Kajiya's own panels last.
 classes = (
-    RENDER_PT_kajiya_motion_blur, OBJECT_PT_kajiya_motion_blur,
     RENDER_PT_kajiya_sampling, RENDER_PT_kajiya_sampling_viewport, RENDER_PT_kajiya_sampling_viewport_denoise,
     RENDER_PT_kajiya_sampling_render, RENDER_PT_kajiya_sampling_render_denoise,
     RENDER_PT_kajiya_sampling_lights, RENDER_PT_kajiya_sampling_advanced,
@@ -631,12 +630,13 @@ classes = (
     RENDER_PT_kajiya_light_paths_clamping, RENDER_PT_kajiya_light_paths_caustics,
     RENDER_PT_kajiya_simplify, RENDER_PT_kajiya_simplify_viewport, RENDER_PT_kajiya_simplify_render,
     RENDER_PT_kajiya_simplify_greasepencil,
+    RENDER_PT_kajiya_motion_blur,
     RENDER_PT_kajiya_film,
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
     VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov,
-    OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
+    OBJECT_PT_kajiya_motion_blur, OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility, WORLD_PT_kajiya_settings,
     WORLD_PT_kajiya_settings_surface,

@@ -70,3 +70,27 @@ def test_export_restores_the_frame_and_stores_motion_only_when_moving(bpy_kajiya
     scene.kajiya.samples = 1
     render_to_array(bpy, str(tmp_path / "f.exr"), "KAJIYA")
     assert scene.frame_current == 5 and abs(scene.frame_subframe - 0.25) < 1e-6
+
+
+def test_unmodelled_motion_is_named(bpy_kajiya, tmp_path, capfd):
+    """A moving light, a deforming mesh and a shutter curve are warned."""
+    from kajiya_test_util import render_to_array
+    bpy = bpy_kajiya
+    scene = moving_cube(bpy)
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", 'POINT'))
+    scene.collection.objects.link(lamp)
+    ob = bpy.data.objects["Mover"]
+    ob.shape_key_add(name="Basis")
+    ob.shape_key_add(name="Key")
+    for f, x in ((1, -1.0), (9, 1.0)):
+        scene.frame_set(f)
+        lamp.location = (x, -2.0, 2.0)
+        lamp.keyframe_insert("location")
+    scene.frame_set(5)
+    scene.render.resolution_x = scene.render.resolution_y = 8
+    scene.kajiya.samples = 1
+    render_to_array(bpy, str(tmp_path / "w.exr"), "KAJIYA")
+    out = capfd.readouterr()
+    text = out.out + out.err
+    assert "lights is not modelled" in text and "'Lamp'" in text, text
+    assert "Deformation motion blur" in text and "'Mover'" in text, text

@@ -113,17 +113,15 @@ def test_shadow_catcher_and_hair_are_named(bpy_kajiya):
     assert "shadow catcher" in w[0] and "hair" in w[0] and "light linking" not in w[0], w
 
 
-def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
+def test_volume_and_curves_objects_are_named(bpy_kajiya):
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     for kind, name in (('VOLUME', "Fog"), ('CURVES', "Fur")):
         data = bpy.data.volumes.new(name) if kind == 'VOLUME' else bpy.data.hair_curves.new(name)
         scene.collection.objects.link(bpy.data.objects.new(name, data))
-    scene.render.use_motion_blur = True
     w = export_warnings(bpy)
     assert any("'Fog'" in m and "Volume object" in m for m in w), w
     assert any("'Fur'" in m and "Curves hair" in m for m in w), w
-    assert any("Motion blur" in m for m in w), w
 
 
 def test_principled_alpha_and_transparent_bsdf_are_not_named(bpy_kajiya):
