@@ -66,6 +66,7 @@ _LAYER_PASSES = (
     ("use_pass_mist", "Mist", 1, "Z", 'VALUE'),
     ("use_pass_position", "Position", 3, "XYZ", 'VECTOR'),
     ("use_pass_normal", "Normal", 3, "XYZ", 'VECTOR'),
+    ("use_pass_vector", "Vector", 4, "XYZW", 'VECTOR'),
     ("use_pass_uv", "UV", 3, "UVA", 'VECTOR'),
     ("use_pass_object_index", "Object Index", 1, "X", 'VALUE'),
     ("use_pass_material_index", "Material Index", 1, "X", 'VALUE'),

@@ -35,6 +35,7 @@ DATA_PASSES = {
     "Position": (3, "position"),
     "UV": (3, "uv"),
     "Normal": (3, "normal"),
+    "Vector": (5, "vector"),  # 4 channels and the fraction of samples that hit (Cycles' motion weight)
     "Denoising Normal": (3, "denoising_normal"),
     "Denoising Albedo": (3, "albedo"),
     "Emission": (3, "emission"),
@@ -208,6 +209,9 @@ class Film:
             return np.where(buf > 0.0, buf, DEPTH_MISS).astype(np.float32)
         if name in FIRST_SAMPLE:
             return buf.astype(np.float32)
+        if name == "Vector":
+            w = buf[..., 4:5]
+            return np.where(w > 0, buf[..., :4] / np.maximum(w, 1e-30), 0.0).astype(np.float32)
         if name in DIVIDE_BY:
             return safe_divide_even_color(buf, self.passes[DIVIDE_BY[name]][y:y + h, x:x + w]).astype(np.float32)
         n = np.maximum(self.n[y:y + h, x:x + w], 1)[..., None]

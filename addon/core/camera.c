@@ -10,6 +10,7 @@ int camera_init(camera_t *cam, const float *p, int n, int width, int height) {
     memcpy(cam->m, p, 12 * sizeof(float));
     cam->motion = NULL;
     cam->motion_steps = 0;
+    cam->motion_blur = 0;
     cam->left = p[12]; cam->right = p[13]; cam->bottom = p[14]; cam->top = p[15];
     cam->clip_start = fmaxf(p[16], 0.0f);
     cam->clip_end = p[17] > cam->clip_start ? p[17] : INFINITY;
@@ -218,4 +219,21 @@ void camera_motion_apply(const camera_t *cam, float time, float *m) {
         if (l > 0.0f)
             for (int r = 0; r < 3; r++) m[4 * r + c] /= l;
     }
+}
+
+int camera_world_to_raster(const camera_t *cam, const float *m, vec3 p, float *fx, float *fy) {
+    vec3 d = v3(p.x - m[3], p.y - m[7], p.z - m[11]);
+    /* Unit axes: the inverse rotation is the transpose. */
+    float x = m[0] * d.x + m[4] * d.y + m[8] * d.z;
+    float y = m[1] * d.x + m[5] * d.y + m[9] * d.z;
+    float z = m[2] * d.x + m[6] * d.y + m[10] * d.z;
+    if (cam->type == CAMERA_PANORAMA) return 0;
+    if (cam->type == CAMERA_PERSPECTIVE) {
+        if (!(z < 0.0f)) return 0;
+        x /= -z;
+        y /= -z;
+    }
+    *fx = (x - cam->left) / (cam->right - cam->left) * (float)cam->width;
+    *fy = (y - cam->bottom) / (cam->top - cam->bottom) * (float)cam->height;
+    return isfinite(*fx) && isfinite(*fy);
 }

@@ -54,6 +54,9 @@ typedef struct {
      * scene owns them), or NULL: the camera stands still. */
     motion_xfm_t *motion;
     int32_t motion_steps;
+    /* 1: paths sample the shutter (motion blur); 0: they see the frame, the
+     * motion only gives the Vector pass (Cycles' MOTION_PASS). */
+    int32_t motion_blur;
 } camera_t;
 
 /* Returns 0 and fills cam if the parameters are finite and usable; n is
@@ -66,5 +69,9 @@ int camera_init(camera_t *cam, const float *params, int n, int width, int height
 ray_t camera_ray(const camera_t *cam, float fx, float fy, float lu, float lv, float *tmax);
 /* A moving camera's m at time in [0, 1); its axes renormalised. */
 void camera_motion_apply(const camera_t *cam, float time, float *m);
+/* World point p in film coordinates (pixels, y up from the bottom row, as
+ * camera_ray's fx, fy) through the camera with camera-to-world m; 0 if p
+ * is behind a perspective camera or the camera is a panorama. */
+int camera_world_to_raster(const camera_t *cam, const float *m, vec3 p, float *fx, float *fy);
 
 #endif

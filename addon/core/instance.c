@@ -185,7 +185,7 @@ int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const floa
                               const int32_t *steps, const float *motion_xfm) {
     s->instances = NULL; s->nodes = NULL;
     s->count = s->node_count = 0;
-    s->motion = NULL; s->motion_steps = NULL; s->motion_count = 0;
+    s->motion = NULL; s->motion_steps = NULL; s->motion_of = NULL; s->motion_count = 0;
     if (n <= 0) return 0;
     instance_t *all = malloc(sizeof(instance_t) * (size_t)n);
     box_t *boxes = malloc(sizeof(box_t) * (size_t)n);
@@ -272,10 +272,12 @@ int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const floa
     s->node_count = bd.node_count;
     if (s->motion_count > 0) {
         s->motion = malloc(sizeof(*s->motion) * (size_t)s->motion_count);
-        if (!s->motion) goto done;
+        s->motion_of = malloc(sizeof(int32_t) * (size_t)m);
+        if (!s->motion || !s->motion_of) goto done;
         int32_t k = 0;
         for (int32_t i = 0; i < m; i++) {
             int32_t src = s->instances[i].source;
+            s->motion_of[i] = first[src] >= 0 ? k : -1;
             if (first[src] >= 0) s->motion[k++] = (struct instance_motion){i, steps[src], first[src]};
         }
     }
@@ -286,8 +288,8 @@ done:
     free(idx);
     free(first);
     if (rc != 0 || s->count == 0 || s->motion_count == 0) {
-        free(s->motion_steps); free(s->motion);
-        s->motion_steps = NULL; s->motion = NULL;
+        free(s->motion_steps); free(s->motion); free(s->motion_of);
+        s->motion_steps = NULL; s->motion = NULL; s->motion_of = NULL;
         s->motion_count = 0;
     }
     if (rc != 0 || s->count == 0) {
@@ -312,10 +314,23 @@ void instance_motion_apply(const instance_set_t *s, instance_t *out, float time)
     }
 }
 
+void instance_motion_ends(const instance_set_t *s, int32_t inst, vec3 p, vec3 *pre, vec3 *post) {
+    *pre = *post = p;
+    if (inst < 0 || !s->motion_of || s->motion_of[inst] < 0) return;
+    const struct instance_motion *mo = &s->motion[s->motion_of[inst]];
+    vec3 po = xfm_point(s->instances[inst].inv, p);
+    float m[12];
+    motion_interpolate(s->motion_steps + mo->first, mo->steps, 0.0f, m);
+    *pre = xfm_point(m, po);
+    motion_interpolate(s->motion_steps + mo->first, mo->steps, 1.0f, m);
+    *post = xfm_point(m, po);
+}
+
 void instance_set_free(instance_set_t *s) {
     free(s->motion);
     free(s->motion_steps);
-    s->motion = NULL; s->motion_steps = NULL; s->motion_count = 0;
+    free(s->motion_of);
+    s->motion = NULL; s->motion_steps = NULL; s->motion_of = NULL; s->motion_count = 0;
     for (int32_t i = 0; i < s->mesh_count; i++) inst_mesh_free(&s->meshes[i]);
     free(s->meshes);
     free(s->instances);
@@ -332,7 +347,8 @@ int instance_set_bounds(const instance_set_t *s, vec3 *lo, vec3 *hi) {
 }
 
 int64_t instance_set_bytes(const instance_set_t *s) {
-    int64_t b = (int64_t)s->motion_count * (int64_t)sizeof(*s->motion);
+    int64_t b = (int64_t)s->motion_count * (int64_t)sizeof(*s->motion) +
+                (s->motion_of ? (int64_t)s->count * (int64_t)sizeof(int32_t) : 0);
     for (int32_t k = 0; k < s->motion_count; k++) b += (int64_t)s->motion[k].steps * (int64_t)sizeof(motion_xfm_t);
     b +=
                 (int64_t)s->count * (int64_t)sizeof(instance_t) + (int64_t)s->node_count * (int64_t)sizeof(tlas_node) +

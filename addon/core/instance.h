@@ -54,6 +54,7 @@ typedef struct {
     } *motion;
     int32_t motion_count;
     motion_xfm_t *motion_steps;
+    int32_t *motion_of;    /* by instance: its index in motion, or -1 */
 } instance_set_t;
 
 /* Validates one mesh as the scene does its world triangles
@@ -86,6 +87,9 @@ int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const floa
 /* Writes the moving instances' transforms at time (in [0, 1)) into out, a
  * copy of s->instances; the others are left as they are. */
 void instance_motion_apply(const instance_set_t *s, instance_t *out, float time);
+/* World point p on instance inst (at the frame's transform) at the
+ * shutter's start and end; p itself where the instance does not move. */
+void instance_motion_ends(const instance_set_t *s, int32_t inst, vec3 p, vec3 *pre, vec3 *post);
 void instance_set_free(instance_set_t *s);
 /* World bounds of every instance; returns 0 if there is none. */
 int instance_set_bounds(const instance_set_t *s, vec3 *lo, vec3 *hi);

@@ -910,6 +910,7 @@ typedef struct {
     vec3 position;
     int32_t object, material;  /* the hit's object row (-1: none) and material */
     float u, v;            /* its UV */
+    int32_t inst;          /* its instance, or -1 */
 } first_hit_t;
 
 /* A contribution c that a ray found after `depth` bounces: seen from the
@@ -1112,6 +1113,7 @@ static void first_hit_data(const scene_t *sc, const surface_t *s, const hit_t *h
         fh->material = scene_hit_material(sc, hit);
         fh->u = s->u;
         fh->v = s->v;
+        fh->inst = hit->inst;
     }
 }
 
@@ -1653,6 +1655,34 @@ __attribute__((noinline, cold)) static void write_ids(const scene_t *sc, const a
     if (obj && aov->crypto[2]) cryptomatte_add(aov->crypto[2] + at, aov->crypto_slots, obj[OBJECT_ID_ASSET], 1.0f);
 }
 
+/* The first hit's screen-space motion for the Vector pass, as Cycles'
+ * primitive_motion_vector: the point carried by its instance's motion to
+ * the shutter's ends, each projected by the camera of that time. */
+__attribute__((noinline, cold)) static void motion_vector_add(const scene_t *sc, const first_hit_t *fh, double acc[5]) {
+    const camera_t *cam = &sc->camera;
+    acc[4] += 1.0;
+    /* With motion blur on Cycles writes no motion (a zero pass), as here. */
+    if (cam->motion_blur) return;
+    vec3 pre, post;
+    instance_motion_ends(&sc->instances, fh->inst, fh->position, &pre, &post);
+    float m0[12], m1[12];
+    if (cam->motion_steps >= 2) {
+        camera_motion_apply(cam, 0.0f, m0);
+        camera_motion_apply(cam, 1.0f, m1);
+    } else {
+        memcpy(m0, cam->m, sizeof(m0));
+        memcpy(m1, cam->m, sizeof(m1));
+    }
+    float cx, cy, ax, ay, bx, by;
+    if (!camera_world_to_raster(cam, cam->m, fh->position, &cx, &cy) ||
+        !camera_world_to_raster(cam, m0, pre, &ax, &ay) || !camera_world_to_raster(cam, m1, post, &bx, &by))
+        return;
+    acc[0] += ax - cx;
+    acc[1] += ay - cy;
+    acc[2] += cx - bx;
+    acc[3] += cy - by;
+}
+
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                          int sample_start, int sample_count, float *out, float *m2,
                          const uint8_t *active, const aov_t *aov) {
@@ -1671,7 +1701,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
      * time, so the tile renders a copy whose moving instances and camera
      * are set to that time before each path; the rest is shared. */
     scene_t *msc = NULL;
-    int moving = sc->instances.motion_count > 0 || cam->motion_steps >= 2;
+    int moving = cam->motion_blur && (sc->instances.motion_count > 0 || cam->motion_steps >= 2);
     if (moving) {
         msc = malloc(sizeof(scene_t));
         instance_t *ins = sc->instances.count ? malloc(sizeof(instance_t) * (size_t)sc->instances.count) : NULL;
@@ -1696,6 +1726,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             if (aov) pa = (pass_acc_t){{{0}}};
             double aov_acc[AOV_MAX_FLOATS];
             for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
+            double vec_acc[5] = {0, 0, 0, 0, 0};
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             uint32_t dim_hash[SOBOL_DIMS] = {0};  /* the pixel's dimension hashes, for all its samples */
             for (int k = 0; k < sample_count; k++) {
@@ -1754,6 +1785,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         pa.ao += fh.ao;
                     }
                     if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel, pa.uv, aov_acc);
+                    if (aov->vector && fh.hit) motion_vector_add(sc, &fh, vec_acc);
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
@@ -1795,6 +1827,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 for (int c = 0; c < aov_floats; c++) aov->aovs[(size_t)aov_floats * pixel + c] = (float)(aov_acc[c] * inv);
                 if (aov->mist) aov->mist[pixel] = (float)(pa.mist * inv);
                 if (aov->ao) aov->ao[pixel] = (float)(pa.ao * inv);
+                for (int c = 0; aov->vector && c < 5; c++) aov->vector[5 * pixel + c] = (float)(vec_acc[c] * inv);
             }
         }
     }

@@ -52,6 +52,11 @@ typedef struct {
      * shade_surface.h, integrate_surface_ao); position, w * h * 3, the first
      * sample's world-space hit (0 on a miss), as depth. */
     float *mist, *ao, *position;
+    /* Vector, w * h * 5: the mean over the samples of the first hit's
+     * motion in pixels (Cycles' primitive_motion_vector: shutter start -
+     * centre, centre - shutter end, x and y), then the fraction of samples
+     * that hit; the film divides (Cycles' pass_motion_weight). */
+    float *vector;
     float mist_start, mist_inv_depth, mist_falloff;  /* Cycles' film mist_* (falloff 1, 2 or 0.5) */
     float ao_distance;
     /* Object and Material Index, w * h: the first sample's hit object's or

@@ -1099,7 +1099,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
                              "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
                              "volumes", "volume_max_bounces", "instance_motion_steps", "instance_motion",
-                             "camera_motion", NULL};
+                             "camera_motion", "motion_blur", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -1116,13 +1116,14 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_coords = Py_None, *o_vol = Py_None;
     int transparent_max_bounces = 8, volume_max_bounces = 0;
     PyObject *o_ms = Py_None, *o_mx = Py_None, *o_cm = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOO", kwlist, &o_v, &o_t,
+    int motion_blur = 1;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOp", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_ms, &o_mx, &o_cm))
+                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_ms, &o_mx, &o_cm, &motion_blur))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1230,6 +1231,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         sc = NULL;
     }
     if (sc) scene_mark_transparent(sc);
+    if (sc) sc->camera.motion_blur = motion_blur;
     if (sc && self->scene) {
         scene_free(sc);
         sc = NULL;
@@ -1273,22 +1275,22 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
     enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION,
-           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, NB = CRYPTO0 + 3 };
+           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, VECTOR = CRYPTO0 + 3, NB };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                                     "transmission_indirect", "transmission_color", "mist", "ao", "position",
                                     "object_index", "material_index", "uv", "aovs", "crypto_object", "crypto_material",
-                                    "crypto_asset"};
+                                    "crypto_asset", "vector"};
     /* The Cryptomatte buffers hold 2 * crypto_slots floats a pixel. */
-    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0};
+    int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0, 5};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                              "transmission_indirect", "transmission_color", "mist", "ao", "position",
                              "mist_settings", "ao_distance", "object_index", "material_index", "crypto_object",
-                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", NULL};
+                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", "vector", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
     for (int b = 0; b < NB; b++) objs[b] = Py_None;
@@ -1296,12 +1298,12 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
     int crypto_slots = 0;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOO", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOOO", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
                                      &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
                                      &ao_distance, &o[OBJECT_INDEX], &o[MATERIAL_INDEX], &o[CRYPTO0],
-                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS]))
+                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS], &o[VECTOR]))
         return NULL;
     int any_crypto = o[CRYPTO0] != Py_None || o[CRYPTO0 + 1] != Py_None || o[CRYPTO0 + 2] != Py_None;
     if (crypto_slots < 0 || crypto_slots > 16 || (any_crypto && crypto_slots == 0)) {
@@ -1354,6 +1356,7 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[MATERIAL_INDEX] = &aov.material_index;
     slot[UVS] = &aov.uv;
     slot[AOVS] = &aov.aovs;
+    slot[VECTOR] = &aov.vector;
     for (int c = 0; c < 3; c++) slot[CRYPTO0 + c] = &aov.crypto[c];
     aov.crypto_slots = crypto_slots;
     int any_pass = 0;

@@ -64,6 +64,7 @@ class ExportedScene:
     instance_motion_steps: "np.ndarray | None" = None
     instance_motion: "np.ndarray | None" = None
     camera_motion: "np.ndarray | None" = None
+    motion_blur: bool = True  # False: the motion is only for the Vector pass (motion.mode)
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -81,6 +82,7 @@ class ExportedScene:
                       **({"instance_motion_steps": self.instance_motion_steps,
                           "instance_motion": self.instance_motion} if self.instance_motion is not None else {}),
                       **({"camera_motion": self.camera_motion} if self.camera_motion is not None else {}),
+                      **({"motion_blur": False} if not self.motion_blur else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -98,7 +100,7 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 # Cryptomatte and the denoising data).
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
-    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
+    ("subsurface_color", "Subsurface Color"))]
 _FILTERS = (("use_sky", "Environment"), ("use_solid", "Surfaces"), ("use_strand", "Curves"), ("use_volumes", "Volumes"))
 
 
@@ -211,11 +213,13 @@ class ExportCache:
         cam = export_camera_row(engine, depsgraph, width, height, warnings) if with_camera else None
         origin = _origin(cam, depsgraph)
         moving, camera_motion = {}, None
-        if with_camera and motion.enabled(engine, depsgraph.scene):
+        motion_mode = motion.mode(engine, depsgraph.scene, getattr(depsgraph, "view_layer", None)) \
+            if with_camera else None
+        if motion_mode is not None:
             cam_obj = getattr(engine, "camera_override", None) or scene.camera
             moving, camera_motion = motion.sample_scene(
                 engine, depsgraph, cam_obj, lambda: export_camera_row(engine, depsgraph, width, height, []),
-                mesh.GEOMETRY_TYPES, warnings)
+                mesh.GEOMETRY_TYPES, warnings, motion_mode)
         settings = getattr(scene, "kajiya", None)
         model = settings.glossy_model if settings is not None else 'PHONG'
         glossy = {'BLINN_PHONG': materials.K.LOBE_BLINN, 'CYCLES': materials.K.LOBE_MICROFACET}.get(
@@ -383,7 +387,7 @@ class ExportCache:
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
             volumes=registry.volumes_arg(world_fog),
             instance_motion_steps=geo.instance_motion_steps, instance_motion=geo.instance_motion,
-            camera_motion=camera_motion,
+            camera_motion=camera_motion, motion_blur=motion_mode == 'BLUR',
         )
 
 

@@ -35,17 +35,29 @@ def shutter_position(scene):
     return pos
 
 
-def step_offsets(scene, n):
+def step_offsets(scene, n, pass_only=False):
     """The n step times, in frames relative to the current frame (Cycles'
-    motion_time with the shutter's position)."""
+    motion_time with the shutter's position); for the Vector pass alone the
+    previous and next frames (Cycles' shutter time 2 for MOTION_PASS)."""
+    if pass_only:
+        return [2.0 * (i / (n - 1) - 0.5) for i in range(n)]
     shutter = float(scene.render.motion_blur_shutter)
     centre = {'START': 0.5, 'END': -0.5}.get(shutter_position(scene), 0.0) * shutter
     return [centre + shutter * (i / (n - 1) - 0.5) for i in range(n)]
 
 
-def enabled(engine, scene):
-    return (bool(scene.render.use_motion_blur) and not getattr(engine, "is_preview", True)
-            and hasattr(engine, "frame_set") and float(scene.render.motion_blur_shutter) > 0.0)
+def mode(engine, scene, view_layer):
+    """Cycles' Scene::need_motion in a final render: 'BLUR' with Motion
+    Blur on, else 'PASS' with the Vector pass on (every object's and the
+    camera's transforms at the previous, current and next frame, for the
+    pass alone), else None."""
+    if getattr(engine, "is_preview", True) or not hasattr(engine, "frame_set"):
+        return None
+    if scene.render.use_motion_blur and float(scene.render.motion_blur_shutter) > 0.0:
+        return 'BLUR'
+    if view_layer is not None and getattr(view_layer, "use_pass_vector", False):
+        return 'PASS'
+    return None
 
 
 def problems(scene):
@@ -68,8 +80,9 @@ def _flat_curve(mapping):
         return True
 
 
-def wanted(depsgraph, geometry_types):
-    """{instance key: steps} of the objects and lights with motion on, and
+def wanted(depsgraph, geometry_types, pass_only=False):
+    """{instance key: steps} of the objects and lights with motion on (every
+    object, 3 steps, for the Vector pass alone, as Cycles' sync_object), and
     the names of the deforming ones among them (armature, shape keys)."""
     from . import _instance_key
     from .mesh import _deformed
@@ -79,7 +92,8 @@ def wanted(depsgraph, geometry_types):
         if obj.type not in geometry_types and obj.type != 'LIGHT':
             continue
         key = _keyed(_instance_key(inst), seen)
-        n = object_steps(obj.original, inst.parent.original if inst.is_instance and inst.parent else None)
+        n = 3 if pass_only else \
+            object_steps(obj.original, inst.parent.original if inst.is_instance and inst.parent else None)
         if n:
             out[key] = n
             s = getattr(obj.original, "kajiya", None)
@@ -96,7 +110,7 @@ def _keyed(key, seen):
     return key
 
 
-def sample(engine, depsgraph, wanted, camera_steps, camera_row, types):
+def sample(engine, depsgraph, wanted, camera_steps, camera_row, types, pass_only=False):
     """wanted: {instance key: steps}; returns ({key: (steps, 4, 4) float64},
     camera (steps, 12) float32 or None). camera_row() reads the camera row at
     the depsgraph's current time; types: the object types wanted's keys
@@ -105,7 +119,7 @@ def sample(engine, depsgraph, wanted, camera_steps, camera_row, types):
     scene = depsgraph.scene
     frame, subframe = scene.frame_current, scene.frame_subframe
     counts = sorted(set(wanted.values()) | ({camera_steps} if camera_steps else set()))
-    times = sorted({round(o, 9) for n in counts for o in step_offsets(scene, n)})
+    times = sorted({round(o, 9) for n in counts for o in step_offsets(scene, n, pass_only)})
     at = {}
     cams = {}
     try:
@@ -126,7 +140,7 @@ def sample(engine, depsgraph, wanted, camera_steps, camera_row, types):
         engine.frame_set(int(frame), float(subframe))
     motion = {}
     for key, n in wanted.items():
-        ms = [at.get((key, round(o, 9))) for o in step_offsets(scene, n)]
+        ms = [at.get((key, round(o, 9))) for o in step_offsets(scene, n, pass_only)]
         if any(m is None for m in ms):
             continue  # not there at every step: rendered at the frame's time
         ms = np.stack(ms)
@@ -134,23 +148,26 @@ def sample(engine, depsgraph, wanted, camera_steps, camera_row, types):
             motion[key] = ms
     camera = None
     if camera_steps:
-        rows = np.stack([cams[round(o, 9)] for o in step_offsets(scene, camera_steps)])
+        rows = np.stack([cams[round(o, 9)] for o in step_offsets(scene, camera_steps, pass_only)])
         if not np.array_equal(rows, rows[:1].repeat(len(rows), 0)):
             camera = np.ascontiguousarray(rows, np.float32)
     return motion, camera
 
 
-def sample_scene(engine, depsgraph, cam_obj, camera_row, geometry_types, warnings):
+def sample_scene(engine, depsgraph, cam_obj, camera_row, geometry_types, warnings, how='BLUR'):
     """The shutter's transforms of everything that moves: ({key: (n, 4, 4)},
-    camera (n, 12) or None), with the warnings for what is not modelled."""
+    camera (n, 12) or None), with the warnings for what is not modelled.
+    how: mode()'s."""
     scene = depsgraph.scene
-    warnings += problems(scene)
-    types = set(geometry_types) | {'LIGHT'}
-    want, deforming = wanted(depsgraph, types)
-    cam_steps = object_steps(cam_obj.original) if cam_obj is not None else 0
+    pass_only = how == 'PASS'
+    if not pass_only:
+        warnings += problems(scene)
+    types = set(geometry_types) | ({'LIGHT'} if not pass_only else set())
+    want, deforming = wanted(depsgraph, types, pass_only)
+    cam_steps = (3 if pass_only else object_steps(cam_obj.original)) if cam_obj is not None else 0
     if not want and not cam_steps:
         return {}, None
-    moving, camera = sample(engine, depsgraph, want, cam_steps, camera_row, types)
+    moving, camera = sample(engine, depsgraph, want, cam_steps, camera_row, types, pass_only)
     if deforming:
         warnings.append("Deformation motion blur is not modelled yet (rendered at the frame's shape): "
                         + ", ".join(f"'{n}'" for n in deforming[:10]) + (" ..." if len(deforming) > 10 else ""))

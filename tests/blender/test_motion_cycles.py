@@ -4,6 +4,8 @@ export samples the transforms at Cycles' steps and restores the frame."""
 
 import math
 
+import pytest
+
 import bscenes
 from kajiya_test_util import assert_agree, converge
 
@@ -94,3 +96,47 @@ def test_unmodelled_motion_is_named(bpy_kajiya, tmp_path, capfd):
     text = out.out + out.err
     assert "lights is not modelled" in text and "'Lamp'" in text, text
     assert "Deformation motion blur" in text and "'Mover'" in text, text
+
+
+@pytest.mark.parametrize("axis", [0, 2])
+def test_vector_pass_agrees_with_cycles(bpy_kajiya, tmp_path, axis):
+    """Motion blur off, the Vector pass on: Cycles exports the previous and
+    next frames' transforms for it and renders the frame unblurred. The
+    cube moves across (x) or up (z, the film's y)."""
+    import numpy as np
+    from test_passes import render_pass
+    bpy = bpy_kajiya
+    scene = moving_cube(bpy)
+    if axis == 2:
+        ob = bpy.data.objects["Mover"]
+        ob.animation_data_clear()
+        for f, v in ((1, -1.0), (9, 1.0)):
+            scene.frame_set(f)
+            ob.location = (0.0, 0.0, v * 2.0)
+            ob.keyframe_insert("location")
+        scene.frame_set(5)
+    scene.render.use_motion_blur = False
+    scene.view_layers[0].use_pass_vector = True
+    scene.render.resolution_x = scene.render.resolution_y = 32
+    scene.kajiya.samples = scene.cycles.samples = 16
+    k = render_pass(bpy, tmp_path, "Vector", "KAJIYA")[..., :3]
+    c = render_pass(bpy, tmp_path, "Vector", "CYCLES")[..., :3]
+    assert np.abs(c).max() > 1.0, "Cycles wrote no motion"
+    # Where both saw only the cube (pixels on its edge mix it with the world's 0).
+    ch = 0 if axis == 0 else 1
+    inner = (np.abs(k[..., ch]) > 0.99 * np.abs(c).max()) & (np.abs(c[..., ch]) > 0.99 * np.abs(c).max())
+    assert inner.sum() > 10
+    np.testing.assert_allclose(k[inner], c[inner], atol=0.02)
+    assert np.allclose(k[~inner & (np.abs(c).sum(-1) == 0)], 0.0)
+
+
+def test_vector_pass_with_motion_blur_is_empty_as_cycles(bpy_kajiya, tmp_path):
+    import numpy as np
+    from test_passes import render_pass
+    bpy = bpy_kajiya
+    scene = moving_cube(bpy)
+    scene.view_layers[0].use_pass_vector = True
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.kajiya.samples = scene.cycles.samples = 4
+    assert np.abs(render_pass(bpy, tmp_path, "Vector", "CYCLES")).max() == 0.0
+    assert np.abs(render_pass(bpy, tmp_path, "Vector", "KAJIYA")).max() == 0.0

@@ -116,3 +116,42 @@ def test_bad_motion_input_is_refused():
     sc = build([], [emitter((1, 1, 1))], instance_motion_steps=np.array([2], np.int32),
                instance_motion=np.concatenate([xfm(), np.zeros(12, np.float32)]), **kw)
     assert sc.stats()["dropped_instances"] == 1
+
+
+def render_vector(sc, spp=4):
+    out = np.empty((H, W, 4), np.float32)
+    vec = np.empty((H, W, 5), np.float32)
+    sc.render_tile(0, 0, W, H, 0, spp, out, vector=vec)
+    return out, vec
+
+
+def test_vector_pass_is_the_motion_in_pixels_and_the_frame_is_not_blurred():
+    """Motion for the Vector pass alone (motion_blur=False): the square at
+    the previous, current and next frame 0.25 apart in x is rendered at the
+    current one, and its pixels move 0.25 * 16 = 4 pixels a frame, written
+    as Cycles writes them: previous - current, current - next."""
+    steps = [xfm(tx=-0.25), xfm(), xfm(tx=0.25)]
+    sc = moving_square(steps, motion_blur=False)
+    img, vec = render_vector(sc)
+    still, _ = render_vector(moving_square([xfm()]))
+    np.testing.assert_array_equal(img, still)
+    hit = vec[..., 4] > 0
+    assert hit.sum() > 0 and np.array_equal(hit, img[..., 0] > 0)
+    v = vec[hit] / vec[hit][:, 4:5]
+    np.testing.assert_allclose(v[:, :4], np.tile([-4.0, 0.0, -4.0, 0.0], (len(v), 1)), atol=1e-3)
+
+
+def test_vector_pass_of_a_moving_camera():
+    cam = camera_looking_down(1.0, 0.5)
+    rows = []
+    for dy in (-0.125, 0.0, 0.125):
+        r = cam[:12].copy()
+        r[7] = dy
+        rows.append(r)
+    sc = moving_square([xfm()], camera=cam, camera_motion=np.ascontiguousarray(rows, np.float32), motion_blur=False)
+    _, vec = render_vector(sc)
+    hit = vec[..., 4] > 0
+    v = vec[hit] / vec[hit][:, 4:5]
+    # The camera moving +y makes the still square move -y on the film, 2
+    # pixels a frame: previous - current = +2, current - next = +2.
+    np.testing.assert_allclose(v[:, :4], np.tile([0.0, 2.0, 0.0, 2.0], (len(v), 1)), atol=1e-3)
