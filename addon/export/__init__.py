@@ -212,14 +212,6 @@ class ExportCache:
         warnings = []
         cam = export_camera_row(engine, depsgraph, width, height, warnings) if with_camera else None
         origin = _origin(cam, depsgraph)
-        moving, camera_motion = {}, None
-        motion_mode = motion.mode(engine, depsgraph.scene, getattr(depsgraph, "view_layer", None)) \
-            if with_camera else None
-        if motion_mode is not None:
-            cam_obj = getattr(engine, "camera_override", None) or scene.camera
-            moving, camera_motion = motion.sample_scene(
-                engine, depsgraph, cam_obj, lambda: export_camera_row(engine, depsgraph, width, height, []),
-                mesh.GEOMETRY_TYPES, warnings, motion_mode)
         settings = getattr(scene, "kajiya", None)
         model = settings.glossy_model if settings is not None else 'PHONG'
         glossy = {'BLINN_PHONG': materials.K.LOBE_BLINN, 'CYCLES': materials.K.LOBE_MICROFACET}.get(
@@ -239,6 +231,16 @@ class ExportCache:
         else:
             self.registry.warnings = warnings
             changed = _Changes.of(depsgraph)
+        # After the updates are read: stepping to the shutter's subframes
+        # re-evaluates the depsgraph, whose updates are then only the last step's.
+        moving, camera_motion = {}, None
+        motion_mode = motion.mode(engine, depsgraph.scene, getattr(depsgraph, "view_layer", None)) \
+            if with_camera else None
+        if motion_mode is not None:
+            cam_obj = getattr(engine, "camera_override", None) or scene.camera
+            moving, camera_motion = motion.sample_scene(
+                engine, depsgraph, cam_obj, lambda: export_camera_row(engine, depsgraph, width, height, []),
+                mesh.GEOMETRY_TYPES, warnings, motion_mode)
         registry = self.registry
         dirty_materials = set()
         self.changed = full

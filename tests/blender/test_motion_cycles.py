@@ -140,3 +140,24 @@ def test_vector_pass_with_motion_blur_is_empty_as_cycles(bpy_kajiya, tmp_path):
     scene.kajiya.samples = scene.cycles.samples = 4
     assert np.abs(render_pass(bpy, tmp_path, "Vector", "CYCLES")).max() == 0.0
     assert np.abs(render_pass(bpy, tmp_path, "Vector", "KAJIYA")).max() == 0.0
+
+
+def test_persistent_data_sees_edits_between_motion_blurred_renders(bpy_kajiya, tmp_path):
+    """Stepping to the shutter's subframes re-evaluates the depsgraph: the
+    export reads the edits since the last render before it does so."""
+    import numpy as np
+    from kajiya_test_util import render_to_array
+    bpy = bpy_kajiya
+    scene = moving_cube(bpy)
+    scene.render.use_persistent_data = True
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.kajiya.samples = 16
+    first = render_to_array(bpy, str(tmp_path / "a.exr"), "KAJIYA")
+    mat = bpy.data.objects["Mover"].active_material
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == 'BSDF_DIFFUSE' or n.type == 'BSDF_PRINCIPLED')
+    bsdf.inputs[0].default_value = (1.0, 0.0, 0.0, 1.0)
+    second = render_to_array(bpy, str(tmp_path / "b.exr"), "KAJIYA")
+    scene.render.use_persistent_data = False
+    fresh = render_to_array(bpy, str(tmp_path / "c.exr"), "KAJIYA")
+    assert not np.array_equal(first, fresh)
+    np.testing.assert_array_equal(second, fresh)
