@@ -161,3 +161,31 @@ def test_persistent_data_sees_edits_between_motion_blurred_renders(bpy_kajiya, t
     fresh = render_to_array(bpy, str(tmp_path / "c.exr"), "KAJIYA")
     assert not np.array_equal(first, fresh)
     np.testing.assert_array_equal(second, fresh)
+
+
+def test_only_what_moves_carries_motion(bpy_kajiya, tmp_path, monkeypatch):
+    """Motion Blur on and nothing animated: the scene holds no motion
+    arguments and the cube stays in the world mesh; animated, it becomes an
+    instance with its 3 steps."""
+    from addon.native import _core
+    from kajiya_test_util import render_to_array
+    bpy = bpy_kajiya
+    seen = []
+    real = _core.Scene
+
+    def recording(*args, **kwargs):
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(_core, "Scene", recording)
+    scene = moving_cube(bpy)
+    scene.render.resolution_x = scene.render.resolution_y = 8
+    scene.kajiya.samples = 1
+    ob = bpy.data.objects["Mover"]
+    render_to_array(bpy, str(tmp_path / "a.exr"), "KAJIYA")
+    moved = seen[-1]
+    assert len(moved["instance_motion_steps"]) == 1 and moved["instance_motion_steps"][0] == 3
+    assert len(moved["instance_motion"]) == 3 * 12 and "camera_motion" not in moved
+    ob.animation_data_clear()
+    render_to_array(bpy, str(tmp_path / "b.exr"), "KAJIYA")
+    still = seen[-1]
+    assert not {"instance_motion_steps", "instance_motion", "camera_motion", "meshes"} & set(still)
