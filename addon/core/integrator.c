@@ -36,7 +36,9 @@ enum {
 #define SOBOL_BOUNCES 16
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
 /* The shutter time of a path, for scenes with motion only: past the cached
- * dimensions, so a still scene's dimensions and points stay as they are. */
+ * dimensions, so a still scene's dimensions and points stay as they are
+ * (SOBOL_DIMS + 0: the padded light dimensions, SOBOL_DIMS + a bounce's
+ * dimension, start at + DIM_BOUNCE0). */
 enum { DIM_TIME = SOBOL_DIMS };
 
 

@@ -328,7 +328,7 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
-        motion.apply(instances, moving, warnings)
+        motion.apply(instances, moving)
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
         links = light_linking.scene_links([(n, r, b) for n, (r, b) in emitters.items()], warnings)

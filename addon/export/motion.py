@@ -82,11 +82,12 @@ def _flat_curve(mapping):
 
 def wanted(depsgraph, geometry_types, pass_only=False):
     """{instance key: steps} of the objects and lights with motion on (every
-    object, 3 steps, for the Vector pass alone, as Cycles' sync_object), and
-    the names of the deforming ones among them (armature, shape keys)."""
+    object, 3 steps, for the Vector pass alone, as Cycles' sync_object), the
+    names of the deforming ones among them (armature, shape keys) and the
+    keys of the lights."""
     from . import _instance_key
     from .mesh import _deformed
-    out, deforming, seen = {}, [], set()
+    out, deforming, seen, lamps = {}, [], set(), set()
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type not in geometry_types and obj.type != 'LIGHT':
@@ -96,11 +97,13 @@ def wanted(depsgraph, geometry_types, pass_only=False):
             object_steps(obj.original, inst.parent.original if inst.is_instance and inst.parent else None)
         if n:
             out[key] = n
+            if obj.type == 'LIGHT':
+                lamps.add(key)
             s = getattr(obj.original, "kajiya", None)
             if obj.type != 'LIGHT' and s is not None and s.use_deform_motion and _deformed(obj) \
                     and obj.name not in deforming:
                 deforming.append(obj.name)
-    return out, deforming
+    return out, deforming, lamps
 
 
 def _keyed(key, seen):
@@ -163,24 +166,24 @@ def sample_scene(engine, depsgraph, cam_obj, camera_row, geometry_types, warning
     if not pass_only:
         warnings += problems(scene)
     types = set(geometry_types) | ({'LIGHT'} if not pass_only else set())
-    want, deforming = wanted(depsgraph, types, pass_only)
+    want, deforming, lamps = wanted(depsgraph, types, pass_only)
     cam_steps = (3 if pass_only else object_steps(cam_obj.original)) if cam_obj is not None else 0
     if not want and not cam_steps:
         return {}, None
     moving, camera = sample(engine, depsgraph, want, cam_steps, camera_row, types, pass_only)
+    moved_lamps = sorted({k[0] for k in moving if k in lamps})
+    if moved_lamps:
+        warnings.append("Motion blur of lights is not modelled yet (rendered at the frame's place): "
+                        + ", ".join(f"'{n}'" for n in moved_lamps[:10]))
+    moving = {k: m for k, m in moving.items() if k not in lamps}
     if deforming:
         warnings.append("Deformation motion blur is not modelled yet (rendered at the frame's shape): "
                         + ", ".join(f"'{n}'" for n in deforming[:10]) + (" ..." if len(deforming) > 10 else ""))
     return moving, camera
 
 
-def apply(instances, moving, warnings):
-    """Sets each cached instance's piece motion (None when still) and warns
-    for moving lights, which stay at the frame's place."""
+def apply(instances, moving):
+    """Sets each cached instance's piece motion (None when still)."""
     for key, entry in instances.items():
         if entry.piece is not None:
             entry.piece.motion = moving.get(key)
-    lamps = sorted({k[0] for k in moving if k not in instances})
-    if lamps:
-        warnings.append("Motion blur of lights is not modelled yet (rendered at the frame's place): "
-                        + ", ".join(f"'{n}'" for n in lamps[:10]))
