@@ -166,8 +166,8 @@ def test_view_layer_passes_and_filters_not_applied_are_named(bpy_kajiya):
     vl.use_pass_vector = vl.use_pass_shadow = vl.use_pass_object_index = vl.use_pass_cryptomatte_object = True
     vl.use_sky = False
     w = export_warnings(bpy)
-    assert any("Vector" in m and "Shadow" in m for m in w), w
-    assert not any("Object Index" in m or "Cryptomatte" in m for m in w), w
+    assert any("Shadow" in m for m in w), w
+    assert not any("Object Index" in m or "Cryptomatte" in m or "Vector" in m for m in w), w
     assert not any("Mist" in m for m in w), w
     assert any("Filter off for Environment" in m for m in w), w
 
