@@ -2,7 +2,9 @@
 object.cpp, camera.cpp): with Render > Motion Blur on, in a final render,
 each object whose Motion Blur is on gets its transform at 2^steps + 1 times
 spread evenly over the shutter (Cycles' object_motion_steps), read by
-stepping the depsgraph to subframes and back; so does the camera. A
+stepping the depsgraph to subframes and back; so does the camera. With
+Motion Blur off and the Vector pass on, every object and the camera get the
+previous, current and next frame's, for the pass alone (mode()). A
 transform that does not change over the shutter is no motion."""
 
 import math
