@@ -366,6 +366,24 @@ class RENDER_PT_kajiya_motion_blur(KajiyaPanel, bpy.types.Panel):
         col.prop(rd, "motion_blur_shutter")
 
 
+class RENDER_PT_kajiya_motion_blur_curve(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Shutter Curve: how the exposure weighs the shutter's times."""
+    bl_label = "Shutter Curve"
+    bl_parent_id = "RENDER_PT_kajiya_motion_blur"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        rd = context.scene.render
+        layout.active = rd.use_motion_blur
+        layout.column().template_curve_mapping(rd, "motion_blur_shutter_curve")
+        row = layout.column(align=True).row(align=True)
+        for shape, icon in (('SMOOTH', 'SMOOTHCURVE'), ('ROUND', 'SPHERECURVE'), ('ROOT', 'ROOTCURVE'),
+                            ('SHARP', 'SHARPCURVE'), ('LINE', 'LINCURVE'), ('MAX', 'NOCURVE')):
+            row.operator("render.shutter_curve_preset", icon=icon, text="").shape = shape
+
+
 class OBJECT_PT_kajiya_motion_blur(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Motion Blur: whether and how finely an object moves."""
     bl_label = "Motion Blur"
@@ -630,7 +648,7 @@ classes = (
     RENDER_PT_kajiya_light_paths_clamping, RENDER_PT_kajiya_light_paths_caustics,
     RENDER_PT_kajiya_simplify, RENDER_PT_kajiya_simplify_viewport, RENDER_PT_kajiya_simplify_render,
     RENDER_PT_kajiya_simplify_greasepencil,
-    RENDER_PT_kajiya_motion_blur,
+    RENDER_PT_kajiya_motion_blur, RENDER_PT_kajiya_motion_blur_curve,
     RENDER_PT_kajiya_film,
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
@@ -687,7 +705,6 @@ LEFT_OUT = {
     ("render", "Curves"): "no hair curves",
     ("render", "Curves/Viewport Display"): "no hair curves",
     ("render", "Subdivision"): "no adaptive subdivision (modifiers are applied by the depsgraph)",
-    ("render", "Motion Blur/Shutter Curve"): "box shutter only (a curve is warned)",
     ("render", "Film/Transparent"): "Film draws Transparent itself; no transparent glass",
     ("render", "Film/Pixel Filter"): "box filter only",
     ("render", "Performance/Acceleration Structure"): "one BVH, no settings",

@@ -11,6 +11,8 @@ int camera_init(camera_t *cam, const float *p, int n, int width, int height) {
     cam->motion = NULL;
     cam->motion_steps = 0;
     cam->motion_blur = 0;
+    cam->shutter = NULL;
+    cam->shutter_size = 0;
     cam->left = p[12]; cam->right = p[13]; cam->bottom = p[14]; cam->top = p[15];
     cam->clip_start = fmaxf(p[16], 0.0f);
     cam->clip_end = p[17] > cam->clip_start ? p[17] : INFINITY;

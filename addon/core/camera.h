@@ -57,6 +57,10 @@ typedef struct {
     /* 1: paths sample the shutter (motion blur); 0: they see the frame, the
      * motion only gives the Vector pass (Cycles' MOTION_PASS). */
     int32_t motion_blur;
+    /* The shutter curve's inverse CDF at shutter_size >= 2 even steps (Cycles'
+     * shutter_table), the scene's; NULL: a box shutter, time uniform. */
+    float *shutter;
+    int32_t shutter_size;
 } camera_t;
 
 /* Returns 0 and fills cam if the parameters are finite and usable; n is
@@ -67,6 +71,16 @@ int camera_init(camera_t *cam, const float *params, int n, int width, int height
  * the far clip along the ray, 0 where the film position sees nothing (outside
  * a fisheye's circle, as Cycles' camera_sample_panorama). */
 ray_t camera_ray(const camera_t *cam, float fx, float fy, float lu, float lv, float *tmax);
+/* A path's time from a uniform u: the shutter table's, by linear
+ * interpolation (Cycles' lookup_table_read), or u itself. */
+static inline float camera_shutter_time(const camera_t *cam, float u) {
+    if (!cam->shutter) return u;
+    float x = u * (float)(cam->shutter_size - 1);
+    int32_t i = (int32_t)x;
+    if (i > cam->shutter_size - 2) i = cam->shutter_size - 2;
+    float f = x - (float)i;
+    return cam->shutter[i] + f * (cam->shutter[i + 1] - cam->shutter[i]);
+}
 /* A moving camera's m at time in [0, 1); its axes renormalised. */
 void camera_motion_apply(const camera_t *cam, float time, float *m);
 /* World point p in film coordinates (pixels, y up from the bottom row, as

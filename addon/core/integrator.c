@@ -1748,7 +1748,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 fy += (float)py;
                 const scene_t *psc = sc;
                 if (moving) {
-                    float time = sampler_1d_uncached(&smp, sample, DIM_TIME);
+                    float time = camera_shutter_time(cam, sampler_1d_uncached(&smp, sample, DIM_TIME));
                     instance_motion_apply(&sc->instances, msc->instances.instances, time);
                     if (cam->motion_steps >= 2) camera_motion_apply(cam, time, msc->camera.m);
                     psc = msc;

@@ -71,6 +71,7 @@ static void scene_free(scene_t *sc) {
     bvh_free(&sc->bvh);
     instance_set_free(&sc->instances);
     free(sc->camera.motion);
+    free(sc->camera.shutter);
     free(sc->tri_material);
     free(sc->tri_light);
     free(sc->tri_flags);
@@ -815,6 +816,37 @@ static int scene_add_camera_motion(scene_t *sc, PyObject *o_cm, const double ori
     return rc;
 }
 
+/* The shutter curve's table: float32, at least 2 values in [0, 1], not
+ * decreasing (an inverse CDF); None: a box shutter. */
+static int scene_add_shutter(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, "shutter_table", 'f', 0, &b, &n)) return -1;
+    int rc = -1;
+    float *t = n >= 2 && n <= 65536 ? malloc(sizeof(float) * (size_t)n) : NULL;
+    if (t) {
+        memcpy(t, b.buf, sizeof(float) * (size_t)n);
+        int ok = 1;
+        for (Py_ssize_t i = 0; i < n && ok; i++)
+            ok = t[i] >= 0.0f && t[i] <= 1.0f && (i == 0 || t[i] >= t[i - 1]);
+        if (ok) {
+            sc->camera.shutter = t;
+            sc->camera.shutter_size = (int32_t)n;
+            *bytes += (int64_t)sizeof(float) * n;
+            rc = 0;
+        } else {
+            free(t);
+        }
+    }
+    if (rc != 0) {
+        if (n >= 2 && n <= 65536 && !t) PyErr_NoMemory();
+        else PyErr_Format(PyExc_ValueError, "shutter_table: %zd floats, expected 2 to 65536 non-decreasing in [0, 1]", n);
+    }
+    PyBuffer_Release(&b);
+    return rc;
+}
+
 /* ---- Python type -------------------------------------------------------- */
 
 /* The lights' selection distribution, once the whole scene is known: a
@@ -1099,7 +1131,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
                              "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
                              "volumes", "volume_max_bounces", "instance_motion_steps", "instance_motion",
-                             "camera_motion", "motion_blur", NULL};
+                             "camera_motion", "motion_blur", "shutter_table", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -1117,13 +1149,14 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     int transparent_max_bounces = 8, volume_max_bounces = 0;
     PyObject *o_ms = Py_None, *o_mx = Py_None, *o_cm = Py_None;
     int motion_blur = 1;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOp", kwlist, &o_v, &o_t,
+    PyObject *o_shutter = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOpO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_ms, &o_mx, &o_cm, &motion_blur))
+                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_ms, &o_mx, &o_cm, &motion_blur, &o_shutter))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1220,7 +1253,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
                scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, o_ms, o_mx, &bytes) ||
-               scene_add_camera_motion(sc, o_cm, origin, &bytes) ||
+               scene_add_camera_motion(sc, o_cm, origin, &bytes) || scene_add_shutter(sc, o_shutter, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
                scene_add_portals(sc, o_portals, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
                scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||

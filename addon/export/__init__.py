@@ -65,6 +65,7 @@ class ExportedScene:
     instance_motion: "np.ndarray | None" = None
     camera_motion: "np.ndarray | None" = None
     motion_blur: bool = True  # False: the motion is only for the Vector pass (motion.mode)
+    shutter_table: "np.ndarray | None" = None  # motion.shutter_table, with motion blur and a curve
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -83,6 +84,7 @@ class ExportedScene:
                           "instance_motion": self.instance_motion} if self.instance_motion is not None else {}),
                       **({"camera_motion": self.camera_motion} if self.camera_motion is not None else {}),
                       **({"motion_blur": False} if not self.motion_blur else {}),
+                      **({"shutter_table": self.shutter_table} if self.shutter_table is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -390,6 +392,8 @@ class ExportCache:
             volumes=registry.volumes_arg(world_fog),
             instance_motion_steps=geo.instance_motion_steps, instance_motion=geo.instance_motion,
             camera_motion=camera_motion, motion_blur=motion_mode == 'BLUR',
+            shutter_table=motion.shutter_table(depsgraph.scene) if motion_mode == 'BLUR' and
+            (camera_motion is not None or geo.instance_motion is not None) else None,
         )
 
 

@@ -68,10 +68,29 @@ def problems(scene):
     cyc = getattr(scene, "cycles", None)
     if cyc is not None and getattr(cyc, "rolling_shutter_type", 'NONE') != 'NONE':
         out.append("Motion blur: Rolling Shutter is not modelled yet (a global shutter is rendered)")
-    curve = getattr(scene.render, "motion_blur_shutter_curve", None)
-    if curve is not None and not _flat_curve(curve):
-        out.append("Motion blur: the Shutter Curve is not modelled yet (a box shutter is rendered)")
     return out
+
+
+# Cycles' SHUTTER_TABLE_SIZE and RAMP_TABLE_SIZE.
+TABLE_SIZE = 256
+
+
+def shutter_table(scene):
+    """The Shutter Curve's inverse CDF (Cycles' Camera::shutter_table: the
+    curve sampled at 256 times, its integral inverted), float32; None for a
+    flat curve (a box shutter) or one with no area."""
+    mapping = getattr(scene.render, "motion_blur_shutter_curve", None)
+    if mapping is None or _flat_curve(mapping):
+        return None
+    mapping.initialize()
+    curve = mapping.curves[0]
+    x = np.linspace(0.0, 1.0, TABLE_SIZE)
+    f = np.maximum([mapping.evaluate(curve, float(t)) for t in x], 0.0)
+    cdf = np.concatenate([[0.0], np.cumsum((f[1:] + f[:-1]) / 2)])
+    if not cdf[-1] > 0.0:
+        return None
+    table = np.interp(np.linspace(0.0, 1.0, TABLE_SIZE), cdf / cdf[-1], x)
+    return np.ascontiguousarray(np.clip(np.maximum.accumulate(table), 0.0, 1.0), np.float32)
 
 
 def _flat_curve(mapping):

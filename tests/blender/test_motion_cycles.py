@@ -47,6 +47,18 @@ def test_rotating_cube_agrees_with_cycles(bpy_kajiya, tmp_path):
     assert_agree(images, 2, 3 * 16 * 16)
 
 
+def test_shutter_curve_agrees_with_cycles(bpy_kajiya, tmp_path):
+    """A Shutter Curve rising from 0 to 1: the exposure weighs the shutter's
+    end, as Cycles' shutter_table does."""
+    bpy = bpy_kajiya
+    scene = moving_cube(bpy, position='START', shutter=1.0)
+    mapping = scene.render.motion_blur_shutter_curve
+    mapping.curves[0].points[0].location = (0.0, 0.0)
+    mapping.update()
+    images = converge(bpy, tmp_path, 32, 256, "motion_curve")
+    assert_agree(images, 2, 3 * 16 * 16)
+
+
 def test_moving_camera_agrees_with_cycles(bpy_kajiya, tmp_path):
     bpy = bpy_kajiya
     scene = moving_cube(bpy, shutter=1.0, position='END')

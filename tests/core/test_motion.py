@@ -33,14 +33,16 @@ def moving_square(steps, half=0.15, **kw):
                  instance_transforms=steps[len(steps) // 2].copy(), **motion, **kw)
 
 
-def coverage(steps_of_time, half=0.15, sub=12, times=96):
+def coverage(steps_of_time, half=0.15, sub=12, times=96, time_of=None):
     """Expected pixel value: the fraction of pixel area x shutter inside the
-    square, by midpoint quadrature (its error is far below the test's noise)."""
+    square, by midpoint quadrature (its error is far below the test's noise);
+    time_of maps the uniform quadrature points to the shutter's times."""
     u = (np.arange(W * sub) + 0.5) / (W * sub) - 0.5
     x, y = np.meshgrid(u, u[::-1] * -1)
     acc = np.zeros_like(x)
     for k in range(times):
-        m = steps_of_time((k + 0.5) / times)
+        u = (k + 0.5) / times
+        m = steps_of_time(time_of(u) if time_of else u)
         # world to object: inverse rotation of (p - t)
         px, py = x - m[3], y - m[7]
         ox = m[0] * px + m[4] * py
@@ -68,6 +70,23 @@ def test_translating_emitter_smears_over_the_shutter():
     # top-level box bounds the sweep, not one transform.
     assert img[H // 2, 0, 0] > 0.0 or expected[H // 2, 0] == 0.0
     assert sc.stats()["bytes"] > moving_square([a]).stats()["bytes"]
+
+
+def test_shutter_table_weights_the_times():
+    """A shutter curve rising as t (Cycles' shutter_table, its inverse CDF
+    sqrt(u)): the square spends more of the exposure near its end."""
+    table = np.sqrt(np.linspace(0.0, 1.0, 257)).astype(np.float32)
+    a, b = xfm(tx=-0.25), xfm(tx=0.25)
+    sc = moving_square([a, b], shutter_table=table)
+    img = render(sc, W, H, SPP)
+    expected = coverage(lambda t: xfm(tx=-0.25 + 0.5 * t), times=1024,
+                        time_of=lambda u: float(np.interp(u * 256, np.arange(257), table)))
+    assert_coverage(img, expected)
+    box = coverage(lambda t: xfm(tx=-0.25 + 0.5 * t))
+    assert np.abs(expected - box).max() > 0.2  # the test tells the curve from a box
+    import pytest
+    with pytest.raises(ValueError):
+        moving_square([a, b], shutter_table=table[::-1].copy())
 
 
 def test_rotating_emitter_sweeps_by_slerp():
