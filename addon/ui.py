@@ -408,6 +408,73 @@ class OBJECT_PT_kajiya_lightgroup(KajiyaPanel, bpy.types.Panel):
         draw_lightgroup(self.layout, context.object, context.view_layer)
 
 
+class RENDER_PT_kajiya_motion_blur(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Render > Motion Blur: the shutter (export/motion.py)."""
+    bl_label = "Motion Blur"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.render, "use_motion_blur", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        rd = context.scene.render
+        layout.active = rd.use_motion_blur
+        col = layout.column()
+        if hasattr(rd, "motion_blur_position"):
+            col.prop(rd, "motion_blur_position", text="Position")
+        elif hasattr(getattr(context.scene, "cycles", None), "motion_blur_position"):
+            col.prop(context.scene.cycles, "motion_blur_position", text="Position")
+        col.prop(rd, "motion_blur_shutter")
+
+
+class RENDER_PT_kajiya_motion_blur_curve(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Shutter Curve: how the exposure weighs the shutter's times."""
+    bl_label = "Shutter Curve"
+    bl_parent_id = "RENDER_PT_kajiya_motion_blur"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        rd = context.scene.render
+        layout.active = rd.use_motion_blur
+        layout.column().template_curve_mapping(rd, "motion_blur_shutter_curve")
+        row = layout.column(align=True).row(align=True)
+        for shape, icon in (('SMOOTH', 'SMOOTHCURVE'), ('ROUND', 'SPHERECURVE'), ('ROOT', 'ROOTCURVE'),
+                            ('SHARP', 'SHARPCURVE'), ('LINE', 'LINCURVE'), ('MAX', 'NOCURVE')):
+            row.operator("render.shutter_curve_preset", icon=icon, text="").shape = shape
+
+
+class OBJECT_PT_kajiya_motion_blur(KajiyaPanel, bpy.types.Panel):
+    """Cycles' Object > Motion Blur: whether and how finely an object moves."""
+    bl_label = "Motion Blur"
+    bl_context = "object"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.object
+        return (super().poll(context) and ob is not None and hasattr(ob, "kajiya")
+                and ob.type in {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META', 'LATTICE', 'ARMATURE', 'CAMERA',
+                                'CURVES', 'POINTCLOUD', 'VOLUME'})
+
+    def draw_header(self, context):
+        layout = self.layout
+        layout.active = context.scene.render.use_motion_blur
+        layout.prop(context.object.kajiya, "use_motion_blur", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        s = context.object.kajiya
+        layout.active = context.scene.render.use_motion_blur and s.use_motion_blur
+        col = layout.column()
+        col.prop(s, "use_deform_motion", text="Deformation")
+        col.prop(s, "motion_steps", text="Steps")
+
+
 class OBJECT_PT_kajiya_visibility(KajiyaPanel, bpy.types.Panel):
     """Cycles' Object > Visibility settings that Kajiya honours."""
     bl_label = "Visibility"
@@ -656,12 +723,14 @@ classes = (
     RENDER_PT_kajiya_light_paths_clamping, RENDER_PT_kajiya_light_paths_caustics,
     RENDER_PT_kajiya_simplify, RENDER_PT_kajiya_simplify_viewport, RENDER_PT_kajiya_simplify_render,
     RENDER_PT_kajiya_simplify_greasepencil,
+    RENDER_PT_kajiya_motion_blur, RENDER_PT_kajiya_motion_blur_curve,
     RENDER_PT_kajiya_film,
     RENDER_PT_kajiya_performance, RENDER_PT_kajiya_performance_threads, RENDER_PT_kajiya_performance_memory,
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
     VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov, VIEWLAYER_PT_kajiya_passes_lightgroups,
-    VIEWLAYER_PT_kajiya_filter, OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_visibility, OBJECT_PT_kajiya_visibility_ray_visibility,
+    VIEWLAYER_PT_kajiya_filter, OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_motion_blur, OBJECT_PT_kajiya_visibility,
+    OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility, WORLD_PT_kajiya_settings,
     WORLD_PT_kajiya_settings_surface, WORLD_PT_kajiya_settings_light_group,
@@ -712,8 +781,6 @@ LEFT_OUT = {
     ("render", "Curves"): "no hair curves",
     ("render", "Curves/Viewport Display"): "no hair curves",
     ("render", "Subdivision"): "no adaptive subdivision (modifiers are applied by the depsgraph)",
-    ("render", "Motion Blur"): "no motion blur",
-    ("render", "Motion Blur/Shutter Curve"): "no motion blur",
     ("render", "Film/Transparent"): "Film draws Transparent itself; no transparent glass",
     ("render", "Film/Pixel Filter"): "box filter only",
     ("render", "Performance/Acceleration Structure"): "one BVH, no settings",
@@ -732,7 +799,6 @@ LEFT_OUT = {
     ("data", "Lens/Parameters"): "no OSL custom cameras",
     ("data", "Nodes"): "no light node trees",
     ("data", "Render"): "no volume objects",
-    ("object", "Motion Blur"): "no motion blur",
     ("object", "Visibility/Culling"): "no culling",
     ("object", "Shading/Shadow Terminator"): "no shadow terminator offsets",
     ("object", "Shading/Fast GI Approximation"): "unbiased only: no AO approximation",

@@ -6,6 +6,7 @@
 #define KAJIYA_CAMERA_H
 
 #include "intersect.h"
+#include "motion.h"
 
 /* 3x4 camera-to-world, l r b t, clip start, clip end; then (optional) type,
  * aperture radius, focal distance, blades, blade rotation, aperture ratio;
@@ -49,6 +50,17 @@ typedef struct {
     float equirect[4];     /* phi = [0] u + [1], theta = [2] v + [3] */
     float poly[5];         /* theta = -(k0 + k1 r + k2 r^2 + k3 r^3 + k4 r^4) */
     int width, height;
+    /* Camera motion: m at motion_steps >= 2 times over the shutter (the
+     * scene owns them), or NULL: the camera stands still. */
+    motion_xfm_t *motion;
+    int32_t motion_steps;
+    /* 1: paths sample the shutter (motion blur); 0: they see the frame, the
+     * motion only gives the Vector pass (Cycles' MOTION_PASS). */
+    int32_t motion_blur;
+    /* The shutter curve's inverse CDF at shutter_size >= 2 even steps (Cycles'
+     * shutter_table), the scene's; NULL: a box shutter, time uniform. */
+    float *shutter;
+    int32_t shutter_size;
 } camera_t;
 
 /* Returns 0 and fills cam if the parameters are finite and usable; n is
@@ -59,5 +71,21 @@ int camera_init(camera_t *cam, const float *params, int n, int width, int height
  * the far clip along the ray, 0 where the film position sees nothing (outside
  * a fisheye's circle, as Cycles' camera_sample_panorama). */
 ray_t camera_ray(const camera_t *cam, float fx, float fy, float lu, float lv, float *tmax);
+/* A path's time from a uniform u: the shutter table's, by linear
+ * interpolation (Cycles' lookup_table_read), or u itself. */
+static inline float camera_shutter_time(const camera_t *cam, float u) {
+    if (!cam->shutter) return u;
+    float x = u * (float)(cam->shutter_size - 1);
+    int32_t i = (int32_t)x;
+    if (i > cam->shutter_size - 2) i = cam->shutter_size - 2;
+    float f = x - (float)i;
+    return cam->shutter[i] + f * (cam->shutter[i + 1] - cam->shutter[i]);
+}
+/* A moving camera's m at time in [0, 1); its axes renormalised. */
+void camera_motion_apply(const camera_t *cam, float time, float *m);
+/* World point p in film coordinates (pixels, y up from the bottom row, as
+ * camera_ray's fx, fy) through the camera with camera-to-world m; 0 if p
+ * is behind a perspective camera or the camera is a panorama. */
+int camera_world_to_raster(const camera_t *cam, const float *m, vec3 p, float *fx, float *fy);
 
 #endif

@@ -3,6 +3,8 @@
 #include "rng.h"
 #include "sampling.h"
 
+#include <stdlib.h>
+
 /* Russian roulette from this bounce on, never right after a delta bounce,
  * with survival probability min(RR_SCALE sqrt(max throughput), 1): Cycles'
  * square-root rule (path_state.h, path_state_continuation_probability)
@@ -33,6 +35,11 @@ enum {
 };
 #define SOBOL_BOUNCES 16
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
+/* The shutter time of a path, for scenes with motion only: past the cached
+ * dimensions, so a still scene's dimensions and points stay as they are
+ * (SOBOL_DIMS + 0: the padded light dimensions, SOBOL_DIMS + a bounce's
+ * dimension, start at + DIM_BOUNCE0). */
+enum { DIM_TIME = SOBOL_DIMS };
 
 
 static inline uint32_t bounce_dim(int depth, int which) {
@@ -996,6 +1003,7 @@ typedef struct {
     float matte_transparent;
     vec3 light_at_split[LIGHT_PASSES];  /* light_c then: Cycles writes no light pass past a catcher */
     vec3 *groups;          /* this sample's light by light group, NULL without groups */
+    int32_t inst;          /* its instance, or -1 */
 } first_hit_t;
 
 /* Adds c, light of group g, to the sample's light groups. */
@@ -1213,6 +1221,7 @@ static void first_hit_data(const scene_t *sc, const surface_t *s, const hit_t *h
         fh->material = scene_hit_material(sc, hit);
         fh->u = s->u;
         fh->v = s->v;
+        fh->inst = hit->inst;
     }
 }
 
@@ -1889,6 +1898,34 @@ __attribute__((noinline, cold)) static void catcher_add(const scene_t *sc, const
     }
 }
 
+/* The first hit's screen-space motion for the Vector pass, as Cycles'
+ * primitive_motion_vector: the point carried by its instance's motion to
+ * the shutter's ends, each projected by the camera of that time. */
+__attribute__((noinline, cold)) static void motion_vector_add(const scene_t *sc, const first_hit_t *fh, double acc[5]) {
+    const camera_t *cam = &sc->camera;
+    acc[4] += 1.0;
+    /* With motion blur on Cycles writes no motion (a zero pass), as here. */
+    if (cam->motion_blur) return;
+    vec3 pre, post;
+    instance_motion_ends(&sc->instances, fh->inst, fh->position, &pre, &post);
+    float m0[12], m1[12];
+    if (cam->motion_steps >= 2) {
+        camera_motion_apply(cam, 0.0f, m0);
+        camera_motion_apply(cam, 1.0f, m1);
+    } else {
+        memcpy(m0, cam->m, sizeof(m0));
+        memcpy(m1, cam->m, sizeof(m1));
+    }
+    float cx, cy, ax, ay, bx, by;
+    if (!camera_world_to_raster(cam, cam->m, fh->position, &cx, &cy) ||
+        !camera_world_to_raster(cam, m0, pre, &ax, &ay) || !camera_world_to_raster(cam, m1, post, &bx, &by))
+        return;
+    acc[0] += ax - cx;
+    acc[1] += ay - cy;
+    acc[2] += cx - bx;
+    acc[3] += cy - by;
+}
+
 tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                          int sample_start, int sample_count, float *out, float *m2,
                          const uint8_t *active, const aov_t *aov) {
@@ -1917,6 +1954,23 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
         view.vis_filtered = 1;
         catcher_view = &view;
     }
+    /* Motion blur (motion.h): every path sees the scene at its own shutter
+     * time, so the tile renders a copy whose moving instances and camera
+     * are set to that time before each path; the rest is shared. */
+    scene_t *msc = NULL;
+    int moving = cam->motion_blur && (sc->instances.motion_count > 0 || cam->motion_steps >= 2);
+    if (moving) {
+        msc = malloc(sizeof(scene_t));
+        instance_t *ins = sc->instances.count ? malloc(sizeof(instance_t) * (size_t)sc->instances.count) : NULL;
+        if (!msc || (sc->instances.count && !ins)) {
+            free(msc); free(ins);
+            st.completed = 0;  /* out of memory: the caller sees an unfinished tile */
+            return st;
+        }
+        *msc = *sc;
+        if (ins) memcpy(ins, sc->instances.instances, sizeof(instance_t) * (size_t)sc->instances.count);
+        msc->instances.instances = ins;
+    }
     for (int j = 0; j < h && st.completed; j++) {
         for (int i = 0; i < w; i++) {
             int px = x0 + i, py = y0 + j;
@@ -1932,6 +1986,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             for (int c = 0; c < 3 * ngroups; c++) gacc[c] = 0.0;
             double aov_acc[AOV_MAX_FLOATS];
             for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
+            double vec_acc[5] = {0, 0, 0, 0, 0};
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             uint32_t dim_hash[SOBOL_DIMS] = {0};  /* the pixel's dimension hashes, for all its samples */
             for (int k = 0; k < sample_count; k++) {
@@ -1949,8 +2004,15 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 if (cam->aperture > 0.0f) sampler_2d(&smp, sample, DIM_LENS, &lu, &lv);
                 fx += (float)px;
                 fy += (float)py;
+                const scene_t *psc = sc;
+                if (moving) {
+                    float time = camera_shutter_time(cam, sampler_1d_uncached(&smp, sample, DIM_TIME));
+                    instance_motion_apply(&sc->instances, msc->instances.instances, time);
+                    if (cam->motion_steps >= 2) camera_motion_apply(cam, time, msc->camera.m);
+                    psc = msc;
+                }
                 float tmax;
-                ray_t ray = camera_ray(cam, fx, fy, lu, lv, &tmax);
+                ray_t ray = camera_ray(&psc->camera, fx, fy, lu, lv, &tmax);
                 if (!(tmax > 0.0f)) {
                     /* Outside a fisheye's circle: black and opaque, as Cycles
                      * (its sample writes nothing, not even transparency). */
@@ -1972,7 +2034,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         for (int g = 0; g < ngroups; g++) sample_groups[g] = v3(0, 0, 0);
                     }
                 }
-                vec3 L = trace_from(sc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
+                vec3 L = trace_from(psc, ray, tmax, 0, ps, &smp, &st.rays, want_first_hit ? &fh : NULL);
                 /* Coverage and data passes do not depend on the radiance: a
                  * discarded non-finite sample still counts in them. */
                 acc_alpha += want_first_hit ? 1.0f - fh.transparent : 1.0f;
@@ -1988,6 +2050,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         pa.ao += fh.ao;
                     }
                     if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel, pa.uv, aov_acc);
+                    if (aov->vector && fh.hit) motion_vector_add(sc, &fh, vec_acc);
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);
@@ -2042,8 +2105,13 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     aov->lightgroups[(size_t)3 * ngroups * pixel + c] = (float)(gacc[c] * inv);
                 if (want_catcher)
                     for (int c = 0; c < CATCHER_FLOATS; c++) aov->catcher[CATCHER_FLOATS * pixel + c] = (float)(cat[c] * inv);
+                for (int c = 0; aov->vector && c < 5; c++) aov->vector[5 * pixel + c] = (float)(vec_acc[c] * inv);
             }
         }
+    }
+    if (msc) {
+        free(msc->instances.instances);
+        free(msc);
     }
     return st;
 }

@@ -70,6 +70,8 @@ static void scene_free(scene_t *sc) {
     if (!sc) return;
     bvh_free(&sc->bvh);
     instance_set_free(&sc->instances);
+    free(sc->camera.motion);
+    free(sc->camera.shutter);
     free(sc->tri_material);
     free(sc->tri_light);
     free(sc->tri_flags);
@@ -684,7 +686,12 @@ static int scene_add_ids(scene_t *sc, Py_ssize_t nt, Py_ssize_t ninst, PyObject 
  * each validated and built as the world triangles are; instance_mesh (int32
  * k) and instance_transforms (float32 k x 12, object-to-world rows of a 3x4)
  * place them. Any of the three None: no instances. */
-static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, PyObject *o_ix, int64_t *bytes) {
+static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, PyObject *o_ix, PyObject *o_ms,
+                               PyObject *o_mx, int64_t *bytes) {
+    if ((o_ms == Py_None) != (o_mx == Py_None) || (o_ms != Py_None && o_im == Py_None)) {
+        PyErr_SetString(PyExc_TypeError, "instance_motion_steps and instance_motion go together, with instances");
+        return -1;
+    }
     if (o_meshes == Py_None && o_im == Py_None && o_ix == Py_None) return 0;
     if (o_meshes == Py_None || o_im == Py_None || o_ix == Py_None) {
         PyErr_SetString(PyExc_TypeError, "meshes, instance_mesh and instance_transforms go together");
@@ -754,22 +761,121 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
     Py_ssize_t nim, nix;
     if (get_buffer(o_im, "instance_mesh", 'i', 0, &bm, &nim)) goto done;
     if (get_buffer(o_ix, "instance_transforms", 'f', 0, &bx, &nix)) { PyBuffer_Release(&bm); goto done; }
+    /* Transform motion: steps (int32 an instance, 0 or 1 still) and their
+     * transforms (12 floats a step, relative to the origin as the others). */
+    Py_buffer bs, bmx;
+    Py_ssize_t nms = 0, nmx = 0;
+    int have_motion = o_ms != Py_None;
+    int32_t *steps = NULL;
+    if (have_motion) {
+        if (get_buffer(o_ms, "instance_motion_steps", 'i', 0, &bs, &nms)) {
+            PyBuffer_Release(&bm); PyBuffer_Release(&bx); goto done;
+        }
+        if (get_buffer(o_mx, "instance_motion", 'f', 0, &bmx, &nmx)) {
+            PyBuffer_Release(&bs); PyBuffer_Release(&bm); PyBuffer_Release(&bx); goto done;
+        }
+    }
+    int64_t total = 0;
+    if (have_motion && nms == nim) {
+        steps = malloc(sizeof(int32_t) * (size_t)(nim > 0 ? nim : 1));  /* one read of the caller's array */
+        if (steps) memcpy(steps, bs.buf, sizeof(int32_t) * (size_t)nim);
+        for (Py_ssize_t i = 0; steps && i < nim; i++) {
+            if (steps[i] < 0 || steps[i] > 1024) { total = -1; break; }
+            if (steps[i] >= 2) total += steps[i];
+        }
+    }
     if (nix != 12 * nim || nim > INT32_MAX / 2) {
         PyErr_Format(PyExc_ValueError, "instance_transforms: %zd floats, expected 12 an instance (%zd)", nix, nim);
+    } else if (have_motion && !steps && nms == nim) {
+        PyErr_NoMemory();
+    } else if (have_motion && (nms != nim || total < 0 || nmx != 12 * total)) {
+        PyErr_Format(PyExc_ValueError, "instance_motion_steps: %zd, expected one in [0, 1024] an instance (%zd); "
+                     "instance_motion: %zd floats, expected 12 a step", nms, nim, nmx);
     } else {
         int r;
         Py_BEGIN_ALLOW_THREADS
-        r = instance_set_build(is, bm.buf, bx.buf, (int32_t)nim);
+        r = instance_set_build_motion(is, bm.buf, bx.buf, (int32_t)nim, total > 0 ? steps : NULL,
+                                      total > 0 ? bmx.buf : NULL);
         Py_END_ALLOW_THREADS
         if (r != 0) PyErr_NoMemory();
         else rc = 0;
     }
+    free(steps);
+    if (have_motion) { PyBuffer_Release(&bs); PyBuffer_Release(&bmx); }
     PyBuffer_Release(&bm);
     PyBuffer_Release(&bx);
     if (rc != 0) goto done;
     *bytes += instance_set_bytes(is);
 done:
     Py_DECREF(seq);
+    return rc;
+}
+
+/* Camera motion: float32 steps x 12, camera-to-world rows in world space as
+ * the camera row's first 12 floats; None or one step: a still camera. */
+static int scene_add_camera_motion(scene_t *sc, PyObject *o_cm, const double origin[3], int64_t *bytes) {
+    if (o_cm == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o_cm, "camera_motion", 'f', 0, &b, &n)) return -1;
+    int rc = -1;
+    int32_t steps = (int32_t)(n / 12);
+    if (n % 12 || n / 12 > 1024) {
+        PyErr_Format(PyExc_ValueError, "camera_motion: %zd floats, expected 12 a step, at most 1024 steps", n);
+    } else if (steps < 2) {
+        rc = 0;
+    } else {
+        float *x = malloc(sizeof(float) * (size_t)n);
+        sc->camera.motion = malloc(sizeof(motion_xfm_t) * (size_t)steps);
+        if (!x || !sc->camera.motion) {
+            PyErr_NoMemory();
+        } else {
+            memcpy(x, b.buf, sizeof(float) * (size_t)n);
+            for (int32_t k = 0; k < steps; k++)
+                for (int r = 0; r < 3; r++) x[12 * k + 4 * r + 3] = (float)((double)x[12 * k + 4 * r + 3] - origin[r]);
+            if (motion_decompose(x, steps, sc->camera.motion) != 0) {
+                PyErr_SetString(PyExc_ValueError, "camera_motion: a non-finite or singular transform");
+            } else {
+                sc->camera.motion_steps = steps;
+                *bytes += (int64_t)sizeof(motion_xfm_t) * steps;
+                rc = 0;
+            }
+        }
+        free(x);
+        if (rc != 0) { free(sc->camera.motion); sc->camera.motion = NULL; }
+    }
+    PyBuffer_Release(&b);
+    return rc;
+}
+
+/* The shutter curve's table: float32, at least 2 values in [0, 1], not
+ * decreasing (an inverse CDF); None: a box shutter. */
+static int scene_add_shutter(scene_t *sc, PyObject *o, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    Py_buffer b;
+    Py_ssize_t n;
+    if (get_buffer(o, "shutter_table", 'f', 0, &b, &n)) return -1;
+    int rc = -1;
+    float *t = n >= 2 && n <= 65536 ? malloc(sizeof(float) * (size_t)n) : NULL;
+    if (t) {
+        memcpy(t, b.buf, sizeof(float) * (size_t)n);
+        int ok = 1;
+        for (Py_ssize_t i = 0; i < n && ok; i++)
+            ok = t[i] >= 0.0f && t[i] <= 1.0f && (i == 0 || t[i] >= t[i - 1]);
+        if (ok) {
+            sc->camera.shutter = t;
+            sc->camera.shutter_size = (int32_t)n;
+            *bytes += (int64_t)sizeof(float) * n;
+            rc = 0;
+        } else {
+            free(t);
+        }
+    }
+    if (rc != 0) {
+        if (n >= 2 && n <= 65536 && !t) PyErr_NoMemory();
+        else PyErr_Format(PyExc_ValueError, "shutter_table: %zd floats, expected 2 to 65536 non-decreasing in [0, 1]", n);
+    }
+    PyBuffer_Release(&b);
     return rc;
 }
 
@@ -1164,7 +1270,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "world_hidden", "origin", "programs", "light_links", "portals", "tangents",
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
                              "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
-                             "volumes", "volume_max_bounces", "colors", "light_groups", NULL};
+                             "volumes", "volume_max_bounces", "colors", "light_groups", "instance_motion_steps",
+                             "instance_motion", "camera_motion", "motion_blur", "shutter_table", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -1180,13 +1287,17 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
     PyObject *o_coords = Py_None, *o_vol = Py_None, *o_colors = Py_None, *o_groups = Py_None;
     int transparent_max_bounces = 8, volume_max_bounces = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOO", kwlist, &o_v, &o_t,
+    PyObject *o_ms = Py_None, *o_mx = Py_None, *o_cm = Py_None;
+    int motion_blur = 1;
+    PyObject *o_shutter = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOOOpO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_colors, &o_groups))
+                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_colors, &o_groups, &o_ms, &o_mx,
+                                     &o_cm, &motion_blur, &o_shutter))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1282,7 +1393,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                               held[TAN] ? views[TAN].buf : NULL, have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
-               scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, &bytes) ||
+               scene_add_caustic_targets(sc, o_ct) || scene_add_instances(sc, o_meshes, o_im, o_ix, o_ms, o_mx, &bytes) ||
+               scene_add_camera_motion(sc, o_cm, origin, &bytes) || scene_add_shutter(sc, o_shutter, &bytes) ||
                scene_add_programs(sc, o_prog, &bytes) || scene_add_light_links(sc, o_links, nt / 3, &bytes) ||
                scene_add_portals(sc, o_portals, &bytes) ||
                scene_add_light_groups(sc, o_groups, views[L].buf, nl / LIGHT_FLOATS, nt / 3, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
@@ -1295,6 +1407,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         sc = NULL;
     }
     if (sc) scene_mark_transparent(sc);
+    if (sc) sc->camera.motion_blur = motion_blur;
     if (sc && self->scene) {
         scene_free(sc);
         sc = NULL;
@@ -1338,23 +1451,23 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     if (!sc) return NULL;
     /* out, m2, then the passes: float32 buffers of w * h * comps[b]. */
     enum { OUT, M2, DEPTH, NORMAL, ALBEDO, DNORMAL, LIGHT0, MIST = LIGHT0 + LIGHT_PASSES, AO, POSITION,
-           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, CATCHER = CRYPTO0 + 3, LIGHTGROUPS, NB };
+           OBJECT_INDEX, MATERIAL_INDEX, UVS, AOVS, CRYPTO0, CATCHER = CRYPTO0 + 3, LIGHTGROUPS, VECTOR, NB };
     static const char *names[NB] = {"out", "m2", "depth", "normal", "albedo", "denoising_normal",
                                     "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                                     "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                                     "transmission_indirect", "transmission_color", "mist", "ao", "position",
                                     "object_index", "material_index", "uv", "aovs", "crypto_object", "crypto_material",
-                                    "crypto_asset", "catcher", "lightgroups"};
+                                    "crypto_asset", "catcher", "lightgroups", "vector"};
     /* The Cryptomatte buffers hold 2 * crypto_slots floats a pixel. */
     int comps[NB] = {4, 1, 1, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 1, 1, 3, 1, 1, 3, sc->aov_floats, 0, 0, 0, CATCHER_FLOATS,
-                    3 * sc->lightgroup_count};
+                    3 * sc->lightgroup_count, 5};
     static char *kwlist[] = {"x0", "y0", "w", "h", "sample_start", "sample_count", "out", "m2", "active",
                              "depth", "normal", "albedo", "denoising_normal",
                              "emission", "environment", "diffuse_direct", "diffuse_indirect", "diffuse_color",
                              "glossy_direct", "glossy_indirect", "glossy_color", "transmission_direct",
                              "transmission_indirect", "transmission_color", "mist", "ao", "position",
                              "mist_settings", "ao_distance", "object_index", "material_index", "crypto_object",
-                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", "catcher", "lightgroups", NULL};
+                             "crypto_material", "crypto_asset", "crypto_slots", "uv", "aovs", "catcher", "lightgroups", "vector", NULL};
     int x0, y0, w, h, s0, sn;
     PyObject *objs[NB];
     for (int b = 0; b < NB; b++) objs[b] = Py_None;
@@ -1362,12 +1475,12 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     float mist_start = 5.0f, mist_depth = 25.0f, mist_falloff = 2.0f, ao_distance = 10.0f;
     int crypto_slots = 0;
     PyObject **o = objs;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOOOO", kwlist, &x0, &y0, &w, &h,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iiiiiiO|OO$OOOOOOOOOOOOOOOOOO(fff)fOOOOOiOOOOO", kwlist, &x0, &y0, &w, &h,
                                      &s0, &sn, &o[OUT], &o[M2], &o_active, &o[2], &o[3], &o[4], &o[5], &o[6],
                                      &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13], &o[14], &o[15], &o[16],
                                      &o[17], &o[18], &o[19], &mist_start, &mist_depth, &mist_falloff,
                                      &ao_distance, &o[OBJECT_INDEX], &o[MATERIAL_INDEX], &o[CRYPTO0],
-                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS], &o[CATCHER], &o[LIGHTGROUPS]))
+                                     &o[CRYPTO0 + 1], &o[CRYPTO0 + 2], &crypto_slots, &o[UVS], &o[AOVS], &o[CATCHER], &o[LIGHTGROUPS], &o[VECTOR]))
         return NULL;
     int any_crypto = o[CRYPTO0] != Py_None || o[CRYPTO0 + 1] != Py_None || o[CRYPTO0 + 2] != Py_None;
     if (crypto_slots < 0 || crypto_slots > 16 || (any_crypto && crypto_slots == 0)) {
@@ -1422,6 +1535,7 @@ static PyObject *Scene_render_tile(PyObject *self_, PyObject *args, PyObject *kw
     slot[AOVS] = &aov.aovs;
     slot[CATCHER] = &aov.catcher;
     slot[LIGHTGROUPS] = &aov.lightgroups;
+    slot[VECTOR] = &aov.vector;
     for (int c = 0; c < 3; c++) slot[CRYPTO0 + c] = &aov.crypto[c];
     aov.crypto_slots = crypto_slots;
     int any_pass = 0;

@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import aovs, camera, ids, light_linking, lights, materials, mesh, world
+from . import aovs, camera, ids, light_linking, lights, materials, mesh, motion, world
 
 
 class ExportError(Exception):
@@ -78,6 +78,12 @@ class ExportedScene:
         if shadow_catcher_pass:
             return "pass"
         return "approximate" if self.film_transparent else "approximate_world"
+    # Motion blur (motion.py), only when something moves: mesh.Geometry's, and the camera's rows.
+    instance_motion_steps: "np.ndarray | None" = None
+    instance_motion: "np.ndarray | None" = None
+    camera_motion: "np.ndarray | None" = None
+    motion_blur: bool = True  # False: the motion is only for the Vector pass (motion.mode)
+    shutter_table: "np.ndarray | None" = None  # motion.shutter_table, with motion blur and a curve
 
     def core_args(self):
         """Positional and keyword arguments of `_core.Scene`."""
@@ -94,6 +100,11 @@ class ExportedScene:
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
                       **({"colors": self.colors} if self.colors is not None else {}),
                       **({"light_groups": self.light_groups} if self.light_groups is not None else {}),
+                      **({"instance_motion_steps": self.instance_motion_steps,
+                          "instance_motion": self.instance_motion} if self.instance_motion is not None else {}),
+                      **({"camera_motion": self.camera_motion} if self.camera_motion is not None else {}),
+                      **({"motion_blur": False} if not self.motion_blur else {}),
+                      **({"shutter_table": self.shutter_table} if self.shutter_table is not None else {}),
                       **{k: v for k, v in (self.identities or {}).items() if v is not None},
                       **({"meshes": self.meshes, "instance_mesh": self.instance_mesh,
                           "instance_transforms": self.instance_transforms} if self.meshes else {})}
@@ -111,7 +122,7 @@ _UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curv
 # Cryptomatte and the denoising data).
 _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("shadow", "Shadow"), ("subsurface_direct", "Subsurface Direct"), ("subsurface_indirect", "Subsurface Indirect"),
-    ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
+    ("subsurface_color", "Subsurface Color"))]
 # Passes Cycles keeps on view_layer.cycles that Kajiya does not write: the
 # volume passes (a first vertex in a volume sends its light there).
 _UNWRITTEN_CYCLES_PASSES = (("use_pass_volume_direct", "Volume Direct"), ("use_pass_volume_indirect", "Volume Indirect"))
@@ -250,6 +261,16 @@ class ExportCache:
         else:
             self.registry.warnings = warnings
             changed = _Changes.of(depsgraph)
+        # After the updates are read: stepping to the shutter's subframes
+        # re-evaluates the depsgraph, whose updates are then only the last step's.
+        moving, camera_motion = {}, None
+        motion_mode = motion.mode(engine, depsgraph.scene, getattr(depsgraph, "view_layer", None)) \
+            if with_camera else None
+        if motion_mode is not None:
+            cam_obj = getattr(engine, "camera_override", None) or scene.camera
+            moving, camera_motion = motion.sample_scene(
+                engine, depsgraph, cam_obj, lambda: export_camera_row(engine, depsgraph, width, height, []),
+                mesh.GEOMETRY_TYPES, warnings, motion_mode)
         registry = self.registry
         dirty_materials = set()
         self.changed = full
@@ -343,8 +364,7 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
-        if scene.render.use_motion_blur and getattr(view_layer, "use_motion_blur", True):
-            warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
+        motion.apply(instances, moving)
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
         links = light_linking.scene_links([(n, r, b) for n, (r, b) in emitters.items()], warnings)
@@ -352,6 +372,10 @@ class ExportCache:
             link = links.of(name) if links is not None else (0, 0, 0)
             self.changed |= p.link != link
             p.link = link
+        still = sorted({n for p, n in zip(pieces, piece_names) if p.motion is not None and not mesh.can_move(p)})
+        if still:
+            warnings.append("Motion blur of emissive, holdout, light-linked or partly ray-visible objects is "
+                            "not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
         geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent
@@ -414,6 +438,10 @@ class ExportCache:
             volumes=registry.volumes_arg(world_fog, pieces, origin),
             colors=geo.colors,
             light_groups=light_groups, lightgroup_names=group_names,
+            instance_motion_steps=geo.instance_motion_steps, instance_motion=geo.instance_motion,
+            camera_motion=camera_motion, motion_blur=motion_mode == 'BLUR',
+            shutter_table=motion.shutter_table(depsgraph.scene) if motion_mode == 'BLUR' and
+            (camera_motion is not None or geo.instance_motion is not None) else None,
         )
 
 

@@ -114,17 +114,15 @@ def test_hair_is_named(bpy_kajiya):
     assert "shadow catcher" not in w[0] and "hair" in w[0] and "light linking" not in w[0], w
 
 
-def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
+def test_volume_and_curves_objects_are_named(bpy_kajiya):
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     for kind, name in (('VOLUME', "Fog"), ('CURVES', "Fur")):
         data = bpy.data.volumes.new(name) if kind == 'VOLUME' else bpy.data.hair_curves.new(name)
         scene.collection.objects.link(bpy.data.objects.new(name, data))
-    scene.render.use_motion_blur = True
     w = export_warnings(bpy)
     assert any("'Fog'" in m and "Volume object" in m for m in w), w
     assert any("'Fur'" in m and "Curves hair" in m for m in w), w
-    assert any("Motion blur" in m for m in w), w
 
 
 def test_principled_alpha_and_transparent_bsdf_are_not_named(bpy_kajiya):
@@ -169,8 +167,8 @@ def test_view_layer_passes_and_filters_not_applied_are_named(bpy_kajiya):
     vl.use_pass_vector = vl.use_pass_shadow = vl.use_pass_object_index = vl.use_pass_cryptomatte_object = True
     vl.use_sky = vl.use_volumes = False  # Environment off is applied (test_view_layer_filter.py)
     w = export_warnings(bpy)
-    assert any("Vector" in m and "Shadow" in m for m in w), w
-    assert not any("Object Index" in m or "Cryptomatte" in m for m in w), w
+    assert any("Shadow" in m for m in w), w
+    assert not any("Object Index" in m or "Cryptomatte" in m or "Vector" in m for m in w), w
     assert not any("Mist" in m for m in w), w
     assert any("Filter off for Volumes" in m for m in w) and not any("Environment" in m for m in w), w
 
