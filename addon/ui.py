@@ -359,9 +359,8 @@ class VIEWLAYER_PT_kajiya_passes_lightgroups(KajiyaPanel, ViewLayerLightgroupsPa
 
 
 class VIEWLAYER_PT_kajiya_filter(KajiyaPanel, bpy.types.Panel):
-    """Cycles' View Layer > Filter: Environment and Surfaces are applied;
-    Curves, Volumes and Motion Blur render nothing with Kajiya either way,
-    and the export warns when they are off."""
+    """Cycles' View Layer > Filter: Environment, Surfaces and Motion Blur
+    are applied; Curves and Volumes off are warned, not applied."""
     bl_label = "Filter"
     bl_options = {'DEFAULT_CLOSED'}
     bl_context = "view_layer"
