@@ -728,7 +728,7 @@ classes = (
     RENDER_PT_kajiya_performance_final_render, RENDER_PT_kajiya_performance_viewport,
     VIEWLAYER_PT_kajiya_passes, VIEWLAYER_PT_kajiya_passes_data, VIEWLAYER_PT_kajiya_passes_light,
     VIEWLAYER_PT_kajiya_passes_crypto, VIEWLAYER_PT_kajiya_passes_aov, VIEWLAYER_PT_kajiya_passes_lightgroups,
-    VIEWLAYER_PT_kajiya_filter, OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_motion_blur, OBJECT_PT_kajiya_visibility,
+    VIEWLAYER_PT_kajiya_filter, OBJECT_PT_kajiya_motion_blur, OBJECT_PT_kajiya_lightgroup, OBJECT_PT_kajiya_visibility,
     OBJECT_PT_kajiya_visibility_ray_visibility,
     DATA_PT_kajiya_light, DATA_PT_kajiya_light_settings, DATA_PT_kajiya_light_beam_shape,
     WORLD_PT_kajiya_preview, WORLD_PT_kajiya_mist, WORLD_PT_kajiya_ray_visibility, WORLD_PT_kajiya_settings,
