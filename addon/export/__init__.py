@@ -100,7 +100,7 @@ class ExportedScene:
 
 
 # Object types Kajiya does not render yet, and what the warning calls them.
-_UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curves hair (not rendered)",
+_UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)",
                      'POINTCLOUD': "a point cloud (not rendered)"}
 
 
@@ -114,7 +114,7 @@ _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
     ("subsurface_color", "Subsurface Color"), ("vector", "Vector"))]
 # Environment and Surfaces off are applied (as Cycles' sync_view_layer:
 # the world becomes its empty shader, no surface is synced).
-_FILTERS = (("use_strand", "Curves"), ("use_volumes", "Volumes"))
+_FILTERS = (("use_volumes", "Volumes"),)
 
 
 def view_layer_problems(view_layer):
@@ -269,11 +269,15 @@ class ExportCache:
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
         # View Layer > Filter > Surfaces off: no mesh, curve or text is rendered (lamps are).
         use_solid = getattr(view_layer, "use_solid", True) if view_layer is not None else True
+        # Filter > Curves off: no strands (Curves objects, particle hair), as Cycles' sync_hair.
+        use_strand = getattr(view_layer, "use_strand", True) if view_layer is not None else True
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type in mesh.GEOMETRY_TYPES and not use_solid:
                 continue
-            if obj.type not in mesh.GEOMETRY_TYPES:
+            if obj.type == 'CURVES' and not use_strand:
+                continue
+            if obj.type not in mesh.GEOMETRY_TYPES and obj.type != 'CURVES':
                 if obj.type == 'LIGHT':
                     emitters[obj.original.name_full] = light_linking.object_collections(obj)
                     if lights_stale:
@@ -284,7 +288,7 @@ class ExportCache:
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
-            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
+            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override, use_strand)
             textured = want_uvs
             if uv_pass:  # the UV pass reads every mesh's UVs, textured or not (and keeps what else is read)
                 want_uvs = dataclasses.replace(want_uvs, uvs=True)

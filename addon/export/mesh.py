@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import curves
 from .counts import COUNTS
 
 GEOMETRY_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
@@ -111,6 +112,7 @@ class MeshWants:
     # radial tangent ('' none): those triangles' tangents are radial instead.
     radial: tuple = ()
     generated: bool = field(default=False, compare=False)  # a program reads Generated: not the mesh's business
+    hair: bool = True  # View Layer > Filter > Curves: strands (Curves objects, particle hair) are read
 
     def __bool__(self):
         return self.uvs
@@ -273,7 +275,41 @@ def _read_colors(me, loops, tri_face, slot, attributes):
 
 
 def _read_mesh(obj, want_uvs):
-    """Triangulated object-space arrays of an evaluated object, or None."""
+    """Triangulated object-space arrays of an evaluated object, or None; a
+    Curves object's strands and a mesh's particle hair as tubes (curves.py)
+    unless want_uvs.hair is off."""
+    hair = getattr(want_uvs, "hair", True)
+    if obj.type == 'CURVES':
+        tubes = curves.read_curves(obj) if hair else None
+        if tubes is None:
+            return None
+        return _with_hair(_LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
+                                     np.zeros(0, np.int32), None, None, False), tubes)
+    local = _read_surface(obj, want_uvs)
+    if local is not None and hair and curves.hair_systems(obj):
+        tubes = curves.read_particle_hair(obj)
+        if tubes is not None:
+            local = _with_hair(local, tubes)
+    return local
+
+
+def _with_hair(local, tubes):
+    """local with the tubes' triangles after its own (no UVs, tangents or
+    colours there: zeros)."""
+    co, tris, slot, normals = tubes
+    nt = len(local.tris)
+    own = local.corner_normals if local.corner_normals is not None else \
+        curves.face_normals(local.co, local.tris)
+
+    def pad(a, width):
+        return None if a is None else np.concatenate([a, np.zeros((len(tris), width), a.dtype)])
+    return _LocalMesh(np.concatenate([local.co, co]), np.concatenate([local.tris, tris + np.int32(len(local.co))]),
+                      np.concatenate([local.slot, slot]), np.concatenate([own.reshape(nt, 9), normals]),
+                      pad(local.uvs, 6), local.has_uv_map, pad(local.tangents, 12), local.tangent_problem,
+                      pad(local.colors, 12), local.attribute_problem)
+
+
+def _read_surface(obj, want_uvs):
     COUNTS["mesh", obj.original.name_full] += 1
     try:
         me = obj.to_mesh()
@@ -345,7 +381,7 @@ def _geometry_key(obj):
     evaluate into a mesh their data does not name, so they are keyed by
     their object as well (Cycles' BKE_object_is_modified rule, simplified)."""
     data_uid = obj.data.session_uid if obj.data is not None else 0
-    if obj.type == 'MESH':
+    if obj.type == 'MESH' and not curves.hair_systems(obj):  # particle hair is the object's
         return ('MESH', data_uid)
     return (obj.type, obj.original.session_uid, data_uid)
 
@@ -353,11 +389,7 @@ def _geometry_key(obj):
 def unmodelled(obj, emissive):
     """What of an object Kajiya does not render yet, as phrases for the
     export's warning (empty: nothing)."""
-    out = []
-    for ps in getattr(obj, "particle_systems", ()):
-        if ps.settings.type == 'HAIR' and ps.settings.render_type == 'PATH':
-            out.append(f"hair of particle system '{ps.name}' (not rendered)")
-    return out
+    return []
 
 
 def slot_materials(obj, override=None):
@@ -384,7 +416,7 @@ def tangent_maps(registry, slot_map):
     return out
 
 
-def mesh_key(obj, registry, override=None):
+def mesh_key(obj, registry, override=None, hair=True):
     """(key of the object's local mesh: its geometry and what its materials
     read, slot -> material index map, MeshWants). Tangents are read only
     for a material whose program reads them, of one UV map an object (the
@@ -401,7 +433,7 @@ def mesh_key(obj, registry, override=None):
     radial = radial if any(radial) else ()
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
                      tuple(maps[1:]), attributes if any(a is not None for a in attributes) else (), radial,
-                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)))
+                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)), hair)
     return (_geometry_key(obj), want), slot_map, want
 
 

@@ -1,0 +1,229 @@
+"""Hair as triangles: the Curves object and particle hair, each strand a
+round tube (Cycles' "3D Curves" shape, Render > Curves > Shape) made of
+`SIDES`-sided rings at its points, joined by straight segments whose radius
+is linear between the points' radii.
+
+What differs from Cycles (intern/cycles/blender/curves.cpp, and its kernel's
+round curves): Cycles sweeps a Catmull-Rom curve through the points, here
+the tube is straight between them (the same on straight strands, within the
+spacing of the points on curly ones); the tube's ends are open; the shading
+normal is the tube's radial one (smooth over the ring), as Cycles' thick
+curves give it. The ring's circumradius is widened by pi / (SIDES sin(pi /
+SIDES)) so its projected width, averaged over view directions, is the
+circle's 2 r (a polygon's mean width is its perimeter over pi).
+
+Radii as Cycles reads them: a Curves object's `radius` point attribute
+(0.005 without one); particle hair's Hair Shape (root and tip diameter
+times Radius Scale, halved; Shape's exponent over the strand's length; a
+closed tip has radius 0) along the evaluated strand keys, the children's too.
+"""
+
+import numpy as np
+
+from .counts import COUNTS
+
+SIDES = 12
+_WIDEN = np.pi / (SIDES * np.sin(np.pi / SIDES))
+# Cycles' radius of a Curves object's points without a radius attribute.
+DEFAULT_RADIUS = 0.005
+
+
+def _unit(v):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0), n[..., 0]
+
+
+# Hemispherical end caps, as the swept sphere of Cycles' thick curves
+# closes a strand: rings at these polar angles past each end point.
+_CAP = np.radians([30.0, 60.0, 90.0])
+
+
+def _with_caps(points, radii, offsets):
+    """The polylines with cap rings added at both ends of every curve of 2
+    or more points: (points, radii, tilt of each point's normal towards
+    its tangent (0 on the tube), offsets)."""
+    counts = np.diff(offsets)
+    curve_of = np.repeat(np.arange(len(counts)), counts)
+    order = np.arange(len(points)) - offsets[:-1][curve_of]
+    cv = np.nonzero(counts >= 2)[0]
+    a, b = offsets[cv], offsets[cv + 1] - 1
+    ta, _ = _unit(points[a] - points[a + 1])
+    tb, _ = _unit(points[b] - points[b - 1])
+    pts, rad, tilt, cur, key = [points], [radii], [np.zeros(len(points))], [curve_of], [order.astype(np.float64)]
+    for k, th in enumerate(_CAP):
+        for end, t, sign_key in ((a, ta, -1.0 - k), (b, tb, None)):
+            r = radii[end]
+            pts.append(points[end] + t * (r * np.sin(th))[:, None])
+            rad.append(r * np.cos(th) if th < np.pi / 2 else np.zeros(len(end)))
+            tilt.append(np.full(len(end), th))
+            cur.append(cv)
+            key.append(np.full(len(end), sign_key) if sign_key is not None else counts[cv] + k)
+    pts, rad, tilt, cur, key = map(np.concatenate, (pts, rad, tilt, cur, key))
+    idx = np.lexsort((key, cur))
+    new_counts = np.bincount(cur, minlength=len(counts))
+    return pts[idx], rad[idx], tilt[idx], np.concatenate([[0], np.cumsum(new_counts)])
+
+
+def tubes(points, radii, offsets, curve_slot):
+    """(co (V, 3) float32, tris (T, 3) int32, slot (T,) int32, corner normals
+    (T, 9) float32) of tubes around the polylines points[offsets[c]:offsets[c
+    + 1]] (float64 (P, 3)), radius per point, with round end caps; curves of
+    fewer than 2 points and zero-length segments give nothing."""
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    radii = np.maximum(np.asarray(radii, np.float64).reshape(-1), 0.0)
+    offsets = np.asarray(offsets, np.int64)
+    points, radii, tilt, offsets = _with_caps(points, radii, offsets)
+    counts = np.diff(offsets)
+    curve_of = np.repeat(np.arange(len(counts)), counts)
+    first = offsets[:-1][curve_of]
+    last = offsets[1:][curve_of] - 1
+    idx = np.arange(len(points))
+    # Tangent at a point: central difference, one-sided at the ends.
+    nxt = np.minimum(idx + 1, last)
+    prv = np.maximum(idx - 1, first)
+    t, _ = _unit(points[nxt] - points[prv])
+    # A frame carried along each strand by parallel transport (no twist,
+    # so ring vertex j of one ring meets vertex j of the next): the first
+    # point's from the axis least along its tangent, then each next point's
+    # the previous one's with its tangent component removed.
+    u = np.zeros_like(points)
+    heads = offsets[:-1][counts > 0]
+    th = t[heads]
+    axis = np.eye(3)[np.argmin(np.abs(th), axis=1)]
+    u[heads], _ = _unit(np.cross(th, axis))
+    for k in range(1, int(counts.max()) if len(counts) else 0):
+        at = offsets[:-1][counts > k] + k
+        prev = u[at - 1]
+        cand, n = _unit(prev - np.sum(prev * t[at], axis=1, keepdims=True) * t[at])
+        # A strand folding back on itself: keep a frame perpendicular to the new tangent.
+        bad = n < 1e-6
+        if bad.any():
+            alt = np.eye(3)[np.argmin(np.abs(t[at][bad]), axis=1)]
+            cand[bad], _ = _unit(np.cross(t[at][bad], alt))
+        u[at] = cand
+    w = np.cross(t, u)
+    ang = 2.0 * np.pi * np.arange(SIDES) / SIDES
+    ring = np.cos(ang)[None, :, None] * u[:, None, :] + np.sin(ang)[None, :, None] * w[:, None, :]  # (P, S, 3)
+    co = points[:, None, :] + (_WIDEN * radii)[:, None, None] * ring
+    # On a cap the normal tilts towards the strand's end (the sphere's
+    # normal): -t on the first len(_CAP) points of a curve, +t on the last.
+    outward = np.where(idx - first < len(_CAP), -1.0, 1.0)[:, None] * t
+    ring = np.cos(tilt)[:, None, None] * ring + (np.sin(tilt)[:, None] * outward)[:, None, :]
+    # Segments (i, i + 1) inside a curve, of non-zero length.
+    seg = idx[idx < last]
+    seg = seg[np.linalg.norm(points[seg + 1] - points[seg], axis=1) > 0]
+    j = np.arange(SIDES)
+    j1 = (j + 1) % SIDES
+    a = seg[:, None] * SIDES + j[None, :]
+    b = seg[:, None] * SIDES + j1[None, :]
+    c = (seg[:, None] + 1) * SIDES + j1[None, :]
+    d = (seg[:, None] + 1) * SIDES + j[None, :]
+    # Counter-clockwise seen from outside: u, w, t is right-handed.
+    tris = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)], axis=1).reshape(-1, 3)
+    slot = np.repeat(np.asarray(curve_slot, np.int32)[curve_of[seg]], 2 * SIDES)
+    flat_co = co.reshape(-1, 3)
+    flat_n = ring.reshape(-1, 3)
+    # A ring of radius 0 (a closed tip) makes one of each quad's triangles a line.
+    c32 = flat_co.astype(np.float32).astype(np.float64)
+    e = np.cross(c32[tris[:, 1]] - c32[tris[:, 0]], c32[tris[:, 2]] - c32[tris[:, 0]])
+    keep = np.linalg.norm(e, axis=1) > 0
+    tris, slot = tris[keep], slot[keep]
+    normals = flat_n[tris].reshape(-1, 9)
+    return (flat_co.astype(np.float32), tris.astype(np.int32), slot.astype(np.int32),
+            normals.astype(np.float32))
+
+
+def read_curves(obj):
+    """The tubes of an evaluated Curves object in object space, as tubes()
+    gives them; None if it has no points."""
+    COUNTS["mesh", obj.original.name_full] += 1
+    cv = obj.data
+    n_pts, n_cv = len(cv.points), len(cv.curves)
+    if n_pts == 0 or n_cv == 0:
+        return None
+    pos = np.empty(n_pts * 3, np.float32)
+    cv.position_data.foreach_get("vector", pos)
+    offsets = np.empty(n_cv + 1, np.int32)
+    cv.curve_offset_data.foreach_get("value", offsets)
+    radius = np.full(n_pts, DEFAULT_RADIUS, np.float32)
+    attr = cv.attributes.get("radius")
+    if attr is not None and attr.domain == 'POINT' and attr.data_type == 'FLOAT':
+        attr.data.foreach_get("value", radius)
+    slot = np.zeros(n_cv, np.int32)
+    mi = cv.attributes.get("material_index")
+    if mi is not None and mi.domain == 'CURVE' and mi.data_type == 'INT':
+        mi.data.foreach_get("value", slot)
+    return tubes(pos.astype(np.float64), radius, offsets, np.maximum(slot, 0))
+
+
+def shape_radius(shape, root, tip, time):
+    """Cycles' shaperadius (blender/curves.cpp): Hair Shape's exponent on
+    the fraction `time` of the strand's length."""
+    r = 1.0 - np.asarray(time, np.float64)
+    if shape < 0.0:
+        r = r ** (1.0 + shape)
+    elif shape > 0.0:
+        r = r ** (1.0 / (1.0 - shape))
+    return r * (root - tip) + tip
+
+
+def hair_systems(obj):
+    """The particle systems of obj rendered as hair strands."""
+    return [ps for ps in getattr(obj, "particle_systems", ())
+            if ps.settings.type == 'HAIR' and ps.settings.render_type == 'PATH']
+
+
+def read_particle_hair(obj):
+    """The tubes of obj's hair particle systems in object space (tubes()'s
+    arrays), or None without strands. Strand keys are the evaluated paths
+    (ParticleSystem.co_hair: parents, then children, in world space)."""
+    world_to_obj = np.linalg.inv(np.array(obj.matrix_world, np.float64))
+    parts = []
+    for ps in hair_systems(obj):
+        st = ps.settings
+        n = len(ps.particles) + len(ps.child_particles)
+        steps = (1 << st.render_step) + 1
+        keys = []
+        for p in range(n):
+            strand = [tuple(ps.co_hair(obj, particle_no=p, step=k)) for k in range(steps)]
+            keys.append(strand)
+        if not keys:
+            continue
+        pts = np.array(keys, np.float64).reshape(n, steps, 3)
+        # co_hair gives (0, 0, 0) past a strand's cached keys: drop such strands.
+        ok = ~np.all(pts == 0.0, axis=(1, 2))
+        pts = pts[ok]
+        if len(pts) == 0:
+            continue
+        pts = pts @ world_to_obj[:3, :3].T + world_to_obj[:3, 3]
+        seg = np.linalg.norm(np.diff(pts, axis=1), axis=2)
+        length = np.concatenate([np.zeros((len(pts), 1)), np.cumsum(seg, axis=1)], axis=1)
+        total = length[:, -1:]
+        time = np.where(total > 0, length / np.where(total > 0, total, 1.0), 0.0)
+        root = st.root_radius * st.radius_scale * 0.5
+        tip = st.tip_radius * st.radius_scale * 0.5
+        radii = shape_radius(st.shape, root, tip, time)
+        if st.use_close_tip:
+            radii[:, -1] = 0.0
+        m = len(pts)
+        offsets = np.arange(m + 1) * steps
+        slot = np.full(m, max(st.material - 1, 0), np.int32)
+        parts.append(tubes(pts.reshape(-1, 3), radii.reshape(-1), offsets, slot))
+    if not parts:
+        return None
+    return join(parts)
+
+
+def join(parts):
+    """One (co, tris, slot, normals) of several, tris renumbered."""
+    base = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    return (np.concatenate([p[0] for p in parts]),
+            np.concatenate([p[1] + np.int32(b) for p, b in zip(parts, base)]).astype(np.int32),
+            np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]))
+
+
+def face_normals(co, tris):
+    """Each triangle's geometric normal at its three corners (T, 9)."""
+    p = co[tris].astype(np.float64)
+    n, _ = _unit(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
+    return np.repeat(n, 3, axis=0).reshape(-1, 9).astype(np.float32)

@@ -1,0 +1,80 @@
+"""Hair against Cycles: thick straight Curves strands and particle hair
+(round tubes, Cycles' "3D Curves" shape) with a Diffuse material over a
+floor, under a sun and the world, block means within the measured noise.
+Before hair was exported both vanished (warned): the strands' blocks read
+the floor behind them."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from kajiya_test_util import assert_agree, converge
+
+
+def _scene(bpy):
+    scene = bscenes.empty(bpy)
+    scene.cycles_curves.shape = 'THICK'
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 2
+    bscenes.world(bpy, scene, color=(0.3, 0.35, 0.4), strength=1.0)
+    bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "FloorM"))
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", 'SUN'))
+    sun.data.energy = 3.0
+    sun.rotation_euler = (0.5, 0.3, 0.0)
+    scene.collection.objects.link(sun)
+    bscenes.camera(bpy, scene, location=(0.0, -5.0, 1.0), rotation=(math.pi / 2, 0, 0), lens=50.0)
+    return scene
+
+
+def _curves(bpy, scene, strands, radius):
+    cv = bpy.data.hair_curves.new("Strands")
+    cv.add_curves([len(s) for s in strands])
+    cv.position_data.foreach_set("vector", np.array([p for s in strands for p in s], np.float32).ravel())
+    attr = cv.attributes.new("radius", 'FLOAT', 'POINT')
+    attr.data.foreach_set("value", np.full(len(cv.points), radius, np.float32))
+    ob = bpy.data.objects.new("Strands", cv)
+    scene.collection.objects.link(ob)
+    cv.materials.append(bscenes.diffuse(bpy, (0.8, 0.3, 0.1), "HairM"))
+    return ob
+
+
+def test_curves_strands_agree_with_cycles(bpy_kajiya, tmp_path):
+    bpy = bpy_kajiya
+    scene = _scene(bpy)
+    # Upright strands and a slanted one of three points, 0.12 thick.
+    strands = [[(x, 0.0, 0.1), (x, 0.0, 1.9)] for x in (-0.6, 0.0, 0.6)]
+    strands.append([(-0.5, 0.3, 1.2), (0.0, 0.3, 1.4), (0.5, 0.3, 1.6)])
+    _curves(bpy, scene, strands, 0.06)
+    images = converge(bpy, tmp_path, 32, 128, "curves")
+    assert_agree(images, 4, 3 * 8 * 8)
+
+
+def test_particle_hair_agrees_with_cycles(bpy_kajiya, tmp_path):
+    bpy = bpy_kajiya
+    scene = _scene(bpy)
+    bpy.ops.mesh.primitive_plane_add(size=1.2, location=(0.0, 0.0, 0.3))
+    emitter = bpy.context.object
+    emitter.data.materials.append(bscenes.diffuse(bpy, (0.8, 0.3, 0.1), "HairM"))
+    emitter.modifiers.new("Hair", 'PARTICLE_SYSTEM')
+    st = emitter.particle_systems[0].settings
+    st.type, st.count, st.hair_length = 'HAIR', 12, 1.2
+    st.root_radius, st.tip_radius, st.radius_scale, st.use_close_tip = 1.0, 0.5, 0.08, False
+    images = converge(bpy, tmp_path, 32, 128, "particles")
+    assert_agree(images, 4, 3 * 8 * 8)
+
+
+def test_hair_is_no_longer_warned_and_filter_off_hides_it(bpy_kajiya):
+    from addon import export
+    bpy = bpy_kajiya
+    scene = _scene(bpy)
+    _curves(bpy, scene, [[(0.0, 0.0, 0.1), (0.0, 0.0, 1.9)]], 0.06)
+    dg = bpy.context.evaluated_depsgraph_get()
+    ex = export.export_scene(None, dg, 16, 16)
+    assert not [w for w in ex.warnings if "Curves" in w or "hair" in w], ex.warnings
+    n_with = len(ex.tri_material)
+    assert n_with > 2  # the floor's two and the strand's
+    bpy.context.view_layer.use_strand = False
+    dg = bpy.context.evaluated_depsgraph_get()
+    ex = export.export_scene(None, dg, 16, 16)
+    assert len(ex.tri_material) == 2
