@@ -6,7 +6,8 @@ is linear between the points' radii.
 What differs from Cycles (intern/cycles/blender/curves.cpp, and its kernel's
 round curves): Cycles sweeps a Catmull-Rom curve through the points, here
 the tube is straight between them (the same on straight strands, within the
-spacing of the points on curly ones); the tube's ends are open; the shading
+spacing of the points on curly ones); the tube's ends are open and flat at
+the end points, as Cycles' (no caps); the shading
 normal is the tube's radial one (smooth over the ring), as Cycles' thick
 curves give it. The ring's circumradius is widened by pi / (SIDES sin(pi /
 SIDES)) so its projected width, averaged over view directions, is the
@@ -33,46 +34,14 @@ def _unit(v):
     return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0), n[..., 0]
 
 
-# Hemispherical end caps, as the swept sphere of Cycles' thick curves
-# closes a strand: rings at these polar angles past each end point.
-_CAP = np.radians([30.0, 60.0, 90.0])
-
-
-def _with_caps(points, radii, offsets):
-    """The polylines with cap rings added at both ends of every curve of 2
-    or more points: (points, radii, tilt of each point's normal towards
-    its tangent (0 on the tube), offsets)."""
-    counts = np.diff(offsets)
-    curve_of = np.repeat(np.arange(len(counts)), counts)
-    order = np.arange(len(points)) - offsets[:-1][curve_of]
-    cv = np.nonzero(counts >= 2)[0]
-    a, b = offsets[cv], offsets[cv + 1] - 1
-    ta, _ = _unit(points[a] - points[a + 1])
-    tb, _ = _unit(points[b] - points[b - 1])
-    pts, rad, tilt, cur, key = [points], [radii], [np.zeros(len(points))], [curve_of], [order.astype(np.float64)]
-    for k, th in enumerate(_CAP):
-        for end, t, sign_key in ((a, ta, -1.0 - k), (b, tb, None)):
-            r = radii[end]
-            pts.append(points[end] + t * (r * np.sin(th))[:, None])
-            rad.append(r * np.cos(th) if th < np.pi / 2 else np.zeros(len(end)))
-            tilt.append(np.full(len(end), th))
-            cur.append(cv)
-            key.append(np.full(len(end), sign_key) if sign_key is not None else counts[cv] + k)
-    pts, rad, tilt, cur, key = map(np.concatenate, (pts, rad, tilt, cur, key))
-    idx = np.lexsort((key, cur))
-    new_counts = np.bincount(cur, minlength=len(counts))
-    return pts[idx], rad[idx], tilt[idx], np.concatenate([[0], np.cumsum(new_counts)])
-
-
 def tubes(points, radii, offsets, curve_slot):
     """(co (V, 3) float32, tris (T, 3) int32, slot (T,) int32, corner normals
     (T, 9) float32) of tubes around the polylines points[offsets[c]:offsets[c
-    + 1]] (float64 (P, 3)), radius per point, with round end caps; curves of
+    + 1]] (float64 (P, 3)), radius per point, open at the ends as Cycles' are; curves of
     fewer than 2 points and zero-length segments give nothing."""
     points = np.asarray(points, np.float64).reshape(-1, 3)
     radii = np.maximum(np.asarray(radii, np.float64).reshape(-1), 0.0)
     offsets = np.asarray(offsets, np.int64)
-    points, radii, tilt, offsets = _with_caps(points, radii, offsets)
     counts = np.diff(offsets)
     curve_of = np.repeat(np.arange(len(counts)), counts)
     first = offsets[:-1][curve_of]
@@ -105,10 +74,6 @@ def tubes(points, radii, offsets, curve_slot):
     ang = 2.0 * np.pi * np.arange(SIDES) / SIDES
     ring = np.cos(ang)[None, :, None] * u[:, None, :] + np.sin(ang)[None, :, None] * w[:, None, :]  # (P, S, 3)
     co = points[:, None, :] + (_WIDEN * radii)[:, None, None] * ring
-    # On a cap the normal tilts towards the strand's end (the sphere's
-    # normal): -t on the first len(_CAP) points of a curve, +t on the last.
-    outward = np.where(idx - first < len(_CAP), -1.0, 1.0)[:, None] * t
-    ring = np.cos(tilt)[:, None, None] * ring + (np.sin(tilt)[:, None] * outward)[:, None, :]
     # Segments (i, i + 1) inside a curve, of non-zero length.
     seg = idx[idx < last]
     seg = seg[np.linalg.norm(points[seg + 1] - points[seg], axis=1) > 0]
