@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import aovs, camera, ids, light_linking, lights, materials, mesh, world
+from . import aovs, camera, curves, ids, light_linking, lights, materials, mesh, world
 
 
 class ExportError(Exception):
@@ -271,6 +271,7 @@ class ExportCache:
         use_solid = getattr(view_layer, "use_solid", True) if view_layer is not None else True
         # Filter > Curves off: no strands (Curves objects, particle hair), as Cycles' sync_hair.
         use_strand = getattr(view_layer, "use_strand", True) if view_layer is not None else True
+        has_hair = False
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type in mesh.GEOMETRY_TYPES and not use_solid:
@@ -285,6 +286,7 @@ class ExportCache:
                 elif obj.type in _UNRENDERED_TYPES:
                     unmodelled.setdefault(obj.name, [_UNRENDERED_TYPES[obj.type]])
                 continue
+            has_hair = has_hair or (use_strand and (obj.type == 'CURVES' or bool(curves.hair_systems(obj))))
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
@@ -343,6 +345,9 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
+        curves_settings = getattr(scene, "cycles_curves", None)
+        if has_hair and getattr(curves_settings, "shape", 'THICK') == 'RIBBONS':
+            warnings.append("Hair: Curves > Shape 'Rounded Ribbons' is not modelled yet: rendered as 3D Curves")
         if scene.render.use_motion_blur and getattr(view_layer, "use_motion_blur", True):
             warnings.append("Motion blur is not modelled yet: rendered at the frame's time")
         if view_layer is not None:

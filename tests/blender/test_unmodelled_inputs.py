@@ -98,9 +98,11 @@ def test_a_plain_material_warns_nothing(bpy_kajiya):
 
 # ---- objects and lights, named until each is modelled ----
 
-def test_hair_is_named(bpy_kajiya):
-    """Light linking on the emitter and the shadow catcher are modelled
-    (test_light_linking_cycles.py, test_shadow_catcher.py): not named."""
+def test_hair_emitter_is_not_named_but_the_ribbon_shape_is(bpy_kajiya):
+    """Light linking on the emitter, the shadow catcher and particle hair are
+    modelled (test_light_linking_cycles.py, test_shadow_catcher.py,
+    test_hair_cycles.py): not named; Cycles' Ribbons shape is (rendered as
+    3D Curves)."""
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     plane = scene.objects["Plane"]
@@ -109,9 +111,14 @@ def test_hair_is_named(bpy_kajiya):
     plane.light_linking.receiver_collection = scene.collection
     hair = plane.modifiers.new("Hair", 'PARTICLE_SYSTEM').particle_system
     hair.settings.type = 'HAIR'
-    w = [m for m in export_warnings(bpy) if "'Plane'" in m]
-    assert len(w) == 1, w
-    assert "shadow catcher" not in w[0] and "hair" in w[0] and "light linking" not in w[0], w
+    scene.cycles_curves.shape = 'RIBBONS'
+    every = export_warnings(bpy)
+    w = [m for m in every if "'Plane'" in m]
+    assert not [m for m in w if "shadow catcher" in m or "hair" in m or "light linking" in m], w
+    assert any("Ribbons" in m for m in every), every
+    scene.cycles_curves.shape = 'THICK'
+    bpy.context.view_layer.update()
+    assert not any("Ribbons" in m for m in export_warnings(bpy))
 
 
 def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
@@ -123,7 +130,7 @@ def test_volume_and_curves_objects_and_motion_blur_are_named(bpy_kajiya):
     scene.render.use_motion_blur = True
     w = export_warnings(bpy)
     assert any("'Fog'" in m and "Volume object" in m for m in w), w
-    assert any("'Fur'" in m and "Curves hair" in m for m in w), w
+    assert any("Fur" in m and "without faces" in m for m in w), w  # no strands: named as an empty mesh
     assert any("Motion blur" in m for m in w), w
 
 
