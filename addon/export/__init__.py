@@ -345,7 +345,8 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
-        curves_settings = getattr(scene, "cycles_curves", None)
+        # The original scene's: an edit of an add-on's settings leaves scene_eval's stale.
+        curves_settings = getattr(getattr(depsgraph, "scene", scene), "cycles_curves", None)
         if has_hair and getattr(curves_settings, "shape", 'THICK') == 'RIBBONS':
             warnings.append("Hair: Curves > Shape 'Rounded Ribbons' is not modelled yet: rendered as 3D Curves")
         if scene.render.use_motion_blur and getattr(view_layer, "use_motion_blur", True):

@@ -117,7 +117,6 @@ def test_hair_emitter_is_not_named_but_the_ribbon_shape_is(bpy_kajiya):
     assert not [m for m in w if "shadow catcher" in m or "hair" in m or "light linking" in m], w
     assert any("Ribbons" in m for m in every), every
     scene.cycles_curves.shape = 'THICK'
-    bpy.context.view_layer.update()
     assert not any("Ribbons" in m for m in export_warnings(bpy))
 
 
