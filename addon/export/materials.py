@@ -383,9 +383,36 @@ class _Reader:
             # A Holdout that is the whole surface is a triangle flag
             # (MaterialRegistry.is_holdout); mixed, its weight cuts the alpha.
             self.add_holdout(weight)
+        elif kind == "ShaderNodeBsdfHair":
+            self.problems.append("Hair BSDF node (rendered as a diffuse of its colour)")
+            self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
+        elif kind == "ShaderNodeBsdfHairPrincipled":
+            self.problems.append("Principled Hair BSDF node (rendered as a diffuse of its colour)")
+            self.add(K.LOBE_LAMBERT, self.hair_color(node), weight)
         else:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
             self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
+
+    def hair_color(self, node):
+        """The colour a Principled Hair BSDF's absorption gives a strand:
+        its Color input in the Direct Coloring parametrization, else the
+        reflectance of its absorption through Chiang et al.'s roughness
+        mapping (Cycles' bsdf_principled_hair_sigma_from_reflectance,
+        inverted; the melanin's absorption as Cycles' sigma_from_concentration)."""
+        par = getattr(node, "parametrization", 'COLOR')
+        if par == 'COLOR':
+            return self.color(node, "Color")
+        x = min(max(self.value(node, "Radial Roughness"), 0.0), 1.0)
+        d = 5.969 - 0.215 * x + 2.532 * x ** 2 - 10.73 * x ** 3 + 5.574 * x ** 4 + 0.245 * x ** 5
+        if par == 'ABSORPTION':
+            sigma = np.maximum(np.asarray(node.inputs["Absorption Coefficient"].default_value[:3], np.float64), 0.0)
+        else:
+            qty = -np.log(max(1.0 - min(max(self.value(node, "Melanin"), 0.0), 1.0), 1e-4))
+            red = min(max(self.value(node, "Melanin Redness"), 0.0), 1.0)
+            sigma = qty * (1.0 - red) * np.array([0.506, 0.841, 1.653]) + qty * red * np.array([0.343, 0.733, 1.924])
+            tint = np.clip(np.asarray(node.inputs["Tint"].default_value[:3], np.float64), 1e-5, 1.0)
+            sigma = sigma + (np.log(tint) / d) ** 2
+        return _Color(np.exp(-np.sqrt(sigma) * d))
 
     def layer(self, f0=(0.0, 0.0, 0.0), tint=(0.0, 0.0, 0.0), weight=0.0, is_layer=False, under=(), flags=0, ior=None):
         """Sets the layer fields of the lobe just added; returns its layer id (or None)."""
