@@ -4,9 +4,9 @@ round tube (Cycles' "3D Curves" shape, Render > Curves > Shape) made of
 is linear between the points' radii.
 
 What differs from Cycles (intern/cycles/blender/curves.cpp, and its kernel's
-round curves): Cycles sweeps a Catmull-Rom curve through the points, here
-the tube is straight between them (the same on straight strands, within the
-spacing of the points on curly ones); the tube's ends are open and flat at
+round curves): Cycles sweeps the Catmull-Rom curve through the points
+exactly, here straight pieces follow it (catmull_rom: a piece per 10
+degrees the tangent turns; a straight segment is one); the tube's ends are open and flat at
 the end points, as Cycles' (no caps); the shading
 normal is the tube's radial one (smooth over the ring), as Cycles' thick
 curves give it. The ring's circumradius is widened by pi / (SIDES sin(pi /
@@ -34,14 +34,56 @@ def _unit(v):
     return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0), n[..., 0]
 
 
+# A straight piece of tube per this much turn between a segment's end tangents.
+_TURN = np.radians(10.0)
+_MAX_PIECES = 16
+
+
+def catmull_rom(points, radii, offsets):
+    """The polylines refined along the uniform Catmull-Rom curve through
+    their points, as Cycles' thick curves sweep it (end points doubled, the
+    radius on the same basis): each segment cut into a piece per _TURN of
+    the turn between its end tangents; a straight segment stays one piece.
+    Returns (points, radii, offsets)."""
+    counts = np.diff(offsets)
+    curve_of = np.repeat(np.arange(len(counts)), counts)
+    first, last = offsets[:-1][curve_of], offsets[1:][curve_of] - 1
+    idx = np.arange(len(points))
+    seg = idx[idx < last]
+    if len(seg) == 0:
+        return points, radii, offsets
+    i0, i1, i2, i3 = np.maximum(seg - 1, first[seg]), seg, seg + 1, np.minimum(seg + 2, last[seg])
+    ta, _ = _unit(points[i2] - points[i0])
+    tb, _ = _unit(points[i3] - points[i1])
+    turn = np.arccos(np.clip(np.sum(ta * tb, axis=1), -1.0, 1.0))
+    pieces = np.clip(np.ceil(turn / _TURN), 1, _MAX_PIECES).astype(np.int64)
+    if np.all(pieces == 1):
+        return points, radii, offsets
+    s_of = np.repeat(np.arange(len(seg)), pieces)
+    start = np.concatenate([[0], np.cumsum(pieces)[:-1]])
+    u = ((np.arange(len(s_of)) - start[s_of]) / pieces[s_of])[:, None]
+    q = np.concatenate([points, radii[:, None]], axis=1)
+    q0, q1, q2, q3 = (q[i[s_of]] for i in (i0, i1, i2, i3))
+    val = 0.5 * (2 * q1 + (q2 - q0) * u + (2 * q0 - 5 * q1 + 4 * q2 - q3) * u ** 2
+                 + (3 * q1 - q0 - 3 * q2 + q3) * u ** 3)
+    # Each curve's pieces, then its last point.
+    ends = offsets[1:][counts >= 2] - 1
+    key = np.concatenate([curve_of[seg][s_of] * 2.0, curve_of[ends] * 2.0 + 1.0])
+    order = np.argsort(key, kind="stable")
+    out = np.concatenate([val, q[ends]])[order]
+    new_counts = np.bincount(curve_of[seg][s_of], minlength=len(counts)) + (counts >= 2)
+    return out[:, :3], np.maximum(out[:, 3], 0.0), np.concatenate([[0], np.cumsum(new_counts)])
+
+
 def tubes(points, radii, offsets, curve_slot):
     """(co (V, 3) float32, tris (T, 3) int32, slot (T,) int32, corner normals
-    (T, 9) float32) of tubes around the polylines points[offsets[c]:offsets[c
-    + 1]] (float64 (P, 3)), radius per point, open at the ends as Cycles' are; curves of
+    (T, 9) float32) of tubes around the Catmull-Rom curves through
+    points[offsets[c]:offsets[c + 1]] (float64 (P, 3)), radius per point, open at the ends as Cycles' are; curves of
     fewer than 2 points and zero-length segments give nothing."""
     points = np.asarray(points, np.float64).reshape(-1, 3)
     radii = np.maximum(np.asarray(radii, np.float64).reshape(-1), 0.0)
     offsets = np.asarray(offsets, np.int64)
+    points, radii, offsets = catmull_rom(points, radii, offsets)
     counts = np.diff(offsets)
     curve_of = np.repeat(np.arange(len(counts)), counts)
     first = offsets[:-1][curve_of]

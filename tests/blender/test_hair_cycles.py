@@ -50,6 +50,19 @@ def test_curves_strands_agree_with_cycles(bpy_kajiya, tmp_path):
     assert_agree(images, 4, 3 * 8 * 8)
 
 
+def test_curly_curves_strand_agrees_with_cycles(bpy_kajiya, tmp_path):
+    """A half circle of five points 45 degrees apart: Cycles sweeps the
+    Catmull-Rom curve through them, which bulges 0.06 out of the chords
+    (more than the strand's radius)."""
+    bpy = bpy_kajiya
+    scene = _scene(bpy)
+    ang = np.radians([0.0, 45.0, 90.0, 135.0, 180.0])
+    arc = [(0.9 * math.cos(a), 0.0, 1.0 + 0.9 * math.sin(a) - 0.3) for a in ang]
+    _curves(bpy, scene, [arc], 0.05)
+    images = converge(bpy, tmp_path, 32, 128, "curly")
+    assert_agree(images, 4, 3 * 8 * 8)
+
+
 def test_particle_hair_agrees_with_cycles(bpy_kajiya, tmp_path):
     bpy = bpy_kajiya
     scene = _scene(bpy)

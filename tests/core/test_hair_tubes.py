@@ -63,14 +63,16 @@ def test_tapered_tube_width_is_linear_in_the_radius():
 def test_tube_normals_are_radial_and_faces_outward():
     pts = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.3, 0.0, 1.8], [0.3, 0.5, 2.2]])
     co, tris, slot, normals = curves.tubes(pts, np.full(4, 0.05), np.array([0, 4]), np.array([2], np.int32))
-    assert len(tris) == 3 * 2 * curves.SIDES and np.all(slot == 2)
+    pts, _, _ = curves.catmull_rom(pts, np.full(4, 0.05), np.array([0, 4]))
+    n_seg = len(pts) - 1
+    assert n_seg > 3 and len(tris) == n_seg * 2 * curves.SIDES and np.all(slot == 2)
     n = normals.reshape(-1, 3, 3)
     np.testing.assert_allclose(np.linalg.norm(n, axis=2), 1.0, atol=1e-5)
     p = co[tris].astype(np.float64)
     g = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     assert np.all(np.einsum("ij,ij->i", g, n.mean(axis=1)) > 0)  # counter-clockwise from outside
     # Each segment's corner normals point away from its axis.
-    seg = np.repeat(np.arange(3), 2 * curves.SIDES)
+    seg = np.tile(np.repeat(np.arange(n_seg), curves.SIDES), 2).reshape(2, n_seg, -1).transpose(1, 0, 2).ravel()
     a, b = pts[seg], pts[seg + 1]
     axis = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
     centre = p.mean(axis=1)
@@ -86,3 +88,24 @@ def test_closed_tip_and_degenerate_strands_give_no_zero_area_triangles():
     assert np.all(np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) > 0)
     assert len(tris) == curves.SIDES  # the closed tip's: one triangle a side; a zero-length segment, none
     assert np.all(np.isfinite(normals))
+
+
+def test_catmull_rom_goes_through_the_points_and_refines_only_bends():
+    # A quarter circle of 4 points (30 degrees apart) and a straight strand.
+    ang = np.radians([0.0, 30.0, 60.0, 90.0])
+    bent = np.stack([np.cos(ang), np.sin(ang), np.zeros(4)], axis=1)
+    straight = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 2.0], [0.0, 0.0, 3.0]])
+    pts, rad, off = curves.catmull_rom(np.concatenate([bent, straight]), np.array([0.1, 0.2, 0.3, 0.4, 1, 1, 1.0]),
+                                       np.array([0, 4, 7]))
+    assert off[2] - off[1] == 3  # the straight strand is not cut
+    b = pts[off[0]:off[1]]
+    for p in bent:  # every control point is on the refined curve
+        assert np.min(np.linalg.norm(b - p, axis=1)) < 1e-12
+    d = np.diff(b, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    turn = np.degrees(np.arccos(np.clip(np.sum(d[1:] * d[:-1], axis=1), -1, 1)))
+    # Seven pieces for the 90 degrees (ends' tangents 15 apart, the middle's 30), none turning by 20.
+    assert len(b) == 8 and turn.max() < 20.0
+    # Between its points the curve bulges out of the chords towards the circle.
+    assert np.all(np.linalg.norm(b[:, :2], axis=1) > 0.98)
+    assert np.all(np.diff(rad[off[0]:off[1]]) > 0)  # the radius on the same basis, monotone here
