@@ -290,7 +290,8 @@ class ExportCache:
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
-            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override, use_strand)
+            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override, use_strand,
+                                                   getattr(depsgraph, "mode", 'RENDER') == 'RENDER')
             textured = want_uvs
             if uv_pass:  # the UV pass reads every mesh's UVs, textured or not (and keeps what else is read)
                 want_uvs = dataclasses.replace(want_uvs, uvs=True)

@@ -180,16 +180,18 @@ def hair_systems(obj):
             if ps.settings.type == 'HAIR' and ps.settings.render_type == 'PATH']
 
 
-def read_particle_hair(obj):
+def read_particle_hair(obj, render=True):
     """The tubes of obj's hair particle systems in object space (tubes()'s
     arrays), or None without strands. Strand keys are the evaluated paths
-    (ParticleSystem.co_hair: parents, then children, in world space)."""
+    (ParticleSystem.co_hair: parents, then children, in world space), 2^Steps
+    + 1 a strand: the render's Steps in a render depsgraph, the viewport's
+    in a viewport one (its cache has no more)."""
     world_to_obj = np.linalg.inv(np.array(obj.matrix_world, np.float64))
     parts = []
     for ps in hair_systems(obj):
         st = ps.settings
         n = len(ps.particles) + len(ps.child_particles)
-        steps = (1 << st.render_step) + 1
+        steps = (1 << (st.render_step if render else st.display_step)) + 1
         keys = []
         for p in range(n):
             strand = [tuple(ps.co_hair(obj, particle_no=p, step=k)) for k in range(steps)]

@@ -112,7 +112,10 @@ class MeshWants:
     # radial tangent ('' none): those triangles' tangents are radial instead.
     radial: tuple = ()
     generated: bool = field(default=False, compare=False)  # a program reads Generated: not the mesh's business
-    hair: bool = True  # View Layer > Filter > Curves: strands (Curves objects, particle hair) are read
+    # Strands (Curves objects, particle hair) are read (View Layer > Filter >
+    # Curves), and the depsgraph's mode, which decides particle hair's Steps.
+    hair: bool = True
+    render: bool = True
 
     def __bool__(self):
         return self.uvs
@@ -287,7 +290,7 @@ def _read_mesh(obj, want_uvs):
                                      np.zeros(0, np.int32), None, None, False), tubes)
     local = _read_surface(obj, want_uvs)
     if local is not None and hair and curves.hair_systems(obj):
-        tubes = curves.read_particle_hair(obj)
+        tubes = curves.read_particle_hair(obj, getattr(want_uvs, "render", True))
         if tubes is not None:
             local = _with_hair(local, tubes)
     return local
@@ -416,7 +419,7 @@ def tangent_maps(registry, slot_map):
     return out
 
 
-def mesh_key(obj, registry, override=None, hair=True):
+def mesh_key(obj, registry, override=None, hair=True, render=True):
     """(key of the object's local mesh: its geometry and what its materials
     read, slot -> material index map, MeshWants). Tangents are read only
     for a material whose program reads them, of one UV map an object (the
@@ -433,7 +436,7 @@ def mesh_key(obj, registry, override=None, hair=True):
     radial = radial if any(radial) else ()
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
                      tuple(maps[1:]), attributes if any(a is not None for a in attributes) else (), radial,
-                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)), hair)
+                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)), hair, render)
     return (_geometry_key(obj), want), slot_map, want
 
 

@@ -125,3 +125,23 @@ def test_hair_bsdfs_render_as_the_diffuse_of_their_colour(bpy_kajiya, parametriz
     row = reg.rows[-1]
     np.testing.assert_allclose(row[5:8], want, rtol=1e-5)
     assert any("Principled Hair BSDF" in w and "its colour" in w for w in warnings), warnings
+
+
+def test_particle_hair_in_a_viewport_depsgraph_reads_the_viewport_steps(bpy_kajiya):
+    """A viewport depsgraph caches 2^Viewport Steps + 1 keys a strand: read
+    past them, co_hair gives (0, 0, 0), which pulled every strand's tip to
+    the world origin (below the emitter) before the Steps followed the mode."""
+    from addon import export
+    bpy = bpy_kajiya
+    scene = _scene(bpy)
+    bpy.ops.mesh.primitive_plane_add(size=1.2, location=(0.0, 0.0, 0.3))
+    emitter = bpy.context.object
+    emitter.modifiers.new("Hair", 'PARTICLE_SYSTEM')
+    st = emitter.particle_systems[0].settings
+    st.type, st.count, st.hair_length, st.radius_scale = 'HAIR', 12, 1.2, 0.08
+    st.display_step, st.render_step = 2, 3
+    dg = bpy.context.evaluated_depsgraph_get()
+    assert dg.mode == 'VIEWPORT'
+    ex = export.export_scene(None, dg, 16, 16)
+    v = ex.vertices[np.unique(ex.triangles[ex.tri_material == ex.tri_material[-1]])] + np.asarray(ex.origin)
+    assert len(v) > 12 * 8 and v[:, 2].min() > 0.3 - 0.05 and np.abs(v[:, :2]).max() < 0.6 + 0.05
