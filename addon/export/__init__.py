@@ -286,12 +286,19 @@ class ExportCache:
                 elif obj.type in _UNRENDERED_TYPES:
                     unmodelled.setdefault(obj.name, [_UNRENDERED_TYPES[obj.type]])
                 continue
-            has_hair = has_hair or (use_strand and (obj.type == 'CURVES' or bool(curves.hair_systems(obj))))
+            # An emitter's Show Emitter off (show_self) hides its faces, not
+            # its hair (show_particles), as Cycles' sync_object.
+            show_self = bool(getattr(inst, "show_self", True)) or obj.type == 'CURVES'
+            show_hair = use_strand and (obj.type == 'CURVES' or bool(getattr(inst, "show_particles", True)))
+            obj_hair = show_hair and (obj.type == 'CURVES' or bool(curves.hair_systems(obj)))
+            if not show_self and not obj_hair:
+                continue
+            has_hair = has_hair or obj_hair
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
-            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override, use_strand,
-                                                   getattr(depsgraph, "mode", 'RENDER') == 'RENDER')
+            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override, show_hair,
+                                                   getattr(depsgraph, "mode", 'RENDER') == 'RENDER', show_self)
             textured = want_uvs
             if uv_pass:  # the UV pass reads every mesh's UVs, textured or not (and keeps what else is read)
                 want_uvs = dataclasses.replace(want_uvs, uvs=True)

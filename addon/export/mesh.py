@@ -116,6 +116,7 @@ class MeshWants:
     # Curves), and the depsgraph's mode, which decides particle hair's Steps.
     hair: bool = True
     render: bool = True
+    surface: bool = True  # the object's own faces (off: an emitter hidden under its hair, show_self)
 
     def __bool__(self):
         return self.uvs
@@ -288,7 +289,11 @@ def _read_mesh(obj, want_uvs):
             return None
         return _with_hair(_LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                                      np.zeros(0, np.int32), None, None, False), tubes)
-    local = _read_surface(obj, want_uvs)
+    if getattr(want_uvs, "surface", True):
+        local = _read_surface(obj, want_uvs)
+    else:
+        local = _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), np.zeros(0, np.int32),
+                           None, None, False)
     if local is not None and hair and curves.hair_systems(obj):
         tubes = curves.read_particle_hair(obj, getattr(want_uvs, "render", True))
         if tubes is not None:
@@ -419,7 +424,7 @@ def tangent_maps(registry, slot_map):
     return out
 
 
-def mesh_key(obj, registry, override=None, hair=True, render=True):
+def mesh_key(obj, registry, override=None, hair=True, render=True, surface=True):
     """(key of the object's local mesh: its geometry and what its materials
     read, slot -> material index map, MeshWants). Tangents are read only
     for a material whose program reads them, of one UV map an object (the
@@ -436,7 +441,7 @@ def mesh_key(obj, registry, override=None, hair=True, render=True):
     radial = radial if any(radial) else ()
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
                      tuple(maps[1:]), attributes if any(a is not None for a in attributes) else (), radial,
-                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)), hair, render)
+                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)), hair, render, surface)
     return (_geometry_key(obj), want), slot_map, want
 
 

@@ -145,3 +145,26 @@ def test_particle_hair_in_a_viewport_depsgraph_reads_the_viewport_steps(bpy_kaji
     ex = export.export_scene(None, dg, 16, 16)
     v = ex.vertices[np.unique(ex.triangles[ex.tri_material == ex.tri_material[-1]])] + np.asarray(ex.origin)
     assert len(v) > 12 * 8 and v[:, 2].min() > 0.3 - 0.05 and np.abs(v[:, :2]).max() < 0.6 + 0.05
+
+
+def test_a_hidden_emitter_keeps_its_hair(bpy_kajiya):
+    """Show Emitter off hides the emitter's faces, not its hair (Cycles'
+    show_self and show_particles); before, the plane was rendered."""
+    from addon import export
+    bpy = bpy_kajiya
+    scene = _scene(bpy)
+    bpy.ops.mesh.primitive_plane_add(size=1.2, location=(0.0, 0.0, 0.3))
+    emitter = bpy.context.object
+    emitter.modifiers.new("Hair", 'PARTICLE_SYSTEM')
+    st = emitter.particle_systems[0].settings
+    st.type, st.count, st.radius_scale = 'HAIR', 5, 0.08
+
+    def emitter_tris():
+        ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+        z = (ex.vertices[ex.triangles] + np.asarray(ex.origin))[..., 2]
+        return int(np.sum(np.all(np.abs(z - 0.3) < 1e-6, axis=1))), int(np.sum(z.max(axis=1) > 0.5))
+    flat, strands = emitter_tris()
+    assert flat >= 2 and strands > 0
+    emitter.show_instancer_for_viewport = emitter.show_instancer_for_render = False
+    flat_hidden, strands_hidden = emitter_tris()
+    assert flat_hidden == flat - 2 and strands_hidden == strands
