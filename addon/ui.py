@@ -359,8 +359,8 @@ class VIEWLAYER_PT_kajiya_passes_lightgroups(KajiyaPanel, ViewLayerLightgroupsPa
 
 
 class VIEWLAYER_PT_kajiya_filter(KajiyaPanel, bpy.types.Panel):
-    """Cycles' View Layer > Filter: Environment, Surfaces and Motion Blur
-    are applied; Curves and Volumes off are warned, not applied."""
+    """Cycles' View Layer > Filter: Environment, Surfaces, Curves and Motion
+    Blur are applied; Volumes off is warned, not applied."""
     bl_label = "Filter"
     bl_options = {'DEFAULT_CLOSED'}
     bl_context = "view_layer"
@@ -777,8 +777,8 @@ LEFT_OUT = {
     ("render", "Sampling/Advanced/Sample Subset"): "Sample Offset is in Advanced; no subset length",
     ("render", "Light Paths/Fast GI Approximation"): "unbiased only: no AO approximation",
     ("render", "Volumes"): "homogeneous volumes only: no step rate or step count",
-    ("render", "Curves"): "no hair curves",
-    ("render", "Curves/Viewport Display"): "no hair curves",
+    ("render", "Curves"): "hair is always Cycles' 3D Curves, tessellated: no shape or subdivisions",
+    ("render", "Curves/Viewport Display"): "hair is always Cycles' 3D Curves, tessellated: no shape or subdivisions",
     ("render", "Subdivision"): "no adaptive subdivision (modifiers are applied by the depsgraph)",
     ("render", "Film/Transparent"): "Film draws Transparent itself; no transparent glass",
     ("render", "Film/Pixel Filter"): "box filter only",

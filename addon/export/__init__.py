@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 
 from ..native import _core
-from . import aovs, camera, ids, light_linking, lights, materials, mesh, motion, world
+from . import aovs, camera, curves, ids, light_linking, lights, materials, mesh, motion, world
 
 
 class ExportError(Exception):
@@ -111,7 +111,7 @@ class ExportedScene:
 
 
 # Object types Kajiya does not render yet, and what the warning calls them.
-_UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)", 'CURVES': "Curves hair (not rendered)",
+_UNRENDERED_TYPES = {'VOLUME': "a Volume object (not rendered)",
                      'POINTCLOUD': "a point cloud (not rendered)"}
 
 
@@ -128,7 +128,7 @@ _UNWRITTEN_PASSES = [(f"use_pass_{a}", n) for a, n in (
 _UNWRITTEN_CYCLES_PASSES = (("use_pass_volume_direct", "Volume Direct"), ("use_pass_volume_indirect", "Volume Indirect"))
 # Environment and Surfaces off are applied (as Cycles' sync_view_layer:
 # the world becomes its empty shader, no surface is synced).
-_FILTERS = (("use_strand", "Curves"), ("use_volumes", "Volumes"))
+_FILTERS = (("use_volumes", "Volumes"),)
 
 
 def view_layer_problems(view_layer):
@@ -294,11 +294,16 @@ class ExportCache:
         unmodelled = {}  # object name -> what of it is not rendered: one warning each
         # View Layer > Filter > Surfaces off: no mesh, curve or text is rendered (lamps are).
         use_solid = getattr(view_layer, "use_solid", True) if view_layer is not None else True
+        # Filter > Curves off: no strands (Curves objects, particle hair), as Cycles' sync_hair.
+        use_strand = getattr(view_layer, "use_strand", True) if view_layer is not None else True
+        has_hair = False
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type in mesh.GEOMETRY_TYPES and not use_solid:
                 continue
-            if obj.type not in mesh.GEOMETRY_TYPES:
+            if obj.type == 'CURVES' and not use_strand:
+                continue
+            if obj.type not in mesh.GEOMETRY_TYPES and obj.type != 'CURVES':
                 if obj.type == 'LIGHT':
                     emitters[obj.original.name_full] = light_linking.object_collections(obj)
                     if lights_stale:
@@ -306,10 +311,19 @@ class ExportCache:
                 elif obj.type in _UNRENDERED_TYPES:
                     unmodelled.setdefault(obj.name, [_UNRENDERED_TYPES[obj.type]])
                 continue
+            # An emitter's Show Emitter off (show_self) hides its faces, not
+            # its hair (show_particles), as Cycles' sync_object.
+            show_self = bool(getattr(inst, "show_self", True)) or obj.type == 'CURVES'
+            show_hair = use_strand and (obj.type == 'CURVES' or bool(getattr(inst, "show_particles", True)))
+            obj_hair = show_hair and (obj.type == 'CURVES' or bool(curves.hair_systems(obj)))
+            if not show_self and not obj_hair:
+                continue
+            has_hair = has_hair or obj_hair
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
-            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override)
+            mkey, slot_map, want_uvs = mesh.mesh_key(obj, registry, override, show_hair,
+                                                   getattr(depsgraph, "mode", 'RENDER') == 'RENDER', show_self)
             textured = want_uvs
             if uv_pass:  # the UV pass reads every mesh's UVs, textured or not (and keeps what else is read)
                 want_uvs = dataclasses.replace(want_uvs, uvs=True)
@@ -365,6 +379,10 @@ class ExportCache:
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
         motion.apply(instances, moving)
+        # The original scene's: an edit of an add-on's settings leaves scene_eval's stale.
+        curves_settings = getattr(getattr(depsgraph, "scene", scene), "cycles_curves", None)
+        if has_hair and getattr(curves_settings, "shape", 'THICK') == 'RIBBONS':
+            warnings.append("Hair: Curves > Shape 'Rounded Ribbons' is not modelled yet: rendered as 3D Curves")
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
         links = light_linking.scene_links([(n, r, b) for n, (r, b) in emitters.items()], warnings)
