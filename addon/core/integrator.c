@@ -209,6 +209,7 @@ static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *
 static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray, int32_t flags, svm_hit_t *hit) {
     *hit = (svm_hit_t){{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
     if (flags & SVM_FLAG_RAY) hit->in[SVM_IN_RAY] = ray;
+    hit->in[SVM_IN_ORIGIN] = v3((float)sc->origin[0], (float)sc->origin[1], (float)sc->origin[2]);
     if ((flags & SVM_FLAG_COLOR) && sc->colors && s->inst < 0) {
         /* The colour attribute, interpolated as Cycles' primitive_surface_attribute. */
         const float *c = sc->colors + 12 * (size_t)s->prim;
@@ -977,6 +978,7 @@ typedef struct {
     float matte_transparent;
     vec3 light_at_split[LIGHT_PASSES];  /* light_c then: Cycles writes no light pass past a catcher */
     vec3 *groups;          /* this sample's light by light group, NULL without groups */
+    float *aov_values;     /* the hit's varying shader AOVs (sc->aov_svm), NULL if none are wanted */
 } first_hit_t;
 
 /* Adds c, light of group g, to the sample's light groups. */
@@ -1180,8 +1182,8 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
 
 /* The first hit's data passes: depth, the shading normal as Cycles' Normal
  * pass (bumped), and those of aov_t that are wanted. */
-static void first_hit_data(const scene_t *sc, const surface_t *s, const hit_t *hit, sampler_t *smp, int64_t *rays,
-                           first_hit_t *fh) {
+static void first_hit_data(const scene_t *sc, const surface_t *s, const hit_t *hit, vec3 wo, sampler_t *smp,
+                           int64_t *rays, first_hit_t *fh) {
     fh->hit = 1;
     fh->depth = camera_z_depth(&sc->camera, s->p);
     fh->normal = s->ns;
@@ -1194,6 +1196,15 @@ static void first_hit_data(const scene_t *sc, const surface_t *s, const hit_t *h
         fh->material = scene_hit_material(sc, hit);
         fh->u = s->u;
         fh->v = s->v;
+        int32_t at = fh->aov_values ? svm_program_of(&sc->aov_svm, fh->material) : -1;
+        if (at >= 0) {
+            /* Varying AOV Outputs, at the surface the camera sees first, as Cycles' svm_node_aov_check. */
+            surface_t under = *s;  /* a BSDF's bumped normal is not the surface's (Cycles' sd->N) */
+            if (s->bump) under.ns = s->ns_mesh;
+            svm_hit_t h;
+            svm_hit_at(sc, &under, wo, v3((float)VIS_CAMERA, 0.0f, 0.0f), sc->aov_svm.code[at + SVM_HEADER_FLAGS], &h);
+            svm_run_aov(sc->aov_svm.code + at, &h, sc->textures, sc->texture_count, fh->aov_values, sc->aov_floats);
+        }
     }
 }
 
@@ -1630,7 +1641,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * Alpha Threshold 0.5), or that the path does not pass through. */
         int data_here = fh && camera && !fh->hit;
         if (data_here && 1.0f - vavg(b.transparent) >= 0.5f) {
-            first_hit_data(sc, &s, &hit, smp, rays, fh);
+            first_hit_data(sc, &s, &hit, vneg(ray.d), smp, rays, fh);
             data_here = 0;
         }
         if (fh && fh->features) denoising_features(&sc->camera, &b, s.ns, fh);
@@ -1674,10 +1685,10 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 transparent_continue(sc, &s, &ray, &seg, &t0, &ps, &passes);
                 continue;
             }
-            if (data_here) first_hit_data(sc, &s, &hit, smp, rays, fh);
+            if (data_here) first_hit_data(sc, &s, &hit, vneg(ray.d), smp, rays, fh);
             if (through < 0) break;
         } else if (data_here) {
-            first_hit_data(sc, &s, &hit, smp, rays, fh);
+            first_hit_data(sc, &s, &hit, vneg(ray.d), smp, rays, fh);
         }
 
         ps.recv = recv;  /* the receiver of what the next ray finds */
@@ -1802,6 +1813,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int want_ids = aov && (aov->object_index || aov->material_index || aov->crypto[0] || aov->crypto[1] ||
                            aov->crypto[2] || aov->uv || aov->aovs);
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
+    int want_varying_aovs = aov_floats > 0 && sc->aov_svm.count > 0;
     int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
     vec3 sample_groups[MAX_LIGHTGROUPS];
     /* The scene of the catchers alone: this one with every other surface
@@ -1831,6 +1843,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
             for (int c = 0; c < 3 * ngroups; c++) gacc[c] = 0.0;
             double aov_acc[AOV_MAX_FLOATS];
             for (int c = 0; c < aov_floats; c++) aov_acc[c] = 0.0;
+            float aov_sample[AOV_MAX_FLOATS];  /* a sample's varying AOVs (first_hit_t.aov_values) */
             uint32_t pixel_seed = sobol_pixel_seed(sc->settings.seed, (uint32_t)px, (uint32_t)py);
             uint32_t dim_hash[SOBOL_DIMS] = {0};  /* the pixel's dimension hashes, for all its samples */
             for (int k = 0; k < sample_count; k++) {
@@ -1866,6 +1879,10 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     fh.aov = aov;
                     fh.light = want_light;
                     fh.catcher_view = catcher_view;
+                    if (want_varying_aovs) {
+                        fh.aov_values = aov_sample;
+                        for (int c = 0; c < aov_floats; c++) aov_sample[c] = 0.0f;
+                    }
                     if (ngroups) {
                         fh.groups = sample_groups;
                         for (int g = 0; g < ngroups; g++) sample_groups[g] = v3(0, 0, 0);
@@ -1887,6 +1904,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                         pa.ao += fh.ao;
                     }
                     if (want_ids) write_ids(sc, aov, &fh, k == 0, pixel, pa.uv, aov_acc);
+                    if (want_varying_aovs)
+                        for (int c = 0; c < aov_floats; c++) aov_acc[c] += aov_sample[c];
                     /* The colour passes are data: kept for a dropped sample too. */
                     for (int p = PASS_DIFFUSE_COLOR; want_light && p < LIGHT_PASSES; p += 3)
                         for (int c = 0; c < 3; c++) pa.light[p][c] += vcomp(fh.light_c[p], c);

@@ -93,6 +93,8 @@ static void scene_free(scene_t *sc) {
     free(sc->textures);
     free(sc->svm.code);
     free(sc->svm.offset);
+    free(sc->aov_svm.code);
+    free(sc->aov_svm.offset);
     free(sc->caustic_targets);
     environment_free(&sc->env);
     light_set_free(&sc->lights);
@@ -1055,7 +1057,7 @@ done:
 /* programs: (offsets, code), int32 buffers: per material the first word of
  * its shader program in code, or -1 (svm.h). Validated here once, so the
  * interpreter needs no bounds checks. */
-static int scene_add_programs(scene_t *sc, PyObject *o, int64_t *bytes) {
+static int programs_into(scene_t *sc, PyObject *o, const char *what, svm_set_t *set, int64_t *bytes) {
     if (o == Py_None) return 0;
     PyObject *off = NULL, *code = NULL;
     if (!PyArg_ParseTuple(o, "OO", &off, &code)) return -1;
@@ -1066,25 +1068,29 @@ static int scene_add_programs(scene_t *sc, PyObject *o, int64_t *bytes) {
     const char *why = NULL;
     int rc = -1;
     if (n[0] > sc->material_count) {
-        PyErr_SetString(PyExc_ValueError, "programs: more offsets than materials");
+        PyErr_Format(PyExc_ValueError, "%s: more offsets than materials", what);
     } else if (svm_validate(views[1].buf, n[1], views[0].buf, (int32_t)n[0], &why)) {
-        PyErr_Format(PyExc_ValueError, "programs: %s", why);
+        PyErr_Format(PyExc_ValueError, "%s: %s", what, why);
     } else {
-        sc->svm.offset = malloc(sizeof(int32_t) * (size_t)(n[0] > 0 ? n[0] : 1));
-        sc->svm.code = malloc(sizeof(int32_t) * (size_t)(n[1] > 0 ? n[1] : 1));
-        if (!sc->svm.offset || !sc->svm.code) {
+        set->offset = malloc(sizeof(int32_t) * (size_t)(n[0] > 0 ? n[0] : 1));
+        set->code = malloc(sizeof(int32_t) * (size_t)(n[1] > 0 ? n[1] : 1));
+        if (!set->offset || !set->code) {
             PyErr_NoMemory();
         } else {
-            memcpy(sc->svm.offset, views[0].buf, sizeof(int32_t) * (size_t)n[0]);
-            memcpy(sc->svm.code, views[1].buf, sizeof(int32_t) * (size_t)n[1]);
-            sc->svm.count = (int32_t)n[0];
-            sc->svm.code_len = n[1];
+            memcpy(set->offset, views[0].buf, sizeof(int32_t) * (size_t)n[0]);
+            memcpy(set->code, views[1].buf, sizeof(int32_t) * (size_t)n[1]);
+            set->count = (int32_t)n[0];
+            set->code_len = n[1];
             *bytes += (int64_t)sizeof(int32_t) * (n[0] + n[1]);
             rc = 0;
         }
     }
     release_buffers(views, 2);
     return rc;
+}
+
+static int scene_add_programs(scene_t *sc, PyObject *o, int64_t *bytes) {
+    return programs_into(sc, o, "programs", &sc->svm, bytes);
 }
 
 /* Materials whose program may make them transparent are marked so, and the
@@ -1109,7 +1115,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "world_hidden", "origin", "programs", "light_links", "portals", "tangents",
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
                              "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
-                             "volumes", "volume_max_bounces", "colors", "light_groups", NULL};
+                             "volumes", "volume_max_bounces", "colors", "light_groups", "aov_programs", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -1124,14 +1130,15 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
     PyObject *o_coords = Py_None, *o_vol = Py_None, *o_colors = Py_None, *o_groups = Py_None;
+    PyObject *o_aovp = Py_None;
     int transparent_max_bounces = 8, volume_max_bounces = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOO", kwlist, &o_v, &o_t,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
-                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_colors, &o_groups))
+                                     &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_colors, &o_groups, &o_aovp))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1235,6 +1242,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                scene_add_colors(sc, o_colors, nt / 3, &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
                              o_aov, &bytes) ||
+               programs_into(sc, o_aovp, "aov_programs", &sc->aov_svm, &bytes) ||
                scene_add_volumes(sc, o_vol, nm / MATERIAL_FLOATS, &bytes) || scene_build_lights(sc))) {
         scene_free(sc);
         sc = NULL;

@@ -87,6 +87,7 @@ typedef struct {
     float *material_ids;   /* MATERIAL_ID_FLOATS a material */
     float *material_aovs;  /* aov_floats a material: its shader AOV values; NULL without AOVs */
     int32_t aov_floats;
+    svm_set_t aov_svm;     /* AOV programs of the materials whose AOV Outputs vary (svm_run_aov) */
     material_t *materials;
     int32_t material_count;
     image_t *textures;

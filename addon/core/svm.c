@@ -45,6 +45,8 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_NORMAL_MAP] = "ivvs",
     [SVM_BUMP] = "ivvsssss",
     [SVM_OBJECT_VECTOR] = "ivv",
+    [SVM_AOV_VALUE] = "is",
+    [SVM_AOV_COLOR] = "iv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1338,8 +1340,10 @@ static vec3 bump(int invert, vec3 n, float hc, float hx, float hy, float strengt
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
 static inline void store3(float *r, int32_t i, vec3 v) { r[i] = v.x; r[i + 1] = v.y; r[i + 2] = v.z; }
 
-void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
-             svm_result_t *out) {
+static inline float finite_or_zero(float x) { return isfinite(x) ? x : 0.0f; }
+
+static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+                svm_result_t *out, float *aov, int32_t aov_floats) {
     float r[SVM_MAX_REGS];
     int32_t nconst = p[1];
     memcpy(r, p + SVM_HEADER, sizeof(float) * (size_t)nconst);
@@ -1660,6 +1664,17 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             store3(r, c[1], bump(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]], r[c[7]], hit));
             c += 8;
             break;
+        case SVM_AOV_VALUE:
+            if (aov && c[0] >= 0 && c[0] < aov_floats) aov[c[0]] = finite_or_zero(r[c[1]]);
+            c += 2;
+            break;
+        case SVM_AOV_COLOR:
+            if (aov && c[0] >= 0 && c[0] + 4 <= aov_floats) {
+                for (int k = 0; k < 3; k++) aov[c[0] + k] = finite_or_zero(r[c[1] + k]);
+                aov[c[0] + 3] = 1.0f;
+            }
+            c += 2;
+            break;
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }
@@ -1704,6 +1719,17 @@ done:
             out->has_normal = isfinite(out->normal.x + out->normal.y + out->normal.z);
         }
     }
+}
+
+void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+             svm_result_t *out) {
+    run(p, hit, textures, texture_count, out, NULL, 0);
+}
+
+void svm_run_aov(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+                 float *aov, int32_t aov_floats) {
+    svm_result_t res;
+    run(p, hit, textures, texture_count, &res, aov, aov_floats);
 }
 
 /* Largest Phong exponent kept: past it the lobe is narrower than float

@@ -114,6 +114,8 @@ enum {
     SVM_NORMAL_MAP,     /* space (SVM_NORMAL_MAP_*), dst3, color3, strength */
     SVM_BUMP,           /* invert, dst3, normal3, height_center, height_dx, height_dy, strength, distance */
     SVM_OBJECT_VECTOR,  /* kind (SVM_OBJECT_*), dst3, vector3: through the hit object's transform */
+    SVM_AOV_VALUE,      /* float index, value: a shader AOV's value (svm_run_aov) */
+    SVM_AOV_COLOR,      /* float index, color3: a colour AOV's RGB, its alpha 1 */
     SVM_OP_COUNT
 };
 
@@ -151,6 +153,7 @@ enum {
     SVM_IN_DUVDY,
     SVM_IN_COLOR,          /* the colour attribute's interpolated RGB (scene.h's colors), 0 without */
     SVM_IN_COLOR_ALPHA,    /* (its alpha, 0, 0) */
+    SVM_IN_ORIGIN,         /* the scene's origin (scene.h): SVM_IN_POSITION plus it is the world position */
     SVM_IN_COUNT
 };
 
@@ -219,6 +222,11 @@ static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
 int svm_validate(const int32_t *code, int64_t len, const int32_t *offset, int32_t count, const char **why);
 void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
              svm_result_t *out);
+/* Runs a material's AOV program (shader_graph's AOV Output nodes, Cycles'
+ * svm_node_aov_value / _color): its SVM_AOV_* write aov[index ..] (finite;
+ * an index past aov_floats is skipped), the rest of aov is left as it is. */
+void svm_run_aov(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+                 float *aov, int32_t aov_floats);
 
 /* The SVM_FLAG_* of the material's program (0 if it has none). */
 static inline int32_t svm_flags(const svm_set_t *s, int32_t material) {

@@ -392,7 +392,8 @@ class ExportCache:
         id_arrays = names = None
         if identities is not None:
             id_arrays = identities.arrays(len(registry.rows), geo.flat_pieces, geo.instance_pieces,
-                                          aovs.fit(aovs.layer_aovs(view_layer), warnings), warnings)
+                                          aovs.fit(aovs.layer_aovs(view_layer), warnings), warnings,
+                                          registry.programs)
             used = np.unique(np.concatenate([p.tri_material for p in pieces])) if pieces else ()
             names = identities.manifests(int(m) for m in used)
         return ExportedScene(

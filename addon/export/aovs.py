@@ -5,9 +5,10 @@ reads at the first hit the camera sees, per sample (Cycles' svm_node_aov_value
 is RGBA, alpha 1 where a material writes it, so its mean is the coverage.
 A material without an AOV Output of that name writes nothing (0).
 
-Only AOV Outputs of the material's own tree whose input is a constant are
-modelled (unlinked, or from a Value or RGB node); one reading a varying
-input, or inside a node group, is warned and writes 0."""
+AOV Outputs of the material's tree and of its node groups are compiled with
+its surface (shader_graph.AovProgram): a constant input goes into the table,
+a varying one into the material's AOV program, which the core runs at that
+first hit (svm_run_aov) with the view layer's offsets patched in here."""
 
 import numpy as np
 
@@ -66,26 +67,13 @@ def _value(v, channels):
     return rgb + [1.0]
 
 
-def _grouped_aov_names(tree, seen=None):
-    """Names of the AOV Outputs inside the node groups of a tree, at any depth."""
-    seen = set() if seen is None else seen
-    out = set()
-    for node in tree.nodes:
-        group = getattr(node, "node_tree", None) if node.bl_idname == "ShaderNodeGroup" else None
-        if group is None or group.name_full in seen:
-            continue
-        seen.add(group.name_full)
-        for inner in group.nodes:
-            if inner.bl_idname == "ShaderNodeOutputAOV" and not inner.mute:
-                out.add(inner.aov_name)
-        out |= _grouped_aov_names(group, seen)
-    return out
-
-
-def material_table(materials, material_count, aovs, warnings):
-    """(material_count, floats) float32: each registry row's values of the
-    AOVs. materials: registry row -> Blender material (rows not listed, the
-    default surface among them, write nothing)."""
+def material_table(materials, material_count, aovs, warnings, programs=()):
+    """((material_count, floats) float32, Scene(aov_programs=...) or None):
+    each registry row's constant AOV values, and the programs of its varying
+    ones (shader_graph.AovProgram, with the view layer's layout patched in).
+    materials: registry row -> Blender material (rows not listed, the
+    default surface among them, write nothing); programs: the registry's
+    MaterialProgram per row, None where it has none."""
     floats = sum(c for _, c in aovs)
     table = np.zeros((material_count, floats), np.float32)
     offset = {}
@@ -93,21 +81,50 @@ def material_table(materials, material_count, aovs, warnings):
     for name, channels in aovs:
         offset[name] = (at, channels)
         at += channels
+    offsets = np.full(material_count, -1, np.int32)
+    code, code_at = [], 0
     for row, mat in materials.items():
-        tree = node_tree(mat) if mat is not None else None
-        if tree is None:
+        program = programs[row] if row < len(programs) else None
+        aov = getattr(program, "aov", None)
+        if aov is None:
+            _constants_only(mat, offset, table, row, warnings)
             continue
-        for name in sorted(_grouped_aov_names(tree) & offset.keys()):
-            warnings.append(f"Material '{mat.name}': shader AOV '{name}' inside a node group: "
-                            "not supported yet (written as 0)")
-        for node in tree.nodes:
-            if node.bl_idname != "ShaderNodeOutputAOV" or node.mute or node.aov_name not in offset:
+        words = aov.words.copy() if aov.words is not None else None
+        last = {name: i for i, (name, _, _) in enumerate(aov.outputs)}  # of one name, the last node writes
+        for name, i in last.items():
+            if name not in offset:
                 continue
-            start, channels = offset[node.aov_name]
-            v = _constant(node.inputs["Value" if channels == 1 else "Color"])
-            if v is None:
-                warnings.append(f"Material '{mat.name}': shader AOV '{node.aov_name}' reads a varying "
-                                "input: not supported yet (written as 0)")
-                continue
-            table[row, start:start + channels] = _value(v, channels)
-    return table
+            _, color, value = aov.outputs[i]
+            start, channels = offset[name]
+            v = value if channels == 1 else color
+            slot = aov.slots[i][1 if channels == 1 else 0] if aov.slots else None
+            if v is not None and v.is_const:
+                table[row, start:start + channels] = _value(v.const, channels)
+            elif slot is not None and words is not None:
+                words[slot] = start
+            else:
+                warnings.append(f"Material '{mat.name}': shader AOV '{name}' not compiled (written as 0)")
+        if words is not None:
+            offsets[row] = code_at
+            code.append(words)
+            code_at += len(words)
+    programs_arg = (offsets, np.concatenate(code).astype(np.int32)) if code else None
+    return table, programs_arg
+
+
+def _constants_only(mat, offset, table, row, warnings):
+    """The AOV values of a material read without a compiled AovProgram:
+    its own tree's AOV Outputs of constant input."""
+    tree = node_tree(mat) if mat is not None else None
+    if tree is None:
+        return
+    for node in tree.nodes:
+        if node.bl_idname != "ShaderNodeOutputAOV" or node.mute or node.aov_name not in offset:
+            continue
+        start, channels = offset[node.aov_name]
+        v = _constant(node.inputs["Value" if channels == 1 else "Color"])
+        if v is None:
+            warnings.append(f"Material '{mat.name}': shader AOV '{node.aov_name}' reads a varying "
+                            "input: not supported yet (written as 0)")
+            continue
+        table[row, start:start + channels] = _value(v, channels)

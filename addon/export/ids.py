@@ -114,9 +114,10 @@ class Identities:
                 if mat is not None:
                     self.blender_materials[row] = mat
 
-    def arrays(self, material_count, flat_pieces, instance_pieces, layer_aovs=(), warnings=None):
+    def arrays(self, material_count, flat_pieces, instance_pieces, layer_aovs=(), warnings=None, programs=()):
         """Scene keywords: tri_object, instance_object, object_ids,
-        material_ids, and material_aovs for the AOVs [(name, channels)] given."""
+        material_ids, and material_aovs and aov_programs for the AOVs [(name,
+        channels)] given (programs: the registry's MaterialProgram per row)."""
         objects = np.zeros((max(len(self.rows), 1), 4), np.float32)
         for (index, name, asset, has_uv), row in self.rows.items():
             objects[row] = (index, cryptomatte_id(name), cryptomatte_id(asset), float(has_uv))
@@ -127,10 +128,11 @@ class Identities:
         counts = [len(p.local.tris) for p in flat_pieces]
         tri_object = np.repeat(np.array([p.object_id for p in flat_pieces], np.int32), counts).astype(np.int32)
         instance_object = np.array([p.object_id for p in instance_pieces], np.int32) if instance_pieces else None
-        table = aovs.material_table(self.blender_materials, material_count, layer_aovs,
-                                    warnings if warnings is not None else []) if layer_aovs else None
+        table, aov_programs = aovs.material_table(self.blender_materials, material_count, layer_aovs,
+                                                  warnings if warnings is not None else [],
+                                                  programs) if layer_aovs else (None, None)
         return {"tri_object": tri_object, "instance_object": instance_object, "object_ids": objects,
-                "material_ids": mats, "material_aovs": table}
+                "material_ids": mats, "material_aovs": table, "aov_programs": aov_programs}
 
     def manifests(self, used_materials):
         """Each Cryptomatte layer's names (CryptoObject, CryptoMaterial, CryptoAsset) -> sorted list."""

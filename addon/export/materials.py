@@ -745,7 +745,8 @@ class MaterialRegistry:
         if problems:
             self.warnings.append(f"Material '{material.name}': not supported yet: "
                                  + "; ".join(dict.fromkeys(problems)))
-        return row, program if program.words is not None else None, tangent
+        aov_outputs = getattr(getattr(program, "aov", None), "outputs", None)
+        return row, program if program.words is not None or aov_outputs else None, tangent
 
     def _volume(self, material):
         """((volume row, boundary) of the material's Volume output or None,

@@ -33,6 +33,7 @@ from .nodes import node_tree as _node_tree
  VECTOR_ROTATE) = range(32)
 ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (svm.h)
 NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
+AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
@@ -43,6 +44,7 @@ IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = rang
 IN_RAY = 6
 IN_TANGENT, IN_TANGENT_SIGN, IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY = range(7, 13)
 IN_COLOR, IN_COLOR_ALPHA = 13, 14
+IN_ORIGIN = 15
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
 # The Light Path outputs the core models (svm.h's SVM_LP_*), in its order.
@@ -809,6 +811,12 @@ class Compiler:
             outs["Reflection"] = r
         return {k: v for k, v in outs.items() if v is not None}
 
+    def world_position(self):
+        """The hit's world position: the core's positions are relative to the
+        scene's origin (the camera's, export/__init__.py), added back here so
+        that a Bump's offset positions (IN_POSITION overridden) keep it."""
+        return self.add3(self.p.input(IN_POSITION), self.p.input(IN_ORIGIN))
+
     def object_position(self):
         """The hit in its object's space (Cycles' Texture Coordinate Object):
         the scene position, or the Bump's offset one, through the object's
@@ -864,7 +872,7 @@ class Compiler:
         for name in ("Tangent", "Parametric", "Pointiness", "Random Per Island"):
             if node.outputs[name].is_linked:
                 self.problems.append(f"Geometry {name} (0 used)")
-        return {"Position": self.p.input(IN_POSITION), "Normal": self.p.input(IN_NORMAL),
+        return {"Position": self.world_position(), "Normal": self.p.input(IN_NORMAL),
                 "True Normal": self.p.input(IN_TRUE_NORMAL), "Incoming": self.p.input(IN_INCOMING),
                 "Backfacing": self.component(self.p.input(IN_BACKFACING), 0)}
 
@@ -1620,6 +1628,7 @@ class MaterialProgram:
         self.reads_generated = False
         self.color_attribute = None  # the mesh attribute the program reads (mesh.MeshWants.attributes)
         self.aniso_tangent = None  # its anisotropic lobes' tangent (materials._Reader.tangent)
+        self.aov = None  # its AovProgram (compile_material)
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
@@ -1717,11 +1726,102 @@ class MaterialProgram:
         return c.scale3(v, f)
 
 
+HEADER_WORDS = 3 + 2 * MAX_LOBES + 4  # svm.h's SVM_HEADER
+
+
+class AovProgram:
+    """A material's AOV Output nodes, its own tree's and its node groups'
+    (Cycles' OutputAOVNode). `outputs`: per node (aov name, Color Value,
+    Value Value), each a constant or a register; `words` the program (svm.h's
+    layout, no lobes) of the varying ones, None if all are constant, whose
+    SVM_AOV_* index words sit at `slots[i]` = (colour word, value word) of
+    outputs[i] (None where that input is constant), -1 until aovs.py sets
+    them to the view layer's layout."""
+
+    def __init__(self, material, textures):
+        self.outputs, self.slots, self.words, self.problems = [], [], None, []
+        self.reads_uv, self.tangent_maps, self.object_space = False, frozenset(), False
+        self.reads_generated, self.color_attribute = False, None
+        from .nodes import node_tree
+        tree = node_tree(material)
+        if tree is None:
+            return
+        c = Compiler(textures)
+        found = []
+        self._walk(tree, (), found, set())
+        if not found:
+            return
+        positions = []
+        for node, ctx in found:
+            try:
+                color = c.input(node.inputs["Color"], ctx, 3)
+                value = c.input(node.inputs["Value"], ctx, 1)
+            except RecursionError:
+                self.problems.append(f"shader AOV '{node.aov_name}': a node graph too deep (written as 0)")
+                continue
+            slot = []
+            for op, v in ((AOV_COLOR, color), (AOV_VALUE, value)):
+                if v.is_const:
+                    slot.append(None)
+                else:
+                    slot.append(len(c.p.code) + 1)
+                    c.p.emit(op, -1, v)
+            self.outputs.append((node.aov_name, color, value))
+            positions.append(slot)
+        self.problems += c.problems
+        if not any(x is not None for slot in positions for x in slot):
+            return
+        try:
+            c.p.finish()
+            self.words = c.p.words([])
+        except Unsupported as e:
+            self.problems.append(f"shader AOVs: {e} (written as 0)")
+            self.outputs = [(n, col if col.is_const else None, v if v.is_const else None)
+                            for n, col, v in self.outputs]
+            return
+        base = HEADER_WORDS + len(c.p.consts)
+        self.slots = [tuple(None if x is None else base + x for x in slot) for slot in positions]
+        self.reads_uv = c.p.reads_uv
+        self.tangent_maps = frozenset(c.p.tangent_maps)
+        self.object_space = c.p.reads_object
+        self.reads_generated = c.p.reads_generated
+        self.color_attribute = c.p.color_attribute
+
+    @classmethod
+    def _walk(cls, tree, ctx, found, seen):
+        """The AOV Outputs of tree and, at any depth, of its groups, with the
+        group nodes above each (the Compiler's ctx)."""
+        for node in tree.nodes:
+            if node.mute:
+                continue
+            if node.bl_idname == "ShaderNodeOutputAOV":
+                found.append((node, ctx))
+            elif node.bl_idname == "ShaderNodeGroup" and getattr(node, "node_tree", None) is not None:
+                key = node.node_tree.name_full
+                if key in seen:  # a group inside itself: Blender forbids it, but a file may hold one
+                    continue
+                cls._walk(node.node_tree, ctx + (node,), found, seen | {key})
+
+
 def compile_material(material, glossy_lobe, textures):
     """(row, problems, MaterialProgram) for one material."""
     program = MaterialProgram()
     row, problems = M.convert(material, glossy_lobe, textures, program)
-    return row, problems, program
+    aov = AovProgram(material, textures)
+    program.aov = aov
+    if aov.words is not None:
+        # The mesh gives what the AOVs read as it does for the surface's program.
+        program.reads_uv |= aov.reads_uv
+        program.tangent_maps |= aov.tangent_maps
+        program.object_space |= aov.object_space
+        program.reads_generated |= aov.reads_generated
+        if aov.color_attribute is not None:
+            if program.color_attribute not in (None, aov.color_attribute):
+                aov.problems.append(f"a shader AOV reading colour attribute '{aov.color_attribute}' beside "
+                                    f"'{program.color_attribute}' (the latter read for both)")
+            else:
+                program.color_attribute = aov.color_attribute
+    return row, list(problems) + aov.problems, program
 
 
 def pack(programs):
@@ -1785,6 +1885,9 @@ class WorldCompiler(Compiler):
                 self.problems.append(f"Texture Coordinate {name} in the world (the direction used)")
                 outs[name] = d
         return outs
+
+    def world_position(self):
+        return self.p.input(IN_POSITION)  # the direction, as Cycles' background P
 
     def _texture_vector(self, node, inp):
         """Unlinked, a texture's Generated coordinates: the direction."""

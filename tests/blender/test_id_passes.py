@@ -213,9 +213,8 @@ def test_shader_aovs_of_constant_inputs_match_cycles(bpy_kajiya, tmp_path):
     """View Layer > Shader AOV: a value AOV from an unlinked AOV Output and a
     colour AOV from an RGB node on Left's material, none on Right's: the
     passes equal Cycles' pixel for pixel (colour alpha 1 where written, 0
-    elsewhere); Tile's AOV Output reads a noise texture, which is named in
-    the warnings, as is an AOV Output inside a node group on Right's."""
-    from test_unmodelled_inputs import export_warnings
+    elsewhere); an unlinked AOV Output inside a node group on Right's writes
+    its constant as Cycles does (test_aov_graph.py has the varying ones)."""
     bpy = bpy_kajiya
     scene = ortho_tiles(bpy)
     vl = scene.view_layers[0]
@@ -231,25 +230,20 @@ def test_shader_aovs_of_constant_inputs_match_cycles(bpy_kajiya, tmp_path):
     rgb = nt.nodes.new("ShaderNodeRGB")
     rgb.outputs[0].default_value = (0.1, 0.2, 0.3, 1.0)
     nt.links.new(rgb.outputs[0], out.inputs["Color"])
-    nt = bpy.data.materials["M3"].node_tree
-    out = nt.nodes.new("ShaderNodeOutputAOV")
-    out.aov_name = "mask"
-    nt.links.new(nt.nodes.new("ShaderNodeTexNoise").outputs[0], out.inputs["Value"])
     group = bpy.data.node_groups.new("Masks", "ShaderNodeTree")
     group.nodes.new("ShaderNodeOutputAOV").aov_name = "tint"
+    group.nodes[-1].inputs["Color"].default_value = (0.7, 0.5, 0.3, 1.0)
     bpy.data.materials["M2"].node_tree.nodes.new("ShaderNodeGroup").node_tree = group
-    warnings = export_warnings(bpy)
-    assert any("'M3'" in w and "AOV 'mask'" in w and "varying" in w for w in warnings), warnings
-    assert any("'M2'" in w and "AOV 'tint'" in w and "node group" in w for w in warnings), warnings
     for name in ("mask", "tint"):
         k = render(bpy, tmp_path, name, "KAJIYA")[0]
         c = render(bpy, tmp_path, name, "CYCLES")[0]
-        np.testing.assert_array_equal(k[:, :8], c[:, :8], err_msg=name)
+        np.testing.assert_array_equal(k[:, :12], c[:, :12], err_msg=name)
     mask = render(bpy, tmp_path, "mask", "KAJIYA")[0][..., 0]
     np.testing.assert_array_equal(mask[:, :8], 0.25)
     np.testing.assert_array_equal(mask[:, 8:], 0.0)
     tint = render(bpy, tmp_path, "tint", "KAJIYA")[0]
     np.testing.assert_allclose(tint[:, :8], np.broadcast_to([0.1, 0.2, 0.3, 1.0], (16, 8, 4)), rtol=1e-6)
+    np.testing.assert_allclose(tint[:, 8:12], np.broadcast_to([0.7, 0.5, 0.3, 1.0], (16, 4, 4)), rtol=1e-6)
 
 
 def test_cryptomatte_node_picks_an_object_from_a_kajiya_render_as_from_cycles(bpy_kajiya, tmp_path):

@@ -47,12 +47,16 @@ def _coords_material(bpy, output):
             nt.links.new(info.outputs["Location"], mp.inputs["Vector"])
             nt.links.new(mp.outputs["Vector"], bsdf.inputs["Color"])
             return bsdf
-        tc = nt.nodes.new("ShaderNodeTexCoord")
-        v = tc.outputs[output]
         mp = nt.nodes.new("ShaderNodeMapping")
-        s, o = (0.4, 0.5) if output == "Object" else (0.8, 0.1)
-        mp.inputs["Scale"].default_value = (s, s, s)
-        mp.inputs["Location"].default_value = (o, o, o)
+        if output == "Position":  # Geometry's, world space: the cubes' x 9.3-12.5, y -4.5 to -1.5, z 3.8-6.5
+            v = nt.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
+            mp.inputs["Scale"].default_value = (0.25, 0.25, 0.25)
+            mp.inputs["Location"].default_value = (-2.2, 1.2, -0.85)
+        else:
+            v = nt.nodes.new("ShaderNodeTexCoord").outputs[output]
+            s, o = (0.4, 0.5) if output == "Object" else (0.8, 0.1)
+            mp.inputs["Scale"].default_value = (s, s, s)
+            mp.inputs["Location"].default_value = (o, o, o)
         nt.links.new(v, mp.inputs["Vector"])
         v = mp.outputs["Vector"]
         sep, comb = nt.nodes.new("ShaderNodeSeparateXYZ"), nt.nodes.new("ShaderNodeCombineColor")
@@ -96,7 +100,8 @@ def _scene(bpy, output, instanced, seed):
     return scene
 
 
-@pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha"])
+@pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha",
+                                    "Position"])
 @pytest.mark.parametrize("instanced", [False, True])
 def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path, output, instanced):
     """Each engine twice with independent seeds; 4x4 block means within the
@@ -115,7 +120,7 @@ def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
     assert not [w for w in exported.warnings if "Generated" in w or "Object" in w or "node" in w], exported.warnings
     assert bool(exported.meshes) == instanced
-    assert exported.object_coords is not None
+    assert (exported.object_coords is not None) == (output != "Position")  # world space: no object's row
 
 
 def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
