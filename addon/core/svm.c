@@ -47,6 +47,8 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_OBJECT_VECTOR] = "ivv",
     [SVM_AOV_VALUE] = "is",
     [SVM_AOV_COLOR] = "iv",
+    [SVM_IMAGE_PROJECT] = "iivv",
+    [SVM_IMAGE_BOX] = "ivvvs",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1342,6 +1344,82 @@ static inline void store3(float *r, int32_t i, vec3 v) { r[i] = v.x; r[i + 1] = 
 
 static inline float finite_or_zero(float x) { return isfinite(x) ? x : 0.0f; }
 
+/* ---- Image Texture projections (Cycles' svm/image.h) ---- */
+
+typedef struct { float u, v; } vec2_uv;
+
+static inline vec3 texture_at(const image_t *textures, int32_t count, int32_t i, float u, float v) {
+    return i >= 0 && i < count ? image_lookup(&textures[i], u, v) : v3(1.0f, 0.0f, 1.0f);  /* Cycles' missing pink */
+}
+
+/* Sphere and Tube: the vector remapped from the unit box to [-1, 1]
+ * (texco_remap_square), then Cycles' map_to_sphere / map_to_tube. */
+static vec2_uv image_projection(int32_t kind, vec3 co) {
+    co = v3(2.0f * co.x - 1.0f, 2.0f * co.y - 1.0f, 2.0f * co.z - 1.0f);
+    vec2_uv uv = {0.0f, 0.0f};
+    if (kind == SVM_IMAGE_SPHERE) {
+        float l = co.x * co.x + co.y * co.y + co.z * co.z;
+        if (l > 0.0f) {
+            uv.u = co.x == 0.0f && co.y == 0.0f ? 0.0f : 0.5f - atan2f(co.x, co.y) * (float)(0.5 / M_PI);
+            uv.v = 1.0f - acosf(fminf(fmaxf(co.z / sqrtf(l), -1.0f), 1.0f)) * (float)(1.0 / M_PI);
+        }
+    } else {
+        float len = sqrtf(co.x * co.x + co.y * co.y);
+        if (len > 0.0f) {
+            uv.u = (1.0f - atan2f(co.x / len, co.y / len) * (float)(1.0 / M_PI)) * 0.5f;
+            uv.v = (co.z + 1.0f) * 0.5f;
+        }
+    }
+    return uv;
+}
+
+/* Box: up to three lookups blended by the object-space normal's share of
+ * each axis, Cycles' svm_node_tex_image_box with its seven zones. */
+static vec3 image_box(const image_t *textures, int32_t count, int32_t i, vec3 co, vec3 n_world, float blend,
+                      const svm_hit_t *hit) {
+    const float *m = hit->object;  /* object to world, rows: its transpose takes a normal back */
+    vec3 sn = v3(m[0] * n_world.x + m[3] * n_world.y + m[6] * n_world.z,
+                 m[1] * n_world.x + m[4] * n_world.y + m[7] * n_world.z,
+                 m[2] * n_world.x + m[5] * n_world.y + m[8] * n_world.z);
+    vec3 n = v3(fabsf(sn.x), fabsf(sn.y), fabsf(sn.z));
+    float sum = n.x + n.y + n.z;
+    if (!(sum > 0.0f) || !isfinite(sum)) return texture_at(textures, count, i, co.y, co.z);
+    n = vscale(n, 1.0f / sum);
+    float wx = 0.0f, wy = 0.0f, wz = 0.0f;
+    float limit = 0.5f * (1.0f + blend);
+    if (n.x > limit * (n.x + n.y) && n.x > limit * (n.x + n.z)) {
+        wx = 1.0f;
+    } else if (n.y > limit * (n.x + n.y) && n.y > limit * (n.y + n.z)) {
+        wy = 1.0f;
+    } else if (n.z > limit * (n.x + n.z) && n.z > limit * (n.y + n.z)) {
+        wz = 1.0f;
+    } else if (blend > 0.0f) {
+        if (n.z < (1.0f - limit) * (n.y + n.x)) {
+            wx = clamp01((n.x / (n.x + n.y) - 0.5f * (1.0f - blend)) / blend);
+            wy = 1.0f - wx;
+        } else if (n.x < (1.0f - limit) * (n.y + n.z)) {
+            wy = clamp01((n.y / (n.y + n.z) - 0.5f * (1.0f - blend)) / blend);
+            wz = 1.0f - wy;
+        } else if (n.y < (1.0f - limit) * (n.x + n.z)) {
+            wx = clamp01((n.x / (n.x + n.z) - 0.5f * (1.0f - blend)) / blend);
+            wz = 1.0f - wx;
+        } else {
+            float d = 2.0f * limit - 1.0f;
+            wx = ((2.0f - limit) * n.x + (limit - 1.0f)) / d;
+            wy = ((2.0f - limit) * n.y + (limit - 1.0f)) / d;
+            wz = ((2.0f - limit) * n.z + (limit - 1.0f)) / d;
+        }
+    } else {
+        wx = 1.0f;  /* on a zone's edge without blending: one side, as Cycles */
+    }
+    /* Each face's orientation as Cycles' (no face mirrored). */
+    vec3 f = v3(0, 0, 0);
+    if (wx > 0.0f) f = vadd(f, vscale(texture_at(textures, count, i, sn.x < 0.0f ? 1.0f - co.y : co.y, co.z), wx));
+    if (wy > 0.0f) f = vadd(f, vscale(texture_at(textures, count, i, sn.y > 0.0f ? 1.0f - co.x : co.x, co.z), wy));
+    if (wz > 0.0f) f = vadd(f, vscale(texture_at(textures, count, i, sn.z > 0.0f ? 1.0f - co.y : co.y, co.x), wz));
+    return f;
+}
+
 static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
                 svm_result_t *out, float *aov, int32_t aov_floats) {
     float r[SVM_MAX_REGS];
@@ -1663,6 +1741,16 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
         case SVM_BUMP:
             store3(r, c[1], bump(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]], r[c[7]], hit));
             c += 8;
+            break;
+        case SVM_IMAGE_PROJECT: {
+            vec2_uv uv = image_projection(c[0], load3(r, c[3]));
+            store3(r, c[2], texture_at(textures, texture_count, c[1], uv.u, uv.v));
+            c += 4;
+            break;
+        }
+        case SVM_IMAGE_BOX:
+            store3(r, c[1], image_box(textures, texture_count, c[0], load3(r, c[2]), load3(r, c[3]), r[c[4]], hit));
+            c += 5;
             break;
         case SVM_AOV_VALUE:
             if (aov && c[0] >= 0 && c[0] < aov_floats) aov[c[0]] = finite_or_zero(r[c[1]]);

@@ -116,6 +116,9 @@ enum {
     SVM_OBJECT_VECTOR,  /* kind (SVM_OBJECT_*), dst3, vector3: through the hit object's transform */
     SVM_AOV_VALUE,      /* float index, value: a shader AOV's value (svm_run_aov) */
     SVM_AOV_COLOR,      /* float index, color3: a colour AOV's RGB, its alpha 1 */
+    SVM_IMAGE_PROJECT,  /* projection (SVM_IMAGE_SPHERE, _TUBE), texture, dst3, vector3 */
+    SVM_IMAGE_BOX,      /* texture, dst3, vector3, normal3 (world), blend: the Box projection, the
+                           normal taken into the object's space (svm_hit_t.object) */
     SVM_OP_COUNT
 };
 
@@ -161,6 +164,9 @@ enum {
  * PATH_RAY_IMPORTANCE_BAKE): no Light Path output is 1, and a guided sun
  * disc is left out (svm.c's SVM_SKY). */
 #define SVM_RAY_BAKE 64
+
+/* SVM_IMAGE_PROJECT's projections (shader_graph.py's IMAGE_PROJECTIONS). */
+enum { SVM_IMAGE_SPHERE = 0, SVM_IMAGE_TUBE };
 
 /* Environment Texture projections (shader_graph.py's ENV_PROJECTIONS). */
 enum { SVM_ENV_EQUIRECT = 0, SVM_ENV_MIRROR_BALL };

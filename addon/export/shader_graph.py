@@ -34,6 +34,8 @@ from .nodes import node_tree as _node_tree
 ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (svm.h)
 NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
 AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
+IMAGE_PROJECT, IMAGE_BOX = 41, 42  # Image Texture projections (svm.h)
+IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
@@ -1215,7 +1217,10 @@ class Compiler:
         return {"Fac": f, "Color": self.convert(f, 'VALUE', 3)}
 
     def node_ShaderNodeTexImage(self, node, inp):
-        self.problems += M.image_problems(node)
+        # Every projection is modelled here (image_problems names it for the row's textures).
+        self.problems += [p for p in M.image_problems(node) if "projection of" not in p]
+        if node.image is not None and node.image.source == 'TILED':
+            self.problems.append(f"UDIM tiles of image '{node.image.name}' (its first tile used for every UV)")
         # With the Alpha output used, the alpha channel is an image of its own
         # (grey, alpha in every channel), looked up at the same point, and as
         # Cycles' Image Texture (NODE_IMAGE_ALPHA_UNASSOCIATE) the colour is
@@ -1227,16 +1232,37 @@ class Compiler:
         if index < 0:
             raise Unsupported("no readable image")
         v = self._texture_vector(node, inp)
-        r = self.p.temp(3)
-        self.p.emit(IMAGE, index, r, v)
+        lookup = self._image_lookup(node, v)
+        r = lookup(index)
         alpha = const(1.0)
         if a_index >= 0:
-            a = self.p.temp(3)
-            self.p.emit(IMAGE, a_index, a, v)
+            a = lookup(a_index)
             alpha = self.component(a, 0)
             if how == 'divide':
                 r = self._vector_op('DIVIDE', r, a)
         return {"Color": r, "Alpha": alpha}
+
+    def _image_lookup(self, node, v):
+        """index -> the vec3 Value of that texture looked up at v through the
+        node's projection (Cycles' svm_node_tex_image, _box)."""
+        def flat(index):
+            r = self.p.temp(3)
+            self.p.emit(IMAGE, index, r, v)
+            return r
+
+        def projected(index):
+            r = self.p.temp(3)
+            self.p.emit(IMAGE_PROJECT, IMAGE_PROJECTIONS.index(node.projection), index, r, v)
+            return r
+
+        def box(index):
+            self.p.reads_object = True  # the normal in the object's space
+            r = self.p.temp(3)
+            self.p.emit(IMAGE_BOX, index, r, v, self.p.input(IN_NORMAL), const(float(node.projection_blend)))
+            return r
+        if node.projection == 'BOX':
+            return box
+        return projected if node.projection in IMAGE_PROJECTIONS else flat
 
     # -- view-dependent -----------------------------------------------------
     def _normal(self, node, inp):
@@ -1362,7 +1388,8 @@ def _plain_image(socket):
     from .nodes import upstream
     src = upstream(socket)
     return (src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
-            and not src.outputs["Alpha"].is_linked)
+            and not src.outputs["Alpha"].is_linked and src.projection == 'FLAT'
+            and (src.image is None or src.image.source != 'TILED'))  # the compiler names UDIM tiles
 
 
 class GraphReader(M._Reader):
