@@ -622,6 +622,7 @@ class Compiler:
         # path of bump offsets (1 along dPdx, 2 along dPdy) and 'N' for the
         # surface under a displacement's normal; part of the memo's key.
         self.variant = ()
+        self.material_index = 0  # the material's pass_index, set by compile_material
 
     # -- links -------------------------------------------------------------
     def _resolve(self, socket, ctx):
@@ -850,9 +851,8 @@ class Compiler:
         """The shaded object's location, colour, alpha, pass index and random
         (mesh.object_info), from its object_coords row."""
         linked = {s.name for s in node.outputs if s.is_linked}
-        if "Material Index" in linked:
-            self.problems.append("Object Info Material Index (0 used)")
-        outs = {}
+        # The shading material's pass_index (Cycles' NODE_INFO_MAT_INDEX): one a material, a constant.
+        outs = {"Material Index": const(float(self.material_index))}
         for kind, names in ((OBJECT_LOCATION, ("Location",)), (OBJECT_COLOR, ("Color",)),
                             (OBJECT_INFO, ("Alpha", "Object Index", "Random"))):
             if linked & set(names):
@@ -1656,9 +1656,11 @@ class MaterialProgram:
         self.color_attribute = None  # the mesh attribute the program reads (mesh.MeshWants.attributes)
         self.aniso_tangent = None  # its anisotropic lobes' tangent (materials._Reader.tangent)
         self.aov = None  # its AovProgram (compile_material)
+        self.material_index = 0  # the material's pass_index (Object Info's Material Index)
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
+        self._reader.c.material_index = self.material_index
         return self._reader
 
     def merge(self, reader):
@@ -1774,6 +1776,7 @@ class AovProgram:
         if tree is None:
             return
         c = Compiler(textures)
+        c.material_index = int(getattr(material, "pass_index", 0))
         found = []
         self._walk(tree, (), found, set())
         if not found:
@@ -1833,6 +1836,7 @@ class AovProgram:
 def compile_material(material, glossy_lobe, textures):
     """(row, problems, MaterialProgram) for one material."""
     program = MaterialProgram()
+    program.material_index = int(getattr(material, "pass_index", 0))
     row, problems = M.convert(material, glossy_lobe, textures, program)
     aov = AovProgram(material, textures)
     program.aov = aov

@@ -83,3 +83,21 @@ def test_varying_shader_aovs_agree_with_cycles(bpy_kajiya, tmp_path):
         assert kajiya[9:15, 12:16, 0].std() > 0.02, name
         np.testing.assert_array_equal(kajiya[:7, 12:], 0.0)
         assert_agree(images, BLOCK, n_tests=2 * (16 // BLOCK) ** 2 * 3, rel_floor=1e-3)
+
+
+def test_object_info_material_index_is_the_materials_pass_index(bpy_kajiya, tmp_path):
+    """Object Info's Material Index into a value AOV on every material: each
+    pixel its material's pass_index (3, 7, 2; the world 0), as Cycles'."""
+    bpy = bpy_kajiya
+    scene = ortho_tiles(bpy, res=16, samples=4)
+    aov = scene.view_layers[0].aovs.add()
+    aov.name, aov.type = "index", 'VALUE'
+    for name in ("M1", "M2", "M3"):
+        nt = bpy.data.materials[name].node_tree
+        _aov(nt, "index", "Value", nt.nodes.new("ShaderNodeObjectInfo").outputs["Material Index"])
+    route_pass(bpy, scene, "index")
+    got = {e: render_to_array(bpy, str(tmp_path / f"index_{e}.exr"), e)[..., 0] for e in ("KAJIYA", "CYCLES")}
+    want = np.zeros((16, 16), np.float32)
+    want[:, :8], want[:, 8:12], want[8:, 12:] = 3, 7, 2
+    np.testing.assert_array_equal(got["CYCLES"], want)
+    np.testing.assert_array_equal(got["KAJIYA"], want)
