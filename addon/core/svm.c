@@ -49,6 +49,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_AOV_COLOR] = "iv",
     [SVM_IMAGE_PROJECT] = "iivv",
     [SVM_IMAGE_BOX] = "ivvvs",
+    [SVM_CAMERA_POINT] = "vv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1752,6 +1753,18 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             store3(r, c[1], image_box(textures, texture_count, c[0], load3(r, c[2]), load3(r, c[3]), r[c[4]], hit));
             c += 5;
             break;
+        case SVM_CAMERA_POINT: {
+            const float *m = hit->camera;
+            vec3 d = load3(r, c[1]);
+            if (m) {
+                d = vsub(d, v3(m[3], m[7], m[11]));
+                d = v3(d.x * m[0] + d.y * m[4] + d.z * m[8], d.x * m[1] + d.y * m[5] + d.z * m[9],
+                       -(d.x * m[2] + d.y * m[6] + d.z * m[10]));  /* Blender's camera looks down -z */
+            }
+            store3(r, c[0], m ? d : v3(0, 0, 0));
+            c += 2;
+            break;
+        }
         case SVM_AOV_VALUE:
             if (aov && c[0] >= 0 && c[0] < aov_floats) aov[c[0]] = finite_or_zero(r[c[1]]);
             c += 2;

@@ -42,7 +42,8 @@ enum {
                                      surface's own (sd->N): no bump shadowing term */
     SVM_FLAG_OBJECT = 16,         /* reads the object's transform (svm_hit_t.object) */
     SVM_FLAG_RAY = 32,            /* reads SVM_IN_RAY (the Light Path node): the caller sets it */
-    SVM_FLAG_COLOR = 64           /* reads SVM_IN_COLOR and _ALPHA: the caller interpolates them */
+    SVM_FLAG_COLOR = 64,          /* reads SVM_IN_COLOR and _ALPHA: the caller interpolates them */
+    SVM_FLAG_CAMERA = 128         /* reads the camera's transform (svm_hit_t.camera) */
 };
 
 /* SVM_OBJECT_VECTOR's kinds: a normal object to world (M^-T n, Cycles'
@@ -119,6 +120,8 @@ enum {
     SVM_IMAGE_PROJECT,  /* projection (SVM_IMAGE_SPHERE, _TUBE), texture, dst3, vector3 */
     SVM_IMAGE_BOX,      /* texture, dst3, vector3, normal3 (world), blend: the Box projection, the
                            normal taken into the object's space (svm_hit_t.object) */
+    SVM_CAMERA_POINT,   /* dst3, vector3: a scene point in Cycles' camera space (x right, y up, z
+                           forward; Texture Coordinate's Camera, the Camera Data node) */
     SVM_OP_COUNT
 };
 
@@ -204,6 +207,8 @@ typedef struct {
     float object[9];       /* the hit object's linear transform, object to world (rows), if the
                               program's SVM_FLAG_OBJECT asks for it */
     float coords[SVM_OBJECT_COORDS]; /* likewise, SVM_OBJECT_COORDS' row */
+    const float *camera;   /* camera_t.m (camera to world, 3x4 rows, unit axes, the scene's origin
+                              subtracted) if the program's SVM_FLAG_CAMERA asks for it, else NULL */
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a

@@ -35,6 +35,7 @@ ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (s
 NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
 AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
 IMAGE_PROJECT, IMAGE_BOX = 41, 42  # Image Texture projections (svm.h)
+CAMERA_POINT = 43  # a point into camera space (svm.h)
 IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
@@ -55,6 +56,7 @@ LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Gl
 FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
 FLAG_RAY = 32
 FLAG_COLOR = 64
+FLAG_CAMERA = 128
 RAMP_SIZE = 256
 MAX_LOBES = M.K.MAX_LOBES  # the core's (bsdf.h)
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -505,6 +507,7 @@ class Program:
         self.reads_hit = set()     # IN_* that opcodes read from the hit directly (BUMP's offsets)
         self.reads_object = False  # an object-space node: the core needs each triangle's object transform
         self.reads_generated = False  # the mesh's texture space (mesh.texture_space)
+        self.reads_camera = False  # the camera's transform (SVM_FLAG_CAMERA)
         self.coord_memo = {}       # (SVM_OBJECT_* kind, id of its input) -> (input, Value): made once
         self.color_attribute = None  # the mesh attribute IN_COLOR reads ('' the default colour), if any
 
@@ -569,6 +572,7 @@ class Program:
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
         flags |= FLAG_RAY if IN_RAY in reads else 0
         flags |= FLAG_COLOR if reads & {IN_COLOR, IN_COLOR_ALPHA} else 0
+        flags |= FLAG_CAMERA if self.reads_camera else 0
         header.append(flags)
         assert transparent is None or not transparent.is_const
         header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
@@ -791,8 +795,9 @@ class Compiler:
     def node_ShaderNodeTexCoord(self, node, inp):
         linked = {s.name for s in node.outputs if s.is_linked}
         n = self.p.input(IN_NORMAL) if linked & {"Normal", "Reflection"} else None
-        p = self.p.input(IN_POSITION) if linked & {"Camera", "Window"} else None
-        outs = {"UV": self.p.input(IN_UV) if "UV" in linked else None, "Normal": n, "Camera": p, "Window": p}
+        p = self.p.input(IN_POSITION) if "Window" in linked else None
+        outs = {"UV": self.p.input(IN_UV) if "UV" in linked else None, "Normal": n,
+                "Camera": self.camera_position() if "Camera" in linked else None, "Window": p}
         if node.outputs["Generated"].is_linked:
             outs["Generated"] = self.generated()
         if node.outputs["Object"].is_linked:
@@ -800,7 +805,7 @@ class Compiler:
                 what = f"'{node.object.name}'" if node.object is not None else "From Instancer"
                 self.problems.append(f"Texture Coordinate Object of {what} (the shaded object's used)")
             outs["Object"] = self.object_position()
-        stand_in = {"Normal": "world normal", "Camera": "world position", "Window": "world position"}
+        stand_in = {"Normal": "world normal", "Window": "world position"}
         for name, used in stand_in.items():
             if node.outputs[name].is_linked:
                 self.problems.append(f"Texture Coordinate {name} (the {used} used)")
@@ -813,6 +818,21 @@ class Compiler:
             self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('REFLECT'), r, self.p.temp(1), minus_i, n, n, const(0.0))
             outs["Reflection"] = r
         return {k: v for k, v in outs.items() if v is not None}
+
+    def camera_position(self):
+        """The hit (or a Bump's offset point) in Cycles' camera space:
+        x right, y up, z along the view (kernel_data.cam.worldtocamera)."""
+        self.p.reads_camera = True
+        r = self.p.temp(3)
+        self.p.emit(CAMERA_POINT, r, self.p.input(IN_POSITION))
+        return r
+
+    def node_ShaderNodeCameraData(self, node, inp):
+        """Cycles' svm_node_camera: the camera-space point normalised, its z
+        and its length."""
+        v = self.camera_position()
+        return {"View Vector": self._vector_op('NORMALIZE', v, v), "View Z Depth": self.component(v, 2),
+                "View Distance": self.vector_math('LENGTH', v, v)[1]}
 
     def world_position(self):
         """The hit's world position: the core's positions are relative to the
@@ -1919,6 +1939,9 @@ class WorldCompiler(Compiler):
 
     def world_position(self):
         return self.p.input(IN_POSITION)  # the direction, as Cycles' background P
+
+    def node_ShaderNodeCameraData(self, node, inp):
+        raise Unsupported("in the world")
 
     def _texture_vector(self, node, inp):
         """Unlinked, a texture's Generated coordinates: the direction."""

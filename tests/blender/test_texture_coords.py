@@ -47,8 +47,29 @@ def _coords_material(bpy, output):
             nt.links.new(info.outputs["Location"], mp.inputs["Vector"])
             nt.links.new(mp.outputs["Vector"], bsdf.inputs["Color"])
             return bsdf
+        if output == "camera_data":  # the cubes 7-9 m from the camera, within 0.2 of its axis
+            cam, comb = nt.nodes.new("ShaderNodeCameraData"), nt.nodes.new("ShaderNodeCombineColor")
+            sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+            nt.links.new(cam.outputs["View Vector"], sep.inputs[0])
+            for out, ch, (k, o) in (("View Distance", "Red", (0.15, -0.7)), ("View Z Depth", "Green", (0.15, -0.6))):
+                m = nt.nodes.new("ShaderNodeMath")
+                m.operation = 'MULTIPLY_ADD'
+                m.inputs[1].default_value, m.inputs[2].default_value = k, o
+                nt.links.new(cam.outputs[out], m.inputs[0])
+                nt.links.new(m.outputs[0], comb.inputs[ch])
+            m = nt.nodes.new("ShaderNodeMath")
+            m.operation = 'MULTIPLY_ADD'
+            m.inputs[1].default_value, m.inputs[2].default_value = 2.0, 0.5
+            nt.links.new(sep.outputs["X"], m.inputs[0])
+            nt.links.new(m.outputs[0], comb.inputs["Blue"])
+            nt.links.new(comb.outputs["Color"], bsdf.inputs["Color"])
+            return bsdf
         mp = nt.nodes.new("ShaderNodeMapping")
-        if output == "Position":  # Geometry's, world space: the cubes' x 9.3-12.5, y -4.5 to -1.5, z 3.8-6.5
+        if output == "Camera":  # camera space: x and y within 1.5 of 0, z (ahead) 6-9
+            v = nt.nodes.new("ShaderNodeTexCoord").outputs["Camera"]
+            mp.inputs["Scale"].default_value = (0.25, 0.25, 0.2)
+            mp.inputs["Location"].default_value = (0.5, 0.5, -0.95)
+        elif output == "Position":  # Geometry's, world space: the cubes' x 9.3-12.5, y -4.5 to -1.5, z 3.8-6.5
             v = nt.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
             mp.inputs["Scale"].default_value = (0.25, 0.25, 0.25)
             mp.inputs["Location"].default_value = (-2.2, 1.2, -0.85)
@@ -101,7 +122,7 @@ def _scene(bpy, output, instanced, seed):
 
 
 @pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha",
-                                    "Position"])
+                                    "Position", "Camera", "camera_data"])
 @pytest.mark.parametrize("instanced", [False, True])
 def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path, output, instanced):
     """Each engine twice with independent seeds; 4x4 block means within the
@@ -120,7 +141,7 @@ def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
     assert not [w for w in exported.warnings if "Generated" in w or "Object" in w or "node" in w], exported.warnings
     assert bool(exported.meshes) == instanced
-    assert (exported.object_coords is not None) == (output != "Position")  # world space: no object's row
+    assert (exported.object_coords is not None) == (output not in ("Position", "Camera", "camera_data"))
 
 
 def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
