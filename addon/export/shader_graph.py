@@ -800,11 +800,17 @@ class Compiler:
                 "Camera": self.camera_position() if "Camera" in linked else None, "Window": p}
         if node.outputs["Generated"].is_linked:
             outs["Generated"] = self.generated()
+        if node.from_instancer and linked & {"Generated", "UV"}:
+            self.problems.append("Texture Coordinate From Instancer (the instance's own Generated and UV used)")
         if node.outputs["Object"].is_linked:
-            if node.object is not None or node.from_instancer:
-                what = f"'{node.object.name}'" if node.object is not None else "From Instancer"
-                self.problems.append(f"Texture Coordinate Object of {what} (the shaded object's used)")
-            outs["Object"] = self.object_position()
+            if node.object is not None:
+                # Another object's space: its inverse world matrix now (Cycles' NODE_TEXCO_OBJECT with a transform).
+                m = node.object.matrix_world.inverted()
+                r = self.p.temp(3)
+                self.p.emit(TRANSFORM, 0, r, self.world_position(), *[(float(m[i][j]),) for i in range(3) for j in range(4)])
+                outs["Object"] = r
+            else:
+                outs["Object"] = self.object_position()
         stand_in = {"Normal": "world normal", "Window": "world position"}
         for name, used in stand_in.items():
             if node.outputs[name].is_linked:

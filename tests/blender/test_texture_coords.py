@@ -69,6 +69,17 @@ def _coords_material(bpy, output):
             v = nt.nodes.new("ShaderNodeTexCoord").outputs["Camera"]
             mp.inputs["Scale"].default_value = (0.25, 0.25, 0.2)
             mp.inputs["Location"].default_value = (0.5, 0.5, -0.95)
+        elif output == "other_object":  # an empty's space: the cubes within 2.5 of it
+            import mathutils
+            frame = bpy.data.objects.new("Frame", None)
+            bpy.context.scene.collection.objects.link(frame)
+            frame.matrix_world = mathutils.Matrix.LocRotScale(
+                (10.6, -2.8, 5.1), mathutils.Euler((0.2, 0.4, 0.1)), (1.5, 1.0, 0.8))
+            tc = nt.nodes.new("ShaderNodeTexCoord")
+            tc.object = frame
+            v = tc.outputs["Object"]
+            mp.inputs["Scale"].default_value = (0.2, 0.2, 0.2)
+            mp.inputs["Location"].default_value = (0.5, 0.5, 0.5)
         elif output == "Position":  # Geometry's, world space: the cubes' x 9.3-12.5, y -4.5 to -1.5, z 3.8-6.5
             v = nt.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
             mp.inputs["Scale"].default_value = (0.25, 0.25, 0.25)
@@ -122,7 +133,7 @@ def _scene(bpy, output, instanced, seed):
 
 
 @pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha",
-                                    "Position", "Camera", "camera_data"])
+                                    "Position", "Camera", "camera_data", "other_object"])
 @pytest.mark.parametrize("instanced", [False, True])
 def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path, output, instanced):
     """Each engine twice with independent seeds; 4x4 block means within the
@@ -141,7 +152,8 @@ def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
     assert not [w for w in exported.warnings if "Generated" in w or "Object" in w or "node" in w], exported.warnings
     assert bool(exported.meshes) == instanced
-    assert (exported.object_coords is not None) == (output not in ("Position", "Camera", "camera_data"))
+    assert (exported.object_coords is not None) == (output not in ("Position", "Camera", "camera_data",
+                                                                     "other_object"))
 
 
 def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
