@@ -107,3 +107,49 @@ def test_bad_identities_are_refused():
     with pytest.raises(ValueError, match="crypto_object"):
         tile(sc, 1, crypto_object=np.zeros((N, N, 1, 2), np.float32), crypto_slots=2)
     assert _core is not None
+
+
+def _aov_program(code, nregs):
+    """One program of svm.h's layout with no lobe, normal or weights, its
+    code (no constants) ending in SVM_END."""
+    header = [nregs, 0, len(code) + 1] + [-1] * (2 * _core.MAX_LOBES) + [-1, 0, -1, -1]
+    assert len(header) == _core.SVM_HEADER
+    return np.array(header + code + [0], np.int32)
+
+
+SVM_INPUT, SVM_AOV_VALUE, SVM_AOV_COLOR, IN_UV, IN_POSITION = 1, 39, 40, 0, 1
+
+
+def test_aov_programs_write_the_hits_values():
+    """Left's AOV program writes its position's x as value AOV 0 and its UV
+    as colour AOV 1-4 (alpha 1), and one index past the AOVs (skipped);
+    Right has none. Each pixel's mean x is its centre's within 5 standard
+    errors of a filter no wider than 1.5 px; UV is constant."""
+    lv, lt = quad(-1, 0, -1, 1, 0.0)
+    rv, rt = quad(0, 1, -1, 1, 0.0)
+    uvs = np.tile(np.array([0.25, 0.75] * 3, np.float32), (4, 1))
+    code = [SVM_INPUT, IN_POSITION, 0, SVM_INPUT, IN_UV, 3, SVM_AOV_VALUE, 0, 0, SVM_AOV_COLOR, 1, 3,
+            SVM_AOV_VALUE, 5, 0]
+    program = _aov_program(code, 6)
+    sc = build([(lv, lt, 0), (rv, rt, 1)], [diffuse(0.5), diffuse(0.5)], camera=camera_looking_down(1.0, 0.5),
+               size=(N, N), uvs=uvs, tri_object=np.array([0, 0, 1, 1], np.int32),
+               object_ids=np.zeros((2, 4), np.float32), material_ids=np.zeros((2, 2), np.float32),
+               material_aovs=np.zeros((2, 5), np.float32),
+               aov_programs=(np.array([0, -1], np.int32), program))
+    spp = 64
+    b = tile(sc, spp, aovs=np.empty((N, N, 5), np.float32))
+    centre = -0.5 + (np.arange(N) + 0.5) / N
+    se = 0.75 / N / np.sqrt(spp)  # the largest spread of a point within +-0.75 px
+    np.testing.assert_allclose(b["aovs"][:, :4, 0], np.broadcast_to(centre[:4], (N, 4)), atol=5 * se)
+    np.testing.assert_allclose(b["aovs"][:, :4, 1:], np.broadcast_to([0.25, 0.75, 0.0, 1.0], (N, 4, 4)),
+                               rtol=1e-5)
+    np.testing.assert_array_equal(b["aovs"][:, 4:], 0.0)
+
+
+def test_bad_aov_programs_are_refused():
+    ok = _aov_program([SVM_AOV_VALUE, 0, 0], 3)
+    with pytest.raises(ValueError, match="aov_programs: more offsets than materials"):
+        halves(material_aovs=np.zeros((2, 1), np.float32), aov_programs=(np.zeros(3, np.int32), ok))
+    with pytest.raises(ValueError, match="aov_programs: register out of range"):
+        halves(material_aovs=np.zeros((2, 1), np.float32),
+               aov_programs=(np.array([0, -1], np.int32), _aov_program([SVM_AOV_VALUE, 0, 7], 3)))
