@@ -209,7 +209,7 @@ static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *
 static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray, int32_t flags, svm_hit_t *hit) {
     *hit = (svm_hit_t){{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
     if (flags & SVM_FLAG_RAY) hit->in[SVM_IN_RAY] = ray;
-    if (flags & SVM_FLAG_CAMERA) hit->camera = sc->camera.m;
+    if (flags & SVM_FLAG_CAMERA) hit->camera = &sc->camera;
     hit->in[SVM_IN_ORIGIN] = v3((float)sc->origin[0], (float)sc->origin[1], (float)sc->origin[2]);
     if ((flags & SVM_FLAG_COLOR) && sc->colors && s->inst < 0) {
         /* The colour attribute, interpolated as Cycles' primitive_surface_attribute. */

@@ -50,6 +50,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_IMAGE_PROJECT] = "iivv",
     [SVM_IMAGE_BOX] = "ivvvs",
     [SVM_CAMERA_POINT] = "vv",
+    [SVM_CAMERA_WINDOW] = "vv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1345,6 +1346,31 @@ static inline void store3(float *r, int32_t i, vec3 v) { r[i] = v.x; r[i + 1] = 
 
 static inline float finite_or_zero(float x) { return isfinite(x) ? x : 0.0f; }
 
+/* ---- the camera's spaces (Cycles' svm/tex_coord.h, camera/projection.h) ---- */
+
+/* A scene point in Cycles' camera space: x right, y up, z ahead. */
+static vec3 camera_space(const camera_t *cam, vec3 p) {
+    const float *m = cam->m;
+    vec3 d = vsub(p, v3(m[3], m[7], m[11]));
+    return v3(d.x * m[0] + d.y * m[4] + d.z * m[8], d.x * m[1] + d.y * m[5] + d.z * m[9],
+              -(d.x * m[2] + d.y * m[6] + d.z * m[10]));  /* Blender's camera looks down -z */
+}
+
+/* Its place on the film, (0, 0) to (1, 1) over the frame's screen window:
+ * through the pinhole (perspective) or straight (orthographic). A
+ * panoramic camera has no such window here: 0. */
+static vec3 camera_window(const camera_t *cam, vec3 p) {
+    if (!cam || cam->type == CAMERA_PANORAMA) return v3(0, 0, 0);
+    vec3 c = camera_space(cam, p);
+    float x = c.x, y = c.y;
+    if (cam->type != CAMERA_ORTHOGRAPHIC) {
+        if (c.z == 0.0f) return v3(0, 0, 0);
+        x /= c.z;
+        y /= c.z;
+    }
+    return v3((x - cam->left) / (cam->right - cam->left), (y - cam->bottom) / (cam->top - cam->bottom), 0.0f);
+}
+
 /* ---- Image Texture projections (Cycles' svm/image.h) ---- */
 
 typedef struct { float u, v; } vec2_uv;
@@ -1753,18 +1779,14 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             store3(r, c[1], image_box(textures, texture_count, c[0], load3(r, c[2]), load3(r, c[3]), r[c[4]], hit));
             c += 5;
             break;
-        case SVM_CAMERA_POINT: {
-            const float *m = hit->camera;
-            vec3 d = load3(r, c[1]);
-            if (m) {
-                d = vsub(d, v3(m[3], m[7], m[11]));
-                d = v3(d.x * m[0] + d.y * m[4] + d.z * m[8], d.x * m[1] + d.y * m[5] + d.z * m[9],
-                       -(d.x * m[2] + d.y * m[6] + d.z * m[10]));  /* Blender's camera looks down -z */
-            }
-            store3(r, c[0], m ? d : v3(0, 0, 0));
+        case SVM_CAMERA_POINT:
+            store3(r, c[0], hit->camera ? camera_space(hit->camera, load3(r, c[1])) : v3(0, 0, 0));
             c += 2;
             break;
-        }
+        case SVM_CAMERA_WINDOW:
+            store3(r, c[0], camera_window(hit->camera, load3(r, c[1])));
+            c += 2;
+            break;
         case SVM_AOV_VALUE:
             if (aov && c[0] >= 0 && c[0] < aov_floats) aov[c[0]] = finite_or_zero(r[c[1]]);
             c += 2;

@@ -26,6 +26,7 @@
 #include <stdint.h>
 
 #include "bsdf.h"
+#include "camera.h"
 #include "texture.h"
 
 #define SVM_MAX_REGS 1024
@@ -122,6 +123,8 @@ enum {
                            normal taken into the object's space (svm_hit_t.object) */
     SVM_CAMERA_POINT,   /* dst3, vector3: a scene point in Cycles' camera space (x right, y up, z
                            forward; Texture Coordinate's Camera, the Camera Data node) */
+    SVM_CAMERA_WINDOW,  /* dst3, vector3: a scene point's place on the film, (0, 0) to (1, 1) over the
+                           frame, z 0 (Texture Coordinate's Window, Cycles' camera_world_to_ndc) */
     SVM_OP_COUNT
 };
 
@@ -207,8 +210,7 @@ typedef struct {
     float object[9];       /* the hit object's linear transform, object to world (rows), if the
                               program's SVM_FLAG_OBJECT asks for it */
     float coords[SVM_OBJECT_COORDS]; /* likewise, SVM_OBJECT_COORDS' row */
-    const float *camera;   /* camera_t.m (camera to world, 3x4 rows, unit axes, the scene's origin
-                              subtracted) if the program's SVM_FLAG_CAMERA asks for it, else NULL */
+    const camera_t *camera; /* the scene's camera if the program's SVM_FLAG_CAMERA asks for it, else NULL */
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a

@@ -35,7 +35,7 @@ ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (s
 NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
 AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
 IMAGE_PROJECT, IMAGE_BOX = 41, 42  # Image Texture projections (svm.h)
-CAMERA_POINT = 43  # a point into camera space (svm.h)
+CAMERA_POINT, CAMERA_WINDOW = 43, 44  # a point into camera space, onto the film (svm.h)
 IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
@@ -795,9 +795,9 @@ class Compiler:
     def node_ShaderNodeTexCoord(self, node, inp):
         linked = {s.name for s in node.outputs if s.is_linked}
         n = self.p.input(IN_NORMAL) if linked & {"Normal", "Reflection"} else None
-        p = self.p.input(IN_POSITION) if "Window" in linked else None
         outs = {"UV": self.p.input(IN_UV) if "UV" in linked else None, "Normal": n,
-                "Camera": self.camera_position() if "Camera" in linked else None, "Window": p}
+                "Camera": self.camera_position() if "Camera" in linked else None,
+                "Window": self.camera_position(CAMERA_WINDOW) if "Window" in linked else None}
         if node.outputs["Generated"].is_linked:
             outs["Generated"] = self.generated()
         if node.from_instancer and linked & {"Generated", "UV"}:
@@ -811,7 +811,7 @@ class Compiler:
                 outs["Object"] = r
             else:
                 outs["Object"] = self.object_position()
-        stand_in = {"Normal": "world normal", "Window": "world position"}
+        stand_in = {"Normal": "world normal"}
         for name, used in stand_in.items():
             if node.outputs[name].is_linked:
                 self.problems.append(f"Texture Coordinate {name} (the {used} used)")
@@ -825,12 +825,13 @@ class Compiler:
             outs["Reflection"] = r
         return {k: v for k, v in outs.items() if v is not None}
 
-    def camera_position(self):
+    def camera_position(self, op=CAMERA_POINT):
         """The hit (or a Bump's offset point) in Cycles' camera space:
-        x right, y up, z along the view (kernel_data.cam.worldtocamera)."""
+        x right, y up, z along the view (kernel_data.cam.worldtocamera); with
+        CAMERA_WINDOW, its place on the film (Texture Coordinate's Window)."""
         self.p.reads_camera = True
         r = self.p.temp(3)
-        self.p.emit(CAMERA_POINT, r, self.p.input(IN_POSITION))
+        self.p.emit(op, r, self.p.input(IN_POSITION))
         return r
 
     def node_ShaderNodeCameraData(self, node, inp):

@@ -69,6 +69,10 @@ def _coords_material(bpy, output):
             v = nt.nodes.new("ShaderNodeTexCoord").outputs["Camera"]
             mp.inputs["Scale"].default_value = (0.25, 0.25, 0.2)
             mp.inputs["Location"].default_value = (0.5, 0.5, -0.95)
+        elif output == "Window":  # the frame's (0, 0) to (1, 1), z 0
+            v = nt.nodes.new("ShaderNodeTexCoord").outputs["Window"]
+            mp.inputs["Scale"].default_value = (0.8, 0.8, 1.0)
+            mp.inputs["Location"].default_value = (0.1, 0.1, 0.5)
         elif output == "other_object":  # an empty's space: the cubes within 2.5 of it
             import mathutils
             frame = bpy.data.objects.new("Frame", None)
@@ -133,7 +137,8 @@ def _scene(bpy, output, instanced, seed):
 
 
 @pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha",
-                                    "Position", "Camera", "camera_data", "other_object"])
+                                    "Position", "Camera", "camera_data", "other_object",
+                                    "Window"])
 @pytest.mark.parametrize("instanced", [False, True])
 def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path, output, instanced):
     """Each engine twice with independent seeds; 4x4 block means within the
@@ -153,7 +158,7 @@ def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path
     assert not [w for w in exported.warnings if "Generated" in w or "Object" in w or "node" in w], exported.warnings
     assert bool(exported.meshes) == instanced
     assert (exported.object_coords is not None) == (output not in ("Position", "Camera", "camera_data",
-                                                                     "other_object"))
+                                                                     "other_object", "Window"))
 
 
 def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
