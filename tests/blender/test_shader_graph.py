@@ -178,6 +178,7 @@ def _check_folding(bpy, build, roughness, hits, ours, smooth, tag):
         for px in pixels:
             h = hits[px]
             values = {w: tuple(float(x) for x in h[3 * w:3 * w + 3]) for w in range(6)}
+            values[shader_graph.IN_ORIGIN] = (0.0, 0.0, 0.0)  # testing.svm_run's hits: the origin at 0
             shader_graph.Program.input = lambda self, which: shader_graph.const(values[which])
             row, program = _program(bpy, build, "roughness" if roughness else "ShaderNodeBsdfDiffuse")
             want = ours.reshape(-1, 3)[px]
