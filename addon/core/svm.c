@@ -45,6 +45,12 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_NORMAL_MAP] = "ivvs",
     [SVM_BUMP] = "ivvsssss",
     [SVM_OBJECT_VECTOR] = "ivv",
+    [SVM_AOV_VALUE] = "is",
+    [SVM_AOV_COLOR] = "iv",
+    [SVM_IMAGE_PROJECT] = "iivv",
+    [SVM_IMAGE_BOX] = "ivvvs",
+    [SVM_CAMERA_POINT] = "vv",
+    [SVM_CAMERA_WINDOW] = "vv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1338,8 +1344,111 @@ static vec3 bump(int invert, vec3 n, float hc, float hx, float hy, float strengt
 static inline vec3 load3(const float *r, int32_t i) { return v3(r[i], r[i + 1], r[i + 2]); }
 static inline void store3(float *r, int32_t i, vec3 v) { r[i] = v.x; r[i + 1] = v.y; r[i + 2] = v.z; }
 
-void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
-             svm_result_t *out) {
+static inline float finite_or_zero(float x) { return isfinite(x) ? x : 0.0f; }
+
+/* ---- the camera's spaces (Cycles' svm/tex_coord.h, camera/projection.h) ---- */
+
+/* A scene point in Cycles' camera space: x right, y up, z ahead. */
+static vec3 camera_space(const camera_t *cam, vec3 p) {
+    const float *m = cam->m;
+    vec3 d = vsub(p, v3(m[3], m[7], m[11]));
+    return v3(d.x * m[0] + d.y * m[4] + d.z * m[8], d.x * m[1] + d.y * m[5] + d.z * m[9],
+              -(d.x * m[2] + d.y * m[6] + d.z * m[10]));  /* Blender's camera looks down -z */
+}
+
+/* Its place on the film, (0, 0) to (1, 1) over the frame's screen window:
+ * through the pinhole (perspective) or straight (orthographic). A
+ * panoramic camera has no such window here: 0. */
+static vec3 camera_window(const camera_t *cam, vec3 p) {
+    if (!cam || cam->type == CAMERA_PANORAMA) return v3(0, 0, 0);
+    vec3 c = camera_space(cam, p);
+    float x = c.x, y = c.y;
+    if (cam->type != CAMERA_ORTHOGRAPHIC) {
+        if (c.z == 0.0f) return v3(0, 0, 0);
+        x /= c.z;
+        y /= c.z;
+    }
+    return v3((x - cam->left) / (cam->right - cam->left), (y - cam->bottom) / (cam->top - cam->bottom), 0.0f);
+}
+
+/* ---- Image Texture projections (Cycles' svm/image.h) ---- */
+
+typedef struct { float u, v; } vec2_uv;
+
+static inline vec3 texture_at(const image_t *textures, int32_t count, int32_t i, float u, float v) {
+    return i >= 0 && i < count ? image_lookup(&textures[i], u, v) : v3(1.0f, 0.0f, 1.0f);  /* Cycles' missing pink */
+}
+
+/* Sphere and Tube: the vector remapped from the unit box to [-1, 1]
+ * (texco_remap_square), then Cycles' map_to_sphere / map_to_tube. */
+static vec2_uv image_projection(int32_t kind, vec3 co) {
+    co = v3(2.0f * co.x - 1.0f, 2.0f * co.y - 1.0f, 2.0f * co.z - 1.0f);
+    vec2_uv uv = {0.0f, 0.0f};
+    if (kind == SVM_IMAGE_SPHERE) {
+        float l = co.x * co.x + co.y * co.y + co.z * co.z;
+        if (l > 0.0f) {
+            uv.u = co.x == 0.0f && co.y == 0.0f ? 0.0f : 0.5f - atan2f(co.x, co.y) * (float)(0.5 / M_PI);
+            uv.v = 1.0f - acosf(fminf(fmaxf(co.z / sqrtf(l), -1.0f), 1.0f)) * (float)(1.0 / M_PI);
+        }
+    } else {
+        float len = sqrtf(co.x * co.x + co.y * co.y);
+        if (len > 0.0f) {
+            uv.u = (1.0f - atan2f(co.x / len, co.y / len) * (float)(1.0 / M_PI)) * 0.5f;
+            uv.v = (co.z + 1.0f) * 0.5f;
+        }
+    }
+    return uv;
+}
+
+/* Box: up to three lookups blended by the object-space normal's share of
+ * each axis, Cycles' svm_node_tex_image_box with its seven zones. */
+static vec3 image_box(const image_t *textures, int32_t count, int32_t i, vec3 co, vec3 n_world, float blend,
+                      const svm_hit_t *hit) {
+    const float *m = hit->object;  /* object to world, rows: its transpose takes a normal back */
+    vec3 sn = v3(m[0] * n_world.x + m[3] * n_world.y + m[6] * n_world.z,
+                 m[1] * n_world.x + m[4] * n_world.y + m[7] * n_world.z,
+                 m[2] * n_world.x + m[5] * n_world.y + m[8] * n_world.z);
+    vec3 n = v3(fabsf(sn.x), fabsf(sn.y), fabsf(sn.z));
+    float sum = n.x + n.y + n.z;
+    if (!(sum > 0.0f) || !isfinite(sum)) return texture_at(textures, count, i, co.y, co.z);
+    n = vscale(n, 1.0f / sum);
+    float wx = 0.0f, wy = 0.0f, wz = 0.0f;
+    float limit = 0.5f * (1.0f + blend);
+    if (n.x > limit * (n.x + n.y) && n.x > limit * (n.x + n.z)) {
+        wx = 1.0f;
+    } else if (n.y > limit * (n.x + n.y) && n.y > limit * (n.y + n.z)) {
+        wy = 1.0f;
+    } else if (n.z > limit * (n.x + n.z) && n.z > limit * (n.y + n.z)) {
+        wz = 1.0f;
+    } else if (blend > 0.0f) {
+        if (n.z < (1.0f - limit) * (n.y + n.x)) {
+            wx = clamp01((n.x / (n.x + n.y) - 0.5f * (1.0f - blend)) / blend);
+            wy = 1.0f - wx;
+        } else if (n.x < (1.0f - limit) * (n.y + n.z)) {
+            wy = clamp01((n.y / (n.y + n.z) - 0.5f * (1.0f - blend)) / blend);
+            wz = 1.0f - wy;
+        } else if (n.y < (1.0f - limit) * (n.x + n.z)) {
+            wx = clamp01((n.x / (n.x + n.z) - 0.5f * (1.0f - blend)) / blend);
+            wz = 1.0f - wx;
+        } else {
+            float d = 2.0f * limit - 1.0f;
+            wx = ((2.0f - limit) * n.x + (limit - 1.0f)) / d;
+            wy = ((2.0f - limit) * n.y + (limit - 1.0f)) / d;
+            wz = ((2.0f - limit) * n.z + (limit - 1.0f)) / d;
+        }
+    } else {
+        wx = 1.0f;  /* on a zone's edge without blending: one side, as Cycles */
+    }
+    /* Each face's orientation as Cycles' (no face mirrored). */
+    vec3 f = v3(0, 0, 0);
+    if (wx > 0.0f) f = vadd(f, vscale(texture_at(textures, count, i, sn.x < 0.0f ? 1.0f - co.y : co.y, co.z), wx));
+    if (wy > 0.0f) f = vadd(f, vscale(texture_at(textures, count, i, sn.y > 0.0f ? 1.0f - co.x : co.x, co.z), wy));
+    if (wz > 0.0f) f = vadd(f, vscale(texture_at(textures, count, i, sn.z > 0.0f ? 1.0f - co.y : co.y, co.x), wz));
+    return f;
+}
+
+static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+                svm_result_t *out, float *aov, int32_t aov_floats) {
     float r[SVM_MAX_REGS];
     int32_t nconst = p[1];
     memcpy(r, p + SVM_HEADER, sizeof(float) * (size_t)nconst);
@@ -1660,6 +1769,35 @@ void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, in
             store3(r, c[1], bump(c[0], load3(r, c[2]), r[c[3]], r[c[4]], r[c[5]], r[c[6]], r[c[7]], hit));
             c += 8;
             break;
+        case SVM_IMAGE_PROJECT: {
+            vec2_uv uv = image_projection(c[0], load3(r, c[3]));
+            store3(r, c[2], texture_at(textures, texture_count, c[1], uv.u, uv.v));
+            c += 4;
+            break;
+        }
+        case SVM_IMAGE_BOX:
+            store3(r, c[1], image_box(textures, texture_count, c[0], load3(r, c[2]), load3(r, c[3]), r[c[4]], hit));
+            c += 5;
+            break;
+        case SVM_CAMERA_POINT:
+            store3(r, c[0], hit->camera ? camera_space(hit->camera, load3(r, c[1])) : v3(0, 0, 0));
+            c += 2;
+            break;
+        case SVM_CAMERA_WINDOW:
+            store3(r, c[0], camera_window(hit->camera, load3(r, c[1])));
+            c += 2;
+            break;
+        case SVM_AOV_VALUE:
+            if (aov && c[0] >= 0 && c[0] < aov_floats) aov[c[0]] = finite_or_zero(r[c[1]]);
+            c += 2;
+            break;
+        case SVM_AOV_COLOR:
+            if (aov && c[0] >= 0 && c[0] + 4 <= aov_floats) {
+                for (int k = 0; k < 3; k++) aov[c[0] + k] = finite_or_zero(r[c[1] + k]);
+                aov[c[0] + 3] = 1.0f;
+            }
+            c += 2;
+            break;
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }
@@ -1704,6 +1842,17 @@ done:
             out->has_normal = isfinite(out->normal.x + out->normal.y + out->normal.z);
         }
     }
+}
+
+void svm_run(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+             svm_result_t *out) {
+    run(p, hit, textures, texture_count, out, NULL, 0);
+}
+
+void svm_run_aov(const int32_t *p, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+                 float *aov, int32_t aov_floats) {
+    svm_result_t res;
+    run(p, hit, textures, texture_count, &res, aov, aov_floats);
 }
 
 /* Largest Phong exponent kept: past it the lobe is narrower than float

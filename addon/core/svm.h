@@ -26,6 +26,7 @@
 #include <stdint.h>
 
 #include "bsdf.h"
+#include "camera.h"
 #include "texture.h"
 
 #define SVM_MAX_REGS 1024
@@ -42,7 +43,8 @@ enum {
                                      surface's own (sd->N): no bump shadowing term */
     SVM_FLAG_OBJECT = 16,         /* reads the object's transform (svm_hit_t.object) */
     SVM_FLAG_RAY = 32,            /* reads SVM_IN_RAY (the Light Path node): the caller sets it */
-    SVM_FLAG_COLOR = 64           /* reads SVM_IN_COLOR and _ALPHA: the caller interpolates them */
+    SVM_FLAG_COLOR = 64,          /* reads SVM_IN_COLOR and _ALPHA: the caller interpolates them */
+    SVM_FLAG_CAMERA = 128         /* reads the camera's transform (svm_hit_t.camera) */
 };
 
 /* SVM_OBJECT_VECTOR's kinds: a normal object to world (M^-T n, Cycles'
@@ -114,6 +116,15 @@ enum {
     SVM_NORMAL_MAP,     /* space (SVM_NORMAL_MAP_*), dst3, color3, strength */
     SVM_BUMP,           /* invert, dst3, normal3, height_center, height_dx, height_dy, strength, distance */
     SVM_OBJECT_VECTOR,  /* kind (SVM_OBJECT_*), dst3, vector3: through the hit object's transform */
+    SVM_AOV_VALUE,      /* float index, value: a shader AOV's value (svm_run_aov) */
+    SVM_AOV_COLOR,      /* float index, color3: a colour AOV's RGB, its alpha 1 */
+    SVM_IMAGE_PROJECT,  /* projection (SVM_IMAGE_SPHERE, _TUBE), texture, dst3, vector3 */
+    SVM_IMAGE_BOX,      /* texture, dst3, vector3, normal3 (world), blend: the Box projection, the
+                           normal taken into the object's space (svm_hit_t.object) */
+    SVM_CAMERA_POINT,   /* dst3, vector3: a scene point in Cycles' camera space (x right, y up, z
+                           forward; Texture Coordinate's Camera, the Camera Data node) */
+    SVM_CAMERA_WINDOW,  /* dst3, vector3: a scene point's place on the film, (0, 0) to (1, 1) over the
+                           frame, z 0 (Texture Coordinate's Window, Cycles' camera_world_to_ndc) */
     SVM_OP_COUNT
 };
 
@@ -151,6 +162,7 @@ enum {
     SVM_IN_DUVDY,
     SVM_IN_COLOR,          /* the colour attribute's interpolated RGB (scene.h's colors), 0 without */
     SVM_IN_COLOR_ALPHA,    /* (its alpha, 0, 0) */
+    SVM_IN_ORIGIN,         /* the scene's origin (scene.h): SVM_IN_POSITION plus it is the world position */
     SVM_IN_COUNT
 };
 
@@ -158,6 +170,9 @@ enum {
  * PATH_RAY_IMPORTANCE_BAKE): no Light Path output is 1, and a guided sun
  * disc is left out (svm.c's SVM_SKY). */
 #define SVM_RAY_BAKE 64
+
+/* SVM_IMAGE_PROJECT's projections (shader_graph.py's IMAGE_PROJECTIONS). */
+enum { SVM_IMAGE_SPHERE = 0, SVM_IMAGE_TUBE };
 
 /* Environment Texture projections (shader_graph.py's ENV_PROJECTIONS). */
 enum { SVM_ENV_EQUIRECT = 0, SVM_ENV_MIRROR_BALL };
@@ -195,6 +210,7 @@ typedef struct {
     float object[9];       /* the hit object's linear transform, object to world (rows), if the
                               program's SVM_FLAG_OBJECT asks for it */
     float coords[SVM_OBJECT_COORDS]; /* likewise, SVM_OBJECT_COORDS' row */
+    const camera_t *camera; /* the scene's camera if the program's SVM_FLAG_CAMERA asks for it, else NULL */
 } svm_hit_t;
 
 /* What a program gives a shading point: per lobe a colour factor and a
@@ -219,6 +235,11 @@ static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {
 int svm_validate(const int32_t *code, int64_t len, const int32_t *offset, int32_t count, const char **why);
 void svm_run(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
              svm_result_t *out);
+/* Runs a material's AOV program (shader_graph's AOV Output nodes, Cycles'
+ * svm_node_aov_value / _color): its SVM_AOV_* write aov[index ..] (finite;
+ * an index past aov_floats is skipped), the rest of aov is left as it is. */
+void svm_run_aov(const int32_t *program, const svm_hit_t *hit, const image_t *textures, int32_t texture_count,
+                 float *aov, int32_t aov_floats);
 
 /* The SVM_FLAG_* of the material's program (0 if it has none). */
 static inline int32_t svm_flags(const svm_set_t *s, int32_t material) {

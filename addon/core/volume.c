@@ -53,6 +53,7 @@ void volume_eval(const volume_set_t *vs, const volume_t *v, vec3 p, volume_t *u)
     memset(&hit, 0, sizeof hit);
     /* As Cycles shades a volume point: P the point, the coordinates its object's. */
     hit.in[SVM_IN_POSITION] = p;
+    hit.in[SVM_IN_ORIGIN] = vs->origin;
     memcpy(hit.coords, v->coords, sizeof hit.coords);
     for (int k = 0; k < 9; k++) hit.object[k] = k % 4 == 0 ? 1.0f : 0.0f;
     svm_result_t res;

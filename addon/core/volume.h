@@ -61,6 +61,7 @@ typedef struct {
     int32_t world;            /* the World's volume, or -1 */
     int32_t *code;            /* heterogeneous volumes' density programs (svm.h), NULL without any */
     int64_t code_len;
+    vec3 origin;              /* the scene's origin (scene.h), for the programs' world Position */
 } volume_set_t;
 
 /* The volumes a path is inside, innermost last. */

@@ -33,6 +33,10 @@ from .nodes import node_tree as _node_tree
  VECTOR_ROTATE) = range(32)
 ENV_UV, SKY, LIGHT_PATH, SKY_PREETHAM = 32, 33, 34, 35  # the world's opcodes (svm.h)
 NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
+AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
+IMAGE_PROJECT, IMAGE_BOX = 41, 42  # Image Texture projections (svm.h)
+CAMERA_POINT, CAMERA_WINDOW = 43, 44  # a point into camera space, onto the film (svm.h)
+IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
@@ -43,6 +47,7 @@ IN_UV, IN_POSITION, IN_NORMAL, IN_TRUE_NORMAL, IN_INCOMING, IN_BACKFACING = rang
 IN_RAY = 6
 IN_TANGENT, IN_TANGENT_SIGN, IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY = range(7, 13)
 IN_COLOR, IN_COLOR_ALPHA = 13, 14
+IN_ORIGIN = 15
 NORMAL_MAP_SPACES = ['TANGENT', 'OBJECT', 'WORLD', 'BLENDER_OBJECT', 'BLENDER_WORLD']
 MAX_REGS = 1024
 # The Light Path outputs the core models (svm.h's SVM_LP_*), in its order.
@@ -51,6 +56,7 @@ LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Gl
 FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
 FLAG_RAY = 32
 FLAG_COLOR = 64
+FLAG_CAMERA = 128
 RAMP_SIZE = 256
 MAX_LOBES = M.K.MAX_LOBES  # the core's (bsdf.h)
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
@@ -501,6 +507,7 @@ class Program:
         self.reads_hit = set()     # IN_* that opcodes read from the hit directly (BUMP's offsets)
         self.reads_object = False  # an object-space node: the core needs each triangle's object transform
         self.reads_generated = False  # the mesh's texture space (mesh.texture_space)
+        self.reads_camera = False  # the camera's transform (SVM_FLAG_CAMERA)
         self.coord_memo = {}       # (SVM_OBJECT_* kind, id of its input) -> (input, Value): made once
         self.color_attribute = None  # the mesh attribute IN_COLOR reads ('' the default colour), if any
 
@@ -565,6 +572,7 @@ class Program:
         flags |= FLAG_BUMP_OFFSETS if reads & {IN_DPDX, IN_DPDY, IN_DUVDX, IN_DUVDY} else 0
         flags |= FLAG_RAY if IN_RAY in reads else 0
         flags |= FLAG_COLOR if reads & {IN_COLOR, IN_COLOR_ALPHA} else 0
+        flags |= FLAG_CAMERA if self.reads_camera else 0
         header.append(flags)
         assert transparent is None or not transparent.is_const
         header.append(-1 if transparent is None else transparent.reg + self._base)  # SVM_HEADER_TRANSPARENT
@@ -618,6 +626,7 @@ class Compiler:
         # path of bump offsets (1 along dPdx, 2 along dPdy) and 'N' for the
         # surface under a displacement's normal; part of the memo's key.
         self.variant = ()
+        self.material_index = 0  # the material's pass_index, set by compile_material
 
     # -- links -------------------------------------------------------------
     def _resolve(self, socket, ctx):
@@ -786,16 +795,23 @@ class Compiler:
     def node_ShaderNodeTexCoord(self, node, inp):
         linked = {s.name for s in node.outputs if s.is_linked}
         n = self.p.input(IN_NORMAL) if linked & {"Normal", "Reflection"} else None
-        p = self.p.input(IN_POSITION) if linked & {"Camera", "Window"} else None
-        outs = {"UV": self.p.input(IN_UV) if "UV" in linked else None, "Normal": n, "Camera": p, "Window": p}
+        outs = {"UV": self.p.input(IN_UV) if "UV" in linked else None, "Normal": n,
+                "Camera": self.camera_position() if "Camera" in linked else None,
+                "Window": self.camera_position(CAMERA_WINDOW) if "Window" in linked else None}
         if node.outputs["Generated"].is_linked:
             outs["Generated"] = self.generated()
+        if node.from_instancer and linked & {"Generated", "UV"}:
+            self.problems.append("Texture Coordinate From Instancer (the instance's own Generated and UV used)")
         if node.outputs["Object"].is_linked:
-            if node.object is not None or node.from_instancer:
-                what = f"'{node.object.name}'" if node.object is not None else "From Instancer"
-                self.problems.append(f"Texture Coordinate Object of {what} (the shaded object's used)")
-            outs["Object"] = self.object_position()
-        stand_in = {"Normal": "world normal", "Camera": "world position", "Window": "world position"}
+            if node.object is not None:
+                # Another object's space: its inverse world matrix now (Cycles' NODE_TEXCO_OBJECT with a transform).
+                m = node.object.matrix_world.inverted()
+                r = self.p.temp(3)
+                self.p.emit(TRANSFORM, 0, r, self.world_position(), *[(float(m[i][j]),) for i in range(3) for j in range(4)])
+                outs["Object"] = r
+            else:
+                outs["Object"] = self.object_position()
+        stand_in = {"Normal": "world normal"}
         for name, used in stand_in.items():
             if node.outputs[name].is_linked:
                 self.problems.append(f"Texture Coordinate {name} (the {used} used)")
@@ -808,6 +824,28 @@ class Compiler:
             self.p.emit(VECTOR_MATH, VECTOR_MATH_OPS.index('REFLECT'), r, self.p.temp(1), minus_i, n, n, const(0.0))
             outs["Reflection"] = r
         return {k: v for k, v in outs.items() if v is not None}
+
+    def camera_position(self, op=CAMERA_POINT):
+        """The hit (or a Bump's offset point) in Cycles' camera space:
+        x right, y up, z along the view (kernel_data.cam.worldtocamera); with
+        CAMERA_WINDOW, its place on the film (Texture Coordinate's Window)."""
+        self.p.reads_camera = True
+        r = self.p.temp(3)
+        self.p.emit(op, r, self.p.input(IN_POSITION))
+        return r
+
+    def node_ShaderNodeCameraData(self, node, inp):
+        """Cycles' svm_node_camera: the camera-space point normalised, its z
+        and its length."""
+        v = self.camera_position()
+        return {"View Vector": self._vector_op('NORMALIZE', v, v), "View Z Depth": self.component(v, 2),
+                "View Distance": self.vector_math('LENGTH', v, v)[1]}
+
+    def world_position(self):
+        """The hit's world position: the core's positions are relative to the
+        scene's origin (the camera's, export/__init__.py), added back here so
+        that a Bump's offset positions (IN_POSITION overridden) keep it."""
+        return self.add3(self.p.input(IN_POSITION), self.p.input(IN_ORIGIN))
 
     def object_position(self):
         """The hit in its object's space (Cycles' Texture Coordinate Object):
@@ -840,9 +878,8 @@ class Compiler:
         """The shaded object's location, colour, alpha, pass index and random
         (mesh.object_info), from its object_coords row."""
         linked = {s.name for s in node.outputs if s.is_linked}
-        if "Material Index" in linked:
-            self.problems.append("Object Info Material Index (0 used)")
-        outs = {}
+        # The shading material's pass_index (Cycles' NODE_INFO_MAT_INDEX): one a material, a constant.
+        outs = {"Material Index": const(float(self.material_index))}
         for kind, names in ((OBJECT_LOCATION, ("Location",)), (OBJECT_COLOR, ("Color",)),
                             (OBJECT_INFO, ("Alpha", "Object Index", "Random"))):
             if linked & set(names):
@@ -864,7 +901,7 @@ class Compiler:
         for name in ("Tangent", "Parametric", "Pointiness", "Random Per Island"):
             if node.outputs[name].is_linked:
                 self.problems.append(f"Geometry {name} (0 used)")
-        return {"Position": self.p.input(IN_POSITION), "Normal": self.p.input(IN_NORMAL),
+        return {"Position": self.world_position(), "Normal": self.p.input(IN_NORMAL),
                 "True Normal": self.p.input(IN_TRUE_NORMAL), "Incoming": self.p.input(IN_INCOMING),
                 "Backfacing": self.component(self.p.input(IN_BACKFACING), 0)}
 
@@ -1207,7 +1244,10 @@ class Compiler:
         return {"Fac": f, "Color": self.convert(f, 'VALUE', 3)}
 
     def node_ShaderNodeTexImage(self, node, inp):
-        self.problems += M.image_problems(node)
+        # Every projection is modelled here (image_problems names it for the row's textures).
+        self.problems += [p for p in M.image_problems(node) if "projection of" not in p]
+        if node.image is not None and node.image.source == 'TILED':
+            self.problems.append(f"UDIM tiles of image '{node.image.name}' (its first tile used for every UV)")
         # With the Alpha output used, the alpha channel is an image of its own
         # (grey, alpha in every channel), looked up at the same point, and as
         # Cycles' Image Texture (NODE_IMAGE_ALPHA_UNASSOCIATE) the colour is
@@ -1219,16 +1259,37 @@ class Compiler:
         if index < 0:
             raise Unsupported("no readable image")
         v = self._texture_vector(node, inp)
-        r = self.p.temp(3)
-        self.p.emit(IMAGE, index, r, v)
+        lookup = self._image_lookup(node, v)
+        r = lookup(index)
         alpha = const(1.0)
         if a_index >= 0:
-            a = self.p.temp(3)
-            self.p.emit(IMAGE, a_index, a, v)
+            a = lookup(a_index)
             alpha = self.component(a, 0)
             if how == 'divide':
                 r = self._vector_op('DIVIDE', r, a)
         return {"Color": r, "Alpha": alpha}
+
+    def _image_lookup(self, node, v):
+        """index -> the vec3 Value of that texture looked up at v through the
+        node's projection (Cycles' svm_node_tex_image, _box)."""
+        def flat(index):
+            r = self.p.temp(3)
+            self.p.emit(IMAGE, index, r, v)
+            return r
+
+        def projected(index):
+            r = self.p.temp(3)
+            self.p.emit(IMAGE_PROJECT, IMAGE_PROJECTIONS.index(node.projection), index, r, v)
+            return r
+
+        def box(index):
+            self.p.reads_object = True  # the normal in the object's space
+            r = self.p.temp(3)
+            self.p.emit(IMAGE_BOX, index, r, v, self.p.input(IN_NORMAL), const(float(node.projection_blend)))
+            return r
+        if node.projection == 'BOX':
+            return box
+        return projected if node.projection in IMAGE_PROJECTIONS else flat
 
     # -- view-dependent -----------------------------------------------------
     def _normal(self, node, inp):
@@ -1354,7 +1415,8 @@ def _plain_image(socket):
     from .nodes import upstream
     src = upstream(socket)
     return (src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
-            and not src.outputs["Alpha"].is_linked)
+            and not src.outputs["Alpha"].is_linked and src.projection == 'FLAT'
+            and (src.image is None or src.image.source != 'TILED'))  # the compiler names UDIM tiles
 
 
 class GraphReader(M._Reader):
@@ -1620,9 +1682,12 @@ class MaterialProgram:
         self.reads_generated = False
         self.color_attribute = None  # the mesh attribute the program reads (mesh.MeshWants.attributes)
         self.aniso_tangent = None  # its anisotropic lobes' tangent (materials._Reader.tangent)
+        self.aov = None  # its AovProgram (compile_material)
+        self.material_index = 0  # the material's pass_index (Object Info's Material Index)
 
     def reader(self, glossy_lobe, textures):
         self._reader = GraphReader(glossy_lobe, textures)
+        self._reader.c.material_index = self.material_index
         return self._reader
 
     def merge(self, reader):
@@ -1717,11 +1782,104 @@ class MaterialProgram:
         return c.scale3(v, f)
 
 
+HEADER_WORDS = 3 + 2 * MAX_LOBES + 4  # svm.h's SVM_HEADER
+
+
+class AovProgram:
+    """A material's AOV Output nodes, its own tree's and its node groups'
+    (Cycles' OutputAOVNode). `outputs`: per node (aov name, Color Value,
+    Value Value), each a constant or a register; `words` the program (svm.h's
+    layout, no lobes) of the varying ones, None if all are constant, whose
+    SVM_AOV_* index words sit at `slots[i]` = (colour word, value word) of
+    outputs[i] (None where that input is constant), -1 until aovs.py sets
+    them to the view layer's layout."""
+
+    def __init__(self, material, textures):
+        self.outputs, self.slots, self.words, self.problems = [], [], None, []
+        self.reads_uv, self.tangent_maps, self.object_space = False, frozenset(), False
+        self.reads_generated, self.color_attribute = False, None
+        from .nodes import node_tree
+        tree = node_tree(material)
+        if tree is None:
+            return
+        c = Compiler(textures)
+        c.material_index = int(getattr(material, "pass_index", 0))
+        found = []
+        self._walk(tree, (), found, set())
+        if not found:
+            return
+        positions = []
+        for node, ctx in found:
+            try:
+                color = c.input(node.inputs["Color"], ctx, 3)
+                value = c.input(node.inputs["Value"], ctx, 1)
+            except RecursionError:
+                self.problems.append(f"shader AOV '{node.aov_name}': a node graph too deep (written as 0)")
+                continue
+            slot = []
+            for op, v in ((AOV_COLOR, color), (AOV_VALUE, value)):
+                if v.is_const:
+                    slot.append(None)
+                else:
+                    slot.append(len(c.p.code) + 1)
+                    c.p.emit(op, -1, v)
+            self.outputs.append((node.aov_name, color, value))
+            positions.append(slot)
+        self.problems += c.problems
+        if not any(x is not None for slot in positions for x in slot):
+            return
+        try:
+            c.p.finish()
+            self.words = c.p.words([])
+        except Unsupported as e:
+            self.problems.append(f"shader AOVs: {e} (written as 0)")
+            self.outputs = [(n, col if col.is_const else None, v if v.is_const else None)
+                            for n, col, v in self.outputs]
+            return
+        base = HEADER_WORDS + len(c.p.consts)
+        self.slots = [tuple(None if x is None else base + x for x in slot) for slot in positions]
+        self.reads_uv = c.p.reads_uv
+        self.tangent_maps = frozenset(c.p.tangent_maps)
+        self.object_space = c.p.reads_object
+        self.reads_generated = c.p.reads_generated
+        self.color_attribute = c.p.color_attribute
+
+    @classmethod
+    def _walk(cls, tree, ctx, found, seen):
+        """The AOV Outputs of tree and, at any depth, of its groups, with the
+        group nodes above each (the Compiler's ctx)."""
+        for node in tree.nodes:
+            if node.mute:
+                continue
+            if node.bl_idname == "ShaderNodeOutputAOV":
+                found.append((node, ctx))
+            elif node.bl_idname == "ShaderNodeGroup" and getattr(node, "node_tree", None) is not None:
+                key = node.node_tree.name_full
+                if key in seen:  # a group inside itself: Blender forbids it, but a file may hold one
+                    continue
+                cls._walk(node.node_tree, ctx + (node,), found, seen | {key})
+
+
 def compile_material(material, glossy_lobe, textures):
     """(row, problems, MaterialProgram) for one material."""
     program = MaterialProgram()
+    program.material_index = int(getattr(material, "pass_index", 0))
     row, problems = M.convert(material, glossy_lobe, textures, program)
-    return row, problems, program
+    aov = AovProgram(material, textures)
+    program.aov = aov
+    if aov.words is not None:
+        # The mesh gives what the AOVs read as it does for the surface's program.
+        program.reads_uv |= aov.reads_uv
+        program.tangent_maps |= aov.tangent_maps
+        program.object_space |= aov.object_space
+        program.reads_generated |= aov.reads_generated
+        if aov.color_attribute is not None:
+            if program.color_attribute not in (None, aov.color_attribute):
+                aov.problems.append(f"a shader AOV reading colour attribute '{aov.color_attribute}' beside "
+                                    f"'{program.color_attribute}' (the latter read for both)")
+            else:
+                program.color_attribute = aov.color_attribute
+    return row, list(problems) + aov.problems, program
 
 
 def pack(programs):
@@ -1785,6 +1943,12 @@ class WorldCompiler(Compiler):
                 self.problems.append(f"Texture Coordinate {name} in the world (the direction used)")
                 outs[name] = d
         return outs
+
+    def world_position(self):
+        return self.p.input(IN_POSITION)  # the direction, as Cycles' background P
+
+    def node_ShaderNodeCameraData(self, node, inp):
+        raise Unsupported("in the world")
 
     def _texture_vector(self, node, inp):
         """Unlinked, a texture's Generated coordinates: the direction."""

@@ -47,12 +47,52 @@ def _coords_material(bpy, output):
             nt.links.new(info.outputs["Location"], mp.inputs["Vector"])
             nt.links.new(mp.outputs["Vector"], bsdf.inputs["Color"])
             return bsdf
-        tc = nt.nodes.new("ShaderNodeTexCoord")
-        v = tc.outputs[output]
+        if output == "camera_data":  # the cubes 7-9 m from the camera, within 0.2 of its axis
+            cam, comb = nt.nodes.new("ShaderNodeCameraData"), nt.nodes.new("ShaderNodeCombineColor")
+            sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+            nt.links.new(cam.outputs["View Vector"], sep.inputs[0])
+            for out, ch, (k, o) in (("View Distance", "Red", (0.15, -0.7)), ("View Z Depth", "Green", (0.15, -0.6))):
+                m = nt.nodes.new("ShaderNodeMath")
+                m.operation = 'MULTIPLY_ADD'
+                m.inputs[1].default_value, m.inputs[2].default_value = k, o
+                nt.links.new(cam.outputs[out], m.inputs[0])
+                nt.links.new(m.outputs[0], comb.inputs[ch])
+            m = nt.nodes.new("ShaderNodeMath")
+            m.operation = 'MULTIPLY_ADD'
+            m.inputs[1].default_value, m.inputs[2].default_value = 2.0, 0.5
+            nt.links.new(sep.outputs["X"], m.inputs[0])
+            nt.links.new(m.outputs[0], comb.inputs["Blue"])
+            nt.links.new(comb.outputs["Color"], bsdf.inputs["Color"])
+            return bsdf
         mp = nt.nodes.new("ShaderNodeMapping")
-        s, o = (0.4, 0.5) if output == "Object" else (0.8, 0.1)
-        mp.inputs["Scale"].default_value = (s, s, s)
-        mp.inputs["Location"].default_value = (o, o, o)
+        if output == "Camera":  # camera space: x and y within 1.5 of 0, z (ahead) 6-9
+            v = nt.nodes.new("ShaderNodeTexCoord").outputs["Camera"]
+            mp.inputs["Scale"].default_value = (0.25, 0.25, 0.2)
+            mp.inputs["Location"].default_value = (0.5, 0.5, -0.95)
+        elif output == "Window":  # the frame's (0, 0) to (1, 1), z 0
+            v = nt.nodes.new("ShaderNodeTexCoord").outputs["Window"]
+            mp.inputs["Scale"].default_value = (0.8, 0.8, 1.0)
+            mp.inputs["Location"].default_value = (0.1, 0.1, 0.5)
+        elif output == "other_object":  # an empty's space: the cubes within 2.5 of it
+            import mathutils
+            frame = bpy.data.objects.new("Frame", None)
+            bpy.context.scene.collection.objects.link(frame)
+            frame.matrix_world = mathutils.Matrix.LocRotScale(
+                (10.6, -2.8, 5.1), mathutils.Euler((0.2, 0.4, 0.1)), (1.5, 1.0, 0.8))
+            tc = nt.nodes.new("ShaderNodeTexCoord")
+            tc.object = frame
+            v = tc.outputs["Object"]
+            mp.inputs["Scale"].default_value = (0.2, 0.2, 0.2)
+            mp.inputs["Location"].default_value = (0.5, 0.5, 0.5)
+        elif output == "Position":  # Geometry's, world space: the cubes' x 9.3-12.5, y -4.5 to -1.5, z 3.8-6.5
+            v = nt.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
+            mp.inputs["Scale"].default_value = (0.25, 0.25, 0.25)
+            mp.inputs["Location"].default_value = (-2.2, 1.2, -0.85)
+        else:
+            v = nt.nodes.new("ShaderNodeTexCoord").outputs[output]
+            s, o = (0.4, 0.5) if output == "Object" else (0.8, 0.1)
+            mp.inputs["Scale"].default_value = (s, s, s)
+            mp.inputs["Location"].default_value = (o, o, o)
         nt.links.new(v, mp.inputs["Vector"])
         v = mp.outputs["Vector"]
         sep, comb = nt.nodes.new("ShaderNodeSeparateXYZ"), nt.nodes.new("ShaderNodeCombineColor")
@@ -96,7 +136,9 @@ def _scene(bpy, output, instanced, seed):
     return scene
 
 
-@pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha"])
+@pytest.mark.parametrize("output", ["Generated", "Object", "noise", "Location", "Color", "random_index_alpha",
+                                    "Position", "Camera", "camera_data", "other_object",
+                                    "Window"])
 @pytest.mark.parametrize("instanced", [False, True])
 def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path, output, instanced):
     """Each engine twice with independent seeds; 4x4 block means within the
@@ -115,7 +157,8 @@ def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), RES, RES)
     assert not [w for w in exported.warnings if "Generated" in w or "Object" in w or "node" in w], exported.warnings
     assert bool(exported.meshes) == instanced
-    assert exported.object_coords is not None
+    assert (exported.object_coords is not None) == (output not in ("Position", "Camera", "camera_data",
+                                                                     "other_object", "Window"))
 
 
 def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
