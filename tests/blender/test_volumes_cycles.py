@@ -124,11 +124,11 @@ def test_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
     assert_agree(images, 4, 10 * 3 * 8 * 8)
 
 
-def cloud(nt):
+def cloud(nt, position=False):
     """A Principled Volume whose density is a Noise Texture of Object
-    coordinates through a Color Ramp, times 4 (a cloud)."""
+    coordinates (or the world Position) through a Color Ramp, times 4 (a cloud)."""
     v = principled_fog(nt)
-    tc = nt.nodes.new("ShaderNodeTexCoord")
+    tc = nt.nodes.new("ShaderNodeNewGeometry" if position else "ShaderNodeTexCoord")
     noise = nt.nodes.new("ShaderNodeTexNoise")
     noise.inputs["Scale"].default_value = 2.5
     noise.inputs["Detail"].default_value = 3.0
@@ -137,7 +137,7 @@ def cloud(nt):
     mul = nt.nodes.new("ShaderNodeMath")
     mul.operation = 'MULTIPLY'
     mul.inputs[1].default_value = 4.0
-    nt.links.new(tc.outputs["Object"], noise.inputs["Vector"])
+    nt.links.new(tc.outputs["Position" if position else "Object"], noise.inputs["Vector"])
     nt.links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
     nt.links.new(ramp.outputs["Color"], mul.inputs[0])
     nt.links.new(mul.outputs[0], v.inputs["Density"])
@@ -183,10 +183,10 @@ def smoke(nt):
     return add2
 
 
-@pytest.mark.parametrize("case", ["cloud", "smoke", "cloud_point"])
+@pytest.mark.parametrize("case", ["cloud", "smoke", "cloud_point", "cloud_position"])
 @pytest.mark.parametrize("bounces", [0, 2])
 def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
-    """A cloud cube (Noise density, Object coordinates) and a smoke ball in
+    """A cloud cube (Noise density of Object coordinates, or of the world Position) and a smoke ball in
     a cube (Gradient density, colour and emission, Generated coordinates),
     rotated and scaled, under a sun (the cloud also under a point light,
     which tracked segments reach by light sampling alone): Kajiya's
@@ -207,12 +207,13 @@ def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bou
         ob = bpy.data.objects.new("Sun", sun)
         scene.collection.objects.link(ob)
         ob.rotation_euler = (0.5, 0.3, 0.0)
-    box = bscenes.cube(bpy, scene, "Cloud", volume_material(bpy, smoke if case == "smoke" else cloud, case), size=1.6)
+    build = {"smoke": smoke, "cloud_position": lambda nt: cloud(nt, position=True)}.get(case, cloud)
+    box = bscenes.cube(bpy, scene, "Cloud", volume_material(bpy, build, case), size=1.6)
     box.location, box.rotation_euler, box.scale = (0.1, 0.2, 1.0), (0.2, 0.1, 0.6), (1.2, 1.0, 0.9)
     from addon import export
     assert export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings == []
     images = converge(bpy, tmp_path, 32, 256, f"het{case}{bounces}")
-    assert_agree(images, 4, 4 * 3 * 8 * 8)
+    assert_agree(images, 4, 4 * 4 * 8 * 8)
 
 
 def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
