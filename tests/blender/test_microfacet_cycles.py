@@ -108,8 +108,8 @@ def test_principled_metal_is_f82_tint_and_rough_glass_is_walter(bpy_kajiya):
 
 # Principled Metallic 0 is Cycles' dielectric specular layer (the real
 # Fresnel) over a diffuse scaled by 1 - the layer's directional albedo.
-SWEEP = [("metal", 1.0, r) for r in (0.1, 0.3, 0.6)] + \
-        [("plastic", 0.0, r) for r in (0.1, 0.3, 0.6)] + \
+SWEEP = [("metal", 1.0, r) for r in (0.0, 0.1, 0.3, 0.6, 1.0)] + \
+        [("plastic", 0.0, r) for r in (0.0, 0.1, 0.3, 0.6, 1.0)] + \
         [("glass", None, r) for r in (0.1, 0.4)] + [("glass-MULTI_GGX", None, r) for r in (0.1, 0.4)] + \
         [("glossy-GGX", None, 0.3), ("glossy-BECKMANN", None, 0.3), ("glossy-MULTI_GGX", None, 0.6)] + \
         [("metal-tint", 1.0, 0.3), ("plastic-level-tint", 0.0, 0.3)] + [("coat", 0.0, r) for r in (0.03, 0.3)] + [("coat-metal", 1.0, 0.3)] + \
