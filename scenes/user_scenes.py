@@ -194,23 +194,30 @@ def _packed_image(name, size=64):
     return img
 
 
-def build_textured(scene):
-    mat, nt, p = principled("CheckerFloor", (0.5, 0.5, 0.5), 0.4)
+def checker_color(nt, p, scale, rotation_deg, color1, color2):
+    """Principled p's Base Color a Checker of its UVs through a Mapping
+    (scale, rotation about Z); returns the Texture Coordinate node."""
     coord = nt.nodes.new("ShaderNodeTexCoord")
     mapping = nt.nodes.new("ShaderNodeMapping")
-    mapping.inputs["Scale"].default_value = (6.0, 6.0, 1.0)
-    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(30.0))
+    mapping.inputs["Scale"].default_value = (scale, scale, 1.0)
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(rotation_deg))
     checker = nt.nodes.new("ShaderNodeTexChecker")
-    checker.inputs["Color1"].default_value = (0.8, 0.75, 0.7, 1.0)
-    checker.inputs["Color2"].default_value = (0.1, 0.1, 0.12, 1.0)
+    checker.inputs["Color1"].default_value = (*color1, 1.0)
+    checker.inputs["Color2"].default_value = (*color2, 1.0)
+    nt.links.new(coord.outputs["UV"], mapping.inputs["Vector"])
+    nt.links.new(mapping.outputs["Vector"], checker.inputs["Vector"])
+    nt.links.new(checker.outputs["Color"], p.inputs["Base Color"])
+    return coord
+
+
+def build_textured(scene):
+    mat, nt, p = principled("CheckerFloor", (0.5, 0.5, 0.5), 0.4)
+    coord = checker_color(nt, p, 6.0, 30.0, (0.8, 0.75, 0.7), (0.1, 0.1, 0.12))
     noise = nt.nodes.new("ShaderNodeTexNoise")
     noise.inputs["Scale"].default_value = 8.0
     ramp = nt.nodes.new("ShaderNodeMapRange")
     ramp.inputs["To Min"].default_value = 0.1
     ramp.inputs["To Max"].default_value = 0.6
-    nt.links.new(coord.outputs["UV"], mapping.inputs["Vector"])
-    nt.links.new(mapping.outputs["Vector"], checker.inputs["Vector"])
-    nt.links.new(checker.outputs["Color"], p.inputs["Base Color"])
     nt.links.new(coord.outputs["UV"], noise.inputs["Vector"])
     nt.links.new(noise.outputs["Fac"], ramp.inputs["Value"])
     nt.links.new(ramp.outputs["Result"], p.inputs["Roughness"])

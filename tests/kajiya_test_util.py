@@ -89,6 +89,19 @@ def block_z(a1, a2, b1, b2, block, rel_floor=0.0):
     return np.sign(t) * t_to_z(t, dof), ma, mb
 
 
+def render_pairs(bpy, tmp_path, build, tag=""):
+    """{(engine, seed): image} of Kajiya's and Cycles' renders, seeds 1 and
+    2, each of the scene build(seed) sets up (and seeds, if it returns it)."""
+    images = {}
+    for engine in ("KAJIYA", "CYCLES"):
+        for seed in (1, 2):
+            scene = build(seed)
+            if scene is not None:
+                scene.kajiya.seed = scene.cycles.seed = seed
+            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
+    return images
+
+
 def converge(bpy, tmp_path, res, spp, tag):
     images = {}
     for engine in ("KAJIYA", "CYCLES"):
@@ -101,16 +114,20 @@ def converge(bpy, tmp_path, res, spp, tag):
     return images
 
 
-def assert_agree(images, block, n_tests=None, rel_floor=1e-4):
+def assert_agree(images, block, n_tests=None, rel_floor=1e-4, families=1, label=None):
     """Kajiya's and Cycles' block means agree within their measured noise
-    (block_z), Sidak-corrected over n_tests (every block's channels by
-    default) at family-wise level 0.01."""
+    (block_z), Sidak-corrected over n_tests (by default every block's
+    channels, times `families` images tested alike) at family-wise level
+    0.01. With a label, prints the image's mean ratio and worst |z|."""
     z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
                         block, rel_floor=rel_floor)
-    threshold = sidak_z(0.01, z.size if n_tests is None else n_tests)
+    threshold = sidak_z(0.01, z.size * families if n_tests is None else n_tests)
     worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
+    if label is not None:
+        print(f"{label}: mean ratio {mk.mean() / mc.mean():.4f}, max |z| {np.abs(z).max():.2f}")
     assert np.abs(z).max() < threshold, (
-        f"block {worst}: Kajiya {mk[worst]} vs Cycles {mc[worst]}, z = {z[worst]:.2f} (threshold {threshold:.2f})")
+        f"block {worst}: Kajiya {mk[worst]} vs Cycles {mc[worst]}, z = {z[worst]:.2f} (threshold {threshold:.2f}); "
+        f"whole image {mk.mean() / mc.mean():.4f}")
 
 
 def record_films_and_tiles(monkeypatch):

@@ -12,7 +12,7 @@ import pytest
 
 import bscenes
 from bscenes import node_material
-from kajiya_test_util import block_z, render_to_array, sidak_z
+from kajiya_test_util import assert_agree, render_pairs
 
 
 def lobes(row):
@@ -179,18 +179,7 @@ def aniso_scene(bpy, case, seed):
 @pytest.mark.parametrize("case", CASES)
 def test_anisotropic_ball_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     bpy = bpy_kajiya
-    images = {}
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            aniso_scene(bpy, case, seed)
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
+    images = render_pairs(bpy, tmp_path, lambda seed: aniso_scene(bpy, case, seed))
     for img in images.values():
         assert np.all(np.isfinite(img))
-    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
-                        BLOCK, rel_floor=1e-3)
-    threshold = sidak_z(0.01, z.size * len(CASES))
-    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
-    print(f"{case}: mean ratio {mk.mean() / mc.mean():.4f}, max |z| {np.abs(z).max():.2f}")
-    assert np.abs(z).max() < threshold, (
-        f"block {worst}: Kajiya {mk[worst]:.5f} vs Cycles {mc[worst]:.5f}, z = {z[worst]:.2f} "
-        f"(threshold {threshold:.2f}); whole image {mk.mean() / mc.mean():.4f}")
+    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(CASES), label=case)

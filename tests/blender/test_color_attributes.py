@@ -10,7 +10,7 @@ against Cycles block by block within the measured noise."""
 import numpy as np
 
 import bscenes
-from kajiya_test_util import assert_agree, render_to_array
+from kajiya_test_util import assert_agree, render_pairs
 
 N = 5  # vertices a side of each tile's grid
 
@@ -89,12 +89,7 @@ def _scene(bpy, res, spp):
 def test_colour_attributes_agree_with_cycles(bpy_kajiya, tmp_path):
     bpy = bpy_kajiya
     res, spp, block = 96, 16, 4
-    images = {}
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            scene = _scene(bpy, res, spp)
-            scene.kajiya.seed = scene.cycles.seed = seed
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
+    images = render_pairs(bpy, tmp_path, lambda seed: _scene(bpy, res, spp))
     assert_agree(images, block, rel_floor=2e-3)
 
 

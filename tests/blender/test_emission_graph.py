@@ -12,7 +12,7 @@ Cycles agree block by block within their measured noise."""
 import numpy as np
 
 import bscenes
-from kajiya_test_util import assert_agree, render_to_array
+from kajiya_test_util import assert_agree, render_pairs
 
 TEXELS = 4
 
@@ -127,12 +127,7 @@ def _scene(bpy, res, spp):
 def test_graph_driven_emission_agrees_with_cycles(bpy_kajiya, tmp_path):
     bpy = bpy_kajiya
     res, spp, block = 128, 64, 4
-    images = {}
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            scene = _scene(bpy, res, spp)
-            scene.kajiya.seed = scene.cycles.seed = seed
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
+    images = render_pairs(bpy, tmp_path, lambda seed: _scene(bpy, res, spp))
     assert_agree(images, block, rel_floor=2e-3)
 
 

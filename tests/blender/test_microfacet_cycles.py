@@ -11,7 +11,7 @@ import pytest
 
 import bscenes
 from bscenes import node_material
-from kajiya_test_util import block_z, render_to_array, sidak_z
+from kajiya_test_util import assert_agree, block_z, render_pairs, render_to_array, sidak_z
 
 
 def lobes(row):
@@ -188,12 +188,7 @@ def ball_scene(bpy, kind, metallic, roughness, seed):
 
 
 def sweep_images(bpy, tmp_path, kind, metallic, roughness):
-    images = {}
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            ball_scene(bpy, kind, metallic, roughness, seed)
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
-    return images
+    return render_pairs(bpy, tmp_path, lambda seed: ball_scene(bpy, kind, metallic, roughness, seed))
 
 
 def _sweep_id(case):
@@ -206,14 +201,7 @@ def test_material_ball_agrees_with_cycles(bpy_kajiya, tmp_path, kind, metallic, 
     images = sweep_images(bpy_kajiya, tmp_path, kind, metallic, roughness)
     for img in images.values():
         assert np.all(np.isfinite(img))
-    z, mk, mc = block_z(images["KAJIYA", 1], images["KAJIYA", 2], images["CYCLES", 1], images["CYCLES", 2],
-                        BLOCK, rel_floor=1e-3)
-    threshold = sidak_z(0.01, z.size * len(SWEEP))
-    worst = np.unravel_index(np.argmax(np.abs(z)), z.shape)
-    print(f"{kind} r{roughness}: mean ratio {mk.mean() / mc.mean():.4f}, max |z| {np.abs(z).max():.2f}")
-    assert np.abs(z).max() < threshold, (
-        f"block {worst}: Kajiya {mk[worst]:.5f} vs Cycles {mc[worst]:.5f}, z = {z[worst]:.2f} "
-        f"(threshold {threshold:.2f}); whole image {mk.mean() / mc.mean():.4f}")
+    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(SWEEP), label=f"{kind} r{roughness}")
 
 
 @pytest.mark.parametrize("case", ["white-metal-multi", "glass-r0.4", "glass-multi-r0.4"])

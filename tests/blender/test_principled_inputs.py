@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import assert_agree, render_to_array
+from kajiya_test_util import assert_agree, render_pairs
 
 
 def _image(bpy):
@@ -68,12 +68,7 @@ def _scene(bpy, res, spp, which):
 def test_a_varying_split_agrees_with_cycles(bpy_kajiya, tmp_path, which):
     bpy = bpy_kajiya
     res, spp, block = 32, 256, 4
-    images = {}
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            scene = _scene(bpy, res, spp, which)
-            scene.kajiya.seed = scene.cycles.seed = seed
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{engine}{seed}.exr"), engine)
+    images = render_pairs(bpy, tmp_path, lambda seed: _scene(bpy, res, spp, which))
     assert_agree(images, block, rel_floor=2e-3)
 
 
