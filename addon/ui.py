@@ -776,7 +776,7 @@ LEFT_OUT = {
     ("render", "Sampling/Path Guiding/Debug"): "no path guiding",
     ("render", "Sampling/Advanced/Sample Subset"): "Sample Offset is in Advanced; no subset length",
     ("render", "Light Paths/Fast GI Approximation"): "unbiased only: no AO approximation",
-    ("render", "Volumes"): "homogeneous volumes only: no step rate or step count",
+    ("render", "Volumes"): "volumes are tracked without bias (null scattering): no step rate or step count",
     ("render", "Curves"): "hair is always Cycles' 3D Curves, tessellated: no shape or subdivisions",
     ("render", "Curves/Viewport Display"): "hair is always Cycles' 3D Curves, tessellated: no shape or subdivisions",
     ("render", "Subdivision"): "no adaptive subdivision (modifiers are applied by the depsgraph)",
@@ -805,8 +805,8 @@ LEFT_OUT = {
     ("material", "Displacement"): "no displacement",
     ("material", "Settings"): "Cycles' per-material sampling settings",
     ("material", "Settings/Surface"): "Cycles' per-material sampling settings",
-    ("material", "Settings/Volume"): "homogeneous volumes only: no volume sampling settings",
-    ("world", "Settings/Volume"): "homogeneous volumes only: no volume sampling settings",
+    ("material", "Settings/Volume"): "volumes are tracked without bias: no volume sampling, interpolation or step settings",
+    ("world", "Settings/Volume"): "volumes are tracked without bias: no volume sampling, interpolation or step settings",
 }
 
 # Panels Kajiya shows, but not for everything Cycles shows them for.

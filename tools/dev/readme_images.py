@@ -16,7 +16,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, ROOT)
-SCENES = {"cornell_box": {}, "three_spheres": {}, "glass": {"use_caustic_sampling": True}}
+SCENES = {"cornell_box": {}, "three_spheres": {}, "glass": {"use_caustic_sampling": True}, "showcase": {}}
 
 
 def render(bpy, blend, engine, res, samples, kajiya_settings, out):
