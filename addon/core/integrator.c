@@ -1515,49 +1515,56 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
                                   sampler_t *smp, int64_t *rays, vec3 *L, vec3 *Le) {
     const volume_set_t *vs = &sc->volumes;
     int may_scatter = ps->volume_bounce <= sc->settings.volume_max_bounces && depth <= sc->settings.max_bounces;
-    float mu = medium_majorant(vs, &ps->media);
-    if (!(mu > 0.0f)) mu = 1.0f;
-    float t = 0.0f;
-    for (int n = 0; n < VOLUME_TRACKING_MAX; n++) {
-        t -= log1pf(-rng_next(&smp->rng)) / mu;
-        if (!(t < length)) return 0;
-        vec3 p = vadd(ray->o, vscale(ray->d, t0 + t));
-        medium_t m;
-        medium_at(vs, &ps->media, p, &m);
-        if (!visblack(m.emission)) *Le = vadd(*Le, vmul(ps->beta, vscale(m.emission, 1.0f / mu)));
-        vec3 sigma_n = vsub(v3(mu, mu, mu), m.sigma_t);
-        float p_s = 0.0f;
-        if (may_scatter && !visblack(m.sigma_s)) {
-            float ws = vavg(vabs3(vmul(ps->beta, m.sigma_s))), wn = vavg(vabs3(vmul(ps->beta, sigma_n)));
-            p_s = ws + wn > 0.0f ? ws / (ws + wn) : 0.0f;
-        }
-        if (p_s > 0.0f && rng_next(&smp->rng) < p_s) {
-            ps->beta = vscale(ps->beta, 1.0f / (mu * p_s));
-            if (!visfinite(ps->beta)) return -1;
-            segment_mis_t seg = {vadd(ray->o, vscale(ray->d, t0)), length, {0, 0, 0}, 1};
-            if (sc->settings.shadow_rays > 0)
-                *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, &m, &ps->media, &seg, t, smp, depth,
-                                                                 ps->transparent_bounce, rays)));
-            float u1, u2, pdf;
-            sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
-            vec3 wi, f_over_pdf;
-            if (!medium_phase_sample(&m, ray->d, u1, u2, &wi, &pdf, &f_over_pdf)) return -1;
-            ps->beta = vmul(ps->beta, f_over_pdf);
+    majorant_walk_t w;
+    majorant_walk_init(vs, &ps->media, ray->o, ray->d, t0, t0 + length, &w);
+    float a, b, mu, tau = -log1pf(-rng_next(&smp->rng));
+    int n = 0;
+    while (majorant_walk_next(&w, &a, &b, &mu)) {
+        float ta = a;
+        while (tau < mu * (b - ta)) {  /* a tentative collision in this interval */
+            ta += tau / mu;
+            if (++n > VOLUME_TRACKING_MAX) return -1;
+            float t = ta - t0;
+            vec3 p = vadd(ray->o, vscale(ray->d, ta));
+            medium_t m;
+            medium_at(vs, &ps->media, p, &m);
+            if (!visblack(m.emission)) *Le = vadd(*Le, vmul(ps->beta, vscale(m.emission, 1.0f / mu)));
+            vec3 sigma_n = vsub(v3(mu, mu, mu), m.sigma_t);
+            float p_s = 0.0f;
+            if (may_scatter && !visblack(m.sigma_s)) {
+                float ws = vavg(vabs3(vmul(ps->beta, m.sigma_s))), wn = vavg(vabs3(vmul(ps->beta, sigma_n)));
+                p_s = ws + wn > 0.0f ? ws / (ws + wn) : 0.0f;
+            }
+            if (p_s > 0.0f && rng_next(&smp->rng) < p_s) {
+                ps->beta = vscale(ps->beta, 1.0f / (mu * p_s));
+                if (!visfinite(ps->beta)) return -1;
+                segment_mis_t seg = {vadd(ray->o, vscale(ray->d, t0)), length, {0, 0, 0}, 1};
+                if (sc->settings.shadow_rays > 0)
+                    *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, &m, &ps->media, &seg, t, smp, depth,
+                                                                     ps->transparent_bounce, rays)));
+                float u1, u2, pdf;
+                sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
+                vec3 wi, f_over_pdf;
+                if (!medium_phase_sample(&m, ray->d, u1, u2, &wi, &pdf, &f_over_pdf)) return -1;
+                ps->beta = vmul(ps->beta, f_over_pdf);
+                if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+                ps->prev_pdf = pdf;
+                ps->prev_delta = 0;
+                ps->kind = VIS_DIFFUSE;
+                ps->diffuse_share = v3(1, 1, 1);
+                ps->recv = 0;
+                ps->from_volume = 1;
+                ps->volume_bounce++;
+                *ray = ray_make(p, wi);
+                return 1;
+            }
+            ps->beta = vmul(ps->beta, vscale(sigma_n, 1.0f / (mu * (1.0f - p_s))));
             if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
-            ps->prev_pdf = pdf;
-            ps->prev_delta = 0;
-            ps->kind = VIS_DIFFUSE;
-            ps->diffuse_share = v3(1, 1, 1);
-            ps->recv = 0;
-            ps->from_volume = 1;
-            ps->volume_bounce++;
-            *ray = ray_make(p, wi);
-            return 1;
+            tau = -log1pf(-rng_next(&smp->rng));
         }
-        ps->beta = vmul(ps->beta, vscale(sigma_n, 1.0f / (mu * (1.0f - p_s))));
-        if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+        tau -= mu * (b - ta);
     }
-    return -1;
+    return 0;
 }
 
 /* Algorithm 3 of the thesis, iterative from a given depth: emission seen

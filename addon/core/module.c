@@ -100,6 +100,7 @@ static void scene_free(scene_t *sc) {
     free(sc->caustic_targets);
     environment_free(&sc->env);
     light_set_free(&sc->lights);
+    volume_set_free_grids(&sc->volumes);
     free(sc->volumes.volumes);
     free(sc->volumes.material_volume);
     free(sc->volumes.code);
@@ -1031,7 +1032,11 @@ static int scene_add_hetero(volume_set_t *vs, PyObject *o, int64_t *bytes) {
         const float *e = ext + (size_t)VOLUME_HETERO_FLOATS * (size_t)i;
         v->program = off[i];
         memcpy(v->coords, e + VOLUME_HETERO_COORDS, sizeof v->coords);
-        v->majorant = volume_majorant_bound(vs, v, v3(e[0], e[1], e[2]), v3(e[3], e[4], e[5]));
+        if (volume_majorant_grid(vs, v, v3(e[0], e[1], e[2]), v3(e[3], e[4], e[5]))) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        *bytes += (int64_t)sizeof(float) * (6 + VOLUME_MAJORANT_CELLS * VOLUME_MAJORANT_CELLS * VOLUME_MAJORANT_CELLS);
     }
     rc = 0;
 done:

@@ -1,6 +1,7 @@
 #include "volume.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 /* Cycles clamps g so the lobe stays a function (volume_henyey_greenstein_setup). */
@@ -19,6 +20,7 @@ int volume_from_row(volume_t *v, const float *row) {
     v->lobe_count = 0;
     v->program = -1;
     v->majorant = 0.0f;
+    v->grid = NULL;
     for (int i = 0; i < n; i++) {
         const float *l = row + VOLUME_LOBE0 + VOLUME_LOBE_FLOATS * i;
         vec3 s = nonneg(l);
@@ -76,20 +78,58 @@ static vec3 volume_sigma_t(const volume_t *v) {
     return t;
 }
 
-float volume_majorant_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi) {
-    float m = 0.0f;
-    const int n = VOLUME_MAJORANT_GRID;
-    for (int i = 0; i <= n; i++)
-        for (int j = 0; j <= n; j++)
-            for (int k = 0; k <= n; k++) {
-                vec3 f = v3((float)i / n, (float)j / n, (float)k / n);
+static float sigma_t_max(const volume_set_t *vs, const volume_t *v, vec3 p) {
+    volume_t u;
+    volume_eval(vs, v, p, &u);
+    vec3 t = volume_sigma_t(&u);
+    return fmaxf(t.x, fmaxf(t.y, t.z));
+}
+
+int volume_majorant_grid(const volume_set_t *vs, volume_t *v, vec3 lo, vec3 hi) {
+    const int n = VOLUME_MAJORANT_CELLS, s = VOLUME_MAJORANT_SUB, m = n * s + 1;
+    /* A box flat on an axis (a plane's bounds) still gets cells of some size. */
+    float pad = 1e-4f * fmaxf(hi.x - lo.x, fmaxf(hi.y - lo.y, hi.z - lo.z)) + 1e-6f;
+    lo = vsub(lo, v3(pad, pad, pad)), hi = vadd(hi, v3(pad, pad, pad));
+    float *pts = malloc(sizeof(float) * (size_t)m * m * m);
+    float *grid = malloc(sizeof(float) * (6 + (size_t)n * n * n)), *g = grid ? grid + 6 : NULL;
+    if (!pts || !grid) {
+        free(pts), free(grid);
+        return -1;
+    }
+    for (int k = 0; k < m; k++)
+        for (int j = 0; j < m; j++)
+            for (int i = 0; i < m; i++) {
+                vec3 f = v3((float)i / (m - 1), (float)j / (m - 1), (float)k / (m - 1));
                 vec3 p = v3(lo.x + f.x * (hi.x - lo.x), lo.y + f.y * (hi.y - lo.y), lo.z + f.z * (hi.z - lo.z));
-                volume_t u;
-                volume_eval(vs, v, p, &u);
-                vec3 t = volume_sigma_t(&u);
-                m = fmaxf(m, fmaxf(t.x, fmaxf(t.y, t.z)));
+                pts[((size_t)k * m + j) * m + i] = sigma_t_max(vs, v, p);
             }
-    return m * VOLUME_MAJORANT_MARGIN;
+    float top = 0.0f;
+    for (int z = 0; z < n; z++)
+        for (int y = 0; y < n; y++)
+            for (int x = 0; x < n; x++) {
+                float c = 0.0f;
+                for (int k = z * s; k <= z * s + s; k++)
+                    for (int j = y * s; j <= y * s + s; j++)
+                        for (int i = x * s; i <= x * s + s; i++) c = fmaxf(c, pts[((size_t)k * m + j) * m + i]);
+                g[((size_t)z * n + y) * n + x] = c * VOLUME_MAJORANT_MARGIN;
+                top = fmaxf(top, c * VOLUME_MAJORANT_MARGIN);
+            }
+    free(pts);
+    /* A density nowhere sampled above 0 is still tracked, at a bound of 1. */
+    float floor_mu = top > 0.0f ? top * VOLUME_MAJORANT_FLOOR : 1.0f;
+    for (int c = 0; c < n * n * n; c++) g[c] = fmaxf(g[c], floor_mu);
+    free(v->grid);
+    v->grid = grid;
+    grid[0] = lo.x, grid[1] = lo.y, grid[2] = lo.z, grid[3] = hi.x, grid[4] = hi.y, grid[5] = hi.z;
+    v->majorant = fmaxf(top, floor_mu);
+    return 0;
+}
+
+void volume_set_free_grids(volume_set_t *vs) {
+    for (int32_t i = 0; vs->volumes && i < vs->count; i++) {
+        free(vs->volumes[i].grid);
+        vs->volumes[i].grid = NULL;
+    }
 }
 
 /* Adds volume v's coefficients to the medium being summed. */
@@ -131,22 +171,99 @@ float medium_majorant(const volume_set_t *vs, const vstack_t *st) {
     return sum;
 }
 
+static float axis(vec3 v, int k) { return k == 0 ? v.x : k == 1 ? v.y : v.z; }
+
+void majorant_walk_init(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
+                        majorant_walk_t *w) {
+    w->t = t0, w->t1 = t1, w->grid = NULL, w->base = 0.0f, w->ta = w->tb = t1;
+    const volume_t *h = NULL;
+    int hetero = 0;
+    for (int i = 0; i < st->n; i++) {
+        const volume_t *v = &vs->volumes[st->v[i]];
+        if (v->program >= 0) {
+            hetero++, h = v;
+        } else {
+            vec3 t = volume_sigma_t(v);
+            w->base += fmaxf(t.x, fmaxf(t.y, t.z));
+        }
+    }
+    w->mu_out = medium_majorant(vs, st);
+    if (!(w->mu_out > 0.0f)) w->mu_out = 1.0f;  /* a density bound of 0: still tracked, the bound only sets the step */
+    /* Several heterogeneous volumes: the sum of their grids is not walked; their global bounds. */
+    if (hetero != 1 || !h->grid) return;
+    const int n = VOLUME_MAJORANT_CELLS;
+    float ta = t0, tb = t1;
+    for (int k = 0; k < 3; k++) {
+        float ok = axis(o, k), dk = axis(d, k), lo = h->grid[k], hi = h->grid[3 + k];
+        if (dk != 0.0f) {
+            float a = (lo - ok) / dk, b = (hi - ok) / dk;
+            ta = fmaxf(ta, fminf(a, b)), tb = fminf(tb, fmaxf(a, b));
+        } else if (!(ok >= lo && ok <= hi)) {
+            return;
+        }
+    }
+    if (!(ta < tb)) return;
+    w->grid = h->grid + 6, w->ta = ta, w->tb = tb;
+    vec3 p = vadd(o, vscale(d, ta));
+    for (int k = 0; k < 3; k++) {
+        float lo = h->grid[k], cs = (h->grid[3 + k] - lo) / n, dk = axis(d, k);
+        int c = (int)floorf((axis(p, k) - lo) / cs);
+        w->c[k] = c < 0 ? 0 : c > n - 1 ? n - 1 : c;
+        w->step[k] = dk > 0.0f ? 1 : -1;
+        if (dk != 0.0f) {
+            w->tdelta[k] = cs / fabsf(dk);
+            w->tnext[k] = (lo + (float)(w->c[k] + (dk > 0.0f)) * cs - axis(o, k)) / dk;
+        } else {
+            w->tdelta[k] = w->tnext[k] = INFINITY;
+        }
+    }
+}
+
+int majorant_walk_next(majorant_walk_t *w, float *a, float *b, float *mu) {
+    if (!(w->t < w->t1)) return 0;
+    *a = w->t;
+    if (!w->grid || w->t >= w->tb) {  /* past the grid, or without one */
+        *b = w->t1, *mu = w->mu_out, w->t = w->t1;
+        return 1;
+    }
+    if (w->t < w->ta) {  /* before the grid */
+        *b = w->ta, *mu = w->mu_out, w->t = w->ta;
+        return 1;
+    }
+    const int n = VOLUME_MAJORANT_CELLS;
+    int k = w->tnext[0] < w->tnext[1] ? (w->tnext[0] < w->tnext[2] ? 0 : 2) : (w->tnext[1] < w->tnext[2] ? 1 : 2);
+    float end = fminf(w->tnext[k], w->tb);
+    *mu = w->base + w->grid[((size_t)w->c[2] * n + w->c[1]) * n + w->c[0]];
+    *b = fmaxf(end, w->t);
+    w->t = *b;
+    w->c[k] += w->step[k];
+    w->tnext[k] += w->tdelta[k];
+    if (w->c[k] < 0 || w->c[k] >= n) w->t = fmaxf(w->t, w->tb);  /* left the grid */
+    return 1;
+}
+
 vec3 medium_ratio_tracking(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
                            rng_t *rng) {
-    float mu = medium_majorant(vs, st);
+    majorant_walk_t w;
+    majorant_walk_init(vs, st, o, d, t0, t1, &w);
     vec3 tr = v3(1, 1, 1);
-    if (!(mu > 0.0f)) mu = 1.0f;  /* a density bound of 0: still tracked, the bound only sets the step */
-    float t = t0;
-    for (int n = 0; n < VOLUME_TRACKING_MAX; n++) {
-        t -= log1pf(-rng_next(rng)) / mu;
-        if (!(t < t1)) return tr;
-        medium_t m;
-        medium_at(vs, st, vadd(o, vscale(d, t)), &m);
-        /* E[prod (1 - sigma_t / mu)] = exp(-int sigma_t) for any mu > 0. */
-        tr = vmul(tr, v3(1.0f - m.sigma_t.x / mu, 1.0f - m.sigma_t.y / mu, 1.0f - m.sigma_t.z / mu));
-        if (visblack(tr) || !visfinite(tr)) return v3(0, 0, 0);
+    float a, b, mu, tau = -log1pf(-rng_next(rng));
+    int n = 0;
+    while (majorant_walk_next(&w, &a, &b, &mu)) {
+        float t = a;
+        while (tau < mu * (b - t)) {  /* a tentative collision in this interval */
+            t += tau / mu;
+            if (++n > VOLUME_TRACKING_MAX) return v3(0, 0, 0);
+            medium_t m;
+            medium_at(vs, st, vadd(o, vscale(d, t)), &m);
+            /* E[prod (1 - sigma_t / mu)] = exp(-int sigma_t) for any mu > 0. */
+            tr = vmul(tr, v3(1.0f - m.sigma_t.x / mu, 1.0f - m.sigma_t.y / mu, 1.0f - m.sigma_t.z / mu));
+            if (visblack(tr) || !visfinite(tr)) return v3(0, 0, 0);
+            tau = -log1pf(-rng_next(rng));
+        }
+        tau -= mu * (b - t);
     }
-    return v3(0, 0, 0);
+    return tr;
 }
 
 int medium_of(const volume_set_t *vs, const vstack_t *st, medium_t *m) {

@@ -31,10 +31,16 @@ enum {
  * world-space box its density program is bounded over (min, max), then the
  * bounding object's SVM_OBJECT_COORDS row (Object and Generated coordinates). */
 enum { VOLUME_HETERO_BOUNDS = 0, VOLUME_HETERO_COORDS = 6, VOLUME_HETERO_FLOATS = 6 + SVM_OBJECT_COORDS };
-/* The program's samples over the bounds that set its majorant (per axis,
- * a grid of 13^3 points), and the factor over their largest sigma_t. */
-#define VOLUME_MAJORANT_GRID 12
+/* A heterogeneous volume's majorant grid over its bounds: MAJORANT_CELLS^3
+ * cells, each bounded by the program's largest sigma_t channel on a
+ * (MAJORANT_SUB + 1)^3 lattice of the cell (its corners included), times
+ * the margin, and not below MAJORANT_FLOOR of the volume's largest cell so
+ * that a density the samples missed is still tracked (Cycles bounds its
+ * volumes by a majorant octree, scene/volume.cpp, the same way). */
+#define VOLUME_MAJORANT_CELLS 16
+#define VOLUME_MAJORANT_SUB 3
 #define VOLUME_MAJORANT_MARGIN 1.5f
+#define VOLUME_MAJORANT_FLOOR (1.0f / 32.0f)
 /* Tentative collisions one segment may take before the path ends (a
  * guard against an endless segment of a vanishing density). */
 #define VOLUME_TRACKING_MAX 65536
@@ -49,6 +55,8 @@ typedef struct {
      * at a point; a slot the program leaves out keeps the row's value. */
     int32_t program;          /* offset in volume_set_t.code, or -1 */
     float majorant;           /* a bound on sigma_t's channels: sampled, may be exceeded */
+    float *grid;              /* heterogeneous, owned: the world box it covers (lo, hi), then the
+                                 cells' majorants (x fastest); or NULL */
     float coords[SVM_OBJECT_COORDS];
 } volume_t;
 
@@ -109,15 +117,32 @@ enum { VOLUME_SLOT_SIGMA_A = 0, VOLUME_SLOT_EMISSION = 1, VOLUME_SLOT_LOBE0 = 2 
 /* Volume v's coefficients at world point p (its program run there; not
  * negative, finite): *u takes sigma_a, emission and the lobes' sigma_s. */
 void volume_eval(const volume_set_t *vs, const volume_t *v, vec3 p, volume_t *u);
-/* The largest channel of sigma_t sampled over the world box lo, hi, times the margin. */
-float volume_majorant_bound(const volume_set_t *vs, const volume_t *v, vec3 lo, vec3 hi);
+/* Builds v's majorant grid over the world box lo, hi and sets v->majorant
+ * to its largest cell; 0, or -1 out of memory. */
+int volume_majorant_grid(const volume_set_t *vs, volume_t *v, vec3 lo, vec3 hi);
+void volume_set_free_grids(volume_set_t *vs);
 /* The stack's medium at point p: heterogeneous volumes as there. */
 int medium_at(const volume_set_t *vs, const vstack_t *st, vec3 p, medium_t *m);
 /* A scalar majorant of the stack's extinction: the sum of its volumes'
  * largest sigma_t channels, heterogeneous ones' sampled bound. */
 float medium_majorant(const volume_set_t *vs, const vstack_t *st);
+/* The stack's majorant along o + t d over [t0, t1) as intervals of a
+ * constant bound: with one heterogeneous volume on the stack its grid's
+ * cells by a 3D DDA (Amanatides and Woo 1987) plus the other volumes'
+ * constant bounds; with several, one interval at medium_majorant. */
+typedef struct {
+    float t, t1, base, mu_out;      /* next interval's start, the end; constant part; mu outside the grid */
+    const float *grid;
+    float ta, tb;                   /* the ray's span inside the grid box */
+    int c[3], step[3];
+    float tnext[3], tdelta[3];
+} majorant_walk_t;
+void majorant_walk_init(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
+                        majorant_walk_t *w);
+/* The next interval [*a, *b) and its bound *mu (> 0); 0 past t1. */
+int majorant_walk_next(majorant_walk_t *w, float *a, float *b, float *mu);
 /* Ratio tracking (Novak et al. 2014) of the transmittance over [t0, t1)
- * along o + t d, its numbers from *rng. */
+ * along o + t d against the walk's bounds, its numbers from *rng. */
 vec3 medium_ratio_tracking(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
                            rng_t *rng);
 

@@ -335,3 +335,42 @@ def test_emitting_slab_of_linear_density():
     tau = a / 2 * (SLAB[1] ** 2 - z ** 2) + b * (SLAB[1] - z)
     expected = np.array([np.trapz(np.exp(-s * tau), -z) for s in SIGMA])
     assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
+
+
+def test_shadow_ray_through_a_slab_dense_in_its_top_only():
+    """The majorant grid (volume.h): density 40 (z - 0.5) above z = 0.5 and
+    0 below (the program's negative values are 0), so most of the slab's
+    cells are empty at the floor bound and the top ones bound the ramp at
+    their corners: the floor under the sun stays at rho / pi E exp(-2 sigma tau),
+    tau = 20 (0.6 - 0.5)^2."""
+    a, b = 40.0, -20.0
+    fv, ft = quad(-5, 5, -5, 5, 0.0)
+    bv, bt = box((-4, -4, SLAB[0]), (4, 4, SLAB[1]))
+    sun = light_row(_core.LIGHT_SUN, (2.0,) * 3, u=(0, 0, 1))
+    sun[14] = 0.0
+    scene = build([(fv, ft, 0), (bv, bt, 1)], [diffuse(0.5), material()], lights=[sun],
+                  camera=camera_looking_down(1.0, 1e-4), max_bounces=0, size=(16, 16),
+                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row()], [density_program(a, b, SIGMA)],
+                                     [((-4, -4, SLAB[0]), (4, 4, SLAB[1]))]))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    expected = 0.5 / math.pi * 2.0 * np.exp(-2 * SIGMA * 20.0 * (SLAB[1] - 0.5) ** 2)
+    assert np.all(se > 0)
+    assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
+
+
+def test_white_furnace_ball_dense_in_its_top_only():
+    """Spectral tracking through the majorant grid's cells: a non-absorbing
+    ball whose density is 3 z above z = 0 and 0 below stays invisible in a
+    white world, its camera rays crossing dense cells, then empty ones."""
+    v, t = icosphere(3)
+    lobes = [((1.0, 1.0, 1.0), 0.6)]
+    cam = camera_looking_down(3.0, 0.5)
+    scene = build([(v, t, 0)], [material()], camera=cam, world=(1, 1, 1), size=(16, 16),
+                  max_bounces=5000, volume_max_bounces=5000,
+                  volumes=hetero_arg([(0, 1)], [volume_row(lobes=lobes)], [density_program(3.0, 0.0, (0.5, 1.0, 1.5), SLOT_LOBE0)],
+                                     [((-1, -1, -1), (1, 1, 1))]))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    assert np.all(se > 0)
+    assert np.all(np.abs(m - 1.0) < Z * se + 1e-4), (m, se)
