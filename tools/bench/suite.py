@@ -1,7 +1,8 @@
 """Kajiya's efficiency against Cycles' on a suite of scenes of the kinds users
 render: the thesis's three, the closed Cornell box, and the user scenes of
 scenes/user_scenes.py (glossy, high-polygon, an interior lit through a
-window, many objects, textured).
+window, many objects, textured) and the README's user scene
+(scenes/showcase.py: sky, bump, brushed metal, rough glass, a cloud).
 
     .venv/bin/python tools/bench/suite.py [--scenes NAME ...] [--budgets 2 4]
         [--reference-samples 2048] [--resolution 128 128] [--out DIR] [--markdown]
@@ -48,6 +49,7 @@ SCENES = {
     "interior": (["user_scenes.py", "interior"], "mean"),
     "many_objects": (["user_scenes.py", "many_objects"], "mean"),
     "textured": (["user_scenes.py", "textured"], "mean"),
+    "showcase": (["showcase.py"], "mean"),
 }
 
 
