@@ -30,6 +30,21 @@ def camera(bpy, scene, location=(0, -6, 1), rotation=(math.pi / 2, 0, 0), lens=5
     return cam
 
 
+def top_ortho_camera(bpy, scene, scale):
+    """An orthographic camera at z = 5 looking down, scale wide."""
+    cam = camera(bpy, scene, location=(0.0, 0.0, 5.0), rotation=(0.0, 0.0, 0.0))
+    cam.data.type, cam.data.ortho_scale = 'ORTHO', scale
+    return cam
+
+
+def quad_uvs(ob):
+    """A quad's UV map "UVMap" spanning [0, 1]^2 over its four corners."""
+    uv = ob.data.uv_layers.new(name="UVMap")
+    for k, (u, v) in enumerate(((0, 0), (1, 0), (1, 1), (0, 1))):
+        uv.data[k].uv = (u, v)
+    return uv
+
+
 def world(bpy, scene, color=(0.2, 0.3, 0.4), strength=1.0):
     w = bpy.data.worlds.new("World")
     scene.world = w

@@ -81,8 +81,7 @@ def _scene(bpy, res, spp):
     attr = ob.data.attributes.new("weight", 'FLOAT', 'POINT')
     attr.data.foreach_set("value", rng.uniform(0.0, 1.0, N * N).astype(np.float32))
 
-    cam = bscenes.camera(bpy, scene, location=(0.0, 0.0, 5.0), rotation=(0.0, 0.0, 0.0))
-    cam.data.type, cam.data.ortho_scale = 'ORTHO', 6.0
+    bscenes.top_ortho_camera(bpy, scene, 6.0)
     return scene
 
 

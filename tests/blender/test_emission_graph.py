@@ -116,11 +116,8 @@ def _scene(bpy, res, spp):
         ob = bscenes.mesh(bpy, scene, f"Tile{i}", [(x0, y0, 0.25), (x0 + s, y0, 0.25), (x0 + s, y0 + s, 0.25),
                                                    (x0, y0 + s, 0.25)], [(0, 1, 2, 3)],
                           bscenes.node_material(bpy, build, f"Tile{i}"))
-        uv = ob.data.uv_layers.new(name="UVMap")
-        for k, (u, v) in enumerate(((0, 0), (1, 0), (1, 1), (0, 1))):
-            uv.data[k].uv = (u, v)
-    cam = bscenes.camera(bpy, scene, location=(0.0, 0.0, 5.0), rotation=(0.0, 0.0, 0.0))
-    cam.data.type, cam.data.ortho_scale = 'ORTHO', 8.0
+        bscenes.quad_uvs(ob)
+    bscenes.top_ortho_camera(bpy, scene, 8.0)
     return scene
 
 

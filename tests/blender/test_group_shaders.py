@@ -75,11 +75,8 @@ def _scene(bpy, res, spp):
     scene.kajiya.max_bounces = scene.cycles.max_bounces = 1
     bscenes.world(bpy, scene, color=(0.6, 0.6, 0.6), strength=1.0)
     ob = bscenes.plane(bpy, scene, "Floor", 2.0, 0.0, _material(bpy))
-    uv = ob.data.uv_layers.new(name="UVMap")
-    for k, (u, v) in enumerate(((0, 0), (1, 0), (1, 1), (0, 1))):
-        uv.data[k].uv = (u, v)
-    cam = bscenes.camera(bpy, scene, location=(0.0, 0.0, 5.0), rotation=(0.0, 0.0, 0.0))
-    cam.data.type, cam.data.ortho_scale = 'ORTHO', 2.0
+    bscenes.quad_uvs(ob)
+    bscenes.top_ortho_camera(bpy, scene, 2.0)
     return scene
 
 

@@ -66,8 +66,7 @@ def _scene(bpy, res, spp, make_tiles):
     bscenes.world(bpy, scene, color=(1.0, 1.0, 1.0), strength=1.0)
     for i, args in enumerate(tiles):
         _tile(bpy, scene, f"Tile{i}", i % 4, i // 4, *args)
-    cam = bscenes.camera(bpy, scene, location=(0.0, 0.0, 5.0), rotation=(0.0, 0.0, 0.0))
-    cam.data.type, cam.data.ortho_scale = 'ORTHO', 4.0
+    bscenes.top_ortho_camera(bpy, scene, 4.0)
     return scene, tiles
 
 

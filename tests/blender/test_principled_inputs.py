@@ -57,9 +57,7 @@ def _scene(bpy, res, spp, which):
     sun.rotation_euler = (0.5, 0.2, 0.0)
     scene.collection.objects.link(sun)
     ob = bscenes.plane(bpy, scene, "Floor", 2.0, 0.0, _material(bpy, which))
-    uv = ob.data.uv_layers.new(name="UVMap")
-    for k, (u, v) in enumerate(((0, 0), (1, 0), (1, 1), (0, 1))):
-        uv.data[k].uv = (u, v)
+    bscenes.quad_uvs(ob)
     bscenes.camera(bpy, scene, location=(0.0, -1.6, 1.3), rotation=(0.9, 0.0, 0.0), lens=30.0)
     return scene
 

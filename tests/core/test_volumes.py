@@ -284,10 +284,10 @@ def test_camera_ray_through_a_slab_of_linear_density(bounds_top):
     assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
 
 
-def test_shadow_ray_through_a_slab_of_linear_density():
-    """A floor under a delta sun overhead through the same slab: the shadow
-    ray's ratio tracking and the camera ray's both: rho / pi E exp(-2 sigma tau)."""
-    a, b = 4.0, 0.5
+def _floor_under_slab(a, b):
+    """The mean and standard error of a diffuse floor (rho 0.5) under a
+    delta sun overhead (E 2) through a slab of density a z + b (SLAB, SIGMA),
+    seen from above: its camera and shadow rays both cross the slab."""
     fv, ft = quad(-5, 5, -5, 5, 0.0)
     bv, bt = box((-4, -4, SLAB[0]), (4, 4, SLAB[1]))
     sun = light_row(_core.LIGHT_SUN, (2.0,) * 3, u=(0, 0, 1))
@@ -298,6 +298,14 @@ def test_shadow_ray_through_a_slab_of_linear_density():
                                      [((-4, -4, SLAB[0]), (4, 4, SLAB[1]))]))
     img = render(scene, 16, 16, 64)[..., :3]
     m, se = mean_se(img)
+    return m, se
+
+
+def test_shadow_ray_through_a_slab_of_linear_density():
+    """A floor under a delta sun overhead through the same slab: the shadow
+    ray's ratio tracking and the camera ray's both: rho / pi E exp(-2 sigma tau)."""
+    a, b = 4.0, 0.5
+    m, se = _floor_under_slab(a, b)
     expected = 0.5 / math.pi * 2.0 * np.exp(-2 * SIGMA * slab_optical_depth(a, b))
     assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
 
@@ -344,16 +352,7 @@ def test_shadow_ray_through_a_slab_dense_in_its_top_only():
     their corners: the floor under the sun stays at rho / pi E exp(-2 sigma tau),
     tau = 20 (0.6 - 0.5)^2."""
     a, b = 40.0, -20.0
-    fv, ft = quad(-5, 5, -5, 5, 0.0)
-    bv, bt = box((-4, -4, SLAB[0]), (4, 4, SLAB[1]))
-    sun = light_row(_core.LIGHT_SUN, (2.0,) * 3, u=(0, 0, 1))
-    sun[14] = 0.0
-    scene = build([(fv, ft, 0), (bv, bt, 1)], [diffuse(0.5), material()], lights=[sun],
-                  camera=camera_looking_down(1.0, 1e-4), max_bounces=0, size=(16, 16),
-                  volumes=hetero_arg([(-1, 0), (0, 1)], [volume_row()], [density_program(a, b, SIGMA)],
-                                     [((-4, -4, SLAB[0]), (4, 4, SLAB[1]))]))
-    img = render(scene, 16, 16, 64)[..., :3]
-    m, se = mean_se(img)
+    m, se = _floor_under_slab(a, b)
     expected = 0.5 / math.pi * 2.0 * np.exp(-2 * SIGMA * 20.0 * (SLAB[1] - 0.5) ** 2)
     assert np.all(se > 0)
     assert np.all(np.abs(m - expected) < Z * se), (m, expected, se)
