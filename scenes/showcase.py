@@ -91,8 +91,23 @@ def _sky(scene):
     scene.world = world
 
 
+def _register_kajiya():
+    """Kajiya's settings need its properties: a value waiting in the scene's
+    ID properties reaches an IntProperty's group only for some (Volume Max
+    Bounces does not), so the add-on of this checkout is registered."""
+    if hasattr(bpy.types.Scene, "kajiya"):
+        return
+    sys.path.insert(0, os.path.dirname(SCENES_DIR))
+    try:
+        import addon
+        addon.register()
+    except ImportError:
+        pass
+
+
 def build(path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    _register_kajiya()
     scene = bpy.context.scene
     scene.name = "showcase"
     floor_mat, nt, p = us.principled("Floor", (0.5, 0.5, 0.5), 0.35)
