@@ -692,18 +692,19 @@ def texture_space(obj, local):
     return tuple(map(float, scale)), tuple(map(float, 0.5 - loc * scale))
 
 
-def _object_coords(p, origin):
+def _object_coords(p, origin, texspace=None):
     """p's row of the core's object_coords (svm.h's SVM_OBJECT_COORDS): the
     world-to-object 3x4 transform of scene points (relative to origin), its
-    texture space's scale and offset, then the Object Info node's world
-    location, colour, pass index and random."""
+    texture space's scale and offset (p.texspace unless given), then the
+    Object Info node's world location, colour, pass index and random."""
     m = p.matrix.copy()
     m[:3, 3] -= origin
     try:
         inv = np.linalg.inv(m)[:3, :4]
     except np.linalg.LinAlgError:
         inv = np.eye(4)[:3, :4]
-    return np.concatenate([inv.ravel(), p.texspace[0], p.texspace[1], p.matrix[:3, 3], p.info])
+    scale, offset = p.texspace if texspace is None else texspace
+    return np.concatenate([inv.ravel(), scale, offset, p.matrix[:3, 3], p.info])
 
 
 def can_move(p):

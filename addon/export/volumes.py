@@ -227,15 +227,8 @@ def _world_bounds(p, mi, origin):
 def _coords_row(p, origin):
     """The SVM_OBJECT_COORDS row of piece p (mesh._object_coords), its texture
     space the mesh's bounds where the surface programs did not ask for it."""
-    from .mesh import texture_space
-    m = p.matrix.copy()
-    m[:3, 3] -= origin
-    try:
-        inv = np.linalg.inv(m)[:3, :4]
-    except np.linalg.LinAlgError:
-        inv = np.eye(4)[:3, :4]
-    scale, offset = p.texspace if p.object_space else texture_space(None, p.local)
-    return np.concatenate([inv.ravel(), scale, offset, p.matrix[:3, 3], p.info])
+    from .mesh import _object_coords, texture_space
+    return _object_coords(p, origin, None if p.object_space else texture_space(None, p.local))
 
 
 def heterogeneous_arg(programs, pieces, origin, warnings):
