@@ -51,6 +51,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_IMAGE_BOX] = "ivvvs",
     [SVM_CAMERA_POINT] = "vv",
     [SVM_CAMERA_WINDOW] = "vv",
+    [SVM_SKY_HOSEK] = "vvssssssssssssssssssssssssssssssss",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1233,6 +1234,35 @@ static vec3 sky_preetham(vec3 d, const float *p) {
     return sky_xyz_to_rgb(xyz);
 }
 
+/* Hosek and Wilkie, "An Analytic Model for Full Spectral Sky-Dome
+ * Radiance" (2012), equation 9, as Cycles' sky_radiance_hosek: per XYZ
+ * channel (1 + A e^(B / (cos theta + 0.01))) (C + D e^(E gamma) + F cos^2
+ * gamma + G chi(H, gamma) + I sqrt(cos theta)), chi the anisotropic
+ * (Henyey-Greenstein-like) term, times the channel's radiance scale
+ * (export/sky.py's hosek() folds in Cycles' 2 pi / 683). No sun disc, as in
+ * Cycles. The coefficient order is the dataset's: A B C D E F G I H. */
+static float hosek_channel(const float *k, float theta, float gamma) {
+    float ct = cosf(theta), cg = cosf(gamma);
+    float chi = (1.0f + cg * cg) / powf(1.0f + k[8] * k[8] - 2.0f * k[8] * cg, 1.5f);
+    return (1.0f + k[0] * expf(k[1] / (ct + 0.01f))) *
+           (k[2] + k[3] * expf(k[4] * gamma) + k[5] * cg * cg + k[6] * chi + k[7] * sqrtf(ct));
+}
+
+static vec3 sky_hosek(vec3 d, const float *p) {
+    float len = vlen(d);
+    if (!(len > 0.0f)) return v3(0, 0, 0);
+    d = vscale(d, 1.0f / len);
+    float theta = acosf(fminf(fmaxf(d.z, -1.0f), 1.0f));
+    float phi = K_PI / 2.0f - atan2f(d.y, d.x);
+    float sun_phi = p[0], sun_theta = p[1];
+    float cos_psi = sinf(theta) * sinf(sun_theta) * cosf(sun_phi - phi) + cosf(theta) * cosf(sun_theta);
+    float gamma = acosf(fminf(fmaxf(cos_psi, -1.0f), 1.0f));
+    theta = fminf(theta, K_PI / 2.0f - 0.001f);  /* below the horizon: the horizon's radiance */
+    vec3 xyz = v3(p[2] * hosek_channel(p + 5, theta, gamma), p[3] * hosek_channel(p + 14, theta, gamma),
+                  p[4] * hosek_channel(p + 23, theta, gamma));
+    return sky_xyz_to_rgb(xyz);
+}
+
 /* The Light Path node from the ray's (kind, depth, singular) (Cycles'
  * svm_node_light_path); the world's light samples and its importance map
  * see a kind that is none of these, as Cycles' PATH_RAY_EMISSION. */
@@ -1754,6 +1784,13 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             for (int k = 0; k < 20; k++) prm[k] = r[c[2 + k]];
             store3(r, c[0], sky_preetham(load3(r, c[1]), prm));
             c += 22;
+            break;
+        }
+        case SVM_SKY_HOSEK: {
+            float prm[32];
+            for (int k = 0; k < 32; k++) prm[k] = r[c[2 + k]];
+            store3(r, c[0], sky_hosek(load3(r, c[1]), prm));
+            c += 34;
             break;
         }
         case SVM_NORMAL_MAP:

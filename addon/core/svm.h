@@ -125,6 +125,8 @@ enum {
                            forward; Texture Coordinate's Camera, the Camera Data node) */
     SVM_CAMERA_WINDOW,  /* dst3, vector3: a scene point's place on the film, (0, 0) to (1, 1) over the
                            frame, z 0 (Texture Coordinate's Window, Cycles' camera_world_to_ndc) */
+    SVM_SKY_HOSEK,      /* dst3, vector3, sun_phi, sun_theta, the X, Y, Z radiance scales, then the
+                           coefficients A-I of X, Y and Z (27): the Hosek / Wilkie sky */
     SVM_OP_COUNT
 };
 

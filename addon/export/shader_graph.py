@@ -36,6 +36,7 @@ NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
 AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
 IMAGE_PROJECT, IMAGE_BOX = 41, 42  # Image Texture projections (svm.h)
 CAMERA_POINT, CAMERA_WINDOW = 43, 44  # a point into camera space, onto the film (svm.h)
+SKY_HOSEK = 45  # the Hosek / Wilkie sky (svm.h)
 IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
@@ -1983,6 +1984,12 @@ class WorldCompiler(Compiler):
             r = self.p.temp(3)
             self.p.emit(SKY_PREETHAM, r, self._texture_vector(node, inp),
                         *[const(float(x)) for x in sky.preetham(node.sun_direction, node.turbidity)])
+            return {"Color": r}
+        if node.sky_type == 'HOSEK_WILKIE':
+            from . import sky
+            r = self.p.temp(3)
+            self.p.emit(SKY_HOSEK, r, self._texture_vector(node, inp),
+                        *[const(float(x)) for x in sky.hosek(node.sun_direction, node.turbidity, node.ground_albedo)])
             return {"Color": r}
         # Blender before 5.0 calls the single scattering model Nishita.
         if node.sky_type not in ('SINGLE_SCATTERING', 'MULTIPLE_SCATTERING', 'NISHITA'):

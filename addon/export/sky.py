@@ -348,6 +348,47 @@ def preetham(sun_direction, turbidity):
     return [phi, theta, zY, zx, zy] + cY + cx + cy
 
 
+# ---- Hosek / Wilkie -----------------------------------------------------------
+
+# Cycles' sky_radiance_hosek scales the model's XYZ (W / (m^2 sr nm) summed
+# over the CIE observer) by 2 pi / 683; folded into the channel radiances.
+_HOSEK_SCALE = 2.0 * math.pi / 683.0
+
+
+def _hosek_blend(table, width, albedo, turbidity, t):
+    """One channel's quantity (width values per control point) at the sun's
+    elevation, the paper's equation (Hosek and Wilkie 2012, section 5): a
+    quintic Bezier over the 6 control points in t = (elevation / (pi/2))^(1/3),
+    linear in the albedo (0 and 1) and between the two integer turbidities."""
+    data = np.asarray(table, np.float64).reshape(2, 10, 6, width)
+    bern = np.array([math.comb(5, k) * (1.0 - t) ** (5 - k) * t ** k for k in range(6)])
+    low = int(turbidity)
+    rem = turbidity - low
+    out = np.zeros(width)
+    for a, wa in ((0, 1.0 - albedo), (1, albedo)):
+        for tb, wt in ((low, 1.0 - rem), (low + 1, rem)):
+            if wt != 0.0 and 1 <= tb <= 10:
+                out += wa * wt * (bern @ data[a, tb - 1])
+    return out
+
+
+def hosek(sun_direction, turbidity, albedo):
+    """svm.c's SVM_SKY_HOSEK parameters (Cycles' sky_texture_precompute_hosek):
+    the sun's phi and theta (theta clamped to the horizon), the X, Y, Z
+    radiance scales, then the 9 coefficients A-I of X, Y and Z."""
+    from .sky_hosek_data import COEFFS, RADIANCES
+    d = [float(x) for x in sun_direction[:3]]
+    theta = min(max(math.acos(min(max(d[2], -1.0), 1.0)), 0.0), math.pi / 2)
+    phi = math.atan2(d[0], d[1])
+    # Blender's turbidity is 1 to 10 (Cycles clamps at 10; below 1 the dataset has no row).
+    turbidity = min(max(float(turbidity), 1.0), 10.0)
+    albedo = min(max(float(albedo), 0.0), 1.0)
+    t = ((math.pi / 2 - theta) / (math.pi / 2)) ** (1.0 / 3.0)
+    configs = [_hosek_blend(COEFFS[c], 9, albedo, turbidity, t) for c in range(3)]
+    radiances = [float(_hosek_blend(RADIANCES[c], 1, albedo, turbidity, t)[0]) * _HOSEK_SCALE for c in range(3)]
+    return [phi, theta] + radiances + [float(x) for cfg in configs for x in cfg]
+
+
 def earth_intersection_angle(altitude):
     return math.pi / 2 - math.asin(_EARTH_KM / (_EARTH_KM + altitude / 1000.0))
 

@@ -253,17 +253,6 @@ def test_constant_and_plain_image_worlds_keep_their_fast_paths(bpy_kajiya):
     assert abs(math.degrees(math.asin(sun[2])) - 30.0) < 1e-3 and abs(env[4][3] - 0.009512 / 2) < 1e-5
 
 
-def test_unmodelled_sky_types_are_named(bpy_kajiya):
-    from addon.export import world as world_export
-    bpy = bpy_kajiya
-    scene = bscenes.empty(bpy)
-    w = sky_world(bpy, scene)
-    w.node_tree.nodes["Sky Texture"].sky_type = 'HOSEK_WILKIE'
-    warnings = []
-    world_export.export_world(w, warnings)
-    assert len(warnings) == 1 and "Hosek Wilkie" in warnings[0], warnings
-
-
 def test_mirror_ball_environment_seen_by_the_camera_matches_cycles(bpy_kajiya, tmp_path):
     """An Environment Texture in Mirror Ball projection through a Mapping
     rotation, seen by the camera: Cycles' direction_to_mirrorball."""
