@@ -325,9 +325,11 @@ static float *copy_pixels(PyObject *o, const char *name, Py_ssize_t texels) {
     return px;
 }
 
-/* A sequence of (width, height, pixels[, wrap[, interp[, srgb]]]) into *out
- * (count images, each owning its pixels): wrap one of the bits of `wraps`
- * (1 << WRAP_*), INTERP_*, srgb 0 or 1 (texture.h). */
+/* A sequence of (width, height, pixels[, wrap[, interp[, srgb[, tile,
+ * tiles]]]]) into *out (count images, each owning its pixels): wrap one of
+ * the bits of `wraps` (1 << WRAP_*), INTERP_*, srgb 0 or 1, a UDIM tile's
+ * number (1001 to 2000, else 0) and on a UDIM image's first tile how many
+ * tiles from it make the image (texture.h). */
 static int parse_images(PyObject *o, const char *what, unsigned wraps, image_t **out, int32_t *count,
                         int64_t *bytes) {
     PyObject *seq = PySequence_Fast(o, "textures: expected a sequence of (width, height, pixels)");
@@ -337,19 +339,22 @@ static int parse_images(PyObject *o, const char *what, unsigned wraps, image_t *
     if (!*out) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
     for (Py_ssize_t i = 0; i < n; i++) {
         PyObject *item = PySequence_GetItem(seq, i);
-        int w, h, wrap = WRAP_REPEAT, interp = INTERP_LINEAR, srgb = 0;
+        int w, h, wrap = WRAP_REPEAT, interp = INTERP_LINEAR, srgb = 0, tile = 0, tiles = 0;
         PyObject *px;
-        int ok = item && PyArg_ParseTuple(item, "iiO|iii", &w, &h, &px, &wrap, &interp, &srgb) && w > 0 && h > 0 &&
-                 wrap >= 0 && wrap < 16 && (wraps >> wrap & 1u) &&
-                 interp >= INTERP_LINEAR && interp <= INTERP_CUBIC && (srgb == 0 || srgb == 1);
+        int ok = item && PyArg_ParseTuple(item, "iiO|iiiii", &w, &h, &px, &wrap, &interp, &srgb, &tile, &tiles) &&
+                 w > 0 && h > 0 && wrap >= 0 && wrap < 16 && (wraps >> wrap & 1u) &&
+                 interp >= INTERP_LINEAR && interp <= INTERP_CUBIC && (srgb == 0 || srgb == 1) &&
+                 (tile == 0 || (tile >= 1001 && tile <= 2000)) && tiles >= 0 && tiles <= n - i &&
+                 (tiles == 0 || tile != 0);
         if (ok) {
-            (*out)[i] = (image_t){w, h, copy_pixels(px, what, (Py_ssize_t)w * h), wrap, interp, srgb};
+            (*out)[i] = (image_t){w, h, copy_pixels(px, what, (Py_ssize_t)w * h), wrap, interp, srgb, tile, tiles};
             ok = (*out)[i].rgb != NULL;
             *count = (int32_t)i + 1;
             *bytes += 12 * (int64_t)w * h;
         } else if (!PyErr_Occurred()) {
             PyErr_Format(PyExc_ValueError, "%s %zd: width and height must be positive, a wrap it may have, "
-                         "interp 0 to 2, srgb 0 or 1", what, i);
+                         "interp 0 to 2, srgb 0 or 1, a tile 0 or 1001 to 2000 with at most the tiles left",
+                         what, i);
         }
         Py_XDECREF(item);
         if (!ok) { Py_DECREF(seq); return -1; }

@@ -1406,7 +1406,7 @@ static vec3 camera_window(const camera_t *cam, vec3 p) {
 typedef struct { float u, v; } vec2_uv;
 
 static inline vec3 texture_at(const image_t *textures, int32_t count, int32_t i, float u, float v) {
-    return i >= 0 && i < count ? image_lookup(&textures[i], u, v) : v3(1.0f, 0.0f, 1.0f);  /* Cycles' missing pink */
+    return texture_lookup(textures, count, i, u, v);  /* UDIM tiles; Cycles' missing pink */
 }
 
 /* Sphere and Tube: the vector remapped from the unit box to [-1, 1]
@@ -1604,9 +1604,7 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             break;
         case SVM_IMAGE: {
             vec3 uv = load3(r, c[2]);
-            vec3 col = c[0] >= 0 && c[0] < texture_count ? image_lookup(&textures[c[0]], uv.x, uv.y)
-                                                       : v3(1.0f, 0.0f, 1.0f);  /* Cycles' missing-image pink */
-            store3(r, c[1], col);
+            store3(r, c[1], texture_at(textures, texture_count, c[0], uv.x, uv.y));
             c += 3;
             break;
         }

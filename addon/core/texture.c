@@ -99,6 +99,23 @@ vec3 image_lookup(const image_t *img, float u, float v) {
     return c;
 }
 
+vec3 texture_lookup(const image_t *textures, int32_t count, int32_t i, float u, float v) {
+    const vec3 missing = v3(1.0f, 0.0f, 1.0f);
+    if (i < 0 || i >= count) return missing;
+    const image_t *img = &textures[i];
+    if (img->tiles <= 0) return image_lookup(img, u, v);
+    /* The tile by truncation, as Cycles: a UV in (-1, 0) is still in the first
+     * row or column, where the tile's extension wraps it. UDIM numbers end at
+     * 2000 (ten columns, 100 rows); the bounds also keep the casts defined. */
+    if (!(u > -1.0f && u < 10.0f && v > -1.0f && v < 100.0f)) return missing;
+    int tx = (int)u, ty = (int)v;
+    int32_t tile = 1001 + tx + 10 * ty;
+    int32_t n = img->tiles < count - i ? img->tiles : count - i;
+    for (int32_t k = 0; k < n; k++)
+        if (textures[i + k].tile == tile) return image_lookup(&textures[i + k], u - (float)tx, v - (float)ty);
+    return missing;
+}
+
 void direction_to_equirect(vec3 d, float *u, float *v) {
     *u = 0.5f - atan2f(d.y, d.x) * (0.5f * K_INV_PI);
     *v = 1.0f - acosf(fminf(fmaxf(d.z, -1.0f), 1.0f)) * K_INV_PI;

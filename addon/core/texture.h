@@ -23,6 +23,9 @@ typedef struct {
     int32_t wrap;          /* WRAP_* */
     int32_t interp;        /* INTERP_* */
     int32_t srgb;
+    int32_t tile;          /* a UDIM tile's number (1001 + u + 10 v), else 0 */
+    int32_t tiles;         /* on a UDIM image's first tile: the tiles from it on that make the image
+                              (this one included, each with its own size, extension and decoding), else 0 */
 } image_t;
 
 /* Bilinear between texel centres (i + 0.5) / width, as Cycles' Linear,
@@ -31,6 +34,11 @@ vec3 image_bilinear(const image_t *img, float u, float v);
 /* An Image Texture's lookup: the image's interpolation and extension as
  * Cycles' kernel_tex_image_interp, then its decoding. */
 vec3 image_lookup(const image_t *img, float u, float v);
+/* Texture i of a table of count, looked up as image_lookup; if it is a UDIM
+ * image's first tile, in the tile the UV falls in, at the UV less the
+ * tile's corner (Cycles' kernel_image_udim_map). Cycles' missing-image
+ * magenta for an index out of range and a UV in no tile of the image. */
+vec3 texture_lookup(const image_t *textures, int32_t count, int32_t i, float u, float v);
 
 /* Blender's equirectangular projection, Z up (Cycles'
  * direction_to_equirectangular): u = 0.5 - atan2(y, x) / (2 pi),

@@ -73,19 +73,28 @@ def image_rgb(image, straight=False):
     return np.ascontiguousarray(srgb_to_linear(texels.astype(np.float64)), np.float32)
 
 
+def alpha_use(image):
+    """How an image's colour goes with its alpha when the Alpha output is
+    used: 'divide' (a float image, held associated: the interpolated colour
+    over the interpolated alpha, as Cycles), 'straight' (a byte image:
+    image_texels(straight=True)) or 'packed' (Channel Packed, or a data
+    colour space such as Non-Color: the colour as it is; Cycles'
+    ImageTextureNode unassociates neither)."""
+    cs = getattr(image, "colorspace_settings", None)
+    if getattr(image, "alpha_mode", "STRAIGHT") == 'CHANNEL_PACKED' or getattr(cs, "is_data", False):
+        return 'packed'
+    return 'divide' if image.is_float else 'straight'
+
+
 def image_alpha(image):
     """(height, width) float32 alpha, rows bottom first, and how the colour
-    goes with it when the Alpha output is used: 'divide' (a float image,
-    held associated: the interpolated colour over the interpolated alpha,
-    as Cycles), 'straight' (a byte image: image_texels(straight=True)) or
-    'packed' (Channel Packed: the colour as it is). None if the image has no
-    alpha or Cycles ignores it (alpha 1)."""
+    goes with it (alpha_use). None if the image has no alpha or Cycles
+    ignores it (alpha 1)."""
     mode = _alpha_mode(image) if image is not None else None
     px = _pixels(image) if mode is not None else None
     if px is None:
         return None
-    how = 'packed' if mode == 'CHANNEL_PACKED' else 'divide' if image.is_float else 'straight'
-    return np.ascontiguousarray(px[..., 3], np.float32), how
+    return np.ascontiguousarray(px[..., 3], np.float32), alpha_use(image)
 
 
 def _try_load(image):
@@ -94,3 +103,27 @@ def _try_load(image):
         return image.has_data
     except RuntimeError:
         return False
+
+
+def udim_tiles(image, read):
+    """[(tile number, read(tile image))] over a UDIM (tiled) image's tiles,
+    in image.tiles' order, read(...) None where a tile has no pixels.
+    Blender's Python reads only an image's first tile (Image.pixels), so
+    each later tile is read from a copy of the image whose tiles before it
+    are removed: Blender loads that tile as its first, from its file, its
+    packed data or its generated fill, in its own size and format, as
+    Cycles reads it (BlenderImageLoader, one image per tile)."""
+    import bpy
+    numbers = [t.number for t in image.tiles]
+    if not numbers:
+        return []
+    out = [(numbers[0], read(image))]
+    if len(numbers) > 1:
+        copy = image.copy()
+        try:
+            for n in numbers[1:]:
+                copy.tiles.remove(copy.tiles[0])
+                out.append((n, read(copy) if copy.tiles and copy.tiles[0].number == n else None))
+        finally:
+            bpy.data.images.remove(copy)
+    return out

@@ -1247,16 +1247,17 @@ class Compiler:
     def node_ShaderNodeTexImage(self, node, inp):
         # Every projection is modelled here (image_problems names it for the row's textures).
         self.problems += [p for p in M.image_problems(node) if "projection of" not in p]
-        if node.image is not None and node.image.source == 'TILED':
-            self.problems.append(f"UDIM tiles of image '{node.image.name}' (its first tile used for every UV)")
         # With the Alpha output used, the alpha channel is an image of its own
         # (grey, alpha in every channel), looked up at the same point, and as
         # Cycles' Image Texture (NODE_IMAGE_ALPHA_UNASSOCIATE) the colour is
         # unassociated: a float image's, interpolated associated, over the
         # interpolated alpha; a byte image's before its sRGB decode, so it is
         # read from a straight copy.
-        a_index, how = self.textures.alpha_index(node) if node.outputs["Alpha"].is_linked else (-1, None)
-        index = self.textures.of_node(node, straight=a_index >= 0 and how == 'straight')
+        if node.image is not None and node.image.source == 'TILED':
+            index, a_index, how = _udim_textures(self.textures, node, node.outputs["Alpha"].is_linked, self.problems)
+        else:
+            a_index, how = self.textures.alpha_index(node) if node.outputs["Alpha"].is_linked else (-1, None)
+            index = self.textures.of_node(node, straight=a_index >= 0 and how == 'straight')
         if index < 0:
             raise Unsupported("no readable image")
         v = self._texture_vector(node, inp)
@@ -1410,6 +1411,48 @@ class _TagColor(M._Color):
         return c
 
 
+def _udim_textures(textures, node, with_alpha, problems):
+    """(colour index, alpha index, how) of an Image Texture's UDIM image:
+    its tiles registered one after another (texture.h's tile and tiles),
+    which the core picks by the UV's integer part as Cycles; index -1 if no
+    tile has pixels, alpha -1 unless with_alpha. A tile without pixels is
+    left out, so that the core gives Cycles' missing magenta there; with the
+    Alpha used, a tile without alpha has a 1x1 alpha of 1, and `how`
+    (images.alpha_use) is the first tile's for all (Cycles takes every
+    tile's metadata from the first)."""
+    from .images import alpha_use, image_alpha, image_texels, udim_tiles
+    image = node.image
+    wrap, interp = textures.sampling(node)
+    key = (image.name_full, wrap, interp, "udim", bool(with_alpha))
+    if key not in textures.index_of:
+        how = alpha_use(image)
+
+        def read(tile_image):
+            alpha = image_alpha(tile_image) if with_alpha else None
+            texels, srgb = image_texels(tile_image, with_alpha and how == 'straight')
+            return None if texels is None else (texels, srgb, alpha)
+        tiles = udim_tiles(image, read)
+        missing = [str(n) for n, got in tiles if got is None]
+        if missing:
+            problems.append(f"UDIM tile{'s' if len(missing) > 1 else ''} {', '.join(missing)} of image "
+                            f"'{image.name}' without pixels (magenta, as Cycles' missing tile)")
+        got = [(n, g) for n, g in tiles if g is not None]
+        first = len(textures.images) if got else -1
+        for k, (n, (texels, srgb, _)) in enumerate(got):
+            h, w = texels.shape[:2]
+            textures.images.append((w, h, texels.reshape(-1), wrap, interp, int(srgb), n, len(got) if k == 0 else 0))
+        a_first = -1
+        if with_alpha and any(g[2] is not None for _, g in got):
+            a_first = len(textures.images)
+            for k, (n, (_, _, alpha)) in enumerate(got):
+                a = alpha[0] if alpha is not None else np.ones((1, 1), np.float32)
+                h, w = a.shape
+                textures.images.append((w, h, np.repeat(a.reshape(-1), 3), wrap, interp, 0, n,
+                                        len(got) if k == 0 else 0))
+        textures.index_of[key] = (first, a_first, how if a_first >= 0 else None)
+    return textures.index_of[key]
+
+
 def _plain_image(socket):
     """The Image Texture feeding socket directly with its default UVs (the
     row's texture), its Alpha unused (which would unassociate its colour)."""
@@ -1417,7 +1460,7 @@ def _plain_image(socket):
     src = upstream(socket)
     return (src is not None and src.bl_idname == "ShaderNodeTexImage" and not src.inputs["Vector"].is_linked
             and not src.outputs["Alpha"].is_linked and src.projection == 'FLAT'
-            and (src.image is None or src.image.source != 'TILED'))  # the compiler names UDIM tiles
+            and (src.image is None or src.image.source != 'TILED'))  # UDIM tiles: the compiler's _udim_textures
 
 
 class GraphReader(M._Reader):

@@ -63,7 +63,8 @@ def test_projections_no_longer_warn(bpy_kajiya):
 
 
 def test_udim_tiles_are_named_in_the_warnings(bpy_kajiya):
-    """A tiled (UDIM) image renders its first tile everywhere: warned."""
+    """A UDIM tile added without a fill has no pixels: named (magenta there,
+    as Cycles' missing tile); tests/blender/test_udim.py renders tiles."""
     bpy = bpy_kajiya
     from addon import export
     _scene(bpy, 1)
@@ -77,4 +78,5 @@ def test_udim_tiles_are_named_in_the_warnings(bpy_kajiya):
         return d
     bpy.data.objects["Sphere"].data.materials[0] = bscenes.node_material(bpy, build, "Udim")
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert any("'Udim'" in w and "UDIM tiles of image 'Tiles'" in w for w in ex.warnings), ex.warnings
+    assert any("'Udim'" in w and "UDIM tile 1002 of image 'Tiles' without pixels" in w for w in ex.warnings), \
+        ex.warnings

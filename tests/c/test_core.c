@@ -1260,6 +1260,39 @@ static void test_image_lookup(void) {
         }
 }
 
+/* UDIM (texture_lookup): the tile from the UV's integer part (1001 + u +
+ * 10 v, truncated as Cycles, so (-1, 0) is still the first column), looked
+ * up at the UV less the tile's corner in that tile's own size and
+ * extension; a UV in no tile, an index past the table and a non-finite UV
+ * are Cycles' missing magenta. */
+static void test_texture_lookup_udim(void) {
+    g_test = "texture_lookup_udim";
+    float a[3 * 2 * 2], b[3 * 3 * 1], c[3] = {7.0f, 8.0f, 9.0f};
+    ramp_texels(a, 2, 2);
+    ramp_texels(b, 3, 1);
+    /* Tiles 1001 (2x2, Repeat), 1002 (3x1, Extend), 1012 (1x1); then a plain image. */
+    image_t t[4] = {{2, 2, a, WRAP_REPEAT, INTERP_CLOSEST, 0, 1001, 3}, {3, 1, b, WRAP_EXTEND, INTERP_CLOSEST, 0, 1002, 0},
+                    {1, 1, c, WRAP_REPEAT, INTERP_CLOSEST, 0, 1012, 0}, {2, 2, a, WRAP_REPEAT, INTERP_CLOSEST, 0, 0, 0}};
+    vec3 magenta = v3(1.0f, 0.0f, 1.0f);
+    CHECK(veq(texture_lookup(t, 4, 0, 0.75f, 0.25f), tex(&t[0], 1, 0), 0));
+    CHECK(veq(texture_lookup(t, 4, 0, 1.9f, 0.5f), tex(&t[1], 2, 0), 0));
+    CHECK(veq(texture_lookup(t, 4, 0, 1.1f, 0.5f), tex(&t[1], 0, 0), 0));
+    CHECK(veq(texture_lookup(t, 4, 0, 1.5f, 1.5f), v3(7.0f, 8.0f, 9.0f), 0));
+    /* Truncation: u = -0.25 is tile 1001's, wrapped by its Repeat to its second column. */
+    CHECK(veq(texture_lookup(t, 4, 0, -0.25f, 0.25f), tex(&t[0], 1, 0), 0));
+    /* Tiles 1011 and 1003 are not in the image; nor is anything left of u = -1 or past u = 10. */
+    CHECK(veq(texture_lookup(t, 4, 0, 0.5f, 1.5f), magenta, 0));
+    CHECK(veq(texture_lookup(t, 4, 0, 2.5f, 0.5f), magenta, 0));
+    CHECK(veq(texture_lookup(t, 4, 0, -1.5f, 0.5f), magenta, 0));
+    CHECK(veq(texture_lookup(t, 4, 0, 10.5f, 0.5f), magenta, 0));
+    CHECK(veq(texture_lookup(t, 4, 0, NAN, 0.5f), magenta, 0) && veq(texture_lookup(t, 4, 0, 0.5f, 1e30f), magenta, 0));
+    /* A table cut short keeps the lookup inside it: tile 1012 is past its end. */
+    CHECK(veq(texture_lookup(t, 2, 0, 1.5f, 1.5f), magenta, 0));
+    /* A plain image repeats over every UV, as before; an index out of range is magenta. */
+    CHECK(veq(texture_lookup(t, 4, 3, 1.75f, 1.25f), tex(&t[3], 1, 0), 0));
+    CHECK(veq(texture_lookup(t, 4, 4, 0.5f, 0.5f), magenta, 0) && veq(texture_lookup(t, 4, -1, 0.5f, 0.5f), magenta, 0));
+}
+
 static void test_image_bilinear(void) {
     g_test = "image_bilinear";
     enum { W = 4, H = 3 };
@@ -1842,6 +1875,7 @@ int main(void) {
     test_bsdf_delta();
     test_image_bilinear();
     test_image_lookup();
+    test_texture_lookup_udim();
     test_equirect();
     test_cube_faces();
     test_distribution2d();

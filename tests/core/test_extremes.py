@@ -600,6 +600,11 @@ def test_errors_do_not_leak():
             (ValueError, dict(kw=dict(shadow_rays=-1))),
             (ValueError, dict(kw=dict(ok, textures=[(128, 128, big), (0, 1, big)]))),
             (TypeError, dict(kw=dict(ok, textures=[(128, 128, big.astype(np.float64))]))),
+            # UDIM: a tile number out of 1001-2000, more tiles than follow, a set without a tile number.
+            (ValueError, dict(kw=dict(ok, textures=[(128, 128, big, 0, 0, 0, 999, 1)]))),
+            (ValueError, dict(kw=dict(ok, textures=[(128, 128, big, 0, 0, 0, 1001, 3),
+                                                     (128, 128, big, 0, 0, 0, 1002)]))),
+            (ValueError, dict(kw=dict(ok, textures=[(128, 128, big, 0, 0, 0, 0, 1)]))),
             (ValueError, dict(kw=dict(ok, environment=(3, 128, 128, big)))),            # kind
             (ValueError, dict(kw=dict(ok, environment=(1, 64, 64, big)))),             # wrong size
             (ValueError, dict(kw=dict(ok, caustic_targets=np.zeros(4 * 1000 + 1, np.float32)))),
@@ -609,6 +614,7 @@ def test_errors_do_not_leak():
             with pytest.raises(exc):
                 scene(*case.get("args", []), **case.get("kw", {}))
         good = scene(**ok)
+        scene(textures=[(128, 128, big, 0, 0, 0, 1001, 2), (128, 128, big, 1, 2, 1, 1012)])
         with pytest.raises(RuntimeError):
             good.__init__(V, T, TM, M, L, cam, W, 8, 8)
         with pytest.raises(ValueError):
