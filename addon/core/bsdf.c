@@ -17,8 +17,9 @@ int material_from_row(material_t *m, const float *r) {
         index_of[i] = -1;
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
-        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_SHEEN)) return -1;
-        if (!(l[7] >= 0.0f && l[7] <= (float)MF_FLAGS_ALL)) return -1;
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_HAIR_TRANSMISSION)) return -1;
+        int hair = lobe_is_hair((int)l[0]);
+        if (!(l[7] >= 0.0f && l[7] <= (hair ? (float)HAIR_FLAGS_MAX : (float)MF_FLAGS_ALL))) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
         if (!(l[14] >= 0.0f && l[14] < (float)(1u << MAX_LOBES))) return -1;
         lobe->type = (int32_t)l[0];
@@ -63,6 +64,26 @@ int material_from_row(material_t *m, const float *r) {
                 for (int entering = 0; entering < 2; entering++)
                     lobe->e_avg[(entering ? lobe->ior : 1.0f / lobe->ior) > 1.0f] = microfacet_glass_e_avg(lobe, entering);
         }
+        if (hair) {
+            /* A hair row (materials.py, hair_row): [4] Roughness (the Hair BSDF's
+             * RoughnessU), [5] IOR, [7] the parametrization + 4 x Random
+             * Roughness in 1/65535ths, [8-10] the parametrization's colour,
+             * [11-13] Melanin, Melanin Redness, Random Color, [15] Coat,
+             * [16] Radial Roughness (RoughnessV), [17] Offset (radians);
+             * kept in the lobe as lobe_hair reads them. */
+            int32_t fl = (int32_t)l[7];
+            lobe->exponent = l[4];
+            lobe->ior = l[5];
+            lobe->mf_flags = fl & 3;
+            lobe->alpha = (float)(fl >> 2) / 65535.0f;
+            lobe->f0 = v3(l[8], l[9], l[10]);
+            lobe->tint = v3(l[11], l[12], l[13]);
+            lobe->alpha_y = l[16];
+            lobe->rot_c = l[17];
+            lobe->above = 0;
+            lobe->texture = -1;
+            m->flags |= MAT_HAS_HAIR;
+        }
         if (lobe_is_delta(lobe->type)) m->flags |= MAT_HAS_DELTA;
         if (lobe_transmits(lobe->type)) m->flags |= MAT_HAS_TRANSMISSION;
         if (lobe->texture >= 0) m->flags |= MAT_HAS_TEXTURE;
@@ -96,6 +117,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->transparent = m->transparent;
     b->has_layers = 0;
     b->view_set = 0;
+    b->hair_set = 0;
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
@@ -355,6 +377,37 @@ static const layered_t *view_at(const bsdf_t *b, vec3 wo, layered_t *tmp) {
     return tmp;
 }
 
+void lobe_hair(const lobe_t *l, float random, hair_t *p) {
+    if (l->type != LOBE_HAIR) {
+        hair_plain_setup(p, l->type == LOBE_HAIR_TRANSMISSION, l->exponent, l->alpha_y, l->rot_c);
+        return;
+    }
+    hair_inputs_t in = {l->mf_flags, l->f0, l->tint.x, l->tint.y, l->tint.z, l->exponent, l->alpha_y,
+                        l->layer_weight, l->ior, l->rot_c, l->alpha};
+    hair_chiang_setup(p, &in, random);
+}
+
+void bsdf_set_hair(bsdf_t *b, const hair_geom_t *g, float random) {
+    b->hair = *g;
+    b->hair_random = random;
+    b->hair_set = 1;
+}
+
+/* A hair lobe's f (its S over |cos|, the integrator multiplies it back)
+ * and pdf; none without the strand. */
+static vec3 hair_lobe_eval(const bsdf_t *b, const lobe_t *l, vec3 wo, vec3 wi) {
+    if (!b->hair_set || !(fabsf(wi.z) > 1e-7f)) return v3(0, 0, 0);
+    hair_t p;
+    lobe_hair(l, b->hair_random, &p);
+    return vscale(vmul(l->color, hair_bsdf_eval(&p, &b->hair, wo, wi)), 1.0f / fabsf(wi.z));
+}
+static float hair_lobe_pdf(const bsdf_t *b, const lobe_t *l, vec3 wo, vec3 wi) {
+    if (!b->hair_set) return 0.0f;
+    hair_t p;
+    lobe_hair(l, b->hair_random, &p);
+    return hair_bsdf_pdf(&p, &b->hair, wo, wi);
+}
+
 static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy) {
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
@@ -362,6 +415,7 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
         /* The sheen is diffuse, as Cycles labels it. */
         if (!(type == LOBE_LAMBERT || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
         vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
+                  : lobe_is_hair(type)     ? hair_lobe_eval(b, &b->lobes[i], wo, wi)
                                            : lobe_eval(&b->lobes[i], wo, wi);
         if (b->bump) fi = vscale(fi, bump_term(b, wi, type == LOBE_LAMBERT));
         f = vadd(f, vmul(fi, v->scale[i]));
@@ -373,9 +427,9 @@ static float pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi) 
     float p = 0.0f;
     for (int i = 0; i < b->count; i++)
         if (!lobe_is_delta(b->lobes[i].type) && v->select[i] > 0.0f)
-            p += v->select[i] * (lobe_is_microfacet(b->lobes[i].type)
-                                     ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
-                                     : lobe_pdf(&b->lobes[i], wo, wi));
+            p += v->select[i] * (lobe_is_microfacet(b->lobes[i].type) ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
+                                 : lobe_is_hair(b->lobes[i].type)     ? hair_lobe_pdf(b, &b->lobes[i], wo, wi)
+                                                                      : lobe_pdf(&b->lobes[i], wo, wi));
     return p;
 }
 
@@ -418,7 +472,7 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     float p_sel = v->select[k];
     vec3 color = vmul(l->color, v->scale[k]);  /* a delta lobe's throughput */
     if (!(p_sel > 0.0f)) return 0;
-    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0;
+    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT && !lobe_is_hair(l->type)) return 0;
     u1 = remap_into(u1, acc, p_sel);
     s->delta = 0;
     s->lobe = k;
@@ -500,6 +554,27 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     case LOBE_MICROFACET_REFRACTION:
         if (!microfacet_sample(l, wo, u1, u2, b->entering, &s->wi)) return 0;
         break;
+    case LOBE_HAIR:
+    case LOBE_HAIR_REFLECTION:
+    case LOBE_HAIR_TRANSMISSION: {
+        if (!b->hair_set) return 0;
+        /* A third number for the hair's Mp cone azimuth (the least
+         * important of its three): a hash of u1 and u2's bits (Jenkins'
+         * final mix, as rng.h), so u1 (the lobe, then theta) and u2 (the
+         * azimuth) keep their full precision and stratification. */
+        uint32_t x, y;
+        memcpy(&x, &u1, 4);
+        memcpy(&y, &u2, 4);
+        x ^= y * 0x9E3779B9u;
+        x ^= x >> 16; x *= 0x7feb352dU; x ^= x >> 15; x *= 0x846ca68bU; x ^= x >> 16;
+        float uc = (float)(x >> 8) * 0x1p-24f;
+        hair_t p;
+        vec3 w;
+        float pdf;
+        lobe_hair(l, b->hair_random, &p);
+        if (!hair_bsdf_sample(&p, &b->hair, wo, u1, uc, u2, &s->wi, &w, &pdf)) return 0;
+        break;
+    }
     default:
         return 0;
     }

@@ -15,6 +15,7 @@
 
 #include <stdint.h>
 #include "kmath.h"
+#include "hair.h"
 
 #define MAX_LOBES 6
 /* type, r, g, b, exponent (alpha), ior, texture, MF_* flags, then the
@@ -39,8 +40,14 @@ enum {
     LOBE_MICROFACET = 7,   /* GGX / Beckmann reflection (microfacet.h) */
     LOBE_MICROFACET_GLASS = 8,       /* rough dielectric: reflection and refraction */
     LOBE_MICROFACET_REFRACTION = 9,  /* rough Refraction BSDF */
-    LOBE_SHEEN = 10        /* Cycles' microfibre sheen (Zeltner et al. 2022), a linearly transformed cosine */
+    LOBE_SHEEN = 10,       /* Cycles' microfibre sheen (Zeltner et al. 2022), a linearly transformed cosine */
+    /* Hair (hair.h), evaluated at the strand's bsdf_t.hair: the Principled
+     * Hair BSDF (Chiang), the Hair BSDF's Reflection and Transmission. */
+    LOBE_HAIR = 11,
+    LOBE_HAIR_REFLECTION = 12,
+    LOBE_HAIR_TRANSMISSION = 13
 };
+static inline int lobe_is_hair(int type) { return type >= LOBE_HAIR && type <= LOBE_HAIR_TRANSMISSION; }
 
 static inline int lobe_is_delta(int type) {
     return type == LOBE_MIRROR || type == LOBE_DIELECTRIC || type == LOBE_REFRACTION;
@@ -48,7 +55,7 @@ static inline int lobe_is_delta(int type) {
 static inline int lobe_is_microfacet(int type) { return type >= LOBE_MICROFACET && type <= LOBE_MICROFACET_REFRACTION; }
 static inline int lobe_transmits(int type) {
     return type == LOBE_DIELECTRIC || type == LOBE_REFRACTION || type == LOBE_MICROFACET_GLASS ||
-           type == LOBE_MICROFACET_REFRACTION;
+           type == LOBE_MICROFACET_REFRACTION || type == LOBE_HAIR || type == LOBE_HAIR_TRANSMISSION;
 }
 
 typedef struct {
@@ -85,6 +92,9 @@ static inline int lobe_is_layer(const lobe_t *l) {
 /* A microfacet lobe with alpha_x != alpha_y: shaded in a frame whose x axis
  * is the surface's tangent (the UV map's, else the object's radial one). */
 #define MAT_HAS_ANISOTROPIC 16
+/* A hair lobe: the integrator gives the BSDF the strand's tangent and h
+ * (bsdf_set_hair), and rays into the fibre leave through its far side. */
+#define MAT_HAS_HAIR 32
 
 typedef struct {
     lobe_t lobes[MAX_LOBES];
@@ -124,6 +134,11 @@ typedef struct {
     int32_t view_set;
     vec3 view_wo;
     layered_t view;
+    /* The strand at this point (local frame) and its random number, for
+     * the hair lobes; hair_set 0: none given, the hair lobes are black. */
+    int32_t hair_set;
+    hair_geom_t hair;
+    float hair_random;
 } bsdf_t;
 
 /* bsdf_t.bump: directions on opposite sides of the mesh's normal and the
@@ -147,6 +162,10 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
  * at that wo that follow; call it after the lobes' last change (calls at
  * another wo, or before it, compute their own). */
 void bsdf_prepare(bsdf_t *b, vec3 wo);
+/* The strand's geometry (local frame) and random number for the hair lobes. */
+void bsdf_set_hair(bsdf_t *b, const hair_geom_t *g, float random);
+/* A hair lobe's BSDF on a strand of this random number. */
+void lobe_hair(const lobe_t *l, float random, hair_t *p);
 vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
 /* f of the diffuse (Lambert) or the glossy (Phong, Blinn-Phong) lobes
  * alone, or of both: what a light that some kinds of ray do not see

@@ -16,16 +16,28 @@ static int parse_material(PyObject *o, material_t *mat) {
     return rc;
 }
 
-/* bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True):
+/* hair=(tx, ty, tz, h, random) of the entry points below: the strand a
+ * material's hair lobes see (its shading normal +z), as bsdf_set_hair. */
+static int parse_hair(PyObject *o, bsdf_t *b) {
+    if (o == NULL || o == Py_None) return 0;
+    hair_geom_t g;
+    float random;
+    if (!PyArg_ParseTuple(o, "fffff", &g.t.x, &g.t.y, &g.t.z, &g.h, &random)) return -1;
+    g.n = v3(0, 0, 1);
+    bsdf_set_hair(b, &g, random);
+    return 0;
+}
+
+/* bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True, hair=None):
  * n samples from 2n uniforms u; a failed sample has pdf 0, weight 0. */
 static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
     (void)mod;
-    static char *kwlist[] = {"material", "wo", "u", "wi", "weight", "pdf", "delta", "entering", NULL};
-    PyObject *o_m, *o_u, *o_wi, *o_w, *o_p, *o_d;
+    static char *kwlist[] = {"material", "wo", "u", "wi", "weight", "pdf", "delta", "entering", "hair", NULL};
+    PyObject *o_m, *o_u, *o_wi, *o_w, *o_p, *o_d, *o_h = NULL;
     float wx, wy, wz;
     int entering = 1;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOOOO|p", kwlist, &o_m, &wx, &wy, &wz, &o_u, &o_wi,
-                                     &o_w, &o_p, &o_d, &entering))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOOOO|pO", kwlist, &o_m, &wx, &wy, &wz, &o_u, &o_wi,
+                                     &o_w, &o_p, &o_d, &entering, &o_h))
         return NULL;
     material_t mat;
     if (parse_material(o_m, &mat)) return NULL;
@@ -42,6 +54,7 @@ static PyObject *py_bsdf_sample(PyObject *mod, PyObject *args, PyObject *kw) {
     }
     bsdf_t b;
     bsdf_init(&b, &mat, NULL, entering);
+    if (parse_hair(o_h, &b)) goto done;
     vec3 wo = v3(wx, wy, wz);
     const float *u = v[0].buf;
     float *wi = v[1].buf, *w = v[2].buf, *p = v[3].buf;
@@ -67,15 +80,15 @@ done:
     return ret;
 }
 
-/* bsdf_eval(material, wo, wi, f, pdf, entering=True): f (3n) and pdf (n) at n directions. */
+/* bsdf_eval(material, wo, wi, f, pdf, entering=True, hair=None): f (3n) and pdf (n) at n directions. */
 static PyObject *py_bsdf_eval(PyObject *mod, PyObject *args, PyObject *kw) {
     (void)mod;
-    static char *kwlist[] = {"material", "wo", "wi", "f", "pdf", "entering", NULL};
-    PyObject *o_m, *o_wi, *o_f, *o_p;
+    static char *kwlist[] = {"material", "wo", "wi", "f", "pdf", "entering", "hair", NULL};
+    PyObject *o_m, *o_wi, *o_f, *o_p, *o_h = NULL;
     float wx, wy, wz;
     int entering = 1;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOO|p", kwlist, &o_m, &wx, &wy, &wz, &o_wi, &o_f, &o_p,
-                                     &entering))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "O(fff)OOO|pO", kwlist, &o_m, &wx, &wy, &wz, &o_wi, &o_f, &o_p,
+                                     &entering, &o_h))
         return NULL;
     material_t mat;
     if (parse_material(o_m, &mat)) return NULL;
@@ -91,6 +104,7 @@ static PyObject *py_bsdf_eval(PyObject *mod, PyObject *args, PyObject *kw) {
     }
     bsdf_t b;
     bsdf_init(&b, &mat, NULL, entering);
+    if (parse_hair(o_h, &b)) goto done;
     vec3 wo = v3(wx, wy, wz);
     const float *wi = v[0].buf;
     float *f = v[1].buf, *p = v[2].buf;
