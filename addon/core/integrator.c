@@ -166,6 +166,38 @@ static frame anisotropic_frame(const scene_t *sc, const surface_t *s, vec3 n, bs
     return frame_from_normal(n);
 }
 
+/* The strand a hair material's lobes see at s (hair.h): the tube's axis
+ * tangent, which the export gives hair triangles in the tangent slot with
+ * the strand's random number (Cycles' Hair Info Random) as its 4th float
+ * (|.|: a mirroring instance flips that), and h from the tube's radial
+ * normal (hair_tube_geometry). Elsewhere (a mesh face) the frame's tangent. */
+static void hair_at(const scene_t *sc, const surface_t *s, const frame *f, vec3 wo, bsdf_t *b) {
+    vec3 axis, t;
+    float sign, h;
+    surface_tangent(sc, s, &axis, &sign);
+    if (!hair_tube_geometry(s->ns_mesh, wo, axis, &t, &h) && !hair_tube_geometry(s->ns_mesh, wo, f->t, &t, &h))
+        t = f->t;
+    hair_geom_t g = {frame_to_local(f, t), h, v3(0, 0, 1)};
+    bsdf_set_hair(b, &g, fminf(fabsf(sign), 1.0f));
+}
+
+/* Where a ray toward wi leaves surface s. Into a hair tube (TT, TRT: the
+ * hair BSDF holds the path through the fibre), from the tube's far side:
+ * past the first surface along wi if that is the back of a hair
+ * material's face, as Cycles' rays skip the curve they leave. */
+static vec3 leave_origin(const scene_t *sc, const surface_t *s, vec3 wi) {
+    vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, wi);
+    if (!(s->mat->flags & MAT_HAS_HAIR) || !(vdot(wi, s->ng) < 0.0f)) return o;
+    ray_t probe = ray_make(o, wi);
+    hit_t h;
+    if (!scene_intersect(sc, &probe, INFINITY, &h)) return o;
+    if (!(sc->materials[scene_hit_material(sc, &h)].flags & MAT_HAS_HAIR)) return o;
+    vec3 p, p_error, ng;
+    hit_point(sc, &h, &p, &p_error, &ng);
+    if (!(vdot(wi, ng) > 0.0f)) return o;
+    return offset_ray_origin(p, p_error, ng, wi);
+}
+
 /* Relative length of the bump offsets. Cycles evaluates a Bump's height at
  * P + dPdx and P + dPdy scaled by the node's filter width (0.1): a tenth of
  * the ray's footprint. Kajiya carries no ray differentials, so the offset
@@ -773,7 +805,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             if (!light_side_ok(s, wi, wi_local)) continue;
             vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, sc->settings.world_hidden);
             if (visblack(fr)) continue;
-            ray_t shadow = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
+            ray_t shadow = ray_make(leave_origin(sc, s, wi), wi);
             (*rays)++;
             vec3 tr;
             vstack_t through;
@@ -820,7 +852,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         if (!light_side_ok(s, ls_s.wi, wi_local)) continue;
         vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
         if (visblack(fr)) continue;
-        vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, ls_s.wi);
+        vec3 o = leave_origin(sc, s, ls_s.wi);
         ray_t shadow;
         float dist = INFINITY;
         if (isfinite(ls_s.dist)) {
@@ -1204,7 +1236,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     if (visblack(ps->beta) || !visfinite(ps->beta)) return 0;
     if (bs.wi.z < 0.0f && sc->volumes.count)  /* through the surface: into or out of its volume */
         vstack_cross(&ps->media, volume_of_material(&sc->volumes, (int32_t)(s->mat - sc->materials)), s->entering);
-    *next = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
+    *next = ray_make(leave_origin(sc, s, wi), wi);
     return 1;
 }
 
@@ -1775,6 +1807,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         vec3 shading_n = b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns;
         frame f = (s.mat->flags & MAT_HAS_ANISOTROPIC) ? anisotropic_frame(sc, &s, shading_n, &b)
                                                       : frame_from_normal(shading_n);
+        if (s.mat->flags & MAT_HAS_HAIR) hair_at(sc, &s, &f, vneg(ray.d), &b);
         if (s.bump) {  /* a bumped normal: the BSDF's terminator term needs the mesh's (bsdf.h) */
             b.bump = s.bump;
             b.bump_ns = frame_to_local(&f, s.ns_mesh);

@@ -17,6 +17,11 @@ Radii as Cycles reads them: a Curves object's `radius` point attribute
 (0.005 without one); particle hair's Hair Shape (root and tip diameter
 times Radius Scale, halved; Shape's exponent over the strand's length; a
 closed tip has radius 0) along the evaluated strand keys, the children's too.
+
+The hair BSDFs need the strand (core/hair.h): each corner carries its
+ring's axis tangent (root to tip) and the strand's random number, Cycles'
+Hair Info Random (hash_uint2_to_float(curve index, 0), blender/curves.cpp),
+in the mesh's tangent slot (x, y, z, w).
 """
 
 import numpy as np
@@ -27,6 +32,25 @@ SIDES = 12
 _WIDEN = np.pi / (SIDES * np.sin(np.pi / SIDES))
 # Cycles' radius of a Curves object's points without a radius attribute.
 DEFAULT_RADIUS = 0.005
+
+
+def hash_uint2_to_float(kx, ky=0):
+    """Cycles' hash_uint2_to_float (util/hash.h: lookup3's final mix over
+    (kx, ky)), vectorized over kx."""
+    kx = np.asarray(kx, np.uint64) & 0xFFFFFFFF
+    m = np.uint64(0xFFFFFFFF)
+
+    def rot(x, k):
+        return ((x << np.uint64(k)) | (x >> np.uint64(32 - k))) & m
+    a = b = c = np.full(kx.shape, (0xDEADBEEF + (2 << 2) + 13) & 0xFFFFFFFF, np.uint64)
+    a = (a + kx) & m
+    b = (b + np.uint64(ky & 0xFFFFFFFF)) & m
+    v = [a, b, c]
+    for x, y, z, k in ((2, 1, 0, 14), (0, 2, 1, 11), (1, 0, 2, 25), (2, 1, 0, 16), (0, 2, 1, 4), (1, 0, 2, 14),
+                       (2, 1, 0, 24)):
+        v[x] = v[x] ^ v[y]
+        v[x] = (v[x] - rot(v[y], k)) & m
+    return (v[2].astype(np.float32) * np.float32(1.0 / 0xFFFFFFFF)).astype(np.float32)
 
 
 def _unit(v):
@@ -75,9 +99,10 @@ def catmull_rom(points, radii, offsets):
     return out[:, :3], np.maximum(out[:, 3], 0.0), np.concatenate([[0], np.cumsum(new_counts)])
 
 
-def tubes(points, radii, offsets, curve_slot):
+def tubes(points, radii, offsets, curve_slot, first_curve=0):
     """(co (V, 3) float32, tris (T, 3) int32, slot (T,) int32, corner normals
-    (T, 9) float32) of tubes around the Catmull-Rom curves through
+    (T, 9) float32, corner tangents (T, 12) float32: the axis tangent and
+    the strand's random, of curve index first_curve + c) of tubes around the Catmull-Rom curves through
     points[offsets[c]:offsets[c + 1]] (float64 (P, 3)), radius per point, open at the ends as Cycles' are; curves of
     fewer than 2 points and zero-length segments give nothing."""
     points = np.asarray(points, np.float64).reshape(-1, 3)
@@ -136,8 +161,11 @@ def tubes(points, radii, offsets, curve_slot):
     keep = np.linalg.norm(e, axis=1) > 0
     tris, slot = tris[keep], slot[keep]
     normals = flat_n[tris].reshape(-1, 9)
+    point = tris // SIDES
+    rnd = hash_uint2_to_float(first_curve + np.arange(len(counts)))
+    tangents = np.concatenate([t[point], rnd[curve_of[point]][..., None]], axis=-1).reshape(-1, 12)
     return (flat_co.astype(np.float32), tris.astype(np.int32), slot.astype(np.int32),
-            normals.astype(np.float32))
+            normals.astype(np.float32), tangents.astype(np.float32))
 
 
 def read_curves(obj):
@@ -188,6 +216,7 @@ def read_particle_hair(obj, render=True):
     in a viewport one (its cache has no more)."""
     world_to_obj = np.linalg.inv(np.array(obj.matrix_world, np.float64))
     parts = []
+    first_curve = 0  # strands numbered over the object's systems, as Cycles' curve random
     for ps in hair_systems(obj):
         st = ps.settings
         n = len(ps.particles) + len(ps.child_particles)
@@ -217,18 +246,20 @@ def read_particle_hair(obj, render=True):
         m = len(pts)
         offsets = np.arange(m + 1) * steps
         slot = np.full(m, max(st.material - 1, 0), np.int32)
-        parts.append(tubes(pts.reshape(-1, 3), radii.reshape(-1), offsets, slot))
+        parts.append(tubes(pts.reshape(-1, 3), radii.reshape(-1), offsets, slot, first_curve))
+        first_curve += m
     if not parts:
         return None
     return join(parts)
 
 
 def join(parts):
-    """One (co, tris, slot, normals) of several, tris renumbered."""
+    """One (co, tris, slot, normals, tangents) of several, tris renumbered."""
     base = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
     return (np.concatenate([p[0] for p in parts]),
             np.concatenate([p[1] + np.int32(b) for p, b in zip(parts, base)]).astype(np.int32),
-            np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]))
+            np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
+            np.concatenate([p[4] for p in parts]))
 
 
 def face_normals(co, tris):

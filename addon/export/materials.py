@@ -384,35 +384,66 @@ class _Reader:
             # (MaterialRegistry.is_holdout); mixed, its weight cuts the alpha.
             self.add_holdout(weight)
         elif kind == "ShaderNodeBsdfHair":
-            self.problems.append("Hair BSDF node (rendered as a diffuse of its colour)")
-            self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
+            self.hair(node, weight)
         elif kind == "ShaderNodeBsdfHairPrincipled":
-            self.problems.append("Principled Hair BSDF node (rendered as a diffuse of its colour)")
-            self.add(K.LOBE_LAMBERT, self.hair_color(node), weight)
+            self.principled_hair(node, weight)
         else:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
             self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
 
-    def hair_color(self, node):
-        """The colour a Principled Hair BSDF's absorption gives a strand:
-        its Color input in the Direct Coloring parametrization, else the
-        reflectance of its absorption through Chiang et al.'s roughness
-        mapping (Cycles' bsdf_principled_hair_sigma_from_reflectance,
-        inverted; the melanin's absorption as Cycles' sigma_from_concentration)."""
+    def hair_value(self, node, name):
+        """A hair BSDF's scalar input as a constant (a varying one: its default, named)."""
+        v = self.value(node, name)
+        if getattr(v, "value", None) is not None:
+            self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
+            return float(node.inputs[name].default_value)
+        return float(v)
+
+    def add_hair(self, kind, color, weight, first, ior=1.0, flags=0, rgb=(0.0, 0.0, 0.0), extra=(0.0, 0.0, 0.0),
+                 coat=0.0, second=0.0, offset=0.0):
+        """A hair lobe in the row's layout core/bsdf.c reads for hair (material_from_row)."""
+        self.add(kind, color, weight, first, ior, flags)
+        lb = self.lobes[-1]
+        lb[6] = (_rgb3(rgb), _rgb3(extra), float(coat), None, ())
+        lb[7] = (float(second), float(offset))
+
+    def hair(self, node, weight):
+        """Cycles' Hair BSDF (closure/bsdf_hair.h): Reflection or Transmission
+        about the strand's tangent; its Tangent input is not read."""
+        if node.inputs["Tangent"].is_linked:
+            self.problems.append("a Tangent input of Hair BSDF (the strand's tangent used)")
+        kind = K.LOBE_HAIR_TRANSMISSION if getattr(node, "component", "Reflection") == "Transmission" \
+            else K.LOBE_HAIR_REFLECTION
+        self.add_hair(kind, self.color(node, "Color", textured=False), weight, self.hair_value(node, "RoughnessU"),
+                      second=self.hair_value(node, "RoughnessV"), offset=self.hair_value(node, "Offset"))
+
+    def principled_hair(self, node, weight):
+        """The Principled Hair BSDF's Chiang model (core/hair.c) from its
+        inputs as Cycles' svm_node_closure_bsdf reads them; the strand's
+        random number (Random unlinked or from Hair Info) varies Random
+        Color and Random Roughness in the core."""
+        model = getattr(node, "model", 'CHIANG')
+        if model != 'CHIANG':
+            self.problems.append(f"Principled Hair BSDF's {model.title()} model (rendered as Chiang's, "
+                                 "Radial Roughness = Roughness, no Coat)")
         par = getattr(node, "parametrization", 'COLOR')
-        if par == 'COLOR':
-            return self.color(node, "Color")
-        x = min(max(self.value(node, "Radial Roughness"), 0.0), 1.0)
-        d = 5.969 - 0.215 * x + 2.532 * x ** 2 - 10.73 * x ** 3 + 5.574 * x ** 4 + 0.245 * x ** 5
-        if par == 'ABSORPTION':
-            sigma = np.maximum(np.asarray(node.inputs["Absorption Coefficient"].default_value[:3], np.float64), 0.0)
-        else:
-            qty = -np.log(max(1.0 - min(max(self.value(node, "Melanin"), 0.0), 1.0), 1e-4))
-            red = min(max(self.value(node, "Melanin Redness"), 0.0), 1.0)
-            sigma = qty * (1.0 - red) * np.array([0.506, 0.841, 1.653]) + qty * red * np.array([0.343, 0.733, 1.924])
-            tint = np.clip(np.asarray(node.inputs["Tint"].default_value[:3], np.float64), 1e-5, 1.0)
-            sigma = sigma + (np.log(tint) / d) ** 2
-        return _Color(np.exp(-np.sqrt(sigma) * d))
+        code, rgb_name = {'COLOR': (0, "Color"), 'MELANIN': (1, "Tint"),
+                          'ABSORPTION': (2, "Absorption Coefficient")}.get(par, (0, "Color"))
+        rnd = node.inputs["Random"]
+        if rnd.is_linked:
+            src = _upstream(rnd)
+            if src is None or src.bl_idname != "ShaderNodeHairInfo":
+                self.problems.append(f"{src.bl_label if src else 'a link'} into Principled Hair BSDF Random "
+                                     "(the strand's random number used)")
+        roughness = self.hair_value(node, "Roughness")
+        radial = self.hair_value(node, "Radial Roughness") if model == 'CHIANG' else roughness
+        coat = self.hair_value(node, "Coat") if model == 'CHIANG' else 0.0
+        random_roughness = min(max(self.hair_value(node, "Random Roughness"), 0.0), 1.0)
+        extra = (self.hair_value(node, "Melanin"), self.hair_value(node, "Melanin Redness"),
+                 self.hair_value(node, "Random Color")) if code == 1 else (0.0, 0.0, 0.0)
+        self.add_hair(K.LOBE_HAIR, _Color(np.ones(3)), weight, roughness, self.hair_value(node, "IOR"),
+                      code + 4 * int(round(random_roughness * 65535)), self.rgb(node, rgb_name), extra, coat, radial,
+                      self.hair_value(node, "Offset"))
 
     def layer(self, f0=(0.0, 0.0, 0.0), tint=(0.0, 0.0, 0.0), weight=0.0, is_layer=False, under=(), flags=0, ior=None):
         """Sets the layer fields of the lobe just added; returns its layer id (or None)."""

@@ -304,19 +304,21 @@ def _read_mesh(obj, want_uvs):
 
 
 def _with_hair(local, tubes):
-    """local with the tubes' triangles after its own (no UVs, tangents or
-    colours there: zeros)."""
-    co, tris, slot, normals = tubes
+    """local with the tubes' triangles after its own (no UVs or colours
+    there: zeros; their tangent slot the strands', curves.tubes)."""
+    co, tris, slot, normals, hair_tangents = tubes
     nt = len(local.tris)
     own = local.corner_normals if local.corner_normals is not None else \
         curves.face_normals(local.co, local.tris)
 
     def pad(a, width):
         return None if a is None else np.concatenate([a, np.zeros((len(tris), width), a.dtype)])
+    # The strands' tangent slot: the axis and the strand's random (curves.py), for the hair BSDFs.
+    own_tangents = local.tangents if local.tangents is not None else np.zeros((nt, 12), np.float32)
     return _LocalMesh(np.concatenate([local.co, co]), np.concatenate([local.tris, tris + np.int32(len(local.co))]),
                       np.concatenate([local.slot, slot]), np.concatenate([own.reshape(nt, 9), normals]),
-                      pad(local.uvs, 6), local.has_uv_map, pad(local.tangents, 12), local.tangent_problem,
-                      pad(local.colors, 12), local.attribute_problem)
+                      pad(local.uvs, 6), local.has_uv_map, np.concatenate([own_tangents, hair_tangents]),
+                      local.tangent_problem, pad(local.colors, 12), local.attribute_problem)
 
 
 def _read_surface(obj, want_uvs):

@@ -7,7 +7,6 @@ the floor behind them."""
 import math
 
 import numpy as np
-import pytest
 
 import bscenes
 from kajiya_test_util import assert_agree, converge
@@ -91,40 +90,6 @@ def test_hair_is_no_longer_warned_and_filter_off_hides_it(bpy_kajiya):
     dg = bpy.context.evaluated_depsgraph_get()
     ex = export.export_scene(None, dg, 16, 16)
     assert len(ex.tri_material) == 2
-
-
-@pytest.mark.parametrize("parametrization", ['COLOR', 'MELANIN', 'ABSORPTION'])
-def test_hair_bsdfs_render_as_the_diffuse_of_their_colour(bpy_kajiya, parametrization):
-    """Principled Hair is not modelled yet: a Lambert lobe of the colour its
-    absorption gives (Chiang et al.'s mapping, as Cycles inverts it), named
-    in the warning. Before it was grey (0.8) for every parametrization."""
-    from addon.export import materials
-    bpy = bpy_kajiya
-    bscenes.empty(bpy)
-    mat = bscenes.node_material(bpy, bscenes.shader("ShaderNodeBsdfHairPrincipled"), "Hair")
-    node = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfHairPrincipled")
-    node.parametrization = parametrization
-    for name, value in (("Color", (0.6, 0.3, 0.1, 1.0)), ("Melanin", 0.5), ("Melanin Redness", 0.2),
-                        ("Tint", (1.0, 1.0, 1.0, 1.0)), ("Absorption Coefficient", (0.2, 0.5, 1.0)),
-                        ("Radial Roughness", 0.3)):
-        if name in node.inputs:  # bpy 5 lists only the parametrization's inputs
-            node.inputs[name].default_value = value
-    warnings = []
-    reg = materials.MaterialRegistry(warnings, materials.K.LOBE_MICROFACET)
-    reg.index(mat)
-    x = 0.3
-    d = 5.969 - 0.215 * x + 2.532 * x ** 2 - 10.73 * x ** 3 + 5.574 * x ** 4 + 0.245 * x ** 5
-    if parametrization == 'COLOR':
-        want = (0.6, 0.3, 0.1)
-    elif parametrization == 'ABSORPTION':
-        want = np.exp(-np.sqrt([0.2, 0.5, 1.0]) * d)
-    else:
-        q = -math.log(0.5)
-        sigma = q * 0.8 * np.array([0.506, 0.841, 1.653]) + q * 0.2 * np.array([0.343, 0.733, 1.924])
-        want = np.exp(-np.sqrt(sigma) * d)
-    row = reg.rows[-1]
-    np.testing.assert_allclose(row[5:8], want, rtol=1e-5)
-    assert any("Principled Hair BSDF" in w and "its colour" in w for w in warnings), warnings
 
 
 def test_particle_hair_in_a_viewport_depsgraph_reads_the_viewport_steps(bpy_kajiya):

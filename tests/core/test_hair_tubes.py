@@ -40,7 +40,7 @@ def _width(scene, phi, span, x=0.0):
 
 def test_tube_silhouette_mean_width_is_the_circles():
     r = 0.1
-    co, tris, slot, normals = _tube([r, r])
+    co, tris, slot, normals, _ = _tube([r, r])
     scene = build([(co, tris, 0)], [diffuse(0.5)], normals=normals)
     widths = np.array([_width(scene, phi, 0.4) for phi in np.linspace(0, math.pi, 120, endpoint=False)])
     n = curves.SIDES
@@ -53,7 +53,7 @@ def test_tube_silhouette_mean_width_is_the_circles():
 
 
 def test_tapered_tube_width_is_linear_in_the_radius():
-    co, tris, slot, normals = _tube([0.15, 0.05])
+    co, tris, slot, normals, _ = _tube([0.15, 0.05])
     scene = build([(co, tris, 0)], [diffuse(0.5)], normals=normals)
     for x, r in ((-0.5, 0.125), (0.0, 0.1), (0.5, 0.075)):
         mean = np.mean([_width(scene, phi, 0.4, x) for phi in np.linspace(0, 2 * math.pi, 24, endpoint=False)])
@@ -62,7 +62,7 @@ def test_tapered_tube_width_is_linear_in_the_radius():
 
 def test_tube_normals_are_radial_and_faces_outward():
     pts = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.3, 0.0, 1.8], [0.3, 0.5, 2.2]])
-    co, tris, slot, normals = curves.tubes(pts, np.full(4, 0.05), np.array([0, 4]), np.array([2], np.int32))
+    co, tris, slot, normals, _ = curves.tubes(pts, np.full(4, 0.05), np.array([0, 4]), np.array([2], np.int32))
     pts, _, _ = curves.catmull_rom(pts, np.full(4, 0.05), np.array([0, 4]))
     n_seg = len(pts) - 1
     assert n_seg > 3 and len(tris) == n_seg * 2 * curves.SIDES and np.all(slot == 2)
@@ -82,7 +82,7 @@ def test_tube_normals_are_radial_and_faces_outward():
 
 def test_closed_tip_and_degenerate_strands_give_no_zero_area_triangles():
     pts = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
-    co, tris, slot, normals = curves.tubes(pts, np.array([0.1, 0.0, 0.1, 0.1, 0.1]), np.array([0, 2, 4, 5]),
+    co, tris, slot, normals, _ = curves.tubes(pts, np.array([0.1, 0.0, 0.1, 0.1, 0.1]), np.array([0, 2, 4, 5]),
                                            np.zeros(3, np.int32))
     p = co[tris].astype(np.float64)
     assert np.all(np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) > 0)
