@@ -748,6 +748,9 @@ static inline float light_choice_1d(sampler_t *smp, uint64_t index, int depth) {
  * a lobe that transmits, as transmission: ng and the shading normal must
  * agree on the side, as for the BSDF rays in scatter(). */
 static inline int light_side_ok(const surface_t *s, vec3 wi, vec3 wi_local) {
+    /* A hair tube's facets stand for the round fibre (Cycles' curves have
+     * Ng = N): its BSDF alone decides the side, and leave_origin the way out. */
+    if (s->mat->flags & MAT_HAS_HAIR) return 1;
     float side = vdot(wi, s->ng);
     if (!(s->mat->flags & MAT_HAS_TRANSMISSION)) return side > 0.0f;
     return side > 0.0f ? wi_local.z > 0.0f : side < 0.0f && wi_local.z < 0.0f;
@@ -1217,7 +1220,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     /* The sampled side must agree with the geometric surface: a shading
      * normal must not let light through an opaque face, nor block glass. */
     float side = vdot(wi, s->ng);
-    if (bs.wi.z > 0.0f ? side <= 0.0f : side >= 0.0f) return 0;
+    if (!(s->mat->flags & MAT_HAS_HAIR) && (bs.wi.z > 0.0f ? side <= 0.0f : side >= 0.0f)) return 0;
     /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
      * else diffuse (Lambert, the sheen, or aimed at glass), else glossy. */
     if (bs.wi.z < 0.0f) ps->kind = VIS_TRANSMISSION;
@@ -1804,7 +1807,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
          * directions in scatter (Cycles' bsdf_sample checks Ng the same way).
          * One frame serves all lobes, so a Lambert lobe mixed with a glossy
          * one uses the tilted normal, which differs only at grazing views. */
-        vec3 shading_n = b.has_specular ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns;
+        vec3 shading_n = b.has_specular && !(s.mat->flags & MAT_HAS_HAIR)  /* a fibre's N is Ng */
+                             ? bsdf_valid_reflection_normal(s.ng, vneg(ray.d), s.ns) : s.ns;
         frame f = (s.mat->flags & MAT_HAS_ANISOTROPIC) ? anisotropic_frame(sc, &s, shading_n, &b)
                                                       : frame_from_normal(shading_n);
         if (s.mat->flags & MAT_HAS_HAIR) hair_at(sc, &s, &f, vneg(ray.d), &b);
