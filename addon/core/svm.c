@@ -51,6 +51,8 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_IMAGE_BOX] = "ivvvs",
     [SVM_CAMERA_POINT] = "vv",
     [SVM_CAMERA_WINDOW] = "vv",
+    [SVM_LOBE_PARAM] = "iis",
+    [SVM_LOBE_PARAM3] = "iiv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1455,6 +1457,7 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
     /* Registers the compiler writes before reading; zeroed so that no
      * uninitialised float can leak into a result. */
     memset(r + nconst, 0, sizeof(float) * (size_t)(p[0] - nconst));
+    memset(out->params, 0, sizeof(out->params));
     const int32_t *c = p + SVM_HEADER + nconst;
     for (;;) {
         switch (*c++) {
@@ -1798,6 +1801,21 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             }
             c += 2;
             break;
+        case SVM_LOBE_PARAM:
+        case SVM_LOBE_PARAM3: {
+            /* A field of the kind its opcode gives, a finite value, or nothing. */
+            int vec = c[-1] == SVM_LOBE_PARAM3, f = c[1];
+            int ok = c[0] >= 0 && c[0] < MAX_LOBES &&
+                     (vec ? f == SVM_PARAM_F0 || f == SVM_PARAM_TINT
+                          : f == SVM_PARAM_IOR || (f >= SVM_PARAM_LAYER_WEIGHT && f < SVM_PARAM_FLOATS));
+            for (int k = 0; ok && k < (vec ? 3 : 1); k++) ok = isfinite(r[c[2] + k]);
+            if (ok) {
+                for (int k = 0; k < (vec ? 3 : 1); k++) out->param[c[0]][f + k] = r[c[2] + k];
+                out->params[c[0]] |= 1u << f;
+            }
+            c += 3;
+            break;
+        }
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }
@@ -1887,6 +1905,46 @@ static void svm_lobe_roughness(lobe_t *l, float roughness) {
     }
 }
 
+/* A lobe's SVM_PARAM_* fields as material_from_row reads the row's (set:
+ * which); before its roughness, which keeps the aspect set here. */
+static void svm_lobe_params(lobe_t *l, uint32_t set, const float *p, int32_t *flags) {
+    if (set & (1u << SVM_PARAM_IOR)) {
+        l->ior = p[SVM_PARAM_IOR] > 0.0f ? p[SVM_PARAM_IOR] : 1.0f;
+        /* An index-matched interface has no refraction half vector: smooth, as the row's. */
+        if ((l->type == LOBE_MICROFACET_GLASS || l->type == LOBE_MICROFACET_REFRACTION) && fabsf(l->ior - 1.0f) < 1e-4f) {
+            l->type = l->type == LOBE_MICROFACET_GLASS ? LOBE_DIELECTRIC : LOBE_REFRACTION;
+            l->mf_flags &= l->type == LOBE_DIELECTRIC ? MF_FRESNEL_GENERALIZED : 0;
+            *flags |= MAT_HAS_DELTA;
+        }
+        if (lobe_is_layer(l)) l->fss = fresnel_dielectric_avg(l->ior);
+    }
+    if (set & (1u << SVM_PARAM_F0))
+        l->f0 = v3(fmaxf(p[SVM_PARAM_F0], 0.0f), fmaxf(p[SVM_PARAM_F0 + 1], 0.0f), fmaxf(p[SVM_PARAM_F0 + 2], 0.0f));
+    if (set & (1u << SVM_PARAM_TINT)) {
+        vec3 t = v3(p[SVM_PARAM_TINT], p[SVM_PARAM_TINT + 1], p[SVM_PARAM_TINT + 2]);
+        /* The F82 B may be negative; a coat's tint not. */
+        l->tint = (l->mf_flags & MF_FRESNEL_F82) ? t : v3(fmaxf(t.x, 0.0f), fmaxf(t.y, 0.0f), fmaxf(t.z, 0.0f));
+    }
+    if (set & (1u << SVM_PARAM_LAYER_WEIGHT)) l->layer_weight = clamp01(p[SVM_PARAM_LAYER_WEIGHT]);
+    if (l->type == LOBE_SHEEN && (set & (1u << SVM_PARAM_SHEEN_ROUGHNESS)))
+        l->exponent = fminf(fmaxf(p[SVM_PARAM_SHEEN_ROUGHNESS], 1e-3f), 1.0f);
+    if (!lobe_is_microfacet(l->type) || l->aspect == 1.0f) return;  /* only an anisotropic row has a tangent */
+    if (set & (1u << SVM_PARAM_ASPECT)) {
+        /* The pair about their geometric mean, Cycles' roughness^2 (the
+         * compiler gives the roughness too, which then sets them anew). */
+        float a = sqrtf(l->alpha * l->alpha_y);
+        l->aspect = fminf(fmaxf(p[SVM_PARAM_ASPECT], 1e-6f), 1e6f);
+        float k = sqrtf(l->aspect);
+        l->alpha = fminf(fmaxf(a / k, MF_ALPHA_MIN), 1.0f);
+        l->alpha_y = fminf(fmaxf(a * k, MF_ALPHA_MIN), 1.0f);
+    }
+    if (set & (1u << SVM_PARAM_ROTATION)) {
+        float a = 2.0f * K_PI * (p[SVM_PARAM_ROTATION] - floorf(p[SVM_PARAM_ROTATION]));
+        l->rot_c = cosf(a);
+        l->rot_s = sinf(a);
+    }
+}
+
 int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const image_t *textures,
               int32_t texture_count, material_t *m, vec3 *colors, vec3 *normal) {
     int32_t at = svm_program_of(s, material);
@@ -1894,8 +1952,15 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
     svm_result_t res;
     svm_run(s->code + at, hit, textures, texture_count, &res);
     for (int i = 0; i < m->lobe_count; i++) {
+        lobe_t *l = &m->lobes[i];
         if (res.has_color[i]) colors[i] = vmul(colors[i], res.color[i]);
-        if (res.has_roughness[i]) svm_lobe_roughness(&m->lobes[i], res.roughness[i]);
+        if (res.params[i]) svm_lobe_params(l, res.params[i], res.param[i], &m->flags);
+        if (res.has_roughness[i]) svm_lobe_roughness(l, res.roughness[i]);
+        /* Multiscatter glass with a tint: its albedo average follows the IOR and roughness. */
+        if ((res.has_roughness[i] || (res.params[i] & (1u << SVM_PARAM_IOR))) && l->type == LOBE_MICROFACET_GLASS &&
+            (l->mf_flags & MF_MULTISCATTER) && (l->mf_flags & MF_FRESNEL_GENERALIZED))
+            for (int entering = 0; entering < 2; entering++)
+                l->e_avg[(entering ? l->ior : 1.0f / l->ior) > 1.0f] = microfacet_glass_e_avg(l, entering);
     }
     if (res.has_normal) *normal = res.normal;
     if (res.has_transparent) m->transparent = res.transparent;

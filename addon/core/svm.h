@@ -125,8 +125,22 @@ enum {
                            forward; Texture Coordinate's Camera, the Camera Data node) */
     SVM_CAMERA_WINDOW,  /* dst3, vector3: a scene point's place on the film, (0, 0) to (1, 1) over the
                            frame, z 0 (Texture Coordinate's Window, Cycles' camera_world_to_ndc) */
+    SVM_LOBE_PARAM,     /* lobe, field (SVM_PARAM_*), value: a row lobe's parameter from the graph */
+    SVM_LOBE_PARAM3,    /* lobe, field (SVM_PARAM_F0, _TINT), value3 */
     SVM_OP_COUNT
 };
+
+/* SVM_LOBE_PARAM's fields, each the offset of its floats in
+ * svm_result_t.param (and its bit in .params): the BSDF inputs other than
+ * colour and roughness that a graph drives (Cycles' svm_node_closure_bsdf
+ * reads every input from the stack), already turned by the compiler into
+ * the lobe's parameters as materials.py turns constant ones into the row:
+ * the index of refraction (a glass's, a layer's eta), a layer's f0, the
+ * F82 B or coat tint, a layer's weight (Coat Weight), alpha_y / alpha_x
+ * (Anisotropic, Anisotropy), the tangent's Rotation in turns, the sheen's
+ * roughness. */
+enum { SVM_PARAM_IOR = 0, SVM_PARAM_F0 = 1, SVM_PARAM_TINT = 4, SVM_PARAM_LAYER_WEIGHT = 7, SVM_PARAM_ASPECT = 8,
+       SVM_PARAM_ROTATION = 9, SVM_PARAM_SHEEN_ROUGHNESS = 10, SVM_PARAM_FLOATS = 11 };
 
 /* Voronoi Texture's features and metrics, in shader_graph's orders. */
 enum { SVM_VORONOI_F1 = 0, SVM_VORONOI_F2, SVM_VORONOI_SMOOTH_F1, SVM_VORONOI_DISTANCE_TO_EDGE,
@@ -224,6 +238,8 @@ typedef struct {
     vec3 transparent;
     vec3 emission;         /* emitted radiance, finite and not negative */
     uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal, has_transparent, has_emission;
+    uint32_t params[MAX_LOBES]; /* per lobe, bit f: param[lobe][f ..] holds SVM_PARAM_ field f (finite) */
+    float param[MAX_LOBES][SVM_PARAM_FLOATS];
 } svm_result_t;
 
 static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {

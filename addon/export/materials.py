@@ -242,6 +242,21 @@ class _Reader:
     def end_share(self):
         pass
 
+    def begin_scale(self, node, name):
+        """Lobes added until end_share take the factor input `name` / its
+        row value (Coat Weight, Sheen Weight) where it varies; a constant one
+        is in their weight."""
+
+    def vary(self, node, role):
+        """The lobe just added is `node`'s `role` (materials' Principled
+        closures: "sheen", "coat", "metal", "glass", "specular"; "glossy",
+        "dielectric" for those nodes): GraphReader gives the program its
+        parameters that vary (the row holds the constant ones)."""
+
+    def tint(self, node, name):
+        """A tint that is a lobe's colour (Sheen Tint), not negative."""
+        return _Color(np.maximum(self.rgb(node, name), 0.0))
+
     def add_emission(self, node, color, strength, weight):
         """Cycles' emission closure: colour x strength x weight, radiance with no pi."""
         self.emission = self.emission + self.rgb(node, color) * self.value(node, strength) * weight
@@ -371,12 +386,15 @@ class _Reader:
             if "Anisotropy" in node.inputs:
                 aniso = self.anisotropic(node, glossy_aspect(self.value(node, "Anisotropy")), "Rotation")
             self.glossy(self.color(node, "Color"), self.value(node, "Roughness"), weight, node, aniso=aniso)
+            self.vary(node, "glossy")
         elif kind == "ShaderNodeBsdfGlass":
             self.dielectric(node, self.color(node, "Color"), weight, self.value(node, "Roughness"),
                             self.value(node, "IOR"))
+            self.vary(node, "dielectric")
         elif kind == "ShaderNodeBsdfRefraction":
             self.dielectric(node, self.color(node, "Color"), weight, self.value(node, "Roughness"),
                             self.value(node, "IOR"), refraction=True)
+            self.vary(node, "dielectric")
         elif kind == "ShaderNodeBsdfPrincipled":
             self.principled(node, weight)
         elif kind == "ShaderNodeHoldout":
@@ -459,7 +477,7 @@ class _Reader:
                                  "Anisotropic Rotation")
         tint = np.maximum(self.rgb(node, "Specular Tint"), 0.0) if has("Specular Tint") else np.ones(3)
         level = max(self.value(node, "Specular IOR Level"), 0.0) if has("Specular IOR Level") else 0.5
-        subsurface = min(max(self.value(node, "Subsurface Weight"), 0.0), 1.0) if has("Subsurface Weight") else 0.0
+        subsurface = self.fraction(node, "Subsurface Weight")
         coat = max(self.value(node, "Coat Weight"), 0.0) if has("Coat Weight") else 0.0
         multi = self.distribution_flags(node) & K.MF_MULTISCATTER
         varying_base = getattr(base, "value", None) is not None or base.texture >= 0
@@ -470,18 +488,24 @@ class _Reader:
         if sheen > 0.0:
             # The microfibre sheen over everything (its normal the shading normal: no coat normal).
             sheen_r = min(max(self.value(node, "Sheen Roughness"), 1e-3), 1.0)
-            sheen_tint = np.maximum(self.rgb(node, "Sheen Tint"), 0.0)
-            self.add(K.LOBE_SHEEN, _Color(sheen_tint), weight * sheen, sheen_r)
-            above = [self.layer(sheen * sheen_tint, weight=1.0, is_layer=True)]
+            sheen_tint = self.tint(node, "Sheen Tint")
+            self.begin_scale(node, "Sheen Weight")
+            self.add(K.LOBE_SHEEN, sheen_tint, weight * sheen, sheen_r)
+            self.end_share()
+            above = [self.layer(sheen * np.maximum(self.rgb(node, "Sheen Tint"), 0.0), weight=1.0, is_layer=True)]
+            self.vary(node, "sheen")
         if coat > 0.0:
             coat_r = min(max(self.value(node, "Coat Roughness"), 0.0), 1.0)
             coat_ior = max(self.value(node, "Coat IOR"), 1.0)
             coat_tint = np.maximum(self.rgb(node, "Coat Tint"), 0.0)
             # Always GGX, energy-preserving, with the exact dielectric Fresnel (f0 = F0(ior)).
+            self.begin_scale(node, "Coat Weight")
             self.glossy(white, coat_r, weight * coat, None)
+            self.end_share()
             above = above + [self.layer(np.full(3, f0_from_ior(coat_ior)), coat_tint, min(coat, 1.0), True,
                                         under=above, flags=K.MF_FRESNEL_GENERALIZED | K.MF_MULTISCATTER | K.MF_COAT,
                                         ior=coat_ior)]
+            self.vary(node, "coat")
             if self.emits(node, "Emission Strength"):
                 self.problems.append("Principled emission under a coat (not attenuated by it)")
         self.begin_share("Metallic", True)
@@ -492,11 +516,13 @@ class _Reader:
                     self.problems.append("Specular Tint of a metal with a varying Base Color (rendered white)")
                 self.glossy(clamped, roughness, weight * metallic, node, schlick=True, aniso=aniso)
                 self.layer(under=above)
+                self.vary(node, "metal")
             else:
                 f0 = np.minimum(clamped.rgb, 1.0)
                 b = f82_tint_b(f0, np.minimum(tint, 1.0)) if np.any(tint != 1.0) else np.zeros(3)
                 self.glossy(white, roughness, weight * metallic, node, aniso=aniso)
                 self.layer(f0, b, under=above, flags=K.MF_FRESNEL_F82)
+                self.vary(node, "metal")
         self.end_share()
         self.begin_share("Metallic", False)
         dielectric = weight * (1.0 - metallic)
@@ -506,12 +532,14 @@ class _Reader:
                 # The lobe's colour carries the varying base: both reflection and transmission tinted.
                 self.dielectric(node, clamped, dielectric * transmission, roughness, ior)
                 self.layer(under=above)
+                self.vary(node, "dielectric")
             else:
                 # Cycles' Principled glass: reflection of F0 x Specular Tint, untinted;
                 # transmission tinted by sqrt(base) at each crossing (base through a closed object).
                 self.dielectric(node, white, dielectric * transmission, roughness, ior)
                 self.layer(np.minimum(f0_from_ior(ior) * tint, 1.0), np.sqrt(clamped.rgb), under=above,
                            flags=K.MF_FRESNEL_GENERALIZED)
+                self.vary(node, "glass")
         self.end_share()
         self.begin_share("Transmission Weight", False)
         opaque = dielectric * (1.0 - transmission)
@@ -528,14 +556,19 @@ class _Reader:
                 self.glossy(white, roughness, opaque, node, aniso=aniso)
                 spec_above.append(self.layer(np.minimum(f0 * tint, 1.0), weight=1.0, is_layer=True, under=above,
                                              flags=K.MF_FRESNEL_GENERALIZED | multi, ior=eta))
+                self.vary(node, "specular")
+            self.begin_share("Subsurface Weight", True)
             if subsurface > 0.0:
                 # Subsurface scattering is not modelled: Cycles' BSSRDF's
                 # weight, as a diffuse lobe of its albedo.
                 self.problems.append("Principled subsurface (rendered as diffuse)")
                 self.add(K.LOBE_LAMBERT, clamped, subsurface * opaque)
                 self.layer(under=spec_above)
+            self.end_share()
+            self.begin_share("Subsurface Weight", False)
             self.add(K.LOBE_LAMBERT, base, (1.0 - subsurface) * opaque)
             self.layer(under=spec_above)
+            self.end_share()
         self.end_share()
         self.end_share()
         if "Emission Strength" in node.inputs:

@@ -36,6 +36,11 @@ NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
 AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
 IMAGE_PROJECT, IMAGE_BOX = 41, 42  # Image Texture projections (svm.h)
 CAMERA_POINT, CAMERA_WINDOW = 43, 44  # a point into camera space, onto the film (svm.h)
+LOBE_PARAM, LOBE_PARAM3 = 45, 46  # a lobe's parameter from the graph (svm.h)
+# svm.h's SVM_PARAM_*: each field's offset among a lobe's parameter floats.
+PARAM_IOR, PARAM_F0, PARAM_TINT, PARAM_LAYER_WEIGHT, PARAM_ASPECT, PARAM_ROTATION, PARAM_SHEEN_ROUGHNESS = \
+    0, 1, 4, 7, 8, 9, 10
+PARAM_VEC3 = (PARAM_F0, PARAM_TINT)
 IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
@@ -62,6 +67,18 @@ MAX_LOBES = M.K.MAX_LOBES  # the core's (bsdf.h)
 # A varying mix factor's stand-in in the row: both branches keep a lobe.
 FALLBACK_FAC = 0.5
 FALLBACK_ROUGHNESS = 0.5
+# BSDF inputs the program gives the lobes' parameters from (GraphReader.vary),
+# by node; the row's stand-in for a varying one: a value, or None for the
+# socket's default (an IOR of 1, which would drop a layer, as 1.5).
+_VARYING_PRINCIPLED = {"Coat Weight": FALLBACK_FAC, "Sheen Weight": FALLBACK_FAC, "Anisotropic": FALLBACK_FAC,
+                       "Coat Roughness": FALLBACK_ROUGHNESS, "Specular IOR Level": 0.5, "IOR": None,
+                       "Coat IOR": None, "Anisotropic Rotation": None, "Sheen Roughness": None}
+_VARYING_INPUTS = {"ShaderNodeBsdfPrincipled": _VARYING_PRINCIPLED,
+                   "ShaderNodeBsdfGlossy": {"Anisotropy": FALLBACK_FAC, "Rotation": None},
+                   "ShaderNodeBsdfAnisotropic": {"Anisotropy": FALLBACK_FAC, "Rotation": None},
+                   "ShaderNodeBsdfGlass": {"IOR": None}, "ShaderNodeBsdfRefraction": {"IOR": None}}
+# Colours the row holds as layer constants, whose varying part the program gives.
+_VARYING_TINTS = ("Specular Tint", "Coat Tint", "Sheen Tint")
 
 MATH_OPS = ['ADD', 'SUBTRACT', 'MULTIPLY', 'DIVIDE', 'MULTIPLY_ADD', 'POWER', 'LOGARITHM', 'SQRT',
             'INVERSE_SQRT', 'ABSOLUTE', 'EXPONENT', 'MINIMUM', 'MAXIMUM', 'LESS_THAN', 'GREATER_THAN', 'SIGN',
@@ -1463,9 +1480,22 @@ class GraphReader(M._Reader):
         if v.is_const:
             return M._Color(v.const)
         if not textured:
+            if name in _VARYING_TINTS and self._varies(node, name):
+                return M._Color(sock.default_value[:3])  # the row's stand-in: vary() gives the rest
             self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
             return M._Color(sock.default_value[:3])
         return _TagColor(v)
+
+    def _varies(self, node, name):
+        """Whether vary() gives the program `node`'s input `name` (the
+        Principled's only with the microfacet lobes: the thesis's Glossy
+        Models keep its layers constant)."""
+        if node.bl_idname == "ShaderNodeBsdfPrincipled" and name in _VARYING_TINTS:
+            return self.glossy_lobe == M.K.LOBE_MICROFACET
+        if name not in _VARYING_INPUTS.get(node.bl_idname, ()):
+            return False
+        return self.glossy_lobe == M.K.LOBE_MICROFACET or node.bl_idname in ("ShaderNodeBsdfGlass",
+                                                                           "ShaderNodeBsdfRefraction")
 
     def value(self, node, name):
         sock = node.inputs[name]
@@ -1474,12 +1504,133 @@ class GraphReader(M._Reader):
         v = self._value_of(node, name, 1)
         if v.is_const:
             return float(v.const)
-        if name == "Roughness":
+        if name == "Roughness" or (name == "Coat Roughness" and self._varies(node, name)):
             t = _TagFloat(FALLBACK_ROUGHNESS)
             t.value = v
             return t
+        if self._varies(node, name):
+            fallback = _VARYING_INPUTS[node.bl_idname][name]
+            if fallback is None:
+                fallback = float(sock.default_value)
+                if "IOR" in name and abs(fallback - 1.0) < 1e-3:
+                    fallback = 1.5
+            return _TagFloat(fallback)
         self.problems.append(f"{node.bl_label} {name} from a varying node graph (its default used)")
         return float(sock.default_value)
+
+    def tint(self, node, name):
+        sock = node.inputs[name]
+        if sock.is_linked and self._varies(node, name):
+            v = self._value_of(node, name, 3)
+            if not v.is_const:
+                return _TagColor(self.c._vector_op('MAXIMUM', v, const((0.0, 0.0, 0.0))))
+        return super().tint(node, name)
+
+    def begin_scale(self, node, name):
+        sock = node.inputs.get(name)
+        v = self._value_of(node, name, 1) if sock is not None and sock.is_linked else None
+        self._shares.append(v is not None and not v.is_const)
+        if self._shares[-1]:
+            fallback = _VARYING_INPUTS[node.bl_idname][name]
+            self.factors.append(self.c.math('MULTIPLY', self.c.math('MAXIMUM', v, const(0.0)),
+                                            const(1.0 / fallback)))
+
+    # -- the lobes' parameters from the graph (Cycles' svm_node_closure_bsdf) --
+    def _in(self, node, name, size=1):
+        """An input's Value (its default where unlinked), or None without the socket."""
+        return self._value_of(node, name, size) if name in node.inputs else None
+
+    def _param(self, field, v):
+        """The last lobe's parameter `field` is v where v varies (else the row's)."""
+        if v is None or v.is_const:
+            return
+        color, factors, rough, normal, params = self.tags[-1]
+        self.tags[-1] = (color, factors, rough, normal, {**params, field: v})
+
+    def _f0(self, ior):
+        """F0 = ((ior - 1) / (ior + 1))^2 of a float Value."""
+        m = self.c.math
+        r = m('DIVIDE', m('SUBTRACT', ior, const(1.0)), m('ADD', ior, const(1.0)))
+        return m('MULTIPLY', r, r)
+
+    def _aniso(self, node, role):
+        """An anisotropic lobe's aspect alpha_y / alpha_x and Rotation, as materials' principled_aspect and
+        glossy_aspect; only where the row's lobe is anisotropic (its tangent is exported)."""
+        lobe = self.lobes[-1]
+        if lobe[0] != M.K.LOBE_MICROFACET or not lobe[7][0] > 0.0:
+            return
+        m = self.c.math
+        if role == "glossy":
+            a = m('MINIMUM', m('MAXIMUM', self._in(node, "Anisotropy"), const(-0.99)), const(0.99))
+            p = m('SUBTRACT', const(1.0), m('ABSOLUTE', a))
+            p2 = m('MULTIPLY', p, p)
+            # (1 - |a|)^2 for a < 0, its inverse for a > 0 (|a| <= 1e-4 is isotropic: about 1 either way).
+            aspect = m('ADD', p2, m('MULTIPLY', m('GREATER_THAN', a, const(0.0)),
+                                    m('SUBTRACT', m('DIVIDE', const(1.0), p2), p2)))
+            rotation = self._in(node, "Rotation")
+        else:
+            a = self.c.clamp01(self._in(node, "Anisotropic"))
+            aspect = m('SUBTRACT', const(1.0), m('MULTIPLY', a, const(0.9)))
+            rotation = self._in(node, "Anisotropic Rotation")
+        self._param(PARAM_ASPECT, aspect)
+        self._param(PARAM_ROTATION, rotation)
+
+    def vary(self, node, role):
+        if not self.lobes or len(self.tags) != len(self.lobes):
+            return
+        c, m = self.c, self.c.math
+        if role == "glossy":
+            self._aniso(node, role)
+        elif role == "dielectric":
+            self._param(PARAM_IOR, m('MAXIMUM', self._in(node, "IOR"), const(1e-5)))
+        elif role == "sheen":
+            self._param(PARAM_SHEEN_ROUGHNESS, self._in(node, "Sheen Roughness"))
+            tint = c._vector_op('MAXIMUM', self._in(node, "Sheen Tint", 3), const((0.0, 0.0, 0.0)))
+            self._param(PARAM_F0, c.scale3(tint, m('MAXIMUM', self._in(node, "Sheen Weight"), const(0.0))))
+        elif role == "coat":
+            self._param(PARAM_LAYER_WEIGHT, c.clamp01(self._in(node, "Coat Weight")))
+            ior = m('MAXIMUM', self._in(node, "Coat IOR"), const(1.0))
+            self._param(PARAM_IOR, ior)
+            f0 = self._f0(ior)
+            self._param(PARAM_F0, c.combine(f0, f0, f0))
+            self._param(PARAM_TINT, c._vector_op('MAXIMUM', self._in(node, "Coat Tint", 3), const((0.0, 0.0, 0.0))))
+        elif role == "metal":
+            self._aniso(node, role)
+            tint = self._in(node, "Specular Tint", 3)
+            lobe = self.lobes[-1]
+            if self.tags[-1][0] is not None or lobe[4] >= 0:  # a varying base: Schlick from the colour
+                if not tint.is_const:
+                    self.problems.append("Specular Tint of a metal with a varying Base Color (rendered white)")
+                return
+            # Cycles' fresnel_f82tint_B: constant f0 x (1 - tint), materials.f82_tint_b.
+            f0 = np.asarray(lobe[6][0], np.float64)
+            k = M.f82_tint_b(f0, np.zeros(3))
+            one_minus = c._vector_op('SUBTRACT', const((1.0, 1.0, 1.0)),
+                                     c._vector_op('MINIMUM', c._vector_op('MAXIMUM', tint, const((0.0, 0.0, 0.0))),
+                                                  const((1.0, 1.0, 1.0))))
+            self._param(PARAM_TINT, c.mul3(const(tuple(float(x) for x in k)), one_minus))
+        elif role == "glass":
+            ior = m('MAXIMUM', self._in(node, "IOR"), const(1e-5))
+            self._param(PARAM_IOR, ior)
+            tint = c._vector_op('MAXIMUM', self._in(node, "Specular Tint", 3), const((0.0, 0.0, 0.0)))
+            f0 = c._vector_op('MINIMUM', c.scale3(tint, self._f0(ior)), const((1.0, 1.0, 1.0)))
+            self._param(PARAM_F0, f0)
+        elif role == "specular":
+            self._aniso(node, role)
+            ior = m('MAXIMUM', self._in(node, "IOR"), const(1e-5))
+            level = self._in(node, "Specular IOR Level")
+            f0 = self._f0(ior)
+            eta = ior
+            if not (level.is_const and level.const == 0.5):
+                # Cycles' IOR adjustment: f0 x 2 level, eta = ior_from_F0 (F0 clamped to 0.99), inverted below 1.
+                f0 = m('MULTIPLY', f0, m('MULTIPLY', m('MAXIMUM', level, const(0.0)), const(2.0)))
+                r = m('SQRT', m('MINIMUM', m('MAXIMUM', f0, const(0.0)), const(0.99)))
+                eta = m('DIVIDE', m('ADD', const(1.0), r), m('SUBTRACT', const(1.0), r))
+                below = m('LESS_THAN', ior, const(1.0))
+                eta = m('ADD', eta, m('MULTIPLY', below, m('SUBTRACT', m('DIVIDE', const(1.0), eta), eta)))
+            self._param(PARAM_IOR, eta)
+            tint = c._vector_op('MAXIMUM', self._in(node, "Specular Tint", 3), const((0.0, 0.0, 0.0)))
+            self._param(PARAM_F0, c._vector_op('MINIMUM', c.scale3(tint, f0), const((1.0, 1.0, 1.0))))
 
     def shader_input(self, socket, weight):
         """Shaders inside node groups, as their values: a group's closure
@@ -1647,7 +1798,7 @@ class GraphReader(M._Reader):
         super().add(kind, color, weight, exponent, ior, flags)
         normal = self._normal if self._normal is not None else self.base_normal
         for _ in range(len(self.lobes) - before):
-            self.tags.append((getattr(color, "value", None), tuple(self.factors), self._roughness, normal))
+            self.tags.append((getattr(color, "value", None), tuple(self.factors), self._roughness, normal, {}))
 
 
 def _merge(reader):
@@ -1658,7 +1809,8 @@ def _merge(reader):
         # [kind, colour, then the lobe's parameters, however many materials._lobe gives].
         color = lobe[1]
         tkey = (id(tag[0]) if tag[0] is not None else None, tuple(id(f) for f in tag[1]),
-                id(tag[2]) if tag[2] is not None else None, id(tag[3]) if tag[3] is not None else None)
+                id(tag[2]) if tag[2] is not None else None, id(tag[3]) if tag[3] is not None else None,
+                tuple(sorted((f, id(v)) for f, v in tag[4].items())))
         params = tuple(round(float(x), 6) if isinstance(x, float) else x for x in lobe[2:])
         key = (lobe[0], params, tkey)
         if key in merged:
@@ -1694,10 +1846,18 @@ class MaterialProgram:
         lobes, tags, dropped = _merge(reader)
         c = reader.c
         outputs = []
-        for color, factors, rough, _ in tags:
+        for i, (color, factors, rough, _, params) in enumerate(tags):
             v = color
             for f in factors:
                 v = self.scale(c, v, f)
+            if PARAM_ASPECT in params and rough is None:
+                # The core sets the pair from the roughness and the aspect: the row's roughness, as a register.
+                lobe = lobes[i]
+                rough = c.p.temp(1)
+                c.p.emit(MATH, MATH_OPS.index('ADD'), rough, const(math.sqrt(math.sqrt(lobe[2] * lobe[7][0]))),
+                         const(0.0), const(0.0))
+            for field, pv in sorted(params.items()):
+                c.p.emit(LOBE_PARAM3 if field in PARAM_VEC3 else LOBE_PARAM, i, field, pv)
             outputs.append((v, rough))
         normal = self.normal(reader, tags)
         if normal is not None and normal.is_const:
@@ -1705,7 +1865,7 @@ class MaterialProgram:
         transparent = self.transparent(reader)
         emission = self.emission(reader)
         if (normal is not None or transparent is not None or emission is not None
-                or any(v is not None or r is not None for v, r in outputs)):
+                or any(v is not None or r is not None for v, r in outputs) or any(t[4] for t in tags)):
             try:
                 c.p.finish()
                 # Cycles' bump of the Displacement is the surface's own normal

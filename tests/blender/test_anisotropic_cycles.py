@@ -92,7 +92,8 @@ def test_unmodelled_anisotropic_inputs_are_warned(bpy_kajiya):
         nt.links.new(geo.outputs["Normal"], n.inputs["Tangent"])
         return n
     _, problems, program = convert(bpy, textured)
-    assert any("Anisotropic Rotation from a varying node graph" in p for p in problems), problems
+    # A varying Rotation is the program's (test_closure_inputs_cycles); the Tangent stays warned.
+    assert not any("Anisotropic Rotation" in p for p in problems), problems
     assert any("Geometry into Principled BSDF Tangent" in p for p in problems), problems
     assert program.aniso_tangent == ("RADIAL", "Z")
 
