@@ -96,6 +96,9 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
     b->transparent = m->transparent;
     b->has_layers = 0;
     b->view_set = 0;
+    b->own_normal = m->own_normal;
+    b->own_frame = b->own_bump = 0;
+    for (int i = 0; m->own_normal && i < m->lobe_count; i++) b->lobe_n[i] = m->lobe_n[i];
     for (int i = 0; i < m->lobe_count; i++) {
         b->lobes[i] = m->lobes[i];
         if (colors) b->lobes[i].color = colors[i];
@@ -289,10 +292,10 @@ float fresnel_dielectric(float cos_i, float eta) {
  * to ns, of alpha^2 = tan^2(ns, n) / 8 (Conty Estevez et al. 2019, "A
  * Microfacet-Based Shadowing Function to Solve the Bump Terminator
  * Problem"), which softens the terminator. */
-static float bump_term(const bsdf_t *b, vec3 wi, int diffuse) {
-    float cos_ns_i = vdot(b->bump_ns, wi), cos_ns_n = b->bump_ns.z;
+static float bump_term(int mode, vec3 bump_ns, vec3 wi, int diffuse) {
+    float cos_ns_i = vdot(bump_ns, wi), cos_ns_n = bump_ns.z;
     if (cos_ns_i * cos_ns_n * wi.z < 0.0f) return 0.0f;
-    if (!diffuse || b->bump != BSDF_BUMP_CORRECT) return 1.0f;
+    if (!diffuse || mode != BSDF_BUMP_CORRECT) return 1.0f;
     float ci = fabsf(cos_ns_i), cd = fabsf(cos_ns_n);
     if (cd >= 1.0f || ci >= 1.0f) return 1.0f;
     if (ci < 1e-6f) return 0.0f;
@@ -311,6 +314,11 @@ static float lobe_albedo_factor(const lobe_t *l, float mu) {
     return 1.0f;
 }
 
+/* w in lobe i's frame: the shading frame unless the lobe has a normal of its own. */
+static inline vec3 lobe_w(const bsdf_t *b, int i, vec3 w) {
+    return ((b->own_frame >> i) & 1u) ? frame_to_local(&b->lf[i], w) : w;
+}
+
 /* The layered view of b at wo: each lobe's scale (the layers above it) and
  * the selection probabilities by luminance of colour x scale x the lobe's
  * estimated albedo, as Cycles' sample_weight. A function of wo alone, so
@@ -325,18 +333,18 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
     for (int j = 0; j < b->count; j++)
         if (b->lobes[j].type == LOBE_SHEEN) {
             /* closure_layering_weight of the sheen's albedo: weight x tint x R. */
-            vec3 a = vscale(b->lobes[j].f0, bsdf_sheen_albedo(&b->lobes[j], wo.z));
+            vec3 a = vscale(b->lobes[j].f0, bsdf_sheen_albedo(&b->lobes[j], lobe_w(b, j, wo).z));
             float t = fminf(fmaxf(1.0f - fmaxf(a.x, fmaxf(a.y, a.z)), 0.0f), 1.0f);
             transmit[j] = v3(t, t, t);
         } else if (lobe_is_layer(&b->lobes[j])) {
-            transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
+            transmit[j] = microfacet_layer_transmit(&b->lobes[j], lobe_w(b, j, wo).z);
         }
     float total = 0.0f;
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         for (int j = 0; j < b->count; j++)
             if ((l->above >> j) & 1u) v->scale[i] = vmul(v->scale[i], transmit[j]);
-        v->select[i] = kfmax(vluminance(vmul(l->color, v->scale[i])) * lobe_albedo_factor(l, wo.z), 0.0f);
+        v->select[i] = kfmax(vluminance(vmul(l->color, v->scale[i])) * lobe_albedo_factor(l, lobe_w(b, i, wo).z), 0.0f);
         total += v->select[i];
     }
     for (int i = 0; i < b->count; i++) v->select[i] = total > 0.0f ? v->select[i] / total : 0.0f;
@@ -361,9 +369,20 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
         int type = b->lobes[i].type;
         /* The sheen is diffuse, as Cycles labels it. */
         if (!(type == LOBE_LAMBERT || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
+        if ((b->own_frame >> i) & 1u) {
+            /* In the lobe's frame, its cosine for the caller's (bsdf.h). */
+            vec3 o = frame_to_local(&b->lf[i], wo), d = frame_to_local(&b->lf[i], wi);
+            vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], o, d, b->entering)
+                                               : lobe_eval(&b->lobes[i], o, d);
+            if ((b->own_bump >> i) & 1u)
+                fi = vscale(fi, bump_term(b->own_bump_mode, b->lobe_bump_ns[i], d, type == LOBE_LAMBERT));
+            float c = fabsf(wi.z);
+            f = vadd(f, c > 1e-7f ? vmul(fi, vscale(v->scale[i], fabsf(d.z) / c)) : v3(0, 0, 0));
+            continue;
+        }
         vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
                                            : lobe_eval(&b->lobes[i], wo, wi);
-        if (b->bump) fi = vscale(fi, bump_term(b, wi, type == LOBE_LAMBERT));
+        if (b->bump) fi = vscale(fi, bump_term(b->bump, b->bump_ns, wi, type == LOBE_LAMBERT));
         f = vadd(f, vmul(fi, v->scale[i]));
     }
     return f;
@@ -374,8 +393,8 @@ static float pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi) 
     for (int i = 0; i < b->count; i++)
         if (!lobe_is_delta(b->lobes[i].type) && v->select[i] > 0.0f)
             p += v->select[i] * (lobe_is_microfacet(b->lobes[i].type)
-                                     ? microfacet_pdf(&b->lobes[i], wo, wi, b->entering)
-                                     : lobe_pdf(&b->lobes[i], wo, wi));
+                                     ? microfacet_pdf(&b->lobes[i], lobe_w(b, i, wo), lobe_w(b, i, wi), b->entering)
+                                     : lobe_pdf(&b->lobes[i], lobe_w(b, i, wo), lobe_w(b, i, wi)));
     return p;
 }
 
@@ -389,7 +408,8 @@ float bsdf_sample_weight(const bsdf_t *b, vec3 wo) {
     const layered_t *v = view_at(b, wo, &tmp);
     float sum = 0.0f;
     for (int i = 0; i < b->count; i++)
-        sum += kfmax(vavg(vmul(b->lobes[i].color, v->scale[i])) * lobe_albedo_factor(&b->lobes[i], wo.z), 0.0f);
+        sum += kfmax(vavg(vmul(b->lobes[i].color, v->scale[i])) * lobe_albedo_factor(&b->lobes[i], lobe_w(b, i, wo).z),
+                     0.0f);
     return sum;
 }
 
@@ -401,6 +421,9 @@ float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
     layered_t tmp;
     return pdf_layered(b, view_at(b, wo, &tmp), wo, wi);
 }
+
+static int sample_lobe(const bsdf_t *b, const layered_t *v, int k, float acc, vec3 wo, float u1, float u2,
+                       bsdf_sample_t *s);
 
 int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) {
     if (b->count == 0) return 0;
@@ -414,6 +437,29 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
         if (u1 < acc + v->select[k]) break;
         acc += v->select[k];
     }
+    if (!((b->own_frame >> k) & 1u)) {
+        if (!sample_lobe(b, v, k, acc, wo, u1, u2, s)) return 0;
+        s->transmitted = s->wi.z < 0.0f;
+        if (s->delta) return 1;
+    } else {
+        /* Drawn in the lobe's frame, then the mixture's f and pdf at it in the shading frame. */
+        if (!sample_lobe(b, v, k, acc, frame_to_local(&b->lf[k], wo), u1, u2, s)) return 0;
+        s->transmitted = s->wi.z < 0.0f;
+        s->wi = frame_to_world(&b->lf[k], s->wi);
+        if (s->delta) return 1;
+    }
+    /* A smooth lobe: the mixture's f and pdf, so the weight is unbiased for
+     * the mixture whichever lobe drew the direction. */
+    s->pdf = pdf_layered(b, v, wo, s->wi);
+    if (!(s->pdf > 0.0f)) return 0;
+    s->weight = vscale(eval_layered(b, v, wo, s->wi, 1, 1), fabsf(s->wi.z) / s->pdf);
+    return 1;
+}
+
+/* Draws wi from lobe k alone at wo, in its frame: a delta lobe's sample
+ * whole (weight, pdf 0), a smooth one's direction only. */
+static int sample_lobe(const bsdf_t *b, const layered_t *v, int k, float acc, vec3 wo, float u1, float u2,
+                       bsdf_sample_t *s) {
     const lobe_t *l = &b->lobes[k];
     float p_sel = v->select[k];
     vec3 color = vmul(l->color, v->scale[k]);  /* a delta lobe's throughput */
@@ -503,11 +549,6 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     default:
         return 0;
     }
-    /* A smooth lobe: the mixture's f and pdf, so the weight is unbiased for
-     * the mixture whichever lobe drew the direction. */
-    s->pdf = pdf_layered(b, v, wo, s->wi);
-    if (!(s->pdf > 0.0f)) return 0;
-    s->weight = vscale(eval_layered(b, v, wo, s->wi, 1, 1), fabsf(s->wi.z) / s->pdf);
     return 1;
 }
 

@@ -97,6 +97,10 @@ typedef struct {
     /* A Holdout shader's mix weight beside other shaders: the share of the
      * camera's view that is a hole in the film (Cycles' holdout closure). */
     float holdout;
+    /* Lobes with a shading normal of their own (bit i; a program's, at a
+     * shading point only): lobe_n[i], world space (Cycles' closure N). */
+    uint32_t own_normal;
+    vec3 lobe_n[MAX_LOBES];
 } material_t;
 
 /* The layered view of a BSDF at one wo: each lobe's scale (the layers
@@ -124,6 +128,19 @@ typedef struct {
     int32_t view_set;
     vec3 view_wo;
     layered_t view;
+    /* Lobes shaded about a normal of their own (bit i, Cycles' closure N):
+     * own_normal and lobe_n as the material's, world space; own_frame the
+     * lobes whose lf[i] (the lobe's frame in the shading frame's
+     * coordinates) the integrator has set: their directions are taken into
+     * it, and their f given as f cos(theta_lobe) / cos(theta), so the
+     * callers' |wi.z| gives each lobe its own cosine. own_bump: those of them
+     * whose normal is not the mesh's, with the bump term of lobe_bump_ns[i]
+     * (the mesh's normal in lf[i]) in mode own_bump_mode. */
+    uint32_t own_normal, own_frame, own_bump;
+    int32_t own_bump_mode;
+    vec3 lobe_n[MAX_LOBES];
+    frame lf[MAX_LOBES];
+    vec3 lobe_bump_ns[MAX_LOBES];
 } bsdf_t;
 
 /* bsdf_t.bump: directions on opposite sides of the mesh's normal and the
@@ -137,6 +154,7 @@ typedef struct {
     float pdf;             /* mixture pdf over the non-delta lobes; 0 for a delta sample */
     int32_t delta;
     int32_t lobe;          /* index of the lobe that drew it: the ray's kind for ray visibility */
+    int32_t transmitted;   /* below the drawing lobe's normal (wi.z < 0 but for a lobe of its own normal) */
 } bsdf_sample_t;
 
 /* Parses one exported row; returns -1 if it is unusable. */

@@ -291,6 +291,38 @@ static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, vec3 ray, bsd
     s->ns = ns;
 }
 
+/* The frames of the lobes whose program gives them normals of their own
+ * (bsdf.h's own_normal; Cycles gives each closure its N), in the shading
+ * frame f's coordinates: the lobe's normal (the program's valid reflection
+ * normal), f's tangent projected onto it (a lobe's Rotation turns it), and
+ * where the normal is not the mesh's, the mesh's normal in it for its own
+ * bump term (Cycles' bump_shadowing_term of each closure's N). */
+static void lobe_frames(const scene_t *sc, const surface_t *s, bsdf_t *b, const frame *f) {
+    int32_t flags = svm_flags(&sc->svm, (int32_t)(s->mat - sc->materials));
+    b->own_bump_mode = (flags & SVM_FLAG_BUMP_CORRECTION) ? BSDF_BUMP_CORRECT : BSDF_BUMP_REJECT;
+    vec3 mesh = frame_to_local(f, s->ns_mesh);
+    for (int i = 0; i < b->count; i++) {
+        if (!((b->own_normal >> i) & 1u)) continue;
+        vec3 n = frame_to_local(f, b->lobe_n[i]);
+        vec3 t = vsub(v3(1, 0, 0), vscale(n, n.x));
+        float len2 = vdot(t, t);
+        frame lf;
+        if (len2 > 1e-12f && isfinite(len2)) {
+            lf.t = vscale(t, 1.0f / sqrtf(len2));
+            lf.n = n;
+            lf.b = vcross(n, lf.t);
+        } else {
+            lf = frame_from_normal(n);
+        }
+        b->lf[i] = lf;
+        b->own_frame |= 1u << i;
+        if (vdot(b->lobe_n[i], s->ns_mesh) < 1.0f && !(flags & SVM_FLAG_SMOOTH_NORMAL)) {
+            b->own_bump |= 1u << i;
+            b->lobe_bump_ns[i] = frame_to_local(&lf, mesh);
+        }
+    }
+}
+
 /* ---- ray visibility: hidden triangles are passed through ---- */
 
 /* Hidden surfaces one ray may pass before it gives up (and sees nothing). */
@@ -1164,6 +1196,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
             if (!caustic_sample(sc, s->p, ut, u1, u2, &wi)) return 0;
             bs.wi = frame_to_local(f, wi);
             bs.delta = 0;
+            bs.transmitted = 0;
             bs.pdf = technique_pdf(sc, s, b, wo_local, bs.wi, wi);
             if (!(bs.pdf > 0.0f) || bs.wi.z <= 0.0f) return 0;
             bs.weight = vscale(bsdf_eval(b, wo_local, bs.wi), bs.wi.z / bs.pdf);
@@ -1185,10 +1218,10 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     /* The sampled side must agree with the geometric surface: a shading
      * normal must not let light through an opaque face, nor block glass. */
     float side = vdot(wi, s->ng);
-    if (bs.wi.z > 0.0f ? side <= 0.0f : side >= 0.0f) return 0;
+    if (!bs.transmitted ? side <= 0.0f : side >= 0.0f) return 0;
     /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
      * else diffuse (Lambert, the sheen, or aimed at glass), else glossy. */
-    if (bs.wi.z < 0.0f) ps->kind = VIS_TRANSMISSION;
+    if (bs.transmitted) ps->kind = VIS_TRANSMISSION;
     else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN)
         ps->kind = VIS_DIFFUSE;
     else ps->kind = VIS_GLOSSY;
@@ -1202,7 +1235,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
                                ft.z > 0.0f ? fd.z / ft.z : 0.0f);
     }
     if (visblack(ps->beta) || !visfinite(ps->beta)) return 0;
-    if (bs.wi.z < 0.0f && sc->volumes.count)  /* through the surface: into or out of its volume */
+    if (bs.transmitted && sc->volumes.count)  /* through the surface: into or out of its volume */
         vstack_cross(&ps->media, volume_of_material(&sc->volumes, (int32_t)(s->mat - sc->materials)), s->entering);
     *next = ray_make(offset_ray_origin(s->p, s->p_error, s->ng, wi), wi);
     return 1;
@@ -1779,6 +1812,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             b.bump = s.bump;
             b.bump_ns = frame_to_local(&f, s.ns_mesh);
         }
+        if (b.own_normal) lobe_frames(sc, &s, &b, &f);
         vec3 wo_local = frame_to_local(&f, vneg(ray.d));
         bsdf_prepare(&b, wo_local);
         int first_passes = fh && fh->light && camera;  /* this is the first bounce: its kinds split */

@@ -53,6 +53,7 @@ static const char *const op_operands[SVM_OP_COUNT] = {
     [SVM_CAMERA_WINDOW] = "vv",
     [SVM_LOBE_PARAM] = "iis",
     [SVM_LOBE_PARAM3] = "iiv",
+    [SVM_LOBE_NORMAL] = "iv",
 };
 
 static int validate_one(const int32_t *p, int64_t avail, const char **why) {
@@ -1458,6 +1459,7 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
      * uninitialised float can leak into a result. */
     memset(r + nconst, 0, sizeof(float) * (size_t)(p[0] - nconst));
     memset(out->params, 0, sizeof(out->params));
+    out->lobe_normals = 0;
     const int32_t *c = p + SVM_HEADER + nconst;
     for (;;) {
         switch (*c++) {
@@ -1816,6 +1818,21 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             c += 3;
             break;
         }
+        case SVM_LOBE_NORMAL: {
+            /* As the header's normal: unit, finite, a valid reflection normal, else none. */
+            vec3 n = load3(r, c[1]);
+            float len = vlen(n);
+            if (c[0] >= 0 && c[0] < MAX_LOBES && len > 0.0f && isfinite(len)) {
+                n = bsdf_valid_reflection_normal(hit->in[SVM_IN_TRUE_NORMAL], hit->in[SVM_IN_INCOMING],
+                                                 vscale(n, 1.0f / len));
+                if (isfinite(n.x + n.y + n.z)) {
+                    out->lobe_normal[c[0]] = n;
+                    out->lobe_normals |= 1u << c[0];
+                }
+            }
+            c += 2;
+            break;
+        }
         default: /* SVM_END; validation admits no other word here */
             goto done;
         }
@@ -1955,6 +1972,10 @@ int svm_shade(const svm_set_t *s, int32_t material, const svm_hit_t *hit, const 
         lobe_t *l = &m->lobes[i];
         if (res.has_color[i]) colors[i] = vmul(colors[i], res.color[i]);
         if (res.params[i]) svm_lobe_params(l, res.params[i], res.param[i], &m->flags);
+        if ((res.lobe_normals >> i) & 1u) {
+            m->own_normal |= 1u << i;
+            m->lobe_n[i] = res.lobe_normal[i];
+        }
         if (res.has_roughness[i]) svm_lobe_roughness(l, res.roughness[i]);
         /* Multiscatter glass with a tint: its albedo average follows the IOR and roughness. */
         if ((res.has_roughness[i] || (res.params[i] & (1u << SVM_PARAM_IOR))) && l->type == LOBE_MICROFACET_GLASS &&

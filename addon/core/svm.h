@@ -127,6 +127,8 @@ enum {
                            frame, z 0 (Texture Coordinate's Window, Cycles' camera_world_to_ndc) */
     SVM_LOBE_PARAM,     /* lobe, field (SVM_PARAM_*), value: a row lobe's parameter from the graph */
     SVM_LOBE_PARAM3,    /* lobe, field (SVM_PARAM_F0, _TINT), value3 */
+    SVM_LOBE_NORMAL,    /* lobe, normal3: a row lobe's own shading normal (world space), where the
+                           material's lobes have different ones (a Coat Normal, a mix of bumped BSDFs) */
     SVM_OP_COUNT
 };
 
@@ -240,6 +242,8 @@ typedef struct {
     uint8_t has_color[MAX_LOBES], has_roughness[MAX_LOBES], has_normal, has_transparent, has_emission;
     uint32_t params[MAX_LOBES]; /* per lobe, bit f: param[lobe][f ..] holds SVM_PARAM_ field f (finite) */
     float param[MAX_LOBES][SVM_PARAM_FLOATS];
+    uint32_t lobe_normals;      /* bit i: lobe_normal[i] is lobe i's own normal (unit, finite, valid) */
+    vec3 lobe_normal[MAX_LOBES];
 } svm_result_t;
 
 static inline int32_t svm_program_of(const svm_set_t *s, int32_t material) {

@@ -253,6 +253,14 @@ class _Reader:
         "dielectric" for those nodes): GraphReader gives the program its
         parameters that vary (the row holds the constant ones)."""
 
+    def begin_normal(self, node, name):
+        """Lobes added until end_normal have the normal input `name`
+        (the Coat Normal: Cycles' coat closure's N, the surface's where
+        unlinked); GraphReader compiles it, this reader warns it unread."""
+
+    def end_normal(self):
+        pass
+
     def tint(self, node, name):
         """A tint that is a lobe's colour (Sheen Tint), not negative."""
         return _Color(np.maximum(self.rgb(node, name), 0.0))
@@ -500,7 +508,9 @@ class _Reader:
             coat_tint = np.maximum(self.rgb(node, "Coat Tint"), 0.0)
             # Always GGX, energy-preserving, with the exact dielectric Fresnel (f0 = F0(ior)).
             self.begin_scale(node, "Coat Weight")
+            self.begin_normal(node, "Coat Normal")
             self.glossy(white, coat_r, weight * coat, None)
+            self.end_normal()
             self.end_share()
             above = above + [self.layer(np.full(3, f0_from_ior(coat_ior)), coat_tint, min(coat, 1.0), True,
                                         under=above, flags=K.MF_FRESNEL_GENERALIZED | K.MF_MULTISCATTER | K.MF_COAT,

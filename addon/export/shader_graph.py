@@ -36,7 +36,7 @@ NORMAL_MAP, BUMP, OBJECT_VECTOR = 36, 37, 38  # shading normals (svm.h)
 AOV_VALUE, AOV_COLOR = 39, 40  # shader AOVs (svm.h)
 IMAGE_PROJECT, IMAGE_BOX = 41, 42  # Image Texture projections (svm.h)
 CAMERA_POINT, CAMERA_WINDOW = 43, 44  # a point into camera space, onto the film (svm.h)
-LOBE_PARAM, LOBE_PARAM3 = 45, 46  # a lobe's parameter from the graph (svm.h)
+LOBE_PARAM, LOBE_PARAM3, LOBE_NORMAL = 45, 46, 47  # a lobe's parameter, its own normal (svm.h)
 # svm.h's SVM_PARAM_*: each field's offset among a lobe's parameter floats.
 PARAM_IOR, PARAM_F0, PARAM_TINT, PARAM_LAYER_WEIGHT, PARAM_ASPECT, PARAM_ROTATION, PARAM_SHEEN_ROUGHNESS = \
     0, 1, 4, 7, 8, 9, 10
@@ -1441,7 +1441,7 @@ class GraphReader(M._Reader):
     records what varies: the colour, the mix factors above it, the roughness,
     the normal."""
 
-    unread_normals = ("Coat Normal",)  # a BSDF's Normal input is compiled (shader())
+    unread_normals = ()  # a BSDF's Normal input is compiled (shader()), the Coat Normal too (begin_normal)
 
     def __init__(self, glossy_lobe, textures):
         super().__init__(glossy_lobe, textures)
@@ -1457,6 +1457,7 @@ class GraphReader(M._Reader):
         self.base_normal = None  # the Displacement's bumped normal, every BSDF's default
         self.bump_correction = True  # the material's Bump Map Correction (Cycles' setting)
         self._normal = None      # the Normal input of the BSDF being read
+        self._saved_normals = []  # begin_normal's stack
         self._fractions = {}     # a varying splitting input's name -> its clamped Value (fraction())
         self._shares = []        # per begin_share: whether it pushed a factor
         self.ctx = ()            # the node groups the shader being read sits in (Compiler's ctx)
@@ -1534,6 +1535,15 @@ class GraphReader(M._Reader):
             fallback = _VARYING_INPUTS[node.bl_idname][name]
             self.factors.append(self.c.math('MULTIPLY', self.c.math('MAXIMUM', v, const(0.0)),
                                             const(1.0 / fallback)))
+
+    def begin_normal(self, node, name):
+        self._saved_normals.append(self._normal)
+        sock = node.inputs.get(name)
+        # Unlinked, the surface's normal (Cycles' LINK_NORMAL socket: sd->N), not the BSDF's Normal.
+        self._normal = self._value_of(node, name, 3) if sock is not None and sock.is_linked else None
+
+    def end_normal(self):
+        self._normal = self._saved_normals.pop()
 
     # -- the lobes' parameters from the graph (Cycles' svm_node_closure_bsdf) --
     def _in(self, node, name, size=1):
@@ -1860,12 +1870,16 @@ class MaterialProgram:
                 c.p.emit(LOBE_PARAM3 if field in PARAM_VEC3 else LOBE_PARAM, i, field, pv)
             outputs.append((v, rough))
         normal = self.normal(reader, tags)
+        # Lobes whose normal is not the material's: their own (Cycles' closure N).
+        own = self.lobe_normals(reader, tags, normal)
+        for i, n in own:
+            c.p.emit(LOBE_NORMAL, i, n)
         if normal is not None and normal.is_const:
             c.p.reg(normal)  # into the constant pool before it is fixed
         transparent = self.transparent(reader)
         emission = self.emission(reader)
         if (normal is not None or transparent is not None or emission is not None
-                or any(v is not None or r is not None for v, r in outputs) or any(t[4] for t in tags)):
+                or any(v is not None or r is not None for v, r in outputs) or any(t[4] for t in tags) or own):
             try:
                 c.p.finish()
                 # Cycles' bump of the Displacement is the surface's own normal
@@ -1921,15 +1935,26 @@ class MaterialProgram:
         return None if total.is_const else total
 
     @staticmethod
+    def lobe_normals(reader, tags, normal):
+        """(lobe, normal Value) of the lobes whose normal differs from the
+        material's `normal` (None: the mesh's): the core shades each about its own."""
+        mesh = reader.c.p.inputs.get(IN_NORMAL)
+
+        def key(n):
+            return None if n is None or n is mesh else id(n)
+        out = []
+        for i, t in enumerate(tags):
+            if key(t[3]) != key(normal):
+                out.append((i, t[3] if t[3] is not None else reader.c.p.input(IN_NORMAL)))
+        return out
+
+    @staticmethod
     def normal(reader, tags):
-        """The material's one shading normal: its lobes' normal, or where
-        they differ the brightest lobe's (the core shades every lobe about one
-        normal), with a warning. None: the mesh's own."""
+        """The material's shading normal: the brightest lobe's (the others
+        that differ get their own: lobe_normals). None: the mesh's own."""
         normals = [t[3] for t in tags]
         if not normals:
             return reader.base_normal
-        if len({id(n) for n in normals}) > 1:
-            reader.problems.append("lobes with different Normal inputs (the brightest lobe's normal used for all)")
         n = normals[0]
         if n is not None and not n.is_const and n is reader.c.p.inputs.get(IN_NORMAL):
             return None  # the mesh's normal as it is

@@ -3,9 +3,11 @@ as Cycles' svm_node_closure_bsdf reads every input from its stack: the
 program gives the lobes' parameters (svm.h's SVM_LOBE_PARAM) as
 materials.py gives the row's constant ones. Balls of a Principled BSDF
 whose Coat Weight, IOR, Sheen Weight, Anisotropic Rotation, Specular IOR
-Level and Tint come from textures, and an anisotropic Glossy BSDF, against
-Cycles block by block within the measured noise; and the compiled row and
-program of each (no warning, the constant inputs' rows unchanged)."""
+Level and Tint come from textures, and an anisotropic Glossy BSDF; then
+lobes of one material with normals of their own (SVM_LOBE_NORMAL, Cycles'
+closure N): a Coat Normal's bump over a smooth base, a Mix Shader of two
+differently bumped BSDFs; against Cycles block by block within the
+measured noise, and each compiled without a warning."""
 
 import math
 
@@ -56,6 +58,26 @@ def _noise(nt):
     return n.outputs["Fac"]
 
 
+def _tilt(nt, distance, noise=0.0):
+    """A Bump node's Normal from the height x (object space) times distance:
+    the plane's normal tilted about its y axis by atan(distance), plus a
+    Noise Texture's height of strength `noise`."""
+    sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+    nt.links.new(_object_coords(nt), sep.inputs["Vector"])
+    h = sep.outputs["X"]
+    if noise:
+        add = nt.nodes.new("ShaderNodeMath")
+        add.operation = 'MULTIPLY_ADD'
+        nt.links.new(_noise(nt), add.inputs[0])
+        add.inputs[1].default_value = noise
+        nt.links.new(h, add.inputs[2])
+        h = add.outputs[0]
+    b = nt.nodes.new("ShaderNodeBump")
+    b.inputs["Distance"].default_value = distance
+    nt.links.new(h, b.inputs["Height"])
+    return b.outputs["Normal"]
+
+
 def _principled(nt, **inputs):
     p = nt.nodes.new("ShaderNodeBsdfPrincipled")
     for name, value in inputs.items():
@@ -89,6 +111,21 @@ def material(bpy, case):
             ch = _checker(nt, 3.0, (1.0, 0.5, 0.2, 1), (0.4, 0.8, 1.0, 1))
             nt.links.new(ch.outputs["Color"], p.inputs["Specular Tint"])
             nt.links.new(_ranged(nt, ch.outputs["Fac"], 0.2, 1.0), p.inputs["Specular IOR Level"])
+        elif case == "coat-normal":
+            p = _principled(nt, Base_Color=(0.6, 0.1, 0.1, 1), Roughness=0.5, Coat_Weight=1.0, Coat_Roughness=0.15)
+            nt.links.new(_tilt(nt, 0.3, 0.1), p.inputs["Coat Normal"])
+        elif case == "mix-normals":
+            p = nt.nodes.new("ShaderNodeMixShader")
+            p.inputs["Fac"].default_value = 0.5
+            g = nt.nodes.new("ShaderNodeBsdfGlossy")
+            g.inputs["Color"].default_value = (0.9, 0.8, 0.6, 1)
+            g.inputs["Roughness"].default_value = 0.2
+            nt.links.new(_tilt(nt, 0.3), g.inputs["Normal"])
+            d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+            d.inputs["Color"].default_value = (0.9, 0.9, 0.9, 1)
+            nt.links.new(_tilt(nt, -0.15), d.inputs["Normal"])
+            nt.links.new(g.outputs[0], p.inputs[1])
+            nt.links.new(d.outputs[0], p.inputs[2])
         else:  # "glossy": the Glossy BSDF's Anisotropy and Rotation
             p = nt.nodes.new("ShaderNodeBsdfAnisotropic" if "ShaderNodeBsdfAnisotropic" in dir(bpy.types)
                              else "ShaderNodeBsdfGlossy")
@@ -100,7 +137,7 @@ def material(bpy, case):
     return node_material(bpy, build, case)
 
 
-CASES = ["coat", "glass", "sheen", "anisotropic", "specular", "glossy"]
+CASES = ["coat", "glass", "sheen", "anisotropic", "specular", "glossy", "coat-normal", "mix-normals"]
 
 
 def ball_scene(bpy, case, seed):
@@ -120,6 +157,22 @@ def ball_scene(bpy, case, seed):
     return scene
 
 
+def plane_scene(bpy, case, seed):
+    """A plane of the material seen at a slant, a lamp at the camera's
+    mirror point: the lamp's highlight moves with the glossy lobe's normal."""
+    scene = bscenes.empty(bpy, res=RES, samples=SPP)
+    scene.kajiya.glossy_model = 'CYCLES'
+    scene.kajiya.seed = scene.cycles.seed = seed
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 4
+    scene.cycles.sample_clamp_direct = 0.0
+    bscenes.world(bpy, scene, color=(0.1, 0.12, 0.15), strength=1.0)
+    bscenes.camera(bpy, scene, location=(0, -2.2, 1.6), rotation=(math.radians(54), 0, 0), lens=35.0)
+    bscenes.mesh(bpy, scene, "Lamp", [(-0.6, 2.2, 2.2), (0.6, 2.2, 2.2), (0.6, 2.2, 1.0), (-0.6, 2.2, 1.0)],
+                 [(0, 1, 2, 3)], bscenes.emission(bpy, 6.0))
+    bscenes.plane(bpy, scene, "Plane", 3.0, 0.0, material(bpy, case))
+    return scene
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_varying_closure_inputs_compile_without_a_warning(bpy_kajiya, case):
     """Each case compiles into a program with lobe parameters and no
@@ -134,13 +187,17 @@ def test_varying_closure_inputs_compile_without_a_warning(bpy_kajiya, case):
     words = program.words
     assert words is not None
     code = words[shader_graph.HEADER_WORDS + int(words[1]):]
-    assert shader_graph.LOBE_PARAM in code or shader_graph.LOBE_PARAM3 in code
+    if "normal" in case:
+        assert shader_graph.LOBE_NORMAL in code
+    else:
+        assert shader_graph.LOBE_PARAM in code or shader_graph.LOBE_PARAM3 in code
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_varying_closure_inputs_agree_with_cycles(bpy_kajiya, tmp_path, case):
     bpy = bpy_kajiya
-    images = render_pairs(bpy, tmp_path, lambda seed: ball_scene(bpy, case, seed))
+    build = plane_scene if "normal" in case else ball_scene
+    images = render_pairs(bpy, tmp_path, lambda seed: build(bpy, case, seed))
     for img in images.values():
         assert np.all(np.isfinite(img))
     assert_agree(images, BLOCK, rel_floor=1e-3, families=len(CASES), label=case)

@@ -420,8 +420,8 @@ def test_gltf_import_with_a_normal_map_matches_cycles(bpy_kajiya, tmp_path):
 
 def test_two_uv_maps_for_tangents_and_two_normals_are_named(bpy_kajiya):
     """Two Diffuse BSDFs mixed, each with a normal map of its own UV map:
-    one normal serves both lobes and one UV map's tangents both maps, each
-    named in a warning."""
+    each lobe has its own normal (test_closure_inputs_cycles.py), but one
+    UV map's tangents serve both maps, named in a warning."""
     bpy = bpy_kajiya
     from addon import export
 
@@ -439,7 +439,7 @@ def test_two_uv_maps_for_tangents_and_two_normals_are_named(bpy_kajiya):
     me = bpy.data.objects["Plane"].data
     me.uv_layers.new(name="Turned")
     ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert any("Bumped" in w and "different Normal inputs" in w for w in ex.warnings), ex.warnings
+    assert not any("different Normal inputs" in w for w in ex.warnings), ex.warnings
     assert any("Plane (the tangents of UV map 'Turned' used for 'UVMap' too)" in w for w in ex.warnings), ex.warnings
     assert ex.tangents is not None
 

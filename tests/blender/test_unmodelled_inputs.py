@@ -42,15 +42,19 @@ def test_a_normal_map_and_a_bump_are_not_named(bpy_kajiya):
     assert any("tangent-space Normal Map is not read" in m and "Plane (no UV map" in m for m in w), w
 
 
-def test_a_coat_normal_is_named(bpy_kajiya):
+def test_a_coat_normal_is_not_named(bpy_kajiya):
+    """The coat's own normal is modelled (tests/blender/test_closure_inputs_cycles.py)."""
     bpy = bpy_kajiya
 
     def link(nt, bsdf, out):
+        bsdf.inputs["Coat Weight"].default_value = 1.0
         nm = nt.nodes.new("ShaderNodeNormalMap")
+        nm.space = 'OBJECT'
         nt.links.new(nm.outputs["Normal"], bsdf.inputs["Coat Normal"])
-    scene_with(bpy, link)
+    scene = scene_with(bpy, link)
+    scene.kajiya.glossy_model = 'CYCLES'
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "Coat Normal input of Principled BSDF" in w[0], w
+    assert w == [], w
 
 
 def test_volume_true_and_vector_displacement_are_named(bpy_kajiya):
