@@ -8,9 +8,11 @@ SVM compiles its graph (intern/cycles/scene/svm.cpp) with constant folding
 (intern/cycles/scene/constant_fold.cpp). A material whose inputs all fold
 gets its row alone and runs no program; otherwise the row keeps the lobe
 layout with its varying factors at fallback values, and the program gives
-per lobe a colour factor (the varying colour times the varying mix weights)
-and a roughness, and the transparent weight (Transparent BSDFs, Principled
-Alpha) where it varies.
+per lobe a colour factor (the varying colour times the varying mix weights),
+a roughness, the other parameters its BSDF's varying inputs give
+(GraphReader.vary: IOR, layer Fresnel, anisotropy, ...) and its own normal
+where it differs from the material's, and the transparent weight
+(Transparent BSDFs, Principled Alpha) where it varies.
 
 Node groups are inlined (Group Input resolves to the group node's input in
 the calling tree), reroutes followed, muted nodes pass their internal link

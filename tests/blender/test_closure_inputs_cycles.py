@@ -187,6 +187,11 @@ def test_varying_closure_inputs_compile_without_a_warning(bpy_kajiya, case):
     words = program.words
     assert words is not None
     code = words[shader_graph.HEADER_WORDS + int(words[1]):]
+    if case == "coat":
+        # The thesis's Glossy Models keep the Principled's layers constant, warned.
+        _, problems, _ = shader_graph.compile_material(material(bpy, case), K.LOBE_PHONG,
+                                                       materials.TextureRegistry())
+        assert any("Coat Weight from a varying node graph" in p for p in problems), problems
     if "normal" in case:
         assert shader_graph.LOBE_NORMAL in code
     else:
