@@ -110,3 +110,34 @@ def test_malformed_programs_are_refused(case):
 
 def diffuse_row():
     return material([(_core.LOBE_LAMBERT, (0.5, 0.5, 0.5), 0, 1.0)])
+
+
+LOBE_PARAM, LOBE_PARAM3 = 45, 46  # svm.h's SVM_LOBE_PARAM, _PARAM3 (shader_graph.py's)
+PARAM_IOR, PARAM_F0 = 0, 1        # svm.h's SVM_PARAM_*
+
+
+def test_program_lobe_parameters_render_as_the_row_does():
+    """A generalized-Fresnel GGX layer over a Lambert: its eta and f0 in the
+    row, or the row at other values and a program giving them
+    (SVM_LOBE_PARAM, _PARAM3): the same image to float rounding; a field or
+    lobe out of range is ignored (the row's)."""
+    def row(ior, f0):
+        r = material([(_core.LOBE_MICROFACET, (1, 1, 1), 0.09, ior), (_core.LOBE_LAMBERT, (0.5, 0.3, 0.2), 0, 1.0)])
+        b = 4
+        r[b + 7] = _core.MF_FRESNEL_GENERALIZED
+        r[b + 8:b + 11] = f0
+        r[b + 15] = 1.0
+        r[4 + _core.LOBE_FLOATS + 14] = 1  # the Lambert lies under the layer
+        return r
+    direct = row(1.8, (0.3, 0.2, 0.1))
+    fallback = row(1.5, (0.04, 0.04, 0.04))
+    words = program([1.8, 0.3, 0.2, 0.1], [LOBE_PARAM, 0, PARAM_IOR, 0, LOBE_PARAM3, 0, PARAM_F0, 1], [])
+    a = render(floor_scene(direct), 16, 16, 16)
+    b = render(floor_scene(fallback, programs=(np.array([0], np.int32), words)), 16, 16, 16)
+    assert np.all(np.isfinite(b))
+    np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-7)
+    assert np.abs(render(floor_scene(fallback), 16, 16, 16) - a).max() > 1e-2
+    ignored = program([1.8], [LOBE_PARAM, 0, 99, 0, LOBE_PARAM, MAX_LOBES, PARAM_IOR, 0,
+                              LOBE_PARAM3, 0, PARAM_IOR, 0], [], nregs=3)
+    c = render(floor_scene(fallback, programs=(np.array([0], np.int32), ignored)), 16, 16, 16)
+    np.testing.assert_array_equal(c, render(floor_scene(fallback), 16, 16, 16))
