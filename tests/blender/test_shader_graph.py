@@ -1159,3 +1159,22 @@ def test_a_varying_base_colour_reaches_the_metal_and_the_glass(bpy_kajiya, metal
     assert not problems, problems
     assert program.words is not None
     assert int(program.words[3]) >= 0, "the first lobe's colour is not the program's"
+
+
+def test_opcode_numbers_are_svm_h_enum():
+    """The compiler's opcode numbers are svm.h's: each SVM_<NAME> in the
+    opcode enum against shader_graph.<NAME>, so two branches that both
+    append an opcode cannot silently share a number."""
+    import pathlib
+    import re
+    from addon.export import shader_graph
+    text = (pathlib.Path(__file__).parents[2] / "addon" / "core" / "svm.h").read_text()
+    body = re.search(r"enum \{\s*SVM_END = 0,.*?SVM_OP_COUNT", text, re.S)
+    assert body, "svm.h's opcode enum not found"
+    names = re.findall(r"^\s*SVM_([A-Z0-9_]+)\s*(?:=\s*0\s*)?,", body.group(0), re.M)
+    checked = 0
+    for number, name in enumerate(names):
+        if hasattr(shader_graph, name) and isinstance(getattr(shader_graph, name), int):
+            assert getattr(shader_graph, name) == number, f"SVM_{name} is {number} in svm.h"
+            checked += 1
+    assert checked >= 40
