@@ -211,11 +211,26 @@ static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *
     }
 }
 
+/* What the Light Path node reads of the ray that reached a shading point:
+ * SVM_IN_RAY's (kind, depth, singular), SVM_IN_DEPTHS' per-kind bounces and
+ * SVM_IN_RAY_LENGTH's (length, transparent bounces). */
+typedef struct {
+    vec3 ray, depths, length;
+} lp_ray_t;
+
+static inline lp_ray_t lp_ray(vec3 ray, vec3 depths, float length, int transparent_bounce) {
+    return (lp_ray_t){ray, depths, v3(length, (float)transparent_bounce, 0.0f)};
+}
+
 /* What a shader program of SVM_FLAG_* flags reads at s, seen from wo by a
- * ray of SVM_IN_RAY's (kind, depth, singular). */
-static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray, int32_t flags, svm_hit_t *hit) {
+ * ray `ray`. */
+static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, lp_ray_t ray, int32_t flags, svm_hit_t *hit) {
     *hit = (svm_hit_t){{v3(s->u, s->v, 0.0f), s->p, s->ns, s->ng, wo, v3(s->entering ? 0.0f : 1.0f, 0, 0)}};
-    if (flags & SVM_FLAG_RAY) hit->in[SVM_IN_RAY] = ray;
+    if (flags & SVM_FLAG_RAY) {
+        hit->in[SVM_IN_RAY] = ray.ray;
+        hit->in[SVM_IN_DEPTHS] = ray.depths;
+        hit->in[SVM_IN_RAY_LENGTH] = ray.length;
+    }
     if (flags & SVM_FLAG_CAMERA) hit->camera = &sc->camera;
     hit->in[SVM_IN_ORIGIN] = v3((float)sc->origin[0], (float)sc->origin[1], (float)sc->origin[2]);
     if ((flags & SVM_FLAG_COLOR) && sc->colors && s->inst < 0) {
@@ -257,8 +272,8 @@ static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray,
  * material whose node graph varies over the surface, its shader program
  * (svm.h) over the colours and roughness, and its shading normal, which
  * replaces s->ns (a Normal Map, Bump or the Material Output's
- * Displacement, as bump); `ray` is what the Light Path node reads (SVM_IN_RAY). */
-static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, vec3 ray, bsdf_t *b) {
+ * Displacement, as bump); `ray` is what the Light Path node reads. */
+static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, lp_ray_t ray, bsdf_t *b) {
     int32_t material = (int32_t)(s->mat - sc->materials);
     int program = svm_program_of(&sc->svm, material) >= 0;
     if (!program && !(s->mat->flags & MAT_HAS_TEXTURE)) {
@@ -466,8 +481,8 @@ static int world_sample(const scene_t *sc, vec3 x, float u1, float u2, vec3 *wi,
 
 /* The transparent weight at s (Cycles' surface_shader_transparency): the
  * row's, or its program's where it has a transparent register, for a ray
- * of SVM_IN_RAY's (kind, depth, singular). */
-static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray) {
+ * `ray`. */
+static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo, lp_ray_t ray) {
     int32_t material = (int32_t)(s->mat - sc->materials);
     if (svm_transparent_reg(&sc->svm, material) < 0) return s->mat->transparent;
     material_t m = *s->mat;
@@ -482,9 +497,8 @@ static vec3 surface_transparency(const scene_t *sc, const surface_t *s, vec3 wo,
 
 /* The emitted radiance at s seen from wo (Cycles' surface_shader_emission):
  * the row's, or its program's where it has an emission register (a
- * textured or graph-driven emission), for a ray of SVM_IN_RAY's (kind,
- * depth, singular). */
-static vec3 surface_emission(const scene_t *sc, const surface_t *s, vec3 wo, vec3 ray) {
+ * textured or graph-driven emission), for a ray `ray`. */
+static vec3 surface_emission(const scene_t *sc, const surface_t *s, vec3 wo, lp_ray_t ray) {
     int32_t material = (int32_t)(s->mat - sc->materials);
     if (svm_emission_reg(&sc->svm, material) < 0) return s->mat->emission;
     material_t m = *s->mat;
@@ -501,9 +515,11 @@ static vec3 surface_emission(const scene_t *sc, const surface_t *s, vec3 wo, vec
  * chose on it, seen from x (Cycles evaluates a mesh light's shader at the
  * sampled point: light_sample_shader_eval, with PATH_RAY_EMISSION). The
  * light's own colour is only the estimate that chose it (its selection
- * power), so the sample stays unbiased whatever the texture holds. */
+ * power), so the sample stays unbiased whatever the texture holds. The
+ * Light Path node sees the bounces of the vertex at x, the sample's distance
+ * as the ray's length (shader_setup_from_sample). */
 static vec3 triangle_sample_emission(const scene_t *sc, const light_t *l, vec3 x, const light_sample_t *ls,
-                                     int depth) {
+                                     int depth, int transparent_bounce, vec3 depths) {
     /* The barycentrics of ls->p = p0 + b1 u + b2 v, by the normal equations. */
     vec3 q = vsub(ls->p, l->p);
     float g11 = vdot(l->u, l->u), g12 = vdot(l->u, l->v), g22 = vdot(l->v, l->v), det = g11 * g22 - g12 * g12;
@@ -515,7 +531,7 @@ static vec3 triangle_sample_emission(const scene_t *sc, const light_t *l, vec3 x
     ray_t r = ray_make(x, ls->wi);
     surface_t s;
     surface_at(sc, &r, &h, &s);
-    return surface_emission(sc, &s, vneg(ls->wi), v3(0.0f, (float)depth, 0.0f));
+    return surface_emission(sc, &s, vneg(ls->wi), lp_ray(v3(0.0f, (float)depth, 0.0f), depths, ls->dist, transparent_bounce));
 }
 
 /* Transparent shadows (Cycles' integrate_intersect_shadow and
@@ -531,9 +547,11 @@ static vec3 triangle_sample_emission(const scene_t *sc, const light_t *l, vec3 x
  * reach their light meet nothing at all. Returns 0 if nothing passes.
  * The programs see a shadow ray from a vertex after `depth` bounces: Cycles
  * evaluates them with PATH_RAY_SHADOW alone, one bounce further
- * (svm/light_path.h: Is Shadow Ray 1, the other kinds 0, Ray Depth + 1). */
+ * (svm/light_path.h: Is Shadow Ray 1, the other kinds 0, Ray Depth + 1), the
+ * vertex's per-kind `depths`, the distance from the vertex as the ray's
+ * length and the transparent bounces before each surface (shade_shadow.h). */
 static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax, int depth, int transparent_bounce,
-                                vec3 *tr) {
+                                vec3 depths, vec3 *tr) {
     *tr = v3(1, 1, 1);
     if (!occluded(sc, ray, tmax)) return 1;
     if (!sc->any_transparent) return 0;
@@ -546,7 +564,8 @@ static int shadow_transmittance(const scene_t *sc, const ray_t *ray, float tmax,
         if (!(m->flags & MAT_HAS_TRANSPARENT) || ++bounce > sc->settings.transparent_max_bounces) return 0;
         surface_t s;
         surface_at(sc, &seg, &hit, &s);
-        *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d), v3((float)VIS_SHADOW, (float)(depth + 1), 0.0f)));
+        *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d), lp_ray(v3((float)VIS_SHADOW, (float)(depth + 1), 0.0f),
+                                                                          depths, t0 + hit.t, bounce - 1)));
         if (visblack(*tr)) return 0;
         vec3 o = offset_ray_origin(s.p, s.p_error, s.ng, ray->d);
         t0 = vdot(vsub(o, ray->o), ray->d);
@@ -583,7 +602,7 @@ static vec3 stack_transmittance(const scene_t *sc, const vstack_t *st, const ray
 }
 
 static int shadow_transmittance_media(const scene_t *sc, const ray_t *ray, float tmax, int depth,
-                                      int transparent_bounce, const vstack_t *media, vec3 *tr) {
+                                      int transparent_bounce, vec3 depths, const vstack_t *media, vec3 *tr) {
     *tr = v3(1, 1, 1);
     vstack_t st = *media;
     ray_t seg = *ray;
@@ -604,7 +623,8 @@ static int shadow_transmittance_media(const scene_t *sc, const ray_t *ray, float
             if (!(mat->flags & MAT_HAS_TRANSPARENT) || ++bounce > sc->settings.transparent_max_bounces) return 0;
             surface_t s;
             surface_at(sc, &seg, &hit, &s);
-            *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d), v3((float)VIS_SHADOW, (float)(depth + 1), 0.0f)));
+            *tr = vmul(*tr, surface_transparency(sc, &s, vneg(ray->d), lp_ray(v3((float)VIS_SHADOW, (float)(depth + 1), 0.0f),
+                                                                              depths, t_end, bounce - 1)));
         }
         if (visblack(*tr)) return 0;
         vstack_cross(&st, volume_of_material(&sc->volumes, mi), entering);
@@ -619,9 +639,9 @@ static int shadow_transmittance_media(const scene_t *sc, const ray_t *ray, float
 /* A shadow ray's transmittance: through media where the path has a stack
  * (the scene has volumes), else as shadow_transmittance. */
 static inline int shadow_tr(const scene_t *sc, const ray_t *ray, float tmax, int depth, int transparent_bounce,
-                            const vstack_t *media, vec3 *tr) {
-    if (media) return shadow_transmittance_media(sc, ray, tmax, depth, transparent_bounce, media, tr);
-    return shadow_transmittance(sc, ray, tmax, depth, transparent_bounce, tr);
+                            vec3 depths, const vstack_t *media, vec3 *tr) {
+    if (media) return shadow_transmittance_media(sc, ray, tmax, depth, transparent_bounce, depths, media, tr);
+    return shadow_transmittance(sc, ray, tmax, depth, transparent_bounce, depths, tr);
 }
 
 /* The stack a ray from surface s toward wi starts in: the path's, or, for
@@ -744,7 +764,7 @@ __attribute__((noinline, cold)) static void split_by_kind(const bsdf_t *b, vec3 
  * weight against the one BSDF sample of the vertex. */
 static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f,
                          vec3 wo_local, sampler_t *smp, int depth, int32_t recv, int transparent_bounce,
-                         const vstack_t *media, int64_t *rays, vec3 *kinds, vec3 *groups) {
+                         vec3 depths, const vstack_t *media, int64_t *rays, vec3 *kinds, vec3 *groups) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -777,7 +797,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             (*rays)++;
             vec3 tr;
             vstack_t through;
-            if (!shadow_tr(sc, &shadow, INFINITY, depth, transparent_bounce, media_toward(sc, s, wi, media, &through), &tr))
+            if (!shadow_tr(sc, &shadow, INFINITY, depth, transparent_bounce, depths, media_toward(sc, s, wi, media, &through), &tr))
                 continue;
             fr = vmul(fr, tr);
             float p_env = q_env * pdf;
@@ -813,7 +833,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         light_sample_t ls_s;
         if (!light_sample(lt, s->p, u1, u2, &ls_s)) continue;
         if (lt->type == LIGHT_TRIANGLE && svm_emission_reg(&sc->svm, sc->tri_material[lt->prim]) >= 0) {
-            ls_s.li = triangle_sample_emission(sc, lt, s->p, &ls_s, depth);
+            ls_s.li = triangle_sample_emission(sc, lt, s->p, &ls_s, depth, transparent_bounce, depths);
             if (visblack(ls_s.li)) continue;
         }
         vec3 wi_local = frame_to_local(f, ls_s.wi);
@@ -839,7 +859,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
             } else {
                 vec3 tr;
                 vstack_t through;
-                if (!shadow_tr(sc, &shadow, dist, depth, transparent_bounce, media_toward(sc, s, ls_s.wi, media, &through),
+                if (!shadow_tr(sc, &shadow, dist, depth, transparent_bounce, depths, media_toward(sc, s, ls_s.wi, media, &through),
                                &tr))
                     continue;
                 fr = vmul(fr, tr);
@@ -903,6 +923,8 @@ typedef struct {
     vstack_t media;
     int volume_bounce, volume_bounds;
     int from_volume;       /* the ray left a scatter point in a volume */
+    int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
+                              of scatter (path_state_next): the Light Path node's depths */
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -914,11 +936,17 @@ static inline int light_equiangular(const light_t *l) {
     return l->type == LIGHT_POINT || l->type == LIGHT_SPHERE || l->type == LIGHT_POINT_SOFT;
 }
 
-/* The Light Path node's view of the path at a vertex after `depth` bounces
- * (SVM_IN_RAY; Cycles' path flags there): its ray's kind, the depth, and
- * singular after a delta bounce (the camera's ray is not singular). */
-static inline vec3 path_ray(const path_state_t *ps, int depth) {
-    return v3((float)ps->kind, (float)depth, ps->kind != VIS_CAMERA && ps->prev_delta ? 1.0f : 0.0f);
+static inline vec3 path_depths(const path_state_t *ps) {
+    return v3((float)ps->diffuse_bounce, (float)ps->glossy_bounce, (float)ps->transmission_bounce);
+}
+
+/* The Light Path node's view of the path at a vertex after `depth` bounces,
+ * reached at distance t along the ray (Cycles' path flags and state there):
+ * its ray's kind, the depth, singular after a delta bounce (the camera's
+ * ray is not singular), the per-kind and transparent bounces, the length. */
+static inline lp_ray_t path_ray(const path_state_t *ps, int depth, float t) {
+    return lp_ray(v3((float)ps->kind, (float)depth, ps->kind != VIS_CAMERA && ps->prev_delta ? 1.0f : 0.0f),
+                  path_depths(ps), t, ps->transparent_bounce);
 }
 
 /* What of a lamp's light reaches the path when some kinds of ray do not
@@ -1192,6 +1220,10 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN)
         ps->kind = VIS_DIFFUSE;
     else ps->kind = VIS_GLOSSY;
+    /* Counted as Cycles' path_state_next counts them: a mirror is glossy, any transmission transmission. */
+    if (ps->kind == VIS_TRANSMISSION) ps->transmission_bounce++;
+    else if (ps->kind == VIS_DIFFUSE) ps->diffuse_bounce++;
+    else ps->glossy_bounce++;
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
@@ -1231,7 +1263,8 @@ static void first_hit_data(const scene_t *sc, const surface_t *s, const hit_t *h
             surface_t under = *s;  /* a BSDF's bumped normal is not the surface's (Cycles' sd->N) */
             if (s->bump) under.ns = s->ns_mesh;
             svm_hit_t h;
-            svm_hit_at(sc, &under, wo, v3((float)VIS_CAMERA, 0.0f, 0.0f), sc->aov_svm.code[at + SVM_HEADER_FLAGS], &h);
+            svm_hit_at(sc, &under, wo, lp_ray(v3((float)VIS_CAMERA, 0.0f, 0.0f), v3(0, 0, 0), hit->t, 0),
+                       sc->aov_svm.code[at + SVM_HEADER_FLAGS], &h);
             svm_run_aov(sc->aov_svm.code + at, &h, sc->textures, sc->texture_count, fh->aov_values, sc->aov_floats);
         }
     }
@@ -1315,7 +1348,7 @@ static float equiangular_density(const scene_t *sc, const segment_mis_t *seg, ve
 
 static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_t *m, const vstack_t *media,
                                 const segment_mis_t *seg, float t, sampler_t *smp, int depth, int transparent_bounce,
-                                int64_t *rays) {
+                                vec3 depths, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
     int n = sc->settings.shadow_rays;
@@ -1338,7 +1371,7 @@ static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_
             ray_t shadow = ray_make(p, wi);
             (*rays)++;
             vec3 tr;
-            if (!shadow_transmittance_media(sc, &shadow, INFINITY, depth, transparent_bounce, media, &tr)) continue;
+            if (!shadow_transmittance_media(sc, &shadow, INFINITY, depth, transparent_bounce, depths, media, &tr)) continue;
             float p_env = q_env * pdf, w = 1.0f / p_env;
             if (sc->settings.use_mis) w *= power_heuristic((float)n * p_env, phase_pdf);
             sum = vadd(sum, vscale(vmul(vmul(f, tr), environment_eval(&sc->env, wi)), w));
@@ -1376,7 +1409,7 @@ static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_
         vec3 tr;
         if (lt->no_shadow) {  /* no occluders, but the media still attenuate */
             tr = stack_transmittance(sc, media, &shadow, 0.0f, dist);
-        } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, media, &tr)) {
+        } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, depths, media, &tr)) {
             continue;
         }
         float p_light = p_select * ls_s.pdf, w = 1.0f / p_light;
@@ -1403,7 +1436,7 @@ static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_
  * point (volume_direct_light). Its numbers come from the PCG stream. */
 static vec3 volume_equiangular(const scene_t *sc, const medium_t *m, const ray_t *ray, const segment_mis_t *seg,
                                const vstack_t *media, sampler_t *smp, int depth, int transparent_bounce,
-                               int64_t *rays) {
+                               vec3 depths, int64_t *rays) {
     const light_set_t *ls = &sc->lights;
     float q_env = sc->env_select, u = rng_next(&smp->rng);
     if (ls->count == 0 || u < q_env) return v3(0, 0, 0);
@@ -1434,7 +1467,7 @@ static vec3 volume_equiangular(const scene_t *sc, const medium_t *m, const ray_t
     vec3 tr;
     if (lt->no_shadow) {
         tr = stack_transmittance(sc, media, &shadow, 0.0f, dist);
-    } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, media, &tr)) {
+    } else if (!shadow_transmittance_media(sc, &shadow, dist, depth, transparent_bounce, depths, media, &tr)) {
         return v3(0, 0, 0);
     }
     p_select *= 1.0f - q_env;
@@ -1471,7 +1504,7 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
     medium_channel_weights(med, ps->beta, seg.w);
     if (sc->settings.shadow_rays > 0 && sc->lights.count > 0)
         *L = vadd(*L, vmul(ps->beta, volume_equiangular(sc, med, ray, &seg, &ps->media, smp, depth,
-                                                        ps->transparent_bounce, rays)));
+                                                        ps->transparent_bounce, path_depths(ps), rays)));
     float uc = rng_next(&smp->rng), ud = rng_next(&smp->rng);
     int scattered = medium_sample_distance(med, seg.w, uc, ud, length, &t, &weight);
     ps->beta = vmul(ps->beta, weight);
@@ -1480,7 +1513,7 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
     vec3 p = vadd(ray->o, vscale(ray->d, t0 + t));
     if (sc->settings.shadow_rays > 0)
         *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, med, &ps->media, &seg, t, smp, depth,
-                                                         ps->transparent_bounce, rays)));
+                                                         ps->transparent_bounce, path_depths(ps), rays)));
     float u1, u2, pdf;
     sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
     vec3 wi, f_over_pdf;
@@ -1541,7 +1574,7 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
                 segment_mis_t seg = {vadd(ray->o, vscale(ray->d, t0)), length, {0, 0, 0}, 1};
                 if (sc->settings.shadow_rays > 0)
                     *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, &m, &ps->media, &seg, t, smp, depth,
-                                                                     ps->transparent_bounce, rays)));
+                                                                     ps->transparent_bounce, path_depths(ps), rays)));
                 float u1, u2, pdf;
                 sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
                 vec3 wi, f_over_pdf;
@@ -1723,7 +1756,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (svm_emission_reg(&sc->svm, (int32_t)(mat - sc->materials)) >= 0) {
                 surface_t se;
                 surface_at(sc, &ray, &hit, &se);
-                e = surface_emission(sc, &se, vneg(ray.d), path_ray(&ps, depth));
+                e = surface_emission(sc, &se, vneg(ray.d), path_ray(&ps, depth, hit.t));
             }
             float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             vec3 c = vmul(ps.beta, vscale(e, w));
@@ -1743,7 +1776,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (!(mat->flags & MAT_HAS_TRANSPARENT)) break;
             surface_t s;
             surface_at(sc, &ray, &hit, &s);
-            ps.beta = vmul(ps.beta, surface_transparency(sc, &s, vneg(ray.d), path_ray(&ps, depth)));
+            ps.beta = vmul(ps.beta, surface_transparency(sc, &s, vneg(ray.d), path_ray(&ps, depth, hit.t)));
             if (visblack(ps.beta)) break;
             transparent_continue(sc, &s, &ray, &seg, &t0, &ps, &passes);
             continue;
@@ -1752,7 +1785,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         surface_at(sc, &ray, &hit, &s);
         int32_t recv = link_receiver(sc, &hit);
         bsdf_t b;
-        surface_bsdf(sc, &s, vneg(ray.d), path_ray(&ps, depth), &b);
+        surface_bsdf(sc, &s, vneg(ray.d), path_ray(&ps, depth, hit.t), &b);
         /* The data passes take the first surface of the camera path that is
          * at least half opaque (Cycles' film_write_data_passes, its default
          * Alpha Threshold 0.5), or that the path does not pass through. */
@@ -1786,7 +1819,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         if (b.has_smooth) {
             vec3 kinds[3];
             if (first_passes) kinds[0] = kinds[1] = kinds[2] = v3(0, 0, 0);
-            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, ps.transparent_bounce,
+            vec3 c = vmul(ps.beta, direct_light(sc, &s, &b, &f, wo_local, smp, depth, recv, ps.transparent_bounce, path_depths(&ps),
                                                    sc->volumes.count ? &ps.media : NULL, rays, first_passes ? kinds : NULL, groups));
             L = vadd(L, c);
             if (groups) groups_take(sc, fh, ps.beta, groups);

@@ -1233,10 +1233,12 @@ static vec3 sky_preetham(vec3 d, const float *p) {
     return sky_xyz_to_rgb(xyz);
 }
 
-/* The Light Path node from the ray's (kind, depth, singular) (Cycles'
- * svm_node_light_path); the world's light samples and its importance map
- * see a kind that is none of these, as Cycles' PATH_RAY_EMISSION. */
-static float light_path(int32_t output, vec3 ray) {
+/* The Light Path node from the ray's (kind, depth, singular), its per-kind
+ * depths and length (Cycles' svm_node_light_path); the world's light samples
+ * and its importance map see a kind that is none of these, as Cycles'
+ * PATH_RAY_EMISSION. */
+static float light_path(int32_t output, const svm_hit_t *hit) {
+    vec3 ray = hit->in[SVM_IN_RAY], depths = hit->in[SVM_IN_DEPTHS];
     enum { VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8, VIS_SHADOW = 16 };  /* scene.h's */
     int kind = (int)ray.x;
     switch (output) {
@@ -1249,6 +1251,11 @@ static float light_path(int32_t output, vec3 ray) {
     case SVM_LP_TRANSMISSION: return kind == VIS_TRANSMISSION;
     case SVM_LP_DEPTH: return ray.y;
     case SVM_LP_SHADOW: return kind == VIS_SHADOW;  /* a surface's transparency on a shadow ray */
+    case SVM_LP_RAY_LENGTH: return hit->in[SVM_IN_RAY_LENGTH].x;
+    case SVM_LP_DIFFUSE_DEPTH: return depths.x;
+    case SVM_LP_GLOSSY_DEPTH: return depths.y;
+    case SVM_LP_TRANSMISSION_DEPTH: return depths.z;
+    case SVM_LP_TRANSPARENT_DEPTH: return hit->in[SVM_IN_RAY_LENGTH].y;
     default: return 0.0f;
     }
 }
@@ -1746,7 +1753,7 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             break;
         }
         case SVM_LIGHT_PATH:
-            r[c[1]] = light_path(c[0], hit->in[SVM_IN_RAY]);
+            r[c[1]] = light_path(c[0], hit);
             c += 2;
             break;
         case SVM_SKY_PREETHAM: {

@@ -163,6 +163,10 @@ enum {
     SVM_IN_COLOR,          /* the colour attribute's interpolated RGB (scene.h's colors), 0 without */
     SVM_IN_COLOR_ALPHA,    /* (its alpha, 0, 0) */
     SVM_IN_ORIGIN,         /* the scene's origin (scene.h): SVM_IN_POSITION plus it is the world position */
+    SVM_IN_DEPTHS,         /* with SVM_IN_RAY: the path's diffuse, glossy and transmission bounces so far
+                              (Cycles' path state diffuse_bounce, glossy_bounce, transmission_bounce) */
+    SVM_IN_RAY_LENGTH,     /* with SVM_IN_RAY: (the distance along the ray to the hit, the transparent
+                              surfaces the path or shadow ray crossed before it, 0) */
     SVM_IN_COUNT
 };
 
@@ -188,7 +192,8 @@ enum { SVM_SKY_MULTIPLE = 1, SVM_SKY_GUIDED = 2 };
 
 /* The Light Path node's outputs the core models, in shader_graph.py's LIGHT_PATH order. */
 enum { SVM_LP_CAMERA = 0, SVM_LP_SHADOW, SVM_LP_DIFFUSE, SVM_LP_GLOSSY, SVM_LP_SINGULAR, SVM_LP_REFLECTION,
-       SVM_LP_TRANSMISSION, SVM_LP_DEPTH, SVM_LP_COUNT };
+       SVM_LP_TRANSMISSION, SVM_LP_DEPTH, SVM_LP_RAY_LENGTH, SVM_LP_DIFFUSE_DEPTH, SVM_LP_GLOSSY_DEPTH,
+       SVM_LP_TRANSMISSION_DEPTH, SVM_LP_TRANSPARENT_DEPTH, SVM_LP_COUNT };
 
 /* The Normal Map node's spaces (Blender's order). */
 enum { SVM_NORMAL_MAP_TANGENT = 0, SVM_NORMAL_MAP_OBJECT, SVM_NORMAL_MAP_WORLD, SVM_NORMAL_MAP_BLENDER_OBJECT,

@@ -53,6 +53,9 @@ MAX_REGS = 1024
 # The Light Path outputs the core models (svm.h's SVM_LP_*), in its order.
 LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Glossy Ray', 'Is Singular Ray',
                       'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
+# And those of a surface's shading point only (SVM_IN_DEPTHS, SVM_IN_RAY_LENGTH).
+LIGHT_PATH_SURFACE_OUTPUTS = LIGHT_PATH_OUTPUTS + ['Ray Length', 'Diffuse Depth', 'Glossy Depth',
+                                                   'Transmission Depth', 'Transparent Depth']
 FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
 FLAG_RAY = 32
 FLAG_COLOR = 64
@@ -735,20 +738,21 @@ class Compiler:
             self.problems.append(f"{node.bl_label} node: {e!r} not read (its output's default used)")
             return None
 
-    # Light Path outputs that are exactly 0 where this compiler's program runs.
+    # Light Path outputs that are exactly 0 where this compiler's program runs, and those it reads.
     light_path_zero = ('Is Volume Scatter Ray', 'Portal Depth')
+    light_path_outputs = LIGHT_PATH_SURFACE_OUTPUTS
     where = "in a material"
 
     def node_ShaderNodeLightPath(self, node, inp):
-        """The ray's kind and depth at the shading point (svm.c's
+        """The ray's kind, depths and length at the shading point (svm.c's
         light_path, SVM_IN_RAY); the rest 0, warned by name."""
         outs = {}
         for out in node.outputs:
             if not out.is_linked:
                 continue
-            if out.name in LIGHT_PATH_OUTPUTS:
+            if out.name in self.light_path_outputs:
                 r = self.p.temp(1)
-                self.p.emit(LIGHT_PATH, LIGHT_PATH_OUTPUTS.index(out.name), r)
+                self.p.emit(LIGHT_PATH, LIGHT_PATH_SURFACE_OUTPUTS.index(out.name), r)
                 self.p.reads_hit.add(IN_RAY)
                 outs[out.identifier] = r
             elif out.name in self.light_path_zero:
@@ -1928,6 +1932,7 @@ class WorldCompiler(Compiler):
     back along it) and the ray's kind for the Light Path node."""
 
     light_path_zero = LIGHT_PATH_ZERO
+    light_path_outputs = LIGHT_PATH_OUTPUTS
     where = "in the world"
     mesh_attributes = False
 

@@ -110,8 +110,8 @@ def test_light_path_materials_agree_with_cycles(bpy_kajiya, tmp_path):
 
 def test_light_path_export_flags_and_warnings(bpy_kajiya):
     """A material reading Light Path compiles without a warning and asks the
-    core for the ray (SVM_FLAG_RAY), one that does not leaves it unset;
-    what is not modelled is named: Ray Length. An emission under a Light
+    core for the ray (SVM_FLAG_RAY), Ray Length too (test_light_path_depths),
+    one that does not leaves it unset. An emission under a Light
     Path factor is the program's (SVM_HEADER_EMISSION)."""
     bpy = bpy_kajiya
     from addon.export import materials, shader_graph
@@ -127,7 +127,7 @@ def test_light_path_export_flags_and_warnings(bpy_kajiya):
     assert program.words[flags_at] & shader_graph.FLAG_RAY
 
     _, problems, program = compile_(light_path_mix(bpy, "Ray Length", diffuse((0.8, 0.8, 0.8)), transparent(), "L"))
-    assert len(problems) == 1 and "Light Path Ray Length in a material" in problems[0], problems
+    assert not problems and program.words[flags_at] & shader_graph.FLAG_RAY, problems
     emit = bscenes.shader("ShaderNodeEmission", Strength=2.0)
     _, problems, program = compile_(light_path_mix(bpy, "Is Camera Ray", emit, diffuse((0.5, 0.5, 0.5)), "E"))
     assert not problems, problems
