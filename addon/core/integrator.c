@@ -264,6 +264,11 @@ static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, lp_ray_t 
                              ? sc->object_coords + SVM_OBJECT_COORDS * (size_t)row : unit;
         for (int k = 0; k < SVM_OBJECT_COORDS; k++) hit->coords[k] = c[k];
         if (in) for (int k = 0; k < 12; k++) hit->coords[k] = in->inv[k];  /* as the intersection inverted it */
+        const float *g = sc->generated && !in ? sc->generated + 12 * (size_t)s->prim : NULL;
+        if (g && !isnan(g[0])) {
+            for (int k = 0; k < 12; k++) hit->generated[k] = g[k];
+            hit->has_generated = 1;
+        }
     }
 }
 

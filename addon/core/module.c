@@ -91,6 +91,7 @@ static void scene_free(scene_t *sc) {
     free(sc->object_transforms);
     free(sc->object_coords);
     free(sc->colors);
+    free(sc->generated);
     for (int32_t i = 0; i < sc->texture_count; i++) free(sc->textures[i].rgb);
     free(sc->textures);
     free(sc->svm.code);
@@ -1272,6 +1273,38 @@ static void scene_mark_transparent(scene_t *sc) {
     }
 }
 
+/* generated (float32, 12 a triangle in input order: mesh.py's generated_maps)
+ * into sc->generated in leaf order; a NaN first float (no map) is kept, any
+ * other non-finite value becomes 0. */
+static int scene_add_generated(scene_t *sc, PyObject *o, Py_ssize_t nt, int64_t *bytes) {
+    if (o == Py_None) return 0;
+    buffer_spec spec[1] = {{o, "generated", 'f', 0}};
+    Py_buffer v[1];
+    Py_ssize_t n[1];
+    if (get_buffers(spec, 1, v, n)) return -1;
+    int rc = -1;
+    int32_t kept = sc->bvh.tri_count;
+    if (n[0] != 12 * nt) {
+        PyErr_Format(PyExc_ValueError, "generated: %zd floats, expected 12 a triangle (%zd)", n[0], 12 * nt);
+        goto done;
+    }
+    sc->generated = malloc(sizeof(float) * 12 * (size_t)(kept > 0 ? kept : 1));
+    if (!sc->generated) { PyErr_NoMemory(); goto done; }
+    const float *g = v[0].buf;
+    for (int32_t k = 0; k < kept; k++) {
+        const float *src = g + 12 * (size_t)sc->bvh.tri_index[k];
+        float *dst = sc->generated + 12 * (size_t)k;
+        int none = isnan(src[0]);
+        for (int i = 0; i < 12; i++) dst[i] = isfinite(src[i]) ? src[i] : 0.0f;
+        if (none) dst[0] = NAN;
+    }
+    *bytes += (int64_t)kept * 48;
+    rc = 0;
+done:
+    release_buffers(v, 1);
+    return rc;
+}
+
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
@@ -1283,7 +1316,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "object_transforms", "tri_transform", "transparent_max_bounces", "tri_object",
                              "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
                              "volumes", "volume_max_bounces", "colors", "light_groups", "instance_motion_steps",
-                             "instance_motion", "camera_motion", "motion_blur", "shutter_table", "aov_programs", NULL};
+                             "instance_motion", "camera_motion", "motion_blur", "shutter_table", "aov_programs",
+                             "generated", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -1298,19 +1332,19 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
     PyObject *o_coords = Py_None, *o_vol = Py_None, *o_colors = Py_None, *o_groups = Py_None;
-    PyObject *o_aovp = Py_None;
+    PyObject *o_aovp = Py_None, *o_generated = Py_None;
     int transparent_max_bounces = 8, volume_max_bounces = 0;
     PyObject *o_ms = Py_None, *o_mx = Py_None, *o_cm = Py_None;
     int motion_blur = 1;
     PyObject *o_shutter = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOOOpOO", kwlist, &o_v, &o_t,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOOOpOOO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
                                      &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_colors, &o_groups, &o_ms, &o_mx,
-                                     &o_cm, &motion_blur, &o_shutter, &o_aovp))
+                                     &o_cm, &motion_blur, &o_shutter, &o_aovp, &o_generated))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1412,7 +1446,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                scene_add_portals(sc, o_portals, &bytes) ||
                scene_add_light_groups(sc, o_groups, views[L].buf, nl / LIGHT_FLOATS, nt / 3, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
                scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||
-               scene_add_colors(sc, o_colors, nt / 3, &bytes) ||
+               scene_add_colors(sc, o_colors, nt / 3, &bytes) || scene_add_generated(sc, o_generated, nt / 3, &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
                              o_aov, &bytes) ||
                programs_into(sc, o_aovp, "aov_programs", &sc->aov_svm, &bytes) ||

@@ -142,6 +142,10 @@ typedef struct {
      * material's program reads (Color Attribute, Attribute nodes), 12 floats
      * in leaf order, or NULL: only where some program reads one (SVM_FLAG_COLOR). */
     float *colors;
+    /* Per world triangle, 12 floats in leaf order: the affine map from object space to the Generated
+     * coordinates of a mesh deformed by modifiers or shape keys (its undeformed ones), the first NaN
+     * where the object's texture space applies; NULL if no triangle has one. */
+    float *generated;
     atomic_int cancel;     /* set from any thread; tiles poll it */
 } scene_t;
 

@@ -1768,8 +1768,17 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             c += 4;
             break;
         case SVM_OBJECT_VECTOR:
-            store3(r, c[1], c[0] >= SVM_OBJECT_POINT ? object_point(c[0], hit->coords, load3(r, c[2]))
-                                                     : object_vector(c[0], hit->object, load3(r, c[2])));
+            if (c[0] == SVM_OBJECT_GENERATED && hit->has_generated) {
+                /* A deformed mesh's undeformed coordinates (Cycles' ATTR_STD_GENERATED from CD_ORCO),
+                 * affine over its triangle: the hit's and a Bump's offset points alike. */
+                const float *g = hit->generated;
+                vec3 p = load3(r, c[2]);
+                store3(r, c[1], v3(g[0] * p.x + g[1] * p.y + g[2] * p.z + g[3], g[4] * p.x + g[5] * p.y + g[6] * p.z + g[7],
+                                   g[8] * p.x + g[9] * p.y + g[10] * p.z + g[11]));
+            } else {
+                store3(r, c[1], c[0] >= SVM_OBJECT_POINT ? object_point(c[0], hit->coords, load3(r, c[2]))
+                                                         : object_vector(c[0], hit->object, load3(r, c[2])));
+            }
             c += 3;
             break;
         case SVM_BUMP:

@@ -215,6 +215,9 @@ typedef struct {
     float object[9];       /* the hit object's linear transform, object to world (rows), if the
                               program's SVM_FLAG_OBJECT asks for it */
     float coords[SVM_OBJECT_COORDS]; /* likewise, SVM_OBJECT_COORDS' row */
+    float generated[12];   /* with has_generated: the hit triangle's object-space point to Generated
+                              affine map (3x4 rows), replacing the row's texture space (scene.h's generated) */
+    int has_generated;
     const camera_t *camera; /* the scene's camera if the program's SVM_FLAG_CAMERA asks for it, else NULL */
 } svm_hit_t;
 

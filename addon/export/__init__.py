@@ -57,6 +57,7 @@ class ExportedScene:
     tri_transform: "np.ndarray | None" = None
     object_coords: "np.ndarray | None" = None  # mesh.Geometry's, for Generated and Object coordinates
     colors: "np.ndarray | None" = None  # mesh.Geometry.colors, for Color Attribute and Attribute nodes
+    generated: "np.ndarray | None" = None  # mesh.Geometry.generated: deformed meshes' Generated coordinates
     # Only when the view layer has an index or Cryptomatte pass: Scene's tri_object, instance_object,
     # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
     identities: "dict | None" = None
@@ -99,6 +100,7 @@ class ExportedScene:
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
                       **({"colors": self.colors} if self.colors is not None else {}),
+                      **({"generated": self.generated} if self.generated is not None else {}),
                       **({"light_groups": self.light_groups} if self.light_groups is not None else {}),
                       **({"instance_motion_steps": self.instance_motion_steps,
                           "instance_motion": self.instance_motion} if self.instance_motion is not None else {}),
@@ -455,7 +457,7 @@ class ExportCache:
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
             volumes=registry.volumes_arg(world_fog, pieces, origin),
-            colors=geo.colors,
+            colors=geo.colors, generated=geo.generated,
             light_groups=light_groups, lightgroup_names=group_names,
             instance_motion_steps=geo.instance_motion_steps, instance_motion=geo.instance_motion,
             camera_motion=camera_motion, motion_blur=motion_mode == 'BLUR',

@@ -81,6 +81,7 @@ class Geometry:
     instance_motion: "np.ndarray | None" = None  # (sum of steps * 12,) float32 3x4 rows, as instance_transforms
     object_coords: "np.ndarray | None" = None  # (K + I, 27) per flattened object then instance: _object_coords
     colors: "np.ndarray | None" = None  # (T, 12) per corner RGBA of the attribute a program reads, if any
+    generated: "np.ndarray | None" = None  # (T, 12) float32 per triangle generated_maps, NaN rows where none
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
@@ -99,6 +100,8 @@ class _LocalMesh:
     tangent_problem: "str | None" = None  # why the asked-for tangents are missing
     colors: "np.ndarray | None" = None  # (T, 12) RGBA per corner of MeshWants.attributes, if asked for
     attribute_problem: "str | None" = None  # which asked-for attributes the mesh does not have
+    generated: "np.ndarray | None" = None  # (T, 12) generated_maps of a deformed mesh, if asked for and made
+    generated_problem: "str | None" = None  # why a deformed mesh's undeformed coordinates are not read
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,7 @@ class MeshWants:
     hair: bool = True
     render: bool = True
     surface: bool = True  # the object's own faces (off: an emitter hidden under its hair, show_self)
+    orco: bool = False  # a program reads Generated of a mesh deformed by modifiers or shape keys
 
     def __bool__(self):
         return self.uvs
@@ -313,10 +317,12 @@ def _with_hair(local, tubes):
 
     def pad(a, width):
         return None if a is None else np.concatenate([a, np.zeros((len(tris), width), a.dtype)])
+    generated = None if local.generated is None else \
+        np.concatenate([local.generated, np.full((len(tris), 12), np.nan, np.float32)])
     return _LocalMesh(np.concatenate([local.co, co]), np.concatenate([local.tris, tris + np.int32(len(local.co))]),
                       np.concatenate([local.slot, slot]), np.concatenate([own.reshape(nt, 9), normals]),
                       pad(local.uvs, 6), local.has_uv_map, pad(local.tangents, 12), local.tangent_problem,
-                      pad(local.colors, 12), local.attribute_problem)
+                      pad(local.colors, 12), local.attribute_problem, generated, local.generated_problem)
 
 
 def _read_surface(obj, want_uvs):
@@ -375,8 +381,11 @@ def _read_surface(obj, want_uvs):
         radial = getattr(want_uvs, "radial", ())
         if radial:
             tangents = _radial_tangents(obj, co.reshape(nv, 3), tris.reshape(nt, 3), slot, radial, tangents)
+        generated, no_generated = None, None
+        if getattr(want_uvs, "orco", False):
+            generated, no_generated = generated_maps(obj, co.reshape(nv, 3), tris.reshape(nt, 3))
         return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None,
-                          tangents, why, colors, missing)
+                          tangents, why, colors, missing, generated, no_generated)
     finally:
         obj.to_mesh_clear()
 
@@ -443,7 +452,9 @@ def mesh_key(obj, registry, override=None, hair=True, render=True, surface=True)
     radial = radial if any(radial) else ()
     want = MeshWants(any(registry.is_textured(int(i)) for i in slot_map), maps[0] if maps else None,
                      tuple(maps[1:]), attributes if any(a is not None for a in attributes) else (), radial,
-                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)), hair, render, surface)
+                     bool(radial) or any(p.reads_generated for p in _programs(registry, slot_map)), hair, render, surface,
+                     orco=obj.type == 'MESH' and any(p.reads_generated for p in _programs(registry, slot_map))
+                     and _deformed(obj))
     return (_geometry_key(obj), want), slot_map, want
 
 
@@ -475,8 +486,8 @@ class Problems:
             return False
         if want_uvs and not local.has_uv_map:
             _note(self.no_uv_map, obj.name)
-        if getattr(want_uvs, "generated", False) and _deformed(obj):
-            _note(self.deformed_generated, obj.name)
+        if getattr(want_uvs, "generated", False) and _deformed(obj) and local.generated is None:
+            _note(self.deformed_generated, f"{obj.name} ({local.generated_problem or 'not a mesh'})")
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
         if local.attribute_problem is not None:
@@ -496,9 +507,10 @@ class Problems:
             warnings.append("Objects with an image texture but no UV map, textured at (0, 0): "
                             + listed(self.no_uv_map))
         if self.deformed_generated:
-            # Cycles maps the undeformed coordinates (CD_ORCO, blender/mesh.cpp), which Python cannot read.
-            warnings.append("Objects with modifiers or shape keys whose Generated coordinates follow the "
-                            "deformed mesh (Cycles' undeformed ones not modelled): " + listed(self.deformed_generated))
+            # Cycles maps the undeformed coordinates (CD_ORCO, blender/mesh.cpp); Python reads them only
+            # where the modifiers keep the mesh's vertices (generated_maps).
+            warnings.append("Objects whose Generated coordinates follow the deformed mesh (Cycles' "
+                            "undeformed ones not modelled): " + listed(self.deformed_generated))
         if self.tangents:
             warnings.append("Objects whose tangent-space Normal Map is not read as asked "
                             "(nor their anisotropic lobes' tangent): "
@@ -507,6 +519,49 @@ class Problems:
             # Cycles reads a missing attribute as 0.
             warnings.append("Objects without the attribute their material reads (0 used): "
                             + listed(self.attributes))
+
+
+# Modifiers that keep a mesh's vertices, in order, and move them at most:
+# its undeformed coordinates are then the original mesh's (Blender's
+# BKE_mesh_orco_verts_get, which Cycles reads as CD_ORCO).
+KEEPS_VERTICES = {'ARMATURE', 'CAST', 'CURVE', 'DISPLACE', 'HOOK', 'LAPLACIANDEFORM', 'LATTICE', 'MESH_DEFORM',
+                  'SHRINKWRAP', 'SIMPLE_DEFORM', 'SMOOTH', 'CORRECTIVE_SMOOTH', 'LAPLACIANSMOOTH', 'SURFACE_DEFORM',
+                  'WARP', 'WAVE', 'MESH_CACHE', 'NORMAL_EDIT', 'WEIGHTED_NORMAL', 'UV_PROJECT', 'UV_WARP',
+                  'VERTEX_WEIGHT_EDIT', 'VERTEX_WEIGHT_MIX', 'VERTEX_WEIGHT_PROXIMITY'}
+
+
+def generated_maps(obj, co, tris):
+    """((T, 12) float32, None) or (None, why): per triangle the affine map
+    (3x4 rows) from the deformed mesh's object space to its Generated
+    coordinates, as Cycles makes them from the undeformed ones (blender/
+    mesh.cpp: CD_ORCO through the original mesh's texture space, then
+    interpolated over the triangle): the original mesh's vertex positions
+    (before shape keys and modifiers) mapped by its texture space, where
+    every modifier keeps the vertices. Affine in the triangle's plane, so a
+    Bump's offset points read it too; a degenerate triangle's row is NaN
+    (the texture space of the deformed mesh there)."""
+    original = getattr(obj, "original", obj)
+    data = getattr(original, "data", None)
+    changed = [m.name for m in getattr(original, "modifiers", ()) if m.show_render and m.type not in KEEPS_VERTICES]
+    if changed:
+        return None, "modifiers that change its vertices: " + ", ".join(changed)
+    if data is None or len(data.vertices) != len(co):
+        return None, "its vertex count differs from its mesh's"
+    rest = np.empty(len(co) * 3, np.float32)
+    data.vertices.foreach_get("co", rest)
+    scale, offset = texture_space(original, None)
+    g = (rest.reshape(-1, 3).astype(np.float64) * scale + offset)[tris]  # (T, 3 corners, 3)
+    q = co[tris].astype(np.float64)
+    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    basis = np.stack([e1, e2, np.cross(e1, e2)], axis=1)  # rows: B^T
+    diff = np.stack([g[:, 1] - g[:, 0], g[:, 2] - g[:, 0], np.zeros_like(e1)], axis=1)  # rows: D^T
+    ok = np.abs(np.linalg.det(basis)) > 0.0
+    out = np.full((len(tris), 12), np.nan, np.float64)
+    if ok.any():
+        lin = np.transpose(np.linalg.solve(basis[ok], diff[ok]), (0, 2, 1))  # L = D B^-1, solved as B^T L^T = D^T
+        t = g[ok, 0] - np.einsum('tij,tj->ti', lin, q[ok, 0])
+        out[ok] = np.concatenate([lin, t[:, :, None]], axis=2).reshape(-1, 12)
+    return np.ascontiguousarray(out, np.float32), None
 
 
 def _deformed(obj):
@@ -710,7 +765,7 @@ def _object_coords(p, origin, texspace=None):
 def can_move(p):
     """Whether the piece may be an instance (a moving object must be one)."""
     return (not p.emissive and p.flags == VIS_ALL and not p.holdout_slots.any() and p.link == (0, 0, 0)
-            and p.local.colors is None)
+            and p.local.colors is None and p.local.generated is None)
 
 
 def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
@@ -768,6 +823,11 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         rows = [_object_coords(p, origin)
                 for p in (flat if any(p.object_space for p in flat) else []) + inst_pieces]
         coords = np.ascontiguousarray(rows, np.float32).reshape(-1, 27)
+    generated = None
+    if any(p.local.generated is not None for p in flat):
+        generated = np.ascontiguousarray(np.concatenate(
+            [p.local.generated if p.local.generated is not None else np.full((len(p.tri_material), 12), np.nan)
+             for p in flat]), np.float32)
     if not flat:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.int32), None, None, caustic_targets, None, **instances,
@@ -817,4 +877,4 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
                     caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
-                    object_coords=coords, flat_pieces=flat, colors=colors)
+                    object_coords=coords, flat_pieces=flat, colors=colors, generated=generated)

@@ -183,16 +183,20 @@ def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
     assert "object_coords" not in exported.core_args()[1]
 
 
-def test_generated_on_a_deformed_mesh_warns_naming_it(bpy_kajiya):
+def test_generated_on_a_generatively_modified_mesh_warns_naming_it(bpy_kajiya):
     """Cycles maps a deformed mesh's undeformed coordinates (its orco);
-    Kajiya the deformed ones, and says so."""
+    past a modifier that makes new vertices Kajiya maps the deformed ones,
+    and says so, naming the object and the modifier (test_generated_deformed
+    has the modifiers that keep the vertices, which it models)."""
     bpy = bpy_kajiya
     from addon import export
     scene = _scene(bpy, "noise", False, 1)
     scene.objects["A"].modifiers.new("Twist", 'SIMPLE_DEFORM')
+    scene.objects["A"].modifiers.new("Subdiv", 'SUBSURF')
     warnings = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16).warnings
     deformed = [w for w in warnings if "Generated" in w]
-    assert len(deformed) == 1 and "A" in deformed[0] and "B" not in deformed[0], warnings
+    assert len(deformed) == 1 and "A (" in deformed[0] and "Subdiv" in deformed[0] and "Twist" not in deformed[0] \
+        and "B" not in deformed[0], warnings
 
 
 def test_an_incremental_export_follows_an_object_colour_and_index(bpy_kajiya):
