@@ -1290,6 +1290,8 @@ static vec3 object_point(int32_t kind, const float *m, vec3 p) {
     if (kind == SVM_OBJECT_LOCATION) return v3(m[18], m[19], m[20]);
     if (kind == SVM_OBJECT_COLOR) return v3(m[21], m[22], m[23]);
     if (kind == SVM_OBJECT_INFO) return v3(m[24], m[25], m[26]);
+    if (kind == SVM_OBJECT_DUPLI_GENERATED) return v3(m[27], m[28], m[29]);
+    if (kind == SVM_OBJECT_DUPLI_UV) return v3(m[30], m[31], 0.0f);
     return v3(m[0] * p.x + m[1] * p.y + m[2] * p.z + m[3], m[4] * p.x + m[5] * p.y + m[6] * p.z + m[7],
               m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11]);
 }

@@ -51,7 +51,7 @@ enum {
  * object_normal_transform), and an Object-space Displacement's offset
  * along the normal n (svm.c's object_vector). */
 enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT, SVM_OBJECT_POINT, SVM_OBJECT_GENERATED, SVM_OBJECT_LOCATION,
-       SVM_OBJECT_COLOR, SVM_OBJECT_INFO };
+       SVM_OBJECT_COLOR, SVM_OBJECT_INFO, SVM_OBJECT_DUPLI_GENERATED, SVM_OBJECT_DUPLI_UV };
 /* SVM_OBJECT_POINT: a scene point into object space (Texture Coordinate's
  * Object: Cycles' object_inverse_position_transform); SVM_OBJECT_GENERATED:
  * an object-space point mapped by the mesh's texture space (Cycles'
@@ -60,8 +60,11 @@ enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT, SVM_OBJECT_POINT, SVM_OBJ
  * random), their vector operand unread. All read svm_hit_t.coords: a row of
  * scene.h's object_coords, 12 floats of world-to-object 3x4 rows, the
  * texture space's scale and offset, then location, colour (4), pass index
- * and random. */
-#define SVM_OBJECT_COORDS 27
+ * and random, then an instance's instancer coordinates: DUPLI_GENERATED and
+ * DUPLI_UV (Texture Coordinate's From Instancer: Cycles' dupli_generated
+ * 0.5 orco - 0.5 and dupli_uv at the instance's emission point, 0 for an
+ * object that is no instance). */
+#define SVM_OBJECT_COORDS 32
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */

@@ -352,11 +352,12 @@ class ExportCache:
                     or (inst.is_instance and ('OBJECT', inst.parent.original.name_full) in changed.geometry)
                     or (old.piece.local if old.piece is not None else None) is not local
                     or (old.piece is not None and old.piece.object_space  # Object Info's colour, index
-                        and old.piece.info != mesh.object_info(obj, inst.random_id if inst.is_instance else 0))
+                        and (old.piece.info != mesh.object_info(obj, inst.random_id if inst.is_instance else 0)
+                             or old.piece.dupli != mesh.instancer_coords(inst)))
                     or dirty_materials.intersection(slot_map.tolist())):
                 piece = None if local is None else \
                     mesh.instance_piece(obj, matrix, registry, mkey, slot_map, local, memo, override,
-                                        inst.random_id if inst.is_instance else 0)
+                                        inst.random_id if inst.is_instance else 0, mesh.instancer_coords(inst))
                 old = _Cached(piece, mkey, slot_map, matrix, flags)
                 self.changed = True
             elif old.flags != flags:

@@ -79,7 +79,7 @@ class Geometry:
     tri_transform: "np.ndarray | None" = None  # and (T,) each triangle's, only if a program reads object space
     instance_motion_steps: "np.ndarray | None" = None  # (I,) int32 steps of each instance, 0 if still
     instance_motion: "np.ndarray | None" = None  # (sum of steps * 12,) float32 3x4 rows, as instance_transforms
-    object_coords: "np.ndarray | None" = None  # (K + I, 27) per flattened object then instance: _object_coords
+    object_coords: "np.ndarray | None" = None  # (K + I, 32) per flattened object then instance: _object_coords
     colors: "np.ndarray | None" = None  # (T, 12) per corner RGBA of the attribute a program reads, if any
     generated: "np.ndarray | None" = None  # (T, 12) float32 per triangle generated_maps, NaN rows where none
     # The pieces in the order their triangles and instances were laid out,
@@ -608,6 +608,7 @@ class Piece:
     object_id: int = 0            # its row of the identities (ids.py), set on exports that want them
     texspace: tuple = ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0))  # Generated = object co * scale + offset
     info: tuple = (0.0,) * 6      # Object Info: colour (4), pass index, random (object_info)
+    dupli: tuple = (0.0,) * 5     # From Instancer: Generated (3) and UV (2), instancer_coords
     motion: "np.ndarray | None" = None  # (n, 4, 4) object to world at the shutter's steps (motion.py)
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
@@ -663,7 +664,19 @@ class Piece:
         return np.where(self.holdout_slots[self.slot], self.flags | TRI_HOLDOUT, self.flags).astype(np.uint8)
 
 
-def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, override=None, random_id=0):
+def instancer_coords(inst):
+    """Texture Coordinate's and UV Map's From Instancer of an instance: its
+    instancer's Generated and UV at the instance's emission point, as Cycles
+    sets them (blender/object.cpp: dupli_generated 0.5 orco - 0.5, dupli_uv),
+    zeros for an object that is no instance."""
+    if not inst.is_instance:
+        return (0.0,) * 5
+    orco, uv = tuple(inst.orco), tuple(inst.uv)
+    return tuple(float(np.float32(0.5) * np.float32(c) - np.float32(0.5)) for c in orco) + tuple(map(float, uv))
+
+
+def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, override=None, random_id=0,
+                   dupli=(0.0,) * 5):
     """The Piece of one instance of `obj` (its local mesh `local`, from
     _read_mesh, with faces). memo: a dict kept over one export, so that the
     instances of one mesh share its per-triangle arrays (computed once, not
@@ -692,7 +705,8 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
             target = (*map(float, centre), float(np.linalg.norm(finite - centre, axis=1).max()))
     return Piece(group, local, slot_map, slot, tri_material, m, emissive, holdout_slots, target,
                  object_space=object_space, texspace=texture_space(obj, local) if object_space else Piece.texspace,
-                 info=object_info(obj, random_id) if object_space else Piece.info)
+                 info=object_info(obj, random_id) if object_space else Piece.info,
+                 dupli=dupli if object_space else Piece.dupli)
 
 
 def _hash_uint2(kx, ky):
@@ -751,7 +765,8 @@ def _object_coords(p, origin, texspace=None):
     """p's row of the core's object_coords (svm.h's SVM_OBJECT_COORDS): the
     world-to-object 3x4 transform of scene points (relative to origin), its
     texture space's scale and offset (p.texspace unless given), then the
-    Object Info node's world location, colour, pass index and random."""
+    Object Info node's world location, colour, pass index and random, and
+    the instancer's coordinates (p.dupli)."""
     m = p.matrix.copy()
     m[:3, 3] -= origin
     try:
@@ -759,7 +774,7 @@ def _object_coords(p, origin, texspace=None):
     except np.linalg.LinAlgError:
         inv = np.eye(4)[:3, :4]
     scale, offset = p.texspace if texspace is None else texspace
-    return np.concatenate([inv.ravel(), scale, offset, p.matrix[:3, 3], p.info])
+    return np.concatenate([inv.ravel(), scale, offset, p.matrix[:3, 3], p.info, p.dupli])
 
 
 def can_move(p):
@@ -822,7 +837,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         # they have object_transforms' rows, below) then one per instance.
         rows = [_object_coords(p, origin)
                 for p in (flat if any(p.object_space for p in flat) else []) + inst_pieces]
-        coords = np.ascontiguousarray(rows, np.float32).reshape(-1, 27)
+        coords = np.ascontiguousarray(rows, np.float32).reshape(-1, 32)
     generated = None
     if any(p.local.generated is not None for p in flat):
         generated = np.ascontiguousarray(np.concatenate(

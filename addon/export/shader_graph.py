@@ -39,6 +39,7 @@ CAMERA_POINT, CAMERA_WINDOW = 43, 44  # a point into camera space, onto the film
 IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
+OBJECT_DUPLI_GENERATED, OBJECT_DUPLI_UV = 7, 8
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -804,8 +805,11 @@ class Compiler:
                 "Window": self.camera_position(CAMERA_WINDOW) if "Window" in linked else None}
         if node.outputs["Generated"].is_linked:
             outs["Generated"] = self.generated()
-        if node.from_instancer and linked & {"Generated", "UV"}:
-            self.problems.append("Texture Coordinate From Instancer (the instance's own Generated and UV used)")
+        if node.from_instancer:
+            # The instancer's coordinates at the instance's emission point (Cycles' NODE_TEXCO_DUPLI_*).
+            for name, kind in (("Generated", OBJECT_DUPLI_GENERATED), ("UV", OBJECT_DUPLI_UV)):
+                if name in linked:
+                    outs[name] = self.instancer_coords(kind)
         if node.outputs["Object"].is_linked:
             if node.object is not None:
                 # Another object's space: its inverse world matrix now (Cycles' NODE_TEXCO_OBJECT with a transform).
@@ -896,7 +900,17 @@ class Compiler:
                     outs.update({n: self.component(r, i) for i, n in enumerate(names)})
         return outs
 
+    def instancer_coords(self, kind):
+        """From Instancer's Generated or UV, constant over an instance
+        (mesh.instancer_coords), from its object_coords row."""
+        self.p.reads_object = True
+        r = self.p.temp(3)
+        self.p.emit(OBJECT_VECTOR, kind, r, const((0.0, 0.0, 0.0)))
+        return r
+
     def node_ShaderNodeUVMap(self, node, inp):
+        if node.from_instancer:
+            return {"UV": self.instancer_coords(OBJECT_DUPLI_UV)}
         if node.uv_map:
             self.problems.append(f"UV Map '{node.uv_map}' (the render-active map used)")
         return {"UV": self.p.input(IN_UV)}

@@ -163,18 +163,18 @@ def test_generated_and_object_coordinates_agree_with_cycles(bpy_kajiya, tmp_path
 
 def test_only_programs_reading_object_coordinates_store_them(bpy_kajiya):
     """A scene without Generated or Object coordinates exports no
-    object_coords; with them the core stores 27 floats an object."""
+    object_coords; with them the core stores 32 floats an object."""
     bpy = bpy_kajiya
     from addon import export
     from addon.native import _core
 
     scene = _scene(bpy, "Generated", False, 1)
     exported = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
-    assert exported.object_coords.shape == (2, 27)
+    assert exported.object_coords.shape == (2, 32)
     args, kwargs = exported.core_args()
     with_coords = _core.Scene(*args, **kwargs).stats()["bytes"]
     del kwargs["object_coords"]
-    assert with_coords - _core.Scene(*args, **kwargs).stats()["bytes"] == 2 * 27 * 4
+    assert with_coords - _core.Scene(*args, **kwargs).stats()["bytes"] == 2 * 32 * 4
     for ob in scene.objects:
         if ob.type == 'MESH':
             ob.material_slots[0].material = bscenes.diffuse(bpy, (0.5, 0.5, 0.5))

@@ -248,7 +248,7 @@ def hetero_arg(material_volume, rows, programs, bounds, world=-1):
             code.append(prog)
         e = np.zeros(_core.VOLUME_HETERO_FLOATS, np.float32)
         e[0:6] = np.ravel(bb)
-        e[6:] = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 1, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 0, 0]
+        e[6:33] = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 1, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 0, 0]
         extras.append(e)
     het = (np.concatenate(code).astype(np.int32) if code else np.zeros(0, np.int32),
            np.array(offsets, np.int32), np.concatenate(extras))
