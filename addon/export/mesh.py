@@ -487,7 +487,7 @@ class Problems:
         if want_uvs and not local.has_uv_map:
             _note(self.no_uv_map, obj.name)
         if getattr(want_uvs, "generated", False) and _deformed(obj) and local.generated is None:
-            _note(self.deformed_generated, f"{obj.name} ({local.generated_problem or 'not a mesh'})")
+            _note(self.deformed_generated, f"{obj.name} ({local.generated_problem or 'not a mesh object'})")
         if local.tangent_problem is not None:
             _note(self.tangents, f"{obj.name} ({local.tangent_problem})")
         if local.attribute_problem is not None:
