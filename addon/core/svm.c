@@ -1266,10 +1266,12 @@ static vec3 sky_hosek(vec3 d, const float *p) {
     return sky_xyz_to_rgb(xyz);
 }
 
-/* The Light Path node from the ray's (kind, depth, singular) (Cycles'
- * svm_node_light_path); the world's light samples and its importance map
- * see a kind that is none of these, as Cycles' PATH_RAY_EMISSION. */
-static float light_path(int32_t output, vec3 ray) {
+/* The Light Path node from the ray's (kind, depth, singular), its per-kind
+ * depths and length (Cycles' svm_node_light_path); the world's light samples
+ * and its importance map see a kind that is none of these, as Cycles'
+ * PATH_RAY_EMISSION. */
+static float light_path(int32_t output, const svm_hit_t *hit) {
+    vec3 ray = hit->in[SVM_IN_RAY], depths = hit->in[SVM_IN_DEPTHS];
     enum { VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8, VIS_SHADOW = 16 };  /* scene.h's */
     int kind = (int)ray.x;
     switch (output) {
@@ -1282,6 +1284,11 @@ static float light_path(int32_t output, vec3 ray) {
     case SVM_LP_TRANSMISSION: return kind == VIS_TRANSMISSION;
     case SVM_LP_DEPTH: return ray.y;
     case SVM_LP_SHADOW: return kind == VIS_SHADOW;  /* a surface's transparency on a shadow ray */
+    case SVM_LP_RAY_LENGTH: return hit->in[SVM_IN_RAY_LENGTH].x;
+    case SVM_LP_DIFFUSE_DEPTH: return depths.x;
+    case SVM_LP_GLOSSY_DEPTH: return depths.y;
+    case SVM_LP_TRANSMISSION_DEPTH: return depths.z;
+    case SVM_LP_TRANSPARENT_DEPTH: return hit->in[SVM_IN_RAY_LENGTH].y;
     default: return 0.0f;
     }
 }
@@ -1316,6 +1323,8 @@ static vec3 object_point(int32_t kind, const float *m, vec3 p) {
     if (kind == SVM_OBJECT_LOCATION) return v3(m[18], m[19], m[20]);
     if (kind == SVM_OBJECT_COLOR) return v3(m[21], m[22], m[23]);
     if (kind == SVM_OBJECT_INFO) return v3(m[24], m[25], m[26]);
+    if (kind == SVM_OBJECT_DUPLI_GENERATED) return v3(m[27], m[28], m[29]);
+    if (kind == SVM_OBJECT_DUPLI_UV) return v3(m[30], m[31], 0.0f);
     return v3(m[0] * p.x + m[1] * p.y + m[2] * p.z + m[3], m[4] * p.x + m[5] * p.y + m[6] * p.z + m[7],
               m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11]);
 }
@@ -1779,7 +1788,7 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             break;
         }
         case SVM_LIGHT_PATH:
-            r[c[1]] = light_path(c[0], hit->in[SVM_IN_RAY]);
+            r[c[1]] = light_path(c[0], hit);
             c += 2;
             break;
         case SVM_SKY_PREETHAM: {
@@ -1801,8 +1810,17 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             c += 4;
             break;
         case SVM_OBJECT_VECTOR:
-            store3(r, c[1], c[0] >= SVM_OBJECT_POINT ? object_point(c[0], hit->coords, load3(r, c[2]))
-                                                     : object_vector(c[0], hit->object, load3(r, c[2])));
+            if (c[0] == SVM_OBJECT_GENERATED && hit->has_generated) {
+                /* A deformed mesh's undeformed coordinates (Cycles' ATTR_STD_GENERATED from CD_ORCO),
+                 * affine over its triangle: the hit's and a Bump's offset points alike. */
+                const float *g = hit->generated;
+                vec3 p = load3(r, c[2]);
+                store3(r, c[1], v3(g[0] * p.x + g[1] * p.y + g[2] * p.z + g[3], g[4] * p.x + g[5] * p.y + g[6] * p.z + g[7],
+                                   g[8] * p.x + g[9] * p.y + g[10] * p.z + g[11]));
+            } else {
+                store3(r, c[1], c[0] >= SVM_OBJECT_POINT ? object_point(c[0], hit->coords, load3(r, c[2]))
+                                                         : object_vector(c[0], hit->object, load3(r, c[2])));
+            }
             c += 3;
             break;
         case SVM_BUMP:

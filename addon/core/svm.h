@@ -51,7 +51,7 @@ enum {
  * object_normal_transform), and an Object-space Displacement's offset
  * along the normal n (svm.c's object_vector). */
 enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT, SVM_OBJECT_POINT, SVM_OBJECT_GENERATED, SVM_OBJECT_LOCATION,
-       SVM_OBJECT_COLOR, SVM_OBJECT_INFO };
+       SVM_OBJECT_COLOR, SVM_OBJECT_INFO, SVM_OBJECT_DUPLI_GENERATED, SVM_OBJECT_DUPLI_UV };
 /* SVM_OBJECT_POINT: a scene point into object space (Texture Coordinate's
  * Object: Cycles' object_inverse_position_transform); SVM_OBJECT_GENERATED:
  * an object-space point mapped by the mesh's texture space (Cycles'
@@ -60,8 +60,11 @@ enum { SVM_OBJECT_NORMAL = 0, SVM_OBJECT_DISPLACEMENT, SVM_OBJECT_POINT, SVM_OBJ
  * random), their vector operand unread. All read svm_hit_t.coords: a row of
  * scene.h's object_coords, 12 floats of world-to-object 3x4 rows, the
  * texture space's scale and offset, then location, colour (4), pass index
- * and random. */
-#define SVM_OBJECT_COORDS 27
+ * and random, then an instance's instancer coordinates: DUPLI_GENERATED and
+ * DUPLI_UV (Texture Coordinate's From Instancer: Cycles' dupli_generated
+ * 0.5 orco - 0.5 and dupli_uv at the instance's emission point, 0 for an
+ * object that is no instance). */
+#define SVM_OBJECT_COORDS 32
 #define SVM_RAMP_SIZE 256  /* a Color Ramp's table, as Cycles bakes it (RAMP_TABLE_SIZE) */
 
 /* Opcodes; operand kinds in svm.c's table. */
@@ -181,6 +184,10 @@ enum {
     SVM_IN_COLOR,          /* the colour attribute's interpolated RGB (scene.h's colors), 0 without */
     SVM_IN_COLOR_ALPHA,    /* (its alpha, 0, 0) */
     SVM_IN_ORIGIN,         /* the scene's origin (scene.h): SVM_IN_POSITION plus it is the world position */
+    SVM_IN_DEPTHS,         /* with SVM_IN_RAY: the path's diffuse, glossy and transmission bounces so far
+                              (Cycles' path state diffuse_bounce, glossy_bounce, transmission_bounce) */
+    SVM_IN_RAY_LENGTH,     /* with SVM_IN_RAY: (the distance along the ray to the hit, the transparent
+                              surfaces the path or shadow ray crossed before it, 0) */
     SVM_IN_COUNT
 };
 
@@ -206,7 +213,8 @@ enum { SVM_SKY_MULTIPLE = 1, SVM_SKY_GUIDED = 2 };
 
 /* The Light Path node's outputs the core models, in shader_graph.py's LIGHT_PATH order. */
 enum { SVM_LP_CAMERA = 0, SVM_LP_SHADOW, SVM_LP_DIFFUSE, SVM_LP_GLOSSY, SVM_LP_SINGULAR, SVM_LP_REFLECTION,
-       SVM_LP_TRANSMISSION, SVM_LP_DEPTH, SVM_LP_COUNT };
+       SVM_LP_TRANSMISSION, SVM_LP_DEPTH, SVM_LP_RAY_LENGTH, SVM_LP_DIFFUSE_DEPTH, SVM_LP_GLOSSY_DEPTH,
+       SVM_LP_TRANSMISSION_DEPTH, SVM_LP_TRANSPARENT_DEPTH, SVM_LP_COUNT };
 
 /* The Normal Map node's spaces (Blender's order). */
 enum { SVM_NORMAL_MAP_TANGENT = 0, SVM_NORMAL_MAP_OBJECT, SVM_NORMAL_MAP_WORLD, SVM_NORMAL_MAP_BLENDER_OBJECT,
@@ -228,6 +236,9 @@ typedef struct {
     float object[9];       /* the hit object's linear transform, object to world (rows), if the
                               program's SVM_FLAG_OBJECT asks for it */
     float coords[SVM_OBJECT_COORDS]; /* likewise, SVM_OBJECT_COORDS' row */
+    float generated[12];   /* with has_generated: the hit triangle's object-space point to Generated
+                              affine map (3x4 rows), replacing the row's texture space (scene.h's generated) */
+    int has_generated;
     const camera_t *camera; /* the scene's camera if the program's SVM_FLAG_CAMERA asks for it, else NULL */
 } svm_hit_t;
 

@@ -57,6 +57,7 @@ class ExportedScene:
     tri_transform: "np.ndarray | None" = None
     object_coords: "np.ndarray | None" = None  # mesh.Geometry's, for Generated and Object coordinates
     colors: "np.ndarray | None" = None  # mesh.Geometry.colors, for Color Attribute and Attribute nodes
+    generated: "np.ndarray | None" = None  # mesh.Geometry.generated: deformed meshes' Generated coordinates
     # Only when the view layer has an index or Cryptomatte pass: Scene's tri_object, instance_object,
     # object_ids, material_ids (ids.Identities.arrays), and the Cryptomatte layers' names.
     identities: "dict | None" = None
@@ -99,6 +100,7 @@ class ExportedScene:
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
                       **({"colors": self.colors} if self.colors is not None else {}),
+                      **({"generated": self.generated} if self.generated is not None else {}),
                       **({"light_groups": self.light_groups} if self.light_groups is not None else {}),
                       **({"instance_motion_steps": self.instance_motion_steps,
                           "instance_motion": self.instance_motion} if self.instance_motion is not None else {}),
@@ -350,11 +352,12 @@ class ExportCache:
                     or (inst.is_instance and ('OBJECT', inst.parent.original.name_full) in changed.geometry)
                     or (old.piece.local if old.piece is not None else None) is not local
                     or (old.piece is not None and old.piece.object_space  # Object Info's colour, index
-                        and old.piece.info != mesh.object_info(obj, inst.random_id if inst.is_instance else 0))
+                        and (old.piece.info != mesh.object_info(obj, inst.random_id if inst.is_instance else 0)
+                             or old.piece.dupli != mesh.instancer_coords(inst)))
                     or dirty_materials.intersection(slot_map.tolist())):
                 piece = None if local is None else \
                     mesh.instance_piece(obj, matrix, registry, mkey, slot_map, local, memo, override,
-                                        inst.random_id if inst.is_instance else 0)
+                                        inst.random_id if inst.is_instance else 0, mesh.instancer_coords(inst))
                 old = _Cached(piece, mkey, slot_map, matrix, flags)
                 self.changed = True
             elif old.flags != flags:
@@ -392,8 +395,8 @@ class ExportCache:
             p.link = link
         still = sorted({n for p, n in zip(pieces, piece_names) if p.motion is not None and not mesh.can_move(p)})
         if still:
-            warnings.append("Motion blur of emissive, holdout, shadow-catcher, light-linked, partly ray-visible or "
-                            "colour-attribute objects is not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
+            warnings.append("Motion blur of emissive, holdout, shadow-catcher, light-linked, partly ray-visible, "
+                            "colour-attribute or deformed Generated-textured objects is not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
         geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent
@@ -455,7 +458,7 @@ class ExportCache:
             tangents=geo.tangents, object_transforms=geo.object_transforms,
             tri_transform=geo.tri_transform, object_coords=geo.object_coords, identities=id_arrays, cryptomatte_names=names,
             volumes=registry.volumes_arg(world_fog, pieces, origin),
-            colors=geo.colors,
+            colors=geo.colors, generated=geo.generated,
             light_groups=light_groups, lightgroup_names=group_names,
             instance_motion_steps=geo.instance_motion_steps, instance_motion=geo.instance_motion,
             camera_motion=camera_motion, motion_blur=motion_mode == 'BLUR',

@@ -47,6 +47,7 @@ PARAM_VEC3 = (PARAM_F0, PARAM_TINT)
 IMAGE_PROJECTIONS = ['SPHERE', 'TUBE']  # svm.h's SVM_IMAGE_*
 OBJECT_NORMAL, OBJECT_DISPLACEMENT, OBJECT_POINT, OBJECT_GENERATED, OBJECT_LOCATION, OBJECT_COLOR, OBJECT_INFO = \
     range(7)  # svm.h's SVM_OBJECT_*
+OBJECT_DUPLI_GENERATED, OBJECT_DUPLI_UV = 7, 8
 VORONOI_FEATURES = ['F1', 'F2', 'SMOOTH_F1', 'DISTANCE_TO_EDGE', 'N_SPHERE_RADIUS']
 VORONOI_METRICS = ['EUCLIDEAN', 'MANHATTAN', 'CHEBYCHEV', 'MINKOWSKI']
 NOISE_TYPES = ['FBM', 'MULTIFRACTAL', 'HYBRID_MULTIFRACTAL', 'RIDGED_MULTIFRACTAL', 'HETERO_TERRAIN']
@@ -61,6 +62,9 @@ MAX_REGS = 1024
 # The Light Path outputs the core models (svm.h's SVM_LP_*), in its order.
 LIGHT_PATH_OUTPUTS = ['Is Camera Ray', 'Is Shadow Ray', 'Is Diffuse Ray', 'Is Glossy Ray', 'Is Singular Ray',
                       'Is Reflection Ray', 'Is Transmission Ray', 'Ray Depth']
+# And those of a surface's shading point only (SVM_IN_DEPTHS, SVM_IN_RAY_LENGTH).
+LIGHT_PATH_SURFACE_OUTPUTS = LIGHT_PATH_OUTPUTS + ['Ray Length', 'Diffuse Depth', 'Glossy Depth',
+                                                   'Transmission Depth', 'Transparent Depth']
 FLAG_BUMP_CORRECTION, FLAG_TANGENT, FLAG_BUMP_OFFSETS, FLAG_SMOOTH_NORMAL, FLAG_OBJECT = 1, 2, 4, 8, 16  # SVM_FLAG_*
 FLAG_RAY = 32
 FLAG_COLOR = 64
@@ -755,20 +759,21 @@ class Compiler:
             self.problems.append(f"{node.bl_label} node: {e!r} not read (its output's default used)")
             return None
 
-    # Light Path outputs that are exactly 0 where this compiler's program runs.
+    # Light Path outputs that are exactly 0 where this compiler's program runs, and those it reads.
     light_path_zero = ('Is Volume Scatter Ray', 'Portal Depth')
+    light_path_outputs = LIGHT_PATH_SURFACE_OUTPUTS
     where = "in a material"
 
     def node_ShaderNodeLightPath(self, node, inp):
-        """The ray's kind and depth at the shading point (svm.c's
+        """The ray's kind, depths and length at the shading point (svm.c's
         light_path, SVM_IN_RAY); the rest 0, warned by name."""
         outs = {}
         for out in node.outputs:
             if not out.is_linked:
                 continue
-            if out.name in LIGHT_PATH_OUTPUTS:
+            if out.name in self.light_path_outputs:
                 r = self.p.temp(1)
-                self.p.emit(LIGHT_PATH, LIGHT_PATH_OUTPUTS.index(out.name), r)
+                self.p.emit(LIGHT_PATH, LIGHT_PATH_SURFACE_OUTPUTS.index(out.name), r)
                 self.p.reads_hit.add(IN_RAY)
                 outs[out.identifier] = r
             elif out.name in self.light_path_zero:
@@ -820,8 +825,11 @@ class Compiler:
                 "Window": self.camera_position(CAMERA_WINDOW) if "Window" in linked else None}
         if node.outputs["Generated"].is_linked:
             outs["Generated"] = self.generated()
-        if node.from_instancer and linked & {"Generated", "UV"}:
-            self.problems.append("Texture Coordinate From Instancer (the instance's own Generated and UV used)")
+        if node.from_instancer:
+            # The instancer's coordinates at the instance's emission point (Cycles' NODE_TEXCO_DUPLI_*).
+            for name, kind in (("Generated", OBJECT_DUPLI_GENERATED), ("UV", OBJECT_DUPLI_UV)):
+                if name in linked:
+                    outs[name] = self.instancer_coords(kind)
         if node.outputs["Object"].is_linked:
             if node.object is not None:
                 # Another object's space: its inverse world matrix now (Cycles' NODE_TEXCO_OBJECT with a transform).
@@ -912,7 +920,17 @@ class Compiler:
                     outs.update({n: self.component(r, i) for i, n in enumerate(names)})
         return outs
 
+    def instancer_coords(self, kind):
+        """From Instancer's Generated or UV, constant over an instance
+        (mesh.instancer_coords), from its object_coords row."""
+        self.p.reads_object = True
+        r = self.p.temp(3)
+        self.p.emit(OBJECT_VECTOR, kind, r, const((0.0, 0.0, 0.0)))
+        return r
+
     def node_ShaderNodeUVMap(self, node, inp):
+        if node.from_instancer:
+            return {"UV": self.instancer_coords(OBJECT_DUPLI_UV)}
         if node.uv_map:
             self.problems.append(f"UV Map '{node.uv_map}' (the render-active map used)")
         return {"UV": self.p.input(IN_UV)}
@@ -2159,6 +2177,7 @@ class WorldCompiler(Compiler):
     back along it) and the ray's kind for the Light Path node."""
 
     light_path_zero = LIGHT_PATH_ZERO
+    light_path_outputs = LIGHT_PATH_OUTPUTS
     where = "in the world"
     mesh_attributes = False
 
