@@ -541,16 +541,65 @@ static void white_noise(int32_t dims, vec3 p, float w, float *value, vec3 *color
  * integer cell; Blender's per-dimension output scales; the fractal sums
  * of Musgrave's "Texturing and Modeling", 4.x's Noise node types) ---- */
 
-static inline uint32_t hash_cell(const int32_t *c, int n) {
-    uint32_t k[4];
-    for (int i = 0; i < n; i++) k[i] = (uint32_t)c[i];
-    return jenkins_hash(k, n);
+/* jenkins_hash of four keys at once, lane by lane (the same words,
+ * rotations and order), k[w][lane] word w of lane's key: a corner's hash is
+ * the bulk of a Perlin lookup, and the 2^n corners' are independent. */
+#if (defined(__SSE2__) || defined(_M_X64)) && !defined(BVH_NO_SIMD)
+#include <emmintrin.h>
+typedef __m128i u4;
+static inline u4 u4_load(const uint32_t *p) { return _mm_loadu_si128((const __m128i *)p); }
+static inline u4 u4_splat(uint32_t x) { return _mm_set1_epi32((int)x); }
+static inline u4 u4_add(u4 a, u4 b) { return _mm_add_epi32(a, b); }
+static inline u4 u4_sub(u4 a, u4 b) { return _mm_sub_epi32(a, b); }
+static inline u4 u4_xor(u4 a, u4 b) { return _mm_xor_si128(a, b); }
+#define U4_ROTL(x, k) _mm_or_si128(_mm_slli_epi32((x), (k)), _mm_srli_epi32((x), 32 - (k)))
+static inline void u4_store(uint32_t *p, u4 a) { _mm_storeu_si128((__m128i *)p, a); }
+#else
+typedef struct { uint32_t v[4]; } u4;
+static inline u4 u4_load(const uint32_t *p) { u4 r; memcpy(r.v, p, sizeof(r.v)); return r; }
+static inline u4 u4_splat(uint32_t x) { u4 r = {{x, x, x, x}}; return r; }
+#define U4_OP(name, expr) \
+    static inline u4 name(u4 a, u4 b) { u4 r; for (int i = 0; i < 4; i++) { uint32_t x = a.v[i], y = b.v[i]; r.v[i] = (expr); } return r; }
+U4_OP(u4_add, x + y)
+U4_OP(u4_sub, x - y)
+U4_OP(u4_xor, x ^ y)
+#undef U4_OP
+static inline u4 u4_rotl(u4 a, int k) { for (int i = 0; i < 4; i++) a.v[i] = rotl32(a.v[i], k); return a; }
+#define U4_ROTL(x, k) u4_rotl((x), (k))
+static inline void u4_store(uint32_t *p, u4 a) { memcpy(p, a.v, sizeof(a.v)); }
+#endif
+
+static inline void jenkins_hash4(uint32_t k[4][4], int n, uint32_t out[4]) {
+    u4 a, b, c;
+    a = b = c = u4_splat(0xdeadbeefu + ((uint32_t)n << 2) + 13u);
+    if (n == 4) {
+        a = u4_add(a, u4_load(k[0])); b = u4_add(b, u4_load(k[1])); c = u4_add(c, u4_load(k[2]));
+        a = u4_sub(a, c); a = u4_xor(a, U4_ROTL(c, 4)); c = u4_add(c, b);
+        b = u4_sub(b, a); b = u4_xor(b, U4_ROTL(a, 6)); a = u4_add(a, c);
+        c = u4_sub(c, b); c = u4_xor(c, U4_ROTL(b, 8)); b = u4_add(b, a);
+        a = u4_sub(a, c); a = u4_xor(a, U4_ROTL(c, 16)); c = u4_add(c, b);
+        b = u4_sub(b, a); b = u4_xor(b, U4_ROTL(a, 19)); a = u4_add(a, c);
+        c = u4_sub(c, b); c = u4_xor(c, U4_ROTL(b, 4)); b = u4_add(b, a);
+        a = u4_add(a, u4_load(k[3]));
+    } else {
+        if (n > 2) c = u4_add(c, u4_load(k[2]));
+        if (n > 1) b = u4_add(b, u4_load(k[1]));
+        a = u4_add(a, u4_load(k[0]));
+    }
+    c = u4_xor(c, b); c = u4_sub(c, U4_ROTL(b, 14));
+    a = u4_xor(a, c); a = u4_sub(a, U4_ROTL(c, 11));
+    b = u4_xor(b, a); b = u4_sub(b, U4_ROTL(a, 25));
+    c = u4_xor(c, b); c = u4_sub(c, U4_ROTL(b, 16));
+    a = u4_xor(a, c); a = u4_sub(a, U4_ROTL(c, 4));
+    b = u4_xor(b, a); b = u4_sub(b, U4_ROTL(a, 14));
+    c = u4_xor(c, b); c = u4_sub(c, U4_ROTL(b, 24));
+    u4_store(out, c);
 }
 
 static inline float fade(float t) { return t * t * t * (t * (t * 6.0f - 15.0f) + 10.0f); }
 
 /* The gradient of the corner with hash h, dotted with the offset f. */
-static float gradient_dot(uint32_t hash, const float *f, int n) {
+static inline float gradient_dot(uint32_t hash, const float *f, int n) {
     switch (n) {
     case 1: {
         int h = (int)(hash & 15u);
@@ -563,10 +612,19 @@ static float gradient_dot(uint32_t hash, const float *f, int n) {
         return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
     }
     case 3: {
-        int h = (int)(hash & 15u);
-        float u = h < 8 ? f[0] : f[1];
-        float v = h < 4 ? f[1] : ((h == 12 || h == 14) ? f[0] : f[2]);
-        return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
+        /* u = f[h < 8 ? 0 : 1], v = f[h < 4 ? 1 : h == 12 || h == 14 ? 0 : 2],
+         * negated by bits 0 and 1 (a sign flip, as the minus is). */
+        static const uint8_t iu[16] = {0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1};
+        static const uint8_t iv[16] = {1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2, 2, 0, 2, 0, 2};
+        uint32_t h = hash & 15u, u, v;
+        memcpy(&u, &f[iu[h]], 4);
+        memcpy(&v, &f[iv[h]], 4);
+        u ^= (h & 1u) << 31;
+        v ^= (h & 2u) << 30;
+        float fu, fv;
+        memcpy(&fu, &u, 4);
+        memcpy(&fv, &v, 4);
+        return fu + fv;
     }
     default: {
         int h = (int)(hash & 31u);
@@ -577,35 +635,53 @@ static float gradient_dot(uint32_t hash, const float *f, int n) {
 }
 
 /* Signed Perlin noise of n dimensions, about [-1, 1]; each coordinate
- * wrapped every 1e5 first, where float still resolves the cell. */
-static float snoise(const float *p, int n) {
+ * wrapped every 1e5 first, where float still resolves the cell. Inlined
+ * per n (snoise below), so that its loops unroll. */
+static inline __attribute__((always_inline)) float snoise_n(const float *p, const int n) {
     static const float scale[5] = {0.0f, 0.25f, 0.6616f, 0.9820f, 0.8344f};
     int32_t cell[4];
     float f[4], w[4];
     for (int i = 0; i < n; i++) {
-        float x = fmodf(p[i], 100000.0f);
+        /* fmodf is exact: below 1e5 it is x itself. */
+        float x = p[i];
+        if (!(fabsf(x) < 100000.0f)) x = fmodf(x, 100000.0f);
         if (!isfinite(x)) x = 0.0f;
-        float fl = floorf(x);
-        cell[i] = (int32_t)fl;
+        /* floorf of |x| < 1e5 without the libm call, -0 kept as floorf keeps it. */
+        int32_t t = (int32_t)x;
+        t -= x < (float)t;
+        float fl = x == 0.0f ? x : (float)t;
+        cell[i] = t;
         f[i] = x - fl;
         w[i] = fade(f[i]);
     }
-    /* The 2^n corners' gradients, then interpolated one axis at a time
-     * (corner bit i set = +1 along axis i). */
-    float v[16];
-    for (int corner = 0; corner < (1 << n); corner++) {
-        int32_t c[4];
+    /* The 2^n corners' gradients (corner bit i set = +1 along axis i),
+     * hashed four at a time, then interpolated one axis at a time. */
+    enum { MAXC = 16 };
+    const int corners = 1 << n;
+    uint32_t key[4][4] = {{0}}, hash[MAXC];
+    float v[MAXC];
+    for (int base = 0; base < corners; base += 4) {
+        for (int l = 0; l < 4; l++)
+            for (int i = 0; i < n; i++) key[i][l] = (uint32_t)(cell[i] + (((base + l) >> i) & 1));
+        jenkins_hash4(key, n, &hash[base]);
+    }
+    for (int corner = 0; corner < corners; corner++) {
         float d[4];
-        for (int i = 0; i < n; i++) {
-            int up = (corner >> i) & 1;
-            c[i] = cell[i] + up;
-            d[i] = f[i] - (float)up;
-        }
-        v[corner] = gradient_dot(hash_cell(c, n), d, n);
+        for (int i = 0; i < n; i++) d[i] = f[i] - (float)((corner >> i) & 1);
+        v[corner] = gradient_dot(hash[corner], d, n);
     }
     for (int i = 0, m = 1 << n; i < n; i++, m >>= 1)
         for (int j = 0; j < m / 2; j++) v[j] = (1.0f - w[i]) * v[2 * j] + w[i] * v[2 * j + 1];
     return scale[n] * v[0];
+}
+
+static float snoise(const float *p, int n) {
+    switch (n) {
+    case 1: return snoise_n(p, 1);
+    case 2: return snoise_n(p, 2);
+    case 4: return snoise_n(p, 4);
+    default: return snoise_n(p, 3);
+    }
 }
 
 typedef struct {
@@ -703,6 +779,8 @@ static void seed_offset(float *o, float seed, int n) {
     }
 }
 
+/* Without color (the Color output unlinked) only the Fac's fractal runs,
+ * as Cycles' svm_node_tex_noise skips an unused output. */
 static void noise_texture(int n, const fractal_t *fr, const float *co, float distortion, float *fac, vec3 *color) {
     float p[4], o[4], q[4];
     memcpy(p, co, sizeof(float) * (size_t)n);
@@ -716,6 +794,7 @@ static void noise_texture(int n, const fractal_t *fr, const float *co, float dis
         for (int i = 0; i < n; i++) p[i] += d[i];
     }
     *fac = fractal(fr, p, n);
+    if (!color) return;
     float ch[2];
     for (int c = 0; c < 2; c++) {
         seed_offset(o, (float)(n == 1 ? 1 + c : n + c), n);
@@ -1634,7 +1713,8 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
         case SVM_NOISE: {
             int n = c[0] >= 1 && c[0] <= 4 ? c[0] : 3;
             float scale = r[c[7]];
-            fractal_t fr = {c[1], c[2], fminf(fmaxf(r[c[8]], 0.0f), 15.0f), fmaxf(r[c[9]], 0.0f), r[c[10]],
+            /* c[2]: normalize in bit 0; bit 1: the Color output is unused. */
+            fractal_t fr = {c[1], c[2] & 1, fminf(fmaxf(r[c[8]], 0.0f), 15.0f), fmaxf(r[c[9]], 0.0f), r[c[10]],
                             r[c[11]], r[c[12]]};
             if (!(fr.detail == fr.detail)) fr.detail = 0.0f;
             vec3 v = vscale(load3(r, c[5]), scale);
@@ -1642,8 +1722,8 @@ static void run(const int32_t *p, const svm_hit_t *hit, const image_t *textures,
             float co[4] = {v.x, v.y, v.z, w};
             if (n == 1) co[0] = w;
             float fac;
-            vec3 col;
-            noise_texture(n, &fr, co, r[c[13]], &fac, &col);
+            vec3 col = v3(0, 0, 0);
+            noise_texture(n, &fr, co, r[c[13]], &fac, (c[2] & 2) ? NULL : &col);
             r[c[3]] = fac;
             store3(r, c[4], col);
             c += 14;

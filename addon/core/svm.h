@@ -91,7 +91,7 @@ enum {
                            whose location, rotation and scale folded */
     SVM_COLOR,          /* kind (SVM_COLOR_*), dst3, color3, a, b, c, fac */
     SVM_WHITE_NOISE,    /* dimensions, dst_value, dst3 colour, vector3, w */
-    SVM_NOISE,          /* dimensions, type (SVM_NOISE_*), normalize, dst_fac, dst3 colour, vector3, w,
+    SVM_NOISE,          /* dimensions, type (SVM_NOISE_*), normalize | 2 if Color is unused, dst_fac, dst3 colour, vector3, w,
                            scale, detail, roughness, lacunarity, offset, gain, distortion */
     SVM_WAVE,           /* rings, direction, profile, dst_fac, vector3, scale, distortion, detail,
                            detail_scale, detail_roughness, phase */

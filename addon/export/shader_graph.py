@@ -1144,7 +1144,9 @@ class Compiler:
         args = [inp(n) for n in ("Scale", "Detail", "Roughness", "Lacunarity", "Offset", "Gain", "Distortion")]
         # Not folded when constant (no Python copy of the noise): a constant noise runs in the program.
         rf, rc = self.p.temp(1), self.p.temp(3)
-        self.p.emit(NOISE, dims, NOISE_TYPES.index(node.noise_type), int(node.normalize), rf, rc, v, w, *args)
+        # Bit 1: the Color output is unlinked, and its two fractals are skipped.
+        flags = int(node.normalize) | (0 if node.outputs["Color"].is_linked else 2)
+        self.p.emit(NOISE, dims, NOISE_TYPES.index(node.noise_type), flags, rf, rc, v, w, *args)
         return {"Fac": rf, "Color": rc}
 
     def node_ShaderNodeTexWave(self, node, inp):
