@@ -319,24 +319,35 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
     for (int i = 0; i < b->count; i++) {
         v->scale[i] = v3(1, 1, 1);
         v->select[i] = b->select[i];
+        if (lobe_is_microfacet(b->lobes[i].type)) v->energy[i] = microfacet_energy(&b->lobes[i], wo.z, b->entering);
     }
     if (!b->has_layers) return;
+    /* A layer's albedo, looked up once for what it transmits and for its
+     * own selection weight (lobe_albedo_factor). */
     vec3 transmit[MAX_LOBES];
-    for (int j = 0; j < b->count; j++)
-        if (b->lobes[j].type == LOBE_SHEEN) {
+    float albedo[MAX_LOBES];
+    for (int j = 0; j < b->count; j++) {
+        const lobe_t *l = &b->lobes[j];
+        albedo[j] = -1.0f;
+        if (l->type == LOBE_SHEEN) {
             /* closure_layering_weight of the sheen's albedo: weight x tint x R. */
-            vec3 a = vscale(b->lobes[j].f0, bsdf_sheen_albedo(&b->lobes[j], wo.z));
+            albedo[j] = bsdf_sheen_albedo(l, wo.z);
+            vec3 a = vscale(l->f0, albedo[j]);
             float t = fminf(fmaxf(1.0f - fmaxf(a.x, fmaxf(a.y, a.z)), 0.0f), 1.0f);
             transmit[j] = v3(t, t, t);
-        } else if (lobe_is_layer(&b->lobes[j])) {
-            transmit[j] = microfacet_layer_transmit(&b->lobes[j], wo.z);
+        } else if (lobe_is_layer(l)) {
+            vec3 a = microfacet_layer_albedo(l, wo.z, lobe_is_microfacet(l->type) ? &v->energy[j] : NULL);
+            transmit[j] = microfacet_layer_transmit_albedo(l, wo.z, a);
+            albedo[j] = (a.x + a.y + a.z) / 3.0f;
         }
+    }
     float total = 0.0f;
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         for (int j = 0; j < b->count; j++)
             if ((l->above >> j) & 1u) v->scale[i] = vmul(v->scale[i], transmit[j]);
-        v->select[i] = kfmax(vluminance(vmul(l->color, v->scale[i])) * lobe_albedo_factor(l, wo.z), 0.0f);
+        float af = albedo[i] >= 0.0f ? albedo[i] : lobe_albedo_factor(l, wo.z);
+        v->select[i] = kfmax(vluminance(vmul(l->color, v->scale[i])) * af, 0.0f);
         total += v->select[i];
     }
     for (int i = 0; i < b->count; i++) v->select[i] = total > 0.0f ? v->select[i] / total : 0.0f;
@@ -361,7 +372,7 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
         int type = b->lobes[i].type;
         /* The sheen is diffuse, as Cycles labels it. */
         if (!(type == LOBE_LAMBERT || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
-        vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
+        vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], wo, wi, b->entering, v->energy[i])
                                            : lobe_eval(&b->lobes[i], wo, wi);
         if (b->bump) fi = vscale(fi, bump_term(b, wi, type == LOBE_LAMBERT));
         f = vadd(f, vmul(fi, v->scale[i]));

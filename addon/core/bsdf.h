@@ -104,6 +104,7 @@ typedef struct {
 typedef struct {
     vec3 scale[MAX_LOBES];
     float select[MAX_LOBES];
+    vec3 energy[MAX_LOBES];    /* a microfacet lobe's microfacet_energy at wo */
 } layered_t;
 
 /* The BSDF at one shading point: a material's lobes with textures resolved,

@@ -319,21 +319,28 @@ static float gen_schlick_s(float r, float mu, float ior) {
 /* bsdf_microfacet_estimate_albedo of a generalized-Schlick lobe, per
  * channel, without its colour, times Cycles' Multiscatter darkening
  * (1 + Fms (1 - E) / E) / (1 / E), which it folds into the closure weight. */
-static vec3 layer_albedo(const lobe_t *l, float mu) {
+static vec3 layer_albedo(const lobe_t *l, float mu, const vec3 *energy) {
     float r = table_roughness(l);
     float s = gen_schlick_s(r, mu, l->ior);
     vec3 a = vadd(l->f0, vscale(vsub(v3(1, 1, 1), l->f0), s));
     if ((l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET) {
         float E = microfacet_ggx_E(r, mu);
-        vec3 m = multiscatter_factor(l, mu);
+        vec3 m = energy ? *energy : multiscatter_factor(l, mu);
         a = vmul(a, vscale(m, E));  /* darkening = m / energy_scale, energy_scale = 1 / E */
     }
     return a;
 }
 
+vec3 microfacet_layer_albedo(const lobe_t *l, float mu, const vec3 *energy) {
+    return layer_albedo(l, saturate(mu), energy);
+}
+
 vec3 microfacet_layer_transmit(const lobe_t *l, float mu) {
+    return microfacet_layer_transmit_albedo(l, mu, layer_albedo(l, saturate(mu), NULL));
+}
+
+vec3 microfacet_layer_transmit_albedo(const lobe_t *l, float mu, vec3 a) {
     mu = saturate(mu);
-    vec3 a = layer_albedo(l, mu);
     float t = saturate(1.0f - l->layer_weight * fmaxf(a.x, fmaxf(a.y, a.z)));
     vec3 out = v3(t, t, t);
     if ((l->mf_flags & MF_COAT) && !(l->tint.x == 1.0f && l->tint.y == 1.0f && l->tint.z == 1.0f)) {
@@ -353,7 +360,7 @@ vec3 microfacet_layer_transmit(const lobe_t *l, float mu) {
 float microfacet_albedo_estimate(const lobe_t *l, float mu) {
     mu = saturate(mu);
     if (l->mf_flags & MF_FRESNEL_GENERALIZED) {
-        vec3 a = layer_albedo(l, mu);
+        vec3 a = layer_albedo(l, mu, NULL);
         return (a.x + a.y + a.z) / 3.0f;
     }
     if (l->mf_flags & MF_FRESNEL_F82) {
@@ -390,7 +397,18 @@ static int refraction_half(vec3 wo, vec3 wi, float eta, vec3 *h) {
     return 1;
 }
 
+vec3 microfacet_energy(const lobe_t *l, float mu, int entering) {
+    if (!(l->mf_flags & MF_MULTISCATTER)) return v3(1, 1, 1);
+    if (l->type == LOBE_MICROFACET) return multiscatter_factor(l, mu);
+    if (l->type == LOBE_MICROFACET_GLASS) return glass_energy_factor(l, mu, lobe_eta(l, entering));
+    return v3(1, 1, 1);
+}
+
 vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
+    return microfacet_eval_energy(l, wo, wi, entering, microfacet_energy(l, wo.z, entering));
+}
+
+vec3 microfacet_eval_energy(const lobe_t *l, vec3 wo, vec3 wi, int entering, vec3 energy) {
     vec3 zero = v3(0, 0, 0);
     if (wo.z <= 0.0f || wi.z == 0.0f) return zero;
     mf_rough r = lobe_rough(l);
@@ -403,14 +421,11 @@ vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
         vec3 h = vnorm(vadd(wo, wi));
         float v = mf_D(r, h) * mf_G2(r, wo, wi) / (4.0f * wo.z * wi.z);
         vec3 f = vscale(reflection_fresnel(l, vdot(wo, h)), v);
-        if (l->mf_flags & MF_MULTISCATTER) f = vmul(f, multiscatter_factor(l, wo.z));
+        if (l->mf_flags & MF_MULTISCATTER) f = vmul(f, energy);
         return f;
     }
     float eta = lobe_eta(l, entering);
-    vec3 scale = v3(1, 1, 1);
-    if ((l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET_GLASS) {
-        scale = glass_energy_factor(l, wo.z, eta);
-    }
+    vec3 scale = energy;
     if (wi.z > 0.0f) {
         if (l->type == LOBE_MICROFACET_REFRACTION) return zero;
         vec3 h = vnorm(vadd(wo, wi));

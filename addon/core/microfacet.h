@@ -28,6 +28,11 @@
 #define MF_ALPHA_MIN 7.1e-4f
 
 vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering);
+/* The lobe's Multiscatter energy compensation at cos theta_o = mu (1 for
+ * the others), a function of wo alone; microfacet_eval_energy is
+ * microfacet_eval with it computed once per shading point (bsdf_prepare). */
+vec3 microfacet_energy(const lobe_t *l, float mu, int entering);
+vec3 microfacet_eval_energy(const lobe_t *l, vec3 wo, vec3 wi, int entering, vec3 energy);
 float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering);
 /* A direction by the lobe's own sampling, or 0 where the sample fails
  * (under the surface, total internal reflection). */
@@ -50,6 +55,11 @@ float fresnel_dielectric_avg(float eta);
  * with the Multiscatter GGX darkening), then a coat's tint over the
  * refracted path, mix(1, tint^(1 / cos theta_t), weight). */
 vec3 microfacet_layer_transmit(const lobe_t *l, float mu);
+/* The same from the layer's albedo a = microfacet_layer_albedo(l, mu,
+ * energy), energy its microfacet_energy at mu or NULL; the albedo's
+ * channel average is microfacet_albedo_estimate. One lookup per view. */
+vec3 microfacet_layer_albedo(const lobe_t *l, float mu, const vec3 *energy);
+vec3 microfacet_layer_transmit_albedo(const lobe_t *l, float mu, vec3 a);
 /* Its estimated albedo (without colour) at mu: the lobe selection's weight. */
 float microfacet_albedo_estimate(const lobe_t *l, float mu);
 
