@@ -341,13 +341,21 @@ def _read_surface(obj, want_uvs):
         # go item by item.
         loops = np.empty(nt * 3, np.int32)
         me.loop_triangles.foreach_get("loops", loops)
-        tris = _corner_verts(me)[loops]
+        corner_verts = _corner_verts(me)
+        tris = corner_verts[loops]
         tri_face = np.empty(nt, np.int32)
         me.loop_triangle_polygons.foreach_get("value", tri_face)
         slot = _face_values(me, "material_index", 'INT', np.int32, 0)[tri_face]
         smooth = ~_face_values(me, "sharp_face", 'BOOLEAN', bool, False)[tri_face]
         normals = None
-        if smooth.any():
+        if smooth.any() and getattr(me, "normals_domain", None) == 'POINT':
+            # Blender's corner normals are then its vertex normals gathered
+            # by corner (Mesh::corner_normals): read per vertex, in bulk
+            # (corner_normals goes item by item).
+            vertex_normals = np.empty(nv * 3, np.float32)
+            me.vertex_normals.foreach_get("vector", vertex_normals)
+            normals = vertex_normals.reshape(-1, 3)[tris].reshape(nt, 9)
+        elif smooth.any():
             corner_normals = np.empty(len(me.loops) * 3, np.float32)
             me.corner_normals.foreach_get("vector", corner_normals)
             normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
