@@ -9,14 +9,15 @@
  * with survival probability min(RR_SCALE sqrt(max throughput), 1): Cycles'
  * square-root rule (path_state.h, path_state_continuation_probability)
  * scaled up, so a path is played only once its throughput has fallen below
- * 1 / RR_SCALE^2. Scale 3 from bounce 2: -10% relMSE x spp on the Cornell box
- * against Cycles' rule from bounce 3.
+ * 1 / RR_SCALE^2. Scale 2 from bounce 2: relMSE x instructions -15% on the
+ * interior, -7% on the closed box, -5% on the Cornell box against scale 3,
+ * the glossy scene within noise (+1%); 1.5: +15% on the glossy scene.
  * Never after a delta bounce: no shadow ray left that vertex, so its
  * continuation carries the vertex's direct light too, the light seen through
  * glass; a roulette there would multiply the rare paths that find it by 1/q
  * (fireflies behind glass) and undo caustic sampling's gain. */
 #define RR_START_BOUNCE 2
-#define RR_SCALE 3.0f
+#define RR_SCALE 2.0f
 
 /* The dimensions of a path's sampler (rng.h): the film and lens pairs, then
  * the same five per bounce, so a dimension means the same decision in every
