@@ -349,24 +349,38 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
     for (int i = 0; i < b->count; i++) {
         v->scale[i] = v3(1, 1, 1);
         v->select[i] = b->select[i];
+        if (lobe_is_microfacet(b->lobes[i].type))
+            v->energy[i] = microfacet_energy(&b->lobes[i], lobe_w(b, i, wo).z, b->entering);
     }
     if (!b->has_layers) return;
+    /* A layer's albedo, looked up once for what it transmits and for its
+     * own selection weight (lobe_albedo_factor). */
     vec3 transmit[MAX_LOBES];
-    for (int j = 0; j < b->count; j++)
-        if (b->lobes[j].type == LOBE_SHEEN) {
+    float albedo[MAX_LOBES];
+    for (int j = 0; j < b->count; j++) {
+        const lobe_t *l = &b->lobes[j];
+        albedo[j] = -1.0f;
+        if (l->type == LOBE_SHEEN) {
             /* closure_layering_weight of the sheen's albedo: weight x tint x R. */
-            vec3 a = vscale(b->lobes[j].f0, bsdf_sheen_albedo(&b->lobes[j], lobe_w(b, j, wo).z));
+            float cz = lobe_w(b, j, wo).z;
+            albedo[j] = bsdf_sheen_albedo(l, cz);
+            vec3 a = vscale(l->f0, albedo[j]);
             float t = fminf(fmaxf(1.0f - fmaxf(a.x, fmaxf(a.y, a.z)), 0.0f), 1.0f);
             transmit[j] = v3(t, t, t);
-        } else if (lobe_is_layer(&b->lobes[j])) {
-            transmit[j] = microfacet_layer_transmit(&b->lobes[j], lobe_w(b, j, wo).z);
+        } else if (lobe_is_layer(l)) {
+            float cz = lobe_w(b, j, wo).z;
+            vec3 a = microfacet_layer_albedo(l, cz, lobe_is_microfacet(l->type) ? &v->energy[j] : NULL);
+            transmit[j] = microfacet_layer_transmit_albedo(l, cz, a);
+            albedo[j] = (a.x + a.y + a.z) / 3.0f;
         }
+    }
     float total = 0.0f;
     for (int i = 0; i < b->count; i++) {
         const lobe_t *l = &b->lobes[i];
         for (int j = 0; j < b->count; j++)
             if ((l->above >> j) & 1u) v->scale[i] = vmul(v->scale[i], transmit[j]);
-        v->select[i] = kfmax(vluminance(vmul(l->color, v->scale[i])) * lobe_albedo_factor(l, lobe_w(b, i, wo).z), 0.0f);
+        float af = albedo[i] >= 0.0f ? albedo[i] : lobe_albedo_factor(l, lobe_w(b, i, wo).z);
+        v->select[i] = kfmax(vluminance(vmul(l->color, v->scale[i])) * af, 0.0f);
         total += v->select[i];
     }
     for (int i = 0; i < b->count; i++) v->select[i] = total > 0.0f ? v->select[i] / total : 0.0f;
@@ -425,7 +439,7 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
         if ((b->own_frame >> i) & 1u) {
             /* In the lobe's frame, its cosine for the caller's (bsdf.h). */
             vec3 o = frame_to_local(&b->lf[i], wo), d = frame_to_local(&b->lf[i], wi);
-            vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], o, d, b->entering)
+            vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], o, d, b->entering, v->energy[i])
                                                : lobe_eval(&b->lobes[i], o, d);
             if ((b->own_bump >> i) & 1u)
                 fi = vscale(fi, bump_term(b->own_bump_mode, b->lobe_bump_ns[i], d, type == LOBE_LAMBERT));
@@ -433,7 +447,7 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
             f = vadd(f, c > 1e-7f ? vmul(fi, vscale(v->scale[i], fabsf(d.z) / c)) : v3(0, 0, 0));
             continue;
         }
-        vec3 fi = lobe_is_microfacet(type) ? microfacet_eval(&b->lobes[i], wo, wi, b->entering)
+        vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], wo, wi, b->entering, v->energy[i])
                   : lobe_is_hair(type)     ? hair_lobe_eval(b, &b->lobes[i], wo, wi)
                                            : lobe_eval(&b->lobes[i], wo, wi);
         if (b->bump) fi = vscale(fi, bump_term(b->bump, b->bump_ns, wi, type == LOBE_LAMBERT));
