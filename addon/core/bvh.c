@@ -188,6 +188,16 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
                 cur = stack[--sp];
                 continue;
             }
+        } else if (bvh->motion_steps) {
+            /* A deforming mesh's leaf: each triangle at the ray's time. */
+            for (int32_t k = cur.child; k < cur.child + cur.count; k++) {
+                float tri[9], t, b[3];
+                if (intersect_triangle(ray, bvh_triangle_at(bvh, k, ray->time, tri), hit->t, &t, b)) {
+                    hit->t = t;
+                    hit->b[0] = b[0]; hit->b[1] = b[1]; hit->b[2] = b[2];
+                    hit->prim = k;
+                }
+            }
         } else {
             for (int32_t i = 0; i < cur.count; i += 4) {
                 int32_t left = cur.count - i;
@@ -237,6 +247,13 @@ int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
                 continue;
             }
             /* Any hit ends the search: leaves are tested as they are found. */
+            if (bvh->motion_steps) {
+                for (int32_t j = n->child[k]; j < n->child[k] + n->count[k]; j++) {
+                    float tri[9], t, b[3];
+                    if (intersect_triangle(ray, bvh_triangle_at(bvh, j, ray->time, tri), tmax, &t, b)) return 1;
+                }
+                continue;
+            }
             for (int32_t i = 0; i < n->count[k]; i += 4) {
                 int32_t first = n->child[k] + i, left = n->count[k] - i;
 #ifdef BVH_TRI4

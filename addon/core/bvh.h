@@ -32,6 +32,15 @@ typedef struct {
     int32_t *tri_index;    /* leaf order -> input triangle index; the scene
                               permutes its per-triangle data by it once */
     int32_t tri_count;
+    /* Deformation motion (Cycles' motion triangles, kernel/geom/
+     * motion_triangle.h): with motion_steps >= 2, each triangle's corners at
+     * that many times spread evenly over the shutter, its steps together
+     * (motion_steps x 9 floats a triangle, leaf order), and the tree's boxes
+     * bound every step; a ray meets the triangle interpolated linearly
+     * between the two steps around its time. 0 and NULL for a still mesh,
+     * whose traversal is the same as before. */
+    int32_t motion_steps;
+    float *motion_verts;
 } bvh_t;
 
 typedef struct {
@@ -54,6 +63,15 @@ enum { BVH_BAD_VERTEX = -2, BVH_BAD_MATERIAL = -3 };
 int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
                    const int32_t *tri_mat, int32_t nm, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
                    int64_t *dropped_degenerate, int32_t *bad_tri);
+/* As bvh_build_mesh, for a mesh whose vertices move: motion_vert holds
+ * steps >= 2 copies of the nv vertices (steps x nv x 3 floats), at the
+ * shutter's steps; vert is the frame's shape (kept in tri_verts). A
+ * triangle not finite at some step is dropped as non-finite; one of zero
+ * area in the frame's shape as degenerate. */
+int bvh_build_mesh_motion(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                          const int32_t *tri_mat, int32_t nm, const float *motion_vert, int32_t steps,
+                          int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite, int64_t *dropped_degenerate,
+                          int32_t *bad_tri);
 /* The same over triangles known to be good, 9 floats each (their corners).
  * Returns 0 on success, -1 on allocation failure. */
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count);
@@ -64,6 +82,29 @@ void bvh_free(bvh_t *bvh);
 double bvh_sah_cost(const bvh_t *bvh);
 /* The same of the 4-wide tree: 1 per node visited (its four box tests). */
 double bvh_sah_cost_wide(const bvh_t *bvh);
+/* n values at each of steps >= 2 evenly spaced times (steps x n floats)
+ * interpolated linearly at time in [0, 1] between the two around it, as
+ * Cycles' motion_triangle_verts_for_step and its lerp: (1 - f) a + f b, so
+ * a step's time gives the step exactly and a vertex shared by two
+ * triangles lands on the same point in both (the watertight test stays
+ * watertight). */
+static inline void motion_lerp(const float *v, int32_t steps, int32_t n, float time, float *out) {
+    float x = (time > 0.0f ? (time < 1.0f ? time : 1.0f) : 0.0f) * (float)(steps - 1);
+    int32_t k = (int32_t)x;
+    if (k > steps - 2) k = steps - 2;
+    float f = x - (float)k, g = 1.0f - f;
+    const float *a = v + (size_t)n * k, *b = a + n;
+    for (int32_t i = 0; i < n; i++) out[i] = g * a[i] + f * b[i];
+}
+
+/* Triangle prim's corners (9 floats) at time: tri_verts' for a still mesh,
+ * else interpolated into buf. */
+static inline const float *bvh_triangle_at(const bvh_t *bvh, int32_t prim, float time, float buf[9]) {
+    if (bvh->motion_steps < 2) return bvh->tri_verts + 9 * (size_t)prim;
+    motion_lerp(bvh->motion_verts + 9 * (size_t)bvh->motion_steps * (size_t)prim, bvh->motion_steps, 9, time, buf);
+    return buf;
+}
+
 /* Closest hit in (0, tmax). */
 int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit);
 /* Any hit in (0, tmax): shadow rays. */

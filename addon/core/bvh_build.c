@@ -929,9 +929,57 @@ static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *b
     return 0;
 }
 
+/* A deforming triangle's box over its steps (their union bounds the
+ * triangle at every time between them: it lies in the hull of its corners,
+ * each between its two steps), widened by 4 ulps of its largest coordinate
+ * for motion_lerp's rounding; 0, or -1 if a corner is not finite at some
+ * step. */
+static int motion_ref_box(const float *motion_vert, int32_t nv, int32_t steps, const int32_t *t, f4 *lo, f4 *hi) {
+    f4 l = f4_splat(INFINITY), h = f4_splat(-INFINITY);
+    for (int32_t s = 0; s < steps; s++)
+        for (int c = 0; c < 3; c++) {
+            const float *p = motion_vert + 3 * ((size_t)s * (size_t)nv + (size_t)t[c]);
+            if (!isfinite(p[0]) || !isfinite(p[1]) || !isfinite(p[2])) return -1;
+            f4 q = f4_set(p[0], p[1], p[2]);
+            l = f4_min(l, q);
+            h = f4_max(h, q);
+        }
+    float a[4], b[4];
+    f4_store(a, l);
+    f4_store(b, h);
+    for (int k = 0; k < 3; k++) {
+        float m = fabsf(a[k]) > fabsf(b[k]) ? fabsf(a[k]) : fabsf(b[k]);
+        float pad = 4.0f * FLT_EPSILON * m;
+        a[k] -= pad;
+        b[k] += pad;
+    }
+    *lo = f4_set(a[0], a[1], a[2]);
+    *hi = f4_set(b[0], b[1], b[2]);
+    return 0;
+}
+
+static int build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                      const int32_t *tri_mat, int32_t nm, const float *motion_vert, int32_t steps, int32_t *keep,
+                      int32_t *kept, int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri);
+
 int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
                    const int32_t *tri_mat, int32_t nm, int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite,
                    int64_t *dropped_degenerate, int32_t *bad_tri) {
+    return build_mesh(bvh, vert, nv, tris, nt, tri_mat, nm, NULL, 0, keep, kept, dropped_nonfinite,
+                      dropped_degenerate, bad_tri);
+}
+
+int bvh_build_mesh_motion(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                          const int32_t *tri_mat, int32_t nm, const float *motion_vert, int32_t steps,
+                          int32_t *keep, int32_t *kept, int64_t *dropped_nonfinite, int64_t *dropped_degenerate,
+                          int32_t *bad_tri) {
+    return build_mesh(bvh, vert, nv, tris, nt, tri_mat, nm, steps >= 2 ? motion_vert : NULL, steps, keep, kept,
+                      dropped_nonfinite, dropped_degenerate, bad_tri);
+}
+
+static int build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                      const int32_t *tri_mat, int32_t nm, const float *motion_vert, int32_t steps, int32_t *keep,
+                      int32_t *kept, int64_t *dropped_nonfinite, int64_t *dropped_degenerate, int32_t *bad_tri) {
     memset(bvh, 0, sizeof(*bvh));
     *kept = 0;
     if (nt <= 0) return 0;
@@ -962,7 +1010,13 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
         vec3 nrm = vcross(vsub(v3(b[0], b[1], b[2]), p0), vsub(v3(c[0], c[1], c[2]), p0));
         float a2 = vdot(nrm, nrm);
         if (!(a2 > 0.0f) || !isfinite(a2)) { (*dropped_degenerate)++; continue; }
-        ref_set(&refs[k], f4_min(c0, f4_min(c1, c2)), f4_max(c0, f4_max(c1, c2)), i, &bounds);
+        if (motion_vert) {
+            f4 lo, hi;
+            if (motion_ref_box(motion_vert, nv, steps, t, &lo, &hi) != 0) { (*dropped_nonfinite)++; continue; }
+            ref_set(&refs[k], lo, hi, i, &bounds);
+        } else {
+            ref_set(&refs[k], f4_min(c0, f4_min(c1, c2)), f4_max(c0, f4_max(c1, c2)), i, &bounds);
+        }
         if (keep) keep[k] = i;
         k++;
     }
@@ -973,7 +1027,23 @@ int bvh_build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *tri
         return 0;
     }
     tri_source src = {NULL, vert, tris};
-    return build_over_refs(bvh, &ba, k, &bounds, &src);
+    if (build_over_refs(bvh, &ba, k, &bounds, &src) != 0) return -1;
+    if (!motion_vert) return 0;
+    /* The steps of each triangle together, in leaf order. */
+    bvh->motion_verts = malloc(sizeof(float) * 9 * (size_t)steps * (size_t)k);
+    if (!bvh->motion_verts) {
+        bvh_free(bvh);
+        return -1;
+    }
+    for (int32_t i = 0; i < k; i++) {
+        const int32_t *t = tris + 3 * (size_t)bvh->tri_index[i];
+        for (int32_t s = 0; s < steps; s++)
+            for (int c = 0; c < 3; c++)
+                memcpy(bvh->motion_verts + 9 * ((size_t)i * (size_t)steps + (size_t)s) + 3 * c,
+                       motion_vert + 3 * ((size_t)s * (size_t)nv + (size_t)t[c]), 3 * sizeof(float));
+    }
+    bvh->motion_steps = steps;
+    return 0;
 }
 
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
@@ -1024,7 +1094,9 @@ void bvh_free(bvh_t *bvh) {
     free(bvh->nodes);
     free(bvh->tri_verts);
     free(bvh->tri_index);
-    bvh->nodes = NULL; bvh->tri_verts = NULL; bvh->tri_index = NULL;
+    free(bvh->motion_verts);
+    bvh->nodes = NULL; bvh->tri_verts = NULL; bvh->tri_index = NULL; bvh->motion_verts = NULL;
+    bvh->motion_steps = 0;
     bvh->node_count = 0; bvh->tri_count = 0; bvh->depth = 0;
 }
 

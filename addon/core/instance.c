@@ -13,7 +13,17 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
                     const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
                     const float *tangents, int64_t *dropped_nonfinite, int64_t *dropped_degenerate,
                     int64_t *dropped_tangents, int32_t *bad_tri) {
+    return inst_mesh_build_motion(g, vert, nv, tris, nt, tri_mat, nm, normals, uvs, tangents, NULL, NULL, 0,
+                                  dropped_nonfinite, dropped_degenerate, dropped_tangents, bad_tri);
+}
+
+int inst_mesh_build_motion(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                           const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
+                           const float *tangents, const float *motion_vert, const float *motion_normals,
+                           int32_t steps, int64_t *dropped_nonfinite, int64_t *dropped_degenerate,
+                           int64_t *dropped_tangents, int32_t *bad_tri) {
     memset(g, 0, sizeof(*g));
+    if (!motion_vert || steps < 2) { motion_vert = NULL; motion_normals = NULL; steps = 0; }
     int32_t kept = 0;
     /* The build validates the indices and reads them again; the caller may
      * write its arrays meanwhile (the GIL is released): both read one copy. */
@@ -27,8 +37,8 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     }
     tris = own_tris;
     tri_mat = own_mat;
-    rc = bvh_build_mesh(&g->bvh, vert, nv, tris, nt, tri_mat, nm, NULL, &kept, dropped_nonfinite,
-                        dropped_degenerate, bad_tri);
+    rc = bvh_build_mesh_motion(&g->bvh, vert, nv, tris, nt, tri_mat, nm, motion_vert, steps, NULL, &kept,
+                               dropped_nonfinite, dropped_degenerate, bad_tri);
     if (rc != 0) goto done;
     rc = -1;
     g->lo = v3(g->bvh.bmin[0], g->bvh.bmin[1], g->bvh.bmin[2]);  /* the kept triangles' box (0 when none) */
@@ -38,7 +48,9 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
     if (normals) g->normals = malloc(sizeof(float) * 9 * nk);
     if (uvs) g->uvs = malloc(sizeof(float) * 6 * nk);
     if (tangents) g->tangents = malloc(sizeof(float) * 12 * nk);
-    if (!g->tri_material || (normals && !g->normals) || (uvs && !g->uvs) || (tangents && !g->tangents)) goto done;
+    if (motion_normals && g->bvh.motion_steps) g->motion_normals = malloc(sizeof(float) * 9 * (size_t)steps * nk);
+    if (!g->tri_material || (normals && !g->normals) || (uvs && !g->uvs) || (tangents && !g->tangents) ||
+        (motion_normals && g->bvh.motion_steps && !g->motion_normals)) goto done;
     for (int32_t k = 0; k < kept; k++) {
         int32_t src = g->bvh.tri_index[k];  /* leaf order -> input triangle, as the scene's */
         g->tri_material[k] = tri_mat[src];
@@ -49,6 +61,10 @@ int inst_mesh_build(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t
                 g->uvs[6 * (size_t)k + c] = isfinite(u) ? u : 0.0f;
             }
         if (tangents) *dropped_tangents += copy_tangents(g->tangents + 12 * (size_t)k, tangents + 12 * (size_t)src);
+        if (g->motion_normals)
+            for (int32_t st = 0; st < steps; st++)
+                memcpy(g->motion_normals + 9 * ((size_t)k * (size_t)steps + (size_t)st),
+                       motion_normals + 9 * ((size_t)st * (size_t)nt + (size_t)src), 9 * sizeof(float));
     }
     rc = 0;
 done:
@@ -64,7 +80,8 @@ void inst_mesh_free(inst_mesh_t *g) {
     free(g->normals);
     free(g->uvs);
     free(g->tangents);
-    g->tri_material = NULL; g->normals = NULL; g->uvs = NULL; g->tangents = NULL;
+    free(g->motion_normals);
+    g->tri_material = NULL; g->normals = NULL; g->uvs = NULL; g->tangents = NULL; g->motion_normals = NULL;
 }
 
 /* ---- transforms --------------------------------------------------------- */
@@ -186,6 +203,8 @@ int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const floa
     s->instances = NULL; s->nodes = NULL;
     s->count = s->node_count = 0;
     s->motion = NULL; s->motion_steps = NULL; s->motion_of = NULL; s->motion_count = 0;
+    s->deforming = 0;
+    s->time = 0.5f;  /* a still render's (the integrator sets each path's with motion blur) */
     if (n <= 0) return 0;
     instance_t *all = malloc(sizeof(instance_t) * (size_t)n);
     box_t *boxes = malloc(sizeof(box_t) * (size_t)n);
@@ -260,6 +279,7 @@ int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const floa
         boxes[m] = (box_t){v3(blo[0], blo[1], blo[2]), v3(bhi[0], bhi[1], bhi[2])};
         idx[m] = m;
         m++;
+        s->deforming += g->bvh.motion_steps >= 2;
     }
     if (m == 0) { rc = 0; goto done; }
     s->nodes = malloc(sizeof(tlas_node) * (size_t)(2 * m));
@@ -293,6 +313,7 @@ done:
         s->motion_count = 0;
     }
     if (rc != 0 || s->count == 0) {
+        s->deforming = 0;
         free(s->nodes); free(s->instances);
         s->nodes = NULL; s->instances = NULL;
         s->count = s->node_count = 0;
@@ -337,6 +358,7 @@ void instance_set_free(instance_set_t *s) {
     free(s->nodes);
     s->meshes = NULL; s->instances = NULL; s->nodes = NULL;
     s->mesh_count = s->count = s->node_count = 0;
+    s->deforming = 0;
 }
 
 int instance_set_bounds(const instance_set_t *s, vec3 *lo, vec3 *hi) {
@@ -355,6 +377,7 @@ int64_t instance_set_bytes(const instance_set_t *s) {
                 (int64_t)s->mesh_count * (int64_t)sizeof(inst_mesh_t);
     for (int32_t i = 0; i < s->mesh_count; i++) {
         const inst_mesh_t *g = &s->meshes[i];
+        b += (int64_t)g->bvh.tri_count * g->bvh.motion_steps * (9 * 4 + (g->motion_normals ? 36 : 0));
         b += (int64_t)g->bvh.node_count * (int64_t)sizeof(bvh4_node) +
              (int64_t)g->bvh.tri_count * (9 * 4 + 4 + 4 + (g->normals ? 36 : 0) + (g->uvs ? 24 : 0) +
                                            (g->tangents ? 48 : 0));
@@ -381,8 +404,11 @@ static inline int tlas_slab(const tlas_node *n, const ray_t *r, float tmax, floa
     return 1;
 }
 
-static inline ray_t object_ray(const instance_t *in, const ray_t *ray) {
-    return ray_make(xfm_point(in->inv, ray->o), xfm_vector(in->inv, ray->d));
+/* The ray in the instance's object space, at the set's shutter time. */
+static inline ray_t object_ray(const instance_set_t *s, const instance_t *in, const ray_t *ray) {
+    ray_t r = ray_make(xfm_point(in->inv, ray->o), xfm_vector(in->inv, ray->d));
+    r.time = s->time;
+    return r;
 }
 
 int instance_intersect(const instance_set_t *s, const ray_t *ray, hit_t *hit) {
@@ -400,7 +426,7 @@ int instance_intersect(const instance_set_t *s, const ray_t *ray, hit_t *hit) {
             for (int32_t i = 0; i < n->count; i++) {
                 int32_t k = n->offset + i;
                 const instance_t *in = &s->instances[k];
-                ray_t r = object_ray(in, ray);
+                ray_t r = object_ray(s, in, ray);
                 hit_t h;
                 if (bvh_intersect(&s->meshes[in->mesh].bvh, &r, hit->t, &h)) {  /* only hits before hit->t */
                     *hit = h;
@@ -443,7 +469,7 @@ int instance_occluded(const instance_set_t *s, const ray_t *ray, float tmax) {
         if (n->count > 0) {
             for (int32_t i = 0; i < n->count; i++) {
                 const instance_t *in = &s->instances[n->offset + i];
-                ray_t r = object_ray(in, ray);
+                ray_t r = object_ray(s, in, ray);
                 if (bvh_occluded(&s->meshes[in->mesh].bvh, &r, tmax)) return 1;
             }
         } else if (sp + 2 <= TLAS_STACK) {

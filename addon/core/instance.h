@@ -18,6 +18,8 @@ typedef struct {
     float *normals;        /* 9 floats a triangle, or NULL if the mesh is flat */
     float *uvs;            /* 6 floats a triangle, or NULL */
     float *tangents;       /* 12 floats a triangle (scene.h's layout), or NULL */
+    float *motion_normals; /* a deforming mesh's (bvh.motion_steps) corner normals at
+                              each step, its steps together as bvh.motion_verts, or NULL */
     vec3 lo, hi;           /* object-space bounds of the kept triangles (not read from
                               the BVH's nodes, whose layout is bvh.c's business) */
 } inst_mesh_t;
@@ -55,6 +57,11 @@ typedef struct {
     int32_t motion_count;
     motion_xfm_t *motion_steps;
     int32_t *motion_of;    /* by instance: its index in motion, or -1 */
+    /* Deformation motion (bvh.h's motion_verts): how many instances are of
+     * deforming meshes, and the shutter time their rays meet them at (the
+     * path's, set on the integrator's per-path copy). */
+    int32_t deforming;
+    float time;
 } instance_set_t;
 
 /* Validates one mesh as the scene does its world triangles
@@ -71,6 +78,25 @@ static inline int copy_tangents(float *dst, const float *src) {
     for (int c = 0; c < 12; c++) bad |= !isfinite(src[c]);
     for (int c = 0; c < 12; c++) dst[c] = bad ? 0.0f : src[c];
     return bad;
+}
+/* As inst_mesh_build, for a deforming mesh: steps >= 2 copies of its nv
+ * vertices at the shutter's steps (steps x nv x 3 floats, bvh_build_mesh_
+ * motion) and, if normals is given, of its corner normals (steps x nt x 9
+ * floats; NULL: the frame's normals at every time). */
+int inst_mesh_build_motion(inst_mesh_t *g, const float *vert, int32_t nv, const int32_t *tris, int32_t nt,
+                           const int32_t *tri_mat, int32_t nm, const float *normals, const float *uvs,
+                           const float *tangents, const float *motion_vert, const float *motion_normals,
+                           int32_t steps, int64_t *dropped_nonfinite, int64_t *dropped_degenerate,
+                           int64_t *dropped_tangents, int32_t *bad_tri);
+/* The shading normals' 9 floats of triangle prim at time: the frame's, or
+ * a deforming mesh's interpolated into buf; NULL if the mesh has none. */
+static inline const float *inst_mesh_normals_at(const inst_mesh_t *g, int32_t prim, float time, float buf[9]) {
+    if (g->motion_normals) {
+        motion_lerp(g->motion_normals + 9 * (size_t)g->bvh.motion_steps * (size_t)prim, g->bvh.motion_steps, 9, time,
+                    buf);
+        return buf;
+    }
+    return g->normals ? g->normals + 9 * (size_t)prim : NULL;
 }
 void inst_mesh_free(inst_mesh_t *g);
 

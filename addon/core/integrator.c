@@ -64,7 +64,9 @@ typedef struct {
  * inverse transpose. */
 static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
     const instance_t *in = hit->inst >= 0 ? &sc->instances.instances[hit->inst] : NULL;
-    const float *t = (in ? sc->instances.meshes[in->mesh].bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)hit->prim;
+    float at[9];  /* a deforming mesh's triangle at the path's time */
+    const float *t = in ? bvh_triangle_at(&sc->instances.meshes[in->mesh].bvh, hit->prim, sc->instances.time, at)
+                        : sc->bvh.tri_verts + 9 * (size_t)hit->prim;
     vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
     float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
     *p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
@@ -91,8 +93,9 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
     if (!s->entering) ng = vneg(ng);
     s->ng = ng;
     s->ns = ng;
+    float nat[9];
     if (normals) {
-        const float *n = normals + 9 * (size_t)hit->prim;
+        const float *n = g ? inst_mesh_normals_at(g, hit->prim, sc->instances.time, nat) : normals + 9 * (size_t)hit->prim;
         vec3 ns = vadd(vadd(vscale(v3(n[0], n[1], n[2]), b0), vscale(v3(n[3], n[4], n[5]), b1)),
                        vscale(v3(n[6], n[7], n[8]), b2));
         if (in) ns = instance_normal_to_world(in, ns);
@@ -182,7 +185,8 @@ static frame anisotropic_frame(const scene_t *sc, const surface_t *s, vec3 n, bs
 static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *dy, vec3 *duvx, vec3 *duvy) {
     const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
     const inst_mesh_t *g = in ? &sc->instances.meshes[in->mesh] : NULL;
-    const float *t = (g ? g->bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)s->prim;
+    float at[9];
+    const float *t = g ? bvh_triangle_at(&g->bvh, s->prim, sc->instances.time, at) : sc->bvh.tri_verts + 9 * (size_t)s->prim;
     const float *uvs = g ? g->uvs : sc->uvs;
     vec3 p0 = v3(t[0], t[1], t[2]);
     vec3 e1 = vsub(v3(t[3], t[4], t[5]), p0), e2 = vsub(v3(t[6], t[7], t[8]), p0);
@@ -1978,7 +1982,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
      * time, so the tile renders a copy whose moving instances and camera
      * are set to that time before each path; the rest is shared. */
     scene_t *msc = NULL;
-    int moving = cam->motion_blur && (sc->instances.motion_count > 0 || cam->motion_steps >= 2);
+    int moving = cam->motion_blur &&
+                 (sc->instances.motion_count > 0 || sc->instances.deforming > 0 || cam->motion_steps >= 2);
     if (moving) {
         msc = malloc(sizeof(scene_t));
         instance_t *ins = sc->instances.count ? malloc(sizeof(instance_t) * (size_t)sc->instances.count) : NULL;
@@ -2029,6 +2034,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 if (moving) {
                     float time = camera_shutter_time(cam, sampler_1d_uncached(&smp, sample, DIM_TIME));
                     instance_motion_apply(&sc->instances, msc->instances.instances, time);
+                    msc->instances.time = time;
                     if (cam->motion_steps >= 2) camera_motion_apply(cam, time, msc->camera.m);
                     psc = msc;
                 }

@@ -18,6 +18,8 @@ typedef struct {
     float sx, sy, sz;     /* shear of the watertight test */
     int32_t skip_prim;    /* a world-mesh triangle (BVH leaf order) the closest-hit
                              search passes over, or -1 (ray_make) */
+    float time;           /* shutter time in [0, 1] a deforming mesh is met at (bvh.h's
+                             motion_verts); 0 from ray_make, set by instance_intersect */
 } ray_t;
 
 static inline ray_t ray_make(vec3 o, vec3 d) {
@@ -34,6 +36,7 @@ static inline ray_t ray_make(vec3 o, vec3 d) {
     r.sy = -vget(d, r.ky) / dz;
     r.sz = 1.0f / dz;
     r.skip_prim = -1;
+    r.time = 0.0f;
     return r;
 }
 

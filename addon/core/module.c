@@ -710,22 +710,27 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
     int rc = -1;
     for (Py_ssize_t i = 0; i < nmesh; i++) {
         PyObject *item = PySequence_GetItem(seq, i);
-        PyObject *o[6] = {Py_None, Py_None, Py_None, Py_None, Py_None, Py_None};
-        int parsed = item && PyArg_ParseTuple(item, "OOO|OOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5]);
+        PyObject *o[8] = {Py_None, Py_None, Py_None, Py_None, Py_None, Py_None, Py_None, Py_None};
+        int parsed = item && PyArg_ParseTuple(item, "OOO|OOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                                              &o[7]);
         Py_XDECREF(item);  /* the tuple's items stay alive in the caller's sequence */
         if (!parsed) {
             PyErr_Clear();
             PyErr_Format(PyExc_TypeError, "mesh %zd: expected (vertices, triangles, tri_material[, normals[, uvs"
-                                          "[, tangents]]])", i);
+                                          "[, tangents[, motion_vertices[, motion_normals]]]]])", i);
             goto done;
         }
-        static const char *names[6] = {"mesh vertices", "mesh triangles", "mesh tri_material", "mesh normals",
-                                       "mesh uvs", "mesh tangents"};
-        static const char kinds[6] = {'f', 'i', 'i', 'f', 'f', 'f'};
-        Py_buffer v[6];
-        Py_ssize_t c[6] = {0};
-        int held[6] = {0}, ok = 1;
-        for (int k = 0; k < 6 && ok; k++) {
+        /* Deformation motion: motion_vertices, the vertices at each of the
+         * shutter's steps (steps x 3n floats, steps in [2, 1024]), and
+         * motion_normals, the corner normals at each (steps x 9t), only
+         * with them and normals. */
+        static const char *names[8] = {"mesh vertices", "mesh triangles", "mesh tri_material", "mesh normals",
+                                       "mesh uvs", "mesh tangents", "mesh motion_vertices", "mesh motion_normals"};
+        static const char kinds[8] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f'};
+        Py_buffer v[8];
+        Py_ssize_t c[8] = {0};
+        int held[8] = {0}, ok = 1;
+        for (int k = 0; k < 8 && ok; k++) {
             if (o[k] == Py_None) { ok = k >= 3; continue; }
             ok = get_buffer(o[k], names[k], kinds[k], 0, &v[k], &c[k]) == 0;
             held[k] = ok;
@@ -738,14 +743,23 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
                          "normals %zd (9t), uvs %zd (6t), tangents %zd (12t)", i, c[0], c[1], c[2], c[3], c[4], c[5]);
             ok = 0;
         }
+        Py_ssize_t msteps = ok && held[6] && c[0] > 0 ? c[6] / c[0] : 0;
+        if (ok && (held[6] || held[7]) &&
+            (!held[6] || c[0] == 0 || c[6] % c[0] || msteps < 2 || msteps > 1024 ||
+             (held[7] && (!held[3] || c[7] != 9 * nt * msteps)))) {
+            PyErr_Format(PyExc_ValueError, "mesh %zd: motion_vertices %zd floats, expected 2 to 1024 steps of the %zd "
+                         "vertices' 3n; motion_normals %zd (9t a step, with normals)", i, c[6], c[0], c[7]);
+            ok = 0;
+        }
         if (ok) {
             int32_t bad = 0;
             int r;
             Py_BEGIN_ALLOW_THREADS
-            r = inst_mesh_build(&is->meshes[i], v[0].buf, (int32_t)(c[0] / 3), v[1].buf, (int32_t)nt, v[2].buf,
-                                sc->material_count, held[3] ? v[3].buf : NULL, held[4] ? v[4].buf : NULL,
-                                held[5] ? v[5].buf : NULL, &sc->dropped_nonfinite, &sc->dropped_degenerate,
-                                &sc->dropped_tangents, &bad);
+            r = inst_mesh_build_motion(&is->meshes[i], v[0].buf, (int32_t)(c[0] / 3), v[1].buf, (int32_t)nt, v[2].buf,
+                                       sc->material_count, held[3] ? v[3].buf : NULL, held[4] ? v[4].buf : NULL,
+                                       held[5] ? v[5].buf : NULL, held[6] ? v[6].buf : NULL,
+                                       held[7] ? v[7].buf : NULL, (int32_t)msteps, &sc->dropped_nonfinite,
+                                       &sc->dropped_degenerate, &sc->dropped_tangents, &bad);
             Py_END_ALLOW_THREADS
             if (r == -1) PyErr_NoMemory();
             else if (r == BVH_BAD_VERTEX)
@@ -756,7 +770,7 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
             ok = r == 0;
             if (ok) is->mesh_count = (int32_t)i + 1;
         }
-        for (int k = 0; k < 6; k++)
+        for (int k = 0; k < 8; k++)
             if (held[k]) PyBuffer_Release(&v[k]);
         if (!ok) goto done;
     }

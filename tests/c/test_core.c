@@ -779,6 +779,74 @@ static void test_bvh_vs_brute(void) {
     free(verts);
 }
 
+/* A deforming mesh (bvh_build_mesh_motion): at random times, closest and
+ * any hit against every triangle interpolated at that time; the boxes bound
+ * all steps (triangles that move far from their frame shape are still
+ * found), and a triangle non-finite at one step is dropped. */
+static void test_bvh_motion_vs_brute(void) {
+    g_test = "bvh_motion_vs_brute_force";
+    trng g = {21};
+    const int nt = 400, steps = 3, nr = 6000;
+    const int nv = 3 * nt;
+    float *vert = malloc(sizeof(float) * 3 * nv), *mv = malloc(sizeof(float) * 3 * nv * steps);
+    int32_t *tris = malloc(sizeof(int32_t) * 3 * nt), *mat = calloc(nt, sizeof(int32_t));
+    for (int i = 0; i < nt; i++) {
+        vec3 c = v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), trng_range(&g, -1, 1));
+        vec3 move = v3(trng_range(&g, -0.6f, 0.6f), trng_range(&g, -0.6f, 0.6f), trng_range(&g, -0.6f, 0.6f));
+        for (int k = 0; k < 3; k++) {
+            tris[3 * i + k] = 3 * i + k;
+            vec3 p = vadd(c, v3(0.15f * trng_range(&g, -1, 1), 0.15f * trng_range(&g, -1, 1), 0.15f * trng_range(&g, -1, 1)));
+            for (int s = 0; s < steps; s++) {
+                /* out along move and back, each corner its own way too */
+                float w = s == 1 ? 1.0f : 0.0f;
+                vec3 q = vadd(p, vscale(move, w + 0.2f * trng_range(&g, -1, 1)));
+                float *o = mv + 3 * ((size_t)s * nv + 3 * i + k);
+                o[0] = q.x; o[1] = q.y; o[2] = q.z;
+            }
+            float *f = vert + 3 * (3 * i + k);  /* the frame: step 0 */
+            memcpy(f, mv + 3 * (3 * i + k), 3 * sizeof(float));
+        }
+    }
+    mv[3 * ((size_t)2 * nv + 7)] = NAN;  /* triangle 2 at the last step */
+    bvh_t bvh;
+    int32_t kept = 0, bad = -1;
+    int64_t nonfinite = 0, degenerate = 0;
+    CHECK(bvh_build_mesh_motion(&bvh, vert, nv, tris, nt, mat, 1, mv, steps, NULL, &kept, &nonfinite, &degenerate,
+                                &bad) == 0);
+    CHECK(kept == nt - 1 && nonfinite == 1 && bvh.motion_steps == steps && bvh.motion_verts != NULL);
+    CHECK(bvh4_structure_bad(&bvh) == 0);
+    int closest_bad = 0, occl_bad = 0, hits = 0;
+    for (int i = 0; i < nr; i++) {
+        ray_t r = random_ray(&g);
+        r.time = i % 7 == 0 ? (float)(i % 3) * 0.5f : trng_f(&g);
+        float tmax = (i % 3 == 0) ? INFINITY : trng_range(&g, 0.05f, 3.0f);
+        float bt = tmax;
+        int bp = -1;
+        for (int k = 0; k < bvh.tri_count; k++) {
+            float tri[9], t, b[3];
+            if (intersect_triangle(&r, bvh_triangle_at(&bvh, k, r.time, tri), bt, &t, b)) { bt = t; bp = k; }
+        }
+        hit_t h;
+        int hh = bvh_intersect(&bvh, &r, tmax, &h);
+        if (hh != (bp >= 0)) closest_bad++;
+        else if (hh) {
+            hits++;
+            if (!RCLOSE(h.t, bt, 1e-6)) closest_bad++;
+        }
+        if (bvh_occluded(&bvh, &r, tmax) != (bp >= 0)) occl_bad++;
+    }
+    CHECKF(closest_bad == 0, "%d of %d rays: motion bvh_intersect differs from brute force", closest_bad, nr);
+    CHECKF(occl_bad == 0, "%d of %d rays: motion bvh_occluded differs from brute force", occl_bad, nr);
+    CHECKF(hits > nr / 30, "only %d hits", hits);
+    /* A step's time gives that step exactly. */
+    float at[9];
+    const float *t1 = bvh_triangle_at(&bvh, 0, 0.5f, at);
+    CHECK(memcmp(t1, bvh.motion_verts + 9 * 1, 9 * sizeof(float)) == 0);
+    bvh_free(&bvh);
+    CHECK(bvh.motion_verts == NULL && bvh.motion_steps == 0);
+    free(vert); free(mv); free(tris); free(mat);
+}
+
 static void test_bvh_degenerate(void) {
     g_test = "bvh_degenerate";
     trng g = {9};
@@ -1833,6 +1901,7 @@ int main(void) {
     test_offset_ray_origin();
     test_hits_near_the_origin();
     test_bvh_vs_brute();
+    test_bvh_motion_vs_brute();
     test_bvh_degenerate();
     test_bvh_build_paths();
     test_material_from_row();
