@@ -239,8 +239,7 @@ class KajiyaObjectSettings(bpy.types.PropertyGroup):
     use_motion_blur: BoolProperty(name="Use Motion Blur", description="Use motion blur for this object",
                                   default=True)
     use_deform_motion: BoolProperty(name="Use Deformation Motion",
-                                    description="Use deformation motion blur for this object (warned: "
-                                                "not modelled yet)", default=True)
+                                    description="Use deformation motion blur for this object", default=True)
     motion_steps: IntProperty(name="Motion Steps",
                               description="Control accuracy of motion blur, more steps gives more memory "
                                           "usage (actual number of steps is 2^(steps - 1))",

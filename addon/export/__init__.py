@@ -263,12 +263,12 @@ class ExportCache:
             changed = _Changes.of(depsgraph)
         # After the updates are read: stepping to the shutter's subframes
         # re-evaluates the depsgraph, whose updates are then only the last step's.
-        moving, camera_motion = {}, None
+        moving, camera_motion, shapes = {}, None, {}
         motion_mode = motion.mode(engine, depsgraph.scene, getattr(depsgraph, "view_layer", None)) \
             if with_camera else None
         if motion_mode is not None:
             cam_obj = getattr(engine, "camera_override", None) or scene.camera
-            moving, camera_motion = motion.sample_scene(
+            moving, camera_motion, shapes = motion.sample_scene(
                 engine, depsgraph, cam_obj, lambda: export_camera_row(engine, depsgraph, width, height, []),
                 mesh.GEOMETRY_TYPES, warnings, motion_mode)
         registry = self.registry
@@ -378,7 +378,7 @@ class ExportCache:
         for name, what in unmodelled.items():
             if what:
                 warnings.append(f"Object '{name}': not supported yet: " + "; ".join(what))
-        motion.apply(instances, moving)
+        motion.apply(instances, moving, shapes, warnings)
         # The original scene's: an edit of an add-on's settings leaves scene_eval's stale.
         curves_settings = getattr(getattr(depsgraph, "scene", scene), "cycles_curves", None)
         if has_hair and getattr(curves_settings, "shape", 'THICK') == 'RIBBONS':
@@ -390,7 +390,8 @@ class ExportCache:
             link = links.of(name) if links is not None else (0, 0, 0)
             self.changed |= p.link != link
             p.link = link
-        still = sorted({n for p, n in zip(pieces, piece_names) if p.motion is not None and not mesh.can_move(p)})
+        still = sorted({n for p, n in zip(pieces, piece_names)
+                        if (p.motion is not None or p.deform is not None) and not mesh.can_move(p)})
         if still:
             warnings.append("Motion blur of emissive, holdout, shadow-catcher, light-linked, partly ray-visible or "
                             "colour-attribute objects is not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
@@ -460,7 +461,8 @@ class ExportCache:
             instance_motion_steps=geo.instance_motion_steps, instance_motion=geo.instance_motion,
             camera_motion=camera_motion, motion_blur=motion_mode == 'BLUR',
             shutter_table=motion.shutter_table(depsgraph.scene) if motion_mode == 'BLUR' and
-            (camera_motion is not None or geo.instance_motion is not None) else None,
+            (camera_motion is not None or geo.instance_motion is not None
+             or any(p.deform is not None for p in geo.instance_pieces)) else None,
         )
 
 

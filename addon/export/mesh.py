@@ -381,6 +381,36 @@ def _read_surface(obj, want_uvs):
         obj.to_mesh_clear()
 
 
+def read_shape(obj):
+    """The evaluated object's shape for deformation motion (motion.py):
+    (vertices (V, 3) float32 object space, the loop triangles' vertices
+    (T, 3) int32, their corner normals (T, 9) float32 or None if every face
+    is flat), or None if it has no mesh; what _read_surface reads of the
+    geometry, at one of the shutter's steps."""
+    try:
+        me = obj.to_mesh()
+    except RuntimeError:
+        return None
+    if me is None:
+        return None
+    try:
+        me.calc_loop_triangles()
+        nv, nt = len(me.vertices), len(me.loop_triangles)
+        co = np.empty(nv * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        loops = np.empty(nt * 3, np.int32)
+        me.loop_triangles.foreach_get("loops", loops)
+        tris = _corner_verts(me)[loops].reshape(nt, 3)
+        normals = None
+        if nt and not _face_values(me, "sharp_face", 'BOOLEAN', bool, False).all():
+            corner_normals = np.empty(len(me.loops) * 3, np.float32)
+            me.corner_normals.foreach_get("vector", corner_normals)
+            normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
+        return co.reshape(nv, 3), tris, normals
+    finally:
+        obj.to_mesh_clear()
+
+
 def _geometry_key(obj):
     """What identifies an instance's evaluated geometry. A mesh object's
     evaluated data is its final mesh (modifiers and geometry nodes applied),
@@ -554,6 +584,9 @@ class Piece:
     texspace: tuple = ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0))  # Generated = object co * scale + offset
     info: tuple = (0.0,) * 6      # Object Info: colour (4), pass index, random (object_info)
     motion: "np.ndarray | None" = None  # (n, 4, 4) object to world at the shutter's steps (motion.py)
+    # Deformation motion (motion.py): the local mesh's vertices at the
+    # shutter's steps (n, V, 3) float32, and its corner normals (n, T, 9) or None.
+    deform: "tuple | None" = None
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
@@ -728,7 +761,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     # So do instances hidden from some rays or holding out, or light linked:
     # the core keeps those flags and sets per world triangle only.
     def shared(p):
-        return ((instancing and count[p.group] > 1) or p.motion is not None) and can_move(p)
+        return ((instancing and count[p.group] > 1) or p.motion is not None or p.deform is not None) and can_move(p)
 
     flat, flags, targets, links = [], [], [], []
     mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
@@ -736,11 +769,19 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         if p.caustic_target is not None:
             targets.append((*(np.array(p.caustic_target[:3]) - origin), p.caustic_target[3]))
         if shared(p):
-            if p.group not in mesh_index:
-                mesh_index[p.group] = len(meshes)
-                meshes.append((p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs,
-                               p.local.tangents))
-            inst_mesh.append(mesh_index[p.group])
+            # A deforming piece's mesh is its own: its steps are its object's.
+            group = p.group if p.deform is None else id(p)
+            if group not in mesh_index:
+                mesh_index[group] = len(meshes)
+                row = (p.local.co, p.local.tris, p.tri_material, p.local.corner_normals, p.local.uvs,
+                       p.local.tangents)
+                if p.deform is not None:
+                    co, nrm = p.deform
+                    row += (np.ascontiguousarray(co, np.float32).reshape(-1),)
+                    if nrm is not None and p.local.corner_normals is not None:
+                        row += (np.ascontiguousarray(nrm, np.float32).reshape(-1),)
+                meshes.append(row)
+            inst_mesh.append(mesh_index[group])
             inst_pieces.append(p)
             xfm = p.matrix[:3, :4].copy()
             xfm[:, 3] -= origin

@@ -5,7 +5,14 @@ spread evenly over the shutter (Cycles' object_motion_steps), read by
 stepping the depsgraph to subframes and back; so does the camera. With
 Motion Blur off and the Vector pass on, every object and the camera get the
 previous, current and next frame's, for the pass alone (mode()). A
-transform that does not change over the shutter is no motion."""
+transform that does not change over the shutter is no motion.
+
+Deformation motion as Cycles' sync_mesh_motion (blender/mesh.cpp): with an
+object's Motion Blur > Deformation on and its mesh deformed (modifiers,
+shape keys), its vertices (and corner normals) are read at the same steps;
+they are the mesh's motion only if some vertex moves and the vertex count
+is the frame's at every step (else Cycles drops it, and the export warns
+naming the object)."""
 
 import math
 
@@ -105,12 +112,13 @@ def _flat_curve(mapping):
 
 def wanted(depsgraph, geometry_types, pass_only=False):
     """{instance key: steps} of the objects and lights with motion on (every
-    object, 3 steps, for the Vector pass alone, as Cycles' sync_object), the
-    names of the deforming ones among them (armature, shape keys) and the
-    keys of the lights."""
+    object, 3 steps, for the Vector pass alone, as Cycles' sync_object),
+    {key: object name} of the deforming ones among them with Deformation
+    on (modifiers, shape keys; not for the Vector pass alone) and the keys
+    of the lights."""
     from . import _instance_key
     from .mesh import _deformed
-    out, deforming, seen, lamps = {}, [], set(), set()
+    out, deforming, seen, lamps = {}, {}, set(), set()
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type not in geometry_types and obj.type != 'LIGHT':
@@ -123,9 +131,8 @@ def wanted(depsgraph, geometry_types, pass_only=False):
             if obj.type == 'LIGHT':
                 lamps.add(key)
             s = getattr(obj.original, "kajiya", None)
-            if obj.type != 'LIGHT' and s is not None and s.use_deform_motion and _deformed(obj) \
-                    and obj.name not in deforming:
-                deforming.append(obj.name)
+            if obj.type != 'LIGHT' and not pass_only and s is not None and s.use_deform_motion and _deformed(obj):
+                deforming[key] = obj.name
     return out, deforming, lamps
 
 
@@ -136,17 +143,20 @@ def _keyed(key, seen):
     return key
 
 
-def sample(engine, depsgraph, wanted, camera_steps, camera_row, types, pass_only=False):
+def sample(engine, depsgraph, wanted, camera_steps, camera_row, types, pass_only=False, deform=()):
     """wanted: {instance key: steps}; returns ({key: (steps, 4, 4) float64},
-    camera (steps, 12) float32 or None). camera_row() reads the camera row at
+    camera (steps, 12) float32 or None, {key: [mesh.read_shape at each
+    step]} of the keys in deform). camera_row() reads the camera row at
     the depsgraph's current time; types: the object types wanted's keys
-    were counted over. The frame is restored afterwards."""
+    were counted over. The frame is restored afterwards: one evaluation a
+    step, shared by the transforms and the shapes."""
     from . import _instance_key  # the export's own instance naming
+    from .mesh import read_shape
     scene = depsgraph.scene
     frame, subframe = scene.frame_current, scene.frame_subframe
     counts = sorted(set(wanted.values()) | ({camera_steps} if camera_steps else set()))
     times = sorted({round(o, 9) for n in counts for o in step_offsets(scene, n, pass_only)})
-    at = {}
+    at, shapes = {}, {}
     cams = {}
     try:
         for off in times:
@@ -160,6 +170,8 @@ def sample(engine, depsgraph, wanted, camera_steps, camera_row, types, pass_only
                 key = _keyed(_instance_key(inst), seen)
                 if key in wanted:
                     at[key, off] = np.array(inst.matrix_world, np.float64)
+                if key in deform:
+                    shapes[key, off] = read_shape(inst.object)
             if camera_steps:
                 cams[off] = np.asarray(camera_row()[:12], np.float32)
     finally:
@@ -177,7 +189,11 @@ def sample(engine, depsgraph, wanted, camera_steps, camera_row, types, pass_only
         rows = np.stack([cams[round(o, 9)] for o in step_offsets(scene, camera_steps, pass_only)])
         if not np.array_equal(rows, rows[:1].repeat(len(rows), 0)):
             camera = np.ascontiguousarray(rows, np.float32)
-    return motion, camera
+    shaped = {}
+    for key in deform:
+        got = [shapes.get((key, round(o, 9))) for o in step_offsets(scene, wanted[key], pass_only)]
+        shaped[key] = None if any(g is None for g in got) else got
+    return motion, camera, shaped
 
 
 def sample_scene(engine, depsgraph, cam_obj, camera_row, geometry_types, warnings, how='BLUR'):
@@ -192,21 +208,53 @@ def sample_scene(engine, depsgraph, cam_obj, camera_row, geometry_types, warning
     want, deforming, lamps = wanted(depsgraph, types, pass_only)
     cam_steps = (3 if pass_only else object_steps(cam_obj.original)) if cam_obj is not None else 0
     if not want and not cam_steps:
-        return {}, None
-    moving, camera = sample(engine, depsgraph, want, cam_steps, camera_row, types, pass_only)
+        return {}, None, {}
+    moving, camera, shapes = sample(engine, depsgraph, want, cam_steps, camera_row, types, pass_only, deforming)
     moved_lamps = sorted({k[0] for k in moving if k in lamps})
     if moved_lamps:
         warnings.append("Motion blur of lights is not modelled yet (rendered at the frame's place): "
                         + ", ".join(f"'{n}'" for n in moved_lamps[:10]))
     moving = {k: m for k, m in moving.items() if k not in lamps}
-    if deforming:
-        warnings.append("Deformation motion blur is not modelled yet (rendered at the frame's shape): "
-                        + ", ".join(f"'{n}'" for n in deforming[:10]) + (" ..." if len(deforming) > 10 else ""))
-    return moving, camera
+    return moving, camera, {k: (deforming[k], s) for k, s in shapes.items()}
 
 
-def apply(instances, moving):
-    """Sets each cached instance's piece motion (None when still)."""
+def deformation(local, shapes):
+    """A piece's deform (mesh.Piece.deform) from its shapes at the steps
+    (mesh.read_shape's), for its frame's local mesh: None if no vertex
+    moves; 'topology' if a step's vertex count is not the frame's (Cycles
+    then renders the frame's shape). Normals move only where a step's
+    triangles are the frame's (else the frame's normals are kept)."""
+    if shapes is None or any(s[0].shape != local.co.shape for s in shapes):
+        return 'topology'
+    co = np.stack([s[0] for s in shapes])
+    if np.array_equal(co, np.broadcast_to(local.co, co.shape)):
+        return None
+    normals = None
+    if local.corner_normals is not None and all(
+            s[2] is not None and s[2].shape == local.corner_normals.shape and np.array_equal(s[1], local.tris)
+            for s in shapes):
+        normals = np.stack([s[2] for s in shapes])
+    return co, normals
+
+
+def apply(instances, moving, shapes=None, warnings=None):
+    """Sets each cached instance's piece motion (None when still) and
+    deformation (shapes: sample_scene's), warning of the deforming objects
+    whose topology changes over the shutter."""
+    changed = []
     for key, entry in instances.items():
         if entry.piece is not None:
             entry.piece.motion = moving.get(key)
+            deform = None
+            if shapes and key in shapes:
+                name, steps = shapes[key]
+                deform = deformation(entry.piece.local, steps)
+                if isinstance(deform, str):
+                    if name not in changed:
+                        changed.append(name)
+                    deform = None
+            entry.piece.deform = deform
+    if changed and warnings is not None:
+        warnings.append("Deformation motion blur: the mesh's vertex count changes over the shutter (rendered at the "
+                        "frame's shape, as Cycles does): " + ", ".join(f"'{n}'" for n in sorted(changed)[:10])
+                        + (" ..." if len(changed) > 10 else ""))

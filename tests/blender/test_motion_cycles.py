@@ -87,7 +87,8 @@ def test_export_restores_the_frame_and_stores_motion_only_when_moving(bpy_kajiya
 
 
 def test_unmodelled_motion_is_named(bpy_kajiya, tmp_path, capfd):
-    """A moving light, a deforming mesh and a shutter curve are warned."""
+    """A moving light is warned; shape keys that do not move over the
+    shutter are no deformation, and not warned."""
     from kajiya_test_util import render_to_array
     bpy = bpy_kajiya
     scene = moving_cube(bpy)
@@ -107,7 +108,7 @@ def test_unmodelled_motion_is_named(bpy_kajiya, tmp_path, capfd):
     out = capfd.readouterr()
     text = out.out + out.err
     assert "lights is not modelled" in text and "'Lamp'" in text, text
-    assert "Deformation motion blur" in text and "'Mover'" in text, text
+    assert "Deformation motion blur" not in text, text
 
 
 @pytest.mark.parametrize("axis", [0, 2])
