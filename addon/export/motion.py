@@ -212,8 +212,11 @@ def sample_scene(engine, depsgraph, cam_obj, camera_row, geometry_types, warning
     moving, camera, shapes = sample(engine, depsgraph, want, cam_steps, camera_row, types, pass_only, deforming)
     moved_lamps = sorted({k[0] for k in moving if k in lamps})
     if moved_lamps:
-        warnings.append("Motion blur of lights is not modelled yet (rendered at the frame's place): "
-                        + ", ".join(f"'{n}'" for n in moved_lamps[:10]))
+        # Cycles syncs a light at the frame's transform alone (blender/object.cpp's
+        # sync_object skips lights at the motion steps): checked in bpy 5.0.1, a
+        # moving lamp's render is the same with Motion Blur on and off.
+        warnings.append("Motion blur of lights: a moving light is rendered at the frame's place, as Cycles renders "
+                        "it: " + ", ".join(f"'{n}'" for n in moved_lamps[:10]))
     moving = {k: m for k, m in moving.items() if k not in lamps}
     return moving, camera, {k: (deforming[k], s) for k, s in shapes.items()}
 

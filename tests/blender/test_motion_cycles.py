@@ -87,8 +87,9 @@ def test_export_restores_the_frame_and_stores_motion_only_when_moving(bpy_kajiya
 
 
 def test_unmodelled_motion_is_named(bpy_kajiya, tmp_path, capfd):
-    """A moving light is warned; shape keys that do not move over the
-    shutter are no deformation, and not warned."""
+    """A moving light is warned (rendered at the frame's place, as Cycles
+    does); shape keys that do not move over the shutter are no
+    deformation, and not warned."""
     from kajiya_test_util import render_to_array
     bpy = bpy_kajiya
     scene = moving_cube(bpy)
@@ -107,7 +108,7 @@ def test_unmodelled_motion_is_named(bpy_kajiya, tmp_path, capfd):
     render_to_array(bpy, str(tmp_path / "w.exr"), "KAJIYA")
     out = capfd.readouterr()
     text = out.out + out.err
-    assert "lights is not modelled" in text and "'Lamp'" in text, text
+    assert "Motion blur of lights" in text and "as Cycles renders it" in text and "'Lamp'" in text, text
     assert "Deformation motion blur" not in text, text
 
 
@@ -202,3 +203,25 @@ def test_only_what_moves_carries_motion(bpy_kajiya, tmp_path, monkeypatch):
     render_to_array(bpy, str(tmp_path / "b.exr"), "KAJIYA")
     still = seen[-1]
     assert not {"instance_motion_steps", "instance_motion", "camera_motion", "meshes"} & set(still)
+
+
+def test_moving_light_is_rendered_at_the_frame_as_cycles(bpy_kajiya, tmp_path):
+    """Cycles does not blur lights (its sync skips them at the motion steps):
+    a point lamp sweeping over a floor during the shutter lights it from the
+    frame's place in both."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 1
+    bscenes.camera(bpy, scene, location=(0, 0, 6), rotation=(0, 0, 0), lens=35.0)
+    bscenes.plane(bpy, scene, "Floor", 10, 0.0, bscenes.diffuse(bpy, (0.8, 0.8, 0.8)))
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", 'POINT'))
+    lamp.data.energy, lamp.data.shadow_soft_size = 200.0, 0.05
+    scene.collection.objects.link(lamp)
+    for f, x in ((4, -4.0), (6, 4.0)):
+        lamp.location = (x, 0.0, 0.5)
+        lamp.keyframe_insert("location", frame=f)
+    scene.frame_set(5)
+    scene.render.use_motion_blur = True
+    scene.render.motion_blur_shutter = 1.0
+    images = converge(bpy, tmp_path, 32, 64, "motion_lamp")
+    assert_agree(images, 2, 3 * 16 * 16)
