@@ -393,7 +393,7 @@ class ExportCache:
         still = sorted({n for p, n in zip(pieces, piece_names)
                         if (p.motion is not None or p.deform is not None) and not mesh.can_move(p)})
         if still:
-            warnings.append("Motion blur of emissive, holdout, shadow-catcher, light-linked, partly ray-visible or "
+            warnings.append("Motion blur of holdout, shadow-catcher, light-linked, partly ray-visible or "
                             "colour-attribute objects is not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
         geo = mesh.assemble(pieces, self.instancing, origin)
         film_transparent = bool(scene.render.film_transparent)

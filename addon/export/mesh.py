@@ -741,9 +741,13 @@ def _object_coords(p, origin, texspace=None):
 
 
 def can_move(p):
-    """Whether the piece may be an instance (a moving object must be one)."""
-    return (not p.emissive and p.flags == VIS_ALL and not p.holdout_slots.any() and p.link == (0, 0, 0)
-            and p.local.colors is None)
+    """Whether the piece may be an instance (a moving object must be one).
+    An emissive one only if it moves or deforms: the core samples no light
+    on instances, so its emission is found by BSDF rays alone (unbiased,
+    noisier than the shadow rays a still emitter's triangles get)."""
+    moving = p.motion is not None or p.deform is not None
+    return ((not p.emissive or moving) and p.flags == VIS_ALL and not p.holdout_slots.any()
+            and p.link == (0, 0, 0) and p.local.colors is None)
 
 
 def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
@@ -757,7 +761,8 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
         count[p.group] = count.get(p.group, 0) + 1
 
     # Emissive meshes stay flattened: each emissive triangle is a light the
-    # shadow rays sample (lights.c, LIGHT_TRIANGLE) and must be in world space.
+    # shadow rays sample (lights.c, LIGHT_TRIANGLE) and must be in world space
+    # (a moving one is an instance: can_move).
     # So do instances hidden from some rays or holding out, or light linked:
     # the core keeps those flags and sets per world triangle only.
     def shared(p):

@@ -225,3 +225,24 @@ def test_moving_light_is_rendered_at_the_frame_as_cycles(bpy_kajiya, tmp_path):
     scene.render.motion_blur_shutter = 1.0
     images = converge(bpy, tmp_path, 32, 64, "motion_lamp")
     assert_agree(images, 2, 3 * 16 * 16)
+
+
+def test_moving_emitter_agrees_with_cycles(bpy_kajiya, tmp_path):
+    """An emissive cube crossing the view over a floor: blurred as Cycles
+    blurs it, seen directly and in the light it casts (Kajiya's BSDF rays
+    find an instance's emission, which its shadow rays do not sample)."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 2
+    bscenes.world(bpy, scene, color=(0.05, 0.05, 0.05), strength=1.0)
+    bscenes.camera(bpy, scene, location=(0, -6, 0.5), rotation=(math.radians(80), 0, 0), lens=35.0)
+    bscenes.plane(bpy, scene, "Floor", 12, -1.0, bscenes.diffuse(bpy, (0.8, 0.8, 0.8)))
+    ob = bscenes.cube(bpy, scene, "Glow", bscenes.emission(bpy, 3.0), size=0.8)
+    for f, x in ((4, -2.0), (6, 2.0)):
+        ob.location = (x, 0.0, -0.4)
+        ob.keyframe_insert("location", frame=f)
+    scene.frame_set(5)
+    scene.render.use_motion_blur = True
+    scene.render.motion_blur_shutter = 1.0
+    images = converge(bpy, tmp_path, 32, 256, "motion_glow")
+    assert_agree(images, 2, 3 * 16 * 16)
