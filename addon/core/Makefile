@@ -9,7 +9,7 @@ OPT ?= -O2 -fpeel-loops
 CFLAGS ?= $(OPT) -g -std=c11 -Wall -Wextra -Wno-missing-field-initializers -fPIC -fvisibility=hidden \
           -fno-math-errno -D_DEFAULT_SOURCE
 LDFLAGS ?=
-SRC := module.c testing.c integrator.c bvh_build.c bvh.c instance.c motion.c camera.c bsdf.c microfacet.c lights.c light_tree.c environment.c texture.c svm.c volume.c
+SRC := module.c testing.c integrator.c bvh_build.c bvh.c curve.c instance.c motion.c camera.c bsdf.c microfacet.c lights.c light_tree.c environment.c texture.c svm.c volume.c
 HDR := $(wildcard *.h)
 OUT ?= ../_core.abi3.so
 

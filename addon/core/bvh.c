@@ -257,3 +257,40 @@ int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
     }
     return 0;
 }
+
+/* The same tree over primitives other than triangles (curve.c's segments):
+ * each leaf's range goes to leaf(), which lowers *tmax on a closer hit and
+ * returns 1 then. Nearest slots first; any: stop at the first hit. The
+ * triangle traversals above stay as they are, with their leaf tests inline. */
+int bvh_traverse(const bvh_t *bvh, const ray_t *ray, float tmax, bvh_leaf_fn leaf, const void *ctx, int any) {
+    if (bvh->node_count == 0) return 0;
+    slab_ray sr = slab_ray_make(ray);
+    bvh4_ref stack[BVH4_STACK];
+    int sp = 0, found = 0;
+    stack[sp++] = (bvh4_ref){0, -1, 0.0f};
+    while (sp > 0) {
+        bvh4_ref cur = stack[--sp];
+        if (cur.t > tmax) continue;
+        if (cur.count >= 0) {
+            if (cur.count > 0 && leaf(ctx, ray, cur.child, cur.count, &tmax)) {
+                found = 1;
+                if (any) return 1;
+            }
+            continue;
+        }
+        const bvh4_node *n = &bvh->nodes[cur.child];
+        float tn[4];
+        unsigned mask = slab4(n, &sr, tmax, tn);
+        if (sp + 4 > BVH4_STACK) break;  /* cannot happen: see BVH4_STACK */
+        int base = sp;
+        while (mask) {
+            int k = lowest_bit(mask);
+            mask &= mask - 1;
+            bvh4_ref c = {n->child[k], n->count[k], tn[k]};
+            int j = sp++;
+            while (j > base && stack[j - 1].t < c.t) { stack[j] = stack[j - 1]; j--; }
+            stack[j] = c;
+        }
+    }
+    return found;
+}

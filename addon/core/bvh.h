@@ -68,5 +68,10 @@ double bvh_sah_cost_wide(const bvh_t *bvh);
 int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit);
 /* Any hit in (0, tmax): shadow rays. */
 int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax);
+/* A leaf's test for bvh_traverse: primitives [first, first + count) in leaf
+ * order; lowers *tmax to a closer hit's and returns 1 then. */
+typedef int (*bvh_leaf_fn)(const void *ctx, const ray_t *ray, int32_t first, int32_t count, float *tmax);
+/* Closest (any = 0) or any hit in (0, tmax) of a tree over other primitives. */
+int bvh_traverse(const bvh_t *bvh, const ray_t *ray, float tmax, bvh_leaf_fn leaf, const void *ctx, int any);
 
 #endif

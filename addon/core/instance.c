@@ -58,7 +58,24 @@ done:
     return rc;
 }
 
+int inst_mesh_build_curves(inst_mesh_t *g, const float *keys, int32_t nkeys, const int32_t *offsets, int32_t ncurves,
+                           const int32_t *curve_material, int32_t nm, const float *random, int32_t shape,
+                           int64_t *dropped, int32_t *bad) {
+    memset(g, 0, sizeof(*g));
+    g->curves = calloc(1, sizeof(curve_geom_t));
+    if (!g->curves) return -1;
+    int rc = curve_geom_build(g->curves, keys, nkeys, offsets, ncurves, curve_material, nm, random, shape,
+                              &g->tri_material, dropped, bad);
+    if (rc != 0) { inst_mesh_free(g); return rc; }
+    g->lo = g->curves->lo;
+    g->hi = g->curves->hi;
+    return 0;
+}
+
 void inst_mesh_free(inst_mesh_t *g) {
+    if (g->curves) curve_geom_free(g->curves);
+    free(g->curves);
+    g->curves = NULL;
     bvh_free(&g->bvh);
     free(g->tri_material);
     free(g->normals);
@@ -211,7 +228,7 @@ int instance_set_build_motion(instance_set_t *s, const int32_t *mesh, const floa
         int32_t mi = mesh[i];  /* read once: the caller may write it meanwhile */
         if (mi < 0 || mi >= s->mesh_count) { s->dropped++; continue; }
         const inst_mesh_t *g = &s->meshes[mi];
-        if (g->bvh.tri_count == 0) continue;
+        if (g->bvh.tri_count == 0 && !(g->curves && g->curves->seg_count > 0)) continue;
         instance_t *in = &all[m];
         memcpy(in->xfm, xfm + 12 * (size_t)i, sizeof(in->xfm));  /* all later reads are of the copy */
         in->mesh = mi;
@@ -355,6 +372,7 @@ int64_t instance_set_bytes(const instance_set_t *s) {
                 (int64_t)s->mesh_count * (int64_t)sizeof(inst_mesh_t);
     for (int32_t i = 0; i < s->mesh_count; i++) {
         const inst_mesh_t *g = &s->meshes[i];
+        if (g->curves) { b += curve_geom_bytes(g->curves); continue; }
         b += (int64_t)g->bvh.node_count * (int64_t)sizeof(bvh4_node) +
              (int64_t)g->bvh.tri_count * (9 * 4 + 4 + 4 + (g->normals ? 36 : 0) + (g->uvs ? 24 : 0) +
                                            (g->tangents ? 48 : 0));
@@ -402,7 +420,15 @@ int instance_intersect(const instance_set_t *s, const ray_t *ray, hit_t *hit) {
                 const instance_t *in = &s->instances[k];
                 ray_t r = object_ray(in, ray);
                 hit_t h;
-                if (bvh_intersect(&s->meshes[in->mesh].bvh, &r, hit->t, &h)) {  /* only hits before hit->t */
+                const inst_mesh_t *g = &s->meshes[in->mesh];
+                int got;
+                if (g->curves) {
+                    h.t = hit->t;
+                    got = curve_intersect(g->curves, &r, &h);
+                } else {
+                    got = bvh_intersect(&g->bvh, &r, hit->t, &h);  /* only hits before hit->t */
+                }
+                if (got) {
                     *hit = h;
                     hit->inst = k;
                     found = 1;
@@ -444,7 +470,8 @@ int instance_occluded(const instance_set_t *s, const ray_t *ray, float tmax) {
             for (int32_t i = 0; i < n->count; i++) {
                 const instance_t *in = &s->instances[n->offset + i];
                 ray_t r = object_ray(in, ray);
-                if (bvh_occluded(&s->meshes[in->mesh].bvh, &r, tmax)) return 1;
+                const inst_mesh_t *g = &s->meshes[in->mesh];
+                if (g->curves ? curve_occluded(g->curves, &r, tmax) : bvh_occluded(&g->bvh, &r, tmax)) return 1;
             }
         } else if (sp + 2 <= TLAS_STACK) {
             stack[sp++] = n->offset;

@@ -10,6 +10,7 @@
 #include <stdint.h>
 
 #include "bvh.h"
+#include "curve.h"
 #include "motion.h"
 
 typedef struct {
@@ -20,6 +21,10 @@ typedef struct {
     float *tangents;       /* 12 floats a triangle (scene.h's layout), or NULL */
     vec3 lo, hi;           /* object-space bounds of the kept triangles (not read from
                               the BVH's nodes, whose layout is bvh.c's business) */
+    /* A curves object's segments (curve.h) instead of triangles, or NULL;
+     * then tri_material is per segment (leaf order), bvh is empty and
+     * normals, uvs and tangents are NULL. */
+    curve_geom_t *curves;
 } inst_mesh_t;
 
 typedef struct {
@@ -73,6 +78,10 @@ static inline int copy_tangents(float *dst, const float *src) {
     return bad;
 }
 void inst_mesh_free(inst_mesh_t *g);
+/* A curves mesh (curve_geom_build's arguments and errors). */
+int inst_mesh_build_curves(inst_mesh_t *g, const float *keys, int32_t nkeys, const int32_t *offsets, int32_t ncurves,
+                           const int32_t *curve_material, int32_t nm, const float *random, int32_t shape,
+                           int64_t *dropped, int32_t *bad);
 
 /* Places n instances (mesh index, 12 floats each) of the already built
  * meshes and builds the top level. Instances of empty meshes are skipped,

@@ -56,7 +56,26 @@ typedef struct {
     float b[3];
     int32_t bump;          /* BSDF_BUMP_*: ns is the program's, ns_mesh the mesh's own */
     vec3 ns_mesh;
+    /* On a curve (curve.h), else is_curve 0 and the rest unset: the unit
+     * tangent along it (world space, Cycles' normalised dPdu), Cycles' h of
+     * the Principled Hair BSDF (bsdf->h: -1..1 across the width seen from wo)
+     * and the strand's Hair Info > Random. */
+    int32_t is_curve;
+    float curve_h, curve_random;
+    vec3 curve_tangent;
 } surface_t;
+
+/* A curve hit's point, error bound and geometric normal in world space
+ * (curve_hit_geometry's, carried by the instance's transform). */
+static void curve_hit_point(const instance_t *in, const inst_mesh_t *g, const hit_t *hit, vec3 *p, vec3 *p_error,
+                            vec3 *ng, vec3 *ns, vec3 *tangent) {
+    vec3 po, eo, n, sn, t;
+    curve_hit_geometry(g->curves, hit, &po, &eo, &n, &sn, &t);
+    *p = instance_point_to_world(in, po, eo, p_error);
+    *ng = vnorm(instance_normal_to_world(in, n));
+    if (ns) *ns = vnorm(instance_normal_to_world(in, sn));
+    if (tangent) *tangent = vnorm(instance_vector_to_world(in, t));
+}
 
 /* A hit's world position, the bound on its rounding error (pbrt-v4, 6.8.5)
  * and unit geometric normal. An instance's triangle is read in object space
@@ -64,6 +83,10 @@ typedef struct {
  * inverse transpose. */
 static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
     const instance_t *in = hit->inst >= 0 ? &sc->instances.instances[hit->inst] : NULL;
+    if (in && sc->instances.meshes[in->mesh].curves) {
+        curve_hit_point(in, &sc->instances.meshes[in->mesh], hit, p, p_error, ng, NULL, NULL);
+        return;
+    }
     const float *t = (in ? sc->instances.meshes[in->mesh].bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)hit->prim;
     vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
     float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
@@ -114,6 +137,18 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
         const float *uv = uvs + 6 * (size_t)hit->prim;
         s->u = b0 * uv[0] + b1 * uv[2] + b2 * uv[4];
         s->v = b0 * uv[1] + b1 * uv[3] + b2 * uv[5];
+    }
+    s->is_curve = 0;
+    if (g && g->curves) {
+        /* Cycles' curve_shader_setup: thick, N = Ng radial; ribbon, N bent across the width. */
+        vec3 p, pe, n, ns, t;
+        curve_hit_point(in, g, hit, &p, &pe, &n, &ns, &t);
+        s->ns = s->ns_mesh = vdot(ns, s->ng) < 0.0f ? vneg(ns) : ns;
+        s->is_curve = 1;
+        s->curve_tangent = t;
+        s->curve_h = g->curves->shape == CURVE_RIBBON ? -hit->b[CURVE_HIT_A]
+                                                      : curve_h_of(n, t, vneg(vnorm(ray->d)));
+        s->curve_random = g->curves->curve_random[g->curves->seg_curve[hit->prim]];
     }
 }
 
@@ -182,6 +217,16 @@ static frame anisotropic_frame(const scene_t *sc, const surface_t *s, vec3 n, bs
 static void bump_offsets(const scene_t *sc, const surface_t *s, vec3 *dx, vec3 *dy, vec3 *duvx, vec3 *duvy) {
     const instance_t *in = s->inst >= 0 ? &sc->instances.instances[s->inst] : NULL;
     const inst_mesh_t *g = in ? &sc->instances.meshes[in->mesh] : NULL;
+    if (s->is_curve) {
+        /* Along the strand and across it; curves carry no UVs. */
+        float h = fmaxf(BUMP_OFFSET * kmax3(fabsf(s->p.x), fabsf(s->p.y), fabsf(s->p.z)),
+                        BUMP_OFFSET_ERRORS * kmax3(s->p_error.x, s->p_error.y, s->p_error.z));
+        *dx = vscale(s->curve_tangent, h);
+        *dy = vscale(vnorm(vcross(s->ns, s->curve_tangent)), h);
+        *duvx = *duvy = v3(0, 0, 0);
+        if (!visfinite(*dy)) *dy = v3(0, 0, 0);
+        return;
+    }
     const float *t = (g ? g->bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)s->prim;
     const float *uvs = g ? g->uvs : sc->uvs;
     vec3 p0 = v3(t[0], t[1], t[2]);

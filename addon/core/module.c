@@ -689,6 +689,55 @@ static int scene_add_ids(scene_t *sc, Py_ssize_t nt, Py_ssize_t ninst, PyObject 
  * each validated and built as the world triangles are; instance_mesh (int32
  * k) and instance_transforms (float32 k x 12, object-to-world rows of a 3x4)
  * place them. Any of the three None: no instances. */
+
+/* A curves object's item of `meshes`: ("curves", keys (4 float32 a key: x, y,
+ * z, radius), offsets (int32, curves + 1), curve_material (int32 a curve),
+ * shape (CURVE_THICK 0, CURVE_RIBBON 1), random (float32 a curve, or None)),
+ * built as instance mesh i (curve.h). */
+static int curves_mesh(scene_t *sc, PyObject *item, Py_ssize_t i) {
+    instance_set_t *is = &sc->instances;
+    PyObject *tag, *o_k, *o_off, *o_mat, *o_rnd = Py_None;
+    int shape = 0;
+    if (!PyArg_ParseTuple(item, "UOOOi|O", &tag, &o_k, &o_off, &o_mat, &shape, &o_rnd) ||
+        PyUnicode_CompareWithASCIIString(tag, "curves") != 0) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "mesh %zd: expected ('curves', keys, offsets, curve_material, shape[, random])", i);
+        return -1;
+    }
+    Py_buffer v[4];
+    Py_ssize_t c[4] = {0};
+    buffer_spec spec[3] = {{o_k, "curve keys", 'f', 0}, {o_off, "curve offsets", 'i', 0},
+                           {o_mat, "curve_material", 'i', 0}};
+    if (get_buffers(spec, 3, v, c)) return -1;
+    int have_rnd = o_rnd != Py_None;
+    if (have_rnd && get_buffer(o_rnd, "curve random", 'f', 0, &v[3], &c[3])) { release_buffers(v, 3); return -1; }
+    int rc = -1;
+    Py_ssize_t nc = c[1] - 1;
+    if (c[0] % 4 || nc < 0 || c[2] != nc || (have_rnd && c[3] != nc) || c[0] / 4 > INT32_MAX || nc > INT32_MAX - 1 ||
+        (shape != 0 && shape != 1)) {
+        PyErr_Format(PyExc_ValueError, "mesh %zd: curves' keys %zd (4k), offsets %zd (curves + 1), curve_material %zd, "
+                     "random %zd (a curve each), shape %d (0 or 1)", i, c[0], c[1], c[2], c[3], shape);
+    } else {
+        int32_t bad = 0;
+        int r;
+        Py_BEGIN_ALLOW_THREADS
+        r = inst_mesh_build_curves(&is->meshes[i], v[0].buf, (int32_t)(c[0] / 4), v[1].buf, (int32_t)nc, v[2].buf,
+                                   sc->material_count, have_rnd ? v[3].buf : NULL, shape, &sc->dropped_nonfinite, &bad);
+        Py_END_ALLOW_THREADS
+        if (r == -1) PyErr_NoMemory();
+        else if (r == BVH_BAD_MATERIAL)
+            PyErr_Format(PyExc_ValueError, "mesh %zd curve %d: material index out of range [0, %d)", i, bad,
+                         sc->material_count);
+        else if (r == CURVE_BAD_OFFSETS)
+            PyErr_Format(PyExc_ValueError, "mesh %zd curve %d: offsets not ascending within [0, %zd]", i, bad, c[0] / 4);
+        rc = r == 0 ? 0 : -1;
+        if (rc == 0) is->mesh_count = (int32_t)i + 1;
+    }
+    release_buffers(v, 3);
+    if (have_rnd) PyBuffer_Release(&v[3]);
+    return rc;
+}
+
 static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, PyObject *o_ix, PyObject *o_ms,
                                PyObject *o_mx, int64_t *bytes) {
     if ((o_ms == Py_None) != (o_mx == Py_None) || (o_ms != Py_None && o_im == Py_None)) {
@@ -710,6 +759,12 @@ static int scene_add_instances(scene_t *sc, PyObject *o_meshes, PyObject *o_im, 
     int rc = -1;
     for (Py_ssize_t i = 0; i < nmesh; i++) {
         PyObject *item = PySequence_GetItem(seq, i);
+        if (item && PyTuple_Check(item) && PyTuple_Size(item) > 0 && PyUnicode_Check(PyTuple_GetItem(item, 0))) {
+            int r = curves_mesh(sc, item, i);
+            Py_DECREF(item);
+            if (r != 0) goto done;
+            continue;
+        }
         PyObject *o[6] = {Py_None, Py_None, Py_None, Py_None, Py_None, Py_None};
         int parsed = item && PyArg_ParseTuple(item, "OOO|OOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5]);
         Py_XDECREF(item);  /* the tuple's items stay alive in the caller's sequence */
@@ -962,10 +1017,17 @@ static void scene_camera_media(scene_t *sc) {
         if (!scene_intersect(sc, &ray, INFINITY, &hit)) break;
         int32_t vol = volume_of_material(&sc->volumes, scene_hit_material(sc, &hit));
         const instance_t *in = hit.inst >= 0 ? &sc->instances.instances[hit.inst] : NULL;
-        const float *t = (in ? sc->instances.meshes[in->mesh].bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)hit.prim;
-        vec3 p0 = v3(t[0], t[1], t[2]);
-        vec3 ng = vcross(vsub(v3(t[3], t[4], t[5]), p0), vsub(v3(t[6], t[7], t[8]), p0));
-        if (in) ng = instance_normal_to_world(in, ng);
+        const inst_mesh_t *g = in ? &sc->instances.meshes[in->mesh] : NULL;
+        vec3 ng;
+        if (g && g->curves) {
+            /* A strand has no inside a volume could fill: its front is toward the camera. */
+            ng = vneg(ray.d);
+        } else {
+            const float *t = (g ? g->bvh.tri_verts : sc->bvh.tri_verts) + 9 * (size_t)hit.prim;
+            vec3 p0 = v3(t[0], t[1], t[2]);
+            ng = vcross(vsub(v3(t[3], t[4], t[5]), p0), vsub(v3(t[6], t[7], t[8]), p0));
+            if (in) ng = instance_normal_to_world(in, ng);
+        }
         if (vol >= 0) {
             int seen = 0;
             for (int k = 0; k < n_entered; k++) seen |= entered[k] == vol;

@@ -165,7 +165,8 @@ static PyObject *py_trace_rays(PyObject *mod, PyObject *args) {
             t[i] = h.t;
             if (h.inst >= 0) {
                 const instance_t *in = &sc->instances.instances[h.inst];
-                p[i] = sc->instances.meshes[in->mesh].bvh.tri_index[h.prim];
+                const inst_mesh_t *g = &sc->instances.meshes[in->mesh];
+                p[i] = (g->curves ? g->curves->bvh.tri_index : g->bvh.tri_index)[h.prim];  /* a curve: its segment */
                 hi = in->source;
             } else {
                 p[i] = sc->bvh.tri_index[h.prim];
