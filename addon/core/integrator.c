@@ -144,6 +144,9 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
         vec3 p, pe, n, ns, t;
         curve_hit_point(in, g, hit, &p, &pe, &n, &ns, &t);
         s->ns = s->ns_mesh = vdot(ns, s->ng) < 0.0f ? vneg(ns) : ns;
+        /* A ribbon has no back to hide light behind: Cycles' lights reach it
+         * wherever its bent normal faces them (its bsdf_eval reads N alone). */
+        if (g->curves->shape == CURVE_RIBBON) s->ng = s->ns;
         s->is_curve = 1;
         s->curve_tangent = t;
         s->curve_h = g->curves->shape == CURVE_RIBBON ? -hit->b[CURVE_HIT_A]

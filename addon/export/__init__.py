@@ -296,7 +296,6 @@ class ExportCache:
         use_solid = getattr(view_layer, "use_solid", True) if view_layer is not None else True
         # Filter > Curves off: no strands (Curves objects, particle hair), as Cycles' sync_hair.
         use_strand = getattr(view_layer, "use_strand", True) if view_layer is not None else True
-        has_hair = False
         for inst in depsgraph.object_instances:
             obj = inst.object
             if obj.type in mesh.GEOMETRY_TYPES and not use_solid:
@@ -318,7 +317,6 @@ class ExportCache:
             obj_hair = show_hair and (obj.type == 'CURVES' or bool(curves.hair_systems(obj)))
             if not show_self and not obj_hair:
                 continue
-            has_hair = has_hair or obj_hair
             key = _instance_key(inst)
             while key in instances:  # two instances Blender names alike: tell them apart by order
                 key += (None,)
@@ -381,8 +379,9 @@ class ExportCache:
         motion.apply(instances, moving)
         # The original scene's: an edit of an add-on's settings leaves scene_eval's stale.
         curves_settings = getattr(getattr(depsgraph, "scene", scene), "cycles_curves", None)
-        if has_hair and getattr(curves_settings, "shape", 'THICK') == 'RIBBONS':
-            warnings.append("Hair: Curves > Shape 'Rounded Ribbons' is not modelled yet: rendered as 3D Curves")
+        curve_shape = curves.SHAPES.get(getattr(curves_settings, "shape", 'THICK'), 0)
+        self.changed |= curve_shape != getattr(self, "curve_shape", curve_shape)
+        self.curve_shape = curve_shape
         if view_layer is not None:
             warnings += view_layer_problems(view_layer)
         links = light_linking.scene_links([(n, r, b) for n, (r, b) in emitters.items()], warnings)
@@ -394,7 +393,12 @@ class ExportCache:
         if still:
             warnings.append("Motion blur of emissive, holdout, shadow-catcher, light-linked, partly ray-visible or "
                             "colour-attribute objects is not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
-        geo = mesh.assemble(pieces, self.instancing, origin)
+        geo = mesh.assemble(pieces, self.instancing, origin, curve_shape)
+        lost = sorted({n for p, n in zip(pieces, piece_names) if p in geo.curve_problems})
+        if lost:
+            warnings.append("Hair of emissive, holdout, shadow-catcher, light-linked or partly ray-visible objects "
+                            "renders as ordinary hair (those settings are not modelled on curves yet): "
+                            + ", ".join(f"'{n}'" for n in lost[:10]))
         film_transparent = bool(scene.render.film_transparent)
         self.changed |= film_transparent != self.film_transparent
         self.film_transparent = film_transparent

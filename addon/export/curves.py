@@ -1,23 +1,24 @@
-"""Hair as triangles: the Curves object and particle hair, each strand a
-round tube (Cycles' "3D Curves" shape, Render > Curves > Shape) made of
-`SIDES`-sided rings at its points, joined by straight segments whose radius
-is linear between the points' radii.
-
-What differs from Cycles (intern/cycles/blender/curves.cpp, and its kernel's
-round curves): Cycles sweeps the Catmull-Rom curve through the points
-exactly, here straight pieces follow it (catmull_rom: a piece per 10
-degrees the tangent turns; a straight segment is one); the tube's ends are open and flat at
-the end points, as Cycles' (no caps); the shading
-normal is the tube's radial one (smooth over the ring), as Cycles' thick
-curves give it. The ring's circumradius is widened by pi / (SIDES sin(pi /
-SIDES)) so its projected width, averaged over view directions, is the
-circle's 2 r (a polygon's mean width is its perimeter over pi).
+"""Hair: the Curves object and particle hair as strands of keys (position
+and radius) for the core's curve primitive (addon/core/curve.h), which
+sweeps the uniform Catmull-Rom curve through them as Cycles' thick curves do,
+in either of Cycles' shapes (Render > Curves > Shape: "3D Curves", round
+tubes open at the ends; "Ribbons", flat and facing the ray).
 
 Radii as Cycles reads them: a Curves object's `radius` point attribute
 (0.005 without one); particle hair's Hair Shape (root and tip diameter
 times Radius Scale, halved; Shape's exponent over the strand's length; a
 closed tip has radius 0) along the evaluated strand keys, the children's too.
+Each strand's Hair Info > Random is Cycles' hash_uint2_to_float(index, 0).
+
+tubes() tessellates the same strands into `SIDES`-sided tubes of
+triangles (the export's form before the curve primitive; the tests compare
+the two): straight pieces follow the curve (catmull_rom: a piece per 10
+degrees the tangent turns), the ring's circumradius widened by pi / (SIDES
+sin(pi / SIDES)) so its projected width, averaged over view directions, is
+the circle's 2 r (a polygon's mean width is its perimeter over pi).
 """
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,6 +28,61 @@ SIDES = 12
 _WIDEN = np.pi / (SIDES * np.sin(np.pi / SIDES))
 # Cycles' radius of a Curves object's points without a radius attribute.
 DEFAULT_RADIUS = 0.005
+# The core's shapes (curve.h): Render > Curves > Shape.
+SHAPES = {'THICK': 0, 'RIBBONS': 1}
+
+
+@dataclass(eq=False)
+class Strands:
+    """Curves in object space, as the core's curve meshes take them."""
+    keys: np.ndarray     # (P, 4) float32: x, y, z, radius
+    offsets: np.ndarray  # (C + 1,) int32: curve c's keys are [offsets[c], offsets[c + 1])
+    slot: np.ndarray     # (C,) int32 material slot
+    random: np.ndarray   # (C,) float32 Hair Info > Random
+
+    def core_mesh(self, slot_map, shape):
+        """The item of the core's `meshes` (module.c, curves_mesh)."""
+        mat = np.ascontiguousarray(slot_map[np.minimum(np.maximum(self.slot, 0), len(slot_map) - 1)], np.int32)
+        return ("curves", self.keys, self.offsets, mat, int(shape), self.random)
+
+
+def hash_random(n):
+    """Cycles' hash_uint2_to_float(i, 0) for i < n (util/hash.h: lookup3's
+    final mix over 0xdeadbeef + 21 + i, 0), vectorised."""
+    def rot(x, k):
+        return (x << np.uint32(k)) | (x >> np.uint32(32 - k))
+    with np.errstate(over='ignore'):
+        init = np.uint32((0xDEADBEEF + (2 << 2) + 13) & 0xFFFFFFFF)
+        a = init + np.arange(n, dtype=np.uint32)
+        b = np.full(n, init, np.uint32)
+        c = np.full(n, init, np.uint32)
+        c ^= b; c -= rot(b, 14)
+        a ^= c; a -= rot(c, 11)
+        b ^= a; b -= rot(a, 25)
+        c ^= b; c -= rot(b, 16)
+        a ^= c; a -= rot(c, 4)
+        b ^= a; b -= rot(a, 14)
+        c ^= b; c -= rot(b, 24)
+    return (c.astype(np.float32) * np.float32(1.0 / 0xFFFFFFFF)).astype(np.float32)
+
+
+def strands(points, radii, offsets, curve_slot):
+    """Strands of float64 points (P, 3), radii (P,), offsets (C + 1,) and a
+    slot per curve."""
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    radii = np.maximum(np.asarray(radii, np.float64).reshape(-1), 0.0)
+    keys = np.ascontiguousarray(np.concatenate([points, radii[:, None]], axis=1), np.float32)
+    offsets = np.ascontiguousarray(offsets, np.int32)
+    return Strands(keys, offsets, np.ascontiguousarray(curve_slot, np.int32), hash_random(len(offsets) - 1))
+
+
+def join_strands(parts):
+    """One Strands of several, offsets renumbered."""
+    base = np.cumsum([0] + [len(p.keys) for p in parts[:-1]])
+    offsets = np.concatenate([parts[0].offsets[:1]] + [p.offsets[1:] + np.int32(b) for p, b in zip(parts, base)])
+    slot = np.concatenate([p.slot for p in parts])
+    return Strands(np.ascontiguousarray(np.concatenate([p.keys for p in parts])), offsets.astype(np.int32),
+                   slot, hash_random(len(slot)))
 
 
 def _unit(v):
@@ -141,8 +197,8 @@ def tubes(points, radii, offsets, curve_slot):
 
 
 def read_curves(obj):
-    """The tubes of an evaluated Curves object in object space, as tubes()
-    gives them; None if it has no points."""
+    """The Strands of an evaluated Curves object in object space; None if
+    it has no points."""
     COUNTS["mesh", obj.original.name_full] += 1
     cv = obj.data
     n_pts, n_cv = len(cv.points), len(cv.curves)
@@ -160,7 +216,7 @@ def read_curves(obj):
     mi = cv.attributes.get("material_index")
     if mi is not None and mi.domain == 'CURVE' and mi.data_type == 'INT':
         mi.data.foreach_get("value", slot)
-    return tubes(pos.astype(np.float64), radius, offsets, np.maximum(slot, 0))
+    return strands(pos.astype(np.float64), radius, offsets, np.maximum(slot, 0))
 
 
 def shape_radius(shape, root, tip, time):
@@ -181,8 +237,8 @@ def hair_systems(obj):
 
 
 def read_particle_hair(obj, render=True):
-    """The tubes of obj's hair particle systems in object space (tubes()'s
-    arrays), or None without strands. Strand keys are the evaluated paths
+    """The Strands of obj's hair particle systems in object space, or None
+    without strands. Strand keys are the evaluated paths
     (ParticleSystem.co_hair: parents, then children, in world space), 2^Steps
     + 1 a strand: the render's Steps in a render depsgraph, the viewport's
     in a viewport one (its cache has no more)."""
@@ -217,10 +273,10 @@ def read_particle_hair(obj, render=True):
         m = len(pts)
         offsets = np.arange(m + 1) * steps
         slot = np.full(m, max(st.material - 1, 0), np.int32)
-        parts.append(tubes(pts.reshape(-1, 3), radii.reshape(-1), offsets, slot))
+        parts.append(strands(pts.reshape(-1, 3), radii.reshape(-1), offsets, slot))
     if not parts:
         return None
-    return join(parts)
+    return join_strands(parts)
 
 
 def join(parts):

@@ -11,7 +11,7 @@ camera, subtracted in float64 before the cast to float32: float32's
 precision is finest where the camera looks, however far the scene is from
 the world's origin (at 1e5 a world-space float32 is 8 mm coarse)."""
 
-from dataclasses import dataclass, field
+from dataclasses import replace, dataclass, field
 
 import numpy as np
 
@@ -84,6 +84,7 @@ class Geometry:
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
+    curve_problems: list = field(default_factory=list)  # pieces whose hair loses flags, holdout, links or emission
     instance_pieces: list = field(default_factory=list)
 
 
@@ -99,6 +100,7 @@ class _LocalMesh:
     tangent_problem: "str | None" = None  # why the asked-for tangents are missing
     colors: "np.ndarray | None" = None  # (T, 12) RGBA per corner of MeshWants.attributes, if asked for
     attribute_problem: "str | None" = None  # which asked-for attributes the mesh does not have
+    strands: "curves.Strands | None" = None  # its hair (Curves object, particle hair) for the curve primitive
 
 
 @dataclass(frozen=True)
@@ -282,41 +284,25 @@ def _read_colors(me, loops, tri_face, slot, attributes):
 
 def _read_mesh(obj, want_uvs):
     """Triangulated object-space arrays of an evaluated object, or None; a
-    Curves object's strands and a mesh's particle hair as tubes (curves.py)
-    unless want_uvs.hair is off."""
+    Curves object's strands and a mesh's particle hair as its strands
+    (curves.py) unless want_uvs.hair is off."""
     hair = getattr(want_uvs, "hair", True)
     if obj.type == 'CURVES':
-        tubes = curves.read_curves(obj) if hair else None
-        if tubes is None:
+        strands = curves.read_curves(obj) if hair else None
+        if strands is None:
             return None
-        return _with_hair(_LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
-                                     np.zeros(0, np.int32), None, None, False), tubes)
+        return _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), np.zeros(0, np.int32), None,
+                          None, False, strands=strands)
     if getattr(want_uvs, "surface", True):
         local = _read_surface(obj, want_uvs)
     else:
         local = _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), np.zeros(0, np.int32),
                            None, None, False)
     if local is not None and hair and curves.hair_systems(obj):
-        tubes = curves.read_particle_hair(obj, getattr(want_uvs, "render", True))
-        if tubes is not None:
-            local = _with_hair(local, tubes)
+        strands = curves.read_particle_hair(obj, getattr(want_uvs, "render", True))
+        if strands is not None:
+            local = replace(local, strands=strands)
     return local
-
-
-def _with_hair(local, tubes):
-    """local with the tubes' triangles after its own (no UVs, tangents or
-    colours there: zeros)."""
-    co, tris, slot, normals = tubes
-    nt = len(local.tris)
-    own = local.corner_normals if local.corner_normals is not None else \
-        curves.face_normals(local.co, local.tris)
-
-    def pad(a, width):
-        return None if a is None else np.concatenate([a, np.zeros((len(tris), width), a.dtype)])
-    return _LocalMesh(np.concatenate([local.co, co]), np.concatenate([local.tris, tris + np.int32(len(local.co))]),
-                      np.concatenate([local.slot, slot]), np.concatenate([own.reshape(nt, 9), normals]),
-                      pad(local.uvs, 6), local.has_uv_map, pad(local.tangents, 12), local.tangent_problem,
-                      pad(local.colors, 12), local.attribute_problem)
 
 
 def _read_surface(obj, want_uvs):
@@ -470,7 +456,7 @@ class Problems:
         """Notes what is wrong with one instance; False if it has no faces."""
         if override is None and (len(slot_map) == 1 or all(s.material is None for s in obj.material_slots)):
             _note(self.no_material, obj.name)
-        if local is None or len(local.tris) == 0:
+        if local is None or (len(local.tris) == 0 and local.strands is None):
             _note(self.empty_objects, obj.name)
             return False
         if want_uvs and not local.has_uv_map:
@@ -619,7 +605,8 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
     shared = memo.get(group) if memo is not None else None
     if shared is None or shared[0] is not local:
         slot = np.minimum(local.slot, len(slot_map) - 1)
-        used = slot_map[np.unique(slot)]
+        used = slot_map[np.unique(slot if local.strands is None else
+                                  np.concatenate([slot, np.minimum(local.strands.slot, len(slot_map) - 1)]))]
         holdout_slots = np.array([registry.is_holdout(m) for m in slot_materials(obj, override)], bool)
         shared = (local, slot, np.ascontiguousarray(slot_map[slot]), holdout_slots,
                   any(registry.is_emissive(int(i)) for i in used), any(registry.is_refractive(int(i)) for i in used),
@@ -713,11 +700,12 @@ def can_move(p):
             and p.local.colors is None)
 
 
-def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
+def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
     """One Geometry of the pieces, in their order: the instances of a mesh
     several share (object-linked materials equal too) as that mesh, once,
     and their transforms; every other piece flattened into world space.
-    Positions are relative to origin (float64 (3,), world space)."""
+    A piece's strands are always an instance of its curves mesh (curve_shape:
+    curves.SHAPES). Positions are relative to origin (float64 (3,), world space)."""
     origin = np.asarray(origin, np.float64)
     count = {}
     for p in pieces:
@@ -732,9 +720,25 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
 
     flat, flags, targets, links = [], [], [], []
     mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
+    curve_problems = []
     for p in pieces:
         if p.caustic_target is not None:
             targets.append((*(np.array(p.caustic_target[:3]) - origin), p.caustic_target[3]))
+        if p.local.strands is not None:
+            # Hair: the core's curve primitive, an instance of the object's curves mesh.
+            key = ("curves", p.group)
+            if key not in mesh_index:
+                mesh_index[key] = len(meshes)
+                meshes.append(p.local.strands.core_mesh(p.slot_map, curve_shape))
+            inst_mesh.append(mesh_index[key])
+            inst_pieces.append(p)
+            xfm = p.matrix[:3, :4].copy()
+            xfm[:, 3] -= origin
+            inst_xfm.append(xfm.ravel())
+            if not can_move(p) or p.emissive:
+                curve_problems.append(p)
+            if len(p.local.tris) == 0:
+                continue
         if shared(p):
             if p.group not in mesh_index:
                 mesh_index[p.group] = len(meshes)
@@ -771,7 +775,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
     if not flat:
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.int32), None, None, caustic_targets, None, **instances,
-                        object_coords=coords)
+                        object_coords=coords, curve_problems=curve_problems)
     arrays = [p.flat(origin) for p in flat]
     verts, tris, offset = [], [], 0
     for v, t, *_ in arrays:
@@ -817,4 +821,4 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0)):
                     np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
                     caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
-                    object_coords=coords, flat_pieces=flat, colors=colors)
+                    object_coords=coords, flat_pieces=flat, colors=colors, curve_problems=curve_problems)

@@ -1,8 +1,10 @@
 """Hair against Cycles: thick straight Curves strands and particle hair
-(round tubes, Cycles' "3D Curves" shape) with a Diffuse material over a
-floor, under a sun and the world, block means within the measured noise.
-Before hair was exported both vanished (warned): the strands' blocks read
-the floor behind them."""
+(round tubes, Cycles' "3D Curves" shape, and flat ribbons facing the ray,
+"Ribbons") with a Diffuse material over a floor, under a sun and the world,
+block means within the measured noise. Before hair was exported both
+vanished (warned): the strands' blocks read the floor behind them; before
+the curve primitive (addon/core/curve.c) Ribbons were warned and rendered
+as tubes."""
 
 import math
 
@@ -13,9 +15,9 @@ import bscenes
 from kajiya_test_util import assert_agree, converge
 
 
-def _scene(bpy):
+def _scene(bpy, shape='THICK'):
     scene = bscenes.empty(bpy)
-    scene.cycles_curves.shape = 'THICK'
+    scene.cycles_curves.shape = shape
     scene.kajiya.max_bounces = scene.cycles.max_bounces = 2
     bscenes.world(bpy, scene, color=(0.3, 0.35, 0.4), strength=1.0)
     bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "FloorM"))
@@ -39,33 +41,49 @@ def _curves(bpy, scene, strands, radius):
     return ob
 
 
-def test_curves_strands_agree_with_cycles(bpy_kajiya, tmp_path):
+def _strand_keys(ex):
+    """World-space keys (K, 4: position, radius) of every curves instance of an export."""
+    out = [np.zeros((0, 4))]
+    for m, xfm in zip(ex.instance_mesh if ex.instance_mesh is not None else (),
+                      ex.instance_transforms if ex.instance_transforms is not None else ()):
+        item = ex.meshes[m]
+        if isinstance(item[0], str):
+            k = item[1].reshape(-1, 4).astype(np.float64)
+            x = np.asarray(xfm, np.float64).reshape(3, 4)
+            out.append(np.c_[k[:, :3] @ x[:, :3].T + x[:, 3] + np.asarray(ex.origin), k[:, 3]])
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("shape", ['THICK', 'RIBBONS'])
+def test_curves_strands_agree_with_cycles(bpy_kajiya, tmp_path, shape):
     bpy = bpy_kajiya
-    scene = _scene(bpy)
+    scene = _scene(bpy, shape)
     # Upright strands and a slanted one of three points, 0.12 thick.
     strands = [[(x, 0.0, 0.1), (x, 0.0, 1.9)] for x in (-0.6, 0.0, 0.6)]
     strands.append([(-0.5, 0.3, 1.2), (0.0, 0.3, 1.4), (0.5, 0.3, 1.6)])
     _curves(bpy, scene, strands, 0.06)
     images = converge(bpy, tmp_path, 32, 128, "curves")
-    assert_agree(images, 4, 3 * 8 * 8)
+    assert_agree(images, 4, 3 * 8 * 8, label=f"{shape}")
 
 
-def test_curly_curves_strand_agrees_with_cycles(bpy_kajiya, tmp_path):
+@pytest.mark.parametrize("shape", ['THICK', 'RIBBONS'])
+def test_curly_curves_strand_agrees_with_cycles(bpy_kajiya, tmp_path, shape):
     """A half circle of five points 45 degrees apart: Cycles sweeps the
     Catmull-Rom curve through them, which bulges 0.06 out of the chords
     (more than the strand's radius)."""
     bpy = bpy_kajiya
-    scene = _scene(bpy)
+    scene = _scene(bpy, shape)
     ang = np.radians([0.0, 45.0, 90.0, 135.0, 180.0])
     arc = [(0.9 * math.cos(a), 0.0, 1.0 + 0.9 * math.sin(a) - 0.3) for a in ang]
     _curves(bpy, scene, [arc], 0.05)
     images = converge(bpy, tmp_path, 32, 128, "curly")
-    assert_agree(images, 4, 3 * 8 * 8)
+    assert_agree(images, 4, 3 * 8 * 8, label=f"{shape}")
 
 
-def test_particle_hair_agrees_with_cycles(bpy_kajiya, tmp_path):
+@pytest.mark.parametrize("shape", ['THICK', 'RIBBONS'])
+def test_particle_hair_agrees_with_cycles(bpy_kajiya, tmp_path, shape):
     bpy = bpy_kajiya
-    scene = _scene(bpy)
+    scene = _scene(bpy, shape)
     bpy.ops.mesh.primitive_plane_add(size=1.2, location=(0.0, 0.0, 0.3))
     emitter = bpy.context.object
     emitter.data.materials.append(bscenes.diffuse(bpy, (0.8, 0.3, 0.1), "HairM"))
@@ -74,7 +92,7 @@ def test_particle_hair_agrees_with_cycles(bpy_kajiya, tmp_path):
     st.type, st.count, st.hair_length = 'HAIR', 12, 1.2
     st.root_radius, st.tip_radius, st.radius_scale, st.use_close_tip = 1.0, 0.5, 0.08, False
     images = converge(bpy, tmp_path, 32, 128, "particles")
-    assert_agree(images, 4, 3 * 8 * 8)
+    assert_agree(images, 4, 3 * 8 * 8, label=f"{shape}")
 
 
 def test_hair_is_no_longer_warned_and_filter_off_hides_it(bpy_kajiya):
@@ -85,12 +103,15 @@ def test_hair_is_no_longer_warned_and_filter_off_hides_it(bpy_kajiya):
     dg = bpy.context.evaluated_depsgraph_get()
     ex = export.export_scene(None, dg, 16, 16)
     assert not [w for w in ex.warnings if "Curves" in w or "hair" in w], ex.warnings
-    n_with = len(ex.tri_material)
-    assert n_with > 2  # the floor's two and the strand's
+    assert len(ex.tri_material) == 2 and len(_strand_keys(ex)) == 2  # the floor's two triangles, the strand's keys
+    scene.cycles_curves.shape = 'RIBBONS'
+    ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
+    assert not [w for w in ex.warnings if "Curves" in w or "hair" in w or "Ribbons" in w], ex.warnings
+    assert [m[4] for m in ex.meshes if isinstance(m[0], str)] == [1]
     bpy.context.view_layer.use_strand = False
     dg = bpy.context.evaluated_depsgraph_get()
     ex = export.export_scene(None, dg, 16, 16)
-    assert len(ex.tri_material) == 2
+    assert len(ex.tri_material) == 2 and len(_strand_keys(ex)) == 0
 
 
 @pytest.mark.parametrize("parametrization", ['COLOR', 'MELANIN', 'ABSORPTION'])
@@ -143,8 +164,8 @@ def test_particle_hair_in_a_viewport_depsgraph_reads_the_viewport_steps(bpy_kaji
     dg = bpy.context.evaluated_depsgraph_get()
     assert dg.mode == 'VIEWPORT'
     ex = export.export_scene(None, dg, 16, 16)
-    v = ex.vertices[np.unique(ex.triangles[ex.tri_material == ex.tri_material[-1]])] + np.asarray(ex.origin)
-    assert len(v) > 12 * 8 and v[:, 2].min() > 0.3 - 0.05 and np.abs(v[:, :2]).max() < 0.6 + 0.05
+    v = _strand_keys(ex)
+    assert len(v) == 12 * (2 ** 2 + 1) and v[:, 2].min() > 0.3 - 0.05 and np.abs(v[:, :2]).max() < 0.6 + 0.05
 
 
 def test_a_hidden_emitter_keeps_its_hair(bpy_kajiya):
@@ -162,7 +183,7 @@ def test_a_hidden_emitter_keeps_its_hair(bpy_kajiya):
     def emitter_tris():
         ex = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 16, 16)
         z = (ex.vertices[ex.triangles] + np.asarray(ex.origin))[..., 2]
-        return int(np.sum(np.all(np.abs(z - 0.3) < 1e-6, axis=1))), int(np.sum(z.max(axis=1) > 0.5))
+        return int(np.sum(np.all(np.abs(z - 0.3) < 1e-6, axis=1))), int(np.sum(_strand_keys(ex)[:, 2] > 0.5))
     flat, strands = emitter_tris()
     assert flat >= 2 and strands > 0
     emitter.show_instancer_for_viewport = emitter.show_instancer_for_render = False
