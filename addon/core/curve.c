@@ -8,8 +8,9 @@
  * tested as
  *  - thick: a truncated cone from the curve's point and radius at the
  *    piece's ends to the other's, cut by the planes normal to the curve's
- *    tangent there (so neighbouring pieces share their cut and the tube has
- *    no crack), solved as a quadratic in double about the piece's middle;
+ *    tangent there (so neighbouring pieces share their cut; they overlap
+ *    past it by a sliver, CURVE_CUT_OVERLAP, so the tube has no crack),
+ *    solved as a quadratic in double about the piece's middle;
  *    u is then moved to the curve point nearest the hit (Newton), so the
  *    normal is radial as Cycles' (P minus the curve point at u);
  *  - ribbon: the curve point nearest the ray in the ray's view (Newton from
@@ -26,6 +27,8 @@
 /* Chord within this fraction of the radius from the curve at the depth chosen. */
 #define CURVE_FLAT (1.0f / 64.0f)
 #define CURVE_MAX_DEPTH 10
+/* Neighbouring cone pieces overlap past their shared cut by this share of the radius. */
+#define CURVE_CUT_OVERLAP 0.02
 
 typedef struct { float x, y, z, r; } cp4;
 
@@ -226,6 +229,8 @@ static int cone_piece(const cp4 q[4], float u0, float u1, float smax, seg_hit *o
     double qa = 1.0 - ea * ea * kk;
     double qb = 2.0 * (D[2] - ea * da * kk - r0 * k * ea);
     double qc = dd - da * da * kk - 2.0 * r0 * k * da - r0 * r0;
+    double tol0 = CURVE_CUT_OVERLAP * r0 * sqrt((double)d0.x * d0.x + (double)d0.y * d0.y + (double)d0.z * d0.z);
+    double tol1 = CURVE_CUT_OVERLAP * r1 * sqrt((double)d1.x * d1.x + (double)d1.y * d1.y + (double)d1.z * d1.z);
     double roots[2];
     int nr = 0;
     if (fabs(qa) < 1e-12) {
@@ -247,7 +252,10 @@ static int cone_piece(const cp4 q[4], float u0, float u1, float smax, seg_hit *o
         if (r0 + k * y < 0.0) continue;  /* the cone's other nappe */
         double p0 = (X[0] - A[0]) * d0.x + (X[1] - A[1]) * d0.y + (X[2] - A[2]) * d0.z;
         double p1 = (X[0] - B[0]) * d1.x + (X[1] - B[1]) * d1.y + (X[2] - B[2]) * d1.z;
-        if (p0 < 0.0 || p1 > 0.0) continue;  /* beyond the cut at either end */
+        /* Beyond the cut at either end; by a share of the radius: where a
+         * joint's two cones meet the plane in slightly different ellipses,
+         * a ray through the sliver between them would pass into the tube. */
+        if (p0 < -tol0 || p1 > tol1) continue;
         double f = y / L;
         f = f < 0.0 ? 0.0 : (f > 1.0 ? 1.0 : f);
         out->s = (float)s;
@@ -359,7 +367,9 @@ static int seg_intersect(const curve_geom_t *g, int32_t s, const ray_t *ray, con
         sp++;
     }
     if (!found || g->shape == CURVE_RIBBON) return found;
-    /* Thick: u to the curve point nearest the hit, (hit - c(u)) . c'(u) = 0. */
+    /* Thick: u to the curve point nearest the hit, (hit - c(u)) . c'(u) = 0,
+     * on the polynomial past the segment's ends too (a hit in a joint's
+     * overlap), so that the hit is c(u) plus a normal offset exactly. */
     vec3 x = v3(0.0f, 0.0f, out->s);
     float u = out->u;
     for (int it = 0; it < 3; it++) {
@@ -368,7 +378,7 @@ static int seg_intersect(const curve_geom_t *g, int32_t s, const ray_t *ray, con
         float fu = vdot(e, dv), fd = vdot(e, v3(dd.x, dd.y, dd.z)) - vdot(dv, dv);
         if (!(fd < 0.0f)) break;
         float un = u - fu / fd;
-        u = un < 0.0f ? 0.0f : (un > 1.0f ? 1.0f : un);
+        u = un < -0.25f ? -0.25f : (un > 1.25f ? 1.25f : un);
     }
     cp4 c = bez_eval(q, u);
     vec3 e = vsub(x, v3(c.x, c.y, c.z));

@@ -31,7 +31,8 @@ typedef struct {
 } curve_geom_t;
 
 /* A hit on a curve in hit_t (bvh.h): prim the segment in leaf order, and
- *   b[CURVE_HIT_U]   u in [0, 1] along the segment (Cycles' sd->u),
+ *   b[CURVE_HIT_U]   u along the segment (Cycles' sd->u): in [0, 1] but
+ *                    for a hit on a joint's overlap (then a little past),
  *   b[CURVE_HIT_A]   thick: the hit's distance from the axis over the radius
  *                    (1 but for the tessellation below); ribbon: Cycles'
  *                    sd->v in [-1, 1] across the width,

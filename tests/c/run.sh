@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds and runs the native tests of the core's pure functions
-# (tests/c/test_core.c) against every addon/core/*.c but the binding
+# (tests/c/test_core.c, tests/c/test_curve.c) against every addon/core/*.c but the binding
 # (module.c and testing.c, which need Python), with AddressSanitizer and UndefinedBehaviorSanitizer.
 # Any sanitizer report aborts the run. The runner's last line is
 # "N passed, M failed"; the exit status is non-zero on any failure.
@@ -37,7 +37,12 @@ BIN="$OUT_DIR/test_core"
 # The binary links its own sanitizer runtimes: a preload inherited from
 # tools/dev/sanitize.sh must not be applied twice. Leaks are checked here too
 # (the core's C code alone, no CPython), where LeakSanitizer can run.
-env -u LD_PRELOAD \
-    ASAN_OPTIONS="${CTEST_ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1}" \
-    UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
-    "$BIN"
+# The curve primitive's tests (tests/c/test_curve.c): a program of their own, of the files it needs.
+"$CC" "${CFLAGS[@]}" "${EXTRA[@]}" -I"$CORE" -o "$OUT_DIR/test_curve" "$ROOT/tests/c/test_curve.c" \
+    "$CORE/curve.c" "$CORE/bvh.c" "$CORE/bvh_build.c" -lm
+for b in "$OUT_DIR/test_curve" "$BIN"; do
+    env -u LD_PRELOAD \
+        ASAN_OPTIONS="${CTEST_ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1}" \
+        UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
+        "$b"
+done
