@@ -98,11 +98,12 @@ def test_a_plain_material_warns_nothing(bpy_kajiya):
 
 # ---- objects and lights, named until each is modelled ----
 
-def test_hair_emitter_is_not_named_but_the_ribbon_shape_is(bpy_kajiya):
-    """Light linking on the emitter, the shadow catcher and particle hair are
-    modelled (test_light_linking_cycles.py, test_shadow_catcher.py,
-    test_hair_cycles.py): not named; Cycles' Ribbons shape is (rendered as
-    3D Curves)."""
+def test_hair_emitter_is_not_named_nor_the_ribbon_shape(bpy_kajiya):
+    """Light linking on the emitter, the shadow catcher, particle hair and
+    Cycles' Ribbons shape are modelled (test_light_linking_cycles.py,
+    test_shadow_catcher.py, test_hair_cycles.py): not named (Ribbons was,
+    rendered as 3D Curves, before the curve primitive); the hair of such an
+    emitter is, as curves carry none of its emission, catcher or links."""
     bpy = bpy_kajiya
     scene = scene_with(bpy)
     plane = scene.objects["Plane"]
@@ -114,8 +115,9 @@ def test_hair_emitter_is_not_named_but_the_ribbon_shape_is(bpy_kajiya):
     scene.cycles_curves.shape = 'RIBBONS'
     every = export_warnings(bpy)
     w = [m for m in every if "'Plane'" in m]
-    assert not [m for m in w if "shadow catcher" in m or "hair" in m or "light linking" in m], w
-    assert any("Ribbons" in m for m in every), every
+    assert not [m for m in w if "shadow catcher" in m or "light linking" in m], w
+    assert not any("Ribbons" in m for m in every), every
+    assert [m for m in w if m.startswith("Hair of emissive")], w
     scene.cycles_curves.shape = 'THICK'
     assert not any("Ribbons" in m for m in export_warnings(bpy))
 
