@@ -14,6 +14,11 @@ import pytest
 import bscenes
 from kajiya_test_util import assert_agree, converge
 
+# The tubes' test size. At 64x64 and 512 spp (each block's noise a
+# quarter) the straight strands' tips differ (Kajiya's open ends 1% darker
+# than Cycles' in the tip's block, |z| 5.0), so the test is not tightened.
+RES, SPP = 32, 128
+
 
 def _scene(bpy, shape='THICK'):
     scene = bscenes.empty(bpy)
@@ -62,8 +67,8 @@ def test_curves_strands_agree_with_cycles(bpy_kajiya, tmp_path, shape):
     strands = [[(x, 0.0, 0.1), (x, 0.0, 1.9)] for x in (-0.6, 0.0, 0.6)]
     strands.append([(-0.5, 0.3, 1.2), (0.0, 0.3, 1.4), (0.5, 0.3, 1.6)])
     _curves(bpy, scene, strands, 0.06)
-    images = converge(bpy, tmp_path, 32, 128, "curves")
-    assert_agree(images, 4, 3 * 8 * 8, label=f"{shape}")
+    images = converge(bpy, tmp_path, RES, SPP, "curves")
+    assert_agree(images, 4, 3 * (RES // 4) ** 2, label=f"{shape}")
 
 
 @pytest.mark.parametrize("shape", ['THICK', 'RIBBONS'])
@@ -76,8 +81,8 @@ def test_curly_curves_strand_agrees_with_cycles(bpy_kajiya, tmp_path, shape):
     ang = np.radians([0.0, 45.0, 90.0, 135.0, 180.0])
     arc = [(0.9 * math.cos(a), 0.0, 1.0 + 0.9 * math.sin(a) - 0.3) for a in ang]
     _curves(bpy, scene, [arc], 0.05)
-    images = converge(bpy, tmp_path, 32, 128, "curly")
-    assert_agree(images, 4, 3 * 8 * 8, label=f"{shape}")
+    images = converge(bpy, tmp_path, RES, SPP, "curly")
+    assert_agree(images, 4, 3 * (RES // 4) ** 2, label=f"{shape}")
 
 
 @pytest.mark.parametrize("shape", ['THICK', 'RIBBONS'])
@@ -91,8 +96,8 @@ def test_particle_hair_agrees_with_cycles(bpy_kajiya, tmp_path, shape):
     st = emitter.particle_systems[0].settings
     st.type, st.count, st.hair_length = 'HAIR', 12, 1.2
     st.root_radius, st.tip_radius, st.radius_scale, st.use_close_tip = 1.0, 0.5, 0.08, False
-    images = converge(bpy, tmp_path, 32, 128, "particles")
-    assert_agree(images, 4, 3 * 8 * 8, label=f"{shape}")
+    images = converge(bpy, tmp_path, RES, SPP, "particles")
+    assert_agree(images, 4, 3 * (RES // 4) ** 2, label=f"{shape}")
 
 
 def test_hair_is_no_longer_warned_and_filter_off_hides_it(bpy_kajiya):
