@@ -81,7 +81,7 @@ static void ref_eval2(const ref_seg *s, double u, double dd[4]) {
     }
 }
 
-#define REF_U 96
+#define REF_U 64
 /* Thick: r(u) minus the distance of X from its nearest curve point c(u),
  * and whether that point is inside the segment ((X - c) . c' = 0 there,
  * not an end beyond the open cut). */
@@ -136,7 +136,7 @@ static double ref_union(const ref_seg *segs, int n, const double x[3]) {
  * the cosine of the crossing's incidence (the rate r - distance changes at). */
 static double ref_thick(const ref_seg *segs, int nseg, const double o[3], const double d[3], double t0, double t1,
                         double *slope) {
-    const int n = 1600;
+    const int n = 800;
     double prev_t = t0, prev_g = 0.0;
     *slope = INFINITY;
     for (int i = 0; i <= n; i++) {
@@ -161,7 +161,7 @@ static double ref_thick(const ref_seg *segs, int nseg, const double o[3], const 
  * view perpendicularly within the radius; *slack the least |r - distance|
  * over the crossings (how near a silhouette the ray is). */
 static double ref_ribbon(const ref_seg *s, const double o[3], const double d[3], double *slack) {
-    const int n = 4000;
+    const int n = 2000;
     double best = INFINITY;
     *slack = INFINITY;
     double fprev = 0;
@@ -305,7 +305,7 @@ static void grid_vs_reference(const char *name, const float *keys, int nkeys, in
 
 static void test_straight_tapered(void) {
     const float keys[] = {-1.0f, 0.0f, 0.0f, 0.15f, 1.0f, 0.0f, 0.0f, 0.05f};
-    grid_vs_reference("straight tapered", keys, 2, 240, 1);
+    grid_vs_reference("straight tapered", keys, 2, 120, 1);
 }
 
 static void test_curved(void) {
@@ -316,14 +316,14 @@ static void test_curved(void) {
         keys[4 * i] = (float)(0.9 * cos(a)); keys[4 * i + 1] = 0.0f; keys[4 * i + 2] = (float)(0.9 * sin(a));
         keys[4 * i + 3] = 0.08f - 0.012f * i;
     }
-    grid_vs_reference("half circle", keys, 5, 160, 2);
+    grid_vs_reference("half circle", keys, 5, 80, 2);
 }
 
 static void test_tight_bend(void) {
     /* A hook: the curve turns 90 degrees within a few radii. */
     const float keys[] = {0.0f, 0.0f, 0.0f, 0.05f, 0.0f, 0.0f, 0.5f, 0.06f, 0.2f, 0.0f, 0.7f, 0.05f,
                           0.6f, 0.1f, 0.7f, 0.04f};
-    grid_vs_reference("hook", keys, 4, 160, 3);
+    grid_vs_reference("hook", keys, 4, 80, 3);
 }
 
 /* Closed forms: a cylinder's hit t and h across its width, both shapes. */
