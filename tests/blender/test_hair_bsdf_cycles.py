@@ -81,9 +81,7 @@ def test_principled_hair_groom_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     assert_agree(images, 4, 3 * 8 * 8 * len(CASES), label=case)
 
 
-@pytest.mark.parametrize("component", ['Reflection', pytest.param('Transmission', marks=pytest.mark.xfail(
-    reason="image 0.998 of Cycles', but a few strands seen along their length 30% darker (block z 5.3 > 4.2): "
-           "not found yet", strict=False))])
+@pytest.mark.parametrize("component", ['Reflection', 'Transmission'])
 def test_hair_bsdf_groom_agrees_with_cycles(bpy_kajiya, tmp_path, component):
     """Direct light of a point-like sun only, which both shade by the
     BSDF's eval alone: Cycles' Hair BSDF samples another function than it
