@@ -1047,6 +1047,8 @@ done:
 static int scene_add_volumes(scene_t *sc, PyObject *o, Py_ssize_t materials, int64_t *bytes) {
     if (o == Py_None) return 0;
     sc->volumes.origin = v3((float)sc->origin[0], (float)sc->origin[1], (float)sc->origin[2]);
+    sc->volumes.textures = sc->textures;  /* the programs' Image Textures, added before */
+    sc->volumes.texture_count = sc->texture_count;
     PyObject *o_mat, *o_rows, *o_het = Py_None;
     int world = -1;
     if (!PyTuple_Check(o) || !PyArg_ParseTuple(o, "OOi|O", &o_mat, &o_rows, &world, &o_het)) {
@@ -1719,6 +1721,7 @@ PyMODINIT_FUNC PyInit__core(void) {
     Py_DECREF(testing);
     if (PyModule_AddIntConstant(m, "VOLUME_FLOATS", VOLUME_FLOATS) || PyModule_AddIntConstant(m, "VOLUME_LOBES", VOLUME_LOBES) ||
         PyModule_AddIntConstant(m, "VOLUME_HETERO_FLOATS", VOLUME_HETERO_FLOATS) ||
+        PyModule_AddIntConstant(m, "VOLUME_PHASE0", VOLUME_PHASE0) ||
         PyModule_AddIntConstant(m, "MATERIAL_FLOATS", MATERIAL_FLOATS) || PyModule_AddIntConstant(m, "LIGHT_FLOATS", LIGHT_FLOATS) ||
         PyModule_AddIntConstant(m, "MATERIAL_TRANSPARENT", MATERIAL_TRANSPARENT) ||
         PyModule_AddIntConstant(m, "MATERIAL_HOLDOUT", MATERIAL_HOLDOUT) ||

@@ -230,7 +230,48 @@ static PyObject *py_svm_run(PyObject *mod, PyObject *args) {
     return NULL;
 }
 
+/* phase_sample(kind, g, p1, p2, u, cos_theta, pdf) and phase_eval(kind, g,
+ * p1, p2, cos_theta, pdf): a volume lobe's phase function (volume.h's
+ * PHASE_*, its row's g and parameters) sampled from n uniforms, or
+ * evaluated at n cosines (float32 buffers). */
+static PyObject *py_phase(PyObject *args, int sample) {
+    int kind;
+    float g, p1, p2;
+    PyObject *o_in, *o_cos, *o_pdf;
+    if (sample ? !PyArg_ParseTuple(args, "ifffOOO", &kind, &g, &p1, &p2, &o_in, &o_cos, &o_pdf)
+               : !PyArg_ParseTuple(args, "ifffOO", &kind, &g, &p1, &p2, &o_cos, &o_pdf))
+        return NULL;
+    phase_t ph;
+    if (phase_setup(&ph, kind, g, p1, p2)) {
+        PyErr_SetString(PyExc_ValueError, "phase: unknown kind");
+        return NULL;
+    }
+    const buffer_spec spec[3] = {{o_cos, "cos_theta", 'f', 1}, {o_pdf, "pdf", 'f', 1}, {sample ? o_in : o_cos, "u", 'f', 0}};
+    Py_buffer v[3];
+    Py_ssize_t c[3];
+    if (get_buffers(spec, sample ? 3 : 2, v, c)) return NULL;
+    if (c[0] != c[1] || (sample && c[2] != c[0])) {
+        release_buffers(v, sample ? 3 : 2);
+        PyErr_SetString(PyExc_ValueError, "phase: buffers of n floats");
+        return NULL;
+    }
+    float *cs = v[0].buf, *pdf = v[1].buf;
+    const float *u = sample ? v[2].buf : NULL;
+    for (Py_ssize_t i = 0; i < c[0]; i++) {
+        if (sample) cs[i] = phase_sample_cos(&ph, u[i]);
+        pdf[i] = phase_eval(&ph, cs[i]);
+    }
+    release_buffers(v, sample ? 3 : 2);
+    Py_RETURN_NONE;
+}
+static PyObject *py_phase_sample(PyObject *mod, PyObject *args) { (void)mod; return py_phase(args, 1); }
+static PyObject *py_phase_eval(PyObject *mod, PyObject *args) { (void)mod; return py_phase(args, 0); }
+
 static PyMethodDef testing_methods[] = {
+    {"phase_sample", py_phase_sample, METH_VARARGS,
+     "phase_sample(kind, g, p1, p2, u, cos_theta, pdf): n cosines from a volume phase function and their pdf"},
+    {"phase_eval", py_phase_eval, METH_VARARGS,
+     "phase_eval(kind, g, p1, p2, cos_theta, pdf): a volume phase function's density at n cosines"},
     {"svm_run", py_svm_run, METH_VARARGS, "svm_run(code, hits, out): a shader program at n hits"},
     {"bsdf_sample", (PyCFunction)(void (*)(void))py_bsdf_sample, METH_VARARGS | METH_KEYWORDS,
      "bsdf_sample(material, wo, u, wi, weight, pdf, delta, entering=True): n samples of a material row."},

@@ -23,12 +23,179 @@ int volume_from_row(volume_t *v, const float *row) {
     v->grid = NULL;
     for (int i = 0; i < n; i++) {
         const float *l = row + VOLUME_LOBE0 + VOLUME_LOBE_FLOATS * i;
+        const float *ph = row + VOLUME_PHASE0 + VOLUME_PHASE_FLOATS * i;
         vec3 s = nonneg(l);
         if (visblack(s)) continue;
-        v->lobe_sigma_s[v->lobe_count] = s;
-        v->lobe_g[v->lobe_count++] = clampg(l[3]);
+        if (ph[0] != floorf(ph[0]) || phase_setup(&v->lobe_phase[v->lobe_count], (int)ph[0], l[3], ph[1], ph[2]))
+            return -1;
+        v->lobe_sigma_s[v->lobe_count++] = s;
     }
     return 0;
+}
+
+/* ---- phase functions (Cycles' kernel/closure/volume_util.h) ---- */
+
+/* Below this |g| Henyey-Greenstein and Draine are taken as g = 0, below
+ * this alpha Draine as Henyey-Greenstein, as Cycles' special cases. */
+#define PHASE_G_SMALL 1e-3f
+#define PHASE_ALPHA_SMALL 1e-3f
+
+/* Fournier-Forand's delta at sin^2(theta / 2) = t for particles of index n. */
+static double ff_delta(double n, double t) { return 4.0 * t / (3.0 * (n - 1.0) * (n - 1.0)); }
+
+int phase_setup(phase_t *ph, int kind, float g, float p1, float p2) {
+    ph->kind = kind;
+    ph->g = clampg(g);
+    ph->a = ph->b = ph->c = 0.0f;
+    switch (kind) {
+    case PHASE_HENYEY_GREENSTEIN:
+    case PHASE_RAYLEIGH:
+        return 0;
+    case PHASE_DRAINE:
+        ph->a = isfinite(p1) ? fmaxf(p1, 0.0f) : 0.0f;
+        return 0;
+    case PHASE_FOURNIER_FORAND: {
+        /* Backscatter B below 1/2 and n above 1 (Cycles' volume_fournier_forand_setup);
+         * the slope v from B (Fournier and Jonasz 1999: B as a function of delta_90). */
+        double B = isfinite(p1) ? fmin(fabs((double)p1), 0.5 - 1e-3) : 0.0;
+        double n = isfinite(p2) ? fmax((double)p2, 1.0 + 1e-3) : 1.0 + 1e-3;
+        double d90 = ff_delta(n, 0.5), d180 = ff_delta(n, 1.0);
+        double v = -log(2.0 * B * (d90 - 1.0) + 1.0) / log(d90);
+        ph->a = (float)n, ph->b = (float)v, ph->c = (float)((pow(d180, -v) - 1.0) / (d180 - 1.0));
+        return 0;
+    }
+    default:
+        return -1;
+    }
+}
+
+float hg_phase(float cos_theta, float g) {
+    float d = 1.0f + g * g - 2.0f * g * cos_theta;
+    return (1.0f - g * g) / (4.0f * K_PI * d * sqrtf(d));
+}
+
+static float draine_norm(float g, float alpha) { return 1.0f + alpha * (1.0f + 2.0f * g * g) / 3.0f; }
+
+/* Fournier-Forand's density at mu = cos_theta (t = sin^2(theta / 2)), and
+ * its cdf over the cone within theta of the forward direction. Near
+ * delta = 1 both are 0/0: their first-order expansions in 1 - delta there. */
+static double ff_pdf(const phase_t *ph, double mu) {
+    double n = ph->a, v = ph->b, t = 0.5 * (1.0 - mu);
+    if (!(t > 0.0) || !(t < 1.0)) t = fmin(fmax(t, 1e-12), 1.0);
+    double d = ff_delta(n, t), e = 1.0 - d, p;
+    if (fabs(e) < 1e-4) {
+        p = v * ((v - 1.0) - (v + 1.0) / t) / (8.0 * K_PI) +
+            v * (v + 1.0) * e * (2.0 * (v - 1.0) - (2.0 * v + 1.0) / t) / (24.0 * K_PI);
+    } else {
+        double dv = pow(d, v);
+        p = (v * e - (1.0 - dv) + (d * (1.0 - dv) - v * e) / t) / (4.0 * K_PI * e * e * dv);
+    }
+    return p + ph->c * (3.0 * mu * mu - 1.0) / (16.0 * K_PI);
+}
+
+static double ff_cdf(const phase_t *ph, double t) {
+    double n = ph->a, v = ph->b, mu = 1.0 - 2.0 * t;
+    double d = ff_delta(n, t), e = 1.0 - d, f;
+    if (!(t > 0.0)) return 0.0;
+    if (fabs(e) < 1e-4) {
+        f = 1.0 + v * (1.0 - t) + 0.5 * e * v * (v + 1.0) * (1.0 - t);
+    } else {
+        double dv = pow(d, v);
+        f = (1.0 - dv * d - (1.0 - dv) * t) / (e * dv);
+    }
+    return f + ph->c * mu * (1.0 - mu * mu) / 8.0;
+}
+
+/* Draine's cdf in mu over [-1, mu] (its integral in closed form, s = 1 + g^2 - 2 g mu). */
+static double draine_prim(double g, double alpha, double mu) {
+    double a = 1.0 + g * g, s = a - 2.0 * g * mu, rs = sqrt(s);
+    return 1.0 / (g * rs) - alpha / (8.0 * g * g * g) * (-2.0 * a * a / rs - 4.0 * a * rs + (2.0 / 3.0) * s * rs);
+}
+
+static double draine_cdf(const phase_t *ph, double mu) {
+    double g = ph->g, alpha = ph->a, norm = draine_norm(ph->g, ph->a);
+    if (fabs(g) < PHASE_G_SMALL)
+        return ((mu + 1.0) + alpha * (mu * mu * mu + 1.0) / 3.0) / (2.0 * norm);
+    return (1.0 - g * g) / (2.0 * norm) * (draine_prim(g, alpha, mu) - draine_prim(g, alpha, -1.0));
+}
+
+float phase_eval(const phase_t *ph, float cos_theta) {
+    float mu = fmaxf(-1.0f, fminf(1.0f, cos_theta)), g = ph->g;
+    switch (ph->kind) {
+    case PHASE_RAYLEIGH:
+        return 3.0f / (16.0f * K_PI) * (1.0f + mu * mu);
+    case PHASE_DRAINE:
+        if (ph->a >= PHASE_ALPHA_SMALL) {
+            float num = 1.0f + ph->a * mu * mu, norm = draine_norm(fabsf(g) < PHASE_G_SMALL ? 0.0f : g, ph->a);
+            if (fabsf(g) < PHASE_G_SMALL) return num / (4.0f * K_PI * norm);
+            return hg_phase(mu, g) * num / norm;
+        }
+        return fabsf(g) < PHASE_G_SMALL ? 1.0f / (4.0f * K_PI) : hg_phase(mu, g);
+    case PHASE_FOURNIER_FORAND: {
+        if (fabsf(mu) >= 1.0f) return 0.0f;
+        float p = (float)ff_pdf(ph, mu);
+        return isfinite(p) && p > 0.0f ? p : 0.0f;
+    }
+    default:
+        return hg_phase(mu, g);
+    }
+}
+
+/* Solves cdf(x) = u for x in [lo, hi] (cdf increasing, its derivative
+ * dens): Newton steps kept inside a shrinking bracket. */
+static double invert_cdf(const phase_t *ph, double (*cdf)(const phase_t *, double),
+                         double (*dens)(const phase_t *, double), double u, double lo, double hi, double x) {
+    for (int it = 0; it < 64; it++) {
+        double f = cdf(ph, x) - u;
+        if (f > 0.0) hi = x;
+        else lo = x;
+        double df = dens(ph, x), nx = df > 0.0 ? x - f / df : 0.5 * (lo + hi);
+        if (!(nx > lo && nx < hi)) nx = 0.5 * (lo + hi);
+        if (fabs(nx - x) < 1e-9 || hi - lo < 1e-12) return nx;
+        x = nx;
+    }
+    return x;
+}
+
+static double draine_dens(const phase_t *ph, double mu) { return 2.0 * K_PI * phase_eval(ph, (float)mu); }
+static double ff_dens_t(const phase_t *ph, double t) { return 4.0 * K_PI * ff_pdf(ph, 1.0 - 2.0 * t); }
+
+/* Inverting HG's cdf in cos_theta (pbrt-v4, 11.3.1, with d the travel direction). */
+static float hg_sample_cos(float g, float u) {
+    if (fabsf(g) < PHASE_G_SMALL) return 1.0f - 2.0f * u;
+    float q = (1.0f - g * g) / (1.0f - g + 2.0f * g * u);
+    return (1.0f + g * g - q * q) / (2.0f * g);
+}
+
+float phase_sample_cos(const phase_t *ph, float u) {
+    float g = ph->g, cos_theta;
+    switch (ph->kind) {
+    case PHASE_RAYLEIGH: {
+        /* cdf (mu^3 + 3 mu + 4) / 8: Cardano's root of mu^3 + 3 mu - q, q = 8 u - 4. */
+        float h = 4.0f * u - 2.0f, w = cbrtf(h + sqrtf(h * h + 1.0f));
+        cos_theta = w - 1.0f / w;
+        break;
+    }
+    case PHASE_DRAINE:
+        cos_theta = ph->a >= PHASE_ALPHA_SMALL
+                        ? (float)invert_cdf(ph, draine_cdf, draine_dens, u, -1.0, 1.0, 2.0 * u - 1.0)
+                        : hg_sample_cos(g, u);
+        break;
+    case PHASE_HENYEY_GREENSTEIN:
+        cos_theta = hg_sample_cos(g, u);
+        break;
+    case PHASE_FOURNIER_FORAND: {
+        /* In t = sin^2(theta / 2), which resolves the forward peak. */
+        double t = invert_cdf(ph, ff_cdf, ff_dens_t, u, 0.0, 1.0, 0.5 * u * u);
+        /* The peak's mass closer to forward than a float resolves stays just off it,
+         * where the density is finite (at cos_theta = 1 it is not). */
+        cos_theta = fminf((float)(1.0 - 2.0 * t), 0x1.fffffep-1f);
+        break;
+    }
+    default:
+        cos_theta = 1.0f - 2.0f * u;
+    }
+    return fmaxf(-1.0f, fminf(1.0f, cos_theta));
 }
 
 void vstack_init(const volume_set_t *vs, vstack_t *st) {
@@ -59,9 +226,11 @@ void volume_eval(const volume_set_t *vs, const volume_t *v, vec3 p, volume_t *u)
     memcpy(hit.coords, v->coords, sizeof hit.coords);
     for (int k = 0; k < 9; k++) hit.object[k] = k % 4 == 0 ? 1.0f : 0.0f;
     svm_result_t res;
-    svm_run(vs->code + v->program, &hit, NULL, 0, &res);
+    svm_run(vs->code + v->program, &hit, vs->textures, vs->texture_count, &res);
     float c[3];
     for (int slot = 0; slot < VOLUME_SLOT_LOBE0 + v->lobe_count; slot++) {
+        if (slot >= VOLUME_SLOT_LOBE0 && res.has_roughness[slot])  /* the anisotropy, (g + 1) / 2 in [0, 1] */
+            u->lobe_phase[slot - VOLUME_SLOT_LOBE0].g = clampg(2.0f * res.roughness[slot] - 1.0f);
         if (!res.has_color[slot]) continue;
         c[0] = res.color[slot].x, c[1] = res.color[slot].y, c[2] = res.color[slot].z;
         for (int k = 0; k < 3; k++) c[k] = isfinite(c[k]) && c[k] > 0.0f ? c[k] : 0.0f;
@@ -141,7 +310,7 @@ static void medium_add(medium_t *m, vec3 *sigma_a, const volume_t *v) {
         m->sigma_s = vadd(m->sigma_s, ss);
         if (m->lobe_count < MEDIUM_LOBES) {
             m->lobe_sigma_s[m->lobe_count] = ss;
-            m->lobe_g[m->lobe_count++] = v->lobe_g[k];
+            m->lobe_phase[m->lobe_count++] = v->lobe_phase[k];
         } else {
             m->lobe_sigma_s[MEDIUM_LOBES - 1] = vadd(m->lobe_sigma_s[MEDIUM_LOBES - 1], ss);
         }
@@ -278,7 +447,7 @@ int medium_of(const volume_set_t *vs, const vstack_t *st, medium_t *m) {
             m->sigma_s = vadd(m->sigma_s, v->lobe_sigma_s[k]);
             if (m->lobe_count < MEDIUM_LOBES) {
                 m->lobe_sigma_s[m->lobe_count] = v->lobe_sigma_s[k];
-                m->lobe_g[m->lobe_count++] = v->lobe_g[k];
+                m->lobe_phase[m->lobe_count++] = v->lobe_phase[k];
             } else {
                 m->lobe_sigma_s[MEDIUM_LOBES - 1] = vadd(m->lobe_sigma_s[MEDIUM_LOBES - 1], v->lobe_sigma_s[k]);
             }
@@ -349,11 +518,6 @@ int medium_sample_distance(const medium_t *m, const float w[3], float u_channel,
     return 0;
 }
 
-float hg_phase(float cos_theta, float g) {
-    float d = 1.0f + g * g - 2.0f * g * cos_theta;
-    return (1.0f - g * g) / (4.0f * K_PI * d * sqrtf(d));
-}
-
 /* Each lobe's share of the medium's scattering, by the channels' mean. */
 static float lobe_share(const medium_t *m, int i, float total) {
     return total > 0.0f ? vavg(m->lobe_sigma_s[i]) / total : 0.0f;
@@ -365,7 +529,7 @@ vec3 medium_phase_eval(const medium_t *m, vec3 d, vec3 wi, float *pdf) {
     vec3 f = v3(0, 0, 0);
     *pdf = 0.0f;
     for (int i = 0; i < m->lobe_count; i++) {
-        float p = hg_phase(cos_theta, m->lobe_g[i]);
+        float p = phase_eval(&m->lobe_phase[i], cos_theta);
         f = vadd(f, vscale(m->lobe_sigma_s[i], p));
         *pdf += lobe_share(m, i, total) * p;
     }
@@ -387,15 +551,7 @@ int medium_phase_sample(const medium_t *m, vec3 d, float u1, float u2, vec3 *wi,
         }
         acc += p;
     }
-    /* Inverting HG's cdf in cos_theta (pbrt-v4, 11.3.1, with d the travel direction). */
-    float g = m->lobe_g[k], cos_theta;
-    if (fabsf(g) < 1e-3f) {
-        cos_theta = 1.0f - 2.0f * u1;
-    } else {
-        float q = (1.0f - g * g) / (1.0f - g + 2.0f * g * u1);
-        cos_theta = (1.0f + g * g - q * q) / (2.0f * g);
-    }
-    cos_theta = fmaxf(-1.0f, fminf(1.0f, cos_theta));
+    float cos_theta = phase_sample_cos(&m->lobe_phase[k], u1);
     float sin_theta = sqrtf(fmaxf(0.0f, 1.0f - cos_theta * cos_theta)), phi = 2.0f * K_PI * u2;
     frame f = frame_from_normal(d);
     *wi = frame_to_world(&f, v3(sin_theta * cosf(phi), sin_theta * sinf(phi), cos_theta));

@@ -21,11 +21,30 @@
 #define VOLUME_BOUNDS_MAX 1024
 
 /* A volume's row (per unit length): sigma_a, emission, the lobe count, then
- * per lobe sigma_s and the anisotropy g. */
+ * per lobe sigma_s and the anisotropy g, then per lobe its phase function
+ * (PHASE_*) and two parameters: Fournier-Forand's Backscatter and IOR,
+ * Draine's Alpha (all zero: Henyey-Greenstein). */
 enum {
     VOLUME_SIGMA_A = 0, VOLUME_EMISSION = 3, VOLUME_LOBE_COUNT = 6, VOLUME_LOBE0 = 7, VOLUME_LOBE_FLOATS = 4,
-    VOLUME_FLOATS = VOLUME_LOBE0 + VOLUME_LOBES * VOLUME_LOBE_FLOATS
+    VOLUME_PHASE0 = VOLUME_LOBE0 + VOLUME_LOBES * VOLUME_LOBE_FLOATS, VOLUME_PHASE_FLOATS = 3,
+    VOLUME_FLOATS = VOLUME_PHASE0 + VOLUME_LOBES * VOLUME_PHASE_FLOATS
 };
+
+/* The Volume Scatter node's phase functions (Cycles' kernel/closure/
+ * volume_util.h; Blender's Mie is a Henyey-Greenstein and a Draine lobe,
+ * split at export). Each is rotationally symmetric about the direction the
+ * light travelled, a density over the sphere of cos_theta = dot(d, wi). */
+enum { PHASE_HENYEY_GREENSTEIN = 0, PHASE_FOURNIER_FORAND, PHASE_DRAINE, PHASE_RAYLEIGH, PHASE_COUNT };
+typedef struct {
+    int32_t kind;
+    float g;       /* Henyey-Greenstein's and Draine's anisotropy */
+    float a, b, c; /* Draine: a = alpha; Fournier-Forand: a = n (IOR), b = v, c = the cos^2 term's factor */
+} phase_t;
+/* From a row's g and parameters (clamped as Cycles' *_setup); 0, or -1 for an unknown kind. */
+int phase_setup(phase_t *ph, int kind, float g, float p1, float p2);
+float phase_eval(const phase_t *ph, float cos_theta);
+/* cos_theta distributed as phase_eval (inverting its cdf) from u in [0, 1). */
+float phase_sample_cos(const phase_t *ph, float u);
 
 /* A heterogeneous volume's extra floats (Scene volumes' 4th item): the
  * world-space box its density program is bounded over (min, max), then the
@@ -49,10 +68,11 @@ typedef struct {
     vec3 sigma_a, emission;
     int32_t lobe_count;
     vec3 lobe_sigma_s[VOLUME_LOBES];
-    float lobe_g[VOLUME_LOBES];
+    phase_t lobe_phase[VOLUME_LOBES];
     /* Heterogeneous (program >= 0): the program's lobe colours replace
      * sigma_a (its lobe 0), the emission (1) and lobe k's sigma_s (2 + k)
-     * at a point; a slot the program leaves out keeps the row's value. */
+     * at a point, its roughness slot 2 + k lobe k's anisotropy as (g + 1) / 2;
+     * a slot the program leaves out keeps the row's value. */
     int32_t program;          /* offset in volume_set_t.code, or -1 */
     float majorant;           /* a bound on sigma_t's channels: sampled, may be exceeded */
     float *grid;              /* heterogeneous, owned: the world box it covers (lo, hi), then the
@@ -70,6 +90,8 @@ typedef struct {
     int32_t *code;            /* heterogeneous volumes' density programs (svm.h), NULL without any */
     int64_t code_len;
     vec3 origin;              /* the scene's origin (scene.h), for the programs' world Position */
+    const image_t *textures;  /* the scene's, for the programs' Image Textures */
+    int32_t texture_count;
 } volume_set_t;
 
 /* The volumes a path is inside, innermost last. */
@@ -83,7 +105,7 @@ typedef struct {
     vec3 sigma_t, sigma_s, emission;
     int32_t lobe_count;
     vec3 lobe_sigma_s[MEDIUM_LOBES];
-    float lobe_g[MEDIUM_LOBES];
+    phase_t lobe_phase[MEDIUM_LOBES];
 } medium_t;
 
 int volume_from_row(volume_t *v, const float *row);
@@ -182,7 +204,7 @@ float hg_phase(float cos_theta, float g);
 /* The medium's phase value sum_i sigma_s_i p_i(d, wi) and the pdf of
  * medium_phase_sample for wi. */
 vec3 medium_phase_eval(const medium_t *m, vec3 d, vec3 wi, float *pdf);
-/* A direction from the lobes (one by its share of sigma_s, then its HG),
+/* A direction from the lobes (one by its share of sigma_s, then its phase function),
  * its pdf and value / pdf. */
 int medium_phase_sample(const medium_t *m, vec3 d, float u1, float u2, vec3 *wi, float *pdf, vec3 *weight);
 

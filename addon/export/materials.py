@@ -782,7 +782,7 @@ class MaterialRegistry:
         from .volumes import read_volume_program, surface_unlinked
         tree = _node_tree(material)
         out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None
-        row, words, problems = read_volume_program(out)
+        row, words, problems = read_volume_program(out, self.textures)
         return (None if row is None else (row, surface_unlinked(out), words, material.name)), problems
 
     def volumes_arg(self, world_volume=None, pieces=(), origin=(0.0, 0.0, 0.0)):

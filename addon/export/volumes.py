@@ -14,8 +14,8 @@ coefficient that varies (a density, colour or emission driven by textures
 of Position, Object or Generated coordinates) becomes a density program
 whose lobe colour slots give sigma_a (0), emission (1) and each lobe's
 sigma_s (2 + k) at a point, run by the core with the bounding object's
-coordinates (volume.h). The World's volume, an anisotropy that varies and
-Image Textures in a volume stay at their defaults, with a warning."""
+coordinates (volume.h), and each lobe's anisotropy its roughness slot.
+Image Textures sample the scene's images as a surface's do."""
 
 import math
 
@@ -25,6 +25,32 @@ from ..native import _core as K
 from .nodes import upstream as _upstream
 
 SLOT_SIGMA_A, SLOT_EMISSION, SLOT_LOBE0 = 0, 1, 2  # volume.h's VOLUME_SLOT_*
+PHASE_HG, PHASE_FF, PHASE_DRAINE, PHASE_RAYLEIGH = 0, 1, 2, 3  # volume.h's PHASE_*
+
+
+def mie_parameters(d):
+    """Blender's Mie phase of water droplets of diameter d (um) as a mix of
+    Henyey-Greenstein and Draine: (g_HG, g_D, alpha, the Draine weight), the
+    fits of Jendersie and d'Eon 2023 (An Approximate Mie Scattering Function
+    for Fog and Cloud Rendering, supplemental eqs. 7-22), as Cycles'
+    phase_mie_fitted_parameters."""
+    d = max(d, 0.0)
+    if d <= 0.1:
+        return 13.8 * d * d, 1.1456 * d * math.sin(9.29044 * d), 250.0, 0.252977 - 312.983 * d ** 4.3
+    if d < 1.5:
+        ld = math.log(d)
+        a = (ld - 0.238604) * (ld + 1.00667)
+        b = 0.507522 - 0.15677 * ld
+        c = 1.19692 * math.cos(a / b) + 1.37932 * ld + 0.0625835
+        return (0.862 - 0.143 * ld * ld, 0.379685 * math.cos(c) + 0.344213, 250.0,
+                0.146209 * math.cos(3.38707 * ld + 2.11193) + 0.316072 + 0.0778917 * ld)
+    if d < 5.0:
+        ld = math.log(d)
+        lld = math.log(ld)
+        return (0.0604931 * lld + 0.940256, 0.500411 - 0.081287 / (-2.0 * ld + math.tan(ld) + 1.27551),
+                7.30354 * ld + 6.31675, 0.026914 * (ld - math.cos(5.68947 * (lld - 0.0292149))) + 0.3764)
+    return (math.exp(-0.0990567 / (d - 1.67154)), math.exp(-2.20679 / (d + 3.91029) - 0.428934),
+            math.exp(3.62489 - 8.29288 / (d + 5.52825)), math.exp(-0.599085 / (d - 0.641583) - 0.665888))
 
 
 def _rgb(v):
@@ -32,10 +58,11 @@ def _rgb(v):
 
 
 class _VolumeReader:
-    def __init__(self, heterogeneous=False, why="heterogeneous media are modelled in objects' volumes only"):
+    def __init__(self, heterogeneous=False, why="heterogeneous media are modelled in objects' volumes only",
+                 textures=None):
         from .materials import TextureRegistry
         from .shader_graph import Compiler, const
-        self.c = Compiler(TextureRegistry())
+        self.c = Compiler(textures if textures is not None else TextureRegistry())
         self.heterogeneous = heterogeneous
         self.why = why
         self.sigma_a = const((0.0, 0.0, 0.0))
@@ -48,7 +75,7 @@ class _VolumeReader:
         sock = _socket(node, name)
         v = self.c.input(sock, ctx, size)
         if not v.is_const and not (may_vary and self.heterogeneous):
-            why = self.why if may_vary else "a varying anisotropy is not modelled yet"
+            why = self.why if may_vary else f"a varying {name} is not modelled yet"
             self.problems.append(f"{node.bl_label}'s {name} varies over the volume ({why}: its default used)")
             v = _default(sock)
             if v.size != size:
@@ -93,14 +120,13 @@ class _VolumeReader:
             density = self.c.math('MAXIMUM', val("Density"), const(0.0))
             self.sigma_a = add(self.sigma_a, mul(mul(weight, self._one_minus(val("Color", 3))), density))
         elif kind == "ShaderNodeVolumeScatter":
-            self._phase(node)
             density = self.c.math('MAXIMUM', val("Density"), const(0.0))
-            self._lobe(mul(mul(weight, val("Color", 3)), density), val("Anisotropy", may_vary=False))
+            self._phase_lobes(node, val, mul(mul(weight, val("Color", 3)), density))
         elif kind == "ShaderNodeVolumePrincipled":
             density = self.c.math('MAXIMUM', val("Density"), const(0.0))
             color = val("Color", 3)
             absorption = self._vop('POWER', self._max0(val("Absorption Color", 3)), const((0.5, 0.5, 0.5)))
-            self._lobe(mul(mul(weight, color), density), val("Anisotropy", may_vary=False))
+            self._lobe(mul(mul(weight, color), density), PHASE_HG, val("Anisotropy"))
             absorb = mul(self._max0(self._one_minus(color)), self._max0(self._one_minus(absorption)))
             self.sigma_a = add(self.sigma_a, mul(mul(weight, absorb), density))
             self.emission = add(self.emission, mul(mul(weight, val("Emission Strength")), val("Emission Color", 3)))
@@ -108,51 +134,78 @@ class _VolumeReader:
             if bb.const > 0.0:
                 self.problems.append("Principled Volume's Blackbody (not modelled yet: no blackbody emission)")
         elif kind == "ShaderNodeVolumeCoefficients":
-            self._phase(node)
             self.sigma_a = add(self.sigma_a, mul(weight, self._max0(val("Absorption Coefficients", 3))))
-            self._lobe(mul(weight, self._max0(val("Scatter Coefficients", 3))), val("Anisotropy", may_vary=False))
+            self._phase_lobes(node, val, mul(weight, self._max0(val("Scatter Coefficients", 3))))
             self.emission = add(self.emission, mul(weight, self._max0(val("Emission Coefficients", 3))))
         elif kind == "ShaderNodeEmission":
             self.emission = add(self.emission, mul(mul(weight, val("Color", 3)), val("Strength")))
         else:
             self.problems.append(f"{node.bl_label} on the Volume output (not rendered)")
 
-    def _phase(self, node):
+    def _phase_lobes(self, node, val, sigma_s):
+        """The lobes of a Volume Scatter's or Volume Coefficients' phase
+        function (Cycles' svm_node_closure_volume): Mie as a Henyey-Greenstein
+        and a Draine lobe of its Diameter's fitted parameters."""
+        from .shader_graph import const
         phase = getattr(node, "phase", "HENYEY_GREENSTEIN")
-        if phase != "HENYEY_GREENSTEIN":
-            self.problems.append(f"{node.bl_label}'s {phase.replace('_', '-').title()} phase "
-                                 "(not modelled yet: Henyey-Greenstein of its Anisotropy)")
+        fixed = lambda name: float(val(name, may_vary=False).const)
+        if phase == "FOURNIER_FORAND":
+            self._lobe(sigma_s, PHASE_FF, const(0.0), fixed("Backscatter"), fixed("IOR"))
+        elif phase == "DRAINE":
+            self._lobe(sigma_s, PHASE_DRAINE, val("Anisotropy"), fixed("Alpha"))
+        elif phase == "RAYLEIGH":
+            self._lobe(sigma_s, PHASE_RAYLEIGH, const(0.0))
+        elif phase == "MIE":
+            g_hg, g_d, alpha, w = mie_parameters(fixed("Diameter"))
+            mul = lambda a, b: self._vop('MULTIPLY', a, b)
+            self._lobe(mul(sigma_s, const((1.0 - w,) * 3)), PHASE_HG, const(g_hg))
+            self._lobe(mul(sigma_s, const((w,) * 3)), PHASE_DRAINE, const(g_d), alpha)
+        else:
+            if phase != "HENYEY_GREENSTEIN":
+                self.problems.append(f"{node.bl_label}'s {phase} phase (not modelled: Henyey-Greenstein)")
+            self._lobe(sigma_s, PHASE_HG, val("Anisotropy"))
 
-    def _lobe(self, sigma_s, g):
+    def _lobe(self, sigma_s, kind, g, p1=0.0, p2=0.0):
+        """Adds sigma_s to the lobe of this phase function; an anisotropy that
+        varies gets a lobe of its own (the program's roughness slot carries it)."""
         if sigma_s.is_const and not np.any(np.asarray(sigma_s.const) > 0):
             return
-        g = round(float(g.const), 6)
-        self.lobes[g] = self._vop('ADD', self.lobes[g], sigma_s) if g in self.lobes else self._max0(sigma_s)
+        if g.is_const:
+            key, gv = (kind, round(float(g.const), 6), round(p1, 6), round(p2, 6)), None
+        else:
+            key, gv = (kind, ("varying", len(self.lobes)), round(p1, 6), round(p2, 6)), g
+        if key in self.lobes:
+            self.lobes[key] = (self._vop('ADD', self.lobes[key][0], sigma_s), gv)
+        else:
+            self.lobes[key] = (self._max0(sigma_s), gv)
 
     def varies(self):
-        return not (self.sigma_a.is_const and self.emission.is_const and all(v.is_const for v in self.lobes.values()))
+        return not (self.sigma_a.is_const and self.emission.is_const and
+                    all(s.is_const and g is None for s, g in self.lobes.values()))
 
     def row(self):
         """The row; a coefficient that varies holds a placeholder there (its
         program slot replaces it)."""
         placeholder = lambda v: np.maximum(_rgb(v.const), 0.0) if v.is_const else np.ones(3)
         lobes = sorted(self.lobes.items(),
-                       key=lambda kv: -float(np.mean(kv[1].const)) if kv[1].is_const else -math.inf)
+                       key=lambda kv: -float(np.mean(kv[1][0].const)) if kv[1][0].is_const else -math.inf)
         self.lobe_order = lobes
         if len(lobes) > K.VOLUME_LOBES:
-            self.problems.append(f"more than {K.VOLUME_LOBES} scattering anisotropies in one volume "
-                                 "(the faintest join the last)")
-            extra = lobes[K.VOLUME_LOBES - 1][1]
-            for _, s in lobes[K.VOLUME_LOBES:]:
+            self.problems.append(f"more than {K.VOLUME_LOBES} scattering phase functions or anisotropies "
+                                 "in one volume (the faintest join the last)")
+            extra = lobes[K.VOLUME_LOBES - 1][1][0]
+            for _, (s, _g) in lobes[K.VOLUME_LOBES:]:
                 extra = self._vop('ADD', extra, s)
-            lobes = lobes[:K.VOLUME_LOBES - 1] + [(lobes[K.VOLUME_LOBES - 1][0], extra)]
+            last = lobes[K.VOLUME_LOBES - 1]
+            lobes = lobes[:K.VOLUME_LOBES - 1] + [(last[0], (extra, last[1][1]))]
             self.lobe_order = lobes
         row = np.zeros(K.VOLUME_FLOATS, np.float32)
         row[0:3] = placeholder(self.sigma_a)
         row[3:6] = placeholder(self.emission)
         row[6] = len(lobes)
-        for i, (g, s) in enumerate(lobes):
-            row[7 + 4 * i:11 + 4 * i] = (*placeholder(s), g)
+        for i, ((kind, g, p1, p2), (s, _g)) in enumerate(lobes):
+            row[7 + 4 * i:11 + 4 * i] = (*placeholder(s), g if isinstance(g, float) else 0.0)
+            row[K.VOLUME_PHASE0 + 3 * i:K.VOLUME_PHASE0 + 3 * i + 3] = (kind, p1, p2)
         if not np.all(np.isfinite(row)):
             self.problems.append("non-finite volume values (the volume dropped)")
             return None
@@ -165,8 +218,12 @@ class _VolumeReader:
         if not self.varies():
             return None
         from .shader_graph import Unsupported
-        slots = [self.sigma_a, self.emission] + [s for _, s in self.lobe_order]
-        pairs = [(None if v.is_const else v, None) for v in slots]
+        from .shader_graph import const
+        pairs = [(None if v.is_const else v, None) for v in (self.sigma_a, self.emission)]
+        for _, (s, g) in self.lobe_order:
+            # The anisotropy in a roughness slot, clamped to [0, 1] there: (g + 1) / 2.
+            enc = None if g is None else self.c.math('MULTIPLY_ADD', g, const(0.5), const(0.5))
+            pairs.append((None if s.is_const else s, enc))
         try:
             self.c.p.finish()
             return self.c.p.words(pairs)
@@ -189,19 +246,19 @@ def _ones():
     return const((1.0, 1.0, 1.0))
 
 
-def read_volume_program(out):
+def read_volume_program(out, textures=None):
     """(row or None, program words or None, problems) for a material's
-    Volume output: a program where a coefficient varies over the volume."""
+    Volume output: a program where a coefficient varies over the volume, its
+    Image Textures in `textures` (the scene's TextureRegistry)."""
     if out is None or "Volume" not in out.inputs or _upstream(out.inputs["Volume"]) is None:
         return None, None, []
-    r = _VolumeReader(heterogeneous=True)
+    r = _VolumeReader(heterogeneous=True, textures=textures)
     r.shader(out.inputs["Volume"], _ones())
     row = r.row()
     words = r.program() if row is not None else None
-    if words is False or (words is not None and r.c.textures.images):
-        why = "the volume's program is not modelled" if words is False else "Image Textures in volumes are not modelled yet"
-        row, problems = read_volume(out, why)
-        return row, None, r.problems + problems if words is False else problems
+    if words is False:
+        row, problems = read_volume(out, "the volume's program is not modelled")
+        return row, None, r.problems + problems
     return row, words, r.problems + r.c.problems
 
 

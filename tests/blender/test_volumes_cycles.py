@@ -217,9 +217,10 @@ def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bou
 
 
 def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
-    """An Image Texture into a volume's density and a World volume whose
-    density varies keep their defaults, each named in its one warning; a
-    varying density of a mesh's volume is not named."""
+    """A Fournier-Forand Backscatter that varies keeps its default, named
+    in its material's one warning, and so does a World volume whose density
+    varies; a varying density of a mesh's volume, an Image Texture's
+    included, is not named."""
     from addon import export
     bpy = bpy_kajiya
     scene = bscenes.empty(bpy)
@@ -231,7 +232,14 @@ def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
         img.image = bpy.data.images.new("Smoke", 4, 4)
         nt.links.new(img.outputs["Color"], v.inputs["Density"])
         return v
+    def forand(nt):
+        s = nt.nodes.new("ShaderNodeVolumeScatter")
+        s.phase = 'FOURNIER_FORAND'
+        noise = nt.nodes.new("ShaderNodeTexNoise")
+        nt.links.new(noise.outputs["Fac"], s.inputs["Backscatter"])
+        return s
     bscenes.cube(bpy, scene, "Imaged", volume_material(bpy, imaged, "Imaged"), size=1.0)
+    bscenes.cube(bpy, scene, "Forand", volume_material(bpy, forand, "Forand"), size=1.0).location = (-2, 0, 0)
     bscenes.cube(bpy, scene, "Cloud", volume_material(bpy, cloud, "Cloudy"), size=1.0).location = (2, 0, 0)
     w = bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.3)
     nt = w.node_tree
@@ -241,8 +249,9 @@ def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
     nt.links.new(noise.outputs["Fac"], s.inputs["Density"])
     nt.links.new(s.outputs[0], out.inputs["Volume"])
     warnings = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings
-    imaged_w = [m for m in warnings if "'Imaged'" in m]
-    assert len(imaged_w) == 1 and "Image Texture" in imaged_w[0] and "Density varies" in imaged_w[0], warnings
+    assert not any("Imaged" in m for m in warnings), warnings
+    forand_w = [m for m in warnings if "'Forand'" in m]
+    assert len(forand_w) == 1 and "Backscatter varies" in forand_w[0], warnings
     world_w = [m for m in warnings if "World" in m]
     assert len(world_w) == 1 and "Density varies over the volume" in world_w[0], warnings
     assert not any("Cloudy" in m for m in warnings), warnings

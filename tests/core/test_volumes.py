@@ -197,7 +197,7 @@ def test_a_scene_without_volumes_stores_none():
     assert plain.stats()["bytes"] == empty.stats()["bytes"]
     np.testing.assert_array_equal(render(plain, 8, 8, 8), render(empty, 8, 8, 8))
     fog = build(parts, mats, volumes=volumes_arg([(-1, 0), (0, 0)], [volume_row(SIGMA)]), **kw)
-    assert 0 < fog.stats()["bytes"] - plain.stats()["bytes"] <= 256
+    assert 0 < fog.stats()["bytes"] - plain.stats()["bytes"] <= 384  # a volume_t (lobes with their phase functions) and the pairs
 
 
 def test_phase_sampling_agrees_with_light_sampling():
