@@ -1510,6 +1510,7 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
  * Direct light at a scatter point is light sampling alone (no equiangular
  * sample: seg.tracked). Scattered light goes to *L, emission to *Le. */
 static inline vec3 vabs3(vec3 a) { return v3(fabsf(a.x), fabsf(a.y), fabsf(a.z)); }
+static inline float vmax3(vec3 a) { return fmaxf(a.x, fmaxf(a.y, a.z)); }
 
 static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float length, int depth, path_state_t *ps,
                                   sampler_t *smp, int64_t *rays, vec3 *L, vec3 *Le) {
@@ -1517,7 +1518,7 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
     int may_scatter = ps->volume_bounce <= sc->settings.volume_max_bounces && depth <= sc->settings.max_bounces;
     majorant_walk_t w;
     majorant_walk_init(vs, &ps->media, ray->o, ray->d, t0, t0 + length, &w);
-    float a, b, mu, tau = -log1pf(-rng_next(&smp->rng));
+    float a, b, mu, tau = -log1pf(-rng_next(&smp->rng)), beta0 = vmax3(vabs3(ps->beta));
     int n = 0;
     while (majorant_walk_next(&w, &a, &b, &mu)) {
         float ta = a;
@@ -1560,6 +1561,12 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
             }
             ps->beta = vmul(ps->beta, vscale(sigma_n, 1.0f / (mu * (1.0f - p_s))));
             if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+            /* Russian roulette once the throughput fell well below the segment's start. */
+            float q = vmax3(vabs3(ps->beta)) / (VOLUME_RR_BELOW * beta0);
+            if (q < 1.0f) {
+                if (rng_next(&smp->rng) >= q) return -1;
+                ps->beta = vscale(ps->beta, 1.0f / q);
+            }
             tau = -log1pf(-rng_next(&smp->rng));
         }
         tau -= mu * (b - ta);

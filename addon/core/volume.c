@@ -21,6 +21,7 @@ int volume_from_row(volume_t *v, const float *row) {
     v->program = -1;
     v->majorant = 0.0f;
     v->grid = NULL;
+    v->box_only = 0;
     for (int i = 0; i < n; i++) {
         const float *l = row + VOLUME_LOBE0 + VOLUME_LOBE_FLOATS * i;
         const float *ph = row + VOLUME_PHASE0 + VOLUME_PHASE_FLOATS * i;
@@ -215,9 +216,20 @@ void vstack_cross(vstack_t *st, int32_t vol, int entering) {
     if (entering && st->n < VOLUME_STACK) st->v[st->n++] = (int16_t)vol;
 }
 
+static int in_grid_box(const float *grid, vec3 p) {
+    const int n = VOLUME_MAJORANT_CELLS;
+    return p.x >= grid[0] && p.x <= grid[n] && p.y >= grid[n + 1] && p.y <= grid[2 * n + 1] &&
+           p.z >= grid[2 * n + 2] && p.z <= grid[3 * n + 2];
+}
+
 void volume_eval(const volume_set_t *vs, const volume_t *v, vec3 p, volume_t *u) {
     *u = *v;
     if (v->program < 0) return;
+    if (v->box_only && v->grid && !in_grid_box(v->grid, p)) {  /* past the World volume's bound: a vacuum */
+        u->sigma_a = u->emission = v3(0, 0, 0);
+        for (int k = 0; k < u->lobe_count; k++) u->lobe_sigma_s[k] = v3(0, 0, 0);
+        return;
+    }
     svm_hit_t hit;
     memset(&hit, 0, sizeof hit);
     /* As Cycles shades a volume point: P the point, the coordinates its object's. */
@@ -254,24 +266,59 @@ static float sigma_t_max(const volume_set_t *vs, const volume_t *v, vec3 p) {
     return fmaxf(t.x, fmaxf(t.y, t.z));
 }
 
+static float axis(vec3 v, int k) { return k == 0 ? v.x : k == 1 ? v.y : v.z; }
+
+/* Axis k's cell edges over [lo, hi] (uniform) or, for the World's volume,
+ * VOLUME_WORLD_INNER uniform cells over [lo, hi] and the rest growing
+ * geometrically out to [-VOLUME_WORLD_EXTENT, VOLUME_WORLD_EXTENT] (world
+ * units, `origin` the scene's), its edge cells' width first. */
+static void grid_axis_edges(float *e, float lo, float hi, int world, float origin) {
+    const int n = VOLUME_MAJORANT_CELLS;
+    if (!world) {
+        for (int i = 0; i <= n; i++) e[i] = lo + (hi - lo) * (float)i / n;
+        e[n] = hi;
+        return;
+    }
+    const int in = VOLUME_WORLD_INNER, out = (n - in) / 2;
+    float cell = (hi - lo) / in;
+    float far_hi = fmaxf(VOLUME_WORLD_EXTENT - origin, hi + cell * out), far_lo = fminf(-VOLUME_WORLD_EXTENT - origin, lo - cell * out);
+    for (int i = 0; i <= in; i++) e[out + i] = lo + cell * (float)i;
+    e[out + in] = hi;
+    for (int i = 1; i <= out; i++) {
+        float f = (float)i / out;
+        e[out + in + i] = hi + cell * powf((far_hi - hi) / cell, f);
+        e[out - i] = lo - cell * powf((lo - far_lo) / cell, f);
+    }
+    e[0] = far_lo, e[n] = far_hi;
+}
+
 int volume_majorant_grid(const volume_set_t *vs, volume_t *v, vec3 lo, vec3 hi) {
     const int n = VOLUME_MAJORANT_CELLS, s = VOLUME_MAJORANT_SUB, m = n * s + 1;
+    const int world = vs->world >= 0 && v == vs->volumes + vs->world;
     /* A box flat on an axis (a plane's bounds) still gets cells of some size. */
     float pad = 1e-4f * fmaxf(hi.x - lo.x, fmaxf(hi.y - lo.y, hi.z - lo.z)) + 1e-6f;
     lo = vsub(lo, v3(pad, pad, pad)), hi = vadd(hi, v3(pad, pad, pad));
     float *pts = malloc(sizeof(float) * (size_t)m * m * m);
-    float *grid = malloc(sizeof(float) * (6 + (size_t)n * n * n)), *g = grid ? grid + 6 : NULL;
+    float *grid = malloc(sizeof(float) * (VOLUME_GRID_EDGES + (size_t)n * n * n));
+    float *g = grid ? grid + VOLUME_GRID_EDGES : NULL;
     if (!pts || !grid) {
         free(pts), free(grid);
         return -1;
     }
+    for (int k = 0; k < 3; k++)
+        grid_axis_edges(grid + k * (n + 1), axis(lo, k), axis(hi, k), world, axis(vs->origin, k));
+    /* Lattice point j of axis k: s + 1 points a cell, its edges shared. */
+    float lat[3][VOLUME_MAJORANT_CELLS * VOLUME_MAJORANT_SUB + 1];
+    for (int k = 0; k < 3; k++)
+        for (int j = 0; j < m; j++) {
+            const float *e = grid + k * (n + 1);
+            int c = j / s < n ? j / s : n - 1;
+            lat[k][j] = e[c] + (e[c + 1] - e[c]) * (float)(j - c * s) / s;
+        }
     for (int k = 0; k < m; k++)
         for (int j = 0; j < m; j++)
-            for (int i = 0; i < m; i++) {
-                vec3 f = v3((float)i / (m - 1), (float)j / (m - 1), (float)k / (m - 1));
-                vec3 p = v3(lo.x + f.x * (hi.x - lo.x), lo.y + f.y * (hi.y - lo.y), lo.z + f.z * (hi.z - lo.z));
-                pts[((size_t)k * m + j) * m + i] = sigma_t_max(vs, v, p);
-            }
+            for (int i = 0; i < m; i++)
+                pts[((size_t)k * m + j) * m + i] = sigma_t_max(vs, v, v3(lat[0][i], lat[1][j], lat[2][k]));
     float top = 0.0f;
     for (int z = 0; z < n; z++)
         for (int y = 0; y < n; y++)
@@ -284,12 +331,22 @@ int volume_majorant_grid(const volume_set_t *vs, volume_t *v, vec3 lo, vec3 hi) 
                 top = fmaxf(top, c * VOLUME_MAJORANT_MARGIN);
             }
     free(pts);
-    /* A density nowhere sampled above 0 is still tracked, at a bound of 1. */
+    /* A density nowhere sampled above 0 is still tracked, at a bound of 1.
+     * The World's cells past the scene's box get no floor: there it would
+     * cost a null collision every few units out to its bound. */
     float floor_mu = top > 0.0f ? top * VOLUME_MAJORANT_FLOOR : 1.0f;
-    for (int c = 0; c < n * n * n; c++) g[c] = fmaxf(g[c], floor_mu);
+    const int o = (n - VOLUME_WORLD_INNER) / 2;
+    for (int z = 0; z < n; z++)
+        for (int y = 0; y < n; y++)
+            for (int x = 0; x < n; x++) {
+                int outer = world && (x < o || y < o || z < o || x >= o + VOLUME_WORLD_INNER ||
+                                      y >= o + VOLUME_WORLD_INNER || z >= o + VOLUME_WORLD_INNER);
+                float *c = &g[((size_t)z * n + y) * n + x];
+                if (!outer) *c = fmaxf(*c, floor_mu);
+            }
     free(v->grid);
     v->grid = grid;
-    grid[0] = lo.x, grid[1] = lo.y, grid[2] = lo.z, grid[3] = hi.x, grid[4] = hi.y, grid[5] = hi.z;
+    v->box_only = world;
     v->majorant = fmaxf(top, floor_mu);
     return 0;
 }
@@ -340,17 +397,16 @@ float medium_majorant(const volume_set_t *vs, const vstack_t *st) {
     return sum;
 }
 
-static float axis(vec3 v, int k) { return k == 0 ? v.x : k == 1 ? v.y : v.z; }
-
 void majorant_walk_init(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
                         majorant_walk_t *w) {
-    w->t = t0, w->t1 = t1, w->grid = NULL, w->base = 0.0f, w->ta = w->tb = t1;
-    const volume_t *h = NULL;
+    w->t = t0, w->t1 = t1, w->grid = NULL, w->base = 0.0f, w->ta = w->tb = t1, w->box_only = 0;
+    const volume_t *h = NULL, *bounded = NULL;
     int hetero = 0;
     for (int i = 0; i < st->n; i++) {
         const volume_t *v = &vs->volumes[st->v[i]];
         if (v->program >= 0) {
             hetero++, h = v;
+            if (v->box_only && v->grid) bounded = v;
         } else {
             vec3 t = volume_sigma_t(v);
             w->base += fmaxf(t.x, fmaxf(t.y, t.z));
@@ -358,12 +414,23 @@ void majorant_walk_init(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3
     }
     w->mu_out = medium_majorant(vs, st);
     if (!(w->mu_out > 0.0f)) w->mu_out = 1.0f;  /* a density bound of 0: still tracked, the bound only sets the step */
+    const int n = VOLUME_MAJORANT_CELLS;
+    if (bounded && !isfinite(t1)) {
+        /* An endless ray in the World's heterogeneous volume: tracked to its bound's box. */
+        float tb = t1;
+        for (int k = 0; k < 3; k++) {
+            float dk = axis(d, k), lo = bounded->grid[k * (n + 1)], hi = bounded->grid[k * (n + 1) + n];
+            if (dk != 0.0f) tb = fminf(tb, fmaxf((lo - axis(o, k)) / dk, (hi - axis(o, k)) / dk));
+        }
+        if (hetero != 1 || w->base <= 0.0f) w->t1 = fmaxf(t0, tb);
+    }
     /* Several heterogeneous volumes: the sum of their grids is not walked; their global bounds. */
     if (hetero != 1 || !h->grid) return;
-    const int n = VOLUME_MAJORANT_CELLS;
-    float ta = t0, tb = t1;
+    w->box_only = h->box_only;
+    float ta = t0, tb = w->t1;
     for (int k = 0; k < 3; k++) {
-        float ok = axis(o, k), dk = axis(d, k), lo = h->grid[k], hi = h->grid[3 + k];
+        const float *e = h->grid + k * (n + 1);
+        float ok = axis(o, k), dk = axis(d, k), lo = e[0], hi = e[n];
         if (dk != 0.0f) {
             float a = (lo - ok) / dk, b = (hi - ok) / dk;
             ta = fmaxf(ta, fminf(a, b)), tb = fminf(tb, fmaxf(a, b));
@@ -372,19 +439,22 @@ void majorant_walk_init(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3
         }
     }
     if (!(ta < tb)) return;
-    w->grid = h->grid + 6, w->ta = ta, w->tb = tb;
+    w->grid = h->grid, w->ta = ta, w->tb = tb;
     vec3 p = vadd(o, vscale(d, ta));
     for (int k = 0; k < 3; k++) {
-        float lo = h->grid[k], cs = (h->grid[3 + k] - lo) / n, dk = axis(d, k);
-        int c = (int)floorf((axis(p, k) - lo) / cs);
-        w->c[k] = c < 0 ? 0 : c > n - 1 ? n - 1 : c;
-        w->step[k] = dk > 0.0f ? 1 : -1;
-        if (dk != 0.0f) {
-            w->tdelta[k] = cs / fabsf(dk);
-            w->tnext[k] = (lo + (float)(w->c[k] + (dk > 0.0f)) * cs - axis(o, k)) / dk;
-        } else {
-            w->tdelta[k] = w->tnext[k] = INFINITY;
+        const float *e = h->grid + k * (n + 1);
+        float dk = axis(d, k), pk = axis(p, k);
+        int lo = 0, hi = n;  /* the cell whose edges hold pk: e[c] <= pk < e[c + 1] */
+        while (hi - lo > 1) {
+            int mid = (lo + hi) / 2;
+            if (e[mid] <= pk) lo = mid;
+            else hi = mid;
         }
+        w->c[k] = lo;
+        w->step[k] = dk > 0.0f ? 1 : -1;
+        w->inv_d[k] = dk != 0.0f ? 1.0f / dk : 0.0f;
+        w->o[k] = axis(o, k);
+        w->tnext[k] = dk != 0.0f ? (e[lo + (dk > 0.0f)] - w->o[k]) / dk : INFINITY;
     }
 }
 
@@ -392,22 +462,28 @@ int majorant_walk_next(majorant_walk_t *w, float *a, float *b, float *mu) {
     if (!(w->t < w->t1)) return 0;
     *a = w->t;
     if (!w->grid || w->t >= w->tb) {  /* past the grid, or without one */
-        *b = w->t1, *mu = w->mu_out, w->t = w->t1;
+        /* Past the World's bound only the other volumes are left; with none, the segment ends. */
+        if (w->grid && w->box_only && !(w->base > 0.0f)) return 0;
+        *b = w->t1, *mu = w->grid && w->box_only ? w->base : w->mu_out, w->t = w->t1;
         return 1;
     }
     if (w->t < w->ta) {  /* before the grid */
-        *b = w->ta, *mu = w->mu_out, w->t = w->ta;
+        *b = w->ta, *mu = w->box_only ? w->base : w->mu_out, w->t = w->ta;
         return 1;
     }
     const int n = VOLUME_MAJORANT_CELLS;
     int k = w->tnext[0] < w->tnext[1] ? (w->tnext[0] < w->tnext[2] ? 0 : 2) : (w->tnext[1] < w->tnext[2] ? 1 : 2);
     float end = fminf(w->tnext[k], w->tb);
-    *mu = w->base + w->grid[((size_t)w->c[2] * n + w->c[1]) * n + w->c[0]];
+    *mu = w->base + w->grid[VOLUME_GRID_EDGES + ((size_t)w->c[2] * n + w->c[1]) * n + w->c[0]];
     *b = fmaxf(end, w->t);
     w->t = *b;
     w->c[k] += w->step[k];
-    w->tnext[k] += w->tdelta[k];
-    if (w->c[k] < 0 || w->c[k] >= n) w->t = fmaxf(w->t, w->tb);  /* left the grid */
+    if (w->c[k] < 0 || w->c[k] >= n) {
+        w->t = fmaxf(w->t, w->tb);  /* left the grid */
+    } else {
+        const float *e = w->grid + k * (n + 1);
+        w->tnext[k] = (e[w->c[k] + (w->step[k] > 0)] - w->o[k]) * w->inv_d[k];
+    }
     return 1;
 }
 
@@ -428,6 +504,12 @@ vec3 medium_ratio_tracking(const volume_set_t *vs, const vstack_t *st, vec3 o, v
             /* E[prod (1 - sigma_t / mu)] = exp(-int sigma_t) for any mu > 0. */
             tr = vmul(tr, v3(1.0f - m.sigma_t.x / mu, 1.0f - m.sigma_t.y / mu, 1.0f - m.sigma_t.z / mu));
             if (visblack(tr) || !visfinite(tr)) return v3(0, 0, 0);
+            /* Russian roulette of a small transmittance (an endless World volume's segment ends so). */
+            float q = fmaxf(fabsf(tr.x), fmaxf(fabsf(tr.y), fabsf(tr.z))) / VOLUME_RR_BELOW;
+            if (q < 1.0f) {
+                if (rng_next(rng) >= q) return v3(0, 0, 0);
+                tr = vscale(tr, 1.0f / q);
+            }
             tau = -log1pf(-rng_next(rng));
         }
         tau -= mu * (b - t);

@@ -57,12 +57,24 @@ enum { VOLUME_HETERO_BOUNDS = 0, VOLUME_HETERO_COORDS = 6, VOLUME_HETERO_FLOATS 
  * that a density the samples missed is still tracked (Cycles bounds its
  * volumes by a majorant octree, scene/volume.cpp, the same way). */
 #define VOLUME_MAJORANT_CELLS 32  /* 32 over 16: -10% render time on the showcase cloud */
+/* The grid's cell edges along x, y and z (CELLS + 1 each) come first. */
+#define VOLUME_GRID_EDGES (3 * (VOLUME_MAJORANT_CELLS + 1))
+/* The World's heterogeneous volume: INNER uniform cells an axis over the
+ * scene's box, the rest growing out to +-EXTENT (world units, Cycles'
+ * practical bound of a World volume's octree, scene/volume.cpp); past it a
+ * vacuum, so that an endless ray's tracking ends. */
+#define VOLUME_WORLD_INNER 24
+#define VOLUME_WORLD_EXTENT 10000.0f
 #define VOLUME_MAJORANT_SUB 2
 #define VOLUME_MAJORANT_MARGIN 1.5f
 #define VOLUME_MAJORANT_FLOOR (1.0f / 32.0f)
 /* Tentative collisions one segment may take before the path ends (a
  * guard against an endless segment of a vanishing density). */
 #define VOLUME_TRACKING_MAX 65536
+/* Tracking plays Russian roulette on a throughput or transmittance below
+ * this share of its segment's start (unbiased; it ends long segments of
+ * little light). */
+#define VOLUME_RR_BELOW (1.0f / 16.0f)
 
 typedef struct {
     vec3 sigma_a, emission;
@@ -75,8 +87,9 @@ typedef struct {
      * a slot the program leaves out keeps the row's value. */
     int32_t program;          /* offset in volume_set_t.code, or -1 */
     float majorant;           /* a bound on sigma_t's channels: sampled, may be exceeded */
-    float *grid;              /* heterogeneous, owned: the world box it covers (lo, hi), then the
-                                 cells' majorants (x fastest); or NULL */
+    float *grid;              /* heterogeneous, owned: the cells' edges along each axis
+                                 (VOLUME_GRID_EDGES), then their majorants (x fastest); or NULL */
+    int32_t box_only;         /* the World's: a vacuum outside its grid's box */
     float coords[SVM_OBJECT_COORDS];
 } volume_t;
 
@@ -156,8 +169,8 @@ typedef struct {
     float t, t1, base, mu_out;      /* next interval's start, the end; constant part; mu outside the grid */
     const float *grid;
     float ta, tb;                   /* the ray's span inside the grid box */
-    int c[3], step[3];
-    float tnext[3], tdelta[3];
+    int c[3], step[3], box_only;
+    float tnext[3], inv_d[3], o[3];
 } majorant_walk_t;
 void majorant_walk_init(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
                         majorant_walk_t *w);

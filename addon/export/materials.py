@@ -800,8 +800,9 @@ class MaterialRegistry:
         world = -1
         if world_volume is not None:
             world = len(rows)
-            rows.append(world_volume)
-            programs.append(None)
+            varying = isinstance(world_volume, tuple)  # (row, density program words): export/volumes.py
+            rows.append(world_volume[0] if varying else world_volume)
+            programs.append((None, "World", world_volume[1]) if varying else None)
         if not rows:
             return None
         het = heterogeneous_arg(programs, pieces, origin, self.warnings)

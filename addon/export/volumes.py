@@ -262,6 +262,56 @@ def read_volume_program(out, textures=None):
     return row, words, r.problems + r.c.problems
 
 
+def read_world_volume(out):
+    """(row or None, problems) for the World's Volume output; where a
+    coefficient varies over the scene, (row, program words) in place of the
+    row. Its points read Object and Generated coordinates as the world
+    Position (a world volume has no object of its own). An Image Texture in
+    it keeps the default (the world is exported apart from the scene's
+    image table)."""
+    if out is None or "Volume" not in out.inputs or _upstream(out.inputs["Volume"]) is None:
+        return None, []
+    r = _VolumeReader(heterogeneous=True)
+    r.shader(out.inputs["Volume"], _ones())
+    row = r.row()
+    words = r.program() if row is not None else None
+    if words is False or (words is not None and r.c.textures.images):
+        why = ("the volume's program is not modelled" if words is False
+               else "Image Textures in a World volume are not modelled yet")
+        row, problems = read_volume(out, why)
+        return row, (r.problems if words is False else []) + problems
+    return (row if words is None else (row, words)), r.problems + r.c.problems
+
+
+def world_coords_row(origin):
+    """The SVM_OBJECT_COORDS row of the World's volume: world coordinates as
+    object and texture space (scene points are relative to origin)."""
+    row = np.zeros(K.VOLUME_HETERO_FLOATS - 6, np.float32)  # volume.h: after the bounds
+    inv = np.eye(4)[:3, :4].copy()
+    inv[:, 3] = origin
+    row[0:12] = inv.ravel()
+    row[12:15] = 1.0                  # texture space scale; offset 0, location 0
+    row[21:25] = 1.0                  # Object Info colour
+    return row
+
+
+def scene_box(pieces, origin):
+    """The box of all pieces' triangles, relative to origin, or a unit box."""
+    los, his = [], []
+    for p in pieces:
+        co = p.local.co[np.unique(p.local.tris)].astype(np.float64) if len(p.local.tris) else None
+        if co is None or not len(co):
+            continue
+        co = co[np.all(np.isfinite(co), axis=1)]
+        if len(co):
+            w = co @ p.matrix[:3, :3].T + p.matrix[:3, 3] - origin
+            los.append(w.min(axis=0))
+            his.append(w.max(axis=0))
+    if not los:
+        return -np.ones(3) - origin, np.ones(3) - origin
+    return np.min(los, axis=0), np.max(his, axis=0)
+
+
 def surface_unlinked(out):
     """The Surface input has no shader: Cycles treats such a surface as
     only the boundary of its volume (passed through)."""
@@ -306,6 +356,14 @@ def heterogeneous_arg(programs, pieces, origin, warnings):
             extras.append(e)
             continue
         mi, name, words = entry
+        if mi is None:  # the World's: over the scene's box (the core's grid grows past it, volume.h)
+            e[0:3], e[3:6] = scene_box(pieces, origin)
+            e[6:] = world_coords_row(origin)
+            offsets.append(at)
+            code.append(np.asarray(words, np.int32))
+            at += len(words)
+            extras.append(e)
+            continue
         users = [(p, b) for p in pieces for b in [_world_bounds(p, mi, origin)] if b is not None]
         if users:
             e[0:3] = np.min([b[0] for _, b in users], axis=0)

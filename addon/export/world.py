@@ -131,12 +131,12 @@ def export_world(world, warnings):
 
 
 def world_volume(world, warnings):
-    """The World's Volume output as a volume row (export/volumes.py), homogeneous
-    fog filling the scene, or None."""
-    from .volumes import read_volume
+    """The World's Volume output as a volume row (export/volumes.py), fog
+    filling the scene, or (row, density program words) where it varies, or None."""
+    from .volumes import read_world_volume
     tree = _node_tree(world) if world is not None else None
     out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None
-    row, problems = read_volume(out)
+    row, problems = read_world_volume(out)
     for p in dict.fromkeys(problems):
         warnings.append(f"World '{world.name}': not supported yet: {p}")
     return row

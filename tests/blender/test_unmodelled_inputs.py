@@ -54,26 +54,28 @@ def test_a_coat_normal_is_named(bpy_kajiya):
 
 
 def test_volume_true_and_vector_displacement_are_named(bpy_kajiya):
-    """A volume's varying anisotropy (a texture into a Principled Volume's
-    Anisotropy; a varying density is modelled, test_volumes_cycles.py), a
+    """A volume's varying phase parameter (a texture into a Fournier-Forand
+    Volume Scatter's Backscatter; a varying density or anisotropy is
+    modelled, test_volumes_cycles.py, test_volumes_varying_cycles.py), a
     Vector Displacement and a Displacement method other than Bump Only (the
     Displacement itself is rendered as bump)."""
     bpy = bpy_kajiya
 
     def link(nt, bsdf, out):
-        vol = nt.nodes.new("ShaderNodeVolumePrincipled")
+        vol = nt.nodes.new("ShaderNodeVolumeScatter")
+        vol.phase = 'FOURNIER_FORAND'
         nt.links.new(vol.outputs[0], out.inputs["Volume"])
         noise = nt.nodes.new("ShaderNodeTexNoise")
-        nt.links.new(noise.outputs[0], vol.inputs["Anisotropy"])
+        nt.links.new(noise.outputs[0], vol.inputs["Backscatter"])
         disp = nt.nodes.new("ShaderNodeVectorDisplacement")
         nt.links.new(disp.outputs[0], out.inputs["Displacement"])
     scene = scene_with(bpy, link)
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "Anisotropy varies over the volume" in w[0] and "Vector Displacement" in w[0], w
+    assert len(w) == 1 and "Backscatter varies over the volume" in w[0] and "Vector Displacement" in w[0], w
     assert "true displacement" not in w[0]
     bpy.data.materials["Asset"].displacement_method = 'DISPLACEMENT'
     w = [m for m in export_warnings(bpy) if "Asset" in m]
-    assert len(w) == 1 and "true displacement" in w[0] and "Anisotropy varies" in w[0], w
+    assert len(w) == 1 and "true displacement" in w[0] and "Backscatter varies" in w[0], w
     del scene
 
 

@@ -218,9 +218,9 @@ def test_heterogeneous_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bou
 
 def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
     """A Fournier-Forand Backscatter that varies keeps its default, named
-    in its material's one warning, and so does a World volume whose density
-    varies; a varying density of a mesh's volume, an Image Texture's
-    included, is not named."""
+    in its material's one warning, and so does an Image Texture into a World
+    volume's density; a varying density of a mesh's volume, an Image
+    Texture's included, is not named."""
     from addon import export
     bpy = bpy_kajiya
     scene = bscenes.empty(bpy)
@@ -245,15 +245,16 @@ def test_what_heterogeneous_volumes_do_not_model_is_named(bpy_kajiya):
     nt = w.node_tree
     out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputWorld")
     s = nt.nodes.new("ShaderNodeVolumeScatter")
-    noise = nt.nodes.new("ShaderNodeTexNoise")
-    nt.links.new(noise.outputs["Fac"], s.inputs["Density"])
+    img = nt.nodes.new("ShaderNodeTexImage")
+    img.image = bpy.data.images.new("Haze", 4, 4)
+    nt.links.new(img.outputs["Color"], s.inputs["Density"])
     nt.links.new(s.outputs[0], out.inputs["Volume"])
     warnings = export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings
     assert not any("Imaged" in m for m in warnings), warnings
     forand_w = [m for m in warnings if "'Forand'" in m]
     assert len(forand_w) == 1 and "Backscatter varies" in forand_w[0], warnings
     world_w = [m for m in warnings if "World" in m]
-    assert len(world_w) == 1 and "Density varies over the volume" in world_w[0], warnings
+    assert len(world_w) == 1 and "Image Textures in a World volume" in world_w[0], warnings
     assert not any("Cloudy" in m for m in warnings), warnings
 
 

@@ -92,3 +92,63 @@ def test_varying_volumes_agree_with_cycles(bpy_kajiya, tmp_path, case, bounces):
     assert export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings == []
     images = converge(bpy, tmp_path, 32, 256, f"vary{case}{bounces}")
     assert_agree(images, 4, len(CASES) * 2 * 8 * 8)
+
+
+def world_volume(bpy, scene, case):
+    """The World's Volume: Volume Scatter whose density varies over the
+    scene, a Noise Texture of the Position (patchy fog) or a height fog
+    (density 0.5 (1 - z) above the floor, none past z = 1) of Generated
+    coordinates, which a World volume reads as its position."""
+    w = bscenes.world(bpy, scene, color=(0.3, 0.4, 0.5), strength=0.4)
+    nt = w.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputWorld")
+    s = nt.nodes.new("ShaderNodeVolumeScatter")
+    s.inputs["Anisotropy"].default_value = 0.3
+    s.inputs["Color"].default_value = (0.9, 0.8, 0.7, 1.0)
+    mul = nt.nodes.new("ShaderNodeMath")
+    mul.operation = 'MULTIPLY'
+    if case == "world_noise":
+        geo = nt.nodes.new("ShaderNodeNewGeometry")
+        noise = nt.nodes.new("ShaderNodeTexNoise")
+        noise.inputs["Scale"].default_value = 0.8
+        nt.links.new(geo.outputs["Position"], noise.inputs["Vector"])
+        nt.links.new(noise.outputs["Fac"], mul.inputs[0])
+        mul.inputs[1].default_value = 0.35
+    else:
+        tc = nt.nodes.new("ShaderNodeTexCoord")
+        sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+        nt.links.new(tc.outputs["Generated"], sep.inputs[0])
+        rng = nt.nodes.new("ShaderNodeMapRange")  # clamped: 1 - z over [0, 1]
+        rng.inputs["To Min"].default_value, rng.inputs["To Max"].default_value = 1.0, 0.0
+        nt.links.new(sep.outputs["Z"], rng.inputs["Value"])
+        nt.links.new(rng.outputs["Result"], mul.inputs[0])
+        mul.inputs[1].default_value = 0.5
+    nt.links.new(mul.outputs[0], s.inputs["Density"])
+    nt.links.new(s.outputs[0], out.inputs["Volume"])
+
+
+@pytest.mark.parametrize("case, bounces", [("world_noise", 0), ("world_noise", 2), ("world_height", 0),
+                                           ("world_height", 2)])
+def test_varying_world_volume_agrees_with_cycles(bpy_kajiya, tmp_path, case, bounces):
+    """A World volume that varies, as Cycles (scene/volume.cpp: the World's
+    volume octree over +-10000) tracks it: a grid fine over the scene and
+    growing past it to that bound (volume.h). Before, its density was the
+    socket's value everywhere, with a warning."""
+    bpy = bpy_kajiya
+    scene = bscenes.empty(bpy)
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 4
+    scene.kajiya.volume_max_bounces = scene.cycles.volume_bounces = bounces
+    world_volume(bpy, scene, case)
+    bscenes.plane(bpy, scene, "Floor", 20.0, 0.0, bscenes.diffuse(bpy, (0.6, 0.6, 0.6)))
+    bscenes.cube(bpy, scene, "Block", bscenes.diffuse(bpy, (0.7, 0.3, 0.2)), size=1.0).location = (0.0, 0.5, 0.5)
+    bscenes.camera(bpy, scene, location=(0.0, -5.0, 1.6), rotation=(1.3, 0, 0), lens=30.0)
+    point_light(bpy, scene, (0.8, -0.6, 1.8), 200.0)
+    sun = bpy.data.lights.new("Sun", 'SUN')
+    sun.energy, sun.angle = 2.0, 0.05
+    ob = bpy.data.objects.new("Sun", sun)
+    scene.collection.objects.link(ob)
+    ob.rotation_euler = (0.5, 0.3, 0.0)
+    from addon import export
+    assert export.export_scene(None, bpy.context.evaluated_depsgraph_get(), 8, 8).warnings == []
+    images = converge(bpy, tmp_path, 32, 128, f"world{case}{bounces}")
+    assert_agree(images, 4, 4 * 8 * 8)
