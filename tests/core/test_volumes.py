@@ -373,3 +373,23 @@ def test_white_furnace_ball_dense_in_its_top_only():
     m, se = mean_se(img)
     assert np.all(se > 0)
     assert np.all(np.abs(m - 1.0) < Z * se + 1e-4), (m, se)
+
+
+@pytest.mark.parametrize("a", [0.0, -0.2])
+def test_heterogeneous_world_volume_to_infinity(a):
+    """The World's volume with a density program (sigma_a = SIGMA (a z + 1),
+    emission 1), a camera at z = 0.5 looking down into nothing: every ray is
+    tracked toward the World grid's bound (+-10000, volume.h) and gathers
+    int E exp(-tau) along it: E / SIGMA for a = 0, by quadrature for the
+    density growing downward. Before the World could vary it was the row's
+    constant."""
+    scene = build([], [diffuse(0.5)], camera=camera_looking_down(0.5, 1e-4), size=(16, 16), max_bounces=0,
+                  volumes=hetero_arg([(-1, 0)], [volume_row(emission=(1, 1, 1))], [density_program(a, 1.0, SIGMA)],
+                                     [((-1, -1, -1), (1, 1, 1))], world=0))
+    img = render(scene, 16, 16, 64)[..., :3]
+    m, se = mean_se(img)
+    z = np.linspace(0.5, -60.0, 400001)  # down the ray; exp(-tau) is below 1e-12 past it
+    dens = a * z + 1.0
+    tau = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * -np.diff(z))])
+    expected = np.array([np.trapz(np.exp(-s * tau), -z) for s in SIGMA])
+    assert np.all(np.abs(m - expected) < Z * se + 1e-3 * expected), (m, expected, se)
