@@ -21,11 +21,30 @@
 #define VOLUME_BOUNDS_MAX 1024
 
 /* A volume's row (per unit length): sigma_a, emission, the lobe count, then
- * per lobe sigma_s and the anisotropy g. */
+ * per lobe sigma_s and the anisotropy g, then per lobe its phase function
+ * (PHASE_*) and two parameters: Fournier-Forand's Backscatter and IOR,
+ * Draine's Alpha (all zero: Henyey-Greenstein). */
 enum {
     VOLUME_SIGMA_A = 0, VOLUME_EMISSION = 3, VOLUME_LOBE_COUNT = 6, VOLUME_LOBE0 = 7, VOLUME_LOBE_FLOATS = 4,
-    VOLUME_FLOATS = VOLUME_LOBE0 + VOLUME_LOBES * VOLUME_LOBE_FLOATS
+    VOLUME_PHASE0 = VOLUME_LOBE0 + VOLUME_LOBES * VOLUME_LOBE_FLOATS, VOLUME_PHASE_FLOATS = 3,
+    VOLUME_FLOATS = VOLUME_PHASE0 + VOLUME_LOBES * VOLUME_PHASE_FLOATS
 };
+
+/* The Volume Scatter node's phase functions (Cycles' kernel/closure/
+ * volume_util.h; Blender's Mie is a Henyey-Greenstein and a Draine lobe,
+ * split at export). Each is rotationally symmetric about the direction the
+ * light travelled, a density over the sphere of cos_theta = dot(d, wi). */
+enum { PHASE_HENYEY_GREENSTEIN = 0, PHASE_FOURNIER_FORAND, PHASE_DRAINE, PHASE_RAYLEIGH, PHASE_COUNT };
+typedef struct {
+    int32_t kind;
+    float g;       /* Henyey-Greenstein's and Draine's anisotropy */
+    float a, b, c; /* Draine: a = alpha; Fournier-Forand: a = n (IOR), b = v, c = the cos^2 term's factor */
+} phase_t;
+/* From a row's g and parameters (clamped as Cycles' *_setup); 0, or -1 for an unknown kind. */
+int phase_setup(phase_t *ph, int kind, float g, float p1, float p2);
+float phase_eval(const phase_t *ph, float cos_theta);
+/* cos_theta distributed as phase_eval (inverting its cdf) from u in [0, 1). */
+float phase_sample_cos(const phase_t *ph, float u);
 
 /* A heterogeneous volume's extra floats (Scene volumes' 4th item): the
  * world-space box its density program is bounded over (min, max), then the
@@ -38,25 +57,39 @@ enum { VOLUME_HETERO_BOUNDS = 0, VOLUME_HETERO_COORDS = 6, VOLUME_HETERO_FLOATS 
  * that a density the samples missed is still tracked (Cycles bounds its
  * volumes by a majorant octree, scene/volume.cpp, the same way). */
 #define VOLUME_MAJORANT_CELLS 32  /* 32 over 16: -10% render time on the showcase cloud */
+/* The grid's cell edges along x, y and z (CELLS + 1 each) come first. */
+#define VOLUME_GRID_EDGES (3 * (VOLUME_MAJORANT_CELLS + 1))
+/* The World's heterogeneous volume: INNER uniform cells an axis over the
+ * scene's box, the rest growing out to +-EXTENT (world units, Cycles'
+ * practical bound of a World volume's octree, scene/volume.cpp); past it a
+ * vacuum, so that an endless ray's tracking ends. */
+#define VOLUME_WORLD_INNER 24
+#define VOLUME_WORLD_EXTENT 10000.0f
 #define VOLUME_MAJORANT_SUB 2
 #define VOLUME_MAJORANT_MARGIN 1.5f
 #define VOLUME_MAJORANT_FLOOR (1.0f / 32.0f)
 /* Tentative collisions one segment may take before the path ends (a
  * guard against an endless segment of a vanishing density). */
 #define VOLUME_TRACKING_MAX 65536
+/* Tracking plays Russian roulette on a throughput or transmittance below
+ * this share of its segment's start (unbiased; it ends long segments of
+ * little light). */
+#define VOLUME_RR_BELOW (1.0f / 16.0f)
 
 typedef struct {
     vec3 sigma_a, emission;
     int32_t lobe_count;
     vec3 lobe_sigma_s[VOLUME_LOBES];
-    float lobe_g[VOLUME_LOBES];
+    phase_t lobe_phase[VOLUME_LOBES];
     /* Heterogeneous (program >= 0): the program's lobe colours replace
      * sigma_a (its lobe 0), the emission (1) and lobe k's sigma_s (2 + k)
-     * at a point; a slot the program leaves out keeps the row's value. */
+     * at a point, its roughness slot 2 + k lobe k's anisotropy as (g + 1) / 2;
+     * a slot the program leaves out keeps the row's value. */
     int32_t program;          /* offset in volume_set_t.code, or -1 */
     float majorant;           /* a bound on sigma_t's channels: sampled, may be exceeded */
-    float *grid;              /* heterogeneous, owned: the world box it covers (lo, hi), then the
-                                 cells' majorants (x fastest); or NULL */
+    float *grid;              /* heterogeneous, owned: the cells' edges along each axis
+                                 (VOLUME_GRID_EDGES), then their majorants (x fastest); or NULL */
+    int32_t box_only;         /* the World's: a vacuum outside its grid's box */
     float coords[SVM_OBJECT_COORDS];
 } volume_t;
 
@@ -70,6 +103,8 @@ typedef struct {
     int32_t *code;            /* heterogeneous volumes' density programs (svm.h), NULL without any */
     int64_t code_len;
     vec3 origin;              /* the scene's origin (scene.h), for the programs' world Position */
+    const image_t *textures;  /* the scene's, for the programs' Image Textures */
+    int32_t texture_count;
 } volume_set_t;
 
 /* The volumes a path is inside, innermost last. */
@@ -83,7 +118,7 @@ typedef struct {
     vec3 sigma_t, sigma_s, emission;
     int32_t lobe_count;
     vec3 lobe_sigma_s[MEDIUM_LOBES];
-    float lobe_g[MEDIUM_LOBES];
+    phase_t lobe_phase[MEDIUM_LOBES];
 } medium_t;
 
 int volume_from_row(volume_t *v, const float *row);
@@ -134,8 +169,8 @@ typedef struct {
     float t, t1, base, mu_out;      /* next interval's start, the end; constant part; mu outside the grid */
     const float *grid;
     float ta, tb;                   /* the ray's span inside the grid box */
-    int c[3], step[3];
-    float tnext[3], tdelta[3];
+    int c[3], step[3], box_only;
+    float tnext[3], inv_d[3], o[3];
 } majorant_walk_t;
 void majorant_walk_init(const volume_set_t *vs, const vstack_t *st, vec3 o, vec3 d, float t0, float t1,
                         majorant_walk_t *w);
@@ -182,7 +217,7 @@ float hg_phase(float cos_theta, float g);
 /* The medium's phase value sum_i sigma_s_i p_i(d, wi) and the pdf of
  * medium_phase_sample for wi. */
 vec3 medium_phase_eval(const medium_t *m, vec3 d, vec3 wi, float *pdf);
-/* A direction from the lobes (one by its share of sigma_s, then its HG),
+/* A direction from the lobes (one by its share of sigma_s, then its phase function),
  * its pdf and value / pdf. */
 int medium_phase_sample(const medium_t *m, vec3 d, float u1, float u2, vec3 *wi, float *pdf, vec3 *weight);
 

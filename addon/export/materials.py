@@ -856,7 +856,7 @@ class MaterialRegistry:
         from .volumes import read_volume_program, surface_unlinked
         tree = _node_tree(material)
         out = (tree.get_output_node('CYCLES') or tree.get_output_node('ALL')) if tree is not None else None
-        row, words, problems = read_volume_program(out)
+        row, words, problems = read_volume_program(out, self.textures)
         return (None if row is None else (row, surface_unlinked(out), words, material.name)), problems
 
     def volumes_arg(self, world_volume=None, pieces=(), origin=(0.0, 0.0, 0.0)):
@@ -874,8 +874,9 @@ class MaterialRegistry:
         world = -1
         if world_volume is not None:
             world = len(rows)
-            rows.append(world_volume)
-            programs.append(None)
+            varying = isinstance(world_volume, tuple)  # (row, density program words): export/volumes.py
+            rows.append(world_volume[0] if varying else world_volume)
+            programs.append((None, "World", world_volume[1]) if varying else None)
         if not rows:
             return None
         het = heterogeneous_arg(programs, pieces, origin, self.warnings)
