@@ -521,26 +521,31 @@ done:
     return rc;
 }
 
-/* colors (float32, 12 a triangle in input order: RGBA per corner) into
- * sc->colors in leaf order; a non-finite value becomes 0. */
-static int scene_add_colors(scene_t *sc, PyObject *o, Py_ssize_t nt, int64_t *bytes) {
+/* A per-triangle row of 12 floats in input order (colors: RGBA per corner;
+ * generated: mesh.py's generated_maps) into *dst in leaf order; a non-finite
+ * value becomes 0, but with keep_nan a NaN first float (generated: no map)
+ * stays NaN. */
+static int scene_add_rows12(scene_t *sc, PyObject *o, Py_ssize_t nt, const char *name, int keep_nan, float **dst,
+                            int64_t *bytes) {
     if (o == Py_None) return 0;
-    buffer_spec spec[1] = {{o, "colors", 'f', 0}};
+    buffer_spec spec[1] = {{o, name, 'f', 0}};
     Py_buffer v[1];
     Py_ssize_t n[1];
     if (get_buffers(spec, 1, v, n)) return -1;
     int rc = -1;
     int32_t kept = sc->bvh.tri_count;
     if (n[0] != 12 * nt) {
-        PyErr_Format(PyExc_ValueError, "colors: %zd floats, expected 12 a triangle (%zd)", n[0], 12 * nt);
+        PyErr_Format(PyExc_ValueError, "%s: %zd floats, expected 12 a triangle (%zd)", name, n[0], 12 * nt);
         goto done;
     }
-    sc->colors = malloc(sizeof(float) * 12 * (size_t)(kept > 0 ? kept : 1));
-    if (!sc->colors) { PyErr_NoMemory(); goto done; }
+    float *out = *dst = malloc(sizeof(float) * 12 * (size_t)(kept > 0 ? kept : 1));
+    if (!out) { PyErr_NoMemory(); goto done; }
     const float *c = v[0].buf;
     for (int32_t k = 0; k < kept; k++) {
         const float *src = c + 12 * (size_t)sc->bvh.tri_index[k];
-        for (int i = 0; i < 12; i++) sc->colors[12 * (size_t)k + i] = isfinite(src[i]) ? src[i] : 0.0f;
+        float *row = out + 12 * (size_t)k;
+        for (int i = 0; i < 12; i++) row[i] = isfinite(src[i]) ? src[i] : 0.0f;
+        if (keep_nan && isnan(src[0])) row[0] = NAN;
     }
     *bytes += (int64_t)kept * 48;
     rc = 0;
@@ -1356,38 +1361,6 @@ static void scene_mark_transparent(scene_t *sc) {
     }
 }
 
-/* generated (float32, 12 a triangle in input order: mesh.py's generated_maps)
- * into sc->generated in leaf order; a NaN first float (no map) is kept, any
- * other non-finite value becomes 0. */
-static int scene_add_generated(scene_t *sc, PyObject *o, Py_ssize_t nt, int64_t *bytes) {
-    if (o == Py_None) return 0;
-    buffer_spec spec[1] = {{o, "generated", 'f', 0}};
-    Py_buffer v[1];
-    Py_ssize_t n[1];
-    if (get_buffers(spec, 1, v, n)) return -1;
-    int rc = -1;
-    int32_t kept = sc->bvh.tri_count;
-    if (n[0] != 12 * nt) {
-        PyErr_Format(PyExc_ValueError, "generated: %zd floats, expected 12 a triangle (%zd)", n[0], 12 * nt);
-        goto done;
-    }
-    sc->generated = malloc(sizeof(float) * 12 * (size_t)(kept > 0 ? kept : 1));
-    if (!sc->generated) { PyErr_NoMemory(); goto done; }
-    const float *g = v[0].buf;
-    for (int32_t k = 0; k < kept; k++) {
-        const float *src = g + 12 * (size_t)sc->bvh.tri_index[k];
-        float *dst = sc->generated + 12 * (size_t)k;
-        int none = isnan(src[0]);
-        for (int i = 0; i < 12; i++) dst[i] = isfinite(src[i]) ? src[i] : 0.0f;
-        if (none) dst[0] = NAN;
-    }
-    *bytes += (int64_t)kept * 48;
-    rc = 0;
-done:
-    release_buffers(v, 1);
-    return rc;
-}
-
 static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     SceneObject *self = (SceneObject *)self_;
     static char *kwlist[] = {"vertices", "triangles", "tri_material", "materials", "lights",
@@ -1529,7 +1502,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                scene_add_portals(sc, o_portals, &bytes) ||
                scene_add_light_groups(sc, o_groups, views[L].buf, nl / LIGHT_FLOATS, nt / 3, &bytes) || scene_add_objects(sc, o_obj, o_tobj, nt / 3, &bytes) ||
                scene_add_object_coords(sc, o_coords, o_im == Py_None ? 0 : PyObject_Size(o_im), &bytes) ||
-               scene_add_colors(sc, o_colors, nt / 3, &bytes) || scene_add_generated(sc, o_generated, nt / 3, &bytes) ||
+               scene_add_rows12(sc, o_colors, nt / 3, "colors", 0, &sc->colors, &bytes) ||
+               scene_add_rows12(sc, o_generated, nt / 3, "generated", 1, &sc->generated, &bytes) ||
                scene_add_ids(sc, nt / 3, o_im == Py_None ? 0 : PyObject_Size(o_im), o_to, o_io, o_oid, o_mid,
                              o_aov, &bytes) ||
                programs_into(sc, o_aovp, "aov_programs", &sc->aov_svm, &bytes) ||

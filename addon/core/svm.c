@@ -1299,16 +1299,26 @@ static vec3 sky_xyz_to_rgb(vec3 c) {
     return v3(fmaxf(r.x, 0.0f), fmaxf(r.y, 0.0f), fmaxf(r.z, 0.0f));
 }
 
-static vec3 sky_preetham(vec3 d, const float *p) {
+/* A direction's zenith angle theta and its angle gamma to the sun (p[0]
+ * its azimuth, p[1] its zenith angle), as the analytic skies take them;
+ * theta kept above the horizon, whose radiance is the horizon's. 0 for a
+ * zero direction. */
+static int sky_angles(vec3 d, const float *p, float *theta_out, float *gamma_out) {
     float len = vlen(d);
-    if (!(len > 0.0f)) return v3(0, 0, 0);
+    if (!(len > 0.0f)) return 0;
     d = vscale(d, 1.0f / len);
     float theta = acosf(fminf(fmaxf(d.z, -1.0f), 1.0f));
     float phi = K_PI / 2.0f - atan2f(d.y, d.x);
     float sun_phi = p[0], sun_theta = p[1];
     float cos_psi = sinf(theta) * sinf(sun_theta) * cosf(sun_phi - phi) + cosf(theta) * cosf(sun_theta);
-    float gamma = acosf(fminf(fmaxf(cos_psi, -1.0f), 1.0f));
-    theta = fminf(theta, K_PI / 2.0f - 0.001f);
+    *gamma_out = acosf(fminf(fmaxf(cos_psi, -1.0f), 1.0f));
+    *theta_out = fminf(theta, K_PI / 2.0f - 0.001f);
+    return 1;
+}
+
+static vec3 sky_preetham(vec3 d, const float *p) {
+    float theta, gamma;
+    if (!sky_angles(d, p, &theta, &gamma)) return v3(0, 0, 0);
     float Y = p[2] * perez(p + 5, theta, gamma);
     float x = p[3] * perez(p + 10, theta, gamma);
     float y = p[4] * perez(p + 15, theta, gamma);
@@ -1331,15 +1341,8 @@ static float hosek_channel(const float *k, float theta, float gamma) {
 }
 
 static vec3 sky_hosek(vec3 d, const float *p) {
-    float len = vlen(d);
-    if (!(len > 0.0f)) return v3(0, 0, 0);
-    d = vscale(d, 1.0f / len);
-    float theta = acosf(fminf(fmaxf(d.z, -1.0f), 1.0f));
-    float phi = K_PI / 2.0f - atan2f(d.y, d.x);
-    float sun_phi = p[0], sun_theta = p[1];
-    float cos_psi = sinf(theta) * sinf(sun_theta) * cosf(sun_phi - phi) + cosf(theta) * cosf(sun_theta);
-    float gamma = acosf(fminf(fmaxf(cos_psi, -1.0f), 1.0f));
-    theta = fminf(theta, K_PI / 2.0f - 0.001f);  /* below the horizon: the horizon's radiance */
+    float theta, gamma;
+    if (!sky_angles(d, p, &theta, &gamma)) return v3(0, 0, 0);
     vec3 xyz = v3(p[2] * hosek_channel(p + 5, theta, gamma), p[3] * hosek_channel(p + 14, theta, gamma),
                   p[4] * hosek_channel(p + 23, theta, gamma));
     return sky_xyz_to_rgb(xyz);

@@ -11,6 +11,7 @@ camera, subtracted in float64 before the cast to float32: float32's
 precision is finest where the camera looks, however far the scene is from
 the world's origin (at 1e5 a world-space float32 is 8 mm coarse)."""
 
+from contextlib import contextmanager
 from dataclasses import replace, dataclass, field
 
 import numpy as np
@@ -309,16 +310,29 @@ def _read_mesh(obj, want_uvs):
     return local
 
 
-def _read_surface(obj, want_uvs):
-    COUNTS["mesh", obj.original.name_full] += 1
+@contextmanager
+def _triangulated(obj):
+    """The evaluated object's temporary mesh with its loop triangles, or
+    None where it has none; cleared on leaving."""
     try:
         me = obj.to_mesh()
     except RuntimeError:
-        return None
+        me = None
     if me is None:
-        return None
+        yield None
+        return
     try:
         me.calc_loop_triangles()
+        yield me
+    finally:
+        obj.to_mesh_clear()
+
+
+def _read_surface(obj, want_uvs):
+    COUNTS["mesh", obj.original.name_full] += 1
+    with _triangulated(obj) as me:
+        if me is None:
+            return None
         nv, nt = len(me.vertices), len(me.loop_triangles)
         if nt == 0:
             return _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
@@ -378,8 +392,6 @@ def _read_surface(obj, want_uvs):
             generated, no_generated = generated_maps(obj, co.reshape(nv, 3), tris.reshape(nt, 3))
         return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None,
                           tangents, why, colors, missing, generated, no_generated)
-    finally:
-        obj.to_mesh_clear()
 
 
 def read_shape(obj):
@@ -388,14 +400,9 @@ def read_shape(obj):
     (T, 3) int32, their corner normals (T, 9) float32 or None if every face
     is flat), or None if it has no mesh; what _read_surface reads of the
     geometry, at one of the shutter's steps."""
-    try:
-        me = obj.to_mesh()
-    except RuntimeError:
-        return None
-    if me is None:
-        return None
-    try:
-        me.calc_loop_triangles()
+    with _triangulated(obj) as me:
+        if me is None:
+            return None
         nv, nt = len(me.vertices), len(me.loop_triangles)
         co = np.empty(nv * 3, np.float32)
         me.vertices.foreach_get("co", co)
@@ -408,8 +415,6 @@ def read_shape(obj):
             me.corner_normals.foreach_get("vector", corner_normals)
             normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
         return co.reshape(nv, 3), tris, normals
-    finally:
-        obj.to_mesh_clear()
 
 
 def _geometry_key(obj):
