@@ -102,6 +102,21 @@ def render_pairs(bpy, tmp_path, build, tag=""):
     return images
 
 
+def both(bpy, tmp_path, spp, tag):
+    """{(engine, seed): image} of Kajiya's and Cycles' renders of the
+    current scene at spp, seeds 1 and 2, each checked finite."""
+    images = {}
+    scene = bpy.context.scene
+    for engine in ("KAJIYA", "CYCLES"):
+        for seed in (1, 2):
+            scene.kajiya.samples = scene.cycles.samples = spp
+            scene.kajiya.seed = scene.cycles.seed = seed
+            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
+    for img in images.values():
+        assert np.all(np.isfinite(img))
+    return images
+
+
 def converge(bpy, tmp_path, res, spp, tag):
     images = {}
     for engine in ("KAJIYA", "CYCLES"):

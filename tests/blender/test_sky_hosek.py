@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import block_z, render_to_array, sidak_z
+from kajiya_test_util import block_z, both, sidak_z
 from test_microfacet_cycles import uv_sphere
 
 BLOCK = 4
@@ -24,19 +24,6 @@ def hosek_world(bpy, scene, elevation, azimuth, turbidity, albedo, strength=1.0)
     sky.sun_direction = (math.cos(e) * math.sin(a), math.cos(e) * math.cos(a), math.sin(e))
     nt.links.new(sky.outputs[0], nt.nodes["Background"].inputs["Color"])
     return w
-
-
-def both(bpy, tmp_path, spp, tag):
-    images = {}
-    scene = bpy.context.scene
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            scene.kajiya.samples = scene.cycles.samples = spp
-            scene.kajiya.seed = scene.cycles.seed = seed
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    return images
 
 
 def agree(images, n_tests, rel_floor):

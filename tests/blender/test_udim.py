@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import block_z, render_to_array, sidak_z
+from kajiya_test_util import block_z, both, sidak_z
 
 RES, BLOCK = 32, 4
 # Tile number -> (width, height, colour at its lower-left, colour at its upper-right).
@@ -76,19 +76,6 @@ def udim_plane(bpy, scene, img, interpolation='Linear', use_alpha=False):
         uv.data[loop.index].uv = (x + 1.0, y + 1.0)
     bscenes.top_ortho_camera(bpy, scene, 3.0)
     return ob
-
-
-def both(bpy, tmp_path, spp, tag):
-    images = {}
-    scene = bpy.context.scene
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            scene.kajiya.samples = scene.cycles.samples = spp
-            scene.kajiya.seed = scene.cycles.seed = seed
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    return images
 
 
 CASES = [("png", 'Linear', False), ("png", 'Closest', False), ("exr", 'Linear', False), ("exr", 'Linear', True)]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import bscenes
-from kajiya_test_util import block_z, render_to_array, sidak_z
+from kajiya_test_util import block_z, both, render_to_array, sidak_z
 from test_microfacet_cycles import uv_sphere
 
 RES, BLOCK = 16, 4
@@ -33,19 +33,6 @@ def plane_and_sphere(bpy, scene):
     ball = uv_sphere(bpy, scene, grey, radius=1.0, nu=32, nv=16)
     ball.location = (0.0, 0.0, 1.0)
     bscenes.camera(bpy, scene, location=(0.0, -7.0, 5.0), rotation=(math.radians(55), 0.0, 0.0), lens=35.0)
-
-
-def both(bpy, tmp_path, spp, tag):
-    images = {}
-    scene = bpy.context.scene
-    for engine in ("KAJIYA", "CYCLES"):
-        for seed in (1, 2):
-            scene.kajiya.samples = scene.cycles.samples = spp
-            scene.kajiya.seed = scene.cycles.seed = seed
-            images[engine, seed] = render_to_array(bpy, str(tmp_path / f"{tag}{engine}{seed}.exr"), engine)
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    return images
 
 
 def assert_agree(images, n_tests, rel_floor=1e-3):
