@@ -17,7 +17,7 @@ int material_from_row(material_t *m, const float *r) {
         index_of[i] = -1;
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
-        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_HAIR_TRANSMISSION)) return -1;
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_TRANSLUCENT)) return -1;
         int hair = lobe_is_hair((int)l[0]);
         if (!(l[7] >= 0.0f && l[7] <= (hair ? (float)HAIR_FLAGS_MAX : (float)MF_FLAGS_ALL))) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
@@ -128,7 +128,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
         b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
         if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f) b->has_smooth = 1;
-        if (b->lobes[i].type != LOBE_LAMBERT) b->has_specular = 1;
+        if (!lobe_is_diffuse(b->lobes[i].type)) b->has_specular = 1;
     }
     for (int i = 0; i < b->count; i++) b->select[i] = total > 0.0f ? b->select[i] / total : 0.0f;
 }
@@ -235,6 +235,7 @@ static float sheen_density(sheen_ltc_t s, vec3 wo, vec3 wi) {
  * The other lobes need wo above their normal, which the integrator's
  * valid-reflection normal (bsdf_valid_reflection_normal) provides. */
 static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
+    if (l->type == LOBE_TRANSLUCENT) return wi.z < 0.0f ? vscale(l->color, K_INV_PI) : v3(0, 0, 0);
     if (wi.z <= 0.0f || (wo.z <= 0.0f && l->type != LOBE_LAMBERT)) return v3(0, 0, 0);
     switch (l->type) {
     case LOBE_LAMBERT:
@@ -257,8 +258,10 @@ static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
 }
 
 static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
-    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0.0f;
+    if (wo.z <= 0.0f && !lobe_is_diffuse(l->type)) return 0.0f;
     switch (l->type) {
+    case LOBE_TRANSLUCENT:
+        return pdf_cosine_hemisphere(-wi.z);
     case LOBE_LAMBERT:
         return pdf_cosine_hemisphere(wi.z);
     case LOBE_PHONG:
@@ -434,15 +437,15 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
         int type = b->lobes[i].type;
-        /* The sheen is diffuse, as Cycles labels it. */
-        if (!(type == LOBE_LAMBERT || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
+        /* The sheen and the translucent lobe are diffuse, as Cycles labels them. */
+        if (!(lobe_is_diffuse(type) || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
         if ((b->own_frame >> i) & 1u) {
             /* In the lobe's frame, its cosine for the caller's (bsdf.h). */
             vec3 o = frame_to_local(&b->lf[i], wo), d = frame_to_local(&b->lf[i], wi);
             vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], o, d, b->entering, v->energy[i])
                                                : lobe_eval(&b->lobes[i], o, d);
             if ((b->own_bump >> i) & 1u)
-                fi = vscale(fi, bump_term(b->own_bump_mode, b->lobe_bump_ns[i], d, type == LOBE_LAMBERT));
+                fi = vscale(fi, bump_term(b->own_bump_mode, b->lobe_bump_ns[i], d, lobe_is_diffuse(type)));
             float c = fabsf(wi.z);
             f = vadd(f, c > 1e-7f ? vmul(fi, vscale(v->scale[i], fabsf(d.z) / c)) : v3(0, 0, 0));
             continue;
@@ -450,7 +453,7 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
         vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], wo, wi, b->entering, v->energy[i])
                   : lobe_is_hair(type)     ? hair_lobe_eval(b, &b->lobes[i], wo, wi)
                                            : lobe_eval(&b->lobes[i], wo, wi);
-        if (b->bump) fi = vscale(fi, bump_term(b->bump, b->bump_ns, wi, type == LOBE_LAMBERT));
+        if (b->bump) fi = vscale(fi, bump_term(b->bump, b->bump_ns, wi, lobe_is_diffuse(type)));
         f = vadd(f, vmul(fi, v->scale[i]));
     }
     return f;
@@ -533,13 +536,17 @@ static int sample_lobe(const bsdf_t *b, const layered_t *v, int k, float acc, ve
     float p_sel = v->select[k];
     vec3 color = vmul(l->color, v->scale[k]);  /* a delta lobe's throughput */
     if (!(p_sel > 0.0f)) return 0;
-    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT && !lobe_is_hair(l->type)) return 0;
+    if (wo.z <= 0.0f && !lobe_is_diffuse(l->type) && !lobe_is_hair(l->type)) return 0;
     u1 = remap_into(u1, acc, p_sel);
     s->delta = 0;
     s->lobe = k;
     switch (l->type) {
     case LOBE_LAMBERT:
         s->wi = sample_cosine_hemisphere(u1, u2);
+        break;
+    case LOBE_TRANSLUCENT:
+        s->wi = sample_cosine_hemisphere(u1, u2);
+        s->wi.z = -s->wi.z;
         break;
     case LOBE_PHONG: {
         frame f = frame_from_normal(reflect_z(wo));

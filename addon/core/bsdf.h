@@ -45,7 +45,10 @@ enum {
      * Hair BSDF (Chiang), the Hair BSDF's Reflection and Transmission. */
     LOBE_HAIR = 11,
     LOBE_HAIR_REFLECTION = 12,
-    LOBE_HAIR_TRANSMISSION = 13
+    LOBE_HAIR_TRANSMISSION = 13,
+    /* Blender's Translucent BSDF: rho / pi on the far side, cosine sampled
+     * there (Cycles' bsdf_translucent, labelled diffuse transmission). */
+    LOBE_TRANSLUCENT = 14
 };
 static inline int lobe_is_hair(int type) { return type >= LOBE_HAIR && type <= LOBE_HAIR_TRANSMISSION; }
 
@@ -55,7 +58,11 @@ static inline int lobe_is_delta(int type) {
 static inline int lobe_is_microfacet(int type) { return type >= LOBE_MICROFACET && type <= LOBE_MICROFACET_REFRACTION; }
 static inline int lobe_transmits(int type) {
     return type == LOBE_DIELECTRIC || type == LOBE_REFRACTION || type == LOBE_MICROFACET_GLASS ||
-           type == LOBE_MICROFACET_REFRACTION || type == LOBE_HAIR || type == LOBE_HAIR_TRANSMISSION;
+           type == LOBE_MICROFACET_REFRACTION || type == LOBE_HAIR || type == LOBE_HAIR_TRANSMISSION ||
+           type == LOBE_TRANSLUCENT;
+}
+/* Cycles' CLOSURE_IS_BSDF_DIFFUSE: Lambert and Translucent, ignoring wo's side. */
+static inline int lobe_is_diffuse(int type) { return type == LOBE_LAMBERT || type == LOBE_TRANSLUCENT;
 }
 
 typedef struct {

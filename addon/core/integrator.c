@@ -1219,7 +1219,7 @@ __attribute__((noinline, cold)) static void first_hit_colors(const bsdf_t *b, ve
         const lobe_t *l = &b->lobes[i];
         int slot = PASS_GLOSSY_COLOR;
         float F = 1.0f;
-        if (l->type == LOBE_LAMBERT) slot = PASS_DIFFUSE_COLOR;
+        if (lobe_is_diffuse(l->type)) slot = PASS_DIFFUSE_COLOR;  /* Cycles: Translucent is DiffCol */
         else if (l->type == LOBE_REFRACTION || l->type == LOBE_MICROFACET_REFRACTION) slot = PASS_TRANSMISSION_COLOR;
         else if (l->type == LOBE_DIELECTRIC || l->type == LOBE_MICROFACET_GLASS)
             F = fresnel_dielectric(fabsf(wo_local.z), b->entering ? l->ior : 1.0f / l->ior);
@@ -1252,7 +1252,7 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         const lobe_t *l = &b->lobes[i];
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
-        int diffuse_like = l->type == LOBE_LAMBERT || l->type == LOBE_SHEEN ||
+        int diffuse_like = lobe_is_diffuse(l->type) || l->type == LOBE_SHEEN ||
                            ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) &&
                             l->exponent < bsdf_glossy_exponent(l->type, FEATURE_SPECULAR_ROUGHNESS)) ||
                            (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
@@ -1347,7 +1347,8 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     float side = vdot(wi, s->ng);
     if (!(s->mat->flags & MAT_HAS_HAIR) && (!bs.transmitted ? side <= 0.0f : side >= 0.0f)) return 0;
     /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
-     * else diffuse (Lambert, the sheen, or aimed at glass), else glossy. */
+     * else diffuse (Lambert, the sheen, or aimed at glass), else glossy; the
+     * Translucent BSDF (LABEL_TRANSMIT | LABEL_DIFFUSE) is transmission. */
     if (bs.transmitted) ps->kind = VIS_TRANSMISSION;
     else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN)
         ps->kind = VIS_DIFFUSE;

@@ -385,6 +385,8 @@ class _Reader:
             self.shader_input(node.inputs[1], weight)
         elif kind == "ShaderNodeBsdfDiffuse":
             self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
+        elif kind == "ShaderNodeBsdfTranslucent":
+            self.add(K.LOBE_TRANSLUCENT, self.color(node, "Color"), weight)
         elif kind == "ShaderNodeBsdfTransparent":
             self.add_transparent(self.transparent_color(node), weight)
         elif kind == "ShaderNodeEmission":

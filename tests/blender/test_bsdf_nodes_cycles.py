@@ -1,0 +1,88 @@
+"""Shader nodes that were rendered as grey diffuse, against Cycles block by
+block within the measured noise: the Translucent BSDF (a thin leaf card lit
+from behind by a sun; a Mix of Diffuse and Translucent, the classic leaf
+material)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import bscenes
+from bscenes import node_material
+from kajiya_test_util import assert_agree, render_pairs
+
+RES, SPP, BLOCK = 32, 512, 4
+LEAF = (0.25, 0.6, 0.1, 1.0)
+
+
+def translucent(nt, color=LEAF):
+    t = nt.nodes.new("ShaderNodeBsdfTranslucent")
+    t.inputs["Color"].default_value = color
+    return t
+
+
+def leaf_material(bpy, case):
+    def build(nt):
+        if case == "translucent":
+            return translucent(nt)
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        mix.inputs["Fac"].default_value = 0.4
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        d.inputs["Color"].default_value = (0.15, 0.4, 0.05, 1.0)
+        nt.links.new(d.outputs[0], mix.inputs[1])
+        nt.links.new(translucent(nt).outputs[0], mix.inputs[2])
+        return mix
+    return node_material(bpy, build, case)
+
+
+def leaf_scene(bpy, case, seed):
+    """A card tilted toward the camera, a sun behind it (below, at a slant),
+    a diffuse block in front of it that the card's transmitted and reflected
+    light reaches, a dim world."""
+    scene = bscenes.empty(bpy, res=RES, samples=SPP)
+    scene.kajiya.seed = scene.cycles.seed = seed
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 6
+    scene.cycles.sample_clamp_direct = 0.0
+    bscenes.world(bpy, scene, color=(0.05, 0.06, 0.08), strength=1.0)
+    bscenes.camera(bpy, scene, location=(0, -3.2, 2.2), rotation=(math.radians(55), 0, 0), lens=40.0)
+    card = bscenes.plane(bpy, scene, "Leaf", 2.0, 0.0, leaf_material(bpy, case))
+    card.rotation_euler = (math.radians(35), 0, 0)
+    bscenes.cube(bpy, scene, "Block", bscenes.diffuse(bpy, (0.7, 0.7, 0.7), "Block"), size=0.5).location = (0.9, 0.2, 0.5)
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", 'SUN'))
+    sun.data.energy = 3.0
+    # A sun shines along its -Z: rotated 150 deg about x it shines upward, from behind the card.
+    sun.rotation_euler = (math.radians(150), math.radians(20), 0)
+    scene.collection.objects.link(sun)
+    return scene
+
+
+LEAF_CASES = ["translucent", "leaf-mix"]
+
+
+@pytest.mark.parametrize("case", LEAF_CASES)
+def test_translucent_compiles_without_a_warning(bpy_kajiya, case):
+    bpy = bpy_kajiya
+    import addon._core as K
+    from addon.export import materials
+    bscenes.empty(bpy)
+    row, problems = materials.convert(leaf_material(bpy, case), K.LOBE_MICROFACET)
+    assert problems == [], problems
+    kinds = [int(row[4 + K.LOBE_FLOATS * i]) for i in range(int(row[3]))]
+    assert K.LOBE_TRANSLUCENT in kinds
+
+
+@pytest.mark.parametrize("case", LEAF_CASES)
+def test_translucent_agrees_with_cycles(bpy_kajiya, tmp_path, case):
+    bpy = bpy_kajiya
+    images = render_pairs(bpy, tmp_path, lambda seed: leaf_scene(bpy, case, seed))
+    for img in images.values():
+        assert np.all(np.isfinite(img))
+    # The card fills much of the view and its far side's sun shows through:
+    # green well above the world's 0.06 (a card rendered as grey diffuse
+    # facing away from the sun would be near it).
+    card = images["CYCLES", 1][..., 1] > 0.08
+    print(case, "lit share", card.mean(), "mean", images["CYCLES", 1][..., :3].mean(axis=(0, 1)),
+          images["KAJIYA", 1][..., :3].mean(axis=(0, 1)))
+    assert card.mean() > 0.2
+    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(LEAF_CASES), label=case)
