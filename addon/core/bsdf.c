@@ -17,7 +17,7 @@ int material_from_row(material_t *m, const float *r) {
         index_of[i] = -1;
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
-        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_TRANSLUCENT)) return -1;
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_VELVET)) return -1;
         int hair = lobe_is_hair((int)l[0]);
         if (!(l[7] >= 0.0f && l[7] <= (hair ? (float)HAIR_FLAGS_MAX : (float)MF_FLAGS_ALL))) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
@@ -35,6 +35,7 @@ int material_from_row(material_t *m, const float *r) {
         lobe->above = (uint32_t)l[14];
         lobe->layer_weight = fminf(fmaxf(l[15], 0.0f), 1.0f);
         if (lobe->type == LOBE_SHEEN) lobe->exponent = fminf(fmaxf(l[4], 1e-3f), 1.0f);
+        if (lobe->type == LOBE_VELVET) lobe->exponent = fminf(fmaxf(l[4], 0.0f), 1.0f);
         if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82);
         if (lobe->type == LOBE_DIELECTRIC) lobe->mf_flags = (int32_t)l[7] & MF_FRESNEL_GENERALIZED;
         if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
@@ -229,6 +230,23 @@ static float sheen_density(sheen_ltc_t s, vec3 wo, vec3 wi) {
     return K_INV_PI * wi.z * (s.a / len2) * (s.a / len2);
 }
 
+/* Ashikhmin's velvet as Cycles' bsdf_ashikhmin_velvet_eval: an inverted
+ * Gaussian of cot^2 theta_h, D = exp(-cot^2 / s^2) / (pi s^2 sin^4), s =
+ * max(sigma, 0.01), with G = min(1, 2 cos_h |cos| / |wo.h|) on both sides;
+ * f = D G / (4 cos_o cos_i). Both above the normal. */
+static float velvet_f(float sigma, vec3 wo, vec3 wi) {
+    if (!(wo.z > 0.0f && wi.z > 0.0f)) return 0.0f;
+    vec3 h = vnorm(vadd(wo, wi));
+    float cos_h = h.z, cos_hi = fabsf(vdot(wo, h));
+    if (!(fabsf(cos_h) < 1.0f - 1e-5f && cos_hi > 1e-5f)) return 0.0f;
+    float s = fmaxf(sigma, 0.01f), inv_s2 = 1.0f / (s * s);
+    float r = fmaxf(cos_h / cos_hi, 1e-5f);
+    float G = fminf(1.0f, fminf(2.0f * r * wo.z, 2.0f * r * wi.z));
+    float sin2 = 1.0f - cos_h * cos_h;
+    float D = expf(-(cos_h * cos_h) / sin2 * inv_s2) * inv_s2 * K_INV_PI / (sin2 * sin2);
+    return 0.25f * D * G / (wo.z * wi.z);
+}
+
 /* Lambert does not depend on wo, so it is evaluated (and sampled) whichever
  * side of the shading normal the view is on, as Cycles' bsdf_diffuse_eval:
  * a smooth-shaded silhouette sees the view below the interpolated normal.
@@ -247,6 +265,8 @@ static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
         vec3 h = vnorm(vadd(wo, wi));
         return vscale(l->color, blinn_norm(l->exponent) * cos_pow(h, v3(0, 0, 1), l->exponent));
     }
+    case LOBE_VELVET:
+        return vscale(l->color, velvet_f(l->exponent, wo, wi));
     case LOBE_SHEEN: {
         /* f cos = colour R D_LTC: the lobe's reflectance R(mu) times its density. */
         sheen_ltc_t s = sheen_lookup(wo.z, l->exponent);
@@ -277,6 +297,8 @@ static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
     }
     case LOBE_SHEEN:
         return sheen_density(sheen_lookup(wo.z, l->exponent), wo, wi);
+    case LOBE_VELVET:
+        return wi.z > 0.0f ? 0.5f * K_INV_PI : 0.0f;
     default:
         return 0.0f;
     }
@@ -548,6 +570,13 @@ static int sample_lobe(const bsdf_t *b, const layered_t *v, int k, float acc, ve
         s->wi = sample_cosine_hemisphere(u1, u2);
         s->wi.z = -s->wi.z;
         break;
+    case LOBE_VELVET: {
+        /* Uniform over the hemisphere, as Cycles. */
+        float z = u1, r = sqrtf(fmaxf(1.0f - z * z, 0.0f)), phi = 2.0f * K_PI * u2;
+        s->wi = v3(r * cosf(phi), r * sinf(phi), z);
+        if (s->wi.z <= 0.0f) return 0;
+        break;
+    }
     case LOBE_PHONG: {
         frame f = frame_from_normal(reflect_z(wo));
         s->wi = frame_to_world(&f, sample_cos_power(u1, u2, l->exponent));

@@ -48,7 +48,10 @@ enum {
     LOBE_HAIR_TRANSMISSION = 13,
     /* Blender's Translucent BSDF: rho / pi on the far side, cosine sampled
      * there (Cycles' bsdf_translucent, labelled diffuse transmission). */
-    LOBE_TRANSLUCENT = 14
+    LOBE_TRANSLUCENT = 14,
+    /* The Sheen BSDF's Ashikhmin distribution (Cycles' bsdf_ashikhmin_velvet,
+     * Ashikhmin et al. 2000): exponent is sigma; uniformly sampled. */
+    LOBE_VELVET = 15
 };
 static inline int lobe_is_hair(int type) { return type >= LOBE_HAIR && type <= LOBE_HAIR_TRANSMISSION; }
 
@@ -69,7 +72,7 @@ typedef struct {
     int32_t type;
     int32_t texture;       /* image multiplying the colour, or -1 */
     vec3 color;            /* reflectance / tint, the lobe's mix weight folded in */
-    float exponent;        /* Phong and Blinn-Phong n; the sheen's roughness */
+    float exponent;        /* Phong and Blinn-Phong n; the sheen's roughness; the velvet's sigma */
     float ior;             /* dielectric index of refraction (inside / outside) */
     float alpha;           /* microfacet roughness, Cycles' roughness^2 (alpha_x) */
     float alpha_y;         /* along the bitangent; alpha for an isotropic lobe */

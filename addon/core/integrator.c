@@ -1252,7 +1252,7 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         const lobe_t *l = &b->lobes[i];
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
-        int diffuse_like = lobe_is_diffuse(l->type) || l->type == LOBE_SHEEN ||
+        int diffuse_like = lobe_is_diffuse(l->type) || l->type == LOBE_SHEEN || l->type == LOBE_VELVET ||
                            ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) &&
                             l->exponent < bsdf_glossy_exponent(l->type, FEATURE_SPECULAR_ROUGHNESS)) ||
                            (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
@@ -1348,9 +1348,11 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     if (!(s->mat->flags & MAT_HAS_HAIR) && (!bs.transmitted ? side <= 0.0f : side >= 0.0f)) return 0;
     /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
      * else diffuse (Lambert, the sheen, or aimed at glass), else glossy; the
-     * Translucent BSDF (LABEL_TRANSMIT | LABEL_DIFFUSE) is transmission. */
+     * Translucent BSDF (LABEL_TRANSMIT | LABEL_DIFFUSE) is transmission, the
+     * velvet (LABEL_DIFFUSE, though a glossy closure for passes) diffuse. */
     if (bs.transmitted) ps->kind = VIS_TRANSMISSION;
-    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN)
+    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN ||
+             b->lobes[bs.lobe].type == LOBE_VELVET)
         ps->kind = VIS_DIFFUSE;
     else ps->kind = VIS_GLOSSY;
     /* Counted as Cycles' path_state_next counts them: a mirror is glossy, any transmission transmission. */

@@ -1867,6 +1867,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "LOBE_MICROFACET_REFRACTION", LOBE_MICROFACET_REFRACTION) ||
         PyModule_AddIntConstant(m, "LOBE_SHEEN", LOBE_SHEEN) ||
         PyModule_AddIntConstant(m, "LOBE_TRANSLUCENT", LOBE_TRANSLUCENT) ||
+        PyModule_AddIntConstant(m, "LOBE_VELVET", LOBE_VELVET) ||
         PyModule_AddIntConstant(m, "LOBE_HAIR", LOBE_HAIR) || PyModule_AddIntConstant(m, "LOBE_HAIR_REFLECTION", LOBE_HAIR_REFLECTION) ||
         PyModule_AddIntConstant(m, "LOBE_HAIR_TRANSMISSION", LOBE_HAIR_TRANSMISSION) ||
         PyModule_AddIntConstant(m, "MF_BECKMANN", MF_BECKMANN) ||

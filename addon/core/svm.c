@@ -2078,6 +2078,8 @@ static void svm_lobe_params(lobe_t *l, uint32_t set, const float *p, int32_t *fl
     if (set & (1u << SVM_PARAM_LAYER_WEIGHT)) l->layer_weight = clamp01(p[SVM_PARAM_LAYER_WEIGHT]);
     if (l->type == LOBE_SHEEN && (set & (1u << SVM_PARAM_SHEEN_ROUGHNESS)))
         l->exponent = fminf(fmaxf(p[SVM_PARAM_SHEEN_ROUGHNESS], 1e-3f), 1.0f);
+    if (l->type == LOBE_VELVET && (set & (1u << SVM_PARAM_SHEEN_ROUGHNESS)))  /* the Sheen node's Ashikhmin sigma */
+        l->exponent = clamp01(p[SVM_PARAM_SHEEN_ROUGHNESS]);
     if (!lobe_is_microfacet(l->type) || l->aspect == 1.0f) return;  /* only an anisotropic row has a tangent */
     if (set & (1u << SVM_PARAM_ASPECT)) {
         /* The pair about their geometric mean, Cycles' roughness^2 (the

@@ -387,6 +387,15 @@ class _Reader:
             self.add(K.LOBE_LAMBERT, self.color(node, "Color"), weight)
         elif kind == "ShaderNodeBsdfTranslucent":
             self.add(K.LOBE_TRANSLUCENT, self.color(node, "Color"), weight)
+        elif kind == "ShaderNodeBsdfSheen":
+            # Cycles' svm closure: Microfiber the LTC sheen (the Principled's,
+            # alone here: nothing lies under it), Ashikhmin the velvet.
+            rough = min(max(self.value(node, "Roughness"), 0.0), 1.0)
+            if getattr(node, "distribution", "MICROFIBER") == "ASHIKHMIN":
+                self.add(K.LOBE_VELVET, self.color(node, "Color"), weight, rough)
+            else:
+                self.add(K.LOBE_SHEEN, self.color(node, "Color"), weight, max(rough, 1e-3))
+            self.vary(node, "sheen node")
         elif kind == "ShaderNodeBsdfTransparent":
             self.add_transparent(self.transparent_color(node), weight)
         elif kind == "ShaderNodeEmission":

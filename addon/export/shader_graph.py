@@ -1659,6 +1659,8 @@ class GraphReader(M._Reader):
             self._aniso(node, role)
         elif role == "dielectric":
             self._param(PARAM_IOR, m('MAXIMUM', self._in(node, "IOR"), const(1e-5)))
+        elif role == "sheen node":  # the Sheen BSDF's Roughness (its sigma under Ashikhmin)
+            self._param(PARAM_SHEEN_ROUGHNESS, self._in(node, "Roughness"))
         elif role == "sheen":
             self._param(PARAM_SHEEN_ROUGHNESS, self._in(node, "Sheen Roughness"))
             tint = c._vector_op('MAXIMUM', self._in(node, "Sheen Tint", 3), const((0.0, 0.0, 0.0)))

@@ -1,7 +1,8 @@
 """Shader nodes that were rendered as grey diffuse, against Cycles block by
 block within the measured noise: the Translucent BSDF (a thin leaf card lit
 from behind by a sun; a Mix of Diffuse and Translucent, the classic leaf
-material)."""
+material) and the Sheen BSDF (Microfiber, Ashikhmin, a varying Roughness,
+on a cloth ball)."""
 
 import math
 
@@ -86,3 +87,73 @@ def test_translucent_agrees_with_cycles(bpy_kajiya, tmp_path, case):
           images["KAJIYA", 1][..., :3].mean(axis=(0, 1)))
     assert card.mean() > 0.2
     assert_agree(images, BLOCK, rel_floor=1e-3, families=len(LEAF_CASES), label=case)
+
+
+# ---- the Sheen BSDF ------------------------------------------------------------
+
+def sheen_material(bpy, case):
+    """A Mix of a dark Diffuse and a Sheen BSDF of the case's distribution
+    (a cloth ball); "sheen-varying" has a Roughness from a Gradient."""
+    def build(nt):
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        mix.inputs["Fac"].default_value = 0.6
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        d.inputs["Color"].default_value = (0.1, 0.05, 0.2, 1.0)
+        s = nt.nodes.new("ShaderNodeBsdfSheen")
+        s.distribution = 'ASHIKHMIN' if case == "ashikhmin" else 'MICROFIBER'
+        s.inputs["Color"].default_value = (0.9, 0.7, 1.0, 1.0)
+        s.inputs["Roughness"].default_value = 0.3
+        if case == "microfiber-varying":
+            g = nt.nodes.new("ShaderNodeTexGradient")
+            nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Object"], g.inputs["Vector"])
+            nt.links.new(g.outputs["Fac"], s.inputs["Roughness"])
+        nt.links.new(d.outputs[0], mix.inputs[1])
+        nt.links.new(s.outputs[0], mix.inputs[2])
+        return mix
+    return node_material(bpy, build, case)
+
+
+def ball_scene(bpy, mat, seed):
+    scene = bscenes.empty(bpy, res=RES, samples=SPP)
+    scene.kajiya.glossy_model = 'CYCLES'
+    scene.kajiya.seed = scene.cycles.seed = seed
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = 8
+    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
+    scene.cycles.sample_clamp_direct = 0.0
+    bscenes.world(bpy, scene, color=(0.3, 0.35, 0.4), strength=1.0)
+    bscenes.camera(bpy, scene, location=(0, -4.5, 1.2), rotation=(math.radians(76), 0, 0), lens=50.0)
+    bscenes.plane(bpy, scene, "Floor", 20.0, -1.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Floor"))
+    bscenes.mesh(bpy, scene, "Lamp", [(-1, -1, 3), (-1, 1, 3), (1, 1, 3), (1, -1, 3)], [(0, 1, 2, 3)],
+                 bscenes.emission(bpy, 4.0))
+    from test_anisotropic_cycles import ball
+    ball(bpy, scene, mat(bpy))
+    return scene
+
+
+SHEEN_CASES = ["microfiber", "ashikhmin", "microfiber-varying"]
+
+
+@pytest.mark.parametrize("case", SHEEN_CASES)
+def test_sheen_compiles_without_a_warning(bpy_kajiya, case):
+    bpy = bpy_kajiya
+    import addon._core as K
+    from addon.export import materials, shader_graph
+    bscenes.empty(bpy)
+    row, problems, program = shader_graph.compile_material(sheen_material(bpy, case), K.LOBE_MICROFACET,
+                                                           materials.TextureRegistry())
+    assert problems == [], problems
+    kinds = [int(row[4 + K.LOBE_FLOATS * i]) for i in range(int(row[3]))]
+    assert (K.LOBE_VELVET if case == "ashikhmin" else K.LOBE_SHEEN) in kinds
+    if case == "microfiber-varying":
+        words = program.words
+        assert words is not None
+        assert shader_graph.LOBE_PARAM in words[shader_graph.HEADER_WORDS + int(words[1]):]
+
+
+@pytest.mark.parametrize("case", SHEEN_CASES)
+def test_sheen_agrees_with_cycles(bpy_kajiya, tmp_path, case):
+    bpy = bpy_kajiya
+    images = render_pairs(bpy, tmp_path, lambda seed: ball_scene(bpy, lambda b: sheen_material(b, case), seed))
+    for img in images.values():
+        assert np.all(np.isfinite(img))
+    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(SHEEN_CASES), label=case)

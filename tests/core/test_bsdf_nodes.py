@@ -1,7 +1,9 @@
-"""The Translucent BSDF (LOBE_TRANSLUCENT, Cycles' bsdf_translucent): a
-cosine-weighted lobe on the far side of the surface. sample() against pdf()
-by a chi-square test over the whole sphere, weights against f |cos| / pdf,
-and a white furnace through a flat card."""
+"""Lobes of shader nodes once rendered as grey diffuse. The Translucent
+BSDF (LOBE_TRANSLUCENT, Cycles' bsdf_translucent): a cosine-weighted lobe
+on the far side of the surface; sample() against pdf() by a chi-square
+test over the whole sphere, weights against f |cos| / pdf, a white furnace
+through a flat card. The Sheen BSDF's Ashikhmin distribution (LOBE_VELVET,
+Cycles' bsdf_ashikhmin_velvet): f against Cycles' formula, reciprocity."""
 
 import math
 import zlib
@@ -133,3 +135,53 @@ def test_translucent_card_lit_from_behind_by_a_sun():
         out[name] = render(scene, 4, 4, 16)[..., :3]
     np.testing.assert_allclose(out["translucent"], rho * E / math.pi, rtol=1e-4)
     assert np.all(out["lambert"] == 0)
+
+
+# ---- the Sheen BSDF's Ashikhmin distribution (LOBE_VELVET) -------------------
+
+VELVET = _core.LOBE_VELVET
+
+
+def velvet_reference(sigma, wo, wi):
+    """Cycles' bsdf_ashikhmin_velvet_eval in float64: f cos_i, over cos_i."""
+    wo, wi = np.asarray(wo, np.float64), np.asarray(wi, np.float64)
+    h = wo + wi
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    cos_h, cos_hi = h[..., 2], np.abs(np.sum(wo * h, axis=-1))
+    s = max(sigma, 0.01)
+    r = np.maximum(cos_h / cos_hi, 1e-5)
+    G = np.minimum(1.0, np.minimum(2 * r * wo[..., 2], 2 * r * wi[..., 2]))
+    sin2 = 1 - cos_h ** 2
+    D = np.exp(-cos_h ** 2 / sin2 / s ** 2) / s ** 2 / math.pi / sin2 ** 2
+    return 0.25 * D * G / (wo[..., 2] * wi[..., 2])
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.2, 0.5, 1.0])
+@pytest.mark.parametrize("theta", [0.0, 45.0, 80.0])
+def test_velvet_is_cycles_ashikhmin_velvet(sigma, theta):
+    """f against an independent float64 reading of Cycles' formula, the
+    uniform pdf 1/(2 pi), the weight f cos / pdf, and no sample below."""
+    m = mat(lobe(VELVET, (0.9, 0.5, 0.2), sigma))
+    wo, _ = direction(theta, 10.0)
+    wi, w, pdf, delta = sample(m, wo, 20000, 11)
+    ok = pdf > 0
+    assert ok.mean() > 0.99 and np.all(wi[ok, 2] > 0) and np.all(np.isfinite(w))
+    np.testing.assert_allclose(pdf[ok], 0.5 / math.pi, rtol=1e-6)
+    f, _ = evaluate(m, wo, wi[ok])
+    ref = velvet_reference(sigma, wo, wi[ok])
+    np.testing.assert_allclose(f[:, 0], 0.9 * ref, rtol=2e-3, atol=1e-6 * ref.max())
+    np.testing.assert_allclose(w[ok], f * wi[ok, 2:3] / pdf[ok, None], rtol=1e-3, atol=1e-7)
+    # Uniform over the hemisphere: cos theta of the samples is uniform on (0, 1).
+    counts = np.bincount(np.minimum((wi[ok, 2] * 20).astype(int), 19), minlength=20)
+    stat, dof, p = chi2_pvalue(counts.astype(float), np.full(20, ok.sum() / 20.0))
+    assert p > 1e-4
+
+
+def test_velvet_is_reciprocal():
+    m = mat(lobe(VELVET, 1.0, 0.4))
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(200, 3)); a[:, 2] = np.abs(a[:, 2]); a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = rng.normal(size=(200, 3)); b[:, 2] = np.abs(b[:, 2]); b /= np.linalg.norm(b, axis=1, keepdims=True)
+    fab = np.array([evaluate(m, tuple(float(x) for x in a[i]), b[i:i + 1])[0][0, 0] for i in range(200)])
+    fba = np.array([evaluate(m, tuple(float(x) for x in b[i]), a[i:i + 1])[0][0, 0] for i in range(200)])
+    np.testing.assert_allclose(fab, fba, rtol=1e-4, atol=1e-6)
