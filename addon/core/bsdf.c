@@ -129,7 +129,8 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
         b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
         if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f) b->has_smooth = 1;
-        if (!lobe_is_diffuse(b->lobes[i].type)) b->has_specular = 1;
+        /* Cycles' Translucent takes maybe_ensure_valid_specular_reflection(N) as well. */
+        if (b->lobes[i].type != LOBE_LAMBERT) b->has_specular = 1;
     }
     for (int i = 0; i < b->count; i++) b->select[i] = total > 0.0f ? b->select[i] / total : 0.0f;
 }
