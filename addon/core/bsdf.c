@@ -36,7 +36,7 @@ int material_from_row(material_t *m, const float *r) {
         lobe->layer_weight = fminf(fmaxf(l[15], 0.0f), 1.0f);
         if (lobe->type == LOBE_SHEEN) lobe->exponent = fminf(fmaxf(l[4], 1e-3f), 1.0f);
         if (lobe->type == LOBE_VELVET) lobe->exponent = fminf(fmaxf(l[4], 0.0f), 1.0f);
-        if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82);
+        if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_FRESNEL_CONDUCTOR);
         if (lobe->type == LOBE_DIELECTRIC) lobe->mf_flags = (int32_t)l[7] & MF_FRESNEL_GENERALIZED;
         if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
         if (lobe_is_microfacet(lobe->type)) {
@@ -55,7 +55,7 @@ int material_from_row(material_t *m, const float *r) {
                 m->flags |= MAT_HAS_ANISOTROPIC;
             }
             lobe->mf_flags = (int32_t)l[7];
-            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_F82 | MF_COAT);
+            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_F82 | MF_COAT | MF_FRESNEL_CONDUCTOR);
             if (lobe->type == LOBE_MICROFACET_REFRACTION) lobe->mf_flags &= ~MF_FRESNEL_GENERALIZED;
             /* An index-matched interface has no refraction half vector: smooth, as Cycles. */
             if (lobe->type != LOBE_MICROFACET && fabsf(lobe->ior - 1.0f) < 1e-4f)
@@ -356,7 +356,8 @@ static float bump_term(int mode, vec3 bump_ns, vec3 wi, int diffuse) {
  * colour is not its albedo: a layer's Fresnel (generalized Schlick, F82)
  * and the sheen's reflectance; 1 for the others. */
 static float lobe_albedo_factor(const lobe_t *l, float mu) {
-    if ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82)))
+    if ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) &&
+        (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_FRESNEL_CONDUCTOR)))
         return microfacet_albedo_estimate(l, mu);
     if (l->type == LOBE_SHEEN) return bsdf_sheen_albedo(l, mu);
     return 1.0f;

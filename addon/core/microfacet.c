@@ -152,6 +152,33 @@ static float microfacet_ggx_Eavg(float r) {
 static inline float saturate(float x) { return fminf(fmaxf(x, 0.0f), 1.0f); }
 static inline float f0_from_ior(float ior) { float r = (ior - 1.0f) / (ior + 1.0f); return r * r; }
 
+float fresnel_conductor(float cos_i, float n, float k) {
+    /* pbrt-v4's FrComplex in double: cos_t = sqrt(1 - sin^2_i / eta^2),
+     * r_par = (eta c - cos_t) / (eta c + cos_t), r_perp = (c - eta cos_t) /
+     * (c + eta cos_t), R = (|r_par|^2 + |r_perp|^2) / 2; eta -> 0 reflects all. */
+    double c = fmin(fmax((double)cos_i, 0.0), 1.0), a = n, b = k;
+    double e2r = a * a - b * b, e2i = 2.0 * a * b, e2 = e2r * e2r + e2i * e2i;
+    if (!(e2 > 1e-24)) return 1.0f;
+    double s2 = 1.0 - c * c;
+    /* 1 - s2 / eta^2 = 1 - s2 conj(eta^2) / |eta^2|^2 */
+    double zr = 1.0 - s2 * e2r / e2, zi = s2 * e2i / e2;
+    double m = sqrt(zr * zr + zi * zi);
+    double tr = sqrt(fmax(0.5 * (m + zr), 0.0)), ti = copysign(sqrt(fmax(0.5 * (m - zr), 0.0)), zi);
+    double ecr = a * c, eci = b * c;                          /* eta c */
+    double etr = a * tr - b * ti, eti = a * ti + b * tr;      /* eta cos_t */
+    double p_num = (ecr - tr) * (ecr - tr) + (eci - ti) * (eci - ti);
+    double p_den = (ecr + tr) * (ecr + tr) + (eci + ti) * (eci + ti);
+    double s_num = (c - etr) * (c - etr) + eti * eti;
+    double s_den = (c + etr) * (c + etr) + eti * eti;
+    double R = 0.5 * ((p_den > 0.0 ? p_num / p_den : 1.0) + (s_den > 0.0 ? s_num / s_den : 1.0));
+    return (float)fmin(fmax(R, 0.0), 1.0);
+}
+
+static inline vec3 conductor_rgb(const lobe_t *l, float c) {
+    return v3(fresnel_conductor(c, l->f0.x, l->tint.x), fresnel_conductor(c, l->f0.y, l->tint.y),
+              fresnel_conductor(c, l->f0.z, l->tint.z));
+}
+
 /* The lobe's Fresnel averaged over the hemisphere (cosine-weighted), the Fss
  * of Cycles' energy preservation: Schlick's F0 + (1 - F0) / 21, the F82
  * tint's less B / 126, the generalized Schlick's mix(f0, 1, s) at the
@@ -165,6 +192,15 @@ static vec3 fresnel_average(const lobe_t *l) {
     }
     if (l->mf_flags & MF_FRESNEL_F82) {
         vec3 f = vsub(vadd(l->f0, vscale(vsub(one, l->f0), 1.0f / 21.0f)), vscale(l->tint, 1.0f / 126.0f));
+        return v3(saturate(f.x), saturate(f.y), saturate(f.z));
+    }
+    if (l->mf_flags & MF_FRESNEL_CONDUCTOR) {
+        /* Cycles' bsdf_microfacet_setup_fresnel_conductor: the F82-tint fit
+         * through F(1) and F(1/7), then its average. (6/7)^5 = 0.46266436,
+         * 1 / ((1/7) (6/7)^6) = 17.651384. */
+        vec3 F0 = conductor_rgb(l, 1.0f), F82 = conductor_rgb(l, 1.0f / 7.0f);
+        vec3 B = vscale(vsub(vadd(F0, vscale(vsub(one, F0), 0.46266436f)), F82), 17.651384f);
+        vec3 f = vsub(vadd(F0, vscale(vsub(one, F0), 1.0f / 21.0f)), vscale(B, 1.0f / 126.0f));
         return v3(saturate(f.x), saturate(f.y), saturate(f.z));
     }
     if (l->mf_flags & MF_FRESNEL_SCHLICK) return vadd(c, vscale(vsub(one, c), 1.0f / 21.0f));
@@ -270,7 +306,8 @@ void dielectric_fresnel(const lobe_t *l, float c, float eta, vec3 *R, vec3 *T) {
 
 static vec3 reflection_fresnel(const lobe_t *l, float wo_h) {
     int flags = l->mf_flags;
-    if (!(flags & (MF_FRESNEL_SCHLICK | MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82))) return l->color;
+    if (!(flags & (MF_FRESNEL_SCHLICK | MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_FRESNEL_CONDUCTOR))) return l->color;
+    if (flags & MF_FRESNEL_CONDUCTOR) return vmul(l->color, conductor_rgb(l, wo_h));
     vec3 one = v3(1, 1, 1);
     if (flags & MF_FRESNEL_GENERALIZED) {
         /* Cycles' exponent < 0 case: the real Fresnel remapped from F0..1 to f0..1. */
@@ -363,7 +400,7 @@ float microfacet_albedo_estimate(const lobe_t *l, float mu) {
         vec3 a = layer_albedo(l, mu, NULL);
         return (a.x + a.y + a.z) / 3.0f;
     }
-    if (l->mf_flags & MF_FRESNEL_F82) {
+    if (l->mf_flags & (MF_FRESNEL_F82 | MF_FRESNEL_CONDUCTOR)) {
         vec3 a = fresnel_average(l);
         return (a.x + a.y + a.z) / 3.0f;
     }

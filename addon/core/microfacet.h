@@ -21,13 +21,18 @@
                                    * on glass, transmission tint (1 - that) */
 #define MF_FRESNEL_F82 16      /* Schlick from f0 less B cos (1 - cos)^6 (Kutz et al. 2021, F82-tint) */
 #define MF_COAT 32             /* a coat: what lies under it is tinted by tint^(path length) */
-#define MF_FLAGS_ALL 63
+/* The Metallic BSDF's Physical Conductor (Cycles' FresnelConductor): the
+ * exact Fresnel of a complex index f0 + i tint per channel (pbrt-v4 9.3.6). */
+#define MF_FRESNEL_CONDUCTOR 64
+#define MF_FLAGS_ALL 127
 
 /* Below this alpha Cycles treats the lobe as a delta (alpha_x alpha_y <=
  * 5e-7); the exporter turns such lobes into the mirror and smooth glass. */
 #define MF_ALPHA_MIN 7.1e-4f
 
 vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering);
+/* Unpolarised reflectance of a conductor of index n + i k (n, k >= 0) at cos_i. */
+float fresnel_conductor(float cos_i, float n, float k);
 /* The lobe's Multiscatter energy compensation at cos theta_o = mu (1 for
  * the others), a function of wo alone; microfacet_eval_energy is
  * microfacet_eval with it computed once per shading point (bsdf_prepare). */

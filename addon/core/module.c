@@ -1874,7 +1874,8 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyModule_AddIntConstant(m, "MF_MULTISCATTER", MF_MULTISCATTER) ||
         PyModule_AddIntConstant(m, "MF_FRESNEL_SCHLICK", MF_FRESNEL_SCHLICK) ||
         PyModule_AddIntConstant(m, "MF_FRESNEL_GENERALIZED", MF_FRESNEL_GENERALIZED) ||
-        PyModule_AddIntConstant(m, "MF_FRESNEL_F82", MF_FRESNEL_F82) || PyModule_AddIntConstant(m, "MF_COAT", MF_COAT)) {
+        PyModule_AddIntConstant(m, "MF_FRESNEL_F82", MF_FRESNEL_F82) ||
+        PyModule_AddIntConstant(m, "MF_FRESNEL_CONDUCTOR", MF_FRESNEL_CONDUCTOR) || PyModule_AddIntConstant(m, "MF_COAT", MF_COAT)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -396,6 +396,8 @@ class _Reader:
             else:
                 self.add(K.LOBE_SHEEN, self.color(node, "Color"), weight, max(rough, 1e-3))
             self.vary(node, "sheen node")
+        elif kind == "ShaderNodeBsdfMetallic":
+            self.metallic(node, weight)
         elif kind == "ShaderNodeBsdfTransparent":
             self.add_transparent(self.transparent_color(node), weight)
         elif kind == "ShaderNodeEmission":
@@ -427,6 +429,47 @@ class _Reader:
         else:
             self.problems.append(f"{node.bl_label} node (rendered as grey diffuse)")
             self.add(K.LOBE_LAMBERT, _Color(DEFAULT_COLOR), weight)
+
+    def metallic(self, node, weight):
+        """Cycles' Metallic BSDF (svm/closure.h, CLOSURE_BSDF_F82_CONDUCTOR and
+        _PHYSICAL_CONDUCTOR): a microfacet reflection of colour 1 x weight,
+        the Principled's anisotropy (aspect sqrt(1 - 0.9 a)), and either the
+        F82-tint Fresnel of Base Color and Edge Tint (the Principled metal's)
+        or the conductor Fresnel of the complex index IOR + i Extinction.
+        Its inputs but Roughness and Base Color are read as constants (a
+        varying graph is warned by value and rgb)."""
+        if "Thin Film Thickness" in node.inputs and self.value(node, "Thin Film Thickness") > 0.0:
+            self.problems.append("thin film of Metallic BSDF (not modelled)")
+        roughness = min(max(self.value(node, "Roughness"), 0.0), 1.0)
+        anisotropy = min(max(self.value(node, "Anisotropy"), 0.0), 1.0)
+        aniso = self.anisotropic(node, principled_aspect(anisotropy) if anisotropy > 0.0 else None, "Rotation")
+        white = _Color(np.ones(3))
+        if getattr(node, "fresnel_type", "F82") == "PHYSICAL_CONDUCTOR":
+            # Constants only, as the Principled's tints (a link is warned by rgb).
+            n = np.maximum(self.rgb(node, "IOR"), 0.0)
+            k = np.maximum(self.rgb(node, "Extinction"), 0.0)
+            if self.glossy_lobe != K.LOBE_MICROFACET:
+                # The thesis's Glossy Models: Schlick from the conductor's F0.
+                f0 = ((n - 1) ** 2 + k ** 2) / ((n + 1) ** 2 + k ** 2)
+                self.glossy(_Color(f0), roughness, weight, node, schlick=True)
+                return
+            self.glossy(white, roughness, weight, node, aniso=aniso)
+            self.layer(n, k, flags=K.MF_FRESNEL_CONDUCTOR)
+            return
+        base = self.color(node, "Base Color")
+        tint = np.clip(self.rgb(node, "Edge Tint"), 0.0, 1.0)
+        varying_base = getattr(base, "value", None) is not None or base.texture >= 0
+        if varying_base or self.glossy_lobe != K.LOBE_MICROFACET:
+            if np.any(tint != 1.0):
+                self.problems.append("Edge Tint of a Metallic BSDF with a varying Base Color or under the "
+                                     "thesis's Glossy Models (rendered white)")
+            clamped = base if getattr(base, "value", None) is not None else _Color(np.clip(base.rgb, 0.0, 1.0), base.texture)
+            self.glossy(clamped, roughness, weight, node, schlick=True, aniso=aniso)
+            return
+        f0 = np.clip(base.rgb, 0.0, 1.0)
+        b = f82_tint_b(f0, tint) if np.any(tint != 1.0) else np.zeros(3)
+        self.glossy(white, roughness, weight, node, aniso=aniso)
+        self.layer(f0, b, flags=K.MF_FRESNEL_F82)
 
     def hair_value(self, node, name):
         """A hair BSDF's scalar input as a constant (a varying one: its default, named)."""

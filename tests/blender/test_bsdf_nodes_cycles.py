@@ -1,8 +1,9 @@
 """Shader nodes that were rendered as grey diffuse, against Cycles block by
 block within the measured noise: the Translucent BSDF (a thin leaf card lit
 from behind by a sun; a Mix of Diffuse and Translucent, the classic leaf
-material) and the Sheen BSDF (Microfiber, Ashikhmin, a varying Roughness,
-on a cloth ball)."""
+material), the Sheen BSDF (Microfiber, Ashikhmin, a varying Roughness,
+on a cloth ball) and the Metallic BSDF (F82 and Physical Conductor over
+the three distributions, anisotropic or not, on a ball)."""
 
 import math
 
@@ -157,3 +158,70 @@ def test_sheen_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     for img in images.values():
         assert np.all(np.isfinite(img))
     assert_agree(images, BLOCK, rel_floor=1e-3, families=len(SHEEN_CASES), label=case)
+
+
+# ---- the Metallic BSDF (Blender 4.3+) -------------------------------------------
+
+METALLIC_CASES = {
+    "f82-multiggx": dict(fresnel_type='F82', distribution='MULTI_GGX', Roughness=0.35),
+    "f82-beckmann-aniso": dict(fresnel_type='F82', distribution='BECKMANN', Roughness=0.3, Anisotropy=0.6,
+                               Rotation=0.15, Edge_Tint=(1.0, 0.6, 0.3, 1.0)),
+    "conductor-ggx": dict(fresnel_type='PHYSICAL_CONDUCTOR', distribution='GGX', Roughness=0.3,
+                          IOR=(0.18, 0.42, 1.37), Extinction=(3.42, 2.35, 1.77)),  # gold
+    "conductor-multiggx-aniso": dict(fresnel_type='PHYSICAL_CONDUCTOR', distribution='MULTI_GGX', Roughness=0.5,
+                                     Anisotropy=0.5),
+}
+
+
+def metallic_material(bpy, case):
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeBsdfMetallic")
+        for key, value in METALLIC_CASES[case].items():
+            if key in ("fresnel_type", "distribution"):
+                setattr(n, key, value)
+            else:
+                n.inputs[key.replace("_", " ")].default_value = value
+        if METALLIC_CASES[case]["fresnel_type"] == "F82":
+            n.inputs["Base Color"].default_value = (0.9, 0.65, 0.35, 1.0)
+        return n
+    return node_material(bpy, build, case)
+
+
+@pytest.mark.parametrize("case", list(METALLIC_CASES))
+def test_metallic_compiles_without_a_warning(bpy_kajiya, case):
+    bpy = bpy_kajiya
+    import addon._core as K
+    from addon.export import materials, shader_graph
+    bscenes.empty(bpy)
+    row, problems, _ = shader_graph.compile_material(metallic_material(bpy, case), K.LOBE_MICROFACET,
+                                                     materials.TextureRegistry())
+    assert problems == [], problems
+    flags = int(row[4 + 7])
+    want = K.MF_FRESNEL_CONDUCTOR if "conductor" in case else K.MF_FRESNEL_F82
+    assert int(row[4]) == K.LOBE_MICROFACET and flags & want
+    assert bool(flags & K.MF_BECKMANN) == ("beckmann" in case)
+    assert bool(flags & K.MF_MULTISCATTER) == ("multiggx" in case)
+
+
+@pytest.mark.parametrize("case", list(METALLIC_CASES))
+def test_metallic_agrees_with_cycles(bpy_kajiya, tmp_path, case):
+    bpy = bpy_kajiya
+    images = render_pairs(bpy, tmp_path, lambda seed: ball_scene(bpy, lambda b: metallic_material(b, case), seed))
+    for img in images.values():
+        assert np.all(np.isfinite(img))
+    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(METALLIC_CASES), label=case)
+
+
+def test_metallic_thin_film_is_warned(bpy_kajiya):
+    bpy = bpy_kajiya
+    import addon._core as K
+    from addon.export import materials, shader_graph
+    bscenes.empty(bpy)
+
+    def build(nt):
+        n = nt.nodes.new("ShaderNodeBsdfMetallic")
+        n.inputs["Thin Film Thickness"].default_value = 300.0
+        return n
+    _, problems, _ = shader_graph.compile_material(node_material(bpy, build, "film"), K.LOBE_MICROFACET,
+                                                   materials.TextureRegistry())
+    assert any("thin film of Metallic BSDF" in p for p in problems), problems

@@ -3,7 +3,9 @@ BSDF (LOBE_TRANSLUCENT, Cycles' bsdf_translucent): a cosine-weighted lobe
 on the far side of the surface; sample() against pdf() by a chi-square
 test over the whole sphere, weights against f |cos| / pdf, a white furnace
 through a flat card. The Sheen BSDF's Ashikhmin distribution (LOBE_VELVET,
-Cycles' bsdf_ashikhmin_velvet): f against Cycles' formula, reciprocity."""
+Cycles' bsdf_ashikhmin_velvet): f against Cycles' formula, reciprocity.
+The Metallic BSDF's Physical Conductor (MF_FRESNEL_CONDUCTOR): the exact
+complex Fresnel."""
 
 import math
 import zlib
@@ -185,3 +187,47 @@ def test_velvet_is_reciprocal():
     fab = np.array([evaluate(m, tuple(float(x) for x in a[i]), b[i:i + 1])[0][0, 0] for i in range(200)])
     fba = np.array([evaluate(m, tuple(float(x) for x in b[i]), a[i:i + 1])[0][0, 0] for i in range(200)])
     np.testing.assert_allclose(fab, fba, rtol=1e-4, atol=1e-6)
+
+
+# ---- the Metallic BSDF's Physical Conductor (MF_FRESNEL_CONDUCTOR) ------------
+
+def conductor_reference(cos_i, n, k):
+    """The exact Fresnel of a complex index n + ik (numpy complex128)."""
+    eta = complex(n, k)
+    cos_t = np.sqrt(1 - (1 - cos_i ** 2) / eta ** 2 + 0j)
+    r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    return 0.5 * (abs(r_par) ** 2 + abs(r_perp) ** 2)
+
+
+def conductor_mirror(n, k, weight=1.0):
+    row = material([(MIRROR_LOBE, (weight,) * 3, 0, 1)])
+    row[4 + 7] = _core.MF_FRESNEL_CONDUCTOR
+    row[4 + 8:4 + 11] = n
+    row[4 + 11:4 + 14] = k
+    return row
+
+
+MIRROR_LOBE = _core.LOBE_MIRROR
+# Gold, silver, aluminium at about 650, 550, 450 nm (the node's default is
+# silver-like), a dielectric (k = 0, total reflection never), n < 1.
+METALS = [((0.18, 0.42, 1.37), (3.42, 2.35, 1.77)), ((0.15, 0.13, 0.13), (3.6, 3.3, 2.5)),
+          ((1.5, 0.96, 0.6), (7.6, 6.7, 5.4)), ((1.5, 1.5, 1.5), (0.0, 0.0, 0.0)),
+          ((2.757, 2.513, 2.231), (3.867, 3.404, 3.009))]
+
+
+@pytest.mark.parametrize("n,k", METALS)
+def test_conductor_mirror_reflects_the_exact_complex_fresnel(n, k):
+    """A smooth Physical Conductor's one sample carries F(cos theta_o) per
+    channel, against numpy's complex arithmetic (and, at k = 0, the
+    dielectric Fresnel)."""
+    m = conductor_mirror(n, k, 0.8)
+    for theta in (0.0, 30.0, 60.0, 80.0, 89.0):
+        wo, _ = direction(theta)
+        wi, w, pdf, delta = sample(m, wo, 4, 1)
+        assert np.all(delta == 1)
+        ref = [0.8 * conductor_reference(float(wo[2]), n[c], k[c]) for c in range(3)]
+        np.testing.assert_allclose(w[0], ref, rtol=2e-5, atol=1e-7)
+    if k[0] == 0.0:
+        for c in (1.0, 0.5, 0.1):
+            assert conductor_reference(c, 1.5, 0.0) == pytest.approx(_core.testing.fresnel_dielectric(c, 1.5), rel=1e-5)
