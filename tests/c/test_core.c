@@ -1098,7 +1098,7 @@ static void test_material_from_row(void) {
         bad[3] = counts[k];
         CHECKF(material_from_row(&m, bad) == -1, "lobe count %g accepted", counts[k]);
     }
-    const float types[] = {0.0f, -3.0f, (float)LOBE_HAIR_TRANSMISSION + 1, 1000.0f, 1e12f};
+    const float types[] = {0.0f, -3.0f, (float)LOBE_VELVET + 1, 1000.0f, 1e12f};
     for (int k = 0; k < 5; k++) {
         memcpy(bad, row, sizeof(row));
         bad[4 + LOBE_FLOATS] = types[k];

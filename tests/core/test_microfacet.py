@@ -229,7 +229,7 @@ def test_smooth_limit_matches_the_delta_lobes():
 def test_rows_parse_and_reject():
     ok = mf(GGX, 0.2, flags=MULTI | SCHLICK)
     evaluate(ok, direction(30.0)[0], np.array([[0.0, 0.0, 1.0]]))
-    for bad_flags in (-1.0, 64.0, float("nan")):
+    for bad_flags in (-1.0, 128.0, float("nan")):
         bad = ok.copy()
         bad[11] = bad_flags
         with pytest.raises(Exception):
