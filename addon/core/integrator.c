@@ -1056,6 +1056,7 @@ typedef struct {
     int from_volume;       /* the ray left a scatter point in a volume */
     int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
                               of scatter (path_state_next): the Light Path node's depths */
+    int diffuse_transmit;  /* kind VIS_TRANSMISSION from the Translucent BSDF: a diffuse ray to the Light Path node */
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1076,7 +1077,8 @@ static inline vec3 path_depths(const path_state_t *ps) {
  * its ray's kind, the depth, singular after a delta bounce (the camera's
  * ray is not singular), the per-kind and transparent bounces, the length. */
 static inline lp_ray_t path_ray(const path_state_t *ps, int depth, float t) {
-    return lp_ray(v3((float)ps->kind, (float)depth, ps->kind != VIS_CAMERA && ps->prev_delta ? 1.0f : 0.0f),
+    int kind = ps->kind | (ps->diffuse_transmit ? SVM_RAY_DIFFUSE_TRANSMIT : 0);
+    return lp_ray(v3((float)kind, (float)depth, ps->kind != VIS_CAMERA && ps->prev_delta ? 1.0f : 0.0f),
                   path_depths(ps), t, ps->transparent_bounce);
 }
 
@@ -1350,6 +1352,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
      * else diffuse (Lambert, the sheen, or aimed at glass), else glossy; the
      * Translucent BSDF (LABEL_TRANSMIT | LABEL_DIFFUSE) is transmission, the
      * velvet (LABEL_DIFFUSE, though a glossy closure for passes) diffuse. */
+    ps->diffuse_transmit = bs.transmitted && !uc_cone && b->lobes[bs.lobe].type == LOBE_TRANSLUCENT;
     if (bs.transmitted) ps->kind = VIS_TRANSMISSION;
     else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN ||
              b->lobes[bs.lobe].type == LOBE_VELVET)
@@ -1658,6 +1661,7 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
     ps->prev_pdf = pdf;
     ps->prev_delta = 0;
     ps->kind = VIS_DIFFUSE;
+    ps->diffuse_transmit = 0;
     ps->diffuse_share = v3(1, 1, 1);
     ps->recv = 0;
     ps->from_volume = 1;
@@ -1720,6 +1724,7 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
                 ps->prev_pdf = pdf;
                 ps->prev_delta = 0;
                 ps->kind = VIS_DIFFUSE;
+                ps->diffuse_transmit = 0;
                 ps->diffuse_share = v3(1, 1, 1);
                 ps->recv = 0;
                 ps->from_volume = 1;
@@ -1846,7 +1851,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             }
             /* A world some kinds of ray do not see is black to them (Cycles'
              * background visibility), to the camera too, alpha still 1. */
-            env_ray_t er = {ps.kind, depth, ps.kind != VIS_CAMERA && ps.prev_delta};
+            env_ray_t er = {ps.kind | (ps.diffuse_transmit ? SVM_RAY_DIFFUSE_TRANSMIT : 0), depth,
+                            ps.kind != VIS_CAMERA && ps.prev_delta};
             vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval_ray(&sc->env, ray.d, er);
             /* Camera rays and those after a delta bounce count it in full:
              * no pdf to look up (atan2 and acos, for the sky's every pixel). */

@@ -1352,12 +1352,13 @@ static vec3 sky_hosek(vec3 d, const float *p) {
 static float light_path(int32_t output, const svm_hit_t *hit) {
     vec3 ray = hit->in[SVM_IN_RAY], depths = hit->in[SVM_IN_DEPTHS];
     enum { VIS_CAMERA = 1, VIS_DIFFUSE = 2, VIS_GLOSSY = 4, VIS_TRANSMISSION = 8, VIS_SHADOW = 16 };  /* scene.h's */
-    int kind = (int)ray.x;
+    int kind = (int)ray.x, diffuse_transmit = (kind & SVM_RAY_DIFFUSE_TRANSMIT) != 0;
+    kind &= ~SVM_RAY_DIFFUSE_TRANSMIT;
     switch (output) {
     case SVM_LP_CAMERA: return kind == VIS_CAMERA;
-    case SVM_LP_DIFFUSE: return kind == VIS_DIFFUSE;
-    /* Every transmission the core samples is glass (glossy or singular): Cycles' PATH_RAY_GLOSSY too. */
-    case SVM_LP_GLOSSY: return kind == VIS_GLOSSY || kind == VIS_TRANSMISSION;
+    case SVM_LP_DIFFUSE: return kind == VIS_DIFFUSE || diffuse_transmit;
+    /* A transmission is glass (glossy or singular: Cycles' PATH_RAY_GLOSSY too) but the Translucent BSDF's. */
+    case SVM_LP_GLOSSY: return kind == VIS_GLOSSY || (kind == VIS_TRANSMISSION && !diffuse_transmit);
     case SVM_LP_SINGULAR: return ray.z;
     case SVM_LP_REFLECTION: return kind == VIS_DIFFUSE || kind == VIS_GLOSSY;
     case SVM_LP_TRANSMISSION: return kind == VIS_TRANSMISSION;

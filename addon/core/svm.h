@@ -195,6 +195,9 @@ enum {
  * PATH_RAY_IMPORTANCE_BAKE): no Light Path output is 1, and a guided sun
  * disc is left out (svm.c's SVM_SKY). */
 #define SVM_RAY_BAKE 64
+/* Or'ed into a VIS_TRANSMISSION kind: the ray the Translucent BSDF sampled,
+ * Cycles' PATH_RAY_DIFFUSE | PATH_RAY_TRANSMIT (diffuse, not glossy). */
+#define SVM_RAY_DIFFUSE_TRANSMIT 128
 
 /* SVM_IMAGE_PROJECT's projections (shader_graph.py's IMAGE_PROJECTIONS). */
 enum { SVM_IMAGE_SPHERE = 0, SVM_IMAGE_TUBE };

@@ -90,6 +90,52 @@ def test_translucent_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     assert_agree(images, BLOCK, rel_floor=1e-3, families=len(LEAF_CASES), label=case)
 
 
+
+def light_path_world(bpy, scene):
+    """A world of strength 2 x Is Diffuse Ray + 0.5 x Is Glossy Ray + 0.1,
+    reached by BSDF rays only (Cycles' Sampling None, Kajiya's 0 shadow
+    rays: light samples see the world as an emission ray, so their MIS
+    weights, which differ between the engines, would change the mean):
+    what a Translucent BSDF's ray (Cycles' PATH_RAY_DIFFUSE |
+    PATH_RAY_TRANSMIT) sees differs from a glass ray's."""
+    w = bscenes.world(bpy, scene, color=(1.0, 1.0, 1.0))
+    w.cycles.sampling_method = 'NONE'
+    nt = w.node_tree
+    lp = nt.nodes.new("ShaderNodeLightPath")
+    a = nt.nodes.new("ShaderNodeMath")
+    a.operation = 'MULTIPLY_ADD'
+    nt.links.new(lp.outputs["Is Diffuse Ray"], a.inputs[0])
+    a.inputs[1].default_value = 2.0
+    b = nt.nodes.new("ShaderNodeMath")
+    b.operation = 'MULTIPLY_ADD'
+    nt.links.new(lp.outputs["Is Glossy Ray"], b.inputs[0])
+    b.inputs[1].default_value = 0.5
+    b.inputs[2].default_value = 0.1
+    nt.links.new(b.outputs[0], a.inputs[2])
+    nt.links.new(a.outputs[0], nt.nodes["Background"].inputs["Strength"])
+
+
+def test_translucent_ray_is_diffuse_to_the_light_path_node(bpy_kajiya, tmp_path):
+    """A translucent card over a Light Path world, seen from above: through
+    the card the world shows its Is Diffuse Ray strength, as in Cycles (it
+    showed the Is Glossy Ray one: ratio 0.47)."""
+    bpy = bpy_kajiya
+
+    def build(seed):
+        scene = bscenes.empty(bpy, res=RES, samples=SPP)
+        scene.kajiya.seed = scene.cycles.seed = seed
+        scene.kajiya.max_bounces = scene.cycles.max_bounces = 4
+        scene.cycles.sample_clamp_direct = 0.0
+        light_path_world(bpy, scene)
+        scene.kajiya.shadow_rays = 0
+        bscenes.top_ortho_camera(bpy, scene, 3.0)
+        bscenes.plane(bpy, scene, "Leaf", 2.0, 0.0, leaf_material(bpy, "translucent"))
+        return scene
+    images = render_pairs(bpy, tmp_path, build)
+    for img in images.values():
+        assert np.all(np.isfinite(img))
+    assert_agree(images, BLOCK, rel_floor=1e-3, label="light path")
+
 # ---- the Sheen BSDF ------------------------------------------------------------
 
 def sheen_material(bpy, case):
