@@ -17,7 +17,7 @@ int material_from_row(material_t *m, const float *r) {
         index_of[i] = -1;
         const float *l = r + 4 + LOBE_FLOATS * i;
         lobe_t *lobe = &m->lobes[m->lobe_count];
-        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_HAIR_TRANSMISSION)) return -1;
+        if (!(l[0] >= (float)LOBE_LAMBERT && l[0] <= (float)LOBE_VELVET)) return -1;
         int hair = lobe_is_hair((int)l[0]);
         if (!(l[7] >= 0.0f && l[7] <= (hair ? (float)HAIR_FLAGS_MAX : (float)MF_FLAGS_ALL))) return -1;
         if (!(l[6] >= -1.0f && l[6] < 2147483520.0f)) return -1;
@@ -35,7 +35,8 @@ int material_from_row(material_t *m, const float *r) {
         lobe->above = (uint32_t)l[14];
         lobe->layer_weight = fminf(fmaxf(l[15], 0.0f), 1.0f);
         if (lobe->type == LOBE_SHEEN) lobe->exponent = fminf(fmaxf(l[4], 1e-3f), 1.0f);
-        if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82);
+        if (lobe->type == LOBE_VELVET) lobe->exponent = fminf(fmaxf(l[4], 0.0f), 1.0f);
+        if (lobe->type == LOBE_MIRROR) lobe->mf_flags = (int32_t)l[7] & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_FRESNEL_CONDUCTOR);
         if (lobe->type == LOBE_DIELECTRIC) lobe->mf_flags = (int32_t)l[7] & MF_FRESNEL_GENERALIZED;
         if (!(lobe->mf_flags & MF_FRESNEL_F82)) lobe->tint = v3(fmaxf(l[11], 0.0f), fmaxf(l[12], 0.0f), fmaxf(l[13], 0.0f));
         if (lobe_is_microfacet(lobe->type)) {
@@ -54,7 +55,7 @@ int material_from_row(material_t *m, const float *r) {
                 m->flags |= MAT_HAS_ANISOTROPIC;
             }
             lobe->mf_flags = (int32_t)l[7];
-            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_F82 | MF_COAT);
+            if (lobe->type != LOBE_MICROFACET) lobe->mf_flags &= ~(MF_FRESNEL_F82 | MF_COAT | MF_FRESNEL_CONDUCTOR);
             if (lobe->type == LOBE_MICROFACET_REFRACTION) lobe->mf_flags &= ~MF_FRESNEL_GENERALIZED;
             /* An index-matched interface has no refraction half vector: smooth, as Cycles. */
             if (lobe->type != LOBE_MICROFACET && fabsf(lobe->ior - 1.0f) < 1e-4f)
@@ -128,6 +129,7 @@ void bsdf_init(bsdf_t *b, const material_t *m, const vec3 *colors, int entering)
         b->select[i] = kfmax(vluminance(b->lobes[i].color), 0.0f);
         total += b->select[i];
         if (!lobe_is_delta(b->lobes[i].type) && b->select[i] > 0.0f) b->has_smooth = 1;
+        /* Cycles' Translucent takes maybe_ensure_valid_specular_reflection(N) as well. */
         if (b->lobes[i].type != LOBE_LAMBERT) b->has_specular = 1;
     }
     for (int i = 0; i < b->count; i++) b->select[i] = total > 0.0f ? b->select[i] / total : 0.0f;
@@ -229,12 +231,30 @@ static float sheen_density(sheen_ltc_t s, vec3 wo, vec3 wi) {
     return K_INV_PI * wi.z * (s.a / len2) * (s.a / len2);
 }
 
+/* Ashikhmin's velvet as Cycles' bsdf_ashikhmin_velvet_eval: an inverted
+ * Gaussian of cot^2 theta_h, D = exp(-cot^2 / s^2) / (pi s^2 sin^4), s =
+ * max(sigma, 0.01), with G = min(1, 2 cos_h |cos| / |wo.h|) on both sides;
+ * f = D G / (4 cos_o cos_i). Both above the normal. */
+static float velvet_f(float sigma, vec3 wo, vec3 wi) {
+    if (!(wo.z > 0.0f && wi.z > 0.0f)) return 0.0f;
+    vec3 h = vnorm(vadd(wo, wi));
+    float cos_h = h.z, cos_hi = fabsf(vdot(wo, h));
+    if (!(fabsf(cos_h) < 1.0f - 1e-5f && cos_hi > 1e-5f)) return 0.0f;
+    float s = fmaxf(sigma, 0.01f), inv_s2 = 1.0f / (s * s);
+    float r = fmaxf(cos_h / cos_hi, 1e-5f);
+    float G = fminf(1.0f, fminf(2.0f * r * wo.z, 2.0f * r * wi.z));
+    float sin2 = 1.0f - cos_h * cos_h;
+    float D = expf(-(cos_h * cos_h) / sin2 * inv_s2) * inv_s2 * K_INV_PI / (sin2 * sin2);
+    return 0.25f * D * G / (wo.z * wi.z);
+}
+
 /* Lambert does not depend on wo, so it is evaluated (and sampled) whichever
  * side of the shading normal the view is on, as Cycles' bsdf_diffuse_eval:
  * a smooth-shaded silhouette sees the view below the interpolated normal.
  * The other lobes need wo above their normal, which the integrator's
  * valid-reflection normal (bsdf_valid_reflection_normal) provides. */
 static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
+    if (l->type == LOBE_TRANSLUCENT) return wi.z < 0.0f ? vscale(l->color, K_INV_PI) : v3(0, 0, 0);
     if (wi.z <= 0.0f || (wo.z <= 0.0f && l->type != LOBE_LAMBERT)) return v3(0, 0, 0);
     switch (l->type) {
     case LOBE_LAMBERT:
@@ -246,6 +266,8 @@ static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
         vec3 h = vnorm(vadd(wo, wi));
         return vscale(l->color, blinn_norm(l->exponent) * cos_pow(h, v3(0, 0, 1), l->exponent));
     }
+    case LOBE_VELVET:
+        return vscale(l->color, velvet_f(l->exponent, wo, wi));
     case LOBE_SHEEN: {
         /* f cos = colour R D_LTC: the lobe's reflectance R(mu) times its density. */
         sheen_ltc_t s = sheen_lookup(wo.z, l->exponent);
@@ -257,8 +279,10 @@ static vec3 lobe_eval(const lobe_t *l, vec3 wo, vec3 wi) {
 }
 
 static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
-    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT) return 0.0f;
+    if (wo.z <= 0.0f && !lobe_is_diffuse(l->type)) return 0.0f;
     switch (l->type) {
+    case LOBE_TRANSLUCENT:
+        return pdf_cosine_hemisphere(-wi.z);
     case LOBE_LAMBERT:
         return pdf_cosine_hemisphere(wi.z);
     case LOBE_PHONG:
@@ -274,6 +298,8 @@ static float lobe_pdf(const lobe_t *l, vec3 wo, vec3 wi) {
     }
     case LOBE_SHEEN:
         return sheen_density(sheen_lookup(wo.z, l->exponent), wo, wi);
+    case LOBE_VELVET:
+        return wi.z > 0.0f ? 0.5f * K_INV_PI : 0.0f;
     default:
         return 0.0f;
     }
@@ -330,7 +356,8 @@ static float bump_term(int mode, vec3 bump_ns, vec3 wi, int diffuse) {
  * colour is not its albedo: a layer's Fresnel (generalized Schlick, F82)
  * and the sheen's reflectance; 1 for the others. */
 static float lobe_albedo_factor(const lobe_t *l, float mu) {
-    if ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) && (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82)))
+    if ((l->type == LOBE_MICROFACET || l->type == LOBE_MIRROR) &&
+        (l->mf_flags & (MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_FRESNEL_CONDUCTOR)))
         return microfacet_albedo_estimate(l, mu);
     if (l->type == LOBE_SHEEN) return bsdf_sheen_albedo(l, mu);
     return 1.0f;
@@ -434,15 +461,15 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
     vec3 f = v3(0, 0, 0);
     for (int i = 0; i < b->count; i++) {
         int type = b->lobes[i].type;
-        /* The sheen is diffuse, as Cycles labels it. */
-        if (!(type == LOBE_LAMBERT || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
+        /* The sheen and the translucent lobe are diffuse, as Cycles labels them. */
+        if (!(lobe_is_diffuse(type) || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
         if ((b->own_frame >> i) & 1u) {
             /* In the lobe's frame, its cosine for the caller's (bsdf.h). */
             vec3 o = frame_to_local(&b->lf[i], wo), d = frame_to_local(&b->lf[i], wi);
             vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], o, d, b->entering, v->energy[i])
                                                : lobe_eval(&b->lobes[i], o, d);
             if ((b->own_bump >> i) & 1u)
-                fi = vscale(fi, bump_term(b->own_bump_mode, b->lobe_bump_ns[i], d, type == LOBE_LAMBERT));
+                fi = vscale(fi, bump_term(b->own_bump_mode, b->lobe_bump_ns[i], d, lobe_is_diffuse(type)));
             float c = fabsf(wi.z);
             f = vadd(f, c > 1e-7f ? vmul(fi, vscale(v->scale[i], fabsf(d.z) / c)) : v3(0, 0, 0));
             continue;
@@ -450,7 +477,7 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
         vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], wo, wi, b->entering, v->energy[i])
                   : lobe_is_hair(type)     ? hair_lobe_eval(b, &b->lobes[i], wo, wi)
                                            : lobe_eval(&b->lobes[i], wo, wi);
-        if (b->bump) fi = vscale(fi, bump_term(b->bump, b->bump_ns, wi, type == LOBE_LAMBERT));
+        if (b->bump) fi = vscale(fi, bump_term(b->bump, b->bump_ns, wi, lobe_is_diffuse(type)));
         f = vadd(f, vmul(fi, v->scale[i]));
     }
     return f;
@@ -533,7 +560,7 @@ static int sample_lobe(const bsdf_t *b, const layered_t *v, int k, float acc, ve
     float p_sel = v->select[k];
     vec3 color = vmul(l->color, v->scale[k]);  /* a delta lobe's throughput */
     if (!(p_sel > 0.0f)) return 0;
-    if (wo.z <= 0.0f && l->type != LOBE_LAMBERT && !lobe_is_hair(l->type)) return 0;
+    if (wo.z <= 0.0f && !lobe_is_diffuse(l->type) && !lobe_is_hair(l->type)) return 0;
     u1 = remap_into(u1, acc, p_sel);
     s->delta = 0;
     s->lobe = k;
@@ -541,6 +568,17 @@ static int sample_lobe(const bsdf_t *b, const layered_t *v, int k, float acc, ve
     case LOBE_LAMBERT:
         s->wi = sample_cosine_hemisphere(u1, u2);
         break;
+    case LOBE_TRANSLUCENT:
+        s->wi = sample_cosine_hemisphere(u1, u2);
+        s->wi.z = -s->wi.z;
+        break;
+    case LOBE_VELVET: {
+        /* Uniform over the hemisphere, as Cycles. */
+        float z = u1, r = sqrtf(fmaxf(1.0f - z * z, 0.0f)), phi = 2.0f * K_PI * u2;
+        s->wi = v3(r * cosf(phi), r * sinf(phi), z);
+        if (s->wi.z <= 0.0f) return 0;
+        break;
+    }
     case LOBE_PHONG: {
         frame f = frame_from_normal(reflect_z(wo));
         s->wi = frame_to_world(&f, sample_cos_power(u1, u2, l->exponent));

@@ -1056,6 +1056,7 @@ typedef struct {
     int from_volume;       /* the ray left a scatter point in a volume */
     int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
                               of scatter (path_state_next): the Light Path node's depths */
+    int diffuse_transmit;  /* kind VIS_TRANSMISSION from the Translucent BSDF: a diffuse ray to the Light Path node */
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1076,7 +1077,8 @@ static inline vec3 path_depths(const path_state_t *ps) {
  * its ray's kind, the depth, singular after a delta bounce (the camera's
  * ray is not singular), the per-kind and transparent bounces, the length. */
 static inline lp_ray_t path_ray(const path_state_t *ps, int depth, float t) {
-    return lp_ray(v3((float)ps->kind, (float)depth, ps->kind != VIS_CAMERA && ps->prev_delta ? 1.0f : 0.0f),
+    int kind = ps->kind | (ps->diffuse_transmit ? SVM_RAY_DIFFUSE_TRANSMIT : 0);
+    return lp_ray(v3((float)kind, (float)depth, ps->kind != VIS_CAMERA && ps->prev_delta ? 1.0f : 0.0f),
                   path_depths(ps), t, ps->transparent_bounce);
 }
 
@@ -1219,7 +1221,7 @@ __attribute__((noinline, cold)) static void first_hit_colors(const bsdf_t *b, ve
         const lobe_t *l = &b->lobes[i];
         int slot = PASS_GLOSSY_COLOR;
         float F = 1.0f;
-        if (l->type == LOBE_LAMBERT) slot = PASS_DIFFUSE_COLOR;
+        if (lobe_is_diffuse(l->type)) slot = PASS_DIFFUSE_COLOR;  /* Cycles: Translucent is DiffCol */
         else if (l->type == LOBE_REFRACTION || l->type == LOBE_MICROFACET_REFRACTION) slot = PASS_TRANSMISSION_COLOR;
         else if (l->type == LOBE_DIELECTRIC || l->type == LOBE_MICROFACET_GLASS)
             F = fresnel_dielectric(fabsf(wo_local.z), b->entering ? l->ior : 1.0f / l->ior);
@@ -1252,7 +1254,7 @@ static void denoising_features(const camera_t *cam, const bsdf_t *b, vec3 ns, fi
         const lobe_t *l = &b->lobes[i];
         float w = (l->color.x + l->color.y + l->color.z) / 3.0f;
         sum_weight += w;
-        int diffuse_like = l->type == LOBE_LAMBERT || l->type == LOBE_SHEEN ||
+        int diffuse_like = lobe_is_diffuse(l->type) || l->type == LOBE_SHEEN || l->type == LOBE_VELVET ||
                            ((l->type == LOBE_PHONG || l->type == LOBE_BLINN) &&
                             l->exponent < bsdf_glossy_exponent(l->type, FEATURE_SPECULAR_ROUGHNESS)) ||
                            (lobe_is_microfacet(l->type) && l->alpha > 0.075f);
@@ -1347,9 +1349,13 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     float side = vdot(wi, s->ng);
     if (!(s->mat->flags & MAT_HAS_HAIR) && (!bs.transmitted ? side <= 0.0f : side >= 0.0f)) return 0;
     /* The ray's kind for ray visibility, as Cycles labels it: transmitted,
-     * else diffuse (Lambert, the sheen, or aimed at glass), else glossy. */
+     * else diffuse (Lambert, the sheen, or aimed at glass), else glossy; the
+     * Translucent BSDF (LABEL_TRANSMIT | LABEL_DIFFUSE) is transmission, the
+     * velvet (LABEL_DIFFUSE, though a glossy closure for passes) diffuse. */
+    ps->diffuse_transmit = bs.transmitted && !uc_cone && b->lobes[bs.lobe].type == LOBE_TRANSLUCENT;
     if (bs.transmitted) ps->kind = VIS_TRANSMISSION;
-    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN)
+    else if (uc_cone || b->lobes[bs.lobe].type == LOBE_LAMBERT || b->lobes[bs.lobe].type == LOBE_SHEEN ||
+             b->lobes[bs.lobe].type == LOBE_VELVET)
         ps->kind = VIS_DIFFUSE;
     else ps->kind = VIS_GLOSSY;
     /* Counted as Cycles' path_state_next counts them: a mirror is glossy, any transmission transmission. */
@@ -1655,6 +1661,7 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
     ps->prev_pdf = pdf;
     ps->prev_delta = 0;
     ps->kind = VIS_DIFFUSE;
+    ps->diffuse_transmit = 0;
     ps->diffuse_share = v3(1, 1, 1);
     ps->recv = 0;
     ps->from_volume = 1;
@@ -1717,6 +1724,7 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
                 ps->prev_pdf = pdf;
                 ps->prev_delta = 0;
                 ps->kind = VIS_DIFFUSE;
+                ps->diffuse_transmit = 0;
                 ps->diffuse_share = v3(1, 1, 1);
                 ps->recv = 0;
                 ps->from_volume = 1;
@@ -1843,7 +1851,8 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             }
             /* A world some kinds of ray do not see is black to them (Cycles'
              * background visibility), to the camera too, alpha still 1. */
-            env_ray_t er = {ps.kind, depth, ps.kind != VIS_CAMERA && ps.prev_delta};
+            env_ray_t er = {ps.kind | (ps.diffuse_transmit ? SVM_RAY_DIFFUSE_TRANSMIT : 0), depth,
+                            ps.kind != VIS_CAMERA && ps.prev_delta};
             vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval_ray(&sc->env, ray.d, er);
             /* Camera rays and those after a delta bounce count it in full:
              * no pdf to look up (atan2 and acos, for the sky's every pixel). */
