@@ -1617,6 +1617,33 @@ static vec3 volume_equiangular(const scene_t *sc, const medium_t *m, const ray_t
     return visfinite(c) ? c : v3(0, 0, 0);
 }
 
+/* A path scattering at p in medium med, t along the ray's segment seg: its
+ * direct light added, the phase function's direction the new ray (1), or
+ * -1 if the path ends. The scatter point takes the depth's light and BSDF
+ * dimensions, as the surface vertex it stands for. */
+static int volume_scatter(const scene_t *sc, const medium_t *med, vec3 p, ray_t *ray, const segment_mis_t *seg,
+                          float t, int depth, path_state_t *ps, sampler_t *smp, int64_t *rays, vec3 *L) {
+    if (sc->settings.shadow_rays > 0)
+        *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, med, &ps->media, seg, t, smp, depth,
+                                                         ps->transparent_bounce, path_depths(ps), rays)));
+    float u1, u2, pdf;
+    sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
+    vec3 wi, f_over_pdf;
+    if (!medium_phase_sample(med, ray->d, u1, u2, &wi, &pdf, &f_over_pdf)) return -1;
+    ps->beta = vmul(ps->beta, f_over_pdf);
+    if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
+    ps->prev_pdf = pdf;
+    ps->prev_delta = 0;
+    ps->kind = VIS_DIFFUSE;
+    ps->diffuse_transmit = 0;
+    ps->diffuse_share = v3(1, 1, 1);
+    ps->recv = 0;
+    ps->from_volume = 1;
+    ps->volume_bounce++;
+    *ray = ray_make(p, wi);
+    return 1;
+}
+
 /* The segment of `length` from t0 along ray through medium med (Cycles'
  * volume_integrate for a homogeneous medium). Where the path may still
  * scatter (the medium scatters, and neither Max Bounces nor Volume Bounces
@@ -1649,25 +1676,7 @@ static int volume_segment(const scene_t *sc, const medium_t *med, ray_t *ray, fl
     if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
     if (!scattered) return 0;
     vec3 p = vadd(ray->o, vscale(ray->d, t0 + t));
-    if (sc->settings.shadow_rays > 0)
-        *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, med, &ps->media, &seg, t, smp, depth,
-                                                         ps->transparent_bounce, path_depths(ps), rays)));
-    float u1, u2, pdf;
-    sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
-    vec3 wi, f_over_pdf;
-    if (!medium_phase_sample(med, ray->d, u1, u2, &wi, &pdf, &f_over_pdf)) return -1;
-    ps->beta = vmul(ps->beta, f_over_pdf);
-    if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
-    ps->prev_pdf = pdf;
-    ps->prev_delta = 0;
-    ps->kind = VIS_DIFFUSE;
-    ps->diffuse_transmit = 0;
-    ps->diffuse_share = v3(1, 1, 1);
-    ps->recv = 0;
-    ps->from_volume = 1;
-    ps->volume_bounce++;
-    *ray = ray_make(p, wi);
-    return 1;
+    return volume_scatter(sc, med, p, ray, &seg, t, depth, ps, smp, rays, L);
 }
 
 /* volume_segment through a stack with a heterogeneous volume: tentative
@@ -1712,25 +1721,7 @@ static int volume_segment_tracked(const scene_t *sc, ray_t *ray, float t0, float
                 ps->beta = vscale(ps->beta, 1.0f / (mu * p_s));
                 if (!visfinite(ps->beta)) return -1;
                 segment_mis_t seg = {vadd(ray->o, vscale(ray->d, t0)), length, {0, 0, 0}, 1};
-                if (sc->settings.shadow_rays > 0)
-                    *L = vadd(*L, vmul(ps->beta, volume_direct_light(sc, p, ray->d, &m, &ps->media, &seg, t, smp, depth,
-                                                                     ps->transparent_bounce, path_depths(ps), rays)));
-                float u1, u2, pdf;
-                sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
-                vec3 wi, f_over_pdf;
-                if (!medium_phase_sample(&m, ray->d, u1, u2, &wi, &pdf, &f_over_pdf)) return -1;
-                ps->beta = vmul(ps->beta, f_over_pdf);
-                if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
-                ps->prev_pdf = pdf;
-                ps->prev_delta = 0;
-                ps->kind = VIS_DIFFUSE;
-                ps->diffuse_transmit = 0;
-                ps->diffuse_share = v3(1, 1, 1);
-                ps->recv = 0;
-                ps->from_volume = 1;
-                ps->volume_bounce++;
-                *ray = ray_make(p, wi);
-                return 1;
+                return volume_scatter(sc, &m, p, ray, &seg, t, depth, ps, smp, rays, L);
             }
             ps->beta = vmul(ps->beta, vscale(sigma_n, 1.0f / (mu * (1.0f - p_s))));
             if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
