@@ -157,3 +157,21 @@ def instance_on_points(bpy, scene, points, instance_node, material, rotation=(0.
     ng.links.new(iop.outputs[0], go.inputs[0])
     ob.modifiers.new("GN", 'NODES').node_group = ng
     return ob
+
+
+def ball_stage(bpy, res, spp, seed, bounces):
+    """The material-ball stage the Cycles comparisons of BSDFs share: As
+    Cycles models, both engines seeded, caustics on and no clamp in Cycles,
+    a grey world, a grey floor at z = -1, a square lamp above and a camera
+    looking at the origin from -y."""
+    scene = empty(bpy, res=res, samples=spp)
+    scene.kajiya.glossy_model = 'CYCLES'
+    scene.kajiya.seed = scene.cycles.seed = seed
+    scene.kajiya.max_bounces = scene.cycles.max_bounces = bounces
+    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
+    scene.cycles.sample_clamp_direct = 0.0
+    world(bpy, scene, color=(0.3, 0.35, 0.4), strength=1.0)
+    camera(bpy, scene, location=(0, -4.5, 1.2), rotation=(math.radians(76), 0, 0), lens=50.0)
+    plane(bpy, scene, "Floor", 20.0, -1.0, diffuse(bpy, (0.5, 0.5, 0.5), "Floor"))
+    mesh(bpy, scene, "Lamp", [(-1, -1, 3), (-1, 1, 3), (1, 1, 3), (1, -1, 3)], [(0, 1, 2, 3)], emission(bpy, 4.0))
+    return scene

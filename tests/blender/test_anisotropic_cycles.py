@@ -153,17 +153,7 @@ def ball(bpy, scene, material, uv=False, radius=1.0, nu=48, nv=24):
 
 
 def aniso_scene(bpy, case, seed):
-    scene = bscenes.empty(bpy, res=RES, samples=SPP)
-    scene.kajiya.glossy_model = 'CYCLES'
-    scene.kajiya.seed = scene.cycles.seed = seed
-    scene.kajiya.max_bounces = scene.cycles.max_bounces = 16
-    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
-    scene.cycles.sample_clamp_direct = 0.0
-    bscenes.world(bpy, scene, color=(0.3, 0.35, 0.4), strength=1.0)
-    bscenes.camera(bpy, scene, location=(0, -4.5, 1.2), rotation=(math.radians(76), 0, 0), lens=50.0)
-    bscenes.plane(bpy, scene, "Floor", 20.0, -1.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Floor"))
-    bscenes.mesh(bpy, scene, "Lamp", [(-1, -1, 3), (-1, 1, 3), (1, 1, 3), (1, -1, 3)], [(0, 1, 2, 3)],
-                 bscenes.emission(bpy, 4.0))
+    scene = bscenes.ball_stage(bpy, RES, SPP, seed, bounces=16)
     if case == "principled-default":
         mat = node_material(bpy, node("ShaderNodeBsdfPrincipled", Metallic=1.0, Roughness=0.4,
                                       Base_Color=(0.8, 0.5, 0.2, 1), Anisotropic=0.8, Anisotropic_Rotation=0.25))

@@ -141,17 +141,7 @@ CASES = ["coat", "glass", "sheen", "anisotropic", "specular", "glossy", "coat-no
 
 
 def ball_scene(bpy, case, seed):
-    scene = bscenes.empty(bpy, res=RES, samples=SPP)
-    scene.kajiya.glossy_model = 'CYCLES'
-    scene.kajiya.seed = scene.cycles.seed = seed
-    scene.kajiya.max_bounces = scene.cycles.max_bounces = 8
-    scene.cycles.caustics_reflective = scene.cycles.caustics_refractive = True
-    scene.cycles.sample_clamp_direct = 0.0
-    bscenes.world(bpy, scene, color=(0.3, 0.35, 0.4), strength=1.0)
-    bscenes.camera(bpy, scene, location=(0, -4.5, 1.2), rotation=(math.radians(76), 0, 0), lens=50.0)
-    bscenes.plane(bpy, scene, "Floor", 20.0, -1.0, bscenes.diffuse(bpy, (0.5, 0.5, 0.5), "Floor"))
-    bscenes.mesh(bpy, scene, "Lamp", [(-1, -1, 3), (-1, 1, 3), (1, 1, 3), (1, -1, 3)], [(0, 1, 2, 3)],
-                 bscenes.emission(bpy, 4.0))
+    scene = bscenes.ball_stage(bpy, RES, SPP, seed, bounces=8)
     from test_anisotropic_cycles import ball
     ball(bpy, scene, material(bpy, case))
     return scene
