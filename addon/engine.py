@@ -7,6 +7,7 @@ light transport happens in the core.
 
 import os
 import time
+import traceback
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
 import bpy
@@ -174,11 +175,24 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             self.register_pass(scene, renderlayer, name, channels, chan_id, kind)
 
     def render(self, depsgraph):
+        """A render that fails ends in error_set: bpy 5.0.1 crashes writing
+        an EXR (BKE_image_render_write_exr) when render() returns, or raises,
+        having written no tile and set no error."""
+        try:
+            self._render(depsgraph)
+        except Exception as e:
+            traceback.print_exc()
+            message = f"Kajiya failed: {type(e).__name__}: {e}"
+            self.report({'ERROR'}, message)
+            self.error_set(message)
+
+    def _render(self, depsgraph):
         scene = depsgraph.scene
         width, height = self.resolution_x, self.resolution_y
         region = render_region(scene.render, width, height)
         if region[2] <= 0 or region[3] <= 0:
             self.report({'ERROR'}, "The Render Region is empty")
+            self.error_set("The Render Region is empty")
             return
         # Blender calls render() once per view layer Use for Rendering, each
         # with its own depsgraph, and the tiles go into that layer of the

@@ -43,6 +43,38 @@ def test_register_render_unregister_twice_in_one_process(tmp_path):
     assert "REGISTER-CYCLE-OK" in res.stdout
 
 
+@pytest.mark.parametrize("raised", ["NameError", "RuntimeError"])
+def test_a_failing_render_is_an_error_not_a_crash(tmp_path, raised):
+    """An exception inside render() (a bug in the export, the core) must reach
+    the user as an error: returning with no tile written crashed bpy 5.0.1
+    when it wrote the EXR (BKE_image_render_write_exr)."""
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {ROOT!r})
+        sys.path.insert(0, {os.path.join(ROOT, 'tests', 'blender')!r})
+        import bpy, addon, bscenes
+        from addon import export
+        addon.register()
+        scene = bscenes.empty(bpy)
+        bscenes.camera(bpy, scene)
+        bscenes.cube(bpy, scene, material=bscenes.diffuse(bpy, (0.5, 0.5, 0.5)))
+        scene.render.image_settings.file_format = 'OPEN_EXR'
+        scene.render.filepath = {str(tmp_path / 'out')!r}
+        def fail(*a, **k):
+            raise {raised}("injected")
+        export.export_scene = fail
+        try:
+            bpy.ops.render.render(write_still=True)
+        except RuntimeError as e:
+            print('RENDER-FAILED:', e)
+        print('SURVIVED')
+    """)
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert "SURVIVED" in res.stdout
+    assert f"Kajiya failed: {raised}: injected" in res.stdout + res.stderr
+
+
 def test_engine_is_listed_with_cycles_style_panels(bpy_kajiya):
     bpy = bpy_kajiya
     engines = {getattr(e, 'bl_idname', ''): e for e in bpy.types.RenderEngine.__subclasses__()}
