@@ -23,8 +23,10 @@
  * the same five per bounce, so a dimension means the same decision in every
  * sample of a pixel and the Sobol' points stratify it. The n shadow rays of
  * a vertex draw points index * n + i of their dimensions, so they are
- * stratified within one camera sample too. Past SOBOL_BOUNCES the path's
- * PCG stream takes over: those vertices carry little of the image. */
+ * stratified within one camera sample too. From bounce SOBOL_BOUNCES on the
+ * path's PCG stream takes over: those vertices carry little of the image
+ * (paths reaching them are few after Russian roulette), and a Sobol' pair
+ * costs a shuffle and two Owen scrambles, a PCG pair two steps. */
 enum { DIM_FILM = 0, DIM_LENS = 1, DIM_BOUNCE0 = 2 };
 enum {
     DIM_LIGHT = 0,          /* 2D: environment or which light, then the point on it */
@@ -36,11 +38,14 @@ enum {
 };
 #define SOBOL_BOUNCES 16
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
-/* The shutter time of a path, for scenes with motion only: past the cached
- * dimensions, so a still scene's dimensions and points stay as they are
- * (SOBOL_DIMS + 0: the padded light dimensions, SOBOL_DIMS + a bounce's
- * dimension, start at + DIM_BOUNCE0). */
-enum { DIM_TIME = SOBOL_DIMS };
+/* The padded dimensions (drawn uncached, each its own shuffle and scramble)
+ * are numbered from PADDED_DIMS on, as if 16 bounces were Sobol', so they
+ * do not move with SOBOL_BOUNCES. The shutter time of a path, for scenes
+ * with motion only, is the first (PADDED_DIMS + 0: the padded light
+ * dimensions, PADDED_DIMS + a bounce's dimension, start at + DIM_BOUNCE0). */
+#define PADDED_BOUNCES 16
+enum { PADDED_DIMS = DIM_BOUNCE0 + PADDED_BOUNCES * DIMS_PER_BOUNCE };
+enum { DIM_TIME = PADDED_DIMS };
 
 
 static inline uint32_t bounce_dim(int depth, int which) {
@@ -857,7 +862,7 @@ static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hi
 static inline float light_choice_1d(sampler_t *smp, uint64_t index, int depth) {
     uint32_t dim = bounce_dim(depth, DIM_LIGHT);
     if (dim >= smp->dims) return rng_next(&smp->rng);
-    return sampler_1d_uncached(smp, index, SOBOL_DIMS + dim);
+    return sampler_1d_uncached(smp, index, PADDED_DIMS + dim);
 }
 
 /* Light from below the geometric surface reaches a material only through
@@ -1057,6 +1062,11 @@ typedef struct {
     int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
                               of scatter (path_state_next): the Light Path node's depths */
     int diffuse_transmit;  /* kind VIS_TRANSMISSION from the Translucent BSDF: a diffuse ray to the Light Path node */
+    /* Some light is hidden from diffuse or glossy rays, so scatter keeps
+     * diffuse_share. Else lamp_visible_share's sum of the two shares is 1
+     * whatever the share (d + (1 - d) rounds to 1 for d in [0, 2]), and
+     * the two BSDF evaluations per bounce it takes are skipped. */
+    int track_share;
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1294,8 +1304,8 @@ __attribute__((noinline, cold)) static float mist_complement(const camera_t *cam
  * own are untouched. */
 __attribute__((noinline, cold)) static float ambient_occlusion(const scene_t *sc, const surface_t *s, const sampler_t *smp, float distance,
                                int64_t *rays) {
-    float u1 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS);
-    float u2 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + 1);
+    float u1 = sampler_1d_uncached(smp, smp->index, 2 * PADDED_DIMS);
+    float u2 = sampler_1d_uncached(smp, smp->index, 2 * PADDED_DIMS + 1);
     frame f = frame_from_normal(s->ns);
     vec3 wi = frame_to_world(&f, sample_cosine_hemisphere(u1, u2));
     if (!(vdot(wi, s->ng) > 0.0f)) return 0.0f;
@@ -1366,7 +1376,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
     ps->from_volume = 0;
-    if (sc->lights.any_hidden && !bs.delta) {
+    if (ps->track_share && !bs.delta) {
         vec3 fd = bsdf_eval_kinds(b, wo_local, bs.wi, 1, 0), ft = bsdf_eval(b, wo_local, bs.wi);
         ps->diffuse_share = v3(ft.x > 0.0f ? fd.x / ft.x : 0.0f, ft.y > 0.0f ? fd.y / ft.y : 0.0f,
                                ft.z > 0.0f ? fd.z / ft.z : 0.0f);
@@ -1422,7 +1432,7 @@ static int transparent_choose(const bsdf_t *b, vec3 wo_local, sampler_t *smp, in
                               path_state_t *ps) {
     float t = vavg(b->transparent), lobes = bsdf_sample_weight(b, wo_local);
     float p = t / kfmax(1.0f, t + lobes);
-    float u = passes == 0 && depth < SOBOL_BOUNCES ? sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + (uint32_t)depth)
+    float u = passes == 0 && depth < PADDED_BOUNCES ? sampler_1d_uncached(smp, smp->index, 2 * PADDED_DIMS + (uint32_t)depth)
                                                    : rng_next(&smp->rng);
     if (u < p) {
         ps->beta = vmul(ps->beta, vscale(b->transparent, 1.0f / p));
@@ -2136,6 +2146,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
     int want_varying_aovs = aov_floats > 0 && sc->aov_svm.count > 0;
     int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
+    uint32_t hidden_kinds = 0;  /* the ray kinds some light is hidden from */
+    for (int32_t i = 0; sc->lights.any_hidden && i < sc->lights.count; i++) hidden_kinds |= sc->lights.lights[i].hidden;
+    int track_share = (hidden_kinds & (VIS_DIFFUSE | VIS_GLOSSY)) != 0;
     vec3 sample_groups[MAX_LIGHTGROUPS];
     /* The scene of the catchers alone: this one with every other surface
      * passed through by its rays (hit_visible). A catcher buffer is filled
@@ -2218,6 +2231,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     continue;
                 }
                 path_state_t ps = {v3(1, 1, 1), -1, 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
+                ps.track_share = track_share;
                 if (sc->volumes.count) ps.media = sc->camera_media;
                 first_hit_t fh;
                 if (want_first_hit) {
