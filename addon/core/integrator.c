@@ -1067,6 +1067,10 @@ typedef struct {
      * whatever the share (d + (1 - d) rounds to 1 for d in [0, 2]), and
      * the two BSDF evaluations per bounce it takes are skipped. */
     int track_share;
+    /* Every light a ray can cross is a sun, which only a ray that meets no
+     * surface reaches (intersect_shape: LIGHT_SUN): a ray that hits one
+     * skips lights_crossed. */
+    int suns_only_crossed;
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1800,7 +1804,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
-        if (sc->lights.visible_count) {
+        if (sc->lights.visible_count && !(found && ps.suns_only_crossed)) {
             vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL,
                                                   tracked, groups));
             if (groups) groups_take(sc, fh, ps.beta, groups);
@@ -2149,6 +2153,9 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     uint32_t hidden_kinds = 0;  /* the ray kinds some light is hidden from */
     for (int32_t i = 0; sc->lights.any_hidden && i < sc->lights.count; i++) hidden_kinds |= sc->lights.lights[i].hidden;
     int track_share = (hidden_kinds & (VIS_DIFFUSE | VIS_GLOSSY)) != 0;
+    int suns_only_crossed = 1;
+    for (int32_t i = 0; i < sc->lights.visible_count; i++)
+        suns_only_crossed &= sc->lights.lights[sc->lights.visible[i]].type == LIGHT_SUN;
     vec3 sample_groups[MAX_LIGHTGROUPS];
     /* The scene of the catchers alone: this one with every other surface
      * passed through by its rays (hit_visible). A catcher buffer is filled
@@ -2232,6 +2239,7 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                 }
                 path_state_t ps = {v3(1, 1, 1), -1, 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
                 ps.track_share = track_share;
+                ps.suns_only_crossed = suns_only_crossed;
                 if (sc->volumes.count) ps.media = sc->camera_media;
                 first_hit_t fh;
                 if (want_first_hit) {
