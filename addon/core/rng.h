@@ -82,6 +82,24 @@ static inline uint32_t sobol_dim1_reversed(uint32_t i) {
     return i;
 }
 
+/* reverse_bits of both 32-bit halves of x at once: the swaps of bits,
+ * pairs and nibbles stay within each half, and a 64-bit byte swap then
+ * reverses each half's bytes but also exchanges the halves, which the
+ * rotation by 32 undoes. */
+static inline uint64_t reverse_bits_pair(uint64_t x) {
+    x = ((x & 0xaaaaaaaaaaaaaaaaull) >> 1) | ((x & 0x5555555555555555ull) << 1);
+    x = ((x & 0xccccccccccccccccull) >> 2) | ((x & 0x3333333333333333ull) << 2);
+    x = ((x & 0xf0f0f0f0f0f0f0f0ull) >> 4) | ((x & 0x0f0f0f0f0f0f0f0full) << 4);
+#if defined(__GNUC__) || defined(__clang__)
+    x = __builtin_bswap64(x);
+#else
+    x = ((x & 0xff00ff00ff00ff00ull) >> 8) | ((x & 0x00ff00ff00ff00ffull) << 8);
+    x = ((x & 0xffff0000ffff0000ull) >> 16) | ((x & 0x0000ffff0000ffffull) << 16);
+    x = (x >> 32) | (x << 32);
+#endif
+    return (x >> 32) | (x << 32);
+}
+
 static inline float bits_to_unit(uint32_t x) {
     return (float)(x >> 8) * (1.0f / 16777216.0f);  /* 24 bits: never 1.0 */
 }
@@ -108,8 +126,10 @@ static inline uint32_t sobol_dim_hash(uint32_t pixel, uint32_t dim) {
  * pair's hash h = sobol_dim_hash(pixel, dim). Dimension 0 is the van der
  * Corput radical inverse, whose bit-reversed form is the index itself. */
 static inline void sobol_burley_2d_shuffled(uint32_t h, uint32_t j, float *u, float *v) {
-    *u = bits_to_unit(reverse_bits(owen_reversed(j, h ^ 0x63d83595u)));
-    *v = bits_to_unit(reverse_bits(owen_reversed(sobol_dim1_reversed(j), h ^ 0x8ca1f1b5u)));
+    uint64_t uv = reverse_bits_pair((uint64_t)owen_reversed(j, h ^ 0x63d83595u) |
+                                    (uint64_t)owen_reversed(sobol_dim1_reversed(j), h ^ 0x8ca1f1b5u) << 32);
+    *u = bits_to_unit((uint32_t)uv);
+    *v = bits_to_unit((uint32_t)(uv >> 32));
 }
 
 /* A 1D dimension: the first coordinate of its own pair (a shuffled,
