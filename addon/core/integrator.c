@@ -36,7 +36,9 @@ enum {
     DIM_RR = 4,             /* 1D: Russian roulette */
     DIMS_PER_BOUNCE = 5
 };
-#define SOBOL_BOUNCES 16
+/* 2: -3.0% instructions on the interior, -1.3% on the closed box, -0.8% on
+ * the Cornell box; relMSE x spp at 64 spp +0.4% (1 s.e.), +0.2%, +0.0%. */
+#define SOBOL_BOUNCES 2
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
 /* The padded dimensions (drawn uncached, each its own shuffle and scramble)
  * are numbered from PADDED_DIMS on, as if 16 bounces were Sobol', so they
