@@ -98,14 +98,21 @@ static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_erro
     float at[9];  /* a deforming mesh's triangle at the path's time */
     const float *t = in ? bvh_triangle_at(&sc->instances.meshes[in->mesh].bvh, hit->prim, sc->instances.time, at)
                         : sc->bvh.tri_verts + 9 * (size_t)hit->prim;
-    vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
+    /* Per coordinate, in the order of the vec3 form (bit for bit the same):
+     * the compiler's partial vectorisation of the vec3 form spends more
+     * instructions on shuffles than on the arithmetic. */
     float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
-    *p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
-    vec3 abs_sum = vadd(vadd(vscale(v3(fabsf(p0.x), fabsf(p0.y), fabsf(p0.z)), fabsf(b0)),
-                             vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b1))),
-                        vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
-    *p_error = vscale(abs_sum, gamma_n(7));
-    vec3 n = vcross(vsub(p1, p0), vsub(p2, p0));
+    float ab0 = fabsf(b0), ab1 = fabsf(b1), ab2 = fabsf(b2), g = gamma_n(7);
+    float pc[3], ec[3];
+    for (int c = 0; c < 3; c++) {
+        pc[c] = t[c] * b0 + t[3 + c] * b1 + t[6 + c] * b2;
+        ec[c] = (fabsf(t[c]) * ab0 + fabsf(t[3 + c]) * ab1 + fabsf(t[6 + c]) * ab2) * g;
+    }
+    *p = v3(pc[0], pc[1], pc[2]);
+    *p_error = v3(ec[0], ec[1], ec[2]);
+    float e1x = t[3] - t[0], e1y = t[4] - t[1], e1z = t[5] - t[2];
+    float e2x = t[6] - t[0], e2y = t[7] - t[1], e2z = t[8] - t[2];
+    vec3 n = v3(e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x);
     if (in) {
         *p = instance_point_to_world(in, *p, *p_error, p_error);
         n = instance_normal_to_world(in, n);
