@@ -23,8 +23,10 @@
  * the same five per bounce, so a dimension means the same decision in every
  * sample of a pixel and the Sobol' points stratify it. The n shadow rays of
  * a vertex draw points index * n + i of their dimensions, so they are
- * stratified within one camera sample too. Past SOBOL_BOUNCES the path's
- * PCG stream takes over: those vertices carry little of the image. */
+ * stratified within one camera sample too. From bounce SOBOL_BOUNCES on the
+ * path's PCG stream takes over: those vertices carry little of the image
+ * (paths reaching them are few after Russian roulette), and a Sobol' pair
+ * costs a shuffle and two Owen scrambles, a PCG pair two steps. */
 enum { DIM_FILM = 0, DIM_LENS = 1, DIM_BOUNCE0 = 2 };
 enum {
     DIM_LIGHT = 0,          /* 2D: environment or which light, then the point on it */
@@ -34,13 +36,18 @@ enum {
     DIM_RR = 4,             /* 1D: Russian roulette */
     DIMS_PER_BOUNCE = 5
 };
-#define SOBOL_BOUNCES 16
+/* 2: -3.0% instructions on the interior, -1.3% on the closed box, -0.8% on
+ * the Cornell box; relMSE x spp at 64 spp +0.4% (1 s.e.), +0.2%, +0.0%. */
+#define SOBOL_BOUNCES 2
 enum { SOBOL_DIMS = DIM_BOUNCE0 + SOBOL_BOUNCES * DIMS_PER_BOUNCE };
-/* The shutter time of a path, for scenes with motion only: past the cached
- * dimensions, so a still scene's dimensions and points stay as they are
- * (SOBOL_DIMS + 0: the padded light dimensions, SOBOL_DIMS + a bounce's
- * dimension, start at + DIM_BOUNCE0). */
-enum { DIM_TIME = SOBOL_DIMS };
+/* The padded dimensions (drawn uncached, each its own shuffle and scramble)
+ * are numbered from PADDED_DIMS on, as if 16 bounces were Sobol', so they
+ * do not move with SOBOL_BOUNCES. The shutter time of a path, for scenes
+ * with motion only, is the first (PADDED_DIMS + 0: the padded light
+ * dimensions, PADDED_DIMS + a bounce's dimension, start at + DIM_BOUNCE0). */
+#define PADDED_BOUNCES 16
+enum { PADDED_DIMS = DIM_BOUNCE0 + PADDED_BOUNCES * DIMS_PER_BOUNCE };
+enum { DIM_TIME = PADDED_DIMS };
 
 
 static inline uint32_t bounce_dim(int depth, int which) {
@@ -91,14 +98,21 @@ static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_erro
     float at[9];  /* a deforming mesh's triangle at the path's time */
     const float *t = in ? bvh_triangle_at(&sc->instances.meshes[in->mesh].bvh, hit->prim, sc->instances.time, at)
                         : sc->bvh.tri_verts + 9 * (size_t)hit->prim;
-    vec3 p0 = v3(t[0], t[1], t[2]), p1 = v3(t[3], t[4], t[5]), p2 = v3(t[6], t[7], t[8]);
+    /* Per coordinate, in the order of the vec3 form (bit for bit the same):
+     * the compiler's partial vectorisation of the vec3 form spends more
+     * instructions on shuffles than on the arithmetic. */
     float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
-    *p = vadd(vadd(vscale(p0, b0), vscale(p1, b1)), vscale(p2, b2));
-    vec3 abs_sum = vadd(vadd(vscale(v3(fabsf(p0.x), fabsf(p0.y), fabsf(p0.z)), fabsf(b0)),
-                             vscale(v3(fabsf(p1.x), fabsf(p1.y), fabsf(p1.z)), fabsf(b1))),
-                        vscale(v3(fabsf(p2.x), fabsf(p2.y), fabsf(p2.z)), fabsf(b2)));
-    *p_error = vscale(abs_sum, gamma_n(7));
-    vec3 n = vcross(vsub(p1, p0), vsub(p2, p0));
+    float ab0 = fabsf(b0), ab1 = fabsf(b1), ab2 = fabsf(b2), g = gamma_n(7);
+    float pc[3], ec[3];
+    for (int c = 0; c < 3; c++) {
+        pc[c] = t[c] * b0 + t[3 + c] * b1 + t[6 + c] * b2;
+        ec[c] = (fabsf(t[c]) * ab0 + fabsf(t[3 + c]) * ab1 + fabsf(t[6 + c]) * ab2) * g;
+    }
+    *p = v3(pc[0], pc[1], pc[2]);
+    *p_error = v3(ec[0], ec[1], ec[2]);
+    float e1x = t[3] - t[0], e1y = t[4] - t[1], e1z = t[5] - t[2];
+    float e2x = t[6] - t[0], e2y = t[7] - t[1], e2z = t[8] - t[2];
+    vec3 n = v3(e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x);
     if (in) {
         *p = instance_point_to_world(in, *p, *p_error, p_error);
         n = instance_normal_to_world(in, n);
@@ -857,7 +871,7 @@ static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hi
 static inline float light_choice_1d(sampler_t *smp, uint64_t index, int depth) {
     uint32_t dim = bounce_dim(depth, DIM_LIGHT);
     if (dim >= smp->dims) return rng_next(&smp->rng);
-    return sampler_1d_uncached(smp, index, SOBOL_DIMS + dim);
+    return sampler_1d_uncached(smp, index, PADDED_DIMS + dim);
 }
 
 /* Light from below the geometric surface reaches a material only through
@@ -1057,6 +1071,15 @@ typedef struct {
     int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
                               of scatter (path_state_next): the Light Path node's depths */
     int diffuse_transmit;  /* kind VIS_TRANSMISSION from the Translucent BSDF: a diffuse ray to the Light Path node */
+    /* Some light is hidden from diffuse or glossy rays, so scatter keeps
+     * diffuse_share. Else lamp_visible_share's sum of the two shares is 1
+     * whatever the share (d + (1 - d) rounds to 1 for d in [0, 2]), and
+     * the two BSDF evaluations per bounce it takes are skipped. */
+    int track_share;
+    /* Every light a ray can cross is a sun, which only a ray that meets no
+     * surface reaches (intersect_shape: LIGHT_SUN): a ray that hits one
+     * skips lights_crossed. */
+    int suns_only_crossed;
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1294,8 +1317,8 @@ __attribute__((noinline, cold)) static float mist_complement(const camera_t *cam
  * own are untouched. */
 __attribute__((noinline, cold)) static float ambient_occlusion(const scene_t *sc, const surface_t *s, const sampler_t *smp, float distance,
                                int64_t *rays) {
-    float u1 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS);
-    float u2 = sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + 1);
+    float u1 = sampler_1d_uncached(smp, smp->index, 2 * PADDED_DIMS);
+    float u2 = sampler_1d_uncached(smp, smp->index, 2 * PADDED_DIMS + 1);
     frame f = frame_from_normal(s->ns);
     vec3 wi = frame_to_world(&f, sample_cosine_hemisphere(u1, u2));
     if (!(vdot(wi, s->ng) > 0.0f)) return 0.0f;
@@ -1366,7 +1389,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
     ps->from_volume = 0;
-    if (sc->lights.any_hidden && !bs.delta) {
+    if (ps->track_share && !bs.delta) {
         vec3 fd = bsdf_eval_kinds(b, wo_local, bs.wi, 1, 0), ft = bsdf_eval(b, wo_local, bs.wi);
         ps->diffuse_share = v3(ft.x > 0.0f ? fd.x / ft.x : 0.0f, ft.y > 0.0f ? fd.y / ft.y : 0.0f,
                                ft.z > 0.0f ? fd.z / ft.z : 0.0f);
@@ -1422,7 +1445,7 @@ static int transparent_choose(const bsdf_t *b, vec3 wo_local, sampler_t *smp, in
                               path_state_t *ps) {
     float t = vavg(b->transparent), lobes = bsdf_sample_weight(b, wo_local);
     float p = t / kfmax(1.0f, t + lobes);
-    float u = passes == 0 && depth < SOBOL_BOUNCES ? sampler_1d_uncached(smp, smp->index, 2 * SOBOL_DIMS + (uint32_t)depth)
+    float u = passes == 0 && depth < PADDED_BOUNCES ? sampler_1d_uncached(smp, smp->index, 2 * PADDED_DIMS + (uint32_t)depth)
                                                    : rng_next(&smp->rng);
     if (u < p) {
         ps->beta = vmul(ps->beta, vscale(b->transparent, 1.0f / p));
@@ -1790,7 +1813,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
-        if (sc->lights.visible_count) {
+        if (sc->lights.visible_count && !(found && ps.suns_only_crossed)) {
             vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL,
                                                   tracked, groups));
             if (groups) groups_take(sc, fh, ps.beta, groups);
@@ -2136,6 +2159,12 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
     int want_varying_aovs = aov_floats > 0 && sc->aov_svm.count > 0;
     int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
+    uint32_t hidden_kinds = 0;  /* the ray kinds some light is hidden from */
+    for (int32_t i = 0; sc->lights.any_hidden && i < sc->lights.count; i++) hidden_kinds |= sc->lights.lights[i].hidden;
+    int track_share = (hidden_kinds & (VIS_DIFFUSE | VIS_GLOSSY)) != 0;
+    int suns_only_crossed = 1;
+    for (int32_t i = 0; i < sc->lights.visible_count; i++)
+        suns_only_crossed &= sc->lights.lights[sc->lights.visible[i]].type == LIGHT_SUN;
     vec3 sample_groups[MAX_LIGHTGROUPS];
     /* The scene of the catchers alone: this one with every other surface
      * passed through by its rays (hit_visible). A catcher buffer is filled
@@ -2218,6 +2247,8 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     continue;
                 }
                 path_state_t ps = {v3(1, 1, 1), -1, 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
+                ps.track_share = track_share;
+                ps.suns_only_crossed = suns_only_crossed;
                 if (sc->volumes.count) ps.media = sc->camera_media;
                 first_hit_t fh;
                 if (want_first_hit) {
