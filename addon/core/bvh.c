@@ -80,19 +80,28 @@ static inline void prefetch_slot(const bvh_t *bvh, int32_t child, int32_t count)
 #endif
 }
 
-/* Which of the min(count, 4) triangles at tv the watertight test may hit
- * before tmax: it rejects a triangle on the float edge functions' mixed
- * signs unless one is 0 (then it decides in double), and, with no edge 0,
- * on det = 0 or t_scaled beyond tmax det; these are the same float
- * operations (subtract, shear, edge products, det, t_scaled, each rounded),
- * one triangle a lane, so a cleared bit is a triangle intersect_triangle
- * rejects (at this tmax or any smaller one); the set bits are tested by it
- * in full, in leaf order. count >= 1. Off where
- * the compiler may fuse the scalar test's multiply-adds (FMA enabled): the
- * two would then round differently. */
+/* The watertight test (intersect_triangle) of min(count, 4) triangles at tv,
+ * one a lane, with the same float operations in the same order (subtract,
+ * shear, edge products, det, t_scaled, 1 / det, t, the error bound, the
+ * barycentrics; each rounded as there), so a lane's t and barycentrics are
+ * the scalar test's bit for bit. Bit j of hit: triangle j is hit before
+ * tmax with t beyond its error bound, at t[j], b*[j]; its ts[j] and det[j]
+ * let a smaller tmax be checked as the scalar test would (ts beyond tmax
+ * det). Bit j of slow: a lane only the scalar test decides (an edge
+ * function 0, which it recomputes in double, or t within its error bound,
+ * which it refines in double). A lane in neither is a miss at tmax and at
+ * every smaller tmax. count >= 1. Off where the compiler may fuse the
+ * scalar test's multiply-adds (FMA enabled): the two would then round
+ * differently. */
 #if defined(BVH_SSE) && !defined(__FMA__)
 #define BVH_TRI4 1
-static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t count, float tmax) {
+typedef struct {
+    _Alignas(16) float t[4];
+    float b0[4], b1[4], b2[4], ts[4], det[4];
+    unsigned hit, slow;
+} tri4_result;
+
+static inline void tri4_test(const ray_t *r, const float *tv, int32_t count, float tmax, tri4_result *res) {
     const __m128 o = _mm_set_ps(0.0f, r->o.z, r->o.y, r->o.x);
     __m128 v[3][4];  /* [vertex][lane]: x, y, z, - of the vertex minus the origin */
     for (int j = 0; j < 4; j++) {
@@ -103,12 +112,14 @@ static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t 
         v[2][j] = _mm_sub_ps(_mm_shuffle_ps(c, c, _MM_SHUFFLE(0, 3, 2, 1)), o);
     }
     for (int i = 0; i < 3; i++) _MM_TRANSPOSE4_PS(v[i][0], v[i][1], v[i][2], v[i][3]);  /* now [vertex][axis] */
-    const __m128 sx = _mm_set1_ps(r->sx), sy = _mm_set1_ps(r->sy);
-    __m128 px[3], py[3];
+    const __m128 sx = _mm_set1_ps(r->sx), sy = _mm_set1_ps(r->sy), sz = _mm_set1_ps(r->sz);
+    const __m128 abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
+    __m128 px[3], py[3], pz[3];
     for (int i = 0; i < 3; i++) {
         __m128 z = v[i][r->kz];
         px[i] = _mm_add_ps(v[i][r->kx], _mm_mul_ps(sx, z));
         py[i] = _mm_add_ps(v[i][r->ky], _mm_mul_ps(sy, z));
+        pz[i] = z;
     }
     __m128 e0 = _mm_sub_ps(_mm_mul_ps(px[1], py[2]), _mm_mul_ps(py[1], px[2]));
     __m128 e1 = _mm_sub_ps(_mm_mul_ps(px[2], py[0]), _mm_mul_ps(py[2], px[0]));
@@ -117,18 +128,109 @@ static inline unsigned tri4_candidates(const ray_t *r, const float *tv, int32_t 
     __m128 any_zero = _mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(e0, zero), _mm_cmpeq_ps(e1, zero)), _mm_cmpeq_ps(e2, zero));
     __m128 any_neg = _mm_or_ps(_mm_or_ps(_mm_cmplt_ps(e0, zero), _mm_cmplt_ps(e1, zero)), _mm_cmplt_ps(e2, zero));
     __m128 any_pos = _mm_or_ps(_mm_or_ps(_mm_cmpgt_ps(e0, zero), _mm_cmpgt_ps(e1, zero)), _mm_cmpgt_ps(e2, zero));
-    const __m128 sz = _mm_set1_ps(r->sz);
     __m128 det = _mm_add_ps(_mm_add_ps(e0, e1), e2);
-    __m128 ts = _mm_add_ps(_mm_add_ps(_mm_mul_ps(e0, _mm_mul_ps(v[0][r->kz], sz)), _mm_mul_ps(e1, _mm_mul_ps(v[1][r->kz], sz))),
-                           _mm_mul_ps(e2, _mm_mul_ps(v[2][r->kz], sz)));
+    __m128 max_z0 = _mm_max_ps(_mm_and_ps(pz[0], abs_mask), _mm_max_ps(_mm_and_ps(pz[1], abs_mask), _mm_and_ps(pz[2], abs_mask)));
+    for (int i = 0; i < 3; i++) pz[i] = _mm_mul_ps(pz[i], sz);
+    __m128 ts = _mm_add_ps(_mm_add_ps(_mm_mul_ps(e0, pz[0]), _mm_mul_ps(e1, pz[1])), _mm_mul_ps(e2, pz[2]));
     __m128 tmax_det = _mm_mul_ps(_mm_set1_ps(tmax), det);
     __m128 beyond = _mm_or_ps(_mm_and_ps(_mm_cmplt_ps(det, zero), _mm_cmplt_ps(ts, tmax_det)),
                               _mm_and_ps(_mm_cmpgt_ps(det, zero), _mm_cmpgt_ps(ts, tmax_det)));
     __m128 miss = _mm_or_ps(_mm_and_ps(any_neg, any_pos), _mm_or_ps(_mm_cmpeq_ps(det, zero), beyond));
-    unsigned reject = (unsigned)_mm_movemask_ps(_mm_andnot_ps(any_zero, miss));
-    return ~reject & ((1u << (count < 4 ? count : 4)) - 1u);
+    unsigned lanes = (1u << (count < 4 ? count : 4)) - 1u;
+    unsigned zero_edge = (unsigned)_mm_movemask_ps(any_zero) & lanes;
+    unsigned inside = ~(unsigned)_mm_movemask_ps(_mm_or_ps(any_zero, miss)) & lanes;
+    res->hit = 0;
+    res->slow = zero_edge;
+    if (!inside) return;
+    __m128 inv_det = _mm_div_ps(_mm_set1_ps(1.0f), det);
+    __m128 t = _mm_mul_ps(ts, inv_det);
+    /* K_T_ERROR_BOUND, term by term in its order of operations. */
+#define MAX3(a, b, c) _mm_max_ps(_mm_and_ps(a, abs_mask), _mm_max_ps(_mm_and_ps(b, abs_mask), _mm_and_ps(c, abs_mask)))
+    __m128 mx = MAX3(px[0], px[1], px[2]), my = MAX3(py[0], py[1], py[2]);
+    __m128 mz = MAX3(pz[0], pz[1], pz[2]), me = MAX3(e0, e1, e2);
+#undef MAX3
+    const __m128 g2 = _mm_set1_ps(gamma_n(2)), g3 = _mm_set1_ps(gamma_n(3)), g5 = _mm_set1_ps(gamma_n(5));
+    const __m128 asx = _mm_set1_ps(fabsf(r->sx)), asy = _mm_set1_ps(fabsf(r->sy));
+    __m128 shear = _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_mul_ps(g2, mx), my),
+                                         _mm_mul_ps(_mm_mul_ps(g5, _mm_add_ps(my, _mm_mul_ps(asy, max_z0))), mx)),
+                              _mm_mul_ps(_mm_mul_ps(g5, _mm_add_ps(mx, _mm_mul_ps(asx, max_z0))), my));
+    __m128 sum = _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_mul_ps(g3, me), mz), _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(2.0f), shear), mz)),
+                            _mm_mul_ps(_mm_mul_ps(g3, mz), me));
+    __m128 delta_t = _mm_mul_ps(_mm_mul_ps(_mm_set1_ps(3.0f), sum), _mm_and_ps(inv_det, abs_mask));
+    /* t < -delta_t: behind (a miss); t <= delta_t: the scalar test's double refinement. */
+    unsigned behind = (unsigned)_mm_movemask_ps(_mm_cmplt_ps(t, _mm_sub_ps(zero, delta_t)));
+    unsigned near0 = (unsigned)_mm_movemask_ps(_mm_cmple_ps(t, delta_t));
+    res->slow |= inside & ~behind & near0;
+    res->hit = inside & ~behind & ~near0;
+    if (!res->hit) return;
+    _mm_store_ps(res->t, t);
+    _mm_storeu_ps(res->b0, _mm_mul_ps(e0, inv_det));
+    _mm_storeu_ps(res->b1, _mm_mul_ps(e1, inv_det));
+    _mm_storeu_ps(res->b2, _mm_mul_ps(e2, inv_det));
+    _mm_storeu_ps(res->ts, ts);
+    _mm_storeu_ps(res->det, det);
 }
 #endif
+
+/* The closest hit among leaf triangles [first, first + count) and hit's,
+ * in leaf order as the scalar test would find it: a lane the four-wide
+ * test hit is re-checked against the hit found by the lanes before it. */
+static inline void leaf_closest(const bvh_t *bvh, const ray_t *ray, int32_t first, int32_t count, hit_t *hit) {
+    for (int32_t i = 0; i < count; i += 4) {
+        int32_t base = first + i;
+#ifdef BVH_TRI4
+        tri4_result q;
+        tri4_test(ray, bvh->tri_verts + 9 * (size_t)base, count - i, hit->t, &q);
+        unsigned todo = q.hit | q.slow;
+#else
+        unsigned todo = count - i < 4 ? (1u << (count - i)) - 1u : 15u;
+#endif
+        while (todo) {
+            int j = lowest_bit(todo);
+            todo &= todo - 1;
+            int32_t k = base + j;
+            if (k == ray->skip_prim) continue;  /* integrator.c's coincident-surface probe */
+#ifdef BVH_TRI4
+            if (q.hit >> j & 1u) {
+                float det = q.det[j], ts = q.ts[j], tm = hit->t;
+                if ((det < 0 && ts < tm * det) || (det > 0 && ts > tm * det)) continue;
+                hit->t = q.t[j];
+                hit->b[0] = q.b0[j]; hit->b[1] = q.b1[j]; hit->b[2] = q.b2[j];
+                hit->prim = k;
+                continue;
+            }
+#endif
+            float t, b[3];
+            if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)k, hit->t, &t, b)) {
+                hit->t = t;
+                hit->b[0] = b[0]; hit->b[1] = b[1]; hit->b[2] = b[2];
+                hit->prim = k;
+            }
+        }
+    }
+}
+
+/* Whether any leaf triangle in [first, first + count) is hit before tmax. */
+static inline int leaf_any(const bvh_t *bvh, const ray_t *ray, int32_t first, int32_t count, float tmax) {
+    for (int32_t i = 0; i < count; i += 4) {
+        int32_t base = first + i;
+#ifdef BVH_TRI4
+        tri4_result q;
+        tri4_test(ray, bvh->tri_verts + 9 * (size_t)base, count - i, tmax, &q);
+        if (q.hit) return 1;
+        unsigned todo = q.slow;
+#else
+        unsigned todo = count - i < 4 ? (1u << (count - i)) - 1u : 15u;
+#endif
+        while (todo) {
+            int32_t k = base + lowest_bit(todo);
+            todo &= todo - 1;
+            float t, b[3];
+            if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)k, tmax, &t, b)) return 1;
+        }
+    }
+    return 0;
+}
 
 /* No tree is deeper than BVH4_MAX_DEPTH (bvh_build.c asserts it); a level
  * defers at most 3 slots, and a node briefly holds its 4 on the stack. */
@@ -199,25 +301,7 @@ int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
                 }
             }
         } else {
-            for (int32_t i = 0; i < cur.count; i += 4) {
-                int32_t left = cur.count - i;
-#ifdef BVH_TRI4
-                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)(cur.child + i), left, hit->t);
-#else
-                unsigned cand = left < 4 ? (1u << left) - 1u : 15u;
-#endif
-                while (cand) {
-                    int32_t k = cur.child + i + lowest_bit(cand);
-                    cand &= cand - 1;
-                    if (k == ray->skip_prim) continue;  /* integrator.c's coincident-surface probe */
-                    float t, b[3];
-                    if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)k, hit->t, &t, b)) {
-                        hit->t = t;
-                        hit->b[0] = b[0]; hit->b[1] = b[1]; hit->b[2] = b[2];
-                        hit->prim = k;
-                    }
-                }
-            }
+            leaf_closest(bvh, ray, cur.child, cur.count, hit);
         }
         /* The next deferred slot the ray still enters before the closest hit
          * so far (a box is culled by t0 > hit->t, as its slab test would). */
@@ -254,20 +338,7 @@ int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
                 }
                 continue;
             }
-            for (int32_t i = 0; i < n->count[k]; i += 4) {
-                int32_t first = n->child[k] + i, left = n->count[k] - i;
-#ifdef BVH_TRI4
-                unsigned cand = tri4_candidates(ray, bvh->tri_verts + 9 * (size_t)first, left, tmax);
-#else
-                unsigned cand = left < 4 ? (1u << left) - 1u : 15u;
-#endif
-                while (cand) {
-                    int32_t j = first + lowest_bit(cand);
-                    cand &= cand - 1;
-                    float t, b[3];
-                    if (intersect_triangle(ray, bvh->tri_verts + 9 * (size_t)j, tmax, &t, b)) return 1;
-                }
-            }
+            if (leaf_any(bvh, ray, n->child[k], n->count[k], tmax)) return 1;
         }
         if (sp == 0) break;
         ni = stack[--sp];

@@ -779,6 +779,93 @@ static void test_bvh_vs_brute(void) {
     free(verts);
 }
 
+/* bvh_intersect's hit is the scalar watertight test's bit for bit (t and
+ * barycentrics of the triangle it names; brute force's closest t within
+ * an ulp or so, as at a shared vertex the triangles' t differ by rounding
+ * and which is found first decides): its leaves test four triangles a lane at a time and must round
+ * as intersect_triangle does. On a welded, bumpy grid: rays aimed at its
+ * vertices and edges (edge functions 0, decided in double), axis-aligned
+ * rays down onto the vertices, rays leaving points on it (t within its
+ * error bound, refined in double), and random rays. */
+static void test_bvh_hits_bitwise(void) {
+    g_test = "bvh_hits_bitwise";
+    trng g = {24};
+    const int n = 24, nt = 2 * n * n, nr = 20000;
+    float *verts = malloc(sizeof(float) * 9 * nt);
+    float grid[25][25][3];
+    for (int i = 0; i <= n; i++)
+        for (int j = 0; j <= n; j++) {
+            grid[i][j][0] = (float)i - 12.0f;
+            grid[i][j][1] = (float)j - 12.0f;
+            grid[i][j][2] = (i + j) % 3 == 0 ? 0.0f : 0.25f * sinf(0.7f * (float)i) * cosf(0.9f * (float)j);
+        }
+    for (int i = 0, t = 0; i < n; i++)
+        for (int j = 0; j < n; j++, t += 2) {
+            const float *a = grid[i][j], *b = grid[i + 1][j], *c = grid[i + 1][j + 1], *d = grid[i][j + 1];
+            memcpy(verts + 9 * t, a, 12); memcpy(verts + 9 * t + 3, b, 12); memcpy(verts + 9 * t + 6, c, 12);
+            memcpy(verts + 9 * t + 9, a, 12); memcpy(verts + 9 * t + 12, c, 12); memcpy(verts + 9 * t + 15, d, 12);
+        }
+    bvh_t bvh;
+    CHECK(bvh_build(&bvh, verts, nt) == 0);
+    int bad = 0, hits = 0, occl_bad = 0;
+    for (int i = 0; i < nr; i++) {
+        int gi = (int)(trng_u64(&g) % (n + 1)), gj = (int)(trng_u64(&g) % (n + 1));
+        const float *p = grid[gi][gj], *q = grid[gi < n ? gi + 1 : gi - 1][gj];
+        vec3 target = v3(p[0], p[1], p[2]), o, d;
+        switch (i % 4) {
+        case 0:  /* at a vertex */
+            o = v3(trng_range(&g, -14, 14), trng_range(&g, -14, 14), trng_range(&g, 0.5f, 6));
+            d = vnorm(vsub(target, o));
+            break;
+        case 1:  /* at an edge's midpoint */
+            target = vscale(vadd(target, v3(q[0], q[1], q[2])), 0.5f);
+            o = v3(trng_range(&g, -14, 14), trng_range(&g, -14, 14), trng_range(&g, -6, 6));
+            d = vnorm(vsub(target, o));
+            break;
+        case 2: {  /* from a point on a triangle, or straight down onto a vertex */
+            if (trng_u64(&g) & 1) {
+                o = v3(p[0], p[1], 3.0f);
+                d = v3(0, 0, -1);
+                break;
+            }
+            int t = (int)(trng_u64(&g) % (uint64_t)nt);
+            float u = trng_range(&g, 0, 1), v = trng_range(&g, 0, 1 - u);
+            const float *tv = verts + 9 * t;
+            o = v3(0, 0, 0);
+            for (int a = 0; a < 3; a++) {
+                float x = (1 - u - v) * tv[a] + u * tv[3 + a] + v * tv[6 + a];
+                o = a == 0 ? v3(x, o.y, o.z) : a == 1 ? v3(o.x, x, o.z) : v3(o.x, o.y, x);
+            }
+            d = trng_sphere(&g);
+            break;
+        }
+        default:
+            o = v3(trng_range(&g, -14, 14), trng_range(&g, -14, 14), trng_range(&g, -3, 3));
+            d = trng_sphere(&g);
+        }
+        ray_t r = ray_make(o, d);
+        float tmax = (i % 5 == 0) ? trng_range(&g, 0.5f, 8.0f) : INFINITY;
+        float bt;
+        int bp;
+        int bh = brute_closest(&bvh, &r, tmax, &bt, &bp);
+        hit_t h;
+        int hh = bvh_intersect(&bvh, &r, tmax, &h);
+        if (bvh_occluded(&bvh, &r, tmax) != bh) occl_bad++;
+        if (hh != bh) { bad++; continue; }
+        if (!hh) continue;
+        hits++;
+        float t, b[3];
+        if (!intersect_triangle(&r, bvh.tri_verts + 9 * (size_t)h.prim, tmax, &t, b) || memcmp(&t, &h.t, 4) != 0 ||
+            memcmp(b, h.b, sizeof b) != 0 || !RCLOSE(h.t, bt, 1e-6))
+            bad++;
+    }
+    CHECKF(bad == 0, "%d of %d rays: bvh_intersect's hit differs from the scalar test's", bad, nr);
+    CHECKF(occl_bad == 0, "%d of %d rays: bvh_occluded differs from brute force", occl_bad, nr);
+    CHECKF(hits > nr / 3, "only %d hits", hits);
+    bvh_free(&bvh);
+    free(verts);
+}
+
 /* A deforming mesh (bvh_build_mesh_motion): at random times, closest and
  * any hit against every triangle interpolated at that time; the boxes bound
  * all steps (triangles that move far from their frame shape are still
@@ -1934,6 +2021,7 @@ int main(void) {
     test_offset_ray_origin();
     test_hits_near_the_origin();
     test_bvh_vs_brute();
+    test_bvh_hits_bitwise();
     test_bvh_motion_vs_brute();
     test_bvh_degenerate();
     test_bvh_build_paths();
