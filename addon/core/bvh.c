@@ -85,9 +85,9 @@ static inline void prefetch_slot(const bvh_t *bvh, int32_t child, int32_t count)
  * shear, edge products, det, t_scaled, 1 / det, t, the error bound, the
  * barycentrics; each rounded as there), so a lane's t and barycentrics are
  * the scalar test's bit for bit. Bit j of hit: triangle j is hit before
- * tmax with t beyond its error bound, at t[j], b*[j]; its ts[j] and det[j]
- * let a smaller tmax be checked as the scalar test would (ts beyond tmax
- * det). Bit j of slow: a lane only the scalar test decides (an edge
+ * tmax with t beyond its error bound, at res's t[j], b*[j]; its ts[j] and
+ * det[j] let a smaller tmax be checked as the scalar test would (ts beyond
+ * tmax det). Bit j of slow: a lane only the scalar test decides (an edge
  * function 0, which it recomputes in double, or t within its error bound,
  * which it refines in double). A lane in neither is a miss at tmax and at
  * every smaller tmax. count >= 1. Off where the compiler may fuse the
@@ -98,10 +98,10 @@ static inline void prefetch_slot(const bvh_t *bvh, int32_t child, int32_t count)
 typedef struct {
     _Alignas(16) float t[4];
     float b0[4], b1[4], b2[4], ts[4], det[4];
-    unsigned hit, slow;
 } tri4_result;
 
-static inline void tri4_test(const ray_t *r, const float *tv, int32_t count, float tmax, tri4_result *res) {
+/* Returns hit | slow << 4; res is written where hit is not 0. */
+static inline unsigned tri4_test(const ray_t *r, const float *tv, int32_t count, float tmax, tri4_result *res) {
     const __m128 o = _mm_set_ps(0.0f, r->o.z, r->o.y, r->o.x);
     __m128 v[3][4];  /* [vertex][lane]: x, y, z, - of the vertex minus the origin */
     for (int j = 0; j < 4; j++) {
@@ -139,9 +139,7 @@ static inline void tri4_test(const ray_t *r, const float *tv, int32_t count, flo
     unsigned lanes = (1u << (count < 4 ? count : 4)) - 1u;
     unsigned zero_edge = (unsigned)_mm_movemask_ps(any_zero) & lanes;
     unsigned inside = ~(unsigned)_mm_movemask_ps(_mm_or_ps(any_zero, miss)) & lanes;
-    res->hit = 0;
-    res->slow = zero_edge;
-    if (!inside) return;
+    if (!inside) return zero_edge << 4;
     __m128 inv_det = _mm_div_ps(_mm_set1_ps(1.0f), det);
     __m128 t = _mm_mul_ps(ts, inv_det);
     /* K_T_ERROR_BOUND, term by term in its order of operations. */
@@ -160,15 +158,15 @@ static inline void tri4_test(const ray_t *r, const float *tv, int32_t count, flo
     /* t < -delta_t: behind (a miss); t <= delta_t: the scalar test's double refinement. */
     unsigned behind = (unsigned)_mm_movemask_ps(_mm_cmplt_ps(t, _mm_sub_ps(zero, delta_t)));
     unsigned near0 = (unsigned)_mm_movemask_ps(_mm_cmple_ps(t, delta_t));
-    res->slow |= inside & ~behind & near0;
-    res->hit = inside & ~behind & ~near0;
-    if (!res->hit) return;
+    unsigned slow = zero_edge | (inside & ~behind & near0), hit = inside & ~behind & ~near0;
+    if (!hit) return slow << 4;
     _mm_store_ps(res->t, t);
     _mm_storeu_ps(res->b0, _mm_mul_ps(e0, inv_det));
     _mm_storeu_ps(res->b1, _mm_mul_ps(e1, inv_det));
     _mm_storeu_ps(res->b2, _mm_mul_ps(e2, inv_det));
     _mm_storeu_ps(res->ts, ts);
     _mm_storeu_ps(res->det, det);
+    return hit | slow << 4;
 }
 #endif
 
@@ -180,8 +178,8 @@ static inline void leaf_closest(const bvh_t *bvh, const ray_t *ray, int32_t firs
         int32_t base = first + i;
 #ifdef BVH_TRI4
         tri4_result q;
-        tri4_test(ray, bvh->tri_verts + 9 * (size_t)base, count - i, hit->t, &q);
-        unsigned todo = q.hit | q.slow;
+        unsigned hs = tri4_test(ray, bvh->tri_verts + 9 * (size_t)base, count - i, hit->t, &q);
+        unsigned todo = (hs | hs >> 4) & 15u;
 #else
         unsigned todo = count - i < 4 ? (1u << (count - i)) - 1u : 15u;
 #endif
@@ -191,7 +189,7 @@ static inline void leaf_closest(const bvh_t *bvh, const ray_t *ray, int32_t firs
             int32_t k = base + j;
             if (k == ray->skip_prim) continue;  /* integrator.c's coincident-surface probe */
 #ifdef BVH_TRI4
-            if (q.hit >> j & 1u) {
+            if (hs >> j & 1u) {
                 float det = q.det[j], ts = q.ts[j], tm = hit->t;
                 if ((det < 0 && ts < tm * det) || (det > 0 && ts > tm * det)) continue;
                 hit->t = q.t[j];
@@ -216,9 +214,9 @@ static inline int leaf_any(const bvh_t *bvh, const ray_t *ray, int32_t first, in
         int32_t base = first + i;
 #ifdef BVH_TRI4
         tri4_result q;
-        tri4_test(ray, bvh->tri_verts + 9 * (size_t)base, count - i, tmax, &q);
-        if (q.hit) return 1;
-        unsigned todo = q.slow;
+        unsigned hs = tri4_test(ray, bvh->tri_verts + 9 * (size_t)base, count - i, tmax, &q);
+        if (hs & 15u) return 1;
+        unsigned todo = hs >> 4;
 #else
         unsigned todo = count - i < 4 ? (1u << (count - i)) - 1u : 15u;
 #endif

@@ -55,8 +55,8 @@ _Static_assert(BVH_BIN_WHOLE >= 1 && BVH_BIN_WHOLE <= BVH_BIN_SAMPLES, "sample_s
 #define BVH_CACHED_REFS 4096
 #define BVH_SWEEP_MAX 12         /* exact sweep at or below this many triangles */
 /* A node of at most this many triangles stays a leaf, unsplit: one leaf
- * slot of the 4-wide tree, its triangles tested together (one SSE screen,
- * tri4_candidates), instead of a node of two small leaves: 18% less memory
+ * slot of the 4-wide tree, its triangles tested together (one SSE test,
+ * tri4_test), instead of a node of two small leaves: 18% less memory
  * on the 1M-triangle sphere at the same ray throughput. The binary tree's
  * SAH (bvh_sah_cost) counts these leaves as they are. */
 #define BVH4_LEAF_TRIS 4

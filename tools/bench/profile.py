@@ -27,7 +27,7 @@ HZ = 4000
 
 # The first group whose pattern a symbol of the core (or libm) matches.
 GROUPS = [
-    ("traversal", r"^(bvh_intersect|bvh_occluded|tri4_candidates|intersect_triangle|intersect_t_in_double|slab4"
+    ("traversal", r"^(bvh_intersect|bvh_occluded|tri4_candidates|tri4_test|intersect_triangle|intersect_t_in_double|slab4"
                   r"|scene_intersect|scene_occluded|intersect_visible|instance_|inst_|occluded|shadow_transmittance"
                   r"|intersect_shape|top_)"),
     ("light sampling", r"^(sph_rect|sample_shape|light_|finish_area|sph_tri|tri_solid|tri_pdf|spread_|sample_concentric"
