@@ -397,7 +397,8 @@ class ExportCache:
         if still:
             warnings.append("Motion blur of holdout, shadow-catcher, light-linked, partly ray-visible, colour-attribute "
                             "or deformed Generated-textured objects is not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
-        geo = mesh.assemble(pieces, self.instancing, origin, curve_shape)
+        # A one-off export keeps no world-space copies of its pieces.
+        geo = mesh.assemble(pieces, self.instancing, origin, curve_shape, keep_flat=incremental)
         lost = sorted({n for p, n in zip(pieces, piece_names) if p in geo.curve_problems})
         if lost:
             warnings.append("Hair of emissive, holdout, shadow-catcher, light-linked or partly ray-visible objects "

@@ -11,6 +11,7 @@ camera, subtracted in float64 before the cast to float32: float32's
 precision is finest where the camera looks, however far the scene is from
 the world's origin (at 1e5 a world-space float32 is 8 mm coarse)."""
 
+import ctypes
 from contextlib import contextmanager
 from dataclasses import replace, dataclass, field
 
@@ -95,7 +96,10 @@ class _LocalMesh:
     co: np.ndarray            # (V, 3) float32, object space
     tris: np.ndarray          # (T, 3) int32
     slot: np.ndarray          # (T,) int32 material slot
-    corner_normals: "np.ndarray | None"  # (T, 9) or None if every face is flat
+    # Its normals, None if every face is flat: the distinct ones (N, 3)
+    # float32 (a vertex's or a corner's), and each triangle corner's row of
+    # them, normal_index (T, 3) (None: the rows are the corners, N = 3 T).
+    normal_rows: "np.ndarray | None"
     uvs: "np.ndarray | None"  # (T, 6) from the active UV map, if asked for
     has_uv_map: bool
     tangents: "np.ndarray | None" = None  # (T, 12) of MeshWants.tangent_map, if asked for and found
@@ -105,6 +109,19 @@ class _LocalMesh:
     generated: "np.ndarray | None" = None  # (T, 12) generated_maps of a deformed mesh, if asked for and made
     generated_problem: "str | None" = None  # why a deformed mesh's undeformed coordinates are not read
     strands: "curves.Strands | None" = None  # its hair (Curves object, particle hair) for the curve primitive
+    normal_index: "np.ndarray | None" = None
+    _corner_normals: "np.ndarray | None" = field(default=None, repr=False, compare=False)
+
+    @property
+    def corner_normals(self):
+        """(T, 9) float32 normals of each triangle's corners, or None if every face is flat."""
+        if self.normal_rows is None:
+            return None
+        if self._corner_normals is None:
+            rows = self.normal_rows.reshape(-1, 3)
+            self._corner_normals = np.ascontiguousarray(
+                (rows[self.normal_index] if self.normal_index is not None else rows).reshape(-1, 9))
+        return self._corner_normals
 
 
 @dataclass(frozen=True)
@@ -156,8 +173,7 @@ def _face_tangents(me, loops, uv_name, normals):
     n-gons): each triangle's dP/du made orthogonal to the corner's normal,
     the sign that of dP/dv against cross(N, T), as MikkTSpace gives them on
     a flat, linearly mapped face (it would also average them over faces)."""
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
+    co = _positions(me)
     uv = np.empty(len(me.loops) * 2, np.float32)
     me.uv_layers[uv_name].uv.foreach_get("vector", uv)
     p = co.reshape(-1, 3)[_corner_verts(me)[loops]].reshape(-1, 3, 3).astype(np.float64)
@@ -215,6 +231,50 @@ def _face_values(me, name, data_type, dtype, default):
         return np.full(n, default, dtype)
     out = np.empty(n, dtype)
     attr.data.foreach_get("value", out)
+    return out
+
+
+def _array_rows(collection, n, width, dtype):
+    """(n * width,) copy of a collection whose n items are rows of `width`
+    `dtype` values laid out as one array (a mesh's loop triangles, vertex
+    and corner normals: RNA iterates them as a C array, item i at the
+    first's address + i * row size), read at once from the memory the
+    items point to; None where the items' addresses say they are not such
+    an array (then the caller reads them with foreach_get, which goes item
+    by item through RNA for these collections, 50-100x slower)."""
+    dtype = np.dtype(dtype)
+    row = dtype.itemsize * width
+    if n == 0:
+        return np.empty(0, dtype)
+    try:
+        first = collection[0].as_pointer()
+        if first == 0 or any(collection[i].as_pointer() != first + i * row for i in {n // 2, n - 1}):
+            return None
+    except (AttributeError, IndexError, TypeError):
+        return None
+    return np.frombuffer((ctypes.c_char * (n * row)).from_address(first), dtype).copy()
+
+
+def _read_rows(collection, prop, n, width, dtype):
+    """foreach_get of `prop` (width values an item) into a new (n * width,)
+    array, read as one array where the items are one (_array_rows)."""
+    out = _array_rows(collection, n, width, dtype)
+    if out is None:
+        out = np.empty(n * width, dtype)
+        collection.foreach_get(prop, out)
+    return out
+
+
+def _positions(me):
+    """The vertices' positions (n * 3,), float32, through the "position"
+    attribute (read in bulk; vertices' co goes through RNA item by item)."""
+    n = len(me.vertices)
+    out = np.empty(n * 3, np.float32)
+    attr = me.attributes.get("position")
+    if attr is not None and attr.domain == 'POINT' and attr.data_type == 'FLOAT_VECTOR' and len(attr.data) == n:
+        attr.data.foreach_get("vector", out)
+    else:
+        me.vertices.foreach_get("co", out)
     return out
 
 
@@ -337,32 +397,27 @@ def _read_surface(obj, want_uvs):
         if nt == 0:
             return _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                               np.zeros(0, np.int32), None, None, False)
-        co = np.empty(nv * 3, np.float32)
-        me.vertices.foreach_get("co", co)
+        co = _positions(me)
         # Per-triangle values through the triangles' corners and faces: the
         # face and corner attributes read in bulk, where the loop triangles'
         # own properties (vertices, material_index, use_smooth, split_normals)
         # go item by item.
-        loops = np.empty(nt * 3, np.int32)
-        me.loop_triangles.foreach_get("loops", loops)
+        loops = _read_rows(me.loop_triangles, "loops", nt, 3, np.int32)
         corner_verts = _corner_verts(me)
         tris = corner_verts[loops]
         tri_face = np.empty(nt, np.int32)
         me.loop_triangle_polygons.foreach_get("value", tri_face)
         slot = _face_values(me, "material_index", 'INT', np.int32, 0)[tri_face]
         smooth = ~_face_values(me, "sharp_face", 'BOOLEAN', bool, False)[tri_face]
-        normals = None
+        normal_rows = normal_index = None
         if smooth.any() and getattr(me, "normals_domain", None) == 'POINT':
             # Blender's corner normals are then its vertex normals gathered
-            # by corner (Mesh::corner_normals): read per vertex, in bulk
-            # (corner_normals goes item by item).
-            vertex_normals = np.empty(nv * 3, np.float32)
-            me.vertex_normals.foreach_get("vector", vertex_normals)
-            normals = vertex_normals.reshape(-1, 3)[tris].reshape(nt, 9)
+            # by corner (Mesh::corner_normals): kept per vertex.
+            normal_rows = _read_rows(me.vertex_normals, "vector", nv, 3, np.float32).reshape(nv, 3)
+            normal_index = tris.reshape(nt, 3)
         elif smooth.any():
-            corner_normals = np.empty(len(me.loops) * 3, np.float32)
-            me.corner_normals.foreach_get("vector", corner_normals)
-            normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
+            normal_rows = _read_rows(me.corner_normals, "vector", len(me.loops), 3, np.float32).reshape(-1, 3)
+            normal_index = loops.reshape(nt, 3)
         # The render-active UV map (the camera icon in Object Data > UV
         # Maps), which Cycles' default UV reads; the edit-active one only
         # where none is marked.
@@ -375,6 +430,7 @@ def _read_surface(obj, want_uvs):
         tangents, why = None, None
         tangent_map = getattr(want_uvs, "tangent_map", None)
         if tangent_map is not None:
+            normals = None if normal_rows is None else normal_rows[normal_index].reshape(nt, 9)
             tangents, why = _tangents(me, loops, layer, tangent_map, normals)
             if tangents is not None and not np.all(np.isfinite(tangents)):
                 bad = ~np.all(np.isfinite(tangents), axis=1)
@@ -390,8 +446,8 @@ def _read_surface(obj, want_uvs):
         generated, no_generated = None, None
         if getattr(want_uvs, "orco", False):
             generated, no_generated = generated_maps(obj, co.reshape(nv, 3), tris.reshape(nt, 3))
-        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None,
-                          tangents, why, colors, missing, generated, no_generated)
+        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normal_rows, uvs, layer is not None,
+                          tangents, why, colors, missing, generated, no_generated, normal_index=normal_index)
 
 
 def read_shape(obj):
@@ -404,15 +460,12 @@ def read_shape(obj):
         if me is None:
             return None
         nv, nt = len(me.vertices), len(me.loop_triangles)
-        co = np.empty(nv * 3, np.float32)
-        me.vertices.foreach_get("co", co)
-        loops = np.empty(nt * 3, np.int32)
-        me.loop_triangles.foreach_get("loops", loops)
+        co = _positions(me)
+        loops = _read_rows(me.loop_triangles, "loops", nt, 3, np.int32)
         tris = _corner_verts(me)[loops].reshape(nt, 3)
         normals = None
         if nt and not _face_values(me, "sharp_face", 'BOOLEAN', bool, False).all():
-            corner_normals = np.empty(len(me.loops) * 3, np.float32)
-            me.corner_normals.foreach_get("vector", corner_normals)
+            corner_normals = _read_rows(me.corner_normals, "vector", len(me.loops), 3, np.float32)
             normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
         return co.reshape(nv, 3), tris, normals
 
@@ -643,32 +696,57 @@ class Piece:
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
-    def flat(self, origin=(0.0, 0.0, 0.0)):
-        """(vertices, triangles, normals | None, uvs | None, tangents | None)
-        in world space relative to origin (float64 (3,))."""
+    def _linear(self):
+        """(mirrored, corner order, the normals' matrix) of the transform.
+        A mirroring transform (negative determinant) reverses the winding,
+        and with it the front face the core reads from it: two corners are
+        swapped so the front stays the mesh's own, as Cycles keeps it (and
+        as an instance's inverse-transpose normal does). The determinant
+        and inverse transpose by cofactors: np.linalg's LAPACK calls wake
+        BLAS threads, which on a busy machine cost more than the object's
+        export."""
+        m = self.matrix
+        cof = np.cross(m[[1, 2, 0], :3], m[[2, 0, 1], :3])
+        det = float(m[0, :3] @ cof[0])
+        mirrored = det < 0
+        # Normals transform by the inverse transpose of the linear part.
+        nm = cof / det if det != 0 and np.isfinite(det) else np.eye(3)
+        return mirrored, ([0, 2, 1] if mirrored else [0, 1, 2]), nm
+
+    def write_flat(self, origin, v0, co_out, tris_out, normals_out=None, uvs_out=None, tangents_out=None,
+                   keep=True):
+        """Writes the piece in world space relative to origin (float64 (3,))
+        into the given rows of the world arrays: vertices (V, 3), triangles
+        (T, 3) (numbered from v0), and, where given, the normals (T, 9) (a
+        flat piece's face normals), UVs (T, 6) and tangents (T, 12) (zero
+        where it has none). keep: the piece keeps its world arrays, so that
+        the next export with the same origin copies them (ExportCache)."""
         origin = tuple(float(x) for x in origin)
-        if self._flat is None or self._flat_origin != origin:
+        if self._flat is not None and self._flat_origin == origin:
+            co, tris, normals, uvs, tangents = self._flat
+            co_out[...] = co
+        else:
             local, m = self.local, self.matrix
-            co = (local.co.astype(np.float64) @ m[:3, :3].T + (m[:3, 3] - origin)).astype(np.float32)
-            # A mirroring transform (negative determinant) reverses the winding,
-            # and with it the front face the core reads from it: swap two corners
-            # so the front stays the mesh's own, as Cycles keeps it (and as an
-            # instance's inverse-transpose normal does).
-            # The determinant and inverse transpose by cofactors: np.linalg's
-            # LAPACK calls wake BLAS threads, which on a busy machine cost
-            # more than the object's export.
-            cof = np.cross(m[[1, 2, 0], :3], m[[2, 0, 1], :3])
-            det = float(m[0, :3] @ cof[0])
-            mirrored = det < 0
-            corners = [0, 2, 1] if mirrored else [0, 1, 2]
+            # Cast on assignment, as astype(np.float32) rounds.
+            co_out[...] = local.co.astype(np.float64) @ m[:3, :3].T + (m[:3, 3] - origin)
+            mirrored, corners, nm = self._linear()
+            tris = local.tris if not mirrored else np.ascontiguousarray(local.tris[:, corners])
             uvs = local.uvs if local.uvs is None or not mirrored \
                 else np.ascontiguousarray(local.uvs.reshape(-1, 3, 2)[:, corners].reshape(-1, 6))
             normals = tangents = None
-            # Normals transform by the inverse transpose of the linear part.
-            nm = cof / det if det != 0 and np.isfinite(det) else np.eye(3)
-            if local.corner_normals is not None:
-                n = local.corner_normals.reshape(-1, 3, 3)[:, corners].reshape(-1, 3).astype(np.float64) @ nm.T
-                normals = n.astype(np.float32).reshape(-1, 9)
+            if local.normal_rows is not None:
+                # Each distinct normal (a vertex's, or a corner's) transformed
+                # once, then gathered by corner (straight into the world array
+                # when the piece keeps no copy).
+                rows = (local.normal_rows.astype(np.float64) @ nm.T).astype(np.float32)
+                index = local.normal_index if local.normal_index is not None else np.arange(3 * len(tris))
+                if mirrored:
+                    index = index.reshape(-1, 3)[:, corners]
+                if keep or normals_out is None:
+                    normals = rows[index.reshape(-1)].reshape(-1, 9)
+                else:
+                    np.take(rows, index.reshape(-1), axis=0, out=normals_out.reshape(-1, 3))
+                    normals = normals_out
             if local.tangents is not None:
                 # Tangents as the normals (the inverse transpose), so that the
                 # tangent frame is the object-space one carried as Cycles carries
@@ -679,9 +757,24 @@ class Piece:
                 if mirrored:
                     t[:, 3] = -t[:, 3]
                 tangents = t.astype(np.float32).reshape(-1, 12)
-            self._flat = (co, np.ascontiguousarray(local.tris[:, corners]), normals, uvs, tangents)
-            self._flat_origin = origin
-        return self._flat
+            if keep:
+                self._flat = (co_out.copy(), tris, normals, uvs, tangents)
+                self._flat_origin = origin
+        np.add(tris, np.int32(v0), out=tris_out)
+        if normals_out is not None:
+            if normals is normals_out:
+                pass
+            elif normals is not None:
+                normals_out[...] = normals
+            else:
+                # Flat triangles in a scene with smooth ones carry their face normal.
+                v = co_out
+                fn = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
+                normals_out[...] = np.tile(fn, (1, 3))
+        if uvs_out is not None:
+            uvs_out[...] = uvs if uvs is not None else 0.0
+        if tangents_out is not None:
+            tangents_out[...] = tangents if tangents is not None else 0.0
 
     def flat_colors(self):
         """The colour attribute's (T, 12) corners in flat()'s corner order, or None."""
@@ -809,7 +902,7 @@ def can_move(p):
             and p.local.generated is None)
 
 
-def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
+def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0, keep_flat=True):
     """One Geometry of the pieces, in their order: the instances of a mesh
     several share (object-linked materials equal too) as that mesh, once,
     and their transforms; every other piece flattened into world space.
@@ -828,7 +921,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
     def shared(p):
         return ((instancing and count[p.group] > 1) or p.motion is not None or p.deform is not None) and can_move(p)
 
-    flat, flags, targets, links = [], [], [], []
+    flat, targets = [], []
     mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
     curve_problems = []
     for p in pieces:
@@ -869,8 +962,6 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
             inst_xfm.append(xfm.ravel())
             continue
         flat.append(p)
-        flags.append(p.tri_flags())
-        links.append(np.broadcast_to(np.array(p.link, np.uint8), (len(p.tri_material), 3)))
     instances = {}
     if meshes:
         instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32), instance_pieces=inst_pieces,
@@ -899,50 +990,44 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.int32), None, None, caustic_targets, None, **instances,
                         object_coords=coords, curve_problems=curve_problems)
-    arrays = [p.flat(origin) for p in flat]
-    verts, tris, offset = [], [], 0
-    for v, t, *_ in arrays:
-        verts.append(v)
-        tris.append(t + offset)
-        offset += len(v)
-    normals = None
-    if any(a[2] is not None for a in arrays):
-        # Flat triangles in a scene with smooth ones carry their face normal.
-        filled = []
-        for v, t, n, *_ in arrays:
-            if n is None:
-                fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-                n = np.tile(fn, (1, 3)).astype(np.float32)
-            filled.append(n)
-        normals = np.ascontiguousarray(np.concatenate(filled), np.float32)
-    uv = None
-    if any(a[3] is not None for a in arrays):
-        uv = np.ascontiguousarray(np.concatenate(
-            [u if u is not None else np.zeros((len(t), 6), np.float32) for _, t, _, u, _ in arrays]), np.float32)
-    tangents = None
-    if any(a[4] is not None for a in arrays):
-        # Triangles without: zero, no tangent (their normal maps leave the normal as it is).
-        tangents = np.ascontiguousarray(np.concatenate(
-            [g if g is not None else np.zeros((len(t), 12), np.float32) for _, t, _, _, g in arrays]), np.float32)
+    # One array of each kind for all flattened pieces, each piece written
+    # into its rows (no per-piece world arrays joined after).
+    nvs = np.array([len(p.local.co) for p in flat], np.int64)
+    nts = np.array([len(p.local.tris) for p in flat], np.int64)
+    v_at = np.concatenate([[0], np.cumsum(nvs)])
+    t_at = np.concatenate([[0], np.cumsum(nts)])
+    nt = int(t_at[-1])
+    verts = np.empty((int(v_at[-1]), 3), np.float32)
+    tris = np.empty((nt, 3), np.int32)
+    normals = np.empty((nt, 9), np.float32) if any(p.local.normal_rows is not None for p in flat) else None
+    uv = np.empty((nt, 6), np.float32) if any(p.local.uvs is not None for p in flat) else None
+    # Triangles without tangents: zero, no tangent (their normal maps leave the normal as it is).
+    tangents = np.empty((nt, 12), np.float32) if any(p.local.tangents is not None for p in flat) else None
+    for p, v0, v1, t0, t1 in zip(flat, v_at[:-1], v_at[1:], t_at[:-1], t_at[1:]):
+        p.write_flat(origin, int(v0), verts[v0:v1], tris[t0:t1], None if normals is None else normals[t0:t1],
+                     None if uv is None else uv[t0:t1], None if tangents is None else tangents[t0:t1], keep_flat)
     colors = None
     if any(p.local.colors is not None for p in flat):
         # Colour attributes, of world triangles only (pieces reading one are not shared, above).
         colors = np.ascontiguousarray(np.concatenate(
-            [c if c is not None else np.zeros((len(t), 12), np.float32)
-             for c, (_, t, *_) in zip((p.flat_colors() for p in flat), arrays)]), np.float32)
-    tri_flags = np.ascontiguousarray(np.concatenate(flags))
+            [c if c is not None else np.zeros((len(p.local.tris), 12), np.float32)
+             for c, p in zip((p.flat_colors() for p in flat), flat)]), np.float32)
+    # Ray visibility and holdouts, links: only for a scene whose objects use them.
+    tri_flags = None
+    if any(p.flags != VIS_ALL or p.holdout_slots.any() for p in flat):
+        tri_flags = np.ascontiguousarray(np.concatenate([p.tri_flags() for p in flat]))
+        if not np.any(tri_flags != VIS_ALL):
+            tri_flags = None
     tri_links = None
     if any(p.link != (0, 0, 0) for p in flat):
-        tri_links = np.ascontiguousarray(np.concatenate(links))
+        tri_links = np.repeat(np.array([p.link for p in flat], np.uint8).reshape(-1, 3), nts, axis=0)
     objects = tri_object = None
     if any(p.object_space for p in flat):
         # Object-space nodes read their object's transform (Cycles' sd->object).
         objects = np.ascontiguousarray([p.matrix[:3, :3].ravel() for p in flat], np.float32).reshape(-1, 9)
-        tri_object = np.ascontiguousarray(np.concatenate(
-            [np.full(len(t), i, np.int32) for i, (_, t, *_) in enumerate(arrays)]))
-    return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
-                    np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
-                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
+        tri_object = np.repeat(np.arange(len(flat), dtype=np.int32), nts)
+    return Geometry(verts, tris, np.ascontiguousarray(np.concatenate([p.tri_material for p in flat]), np.int32),
+                    normals, uv, caustic_targets, tri_flags, **instances,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
                     object_coords=coords, flat_pieces=flat, colors=colors, generated=generated,
                     curve_problems=curve_problems)
