@@ -122,8 +122,8 @@ static int camera_from_world_row(camera_t *cam, const float *row, int n, const d
 /* Copies, validates and builds. Returns NULL with a Python error set. */
 static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tris, Py_ssize_t nt,
                             const int32_t *tri_mat, const float *mats, Py_ssize_t nm,
-                            const float *normals, const float *uvs, const float *tangents,
-                            const uint8_t *tri_flags,
+                            const float *normals, const int32_t *normal_index, Py_ssize_t normal_rows,
+                            const float *uvs, const float *tangents, const uint8_t *tri_flags,
                             const float *light_rows, Py_ssize_t nl,
                             const float *cam, int ncam, const double origin[3], int width, int height,
                             const float *world, settings_t settings, int64_t *bytes) {
@@ -196,6 +196,14 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     }
     if (rc != 0) { PyErr_NoMemory(); goto fail; }
 
+    /* Read with the GIL held from here on, as the copies below. */
+    for (Py_ssize_t i = 0; normal_index && i < 3 * nt; i++)
+        if (normal_index[i] < 0 || normal_index[i] >= normal_rows) {
+            PyErr_Format(PyExc_ValueError, "normal_index: triangle %zd: row %d out of range [0, %zd)", i / 3,
+                         normal_index[i], normal_rows);
+            goto fail;
+        }
+
     /* Per-triangle data in BVH leaf order, so a hit indexes it directly. */
     size_t nk = (size_t)(kept > 0 ? kept : 1);
     sc->tri_material = malloc(sizeof(int32_t) * nk);
@@ -222,7 +230,12 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
         int32_t src = sc->bvh.tri_index[k];  /* leaf order -> input triangle */
         if (by_input) by_input[src] = k;  /* input triangle -> leaf, for the lights below (in input order) */
         sc->tri_material[k] = tri_mat[src];
-        if (normals) memcpy(sc->normals + 9 * (size_t)k, normals + 9 * (size_t)src, 9 * sizeof(float));
+        if (normal_index)  /* rows shared by corners (a vertex's normal): gathered here, in leaf order */
+            for (int c = 0; c < 3; c++)
+                memcpy(sc->normals + 9 * (size_t)k + 3 * c, normals + 3 * (size_t)normal_index[3 * (size_t)src + c],
+                       3 * sizeof(float));
+        else if (normals)
+            memcpy(sc->normals + 9 * (size_t)k, normals + 9 * (size_t)src, 9 * sizeof(float));
         if (uvs) {
             memcpy(sc->uvs + 6 * (size_t)k, uvs + 6 * (size_t)src, 6 * sizeof(float));
             for (int c = 0; c < 6; c++)
@@ -1373,7 +1386,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
                              "instance_object", "object_ids", "material_ids", "material_aovs", "object_coords",
                              "volumes", "volume_max_bounces", "colors", "light_groups", "instance_motion_steps",
                              "instance_motion", "camera_motion", "motion_blur", "shutter_table", "aov_programs",
-                             "generated", NULL};
+                             "generated", "normal_index", NULL};
     PyObject *o_v, *o_t, *o_tm, *o_m, *o_l, *o_c, *o_w, *o_n = Py_None;
     int width, height, shadow_rays = 1, max_bounces = 8;
     unsigned int seed = 0;
@@ -1388,19 +1401,19 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
     PyObject *o_tan = Py_None, *o_obj = Py_None, *o_tobj = Py_None;
     PyObject *o_to = Py_None, *o_io = Py_None, *o_oid = Py_None, *o_mid = Py_None, *o_aov = Py_None;
     PyObject *o_coords = Py_None, *o_vol = Py_None, *o_colors = Py_None, *o_groups = Py_None;
-    PyObject *o_aovp = Py_None, *o_generated = Py_None;
+    PyObject *o_aovp = Py_None, *o_generated = Py_None, *o_nidx = Py_None;
     int transparent_max_bounces = 8, volume_max_bounces = 0;
     PyObject *o_ms = Py_None, *o_mx = Py_None, *o_cm = Py_None;
     int motion_blur = 1;
     PyObject *o_shutter = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOOOpOOO", kwlist, &o_v, &o_t,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOii|$OiiIpiOOOOffOpOOOIOOOOOOOiOOOOOOOiOOOOOpOOOO", kwlist, &o_v, &o_t,
                                      &o_tm, &o_m, &o_l, &o_c, &o_w, &width, &height, &o_n, &shadow_rays,
                                      &max_bounces, &seed, &use_mis, &branch_rays, &o_uv, &o_tex, &o_env,
                                      &o_ct, &caustic_fraction, &clamp, &o_flags, &film_transparent,
                                      &o_meshes, &o_im, &o_ix, &world_hidden, &o_origin, &o_prog, &o_links, &o_portals,
                                      &o_tan, &o_obj, &o_tobj, &transparent_max_bounces, &o_to, &o_io, &o_oid, &o_mid,
                                      &o_aov, &o_coords, &o_vol, &volume_max_bounces, &o_colors, &o_groups, &o_ms, &o_mx,
-                                     &o_cm, &motion_blur, &o_shutter, &o_aovp, &o_generated))
+                                     &o_cm, &motion_blur, &o_shutter, &o_aovp, &o_generated, &o_nidx))
         return -1;
     if (self->scene) {
         PyErr_SetString(PyExc_RuntimeError, "Scene is immutable once built");
@@ -1431,11 +1444,11 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
             return -1;
         }
     }
-    enum { V, T, TM, M, L, C, W, N, UV, TAN, NBUF };
-    PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n, o_uv, o_tan};
+    enum { V, T, TM, M, L, C, W, N, UV, TAN, NI, NBUF };
+    PyObject *objs[NBUF] = {o_v, o_t, o_tm, o_m, o_l, o_c, o_w, o_n, o_uv, o_tan, o_nidx};
     static const char *names[NBUF] = {"vertices", "triangles", "tri_material", "materials",
-                                      "lights", "camera", "world", "normals", "uvs", "tangents"};
-    static const char kinds[NBUF] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f', 'f', 'f'};
+                                      "lights", "camera", "world", "normals", "uvs", "tangents", "normal_index"};
+    static const char kinds[NBUF] = {'f', 'i', 'i', 'f', 'f', 'f', 'f', 'f', 'f', 'f', 'i'};
     Py_buffer views[NBUF];
     Py_ssize_t len[NBUF] = {0};
     int held[NBUF] = {0};
@@ -1468,8 +1481,16 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
             goto done;
         }
     }
+    if (held[NI]) {
+        /* normal_index: each triangle corner's row of normals (3 floats a row). */
+        if (!held[N] || len[NI] != nt || nn % 3) {
+            PyErr_Format(PyExc_ValueError, "normal_index: %zd ints, expected 3 a triangle (%zd), with normals "
+                         "of 3 floats a row (%zd floats)", len[NI], nt, nn);
+            goto done;
+        }
+    }
     if (nv % 3 || nt % 3 || ntm != nt / 3 || nm % MATERIAL_FLOATS || nl % LIGHT_FLOATS ||
-        !camera_row_size_ok(nc) || nw != 3 || (o_n != Py_None && nn != 3 * nt)) {
+        !camera_row_size_ok(nc) || nw != 3 || (o_n != Py_None && !held[NI] && nn != 3 * nt)) {
         PyErr_Format(PyExc_ValueError,
                      "array sizes: vertices %zd (3n), triangles %zd (3t), tri_material %zd (t), "
                      "materials %zd (%dm), lights %zd (%dl), camera %zd (%d, %d or %d), world %zd (3), normals %zd (9t)",
@@ -1492,7 +1513,8 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
      * store under the GIL; the later of two builds is freed. */
     int64_t bytes = 0;
     scene_t *sc = scene_build(views[V].buf, nv / 3, views[T].buf, nt / 3, views[TM].buf, views[M].buf,
-                              nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[UV] ? views[UV].buf : NULL,
+                              nm / MATERIAL_FLOATS, held[N] ? views[N].buf : NULL, held[NI] ? views[NI].buf : NULL,
+                              nn / 3, held[UV] ? views[UV].buf : NULL,
                               held[TAN] ? views[TAN].buf : NULL, have_flags ? flags_view.buf : NULL, views[L].buf, nl / LIGHT_FLOATS, views[C].buf,
                               (int)nc, origin, width, height, views[W].buf, st, &bytes);
     if (sc && (scene_add_textures(sc, o_tex, &bytes) || scene_add_environment(sc, o_env, &bytes) ||
@@ -1775,7 +1797,10 @@ static PyType_Slot Scene_slots[] = {
                 "      clamp=0, tri_flags=None, film_transparent=False, meshes=None, instance_mesh=None,\n"
                 "      instance_transforms=None, world_hidden=0, origin=None, programs=None, tangents=None,\n"
                 "      object_transforms=None, tri_transform=None, transparent_max_bounces=8, tri_object=None,\n"
-                "      instance_object=None, object_ids=None, material_ids=None, material_aovs=None)\n"
+                "      instance_object=None, object_ids=None, material_ids=None, material_aovs=None,\n"
+                "      normal_index=None)\n"
+                "normals: 9 floats a triangle (its corners' normals); with normal_index (3 ints a triangle),\n"
+                "rows of 3 floats, each corner's normal the row it names (a vertex's, shared by its corners).\n"
                 "tangents: 12 floats a triangle, per corner (x, y, z, bitangent sign) of the UV map's tangent.\n"
                 "An immutable scene: validated, BVH built, ready to render tiles from many threads.\n"
                 "origin: the world position (three numbers, default 0) that vertices, lights, caustic\n"

@@ -30,7 +30,7 @@ class ExportedScene:
     vertices: np.ndarray
     triangles: np.ndarray
     tri_material: np.ndarray
-    normals: "np.ndarray | None"
+    normals: "np.ndarray | None"  # (T, 9) corner normals, or with normal_index (R, 3) rows they share
     materials: np.ndarray
     lights: np.ndarray
     camera: np.ndarray
@@ -67,6 +67,7 @@ class ExportedScene:
     # only if the view layer has a group; and their names, in order.
     light_groups: "tuple | None" = None
     lightgroup_names: list = field(default_factory=list)
+    normal_index: "np.ndarray | None" = None  # (T, 3) int32 each corner's row of normals, mesh.Geometry's
 
     def catcher_mode(self, shadow_catcher_pass=False):
         """How the film shows the scene's shadow catchers (film.Film's
@@ -99,6 +100,7 @@ class ExportedScene:
                       "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
+                      **({"normal_index": self.normal_index} if self.normal_index is not None else {}),
                       **({"colors": self.colors} if self.colors is not None else {}),
                       **({"generated": self.generated} if self.generated is not None else {}),
                       **({"light_groups": self.light_groups} if self.light_groups is not None else {}),
@@ -453,7 +455,7 @@ class ExportCache:
             names = identities.manifests(int(m) for m in used)
         return ExportedScene(
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
-            normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
+            normals=geo.normals, normal_index=geo.normal_index, materials=registry.array(), lights=light_rows, camera=cam,
             world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
             environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,

@@ -63,7 +63,8 @@ class Geometry:
     vertices: np.ndarray      # (V, 3) float32, world space relative to the origin
     triangles: np.ndarray     # (T, 3) int32
     tri_material: np.ndarray  # (T,) int32, index into the material registry
-    normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
+    normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth;
+    #                               with normal_index, (R, 3) rows the corners share
     uvs: "np.ndarray | None" = None  # (T, 6) float32, only if a material samples a texture
     caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects (centre relative)
     tri_flags: "np.ndarray | None" = None  # (T,) uint8 ray visibility and holdout, only if any object
@@ -84,6 +85,7 @@ class Geometry:
     object_coords: "np.ndarray | None" = None  # (K + I, 32) per flattened object then instance: _object_coords
     colors: "np.ndarray | None" = None  # (T, 12) per corner RGBA of the attribute a program reads, if any
     generated: "np.ndarray | None" = None  # (T, 12) float32 per triangle generated_maps, NaN rows where none
+    normal_index: "np.ndarray | None" = None  # (T, 3) int32 each corner's row of normals (or the triangles)
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
@@ -404,7 +406,7 @@ def _read_surface(obj, want_uvs):
         # go item by item.
         loops = _read_rows(me.loop_triangles, "loops", nt, 3, np.int32)
         corner_verts = _corner_verts(me)
-        tris = corner_verts[loops]
+        tris = corner_verts[loops].reshape(nt, 3)
         tri_face = np.empty(nt, np.int32)
         me.loop_triangle_polygons.foreach_get("value", tri_face)
         slot = _face_values(me, "material_index", 'INT', np.int32, 0)[tri_face]
@@ -414,7 +416,7 @@ def _read_surface(obj, want_uvs):
             # Blender's corner normals are then its vertex normals gathered
             # by corner (Mesh::corner_normals): kept per vertex.
             normal_rows = _read_rows(me.vertex_normals, "vector", nv, 3, np.float32).reshape(nv, 3)
-            normal_index = tris.reshape(nt, 3)
+            normal_index = tris  # the very array: assemble tells vertex normals by it
         elif smooth.any():
             normal_rows = _read_rows(me.corner_normals, "vector", len(me.loops), 3, np.float32).reshape(-1, 3)
             normal_index = loops.reshape(nt, 3)
@@ -446,7 +448,7 @@ def _read_surface(obj, want_uvs):
         generated, no_generated = None, None
         if getattr(want_uvs, "orco", False):
             generated, no_generated = generated_maps(obj, co.reshape(nv, 3), tris.reshape(nt, 3))
-        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normal_rows, uvs, layer is not None,
+        return _LocalMesh(co.reshape(nv, 3), tris, slot, normal_rows, uvs, layer is not None,
                           tangents, why, colors, missing, generated, no_generated, normal_index=normal_index)
 
 
@@ -713,40 +715,48 @@ class Piece:
         nm = cof / det if det != 0 and np.isfinite(det) else np.eye(3)
         return mirrored, ([0, 2, 1] if mirrored else [0, 1, 2]), nm
 
-    def write_flat(self, origin, v0, co_out, tris_out, normals_out=None, uvs_out=None, tangents_out=None,
-                   keep=True):
+    def normal_count(self):
+        """Rows the piece gives the world normals: its distinct normals, or
+        a face normal a triangle if it has none."""
+        rows = self.local.normal_rows
+        return len(rows) if rows is not None else len(self.local.tris)
+
+    def write_flat(self, origin, v0, co_out, tris_out, r0=0, rows_out=None, index_out=None, uvs_out=None,
+                   tangents_out=None, keep=True):
         """Writes the piece in world space relative to origin (float64 (3,))
-        into the given rows of the world arrays: vertices (V, 3), triangles
-        (T, 3) (numbered from v0), and, where given, the normals (T, 9) (a
-        flat piece's face normals), UVs (T, 6) and tangents (T, 12) (zero
-        where it has none). keep: the piece keeps its world arrays, so that
-        the next export with the same origin copies them (ExportCache)."""
+        into its rows of the world arrays: vertices (V, 3), triangles (T, 3)
+        (numbered from v0), and, where given, the normals: its rows of them
+        (rows_out, normal_count() rows from r0; a piece without normals its
+        face normals) and each triangle corner's row (index_out (T, 3), None
+        where every piece's rows are its vertices' and the triangles index
+        them); UVs (T, 6) and tangents (T, 12) (zero where it has none).
+        keep: the piece keeps its world arrays, so that the next export with
+        the same origin copies them (ExportCache)."""
         origin = tuple(float(x) for x in origin)
+        local = self.local
         if self._flat is not None and self._flat_origin == origin:
-            co, tris, normals, uvs, tangents = self._flat
+            co, tris, rows, index, uvs, tangents = self._flat
             co_out[...] = co
         else:
-            local, m = self.local, self.matrix
+            m = self.matrix
             # Cast on assignment, as astype(np.float32) rounds.
             co_out[...] = local.co.astype(np.float64) @ m[:3, :3].T + (m[:3, 3] - origin)
             mirrored, corners, nm = self._linear()
             tris = local.tris if not mirrored else np.ascontiguousarray(local.tris[:, corners])
             uvs = local.uvs if local.uvs is None or not mirrored \
                 else np.ascontiguousarray(local.uvs.reshape(-1, 3, 2)[:, corners].reshape(-1, 6))
-            normals = tangents = None
+            rows = index = tangents = None
             if local.normal_rows is not None:
-                # Each distinct normal (a vertex's, or a corner's) transformed
-                # once, then gathered by corner (straight into the world array
-                # when the piece keeps no copy).
-                rows = (local.normal_rows.astype(np.float64) @ nm.T).astype(np.float32)
-                index = local.normal_index if local.normal_index is not None else np.arange(3 * len(tris))
+                # Each distinct normal (a vertex's, or a corner's) transformed once;
+                # the corners name their rows (the core gathers them).
+                rows = local.normal_rows.astype(np.float64) @ nm.T
+                if keep or rows_out is None:
+                    rows = rows.astype(np.float32)
+                index = local.normal_index
+                if index is None:  # the rows are the corners
+                    index = np.arange(3 * len(tris), dtype=np.int32).reshape(-1, 3)
                 if mirrored:
-                    index = index.reshape(-1, 3)[:, corners]
-                if keep or normals_out is None:
-                    normals = rows[index.reshape(-1)].reshape(-1, 9)
-                else:
-                    np.take(rows, index.reshape(-1), axis=0, out=normals_out.reshape(-1, 3))
-                    normals = normals_out
+                    index = np.ascontiguousarray(index[:, corners])
             if local.tangents is not None:
                 # Tangents as the normals (the inverse transpose), so that the
                 # tangent frame is the object-space one carried as Cycles carries
@@ -758,19 +768,19 @@ class Piece:
                     t[:, 3] = -t[:, 3]
                 tangents = t.astype(np.float32).reshape(-1, 12)
             if keep:
-                self._flat = (co_out.copy(), tris, normals, uvs, tangents)
+                self._flat = (co_out.copy(), tris, rows, index, uvs, tangents)
                 self._flat_origin = origin
         np.add(tris, np.int32(v0), out=tris_out)
-        if normals_out is not None:
-            if normals is normals_out:
-                pass
-            elif normals is not None:
-                normals_out[...] = normals
+        if rows_out is not None:
+            if rows is not None:
+                rows_out[...] = rows
+                if index_out is not None:
+                    np.add(index, np.int32(r0), out=index_out)
             else:
                 # Flat triangles in a scene with smooth ones carry their face normal.
                 v = co_out
-                fn = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
-                normals_out[...] = np.tile(fn, (1, 3))
+                rows_out[...] = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
+                index_out[...] = np.arange(r0, r0 + len(tris), dtype=np.int32)[:, None]
         if uvs_out is not None:
             uvs_out[...] = uvs if uvs is not None else 0.0
         if tangents_out is not None:
@@ -999,12 +1009,24 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0, kee
     nt = int(t_at[-1])
     verts = np.empty((int(v_at[-1]), 3), np.float32)
     tris = np.empty((nt, 3), np.int32)
-    normals = np.empty((nt, 9), np.float32) if any(p.local.normal_rows is not None for p in flat) else None
+    # Normals, if any piece is smooth: rows (a vertex's or a corner's, or a
+    # flat piece's face normals) and each corner's row; the triangles
+    # themselves where every piece's rows are its vertices'.
+    normals = normal_index = None
+    r_at = v_at
+    if any(p.local.normal_rows is not None for p in flat):
+        if all(p.local.normal_index is p.local.tris for p in flat):
+            normal_index = tris
+        else:
+            r_at = np.concatenate([[0], np.cumsum([p.normal_count() for p in flat])])
+            normal_index = np.empty((nt, 3), np.int32)
+        normals = np.empty((int(r_at[-1]), 3), np.float32)
     uv = np.empty((nt, 6), np.float32) if any(p.local.uvs is not None for p in flat) else None
     # Triangles without tangents: zero, no tangent (their normal maps leave the normal as it is).
     tangents = np.empty((nt, 12), np.float32) if any(p.local.tangents is not None for p in flat) else None
-    for p, v0, v1, t0, t1 in zip(flat, v_at[:-1], v_at[1:], t_at[:-1], t_at[1:]):
-        p.write_flat(origin, int(v0), verts[v0:v1], tris[t0:t1], None if normals is None else normals[t0:t1],
+    for p, v0, v1, t0, t1, r0, r1 in zip(flat, v_at[:-1], v_at[1:], t_at[:-1], t_at[1:], r_at[:-1], r_at[1:]):
+        p.write_flat(origin, int(v0), verts[v0:v1], tris[t0:t1], int(r0), None if normals is None else normals[r0:r1],
+                     None if normal_index is None or normal_index is tris else normal_index[t0:t1],
                      None if uv is None else uv[t0:t1], None if tangents is None else tangents[t0:t1], keep_flat)
     colors = None
     if any(p.local.colors is not None for p in flat):
@@ -1027,7 +1049,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0, kee
         objects = np.ascontiguousarray([p.matrix[:3, :3].ravel() for p in flat], np.float32).reshape(-1, 9)
         tri_object = np.repeat(np.arange(len(flat), dtype=np.int32), nts)
     return Geometry(verts, tris, np.ascontiguousarray(np.concatenate([p.tri_material for p in flat]), np.int32),
-                    normals, uv, caustic_targets, tri_flags, **instances,
+                    normals, uv, caustic_targets, tri_flags, **instances, normal_index=normal_index,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
                     object_coords=coords, flat_pieces=flat, colors=colors, generated=generated,
                     curve_problems=curve_problems)

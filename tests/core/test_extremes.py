@@ -10,8 +10,8 @@ import pytest
 
 import _core
 from kajiya_test_util import block_z, sidak_z
-from scenes import (build, camera_looking_down, diffuse, emitter, frame, hemisphere_direction, icosphere, light_row,
-                    look_at, material, polygon_irradiance, quad, render)
+from scenes import (build, camera_looking_down, diffuse, emitter, floor, frame, hemisphere_direction, icosphere,
+                    light_row, look_at, material, polygon_irradiance, quad, render)
 
 # Statistical assertions in this module, for the Sidak-corrected threshold:
 # the scale sweep's 6 cases x 8 x 8 blocks x 3 channels, the grazing light's
@@ -465,6 +465,35 @@ def test_unusable_corner_normals_fall_back_to_the_geometric_normal():
     a, b = render(flat, 16, 16, 8), render(smooth, 16, 16, 8)
     assert np.all(np.isfinite(b)) and b[..., :3].max() > 0
     assert np.array_equal(a, b)
+
+
+def test_normal_rows_shared_by_corners_render_as_the_corner_normals():
+    """normal_index: each corner names a row of normals (a vertex's normal,
+    as the export passes a smooth mesh's), the same image as the corners'
+    own (T, 9) normals; a row out of range or a short index is refused."""
+    v, t = icosphere(2)
+    v = v.astype(np.float32) * 0.4 + np.float32([0, 0, 0.5])
+    rows = (v - np.float32([0, 0, 0.5])) / np.linalg.norm(v - np.float32([0, 0, 0.5]), axis=1, keepdims=True)
+    rows = rows.astype(np.float32)
+    fl, ft = floor()
+    parts = [(v, t, 0), (fl, ft, 0)]
+    # The floor's corners name rows of their own after the sphere's: its face normal, straight up.
+    up = np.tile(np.float32([0, 0, 1]), (len(ft), 1))
+    all_rows = np.concatenate([rows, up]).astype(np.float32)
+    index = np.concatenate([t, np.repeat(len(rows) + np.arange(len(ft), dtype=np.int32)[:, None], 3, axis=1)])
+    corners = all_rows[index].reshape(-1, 9)
+    kw = dict(camera=look_at((1.5, -2, 1.5), (0, 0, 0.4), half=0.6), size=(16, 16), max_bounces=3, seed=3,
+              lights=[light_row(_core.LIGHT_POINT, (20, 20, 20), p=(1, -1, 3))])
+    a = render(build(parts, [diffuse(0.6)], normals=np.ascontiguousarray(corners).ravel(), **kw), 16, 16, 4)
+    shared = build(parts, [diffuse(0.6)], normals=all_rows.ravel(), normal_index=index.astype(np.int32).ravel(), **kw)
+    assert shared.stats()["smooth_normals"]
+    assert np.array_equal(a, render(shared, 16, 16, 4))
+    for bad in (index.ravel()[:-1], np.where(index == 0, len(all_rows), index).ravel(),
+                np.where(index == 0, -1, index).ravel()):
+        with pytest.raises(ValueError):
+            build(parts, [diffuse(0.6)], normals=all_rows.ravel(), normal_index=bad.astype(np.int32), **kw)
+    with pytest.raises(ValueError):  # an index needs rows
+        build(parts, [diffuse(0.6)], normal_index=index.astype(np.int32).ravel(), **kw)
 
 
 # ---- 8. image size ----------------------------------------------------------------------
