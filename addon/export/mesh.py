@@ -669,6 +669,10 @@ def _note(names, name):
         names.append(name)
 
 
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 @dataclass(eq=False)
 class Piece:
     """One object instance with faces: its local mesh, materials and
@@ -708,7 +712,9 @@ class Piece:
         BLAS threads, which on a busy machine cost more than the object's
         export."""
         m = self.matrix
-        cof = np.cross(m[[1, 2, 0], :3], m[[2, 0, 1], :3])
+        r = m[:3, :3].tolist()
+        # The rows' cross products (as np.cross computes them, a fraction of its per-call cost).
+        cof = np.array([_cross(r[1], r[2]), _cross(r[2], r[0]), _cross(r[0], r[1])])
         det = float(m[0, :3] @ cof[0])
         mirrored = det < 0
         # Normals transform by the inverse transpose of the linear part.
@@ -820,8 +826,11 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
     shared = memo.get(group) if memo is not None else None
     if shared is None or shared[0] is not local:
         slot = np.minimum(local.slot, len(slot_map) - 1)
-        used = slot_map[np.unique(slot if local.strands is None else
-                                  np.concatenate([slot, np.minimum(local.strands.slot, len(slot_map) - 1)]))]
+        seen = np.zeros(len(slot_map), bool)  # the slots in use (a scatter: np.unique sorts)
+        seen[slot] = True
+        if local.strands is not None:
+            seen[np.minimum(local.strands.slot, len(slot_map) - 1)] = True
+        used = slot_map[seen]
         holdout_slots = np.array([registry.is_holdout(m) for m in slot_materials(obj, override)], bool)
         shared = (local, slot, np.ascontiguousarray(slot_map[slot]), holdout_slots,
                   any(registry.is_emissive(int(i)) for i in used), any(registry.is_refractive(int(i)) for i in used),
