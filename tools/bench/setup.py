@@ -12,9 +12,11 @@ triangles after Blender's triangulation) under a camera and an area light.
 
 What each column measures:
 - export: Kajiya's `engine._export` (depsgraph -> numpy arrays) inside the
-  render call, wall, and its thread's CPU time;
+  render call, wall, and the process's CPU time over it (Blender's own
+  threads, which triangulate and evaluate, count too);
 - build: from the export's end to the first tile's start: the core Scene
-  (validation, copies, BVH build), its statistics and the reports;
+  (validation, copies, BVH build), its statistics and the reports; wall
+  and the process's CPU time;
 - Kajiya set-up: the render call's start to the first tile's start (export
   and build, and what Blender does before calling the engine);
 - set-up from the calls: each engine's 1-sample call less the cost of one
@@ -87,14 +89,14 @@ class KajiyaClock:
         clock = self
 
         def timed_export(engine, *a, **k):
-            c0, t0 = time.thread_time(), time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             try:
                 return export(engine, *a, **k)
             finally:
-                clock.marks.update(export=(t0, time.perf_counter()), export_cpu=time.thread_time() - c0)
+                clock.marks.update(export=(t0, time.perf_counter()), export_cpu=(c0, time.process_time()))
 
         def timed_tiles(engine, *a, **k):
-            clock.marks["tiles"] = time.perf_counter()
+            clock.marks.update(tiles=time.perf_counter(), tiles_cpu=time.process_time())
             return tiles(engine, *a, **k)
         KajiyaRenderEngine._export, KajiyaRenderEngine._render_tiles = timed_export, timed_tiles
 
@@ -112,8 +114,9 @@ def render_call(bpy, scene, engine, samples, clock):
         m = clock.marks
         if "export" not in m or "tiles" not in m:
             sys.exit(f"setup.py: Kajiya did not render ({engine} {samples} spp): see its report")
-        e0, e1 = m["export"]
-        out.update(export=e1 - e0, export_cpu=m["export_cpu"], build=m["tiles"] - e1, setup=m["tiles"] - t0)
+        (e0, e1), (c0, c1) = m["export"], m["export_cpu"]
+        out.update(export=e1 - e0, export_cpu=c1 - c0, build=m["tiles"] - e1, build_cpu=m["tiles_cpu"] - c1,
+                   setup=m["tiles"] - t0)
     return out
 
 
@@ -171,25 +174,26 @@ def main(argv=None):
         scene.cycles.use_adaptive_sampling = False
         scene.kajiya.use_denoising = False
         scene.kajiya.time_limit = 0.0
-        tris = sum(len(o.evaluated_get(bpy.context.evaluated_depsgraph_get()).data.polygons)
-                   for o in scene.objects if o.type == 'MESH')
+        faces = sum(len(o.evaluated_get(bpy.context.evaluated_depsgraph_get()).data.polygons)
+                    for o in scene.objects if o.type == 'MESH')
         res = measure(bpy, scene, clock, args.runs, args.samples)
         k, c = res["KAJIYA"], res["CYCLES"]
-        print(f"{name} ({tris:,} faces) {args.resolution[0]}x{args.resolution[1]}, median of {args.runs}:")
+        print(f"{name} ({faces:,} faces) {args.resolution[0]}x{args.resolution[1]}, median of {args.runs}:")
         print(f"  Kajiya export {fmt(k['export'])} s (CPU {fmt(k['export_cpu'])}, runs {spread(k['export'])}), "
-              f"build {fmt(k['build'])} s (runs {spread(k['build'])}), set-up {fmt(k['setup'])} s")
+              f"build {fmt(k['build'])} s (CPU {fmt(k['build_cpu'])}, runs {spread(k['build'])}), "
+              f"set-up {fmt(k['setup'])} s")
         print(f"  set-up from the calls: Kajiya {fmt(k['from_calls'])} s, Cycles {fmt(c['from_calls'])} s "
               f"(runs {spread(c['from_calls'])}); 1-sample call: Kajiya {fmt(k['call'])} s, "
               f"Cycles {fmt(c['call'])} s (runs {spread(c['call'])})", flush=True)
-        rows.append([name, fmt(k["export"]), fmt(k["build"]), fmt(k["setup"]), fmt(k["from_calls"]),
-                     fmt(c["from_calls"]), fmt(k["call"]), fmt(c["call"])])
+        rows.append([name, f"{fmt(k['export'])} ({fmt(k['export_cpu'])})", f"{fmt(k['build'])} ({fmt(k['build_cpu'])})",
+                     fmt(k["setup"]), fmt(k["from_calls"]), fmt(c["from_calls"]), fmt(k["call"]), fmt(c["call"])])
     if args.markdown:
         import runinfo
         print("\n" + runinfo.header(runinfo.command_line("tools/bench/setup.py", argv)))
         print(f"\n{args.resolution[0]}×{args.resolution[1]}, medians of {args.runs} runs after a warm-up, "
-              f"seconds of wall time; set-up from the calls = t(1 spp) - (t({1 + args.samples} spp) - t(1 spp)) / "
-              f"{args.samples}.\n")
-        print(runinfo.md_table(["scene", "Kajiya export", "Kajiya build", "Kajiya set-up",
+              f"seconds of wall time (the process's CPU time in brackets); set-up from the calls = "
+              f"t(1 spp) - (t({1 + args.samples} spp) - t(1 spp)) / {args.samples}.\n")
+        print(runinfo.md_table(["scene", "Kajiya export (CPU)", "Kajiya build (CPU)", "Kajiya set-up",
                                 "Kajiya set-up from the calls", "Cycles sync from the calls",
                                 "Kajiya 1-spp call", "Cycles 1-spp call"], rows), flush=True)
     return 0
