@@ -30,7 +30,7 @@ class ExportedScene:
     vertices: np.ndarray
     triangles: np.ndarray
     tri_material: np.ndarray
-    normals: "np.ndarray | None"
+    normals: "np.ndarray | None"  # (T, 9) corner normals, or with normal_index (R, 3) rows they share
     materials: np.ndarray
     lights: np.ndarray
     camera: np.ndarray
@@ -67,6 +67,7 @@ class ExportedScene:
     # only if the view layer has a group; and their names, in order.
     light_groups: "tuple | None" = None
     lightgroup_names: list = field(default_factory=list)
+    normal_index: "np.ndarray | None" = None  # (T, 3) int32 each corner's row of normals, mesh.Geometry's
 
     def catcher_mode(self, shadow_catcher_pass=False):
         """How the film shows the scene's shadow catchers (film.Film's
@@ -99,6 +100,7 @@ class ExportedScene:
                       "object_transforms": self.object_transforms, "tri_transform": self.tri_transform,
                       **({"object_coords": self.object_coords} if self.object_coords is not None else {}),
                       **({"volumes": self.volumes} if self.volumes is not None else {}),
+                      **({"normal_index": self.normal_index} if self.normal_index is not None else {}),
                       **({"colors": self.colors} if self.colors is not None else {}),
                       **({"generated": self.generated} if self.generated is not None else {}),
                       **({"light_groups": self.light_groups} if self.light_groups is not None else {}),
@@ -397,7 +399,8 @@ class ExportCache:
         if still:
             warnings.append("Motion blur of holdout, shadow-catcher, light-linked, partly ray-visible, colour-attribute "
                             "or deformed Generated-textured objects is not modelled yet (rendered at the frame's time): " + ", ".join(f"'{n}'" for n in still[:10]))
-        geo = mesh.assemble(pieces, self.instancing, origin, curve_shape)
+        # A one-off export keeps no world-space copies of its pieces.
+        geo = mesh.assemble(pieces, self.instancing, origin, curve_shape, keep_flat=incremental)
         lost = sorted({n for p, n in zip(pieces, piece_names) if p in geo.curve_problems})
         if lost:
             warnings.append("Hair of emissive, holdout, shadow-catcher, light-linked or partly ray-visible objects "
@@ -452,7 +455,7 @@ class ExportCache:
             names = identities.manifests(int(m) for m in used)
         return ExportedScene(
             vertices=geo.vertices, triangles=geo.triangles, tri_material=geo.tri_material,
-            normals=geo.normals, materials=registry.array(), lights=light_rows, camera=cam,
+            normals=geo.normals, normal_index=geo.normal_index, materials=registry.array(), lights=light_rows, camera=cam,
             world=world_rgb, width=width, height=height, uvs=geo.uvs, textures=registry.textures.images,
             environment=environment, caustic_targets=geo.caustic_targets, tri_flags=geo.tri_flags,
             film_transparent=film_transparent, world_hidden=world_hidden, warnings=warnings,

@@ -11,6 +11,7 @@ camera, subtracted in float64 before the cast to float32: float32's
 precision is finest where the camera looks, however far the scene is from
 the world's origin (at 1e5 a world-space float32 is 8 mm coarse)."""
 
+import ctypes
 from contextlib import contextmanager
 from dataclasses import replace, dataclass, field
 
@@ -62,7 +63,8 @@ class Geometry:
     vertices: np.ndarray      # (V, 3) float32, world space relative to the origin
     triangles: np.ndarray     # (T, 3) int32
     tri_material: np.ndarray  # (T,) int32, index into the material registry
-    normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth
+    normals: "np.ndarray | None"  # (T, 9) float32 corner normals, only if any face is smooth;
+    #                               with normal_index, (R, 3) rows the corners share
     uvs: "np.ndarray | None" = None  # (T, 6) float32, only if a material samples a texture
     caustic_targets: "np.ndarray | None" = None  # (K, 4) bounding spheres of refractive objects (centre relative)
     tri_flags: "np.ndarray | None" = None  # (T,) uint8 ray visibility and holdout, only if any object
@@ -83,6 +85,7 @@ class Geometry:
     object_coords: "np.ndarray | None" = None  # (K + I, 32) per flattened object then instance: _object_coords
     colors: "np.ndarray | None" = None  # (T, 12) per corner RGBA of the attribute a program reads, if any
     generated: "np.ndarray | None" = None  # (T, 12) float32 per triangle generated_maps, NaN rows where none
+    normal_index: "np.ndarray | None" = None  # (T, 3) int32 each corner's row of normals (or the triangles)
     # The pieces in the order their triangles and instances were laid out,
     # for arrays made per piece after the fact (ids.Identities.arrays).
     flat_pieces: list = field(default_factory=list)
@@ -95,7 +98,10 @@ class _LocalMesh:
     co: np.ndarray            # (V, 3) float32, object space
     tris: np.ndarray          # (T, 3) int32
     slot: np.ndarray          # (T,) int32 material slot
-    corner_normals: "np.ndarray | None"  # (T, 9) or None if every face is flat
+    # Its normals, None if every face is flat: the distinct ones (N, 3)
+    # float32 (a vertex's or a corner's), and each triangle corner's row of
+    # them, normal_index (T, 3) (None: the rows are the corners, N = 3 T).
+    normal_rows: "np.ndarray | None"
     uvs: "np.ndarray | None"  # (T, 6) from the active UV map, if asked for
     has_uv_map: bool
     tangents: "np.ndarray | None" = None  # (T, 12) of MeshWants.tangent_map, if asked for and found
@@ -105,6 +111,19 @@ class _LocalMesh:
     generated: "np.ndarray | None" = None  # (T, 12) generated_maps of a deformed mesh, if asked for and made
     generated_problem: "str | None" = None  # why a deformed mesh's undeformed coordinates are not read
     strands: "curves.Strands | None" = None  # its hair (Curves object, particle hair) for the curve primitive
+    normal_index: "np.ndarray | None" = None
+    _corner_normals: "np.ndarray | None" = field(default=None, repr=False, compare=False)
+
+    @property
+    def corner_normals(self):
+        """(T, 9) float32 normals of each triangle's corners, or None if every face is flat."""
+        if self.normal_rows is None:
+            return None
+        if self._corner_normals is None:
+            rows = self.normal_rows.reshape(-1, 3)
+            self._corner_normals = np.ascontiguousarray(
+                (rows[self.normal_index] if self.normal_index is not None else rows).reshape(-1, 9))
+        return self._corner_normals
 
 
 @dataclass(frozen=True)
@@ -156,8 +175,7 @@ def _face_tangents(me, loops, uv_name, normals):
     n-gons): each triangle's dP/du made orthogonal to the corner's normal,
     the sign that of dP/dv against cross(N, T), as MikkTSpace gives them on
     a flat, linearly mapped face (it would also average them over faces)."""
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
+    co = _positions(me)
     uv = np.empty(len(me.loops) * 2, np.float32)
     me.uv_layers[uv_name].uv.foreach_get("vector", uv)
     p = co.reshape(-1, 3)[_corner_verts(me)[loops]].reshape(-1, 3, 3).astype(np.float64)
@@ -215,6 +233,50 @@ def _face_values(me, name, data_type, dtype, default):
         return np.full(n, default, dtype)
     out = np.empty(n, dtype)
     attr.data.foreach_get("value", out)
+    return out
+
+
+def _array_rows(collection, n, width, dtype):
+    """(n * width,) copy of a collection whose n items are rows of `width`
+    `dtype` values laid out as one array (a mesh's loop triangles, vertex
+    and corner normals: RNA iterates them as a C array, item i at the
+    first's address + i * row size), read at once from the memory the
+    items point to; None where the items' addresses say they are not such
+    an array (then the caller reads them with foreach_get, which goes item
+    by item through RNA for these collections, 50-100x slower)."""
+    dtype = np.dtype(dtype)
+    row = dtype.itemsize * width
+    if n == 0:
+        return np.empty(0, dtype)
+    try:
+        first = collection[0].as_pointer()
+        if first == 0 or any(collection[i].as_pointer() != first + i * row for i in {n // 2, n - 1}):
+            return None
+    except (AttributeError, IndexError, TypeError):
+        return None
+    return np.frombuffer((ctypes.c_char * (n * row)).from_address(first), dtype).copy()
+
+
+def _read_rows(collection, prop, n, width, dtype):
+    """foreach_get of `prop` (width values an item) into a new (n * width,)
+    array, read as one array where the items are one (_array_rows)."""
+    out = _array_rows(collection, n, width, dtype)
+    if out is None:
+        out = np.empty(n * width, dtype)
+        collection.foreach_get(prop, out)
+    return out
+
+
+def _positions(me):
+    """The vertices' positions (n * 3,), float32, through the "position"
+    attribute (read in bulk; vertices' co goes through RNA item by item)."""
+    n = len(me.vertices)
+    out = np.empty(n * 3, np.float32)
+    attr = me.attributes.get("position")
+    if attr is not None and attr.domain == 'POINT' and attr.data_type == 'FLOAT_VECTOR' and len(attr.data) == n:
+        attr.data.foreach_get("vector", out)
+    else:
+        me.vertices.foreach_get("co", out)
     return out
 
 
@@ -337,32 +399,27 @@ def _read_surface(obj, want_uvs):
         if nt == 0:
             return _LocalMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                               np.zeros(0, np.int32), None, None, False)
-        co = np.empty(nv * 3, np.float32)
-        me.vertices.foreach_get("co", co)
+        co = _positions(me)
         # Per-triangle values through the triangles' corners and faces: the
         # face and corner attributes read in bulk, where the loop triangles'
         # own properties (vertices, material_index, use_smooth, split_normals)
         # go item by item.
-        loops = np.empty(nt * 3, np.int32)
-        me.loop_triangles.foreach_get("loops", loops)
+        loops = _read_rows(me.loop_triangles, "loops", nt, 3, np.int32)
         corner_verts = _corner_verts(me)
-        tris = corner_verts[loops]
+        tris = corner_verts[loops].reshape(nt, 3)
         tri_face = np.empty(nt, np.int32)
         me.loop_triangle_polygons.foreach_get("value", tri_face)
         slot = _face_values(me, "material_index", 'INT', np.int32, 0)[tri_face]
         smooth = ~_face_values(me, "sharp_face", 'BOOLEAN', bool, False)[tri_face]
-        normals = None
+        normal_rows = normal_index = None
         if smooth.any() and getattr(me, "normals_domain", None) == 'POINT':
             # Blender's corner normals are then its vertex normals gathered
-            # by corner (Mesh::corner_normals): read per vertex, in bulk
-            # (corner_normals goes item by item).
-            vertex_normals = np.empty(nv * 3, np.float32)
-            me.vertex_normals.foreach_get("vector", vertex_normals)
-            normals = vertex_normals.reshape(-1, 3)[tris].reshape(nt, 9)
+            # by corner (Mesh::corner_normals): kept per vertex.
+            normal_rows = _read_rows(me.vertex_normals, "vector", nv, 3, np.float32).reshape(nv, 3)
+            normal_index = tris  # the very array: assemble tells vertex normals by it
         elif smooth.any():
-            corner_normals = np.empty(len(me.loops) * 3, np.float32)
-            me.corner_normals.foreach_get("vector", corner_normals)
-            normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
+            normal_rows = _read_rows(me.corner_normals, "vector", len(me.loops), 3, np.float32).reshape(-1, 3)
+            normal_index = loops.reshape(nt, 3)
         # The render-active UV map (the camera icon in Object Data > UV
         # Maps), which Cycles' default UV reads; the edit-active one only
         # where none is marked.
@@ -375,6 +432,7 @@ def _read_surface(obj, want_uvs):
         tangents, why = None, None
         tangent_map = getattr(want_uvs, "tangent_map", None)
         if tangent_map is not None:
+            normals = None if normal_rows is None else normal_rows[normal_index].reshape(nt, 9)
             tangents, why = _tangents(me, loops, layer, tangent_map, normals)
             if tangents is not None and not np.all(np.isfinite(tangents)):
                 bad = ~np.all(np.isfinite(tangents), axis=1)
@@ -390,8 +448,8 @@ def _read_surface(obj, want_uvs):
         generated, no_generated = None, None
         if getattr(want_uvs, "orco", False):
             generated, no_generated = generated_maps(obj, co.reshape(nv, 3), tris.reshape(nt, 3))
-        return _LocalMesh(co.reshape(nv, 3), tris.reshape(nt, 3), slot, normals, uvs, layer is not None,
-                          tangents, why, colors, missing, generated, no_generated)
+        return _LocalMesh(co.reshape(nv, 3), tris, slot, normal_rows, uvs, layer is not None,
+                          tangents, why, colors, missing, generated, no_generated, normal_index=normal_index)
 
 
 def read_shape(obj):
@@ -404,15 +462,12 @@ def read_shape(obj):
         if me is None:
             return None
         nv, nt = len(me.vertices), len(me.loop_triangles)
-        co = np.empty(nv * 3, np.float32)
-        me.vertices.foreach_get("co", co)
-        loops = np.empty(nt * 3, np.int32)
-        me.loop_triangles.foreach_get("loops", loops)
+        co = _positions(me)
+        loops = _read_rows(me.loop_triangles, "loops", nt, 3, np.int32)
         tris = _corner_verts(me)[loops].reshape(nt, 3)
         normals = None
         if nt and not _face_values(me, "sharp_face", 'BOOLEAN', bool, False).all():
-            corner_normals = np.empty(len(me.loops) * 3, np.float32)
-            me.corner_normals.foreach_get("vector", corner_normals)
+            corner_normals = _read_rows(me.corner_normals, "vector", len(me.loops), 3, np.float32)
             normals = corner_normals.reshape(-1, 3)[loops].reshape(nt, 9)
         return co.reshape(nv, 3), tris, normals
 
@@ -614,6 +669,10 @@ def _note(names, name):
         names.append(name)
 
 
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 @dataclass(eq=False)
 class Piece:
     """One object instance with faces: its local mesh, materials and
@@ -643,32 +702,67 @@ class Piece:
     _flat: "tuple | None" = None  # world-space arrays, made when first flattened
     _flat_origin: "tuple | None" = None  # the origin they are relative to
 
-    def flat(self, origin=(0.0, 0.0, 0.0)):
-        """(vertices, triangles, normals | None, uvs | None, tangents | None)
-        in world space relative to origin (float64 (3,))."""
+    def _linear(self):
+        """(mirrored, corner order, the normals' matrix) of the transform.
+        A mirroring transform (negative determinant) reverses the winding,
+        and with it the front face the core reads from it: two corners are
+        swapped so the front stays the mesh's own, as Cycles keeps it (and
+        as an instance's inverse-transpose normal does). The determinant
+        and inverse transpose by cofactors: np.linalg's LAPACK calls wake
+        BLAS threads, which on a busy machine cost more than the object's
+        export."""
+        m = self.matrix
+        r = m[:3, :3].tolist()
+        # The rows' cross products (as np.cross computes them, a fraction of its per-call cost).
+        cof = np.array([_cross(r[1], r[2]), _cross(r[2], r[0]), _cross(r[0], r[1])])
+        det = float(m[0, :3] @ cof[0])
+        mirrored = det < 0
+        # Normals transform by the inverse transpose of the linear part.
+        nm = cof / det if det != 0 and np.isfinite(det) else np.eye(3)
+        return mirrored, ([0, 2, 1] if mirrored else [0, 1, 2]), nm
+
+    def normal_count(self):
+        """Rows the piece gives the world normals: its distinct normals, or
+        a face normal a triangle if it has none."""
+        rows = self.local.normal_rows
+        return len(rows) if rows is not None else len(self.local.tris)
+
+    def write_flat(self, origin, v0, co_out, tris_out, r0=0, rows_out=None, index_out=None, uvs_out=None,
+                   tangents_out=None, keep=True):
+        """Writes the piece in world space relative to origin (float64 (3,))
+        into its rows of the world arrays: vertices (V, 3), triangles (T, 3)
+        (numbered from v0), and, where given, the normals: its rows of them
+        (rows_out, normal_count() rows from r0; a piece without normals its
+        face normals) and each triangle corner's row (index_out (T, 3), None
+        where every piece's rows are its vertices' and the triangles index
+        them); UVs (T, 6) and tangents (T, 12) (zero where it has none).
+        keep: the piece keeps its world arrays, so that the next export with
+        the same origin copies them (ExportCache)."""
         origin = tuple(float(x) for x in origin)
-        if self._flat is None or self._flat_origin != origin:
-            local, m = self.local, self.matrix
-            co = (local.co.astype(np.float64) @ m[:3, :3].T + (m[:3, 3] - origin)).astype(np.float32)
-            # A mirroring transform (negative determinant) reverses the winding,
-            # and with it the front face the core reads from it: swap two corners
-            # so the front stays the mesh's own, as Cycles keeps it (and as an
-            # instance's inverse-transpose normal does).
-            # The determinant and inverse transpose by cofactors: np.linalg's
-            # LAPACK calls wake BLAS threads, which on a busy machine cost
-            # more than the object's export.
-            cof = np.cross(m[[1, 2, 0], :3], m[[2, 0, 1], :3])
-            det = float(m[0, :3] @ cof[0])
-            mirrored = det < 0
-            corners = [0, 2, 1] if mirrored else [0, 1, 2]
+        local = self.local
+        if self._flat is not None and self._flat_origin == origin:
+            co, tris, rows, index, uvs, tangents = self._flat
+            co_out[...] = co
+        else:
+            m = self.matrix
+            # Cast on assignment, as astype(np.float32) rounds.
+            co_out[...] = local.co.astype(np.float64) @ m[:3, :3].T + (m[:3, 3] - origin)
+            mirrored, corners, nm = self._linear()
+            tris = local.tris if not mirrored else np.ascontiguousarray(local.tris[:, corners])
             uvs = local.uvs if local.uvs is None or not mirrored \
                 else np.ascontiguousarray(local.uvs.reshape(-1, 3, 2)[:, corners].reshape(-1, 6))
-            normals = tangents = None
-            # Normals transform by the inverse transpose of the linear part.
-            nm = cof / det if det != 0 and np.isfinite(det) else np.eye(3)
-            if local.corner_normals is not None:
-                n = local.corner_normals.reshape(-1, 3, 3)[:, corners].reshape(-1, 3).astype(np.float64) @ nm.T
-                normals = n.astype(np.float32).reshape(-1, 9)
+            rows = index = tangents = None
+            if local.normal_rows is not None:
+                # Each distinct normal (a vertex's, or a corner's) transformed once;
+                # the corners name their rows (the core gathers them).
+                rows = local.normal_rows.astype(np.float64) @ nm.T
+                if keep or rows_out is None:
+                    rows = rows.astype(np.float32)
+                index = local.normal_index
+                if index is None:  # the rows are the corners
+                    index = np.arange(3 * len(tris), dtype=np.int32).reshape(-1, 3)
+                if mirrored:
+                    index = np.ascontiguousarray(index[:, corners])
             if local.tangents is not None:
                 # Tangents as the normals (the inverse transpose), so that the
                 # tangent frame is the object-space one carried as Cycles carries
@@ -679,9 +773,24 @@ class Piece:
                 if mirrored:
                     t[:, 3] = -t[:, 3]
                 tangents = t.astype(np.float32).reshape(-1, 12)
-            self._flat = (co, np.ascontiguousarray(local.tris[:, corners]), normals, uvs, tangents)
-            self._flat_origin = origin
-        return self._flat
+            if keep:
+                self._flat = (co_out.copy(), tris, rows, index, uvs, tangents)
+                self._flat_origin = origin
+        np.add(tris, np.int32(v0), out=tris_out)
+        if rows_out is not None:
+            if rows is not None:
+                rows_out[...] = rows
+                if index_out is not None:
+                    np.add(index, np.int32(r0), out=index_out)
+            else:
+                # Flat triangles in a scene with smooth ones carry their face normal.
+                v = co_out
+                rows_out[...] = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
+                index_out[...] = np.arange(r0, r0 + len(tris), dtype=np.int32)[:, None]
+        if uvs_out is not None:
+            uvs_out[...] = uvs if uvs is not None else 0.0
+        if tangents_out is not None:
+            tangents_out[...] = tangents if tangents is not None else 0.0
 
     def flat_colors(self):
         """The colour attribute's (T, 12) corners in flat()'s corner order, or None."""
@@ -717,8 +826,11 @@ def instance_piece(obj, matrix, registry, mkey, slot_map, local, memo=None, over
     shared = memo.get(group) if memo is not None else None
     if shared is None or shared[0] is not local:
         slot = np.minimum(local.slot, len(slot_map) - 1)
-        used = slot_map[np.unique(slot if local.strands is None else
-                                  np.concatenate([slot, np.minimum(local.strands.slot, len(slot_map) - 1)]))]
+        seen = np.zeros(len(slot_map), bool)  # the slots in use (a scatter: np.unique sorts)
+        seen[slot] = True
+        if local.strands is not None:
+            seen[np.minimum(local.strands.slot, len(slot_map) - 1)] = True
+        used = slot_map[seen]
         holdout_slots = np.array([registry.is_holdout(m) for m in slot_materials(obj, override)], bool)
         shared = (local, slot, np.ascontiguousarray(slot_map[slot]), holdout_slots,
                   any(registry.is_emissive(int(i)) for i in used), any(registry.is_refractive(int(i)) for i in used),
@@ -809,7 +921,7 @@ def can_move(p):
             and p.local.generated is None)
 
 
-def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
+def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0, keep_flat=True):
     """One Geometry of the pieces, in their order: the instances of a mesh
     several share (object-linked materials equal too) as that mesh, once,
     and their transforms; every other piece flattened into world space.
@@ -828,7 +940,7 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
     def shared(p):
         return ((instancing and count[p.group] > 1) or p.motion is not None or p.deform is not None) and can_move(p)
 
-    flat, flags, targets, links = [], [], [], []
+    flat, targets = [], []
     mesh_index, meshes, inst_mesh, inst_xfm, inst_pieces = {}, [], [], [], []
     curve_problems = []
     for p in pieces:
@@ -869,8 +981,6 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
             inst_xfm.append(xfm.ravel())
             continue
         flat.append(p)
-        flags.append(p.tri_flags())
-        links.append(np.broadcast_to(np.array(p.link, np.uint8), (len(p.tri_material), 3)))
     instances = {}
     if meshes:
         instances = dict(meshes=meshes, instance_mesh=np.array(inst_mesh, np.int32), instance_pieces=inst_pieces,
@@ -899,50 +1009,56 @@ def assemble(pieces, instancing=True, origin=(0.0, 0.0, 0.0), curve_shape=0):
         return Geometry(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.int32), None, None, caustic_targets, None, **instances,
                         object_coords=coords, curve_problems=curve_problems)
-    arrays = [p.flat(origin) for p in flat]
-    verts, tris, offset = [], [], 0
-    for v, t, *_ in arrays:
-        verts.append(v)
-        tris.append(t + offset)
-        offset += len(v)
-    normals = None
-    if any(a[2] is not None for a in arrays):
-        # Flat triangles in a scene with smooth ones carry their face normal.
-        filled = []
-        for v, t, n, *_ in arrays:
-            if n is None:
-                fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-                n = np.tile(fn, (1, 3)).astype(np.float32)
-            filled.append(n)
-        normals = np.ascontiguousarray(np.concatenate(filled), np.float32)
-    uv = None
-    if any(a[3] is not None for a in arrays):
-        uv = np.ascontiguousarray(np.concatenate(
-            [u if u is not None else np.zeros((len(t), 6), np.float32) for _, t, _, u, _ in arrays]), np.float32)
-    tangents = None
-    if any(a[4] is not None for a in arrays):
-        # Triangles without: zero, no tangent (their normal maps leave the normal as it is).
-        tangents = np.ascontiguousarray(np.concatenate(
-            [g if g is not None else np.zeros((len(t), 12), np.float32) for _, t, _, _, g in arrays]), np.float32)
+    # One array of each kind for all flattened pieces, each piece written
+    # into its rows (no per-piece world arrays joined after).
+    nvs = np.array([len(p.local.co) for p in flat], np.int64)
+    nts = np.array([len(p.local.tris) for p in flat], np.int64)
+    v_at = np.concatenate([[0], np.cumsum(nvs)])
+    t_at = np.concatenate([[0], np.cumsum(nts)])
+    nt = int(t_at[-1])
+    verts = np.empty((int(v_at[-1]), 3), np.float32)
+    tris = np.empty((nt, 3), np.int32)
+    # Normals, if any piece is smooth: rows (a vertex's or a corner's, or a
+    # flat piece's face normals) and each corner's row; the triangles
+    # themselves where every piece's rows are its vertices'.
+    normals = normal_index = None
+    r_at = v_at
+    if any(p.local.normal_rows is not None for p in flat):
+        if all(p.local.normal_index is p.local.tris for p in flat):
+            normal_index = tris
+        else:
+            r_at = np.concatenate([[0], np.cumsum([p.normal_count() for p in flat])])
+            normal_index = np.empty((nt, 3), np.int32)
+        normals = np.empty((int(r_at[-1]), 3), np.float32)
+    uv = np.empty((nt, 6), np.float32) if any(p.local.uvs is not None for p in flat) else None
+    # Triangles without tangents: zero, no tangent (their normal maps leave the normal as it is).
+    tangents = np.empty((nt, 12), np.float32) if any(p.local.tangents is not None for p in flat) else None
+    for p, v0, v1, t0, t1, r0, r1 in zip(flat, v_at[:-1], v_at[1:], t_at[:-1], t_at[1:], r_at[:-1], r_at[1:]):
+        p.write_flat(origin, int(v0), verts[v0:v1], tris[t0:t1], int(r0), None if normals is None else normals[r0:r1],
+                     None if normal_index is None or normal_index is tris else normal_index[t0:t1],
+                     None if uv is None else uv[t0:t1], None if tangents is None else tangents[t0:t1], keep_flat)
     colors = None
     if any(p.local.colors is not None for p in flat):
         # Colour attributes, of world triangles only (pieces reading one are not shared, above).
         colors = np.ascontiguousarray(np.concatenate(
-            [c if c is not None else np.zeros((len(t), 12), np.float32)
-             for c, (_, t, *_) in zip((p.flat_colors() for p in flat), arrays)]), np.float32)
-    tri_flags = np.ascontiguousarray(np.concatenate(flags))
+            [c if c is not None else np.zeros((len(p.local.tris), 12), np.float32)
+             for c, p in zip((p.flat_colors() for p in flat), flat)]), np.float32)
+    # Ray visibility and holdouts, links: only for a scene whose objects use them.
+    tri_flags = None
+    if any(p.flags != VIS_ALL or p.holdout_slots.any() for p in flat):
+        tri_flags = np.ascontiguousarray(np.concatenate([p.tri_flags() for p in flat]))
+        if not np.any(tri_flags != VIS_ALL):
+            tri_flags = None
     tri_links = None
     if any(p.link != (0, 0, 0) for p in flat):
-        tri_links = np.ascontiguousarray(np.concatenate(links))
+        tri_links = np.repeat(np.array([p.link for p in flat], np.uint8).reshape(-1, 3), nts, axis=0)
     objects = tri_object = None
     if any(p.object_space for p in flat):
         # Object-space nodes read their object's transform (Cycles' sd->object).
         objects = np.ascontiguousarray([p.matrix[:3, :3].ravel() for p in flat], np.float32).reshape(-1, 9)
-        tri_object = np.ascontiguousarray(np.concatenate(
-            [np.full(len(t), i, np.int32) for i, (_, t, *_) in enumerate(arrays)]))
-    return Geometry(np.ascontiguousarray(np.concatenate(verts)), np.ascontiguousarray(np.concatenate(tris)),
-                    np.ascontiguousarray(np.concatenate([p.tri_material for p in flat])), normals, uv,
-                    caustic_targets, tri_flags if np.any(tri_flags != VIS_ALL) else None, **instances,
+        tri_object = np.repeat(np.arange(len(flat), dtype=np.int32), nts)
+    return Geometry(verts, tris, np.ascontiguousarray(np.concatenate([p.tri_material for p in flat]), np.int32),
+                    normals, uv, caustic_targets, tri_flags, **instances, normal_index=normal_index,
                     tri_links=tri_links, tangents=tangents, object_transforms=objects, tri_transform=tri_object,
                     object_coords=coords, flat_pieces=flat, colors=colors, generated=generated,
                     curve_problems=curve_problems)
