@@ -236,31 +236,38 @@ def _face_values(me, name, data_type, dtype, default):
     return out
 
 
-def _array_rows(collection, n, width, dtype):
+def _array_rows(collection, prop, n, width, dtype):
     """(n * width,) copy of a collection whose n items are rows of `width`
     `dtype` values laid out as one array (a mesh's loop triangles, vertex
     and corner normals: RNA iterates them as a C array, item i at the
     first's address + i * row size), read at once from the memory the
     items point to; None where the items' addresses say they are not such
-    an array (then the caller reads them with foreach_get, which goes item
-    by item through RNA for these collections, 50-100x slower)."""
+    an array, or where the first, middle and last rows differ from RNA's
+    `prop` of those items (then the caller reads them with foreach_get,
+    which goes item by item through RNA for these collections, 50-100x
+    slower)."""
     dtype = np.dtype(dtype)
     row = dtype.itemsize * width
     if n == 0:
         return np.empty(0, dtype)
+    probes = sorted({0, n // 2, n - 1})
     try:
         first = collection[0].as_pointer()
-        if first == 0 or any(collection[i].as_pointer() != first + i * row for i in {n // 2, n - 1}):
+        if first == 0 or any(collection[i].as_pointer() != first + i * row for i in probes[1:]):
             return None
-    except (AttributeError, IndexError, TypeError):
+        out = np.frombuffer((ctypes.c_char * (n * row)).from_address(first), dtype).copy()
+        rows = out.reshape(n, width)
+        if any(not np.array_equal(rows[i], np.asarray(getattr(collection[i], prop), dtype)) for i in probes):
+            return None
+    except (AttributeError, IndexError, TypeError, ValueError):
         return None
-    return np.frombuffer((ctypes.c_char * (n * row)).from_address(first), dtype).copy()
+    return out
 
 
 def _read_rows(collection, prop, n, width, dtype):
     """foreach_get of `prop` (width values an item) into a new (n * width,)
     array, read as one array where the items are one (_array_rows)."""
-    out = _array_rows(collection, n, width, dtype)
+    out = _array_rows(collection, prop, n, width, dtype)
     if out is None:
         out = np.empty(n * width, dtype)
         collection.foreach_get(prop, out)

@@ -202,3 +202,27 @@ def test_a_warning_names_at_most_ten_objects(bpy_kajiya):
     line = [w for w in ex.warnings if "without a material" in w]
     assert line == ["Objects without a material, rendered as default grey: "
                     + ", ".join(f"Bare{i:02d}" for i in range(10)) + " and 2 more"], ex.warnings
+
+
+def test_mesh_rows_read_in_bulk_equal_rnas_and_refuse_a_wrong_layout(bpy_kajiya):
+    """The export reads loop triangles and normals from the array their RNA
+    items point to; what it reads must be what foreach_get reads, and a
+    layout its probes disagree with falls back to foreach_get (None)."""
+    bpy = bpy_kajiya
+    from addon.export import mesh as M
+    scene = bscenes.empty(bpy)
+    obj = bscenes.cube(bpy, scene)
+    obj.modifiers.new("s", 'SUBSURF').levels = 2
+    me = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh()
+    me.calc_loop_triangles()
+    for coll, prop, n, dtype in ((me.loop_triangles, "loops", len(me.loop_triangles), np.int32),
+                                 (me.vertex_normals, "vector", len(me.vertices), np.float32),
+                                 (me.corner_normals, "vector", len(me.loops), np.float32)):
+        raw = M._array_rows(coll, prop, n, 3, dtype)
+        rna = np.empty(n * 3, dtype)
+        coll.foreach_get(prop, rna)
+        assert raw is not None and np.array_equal(raw, rna), prop
+    # Normals read as int32: the rows' bits are not RNA's values.
+    assert M._array_rows(me.vertex_normals, "vector", len(me.vertices), 3, np.int32) is None
+    # Rows of 2: the items' addresses do not step by the row size.
+    assert M._array_rows(me.loop_triangles, "loops", len(me.loop_triangles), 2, np.int32) is None
