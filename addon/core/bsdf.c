@@ -316,23 +316,6 @@ static vec3 sample_cos_power(float u1, float u2, float n) {
     return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, cos_t);
 }
 
-/* cos^2(theta_t) eta^2 = eta^2 - 1 + cos^2(theta_i) (Snell), written so
- * that it keeps its digits at grazing incidence: 1 - cos^2 would round away
- * and make index-matched glass reflect or even totally reflect near 90 deg. */
-static inline float cos2_t_eta2(float cos_i, float eta) {
-    return (eta * eta - 1.0f) + cos_i * cos_i;
-}
-
-float fresnel_dielectric(float cos_i, float eta) {
-    cos_i = fminf(fmaxf(cos_i, 0.0f), 1.0f);
-    float c2 = cos2_t_eta2(cos_i, eta);
-    if (c2 <= 0.0f) return 1.0f;
-    float cos_t = sqrtf(c2) / eta;
-    float r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
-    float r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
-    return 0.5f * (r_par * r_par + r_perp * r_perp);
-}
-
 /* Cycles' bump_shadowing_term (kernel/closure/bsdf.h) for a bumped normal
  * (+z) over the mesh's normal ns: 0 where wi lies on one side of ns and on
  * the other of the bumped normal (light leaking through opaque geometry);
@@ -377,7 +360,7 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
         v->scale[i] = v3(1, 1, 1);
         v->select[i] = b->select[i];
         if (lobe_is_microfacet(b->lobes[i].type))
-            v->energy[i] = microfacet_energy(&b->lobes[i], lobe_w(b, i, wo).z, b->entering);
+            microfacet_view(&b->lobes[i], lobe_w(b, i, wo), b->entering, &v->mf[i]);
     }
     if (!b->has_layers) return;
     /* A layer's albedo, looked up once for what it transmits and for its
@@ -396,7 +379,7 @@ static void layered_view(const bsdf_t *b, vec3 wo, layered_t *v) {
             transmit[j] = v3(t, t, t);
         } else if (lobe_is_layer(l)) {
             float cz = lobe_w(b, j, wo).z;
-            vec3 a = microfacet_layer_albedo(l, cz, lobe_is_microfacet(l->type) ? &v->energy[j] : NULL);
+            vec3 a = microfacet_layer_albedo(l, cz, lobe_is_microfacet(l->type) ? &v->mf[j] : NULL);
             transmit[j] = microfacet_layer_transmit_albedo(l, cz, a);
             albedo[j] = (a.x + a.y + a.z) / 3.0f;
         }
@@ -457,40 +440,80 @@ static float hair_lobe_pdf(const bsdf_t *b, const lobe_t *l, vec3 wo, vec3 wi) {
     return hair_bsdf_pdf(&p, &b->hair, wo, wi);
 }
 
-static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy) {
-    vec3 f = v3(0, 0, 0);
+/* f of the lobes of the kinds asked for and, if pdf is not NULL (then both
+ * kinds), the mixture's pdf at wi, in one pass over the lobes; fd, if not
+ * NULL, gets the diffuse lobes' part of f (eval_layered's with glossy 0). */
+static inline vec3 eval_pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy,
+                                    float *pdf, vec3 *fd) {
+    vec3 f = v3(0, 0, 0), f_diffuse = v3(0, 0, 0);
+    float p = 0.0f;
     for (int i = 0; i < b->count; i++) {
-        int type = b->lobes[i].type;
+        const lobe_t *l = &b->lobes[i];
+        int type = l->type;
         /* The sheen and the translucent lobe are diffuse, as Cycles labels them. */
         if (!(lobe_is_diffuse(type) || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
+        float pv = 0.0f, *pi = pdf && v->select[i] > 0.0f ? &pv : NULL;
         if ((b->own_frame >> i) & 1u) {
             /* In the lobe's frame, its cosine for the caller's (bsdf.h). */
             vec3 o = frame_to_local(&b->lf[i], wo), d = frame_to_local(&b->lf[i], wi);
-            vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], o, d, b->entering, v->energy[i])
-                                               : lobe_eval(&b->lobes[i], o, d);
+            vec3 fi;
+            if (lobe_is_microfacet(type)) {
+                fi = microfacet_eval_pdf(l, &v->mf[i], o, d, b->entering, pi);
+            } else {
+                fi = lobe_eval(l, o, d);
+                if (pi) *pi = lobe_is_hair(type) ? hair_lobe_pdf(b, l, wo, wi) : lobe_pdf(l, o, d);
+            }
             if ((b->own_bump >> i) & 1u)
                 fi = vscale(fi, bump_term(b->own_bump_mode, b->lobe_bump_ns[i], d, lobe_is_diffuse(type)));
             float c = fabsf(wi.z);
-            f = vadd(f, c > 1e-7f ? vmul(fi, vscale(v->scale[i], fabsf(d.z) / c)) : v3(0, 0, 0));
+            vec3 t = c > 1e-7f ? vmul(fi, vscale(v->scale[i], fabsf(d.z) / c)) : v3(0, 0, 0);
+            f = vadd(f, t);
+            if (fd && (lobe_is_diffuse(type) || type == LOBE_SHEEN)) f_diffuse = vadd(f_diffuse, t);
+            if (pi) p += v->select[i] * *pi;
             continue;
         }
-        vec3 fi = lobe_is_microfacet(type) ? microfacet_eval_energy(&b->lobes[i], wo, wi, b->entering, v->energy[i])
-                  : lobe_is_hair(type)     ? hair_lobe_eval(b, &b->lobes[i], wo, wi)
-                                           : lobe_eval(&b->lobes[i], wo, wi);
+        vec3 fi;
+        if (type == LOBE_LAMBERT) {
+            /* lobe_eval's and lobe_pdf's, inline: the commonest lobe. */
+            fi = wi.z <= 0.0f ? v3(0, 0, 0) : vscale(l->color, K_INV_PI);
+            if (pi) *pi = pdf_cosine_hemisphere(wi.z);
+        } else if (lobe_is_microfacet(type)) {
+            fi = microfacet_eval_pdf(l, &v->mf[i], wo, wi, b->entering, pi);
+        } else if (lobe_is_hair(type)) {
+            fi = hair_lobe_eval(b, l, wo, wi);
+            if (pi) *pi = hair_lobe_pdf(b, l, wo, wi);
+        } else {
+            fi = lobe_eval(l, wo, wi);
+            if (pi) *pi = lobe_pdf(l, wo, wi);
+        }
         if (b->bump) fi = vscale(fi, bump_term(b->bump, b->bump_ns, wi, lobe_is_diffuse(type)));
-        f = vadd(f, vmul(fi, v->scale[i]));
+        vec3 t = vmul(fi, v->scale[i]);
+        f = vadd(f, t);
+        if (fd && (lobe_is_diffuse(type) || type == LOBE_SHEEN)) f_diffuse = vadd(f_diffuse, t);
+        if (pi) p += v->select[i] * *pi;
     }
+    if (pdf) *pdf = p;
+    if (fd) *fd = f_diffuse;
     return f;
+}
+
+static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy) {
+    return eval_pdf_layered(b, v, wo, wi, diffuse, glossy, NULL, NULL);
 }
 
 static float pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi) {
     float p = 0.0f;
-    for (int i = 0; i < b->count; i++)
-        if (!lobe_is_delta(b->lobes[i].type) && v->select[i] > 0.0f)
-            p += v->select[i] * (lobe_is_microfacet(b->lobes[i].type)
-                                     ? microfacet_pdf(&b->lobes[i], lobe_w(b, i, wo), lobe_w(b, i, wi), b->entering)
-                                 : lobe_is_hair(b->lobes[i].type) ? hair_lobe_pdf(b, &b->lobes[i], wo, wi)
-                                     : lobe_pdf(&b->lobes[i], lobe_w(b, i, wo), lobe_w(b, i, wi)));
+    for (int i = 0; i < b->count; i++) {
+        const lobe_t *l = &b->lobes[i];
+        if (lobe_is_delta(l->type) || !(v->select[i] > 0.0f)) continue;
+        float pi;
+        if (l->type == LOBE_LAMBERT && !((b->own_frame >> i) & 1u)) pi = pdf_cosine_hemisphere(wi.z);
+        else if (lobe_is_microfacet(l->type))
+            pi = microfacet_pdf_view(l, &v->mf[i], lobe_w(b, i, wo), lobe_w(b, i, wi), b->entering);
+        else if (lobe_is_hair(l->type)) pi = hair_lobe_pdf(b, l, wo, wi);
+        else pi = lobe_pdf(l, lobe_w(b, i, wo), lobe_w(b, i, wi));
+        p += v->select[i] * pi;
+    }
     return p;
 }
 
@@ -511,6 +534,11 @@ float bsdf_sample_weight(const bsdf_t *b, vec3 wo) {
 
 vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
     return bsdf_eval_kinds(b, wo, wi, 1, 1);
+}
+
+vec3 bsdf_eval_split(const bsdf_t *b, vec3 wo, vec3 wi, vec3 *f_diffuse) {
+    layered_t tmp;
+    return eval_pdf_layered(b, view_at(b, wo, &tmp), wo, wi, 1, 1, NULL, f_diffuse);
 }
 
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi) {
@@ -546,9 +574,9 @@ int bsdf_sample(const bsdf_t *b, vec3 wo, float u1, float u2, bsdf_sample_t *s) 
     }
     /* A smooth lobe: the mixture's f and pdf, so the weight is unbiased for
      * the mixture whichever lobe drew the direction. */
-    s->pdf = pdf_layered(b, v, wo, s->wi);
+    s->f = eval_pdf_layered(b, v, wo, s->wi, 1, 1, &s->pdf, &s->f_diffuse);
     if (!(s->pdf > 0.0f)) return 0;
-    s->weight = vscale(eval_layered(b, v, wo, s->wi, 1, 1), fabsf(s->wi.z) / s->pdf);
+    s->weight = vscale(s->f, fabsf(s->wi.z) / s->pdf);
     return 1;
 }
 

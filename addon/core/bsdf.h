@@ -123,12 +123,21 @@ typedef struct {
     vec3 lobe_n[MAX_LOBES];
 } material_t;
 
+/* What of a microfacet lobe depends on wo alone (microfacet_view): its
+ * Multiscatter compensation (microfacet_energy), Smith's Lambda(wo), a
+ * glass's probability of sampling reflection. */
+typedef struct {
+    vec3 energy;
+    float lambda_o, p_r;
+    float E;                   /* Multiscatter GGX: the single-scatter albedo at wo */
+} mf_view_t;
+
 /* The layered view of a BSDF at one wo: each lobe's scale (the layers
  * above it) and its selection probability (bsdf.c, layered_view). */
 typedef struct {
     vec3 scale[MAX_LOBES];
     float select[MAX_LOBES];
-    vec3 energy[MAX_LOBES];    /* a microfacet lobe's microfacet_energy at wo */
+    mf_view_t mf[MAX_LOBES];   /* a microfacet lobe's view at wo */
 } layered_t;
 
 /* The BSDF at one shading point: a material's lobes with textures resolved,
@@ -181,6 +190,9 @@ typedef struct {
     int32_t delta;
     int32_t lobe;          /* index of the lobe that drew it: the ray's kind for ray visibility */
     int32_t transmitted;   /* below the drawing lobe's normal (wi.z < 0 but for a lobe of its own normal) */
+    /* A smooth sample's f at wi (bsdf_eval's) and the part of it that is
+     * the diffuse lobes' (bsdf_eval_kinds with glossy 0), from the same pass. */
+    vec3 f, f_diffuse;
 } bsdf_sample_t;
 
 /* Parses one exported row; returns -1 if it is unusable. */
@@ -200,6 +212,8 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
  * alone, or of both: what a light that some kinds of ray do not see
  * receives (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY in its BSDF eval). */
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy);
+/* bsdf_eval, and its diffuse lobes' part (bsdf_eval_kinds(.., 1, 0)) in *f_diffuse. */
+vec3 bsdf_eval_split(const bsdf_t *b, vec3 wo, vec3 wi, vec3 *f_diffuse);
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi);
 /* The sum of the lobes' sample weights at wo as Cycles weighs closures
  * against each other (sample_weight: the average colour, under its layers,
@@ -225,7 +239,24 @@ float bsdf_sheen_albedo(const lobe_t *l, float mu);
 double bsdf_glossy_exponent(int type, double roughness);
 
 /* Unpolarised Fresnel reflectance of a smooth dielectric, exact (not
- * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR. */
-float fresnel_dielectric(float cos_i, float eta);
+ * Schlick): cos_i >= 0 on the incident side, eta = n_t / n_i. 1 under TIR.
+ * Inline: the microfacet lobes call it per direction. */
+/* cos^2(theta_t) eta^2 = eta^2 - 1 + cos^2(theta_i) (Snell), written so
+ * that it keeps its digits at grazing incidence: 1 - cos^2 would round away
+ * and make index-matched glass reflect or even totally reflect near 90 deg. */
+static inline float cos2_t_eta2(float cos_i, float eta) {
+    return (eta * eta - 1.0f) + cos_i * cos_i;
+}
+
+static inline float fresnel_dielectric(float cos_i, float eta) {
+    cos_i = kfmin(kfmax(cos_i, 0.0f), 1.0f);  /* fminf(fmaxf()) without libm calls: the same value */
+    float c2 = cos2_t_eta2(cos_i, eta);
+    if (c2 <= 0.0f) return 1.0f;
+    float cos_t = sqrtf(c2) / eta;
+    float r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    float r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    return 0.5f * (r_par * r_par + r_perp * r_perp);
+}
+
 
 #endif

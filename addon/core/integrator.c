@@ -1328,7 +1328,8 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
             bs.transmitted = 0;
             bs.pdf = technique_pdf(sc, s, b, wo_local, bs.wi, wi);
             if (!(bs.pdf > 0.0f) || bs.wi.z <= 0.0f) return 0;
-            bs.weight = vscale(bsdf_eval(b, wo_local, bs.wi), bs.wi.z / bs.pdf);
+            bs.f = bsdf_eval_split(b, wo_local, bs.wi, &bs.f_diffuse);
+            bs.weight = vscale(bs.f, bs.wi.z / bs.pdf);
         } else {
             if (!bsdf_sample(b, wo_local, u1, u2, &bs)) return 0;
             wi = frame_to_world(f, bs.wi);
@@ -1367,7 +1368,7 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     ps->prev_delta = bs.delta;
     ps->from_volume = 0;
     if (sc->lights.any_hidden && !bs.delta) {
-        vec3 fd = bsdf_eval_kinds(b, wo_local, bs.wi, 1, 0), ft = bsdf_eval(b, wo_local, bs.wi);
+        vec3 fd = bs.f_diffuse, ft = bs.f;  /* bsdf_eval_kinds(.., 1, 0) and bsdf_eval at bs.wi */
         ps->diffuse_share = v3(ft.x > 0.0f ? fd.x / ft.x : 0.0f, ft.y > 0.0f ? fd.y / ft.y : 0.0f,
                                ft.z > 0.0f ? fd.z / ft.z : 0.0f);
     }

@@ -36,7 +36,7 @@ static inline float alpha_tan2(mf_rough r, vec3 w) {
  * 1) z^2 for a unit h, which keeps its digits at the peak where z rounds
  * to 1; anisotropic, 1 / (pi ax ay (x^2/ax^2 + y^2/ay^2 + z^2)^2) (Heitz
  * 2014, eqs. 85 and 86 for Beckmann). */
-static float mf_D(mf_rough r, vec3 h) {
+static inline float mf_D(mf_rough r, vec3 h) {
     if (h.z <= 0.0f) return 0.0f;
     float z2 = h.z * h.z;
     if (r.ax == r.ay) {
@@ -53,7 +53,7 @@ static float mf_D(mf_rough r, vec3 h) {
 
 /* Smith Lambda (Heitz 2014, eqs. 72 and 69, with the anisotropic alpha of
  * eq. 80): exact for both distributions. */
-static float mf_lambda(mf_rough r, vec3 w) {
+static inline float mf_lambda(mf_rough r, vec3 w) {
     if (w.x == 0.0f && w.y == 0.0f) return 0.0f;
     float a;
     if (r.ax == r.ay) {  /* isotropic: alpha^2 tan^2 theta */
@@ -69,22 +69,19 @@ static float mf_lambda(mf_rough r, vec3 w) {
     return 0.5f * (-erfcf(a) + expf(-a * a) / (a * 1.7724538509f));
 }
 
-static inline float mf_G1(mf_rough r, vec3 w) { return 1.0f / (1.0f + mf_lambda(r, w)); }
-
 /* Height-correlated masking-shadowing G2 = 1 / (1 + Lambda_o + Lambda_i)
- * (Heitz 2014, eq. 99), as Cycles' bsdf_G. */
-static inline float mf_G2(mf_rough r, vec3 wo, vec3 wi) {
-    return 1.0f / (1.0f + mf_lambda(r, wo) + mf_lambda(r, wi));
+ * (Heitz 2014, eq. 99), as Cycles' bsdf_G; Lambda_o is the view's
+ * (microfacet_view: a function of wo alone, once per shading point). */
+static inline float mf_G2(mf_rough r, float lambda_o, vec3 wi) {
+    return 1.0f / (1.0f + lambda_o + mf_lambda(r, wi));
 }
 
-/* Density of the sampled microfacet normal h: GGX's visible normals
- * D_wo(h) = G1(wo) max(0, wo.h) D(h) / wo.z (Heitz 2018), Beckmann's
- * D(h) h.z (Walter 2007, eq. 24-26). */
-static float mf_h_pdf(mf_rough r, vec3 wo, vec3 h) {
-    float d = mf_D(r, h);
+/* Density of the sampled microfacet normal h, of D = D(h): GGX's visible
+ * normals D_wo(h) = G1(wo) max(0, wo.h) D(h) / wo.z (Heitz 2018), G1 = 1 /
+ * (1 + Lambda_o), Beckmann's D(h) h.z (Walter 2007, eq. 24-26). */
+static inline float mf_h_pdf(mf_rough r, vec3 wo, vec3 h, float d, float lambda_o, float wo_h) {
     if (r.beck) return d * h.z;
-    float wo_h = vdot(wo, h);
-    return wo_h > 0.0f ? mf_G1(r, wo) * wo_h * d / wo.z : 0.0f;
+    return wo_h > 0.0f ? 1.0f / (1.0f + lambda_o) * wo_h * d / wo.z : 0.0f;
 }
 
 /* GGX visible normals by Dupuy & Benyoub 2023, "Sampling Visible GGX Normals
@@ -125,9 +122,13 @@ static inline vec3 sample_h(mf_rough r, vec3 wo, float u1, float u2) {
 
 /* Bilinear lookup on the 32 x 32 grid of microfacet_tables.h (nodes at
  * i / 31 in both roughness and mu). */
+/* fminf(fmaxf(x, 0), 1) without the libm calls the compiler makes of those
+ * (it keeps their NaN rules): the same value for every x, NaN giving 0. */
+static inline float saturate(float x) { return kfmin(kfmax(x, 0.0f), 1.0f); }
+
 static float table_2d(const float t[MF_TABLE_N][MF_TABLE_N], float r, float mu) {
-    float x = fminf(fmaxf(r, 0.0f), 1.0f) * (MF_TABLE_N - 1);
-    float y = fminf(fmaxf(mu, 0.0f), 1.0f) * (MF_TABLE_N - 1);
+    float x = saturate(r) * (MF_TABLE_N - 1);
+    float y = saturate(mu) * (MF_TABLE_N - 1);
     int i = (int)x, j = (int)y;
     if (i > MF_TABLE_N - 2) i = MF_TABLE_N - 2;
     if (j > MF_TABLE_N - 2) j = MF_TABLE_N - 2;
@@ -143,13 +144,12 @@ static float table_2d(const float t[MF_TABLE_N][MF_TABLE_N], float r, float mu) 
 static float microfacet_ggx_E(float r, float mu) { return table_2d(mf_ggx_E, r, mu); }
 
 static float microfacet_ggx_Eavg(float r) {
-    float x = fminf(fmaxf(r, 0.0f), 1.0f) * (MF_TABLE_N - 1);
+    float x = saturate(r) * (MF_TABLE_N - 1);
     int i = (int)x;
     if (i > MF_TABLE_N - 2) i = MF_TABLE_N - 2;
     return mf_ggx_Eavg[i] + (mf_ggx_Eavg[i + 1] - mf_ggx_Eavg[i]) * (x - (float)i);
 }
 
-static inline float saturate(float x) { return fminf(fmaxf(x, 0.0f), 1.0f); }
 static inline float f0_from_ior(float ior) { float r = (ior - 1.0f) / (ior + 1.0f); return r * r; }
 
 float fresnel_conductor(float cos_i, float n, float k) {
@@ -216,16 +216,18 @@ static inline float table_roughness(const lobe_t *l) {
     return lobe_aniso(l) ? sqrtf(sqrtf(l->alpha * l->alpha_y)) : sqrtf(l->alpha);
 }
 
-static vec3 multiscatter_factor(const lobe_t *l, float mu) {
+/* E_out, if not NULL: E at mu, which the layer's albedo needs too. */
+static vec3 multiscatter_factor(const lobe_t *l, float mu, float *E_out) {
     float r = table_roughness(l);
     float E = microfacet_ggx_E(r, mu), E_avg = microfacet_ggx_Eavg(r);
+    if (E_out) *E_out = E;
     float missing = (1.0f - E) / E;
     vec3 fss = fresnel_average(l);
     vec3 out;
     float *o = &out.x;
     const float *f = &fss.x;
     for (int k = 0; k < 3; k++) {
-        float fk = fminf(fmaxf(f[k], 0.0f), 1.0f);
+        float fk = saturate(f[k]);
         float fms = fk * E_avg / (1.0f - fk * (1.0f - E_avg));
         o[k] = 1.0f + fms * missing;
     }
@@ -243,7 +245,7 @@ static float glass_energy_scale(const lobe_t *l, float mu, float eta) {
     int i[3];
     float f[3];
     for (int k = 0; k < 3; k++) {
-        float x = fminf(fmaxf(c[k], 0.0f), 1.0f) * (MF_GLASS_N - 1);
+        float x = saturate(c[k]) * (MF_GLASS_N - 1);
         i[k] = (int)x;
         if (i[k] > MF_GLASS_N - 2) i[k] = MF_GLASS_N - 2;
         f[k] = x - (float)i[k];
@@ -268,7 +270,7 @@ static vec3 glass_energy_factor(const lobe_t *l, float mu, float eta) {
     const float *t = &l->tint.x;
     float *o = &out.x;
     for (int k = 0; k < 3; k++) {
-        float f = fminf(fmaxf(t[k], 0.0f), 1.0f);
+        float f = saturate(t[k]);
         o[k] = 1.0f + f * e_avg / (1.0f - f * (1.0f - e_avg)) * missing;
     }
     return out;
@@ -304,7 +306,7 @@ void dielectric_fresnel(const lobe_t *l, float c, float eta, vec3 *R, vec3 *T) {
     *T = vmul(vmul(l->color, l->tint), vsub(v3(1, 1, 1), fg));
 }
 
-static vec3 reflection_fresnel(const lobe_t *l, float wo_h) {
+static inline vec3 reflection_fresnel(const lobe_t *l, float wo_h) {
     int flags = l->mf_flags;
     if (!(flags & (MF_FRESNEL_SCHLICK | MF_FRESNEL_GENERALIZED | MF_FRESNEL_F82 | MF_FRESNEL_CONDUCTOR))) return l->color;
     if (flags & MF_FRESNEL_CONDUCTOR) return vmul(l->color, conductor_rgb(l, wo_h));
@@ -356,20 +358,21 @@ static float gen_schlick_s(float r, float mu, float ior) {
 /* bsdf_microfacet_estimate_albedo of a generalized-Schlick lobe, per
  * channel, without its colour, times Cycles' Multiscatter darkening
  * (1 + Fms (1 - E) / E) / (1 / E), which it folds into the closure weight. */
-static vec3 layer_albedo(const lobe_t *l, float mu, const vec3 *energy) {
+static vec3 layer_albedo(const lobe_t *l, float mu, const mf_view_t *mv) {
     float r = table_roughness(l);
     float s = gen_schlick_s(r, mu, l->ior);
     vec3 a = vadd(l->f0, vscale(vsub(v3(1, 1, 1), l->f0), s));
     if ((l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET) {
-        float E = microfacet_ggx_E(r, mu);
-        vec3 m = energy ? *energy : multiscatter_factor(l, mu);
+        /* The view's E and compensation are at the same mu (the tables clamp it to [0, 1]). */
+        float E = mv ? mv->E : microfacet_ggx_E(r, mu);
+        vec3 m = mv ? mv->energy : multiscatter_factor(l, mu, NULL);
         a = vmul(a, vscale(m, E));  /* darkening = m / energy_scale, energy_scale = 1 / E */
     }
     return a;
 }
 
-vec3 microfacet_layer_albedo(const lobe_t *l, float mu, const vec3 *energy) {
-    return layer_albedo(l, saturate(mu), energy);
+vec3 microfacet_layer_albedo(const lobe_t *l, float mu, const mf_view_t *v) {
+    return layer_albedo(l, saturate(mu), v);
 }
 
 vec3 microfacet_layer_transmit(const lobe_t *l, float mu) {
@@ -414,7 +417,7 @@ float microfacet_albedo_estimate(const lobe_t *l, float mu) {
  * after it from the same two numbers. */
 static inline float glass_reflect_prob(const lobe_t *l, vec3 wo, float eta) {
     if (l->type == LOBE_MICROFACET_REFRACTION) return 0.0f;
-    return fminf(fmaxf(fresnel_dielectric(wo.z, eta), 0.125f), 0.875f);
+    return kfmin(kfmax(fresnel_dielectric(wo.z, eta), 0.125f), 0.875f);
 }
 
 static inline float lobe_eta(const lobe_t *l, int entering) {
@@ -436,79 +439,108 @@ static int refraction_half(vec3 wo, vec3 wi, float eta, vec3 *h) {
 
 vec3 microfacet_energy(const lobe_t *l, float mu, int entering) {
     if (!(l->mf_flags & MF_MULTISCATTER)) return v3(1, 1, 1);
-    if (l->type == LOBE_MICROFACET) return multiscatter_factor(l, mu);
+    if (l->type == LOBE_MICROFACET) return multiscatter_factor(l, mu, NULL);
     if (l->type == LOBE_MICROFACET_GLASS) return glass_energy_factor(l, mu, lobe_eta(l, entering));
     return v3(1, 1, 1);
 }
 
+void microfacet_view(const lobe_t *l, vec3 wo, int entering, mf_view_t *v) {
+    v->E = 0.0f;
+    if ((l->mf_flags & MF_MULTISCATTER) && l->type == LOBE_MICROFACET)
+        v->energy = multiscatter_factor(l, wo.z, &v->E);
+    else
+        v->energy = microfacet_energy(l, wo.z, entering);
+    mf_rough r = lobe_rough(l);
+    if (r.ax != r.ay) wo = mf_to_lobe(l, wo);
+    v->lambda_o = wo.z > 0.0f ? mf_lambda(r, wo) : 0.0f;
+    v->p_r = l->type == LOBE_MICROFACET ? 1.0f : glass_reflect_prob(l, wo, lobe_eta(l, entering));
+}
+
 vec3 microfacet_eval(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
-    return microfacet_eval_energy(l, wo, wi, entering, microfacet_energy(l, wo.z, entering));
+    mf_view_t v;
+    microfacet_view(l, wo, entering, &v);
+    return microfacet_eval_pdf(l, &v, wo, wi, entering, NULL);
 }
 
 vec3 microfacet_eval_energy(const lobe_t *l, vec3 wo, vec3 wi, int entering, vec3 energy) {
+    mf_view_t v;
+    microfacet_view(l, wo, entering, &v);
+    v.energy = energy;
+    return microfacet_eval_pdf(l, &v, wo, wi, entering, NULL);
+}
+
+float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
+    mf_view_t v;
+    microfacet_view(l, wo, entering, &v);
+    return microfacet_pdf_view(l, &v, wo, wi, entering);
+}
+
+/* f (want_f) and, if pdf is not NULL, the pdf at wi: one direction's share
+ * h, D and Lambda. */
+static inline vec3 mf_eval_pdf(const lobe_t *l, const mf_view_t *mv, vec3 wo, vec3 wi, int entering, int want_f,
+                               float *pdf) {
     vec3 zero = v3(0, 0, 0);
+    if (pdf) *pdf = 0.0f;
     if (wo.z <= 0.0f || wi.z == 0.0f) return zero;
     mf_rough r = lobe_rough(l);
     if (r.ax != r.ay) {
         wo = mf_to_lobe(l, wo);
         wi = mf_to_lobe(l, wi);
     }
+    float lo = mv->lambda_o;
     if (l->type == LOBE_MICROFACET) {
         if (wi.z < 0.0f) return zero;
         vec3 h = vnorm(vadd(wo, wi));
-        float v = mf_D(r, h) * mf_G2(r, wo, wi) / (4.0f * wo.z * wi.z);
-        vec3 f = vscale(reflection_fresnel(l, vdot(wo, h)), v);
-        if (l->mf_flags & MF_MULTISCATTER) f = vmul(f, energy);
+        float D = mf_D(r, h), wo_h = vdot(wo, h);
+        /* dh / dwi = 1 / (4 wo.h) (Walter eq. 14). */
+        if (pdf && wo_h > 0.0f) *pdf = mf_h_pdf(r, wo, h, D, lo, wo_h) / (4.0f * wo_h);
+        if (!want_f) return zero;
+        float v = D * mf_G2(r, lo, wi) / (4.0f * wo.z * wi.z);
+        vec3 f = vscale(reflection_fresnel(l, wo_h), v);
+        if (l->mf_flags & MF_MULTISCATTER) f = vmul(f, mv->energy);
         return f;
     }
     float eta = lobe_eta(l, entering);
-    vec3 scale = energy;
+    float p_r = mv->p_r;
+    vec3 scale = mv->energy;
     if (wi.z > 0.0f) {
         if (l->type == LOBE_MICROFACET_REFRACTION) return zero;
         vec3 h = vnorm(vadd(wo, wi));
+        float D = mf_D(r, h), wo_h = vdot(wo, h);
+        if (pdf && p_r != 0.0f && wo_h > 0.0f) *pdf = p_r * mf_h_pdf(r, wo, h, D, lo, wo_h) / (4.0f * wo_h);
+        if (!want_f) return zero;
         vec3 R, T;
-        dielectric_fresnel(l, vdot(wo, h), eta, &R, &T);
-        return vmul(R, vscale(scale, mf_D(r, h) * mf_G2(r, wo, wi) / (4.0f * wo.z * wi.z)));
+        dielectric_fresnel(l, wo_h, eta, &R, &T);
+        return vmul(R, vscale(scale, D * mf_G2(r, lo, wi) / (4.0f * wo.z * wi.z)));
     }
     vec3 h;
     if (!refraction_half(wo, wi, eta, &h)) return zero;
     float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
+    float D = mf_D(r, h);
+    float denom = wo_h + eta * wi_h;
+    if (pdf) {
+        /* dh / dwi = eta^2 |wi.h| / (wo.h + eta wi.h)^2 (Walter eq. 17). */
+        float p = (1.0f - p_r) * mf_h_pdf(r, wo, h, D, lo, wo_h) * eta * eta * -wi_h / (denom * denom);
+        *pdf = isfinite(p) ? p : 0.0f;
+    }
+    if (!want_f) return zero;
     /* The Refraction BSDF transmits without Fresnel, as the smooth one. */
     vec3 R, T = l->color;
     if (l->type != LOBE_MICROFACET_REFRACTION) dielectric_fresnel(l, wo_h, eta, &R, &T);
     /* Walter eq. 21 (wo on index 1's side, wi on eta's) times eta^2: no
      * 1/eta^2, as the smooth glass (bsdf.c) and Cycles' bsdf_microfacet_eval. */
-    float denom = wo_h + eta * wi_h;
-    float v = mf_D(r, h) * mf_G2(r, wo, wi) * eta * eta * wo_h * -wi_h /
-              (wo.z * -wi.z * denom * denom);
+    float v = D * mf_G2(r, lo, wi) * eta * eta * wo_h * -wi_h / (wo.z * -wi.z * denom * denom);
     return isfinite(v) ? vmul(T, vscale(scale, v)) : zero;
 }
 
-float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering) {
-    if (wo.z <= 0.0f || wi.z == 0.0f) return 0.0f;
-    mf_rough r = lobe_rough(l);
-    if (r.ax != r.ay) {
-        wo = mf_to_lobe(l, wo);
-        wi = mf_to_lobe(l, wi);
-    }
-    float eta = lobe_eta(l, entering);
-    float p_r = l->type == LOBE_MICROFACET ? 1.0f : glass_reflect_prob(l, wo, eta);
-    if (wi.z > 0.0f) {
-        if (p_r == 0.0f) return 0.0f;
-        vec3 h = vnorm(vadd(wo, wi));
-        float wo_h = vdot(wo, h);
-        if (wo_h <= 0.0f) return 0.0f;
-        /* dh / dwi = 1 / (4 wo.h) (Walter eq. 14). */
-        return p_r * mf_h_pdf(r, wo, h) / (4.0f * wo_h);
-    }
-    if (l->type == LOBE_MICROFACET) return 0.0f;
-    vec3 h;
-    if (!refraction_half(wo, wi, eta, &h)) return 0.0f;
-    float wo_h = vdot(wo, h), wi_h = vdot(wi, h);
-    float denom = wo_h + eta * wi_h;
-    /* dh / dwi = eta^2 |wi.h| / (wo.h + eta wi.h)^2 (Walter eq. 17). */
-    float p = (1.0f - p_r) * mf_h_pdf(r, wo, h) * eta * eta * -wi_h / (denom * denom);
-    return isfinite(p) ? p : 0.0f;
+vec3 microfacet_eval_pdf(const lobe_t *l, const mf_view_t *v, vec3 wo, vec3 wi, int entering, float *pdf) {
+    return mf_eval_pdf(l, v, wo, wi, entering, 1, pdf);
+}
+
+float microfacet_pdf_view(const lobe_t *l, const mf_view_t *v, vec3 wo, vec3 wi, int entering) {
+    float p;
+    mf_eval_pdf(l, v, wo, wi, entering, 0, &p);
+    return p;
 }
 
 int microfacet_sample(const lobe_t *l, vec3 wo, float u1, float u2, int entering, vec3 *wi) {

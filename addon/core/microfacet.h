@@ -39,6 +39,12 @@ float fresnel_conductor(float cos_i, float n, float k);
 vec3 microfacet_energy(const lobe_t *l, float mu, int entering);
 vec3 microfacet_eval_energy(const lobe_t *l, vec3 wo, vec3 wi, int entering, vec3 energy);
 float microfacet_pdf(const lobe_t *l, vec3 wo, vec3 wi, int entering);
+/* The lobe's view at wo (mf_view_t), then f at wi from it and, if pdf is
+ * not NULL, the pdf too: microfacet_eval and microfacet_pdf in one pass,
+ * sharing the half vector, D and Lambda, to the same bits. */
+void microfacet_view(const lobe_t *l, vec3 wo, int entering, mf_view_t *v);
+vec3 microfacet_eval_pdf(const lobe_t *l, const mf_view_t *v, vec3 wo, vec3 wi, int entering, float *pdf);
+float microfacet_pdf_view(const lobe_t *l, const mf_view_t *v, vec3 wo, vec3 wi, int entering);
 /* A direction by the lobe's own sampling, or 0 where the sample fails
  * (under the surface, total internal reflection). */
 int microfacet_sample(const lobe_t *l, vec3 wo, float u1, float u2, int entering, vec3 *wi);
@@ -60,10 +66,10 @@ float fresnel_dielectric_avg(float eta);
  * with the Multiscatter GGX darkening), then a coat's tint over the
  * refracted path, mix(1, tint^(1 / cos theta_t), weight). */
 vec3 microfacet_layer_transmit(const lobe_t *l, float mu);
-/* The same from the layer's albedo a = microfacet_layer_albedo(l, mu,
- * energy), energy its microfacet_energy at mu or NULL; the albedo's
+/* The same from the layer's albedo a = microfacet_layer_albedo(l, mu, v),
+ * v its microfacet_view at mu or NULL; the albedo's
  * channel average is microfacet_albedo_estimate. One lookup per view. */
-vec3 microfacet_layer_albedo(const lobe_t *l, float mu, const vec3 *energy);
+vec3 microfacet_layer_albedo(const lobe_t *l, float mu, const mf_view_t *v);
 vec3 microfacet_layer_transmit_albedo(const lobe_t *l, float mu, vec3 a);
 /* Its estimated albedo (without colour) at mu: the lobe selection's weight. */
 float microfacet_albedo_estimate(const lobe_t *l, float mu);
