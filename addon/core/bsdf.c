@@ -440,9 +440,20 @@ static float hair_lobe_pdf(const bsdf_t *b, const lobe_t *l, vec3 wo, vec3 wi) {
     return hair_bsdf_pdf(&p, &b->hair, wo, wi);
 }
 
-/* f of the lobes of the kinds asked for and, if pdf is not NULL (then both
- * kinds), the mixture's pdf at wi, in one pass over the lobes; fd, if not
- * NULL, gets the diffuse lobes' part of f (eval_layered's with glossy 0). */
+/* Lobe i's own pdf at wi (a smooth lobe's). */
+static inline float lobe_pdf_at(const bsdf_t *b, const layered_t *v, int i, vec3 wo, vec3 wi) {
+    const lobe_t *l = &b->lobes[i];
+    if (l->type == LOBE_LAMBERT && !((b->own_frame >> i) & 1u)) return pdf_cosine_hemisphere(wi.z);
+    if (lobe_is_microfacet(l->type))
+        return microfacet_pdf_view(l, &v->mf[i], lobe_w(b, i, wo), lobe_w(b, i, wi), b->entering);
+    if (lobe_is_hair(l->type)) return hair_lobe_pdf(b, l, wo, wi);
+    return lobe_pdf(l, lobe_w(b, i, wo), lobe_w(b, i, wi));
+}
+
+/* f of the lobes of the kinds asked for and, if pdf is not NULL, the
+ * mixture's pdf at wi (all kinds, pdf_layered's), in one pass over the
+ * lobes; fd, if not NULL, gets the diffuse lobes' part of f (eval_layered's
+ * with glossy 0). */
 static inline vec3 eval_pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, int diffuse, int glossy,
                                     float *pdf, vec3 *fd) {
     vec3 f = v3(0, 0, 0), f_diffuse = v3(0, 0, 0);
@@ -451,8 +462,12 @@ static inline vec3 eval_pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo
         const lobe_t *l = &b->lobes[i];
         int type = l->type;
         /* The sheen and the translucent lobe are diffuse, as Cycles labels them. */
-        if (!(lobe_is_diffuse(type) || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy))) continue;
-        float pv = 0.0f, *pi = pdf && v->select[i] > 0.0f ? &pv : NULL;
+        int seen = lobe_is_diffuse(type) || type == LOBE_SHEEN ? diffuse : (!lobe_is_delta(type) && glossy);
+        float pv = 0.0f, *pi = pdf && !lobe_is_delta(type) && v->select[i] > 0.0f ? &pv : NULL;
+        if (!seen) {
+            if (pi) p += v->select[i] * lobe_pdf_at(b, v, i, wo, wi);
+            continue;
+        }
         if ((b->own_frame >> i) & 1u) {
             /* In the lobe's frame, its cosine for the caller's (bsdf.h). */
             vec3 o = frame_to_local(&b->lf[i], wo), d = frame_to_local(&b->lf[i], wi);
@@ -503,17 +518,8 @@ static vec3 eval_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi, 
 
 static float pdf_layered(const bsdf_t *b, const layered_t *v, vec3 wo, vec3 wi) {
     float p = 0.0f;
-    for (int i = 0; i < b->count; i++) {
-        const lobe_t *l = &b->lobes[i];
-        if (lobe_is_delta(l->type) || !(v->select[i] > 0.0f)) continue;
-        float pi;
-        if (l->type == LOBE_LAMBERT && !((b->own_frame >> i) & 1u)) pi = pdf_cosine_hemisphere(wi.z);
-        else if (lobe_is_microfacet(l->type))
-            pi = microfacet_pdf_view(l, &v->mf[i], lobe_w(b, i, wo), lobe_w(b, i, wi), b->entering);
-        else if (lobe_is_hair(l->type)) pi = hair_lobe_pdf(b, l, wo, wi);
-        else pi = lobe_pdf(l, lobe_w(b, i, wo), lobe_w(b, i, wi));
-        p += v->select[i] * pi;
-    }
+    for (int i = 0; i < b->count; i++)
+        if (!lobe_is_delta(b->lobes[i].type) && v->select[i] > 0.0f) p += v->select[i] * lobe_pdf_at(b, v, i, wo, wi);
     return p;
 }
 
@@ -534,6 +540,11 @@ float bsdf_sample_weight(const bsdf_t *b, vec3 wo) {
 
 vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi) {
     return bsdf_eval_kinds(b, wo, wi, 1, 1);
+}
+
+vec3 bsdf_eval_kinds_pdf(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy, float *pdf) {
+    layered_t tmp;
+    return eval_pdf_layered(b, view_at(b, wo, &tmp), wo, wi, diffuse, glossy, pdf, NULL);
 }
 
 vec3 bsdf_eval_split(const bsdf_t *b, vec3 wo, vec3 wi, vec3 *f_diffuse) {

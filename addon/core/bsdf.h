@@ -212,6 +212,8 @@ vec3 bsdf_eval(const bsdf_t *b, vec3 wo, vec3 wi);
  * alone, or of both: what a light that some kinds of ray do not see
  * receives (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY in its BSDF eval). */
 vec3 bsdf_eval_kinds(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy);
+/* bsdf_eval_kinds and, if pdf is not NULL, bsdf_pdf at the same wi, in one pass. */
+vec3 bsdf_eval_kinds_pdf(const bsdf_t *b, vec3 wo, vec3 wi, int diffuse, int glossy, float *pdf);
 /* bsdf_eval, and its diffuse lobes' part (bsdf_eval_kinds(.., 1, 0)) in *f_diffuse. */
 vec3 bsdf_eval_split(const bsdf_t *b, vec3 wo, vec3 wi, vec3 *f_diffuse);
 float bsdf_pdf(const bsdf_t *b, vec3 wo, vec3 wi);

@@ -824,13 +824,17 @@ static int caustic_sample(const scene_t *sc, vec3 p, float u0, float u1, float u
     return sphere_cone_contains(d, r2, *wi);  /* caustic_pdf's support: rounding can leave it */
 }
 
-/* The pdf of the vertex's direction-sampling technique, for MIS. */
-static float technique_pdf(const scene_t *sc, const surface_t *s, const bsdf_t *b, vec3 wo_local,
-                           vec3 wi_local, vec3 wi) {
-    float p = bsdf_pdf(b, wo_local, wi_local);
+/* The pdf of the vertex's direction-sampling technique, for MIS, of the
+ * BSDF's pdf p at wi. */
+static float technique_pdf_of(const scene_t *sc, const surface_t *s, const bsdf_t *b, float p, vec3 wi) {
     if (!caustics_at(sc, b, s)) return p;
     float q = sc->settings.caustic_fraction;
     return (1.0f - q) * p + q * caustic_pdf(sc, s->p, wi);
+}
+
+static float technique_pdf(const scene_t *sc, const surface_t *s, const bsdf_t *b, vec3 wo_local,
+                           vec3 wi_local, vec3 wi) {
+    return technique_pdf_of(sc, s, b, bsdf_pdf(b, wo_local, wi_local), wi);
 }
 
 /* Power heuristic (Veach 1997, 9.2.4) for n_a samples of pdf a against n_b
@@ -849,6 +853,10 @@ static inline float power_heuristic(float na_a, float nb_b) {
  * (Cycles' SHADER_EXCLUDE_DIFFUSE / _GLOSSY): all of them for 0. */
 static inline vec3 bsdf_eval_seen(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hidden) {
     return bsdf_eval_kinds(b, wo, wi, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY));
+}
+/* The same and, if pdf is not NULL, the BSDF's pdf at wi for MIS, from the same pass. */
+static inline vec3 bsdf_eval_seen_pdf(const bsdf_t *b, vec3 wo, vec3 wi, uint32_t hidden, float *pdf) {
+    return bsdf_eval_kinds_pdf(b, wo, wi, !(hidden & VIS_DIFFUSE), !(hidden & VIS_GLOSSY), pdf);
 }
 
 /* The light tree's number for shadow ray `index` of a vertex: a padded
@@ -969,7 +977,12 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         vec3 wi_local = frame_to_local(f, ls_s.wi);
         if (!light_side_ok(s, ls_s.wi, wi_local)) continue;
-        vec3 fr = bsdf_eval_seen(b, wo_local, wi_local, ls->lights[li].hidden);
+        /* Every light but a delta one can also be hit by BSDF rays; not a
+         * shadow-linked one, whose light BSDF rays (stopped by any object)
+         * leave to the shadow rays (link_bsdf_weight). */
+        int mis = sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL;
+        float p_bsdf = 0.0f;
+        vec3 fr = bsdf_eval_seen_pdf(b, wo_local, wi_local, ls->lights[li].hidden, mis ? &p_bsdf : NULL);
         if (visblack(fr)) continue;
         vec3 o = leave_origin(sc, s, ls_s.wi);
         ray_t shadow;
@@ -998,11 +1011,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         }
         float p_light = p_select * ls_s.pdf;
         float w = fabsf(wi_local.z) / p_light;
-        /* Every light but a delta one can also be hit by BSDF rays; not a
-         * shadow-linked one, whose light BSDF rays (stopped by any object)
-         * leave to the shadow rays (link_bsdf_weight). */
-        if (sc->settings.use_mis && !ls_s.delta && lt->shadow_mask == LIGHT_LINK_ALL)
-            w *= power_heuristic((float)n * p_light, technique_pdf(sc, s, b, wo_local, wi_local, ls_s.wi));
+        if (mis) w *= power_heuristic((float)n * p_light, technique_pdf_of(sc, s, b, p_bsdf, ls_s.wi));
         vec3 c = vscale(vmul(fr, ls_s.li), w);
         sum = vadd(sum, c);
         if (kinds) split_by_kind(b, wo_local, wi_local, !(ls->lights[li].hidden & VIS_DIFFUSE), fr, c, kinds);
