@@ -102,6 +102,8 @@ int light_from_row(light_t *l, const float *r) {
             l->rect_y = vscale(l->v, 1.0f / lv);
             l->rect_lu = 2.0f * lu;
             l->rect_lv = 2.0f * lv;
+            l->rect_size = fmaxf(l->rect_lu, l->rect_lv);
+            l->rect_corner = vadd(vadd(l->p, vscale(l->u, -1.0f)), vscale(l->v, -1.0f));
             l->rect_solid_angle = fabsf(vdot(l->rect_x, l->rect_y)) < 1e-5f &&
                                   vdot(vcross(l->rect_x, l->rect_y), l->n) > 0.0f;
         }
@@ -426,6 +428,7 @@ static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
 typedef struct {
     double x0, x1, y0, y1, z0;    /* the rectangle in the frame (x, y, z) at o */
     double b0, b1, cos_k, sin_k, S;   /* the paper's k as its cosine and sine */
+    double omb0;                  /* 1 - b0^2, from z0 and y0 */
     vec3 x, y, z;
 } sph_rect_t;
 
@@ -433,6 +436,55 @@ typedef struct {
  * without libm's calls (GCC keeps fmin and fmax calls for their NaN rules). */
 static inline double dclamp(double x, double lo, double hi) { return x > lo ? (x < hi ? x : hi) : lo; }
 static inline double dmax_nan_lo(double x, double lo) { return x > lo ? x : lo; }
+
+/* sin and cos of x in [0, 2 pi], atan2(y, x): fdlibm's kernels (k_sin.c,
+ * k_cos.c, s_atan.c; the minimax polynomials on [-pi/4, pi/4] and
+ * [0, 7/16]) without libm's range reduction for huge arguments, errno and
+ * call: within 1 ulp of libm's. */
+static inline void dsincos_2pi(double x, double *s, double *c) {
+    static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_1T = 6.07710050650619224932e-11;
+    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
+                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
+                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
+    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
+                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
+                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
+    int q = (int)(x * 0.63661977236758134308 + 0.5);  /* x >= 0: the nearest multiple of pi / 2 */
+    double r = (x - q * PIO2_1) - q * PIO2_1T, z = r * r;
+    double sr = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
+    double cr = 1.0 - 0.5 * z + z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))));
+    switch (q & 3) {
+    case 0: *s = sr; *c = cr; break;
+    case 1: *s = cr; *c = -sr; break;
+    case 2: *s = -sr; *c = -cr; break;
+    default: *s = -cr; *c = sr; break;
+    }
+}
+
+static inline double datan2(double y, double x) {
+    static const double AT[11] = {3.33333333333329318027e-01, -1.99999999998764832476e-01,
+                                  1.42857142725034663711e-01, -1.11111104054623557880e-01,
+                                  9.09088713343650656196e-02, -7.69187620504482999495e-02,
+                                  6.66107313738753120669e-02, -5.83357013379057348645e-02,
+                                  4.97687799461593236017e-02, -3.65315727442169155270e-02,
+                                  1.62858201153657823623e-02};
+    static const double ATAN_HALF_HI = 4.63647609000806093515e-01, ATAN_HALF_LO = 2.26987774529616870924e-17;
+    static const double ATAN_ONE_HI = 7.85398163397448278999e-01, ATAN_ONE_LO = 3.06161699786838301793e-17;
+    static const double PIO2_HI = 1.57079632679489655800e+00, PIO2_LO = 6.12323399573676603587e-17;
+    double ax = fabs(x), ay = fabs(y);
+    int swap = ay > ax;
+    double t = swap ? ax / ay : ay / ax;  /* in [0, 1] */
+    double hi = 0.0, lo = 0.0;
+    if (t >= 0.6875) { t = (t - 1.0) / (t + 1.0); hi = ATAN_ONE_HI; lo = ATAN_ONE_LO; }
+    else if (t >= 0.4375) { t = (2.0 * t - 1.0) / (2.0 + t); hi = ATAN_HALF_HI; lo = ATAN_HALF_LO; }
+    double z = t * t, w = z * z;
+    double s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
+    double s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
+    double a = hi - ((t * (s1 + s2) - lo) - t);  /* atan(t) */
+    if (swap) a = (PIO2_HI - a) + PIO2_LO;
+    if (x < 0.0) a = (2.0 * PIO2_HI - a) + 2.0 * PIO2_LO;
+    return y < 0.0 ? -a : a;
+}
 
 /* Below this solid angle the rectangle is sampled by area: both are then
  * alike, and the angles' sum would lose S's digits even in double. */
@@ -448,65 +500,77 @@ static inline int near_plane(float dist, vec3 x, float size) {
     return fabsf(dist) <= 1e-5f * scale;
 }
 
-/* The part a in [a0, a1], b in [b0, b1] of rectangle l, p + a u + b v
- * (all of it: [-1, 1]^2), seen from o; 0 if o cannot see its front (or it
- * is too small to bother). */
-static int sph_rect_init_part(const light_t *l, vec3 o, float a0, float a1, float b0, float b1, sph_rect_t *r) {
-    vec3 d = vsub(vadd(vadd(l->p, vscale(l->u, a0)), vscale(l->v, b0)), o);  /* the corner, from o */
+/* The rectangle with corner o + d and sides lx along x, ly along y, seen
+ * from o; 0 if o cannot see its front (or it is too small to bother). */
+static int sph_rect_setup(const light_t *l, vec3 o, vec3 d, double lx, double ly, sph_rect_t *r) {
     r->x = l->rect_x;
     r->y = l->rect_y;
     r->z = l->n;
     r->z0 = (double)vdot(d, r->z);
     /* One-sided: o must be in front of the emitting side (z0 < 0 with z = n). */
-    if (!(r->z0 < 0.0) || near_plane((float)r->z0, o, fmaxf(l->rect_lu, l->rect_lv))) return 0;
-    r->x0 = (double)vdot(d, r->x);
-    r->y0 = (double)vdot(d, r->y);
-    r->x1 = r->x0 + 0.5 * (double)l->rect_lu * ((double)a1 - (double)a0);
-    r->y1 = r->y0 + 0.5 * (double)l->rect_lv * ((double)b1 - (double)b0);
-    double z2 = r->z0 * r->z0;
-    /* z components of the unit normals of the four planes through o and the edges. */
-    double n0 = -r->y0 / sqrt(z2 + r->y0 * r->y0), n1 = r->x1 / sqrt(z2 + r->x1 * r->x1);
-    double n2 = r->y1 / sqrt(z2 + r->y1 * r->y1), n3 = -r->x0 / sqrt(z2 + r->x0 * r->x0);
-    /* The internal angles g_i = acos(c_i) of the spherical rectangle, each
-     * as the unit complex number of its half, (sqrt((1 + c) / 2), sqrt((1 -
-     * c) / 2)) in the first quadrant: their products are the exponentials of
-     * the half sums without an acos. With G = g0 + g1 + g2 + g3 in (2 pi, 4 pi),
-     * S = G - 2 pi and exp(i S / 2) = -exp(i G / 2), S / 2 in (0, pi): one
-     * atan2; k = 2 pi - g2 - g3 is needed only as exp(i k), the conjugate
-     * square of exp(i (g2 + g3) / 2). */
-    double c[4] = {-n0 * n1, -n1 * n2, -n2 * n3, -n3 * n0}, hr[4], hi[4];
-    for (int i = 0; i < 4; i++) {
-        double ci = dclamp(c[i], -1.0, 1.0);
-        hr[i] = sqrt(0.5 * (1.0 + ci));
-        hi[i] = sqrt(0.5 * (1.0 - ci));
-    }
-    double ar = hr[0] * hr[1] - hi[0] * hi[1], ai = hr[0] * hi[1] + hi[0] * hr[1];  /* (g0 + g1) / 2 */
-    double br = hr[2] * hr[3] - hi[2] * hi[3], bi = hr[2] * hi[3] + hi[2] * hr[3];  /* (g2 + g3) / 2 */
-    double gr = ar * br - ai * bi, gi = ar * bi + ai * br;                          /* G / 2 */
-    r->b0 = n0;
-    r->b1 = n2;
-    r->cos_k = br * br - bi * bi;
-    r->sin_k = -2.0 * br * bi;
-    r->S = 2.0 * atan2(-gi, -gr);
-    return r->S > SPH_RECT_MIN_SOLID_ANGLE && isfinite(r->S);
+    if (!(r->z0 < 0.0) || near_plane((float)r->z0, o, l->rect_size)) return 0;
+    double x0 = r->x0 = (double)vdot(d, r->x), y0 = r->y0 = (double)vdot(d, r->y);
+    double x1 = r->x1 = x0 + lx, y1 = r->y1 = y0 + ly;
+    double z2 = r->z0 * r->z0, az = -r->z0;
+    /* The spherical rectangle's internal angle g_i at each corner, between
+     * the planes through o and the corner's two edges: cos g_i = C_i / M_i
+     * and sin g_i = az r_i / M_i, with M_i the product of the two edges'
+     * distances from o (the L's), C_i the corner's signed x y and r_i its
+     * distance. The half angle's direction is then that of (M + C + az r)
+     * + i (M - C + az r), the sum of the two half-angle forms (M + C, az r)
+     * and (az r, M - C), which keeps every digit at g near 0 or pi; that is
+     * (1 + i)(P - i C) with P = M + az r, so each P_i - i C_i has the
+     * argument g_i / 2 - pi / 4. With G = g0 + g1 + g2 + g3 in (2 pi, 4 pi),
+     * S = G - 2 pi: S / 2, in (0, pi), is the argument of the product of the
+     * four, one atan2 and no acos; k = 2 pi - g2 - g3 is needed only as
+     * exp(i k), from the product of the last two. */
+    double lx0 = sqrt(z2 + x0 * x0), lx1 = sqrt(z2 + x1 * x1);
+    double ly0 = sqrt(z2 + y0 * y0), ly1 = sqrt(z2 + y1 * y1);
+    double r0 = sqrt(z2 + x1 * x1 + y0 * y0), r1 = sqrt(z2 + x1 * x1 + y1 * y1);
+    double r2 = sqrt(z2 + x0 * x0 + y1 * y1), r3 = sqrt(z2 + x0 * x0 + y0 * y0);
+    double p0 = ly0 * lx1 + az * r0, c0 = y0 * x1;   /* corner (x1, y0) */
+    double p1 = lx1 * ly1 + az * r1, c1 = -x1 * y1;  /* (x1, y1) */
+    double p2 = ly1 * lx0 + az * r2, c2 = x0 * y1;   /* (x0, y1) */
+    double p3 = lx0 * ly0 + az * r3, c3 = -x0 * y0;  /* (x0, y0) */
+    double ar = p0 * p1 - c0 * c1, ai = -(p0 * c1 + c0 * p1);
+    double qr = p2 * p3 - c2 * c3, qi = -(p2 * c3 + c2 * p3);
+    double q2 = qr * qr + qi * qi;
+    r->cos_k = (qi * qi - qr * qr) / q2;
+    r->sin_k = 2.0 * qr * qi / q2;
+    r->S = 2.0 * datan2(ar * qi + ai * qr, ar * qr - ai * qi);
+    r->b0 = -y0 / ly0;
+    r->b1 = y1 / ly1;
+    r->omb0 = z2 / (ly0 * ly0);  /* 1 - b0^2 */
+    return r->S > SPH_RECT_MIN_SOLID_ANGLE && isfinite(r->S) && isfinite(r->cos_k);
 }
 
+/* The part a in [a0, a1], b in [b0, b1] of rectangle l, p + a u + b v. */
+static int sph_rect_init_part(const light_t *l, vec3 o, float a0, float a1, float b0, float b1, sph_rect_t *r) {
+    vec3 d = vsub(vadd(vadd(l->p, vscale(l->u, a0)), vscale(l->v, b0)), o);  /* the corner, from o */
+    return sph_rect_setup(l, o, d, 0.5 * (double)l->rect_lu * ((double)a1 - (double)a0),
+                          0.5 * (double)l->rect_lv * ((double)b1 - (double)b0), r);
+}
+
+/* All of rectangle l. */
 static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
-    return sph_rect_init_part(l, o, -1.0f, 1.0f, -1.0f, 1.0f, r);
+    return sph_rect_setup(l, o, vsub(l->rect_corner, o), (double)l->rect_lu, (double)l->rect_lv, r);
 }
 
 /* The point of the rectangle at (u, v) of the area-preserving map. */
 static vec3 sph_rect_sample(const sph_rect_t *r, vec3 o, float u, float v) {
     /* au = u S + k, by the angle sum from k's cosine and sine. */
-    double us = (double)u * r->S, cs = cos(us), sn = sin(us);
+    double cs, sn;
+    dsincos_2pi((double)u * r->S, &sn, &cs);
     double cos_au = cs * r->cos_k - sn * r->sin_k, sin_au = sn * r->cos_k + cs * r->sin_k;
-    double fu = (cos_au * r->b0 - r->b1) / sin_au;
-    double cu = (fu > 0.0 ? 1.0 : -1.0) / sqrt(fu * fu + r->b0 * r->b0);
-    cu = dclamp(cu, -1.0, 1.0);
-    double xu = -(cu * r->z0) / dmax_nan_lo(sqrt(1.0 - cu * cu), 1e-15);
+    /* The paper's fu = nu / de, cu = sign(fu) / sqrt(fu^2 + b0^2) and xu =
+     * -cu z0 / sqrt(1 - cu^2) in one: xu = -z0 sign(nu) de / sqrt(nu^2 -
+     * (1 - b0^2) de^2); a radicand <= 0 is cu = +-1, the edge x0 or x1. */
+    double nu = cos_au * r->b0 - r->b1, de = sin_au;
+    double rad = dmax_nan_lo(nu * nu - r->omb0 * de * de, 1e-300);
+    double xu = -r->z0 * (nu > 0.0 ? de : -de) / sqrt(rad);
     xu = dclamp(xu, r->x0, r->x1);
-    double dd = sqrt(xu * xu + r->z0 * r->z0);
-    double h0 = r->y0 / sqrt(dd * dd + r->y0 * r->y0), h1 = r->y1 / sqrt(dd * dd + r->y1 * r->y1);
+    double dd2 = xu * xu + r->z0 * r->z0, dd = sqrt(dd2);
+    double h0 = r->y0 / sqrt(dd2 + r->y0 * r->y0), h1 = r->y1 / sqrt(dd2 + r->y1 * r->y1);
     double hv = h0 + (double)v * (h1 - h0), hv2 = hv * hv;
     double yv = hv2 < 1.0 - 1e-12 ? hv * dd / sqrt(1.0 - hv2) : r->y1;
     yv = dclamp(yv, r->y0, r->y1);
@@ -548,7 +612,7 @@ static double tri_solid_angle(const light_t *l, vec3 x, dvec3 *A, dvec3 *B, dvec
     *B = dnorm(dsub(dv(vadd(l->p, l->u)), dv(x)));
     *C = dnorm(dsub(dv(vadd(l->p, l->v)), dv(x)));
     double mixed = fabs(ddot(*A, dcross(*B, *C)));
-    return 2.0 * atan2(mixed, 1.0 + ddot(*B, *C) + ddot(*A, *C) + ddot(*A, *B));
+    return 2.0 * datan2(mixed, 1.0 + ddot(*B, *C) + ddot(*A, *C) + ddot(*A, *B));
 }
 
 /* Solid-angle pdf of the point at t along unit d from o on triangle light
@@ -579,7 +643,8 @@ static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sa
     /* A sub-triangle (A, B, C_) of area u1 Omega, then a point on the arc
      * from B to C_ (Arvo's steps 1-7; cos alpha and sin alpha here lack
      * the factor sin b sin c, divided out in temp). */
-    double a_hat = (double)u1 * omega, sa = sin(a_hat), ca = cos(a_hat);
+    double sa, ca;
+    dsincos_2pi((double)u1 * omega, &sa, &ca);
     double cos_alpha = cos_a - cos_b * cos_c, sin_alpha = mixed;
     double t = ca * cos_alpha + sa * sin_alpha;
     double temp = (cos_c - 1.0) * t * cos_alpha / sin_b_sin_c_2;

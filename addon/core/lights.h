@@ -74,6 +74,8 @@ typedef struct {
      * they are orthogonal (then sampled by solid angle). */
     vec3 rect_x, rect_y;
     float rect_lu, rect_lv;
+    float rect_size;       /* max(rect_lu, rect_lv) */
+    vec3 rect_corner;      /* p - u - v */
     int32_t rect_solid_angle;
     /* Rectangles and ellipses: the dual basis of (u, v) in their plane,
      * q . du and q . dv the coordinates of q = a u + b v, which a shear
