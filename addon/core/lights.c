@@ -394,9 +394,10 @@ void light_set_free(light_set_t *set) {
     set->count = set->visible_count = 0;
 }
 
-/* Area-measure sample turned into a solid-angle one: pdf_w = d^2 / (|cos_l| A). */
-static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
-                              vec3 radiance, light_sample_t *s) {
+/* Point p sampled on a light from x, by solid angle: pdf 1 / solid; by
+ * area (solid 0): pdf_w = d^2 / (|cos_l| A). */
+static int finish_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area, double solid,
+                         vec3 radiance, light_sample_t *s) {
     vec3 d = vsub(p, x);
     float d2 = vdot(d, d);
     if (!(d2 > 0.0f)) return 0;
@@ -410,9 +411,14 @@ static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
     s->p = p;
     s->n = n;
     s->li = radiance;
-    s->pdf = d2 / (cos_l * area);
+    s->pdf = solid > 0.0 ? (float)(1.0 / solid) : d2 / (cos_l * area);
     s->delta = 0;
     return isfinite(s->pdf) && s->pdf > 0.0f;
+}
+
+static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area, vec3 radiance,
+                              light_sample_t *s) {
+    return finish_sample(x, p, n, two_sided, area, 0.0, radiance, s);
 }
 
 /* ---- Rectangles by solid angle: Urena, Fajardo & King 2013, "An
@@ -473,10 +479,12 @@ static inline double datan2(double y, double x) {
     static const double PIO2_HI = 1.57079632679489655800e+00, PIO2_LO = 6.12323399573676603587e-17;
     double ax = fabs(x), ay = fabs(y);
     int swap = ay > ax;
-    double t = swap ? ax / ay : ay / ax;  /* in [0, 1] */
-    double hi = 0.0, lo = 0.0;
-    if (t >= 0.6875) { t = (t - 1.0) / (t + 1.0); hi = ATAN_ONE_HI; lo = ATAN_ONE_LO; }
-    else if (t >= 0.4375) { t = (2.0 * t - 1.0) / (2.0 + t); hi = ATAN_HALF_HI; lo = ATAN_HALF_LO; }
+    /* atan(n / d), n / d in [0, 1], by fdlibm's reduction about 1 and 1/2
+     * (t - 1) / (t + 1) and (2 t - 1) / (2 + t), each one division from n, d. */
+    double n = swap ? ax : ay, d = swap ? ay : ax, t, hi = 0.0, lo = 0.0;
+    if (n >= 0.6875 * d) { t = (n - d) / (n + d); hi = ATAN_ONE_HI; lo = ATAN_ONE_LO; }
+    else if (n >= 0.4375 * d) { t = (2.0 * n - d) / (2.0 * d + n); hi = ATAN_HALF_HI; lo = ATAN_HALF_LO; }
+    else t = n / d;
     double z = t * t, w = z * z;
     double s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
     double s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
@@ -534,9 +542,9 @@ static int sph_rect_setup(const light_t *l, vec3 o, vec3 d, double lx, double ly
     double p3 = lx0 * ly0 + az * r3, c3 = -x0 * y0;  /* (x0, y0) */
     double ar = p0 * p1 - c0 * c1, ai = -(p0 * c1 + c0 * p1);
     double qr = p2 * p3 - c2 * c3, qi = -(p2 * c3 + c2 * p3);
-    double q2 = qr * qr + qi * qi;
-    r->cos_k = (qi * qi - qr * qr) / q2;
-    r->sin_k = 2.0 * qr * qi / q2;
+    double iq2 = 1.0 / (qr * qr + qi * qi);
+    r->cos_k = (qi * qi - qr * qr) * iq2;
+    r->sin_k = 2.0 * qr * qi * iq2;
     r->S = 2.0 * datan2(ar * qi + ai * qr, ar * qr - ai * qi);
     r->b0 = -y0 / ly0;
     r->b1 = y1 / ly1;
@@ -569,10 +577,13 @@ static vec3 sph_rect_sample(const sph_rect_t *r, vec3 o, float u, float v) {
     double rad = dmax_nan_lo(nu * nu - r->omb0 * de * de, 1e-300);
     double xu = -r->z0 * (nu > 0.0 ? de : -de) / sqrt(rad);
     xu = dclamp(xu, r->x0, r->x1);
+    /* The paper's hv = h0 + v (h1 - h0), h_i = y_i / R_i with R_i^2 = dd^2 +
+     * y_i^2, and yv = hv dd / sqrt(1 - hv^2), over the common R0 R1: hv =
+     * nv / (R0 R1), yv = dd nv / sqrt(R0^2 R1^2 - nv^2). */
     double dd2 = xu * xu + r->z0 * r->z0, dd = sqrt(dd2);
-    double h0 = r->y0 / sqrt(dd2 + r->y0 * r->y0), h1 = r->y1 / sqrt(dd2 + r->y1 * r->y1);
-    double hv = h0 + (double)v * (h1 - h0), hv2 = hv * hv;
-    double yv = hv2 < 1.0 - 1e-12 ? hv * dd / sqrt(1.0 - hv2) : r->y1;
+    double s0 = dd2 + r->y0 * r->y0, s1 = dd2 + r->y1 * r->y1, R0 = sqrt(s0), R1 = sqrt(s1);
+    double nv = r->y0 * R1 + (double)v * (r->y1 * R0 - r->y0 * R1), p01 = s0 * s1, rv = p01 - nv * nv;
+    double yv = rv > 1e-12 * p01 ? dd * nv / sqrt(rv) : r->y1;
     yv = dclamp(yv, r->y0, r->y1);
     return vadd(o, vadd(vadd(vscale(r->x, (float)xu), vscale(r->y, (float)yv)), vscale(r->z, (float)r->z0)));
 }
@@ -663,9 +674,7 @@ static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sa
     double th = ddot(dsub(dv(l->p), dv(x)), n) / dn;
     if (!(th > 0.0)) return 0;
     vec3 p = v3((float)(x.x + D.x * th), (float)(x.y + D.y * th), (float)(x.z + D.z * th));
-    if (!finish_area_sample(x, p, l->n, 1, l->area, l->color, s)) return 0;
-    s->pdf = (float)(1.0 / omega);
-    return isfinite(s->pdf) && s->pdf > 0.0f;
+    return finish_sample(x, p, l->n, 1, l->area, omega, l->color, s);
 }
 
 /* ---- Area lights with a Spread (Cycles' kernel/light/area.h): a soft-box
@@ -747,8 +756,7 @@ static int spread_sample(const light_t *l, vec3 x, float u1, float u2, light_sam
     vec3 q = vsub(p, l->p);
     float a = vdot(q, l->du), b = vdot(q, l->dv);
     if (l->type == LIGHT_RECT ? (fabsf(a) > 1.0f || fabsf(b) > 1.0f) : (a * a + b * b > 1.0f)) return 0;
-    if (!finish_area_sample(x, p, l->n, 0, g.solid ? l->area : g.area, l->color, s)) return 0;
-    if (g.solid) s->pdf = (float)(1.0 / g.sr.S);
+    if (!finish_sample(x, p, l->n, 0, g.solid ? l->area : g.area, g.solid ? g.sr.S : 0.0, l->color, s)) return 0;
     float att = spread_attenuation(l, s->wi);
     if (!(att > 0.0f)) return 0;
     s->li = vscale(s->li, att);
@@ -866,9 +874,7 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         sph_rect_t r;
         if (l->rect_solid_angle && sph_rect_init(l, x, &r)) {
             vec3 p = sph_rect_sample(&r, x, u1, u2);
-            if (!finish_area_sample(x, p, l->n, 0, l->area, l->color, s)) return 0;
-            s->pdf = (float)(1.0 / r.S);
-            return isfinite(s->pdf) && s->pdf > 0.0f;
+            return finish_sample(x, p, l->n, 0, l->area, r.S, l->color, s);
         }
         vec3 p = vadd(l->p, vadd(vscale(l->u, 2.0f * u1 - 1.0f), vscale(l->v, 2.0f * u2 - 1.0f)));
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
