@@ -1763,6 +1763,74 @@ static void test_sphere_light_sample_matches_intersect(void) {
     }
 }
 
+/* ---- Lights (issue 24): rectangles by solid angle ------------------------------ */
+
+/* The solid angle of triangle (a, b, c) seen from the origin, Van Oosterom
+ * & Strackee 1983, in long double: a reference independent of lights.c's
+ * product of the corners' half angles. */
+static long double ref_tri_solid_angle(const long double a[3], const long double b[3], const long double c[3]) {
+    long double la = sqrtl(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), lb = sqrtl(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]);
+    long double lc = sqrtl(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+    long double det = a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0]);
+    long double ab = a[0] * b[0] + a[1] * b[1] + a[2] * b[2], ac = a[0] * c[0] + a[1] * c[1] + a[2] * c[2];
+    long double bc = b[0] * c[0] + b[1] * c[1] + b[2] * c[2];
+    return 2.0L * atan2l(fabsl(det), la * lb * lc + ab * lc + ac * lb + bc * la);
+}
+
+/* The axis-aligned rectangle [x0, x1] x [y0, y1] in the plane z = 0, seen from o. */
+static double ref_rect_solid_angle(vec3 o, double x0, double x1, double y0, double y1) {
+    long double p[4][3] = {{x0 - o.x, y0 - o.y, -o.z}, {x1 - o.x, y0 - o.y, -o.z},
+                           {x1 - o.x, y1 - o.y, -o.z}, {x0 - o.x, y1 - o.y, -o.z}};
+    return (double)(ref_tri_solid_angle(p[0], p[1], p[2]) + ref_tri_solid_angle(p[0], p[2], p[3]));
+}
+
+/* A rectangle light sampled by solid angle from points far (S near the
+ * 1e-7 floor), oblique, grazing its plane beside it (corner angles near
+ * pi) and just above it (S near 2 pi): the pdf is 1 / S of the reference,
+ * light_intersect along the sampled direction gives the same pdf, and the
+ * points fall on a 4 x 4 grid of the light as the cells' solid angles say
+ * (chi-square, Wilson-Hilferty 1e-4 quantile, Sidak over the points). */
+static void test_rect_light_solid_angle(void) {
+    g_test = "rect_light_solid_angle";
+    float row[LIGHT_FLOATS] = {0};
+    row[0] = LIGHT_RECT;
+    row[1] = row[2] = row[3] = 1.0f;
+    row[7] = 0.5f;   /* u: half of 1 along x */
+    row[11] = 0.3f;  /* v: half of 0.6 along y; normal +z */
+    light_t l;
+    CHECK(light_from_row(&l, row) == 0 && l.rect_solid_angle);
+    const vec3 xs[] = {{0.1f, -0.05f, 700.0f}, {3.0f, 2.0f, 1.0f}, {-0.4f, 0.2f, 0.3f},
+                       {2.0f, 0.1f, 2e-3f}, {0.1f, 0.05f, 2e-3f}, {0.5f, 0.3f, 0.05f}};
+    trng r = {24};
+    int n = 400000;
+    for (int k = 0; k < 6; k++) {
+        vec3 x = xs[k];
+        double S = ref_rect_solid_angle(x, -0.5, 0.5, -0.3, 0.3), e[16];
+        for (int c = 0; c < 16; c++)
+            e[c] = ref_rect_solid_angle(x, -0.5 + 0.25 * (c % 4), -0.25 + 0.25 * (c % 4), -0.3 + 0.15 * (c / 4),
+                                        -0.15 + 0.15 * (c / 4)) / S * n;
+        int hist[16] = {0}, fail = 0, pdf_off = 0, hit_off = 0;
+        for (int i = 0; i < n; i++) {
+            light_sample_t s;
+            if (!light_sample(&l, x, trng_f(&r), trng_f(&r), &s)) { fail++; continue; }
+            if (!RCLOSE(s.pdf, 1.0 / S, 2e-6)) pdf_off++;
+            float t, pdf;
+            vec3 le;
+            if (!light_intersect(&l, x, s.wi, INFINITY, &t, &le, &pdf) || pdf != s.pdf) hit_off++;
+            int a = (int)floor((s.p.x + 0.5) * 4.0), b = (int)floor((s.p.y + 0.3) / 0.15);
+            hist[(a < 0 ? 0 : a > 3 ? 3 : a) + 4 * (b < 0 ? 0 : b > 3 ? 3 : b)]++;
+        }
+        double chi2 = 0.0;
+        for (int c = 0; c < 16; c++) chi2 += (hist[c] - e[c]) * (hist[c] - e[c]) / e[c];
+        double df = 15.0, z = 4.1, wa = 2.0 / (9.0 * df), q = df * pow(1.0 - wa + z * sqrt(wa), 3.0);
+        /* A sample on the grid's lines may round into either cell; lights
+         * along a direction rounding put just beside the light miss it. */
+        CHECKF(fail == 0 && pdf_off == 0 && hit_off <= n / 10000 && chi2 < q,
+               "point %d (S %.3g): %d failed, %d pdfs off 1/S, %d hits differ, chi2 %.1f (limit %.1f)", k, S, fail,
+               pdf_off, hit_off, chi2, q);
+    }
+}
+
 /* ---- Lights (issue 22): the light tree ------------------------------------------- */
 
 /* A light set of n mixed lights (points, spheres, spots, rectangles,
@@ -1954,6 +2022,7 @@ int main(void) {
     test_light_tree_pdf_sums_to_one();
     test_light_tree_chi_square();
     test_light_tree_ray_walk();
+    test_rect_light_solid_angle();
     printf("%d passed, %d failed\n", g_passed, g_failed);
     return g_failed ? 1 : 0;
 }
