@@ -617,21 +617,29 @@ static int tri_uses_solid_angle(const light_t *l, vec3 x) {
 
 /* The solid angle of triangle (a, b, c) from x (Van Oosterom & Strackee 1983),
  * with the unit directions to its vertices. */
-static double tri_solid_angle(const light_t *l, vec3 x, dvec3 *A, dvec3 *B, dvec3 *C) {
+typedef struct {
+    dvec3 A, B, C;                       /* unit directions to the vertices */
+    double cos_a, cos_b, cos_c, mixed;   /* B . C, A . C, A . B, |A . (B x C)| */
+} sph_tri_t;
+
+static double tri_solid_angle(const light_t *l, vec3 x, sph_tri_t *t) {
     dvec3 p0 = dsub(dv(l->p), dv(x));
-    *A = dnorm(p0);
-    *B = dnorm(dsub(dv(vadd(l->p, l->u)), dv(x)));
-    *C = dnorm(dsub(dv(vadd(l->p, l->v)), dv(x)));
-    double mixed = fabs(ddot(*A, dcross(*B, *C)));
-    return 2.0 * datan2(mixed, 1.0 + ddot(*B, *C) + ddot(*A, *C) + ddot(*A, *B));
+    t->A = dnorm(p0);
+    t->B = dnorm(dsub(dv(vadd(l->p, l->u)), dv(x)));
+    t->C = dnorm(dsub(dv(vadd(l->p, l->v)), dv(x)));
+    t->mixed = fabs(ddot(t->A, dcross(t->B, t->C)));
+    t->cos_a = ddot(t->B, t->C);
+    t->cos_b = ddot(t->A, t->C);
+    t->cos_c = ddot(t->A, t->B);
+    return 2.0 * datan2(t->mixed, 1.0 + t->cos_a + t->cos_b + t->cos_c);
 }
 
 /* Solid-angle pdf of the point at t along unit d from o on triangle light
  * l, as light_sample would have drawn it (0 if it cannot). */
 static float tri_pdf(const light_t *l, vec3 o, vec3 d, float t) {
     if (tri_uses_solid_angle(l, o)) {
-        dvec3 A, B, C;
-        double omega = tri_solid_angle(l, o, &A, &B, &C);
+        sph_tri_t tr;
+        double omega = tri_solid_angle(l, o, &tr);
         return omega > 0.0 ? (float)(1.0 / omega) : 0.0f;
     }
     float cos_l = fabsf(vdot(d, l->n));
@@ -644,13 +652,14 @@ float light_triangle_pdf(const light_t *l, vec3 o, vec3 d, float t) {
 }
 
 static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
-    dvec3 A, B, C;
-    double omega = tri_solid_angle(l, x, &A, &B, &C);
+    sph_tri_t tr;
+    double omega = tri_solid_angle(l, x, &tr);
     if (!(omega > 1e-12)) return 0;
-    double cos_a = ddot(B, C), cos_b = ddot(A, C), cos_c = ddot(A, B);
+    dvec3 A = tr.A, B = tr.B, C = tr.C;
+    double cos_a = tr.cos_a, cos_b = tr.cos_b, cos_c = tr.cos_c;
     double sin_b_sin_c_2 = (1.0 - cos_b * cos_b) * (1.0 - cos_c * cos_c);
     if (!(sin_b_sin_c_2 > 0.0)) return 0;
-    double mixed = fabs(ddot(A, dcross(B, C)));
+    double mixed = tr.mixed;
     /* A sub-triangle (A, B, C_) of area u1 Omega, then a point on the arc
      * from B to C_ (Arvo's steps 1-7; cos alpha and sin alpha here lack
      * the factor sin b sin c, divided out in temp). */
