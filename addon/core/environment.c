@@ -179,7 +179,7 @@ void environment_free(environment_t *env) {
 static float map_pdf(const environment_t *env, vec3 dir) {
     float u, v;
     direction_to_equirect(dir, &u, &v);
-    float sin_t = sqrtf(fmaxf(0.0f, 1.0f - dir.z * dir.z));
+    float sin_t = sqrtf(kfmax(1.0f - dir.z * dir.z, 0.0f));
     if (!(sin_t > 0.0f)) return 0.0f;
     return distribution2d_pdf(&env->dist, u, v) / (2.0f * K_PI * K_PI * sin_t);
 }
@@ -206,7 +206,7 @@ int environment_sample(const environment_t *env, float u1, float u2, vec3 *dir, 
         *pdf = environment_pdf(env, *dir);
         return *pdf > 0.0f && isfinite(*pdf);
     }
-    if (env->sun_select > 0.0f) u1 = fminf((u1 - env->sun_select) / (1.0f - env->sun_select), 0x1.fffffep-1f);
+    if (env->sun_select > 0.0f) u1 = kfmin((u1 - env->sun_select) / (1.0f - env->sun_select), 0x1.fffffep-1f);
     float u, v;
     float pdf_uv = distribution2d_sample(&env->dist, u1, u2, &u, &v);
     if (!(pdf_uv > 0.0f)) return 0;

@@ -244,9 +244,9 @@ static inline float node_importance(const light_tree_node_t *n, vec3 x) {
     vec3 w = vsub(x, n->centre);
     float d2 = vdot(w, w);
     if (!(d2 > n->r2)) return n->energy / n->r2;
-    float cos_t = fminf(fmaxf(vdot(w, n->axis) / sqrtf(d2), -1.0f), 1.0f);
-    float sin_t = sqrtf(fmaxf(0.0f, 1.0f - cos_t * cos_t));
-    float s2u = n->r2 / d2, sin_u = sqrtf(s2u), cos_u = sqrtf(fmaxf(0.0f, 1.0f - s2u));
+    float cos_t = kfmin(kfmax(vdot(w, n->axis) / sqrtf(d2), -1.0f), 1.0f);
+    float sin_t = sqrtf(kfmax(1.0f - cos_t * cos_t, 0.0f));
+    float s2u = n->r2 / d2, sin_u = sqrtf(s2u), cos_u = sqrtf(kfmax(1.0f - s2u, 0.0f));
     /* theta_b = theta_o + theta_u, at least pi if its sine is <= 0 with a negative cosine. */
     float cos_b = n->cos_o * cos_u - n->sin_o * sin_u, sin_b = n->sin_o * cos_u + n->cos_o * sin_u;
     float f = 1.0f;
@@ -294,7 +294,7 @@ int32_t light_tree_select(const light_tree_t *t, vec3 x, float u, rng_t *rng, fl
             budget *= pr;
             i = t->nodes[i].right;
         }
-        ud = fmin(fmax(ud, 0.0), 0x1.fffffffffffffp-1);
+        ud = ud > 0.0 ? (ud < 0x1.fffffffffffffp-1 ? ud : 0x1.fffffffffffffp-1) : 0.0;  /* fmin(fmax()) without libm's calls */
         if (budget < 0x1p-20 && rng) {
             ud = (double)rng_next(rng) + (double)rng_next(rng) * 0x1p-24;
             budget = 1.0;

@@ -124,7 +124,7 @@ static float spot_mask(const light_t *l, vec3 from_light) {
     if (c <= l->spot_cos) return 0.0f;
     float width = (1.0f - l->spot_cos) * l->spot_blend;
     if (!(width > 0.0f)) return 1.0f;
-    float t = fminf((c - l->spot_cos) / width, 1.0f);
+    float t = kfmin((c - l->spot_cos) / width, 1.0f);
     return t * t * (3.0f - 2.0f * t);
 }
 
@@ -715,10 +715,10 @@ static int spread_region(const light_t *l, vec3 x, spread_region_t *g) {
     vec3 q = vsub(g->c, l->p);
     float ca = vdot(q, l->du), cb = vdot(q, l->dv);
     float ra = g->r * vlen(l->du), rb = g->r * vlen(l->dv);
-    g->a0 = fmaxf(ca - ra, -1.0f);
-    g->a1 = fminf(ca + ra, 1.0f);
-    g->b0 = fmaxf(cb - rb, -1.0f);
-    g->b1 = fminf(cb + rb, 1.0f);
+    g->a0 = kfmax(ca - ra, -1.0f);
+    g->a1 = kfmin(ca + ra, 1.0f);
+    g->b0 = kfmax(cb - rb, -1.0f);
+    g->b1 = kfmin(cb + rb, 1.0f);
     if (!(g->a0 < g->a1 && g->b0 < g->b1)) return 0;
     g->kind = SPREAD_BOX;
     g->solid = l->type == LIGHT_RECT && l->rect_solid_angle &&
@@ -737,8 +737,8 @@ static int spread_region(const light_t *l, vec3 x, spread_region_t *g) {
 static float spread_attenuation(const light_t *l, vec3 wi) {
     float c = -vdot(wi, l->n);
     if (!(c > 0.0f)) return 0.0f;
-    float tan_t = sqrtf(fmaxf(0.0f, 1.0f - c * c)) / c;
-    return fmaxf((l->spread_tan - tan_t) * l->spread_norm, 0.0f);
+    float tan_t = sqrtf(kfmax(1.0f - c * c, 0.0f)) / c;
+    return kfmax((l->spread_tan - tan_t) * l->spread_norm, 0.0f);
 }
 
 static int spread_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {

@@ -137,7 +137,7 @@ static inline int light_set_reuses_u(const light_set_t *set) { return set->count
  * [0, 1) to 1 - cos(theta) = u one_minus_cos; pdf 1 / (2 pi one_minus_cos). */
 static inline vec3 light_sample_cone(float u, float v, float one_minus_cos) {
     float m = u * one_minus_cos;  /* 1 - cos(theta) */
-    float sin_t = sqrtf(fmaxf(0.0f, m * (2.0f - m)));
+    float sin_t = sqrtf(kfmax(m * (2.0f - m), 0.0f));
     float phi = 2.0f * K_PI * v;
     return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, 1.0f - m);
 }
@@ -149,7 +149,7 @@ static inline vec3 light_sample_cone(float u, float v, float one_minus_cos) {
  * sampling side and the hit side alike, so their pdfs agree. */
 static inline float sphere_cone_one_minus_cos(float d2, float r2) {
     float s2 = r2 / d2;
-    return s2 / (1.0f + sqrtf(fmaxf(0.0f, 1.0f - s2)));
+    return s2 / (1.0f + sqrtf(kfmax(1.0f - s2, 0.0f)));
 }
 
 /* For the line along unit wi from a point at d from a sphere's centre

@@ -33,7 +33,7 @@ static inline void sample_concentric_disk(float u, float v, float *x, float *y) 
  * pdf = 1 / (2 pi (1 - cos_max)). */
 static inline vec3 sample_uniform_cone(float u, float v, float cos_max) {
     float cos_t = 1.0f - u * (1.0f - cos_max);
-    float sin_t = sqrtf(fmaxf(0.0f, 1.0f - cos_t * cos_t));
+    float sin_t = sqrtf(kfmax(1.0f - cos_t * cos_t, 0.0f));
     float phi = 2.0f * K_PI * v;
     return v3(cosf(phi) * sin_t, sinf(phi) * sin_t, cos_t);
 }
