@@ -396,7 +396,7 @@ void light_set_free(light_set_t *set) {
 
 /* Point p sampled on a light from x, by solid angle: pdf 1 / solid; by
  * area (solid 0): pdf_w = d^2 / (|cos_l| A). */
-static int finish_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area, double solid,
+static int finish_area_point(vec3 x, vec3 p, vec3 n, int two_sided, float area, double solid,
                          vec3 radiance, light_sample_t *s) {
     vec3 d = vsub(p, x);
     float d2 = vdot(d, d);
@@ -418,7 +418,7 @@ static int finish_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area, doub
 
 static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area, vec3 radiance,
                               light_sample_t *s) {
-    return finish_sample(x, p, n, two_sided, area, 0.0, radiance, s);
+    return finish_area_point(x, p, n, two_sided, area, 0.0, radiance, s);
 }
 
 /* ---- Rectangles by solid angle: Urena, Fajardo & King 2013, "An
@@ -683,7 +683,7 @@ static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sa
     double th = ddot(dsub(dv(l->p), dv(x)), n) / dn;
     if (!(th > 0.0)) return 0;
     vec3 p = v3((float)(x.x + D.x * th), (float)(x.y + D.y * th), (float)(x.z + D.z * th));
-    return finish_sample(x, p, l->n, 1, l->area, omega, l->color, s);
+    return finish_area_point(x, p, l->n, 1, l->area, omega, l->color, s);
 }
 
 /* ---- Area lights with a Spread (Cycles' kernel/light/area.h): a soft-box
@@ -765,7 +765,7 @@ static int spread_sample(const light_t *l, vec3 x, float u1, float u2, light_sam
     vec3 q = vsub(p, l->p);
     float a = vdot(q, l->du), b = vdot(q, l->dv);
     if (l->type == LIGHT_RECT ? (fabsf(a) > 1.0f || fabsf(b) > 1.0f) : (a * a + b * b > 1.0f)) return 0;
-    if (!finish_sample(x, p, l->n, 0, g.solid ? l->area : g.area, g.solid ? g.sr.S : 0.0, l->color, s)) return 0;
+    if (!finish_area_point(x, p, l->n, 0, g.solid ? l->area : g.area, g.solid ? g.sr.S : 0.0, l->color, s)) return 0;
     float att = spread_attenuation(l, s->wi);
     if (!(att > 0.0f)) return 0;
     s->li = vscale(s->li, att);
@@ -883,7 +883,7 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         sph_rect_t r;
         if (l->rect_solid_angle && sph_rect_init(l, x, &r)) {
             vec3 p = sph_rect_sample(&r, x, u1, u2);
-            return finish_sample(x, p, l->n, 0, l->area, r.S, l->color, s);
+            return finish_area_point(x, p, l->n, 0, l->area, r.S, l->color, s);
         }
         vec3 p = vadd(l->p, vadd(vscale(l->u, 2.0f * u1 - 1.0f), vscale(l->v, 2.0f * u2 - 1.0f)));
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
