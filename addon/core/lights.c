@@ -102,6 +102,8 @@ int light_from_row(light_t *l, const float *r) {
             l->rect_y = vscale(l->v, 1.0f / lv);
             l->rect_lu = 2.0f * lu;
             l->rect_lv = 2.0f * lv;
+            l->rect_size = fmaxf(l->rect_lu, l->rect_lv);
+            l->rect_corner = vadd(vadd(l->p, vscale(l->u, -1.0f)), vscale(l->v, -1.0f));
             l->rect_solid_angle = fabsf(vdot(l->rect_x, l->rect_y)) < 1e-5f &&
                                   vdot(vcross(l->rect_x, l->rect_y), l->n) > 0.0f;
         }
@@ -122,7 +124,7 @@ static float spot_mask(const light_t *l, vec3 from_light) {
     if (c <= l->spot_cos) return 0.0f;
     float width = (1.0f - l->spot_cos) * l->spot_blend;
     if (!(width > 0.0f)) return 1.0f;
-    float t = fminf((c - l->spot_cos) / width, 1.0f);
+    float t = kfmin((c - l->spot_cos) / width, 1.0f);
     return t * t * (3.0f - 2.0f * t);
 }
 
@@ -392,9 +394,10 @@ void light_set_free(light_set_t *set) {
     set->count = set->visible_count = 0;
 }
 
-/* Area-measure sample turned into a solid-angle one: pdf_w = d^2 / (|cos_l| A). */
-static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
-                              vec3 radiance, light_sample_t *s) {
+/* Point p sampled on a light from x, by solid angle: pdf 1 / solid; by
+ * area (solid 0): pdf_w = d^2 / (|cos_l| A). */
+static int finish_area_point(vec3 x, vec3 p, vec3 n, int two_sided, float area, double solid,
+                         vec3 radiance, light_sample_t *s) {
     vec3 d = vsub(p, x);
     float d2 = vdot(d, d);
     if (!(d2 > 0.0f)) return 0;
@@ -408,9 +411,14 @@ static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
     s->p = p;
     s->n = n;
     s->li = radiance;
-    s->pdf = d2 / (cos_l * area);
+    s->pdf = solid > 0.0 ? (float)(1.0 / solid) : d2 / (cos_l * area);
     s->delta = 0;
     return isfinite(s->pdf) && s->pdf > 0.0f;
+}
+
+static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area, vec3 radiance,
+                              light_sample_t *s) {
+    return finish_area_point(x, p, n, two_sided, area, 0.0, radiance, s);
 }
 
 /* ---- Rectangles by solid angle: Urena, Fajardo & King 2013, "An
@@ -426,6 +434,7 @@ static int finish_area_sample(vec3 x, vec3 p, vec3 n, int two_sided, float area,
 typedef struct {
     double x0, x1, y0, y1, z0;    /* the rectangle in the frame (x, y, z) at o */
     double b0, b1, cos_k, sin_k, S;   /* the paper's k as its cosine and sine */
+    double omb0;                  /* 1 - b0^2, from z0 and y0 */
     vec3 x, y, z;
 } sph_rect_t;
 
@@ -433,6 +442,57 @@ typedef struct {
  * without libm's calls (GCC keeps fmin and fmax calls for their NaN rules). */
 static inline double dclamp(double x, double lo, double hi) { return x > lo ? (x < hi ? x : hi) : lo; }
 static inline double dmax_nan_lo(double x, double lo) { return x > lo ? x : lo; }
+
+/* sin and cos of x in [0, 2 pi], atan2(y, x): fdlibm's kernels (k_sin.c,
+ * k_cos.c, s_atan.c; the minimax polynomials on [-pi/4, pi/4] and
+ * [0, 7/16]) without libm's range reduction for huge arguments, errno and
+ * call: within 1 ulp of libm's. */
+static inline void dsincos_2pi(double x, double *s, double *c) {
+    static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_1T = 6.07710050650619224932e-11;
+    static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
+                        S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
+                        S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
+    static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
+                        C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
+                        C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
+    int q = (int)(x * 0.63661977236758134308 + 0.5);  /* x >= 0: the nearest multiple of pi / 2 */
+    double r = (x - q * PIO2_1) - q * PIO2_1T, z = r * r;
+    double sr = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
+    double cr = 1.0 - 0.5 * z + z * z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))));
+    switch (q & 3) {
+    case 0: *s = sr; *c = cr; break;
+    case 1: *s = cr; *c = -sr; break;
+    case 2: *s = -sr; *c = -cr; break;
+    default: *s = -cr; *c = sr; break;
+    }
+}
+
+static inline double datan2(double y, double x) {
+    static const double AT[11] = {3.33333333333329318027e-01, -1.99999999998764832476e-01,
+                                  1.42857142725034663711e-01, -1.11111104054623557880e-01,
+                                  9.09088713343650656196e-02, -7.69187620504482999495e-02,
+                                  6.66107313738753120669e-02, -5.83357013379057348645e-02,
+                                  4.97687799461593236017e-02, -3.65315727442169155270e-02,
+                                  1.62858201153657823623e-02};
+    static const double ATAN_HALF_HI = 4.63647609000806093515e-01, ATAN_HALF_LO = 2.26987774529616870924e-17;
+    static const double ATAN_ONE_HI = 7.85398163397448278999e-01, ATAN_ONE_LO = 3.06161699786838301793e-17;
+    static const double PIO2_HI = 1.57079632679489655800e+00, PIO2_LO = 6.12323399573676603587e-17;
+    double ax = fabs(x), ay = fabs(y);
+    int swap = ay > ax;
+    /* atan(n / d), n / d in [0, 1], by fdlibm's reduction about 1 and 1/2
+     * (t - 1) / (t + 1) and (2 t - 1) / (2 + t), each one division from n, d. */
+    double n = swap ? ax : ay, d = swap ? ay : ax, t, hi = 0.0, lo = 0.0;
+    if (n >= 0.6875 * d) { t = (n - d) / (n + d); hi = ATAN_ONE_HI; lo = ATAN_ONE_LO; }
+    else if (n >= 0.4375 * d) { t = (2.0 * n - d) / (2.0 * d + n); hi = ATAN_HALF_HI; lo = ATAN_HALF_LO; }
+    else t = n / d;
+    double z = t * t, w = z * z;
+    double s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
+    double s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
+    double a = hi - ((t * (s1 + s2) - lo) - t);  /* atan(t) */
+    if (swap) a = (PIO2_HI - a) + PIO2_LO;
+    if (x < 0.0) a = (2.0 * PIO2_HI - a) + 2.0 * PIO2_LO;
+    return y < 0.0 ? -a : a;
+}
 
 /* Below this solid angle the rectangle is sampled by area: both are then
  * alike, and the angles' sum would lose S's digits even in double. */
@@ -448,67 +508,82 @@ static inline int near_plane(float dist, vec3 x, float size) {
     return fabsf(dist) <= 1e-5f * scale;
 }
 
-/* The part a in [a0, a1], b in [b0, b1] of rectangle l, p + a u + b v
- * (all of it: [-1, 1]^2), seen from o; 0 if o cannot see its front (or it
- * is too small to bother). */
-static int sph_rect_init_part(const light_t *l, vec3 o, float a0, float a1, float b0, float b1, sph_rect_t *r) {
-    vec3 d = vsub(vadd(vadd(l->p, vscale(l->u, a0)), vscale(l->v, b0)), o);  /* the corner, from o */
+/* The rectangle with corner o + d and sides lx along x, ly along y, seen
+ * from o; 0 if o cannot see its front (or it is too small to bother). */
+static int sph_rect_setup(const light_t *l, vec3 o, vec3 d, double lx, double ly, sph_rect_t *r) {
     r->x = l->rect_x;
     r->y = l->rect_y;
     r->z = l->n;
     r->z0 = (double)vdot(d, r->z);
     /* One-sided: o must be in front of the emitting side (z0 < 0 with z = n). */
-    if (!(r->z0 < 0.0) || near_plane((float)r->z0, o, fmaxf(l->rect_lu, l->rect_lv))) return 0;
-    r->x0 = (double)vdot(d, r->x);
-    r->y0 = (double)vdot(d, r->y);
-    r->x1 = r->x0 + 0.5 * (double)l->rect_lu * ((double)a1 - (double)a0);
-    r->y1 = r->y0 + 0.5 * (double)l->rect_lv * ((double)b1 - (double)b0);
-    double z2 = r->z0 * r->z0;
-    /* z components of the unit normals of the four planes through o and the edges. */
-    double n0 = -r->y0 / sqrt(z2 + r->y0 * r->y0), n1 = r->x1 / sqrt(z2 + r->x1 * r->x1);
-    double n2 = r->y1 / sqrt(z2 + r->y1 * r->y1), n3 = -r->x0 / sqrt(z2 + r->x0 * r->x0);
-    /* The internal angles g_i = acos(c_i) of the spherical rectangle, each
-     * as the unit complex number of its half, (sqrt((1 + c) / 2), sqrt((1 -
-     * c) / 2)) in the first quadrant: their products are the exponentials of
-     * the half sums without an acos. With G = g0 + g1 + g2 + g3 in (2 pi, 4 pi),
-     * S = G - 2 pi and exp(i S / 2) = -exp(i G / 2), S / 2 in (0, pi): one
-     * atan2; k = 2 pi - g2 - g3 is needed only as exp(i k), the conjugate
-     * square of exp(i (g2 + g3) / 2). */
-    double c[4] = {-n0 * n1, -n1 * n2, -n2 * n3, -n3 * n0}, hr[4], hi[4];
-    for (int i = 0; i < 4; i++) {
-        double ci = dclamp(c[i], -1.0, 1.0);
-        hr[i] = sqrt(0.5 * (1.0 + ci));
-        hi[i] = sqrt(0.5 * (1.0 - ci));
-    }
-    double ar = hr[0] * hr[1] - hi[0] * hi[1], ai = hr[0] * hi[1] + hi[0] * hr[1];  /* (g0 + g1) / 2 */
-    double br = hr[2] * hr[3] - hi[2] * hi[3], bi = hr[2] * hi[3] + hi[2] * hr[3];  /* (g2 + g3) / 2 */
-    double gr = ar * br - ai * bi, gi = ar * bi + ai * br;                          /* G / 2 */
-    r->b0 = n0;
-    r->b1 = n2;
-    r->cos_k = br * br - bi * bi;
-    r->sin_k = -2.0 * br * bi;
-    r->S = 2.0 * atan2(-gi, -gr);
-    return r->S > SPH_RECT_MIN_SOLID_ANGLE && isfinite(r->S);
+    if (!(r->z0 < 0.0) || near_plane((float)r->z0, o, l->rect_size)) return 0;
+    double x0 = r->x0 = (double)vdot(d, r->x), y0 = r->y0 = (double)vdot(d, r->y);
+    double x1 = r->x1 = x0 + lx, y1 = r->y1 = y0 + ly;
+    double z2 = r->z0 * r->z0, az = -r->z0;
+    /* The spherical rectangle's internal angle g_i at each corner, between
+     * the planes through o and the corner's two edges: cos g_i = C_i / M_i
+     * and sin g_i = az r_i / M_i, with M_i the product of the two edges'
+     * distances from o (the L's), C_i the corner's signed x y and r_i its
+     * distance. The half angle's direction is then that of (M + C + az r)
+     * + i (M - C + az r), the sum of the two half-angle forms (M + C, az r)
+     * and (az r, M - C), which keeps every digit at g near 0 or pi; that is
+     * (1 + i)(P - i C) with P = M + az r, so each P_i - i C_i has the
+     * argument g_i / 2 - pi / 4. With G = g0 + g1 + g2 + g3 in (2 pi, 4 pi),
+     * S = G - 2 pi: S / 2, in (0, pi), is the argument of the product of the
+     * four, one atan2 and no acos; k = 2 pi - g2 - g3 is needed only as
+     * exp(i k), from the product of the last two. */
+    double lx0 = sqrt(z2 + x0 * x0), lx1 = sqrt(z2 + x1 * x1);
+    double ly0 = sqrt(z2 + y0 * y0), ly1 = sqrt(z2 + y1 * y1);
+    double r0 = sqrt(z2 + x1 * x1 + y0 * y0), r1 = sqrt(z2 + x1 * x1 + y1 * y1);
+    double r2 = sqrt(z2 + x0 * x0 + y1 * y1), r3 = sqrt(z2 + x0 * x0 + y0 * y0);
+    double p0 = ly0 * lx1 + az * r0, c0 = y0 * x1;   /* corner (x1, y0) */
+    double p1 = lx1 * ly1 + az * r1, c1 = -x1 * y1;  /* (x1, y1) */
+    double p2 = ly1 * lx0 + az * r2, c2 = x0 * y1;   /* (x0, y1) */
+    double p3 = lx0 * ly0 + az * r3, c3 = -x0 * y0;  /* (x0, y0) */
+    double ar = p0 * p1 - c0 * c1, ai = -(p0 * c1 + c0 * p1);
+    double qr = p2 * p3 - c2 * c3, qi = -(p2 * c3 + c2 * p3);
+    double iq2 = 1.0 / (qr * qr + qi * qi);
+    r->cos_k = (qi * qi - qr * qr) * iq2;
+    r->sin_k = 2.0 * qr * qi * iq2;
+    r->S = 2.0 * datan2(ar * qi + ai * qr, ar * qr - ai * qi);
+    r->b0 = -y0 / ly0;
+    r->b1 = y1 / ly1;
+    r->omb0 = z2 / (ly0 * ly0);  /* 1 - b0^2 */
+    return r->S > SPH_RECT_MIN_SOLID_ANGLE && isfinite(r->S) && isfinite(r->cos_k);
 }
 
+/* The part a in [a0, a1], b in [b0, b1] of rectangle l, p + a u + b v. */
+static int sph_rect_init_part(const light_t *l, vec3 o, float a0, float a1, float b0, float b1, sph_rect_t *r) {
+    vec3 d = vsub(vadd(vadd(l->p, vscale(l->u, a0)), vscale(l->v, b0)), o);  /* the corner, from o */
+    return sph_rect_setup(l, o, d, 0.5 * (double)l->rect_lu * ((double)a1 - (double)a0),
+                          0.5 * (double)l->rect_lv * ((double)b1 - (double)b0), r);
+}
+
+/* All of rectangle l. */
 static int sph_rect_init(const light_t *l, vec3 o, sph_rect_t *r) {
-    return sph_rect_init_part(l, o, -1.0f, 1.0f, -1.0f, 1.0f, r);
+    return sph_rect_setup(l, o, vsub(l->rect_corner, o), (double)l->rect_lu, (double)l->rect_lv, r);
 }
 
 /* The point of the rectangle at (u, v) of the area-preserving map. */
 static vec3 sph_rect_sample(const sph_rect_t *r, vec3 o, float u, float v) {
     /* au = u S + k, by the angle sum from k's cosine and sine. */
-    double us = (double)u * r->S, cs = cos(us), sn = sin(us);
+    double cs, sn;
+    dsincos_2pi((double)u * r->S, &sn, &cs);
     double cos_au = cs * r->cos_k - sn * r->sin_k, sin_au = sn * r->cos_k + cs * r->sin_k;
-    double fu = (cos_au * r->b0 - r->b1) / sin_au;
-    double cu = (fu > 0.0 ? 1.0 : -1.0) / sqrt(fu * fu + r->b0 * r->b0);
-    cu = dclamp(cu, -1.0, 1.0);
-    double xu = -(cu * r->z0) / dmax_nan_lo(sqrt(1.0 - cu * cu), 1e-15);
+    /* The paper's fu = nu / de, cu = sign(fu) / sqrt(fu^2 + b0^2) and xu =
+     * -cu z0 / sqrt(1 - cu^2) in one: xu = -z0 sign(nu) de / sqrt(nu^2 -
+     * (1 - b0^2) de^2); a radicand <= 0 is cu = +-1, the edge x0 or x1. */
+    double nu = cos_au * r->b0 - r->b1, de = sin_au;
+    double rad = dmax_nan_lo(nu * nu - r->omb0 * de * de, 1e-300);
+    double xu = -r->z0 * (nu > 0.0 ? de : -de) / sqrt(rad);
     xu = dclamp(xu, r->x0, r->x1);
-    double dd = sqrt(xu * xu + r->z0 * r->z0);
-    double h0 = r->y0 / sqrt(dd * dd + r->y0 * r->y0), h1 = r->y1 / sqrt(dd * dd + r->y1 * r->y1);
-    double hv = h0 + (double)v * (h1 - h0), hv2 = hv * hv;
-    double yv = hv2 < 1.0 - 1e-12 ? hv * dd / sqrt(1.0 - hv2) : r->y1;
+    /* The paper's hv = h0 + v (h1 - h0), h_i = y_i / R_i with R_i^2 = dd^2 +
+     * y_i^2, and yv = hv dd / sqrt(1 - hv^2), over the common R0 R1: hv =
+     * nv / (R0 R1), yv = dd nv / sqrt(R0^2 R1^2 - nv^2). */
+    double dd2 = xu * xu + r->z0 * r->z0, dd = sqrt(dd2);
+    double s0 = dd2 + r->y0 * r->y0, s1 = dd2 + r->y1 * r->y1, R0 = sqrt(s0), R1 = sqrt(s1);
+    double nv = r->y0 * R1 + (double)v * (r->y1 * R0 - r->y0 * R1), p01 = s0 * s1, rv = p01 - nv * nv;
+    double yv = rv > 1e-12 * p01 ? dd * nv / sqrt(rv) : r->y1;
     yv = dclamp(yv, r->y0, r->y1);
     return vadd(o, vadd(vadd(vscale(r->x, (float)xu), vscale(r->y, (float)yv)), vscale(r->z, (float)r->z0)));
 }
@@ -542,21 +617,29 @@ static int tri_uses_solid_angle(const light_t *l, vec3 x) {
 
 /* The solid angle of triangle (a, b, c) from x (Van Oosterom & Strackee 1983),
  * with the unit directions to its vertices. */
-static double tri_solid_angle(const light_t *l, vec3 x, dvec3 *A, dvec3 *B, dvec3 *C) {
+typedef struct {
+    dvec3 A, B, C;                       /* unit directions to the vertices */
+    double cos_a, cos_b, cos_c, mixed;   /* B . C, A . C, A . B, |A . (B x C)| */
+} sph_tri_t;
+
+static double tri_solid_angle(const light_t *l, vec3 x, sph_tri_t *t) {
     dvec3 p0 = dsub(dv(l->p), dv(x));
-    *A = dnorm(p0);
-    *B = dnorm(dsub(dv(vadd(l->p, l->u)), dv(x)));
-    *C = dnorm(dsub(dv(vadd(l->p, l->v)), dv(x)));
-    double mixed = fabs(ddot(*A, dcross(*B, *C)));
-    return 2.0 * atan2(mixed, 1.0 + ddot(*B, *C) + ddot(*A, *C) + ddot(*A, *B));
+    t->A = dnorm(p0);
+    t->B = dnorm(dsub(dv(vadd(l->p, l->u)), dv(x)));
+    t->C = dnorm(dsub(dv(vadd(l->p, l->v)), dv(x)));
+    t->mixed = fabs(ddot(t->A, dcross(t->B, t->C)));
+    t->cos_a = ddot(t->B, t->C);
+    t->cos_b = ddot(t->A, t->C);
+    t->cos_c = ddot(t->A, t->B);
+    return 2.0 * datan2(t->mixed, 1.0 + t->cos_a + t->cos_b + t->cos_c);
 }
 
 /* Solid-angle pdf of the point at t along unit d from o on triangle light
  * l, as light_sample would have drawn it (0 if it cannot). */
 static float tri_pdf(const light_t *l, vec3 o, vec3 d, float t) {
     if (tri_uses_solid_angle(l, o)) {
-        dvec3 A, B, C;
-        double omega = tri_solid_angle(l, o, &A, &B, &C);
+        sph_tri_t tr;
+        double omega = tri_solid_angle(l, o, &tr);
         return omega > 0.0 ? (float)(1.0 / omega) : 0.0f;
     }
     float cos_l = fabsf(vdot(d, l->n));
@@ -569,17 +652,19 @@ float light_triangle_pdf(const light_t *l, vec3 o, vec3 d, float t) {
 }
 
 static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
-    dvec3 A, B, C;
-    double omega = tri_solid_angle(l, x, &A, &B, &C);
+    sph_tri_t tr;
+    double omega = tri_solid_angle(l, x, &tr);
     if (!(omega > 1e-12)) return 0;
-    double cos_a = ddot(B, C), cos_b = ddot(A, C), cos_c = ddot(A, B);
+    dvec3 A = tr.A, B = tr.B, C = tr.C;
+    double cos_a = tr.cos_a, cos_b = tr.cos_b, cos_c = tr.cos_c;
     double sin_b_sin_c_2 = (1.0 - cos_b * cos_b) * (1.0 - cos_c * cos_c);
     if (!(sin_b_sin_c_2 > 0.0)) return 0;
-    double mixed = fabs(ddot(A, dcross(B, C)));
+    double mixed = tr.mixed;
     /* A sub-triangle (A, B, C_) of area u1 Omega, then a point on the arc
      * from B to C_ (Arvo's steps 1-7; cos alpha and sin alpha here lack
      * the factor sin b sin c, divided out in temp). */
-    double a_hat = (double)u1 * omega, sa = sin(a_hat), ca = cos(a_hat);
+    double sa, ca;
+    dsincos_2pi((double)u1 * omega, &sa, &ca);
     double cos_alpha = cos_a - cos_b * cos_c, sin_alpha = mixed;
     double t = ca * cos_alpha + sa * sin_alpha;
     double temp = (cos_c - 1.0) * t * cos_alpha / sin_b_sin_c_2;
@@ -598,9 +683,7 @@ static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sa
     double th = ddot(dsub(dv(l->p), dv(x)), n) / dn;
     if (!(th > 0.0)) return 0;
     vec3 p = v3((float)(x.x + D.x * th), (float)(x.y + D.y * th), (float)(x.z + D.z * th));
-    if (!finish_area_sample(x, p, l->n, 1, l->area, l->color, s)) return 0;
-    s->pdf = (float)(1.0 / omega);
-    return isfinite(s->pdf) && s->pdf > 0.0f;
+    return finish_area_point(x, p, l->n, 1, l->area, omega, l->color, s);
 }
 
 /* ---- Area lights with a Spread (Cycles' kernel/light/area.h): a soft-box
@@ -632,10 +715,10 @@ static int spread_region(const light_t *l, vec3 x, spread_region_t *g) {
     vec3 q = vsub(g->c, l->p);
     float ca = vdot(q, l->du), cb = vdot(q, l->dv);
     float ra = g->r * vlen(l->du), rb = g->r * vlen(l->dv);
-    g->a0 = fmaxf(ca - ra, -1.0f);
-    g->a1 = fminf(ca + ra, 1.0f);
-    g->b0 = fmaxf(cb - rb, -1.0f);
-    g->b1 = fminf(cb + rb, 1.0f);
+    g->a0 = kfmax(ca - ra, -1.0f);
+    g->a1 = kfmin(ca + ra, 1.0f);
+    g->b0 = kfmax(cb - rb, -1.0f);
+    g->b1 = kfmin(cb + rb, 1.0f);
     if (!(g->a0 < g->a1 && g->b0 < g->b1)) return 0;
     g->kind = SPREAD_BOX;
     g->solid = l->type == LIGHT_RECT && l->rect_solid_angle &&
@@ -654,8 +737,8 @@ static int spread_region(const light_t *l, vec3 x, spread_region_t *g) {
 static float spread_attenuation(const light_t *l, vec3 wi) {
     float c = -vdot(wi, l->n);
     if (!(c > 0.0f)) return 0.0f;
-    float tan_t = sqrtf(fmaxf(0.0f, 1.0f - c * c)) / c;
-    return fmaxf((l->spread_tan - tan_t) * l->spread_norm, 0.0f);
+    float tan_t = sqrtf(kfmax(1.0f - c * c, 0.0f)) / c;
+    return kfmax((l->spread_tan - tan_t) * l->spread_norm, 0.0f);
 }
 
 static int spread_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
@@ -682,8 +765,7 @@ static int spread_sample(const light_t *l, vec3 x, float u1, float u2, light_sam
     vec3 q = vsub(p, l->p);
     float a = vdot(q, l->du), b = vdot(q, l->dv);
     if (l->type == LIGHT_RECT ? (fabsf(a) > 1.0f || fabsf(b) > 1.0f) : (a * a + b * b > 1.0f)) return 0;
-    if (!finish_area_sample(x, p, l->n, 0, g.solid ? l->area : g.area, l->color, s)) return 0;
-    if (g.solid) s->pdf = (float)(1.0 / g.sr.S);
+    if (!finish_area_point(x, p, l->n, 0, g.solid ? l->area : g.area, g.solid ? g.sr.S : 0.0, l->color, s)) return 0;
     float att = spread_attenuation(l, s->wi);
     if (!(att > 0.0f)) return 0;
     s->li = vscale(s->li, att);
@@ -801,9 +883,7 @@ static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_samp
         sph_rect_t r;
         if (l->rect_solid_angle && sph_rect_init(l, x, &r)) {
             vec3 p = sph_rect_sample(&r, x, u1, u2);
-            if (!finish_area_sample(x, p, l->n, 0, l->area, l->color, s)) return 0;
-            s->pdf = (float)(1.0 / r.S);
-            return isfinite(s->pdf) && s->pdf > 0.0f;
+            return finish_area_point(x, p, l->n, 0, l->area, r.S, l->color, s);
         }
         vec3 p = vadd(l->p, vadd(vscale(l->u, 2.0f * u1 - 1.0f), vscale(l->v, 2.0f * u2 - 1.0f)));
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
