@@ -644,6 +644,21 @@ def quad_sphere(n_tris):
     return v, np.concatenate(quads).astype(np.int32)
 
 
+def quad_sphere_mesh(bpy, v, q, smooth=False):
+    """A bpy mesh of quad_sphere's vertices v and quads q."""
+    me = bpy.data.meshes.new("sphere")
+    me.vertices.add(len(v))
+    me.vertices.foreach_set("co", v.ravel())
+    me.loops.add(q.size)
+    me.loops.foreach_set("vertex_index", q.ravel())
+    me.polygons.add(len(q))
+    me.polygons.foreach_set("loop_start", np.arange(0, q.size, 4, dtype=np.int32))
+    me.polygons.foreach_set("loop_total", np.full(len(q), 4, np.int32))
+    me.polygons.foreach_set("use_smooth", np.full(len(q), bool(smooth)))
+    me.update()
+    return me
+
+
 def export_bench(args):
     """A bpy mesh object of about N triangles: the time of export.export_scene
     (depsgraph -> numpy, Blender's triangulation included) and of the core
@@ -657,16 +672,7 @@ def export_bench(args):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     v, q = quad_sphere(args.export)
     t0 = time.perf_counter()
-    me = bpy.data.meshes.new("sphere")
-    me.vertices.add(len(v))
-    me.vertices.foreach_set("co", v.ravel())
-    me.loops.add(q.size)
-    me.loops.foreach_set("vertex_index", q.ravel())
-    me.polygons.add(len(q))
-    me.polygons.foreach_set("loop_start", np.arange(0, q.size, 4, dtype=np.int32))
-    me.polygons.foreach_set("loop_total", np.full(len(q), 4, np.int32))
-    me.polygons.foreach_set("use_smooth", np.full(len(q), bool(args.smooth)))
-    me.update()
+    me = quad_sphere_mesh(bpy, v, q, args.smooth)
     t_make = time.perf_counter() - t0
     obj = bpy.data.objects.new("sphere", me)
     scene = bpy.context.scene

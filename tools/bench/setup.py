@@ -49,19 +49,10 @@ def mesh_scene(n_tris):
     """The current file emptied, then bench.py's quad sphere of about n_tris
     triangles, a camera looking at it and an area light."""
     import bpy
-    import numpy as np
-    from bench import quad_sphere
+    from bench import quad_sphere, quad_sphere_mesh
     bpy.ops.wm.read_factory_settings(use_empty=True)
     v, q = quad_sphere(n_tris)
-    me = bpy.data.meshes.new("sphere")
-    me.vertices.add(len(v))
-    me.vertices.foreach_set("co", v.ravel())
-    me.loops.add(q.size)
-    me.loops.foreach_set("vertex_index", q.ravel())
-    me.polygons.add(len(q))
-    me.polygons.foreach_set("loop_start", np.arange(0, q.size, 4, dtype=np.int32))
-    me.polygons.foreach_set("loop_total", np.full(len(q), 4, np.int32))
-    me.update()
+    me = quad_sphere_mesh(bpy, v, q)
     scene = bpy.context.scene
     obj = bpy.data.objects.new("sphere", me)
     obj.data.materials.append(bpy.data.materials.new("grey"))
