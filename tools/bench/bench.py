@@ -659,6 +659,18 @@ def quad_sphere_mesh(bpy, v, q, smooth=False):
     return me
 
 
+def quad_sphere_object(bpy, scene, me):
+    """me as an object of scene, with the scene's camera 4 units in front of it."""
+    obj = bpy.data.objects.new("sphere", me)
+    scene.collection.objects.link(obj)
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    cam.location = (0.0, -4.0, 0.0)
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    return obj
+
+
 def export_bench(args):
     """A bpy mesh object of about N triangles: the time of export.export_scene
     (depsgraph -> numpy, Blender's triangulation included) and of the core
@@ -674,14 +686,8 @@ def export_bench(args):
     t0 = time.perf_counter()
     me = quad_sphere_mesh(bpy, v, q, args.smooth)
     t_make = time.perf_counter() - t0
-    obj = bpy.data.objects.new("sphere", me)
     scene = bpy.context.scene
-    scene.collection.objects.link(obj)
-    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
-    cam.location = (0.0, -4.0, 0.0)
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    quad_sphere_object(bpy, scene, me)
     scene.render.engine = "KAJIYA"
     width, height = args.resolution
     depsgraph = bpy.context.evaluated_depsgraph_get()

@@ -49,19 +49,12 @@ def mesh_scene(n_tris):
     """The current file emptied, then bench.py's quad sphere of about n_tris
     triangles, a camera looking at it and an area light."""
     import bpy
-    from bench import quad_sphere, quad_sphere_mesh
+    from bench import quad_sphere, quad_sphere_mesh, quad_sphere_object
     bpy.ops.wm.read_factory_settings(use_empty=True)
     v, q = quad_sphere(n_tris)
-    me = quad_sphere_mesh(bpy, v, q)
     scene = bpy.context.scene
-    obj = bpy.data.objects.new("sphere", me)
+    obj = quad_sphere_object(bpy, scene, quad_sphere_mesh(bpy, v, q))
     obj.data.materials.append(bpy.data.materials.new("grey"))
-    scene.collection.objects.link(obj)
-    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
-    cam.location = (0.0, -4.0, 0.0)
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
     light = bpy.data.objects.new("light", bpy.data.lights.new("light", 'AREA'))
     light.location = (0.0, -2.0, 3.0)
     light.data.energy = 200.0
