@@ -33,7 +33,6 @@ docs/benchmarks.md holds them.
 """
 
 import argparse
-import math
 import os
 import statistics
 import sys
