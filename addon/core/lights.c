@@ -446,7 +446,11 @@ static inline double dmax_nan_lo(double x, double lo) { return x > lo ? x : lo; 
 /* sin and cos of x in [0, 2 pi], atan2(y, x): fdlibm's kernels (k_sin.c,
  * k_cos.c, s_atan.c; the minimax polynomials on [-pi/4, pi/4] and
  * [0, 7/16]) without libm's range reduction for huge arguments, errno and
- * call: within 1 ulp of libm's. */
+ * call: within 1 ulp of libm's. Their coefficients are fdlibm's:
+ * "Copyright (C) 1993 by Sun Microsystems, Inc. All rights reserved.
+ * Developed at SunPro, a Sun Microsystems, Inc. business. Permission to use,
+ * copy, modify, and distribute this software is freely granted, provided
+ * that this notice is preserved." */
 static inline void dsincos_2pi(double x, double *s, double *c) {
     static const double PIO2_1 = 1.57079632673412561417e+00, PIO2_1T = 6.07710050650619224932e-11;
     static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
