@@ -129,6 +129,16 @@ def converge(bpy, tmp_path, res, spp, tag):
     return images
 
 
+def agree_with_cycles(bpy, tmp_path, build, block, families, label, rel_floor=1e-3):
+    """render_pairs of build(seed), every image finite, then assert_agree;
+    returns the images."""
+    images = render_pairs(bpy, tmp_path, build)
+    for img in images.values():
+        assert np.all(np.isfinite(img))
+    assert_agree(images, block, rel_floor=rel_floor, families=families, label=label)
+    return images
+
+
 def assert_agree(images, block, n_tests=None, rel_floor=1e-4, families=1, label=None):
     """Kajiya's and Cycles' block means agree within their measured noise
     (block_z), Sidak-corrected over n_tests (by default every block's

@@ -12,7 +12,7 @@ import pytest
 
 import bscenes
 from bscenes import node_material
-from kajiya_test_util import assert_agree, render_pairs
+from kajiya_test_util import agree_with_cycles
 
 
 def lobes(row):
@@ -170,7 +170,4 @@ def aniso_scene(bpy, case, seed):
 @pytest.mark.parametrize("case", CASES)
 def test_anisotropic_ball_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     bpy = bpy_kajiya
-    images = render_pairs(bpy, tmp_path, lambda seed: aniso_scene(bpy, case, seed))
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(CASES), label=case)
+    agree_with_cycles(bpy, tmp_path, lambda seed: aniso_scene(bpy, case, seed), BLOCK, len(CASES), case)

@@ -7,12 +7,11 @@ the three distributions, anisotropic or not, on a ball)."""
 
 import math
 
-import numpy as np
 import pytest
 
 import bscenes
 from bscenes import node_material
-from kajiya_test_util import assert_agree, render_pairs
+from kajiya_test_util import agree_with_cycles
 
 RES, SPP, BLOCK = 32, 512, 4
 LEAF = (0.25, 0.6, 0.1, 1.0)
@@ -62,6 +61,15 @@ def leaf_scene(bpy, case, seed):
 LEAF_CASES = ["translucent", "leaf-mix"]
 
 
+def compiled(bpy, material):
+    """The material's compiled row and program, with no warning; the kinds of its lobes."""
+    import addon._core as K
+    from addon.export import materials, shader_graph
+    row, problems, program = shader_graph.compile_material(material, K.LOBE_MICROFACET, materials.TextureRegistry())
+    assert problems == [], problems
+    return row, program, [int(row[4 + K.LOBE_FLOATS * i]) for i in range(int(row[3]))]
+
+
 @pytest.mark.parametrize("case", LEAF_CASES)
 def test_translucent_compiles_without_a_warning(bpy_kajiya, case):
     bpy = bpy_kajiya
@@ -77,9 +85,8 @@ def test_translucent_compiles_without_a_warning(bpy_kajiya, case):
 @pytest.mark.parametrize("case", LEAF_CASES)
 def test_translucent_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     bpy = bpy_kajiya
-    images = render_pairs(bpy, tmp_path, lambda seed: leaf_scene(bpy, case, seed))
-    for img in images.values():
-        assert np.all(np.isfinite(img))
+    images = agree_with_cycles(bpy, tmp_path, lambda seed: leaf_scene(bpy, case, seed), BLOCK,
+                               len(LEAF_CASES), case)
     # The card fills much of the view and its far side's sun shows through:
     # green well above the world's 0.06 (a card rendered as grey diffuse
     # facing away from the sun would be near it).
@@ -87,7 +94,6 @@ def test_translucent_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     print(case, "lit share", card.mean(), "mean", images["CYCLES", 1][..., :3].mean(axis=(0, 1)),
           images["KAJIYA", 1][..., :3].mean(axis=(0, 1)))
     assert card.mean() > 0.2
-    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(LEAF_CASES), label=case)
 
 
 
@@ -131,10 +137,7 @@ def test_translucent_ray_is_diffuse_to_the_light_path_node(bpy_kajiya, tmp_path)
         bscenes.top_ortho_camera(bpy, scene, 3.0)
         bscenes.plane(bpy, scene, "Leaf", 2.0, 0.0, leaf_material(bpy, "translucent"))
         return scene
-    images = render_pairs(bpy, tmp_path, build)
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    assert_agree(images, BLOCK, rel_floor=1e-3, label="light path")
+    agree_with_cycles(bpy, tmp_path, build, BLOCK, 1, "light path")
 
 # ---- the Sheen BSDF ------------------------------------------------------------
 
@@ -174,12 +177,9 @@ SHEEN_CASES = ["microfiber", "ashikhmin", "microfiber-varying"]
 def test_sheen_compiles_without_a_warning(bpy_kajiya, case):
     bpy = bpy_kajiya
     import addon._core as K
-    from addon.export import materials, shader_graph
+    from addon.export import shader_graph
     bscenes.empty(bpy)
-    row, problems, program = shader_graph.compile_material(sheen_material(bpy, case), K.LOBE_MICROFACET,
-                                                           materials.TextureRegistry())
-    assert problems == [], problems
-    kinds = [int(row[4 + K.LOBE_FLOATS * i]) for i in range(int(row[3]))]
+    row, program, kinds = compiled(bpy, sheen_material(bpy, case))
     assert (K.LOBE_VELVET if case == "ashikhmin" else K.LOBE_SHEEN) in kinds
     if case == "microfiber-varying":
         words = program.words
@@ -190,10 +190,8 @@ def test_sheen_compiles_without_a_warning(bpy_kajiya, case):
 @pytest.mark.parametrize("case", SHEEN_CASES)
 def test_sheen_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     bpy = bpy_kajiya
-    images = render_pairs(bpy, tmp_path, lambda seed: ball_scene(bpy, lambda b: sheen_material(b, case), seed))
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(SHEEN_CASES), label=case)
+    agree_with_cycles(bpy, tmp_path, lambda seed: ball_scene(bpy, lambda b: sheen_material(b, case), seed), BLOCK,
+                      len(SHEEN_CASES), case)
 
 
 # ---- the Metallic BSDF (Blender 4.3+) -------------------------------------------
@@ -227,11 +225,8 @@ def metallic_material(bpy, case):
 def test_metallic_compiles_without_a_warning(bpy_kajiya, case):
     bpy = bpy_kajiya
     import addon._core as K
-    from addon.export import materials, shader_graph
     bscenes.empty(bpy)
-    row, problems, _ = shader_graph.compile_material(metallic_material(bpy, case), K.LOBE_MICROFACET,
-                                                     materials.TextureRegistry())
-    assert problems == [], problems
+    row, _, _ = compiled(bpy, metallic_material(bpy, case))
     flags = int(row[4 + 7])
     want = K.MF_FRESNEL_CONDUCTOR if "conductor" in case else K.MF_FRESNEL_F82
     assert int(row[4]) == K.LOBE_MICROFACET and flags & want
@@ -242,10 +237,8 @@ def test_metallic_compiles_without_a_warning(bpy_kajiya, case):
 @pytest.mark.parametrize("case", list(METALLIC_CASES))
 def test_metallic_agrees_with_cycles(bpy_kajiya, tmp_path, case):
     bpy = bpy_kajiya
-    images = render_pairs(bpy, tmp_path, lambda seed: ball_scene(bpy, lambda b: metallic_material(b, case), seed))
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(METALLIC_CASES), label=case)
+    agree_with_cycles(bpy, tmp_path, lambda seed: ball_scene(bpy, lambda b: metallic_material(b, case), seed), BLOCK,
+                      len(METALLIC_CASES), case)
 
 
 def test_metallic_thin_film_is_warned(bpy_kajiya):

@@ -11,12 +11,11 @@ measured noise, and each compiled without a warning."""
 
 import math
 
-import numpy as np
 import pytest
 
 import bscenes
 from bscenes import node_material
-from kajiya_test_util import assert_agree, render_pairs
+from kajiya_test_util import agree_with_cycles
 
 RES, SPP, BLOCK = 32, 512, 4
 
@@ -192,7 +191,4 @@ def test_varying_closure_inputs_compile_without_a_warning(bpy_kajiya, case):
 def test_varying_closure_inputs_agree_with_cycles(bpy_kajiya, tmp_path, case):
     bpy = bpy_kajiya
     build = plane_scene if "normal" in case else ball_scene
-    images = render_pairs(bpy, tmp_path, lambda seed: build(bpy, case, seed))
-    for img in images.values():
-        assert np.all(np.isfinite(img))
-    assert_agree(images, BLOCK, rel_floor=1e-3, families=len(CASES), label=case)
+    agree_with_cycles(bpy, tmp_path, lambda seed: build(bpy, case, seed), BLOCK, len(CASES), case)
