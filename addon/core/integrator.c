@@ -1080,15 +1080,6 @@ typedef struct {
     int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
                               of scatter (path_state_next): the Light Path node's depths */
     int diffuse_transmit;  /* kind VIS_TRANSMISSION from the Translucent BSDF: a diffuse ray to the Light Path node */
-    /* Some light is hidden from diffuse or glossy rays, so scatter keeps
-     * diffuse_share. Else lamp_visible_share's sum of the two shares is 1
-     * whatever the share (d + (1 - d) rounds to 1 for d in [0, 2]), and
-     * the two BSDF evaluations per bounce it takes are skipped. */
-    int track_share;
-    /* Every light a ray can cross is a sun, which only a ray that meets no
-     * surface reaches (intersect_shape: LIGHT_SUN): a ray that hits one
-     * skips lights_crossed. */
-    int suns_only_crossed;
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1399,7 +1390,10 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
     ps->from_volume = 0;
-    if (ps->track_share && !bs.delta) {
+    /* Only where some light is hidden from diffuse or glossy rays: else
+     * lamp_visible_share's sum of the two shares is 1 whatever the share
+     * (d + (1 - d) rounds to 1 for d in [0, 2]). */
+    if ((sc->lights.hidden_kinds & (VIS_DIFFUSE | VIS_GLOSSY)) && !bs.delta) {
         vec3 fd = bs.f_diffuse, ft = bs.f;  /* bsdf_eval_kinds(.., 1, 0) and bsdf_eval at bs.wi */
         ps->diffuse_share = v3(ft.x > 0.0f ? fd.x / ft.x : 0.0f, ft.y > 0.0f ? fd.y / ft.y : 0.0f,
                                ft.z > 0.0f ? fd.z / ft.z : 0.0f);
@@ -1823,7 +1817,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);
         }
         /* A camera ray ends at the far clip (tmax), lamps behind it unseen, as in Cycles. */
-        if (sc->lights.visible_count && !(found && ps.suns_only_crossed)) {
+        if (sc->lights.visible_count && !(found && sc->lights.suns_only_visible)) {
             vec3 c = vmul(ps.beta, lights_crossed(sc, &ray, t0, found ? hit.t : tmax, &ps, full, in_medium ? &med : NULL,
                                                   tracked, groups));
             if (groups) groups_take(sc, fh, ps.beta, groups);
@@ -2169,12 +2163,6 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
     int aov_floats = aov && aov->aovs ? sc->aov_floats : 0;
     int want_varying_aovs = aov_floats > 0 && sc->aov_svm.count > 0;
     int ngroups = aov && aov->lightgroups && sc->light_group ? sc->lightgroup_count : 0;
-    uint32_t hidden_kinds = 0;  /* the ray kinds some light is hidden from */
-    for (int32_t i = 0; sc->lights.any_hidden && i < sc->lights.count; i++) hidden_kinds |= sc->lights.lights[i].hidden;
-    int track_share = (hidden_kinds & (VIS_DIFFUSE | VIS_GLOSSY)) != 0;
-    int suns_only_crossed = 1;
-    for (int32_t i = 0; i < sc->lights.visible_count; i++)
-        suns_only_crossed &= sc->lights.lights[sc->lights.visible[i]].type == LIGHT_SUN;
     vec3 sample_groups[MAX_LIGHTGROUPS];
     /* The scene of the catchers alone: this one with every other surface
      * passed through by its rays (hit_visible). A catcher buffer is filled
@@ -2257,8 +2245,6 @@ tile_stats_t render_tile(const scene_t *sc, int x0, int y0, int w, int h,
                     continue;
                 }
                 path_state_t ps = {v3(1, 1, 1), -1, 0.0f, 1, VIS_CAMERA, v3(0, 0, 0)};
-                ps.track_share = track_share;
-                ps.suns_only_crossed = suns_only_crossed;
                 if (sc->volumes.count) ps.media = sc->camera_media;
                 first_hit_t fh;
                 if (want_first_hit) {

@@ -205,6 +205,8 @@ int light_set_build(light_set_t *set, float scene_radius) {
     set->cdf = set->pmf = NULL;
     set->visible = NULL;
     set->visible_count = 0;
+    set->hidden_kinds = 0;
+    set->suns_only_visible = 1;
     set->power = 0.0f;
     memset(&set->tree, 0, sizeof(set->tree));
     set->suns = NULL;
@@ -215,10 +217,11 @@ int light_set_build(light_set_t *set, float scene_radius) {
     set->pmf = malloc(sizeof(float) * (size_t)set->count);
     set->visible = malloc(sizeof(int32_t) * (size_t)set->count);
     if ((!use_tree && !set->cdf) || !set->pmf || !set->visible) return -1;
-    set->any_hidden = 0;
     for (int32_t i = 0; i < set->count; i++) {
-        set->any_hidden |= set->lights[i].hidden != 0;
-        if (ray_visible(&set->lights[i])) set->visible[set->visible_count++] = i;
+        set->hidden_kinds |= set->lights[i].hidden;
+        if (!ray_visible(&set->lights[i])) continue;
+        set->visible[set->visible_count++] = i;
+        set->suns_only_visible &= set->lights[i].type == LIGHT_SUN;
     }
     double total = 0.0;
     for (int32_t i = 0; i < set->count; i++) total += set->lights[i].power = light_power(&set->lights[i], scene_radius);
@@ -392,6 +395,8 @@ void light_set_free(light_set_t *set) {
     set->lights = NULL; set->cdf = NULL; set->pmf = NULL; set->visible = NULL; set->suns = NULL;
     set->sun_count = 0;
     set->count = set->visible_count = 0;
+    set->hidden_kinds = 0;
+    set->suns_only_visible = 1;
 }
 
 /* Point p sampled on a light from x, by solid angle: pdf 1 / solid; by

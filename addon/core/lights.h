@@ -111,7 +111,11 @@ typedef struct {
                               which are in the BVH, nor delta lights) */
     int32_t visible_count;
     int32_t by_importance; /* few lights: chosen per shading point (light_select) */
-    int32_t any_hidden;    /* some light is invisible to some kind of ray */
+    uint32_t hidden_kinds; /* the VIS_* ray kinds some light is invisible to */
+    /* Every light a ray can cross (visible) is a sun, which only a ray that
+     * meets no surface reaches (intersect_shape): a ray that hits one skips
+     * lights_crossed. */
+    int32_t suns_only_visible;
     float distant_prob;    /* total probability of the suns, by power either way */
     float power;           /* of all lights, as light_power weighs them (selection by power) */
     /* More than LIGHT_IMPORTANCE_MAX lights: the light tree over all but
