@@ -18,6 +18,11 @@ against the mean of both. One line per scene, at the largest budget:
 - relMSE K, relMSE C: each engine's error at that budget;
 - efficiency K/C: (1/(relMSE·t)) of Kajiya over Cycles', how many times
   longer Cycles takes for the same error (the issue's target: >= 3);
+  then the same with the reference's own noise (estimated from its two
+  seeds' difference) taken from both errors: the ratio against a converged
+  image, which the first understates once Kajiya's error nears that noise
+  (against the mean reference only, and where Kajiya's error is over twice
+  the noise; else –);
 - Cycles t / Kajiya t: the same read off the interpolated error curves;
 - K-C mean: the converged images' mean relative difference of luminance,
   and blocks |z|>3: the share of 8x8 blocks whose difference is beyond
@@ -76,8 +81,14 @@ def measure(name, a):
     cm = rep["comparison"][-1]
     ag = rep["agreement"]
     eff = (c["relmse"] * c["wall"]) / (k["relmse"] * k["wall"])
+    # Both errors less the reference's own noise (against the mean reference
+    # only): the efficiency against a converged image.
+    floor = ag["ref_noise_relmse"]
+    clean = "–"
+    if reference == "mean" and k["relmse"] > 2 * floor:
+        clean = f"{((c['relmse'] - floor) * c['wall']) / ((k['relmse'] - floor) * k['wall']):.2f}"
     return [name, f"{k['spp']:.0f}", f"~{c['spp']:.0f}", f"{k['relmse']:.3g}", f"{c['relmse']:.3g}",
-            f"{eff:.2f}", f"{cm['speedup']:.2f}" + ("*" if cm["cycles_time_extrapolated"] else ""),
+            f"{eff:.2f}", clean, f"{cm['speedup']:.2f}" + ("*" if cm["cycles_time_extrapolated"] else ""),
             f"{ag['mean_rel_diff'] * 100:+.2f}%", f"{ag['blocks_over_3sigma'] * 100:.1f}%"]
 
 
@@ -91,7 +102,8 @@ def main(argv=None):
     p.add_argument("--markdown", action="store_true", help="end with the table as Markdown (docs/benchmarks.md)")
     a = p.parse_args(argv)
     a.out = os.path.abspath(a.out)
-    head = ["scene", "spp K", "spp C", "relMSE K", "relMSE C", "efficiency K/C", "Cycles t / Kajiya t",
+    head = ["scene", "spp K", "spp C", "relMSE K", "relMSE C", "efficiency K/C", "the same, reference noise removed",
+            "Cycles t / Kajiya t",
             "K−C mean", "blocks \\|z\\|>3"]
     rows = []
     t0 = time.perf_counter()
