@@ -84,8 +84,9 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
     branch_rays: IntProperty(
         name="Reflection Rays",
         description="Reflection rays at the first hit of each camera path (the thesis's m): "
-                    "less noise from indirect light per sample, more time per sample",
-        default=1, min=1, max=256, soft_max=16,
+                    "less noise from indirect light per sample, more time per sample. 2 costs each "
+                    "sample about 1.5 times 1's and takes the least time to a given noise on most scenes",
+        default=2, min=1, max=256, soft_max=16,
     )
     use_mis: BoolProperty(
         name="Multiple Importance Sampling",

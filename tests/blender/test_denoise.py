@@ -41,6 +41,8 @@ def rel_mse(x, ref):
 
 def render(bpy, cornell_blend, tmp_path, spp, tag, **denoising):
     scene = bscenes.cornell(bpy, cornell_blend, RES, spp, seed=2)
+    # One reflection ray: the noise the measured errors below were taken at.
+    scene.kajiya.branch_rays = 1
     for key, value in denoising.items():
         setattr(scene.kajiya, key, value)
     return render_to_array(bpy, str(tmp_path / f"{tag}.exr"))[..., :3].astype(np.float64)

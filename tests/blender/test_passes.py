@@ -166,6 +166,7 @@ def test_compositor_denoise_node_lowers_the_error_of_a_kajiya_render(bpy_kajiya,
     scene = bscenes.cornell(bpy, cornell_blend, 48, 512, seed=1)
     ref = render_to_array(bpy, str(tmp_path / "ref.exr"))[..., :3].astype(np.float64)
     scene = bscenes.cornell(bpy, cornell_blend, 48, 4, seed=2)
+    scene.kajiya.branch_rays = 1  # the noise the margin below was measured at
     scene.view_layers[0].kajiya.denoising_store_passes = True
     noisy = render_to_array(bpy, str(tmp_path / "noisy.exr"))[..., :3].astype(np.float64)
     tree, layers, out = route_pass(bpy, scene, "Image")

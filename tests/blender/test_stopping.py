@@ -41,14 +41,16 @@ def test_noise_threshold_reaches_the_error_it_was_asked_for(bpy_kajiya, cornell_
     # small beside the threshold; measured against it, the image is within a
     # factor 1.5 of what was asked, and so is its own estimate.
     # The estimate takes the samples as independent; the scrambled Sobol'
-    # points (rng.h) are better than that, so the image lands below the
-    # threshold (0.028 at 0.05 measured), hence the looser lower bound.
+    # points (rng.h) are better than that, and a sample's two reflection
+    # rays stratified among themselves better still, so the image lands
+    # below the threshold (0.024 at 0.05 measured, the estimate 1.53 times
+    # that), hence the looser bounds below it.
     measured = rel_rmse(img, ref)
     print(f"threshold {threshold}: measured {measured:.4f}, estimated {meta['Kajiya Relative Error']}, "
           f"samples {meta['Kajiya Samples']}")
     assert threshold / 2.5 < measured < threshold * 1.5, measured
     estimated = float(meta["Kajiya Relative Error"])
-    assert measured / 1.5 < estimated < measured * 1.5, (estimated, measured)
+    assert measured / 1.5 < estimated < measured * 1.8, (estimated, measured)
     # Adaptive: far fewer samples than the cap, and not the same everywhere.
     assert float(meta["Kajiya Samples"]) < 1024
 
