@@ -71,6 +71,10 @@ typedef struct {
     int32_t is_curve;
     float curve_h, curve_random;
     vec3 curve_tangent;
+    /* Where rays toward the side ng faces leave (offset_ray_origin, which
+     * depends on the direction only through that side): set by trace_from
+     * for the vertex's shadow and scatter rays (leave_origin). */
+    vec3 o_front;
 } surface_t;
 
 /* A curve hit's point, error bound and geometric normal in world space
@@ -247,9 +251,9 @@ static void hair_at(const scene_t *sc, const surface_t *s, const frame *f, vec3 
  * hair BSDF holds the path through the fibre), from the tube's far side:
  * past the first surface along wi if that is the back of a hair
  * material's face, as Cycles' rays skip the curve they leave. */
-static vec3 leave_origin(const scene_t *sc, const surface_t *s, vec3 wi) {
+__attribute__((noinline)) static vec3 leave_origin_back(const scene_t *sc, const surface_t *s, vec3 wi) {
     vec3 o = offset_ray_origin(s->p, s->p_error, s->ng, wi);
-    if (!(s->mat->flags & MAT_HAS_HAIR) || !(vdot(wi, s->ng) < 0.0f)) return o;
+    if (!(s->mat->flags & MAT_HAS_HAIR)) return o;
     ray_t probe = ray_make(o, wi);
     hit_t h;
     if (!scene_intersect(sc, &probe, INFINITY, &h)) return o;
@@ -258,6 +262,10 @@ static vec3 leave_origin(const scene_t *sc, const surface_t *s, vec3 wi) {
     hit_point(sc, &h, &p, &p_error, &ng);
     if (!(vdot(wi, ng) > 0.0f)) return o;
     return offset_ray_origin(p, p_error, ng, wi);
+}
+static inline vec3 leave_origin(const scene_t *sc, const surface_t *s, vec3 wi) {
+    if (!(vdot(wi, s->ng) < 0.0f)) return s->o_front;
+    return leave_origin_back(sc, s, wi);
 }
 
 /* Relative length of the bump offsets. Cycles evaluates a Bump's height at
@@ -383,6 +391,12 @@ static void svm_hit_at(const scene_t *sc, const surface_t *s, vec3 wo, lp_ray_t 
  * (svm.h) over the colours and roughness, and its shading normal, which
  * replaces s->ns (a Normal Map, Bump or the Material Output's
  * Displacement, as bump); `ray` is what the Light Path node reads. */
+/* A material without a program or image textures: its BSDF is the
+ * material's own (bsdf_init), the path's Light Path view unread. */
+static inline int surface_plain(const scene_t *sc, const surface_t *s) {
+    return svm_program_of(&sc->svm, (int32_t)(s->mat - sc->materials)) < 0 && !(s->mat->flags & MAT_HAS_TEXTURE);
+}
+
 static void surface_bsdf(const scene_t *sc, surface_t *s, vec3 wo, lp_ray_t ray, bsdf_t *b) {
     int32_t material = (int32_t)(s->mat - sc->materials);
     int program = svm_program_of(&sc->svm, material) >= 0;
@@ -466,9 +480,8 @@ static inline int hit_visible(const scene_t *sc, const hit_t *hit, int kind) {
     return hit->inst >= 0 || (sc->tri_flags[hit->prim] & kind);
 }
 
-static int intersect_visible(const scene_t *sc, const ray_t *ray, float tmax, int kind, hit_t *hit) {
-    int found = scene_intersect(sc, ray, tmax, hit);
-    if (!found || !sc->vis_filtered || hit_visible(sc, hit, kind)) return found;
+__attribute__((noinline)) static int intersect_past_hidden(const scene_t *sc, const ray_t *ray, float tmax, int kind,
+                                                          hit_t *hit) {
     for (int i = 0; i < MAX_HIDDEN_CROSSED; i++) {
         vec3 p, p_error, ng;
         hit_point(sc, hit, &p, &p_error, &ng);
@@ -481,6 +494,11 @@ static int intersect_visible(const scene_t *sc, const ray_t *ray, float tmax, in
     }
     hit->prim = -1;
     return 0;
+}
+static inline int intersect_visible(const scene_t *sc, const ray_t *ray, float tmax, int kind, hit_t *hit) {
+    int found = scene_intersect(sc, ray, tmax, hit);
+    if (!found || !sc->vis_filtered || hit_visible(sc, hit, kind)) return found;
+    return intersect_past_hidden(sc, ray, tmax, kind, hit);
 }
 
 /* Glass resting on a floor: a face of a transmissive object A coincides
@@ -523,7 +541,7 @@ static void prefer_coincident_opaque(const scene_t *sc, const ray_t *ray, int ki
 }
 
 /* Shadow rays: objects with Ray Visibility > Shadow off cast none. */
-static int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
+static inline int occluded(const scene_t *sc, const ray_t *ray, float tmax) {
     if (!sc->vis_filtered) return scene_occluded(sc, ray, tmax);
     hit_t hit;
     return intersect_visible(sc, ray, tmax, VIS_SHADOW, &hit);
@@ -1949,9 +1967,11 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         }
         surface_t s;
         surface_at(sc, &ray, &hit, &s);
+        s.o_front = offset_ray_origin(s.p, s.p_error, s.ng, s.ng);
         int32_t recv = link_receiver(sc, &hit);
         bsdf_t b;
-        surface_bsdf(sc, &s, vneg(ray.d), path_ray(&ps, depth, hit.t), &b);
+        if (surface_plain(sc, &s)) bsdf_init(&b, s.mat, NULL, s.entering);
+        else surface_bsdf(sc, &s, vneg(ray.d), path_ray(&ps, depth, hit.t), &b);
         /* The data passes take the first surface of the camera path that is
          * at least half opaque (Cycles' film_write_data_passes, its default
          * Alpha Threshold 0.5), or that the path does not pass through. */

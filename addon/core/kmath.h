@@ -33,7 +33,16 @@ static inline float vget(vec3 a, int axis) { return axis == 0 ? a.x : (axis == 1
 static inline float kfmax(float a, float b) { return a > b ? a : b; }
 static inline float kfmin(float a, float b) { return a < b ? a : b; }
 static inline float vmaxc(vec3 a) { return fmaxf(a.x, fmaxf(a.y, a.z)); }
-static inline int visblack(vec3 a) { return a.x == 0.0f && a.y == 0.0f && a.z == 0.0f; }
+/* x == 0.0f exactly when x is +0 or -0: the bits but the sign all clear
+ * (NaN compares unequal, and has exponent bits set). One test for the
+ * three, where the comparisons compile to three ordered compares. */
+static inline int visblack(vec3 a) {
+    uint32_t x, y, z;
+    memcpy(&x, &a.x, 4);
+    memcpy(&y, &a.y, 4);
+    memcpy(&z, &a.z, 4);
+    return ((x | y | z) & 0x7fffffffu) == 0;
+}
 static inline int visfinite(vec3 a) { return isfinite(a.x) && isfinite(a.y) && isfinite(a.z); }
 /* Rec.709 luminance: the working space of a default Blender file. */
 static inline float vluminance(vec3 a) { return 0.2126f * a.x + 0.7152f * a.y + 0.0722f * a.z; }
