@@ -2,6 +2,7 @@
 
 #include "rng.h"
 #include "sampling.h"
+#include "simd4.h"
 
 #include <stdlib.h>
 
@@ -89,24 +90,47 @@ static void curve_hit_point(const instance_t *in, const inst_mesh_t *g, const hi
     if (tangent) *tangent = vnorm(instance_vector_to_world(in, t));
 }
 
-/* A hit's world position, the bound on its rounding error (pbrt-v4, 6.8.5)
- * and unit geometric normal. An instance's triangle is read in object space
- * and carried to world space: points by the transform, normals by its
- * inverse transpose. */
-static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
-    const instance_t *in = hit->inst >= 0 ? &sc->instances.instances[hit->inst] : NULL;
-    if (in && sc->instances.meshes[in->mesh].curves) {
-        curve_hit_point(in, &sc->instances.meshes[in->mesh], hit, p, p_error, ng, NULL, NULL);
-        return;
-    }
-    float at[9];  /* a deforming mesh's triangle at the path's time */
-    const float *t = in ? bvh_triangle_at(&sc->instances.meshes[in->mesh].bvh, hit->prim, sc->instances.time, at)
-                        : sc->bvh.tri_verts + 9 * (size_t)hit->prim;
-    /* Per coordinate, in the order of the vec3 form (bit for bit the same):
-     * the compiler's partial vectorisation of the vec3 form spends more
-     * instructions on shuffles than on the arithmetic. */
-    float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
+#ifdef BVH_SSE
+/* The three corners of a triangle of 9 floats (t[0..8]) as x, y, z lanes,
+ * lane 3 whatever: the third is loaded from t + 5 and shifted down, so
+ * nothing past t[8] is read. */
+static inline void corners_sse(const float *t, __m128 *c0, __m128 *c1, __m128 *c2) {
+    *c0 = _mm_loadu_ps(t);
+    *c1 = _mm_loadu_ps(t + 3);
+    __m128 c = _mm_loadu_ps(t + 5);
+    *c2 = _mm_shuffle_ps(c, c, _MM_SHUFFLE(3, 3, 2, 1));
+}
+/* b0 c0 + b1 c1 + b2 c2 per lane, in the scalar form's order. */
+static inline __m128 corners_blend_sse(__m128 c0, __m128 c1, __m128 c2, float b0, float b1, float b2) {
+    return _mm_add_ps(_mm_add_ps(_mm_mul_ps(c0, _mm_set1_ps(b0)), _mm_mul_ps(c1, _mm_set1_ps(b1))),
+                      _mm_mul_ps(c2, _mm_set1_ps(b2)));
+}
+static inline vec3 lanes_vec3(__m128 a) {
+    float f[4];
+    _mm_storeu_ps(f, a);
+    return v3(f[0], f[1], f[2]);
+}
+#endif
+
+/* Triangle t's point at barycentrics b, its error bound and its
+ * unnormalised normal e1 x e2, in object space. The SSE form computes each
+ * lane as the scalar one computes that coordinate, in the same order, so
+ * the two agree bit for bit. */
+static inline void triangle_point(const float *t, const float b[3], vec3 *p, vec3 *p_error, vec3 *n) {
+    float b0 = b[0], b1 = b[1], b2 = b[2];
     float ab0 = fabsf(b0), ab1 = fabsf(b1), ab2 = fabsf(b2), g = gamma_n(7);
+#ifdef BVH_SSE
+    __m128 c0, c1, c2;
+    corners_sse(t, &c0, &c1, &c2);
+    __m128 abs_mask = _mm_castsi128_ps(_mm_set1_epi32(0x7fffffff));
+    *p = lanes_vec3(corners_blend_sse(c0, c1, c2, b0, b1, b2));
+    *p_error = lanes_vec3(_mm_mul_ps(corners_blend_sse(_mm_and_ps(c0, abs_mask), _mm_and_ps(c1, abs_mask),
+                                                       _mm_and_ps(c2, abs_mask), ab0, ab1, ab2), _mm_set1_ps(g)));
+    __m128 e1 = _mm_sub_ps(c1, c0), e2 = _mm_sub_ps(c2, c0);
+    __m128 e1_yzx = _mm_shuffle_ps(e1, e1, _MM_SHUFFLE(3, 0, 2, 1)), e1_zxy = _mm_shuffle_ps(e1, e1, _MM_SHUFFLE(3, 1, 0, 2));
+    __m128 e2_yzx = _mm_shuffle_ps(e2, e2, _MM_SHUFFLE(3, 0, 2, 1)), e2_zxy = _mm_shuffle_ps(e2, e2, _MM_SHUFFLE(3, 1, 0, 2));
+    *n = lanes_vec3(_mm_sub_ps(_mm_mul_ps(e1_yzx, e2_zxy), _mm_mul_ps(e1_zxy, e2_yzx)));
+#else
     float pc[3], ec[3];
     for (int c = 0; c < 3; c++) {
         pc[c] = t[c] * b0 + t[3 + c] * b1 + t[6 + c] * b2;
@@ -116,12 +140,33 @@ static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_erro
     *p_error = v3(ec[0], ec[1], ec[2]);
     float e1x = t[3] - t[0], e1y = t[4] - t[1], e1z = t[5] - t[2];
     float e2x = t[6] - t[0], e2y = t[7] - t[1], e2z = t[8] - t[2];
-    vec3 n = v3(e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x);
+    *n = v3(e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x);
+#endif
+}
+
+/* A hit's world position, the bound on its rounding error (pbrt-v4, 6.8.5)
+ * and unit geometric normal. An instance's triangle is read in object space
+ * and carried to world space: points by the transform, normals by its
+ * inverse transpose. Inline in surface_at, once per vertex. */
+__attribute__((always_inline)) static inline void hit_point_inline(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
+    const instance_t *in = hit->inst >= 0 ? &sc->instances.instances[hit->inst] : NULL;
+    if (in && sc->instances.meshes[in->mesh].curves) {
+        curve_hit_point(in, &sc->instances.meshes[in->mesh], hit, p, p_error, ng, NULL, NULL);
+        return;
+    }
+    float at[9];  /* a deforming mesh's triangle at the path's time */
+    const float *t = in ? bvh_triangle_at(&sc->instances.meshes[in->mesh].bvh, hit->prim, sc->instances.time, at)
+                        : sc->bvh.tri_verts + 9 * (size_t)hit->prim;
+    vec3 n;
+    triangle_point(t, hit->b, p, p_error, &n);
     if (in) {
         *p = instance_point_to_world(in, *p, *p_error, p_error);
         n = instance_normal_to_world(in, n);
     }
     *ng = vnorm(n);
+}
+static void hit_point(const scene_t *sc, const hit_t *hit, vec3 *p, vec3 *p_error, vec3 *ng) {
+    hit_point_inline(sc, hit, p, p_error, ng);
 }
 
 static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, surface_t *s) {
@@ -130,7 +175,7 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
     const float *normals = g ? g->normals : sc->normals, *uvs = g ? g->uvs : sc->uvs;
     float b0 = hit->b[0], b1 = hit->b[1], b2 = hit->b[2];
     vec3 ng;
-    hit_point(sc, hit, &s->p, &s->p_error, &ng);
+    hit_point_inline(sc, hit, &s->p, &s->p_error, &ng);
     s->entering = vdot(ng, ray->d) < 0.0f;
     if (!s->entering) ng = vneg(ng);
     s->ng = ng;
@@ -138,8 +183,14 @@ static void surface_at(const scene_t *sc, const ray_t *ray, const hit_t *hit, su
     float nat[9];
     if (normals) {
         const float *n = g ? inst_mesh_normals_at(g, hit->prim, sc->instances.time, nat) : normals + 9 * (size_t)hit->prim;
+#ifdef BVH_SSE
+        __m128 c0, c1, c2;
+        corners_sse(n, &c0, &c1, &c2);
+        vec3 ns = lanes_vec3(corners_blend_sse(c0, c1, c2, b0, b1, b2));
+#else
         vec3 ns = vadd(vadd(vscale(v3(n[0], n[1], n[2]), b0), vscale(v3(n[3], n[4], n[5]), b1)),
                        vscale(v3(n[6], n[7], n[8]), b2));
+#endif
         if (in) ns = instance_normal_to_world(in, ns);
         float len = vlen(ns);
         if (len > 0.0f && isfinite(len)) {
@@ -1349,9 +1400,10 @@ __attribute__((noinline, cold)) static float ambient_occlusion(const scene_t *sc
  * caustic sampling the direction comes from the mixture (1 - q) BSDF + q
  * cones toward glass, and the weight divides by the mixture's pdf, the one
  * evaluated (so it stays unbiased); a delta lobe is reached only through the
- * BSDF share, hence its 1 / (1 - q). */
-static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const frame *f, vec3 wo_local,
-                   sampler_t *smp, int depth, path_state_t *ps, ray_t *next) {
+ * BSDF share, hence its 1 / (1 - q). Inline in trace_from: once per vertex. */
+__attribute__((always_inline)) static inline int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b,
+                                                         const frame *f, vec3 wo_local, sampler_t *smp, int depth,
+                                                         path_state_t *ps, ray_t *next) {
     bsdf_sample_t bs;
     float u1, u2;
     sampler_2d(smp, smp->index, bounce_dim(depth, DIM_BSDF), &u1, &u2);
