@@ -20,6 +20,11 @@ from .film import (DATA_PASSES, LIGHTGROUP_PREFIX, MAX_LIGHTGROUPS, SHADOW_CATCH
 
 # How often the render thread looks at finished tiles and at Esc.
 POLL_SECONDS = 0.05
+# A background render's long pass takes this share of the time left after
+# the first pass (_render_tiles).
+LONG_PASS_SHARE = 0.85
+# Each thread's last tile of a pass goes in this many strips of rows (_pass).
+TAIL_STRIPS = 4
 # Material, light and world previews: few samples and bounces, so the
 # thumbnail is there at once (Cycles renders them with few samples too).
 PREVIEW_SAMPLES = 16
@@ -363,20 +368,34 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         start, batch = 0, 1
         if adaptive or time_limit > 0:
             batch = max(1, min(cap, min_samples if adaptive else 4))
+        # Nothing shows the passes of a background render: after the first,
+        # which measures the rate, one pass takes most of the time left and a
+        # last one, sized by that pass's rate, the rest. Each pass ends in a
+        # wait for its last tile, so fewer are cheaper.
+        few_passes = bpy.app.background and time_limit > 0 and not adaptive
+        first_batch = batch
+        self._tile_cost = {}
         with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="kajiya") as pool:
             while start < cap and active.any() and not cancelled:
                 if time_limit > 0 and start > 0:
-                    # Seconds per pixel-sample so far, overheads included: size
-                    # the pass to end at the limit, never past it.
+                    # Seconds per pixel-sample of the last pass, its overheads
+                    # included: size the pass to end at the limit, never past it.
                     elapsed = time.perf_counter() - t0
-                    per = elapsed / max(film.n.sum(), 1)
                     fit = int((time_limit - elapsed) / (per * active.sum()))
                     if fit < 1:
                         break
+                    if few_passes and start == first_batch:
+                        # The long pass: 85% of the time left, so that it ends
+                        # before the limit even if the machine slows by as
+                        # much; the last pass fits the rest at its rate.
+                        fit = max(1, int(fit * LONG_PASS_SHARE))
                     batch = min(batch, fit)
                 batch = min(batch, cap - start)
-                cancelled, timed_out = self._pass(pool, core_scene, film, tile_list, active, start, batch,
+                pixels = int(active.sum())
+                began = time.perf_counter()
+                cancelled, timed_out = self._pass(pool, threads, core_scene, film, tile_list, active, start, batch,
                                                   t0, cap, deadline if start > 0 else None)
+                per = (time.perf_counter() - began) / max(pixels * batch, 1)
                 if timed_out:
                     break
                 start += batch
@@ -389,6 +408,8 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 # threshold (doubling would overshoot by up to 29%).
                 if adaptive:
                     batch = max(batch + 1, int(batch * 1.25))
+                elif few_passes:
+                    batch = cap
                 else:
                     batch = batch * 2 if time_limit > 0 else cap
         if self._denoise and not cancelled:
@@ -415,35 +436,53 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             return
         self._write_tile(film, full, combined=rgba)
 
-    def _pass(self, pool, core_scene, film, tile_list, active, start, batch, t0, cap, deadline=None):
+    def _pass(self, pool, threads, core_scene, film, tile_list, active, start, batch, t0, cap, deadline=None):
         """One pass of `batch` samples from sample `start` over the active
-        pixels. Returns (Esc stopped it, the deadline stopped it)."""
-        rx, ry = self._region[:2]
+        pixels. Returns (Esc stopped it, the deadline stopped it).
 
-        def work(tile):
-            x, y, w, h = tile
+        The first pass goes in display order; later ones dearest tile first
+        (by the core's CPU time per sample in the pass before), and the last
+        tile of each thread in strips of rows, so that the threads run out of
+        work together rather than one waiting for the other's last tile
+        (longest processing time first, Graham 1969). A pixel's samples do not
+        depend on the rectangle it is rendered in."""
+        rx, ry = self._region[:2]
+        cost = self._tile_cost
+
+        def work(item):
+            tile, (x, y, w, h) = item
             mask = np.ascontiguousarray(active[y:y + h, x:x + w], np.uint8)
             buf = np.empty((h, w, 4), np.float32)
             sq = np.empty((h, w), np.float32)
             aov = film.pass_buffers(w, h, start == 0, (x, y))
+            began = time.thread_time()
             info = core_scene.render_tile(rx + x, ry + y, w, h, self._offset + start, batch, buf, sq, mask, **aov)
-            return tile, buf, sq, mask, aov, info
+            return item, time.thread_time() - began, buf, sq, mask, aov, info
 
         todo = [t for t in tile_list if active[t[1]:t[1] + t[3], t[0]:t[0] + t[2]].any()]
-        pending = {pool.submit(work, t) for t in todo}
+        if start > 0 and all(t in cost for t in todo):
+            todo.sort(key=lambda t: -cost[t])
+        items = [(t, t) for t in todo[:max(len(todo) - threads, 0)]]
+        for t in todo[len(items):]:
+            x, y, w, h = t
+            rows = -(-h // TAIL_STRIPS)
+            items += [(t, (x, y + r, w, min(rows, h - r))) for r in range(0, h, rows)]
+        spent = dict.fromkeys(todo, 0.0)
+        pending = {pool.submit(work, item) for item in items}
         done, cancelled, timed_out = 0, False, False
         while pending:
             finished, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
             for fut in finished:
                 if fut.cancelled():  # queued when Esc or the deadline came: never started
                     continue
-                tile, buf, sq, mask, aov, info = fut.result()
+                (tile, rect), cpu, buf, sq, mask, aov, info = fut.result()
                 self._rays += info["rays"]
                 self._nonfinite += info["nonfinite"]
                 if not info["completed"]:
                     continue
-                film.add(tile, batch, buf, sq, mask, aov)
-                self._write_tile(film, tile)
+                spent[tile] += cpu
+                film.add(rect, batch, buf, sq, mask, aov)
+                self._write_tile(film, rect)
                 done += 1
             if not (cancelled or timed_out):
                 cancelled = self._should_stop()
@@ -452,9 +491,11 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                 core_scene.cancel()
                 for fut in pending:
                     fut.cancel()
-            progress = min((start + batch * done / max(len(todo), 1)) / cap, 1.0)
+            progress = min((start + batch * done / max(len(items), 1)) / cap, 1.0)
             self.update_progress(progress)
             self.update_stats("", self._stats_line(film, time.perf_counter() - t0, cap, progress))
+        if not (cancelled or timed_out):
+            cost.update((t, spent[t] / batch) for t in todo)
         return cancelled, timed_out
 
     def _report(self, film, width, height, cap, elapsed, cancelled):

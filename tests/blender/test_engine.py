@@ -122,13 +122,15 @@ def test_tiles_stream_into_the_result_before_the_render_ends(bpy_kajiya, cornell
     assert "FINISHED" in bpy.ops.render.render(write_still=False)
     t1 = time.perf_counter()
     # A first pass of one sample over the whole frame, then the other 47
-    # tile by tile.
-    assert len(writes) == 32
-    assert [n for _, _, n in writes] == [1] * 16 + [48] * 16
-    for part in (writes[:16], writes[16:]):
+    # tile by tile (each thread's last tile of a pass in strips).
+    counts = [n for _, _, n in writes]
+    first = counts.index(48)
+    assert counts == [1] * first + [48] * (len(writes) - first)
+    assert 16 <= first <= 16 + 3 * 2
+    for part in (writes[:first], writes[first:]):
         assert sum(w * h for _, (_, _, w, h), _ in part) == 64 * 64
     # The whole frame is in the result while most of the render is still to come.
-    assert writes[15][0] - t0 < 0.5 * (t1 - t0)
+    assert writes[first - 1][0] - t0 < 0.5 * (t1 - t0)
 
 
 def test_cancel_stops_the_render_within_half_a_second(bpy_kajiya, cornell_blend, monkeypatch, capfd):

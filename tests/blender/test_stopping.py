@@ -27,6 +27,37 @@ def test_time_limit_stops_within_five_percent(bpy_kajiya, cornell_blend, tmp_pat
     assert float(meta["Kajiya Samples"]) > 16
 
 
+def test_a_background_time_limit_takes_few_passes(bpy_kajiya, cornell_blend, tmp_path, monkeypatch):
+    """Nothing shows a background render's passes: after the first (which
+    measures the rate) one long pass and one to fill the rest, not a
+    doubling series, each of which ends waiting for its last tile."""
+    bpy = bpy_kajiya
+    from addon.native import _core
+    starts = []
+    real_scene = _core.Scene
+
+    class RecordingScene:
+        def __init__(self, *args, **kwargs):
+            self.scene = real_scene(*args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self.scene, name)
+
+        def render_tile(self, *args, **kwargs):
+            starts.append(args[4])
+            return self.scene.render_tile(*args, **kwargs)
+    monkeypatch.setattr(_core, "Scene", RecordingScene)
+    assert bpy.app.background
+    scene = cornell(bpy, cornell_blend, 32, 1 << 20)
+    scene.kajiya.time_limit = 2.0
+    render_to_array(bpy, str(tmp_path / "t.exr"))
+    meta = exr_string_attributes(str(tmp_path / "t.exr"))
+    passes = sorted(set(starts))
+    print(f"passes from samples {passes}, {meta['Kajiya Samples']} samples in {meta['Kajiya Time']} s")
+    assert float(meta["Kajiya Samples"]) > 64
+    assert len(passes) <= 5, passes
+
+
 def test_noise_threshold_reaches_the_error_it_was_asked_for(bpy_kajiya, cornell_blend, tmp_path):
     bpy = bpy_kajiya
     threshold = 0.05
