@@ -8,7 +8,7 @@ light transport happens in the core.
 import os
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from concurrent.futures import ALL_COMPLETED, FIRST_COMPLETED, ThreadPoolExecutor, wait
 
 import bpy
 import numpy as np
@@ -471,7 +471,11 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
         pending = {pool.submit(work, item) for item in items}
         done, cancelled, timed_out = 0, False, False
         while pending:
-            finished, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
+            # Woken by each finished tile only once the pass is down to its
+            # last ones (which end it); before, every poll takes all that
+            # finished: each wake takes the GIL from a thread between tiles.
+            finished, pending = wait(pending, timeout=POLL_SECONDS,
+                                     return_when=FIRST_COMPLETED if len(pending) <= threads else ALL_COMPLETED)
             for fut in finished:
                 if fut.cancelled():  # queued when Esc or the deadline came: never started
                     continue
