@@ -1984,7 +1984,7 @@ static void test_light_cosine_warp(void) {
                 vec3 nr = vnorm(ns[m]);
                 double e[16], total = 0.0;
                 for (int c = 0; c < 16; c++) total += e[c] = warp_cell_pdf(&l, x, nr, 0.25 * (c % 4), 0.25 * (c / 4), 0.25, tri);
-                int hist[16] = {0}, fail = 0, hit_off = 0;
+                int hist[16] = {0}, fail = 0, hit_off = 0, warped = 0;
                 for (int i = 0; i < n; i++) {
                     light_sample_t s;
                     if (!light_sample(&l, x, nr, trng_f(&r), trng_f(&r), &s)) { fail++; continue; }
@@ -1993,6 +1993,10 @@ static void test_light_cosine_warp(void) {
                     if (tri) pdf = light_triangle_pdf(&l, x, nr, s.wi, s.dist);
                     else if (!light_intersect(&l, x, nr, s.wi, INFINITY, &t, &le, &pdf)) pdf = 0.0f;
                     if (!RCLOSE(pdf, s.pdf, 1e-3)) hit_off++;
+                    float plain;  /* the same point's pdf for a receiver without a normal */
+                    if (tri) plain = light_triangle_pdf(&l, x, v3(0, 0, 0), s.wi, s.dist);
+                    else if (!light_intersect(&l, x, v3(0, 0, 0), s.wi, INFINITY, &t, &le, &plain)) plain = 0.0f;
+                    warped += !RCLOSE(pdf, plain, 1e-2);
                     vec3 q = tri ? s.p : vsub(s.p, l.rect_corner);
                     int a = (int)floor(q.x * 4.0), b = (int)floor(q.y * 4.0);
                     hist[(a < 0 ? 0 : a > 3 ? 3 : a) + 4 * (b < 0 ? 0 : b > 3 ? 3 : b)]++;
@@ -2006,9 +2010,11 @@ static void test_light_cosine_warp(void) {
                     cells++;
                 }
                 double df = cells - 1, z = 3.72, wa = 2.0 / (9.0 * df), q = df * pow(1.0 - wa + z * sqrt(wa), 3.0);
-                CHECKF(fail == 0 && hit_off <= n / 10000 && fabs(total - 1.0) < 2e-3 && chi2 < q,
-                       "%s, point %d, normal %d: %d failed, %d hit pdfs differ, pdf integral %.5f, chi2 %.1f (limit %.1f)",
-                       tri ? "triangle" : "rectangle", k, m, fail, hit_off, total, chi2, q);
+                /* Points 0 and 2 see the light over more than 1.8 sr: warped. */
+                CHECKF(fail == 0 && hit_off <= n / 10000 && fabs(total - 1.0) < 2e-3 && chi2 < q &&
+                       (warped > n / 2 || (k != 0 && k != 2)),
+                       "%s, point %d, normal %d: %d failed, %d hit pdfs differ, pdf integral %.5f, chi2 %.1f (limit %.1f), "
+                       "%d warped", tri ? "triangle" : "rectangle", k, m, fail, hit_off, total, chi2, q, warped);
             }
         }
     }
