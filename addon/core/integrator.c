@@ -585,7 +585,7 @@ static float world_pdf_given(const scene_t *sc, vec3 x, vec3 d, int facing) {
         const light_t *p = &sc->portals[i];
         float t, pdf;
         vec3 le;
-        if (portal_faces(p, x) && light_intersect(p, x, v3(0, 0, 0), d, INFINITY, &t, &le, &pdf)) sum += pdf;
+        if (portal_faces(p, x) && light_intersect(p, x, d, INFINITY, &t, &le, &pdf)) sum += pdf;
     }
     sum /= (float)facing;
     return map ? 0.5f * (sum + environment_pdf(&sc->env, d)) : sum;
@@ -612,7 +612,7 @@ static int world_sample(const scene_t *sc, vec3 x, float u1, float u2, vec3 *wi,
         for (int32_t i = 0; i < sc->portal_count; i++)
             if (portal_faces(&sc->portals[i], x) && k-- == 0) { p = &sc->portals[i]; break; }
         light_sample_t ls;
-        if (!p || !light_sample(p, x, v3(0, 0, 0), u1, u2, &ls)) return 0;
+        if (!p || !light_sample(p, x, u1, u2, &ls)) return 0;
         *wi = ls.wi;
     }
     *pdf = world_pdf_given(sc, x, *wi, facing);
@@ -984,7 +984,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
         /* The catchers alone hold no other object's emission (Cycles' light_sample). */
         if (sc->catcher_view && lt->type == LIGHT_TRIANGLE && !(sc->tri_flags[lt->prim] & TRI_CATCHER)) continue;
         light_sample_t ls_s;
-        if (!light_sample(lt, s->p, f->n, u1, u2, &ls_s)) continue;
+        if (!light_sample(lt, s->p, u1, u2, &ls_s)) continue;
         if (lt->type == LIGHT_TRIANGLE && svm_emission_reg(&sc->svm, sc->tri_material[lt->prim]) >= 0) {
             ls_s.li = triangle_sample_emission(sc, lt, s->p, &ls_s, depth, transparent_bounce, depths);
             if (visblack(ls_s.li)) continue;
@@ -1052,15 +1052,14 @@ static inline float bsdf_hit_weight(const scene_t *sc, float prev_pdf, float p_s
     return power_heuristic(prev_pdf, (float)sc->settings.shadow_rays * p_shadow);
 }
 
-/* The shadow-ray pdf of the point a ray that left a surface of normal n
- * (0: a volume's point) hit on an emissive triangle. */
-static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, vec3 n, const hit_t *hit) {
+/* The shadow-ray pdf of the point a ray hit on an emissive triangle. */
+static float triangle_light_pdf(const scene_t *sc, const ray_t *ray, const hit_t *hit) {
     /* Instanced meshes hold no light sources (the exporter flattens emissive
      * ones): their emission, if any, is found by BSDF rays alone. */
     int32_t li = sc->tri_light && hit->inst < 0 ? sc->tri_light[hit->prim] : -1;
     if (li < 0) return 0.0f;
     return (1.0f - sc->env_select) * light_select_prob(&sc->lights, ray->o, li) *
-           light_triangle_pdf(&sc->lights.lights[li], ray->o, n, ray->d, hit->t);
+           light_triangle_pdf(&sc->lights.lights[li], ray->o, ray->d, hit->t);
 }
 
 typedef struct {
@@ -1081,8 +1080,6 @@ typedef struct {
     int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
                               of scatter (path_state_next): the Light Path node's depths */
     int diffuse_transmit;  /* kind VIS_TRANSMISSION from the Translucent BSDF: a diffuse ray to the Light Path node */
-    vec3 prev_n;           /* the shading normal of the surface the ray left, 0 from a volume or the camera:
-                              the light pdf of what it hits is the one light_sample had there */
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1145,7 +1142,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
         vec3 le;
         if (!link_bsdf_usable(&ls->lights[li], ps, full)) continue;
         if (ps->from_volume && !full && light_equiangular(&ls->lights[li])) continue;
-        if (!light_intersect(&ls->lights[li], ray->o, ps->prev_n, ray->d, t_surface, &t, &le, &pdf) || t < t_from) continue;
+        if (!light_intersect(&ls->lights[li], ray->o, ray->d, t_surface, &t, &le, &pdf) || t < t_from) continue;
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         if (tracked) le = vmul(le, stack_transmittance(sc, &ps->media, ray, t_from, t));
         else if (med) le = vmul(le, medium_transmittance(med, t - t_from));  /* through the segment's medium */
@@ -1392,7 +1389,6 @@ static int scatter(const scene_t *sc, const surface_t *s, const bsdf_t *b, const
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;
     ps->prev_delta = bs.delta;
-    ps->prev_n = f->n;
     ps->from_volume = 0;
     /* Only where some light is hidden from diffuse or glossy rays: else
      * lamp_visible_share's sum of the two shares is 1 whatever the share
@@ -1560,7 +1556,7 @@ static vec3 volume_direct_light(const scene_t *sc, vec3 p, vec3 d, const medium_
         const light_t *lt = &ls->lights[li];
         if (!light_link_match(lt->light_mask, 0) || (lt->hidden & VIS_DIFFUSE)) continue;
         light_sample_t ls_s;
-        if (!light_sample(lt, p, v3(0, 0, 0), u1, u2, &ls_s)) continue;
+        if (!light_sample(lt, p, u1, u2, &ls_s)) continue;
         float phase_pdf;
         vec3 f = medium_phase_eval(m, d, ls_s.wi, &phase_pdf);
         if (visblack(f)) continue;
@@ -1623,7 +1619,7 @@ static vec3 volume_equiangular(const scene_t *sc, const medium_t *m, const ray_t
     if (!(t < seg->length) || !(pdf_t > 0.0f) || !isfinite(pdf_t)) return v3(0, 0, 0);
     vec3 p = vadd(seg->x0, vscale(ray->d, t));
     light_sample_t ls_s;
-    if (!light_sample(lt, p, v3(0, 0, 0), u1, u2, &ls_s)) return v3(0, 0, 0);
+    if (!light_sample(lt, p, u1, u2, &ls_s)) return v3(0, 0, 0);
     float phase_pdf;
     vec3 f = medium_phase_eval(m, ray->d, ls_s.wi, &phase_pdf);
     if (visblack(f)) return v3(0, 0, 0);
@@ -1665,7 +1661,6 @@ static int volume_scatter(const scene_t *sc, const medium_t *med, vec3 p, ray_t 
     if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
     ps->prev_pdf = pdf;
     ps->prev_delta = 0;
-    ps->prev_n = v3(0, 0, 0);
     ps->kind = VIS_DIFFUSE;
     ps->diffuse_transmit = 0;
     ps->diffuse_share = v3(1, 1, 1);
@@ -1929,7 +1924,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 surface_at(sc, &ray, &hit, &se);
                 e = surface_emission(sc, &se, vneg(ray.d), path_ray(&ps, depth, hit.t));
             }
-            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, ps.prev_n, &hit));
+            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
             vec3 c = vmul(ps.beta, vscale(e, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);

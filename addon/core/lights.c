@@ -597,55 +597,6 @@ static vec3 sph_rect_sample(const sph_rect_t *r, vec3 o, float u, float v) {
     return vadd(o, vadd(vadd(vscale(r->x, (float)xu), vscale(r->y, (float)yv)), vscale(r->z, (float)r->z0)));
 }
 
-/* ---- The cosine warp of pbrt-v4's spherical rectangle and triangle
- * lights (Hart, Pharr, Mueller et al. 2020, "Practical Product Sampling by
- * Fitting and Composing Warps"): the uniform (u, v) of the solid-angle map
- * are first warped by the bilinear density whose corner weights are the
- * receiver's |cos| toward the four corners of the sample square (floored
- * at 0.01, so no part of the light goes unsampled), which brings the
- * samples close to the product of the solid angle with the cosine; the pdf
- * is 1/S times the bilinear pdf at (u, v). A light whose solid angle is
- * below LIGHT_WARP_MIN_SOLID_ANGLE, where the cosine varies little over it,
- * keeps the plain map; so does a receiver without a normal (n = 0: a volume's
- * scatter point, a portal). The hit side inverts the map to find (u, v). */
-#ifndef LIGHT_WARP_MIN_SOLID_ANGLE
-#define LIGHT_WARP_MIN_SOLID_ANGLE 0.0
-#endif
-
-static inline int warp_on(vec3 n, double solid) {
-    return solid > LIGHT_WARP_MIN_SOLID_ANGLE && (n.x != 0.0f || n.y != 0.0f || n.z != 0.0f);
-}
-
-static inline float warp_weight(vec3 n, double dx, double dy, double dz) {
-    double c = ((double)n.x * dx + (double)n.y * dy + (double)n.z * dz) / sqrt(dx * dx + dy * dy + dz * dz);
-    return kfmax((float)fabs(c), 0.01f);
-}
-
-/* The corner weights of rectangle r for normal n: (u, v) = (0, 0) is its
- * corner (x0, y0), u runs along x and v along y. */
-static void sph_rect_warp_weights(const sph_rect_t *r, vec3 n, float w[4]) {
-    vec3 nl = v3(vdot(n, r->x), vdot(n, r->y), vdot(n, r->z));  /* n in the rectangle's frame */
-    w[0] = warp_weight(nl, r->x0, r->y0, r->z0);
-    w[1] = warp_weight(nl, r->x1, r->y0, r->z0);
-    w[2] = warp_weight(nl, r->x0, r->y1, r->z0);
-    w[3] = warp_weight(nl, r->x1, r->y1, r->z0);
-}
-
-/* The (u, v) that sph_rect_sample maps to point p of the rectangle: u the
- * share of S left of p's x (the sub-rectangle's solid angle, by the same
- * setup), v by the paper's hv, linear in v. */
-static void sph_rect_invert(const light_t *l, vec3 o, const sph_rect_t *r, vec3 p, float *u, float *v) {
-    vec3 q = vsub(p, o);
-    double xu = dclamp((double)vdot(q, r->x), r->x0, r->x1), yv = dclamp((double)vdot(q, r->y), r->y0, r->y1);
-    sph_rect_t left;
-    double su = sph_rect_setup(l, o, vsub(l->rect_corner, o), xu - r->x0, r->y1 - r->y0, &left) ? left.S : 0.0;
-    double dd2 = xu * xu + r->z0 * r->z0;
-    double h0 = r->y0 / sqrt(dd2 + r->y0 * r->y0), h1 = r->y1 / sqrt(dd2 + r->y1 * r->y1);
-    double hv = yv / sqrt(dd2 + yv * yv);
-    *u = (float)dclamp(su / r->S, 0.0, 1.0);
-    *v = h1 > h0 ? (float)dclamp((hv - h0) / (h1 - h0), 0.0, 1.0) : 0.5f;
-}
-
 /* ---- Triangles by solid angle where they are close: Arvo 1995,
  * "Stratified Sampling of Spherical Triangles", in the rearranged form of
  * Cycles' triangle_light_sample, with its rule for when: the longest edge
@@ -692,66 +643,27 @@ static double tri_solid_angle(const light_t *l, vec3 x, sph_tri_t *t) {
     return 2.0 * datan2(t->mixed, 1.0 + t->cos_a + t->cos_b + t->cos_c);
 }
 
-/* The cosine warp's corner weights for triangle tr: Arvo's map takes
- * (0, v) to A, (u, 0) to B and (1, 1) to C. */
-static void sph_tri_warp_weights(const sph_tri_t *tr, vec3 n, float w[4]) {
-    dvec3 nd = dv(n);
-    float wa = kfmax((float)fabs(ddot(nd, tr->A)), 0.01f), wb = kfmax((float)fabs(ddot(nd, tr->B)), 0.01f);
-    w[0] = wb;
-    w[1] = wb;
-    w[2] = wa;
-    w[3] = kfmax((float)fabs(ddot(nd, tr->C)), 0.01f);
-}
-
-/* The (u1, u2) that sph_tri_sample maps to unit direction D (pbrt-v4
- * InvertSphericalTriangleSample): C_ where the great circle through B and D
- * meets the arc AC, u1 the share of Omega of (A, B, C_), u2 from D . B. */
-static void sph_tri_invert(const sph_tri_t *tr, double omega, dvec3 D, float *u1, float *u2) {
-    dvec3 m = dcross(dcross(tr->B, D), dcross(tr->C, tr->A));
-    if (!(ddot(m, m) > 0.0)) { *u1 = 0.5f; *u2 = 0.0f; return; }  /* D = B: u1 does not matter */
-    dvec3 C_ = dnorm(m);
-    if (ddot(C_, (dvec3){tr->A.x + tr->C.x, tr->A.y + tr->C.y, tr->A.z + tr->C.z}) < 0.0) C_ = dscale(C_, -1.0);
-    double sub = 2.0 * datan2(fabs(ddot(tr->A, dcross(tr->B, C_))),
-                              1.0 + ddot(tr->B, C_) + ddot(tr->A, C_) + ddot(tr->A, tr->B));
-    double den = 1.0 - ddot(C_, tr->B);
-    *u1 = (float)dclamp(sub / omega, 0.0, 1.0);
-    *u2 = den > 0.0 ? (float)dclamp((1.0 - ddot(D, tr->B)) / den, 0.0, 1.0) : 0.0f;
-}
-
 /* Solid-angle pdf of the point at t along unit d from o on triangle light
- * l, as light_sample would have drawn it for a receiver of normal n (0 if
- * it cannot). */
-static float tri_pdf(const light_t *l, vec3 o, vec3 n, vec3 d, float t) {
+ * l, as light_sample would have drawn it (0 if it cannot). */
+static float tri_pdf(const light_t *l, vec3 o, vec3 d, float t) {
     if (tri_uses_solid_angle(l, o)) {
         sph_tri_t tr;
         double omega = tri_solid_angle(l, o, &tr);
-        if (!(omega > 1e-12)) return 0.0f;
-        if (!warp_on(n, omega)) return (float)(1.0 / omega);
-        float w[4], u1, u2;
-        sph_tri_warp_weights(&tr, n, w);
-        sph_tri_invert(&tr, omega, dnorm(dv(d)), &u1, &u2);
-        return (float)(pdf_bilinear(u1, u2, w) / omega);
+        return omega > 0.0 ? (float)(1.0 / omega) : 0.0f;
     }
     float cos_l = fabsf(vdot(d, l->n));
     if (!(cos_l > 0.0f)) return 0.0f;
     return t * t / (cos_l * l->area);
 }
 
-float light_triangle_pdf(const light_t *l, vec3 o, vec3 n, vec3 d, float t) {
-    return l->type == LIGHT_TRIANGLE ? tri_pdf(l, o, n, d, t) : 0.0f;
+float light_triangle_pdf(const light_t *l, vec3 o, vec3 d, float t) {
+    return l->type == LIGHT_TRIANGLE ? tri_pdf(l, o, d, t) : 0.0f;
 }
 
-static int sph_tri_sample(const light_t *l, vec3 x, vec3 nr, float u1, float u2, light_sample_t *s) {
+static int sph_tri_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
     sph_tri_t tr;
     double omega = tri_solid_angle(l, x, &tr);
     if (!(omega > 1e-12)) return 0;
-    float pw = 1.0f;
-    if (warp_on(nr, omega)) {
-        float w[4];
-        sph_tri_warp_weights(&tr, nr, w);
-        sample_bilinear(&u1, &u2, w);
-        pw = pdf_bilinear(u1, u2, w);
-    }
     dvec3 A = tr.A, B = tr.B, C = tr.C;
     double cos_a = tr.cos_a, cos_b = tr.cos_b, cos_c = tr.cos_c;
     double sin_b_sin_c_2 = (1.0 - cos_b * cos_b) * (1.0 - cos_c * cos_c);
@@ -780,7 +692,7 @@ static int sph_tri_sample(const light_t *l, vec3 x, vec3 nr, float u1, float u2,
     double th = ddot(dsub(dv(l->p), dv(x)), n) / dn;
     if (!(th > 0.0)) return 0;
     vec3 p = v3((float)(x.x + D.x * th), (float)(x.y + D.y * th), (float)(x.z + D.z * th));
-    return finish_area_point(x, p, l->n, 1, l->area, omega / pw, l->color, s);
+    return finish_area_point(x, p, l->n, 1, l->area, omega, l->color, s);
 }
 
 /* ---- Area lights with a Spread (Cycles' kernel/light/area.h): a soft-box
@@ -878,10 +790,10 @@ static float spread_pdf(const light_t *l, vec3 o, vec3 d, float t) {
     return t * t / (-vdot(d, l->n) * g.area);
 }
 
-static int sample_shape(const light_t *l, vec3 x, vec3 n, float u1, float u2, light_sample_t *s);
+static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
 
-int light_sample(const light_t *l, vec3 x, vec3 n, float u1, float u2, light_sample_t *s) {
-    if (!sample_shape(l, x, n, u1, u2, s)) return 0;
+int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
+    if (!sample_shape(l, x, u1, u2, s)) return 0;
     if (l->spot) {
         /* Cycles masks by the direction from the sampled point, not the centre. */
         float mask = spot_mask(l, vneg(s->wi));
@@ -891,7 +803,7 @@ int light_sample(const light_t *l, vec3 x, vec3 n, float u1, float u2, light_sam
     return 1;
 }
 
-static int sample_shape(const light_t *l, vec3 x, vec3 nr, float u1, float u2, light_sample_t *s) {
+static int sample_shape(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s) {
     switch (l->type) {
     case LIGHT_SUN: {
         s->delta = !(l->sun_one_minus_cos > 0.0f);
@@ -979,15 +891,8 @@ static int sample_shape(const light_t *l, vec3 x, vec3 nr, float u1, float u2, l
         if (l->spread) return spread_sample(l, x, u1, u2, s);
         sph_rect_t r;
         if (l->rect_solid_angle && sph_rect_init(l, x, &r)) {
-            float pw = 1.0f;
-            if (warp_on(nr, r.S)) {
-                float w[4];
-                sph_rect_warp_weights(&r, nr, w);
-                sample_bilinear(&u1, &u2, w);
-                pw = pdf_bilinear(u1, u2, w);
-            }
             vec3 p = sph_rect_sample(&r, x, u1, u2);
-            return finish_area_point(x, p, l->n, 0, l->area, r.S / pw, l->color, s);
+            return finish_area_point(x, p, l->n, 0, l->area, r.S, l->color, s);
         }
         vec3 p = vadd(l->p, vadd(vscale(l->u, 2.0f * u1 - 1.0f), vscale(l->v, 2.0f * u2 - 1.0f)));
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
@@ -1000,7 +905,7 @@ static int sample_shape(const light_t *l, vec3 x, vec3 nr, float u1, float u2, l
         return finish_area_sample(x, p, l->n, 0, l->area, l->color, s);
     }
     case LIGHT_TRIANGLE: {
-        if (tri_uses_solid_angle(l, x)) return sph_tri_sample(l, x, nr, u1, u2, s);
+        if (tri_uses_solid_angle(l, x)) return sph_tri_sample(l, x, u1, u2, s);
         float b1, b2;
         sample_uniform_triangle(u1, u2, &b1, &b2);
         /* p = p0 + b1 e1 + b2 e2 with u, v the edges from p0. */
@@ -1022,12 +927,12 @@ static int plane_hit(vec3 o, vec3 d, vec3 p, vec3 n, float tmax, float *t) {
     return 1;
 }
 
-static int intersect_shape(const light_t *l, vec3 o, vec3 n, vec3 d, float tmax, float *t, float *pdf);
+static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *t, float *pdf);
 
-int light_intersect(const light_t *l, vec3 o, vec3 n, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf) {
+int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf) {
     float att = 1.0f;
     if (l->spread && !((att = spread_attenuation(l, d)) > 0.0f)) return 0;
-    if (!intersect_shape(l, o, n, d, tmax, t, pdf)) return 0;
+    if (!intersect_shape(l, o, d, tmax, t, pdf)) return 0;
     *radiance = vscale(l->color, att);
     if (l->spot) {
         float mask = spot_mask(l, vneg(d));
@@ -1037,7 +942,7 @@ int light_intersect(const light_t *l, vec3 o, vec3 n, vec3 d, float tmax, float 
     return 1;
 }
 
-static int intersect_shape(const light_t *l, vec3 o, vec3 nr, vec3 d, float tmax, float *t, float *pdf) {
+static int intersect_shape(const light_t *l, vec3 o, vec3 d, float tmax, float *t, float *pdf) {
     switch (l->type) {
     case LIGHT_SUN:
         /* Seen only by rays that escape, inside its cone. */
@@ -1065,16 +970,9 @@ static int intersect_shape(const light_t *l, vec3 o, vec3 nr, vec3 d, float tmax
             return 1;
         }
         sph_rect_t r;
-        if (l->type == LIGHT_RECT && l->rect_solid_angle && sph_rect_init(l, o, &r)) {
-            float pw = 1.0f;
-            if (warp_on(nr, r.S)) {
-                float w[4], u, v;
-                sph_rect_warp_weights(&r, nr, w);
-                sph_rect_invert(l, o, &r, vmadd(o, d, *t), &u, &v);
-                pw = pdf_bilinear(u, v, w);
-            }
-            *pdf = (float)(pw / r.S);
-        } else
+        if (l->type == LIGHT_RECT && l->rect_solid_angle && sph_rect_init(l, o, &r))
+            *pdf = (float)(1.0 / r.S);
+        else
             *pdf = (*t) * (*t) / (-vdot(d, l->n) * l->area);
         return 1;
     }

@@ -208,20 +208,15 @@ void light_cross_begin(const light_set_t *set, vec3 o, vec3 d, float tmax, light
 /* The next candidate's index, -1 at the end. */
 int32_t light_cross_next(const light_set_t *set, light_cross_t *c);
 
-/* Samples a point on light l as seen from x, a receiver of shading normal n
- * (rectangles and triangles by solid angle then warp toward its cosine:
- * lights.c's cosine warp), or of none (n = 0: a volume's scatter point).
- * Returns 0 if it cannot reach x. */
-int light_sample(const light_t *l, vec3 x, vec3 n, float u1, float u2, light_sample_t *s);
-/* A ray from o (a receiver of normal n, or 0) crossing light l within (0,
- * tmax): its distance, the radiance it sees and the solid-angle pdf
- * light_sample would have had for that point (0 where light_sample cannot
- * sample it). Lights are transparent to rays, as in Cycles: a ray gathers
- * every light it crosses. */
-int light_intersect(const light_t *l, vec3 o, vec3 n, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf);
-/* For a ray from o (normal n, or 0) along unit d that hit emissive triangle
- * l at distance t: the solid-angle pdf light_sample would have had for that
- * point. */
-float light_triangle_pdf(const light_t *l, vec3 o, vec3 n, vec3 d, float t);
+/* Samples a point on light l as seen from x. Returns 0 if it cannot reach x. */
+int light_sample(const light_t *l, vec3 x, float u1, float u2, light_sample_t *s);
+/* A ray crossing light l within (0, tmax): its distance, the radiance it
+ * sees and the solid-angle pdf light_sample would have had for that point
+ * (0 where light_sample cannot sample it). Lights are transparent to rays,
+ * as in Cycles: a ray gathers every light it crosses. */
+int light_intersect(const light_t *l, vec3 o, vec3 d, float tmax, float *t, vec3 *radiance, float *pdf);
+/* For a ray from o along unit d that hit emissive triangle l at distance t:
+ * the solid-angle pdf light_sample would have had for that point. */
+float light_triangle_pdf(const light_t *l, vec3 o, vec3 d, float t);
 
 #endif

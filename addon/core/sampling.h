@@ -70,29 +70,4 @@ static inline int sample_discrete(const float *cdf, const float *pmf, int n, flo
     return lo;
 }
 
-/* The linear density on [0, 1] proportional to (1 - x) a + x b, a, b >= 0,
- * by its inverted CDF in the form that is stable where a or b is 0 (pbrt-v4
- * SampleLinear). */
-static inline float sample_linear(float u, float a, float b) {
-    if (u == 0.0f && a == 0.0f) return 0.0f;
-    float x = u * (a + b) / (a + sqrtf((1.0f - u) * a * a + u * b * b));
-    return kfmin(x, 0x1.fffffep-1f);
-}
-
-/* The bilinear density on the unit square with corner weights w = (w00,
- * w10, w01, w11) at (0, 0), (1, 0), (0, 1), (1, 1): y by its marginal, x
- * given y (pbrt-v4 SampleBilinear); continuous and monotone in each
- * coordinate, so stratification survives it. */
-static inline void sample_bilinear(float *u, float *v, const float w[4]) {
-    float y = sample_linear(*v, w[0] + w[1], w[2] + w[3]);
-    float x = sample_linear(*u, (1.0f - y) * w[0] + y * w[2], (1.0f - y) * w[1] + y * w[3]);
-    *u = x;
-    *v = y;
-}
-static inline float pdf_bilinear(float x, float y, const float w[4]) {
-    float sum = w[0] + w[1] + w[2] + w[3];
-    if (!(sum > 0.0f)) return 1.0f;
-    return 4.0f * ((1.0f - x) * (1.0f - y) * w[0] + x * (1.0f - y) * w[1] + (1.0f - x) * y * w[2] + x * y * w[3]) / sum;
-}
-
 #endif

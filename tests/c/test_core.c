@@ -1834,12 +1834,12 @@ static void test_sphere_light_sample_matches_intersect(void) {
         for (int i = 0; i < 2000; i++) {
             vec3 x = vadd(l.p, vscale(trng_sphere(&r), 3.0f));
             light_sample_t s;
-            if (!light_sample(&l, x, v3(0, 0, 0), trng_f(&r), trng_f(&r), &s)) continue;
+            if (!light_sample(&l, x, trng_f(&r), trng_f(&r), &s)) continue;
             n++;
             CHECK(!s.delta);
             float t, pdf;
             vec3 le;
-            if (!light_intersect(&l, x, v3(0, 0, 0), s.wi, INFINITY, &t, &le, &pdf)) { miss++; continue; }
+            if (!light_intersect(&l, x, s.wi, INFINITY, &t, &le, &pdf)) { miss++; continue; }
             if (!RCLOSE(pdf, s.pdf, 1e-6)) pdf_off++;
             if (!RCLOSE(t, s.dist, 1e-4)) t_off++;
         }
@@ -1899,11 +1899,11 @@ static void test_rect_light_solid_angle(void) {
         int hist[16] = {0}, fail = 0, pdf_off = 0, hit_off = 0;
         for (int i = 0; i < n; i++) {
             light_sample_t s;
-            if (!light_sample(&l, x, v3(0, 0, 0), trng_f(&r), trng_f(&r), &s)) { fail++; continue; }
+            if (!light_sample(&l, x, trng_f(&r), trng_f(&r), &s)) { fail++; continue; }
             if (!RCLOSE(s.pdf, 1.0 / S, 2e-6)) pdf_off++;
             float t, pdf;
             vec3 le;
-            if (!light_intersect(&l, x, v3(0, 0, 0), s.wi, INFINITY, &t, &le, &pdf) || pdf != s.pdf) hit_off++;
+            if (!light_intersect(&l, x, s.wi, INFINITY, &t, &le, &pdf) || pdf != s.pdf) hit_off++;
             int a = (int)floor((s.p.x + 0.5) * 4.0), b = (int)floor((s.p.y + 0.3) / 0.15);
             hist[(a < 0 ? 0 : a > 3 ? 3 : a) + 4 * (b < 0 ? 0 : b > 3 ? 3 : b)]++;
         }
@@ -1915,108 +1915,6 @@ static void test_rect_light_solid_angle(void) {
         CHECKF(fail == 0 && pdf_off == 0 && hit_off <= n / 10000 && chi2 < q,
                "point %d (S %.3g): %d failed, %d pdfs off 1/S, %d hits differ, chi2 %.1f (limit %.1f)", k, S, fail,
                pdf_off, hit_off, chi2, q);
-    }
-}
-
-/* The cosine warp (lights.c): rectangles and triangles sampled by solid
- * angle for a receiver of normal n. Per point and normal: each sample's
- * pdf is the one the hit side (light_intersect, light_triangle_pdf) gives
- * along its direction with the same normal; the hit side's pdf integrates
- * to 1 over the light (midpoint rule on the light's area, pdf cos_l / d^2);
- * and the points fall on a 4 x 4 grid of the light (of the triangle's unit
- * square, its cells cut by the diagonal) as that pdf's integrals over the
- * cells say (chi-square, Wilson-Hilferty 1e-4 quantile). */
-static double warp_cell_pdf(const light_t *l, vec3 x, vec3 nr, double a0, double b0, double h, int tri) {
-    const int N = 48;
-    double sum = 0.0, dh = h / N;
-    for (int i = 0; i < N; i++)
-        for (int j = 0; j < N; j++) {
-            double a = a0 + (i + 0.5) * dh, b = b0 + (j + 0.5) * dh, wt = 1.0;
-            if (tri) {  /* the triangle (0,0), (1,0), (0,1): cells on the diagonal are halved */
-                double e = a + b - 1.0;
-                if (e > 1e-9) continue;
-                if (e > -1e-9) wt = 0.5;
-            }
-            vec3 p = tri ? vadd(l->p, vadd(vscale(l->u, (float)a), vscale(l->v, (float)b)))
-                         : vadd(l->rect_corner, vadd(vscale(l->rect_x, (float)a), vscale(l->rect_y, (float)b)));
-            vec3 d = vsub(p, x);
-            float t = vlen(d), pdf, tt;
-            d = vscale(d, 1.0f / t);
-            vec3 le;
-            if (tri) pdf = light_triangle_pdf(l, x, nr, d, t);
-            else if (!light_intersect(l, x, nr, d, INFINITY, &tt, &le, &pdf)) pdf = 0.0f;
-            double cos_l = fabs((double)vdot(d, l->n));
-            sum += wt * (double)pdf * cos_l / ((double)t * t) * dh * dh;
-        }
-    return sum;
-}
-
-static void test_light_cosine_warp(void) {
-    g_test = "light_cosine_warp";
-    trng r = {31};
-    for (int tri = 0; tri < 2; tri++) {
-        float row[LIGHT_FLOATS] = {0};
-        row[0] = LIGHT_RECT;
-        row[1] = row[2] = row[3] = 1.0f;
-        row[7] = 0.5f;   /* the rectangle: 1 along x, 1 along y, normal +z */
-        row[11] = 0.5f;
-        light_t l;
-        CHECK(light_from_row(&l, row) == 0 && l.rect_solid_angle);
-        if (tri) {  /* the triangle (0,0,0), (1,0,0), (0,1,0), as the export and the set build fill it */
-            l.type = LIGHT_TRIANGLE;
-            l.p = v3(0, 0, 0);
-            l.u = v3(1, 0, 0);
-            l.v = v3(0, 1, 0);
-            l.n = v3(0, 0, 1);
-            l.area = 0.5f;
-            l.tri_longest2 = 2.0f;
-            l.tri_longest = sqrtf(2.0f);
-        }
-        /* Points in front (for the triangle, both sides), close and oblique,
-         * with normals facing, tilted, edge-on and away. */
-        const vec3 xs[] = {{0.2f, 0.1f, 0.3f}, {1.2f, -0.4f, 0.5f}, {0.3f, 0.3f, 0.05f}, {0.1f, 0.2f, -0.4f}};
-        const vec3 ns[] = {{0, 0, -1}, {0.6f, 0, -0.8f}, {0, 1, 0}, {0.48f, -0.6f, 0.64f}};
-        int n = 200000;
-        for (int k = 0; k < 4; k++) {
-            vec3 x = xs[k];
-            if (!tri && x.z < 0.0f) continue;  /* behind the one-sided rectangle */
-            for (int m = 0; m < 4; m++) {
-                vec3 nr = vnorm(ns[m]);
-                double e[16], total = 0.0;
-                for (int c = 0; c < 16; c++) total += e[c] = warp_cell_pdf(&l, x, nr, 0.25 * (c % 4), 0.25 * (c / 4), 0.25, tri);
-                int hist[16] = {0}, fail = 0, hit_off = 0, warped = 0;
-                for (int i = 0; i < n; i++) {
-                    light_sample_t s;
-                    if (!light_sample(&l, x, nr, trng_f(&r), trng_f(&r), &s)) { fail++; continue; }
-                    float t, pdf;
-                    vec3 le;
-                    if (tri) pdf = light_triangle_pdf(&l, x, nr, s.wi, s.dist);
-                    else if (!light_intersect(&l, x, nr, s.wi, INFINITY, &t, &le, &pdf)) pdf = 0.0f;
-                    if (!RCLOSE(pdf, s.pdf, 1e-3)) hit_off++;
-                    float plain;  /* the same point's pdf for a receiver without a normal */
-                    if (tri) plain = light_triangle_pdf(&l, x, v3(0, 0, 0), s.wi, s.dist);
-                    else if (!light_intersect(&l, x, v3(0, 0, 0), s.wi, INFINITY, &t, &le, &plain)) plain = 0.0f;
-                    warped += !RCLOSE(pdf, plain, 1e-2);
-                    vec3 q = tri ? s.p : vsub(s.p, l.rect_corner);
-                    int a = (int)floor(q.x * 4.0), b = (int)floor(q.y * 4.0);
-                    hist[(a < 0 ? 0 : a > 3 ? 3 : a) + 4 * (b < 0 ? 0 : b > 3 ? 3 : b)]++;
-                }
-                double chi2 = 0.0;
-                int cells = 0;
-                for (int c = 0; c < 16; c++) {
-                    if (!(e[c] > 0.0)) { chi2 += hist[c] ? 1e9 : 0.0; continue; }
-                    double ec = e[c] * n;
-                    chi2 += (hist[c] - ec) * (hist[c] - ec) / ec;
-                    cells++;
-                }
-                double df = cells - 1, z = 3.72, wa = 2.0 / (9.0 * df), q = df * pow(1.0 - wa + z * sqrt(wa), 3.0);
-                /* Points 0 and 2 see the light over more than 1.8 sr: warped. */
-                CHECKF(fail == 0 && hit_off <= n / 10000 && fabs(total - 1.0) < 2e-3 && chi2 < q &&
-                       (warped > n / 2 || (k != 0 && k != 2)),
-                       "%s, point %d, normal %d: %d failed, %d hit pdfs differ, pdf integral %.5f, chi2 %.1f (limit %.1f), "
-                       "%d warped", tri ? "triangle" : "rectangle", k, m, fail, hit_off, total, chi2, q, warped);
-            }
-        }
     }
 }
 
@@ -2164,7 +2062,7 @@ static void test_light_tree_ray_walk(void) {
         for (int32_t li = 0; li < set.count; li++) {
             float t, pdf;
             vec3 le;
-            if (!light_intersect(&set.lights[li], o, v3(0, 0, 0), d, tmax, &t, &le, &pdf)) continue;
+            if (!light_intersect(&set.lights[li], o, d, tmax, &t, &le, &pdf)) continue;
             found++;
             if (!seen[li]) missed++;
         }
@@ -2209,7 +2107,6 @@ int main(void) {
     test_environment();
     test_sampler_index_past_2_32();
     test_sphere_light_sample_matches_intersect();
-    test_light_cosine_warp();
     test_light_tree_pdf_sums_to_one();
     test_light_tree_chi_square();
     test_light_tree_ray_walk();
