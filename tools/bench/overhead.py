@@ -146,6 +146,11 @@ def main():
         row = [" -> ".join(v) for v in zip(*cells)]
         lines.append([os.path.basename(blend).rsplit(".", 1)[0], *row])
     if a.markdown:
+        sys.path.insert(0, os.path.join(ROOT, "tools"))
+        import runinfo
+        cmd = "tools/bench/overhead.py " + " ".join(sys.argv[1:])
+        print("\n" + runinfo.header(cmd) + f"\n\n{a.resolution[0]}×{a.resolution[1]}, time limit {a.time_limit:g} s, "
+              f"{a.runs} runs; shares of threads × wall.\n")
         print("| " + " | ".join(head) + " |")
         print("|" + "---|" * len(head))
         for l in lines:
