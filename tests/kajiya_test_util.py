@@ -155,10 +155,10 @@ def assert_agree(images, block, n_tests=None, rel_floor=1e-4, families=1, label=
         f"whole image {mk.mean() / mc.mean():.4f}")
 
 
-def record_films_and_tiles(monkeypatch):
-    """(films, calls): every Film the engine makes, and the sorted keyword
-    names of every render_tile call, for the tests that a pass turned off
-    costs no buffer and no argument."""
+def record_films_and_tiles(monkeypatch, record=lambda args, kwargs: sorted(kwargs)):
+    """(films, calls): every Film the engine makes, and record(args, kwargs)
+    of every render_tile call (by default its sorted keyword names, for the
+    tests that a pass turned off costs no buffer and no argument)."""
     from addon import engine as engine_module
     from addon.native import _core
     films, calls = [], []
@@ -176,7 +176,7 @@ def record_films_and_tiles(monkeypatch):
             return getattr(self.scene, name)
 
         def render_tile(self, *args, **kwargs):
-            calls.append(sorted(kwargs))
+            calls.append(record(args, kwargs))
             return self.scene.render_tile(*args, **kwargs)
     monkeypatch.setattr(engine_module, "Film", recording_film)
     monkeypatch.setattr(_core, "Scene", RecordingScene)

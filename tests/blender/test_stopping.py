@@ -3,7 +3,7 @@ estimate every render reports."""
 
 import numpy as np
 
-from kajiya_test_util import exr_string_attributes, render_to_array
+from kajiya_test_util import exr_string_attributes, record_films_and_tiles, render_to_array
 from addon.film import EPSILON
 from bscenes import cornell
 
@@ -32,21 +32,7 @@ def test_a_background_time_limit_takes_few_passes(bpy_kajiya, cornell_blend, tmp
     measures the rate) one long pass and one to fill the rest, not a
     doubling series, each of which ends waiting for its last tile."""
     bpy = bpy_kajiya
-    from addon.native import _core
-    starts = []
-    real_scene = _core.Scene
-
-    class RecordingScene:
-        def __init__(self, *args, **kwargs):
-            self.scene = real_scene(*args, **kwargs)
-
-        def __getattr__(self, name):
-            return getattr(self.scene, name)
-
-        def render_tile(self, *args, **kwargs):
-            starts.append(args[4])
-            return self.scene.render_tile(*args, **kwargs)
-    monkeypatch.setattr(_core, "Scene", RecordingScene)
+    _, starts = record_films_and_tiles(monkeypatch, lambda args, kwargs: args[4])  # each call's first sample
     assert bpy.app.background
     scene = cornell(bpy, cornell_blend, 32, 1 << 20)
     scene.kajiya.time_limit = 2.0
