@@ -14,7 +14,7 @@ HDR := $(wildcard *.h)
 OUT ?= ../_core.abi3.so
 
 $(OUT): $(SRC) $(HDR) Makefile
-	$(CC) $(CFLAGS) -I$(PY_INCLUDE) -shared -o $@ $(SRC) $(LDFLAGS) -lm
+	$(CC) $(CFLAGS) -pthread -I$(PY_INCLUDE) -shared -o $@ $(SRC) $(LDFLAGS) -lm
 
 clean:
 	rm -f $(OUT)

@@ -75,6 +75,8 @@ int bvh_build_mesh_motion(bvh_t *bvh, const float *vert, int32_t nv, const int32
 /* The same over triangles known to be good, 9 floats each (their corners).
  * Returns 0 on success, -1 on allocation failure. */
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count);
+/* bvh_build on one thread: the same tree, for the tests to compare. */
+int bvh_build_serial(bvh_t *bvh, const float *verts, int32_t tri_count);
 void bvh_free(bvh_t *bvh);
 /* The tree's SAH cost relative to the root's box (a quality measure for
  * benchmarks): 1 per node visited, 1 per triangle tested, of the binary

@@ -13,11 +13,15 @@
  * SAH sweep instead (sorted by networks, split_small) and choose between a
  * leaf and a split by the SAH. The binary splits become the 4-wide tree's
  * nodes as they are decided (build_wide), never stored as a binary tree
- * and collapsed afterwards. The tree depends on the input order only (no
- * threads, no hashing). */
+ * and collapsed afterwards. The root's subtrees of a large tree are built
+ * on threads of their own (build_subtrees), each into nodes of its own
+ * that are then put where the one-thread build puts them: the tree depends
+ * on the input order only (no hashing), not on the threads. */
 #include "bvh.h"
 #include "simd4.h"
 
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #if defined(__linux__)
@@ -26,6 +30,11 @@
 #endif
 
 #define BVH_BINS 16
+/* A tree of at least this many triangles builds the root's subtrees on
+ * threads; smaller builds take less than a thread's start-up would save. */
+#ifndef BVH_PARALLEL_MIN
+#define BVH_PARALLEL_MIN 65536
+#endif
 /* References asked for ahead in the linear passes: the top levels' ranges
  * are far larger than the caches. A hint only. */
 #define BVH_PREFETCH 32
@@ -112,6 +121,7 @@ typedef struct {
     bvh4_node *out;
     int32_t next, cap, max_depth;
     double sah;
+    int parallel;          /* the root's subtrees may be built on threads */
 } builder;
 
 /* The arrays a traversal reads at random (nodes, triangles) on huge pages
@@ -747,6 +757,102 @@ static double box_half_area_d(const box4 *b) {
  * root's box, 1 per node visited and 1 per triangle tested, each weighted
  * by the node's area over the root's) takes each binary node once, as a
  * leaf slot or as an opened node, from its exact box. */
+static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t level, box4 *box_out);
+
+/* One of the root's subtrees, built by build_wide into nodes of its own:
+ * its root at 0, the rest from 1 on, in the order the one-thread build
+ * gives them. */
+typedef struct {
+    builder bd;
+    bin_node self;
+    int32_t level;
+    box4 box;
+    int rc;
+} subtree_job;
+
+typedef struct {
+    subtree_job *jobs;
+    const int *order;      /* the jobs, largest first */
+    int count;
+    atomic_int next;
+} subtree_queue;
+
+static void *subtree_worker(void *arg) {
+    subtree_queue *q = arg;
+    for (;;) {
+        int k = atomic_fetch_add(&q->next, 1);
+        if (k >= q->count) return NULL;
+        subtree_job *j = &q->jobs[q->order[k]];
+        j->rc = build_wide(&j->bd, &j->self, 0, j->level, &j->box);
+    }
+}
+
+/* build_wide's recursion into the interior slots of the root's node, on
+ * threads: each subtree in nodes of its own, then copied into bd's where
+ * the one-thread build would have put them (its root at child_of[k], its
+ * other nodes in order from bd->next on, slot after slot), their interior
+ * children renumbered. bd's SAH sum adds theirs in slot order (the same
+ * terms, another association). */
+static int build_subtrees(builder *bd, const bin_node *slot, const int32_t *count, const int32_t *child_of, int n,
+                          int32_t level, box4 *box) {
+    subtree_job jobs[4];
+    int index[4], order[4], njobs = 0;
+    for (int k = 0; k < n; k++) {
+        if (count[k] >= 0) continue;
+        subtree_job *j = &jobs[njobs];
+        int32_t tris = slot[k].end - slot[k].start;
+        j->bd = (builder){bd->refs, NULL, 1, (int32_t)(((int64_t)tris + 2) / 3), 0, 0.0, 0};
+        j->bd.out = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)j->bd.cap);
+        j->self = slot[k];
+        j->level = level;
+        j->rc = -1;
+        index[njobs] = k;
+        order[njobs] = njobs;
+        if (!j->bd.out) {
+            for (int i = 0; i < njobs; i++) free(jobs[i].bd.out);
+            return -1;
+        }
+        njobs++;
+    }
+    for (int a = 1; a < njobs; a++)  /* largest first: the threads end together */
+        for (int b = a; b > 0 && jobs[order[b]].self.end - jobs[order[b]].self.start >
+                                  jobs[order[b - 1]].self.end - jobs[order[b - 1]].self.start; b--) {
+            int t = order[b]; order[b] = order[b - 1]; order[b - 1] = t;
+        }
+    subtree_queue q = {jobs, order, njobs, 0};
+#if defined(_SC_NPROCESSORS_ONLN)
+    long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+#else
+    long cpus = 2;
+#endif
+    int extra = (int)(cpus < njobs ? cpus : njobs) - 1;
+    pthread_t th[3];
+    int started = 0;
+    for (; started < extra; started++)
+        if (pthread_create(&th[started], NULL, subtree_worker, &q) != 0) break;  /* fewer threads: still built */
+    subtree_worker(&q);
+    for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
+    int rc = 0;
+    for (int i = 0; i < njobs; i++) {
+        subtree_job *j = &jobs[i];
+        if (j->rc != 0 || bd->next + (j->bd.next - 1) > bd->cap) { rc = -1; continue; }
+        if (rc) continue;
+        int32_t base = bd->next, root = child_of[index[i]];
+        for (int32_t local = 0; local < j->bd.next; local++) {
+            bvh4_node *w = &bd->out[local == 0 ? root : base + local - 1];
+            *w = j->bd.out[local];
+            for (int c = 0; c < 4; c++)
+                if (w->count[c] < 0) w->child[c] = base + w->child[c] - 1;
+        }
+        bd->next += j->bd.next - 1;
+        bd->sah += j->bd.sah;
+        if (j->bd.max_depth > bd->max_depth) bd->max_depth = j->bd.max_depth;
+        box[index[i]] = j->box;
+    }
+    for (int i = 0; i < njobs; i++) free(jobs[i].bd.out);
+    return rc;
+}
+
 static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t level, box4 *box_out) {
     bin_node slot[4];
     int8_t from[4], up[3];  /* the opened node each slot, and each opened node, came from (-1: none) */
@@ -792,8 +898,12 @@ static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t lev
         }
     }
     for (int k = n; k < 4; k++) box[k] = box_empty();
-    for (int k = 0; k < n; k++)
-        if (count[k] < 0 && build_wide(bd, &slot[k], child_of[k], level + 1, &box[k]) != 0) return -1;
+    if (level == 1 && bd->parallel && self->end - self->start >= BVH_PARALLEL_MIN) {
+        if (build_subtrees(bd, slot, count, child_of, n, level + 1, box) != 0) return -1;
+    } else {
+        for (int k = 0; k < n; k++)
+            if (count[k] < 0 && build_wide(bd, &slot[k], child_of[k], level + 1, &box[k]) != 0) return -1;
+    }
     box4 all = box_empty();
     for (int k = 0; k < n; k++) {
         box_grow(&all, box[k].lo, box[k].hi);
@@ -879,11 +989,12 @@ static bvh4_node *shrink_nodes(bvh4_node *nodes, int32_t count) {
 /* Builds over the n references in a->tv (bounds: their box), then fills
  * it with the corners in leaf order. The arrays go to bvh; 0, or -1
  * (everything freed). */
-static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *bounds, const tri_source *src) {
+static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *bounds, const tri_source *src,
+                           int parallel) {
     float *tv = a->tv;
     int32_t *idx = a->idx;
     prim_ref *refs = (prim_ref *)(void *)tv;
-    builder bd = {refs, a->nodes, 1, a->cap, 1, 0.0};
+    builder bd = {refs, a->nodes, 1, a->cap, 1, 0.0, parallel};
     bin_node root;
     box4 box;
     decide(&bd, &root, 0, n, bounds, 0);
@@ -1027,7 +1138,7 @@ static int build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *
         return 0;
     }
     tri_source src = {NULL, vert, tris};
-    if (build_over_refs(bvh, &ba, k, &bounds, &src) != 0) return -1;
+    if (build_over_refs(bvh, &ba, k, &bounds, &src, 1) != 0) return -1;
     if (!motion_vert) return 0;
     /* The steps of each triangle together, in leaf order. */
     bvh->motion_verts = malloc(sizeof(float) * 9 * (size_t)steps * (size_t)k);
@@ -1046,7 +1157,7 @@ static int build_mesh(bvh_t *bvh, const float *vert, int32_t nv, const int32_t *
     return 0;
 }
 
-int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
+static int build_rows(bvh_t *bvh, const float *verts, int32_t tri_count, int parallel) {
     memset(bvh, 0, sizeof(*bvh));
     bvh->tri_count = tri_count;
     if (tri_count <= 0) return 0;
@@ -1063,8 +1174,11 @@ int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) {
         ref_set(&refs[i], f4_xyz(f4_min(c0, f4_min(c1, c2))), f4_xyz(f4_max(c0, f4_max(c1, c2))), i, &bounds);
     }
     tri_source src = {verts, NULL, NULL};
-    return build_over_refs(bvh, &ba, tri_count, &bounds, &src);
+    return build_over_refs(bvh, &ba, tri_count, &bounds, &src, parallel);
 }
+
+int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) { return build_rows(bvh, verts, tri_count, 1); }
+int bvh_build_serial(bvh_t *bvh, const float *verts, int32_t tri_count) { return build_rows(bvh, verts, tri_count, 0); }
 
 /* ---- the 4-wide tree ------------------------------------------------------ */
 

@@ -32,14 +32,14 @@ CFLAGS=(-std=c11 -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined,flo
 EXTRA=(${EXTRA_CFLAGS:-})
 
 BIN="$OUT_DIR/test_core"
-"$CC" "${CFLAGS[@]}" "${EXTRA[@]}" -I"$CORE" -o "$BIN" "$ROOT/tests/c/test_core.c" "${SRC[@]}" -lm
+"$CC" "${CFLAGS[@]}" "${EXTRA[@]}" -I"$CORE" -o "$BIN" "$ROOT/tests/c/test_core.c" "${SRC[@]}" -lm -pthread
 
 # The binary links its own sanitizer runtimes: a preload inherited from
 # tools/dev/sanitize.sh must not be applied twice. Leaks are checked here too
 # (the core's C code alone, no CPython), where LeakSanitizer can run.
 # The curve primitive's tests (tests/c/test_curve.c): a program of their own, of the files it needs.
 "$CC" "${CFLAGS[@]}" "${EXTRA[@]}" -I"$CORE" -o "$OUT_DIR/test_curve" "$ROOT/tests/c/test_curve.c" \
-    "$CORE/curve.c" "$CORE/bvh.c" "$CORE/bvh_build.c" -lm
+    "$CORE/curve.c" "$CORE/bvh.c" "$CORE/bvh_build.c" -lm -pthread
 for b in "$OUT_DIR/test_curve" "$BIN"; do
     env -u LD_PRELOAD \
         ASAN_OPTIONS="${CTEST_ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1}" \

@@ -1136,6 +1136,31 @@ static void test_bvh_build_paths(void) {
     free(v);
 }
 
+/* From 65,536 triangles the root's subtrees are built on threads: the
+ * same tree as one thread's, byte for byte, and right (under the
+ * sanitizers, the threads' writes stay in their own nodes). */
+static void test_bvh_threaded_build(void) {
+    g_test = "bvh_threaded_build";
+    trng g = {47};
+    enum { N = 70000 };
+    float *v = malloc(sizeof(float) * 9 * N);
+    for (int i = 0; i < N; i++)
+        random_triangle(&g, v + 9 * i, v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), trng_range(&g, -1, 1)), 0.02f);
+    bvh_t a, b;
+    CHECK(bvh_build(&a, v, N) == 0);
+    CHECK(bvh_build_serial(&b, v, N) == 0);
+    CHECK(a.node_count == b.node_count && a.depth == b.depth);
+    CHECK(memcmp(a.nodes, b.nodes, sizeof(bvh4_node) * (size_t)a.node_count) == 0);
+    CHECK(memcmp(a.tri_index, b.tri_index, sizeof(int32_t) * N) == 0);
+    CHECK(memcmp(a.tri_verts, b.tri_verts, sizeof(float) * 9 * N) == 0);
+    CHECK(CLOSE(bvh_sah_cost(&a), bvh_sah_cost(&b), 1e-9));
+    bvh_free(&a);
+    bvh_free(&b);
+    int hits, bad = bvh_check(v, N, &g, 100, &hits);
+    CHECKF(bad == 0 && hits > 0, "threaded: %d problems, %d hits", bad, hits);
+    free(v);
+}
+
 /* ---- BSDFs ------------------------------------------------------------------ */
 
 static void set_lobe(float *row, int i, int type, float r, float g, float b, float n, float ior) {
@@ -2093,6 +2118,7 @@ int main(void) {
     test_bvh_motion_vs_brute();
     test_bvh_degenerate();
     test_bvh_build_paths();
+    test_bvh_threaded_build();
     test_material_from_row();
     test_fresnel();
     test_bsdf_sample_weight();
