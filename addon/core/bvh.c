@@ -1,12 +1,13 @@
-/* The 4-wide BVH's traversal: closest hit and any hit, one SSE slab test
- * per node, a leaf's triangles screened four at a time. The tree is built
- * in bvh_build.c. */
+/* The wide BVH's traversal: closest hit and any hit, SSE slab tests of a
+ * node's slots four at a time, a leaf's triangles screened four at a time.
+ * The traversals of each width are bvh_wide.h's, included once for 4-wide
+ * and once for 8-wide trees. The tree is built in bvh_build.c. */
 #include "bvh.h"
 #include "simd4.h"
 
 #include <float.h>
 
-/* Slab test of a node's four boxes, with every far distance widened by
+/* Slab test of a node's boxes, with every far distance widened by
  * 1 + 2 gamma_3, so rounding never culls a box the triangle test would hit,
  * even at a box's corner (pbrt-v4, Bounds3::IntersectP). The near plane of
  * each axis is chosen by the sign of the inverse direction once per ray
@@ -22,63 +23,6 @@ typedef struct {
 } slab_ray;
 
 static const float k_slab_widen = 1.0f + 2.0f * (3 * (FLT_EPSILON * 0.5f)) / (1.0f - 3 * (FLT_EPSILON * 0.5f));
-
-static inline slab_ray slab_ray_make(const ray_t *r) {
-    slab_ray s;
-    s.ox = f4_splat(r->o.x); s.oy = f4_splat(r->o.y); s.oz = f4_splat(r->o.z);
-    s.ix = f4_splat(r->inv_d.x); s.iy = f4_splat(r->inv_d.y); s.iz = f4_splat(r->inv_d.z);
-    /* -0 gives -inf: negative */
-    s.nx = r->inv_d.x < 0.0f ? 12 : 0; s.fx = 12 - s.nx;
-    s.ny = r->inv_d.y < 0.0f ? 16 : 4; s.fy = 20 - s.ny;
-    s.nz = r->inv_d.z < 0.0f ? 20 : 8; s.fz = 28 - s.nz;
-    return s;
-}
-
-/* Bit k set: the ray enters slot k's box before tmax, at tnear[k]. */
-static inline unsigned slab4(const bvh4_node *n, const slab_ray *r, float tmax, float tnear[4]) {
-    const float *b = &n->bounds[0][0];
-#ifdef BVH_SSE
-    const __m128 widen = _mm_set1_ps(k_slab_widen);
-    __m128 tnx = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->nx), r->ox), r->ix);
-    __m128 tny = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->ny), r->oy), r->iy);
-    __m128 tnz = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->nz), r->oz), r->iz);
-    __m128 tfx = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->fx), r->ox), r->ix), widen);
-    __m128 tfy = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->fy), r->oy), r->iy), widen);
-    __m128 tfz = _mm_mul_ps(_mm_mul_ps(_mm_sub_ps(_mm_load_ps(b + r->fz), r->oz), r->iz), widen);
-    __m128 t0 = _mm_max_ps(tnz, _mm_max_ps(tny, _mm_max_ps(tnx, _mm_setzero_ps())));
-    __m128 t1 = _mm_min_ps(tfz, _mm_min_ps(tfy, _mm_min_ps(tfx, _mm_set1_ps(tmax))));
-    _mm_storeu_ps(tnear, t0);
-    return (unsigned)_mm_movemask_ps(_mm_cmple_ps(t0, t1));
-#else
-    const float o[3] = {r->ox.v[0], r->oy.v[0], r->oz.v[0]}, inv[3] = {r->ix.v[0], r->iy.v[0], r->iz.v[0]};
-    const int near[3] = {r->nx, r->ny, r->nz}, far[3] = {r->fx, r->fy, r->fz};
-    unsigned mask = 0;
-    for (int k = 0; k < 4; k++) {
-        float t0 = 0.0f, t1 = tmax;
-        for (int a = 0; a < 3; a++) {
-            float tn = (b[near[a] + k] - o[a]) * inv[a];
-            float tf = (b[far[a] + k] - o[a]) * inv[a] * k_slab_widen;
-            t0 = tn > t0 ? tn : t0;
-            t1 = tf < t1 ? tf : t1;
-        }
-        tnear[k] = t0;
-        mask |= (unsigned)(t0 <= t1) << k;
-    }
-    return mask;
-#endif
-}
-
-/* A slot the traversal will visit next: its node or its triangles, fetched
- * while the nearer slots are traversed. */
-static inline void prefetch_slot(const bvh_t *bvh, int32_t child, int32_t count) {
-#if defined(__GNUC__)
-    const char *p = count < 0 ? (const char *)&bvh->nodes[child] : (const char *)(bvh->tri_verts + 9 * (size_t)child);
-    __builtin_prefetch(p);
-    __builtin_prefetch(p + 64);
-#else
-    (void)bvh; (void)child; (void)count;
-#endif
-}
 
 /* The watertight test (intersect_triangle) of min(count, 4) triangles at tv,
  * one a lane, with the same float operations in the same order (subtract,
@@ -230,153 +174,41 @@ static inline int leaf_any(const bvh_t *bvh, const ray_t *ray, int32_t first, in
     return 0;
 }
 
-/* No tree is deeper than BVH4_MAX_DEPTH (bvh_build.c asserts it); a level
- * defers at most 3 slots, and a node briefly holds its 4 on the stack. */
-#define BVH4_STACK (3 * BVH4_MAX_DEPTH + 1)
-
 /* A slot to visit: a node (count < 0) or a leaf, and where the ray enters it. */
 typedef struct {
     int32_t child, count;
     float t;
 } bvh4_ref;
 
+#define BVH_W 4
+#define BVH_NODE bvh4_node
+#define BVH_NODES nodes
+#define BVH_FN(name) name##_w4
+#include "bvh_wide.h"
+#undef BVH_W
+#undef BVH_NODE
+#undef BVH_NODES
+#undef BVH_FN
+
+#define BVH_W 8
+#define BVH_NODE bvh8_node
+#define BVH_NODES nodes8
+#define BVH_FN(name) name##_w8
+#include "bvh_wide.h"
+#undef BVH_W
+#undef BVH_NODE
+#undef BVH_NODES
+#undef BVH_FN
+
 int bvh_intersect(const bvh_t *bvh, const ray_t *ray, float tmax, hit_t *hit) {
-    hit->prim = -1;
-    hit->t = tmax;
-    if (bvh->node_count == 0) return 0;
-    slab_ray sr = slab_ray_make(ray);
-    bvh4_ref stack[BVH4_STACK];
-    int sp = 0;
-    bvh4_ref cur = {0, -1, 0.0f};
-    for (;;) {
-        if (cur.count < 0) {
-            const bvh4_node *n = &bvh->nodes[cur.child];
-            float tn[4];
-            unsigned mask = slab4(n, &sr, hit->t, tn);
-            if (mask) {
-                int k = lowest_bit(mask);
-                mask &= mask - 1;
-                bvh4_ref a = {n->child[k], n->count[k], tn[k]};
-                if (!mask) { cur = a; continue; }
-                k = lowest_bit(mask);
-                mask &= mask - 1;
-                bvh4_ref b = {n->child[k], n->count[k], tn[k]};
-                if (b.t < a.t) { bvh4_ref tmp = a; a = b; b = tmp; }
-                if (!mask) {  /* two: the far one waits */
-                    prefetch_slot(bvh, b.child, b.count);
-                    if (sp < BVH4_STACK) stack[sp++] = b;
-                    cur = a;
-                    continue;
-                }
-                /* Three or four: onto the stack farthest first by insertion
-                 * (ties keep slot order), the nearest taken back off. */
-                int base = sp;
-                if (sp + 4 > BVH4_STACK) break;  /* cannot happen: see BVH4_STACK */
-                prefetch_slot(bvh, a.child, a.count);
-                prefetch_slot(bvh, b.child, b.count);
-                stack[sp++] = b;
-                stack[sp++] = a;
-                while (mask) {
-                    k = lowest_bit(mask);
-                    mask &= mask - 1;
-                    bvh4_ref c = {n->child[k], n->count[k], tn[k]};
-                    prefetch_slot(bvh, c.child, c.count);
-                    int j = sp++;
-                    while (j > base && stack[j - 1].t < c.t) { stack[j] = stack[j - 1]; j--; }
-                    stack[j] = c;
-                }
-                cur = stack[--sp];
-                continue;
-            }
-        } else if (bvh->motion_steps) {
-            /* A deforming mesh's leaf: each triangle at the ray's time. */
-            for (int32_t k = cur.child; k < cur.child + cur.count; k++) {
-                float tri[9], t, b[3];
-                if (intersect_triangle(ray, bvh_triangle_at(bvh, k, ray->time, tri), hit->t, &t, b)) {
-                    hit->t = t;
-                    hit->b[0] = b[0]; hit->b[1] = b[1]; hit->b[2] = b[2];
-                    hit->prim = k;
-                }
-            }
-        } else {
-            leaf_closest(bvh, ray, cur.child, cur.count, hit);
-        }
-        /* The next deferred slot the ray still enters before the closest hit
-         * so far (a box is culled by t0 > hit->t, as its slab test would). */
-        while (sp > 0 && stack[sp - 1].t > hit->t) sp--;
-        if (sp == 0) break;
-        cur = stack[--sp];
-    }
-    return hit->prim >= 0;
+    return bvh->width == 8 ? bvh_intersect_w8(bvh, ray, tmax, hit) : bvh_intersect_w4(bvh, ray, tmax, hit);
 }
 
 int bvh_occluded(const bvh_t *bvh, const ray_t *ray, float tmax) {
-    if (bvh->node_count == 0) return 0;
-    slab_ray sr = slab_ray_make(ray);
-    int32_t stack[BVH4_STACK];
-    int sp = 0;
-    int32_t ni = 0;
-    for (;;) {
-        const bvh4_node *n = &bvh->nodes[ni];
-        float tn[4];
-        unsigned mask = slab4(n, &sr, tmax, tn);
-        while (mask) {
-            int k = lowest_bit(mask);
-            mask &= mask - 1;
-            if (n->count[k] < 0) {
-                prefetch_slot(bvh, n->child[k], -1);
-                if (sp < BVH4_STACK) stack[sp++] = n->child[k];
-                continue;
-            }
-            /* Any hit ends the search: leaves are tested as they are found. */
-            if (bvh->motion_steps) {
-                for (int32_t j = n->child[k]; j < n->child[k] + n->count[k]; j++) {
-                    float tri[9], t, b[3];
-                    if (intersect_triangle(ray, bvh_triangle_at(bvh, j, ray->time, tri), tmax, &t, b)) return 1;
-                }
-                continue;
-            }
-            if (leaf_any(bvh, ray, n->child[k], n->count[k], tmax)) return 1;
-        }
-        if (sp == 0) break;
-        ni = stack[--sp];
-    }
-    return 0;
+    return bvh->width == 8 ? bvh_occluded_w8(bvh, ray, tmax) : bvh_occluded_w4(bvh, ray, tmax);
 }
 
-/* The same tree over primitives other than triangles (curve.c's segments):
- * each leaf's range goes to leaf(), which lowers *tmax on a closer hit and
- * returns 1 then. Nearest slots first; any: stop at the first hit. The
- * triangle traversals above stay as they are, with their leaf tests inline. */
 int bvh_traverse(const bvh_t *bvh, const ray_t *ray, float tmax, bvh_leaf_fn leaf, const void *ctx, int any) {
-    if (bvh->node_count == 0) return 0;
-    slab_ray sr = slab_ray_make(ray);
-    bvh4_ref stack[BVH4_STACK];
-    int sp = 0, found = 0;
-    stack[sp++] = (bvh4_ref){0, -1, 0.0f};
-    while (sp > 0) {
-        bvh4_ref cur = stack[--sp];
-        if (cur.t > tmax) continue;
-        if (cur.count >= 0) {
-            if (cur.count > 0 && leaf(ctx, ray, cur.child, cur.count, &tmax)) {
-                found = 1;
-                if (any) return 1;
-            }
-            continue;
-        }
-        const bvh4_node *n = &bvh->nodes[cur.child];
-        float tn[4];
-        unsigned mask = slab4(n, &sr, tmax, tn);
-        if (sp + 4 > BVH4_STACK) break;  /* cannot happen: see BVH4_STACK */
-        int base = sp;
-        while (mask) {
-            int k = lowest_bit(mask);
-            mask &= mask - 1;
-            bvh4_ref c = {n->child[k], n->count[k], tn[k]};
-            int j = sp++;
-            while (j > base && stack[j - 1].t < c.t) { stack[j] = stack[j - 1]; j--; }
-            stack[j] = c;
-        }
-    }
-    return found;
+    return bvh->width == 8 ? bvh_traverse_w8(bvh, ray, tmax, leaf, ctx, any)
+                           : bvh_traverse_w4(bvh, ray, tmax, leaf, ctx, any);
 }

@@ -1,4 +1,4 @@
-/* Bounding volume hierarchy over triangles: a 4-wide tree built from
+/* Bounding volume hierarchy over triangles: a 4- or 8-wide tree built from
  * binned SAH binary splits (bvh_build.c), stack traversal (bvh.c). */
 #ifndef KAJIYA_BVH_H
 #define KAJIYA_BVH_H
@@ -18,14 +18,37 @@ typedef struct {
     int32_t count[4];
 } bvh4_node;
 
+/* The same with eight slots, 256 bytes on four lines, for large trees:
+ * eight children halve the levels a ray descends, so half as many loads of
+ * a node wait for the one before (Embree's BVH8; Wald et al., "Embree: A
+ * Kernel Framework for Efficient CPU Ray Tracing", 2014), which is what a
+ * ray's time goes to once the tree is far larger than the caches; in a
+ * small tree, which the caches hold, its extra box and triangle tests cost
+ * more than they save. */
+typedef struct {
+    _Alignas(64) float bounds[6][8];
+    int32_t child[8];
+    int32_t count[8];
+} bvh8_node;
+
+/* Trees of at least this many triangles are 8-wide, with leaves of up to
+ * 7 triangles; smaller ones 4-wide, with leaves of up to 4 (bench.py
+ * --scaling, ns a ray 8-wide against 4-wide: 1k triangles 1.00, 10k 0.92,
+ * 100k 0.85-0.95, 1M 0.90). */
+#ifndef BVH8_MIN_TRIS
+#define BVH8_MIN_TRIS 8192
+#endif
+
 /* Levels no tree of bvh_build exceeds (the root is level 1): the traversal's
  * fixed stack holds this many (bvh_build.c checks the bound). */
 #define BVH4_MAX_DEPTH 80
 
 typedef struct {
-    bvh4_node *nodes;      /* the root at 0 (64-byte aligned) */
+    int32_t width;         /* 4 or 8 (0: an empty tree, traversed as 4-wide) */
+    bvh4_node *nodes;      /* a 4-wide tree's, the root at 0 (64-byte aligned), else NULL */
+    bvh8_node *nodes8;     /* an 8-wide tree's, else NULL */
     int32_t node_count;
-    int32_t depth;         /* levels of the 4-wide tree (1: the root alone) */
+    int32_t depth;         /* levels of the wide tree (1: the root alone) */
     float bmin[3], bmax[3];/* all triangles' box */
     double sah;            /* the binary tree's SAH cost (bvh_sah_cost) */
     float *tri_verts;      /* 9 floats a triangle, in BVH leaf order */
@@ -80,9 +103,9 @@ int bvh_build_serial(bvh_t *bvh, const float *verts, int32_t tri_count);
 void bvh_free(bvh_t *bvh);
 /* The tree's SAH cost relative to the root's box (a quality measure for
  * benchmarks): 1 per node visited, 1 per triangle tested, of the binary
- * splits the build made (which its 4-wide nodes group). */
+ * splits the build made (which its wide nodes group). */
 double bvh_sah_cost(const bvh_t *bvh);
-/* The same of the 4-wide tree: 1 per node visited (its four box tests). */
+/* The same of the wide tree: 1 per node visited (its box tests). */
 double bvh_sah_cost_wide(const bvh_t *bvh);
 /* n values at each of steps >= 2 evenly spaced times (steps x n floats)
  * interpolated linearly at time in [0, 1] between the two around it, as
@@ -105,6 +128,11 @@ static inline const float *bvh_triangle_at(const bvh_t *bvh, int32_t prim, float
     if (bvh->motion_steps < 2) return bvh->tri_verts + 9 * (size_t)prim;
     motion_lerp(bvh->motion_verts + 9 * (size_t)bvh->motion_steps * (size_t)prim, bvh->motion_steps, 9, time, buf);
     return buf;
+}
+
+/* The bytes of the tree's nodes. */
+static inline int64_t bvh_node_bytes(const bvh_t *bvh) {
+    return (int64_t)bvh->node_count * (int64_t)(bvh->width == 8 ? sizeof(bvh8_node) : sizeof(bvh4_node));
 }
 
 /* Closest hit in (0, tmax). */

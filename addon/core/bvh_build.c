@@ -1,5 +1,6 @@
 /* The BVH's build: binned SAH (Wald, "On fast Construction of SAH-based
- * Bounding Volume Hierarchies", RT 2007) into a 4-wide tree.
+ * Bounding Volume Hierarchies", RT 2007) into a 4-wide tree, or an
+ * 8-wide one of BVH8_MIN_TRIS triangles or more (bvh.h).
  *
  * Each tree level touches each triangle in two linear passes (binning on
  * all three axes, then an in-place partition) over a packed 32-byte
@@ -11,7 +12,7 @@
  * triangles bin a subset of them (split_binned), and their boxes come from
  * their children. Nodes of at most BVH_SWEEP_MAX triangles get an exact
  * SAH sweep instead (sorted by networks, split_small) and choose between a
- * leaf and a split by the SAH. The binary splits become the 4-wide tree's
+ * leaf and a split by the SAH. The binary splits become the wide tree's
  * nodes as they are decided (build_wide), never stored as a binary tree
  * and collapsed afterwards. The root's subtrees of a large tree are built
  * on threads of their own (build_subtrees), each into nodes of its own
@@ -66,9 +67,12 @@ _Static_assert(BVH_BIN_WHOLE >= 1 && BVH_BIN_WHOLE <= BVH_BIN_SAMPLES, "sample_s
 /* A node of at most this many triangles stays a leaf, unsplit: one leaf
  * slot of the 4-wide tree, its triangles tested together (one SSE test,
  * tri4_test), instead of a node of two small leaves: 18% less memory
- * on the 1M-triangle sphere at the same ray throughput. The binary tree's
- * SAH (bvh_sah_cost) counts these leaves as they are. */
+ * on the 1M-triangle sphere at the same ray throughput. An 8-wide tree's
+ * leaves hold up to 7 (two tests at most), which would otherwise leave
+ * most of its slots empty: 0.6x the nodes of leaves of 4. The binary
+ * tree's SAH (bvh_sah_cost) counts these leaves as they are. */
 #define BVH4_LEAF_TRIS 4
+#define BVH8_LEAF_TRIS 7
 #define BVH_MAX_LEAF 8
 #define BVH_SMALL_KEYS ((BVH_SWEEP_MAX + 3) / 4 * 4)
 #define BVH_MAX_SAH_DEPTH 48     /* past it, split at the object median: bounded depth */
@@ -114,15 +118,29 @@ static inline float box_half_area(const box4 *b) {
 #endif
 }
 
-/* The build's state: the references, and the 4-wide tree being filled
+/* The build's state: the references, and the wide tree being filled
  * (room for cap nodes), its depth, and the binary tree's SAH sum. */
 typedef struct {
     prim_ref *refs;
-    bvh4_node *out;
+    void *out;             /* bvh4_node or bvh8_node, as width says */
     int32_t next, cap, max_depth;
     double sah;
     int parallel;          /* the root's subtrees may be built on threads */
+    int width, leaf_tris;  /* 4 and BVH4_LEAF_TRIS, or 8 and BVH8_LEAF_TRIS */
 } builder;
+
+static inline size_t node_size(int width) { return width == 8 ? sizeof(bvh8_node) : sizeof(bvh4_node); }
+
+/* Node i's rows of bounds (6 of width floats), children and counts. */
+static inline void node_parts(void *out, int width, int32_t i, float **rows, int32_t **child, int32_t **count) {
+    if (width == 8) {
+        bvh8_node *w = (bvh8_node *)out + i;
+        *rows = &w->bounds[0][0]; *child = w->child; *count = w->count;
+    } else {
+        bvh4_node *w = (bvh4_node *)out + i;
+        *rows = &w->bounds[0][0]; *child = w->child; *count = w->count;
+    }
+}
 
 /* The arrays a traversal reads at random (nodes, triangles) on huge pages
  * where Linux gives them on request (transparent_hugepage "madvise", the
@@ -231,7 +249,7 @@ static const uint8_t sort12[39][2] = {
     {7, 8}, {10, 11}, {0, 2}, {1, 6}, {5, 10}, {9, 11}, {0, 3}, {1, 2}, {4, 6}, {5, 7},
     {8, 11}, {9, 10}, {1, 4}, {3, 5}, {6, 8}, {7, 10}, {1, 3}, {2, 5}, {6, 9}, {8, 10},
     {2, 3}, {4, 5}, {6, 7}, {8, 9}, {4, 6}, {5, 7}, {3, 4}, {5, 6}, {7, 8}};
-_Static_assert(BVH_SWEEP_MAX <= 12 && BVH4_LEAF_TRIS < 8, "the networks sort the small sweeps' ranges");
+_Static_assert(BVH_SWEEP_MAX <= 12 && BVH4_LEAF_TRIS < 8 && BVH8_LEAF_TRIS < 8, "the networks sort the small sweeps' ranges");
 #define SMALL_KEY_INDEX 15   /* the key's low bits: the reference's position */
 
 /* The split costs of a small sweep (after each of its references, along
@@ -526,7 +544,7 @@ static void split_binned(builder *bd, int32_t start, int32_t end, const box4 *bo
                          box4 *sample_box) {
     int32_t n = end - start;
     sp->mid = -1;
-    if (n <= BVH4_LEAF_TRIS) return;
+    if (n <= bd->leaf_tris) return;
     if (depth >= BVH_MAX_SAH_DEPTH) {
         if (n > BVH_MAX_LEAF) split_at(bd, start, start + n / 2, end, sp);
         return;
@@ -712,19 +730,22 @@ static void decide(builder *bd, bin_node *b, int32_t start, int32_t end, const b
     b->area = box_half_area(&b->box);
 }
 
-/* Four boxes into a wide node's rows (lo x, y, z, hi x, y, z). */
-static void store_bounds(bvh4_node *w, const box4 box[4]) {
+/* A node's boxes into its rows (lo x, y, z, hi x, y, z; width floats
+ * each), four slots at a time. */
+static void store_bounds(float *rows, int width, const box4 *box) {
+    for (int g = 0; g < width; g += 4) {
 #ifdef BVH_SSE
-    __m128 a = box[0].lo, b = box[1].lo, c = box[2].lo, d = box[3].lo;
-    _MM_TRANSPOSE4_PS(a, b, c, d);
-    _mm_store_ps(w->bounds[0], a); _mm_store_ps(w->bounds[1], b); _mm_store_ps(w->bounds[2], c);
-    a = box[0].hi; b = box[1].hi; c = box[2].hi; d = box[3].hi;
-    _MM_TRANSPOSE4_PS(a, b, c, d);
-    _mm_store_ps(w->bounds[3], a); _mm_store_ps(w->bounds[4], b); _mm_store_ps(w->bounds[5], c);
+        __m128 a = box[g].lo, b = box[g + 1].lo, c = box[g + 2].lo, d = box[g + 3].lo;
+        _MM_TRANSPOSE4_PS(a, b, c, d);
+        _mm_store_ps(rows + g, a); _mm_store_ps(rows + width + g, b); _mm_store_ps(rows + 2 * width + g, c);
+        a = box[g].hi; b = box[g + 1].hi; c = box[g + 2].hi; d = box[g + 3].hi;
+        _MM_TRANSPOSE4_PS(a, b, c, d);
+        _mm_store_ps(rows + 3 * width + g, a); _mm_store_ps(rows + 4 * width + g, b); _mm_store_ps(rows + 5 * width + g, c);
 #else
-    for (int k = 0; k < 4; k++)
-        for (int a = 0; a < 3; a++) { w->bounds[a][k] = box[k].lo.v[a]; w->bounds[3 + a][k] = box[k].hi.v[a]; }
+        for (int k = g; k < g + 4; k++)
+            for (int a = 0; a < 3; a++) { rows[a * width + k] = box[k].lo.v[a]; rows[(3 + a) * width + k] = box[k].hi.v[a]; }
 #endif
+    }
 }
 
 /* Half the surface area of the box lo..hi, in double: the SAH sums. */
@@ -742,16 +763,16 @@ static double box_half_area_d(const box4 *b) {
 
 /* Fills wide node wi (at level `level`) from the decided node self, and
  * returns self's exact box. Starting from self, the interior slot of
- * largest area is replaced by its two children until there are four or
+ * largest area is replaced by its two children until there are width or
  * only leaves (the collapse of Dammertz et al., "Shallow Bounding Volume
  * Hierarchies for Fast SIMD Ray Tracing of Incoherent Rays", EGSR 2008,
  * with Embree's choice in its wide SAH builders, bvh_builder_sah.h: the
  * largest box is the one a ray most likely enters, so opening it saves the
  * most visits); a sampled node is judged by its samples' box. The interior
  * slots' nodes are allocated together, then filled depth first. Every
- * interior node holds more than BVH4_LEAF_TRIS triangles (split_binned),
+ * interior node holds more than its leaves (4 or 7) triangles (split_binned),
  * so a tree of n triangles has at most (n + 2) / 3 wide nodes (a node with
- * an interior slot has four slots; one of leaves only, five triangles or
+ * an interior slot has four slots or more; one of leaves only, five triangles or
  * more): bd->cap; -1 past it, which would be a bug. The binary tree's SAH
  * sum (MacDonald & Booth 1990: the expected cost of a ray through the
  * root's box, 1 per node visited and 1 per triangle tested, each weighted
@@ -795,14 +816,14 @@ static void *subtree_worker(void *arg) {
  * terms, another association). */
 static int build_subtrees(builder *bd, const bin_node *slot, const int32_t *count, const int32_t *child_of, int n,
                           int32_t level, box4 *box) {
-    subtree_job jobs[4];
-    int index[4], order[4], njobs = 0;
+    subtree_job jobs[8];
+    int index[8], order[8], njobs = 0;
     for (int k = 0; k < n; k++) {
         if (count[k] >= 0) continue;
         subtree_job *j = &jobs[njobs];
         int32_t tris = slot[k].end - slot[k].start;
-        j->bd = (builder){bd->refs, NULL, 1, (int32_t)(((int64_t)tris + 2) / 3), 0, 0.0, 0};
-        j->bd.out = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)j->bd.cap);
+        j->bd = (builder){bd->refs, NULL, 1, (int32_t)(((int64_t)tris + 2) / 3), 0, 0.0, 0, bd->width, bd->leaf_tris};
+        j->bd.out = aligned_alloc(64, node_size(bd->width) * (size_t)j->bd.cap);
         j->self = slot[k];
         j->level = level;
         j->rc = -1;
@@ -826,7 +847,7 @@ static int build_subtrees(builder *bd, const bin_node *slot, const int32_t *coun
     long cpus = 2;
 #endif
     int extra = (int)(cpus < njobs ? cpus : njobs) - 1;
-    pthread_t th[3];
+    pthread_t th[7];
     int started = 0;
     for (; started < extra; started++)
         if (pthread_create(&th[started], NULL, subtree_worker, &q) != 0) break;  /* fewer threads: still built */
@@ -838,11 +859,15 @@ static int build_subtrees(builder *bd, const bin_node *slot, const int32_t *coun
         if (j->rc != 0 || bd->next + (j->bd.next - 1) > bd->cap) { rc = -1; continue; }
         if (rc) continue;
         int32_t base = bd->next, root = child_of[index[i]];
+        size_t size = node_size(bd->width);
         for (int32_t local = 0; local < j->bd.next; local++) {
-            bvh4_node *w = &bd->out[local == 0 ? root : base + local - 1];
-            *w = j->bd.out[local];
-            for (int c = 0; c < 4; c++)
-                if (w->count[c] < 0) w->child[c] = base + w->child[c] - 1;
+            int32_t at = local == 0 ? root : base + local - 1;
+            memcpy((char *)bd->out + size * (size_t)at, (const char *)j->bd.out + size * (size_t)local, size);
+            float *rows;
+            int32_t *child, *cnt;
+            node_parts(bd->out, bd->width, at, &rows, &child, &cnt);
+            for (int c = 0; c < bd->width; c++)
+                if (cnt[c] < 0) child[c] = base + child[c] - 1;
         }
         bd->next += j->bd.next - 1;
         bd->sah += j->bd.sah;
@@ -854,13 +879,14 @@ static int build_subtrees(builder *bd, const bin_node *slot, const int32_t *coun
 }
 
 static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t level, box4 *box_out) {
-    bin_node slot[4];
-    int8_t from[4], up[3];  /* the opened node each slot, and each opened node, came from (-1: none) */
-    box4 opened_box[3], box[4];
+    bin_node slot[8];
+    int8_t from[8], up[7];  /* the opened node each slot, and each opened node, came from (-1: none) */
+    box4 opened_box[7], box[8];
+    const int width = bd->width;
     int n = 1, opened = 0;
     slot[0] = *self;
     from[0] = -1;
-    while (n < 4) {
+    while (n < width) {
         int best = -1;
         float best_area = 0.0f;
         for (int k = 0; k < n; k++) {
@@ -885,7 +911,7 @@ static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t lev
     int32_t child = bd->next;
     for (int k = 0; k < n; k++) bd->next += slot[k].split.mid >= 0;
     if (bd->next > bd->cap) return -1;
-    int32_t child_of[4] = {0, 0, 0, 0}, count[4] = {0, 0, 0, 0};  /* empty slots: leaves of 0 */
+    int32_t child_of[8] = {0}, count[8] = {0};  /* empty slots: leaves of 0 */
     for (int k = 0; k < n; k++) {
         if (slot[k].split.mid >= 0) {
             child_of[k] = child++;
@@ -897,7 +923,7 @@ static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t lev
             bd->sah += box_half_area_d(&box[k]) * count[k];
         }
     }
-    for (int k = n; k < 4; k++) box[k] = box_empty();
+    for (int k = n; k < width; k++) box[k] = box_empty();
     if (level == 1 && bd->parallel && self->end - self->start >= BVH_PARALLEL_MIN) {
         if (build_subtrees(bd, slot, count, child_of, n, level + 1, box) != 0) return -1;
     } else {
@@ -909,10 +935,12 @@ static int build_wide(builder *bd, const bin_node *self, int32_t wi, int32_t lev
         box_grow(&all, box[k].lo, box[k].hi);
         if (from[k] >= 0) box_grow(&opened_box[from[k]], box[k].lo, box[k].hi);
     }
-    bvh4_node *w = &bd->out[wi];
-    store_bounds(w, box);
-    memcpy(w->child, child_of, sizeof(child_of));
-    memcpy(w->count, count, sizeof(count));
+    float *rows;
+    int32_t *w_child, *w_count;
+    node_parts(bd->out, width, wi, &rows, &w_child, &w_count);
+    store_bounds(rows, width, box);
+    memcpy(w_child, child_of, sizeof(int32_t) * (size_t)width);
+    memcpy(w_count, count, sizeof(int32_t) * (size_t)width);
     /* An opened node's children were opened after it: its box is complete
      * when the later ones have been added to it. */
     for (int j = opened - 1; j >= 0; j--) {
@@ -933,8 +961,9 @@ _Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri
 typedef struct {
     float *tv;
     int32_t *idx;
-    bvh4_node *nodes;
+    void *nodes;           /* of width's type */
     int32_t cap;
+    int width;
 } build_arrays;
 
 static void build_free(build_arrays *a) {
@@ -945,13 +974,14 @@ static int build_alloc(int32_t n, build_arrays *a) {
     a->tv = malloc(sizeof(float) * 9 * (size_t)n);
     a->idx = malloc(sizeof(int32_t) * (size_t)n);
     a->cap = (int32_t)(((int64_t)n + 2) / 3);
-    a->nodes = aligned_alloc(_Alignof(bvh4_node), sizeof(bvh4_node) * (size_t)a->cap);
+    a->width = n >= BVH8_MIN_TRIS ? 8 : 4;
+    a->nodes = aligned_alloc(64, node_size(a->width) * (size_t)a->cap);
     if (!a->tv || !a->idx || !a->nodes) {
         build_free(a);
         return -1;
     }
     advise_huge_pages(a->tv, sizeof(float) * 9 * (size_t)n);
-    advise_huge_pages(a->nodes, sizeof(bvh4_node) * (size_t)a->cap);  /* fewer page faults */
+    advise_huge_pages(a->nodes, node_size(a->width) * (size_t)a->cap);  /* fewer page faults */
     return 0;
 }
 
@@ -973,12 +1003,12 @@ typedef struct {
 /* The wide nodes shrunk to their count (realloc; copied only if that
  * moved them off their alignment). Filling a scratch array and copying it
  * touched twice the pages. */
-static bvh4_node *shrink_nodes(bvh4_node *nodes, int32_t count) {
-    size_t bytes = sizeof(bvh4_node) * (size_t)count;
-    bvh4_node *shrunk = realloc(nodes, bytes);
+static void *shrink_nodes(void *nodes, int width, int32_t count) {
+    size_t bytes = node_size(width) * (size_t)count;
+    void *shrunk = realloc(nodes, bytes);
     if (shrunk) nodes = shrunk;  /* else the larger array stays */
-    if ((uintptr_t)nodes % _Alignof(bvh4_node) != 0) {  /* realloc promises less alignment */
-        bvh4_node *aligned = aligned_alloc(_Alignof(bvh4_node), bytes);
+    if ((uintptr_t)nodes % 64 != 0) {  /* realloc promises less alignment */
+        void *aligned = aligned_alloc(64, bytes);
         if (aligned) memcpy(aligned, nodes, bytes);
         free(nodes);
         nodes = aligned;
@@ -994,7 +1024,8 @@ static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *b
     float *tv = a->tv;
     int32_t *idx = a->idx;
     prim_ref *refs = (prim_ref *)(void *)tv;
-    builder bd = {refs, a->nodes, 1, a->cap, 1, 0.0, parallel};
+    builder bd = {refs, a->nodes, 1, a->cap, 1, 0.0, parallel, a->width,
+                  a->width == 8 ? BVH8_LEAF_TRIS : BVH4_LEAF_TRIS};
     bin_node root;
     box4 box;
     decide(&bd, &root, 0, n, bounds, 0);
@@ -1032,8 +1063,11 @@ static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *b
     bvh->sah = root_area > 0.0 ? bd.sah / root_area : 0.0;
     bvh->depth = bd.max_depth;
     bvh->node_count = bd.next;
-    bvh->nodes = shrink_nodes(a->nodes, bd.next);
-    if (!bvh->nodes) {
+    bvh->width = a->width;
+    void *nodes = shrink_nodes(a->nodes, a->width, bd.next);
+    if (a->width == 8) bvh->nodes8 = nodes;
+    else bvh->nodes = nodes;
+    if (!nodes) {
         bvh_free(bvh);
         return -1;
     }
@@ -1180,7 +1214,7 @@ static int build_rows(bvh_t *bvh, const float *verts, int32_t tri_count, int par
 int bvh_build(bvh_t *bvh, const float *verts, int32_t tri_count) { return build_rows(bvh, verts, tri_count, 1); }
 int bvh_build_serial(bvh_t *bvh, const float *verts, int32_t tri_count) { return build_rows(bvh, verts, tri_count, 0); }
 
-/* ---- the 4-wide tree ------------------------------------------------------ */
+/* ---- the wide tree -------------------------------------------------------- */
 
 double bvh_sah_cost(const bvh_t *bvh) { return bvh->sah; }
 
@@ -1191,14 +1225,18 @@ double bvh_sah_cost_wide(const bvh_t *bvh) {
     double root = half_area_d(bvh->bmin, bvh->bmax);
     if (!(root > 0.0)) return 0.0;
     double total = root * BVH_TRAVERSAL_COST;
+    int width = bvh->width == 8 ? 8 : 4;
+    void *out = width == 8 ? (void *)bvh->nodes8 : (void *)bvh->nodes;
     for (int32_t i = 0; i < bvh->node_count; i++) {
-        const bvh4_node *n = &bvh->nodes[i];
-        for (int k = 0; k < 4; k++) {
-            if (n->count[k] == 0) continue;
-            const float lo[3] = {n->bounds[0][k], n->bounds[1][k], n->bounds[2][k]};
-            const float hi[3] = {n->bounds[3][k], n->bounds[4][k], n->bounds[5][k]};
+        float *b;
+        int32_t *child, *count;
+        node_parts(out, width, i, &b, &child, &count);
+        for (int k = 0; k < width; k++) {
+            if (count[k] == 0) continue;
+            const float lo[3] = {b[k], b[width + k], b[2 * width + k]};
+            const float hi[3] = {b[3 * width + k], b[4 * width + k], b[5 * width + k]};
             double a = half_area_d(lo, hi);
-            total += n->count[k] > 0 ? a * n->count[k] : a * BVH_TRAVERSAL_COST;
+            total += count[k] > 0 ? a * count[k] : a * BVH_TRAVERSAL_COST;
         }
     }
     return total / root;
@@ -1206,6 +1244,9 @@ double bvh_sah_cost_wide(const bvh_t *bvh) {
 
 void bvh_free(bvh_t *bvh) {
     free(bvh->nodes);
+    free(bvh->nodes8);
+    bvh->nodes8 = NULL;
+    bvh->width = 0;
     free(bvh->tri_verts);
     free(bvh->tri_index);
     free(bvh->motion_verts);

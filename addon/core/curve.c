@@ -89,7 +89,7 @@ void curve_geom_free(curve_geom_t *g) {
 }
 
 int64_t curve_geom_bytes(const curve_geom_t *g) {
-    return (int64_t)g->bvh.node_count * (int64_t)sizeof(bvh4_node) +
+    return bvh_node_bytes(&g->bvh) +
            (int64_t)g->seg_count * (4 + 4 + 4 + 4) +  /* seg_key, seg_curve, tri_index, the caller's material */
            (int64_t)g->key_count * 16 + (int64_t)g->curve_count * 12;
 }

@@ -3,7 +3,7 @@
  * doubled, the radius on the same basis), in Cycles' two shapes (Render >
  * Curves > Shape): round tubes ("3D Curves", open at the ends) and flat
  * ribbons facing the ray. Each segment (two keys) is a cubic Bezier; a
- * 4-wide BVH over the segments' boxes (bvh_build's, with bvh_traverse)
+ * wide BVH over the segments' boxes (bvh_build's, with bvh_traverse)
  * finds them. A curves object is an instance mesh (instance.h) whose
  * inst_mesh_t.curves is set; triangle meshes never run this code. */
 #ifndef KAJIYA_CURVE_H

@@ -396,7 +396,7 @@ int64_t instance_set_bytes(const instance_set_t *s) {
         const inst_mesh_t *g = &s->meshes[i];
         if (g->curves) { b += curve_geom_bytes(g->curves); continue; }
         b += (int64_t)g->bvh.tri_count * g->bvh.motion_steps * (9 * 4 + (g->motion_normals ? 36 : 0));
-        b += (int64_t)g->bvh.node_count * (int64_t)sizeof(bvh4_node) +
+        b += bvh_node_bytes(&g->bvh) +
              (int64_t)g->bvh.tri_count * (9 * 4 + 4 + 4 + (g->normals ? 36 : 0) + (g->uvs ? 24 : 0) +
                                            (g->tangents ? 48 : 0));
     }

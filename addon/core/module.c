@@ -303,7 +303,7 @@ static scene_t *scene_build(const float *vert, Py_ssize_t nv, const int32_t *tri
     free(own_tris);
     free(own_mat);
 
-    *bytes = (int64_t)sizeof(scene_t) + (int64_t)sc->bvh.node_count * (int64_t)sizeof(bvh4_node) +
+    *bytes = (int64_t)sizeof(scene_t) + bvh_node_bytes(&sc->bvh) +
              (int64_t)kept * (9 * 4 + 4 + 4 + (normals ? 36 : 0) + (uvs ? 24 : 0) + (tangents ? 48 : 0) + (sc->tri_light ? 4 : 0) +
                                  (sc->tri_flags ? 1 : 0)) +
              (int64_t)nm * (int64_t)sizeof(material_t) +

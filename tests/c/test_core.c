@@ -647,11 +647,22 @@ static float brute_t(const bvh_t *bvh, const ray_t *r, int k) {
 }
 
 /* Whether box (lo, hi) of slot k in rows b holds the point. */
-static int slot_holds(const float b[6][4], int k, const float *p) {
-    return p[0] >= b[0][k] && p[1] >= b[1][k] && p[2] >= b[2][k] && p[0] <= b[3][k] && p[1] <= b[4][k] && p[2] <= b[5][k];
+/* A 4- or 8-wide tree's node i: its rows of bounds (6 of w floats), children, counts. */
+static int tree_width(const bvh_t *bvh) { return bvh->width == 8 ? 8 : 4; }
+static const void *tree_nodes(const bvh_t *bvh) { return bvh->width == 8 ? (const void *)bvh->nodes8 : (const void *)bvh->nodes; }
+static const float *node_rows(const bvh_t *bvh, int i) {
+    return bvh->width == 8 ? &bvh->nodes8[i].bounds[0][0] : &bvh->nodes[i].bounds[0][0];
+}
+static const int32_t *node_child(const bvh_t *bvh, int i) { return bvh->width == 8 ? bvh->nodes8[i].child : bvh->nodes[i].child; }
+static const int32_t *node_count(const bvh_t *bvh, int i) { return bvh->width == 8 ? bvh->nodes8[i].count : bvh->nodes[i].count; }
+
+static int slot_holds(const float *b, int w, int k, const float *p) {
+    return p[0] >= b[k] && p[1] >= b[w + k] && p[2] >= b[2 * w + k] && p[0] <= b[3 * w + k] && p[1] <= b[4 * w + k] &&
+           p[2] <= b[5 * w + k];
 }
 
-/* The 4-wide tree's structure: 64-byte aligned nodes; each used slot's box
+/* The wide tree's structure (8-wide from BVH8_MIN_TRIS triangles, leaves
+ * of up to 7, else 4-wide, leaves of up to 4): 64-byte aligned nodes; each used slot's box
  * holds its leaf's triangles or its node's used slots' boxes; every node
  * but the root is the child of exactly one slot, after its parent, and has
  * at least two used slots; empty slots are empty boxes of 0 triangles;
@@ -659,38 +670,44 @@ static int slot_holds(const float b[6][4], int k, const float *p) {
  * depth is the deepest node's level. Returns the number of problems. */
 static int bvh4_structure_bad(const bvh_t *bvh) {
     int nt = bvh->tri_count, nn = bvh->node_count, bad = 0;
-    if (nt == 0) return nn != 0 || bvh->nodes != NULL;
-    bad += !(nn >= 1 && nn <= nt) || ((uintptr_t)bvh->nodes) % 64 != 0 || sizeof(bvh4_node) != 128;
+    if (nt == 0) return nn != 0 || bvh->nodes != NULL || bvh->nodes8 != NULL;
+    const int w = tree_width(bvh);
+    bad += bvh->width != (nt >= BVH8_MIN_TRIS ? 8 : 4) || (w == 8 ? bvh->nodes != NULL : bvh->nodes8 != NULL);
+    bad += !(nn >= 1 && nn <= nt) || ((uintptr_t)tree_nodes(bvh)) % 64 != 0 || sizeof(bvh4_node) != 128 ||
+           sizeof(bvh8_node) != 256;
     int *in_leaf = calloc((size_t)nt, sizeof(int)), *refs = calloc((size_t)nn, sizeof(int)),
         *level = calloc((size_t)nn, sizeof(int));
     level[0] = 1;
     int deepest = 1;
     for (int i = 0; i < nn; i++) {
-        const bvh4_node *n = &bvh->nodes[i];
+        const float *nb = node_rows(bvh, i);
+        const int32_t *child = node_child(bvh, i), *count = node_count(bvh, i);
         int used = 0;
-        for (int k = 0; k < 4; k++) {
-            int c = n->child[k], m = n->count[k];
+        for (int k = 0; k < w; k++) {
+            int c = child[k], m = count[k];
             if (m < 0) {
                 used++;
                 if (c <= i || c >= nn) { bad++; continue; }
                 refs[c]++;
                 level[c] = level[i] + 1;
                 deepest = level[c] > deepest ? level[c] : deepest;
-                const bvh4_node *ch = &bvh->nodes[c];
-                for (int j = 0; j < 4; j++) {
-                    if (ch->count[j] == 0) continue;
-                    const float lo[3] = {ch->bounds[0][j], ch->bounds[1][j], ch->bounds[2][j]};
-                    const float hi[3] = {ch->bounds[3][j], ch->bounds[4][j], ch->bounds[5][j]};
-                    bad += !slot_holds(n->bounds, k, lo) || !slot_holds(n->bounds, k, hi);
+                const float *cb = node_rows(bvh, c);
+                const int32_t *cc = node_count(bvh, c);
+                for (int j = 0; j < w; j++) {
+                    if (cc[j] == 0) continue;
+                    const float lo[3] = {cb[j], cb[w + j], cb[2 * w + j]};
+                    const float hi[3] = {cb[3 * w + j], cb[4 * w + j], cb[5 * w + j]};
+                    bad += !slot_holds(nb, w, k, lo) || !slot_holds(nb, w, k, hi);
                 }
             } else if (m == 0) {
-                for (int a = 0; a < 3; a++) bad += n->bounds[a][k] != INFINITY || n->bounds[3 + a][k] != -INFINITY;
+                for (int a = 0; a < 3; a++) bad += nb[a * w + k] != INFINITY || nb[(3 + a) * w + k] != -INFINITY;
             } else {
                 used++;
+                bad += m > 8;  /* BVH_MAX_LEAF, the median splits' leaves past the SAH's depth */
                 for (int t = c; t < c + m; t++) {
                     if (t < 0 || t >= nt) { bad++; continue; }
                     in_leaf[t]++;
-                    for (int v = 0; v < 3; v++) bad += !slot_holds(n->bounds, k, bvh->tri_verts + 9 * t + 3 * v);
+                    for (int v = 0; v < 3; v++) bad += !slot_holds(nb, w, k, bvh->tri_verts + 9 * t + 3 * v);
                 }
             }
         }
@@ -1055,8 +1072,8 @@ static int bvh_check(const float *verts, int nt, trng *g, int nr, int *hits_out)
     bvh_t again;
     if (bvh_build(&again, verts, nt) != 0) bad++;
     else {
-        bad += again.node_count != bvh.node_count ||
-               memcmp(again.nodes, bvh.nodes, sizeof(bvh4_node) * (size_t)bvh.node_count) != 0 ||
+        bad += again.node_count != bvh.node_count || again.width != bvh.width ||
+               memcmp(tree_nodes(&again), tree_nodes(&bvh), (size_t)bvh_node_bytes(&bvh)) != 0 ||
                again.sah != bvh.sah ||
                memcmp(again.tri_index, bvh.tri_index, sizeof(int32_t) * (size_t)nt) != 0;
         bvh_free(&again);
@@ -1149,8 +1166,8 @@ static void test_bvh_threaded_build(void) {
     bvh_t a, b;
     CHECK(bvh_build(&a, v, N) == 0);
     CHECK(bvh_build_serial(&b, v, N) == 0);
-    CHECK(a.node_count == b.node_count && a.depth == b.depth);
-    CHECK(memcmp(a.nodes, b.nodes, sizeof(bvh4_node) * (size_t)a.node_count) == 0);
+    CHECK(a.node_count == b.node_count && a.depth == b.depth && a.width == 8 && b.width == 8);
+    CHECK(memcmp(a.nodes8, b.nodes8, (size_t)bvh_node_bytes(&a)) == 0);
     CHECK(memcmp(a.tri_index, b.tri_index, sizeof(int32_t) * N) == 0);
     CHECK(memcmp(a.tri_verts, b.tri_verts, sizeof(float) * 9 * N) == 0);
     CHECK(CLOSE(bvh_sah_cost(&a), bvh_sah_cost(&b), 1e-9));

@@ -96,8 +96,8 @@ def test_bvh_threaded_build_is_the_one_thread_tree(kind):
                                (rng.uniform(-50, 50, (3, 1, 3)) + rng.normal(0, 0.1, (3, 3, 3))).astype(np.float32)])
     else:
         tris = np.tile(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), (65_536, 1, 1))
-    same, nodes = _core.testing.bvh_build_match(np.ascontiguousarray(tris, np.float32).ravel())
-    assert nodes > 1000
+    same, nodes, width = _core.testing.bvh_build_match(np.ascontiguousarray(tris, np.float32).ravel())
+    assert nodes > 1000 and width == 8
     assert same
 
 

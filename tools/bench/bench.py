@@ -31,9 +31,9 @@ What each line measures:
   Mtris/s = triangles / the best time (wall), and its CPU time (the
   thread's own, which a busy machine inflates less). SAH: the tree's cost
   (1 per node visited, 1 per triangle tested, relative to the root box) of
-  the binary splits the build makes, and of the 4-wide tree made of them
-  (one visit there tests 4 boxes, so the two are not comparable).
-  BVH nodes: the 4-wide tree's, 128 bytes each.
+  the binary splits the build makes, and of the wide tree (4- or 8-wide) made of them
+  (one visit there tests 4 or 8 boxes, so the two are not comparable).
+  BVH nodes: the wide tree's, 128 bytes each (4-wide) or 256 (8-wide).
 - memory: `stats()['bytes']` (everything the core scene owns) per triangle.
 - camera rays: a pinhole grid of sqrt(R) x sqrt(R) rays through the scene's
   camera (.blend) or a camera framing the scene's bounds (synthetic).
@@ -743,7 +743,7 @@ def print_table(res, have_embree):
                  f"{res['build_mtris_s']:.2f} Mtris/s; CPU {res['build_cpu_s']:.3f} s "
                  f"= {res['build_mtris_cpu_s']:.2f} Mtris/s; the first {res['build_first_s']:.3f} s" + embree)
     if res.get("bvh_sah") is not None:
-        wide = f"; 4-wide tree {res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else ""
+        wide = f"; wide tree {res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else ""
         lines.append(f"BVH SAH      {res['bvh_sah']:.2f} (binary build{wide})   "
                      f"({res['bvh_nodes'] / max(res['triangles'], 1):.3f} nodes/triangle)")
     lines.append(f"memory       {res['bytes_per_triangle']:.1f} bytes/triangle   "
@@ -817,7 +817,7 @@ def print_markdown(res, have_embree, command):
                                                  f"(Kajiya {one / res['build_s']:.2f}× its speed)"])
     if res.get("bvh_sah") is not None:
         wide = f"{res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else "n/a"
-        facts.append(["SAH cost, 4-wide tree (binary splits)", f"{wide} ({res['bvh_sah']:.2f})"])
+        facts.append(["SAH cost, wide tree (binary splits)", f"{wide} ({res['bvh_sah']:.2f})"])
     facts.append(["BVH nodes", f"{res['bvh_nodes']:,} ({res['bvh_nodes'] / n:.3f} per triangle)"])
     facts.append(["memory", f"{res['bytes_per_triangle']:.1f} bytes/triangle ({res['bytes'] / 2**20:.1f} MiB)"])
     head = ["test", "unit", "Kajiya 1T", f"Kajiya {T}T", f"{T}T/1T"]

@@ -61,7 +61,7 @@ def main(argv=None):
         scene = core.Scene(*cargs, **ckw, **settings)
         build = time.thread_time() - c0
         st = scene.stats()
-        wide = f", 4-wide {st['bvh_sah_wide']:.2f}" if "bvh_sah_wide" in st else ""
+        wide = f", wide {st['bvh_sah_wide']:.2f}" if "bvh_sah_wide" in st else ""
         print(f"{name}: build CPU {build:.3f} s, {st['bvh_nodes']:,} BVH nodes, SAH {st['bvh_sah']:.2f}{wide}, "
               f"{st['bytes'] / st['triangles']:.1f} bytes/triangle")
         scenes.append(scene)
