@@ -55,9 +55,9 @@ What each line measures:
 - Embree: the same rays through `embreex` (Embree 4, rtcIntersect1 one ray at
   a time, one Python call, so one thread); its BVH build is Embree's own
   (TBB, may use every core), and again on one CPU (a child process pinned
-  to it, timing the commit alone, at embreex's default build quality).
-  Kajiya's build is compared with Embree's on its own threads: from 65,536
-  triangles Kajiya's builds the root's subtrees on every core too. Agreement: the fraction of rays on
+  to it, timing the commit alone, at embreex's default build quality), the
+  reference for Kajiya's build, which from 65,536 triangles builds the
+  root's subtrees on every core (the speed-up says so). Agreement: the fraction of rays on
   which both agree hit vs miss, the fraction of those hits on the same
   triangle (shared edges and coplanar faces may differ), and the relative t
   difference where both hit (its max is dominated by rays whose origin lies within ~1e-4 of a
@@ -813,11 +813,10 @@ def print_markdown(res, have_embree, command):
     facts = [["scene", f"{res['scene']}: {res['triangles']:,} triangles"],
              ["export", f"{res['export_s']:.4f} s" if res["export_s"] is not None else "n/a"],
              ["BVH build (from 65,536 triangles the root's subtrees on every core)", build]]
-    if have_embree and res.get("embree_build_s"):
-        e = res["embree_build_s"]
-        facts.append(["Embree's build, its own threads", f"{e:.3f} s, {res['triangles'] / e / 1e6:.2f} Mtris/s "
-                                                         f"(Kajiya {e / res['build_s']:.2f}× its speed)"
-                      + (f"; on one CPU {one:.3f} s" if one else "")])
+    if one:
+        facts.append(["Embree's build, one CPU", f"{one:.3f} s, {res['triangles'] / one / 1e6:.2f} Mtris/s "
+                                                 f"(Kajiya, on every core from 65,536 triangles, "
+                                                 f"{one / res['build_s']:.2f}× its speed)"])
     if res.get("bvh_sah") is not None:
         wide = f"{res['bvh_sah_wide']:.2f}" if res.get("bvh_sah_wide") is not None else "n/a"
         facts.append(["SAH cost, wide tree (binary splits)", f"{wide} ({res['bvh_sah']:.2f})"])
