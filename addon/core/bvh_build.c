@@ -961,9 +961,8 @@ _Static_assert(sizeof(prim_ref) <= 9 * sizeof(float), "the references fit in tri
 typedef struct {
     float *tv;
     int32_t *idx;
-    void *nodes;           /* of width's type */
+    void *nodes;           /* room for cap nodes of the widest type the build may need */
     int32_t cap;
-    int width;
 } build_arrays;
 
 static void build_free(build_arrays *a) {
@@ -974,14 +973,13 @@ static int build_alloc(int32_t n, build_arrays *a) {
     a->tv = malloc(sizeof(float) * 9 * (size_t)n);
     a->idx = malloc(sizeof(int32_t) * (size_t)n);
     a->cap = (int32_t)(((int64_t)n + 2) / 3);
-    a->width = n >= BVH8_MIN_TRIS ? 8 : 4;
-    a->nodes = aligned_alloc(64, node_size(a->width) * (size_t)a->cap);
+    a->nodes = aligned_alloc(64, node_size(n >= BVH8_MIN_TRIS ? 8 : 4) * (size_t)a->cap);
     if (!a->tv || !a->idx || !a->nodes) {
         build_free(a);
         return -1;
     }
     advise_huge_pages(a->tv, sizeof(float) * 9 * (size_t)n);
-    advise_huge_pages(a->nodes, node_size(a->width) * (size_t)a->cap);  /* fewer page faults */
+    advise_huge_pages(a->nodes, node_size(n >= BVH8_MIN_TRIS ? 8 : 4) * (size_t)a->cap);  /* fewer page faults */
     return 0;
 }
 
@@ -1024,8 +1022,10 @@ static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *b
     float *tv = a->tv;
     int32_t *idx = a->idx;
     prim_ref *refs = (prim_ref *)(void *)tv;
-    builder bd = {refs, a->nodes, 1, a->cap, 1, 0.0, parallel, a->width,
-                  a->width == 8 ? BVH8_LEAF_TRIS : BVH4_LEAF_TRIS};
+    /* The width by the triangles kept (n), which the arrays, sized by the
+     * mesh's own count, have room for. */
+    const int width = n >= BVH8_MIN_TRIS ? 8 : 4;
+    builder bd = {refs, a->nodes, 1, a->cap, 1, 0.0, parallel, width, width == 8 ? BVH8_LEAF_TRIS : BVH4_LEAF_TRIS};
     bin_node root;
     box4 box;
     decide(&bd, &root, 0, n, bounds, 0);
@@ -1063,9 +1063,9 @@ static int build_over_refs(bvh_t *bvh, build_arrays *a, int32_t n, const box4 *b
     bvh->sah = root_area > 0.0 ? bd.sah / root_area : 0.0;
     bvh->depth = bd.max_depth;
     bvh->node_count = bd.next;
-    bvh->width = a->width;
-    void *nodes = shrink_nodes(a->nodes, a->width, bd.next);
-    if (a->width == 8) bvh->nodes8 = nodes;
+    bvh->width = width;
+    void *nodes = shrink_nodes(a->nodes, width, bd.next);
+    if (width == 8) bvh->nodes8 = nodes;
     else bvh->nodes = nodes;
     if (!nodes) {
         bvh_free(bvh);

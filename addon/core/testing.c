@@ -282,50 +282,7 @@ static PyObject *py_phase(PyObject *args, int sample) {
 static PyObject *py_phase_sample(PyObject *mod, PyObject *args) { (void)mod; return py_phase(args, 1); }
 static PyObject *py_phase_eval(PyObject *mod, PyObject *args) { (void)mod; return py_phase(args, 0); }
 
-/* bvh_build_match(rows) -> (same, nodes, width): builds a BVH over n triangles
- * (9n float32 corners) as the scene does, its root's subtrees on threads,
- * and on one thread, and says whether the two trees are the same bytes. */
-static PyObject *py_bvh_build_match(PyObject *mod, PyObject *args) {
-    (void)mod;
-    PyObject *o_r;
-    if (!PyArg_ParseTuple(args, "O", &o_r)) return NULL;
-    const buffer_spec spec[1] = {{o_r, "rows", 'f', 0}};
-    Py_buffer v[1];
-    Py_ssize_t c[1];
-    if (get_buffers(spec, 1, v, c)) return NULL;
-    if (c[0] % 9 || c[0] / 9 > INT32_MAX) {
-        release_buffers(v, 1);
-        PyErr_SetString(PyExc_ValueError, "rows: 9 floats a triangle");
-        return NULL;
-    }
-    int32_t n = (int32_t)(c[0] / 9);
-    bvh_t a, b;
-    int rc;
-    Py_BEGIN_ALLOW_THREADS
-    rc = bvh_build(&a, v[0].buf, n);
-    if (rc == 0 && bvh_build_serial(&b, v[0].buf, n) != 0) {
-        bvh_free(&a);
-        rc = -1;
-    }
-    Py_END_ALLOW_THREADS
-    release_buffers(v, 1);
-    if (rc != 0) return PyErr_NoMemory();
-    int same = a.node_count == b.node_count && a.depth == b.depth && a.tri_count == b.tri_count &&
-               a.width == b.width && (a.width == 8 ? memcmp(a.nodes8, b.nodes8, (size_t)bvh_node_bytes(&a))
-                                                   : memcmp(a.nodes, b.nodes, (size_t)bvh_node_bytes(&a))) == 0 &&
-               memcmp(a.tri_index, b.tri_index, sizeof(int32_t) * (size_t)n) == 0 &&
-               memcmp(a.tri_verts, b.tri_verts, sizeof(float) * 9 * (size_t)n) == 0 &&
-               memcmp(a.bmin, b.bmin, sizeof(a.bmin)) == 0 && memcmp(a.bmax, b.bmax, sizeof(a.bmax)) == 0;
-    PyObject *ret = Py_BuildValue("(Oii)", same ? Py_True : Py_False, a.node_count, a.width);
-    bvh_free(&a);
-    bvh_free(&b);
-    return ret;
-}
-
 static PyMethodDef testing_methods[] = {
-    {"bvh_build_match", py_bvh_build_match, METH_VARARGS,
-     "bvh_build_match(rows) -> (same, nodes, width): the threaded build of n triangles (9n float32)\n"
-     "against the one-thread build: whether the trees are the same bytes, its nodes and their width."},
     {"phase_sample", py_phase_sample, METH_VARARGS,
      "phase_sample(kind, g, p1, p2, u, cos_theta, pdf): n cosines from a volume phase function and their pdf"},
     {"phase_eval", py_phase_eval, METH_VARARGS,

@@ -668,7 +668,7 @@ static int slot_holds(const float *b, int w, int k, const float *p) {
  * at least two used slots; empty slots are empty boxes of 0 triangles;
  * every triangle is in exactly one leaf; the root box holds every triangle;
  * depth is the deepest node's level. Returns the number of problems. */
-static int bvh4_structure_bad(const bvh_t *bvh) {
+static int bvh_structure_bad(const bvh_t *bvh) {
     int nt = bvh->tri_count, nn = bvh->node_count, bad = 0;
     if (nt == 0) return nn != 0 || bvh->nodes != NULL || bvh->nodes8 != NULL;
     const int w = tree_width(bvh);
@@ -764,7 +764,7 @@ static void test_bvh_vs_brute(void) {
     }
     CHECK(perm_bad == 0);
     free(seen);
-    CHECK(bvh4_structure_bad(&bvh) == 0);
+    CHECK(bvh_structure_bad(&bvh) == 0);
 
     int closest_bad = 0, occl_bad = 0, hits = 0;
     for (int i = 0; i < nr; i++) {
@@ -918,7 +918,7 @@ static void test_bvh_motion_vs_brute(void) {
     CHECK(bvh_build_mesh_motion(&bvh, vert, nv, tris, nt, mat, 1, mv, steps, NULL, &kept, &nonfinite, &degenerate,
                                 &bad) == 0);
     CHECK(kept == nt - 1 && nonfinite == 1 && bvh.motion_steps == steps && bvh.motion_verts != NULL);
-    CHECK(bvh4_structure_bad(&bvh) == 0);
+    CHECK(bvh_structure_bad(&bvh) == 0);
     int closest_bad = 0, occl_bad = 0, hits = 0;
     for (int i = 0; i < nr; i++) {
         ray_t r = random_ray(&g);
@@ -1022,7 +1022,7 @@ static void test_bvh_degenerate(void) {
 }
 
 /* The structure every build path must give: a permutation, the 4-wide
- * tree's structure (bvh4_structure_bad), and closest and any hits equal to
+ * tree's structure (bvh_structure_bad), and closest and any hits equal to
  * brute force for rays aimed at the triangles. Returns the number of problems. */
 static int bvh_check(const float *verts, int nt, trng *g, int nr, int *hits_out) {
     bvh_t bvh;
@@ -1037,7 +1037,7 @@ static int bvh_check(const float *verts, int nt, trng *g, int nr, int *hits_out)
         bad += memcmp(bvh.tri_verts + 9 * k, verts + 9 * j, 9 * sizeof(float)) != 0;
     }
     free(seen);
-    bad += bvh4_structure_bad(&bvh);
+    bad += bvh_structure_bad(&bvh);
     /* Rays from around the triangles' box through a random triangle's interior. */
     vec3 lo = v3(INFINITY, INFINITY, INFINITY), hi = v3(-INFINITY, -INFINITY, -INFINITY);
     for (int i = 0; i < 3 * nt; i++) {
@@ -1153,9 +1153,30 @@ static void test_bvh_build_paths(void) {
     free(v);
 }
 
-/* From 65,536 triangles the root's subtrees are built on threads: the
+/* The threaded build of n triangles at v is the one-thread build, byte for
+ * byte, and an 8-wide tree; 0 or the problems. */
+static int threaded_differs(const float *v, int n) {
+    bvh_t a, b;
+    if (bvh_build(&a, v, n) != 0) return 1;
+    if (bvh_build_serial(&b, v, n) != 0) { bvh_free(&a); return 1; }
+    int bad = !(a.node_count == b.node_count && a.depth == b.depth && a.width == 8 && b.width == 8) ||
+              memcmp(a.nodes8, b.nodes8, (size_t)bvh_node_bytes(&a)) != 0 ||
+              memcmp(a.tri_index, b.tri_index, sizeof(int32_t) * (size_t)n) != 0 ||
+              memcmp(a.tri_verts, b.tri_verts, sizeof(float) * 9 * (size_t)n) != 0 ||
+              !CLOSE(bvh_sah_cost(&a), bvh_sah_cost(&b), 1e-9) || a.node_count < 1000;
+    bvh_free(&a);
+    bvh_free(&b);
+    return bad;
+}
+
+/* From 65,536 triangles the root's subtrees are built on threads
+ * (build_subtrees), each into nodes of its own renumbered into place: the
  * same tree as one thread's, byte for byte, and right (under the
- * sanitizers, the threads' writes stay in their own nodes). */
+ * sanitizers, the threads' writes stay in their own nodes). Random small
+ * triangles; a dense cluster with three far out, which become leaf slots
+ * of the root beside its subtrees; one triangle repeated, split at the
+ * object median. And the width follows the triangles kept: a mesh of
+ * BVH8_MIN_TRIS with one degenerate triangle is 4-wide. */
 static void test_bvh_threaded_build(void) {
     g_test = "bvh_threaded_build";
     trng g = {47};
@@ -1163,18 +1184,33 @@ static void test_bvh_threaded_build(void) {
     float *v = malloc(sizeof(float) * 9 * N);
     for (int i = 0; i < N; i++)
         random_triangle(&g, v + 9 * i, v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), trng_range(&g, -1, 1)), 0.02f);
-    bvh_t a, b;
-    CHECK(bvh_build(&a, v, N) == 0);
-    CHECK(bvh_build_serial(&b, v, N) == 0);
-    CHECK(a.node_count == b.node_count && a.depth == b.depth && a.width == 8 && b.width == 8);
-    CHECK(memcmp(a.nodes8, b.nodes8, (size_t)bvh_node_bytes(&a)) == 0);
-    CHECK(memcmp(a.tri_index, b.tri_index, sizeof(int32_t) * N) == 0);
-    CHECK(memcmp(a.tri_verts, b.tri_verts, sizeof(float) * 9 * N) == 0);
-    CHECK(CLOSE(bvh_sah_cost(&a), bvh_sah_cost(&b), 1e-9));
-    bvh_free(&a);
-    bvh_free(&b);
+    CHECKF(threaded_differs(v, N) == 0, "random: the threaded tree differs");
     int hits, bad = bvh_check(v, N, &g, 100, &hits);
     CHECKF(bad == 0 && hits > 0, "threaded: %d problems, %d hits", bad, hits);
+
+    for (int i = 0; i < N - 3; i++) random_triangle(&g, v + 9 * i, v3(0.01f * trng_range(&g, -1, 1), 0, 0), 2e-4f);
+    for (int i = N - 3; i < N; i++) random_triangle(&g, v + 9 * i, v3(trng_range(&g, -50, 50), 30.0f * (float)(i - N + 2), 0), 0.1f);
+    CHECKF(threaded_differs(v, N) == 0, "clustered: the threaded tree differs");
+
+    const float one[9] = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+    for (int i = 0; i < 65536; i++) memcpy(v + 9 * i, one, sizeof(one));
+    CHECKF(threaded_differs(v, 65536) == 0, "coincident: the threaded tree differs");
+
+    enum { M = BVH8_MIN_TRIS };
+    float *vert = malloc(sizeof(float) * 9 * M);
+    int32_t *tris = malloc(sizeof(int32_t) * 3 * M), *mat = calloc(M, sizeof(int32_t));
+    for (int i = 0; i < M; i++) {
+        random_triangle(&g, vert + 9 * i, v3(trng_range(&g, -1, 1), trng_range(&g, -1, 1), 0), 0.05f);
+        for (int c = 0; c < 3; c++) tris[3 * i + c] = 3 * i + c;
+    }
+    memcpy(vert + 3, vert, 3 * sizeof(float));  /* triangle 0: two corners alike, zero area */
+    bvh_t m;
+    int32_t kept, bad_tri;
+    int64_t nonfinite = 0, degenerate = 0;
+    CHECK(bvh_build_mesh(&m, vert, 3 * M, tris, M, mat, 1, NULL, &kept, &nonfinite, &degenerate, &bad_tri) == 0);
+    CHECK(kept == M - 1 && degenerate == 1 && m.width == 4 && bvh_structure_bad(&m) == 0);
+    bvh_free(&m);
+    free(vert); free(tris); free(mat);
     free(v);
 }
 

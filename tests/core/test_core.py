@@ -80,27 +80,6 @@ def test_bvh_closest_hit_matches_brute_force(n_tris):
     assert np.all(np.abs(t[differ] - ref_t[differ]) < 1e-4)
 
 
-@pytest.mark.parametrize("kind", ["random", "clustered", "coincident"])
-def test_bvh_threaded_build_is_the_one_thread_tree(kind):
-    """From 65536 triangles the root's subtrees are built on threads
-    (bvh_build.c, build_subtrees), each into nodes of its own renumbered
-    into place: the tree must be the one-thread build's, byte for byte, so
-    images do not depend on the threads. Clustered: a few triangles far out
-    become leaf slots of the root beside its subtrees; coincident: one
-    triangle repeated, split at the object median."""
-    rng = np.random.default_rng(5)
-    if kind == "random":
-        tris = random_triangles(rng, 200_000)
-    elif kind == "clustered":
-        tris = np.concatenate([random_triangles(rng, 70_000) * 0.01,
-                               (rng.uniform(-50, 50, (3, 1, 3)) + rng.normal(0, 0.1, (3, 3, 3))).astype(np.float32)])
-    else:
-        tris = np.tile(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), (65_536, 1, 1))
-    same, nodes, width = _core.testing.bvh_build_match(np.ascontiguousarray(tris, np.float32).ravel())
-    assert nodes > 1000 and width == 8
-    assert same
-
-
 @pytest.mark.parametrize("n_cluster, n_lone, grouped", [(20000, 64, False), (1020, 4, True)])
 def test_bvh_boxes_hold_the_outliers_of_sampled_nodes(n_cluster, n_lone, grouped):
     """Nodes of more than 512 triangles choose their split from a subset of
