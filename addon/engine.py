@@ -13,7 +13,7 @@ from concurrent.futures import ALL_COMPLETED, FIRST_COMPLETED, ThreadPoolExecuto
 import bpy
 import numpy as np
 
-from . import denoise, export, viewport
+from . import denoise, export, probe, viewport
 from .export import aovs, ids, lights
 from .film import (DATA_PASSES, LIGHTGROUP_PREFIX, MAX_LIGHTGROUPS, SHADOW_CATCHER, Film, crypto_pass,
                    shadow_catcher_settings, tiles)
@@ -353,6 +353,13 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
                     lightgroups=getattr(self, "_lightgroups", ()))
         active = np.ones((height, width), bool)
         t0 = time.perf_counter()
+        # First-Hit Shadow Rays: the setting's, or the probe's choice, which
+        # counts in the render's time (and its time limit) as samples do.
+        self._first_hit = settings.shadow_rays
+        if not self.is_preview:
+            self._first_hit = probe.first_hit_shadow_rays(core_scene, region, settings, cap, threads)
+            if self._first_hit != settings.shadow_rays:
+                core_scene = core_scene.with_first_shadow_rays(self._first_hit)
         self._rays = self._nonfinite = 0
         # The image's estimated error, once per pass: a full-frame estimate
         # costs too much for every poll of the stats line.
@@ -513,6 +520,7 @@ class KajiyaRenderEngine(bpy.types.RenderEngine):
             for key, value in (("Samples", f"{film.mean_samples():.2f}"), ("Sample Offset", str(self._offset)),
                                ("Time", f"{elapsed:.3f}"),
                                ("Rays per Second", f"{self._rays / max(elapsed, 1e-9):.0f}"),
+                               ("First-Hit Shadow Rays", str(self._first_hit)),
                                ("Relative Error", f"{self._error:.5f}")):
                 result.stamp_data_add_field("Kajiya " + key, value)
             # The Cryptomatte manifests, which Blender's Cryptomatte node reads.

@@ -81,6 +81,14 @@ class KajiyaRenderSettings(bpy.types.PropertyGroup):
                     "BSDF rays alone (the same image, far noisier under small lights)",
         default=1, min=0, max=1024, soft_max=16,
     )
+    first_hit_shadow_rays: IntProperty(
+        name="First-Hit Shadow Rays",
+        description="Shadow rays at the first hit of each camera path, whose direct light no reflection "
+                    "rays average: more of them remove the noise of large area lights for little time. "
+                    "0: Automatic, chosen before the first sample from a probe of the image (Shadow Rays "
+                    "where little of the noise is the direct light's, as in closed rooms). Final renders only",
+        default=0, min=0, max=1024, soft_max=16,
+    )
     branch_rays: IntProperty(
         name="Reflection Rays",
         description="Reflection rays at the first hit of each camera path (the thesis's m): "

@@ -119,8 +119,12 @@ class RENDER_PT_kajiya_sampling_lights(KajiyaPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.split_layout()
-        layout.prop(context.scene.kajiya, "shadow_rays")
-        layout.prop(context.scene.kajiya, "use_mis")
+        k = context.scene.kajiya
+        layout.prop(k, "shadow_rays")
+        row = layout.row()
+        row.active = k.shadow_rays > 0 or k.first_hit_shadow_rays > 0
+        row.prop(k, "first_hit_shadow_rays", text="First Hit")
+        layout.prop(k, "use_mis")
 
 
 class RENDER_PT_kajiya_sampling_advanced(KajiyaPanel, bpy.types.Panel):

@@ -51,6 +51,11 @@ enum { PADDED_DIMS = DIM_BOUNCE0 + PADDED_BOUNCES * DIMS_PER_BOUNCE };
 enum { DIM_TIME = PADDED_DIMS };
 
 
+/* The shadow rays of a vertex of depth `depth` (0: a camera path's first hit). */
+static inline int shadow_rays_at(const scene_t *sc, int depth) {
+    return depth == 0 ? sc->settings.first_shadow_rays : sc->settings.shadow_rays;
+}
+
 static inline uint32_t bounce_dim(int depth, int which) {
     return (uint32_t)(DIM_BOUNCE0 + depth * DIMS_PER_BOUNCE + which);
 }
@@ -989,7 +994,7 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
                          vec3 depths, const vstack_t *media, int64_t *rays, vec3 *kinds, vec3 *groups) {
     const light_set_t *ls = &sc->lights;
     vec3 sum = v3(0, 0, 0);
-    int n = sc->settings.shadow_rays;
+    int n = shadow_rays_at(sc, depth);
     float q_env = sc->env_select;
     if ((ls->count == 0 && q_env == 0.0f) || n <= 0) return sum;
     light_weights_t lw;
@@ -1110,15 +1115,16 @@ static vec3 direct_light(const scene_t *sc, const surface_t *s, const bsdf_t *b,
 
 /* The weight of emission a BSDF ray found after a smooth bounce, given the
  * solid-angle pdf with which one shadow ray would have sampled the same
- * point (0 if none can): 1 where none could have, else the power heuristic
- * against the n shadow rays with MIS, and 0 without it (the shadow rays
- * counted it). Where no shadow ray could have found the emission at all
- * (after a delta bounce, from the camera, or with no shadow rays) the
- * callers count it in full without asking, and without looking up p_shadow. */
-static inline float bsdf_hit_weight(const scene_t *sc, float prev_pdf, float p_shadow) {
+ * point (0 if none can): 1 where none could have, else with MIS the power
+ * heuristic against the prev_shadow shadow rays of the vertex the ray left,
+ * and 0 without it (the shadow rays counted it). Where no shadow ray could
+ * have found the emission at all (after a delta bounce, from the camera, or
+ * from a vertex without shadow rays) the callers count it in full without
+ * asking, and without looking up p_shadow. */
+static inline float bsdf_hit_weight(const scene_t *sc, float prev_pdf, float prev_shadow, float p_shadow) {
     if (p_shadow == 0.0f) return 1.0f;
     if (!sc->settings.use_mis) return 0.0f;
-    return power_heuristic(prev_pdf, (float)sc->settings.shadow_rays * p_shadow);
+    return power_heuristic(prev_pdf, prev_shadow * p_shadow);
 }
 
 /* The shadow-ray pdf of the point a ray hit on an emissive triangle. */
@@ -1149,6 +1155,7 @@ typedef struct {
     int diffuse_bounce, glossy_bounce, transmission_bounce; /* Cycles' path state counts of each kind
                               of scatter (path_state_next): the Light Path node's depths */
     int diffuse_transmit;  /* kind VIS_TRANSMISSION from the Translucent BSDF: a diffuse ray to the Light Path node */
+    float prev_shadow;     /* the shadow rays of the vertex the ray left, for its MIS weights */
 } path_state_t;
 
 /* Point, sphere and spot lights: a scatter point on a ray through a medium
@@ -1215,7 +1222,7 @@ static vec3 lights_crossed(const scene_t *sc, const ray_t *ray, float t_from, fl
         if (ls->lights[li].hidden) le = vmul(le, lamp_visible_share(ls->lights[li].hidden, ps));
         if (tracked) le = vmul(le, stack_transmittance(sc, &ps->media, ray, t_from, t));
         else if (med) le = vmul(le, medium_transmittance(med, t - t_from));  /* through the segment's medium */
-        float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
+        float w = full ? 1.0f : bsdf_hit_weight(sc, ps->prev_pdf, ps->prev_shadow, (1.0f - sc->env_select) * light_select_prob(ls, ray->o, li) * pdf);
         sum = vadd(sum, vscale(le, w));
         if (groups && sc->light_group[li] != LIGHTGROUP_NONE)
             groups[sc->light_group[li]] = vadd(groups[sc->light_group[li]], vscale(le, w));
@@ -1458,6 +1465,7 @@ __attribute__((always_inline)) static inline int scatter(const scene_t *sc, cons
     else ps->glossy_bounce++;
     ps->beta = vmul(ps->beta, bs.weight);
     ps->prev_pdf = bs.pdf;
+    ps->prev_shadow = (float)shadow_rays_at(sc, depth);
     ps->prev_delta = bs.delta;
     ps->from_volume = 0;
     /* Only where some light is hidden from diffuse or glossy rays: else
@@ -1730,6 +1738,7 @@ static int volume_scatter(const scene_t *sc, const medium_t *med, vec3 p, ray_t 
     ps->beta = vmul(ps->beta, f_over_pdf);
     if (visblack(ps->beta) || !visfinite(ps->beta)) return -1;
     ps->prev_pdf = pdf;
+    ps->prev_shadow = (float)sc->settings.shadow_rays;  /* a volume's vertex: volume_direct_light's n */
     ps->prev_delta = 0;
     ps->kind = VIS_DIFFUSE;
     ps->diffuse_transmit = 0;
@@ -1849,7 +1858,6 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                        sampler_t *smp, int64_t *rays, first_hit_t *fh) {
     vec3 L = v3(0, 0, 0);
     int max_bounces = sc->settings.max_bounces;
-    int nee = sc->settings.shadow_rays > 0;
     /* Past transparent surfaces the ray goes on from seg, t0 along ray: hits,
      * crossed lamps and their MIS pdfs stay measured from ray's origin, the
      * vertex whose shadow rays could have found them. passes counts the
@@ -1868,9 +1876,9 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
         hit_t hit;
         (*rays)++;
         /* A BSDF ray counts emission in full where no shadow ray could have
-         * found it: after a delta bounce (or from the camera), or with no
-         * shadow rays at all (BSDF sampling only). */
-        int full = ps.prev_delta || !nee;
+         * found it: after a delta bounce (or from the camera), or from a
+         * vertex without shadow rays (BSDF sampling only). */
+        int full = ps.prev_delta || ps.prev_shadow == 0.0f;
         int camera = ps.kind == VIS_CAMERA;
         int found = intersect_visible(sc, &seg, tmax - t0, ps.kind, &hit);
         if (found) hit.t += t0;
@@ -1944,7 +1952,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
             vec3 le = (sc->settings.world_hidden & (uint32_t)ps.kind) ? v3(0, 0, 0) : environment_eval_ray(&sc->env, ray.d, er);
             /* Camera rays and those after a delta bounce count it in full:
              * no pdf to look up (atan2 and acos, for the sky's every pixel). */
-            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, sc->env_select > 0.0f ? sc->env_select * world_pdf(sc, ray.o, ray.d) : 0.0f);
+            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, ps.prev_shadow, sc->env_select > 0.0f ? sc->env_select * world_pdf(sc, ray.o, ray.d) : 0.0f);
             vec3 c = vmul(ps.beta, vscale(le, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_ENVIRONMENT, c);
@@ -1994,7 +2002,7 @@ static vec3 trace_from(const scene_t *sc, ray_t ray, float tmax, int depth, path
                 surface_at(sc, &ray, &hit, &se);
                 e = surface_emission(sc, &se, vneg(ray.d), path_ray(&ps, depth, hit.t));
             }
-            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, triangle_light_pdf(sc, &ray, &hit));
+            float w = full ? 1.0f : bsdf_hit_weight(sc, ps.prev_pdf, ps.prev_shadow, triangle_light_pdf(sc, &ray, &hit));
             vec3 c = vmul(ps.beta, vscale(e, w));
             L = vadd(L, c);
             if (fh && fh->light) pass_light(fh, depth, PASS_EMISSION, c);

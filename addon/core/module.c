@@ -1506,7 +1506,7 @@ static int Scene_init(PyObject *self_, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "too many triangles for 32-bit indices");
         goto done;
     }
-    settings_t st = {shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent,
+    settings_t st = {shadow_rays, shadow_rays, max_bounces, seed, use_mis, branch_rays, caustic_fraction, clamp, film_transparent,
                      world_hidden & VIS_ALL, transparent_max_bounces, volume_max_bounces};
     /* Built into a local: the builds release the GIL, so another thread may
      * run __init__ on this object meanwhile. Publishing is one check and one
@@ -1698,6 +1698,8 @@ static PyObject *Scene_cancel(PyObject *self_, PyObject *unused) {
  * navigates without rebuilding the BVH or copying anything but the camera.
  * The camera is in world space, as Scene's: the scene's origin applies.
  * Both stay immutable; each has its own cancel flag. */
+static PyObject *scene_sharing(SceneObject *self, scene_t *copy);
+
 static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     SceneObject *self = (SceneObject *)self_;
     scene_t *sc = require_scene(self);
@@ -1719,10 +1721,35 @@ static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     }
     scene_t *copy = malloc(sizeof(scene_t));
     if (!copy) return PyErr_NoMemory();
-    *copy = *sc;  /* the cancel flag is set again below */
+    *copy = *sc;  /* the cancel flag is set again in scene_sharing */
     copy->camera = cam;
+    return scene_sharing(self, copy);
+}
+
+/* The same scene with another count of first-hit shadow rays: the render
+ * chooses it once the scene is built (engine.py), sharing all the rest. */
+static PyObject *Scene_with_first_shadow_rays(PyObject *self_, PyObject *args) {
+    SceneObject *self = (SceneObject *)self_;
+    scene_t *sc = require_scene(self);
+    if (!sc) return NULL;
+    int n;
+    if (!PyArg_ParseTuple(args, "i", &n)) return NULL;
+    if (n < 0 || n > 1024) {
+        PyErr_SetString(PyExc_ValueError, "first-hit shadow rays: 0 to 1024");
+        return NULL;
+    }
+    scene_t *copy = malloc(sizeof(scene_t));
+    if (!copy) return PyErr_NoMemory();
+    *copy = *sc;
+    copy->settings.first_shadow_rays = n;
+    return scene_sharing(self, copy);
+}
+
+/* A Scene object of copy, a scene_t that shares self's data: it owns only
+ * the copy and keeps self's owner alive. */
+static PyObject *scene_sharing(SceneObject *self, scene_t *copy) {
     atomic_init(&copy->cancel, 0);
-    PyTypeObject *tp = Py_TYPE(self_);
+    PyTypeObject *tp = Py_TYPE((PyObject *)self);
     allocfunc alloc = (allocfunc)PyType_GetSlot(tp, Py_tp_alloc);
     SceneObject *out = (SceneObject *)alloc(tp, 0);
     if (!out) {
@@ -1731,7 +1758,7 @@ static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     }
     out->scene = copy;
     out->bytes = self->bytes;
-    out->base = self->base ? self->base : self_;  /* the owner, never a chain */
+    out->base = self->base ? self->base : (PyObject *)self;  /* the owner, never a chain */
     Py_INCREF(out->base);
     return (PyObject *)out;
 }
@@ -1774,19 +1801,24 @@ static PyMethodDef Scene_methods[] = {
      "            mist_settings=(start, depth, falloff), ao_distance=10.0, object_index=None,\n"
      "            material_index=None, crypto_object=None, crypto_material=None, crypto_asset=None,\n"
      "            crypto_slots=0, uv=None, aovs=None, catcher=None,\n"
-     "            lightgroups=None) -> dict\n"
+     "            lightgroups=None, vector=None) -> dict\n"
      "Renders a tile (y up from the bottom row) into out, a float32 buffer of w*h*4 RGBA (the\n"
      "samples' mean colour and coverage), m2 (w*h float32: mean squared luminance) and only where\n"
      "active (w*h bytes) is non-zero, releasing the GIL. The data passes, each computed only if\n"
      "given: depth (w*h, the first sample's camera z-depth, 0 on a miss), normal, albedo and\n"
      "denoising_normal (w*h*3, means); the crypto_* buffers (w*h*crypto_slots*2) are added to in\n"
-     "place; catcher (w*h*11) takes the shadow catcher's sums (integrator.h), lightgroups (w*h*3*groups) the light groups. Returns rays traced, non-finite samples dropped, completed."},
+     "place; catcher (w*h*11) takes the shadow catcher's sums (integrator.h), lightgroups (w*h*3*groups) the light groups;\n"
+     "vector (w*h*5) the first hit's motion. Returns rays traced, non-finite samples dropped, completed."},
     {"cancel", Scene_cancel, METH_NOARGS, "Stops every running and later render_tile soon."},
     {"with_camera", Scene_with_camera, METH_VARARGS,
      "with_camera(camera, width, height) -> Scene\n"
      "The same scene through another camera (world space, as Scene's) at another resolution,\n"
      "sharing every other array and the origin (no copy, no BVH build); it keeps this scene\n"
      "alive and has its own cancel flag."},
+    {"with_first_shadow_rays", Scene_with_first_shadow_rays, METH_VARARGS,
+     "with_first_shadow_rays(n) -> Scene\n"
+     "The same scene with n shadow rays at the first hit of each camera path (a new Scene's\n"
+     "are its shadow_rays), sharing everything else as with_camera does."},
     {"stats", Scene_stats, METH_NOARGS, "Counts and memory of the built scene."},
     {NULL, NULL, 0, NULL}};
 

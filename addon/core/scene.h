@@ -17,6 +17,10 @@
 
 typedef struct {
     int32_t shadow_rays;   /* the thesis's n, shadow rays per hit; 0 = BSDF sampling only */
+    /* Shadow rays at the first hit of a camera path: its direct light is
+     * averaged over no reflection rays, and under a large area light holds
+     * much of the noise (docs/benchmarks.md, noise-budget). */
+    int32_t first_shadow_rays;
     int32_t max_bounces;   /* as Cycles counts them: 0 = direct light only */
     uint32_t seed;
     int32_t use_mis;       /* 0: the thesis's plain estimator, emitters by shadow rays only */

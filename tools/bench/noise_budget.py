@@ -1,6 +1,7 @@
 """Where a scene's noise is, and what the usual remedies do to it: the error
 of one sample per pixel, Kajiya's split by path length, with one and four
-first-hit Reflection Rays, and Cycles' with its path guiding off and on.
+first-hit Reflection Rays and two first-hit shadow rays, and Cycles' with
+its path guiding off and on.
 
     .venv/bin/python tools/bench/noise_budget.py FILE.blend [FILE ...]
         [--samples 64] [--pairs 2] [--resolution 128 128] [--markdown]
@@ -17,6 +18,8 @@ line per file:
   at the file's bounces: how much of the noise each bounce adds;
 - Reflection Rays 1 and 4: Kajiya's efficiency 1/(relMSE·t) with that many
   first-hit reflection rays, over its default's (2);
+- First Hit 2: its efficiency with two first-hit shadow rays over one's
+  (Kajiya's other renders here take one: Shadow Rays › First Hit set to 1);
 - Cycles relMSE·spp, Kajiya's over it;
 - Cycles guided: its relMSE·spp with Path Guiding on (surface guiding,
   Training Samples = --samples, so the whole render trains), and its
@@ -57,8 +60,9 @@ def measure(bpy, compare, blend, a, exr_dir):
         return scene
 
     r._setup = setup_guided
-    modes = ([("K", b, 2) for b in BOUNCES] + [("K", full, 2)] + [("K", full, m) for m in BRANCHES] +
-             [("C", full, False), ("C", full, True)])
+    # Kajiya's knob: (reflection rays, first-hit shadow rays).
+    modes = ([("K", b, (2, 1)) for b in BOUNCES] + [("K", full, (2, 1))] + [("K", full, (m, 1)) for m in BRANCHES] +
+             [("K", full, (2, 2)), ("C", full, False), ("C", full, True)])
     out = {m: [] for m in modes}
     for p in range(a.pairs):
         for mode in modes:  # alternating, so that the machine's drift falls on all alike
@@ -67,8 +71,8 @@ def measure(bpy, compare, blend, a, exr_dir):
             pair = []
             for seed in (2 * p + 1, 2 * p + 2):
                 if engine == "K":
-                    r.overrides = [("branch_rays", str(knob))]
-                    run = r.render("KAJIYA", f"k{bounces}_{knob}_{seed}", seed, a.samples)
+                    r.overrides = [("branch_rays", str(knob[0])), ("first_hit_shadow_rays", str(knob[1]))]
+                    run = r.render("KAJIYA", f"k{bounces}_{knob[0]}_{knob[1]}_{seed}", seed, a.samples)
                 else:
                     r.overrides = []
                     guided["on"] = knob
@@ -87,9 +91,10 @@ def summarise(out, full, spp):
         noise[m] = float(np.mean([((x - y) ** 2 / den).mean() / 2 for x, y, _, _ in q])) * spp
         t[m] = float(np.mean([(ta + tb) / 2 for _, _, ta, tb in q]))
     eff = {m: 1.0 / (noise[m] * t[m]) for m in out}
-    k = ("K", full, 2)
-    row = [f"{noise[('K', b, 2)]:.4g}" for b in BOUNCES] + [f"{noise[k]:.4g}"]
-    row += [f"{eff[('K', full, m)] / eff[k]:.2f}" for m in BRANCHES]
+    k = ("K", full, (2, 1))
+    row = [f"{noise[('K', b, (2, 1))]:.4g}" for b in BOUNCES] + [f"{noise[k]:.4g}"]
+    row += [f"{eff[('K', full, (m, 1))] / eff[k]:.2f}" for m in BRANCHES]
+    row += [f"{eff[('K', full, (2, 2))] / eff[k]:.2f}"]
     c0, c1 = ("C", full, False), ("C", full, True)
     row += [f"{noise[c0]:.4g}", f"{noise[k] / noise[c0]:.2f}", f"{noise[c1]:.4g}", f"{eff[c1] / eff[c0]:.2f}"]
     return row
@@ -111,7 +116,7 @@ def main():
     import runinfo
     addon.register()
     head = ["scene", "K ≤0 bounces", "K ≤1", "K ≤2", "K all", "Reflection Rays 1 (eff / 2's)",
-            "Reflection Rays 4 (eff / 2's)", "Cycles", "K / C", "Cycles guided", "guided eff / Cycles'"]
+            "Reflection Rays 4 (eff / 2's)", "First Hit 2 (eff / 1's)", "Cycles", "K / C", "Cycles guided", "guided eff / Cycles'"]
     rows = []
     with tempfile.TemporaryDirectory(prefix="noise_budget_") as exr_dir:
         for blend in a.files:
