@@ -26,6 +26,7 @@ def tiles(width, height, size):
 # relMSE's epsilon on a squared radiance: errors on pixels darker than
 # ~0.01 are measured as absolute.
 EPSILON = 1e-4
+LUMINANCE = np.array((0.2126, 0.7152, 0.0722))  # Rec.709, as the core's
 
 # The passes Kajiya writes: Blender's name (Cycles' list_render_passes) ->
 # (channels of render_tile's buffer, its keyword).
@@ -331,7 +332,7 @@ class Film:
         n = self.n.astype(np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):
             mean_rgb = self.sum / np.maximum(n, 1)[..., None]
-            lum = mean_rgb @ np.array([0.2126, 0.7152, 0.0722])
+            lum = mean_rgb @ LUMINANCE
             var = np.maximum(self.sum_sq / np.maximum(n, 1) - lum * lum, 0.0) * n / np.maximum(n - 1, 1)
             err = np.sqrt(var / np.maximum(n, 1) / (lum * lum + EPSILON))
         return np.where(n >= 2, err, np.inf)

@@ -28,6 +28,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .film import LUMINANCE
+
 PROBE_PIXELS = 1024
 PROBE_SAMPLES = 16
 # Sample indices no render reaches, the last the core takes (sample_start
@@ -37,7 +39,6 @@ PROBE_SAMPLES = 16
 PROBE_START = (1 << 31) - 1 - 2 * PROBE_SAMPLES
 MORE = 3  # the first-hit rays of the third run
 MAX_RAYS = 16
-LUMINANCE = np.array((0.2126, 0.7152, 0.0722))  # Rec.709, as the core's
 REL_EPS = 0.01  # relMSE's (tools/compare.py)
 
 

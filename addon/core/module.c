@@ -1694,12 +1694,12 @@ static PyObject *Scene_cancel(PyObject *self_, PyObject *unused) {
     Py_RETURN_NONE;
 }
 
+static PyObject *scene_sharing(SceneObject *self, scene_t *copy);
+
 /* The same scene seen through another camera: the interactive viewport
  * navigates without rebuilding the BVH or copying anything but the camera.
  * The camera is in world space, as Scene's: the scene's origin applies.
  * Both stay immutable; each has its own cancel flag. */
-static PyObject *scene_sharing(SceneObject *self, scene_t *copy);
-
 static PyObject *Scene_with_camera(PyObject *self_, PyObject *args) {
     SceneObject *self = (SceneObject *)self_;
     scene_t *sc = require_scene(self);
